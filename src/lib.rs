@@ -1,1 +1,16 @@
-//! pneuhyd
+//! # pneuhyd
+//!
+//! Simulation, identification and throttle-law design for a pneumo-hydraulic positioning
+//! actuator: a pneumatic cylinder drives the load; a double-rod hydraulic cylinder whose
+//! chambers are joined through a proportional throttle sets its speed and locks it.
+//!
+//! The model is the physically consistent form of the seed paper's equations, fixed in
+//! `SPEC.md` §1: [`model`] holds the equations, [`law`] the throttle laws, [`integrator`]
+//! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
+
+pub mod error;
+pub mod integrator;
+pub mod law;
+pub mod model;
+pub mod params;
+pub mod simulate;

@@ -1,0 +1,683 @@
+//! An adaptive, L-stable Rosenbrock integrator (Rodas4 of Hairer & Wanner) on
+//! stack-allocated nalgebra matrices, with dense output and exact event location.
+//!
+//! Why in-house: the model has 6 states, a cheap analytic Jacobian, input kinks that must
+//! not be stepped over and a lightly damped oil-column mode after the lock, which BDF
+//! codes of order 3–5 handle badly (see `../shared/STACK.md`). A one-step method restarts
+//! for free at every kink, and at this size a 6×6 LU per step is cheaper than anything a
+//! general-purpose crate can offer. The integrator is generic in the state dimension so
+//! an augmented (sensitivity) system can reuse it unchanged.
+
+use crate::error::SimError;
+use nalgebra::{SMatrix, SVector};
+
+/// A non-autonomous ODE system `dx/dt = f(t, x)` with its Jacobian.
+pub trait System<const N: usize> {
+    /// The right-hand side.
+    fn rhs(&self, t: f64, x: &SVector<f64, N>) -> SVector<f64, N>;
+    /// `(∂f/∂x, ∂f/∂t)` at `(t, x)`.
+    fn jacobian(&self, t: f64, x: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>);
+    /// Whether a state is admissible (for example positive pressures). A step that ends
+    /// in an inadmissible state is rejected and retried smaller.
+    fn admissible(&self, _x: &SVector<f64, N>) -> bool {
+        true
+    }
+}
+
+/// Work counters, reported with every simulation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Stats {
+    /// Accepted steps.
+    pub steps: usize,
+    /// Rejected steps (error too large, inadmissible state or event refinement).
+    pub rejected: usize,
+    /// Right-hand-side evaluations.
+    pub rhs: usize,
+    /// Jacobian evaluations (one LU factorisation each).
+    pub jac: usize,
+}
+
+impl std::ops::AddAssign for Stats {
+    fn add_assign(&mut self, o: Stats) {
+        self.steps += o.steps;
+        self.rejected += o.rejected;
+        self.rhs += o.rhs;
+        self.jac += o.jac;
+    }
+}
+
+/// Tolerances and limits.
+#[derive(Debug, Clone, Copy)]
+pub struct Tolerances<const N: usize> {
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance per component (in the component's own unit).
+    pub atol: SVector<f64, N>,
+    /// Largest step, s.
+    pub h_max: f64,
+    /// Accepted-step limit.
+    pub max_steps: usize,
+}
+
+// Rodas4 coefficients (Hairer & Wanner, RODAS, METH = 1).
+const GAMMA: f64 = 0.25;
+const A21: f64 = 1.544;
+const A31: f64 = 0.946_678_528_081_582_6;
+const A32: f64 = 0.255_701_169_898_328_4;
+const A41: f64 = 3.314_825_187_068_521;
+const A42: f64 = 2.896_124_015_972_201;
+const A43: f64 = 0.998_641_913_997_781_7;
+const A51: f64 = 1.221_224_509_226_641;
+const A52: f64 = 6.019_134_481_288_629;
+const A53: f64 = 12.537_083_329_320_87;
+const A54: f64 = -0.687_886_036_105_895;
+const C21: f64 = -5.6688;
+const C31: f64 = -2.430_093_356_833_875;
+const C32: f64 = -0.206_359_915_709_191_5;
+const C41: f64 = -0.107_352_905_815_137_5;
+const C42: f64 = -9.594_562_251_023_355;
+const C43: f64 = -20.470_286_148_096_16;
+const C51: f64 = 7.496_443_313_967_647;
+const C52: f64 = -10.246_804_314_643_52;
+const C53: f64 = -33.999_903_528_199_05;
+const C54: f64 = 11.708_908_932_061_6;
+const C61: f64 = 8.083_246_795_921_522;
+const C62: f64 = -7.981_132_988_064_893;
+const C63: f64 = -31.521_594_328_743_71;
+const C64: f64 = 16.319_305_431_231_36;
+const C65: f64 = -6.058_818_238_834_054;
+const CC2: f64 = 0.386;
+const CC3: f64 = 0.21;
+const CC4: f64 = 0.63;
+const D1: f64 = 0.25;
+const D2: f64 = -0.1043;
+const D3: f64 = 0.1035;
+const D4: f64 = -0.036_200_000_000_000_23;
+const H21: f64 = 10.126_235_083_445_86;
+const H22: f64 = -7.487_995_877_610_167;
+const H23: f64 = -34.800_918_615_557_47;
+const H24: f64 = -7.992_771_707_568_823;
+const H25: f64 = 1.025_137_723_295_662;
+const H31: f64 = -0.676_280_339_280_125_3;
+const H32: f64 = 6.087_714_651_680_015;
+const H33: f64 = 16.430_843_208_924_78;
+const H34: f64 = 24.767_225_114_183_86;
+const H35: f64 = -6.594_389_125_716_872;
+
+/// One Rodas4 step: the new state, its error estimate and the dense-output data.
+#[derive(Debug, Clone, Copy)]
+pub struct Step<const N: usize> {
+    /// Start time.
+    pub t0: f64,
+    /// Step length.
+    pub h: f64,
+    /// State at `t0`.
+    pub x0: SVector<f64, N>,
+    /// State at `t0 + h`.
+    pub x1: SVector<f64, N>,
+    /// Embedded error estimate (the last stage increment).
+    pub err: SVector<f64, N>,
+    kd1: SVector<f64, N>,
+    kd2: SVector<f64, N>,
+}
+
+impl<const N: usize> Step<N> {
+    /// Third-order dense output at `t` in `[t0, t0 + h]`.
+    #[inline]
+    pub fn at(&self, t: f64) -> SVector<f64, N> {
+        let th = if self.h > 0.0 {
+            ((t - self.t0) / self.h).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let th1 = 1.0 - th;
+        self.x0 * th1 + (self.x1 + (self.kd1 + self.kd2 * th) * th1) * th
+    }
+
+    /// End time of the step.
+    pub fn t1(&self) -> f64 {
+        self.t0 + self.h
+    }
+}
+
+/// Takes one Rodas4 step of length `h` from `(t, x)`. Returns `None` when the iteration
+/// matrix is singular or a stage is not finite.
+pub fn rodas4_step<S: System<N>, const N: usize>(
+    sys: &S,
+    t: f64,
+    x: &SVector<f64, N>,
+    h: f64,
+    stats: &mut Stats,
+) -> Option<Step<N>> {
+    let (j, ft) = sys.jacobian(t, x);
+    stats.jac += 1;
+    let mut w = -j;
+    let ig = 1.0 / (GAMMA * h);
+    for i in 0..N {
+        w[(i, i)] += ig;
+    }
+    let lu = Lu::factor(w)?;
+    let ih = 1.0 / h;
+    let solve = |b: SVector<f64, N>| Some(lu.solve(b));
+    let f1 = sys.rhs(t, x);
+    let k1 = solve(f1 + ft * (D1 * h))?;
+    let u = x + k1 * A21;
+    let k2 = solve(sys.rhs(t + CC2 * h, &u) + ft * (D2 * h) + k1 * (C21 * ih))?;
+    let u = x + k1 * A31 + k2 * A32;
+    let k3 = solve(sys.rhs(t + CC3 * h, &u) + ft * (D3 * h) + (k1 * C31 + k2 * C32) * ih)?;
+    let u = x + k1 * A41 + k2 * A42 + k3 * A43;
+    let k4 =
+        solve(sys.rhs(t + CC4 * h, &u) + ft * (D4 * h) + (k1 * C41 + k2 * C42 + k3 * C43) * ih)?;
+    let u = x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54;
+    let k5 = solve(sys.rhs(t + h, &u) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih)?;
+    let u = u + k5;
+    let k6 =
+        solve(sys.rhs(t + h, &u) + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih)?;
+    stats.rhs += 6;
+    let x1 = u + k6;
+    if !x1.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(Step {
+        t0: t,
+        h,
+        x0: *x,
+        x1,
+        err: k6,
+        kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
+        kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
+    })
+}
+
+/// Dense LU factorisation with partial pivoting of a small stack matrix.
+///
+/// Written out because nalgebra's LU needs type-level dimension bounds that a const
+/// generic `N` cannot name; for N = 6 this loop is also as fast as it gets.
+struct Lu<const N: usize> {
+    a: SMatrix<f64, N, N>,
+    perm: [usize; N],
+}
+
+impl<const N: usize> Lu<N> {
+    fn factor(mut a: SMatrix<f64, N, N>) -> Option<Self> {
+        let mut perm = [0usize; N];
+        for (i, p) in perm.iter_mut().enumerate() {
+            *p = i;
+        }
+        for k in 0..N {
+            let mut piv = k;
+            let mut best = a[(k, k)].abs();
+            for i in k + 1..N {
+                let v = a[(i, k)].abs();
+                if v > best {
+                    best = v;
+                    piv = i;
+                }
+            }
+            if !(best > 0.0) || !best.is_finite() {
+                return None;
+            }
+            if piv != k {
+                a.swap_rows(k, piv);
+                perm.swap(k, piv);
+            }
+            let inv = 1.0 / a[(k, k)];
+            for i in k + 1..N {
+                let l = a[(i, k)] * inv;
+                a[(i, k)] = l;
+                if l != 0.0 {
+                    for j in k + 1..N {
+                        a[(i, j)] -= l * a[(k, j)];
+                    }
+                }
+            }
+        }
+        Some(Lu { a, perm })
+    }
+
+    #[inline]
+    fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N> {
+        let mut x = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            let mut s = b[self.perm[i]];
+            for j in 0..i {
+                s -= self.a[(i, j)] * x[j];
+            }
+            x[i] = s;
+        }
+        for i in (0..N).rev() {
+            let mut s = x[i];
+            for j in i + 1..N {
+                s -= self.a[(i, j)] * x[j];
+            }
+            x[i] = s / self.a[(i, i)];
+        }
+        x
+    }
+}
+
+/// An event: the first instant at which `g(x)` reaches 0 from below.
+pub trait EventSet<const N: usize> {
+    /// Number of event functions.
+    fn len(&self) -> usize;
+    /// Whether there are none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Value of event function `k`; the event fires where it becomes `>= 0`.
+    fn g(&self, k: usize, x: &SVector<f64, N>) -> f64;
+    /// Time derivative of `g_k` along `dx/dt = f`, for Newton refinement.
+    fn g_dot(&self, k: usize, x: &SVector<f64, N>, f: &SVector<f64, N>) -> f64;
+}
+
+/// How an [`Integrator::advance`] call ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Advance {
+    /// Reached the requested stop time.
+    Reached,
+    /// Event `k` fired at the current time.
+    Event(usize),
+}
+
+/// Adaptive driver: error control, step-size prediction, kinks and events.
+#[derive(Debug, Clone)]
+pub struct Integrator<const N: usize> {
+    /// Tolerances.
+    pub tol: Tolerances<N>,
+    /// Work counters accumulated over all calls.
+    pub stats: Stats,
+    /// Proposed next step size.
+    pub h: f64,
+    h_acc: f64,
+    err_acc: f64,
+}
+
+/// Absolute precision to which an event's root is located, in units of `g`'s own
+/// slope times seconds: the refinement stops when the time correction is below this.
+const EVENT_TIME_TOL: f64 = 1e-12;
+
+impl<const N: usize> Integrator<N> {
+    /// A new integrator with initial step guess `h0`.
+    pub fn new(tol: Tolerances<N>, h0: f64) -> Self {
+        Integrator {
+            tol,
+            stats: Stats::default(),
+            h: h0,
+            h_acc: 0.0,
+            err_acc: 0.0,
+        }
+    }
+
+    /// Scaled RMS norm of a step's error estimate.
+    fn error_norm(&self, s: &Step<N>) -> f64 {
+        let mut sum = 0.0;
+        for i in 0..N {
+            let sc = self.tol.atol[i] + self.tol.rtol * s.x0[i].abs().max(s.x1[i].abs());
+            let e = s.err[i] / sc;
+            sum += e * e;
+        }
+        (sum / N as f64).sqrt()
+    }
+
+    /// Advances `(t, x)` towards `t_stop` (never beyond it), calling `out` for every
+    /// accepted step (with its dense output). Stops at the first event of `events`,
+    /// located by re-stepping onto the root, so no step ever crosses an event.
+    pub fn advance<S: System<N>, E: EventSet<N>>(
+        &mut self,
+        sys: &S,
+        t: &mut f64,
+        x: &mut SVector<f64, N>,
+        t_stop: f64,
+        events: &E,
+        out: &mut dyn FnMut(&Step<N>),
+    ) -> Result<Advance, SimError> {
+        const SAFE: f64 = 0.9;
+        const FAC_MIN: f64 = 0.2; // largest shrink per rejection is 1/5
+        const FAC_MAX: f64 = 6.0;
+        let mut last_reject = false;
+        while *t < t_stop {
+            let remaining = t_stop - *t;
+            let mut h = self.h.min(self.tol.h_max).min(remaining);
+            // Avoid a sliver step before the stop time.
+            if h < remaining && h > 0.5 * remaining {
+                h = 0.5 * remaining;
+            }
+            if h > 0.999_999 * remaining {
+                h = remaining;
+            }
+            let h_min = 1e-14 * t.abs().max(1e-3);
+            if h < h_min {
+                return Err(SimError::StepCollapse {
+                    t: *t,
+                    h,
+                    why: "error test or admissibility keeps failing".into(),
+                });
+            }
+            if self.stats.steps >= self.tol.max_steps {
+                return Err(SimError::TooManySteps {
+                    t: *t,
+                    max_steps: self.tol.max_steps,
+                });
+            }
+            let step = match rodas4_step(sys, *t, x, h, &mut self.stats) {
+                Some(s) if sys.admissible(&s.x1) => s,
+                _ => {
+                    self.stats.rejected += 1;
+                    self.h = h * 0.25;
+                    last_reject = true;
+                    continue;
+                }
+            };
+            let err = self.error_norm(&step);
+            if !(err <= 1.0) {
+                self.stats.rejected += 1;
+                let fac = if err.is_finite() {
+                    (SAFE * err.powf(-0.25)).clamp(FAC_MIN, 1.0)
+                } else {
+                    0.25
+                };
+                self.h = h * fac;
+                last_reject = true;
+                continue;
+            }
+            // Accepted: look for an event inside the step before committing it.
+            if let Some((k, th)) = self.first_event(&step, events) {
+                match self.refine_event(sys, &step, k, th, events) {
+                    Some(s) => {
+                        self.stats.steps += 1;
+                        out(&s);
+                        *t = s.t1();
+                        *x = s.x1;
+                        self.h = h.max(1e-12);
+                        return Ok(Advance::Event(k));
+                    }
+                    None => {
+                        // Could not land on the root with an acceptable step: go smaller.
+                        self.stats.rejected += 1;
+                        self.h = (th * h * 0.5).max(h * 0.05);
+                        continue;
+                    }
+                }
+            }
+            self.stats.steps += 1;
+            out(&step);
+            *t = if h == remaining { t_stop } else { step.t1() };
+            *x = step.x1;
+            // Step-size prediction (Gustafsson's controller, as in RODAS).
+            let e = err.max(1e-10);
+            let mut fac = (SAFE * e.powf(-0.25)).clamp(FAC_MIN, FAC_MAX);
+            if self.h_acc > 0.0 {
+                let gus = SAFE * (self.h_acc / h) * (self.err_acc / e).powf(0.25) / e.powf(0.25);
+                fac = fac.min(gus.clamp(FAC_MIN, FAC_MAX));
+            }
+            if last_reject {
+                fac = fac.min(1.0);
+            }
+            self.h_acc = h;
+            self.err_acc = e.max(1e-2);
+            let h_new = h * fac;
+            // A step cut short by the stop time must not shrink the next one.
+            self.h = if h == remaining {
+                h_new.max(self.h)
+            } else {
+                h_new
+            };
+            last_reject = false;
+        }
+        Ok(Advance::Reached)
+    }
+
+    /// The earliest event that fires inside an accepted step, as `(k, theta)`.
+    fn first_event<E: EventSet<N>>(&self, s: &Step<N>, events: &E) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for k in 0..events.len() {
+            let g0 = events.g(k, &s.x0);
+            if g0 >= 0.0 {
+                // Already on or past the root at the start: it fired there (the caller's
+                // business) or it is not armed in this direction.
+                continue;
+            }
+            // Sample the dense output to catch a crossing inside the step.
+            let mut prev = (0.0, g0);
+            for &th in &[0.25, 0.5, 0.75, 1.0] {
+                let x = if th == 1.0 {
+                    s.x1
+                } else {
+                    s.at(s.t0 + th * s.h)
+                };
+                let g = events.g(k, &x);
+                if g >= 0.0 {
+                    let root = illinois(
+                        |th| events.g(k, &s.at(s.t0 + th * s.h)),
+                        prev.0,
+                        prev.1,
+                        th,
+                        g,
+                    );
+                    if best.is_none_or(|(_, b)| root < b) {
+                        best = Some((k, root));
+                    }
+                    break;
+                }
+                prev = (th, g);
+            }
+        }
+        best
+    }
+
+    /// Lands exactly on the root of event `k` by re-stepping from the step's start with
+    /// a Newton-corrected length. Returns the step that ends on the root.
+    fn refine_event<S: System<N>, E: EventSet<N>>(
+        &mut self,
+        sys: &S,
+        s: &Step<N>,
+        k: usize,
+        th: f64,
+        events: &E,
+    ) -> Option<Step<N>> {
+        let mut h = (th * s.h).max(1e-15);
+        let mut best: Option<Step<N>> = None;
+        for _ in 0..8 {
+            let trial = rodas4_step(sys, s.t0, &s.x0, h, &mut self.stats)?;
+            if !sys.admissible(&trial.x1) || !(self.error_norm(&trial) <= 1.0) {
+                return None;
+            }
+            let g = events.g(k, &trial.x1);
+            let f = sys.rhs(trial.t1(), &trial.x1);
+            self.stats.rhs += 1;
+            let gd = events.g_dot(k, &trial.x1, &f);
+            let dt = if gd.abs() > 0.0 { -g / gd } else { 0.0 };
+            let done = dt.abs() <= EVENT_TIME_TOL * (1.0 + s.t0.abs()) || g == 0.0;
+            if g >= 0.0 {
+                best = Some(trial);
+            }
+            if done && g >= 0.0 {
+                return Some(trial);
+            }
+            // Keep the step inside the original one; aim a hair past the root so the
+            // event condition holds at the end.
+            let target = h
+                + dt
+                + if done {
+                    1e-14 * (1.0 + s.t0.abs())
+                } else {
+                    0.0
+                };
+            h = target.clamp(1e-15, s.h);
+        }
+        best
+    }
+}
+
+/// Illinois (modified regula falsi) root of `g` on `[a, b]` with `g(a) < 0 <= g(b)`.
+fn illinois(g: impl Fn(f64) -> f64, mut a: f64, mut ga: f64, mut b: f64, mut gb: f64) -> f64 {
+    let mut side = 0i8;
+    for _ in 0..60 {
+        if (b - a).abs() < 1e-13 {
+            break;
+        }
+        let c = (a * gb - b * ga) / (gb - ga);
+        let gc = g(c);
+        if gc >= 0.0 {
+            b = c;
+            gb = gc;
+            if side == 1 {
+                ga *= 0.5;
+            }
+            side = 1;
+        } else {
+            a = c;
+            ga = gc;
+            if side == -1 {
+                gb *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+
+    /// x'' = -x + forcing, written as a 2-state system with a time-dependent term.
+    struct Osc;
+    impl System<2> for Osc {
+        fn rhs(&self, t: f64, x: &Vector2<f64>) -> Vector2<f64> {
+            Vector2::new(x[1], -x[0] + t.cos() * 0.0 + 0.5 * t)
+        }
+        fn jacobian(&self, _t: f64, _x: &Vector2<f64>) -> (Matrix2<f64>, Vector2<f64>) {
+            (Matrix2::new(0.0, 1.0, -1.0, 0.0), Vector2::new(0.0, 0.5))
+        }
+    }
+    fn exact(t: f64) -> Vector2<f64> {
+        // x(0) = 1, x'(0) = 0: x = cos t + 0.5 (t - sin t)
+        Vector2::new(
+            t.cos() + 0.5 * (t - t.sin()),
+            -t.sin() + 0.5 * (1.0 - t.cos()),
+        )
+    }
+
+    struct NoEvents;
+    impl<const N: usize> EventSet<N> for NoEvents {
+        fn len(&self) -> usize {
+            0
+        }
+        fn g(&self, _: usize, _: &SVector<f64, N>) -> f64 {
+            0.0
+        }
+        fn g_dot(&self, _: usize, _: &SVector<f64, N>, _: &SVector<f64, N>) -> f64 {
+            0.0
+        }
+    }
+
+    #[test]
+    fn fixed_step_order_is_four() {
+        let mut errs = vec![];
+        for &n in &[20usize, 40, 80] {
+            let h = 2.0 / n as f64;
+            let mut x = Vector2::new(1.0, 0.0);
+            let mut st = Stats::default();
+            for i in 0..n {
+                x = rodas4_step(&Osc, i as f64 * h, &x, h, &mut st).unwrap().x1;
+            }
+            errs.push((x - exact(2.0)).norm());
+        }
+        let p1 = (errs[0] / errs[1]).log2();
+        let p2 = (errs[1] / errs[2]).log2();
+        assert!(
+            p1 > 3.7 && p2 > 3.7,
+            "observed orders {p1} {p2}, errors {errs:?}"
+        );
+    }
+
+    #[test]
+    fn dense_output_is_third_order_accurate() {
+        let mut errs = vec![];
+        for &h in &[0.2, 0.1, 0.05] {
+            let mut st = Stats::default();
+            let s = rodas4_step(&Osc, 0.3, &exact(0.3), h, &mut st).unwrap();
+            let e = (s.at(0.3 + 0.37 * h) - exact(0.3 + 0.37 * h)).norm();
+            errs.push(e);
+        }
+        let p = (errs[0] / errs[2]).log2() / 2.0;
+        assert!(p > 3.5, "local dense error order {p} (errors {errs:?})");
+    }
+
+    #[test]
+    fn stiff_decay_is_damped_at_huge_steps() {
+        // L-stability: y' = -1e6 (y - cos t) stays on the slow manifold with h = 0.1.
+        struct Stiff;
+        impl System<1> for Stiff {
+            fn rhs(&self, t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
+                SVector::<f64, 1>::new(-1e6 * (x[0] - t.cos()))
+            }
+            fn jacobian(
+                &self,
+                t: f64,
+                _x: &SVector<f64, 1>,
+            ) -> (SMatrix<f64, 1, 1>, SVector<f64, 1>) {
+                (
+                    SMatrix::<f64, 1, 1>::new(-1e6),
+                    SVector::<f64, 1>::new(-1e6 * t.sin()),
+                )
+            }
+        }
+        let mut x = SVector::<f64, 1>::new(5.0);
+        let mut st = Stats::default();
+        for i in 0..10 {
+            x = rodas4_step(&Stiff, i as f64 * 0.1, &x, 0.1, &mut st)
+                .unwrap()
+                .x1;
+        }
+        assert!((x[0] - 1.0f64.cos()).abs() < 1e-5, "{}", x[0]);
+    }
+
+    #[test]
+    fn adaptive_run_meets_tolerance_and_event_is_exact() {
+        struct Cross;
+        impl EventSet<2> for Cross {
+            fn len(&self) -> usize {
+                1
+            }
+            fn g(&self, _: usize, x: &Vector2<f64>) -> f64 {
+                0.2 - x[0]
+            }
+            fn g_dot(&self, _: usize, _: &Vector2<f64>, f: &Vector2<f64>) -> f64 {
+                -f[0]
+            }
+        }
+        let tol = Tolerances {
+            rtol: 1e-8,
+            atol: Vector2::new(1e-10, 1e-10),
+            h_max: 1.0,
+            max_steps: 10000,
+        };
+        let mut int = Integrator::new(tol, 1e-4);
+        let (mut t, mut x) = (0.0, Vector2::new(1.0, 0.0));
+        let r = int
+            .advance(&Osc, &mut t, &mut x, 10.0, &Cross, &mut |_| {})
+            .unwrap();
+        assert_eq!(r, Advance::Event(0));
+        assert!((x[0] - 0.2).abs() < 1e-12, "x at event {}", x[0]);
+        // Root of cos t + 0.5 (t - sin t) = 0.2, by bisection on the exact solution.
+        let (mut a, mut b) = (0.5, 2.0);
+        for _ in 0..100 {
+            let m = 0.5 * (a + b);
+            if exact(m)[0] > 0.2 {
+                a = m
+            } else {
+                b = m
+            }
+        }
+        assert!((t - a).abs() < 1e-7, "event time {t} vs {a}");
+        let r = int
+            .advance(&Osc, &mut t, &mut x, 6.0, &NoEvents, &mut |_| {})
+            .unwrap();
+        assert_eq!(r, Advance::Reached);
+        assert_eq!(t, 6.0);
+        assert!((x - exact(6.0)).norm() < 1e-6);
+    }
+}

@@ -1,0 +1,470 @@
+//! The rig's equations of motion (SPEC §1): right-hand side, analytic Jacobian, the
+//! valve and throttle flow laws, the initial static balance and the end-stop force test.
+//!
+//! This is the only place where the physics is written down; the integrator, the
+//! fitter and the designer all evaluate it through [`Model`].
+
+use crate::params::Rig;
+use nalgebra::{SMatrix, SVector};
+
+/// State vector `(y, v, p_h1, p_h2, p_p1, p_p2)`.
+pub type State = SVector<f64, 6>;
+/// 6×6 Jacobian of the right-hand side.
+pub type Jac = SMatrix<f64, 6, 6>;
+
+/// Index of the position in the state.
+pub const Y: usize = 0;
+/// Index of the velocity.
+pub const V: usize = 1;
+/// Index of the pressure in hydraulic chamber H1.
+pub const PH1: usize = 2;
+/// Index of the pressure in hydraulic chamber H2.
+pub const PH2: usize = 3;
+/// Index of the pressure in pneumatic chamber P1.
+pub const PP1: usize = 4;
+/// Index of the pressure in pneumatic chamber P2.
+pub const PP2: usize = 5;
+
+/// Whether the mobile assembly moves or rests against an end stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Free motion.
+    Free,
+    /// Held at `y = 0` (force pushes down).
+    AtBottom,
+    /// Held at `y = stroke` (force pushes up).
+    AtTop,
+}
+
+/// Constants derived once from a rig so the right-hand side does no repeated work.
+#[derive(Debug, Clone, Copy)]
+pub struct Model {
+    /// The rig.
+    pub rig: Rig,
+    /// Direction valve position: `1` extend, `-1` retract.
+    pub valve: i8,
+    /// Upstream pressure feeding P1 (`p_a` extending, `p_0` retracting).
+    src1: f64,
+    /// Pressure P2 vents to (`p_0` extending, `p_a` retracting).
+    sink2: f64,
+    /// `K S_nP / sqrt(T_a)`.
+    c_valve: f64,
+    /// `S_nH sqrt(2 / rho)`.
+    c_throttle: f64,
+    /// `R T_a`.
+    rt: f64,
+    flow: FlowLaw,
+}
+
+/// The valve's normalised flow function `N(z)` with its constants.
+#[derive(Debug, Clone, Copy)]
+pub struct FlowLaw {
+    chi: f64,
+    b: f64,
+    e1: f64,
+    e2: f64,
+    inv_psi_b: f64,
+    z_lam: f64,
+    n_lam: f64,
+    slope_lam: f64,
+}
+
+impl FlowLaw {
+    /// Builds `N(z)` for an adiabatic exponent and a linear threshold `z_lam`.
+    pub fn new(chi: f64, z_lam: f64) -> FlowLaw {
+        let b = (2.0 / (chi + 1.0)).powf(chi / (chi - 1.0));
+        let e1 = 2.0 / chi;
+        let e2 = (chi + 1.0) / chi;
+        let psi_b = b.powf(e1) - b.powf(e2);
+        let mut law = FlowLaw {
+            chi,
+            b,
+            e1,
+            e2,
+            inv_psi_b: 1.0 / psi_b,
+            z_lam,
+            n_lam: 0.0,
+            slope_lam: 0.0,
+        };
+        if z_lam > b {
+            law.n_lam = law.subsonic(z_lam).0;
+        } else {
+            law.n_lam = 1.0;
+        }
+        law.slope_lam = law.n_lam / (1.0 - z_lam);
+        law
+    }
+
+    /// The critical pressure ratio `b` (0.528 for air).
+    pub fn critical_ratio(&self) -> f64 {
+        self.b
+    }
+
+    /// The constant that makes `N` continuous at `b` (3.864 for air).
+    pub fn continuity_constant(&self) -> f64 {
+        self.inv_psi_b.sqrt()
+    }
+
+    /// Subsonic branch `sqrt(psi(z) / psi(b))` and its derivative.
+    #[inline]
+    fn subsonic(&self, z: f64) -> (f64, f64) {
+        let a = z.powf(self.e1);
+        let c = z.powf(self.e2);
+        let psi = (a - c).max(0.0);
+        let n = (psi * self.inv_psi_b).sqrt();
+        let dpsi = (self.e1 * a - self.e2 * c) / z;
+        let dn = if n > 0.0 {
+            0.5 * dpsi * self.inv_psi_b / n
+        } else {
+            0.0
+        };
+        (n, dn)
+    }
+
+    /// `N(z)` and `dN/dz` for `0 <= z <= 1`.
+    #[inline]
+    pub fn eval(&self, z: f64) -> (f64, f64) {
+        if z > self.z_lam {
+            (self.slope_lam * (1.0 - z), -self.slope_lam)
+        } else if z > self.b {
+            self.subsonic(z)
+        } else {
+            (1.0, 0.0)
+        }
+    }
+
+    /// The adiabatic exponent this law was built for.
+    pub fn chi(&self) -> f64 {
+        self.chi
+    }
+}
+
+/// Right-hand side with the quantities the caller may want to inspect.
+#[derive(Debug, Clone, Copy)]
+pub struct Flows {
+    /// Oil flow from H1 to H2, m³/s.
+    pub q: f64,
+    /// Air mass flow into P1, kg/s.
+    pub mdot1: f64,
+    /// Air mass flow out of P2, kg/s.
+    pub mdot2: f64,
+}
+
+impl Model {
+    /// Prepares the model of a rig for one valve direction.
+    pub fn new(rig: Rig, valve: i8) -> Model {
+        let chi = rig.chi;
+        let k = (chi / rig.r_gas * (2.0 / (chi + 1.0)).powf((chi + 1.0) / (chi - 1.0))).sqrt();
+        let (src1, sink2) = if valve >= 0 {
+            (rig.p_a, rig.p_0)
+        } else {
+            (rig.p_0, rig.p_a)
+        };
+        Model {
+            rig,
+            valve: if valve >= 0 { 1 } else { -1 },
+            src1,
+            sink2,
+            c_valve: k * rig.s_np / rig.t_a_k.sqrt(),
+            c_throttle: rig.s_nh * (2.0 / rig.rho).sqrt(),
+            rt: rig.r_gas * rig.t_a_k,
+            flow: FlowLaw::new(chi, rig.z_lam),
+        }
+    }
+
+    /// Mass flow from `a` to `b` through the valve (antisymmetric) and its partial
+    /// derivatives with respect to `a` and `b`.
+    #[inline]
+    pub fn valve_flow(&self, a: f64, b: f64) -> (f64, f64, f64) {
+        let c = self.c_valve;
+        if a >= b {
+            let z = b / a;
+            let (n, dn) = self.flow.eval(z);
+            (c * a * n, c * (n - z * dn), c * dn)
+        } else {
+            let z = a / b;
+            let (n, dn) = self.flow.eval(z);
+            (-c * b * n, -c * dn, -c * (n - z * dn))
+        }
+    }
+
+    /// Oil flow through the throttle from H1 to H2 at opening `u`, its derivative with
+    /// respect to the pressure drop and its value per unit opening.
+    #[inline]
+    pub fn throttle_flow(&self, u: f64, dp: f64) -> (f64, f64, f64) {
+        let dl2 = self.rig.dp_lam * self.rig.dp_lam;
+        let s = dp * dp + dl2;
+        let s_m14 = s.sqrt().sqrt().recip();
+        let per_u = self.c_throttle * dp * s_m14;
+        let dq = self.c_throttle * u * s_m14 / s * (0.5 * dp * dp + dl2);
+        (u * per_u, dq, per_u)
+    }
+
+    /// Chamber volumes `(V_H1, V_H2, V_P1, V_P2)` at position `y`.
+    #[inline]
+    pub fn volumes(&self, y: f64) -> (f64, f64, f64, f64) {
+        let r = &self.rig;
+        (
+            r.v_h0 + (r.stroke - y) * r.s_h,
+            r.v_h0 + y * r.s_h,
+            r.v_p0 + y * r.s_p,
+            r.v_p0 + (r.stroke - y) * r.s_p,
+        )
+    }
+
+    /// Net force on the assembly without the velocity-dependent terms.
+    #[inline]
+    pub fn static_force(&self, x: &State) -> f64 {
+        let r = &self.rig;
+        (x[PP1] - x[PP2]) * r.s_p - (x[PH1] - x[PH2]) * r.s_h - r.f_r
+    }
+
+    /// Flows at state `x` and opening `u`.
+    pub fn flows(&self, u: f64, x: &State) -> Flows {
+        Flows {
+            q: self.throttle_flow(u, x[PH1] - x[PH2]).0,
+            mdot1: self.valve_flow(self.src1, x[PP1]).0,
+            mdot2: self.valve_flow(x[PP2], self.sink2).0,
+        }
+    }
+
+    /// `dx/dt` at opening `u`.
+    #[inline]
+    pub fn rhs(&self, u: f64, motion: Motion, x: &State) -> State {
+        let r = &self.rig;
+        let (y, v) = (x[Y], x[V]);
+        let (vh1, vh2, vp1, vp2) = self.volumes(y);
+        let q = self.throttle_flow(u, x[PH1] - x[PH2]).0;
+        let m1 = self.valve_flow(self.src1, x[PP1]).0;
+        let m2 = self.valve_flow(x[PP2], self.sink2).0;
+        let (dy, dv) = match motion {
+            Motion::Free => {
+                let f = self.static_force(x) - r.c_eta * v - r.f_c * (v / r.v_s).tanh();
+                (v, f / r.m_r)
+            }
+            _ => (0.0, 0.0),
+        };
+        let sv = r.s_h * v;
+        State::new(
+            dy,
+            dv,
+            r.e_oil / vh1 * (sv - q),
+            r.e_oil / vh2 * (q - sv),
+            r.chi / vp1 * (m1 * self.rt - x[PP1] * r.s_p * v),
+            r.chi / vp2 * (x[PP2] * r.s_p * v - m2 * self.rt),
+        )
+    }
+
+    /// Analytic Jacobian `∂f/∂x` and `∂f/∂u` at opening `u`.
+    pub fn jacobian(&self, u: f64, motion: Motion, x: &State) -> (Jac, State) {
+        let r = &self.rig;
+        let (y, v) = (x[Y], x[V]);
+        let (vh1, vh2, vp1, vp2) = self.volumes(y);
+        let (q, dq, q_u) = self.throttle_flow(u, x[PH1] - x[PH2]);
+        let (m1, _, dm1_dp1) = self.valve_flow(self.src1, x[PP1]);
+        let (m2, dm2_dp2, _) = self.valve_flow(x[PP2], self.sink2);
+        let mut j = Jac::zeros();
+        if motion == Motion::Free {
+            let th = (v / r.v_s).tanh();
+            j[(Y, V)] = 1.0;
+            j[(V, V)] = (-r.c_eta - r.f_c / r.v_s * (1.0 - th * th)) / r.m_r;
+            j[(V, PH1)] = -r.s_h / r.m_r;
+            j[(V, PH2)] = r.s_h / r.m_r;
+            j[(V, PP1)] = r.s_p / r.m_r;
+            j[(V, PP2)] = -r.s_p / r.m_r;
+        }
+        let sv = r.s_h * v;
+        let f2 = r.e_oil / vh1 * (sv - q);
+        let f3 = r.e_oil / vh2 * (q - sv);
+        j[(PH1, Y)] = f2 * r.s_h / vh1;
+        j[(PH1, V)] = r.e_oil * r.s_h / vh1;
+        j[(PH1, PH1)] = -r.e_oil / vh1 * dq;
+        j[(PH1, PH2)] = r.e_oil / vh1 * dq;
+        j[(PH2, Y)] = -f3 * r.s_h / vh2;
+        j[(PH2, V)] = -r.e_oil * r.s_h / vh2;
+        j[(PH2, PH1)] = r.e_oil / vh2 * dq;
+        j[(PH2, PH2)] = -r.e_oil / vh2 * dq;
+        let f4 = r.chi / vp1 * (m1 * self.rt - x[PP1] * r.s_p * v);
+        let f5 = r.chi / vp2 * (x[PP2] * r.s_p * v - m2 * self.rt);
+        j[(PP1, Y)] = -f4 * r.s_p / vp1;
+        j[(PP1, V)] = -r.chi / vp1 * x[PP1] * r.s_p;
+        j[(PP1, PP1)] = r.chi / vp1 * (self.rt * dm1_dp1 - r.s_p * v);
+        j[(PP2, Y)] = f5 * r.s_p / vp2;
+        j[(PP2, V)] = r.chi / vp2 * x[PP2] * r.s_p;
+        j[(PP2, PP2)] = r.chi / vp2 * (r.s_p * v - self.rt * dm2_dp2);
+        if motion != Motion::Free {
+            // Held against a stop: y and v are frozen, so nothing depends on them.
+            for i in 0..6 {
+                j[(i, Y)] = 0.0;
+                j[(i, V)] = 0.0;
+            }
+        }
+        let mut f_u = State::zeros();
+        f_u[PH1] = -r.e_oil / vh1 * q_u;
+        f_u[PH2] = r.e_oil / vh2 * q_u;
+        (j, f_u)
+    }
+
+    /// Initial state (SPEC §1): valve switched, throttle closed, chambers settled.
+    pub fn initial_state(&self, y0: f64) -> State {
+        let r = &self.rig;
+        let (pp1, pp2) = if self.valve > 0 {
+            (r.p_a, r.p_0)
+        } else {
+            (r.p_0, r.p_a)
+        };
+        let (vh1, vh2, _, _) = self.volumes(y0);
+        let d = ((pp1 - pp2) * r.s_p - r.f_r) / r.s_h;
+        let ph1 = r.p_hc + d * vh2 / (vh1 + vh2);
+        let ph2 = r.p_hc - d * vh1 / (vh1 + vh2);
+        State::new(y0, 0.0, ph1, ph2, pp1, pp2)
+    }
+
+    /// Stiffness of the locked oil column, `E S_H² (1/V_H1 + 1/V_H2)`, N/m.
+    pub fn oil_stiffness(&self, y: f64) -> f64 {
+        let (vh1, vh2, _, _) = self.volumes(y);
+        self.rig.e_oil * self.rig.s_h * self.rig.s_h * (1.0 / vh1 + 1.0 / vh2)
+    }
+
+    /// Oil held in each hydraulic chamber, referred to the precharge pressure:
+    /// `(V_H1 exp((p_h1 - p_hc)/E), V_H2 exp((p_h2 - p_hc)/E))`, m³.
+    ///
+    /// With a constant bulk modulus a fixed amount of oil obeys `dp = -E dV/V`, so each
+    /// value is constant while the throttle is shut (`q = 0`); with flow, oil moves from
+    /// one to the other. Used by the conservation tests of the locked load.
+    pub fn oil_content(&self, x: &State) -> (f64, f64) {
+        let (vh1, vh2, _, _) = self.volumes(x[Y]);
+        let e = self.rig.e_oil;
+        let p = self.rig.p_hc;
+        (
+            vh1 * ((x[PH1] - p) / e).exp(),
+            vh2 * ((x[PH2] - p) / e).exp(),
+        )
+    }
+
+    /// Air mass flows `(into P1, out of P2)` at state `x`, kg/s.
+    ///
+    /// The chambers are adiabatic with inflow at `T_a`, so the equations fix
+    /// `d(p V)/dt = chi R T_a mdot - (chi - 1) p dV/dt` for each chamber; the mass balance
+    /// test integrates the flows along a run and checks the pressures against it.
+    pub fn air_flows(&self, x: &State) -> (f64, f64) {
+        (
+            self.valve_flow(self.src1, x[PP1]).0,
+            self.valve_flow(x[PP2], self.sink2).0,
+        )
+    }
+
+    /// `R T_a`, J/kg.
+    pub fn rt(&self) -> f64 {
+        self.rt
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_states() -> Vec<State> {
+        vec![
+            State::new(0.02, 0.0, 5.3e5, 2.2e5, 6.99e5, 1.014e5),
+            State::new(0.13, 0.06, 5.35e5, 2.2e5, 6.9984e5, 1.01323e5),
+            State::new(0.3, -0.03, 3.0e5, 4.0e5, 3.0e5, 5.0e5),
+            State::new(0.25, 0.001, 4.0005e5, 4.0e5, 6.5e5, 2.0e5),
+            State::new(0.45, 0.1, 5.0e5, 4.9995e5, 1.5e5, 6.999e5),
+        ]
+    }
+
+    #[test]
+    fn flow_law_constants_match_spec() {
+        let law = FlowLaw::new(1.4, 0.999);
+        assert!((law.critical_ratio() - 0.528).abs() < 5e-4);
+        assert!((law.continuity_constant() - 3.864).abs() < 1e-3);
+        let m = Model::new(Rig::reference(), 1);
+        let k = m.c_valve * m.rig.t_a_k.sqrt() / m.rig.s_np;
+        assert!((k - 0.0404).abs() < 1e-4, "K = {k}");
+        // N is continuous at b and at z_lam.
+        let b = law.critical_ratio();
+        assert!((law.eval(b + 1e-12).0 - 1.0).abs() < 1e-6);
+        let zl = 0.999;
+        assert!((law.eval(zl + 1e-13).0 - law.eval(zl).0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn valve_flow_is_antisymmetric_and_smooth_at_zero_drop() {
+        let m = Model::new(Rig::reference(), 1);
+        for &(a, b) in &[(7e5, 3e5), (2e5, 1.9e5), (1.013e5, 1.0131e5)] {
+            let (f, _, _) = m.valve_flow(a, b);
+            let (g, _, _) = m.valve_flow(b, a);
+            assert!((f + g).abs() <= 1e-15 * f.abs().max(1e-30));
+        }
+        let (f, da, db) = m.valve_flow(5e5, 5e5);
+        assert_eq!(f, 0.0);
+        assert!(da > 0.0 && db < 0.0 && (da + db).abs() < 1e-12 * da);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        for valve in [1i8, -1] {
+            let mut rig = Rig::reference();
+            rig.f_c = 15.0;
+            let m = Model::new(rig, valve);
+            for x in sample_states() {
+                for &u in &[0.0, 0.37, 1.0] {
+                    let (j, f_u) = m.jacobian(u, Motion::Free, &x);
+                    let scale = State::new(1e-3, 1e-3, 1e5, 1e5, 1e5, 1e5);
+                    for k in 0..6 {
+                        let h = 1e-6 * scale[k];
+                        let mut xp = x;
+                        let mut xm = x;
+                        xp[k] += h;
+                        xm[k] -= h;
+                        let col =
+                            (m.rhs(u, Motion::Free, &xp) - m.rhs(u, Motion::Free, &xm)) / (2.0 * h);
+                        for i in 0..6 {
+                            let want = col[i];
+                            let got = j[(i, k)];
+                            let tol = 1e-5 * want.abs().max(1e-6 * j.row(i).abs().max());
+                            assert!(
+                                (got - want).abs() <= tol,
+                                "valve {valve} u {u} J[{i},{k}] = {got}, fd {want}, x = {x:?}"
+                            );
+                        }
+                    }
+                    let h = 1e-7;
+                    let du = (m.rhs(u + h, Motion::Free, &x) - m.rhs(u - h, Motion::Free, &x))
+                        / (2.0 * h);
+                    for i in 0..6 {
+                        assert!(
+                            (du[i] - f_u[i]).abs() <= 1e-6 * du[i].abs().max(1e-9),
+                            "f_u[{i}]"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn initial_state_is_in_static_balance() {
+        for valve in [1i8, -1] {
+            let m = Model::new(Rig::reference(), valve);
+            let x = m.initial_state(0.1);
+            assert!(m.static_force(&x).abs() < 1e-9, "valve {valve}");
+            assert!((x[PH1] + x[PH2] - 2.0 * 5e5).abs() > 0.0);
+        }
+    }
+
+    #[test]
+    fn closed_throttle_conserves_oil_in_each_chamber() {
+        let m = Model::new(Rig::reference(), 1);
+        let x = State::new(0.2, 0.05, 5.3e5, 2.2e5, 6.9e5, 1.02e5);
+        let dx = m.rhs(0.0, Motion::Free, &x);
+        // Directional derivative of the oil content along dx must vanish with q = 0.
+        let h = 1e-6;
+        let a = m.oil_content(&(x + dx * h));
+        let b = m.oil_content(&(x - dx * h));
+        let flux = m.rig.s_h * x[V];
+        assert!(((a.0 - b.0) / (2.0 * h)).abs() < 1e-7 * flux);
+        assert!(((a.1 - b.1) / (2.0 * h)).abs() < 1e-7 * flux);
+    }
+}

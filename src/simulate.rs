@@ -1,0 +1,332 @@
+//! The simulation driver: couples the model, a throttle law and the integrator, cuts the
+//! run into segments at every kink of the law, turns position triggers and end stops into
+//! located events, and samples the solution at the requested times by dense output.
+
+use crate::error::SimError;
+use crate::integrator::{Advance, EventSet, Integrator, Stats, Step, System, Tolerances};
+use crate::law::{Law, LawState};
+use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::params::Rig;
+
+/// Default relative tolerance: the loosest at which the standard scenarios meet 1 µm in
+/// position and 100 Pa in pressure against the tight reference (see BENCHMARKS.md).
+pub const DEFAULT_RTOL: f64 = 1e-6;
+
+/// Integration settings.
+#[derive(Debug, Clone, Copy)]
+pub struct SimOptions {
+    /// Relative tolerance; absolute tolerances are this times each state's scale
+    /// (stroke, 0.1 m/s, supply pressure), so components of very different magnitudes
+    /// are controlled alike.
+    pub rtol: f64,
+    /// Accepted-step limit.
+    pub max_steps: usize,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            rtol: DEFAULT_RTOL,
+            max_steps: 2_000_000,
+        }
+    }
+}
+
+/// Where and how a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Start {
+    /// Initial position, m.
+    pub y0: f64,
+    /// Directional valve: `1` extend, `-1` retract.
+    pub valve: i8,
+}
+
+/// Something that happened during a run.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EventRecord {
+    /// Time, s.
+    pub t: f64,
+    /// Position, m.
+    pub y: f64,
+    /// What happened.
+    pub kind: EventKind,
+}
+
+/// Kinds of [`EventRecord`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum EventKind {
+    /// The sensor stop fired (throttle starts closing).
+    Stop,
+    /// A sequence step fired.
+    Step,
+    /// The load hit an end stop.
+    EndStop,
+    /// The load left an end stop.
+    Release,
+}
+
+/// Samples of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Samples {
+    /// Sample times, s.
+    pub t: Vec<f64>,
+    /// Relative throttle opening.
+    pub u: Vec<f64>,
+    /// States.
+    pub x: Vec<State>,
+}
+
+/// Result of a simulation.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    /// Samples at the requested times.
+    pub samples: Samples,
+    /// Integrator work.
+    pub stats: Stats,
+    /// Instant the sensor stop fired, if it did.
+    pub t_stop: Option<f64>,
+    /// State at the end of the run.
+    pub final_state: State,
+    /// Events in order.
+    pub events: Vec<EventRecord>,
+}
+
+/// One integration segment: the law is linear in time, the motion mode fixed.
+struct Segment<'a> {
+    model: &'a Model,
+    t0: f64,
+    u0: f64,
+    slope: f64,
+    motion: Motion,
+}
+
+impl Segment<'_> {
+    #[inline]
+    fn u(&self, t: f64) -> f64 {
+        (self.u0 + self.slope * (t - self.t0)).clamp(0.0, 1.0)
+    }
+}
+
+impl System<6> for Segment<'_> {
+    #[inline]
+    fn rhs(&self, t: f64, x: &State) -> State {
+        self.model.rhs(self.u(t), self.motion, x)
+    }
+    #[inline]
+    fn jacobian(&self, t: f64, x: &State) -> (Jac, State) {
+        let (j, f_u) = self.model.jacobian(self.u(t), self.motion, x);
+        (j, f_u * self.slope)
+    }
+    #[inline]
+    fn admissible(&self, x: &State) -> bool {
+        x[PH1] > 0.0 && x[PH2] > 0.0 && x[PP1] > 0.0 && x[PP2] > 0.0
+    }
+}
+
+/// The event functions armed in one segment.
+enum Ev {
+    /// A law trigger at a position level (id as in [`LawState::position_triggers`]).
+    Level { level: f64, dir: f64 },
+    /// Top end stop `y = stroke`.
+    Top(f64),
+    /// Bottom end stop `y = 0`.
+    Bottom,
+    /// Force turns inward while held at the top (`dir = -1`) or bottom (`dir = 1`).
+    Release(f64),
+}
+
+struct Events<'a> {
+    model: &'a Model,
+    list: Vec<Ev>,
+}
+
+impl EventSet<6> for Events<'_> {
+    fn len(&self) -> usize {
+        self.list.len()
+    }
+    #[inline]
+    fn g(&self, k: usize, x: &State) -> f64 {
+        match self.list[k] {
+            Ev::Level { level, dir } => dir * (x[Y] - level),
+            Ev::Top(c) => x[Y] - c,
+            Ev::Bottom => -x[Y],
+            Ev::Release(dir) => dir * self.model.static_force(x),
+        }
+    }
+    fn g_dot(&self, k: usize, _x: &State, f: &State) -> f64 {
+        let r = &self.model.rig;
+        match self.list[k] {
+            Ev::Level { dir, .. } => dir * f[Y],
+            Ev::Top(_) => f[Y],
+            Ev::Bottom => -f[Y],
+            Ev::Release(dir) => dir * ((f[PP1] - f[PP2]) * r.s_p - (f[PH1] - f[PH2]) * r.s_h),
+        }
+    }
+}
+
+/// Absolute tolerances for a rig: `rtol` times each state's natural scale.
+pub fn tolerances(rig: &Rig, opts: &SimOptions) -> Tolerances<6> {
+    let p = rig.p_a;
+    Tolerances {
+        rtol: opts.rtol,
+        atol: State::new(rig.stroke, 0.1, p, p, p, p) * opts.rtol,
+        h_max: 0.05,
+        max_steps: opts.max_steps,
+    }
+}
+
+/// Simulates `law` on `rig` from `start`, sampling at `times` (sorted, from 0).
+pub fn simulate(
+    rig: &Rig,
+    law: &Law,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
+    let model = Model::new(*rig, start.valve);
+    let t_end = times.last().copied().unwrap_or(0.0);
+    let mut x = model.initial_state(start.y0);
+    let mut law_state = LawState::new(law, start.valve);
+    let mut integ = Integrator::new(tolerances(rig, opts), 1e-4);
+    let c = rig.stroke;
+    let mut motion = if start.y0 >= c && start.valve > 0 {
+        Motion::AtTop
+    } else if start.y0 <= 0.0 && start.valve < 0 {
+        Motion::AtBottom
+    } else {
+        Motion::Free
+    };
+    let mut events_log = vec![];
+    let mut t = 0.0;
+    let mut samples = Samples::default();
+    let mut next_sample = 0usize;
+    let fired_before = law_state.fired.len();
+    law_state.fire_due(0.0, x[Y]);
+    log_fired(&law_state, fired_before, &mut events_log);
+    // Samples at t = 0 (and any before the first step).
+    while next_sample < times.len() && times[next_sample] <= 0.0 {
+        samples.t.push(times[next_sample]);
+        samples.u.push(law_state.u(0.0).0);
+        samples.x.push(x);
+        next_sample += 1;
+    }
+    while t < t_end {
+        let t_seg = law_state.next_time_event(t).min(t_end);
+        let (u0, slope) = law_state.u(t);
+        let seg = Segment {
+            model: &model,
+            t0: t,
+            u0,
+            slope,
+            motion,
+        };
+        let mut list = vec![];
+        let dir = law_state.direction();
+        let triggers = law_state.position_triggers();
+        for &(_, level) in &triggers {
+            list.push(Ev::Level { level, dir });
+        }
+        match motion {
+            Motion::Free => {
+                list.push(Ev::Top(c));
+                list.push(Ev::Bottom);
+            }
+            Motion::AtTop => list.push(Ev::Release(-1.0)),
+            Motion::AtBottom => list.push(Ev::Release(1.0)),
+        }
+        let events = Events {
+            model: &model,
+            list,
+        };
+        let mut emit = |s: &Step<6>| {
+            let t1 = s.t1();
+            while next_sample < times.len() && times[next_sample] <= t1 {
+                let ts = times[next_sample];
+                let xs = if ts >= t1 { s.x1 } else { s.at(ts) };
+                samples.t.push(ts);
+                samples.u.push(seg.u(ts));
+                samples.x.push(xs);
+                next_sample += 1;
+            }
+        };
+        let r = integ.advance(&seg, &mut t, &mut x, t_seg, &events, &mut emit)?;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(SimError::NonPhysical {
+                t,
+                why: "state is not finite".into(),
+            });
+        }
+        match r {
+            Advance::Reached => {
+                let before = law_state.fired.len();
+                law_state.fire_due(t, x[Y]);
+                log_fired(&law_state, before, &mut events_log);
+            }
+            Advance::Event(k) if k < triggers.len() => {
+                let before = law_state.fired.len();
+                law_state.fire_due(t, x[Y]);
+                log_fired(&law_state, before, &mut events_log);
+            }
+            Advance::Event(k) => match events.list[k] {
+                Ev::Top(_) | Ev::Bottom => {
+                    let at_top = matches!(events.list[k], Ev::Top(_));
+                    x[Y] = if at_top { c } else { 0.0 };
+                    x[V] = 0.0;
+                    let f = model.static_force(&x);
+                    motion = if at_top && f >= 0.0 {
+                        Motion::AtTop
+                    } else if !at_top && f <= 0.0 {
+                        Motion::AtBottom
+                    } else {
+                        Motion::Free
+                    };
+                    events_log.push(EventRecord {
+                        t,
+                        y: x[Y],
+                        kind: EventKind::EndStop,
+                    });
+                }
+                Ev::Release(_) => {
+                    motion = Motion::Free;
+                    events_log.push(EventRecord {
+                        t,
+                        y: x[Y],
+                        kind: EventKind::Release,
+                    });
+                }
+                Ev::Level { .. } => unreachable!("levels come first"),
+            },
+        }
+    }
+    // Times beyond the last step (t_end reached exactly): repeat the final state.
+    while next_sample < times.len() {
+        samples.t.push(times[next_sample]);
+        samples.u.push(law_state.u(t).0);
+        samples.x.push(x);
+        next_sample += 1;
+    }
+    Ok(SimResult {
+        samples,
+        stats: integ.stats,
+        t_stop: law_state.t_stop,
+        final_state: x,
+        events: events_log,
+    })
+}
+
+fn log_fired(law: &LawState, before: usize, log: &mut Vec<EventRecord>) {
+    for (i, &(t, y)) in law.fired.iter().enumerate().skip(before) {
+        let kind = if law.t_stop == Some(t) && i + 1 == law.fired.len() {
+            EventKind::Stop
+        } else {
+            EventKind::Step
+        };
+        log.push(EventRecord { t, y, kind });
+    }
+}
+
+/// Sample times `k / rate_hz` from 0 to `t_end` inclusive.
+pub fn sample_times(t_end: f64, rate_hz: f64) -> Vec<f64> {
+    let n = (t_end * rate_hz + 1e-9).floor() as usize;
+    (0..=n).map(|k| k as f64 / rate_hz).collect()
+}
