@@ -214,7 +214,7 @@ impl<const N: usize> Lu<N> {
                     piv = i;
                 }
             }
-            if !(best > 0.0) || !best.is_finite() {
+            if best.is_nan() || best <= 0.0 || best.is_infinite() {
                 return None;
             }
             if piv != k {
@@ -369,7 +369,7 @@ impl<const N: usize> Integrator<N> {
                 }
             };
             let err = self.error_norm(&step);
-            if !(err <= 1.0) {
+            if err.is_nan() || err > 1.0 {
                 self.stats.rejected += 1;
                 let fac = if err.is_finite() {
                     (SAFE * err.powf(-0.25)).clamp(FAC_MIN, 1.0)
@@ -479,7 +479,8 @@ impl<const N: usize> Integrator<N> {
         let mut best: Option<Step<N>> = None;
         for _ in 0..8 {
             let trial = rodas4_step(sys, s.t0, &s.x0, h, &mut self.stats)?;
-            if !sys.admissible(&trial.x1) || !(self.error_norm(&trial) <= 1.0) {
+            let err = self.error_norm(&trial);
+            if !sys.admissible(&trial.x1) || err.is_nan() || err > 1.0 {
                 return None;
             }
             let g = events.g(k, &trial.x1);

@@ -9,8 +9,10 @@
 //! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
 
 pub mod error;
+pub mod experiment;
 pub mod integrator;
 pub mod law;
 pub mod model;
 pub mod params;
+pub mod scenarios;
 pub mod simulate;

@@ -239,7 +239,12 @@ impl Model {
         let m2 = self.valve_flow(x[PP2], self.sink2).0;
         let (dy, dv) = match motion {
             Motion::Free => {
-                let f = self.static_force(x) - r.c_eta * v - r.f_c * (v / r.v_s).tanh();
+                let coulomb = if r.f_c != 0.0 {
+                    r.f_c * (v / r.v_s).tanh()
+                } else {
+                    0.0
+                };
+                let f = self.static_force(x) - r.c_eta * v - coulomb;
                 (v, f / r.m_r)
             }
             _ => (0.0, 0.0),
@@ -265,9 +270,14 @@ impl Model {
         let (m2, dm2_dp2, _) = self.valve_flow(x[PP2], self.sink2);
         let mut j = Jac::zeros();
         if motion == Motion::Free {
-            let th = (v / r.v_s).tanh();
+            let coulomb_slope = if r.f_c != 0.0 {
+                let th = (v / r.v_s).tanh();
+                r.f_c / r.v_s * (1.0 - th * th)
+            } else {
+                0.0
+            };
             j[(Y, V)] = 1.0;
-            j[(V, V)] = (-r.c_eta - r.f_c / r.v_s * (1.0 - th * th)) / r.m_r;
+            j[(V, V)] = (-r.c_eta - coulomb_slope) / r.m_r;
             j[(V, PH1)] = -r.s_h / r.m_r;
             j[(V, PH2)] = r.s_h / r.m_r;
             j[(V, PP1)] = r.s_p / r.m_r;

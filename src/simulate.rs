@@ -8,9 +8,10 @@ use crate::law::{Law, LawState};
 use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 
-/// Default relative tolerance: the loosest at which the standard scenarios meet 1 µm in
-/// position and 100 Pa in pressure against the tight reference (see BENCHMARKS.md).
-pub const DEFAULT_RTOL: f64 = 1e-6;
+/// Default relative tolerance. S1 and S2 meet 1 µm in position and 100 Pa in pressure
+/// against the tight reference already at 1e-4; 1e-5 keeps a tenfold margin (and the
+/// stop instant within about 3e-8 s) for rigs stiffer than the reference (BENCHMARKS.md).
+pub const DEFAULT_RTOL: f64 = 1e-5;
 
 /// Integration settings.
 #[derive(Debug, Clone, Copy)]
@@ -198,7 +199,11 @@ pub fn simulate(
     };
     let mut events_log = vec![];
     let mut t = 0.0;
-    let mut samples = Samples::default();
+    let mut samples = Samples {
+        t: Vec::with_capacity(times.len()),
+        u: Vec::with_capacity(times.len()),
+        x: Vec::with_capacity(times.len()),
+    };
     let mut next_sample = 0usize;
     let fired_before = law_state.fired.len();
     law_state.fire_due(0.0, x[Y]);

@@ -1,0 +1,527 @@
+//! Experiment files (SPEC §5): a `[law]` table and a `[run]` table, plus the profile
+//! CSV a `profile` law points to. Every error names the file, the table and the key.
+
+use crate::error::InputError;
+use crate::law::{Law, SeqStep, StopTrigger, Trigger};
+use crate::params::{one_line, suggest, Rig};
+use crate::simulate::{sample_times, Start};
+use std::path::{Path, PathBuf};
+
+/// The `[run]` table.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Run {
+    /// Initial position, m.
+    pub y0: f64,
+    /// Directional valve, `1` or `-1`.
+    pub valve: i8,
+    /// End time, s.
+    pub t_end: f64,
+    /// Output rate, Hz.
+    pub rate_hz: f64,
+}
+
+impl Run {
+    /// The start of the run.
+    pub fn start(&self) -> Start {
+        Start {
+            y0: self.y0,
+            valve: self.valve,
+        }
+    }
+
+    /// The output sample times.
+    pub fn times(&self) -> Vec<f64> {
+        sample_times(self.t_end, self.rate_hz)
+    }
+
+    /// Checks the run against the rig (the start must lie on the stroke).
+    pub fn validate(&self, rig: &Rig) -> Result<(), InputError> {
+        if !(self.y0 >= 0.0 && self.y0 <= rig.stroke) {
+            return Err(InputError::new(format!(
+                "run: 'y0' = {} lies outside the stroke [0, {}]",
+                self.y0, rig.stroke
+            )));
+        }
+        if !(self.t_end > 0.0 && self.t_end.is_finite()) {
+            return Err(InputError::new(format!(
+                "run: 't_end' = {} must be > 0",
+                self.t_end
+            )));
+        }
+        if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) || self.t_end * self.rate_hz > 5.0e7 {
+            return Err(InputError::new(format!(
+                "run: 'rate_hz' = {} must be > 0 (and t_end * rate_hz at most 5e7 samples)",
+                self.rate_hz
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A parsed experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    /// The throttle law.
+    pub law: Law,
+    /// The run.
+    pub run: Run,
+    /// The profile file, for a `profile` law.
+    pub profile_path: Option<PathBuf>,
+}
+
+/// Reads a TOML table of numbers with known keys.
+struct Keys<'a> {
+    table: &'a toml::Table,
+    what: String,
+}
+
+impl<'a> Keys<'a> {
+    fn new(
+        table: &'a toml::Table,
+        what: impl Into<String>,
+        allowed: &[&str],
+    ) -> Result<Self, InputError> {
+        let what = what.into();
+        for k in table.keys() {
+            if !allowed.contains(&k.as_str()) {
+                return Err(InputError::new(format!(
+                    "{what}: unknown key '{k}'{}",
+                    suggest(k, allowed.iter().copied())
+                )));
+            }
+        }
+        Ok(Keys { table, what })
+    }
+
+    fn opt(&self, key: &str) -> Result<Option<f64>, InputError> {
+        match self.table.get(key) {
+            None => Ok(None),
+            Some(toml::Value::Float(f)) => Ok(Some(*f)),
+            Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
+            Some(v) => Err(InputError::new(format!(
+                "{}: '{key}' must be a number, found {}",
+                self.what,
+                v.type_str()
+            ))),
+        }
+    }
+
+    fn req(&self, key: &str) -> Result<f64, InputError> {
+        self.opt(key)?
+            .ok_or_else(|| InputError::new(format!("{}: missing key '{key}'", self.what)))
+    }
+}
+
+impl Experiment {
+    /// Reads an experiment file; a profile path is resolved relative to it.
+    pub fn from_file(path: &Path) -> Result<Experiment, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            InputError::new(format!(
+                "{}: cannot read experiment file: {e}",
+                path.display()
+            ))
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Experiment::from_str_in(&text, base).map_err(|e| e.in_file(path))
+    }
+
+    /// Parses an experiment from TOML text; `base` is the folder profile paths are
+    /// relative to.
+    pub fn from_str_in(text: &str, base: &Path) -> Result<Experiment, InputError> {
+        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            InputError::new(format!("malformed TOML: {}", one_line(&e.to_string())))
+        })?;
+        for k in doc.keys() {
+            if k != "law" && k != "run" {
+                return Err(InputError::new(format!(
+                    "unknown table '{k}'{} (an experiment has [law] and [run])",
+                    suggest(k, ["law", "run"].into_iter())
+                )));
+            }
+        }
+        let law_t = match doc.get("law") {
+            Some(toml::Value::Table(t)) => t,
+            _ => return Err(InputError::new("missing [law] table")),
+        };
+        let run_t = match doc.get("run") {
+            Some(toml::Value::Table(t)) => t,
+            _ => return Err(InputError::new("missing [run] table")),
+        };
+        let kind = match law_t.get("kind") {
+            Some(toml::Value::String(s)) => s.as_str(),
+            Some(_) => return Err(InputError::new("law: 'kind' must be a string")),
+            None => {
+                return Err(InputError::new(
+                    "law: missing key 'kind' (speed, positioning, profile or sequence)",
+                ))
+            }
+        };
+        let mut profile_path = None;
+        let law = match kind {
+            "speed" => {
+                let k = Keys::new(law_t, "law", &["kind", "u_p", "t_a"])?;
+                Law::Speed {
+                    u_p: k.req("u_p")?,
+                    t_a: k.req("t_a")?,
+                }
+            }
+            "positioning" => {
+                let k = Keys::new(
+                    law_t,
+                    "law",
+                    &[
+                        "kind", "u_p", "t_a", "t_r", "u_f", "t_f", "y_op", "tol", "t_c",
+                    ],
+                )?;
+                Law::Positioning {
+                    u_p: k.req("u_p")?,
+                    t_a: k.req("t_a")?,
+                    t_r: k.req("t_r")?,
+                    u_f: k.req("u_f")?,
+                    t_f: k.req("t_f")?,
+                    y_op: k.req("y_op")?,
+                    tol: k.req("tol")?,
+                    t_c: k.opt("t_c")?.unwrap_or(0.0),
+                }
+            }
+            "profile" => {
+                let k = Keys::new(
+                    law_t,
+                    "law",
+                    &["kind", "profile", "y_trigger", "y_op", "tol", "t_c"],
+                )?;
+                let file = match law_t.get("profile") {
+                    Some(toml::Value::String(s)) => base.join(s),
+                    _ => {
+                        return Err(InputError::new(
+                            "law: a profile law needs profile = \"FILE.csv\"",
+                        ))
+                    }
+                };
+                let prof = read_profile(&file)?;
+                let stop = stop_from(
+                    k.opt("y_trigger")?.or(prof.meta_f("y_trigger")),
+                    k.opt("y_op")?.or(prof.meta_f("y_op")),
+                    k.opt("tol")?.or(prof.meta_f("tol")),
+                    k.opt("t_c")?.or(prof.meta_f("t_c")),
+                    run_valve(run_t)?,
+                )?;
+                profile_path = Some(file);
+                Law::Profile {
+                    knots: prof.knots,
+                    stop,
+                }
+            }
+            "sequence" => {
+                Keys::new(law_t, "law", &["kind", "step", "t_c"])?;
+                let t_c = Keys::new(law_t, "law", &["kind", "step", "t_c"])?.opt("t_c")?;
+                let steps = match law_t.get("step") {
+                    Some(toml::Value::Array(a)) => a,
+                    _ => return Err(InputError::new("law: a sequence needs [[law.step]] tables")),
+                };
+                let mut out = vec![];
+                for (i, s) in steps.iter().enumerate() {
+                    let what = format!("law.step {}", i + 1);
+                    let toml::Value::Table(t) = s else {
+                        return Err(InputError::new(format!("{what}: must be a table")));
+                    };
+                    let k = Keys::new(t, what.clone(), &["at_t", "at_y", "u", "ramp"])?;
+                    let trigger = match (k.opt("at_t")?, k.opt("at_y")?) {
+                        (Some(t), None) => Trigger::AtTime(t),
+                        (None, Some(y)) => Trigger::AtPosition(y),
+                        _ => {
+                            return Err(InputError::new(format!(
+                                "{what}: give exactly one of 'at_t' and 'at_y'"
+                            )))
+                        }
+                    };
+                    out.push(SeqStep {
+                        trigger,
+                        u: k.req("u")?,
+                        ramp: k.opt("ramp")?.unwrap_or(0.0),
+                    });
+                }
+                Law::Sequence { steps: out, t_c }
+            }
+            other => {
+                return Err(InputError::new(format!(
+                    "law: unknown kind '{other}'{} (speed, positioning, profile or sequence)",
+                    suggest(
+                        other,
+                        ["speed", "positioning", "profile", "sequence"].into_iter()
+                    )
+                )))
+            }
+        };
+        law.validate()?;
+        let k = Keys::new(run_t, "run", &["y0", "valve", "t_end", "rate_hz"])?;
+        let run = Run {
+            y0: k.req("y0")?,
+            valve: run_valve(run_t)?,
+            t_end: k.req("t_end")?,
+            rate_hz: k.opt("rate_hz")?.unwrap_or(1000.0),
+        };
+        Ok(Experiment {
+            law,
+            run,
+            profile_path,
+        })
+    }
+
+    /// Checks the experiment against a rig.
+    pub fn validate(&self, rig: &Rig) -> Result<(), InputError> {
+        self.run.validate(rig)
+    }
+
+    /// The experiment as TOML text (what `design` writes).
+    pub fn to_toml(&self) -> String {
+        let mut s = String::from("[law]\n");
+        match &self.law {
+            Law::Speed { u_p, t_a } => s += &format!("kind = \"speed\"\nu_p = {u_p:?}\nt_a = {t_a:?}\n"),
+            Law::Positioning { u_p, t_a, t_r, u_f, t_f, y_op, tol, t_c } => {
+                s += &format!(
+                    "kind = \"positioning\"\nu_p = {u_p:?}\nt_a = {t_a:?}\nt_r = {t_r:?}\nu_f = {u_f:?}\nt_f = {t_f:?}\ny_op = {y_op:?}\ntol = {tol:?}\nt_c = {t_c:?}\n"
+                )
+            }
+            Law::Profile { stop, .. } => {
+                let p = self.profile_path.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+                s += &format!("kind = \"profile\"\nprofile = {p:?}\n");
+                if let Some(st) = stop {
+                    s += &format!("y_trigger = {:?}\nt_c = {:?}\n", st.level, st.t_c);
+                }
+            }
+            Law::Sequence { steps, t_c } => {
+                s += "kind = \"sequence\"\n";
+                if let Some(t) = t_c {
+                    s += &format!("t_c = {t:?}\n");
+                }
+                for st in steps {
+                    s += "\n[[law.step]]\n";
+                    match st.trigger {
+                        Trigger::AtTime(t) => s += &format!("at_t = {t:?}\n"),
+                        Trigger::AtPosition(y) => s += &format!("at_y = {y:?}\n"),
+                    }
+                    s += &format!("u = {:?}\nramp = {:?}\n", st.u, st.ramp);
+                }
+            }
+        }
+        s += &format!(
+            "\n[run]\ny0 = {:?}\nvalve = {}\nt_end = {:?}\nrate_hz = {:?}\n",
+            self.run.y0, self.run.valve, self.run.t_end, self.run.rate_hz
+        );
+        s
+    }
+}
+
+fn run_valve(run_t: &toml::Table) -> Result<i8, InputError> {
+    match run_t.get("valve") {
+        None => Ok(1),
+        Some(toml::Value::Integer(1)) => Ok(1),
+        Some(toml::Value::Integer(-1)) => Ok(-1),
+        Some(v) => Err(InputError::new(format!(
+            "run: 'valve' = {v} must be 1 (extend) or -1 (retract)"
+        ))),
+    }
+}
+
+fn stop_from(
+    y_trigger: Option<f64>,
+    y_op: Option<f64>,
+    tol: Option<f64>,
+    t_c: Option<f64>,
+    valve: i8,
+) -> Result<Option<StopTrigger>, InputError> {
+    let t_c = t_c.unwrap_or(0.0);
+    match (y_trigger, y_op, tol) {
+        (None, None, None) => Ok(None),
+        (Some(y), None, None) => Ok(Some(StopTrigger { level: y, t_c })),
+        (None, Some(y_op), Some(tol)) => Ok(Some(StopTrigger { level: y_op - f64::from(valve) * tol, t_c })),
+        _ => Err(InputError::new(
+            "law: a profile's stop takes either 'y_trigger' (with 't_c') or 'y_op' and 'tol' (with 't_c')",
+        )),
+    }
+}
+
+/// A profile file's knots and metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Profile {
+    /// Knots `(time_s, throttle_u)`.
+    pub knots: Vec<(f64, f64)>,
+    /// `# key = value` lines.
+    pub meta: Vec<(String, String)>,
+}
+
+impl Profile {
+    fn meta_f(&self, key: &str) -> Option<f64> {
+        self.meta
+            .iter()
+            .find(|(k, _)| k == key)
+            .and_then(|(_, v)| v.parse().ok())
+    }
+}
+
+/// Reads a profile CSV: optional `# key = value` lines, a header with `time_s` (or
+/// `time_ms`) and `throttle_u`, then knots. Errors name file, line and column.
+pub fn read_profile(path: &Path) -> Result<Profile, InputError> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        InputError::new(format!("{}: cannot read profile file: {e}", path.display()))
+    })?;
+    parse_profile(&text, &path.display().to_string())
+}
+
+/// Parses profile text, see [`read_profile`]; `source` names it in messages.
+pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
+    let mut meta = vec![];
+    let mut lines = text.lines().enumerate().peekable();
+    let err = |line: usize, msg: String| InputError::new(format!("{source}:{line}: {msg}"));
+    while let Some((_, l)) = lines.peek() {
+        let l = l.trim();
+        if let Some(rest) = l.strip_prefix('#') {
+            if let Some((k, v)) = rest.split_once('=') {
+                meta.push((k.trim().to_string(), v.trim().to_string()));
+            }
+            lines.next();
+        } else if l.is_empty() {
+            lines.next();
+        } else {
+            break;
+        }
+    }
+    let Some((hl, header)) = lines.next() else {
+        return Err(InputError::new(format!(
+            "{source}: no header row (expected time_s,throttle_u)"
+        )));
+    };
+    let cols: Vec<&str> = header
+        .trim_start_matches('\u{feff}')
+        .split(',')
+        .map(|c| c.trim())
+        .collect();
+    let (ti, scale) = if let Some(i) = cols.iter().position(|c| *c == "time_s") {
+        (i, 1.0)
+    } else if let Some(i) = cols.iter().position(|c| *c == "time_ms") {
+        (i, 1e-3)
+    } else {
+        return Err(err(hl + 1, "missing column 'time_s' (or 'time_ms')".into()));
+    };
+    let ui = cols
+        .iter()
+        .position(|c| *c == "throttle_u")
+        .ok_or_else(|| err(hl + 1, "missing column 'throttle_u'".into()))?;
+    let mut knots = vec![];
+    for (i, l) in lines {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = l.split(',').map(|c| c.trim()).collect();
+        let get = |idx: usize, name: &str| -> Result<f64, InputError> {
+            let s = f.get(idx).copied().unwrap_or("");
+            let v: f64 = s
+                .parse()
+                .map_err(|_| err(i + 1, format!("column '{name}': '{s}' is not a number")))?;
+            if !v.is_finite() {
+                return Err(err(i + 1, format!("column '{name}': '{s}' is not finite")));
+            }
+            Ok(v)
+        };
+        let t = get(ti, cols[ti])? * scale;
+        let u = get(ui, "throttle_u")?;
+        if !(0.0..=1.0).contains(&u) {
+            return Err(err(
+                i + 1,
+                format!("column 'throttle_u': {u} is outside [0, 1]"),
+            ));
+        }
+        if let Some(&(tp, _)) = knots.last() {
+            if t < tp {
+                return Err(err(
+                    i + 1,
+                    format!(
+                        "column '{}': time {t} goes backwards (previous {tp})",
+                        cols[ti]
+                    ),
+                ));
+            }
+        }
+        knots.push((t, u));
+    }
+    if knots.is_empty() {
+        return Err(InputError::new(format!(
+            "{source}: the profile has no knots"
+        )));
+    }
+    Ok(Profile { knots, meta })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S2: &str = "[law]\nkind = \"positioning\"\nu_p = 0.75\nt_a = 0.1\nt_r = 1.0\nu_f = 0.1\nt_f = 1.2\ny_op = 0.13\ntol = 5e-5\nt_c = 0.03\n[run]\ny0 = 0.02\nt_end = 3\n";
+
+    #[test]
+    fn parses_positioning_and_round_trips() {
+        let e = Experiment::from_str_in(S2, Path::new(".")).unwrap();
+        assert_eq!(e.run.valve, 1);
+        assert_eq!(e.run.rate_hz, 1000.0);
+        let back = Experiment::from_str_in(&e.to_toml(), Path::new(".")).unwrap();
+        assert_eq!(back, e);
+    }
+
+    #[test]
+    fn sequence_round_trips() {
+        let text = "[law]\nkind = \"sequence\"\n[[law.step]]\nat_t = 0\nu = 1\nramp = 0.05\n[[law.step]]\nat_y = 0.1\nu = 0\nramp = 0.03\n[run]\ny0 = 0.02\nt_end = 2\n";
+        let e = Experiment::from_str_in(text, Path::new(".")).unwrap();
+        assert_eq!(
+            Experiment::from_str_in(&e.to_toml(), Path::new(".")).unwrap(),
+            e
+        );
+    }
+
+    #[test]
+    fn errors_name_key() {
+        let bad = S2.replace("t_r = 1.0", "t_rr = 1.0");
+        let m = Experiment::from_str_in(&bad, Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("unknown key 't_rr'") && m.contains("did you mean 't_r'"),
+            "{m}"
+        );
+        let bad = S2.replace("kind = \"positioning\"", "kind = \"positoning\"");
+        assert!(Experiment::from_str_in(&bad, Path::new("."))
+            .unwrap_err()
+            .to_string()
+            .contains("did you mean 'positioning'"));
+        let bad = S2.replace("u_p = 0.75", "u_p = 1.75");
+        assert!(Experiment::from_str_in(&bad, Path::new("."))
+            .unwrap_err()
+            .to_string()
+            .contains("[0, 1]"));
+    }
+
+    #[test]
+    fn profile_errors_name_line_and_column() {
+        let m = parse_profile(
+            "# t_c = 0.03\ntime_s,throttle_u\n0,0\n0.5,0.5\n0.4,0.5\n",
+            "p.csv",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            m.starts_with("p.csv:5: column 'time_s'") && m.contains("backwards"),
+            "{m}"
+        );
+        let m = parse_profile("time_s,throttle_u\n0,x\n", "p.csv")
+            .unwrap_err()
+            .to_string();
+        assert!(m.starts_with("p.csv:2: column 'throttle_u'"), "{m}");
+        let p = parse_profile(
+            "# y_trigger = 0.1\ntime_ms,throttle_u\n0,0\n100,1\n",
+            "p.csv",
+        )
+        .unwrap();
+        assert_eq!(p.knots, vec![(0.0, 0.0), (0.1, 1.0)]);
+        assert_eq!(p.meta_f("y_trigger"), Some(0.1));
+    }
+}
