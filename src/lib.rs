@@ -8,11 +8,14 @@
 //! `SPEC.md` §1: [`model`] holds the equations, [`law`] the throttle laws, [`integrator`]
 //! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
 
+pub mod cli;
 pub mod error;
 pub mod experiment;
 pub mod integrator;
 pub mod law;
 pub mod model;
 pub mod params;
+pub mod record;
 pub mod scenarios;
 pub mod simulate;
+pub mod trace;

@@ -1,1 +1,5 @@
-fn main() {}
+//! The `pneuhyd` command-line tool; see `pneuhyd --help`.
+
+fn main() {
+    std::process::exit(pneuhyd::cli::main());
+}

@@ -1,0 +1,70 @@
+//! `pneuhyd simulate --experiment EXP.toml --out TRACE.csv`.
+
+use super::{CmdResult, RigArgs};
+use crate::error::Error;
+use crate::experiment::Experiment;
+use crate::record::sim_trace;
+use crate::simulate::{simulate, SimOptions};
+use crate::trace::write_trace;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Experiment file: a [law] table (kind = speed | positioning | profile | sequence,
+    /// with the law's parameters) and a [run] table (y0, valve, t_end, rate_hz).
+    #[arg(long, value_name = "EXP.toml")]
+    experiment: PathBuf,
+    /// Output trace (CSV, SI columns of SPEC §4); written atomically.
+    #[arg(long, value_name = "TRACE.csv")]
+    out: PathBuf,
+    /// Relative tolerance of the integrator.
+    #[arg(long, default_value_t = crate::simulate::DEFAULT_RTOL)]
+    rtol: f64,
+    /// Print the integrator's work counts and the events to stderr.
+    #[arg(long)]
+    verbose: bool,
+    #[command(flatten)]
+    rig: RigArgs,
+}
+
+pub fn run(a: SimulateArgs) -> CmdResult {
+    let rig = a.rig.load()?;
+    let exp = Experiment::from_file(&a.experiment)?;
+    exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
+    if !(a.rtol > 0.0 && a.rtol < 0.1) {
+        return Err(crate::error::InputError::new(format!(
+            "--rtol {}: must lie in (0, 0.1)",
+            a.rtol
+        ))
+        .into());
+    }
+    for w in exp.law.speed_warnings() {
+        eprintln!("pneuhyd: warning: {}: {w}", a.experiment.display());
+    }
+    let opts = SimOptions {
+        rtol: a.rtol,
+        ..Default::default()
+    };
+    let res =
+        simulate(&rig, &exp.law, exp.run.start(), &exp.run.times(), &opts).map_err(Error::Sim)?;
+    let trace = sim_trace(
+        &a.out.display().to_string(),
+        &rig,
+        &exp.law,
+        exp.run.start(),
+        &res,
+    );
+    write_trace(&a.out, &trace)?;
+    if a.verbose {
+        let s = res.stats;
+        eprintln!(
+            "steps {} (rejected {}), rhs {}, jacobians {}",
+            s.steps, s.rejected, s.rhs, s.jac
+        );
+        for e in &res.events {
+            eprintln!("event {:?} at t = {:.9} s, y = {:.9} m", e.kind, e.t, e.y);
+        }
+    }
+    Ok(0)
+}

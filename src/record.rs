@@ -1,0 +1,96 @@
+//! Turning a simulation into a trace (SPEC §4): all eight SI channels, and metadata that
+//! records the rig, the law, `y0` and `valve`, so a trace says how it was made.
+
+use crate::law::{Law, Trigger};
+use crate::model::{PH1, PH2, PP1, PP2, V, Y};
+use crate::params::{Rig, PARAMS};
+use crate::simulate::{SimResult, Start};
+use crate::trace::Trace;
+
+/// Metadata `(key, value)` pairs describing a law, flat and readable.
+pub fn law_meta(law: &Law) -> Vec<(String, String)> {
+    let mut m = vec![("law".to_string(), law.kind().to_string())];
+    let mut push = |k: &str, v: f64| m.push((format!("law.{k}"), format!("{v}")));
+    match law {
+        Law::Speed { u_p, t_a } => {
+            push("u_p", *u_p);
+            push("t_a", *t_a);
+        }
+        Law::Positioning {
+            u_p,
+            t_a,
+            t_r,
+            u_f,
+            t_f,
+            y_op,
+            tol,
+            t_c,
+        } => {
+            for (k, v) in [
+                ("u_p", u_p),
+                ("t_a", t_a),
+                ("t_r", t_r),
+                ("u_f", u_f),
+                ("t_f", t_f),
+                ("y_op", y_op),
+                ("tol", tol),
+                ("t_c", t_c),
+            ] {
+                push(k, *v);
+            }
+        }
+        Law::Profile { knots, stop } => {
+            push("knots", knots.len() as f64);
+            if let Some(s) = stop {
+                push("y_trigger", s.level);
+                push("t_c", s.t_c);
+            }
+        }
+        Law::Sequence { steps, t_c } => {
+            if let Some(t) = t_c {
+                push("t_c", *t);
+            }
+            for (i, s) in steps.iter().enumerate() {
+                match s.trigger {
+                    Trigger::AtTime(t) => push(&format!("step{}.at_t", i + 1), t),
+                    Trigger::AtPosition(y) => push(&format!("step{}.at_y", i + 1), y),
+                }
+                push(&format!("step{}.u", i + 1), s.u);
+                push(&format!("step{}.ramp", i + 1), s.ramp);
+            }
+        }
+    }
+    m
+}
+
+/// The trace of a simulation run, with its provenance in the metadata.
+pub fn sim_trace(source: &str, rig: &Rig, law: &Law, start: Start, res: &SimResult) -> Trace {
+    let s = &res.samples;
+    let mut tr = Trace::new(source, s.t.clone(), s.x.iter().map(|x| x[Y]).collect());
+    let col = |i: usize| Some(s.x.iter().map(|x| Some(x[i])).collect());
+    tr.throttle = Some(s.u.iter().map(|&u| Some(u)).collect());
+    tr.velocity = col(V);
+    tr.p_h1 = col(PH1);
+    tr.p_h2 = col(PH2);
+    tr.p_p1 = col(PP1);
+    tr.p_p2 = col(PP2);
+    tr.set_meta(
+        "generator",
+        format!("pneuhyd {} simulate", env!("CARGO_PKG_VERSION")),
+    );
+    tr.set_meta("y0", format!("{}", start.y0));
+    tr.set_meta("valve", format!("{}", start.valve));
+    for (k, v) in law_meta(law) {
+        tr.set_meta(k, v);
+    }
+    if let Some(t) = res.t_stop {
+        tr.set_meta("t_stop", format!("{t}"));
+    }
+    for p in PARAMS {
+        tr.set_meta(
+            format!("rig.{}", p.name),
+            format!("{}", rig.get(p.name).unwrap_or(f64::NAN)),
+        );
+    }
+    tr
+}

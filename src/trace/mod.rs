@@ -1,0 +1,487 @@
+//! Trace files (SPEC §4): measured or simulated time series of the rig's channels.
+//!
+//! Measured traces are what the fitter identifies parameters from, and they come from
+//! many data loggers, so the reader is forgiving about layout (any column order, comma,
+//! semicolon or tab, CRLF, BOM, foreign column names through a [`ColumnMap`]) but strict
+//! about content: a bad value is never guessed at, it is an [`InputError`] naming file,
+//! line and column. Simulated traces are written in one fixed SI layout that reads back
+//! bit for bit, so a simulation can be refitted without loss.
+#![warn(missing_docs)]
+
+mod map;
+mod read;
+mod write;
+
+#[cfg(test)]
+mod tests;
+
+pub use map::{ColumnMap, MapEntry};
+pub use read::{parse_trace, read_trace};
+pub use write::{format_trace, write_trace};
+
+use crate::error::InputError;
+use crate::params::Rig;
+
+/// One signal of a trace. The fitter, the plots and the reader all address channels by
+/// this enum so that the column names of SPEC §4 live in one place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Channel {
+    /// Sample time, s (required).
+    Time,
+    /// Relative throttle opening `u` in `[0, 1]`: the input a fit replays.
+    Throttle,
+    /// Rod position `y`, m (required).
+    Position,
+    /// Rod velocity `v`, m/s.
+    Velocity,
+    /// Hydraulic chamber H1 pressure, Pa absolute.
+    PH1,
+    /// Hydraulic chamber H2 pressure, Pa absolute.
+    PH2,
+    /// Pneumatic chamber P1 pressure, Pa absolute.
+    PP1,
+    /// Pneumatic chamber P2 pressure, Pa absolute.
+    PP2,
+}
+
+impl Channel {
+    /// All channels in the fixed column order of a written trace, so that iteration
+    /// order is the file order everywhere.
+    pub const ALL: [Channel; 8] = [
+        Channel::Time,
+        Channel::Throttle,
+        Channel::Position,
+        Channel::Velocity,
+        Channel::PH1,
+        Channel::PH2,
+        Channel::PP1,
+        Channel::PP2,
+    ];
+
+    /// The channel's name as used in column names (before the unit suffix) and in
+    /// `--map`, so messages and maps use the same words as the files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Channel::Time => "time",
+            Channel::Throttle => "throttle",
+            Channel::Position => "position",
+            Channel::Velocity => "velocity",
+            Channel::PH1 => "p_h1",
+            Channel::PH2 => "p_h2",
+            Channel::PP1 => "p_p1",
+            Channel::PP2 => "p_p2",
+        }
+    }
+
+    /// The channel named `name` (ASCII case-insensitive), for parsing maps and options.
+    pub fn from_name(name: &str) -> Option<Channel> {
+        Channel::ALL
+            .into_iter()
+            .find(|c| c.name().eq_ignore_ascii_case(name))
+    }
+
+    /// Units a file may give this channel in; the first is the SI unit the writer uses.
+    pub fn units(self) -> &'static [Unit] {
+        match self {
+            Channel::Time => &[Unit::S, Unit::Ms],
+            Channel::Throttle => &[Unit::U],
+            Channel::Position => &[Unit::M, Unit::Mm],
+            Channel::Velocity => &[Unit::MPerS],
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => {
+                &[Unit::Pa, Unit::Bar, Unit::Barg]
+            }
+        }
+    }
+
+    /// The SI unit the trace holds values in (and the writer writes).
+    pub fn si_unit(self) -> Unit {
+        self.units()[0]
+    }
+
+    /// The column name `NAME_UNIT` for this channel in `unit`.
+    pub fn column(self, unit: Unit) -> String {
+        format!("{}_{}", self.name(), unit.suffix())
+    }
+
+    /// The SI column name the writer uses (`time_s`, `p_h1_pa`, ...).
+    pub fn si_column(self) -> String {
+        self.column(self.si_unit())
+    }
+
+    /// Whether every measured trace must carry this channel (time and position).
+    pub fn is_required(self) -> bool {
+        matches!(self, Channel::Time | Channel::Position)
+    }
+
+    /// `"time_s or time_ms"`: the column names a message can suggest for this channel.
+    pub fn allowed_columns(self) -> String {
+        let names: Vec<String> = self.units().iter().map(|u| self.column(*u)).collect();
+        join_or(&names)
+    }
+
+    /// `"s or ms"`: the unit suffixes a message can suggest for this channel.
+    pub fn allowed_units(self) -> String {
+        let names: Vec<String> = self
+            .units()
+            .iter()
+            .map(|u| u.suffix().to_string())
+            .collect();
+        join_or(&names)
+    }
+
+    /// Index of an optional channel in [`Trace`]'s optional fields (throttle = 0 ...).
+    fn optional_index(self) -> Option<usize> {
+        match self {
+            Channel::Time | Channel::Position => None,
+            Channel::Throttle => Some(0),
+            Channel::Velocity => Some(1),
+            Channel::PH1 => Some(2),
+            Channel::PH2 => Some(3),
+            Channel::PP1 => Some(4),
+            Channel::PP2 => Some(5),
+        }
+    }
+}
+
+impl std::fmt::Display for Channel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The unit a column is given in (its name suffix, or the `:UNIT` of a map entry).
+/// Kept as an enum so that conversion to SI is one audited function.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Unit {
+    /// Seconds.
+    S,
+    /// Milliseconds.
+    Ms,
+    /// Metres.
+    M,
+    /// Millimetres.
+    Mm,
+    /// Metres per second.
+    MPerS,
+    /// Relative opening (dimensionless, 0–1).
+    U,
+    /// Pascal, absolute.
+    Pa,
+    /// Bar absolute (1 bar = 1e5 Pa).
+    Bar,
+    /// Bar gauge: above the atmospheric pressure `p_0`.
+    Barg,
+}
+
+impl Unit {
+    /// The suffix of the unit in column names and maps (`s`, `ms`, `m_s`, `barg`, ...).
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Unit::S => "s",
+            Unit::Ms => "ms",
+            Unit::M => "m",
+            Unit::Mm => "mm",
+            Unit::MPerS => "m_s",
+            Unit::U => "u",
+            Unit::Pa => "pa",
+            Unit::Bar => "bar",
+            Unit::Barg => "barg",
+        }
+    }
+
+    /// Converts a value in this unit to SI (absolute pressures use `p_0` for `barg`).
+    /// Divisions rather than multiplications by 1e-3 keep the result correctly rounded.
+    pub fn to_si(self, value: f64, p_0: f64) -> f64 {
+        match self {
+            Unit::S | Unit::M | Unit::MPerS | Unit::U | Unit::Pa => value,
+            Unit::Ms | Unit::Mm => value / 1000.0,
+            Unit::Bar => value * 1e5,
+            Unit::Barg => value * 1e5 + p_0,
+        }
+    }
+}
+
+/// `a`, `a or b`, `a, b or c`.
+fn join_or(items: &[String]) -> String {
+    match items {
+        [] => String::new(),
+        [one] => one.clone(),
+        [init @ .., last] => format!("{} or {last}", init.join(", ")),
+    }
+}
+
+/// A string fit to quote in a one-line message: control characters escaped, long
+/// text cut, so that garbage input cannot break the message format.
+pub(crate) fn show(s: &str) -> String {
+    const MAX: usize = 40;
+    let mut out = String::new();
+    for (i, ch) in s.chars().enumerate() {
+        if i >= MAX {
+            out.push_str("...");
+            break;
+        }
+        if ch.is_control() {
+            out.extend(ch.escape_default());
+        } else {
+            out.push(ch);
+        }
+    }
+    out
+}
+
+/// One trace: the samples of a run, in SI units with absolute pressures, plus the
+/// file's metadata. Optional channels keep per-sample gaps (`None`) because loggers
+/// often sample some channels only part of the time, and a fit must not invent values.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Trace {
+    /// Where the trace came from (file path), for messages and reports.
+    pub source: String,
+    /// The `# key = value` metadata lines, in file order.
+    pub meta: Vec<(String, String)>,
+    /// Sample times, s; finite and strictly increasing.
+    pub time: Vec<f64>,
+    /// Rod position, m (required in every trace).
+    pub position: Vec<f64>,
+    /// Relative throttle opening 0–1; `None` = column absent, `Some(None)` entries =
+    /// not measured at that sample.
+    pub throttle: Option<Vec<Option<f64>>>,
+    /// Rod velocity, m/s (gaps as for `throttle`).
+    pub velocity: Option<Vec<Option<f64>>>,
+    /// Pressure in H1, Pa absolute (gaps as for `throttle`).
+    pub p_h1: Option<Vec<Option<f64>>>,
+    /// Pressure in H2, Pa absolute (gaps as for `throttle`).
+    pub p_h2: Option<Vec<Option<f64>>>,
+    /// Pressure in P1, Pa absolute (gaps as for `throttle`).
+    pub p_p1: Option<Vec<Option<f64>>>,
+    /// Pressure in P2, Pa absolute (gaps as for `throttle`).
+    pub p_p2: Option<Vec<Option<f64>>>,
+}
+
+impl Trace {
+    /// A trace with only the required channels, for simulators and tests to fill in.
+    pub fn new(source: impl Into<String>, time: Vec<f64>, position: Vec<f64>) -> Trace {
+        Trace {
+            source: source.into(),
+            time,
+            position,
+            ..Trace::default()
+        }
+    }
+
+    /// The first metadata value under `key`, if any (keys are unique in a valid file).
+    pub fn meta(&self, key: &str) -> Option<&str> {
+        self.meta
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+
+    /// Sets (replaces or appends) a metadata value, so writers need not search `meta`.
+    pub fn set_meta(&mut self, key: impl Into<String>, value: impl Into<String>) {
+        let key = key.into();
+        let value = value.into();
+        match self.meta.iter_mut().find(|(k, _)| *k == key) {
+            Some(slot) => slot.1 = value,
+            None => self.meta.push((key, value)),
+        }
+    }
+
+    /// A numeric metadata value (`# y0 = 0.02`); absent = `Ok(None)`. A value that is
+    /// not a finite number is an error naming the file and the key, never a silent default.
+    pub fn meta_f64(&self, key: &str) -> Result<Option<f64>, InputError> {
+        match self.meta(key) {
+            None => Ok(None),
+            Some(v) => match v.trim().parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(Some(x)),
+                _ => Err(InputError::new(format!(
+                    "{}: metadata '{}' = '{}' is not a finite number",
+                    self.source,
+                    show(key),
+                    show(v)
+                ))),
+            },
+        }
+    }
+
+    /// The directional-valve position of the run from `# valve` (SPEC §1): 1 (extend,
+    /// the default when absent) or -1 (retract); anything else is an error.
+    pub fn valve(&self) -> Result<i8, InputError> {
+        let Some(v) = self.meta("valve") else {
+            return Ok(1);
+        };
+        match v.trim().parse::<f64>() {
+            Ok(1.0) => Ok(1),
+            Ok(-1.0) => Ok(-1),
+            _ => Err(InputError::new(format!(
+                "{}: metadata 'valve' = '{}': expected 1 (extend) or -1 (retract)",
+                self.source,
+                show(v)
+            ))),
+        }
+    }
+
+    /// The samples of an optional channel (`None` for absent channels and for the
+    /// required `Time`/`Position`, which are plain vectors).
+    pub fn channel(&self, c: Channel) -> Option<&Vec<Option<f64>>> {
+        self.optionals()[c.optional_index()?].as_ref()
+    }
+
+    /// Mutable access to an optional channel's slot, so that code can add or drop a
+    /// channel generically (`None` for `Time`/`Position`).
+    pub fn channel_slot_mut(&mut self, c: Channel) -> Option<&mut Option<Vec<Option<f64>>>> {
+        let i = c.optional_index()?;
+        let slots = [
+            &mut self.throttle,
+            &mut self.velocity,
+            &mut self.p_h1,
+            &mut self.p_h2,
+            &mut self.p_p1,
+            &mut self.p_p2,
+        ];
+        slots.into_iter().nth(i)
+    }
+
+    /// Sample `i` of any channel: `None` if the channel is absent, not measured at that
+    /// sample, or `i` is out of range. Lets consumers treat all channels alike.
+    pub fn value(&self, c: Channel, i: usize) -> Option<f64> {
+        match c {
+            Channel::Time => self.time.get(i).copied(),
+            Channel::Position => self.position.get(i).copied(),
+            _ => self.channel(c)?.get(i).copied().flatten(),
+        }
+    }
+
+    /// Whether the trace carries channel `c` at all.
+    pub fn has(&self, c: Channel) -> bool {
+        c.is_required() || self.channel(c).is_some()
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+
+    /// Whether the trace has no samples (never true for a trace that was read).
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+
+    /// Checks the invariants the reader guarantees (equal lengths, finite values, times
+    /// strictly increasing, throttle in [0, 1], metadata that can be written and read
+    /// back). The writer calls it so that it never writes a file it could not read.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let src = &self.source;
+        let n = self.time.len();
+        if n == 0 {
+            return Err(InputError::new(format!(
+                "{src}: column 'time_s': the trace has no samples"
+            )));
+        }
+        if self.position.len() != n {
+            return Err(InputError::new(format!(
+                "{src}: column 'position_m' has {} samples but 'time_s' has {n}",
+                self.position.len()
+            )));
+        }
+        for c in Channel::ALL {
+            if let Some(ch) = self.channel(c) {
+                if ch.len() != n {
+                    return Err(InputError::new(format!(
+                        "{src}: column '{}' has {} samples but 'time_s' has {n}",
+                        c.si_column(),
+                        ch.len()
+                    )));
+                }
+            }
+        }
+        for i in 0..n {
+            for c in Channel::ALL {
+                let Some(v) = self.value(c, i) else {
+                    continue;
+                };
+                let bad = if !v.is_finite() {
+                    Some(format!("{v} is not a finite number"))
+                } else if c == Channel::Throttle && !(0.0..=1.0).contains(&v) {
+                    Some(format!("{v} is outside the relative opening range [0, 1]"))
+                } else if c == Channel::Time && i > 0 && v <= self.time[i - 1] {
+                    Some(format!(
+                        "time {v} s is not after the previous sample's {} s",
+                        self.time[i - 1]
+                    ))
+                } else {
+                    None
+                };
+                if let Some(why) = bad {
+                    return Err(InputError::new(format!(
+                        "{src}: sample {}: column '{}': {why}",
+                        i + 1,
+                        c.si_column()
+                    )));
+                }
+            }
+        }
+        let mut seen: Vec<&str> = Vec::new();
+        for (k, v) in &self.meta {
+            let why = if k.is_empty() {
+                Some("is empty")
+            } else if k.contains('=') {
+                Some("contains '='")
+            } else if k.contains(['\n', '\r']) || v.contains(['\n', '\r']) {
+                Some("or its value contains a line break")
+            } else if k.trim() != k || v.trim() != v {
+                Some("or its value has leading or trailing white space")
+            } else if seen.contains(&k.as_str()) {
+                Some("appears twice")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(InputError::new(format!(
+                    "{src}: metadata key '{}' {why}",
+                    show(k)
+                )));
+            }
+            seen.push(k);
+        }
+        Ok(())
+    }
+
+    fn optionals(&self) -> [&Option<Vec<Option<f64>>>; 6] {
+        [
+            &self.throttle,
+            &self.velocity,
+            &self.p_h1,
+            &self.p_h2,
+            &self.p_p1,
+            &self.p_p2,
+        ]
+    }
+}
+
+/// How to read a trace: the atmospheric pressure for gauge (`barg`) columns and the
+/// column map for foreign exports. Passed explicitly because both depend on the rig
+/// and the command line, not on the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReadOptions {
+    /// Atmospheric pressure, Pa: `barg` values become `value * 1e5 + p_0`.
+    pub p_0: f64,
+    /// Column map from `--map`; empty = columns by their SPEC §4 names.
+    pub map: ColumnMap,
+}
+
+impl ReadOptions {
+    /// Options with the rig's `p_0` and no column map.
+    pub fn for_rig(rig: &Rig) -> ReadOptions {
+        ReadOptions {
+            p_0: rig.p_0,
+            map: ColumnMap::empty(),
+        }
+    }
+}
+
+impl Default for ReadOptions {
+    /// The reference rig's `p_0` (1.013e5 Pa) and no column map.
+    fn default() -> Self {
+        ReadOptions::for_rig(&Rig::reference())
+    }
+}

@@ -1,0 +1,465 @@
+//! The trace reader. Hand-parsed (not the `csv` crate) so that every message carries the
+//! real file line number, metadata lines included, and so that CRLF, a BOM, quoted
+//! headers and the three delimiters are handled in one visible place.
+
+use super::{show, Channel, ReadOptions, Trace, Unit};
+use crate::error::InputError;
+use crate::params::suggest;
+use std::path::Path;
+
+/// Reads a trace file (SPEC §4). Every problem is an [`InputError`] whose one-line
+/// message names the file, the line and the column, so a user can fix the file.
+pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
+    let source = path.display().to_string();
+    let bytes = std::fs::read(path)
+        .map_err(|e| InputError::new(format!("{source}: cannot read the trace: {e}")))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
+        InputError::new(format!("{source}:{line}: not valid UTF-8 text"))
+    })?;
+    parse_trace(&text, &source, opts)
+}
+
+/// Parses the text of a trace file; `source` names it in messages and becomes
+/// [`Trace::source`]. The same as [`read_trace`] without the file system, for tests,
+/// fuzzing and data that arrives by other means.
+pub fn parse_trace(text: &str, source: &str, opts: &ReadOptions) -> Result<Trace, InputError> {
+    Parser { source, opts }.run(text)
+}
+
+struct Parser<'a> {
+    source: &'a str,
+    opts: &'a ReadOptions,
+}
+
+/// Where a channel's values come from.
+#[derive(Clone, Copy)]
+struct Binding {
+    index: usize,
+    unit: Unit,
+}
+
+impl Parser<'_> {
+    fn err(&self, line: usize, msg: impl std::fmt::Display) -> InputError {
+        InputError::new(format!("{}:{line}: {msg}", self.source))
+    }
+
+    fn run(&self, text: &str) -> Result<Trace, InputError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let mut lines = text
+            .split('\n')
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)));
+
+        // Metadata, comments and blank lines up to the header.
+        let mut meta: Vec<(String, String)> = Vec::new();
+        let mut meta_lines: Vec<usize> = Vec::new();
+        let mut last = 1;
+        let mut header = None;
+        for (no, line) in lines.by_ref() {
+            last = no;
+            let t = line.trim();
+            if t.is_empty() {
+                continue;
+            }
+            if let Some(body) = t.strip_prefix('#') {
+                // `# key = value`; a '#' line without '=' is a comment.
+                if let Some((k, v)) = body.split_once('=') {
+                    let (k, v) = (k.trim(), v.trim());
+                    if k.is_empty() {
+                        return Err(self.err(
+                            no,
+                            "metadata line has an empty key (expected '# key = value')",
+                        ));
+                    }
+                    if t.contains('\r') {
+                        return Err(self.err(
+                            no,
+                            format!("metadata '{}': stray carriage return in the line", show(k)),
+                        ));
+                    }
+                    if let Some(j) = meta.iter().position(|(mk, _)| mk == k) {
+                        return Err(self.err(
+                            no,
+                            format!(
+                                "metadata key '{}' given twice (first on line {})",
+                                show(k),
+                                meta_lines[j]
+                            ),
+                        ));
+                    }
+                    meta.push((k.to_string(), v.to_string()));
+                    meta_lines.push(no);
+                }
+                continue;
+            }
+            header = Some((no, line));
+            break;
+        }
+        let Some((hno, hline)) = header else {
+            return Err(self.err(
+                last,
+                "no header row (expected a line naming the columns, e.g. 'time_s,position_m')",
+            ));
+        };
+
+        let delim = detect_delimiter(hline);
+        let names = split_fields(hline, delim)
+            .map_err(|(i, why)| self.err(hno, format!("header, column {}: {why}", i + 1)))?;
+        let label = |i: usize| -> String {
+            match names.get(i) {
+                Some(n) if !n.is_empty() => format!("column '{}'", show(n)),
+                _ => format!("column {} (unnamed)", i + 1),
+            }
+        };
+        let bindings = self.bind_columns(&names, hno)?;
+
+        // Data rows.
+        let mut trace = Trace {
+            source: self.source.to_string(),
+            meta,
+            ..Trace::default()
+        };
+        for c in Channel::ALL {
+            if bindings[c as usize].is_some() {
+                if let Some(slot) = trace.channel_slot_mut(c) {
+                    *slot = Some(Vec::new());
+                }
+            }
+        }
+        let mut blank_at: Option<usize> = None;
+        let mut prev_time: Option<(f64, usize, String)> = None;
+        for (no, line) in lines {
+            if line.trim().is_empty() {
+                blank_at.get_or_insert(no);
+                continue;
+            }
+            if let Some(b) = blank_at {
+                return Err(self.err(
+                    b,
+                    format!(
+                        "blank line between data rows (expected values for {}; only trailing blank lines are allowed)",
+                        label(0)
+                    ),
+                ));
+            }
+            let fields = split_fields(line, delim)
+                .map_err(|(i, why)| self.err(no, format!("{}: {why}", label(i))))?;
+            if fields.len() < names.len() {
+                return Err(self.err(
+                    no,
+                    format!(
+                        "{}: missing value (the row has {} fields, the header has {})",
+                        label(fields.len()),
+                        fields.len(),
+                        names.len()
+                    ),
+                ));
+            }
+            if fields.len() > names.len() {
+                return Err(self.err(
+                    no,
+                    format!(
+                        "the row has {} fields but the header has {} (last {}); extra field '{}'",
+                        fields.len(),
+                        names.len(),
+                        label(names.len() - 1),
+                        show(&fields[names.len()])
+                    ),
+                ));
+            }
+            for c in Channel::ALL {
+                let Some(b) = bindings[c as usize] else {
+                    continue;
+                };
+                let raw = fields[b.index].as_str();
+                let col = label(b.index);
+                let value = self
+                    .value(raw, b.unit, c, delim)
+                    .map_err(|why| self.err(no, format!("{col}: {why}")))?;
+                match c {
+                    Channel::Time => {
+                        let t = value.ok_or_else(|| {
+                            self.err(no, format!("{col}: empty value (a time is required)"))
+                        })?;
+                        if let Some((pt, pl, praw)) = &prev_time {
+                            if t <= *pt {
+                                let how = if t == *pt { "repeats" } else { "is before" };
+                                return Err(self.err(
+                                    no,
+                                    format!(
+                                        "{col}: time '{}' {how} the previous row's '{}' (line {pl}); times must strictly increase",
+                                        show(raw.trim()),
+                                        show(praw)
+                                    ),
+                                ));
+                            }
+                        }
+                        prev_time = Some((t, no, raw.trim().to_string()));
+                        trace.time.push(t);
+                    }
+                    Channel::Position => {
+                        let y = value.ok_or_else(|| {
+                            self.err(no, format!("{col}: empty value (a position is required)"))
+                        })?;
+                        trace.position.push(y);
+                    }
+                    _ => {
+                        if let Some(Some(v)) = trace.channel_slot_mut(c) {
+                            v.push(value);
+                        }
+                    }
+                }
+            }
+        }
+        if trace.time.is_empty() {
+            let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);
+            return Err(self.err(
+                hno,
+                format!("{}: no data rows after the header", label(col)),
+            ));
+        }
+        Ok(trace)
+    }
+
+    /// Decides which header column feeds which channel: map entries first, then the
+    /// SPEC names; rejects duplicates, bad unit suffixes and missing required columns.
+    fn bind_columns(
+        &self,
+        names: &[String],
+        hno: usize,
+    ) -> Result<[Option<Binding>; 8], InputError> {
+        let mut bindings: [Option<Binding>; 8] = [None; 8];
+        let mut used = vec![false; names.len()];
+        for e in self.opts.map.entries() {
+            let exact: Vec<usize> = (0..names.len()).filter(|&i| names[i] == e.column).collect();
+            let found = if exact.is_empty() {
+                (0..names.len())
+                    .filter(|&i| names[i].eq_ignore_ascii_case(&e.column))
+                    .collect()
+            } else {
+                exact
+            };
+            let index = match found.as_slice() {
+                [i] => *i,
+                [] => {
+                    let listed: Vec<String> = names
+                        .iter()
+                        .take(12)
+                        .map(|n| format!("'{}'", show(n)))
+                        .collect();
+                    let more = if names.len() > 12 { ", ..." } else { "" };
+                    return Err(self.err(
+                        hno,
+                        format!(
+                            "column '{}' (map entry '{}') is not in the header{}; the header has {}{more}",
+                            show(&e.column),
+                            show(&e.entry),
+                            suggest(&e.column, names.iter().map(String::as_str)),
+                            listed.join(", ")
+                        ),
+                    ));
+                }
+                _ => {
+                    return Err(self.err(
+                        hno,
+                        format!(
+                            "column '{}' (map entry '{}') appears {} times in the header",
+                            show(&e.column),
+                            show(&e.entry),
+                            found.len()
+                        ),
+                    ))
+                }
+            };
+            if used[index] {
+                return Err(self.err(
+                    hno,
+                    format!(
+                        "column '{}' is mapped to two channels (map entry '{}')",
+                        show(&names[index]),
+                        show(&e.entry)
+                    ),
+                ));
+            }
+            used[index] = true;
+            bindings[e.channel as usize] = Some(Binding {
+                index,
+                unit: e.unit,
+            });
+        }
+
+        for (i, name) in names.iter().enumerate() {
+            if used[i] {
+                continue;
+            }
+            let lower = name.to_ascii_lowercase();
+            for c in Channel::ALL {
+                if self.opts.map.get(c).is_some() {
+                    continue;
+                }
+                let base = c.name();
+                let suffix = if lower == base {
+                    Some("")
+                } else {
+                    lower.strip_prefix(base).and_then(|r| r.strip_prefix('_'))
+                };
+                let Some(suffix) = suffix else {
+                    continue;
+                };
+                let Some(unit) = c.units().iter().copied().find(|u| u.suffix() == suffix) else {
+                    let what = if suffix.is_empty() {
+                        "has no unit suffix".to_string()
+                    } else {
+                        format!("has unknown unit suffix '{}'", show(suffix))
+                    };
+                    return Err(self.err(
+                        hno,
+                        format!(
+                            "column '{}' {what} (expected {}, or map it with --map {c}=COLUMN:UNIT)",
+                            show(name),
+                            c.allowed_columns()
+                        ),
+                    ));
+                };
+                if let Some(prev) = bindings[c as usize] {
+                    return Err(self.err(
+                        hno,
+                        format!(
+                            "column '{}' duplicates column '{}' (both give channel '{c}')",
+                            show(name),
+                            show(&names[prev.index])
+                        ),
+                    ));
+                }
+                bindings[c as usize] = Some(Binding { index: i, unit });
+                break;
+            }
+        }
+
+        for c in [Channel::Time, Channel::Position] {
+            if bindings[c as usize].is_none() {
+                return Err(self.err(
+                    hno,
+                    format!(
+                        "no column for channel '{c}' (expected a column named {}, or map one with --map {c}=COLUMN:UNIT)",
+                        c.allowed_columns()
+                    ),
+                ));
+            }
+        }
+        Ok(bindings)
+    }
+
+    /// One field: `None` if empty, else the finite SI value (or why not).
+    fn value(&self, raw: &str, unit: Unit, c: Channel, delim: char) -> Result<Option<f64>, String> {
+        let t = raw.trim();
+        if t.is_empty() {
+            return Ok(None);
+        }
+        // Decimal comma, as in exports that separate fields with ';'.
+        let owned;
+        let num = if delim == ';' && !t.contains('.') && t.matches(',').count() == 1 {
+            owned = t.replace(',', ".");
+            owned.as_str()
+        } else {
+            t
+        };
+        let v: f64 = num
+            .parse()
+            .map_err(|_| format!("'{}' is not a number", show(t)))?;
+        if !v.is_finite() {
+            return Err(format!("'{}' is not a finite number", show(t)));
+        }
+        let si = unit.to_si(v, self.opts.p_0);
+        if !si.is_finite() {
+            return Err(format!(
+                "'{}' {} is out of range once converted to SI",
+                show(t),
+                unit.suffix()
+            ));
+        }
+        if c == Channel::Throttle && !(0.0..=1.0).contains(&si) {
+            return Err(format!(
+                "'{}' is outside the relative opening range [0, 1]",
+                show(t)
+            ));
+        }
+        Ok(Some(si))
+    }
+}
+
+/// The most frequent of ',', ';' and tab outside quotes in the header (ties: that order).
+fn detect_delimiter(header: &str) -> char {
+    let mut counts = [0usize; 3];
+    let mut quoted = false;
+    for ch in header.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            ',' if !quoted => counts[0] += 1,
+            ';' if !quoted => counts[1] += 1,
+            '\t' if !quoted => counts[2] += 1,
+            _ => {}
+        }
+    }
+    let delims = [',', ';', '\t'];
+    let mut best = 0;
+    for i in 1..3 {
+        if counts[i] > counts[best] {
+            best = i;
+        }
+    }
+    delims[best]
+}
+
+/// Splits one line into trimmed fields; a field may be enclosed in double quotes
+/// (`""` inside is a quote). Errors give the 0-based field index and the reason.
+fn split_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static str)> {
+    let is_space = |c: char| (c == ' ' || c == '\t') && c != delim;
+    let mut fields = Vec::new();
+    let mut chars = line.chars().peekable();
+    loop {
+        while chars.peek().is_some_and(|c| is_space(*c)) {
+            chars.next();
+        }
+        let mut field = String::new();
+        if chars.peek() == Some(&'"') {
+            chars.next();
+            loop {
+                match chars.next() {
+                    None => return Err((fields.len(), "unterminated quote")),
+                    Some('"') if chars.peek() == Some(&'"') => {
+                        chars.next();
+                        field.push('"');
+                    }
+                    Some('"') => break,
+                    Some(c) => field.push(c),
+                }
+            }
+            while chars.peek().is_some_and(|c| is_space(*c)) {
+                chars.next();
+            }
+            match chars.next() {
+                None => {
+                    fields.push(field.trim().to_string());
+                    return Ok(fields);
+                }
+                Some(c) if c == delim => fields.push(field.trim().to_string()),
+                Some(_) => return Err((fields.len(), "text after a closing quote")),
+            }
+        } else {
+            loop {
+                match chars.next() {
+                    None => {
+                        fields.push(field.trim().to_string());
+                        return Ok(fields);
+                    }
+                    Some(c) if c == delim => break,
+                    Some(c) => field.push(c),
+                }
+            }
+            fields.push(field.trim().to_string());
+        }
+    }
+}
