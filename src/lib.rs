@@ -11,6 +11,7 @@
 pub mod cli;
 pub mod error;
 pub mod experiment;
+pub mod fit;
 pub mod integrator;
 pub mod law;
 pub mod model;
