@@ -187,6 +187,17 @@ pub fn simulate(
     let model = Model::new(*rig, start.valve);
     let t_end = times.last().copied().unwrap_or(0.0);
     let mut x = model.initial_state(start.y0);
+    for (i, name) in [(PH1, "p_h1"), (PH2, "p_h2")] {
+        if x[i].is_nan() || x[i] <= 0.0 {
+            return Err(SimError::NonPhysical {
+                t: 0.0,
+                why: format!(
+                    "initial {name} = {:.1} Pa: the precharge p_hc is too low to hold the load in static balance",
+                    x[i]
+                ),
+            });
+        }
+    }
     let mut law_state = LawState::new(law, start.valve);
     let mut integ = Integrator::new(tolerances(rig, opts), 1e-4);
     let c = rig.stroke;

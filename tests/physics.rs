@@ -420,3 +420,50 @@ fn end_stop_holds_the_load_inside_the_stroke() {
     );
     assert!(r.final_state[Y] < rig.stroke - 0.05);
 }
+
+#[test]
+fn impossible_runs_fail_with_an_error_not_nan() {
+    let sc = s2();
+    let t = sc.times();
+    // Step budget exhausted.
+    let e = simulate(
+        &sc.rig,
+        &sc.law,
+        sc.start,
+        &t,
+        &SimOptions {
+            rtol: 1e-6,
+            max_steps: 20,
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("exceeded 20 steps"), "{e}");
+    // A precharge too low for the load: H2 would start below vacuum.
+    let mut rig = Rig::reference();
+    rig.p_hc = 1.0e5;
+    let e = simulate(&rig, &sc.law, sc.start, &t, &SimOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("precharge"), "{e}");
+    // Cavitation during the run: a low precharge the load can hold at rest but not
+    // while the throttle lets it run; the state leaves the physical domain, and the
+    // integrator says so instead of returning NaN.
+    let mut rig = Rig::reference();
+    rig.p_hc = 3.0e5;
+    rig.f_r = -150.0;
+    match simulate(
+        &rig,
+        &Law::Speed {
+            u_p: 1.0,
+            t_a: 0.01,
+        },
+        sc.start,
+        &t,
+        &SimOptions::default(),
+    ) {
+        Ok(r) => assert!(r
+            .samples
+            .x
+            .iter()
+            .all(|x| x.iter().all(|v| v.is_finite()) && x[PH2] > 0.0)),
+        Err(e) => assert!(e.to_string().contains("t ="), "{e}"),
+    }
+}
