@@ -9,6 +9,7 @@
 //! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
 
 pub mod cli;
+pub mod design;
 pub mod error;
 pub mod experiment;
 pub mod fit;

@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 mod bench;
+pub mod design;
 mod simulate;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
@@ -23,10 +24,12 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
     Bench(bench::BenchArgs),
+    /// Design a throttle law (clarabel QPs) that reaches a target and locks within a tolerance.
+    Design(Box<design::DesignArgs>),
 }
 
 /// Options every command takes: the rig file and overrides.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct RigArgs {
     /// Rig parameter file (TOML, names of SPEC §3); missing names take the reference rig.
     #[arg(long, value_name = "FILE")]
@@ -54,6 +57,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Design(a) => design::run(*a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,274 @@
+//! `pneuhyd design`: the command-line face of [`crate::design`] (SPEC §5, issue 5).
+//!
+//! This file belongs to the binary (it names the library as `crate::`), so the CLI
+//! wiring only has to add `Design(cli_design::DesignArgs)` to its subcommands and call
+//! [`run`]; integration tests include it with `#[path]` and call [`run`] directly.
+//! Outputs are rendered completely in memory first and written through a temporary
+//! file and a rename, so a failed run leaves no partial output file.
+
+use crate::design::lead_table::{lead_table, to_csv, LeadTableRequest};
+use crate::design::problem::{DEFAULT_P_MAX, DEFAULT_P_MIN};
+use crate::design::uncertainty::parse_spread;
+use crate::design::{design, plot, report, DesignRequest, FitCovariance, Target, Uncertainty};
+use crate::error::{Error, InputError};
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+
+pub use super::RigArgs;
+
+/// Design a throttle law that brings the load from --y0 to --y-op and leaves it locked
+/// within ±--tol before --horizon, robust to the rig's uncertain parameters.
+#[derive(Args, Debug, Clone, PartialEq)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    long_about = "Design a throttle law (issue 5): a position-triggered `sequence` law \
+(open fast; ramp down to a creep opening at a position; close at a lead before the \
+target) sized by a sequence of clarabel QPs on the full nonlinear simulation, so that \
+the load settles within ±tol of y_op and is locked before the horizon on the nominal rig \
+and on every scenario of --spread or --robust, with the hydraulic pressures within \
+[--p-min, --p-max] and every ramp no faster than the valve (|du| over at least |du| t_c). \
+The objective is the nominal settle time.\n\n\
+Writes DESIGN.toml (--out; an experiment file that `pneuhyd simulate --experiment` runs), \
+and optionally DESIGN.json (--report) and an SVG plot (--plot). All units SI (m, s, Pa \
+absolute).\n\n\
+The closing-lead table for a controller is the sub-subcommand \
+`pneuhyd design lead-table` (see `pneuhyd design lead-table --help`).\n\n\
+An impossible request (target outside the stroke, horizon too short, tolerance below \
+what the limits allow) exits with status 2 and a message naming the constraint."
+)]
+pub struct DesignArgs {
+    /// `lead-table`: the closing-lead table instead of a design.
+    #[command(subcommand)]
+    pub command: Option<DesignCommand>,
+    #[command(flatten)]
+    /// Rig file and overrides.
+    pub rig: RigArgs,
+    /// Initial position of the load, m.
+    #[arg(long, required = true, allow_negative_numbers = true)]
+    pub y0: Option<f64>,
+    /// Target position, m.
+    #[arg(long = "y-op", required = true, allow_negative_numbers = true)]
+    pub y_op: Option<f64>,
+    /// Half width of the band the load must settle in, m (for example 5e-5).
+    #[arg(long, required = true)]
+    pub tol: Option<f64>,
+    /// Full-stroke time of the throttle, s: an opening change du takes at least |du| t_c.
+    #[arg(long = "t-c", required = true)]
+    pub t_c: Option<f64>,
+    /// Horizon, s: the load must be settled and locked before it; DESIGN.toml runs to it.
+    #[arg(long, required = true)]
+    pub horizon: Option<f64>,
+    /// Output experiment file (DESIGN.toml).
+    #[arg(long, required = true, value_name = "DESIGN.toml")]
+    pub out: Option<PathBuf>,
+    /// Also write the report: settle times, final errors per scenario and worst case,
+    /// pressure extremes, QP iterations and clarabel solve times, the baseline.
+    #[arg(long, value_name = "DESIGN.json")]
+    pub report: Option<PathBuf>,
+    /// Also write an SVG plot of opening, position and speed for every scenario.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Robust to relative spreads of rig parameters, NAME=REL,... (for example
+    /// c_eta=0.15,s_nh=0.05): the corners of the box value·(1 ± REL).
+    #[arg(long, value_name = "NAME=REL,...", conflicts_with = "robust")]
+    pub spread: Option<String>,
+    /// Robust to a fit's uncertainty: FIT.json of `pneuhyd fit` (values replace the
+    /// rig's; sigma points ±2σ of the covariance of the log-parameters).
+    #[arg(long, value_name = "FIT.json")]
+    pub robust: Option<PathBuf>,
+    /// Also grid-search the paper's positioning law for the fastest one that meets the
+    /// tolerance on the nominal rig, and report how it fares on the scenarios.
+    #[arg(long)]
+    pub baseline: bool,
+    /// Lowest admissible hydraulic pressure, Pa absolute (default: 0.3 bar, no
+    /// cavitation).
+    #[arg(long = "p-min", default_value_t = DEFAULT_P_MIN, value_name = "PA")]
+    pub p_min: f64,
+    /// Highest admissible hydraulic pressure, Pa absolute (default: 100 bar, the
+    /// cylinder's rating).
+    #[arg(long = "p-max", default_value_t = DEFAULT_P_MAX, value_name = "PA")]
+    pub p_max: f64,
+    /// Directional valve, 1 (extend) or -1 (retract); default: towards the target.
+    #[arg(long, allow_negative_numbers = true)]
+    pub valve: Option<i8>,
+    /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
+    /// the fraction that ends locked within tol.
+    #[arg(long = "monte-carlo", default_value_t = 0, value_name = "N")]
+    pub monte_carlo: usize,
+    /// Seed of the Monte-Carlo draws.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// Sub-subcommands of `design`.
+#[derive(Subcommand, Debug, Clone, PartialEq)]
+pub enum DesignCommand {
+    /// The closing lead that stops the load at the target, for a grid of creep
+    /// openings and target positions: a CSV for a controller.
+    LeadTable(LeadTableArgs),
+}
+
+/// `pneuhyd design lead-table`.
+#[derive(Args, Debug, Clone, PartialEq)]
+#[command(
+    long_about = "For each creep opening u and target position y_op, the closing lead L \
+such that starting the close at y_op - L (moving up; y_op + L moving down) while creeping \
+steadily at u stops the load at y_op, found on the full nonlinear model (the lead is the \
+coast during the close plus the oil compression). Writes CSV columns \
+u_creep,target_m,lead_m,creep_speed_m_s,close_ramp_s,final_error_m,start_m."
+)]
+pub struct LeadTableArgs {
+    #[command(flatten)]
+    /// Rig file and overrides.
+    pub rig: RigArgs,
+    /// Full-stroke time of the throttle, s.
+    #[arg(long = "t-c")]
+    pub t_c: f64,
+    /// Output CSV file.
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: PathBuf,
+    /// Creep openings, comma-separated (default 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.6,0.8,1).
+    #[arg(long, value_delimiter = ',', value_name = "U,...")]
+    pub creeps: Vec<f64>,
+    /// Target positions in m, comma-separated (default: 10 % to 90 % of the stroke).
+    #[arg(long, value_delimiter = ',', value_name = "Y,...")]
+    pub targets: Vec<f64>,
+    /// Closing time, s (default: the fastest the valve allows, u t_c).
+    #[arg(long = "close-ramp", value_name = "S")]
+    pub close_ramp: Option<f64>,
+    /// Directional valve, 1 (extend) or -1 (retract).
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
+    pub valve: i8,
+}
+
+fn required<T: Copy>(v: Option<T>, flag: &str) -> Result<T, InputError> {
+    v.ok_or_else(|| InputError::new(format!("design: {flag} is required")))
+}
+
+/// Writes `data` to `path` through a temporary file and a rename.
+fn write_atomic(path: &Path, data: &[u8]) -> Result<(), Error> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "out".into());
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, data)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            Error::Io(format!("{}: cannot write: {e}", path.display()))
+        })
+}
+
+/// Runs `pneuhyd design` (or `design lead-table`); returns the exit status. Bad input
+/// is an [`Error::Input`] (exit 2), with one message naming what and where.
+pub fn run(args: DesignArgs) -> Result<i32, Error> {
+    if let Some(DesignCommand::LeadTable(a)) = args.command {
+        return run_lead_table(a);
+    }
+    let rig = args.rig.load()?;
+    let uncertainty = match (&args.spread, &args.robust) {
+        (Some(_), Some(_)) => {
+            return Err(InputError::new("design: give --spread or --robust, not both").into())
+        }
+        (Some(s), None) => Uncertainty::Spread(parse_spread(s)?),
+        (None, Some(p)) => {
+            Uncertainty::Fit(FitCovariance::from_json_file(p).map_err(|e| e.context("--robust"))?)
+        }
+        (None, None) => Uncertainty::None,
+    };
+    let y0 = required(args.y0, "--y0")?;
+    let y_op = required(args.y_op, "--y-op")?;
+    let out = args
+        .out
+        .clone()
+        .ok_or_else(|| InputError::new("design: --out is required"))?;
+    let target = Target {
+        y0,
+        y_op,
+        tol: required(args.tol, "--tol")?,
+        t_c: required(args.t_c, "--t-c")?,
+        horizon: required(args.horizon, "--horizon")?,
+        valve: args.valve.unwrap_or(if y_op >= y0 { 1 } else { -1 }),
+    };
+    let mut req = DesignRequest::new(target);
+    req.limits.p_min = args.p_min;
+    req.limits.p_max = args.p_max;
+    req.baseline = args.baseline;
+    req.monte_carlo = args.monte_carlo;
+    req.seed = args.seed;
+    let d = design(&rig, &uncertainty, &req)?;
+    // Render everything before writing anything.
+    let toml = report::design_toml(&d);
+    let json = args
+        .report
+        .as_ref()
+        .map(|_| serde_json::to_string_pretty(&report::report_json(&d)))
+        .transpose()
+        .map_err(|e| Error::Io(format!("report: {e}")))?;
+    let svg = match &args.plot {
+        Some(_) => Some(plot::design_svg(&d, true)?),
+        None => None,
+    };
+    write_atomic(&out, toml.as_bytes())?;
+    if let (Some(p), Some(j)) = (&args.report, &json) {
+        write_atomic(p, j.as_bytes())?;
+    }
+    if let (Some(p), Some(s)) = (&args.plot, &svg) {
+        write_atomic(p, s.as_bytes())?;
+    }
+    let n = d.nominal();
+    println!(
+        "design: {} scenarios ({}), nominal settle time {:.4} s, worst final error {:+.4} mm, {} QPs ({:.1} ms in clarabel), {:.2} s",
+        d.outcomes.len(),
+        d.uncertainty_kind,
+        n.settle_time.unwrap_or(f64::NAN),
+        d.worst_final_error() * 1e3,
+        d.sqp.qp_solves,
+        d.sqp.total_qp_time() * 1e3,
+        d.timing.design_s
+    );
+    if let Some(b) = &d.baseline {
+        match b.scenarios.first() {
+            Some(bn) => println!(
+                "baseline (paper law): nominal settle time {:.4} s; fails {} of {} scenarios",
+                bn.metrics.settle_time.unwrap_or(f64::NAN),
+                b.failing().len(),
+                b.scenarios.len()
+            ),
+            None => println!("baseline (paper law): no grid point meets the tolerance"),
+        }
+    }
+    if let Some(mc) = &d.monte_carlo {
+        println!(
+            "monte carlo: {} of {} rigs within tol (worst final error {:+.4} mm)",
+            mc.within_tol,
+            mc.draws,
+            mc.worst_final_error * 1e3
+        );
+    }
+    Ok(0)
+}
+
+fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
+    let rig = a.rig.load()?;
+    let mut req = LeadTableRequest::defaults(&rig, a.t_c, a.valve);
+    if !a.creeps.is_empty() {
+        req.creeps = a.creeps.clone();
+    }
+    if !a.targets.is_empty() {
+        req.targets = a.targets.clone();
+    }
+    req.close_ramp = a.close_ramp;
+    let rows = lead_table(&rig, &req)?;
+    write_atomic(&a.out, to_csv(&rows, &req).as_bytes())?;
+    println!(
+        "lead table: {} entries ({} creeps x {} targets) -> {}",
+        rows.len(),
+        req.creeps.len(),
+        req.targets.len(),
+        a.out.display()
+    );
+    Ok(0)
+}

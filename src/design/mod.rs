@@ -1,0 +1,607 @@
+//! Throttle-law design (issue 5): a position-triggered `sequence` law that brings the
+//! load from `y0` to `y_op` and locks it within `±tol` before a horizon, for the nominal
+//! rig and for every scenario of what the fit left unknown, as fast as possible.
+//!
+//! Why this shape: the paper's law slows down and closes on a clock, so a rig a few per
+//! cent faster or slower reaches the sensor at another speed and stops elsewhere. Here
+//! the ramp down and the close are triggered by the position sensor, and the close
+//! starts a *lead* before the target that compensates the coast during closing and the
+//! oil compression; what remains uncertain is only the coast at the creep speed, which
+//! the creep opening trades against time. The design loop ([`sqp`]) sizes the openings,
+//! trigger positions and ramps with a sequence of clarabel QPs on the full nonlinear
+//! simulation of every scenario.
+//!
+//! Modules, one job each: [`problem`] (target, design vector, metrics), [`uncertainty`]
+//! (scenarios and Monte-Carlo draws), [`sqp`] (the QP loop), [`baseline`] (grid search
+//! of the paper's law), [`lead_table`] (closing leads for a controller), [`report`]
+//! (DESIGN.toml / DESIGN.json), [`plot`] (SVG).
+
+pub mod baseline;
+pub mod lead_table;
+pub mod plot;
+pub mod problem;
+pub mod report;
+pub mod sqp;
+pub mod uncertainty;
+
+pub use problem::{DesignVector, Limits, Margins, Metrics, Target};
+pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
+
+use crate::error::{Error, InputError};
+use crate::experiment::{Experiment, Run};
+use crate::law::Law;
+use crate::model::{Model, PH1, PH2, Y};
+use crate::params::Rig;
+use crate::simulate::SimOptions;
+use problem::{evaluate, violations, LOCK_MARGIN};
+use rayon::prelude::*;
+use sqp::{Problem, SqpSettings, SqpStats};
+use std::time::Instant;
+
+/// Relative tolerance of the simulations that verify a design (and report it).
+pub const VERIFY_RTOL: f64 = 1e-6;
+
+/// Smallest tolerance the designer accepts, as a fraction of the stroke: ten times the
+/// position tolerance of the verifying simulation (`VERIFY_RTOL × stroke`). Below it, a
+/// law that meets the band could not be told from one that misses it.
+pub const TOL_FLOOR_PER_STROKE: f64 = 10.0 * VERIFY_RTOL;
+
+/// Everything a design run needs besides the rig and the uncertainty.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DesignRequest {
+    /// Target, tolerance, valve speed, horizon, direction.
+    pub target: Target,
+    /// Pressure limits.
+    pub limits: Limits,
+    /// Margins the optimiser keeps inside the limits.
+    pub margins: Margins,
+    /// Settings of the QP loop.
+    pub sqp: SqpSettings,
+    /// Also grid-search the paper's law and report it.
+    pub baseline: bool,
+    /// Monte-Carlo draws from the uncertainty to check the design on (0: none).
+    pub monte_carlo: usize,
+    /// Seed of the Monte-Carlo draws.
+    pub seed: u64,
+}
+
+impl DesignRequest {
+    /// A request with the default limits, margins and settings.
+    pub fn new(target: Target) -> DesignRequest {
+        DesignRequest {
+            target,
+            limits: Limits::default(),
+            margins: Margins::default(),
+            sqp: SqpSettings::default(),
+            baseline: false,
+            monte_carlo: 0,
+            seed: 1,
+        }
+    }
+}
+
+/// A law's outcome on one scenario (verifying simulation).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ScenarioOutcome {
+    /// Scenario name.
+    pub name: String,
+    /// Values of the uncertain parameters.
+    pub params: Vec<(String, f64)>,
+    /// Metrics.
+    pub metrics: Metrics,
+    /// Hard constraints it fails (empty: passes).
+    pub violations: Vec<String>,
+}
+
+impl ScenarioOutcome {
+    /// Whether every hard constraint holds.
+    pub fn passes(&self) -> bool {
+        self.violations.is_empty()
+    }
+}
+
+/// The baseline beside the design.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BaselineOutcome {
+    /// The fastest paper law found (`None`: no grid point met the tolerance).
+    pub law: Option<Law>,
+    /// Search statistics.
+    pub search: Option<baseline::BaselineSearch>,
+    /// Its outcome per scenario (verifying simulation).
+    pub scenarios: Vec<ScenarioOutcome>,
+}
+
+impl BaselineOutcome {
+    /// Names of the scenarios it fails.
+    pub fn failing(&self) -> Vec<String> {
+        self.scenarios
+            .iter()
+            .filter(|s| !s.passes())
+            .map(|s| s.name.clone())
+            .collect()
+    }
+}
+
+/// Monte-Carlo check of the design on rigs drawn from the uncertainty.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MonteCarlo {
+    /// Draws.
+    pub draws: usize,
+    /// Draws that end locked within `±tol`.
+    pub within_tol: usize,
+    /// Fraction of the draws within tol.
+    pub fraction: f64,
+    /// Final error of largest magnitude, m.
+    pub worst_final_error: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// Wall times, s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Timing {
+    /// Checks, QP loop and verification.
+    pub design_s: f64,
+    /// Baseline search and its scenario runs.
+    pub baseline_s: f64,
+    /// Monte-Carlo check.
+    pub monte_carlo_s: f64,
+}
+
+/// A finished design.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Design {
+    /// The request.
+    pub request: DesignRequest,
+    /// The nominal rig.
+    pub nominal_rig: Rig,
+    /// The scenarios designed for (nominal first).
+    pub scenarios: Vec<RigScenario>,
+    /// Where they came from (`"none"`, `"spread"`, `"fit"`).
+    pub uncertainty_kind: &'static str,
+    /// The design vector.
+    pub vector: DesignVector,
+    /// Its law.
+    pub law: Law,
+    /// Outcome per scenario.
+    pub outcomes: Vec<ScenarioOutcome>,
+    /// The QP loop's work.
+    pub sqp: SqpStats,
+    /// The baseline, when asked for.
+    pub baseline: Option<BaselineOutcome>,
+    /// The Monte-Carlo check, when asked for.
+    pub monte_carlo: Option<MonteCarlo>,
+    /// Wall times.
+    pub timing: Timing,
+}
+
+impl Design {
+    /// Metrics on the nominal rig.
+    pub fn nominal(&self) -> &Metrics {
+        &self.outcomes[0].metrics
+    }
+
+    /// The final error of largest magnitude over the scenarios, m.
+    pub fn worst_final_error(&self) -> f64 {
+        worst_error(self.outcomes.iter().map(|o| o.metrics.final_error))
+    }
+
+    /// The latest settle time over the scenarios, s.
+    pub fn worst_settle_time(&self) -> Option<f64> {
+        self.outcomes
+            .iter()
+            .map(|o| o.metrics.settle_time)
+            .try_fold(0.0f64, |a, t| t.map(|t| a.max(t)))
+    }
+
+    /// The experiment `simulate` runs: the law and `[run]` with `t_end` = horizon.
+    pub fn experiment(&self) -> Experiment {
+        let t = &self.request.target;
+        Experiment {
+            law: self.law.clone(),
+            run: Run {
+                y0: t.y0,
+                valve: t.valve,
+                t_end: t.horizon,
+                rate_hz: problem::OUTPUT_RATE_HZ,
+            },
+            profile_path: None,
+        }
+    }
+}
+
+fn worst_error(it: impl Iterator<Item = f64>) -> f64 {
+    it.fold(0.0, |a: f64, e| if e.abs() > a.abs() { e } else { a })
+}
+
+fn kind_of(u: &Uncertainty) -> &'static str {
+    match u {
+        Uncertainty::None => "none",
+        Uncertainty::Spread(_) => "spread",
+        Uncertainty::Fit(_) => "fit",
+    }
+}
+
+/// Checks a request before any optimisation, so an impossible one gets a message that
+/// names the constraint that cannot be met (exit 2) instead of a failed search.
+pub fn check_request(scenarios: &[RigScenario], req: &DesignRequest) -> Result<(), Error> {
+    let t = &req.target;
+    let l = &req.limits;
+    for (name, v) in [
+        ("--y0", t.y0),
+        ("--y-op", t.y_op),
+        ("--tol", t.tol),
+        ("--t-c", t.t_c),
+        ("--horizon", t.horizon),
+        ("--p-min", l.p_min),
+        ("--p-max", l.p_max),
+    ] {
+        if !v.is_finite() {
+            return Err(InputError::new(format!("{name} = {v} must be a finite number")).into());
+        }
+    }
+    if t.tol <= 0.0 {
+        return Err(InputError::new(format!("--tol = {} must be > 0", t.tol)).into());
+    }
+    if t.t_c < 0.0 {
+        return Err(InputError::new(format!("--t-c = {} must be >= 0", t.t_c)).into());
+    }
+    if t.horizon <= 0.0 || t.horizon > 600.0 {
+        return Err(
+            InputError::new(format!("--horizon = {} s must lie in (0, 600]", t.horizon)).into(),
+        );
+    }
+    if !(l.p_min >= 0.0 && l.p_min < l.p_max) {
+        return Err(InputError::new(format!(
+            "pressure limits: need 0 <= --p-min < --p-max (got {} Pa, {} Pa)",
+            l.p_min, l.p_max
+        ))
+        .into());
+    }
+    if t.valve != 1 && t.valve != -1 {
+        return Err(InputError::new(format!("--valve = {} must be 1 or -1", t.valve)).into());
+    }
+    let stroke = scenarios
+        .iter()
+        .map(|s| s.rig.stroke)
+        .fold(f64::INFINITY, f64::min);
+    if !(t.y0 >= 0.0 && t.y0 <= stroke) {
+        return Err(InputError::new(format!(
+            "--y0 = {} m lies outside the stroke [0, {stroke}] m",
+            t.y0
+        ))
+        .into());
+    }
+    if !(t.y_op - t.tol >= 0.0 && t.y_op + t.tol <= stroke) {
+        return Err(InputError::new(format!(
+            "target: y_op ± tol = {} ± {} m lies outside the stroke [0, {stroke}] m; the constraint 'final position within ±tol of y_op' cannot be met",
+            t.y_op, t.tol
+        ))
+        .into());
+    }
+    if (t.y_op - t.y0).abs() <= t.tol {
+        return Err(InputError::new(format!(
+            "target: y0 = {} m is already within ±tol of y_op = {} m; there is no motion to design",
+            t.y0, t.y_op
+        ))
+        .into());
+    }
+    if t.dir() * (t.y_op - t.y0) < 0.0 {
+        return Err(InputError::new(format!(
+            "--valve = {}: the valve moves the load {} but y_op = {} m lies {} y0 = {} m",
+            t.valve,
+            if t.valve > 0 { "up" } else { "down" },
+            t.y_op,
+            if t.valve > 0 { "below" } else { "above" },
+            t.y0
+        ))
+        .into());
+    }
+    let floor = TOL_FLOOR_PER_STROKE * stroke;
+    if t.tol < floor {
+        return Err(InputError::new(format!(
+            "--tol = {:e} m is below what the limits allow: the constraint 'final position within ±tol' cannot be verified under {floor:e} m (10 × the simulation's position tolerance {VERIFY_RTOL:e} × stroke)",
+            t.tol
+        ))
+        .into());
+    }
+    // The starting state must itself respect the pressure limits.
+    for s in scenarios {
+        let x = Model::new(s.rig, t.valve).initial_state(t.y0);
+        let (lo, hi) = (x[PH1].min(x[PH2]), x[PH1].max(x[PH2]));
+        if lo < l.p_min || hi > l.p_max {
+            return Err(InputError::new(format!(
+                "pressure limits: at rest at y0 the hydraulic pressures are {:.3} and {:.3} bar in scenario '{}', outside [p_min, p_max] = [{:.3}, {:.3}] bar before the throttle even opens",
+                lo / 1e5,
+                hi / 1e5,
+                s.name,
+                l.p_min / 1e5,
+                l.p_max / 1e5
+            ))
+            .into());
+        }
+    }
+    // The horizon must leave time to get there at full opening and lock.
+    let opts = SimOptions::default();
+    let reach: Vec<(String, Option<f64>)> = scenarios
+        .par_iter()
+        .map(|s| baseline::time_to_band(&s.rig, t, t.horizon, &opts).map(|r| (s.name.clone(), r)))
+        .collect::<Result<_, _>>()?;
+    for (name, r) in reach {
+        match r {
+            None => {
+                return Err(InputError::new(format!(
+                    "--horizon = {} s is too short: even at full opening the load does not reach y_op - tol before it in scenario '{name}'; the constraint 'locked within ±tol before the horizon' cannot be met",
+                    t.horizon
+                ))
+                .into())
+            }
+            Some(tr) if tr + LOCK_MARGIN > t.horizon => {
+                return Err(InputError::new(format!(
+                    "--horizon = {} s is too short: at full opening the load reaches the band only at {tr:.3} s in scenario '{name}', and the throttle must be closed {LOCK_MARGIN} s before the horizon for the lock to settle; the constraint 'locked within ±tol before the horizon' cannot be met (need more than {:.3} s)",
+                    t.horizon,
+                    tr + LOCK_MARGIN
+                ))
+                .into())
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// A starting design: full opening at the valve's speed, creep 0.3, and a lead from one
+/// nominal simulation (the coast of a close from the creep at the target itself).
+///
+/// The ramps start no faster than a 30 ms full stroke even if the valve is faster: an
+/// instant close at full speed compresses the oil column so hard that the pressure on
+/// the other side leaves the physical domain, and the loop must start from a law it
+/// can simulate. It shortens the ramps itself where the valve and the pressures allow.
+pub fn initial_guess(rig: &Rig, target: &Target, opts: &SimOptions) -> Result<DesignVector, Error> {
+    let t_c = target.t_c.max(0.03);
+    let travel = target.travel();
+    let u_fast = 1.0;
+    let u_creep = 0.3;
+    let min_ramp = |du: f64| du * t_c;
+    let mut d = DesignVector {
+        u_fast,
+        ramp_open: min_ramp(u_fast),
+        d_slow: travel.min(0.006),
+        u_creep,
+        ramp_down: min_ramp(u_fast - u_creep),
+        lead: 0.0,
+        ramp_close: min_ramp(u_creep),
+    };
+    let (m, _) = evaluate(rig, &d.law(target), target, opts)?;
+    let coast = target.dir() * m.final_error;
+    d.lead = coast.clamp(0.0, 0.5 * travel);
+    d.d_slow = (d.lead + 0.006).min(travel);
+    Ok(d)
+}
+
+fn outcomes(
+    scenarios: &[RigScenario],
+    law: &Law,
+    target: &Target,
+    limits: &Limits,
+    opts: &SimOptions,
+) -> Result<Vec<ScenarioOutcome>, Error> {
+    Ok(scenarios
+        .par_iter()
+        .map(|s| {
+            evaluate(&s.rig, law, target, opts).map(|(m, _)| ScenarioOutcome {
+                name: s.name.clone(),
+                params: s.params.clone(),
+                violations: violations(&m, target, limits),
+                metrics: m,
+            })
+        })
+        .collect::<Result<_, _>>()?)
+}
+
+/// Like [`outcomes`], but a scenario whose simulation fails counts as failing (with the
+/// reason) instead of aborting: used for the baseline, whose hard stops can drive the
+/// oil out of the model's physical domain on some rigs — a failure worth reporting.
+fn outcomes_tolerant(
+    scenarios: &[RigScenario],
+    law: &Law,
+    target: &Target,
+    limits: &Limits,
+    opts: &SimOptions,
+) -> Vec<ScenarioOutcome> {
+    scenarios
+        .par_iter()
+        .map(|s| match evaluate(&s.rig, law, target, opts) {
+            Ok((m, _)) => ScenarioOutcome {
+                name: s.name.clone(),
+                params: s.params.clone(),
+                violations: violations(&m, target, limits),
+                metrics: m,
+            },
+            Err(e) => ScenarioOutcome {
+                name: s.name.clone(),
+                params: s.params.clone(),
+                violations: vec![format!("simulation failed: {e}")],
+                metrics: Metrics::failed(),
+            },
+        })
+        .collect()
+}
+
+/// The hint that goes with a failed constraint.
+fn hint(violation: &str) -> &'static str {
+    if violation.starts_with("final error") {
+        "the tolerance is below what the valve speed, the pressure limits and the parameter spread allow within the horizon: widen --tol, narrow --spread, or lengthen --horizon"
+    } else if violation.contains("p_min") || violation.contains("p_max") {
+        "the pressure limits cannot be held: widen --p-min / --p-max or slow the valve (--t-c)"
+    } else if violation.contains("locked") || violation.contains("settled") {
+        "the horizon is too short to settle and lock: lengthen --horizon"
+    } else {
+        "relax the limits"
+    }
+}
+
+/// Designs the law (see the module docs): checks the request, runs the QP loop from
+/// [`initial_guess`], verifies the result on every scenario at [`VERIFY_RTOL`] (a few
+/// more iterations at that tolerance if it falls short), and adds the baseline and the
+/// Monte-Carlo check when asked. An infeasible request is an [`Error::Input`] naming the
+/// constraint that cannot be met.
+pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Result<Design, Error> {
+    let t0 = Instant::now();
+    let scenarios = uncertainty.scenarios(base)?;
+    check_request(&scenarios, req)?;
+    let target = req.target;
+    let nominal_rig = scenarios[0].rig;
+    let search_opts = SimOptions {
+        rtol: req.sqp.rtol,
+        ..Default::default()
+    };
+    let verify_opts = SimOptions {
+        rtol: VERIFY_RTOL,
+        ..Default::default()
+    };
+    let z0 = initial_guess(&nominal_rig, &target, &search_opts)?;
+    let problem = Problem {
+        target,
+        limits: req.limits,
+        margins: req.margins,
+        scenarios: &scenarios,
+    };
+    let verify = |z: &DesignVector| -> Result<bool, Error> {
+        let o = outcomes(
+            &scenarios,
+            &z.law(&target),
+            &target,
+            &req.limits,
+            &verify_opts,
+        )?;
+        Ok(o.iter().all(|o| o.passes()))
+    };
+    let polish = SqpSettings {
+        rtol: VERIFY_RTOL,
+        max_iter: 12,
+        delta0: 0.3,
+        ..req.sqp
+    };
+    let (vector, sqp_stats) = sqp::solve_and_polish(&problem, z0, &req.sqp, Some(polish), verify)?;
+    let law = vector.law(&target);
+    let outs = outcomes(&scenarios, &law, &target, &req.limits, &verify_opts)?;
+    if let Some(bad) = outs.iter().find(|o| !o.passes()) {
+        let v = &bad.violations[0];
+        let also = if bad.violations.len() > 1 {
+            format!(" (also: {})", bad.violations[1..].join("; "))
+        } else {
+            String::new()
+        };
+        let others = outs.iter().filter(|o| !o.passes()).count() - 1;
+        return Err(InputError::new(format!(
+            "no throttle law found that meets every constraint: in scenario '{}' the best design has {v}{also}{}; {}",
+            bad.name,
+            if others > 0 { format!(", and {others} more scenario(s) fail") } else { String::new() },
+            hint(v)
+        ))
+        .into());
+    }
+    let mut timing = Timing {
+        design_s: t0.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let baseline = if req.baseline {
+        let tb = Instant::now();
+        let b = baseline::search(
+            &nominal_rig,
+            &target,
+            &req.limits,
+            &search_opts,
+            &verify_opts,
+        )?;
+        let out = match b {
+            Some(b) => BaselineOutcome {
+                scenarios: outcomes_tolerant(
+                    &scenarios,
+                    &b.law,
+                    &target,
+                    &req.limits,
+                    &verify_opts,
+                ),
+                law: Some(b.law),
+                search: Some(b.search),
+            },
+            None => BaselineOutcome {
+                law: None,
+                search: None,
+                scenarios: vec![],
+            },
+        };
+        timing.baseline_s = tb.elapsed().as_secs_f64();
+        Some(out)
+    } else {
+        None
+    };
+    let monte_carlo = if req.monte_carlo > 0 {
+        let tm = Instant::now();
+        let rigs = uncertainty.sample(base, req.monte_carlo, req.seed)?;
+        let mc = monte_carlo(&rigs, &law, &target, &verify_opts)?;
+        timing.monte_carlo_s = tm.elapsed().as_secs_f64();
+        Some(MonteCarlo {
+            seed: req.seed,
+            ..mc
+        })
+    } else {
+        None
+    };
+    Ok(Design {
+        request: req.clone(),
+        nominal_rig,
+        uncertainty_kind: kind_of(uncertainty),
+        scenarios,
+        vector,
+        law,
+        outcomes: outs,
+        sqp: sqp_stats,
+        baseline,
+        monte_carlo,
+        timing,
+    })
+}
+
+/// Runs a law on many rigs and counts those that end locked within `±tol`.
+pub fn monte_carlo(
+    rigs: &[Rig],
+    law: &Law,
+    target: &Target,
+    opts: &SimOptions,
+) -> Result<MonteCarlo, Error> {
+    let ms: Vec<Metrics> = rigs
+        .par_iter()
+        .map(|r| evaluate(r, law, target, opts).map(|x| x.0))
+        .collect::<Result<_, _>>()?;
+    let within = ms
+        .iter()
+        .filter(|m| m.final_error.abs() <= target.tol && m.locked)
+        .count();
+    Ok(MonteCarlo {
+        draws: rigs.len(),
+        within_tol: within,
+        fraction: if rigs.is_empty() {
+            0.0
+        } else {
+            within as f64 / rigs.len() as f64
+        },
+        worst_final_error: worst_error(ms.iter().map(|m| m.final_error)),
+        seed: 0,
+    })
+}
+
+/// The position trace of a law on a rig at the verifying tolerance: `(t, u, y, v)`.
+pub fn trace(rig: &Rig, law: &Law, target: &Target) -> Result<Vec<(f64, f64, f64, f64)>, Error> {
+    let opts = SimOptions {
+        rtol: VERIFY_RTOL,
+        ..Default::default()
+    };
+    let (_, r) = evaluate(rig, law, target, &opts)?;
+    let s = &r.samples;
+    Ok((0..s.t.len())
+        .map(|k| (s.t[k], s.u[k], s.x[k][Y], s.x[k][1]))
+        .collect())
+}

@@ -1,0 +1,156 @@
+//! The outputs of a design (SPEC §5): DESIGN.toml, an experiment file that
+//! `pneuhyd simulate` runs as the rig would, and DESIGN.json, the numbers a reviewer
+//! needs to trust it — settle time and final error per scenario and in the worst case,
+//! pressure extremes, the QP loop's work and clarabel's solve times, and the baseline.
+
+use super::{Design, ScenarioOutcome};
+use crate::law::{Law, Trigger};
+use serde_json::{json, Value};
+
+/// DESIGN.toml: comment lines that say what the law is for, then the experiment.
+pub fn design_toml(d: &Design) -> String {
+    let t = &d.request.target;
+    let n = d.nominal();
+    let mut s = String::new();
+    s += "# pneuhyd design: position-triggered sequence law (issue 5)\n";
+    s += &format!(
+        "# target y0 = {} m -> y_op = {} m, tol = {} m, t_c = {} s, horizon = {} s\n",
+        t.y0, t.y_op, t.tol, t.t_c, t.horizon
+    );
+    s += &format!(
+        "# scenarios: {} ({}); nominal settle time {} s, worst final error {:+.4} mm\n",
+        d.outcomes.len(),
+        d.uncertainty_kind,
+        n.settle_time
+            .map(|x| format!("{x:.4}"))
+            .unwrap_or("-".into()),
+        d.worst_final_error() * 1e3
+    );
+    s += "# steps: open fast; ramp down to the creep at a position; close at a lead before y_op\n";
+    s += &d.experiment().to_toml();
+    s
+}
+
+fn metrics_json(o: &ScenarioOutcome) -> Value {
+    let m = &o.metrics;
+    json!({
+        "name": o.name,
+        "params": o.params.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "settle_time_s": m.settle_time,
+        "final_error_m": m.final_error,
+        "final_speed_m_s": m.final_speed,
+        "locked": m.locked,
+        "p_h_min_pa": m.p_h_min,
+        "p_h_max_pa": m.p_h_max,
+        "t_close_s": m.t_close,
+        "u_at_close": m.u_at_close,
+        "t_closed_s": m.t_closed,
+        "valve_excess_s": m.valve_excess,
+        "passes": o.passes(),
+        "violations": o.violations,
+    })
+}
+
+fn summary(outs: &[ScenarioOutcome]) -> Value {
+    let worst_err = outs
+        .iter()
+        .map(|o| o.metrics.final_error)
+        .fold(0.0f64, |a, e| if e.abs() > a.abs() { e } else { a });
+    let worst_settle = outs
+        .iter()
+        .map(|o| o.metrics.settle_time)
+        .try_fold(0.0f64, |a, t| t.map(|t| a.max(t)));
+    json!({
+        "nominal_settle_time_s": outs.first().and_then(|o| o.metrics.settle_time),
+        "worst_settle_time_s": worst_settle,
+        "worst_final_error_m": worst_err,
+        "peak_pressure_pa": outs.iter().map(|o| o.metrics.p_h_max).fold(f64::NEG_INFINITY, f64::max),
+        "min_pressure_pa": outs.iter().map(|o| o.metrics.p_h_min).fold(f64::INFINITY, f64::min),
+        "all_pass": outs.iter().all(|o| o.passes()),
+        "failing": outs.iter().filter(|o| !o.passes()).map(|o| o.name.clone()).collect::<Vec<_>>(),
+    })
+}
+
+/// The law as JSON (steps with their triggers).
+pub fn law_json(law: &Law) -> Value {
+    match law {
+        Law::Sequence { steps, t_c } => json!({
+            "kind": "sequence",
+            "t_c": t_c,
+            "steps": steps.iter().map(|s| {
+                let (k, v) = match s.trigger { Trigger::AtTime(t) => ("at_t", t), Trigger::AtPosition(y) => ("at_y", y) };
+                json!({k: v, "u": s.u, "ramp": s.ramp})
+            }).collect::<Vec<_>>(),
+        }),
+        Law::Positioning {
+            u_p,
+            t_a,
+            t_r,
+            u_f,
+            t_f,
+            y_op,
+            tol,
+            t_c,
+        } => json!({
+            "kind": "positioning", "u_p": u_p, "t_a": t_a, "t_r": t_r, "u_f": u_f, "t_f": t_f,
+            "y_op": y_op, "tol": tol, "t_c": t_c,
+        }),
+        other => json!({ "kind": other.kind() }),
+    }
+}
+
+/// DESIGN.json.
+pub fn report_json(d: &Design) -> Value {
+    let s = &d.sqp;
+    let base = d.baseline.as_ref().map(|b| {
+        let design_passes: Vec<&String> = d
+            .outcomes
+            .iter()
+            .filter(|o| o.passes())
+            .map(|o| &o.name)
+            .collect();
+        let fails = b.failing();
+        json!({
+            "found": b.law.is_some(),
+            "law": b.law.as_ref().map(law_json),
+            "search": b.search,
+            "summary": summary(&b.scenarios),
+            "scenarios": b.scenarios.iter().map(metrics_json).collect::<Vec<_>>(),
+            "fails_where_design_passes": fails.iter().filter(|f| design_passes.contains(f)).collect::<Vec<_>>(),
+        })
+    });
+    json!({
+        "request": {
+            "target": d.request.target,
+            "limits": d.request.limits,
+            "margins": d.request.margins,
+            "sqp": d.request.sqp,
+        },
+        "uncertainty": {
+            "kind": d.uncertainty_kind,
+            "scenarios": d.outcomes.len(),
+        },
+        "nominal_rig": d.nominal_rig,
+        "law": law_json(&d.law),
+        "design_vector": d.vector,
+        "summary": summary(&d.outcomes),
+        "scenarios": d.outcomes.iter().map(metrics_json).collect::<Vec<_>>(),
+        "qp": {
+            "iterations": s.iterations,
+            "qp_solves": s.qp_solves,
+            "accepted_steps": s.accepted,
+            "rejected_steps": s.rejected,
+            "simulations": s.simulations,
+            "converged": s.converged,
+            "stop_reason": s.reason,
+            "clarabel_solve_times_s": s.qp_solve_times_s,
+            "clarabel_total_s": s.total_qp_time(),
+            "clarabel_ip_iterations": s.qp_ip_iterations,
+            "history": s.history,
+        },
+        "timing_s": d.timing,
+        "baseline": base,
+        "monte_carlo": d.monte_carlo,
+        "settle_time_definition": "earliest t after which |y - y_op| <= tol up to the horizon, on the cubic Hermite interpolant of the 1 kHz position and velocity samples (verifying simulation, rtol 1e-6)",
+    })
+}

@@ -1,0 +1,690 @@
+//! What the design must be robust to: scenarios of the rig parameters, either from a
+//! relative spread (`--spread c_eta=0.15,s_nh=0.05`) or from a fit's covariance
+//! (`--robust FIT.json`), and Monte-Carlo draws from the same uncertainty to check a
+//! design against rigs between the scenarios.
+//!
+//! # Spread
+//! `NAME=REL` means the parameter lies somewhere in `value (1 ± REL)`, independently of
+//! the others. The scenarios are the corners of that box (all `2^n` sign combinations,
+//! `n <= 5`): the final error and the pressures depend monotonically on each of these
+//! parameters over a few per cent, so the corners are the worst cases. With more than
+//! five parameters only the `2n` one-at-a-time points are used (interactions are then
+//! not covered; the report says how many scenarios were used).
+//!
+//! # Fit covariance (our reading of FIT.json)
+//! A fit reports, per free parameter, `value`, `stderr` and `ci95`, and the correlation
+//! matrix of the estimates. Fits work in log space for positive parameters (those with
+//! `log_scale` in [`crate::params::PARAMS`]), so for those we take
+//! `θ = ln(p)`, `σ_θ = stderr / value` (first-order propagation: `stderr ≈ value σ_θ`)
+//! and the reported correlation as that of the log-parameters (equal to first order).
+//! Parameters that can be zero or negative (`f_r`, `f_c`, `chi`, `z_lam`) stay linear:
+//! `θ = p`, `σ_θ = stderr`. A missing or null `stderr` is recovered from `ci95`
+//! (`ln(hi/lo) / 3.92` in log space, `(hi - lo) / 3.92` linearly). Parameters absent from
+//! the correlation block are uncorrelated. The covariance is `Σ = D R D`, `D =
+//! diag(σ_θ)`; we factor it by eigen-decomposition `Σ = L Lᵀ`, `L = V Λ^½` (robust to a
+//! rank-deficient fit: directions with no variance are dropped; a clearly indefinite
+//! matrix is an input error).
+//!
+//! The nominal rig takes the fitted values. The scenarios are the "sigma points" `θ̂ +
+//! L w` with `w` at the corners of the cube `{±2}^k` (`k <= 5` directions): the cube
+//! contains the ball of radius 2 in whitened coordinates, so for an error that is close
+//! to linear in `θ` a design that meets the tolerance at the corners meets it for at
+//! least 95.4 % of the rigs the fit allows. With more than five directions the `2k`
+//! points `±2 sqrt(k)` along the axes are used (their convex hull also contains the
+//! radius-2 ball). Monte-Carlo draws are `θ̂ + L ξ`, `ξ ~ N(0, I)`.
+
+use crate::error::InputError;
+use crate::params::Rig;
+use nalgebra::{DMatrix, DVector};
+use std::path::Path;
+
+/// One rig the design must work on.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RigScenario {
+    /// Short name for reports ("nominal", "c_eta-15% s_nh+5%", ...).
+    pub name: String,
+    /// The rig.
+    pub rig: Rig,
+    /// Values of the uncertain parameters in this scenario.
+    pub params: Vec<(String, f64)>,
+}
+
+/// A fit's parameter as the designer uses it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FitParam {
+    /// Rig parameter name.
+    pub name: String,
+    /// Fitted value.
+    pub value: f64,
+    /// Standard deviation in the working space (log or linear), see the module docs.
+    pub sigma: f64,
+    /// Whether the parameter is handled in log space.
+    pub log: bool,
+}
+
+/// The uncertainty a fit leaves: values, working-space standard deviations and the
+/// covariance factor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitCovariance {
+    /// The fitted parameters.
+    pub params: Vec<FitParam>,
+    /// Correlation matrix in the order of `params`.
+    pub correlation: DMatrix<f64>,
+}
+
+/// Where the scenarios come from.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Uncertainty {
+    /// Only the nominal rig.
+    #[default]
+    None,
+    /// Independent relative spreads `(name, rel)`.
+    Spread(Vec<(String, f64)>),
+    /// A fit's covariance.
+    Fit(FitCovariance),
+}
+
+/// Sigma-point radius in whitened coordinates (see the module docs).
+pub const SIGMA_RADIUS: f64 = 2.0;
+/// Largest number of directions whose cube corners are all used.
+pub const MAX_CORNER_DIMS: usize = 5;
+
+/// Parses `NAME=REL,NAME=REL,...`.
+pub fn parse_spread(spec: &str) -> Result<Vec<(String, f64)>, InputError> {
+    let mut out: Vec<(String, f64)> = vec![];
+    for part in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (name, rel) = part.split_once('=').ok_or_else(|| {
+            InputError::new(format!(
+                "--spread '{part}': expected NAME=REL (for example c_eta=0.15)"
+            ))
+        })?;
+        let name = name.trim();
+        let info = Rig::info(name).map_err(|e| e.context("--spread"))?;
+        let rel: f64 = rel.trim().parse().map_err(|_| {
+            InputError::new(format!("--spread {name}: '{}' is not a number", rel.trim()))
+        })?;
+        if !(rel.is_finite() && rel >= 0.0) {
+            return Err(InputError::new(format!(
+                "--spread {name}={rel}: the relative spread must be a finite number >= 0"
+            )));
+        }
+        if info.log_scale && rel >= 1.0 {
+            return Err(InputError::new(format!(
+                "--spread {name}={rel}: a relative spread of 1 or more would make the positive parameter '{name}' zero or negative"
+            )));
+        }
+        if out.iter().any(|(n, _)| n == name) {
+            return Err(InputError::new(format!(
+                "--spread: '{name}' is given twice"
+            )));
+        }
+        out.push((name.to_string(), rel));
+    }
+    if out.is_empty() {
+        return Err(InputError::new(
+            "--spread: expected NAME=REL,... (for example c_eta=0.15,s_nh=0.05)",
+        ));
+    }
+    Ok(out)
+}
+
+fn num(v: &serde_json::Value) -> Option<f64> {
+    v.as_f64().filter(|x| x.is_finite())
+}
+
+impl FitCovariance {
+    /// Reads a FIT.json file (see the module docs for the interpretation).
+    pub fn from_json_file(path: &Path) -> Result<FitCovariance, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            InputError::new(format!("{}: cannot read fit file: {e}", path.display()))
+        })?;
+        FitCovariance::from_json_str(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// Parses FIT.json text.
+    pub fn from_json_str(text: &str) -> Result<FitCovariance, InputError> {
+        let doc: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| InputError::new(format!("malformed JSON: {e}")))?;
+        let Some(params) = doc.get("params").and_then(|p| p.as_object()) else {
+            return Err(InputError::new(
+                "missing object 'params' (NAME: {value, stderr, ci95})",
+            ));
+        };
+        if params.is_empty() {
+            return Err(InputError::new(
+                "'params' is empty: the fit has no free parameter",
+            ));
+        }
+        let mut out = vec![];
+        for (name, entry) in params {
+            let info = Rig::info(name).map_err(|e| e.context("params"))?;
+            let what = format!("params.{name}");
+            let value = entry.get("value").and_then(num).ok_or_else(|| {
+                InputError::new(format!("{what}: missing or non-numeric 'value'"))
+            })?;
+            let log = info.log_scale && value > 0.0;
+            if info.log_scale && value <= 0.0 {
+                return Err(InputError::new(format!(
+                    "{what}: value {value} must be > 0 for this parameter"
+                )));
+            }
+            let stderr = entry.get("stderr").and_then(num);
+            let ci = entry.get("ci95").and_then(|c| c.as_array()).and_then(|a| {
+                match (a.first().and_then(num), a.get(1).and_then(num)) {
+                    (Some(lo), Some(hi)) if hi >= lo => Some((lo, hi)),
+                    _ => None,
+                }
+            });
+            let sigma = match (stderr, ci) {
+                (Some(s), _) if s >= 0.0 => {
+                    if log {
+                        s / value
+                    } else {
+                        s
+                    }
+                }
+                (Some(s), _) => {
+                    return Err(InputError::new(format!("{what}: stderr {s} must be >= 0")))
+                }
+                (None, Some((lo, hi))) => {
+                    if log {
+                        if lo <= 0.0 {
+                            return Err(InputError::new(format!(
+                                "{what}: no stderr, and ci95 [{lo}, {hi}] does not stay positive"
+                            )));
+                        }
+                        (hi / lo).ln() / 3.92
+                    } else {
+                        (hi - lo) / 3.92
+                    }
+                }
+                (None, None) => {
+                    return Err(InputError::new(format!(
+                        "{what}: needs 'stderr' (or 'ci95': [lo, hi])"
+                    )))
+                }
+            };
+            if log && sigma > 1.0 {
+                return Err(InputError::new(format!(
+                    "{what}: stderr {} is more than the value itself; the fit does not determine '{name}'",
+                    sigma * value
+                )));
+            }
+            out.push(FitParam {
+                name: name.clone(),
+                value,
+                sigma,
+                log,
+            });
+        }
+        let n = out.len();
+        let mut corr = DMatrix::<f64>::identity(n, n);
+        if let Some(c) = doc.get("correlation").filter(|c| !c.is_null()) {
+            let names: Vec<String> = c
+                .get("names")
+                .and_then(|v| v.as_array())
+                .ok_or_else(|| InputError::new("correlation: missing array 'names'"))?
+                .iter()
+                .map(|v| v.as_str().map(str::to_string))
+                .collect::<Option<_>>()
+                .ok_or_else(|| InputError::new("correlation: 'names' must be strings"))?;
+            let rows = c
+                .get("matrix")
+                .and_then(|v| v.as_array())
+                .ok_or_else(|| InputError::new("correlation: missing array 'matrix'"))?;
+            let m = names.len();
+            if rows.len() != m {
+                return Err(InputError::new(format!(
+                    "correlation: 'matrix' has {} rows for {m} names",
+                    rows.len()
+                )));
+            }
+            let mut idx = vec![];
+            for nm in &names {
+                let i = out.iter().position(|p| &p.name == nm).ok_or_else(|| {
+                    InputError::new(format!(
+                        "correlation: '{nm}' is not among the fitted params"
+                    ))
+                })?;
+                idx.push(i);
+            }
+            for (r, row) in rows.iter().enumerate() {
+                let row = row.as_array().filter(|a| a.len() == m).ok_or_else(|| {
+                    InputError::new(format!(
+                        "correlation: matrix row {} must have {m} numbers",
+                        r + 1
+                    ))
+                })?;
+                for (c, v) in row.iter().enumerate() {
+                    let v = num(v).ok_or_else(|| {
+                        InputError::new(format!(
+                            "correlation: matrix[{}][{}] is not a number",
+                            r + 1,
+                            c + 1
+                        ))
+                    })?;
+                    if v.abs() > 1.0 + 1e-9 {
+                        return Err(InputError::new(format!(
+                            "correlation: matrix[{}][{}] = {v} lies outside [-1, 1]",
+                            r + 1,
+                            c + 1
+                        )));
+                    }
+                    if r != c {
+                        corr[(idx[r], idx[c])] = v;
+                    }
+                }
+            }
+            for i in 0..n {
+                for j in 0..i {
+                    if (corr[(i, j)] - corr[(j, i)]).abs() > 1e-6 {
+                        return Err(InputError::new(format!(
+                            "correlation: matrix is not symmetric ({} / {})",
+                            out[i].name, out[j].name
+                        )));
+                    }
+                    let a = 0.5 * (corr[(i, j)] + corr[(j, i)]);
+                    corr[(i, j)] = a;
+                    corr[(j, i)] = a;
+                }
+            }
+        }
+        let fit = FitCovariance {
+            params: out,
+            correlation: corr,
+        };
+        fit.factor()?;
+        Ok(fit)
+    }
+
+    /// Covariance of the working-space parameters.
+    pub fn covariance(&self) -> DMatrix<f64> {
+        let s = DVector::from_iterator(self.params.len(), self.params.iter().map(|p| p.sigma));
+        let d = DMatrix::from_diagonal(&s);
+        &d * &self.correlation * &d
+    }
+
+    /// Factor `L` with `Σ = L Lᵀ`, one column per direction with variance.
+    pub fn factor(&self) -> Result<DMatrix<f64>, InputError> {
+        let cov = self.covariance();
+        let n = cov.nrows();
+        let eig = nalgebra::linalg::SymmetricEigen::new(cov);
+        let lmax = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+        let mut cols = vec![];
+        for k in 0..n {
+            let l = eig.eigenvalues[k];
+            if l < -1e-8 * lmax.max(1e-300) {
+                return Err(InputError::new(
+                    "correlation: the matrix is not positive semidefinite (not a correlation matrix)",
+                ));
+            }
+            if l > 1e-12 * lmax && l > 0.0 {
+                cols.push(eig.eigenvectors.column(k) * l.sqrt());
+            }
+        }
+        Ok(if cols.is_empty() {
+            DMatrix::zeros(n, 0)
+        } else {
+            DMatrix::from_columns(&cols)
+        })
+    }
+
+    /// A rig with the working-space point `theta` (deviation from the fitted values).
+    fn rig_at(
+        &self,
+        base: &Rig,
+        theta: &DVector<f64>,
+    ) -> Result<(Rig, Vec<(String, f64)>), InputError> {
+        let mut rig = *base;
+        let mut vals = vec![];
+        for (p, th) in self.params.iter().zip(theta.iter()) {
+            let v = if p.log {
+                p.value * th.exp()
+            } else {
+                p.value + th
+            };
+            rig.set(&p.name, v)
+                .map_err(|e| InputError::new(format!("robust scenario: {e}")))?;
+            vals.push((p.name.clone(), v));
+        }
+        rig.validate()
+            .map_err(|e| InputError::new(format!("robust scenario: {e}")))?;
+        Ok((rig, vals))
+    }
+}
+
+/// Corners of `{-1, 1}^k` in a fixed order (none for `k = 0`: no uncertain direction).
+fn corners(k: usize) -> Vec<Vec<f64>> {
+    if k == 0 {
+        return vec![];
+    }
+    (0..1usize << k)
+        .map(|m| {
+            (0..k)
+                .map(|i| if m >> i & 1 == 1 { 1.0 } else { -1.0 })
+                .collect()
+        })
+        .collect()
+}
+
+fn pct(rel: f64) -> String {
+    let p = rel * 100.0;
+    if (p - p.round()).abs() < 1e-9 {
+        format!("{:+}%", p.round() as i64)
+    } else {
+        format!("{p:+.3}%")
+    }
+}
+
+impl Uncertainty {
+    /// The nominal rig: `base`, with a fit's values when the uncertainty is a fit.
+    pub fn nominal(&self, base: &Rig) -> Result<Rig, InputError> {
+        match self {
+            Uncertainty::Fit(f) => Ok(f.rig_at(base, &DVector::zeros(f.params.len()))?.0),
+            _ => Ok(*base),
+        }
+    }
+
+    /// The scenarios: the nominal rig first, then the corners or sigma points (see the
+    /// module docs).
+    pub fn scenarios(&self, base: &Rig) -> Result<Vec<RigScenario>, InputError> {
+        let nominal = self.nominal(base)?;
+        let mut out = vec![RigScenario {
+            name: "nominal".into(),
+            rig: nominal,
+            params: vec![],
+        }];
+        match self {
+            Uncertainty::None => {}
+            Uncertainty::Spread(spread) => {
+                let spread: Vec<&(String, f64)> = spread.iter().filter(|(_, r)| *r > 0.0).collect();
+                let k = spread.len();
+                let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
+                    corners(k)
+                } else {
+                    (0..2 * k)
+                        .map(|j| {
+                            let mut w = vec![0.0; k];
+                            w[j / 2] = if j % 2 == 0 { -1.0 } else { 1.0 };
+                            w
+                        })
+                        .collect()
+                };
+                for w in points {
+                    let mut rig = nominal;
+                    let mut name = vec![];
+                    let mut vals = vec![];
+                    for ((pname, rel), s) in spread.iter().zip(&w) {
+                        if *s == 0.0 {
+                            continue;
+                        }
+                        let v0 = nominal.get(pname).unwrap_or(0.0);
+                        if v0 == 0.0 {
+                            return Err(InputError::new(format!(
+                                "--spread {pname}: the nominal value is 0, a relative spread cannot move it"
+                            )));
+                        }
+                        let v = v0 * (1.0 + s * rel);
+                        rig.set(pname, v).map_err(|e| e.context("--spread"))?;
+                        name.push(format!("{pname}{}", pct(s * rel)));
+                        vals.push((pname.clone(), v));
+                    }
+                    rig.validate().map_err(|e| e.context("--spread"))?;
+                    out.push(RigScenario {
+                        name: name.join(" "),
+                        rig,
+                        params: vals,
+                    });
+                }
+            }
+            Uncertainty::Fit(fit) => {
+                let l = fit.factor()?;
+                let k = l.ncols();
+                let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
+                    corners(k)
+                        .into_iter()
+                        .map(|c| c.into_iter().map(|s| s * SIGMA_RADIUS).collect())
+                        .collect()
+                } else {
+                    let a = SIGMA_RADIUS * (k as f64).sqrt();
+                    (0..2 * k)
+                        .map(|j| {
+                            let mut w = vec![0.0; k];
+                            w[j / 2] = if j % 2 == 0 { -a } else { a };
+                            w
+                        })
+                        .collect()
+                };
+                for w in points {
+                    let wv = DVector::from_vec(w.clone());
+                    let theta = &l * wv;
+                    let (rig, vals) = fit.rig_at(&nominal, &theta)?;
+                    let name = format!(
+                        "sigma({})",
+                        w.iter()
+                            .map(|x| format!("{x:+.3}")
+                                .trim_end_matches('0')
+                                .trim_end_matches('.')
+                                .to_string())
+                            .collect::<Vec<_>>()
+                            .join(",")
+                    );
+                    out.push(RigScenario {
+                        name,
+                        rig,
+                        params: vals,
+                    });
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// `n` rigs drawn from the uncertainty with a fixed seed: Gaussian in the working
+    /// space for a fit, uniform in the box for a spread, the nominal rig otherwise.
+    /// Draws that violate a parameter's rule are redrawn (at most 100 times each).
+    pub fn sample(&self, base: &Rig, n: usize, seed: u64) -> Result<Vec<Rig>, InputError> {
+        let nominal = self.nominal(base)?;
+        let factor = match self {
+            Uncertainty::Fit(fit) => Some(fit.factor()?),
+            _ => None,
+        };
+        let mut rng = SplitMix64(seed);
+        let mut out = Vec::with_capacity(n);
+        for _ in 0..n {
+            let mut tries = 0;
+            loop {
+                tries += 1;
+                let drawn = match self {
+                    Uncertainty::None => Ok(nominal),
+                    Uncertainty::Spread(spread) => {
+                        let mut rig = nominal;
+                        let mut ok = Ok(());
+                        for (pname, rel) in spread {
+                            let v0 = nominal.get(pname).unwrap_or(0.0);
+                            let v = v0 * (1.0 + rel * (2.0 * rng.uniform() - 1.0));
+                            if let Err(e) = rig.set(pname, v) {
+                                ok = Err(e);
+                            }
+                        }
+                        ok.and_then(|_| rig.validate()).map(|_| rig)
+                    }
+                    Uncertainty::Fit(fit) => {
+                        let l = factor.as_ref().expect("factor of a fit");
+                        let xi =
+                            DVector::from_iterator(l.ncols(), (0..l.ncols()).map(|_| rng.normal()));
+                        let theta = l * xi;
+                        fit.rig_at(&nominal, &theta).map(|r| r.0)
+                    }
+                };
+                match drawn {
+                    Ok(r) => {
+                        out.push(r);
+                        break;
+                    }
+                    Err(e) if tries >= 100 => return Err(e),
+                    Err(_) => continue,
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Names of the uncertain parameters.
+    pub fn names(&self) -> Vec<String> {
+        match self {
+            Uncertainty::None => vec![],
+            Uncertainty::Spread(s) => s.iter().map(|(n, _)| n.clone()).collect(),
+            Uncertainty::Fit(f) => f.params.iter().map(|p| p.name.clone()).collect(),
+        }
+    }
+}
+
+/// A small, fixed-seed generator (SplitMix64): reproducible draws without a dependency.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
+
+impl SplitMix64 {
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `(0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FIT: &str = r#"{"params": {"c_eta": {"value": 250.0, "stderr": 25.0, "ci95": [205, 305]},
+        "s_nh": {"value": 4.0e-6, "stderr": 8.0e-8, "ci95": [3.84e-6, 4.16e-6]}},
+        "correlation": {"names": ["c_eta", "s_nh"], "matrix": [[1, 0.5], [0.5, 1]]},
+        "rmse_position_m": 1e-5, "converged": true}"#;
+
+    #[test]
+    fn spread_corners_and_names() {
+        let u = Uncertainty::Spread(parse_spread("c_eta=0.15, s_nh=0.05").unwrap());
+        let sc = u.scenarios(&Rig::reference()).unwrap();
+        assert_eq!(sc.len(), 5);
+        assert_eq!(sc[0].name, "nominal");
+        assert!(
+            sc.iter().any(|s| s.name == "c_eta-15% s_nh+5%"),
+            "{:?}",
+            sc.iter().map(|s| &s.name).collect::<Vec<_>>()
+        );
+        let lo = sc.iter().find(|s| s.name == "c_eta-15% s_nh-5%").unwrap();
+        assert!(
+            (lo.rig.c_eta - 255.0).abs() < 1e-9 && (lo.rig.s_nh - 3.93e-6 * 0.95).abs() < 1e-18
+        );
+    }
+
+    #[test]
+    fn no_uncertain_direction_means_nominal_only() {
+        let u = Uncertainty::Spread(parse_spread("c_eta=0").unwrap());
+        assert_eq!(u.scenarios(&Rig::reference()).unwrap().len(), 1);
+        let f = FitCovariance::from_json_str(
+            &FIT.replace("\"stderr\": 25.0", "\"stderr\": 0.0")
+                .replace("\"stderr\": 8.0e-8", "\"stderr\": 0.0"),
+        )
+        .unwrap();
+        assert_eq!(
+            Uncertainty::Fit(f)
+                .scenarios(&Rig::reference())
+                .unwrap()
+                .len(),
+            1
+        );
+    }
+
+    #[test]
+    fn spread_errors_name_the_problem() {
+        assert!(parse_spread("c_etta=0.1")
+            .unwrap_err()
+            .to_string()
+            .contains("did you mean 'c_eta'"));
+        assert!(parse_spread("c_eta=1.5")
+            .unwrap_err()
+            .to_string()
+            .contains("zero or negative"));
+        assert!(parse_spread("c_eta")
+            .unwrap_err()
+            .to_string()
+            .contains("NAME=REL"));
+        let u = Uncertainty::Spread(parse_spread("f_r=0.1").unwrap());
+        assert!(u
+            .scenarios(&Rig::reference())
+            .unwrap_err()
+            .to_string()
+            .contains("nominal value is 0"));
+    }
+
+    #[test]
+    fn fit_covariance_in_log_space() {
+        let f = FitCovariance::from_json_str(FIT).unwrap();
+        assert_eq!(f.params.len(), 2);
+        let c = f.params.iter().find(|p| p.name == "c_eta").unwrap();
+        assert!(c.log && (c.sigma - 0.1).abs() < 1e-12);
+        let cov = f.covariance();
+        assert!((cov[(0, 1)] - 0.5 * 0.1 * 0.02).abs() < 1e-12);
+        let l = f.factor().unwrap();
+        assert!((&l * l.transpose() - &cov).abs().max() < 1e-14);
+        let u = Uncertainty::Fit(f);
+        let nominal = u.nominal(&Rig::reference()).unwrap();
+        assert_eq!(nominal.c_eta, 250.0);
+        let sc = u.scenarios(&Rig::reference()).unwrap();
+        assert_eq!(sc.len(), 5);
+        // Monte-Carlo draws: log-mean and log-spread of c_eta close to the fit's.
+        let draws = u.sample(&Rig::reference(), 4000, 7).unwrap();
+        let logs: Vec<f64> = draws.iter().map(|r| (r.c_eta / 250.0).ln()).collect();
+        let mean = logs.iter().sum::<f64>() / logs.len() as f64;
+        let sd = (logs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / logs.len() as f64).sqrt();
+        assert!(mean.abs() < 0.01 && (sd - 0.1).abs() < 0.01, "{mean} {sd}");
+    }
+
+    #[test]
+    fn fit_errors_name_the_place() {
+        let bad = FIT.replace(
+            "\"c_eta\": {\"value\": 250.0, \"stderr\": 25.0,",
+            "\"c_eta\": {\"value\": 250.0,",
+        );
+        // stderr falls back on ci95
+        let f = FitCovariance::from_json_str(&bad).unwrap();
+        assert!((f.params[0].sigma - (305.0f64 / 205.0).ln() / 3.92).abs() < 1e-12);
+        let bad = FIT.replace("[[1, 0.5], [0.5, 1]]", "[[1, 0.5], [0.2, 1]]");
+        assert!(FitCovariance::from_json_str(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("not symmetric"));
+        let bad = FIT.replace("[[1, 0.5], [0.5, 1]]", "[[1, 1.5], [1.5, 1]]");
+        assert!(FitCovariance::from_json_str(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("outside [-1, 1]"));
+        let bad = FIT.replace(
+            "\"names\": [\"c_eta\", \"s_nh\"]",
+            "\"names\": [\"c_eta\", \"e_oil\"]",
+        );
+        assert!(FitCovariance::from_json_str(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("'e_oil' is not among"));
+        assert!(FitCovariance::from_json_str("{")
+            .unwrap_err()
+            .to_string()
+            .contains("malformed JSON"));
+    }
+}
