@@ -54,6 +54,71 @@ pub struct Model {
     /// `R T_a`.
     rt: f64,
     flow: FlowLaw,
+    /// Free air entrained in the oil (an effect of real rigs, off by default).
+    air: Option<EntrainedAir>,
+}
+
+/// Free air entrained in the oil: bubbles that make the effective bulk modulus depend on
+/// the pressure. Real rigs have it, the model of SPEC §1 (constant `e_oil`) does not, so
+/// it is not a rig parameter of SPEC §3; the rig emulator (`pneuhyd synth`) uses it to
+/// make traces the fitted model cannot match exactly.
+///
+/// With `a` the volume of free air per volume of oil at the reference pressure `p_ref`,
+/// the bubbles compressed polytropically (`p V^n` constant) and the oil with modulus
+/// `E_oil`, the mixture's modulus `E = -V dp/dV` is, to first order in `a`,
+///
+/// ```text
+/// E(p) = E_oil / (1 + g(p)),    g(p) = a (p_ref / p)^(1/n) E_oil / (n p)
+/// ```
+///
+/// so `E -> E_oil` as `a -> 0` or `p -> infinity`, and `E -> 0` as `p -> 0`. Below
+/// `p = 0` (never admissible) `E = 0`, which keeps `E` and `dE/dp` continuous.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EntrainedAir {
+    /// Free-air volume per oil volume at `p_ref`, `a >= 0`.
+    pub fraction: f64,
+    /// Reference pressure of `fraction`, Pa absolute.
+    pub p_ref: f64,
+    /// Polytropic exponent of the bubbles' compression, `n >= 1`.
+    pub n: f64,
+}
+
+impl EntrainedAir {
+    /// Air fraction `a` measured at the rig's atmospheric pressure, compressed
+    /// adiabatically with the rig's `chi` (fast pressure changes).
+    pub fn for_rig(fraction: f64, rig: &Rig) -> EntrainedAir {
+        EntrainedAir {
+            fraction,
+            p_ref: rig.p_0,
+            n: rig.chi,
+        }
+    }
+
+    /// The effective modulus `E(p)` and its derivative `dE/dp` for an oil modulus `e_oil`.
+    ///
+    /// `dE/dp = E (1 + 1/n) g / (p (1 + g))`, from `dg/dp = -(1 + 1/n) g / p`.
+    #[inline]
+    pub fn modulus(&self, e_oil: f64, p: f64) -> (f64, f64) {
+        if self.fraction == 0.0 {
+            return (e_oil, 0.0);
+        }
+        if p <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let g = self.fraction * (self.p_ref / p).powf(1.0 / self.n) * e_oil / (self.n * p);
+        let e = e_oil / (1.0 + g);
+        (e, e * (1.0 + 1.0 / self.n) * g / (p * (1.0 + g)))
+    }
+
+    /// `integral of dp / E(p)` from `p_1` to `p_2` without the oil's own term
+    /// `(p_2 - p_1) / E_oil`: `a ((p_ref / p_1)^(1/n) - (p_ref / p_2)^(1/n))`.
+    pub fn compliance_integral(&self, p_1: f64, p_2: f64) -> f64 {
+        if self.fraction == 0.0 {
+            return 0.0;
+        }
+        let k = 1.0 / self.n;
+        self.fraction * ((self.p_ref / p_1).powf(k) - (self.p_ref / p_2).powf(k))
+    }
 }
 
 /// The valve's normalised flow function `N(z)` with its constants.
@@ -169,6 +234,30 @@ impl Model {
             c_throttle: rig.s_nh * (2.0 / rig.rho).sqrt(),
             rt: rig.r_gas * rig.t_a_k,
             flow: FlowLaw::new(chi, rig.z_lam),
+            air: None,
+        }
+    }
+
+    /// The same model with free air entrained in the oil (see [`EntrainedAir`]): the
+    /// hydraulic chambers use `E(p_h1)` and `E(p_h2)` instead of the constant `e_oil`.
+    /// A fraction of 0 gives back the constant-modulus model exactly.
+    pub fn with_air(mut self, air: EntrainedAir) -> Model {
+        self.air = (air.fraction != 0.0).then_some(air);
+        self
+    }
+
+    /// The entrained air, if any.
+    pub fn air(&self) -> Option<EntrainedAir> {
+        self.air
+    }
+
+    /// Effective bulk modulus of the oil at pressure `p` and its derivative `dE/dp`:
+    /// `(e_oil, 0)` without entrained air.
+    #[inline]
+    pub fn modulus(&self, p: f64) -> (f64, f64) {
+        match &self.air {
+            None => (self.rig.e_oil, 0.0),
+            Some(a) => a.modulus(self.rig.e_oil, p),
         }
     }
 
@@ -250,11 +339,13 @@ impl Model {
             _ => (0.0, 0.0),
         };
         let sv = r.s_h * v;
+        let e1 = self.modulus(x[PH1]).0;
+        let e2 = self.modulus(x[PH2]).0;
         State::new(
             dy,
             dv,
-            r.e_oil / vh1 * (sv - q),
-            r.e_oil / vh2 * (q - sv),
+            e1 / vh1 * (sv - q),
+            e2 / vh2 * (q - sv),
             r.chi / vp1 * (m1 * self.rt - x[PP1] * r.s_p * v),
             r.chi / vp2 * (x[PP2] * r.s_p * v - m2 * self.rt),
         )
@@ -284,16 +375,18 @@ impl Model {
             j[(V, PP2)] = -r.s_p / r.m_r;
         }
         let sv = r.s_h * v;
-        let f2 = r.e_oil / vh1 * (sv - q);
-        let f3 = r.e_oil / vh2 * (q - sv);
+        let (e1, de1) = self.modulus(x[PH1]);
+        let (e2, de2) = self.modulus(x[PH2]);
+        let f2 = e1 / vh1 * (sv - q);
+        let f3 = e2 / vh2 * (q - sv);
         j[(PH1, Y)] = f2 * r.s_h / vh1;
-        j[(PH1, V)] = r.e_oil * r.s_h / vh1;
-        j[(PH1, PH1)] = -r.e_oil / vh1 * dq;
-        j[(PH1, PH2)] = r.e_oil / vh1 * dq;
+        j[(PH1, V)] = e1 * r.s_h / vh1;
+        j[(PH1, PH1)] = -e1 / vh1 * dq + de1 / vh1 * (sv - q);
+        j[(PH1, PH2)] = e1 / vh1 * dq;
         j[(PH2, Y)] = -f3 * r.s_h / vh2;
-        j[(PH2, V)] = -r.e_oil * r.s_h / vh2;
-        j[(PH2, PH1)] = r.e_oil / vh2 * dq;
-        j[(PH2, PH2)] = -r.e_oil / vh2 * dq;
+        j[(PH2, V)] = -e2 * r.s_h / vh2;
+        j[(PH2, PH1)] = e2 / vh2 * dq;
+        j[(PH2, PH2)] = -e2 / vh2 * dq + de2 / vh2 * (q - sv);
         let f4 = r.chi / vp1 * (m1 * self.rt - x[PP1] * r.s_p * v);
         let f5 = r.chi / vp2 * (x[PP2] * r.s_p * v - m2 * self.rt);
         j[(PP1, Y)] = -f4 * r.s_p / vp1;
@@ -310,8 +403,8 @@ impl Model {
             }
         }
         let mut f_u = State::zeros();
-        f_u[PH1] = -r.e_oil / vh1 * q_u;
-        f_u[PH2] = r.e_oil / vh2 * q_u;
+        f_u[PH1] = -e1 / vh1 * q_u;
+        f_u[PH2] = e2 / vh2 * q_u;
         (j, f_u)
     }
 
@@ -330,7 +423,8 @@ impl Model {
         State::new(y0, 0.0, ph1, ph2, pp1, pp2)
     }
 
-    /// Stiffness of the locked oil column, `E S_H² (1/V_H1 + 1/V_H2)`, N/m.
+    /// Stiffness of the locked oil column at the oil modulus, `E S_H² (1/V_H1 + 1/V_H2)`,
+    /// N/m (entrained air, if any, is not included: its modulus depends on the pressures).
     pub fn oil_stiffness(&self, y: f64) -> f64 {
         let (vh1, vh2, _, _) = self.volumes(y);
         self.rig.e_oil * self.rig.s_h * self.rig.s_h * (1.0 / vh1 + 1.0 / vh2)
@@ -339,16 +433,19 @@ impl Model {
     /// Oil held in each hydraulic chamber, referred to the precharge pressure:
     /// `(V_H1 exp((p_h1 - p_hc)/E), V_H2 exp((p_h2 - p_hc)/E))`, m³.
     ///
-    /// With a constant bulk modulus a fixed amount of oil obeys `dp = -E dV/V`, so each
-    /// value is constant while the throttle is shut (`q = 0`); with flow, oil moves from
-    /// one to the other. Used by the conservation tests of the locked load.
+    /// A fixed amount of oil obeys `dp = -E(p) dV/V`, so `V exp(integral of dp/E)` from
+    /// `p_hc` is constant while the throttle is shut (`q = 0`); with flow, oil moves from
+    /// one to the other. With entrained air the integral gains the bubbles' term (see
+    /// [`EntrainedAir::compliance_integral`]). Used by the conservation tests of the
+    /// locked load.
     pub fn oil_content(&self, x: &State) -> (f64, f64) {
         let (vh1, vh2, _, _) = self.volumes(x[Y]);
         let e = self.rig.e_oil;
         let p = self.rig.p_hc;
+        let air = |ph: f64| self.air.map_or(0.0, |a| a.compliance_integral(p, ph));
         (
-            vh1 * ((x[PH1] - p) / e).exp(),
-            vh2 * ((x[PH2] - p) / e).exp(),
+            vh1 * ((x[PH1] - p) / e + air(x[PH1])).exp(),
+            vh2 * ((x[PH2] - p) / e + air(x[PH2])).exp(),
         )
     }
 
@@ -452,6 +549,94 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn jacobian_with_entrained_air_matches_finite_differences() {
+        for valve in [1i8, -1] {
+            let mut rig = Rig::reference();
+            rig.f_c = 15.0;
+            let m = Model::new(rig, valve).with_air(EntrainedAir::for_rig(0.004, &rig));
+            for x in sample_states() {
+                for &u in &[0.0, 0.37, 1.0] {
+                    let (j, f_u) = m.jacobian(u, Motion::Free, &x);
+                    for k in 0..6 {
+                        let h = 1e-6 * [1e-3, 1e-3, 1e5, 1e5, 1e5, 1e5][k];
+                        let mut xp = x;
+                        let mut xm = x;
+                        xp[k] += h;
+                        xm[k] -= h;
+                        let col =
+                            (m.rhs(u, Motion::Free, &xp) - m.rhs(u, Motion::Free, &xm)) / (2.0 * h);
+                        for i in 0..6 {
+                            let (want, got) = (col[i], j[(i, k)]);
+                            let tol = 1e-5 * want.abs().max(1e-6 * j.row(i).abs().max());
+                            assert!(
+                                (got - want).abs() <= tol,
+                                "valve {valve} u {u} J[{i},{k}] = {got}, fd {want}, x = {x:?}"
+                            );
+                        }
+                    }
+                    let h = 1e-7;
+                    let du = (m.rhs(u + h, Motion::Free, &x) - m.rhs(u - h, Motion::Free, &x))
+                        / (2.0 * h);
+                    for i in 0..6 {
+                        assert!((du[i] - f_u[i]).abs() <= 1e-6 * du[i].abs().max(1e-9));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn entrained_air_modulus_reduces_to_e_oil_and_has_the_right_slope() {
+        let rig = Rig::reference();
+        let none = EntrainedAir::for_rig(0.0, &rig);
+        for p in [1e4, 2.2e5, 5.35e5, 2e6] {
+            assert_eq!(none.modulus(rig.e_oil, p), (rig.e_oil, 0.0));
+        }
+        // A zero fraction leaves the model bit for bit as it was.
+        let plain = Model::new(rig, 1);
+        let zero = Model::new(rig, 1).with_air(none);
+        assert!(zero.air().is_none());
+        for x in sample_states() {
+            assert_eq!(
+                plain.rhs(0.4, Motion::Free, &x),
+                zero.rhs(0.4, Motion::Free, &x)
+            );
+        }
+        let air = EntrainedAir::for_rig(0.002, &rig);
+        let mut prev = 0.0;
+        for p in [5e4, 1e5, 2.2e5, 5.35e5, 1e6, 1e7, 1e9] {
+            let (e, de) = air.modulus(rig.e_oil, p);
+            assert!(e > prev && e < rig.e_oil && de > 0.0, "p = {p}: E = {e}");
+            prev = e;
+            let h = 1e-4 * p;
+            let fd =
+                (air.modulus(rig.e_oil, p + h).0 - air.modulus(rig.e_oil, p - h).0) / (2.0 * h);
+            assert!((fd - de).abs() < 1e-6 * de, "p = {p}: {de} vs fd {fd}");
+        }
+        // Large pressures squeeze the bubbles away; tiny fractions vanish smoothly.
+        assert!((air.modulus(rig.e_oil, 1e9).0 / rig.e_oil - 1.0).abs() < 1e-4);
+        let tiny = EntrainedAir::for_rig(1e-12, &rig);
+        assert!((tiny.modulus(rig.e_oil, 2.2e5).0 / rig.e_oil - 1.0).abs() < 1e-8);
+        // Continuous to zero at p = 0.
+        assert!(air.modulus(rig.e_oil, 1.0).0 < 1e-9 * rig.e_oil);
+        assert_eq!(air.modulus(rig.e_oil, -5.0), (0.0, 0.0));
+    }
+
+    #[test]
+    fn closed_throttle_conserves_oil_with_entrained_air() {
+        let rig = Rig::reference();
+        let m = Model::new(rig, 1).with_air(EntrainedAir::for_rig(0.003, &rig));
+        let x = State::new(0.2, 0.05, 5.3e5, 2.2e5, 6.9e5, 1.02e5);
+        let dx = m.rhs(0.0, Motion::Free, &x);
+        let h = 1e-6;
+        let a = m.oil_content(&(x + dx * h));
+        let b = m.oil_content(&(x - dx * h));
+        let flux = m.rig.s_h * x[V];
+        assert!(((a.0 - b.0) / (2.0 * h)).abs() < 1e-7 * flux);
+        assert!(((a.1 - b.1) / (2.0 * h)).abs() < 1e-7 * flux);
     }
 
     #[test]

@@ -184,7 +184,21 @@ pub fn simulate(
     times: &[f64],
     opts: &SimOptions,
 ) -> Result<SimResult, SimError> {
-    let model = Model::new(*rig, start.valve);
+    simulate_model(&Model::new(*rig, start.valve), law, start, times, opts)
+}
+
+/// [`simulate`] for a prepared [`Model`], for plants beyond the rig parameters (for
+/// example [`Model::with_air`]). The model's valve direction must be `start.valve`.
+pub fn simulate_model(
+    model: &Model,
+    law: &Law,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
+    debug_assert_eq!(model.valve, if start.valve >= 0 { 1 } else { -1 });
+    let model = *model;
+    let rig = &model.rig;
     let t_end = times.last().copied().unwrap_or(0.0);
     let mut x = model.initial_state(start.y0);
     let mut law_state = LawState::new(law, start.valve);
