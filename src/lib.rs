@@ -7,6 +7,8 @@
 //! The model is the physically consistent form of the seed paper's equations, fixed in
 //! `SPEC.md` §1: [`model`] holds the equations, [`law`] the throttle laws, [`integrator`]
 //! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
+//! [`synth`] emulates a measuring rig on top of them (noise, quantisation, spool lag,
+//! entrained air, sensor delay) for the synthetic datasets of `datasets/`.
 
 pub mod cli;
 pub mod error;
@@ -18,4 +20,5 @@ pub mod params;
 pub mod record;
 pub mod scenarios;
 pub mod simulate;
+pub mod synth;
 pub mod trace;

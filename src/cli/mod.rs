@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 mod bench;
 mod simulate;
+mod synth;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
 #[derive(Debug, Parser)]
@@ -23,6 +24,9 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
     Bench(bench::BenchArgs),
+    /// Emulate a measuring rig: a measured-like trace (sensor noise, offsets and
+    /// quantisation; optional spool lag, entrained air, sensor delay) of an experiment.
+    Synth(synth::SynthArgs),
 }
 
 /// Options every command takes: the rig file and overrides.
@@ -50,11 +54,7 @@ impl RigArgs {
 
 /// Parses the command line, runs the command and returns the exit status.
 pub fn main() -> i32 {
-    let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Simulate(a) => simulate::run(a),
-        Command::Bench(a) => bench::run(a),
-    };
+    let result = dispatch(Cli::parse());
     match result {
         Ok(code) => code,
         Err(e) => {
@@ -62,6 +62,26 @@ pub fn main() -> i32 {
             e.exit_code()
         }
     }
+}
+
+fn dispatch(cli: Cli) -> CmdResult {
+    match cli.command {
+        Command::Simulate(a) => simulate::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Synth(a) => synth::run(a),
+    }
+}
+
+/// Runs a command line (`args[0]` the program name) in this process, for tests that
+/// replay documented commands; a malformed command line is an [`InputError`].
+pub fn run_from<I, T>(args: I) -> CmdResult
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = Cli::try_parse_from(args)
+        .map_err(|e| InputError::new(crate::params::one_line(&e.to_string())))?;
+    dispatch(cli)
 }
 
 /// Result of a command: its exit status.

@@ -1,0 +1,203 @@
+//! `pneuhyd synth --experiment EXP.toml --out TRACE.csv --seed N`: a measured-like trace
+//! from the rig emulator (see [`crate::synth`]).
+
+use super::{CmdResult, RigArgs};
+use crate::error::InputError;
+use crate::experiment::Experiment;
+use crate::params::suggest;
+use crate::synth::{synthesize, SynthOptions};
+use crate::trace::{write_trace, Channel};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// Experiment file: a [law] table and a [run] table (y0, valve, t_end, rate_hz), as
+    /// for `simulate`.
+    #[arg(long, value_name = "EXP.toml")]
+    experiment: PathBuf,
+    /// Output trace (CSV of SPEC §4, pressures in Pa); written atomically.
+    #[arg(long, value_name = "TRACE.csv")]
+    out: PathBuf,
+    /// Seed of every random number in the trace: the same inputs and seed give the
+    /// same bytes.
+    #[arg(long, value_name = "N")]
+    seed: u64,
+    /// Rig name written as `# rig = NAME` (the group key of `calibrate`); default: the
+    /// rig file's name without its extension, none without --rig.
+    #[arg(long, value_name = "NAME")]
+    rig_name: Option<String>,
+    /// DAQ rate, Hz; default: the experiment's rate_hz.
+    #[arg(long, value_name = "HZ")]
+    rate: Option<f64>,
+    /// Standard deviation of the position sensor's noise, m.
+    #[arg(long, value_name = "M", default_value_t = 5e-6)]
+    position_noise: f64,
+    /// Resolution of the position sensor, m (0 = none).
+    #[arg(long, value_name = "M", default_value_t = 1e-6)]
+    position_step: f64,
+    /// Standard deviation of the pressure sensors' noise, Pa.
+    #[arg(long, value_name = "PA", default_value_t = 500.0)]
+    pressure_noise: f64,
+    /// Standard deviation of each pressure sensor's offset, drawn once per trace, Pa.
+    #[arg(long, value_name = "PA", default_value_t = 1000.0)]
+    pressure_offset: f64,
+    /// Resolution of the pressure sensors, Pa (0 = none).
+    #[arg(long, value_name = "PA", default_value_t = 1.0)]
+    pressure_step: f64,
+    /// Resolution of the logged throttle command (0 = none).
+    #[arg(long, value_name = "U", default_value_t = 1e-5)]
+    throttle_step: f64,
+    /// Time constant of the throttle spool's first-order lag behind its command,
+    /// `tau du_s/dt = u_cmd - u_s`, s (0 = none). The trace logs the command.
+    #[arg(long, value_name = "TAU", default_value_t = 0.0)]
+    spool_lag: f64,
+    /// Free air entrained in the oil, volume per oil volume at p_0: the bulk modulus
+    /// becomes `E(p) = e_oil / (1 + a (p_0/p)^(1/chi) e_oil / (chi p))` (0 = pure oil).
+    #[arg(long, value_name = "A", default_value_t = 0.0)]
+    air_fraction: f64,
+    /// Delay of every sensor behind the plant, s; the controller's position triggers
+    /// act on the delayed reading (0 = none).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    sensor_delay: f64,
+    /// Channels to leave out, comma-separated: throttle, velocity, p_h1, p_h2, p_p1,
+    /// p_p2.
+    #[arg(long, value_name = "CHANNELS", value_delimiter = ',')]
+    drop: Vec<String>,
+    /// Also write the plant's velocity (noise-free) as velocity_m_s; a real rig has no
+    /// velocity sensor, so it is left out by default.
+    #[arg(long)]
+    velocity: bool,
+    /// Relative tolerance of the plant's integration.
+    #[arg(long, default_value_t = crate::simulate::DEFAULT_RTOL)]
+    rtol: f64,
+    #[command(flatten)]
+    rig: RigArgs,
+}
+
+impl SynthArgs {
+    /// The emulator's settings these flags describe.
+    fn options(&self) -> Result<SynthOptions, InputError> {
+        let mut drop = vec![];
+        for name in &self.drop {
+            let name = name.trim();
+            let names = Channel::ALL.map(|c| c.name());
+            let c = Channel::from_name(name).ok_or_else(|| {
+                InputError::new(format!(
+                    "--drop: unknown channel '{name}'{} (throttle, velocity, p_h1, p_h2, p_p1 or p_p2)",
+                    suggest(name, names.into_iter())
+                ))
+            })?;
+            if !drop.contains(&c) {
+                drop.push(c);
+            }
+        }
+        let rig_name = self.rig_name.clone().or_else(|| {
+            self.rig
+                .rig
+                .as_ref()
+                .and_then(|p| p.file_stem())
+                .map(|s| s.to_string_lossy().into_owned())
+        });
+        Ok(SynthOptions {
+            seed: self.seed,
+            rig_name,
+            rate_hz: self.rate,
+            position_noise: self.position_noise,
+            position_step: self.position_step,
+            pressure_noise: self.pressure_noise,
+            pressure_offset: self.pressure_offset,
+            pressure_step: self.pressure_step,
+            throttle_step: self.throttle_step,
+            sensor_delay: self.sensor_delay,
+            spool_lag: self.spool_lag,
+            air_fraction: self.air_fraction,
+            drop,
+            velocity: self.velocity,
+            rtol: self.rtol,
+        })
+    }
+}
+
+pub fn run(a: SynthArgs) -> CmdResult {
+    let rig = a.rig.load()?;
+    let exp = Experiment::from_file(&a.experiment)?;
+    exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
+    let opts = a.options()?;
+    for w in exp.law.speed_warnings() {
+        eprintln!("pneuhyd: warning: {}: {w}", a.experiment.display());
+    }
+    let mut trace = synthesize(&rig, &exp, &opts)?;
+    trace.source = a.out.display().to_string();
+    write_trace(&a.out, &trace)?;
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        a: SynthArgs,
+    }
+
+    #[test]
+    fn flag_defaults_are_the_library_defaults() {
+        let w = Wrap::parse_from([
+            "x",
+            "--experiment",
+            "e.toml",
+            "--out",
+            "o.csv",
+            "--seed",
+            "4",
+        ]);
+        let o = w.a.options().unwrap();
+        assert_eq!(
+            o,
+            SynthOptions {
+                seed: 4,
+                ..SynthOptions::default()
+            }
+        );
+    }
+
+    #[test]
+    fn drop_names_are_checked_and_rig_name_defaults_to_the_file_stem() {
+        let w = Wrap::parse_from([
+            "x",
+            "--experiment",
+            "e.toml",
+            "--out",
+            "o.csv",
+            "--seed",
+            "1",
+            "--rig",
+            "datasets/rigs/B.toml",
+            "--drop",
+            "p_h1,P_H2",
+        ]);
+        let o = w.a.options().unwrap();
+        assert_eq!(o.drop, vec![Channel::PH1, Channel::PH2]);
+        assert_eq!(o.rig_name.as_deref(), Some("B"));
+        let w = Wrap::parse_from([
+            "x",
+            "--experiment",
+            "e.toml",
+            "--out",
+            "o.csv",
+            "--seed",
+            "1",
+            "--drop",
+            "p_hl",
+        ]);
+        let e = w.a.options().unwrap_err().to_string();
+        assert!(
+            e.contains("unknown channel 'p_hl'") && e.contains("did you mean"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,368 @@
+//! The rig emulator behind `pneuhyd synth`: measured-like traces from a rig and an
+//! experiment, for testing the fitter and the calibrator on data whose truth is known.
+//!
+//! A trace is made in two stages. The **plant** is the model of SPEC §1, optionally with
+//! effects that a real rig has and the fitted model does not (see [`effects`]): a
+//! first-order lag of the throttle spool behind its command, a pressure-dependent bulk
+//! modulus from entrained air ([`crate::model::EntrainedAir`]) and a sensor delay. The
+//! **data logger** then samples it at the DAQ rate like a rig's sensors do:
+//!
+//! ```text
+//! position_m(t_k) = Q(y(t_k - d) + sigma_y n_k,         q_y)     (encoder)
+//! p_*_pa(t_k)     = Q(p_*(t_k - d) + o_* + sigma_p n_k,  q_p)     (pressure sensors)
+//! throttle_u(t_k) = Q(u_cmd(t_k),                        q_u)     (the command, as logged)
+//! ```
+//!
+//! with `t_k = k / rate`, `n_k` independent standard normals, `o_*` one offset per sensor
+//! and trace drawn from `N(0, sigma_o^2)`, `Q(x, q)` rounding to a multiple of `q`, the
+//! plant at rest before the start (`y(t) = y(0)` for `t < 0`). Velocity is not measured
+//! by default (a rig has no velocity sensor). Every random number comes from the
+//! in-house generator of [`noise`] seeded by [`SynthOptions::seed`], so the same inputs
+//! give the same bytes.
+
+pub mod effects;
+pub mod noise;
+
+use crate::error::{Error, InputError, SimError};
+use crate::experiment::Experiment;
+use crate::law::Law;
+use crate::model::{EntrainedAir, Model, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::params::Rig;
+use crate::record::law_meta;
+use crate::simulate::{sample_times, simulate_model, SimOptions, DEFAULT_RTOL};
+use crate::trace::{Channel, Trace};
+use effects::{detect_fire, quantise, realise_command, spool_lag};
+use noise::Rng;
+
+/// Settings of the emulated rig's sensors and effects. The defaults are a plausible
+/// test rig: a 1 µm encoder with 5 µm noise, pressure sensors with 500 Pa noise and
+/// offsets of about 1000 Pa, a 1 Pa ADC, a 1 kHz DAQ, no plant effects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthOptions {
+    /// Seed of every random number of the trace.
+    pub seed: u64,
+    /// Written as `# rig = NAME`, the key that groups traces of one rig in a calibration.
+    pub rig_name: Option<String>,
+    /// DAQ rate, Hz; `None` = the experiment's `rate_hz`.
+    pub rate_hz: Option<f64>,
+    /// Standard deviation of the position noise, m.
+    pub position_noise: f64,
+    /// Quantisation step of the position sensor, m (0 = none).
+    pub position_step: f64,
+    /// Standard deviation of the pressure noise, Pa.
+    pub pressure_noise: f64,
+    /// Standard deviation of each pressure sensor's offset (one draw per trace), Pa.
+    pub pressure_offset: f64,
+    /// Quantisation step of the pressure sensors, Pa (0 = none).
+    pub pressure_step: f64,
+    /// Quantisation step of the logged throttle command (0 = none).
+    pub throttle_step: f64,
+    /// Delay of every sensor behind the plant, s; the controller acts on the delayed
+    /// position too.
+    pub sensor_delay: f64,
+    /// Time constant of the throttle spool's first-order lag behind its command, s.
+    pub spool_lag: f64,
+    /// Free air per oil volume at `p_0` (see [`EntrainedAir`]); 0 = pure oil.
+    pub air_fraction: f64,
+    /// Channels left out of the trace (`throttle`, `velocity`, `p_h1`, ...).
+    pub drop: Vec<Channel>,
+    /// Whether to write the plant's velocity (noise-free) as `velocity_m_s`.
+    pub velocity: bool,
+    /// Relative tolerance of the plant's integration.
+    pub rtol: f64,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            seed: 0,
+            rig_name: None,
+            rate_hz: None,
+            position_noise: 5e-6,
+            position_step: 1e-6,
+            pressure_noise: 500.0,
+            pressure_offset: 1000.0,
+            pressure_step: 1.0,
+            throttle_step: 1e-5,
+            sensor_delay: 0.0,
+            spool_lag: 0.0,
+            air_fraction: 0.0,
+            drop: vec![],
+            velocity: false,
+            rtol: DEFAULT_RTOL,
+        }
+    }
+}
+
+impl SynthOptions {
+    /// Perfect sensors (no noise, offsets or quantisation) and no effects: the trace
+    /// holds the model's own values, as `simulate` would give them.
+    pub fn ideal() -> SynthOptions {
+        SynthOptions {
+            position_noise: 0.0,
+            position_step: 0.0,
+            pressure_noise: 0.0,
+            pressure_offset: 0.0,
+            pressure_step: 0.0,
+            throttle_step: 0.0,
+            ..SynthOptions::default()
+        }
+    }
+
+    /// The DAQ rate for an experiment.
+    pub fn rate_for(&self, exp: &Experiment) -> f64 {
+        self.rate_hz.unwrap_or(exp.run.rate_hz)
+    }
+
+    /// Checks every setting, naming the command-line flag it comes from.
+    pub fn validate(&self, rig: &Rig, exp: &Experiment) -> Result<(), InputError> {
+        let nonneg = |flag: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(InputError::new(format!(
+                    "--{flag} {v}: must be a finite number >= 0"
+                )))
+            }
+        };
+        nonneg("position-noise", self.position_noise)?;
+        nonneg("position-step", self.position_step)?;
+        nonneg("pressure-noise", self.pressure_noise)?;
+        nonneg("pressure-offset", self.pressure_offset)?;
+        nonneg("pressure-step", self.pressure_step)?;
+        nonneg("throttle-step", self.throttle_step)?;
+        nonneg("spool-lag", self.spool_lag)?;
+        nonneg("sensor-delay", self.sensor_delay)?;
+        nonneg("air-fraction", self.air_fraction)?;
+        if self.throttle_step > 0.5 {
+            return Err(InputError::new(format!(
+                "--throttle-step {}: must be at most 0.5 (the opening spans 0 to 1)",
+                self.throttle_step
+            )));
+        }
+        if self.air_fraction >= 0.5 {
+            return Err(InputError::new(format!(
+                "--air-fraction {}: must be below 0.5 (free air per oil volume at p_0)",
+                self.air_fraction
+            )));
+        }
+        if self.sensor_delay >= exp.run.t_end {
+            return Err(InputError::new(format!(
+                "--sensor-delay {}: must be shorter than the run (t_end = {})",
+                self.sensor_delay, exp.run.t_end
+            )));
+        }
+        if !(self.rtol > 0.0 && self.rtol < 0.1) {
+            return Err(InputError::new(format!(
+                "--rtol {}: must lie in (0, 0.1)",
+                self.rtol
+            )));
+        }
+        if let Some(r) = self.rate_hz {
+            let mut run = exp.run;
+            run.rate_hz = r;
+            run.validate(rig).map_err(|e| e.context("--rate"))?;
+        }
+        for c in &self.drop {
+            if c.is_required() {
+                return Err(InputError::new(format!(
+                    "--drop {c}: time and position are in every trace"
+                )));
+            }
+        }
+        if let Some(name) = &self.rig_name {
+            if name.is_empty() || name.trim() != name || name.chars().any(|c| c.is_control()) {
+                return Err(InputError::new(format!(
+                    "--rig-name {name:?}: must be a non-empty name without surrounding spaces or line breaks"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the emulated rig did, before the sensors: the DAQ times, the logged command
+/// and the plant's state at each sensor's (delayed) sampling instant.
+#[derive(Debug, Clone)]
+pub struct Emulation {
+    /// DAQ times `k / rate`, s.
+    pub times: Vec<f64>,
+    /// The throttle command at the DAQ times.
+    pub command: Vec<f64>,
+    /// The plant's state at `max(t_k - delay, 0)`.
+    pub plant: Vec<State>,
+    /// Position triggers the controller fired, `(t, reading)` (lag or delay only; the
+    /// direct simulation locates them itself).
+    pub fires: Vec<(f64, f64)>,
+    /// Plant simulations run.
+    pub passes: usize,
+}
+
+/// Spacing of the samples the trigger search interpolates between, s.
+const DETECT_DT: f64 = 2.5e-4;
+
+/// Runs the emulated rig (plant and controller) through an experiment.
+pub fn emulate(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Emulation, SimError> {
+    let start = exp.run.start();
+    let model =
+        Model::new(*rig, start.valve).with_air(EntrainedAir::for_rig(opts.air_fraction, rig));
+    let sim = SimOptions {
+        rtol: opts.rtol,
+        ..SimOptions::default()
+    };
+    let t_end = exp.run.t_end;
+    let times = sample_times(t_end, opts.rate_for(exp));
+    let d = opts.sensor_delay;
+    if opts.spool_lag == 0.0 && d == 0.0 {
+        // The plant sees the law itself: the simulator locates its triggers.
+        let res = simulate_model(&model, &exp.law, start, &times, &sim)?;
+        return Ok(Emulation {
+            times,
+            command: res.samples.u,
+            plant: res.samples.x,
+            fires: vec![],
+            passes: 1,
+        });
+    }
+    let sensed: Vec<f64> = times.iter().map(|&t| (t - d).max(0.0)).collect();
+    let mut detect_times = sample_times(t_end - d, 1.0 / DETECT_DT);
+    if detect_times.last() < Some(&(t_end - d)) {
+        detect_times.push(t_end - d);
+    }
+    let mut fires = vec![];
+    let mut passes = 0;
+    loop {
+        let cmd = realise_command(&exp.law, start.valve, &fires, t_end);
+        let plant_law = Law::Profile {
+            knots: spool_lag(&cmd.knots, opts.spool_lag),
+            stop: None,
+        };
+        if !cmd.armed.is_empty() {
+            passes += 1;
+            let res = simulate_model(&model, &plant_law, start, &detect_times, &sim)?;
+            if let Some(f) = detect_fire(&res.samples.t, &res.samples.x, &cmd, d, t_end) {
+                fires.push(f);
+                continue;
+            }
+        }
+        passes += 1;
+        let res = simulate_model(&model, &plant_law, start, &sensed, &sim)?;
+        return Ok(Emulation {
+            command: cmd.sample(&times),
+            times,
+            plant: res.samples.x,
+            fires,
+            passes,
+        });
+    }
+}
+
+/// Generates a measured-like trace of `exp` on `rig` (see the module documentation).
+/// The trace's `source` is `"synth"`; metadata record the rig name, the run, the seed,
+/// the law, the effects and the sensor settings (not the rig's parameters: a measured
+/// trace does not know them).
+pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Trace, Error> {
+    rig.validate()?;
+    exp.validate(rig)?;
+    opts.validate(rig, exp)?;
+    let em = emulate(rig, exp, opts)?;
+    Ok(record(exp, opts, &em))
+}
+
+/// The pressure channels with their state index and noise stream.
+const PRESSURES: [(Channel, usize); 4] = [
+    (Channel::PH1, PH1),
+    (Channel::PH2, PH2),
+    (Channel::PP1, PP1),
+    (Channel::PP2, PP2),
+];
+
+/// The data logger: sensors applied to an emulation.
+fn record(exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> Trace {
+    let n = em.times.len();
+    let keep = |c: Channel| !opts.drop.contains(&c);
+    // One stream per sensor (0 position, 1-4 pressure noise, 5 the offsets), drawn for
+    // every sample whether or not the channel is kept.
+    let mut rng_y = Rng::stream(opts.seed, 0);
+    let mut rng_p: Vec<Rng> = (1..=4).map(|k| Rng::stream(opts.seed, k)).collect();
+    let mut rng_o = Rng::stream(opts.seed, 5);
+    let offsets: Vec<f64> = (0..4)
+        .map(|_| opts.pressure_offset * rng_o.normal())
+        .collect();
+
+    let position: Vec<f64> = em
+        .plant
+        .iter()
+        .map(|x| {
+            quantise(
+                x[Y] + opts.position_noise * rng_y.normal(),
+                opts.position_step,
+            )
+        })
+        .collect();
+    let mut tr = Trace::new("synth", em.times.clone(), position);
+    if keep(Channel::Throttle) {
+        tr.throttle = Some(
+            em.command
+                .iter()
+                .map(|&u| Some(quantise(u, opts.throttle_step).clamp(0.0, 1.0)))
+                .collect(),
+        );
+    }
+    if opts.velocity && keep(Channel::Velocity) {
+        tr.velocity = Some(em.plant.iter().map(|x| Some(x[V])).collect());
+    }
+    for (j, (c, idx)) in PRESSURES.into_iter().enumerate() {
+        let rng = &mut rng_p[j];
+        let values: Vec<Option<f64>> = (0..n)
+            .map(|k| {
+                let p = em.plant[k][idx] + offsets[j] + opts.pressure_noise * rng.normal();
+                Some(quantise(p, opts.pressure_step))
+            })
+            .collect();
+        if keep(c) {
+            *tr.channel_slot_mut(c).expect("optional channel") = Some(values);
+        }
+    }
+
+    let mut meta: Vec<(String, String)> = vec![
+        ("generator".into(), "pneuhyd synth".into()),
+        ("synthetic".into(), "true".into()),
+    ];
+    if let Some(name) = &opts.rig_name {
+        meta.push(("rig".into(), name.clone()));
+    }
+    meta.push(("valve".into(), format!("{}", exp.run.valve)));
+    meta.push(("y0".into(), format!("{}", exp.run.y0)));
+    meta.push(("seed".into(), format!("{}", opts.seed)));
+    meta.extend(law_meta(&exp.law));
+    for (k, v) in [
+        ("effect.spool_lag_s", opts.spool_lag),
+        ("effect.air_fraction", opts.air_fraction),
+        ("effect.sensor_delay_s", opts.sensor_delay),
+        ("daq.rate_hz", opts.rate_for(exp)),
+        ("sensor.position_noise_m", opts.position_noise),
+        ("sensor.position_step_m", opts.position_step),
+        ("sensor.pressure_noise_pa", opts.pressure_noise),
+        ("sensor.pressure_offset_sigma_pa", opts.pressure_offset),
+        ("sensor.pressure_step_pa", opts.pressure_step),
+        ("sensor.throttle_step", opts.throttle_step),
+    ] {
+        meta.push((k.into(), format!("{v}")));
+    }
+    let dropped: Vec<&str> = Channel::ALL
+        .into_iter()
+        .filter(|c| opts.drop.contains(c) && (*c != Channel::Velocity || opts.velocity))
+        .map(|c| c.name())
+        .collect();
+    if !dropped.is_empty() {
+        meta.push(("dropped".into(), dropped.join(",")));
+    }
+    for (k, v) in meta {
+        tr.set_meta(k, v);
+    }
+    tr
+}
+
+#[cfg(test)]
+mod tests;
