@@ -1,0 +1,35 @@
+#!/bin/sh
+# Regenerates every trace of datasets/ byte for byte (the dataset card is README.md).
+# Run from anywhere: sh datasets/regenerate.sh
+# tests/datasets.rs replays every `cargo run --release -- synth` line of this file in
+# process and fails if any byte of a committed trace differs.
+set -eu
+cd "$(dirname "$0")/.."
+cargo build --release
+
+# Rig A: spool lag 4 ms; default sensors.
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --seed 101 --out datasets/A/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u060.toml --spool-lag 0.004 --seed 102 --out datasets/A/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u100.toml --spool-lag 0.004 --seed 103 --out datasets/A/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_1.toml --spool-lag 0.004 --seed 104 --out datasets/A/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_2.toml --spool-lag 0.004 --seed 105 --out datasets/A/position_2.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/retract_u060.toml --spool-lag 0.004 --seed 106 --out datasets/A/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.004 --drop p_h1,p_h2,p_p1,p_p2 --seed 107 --out datasets/A/sequence_no_pressures.csv
+
+# Rig B: spool lag 8 ms, sensor delay 2 ms; default sensors.
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u030.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 201 --out datasets/B/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u060.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 202 --out datasets/B/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u100.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 203 --out datasets/B/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_1.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 204 --out datasets/B/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_2.toml --spool-lag 0.008 --sensor-delay 0.002 --drop p_p1,p_p2 --seed 205 --out datasets/B/position_2_no_pneumatic.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/retract_u060.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 206 --out datasets/B/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.008 --sensor-delay 0.002 --drop p_h1,p_h2,p_p1,p_p2 --seed 207 --out datasets/B/sequence_no_pressures.csv
+
+# Rig C: entrained air 0.1 %, spool lag 4 ms; default sensors.
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --air-fraction 0.001 --seed 301 --out datasets/C/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u060.toml --spool-lag 0.004 --air-fraction 0.001 --seed 302 --out datasets/C/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u100.toml --spool-lag 0.004 --air-fraction 0.001 --seed 303 --out datasets/C/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_1.toml --spool-lag 0.004 --air-fraction 0.001 --seed 304 --out datasets/C/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_2.toml --spool-lag 0.004 --air-fraction 0.001 --seed 305 --out datasets/C/position_2.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/retract_u060.toml --spool-lag 0.004 --air-fraction 0.001 --seed 306 --out datasets/C/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.004 --air-fraction 0.001 --drop p_h1,p_h2,p_p1,p_p2 --seed 307 --out datasets/C/sequence_no_pressures.csv
