@@ -28,37 +28,82 @@ pub struct SynthArgs {
     #[arg(long, value_name = "NAME")]
     rig_name: Option<String>,
     /// DAQ rate, Hz; default: the experiment's rate_hz.
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     rate: Option<f64>,
     /// Standard deviation of the position sensor's noise, m.
-    #[arg(long, value_name = "M", default_value_t = 5e-6)]
+    #[arg(
+        long,
+        value_name = "M",
+        default_value_t = 5e-6,
+        allow_negative_numbers = true
+    )]
     position_noise: f64,
     /// Resolution of the position sensor, m (0 = none).
-    #[arg(long, value_name = "M", default_value_t = 1e-6)]
+    #[arg(
+        long,
+        value_name = "M",
+        default_value_t = 1e-6,
+        allow_negative_numbers = true
+    )]
     position_step: f64,
     /// Standard deviation of the pressure sensors' noise, Pa.
-    #[arg(long, value_name = "PA", default_value_t = 500.0)]
+    #[arg(
+        long,
+        value_name = "PA",
+        default_value_t = 500.0,
+        allow_negative_numbers = true
+    )]
     pressure_noise: f64,
     /// Standard deviation of each pressure sensor's offset, drawn once per trace, Pa.
-    #[arg(long, value_name = "PA", default_value_t = 1000.0)]
+    #[arg(
+        long,
+        value_name = "PA",
+        default_value_t = 1000.0,
+        allow_negative_numbers = true
+    )]
     pressure_offset: f64,
     /// Resolution of the pressure sensors, Pa (0 = none).
-    #[arg(long, value_name = "PA", default_value_t = 1.0)]
+    #[arg(
+        long,
+        value_name = "PA",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
     pressure_step: f64,
     /// Resolution of the logged throttle command (0 = none).
-    #[arg(long, value_name = "U", default_value_t = 1e-5)]
+    #[arg(
+        long,
+        value_name = "U",
+        default_value_t = 1e-5,
+        allow_negative_numbers = true
+    )]
     throttle_step: f64,
     /// Time constant of the throttle spool's first-order lag behind its command,
     /// `tau du_s/dt = u_cmd - u_s`, s (0 = none). The trace logs the command.
-    #[arg(long, value_name = "TAU", default_value_t = 0.0)]
+    #[arg(
+        long,
+        value_name = "TAU",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     spool_lag: f64,
     /// Free air entrained in the oil, volume per oil volume at p_0: the bulk modulus
     /// becomes `E(p) = e_oil / (1 + a (p_0/p)^(1/chi) e_oil / (chi p))` (0 = pure oil).
-    #[arg(long, value_name = "A", default_value_t = 0.0)]
+    #[arg(
+        long,
+        value_name = "A",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     air_fraction: f64,
     /// Delay of every sensor behind the plant, s; the controller's position triggers
     /// act on the delayed reading (0 = none).
-    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     sensor_delay: f64,
     /// Channels to leave out, comma-separated: throttle, velocity, p_h1, p_h2, p_p1,
     /// p_p2.
