@@ -198,8 +198,11 @@ pub struct Emulation {
     pub passes: usize,
 }
 
-/// Spacing of the samples the trigger search interpolates between, s.
+/// Spacing of the samples the trigger search interpolates between, s (widened for runs
+/// so long that it would take more than [`DETECT_MAX_SAMPLES`]).
 const DETECT_DT: f64 = 2.5e-4;
+/// Largest number of samples of a trigger-search simulation.
+const DETECT_MAX_SAMPLES: f64 = 1e6;
 
 /// Runs the emulated rig (plant and controller) through an experiment.
 pub fn emulate(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Emulation, SimError> {
@@ -225,7 +228,8 @@ pub fn emulate(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Emula
         });
     }
     let sensed: Vec<f64> = times.iter().map(|&t| (t - d).max(0.0)).collect();
-    let mut detect_times = sample_times(t_end - d, 1.0 / DETECT_DT);
+    let detect_dt = DETECT_DT.max((t_end - d) / DETECT_MAX_SAMPLES);
+    let mut detect_times = sample_times(t_end - d, 1.0 / detect_dt);
     if detect_times.last() < Some(&(t_end - d)) {
         detect_times.push(t_end - d);
     }
