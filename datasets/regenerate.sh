@@ -7,23 +7,23 @@ set -eu
 cd "$(dirname "$0")/.."
 cargo build --release
 
-# Rig A: spool lag 4 ms; default sensors.
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --seed 101 --out datasets/A/speed_u030.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u060.toml --spool-lag 0.004 --seed 102 --out datasets/A/speed_u060.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u100.toml --spool-lag 0.004 --seed 103 --out datasets/A/speed_u100.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_1.toml --spool-lag 0.004 --seed 104 --out datasets/A/position_1.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_2.toml --spool-lag 0.004 --seed 105 --out datasets/A/position_2.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/retract_u060.toml --spool-lag 0.004 --seed 106 --out datasets/A/retract_u060.csv
-cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.004 --drop p_h1,p_h2,p_p1,p_p2 --seed 107 --out datasets/A/sequence_no_pressures.csv
+# Rig A: exact model; default sensors.
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u030.toml --seed 101 --out datasets/A/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u060.toml --seed 102 --out datasets/A/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/speed_u100.toml --seed 103 --out datasets/A/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_1.toml --seed 104 --out datasets/A/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_2.toml --seed 105 --out datasets/A/position_2.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/retract_u060.toml --seed 106 --out datasets/A/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 107 --out datasets/A/sequence_no_pressures.csv
 
-# Rig B: spool lag 8 ms, sensor delay 2 ms; default sensors.
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u030.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 201 --out datasets/B/speed_u030.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u060.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 202 --out datasets/B/speed_u060.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u100.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 203 --out datasets/B/speed_u100.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_1.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 204 --out datasets/B/position_1.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_2.toml --spool-lag 0.008 --sensor-delay 0.002 --drop p_p1,p_p2 --seed 205 --out datasets/B/position_2_no_pneumatic.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/retract_u060.toml --spool-lag 0.008 --sensor-delay 0.002 --seed 206 --out datasets/B/retract_u060.csv
-cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.008 --sensor-delay 0.002 --drop p_h1,p_h2,p_p1,p_p2 --seed 207 --out datasets/B/sequence_no_pressures.csv
+# Rig B: exact model with Coulomb friction; default sensors.
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u030.toml --seed 201 --out datasets/B/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u060.toml --seed 202 --out datasets/B/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u100.toml --seed 203 --out datasets/B/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_1.toml --seed 204 --out datasets/B/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_2.toml --drop p_p1,p_p2 --seed 205 --out datasets/B/position_2_no_pneumatic.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/retract_u060.toml --seed 206 --out datasets/B/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 207 --out datasets/B/sequence_no_pressures.csv
 
 # Rig C: entrained air 0.1 %, spool lag 4 ms; default sensors.
 cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --air-fraction 0.001 --seed 301 --out datasets/C/speed_u030.csv
