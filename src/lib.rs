@@ -8,6 +8,7 @@
 //! `SPEC.md` §1: [`model`] holds the equations, [`law`] the throttle laws, [`integrator`]
 //! the Rosenbrock solver with exact events, and [`simulate`] the driver that couples them.
 
+pub mod calibrate;
 pub mod cli;
 pub mod error;
 pub mod experiment;

@@ -1,0 +1,176 @@
+//! Finding the traces of a batch: every `*.csv` under DIR, in sorted order, and the `rig`
+//! each one declares.
+//!
+//! Files are named by their path relative to DIR with `/` separators, so outputs do not
+//! depend on where DIR lies or on the platform. Hidden entries (`.name`) are skipped, and
+//! so is the output directory when it lies inside DIR (its summary.csv is no trace).
+//! Symbolic links to files are followed; links to directories are not (no cycles).
+//!
+//! The `rig` is read by a light scan of the metadata lines (the same rules as the trace
+//! reader: `# key = value` lines before the header, BOM and CR ignored), which works even
+//! on a file the reader rejects — so a broken file is reported with the rig it belongs to,
+//! and every shard can group the whole batch without parsing every trace.
+
+use crate::error::InputError;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+/// A candidate trace file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Found {
+    /// Path relative to DIR, `/`-separated: the file's name in every output.
+    pub rel: String,
+    /// Where to read it.
+    pub path: PathBuf,
+    /// The `# rig = X` metadata value, if the file declares a non-empty one.
+    pub rig: Option<String>,
+}
+
+/// Walks `dir` for `*.csv` files (extension compared case-insensitively), skipping hidden
+/// entries and `exclude` (the output directory), sorted by relative path.
+pub fn discover(dir: &Path, exclude: Option<&Path>) -> Result<Vec<Found>, InputError> {
+    let meta = std::fs::metadata(dir).map_err(|e| {
+        InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+    })?;
+    if !meta.is_dir() {
+        return Err(InputError::new(format!(
+            "{}: not a directory (calibrate takes the directory that holds the traces)",
+            dir.display()
+        )));
+    }
+    let exclude = exclude.and_then(|p| p.canonicalize().ok());
+    let mut out = Vec::new();
+    walk(dir, "", exclude.as_deref(), &mut out)?;
+    out.sort_by(|a, b| a.rel.cmp(&b.rel));
+    for f in &mut out {
+        f.rig = scan_rig(&f.path);
+    }
+    Ok(out)
+}
+
+fn walk(
+    dir: &Path,
+    prefix: &str,
+    exclude: Option<&Path>,
+    out: &mut Vec<Found>,
+) -> Result<(), InputError> {
+    if let (Some(ex), Ok(c)) = (exclude, dir.canonicalize()) {
+        if c == ex {
+            return Ok(());
+        }
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+    })?;
+    for entry in entries {
+        let entry = entry.map_err(|e| {
+            InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+        })?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') {
+            continue;
+        }
+        let path = entry.path();
+        let rel = if prefix.is_empty() {
+            name.clone()
+        } else {
+            format!("{prefix}/{name}")
+        };
+        let ft = entry
+            .file_type()
+            .map_err(|e| InputError::new(format!("{}: cannot stat: {e}", path.display())))?;
+        if ft.is_dir() {
+            walk(&path, &rel, exclude, out)?;
+        } else if is_csv(&name) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
+            out.push(Found {
+                rel,
+                path,
+                rig: None,
+            });
+        }
+    }
+    Ok(())
+}
+
+fn is_csv(name: &str) -> bool {
+    name.len() > 4 && name[name.len() - 4..].eq_ignore_ascii_case(".csv")
+}
+
+/// The value of the first `# rig = X` metadata line before the header, trimmed; `None` if
+/// absent, empty or the file cannot be read. Reads only the metadata lines.
+pub fn scan_rig(path: &Path) -> Option<String> {
+    let file = std::fs::File::open(path).ok()?;
+    // Metadata is a few lines; a "line" of megabytes is not metadata.
+    let mut reader = BufReader::new(file.take(1 << 20));
+    let mut raw = Vec::new();
+    let mut first = true;
+    loop {
+        raw.clear();
+        if reader.read_until(b'\n', &mut raw).ok()? == 0 {
+            return None;
+        }
+        let mut line = String::from_utf8_lossy(&raw).into_owned();
+        if first {
+            if let Some(s) = line.strip_prefix('\u{feff}') {
+                line = s.to_string();
+            }
+            first = false;
+        }
+        let t = line.trim();
+        if t.is_empty() {
+            continue;
+        }
+        let body = t.strip_prefix('#')?;
+        if let Some((k, v)) = body.split_once('=') {
+            if k.trim() == "rig" {
+                let v = v.trim();
+                return (!v.is_empty()).then(|| v.to_string());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scan_follows_the_reader_rules() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.csv");
+        std::fs::write(
+            &p,
+            "\u{feff}# valve = 1\r\n\n#  rig =  R 7 \r\ntime_s,position_m\n",
+        )
+        .unwrap();
+        assert_eq!(scan_rig(&p).as_deref(), Some("R 7"));
+        std::fs::write(&p, "# valve = 1\ntime_s\n# rig = late\n").unwrap();
+        assert_eq!(scan_rig(&p), None);
+        std::fs::write(&p, "# rig =\ntime_s\n").unwrap();
+        assert_eq!(scan_rig(&p), None);
+        std::fs::write(&p, b"# rig = X\n\xff\xfe garbage").unwrap();
+        assert_eq!(scan_rig(&p).as_deref(), Some("X"));
+    }
+
+    #[test]
+    fn walk_is_sorted_recursive_and_skips_hidden_and_output() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        for f in [
+            "b.csv",
+            "a.CSV",
+            "sub/c.csv",
+            ".hidden.csv",
+            "x.txt",
+            "out/summary.csv",
+        ] {
+            let p = d.join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, "time_s,position_m\n").unwrap();
+        }
+        let found = discover(d, Some(&d.join("out"))).unwrap();
+        let rels: Vec<&str> = found.iter().map(|f| f.rel.as_str()).collect();
+        assert_eq!(rels, ["a.CSV", "b.csv", "sub/c.csv"]);
+        assert!(discover(&d.join("missing"), None).is_err());
+    }
+}

@@ -1,0 +1,509 @@
+//! `report.html`: one self-contained page (inline CSS and SVG; no script, no font, no
+//! image file, no URL) that a person reads top-down:
+//!
+//! 1. the verdict and the problems in plain words (failed files, unconverged fits, model
+//!    mismatch, rigs that stand out);
+//! 2. an overview table of the rigs and the cross-rig comparison of every parameter
+//!    (estimate and 95 % interval per rig, outliers in red);
+//! 3. per rig: the parameter table with intervals and units, the correlation heat map,
+//!    the per-trace RMSEs, measured vs simulated position and pressures with residuals;
+//! 4. what it takes to reproduce the run: pneuhyd version, settings, input file hashes.
+
+use super::checks::display_unit;
+use super::fmt::{pct, sig, sig_opt};
+use super::plots::{self, esc, Point};
+use super::report::{Batch, LoadedGroup};
+use super::store::{GroupStatus, Row, RowStatus};
+use crate::params::Rig;
+use std::fmt::Write as _;
+
+/// Most trace figures shown open per group; the rest are behind a "more" fold.
+const OPEN_FIGURES: usize = 3;
+
+const CSS: &str = "body{font-family:sans-serif;margin:24px auto;max-width:1100px;color:#222;\
+line-height:1.35}h1{font-size:24px}h2{font-size:19px;border-bottom:2px solid #ccd;\
+padding-bottom:3px;margin-top:34px}h3{font-size:15px;margin:18px 0 6px}\
+table{border-collapse:collapse;margin:6px 0 12px;font-size:13px}\
+th,td{border:1px solid #ccd;padding:3px 7px;text-align:left;vertical-align:top}\
+th{background:#eef}td.n{text-align:right;font-variant-numeric:tabular-nums}\
+.ok{color:#161}.bad{color:#b00;font-weight:bold}.warn{color:#a50}\
+.box{border:1px solid #ccd;background:#fafaff;padding:8px 14px;margin:10px 0}\
+.box.problems{border-color:#e0b0b0;background:#fff7f7}ul{margin:4px 0}li{margin:2px 0}\
+pre{background:#f4f4f4;padding:8px;font-size:12px;overflow-x:auto}\
+code{font-size:12px}.small{font-size:12px;color:#555}details{margin:8px 0}\
+summary{cursor:pointer;color:#225}figure{margin:8px 0}figcaption{font-size:13px;color:#333}";
+
+fn status_html(s: GroupStatus) -> String {
+    let class = if s == GroupStatus::Fitted {
+        "ok"
+    } else {
+        "bad"
+    };
+    format!("<span class=\"{class}\">{}</span>", s.words())
+}
+
+fn row_status_html(s: RowStatus) -> String {
+    let (class, word) = match s {
+        RowStatus::Ok => ("ok", "ok"),
+        RowStatus::NotConverged => ("bad", "not converged"),
+        RowStatus::Error => ("bad", "error"),
+    };
+    format!("<span class=\"{class}\">{word}</span>")
+}
+
+fn anchor(g: &LoadedGroup) -> String {
+    format!("g-{}", g.plan.dir)
+}
+
+fn title(g: &LoadedGroup) -> String {
+    match &g.result.rig {
+        Some(r) => format!("rig {}", esc(r)),
+        None => format!("trace {} (no rig metadata)", esc(&g.plan.id)),
+    }
+}
+
+/// The text of report.html.
+pub fn report_html(b: &Batch) -> String {
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <title>pneuhyd calibration report</title>\n<style>{CSS}</style>\n</head>\n<body>\n\
+         <h1>Calibration report</h1>\n"
+    );
+    verdict(&mut h, b);
+    overview(&mut h, b);
+    comparison(&mut h, b);
+    for g in &b.groups {
+        group_section(&mut h, b, g);
+    }
+    reproduce(&mut h, b);
+    let _ = write!(
+        h,
+        "<p class=\"small\">Written by pneuhyd {}. This page is self-contained: no scripts, \
+         no external resources.</p>\n</body>\n</html>\n",
+        esc(&b.version)
+    );
+    h
+}
+
+fn verdict(h: &mut String, b: &Batch) {
+    let rows: Vec<&Row> = b.groups.iter().flat_map(|g| &g.result.rows).collect();
+    let count = |s: RowStatus| rows.iter().filter(|r| r.status == s).count();
+    let (ok, nc, err) = (
+        count(RowStatus::Ok),
+        count(RowStatus::NotConverged),
+        count(RowStatus::Error),
+    );
+    let fitted = b
+        .groups
+        .iter()
+        .filter(|g| g.result.status == GroupStatus::Fitted)
+        .count();
+    let _ = writeln!(
+        h,
+        "<p><b>{} traces in {} groups.</b> {fitted} of {} groups fitted and converged; \
+         {ok} traces fitted, {nc} in fits that did not converge, {err} failed. Free parameters: \
+         {}.</p>",
+        rows.len(),
+        b.groups.len(),
+        b.groups.len(),
+        esc(&b.settings.free.join(", "))
+    );
+    if !b.missing.is_empty() {
+        let _ = writeln!(
+            h,
+            "<p class=\"box\">This report covers {} of the batch's {} groups (one shard); \
+             <code>pneuhyd report</code> merges the outputs of all shards.</p>",
+            b.groups.len(),
+            b.all.len()
+        );
+    }
+    // The problems, by kind, so that the first thing read is what needs action.
+    let mut unusable: Vec<String> = vec![];
+    let mut failed: Vec<String> = vec![];
+    let mut mismatch: Vec<String> = vec![];
+    let mut other: Vec<(String, Vec<String>)> = vec![];
+    for g in &b.groups {
+        let r = &g.result;
+        let link = format!("<a href=\"#{}\">{}</a>", anchor(g), title(g));
+        if matches!(r.status, GroupStatus::NotConverged | GroupStatus::Failed) {
+            failed.push(format!(
+                "{link}: {}{}",
+                r.status.words(),
+                r.reason
+                    .as_ref()
+                    .map(|x| format!(" — {}", esc(x)))
+                    .unwrap_or_default()
+            ));
+        }
+        for row in &r.rows {
+            if row.status == RowStatus::Error && r.status != GroupStatus::Failed {
+                unusable.push(format!(
+                    "<code>{}</code>: {}",
+                    esc(&row.file),
+                    esc(row.reason.as_deref().unwrap_or("unknown error"))
+                ));
+            }
+            for w in &row.warnings {
+                mismatch.push(format!("{link}: {}", esc(w)));
+            }
+        }
+        for w in &r.warnings {
+            if w.starts_with("the fit did not converge") || w.starts_with("the fit failed") {
+                continue;
+            }
+            let w = esc(w);
+            match other.iter_mut().find(|(t, _)| *t == w) {
+                Some((_, gs)) => gs.push(link.clone()),
+                None => other.push((w, vec![link.clone()])),
+            }
+        }
+    }
+    let outl: Vec<String> = b.outliers.iter().map(|o| esc(&o.text)).collect();
+    let other: Vec<String> = other
+        .into_iter()
+        .map(|(w, gs)| format!("{w} ({})", gs.join(", ")))
+        .collect();
+    let kinds = [
+        ("Traces that could not be used", unusable),
+        ("Fits that failed or did not converge", failed),
+        ("Traces the model does not explain", mismatch),
+        ("Rigs that stand out", outl),
+        ("Other warnings", other),
+    ];
+    if kinds.iter().all(|k| k.1.is_empty()) {
+        h.push_str("<div class=\"box\"><b class=\"ok\">No problems found.</b></div>\n");
+        return;
+    }
+    h.push_str("<div class=\"box problems\">\n");
+    for (what, items) in kinds {
+        if items.is_empty() {
+            continue;
+        }
+        let _ = writeln!(h, "<b>{what} ({})</b><ul>", items.len());
+        for p in items {
+            let _ = writeln!(h, "<li>{p}</li>");
+        }
+        h.push_str("</ul>\n");
+    }
+    h.push_str("</div>\n");
+}
+
+fn overview(h: &mut String, b: &Batch) {
+    h.push_str(
+        "<h2>Rigs at a glance</h2>\n<table>\n<tr><th>group</th><th>status</th>\
+                <th>traces used</th><th>position RMSE [µm]</th>",
+    );
+    for p in &b.settings.free {
+        let unit = Rig::info(p).map(|i| i.unit).unwrap_or("");
+        let _ = write!(h, "<th>{} [{}] ± 95 %</th>", esc(p), esc(unit));
+    }
+    h.push_str("</tr>\n");
+    for g in &b.groups {
+        let r = &g.result;
+        let used = r
+            .rows
+            .iter()
+            .filter(|x| x.status != RowStatus::Error)
+            .count();
+        let outl = b.outliers_of(&g.plan.id);
+        let _ = write!(
+            h,
+            "<tr><td><a href=\"#{}\">{}</a></td><td>{}</td><td class=\"n\">{used} of {}</td>\
+             <td class=\"n\">{}</td>",
+            anchor(g),
+            esc(&g.plan.id),
+            status_html(r.status),
+            r.rows.len(),
+            sig_opt(
+                r.fit
+                    .as_ref()
+                    .and_then(|f| f.rmse_position_m)
+                    .map(|x| x * 1e6),
+                3
+            )
+        );
+        for p in &b.settings.free {
+            let est = r
+                .fit
+                .as_ref()
+                .and_then(|f| f.params.iter().find(|x| &x.name == p));
+            let cell = match est {
+                Some(e) => match (e.value, e.ci95) {
+                    (Some(v), [Some(lo), Some(hi)]) => {
+                        format!("{} ± {}", sig(v, 4), sig(0.5 * (hi - lo), 2))
+                    }
+                    (Some(v), _) => format!("{} (no interval)", sig(v, 4)),
+                    _ => "n/a".into(),
+                },
+                None => String::new(),
+            };
+            let class = if outl.iter().any(|o| &o.param == p) {
+                "n bad"
+            } else {
+                "n"
+            };
+            let _ = write!(h, "<td class=\"{class}\">{cell}</td>");
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table>\n");
+}
+
+fn comparison(h: &mut String, b: &Batch) {
+    let with_fit: Vec<&LoadedGroup> = b.groups.iter().filter(|g| g.result.fit.is_some()).collect();
+    if with_fit.is_empty() {
+        return;
+    }
+    h.push_str(
+        "<h2>Parameters across rigs</h2>\n<p class=\"small\">Each row is one group: the dot is \
+         the estimate, the whisker its 95 % interval. Red: stands out among the rigs; hollow: \
+         the fit did not converge. Dashed green: median of the rigs; dotted grey: start value.</p>\n",
+    );
+    for p in &b.settings.free {
+        let unit = Rig::info(p).map(|i| i.unit).unwrap_or("");
+        let start = b.settings.rig.get(p).copied();
+        let pts: Vec<Point> = with_fit
+            .iter()
+            .filter_map(|g| {
+                let fit = g.result.fit.as_ref()?;
+                let e = fit.params.iter().find(|x| &x.name == p)?;
+                Some(Point {
+                    group: g.plan.id.clone(),
+                    value: e.value?,
+                    ci: match e.ci95 {
+                        [Some(lo), Some(hi)] => Some((lo, hi)),
+                        _ => None,
+                    },
+                    outlier: b
+                        .outliers
+                        .iter()
+                        .any(|o| o.group == g.plan.id && &o.param == p),
+                    unconverged: g.result.status != GroupStatus::Fitted,
+                })
+            })
+            .collect();
+        let _ = writeln!(
+            h,
+            "<figure>{}</figure>",
+            plots::comparison(p, unit, start, &pts)
+        );
+    }
+}
+
+fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
+    let r = &g.result;
+    let _ = writeln!(
+        h,
+        "<h2 id=\"{}\">{} — {}</h2>",
+        anchor(g),
+        title(g),
+        status_html(r.status)
+    );
+    if let Some(fit) = &r.fit {
+        let _ = writeln!(
+            h,
+            "<p class=\"small\">{} iterations, {} simulations; the optimiser stopped because: {}.</p>",
+            fit.iterations,
+            fit.simulations,
+            esc(&fit.reason)
+        );
+    } else if let Some(why) = &r.reason {
+        let _ = writeln!(h, "<p class=\"bad\">{}</p>", esc(why));
+    }
+    let mut warnings: Vec<String> = r.warnings.iter().map(|w| esc(w)).collect();
+    warnings.extend(b.outliers_of(&g.plan.id).iter().map(|o| esc(&o.text)));
+    for row in &r.rows {
+        warnings.extend(row.warnings.iter().map(|w| esc(w)));
+    }
+    if !warnings.is_empty() {
+        h.push_str("<ul class=\"warn\">\n");
+        for w in warnings {
+            let _ = writeln!(h, "<li>{w}</li>");
+        }
+        h.push_str("</ul>\n");
+    }
+    if let Some(fit) = &r.fit {
+        h.push_str(
+            "<h3>Parameters</h3>\n<table>\n<tr><th>parameter</th><th>meaning</th>\
+             <th>estimate</th><th>95 % interval</th><th>± (95 %)</th><th>std. error</th>\
+             <th>start</th><th>unit</th></tr>\n",
+        );
+        for p in &fit.params {
+            let meaning = Rig::info(&p.name).map(|i| i.meaning).unwrap_or("");
+            let (ci, rel) = match (p.value, p.ci95) {
+                (Some(v), [Some(lo), Some(hi)]) => (
+                    format!("{} … {}", sig(lo, 4), sig(hi, 4)),
+                    if v != 0.0 {
+                        pct(0.5 * (hi - lo) / v.abs())
+                    } else {
+                        String::new()
+                    },
+                ),
+                _ => ("not identifiable".into(), String::new()),
+            };
+            let _ = writeln!(
+                h,
+                "<tr><td><b>{}</b></td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{ci}</td>\
+                 <td class=\"n\">{rel}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td>{}</td></tr>",
+                esc(&p.name),
+                esc(meaning),
+                sig_opt(p.value, 5),
+                p.stderr.map(|s| sig(s, 3)).unwrap_or_else(|| "∞".into()),
+                sig_opt(p.start, 4),
+                esc(&p.unit)
+            );
+        }
+        h.push_str("</table>\n");
+        if fit.correlation_names.len() >= 2 {
+            let _ = write!(
+                h,
+                "<h3>Correlation of the estimates</h3>\n<figure>{}<figcaption>Near ±1: the \
+                 traces fix mainly a combination of the two parameters.</figcaption></figure>\n",
+                plots::heat_map(&fit.correlation_names, &fit.correlation)
+            );
+        }
+    }
+    traces_table(h, g);
+    let figs: Vec<_> = g.curves.traces.iter().collect();
+    if !figs.is_empty() {
+        h.push_str("<h3>Measured and simulated</h3>\n");
+        if r.fit.is_some() {
+            h.push_str(
+                "<p class=\"small\">Simulated: the trace's recorded throttle replayed with the \
+                 fitted rig.</p>\n",
+            );
+        }
+    }
+    for (i, tc) in figs.iter().enumerate() {
+        if i == OPEN_FIGURES {
+            let _ = writeln!(
+                h,
+                "<details><summary>{} more traces</summary>",
+                figs.len() - OPEN_FIGURES
+            );
+        }
+        let note = tc
+            .note
+            .as_ref()
+            .map(|n| format!(" — <span class=\"warn\">{}</span>", esc(n)))
+            .unwrap_or_default();
+        let _ = writeln!(
+            h,
+            "<figure><figcaption><code>{}</code>{note}</figcaption>{}</figure>",
+            esc(&tc.file),
+            plots::trace_figure(tc)
+        );
+    }
+    if figs.len() > OPEN_FIGURES {
+        h.push_str("</details>\n");
+    }
+}
+
+fn traces_table(h: &mut String, g: &LoadedGroup) {
+    const CH: [&str; 5] = ["position", "p_h1", "p_h2", "p_p1", "p_p2"];
+    h.push_str("<h3>Traces</h3>\n<table>\n<tr><th>file</th><th>status</th><th>samples</th>");
+    for c in CH {
+        let (_, unit) = display_unit(c);
+        let _ = write!(h, "<th>RMSE {c} [{unit}]</th>");
+    }
+    let (_, pu) = display_unit("position");
+    let _ = writeln!(h, "<th>noise position [{pu}]</th><th>note</th></tr>");
+    for row in &g.result.rows {
+        let _ = write!(
+            h,
+            "<tr><td><code>{}</code>{}</td><td>{}</td><td class=\"n\">{}</td>",
+            esc(&row.file),
+            if row.role.as_deref() == Some("validation") {
+                " (validation)"
+            } else {
+                ""
+            },
+            row_status_html(row.status),
+            row.n_samples.map(|n| n.to_string()).unwrap_or_default()
+        );
+        for c in CH {
+            let (k, _) = display_unit(c);
+            let v = row.rmse.get(c).copied().flatten();
+            let _ = write!(
+                h,
+                "<td class=\"n\">{}</td>",
+                v.map(|v| sig(v * k, 3)).unwrap_or_default()
+            );
+        }
+        let (k, _) = display_unit("position");
+        let noise = row.noise.get("position").copied().flatten();
+        let note = match (&row.reason, row.status) {
+            (Some(r), RowStatus::Error) => esc(r),
+            _ => String::new(),
+        };
+        let _ = writeln!(
+            h,
+            "<td class=\"n\">{}</td><td>{note}</td></tr>",
+            noise.map(|v| sig(v * k, 3)).unwrap_or_default()
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+fn reproduce(h: &mut String, b: &Batch) {
+    let s = &b.settings;
+    let mut cmd = format!("pneuhyd calibrate DIR --free {}", s.free.join(","));
+    for bd in &s.bounds {
+        let _ = write!(cmd, " --bound {}={}:{}", bd.name, bd.lo, bd.hi);
+    }
+    let _ = write!(
+        cmd,
+        " --method {} --multistart {} --rtol {} --max-iters {}",
+        s.method, s.multistart, s.rtol, s.max_iters
+    );
+    if !s.profile.is_empty() {
+        let _ = write!(cmd, " --profile {}", s.profile.join(","));
+    }
+    if let Some(m) = &s.map {
+        let _ = write!(cmd, " --map '{m}'");
+    }
+    let reference = Rig::reference();
+    for (k, v) in &s.rig {
+        if reference.get(k) != Some(*v) {
+            let _ = write!(cmd, " --set {k}={v}");
+        }
+    }
+    cmd.push_str(" --out OUTDIR");
+    let _ = write!(
+        h,
+        "<h2>Reproducing this report</h2>\n<p>pneuhyd {}; settings SHA-256 <code>{}</code>. \
+         The equivalent command (start values that differ from the reference rig as \
+         <code>--set</code>):</p>\n<pre>{}</pre>\n<details><summary>settings (JSON)</summary>\
+         <pre>{}</pre></details>\n",
+        esc(&b.version),
+        esc(&b.settings_sha256),
+        esc(&cmd),
+        esc(&serde_json::to_string_pretty(s).unwrap_or_default())
+    );
+    h.push_str(
+        "<details><summary>input files (SHA-256, check with <code>sha256sum</code>)</summary>\
+         \n<table>\n<tr><th>group</th><th>file</th><th>bytes</th><th>SHA-256</th></tr>\n",
+    );
+    for g in &b.groups {
+        for f in &g.inputs.files {
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td><code>{}</code></td><td class=\"n\">{}</td><td><code>{}</code></td></tr>",
+                esc(&g.plan.id),
+                esc(&f.file),
+                f.bytes,
+                if f.sha256.is_empty() { "unreadable" } else { &f.sha256 }
+            );
+        }
+    }
+    h.push_str("</table>\n<p class=\"small\">Group keys (resume): ");
+    let keys: Vec<String> = b
+        .groups
+        .iter()
+        .map(|g| format!("{} <code>{}</code>", esc(&g.plan.id), &g.inputs.key[..16]))
+        .collect();
+    h.push_str(&keys.join("; "));
+    h.push_str("</p></details>\n");
+}

@@ -1,0 +1,275 @@
+//! Batch calibration (`pneuhyd calibrate`, `pneuhyd report`): fit every trace under a
+//! directory, one joint fit per rig, and write a summary and a report a person can trust.
+//!
+//! One job per module:
+//! - [`discover`]: find the `*.csv` traces under DIR (sorted) and the `rig` each declares;
+//! - [`group`]: group them into fits (one per rig; an ungrouped trace alone);
+//! - [`shard`]: the stable share of the groups for `--shard K/N`;
+//! - [`hash`]: SHA-256 (input hashes, resume keys) and FNV-1a (shards), written out;
+//! - [`run`]: load, hash, fit (in parallel, panics contained per group), check and write
+//!   each group's outputs;
+//! - [`checks`]: plain-words warnings (model mismatch, identifiability, outliers);
+//! - [`store`]: the records on disk that `--resume` and `report` read back;
+//! - [`report`]: read one or several OUTDIRs back and write the batch-wide outputs;
+//! - [`summary`], [`html`], [`plots`]: summary.csv, report.html and its inline SVG.
+//!
+//! The single-rig fitter is reached only through `fit_api` (see that file).
+
+pub mod checks;
+pub mod discover;
+mod fit_api;
+pub mod fmt;
+pub mod group;
+pub mod hash;
+pub mod html;
+pub mod io;
+pub mod plots;
+pub mod report;
+pub mod run;
+pub mod shard;
+pub mod store;
+pub mod summary;
+
+use crate::error::{Error, InputError};
+use crate::params::{Rig, PARAMS};
+use crate::trace::{ColumnMap, ReadOptions};
+use fit_api::{FitSettings, Method};
+use shard::Shard;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+pub use store::{BatchSettings, Bound};
+
+/// The default `--free` list: the parameters a lab calibrates on each rig.
+pub const DEFAULT_FREE: &str = "c_eta,v_h0,v_p0,e_oil";
+
+/// Method names as on the command line and in the settings.
+pub const METHODS: [&str; 2] = ["levenberg-marquardt", "nelder-mead"];
+
+impl BatchSettings {
+    /// Settings with the fitter's defaults for everything but the free list and the rig.
+    pub fn new(free: Vec<String>, rig: &Rig) -> BatchSettings {
+        let d = FitSettings::default();
+        BatchSettings {
+            free,
+            bounds: vec![],
+            method: match d.method {
+                Method::LevenbergMarquardt => METHODS[0],
+                Method::NelderMead => METHODS[1],
+            }
+            .to_string(),
+            multistart: d.multistart,
+            rtol: d.rtol,
+            max_iters: d.max_iters,
+            profile: d.profile,
+            map: None,
+            rig: rig_map(rig),
+        }
+    }
+
+    /// Checks names, bounds and limits; every problem is one line naming the flag.
+    pub fn validate(&self) -> Result<(), InputError> {
+        if self.free.is_empty() {
+            return Err(InputError::new(
+                "--free: name at least one parameter to fit",
+            ));
+        }
+        for (i, n) in self.free.iter().enumerate() {
+            Rig::info(n).map_err(|e| e.context("--free"))?;
+            if self.free[..i].contains(n) {
+                return Err(InputError::new(format!("--free: '{n}' is named twice")));
+            }
+        }
+        for b in &self.bounds {
+            let what = format!("--bound {}={}:{}", b.name, b.lo, b.hi);
+            Rig::info(&b.name).map_err(|e| e.context("--bound"))?;
+            if !self.free.contains(&b.name) {
+                return Err(InputError::new(format!(
+                    "{what}: '{}' is not in --free",
+                    b.name
+                )));
+            }
+            if !(b.lo.is_finite() && b.hi.is_finite() && b.lo < b.hi) {
+                return Err(InputError::new(format!("{what}: need finite LO < HI")));
+            }
+            if let Some(&v) = self.rig.get(&b.name) {
+                if v < b.lo || v > b.hi {
+                    return Err(InputError::new(format!(
+                        "{what}: the start value {v} lies outside (set it with --set {}=VALUE)",
+                        b.name
+                    )));
+                }
+            }
+        }
+        if !METHODS.contains(&self.method.as_str()) {
+            return Err(InputError::new(format!(
+                "--method '{}': expected {}",
+                self.method,
+                METHODS.join(" or ")
+            )));
+        }
+        if self.multistart == 0 {
+            return Err(InputError::new("--multistart: must be at least 1"));
+        }
+        if self.max_iters == 0 {
+            return Err(InputError::new("--max-iters: must be at least 1"));
+        }
+        if !(self.rtol > 0.0 && self.rtol < 0.1) {
+            return Err(InputError::new(format!(
+                "--rtol {}: must lie in (0, 0.1)",
+                self.rtol
+            )));
+        }
+        for p in &self.profile {
+            if !self.free.contains(p) {
+                return Err(InputError::new(format!(
+                    "--profile: '{p}' is not in --free"
+                )));
+            }
+        }
+        if let Some(m) = &self.map {
+            ColumnMap::parse(m).map_err(|e| e.context("--map"))?;
+        }
+        Ok(())
+    }
+
+    /// The fitter's settings.
+    // The update keeps this compiling if the fitter's settings gain fields.
+    #[allow(clippy::needless_update)]
+    fn fit_settings(&self) -> FitSettings {
+        FitSettings {
+            free: self.free.clone(),
+            bounds: self
+                .bounds
+                .iter()
+                .map(|b| (b.name.clone(), b.lo, b.hi))
+                .collect(),
+            method: if self.method == METHODS[1] {
+                Method::NelderMead
+            } else {
+                Method::LevenbergMarquardt
+            },
+            multistart: self.multistart,
+            rtol: self.rtol,
+            max_iters: self.max_iters,
+            profile: self.profile.clone(),
+            ..FitSettings::default()
+        }
+    }
+
+    /// SHA-256 of the settings' compact JSON.
+    pub fn sha256(&self) -> String {
+        hash::sha256(
+            serde_json::to_string(self)
+                .expect("settings serialise")
+                .as_bytes(),
+        )
+    }
+}
+
+/// Every parameter of a rig by name.
+pub fn rig_map(rig: &Rig) -> BTreeMap<String, f64> {
+    PARAMS
+        .iter()
+        .map(|p| {
+            (
+                p.name.to_string(),
+                rig.get(p.name).expect("name from table"),
+            )
+        })
+        .collect()
+}
+
+/// A calibration batch to run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Directory searched (recursively) for `*.csv` traces.
+    pub dir: PathBuf,
+    /// Output directory.
+    pub out: PathBuf,
+    /// The start rig.
+    pub rig: Rig,
+    /// Fit settings.
+    pub settings: BatchSettings,
+    /// Worker threads.
+    pub jobs: usize,
+    /// The share of the groups to run.
+    pub shard: Shard,
+    /// Skip groups whose outputs are complete under the same content key.
+    pub resume: bool,
+    /// Progress bars on stderr.
+    pub progress: bool,
+}
+
+/// What a batch run did.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// Each group run here, in id order.
+    pub runs: Vec<run::GroupRun>,
+    /// Groups in the whole batch (all shards).
+    pub total_groups: usize,
+    /// The batch as written.
+    pub batch: report::Batch,
+    /// Exit status: 0 every trace fitted in a converged fit, 3 otherwise.
+    pub exit: i32,
+}
+
+/// Runs a batch (see the module docs) and writes its outputs under `opts.out`.
+pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
+    let s = &opts.settings;
+    s.validate()?;
+    if opts.jobs == 0 {
+        return Err(InputError::new("--jobs: must be at least 1").into());
+    }
+    if s.rig != rig_map(&opts.rig) {
+        return Err(InputError::new("settings and rig disagree (internal)").into());
+    }
+    let read = ReadOptions {
+        p_0: opts.rig.p_0,
+        map: match &s.map {
+            Some(m) => ColumnMap::parse(m)?,
+            None => ColumnMap::empty(),
+        },
+    };
+    let found = discover::discover(&opts.dir, Some(&opts.out))?;
+    if found.is_empty() {
+        return Err(InputError::new(format!(
+            "{}: no *.csv trace files found (searched recursively)",
+            opts.dir.display()
+        ))
+        .into());
+    }
+    let plans = group::plan(&found);
+    let mine: Vec<&group::GroupPlan> = plans.iter().filter(|g| opts.shard.owns(&g.id)).collect();
+    let groups_dir = opts.out.join("groups");
+    io::create_dir(&groups_dir)?;
+    let settings_sha256 = s.sha256();
+    let ctx = run::Context {
+        rig: opts.rig,
+        settings: s,
+        settings_sha256: settings_sha256.clone(),
+        read,
+        groups_dir: &groups_dir,
+    };
+    let by_rel: BTreeMap<String, discover::Found> =
+        found.into_iter().map(|f| (f.rel.clone(), f)).collect();
+    let runs = run::run_groups(&mine, &by_rel, &ctx, opts.jobs, opts.resume, opts.progress)?;
+    let manifest = store::Manifest {
+        format: store::FORMAT,
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        settings: s.clone(),
+        settings_sha256,
+        shard: opts.shard,
+        groups: plans.clone(),
+        here: mine.iter().map(|g| g.id.clone()).collect(),
+    };
+    io::write_json(&opts.out.join("batch.json"), &manifest)?;
+    let batch = report::load(std::slice::from_ref(&opts.out), opts.shard.n > 1)?;
+    report::write(&batch, &opts.out)?;
+    let exit = batch.exit_code();
+    Ok(Outcome {
+        runs,
+        total_groups: plans.len(),
+        batch,
+        exit,
+    })
+}

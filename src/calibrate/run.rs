@@ -1,0 +1,551 @@
+//! Running the groups of a batch: load and hash each group's traces, skip it when
+//! `--resume` finds its outputs complete under the same content key, otherwise fit it, run
+//! the batch's checks, and write its outputs — in parallel on a pool of `--jobs` threads.
+//!
+//! Failure is contained per trace and per group: an unreadable trace becomes an error row
+//! and the rest of its group is fitted; a fit that returns an error or panics
+//! (`catch_unwind`) fails only its own group. Results are collected in group order, and
+//! every output is a pure function of the group's inputs and the settings, so the thread
+//! count and the order in which groups finish never change a byte.
+
+use super::checks;
+use super::discover::Found;
+use super::fit_api;
+use super::fmt::round9;
+use super::group::GroupPlan;
+use super::hash::Sha256;
+use super::io::{read_json, write_json, write_json_compact};
+use super::store::{
+    num, BatchSettings, ChannelCurve, Curves, FileInput, FitDigest, GroupInputs, GroupResult,
+    GroupStatus, ParamDigest, Row, RowStatus, TraceCurves, FORMAT,
+};
+use crate::error::{Error, InputError};
+use crate::model::{PH1, PH2, PP1, PP2, Y};
+use crate::params::Rig;
+use crate::trace::{parse_trace, Channel, ReadOptions, Trace};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::Path;
+
+/// Most samples kept per trace for the report's plots.
+pub const PLOT_POINTS: usize = 300;
+
+/// The channels the fit and the plots compare, with their state index.
+pub const COMPARED: [(Channel, usize); 5] = [
+    (Channel::Position, Y),
+    (Channel::PH1, PH1),
+    (Channel::PH2, PH2),
+    (Channel::PP1, PP1),
+    (Channel::PP2, PP2),
+];
+
+/// What the batch needs to run a group.
+pub struct Context<'a> {
+    /// The start rig.
+    pub rig: Rig,
+    /// The settings.
+    pub settings: &'a BatchSettings,
+    /// SHA-256 of the settings' JSON.
+    pub settings_sha256: String,
+    /// How traces are read.
+    pub read: ReadOptions,
+    /// `OUTDIR/groups`.
+    pub groups_dir: &'a Path,
+}
+
+/// What happened to a group in this run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupRun {
+    /// Group id.
+    pub id: String,
+    /// Outcome.
+    pub status: GroupStatus,
+    /// Whether `--resume` skipped it (outputs unchanged from an earlier run).
+    pub skipped: bool,
+    /// Traces, and traces with status error.
+    pub traces: usize,
+    /// Rows with status error.
+    pub errors: usize,
+}
+
+struct Loaded {
+    input: FileInput,
+    trace: Result<Trace, String>,
+}
+
+/// Runs `plans` on `jobs` threads; progress bars on stderr when `progress`.
+pub fn run_groups(
+    plans: &[&GroupPlan],
+    found: &BTreeMap<String, Found>,
+    ctx: &Context,
+    jobs: usize,
+    resume: bool,
+    progress: bool,
+) -> Result<Vec<GroupRun>, Error> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| Error::Io(format!("cannot start {jobs} worker threads: {e}")))?;
+    let multi = progress.then(MultiProgress::new);
+    let overall = multi.as_ref().map(|m| {
+        let pb = m.add(ProgressBar::new(plans.len() as u64));
+        pb.set_style(
+            ProgressStyle::with_template("groups {bar:30} {pos}/{len} [{elapsed}]")
+                .expect("static template"),
+        );
+        pb
+    });
+    let results: Vec<Result<GroupRun, InputError>> = pool.install(|| {
+        plans
+            .par_iter()
+            .map(|plan| {
+                let bar = multi.as_ref().map(|m| {
+                    let pb = m.add(ProgressBar::new(0));
+                    pb.set_style(
+                        ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
+                            .expect("static template"),
+                    );
+                    pb.set_prefix(plan.id.chars().take(12).collect::<String>());
+                    pb
+                });
+                let r = run_group(plan, found, ctx, resume, bar.as_ref());
+                if let Some(b) = bar {
+                    b.finish_and_clear();
+                    if let Some(m) = &multi {
+                        m.remove(&b);
+                    }
+                }
+                if let Some(o) = &overall {
+                    o.inc(1);
+                }
+                r
+            })
+            .collect()
+    });
+    if let Some(o) = overall {
+        o.finish_and_clear();
+    }
+    results
+        .into_iter()
+        .map(|r| r.map_err(|e| Error::Io(e.message)))
+        .collect()
+}
+
+fn load(found: &Found, read: &ReadOptions) -> Loaded {
+    let bytes = match std::fs::read(&found.path) {
+        Ok(b) => b,
+        Err(e) => {
+            return Loaded {
+                input: FileInput {
+                    file: found.rel.clone(),
+                    sha256: String::new(),
+                    bytes: 0,
+                },
+                trace: Err(format!("{}: cannot read the trace: {e}", found.rel)),
+            }
+        }
+    };
+    let input = FileInput {
+        file: found.rel.clone(),
+        sha256: super::hash::sha256(&bytes),
+        bytes: bytes.len() as u64,
+    };
+    let trace = match String::from_utf8(bytes) {
+        Err(e) => {
+            let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
+            Err(format!("{}:{line}: not valid UTF-8 text", found.rel))
+        }
+        Ok(text) => parse_trace(&text, &found.rel, read)
+            .map_err(|e| e.message)
+            .and_then(|t| usable(&t).map(|()| t)),
+    };
+    Loaded { input, trace }
+}
+
+/// What a fit needs beyond a readable trace: the recorded throttle it replays, and valid
+/// `valve` and `y0` metadata.
+fn usable(t: &Trace) -> Result<(), String> {
+    if !t.has(Channel::Throttle) {
+        return Err(format!(
+            "{}: no throttle_u column: a fit replays the recorded throttle opening",
+            t.source
+        ));
+    }
+    if t.channel(Channel::Throttle)
+        .is_some_and(|u| u.iter().all(Option::is_none))
+    {
+        return Err(format!(
+            "{}: column 'throttle_u' holds no values: a fit replays the recorded throttle opening",
+            t.source
+        ));
+    }
+    t.valve().map_err(|e| e.message)?;
+    t.meta_f64("y0").map_err(|e| e.message)?;
+    Ok(())
+}
+
+/// The resume key of a group (see [`GroupInputs::key`]).
+pub fn group_key(plan: &GroupPlan, settings_sha256: &str, files: &[FileInput]) -> String {
+    let mut h = Sha256::new();
+    h.field(b"pneuhyd calibrate group");
+    h.field(&FORMAT.to_le_bytes());
+    h.field(env!("CARGO_PKG_VERSION").as_bytes());
+    h.field(settings_sha256.as_bytes());
+    h.field(plan.id.as_bytes());
+    h.field(plan.dir.as_bytes());
+    for f in files {
+        h.field(f.file.as_bytes());
+        h.field(f.sha256.as_bytes());
+    }
+    h.hex()
+}
+
+fn run_group(
+    plan: &GroupPlan,
+    found: &BTreeMap<String, Found>,
+    ctx: &Context,
+    resume: bool,
+    bar: Option<&ProgressBar>,
+) -> Result<GroupRun, InputError> {
+    let loaded: Vec<Loaded> = plan
+        .files
+        .iter()
+        .map(|f| load(&found[f], &ctx.read))
+        .collect();
+    let files: Vec<FileInput> = loaded.iter().map(|l| l.input.clone()).collect();
+    let inputs = GroupInputs {
+        format: FORMAT,
+        key: group_key(plan, &ctx.settings_sha256, &files),
+        group: plan.id.clone(),
+        settings_sha256: ctx.settings_sha256.clone(),
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        files,
+    };
+    let dir = ctx.groups_dir.join(&plan.dir);
+    if resume {
+        if let Some(r) = complete(&dir, &inputs) {
+            return Ok(summarize(&r, true));
+        }
+    }
+    super::io::create_dir(&dir)?;
+    // Invalidate first: until inputs.json is written again the group counts as not done.
+    remove(&dir.join("inputs.json"))?;
+
+    let mut rows: Vec<Row> = vec![];
+    let mut good: Vec<Trace> = vec![];
+    for l in loaded {
+        match l.trace {
+            Ok(t) => good.push(t),
+            Err(msg) => rows.push(error_row(&l.input, msg)),
+        }
+    }
+    let inputs_by_file: BTreeMap<&str, &FileInput> =
+        inputs.files.iter().map(|f| (f.file.as_str(), f)).collect();
+
+    let mut result = GroupResult {
+        format: FORMAT,
+        group: plan.id.clone(),
+        dir: plan.dir.clone(),
+        rig: plan.rig.clone(),
+        status: GroupStatus::NoTraces,
+        reason: None,
+        fit: None,
+        warnings: vec![],
+        rows: vec![],
+    };
+    let mut curves = Curves {
+        format: FORMAT,
+        traces: vec![],
+    };
+    let fit_path = dir.join("FIT.json");
+    if good.is_empty() {
+        result.reason = Some("no trace of this group could be read".into());
+        remove(&fit_path)?;
+    } else {
+        let settings = ctx.settings.fit_settings();
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            fit_api::fit(&ctx.rig, &good, &settings, bar)
+        }));
+        let outcome = match outcome {
+            Ok(Ok(o)) => Ok(o),
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(panic) => Err(format!(
+                "internal error: the fit panicked: {}",
+                panic_message(&panic)
+            )),
+        };
+        match outcome {
+            Err(why) => {
+                remove(&fit_path)?;
+                result.status = GroupStatus::Failed;
+                result.warnings.push(format!("the fit failed: {why}"));
+                for t in &good {
+                    let mut r = error_row(inputs_by_file[t.source.as_str()], String::new());
+                    r.reason = Some(format!("the group's fit failed: {why}"));
+                    r.n_samples = Some(t.len());
+                    rows.push(r);
+                }
+                result.reason = Some(why);
+                curves.traces = good.iter().map(|t| trace_curves(t, None)).collect();
+            }
+            Ok(out) => {
+                fit_api::write_fit_json(&fit_path, &out)?;
+                let digest = digest(&out, &ctx.settings.free);
+                result.status = if out.converged {
+                    GroupStatus::Fitted
+                } else {
+                    GroupStatus::NotConverged
+                };
+                if !out.converged {
+                    result.reason = Some(out.reason.clone());
+                    result.warnings.push(format!(
+                        "the fit did not converge ({}); do not trust its values",
+                        out.reason
+                    ));
+                }
+                result.warnings.extend(out.warnings.iter().cloned());
+                result
+                    .warnings
+                    .extend(checks::fit_warnings(&digest, &ctx.settings.bounds));
+                let by_source: BTreeMap<&str, (&fit_api::TraceFit, &str)> = out
+                    .traces
+                    .iter()
+                    .map(|t| (t.source.as_str(), (t, "fit")))
+                    .chain(
+                        out.validation
+                            .iter()
+                            .map(|t| (t.source.as_str(), (t, "validation"))),
+                    )
+                    .collect();
+                let fitted = fitted_rig(&ctx.rig, &out.rig);
+                for t in &good {
+                    let tf = by_source.get(t.source.as_str());
+                    let mut row = ok_row(inputs_by_file[t.source.as_str()], t, tf.copied());
+                    if !out.converged {
+                        row.status = RowStatus::NotConverged;
+                        row.reason = Some(format!("the fit did not converge: {}", out.reason));
+                    }
+                    row.warnings = checks::trace_warnings(&row);
+                    let y0 = row.y0.unwrap_or(t.position[0]);
+                    rows.push(row);
+                    let sim = match &fitted {
+                        Err(why) => Err(why.clone()),
+                        Ok(rig) => {
+                            match catch_unwind(AssertUnwindSafe(|| fit_api::replay(rig, t, y0))) {
+                                Ok(Ok(s)) => Ok(s),
+                                Ok(Err(e)) => {
+                                    Err(format!("the replay with the fitted rig failed: {e}"))
+                                }
+                                Err(p) => Err(format!(
+                                    "internal error: the replay panicked: {}",
+                                    panic_message(&p)
+                                )),
+                            }
+                        }
+                    };
+                    curves.traces.push(match sim {
+                        Ok(s) => trace_curves(t, Some(Ok(&s))),
+                        Err(why) => trace_curves(t, Some(Err(why))),
+                    });
+                }
+                result.fit = Some(digest);
+            }
+        }
+    }
+    rows.sort_by(|a, b| a.file.cmp(&b.file));
+    curves.traces.sort_by(|a, b| a.file.cmp(&b.file));
+    result.rows = rows;
+    write_json_compact(&dir.join("curves.json"), &curves)?;
+    write_json(&dir.join("result.json"), &result)?;
+    write_json(&dir.join("inputs.json"), &inputs)?;
+    Ok(summarize(&result, false))
+}
+
+/// The group's stored result, if its outputs are complete under the same key.
+fn complete(dir: &Path, inputs: &GroupInputs) -> Option<GroupResult> {
+    let old: GroupInputs = read_json(&dir.join("inputs.json")).ok()?;
+    if old != *inputs {
+        return None;
+    }
+    let result: GroupResult = read_json(&dir.join("result.json")).ok()?;
+    let _: Curves = read_json(&dir.join("curves.json")).ok()?;
+    let fit_ok = result.fit.is_none() || dir.join("FIT.json").is_file();
+    (result.format == FORMAT && result.group == inputs.group && fit_ok).then_some(result)
+}
+
+fn summarize(r: &GroupResult, skipped: bool) -> GroupRun {
+    GroupRun {
+        id: r.group.clone(),
+        status: r.status,
+        skipped,
+        traces: r.rows.len(),
+        errors: r
+            .rows
+            .iter()
+            .filter(|r| r.status == RowStatus::Error)
+            .count(),
+    }
+}
+
+fn remove(path: &Path) -> Result<(), InputError> {
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(InputError::new(format!(
+            "{}: cannot remove: {e}",
+            path.display()
+        ))),
+    }
+}
+
+fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        s.to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "(no message)".into()
+    }
+}
+
+fn error_row(input: &FileInput, reason: String) -> Row {
+    Row {
+        file: input.file.clone(),
+        sha256: input.sha256.clone(),
+        bytes: input.bytes,
+        status: RowStatus::Error,
+        role: None,
+        n_samples: None,
+        y0: None,
+        rmse: BTreeMap::new(),
+        noise: BTreeMap::new(),
+        reason: Some(reason),
+        warnings: vec![],
+    }
+}
+
+fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) -> Row {
+    let conv = |m: &BTreeMap<String, f64>| m.iter().map(|(k, v)| (k.clone(), num(*v))).collect();
+    let mut row = Row {
+        file: input.file.clone(),
+        sha256: input.sha256.clone(),
+        bytes: input.bytes,
+        status: RowStatus::Ok,
+        role: None,
+        n_samples: Some(t.len()),
+        y0: None,
+        rmse: BTreeMap::new(),
+        noise: BTreeMap::new(),
+        reason: None,
+        warnings: vec![],
+    };
+    match tf {
+        Some((tf, role)) => {
+            row.role = Some(role.to_string());
+            row.y0 = num(tf.y0);
+            row.n_samples = Some(tf.n_samples);
+            row.rmse = conv(&tf.rmse);
+            row.noise = conv(&tf.noise);
+        }
+        None => row.warnings.push(format!(
+            "{}: the fitter reported nothing for this trace",
+            t.source
+        )),
+    }
+    row
+}
+
+fn digest(out: &fit_api::FitOutcome, free: &[String]) -> FitDigest {
+    let mut names: Vec<&String> = free
+        .iter()
+        .filter(|n| out.params.contains_key(*n))
+        .collect();
+    names.extend(out.params.keys().filter(|k| !free.contains(k)));
+    FitDigest {
+        params: names
+            .into_iter()
+            .map(|n| {
+                let p = &out.params[n];
+                ParamDigest {
+                    name: n.clone(),
+                    value: num(p.value),
+                    stderr: num(p.stderr),
+                    ci95: [num(p.ci95[0]), num(p.ci95[1])],
+                    unit: p.unit.clone(),
+                    start: num(p.start),
+                    log_space: p.log_space,
+                }
+            })
+            .collect(),
+        correlation_names: out.correlation.names.clone(),
+        correlation: out
+            .correlation
+            .matrix
+            .iter()
+            .map(|r| r.iter().map(|x| num(*x)).collect())
+            .collect(),
+        rmse_position_m: num(out.rmse_position_m),
+        converged: out.converged,
+        reason: out.reason.clone(),
+        iterations: out.iterations,
+        simulations: out.simulations,
+        version: out.version.clone(),
+    }
+}
+
+/// The start rig with the fitted values applied (names the fitter reports).
+fn fitted_rig(start: &Rig, fitted: &BTreeMap<String, f64>) -> Result<Rig, String> {
+    let mut rig = *start;
+    for (k, v) in fitted {
+        rig.set(k, *v)
+            .map_err(|e| format!("no simulation with the fitted rig: {e}"))?;
+    }
+    rig.validate()
+        .map_err(|e| format!("no simulation with the fitted rig: {e}"))?;
+    Ok(rig)
+}
+
+/// Indices of at most [`PLOT_POINTS`] evenly spread samples (first and last included).
+pub fn plot_indices(n: usize) -> Vec<usize> {
+    if n <= PLOT_POINTS {
+        return (0..n).collect();
+    }
+    let m = PLOT_POINTS;
+    (0..m).map(|k| k * (n - 1) / (m - 1)).collect()
+}
+
+fn trace_curves(
+    t: &Trace,
+    sim: Option<Result<&crate::simulate::SimResult, String>>,
+) -> TraceCurves {
+    let idx = plot_indices(t.len());
+    let (sim, note) = match sim {
+        None => (None, Some("no simulation: the fit failed".to_string())),
+        Some(Err(why)) => (None, Some(why)),
+        Some(Ok(s)) => (Some(s), None),
+    };
+    let channels = COMPARED
+        .iter()
+        .filter(|(c, _)| t.has(*c))
+        .map(|&(c, k)| ChannelCurve {
+            name: c.name().to_string(),
+            measured: idx.iter().map(|&i| t.value(c, i).map(round9)).collect(),
+            simulated: match sim {
+                None => vec![],
+                Some(s) => idx
+                    .iter()
+                    .map(|&i| s.samples.x.get(i).map(|x| round9(x[k])).and_then(num))
+                    .collect(),
+            },
+        })
+        .collect();
+    TraceCurves {
+        file: t.source.clone(),
+        t: idx.iter().map(|&i| t.time[i]).collect(),
+        channels,
+        note,
+    }
+}

@@ -1,0 +1,284 @@
+//! What a batch leaves on disk, besides the user-facing FIT.json, summary.csv and
+//! report.html: the records that `--resume` and `pneuhyd report` read back.
+//!
+//! ```text
+//! OUTDIR/batch.json                 the batch: settings, shard, every group of the batch
+//! OUTDIR/groups/<g>/FIT.json        the fitter's output for the group (when it ran)
+//! OUTDIR/groups/<g>/result.json     status, plain-words warnings, one row per trace
+//! OUTDIR/groups/<g>/curves.json     measured and simulated channels for the plots
+//! OUTDIR/groups/<g>/inputs.json     content key: written last, so its presence with a
+//!                                   matching key means the group's outputs are complete
+//! ```
+//!
+//! Non-finite numbers (an infinite standard error, say) are stored as `null`: JSON has no
+//! infinity, and the report shows them as "not identifiable" or "n/a".
+
+use super::group::GroupPlan;
+use super::shard::Shard;
+use std::collections::BTreeMap;
+
+/// Version of the layout above; a record of another version is not resumed or merged.
+pub const FORMAT: u32 = 1;
+
+/// A number that may be non-finite, as stored.
+pub fn num(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+/// A `--bound NAME=LO:HI`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Bound {
+    /// Parameter name.
+    pub name: String,
+    /// Lower bound, SI.
+    pub lo: f64,
+    /// Upper bound, SI.
+    pub hi: f64,
+}
+
+/// Everything besides the traces that decides a group's result: hashed into the resume
+/// key, shown in the report so a run can be reproduced, and checked equal across shards.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BatchSettings {
+    /// Free parameters, in the order given.
+    pub free: Vec<String>,
+    /// Bounds.
+    pub bounds: Vec<Bound>,
+    /// `levenberg-marquardt` or `nelder-mead`.
+    pub method: String,
+    /// Number of starts.
+    pub multistart: usize,
+    /// Relative tolerance of the fit.
+    pub rtol: f64,
+    /// Iteration limit.
+    pub max_iters: usize,
+    /// Parameters to profile.
+    pub profile: Vec<String>,
+    /// `--map` column map, if given.
+    pub map: Option<String>,
+    /// The start rig: every parameter (start values of the free ones, fixed values of the
+    /// others).
+    pub rig: BTreeMap<String, f64>,
+}
+
+/// `OUTDIR/batch.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// pneuhyd version that wrote it.
+    pub version: String,
+    /// The batch settings.
+    pub settings: BatchSettings,
+    /// SHA-256 of the settings' JSON.
+    pub settings_sha256: String,
+    /// The shard this OUTDIR holds.
+    pub shard: Shard,
+    /// Every group of the whole batch (all shards), sorted by id.
+    pub groups: Vec<GroupPlan>,
+    /// Ids of the groups this OUTDIR holds.
+    pub here: Vec<String>,
+}
+
+/// One input file of a group.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FileInput {
+    /// Relative path.
+    pub file: String,
+    /// SHA-256 of its bytes (empty if it could not be read).
+    pub sha256: String,
+    /// Size in bytes.
+    pub bytes: u64,
+}
+
+/// `groups/<g>/inputs.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GroupInputs {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// The resume key: SHA-256 over version, settings, group and every file's name and
+    /// content hash.
+    pub key: String,
+    /// Group id.
+    pub group: String,
+    /// SHA-256 of the settings' JSON.
+    pub settings_sha256: String,
+    /// pneuhyd version.
+    pub version: String,
+    /// The files.
+    pub files: Vec<FileInput>,
+}
+
+/// Outcome of a group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GroupStatus {
+    /// The fit converged.
+    Fitted,
+    /// The fit ran but did not converge.
+    NotConverged,
+    /// The fit returned an error or panicked.
+    Failed,
+    /// No trace of the group could be read.
+    NoTraces,
+}
+
+impl GroupStatus {
+    /// Words for the report.
+    pub fn words(self) -> &'static str {
+        match self {
+            GroupStatus::Fitted => "fitted",
+            GroupStatus::NotConverged => "did not converge",
+            GroupStatus::Failed => "fit failed",
+            GroupStatus::NoTraces => "no readable trace",
+        }
+    }
+}
+
+/// Outcome of a trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RowStatus {
+    /// Part of a converged fit.
+    Ok,
+    /// Part of a fit that did not converge.
+    NotConverged,
+    /// Unreadable, unusable, or its group's fit failed.
+    Error,
+}
+
+impl RowStatus {
+    /// The word in summary.csv.
+    pub fn word(self) -> &'static str {
+        match self {
+            RowStatus::Ok => "ok",
+            RowStatus::NotConverged => "not_converged",
+            RowStatus::Error => "error",
+        }
+    }
+}
+
+/// One trace of a group, as reported.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Row {
+    /// Relative path.
+    pub file: String,
+    /// SHA-256 of its bytes.
+    pub sha256: String,
+    /// Size in bytes.
+    pub bytes: u64,
+    /// Status.
+    pub status: RowStatus,
+    /// `fit` or `validation` when the fitter used it.
+    pub role: Option<String>,
+    /// Samples.
+    pub n_samples: Option<usize>,
+    /// Initial position used by the fit, m.
+    pub y0: Option<f64>,
+    /// Channel -> RMSE in SI.
+    pub rmse: BTreeMap<String, Option<f64>>,
+    /// Channel -> estimated measurement noise in SI.
+    pub noise: BTreeMap<String, Option<f64>>,
+    /// Why the trace failed (status error / not_converged).
+    pub reason: Option<String>,
+    /// Plain-words warnings about this trace.
+    pub warnings: Vec<String>,
+}
+
+/// One fitted parameter, as reported.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ParamDigest {
+    /// Name.
+    pub name: String,
+    /// Estimate, SI.
+    pub value: Option<f64>,
+    /// Standard error (`None`: not identifiable / not finite).
+    pub stderr: Option<f64>,
+    /// 95 % confidence interval.
+    pub ci95: [Option<f64>; 2],
+    /// SI unit.
+    pub unit: String,
+    /// Start value.
+    pub start: Option<f64>,
+    /// Whether the fit worked in log space.
+    pub log_space: bool,
+}
+
+/// The part of a FitOutcome that the report shows.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FitDigest {
+    /// Free parameters, in `--free` order.
+    pub params: Vec<ParamDigest>,
+    /// Names of the correlation matrix.
+    pub correlation_names: Vec<String>,
+    /// Correlation matrix.
+    pub correlation: Vec<Vec<Option<f64>>>,
+    /// Pooled position RMSE, m.
+    pub rmse_position_m: Option<f64>,
+    /// Whether the optimiser converged.
+    pub converged: bool,
+    /// Why it stopped.
+    pub reason: String,
+    /// Iterations.
+    pub iterations: u64,
+    /// Simulations.
+    pub simulations: u64,
+    /// Fitter version.
+    pub version: String,
+}
+
+/// `groups/<g>/result.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GroupResult {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// Group id.
+    pub group: String,
+    /// Directory name.
+    pub dir: String,
+    /// Rig name (`None` for an ungrouped trace).
+    pub rig: Option<String>,
+    /// Outcome.
+    pub status: GroupStatus,
+    /// Why the fit failed or did not converge.
+    pub reason: Option<String>,
+    /// The fit, if it ran.
+    pub fit: Option<FitDigest>,
+    /// Plain-words warnings about the group (the fitter's and the batch's own checks).
+    pub warnings: Vec<String>,
+    /// One row per trace, sorted by file.
+    pub rows: Vec<Row>,
+}
+
+/// One channel of a trace for plotting (downsampled).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChannelCurve {
+    /// Channel name (`position`, `p_h1`, ...).
+    pub name: String,
+    /// Measured values, SI (`None`: not measured at that sample).
+    pub measured: Vec<Option<f64>>,
+    /// Simulated with the fitted rig, SI (empty if there is no simulation).
+    pub simulated: Vec<Option<f64>>,
+}
+
+/// Plot data of one trace.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TraceCurves {
+    /// Relative path.
+    pub file: String,
+    /// Sample times, s (the selected samples).
+    pub t: Vec<f64>,
+    /// Channels present.
+    pub channels: Vec<ChannelCurve>,
+    /// Why there is no simulated curve, if there is none.
+    pub note: Option<String>,
+}
+
+/// `groups/<g>/curves.json`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Curves {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// One entry per readable trace, sorted by file.
+    pub traces: Vec<TraceCurves>,
+}
