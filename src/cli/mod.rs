@@ -7,6 +7,8 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 mod bench;
+mod calibrate;
+mod report;
 mod simulate;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
@@ -23,6 +25,11 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
     Bench(bench::BenchArgs),
+    /// Fit every trace under DIR, one joint fit per rig; write summary.csv, report.html and
+    /// one FIT.json per rig (exit 3 if some traces failed).
+    Calibrate(calibrate::CalibrateArgs),
+    /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
+    Report(report::ReportArgs),
 }
 
 /// Options every command takes: the rig file and overrides.
@@ -54,6 +61,8 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,232 @@
+//! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration (SPEC §5).
+
+use super::{CmdResult, RigArgs};
+use crate::calibrate::shard::Shard;
+use crate::calibrate::store::GroupStatus;
+use crate::calibrate::{self, BatchSettings, Bound, Options};
+use crate::error::InputError;
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Exit status: 0 every trace fitted in a converged fit; 3 some traces failed (unreadable,
+/// unusable, or their group's fit failed) or a group's fit did not converge — the batch
+/// still completes and reports each with its reason; 2 bad input (DIR missing or without
+/// traces, bad --shard, unknown --free name, ...), with one line on stderr and no output.
+#[derive(Debug, Args)]
+#[command(
+    after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
+some traces failed or a group did not converge (the batch completes and summary.csv says \
+why for each trace); 2 on bad input (one line on stderr, nothing written); 1 when an \
+output cannot be written.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
+per trace), OUTDIR/report.html (self-contained), OUTDIR/groups/<group>/FIT.json per group, \
+plus the records that --resume and `pneuhyd report` read (batch.json, \
+groups/<group>/{result,curves,inputs}.json). See docs/calibrate.md."
+)]
+pub struct CalibrateArgs {
+    /// Directory searched recursively for trace files (*.csv, SPEC §4). Traces with the
+    /// same `# rig = NAME` metadata are fitted jointly; a trace without it alone.
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Parameters to fit, comma-separated (names of SPEC §3); the others stay at the rig's
+    /// values.
+    #[arg(long, value_name = "NAMES", default_value = calibrate::DEFAULT_FREE)]
+    free: String,
+    /// Output directory (created if needed). If it lies inside DIR it is not searched.
+    #[arg(long, value_name = "OUTDIR")]
+    out: PathBuf,
+    /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).
+    #[arg(long = "bound", value_name = "NAME=LO:HI")]
+    bounds: Vec<String>,
+    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead
+    /// [default: the fitter's].
+    #[arg(long, value_name = "METHOD")]
+    method: Option<String>,
+    /// Number of starts of the fitter per group [default: the fitter's].
+    #[arg(long, value_name = "N")]
+    multistart: Option<usize>,
+    /// Relative tolerance of the fit (the fitter's rtol) [default: the fitter's].
+    #[arg(long, value_name = "RTOL")]
+    rtol: Option<f64>,
+    /// Iteration limit of the fitter per group [default: the fitter's].
+    #[arg(long, value_name = "N")]
+    max_iters: Option<usize>,
+    /// Free parameters to profile (comma-separated).
+    #[arg(long, value_name = "NAMES")]
+    profile: Option<String>,
+    /// Column map for foreign exports, `CHANNEL=COLUMN[:UNIT],...` (as for `fit`).
+    #[arg(long, value_name = "MAP")]
+    map: Option<String>,
+    /// Groups fitted in parallel [default: the number of CPU cores]. The outputs do not
+    /// depend on it.
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+    /// Run only a stable share of the groups: K of N (1-based), for a cluster job array
+    /// (Slurm: --shard $((SLURM_ARRAY_TASK_ID+1))/N). Merge the shards' OUTDIRs with
+    /// `pneuhyd report`.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// Skip groups whose outputs in OUTDIR are complete and whose input files, settings
+    /// and pneuhyd version are unchanged (content hashes), so an interrupted batch
+    /// continues where it stopped. The outputs are the same as without it.
+    #[arg(long)]
+    resume: bool,
+    #[command(flatten)]
+    rig: RigArgs,
+}
+
+fn traces(n: usize) -> String {
+    if n == 1 {
+        "1 trace".into()
+    } else {
+        format!("{n} traces")
+    }
+}
+
+fn names(s: &str) -> Vec<String> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .map(String::from)
+        .collect()
+}
+
+fn parse_bound(s: &str) -> Result<Bound, InputError> {
+    let bad = || {
+        InputError::new(format!(
+            "--bound '{s}': expected NAME=LO:HI, e.g. c_eta=50:2000"
+        ))
+    };
+    let (name, range) = s.split_once('=').ok_or_else(bad)?;
+    let (lo, hi) = range.split_once(':').ok_or_else(bad)?;
+    let num = |x: &str| x.trim().parse::<f64>().map_err(|_| bad());
+    Ok(Bound {
+        name: name.trim().to_string(),
+        lo: num(lo)?,
+        hi: num(hi)?,
+    })
+}
+
+/// The batch options these arguments describe.
+fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
+    let rig = a.rig.load()?;
+    let mut s = BatchSettings::new(names(&a.free), &rig);
+    s.bounds = a
+        .bounds
+        .iter()
+        .map(|b| parse_bound(b))
+        .collect::<Result<_, _>>()?;
+    if let Some(m) = &a.method {
+        s.method = m.clone();
+    }
+    if let Some(n) = a.multistart {
+        s.multistart = n;
+    }
+    if let Some(r) = a.rtol {
+        s.rtol = r;
+    }
+    if let Some(n) = a.max_iters {
+        s.max_iters = n;
+    }
+    if let Some(p) = &a.profile {
+        s.profile = names(p);
+    }
+    s.map = a.map.clone();
+    s.validate()?;
+    let shard = match &a.shard {
+        Some(x) => Shard::parse(x)?,
+        None => Shard::ALL,
+    };
+    let jobs = match a.jobs {
+        Some(0) => return Err(InputError::new("--jobs: must be at least 1")),
+        Some(n) => n,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    if !a.dir.is_dir() {
+        return Err(InputError::new(format!(
+            "{}: no such directory (calibrate takes the directory that holds the traces)",
+            a.dir.display()
+        )));
+    }
+    Ok(Options {
+        dir: a.dir.clone(),
+        out: a.out.clone(),
+        rig,
+        settings: s,
+        jobs,
+        shard,
+        resume: a.resume,
+        progress: std::io::stderr().is_terminal(),
+    })
+}
+
+pub fn run(a: CalibrateArgs) -> CmdResult {
+    let opts = options(&a)?;
+    let t0 = Instant::now();
+    let out = calibrate::calibrate(&opts)?;
+    let mut skipped = 0;
+    for r in &out.runs {
+        let errors = if r.errors > 0 {
+            format!(", {} failed", r.errors)
+        } else {
+            String::new()
+        };
+        if r.skipped {
+            skipped += 1;
+            println!(
+                "group {}: skipped, inputs and settings unchanged ({}; {}{errors})",
+                r.id,
+                r.status.words(),
+                traces(r.traces)
+            );
+        } else {
+            println!(
+                "group {}: {} ({}{errors})",
+                r.id,
+                r.status.words(),
+                traces(r.traces)
+            );
+        }
+    }
+    let count = |s: GroupStatus| out.runs.iter().filter(|r| r.status == s).count();
+    let n_traces: usize = out.runs.iter().map(|r| r.traces).sum();
+    let failed: usize = out.runs.iter().map(|r| r.errors).sum();
+    let share = if opts.shard.n > 1 {
+        format!(
+            " (shard {}: {} of {} groups)",
+            opts.shard,
+            out.runs.len(),
+            out.total_groups
+        )
+    } else {
+        String::new()
+    };
+    println!(
+        "{} in {} groups{share}: {} fitted, {} not converged, {} failed, {} without a readable trace; {failed} traces failed{}",
+        traces(n_traces),
+        out.runs.len(),
+        count(GroupStatus::Fitted),
+        count(GroupStatus::NotConverged),
+        count(GroupStatus::Failed),
+        count(GroupStatus::NoTraces),
+        if opts.resume {
+            format!("; resume: {skipped} groups skipped")
+        } else {
+            String::new()
+        }
+    );
+    println!(
+        "wrote {0}/summary.csv, {0}/report.html, {0}/groups/*/FIT.json in {1:.1} s (wall) on {2} threads",
+        opts.out.display(),
+        t0.elapsed().as_secs_f64(),
+        opts.jobs
+    );
+    if out.exit != 0 {
+        println!(
+            "exit status {}: some traces failed or a fit did not converge (see summary.csv)",
+            out.exit
+        );
+    }
+    Ok(out.exit)
+}
