@@ -166,6 +166,11 @@ impl BatchSettings {
     }
 }
 
+/// The fitter's default settings (free list empty, reference rig), for help texts.
+pub fn fit_defaults() -> BatchSettings {
+    BatchSettings::new(vec![], &Rig::reference())
+}
+
 /// Every parameter of a rig by name.
 pub fn rig_map(rig: &Rig) -> BTreeMap<String, f64> {
     PARAMS

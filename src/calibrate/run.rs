@@ -70,11 +70,6 @@ pub struct GroupRun {
     pub errors: usize,
 }
 
-struct Loaded {
-    input: FileInput,
-    trace: Result<Trace, String>,
-}
-
 /// Runs `plans` on `jobs` threads; progress bars on stderr when `progress`.
 pub fn run_groups(
     plans: &[&GroupPlan],
@@ -102,7 +97,7 @@ pub fn run_groups(
             .par_iter()
             .map(|plan| {
                 let bar = multi.as_ref().map(|m| {
-                    let pb = m.add(ProgressBar::new(0));
+                    let pb = m.add(ProgressBar::new(plan.files.len() as u64));
                     pb.set_style(
                         ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
                             .expect("static template"),
@@ -133,36 +128,47 @@ pub fn run_groups(
         .collect()
 }
 
-fn load(found: &Found, read: &ReadOptions) -> Loaded {
-    let bytes = match std::fs::read(&found.path) {
-        Ok(b) => b,
-        Err(e) => {
-            return Loaded {
-                input: FileInput {
-                    file: found.rel.clone(),
-                    sha256: String::new(),
-                    bytes: 0,
-                },
-                trace: Err(format!("{}: cannot read the trace: {e}", found.rel)),
-            }
-        }
-    };
-    let input = FileInput {
-        file: found.rel.clone(),
-        sha256: super::hash::sha256(&bytes),
-        bytes: bytes.len() as u64,
-    };
-    let trace = match String::from_utf8(bytes) {
+/// A trace file read and hashed; parsed only when the group is not skipped.
+struct Loaded {
+    input: FileInput,
+    bytes: Result<Vec<u8>, String>,
+}
+
+fn load(found: &Found) -> Loaded {
+    match std::fs::read(&found.path) {
+        Ok(b) => Loaded {
+            input: FileInput {
+                file: found.rel.clone(),
+                sha256: super::hash::sha256(&b),
+                bytes: b.len() as u64,
+            },
+            bytes: Ok(b),
+        },
+        Err(e) => Loaded {
+            input: FileInput {
+                file: found.rel.clone(),
+                sha256: String::new(),
+                bytes: 0,
+            },
+            bytes: Err(format!("{}: cannot read the trace: {e}", found.rel)),
+        },
+    }
+}
+
+/// Parses a loaded file as a trace the fit can use (the trace reader's rules and
+/// messages, with the relative path as the source).
+fn parse(l: Loaded, read: &ReadOptions) -> (FileInput, Result<Trace, String>) {
+    let trace = l.bytes.and_then(|bytes| match String::from_utf8(bytes) {
         Err(e) => {
             let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
             let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
-            Err(format!("{}:{line}: not valid UTF-8 text", found.rel))
+            Err(format!("{}:{line}: not valid UTF-8 text", l.input.file))
         }
-        Ok(text) => parse_trace(&text, &found.rel, read)
+        Ok(text) => parse_trace(&text, &l.input.file, read)
             .map_err(|e| e.message)
             .and_then(|t| usable(&t).map(|()| t)),
-    };
-    Loaded { input, trace }
+    });
+    (l.input, trace)
 }
 
 /// What a fit needs beyond a readable trace: the recorded throttle it replays, and valid
@@ -210,11 +216,7 @@ fn run_group(
     resume: bool,
     bar: Option<&ProgressBar>,
 ) -> Result<GroupRun, InputError> {
-    let loaded: Vec<Loaded> = plan
-        .files
-        .iter()
-        .map(|f| load(&found[f], &ctx.read))
-        .collect();
+    let loaded: Vec<Loaded> = plan.files.iter().map(|f| load(&found[f])).collect();
     let files: Vec<FileInput> = loaded.iter().map(|l| l.input.clone()).collect();
     let inputs = GroupInputs {
         format: FORMAT,
@@ -237,9 +239,10 @@ fn run_group(
     let mut rows: Vec<Row> = vec![];
     let mut good: Vec<Trace> = vec![];
     for l in loaded {
-        match l.trace {
+        let (input, trace) = parse(l, &ctx.read);
+        match trace {
             Ok(t) => good.push(t),
-            Err(msg) => rows.push(error_row(&l.input, msg)),
+            Err(msg) => rows.push(error_row(&input, msg)),
         }
     }
     let inputs_by_file: BTreeMap<&str, &FileInput> =

@@ -39,19 +39,18 @@ pub struct CalibrateArgs {
     /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).
     #[arg(long = "bound", value_name = "NAME=LO:HI")]
     bounds: Vec<String>,
-    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead
-    /// [default: the fitter's].
-    #[arg(long, value_name = "METHOD")]
-    method: Option<String>,
-    /// Number of starts of the fitter per group [default: the fitter's].
-    #[arg(long, value_name = "N")]
-    multistart: Option<usize>,
-    /// Relative tolerance of the fit (the fitter's rtol) [default: the fitter's].
-    #[arg(long, value_name = "RTOL")]
-    rtol: Option<f64>,
-    /// Iteration limit of the fitter per group [default: the fitter's].
-    #[arg(long, value_name = "N")]
-    max_iters: Option<usize>,
+    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead.
+    #[arg(long, value_name = "METHOD", default_value_t = calibrate::fit_defaults().method)]
+    method: String,
+    /// Number of starts of the fitter per group.
+    #[arg(long, value_name = "N", default_value_t = calibrate::fit_defaults().multistart)]
+    multistart: usize,
+    /// Relative tolerance of the fit (the fitter's rtol).
+    #[arg(long, value_name = "RTOL", default_value_t = calibrate::fit_defaults().rtol)]
+    rtol: f64,
+    /// Iteration limit of the fitter per group.
+    #[arg(long, value_name = "N", default_value_t = calibrate::fit_defaults().max_iters)]
+    max_iters: usize,
     /// Free parameters to profile (comma-separated).
     #[arg(long, value_name = "NAMES")]
     profile: Option<String>,
@@ -63,8 +62,9 @@ pub struct CalibrateArgs {
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// Run only a stable share of the groups: K of N (1-based), for a cluster job array
-    /// (Slurm: --shard $((SLURM_ARRAY_TASK_ID+1))/N). Merge the shards' OUTDIRs with
-    /// `pneuhyd report`.
+    /// (Slurm --array=1-N: --shard $SLURM_ARRAY_TASK_ID/N; Kubernetes indexed jobs:
+    /// --shard $((JOB_COMPLETION_INDEX+1))/N). Give each shard its own OUTDIR and merge
+    /// them with `pneuhyd report`.
     #[arg(long, value_name = "K/N")]
     shard: Option<String>,
     /// Skip groups whose outputs in OUTDIR are complete and whose input files, settings
@@ -117,18 +117,10 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         .iter()
         .map(|b| parse_bound(b))
         .collect::<Result<_, _>>()?;
-    if let Some(m) = &a.method {
-        s.method = m.clone();
-    }
-    if let Some(n) = a.multistart {
-        s.multistart = n;
-    }
-    if let Some(r) = a.rtol {
-        s.rtol = r;
-    }
-    if let Some(n) = a.max_iters {
-        s.max_iters = n;
-    }
+    s.method = a.method.clone();
+    s.multistart = a.multistart;
+    s.rtol = a.rtol;
+    s.max_iters = a.max_iters;
     if let Some(p) = &a.profile {
         s.profile = names(p);
     }
