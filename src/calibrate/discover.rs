@@ -3,7 +3,9 @@
 //!
 //! Files are named by their path relative to DIR with `/` separators, so outputs do not
 //! depend on where DIR lies or on the platform. Hidden entries (`.name`) are skipped, and
-//! so is the output directory when it lies inside DIR (its summary.csv is no trace).
+//! so are the output directory when it lies inside DIR and any other directory holding a
+//! `batch.json` (the output of an earlier run or of another shard: its summary.csv is no
+//! trace).
 //! Symbolic links to files are followed; links to directories are not (no cycles).
 //!
 //! The `rig` is read by a light scan of the metadata lines (the same rules as the trace
@@ -80,6 +82,9 @@ fn walk(
             .file_type()
             .map_err(|e| InputError::new(format!("{}: cannot stat: {e}", path.display())))?;
         if ft.is_dir() {
+            if path.join("batch.json").is_file() {
+                continue;
+            }
             walk(&path, &rel, exclude, out)?;
         } else if is_csv(&name) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
             out.push(Found {
