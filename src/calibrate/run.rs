@@ -64,7 +64,7 @@ pub struct GroupRun {
     pub status: GroupStatus,
     /// Whether `--resume` skipped it (outputs unchanged from an earlier run).
     pub skipped: bool,
-    /// Traces, and traces with status error.
+    /// Traces in the group.
     pub traces: usize,
     /// Rows with status error.
     pub errors: usize,
