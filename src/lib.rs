@@ -10,6 +10,7 @@
 //! [`synth`] emulates a measuring rig on top of them (noise, quantisation, spool lag,
 //! entrained air, sensor delay) for the synthetic datasets of `datasets/`.
 
+pub mod calibrate;
 pub mod cli;
 pub mod design;
 pub mod error;

@@ -7,7 +7,9 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 mod bench;
+mod calibrate;
 pub mod design;
+mod report;
 mod simulate;
 mod synth;
 
@@ -30,6 +32,11 @@ enum Command {
     /// Emulate a measuring rig: a measured-like trace (sensor noise, offsets and
     /// quantisation; optional spool lag, entrained air, sensor delay) of an experiment.
     Synth(synth::SynthArgs),
+    /// Fit every trace under DIR, one joint fit per rig; write summary.csv, report.html and
+    /// one FIT.json per rig (exit 3 if some traces failed).
+    Calibrate(calibrate::CalibrateArgs),
+    /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
+    Report(report::ReportArgs),
 }
 
 /// Options every command takes: the rig file and overrides.
@@ -73,6 +80,8 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Bench(a) => bench::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Design(a) => design::run(*a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Report(a) => report::run(a),
     }
 }
 
