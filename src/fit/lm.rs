@@ -70,6 +70,16 @@ pub struct LmOptions {
     pub lower: Option<DVector<f64>>,
     /// Upper bounds (same length as the parameters; entries may be `+inf`). `None`: none.
     pub upper: Option<DVector<f64>>,
+    /// Largest step per variable (same length as the parameters; `inf` = no limit). A
+    /// step that would change some variable by more is shortened as a whole (its
+    /// direction kept, so it stays a descent step of the model). Keeps a poorly determined
+    /// variable, whose Gauss–Newton step is huge, from leaping across its whole range.
+    /// `None`: no limit.
+    pub max_step: Option<DVector<f64>>,
+    /// After a well-predicted accepted step, try doubling it (up to 6 times, one residual
+    /// evaluation each) while the cost keeps falling. Speeds up the slow creep of
+    /// Gauss–Newton along curved valleys; off by default.
+    pub extrapolate: bool,
     /// Initial damping, relative to the Marquardt scaling (so `λ·D²` is `λ·diag(JᵀJ)` at
     /// the start). `1e-3` suits a rough start; a tiny value (e.g. `1e-12`) makes the first
     /// step a Gauss–Newton step, which solves a linear problem at once.
@@ -87,6 +97,8 @@ impl Default for LmOptions {
             gtol: 1e-12,
             lower: None,
             upper: None,
+            max_step: None,
+            extrapolate: false,
             lambda0: 1e-3,
         }
     }
@@ -188,6 +200,8 @@ pub struct LevenbergMarquardt {
     lambda0: f64,
     lower: Option<DVector<f64>>,
     upper: Option<DVector<f64>>,
+    max_step: Option<DVector<f64>>,
+    extrapolate: bool,
     lambda: f64,
     nu: f64,
     diag: DVector<f64>,
@@ -244,6 +258,14 @@ impl LevenbergMarquardt {
                 }
             }
         }
+        if let Some(ms) = &opts.max_step {
+            if let Some(i) = ms.iter().position(|v| v.is_nan() || *v <= 0.0) {
+                return Err(invalid(format!(
+                    "Levenberg-Marquardt: max_step {i} must be > 0, got {}",
+                    ms[i]
+                )));
+            }
+        }
         if let (Some(lo), Some(hi)) = (&opts.lower, &opts.upper) {
             if lo.len() != hi.len() {
                 return Err(invalid(format!(
@@ -266,6 +288,8 @@ impl LevenbergMarquardt {
             lambda0: opts.lambda0,
             lower: opts.lower.clone(),
             upper: opts.upper.clone(),
+            max_step: opts.max_step.clone(),
+            extrapolate: opts.extrapolate,
             lambda: opts.lambda0,
             nu: 2.0,
             diag: DVector::zeros(0),
@@ -491,7 +515,11 @@ where
                 x0[i]
             )));
         }
-        for (name, b) in [("lower", &self.lower), ("upper", &self.upper)] {
+        for (name, b) in [
+            ("lower", &self.lower),
+            ("upper", &self.upper),
+            ("max_step", &self.max_step),
+        ] {
             if let Some(b) = b {
                 if b.len() != n {
                     return Err(invalid(format!(
@@ -602,6 +630,10 @@ where
             return Ok((state, Some(kv)));
         };
 
+        let p_raw = match &self.max_step {
+            Some(ms) => DVector::from_iterator(n, (0..n).map(|i| p_raw[i].clamp(-ms[i], ms[i]))),
+            None => p_raw,
+        };
         let x_t = self.project(&(&x + &p_raw));
         let p = &x_t - &x;
         let dp = self.diag.component_mul(&p).norm();
@@ -630,6 +662,18 @@ where
         let jp = &j * &p;
         let pred = -g.dot(&p) - 0.5 * jp.norm_squared();
 
+        if pred <= 0.0 && -pred > self.ftol * cost {
+            // The projected step increases even the linear model (the bounds cut it
+            // badly): it cannot be accepted, so damp harder without spending an evaluation.
+            self.reject();
+            if self.lambda > LAMBDA_MAX || !self.lambda.is_finite() {
+                self.status = LmStatus::LambdaBlowUp {
+                    lambda: self.lambda,
+                };
+            }
+            let kv = argmin::kv!("lambda" => lambda_used; "accepted" => false; "pred" => pred;);
+            return Ok((state, Some(kv)));
+        }
         let mut rho = f64::NEG_INFINITY;
         let mut accepted = None;
         let mut evaluated = None;
@@ -643,13 +687,37 @@ where
             };
             evaluated = Some(ared);
             if rho > 0.0 {
-                if let Some(j_t) = try_jacobian(problem, &x_t, m, n)? {
-                    accepted = Some((r_t, c_t, j_t, ared));
+                // A step the linear model predicted well, in a direction the bounds left
+                // alone, may be far too short (Gauss–Newton creeps along curved valleys):
+                // try doubling it while the cost keeps falling, one residual each.
+                let (mut x_b, mut r_b, mut c_b) = (x_t.clone(), r_t, c_t);
+                let mut extrapolated = 0u32;
+                if self.extrapolate && rho > 0.75 {
+                    let mut alpha = 2.0;
+                    for _ in 0..6 {
+                        let x_e = self.project(&(&x + &p * alpha));
+                        if x_e != &x + &p * alpha {
+                            break;
+                        }
+                        match try_residual(problem, &x_e, m)? {
+                            Some(r_e) if 0.5 * r_e.norm_squared() < c_b => {
+                                c_b = 0.5 * r_e.norm_squared();
+                                r_b = r_e;
+                                x_b = x_e;
+                                extrapolated += 1;
+                                alpha *= 2.0;
+                            }
+                            _ => break,
+                        }
+                    }
+                }
+                if let Some(j_t) = try_jacobian(problem, &x_b, m, n)? {
+                    accepted = Some((x_b, r_b, c_b, j_t, cost - c_b, extrapolated));
                 }
             }
         }
 
-        if let Some((r_t, c_t, j_t, ared)) = accepted {
+        if let Some((x_t, r_t, c_t, j_t, ared, extrapolated)) = accepted {
             self.lambda *= (1.0 / 3.0_f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
             self.lambda = self.lambda.max(LAMBDA_MIN);
             self.nu = 2.0;
@@ -659,7 +727,9 @@ where
             let rel_p = pred / cost;
             let dxn_t = self.diag.component_mul(&x_t).norm();
             let sg = self.scaled_gradient(&x_t, &j_t, &r_t, &g_t);
-            if rel_a.abs() <= self.ftol && rel_p <= self.ftol && rho <= 2.0 {
+            if extrapolated > 0 {
+                // Still moving fast: no convergence test on this step.
+            } else if rel_a.abs() <= self.ftol && rel_p <= self.ftol && rho <= 2.0 {
                 self.status = LmStatus::Ftol {
                     actual: rel_a,
                     predicted: rel_p,
