@@ -16,6 +16,7 @@ pub mod integrator;
 pub mod law;
 pub mod model;
 pub mod params;
+pub mod plot;
 pub mod record;
 pub mod scenarios;
 pub mod simulate;

@@ -17,6 +17,7 @@ mod tests;
 
 pub use map::{ColumnMap, MapEntry};
 pub use read::{parse_trace, read_trace};
+pub(crate) use write::write_atomic;
 pub use write::{format_trace, write_trace};
 
 use crate::error::InputError;

@@ -1,0 +1,89 @@
+//! FIT.json: writing it atomically and deterministically, and reading back numbers that
+//! JSON cannot hold.
+//!
+//! JSON has no infinity or NaN; `serde_json` writes them as `null` (an unidentifiable
+//! parameter has an infinite standard error, a fit without residual degrees of freedom no
+//! interval). The `nullable` deserializers read `null` back as NaN, so that a FIT.json
+//! always round-trips into [`super::FitOutcome`].
+//!
+//! Determinism: every map is a `BTreeMap` (sorted keys), `serde_json::Value` objects are
+//! sorted too, floats are written by the shortest round-trip algorithm, and nothing
+//! time- or thread-dependent is recorded. The same inputs give the same bytes.
+
+use super::FitOutcome;
+use crate::error::InputError;
+use serde::{Deserialize, Deserializer};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Writes FIT.json (pretty-printed, trailing newline) atomically: temporary file in the
+/// same directory, then rename, so no partial file is ever visible.
+pub fn write_fit_json(path: &Path, out: &FitOutcome) -> Result<(), InputError> {
+    let mut text = to_json_string(out)?;
+    text.push('\n');
+    crate::trace::write_atomic(path, text.as_bytes())
+}
+
+/// The pretty JSON text of a fit outcome (what [`write_fit_json`] writes, without the
+/// final newline).
+pub fn to_json_string(out: &FitOutcome) -> Result<String, InputError> {
+    serde_json::to_string_pretty(out)
+        .map_err(|e| InputError::new(format!("cannot serialise the fit result: {e}")))
+}
+
+/// Reads a FIT.json written by [`write_fit_json`].
+pub fn read_fit_json(path: &Path) -> Result<FitOutcome, InputError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError::new(format!("{}: cannot read: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| {
+        InputError::new(format!(
+            "{}: not a FIT.json: {}",
+            path.display(),
+            crate::params::one_line(&e.to_string())
+        ))
+    })
+}
+
+/// `null` ↔ NaN for the `f64` fields of the outcome.
+pub mod nullable {
+    use super::*;
+
+    fn f(v: Option<f64>) -> f64 {
+        v.unwrap_or(f64::NAN)
+    }
+
+    /// An `f64` that may be `null`.
+    pub fn f64<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(f(Option::<f64>::deserialize(d)?))
+    }
+
+    /// `[f64; 2]` whose entries may be `null`.
+    pub fn pair<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+        let v = <[Option<f64>; 2]>::deserialize(d)?;
+        Ok([f(v[0]), f(v[1])])
+    }
+
+    /// `Vec<f64>` whose entries may be `null`.
+    pub fn vec<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(f)
+            .collect())
+    }
+
+    /// A matrix whose entries may be `null`.
+    pub fn matrix<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
+        Ok(Vec::<Vec<Option<f64>>>::deserialize(d)?
+            .into_iter()
+            .map(|row| row.into_iter().map(f).collect())
+            .collect())
+    }
+
+    /// A name → number map whose values may be `null`.
+    pub fn map<'de, D: Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
+        Ok(BTreeMap::<String, Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|(k, v)| (k, f(v)))
+            .collect())
+    }
+}

@@ -1,0 +1,736 @@
+//! The least-squares problem of a fit: the parameter transform, the weighted residuals of
+//! every trace and their Jacobian, as an argmin `Operator` + `Jacobian` (for
+//! Levenberg–Marquardt) and `CostFunction` (for Nelder–Mead).
+//!
+//! **Coordinates θ.** One entry per free rig parameter, then one per trace for its initial
+//! position `y0` (a nuisance parameter: the first sample is noisy, and the run's start
+//! determines the whole trajectory). A parameter with `log_scale` in
+//! [`crate::params::PARAMS`] is fitted as `ln(value)` (so 1e-5 m³ and 1e9 Pa are steered
+//! alike and stay positive); any other as `value / scale`; `y0` as `y0 / 1 mm`. Bounds are
+//! mapped through the same transform.
+//!
+//! **Residuals.** For each trace, channel (position and every pressure present) and
+//! measured sample: `(model − measured) / σ`, with `σ` the channel's noise level in that
+//! trace (see [`super::noise`]). Order: trace by trace, channel by channel in
+//! [`Channel::ALL`] order, samples in time order.
+//!
+//! **Jacobian.** Forward differences in θ, each perturbed run frozen on the nominal run's
+//! step sequence ([`super::replay`]), so the quotient differentiates the discrete solution
+//! without step-selection noise. The runs are independent tasks, one per (trace, column)
+//! pair that touches the trace (a `y0` column only touches its own trace), executed with
+//! rayon and assembled in a fixed order: the result does not depend on the thread count.
+
+use super::noise::estimate_sigma;
+use super::replay::{channel_value, Frozen, ReplayInput, StepPlan};
+use crate::error::{InputError, SimError};
+use crate::model::State;
+use crate::params::{ParamInfo, Rig, Rule};
+use crate::simulate::SimOptions;
+use crate::trace::{Channel, Trace};
+use argmin::core::{CostFunction, Error as ArgminError, Jacobian, Operator};
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Unit of the `y0` coordinates: θ = y0 / 1 mm.
+pub const Y0_UNIT: f64 = 1e-3;
+
+/// Finite-difference step in θ (a relative change of 1e-6 for log-scaled parameters).
+pub const FD_STEP: f64 = 1e-4;
+
+/// Channels that contribute residuals (velocity is usually derived from the position by
+/// the logger, so it would count the same information twice).
+pub const FIT_CHANNELS: [Channel; 5] = [
+    Channel::Position,
+    Channel::PH1,
+    Channel::PH2,
+    Channel::PP1,
+    Channel::PP2,
+];
+
+/// A free rig parameter and its transform.
+#[derive(Debug, Clone)]
+pub struct FreeParam {
+    /// Name (SPEC §3).
+    pub name: String,
+    /// Table entry.
+    pub info: &'static ParamInfo,
+    /// Fitted as `ln(value)` (else as `value / scale`).
+    pub log: bool,
+    /// Lower bound in θ.
+    pub lo: f64,
+    /// Upper bound in θ.
+    pub hi: f64,
+    /// Start value (natural units, inside the bounds).
+    pub start: f64,
+    /// Bounds in natural units, exactly as given (θ bounds are derived from them).
+    pub bounds: (f64, f64),
+}
+
+impl FreeParam {
+    /// θ of a natural value.
+    pub fn to_theta(&self, v: f64) -> f64 {
+        if self.log {
+            v.ln()
+        } else {
+            v / self.info.scale
+        }
+    }
+
+    /// Natural value of a θ.
+    pub fn from_theta(&self, th: f64) -> f64 {
+        if self.log {
+            th.exp()
+        } else {
+            th * self.info.scale
+        }
+    }
+
+    /// d value / d θ at θ (for standard errors in natural units).
+    pub fn dvalue_dtheta(&self, th: f64) -> f64 {
+        if self.log {
+            th.exp()
+        } else {
+            self.info.scale
+        }
+    }
+}
+
+/// The measured samples of one channel of one trace.
+#[derive(Debug, Clone)]
+pub struct ChannelData {
+    /// Which channel.
+    pub channel: Channel,
+    /// Sample indices with a value.
+    pub idx: Vec<usize>,
+    /// The measured values at those samples (SI).
+    pub meas: Vec<f64>,
+    /// Noise level used as the weight `1/σ`.
+    pub sigma: f64,
+    /// Whether `sigma` was given rather than estimated.
+    pub sigma_given: bool,
+}
+
+/// One trace prepared for the fit.
+#[derive(Debug, Clone)]
+pub struct TraceData {
+    /// Source (file path).
+    pub source: String,
+    /// Replay input.
+    pub input: ReplayInput,
+    /// Channels with residuals.
+    pub channels: Vec<ChannelData>,
+    /// Start value of `y0`: the first position sample.
+    pub y0_start: f64,
+    /// Number of samples.
+    pub n_samples: usize,
+    /// Offset of this trace's residuals in the residual vector.
+    pub offset: usize,
+    /// Number of residuals of this trace.
+    pub len: usize,
+}
+
+impl TraceData {
+    /// Prepares a trace: replay input, channels with data, noise levels (`noise` gives
+    /// `σ` per channel name; the rest is estimated).
+    pub fn new(trace: &Trace, noise: &[(String, f64)]) -> Result<TraceData, InputError> {
+        let input = ReplayInput::from_trace(trace)?;
+        if trace.len() < 3 {
+            return Err(InputError::new(format!(
+                "{}: only {} samples: a fit needs at least 3",
+                trace.source,
+                trace.len()
+            )));
+        }
+        let mut channels = vec![];
+        for c in FIT_CHANNELS {
+            let values: Vec<Option<f64>> = (0..trace.len()).map(|i| trace.value(c, i)).collect();
+            let idx: Vec<usize> = (0..values.len()).filter(|&i| values[i].is_some()).collect();
+            if idx.is_empty() {
+                continue;
+            }
+            let given = noise.iter().rev().find(|(n, _)| n == c.name()).map(|p| p.1);
+            let sigma = match given {
+                Some(s) => s,
+                None => estimate_sigma(&values).ok_or_else(|| {
+                    InputError::new(format!(
+                        "{}: channel '{}' has no three consecutive samples to estimate its \
+                         noise level from; give it with --noise {}=SIGMA",
+                        trace.source,
+                        c.name(),
+                        c.name()
+                    ))
+                })?,
+            };
+            channels.push(ChannelData {
+                channel: c,
+                meas: idx.iter().map(|&i| values[i].unwrap()).collect(),
+                idx,
+                sigma,
+                sigma_given: given.is_some(),
+            });
+        }
+        let len = channels.iter().map(|c| c.idx.len()).sum();
+        Ok(TraceData {
+            source: trace.source.clone(),
+            input,
+            channels,
+            y0_start: trace.position[0],
+            n_samples: trace.len(),
+            offset: 0,
+            len,
+        })
+    }
+
+    /// Weighted residuals of model states `x` (at the trace's samples) into `out`.
+    pub fn residuals_into(&self, x: &[State], out: &mut [f64]) {
+        let mut o = 0;
+        for ch in &self.channels {
+            for (&i, &m) in ch.idx.iter().zip(&ch.meas) {
+                out[o] = (channel_value(ch.channel, &x[i]).unwrap() - m) / ch.sigma;
+                o += 1;
+            }
+        }
+    }
+}
+
+/// Everything a fit evaluates: the base rig, the free parameters, the traces.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// Rig with the non-free parameters (and the start values of the free ones).
+    pub base: Rig,
+    /// Free parameters in θ order.
+    pub free: Vec<FreeParam>,
+    /// Traces in θ / residual order.
+    pub traces: Vec<TraceData>,
+    /// Integration options of every run.
+    pub opts: SimOptions,
+    /// Total number of residuals.
+    pub m: usize,
+}
+
+fn rule_interval(rule: Rule) -> (f64, f64) {
+    match rule {
+        Rule::Finite => (f64::NEG_INFINITY, f64::INFINITY),
+        Rule::NonNegative => (0.0, f64::INFINITY),
+        Rule::Positive => (0.0, f64::INFINITY),
+        Rule::Between(a, b) => {
+            let m = 1e-9 * (b - a);
+            (a + m, b - m)
+        }
+    }
+}
+
+impl Setup {
+    /// Checks the settings against the rig and the traces and prepares the problem.
+    /// Returns the setup and warnings (a start value moved into its bounds).
+    pub fn new(
+        rig: &Rig,
+        traces: &[Trace],
+        free: &[String],
+        bounds: &[(String, f64, f64)],
+        noise: &[(String, f64)],
+        opts: SimOptions,
+    ) -> Result<(Setup, Vec<String>), InputError> {
+        if free.is_empty() {
+            return Err(InputError::new(
+                "--free: no parameter to fit (give NAME,NAME,... of SPEC §3)",
+            ));
+        }
+        Setup::build(rig, traces, free, bounds, noise, opts)
+    }
+
+    /// A setup that fits only the `y0` of one trace (validation of a fitted rig).
+    pub fn new_y0_only(
+        rig: &Rig,
+        trace: &Trace,
+        noise: &[(String, f64)],
+        opts: SimOptions,
+    ) -> Result<(Setup, Vec<String>), InputError> {
+        Setup::build(rig, std::slice::from_ref(trace), &[], &[], noise, opts)
+    }
+
+    fn build(
+        rig: &Rig,
+        traces: &[Trace],
+        free: &[String],
+        bounds: &[(String, f64, f64)],
+        noise: &[(String, f64)],
+        opts: SimOptions,
+    ) -> Result<(Setup, Vec<String>), InputError> {
+        rig.validate().map_err(|e| e.context("rig"))?;
+        if traces.is_empty() {
+            return Err(InputError::new("no trace to fit"));
+        }
+        if !(opts.rtol > 0.0 && opts.rtol < 0.1) {
+            return Err(InputError::new(format!(
+                "--rtol {}: must lie in (0, 0.1)",
+                opts.rtol
+            )));
+        }
+        for (name, s) in noise {
+            let ok = FIT_CHANNELS.iter().any(|c| c.name() == name);
+            if !ok {
+                return Err(InputError::new(format!(
+                    "--noise: '{name}' is not a fitted channel (position, p_h1, p_h2, p_p1, p_p2)"
+                )));
+            }
+            if !(*s > 0.0 && s.is_finite()) {
+                return Err(InputError::new(format!(
+                    "--noise {name}={s}: the noise level must be a finite number > 0"
+                )));
+            }
+        }
+        let mut warnings = vec![];
+        let mut params: Vec<FreeParam> = vec![];
+        for name in free {
+            let name = name.trim();
+            let info = Rig::info(name).map_err(|e| e.context("--free"))?;
+            if params.iter().any(|p| p.name == name) {
+                return Err(InputError::new(format!("--free: '{name}' is named twice")));
+            }
+            let v = rig.get(name).expect("known name");
+            let log = info.log_scale;
+            if log && v <= 0.0 {
+                return Err(InputError::new(format!(
+                    "--free {name}: the start value {v} must be > 0 (the parameter is fitted \
+                     in log space); give one with --set {name}=VALUE"
+                )));
+            }
+            let (rlo, rhi) = rule_interval(info.rule);
+            let (dlo, dhi) = if log {
+                (v / 100.0, v * 100.0)
+            } else {
+                (v - 100.0 * info.scale, v + 100.0 * info.scale)
+            };
+            params.push(FreeParam {
+                name: name.to_string(),
+                info,
+                log,
+                lo: f64::NAN,
+                hi: f64::NAN,
+                start: v,
+                bounds: (f64::NAN, f64::NAN),
+            });
+            let p = params.last_mut().unwrap();
+            let (mut lo, mut hi) = (dlo.max(rlo), dhi.min(rhi));
+            for (bn, blo, bhi) in bounds {
+                if bn.trim() != name {
+                    continue;
+                }
+                if blo.is_nan() || bhi.is_nan() || blo >= bhi {
+                    return Err(InputError::new(format!(
+                        "--bounds {name}={blo}:{bhi}: the lower bound must be below the upper"
+                    )));
+                }
+                if log && *blo <= 0.0 {
+                    return Err(InputError::new(format!(
+                        "--bounds {name}={blo}:{bhi}: {name} is fitted in log space, so its \
+                         lower bound must be > 0"
+                    )));
+                }
+                lo = blo.max(rlo);
+                hi = bhi.min(rhi);
+                if lo >= hi {
+                    return Err(InputError::new(format!(
+                        "--bounds {name}={blo}:{bhi}: no admissible value ({name} {})",
+                        rule_text(info.rule)
+                    )));
+                }
+            }
+            if log && lo <= 0.0 {
+                lo = hi.min(v) * 1e-12;
+            }
+            if v < lo || v > hi {
+                let moved = v.clamp(lo, hi);
+                warnings.push(format!(
+                    "the start value of {name} ({v:e}) lies outside its bounds [{lo:e}, \
+                     {hi:e}]; the fit starts from {moved:e}"
+                ));
+                p.start = moved;
+            }
+            p.lo = p.to_theta(lo);
+            p.hi = p.to_theta(hi);
+            p.bounds = (lo, hi);
+        }
+        for (bn, _, _) in bounds {
+            if !params.iter().any(|p| p.name == bn.trim()) {
+                Rig::info(bn.trim()).map_err(|e| e.context("--bounds"))?;
+                return Err(InputError::new(format!(
+                    "--bounds: '{}' is not a free parameter (add it to --free)",
+                    bn.trim()
+                )));
+            }
+        }
+        let mut base = *rig;
+        for p in &params {
+            *base.get_mut(&p.name).unwrap() = p.start;
+        }
+        base.validate().map_err(|e| e.context("start rig"))?;
+        let mut tds = vec![];
+        let mut m = 0;
+        for tr in traces {
+            let mut td = TraceData::new(tr, noise)?;
+            td.offset = m;
+            m += td.len;
+            tds.push(td);
+        }
+        Ok((
+            Setup {
+                base,
+                free: params,
+                traces: tds,
+                opts,
+                m,
+            },
+            warnings,
+        ))
+    }
+
+    /// Number of θ coordinates (free parameters + one `y0` per trace).
+    pub fn n_theta(&self) -> usize {
+        self.free.len() + self.traces.len()
+    }
+
+    /// The start point θ₀.
+    pub fn theta0(&self) -> DVector<f64> {
+        let mut th: Vec<f64> = self.free.iter().map(|p| p.to_theta(p.start)).collect();
+        for t in &self.traces {
+            th.push(t.y0_start.clamp(0.0, self.base.stroke) / Y0_UNIT);
+        }
+        DVector::from_vec(th)
+    }
+
+    /// Lower bounds of θ.
+    pub fn lower(&self) -> DVector<f64> {
+        let mut v: Vec<f64> = self.free.iter().map(|p| p.lo).collect();
+        v.extend(self.traces.iter().map(|_| 0.0));
+        DVector::from_vec(v)
+    }
+
+    /// Upper bounds of θ.
+    pub fn upper(&self) -> DVector<f64> {
+        let mut v: Vec<f64> = self.free.iter().map(|p| p.hi).collect();
+        v.extend(self.traces.iter().map(|_| self.base.stroke / Y0_UNIT));
+        DVector::from_vec(v)
+    }
+
+    /// Largest Levenberg–Marquardt step per θ coordinate: 1 for rig parameters (a factor
+    /// e = 2.7 in log space, one `scale` otherwise), 1 mm for `y0`.
+    pub fn max_step(&self) -> DVector<f64> {
+        let mut v: Vec<f64> = self.free.iter().map(|_| 1.0).collect();
+        v.extend(self.traces.iter().map(|_| 1e-3 / Y0_UNIT));
+        DVector::from_vec(v)
+    }
+
+    /// The rig at θ; an error if a value breaks its rule (a trial point to reject).
+    pub fn rig_at(&self, th: &DVector<f64>) -> Result<Rig, InputError> {
+        let mut rig = self.base;
+        for (i, p) in self.free.iter().enumerate() {
+            rig.set(&p.name, p.from_theta(th[i]))?;
+        }
+        rig.validate()?;
+        Ok(rig)
+    }
+
+    /// `y0` of trace `k` at θ.
+    pub fn y0_at(&self, th: &DVector<f64>, k: usize) -> f64 {
+        th[self.free.len() + k] * Y0_UNIT
+    }
+
+    /// Names of the θ coordinates: the free parameters, then `y0[SOURCE]`.
+    pub fn theta_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = self.free.iter().map(|p| p.name.clone()).collect();
+        v.extend(self.traces.iter().map(|t| format!("y0[{}]", t.source)));
+        v
+    }
+}
+
+fn rule_text(rule: Rule) -> String {
+    match rule {
+        Rule::Finite => "must be finite".into(),
+        Rule::NonNegative => "must be >= 0".into(),
+        Rule::Positive => "must be > 0".into(),
+        Rule::Between(a, b) => format!("must lie strictly between {a} and {b}"),
+    }
+}
+
+/// A trial point that could not be evaluated (a rule broken, a simulation failed).
+#[derive(Debug, Clone, PartialEq)]
+pub enum EvalError {
+    /// The parameters break a rule of SPEC §3.
+    Params(String),
+    /// A replay failed.
+    Sim(String, SimError),
+}
+
+impl std::fmt::Display for EvalError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EvalError::Params(m) => write!(f, "inadmissible parameters: {m}"),
+            EvalError::Sim(src, e) => write!(f, "{src}: replay failed: {e}"),
+        }
+    }
+}
+
+/// Nominal runs at one point: residuals and the step plans for frozen perturbations.
+#[derive(Debug, Clone)]
+pub struct Nominal {
+    /// Full θ.
+    pub theta: DVector<f64>,
+    /// Residual vector.
+    pub r: DVector<f64>,
+    /// Step plan of each trace.
+    pub plans: Vec<StepPlan>,
+    /// Model states of each trace at its samples.
+    pub states: Vec<Vec<State>>,
+}
+
+/// Evaluation engine shared by the solvers: counts simulations, caches the last nominal
+/// point. A set of θ coordinates can be held fixed (profile likelihood): the solver then
+/// sees only the `active` ones.
+pub struct Evaluator<'a> {
+    /// The problem.
+    pub setup: &'a Setup,
+    /// Simulation counter (shared by all evaluators of a fit).
+    pub sims: &'a AtomicU64,
+    /// Progress display.
+    pub progress: Option<&'a indicatif::ProgressBar>,
+    /// Full θ with the fixed values (active entries are overwritten).
+    pub template: DVector<f64>,
+    /// θ indices the solver varies, in order.
+    pub active: Vec<usize>,
+    cache: Mutex<Option<Arc<Nominal>>>,
+}
+
+impl<'a> Evaluator<'a> {
+    /// An evaluator varying every θ coordinate.
+    pub fn new(
+        setup: &'a Setup,
+        sims: &'a AtomicU64,
+        progress: Option<&'a indicatif::ProgressBar>,
+    ) -> Self {
+        let n = setup.n_theta();
+        Evaluator {
+            setup,
+            sims,
+            progress,
+            template: DVector::zeros(n),
+            active: (0..n).collect(),
+            cache: Mutex::new(None),
+        }
+    }
+
+    /// An evaluator with θ index `fixed` held at `value` (the others from `template`).
+    pub fn with_fixed(
+        setup: &'a Setup,
+        sims: &'a AtomicU64,
+        progress: Option<&'a indicatif::ProgressBar>,
+        template: DVector<f64>,
+        fixed: usize,
+    ) -> Self {
+        let n = setup.n_theta();
+        Evaluator {
+            setup,
+            sims,
+            progress,
+            template,
+            active: (0..n).filter(|&i| i != fixed).collect(),
+            cache: Mutex::new(None),
+        }
+    }
+
+    /// Full θ of an active-coordinate vector.
+    pub fn full(&self, x: &DVector<f64>) -> DVector<f64> {
+        let mut th = self.template.clone();
+        for (j, &i) in self.active.iter().enumerate() {
+            th[i] = x[j];
+        }
+        th
+    }
+
+    /// Active coordinates of a full θ.
+    pub fn reduce(&self, th: &DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(self.active.len(), self.active.iter().map(|&i| th[i]))
+    }
+
+    fn count(&self, n: u64) {
+        let total = self.sims.fetch_add(n, Ordering::Relaxed) + n;
+        if let Some(pb) = self.progress {
+            pb.set_position(total);
+        }
+    }
+
+    /// Adaptive runs of every trace at full θ (in parallel), with their plans.
+    pub fn nominal(&self, th: &DVector<f64>) -> Result<Arc<Nominal>, EvalError> {
+        if let Some(c) = self.cache.lock().unwrap().as_ref() {
+            if &c.theta == th {
+                return Ok(Arc::clone(c));
+            }
+        }
+        let s = self.setup;
+        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.message))?;
+        let runs: Vec<_> = s
+            .traces
+            .par_iter()
+            .enumerate()
+            .map(|(k, td)| {
+                td.input
+                    .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
+                    .map_err(|e| EvalError::Sim(td.source.clone(), e))
+            })
+            .collect();
+        self.count(s.traces.len() as u64);
+        let mut r = DVector::zeros(s.m);
+        let mut plans = vec![];
+        let mut states = vec![];
+        for (td, run) in s.traces.iter().zip(runs) {
+            let (out, plan) = run?;
+            td.residuals_into(&out.x, &mut r.as_mut_slice()[td.offset..td.offset + td.len]);
+            plans.push(plan);
+            states.push(out.x);
+        }
+        let nom = Arc::new(Nominal {
+            theta: th.clone(),
+            r,
+            plans,
+            states,
+        });
+        *self.cache.lock().unwrap() = Some(Arc::clone(&nom));
+        Ok(nom)
+    }
+
+    /// Residuals at full θ.
+    pub fn residuals(&self, th: &DVector<f64>) -> Result<DVector<f64>, EvalError> {
+        Ok(self.nominal(th)?.r.clone())
+    }
+
+    /// Jacobian of the residuals with respect to the active coordinates at full θ:
+    /// forward differences of frozen runs (central differences if `central`).
+    pub fn jacobian_full(
+        &self,
+        th: &DVector<f64>,
+        central: bool,
+        step: f64,
+    ) -> Result<DMatrix<f64>, EvalError> {
+        let s = self.setup;
+        let nom = self.nominal(th)?;
+        let nf = s.free.len();
+        let hi = s.upper();
+        // Tasks: (column j in the active set, θ index i, trace k, signed step).
+        let mut tasks = vec![];
+        for (j, &i) in self.active.iter().enumerate() {
+            let h = if central || th[i] + step <= hi[i] {
+                step
+            } else {
+                -step
+            };
+            let signs: &[f64] = if central { &[1.0, -1.0] } else { &[1.0] };
+            for k in 0..s.traces.len() {
+                if i >= nf && i - nf != k {
+                    continue;
+                }
+                for &sg in signs {
+                    tasks.push((j, i, k, sg * h));
+                }
+            }
+        }
+        let results: Vec<Result<Vec<f64>, EvalError>> = tasks
+            .par_iter()
+            .map(|&(_, i, k, h)| {
+                let mut tp = th.clone();
+                tp[i] += h;
+                let td = &s.traces[k];
+                let rig = s.rig_at(&tp).map_err(|e| EvalError::Params(e.message))?;
+                let y0 = s.y0_at(&tp, k);
+                let x = match td.input.run_frozen(&rig, y0, &nom.plans[k]) {
+                    Ok(o) => o.x,
+                    Err(Frozen::Mismatch) => {
+                        // The event structure changed: an adaptive run is the honest answer.
+                        self.count(1);
+                        td.input
+                            .run_adaptive(&rig, y0, &s.opts)
+                            .map_err(|e| EvalError::Sim(td.source.clone(), e))?
+                            .0
+                            .x
+                    }
+                    Err(Frozen::Sim(e)) => return Err(EvalError::Sim(td.source.clone(), e)),
+                };
+                let mut r = vec![0.0; td.len];
+                td.residuals_into(&x, &mut r);
+                Ok(r)
+            })
+            .collect();
+        self.count(tasks.len() as u64);
+        let mut jac = DMatrix::zeros(s.m, self.active.len());
+        // Central differences: the + and − runs of a (column, trace) pair are adjacent.
+        let mut it = tasks.iter().zip(results);
+        while let Some((&(j, _, k, h), res)) = it.next() {
+            let rp = res?;
+            let td = &s.traces[k];
+            if central {
+                let (_, rm) = it.next().expect("paired task");
+                let rm = rm?;
+                for o in 0..td.len {
+                    jac[(td.offset + o, j)] = (rp[o] - rm[o]) / (2.0 * h);
+                }
+            } else {
+                for o in 0..td.len {
+                    jac[(td.offset + o, j)] = (rp[o] - nom.r[td.offset + o]) / h;
+                }
+            }
+        }
+        Ok(jac)
+    }
+}
+
+impl Operator for Evaluator<'_> {
+    type Param = DVector<f64>;
+    type Output = DVector<f64>;
+    fn apply(&self, x: &DVector<f64>) -> Result<DVector<f64>, ArgminError> {
+        self.residuals(&self.full(x))
+            .map_err(|e| ArgminError::msg(e.to_string()))
+    }
+}
+
+impl Jacobian for Evaluator<'_> {
+    type Param = DVector<f64>;
+    type Jacobian = DMatrix<f64>;
+    fn jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, ArgminError> {
+        self.jacobian_full(&self.full(x), false, FD_STEP)
+            .map_err(|e| ArgminError::msg(e.to_string()))
+    }
+}
+
+/// Cost of a point that cannot be evaluated, for Nelder–Mead (finite so that the simplex
+/// statistics stay finite; far above any real cost).
+pub const FAILED_COST: f64 = 1e100;
+
+impl CostFunction for Evaluator<'_> {
+    type Param = DVector<f64>;
+    type Output = f64;
+    /// `½‖r‖²` at the point projected onto the bounds, plus a penalty growing with the
+    /// distance outside them (Nelder–Mead itself knows no bounds).
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, ArgminError> {
+        let th = self.full(x);
+        let lo = self.setup.lower();
+        let hi = self.setup.upper();
+        let mut proj = th.clone();
+        let mut out2 = 0.0;
+        for i in 0..th.len() {
+            let p = th[i].clamp(lo[i], hi[i]);
+            out2 += (th[i] - p) * (th[i] - p);
+            proj[i] = p;
+        }
+        let c = match self.residuals(&proj) {
+            Ok(r) => 0.5 * r.norm_squared(),
+            Err(_) => return Ok(FAILED_COST),
+        };
+        Ok(if out2 > 0.0 {
+            c + (1.0 + c) * 1e3 * out2
+        } else {
+            c
+        })
+    }
+}

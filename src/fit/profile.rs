@@ -1,0 +1,250 @@
+//! Profile-likelihood interval of one parameter: fix it on a grid around the optimum,
+//! refit all others (warm-started from the neighbouring grid point), and report where
+//! `Δ = (‖r‖² − ‖r̂‖²)/s² <= 3.84` (the 95% point of χ²₁).
+//!
+//! Unlike the linearised interval it follows the curvature of the model, so a lopsided
+//! or open-ended interval shows up as such. The grid is `θ̂ ± τ·stderr_θ` with `τ` = 0.5,
+//! 1, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 12 on each side (stopping a side once Δ exceeds 3.84 or
+//! a bound is reached); the end points are interpolated linearly in `√Δ`, which is linear
+//! in θ for a linear model. The two sides run in parallel.
+
+use super::problem::{Evaluator, Setup};
+use super::uncertainty::Uncertainty;
+use super::{solve, FitSettings, Method, Profile};
+use nalgebra::DVector;
+use std::sync::atomic::AtomicU64;
+
+const TAUS: [f64; 11] = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0];
+
+/// χ²₁ 95% quantile.
+pub const CHI2_95: f64 = 3.841_458_820_694_124;
+
+/// The profile of free parameter `i` around the optimum `theta_hat`.
+pub(crate) fn profile(
+    setup: &Setup,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+    theta_hat: &DVector<f64>,
+    i: usize,
+    u: &Uncertainty,
+    settings: &FitSettings,
+) -> Profile {
+    let p = &setup.free[i];
+    let ev0 = Evaluator::new(setup, sims, progress);
+    let r_hat = match ev0.residuals(theta_hat) {
+        Ok(r) => r.norm_squared(),
+        Err(_) => f64::NAN,
+    };
+    let s2 = u.s2;
+    let se = if u.stderr[i].is_finite() && u.stderr[i] > 0.0 {
+        u.stderr[i]
+    } else {
+        0.1
+    };
+    let side = |dir: f64| -> Vec<(f64, f64)> {
+        let mut pts = vec![];
+        let mut th = theta_hat.clone();
+        for &tau in &TAUS {
+            let v = theta_hat[i] + dir * tau * se;
+            let at_bound = v <= p.lo || v >= p.hi;
+            th[i] = v.clamp(p.lo, p.hi);
+            let ev = Evaluator::with_fixed(setup, sims, progress, th.clone(), i);
+            let delta = match solve(ev, &th, Method::LevenbergMarquardt, settings.max_iters) {
+                Ok(run) => {
+                    th = run.theta;
+                    (2.0 * run.cost - r_hat) / s2
+                }
+                Err(_) => f64::NAN,
+            };
+            pts.push((th[i], delta));
+            if delta.is_nan() || delta > CHI2_95 || at_bound {
+                break;
+            }
+        }
+        pts
+    };
+    let (down, up) = rayon::join(|| side(-1.0), || side(1.0));
+    let end = |pts: &[(f64, f64)]| -> f64 {
+        let mut prev = (theta_hat[i], 0.0_f64);
+        for &(t, d) in pts {
+            if d.is_nan() {
+                return f64::NAN;
+            }
+            if d > CHI2_95 {
+                let (a, b) = (prev.1.max(0.0).sqrt(), d.sqrt());
+                let f = (CHI2_95.sqrt() - a) / (b - a);
+                return prev.0 + f * (t - prev.0);
+            }
+            prev = (t, d);
+        }
+        f64::NAN
+    };
+    let (lo, hi) = (end(&down), end(&up));
+    let mut grid: Vec<(f64, f64)> = down.iter().rev().copied().collect();
+    grid.push((theta_hat[i], 0.0));
+    grid.extend(up.iter().copied());
+    let nat = |t: f64| {
+        if t.is_nan() {
+            f64::NAN
+        } else {
+            p.from_theta(t)
+        }
+    };
+    Profile {
+        values: grid.iter().map(|g| p.from_theta(g.0)).collect(),
+        delta: grid.iter().map(|g| g.1).collect(),
+        ci95: [nat(lo), nat(hi)],
+    }
+}
+
+/// The 95% interval of one parameter after checking the linear approximation.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Checked {
+    /// Interval end points in θ.
+    pub lo: f64,
+    /// Upper end in θ.
+    pub hi: f64,
+    /// Whether the linearised interval passed the check on both sides (and is returned).
+    pub linear_ok: bool,
+    /// The interval reaches the lower (upper) bound without the likelihood closing it.
+    pub open: [bool; 2],
+    /// Residual evaluations spent.
+    pub evaluations: usize,
+}
+
+/// Checks the linearised interval of free parameter `k` against the likelihood along it,
+/// and replaces it where the quadratic approximation fails.
+///
+/// `Δ(a) = (‖r(a)‖² − ‖r̂‖²)/s²` is evaluated with θ_k = a and the other coordinates
+/// re-optimised to first order: `‖r(a)‖²` is replaced by the squared distance of `r(a)`
+/// from the span of the other Jacobian columns (a "one-step profile", exact when the model
+/// is linear in the others; one set of simulations per point). At each end of the
+/// linearised interval the quadratic approximation predicts `Δ = 3.84`; if `Δ` lies in
+/// `[1.92, 7.68]` there, that end is kept. Otherwise (or when the standard error is
+/// infinite, or the interval leaves the bounds) the end is searched: expanding or
+/// bisecting until `Δ` brackets 3.84, then interpolating in `√Δ`. A side on which `Δ`
+/// stays below 3.84 up to the bound is reported open, at the bound.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_interval(
+    ev: &Evaluator<'_>,
+    theta_hat: &DVector<f64>,
+    r_hat: &DVector<f64>,
+    s2: f64,
+    jac: &nalgebra::DMatrix<f64>,
+    k: usize,
+    se: f64,
+    t: f64,
+) -> Checked {
+    let p = &ev.setup.free[k];
+    // Orthonormal basis of the other columns (SVD, rank-revealing); coordinates held at a
+    // bound stay there.
+    let (lo_b, hi_b) = (ev.setup.lower(), ev.setup.upper());
+    let movable: Vec<usize> = (0..jac.ncols())
+        .filter(|&j| {
+            let w = 1e-9 * (hi_b[j] - lo_b[j]).abs().max(1.0);
+            j != k && theta_hat[j] > lo_b[j] + w && theta_hat[j] < hi_b[j] - w
+        })
+        .collect();
+    let others = jac.select_columns(movable.iter());
+    let basis = match others.clone().try_svd(true, false, f64::EPSILON, 10_000) {
+        Some(svd) => {
+            let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
+            let u = svd.u.unwrap();
+            let keep: Vec<usize> = (0..svd.singular_values.len())
+                .filter(|&i| svd.singular_values[i] > 1e-10 * smax)
+                .collect();
+            u.select_columns(keep.iter())
+        }
+        None => nalgebra::DMatrix::zeros(jac.nrows(), 0),
+    };
+    // The same first-order re-optimisation applied at the optimum, so that Δ(θ̂) = 0.
+    let base = r_hat.norm_squared() - basis.tr_mul(r_hat).norm_squared();
+    let mut evaluations = 0usize;
+    let mut delta = |a: f64| -> f64 {
+        evaluations += 1;
+        let mut th = theta_hat.clone();
+        th[k] = a;
+        match ev.residuals(&th) {
+            Ok(r) => {
+                let proj = basis.tr_mul(&r);
+                (r.norm_squared() - proj.norm_squared() - base) / s2
+            }
+            Err(_) => f64::INFINITY,
+        }
+    };
+    let th0 = theta_hat[k];
+    let lin = |dir: f64| th0 + dir * t * se;
+    let mut ends = [f64::NAN; 2];
+    let mut ok = [false; 2];
+    let mut open = [false; 2];
+    for (side, dir) in [(0usize, -1.0), (1usize, 1.0)] {
+        let bound = if dir < 0.0 { p.lo } else { p.hi };
+        let inside = |a: f64| a.is_finite() && (a - bound) * dir < 0.0;
+        let a1 = lin(dir);
+        // Bracket: a_in with Δ <= χ², a_out with Δ > χ².
+        let (mut a_in, mut d_in) = (th0, 0.0_f64);
+        let mut out: Option<(f64, f64)> = None;
+        if inside(a1) && se > 0.0 {
+            let d1 = delta(a1);
+            if (0.5 * CHI2_95..=2.0 * CHI2_95).contains(&d1) {
+                ends[side] = a1;
+                ok[side] = true;
+                continue;
+            }
+            if d1 > CHI2_95 {
+                out = Some((a1, d1));
+            } else {
+                (a_in, d_in) = (a1, d1.max(0.0));
+                let mut step = t * se;
+                for _ in 0..12 {
+                    step *= 2.0;
+                    let a = th0 + dir * step;
+                    if !inside(a) {
+                        break;
+                    }
+                    let d = delta(a);
+                    if d > CHI2_95 {
+                        out = Some((a, d));
+                        break;
+                    }
+                    (a_in, d_in) = (a, d.max(0.0));
+                }
+            }
+        }
+        if out.is_none() {
+            let d = delta(bound);
+            if d <= CHI2_95 {
+                ends[side] = bound;
+                open[side] = true;
+                continue;
+            }
+            out = Some((bound, d));
+        }
+        let (mut a_out, mut d_out) = out.unwrap();
+        // Refine: interpolate in √Δ (linear in θ for a linear model), then bisect-safe.
+        for _ in 0..5 {
+            let (si, so) = (d_in.sqrt(), d_out.min(1e6).sqrt());
+            let f = ((CHI2_95.sqrt() - si) / (so - si)).clamp(0.1, 0.9);
+            let a = a_in + f * (a_out - a_in);
+            let d = delta(a);
+            if d > CHI2_95 {
+                (a_out, d_out) = (a, d);
+            } else {
+                (a_in, d_in) = (a, d.max(0.0));
+            }
+            if (a_out - a_in).abs() < 1e-3 * (t * se).min(1.0) {
+                break;
+            }
+        }
+        let (si, so) = (d_in.sqrt(), d_out.min(1e6).sqrt());
+        let f = ((CHI2_95.sqrt() - si) / (so - si)).clamp(0.0, 1.0);
+        ends[side] = a_in + f * (a_out - a_in);
+    }
+    Checked {
+        lo: ends[0],
+        hi: ends[1],
+        linear_ok: ok[0] && ok[1],
+        open,
+        evaluations,
+    }
+}

@@ -1,0 +1,575 @@
+//! Replaying a measured trace: its recorded throttle opening becomes the input of a
+//! simulation whose output is compared with the recorded channels.
+//!
+//! Two drivers share one loop:
+//!
+//! * **adaptive** — exactly the integration [`crate::simulate::simulate`] performs for a
+//!   `profile` law without a stop trigger (same segments, events, step control and
+//!   initial step, so the results agree bit for bit; a test checks it), which also
+//!   records the accepted step sizes as a [`StepPlan`];
+//! * **frozen** — the same integration with the steps of a recorded plan and no error
+//!   control. The solution of a one-step method on a fixed step sequence is a smooth
+//!   function of the parameters, so finite differences of frozen runs against the
+//!   adaptive nominal run differentiate the discrete solution itself ("internal
+//!   numerical differentiation", Bock 1981): no step-size-selection noise, hence
+//!   derivatives accurate to ~1e-7 where differences of independent adaptive runs are
+//!   only good to ~1e-3 (measured; see `tests/fit.rs`).
+//!
+//! End stops are events in both drivers; a frozen run lands on them by Newton iteration on
+//! the last step of the piece, so the event time, too, moves smoothly with the parameters.
+//! A frozen run whose event structure differs from the plan's (an end stop reached one
+//! piece earlier, say) reports [`Frozen::Mismatch`]; the caller falls back to an adaptive
+//! run.
+
+use crate::error::{InputError, SimError};
+use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
+use crate::law::{merge_collinear, Law, LawState};
+use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::params::Rig;
+use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
+use crate::trace::{Channel, Trace};
+
+/// The input of a replay: the throttle knots (time from the trace's first sample), the
+/// sample times (shifted the same way) and the valve position.
+#[derive(Debug, Clone)]
+pub struct ReplayInput {
+    /// Piecewise-linear opening `(t, u)`, collinear knots merged.
+    pub knots: Vec<(f64, f64)>,
+    /// Sample times from 0.
+    pub times: Vec<f64>,
+    /// Time of the trace's first sample (subtracted from every time).
+    pub t_shift: f64,
+    /// Directional valve, from the trace's `# valve` metadata.
+    pub valve: i8,
+}
+
+impl ReplayInput {
+    /// The replay input of a trace; an error (naming the file) if the trace has no
+    /// `throttle_u` column, no throttle value at all, or a bad `# valve`.
+    pub fn from_trace(trace: &Trace) -> Result<ReplayInput, InputError> {
+        let src = &trace.source;
+        let Some(u) = trace.channel(Channel::Throttle) else {
+            return Err(InputError::new(format!(
+                "{src}: no throttle_u column: a fit replays the recorded throttle opening, so \
+                 every trace needs one"
+            )));
+        };
+        if trace.is_empty() {
+            return Err(InputError::new(format!("{src}: the trace has no samples")));
+        }
+        let t_shift = trace.time[0];
+        let knots: Vec<(f64, f64)> = trace
+            .time
+            .iter()
+            .zip(u)
+            .filter_map(|(&t, u)| u.map(|u| (t - t_shift, u)))
+            .collect();
+        if knots.is_empty() {
+            return Err(InputError::new(format!(
+                "{src}: column 'throttle_u' has no value: the trace cannot be replayed"
+            )));
+        }
+        Ok(ReplayInput {
+            knots: merge_collinear(&knots, 1e-12),
+            times: trace.time.iter().map(|&t| t - t_shift).collect(),
+            t_shift,
+            valve: trace.valve()?,
+        })
+    }
+
+    /// The replayed throttle as a `profile` law without a stop trigger.
+    pub fn law(&self) -> Law {
+        Law::Profile {
+            knots: self.knots.clone(),
+            stop: None,
+        }
+    }
+}
+
+/// The throttle law a fit replays for `trace` (its `throttle_u` column as a `profile`
+/// law, times from the first sample, no stop trigger).
+pub fn replay_law(trace: &Trace) -> Result<Law, InputError> {
+    Ok(ReplayInput::from_trace(trace)?.law())
+}
+
+/// The model's trace under the recorded throttle, from `y0`, at the fit's default
+/// tolerance: samples at the trace's times (shifted to start at 0). A trace that cannot
+/// be replayed (no `throttle_u`) gives a [`SimError::NonPhysical`] at `t = 0` whose text
+/// names the file; [`replay_law`] reports it as an input error instead.
+pub fn replay(rig: &Rig, trace: &Trace, y0: f64) -> Result<SimResult, SimError> {
+    replay_with(
+        rig,
+        trace,
+        y0,
+        &SimOptions {
+            rtol: super::DEFAULT_FIT_RTOL,
+            ..Default::default()
+        },
+    )
+}
+
+/// [`replay`] with explicit integration options.
+pub fn replay_with(
+    rig: &Rig,
+    trace: &Trace,
+    y0: f64,
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
+    let input = ReplayInput::from_trace(trace).map_err(|e| SimError::NonPhysical {
+        t: 0.0,
+        why: e.message,
+    })?;
+    simulate(
+        rig,
+        &input.law(),
+        Start {
+            y0,
+            valve: input.valve,
+        },
+        &input.times,
+        opts,
+    )
+}
+
+/// How one integration piece (between kinks, or ending at an event) ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PieceEnd {
+    /// Reached the segment's end time.
+    Reached,
+    /// Event `k` of the piece's event list fired.
+    Event(usize),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Piece {
+    /// Start time of the piece in the nominal run.
+    t0: f64,
+    /// Accepted step sizes.
+    steps: Vec<f64>,
+    end: PieceEnd,
+}
+
+/// The accepted steps of an adaptive replay, piece by piece, for frozen replays.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepPlan {
+    pieces: Vec<Piece>,
+}
+
+impl StepPlan {
+    /// Number of accepted steps.
+    pub fn n_steps(&self) -> usize {
+        self.pieces.iter().map(|p| p.steps.len()).sum()
+    }
+}
+
+/// Why a frozen run could not follow its plan.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Frozen {
+    /// The event structure differs from the plan's (or a fixed step failed): rerun
+    /// adaptively.
+    Mismatch,
+    /// The simulation failed.
+    Sim(SimError),
+}
+
+/// Model states at the sample times, with the integrator's work.
+#[derive(Debug, Clone)]
+pub struct ReplayOutput {
+    /// States at the sample times.
+    pub x: Vec<State>,
+    /// Integrator work.
+    pub stats: Stats,
+}
+
+/// One integration segment: the law is linear in time, the motion mode fixed. The same as
+/// the simulation driver's, so that results agree bit for bit.
+struct Segment<'a> {
+    model: &'a Model,
+    t0: f64,
+    u0: f64,
+    slope: f64,
+    motion: Motion,
+}
+
+impl Segment<'_> {
+    #[inline]
+    fn u(&self, t: f64) -> f64 {
+        (self.u0 + self.slope * (t - self.t0)).clamp(0.0, 1.0)
+    }
+}
+
+impl System<6> for Segment<'_> {
+    #[inline]
+    fn rhs(&self, t: f64, x: &State) -> State {
+        self.model.rhs(self.u(t), self.motion, x)
+    }
+    #[inline]
+    fn jacobian(&self, t: f64, x: &State) -> (Jac, State) {
+        let (j, f_u) = self.model.jacobian(self.u(t), self.motion, x);
+        (j, f_u * self.slope)
+    }
+    #[inline]
+    fn admissible(&self, x: &State) -> bool {
+        x[PH1] > 0.0 && x[PH2] > 0.0 && x[PP1] > 0.0 && x[PP2] > 0.0
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Ev {
+    Top(f64),
+    Bottom,
+    Release(f64),
+}
+
+struct Events<'a> {
+    model: &'a Model,
+    list: Vec<Ev>,
+}
+
+impl EventSet<6> for Events<'_> {
+    fn len(&self) -> usize {
+        self.list.len()
+    }
+    #[inline]
+    fn g(&self, k: usize, x: &State) -> f64 {
+        match self.list[k] {
+            Ev::Top(c) => x[Y] - c,
+            Ev::Bottom => -x[Y],
+            Ev::Release(dir) => dir * self.model.static_force(x),
+        }
+    }
+    fn g_dot(&self, k: usize, _x: &State, f: &State) -> f64 {
+        let r = &self.model.rig;
+        match self.list[k] {
+            Ev::Top(_) => f[Y],
+            Ev::Bottom => -f[Y],
+            Ev::Release(dir) => dir * ((f[PP1] - f[PP2]) * r.s_p - (f[PH1] - f[PH2]) * r.s_h),
+        }
+    }
+}
+
+/// Which driver a run uses.
+enum Mode<'p> {
+    Adaptive(Box<Integrator<6>>, StepPlan),
+    Frozen(&'p StepPlan, usize, Stats),
+}
+
+impl ReplayInput {
+    /// Adaptive replay (as `simulate` would do it) that records its step plan.
+    pub fn run_adaptive(
+        &self,
+        rig: &Rig,
+        y0: f64,
+        opts: &SimOptions,
+    ) -> Result<(ReplayOutput, StepPlan), SimError> {
+        let integ = Integrator::new(tolerances(rig, opts), 1e-4);
+        let mut mode = Mode::Adaptive(Box::new(integ), StepPlan::default());
+        let x = self.drive(rig, y0, &mut mode).map_err(|e| match e {
+            Frozen::Sim(e) => e,
+            Frozen::Mismatch => unreachable!("adaptive runs have no plan to mismatch"),
+        })?;
+        match mode {
+            Mode::Adaptive(integ, plan) => Ok((
+                ReplayOutput {
+                    x,
+                    stats: integ.stats,
+                },
+                plan,
+            )),
+            Mode::Frozen(..) => unreachable!(),
+        }
+    }
+
+    /// Frozen replay on the steps of `plan` (no error control).
+    pub fn run_frozen(&self, rig: &Rig, y0: f64, plan: &StepPlan) -> Result<ReplayOutput, Frozen> {
+        let mut mode = Mode::Frozen(plan, 0, Stats::default());
+        let x = self.drive(rig, y0, &mut mode)?;
+        let Mode::Frozen(_, used, stats) = mode else {
+            unreachable!()
+        };
+        if used != plan.pieces.len() {
+            return Err(Frozen::Mismatch);
+        }
+        Ok(ReplayOutput { x, stats })
+    }
+
+    fn drive(&self, rig: &Rig, y0: f64, mode: &mut Mode<'_>) -> Result<Vec<State>, Frozen> {
+        let law = self.law();
+        let times = &self.times;
+        let model = Model::new(*rig, self.valve);
+        let t_end = times.last().copied().unwrap_or(0.0);
+        let mut x = model.initial_state(y0);
+        let law_state = LawState::new(&law, self.valve);
+        let c = rig.stroke;
+        let mut motion = if y0 >= c && self.valve > 0 {
+            Motion::AtTop
+        } else if y0 <= 0.0 && self.valve < 0 {
+            Motion::AtBottom
+        } else {
+            Motion::Free
+        };
+        let mut t = 0.0;
+        let mut out: Vec<State> = Vec::with_capacity(times.len());
+        let mut next_sample = 0usize;
+        while next_sample < times.len() && times[next_sample] <= 0.0 {
+            out.push(x);
+            next_sample += 1;
+        }
+        while t < t_end {
+            let t_seg = law_state.next_time_event(t).min(t_end);
+            let (u0, slope) = law_state.u(t);
+            let seg = Segment {
+                model: &model,
+                t0: t,
+                u0,
+                slope,
+                motion,
+            };
+            let list = match motion {
+                Motion::Free => vec![Ev::Top(c), Ev::Bottom],
+                Motion::AtTop => vec![Ev::Release(-1.0)],
+                Motion::AtBottom => vec![Ev::Release(1.0)],
+            };
+            let events = Events {
+                model: &model,
+                list,
+            };
+            let mut emit = |s: &Step<6>| {
+                let t1 = s.t1();
+                while next_sample < times.len() && times[next_sample] <= t1 {
+                    let ts = times[next_sample];
+                    out.push(if ts >= t1 { s.x1 } else { s.at(ts) });
+                    next_sample += 1;
+                }
+            };
+            let t_piece = t;
+            let r = match mode {
+                Mode::Adaptive(integ, plan) => {
+                    let mut steps = vec![];
+                    let r = integ
+                        .advance(&seg, &mut t, &mut x, t_seg, &events, &mut |s| {
+                            steps.push(s.h);
+                            emit(s)
+                        })
+                        .map_err(Frozen::Sim)?;
+                    plan.pieces.push(Piece {
+                        t0: t_piece,
+                        steps,
+                        end: match r {
+                            Advance::Reached => PieceEnd::Reached,
+                            Advance::Event(k) => PieceEnd::Event(k),
+                        },
+                    });
+                    r
+                }
+                Mode::Frozen(plan, used, stats) => {
+                    let piece = plan.pieces.get(*used).ok_or(Frozen::Mismatch)?;
+                    *used += 1;
+                    frozen_piece(
+                        &seg, &events, piece, &mut t, &mut x, t_seg, stats, &mut emit,
+                    )?
+                }
+            };
+            if !x.iter().all(|v| v.is_finite()) {
+                return Err(Frozen::Sim(SimError::NonPhysical {
+                    t,
+                    why: "state is not finite".into(),
+                }));
+            }
+            if let Advance::Event(k) = r {
+                match events.list[k] {
+                    Ev::Top(_) | Ev::Bottom => {
+                        let at_top = matches!(events.list[k], Ev::Top(_));
+                        x[Y] = if at_top { c } else { 0.0 };
+                        x[V] = 0.0;
+                        let f = model.static_force(&x);
+                        motion = if at_top && f >= 0.0 {
+                            Motion::AtTop
+                        } else if !at_top && f <= 0.0 {
+                            Motion::AtBottom
+                        } else {
+                            Motion::Free
+                        };
+                    }
+                    Ev::Release(_) => motion = Motion::Free,
+                }
+            }
+        }
+        while next_sample < times.len() {
+            out.push(x);
+            next_sample += 1;
+        }
+        Ok(out)
+    }
+}
+
+/// Follows one recorded piece with fixed steps. A piece that ended at its segment's end
+/// keeps its steps (scaled to the piece's length if its start moved); one that ended at an
+/// event keeps all but its last step, whose length Newton's method fits to the event.
+#[allow(clippy::too_many_arguments)]
+fn frozen_piece(
+    seg: &Segment<'_>,
+    events: &Events<'_>,
+    piece: &Piece,
+    t: &mut f64,
+    x: &mut State,
+    t_seg: f64,
+    stats: &mut Stats,
+    emit: &mut dyn FnMut(&Step<6>),
+) -> Result<Advance, Frozen> {
+    let n = piece.steps.len();
+    if n == 0 {
+        return Err(Frozen::Mismatch);
+    }
+    let crossed = |s: &Step<6>| (0..events.len()).any(|k| events.g(k, &s.x1) >= 0.0);
+    let step = |t: f64, x: &State, h: f64, stats: &mut Stats| -> Result<Step<6>, Frozen> {
+        if h.is_nan() || h <= 0.0 || !h.is_finite() {
+            return Err(Frozen::Mismatch);
+        }
+        stats.steps += 1;
+        rodas4_step(seg, t, x, h, stats).ok_or(Frozen::Mismatch)
+    };
+    match piece.end {
+        PieceEnd::Reached => {
+            let nominal = t_seg - piece.t0;
+            let factor = if *t == piece.t0 || nominal <= 0.0 {
+                1.0
+            } else {
+                (t_seg - *t) / nominal
+            };
+            for (i, &h) in piece.steps.iter().enumerate() {
+                let last = i + 1 == n;
+                let h = if last { t_seg - *t } else { h * factor };
+                let s = step(*t, x, h, stats)?;
+                if crossed(&s) {
+                    return Err(Frozen::Mismatch);
+                }
+                emit(&s);
+                *t = if last { t_seg } else { s.t1() };
+                *x = s.x1;
+            }
+            Ok(Advance::Reached)
+        }
+        PieceEnd::Event(k) => {
+            if k >= events.len() {
+                return Err(Frozen::Mismatch);
+            }
+            for &h in &piece.steps[..n - 1] {
+                let s = step(*t, x, h, stats)?;
+                if crossed(&s) {
+                    return Err(Frozen::Mismatch);
+                }
+                emit(&s);
+                *t = s.t1();
+                *x = s.x1;
+            }
+            // Newton on the length of the last step: g_k(x(t + h)) = 0, iterated to
+            // rounding level so that the landing time is a smooth function of the rig.
+            let mut h = piece.steps[n - 1];
+            let mut landed = None;
+            for _ in 0..16 {
+                if h <= 0.0 || *t + h > t_seg {
+                    return Err(Frozen::Mismatch);
+                }
+                let s = step(*t, x, h, stats)?;
+                let g = events.g(k, &s.x1);
+                let f = seg.rhs(s.t1(), &s.x1);
+                stats.rhs += 1;
+                let gd = events.g_dot(k, &s.x1, &f);
+                let dt = if gd.abs() > 0.0 { -g / gd } else { 0.0 };
+                let scale = 1.0 + t.abs();
+                if dt.abs() <= 1e-12 * scale {
+                    landed = Some(s);
+                }
+                if dt.abs() <= 4.0 * f64::EPSILON * scale {
+                    break;
+                }
+                h += dt;
+            }
+            let s = landed.ok_or(Frozen::Mismatch)?;
+            if (0..events.len()).any(|j| j != k && events.g(j, &s.x1) >= 0.0) {
+                return Err(Frozen::Mismatch);
+            }
+            emit(&s);
+            *t = s.t1();
+            *x = s.x1;
+            Ok(Advance::Event(k))
+        }
+    }
+}
+
+/// The model's value of a channel in a state (`None` for channels the model does not
+/// output as a state: time and throttle).
+pub fn channel_value(c: Channel, x: &State) -> Option<f64> {
+    Some(match c {
+        Channel::Position => x[Y],
+        Channel::Velocity => x[V],
+        Channel::PH1 => x[PH1],
+        Channel::PH2 => x[PH2],
+        Channel::PP1 => x[PP1],
+        Channel::PP2 => x[PP2],
+        Channel::Time | Channel::Throttle => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::sim_trace;
+    use crate::simulate::sample_times;
+
+    fn profile_trace(valve: i8, y0: f64, t_end: f64, u: impl Fn(f64) -> f64) -> Trace {
+        let times = sample_times(t_end, 1000.0);
+        let knots: Vec<(f64, f64)> = times.iter().map(|&t| (t, u(t))).collect();
+        let law = Law::Profile { knots, stop: None };
+        let start = Start { y0, valve };
+        let rig = Rig::reference();
+        let res = simulate(&rig, &law, start, &times, &SimOptions::default()).unwrap();
+        sim_trace("t.csv", &rig, &law, start, &res)
+    }
+
+    #[test]
+    fn adaptive_replay_is_simulate_bit_for_bit_and_frozen_repeats_it() {
+        // Fast run into the top end stop: pieces end at kinks and at an event.
+        let tr = profile_trace(1, 0.3, 2.5, |t| (t * 10.0).min(1.0));
+        let input = ReplayInput::from_trace(&tr).unwrap();
+        let rig = Rig::reference();
+        let opts = SimOptions {
+            rtol: 1e-7,
+            ..Default::default()
+        };
+        let (out, plan) = input.run_adaptive(&rig, 0.3, &opts).unwrap();
+        let sim = replay_with(&rig, &tr, 0.3, &opts).unwrap();
+        assert_eq!(out.x, sim.samples.x);
+        assert!(sim
+            .events
+            .iter()
+            .any(|e| e.kind == crate::simulate::EventKind::EndStop));
+        let frozen = input.run_frozen(&rig, 0.3, &plan).unwrap();
+        assert_eq!(frozen.x, out.x);
+        // A perturbed frozen run stays close to an adaptive one at the perturbed rig.
+        let mut r2 = rig;
+        r2.e_oil *= 1.01;
+        let f2 = input.run_frozen(&r2, 0.3, &plan).unwrap();
+        let (a2, _) = input.run_adaptive(&r2, 0.3, &opts).unwrap();
+        let worst =
+            f2.x.iter()
+                .zip(&a2.x)
+                .map(|(a, b)| (a[Y] - b[Y]).abs())
+                .fold(0.0, f64::max);
+        assert!(worst < 1e-7, "{worst}");
+    }
+
+    #[test]
+    fn trace_without_throttle_is_an_input_error_naming_the_file() {
+        let mut tr = profile_trace(1, 0.02, 0.1, |t| t);
+        tr.source = "runs/a.csv".into();
+        tr.throttle = None;
+        let e = replay_law(&tr).unwrap_err().to_string();
+        assert!(e.starts_with("runs/a.csv: no throttle_u column"), "{e}");
+        let e = replay(&Rig::reference(), &tr, 0.02)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("runs/a.csv"), "{e}");
+    }
+}
