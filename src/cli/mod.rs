@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 mod bench;
+mod fit;
 mod simulate;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
@@ -21,6 +22,8 @@ pub struct Cli {
 enum Command {
     /// Simulate an experiment (throttle law + run) and write the trace CSV.
     Simulate(simulate::SimulateArgs),
+    /// Identify rig parameters from measured traces, with uncertainty (FIT.json).
+    Fit(fit::FitArgs),
     /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
     Bench(bench::BenchArgs),
 }
@@ -53,6 +56,7 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
+        Command::Fit(a) => fit::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {
