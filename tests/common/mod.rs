@@ -1,0 +1,166 @@
+//! Exact-model synthetic traces for the fit tests: throttle profiles with knots on the
+//! 1 kHz sample grid (so that the replay reproduces the input exactly), simulated on a
+//! known rig, with seeded Gaussian noise (SplitMix64 + Box–Muller).
+#![allow(dead_code)]
+
+use pneuhyd::law::Law;
+use pneuhyd::params::Rig;
+use pneuhyd::record::sim_trace;
+use pneuhyd::simulate::{sample_times, simulate, SimOptions, Start};
+use pneuhyd::trace::Trace;
+
+/// SplitMix64 with Box–Muller normals.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn uniform(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    pub fn normal(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+}
+
+/// Sensor noise levels (standard deviations): a 10 µm position sensor and pressure
+/// transducers with 2 kPa (20 mbar) noise.
+pub const SIGMA_POS: f64 = 1e-5;
+pub const SIGMA_P: f64 = 2e3;
+
+/// The rig the synthetic data come from (every fitted value differs from the reference).
+pub fn truth() -> Rig {
+    let mut r = Rig::reference();
+    r.c_eta = 380.0;
+    r.v_h0 = 5.2e-5;
+    r.v_p0 = 2.6e-5;
+    r.e_oil = 9.0e8;
+    r
+}
+
+/// Piecewise-linear opening through `(t, u)` corners, sampled on the 1 kHz grid.
+fn corners(pts: &[(f64, f64)], t_end: f64) -> Vec<(f64, f64)> {
+    sample_times(t_end, 1000.0)
+        .into_iter()
+        .map(|t| {
+            let i = pts.partition_point(|p| p.0 <= t);
+            let u = if i == 0 {
+                pts[0].1
+            } else if i == pts.len() {
+                pts[i - 1].1
+            } else {
+                let (a, b) = (pts[i - 1], pts[i]);
+                a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)
+            };
+            (t, u)
+        })
+        .collect()
+}
+
+/// One experiment: valve, y0 and the throttle corners.
+pub struct Run {
+    pub name: &'static str,
+    pub valve: i8,
+    pub y0: f64,
+    pub corners: Vec<(f64, f64)>,
+}
+
+/// Four 2 s runs: a fast extend with a lock, a slow extend, a retract with a speed change
+/// and a lock, and two short pulses.
+pub fn runs() -> Vec<Run> {
+    vec![
+        Run {
+            name: "a_fast_lock.csv",
+            valve: 1,
+            y0: 0.02,
+            corners: vec![(0.0, 0.0), (0.1, 1.0), (1.2, 1.0), (1.23, 0.0)],
+        },
+        Run {
+            name: "b_slow.csv",
+            valve: 1,
+            y0: 0.20,
+            corners: vec![(0.0, 0.0), (0.05, 0.4), (1.5, 0.4), (1.6, 0.0)],
+        },
+        Run {
+            name: "c_retract.csv",
+            valve: -1,
+            y0: 0.45,
+            corners: vec![
+                (0.0, 0.0),
+                (0.1, 0.7),
+                (1.0, 0.7),
+                (1.02, 0.3),
+                (1.6, 0.3),
+                (1.63, 0.0),
+            ],
+        },
+        Run {
+            name: "d_pulses.csv",
+            valve: 1,
+            y0: 0.30,
+            corners: vec![
+                (0.0, 0.0),
+                (0.1, 0.0),
+                (0.15, 0.8),
+                (0.5, 0.8),
+                (0.53, 0.0),
+                (1.0, 0.0),
+                (1.05, 0.5),
+                (1.4, 0.5),
+                (1.43, 0.0),
+            ],
+        },
+    ]
+}
+
+/// Exact model trace of `run` on `rig` (all channels but velocity) with noise from `rng`
+/// (`noise = false`: exact values).
+pub fn make_trace(rig: &Rig, run: &Run, t_end: f64, rng: &mut Rng, noise: bool) -> Trace {
+    let knots = corners(&run.corners, t_end);
+    let times = sample_times(t_end, 1000.0);
+    let law = Law::Profile { knots, stop: None };
+    let start = Start {
+        y0: run.y0,
+        valve: run.valve,
+    };
+    let opts = SimOptions {
+        rtol: 1e-10,
+        ..Default::default()
+    };
+    let res = simulate(rig, &law, start, &times, &opts).unwrap();
+    let mut tr = sim_trace(run.name, rig, &law, start, &res);
+    tr.velocity = None;
+    if noise {
+        for y in tr.position.iter_mut() {
+            *y += SIGMA_POS * rng.normal();
+        }
+        for ch in [&mut tr.p_h1, &mut tr.p_h2, &mut tr.p_p1, &mut tr.p_p2] {
+            for v in ch.as_mut().unwrap().iter_mut() {
+                *v = v.map(|p| p + SIGMA_P * rng.normal());
+            }
+        }
+    }
+    tr
+}
+
+/// The four noisy traces of `runs()` on `rig` with noise seed `seed`.
+pub fn traces(rig: &Rig, seed: u64) -> Vec<Trace> {
+    let mut rng = Rng(seed);
+    runs()
+        .iter()
+        .map(|r| make_trace(rig, r, 2.0, &mut rng, true))
+        .collect()
+}
+
+pub fn free4() -> Vec<String> {
+    ["c_eta", "v_h0", "v_p0", "e_oil"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+}
