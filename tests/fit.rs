@@ -612,8 +612,10 @@ fn calibration_of_intervals_over_noise_seeds() {
     for (k, name) in names.iter().enumerate() {
         let z = &rel_err[k];
         let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
         println!(
-            "{name}: ci95 covers the truth in {}/{n} fits ({:.0}%); rms of error/stderr {rms:.2}",
+            "{name}: ci95 covers the truth in {}/{n} fits ({:.0}%); error/stderr: mean \
+             {mean:+.2}, rms {rms:.2}",
             hits[k],
             100.0 * hits[k] as f64 / n as f64
         );

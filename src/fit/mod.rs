@@ -552,7 +552,10 @@ pub fn fit(
         .into_par_iter()
         .filter(|_| u.s2.is_finite())
         .map(|i| {
-            profile::check_interval(&ev_work, &win.theta, &r_work, u.s2, &jac, i, u.stderr[i], t)
+            // Each check has its own evaluator: a shared cache would make the number of
+            // simulations depend on how the threads interleave.
+            let ev = Evaluator::new(&setup, &sims, progress);
+            profile::check_interval(&ev, &win.theta, &r_work, u.s2, &jac, i, u.stderr[i], t)
         })
         .collect();
     let mut params = BTreeMap::new();

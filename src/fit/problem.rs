@@ -556,9 +556,9 @@ impl<'a> Evaluator<'a> {
     }
 
     fn count(&self, n: u64) {
-        let total = self.sims.fetch_add(n, Ordering::Relaxed) + n;
+        self.sims.fetch_add(n, Ordering::Relaxed);
         if let Some(pb) = self.progress {
-            pb.set_position(total);
+            pb.inc(n);
         }
     }
 
