@@ -3,10 +3,10 @@
 //! depend on --jobs, on --resume after an interruption, or on sharding + report; bad input
 //! exits 2 and writes nothing.
 //!
-//! The single-rig fitter is a stand-in until `src/fit` lands (see
-//! src/calibrate/fit_api.rs): it returns the start values, so a rig simulated with other
-//! values shows up as a model mismatch, and a group is made to "not converge" with the
-//! stand-in's `# stand_in.converged = false` metadata.
+//! The fits are real: the traces are noise-free simulations, so a group simulated with the
+//! reference rig converges in a few iterations from the reference start, while group C,
+//! simulated with three times the damping, cannot converge within the `--max-iters 4`
+//! budget the broken-batch test gives every group: a genuine non-converging group.
 
 use pneuhyd::law::Law;
 use pneuhyd::params::Rig;
@@ -45,16 +45,11 @@ fn trace(path: &Path, rig: &Rig, u_p: f64, meta: &[(&str, &str)]) {
 fn batch(dir: &Path) {
     let reference = Rig::reference();
     let mut damped = reference;
-    damped.c_eta = 450.0;
+    damped.c_eta = 900.0;
     trace(&dir.join("A/run1.csv"), &reference, 0.5, &[("rig", "A")]);
     trace(&dir.join("A/run2.csv"), &reference, 0.8, &[("rig", "A")]);
-    trace(&dir.join("B/run1.csv"), &damped, 0.6, &[("rig", "B")]);
-    trace(
-        &dir.join("C/run1.csv"),
-        &reference,
-        0.7,
-        &[("rig", "C"), ("stand_in.converged", "false")],
-    );
+    trace(&dir.join("B/run1.csv"), &reference, 0.6, &[("rig", "B")]);
+    trace(&dir.join("C/run1.csv"), &damped, 0.7, &[("rig", "C")]);
     trace(&dir.join("lone.csv"), &reference, 0.4, &[]);
     trace(&dir.join("E/run1.csv"), &reference, 0.3, &[("rig", "E")]);
     // Corrupt: a malformed value in rig A's third trace; A must still be fitted.
@@ -148,7 +143,7 @@ fn setup() -> (tempfile::TempDir, PathBuf) {
 fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
     let (tmp, data) = setup();
     let out = tmp.path().join("out");
-    let r = calibrate(&data, &out, &["--jobs", "2"]);
+    let r = calibrate(&data, &out, &["--jobs", "2", "--max-iters", "4"]);
     assert_eq!(r.code, 3, "{}\n{}", r.stdout, r.stderr);
     let rows = summary(&out);
     let by_file: BTreeMap<&str, &BTreeMap<String, String>> =
@@ -210,13 +205,11 @@ fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
         "{}",
         reason("C/run1.csv")
     );
-    // Rig B was simulated with another damping than the start values the stand-in returns:
-    // its trace is flagged as not explained by the model.
+    // Rig C stopped far from its damping: its residuals are far above the noise.
     assert!(
-        by_file["B/run1.csv"]["warnings"]
-            .contains("the model does not explain this trace: position RMSE"),
+        by_file["C/run1.csv"]["warnings"].contains("not fitted to the noise"),
         "{}",
-        by_file["B/run1.csv"]["warnings"]
+        by_file["C/run1.csv"]["warnings"]
     );
     assert!(!by_file["A/run1.csv"]["warnings"].contains("does not explain"));
     // Per group outputs: FIT.json where a fit ran, none where nothing was readable.
@@ -235,7 +228,6 @@ fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
         "no header row",
         "strictly increase",
         "did not converge",
-        "does not explain",
         "<svg",
     ] {
         assert!(html.contains(needle), "report lacks {needle}");
@@ -426,37 +418,6 @@ fn bad_input_exits_2_with_one_line_and_writes_nothing() {
     let o = bin().arg("report").arg(tmp.path()).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("batch.json"));
-}
-
-#[test]
-fn a_panicking_fit_fails_only_its_own_group() {
-    let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
-    trace(
-        &data.join("ok.csv"),
-        &Rig::reference(),
-        0.5,
-        &[("rig", "X")],
-    );
-    trace(
-        &data.join("boom.csv"),
-        &Rig::reference(),
-        0.5,
-        &[("rig", "Y"), ("stand_in.panic", "true")],
-    );
-    let out = tmp.path().join("out");
-    let r = calibrate(&data, &out, &["--jobs", "2"]);
-    assert_eq!(r.code, 3, "{}\n{}", r.stdout, r.stderr);
-    let rows = summary(&out);
-    assert_eq!(rows[0]["file"], "boom.csv");
-    assert_eq!(rows[0]["status"], "error");
-    assert!(
-        rows[0]["reason"].contains("internal error: the fit panicked"),
-        "{:?}",
-        rows[0]
-    );
-    assert_eq!(rows[1]["status"], "ok");
-    assert!(r.stdout.contains("group Y: fit failed"), "{}", r.stdout);
 }
 
 #[test]

@@ -110,9 +110,6 @@ impl BatchSettings {
         if self.multistart == 0 {
             return Err(InputError::new("--multistart: must be at least 1"));
         }
-        if self.max_iters == 0 {
-            return Err(InputError::new("--max-iters: must be at least 1"));
-        }
         if !(self.rtol > 0.0 && self.rtol < 0.1) {
             return Err(InputError::new(format!(
                 "--rtol {}: must lie in (0, 0.1)",

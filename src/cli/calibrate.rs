@@ -48,7 +48,8 @@ pub struct CalibrateArgs {
     /// Relative tolerance of the fit (the fitter's rtol).
     #[arg(long, value_name = "RTOL", default_value_t = calibrate::fit_defaults().rtol)]
     rtol: f64,
-    /// Iteration limit of the fitter per group.
+    /// Iteration limit of the fitter per group (0: the fitter's own default, 100 for
+    /// Levenberg–Marquardt and 4000 for Nelder–Mead).
     #[arg(long, value_name = "N", default_value_t = calibrate::fit_defaults().max_iters)]
     max_iters: usize,
     /// Free parameters to profile (comma-separated).

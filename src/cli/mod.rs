@@ -9,6 +9,7 @@ use std::path::PathBuf;
 mod bench;
 mod calibrate;
 pub mod design;
+mod fit;
 mod report;
 mod simulate;
 mod synth;
@@ -25,6 +26,8 @@ pub struct Cli {
 enum Command {
     /// Simulate an experiment (throttle law + run) and write the trace CSV.
     Simulate(simulate::SimulateArgs),
+    /// Identify rig parameters from measured traces, with uncertainty (FIT.json).
+    Fit(fit::FitArgs),
     /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
     Bench(bench::BenchArgs),
     /// Design a throttle law (clarabel QPs) that reaches a target and locks within a tolerance.
@@ -77,6 +80,7 @@ pub fn main() -> i32 {
 fn dispatch(cli: Cli) -> CmdResult {
     match cli.command {
         Command::Simulate(a) => simulate::run(a),
+        Command::Fit(a) => fit::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Design(a) => design::run(*a),
