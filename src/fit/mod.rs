@@ -4,7 +4,7 @@
 //! * [`lm`] — a bounded Levenberg–Marquardt least-squares solver (an argmin `Solver`);
 //! * [`uncertainty`] — the linearised covariance, intervals and identifiability warnings;
 //! * [`replay`] — a trace's recorded throttle replayed through the model, with the
-//!   frozen-step runs that make finite-difference Jacobians exact to ~1e-7;
+//!   frozen-step runs that free finite-difference Jacobians of step-selection noise;
 //! * [`noise`] — the noise level of a channel estimated from the data;
 //! * [`problem`] — the weighted least-squares problem (transform, residuals, Jacobian);
 //! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
@@ -44,16 +44,19 @@ use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Default relative tolerance of the fit's simulations. The residual runs must be far
-/// more accurate than the sensors (1e-7 keeps the model error below 1e-8 m and 0.1 Pa on
-/// the standard scenarios, about 1/500 of typical noise) and the Jacobian, by frozen-step
-/// differences, is then good to ~1e-6 relative.
+/// Default relative tolerance of the simulations during the search. The residual runs
+/// must be far more accurate than the sensors: at 1e-7 the model error on the test
+/// traces is below 2e-4 of the noise level. The search Jacobian (forward frozen-step
+/// differences) is then good to ~1e-3 relative, plenty for the solver; the covariance
+/// uses a more precise one ([`FINAL_RTOL`]).
 pub const DEFAULT_FIT_RTOL: f64 = 1e-7;
 
 /// Relative tolerance of the runs behind the final Jacobian (the covariance). The
-/// derivative of the discrete solution differs from the exact one by about `3000·rtol`
-/// relative on the stiff oil-column dynamics (measured on the test traces), so 1e-10
-/// gives ~1e-6; central differences remove the truncation error of forward ones.
+/// derivative of the discrete solution differs from the exact one by up to `~1e4·rtol`
+/// relative on the lightly damped oil-column dynamics (measured on the test traces: 1.5e-3
+/// at 1e-7, 1.6e-4 at 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6; central
+/// differences remove the truncation error of forward ones (the ringing after a lock
+/// makes the second derivative in `ln e_oil` large).
 pub const FINAL_RTOL: f64 = 1e-10;
 
 /// Central-difference step in θ of the final Jacobian.
@@ -829,6 +832,8 @@ fn settings_json(s: &FitSettings, setup: &Setup) -> serde_json::Value {
         "noise": noise,
         "seed": s.seed,
         "fd_step": problem::FD_STEP,
+        "final_rtol": s.rtol.min(FINAL_RTOL),
+        "final_fd_step": FINAL_FD_STEP,
         "traces": setup.traces.iter().map(|t| t.source.clone()).collect::<Vec<_>>(),
     })
 }

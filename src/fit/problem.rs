@@ -14,9 +14,10 @@
 //! trace (see [`super::noise`]). Order: trace by trace, channel by channel in
 //! [`Channel::ALL`] order, samples in time order.
 //!
-//! **Jacobian.** Forward differences in θ, each perturbed run frozen on the nominal run's
-//! step sequence ([`super::replay`]), so the quotient differentiates the discrete solution
-//! without step-selection noise. The runs are independent tasks, one per (trace, column)
+//! **Jacobian.** Forward differences in θ (central for the final covariance Jacobian),
+//! each perturbed run frozen on the nominal run's step sequence ([`super::replay`]), so
+//! the quotient differentiates the discrete solution without step-selection noise. The
+//! runs are independent tasks, one per (trace, column)
 //! pair that touches the trace (a `y0` column only touches its own trace), executed with
 //! rayon and assembled in a fixed order: the result does not depend on the thread count.
 

@@ -11,9 +11,10 @@
 //!   control. The solution of a one-step method on a fixed step sequence is a smooth
 //!   function of the parameters, so finite differences of frozen runs against the
 //!   adaptive nominal run differentiate the discrete solution itself ("internal
-//!   numerical differentiation", Bock 1981): no step-size-selection noise, hence
-//!   derivatives accurate to ~1e-7 where differences of independent adaptive runs are
-//!   only good to ~1e-3 (measured; see `tests/fit.rs`).
+//!   numerical differentiation", Bock 1981): no step-size-selection noise. Their
+//!   accuracy is then that of the integration itself (a few 1e-6 at rtol 1e-10, against
+//!   a 1e-11 reference), where differences of independent adaptive runs stay at ~1e-3
+//!   even at rtol 1e-8 (measured in `tests/fit.rs`).
 //!
 //! End stops are events in both drivers; a frozen run lands on them by Newton iteration on
 //! the last step of the piece, so the event time, too, moves smoothly with the parameters.
