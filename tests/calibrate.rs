@@ -3,16 +3,17 @@
 //! depend on --jobs, on --resume after an interruption, or on sharding + report; bad input
 //! exits 2 and writes nothing.
 //!
-//! The fits are real: the traces are noise-free simulations, so a group simulated with the
-//! reference rig converges in a few iterations from the reference start, while group C,
-//! simulated with three times the damping, cannot converge within the `--max-iters 4`
-//! budget the broken-batch test gives every group: a genuine non-converging group.
+//! The fits are real: the traces are simulations with seeded white noise, so a group
+//! simulated with the reference rig converges in a few iterations from the reference
+//! start, while group C, simulated with ten times the damping and a much softer oil,
+//! cannot converge within the `--max-iters 10` budget the broken-batch test gives every
+//! group: a genuinely non-converging group.
 
 use pneuhyd::law::Law;
 use pneuhyd::params::Rig;
 use pneuhyd::record::sim_trace;
 use pneuhyd::simulate::{sample_times, simulate, SimOptions, Start};
-use pneuhyd::trace::{format_trace, write_trace};
+use pneuhyd::trace::{format_trace, write_trace, Channel};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -34,6 +35,30 @@ fn trace(path: &Path, rig: &Rig, u_p: f64, meta: &[(&str, &str)]) {
     )
     .unwrap();
     let mut tr = sim_trace("sim", rig, &law, start, &res);
+    // Measured-like: white noise of 5 µm and 500 Pa (a fixed-seed generator per trace, so
+    // the batch is the same on every run).
+    let mut seed = (u_p * 1e6) as u64 ^ 0x9e37_79b9_7f4a_7c15;
+    let mut gauss = move || {
+        let mut uni = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (uni(), uni());
+        (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    };
+    for y in tr.position.iter_mut().skip(1) {
+        *y += 5e-6 * gauss();
+    }
+    for c in [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2] {
+        if let Some(Some(col)) = tr.channel_slot_mut(c) {
+            for p in col.iter_mut().flatten() {
+                *p += 500.0 * gauss();
+            }
+        }
+    }
+    tr.velocity = None;
     for (k, v) in meta {
         tr.set_meta(*k, *v);
     }
@@ -45,7 +70,8 @@ fn trace(path: &Path, rig: &Rig, u_p: f64, meta: &[(&str, &str)]) {
 fn batch(dir: &Path) {
     let reference = Rig::reference();
     let mut damped = reference;
-    damped.c_eta = 900.0;
+    damped.c_eta = 3000.0;
+    damped.e_oil = 2.0e8;
     trace(&dir.join("A/run1.csv"), &reference, 0.5, &[("rig", "A")]);
     trace(&dir.join("A/run2.csv"), &reference, 0.8, &[("rig", "A")]);
     trace(&dir.join("B/run1.csv"), &reference, 0.6, &[("rig", "B")]);
@@ -143,7 +169,7 @@ fn setup() -> (tempfile::TempDir, PathBuf) {
 fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
     let (tmp, data) = setup();
     let out = tmp.path().join("out");
-    let r = calibrate(&data, &out, &["--jobs", "2", "--max-iters", "4"]);
+    let r = calibrate(&data, &out, &["--jobs", "2", "--max-iters", "10"]);
     assert_eq!(r.code, 3, "{}\n{}", r.stdout, r.stderr);
     let rows = summary(&out);
     let by_file: BTreeMap<&str, &BTreeMap<String, String>> =

@@ -53,8 +53,12 @@ fn check_recovery(out: &FitOutcome, truth: &Rig, tight: &[&str]) {
 fn recovers_known_rig_within_intervals() {
     let truth = truth();
     let tr = traces(&truth, 1);
+    // These traces' pressure sensors have no offset (white noise only), and the fit is
+    // told so: the absolute pressure levels then inform v_h0 too. The offset-eliminating
+    // default is exercised by the datasets (whose sensors do have offsets) and below.
     let s = FitSettings {
         free: free4(),
+        sensor_offsets: false,
         ..Default::default()
     };
     let out = fit::fit(&Rig::reference(), &tr, &s, None).unwrap();
@@ -111,6 +115,7 @@ fn multistart_finds_truth_from_far_away() {
     let s = FitSettings {
         free: free4(),
         multistart: 8,
+        sensor_offsets: false,
         ..Default::default()
     };
     let out = fit::fit(&start, &tr, &s, None).unwrap();
@@ -653,4 +658,36 @@ fn speed_of_the_four_trace_fit() {
         out.iterations,
         out.simulations
     );
+}
+
+/// The default eliminates a constant offset per pressure channel: offsets of several kPa
+/// added to every pressure sensor leave the estimates within their intervals.
+#[test]
+fn pressure_sensor_offsets_are_eliminated() {
+    let truth = truth();
+    let mut tr = traces(&truth, 1);
+    for (k, t) in tr.iter_mut().enumerate() {
+        for (j, c) in [
+            pneuhyd::trace::Channel::PH1,
+            pneuhyd::trace::Channel::PH2,
+            pneuhyd::trace::Channel::PP1,
+            pneuhyd::trace::Channel::PP2,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let off = 3000.0 * (((k * 4 + j) % 5) as f64 - 2.0);
+            if let Some(Some(col)) = t.channel_slot_mut(c) {
+                col.iter_mut().flatten().for_each(|p| *p += off);
+            }
+        }
+    }
+    let s = FitSettings {
+        free: free4(),
+        ..Default::default()
+    };
+    let out = fit::fit(&Rig::reference(), &tr, &s, None).unwrap();
+    assert!(out.converged, "{}", out.reason);
+    check_recovery(&out, &truth, &["c_eta", "e_oil"]);
+    assert!(out.residual_variance < 1.1, "{}", out.residual_variance);
 }

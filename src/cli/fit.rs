@@ -51,6 +51,11 @@ pub struct FitArgs {
     /// Seed of the multi-start points.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Trust the pressure sensors' absolute readings: do not eliminate an unknown
+    /// constant offset per pressure channel and trace (by default each is eliminated,
+    /// since real transducers read with offsets of the order of a kPa).
+    #[arg(long)]
+    absolute_pressures: bool,
     /// Traces to check the fitted rig on (not fitted; only their initial position is).
     #[arg(long, value_name = "TRACE.csv", num_args = 1..)]
     validate: Vec<PathBuf>,
@@ -147,6 +152,7 @@ pub fn run(a: FitArgs) -> CmdResult {
             .map(|s| parse_noise(s))
             .collect::<Result<_, _>>()?,
         seed: a.seed,
+        sensor_offsets: !a.absolute_pressures,
     };
     let read_opts = ReadOptions {
         p_0: rig.p_0,

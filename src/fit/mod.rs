@@ -127,6 +127,10 @@ pub struct FitSettings {
     pub noise: Vec<(String, f64)>,
     /// Seed of the multi-start points.
     pub seed: u64,
+    /// Eliminate an unknown constant offset per pressure channel and trace (default):
+    /// real transducers read with offsets of the order of a kPa. Off for traces whose
+    /// sensors are known to be referenced, which keeps the absolute pressure levels.
+    pub sensor_offsets: bool,
 }
 
 impl Default for FitSettings {
@@ -141,6 +145,7 @@ impl Default for FitSettings {
             profile: vec![],
             noise: vec![],
             seed: 1,
+            sensor_offsets: true,
         }
     }
 }
@@ -374,7 +379,7 @@ pub fn fit(
         rtol: settings.rtol,
         ..Default::default()
     };
-    let (setup, mut warnings) = Setup::new(
+    let (mut setup, mut warnings) = Setup::new(
         rig,
         traces,
         &settings.free,
@@ -382,6 +387,12 @@ pub fn fit(
         &settings.noise,
         opts,
     )?;
+    if !settings.sensor_offsets {
+        setup
+            .traces
+            .iter_mut()
+            .for_each(|t| t.keep_absolute_pressures());
+    }
     for name in &settings.profile {
         if !setup.free.iter().any(|p| p.name == name.trim()) {
             Rig::info(name.trim()).map_err(|e| e.context("--profile"))?;
@@ -545,7 +556,8 @@ pub fn fit(
     let jac = ev
         .jacobian_full(&win.theta, true, FINAL_FD_STEP)
         .map_err(fail)?;
-    let u = uncertainty::from_jacobian(&jac, &nom.r);
+    let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
+    let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nom.r), n_offsets);
     // Check each linearised interval against the likelihood along the parameter (on the
     // search tolerance, whose residuals are consistent with each other).
     let ev_work = Evaluator::new(&setup, &sims, progress);
@@ -674,11 +686,16 @@ pub fn fit(
         let mut rmse = BTreeMap::new();
         let mut noise = BTreeMap::new();
         for ch in &td.channels {
-            let mut sq = 0.0;
-            for (&i, &m) in ch.idx.iter().zip(&ch.meas) {
-                let d = replay::channel_value(ch.channel, &x[i]).unwrap() - m;
-                sq += d * d;
+            let mut d: Vec<f64> = ch
+                .idx
+                .iter()
+                .zip(&ch.meas)
+                .map(|(&i, &m)| replay::channel_value(ch.channel, &x[i]).unwrap() - m)
+                .collect();
+            if ch.offset_free && !d.is_empty() {
+                problem::remove_mean(&mut d);
             }
+            let sq: f64 = d.iter().map(|v| v * v).sum();
             if ch.channel == Channel::Position {
                 pos_sq += sq;
                 pos_n += ch.idx.len();
@@ -828,6 +845,7 @@ fn settings_json(s: &FitSettings, setup: &Setup) -> serde_json::Value {
         "multistart": s.multistart.max(1),
         "rtol": s.rtol,
         "max_iters": s.max_iters,
+        "sensor_offsets": s.sensor_offsets,
         "profile": s.profile,
         "noise": noise,
         "seed": s.seed,
@@ -852,7 +870,13 @@ pub fn validate_traces(
     let mut out = vec![];
     for tr in traces {
         // A fit of nothing but y0: every rig parameter fixed.
-        let (setup, _) = Setup::new_y0_only(fitted, tr, &settings.noise, opts)?;
+        let (mut setup, _) = Setup::new_y0_only(fitted, tr, &settings.noise, opts)?;
+        if !settings.sensor_offsets {
+            setup
+                .traces
+                .iter_mut()
+                .for_each(|t| t.keep_absolute_pressures());
+        }
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
         Evaluator::new(&setup, &sims, None)
@@ -877,15 +901,16 @@ pub fn validate_traces(
         let mut rmse = BTreeMap::new();
         let mut noise = BTreeMap::new();
         for ch in &td.channels {
-            let sq: f64 = ch
+            let mut d: Vec<f64> = ch
                 .idx
                 .iter()
                 .zip(&ch.meas)
-                .map(|(&i, &m)| {
-                    let d = replay::channel_value(ch.channel, &nom.states[0][i]).unwrap() - m;
-                    d * d
-                })
-                .sum();
+                .map(|(&i, &m)| replay::channel_value(ch.channel, &nom.states[0][i]).unwrap() - m)
+                .collect();
+            if ch.offset_free && !d.is_empty() {
+                problem::remove_mean(&mut d);
+            }
+            let sq: f64 = d.iter().map(|v| v * v).sum();
             rmse.insert(
                 ch.channel.name().to_string(),
                 (sq / ch.idx.len() as f64).sqrt(),

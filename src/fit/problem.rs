@@ -111,6 +111,8 @@ pub struct ChannelData {
     pub sigma: f64,
     /// Whether `sigma` was given rather than estimated.
     pub sigma_given: bool,
+    /// Whether the channel's sensor offset is eliminated (see [`has_sensor_offset`]).
+    pub offset_free: bool,
 }
 
 /// One trace prepared for the fit.
@@ -170,6 +172,7 @@ impl TraceData {
                 idx,
                 sigma,
                 sigma_given: given.is_some(),
+                offset_free: has_sensor_offset(c),
             });
         }
         let len = channels.iter().map(|c| c.idx.len()).sum();
@@ -188,11 +191,50 @@ impl TraceData {
     pub fn residuals_into(&self, x: &[State], out: &mut [f64]) {
         let mut o = 0;
         for ch in &self.channels {
+            let start = o;
             for (&i, &m) in ch.idx.iter().zip(&ch.meas) {
                 out[o] = (channel_value(ch.channel, &x[i]).unwrap() - m) / ch.sigma;
                 o += 1;
             }
+            if ch.offset_free && o > start {
+                remove_mean(&mut out[start..o]);
+            }
         }
+    }
+
+    /// Keeps the pressure sensors' absolute readings (no offset elimination), for traces
+    /// whose sensors are known to be referenced.
+    pub fn keep_absolute_pressures(&mut self) {
+        for c in &mut self.channels {
+            c.offset_free = false;
+        }
+    }
+
+    /// Number of sensor offsets this trace's residuals are free of (one per pressure
+    /// channel): each costs one degree of freedom.
+    pub fn n_offsets(&self) -> usize {
+        self.channels.iter().filter(|c| c.offset_free).count()
+    }
+}
+
+/// Whether a channel's sensor has an unknown constant offset that the fit eliminates.
+///
+/// Pressure transducers read with an offset of the order of a kPa (drift, mounting, the
+/// gauge reference), which the model cannot know and which would otherwise bias every
+/// parameter. Each pressure channel of each trace gets its own offset, eliminated by
+/// variable projection: the residuals of the channel have their mean removed, which is
+/// exactly the least-squares offset, so the Jacobian (taken of these residuals) is the
+/// projected one and no extra column is needed. The position sensor is referenced at
+/// the start of each trace by the `y0` nuisance instead.
+pub fn has_sensor_offset(c: Channel) -> bool {
+    matches!(c, Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2)
+}
+
+/// Subtracts the mean of `v` from each element.
+pub fn remove_mean(v: &mut [f64]) {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    for x in v {
+        *x -= mean;
     }
 }
 
@@ -618,28 +660,33 @@ impl<'a> Evaluator<'a> {
         let s = self.setup;
         let nom = self.nominal(th)?;
         let nf = s.free.len();
-        let hi = s.upper();
-        // Tasks: (column j in the active set, θ index i, trace k, signed step).
+        let (lo, hi) = (s.lower(), s.upper());
+        // Tasks: (column j in the active set, θ index i, trace k, signed step, whether the
+        // next task is its central-difference partner). A column whose central stencil
+        // would leave the bounds (a parameter on its bound, e.g. a friction of 0 that a
+        // negative step would make unphysical) falls back to a one-sided difference
+        // pointing into the box.
         let mut tasks = vec![];
         for (j, &i) in self.active.iter().enumerate() {
-            let h = if central || th[i] + step <= hi[i] {
-                step
-            } else {
-                -step
-            };
-            let signs: &[f64] = if central { &[1.0, -1.0] } else { &[1.0] };
+            let fits_up = th[i] + step <= hi[i];
+            let fits_down = th[i] - step >= lo[i];
+            let two_sided = central && fits_up && fits_down;
+            let h = if fits_up { step } else { -step };
             for k in 0..s.traces.len() {
                 if i >= nf && i - nf != k {
                     continue;
                 }
-                for &sg in signs {
-                    tasks.push((j, i, k, sg * h));
+                if two_sided {
+                    tasks.push((j, i, k, h, true));
+                    tasks.push((j, i, k, -h, false));
+                } else {
+                    tasks.push((j, i, k, h, false));
                 }
             }
         }
         let results: Vec<Result<Vec<f64>, EvalError>> = tasks
             .par_iter()
-            .map(|&(_, i, k, h)| {
+            .map(|&(_, i, k, h, _)| {
                 let mut tp = th.clone();
                 tp[i] += h;
                 let td = &s.traces[k];
@@ -667,10 +714,10 @@ impl<'a> Evaluator<'a> {
         let mut jac = DMatrix::zeros(s.m, self.active.len());
         // Central differences: the + and − runs of a (column, trace) pair are adjacent.
         let mut it = tasks.iter().zip(results);
-        while let Some((&(j, _, k, h), res)) = it.next() {
+        while let Some((&(j, _, k, h, paired), res)) = it.next() {
             let rp = res?;
             let td = &s.traces[k];
-            if central {
+            if paired {
                 let (_, rm) = it.next().expect("paired task");
                 let rm = rm?;
                 for o in 0..td.len {

@@ -417,6 +417,21 @@ pub fn identifiability_warnings(
     w
 }
 
+/// The uncertainty after `n` further linear nuisance parameters were eliminated from the
+/// residuals by projection (the pressure sensor offsets): the residual variance is
+/// re-estimated with `n` fewer degrees of freedom and the covariance scaled with it.
+pub fn with_eliminated(mut u: Uncertainty, n: usize) -> Uncertainty {
+    if n == 0 || u.dof <= n {
+        return u;
+    }
+    let ratio = u.dof as f64 / (u.dof - n) as f64;
+    u.dof -= n;
+    u.s2 *= ratio;
+    u.cov *= ratio;
+    u.stderr *= ratio.sqrt();
+    u
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
