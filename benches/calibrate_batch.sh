@@ -4,9 +4,9 @@
 #
 #   benches/calibrate_batch.sh [N] [JOBS]
 #
-# The traces are simulated with `pneuhyd simulate` (S1 speed and S2 positioning laws, rigs
-# that differ in c_eta and e_oil); swap in `synth` once it lands. The wall time printed by
-# calibrate is the figure for BENCHMARKS.md.
+# The traces come from the rig emulator `pneuhyd synth` (S1 speed and S2 positioning laws,
+# default sensor noise, offsets and quantisation; rigs that differ in c_eta and e_oil).
+# The wall time printed by calibrate is the figure for BENCHMARKS.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 n=${1:-100}
@@ -21,9 +21,9 @@ for ((i = 0; i < n; i++)); do
   law=s1_speed
   [ $((i % 2)) -eq 1 ] && law=s2_positioning
   c_eta=$((280 + 4 * rig))
-  "$bin" simulate --experiment "examples/experiments/$law.toml" \
-    --out "$work/data/trace$(printf %03d "$i").csv" --set "c_eta=$c_eta" --set "e_oil=$((650 + 5 * rig))e6"
-  sed -i "1i # rig = R$(printf %02d "$rig")" "$work/data/trace$(printf %03d "$i").csv"
+  "$bin" synth --experiment "examples/experiments/$law.toml" --seed "$((1000 + i))" \
+    --rig-name "R$(printf %02d "$rig")" --out "$work/data/trace$(printf %03d "$i").csv" \
+    --set "c_eta=$c_eta" --set "e_oil=$((650 + 5 * rig))e6"
 done
 echo "generated $n traces in $(( (n + 4) / 5 )) rigs; $(nproc) cores"
 set +e
