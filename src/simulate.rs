@@ -92,18 +92,19 @@ pub struct SimResult {
     pub events: Vec<EventRecord>,
 }
 
-/// One integration segment: the law is linear in time, the motion mode fixed.
-struct Segment<'a> {
-    model: &'a Model,
-    t0: f64,
-    u0: f64,
-    slope: f64,
-    motion: Motion,
+/// One integration segment: the law is linear in time, the motion mode fixed. Shared with
+/// the fitter's replay so that both integrate exactly the same system.
+pub(crate) struct Segment<'a> {
+    pub(crate) model: &'a Model,
+    pub(crate) t0: f64,
+    pub(crate) u0: f64,
+    pub(crate) slope: f64,
+    pub(crate) motion: Motion,
 }
 
 impl Segment<'_> {
     #[inline]
-    fn u(&self, t: f64) -> f64 {
+    pub(crate) fn u(&self, t: f64) -> f64 {
         (self.u0 + self.slope * (t - self.t0)).clamp(0.0, 1.0)
     }
 }

@@ -25,8 +25,9 @@
 use crate::error::{InputError, SimError};
 use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
 use crate::law::{merge_collinear, Law, LawState};
-use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::model::{Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
+use crate::simulate::Segment;
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
@@ -180,39 +181,6 @@ pub struct ReplayOutput {
     pub x: Vec<State>,
     /// Integrator work.
     pub stats: Stats,
-}
-
-/// One integration segment: the law is linear in time, the motion mode fixed. The same as
-/// the simulation driver's, so that results agree bit for bit.
-struct Segment<'a> {
-    model: &'a Model,
-    t0: f64,
-    u0: f64,
-    slope: f64,
-    motion: Motion,
-}
-
-impl Segment<'_> {
-    #[inline]
-    fn u(&self, t: f64) -> f64 {
-        (self.u0 + self.slope * (t - self.t0)).clamp(0.0, 1.0)
-    }
-}
-
-impl System<6> for Segment<'_> {
-    #[inline]
-    fn rhs(&self, t: f64, x: &State) -> State {
-        self.model.rhs(self.u(t), self.motion, x)
-    }
-    #[inline]
-    fn jacobian(&self, t: f64, x: &State) -> (Jac, State) {
-        let (j, f_u) = self.model.jacobian(self.u(t), self.motion, x);
-        (j, f_u * self.slope)
-    }
-    #[inline]
-    fn admissible(&self, x: &State) -> bool {
-        x[PH1] > 0.0 && x[PH2] > 0.0 && x[PP1] > 0.0 && x[PP2] > 0.0
-    }
 }
 
 #[derive(Debug, Clone, Copy)]
