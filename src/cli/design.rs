@@ -146,19 +146,10 @@ fn required<T: Copy>(v: Option<T>, flag: &str) -> Result<T, InputError> {
     v.ok_or_else(|| InputError::new(format!("design: {flag} is required")))
 }
 
-/// Writes `data` to `path` through a temporary file and a rename.
+/// Writes `data` to `path` through a temporary file and a rename (the trace writer's
+/// atomic write, shared by every command).
 fn write_atomic(path: &Path, data: &[u8]) -> Result<(), Error> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "out".into());
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, data)
-        .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            Error::Io(format!("{}: cannot write: {e}", path.display()))
-        })
+    Ok(crate::trace::write_atomic(path, data)?)
 }
 
 /// Runs `pneuhyd design` (or `design lead-table`); returns the exit status. Bad input
