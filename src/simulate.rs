@@ -125,8 +125,8 @@ impl System<6> for Segment<'_> {
     }
 }
 
-/// The event functions armed in one segment.
-enum Ev {
+/// The event functions armed in one segment (shared with the fitter's replay).
+pub(crate) enum Ev {
     /// A law trigger at a position level (id as in [`LawState::position_triggers`]).
     Level { level: f64, dir: f64 },
     /// Top end stop `y = stroke`.
@@ -137,9 +137,9 @@ enum Ev {
     Release(f64),
 }
 
-struct Events<'a> {
-    model: &'a Model,
-    list: Vec<Ev>,
+pub(crate) struct Events<'a> {
+    pub(crate) model: &'a Model,
+    pub(crate) list: Vec<Ev>,
 }
 
 impl EventSet<6> for Events<'_> {
@@ -300,17 +300,7 @@ pub fn simulate_model(
             }
             Advance::Event(k) => match events.list[k] {
                 Ev::Top(_) | Ev::Bottom => {
-                    let at_top = matches!(events.list[k], Ev::Top(_));
-                    x[Y] = if at_top { c } else { 0.0 };
-                    x[V] = 0.0;
-                    let f = model.static_force(&x);
-                    motion = if at_top && f >= 0.0 {
-                        Motion::AtTop
-                    } else if !at_top && f <= 0.0 {
-                        Motion::AtBottom
-                    } else {
-                        Motion::Free
-                    };
+                    motion = hit_end_stop(&model, &mut x, matches!(events.list[k], Ev::Top(_)));
                     events_log.push(EventRecord {
                         t,
                         y: x[Y],
@@ -343,6 +333,21 @@ pub fn simulate_model(
         final_state: x,
         events: events_log,
     })
+}
+
+/// The inelastic end stop: puts the load exactly on the stop at rest and says whether it
+/// stays there (the net force pushes outward) or is free to leave.
+pub(crate) fn hit_end_stop(model: &Model, x: &mut State, at_top: bool) -> Motion {
+    x[Y] = if at_top { model.rig.stroke } else { 0.0 };
+    x[V] = 0.0;
+    let f = model.static_force(x);
+    if at_top && f >= 0.0 {
+        Motion::AtTop
+    } else if !at_top && f <= 0.0 {
+        Motion::AtBottom
+    } else {
+        Motion::Free
+    }
 }
 
 fn log_fired(law: &LawState, before: usize, log: &mut Vec<EventRecord>) {

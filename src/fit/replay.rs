@@ -27,7 +27,7 @@ use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step,
 use crate::law::{merge_collinear, Law, LawState};
 use crate::model::{Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
-use crate::simulate::Segment;
+use crate::simulate::{hit_end_stop, Ev, Events, Segment};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
@@ -183,40 +183,6 @@ pub struct ReplayOutput {
     pub stats: Stats,
 }
 
-#[derive(Debug, Clone, Copy)]
-enum Ev {
-    Top(f64),
-    Bottom,
-    Release(f64),
-}
-
-struct Events<'a> {
-    model: &'a Model,
-    list: Vec<Ev>,
-}
-
-impl EventSet<6> for Events<'_> {
-    fn len(&self) -> usize {
-        self.list.len()
-    }
-    #[inline]
-    fn g(&self, k: usize, x: &State) -> f64 {
-        match self.list[k] {
-            Ev::Top(c) => x[Y] - c,
-            Ev::Bottom => -x[Y],
-            Ev::Release(dir) => dir * self.model.static_force(x),
-        }
-    }
-    fn g_dot(&self, k: usize, _x: &State, f: &State) -> f64 {
-        let r = &self.model.rig;
-        match self.list[k] {
-            Ev::Top(_) => f[Y],
-            Ev::Bottom => -f[Y],
-            Ev::Release(dir) => dir * ((f[PP1] - f[PP2]) * r.s_p - (f[PH1] - f[PH2]) * r.s_h),
-        }
-    }
-}
-
 /// Which driver a run uses.
 enum Mode<'p> {
     Adaptive(Box<Integrator<6>>, StepPlan),
@@ -348,19 +314,10 @@ impl ReplayInput {
             if let Advance::Event(k) = r {
                 match events.list[k] {
                     Ev::Top(_) | Ev::Bottom => {
-                        let at_top = matches!(events.list[k], Ev::Top(_));
-                        x[Y] = if at_top { c } else { 0.0 };
-                        x[V] = 0.0;
-                        let f = model.static_force(&x);
-                        motion = if at_top && f >= 0.0 {
-                            Motion::AtTop
-                        } else if !at_top && f <= 0.0 {
-                            Motion::AtBottom
-                        } else {
-                            Motion::Free
-                        };
+                        motion = hit_end_stop(&model, &mut x, matches!(events.list[k], Ev::Top(_)));
                     }
                     Ev::Release(_) => motion = Motion::Free,
+                    Ev::Level { .. } => unreachable!("a replay arms no position trigger"),
                 }
             }
         }
