@@ -686,15 +686,7 @@ pub fn fit(
         let mut rmse = BTreeMap::new();
         let mut noise = BTreeMap::new();
         for ch in &td.channels {
-            let mut d: Vec<f64> = ch
-                .idx
-                .iter()
-                .zip(&ch.meas)
-                .map(|(&i, &m)| replay::channel_value(ch.channel, &x[i]).unwrap() - m)
-                .collect();
-            if ch.offset_free && !d.is_empty() {
-                problem::remove_mean(&mut d);
-            }
+            let d = ch.raw_residuals(x);
             let sq: f64 = d.iter().map(|v| v * v).sum();
             if ch.channel == Channel::Position {
                 pos_sq += sq;
@@ -901,15 +893,7 @@ pub fn validate_traces(
         let mut rmse = BTreeMap::new();
         let mut noise = BTreeMap::new();
         for ch in &td.channels {
-            let mut d: Vec<f64> = ch
-                .idx
-                .iter()
-                .zip(&ch.meas)
-                .map(|(&i, &m)| replay::channel_value(ch.channel, &nom.states[0][i]).unwrap() - m)
-                .collect();
-            if ch.offset_free && !d.is_empty() {
-                problem::remove_mean(&mut d);
-            }
+            let d = ch.raw_residuals(&nom.states[0]);
             let sq: f64 = d.iter().map(|v| v * v).sum();
             rmse.insert(
                 ch.channel.name().to_string(),

@@ -115,6 +115,23 @@ pub struct ChannelData {
     pub offset_free: bool,
 }
 
+impl ChannelData {
+    /// Model minus measurement in SI units at this channel's samples of the model states
+    /// `x`, with the sensor offset eliminated where it is: what RMSEs are computed from.
+    pub fn raw_residuals(&self, x: &[State]) -> Vec<f64> {
+        let mut d: Vec<f64> = self
+            .idx
+            .iter()
+            .zip(&self.meas)
+            .map(|(&i, &m)| channel_value(self.channel, &x[i]).unwrap() - m)
+            .collect();
+        if self.offset_free && !d.is_empty() {
+            remove_mean(&mut d);
+        }
+        d
+    }
+}
+
 /// One trace prepared for the fit.
 #[derive(Debug, Clone)]
 pub struct TraceData {
