@@ -4,7 +4,7 @@
 use crate::error::InputError;
 use crate::law::{Law, SeqStep, StopTrigger, Trigger};
 use crate::params::{one_line, suggest, Rig};
-use crate::simulate::{sample_times, Start};
+use crate::simulate::{sample_times, Chambers, Start};
 use std::path::{Path, PathBuf};
 
 /// The `[run]` table.
@@ -18,15 +18,14 @@ pub struct Run {
     pub t_end: f64,
     /// Output rate, Hz.
     pub rate_hz: f64,
+    /// How the pneumatic chambers stand at the start (`chambers`, default `settled`).
+    pub chambers: Chambers,
 }
 
 impl Run {
     /// The start of the run.
     pub fn start(&self) -> Start {
-        Start {
-            y0: self.y0,
-            valve: self.valve,
-        }
+        Start::new(self.y0, self.valve).with_chambers(self.chambers)
     }
 
     /// The output sample times.
@@ -254,12 +253,17 @@ impl Experiment {
             }
         };
         law.validate()?;
-        let k = Keys::new(run_t, "run", &["y0", "valve", "t_end", "rate_hz"])?;
+        let k = Keys::new(
+            run_t,
+            "run",
+            &["y0", "valve", "t_end", "rate_hz", "chambers"],
+        )?;
         let run = Run {
             y0: k.req("y0")?,
             valve: run_valve(run_t)?,
             t_end: k.req("t_end")?,
             rate_hz: k.opt("rate_hz")?.unwrap_or(1000.0),
+            chambers: run_chambers(run_t)?,
         };
         Ok(Experiment {
             law,
@@ -309,7 +313,29 @@ impl Experiment {
             "\n[run]\ny0 = {:?}\nvalve = {}\nt_end = {:?}\nrate_hz = {:?}\n",
             self.run.y0, self.run.valve, self.run.t_end, self.run.rate_hz
         );
+        if self.run.chambers != Chambers::Settled {
+            s += &format!("chambers = \"{}\"\n", self.run.chambers.name());
+        }
         s
+    }
+}
+
+fn run_chambers(run_t: &toml::Table) -> Result<Chambers, InputError> {
+    let names = || Chambers::ALL.map(Chambers::name).join(", ");
+    match run_t.get("chambers") {
+        None => Ok(Chambers::Settled),
+        Some(toml::Value::String(s)) => Chambers::from_name(s).ok_or_else(|| {
+            InputError::new(format!(
+                "run: 'chambers' = \"{}\" is not a start of the chambers{} ({})",
+                one_line(s),
+                suggest(s, Chambers::ALL.into_iter().map(Chambers::name)),
+                names()
+            ))
+        }),
+        Some(v) => Err(InputError::new(format!(
+            "run: 'chambers' = {v} must be a string ({})",
+            names()
+        ))),
     }
 }
 
@@ -475,6 +501,42 @@ mod tests {
         assert_eq!(
             Experiment::from_str_in(&e.to_toml(), Path::new(".")).unwrap(),
             e
+        );
+    }
+
+    #[test]
+    fn chambers_parse_default_and_round_trip() {
+        let e = Experiment::from_str_in(S2, Path::new(".")).unwrap();
+        assert_eq!(e.run.chambers, Chambers::Settled);
+        assert!(
+            !e.to_toml().contains("chambers"),
+            "the default is not written"
+        );
+        for c in Chambers::ALL {
+            let text = S2.replace("[run]\n", &format!("[run]\nchambers = \"{}\"\n", c.name()));
+            let e = Experiment::from_str_in(&text, Path::new(".")).unwrap();
+            assert_eq!(e.run.chambers, c);
+            assert_eq!(e.run.start().chambers, c);
+            assert_eq!(
+                Experiment::from_str_in(&e.to_toml(), Path::new(".")).unwrap(),
+                e
+            );
+        }
+        let bad = S2.replace("[run]\n", "[run]\nchambers = \"reversd\"\n");
+        let m = Experiment::from_str_in(&bad, Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("'chambers' = \"reversd\"") && m.contains("did you mean 'reversed'"),
+            "{m}"
+        );
+        let bad = S2.replace("[run]\n", "[run]\nchambers = 1\n");
+        let m = Experiment::from_str_in(&bad, Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("must be a string (settled, reversed, exhausted)"),
+            "{m}"
         );
     }
 

@@ -215,6 +215,62 @@ pub struct Flows {
     pub mdot2: f64,
 }
 
+/// How the pneumatic chambers stand when a run starts (the `[run] chambers` key and the
+/// `# chambers` metadata line).
+///
+/// SPEC §1 starts every run from settled chambers: the valve was switched long before
+/// the throttle opens. A rig log that begins at the valve switch sees the chambers
+/// swing to supply and exhaust against the locked load instead. Those transients are
+/// what tells the pneumatic dead volume `v_p0` apart, so the other two starts exist.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Chambers {
+    /// Settled for the run's valve position (SPEC §1): the driving chamber at `p_a`,
+    /// the other at `p_0`.
+    #[default]
+    Settled,
+    /// Settled for the opposite valve position: the valve switches at `t = 0`, so the
+    /// driving chamber fills from `p_0` and the other exhausts from `p_a`.
+    Reversed,
+    /// Both chambers at `p_0` (the supply was just turned on): the driving chamber fills.
+    Exhausted,
+}
+
+impl Chambers {
+    /// Every start, in the order of the names.
+    pub const ALL: [Chambers; 3] = [Chambers::Settled, Chambers::Reversed, Chambers::Exhausted];
+
+    /// The name used in files: `settled`, `reversed`, `exhausted`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Chambers::Settled => "settled",
+            Chambers::Reversed => "reversed",
+            Chambers::Exhausted => "exhausted",
+        }
+    }
+
+    /// The start of that name, if any.
+    pub fn from_name(s: &str) -> Option<Chambers> {
+        Chambers::ALL.into_iter().find(|c| c.name() == s)
+    }
+
+    /// Initial `(p_p1, p_p2)` for valve direction `valve`, Pa.
+    pub fn pressures(self, r: &Rig, valve: i8) -> (f64, f64) {
+        let settled = |v: i8| {
+            if v > 0 {
+                (r.p_a, r.p_0)
+            } else {
+                (r.p_0, r.p_a)
+            }
+        };
+        match self {
+            Chambers::Settled => settled(valve),
+            Chambers::Reversed => settled(-valve),
+            Chambers::Exhausted => (r.p_0, r.p_0),
+        }
+    }
+}
+
 impl Model {
     /// Prepares the model of a rig for one valve direction.
     pub fn new(rig: Rig, valve: i8) -> Model {
@@ -410,12 +466,16 @@ impl Model {
 
     /// Initial state (SPEC §1): valve switched, throttle closed, chambers settled.
     pub fn initial_state(&self, y0: f64) -> State {
+        self.initial_state_with(y0, Chambers::Settled)
+    }
+
+    /// Initial state with the pneumatic chambers as `chambers` says, the load at rest at
+    /// `y0` and the hydraulic pressures in static balance with those chamber pressures
+    /// around the precharge `p_hc` (the throttle has been shut long enough for the oil
+    /// to settle). [`Chambers::Settled`] is SPEC §1's start.
+    pub fn initial_state_with(&self, y0: f64, chambers: Chambers) -> State {
         let r = &self.rig;
-        let (pp1, pp2) = if self.valve > 0 {
-            (r.p_a, r.p_0)
-        } else {
-            (r.p_0, r.p_a)
-        };
+        let (pp1, pp2) = chambers.pressures(r, self.valve);
         let (vh1, vh2, _, _) = self.volumes(y0);
         let d = ((pp1 - pp2) * r.s_p - r.f_r) / r.s_h;
         let ph1 = r.p_hc + d * vh2 / (vh1 + vh2);

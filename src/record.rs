@@ -4,7 +4,7 @@
 use crate::law::{Law, Trigger};
 use crate::model::{PH1, PH2, PP1, PP2, V, Y};
 use crate::params::{Rig, PARAMS};
-use crate::simulate::{SimResult, Start};
+use crate::simulate::{Chambers, SimResult, Start};
 use crate::trace::Trace;
 
 /// Metadata `(key, value)` pairs describing a law, flat and readable.
@@ -80,6 +80,9 @@ pub fn sim_trace(source: &str, rig: &Rig, law: &Law, start: Start, res: &SimResu
     );
     tr.set_meta("y0", format!("{}", start.y0));
     tr.set_meta("valve", format!("{}", start.valve));
+    if start.chambers != Chambers::Settled {
+        tr.set_meta("chambers", start.chambers.name());
+    }
     for (k, v) in law_meta(law) {
         tr.set_meta(k, v);
     }

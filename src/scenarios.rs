@@ -32,7 +32,7 @@ pub fn s1() -> Scenario {
         name: "S1",
         rig: Rig::reference(),
         law: Law::Speed { u_p: 0.5, t_a: 0.1 },
-        start: Start { y0: 0.02, valve: 1 },
+        start: Start::new(0.02, 1),
         t_end: 3.0,
     }
 }
@@ -57,7 +57,7 @@ pub fn s2() -> Scenario {
         name: "S2",
         rig: Rig::reference(),
         law: s2_law(),
-        start: Start { y0: 0.02, valve: 1 },
+        start: Start::new(0.02, 1),
         t_end: 3.0,
     }
 }

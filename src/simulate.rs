@@ -5,6 +5,7 @@
 use crate::error::SimError;
 use crate::integrator::{Advance, EventSet, Integrator, Stats, Step, System, Tolerances};
 use crate::law::{Law, LawState};
+pub use crate::model::Chambers;
 use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 
@@ -40,6 +41,24 @@ pub struct Start {
     pub y0: f64,
     /// Directional valve: `1` extend, `-1` retract.
     pub valve: i8,
+    /// How the pneumatic chambers stand at `t = 0`.
+    pub chambers: Chambers,
+}
+
+impl Start {
+    /// SPEC §1's start: at rest at `y0`, chambers settled for `valve`.
+    pub fn new(y0: f64, valve: i8) -> Start {
+        Start {
+            y0,
+            valve,
+            chambers: Chambers::Settled,
+        }
+    }
+
+    /// The same start with the chambers standing as `chambers` says.
+    pub fn with_chambers(self, chambers: Chambers) -> Start {
+        Start { chambers, ..self }
+    }
 }
 
 /// Something that happened during a run.
@@ -177,6 +196,18 @@ pub fn tolerances(rig: &Rig, opts: &SimOptions) -> Tolerances<6> {
     }
 }
 
+/// The motion at the start: held against the end stop that the valve drives towards if
+/// the run starts on it, free otherwise (the fit's replay starts the same way).
+pub(crate) fn initial_motion(y0: f64, stroke: f64, valve: i8) -> Motion {
+    if y0 >= stroke && valve > 0 {
+        Motion::AtTop
+    } else if y0 <= 0.0 && valve < 0 {
+        Motion::AtBottom
+    } else {
+        Motion::Free
+    }
+}
+
 /// Simulates `law` on `rig` from `start`, sampling at `times` (sorted, from 0).
 pub fn simulate(
     rig: &Rig,
@@ -201,7 +232,7 @@ pub fn simulate_model(
     let model = *model;
     let rig = &model.rig;
     let t_end = times.last().copied().unwrap_or(0.0);
-    let mut x = model.initial_state(start.y0);
+    let mut x = model.initial_state_with(start.y0, start.chambers);
     for (i, name) in [(PH1, "p_h1"), (PH2, "p_h2")] {
         if x[i].is_nan() || x[i] <= 0.0 {
             return Err(SimError::NonPhysical {
@@ -216,13 +247,7 @@ pub fn simulate_model(
     let mut law_state = LawState::new(law, start.valve);
     let mut integ = Integrator::new(tolerances(rig, opts), 1e-4);
     let c = rig.stroke;
-    let mut motion = if start.y0 >= c && start.valve > 0 {
-        Motion::AtTop
-    } else if start.y0 <= 0.0 && start.valve < 0 {
-        Motion::AtBottom
-    } else {
-        Motion::Free
-    };
+    let mut motion = initial_motion(start.y0, c, start.valve);
     let mut events_log = vec![];
     let mut t = 0.0;
     let mut samples = Samples {

@@ -25,7 +25,7 @@ fn bin() -> Command {
 /// Writes a short simulated trace (speed law, 0.4 s at 200 Hz) with the given metadata.
 fn trace(path: &Path, rig: &Rig, u_p: f64, meta: &[(&str, &str)]) {
     let law = Law::Speed { u_p, t_a: 0.1 };
-    let start = Start { y0: 0.02, valve: 1 };
+    let start = Start::new(0.02, 1);
     let res = simulate(
         rig,
         &law,

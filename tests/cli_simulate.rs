@@ -140,6 +140,12 @@ fn bad_inputs_exit_2_with_one_line_and_no_output() {
             vec![],
             "'valve' = 2 must be 1 (extend) or -1 (retract)",
         ),
+        (
+            "chambers",
+            S2.replace("valve = 1", "valve = 1\nchambers = \"switched\""),
+            vec![],
+            "run: 'chambers' = \"switched\" is not a start of the chambers",
+        ),
     ];
     for (name, text, extra, want) in cases {
         let exp = write(d, &format!("{name}.toml"), &text);

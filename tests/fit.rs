@@ -102,6 +102,44 @@ fn recovers_known_rig_within_intervals() {
     assert_eq!(out.correlation.names, free4());
 }
 
+/// The runs above start from settled chambers (SPEC §1) and leave v_p0 open. A log that
+/// starts at the valve switch (`# chambers = reversed`, written by `sim_trace` and read
+/// back by the replay) sees P1 fill against the locked load, and that pins v_p0 down.
+#[test]
+fn a_run_from_the_valve_switch_determines_v_p0() {
+    let truth = truth();
+    let mut tr = traces(&truth, 1);
+    let mut rng = Rng(77);
+    let switch = common::make_trace(&truth, &common::valve_switch_run(), 2.0, &mut rng, true);
+    assert_eq!(switch.meta("chambers"), Some("reversed"));
+    tr.push(switch);
+    let s = FitSettings {
+        free: free4(),
+        sensor_offsets: false,
+        ..Default::default()
+    };
+    let out = fit::fit(&Rig::reference(), &tr, &s, None).unwrap();
+    print!("{}", fit::report::text(&out, None));
+    assert!(out.converged, "{}", out.reason);
+    check_recovery(&out, &truth, &["c_eta", "v_h0", "v_p0", "e_oil"]);
+    let (_, p) = out
+        .params
+        .iter()
+        .find(|(n, _)| n.as_str() == "v_p0")
+        .unwrap();
+    assert!(
+        p.stderr / p.value < 0.01,
+        "v_p0 only to {:.2}%",
+        100.0 * p.stderr / p.value
+    );
+    assert!(
+        !out.warnings.iter().any(|w| w.contains("v_p0")),
+        "{:?}",
+        out.warnings
+    );
+    assert!((out.residual_variance - 1.0).abs() < 0.05);
+}
+
 /// Acceptance 3: every free parameter ×3 or ÷3 away from the truth; multi-start finds it.
 #[test]
 fn multistart_finds_truth_from_far_away() {

@@ -2,11 +2,11 @@
 //! mirror symmetry, the analytic steady speed, the lock, conservation and the
 //! equivalence of a `sequence` law with the `positioning` law it spells out.
 
-use pneuhyd::law::Law;
+use pneuhyd::law::{Law, SeqStep, Trigger};
 use pneuhyd::model::{Model, State, PH1, PH2, PP1, PP2, V, Y};
 use pneuhyd::params::Rig;
 use pneuhyd::scenarios::{s1, s2, s2_law};
-use pneuhyd::simulate::{sample_times, simulate, SimOptions, SimResult, Start};
+use pneuhyd::simulate::{sample_times, simulate, Chambers, SimOptions, SimResult, Start};
 
 fn run(rig: &Rig, law: &Law, start: Start, times: &[f64], rtol: f64) -> SimResult {
     simulate(
@@ -137,7 +137,7 @@ fn retract_is_mirror_of_extend() {
     let rig = Rig::reference();
     let c = rig.stroke;
     let t = sample_times(3.0, 1000.0);
-    let up = run(&rig, &s2_law(), Start { y0: 0.02, valve: 1 }, &t, 1e-10);
+    let up = run(&rig, &s2_law(), Start::new(0.02, 1), &t, 1e-10);
     let Law::Positioning {
         u_p,
         t_a,
@@ -161,16 +161,7 @@ fn retract_is_mirror_of_extend() {
         tol,
         t_c,
     };
-    let down = run(
-        &rig,
-        &down_law,
-        Start {
-            y0: c - 0.02,
-            valve: -1,
-        },
-        &t,
-        1e-10,
-    );
+    let down = run(&rig, &down_law, Start::new(c - 0.02, -1), &t, 1e-10);
     assert!((up.t_stop.unwrap() - down.t_stop.unwrap()).abs() < 1e-8);
     for (a, b) in up.samples.x.iter().zip(&down.samples.x) {
         assert!(
@@ -395,7 +386,7 @@ fn end_stop_holds_the_load_inside_the_stroke() {
         t_a: 0.05,
     };
     let t = sample_times(6.0, 1000.0);
-    let r = run(&rig, &law, Start { y0: 0.02, valve: 1 }, &t, 1e-7);
+    let r = run(&rig, &law, Start::new(0.02, 1), &t, 1e-7);
     assert!(r
         .samples
         .x
@@ -411,10 +402,7 @@ fn end_stop_holds_the_load_inside_the_stroke() {
     let r = run(
         &rig,
         &law,
-        Start {
-            y0: rig.stroke,
-            valve: -1,
-        },
+        Start::new(rig.stroke, -1),
         &sample_times(1.0, 1000.0),
         1e-7,
     );
@@ -465,5 +453,137 @@ fn impossible_runs_fail_with_an_error_not_nan() {
             .iter()
             .all(|x| x.iter().all(|v| v.is_finite()) && x[PH2] > 0.0)),
         Err(e) => assert!(e.to_string().contains("t ="), "{e}"),
+    }
+}
+
+/// A valve switch against the locked load (`chambers = reversed`, throttle shut all run).
+///
+/// While P1 fills from `p_0` the valve is choked (`p_p1 / p_a < b`), so the mass flow is
+/// the constant `K S_nP p_a / sqrt(T_a)` and, with the load all but still, P1 rises
+/// linearly at `chi R T_a mdot / V_P1`. P2 exhausts choked while `p_0 / p_p2 < b`, with
+/// a flow proportional to `p_p2`: an exponential decay with `tau = V_P2 / (chi R sqrt(T_a)
+/// K S_nP)`. The throttle is shut, so the oil of each chamber is conserved; the load ends
+/// at rest where the oil column takes the new pneumatic force, displaced by the force
+/// swing `2 (p_a - p_0) S_P` over the column's stiffness.
+#[test]
+fn valve_switch_fills_and_exhausts_at_the_choked_rates_against_the_locked_load() {
+    let rig = Rig::reference();
+    let y0 = 0.02;
+    let shut = Law::Profile {
+        knots: vec![(0.0, 0.0)],
+        stop: None,
+    };
+    let model = Model::new(rig, 1);
+    let chi = rig.chi;
+    let k_flow = (chi / rig.r_gas * (2.0 / (chi + 1.0)).powf((chi + 1.0) / (chi - 1.0))).sqrt();
+    let b = (2.0 / (chi + 1.0)).powf(chi / (chi - 1.0));
+    let vp1 = rig.v_p0 + y0 * rig.s_p;
+    let vp2 = rig.v_p0 + (rig.stroke - y0) * rig.s_p;
+    let fill_rate = chi * model.rt() * k_flow * rig.s_np * rig.p_a / rig.t_a_k.sqrt() / vp1;
+    let tau = vp2 / (chi * rig.r_gas * rig.t_a_k.sqrt() * k_flow * rig.s_np);
+
+    let times = sample_times(1.0, 10000.0);
+    let start = Start::new(y0, 1).with_chambers(Chambers::Reversed);
+    let r = run(&rig, &shut, start, &times, 1e-9);
+    let x0 = r.samples.x[0];
+    assert_eq!((x0[PP1], x0[PP2]), (rig.p_0, rig.p_a));
+    let (mut worst_fill, mut worst_exhaust) = (0.0f64, 0.0f64);
+    for (t, x) in times.iter().zip(&r.samples.x) {
+        if x[PP1] < 0.95 * b * rig.p_a {
+            let want = rig.p_0 + fill_rate * t;
+            worst_fill = worst_fill.max(((x[PP1] - want) / (want - rig.p_0).max(1.0)).abs());
+        }
+        if rig.p_0 / x[PP2] < 0.95 * b {
+            let want = rig.p_a * (-t / tau).exp();
+            worst_exhaust = worst_exhaust.max(((x[PP2] - want) / want).abs());
+        }
+    }
+    eprintln!(
+        "fill rate {fill_rate:.4e} Pa/s: worst {worst_fill:.2e}; exhaust tau {tau:.4e} s: worst {worst_exhaust:.2e}"
+    );
+    // The load's motion (a few µm/s against 1e10 Pa/s of filling) is the only difference.
+    assert!(
+        worst_fill < 1e-3,
+        "P1 fill departs from the choked line by {worst_fill}"
+    );
+    assert!(
+        worst_exhaust < 1e-3,
+        "P2 exhaust departs from the choked decay by {worst_exhaust}"
+    );
+
+    let o0 = model.oil_content(&x0);
+    let end = r.samples.x.last().unwrap();
+    let o1 = model.oil_content(end);
+    assert!(((o1.0 - o0.0) / o0.0).abs() < 1e-9 && ((o1.1 - o0.1) / o0.1).abs() < 1e-9);
+    // At rest at the end, the pneumatic force balanced by the oil column.
+    let f_net = (end[PP1] - end[PP2]) * rig.s_p - (end[PH1] - end[PH2]) * rig.s_h;
+    assert!(
+        end[V].abs() < 1e-6 && f_net.abs() < 0.01,
+        "v {} m/s, net force {f_net} N",
+        end[V]
+    );
+    let swing = 2.0 * (rig.p_a - rig.p_0) * rig.s_p;
+    let dy_lin = swing / model.oil_stiffness(y0);
+    let dy = end[Y] - y0;
+    eprintln!("displacement {dy:.4e} m, linear estimate {dy_lin:.4e} m");
+    assert!(
+        ((dy - dy_lin) / dy_lin).abs() < 0.02,
+        "displacement {dy} vs {dy_lin}"
+    );
+}
+
+/// `exhausted` (both chambers at `p_0`) fills P1 at the same choked rate, and the
+/// retract valve mirrors the extend valve for every start of the chambers.
+#[test]
+fn every_start_of_the_chambers_mirrors_between_the_valve_positions() {
+    let rig = Rig::reference();
+    let c = rig.stroke;
+    let law = Law::Sequence {
+        steps: vec![
+            SeqStep {
+                trigger: Trigger::AtTime(0.3),
+                u: 0.6,
+                ramp: 0.1,
+            },
+            SeqStep {
+                trigger: Trigger::AtTime(0.8),
+                u: 0.0,
+                ramp: 0.03,
+            },
+        ],
+        t_c: None,
+    };
+    let times = sample_times(1.2, 1000.0);
+    for chambers in Chambers::ALL {
+        let up = run(
+            &rig,
+            &law,
+            Start::new(0.03, 1).with_chambers(chambers),
+            &times,
+            1e-10,
+        );
+        let down = run(
+            &rig,
+            &law,
+            Start::new(c - 0.03, -1).with_chambers(chambers),
+            &times,
+            1e-10,
+        );
+        let mut worst = (0.0f64, 0.0f64);
+        for (a, b) in up.samples.x.iter().zip(&down.samples.x) {
+            worst.0 = worst.0.max((a[Y] - (c - b[Y])).abs());
+            for (i, j) in [(PH1, PH2), (PH2, PH1), (PP1, PP2), (PP2, PP1)] {
+                worst.1 = worst.1.max((a[i] - b[j]).abs());
+            }
+        }
+        assert!(
+            worst.0 < 1e-8 && worst.1 < 1.0,
+            "{}: mirror off by {:.2e} m, {:.2e} Pa",
+            chambers.name(),
+            worst.0,
+            worst.1
+        );
+        let moved = up.samples.x.last().unwrap()[Y] - 0.03;
+        assert!(moved > 0.02, "{}: moved only {moved} m", chambers.name());
     }
 }

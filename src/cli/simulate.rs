@@ -12,7 +12,9 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Experiment file: a [law] table (kind = speed | positioning | profile | sequence,
-    /// with the law's parameters) and a [run] table (y0, valve, t_end, rate_hz).
+    /// with the law's parameters) and a [run] table (y0, valve, t_end, rate_hz, and
+    /// chambers = "settled" (default) | "reversed" (the log starts at the valve switch) |
+    /// "exhausted" (both chambers at p_0)).
     #[arg(long, value_name = "EXP.toml")]
     experiment: PathBuf,
     /// Output trace (CSV, SI columns of SPEC §4); written atomically.

@@ -12,8 +12,8 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct SynthArgs {
-    /// Experiment file: a [law] table and a [run] table (y0, valve, t_end, rate_hz), as
-    /// for `simulate`.
+    /// Experiment file: a [law] table and a [run] table (y0, valve, t_end, rate_hz,
+    /// chambers), as for `simulate`.
     #[arg(long, value_name = "EXP.toml")]
     experiment: PathBuf,
     /// Output trace (CSV of SPEC §4, pressures in Pa); written atomically.

@@ -131,14 +131,12 @@ fn law(u: f64, t_c: f64, trigger: f64, close: f64) -> Law {
 
 /// Steady creep speed at opening `u` from mid-stroke (0.5 s run), m/s.
 fn creep_speed(rig: &Rig, u: f64, t_c: f64, valve: i8, opts: &SimOptions) -> Result<f64, Error> {
-    let start = Start {
-        y0: if valve > 0 {
-            0.1 * rig.stroke
-        } else {
-            0.9 * rig.stroke
-        },
-        valve,
+    let y0 = if valve > 0 {
+        0.1 * rig.stroke
+    } else {
+        0.9 * rig.stroke
     };
+    let start = Start::new(y0, valve);
     let l = Law::Speed {
         u_p: u,
         t_a: (u * t_c).max(1e-3),
@@ -189,16 +187,7 @@ pub fn lead_table(rig: &Rig, req: &LeadTableRequest) -> Result<Vec<LeadRow>, Err
             let mut err = f64::NAN;
             for _ in 0..8 {
                 let l = law(u, req.t_c, target - dir * lead, close);
-                let r = simulate(
-                    rig,
-                    &l,
-                    Start {
-                        y0: start,
-                        valve: req.valve,
-                    },
-                    &times,
-                    &opts,
-                )?;
+                let r = simulate(rig, &l, Start::new(start, req.valve), &times, &opts)?;
                 err = r.final_state[Y] - target;
                 if err.abs() < 1e-7 {
                     break;

@@ -30,7 +30,7 @@ pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
 use crate::error::{Error, InputError};
 use crate::experiment::{Experiment, Run};
 use crate::law::Law;
-use crate::model::{Model, PH1, PH2, Y};
+use crate::model::{Chambers, Model, PH1, PH2, Y};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use problem::{evaluate, violations, LOCK_MARGIN};
@@ -204,6 +204,7 @@ impl Design {
                 valve: t.valve,
                 t_end: t.horizon,
                 rate_hz: problem::OUTPUT_RATE_HZ,
+                chambers: Chambers::Settled,
             },
             profile_path: None,
         }

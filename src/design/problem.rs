@@ -67,10 +67,7 @@ impl Target {
 
     /// The start of the runs.
     pub fn start(&self) -> Start {
-        Start {
-            y0: self.y0,
-            valve: self.valve,
-        }
+        Start::new(self.y0, self.valve)
     }
 
     /// Output times of every evaluation: `OUTPUT_RATE_HZ` from 0 to the horizon.

@@ -27,7 +27,7 @@ use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step,
 use crate::law::{merge_collinear, Law, LawState};
 use crate::model::{Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
-use crate::simulate::{hit_end_stop, Ev, Events, Segment};
+use crate::simulate::{hit_end_stop, initial_motion, Chambers, Ev, Events, Segment};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
@@ -43,6 +43,8 @@ pub struct ReplayInput {
     pub t_shift: f64,
     /// Directional valve, from the trace's `# valve` metadata.
     pub valve: i8,
+    /// How the pneumatic chambers stood at the first sample, from `# chambers`.
+    pub chambers: Chambers,
 }
 
 impl ReplayInput {
@@ -76,6 +78,7 @@ impl ReplayInput {
             times: trace.time.iter().map(|&t| t - t_shift).collect(),
             t_shift,
             valve: trace.valve()?,
+            chambers: trace.chambers()?,
         })
     }
 
@@ -124,10 +127,7 @@ pub fn replay_with(
     simulate(
         rig,
         &input.law(),
-        Start {
-            y0,
-            valve: input.valve,
-        },
+        Start::new(y0, input.valve).with_chambers(input.chambers),
         &input.times,
         opts,
     )
@@ -233,16 +233,10 @@ impl ReplayInput {
         let times = &self.times;
         let model = Model::new(*rig, self.valve);
         let t_end = times.last().copied().unwrap_or(0.0);
-        let mut x = model.initial_state(y0);
+        let mut x = model.initial_state_with(y0, self.chambers);
         let law_state = LawState::new(&law, self.valve);
         let c = rig.stroke;
-        let mut motion = if y0 >= c && self.valve > 0 {
-            Motion::AtTop
-        } else if y0 <= 0.0 && self.valve < 0 {
-            Motion::AtBottom
-        } else {
-            Motion::Free
-        };
+        let mut motion = initial_motion(y0, c, self.valve);
         let mut t = 0.0;
         let mut out: Vec<State> = Vec::with_capacity(times.len());
         let mut next_sample = 0usize;
@@ -448,7 +442,7 @@ mod tests {
         let times = sample_times(t_end, 1000.0);
         let knots: Vec<(f64, f64)> = times.iter().map(|&t| (t, u(t))).collect();
         let law = Law::Profile { knots, stop: None };
-        let start = Start { y0, valve };
+        let start = Start::new(y0, valve);
         let rig = Rig::reference();
         let res = simulate(&rig, &law, start, &times, &SimOptions::default()).unwrap();
         sim_trace("t.csv", &rig, &law, start, &res)

@@ -26,7 +26,7 @@ pub mod noise;
 use crate::error::{Error, InputError, SimError};
 use crate::experiment::Experiment;
 use crate::law::Law;
-use crate::model::{EntrainedAir, Model, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::model::{Chambers, EntrainedAir, Model, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::record::law_meta;
 use crate::simulate::{sample_times, simulate_model, SimOptions, DEFAULT_RTOL};
@@ -337,6 +337,9 @@ fn record(exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> Trace {
         meta.push(("rig".into(), name.clone()));
     }
     meta.push(("valve".into(), format!("{}", exp.run.valve)));
+    if exp.run.chambers != Chambers::Settled {
+        meta.push(("chambers".into(), exp.run.chambers.name().into()));
+    }
     meta.push(("y0".into(), format!("{}", exp.run.y0)));
     meta.push(("seed".into(), format!("{}", opts.seed)));
     meta.extend(law_meta(&exp.law));

@@ -1,5 +1,6 @@
 use super::*;
 use crate::experiment::Run;
+use crate::model::Chambers;
 use crate::scenarios::s2_law;
 use crate::simulate::simulate;
 use crate::trace::format_trace;
@@ -12,6 +13,7 @@ fn experiment(law: Law, y0: f64, valve: i8, t_end: f64) -> Experiment {
             valve,
             t_end,
             rate_hz: 1000.0,
+            chambers: Chambers::Settled,
         },
         profile_path: None,
     }

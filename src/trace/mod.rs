@@ -21,6 +21,7 @@ pub(crate) use write::write_atomic;
 pub use write::{format_trace, write_trace};
 
 use crate::error::InputError;
+use crate::model::Chambers;
 use crate::params::Rig;
 
 /// One signal of a trace. The fitter, the plots and the reader all address channels by
@@ -319,6 +320,22 @@ impl Trace {
                 show(v)
             ))),
         }
+    }
+
+    /// How the pneumatic chambers stood at the start, from `# chambers` (`settled`, the
+    /// default when absent, `reversed` or `exhausted`; see [`Chambers`]).
+    pub fn chambers(&self) -> Result<Chambers, InputError> {
+        let Some(v) = self.meta("chambers") else {
+            return Ok(Chambers::Settled);
+        };
+        Chambers::from_name(v.trim()).ok_or_else(|| {
+            InputError::new(format!(
+                "{}: metadata 'chambers' = '{}': expected {}",
+                self.source,
+                show(v),
+                Chambers::ALL.map(Chambers::name).join(", ")
+            ))
+        })
     }
 
     /// The samples of an optional channel (`None` for absent channels and for the

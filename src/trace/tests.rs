@@ -216,6 +216,18 @@ fn metadata_errors() {
     let t = parse("# just a comment\ntime_s,position_m\n0,0\n").unwrap();
     assert!(t.meta.is_empty());
     assert_eq!(t.valve().unwrap(), 1);
+    assert_eq!(t.chambers().unwrap(), Chambers::Settled);
+    let t = parse("# chambers = reversed\ntime_s,position_m\n0,0\n").unwrap();
+    assert_eq!(t.chambers().unwrap(), Chambers::Reversed);
+    let t = parse("# chambers = open\ntime_s,position_m\n0,0\n").unwrap();
+    let e = t.chambers().unwrap_err();
+    assert!(
+        e.message.starts_with(SRC)
+            && e.message.contains("'chambers' = 'open'")
+            && e.message.contains("settled, reversed, exhausted"),
+        "{}",
+        e.message
+    );
 }
 
 #[test]

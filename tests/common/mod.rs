@@ -6,7 +6,7 @@
 use pneuhyd::law::Law;
 use pneuhyd::params::Rig;
 use pneuhyd::record::sim_trace;
-use pneuhyd::simulate::{sample_times, simulate, SimOptions, Start};
+use pneuhyd::simulate::{sample_times, simulate, Chambers, SimOptions, Start};
 use pneuhyd::trace::Trace;
 
 /// SplitMix64 with Box–Muller normals.
@@ -69,6 +69,8 @@ pub struct Run {
     pub valve: i8,
     pub y0: f64,
     pub corners: Vec<(f64, f64)>,
+    /// How the pneumatic chambers stand at the start.
+    pub chambers: Chambers,
 }
 
 /// Four 2 s runs: a fast extend with a lock, a slow extend, a retract with a speed change
@@ -80,12 +82,14 @@ pub fn runs() -> Vec<Run> {
             valve: 1,
             y0: 0.02,
             corners: vec![(0.0, 0.0), (0.1, 1.0), (1.2, 1.0), (1.23, 0.0)],
+            chambers: Chambers::Settled,
         },
         Run {
             name: "b_slow.csv",
             valve: 1,
             y0: 0.20,
             corners: vec![(0.0, 0.0), (0.05, 0.4), (1.5, 0.4), (1.6, 0.0)],
+            chambers: Chambers::Settled,
         },
         Run {
             name: "c_retract.csv",
@@ -99,6 +103,7 @@ pub fn runs() -> Vec<Run> {
                 (1.6, 0.3),
                 (1.63, 0.0),
             ],
+            chambers: Chambers::Settled,
         },
         Run {
             name: "d_pulses.csv",
@@ -115,6 +120,7 @@ pub fn runs() -> Vec<Run> {
                 (1.4, 0.5),
                 (1.43, 0.0),
             ],
+            chambers: Chambers::Settled,
         },
     ]
 }
@@ -125,10 +131,7 @@ pub fn make_trace(rig: &Rig, run: &Run, t_end: f64, rng: &mut Rng, noise: bool) 
     let knots = corners(&run.corners, t_end);
     let times = sample_times(t_end, 1000.0);
     let law = Law::Profile { knots, stop: None };
-    let start = Start {
-        y0: run.y0,
-        valve: run.valve,
-    };
+    let start = Start::new(run.y0, run.valve).with_chambers(run.chambers);
     let opts = SimOptions {
         rtol: 1e-10,
         ..Default::default()
@@ -147,6 +150,18 @@ pub fn make_trace(rig: &Rig, run: &Run, t_end: f64, rng: &mut Rng, noise: bool) 
         }
     }
     tr
+}
+
+/// A log that starts as the valve switches to extend (chambers settled for retract),
+/// the throttle shut for 0.3 s, then a run at 0.6 closed at 1.2 s.
+pub fn valve_switch_run() -> Run {
+    Run {
+        name: "e_valve_switch.csv",
+        valve: 1,
+        y0: 0.05,
+        corners: vec![(0.0, 0.0), (0.3, 0.0), (0.4, 0.6), (1.2, 0.6), (1.23, 0.0)],
+        chambers: Chambers::Reversed,
+    }
 }
 
 /// The four noisy traces of `runs()` on `rig` with noise seed `seed`.
