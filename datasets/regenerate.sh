@@ -15,6 +15,7 @@ cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experimen
 cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/position_2.toml --seed 105 --out datasets/A/position_2.csv
 cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/retract_u060.toml --seed 106 --out datasets/A/retract_u060.csv
 cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 107 --out datasets/A/sequence_no_pressures.csv
+cargo run --release -- synth --rig datasets/rigs/A.toml --rig-name A --experiment datasets/experiments/valve_switch.toml --seed 108 --out datasets/A/valve_switch.csv
 
 # Rig B: exact model with Coulomb friction; default sensors.
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/speed_u030.toml --seed 201 --out datasets/B/speed_u030.csv
@@ -24,6 +25,7 @@ cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experimen
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/position_2.toml --drop p_p1,p_p2 --seed 205 --out datasets/B/position_2_no_pneumatic.csv
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/retract_u060.toml --seed 206 --out datasets/B/retract_u060.csv
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 207 --out datasets/B/sequence_no_pressures.csv
+cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/valve_switch.toml --seed 208 --out datasets/B/valve_switch.csv
 
 # Rig C: entrained air 0.1 %, spool lag 4 ms; default sensors.
 cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --air-fraction 0.001 --seed 301 --out datasets/C/speed_u030.csv
@@ -33,3 +35,4 @@ cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experimen
 cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_2.toml --spool-lag 0.004 --air-fraction 0.001 --seed 305 --out datasets/C/position_2.csv
 cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/retract_u060.toml --spool-lag 0.004 --air-fraction 0.001 --seed 306 --out datasets/C/retract_u060.csv
 cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.004 --air-fraction 0.001 --drop p_h1,p_h2,p_p1,p_p2 --seed 307 --out datasets/C/sequence_no_pressures.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/valve_switch.toml --spool-lag 0.004 --air-fraction 0.001 --seed 308 --out datasets/C/valve_switch.csv
