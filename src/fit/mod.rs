@@ -888,7 +888,11 @@ pub fn validate_traces(
         let u = ev
             .jacobian_full(&run.theta, false, problem::FD_STEP)
             .ok()
-            .map(|j| uncertainty::from_jacobian(&j, &nom.r));
+            .map(|j| {
+                // The eliminated pressure offsets cost degrees of freedom as in a fit.
+                let n_offsets = setup.traces.iter().map(|t| t.n_offsets()).sum();
+                uncertainty::with_eliminated(uncertainty::from_jacobian(&j, &nom.r), n_offsets)
+            });
         let td = &setup.traces[0];
         let mut rmse = BTreeMap::new();
         let mut noise = BTreeMap::new();
