@@ -47,6 +47,20 @@ fn check_recovery(out: &FitOutcome, truth: &Rig, tight: &[&str]) {
     }
 }
 
+/// Fits the four parameters to traces whose pressure sensors have no offset, telling the
+/// fitter so; prints the report and requires convergence.
+fn fit_offset_free(traces: &[Trace]) -> FitOutcome {
+    let s = FitSettings {
+        free: free4(),
+        sensor_offsets: false,
+        ..Default::default()
+    };
+    let out = fit::fit(&Rig::reference(), traces, &s, None).unwrap();
+    print!("{}", fit::report::text(&out, None));
+    assert!(out.converged, "{}", out.reason);
+    out
+}
+
 /// Acceptance 1: exact-model traces of a rig with known parameters, realistic noise
 /// (10 µm, 2 kPa), fitted from the reference rig.
 #[test]
@@ -56,14 +70,7 @@ fn recovers_known_rig_within_intervals() {
     // These traces' pressure sensors have no offset (white noise only), and the fit is
     // told so: the absolute pressure levels then inform v_h0 too. The offset-eliminating
     // default is exercised by the datasets (whose sensors do have offsets) and below.
-    let s = FitSettings {
-        free: free4(),
-        sensor_offsets: false,
-        ..Default::default()
-    };
-    let out = fit::fit(&Rig::reference(), &tr, &s, None).unwrap();
-    print!("{}", fit::report::text(&out, None));
-    assert!(out.converged, "{}", out.reason);
+    let out = fit_offset_free(&tr);
     check_recovery(&out, &truth, &["c_eta", "v_h0", "e_oil"]);
     // The noise levels were estimated, not given: close to the true ones.
     for t in &out.traces {
@@ -113,14 +120,7 @@ fn a_run_from_the_valve_switch_determines_v_p0() {
     let switch = common::make_trace(&truth, &common::valve_switch_run(), 2.0, &mut rng, true);
     assert_eq!(switch.meta("chambers"), Some("reversed"));
     tr.push(switch);
-    let s = FitSettings {
-        free: free4(),
-        sensor_offsets: false,
-        ..Default::default()
-    };
-    let out = fit::fit(&Rig::reference(), &tr, &s, None).unwrap();
-    print!("{}", fit::report::text(&out, None));
-    assert!(out.converged, "{}", out.reason);
+    let out = fit_offset_free(&tr);
     check_recovery(&out, &truth, &["c_eta", "v_h0", "v_p0", "e_oil"]);
     let (_, p) = out
         .params
@@ -623,8 +623,10 @@ fn cli_fit_bad_input_exits_2_with_one_line_and_no_output() {
 
 // ------------------------------------------------------------------ ignored: measured
 
-/// Acceptance 2: coverage of the 95% intervals over 24 noise seeds. Prints the figure per
-/// parameter; requires at least 90%.
+/// Acceptance 2: coverage of the 95% intervals over 24 noise seeds (`CAL_SEEDS=N` for
+/// more). Prints the figure per parameter; requires at least 90%. `CAL_VALVE_SWITCH=1`
+/// adds the valve-switch run to each seed's traces, the case where v_p0 is well
+/// determined.
 #[test]
 #[ignore]
 fn calibration_of_intervals_over_noise_seeds() {
@@ -633,11 +635,17 @@ fn calibration_of_intervals_over_noise_seeds() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(24);
+    let with_switch = std::env::var("CAL_VALVE_SWITCH").is_ok_and(|v| v == "1");
     let names = free4();
     let mut hits = vec![0usize; names.len()];
     let mut rel_err: Vec<Vec<f64>> = vec![vec![]; names.len()];
     for seed in 0..n {
-        let tr = traces(&truth, 1000 + seed);
+        let mut tr = traces(&truth, 1000 + seed);
+        if with_switch {
+            let mut rng = Rng(5000 + seed);
+            let run = common::valve_switch_run();
+            tr.push(common::make_trace(&truth, &run, 2.0, &mut rng, true));
+        }
         let s = FitSettings {
             free: free4(),
             ..Default::default()
