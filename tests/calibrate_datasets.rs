@@ -4,7 +4,8 @@
 //! - The exact-model rigs A and B: every true parameter of the dataset card
 //!   (`datasets/rigs/*.toml`) lies inside its reported 95 % interval, and no trace of
 //!   theirs is flagged as unexplained.
-//! - The entrained-air rig C: every trace is flagged as not explained by the model.
+//! - The entrained-air rig C: every trace is flagged as not explained by the model, and
+//!   the report marks the rig so.
 //! - The committed `fits/` is this run's output, byte for byte.
 
 use pneuhyd::params::Rig;
@@ -98,6 +99,15 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
             );
         }
     }
+
+    // The report marks rig C (and only C) in its overview and its section heading.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert_eq!(
+        html.matches("fitted; model mismatch in").count(),
+        2,
+        "the report should mark exactly one rig, twice"
+    );
+    assert!(html.contains("fitted; model mismatch in 8 of 8 traces"));
 
     let fresh = files(&out);
     let committed = files(&root().join("fits"));

@@ -6,12 +6,13 @@
 //!   entrained air, unmodelled friction or a leak. Flagged when the RMSE exceeds
 //!   [`MISMATCH_RATIO`] times the noise estimate and a floor below which no sensor
 //!   resolves ([`floor`]), so a perfect fit of noise-free data is not flagged.
-//! - Parameters: not identifiable (no finite standard error), poorly determined (95 %
-//!   interval wider than ±50 % of the value), ended on a bound, strong correlations.
+//! - Parameters are not checked again here: the fitter's own warnings (carried into the
+//!   group's list) already name a parameter that is not identifiable, poorly determined
+//!   (95 % interval wider than the value), on a bound, or strongly correlated with another.
 //! - Across rigs (report time, needs every group): [`outliers`].
 
-use super::fmt::{pct, sig};
-use super::store::{Bound, FitDigest, Row};
+use super::fmt::sig;
+use super::store::Row;
 
 /// RMSE / noise ratio above which a trace is flagged as not explained by the model.
 pub const MISMATCH_RATIO: f64 = 3.0;
@@ -73,67 +74,6 @@ pub fn trace_warnings(row: &Row) -> Vec<String> {
         row.file,
         bad.join(", ")
     )]
-}
-
-/// Warnings about the fitted parameters of a group.
-pub fn fit_warnings(fit: &FitDigest, bounds: &[Bound]) -> Vec<String> {
-    let mut out = vec![];
-    for p in &fit.params {
-        let (Some(v), unit) = (p.value, &p.unit) else {
-            out.push(format!("{}: the fit returned no finite value", p.name));
-            continue;
-        };
-        match (p.stderr, p.ci95) {
-            (None, _) | (_, [None, _]) | (_, [_, None]) => out.push(format!(
-                "{}: not identifiable from these traces (no finite uncertainty); \
-                 fix it or add traces that excite it",
-                p.name
-            )),
-            (Some(_), [Some(lo), Some(hi)]) => {
-                let half = 0.5 * (hi - lo);
-                if v != 0.0 && half > 0.5 * v.abs() {
-                    out.push(format!(
-                        "{}: poorly determined: {} {unit} ± {} (95 %)",
-                        p.name,
-                        sig(v, 4),
-                        pct(half / v.abs())
-                    ));
-                }
-            }
-        }
-        for b in bounds.iter().filter(|b| b.name == p.name) {
-            for (edge, word) in [(b.lo, "lower"), (b.hi, "upper")] {
-                if (v - edge).abs() <= 1e-6 * edge.abs().max(f64::MIN_POSITIVE) {
-                    out.push(format!(
-                        "{}: ended on its {word} bound {} {unit}; the best value may lie beyond it",
-                        p.name,
-                        sig(edge, 4)
-                    ));
-                }
-            }
-        }
-    }
-    let n = fit.correlation_names.len();
-    for i in 0..n {
-        for j in i + 1..n {
-            if let Some(r) = fit
-                .correlation
-                .get(i)
-                .and_then(|row| row.get(j))
-                .copied()
-                .flatten()
-            {
-                if r.abs() > CORRELATION_WARN {
-                    out.push(format!(
-                        "{} and {} are strongly correlated (r = {:.3}): the traces fix mainly a \
-                         combination of the two",
-                        fit.correlation_names[i], fit.correlation_names[j], r
-                    ));
-                }
-            }
-        }
-    }
-    out
 }
 
 /// One rig's estimate of one parameter for [`outliers`]: `(group, param, value, ci_lo,

@@ -13,7 +13,7 @@ use super::checks::display_unit;
 use super::fmt::{pct, sig, sig_opt};
 use super::plots::{self, esc, Point};
 use super::report::{Batch, LoadedGroup};
-use super::store::{GroupStatus, Row, RowStatus};
+use super::store::{GroupResult, GroupStatus, Row, RowStatus};
 use crate::params::Rig;
 use std::fmt::Write as _;
 
@@ -40,6 +40,20 @@ fn status_html(s: GroupStatus) -> String {
         "bad"
     };
     format!("<span class=\"{class}\">{}</span>", s.words())
+}
+
+/// The group's status, with a fitted group whose traces the model does not explain
+/// marked as such: its values are a best fit of the wrong model, not the rig's.
+fn group_status_html(r: &GroupResult) -> String {
+    let unexplained = r.rows.iter().filter(|row| !row.warnings.is_empty()).count();
+    if r.status == GroupStatus::Fitted && unexplained > 0 {
+        format!(
+            "<span class=\"warn\">fitted; model mismatch in {unexplained} of {} traces</span>",
+            r.rows.len()
+        )
+    } else {
+        status_html(r.status)
+    }
 }
 
 fn row_status_html(s: RowStatus) -> String {
@@ -149,8 +163,19 @@ fn verdict(h: &mut String, b: &Batch) {
                 mismatch.push(format!("{link}: {}", esc(w)));
             }
         }
+        // A trace listed as unexplained is not listed again channel by channel (the
+        // fitter's per-channel residual warnings stay in the rig's own section).
+        let unexplained: Vec<String> = r
+            .rows
+            .iter()
+            .filter(|row| !row.warnings.is_empty())
+            .map(|row| format!("{}: ", row.file))
+            .collect();
         for w in &r.warnings {
-            if w.starts_with("the fit did not converge") || w.starts_with("the fit failed") {
+            if w.starts_with("the fit did not converge")
+                || w.starts_with("the fit failed")
+                || unexplained.iter().any(|f| w.starts_with(f.as_str()))
+            {
                 continue;
             }
             let w = esc(w);
@@ -214,7 +239,7 @@ fn overview(h: &mut String, b: &Batch) {
              <td class=\"n\">{}</td>",
             anchor(g),
             esc(&g.plan.id),
-            status_html(r.status),
+            group_status_html(r),
             r.rows.len(),
             sig_opt(
                 r.fit
@@ -299,7 +324,7 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
         "<h2 id=\"{}\">{} — {}</h2>",
         anchor(g),
         title(g),
-        status_html(r.status)
+        group_status_html(r)
     );
     if let Some(fit) = &r.fit {
         let _ = writeln!(

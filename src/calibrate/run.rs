@@ -310,9 +310,6 @@ fn run_group(
                     ));
                 }
                 result.warnings.extend(out.warnings.iter().cloned());
-                result
-                    .warnings
-                    .extend(checks::fit_warnings(&digest, &ctx.settings.bounds));
                 let by_source: BTreeMap<&str, (&fit_api::TraceFit, &str)> = out
                     .traces
                     .iter()
