@@ -279,33 +279,23 @@ impl Experiment {
 
     /// The experiment as TOML text (what `design` writes).
     pub fn to_toml(&self) -> String {
-        let mut s = String::from("[law]\n");
-        match &self.law {
-            Law::Speed { u_p, t_a } => s += &format!("kind = \"speed\"\nu_p = {u_p:?}\nt_a = {t_a:?}\n"),
-            Law::Positioning { u_p, t_a, t_r, u_f, t_f, y_op, tol, t_c } => {
-                s += &format!(
-                    "kind = \"positioning\"\nu_p = {u_p:?}\nt_a = {t_a:?}\nt_r = {t_r:?}\nu_f = {u_f:?}\nt_f = {t_f:?}\ny_op = {y_op:?}\ntol = {tol:?}\nt_c = {t_c:?}\n"
-                )
-            }
-            Law::Profile { stop, .. } => {
-                let p = self.profile_path.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
-                s += &format!("kind = \"profile\"\nprofile = {p:?}\n");
-                if let Some(st) = stop {
-                    s += &format!("y_trigger = {:?}\nt_c = {:?}\n", st.level, st.t_c);
-                }
-            }
-            Law::Sequence { steps, t_c } => {
-                s += "kind = \"sequence\"\n";
-                if let Some(t) = t_c {
-                    s += &format!("t_c = {t:?}\n");
-                }
-                for st in steps {
-                    s += "\n[[law.step]]\n";
-                    match st.trigger {
-                        Trigger::AtTime(t) => s += &format!("at_t = {t:?}\n"),
-                        Trigger::AtPosition(y) => s += &format!("at_y = {y:?}\n"),
-                    }
-                    s += &format!("u = {:?}\nramp = {:?}\n", st.u, st.ramp);
+        let mut s = format!("[law]\nkind = \"{}\"\n", self.law.kind());
+        if let Law::Profile { .. } = &self.law {
+            let p = self
+                .profile_path
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default();
+            s += &format!("profile = {p:?}\n");
+        }
+        for (k, v) in self.law.params() {
+            s += &format!("{k} = {v:?}\n");
+        }
+        if let Law::Sequence { steps, .. } = &self.law {
+            for st in steps {
+                s += "\n[[law.step]]\n";
+                for (k, v) in st.params() {
+                    s += &format!("{k} = {v:?}\n");
                 }
             }
         }

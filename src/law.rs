@@ -28,6 +28,18 @@ pub struct SeqStep {
     pub ramp: f64,
 }
 
+impl SeqStep {
+    /// The step's keys of a `[[law.step]]` table, in file order: the trigger (`at_t` or
+    /// `at_y`), `u`, `ramp`.
+    pub fn params(&self) -> [(&'static str, f64); 3] {
+        let trigger = match self.trigger {
+            Trigger::AtTime(t) => ("at_t", t),
+            Trigger::AtPosition(y) => ("at_y", y),
+        };
+        [trigger, ("u", self.u), ("ramp", self.ramp)]
+    }
+}
+
 /// The sensor stop of a `positioning` or `profile` law: when it fires, the throttle
 /// closes linearly to 0 over `t_c`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -91,6 +103,40 @@ impl Law {
             Law::Positioning { .. } => "positioning",
             Law::Profile { .. } => "profile",
             Law::Sequence { .. } => "sequence",
+        }
+    }
+
+    /// The law's scalar parameters by their experiment-file names (SPEC §2), in file
+    /// order. A profile's knots and a sequence's steps are not scalars: see the variants
+    /// (and [`SeqStep::params`]). Every writer of a law (the experiment TOML, the trace
+    /// metadata, the design report) spells it out from this one list.
+    pub fn params(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            Law::Speed { u_p, t_a } => vec![("u_p", *u_p), ("t_a", *t_a)],
+            Law::Positioning {
+                u_p,
+                t_a,
+                t_r,
+                u_f,
+                t_f,
+                y_op,
+                tol,
+                t_c,
+            } => vec![
+                ("u_p", *u_p),
+                ("t_a", *t_a),
+                ("t_r", *t_r),
+                ("u_f", *u_f),
+                ("t_f", *t_f),
+                ("y_op", *y_op),
+                ("tol", *tol),
+                ("t_c", *t_c),
+            ],
+            Law::Profile { stop, .. } => stop
+                .iter()
+                .flat_map(|s| [("y_trigger", s.level), ("t_c", s.t_c)])
+                .collect(),
+            Law::Sequence { t_c, .. } => t_c.iter().map(|t| ("t_c", *t)).collect(),
         }
     }
 

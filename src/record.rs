@@ -1,62 +1,28 @@
 //! Turning a simulation into a trace (SPEC §4): all eight SI channels, and metadata that
 //! records the rig, the law, `y0` and `valve`, so a trace says how it was made.
 
-use crate::law::{Law, Trigger};
+use crate::law::Law;
 use crate::model::{PH1, PH2, PP1, PP2, V, Y};
 use crate::params::{Rig, PARAMS};
 use crate::simulate::{Chambers, SimResult, Start};
 use crate::trace::Trace;
 
-/// Metadata `(key, value)` pairs describing a law, flat and readable.
+/// Metadata `(key, value)` pairs describing a law, flat and readable: `law` (the kind),
+/// `law.knots` (a profile's knot count), the parameters as `law.NAME` and a sequence's
+/// steps as `law.stepN.NAME`.
 pub fn law_meta(law: &Law) -> Vec<(String, String)> {
     let mut m = vec![("law".to_string(), law.kind().to_string())];
     let mut push = |k: &str, v: f64| m.push((format!("law.{k}"), format!("{v}")));
-    match law {
-        Law::Speed { u_p, t_a } => {
-            push("u_p", *u_p);
-            push("t_a", *t_a);
-        }
-        Law::Positioning {
-            u_p,
-            t_a,
-            t_r,
-            u_f,
-            t_f,
-            y_op,
-            tol,
-            t_c,
-        } => {
-            for (k, v) in [
-                ("u_p", u_p),
-                ("t_a", t_a),
-                ("t_r", t_r),
-                ("u_f", u_f),
-                ("t_f", t_f),
-                ("y_op", y_op),
-                ("tol", tol),
-                ("t_c", t_c),
-            ] {
-                push(k, *v);
-            }
-        }
-        Law::Profile { knots, stop } => {
-            push("knots", knots.len() as f64);
-            if let Some(s) = stop {
-                push("y_trigger", s.level);
-                push("t_c", s.t_c);
-            }
-        }
-        Law::Sequence { steps, t_c } => {
-            if let Some(t) = t_c {
-                push("t_c", *t);
-            }
-            for (i, s) in steps.iter().enumerate() {
-                match s.trigger {
-                    Trigger::AtTime(t) => push(&format!("step{}.at_t", i + 1), t),
-                    Trigger::AtPosition(y) => push(&format!("step{}.at_y", i + 1), y),
-                }
-                push(&format!("step{}.u", i + 1), s.u);
-                push(&format!("step{}.ramp", i + 1), s.ramp);
+    if let Law::Profile { knots, .. } = law {
+        push("knots", knots.len() as f64);
+    }
+    for (k, v) in law.params() {
+        push(k, v);
+    }
+    if let Law::Sequence { steps, .. } = law {
+        for (i, s) in steps.iter().enumerate() {
+            for (k, v) in s.params() {
+                push(&format!("step{}.{k}", i + 1), v);
             }
         }
     }

@@ -4,7 +4,7 @@
 //! pressure extremes, the QP loop's work and clarabel's solve times, and the baseline.
 
 use super::{Design, ScenarioOutcome};
-use crate::law::{Law, Trigger};
+use crate::law::Law;
 use serde_json::{json, Value};
 
 /// DESIGN.toml: comment lines that say what the law is for, then the experiment.
@@ -73,30 +73,27 @@ fn summary(outs: &[ScenarioOutcome]) -> Value {
 
 /// The law as JSON (steps with their triggers).
 pub fn law_json(law: &Law) -> Value {
-    match law {
-        Law::Sequence { steps, t_c } => json!({
-            "kind": "sequence",
-            "t_c": t_c,
-            "steps": steps.iter().map(|s| {
-                let (k, v) = match s.trigger { Trigger::AtTime(t) => ("at_t", t), Trigger::AtPosition(y) => ("at_y", y) };
-                json!({k: v, "u": s.u, "ramp": s.ramp})
-            }).collect::<Vec<_>>(),
-        }),
-        Law::Positioning {
-            u_p,
-            t_a,
-            t_r,
-            u_f,
-            t_f,
-            y_op,
-            tol,
-            t_c,
-        } => json!({
-            "kind": "positioning", "u_p": u_p, "t_a": t_a, "t_r": t_r, "u_f": u_f, "t_f": t_f,
-            "y_op": y_op, "tol": tol, "t_c": t_c,
-        }),
-        other => json!({ "kind": other.kind() }),
+    let mut o = serde_json::Map::new();
+    o.insert("kind".into(), json!(law.kind()));
+    for (k, v) in law.params() {
+        o.insert(k.into(), json!(v));
     }
+    if let Law::Sequence { steps, t_c } = law {
+        o.insert("t_c".into(), json!(t_c));
+        let steps: Vec<Value> = steps
+            .iter()
+            .map(|s| {
+                Value::Object(
+                    s.params()
+                        .iter()
+                        .map(|&(k, v)| (k.into(), json!(v)))
+                        .collect(),
+                )
+            })
+            .collect();
+        o.insert("steps".into(), Value::Array(steps));
+    }
+    Value::Object(o)
 }
 
 /// DESIGN.json.
