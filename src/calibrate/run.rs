@@ -269,17 +269,8 @@ fn run_group(
         remove(&fit_path)?;
     } else {
         let settings = ctx.settings.fit_settings();
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
-            fit_api::fit(&ctx.rig, &good, &settings, bar)
-        }));
-        let outcome = match outcome {
-            Ok(Ok(o)) => Ok(o),
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(panic) => Err(format!(
-                "internal error: the fit panicked: {}",
-                panic_message(&panic)
-            )),
-        };
+        let outcome = contained("fit", || fit_api::fit(&ctx.rig, &good, &settings, bar))
+            .map_err(|e| e.to_string());
         match outcome {
             Err(why) => {
                 remove(&fit_path)?;
@@ -334,16 +325,13 @@ fn run_group(
                     let sim = match &fitted {
                         Err(why) => Err(why.clone()),
                         Ok(rig) => {
-                            match catch_unwind(AssertUnwindSafe(|| fit_api::replay(rig, t, y0))) {
-                                Ok(Ok(s)) => Ok(s),
-                                Ok(Err(e)) => {
-                                    Err(format!("the replay with the fitted rig failed: {e}"))
+                            contained("replay", || fit_api::replay(rig, t, y0)).map_err(|e| match e
+                            {
+                                Contained::Failed(e) => {
+                                    format!("the replay with the fitted rig failed: {e}")
                                 }
-                                Err(p) => Err(format!(
-                                    "internal error: the replay panicked: {}",
-                                    panic_message(&p)
-                                )),
-                            }
+                                panicked => panicked.to_string(),
+                            })
                         }
                     };
                     curves.traces.push(match sim {
@@ -398,6 +386,39 @@ fn remove(path: &Path) -> Result<(), InputError> {
             "{}: cannot remove: {e}",
             path.display()
         ))),
+    }
+}
+
+/// How a contained piece of work failed: its own error, or a panic (a bug of ours, which
+/// must cost the batch one group, not the whole run).
+#[derive(Debug)]
+enum Contained<E> {
+    Failed(E),
+    Panicked { what: &'static str, message: String },
+}
+
+impl<E: std::fmt::Display> std::fmt::Display for Contained<E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Contained::Failed(e) => write!(f, "{e}"),
+            Contained::Panicked { what, message } => {
+                write!(f, "internal error: the {what} panicked: {message}")
+            }
+        }
+    }
+}
+
+/// Runs `work`, turning a panic into [`Contained::Panicked`].
+fn contained<T, E>(
+    what: &'static str,
+    work: impl FnOnce() -> Result<T, E>,
+) -> Result<T, Contained<E>> {
+    match catch_unwind(AssertUnwindSafe(work)) {
+        Ok(r) => r.map_err(Contained::Failed),
+        Err(p) => Err(Contained::Panicked {
+            what,
+            message: panic_message(&p),
+        }),
     }
 }
 
@@ -547,5 +568,28 @@ fn trace_curves(
         t: idx.iter().map(|&i| t.time[i]).collect(),
         channels,
         note,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_is_contained_with_its_message_and_errors_pass_through() {
+        let r: Result<(), Contained<String>> = contained("fit", || panic!("index out of range"));
+        assert_eq!(
+            r.unwrap_err().to_string(),
+            "internal error: the fit panicked: index out of range"
+        );
+        let r: Result<(), Contained<String>> =
+            contained("replay", || panic!("{} went wrong", "something"));
+        assert_eq!(
+            r.unwrap_err().to_string(),
+            "internal error: the replay panicked: something went wrong"
+        );
+        let r: Result<(), Contained<String>> = contained("fit", || Err("no throttle".into()));
+        assert!(matches!(r, Err(Contained::Failed(ref e)) if e == "no throttle"));
+        assert_eq!(contained::<_, String>("fit", || Ok(3)).unwrap(), 3);
     }
 }
