@@ -22,6 +22,11 @@ pub trait System<const N: usize> {
     fn admissible(&self, _x: &SVector<f64, N>) -> bool {
         true
     }
+    /// Why the steps may be collapsing at state `x`, in the system's own terms (for
+    /// example a pressure about to leave the admissible set); `None` if nothing is known.
+    fn diagnose(&self, _x: &SVector<f64, N>) -> Option<String> {
+        None
+    }
 }
 
 /// Work counters, reported with every simulation.
@@ -350,7 +355,9 @@ impl<const N: usize> Integrator<N> {
                 return Err(SimError::StepCollapse {
                     t: *t,
                     h,
-                    why: "error test or admissibility keeps failing".into(),
+                    why: sys
+                        .diagnose(x)
+                        .unwrap_or_else(|| "error test or admissibility keeps failing".into()),
                 });
             }
             if self.stats.steps >= self.tol.max_steps {

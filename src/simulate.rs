@@ -142,6 +142,23 @@ impl System<6> for Segment<'_> {
     fn admissible(&self, x: &State) -> bool {
         x[PH1] > 0.0 && x[PH2] > 0.0 && x[PP1] > 0.0 && x[PP2] > 0.0
     }
+    fn diagnose(&self, x: &State) -> Option<String> {
+        // A pressure heading for zero: the model has no cavitation or vacuum, so the run
+        // cannot continue, and that is the rig's problem, not the integrator's.
+        let near_zero = 0.05 * self.model.rig.p_0;
+        let (i, name) = [(PH1, "p_h1"), (PH2, "p_h2"), (PP1, "p_p1"), (PP2, "p_p2")]
+            .into_iter()
+            .min_by(|a, b| x[a.0].total_cmp(&x[b.0]))?;
+        if x[i] >= near_zero {
+            return None;
+        }
+        let hint = if i == PH1 || i == PH2 {
+            "the oil would cavitate: the precharge p_hc is too low for the force on the locked or braked load"
+        } else {
+            "the chamber would reach vacuum"
+        };
+        Some(format!("{name} falls to {:.0} Pa: {hint}", x[i]))
+    }
 }
 
 /// The event functions armed in one segment (shared with the fitter's replay).
@@ -196,6 +213,29 @@ pub fn tolerances(rig: &Rig, opts: &SimOptions) -> Tolerances<6> {
     }
 }
 
+/// The initial state of a run, or an error if the precharge cannot hold the load in
+/// static balance (a hydraulic pressure at or below zero). The fit's replay starts the
+/// same way.
+pub(crate) fn checked_initial_state(
+    model: &Model,
+    y0: f64,
+    chambers: Chambers,
+) -> Result<State, SimError> {
+    let x = model.initial_state_with(y0, chambers);
+    for (i, name) in [(PH1, "p_h1"), (PH2, "p_h2")] {
+        if x[i].is_nan() || x[i] <= 0.0 {
+            return Err(SimError::NonPhysical {
+                t: 0.0,
+                why: format!(
+                    "initial {name} = {:.1} Pa: the precharge p_hc is too low to hold the load in static balance",
+                    x[i]
+                ),
+            });
+        }
+    }
+    Ok(x)
+}
+
 /// The motion at the start: held against the end stop that the valve drives towards if
 /// the run starts on it, free otherwise (the fit's replay starts the same way).
 pub(crate) fn initial_motion(y0: f64, stroke: f64, valve: i8) -> Motion {
@@ -232,18 +272,7 @@ pub fn simulate_model(
     let model = *model;
     let rig = &model.rig;
     let t_end = times.last().copied().unwrap_or(0.0);
-    let mut x = model.initial_state_with(start.y0, start.chambers);
-    for (i, name) in [(PH1, "p_h1"), (PH2, "p_h2")] {
-        if x[i].is_nan() || x[i] <= 0.0 {
-            return Err(SimError::NonPhysical {
-                t: 0.0,
-                why: format!(
-                    "initial {name} = {:.1} Pa: the precharge p_hc is too low to hold the load in static balance",
-                    x[i]
-                ),
-            });
-        }
-    }
+    let mut x = checked_initial_state(&model, start.y0, start.chambers)?;
     let mut law_state = LawState::new(law, start.valve);
     let mut integ = Integrator::new(tolerances(rig, opts), 1e-4);
     let c = rig.stroke;

@@ -454,6 +454,23 @@ fn impossible_runs_fail_with_an_error_not_nan() {
             .all(|x| x.iter().all(|v| v.is_finite()) && x[PH2] > 0.0)),
         Err(e) => assert!(e.to_string().contains("t ="), "{e}"),
     }
+    // Cavitation for certain: a valve switch against the locked load swings the force by
+    // 2 (p_a - p_0) S_P = 587 N, which a 2 bar precharge cannot take: the static balance
+    // would take H2 from about 5 bar to about -1 bar. The error names the chamber and the
+    // cause.
+    let mut rig = Rig::reference();
+    rig.p_hc = 2.0e5;
+    let shut = Law::Profile {
+        knots: vec![(0.0, 0.0)],
+        stop: None,
+    };
+    let start = Start::new(0.02, 1).with_chambers(Chambers::Reversed);
+    let e = simulate(&rig, &shut, start, &t, &SimOptions::default()).unwrap_err();
+    let m = e.to_string();
+    assert!(
+        m.contains("p_h2 falls to") && m.contains("cavitate") && m.contains("p_hc"),
+        "{m}"
+    );
 }
 
 /// A valve switch against the locked load (`chambers = reversed`, throttle shut all run).

@@ -27,7 +27,9 @@ use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step,
 use crate::law::{merge_collinear, Law, LawState};
 use crate::model::{Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
-use crate::simulate::{hit_end_stop, initial_motion, Chambers, Ev, Events, Segment};
+use crate::simulate::{
+    checked_initial_state, hit_end_stop, initial_motion, Chambers, Ev, Events, Segment,
+};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
@@ -233,7 +235,7 @@ impl ReplayInput {
         let times = &self.times;
         let model = Model::new(*rig, self.valve);
         let t_end = times.last().copied().unwrap_or(0.0);
-        let mut x = model.initial_state_with(y0, self.chambers);
+        let mut x = checked_initial_state(&model, y0, self.chambers).map_err(Frozen::Sim)?;
         let law_state = LawState::new(&law, self.valve);
         let c = rig.stroke;
         let mut motion = initial_motion(y0, c, self.valve);
@@ -478,6 +480,35 @@ mod tests {
                 .map(|(a, b)| (a[Y] - b[Y]).abs())
                 .fold(0.0, f64::max);
         assert!(worst < 1e-7, "{worst}");
+    }
+
+    #[test]
+    fn replay_starts_from_the_recorded_chambers_and_checks_the_precharge() {
+        // A valve-switch log: the adaptive replay equals simulate from the same start.
+        let times = sample_times(0.6, 1000.0);
+        let knots = vec![(0.0, 0.0), (0.3, 0.0), (0.4, 0.5)];
+        let law = Law::Profile { knots, stop: None };
+        let start = Start::new(0.05, 1).with_chambers(Chambers::Reversed);
+        let rig = Rig::reference();
+        let res = simulate(&rig, &law, start, &times, &SimOptions::default()).unwrap();
+        let tr = sim_trace("sw.csv", &rig, &law, start, &res);
+        let input = ReplayInput::from_trace(&tr).unwrap();
+        assert_eq!(input.chambers, Chambers::Reversed);
+        let (out, _) = input
+            .run_adaptive(&rig, 0.05, &SimOptions::default())
+            .unwrap();
+        assert_eq!(out.x, res.samples.x);
+        assert_eq!((out.x[0][PP1], out.x[0][PP2]), (rig.p_0, rig.p_a));
+        // A precharge that cannot hold the reversed pneumatic force: an error at t = 0.
+        let mut weak = rig;
+        weak.p_hc = 5e4;
+        match input.run_adaptive(&weak, 0.05, &SimOptions::default()) {
+            Err(SimError::NonPhysical { t, why }) => {
+                assert_eq!(t, 0.0);
+                assert!(why.contains("precharge"), "{why}");
+            }
+            other => panic!("expected a non-physical start, got {other:?}"),
+        }
     }
 
     #[test]
