@@ -19,7 +19,9 @@ enum MethodArg {
 #[derive(Debug, Args)]
 pub struct FitArgs {
     /// Measured traces (CSV, SPEC §4), fitted jointly: one rig, each trace replayed from
-    /// its recorded throttle_u and its own fitted initial position.
+    /// its recorded throttle_u and its own fitted initial position. Metadata read:
+    /// `# valve` (1 or -1, default 1) and `# chambers` (settled, the default; reversed: the
+    /// log starts at the valve switch; exhausted: both chambers start at p_0).
     #[arg(value_name = "TRACE.csv", required = true)]
     traces: Vec<PathBuf>,
     /// Parameters to identify, comma-separated names of SPEC §3 (e.g. c_eta,v_h0,e_oil).
