@@ -12,9 +12,9 @@ use pneuhyd::design::uncertainty::parse_spread;
 use pneuhyd::design::{self, report, Design, DesignRequest, FitCovariance, Uncertainty};
 use pneuhyd::error::Error;
 use pneuhyd::experiment::Experiment;
-use pneuhyd::model::{PH1, PH2, V, Y};
+use pneuhyd::model::{PH1, PH2, PP1, V, Y};
 use pneuhyd::params::Rig;
-use pneuhyd::simulate::{sample_times, simulate, SimOptions};
+use pneuhyd::simulate::{sample_times, simulate, Chambers, SimOptions};
 use std::sync::OnceLock;
 use std::time::Instant;
 
@@ -27,6 +27,7 @@ fn s2_target() -> Target {
         t_c: 0.03,
         horizon: 3.0,
         valve: 1,
+        chambers: Chambers::Settled,
     }
 }
 
@@ -130,6 +131,51 @@ fn s2_report_shows_baseline_failing_where_design_passes() {
     assert_eq!(
         j["qp"]["clarabel_solve_times_s"].as_array().unwrap().len() as u64,
         j["qp"]["qp_solves"].as_u64().unwrap()
+    );
+}
+
+/// A cycle that begins at the valve switch (`--chambers reversed`): the design accounts
+/// for P1 still filling, DESIGN.toml says how the run starts, and the rig (simulated from
+/// that file at a tight tolerance) ends locked within tol. It settles later than from
+/// settled chambers, by about the time P1 takes to fill (tens of ms), not more.
+#[test]
+fn design_from_the_valve_switch_accounts_for_the_filling_chamber() {
+    let target = Target {
+        chambers: Chambers::Reversed,
+        ..s2_target()
+    };
+    let rig = Rig::reference();
+    let d = design::design(&rig, &Uncertainty::None, &DesignRequest::new(target)).unwrap();
+    let settled =
+        design::design(&rig, &Uncertainty::None, &DesignRequest::new(s2_target())).unwrap();
+    let exp = Experiment::from_str_in(&report::design_toml(&d), std::path::Path::new("."))
+        .expect("DESIGN.toml parses");
+    assert_eq!(exp.run.chambers, Chambers::Reversed);
+    let times = sample_times(target.horizon, 10_000.0);
+    let opts = SimOptions {
+        rtol: 1e-7,
+        ..Default::default()
+    };
+    let r = simulate(&rig, &exp.law, exp.run.start(), &times, &opts).unwrap();
+    assert_eq!(
+        r.samples.x[0][PP1], rig.p_0,
+        "the run starts at the valve switch"
+    );
+    let end = r.final_state;
+    assert!(
+        (end[Y] - target.y_op).abs() <= target.tol && end[V].abs() < LOCK_SPEED,
+        "ends at {} m, v {} m/s",
+        end[Y],
+        end[V]
+    );
+    let (late, early) = (
+        d.nominal().settle_time.unwrap(),
+        settled.nominal().settle_time.unwrap(),
+    );
+    println!("settle time from the valve switch {late:.4} s, from settled chambers {early:.4} s");
+    assert!(
+        late > early && late < early + 0.1,
+        "from the valve switch {late} s vs settled {early} s"
     );
 }
 

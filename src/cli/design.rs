@@ -11,6 +11,7 @@ use crate::design::problem::{DEFAULT_P_MAX, DEFAULT_P_MIN};
 use crate::design::uncertainty::parse_spread;
 use crate::design::{design, plot, report, DesignRequest, FitCovariance, Target, Uncertainty};
 use crate::error::{Error, InputError};
+use crate::simulate::Chambers;
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 
@@ -92,6 +93,11 @@ pub struct DesignArgs {
     /// Directional valve, 1 (extend) or -1 (retract); default: towards the target.
     #[arg(long, allow_negative_numbers = true)]
     pub valve: Option<i8>,
+    /// How the pneumatic chambers stand when the law starts: settled (SPEC §1, the
+    /// valve switched long before) or reversed (the cycle begins at the valve switch, so
+    /// the driving chamber is still filling); written to DESIGN.toml's [run].
+    #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]
+    pub chambers: Chambers,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
     /// the fraction that ends locked within tol.
     #[arg(long = "monte-carlo", default_value_t = 0, value_name = "N")]
@@ -182,6 +188,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         t_c: required(args.t_c, "--t-c")?,
         horizon: required(args.horizon, "--horizon")?,
         valve: args.valve.unwrap_or(if y_op >= y0 { 1 } else { -1 }),
+        chambers: args.chambers,
     };
     let mut req = DesignRequest::new(target);
     req.limits.p_min = args.p_min;
@@ -262,4 +269,14 @@ fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
         a.out.display()
     );
     Ok(0)
+}
+
+/// `--chambers` value: a start of [`Chambers`] by its file name.
+fn parse_chambers(s: &str) -> Result<Chambers, String> {
+    Chambers::from_name(s).ok_or_else(|| {
+        format!(
+            "'{s}' is not a start of the chambers ({})",
+            Chambers::ALL.map(Chambers::name).join(", ")
+        )
+    })
 }

@@ -30,7 +30,7 @@ pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
 use crate::error::{Error, InputError};
 use crate::experiment::{Experiment, Run};
 use crate::law::Law;
-use crate::model::{Chambers, Model, PH1, PH2, Y};
+use crate::model::{Model, PH1, PH2, Y};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use problem::{evaluate, violations, LOCK_MARGIN};
@@ -204,7 +204,7 @@ impl Design {
                 valve: t.valve,
                 t_end: t.horizon,
                 rate_hz: problem::OUTPUT_RATE_HZ,
-                chambers: Chambers::Settled,
+                chambers: t.chambers,
             },
             profile_path: None,
         }
@@ -308,7 +308,7 @@ pub fn check_request(scenarios: &[RigScenario], req: &DesignRequest) -> Result<(
     }
     // The starting state must itself respect the pressure limits.
     for s in scenarios {
-        let x = Model::new(s.rig, t.valve).initial_state(t.y0);
+        let x = Model::new(s.rig, t.valve).initial_state_with(t.y0, t.chambers);
         let (lo, hi) = (x[PH1].min(x[PH2]), x[PH1].max(x[PH2]));
         if lo < l.p_min || hi > l.p_max {
             return Err(InputError::new(format!(

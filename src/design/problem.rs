@@ -10,7 +10,7 @@ use crate::error::SimError;
 use crate::law::{Law, SeqStep, Trigger};
 use crate::model::{State, PH1, PH2, V, Y};
 use crate::params::Rig;
-use crate::simulate::{sample_times, simulate, EventKind, SimOptions, SimResult, Start};
+use crate::simulate::{sample_times, simulate, Chambers, EventKind, SimOptions, SimResult, Start};
 
 /// Default lower limit of the hydraulic pressures: 0.3 bar absolute, below which the
 /// oil cavitates (issue 5).
@@ -48,6 +48,9 @@ pub struct Target {
     pub horizon: f64,
     /// Directional valve, `1` extend (upward), `-1` retract.
     pub valve: i8,
+    /// How the pneumatic chambers stand when the law starts (`settled` as SPEC §1, or
+    /// `reversed` for a cycle that begins at the valve switch).
+    pub chambers: Chambers,
 }
 
 impl Target {
@@ -67,7 +70,7 @@ impl Target {
 
     /// The start of the runs.
     pub fn start(&self) -> Start {
-        Start::new(self.y0, self.valve)
+        Start::new(self.y0, self.valve).with_chambers(self.chambers)
     }
 
     /// Output times of every evaluation: `OUTPUT_RATE_HZ` from 0 to the horizon.
@@ -838,6 +841,7 @@ mod tests {
             t_c: 0.03,
             horizon: 2.0,
             valve: 1,
+            chambers: Chambers::Settled,
         };
         let Law::Sequence { steps, .. } = d.law(&target) else {
             panic!()
