@@ -701,12 +701,35 @@ mod tests {
 
     #[test]
     fn initial_state_is_in_static_balance() {
+        // For every start of the chambers: no net force on the load at rest, and the
+        // precharge is the chambers' volume-weighted mean pressure (the balance moves no
+        // oil, to first order, between the chambers and the precharge).
+        let r = Rig::reference();
         for valve in [1i8, -1] {
-            let m = Model::new(Rig::reference(), valve);
-            let x = m.initial_state(0.1);
-            assert!(m.static_force(&x).abs() < 1e-9, "valve {valve}");
-            assert!((x[PH1] + x[PH2] - 2.0 * 5e5).abs() > 0.0);
+            let m = Model::new(r, valve);
+            for chambers in Chambers::ALL {
+                for y0 in [0.0, 0.02, 0.25, 0.5] {
+                    let x = m.initial_state_with(y0, chambers);
+                    let what = format!("valve {valve}, {}, y0 {y0}", chambers.name());
+                    assert_eq!((x[Y], x[V]), (y0, 0.0), "{what}");
+                    assert_eq!((x[PP1], x[PP2]), chambers.pressures(&r, valve), "{what}");
+                    assert!(m.static_force(&x).abs() < 1e-9, "{what}");
+                    let (vh1, vh2, _, _) = m.volumes(y0);
+                    let mean_excess = vh1 * (x[PH1] - r.p_hc) + vh2 * (x[PH2] - r.p_hc);
+                    assert!(mean_excess.abs() < 1e-9 * r.p_hc * (vh1 + vh2), "{what}");
+                }
+            }
+            assert_eq!(
+                m.initial_state(0.1),
+                m.initial_state_with(0.1, Chambers::Settled)
+            );
         }
+        // Which chamber holds the supply: the driving one, the other one, neither.
+        let p = |c: Chambers| c.pressures(&r, 1);
+        assert_eq!(p(Chambers::Settled), (r.p_a, r.p_0));
+        assert_eq!(p(Chambers::Reversed), (r.p_0, r.p_a));
+        assert_eq!(p(Chambers::Exhausted), (r.p_0, r.p_0));
+        assert_eq!(Chambers::Reversed.pressures(&r, -1), (r.p_a, r.p_0));
     }
 
     #[test]
