@@ -269,37 +269,103 @@ pub fn simulate_model(
     opts: &SimOptions,
 ) -> Result<SimResult, SimError> {
     debug_assert_eq!(model.valve, if start.valve >= 0 { 1 } else { -1 });
-    let model = *model;
-    let rig = &model.rig;
-    let t_end = times.last().copied().unwrap_or(0.0);
-    let mut x = checked_initial_state(&model, start.y0, start.chambers)?;
-    let mut law_state = LawState::new(law, start.valve);
-    let mut integ = Integrator::new(tolerances(rig, opts), 1e-4);
-    let c = rig.stroke;
-    let mut motion = initial_motion(start.y0, c, start.valve);
-    let mut events_log = vec![];
-    let mut t = 0.0;
+    let mut integ = Integrator::new(tolerances(&model.rig, opts), 1e-4);
     let mut samples = Samples {
         t: Vec::with_capacity(times.len()),
         u: Vec::with_capacity(times.len()),
         x: Vec::with_capacity(times.len()),
     };
+    let run = drive(model, law, start, times, &mut integ, &mut |t, u, x| {
+        samples.t.push(t);
+        samples.u.push(u);
+        samples.x.push(*x);
+    })?;
+    Ok(SimResult {
+        samples,
+        stats: integ.stats,
+        t_stop: run.t_stop,
+        final_state: run.final_state,
+        events: run.events,
+    })
+}
+
+/// What carries the state across one piece of a segment (up to the segment's end or
+/// the first event): the adaptive integrator for [`simulate`]; in the fit, the same
+/// integrator recording its steps, or a replay of recorded steps.
+pub(crate) trait Stepper {
+    /// Why a piece failed.
+    type Error: From<SimError>;
+    /// Advances `(t, x)` on `seg` towards `t_seg`, stopping at the first event of
+    /// `events`; `emit` sees every accepted step.
+    fn piece(
+        &mut self,
+        seg: &Segment<'_>,
+        events: &Events<'_>,
+        t: &mut f64,
+        x: &mut State,
+        t_seg: f64,
+        emit: &mut dyn FnMut(&Step<6>),
+    ) -> Result<Advance, Self::Error>;
+}
+
+impl Stepper for Integrator<6> {
+    type Error = SimError;
+    fn piece(
+        &mut self,
+        seg: &Segment<'_>,
+        events: &Events<'_>,
+        t: &mut f64,
+        x: &mut State,
+        t_seg: f64,
+        emit: &mut dyn FnMut(&Step<6>),
+    ) -> Result<Advance, SimError> {
+        self.advance(seg, t, x, t_seg, events, emit)
+    }
+}
+
+/// A run's outcome beyond its samples.
+pub(crate) struct Driven {
+    /// State at the end.
+    pub final_state: State,
+    /// Instant the stop trigger fired, if it did.
+    pub t_stop: Option<f64>,
+    /// Law steps, stops and end-stop contacts, in time order.
+    pub events: Vec<EventRecord>,
+}
+
+/// The run itself, shared by [`simulate`] and the fit's replay: cuts it into segments at
+/// every kink and time trigger of the law, arms the position triggers and end stops as
+/// events, fires the law's triggers and applies the end-stop rule where they land, and
+/// hands every sample `(t, u, x)` at `times` to `sample`.
+pub(crate) fn drive<S: Stepper>(
+    model: &Model,
+    law: &Law,
+    start: Start,
+    times: &[f64],
+    stepper: &mut S,
+    sample: &mut dyn FnMut(f64, f64, &State),
+) -> Result<Driven, S::Error> {
+    let t_end = times.last().copied().unwrap_or(0.0);
+    let mut x = checked_initial_state(model, start.y0, start.chambers)?;
+    let mut law_state = LawState::new(law, start.valve);
+    let c = model.rig.stroke;
+    let mut motion = initial_motion(start.y0, c, start.valve);
+    let mut events_log = vec![];
+    let mut t = 0.0;
     let mut next_sample = 0usize;
     let fired_before = law_state.fired.len();
     law_state.fire_due(0.0, x[Y]);
     log_fired(&law_state, fired_before, &mut events_log);
     // Samples at t = 0 (and any before the first step).
     while next_sample < times.len() && times[next_sample] <= 0.0 {
-        samples.t.push(times[next_sample]);
-        samples.u.push(law_state.u(0.0).0);
-        samples.x.push(x);
+        sample(times[next_sample], law_state.u(0.0).0, &x);
         next_sample += 1;
     }
     while t < t_end {
         let t_seg = law_state.next_time_event(t).min(t_end);
         let (u0, slope) = law_state.u(t);
         let seg = Segment {
-            model: &model,
+            model,
             t0: t,
             u0,
             slope,
@@ -319,27 +385,23 @@ pub fn simulate_model(
             Motion::AtTop => list.push(Ev::Release(-1.0)),
             Motion::AtBottom => list.push(Ev::Release(1.0)),
         }
-        let events = Events {
-            model: &model,
-            list,
-        };
+        let events = Events { model, list };
         let mut emit = |s: &Step<6>| {
             let t1 = s.t1();
             while next_sample < times.len() && times[next_sample] <= t1 {
                 let ts = times[next_sample];
                 let xs = if ts >= t1 { s.x1 } else { s.at(ts) };
-                samples.t.push(ts);
-                samples.u.push(seg.u(ts));
-                samples.x.push(xs);
+                sample(ts, seg.u(ts), &xs);
                 next_sample += 1;
             }
         };
-        let r = integ.advance(&seg, &mut t, &mut x, t_seg, &events, &mut emit)?;
+        let r = stepper.piece(&seg, &events, &mut t, &mut x, t_seg, &mut emit)?;
         if !x.iter().all(|v| v.is_finite()) {
             return Err(SimError::NonPhysical {
                 t,
                 why: "state is not finite".into(),
-            });
+            }
+            .into());
         }
         match r {
             Advance::Reached => {
@@ -354,7 +416,7 @@ pub fn simulate_model(
             }
             Advance::Event(k) => match events.list[k] {
                 Ev::Top(_) | Ev::Bottom => {
-                    motion = hit_end_stop(&model, &mut x, matches!(events.list[k], Ev::Top(_)));
+                    motion = hit_end_stop(model, &mut x, matches!(events.list[k], Ev::Top(_)));
                     events_log.push(EventRecord {
                         t,
                         y: x[Y],
@@ -375,16 +437,12 @@ pub fn simulate_model(
     }
     // Times beyond the last step (t_end reached exactly): repeat the final state.
     while next_sample < times.len() {
-        samples.t.push(times[next_sample]);
-        samples.u.push(law_state.u(t).0);
-        samples.x.push(x);
+        sample(times[next_sample], law_state.u(t).0, &x);
         next_sample += 1;
     }
-    Ok(SimResult {
-        samples,
-        stats: integ.stats,
-        t_stop: law_state.t_stop,
+    Ok(Driven {
         final_state: x,
+        t_stop: law_state.t_stop,
         events: events_log,
     })
 }

@@ -24,12 +24,10 @@
 
 use crate::error::{InputError, SimError};
 use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
-use crate::law::{merge_collinear, Law, LawState};
-use crate::model::{Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::law::{merge_collinear, Law};
+use crate::model::{Model, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
-use crate::simulate::{
-    checked_initial_state, hit_end_stop, initial_motion, Chambers, Ev, Events, Segment,
-};
+use crate::simulate::{drive, Chambers, Events, Segment, Stepper};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
@@ -231,97 +229,64 @@ impl ReplayInput {
     }
 
     fn drive(&self, rig: &Rig, y0: f64, mode: &mut Mode<'_>) -> Result<Vec<State>, Frozen> {
-        let law = self.law();
-        let times = &self.times;
         let model = Model::new(*rig, self.valve);
-        let t_end = times.last().copied().unwrap_or(0.0);
-        let mut x = checked_initial_state(&model, y0, self.chambers).map_err(Frozen::Sim)?;
-        let law_state = LawState::new(&law, self.valve);
-        let c = rig.stroke;
-        let mut motion = initial_motion(y0, c, self.valve);
-        let mut t = 0.0;
-        let mut out: Vec<State> = Vec::with_capacity(times.len());
-        let mut next_sample = 0usize;
-        while next_sample < times.len() && times[next_sample] <= 0.0 {
-            out.push(x);
-            next_sample += 1;
-        }
-        while t < t_end {
-            let t_seg = law_state.next_time_event(t).min(t_end);
-            let (u0, slope) = law_state.u(t);
-            let seg = Segment {
-                model: &model,
-                t0: t,
-                u0,
-                slope,
-                motion,
-            };
-            let list = match motion {
-                Motion::Free => vec![Ev::Top(c), Ev::Bottom],
-                Motion::AtTop => vec![Ev::Release(-1.0)],
-                Motion::AtBottom => vec![Ev::Release(1.0)],
-            };
-            let events = Events {
-                model: &model,
-                list,
-            };
-            let mut emit = |s: &Step<6>| {
-                let t1 = s.t1();
-                while next_sample < times.len() && times[next_sample] <= t1 {
-                    let ts = times[next_sample];
-                    out.push(if ts >= t1 { s.x1 } else { s.at(ts) });
-                    next_sample += 1;
-                }
-            };
-            let t_piece = t;
-            let r = match mode {
-                Mode::Adaptive(integ, plan) => {
-                    let mut steps = vec![];
-                    let r = integ
-                        .advance(&seg, &mut t, &mut x, t_seg, &events, &mut |s| {
-                            steps.push(s.h);
-                            emit(s)
-                        })
-                        .map_err(Frozen::Sim)?;
-                    plan.pieces.push(Piece {
-                        t0: t_piece,
-                        steps,
-                        end: match r {
-                            Advance::Reached => PieceEnd::Reached,
-                            Advance::Event(k) => PieceEnd::Event(k),
-                        },
-                    });
-                    r
-                }
-                Mode::Frozen(plan, used, stats) => {
-                    let piece = plan.pieces.get(*used).ok_or(Frozen::Mismatch)?;
-                    *used += 1;
-                    frozen_piece(
-                        &seg, &events, piece, &mut t, &mut x, t_seg, stats, &mut emit,
-                    )?
-                }
-            };
-            if !x.iter().all(|v| v.is_finite()) {
-                return Err(Frozen::Sim(SimError::NonPhysical {
-                    t,
-                    why: "state is not finite".into(),
-                }));
-            }
-            if let Advance::Event(k) = r {
-                match events.list[k] {
-                    Ev::Top(_) | Ev::Bottom => {
-                        motion = hit_end_stop(&model, &mut x, matches!(events.list[k], Ev::Top(_)));
-                    }
-                    Ev::Release(_) => motion = Motion::Free,
-                    Ev::Level { .. } => unreachable!("a replay arms no position trigger"),
-                }
-            }
-        }
-        while next_sample < times.len() {
-            out.push(x);
-            next_sample += 1;
-        }
+        let start = Start::new(y0, self.valve).with_chambers(self.chambers);
+        let mut out: Vec<State> = Vec::with_capacity(self.times.len());
+        drive(
+            &model,
+            &self.law(),
+            start,
+            &self.times,
+            mode,
+            &mut |_, _, x| out.push(*x),
+        )?;
         Ok(out)
+    }
+}
+
+impl From<SimError> for Frozen {
+    fn from(e: SimError) -> Frozen {
+        Frozen::Sim(e)
+    }
+}
+
+/// The fit's two ways through a piece: adaptive steps, recorded into the plan, or the
+/// plan's steps replayed.
+impl Stepper for Mode<'_> {
+    type Error = Frozen;
+    fn piece(
+        &mut self,
+        seg: &Segment<'_>,
+        events: &Events<'_>,
+        t: &mut f64,
+        x: &mut State,
+        t_seg: f64,
+        emit: &mut dyn FnMut(&Step<6>),
+    ) -> Result<Advance, Frozen> {
+        match self {
+            Mode::Adaptive(integ, plan) => {
+                let t0 = *t;
+                let mut steps = vec![];
+                let r = integ.advance(seg, t, x, t_seg, events, &mut |s| {
+                    steps.push(s.h);
+                    emit(s)
+                })?;
+                plan.pieces.push(Piece {
+                    t0,
+                    steps,
+                    end: match r {
+                        Advance::Reached => PieceEnd::Reached,
+                        Advance::Event(k) => PieceEnd::Event(k),
+                    },
+                });
+                Ok(r)
+            }
+            Mode::Frozen(plan, used, stats) => {
+                let piece = plan.pieces.get(*used).ok_or(Frozen::Mismatch)?;
+                *used += 1;
+                frozen_piece(seg, events, piece, t, x, t_seg, stats, emit)
+            }
+        }
     }
 }
 
