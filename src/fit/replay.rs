@@ -1,12 +1,13 @@
 //! Replaying a measured trace: its recorded throttle opening becomes the input of a
 //! simulation whose output is compared with the recorded channels.
 //!
-//! Two drivers share one loop:
+//! Both ways run the simulator's own segment loop (`simulate::drive`) and differ only in
+//! how they step through a piece:
 //!
 //! * **adaptive** — exactly the integration [`crate::simulate::simulate`] performs for a
-//!   `profile` law without a stop trigger (same segments, events, step control and
-//!   initial step, so the results agree bit for bit; a test checks it), which also
-//!   records the accepted step sizes as a [`StepPlan`];
+//!   `profile` law without a stop trigger (the same loop and integrator, so the results
+//!   agree bit for bit; a test checks it), which also records the accepted step sizes as
+//!   a [`StepPlan`];
 //! * **frozen** — the same integration with the steps of a recorded plan and no error
 //!   control. The solution of a one-step method on a fixed step sequence is a smooth
 //!   function of the parameters, so finite differences of frozen runs against the
