@@ -21,6 +21,7 @@ pub mod law;
 pub mod model;
 pub mod params;
 pub mod plot;
+pub mod random;
 pub mod record;
 pub mod scenarios;
 pub mod simulate;

@@ -7,6 +7,7 @@
 //! `start ± 1 scale` for the others (in θ: `±ln 10`, `±1`). The nuisance `y0` coordinates
 //! keep their data-driven start. The same seed gives the same points on every machine.
 
+use crate::random::splitmix64;
 use nalgebra::DVector;
 
 /// Half-width of the multi-start box in θ for log-scaled parameters (a decade).
@@ -18,15 +19,6 @@ pub const LIN_SPAN: f64 = 1.0;
 const PRIMES: [u64; 24] = [
     2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89,
 ];
-
-/// SplitMix64: a tiny, well-mixed, portable generator for seeds.
-pub fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
 
 /// Radical inverse of `i` in base `b` (the Halton coordinate).
 fn radical_inverse(mut i: u64, b: u64) -> f64 {

@@ -79,26 +79,15 @@ fn median(v: &mut [f64]) -> f64 {
 mod tests {
     use super::*;
 
-    fn gauss(seed: &mut u64) -> f64 {
-        let mut next = || {
-            *seed = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = *seed;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        };
-        let (a, b) = (next(), next());
-        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-    }
+    use crate::random::SplitMix64;
 
     #[test]
     fn recovers_white_noise_on_a_smooth_signal() {
-        let mut seed = 7;
+        let mut rng = SplitMix64(7);
         let x: Vec<Option<f64>> = (0..4000)
             .map(|i| {
                 let t = i as f64 * 1e-3;
-                Some(0.02 + 0.06 * t + 0.01 * (3.0 * t).sin() + 5e-6 * gauss(&mut seed))
+                Some(0.02 + 0.06 * t + 0.01 * (3.0 * t).sin() + 5e-6 * rng.normal())
             })
             .collect();
         let s = estimate_sigma(&x).unwrap();

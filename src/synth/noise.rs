@@ -6,15 +6,7 @@
 //! Every sensor draws from its own stream ([`Rng::stream`]), so that changing one
 //! sensor's settings (or dropping its column) leaves the noise of the others unchanged.
 
-/// SplitMix64: one step of its state and the mixed output.
-#[inline]
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use crate::random::splitmix64;
 
 /// xoshiro256** with a Box–Muller normal generator on top.
 #[derive(Debug, Clone)]
@@ -83,19 +75,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn splitmix_and_xoshiro_match_their_reference_outputs() {
-        // SplitMix64 from seed 1234567 (reference values of the published algorithm).
-        let mut sm = 1234567u64;
-        let want = [
-            6457827717110365317u64,
-            3203168211198807973,
-            9817491932198370423,
-            4593380528125082431,
-            16408922859458223821,
-        ];
-        for w in want {
-            assert_eq!(splitmix64(&mut sm), w);
-        }
+    fn xoshiro_matches_its_reference_outputs() {
         // xoshiro256** from state [1, 2, 3, 4] (reference implementation's outputs).
         let mut r = Rng {
             s: [1, 2, 3, 4],

@@ -9,25 +9,8 @@ use pneuhyd::record::sim_trace;
 use pneuhyd::simulate::{sample_times, simulate, Chambers, SimOptions, Start};
 use pneuhyd::trace::Trace;
 
-/// SplitMix64 with Box–Muller normals.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    pub fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    pub fn normal(&mut self) -> f64 {
-        let (a, b) = (self.uniform(), self.uniform());
-        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-    }
-}
+/// SplitMix64 with Box–Muller normals: the crate's own generator.
+pub use pneuhyd::random::SplitMix64 as Rng;
 
 /// Sensor noise levels (standard deviations): a 10 µm position sensor and pressure
 /// transducers with 2 kPa (20 mbar) noise.
