@@ -2,9 +2,10 @@
 //! CSV a `profile` law points to. Every error names the file, the table and the key.
 
 use crate::error::InputError;
+use crate::error::SimError;
 use crate::law::{Law, SeqStep, StopTrigger, Trigger};
 use crate::params::{one_line, suggest, Rig};
-use crate::simulate::{sample_times, Chambers, Start};
+use crate::simulate::{sample_times, simulate, Chambers, SimOptions, SimResult, Start};
 use std::path::{Path, PathBuf};
 
 /// The `[run]` table.
@@ -270,6 +271,12 @@ impl Experiment {
             run,
             profile_path,
         })
+    }
+
+    /// Runs the experiment on `rig` as the rig would: its law from its start, sampled at
+    /// its rate up to `t_end`.
+    pub fn simulate(&self, rig: &Rig, opts: &SimOptions) -> Result<SimResult, SimError> {
+        simulate(rig, &self.law, self.run.start(), &self.run.times(), opts)
     }
 
     /// Checks the experiment against a rig.

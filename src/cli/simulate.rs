@@ -4,7 +4,7 @@ use super::{CmdResult, RigArgs};
 use crate::error::Error;
 use crate::experiment::Experiment;
 use crate::record::sim_trace;
-use crate::simulate::{simulate, SimOptions};
+use crate::simulate::SimOptions;
 use crate::trace::write_trace;
 use clap::Args;
 use std::path::PathBuf;
@@ -48,8 +48,7 @@ pub fn run(a: SimulateArgs) -> CmdResult {
         rtol: a.rtol,
         ..Default::default()
     };
-    let res =
-        simulate(&rig, &exp.law, exp.run.start(), &exp.run.times(), &opts).map_err(Error::Sim)?;
+    let res = exp.simulate(&rig, &opts).map_err(Error::Sim)?;
     let trace = sim_trace(
         &a.out.display().to_string(),
         &rig,

@@ -2,7 +2,6 @@ use super::*;
 use crate::experiment::Run;
 use crate::model::Chambers;
 use crate::scenarios::s2_law;
-use crate::simulate::simulate;
 use crate::trace::format_trace;
 
 fn experiment(law: Law, y0: f64, valve: i8, t_end: f64) -> Experiment {
@@ -96,14 +95,7 @@ fn ideal_sensors_without_effects_give_the_simulation() {
     let rig = Rig::reference();
     let exp = s2_short();
     let tr = synthesize(&rig, &exp, &SynthOptions::ideal()).unwrap();
-    let res = simulate(
-        &rig,
-        &exp.law,
-        exp.run.start(),
-        &exp.run.times(),
-        &SimOptions::default(),
-    )
-    .unwrap();
+    let res = exp.simulate(&rig, &SimOptions::default()).unwrap();
     for (k, x) in res.samples.x.iter().enumerate() {
         assert_eq!(tr.position[k], x[Y]);
         assert_eq!(tr.p_h2.as_ref().unwrap()[k], Some(x[PH2]));
@@ -195,14 +187,7 @@ fn sensor_delay_shifts_the_readings_and_the_stop() {
         ..SynthOptions::ideal()
     };
     let tr = synthesize(&rig, &exp, &opts).unwrap();
-    let res = simulate(
-        &rig,
-        &exp.law,
-        exp.run.start(),
-        &exp.run.times(),
-        &SimOptions::default(),
-    )
-    .unwrap();
+    let res = exp.simulate(&rig, &SimOptions::default()).unwrap();
     for k in 0..tr.len() {
         let want = res.samples.x[k.saturating_sub(4)][Y];
         assert!((tr.position[k] - want).abs() < 1e-8, "k {k}");
@@ -210,14 +195,7 @@ fn sensor_delay_shifts_the_readings_and_the_stop() {
     }
     // With the sensor stop the controller sees the crossing d late.
     let exp = s2_short();
-    let direct = simulate(
-        &rig,
-        &exp.law,
-        exp.run.start(),
-        &exp.run.times(),
-        &SimOptions::default(),
-    )
-    .unwrap();
+    let direct = exp.simulate(&rig, &SimOptions::default()).unwrap();
     let em = emulate(&rig, &exp, &opts).unwrap();
     assert_eq!(em.fires.len(), 1);
     let t_op = direct.t_stop.unwrap();
@@ -235,16 +213,11 @@ fn spool_lag_tends_to_the_direct_run_and_its_stop_is_consistent() {
     let rig = Rig::reference();
     let exp = s2_short();
     let direct = emulate(&rig, &exp, &SynthOptions::ideal()).unwrap();
-    let t_op = simulate(
-        &rig,
-        &exp.law,
-        exp.run.start(),
-        &exp.run.times(),
-        &SimOptions::default(),
-    )
-    .unwrap()
-    .t_stop
-    .unwrap();
+    let t_op = exp
+        .simulate(&rig, &SimOptions::default())
+        .unwrap()
+        .t_stop
+        .unwrap();
     let tiny = emulate(
         &rig,
         &exp,
