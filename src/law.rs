@@ -590,16 +590,7 @@ mod tests {
 
     #[test]
     fn positioning_stop_ramps_from_current_opening() {
-        let law = Law::Positioning {
-            u_p: 0.75,
-            t_a: 0.1,
-            t_r: 1.0,
-            u_f: 0.1,
-            t_f: 1.2,
-            y_op: 0.13,
-            tol: 5e-5,
-            t_c: 0.03,
-        };
+        let law = crate::scenarios::s2_law();
         let mut st = LawState::new(&law, 1);
         assert_eq!(st.position_triggers(), vec![(0, 0.13 - 5e-5)]);
         assert!(!st.fire_due(0.5, 0.05));

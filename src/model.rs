@@ -569,45 +569,50 @@ mod tests {
         assert!(da > 0.0 && db < 0.0 && (da + db).abs() < 1e-12 * da);
     }
 
+    /// The analytic Jacobian and throttle derivative of `m` against central differences,
+    /// at every sample state and three openings.
+    fn assert_jacobian_matches_finite_differences(m: &Model) {
+        let valve = m.valve;
+        for x in sample_states() {
+            for &u in &[0.0, 0.37, 1.0] {
+                let (j, f_u) = m.jacobian(u, Motion::Free, &x);
+                let scale = State::new(1e-3, 1e-3, 1e5, 1e5, 1e5, 1e5);
+                for k in 0..6 {
+                    let h = 1e-6 * scale[k];
+                    let mut xp = x;
+                    let mut xm = x;
+                    xp[k] += h;
+                    xm[k] -= h;
+                    let col =
+                        (m.rhs(u, Motion::Free, &xp) - m.rhs(u, Motion::Free, &xm)) / (2.0 * h);
+                    for i in 0..6 {
+                        let (want, got) = (col[i], j[(i, k)]);
+                        let tol = 1e-5 * want.abs().max(1e-6 * j.row(i).abs().max());
+                        assert!(
+                            (got - want).abs() <= tol,
+                            "valve {valve} u {u} J[{i},{k}] = {got}, fd {want}, x = {x:?}"
+                        );
+                    }
+                }
+                let h = 1e-7;
+                let du =
+                    (m.rhs(u + h, Motion::Free, &x) - m.rhs(u - h, Motion::Free, &x)) / (2.0 * h);
+                for i in 0..6 {
+                    assert!(
+                        (du[i] - f_u[i]).abs() <= 1e-6 * du[i].abs().max(1e-9),
+                        "valve {valve} u {u} f_u[{i}]"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn jacobian_matches_finite_differences() {
         for valve in [1i8, -1] {
             let mut rig = Rig::reference();
             rig.f_c = 15.0;
-            let m = Model::new(rig, valve);
-            for x in sample_states() {
-                for &u in &[0.0, 0.37, 1.0] {
-                    let (j, f_u) = m.jacobian(u, Motion::Free, &x);
-                    let scale = State::new(1e-3, 1e-3, 1e5, 1e5, 1e5, 1e5);
-                    for k in 0..6 {
-                        let h = 1e-6 * scale[k];
-                        let mut xp = x;
-                        let mut xm = x;
-                        xp[k] += h;
-                        xm[k] -= h;
-                        let col =
-                            (m.rhs(u, Motion::Free, &xp) - m.rhs(u, Motion::Free, &xm)) / (2.0 * h);
-                        for i in 0..6 {
-                            let want = col[i];
-                            let got = j[(i, k)];
-                            let tol = 1e-5 * want.abs().max(1e-6 * j.row(i).abs().max());
-                            assert!(
-                                (got - want).abs() <= tol,
-                                "valve {valve} u {u} J[{i},{k}] = {got}, fd {want}, x = {x:?}"
-                            );
-                        }
-                    }
-                    let h = 1e-7;
-                    let du = (m.rhs(u + h, Motion::Free, &x) - m.rhs(u - h, Motion::Free, &x))
-                        / (2.0 * h);
-                    for i in 0..6 {
-                        assert!(
-                            (du[i] - f_u[i]).abs() <= 1e-6 * du[i].abs().max(1e-9),
-                            "f_u[{i}]"
-                        );
-                    }
-                }
-            }
+            assert_jacobian_matches_finite_differences(&Model::new(rig, valve));
         }
     }
 
@@ -617,34 +622,7 @@ mod tests {
             let mut rig = Rig::reference();
             rig.f_c = 15.0;
             let m = Model::new(rig, valve).with_air(EntrainedAir::for_rig(0.004, &rig));
-            for x in sample_states() {
-                for &u in &[0.0, 0.37, 1.0] {
-                    let (j, f_u) = m.jacobian(u, Motion::Free, &x);
-                    for k in 0..6 {
-                        let h = 1e-6 * [1e-3, 1e-3, 1e5, 1e5, 1e5, 1e5][k];
-                        let mut xp = x;
-                        let mut xm = x;
-                        xp[k] += h;
-                        xm[k] -= h;
-                        let col =
-                            (m.rhs(u, Motion::Free, &xp) - m.rhs(u, Motion::Free, &xm)) / (2.0 * h);
-                        for i in 0..6 {
-                            let (want, got) = (col[i], j[(i, k)]);
-                            let tol = 1e-5 * want.abs().max(1e-6 * j.row(i).abs().max());
-                            assert!(
-                                (got - want).abs() <= tol,
-                                "valve {valve} u {u} J[{i},{k}] = {got}, fd {want}, x = {x:?}"
-                            );
-                        }
-                    }
-                    let h = 1e-7;
-                    let du = (m.rhs(u + h, Motion::Free, &x) - m.rhs(u - h, Motion::Free, &x))
-                        / (2.0 * h);
-                    for i in 0..6 {
-                        assert!((du[i] - f_u[i]).abs() <= 1e-6 * du[i].abs().max(1e-9));
-                    }
-                }
-            }
+            assert_jacobian_matches_finite_differences(&m);
         }
     }
 

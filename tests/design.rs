@@ -458,6 +458,29 @@ enum Cmd {
     Design(cli_design::DesignArgs),
 }
 
+/// `pneuhyd design` from 0.02 m to `y_op` (tol 50 µm, t_c 30 ms, horizon 2 s) into
+/// `out`, with `extra` flags.
+fn design_argv<'a>(y_op: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "pneuhyd",
+        "design",
+        "--y0",
+        "0.02",
+        "--y-op",
+        y_op,
+        "--tol",
+        "5e-5",
+        "--t-c",
+        "0.03",
+        "--horizon",
+        "2",
+        "--out",
+        out,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
 fn parse(args: &[&str]) -> cli_design::DesignArgs {
     let Cmd::Design(a) = Cli::try_parse_from(args)
         .unwrap_or_else(|e| panic!("{e}"))
@@ -472,45 +495,30 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
     let rig = p("rig.toml");
     std::fs::write(&rig, "[rig]\nc_eta = 300\n").unwrap();
     let (toml, json, svg) = (p("DESIGN.toml"), p("DESIGN.json"), p("design.svg"));
-    let a = parse(&[
-        "pneuhyd",
-        "design",
-        "--rig",
-        &rig,
-        "--set",
-        "m_r=5.0",
-        "--y0",
-        "0.02",
-        "--y-op",
+    let a = parse(&design_argv(
         "0.13",
-        "--tol",
-        "5e-5",
-        "--t-c",
-        "0.03",
-        "--horizon",
-        "2",
-        "--out",
         &toml,
-        "--report",
-        &json,
-        "--plot",
-        &svg,
-        "--spread",
-        SPREAD,
-        "--baseline",
-        "--monte-carlo",
-        "20",
-    ]);
+        &[
+            "--rig",
+            &rig,
+            "--set",
+            "m_r=5.0",
+            "--report",
+            &json,
+            "--plot",
+            &svg,
+            "--spread",
+            SPREAD,
+            "--baseline",
+            "--monte-carlo",
+            "20",
+        ],
+    ));
     assert_eq!(cli_design::run(a).unwrap(), 0);
     let exp = Experiment::from_file(std::path::Path::new(&toml)).unwrap();
-    let r = simulate(
-        &Rig::reference(),
-        &exp.law,
-        exp.run.start(),
-        &exp.run.times(),
-        &SimOptions::default(),
-    )
-    .unwrap();
+    let r = exp
+        .simulate(&Rig::reference(), &SimOptions::default())
+        .unwrap();
     assert!((r.final_state[Y] - 0.13).abs() <= 5e-5);
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -521,68 +529,23 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
 
     // Infeasible: exit 2, one message, no output file.
     let bad = p("BAD.toml");
-    let a = parse(&[
-        "pneuhyd",
-        "design",
-        "--y0",
-        "0.02",
-        "--y-op",
-        "0.7",
-        "--tol",
-        "5e-5",
-        "--t-c",
-        "0.03",
-        "--horizon",
-        "2",
-        "--out",
-        &bad,
-    ]);
+    let a = parse(&design_argv("0.7", &bad, &[]));
     let e = cli_design::run(a).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains("stroke"), "{e}");
     assert!(!std::path::Path::new(&bad).exists());
     // Bad flags name the flag.
-    let a = parse(&[
-        "pneuhyd",
-        "design",
-        "--y0",
-        "0.02",
-        "--y-op",
-        "0.13",
-        "--tol",
-        "5e-5",
-        "--t-c",
-        "0.03",
-        "--horizon",
-        "2",
-        "--out",
-        &bad,
-        "--spread",
-        "c_etta=0.1",
-    ]);
+    let a = parse(&design_argv("0.13", &bad, &["--spread", "c_etta=0.1"]));
     let e = cli_design::run(a).unwrap_err();
     assert!(
         e.to_string().contains("--spread") && e.to_string().contains("c_eta"),
         "{e}"
     );
-    let a = parse(&[
-        "pneuhyd",
-        "design",
-        "--y0",
-        "0.02",
-        "--y-op",
+    let a = parse(&design_argv(
         "0.13",
-        "--tol",
-        "5e-5",
-        "--t-c",
-        "0.03",
-        "--horizon",
-        "2",
-        "--out",
         &bad,
-        "--robust",
-        &p("missing.json"),
-    ]);
+        &["--robust", &p("missing.json")],
+    ));
     assert!(cli_design::run(a)
         .unwrap_err()
         .to_string()
