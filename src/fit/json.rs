@@ -10,7 +10,7 @@
 //! sorted too, floats are written by the shortest round-trip algorithm, and nothing
 //! time- or thread-dependent is recorded. The same inputs give the same bytes.
 
-use super::FitOutcome;
+use super::outcome::FitOutcome;
 use crate::error::InputError;
 use serde::{Deserialize, Deserializer};
 use std::collections::BTreeMap;

@@ -808,7 +808,10 @@ where
 /// Result of [`levenberg_marquardt`]: everything the uncertainty analysis and the reports
 /// need, so that no caller has to dig in argmin's state.
 #[derive(Debug, Clone)]
-pub struct LmReport {
+pub struct LmReport<P> {
+    /// The problem, handed back (as argmin's `OptimizationResult` does), so a caller
+    /// that gave it away can map the solution back through it.
+    pub problem: P,
     /// The best (last accepted) parameters.
     pub x: DVector<f64>,
     /// Residual vector at `x`.
@@ -840,14 +843,14 @@ pub fn levenberg_marquardt<P>(
     problem: P,
     x0: DVector<f64>,
     opts: &LmOptions,
-) -> Result<LmReport, Error>
+) -> Result<LmReport<P>, Error>
 where
     P: Operator<Param = DVector<f64>, Output = DVector<f64>>
         + Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
 {
     let solver = LevenbergMarquardt::new(opts)?;
     let max_iters = opts.max_iters;
-    let res = Executor::new(problem, solver)
+    let mut res = Executor::new(problem, solver)
         .configure(|s: LmState| s.param(x0).max_iters(max_iters))
         .run()?;
     let counts = &res.problem().counts;
@@ -878,12 +881,15 @@ where
         },
         s => s.text(),
     };
+    let iterations = state.get_iter();
+    let problem = res.problem.take_problem().ok_or_else(|| bug("problem"))?;
     Ok(LmReport {
+        problem,
         x,
         cost: 0.5 * residual.norm_squared(),
         residual,
         jacobian,
-        iterations: state.get_iter(),
+        iterations,
         n_residual_evals,
         n_jacobian_evals,
         converged,

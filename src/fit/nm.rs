@@ -9,7 +9,7 @@
 //! until a restart gains less than `1e-3·s²` (at most 6 runs).
 
 use super::problem::{Evaluator, FAILED_COST, Y0_UNIT};
-use super::RunResult;
+use super::search::RunResult;
 use argmin::core::{CostFunction, Error, Executor, State, TerminationReason};
 use argmin::solver::neldermead::NelderMead;
 use nalgebra::DVector;

@@ -323,25 +323,8 @@ impl Setup {
         if traces.is_empty() {
             return Err(InputError::new("no trace to fit"));
         }
-        if !(opts.rtol > 0.0 && opts.rtol < 0.1) {
-            return Err(InputError::new(format!(
-                "--rtol {}: must lie in (0, 0.1)",
-                opts.rtol
-            )));
-        }
-        for (name, s) in noise {
-            let ok = FIT_CHANNELS.iter().any(|c| c.name() == name);
-            if !ok {
-                return Err(InputError::new(format!(
-                    "--noise: '{name}' is not a fitted channel (position, p_h1, p_h2, p_p1, p_p2)"
-                )));
-            }
-            if !(*s > 0.0 && s.is_finite()) {
-                return Err(InputError::new(format!(
-                    "--noise {name}={s}: the noise level must be a finite number > 0"
-                )));
-            }
-        }
+        // The settings on their own (tolerance, noise levels, ...) were checked by
+        // `FitSettings::validate`; what needs the rig is checked here.
         let mut warnings = vec![];
         let mut params: Vec<FreeParam> = vec![];
         for name in free {

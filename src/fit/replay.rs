@@ -108,7 +108,7 @@ pub fn replay(rig: &Rig, trace: &Trace, y0: f64) -> Result<SimResult, SimError> 
         trace,
         y0,
         &SimOptions {
-            rtol: super::DEFAULT_FIT_RTOL,
+            rtol: super::settings::DEFAULT_FIT_RTOL,
             ..Default::default()
         },
     )

@@ -2,7 +2,7 @@
 //! 95% interval, unit), RMSE per trace and channel against the noise level, the work
 //! done, and the warnings.
 
-use super::{FitOutcome, TraceFit};
+use super::outcome::{FitOutcome, TraceFit};
 use std::fmt::Write;
 
 fn num(v: f64) -> String {
@@ -147,7 +147,7 @@ pub fn plot_fit(
     const PRESSURES: [Channel; 4] = [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2];
     let mut models = vec![];
     for (tr, f) in traces.iter().zip(fits) {
-        models.push(super::replay(fitted, tr, f.y0)?);
+        models.push(super::replay::replay(fitted, tr, f.y0)?);
     }
     let cols = 4;
     svg_grid(path, traces.len(), cols, (520, 300), |i, area| {

@@ -1,0 +1,197 @@
+//! What the optimum is worth: a precise Jacobian there, the covariance and its intervals
+//! (each checked against the likelihood along the parameter), and the warnings about the
+//! parameters (identifiability, bounds, convergence, misfit).
+
+use super::outcome::ParamEstimate;
+use super::problem::{EvalError, Evaluator, Nominal, Setup};
+use super::profile;
+use super::search::RunResult;
+use super::settings::FitSettings;
+use super::uncertainty::{self, Uncertainty};
+use crate::error::{Error, InputError};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
+
+/// Relative tolerance of the runs behind the final Jacobian (the covariance). The
+/// derivative of the discrete solution differs from the exact one by up to `~1e4·rtol`
+/// relative on the lightly damped oil-column dynamics (measured on the test traces: 1.5e-3
+/// at 1e-7, 1.6e-4 at 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6; central
+/// differences remove the truncation error of forward ones (the ringing after a lock
+/// makes the second derivative in `ln e_oil` large).
+pub const FINAL_RTOL: f64 = 1e-10;
+
+/// Central-difference step in θ of the final Jacobian.
+pub const FINAL_FD_STEP: f64 = 1e-4;
+
+/// Residual variance (in units of the noise variance) above which the fit warns that the
+/// model does not explain the data. A right model gives 1 within the accuracy of the
+/// noise estimates: each robust σ is good to about 3% (2000 samples), so the variance
+/// pooled over a fit's channels to about 1.5%.
+pub const MISFIT_VARIANCE: f64 = 1.1;
+
+/// The optimum, assessed.
+pub(crate) struct Assessment {
+    /// The tight-tolerance run at the optimum (its states give the per-trace quality).
+    pub nominal: Arc<Nominal>,
+    /// Covariance, standard errors, correlations and degrees of freedom.
+    pub u: Uncertainty,
+    /// The fitted parameters with their intervals, by name.
+    pub params: BTreeMap<String, ParamEstimate>,
+    /// Intervals whose linear approximation failed the likelihood check.
+    pub interval_warnings: Vec<String>,
+    /// Values of the free parameters, natural units, in `setup.free` order.
+    pub values: Vec<f64>,
+    /// Their 95% intervals, natural units.
+    pub ci95: Vec<(f64, f64)>,
+}
+
+/// Uncertainty at the optimum `win` from a precise Jacobian: central differences of
+/// frozen runs on a tight-tolerance nominal run (accurate to ~1e-6, see [`FINAL_RTOL`]).
+pub(crate) fn assess(
+    setup: &Setup,
+    win: &RunResult,
+    settings: &FitSettings,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Assessment, Error> {
+    let nf = setup.free.len();
+    let mut final_setup = setup.clone();
+    final_setup.opts.rtol = settings.rtol.min(FINAL_RTOL);
+    let ev = Evaluator::new(&final_setup, sims, progress);
+    let fail = |e: EvalError| {
+        Error::Input(InputError::new(format!(
+            "the optimum cannot be replayed at rtol {:e}: {e}",
+            final_setup.opts.rtol
+        )))
+    };
+    let nominal = ev.nominal(&win.theta).map_err(fail)?;
+    let jac = ev
+        .jacobian_full(&win.theta, true, FINAL_FD_STEP)
+        .map_err(fail)?;
+    let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
+    let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);
+    // Check each linearised interval against the likelihood along the parameter (on the
+    // search tolerance, whose residuals are consistent with each other).
+    let ev_work = Evaluator::new(setup, sims, progress);
+    let r_work = ev_work.residuals(&win.theta).map_err(fail)?;
+    let t = uncertainty::t_quantile_975(u.dof);
+    let checks: Vec<profile::Checked> = (0..nf)
+        .into_par_iter()
+        .filter(|_| u.s2.is_finite())
+        .map(|i| {
+            // Each check has its own evaluator: a shared cache would make the number of
+            // simulations depend on how the threads interleave.
+            let ev = Evaluator::new(setup, sims, progress);
+            profile::check_interval(&ev, &win.theta, &r_work, u.s2, &jac, i, u.stderr[i], t)
+        })
+        .collect();
+    let mut params = BTreeMap::new();
+    let mut interval_warnings = vec![];
+    let mut values = vec![];
+    let mut ci95 = vec![];
+    for (i, p) in setup.free.iter().enumerate() {
+        let th = win.theta[i];
+        let se = u.stderr[i];
+        let linear = profile::Checked {
+            lo: f64::NAN,
+            hi: f64::NAN,
+            linear_ok: true,
+            open: [false; 2],
+            evaluations: 0,
+        };
+        let c = checks.get(i).unwrap_or(&linear);
+        let linear_used = c.linear_ok || !u.s2.is_finite();
+        let (lo, hi) = if linear_used {
+            uncertainty::ci95(th, se, u.dof)
+        } else {
+            (c.lo, c.hi)
+        };
+        let ci = [p.from_theta(lo), p.from_theta(hi)];
+        let v = p.from_theta(th);
+        if !linear_used {
+            let open: Vec<&str> = [("lower", c.open[0]), ("upper", c.open[1])]
+                .iter()
+                .filter(|x| x.1)
+                .map(|x| x.0)
+                .collect();
+            interval_warnings.push(format!(
+                "the linearised 95% interval of {} is not reliable (the cost along {} is far \
+                 from quadratic); its interval [{:.6e}, {:.6e}] follows the likelihood along \
+                 the parameter instead{}",
+                p.name,
+                p.name,
+                ci[0],
+                ci[1],
+                if open.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        ", and reaches the {} bound: the data do not bound {} there",
+                        open.join(" and "),
+                        p.name
+                    )
+                }
+            ));
+        }
+        values.push(v);
+        ci95.push((ci[0], ci[1]));
+        params.insert(
+            p.name.clone(),
+            ParamEstimate {
+                value: v,
+                stderr: p.dvalue_dtheta(th).abs() * se,
+                ci95: ci,
+                unit: p.info.unit.to_string(),
+                start: p.start,
+                log_space: p.log,
+                stderr_fitted: se,
+                bounds: [p.bounds.0, p.bounds.1],
+                ci95_method: if linear_used { "linear" } else { "likelihood" }.into(),
+            },
+        );
+    }
+    Ok(Assessment {
+        nominal,
+        u,
+        params,
+        interval_warnings,
+        values,
+        ci95,
+    })
+}
+
+/// What the user should doubt about the parameters: poorly determined or correlated
+/// ones, values on a bound, a solver that did not converge, residuals above the noise.
+pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment) -> Vec<String> {
+    let mut warnings =
+        uncertainty::identifiability_warnings(&setup.theta_names(), &a.u, &a.values, &a.ci95);
+    for (i, p) in setup.free.iter().enumerate() {
+        let th = win.theta[i];
+        let w = 1e-6 * (p.hi - p.lo).abs().max(1.0);
+        if th <= p.lo + w || th >= p.hi - w {
+            let side = if th <= p.lo + w { "lower" } else { "upper" };
+            warnings.push(format!(
+                "{} = {:.6e} sits at its {side} bound: the best value may lie beyond it, \
+                 and its interval is not reliable; widen --bounds {}",
+                p.name,
+                p.from_theta(th),
+                p.name
+            ));
+        }
+    }
+    if !win.converged {
+        warnings.push(format!("the solver did not converge: {}", win.reason));
+    }
+    let s2 = a.u.s2;
+    if s2.is_finite() && s2 > MISFIT_VARIANCE {
+        warnings.push(format!(
+            "the residuals are {:.2} times the noise level (residual variance {s2:.3}): the \
+             model does not describe the data to the noise (an unmodelled effect, or noise \
+             that is not white); the intervals are scaled by it but assume the model is right",
+            s2.sqrt()
+        ));
+    }
+    warnings
+}

@@ -1,0 +1,182 @@
+//! The result of a fit as FIT.json holds it: [`FitOutcome`] and its parts. Plain data,
+//! serialised and read back by [`super::json`]; nothing here computes.
+
+use super::assess::{FINAL_FD_STEP, FINAL_RTOL};
+use super::json::nullable;
+use super::problem::{self, Setup};
+use super::settings::FitSettings;
+use std::collections::BTreeMap;
+
+/// One fitted parameter.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ParamEstimate {
+    /// Fitted value (natural units).
+    pub value: f64,
+    /// Standard error in natural units (first order: `|dvalue/dθ|·stderr_θ`; for a
+    /// log-scaled parameter `value·stderr_θ`). `null`/NaN when not determined.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr: f64,
+    /// 95% confidence interval, computed in θ (`θ ± t₀.₉₇₅·stderr_θ`) and mapped back,
+    /// hence asymmetric for log-scaled parameters — unless the check of the linear
+    /// approximation failed, see `ci95_method`.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95: [f64; 2],
+    /// SI unit.
+    pub unit: String,
+    /// Start value of the fit.
+    pub start: f64,
+    /// Whether the parameter was fitted in log space.
+    pub log_space: bool,
+    /// Standard error in θ (log space: a relative error).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_fitted: f64,
+    /// Bounds used, natural units.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub bounds: [f64; 2],
+    /// How `ci95` was obtained: `"linear"` (from the covariance; checked against the
+    /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
+    /// are where the likelihood along the parameter, the others re-optimised to first
+    /// order, reaches the 95% level; clipped to the bounds).
+    pub ci95_method: String,
+}
+
+/// Correlation matrix of the fitted parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Correlation {
+    /// Parameter names, in the order of the rows.
+    pub names: Vec<String>,
+    /// Correlation coefficients.
+    #[serde(deserialize_with = "nullable::matrix")]
+    pub matrix: Vec<Vec<f64>>,
+}
+
+/// How the fitted model reproduces one trace.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TraceFit {
+    /// The trace's source (file path).
+    pub source: String,
+    /// Fitted initial position, m.
+    pub y0: f64,
+    /// Number of samples.
+    pub n_samples: usize,
+    /// Channel name → RMSE of model − measured, SI (m, Pa).
+    #[serde(deserialize_with = "nullable::map")]
+    pub rmse: BTreeMap<String, f64>,
+    /// Channel name → noise level σ used as weight, SI.
+    #[serde(deserialize_with = "nullable::map")]
+    pub noise: BTreeMap<String, f64>,
+    /// Standard error of `y0`, m.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub y0_stderr: f64,
+}
+
+/// A profile-likelihood interval of one parameter.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Profile {
+    /// Values of the parameter on the grid (natural units, ascending).
+    pub values: Vec<f64>,
+    /// `Δ = (‖r‖² − ‖r̂‖²)/s²` at each grid value, the others refitted.
+    #[serde(deserialize_with = "nullable::vec")]
+    pub delta: Vec<f64>,
+    /// Where `Δ <= 3.84` (95%), natural units; `null`/NaN on a side the grid did not close.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95: [f64; 2],
+}
+
+/// One start of a multi-start fit.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StartSummary {
+    /// Start values of the free parameters, natural units.
+    #[serde(deserialize_with = "nullable::vec")]
+    pub start: Vec<f64>,
+    /// Final values of the free parameters, natural units (`null` if the start failed).
+    #[serde(deserialize_with = "nullable::vec")]
+    pub values: Vec<f64>,
+    /// Final cost `½‖r‖²` (`null` if the start could not be simulated).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub cost: f64,
+    /// Whether the solver converged.
+    pub converged: bool,
+    /// Solver iterations.
+    pub iterations: u64,
+}
+
+/// The result of a fit (FIT.json).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FitOutcome {
+    /// Fitted parameters by name.
+    pub params: BTreeMap<String, ParamEstimate>,
+    /// Their correlation matrix.
+    pub correlation: Correlation,
+    /// RMSE of the position over all traces, m.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub rmse_position_m: f64,
+    /// Whether the solver met its convergence test.
+    pub converged: bool,
+    /// Why the solver stopped.
+    pub reason: String,
+    /// Per-trace fit quality.
+    pub traces: Vec<TraceFit>,
+    /// Per-trace quality on validation traces (not fitted; only their `y0` is).
+    pub validation: Vec<TraceFit>,
+    /// Everything the user should read before trusting the numbers.
+    pub warnings: Vec<String>,
+    /// Solver iterations of the winning start.
+    pub iterations: u64,
+    /// Simulations run in total (all starts, Jacobians, profiles).
+    pub simulations: u64,
+    /// The settings of the fit (effective bounds included).
+    pub settings: serde_json::Value,
+    /// pneuhyd version.
+    pub version: String,
+    /// The full fitted rig, every SPEC §3 name.
+    pub rig: BTreeMap<String, f64>,
+    /// Final cost `½ Σ ((model − measured)/σ)²`.
+    pub cost: f64,
+    /// Number of residuals (weighted samples).
+    pub n_residuals: usize,
+    /// Residual degrees of freedom `n − p` (p counts the `y0` of every trace too).
+    pub dof: usize,
+    /// Residual variance `s² = ‖r‖²/dof` in units of the noise variance: ≈ 1 when the
+    /// model explains the data to the noise level.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub residual_variance: f64,
+    /// Condition number of the column-scaled Jacobian.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub condition_number: f64,
+    /// Multi-start runs, in start order.
+    pub starts: Vec<StartSummary>,
+    /// Profile-likelihood intervals by name.
+    pub profiles: BTreeMap<String, Profile>,
+}
+
+/// The settings record of FIT.json: the effective settings (bounds resolved, traces
+/// named) and the numerical constants behind the numbers.
+pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> serde_json::Value {
+    let bounds: serde_json::Map<String, serde_json::Value> = setup
+        .free
+        .iter()
+        .map(|p| (p.name.clone(), serde_json::json!([p.bounds.0, p.bounds.1])))
+        .collect();
+    let noise: serde_json::Map<String, serde_json::Value> = s
+        .noise
+        .iter()
+        .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+        .collect();
+    serde_json::json!({
+        "free": setup.free.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
+        "bounds": bounds,
+        "method": s.method.name(),
+        "multistart": s.multistart.max(1),
+        "rtol": s.rtol,
+        "max_iters": s.max_iters,
+        "sensor_offsets": s.sensor_offsets,
+        "profile": s.profile,
+        "noise": noise,
+        "seed": s.seed,
+        "fd_step": problem::FD_STEP,
+        "final_rtol": s.rtol.min(FINAL_RTOL),
+        "final_fd_step": FINAL_FD_STEP,
+        "traces": setup.traces.iter().map(|t| t.source.clone()).collect::<Vec<_>>(),
+    })
+}

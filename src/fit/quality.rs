@@ -1,0 +1,129 @@
+//! How well a model run reproduces each trace: RMSE and noise level per channel, the
+//! position RMSE over all traces, and a warning for each channel not fitted to its noise.
+//! One computation for fitted traces ([`trace_fits`]) and validation traces
+//! ([`channel_stats`]), so both report the same statistic.
+
+use super::outcome::TraceFit;
+use super::problem::{Setup, TraceData, Y0_UNIT};
+use crate::model::State;
+use crate::trace::Channel;
+use nalgebra::DVector;
+use std::collections::BTreeMap;
+
+/// RMSE of a channel, in units of its noise level, above which the fit warns about that
+/// trace and channel.
+pub const MISFIT_RMSE: f64 = 1.25;
+
+/// RMSE of one channel of one trace.
+pub(crate) struct ChannelStat {
+    /// The channel.
+    pub channel: Channel,
+    /// RMSE of model − measured (sensor offset eliminated where it is), SI.
+    pub rmse: f64,
+    /// Noise level σ used as the channel's weight, SI.
+    pub sigma: f64,
+    /// Sum of squared raw residuals and their number (for pooled RMSEs).
+    pub sum_sq: f64,
+    /// Number of samples of the channel.
+    pub n: usize,
+}
+
+/// Per-channel statistics of trace `td` against model states `x` at its samples.
+pub(crate) fn channel_stats(td: &TraceData, x: &[State]) -> Vec<ChannelStat> {
+    td.channels
+        .iter()
+        .map(|ch| {
+            let d = ch.raw_residuals(x);
+            let sum_sq: f64 = d.iter().map(|v| v * v).sum();
+            ChannelStat {
+                channel: ch.channel,
+                rmse: (sum_sq / ch.idx.len() as f64).sqrt(),
+                sigma: ch.sigma,
+                sum_sq,
+                n: ch.idx.len(),
+            }
+        })
+        .collect()
+}
+
+/// The per-trace record of one trace from its channel statistics.
+pub(crate) fn trace_fit(
+    td: &TraceData,
+    stats: &[ChannelStat],
+    y0: f64,
+    y0_stderr: f64,
+) -> TraceFit {
+    TraceFit {
+        source: td.source.clone(),
+        y0,
+        n_samples: td.n_samples,
+        rmse: stats
+            .iter()
+            .map(|s| (s.channel.name().to_string(), s.rmse))
+            .collect::<BTreeMap<_, _>>(),
+        noise: stats
+            .iter()
+            .map(|s| (s.channel.name().to_string(), s.sigma))
+            .collect::<BTreeMap<_, _>>(),
+        y0_stderr,
+    }
+}
+
+/// Quality of a fit over its traces.
+pub(crate) struct Quality {
+    /// One record per trace, in trace order.
+    pub traces: Vec<TraceFit>,
+    /// RMSE of the position over all traces, m (NaN without a position channel).
+    pub rmse_position_m: f64,
+    /// A warning for every channel whose RMSE exceeds [`MISFIT_RMSE`] times its noise.
+    pub warnings: Vec<String>,
+}
+
+/// Quality of the fitted traces of `setup` at θ `theta`, from the model `states` of each
+/// trace; `stderr` are the θ standard errors (the `y0` ones follow the free parameters).
+pub(crate) fn trace_fits(
+    setup: &Setup,
+    states: &[Vec<State>],
+    theta: &DVector<f64>,
+    stderr: &DVector<f64>,
+) -> Quality {
+    let nf = setup.free.len();
+    let mut traces = vec![];
+    let mut warnings = vec![];
+    let (mut pos_sq, mut pos_n) = (0.0, 0usize);
+    for (k, td) in setup.traces.iter().enumerate() {
+        let stats = channel_stats(td, &states[k]);
+        for s in &stats {
+            if s.channel == Channel::Position {
+                pos_sq += s.sum_sq;
+                pos_n += s.n;
+            }
+            if s.rmse > MISFIT_RMSE * s.sigma {
+                warnings.push(format!(
+                    "{}: the {} residuals (RMSE {:.3e}) are {:.2} times its noise level \
+                     ({:.3e}): this channel is not fitted to the noise",
+                    td.source,
+                    s.channel.name(),
+                    s.rmse,
+                    s.rmse / s.sigma,
+                    s.sigma
+                ));
+            }
+        }
+        traces.push(trace_fit(
+            td,
+            &stats,
+            setup.y0_at(theta, k),
+            stderr[nf + k] * Y0_UNIT,
+        ));
+    }
+    Quality {
+        traces,
+        rmse_position_m: if pos_n > 0 {
+            (pos_sq / pos_n as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        warnings,
+    }
+}

@@ -1,0 +1,283 @@
+//! The search for the optimum: one solver run ([`solve`]) and the multi-start around it
+//! ([`search`]): every start gets a short probe run, the most promising continue to
+//! convergence, the lowest cost wins.
+
+use super::lm;
+use super::multistart;
+use super::nm;
+use super::outcome::StartSummary;
+use super::problem::{Evaluator, Setup};
+use super::settings::{FitSettings, Method};
+use crate::error::{Error, InputError};
+use nalgebra::DVector;
+use rayon::prelude::*;
+use std::sync::atomic::AtomicU64;
+
+/// Levenberg–Marquardt iterations of each multi-start probe run.
+pub const MULTISTART_PROBE_LM: usize = 15;
+
+/// Nelder–Mead iterations of each multi-start probe run.
+pub const MULTISTART_PROBE_NM: usize = 400;
+
+/// How many of the best probe runs are continued to convergence.
+pub const MULTISTART_FINISH: usize = 2;
+
+/// Result of one solver run.
+#[derive(Debug, Clone)]
+pub(crate) struct RunResult {
+    pub theta: DVector<f64>,
+    pub cost: f64,
+    pub converged: bool,
+    pub reason: String,
+    pub iterations: u64,
+}
+
+/// Relative cost-reduction tolerance of Levenberg–Marquardt for `m` residuals.
+///
+/// Near the optimum `cost ≈ m·s²/2`, and the predicted reduction of a step is
+/// `½·d²·s²` where `d` is the distance to the optimum in standard errors (Mahalanobis
+/// units, so correlations are accounted for). Stopping when both the actual and the
+/// predicted relative reductions are below `1e-4/m` therefore stops within about 0.01
+/// standard errors of the optimum: statistically exact, without chasing digits along
+/// directions the data do not determine (at most 1e-8, at least 1e-15).
+pub fn lm_ftol(m: usize) -> f64 {
+    (1e-3 / m.max(1) as f64).clamp(1e-15, 1e-8)
+}
+
+/// Runs the chosen solver from full θ `x0` on `ev` (its active coordinates).
+pub(crate) fn solve(
+    ev: Evaluator<'_>,
+    x0: &DVector<f64>,
+    method: Method,
+    max_iters: usize,
+) -> Result<RunResult, String> {
+    let limit = method.iteration_limit(max_iters);
+    match method {
+        Method::LevenbergMarquardt => {
+            let opts = lm::LmOptions {
+                max_iters: limit as u64,
+                ftol: lm_ftol(ev.setup.m),
+                lower: Some(ev.reduce(&ev.setup.lower())),
+                upper: Some(ev.reduce(&ev.setup.upper())),
+                max_step: Some(ev.reduce(&ev.setup.max_step())),
+                extrapolate: true,
+                ..Default::default()
+            };
+            let start = ev.reduce(x0);
+            let rep = lm::levenberg_marquardt(ev, start, &opts).map_err(|e| e.to_string())?;
+            Ok(RunResult {
+                theta: rep.problem.full(&rep.x),
+                cost: rep.cost,
+                converged: rep.converged,
+                reason: rep.reason,
+                iterations: rep.iterations,
+            })
+        }
+        Method::NelderMead => nm::nelder_mead(ev, x0, limit),
+    }
+}
+
+/// Every start of a search and how it ended.
+pub(crate) struct Search {
+    /// Start points (full θ), in start order.
+    pub starts: Vec<DVector<f64>>,
+    /// Their runs (a probe continued to convergence where it was among the best).
+    pub runs: Vec<Result<RunResult, String>>,
+    /// Index of the winning run.
+    pub best: usize,
+}
+
+impl Search {
+    /// The winning run.
+    pub fn winner(&self) -> &RunResult {
+        self.runs[self.best]
+            .as_ref()
+            .expect("the best run succeeded")
+    }
+
+    /// One summary per start, in natural units.
+    pub fn summaries(&self, setup: &Setup) -> Vec<StartSummary> {
+        let nf = setup.free.len();
+        let nat = |th: &DVector<f64>| -> Vec<f64> {
+            setup
+                .free
+                .iter()
+                .enumerate()
+                .map(|(i, p)| p.from_theta(th[i]))
+                .collect()
+        };
+        self.starts
+            .iter()
+            .zip(&self.runs)
+            .map(|(s, r)| match r {
+                Ok(r) => StartSummary {
+                    start: nat(s),
+                    values: nat(&r.theta),
+                    cost: r.cost,
+                    converged: r.converged,
+                    iterations: r.iterations,
+                },
+                Err(_) => StartSummary {
+                    start: nat(s),
+                    values: vec![f64::NAN; nf],
+                    cost: f64::NAN,
+                    converged: false,
+                    iterations: 0,
+                },
+            })
+            .collect()
+    }
+}
+
+/// Runs the search from the start `x0` (and `settings.multistart − 1` seeded points
+/// around it). Fails only when no start could be fitted at all.
+pub(crate) fn search(
+    setup: &Setup,
+    x0: &DVector<f64>,
+    settings: &FitSettings,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Search, Error> {
+    let boxes: Vec<(f64, f64)> = setup
+        .free
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let span = if p.log {
+                multistart::LOG_SPAN
+            } else {
+                multistart::LIN_SPAN
+            };
+            ((x0[i] - span).max(p.lo), (x0[i] + span).min(p.hi))
+        })
+        .collect();
+    let starts = multistart::start_points(x0, &boxes, settings.multistart.max(1), settings.seed);
+    // Multi-start in two stages: every start gets a short probe run; the most promising
+    // ones (lowest cost) then run to convergence. A single start runs to convergence.
+    let single = starts.len() == 1;
+    let budget = if single {
+        settings.max_iters
+    } else {
+        match settings.method {
+            Method::LevenbergMarquardt => MULTISTART_PROBE_LM,
+            Method::NelderMead => MULTISTART_PROBE_NM,
+        }
+    };
+    let mut runs: Vec<Result<RunResult, String>> = starts
+        .par_iter()
+        .map(|s| {
+            solve(
+                Evaluator::new(setup, sims, progress),
+                s,
+                settings.method,
+                budget,
+            )
+        })
+        .collect();
+    if !single {
+        finish_best(setup, settings, sims, progress, &mut runs);
+    }
+    // Best cost; ties go to the lower index.
+    let mut best: Option<usize> = None;
+    for (i, r) in runs.iter().enumerate() {
+        if let Ok(r) = r {
+            if r.cost.is_finite() && best.is_none_or(|b| r.cost < runs[b].as_ref().unwrap().cost) {
+                best = Some(i);
+            }
+        }
+    }
+    let Some(best) = best else {
+        let why = runs
+            .iter()
+            .find_map(|r| r.as_ref().err().cloned())
+            .unwrap_or_default();
+        return Err(Error::Input(InputError::new(format!(
+            "the fit failed: {why}"
+        ))));
+    };
+    Ok(Search { starts, runs, best })
+}
+
+/// Continues the [`MULTISTART_FINISH`] lowest-cost probe runs to convergence.
+fn finish_best(
+    setup: &Setup,
+    settings: &FitSettings,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+    runs: &mut [Result<RunResult, String>],
+) {
+    let cost = |i: usize| runs[i].as_ref().map_or(f64::NAN, |r| r.cost);
+    let mut order: Vec<usize> = (0..runs.len()).filter(|&i| cost(i).is_finite()).collect();
+    order.sort_by(|&a, &b| cost(a).total_cmp(&cost(b)).then(a.cmp(&b)));
+    let finish: Vec<usize> = order
+        .into_iter()
+        .take(MULTISTART_FINISH)
+        .filter(|&i| runs[i].as_ref().is_ok_and(|r| !r.converged))
+        .collect();
+    let finished: Vec<(usize, Result<RunResult, String>)> = finish
+        .par_iter()
+        .map(|&i| {
+            let probe = runs[i].as_ref().expect("finite cost: a run");
+            let r = solve(
+                Evaluator::new(setup, sims, progress),
+                &probe.theta,
+                settings.method,
+                settings.max_iters,
+            )
+            .map(|mut r| {
+                r.iterations += probe.iterations;
+                r
+            });
+            (i, r)
+        })
+        .collect();
+    for (i, r) in finished {
+        if r.is_ok() {
+            runs[i] = r;
+        }
+    }
+}
+
+/// Warns when another converged start ended at a clearly different point (more than 3
+/// standard errors away in some parameter) with a statistically indistinguishable cost:
+/// several minima the data cannot tell apart.
+pub(crate) fn multistart_warnings(
+    setup: &Setup,
+    search: &Search,
+    stderr: &DVector<f64>,
+) -> Vec<String> {
+    let (runs, best) = (&search.runs, search.best);
+    let mut w = vec![];
+    let b = search.winner();
+    let nf = setup.free.len();
+    let failed = runs.iter().filter(|r| r.is_err()).count();
+    if failed > 0 {
+        w.push(format!(
+            "{failed} of {} start points could not be simulated or fitted",
+            runs.len()
+        ));
+    }
+    let s2 = 2.0 * b.cost / setup.m.max(1) as f64;
+    for (i, r) in runs.iter().enumerate() {
+        let Ok(r) = r else { continue };
+        if i == best || !r.converged {
+            continue;
+        }
+        // Δ(‖r‖²)/s² below the 95% point of χ²₁: statistically as good.
+        let close = 2.0 * (r.cost - b.cost) <= 3.84 * s2.max(1e-300);
+        let far: Vec<&str> = (0..nf)
+            .filter(|&j| stderr[j].is_finite() && (r.theta[j] - b.theta[j]).abs() > 3.0 * stderr[j])
+            .map(|j| setup.free[j].name.as_str())
+            .collect();
+        if close && !far.is_empty() {
+            w.push(format!(
+                "start {i} converged to a different point (in {}) with an equally good fit \
+                 (cost {:.6e} vs {:.6e}): the minimum is not unique",
+                far.join(", "),
+                r.cost,
+                b.cost
+            ));
+        }
+    }
+    w
+}

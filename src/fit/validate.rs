@@ -1,0 +1,70 @@
+//! Validation traces: how well a fitted rig reproduces traces it was not fitted to.
+
+use super::outcome::TraceFit;
+use super::problem::{self, Evaluator, Setup, Y0_UNIT};
+use super::quality;
+use super::search::solve;
+use super::settings::{FitSettings, Method};
+use super::uncertainty;
+use crate::error::{Error, InputError};
+use crate::params::Rig;
+use crate::simulate::SimOptions;
+use crate::trace::Trace;
+use std::sync::atomic::AtomicU64;
+
+/// How well a fitted rig reproduces traces it was not fitted to: only each trace's `y0`
+/// is fitted (it is no rig parameter); RMSE and noise per channel as for fitted traces.
+pub fn validate_traces(
+    fitted: &Rig,
+    traces: &[Trace],
+    settings: &FitSettings,
+) -> Result<Vec<TraceFit>, Error> {
+    settings.validate().map_err(InputError::from)?;
+    let opts = SimOptions {
+        rtol: settings.rtol,
+        ..Default::default()
+    };
+    let failed = |e: problem::EvalError| Error::Input(InputError::new(format!("validation: {e}")));
+    let mut out = vec![];
+    for tr in traces {
+        // A fit of nothing but y0: every rig parameter fixed.
+        let (mut setup, _) = Setup::new_y0_only(fitted, tr, &settings.noise, opts)?;
+        if !settings.sensor_offsets {
+            setup
+                .traces
+                .iter_mut()
+                .for_each(|t| t.keep_absolute_pressures());
+        }
+        let sims = AtomicU64::new(0);
+        let x0 = setup.theta0();
+        Evaluator::new(&setup, &sims, None)
+            .nominal(&x0)
+            .map_err(failed)?;
+        let run = solve(
+            Evaluator::new(&setup, &sims, None),
+            &x0,
+            Method::LevenbergMarquardt,
+            0,
+        )
+        .map_err(|e| Error::Input(InputError::new(format!("validation: {e}"))))?;
+        let ev = Evaluator::new(&setup, &sims, None);
+        let nom = ev.nominal(&run.theta).map_err(failed)?;
+        let u = ev
+            .jacobian_full(&run.theta, false, problem::FD_STEP)
+            .ok()
+            .map(|j| {
+                // The eliminated pressure offsets cost degrees of freedom as in a fit.
+                let n_offsets = setup.traces.iter().map(|t| t.n_offsets()).sum();
+                uncertainty::with_eliminated(uncertainty::from_jacobian(&j, &nom.r), n_offsets)
+            });
+        let td = &setup.traces[0];
+        let stats = quality::channel_stats(td, &nom.states[0]);
+        out.push(quality::trace_fit(
+            td,
+            &stats,
+            setup.y0_at(&run.theta, 0),
+            u.map_or(f64::NAN, |u| u.stderr[0] * Y0_UNIT),
+        ));
+    }
+    Ok(out)
+}
