@@ -34,6 +34,7 @@
 //! radius-2 ball). Monte-Carlo draws are `θ̂ + L ξ`, `ξ ~ N(0, I)`.
 
 use crate::error::InputError;
+use crate::fit::{Correlation, FitOutcome};
 use crate::params::Rig;
 use nalgebra::{DMatrix, DVector};
 use std::path::Path;
@@ -128,10 +129,6 @@ pub fn parse_spread(spec: &str) -> Result<Vec<(String, f64)>, InputError> {
     Ok(out)
 }
 
-fn num(v: &serde_json::Value) -> Option<f64> {
-    v.as_f64().filter(|x| x.is_finite())
-}
-
 impl FitCovariance {
     /// Reads a FIT.json file (see the module docs for the interpretation).
     pub fn from_json_file(path: &Path) -> Result<FitCovariance, InputError> {
@@ -141,25 +138,27 @@ impl FitCovariance {
         FitCovariance::from_json_str(&text).map_err(|e| e.in_file(path))
     }
 
-    /// Parses FIT.json text.
+    /// Parses FIT.json text (through the fitter's one typed reader).
     pub fn from_json_str(text: &str) -> Result<FitCovariance, InputError> {
-        let doc: serde_json::Value = serde_json::from_str(text)
-            .map_err(|e| InputError::new(format!("malformed JSON: {e}")))?;
-        let Some(params) = doc.get("params").and_then(|p| p.as_object()) else {
+        let fit = crate::fit::json::parse_fit_json(text)?;
+        FitCovariance::from_fit(&fit)
+    }
+
+    /// The covariance of a fit's parameters: each parameter's standard error (or, without
+    /// one, its ci95 read as ±1.96 σ), in log space where the parameter is log-scaled, and
+    /// the correlation matrix (identity when the fit has none).
+    pub fn from_fit(fit: &FitOutcome) -> Result<FitCovariance, InputError> {
+        if fit.params.is_empty() {
             return Err(InputError::new(
-                "missing object 'params' (NAME: {value, stderr, ci95})",
-            ));
-        };
-        if params.is_empty() {
-            return Err(InputError::new(
-                "'params' is empty: the fit has no free parameter",
+                "'params' is missing or empty (NAME: {value, stderr, ci95}): the fit has no free parameter",
             ));
         }
+        let finite = |x: f64| Some(x).filter(|x| x.is_finite());
         let mut out = vec![];
-        for (name, entry) in params {
+        for (name, entry) in &fit.params {
             let info = Rig::info(name).map_err(|e| e.context("params"))?;
             let what = format!("params.{name}");
-            let value = entry.get("value").and_then(num).ok_or_else(|| {
+            let value = finite(entry.value).ok_or_else(|| {
                 InputError::new(format!("{what}: missing or non-numeric 'value'"))
             })?;
             let log = info.log_scale && value > 0.0;
@@ -168,13 +167,11 @@ impl FitCovariance {
                     "{what}: value {value} must be > 0 for this parameter"
                 )));
             }
-            let stderr = entry.get("stderr").and_then(num);
-            let ci = entry.get("ci95").and_then(|c| c.as_array()).and_then(|a| {
-                match (a.first().and_then(num), a.get(1).and_then(num)) {
-                    (Some(lo), Some(hi)) if hi >= lo => Some((lo, hi)),
-                    _ => None,
-                }
-            });
+            let stderr = finite(entry.stderr);
+            let ci = match (finite(entry.ci95[0]), finite(entry.ci95[1])) {
+                (Some(lo), Some(hi)) if hi >= lo => Some((lo, hi)),
+                _ => None,
+            };
             let sigma = match (stderr, ci) {
                 (Some(s), _) if s >= 0.0 => {
                     if log {
@@ -217,78 +214,7 @@ impl FitCovariance {
                 log,
             });
         }
-        let n = out.len();
-        let mut corr = DMatrix::<f64>::identity(n, n);
-        if let Some(c) = doc.get("correlation").filter(|c| !c.is_null()) {
-            let names: Vec<String> = c
-                .get("names")
-                .and_then(|v| v.as_array())
-                .ok_or_else(|| InputError::new("correlation: missing array 'names'"))?
-                .iter()
-                .map(|v| v.as_str().map(str::to_string))
-                .collect::<Option<_>>()
-                .ok_or_else(|| InputError::new("correlation: 'names' must be strings"))?;
-            let rows = c
-                .get("matrix")
-                .and_then(|v| v.as_array())
-                .ok_or_else(|| InputError::new("correlation: missing array 'matrix'"))?;
-            let m = names.len();
-            if rows.len() != m {
-                return Err(InputError::new(format!(
-                    "correlation: 'matrix' has {} rows for {m} names",
-                    rows.len()
-                )));
-            }
-            let mut idx = vec![];
-            for nm in &names {
-                let i = out.iter().position(|p| &p.name == nm).ok_or_else(|| {
-                    InputError::new(format!(
-                        "correlation: '{nm}' is not among the fitted params"
-                    ))
-                })?;
-                idx.push(i);
-            }
-            for (r, row) in rows.iter().enumerate() {
-                let row = row.as_array().filter(|a| a.len() == m).ok_or_else(|| {
-                    InputError::new(format!(
-                        "correlation: matrix row {} must have {m} numbers",
-                        r + 1
-                    ))
-                })?;
-                for (c, v) in row.iter().enumerate() {
-                    let v = num(v).ok_or_else(|| {
-                        InputError::new(format!(
-                            "correlation: matrix[{}][{}] is not a number",
-                            r + 1,
-                            c + 1
-                        ))
-                    })?;
-                    if v.abs() > 1.0 + 1e-9 {
-                        return Err(InputError::new(format!(
-                            "correlation: matrix[{}][{}] = {v} lies outside [-1, 1]",
-                            r + 1,
-                            c + 1
-                        )));
-                    }
-                    if r != c {
-                        corr[(idx[r], idx[c])] = v;
-                    }
-                }
-            }
-            for i in 0..n {
-                for j in 0..i {
-                    if (corr[(i, j)] - corr[(j, i)]).abs() > 1e-6 {
-                        return Err(InputError::new(format!(
-                            "correlation: matrix is not symmetric ({} / {})",
-                            out[i].name, out[j].name
-                        )));
-                    }
-                    let a = 0.5 * (corr[(i, j)] + corr[(j, i)]);
-                    corr[(i, j)] = a;
-                    corr[(j, i)] = a;
-                }
-            }
-        }
+        let corr = correlation_of(&fit.correlation, &out)?;
         let fit = FitCovariance {
             params: out,
             correlation: corr,
@@ -354,6 +280,73 @@ impl FitCovariance {
 }
 
 /// Corners of `{-1, 1}^k` in a fixed order (none for `k = 0`: no uncertain direction).
+/// The correlation matrix of `params` (in their order) from a fit's correlation record:
+/// checked to be square, within [-1, 1] and symmetric; identity when the record is empty.
+fn correlation_of(c: &Correlation, params: &[FitParam]) -> Result<DMatrix<f64>, InputError> {
+    let n = params.len();
+    let mut corr = DMatrix::<f64>::identity(n, n);
+    if c.names.is_empty() && c.matrix.is_empty() {
+        return Ok(corr);
+    }
+    let m = c.names.len();
+    if c.matrix.len() != m {
+        return Err(InputError::new(format!(
+            "correlation: 'matrix' has {} rows for {m} names",
+            c.matrix.len()
+        )));
+    }
+    let mut idx = vec![];
+    for nm in &c.names {
+        let i = params.iter().position(|p| &p.name == nm).ok_or_else(|| {
+            InputError::new(format!(
+                "correlation: '{nm}' is not among the fitted params"
+            ))
+        })?;
+        idx.push(i);
+    }
+    for (r, row) in c.matrix.iter().enumerate() {
+        if row.len() != m {
+            return Err(InputError::new(format!(
+                "correlation: matrix row {} must have {m} numbers",
+                r + 1
+            )));
+        }
+        for (col, &v) in row.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(InputError::new(format!(
+                    "correlation: matrix[{}][{}] is not a number",
+                    r + 1,
+                    col + 1
+                )));
+            }
+            if v.abs() > 1.0 + 1e-9 {
+                return Err(InputError::new(format!(
+                    "correlation: matrix[{}][{}] = {v} lies outside [-1, 1]",
+                    r + 1,
+                    col + 1
+                )));
+            }
+            if r != col {
+                corr[(idx[r], idx[col])] = v;
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..i {
+            if (corr[(i, j)] - corr[(j, i)]).abs() > 1e-6 {
+                return Err(InputError::new(format!(
+                    "correlation: matrix is not symmetric ({} / {})",
+                    params[i].name, params[j].name
+                )));
+            }
+            let a = 0.5 * (corr[(i, j)] + corr[(j, i)]);
+            corr[(i, j)] = a;
+            corr[(j, i)] = a;
+        }
+    }
+    Ok(corr)
+}
+
 fn corners(k: usize) -> Vec<Vec<f64>> {
     if k == 0 {
         return vec![];

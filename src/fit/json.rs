@@ -31,14 +31,20 @@ pub fn to_json_string(out: &FitOutcome) -> Result<String, InputError> {
         .map_err(|e| InputError::new(format!("cannot serialise the fit result: {e}")))
 }
 
-/// Reads a FIT.json written by [`write_fit_json`].
+/// Reads a FIT.json (the one typed reader of the format: `fit`, `design --robust` and
+/// the batch all go through it). Missing fields take their defaults (see
+/// [`super::outcome`]); a malformed file is an error naming the file.
 pub fn read_fit_json(path: &Path) -> Result<FitOutcome, InputError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| InputError::new(format!("{}: cannot read: {e}", path.display())))?;
-    serde_json::from_str(&text).map_err(|e| {
+    parse_fit_json(&text).map_err(|e| e.in_file(path))
+}
+
+/// Parses FIT.json text; see [`read_fit_json`].
+pub fn parse_fit_json(text: &str) -> Result<FitOutcome, InputError> {
+    serde_json::from_str(text).map_err(|e| {
         InputError::new(format!(
-            "{}: not a FIT.json: {}",
-            path.display(),
+            "not a FIT.json (malformed JSON or a field of the wrong type): {}",
             crate::params::one_line(&e.to_string())
         ))
     })
@@ -79,11 +85,62 @@ pub mod nullable {
             .collect())
     }
 
+    /// A value that may be `null`, read as its default.
+    pub fn or_default<'de, D: Deserializer<'de>, T: Deserialize<'de> + Default>(
+        d: D,
+    ) -> Result<T, D::Error> {
+        Ok(Option::<T>::deserialize(d)?.unwrap_or_default())
+    }
+
     /// A name → number map whose values may be `null`.
     pub fn map<'de, D: Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
         Ok(BTreeMap::<String, Option<f64>>::deserialize(d)?
             .into_iter()
             .map(|(k, v)| (k, f(v)))
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_minimal_hand_written_fit_reads_with_defaults() {
+        let f = parse_fit_json(
+            r#"{"params": {"c_eta": {"value": 250.0, "ci95": [200, 300]}}, "correlation": null}"#,
+        )
+        .unwrap();
+        let p = &f.params["c_eta"];
+        assert_eq!(p.value, 250.0);
+        assert!(p.stderr.is_nan() && p.start.is_nan());
+        assert_eq!(p.ci95, [200.0, 300.0]);
+        assert!(f.correlation.names.is_empty());
+        assert!(f.residual_variance.is_nan() && !f.converged);
+    }
+
+    #[test]
+    fn a_written_fit_reads_back_equal() {
+        let mut f = FitOutcome::default();
+        f.params.insert(
+            "e_oil".into(),
+            crate::fit::ParamEstimate {
+                value: 7e8,
+                stderr: f64::INFINITY,
+                ..Default::default()
+            },
+        );
+        f.cost = 12.5;
+        let back = parse_fit_json(&to_json_string(&f).unwrap()).unwrap();
+        assert_eq!(back.cost, 12.5);
+        assert_eq!(back.params["e_oil"].value, 7e8);
+        // JSON has no infinity: it is written as null and read back as NaN.
+        assert!(back.params["e_oil"].stderr.is_nan());
+    }
+
+    #[test]
+    fn wrong_types_are_an_error() {
+        let e = parse_fit_json(r#"{"params": {"c_eta": {"value": "abc"}}}"#).unwrap_err();
+        assert!(e.message.starts_with("not a FIT.json"), "{e}");
     }
 }

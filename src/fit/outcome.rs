@@ -1,5 +1,10 @@
 //! The result of a fit as FIT.json holds it: [`FitOutcome`] and its parts. Plain data,
 //! serialised and read back by [`super::json`]; nothing here computes.
+//!
+//! Reading is lenient: every field has a default (NaN for numbers, "none" for lists), so
+//! a FIT.json from an older version, or one a person wrote by hand with just `params`
+//! (`value` and `stderr` or `ci95`) and `correlation`, reads into the same type; whoever
+//! needs a field checks it (see `design`'s use of a fit's covariance).
 
 use super::assess::{FINAL_FD_STEP, FINAL_RTOL};
 use super::json::nullable;
@@ -9,8 +14,10 @@ use std::collections::BTreeMap;
 
 /// One fitted parameter.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ParamEstimate {
     /// Fitted value (natural units).
+    #[serde(deserialize_with = "nullable::f64")]
     pub value: f64,
     /// Standard error in natural units (first order: `|dvalue/dθ|·stderr_θ`; for a
     /// log-scaled parameter `value·stderr_θ`). `null`/NaN when not determined.
@@ -24,6 +31,7 @@ pub struct ParamEstimate {
     /// SI unit.
     pub unit: String,
     /// Start value of the fit.
+    #[serde(deserialize_with = "nullable::f64")]
     pub start: f64,
     /// Whether the parameter was fitted in log space.
     pub log_space: bool,
@@ -42,6 +50,7 @@ pub struct ParamEstimate {
 
 /// Correlation matrix of the fitted parameters.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Correlation {
     /// Parameter names, in the order of the rows.
     pub names: Vec<String>,
@@ -52,10 +61,12 @@ pub struct Correlation {
 
 /// How the fitted model reproduces one trace.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct TraceFit {
     /// The trace's source (file path).
     pub source: String,
     /// Fitted initial position, m.
+    #[serde(deserialize_with = "nullable::f64")]
     pub y0: f64,
     /// Number of samples.
     pub n_samples: usize,
@@ -72,6 +83,7 @@ pub struct TraceFit {
 
 /// A profile-likelihood interval of one parameter.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Profile {
     /// Values of the parameter on the grid (natural units, ascending).
     pub values: Vec<f64>,
@@ -85,6 +97,7 @@ pub struct Profile {
 
 /// One start of a multi-start fit.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct StartSummary {
     /// Start values of the free parameters, natural units.
     #[serde(deserialize_with = "nullable::vec")]
@@ -103,10 +116,12 @@ pub struct StartSummary {
 
 /// The result of a fit (FIT.json).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct FitOutcome {
     /// Fitted parameters by name.
     pub params: BTreeMap<String, ParamEstimate>,
-    /// Their correlation matrix.
+    /// Their correlation matrix (`null` is read as none).
+    #[serde(deserialize_with = "nullable::or_default")]
     pub correlation: Correlation,
     /// RMSE of the position over all traces, m.
     #[serde(deserialize_with = "nullable::f64")]
@@ -132,6 +147,7 @@ pub struct FitOutcome {
     /// The full fitted rig, every SPEC §3 name.
     pub rig: BTreeMap<String, f64>,
     /// Final cost `½ Σ ((model − measured)/σ)²`.
+    #[serde(deserialize_with = "nullable::f64")]
     pub cost: f64,
     /// Number of residuals (weighted samples).
     pub n_residuals: usize,
@@ -179,4 +195,93 @@ pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> serde_json::Val
         "final_fd_step": FINAL_FD_STEP,
         "traces": setup.traces.iter().map(|t| t.source.clone()).collect::<Vec<_>>(),
     })
+}
+
+const NAN2: [f64; 2] = [f64::NAN; 2];
+
+impl Default for ParamEstimate {
+    fn default() -> Self {
+        ParamEstimate {
+            value: f64::NAN,
+            stderr: f64::NAN,
+            ci95: NAN2,
+            unit: String::new(),
+            start: f64::NAN,
+            log_space: false,
+            stderr_fitted: f64::NAN,
+            bounds: NAN2,
+            ci95_method: String::new(),
+        }
+    }
+}
+
+impl Default for Correlation {
+    fn default() -> Self {
+        Correlation {
+            names: vec![],
+            matrix: vec![],
+        }
+    }
+}
+
+impl Default for TraceFit {
+    fn default() -> Self {
+        TraceFit {
+            source: String::new(),
+            y0: f64::NAN,
+            n_samples: 0,
+            rmse: BTreeMap::new(),
+            noise: BTreeMap::new(),
+            y0_stderr: f64::NAN,
+        }
+    }
+}
+
+impl Default for Profile {
+    fn default() -> Self {
+        Profile {
+            values: vec![],
+            delta: vec![],
+            ci95: NAN2,
+        }
+    }
+}
+
+impl Default for StartSummary {
+    fn default() -> Self {
+        StartSummary {
+            start: vec![],
+            values: vec![],
+            cost: f64::NAN,
+            converged: false,
+            iterations: 0,
+        }
+    }
+}
+
+impl Default for FitOutcome {
+    fn default() -> Self {
+        FitOutcome {
+            params: BTreeMap::new(),
+            correlation: Correlation::default(),
+            rmse_position_m: f64::NAN,
+            converged: false,
+            reason: String::new(),
+            traces: vec![],
+            validation: vec![],
+            warnings: vec![],
+            iterations: 0,
+            simulations: 0,
+            settings: serde_json::Value::Null,
+            version: String::new(),
+            rig: BTreeMap::new(),
+            cost: f64::NAN,
+            n_residuals: 0,
+            dof: 0,
+            residual_variance: f64::NAN,
+            condition_number: f64::NAN,
+            starts: vec![],
+            profiles: BTreeMap::new(),
+        }
+    }
 }
