@@ -49,7 +49,7 @@ pub struct ParamEstimate {
 }
 
 /// Correlation matrix of the fitted parameters.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct Correlation {
     /// Parameter names, in the order of the rows.
@@ -211,15 +211,6 @@ impl Default for ParamEstimate {
             stderr_fitted: f64::NAN,
             bounds: NAN2,
             ci95_method: String::new(),
-        }
-    }
-}
-
-impl Default for Correlation {
-    fn default() -> Self {
-        Correlation {
-            names: vec![],
-            matrix: vec![],
         }
     }
 }
