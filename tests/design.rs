@@ -7,7 +7,8 @@
 use pneuhyd::cli::design as cli_design;
 
 use clap::Parser;
-use pneuhyd::design::problem::{metrics, opening_history, Limits, Target, LOCK_SPEED};
+use pneuhyd::design::metrics::{metrics, opening_history};
+use pneuhyd::design::problem::{Limits, Target, LOCK_SPEED};
 use pneuhyd::design::uncertainty::parse_spread;
 use pneuhyd::design::{self, report, Design, DesignRequest, FitCovariance, Uncertainty};
 use pneuhyd::error::Error;

@@ -12,7 +12,8 @@
 //! pair) — a stronger baseline than the grid alone, and the one a time-scheduled law
 //! would be tuned to.
 
-use super::problem::{evaluate, violations, Limits, Metrics, Target};
+use super::metrics::{evaluate, Metrics};
+use super::problem::{violations, Limits, Target};
 use crate::error::{Error, SimError};
 use crate::law::Law;
 use crate::params::Rig;

@@ -18,13 +18,15 @@
 
 pub mod baseline;
 pub mod lead_table;
+pub mod metrics;
 pub mod plot;
 pub mod problem;
 pub mod report;
 pub mod sqp;
 pub mod uncertainty;
 
-pub use problem::{DesignVector, Limits, Margins, Metrics, Target};
+pub use metrics::Metrics;
+pub use problem::{DesignVector, Limits, Margins, Problem, Target};
 pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
 
 use crate::error::{Error, InputError};
@@ -33,9 +35,10 @@ use crate::law::Law;
 use crate::model::{Model, PH1, PH2, Y};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
-use problem::{evaluate, violations, LOCK_MARGIN};
+use metrics::evaluate;
+use problem::{violations, LOCK_MARGIN};
 use rayon::prelude::*;
-use sqp::{Problem, SqpSettings, SqpStats};
+use sqp::{SqpSettings, SqpStats};
 use std::time::Instant;
 
 /// Relative tolerance of the simulations that verify a design (and report it).

@@ -23,11 +23,11 @@
 //!
 //! clarabel reads only the upper triangle of `P`; the QP builder fills exactly that.
 
+use super::metrics::{evaluate, Metrics};
 use super::problem::{
-    constraint_rows, evaluate, linear_constraints, DesignVector, Limits, LinearConstraint, Margins,
-    Metrics, Target, N_VARS, ROWS_PER_SCENARIO,
+    constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, Target, N_VARS,
+    ROWS_PER_SCENARIO,
 };
-use super::uncertainty::RigScenario;
 use crate::error::{Error, SimError};
 use crate::simulate::SimOptions;
 use clarabel::algebra::CscMatrix;
@@ -35,19 +35,6 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use rayon::prelude::*;
-
-/// What the loop optimises: one target, its limits and the scenarios.
-#[derive(Debug, Clone)]
-pub struct Problem<'a> {
-    /// Target, tolerance, horizon, valve speed.
-    pub target: Target,
-    /// Pressure limits.
-    pub limits: Limits,
-    /// Margins kept inside the hard limits.
-    pub margins: Margins,
-    /// Scenarios; the first is the nominal rig, whose settle time is the objective.
-    pub scenarios: &'a [RigScenario],
-}
 
 /// Settings of the loop.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

@@ -1,0 +1,449 @@
+//! The metrics of one nonlinear simulation of a law (settle time, final error, lock,
+//! pressure extremes, valve speed) that the constraints and the objective are made of.
+//!
+//! Everything the optimiser, the baseline search and the acceptance tests judge a law
+//! by is computed here, from one function ([`evaluate`]), so that the design loop, the
+//! report and the tests cannot disagree about what "settled" or "locked" means.
+
+use super::problem::{Target, LOCK_SPEED};
+use crate::error::SimError;
+use crate::law::Law;
+use crate::model::{State, PH1, PH2, V, Y};
+use crate::params::Rig;
+use crate::simulate::{simulate, EventKind, SimOptions, SimResult};
+
+/// One linear ramp of the opening: from `u0` at `t0` to `u1` at `t1`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Ramp {
+    /// Start time, s.
+    pub t0: f64,
+    /// Opening at the start.
+    pub u0: f64,
+    /// End time, s.
+    pub t1: f64,
+    /// Target opening.
+    pub u1: f64,
+}
+
+impl Ramp {
+    fn at(&self, t: f64) -> f64 {
+        if t >= self.t1 {
+            self.u1
+        } else if t <= self.t0 {
+            self.u0
+        } else {
+            self.u0 + (self.u1 - self.u0) * (t - self.t0) / (self.t1 - self.t0)
+        }
+    }
+
+    /// How much faster than the valve this ramp is, s: `|du| t_c - duration` (`<= 0`
+    /// when the valve can follow).
+    pub fn valve_excess(&self, t_c: f64) -> f64 {
+        (self.u1 - self.u0).abs() * t_c - (self.t1 - self.t0)
+    }
+}
+
+/// The opening as it ran: the ramps started by the triggers at their firing times. A
+/// ramp interrupted by the next trigger keeps its rate, so checking each ramp's rate
+/// checks the whole opening history.
+pub fn opening_history(law: &Law, result: &SimResult) -> Vec<Ramp> {
+    let mut ramps = vec![];
+    let mut cur = Ramp {
+        t0: 0.0,
+        u0: 0.0,
+        t1: 0.0,
+        u1: 0.0,
+    };
+    let mut push = |cur: &mut Ramp, t: f64, u: f64, dur: f64| {
+        let u_now = cur.at(t);
+        *cur = Ramp {
+            t0: t,
+            u0: u_now,
+            t1: t + dur,
+            u1: u,
+        };
+        ramps.push(*cur);
+    };
+    match law {
+        Law::Sequence { steps, .. } => {
+            let fired = result.events.iter().filter(|e| e.kind == EventKind::Step);
+            for (step, ev) in steps.iter().zip(fired) {
+                push(&mut cur, ev.t, step.u, step.ramp);
+            }
+        }
+        Law::Positioning {
+            u_p,
+            t_a,
+            t_r,
+            u_f,
+            t_f,
+            t_c,
+            ..
+        } => {
+            let t_stop = result.t_stop;
+            let before = |t: f64| t_stop.is_none_or(|s| t < s);
+            push(&mut cur, 0.0, *u_p, *t_a);
+            if before(*t_r) {
+                push(&mut cur, *t_r, *u_f, t_f - t_r);
+            }
+            if let Some(s) = t_stop {
+                push(&mut cur, s, 0.0, *t_c);
+            }
+        }
+        Law::Speed { u_p, t_a } => push(&mut cur, 0.0, *u_p, *t_a),
+        Law::Profile { knots, stop } => {
+            // Knots as ramps (only for the valve check and the final opening).
+            for w in knots.windows(2) {
+                if result.t_stop.is_some_and(|s| w[0].0 >= s) {
+                    break;
+                }
+                let seg = Ramp {
+                    t0: w[0].0,
+                    u0: w[0].1,
+                    t1: w[1].0,
+                    u1: w[1].1,
+                };
+                cur = seg;
+                push(&mut cur, seg.t0, seg.u1, seg.t1 - seg.t0);
+            }
+            if let (Some(s), Some(st)) = (result.t_stop, stop) {
+                push(&mut cur, s, 0.0, st.t_c);
+            }
+        }
+    }
+    ramps
+}
+
+/// What one simulation of a law says about the design's constraints and objective.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Metrics {
+    /// Settle time, s (see [`settle_time`]); `None` when the load is outside the band
+    /// at the horizon.
+    pub settle_time: Option<f64>,
+    /// Final error `y(horizon) - y_op`, m.
+    pub final_error: f64,
+    /// Speed at the horizon, m/s.
+    pub final_speed: f64,
+    /// Opening at the horizon.
+    pub final_opening: f64,
+    /// Throttle closed and `|v| <= LOCK_SPEED` at the horizon.
+    pub locked: bool,
+    /// Lowest hydraulic pressure of the run (either chamber), Pa.
+    pub p_h_min: f64,
+    /// Highest hydraulic pressure of the run, Pa.
+    pub p_h_max: f64,
+    /// Smooth lower bound of `p_h_min` (see [`soft_extreme`]), Pa: what the optimiser
+    /// constrains.
+    pub p_h_min_smooth: f64,
+    /// Smooth upper bound of `p_h_max`, Pa.
+    pub p_h_max_smooth: f64,
+    /// When the close started (the last step, or the sensor stop), s.
+    pub t_close: Option<f64>,
+    /// Opening when the close started.
+    pub u_at_close: f64,
+    /// When the throttle reached zero, s.
+    pub t_closed: Option<f64>,
+    /// Largest `|du| t_c - duration` of the opening's ramps, s (`<= 0`: the valve can
+    /// follow the law).
+    pub valve_excess: f64,
+    /// Time from the end of the ramp before the close to the start of the close, s
+    /// (negative: the close interrupted that ramp). `None` without a close.
+    pub close_gap: Option<f64>,
+}
+
+impl Metrics {
+    /// Metrics of a run whose simulation failed: nothing settled, nothing locked,
+    /// numbers not available (NaN, `null` in JSON).
+    pub fn failed() -> Metrics {
+        Metrics {
+            settle_time: None,
+            final_error: f64::NAN,
+            final_speed: f64::NAN,
+            final_opening: f64::NAN,
+            locked: false,
+            p_h_min: f64::NAN,
+            p_h_max: f64::NAN,
+            p_h_min_smooth: f64::NAN,
+            p_h_max_smooth: f64::NAN,
+            t_close: None,
+            u_at_close: f64::NAN,
+            t_closed: None,
+            valve_excess: f64::NAN,
+            close_gap: None,
+        }
+    }
+}
+
+/// Settle time of a run: the earliest instant `t_s` such that `|y(t) - y_op| <= tol`
+/// for every `t` in `[t_s, T]`, `T` the last output time (the horizon).
+///
+/// `y(t)` is the piecewise-cubic Hermite interpolant of the simulated positions *and
+/// velocities* at the output samples (1 kHz), so the interpolant is C¹, accurate to
+/// fourth order, and catches excursions of the oil-column ringing between samples
+/// (each interval's cubic is checked at its stationary points). The instant is found by
+/// bisection on the last interval that leaves the band, so it varies continuously with
+/// the design — finite differences of it are meaningful. `None` when `y(T)` itself is
+/// outside the band; `Some(t_0)` when the run never leaves the band.
+pub fn settle_time(t: &[f64], x: &[State], y_op: f64, tol: f64) -> Option<f64> {
+    let n = t.len().min(x.len());
+    if n == 0 || (x[n - 1][Y] - y_op).abs() > tol {
+        return None;
+    }
+    let outside = |y: f64| (y - y_op).abs() > tol;
+    for k in (0..n - 1).rev() {
+        let h = t[k + 1] - t[k];
+        if h <= 0.0 {
+            continue;
+        }
+        let c = Hermite::new(x[k][Y], x[k][V] * h, x[k + 1][Y], x[k + 1][V] * h);
+        // Candidates: interval ends and stationary points, sorted in s.
+        let mut cand = vec![0.0];
+        cand.extend(c.stationary());
+        cand.push(1.0);
+        let last_out = cand.iter().rposition(|&s| outside(c.eval(s)));
+        let Some(j) = last_out else { continue };
+        if j + 1 == cand.len() {
+            // The right end is outside: only possible for the final sample, excluded.
+            return Some(t[k + 1]);
+        }
+        let (mut a, mut b) = (cand[j], cand[j + 1]);
+        for _ in 0..60 {
+            let m = 0.5 * (a + b);
+            if outside(c.eval(m)) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        return Some(t[k] + b * h);
+    }
+    Some(t[0])
+}
+
+/// A cubic Hermite segment on `s` in `[0, 1]` with end values and scaled slopes.
+struct Hermite {
+    y0: f64,
+    m0: f64,
+    y1: f64,
+    m1: f64,
+}
+
+impl Hermite {
+    fn new(y0: f64, m0: f64, y1: f64, m1: f64) -> Hermite {
+        Hermite { y0, m0, y1, m1 }
+    }
+
+    fn eval(&self, s: f64) -> f64 {
+        let s2 = s * s;
+        let s3 = s2 * s;
+        (2.0 * s3 - 3.0 * s2 + 1.0) * self.y0
+            + (s3 - 2.0 * s2 + s) * self.m0
+            + (-2.0 * s3 + 3.0 * s2) * self.y1
+            + (s3 - s2) * self.m1
+    }
+
+    /// Roots of the derivative inside `(0, 1)`, ascending.
+    fn stationary(&self) -> Vec<f64> {
+        let a = 6.0 * self.y0 + 3.0 * self.m0 - 6.0 * self.y1 + 3.0 * self.m1;
+        let b = -6.0 * self.y0 - 4.0 * self.m0 + 6.0 * self.y1 - 2.0 * self.m1;
+        let c = self.m0;
+        let mut r = vec![];
+        let scale = a.abs().max(b.abs()).max(c.abs());
+        if scale == 0.0 {
+            return r;
+        }
+        if a.abs() <= 1e-12 * scale {
+            if b != 0.0 {
+                r.push(-c / b);
+            }
+        } else {
+            let disc = b * b - 4.0 * a * c;
+            if disc >= 0.0 {
+                let sq = disc.sqrt();
+                let q = -0.5 * (b + b.signum() * sq);
+                if q != 0.0 {
+                    r.push(q / a);
+                    r.push(c / q);
+                } else {
+                    r.push(-b / (2.0 * a));
+                }
+            }
+        }
+        r.retain(|s| *s > 0.0 && *s < 1.0);
+        r.sort_by(f64::total_cmp);
+        r
+    }
+}
+
+/// Extreme of a sampled signal, refined by the parabola through the extreme sample and
+/// its neighbours (continuous in the design, and closer to the true peak of the ringing
+/// than the sample).
+fn refined_extreme(values: &[f64], max: bool) -> f64 {
+    let sign = if max { 1.0 } else { -1.0 };
+    let mut k = 0;
+    for (i, v) in values.iter().enumerate() {
+        if sign * v > sign * values[k] {
+            k = i;
+        }
+    }
+    let f = values[k];
+    if k == 0 || k + 1 >= values.len() {
+        return f;
+    }
+    let (a, c) = (values[k - 1], values[k + 1]);
+    let curv = a - 2.0 * f + c;
+    if sign * curv < 0.0 {
+        let peak = f - (c - a) * (c - a) / (8.0 * curv);
+        if sign * (peak - f) >= 0.0 {
+            return peak;
+        }
+    }
+    f
+}
+
+/// Scale of the soft extremes, Pa: samples more than a few of these above the minimum
+/// do not count.
+pub const SOFT_EXTREME_SCALE: f64 = 1.0e3;
+
+/// Kreisselmeier–Steinhauser aggregate of the samples: `-s ln Σ exp(-(p_k)/s)` for the
+/// minimum (`max = false`), the mirror image for the maximum; `s` =
+/// [`SOFT_EXTREME_SCALE`].
+///
+/// Why: the minimum over a run is the minimum over many troughs of the oil-column
+/// ringing; which trough is lowest switches as the design changes, and the sampled
+/// minimum wobbles with the trough's phase against the 1 kHz grid, so finite
+/// differences of it are noise. The aggregate over *fixed* sample times is a smooth
+/// function of the design, always on the safe side of the sampled extreme (by at most
+/// `s ln(n)`, in practice `s ln` of the number of troughs near the extreme), and is what
+/// the optimiser constrains; the hard check uses the refined extreme.
+pub fn soft_extreme(values: &[f64], max: bool) -> f64 {
+    let sign = if max { 1.0 } else { -1.0 };
+    let s = SOFT_EXTREME_SCALE;
+    let m = values
+        .iter()
+        .map(|v| sign * v)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return sign * m;
+    }
+    let sum: f64 = values.iter().map(|v| ((sign * v - m) / s).exp()).sum();
+    sign * (m + s * sum.ln())
+}
+
+/// Metrics of a finished simulation of `law` for `target`.
+pub fn metrics(law: &Law, result: &SimResult, target: &Target) -> Metrics {
+    let s = &result.samples;
+    let last = result.final_state;
+    let final_error = last[Y] - target.y_op;
+    let ramps = opening_history(law, result);
+    let t_end = s.t.last().copied().unwrap_or(target.horizon);
+    let final_opening = ramps.last().map(|r| r.at(t_end)).unwrap_or(0.0);
+    // The close is the last ramp to zero, if the law ended with one.
+    let close = ramps.last().filter(|r| r.u1 == 0.0 && r.t0 > 0.0).copied();
+    let t_close = close.map(|r| r.t0);
+    let close_gap = match (close, ramps.len()) {
+        (Some(c), n) if n >= 2 => Some(c.t0 - ramps[n - 2].t1),
+        _ => None,
+    };
+    let t_closed = close.map(|r| r.t1);
+    let valve_excess = if target.t_c > 0.0 {
+        ramps
+            .iter()
+            .map(|r| r.valve_excess(target.t_c))
+            .fold(f64::NEG_INFINITY, f64::max)
+    } else {
+        ramps
+            .iter()
+            .map(|r| if r.t1 == r.t0 { 0.0 } else { -(r.t1 - r.t0) })
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let lows: Vec<f64> = s.x.iter().map(|x| x[PH1].min(x[PH2])).collect();
+    let highs: Vec<f64> = s.x.iter().map(|x| x[PH1].max(x[PH2])).collect();
+    let (p_h_min, p_h_max, p_h_min_smooth, p_h_max_smooth) = if lows.is_empty() {
+        let (a, b) = (last[PH1].min(last[PH2]), last[PH1].max(last[PH2]));
+        (a, b, a, b)
+    } else {
+        (
+            refined_extreme(&lows, false),
+            refined_extreme(&highs, true),
+            soft_extreme(&lows, false),
+            soft_extreme(&highs, true),
+        )
+    };
+    let locked =
+        final_opening == 0.0 && t_closed.is_some_and(|t| t <= t_end) && last[V].abs() <= LOCK_SPEED;
+    Metrics {
+        settle_time: settle_time(&s.t, &s.x, target.y_op, target.tol),
+        final_error,
+        final_speed: last[V],
+        final_opening,
+        locked,
+        p_h_min,
+        p_h_max,
+        p_h_min_smooth,
+        p_h_max_smooth,
+        t_close,
+        u_at_close: close.map(|r| r.u0).unwrap_or(final_opening),
+        t_closed,
+        valve_excess: if valve_excess.is_finite() {
+            valve_excess
+        } else {
+            0.0
+        },
+        close_gap,
+    }
+}
+
+/// Simulates `law` on `rig` for `target` (output at [`OUTPUT_RATE_HZ`] to the horizon)
+/// and computes its metrics.
+pub fn evaluate(
+    rig: &Rig,
+    law: &Law,
+    target: &Target,
+    opts: &SimOptions,
+) -> Result<(Metrics, SimResult), SimError> {
+    let r = simulate(rig, law, target.start(), &target.times(), opts)?;
+    Ok((metrics(law, &r, target), r))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(ts: &[f64], f: impl Fn(f64) -> (f64, f64)) -> Vec<State> {
+        ts.iter()
+            .map(|&t| {
+                let (y, v) = f(t);
+                State::new(y, v, 0.0, 0.0, 0.0, 0.0)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn settle_time_of_a_ramp_is_the_band_entry() {
+        let t: Vec<f64> = (0..=100).map(|k| k as f64 * 0.01).collect();
+        // y = min(t, 0.5) approached linearly: enters y_op - tol = 0.49 at t = 0.49.
+        let x = line(&t, |t| if t < 0.5 { (t, 1.0) } else { (0.5, 0.0) });
+        let ts = settle_time(&t, &x, 0.5, 0.01).unwrap();
+        assert!((ts - 0.49).abs() < 1e-9, "{ts}");
+        assert_eq!(settle_time(&t, &x, 0.8, 0.01), None);
+    }
+
+    #[test]
+    fn settle_time_catches_excursions_between_samples() {
+        // y = 0.02 sin(2 pi 5 t) e^{-t}: peaks between samples of 0.03 s spacing.
+        let t: Vec<f64> = (0..=200).map(|k| k as f64 * 0.03).collect();
+        let w = 2.0 * std::f64::consts::PI * 5.0;
+        let x = line(&t, |t| {
+            let e = (-t).exp();
+            (
+                0.02 * (w * t).sin() * e,
+                0.02 * e * (w * (w * t).cos() - (w * t).sin()),
+            )
+        });
+        let ts = settle_time(&t, &x, 0.0, 0.005).unwrap();
+        // Envelope 0.02 e^{-t} = 0.005 at t = ln 4 = 1.386; the last peak above the band
+        // lies shortly before.
+        assert!(ts > 1.1 && ts < 1.45, "{ts}");
+    }
+}
