@@ -9,10 +9,10 @@
 //!    the per-trace RMSEs, measured vs simulated position and pressures with residuals;
 //! 4. what it takes to reproduce the run: pneuhyd version, settings, input file hashes.
 
+use super::batch::{Batch, LoadedGroup};
 use super::checks::display_unit;
 use super::fmt::{pct, sig, sig_opt};
 use super::plots::{self, esc, Point};
-use super::report::{Batch, LoadedGroup};
 use super::store::{GroupResult, GroupStatus, Row, RowStatus};
 use crate::params::Rig;
 use std::fmt::Write as _;

@@ -10,11 +10,13 @@
 //!   each group's outputs;
 //! - [`checks`]: plain-words warnings (model mismatch, identifiability, outliers);
 //! - [`store`]: the records on disk that `--resume` and `report` read back;
-//! - [`report`]: read one or several OUTDIRs back and write the batch-wide outputs;
+//! - [`batch`]: read one or several OUTDIRs back (shards merged) into a [`batch::Batch`];
+//! - [`report`]: write the batch-wide outputs from it;
 //! - [`summary`], [`html`], [`plots`]: summary.csv, report.html and its inline SVG.
 //!
 //! The single-rig fitter is reached only through `fit_api` (see that file).
 
+pub mod batch;
 pub mod checks;
 pub mod discover;
 mod fit_api;

@@ -9,8 +9,8 @@
 //! outliers). `status` is `ok`, `not_converged` or `error`. Numbers are written in Rust's
 //! shortest round-trip form; a missing number is an empty field.
 
+use super::batch::Batch;
 use super::fmt::csv_num;
-use super::report::Batch;
 use super::store::Row;
 
 const RMSE_COLUMNS: [(&str, &str); 5] = [
