@@ -13,6 +13,7 @@
 
 use super::fmt::sig;
 use super::store::Row;
+use crate::trace::Channel;
 
 /// RMSE / noise ratio above which a trace is flagged as not explained by the model.
 pub const MISMATCH_RATIO: f64 = 3.0;
@@ -23,30 +24,27 @@ pub const CORRELATION_WARN: f64 = 0.95;
 /// Robust z-score above which a rig's value is reported as an outlier among the rigs.
 pub const OUTLIER_Z: f64 = 3.5;
 
-/// RMSE floor of a channel, SI: 1 µm for the position, 100 Pa for pressures.
+/// RMSE floor of a channel (by name), SI: 1 µm for the position, 100 Pa for pressures.
 pub fn floor(channel: &str) -> f64 {
-    if channel == "position" {
+    if channel == Channel::Position.name() {
         1e-6
     } else {
         100.0
     }
 }
 
-/// The unit and scale a channel is shown in: (factor from SI, unit).
+/// The unit and scale a channel (by name, as the records store it) is shown in: (factor
+/// from SI, unit); see [`Channel::display_unit`]. A name no channel has is shown in SI.
 pub fn display_unit(channel: &str) -> (f64, &'static str) {
-    if channel == "position" {
-        (1e6, "µm")
-    } else {
-        (1e-3, "kPa")
-    }
+    Channel::from_name(channel).map_or((1.0, ""), Channel::display_unit)
 }
 
 /// Mismatch warning of one trace (at most one, naming every channel concerned).
 pub fn trace_warnings(row: &Row) -> Vec<String> {
     // Position first, then the pressures in file order, then anything else the fitter adds.
-    const ORDER: [&str; 5] = ["position", "p_h1", "p_h2", "p_p1", "p_p2"];
+    let order = |c: &str| Channel::FITTED.iter().position(|o| o.name() == c);
     let mut channels: Vec<&String> = row.rmse.keys().collect();
-    channels.sort_by_key(|c| (ORDER.iter().position(|o| o == c).unwrap_or(ORDER.len()), *c));
+    channels.sort_by_key(|c| (order(c).unwrap_or(Channel::FITTED.len()), *c));
     let mut bad = vec![];
     for ch in channels {
         let Some(rmse) = row.rmse[ch] else { continue };

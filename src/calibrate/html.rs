@@ -10,11 +10,11 @@
 //! 4. what it takes to reproduce the run: pneuhyd version, settings, input file hashes.
 
 use super::batch::{Batch, LoadedGroup};
-use super::checks::display_unit;
 use super::fmt::{pct, sig, sig_opt};
 use super::plots::{self, esc, Point};
 use super::store::{GroupResult, GroupStatus, Row, RowStatus};
 use crate::params::Rig;
+use crate::trace::Channel;
 use std::fmt::Write as _;
 
 /// Most trace figures shown open per group; the rest are behind a "more" fold.
@@ -427,13 +427,13 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
 }
 
 fn traces_table(h: &mut String, g: &LoadedGroup) {
-    const CH: [&str; 5] = ["position", "p_h1", "p_h2", "p_p1", "p_p2"];
+    const CH: [Channel; 5] = Channel::FITTED;
     h.push_str("<h3>Traces</h3>\n<table>\n<tr><th>file</th><th>status</th><th>samples</th>");
     for c in CH {
-        let (_, unit) = display_unit(c);
+        let (_, unit) = c.display_unit();
         let _ = write!(h, "<th>RMSE {c} [{unit}]</th>");
     }
-    let (_, pu) = display_unit("position");
+    let (_, pu) = Channel::Position.display_unit();
     let _ = writeln!(h, "<th>noise position [{pu}]</th><th>note</th></tr>");
     for row in &g.result.rows {
         let _ = write!(
@@ -449,16 +449,16 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
             row.n_samples.map(|n| n.to_string()).unwrap_or_default()
         );
         for c in CH {
-            let (k, _) = display_unit(c);
-            let v = row.rmse.get(c).copied().flatten();
+            let (k, _) = c.display_unit();
+            let v = row.rmse.get(c.name()).copied().flatten();
             let _ = write!(
                 h,
                 "<td class=\"n\">{}</td>",
                 v.map(|v| sig(v * k, 3)).unwrap_or_default()
             );
         }
-        let (k, _) = display_unit("position");
-        let noise = row.noise.get("position").copied().flatten();
+        let (k, _) = Channel::Position.display_unit();
+        let noise = row.noise.get(Channel::Position.name()).copied().flatten();
         let note = match (&row.reason, row.status) {
             (Some(r), RowStatus::Error) => esc(r),
             _ => String::new(),

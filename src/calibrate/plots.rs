@@ -8,6 +8,7 @@
 use super::checks::median;
 use super::fmt::sig;
 use super::store::{ChannelCurve, TraceCurves};
+use crate::trace::Channel;
 use plotters::prelude::*;
 use std::fmt::Write as _;
 
@@ -176,12 +177,12 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
     };
     let x = (tc.t[0], x.1.max(tc.t[0] + 1e-9));
     let ch = |name: &str| tc.channels.iter().find(|c| c.name == name);
-    let pressures: Vec<&ChannelCurve> = ["p_h1", "p_h2", "p_p1", "p_p2"]
+    let pressures: Vec<&ChannelCurve> = Channel::PRESSURES
         .iter()
-        .filter_map(|n| ch(n))
+        .filter_map(|c| ch(c.name()))
         .collect();
     let mut panels = vec![];
-    if let Some(pos) = ch("position") {
+    if let Some(pos) = ch(Channel::Position.name()) {
         panels.push(Panel {
             title: "position (light: measured, dark: simulated)".into(),
             y_desc: "y [mm]",

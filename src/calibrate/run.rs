@@ -20,7 +20,6 @@ use super::store::{
     GroupStatus, ParamDigest, Row, RowStatus, TraceCurves, FORMAT,
 };
 use crate::error::{Error, InputError};
-use crate::model::{PH1, PH2, PP1, PP2, Y};
 use crate::params::Rig;
 use crate::trace::{parse_trace, Channel, ReadOptions, Trace};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -31,15 +30,6 @@ use std::path::Path;
 
 /// Most samples kept per trace for the report's plots.
 pub const PLOT_POINTS: usize = 300;
-
-/// The channels the fit and the plots compare, with their state index.
-pub const COMPARED: [(Channel, usize); 5] = [
-    (Channel::Position, Y),
-    (Channel::PH1, PH1),
-    (Channel::PH2, PH2),
-    (Channel::PP1, PP1),
-    (Channel::PP2, PP2),
-];
 
 /// What the batch needs to run a group.
 pub struct Context<'a> {
@@ -548,10 +538,11 @@ fn trace_curves(
         Some(Err(why)) => (None, Some(why)),
         Some(Ok(s)) => (Some(s), None),
     };
-    let channels = COMPARED
+    let channels = Channel::FITTED
         .iter()
-        .filter(|(c, _)| t.has(*c))
-        .map(|&(c, k)| ChannelCurve {
+        .filter(|c| t.has(**c))
+        .filter_map(|&c| c.state_index().map(|k| (c, k)))
+        .map(|(c, k)| ChannelCurve {
             name: c.name().to_string(),
             measured: idx.iter().map(|&i| t.value(c, i).map(round9)).collect(),
             simulated: match sim {

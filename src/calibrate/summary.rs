@@ -12,14 +12,7 @@
 use super::batch::Batch;
 use super::fmt::csv_num;
 use super::store::Row;
-
-const RMSE_COLUMNS: [(&str, &str); 5] = [
-    ("position", "rmse_position_m"),
-    ("p_h1", "rmse_p_h1_pa"),
-    ("p_h2", "rmse_p_h2_pa"),
-    ("p_p1", "rmse_p_p1_pa"),
-    ("p_p2", "rmse_p_p2_pa"),
-];
+use crate::trace::Channel;
 
 /// The text of summary.csv.
 pub fn summary_csv(batch: &Batch) -> String {
@@ -42,7 +35,7 @@ pub fn summary_csv(batch: &Batch) -> String {
         header.push(format!("{p}_ci95_lo"));
         header.push(format!("{p}_ci95_hi"));
     }
-    header.extend(RMSE_COLUMNS.iter().map(|c| c.1.to_string()));
+    header.extend(Channel::FITTED.iter().map(|c| c.rmse_column()));
     header.push("reason".into());
     header.push("warnings".into());
 
@@ -86,8 +79,8 @@ pub fn summary_csv(batch: &Batch) -> String {
             } else {
                 f.extend(group_fields.iter().cloned());
             }
-            for (ch, _) in RMSE_COLUMNS {
-                f.push(csv_num(row.rmse.get(ch).copied().flatten()));
+            for ch in Channel::FITTED {
+                f.push(csv_num(row.rmse.get(ch.name()).copied().flatten()));
             }
             f.push(row.reason.clone().unwrap_or_default());
             let mut w: Vec<String> = row.warnings.clone();

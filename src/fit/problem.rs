@@ -40,16 +40,6 @@ pub const Y0_UNIT: f64 = 1e-3;
 /// Finite-difference step in θ (a relative change of 1e-6 for log-scaled parameters).
 pub const FD_STEP: f64 = 1e-4;
 
-/// Channels that contribute residuals (velocity is usually derived from the position by
-/// the logger, so it would count the same information twice).
-pub const FIT_CHANNELS: [Channel; 5] = [
-    Channel::Position,
-    Channel::PH1,
-    Channel::PH2,
-    Channel::PP1,
-    Channel::PP2,
-];
-
 /// A free rig parameter and its transform.
 #[derive(Debug, Clone)]
 pub struct FreeParam {
@@ -164,7 +154,7 @@ impl TraceData {
             )));
         }
         let mut channels = vec![];
-        for c in FIT_CHANNELS {
+        for c in Channel::FITTED {
             let values: Vec<Option<f64>> = (0..trace.len()).map(|i| trace.value(c, i)).collect();
             let idx: Vec<usize> = (0..values.len()).filter(|&i| values[i].is_some()).collect();
             if idx.is_empty() {
@@ -244,7 +234,7 @@ impl TraceData {
 /// projected one and no extra column is needed. The position sensor is referenced at
 /// the start of each trace by the `y0` nuisance instead.
 pub fn has_sensor_offset(c: Channel) -> bool {
-    matches!(c, Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2)
+    c.is_pressure()
 }
 
 /// Subtracts the mean of `v` from each element.

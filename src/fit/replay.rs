@@ -26,7 +26,7 @@
 use crate::error::{InputError, SimError};
 use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
 use crate::law::{merge_collinear, Law};
-use crate::model::{Model, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::model::{Model, State};
 use crate::params::Rig;
 use crate::simulate::{drive, Chambers, Events, Segment, Stepper};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
@@ -389,20 +389,13 @@ fn frozen_piece(
 /// The model's value of a channel in a state (`None` for channels the model does not
 /// output as a state: time and throttle).
 pub fn channel_value(c: Channel, x: &State) -> Option<f64> {
-    Some(match c {
-        Channel::Position => x[Y],
-        Channel::Velocity => x[V],
-        Channel::PH1 => x[PH1],
-        Channel::PH2 => x[PH2],
-        Channel::PP1 => x[PP1],
-        Channel::PP2 => x[PP2],
-        Channel::Time | Channel::Throttle => return None,
-    })
+    c.state_index().map(|i| x[i])
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{PP1, PP2, Y};
     use crate::record::sim_trace;
     use crate::simulate::sample_times;
 

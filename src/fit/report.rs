@@ -3,6 +3,7 @@
 //! done, and the warnings.
 
 use super::outcome::{FitOutcome, TraceFit};
+use crate::trace::Channel;
 use std::fmt::Write;
 
 fn num(v: f64) -> String {
@@ -14,11 +15,7 @@ fn num(v: f64) -> String {
 }
 
 fn unit_of(channel: &str) -> &'static str {
-    if channel == "position" {
-        "m"
-    } else {
-        "Pa"
-    }
+    Channel::from_name(channel).map_or("", Channel::si_symbol)
 }
 
 fn trace_rows(out: &mut String, rows: &[TraceFit]) {
@@ -144,7 +141,6 @@ pub fn plot_fit(
 ) -> Result<(), crate::error::Error> {
     use crate::plot::{line_chart, svg_grid, thin, Series};
     use crate::trace::Channel;
-    const PRESSURES: [Channel; 4] = [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2];
     let mut models = vec![];
     for (tr, f) in traces.iter().zip(fits) {
         models.push(super::replay::replay(fitted, tr, f.y0)?);
@@ -196,8 +192,11 @@ pub fn plot_fit(
                 }
             }
             _ => {
-                let present: Vec<Channel> =
-                    PRESSURES.iter().copied().filter(|c| tr.has(*c)).collect();
+                let present: Vec<Channel> = Channel::PRESSURES
+                    .iter()
+                    .copied()
+                    .filter(|c| tr.has(*c))
+                    .collect();
                 let data: Vec<(String, Vec<f64>, Vec<f64>)> = present
                     .iter()
                     .map(|&c| {

@@ -5,9 +5,9 @@
 //! rig (a log-scaled start must be positive, a bound must hold its start) stay with the
 //! problem set-up in [`super::problem`].
 
-use super::problem::FIT_CHANNELS;
 use crate::error::InputError;
 use crate::params::Rig;
+use crate::trace::Channel;
 
 /// Default relative tolerance of the simulations during the search. The residual runs
 /// must be far more accurate than the sensors: at 1e-7 the model error on the test
@@ -129,13 +129,13 @@ impl FitSettings {
             });
         }
         for (name, s) in &self.noise {
-            if !FIT_CHANNELS.iter().any(|c| c.name() == name) {
+            if !Channel::FITTED.iter().any(|c| c.name() == name) {
                 return Err(SettingsError {
                     field: "noise",
                     value: None,
                     why: format!(
                         "'{name}' is not a fitted channel ({})",
-                        FIT_CHANNELS.map(|c| c.name()).join(", ")
+                        Channel::FITTED.map(|c| c.name()).join(", ")
                     ),
                 });
             }

@@ -60,6 +60,74 @@ impl Channel {
         Channel::PP2,
     ];
 
+    /// The channels a fit compares with the model, in file order: the position and every
+    /// pressure. The velocity is left out: a logger usually derives it from the position,
+    /// so it would count the same information twice. The fitter, the batch's checks,
+    /// summary.csv, the report's tables and plots all take their channel lists from here.
+    pub const FITTED: [Channel; 5] = [
+        Channel::Position,
+        Channel::PH1,
+        Channel::PH2,
+        Channel::PP1,
+        Channel::PP2,
+    ];
+
+    /// The pressure channels, in file order.
+    pub const PRESSURES: [Channel; 4] = [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2];
+
+    /// Whether a fit compares this channel with the model (see [`Channel::FITTED`]).
+    pub fn is_fitted(self) -> bool {
+        Channel::FITTED.contains(&self)
+    }
+
+    /// Whether this is a chamber pressure (absolute, Pa in SI).
+    pub fn is_pressure(self) -> bool {
+        Channel::PRESSURES.contains(&self)
+    }
+
+    /// Index of the model state this channel measures (`None` for time and throttle,
+    /// which are no state).
+    pub fn state_index(self) -> Option<usize> {
+        use crate::model::{PH1, PH2, PP1, PP2, V, Y};
+        match self {
+            Channel::Time | Channel::Throttle => None,
+            Channel::Position => Some(Y),
+            Channel::Velocity => Some(V),
+            Channel::PH1 => Some(PH1),
+            Channel::PH2 => Some(PH2),
+            Channel::PP1 => Some(PP1),
+            Channel::PP2 => Some(PP2),
+        }
+    }
+
+    /// How a person reads residuals of this channel: (factor from SI, unit), µm for the
+    /// position and kPa for pressures, whose errors are that small.
+    pub fn display_unit(self) -> (f64, &'static str) {
+        match self {
+            Channel::Time => (1.0, "s"),
+            Channel::Throttle => (1.0, "-"),
+            Channel::Position => (1e6, "µm"),
+            Channel::Velocity => (1e3, "mm/s"),
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => (1e-3, "kPa"),
+        }
+    }
+
+    /// The symbol of the SI unit, as text shows it (`m`, `Pa`).
+    pub fn si_symbol(self) -> &'static str {
+        match self {
+            Channel::Time => "s",
+            Channel::Throttle => "-",
+            Channel::Position => "m",
+            Channel::Velocity => "m/s",
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => "Pa",
+        }
+    }
+
+    /// The summary.csv column of this channel's RMSE (`rmse_position_m`, `rmse_p_h1_pa`).
+    pub fn rmse_column(self) -> String {
+        format!("rmse_{}", self.si_column())
+    }
+
     /// The channel's name as used in column names (before the unit suffix) and in
     /// `--map`, so messages and maps use the same words as the files.
     pub fn name(self) -> &'static str {

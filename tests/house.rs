@@ -1,0 +1,101 @@
+//! Facts about the code's structure that reviews rely on (issue 16, acceptance 2): one
+//! vocabulary of channels, one typed reader of FIT.json, docs that stand alone.
+//!
+//! Adding a channel: the lists the fitter, the batch checks, summary.csv, the report's
+//! tables and plots use are `Channel::FITTED` / `Channel::PRESSURES` and the per-channel
+//! methods (`state_index`, `display_unit`, `rmse_column`, `si_symbol`) in
+//! `src/trace/mod.rs`. So adding a variant there (with its arms in those `match`es, which
+//! the compiler demands) is the whole edit; the scan below keeps it so by failing on any
+//! new hard-coded list of channel names in library code.
+
+use pneuhyd::trace::Channel;
+use std::path::Path;
+
+/// Library source files (`src/**/*.rs`) with their text, test modules cut off.
+fn library_sources() -> Vec<(String, String)> {
+    fn walk(dir: &Path, out: &mut Vec<(String, String)>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().collect();
+        entries.sort_by_key(|e| e.path());
+        for e in entries {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                let code = match text.find("#[cfg(test)]") {
+                    Some(i) => text[..i].to_string(),
+                    None => text,
+                };
+                out.push((p.display().to_string(), code));
+            }
+        }
+    }
+    let mut out = vec![];
+    walk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"), &mut out);
+    out
+}
+
+#[test]
+fn channel_names_are_spelled_only_by_the_channel_vocabulary() {
+    // Two or more channel names as string literals in one file outside src/trace is a
+    // list of channels written out again.
+    let names: Vec<String> = Channel::ALL
+        .iter()
+        .map(|c| format!("\"{}\"", c.name()))
+        .collect();
+    let mut offenders = vec![];
+    for (path, code) in library_sources() {
+        if path.contains("/src/trace/") {
+            continue;
+        }
+        let found: Vec<&String> = names.iter().filter(|n| code.contains(n.as_str())).collect();
+        // simulate.rs names two chambers in its cavitation message; see the issue note.
+        if found.len() >= 2 && !path.ends_with("src/simulate.rs") {
+            offenders.push(format!("{path}: {found:?}"));
+        }
+    }
+    assert!(
+        offenders.is_empty(),
+        "channel lists outside Channel: {offenders:#?}"
+    );
+}
+
+#[test]
+fn every_fitted_channel_has_a_state_a_unit_and_a_summary_column() {
+    for c in Channel::FITTED {
+        assert!(c.is_fitted());
+        assert!(c.state_index().is_some(), "{c}");
+        assert!(!c.display_unit().1.is_empty(), "{c}");
+        assert!(c.rmse_column().starts_with("rmse_"), "{c}");
+    }
+    for c in Channel::PRESSURES {
+        assert!(c.is_pressure() && c.is_fitted(), "{c}");
+    }
+    // summary.csv's RMSE columns are the fitted channels, in their order.
+    let summary =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/summary.csv"))
+            .unwrap();
+    let header: Vec<&str> = summary.lines().next().unwrap().split(',').collect();
+    let rmse: Vec<&str> = header
+        .iter()
+        .copied()
+        .filter(|h| h.starts_with("rmse_"))
+        .collect();
+    let expected: Vec<String> = Channel::FITTED.iter().map(|c| c.rmse_column()).collect();
+    assert_eq!(rmse, expected);
+}
+
+#[test]
+fn fit_json_is_read_by_one_typed_reader() {
+    for (path, code) in library_sources() {
+        assert!(
+            !code.contains("serde_json::Value = serde_json::from_str"),
+            "{path} walks a JSON document by hand"
+        );
+    }
+    // design --robust reads the committed fits through it.
+    let fit = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/groups/B/FIT.json");
+    let typed = pneuhyd::fit::read_fit_json(&fit).unwrap();
+    let cov = pneuhyd::design::FitCovariance::from_fit(&typed).unwrap();
+    assert_eq!(cov.params.len(), typed.params.len());
+}
