@@ -1,7 +1,7 @@
 //! The batch-wide outputs: summary.csv and report.html, written from a [`Batch`] read
 //! back from one OUTDIR or the OUTDIRs of all shards of a job array ([`load`]).
 //!
-//! `calibrate` itself ends by calling [`load`] and [`write`] on its own OUTDIR, and
+//! `calibrate` itself ends by calling [`load`] and [`write()`] on its own OUTDIR, and
 //! `pneuhyd report` calls them on several; both therefore produce the same bytes for the
 //! same groups, which is what makes a sharded run merge into exactly the unsharded output.
 

@@ -394,7 +394,7 @@ pub fn metrics(law: &Law, result: &SimResult, target: &Target) -> Metrics {
     }
 }
 
-/// Simulates `law` on `rig` for `target` (output at [`OUTPUT_RATE_HZ`] to the horizon)
+/// Simulates `law` on `rig` for `target` (output at [`super::problem::OUTPUT_RATE_HZ`] to the horizon)
 /// and computes its metrics.
 pub fn evaluate(
     rig: &Rig,

@@ -1,9 +1,15 @@
-//! Parameter identification (issue 4): which rig reproduces the measured traces, and how
-//! well each fitted parameter is known.
+//! Parameter identification: which rig reproduces the measured traces, and how well each
+//! fitted parameter is known.
+//!
+//! [`fit`] conducts a pipeline, one module a stage:
+//! [`settings`] (what to fit, checked once) → [`problem`] (the weighted least-squares
+//! problem) → [`search`] (solver and multi-start) → [`assess`] (covariance, intervals,
+//! parameter warnings) → [`quality`] (per-trace residual statistics) → [`outcome`]
+//! (FIT.json's types). The stages use:
 //!
 //! * [`lm`] — a bounded Levenberg–Marquardt least-squares solver (an argmin `Solver`);
 //! * [`uncertainty`] — the linearised covariance, intervals and identifiability warnings;
-//! * [`replay`] — a trace's recorded throttle replayed through the model, with the
+//! * [`mod@replay`] — a trace's recorded throttle replayed through the model, with the
 //!   frozen-step runs that free finite-difference Jacobians of step-selection noise;
 //! * [`noise`] — the noise level of a channel estimated from the data;
 //! * [`problem`] — the weighted least-squares problem (transform, residuals, Jacobian);

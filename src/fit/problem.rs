@@ -15,7 +15,7 @@
 //! [`Channel::ALL`] order, samples in time order.
 //!
 //! **Jacobian.** Forward differences in θ (central for the final covariance Jacobian),
-//! each perturbed run frozen on the nominal run's step sequence ([`super::replay`]), so
+//! each perturbed run frozen on the nominal run's step sequence ([`mod@super::replay`]), so
 //! the quotient differentiates the discrete solution without step-selection noise. The
 //! runs are independent tasks, one per (trace, column)
 //! pair that touches the trace (a `y0` column only touches its own trace), executed with

@@ -1,7 +1,7 @@
 //! How well a model run reproduces each trace: RMSE and noise level per channel, the
 //! position RMSE over all traces, and a warning for each channel not fitted to its noise.
-//! One computation for fitted traces ([`trace_fits`]) and validation traces
-//! ([`channel_stats`]), so both report the same statistic.
+//! One computation for fitted traces and validation traces, so both report the same
+//! statistic.
 
 use super::outcome::TraceFit;
 use super::problem::{Setup, TraceData, Y0_UNIT};

@@ -1,6 +1,6 @@
-//! The search for the optimum: one solver run ([`solve`]) and the multi-start around it
-//! ([`search`]): every start gets a short probe run, the most promising continue to
-//! convergence, the lowest cost wins.
+//! The search for the optimum: one solver run, and the multi-start around it: every
+//! start gets a short probe run, the most promising continue to convergence, the lowest
+//! cost wins.
 
 use super::lm;
 use super::multistart;
