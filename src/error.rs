@@ -1,7 +1,26 @@
-//! Error types. Input errors (exit status 2) carry one line that says what is wrong and
-//! where; simulation failures say at which time and why the integrator gave up.
+//! Error types and the one exit-status table of every command ([`exit`]).
+//!
+//! Input errors (exit status 2) carry one line that says what is wrong and where;
+//! simulation failures say at which time and why the integrator gave up. The table is
+//! explained for users in `docs/exit-status.md`; every command takes its status from
+//! here, so the two cannot drift apart.
 
 use std::path::Path;
+
+/// The exit statuses of `pneuhyd` (docs/exit-status.md). One table for every command.
+pub mod exit {
+    /// The work was done; every output was written.
+    pub const OK: i32 = 0;
+    /// The physics failed at run time: a simulation of a valid rig and experiment
+    /// cavitated, left the physical domain after the start, or the integrator gave up.
+    pub const PHYSICS: i32 = 1;
+    /// Bad input (a file, a flag, a parameter, a size beyond its limit) or an output that
+    /// cannot be written or would overwrite an input. Nothing was written.
+    pub const BAD_INPUT: i32 = 2;
+    /// A batch (`calibrate`, `report`) completed with problems: some traces failed or a
+    /// fit did not converge; the summary says why for each.
+    pub const BATCH_PROBLEMS: i32 = 3;
+}
 
 /// A problem with what the user gave us: a file, a flag, a parameter. Exit status 2.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -75,18 +94,30 @@ pub enum Error {
     /// A simulation failed.
     #[error("simulation failed: {0}")]
     Sim(#[from] SimError),
-    /// An I/O failure writing outputs.
+    /// An output that cannot be written (or a resource that cannot be had): exit 2, as
+    /// bad input, since the user's output path or machine is what has to change.
     #[error("{0}")]
     Io(String),
 }
 
 impl Error {
-    /// The process exit status for this error.
+    /// The process exit status for this error ([`exit`]).
+    ///
+    /// A simulation that is non-physical at its very start (t = 0: the precharge cannot
+    /// hold the load) never ran: the rig or experiment as given is inconsistent, which is
+    /// bad input, the same status `fit` gives for a start rig it cannot replay.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Input(_) => 2,
-            Error::Sim(_) => 1,
-            Error::Io(_) => 1,
+            Error::Input(_) | Error::Io(_) => exit::BAD_INPUT,
+            Error::Sim(e) if e.at_start() => exit::BAD_INPUT,
+            Error::Sim(_) => exit::PHYSICS,
         }
+    }
+}
+
+impl SimError {
+    /// Whether the run failed before its first step (a non-physical initial state).
+    pub fn at_start(&self) -> bool {
+        matches!(self, SimError::NonPhysical { t, .. } if *t == 0.0)
     }
 }

@@ -48,12 +48,13 @@ impl Run {
                 self.t_end
             )));
         }
-        if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) || self.t_end * self.rate_hz > 5.0e7 {
+        if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) {
             return Err(InputError::new(format!(
-                "run: 'rate_hz' = {} must be > 0 (and t_end * rate_hz at most 5e7 samples)",
+                "run: 'rate_hz' = {} must be > 0",
                 self.rate_hz
             )));
         }
+        crate::limits::samples("run", self.t_end, self.rate_hz)?;
         Ok(())
     }
 }
@@ -115,7 +116,7 @@ impl<'a> Keys<'a> {
 impl Experiment {
     /// Reads an experiment file; a profile path is resolved relative to it.
     pub fn from_file(path: &Path) -> Result<Experiment, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let text = crate::input_file::read_text(path).map_err(|e| {
             InputError::new(format!(
                 "{}: cannot read experiment file: {e}",
                 path.display()
@@ -199,11 +200,12 @@ impl Experiment {
                     }
                 };
                 let prof = read_profile(&file)?;
+                let meta = |key: &str| prof.meta_f(key, &file.display().to_string());
                 let stop = stop_from(
-                    k.opt("y_trigger")?.or(prof.meta_f("y_trigger")),
-                    k.opt("y_op")?.or(prof.meta_f("y_op")),
-                    k.opt("tol")?.or(prof.meta_f("tol")),
-                    k.opt("t_c")?.or(prof.meta_f("t_c")),
+                    k.opt("y_trigger")?.or(meta("y_trigger")?),
+                    k.opt("y_op")?.or(meta("y_op")?),
+                    k.opt("tol")?.or(meta("tol")?),
+                    k.opt("t_c")?.or(meta("t_c")?),
                     run_valve(run_t)?,
                 )?;
                 profile_path = Some(file);
@@ -372,21 +374,35 @@ pub struct Profile {
     pub knots: Vec<(f64, f64)>,
     /// `# key = value` lines.
     pub meta: Vec<(String, String)>,
+    /// The 1-based line of each entry of `meta`, for messages.
+    pub meta_lines: Vec<usize>,
 }
 
 impl Profile {
-    fn meta_f(&self, key: &str) -> Option<f64> {
-        self.meta
-            .iter()
-            .find(|(k, _)| k == key)
-            .and_then(|(_, v)| v.parse().ok())
+    /// The number under metadata `key`, if the file gives it. A value that is not a
+    /// finite number is an error naming its line: a typo (`0.13O`) must not silently
+    /// drop the stop trigger it was meant to set.
+    /// `source` names the file in the message.
+    fn meta_f(&self, key: &str, source: &str) -> Result<Option<f64>, InputError> {
+        let Some(i) = self.meta.iter().position(|(k, _)| k == key) else {
+            return Ok(None);
+        };
+        let v = &self.meta[i].1;
+        match v.parse::<f64>() {
+            Ok(x) if x.is_finite() => Ok(Some(x)),
+            _ => Err(InputError::new(format!(
+                "{source}:{}: metadata '{key}' = '{}' is not a number",
+                self.meta_lines[i],
+                one_line(v)
+            ))),
+        }
     }
 }
 
 /// Reads a profile CSV: optional `# key = value` lines, a header with `time_s` (or
 /// `time_ms`) and `throttle_u`, then knots. Errors name file, line and column.
 pub fn read_profile(path: &Path) -> Result<Profile, InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
+    let text = crate::input_file::read_text(path).map_err(|e| {
         InputError::new(format!("{}: cannot read profile file: {e}", path.display()))
     })?;
     parse_profile(&text, &path.display().to_string())
@@ -395,13 +411,15 @@ pub fn read_profile(path: &Path) -> Result<Profile, InputError> {
 /// Parses profile text, see [`read_profile`]; `source` names it in messages.
 pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
     let mut meta = vec![];
+    let mut meta_lines = vec![];
     let mut lines = text.lines().enumerate().peekable();
     let err = |line: usize, msg: String| InputError::new(format!("{source}:{line}: {msg}"));
-    while let Some((_, l)) = lines.peek() {
+    while let Some(&(no, l)) = lines.peek() {
         let l = l.trim();
         if let Some(rest) = l.strip_prefix('#') {
             if let Some((k, v)) = rest.split_once('=') {
                 meta.push((k.trim().to_string(), v.trim().to_string()));
+                meta_lines.push(no + 1);
             }
             lines.next();
         } else if l.is_empty() {
@@ -473,7 +491,11 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
             "{source}: the profile has no knots"
         )));
     }
-    Ok(Profile { knots, meta })
+    Ok(Profile {
+        knots,
+        meta,
+        meta_lines,
+    })
 }
 
 #[cfg(test)]
@@ -581,6 +603,10 @@ mod tests {
         )
         .unwrap();
         assert_eq!(p.knots, vec![(0.0, 0.0), (0.1, 1.0)]);
-        assert_eq!(p.meta_f("y_trigger"), Some(0.1));
+        assert_eq!(p.meta_f("y_trigger", "p.csv"), Ok(Some(0.1)));
+        // D3: a typo in a number is an error naming the line, not a dropped stop.
+        let p = parse_profile("# y_trigger = 0.13O\ntime_s,throttle_u\n0,0\n", "p.csv").unwrap();
+        let e = p.meta_f("y_trigger", "p.csv").unwrap_err().message;
+        assert_eq!(e, "p.csv:1: metadata 'y_trigger' = '0.13O' is not a number");
     }
 }

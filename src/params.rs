@@ -230,7 +230,7 @@ impl Rig {
     /// Loads a rig TOML file (names of SPEC §3 at the top level or under `[rig]`);
     /// names it does not give keep the reference values.
     pub fn from_toml_file(path: &Path) -> Result<Rig, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let text = crate::input_file::read_text(path).map_err(|e| {
             InputError::new(format!("{}: cannot read rig file: {e}", path.display()))
         })?;
         Rig::from_toml_str(&text).map_err(|e| e.in_file(path))

@@ -7,6 +7,13 @@
 //! `batch.json` (the output of an earlier run or of another shard: its summary.csv is no
 //! trace).
 //! Symbolic links to files are followed; links to directories are not (no cycles).
+//! A file reached twice (a link to another trace, a hard link) is fitted once: the later
+//! name in sorted order becomes an error row that names the first, so a trace never
+//! counts twice in a joint fit (which would shrink its standard errors by √2).
+//!
+//! A name that is not valid UTF-8 is shown with each invalid byte as `\xNN` (and a
+//! backslash as `\\`), so two such names never look alike (`a\xff.csv`, `a\xfe.csv`)
+//! and the name is cut only at character boundaries.
 //!
 //! The `rig` is read by a light scan of the metadata lines (the same rules as the trace
 //! reader: `# key = value` lines before the header, BOM and CR ignored), which works even
@@ -26,6 +33,9 @@ pub struct Found {
     pub path: PathBuf,
     /// The `# rig = X` metadata value, if the file declares a non-empty one.
     pub rig: Option<String>,
+    /// The earlier (in sorted order) name of the same file, when this one is a second
+    /// way to reach it (a link): not read again.
+    pub same_as: Option<String>,
 }
 
 /// Walks `dir` for `*.csv` files (extension compared case-insensitively), skipping hidden
@@ -40,14 +50,55 @@ pub fn discover(dir: &Path, exclude: Option<&Path>) -> Result<Vec<Found>, InputE
             dir.display()
         )));
     }
+    // An exclusion that does not exist (yet) excludes nothing.
     let exclude = exclude.and_then(|p| p.canonicalize().ok());
     let mut out = Vec::new();
     walk(dir, "", exclude.as_deref(), &mut out)?;
     out.sort_by(|a, b| a.rel.cmp(&b.rel));
+    mark_repeats(&mut out);
     for f in &mut out {
         f.rig = scan_rig(&f.path);
     }
     Ok(out)
+}
+
+/// Sets [`Found::same_as`] on every file whose device and inode an earlier one has.
+fn mark_repeats(found: &mut [Found]) {
+    use std::os::unix::fs::MetadataExt;
+    let mut seen: std::collections::HashMap<(u64, u64), String> = Default::default();
+    for f in found.iter_mut() {
+        let Ok(m) = std::fs::metadata(&f.path) else {
+            continue; // unreadable: the reader reports it
+        };
+        match seen.entry((m.dev(), m.ino())) {
+            std::collections::hash_map::Entry::Occupied(first) => {
+                f.same_as = Some(first.get().clone())
+            }
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert(f.rel.clone());
+            }
+        }
+    }
+}
+
+/// A file name as text: valid UTF-8 as it is (a backslash doubled), each invalid byte
+/// as `\xNN`. Injective, so distinct names stay distinct in every output.
+pub fn name_text(name: &std::ffi::OsStr) -> String {
+    use std::os::unix::ffi::OsStrExt;
+    let mut s = String::new();
+    for chunk in name.as_bytes().utf8_chunks() {
+        for c in chunk.valid().chars() {
+            if c == '\\' {
+                s.push_str("\\\\");
+            } else {
+                s.push(c);
+            }
+        }
+        for b in chunk.invalid() {
+            s.push_str(&format!("\\x{b:02x}"));
+        }
+    }
+    s
 }
 
 fn walk(
@@ -68,7 +119,8 @@ fn walk(
         let entry = entry.map_err(|e| {
             InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
         })?;
-        let name = entry.file_name().to_string_lossy().into_owned();
+        let os_name = entry.file_name();
+        let name = name_text(&os_name);
         if name.starts_with('.') {
             continue;
         }
@@ -86,19 +138,24 @@ fn walk(
                 continue;
             }
             walk(&path, &rel, exclude, out)?;
-        } else if is_csv(&name) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
+        } else if is_csv(&os_name) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
             out.push(Found {
                 rel,
                 path,
                 rig: None,
+                same_as: None,
             });
         }
     }
     Ok(())
 }
 
-fn is_csv(name: &str) -> bool {
-    name.len() > 4 && name[name.len() - 4..].eq_ignore_ascii_case(".csv")
+/// Whether a file name has the extension `csv` (any case). Compared on the path's
+/// extension, never by slicing the name's bytes (a name may end in any character).
+fn is_csv(name: &std::ffi::OsStr) -> bool {
+    Path::new(name)
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
 /// The value of the first `# rig = X` metadata line before the header, trimmed; `None` if

@@ -80,8 +80,12 @@ pub fn plan(found: &[Found]) -> Vec<GroupPlan> {
     out
 }
 
+/// The name without its `.csv` extension (split at the last `.`, never by a byte count).
 fn without_ext(rel: &str) -> &str {
-    &rel[..rel.len().saturating_sub(4)]
+    match rel.rsplit_once('.') {
+        Some((stem, ext)) if ext.eq_ignore_ascii_case("csv") => stem,
+        _ => rel,
+    }
 }
 
 fn stem(rel: &str) -> &str {
@@ -127,6 +131,7 @@ mod tests {
     fn f(rel: &str, rig: Option<&str>) -> Found {
         Found {
             rel: rel.into(),
+            same_as: None,
             path: PathBuf::from(rel),
             rig: rig.map(String::from),
         }

@@ -527,8 +527,14 @@ fn reproduce(h: &mut String, b: &Batch) {
     let keys: Vec<String> = b
         .groups
         .iter()
-        .map(|g| format!("{} <code>{}</code>", esc(&g.plan.id), &g.inputs.key[..16]))
+        .map(|g| format!("{} <code>{}</code>", esc(&g.plan.id), short_key(&g.inputs.key)))
         .collect();
     h.push_str(&keys.join("; "));
     h.push_str("</p></details>\n");
+}
+
+/// The first 16 characters of a content key, for display. A key read back from a
+/// hand-edited inputs.json may be shorter or hold any characters: cut on characters.
+fn short_key(key: &str) -> String {
+    key.chars().take(16).collect()
 }

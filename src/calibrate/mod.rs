@@ -255,6 +255,7 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
     let by_rel: BTreeMap<String, discover::Found> =
         found.into_iter().map(|f| (f.rel.clone(), f)).collect();
     let runs = run::run_groups(&mine, &by_rel, &ctx, opts.jobs, opts.resume, opts.progress)?;
+    io::prune_stale_groups(&groups_dir, &mine.iter().map(|g| g.dir.as_str()).collect())?;
     let manifest = store::Manifest {
         format: store::FORMAT,
         version: env!("CARGO_PKG_VERSION").to_string(),

@@ -135,7 +135,20 @@ struct Loaded {
 }
 
 fn load(found: &Found) -> Loaded {
-    match std::fs::read(&found.path) {
+    if let Some(first) = &found.same_as {
+        return Loaded {
+            input: FileInput {
+                file: found.rel.clone(),
+                sha256: String::new(),
+                bytes: 0,
+            },
+            bytes: Err(format!(
+                "{}: the same file as {first} (a link): fitted once, as {first}",
+                found.rel
+            )),
+        };
+    }
+    match crate::input_file::read_bytes(&found.path) {
         Ok(b) => Loaded {
             input: FileInput {
                 file: found.rel.clone(),
@@ -360,7 +373,10 @@ fn complete(dir: &Path, inputs: &GroupInputs) -> Option<GroupResult> {
     }
     let result: GroupResult = read_json(&dir.join("result.json")).ok()?;
     let _: Curves = read_json(&dir.join("curves.json")).ok()?;
-    let fit_ok = result.fit.is_none() || dir.join("FIT.json").is_file();
+    // Every output is read back, FIT.json too: a file cut short by a crash, a full disk
+    // or a hand edit must be rewritten, not kept.
+    let fit_ok = result.fit.is_none()
+        || read_json::<serde_json::Value>(&dir.join("FIT.json")).is_ok_and(|v| v.is_object());
     (result.format == FORMAT && result.group == inputs.group && fit_ok).then_some(result)
 }
 

@@ -42,19 +42,19 @@ pub fn run(a: BenchArgs) -> CmdResult {
         rows.push(time_scenario(&sc, &opts, a.repeat.max(1))?);
     }
     if a.json {
-        println!("{}", serde_json::json!({ "scenarios": rows }));
+        say!("{}", serde_json::json!({ "scenarios": rows }));
     } else {
-        println!(
+        say!(
             "{:<4} {:>11} {:>9} {:>7} {:>6} {:>7}",
             "", "median µs", "min µs", "steps", "rej", "rhs"
         );
         for r in &rows {
-            println!(
+            say!(
                 "{:<4} {:>11.1} {:>9.1} {:>7} {:>6} {:>7}",
                 r.name, r.median_us, r.min_us, r.steps, r.rejected, r.rhs
             );
         }
-        println!(
+        say!(
             "rtol = {:e}, {} repetitions, output at 1 kHz",
             a.rtol, a.repeat
         );

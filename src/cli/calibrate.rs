@@ -13,13 +13,14 @@ use std::time::Instant;
 /// Exit status: 0 every trace fitted in a converged fit; 3 some traces failed (unreadable,
 /// unusable, or their group's fit failed) or a group's fit did not converge — the batch
 /// still completes and reports each with its reason; 2 bad input (DIR missing or without
-/// traces, bad --shard, unknown --free name, ...), with one line on stderr and no output.
+/// traces, bad --shard, unknown --free name, ...) or an unwritable OUTDIR, with one line
+/// on stderr. The one table is `crate::error::exit` (docs/exit-status.md).
 #[derive(Debug, Args)]
 #[command(
     after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
 some traces failed or a group did not converge (the batch completes and summary.csv says \
-why for each trace); 2 on bad input (one line on stderr, nothing written); 1 when an \
-output cannot be written.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
+why for each trace); 2 on bad input or an output that cannot be written (one line on \
+stderr); see docs/exit-status.md. OUTDIR must lie outside DIR.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
 per trace), OUTDIR/report.html (self-contained), OUTDIR/groups/<group>/FIT.json per group, \
 plus the records that --resume and `pneuhyd report` read (batch.json, \
 groups/<group>/{result,curves,inputs}.json). See docs/calibrate.md."
@@ -33,7 +34,7 @@ pub struct CalibrateArgs {
     /// values.
     #[arg(long, value_name = "NAMES", default_value = calibrate::DEFAULT_FREE)]
     free: String,
-    /// Output directory (created if needed). If it lies inside DIR it is not searched.
+    /// Output directory (created if needed); must lie outside DIR.
     #[arg(long, value_name = "OUTDIR")]
     out: PathBuf,
     /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).
@@ -58,8 +59,8 @@ pub struct CalibrateArgs {
     /// Column map for foreign exports, `CHANNEL=COLUMN[:UNIT],...` (as for `fit`).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
-    /// Groups fitted in parallel [default: the number of CPU cores]. The outputs do not
-    /// depend on it.
+    /// Groups fitted in parallel [default: the number of CPU cores; at most 256]. The
+    /// outputs do not depend on it.
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// Run only a stable share of the groups: K of N (1-based), for a cluster job array
@@ -133,15 +134,23 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
     };
     let jobs = match a.jobs {
         Some(0) => return Err(InputError::new("--jobs: must be at least 1")),
-        Some(n) => n,
+        Some(n) => crate::limits::count("--jobs", n, crate::limits::MAX_JOBS)?,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
+    crate::limits::count("--multistart", a.multistart, crate::limits::MAX_MULTISTART)?;
     if !a.dir.is_dir() {
         return Err(InputError::new(format!(
             "{}: no such directory (calibrate takes the directory that holds the traces)",
             a.dir.display()
         )));
     }
+    super::outputs::check_out_dir(
+        super::outputs::Output {
+            flag: "--out",
+            path: &a.out,
+        },
+        &a.dir,
+    )?;
     Ok(Options {
         dir: a.dir.clone(),
         out: a.out.clone(),
@@ -167,14 +176,14 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
         };
         if r.skipped {
             skipped += 1;
-            println!(
+            say!(
                 "group {}: skipped, inputs and settings unchanged ({}; {}{errors})",
                 r.id,
                 r.status.words(),
                 traces(r.traces)
             );
         } else {
-            println!(
+            say!(
                 "group {}: {} ({}{errors})",
                 r.id,
                 r.status.words(),
@@ -195,7 +204,7 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
     } else {
         String::new()
     };
-    println!(
+    say!(
         "{} in {} groups{share}: {} fitted, {} not converged, {} failed, {} without a readable trace; {failed} traces failed{}",
         traces(n_traces),
         out.runs.len(),
@@ -209,14 +218,14 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
             String::new()
         }
     );
-    println!(
+    say!(
         "wrote {0}/summary.csv, {0}/report.html, {0}/groups/*/FIT.json in {1:.1} s (wall) on {2} threads",
         opts.out.display(),
         t0.elapsed().as_secs_f64(),
         opts.jobs
     );
     if out.exit != 0 {
-        println!(
+        say!(
             "exit status {}: some traces failed or a fit did not converge (see summary.csv)",
             out.exit
         );

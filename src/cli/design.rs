@@ -16,6 +16,7 @@ use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 
 pub use super::RigArgs;
+use super::outputs::{self, Output};
 
 /// Design a throttle law that brings the load from --y0 to --y-op and leaves it locked
 /// within ±--tol before --horizon, robust to the rig's uncertain parameters.
@@ -99,7 +100,7 @@ pub struct DesignArgs {
     #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]
     pub chambers: Chambers,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
-    /// the fraction that ends locked within tol.
+    /// the fraction that ends locked within tol (at most 100000).
     #[arg(long = "monte-carlo", default_value_t = 0, value_name = "N")]
     pub monte_carlo: usize,
     /// Seed of the Monte-Carlo draws.
@@ -164,6 +165,12 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     if let Some(DesignCommand::LeadTable(a)) = args.command {
         return run_lead_table(a);
     }
+    check_files(&args)?;
+    crate::limits::count(
+        "--monte-carlo",
+        args.monte_carlo,
+        crate::limits::MAX_MONTE_CARLO,
+    )?;
     let rig = args.rig.load()?;
     let uncertainty = match (&args.spread, &args.robust) {
         (Some(_), Some(_)) => {
@@ -217,7 +224,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         write_atomic(p, s.as_bytes())?;
     }
     let n = d.nominal();
-    println!(
+    say!(
         "design: {} scenarios ({}), nominal settle time {:.4} s, worst final error {:+.4} mm, {} QPs ({:.1} ms in clarabel), {:.2} s",
         d.outcomes.len(),
         d.uncertainty_kind,
@@ -229,17 +236,17 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     );
     if let Some(b) = &d.baseline {
         match b.scenarios.first() {
-            Some(bn) => println!(
+            Some(bn) => say!(
                 "baseline (paper law): nominal settle time {:.4} s; fails {} of {} scenarios",
                 bn.metrics.settle_time.unwrap_or(f64::NAN),
                 b.failing().len(),
                 b.scenarios.len()
             ),
-            None => println!("baseline (paper law): no grid point meets the tolerance"),
+            None => say!("baseline (paper law): no grid point meets the tolerance"),
         }
     }
     if let Some(mc) = &d.monte_carlo {
-        println!(
+        say!(
             "monte carlo: {} of {} rigs within tol (worst final error {:+.4} mm)",
             mc.within_tol,
             mc.draws,
@@ -249,7 +256,32 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     Ok(0)
 }
 
+/// Refuses, before the design runs, outputs that would overwrite an input (the rig file,
+/// the --robust FIT.json) or each other.
+fn check_files(args: &DesignArgs) -> Result<(), InputError> {
+    let mut inputs: Vec<&Path> = args.rig.rig.iter().map(PathBuf::as_path).collect();
+    inputs.extend(args.robust.as_deref());
+    let flags = [
+        ("--out", &args.out),
+        ("--report", &args.report),
+        ("--plot", &args.plot),
+    ];
+    let outputs: Vec<Output> = flags
+        .iter()
+        .filter_map(|(flag, p)| p.as_deref().map(|path| Output { flag, path }))
+        .collect();
+    outputs::check_files(&inputs, &outputs)
+}
+
 fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
+    let inputs: Vec<&Path> = a.rig.rig.iter().map(PathBuf::as_path).collect();
+    outputs::check_files(
+        &inputs,
+        &[Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )?;
     let rig = a.rig.load()?;
     let mut req = LeadTableRequest::defaults(&rig, a.t_c, a.valve);
     if !a.creeps.is_empty() {
@@ -261,7 +293,7 @@ fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
     req.close_ramp = a.close_ramp;
     let rows = lead_table(&rig, &req)?;
     write_atomic(&a.out, to_csv(&rows, &req).as_bytes())?;
-    println!(
+    say!(
         "lead table: {} entries ({} creeps x {} targets) -> {}",
         rows.len(),
         req.creeps.len(),

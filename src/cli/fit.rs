@@ -1,6 +1,8 @@
 //! `pneuhyd fit TRACE.csv... --free NAME,NAME,... --out FIT.json` (SPEC §5).
 
+use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
+use crate::limits;
 use crate::error::{Error, InputError};
 use crate::fit::{self, FitSettings, Method};
 use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
@@ -47,7 +49,7 @@ pub struct FitArgs {
     method: MethodArg,
     /// Number of start points: the given start plus N-1 Halton points in a box of a
     /// decade (or one scale) around it, within the bounds. Each gets a short probe run,
-    /// the two best continue to convergence, the lowest cost is kept.
+    /// the two best continue to convergence, the lowest cost is kept (at most 1000).
     #[arg(long, value_name = "N", default_value_t = 1)]
     multistart: usize,
     /// Seed of the multi-start points.
@@ -130,8 +132,30 @@ fn read_all(paths: &[PathBuf], opts: &ReadOptions) -> Result<Vec<Trace>, InputEr
     paths.iter().map(|p| read_trace(p, opts)).collect()
 }
 
+/// Refuses, before any work, outputs that would overwrite an input or each other, and a
+/// trace given twice (it would count twice in the joint fit).
+fn check_files(a: &FitArgs) -> Result<(), InputError> {
+    let mut inputs: Vec<&std::path::Path> = a.traces.iter().map(PathBuf::as_path).collect();
+    inputs.extend(a.validate.iter().map(PathBuf::as_path));
+    inputs.extend(a.rig.rig.as_deref());
+    let mut outputs = vec![Output {
+        flag: "--out",
+        path: &a.out,
+    }];
+    if let Some(p) = &a.plot {
+        outputs.push(Output {
+            flag: "--plot",
+            path: p,
+        });
+    }
+    outputs::check_files(&inputs, &outputs)?;
+    outputs::check_distinct_inputs(&inputs)
+}
+
 pub fn run(a: FitArgs) -> CmdResult {
     let t0 = Instant::now();
+    check_files(&a)?;
+    limits::count("--multistart", a.multistart, limits::MAX_MULTISTART)?;
     let rig = a.rig.load()?;
     let settings = FitSettings {
         free: a.free.iter().map(|s| s.trim().to_string()).collect(),
@@ -165,6 +189,14 @@ pub fn run(a: FitArgs) -> CmdResult {
     };
     let traces = read_all(&a.traces, &read_opts)?;
     let validation = read_all(&a.validate, &read_opts)?;
+    let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
+    if rows > limits::MAX_TRACE_ROWS {
+        return Err(InputError::new(format!(
+            "the traces hold {rows} samples together, more than the {} one fit takes (a limit of pneuhyd, see docs/limits.md)",
+            limits::MAX_TRACE_ROWS
+        ))
+        .into());
+    }
     for tr in validation.iter() {
         fit::replay_law(tr)?;
     }
@@ -198,10 +230,8 @@ pub fn run(a: FitArgs) -> CmdResult {
         fits.extend(out.validation.iter().cloned());
         fit::report::plot_fit(p, &fitted, &all, &fits)?;
     }
-    print!(
-        "{}",
-        fit::report::text(&out, Some(t0.elapsed().as_secs_f64()))
-    );
+    let text = fit::report::text(&out, Some(t0.elapsed().as_secs_f64()));
+    say!("{}", text.trim_end_matches('\n'));
     Ok(0)
 }
 

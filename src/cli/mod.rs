@@ -6,17 +6,28 @@ use crate::params::Rig;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
+#[macro_use]
+pub mod stdout;
 mod bench;
 mod calibrate;
 pub mod design;
 mod fit;
+pub mod outputs;
 mod report;
 mod simulate;
 mod synth;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
 #[derive(Debug, Parser)]
-#[command(name = "pneuhyd", version, about, long_about = None)]
+#[command(
+    name = "pneuhyd",
+    version,
+    about,
+    long_about = None,
+    after_help = "Exit status (every command): 0 done; 1 the physics failed at run time; \
+2 bad input or an output that cannot be written (one line on stderr, nothing written); \
+3 a batch completed with problems. See docs/exit-status.md and docs/limits.md."
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -65,16 +76,72 @@ impl RigArgs {
     }
 }
 
-/// Parses the command line, runs the command and returns the exit status.
+/// Parses the command line, runs the command and returns the exit status
+/// ([`crate::error::exit`]).
 pub fn main() -> i32 {
-    let result = dispatch(Cli::parse());
-    match result {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return command_line_error(&e),
+    };
+    let code = match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("pneuhyd: error: {e}");
+            warn(&format!("pneuhyd: error: {}", crate::params::one_line(&e.to_string())));
             e.exit_code()
         }
+    };
+    if let Some(w) = stdout::failure_warning() {
+        warn(&w);
     }
+    code
+}
+
+/// One line on stderr; a failing stderr is ignored (there is nowhere left to say it).
+fn warn(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+/// Help and version go out as clap writes them (exit 0). Every other command-line error
+/// becomes one line naming the flag, with clap's tip and where the help is (exit 2):
+/// clap's own rendering takes 2–5 lines.
+fn command_line_error(e: &clap::Error) -> i32 {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        let _ = e.print();
+        return e.exit_code();
+    }
+    warn(&format!("pneuhyd: error: {}", one_line_clap(e)));
+    crate::error::exit::BAD_INPUT
+}
+
+/// clap's message as one line: the error, its tips, and the command whose `--help`
+/// explains the flags.
+pub fn one_line_clap(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("bad command line");
+    let mut msg = first.strip_prefix("error:").unwrap_or(first).trim().to_string();
+    let mut command = "pneuhyd".to_string();
+    for l in lines {
+        if let Some(tip) = l.strip_prefix("tip:") {
+            msg += &format!(" ({})", tip.trim());
+        } else if let Some(usage) = l.strip_prefix("Usage:") {
+            let words: Vec<&str> = usage
+                .split_whitespace()
+                .take_while(|w| !w.starts_with(['-', '<', '[']))
+                .collect();
+            if !words.is_empty() {
+                command = words.join(" ");
+            }
+        }
+    }
+    crate::params::one_line(&format!("{msg}; see `{command} --help`"))
 }
 
 fn dispatch(cli: Cli) -> CmdResult {
@@ -96,8 +163,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    let cli = Cli::try_parse_from(args)
-        .map_err(|e| InputError::new(crate::params::one_line(&e.to_string())))?;
+    let cli = Cli::try_parse_from(args).map_err(|e| InputError::new(one_line_clap(&e)))?;
     dispatch(cli)
 }
 

@@ -10,7 +10,8 @@ use std::path::PathBuf;
 #[command(
     after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
 some traces failed or a group did not converge; 2 when an OUTDIR is not a finished calibrate \
-output, the OUTDIRs are not shards of one batch, or a shard is missing.\n\nThe merged \
+output, the OUTDIRs are not shards of one batch, a shard is missing, or an output cannot be \
+written (docs/exit-status.md).\n\nThe merged \
 summary.csv and report.html are byte for byte what one unsharded calibrate run writes."
 )]
 pub struct ReportArgs {
@@ -31,7 +32,7 @@ pub fn run(a: ReportArgs) -> CmdResult {
     let out = a.out.clone().unwrap_or_else(|| a.outdirs[0].clone());
     report::write(&batch, &out)?;
     let traces: usize = batch.groups.iter().map(|g| g.result.rows.len()).sum();
-    println!(
+    say!(
         "merged {} groups ({traces} traces) from {} output directories into {}/summary.csv and {}/report.html",
         batch.groups.len(),
         a.outdirs.len(),
@@ -40,7 +41,7 @@ pub fn run(a: ReportArgs) -> CmdResult {
     );
     let mut code = batch.exit_code();
     if !batch.missing.is_empty() {
-        println!(
+        say!(
             "partial: {} of {} groups missing",
             batch.missing.len(),
             batch.all.len()

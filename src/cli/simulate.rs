@@ -1,5 +1,6 @@
 //! `pneuhyd simulate --experiment EXP.toml --out TRACE.csv`.
 
+use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
 use crate::error::Error;
 use crate::experiment::Experiment;
@@ -30,10 +31,25 @@ pub struct SimulateArgs {
     rig: RigArgs,
 }
 
+/// Refuses an output that would overwrite the experiment, its profile or the rig file.
+fn check_files(a: &SimulateArgs, exp: &Experiment) -> Result<(), crate::error::InputError> {
+    let mut inputs = vec![a.experiment.as_path()];
+    inputs.extend(exp.profile_path.as_deref());
+    inputs.extend(a.rig.rig.as_deref());
+    outputs::check_files(
+        &inputs,
+        &[Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )
+}
+
 pub fn run(a: SimulateArgs) -> CmdResult {
     let rig = a.rig.load()?;
     let exp = Experiment::from_file(&a.experiment)?;
     exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
+    check_files(&a, &exp)?;
     if !(a.rtol > 0.0 && a.rtol < 0.1) {
         return Err(crate::error::InputError::new(format!(
             "--rtol {}: must lie in (0, 0.1)",

@@ -169,6 +169,17 @@ pub fn run(a: SynthArgs) -> CmdResult {
     let exp = Experiment::from_file(&a.experiment)?;
     exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
     let opts = a.options()?;
+    crate::limits::samples("--rate", exp.run.t_end, opts.rate_for(&exp))?;
+    let mut inputs = vec![a.experiment.as_path()];
+    inputs.extend(exp.profile_path.as_deref());
+    inputs.extend(a.rig.rig.as_deref());
+    super::outputs::check_files(
+        &inputs,
+        &[super::outputs::Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )?;
     for w in exp.law.speed_warnings() {
         eprintln!("pneuhyd: warning: {}: {w}", a.experiment.display());
     }

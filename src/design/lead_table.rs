@@ -101,6 +101,9 @@ fn check(rig: &Rig, req: &LeadTableRequest) -> Result<(), InputError> {
                 "lead-table: --close-ramp = {r} must be >= 0"
             )));
         }
+        // Each run lasts about twice the close plus a second of run-in, sampled at
+        // OUTPUT_RATE_HZ: bounded like every other sample count.
+        crate::limits::samples("lead-table: --close-ramp", 2.0 * r + 1.0, OUTPUT_RATE_HZ)?;
     }
     if req.valve != 1 && req.valve != -1 {
         return Err(InputError::new(format!(

@@ -135,7 +135,7 @@ fn num(v: &serde_json::Value) -> Option<f64> {
 impl FitCovariance {
     /// Reads a FIT.json file (see the module docs for the interpretation).
     pub fn from_json_file(path: &Path) -> Result<FitCovariance, InputError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        let text = crate::input_file::read_text(path).map_err(|e| {
             InputError::new(format!("{}: cannot read fit file: {e}", path.display()))
         })?;
         FitCovariance::from_json_str(&text).map_err(|e| e.in_file(path))

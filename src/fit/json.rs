@@ -33,7 +33,7 @@ pub fn to_json_string(out: &FitOutcome) -> Result<String, InputError> {
 
 /// Reads a FIT.json written by [`write_fit_json`].
 pub fn read_fit_json(path: &Path) -> Result<FitOutcome, InputError> {
-    let text = std::fs::read_to_string(path)
+    let text = crate::input_file::read_text(path)
         .map_err(|e| InputError::new(format!("{}: cannot read: {e}", path.display())))?;
     serde_json::from_str(&text).map_err(|e| {
         InputError::new(format!(

@@ -501,12 +501,19 @@ pub fn fit(
         }
     }
     let Some(best) = best else {
+        // Never an empty reason: a run that "succeeded" at a non-finite cost says so.
         let why = runs
             .iter()
             .find_map(|r| r.as_ref().err().cloned())
-            .unwrap_or_default();
+            .filter(|w| !w.trim().is_empty())
+            .unwrap_or_else(|| {
+                "every start ended at a non-finite cost (a residual overflows: check the \
+                 traces' channels and --noise levels)"
+                    .to_string()
+            });
         return Err(Error::Input(InputError::new(format!(
-            "the fit failed: {why}"
+            "the fit of {} failed: {why}",
+            sources(traces)
         ))));
     };
     let start_summaries: Vec<StartSummary> = starts
@@ -915,4 +922,15 @@ pub fn validate_traces(
         });
     }
     Ok(out)
+}
+
+/// The traces of a fit as named in messages: the first three sources, then a count.
+fn sources(traces: &[Trace]) -> String {
+    let mut s: Vec<&str> = traces.iter().take(3).map(|t| t.source.as_str()).collect();
+    let more = traces.len().saturating_sub(3);
+    let more = format!("{more} more");
+    if traces.len() > 3 {
+        s.push(&more);
+    }
+    s.join(", ")
 }

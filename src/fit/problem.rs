@@ -171,6 +171,15 @@ impl TraceData {
                 continue;
             }
             let given = noise.iter().rev().find(|(n, _)| n == c.name()).map(|p| p.1);
+            if c != Channel::Position && idx.iter().all(|&i| values[i] == Some(0.0)) {
+                // No absolute pressure is 0 Pa: this is a sensor that is not plugged in.
+                return Err(InputError::new(format!(
+                    "{}: channel '{}' reads 0 Pa (absolute) in every sample, which no \
+                     pressure is: an unplugged sensor? drop the column (or map it away)",
+                    trace.source,
+                    c.name()
+                )));
+            }
             let sigma = match given {
                 Some(s) => s,
                 None => estimate_sigma(&values).ok_or_else(|| {

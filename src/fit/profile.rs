@@ -146,7 +146,15 @@ pub(crate) fn check_interval(
         })
         .collect();
     let others = jac.select_columns(movable.iter());
-    let basis = match others.clone().try_svd(true, false, f64::EPSILON, 10_000) {
+    // No other coordinate free to move (all on bounds, or k is the only free one): the
+    // basis is empty and Δ is the plain likelihood along θ_k. nalgebra's SVD panics on
+    // an empty matrix, so it is not asked.
+    let svd = if others.is_empty() {
+        None
+    } else {
+        others.clone().try_svd(true, false, f64::EPSILON, 10_000)
+    };
+    let basis = match svd {
         Some(svd) => {
             let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
             let u = svd.u.unwrap();

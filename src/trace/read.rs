@@ -4,6 +4,7 @@
 
 use super::{show, Channel, ReadOptions, Trace, Unit};
 use crate::error::InputError;
+use crate::limits::MAX_TRACE_ROWS;
 use crate::params::suggest;
 use std::path::Path;
 
@@ -11,7 +12,7 @@ use std::path::Path;
 /// message names the file, the line and the column, so a user can fix the file.
 pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
-    let bytes = std::fs::read(path)
+    let bytes = crate::input_file::read_bytes(path)
         .map_err(|e| InputError::new(format!("{source}: cannot read the trace: {e}")))?;
     let text = String::from_utf8(bytes).map_err(|e| {
         let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
@@ -130,6 +131,7 @@ impl Parser<'_> {
         }
         let mut blank_at: Option<usize> = None;
         let mut prev_time: Option<(f64, usize, String)> = None;
+        let mut row_lines: Vec<usize> = Vec::new();
         for (no, line) in lines {
             if line.trim().is_empty() {
                 blank_at.get_or_insert(no);
@@ -197,7 +199,16 @@ impl Parser<'_> {
                             }
                         }
                         prev_time = Some((t, no, raw.trim().to_string()));
+                        if trace.time.len() == MAX_TRACE_ROWS {
+                            return Err(self.err(
+                                no,
+                                format!(
+                                    "more than {MAX_TRACE_ROWS} data rows (a limit of pneuhyd, see docs/limits.md): split the recording"
+                                ),
+                            ));
+                        }
                         trace.time.push(t);
+                        row_lines.push(no);
                     }
                     Channel::Position => {
                         let y = value.ok_or_else(|| {
@@ -218,6 +229,18 @@ impl Parser<'_> {
             return Err(self.err(
                 hno,
                 format!("{}: no data rows after the header", label(col)),
+            ));
+        }
+        if let Some((k, gap, median)) = long_gap(&trace.time) {
+            let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);
+            return Err(self.err(
+                row_lines[k],
+                format!(
+                    "{}: a gap of {gap:.6e} s after line {} ({:.0} times the median sample interval {median:.3e} s): a trace is one continuous recording; split the file at the gap",
+                    label(col),
+                    row_lines[k - 1],
+                    gap / median
+                ),
             ));
         }
         Ok(trace)
@@ -462,4 +485,28 @@ fn split_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static
             fields.push(field.trim().to_string());
         }
     }
+}
+
+/// Longest interval between samples that a trace may hold, as a multiple of its median
+/// interval, when it is also longer than [`GAP_MIN_S`]. A replay steps through a gap at
+/// most 50 ms at a time, so a 1000 s hole in a 1 kHz log costs the fit minutes for data
+/// that is not there; a logger that stalled for that long has recorded two runs.
+pub const GAP_FACTOR: f64 = 1000.0;
+
+/// A gap shorter than this is never refused (slow loggers, short traces).
+pub const GAP_MIN_S: f64 = 1.0;
+
+/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`] median
+/// intervals and [`GAP_MIN_S`], with the gap and the median.
+fn long_gap(time: &[f64]) -> Option<(usize, f64, f64)> {
+    if time.len() < 3 {
+        return None;
+    }
+    let mut dts: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
+    let mid = dts.len() / 2;
+    let median = *dts.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let limit = (GAP_FACTOR * median).max(GAP_MIN_S);
+    time.windows(2)
+        .position(|w| w[1] - w[0] > limit)
+        .map(|i| (i + 1, time[i + 1] - time[i], median))
 }

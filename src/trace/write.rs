@@ -65,9 +65,16 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InputError> 
     let (tmp, mut file) = loop {
         attempts += 1;
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut tmp_name = std::ffi::OsString::from(".");
-        tmp_name.push(name);
-        tmp_name.push(format!(".{}.{n}.tmp", std::process::id()));
+        // Named after the file, cut to at most 64 bytes on a character boundary, so that
+        // a name near the file system's 255-byte limit leaves room for the suffix.
+        let mut short = String::new();
+        for c in name.to_string_lossy().chars() {
+            if short.len() + c.len_utf8() > 64 {
+                break;
+            }
+            short.push(c);
+        }
+        let tmp_name = format!(".{short}.{}.{n}.tmp", std::process::id());
         let tmp = dir.join(tmp_name);
         match std::fs::OpenOptions::new()
             .write(true)
