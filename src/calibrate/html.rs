@@ -527,7 +527,13 @@ fn reproduce(h: &mut String, b: &Batch) {
     let keys: Vec<String> = b
         .groups
         .iter()
-        .map(|g| format!("{} <code>{}</code>", esc(&g.plan.id), short_key(&g.inputs.key)))
+        .map(|g| {
+            format!(
+                "{} <code>{}</code>",
+                esc(&g.plan.id),
+                short_key(&g.inputs.key)
+            )
+        })
         .collect();
     h.push_str(&keys.join("; "));
     h.push_str("</p></details>\n");

@@ -46,17 +46,28 @@ pub fn run(a: BenchArgs) -> CmdResult {
     } else {
         say!(
             "{:<4} {:>11} {:>9} {:>7} {:>6} {:>7}",
-            "", "median µs", "min µs", "steps", "rej", "rhs"
+            "",
+            "median µs",
+            "min µs",
+            "steps",
+            "rej",
+            "rhs"
         );
         for r in &rows {
             say!(
                 "{:<4} {:>11.1} {:>9.1} {:>7} {:>6} {:>7}",
-                r.name, r.median_us, r.min_us, r.steps, r.rejected, r.rhs
+                r.name,
+                r.median_us,
+                r.min_us,
+                r.steps,
+                r.rejected,
+                r.rhs
             );
         }
         say!(
             "rtol = {:e}, {} repetitions, output at 1 kHz",
-            a.rtol, a.repeat
+            a.rtol,
+            a.repeat
         );
     }
     Ok(0)

@@ -20,7 +20,7 @@ use std::time::Instant;
     after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
 some traces failed or a group did not converge (the batch completes and summary.csv says \
 why for each trace); 2 on bad input or an output that cannot be written (one line on \
-stderr); see docs/exit-status.md. OUTDIR must lie outside DIR.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
+stderr); see docs/exit-status.md.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
 per trace), OUTDIR/report.html (self-contained), OUTDIR/groups/<group>/FIT.json per group, \
 plus the records that --resume and `pneuhyd report` read (batch.json, \
 groups/<group>/{result,curves,inputs}.json). See docs/calibrate.md."
@@ -34,7 +34,8 @@ pub struct CalibrateArgs {
     /// values.
     #[arg(long, value_name = "NAMES", default_value = calibrate::DEFAULT_FREE)]
     free: String,
-    /// Output directory (created if needed); must lie outside DIR.
+    /// Output directory (created if needed). If it lies inside DIR it is not searched, so
+    /// it may not be DIR nor a directory of DIR that holds traces.
     #[arg(long, value_name = "OUTDIR")]
     out: PathBuf,
     /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).

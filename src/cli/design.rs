@@ -15,8 +15,8 @@ use crate::simulate::Chambers;
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 
-pub use super::RigArgs;
 use super::outputs::{self, Output};
+pub use super::RigArgs;
 
 /// Design a throttle law that brings the load from --y0 to --y-op and leaves it locked
 /// within ±--tol before --horizon, robust to the rig's uncertain parameters.

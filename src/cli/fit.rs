@@ -2,9 +2,9 @@
 
 use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
-use crate::limits;
 use crate::error::{Error, InputError};
 use crate::fit::{self, FitSettings, Method};
+use crate::limits;
 use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;

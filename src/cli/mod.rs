@@ -86,7 +86,10 @@ pub fn main() -> i32 {
     let code = match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
-            warn(&format!("pneuhyd: error: {}", crate::params::one_line(&e.to_string())));
+            warn(&format!(
+                "pneuhyd: error: {}",
+                crate::params::one_line(&e.to_string())
+            ));
             e.exit_code()
         }
     };
@@ -126,12 +129,20 @@ pub fn one_line_clap(e: &clap::Error) -> String {
     let text = e.render().to_string();
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     let first = lines.next().unwrap_or("bad command line");
-    let mut msg = first.strip_prefix("error:").unwrap_or(first).trim().to_string();
+    let mut msg = first
+        .strip_prefix("error:")
+        .unwrap_or(first)
+        .trim()
+        .to_string();
     let mut command = "pneuhyd".to_string();
+    let mut in_usage = false;
     for l in lines {
         if let Some(tip) = l.strip_prefix("tip:") {
             msg += &format!(" ({})", tip.trim());
+        } else if l.starts_with("For more information") {
+            continue;
         } else if let Some(usage) = l.strip_prefix("Usage:") {
+            in_usage = true;
             let words: Vec<&str> = usage
                 .split_whitespace()
                 .take_while(|w| !w.starts_with(['-', '<', '[']))
@@ -139,6 +150,9 @@ pub fn one_line_clap(e: &clap::Error) -> String {
             if !words.is_empty() {
                 command = words.join(" ");
             }
+        } else if !in_usage {
+            // The continuation of the error, e.g. the missing arguments.
+            msg += &format!(" {l}");
         }
     }
     crate::params::one_line(&format!("{msg}; see `{command} --help`"))

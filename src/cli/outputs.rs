@@ -4,8 +4,9 @@
 //! never leaves half a file. What atomicity cannot prevent is checked here, up front:
 //! - an output that *is* an input (`fit T.csv --out T.csv`, the same file through another
 //!   path or a link: same device and inode) would replace the data it was computed from;
-//! - an output directory inside the input tree (`calibrate DIR --out DIR/A`) would hide
-//!   the traces under it from the batch, and its files would be mixed with the data;
+//! - an output directory that is the input tree, or lies inside it and holds traces
+//!   (`calibrate DIR --out DIR/A`), would hide those traces from the batch (the search
+//!   skips OUTDIR) and mix the outputs with the data;
 //! - two outputs of one command naming the same file (`--out F --plot F`) would leave only
 //!   the last;
 //! - a name the file system cannot take (longer than 255 bytes, a missing or read-only
@@ -137,7 +138,7 @@ pub fn check_distinct_inputs(inputs: &[&Path]) -> Result<(), InputError> {
 }
 
 /// Checks an output directory against the input tree `input_dir`: refused when it is
-/// that tree or lies inside it, or cannot be created.
+/// that tree, lies inside it and holds traces, or cannot be created.
 pub fn check_out_dir(o: Output, input_dir: &Path) -> Result<(), InputError> {
     let shown = o.path.display();
     if let Some(name) = o.path.file_name() {
@@ -150,12 +151,23 @@ pub fn check_out_dir(o: Output, input_dir: &Path) -> Result<(), InputError> {
         )));
     }
     let (out, tree) = (resolved(o.path), resolved(input_dir));
-    if out.starts_with(&tree) {
+    if out == tree {
         return Err(InputError::new(format!(
-            "{} {shown}: lies inside the input directory {}; its traces would be skipped and the outputs mixed with the data (choose an output directory outside it)",
-            o.flag,
-            input_dir.display()
+            "{} {shown}: is the input directory; the outputs would be mixed with the traces (choose another output directory)",
+            o.flag
         )));
+    }
+    if out.starts_with(&tree) {
+        // An OUTDIR inside DIR is skipped by the search (docs/calibrate.md), which is
+        // right for a directory of outputs and wrong for one that holds traces.
+        if let Some(trace) = first_trace(o.path, o.path) {
+            return Err(InputError::new(format!(
+                "{} {shown}: lies inside the input directory {} and holds the trace {}, which the batch would skip (choose an output directory without traces)",
+                o.flag,
+                input_dir.display(),
+                trace.display()
+            )));
+        }
     }
     // The nearest existing ancestor must take a new entry.
     let mut anc = o.path;
@@ -166,6 +178,26 @@ pub fn check_out_dir(o: Output, input_dir: &Path) -> Result<(), InputError> {
         };
     }
     check_directory(&o, anc)
+}
+
+/// The first `*.csv` under `dir` other than the batch's own `summary.csv` at its top.
+fn first_trace(dir: &Path, top: &Path) -> Option<PathBuf> {
+    let mut entries: Vec<_> = std::fs::read_dir(dir).ok()?.flatten().collect();
+    entries.sort_by_key(|e| e.file_name());
+    for e in entries {
+        let p = e.path();
+        let ft = e.file_type().ok()?;
+        if ft.is_dir() {
+            if let Some(t) = first_trace(&p, top) {
+                return Some(t);
+            }
+        } else if p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv"))
+            && !(dir == top && e.file_name() == "summary.csv")
+        {
+            return Some(p);
+        }
+    }
+    None
 }
 
 fn check_name_length(o: &Output, name: &std::ffi::OsStr) -> Result<(), InputError> {
@@ -256,10 +288,16 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let data = d.path().join("data");
         std::fs::create_dir_all(data.join("A")).unwrap();
-        for bad in [data.clone(), data.join("A"), data.join("new/deeper")] {
-            let e = check_out_dir(out("--out", &bad), &data).unwrap_err();
-            assert!(e.message.contains("inside the input directory"), "{e}");
-        }
+        std::fs::write(data.join("A/run1.csv"), "t").unwrap();
+        let e = check_out_dir(out("--out", &data), &data).unwrap_err();
+        assert!(e.message.contains("is the input directory"), "{e}");
+        let e = check_out_dir(out("--out", &data.join("A")), &data).unwrap_err();
+        assert!(e.message.contains("holds the trace"), "{e}");
+        // A directory of outputs inside DIR is fine: the search skips it.
+        std::fs::create_dir_all(data.join("fits")).unwrap();
+        std::fs::write(data.join("fits/summary.csv"), "file").unwrap();
+        assert!(check_out_dir(out("--out", &data.join("fits")), &data).is_ok());
+        assert!(check_out_dir(out("--out", &data.join("new/deeper")), &data).is_ok());
         assert!(check_out_dir(out("--out", &d.path().join("fits")), &data).is_ok());
         assert!(check_out_dir(out("--out", &d.path().join("a/b/c")), &data).is_ok());
     }
