@@ -109,22 +109,49 @@ enum Mutation {
     RepeatLine(prop::sample::Index),
     SwapLines(prop::sample::Index, prop::sample::Index),
     Number(prop::sample::Index, prop::sample::Index),
+    /// A number scaled by a factor (syntax kept, value moved: reaches the physics).
+    Nudge(prop::sample::Index, prop::sample::Index),
     RawByte(prop::sample::Index, u8),
 }
 
 fn mutation() -> impl Strategy<Value = Mutation> {
     let ix = any::<prop::sample::Index>;
     prop_oneof![
-        (ix(), any::<u8>()).prop_map(|(i, b)| Mutation::Flip(i, b)),
-        (ix(), ix()).prop_map(|(i, t)| Mutation::Insert(i, t)),
-        (ix(), 1usize..40).prop_map(|(i, n)| Mutation::Delete(i, n)),
-        ix().prop_map(Mutation::Truncate),
-        ix().prop_map(Mutation::DropLine),
-        ix().prop_map(Mutation::RepeatLine),
-        (ix(), ix()).prop_map(|(i, j)| Mutation::SwapLines(i, j)),
-        (ix(), ix()).prop_map(|(i, t)| Mutation::Number(i, t)),
-        (ix(), 0x80u8..=0xff).prop_map(|(i, b)| Mutation::RawByte(i, b)),
+        6 => (ix(), ix()).prop_map(|(i, f)| Mutation::Nudge(i, f)),
+        2 => (ix(), ix()).prop_map(|(i, t)| Mutation::Number(i, t)),
+        1 => (ix(), any::<u8>()).prop_map(|(i, b)| Mutation::Flip(i, b)),
+        1 => (ix(), ix()).prop_map(|(i, t)| Mutation::Insert(i, t)),
+        1 => (ix(), 1usize..40).prop_map(|(i, n)| Mutation::Delete(i, n)),
+        1 => ix().prop_map(Mutation::Truncate),
+        1 => ix().prop_map(Mutation::DropLine),
+        1 => ix().prop_map(Mutation::RepeatLine),
+        1 => (ix(), ix()).prop_map(|(i, j)| Mutation::SwapLines(i, j)),
+        1 => (ix(), 0x80u8..=0xff).prop_map(|(i, b)| Mutation::RawByte(i, b)),
     ]
+}
+
+/// Factors for [`Mutation::Nudge`]: small and large moves, sign flips, zero.
+const FACTORS: &[f64] = &[
+    0.0, -1.0, 0.5, 0.9, 1.1, 2.0, 10.0, 0.1, 1e3, 1e-3, 1e6, -0.5,
+];
+
+/// The maximal runs of number characters, as byte ranges.
+fn number_runs(b: &[u8]) -> Vec<(usize, usize)> {
+    let is_num = |c: u8| c.is_ascii_digit() || b".eE+-".contains(&c);
+    let mut runs = vec![];
+    let mut k = 0;
+    while k < b.len() {
+        if b[k].is_ascii_digit() || (b[k] == b'-' && b.get(k + 1).is_some_and(u8::is_ascii_digit)) {
+            let s = k;
+            while k < b.len() && is_num(b[k]) {
+                k += 1;
+            }
+            runs.push((s, k));
+        } else {
+            k += 1;
+        }
+    }
+    runs
 }
 
 fn lines_of(b: &[u8]) -> Vec<Vec<u8>> {
@@ -177,25 +204,23 @@ fn apply(seed: &[u8], muts: &[Mutation]) -> Vec<u8> {
                 }
             }
             Mutation::Number(i, t) => {
-                // The i-th maximal run of number characters.
-                let is_num = |c: u8| c.is_ascii_digit() || b".eE+-".contains(&c);
-                let mut runs = vec![];
-                let mut k = 0;
-                while k < b.len() {
-                    if is_num(b[k]) {
-                        let s = k;
-                        while k < b.len() && is_num(b[k]) {
-                            k += 1;
-                        }
-                        runs.push((s, k));
-                    } else {
-                        k += 1;
-                    }
-                }
+                let runs = number_runs(&b);
                 if !runs.is_empty() {
                     let (s, e) = runs[i.index(runs.len())];
                     let tok = TOKENS[t.index(TOKENS.len())].as_bytes();
                     b.splice(s..e, tok.iter().copied());
+                }
+            }
+            Mutation::Nudge(i, f) => {
+                let runs = number_runs(&b);
+                if !runs.is_empty() {
+                    let (s, e) = runs[i.index(runs.len())];
+                    let x: f64 = std::str::from_utf8(&b[s..e])
+                        .ok()
+                        .and_then(|t| t.parse().ok())
+                        .unwrap_or(1.0);
+                    let y = x * FACTORS[f.index(FACTORS.len())];
+                    b.splice(s..e, format!("{y:?}").into_bytes());
                 }
             }
             Mutation::RawByte(i, v) => {
@@ -206,6 +231,16 @@ fn apply(seed: &[u8], muts: &[Mutation]) -> Vec<u8> {
         }
     }
     b
+}
+
+/// Exit statuses seen, by command: the report of a campaign shows how deep the cases
+/// reach (0: the input was accepted and the command ran; 2: refused with a message).
+type Codes = std::collections::BTreeMap<(String, String, i32), usize>;
+static CODES: std::sync::Mutex<Codes> = std::sync::Mutex::new(Codes::new());
+
+thread_local! {
+    /// The target whose campaign runs on this thread.
+    static TARGET: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
 }
 
 /// One case: `files` written into a fresh directory, `args` run there, the property
@@ -224,6 +259,10 @@ fn one_case(
     }
     let before = snapshot(d.path());
     let o = run_in(d.path(), args, timeout_s);
+    if let Ok(mut c) = CODES.lock() {
+        let target = TARGET.with(|t| t.borrow().clone());
+        *c.entry((target, args[0].to_string(), o.code)).or_default() += 1;
+    }
     let after = snapshot(d.path());
     let outs: Vec<PathBuf> = outputs.iter().map(|p| d.path().join(p)).collect();
     check(&o, &before, &after, &outs).map_err(|e| format!("pneuhyd {}: {e}", args.join(" ")))?;
@@ -236,6 +275,7 @@ fn campaign(
     seeds: Vec<(String, Vec<u8>)>,
     case: impl Fn(&str, &[u8]) -> Result<(), String>,
 ) {
+    TARGET.with(|t| *t.borrow_mut() = target.to_string());
     for (name, bytes) in &seeds {
         if let Err(e) = case(name, bytes) {
             panic!("{target}: seed {name}: {e}");
@@ -247,7 +287,7 @@ fn campaign(
         ..Config::default()
     });
     let n = seeds.len();
-    let strategy = (0..n, prop::collection::vec(mutation(), 1..6));
+    let strategy = (0..n, prop::collection::vec(mutation(), 1..4));
     let result = runner.run(&strategy, |(i, muts)| {
         let (name, seed) = &seeds[i];
         let input = apply(seed, &muts);
@@ -261,9 +301,19 @@ fn campaign(
     if let Err(e) = result {
         panic!("{target}: {e}");
     }
+    let codes: Vec<String> = CODES
+        .lock()
+        .map(|c| {
+            c.iter()
+                .filter(|((t, _, _), _)| t == target)
+                .map(|((_, cmd, code), k)| format!("{cmd} exit {code}: {k}"))
+                .collect()
+        })
+        .unwrap_or_default();
     eprintln!(
-        "fuzz {target}: {} mutated cases + {n} seeds, property held",
-        cases()
+        "fuzz {target}: {} mutated cases + {n} seeds, property held; {}",
+        cases(),
+        codes.join(", ")
     );
 }
 
