@@ -35,7 +35,7 @@ pub fn to_json_string(out: &FitOutcome) -> Result<String, InputError> {
 /// the batch all go through it). Missing fields take their defaults (see
 /// [`super::outcome`]); a malformed file is an error naming the file.
 pub fn read_fit_json(path: &Path) -> Result<FitOutcome, InputError> {
-    let text = std::fs::read_to_string(path)
+    let text = crate::input_file::read_text(path)
         .map_err(|e| InputError::new(format!("{}: cannot read: {e}", path.display())))?;
     parse_fit_json(&text).map_err(|e| e.in_file(path))
 }

@@ -187,15 +187,37 @@ pub(crate) fn search(
         }
     }
     let Some(best) = best else {
+        // Never an empty reason: a run that "succeeded" at a non-finite cost says so.
         let why = runs
             .iter()
             .find_map(|r| r.as_ref().err().cloned())
-            .unwrap_or_default();
+            .filter(|w| !w.trim().is_empty())
+            .unwrap_or_else(|| {
+                "every start ended at a non-finite cost (a residual overflows: check the \
+                 traces' channels and --noise levels)"
+                    .to_string()
+            });
         return Err(Error::Input(InputError::new(format!(
-            "the fit failed: {why}"
+            "the fit of {} failed: {why}",
+            sources(setup)
         ))));
     };
     Ok(Search { starts, runs, best })
+}
+
+/// The traces of a fit as named in messages: the first three sources, then a count.
+fn sources(setup: &Setup) -> String {
+    let mut s: Vec<&str> = setup
+        .traces
+        .iter()
+        .take(3)
+        .map(|t| t.source.as_str())
+        .collect();
+    let more = format!("{} more", setup.traces.len().saturating_sub(3));
+    if setup.traces.len() > 3 {
+        s.push(&more);
+    }
+    s.join(", ")
 }
 
 /// Continues the [`MULTISTART_FINISH`] lowest-cost probe runs to convergence.
