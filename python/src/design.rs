@@ -1,0 +1,260 @@
+//! `design()` and its `Design`, and `calibrate()`: the CLI's `pneuhyd design` and
+//! `pneuhyd calibrate` on the library, the GIL released while they run.
+
+use crate::inputs::{input_err, on_threads, rig_from, to_py};
+use numpy::PyArray1;
+use pneuhyd::calibrate::{self, BatchSettings, Options};
+use pneuhyd::design::uncertainty::parse_spread;
+use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Target};
+use pneuhyd::design::{Design, Uncertainty};
+use pneuhyd::law::Law;
+use pneuhyd::simulate::Chambers;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+/// A designed throttle law with its verification on every scenario.
+#[pyclass(name = "Design", module = "pneuhyd")]
+pub struct PyDesign {
+    design: Design,
+}
+
+/// A law as a dict: `kind`, its scalar parameters, and `steps` (list of dicts) for a
+/// sequence, with the experiment file's key names.
+fn law_dict<'py>(py: Python<'py>, law: &Law) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("kind", law.kind())?;
+    for (k, v) in law.params() {
+        d.set_item(k, v)?;
+    }
+    if let Law::Sequence { steps, .. } = law {
+        let mut list = vec![];
+        for s in steps {
+            let e = PyDict::new(py);
+            for (k, v) in s.params() {
+                e.set_item(k, v)?;
+            }
+            list.push(e);
+        }
+        d.set_item("steps", list)?;
+    }
+    Ok(d)
+}
+
+#[pymethods]
+impl PyDesign {
+    /// The designed law (dict with the experiment file's keys).
+    #[getter]
+    fn law<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        law_dict(py, &self.design.law)
+    }
+
+    /// DESIGN.toml's text (an experiment file `simulate` runs).
+    fn to_toml(&self) -> String {
+        report::design_toml(&self.design)
+    }
+
+    /// DESIGN.json's text (the CLI's `--report`).
+    fn report_json(&self) -> PyResult<String> {
+        serde_json::to_string_pretty(&report::report_json(&self.design))
+            .map_err(|e| PyValueError::new_err(format!("report: {e}")))
+    }
+
+    /// Every scenario's verifying run: list of dicts with `name`, `params`, `settle_time`,
+    /// `final_error`, `locked`, `passes` and the arrays `t`, `u`, `y`, `v`.
+    fn scenarios<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let d = &self.design;
+        let target = d.request.target;
+        let law = d.law.clone();
+        let rigs: Vec<_> = d.scenarios.iter().map(|s| s.rig).collect();
+        let runs = py.detach(|| {
+            rigs.iter()
+                .map(|r| pdesign::trace(r, &law, &target))
+                .collect::<Result<Vec<_>, _>>()
+        });
+        let runs = runs.map_err(to_py)?;
+        let mut out = vec![];
+        for ((s, o), run) in d.scenarios.iter().zip(&d.outcomes).zip(runs) {
+            let e = PyDict::new(py);
+            e.set_item("name", &s.name)?;
+            e.set_item("params", s.params.clone())?;
+            e.set_item("settle_time", o.metrics.settle_time)?;
+            e.set_item("final_error", o.metrics.final_error)?;
+            e.set_item("locked", o.metrics.locked)?;
+            e.set_item("passes", o.passes())?;
+            let col = |f: fn(&(f64, f64, f64, f64)) -> f64| {
+                PyArray1::from_vec(py, run.iter().map(f).collect())
+            };
+            e.set_item("t", col(|r| r.0))?;
+            e.set_item("u", col(|r| r.1))?;
+            e.set_item("y", col(|r| r.2))?;
+            e.set_item("v", col(|r| r.3))?;
+            out.push(e);
+        }
+        Ok(out)
+    }
+
+    /// Nominal settle time, s (None if the load does not settle).
+    #[getter]
+    fn settle_time(&self) -> Option<f64> {
+        self.design.nominal().settle_time
+    }
+
+    /// The final error of largest magnitude over the scenarios, m.
+    #[getter]
+    fn worst_final_error(&self) -> f64 {
+        self.design.worst_final_error()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Design({} scenarios, nominal settle time {:?} s)",
+            self.design.outcomes.len(),
+            self.design.nominal().settle_time
+        )
+    }
+}
+
+/// Designs a throttle law from `y0` to `y_op` that locks within ±`tol` before
+/// `horizon`: `pneuhyd design`. `spread` is a dict name → relative spread (or the CLI's
+/// "NAME=REL,..." text); `robust` a FIT.json path. The GIL is released while it runs.
+#[pyfunction]
+#[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
+                    valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
+                    monte_carlo=0, seed=1, threads=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn design_law(
+    py: Python<'_>,
+    y0: f64,
+    y_op: f64,
+    tol: f64,
+    t_c: f64,
+    horizon: f64,
+    rig: Option<Bound<'_, PyAny>>,
+    spread: Option<Bound<'_, PyAny>>,
+    robust: Option<PathBuf>,
+    valve: Option<i8>,
+    chambers: &str,
+    p_min: Option<f64>,
+    p_max: Option<f64>,
+    baseline: bool,
+    monte_carlo: usize,
+    seed: u64,
+    threads: Option<usize>,
+) -> PyResult<PyDesign> {
+    let rig = rig_from(rig.as_ref())?;
+    let spread = match spread.filter(|s| !s.is_none()) {
+        None => None,
+        Some(s) => match s.extract::<String>() {
+            Ok(text) => Some(parse_spread(&text).map_err(input_err)?),
+            Err(_) => {
+                let m: std::collections::BTreeMap<String, f64> = s.extract()?;
+                let text: Vec<String> = m.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                Some(parse_spread(&text.join(",")).map_err(input_err)?)
+            }
+        },
+    };
+    let uncertainty = match (spread, robust) {
+        (Some(_), Some(_)) => {
+            return Err(PyValueError::new_err(
+                "design: give spread or robust, not both",
+            ))
+        }
+        (Some(s), None) => Uncertainty::Spread(s),
+        (None, Some(p)) => Uncertainty::Fit(
+            FitCovariance::from_json_file(&p).map_err(|e| input_err(e.context("robust")))?,
+        ),
+        (None, None) => Uncertainty::None,
+    };
+    let chambers = Chambers::from_name(chambers).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "chambers: '{chambers}' is not a start of the chambers ({})",
+            Chambers::ALL.map(Chambers::name).join(", ")
+        ))
+    })?;
+    let target = Target {
+        y0,
+        y_op,
+        tol,
+        t_c,
+        horizon,
+        valve: valve.unwrap_or(if y_op >= y0 { 1 } else { -1 }),
+        chambers,
+    };
+    let mut req = DesignRequest::new(target);
+    if let Some(p) = p_min {
+        req.limits.p_min = p;
+    }
+    if let Some(p) = p_max {
+        req.limits.p_max = p;
+    }
+    req.baseline = baseline;
+    req.monte_carlo = monte_carlo;
+    req.seed = seed;
+    let d = py.detach(|| on_threads(threads, || pdesign::design(&rig, &uncertainty, &req)))?;
+    Ok(PyDesign {
+        design: d.map_err(to_py)?,
+    })
+}
+
+/// Fits every trace under `dir`, one joint fit per rig, and writes `out/summary.csv`,
+/// `out/report.html` and one FIT.json per group: `pneuhyd calibrate`. Returns a dict with
+/// `exit` (0, or 3 when some traces failed) and `groups` (id, status, traces, errors,
+/// skipped). The GIL is released while it runs.
+#[pyfunction]
+#[pyo3(name = "calibrate", signature = (dir, free, out, *, rig=None, jobs=None, resume=false, multistart=1,
+                    rtol=pneuhyd::fit::DEFAULT_FIT_RTOL, max_iters=0, map=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn calibrate_dir<'py>(
+    py: Python<'py>,
+    dir: PathBuf,
+    free: Vec<String>,
+    out: PathBuf,
+    rig: Option<Bound<'py, PyAny>>,
+    jobs: Option<usize>,
+    resume: bool,
+    multistart: usize,
+    rtol: f64,
+    max_iters: usize,
+    map: Option<String>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let rig = rig_from(rig.as_ref())?;
+    let mut s = BatchSettings::new(free, &rig);
+    s.multistart = multistart;
+    s.rtol = rtol;
+    s.max_iters = max_iters;
+    s.map = map;
+    s.validate().map_err(input_err)?;
+    if !dir.is_dir() {
+        return Err(PyValueError::new_err(format!(
+            "{}: no such directory (calibrate takes the directory that holds the traces)",
+            dir.display()
+        )));
+    }
+    let opts = Options {
+        dir,
+        out,
+        rig,
+        settings: s,
+        jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        shard: calibrate::shard::Shard::ALL,
+        resume,
+        progress: false,
+    };
+    let outcome = py.detach(|| calibrate::calibrate(&opts)).map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("exit", outcome.exit)?;
+    let mut groups = vec![];
+    for r in &outcome.runs {
+        let g = PyDict::new(py);
+        g.set_item("id", &r.id)?;
+        g.set_item("status", r.status.words())?;
+        g.set_item("traces", r.traces)?;
+        g.set_item("errors", r.errors)?;
+        g.set_item("skipped", r.skipped)?;
+        groups.push(g);
+    }
+    d.set_item("groups", groups)?;
+    Ok(d)
+}
