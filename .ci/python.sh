@@ -8,8 +8,8 @@ cd "$(dirname "$0")/.."
 python3 -m pip install --quiet --disable-pip-version-check \
     "maturin==1.16.0" numpy pytest "fmpy==0.3.32" "blark==0.8.3" matplotlib
 command -v gcc >/dev/null || { apt-get update -qq && apt-get install -y -qq gcc; }
-# The CLI the tests compare against.
-cargo build --release -p pneuhyd
+# The CLI the tests compare against, and the FMU library `pneuhyd export fmu` packs.
+cargo build --release -p pneuhyd -p pneuhyd-fmu
 # README: the install command (maturin is the build backend).
 python3 -m pip install --quiet --disable-pip-version-check --no-build-isolation ./python
 python3 -m pytest -q python/tests

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 mod bench;
 mod calibrate;
 pub mod design;
+mod export;
 mod fit;
 mod report;
 mod simulate;
@@ -40,6 +41,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
+    /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code.
+    Export(export::ExportArgs),
 }
 
 /// Options every command takes: the rig file and overrides.
@@ -86,6 +89,7 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Design(a) => design::run(*a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Report(a) => report::run(a),
+        Command::Export(a) => export::run(a),
     }
 }
 

@@ -1,0 +1,223 @@
+//! `pneuhyd export`: the rig and the designed laws for other tools (issue 14).
+//!
+//! * `export fmu` — an FMI 2.0 co-simulation FMU of a rig (file or FIT.json);
+//! * `export st` / `export c` — a designed `sequence` law as an IEC 61131-3 function block
+//!   or a header-only C file, both rendered from [`crate::export::machine`].
+//!
+//! Every output is rendered in memory and written through a temporary file and a rename.
+
+use super::{CmdResult, RigArgs};
+use crate::error::InputError;
+use crate::experiment::Experiment;
+use crate::export::c::header;
+use crate::export::fmu::fmu_archive;
+use crate::export::machine::Machine;
+use crate::export::st::structured_text;
+use crate::model::Chambers;
+use crate::params::Rig;
+use crate::simulate::Start;
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+
+/// Export a rig or a designed law for other tools (docs/export.md).
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    #[command(subcommand)]
+    what: ExportCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum ExportCommand {
+    /// An FMI 2.0 co-simulation FMU of a rig (inputs u, valve; outputs y, v, p_h1,
+    /// p_h2, p_p1, p_p2; every rig parameter, y0 and chambers as parameters).
+    Fmu(FmuArgs),
+    /// A designed `sequence` law as an IEC 61131-3 Structured Text function block
+    /// (inputs t, y, enable; output u_cmd).
+    St(LawArgs),
+    /// The same state machine as a header-only C file (`<prefix>_cycle(state, t, y,
+    /// enable)` returns the command).
+    C(LawArgs),
+}
+
+#[derive(Debug, Args)]
+#[command(
+    long_about = "Write a designed `sequence` law (DESIGN.toml of `pneuhyd design`, or \
+any experiment file with a sequence law) as controller code: `export st` an IEC 61131-3 \
+Structured Text function block, `export c` a header-only C99 file. Both are printed from \
+one description of the law's state machine, so they run the same algorithm.\n\n\
+Call the block once per controller cycle with t (seconds since the motion started), y \
+(position reading, m) and enable; it returns the throttle command u_cmd (relative opening \
+0-1). Each step fires when its trigger is due (at_t <= t, or the position past at_y in the \
+direction of the run's valve) and ramps from the opening of that instant to its u over its \
+ramp; several due steps fire in one cycle, in order. enable = FALSE closes the throttle and \
+re-arms the first step. The steps, triggers, ramps and t_c are constants of the code. See \
+docs/export.md."
+)]
+struct LawArgs {
+    /// The law: an experiment file whose [law] is a sequence (DESIGN.toml).
+    #[arg(value_name = "DESIGN.toml")]
+    design: PathBuf,
+    /// Output file (LAW.st or law.h); written atomically.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Name of the function block (ST) or prefix of every C identifier (C); default
+    /// FB_PneuhydLaw (ST), pneuhyd_law (C).
+    #[arg(long, value_name = "IDENT")]
+    name: Option<String>,
+}
+
+#[derive(Debug, Args)]
+#[command(
+    long_about = "Write an FMI 2.0 co-simulation FMU of a rig, for Simulink, \
+OpenModelica, Dymola, FMPy and any other FMI importer (Linux x86-64 binary).\n\n\
+Inputs: u (relative throttle opening 0-1; an importer that gives input derivatives gets \
+it interpolated linearly within each step, otherwise held) and valve (1 or -1). Outputs: \
+y, v, p_h1, p_h2, p_p1, p_p2 (SI, pressures absolute). Parameters: every rig parameter with \
+its unit (defaults: the rig given here), and the start y0 and chambers, named as in an \
+experiment file. Each communication step is integrated by pneuhyd's Rodas4 with the end \
+stops as events.\n\n\
+The binary inside is the workspace's pneuhyd-fmu library: build it with \
+`cargo build --release -p pneuhyd-fmu` (it lands next to the pneuhyd executable, where \
+this command looks for it) or give --library. See docs/export.md."
+)]
+struct FmuArgs {
+    /// The rig: a FIT.json of `pneuhyd fit` or `pneuhyd calibrate` (its fitted rig; the
+    /// rig options below then apply on top of it).
+    #[arg(long, value_name = "FIT.json")]
+    fit: Option<PathBuf>,
+    /// Output FMU file.
+    #[arg(long, value_name = "RIG.fmu")]
+    out: PathBuf,
+    /// Default initial position of the FMU's parameter y0, m.
+    #[arg(long, default_value_t = 0.02)]
+    y0: f64,
+    /// Default directional valve, 1 (extend) or -1 (retract).
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
+    valve: i8,
+    /// Default start of the chambers: settled, reversed or exhausted.
+    #[arg(long, default_value = "settled")]
+    chambers: String,
+    /// The compiled FMU library (libpneuhyd_fmu.so); default: next to this executable.
+    #[arg(long, value_name = "FILE.so")]
+    library: Option<PathBuf>,
+    #[command(flatten)]
+    rig: RigArgs,
+}
+
+pub fn run(a: ExportArgs) -> CmdResult {
+    match a.what {
+        ExportCommand::Fmu(f) => run_fmu(f),
+        ExportCommand::St(l) => run_law(l, Language::St),
+        ExportCommand::C(l) => run_law(l, Language::C),
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Language {
+    St,
+    C,
+}
+
+fn run_law(a: LawArgs, lang: Language) -> CmdResult {
+    let exp = Experiment::from_file(&a.design)?;
+    let source = a.design.display().to_string();
+    let machine = Machine::from_experiment(&exp, &source).map_err(|e| e.in_file(&a.design))?;
+    let name = a.name.clone().unwrap_or_else(|| match lang {
+        Language::St => "FB_PneuhydLaw".into(),
+        Language::C => "pneuhyd_law".into(),
+    });
+    let ident = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !ident {
+        return Err(InputError::new(format!(
+            "--name '{name}': not an identifier (a letter, then letters, digits and _)"
+        ))
+        .into());
+    }
+    let text = match lang {
+        Language::St => structured_text(&machine, &name),
+        Language::C => header(&machine, &name),
+    };
+    crate::calibrate::io::write_atomic(&a.out, text.as_bytes())?;
+    println!(
+        "wrote {} ({} steps, from {source})",
+        a.out.display(),
+        match &exp.law {
+            crate::law::Law::Sequence { steps, .. } => steps.len(),
+            _ => 0,
+        }
+    );
+    Ok(0)
+}
+
+/// The rig of `--fit` (then `--rig`/`--set` on top) or of the rig options alone.
+fn load_rig(fit: Option<&Path>, rig: &RigArgs) -> Result<(Rig, String), InputError> {
+    let Some(path) = fit else {
+        let source = rig
+            .rig
+            .as_ref()
+            .map_or("the reference rig".to_string(), |p| p.display().to_string());
+        return Ok((rig.load()?, source));
+    };
+    let out = crate::fit::read_fit_json(path)?;
+    let mut r = match &rig.rig {
+        Some(p) => Rig::from_toml_file(p)?,
+        None => Rig::reference(),
+    };
+    for (k, v) in &out.rig {
+        r.set(k, *v).map_err(|e| e.in_file(path))?;
+    }
+    r.apply_overrides(&rig.set)?;
+    Ok((r, path.display().to_string()))
+}
+
+fn library_path(given: Option<&Path>) -> Result<PathBuf, InputError> {
+    if let Some(p) = given {
+        return Ok(p.to_path_buf());
+    }
+    let exe = std::env::current_exe()
+        .map_err(|e| InputError::new(format!("--library: cannot locate this executable: {e}")))?;
+    let p = exe.with_file_name("libpneuhyd_fmu.so");
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(InputError::new(format!(
+            "--library: {} not found: build the FMU library with `cargo build --release -p pneuhyd-fmu` or give --library FILE.so",
+            p.display()
+        )))
+    }
+}
+
+fn run_fmu(a: FmuArgs) -> CmdResult {
+    let (rig, source) = load_rig(a.fit.as_deref(), &a.rig)?;
+    rig.validate()?;
+    if a.valve != 1 && a.valve != -1 {
+        return Err(InputError::new(format!("--valve {}: must be 1 or -1", a.valve)).into());
+    }
+    if !(a.y0 >= 0.0 && a.y0 <= rig.stroke) {
+        return Err(InputError::new(format!(
+            "--y0 {}: lies outside the stroke [0, {}]",
+            a.y0, rig.stroke
+        ))
+        .into());
+    }
+    let chambers = Chambers::from_name(&a.chambers).ok_or_else(|| {
+        InputError::new(format!(
+            "--chambers '{}': not a start of the chambers ({})",
+            a.chambers,
+            Chambers::ALL.map(Chambers::name).join(", ")
+        ))
+    })?;
+    let lib_path = library_path(a.library.as_deref())?;
+    let library = std::fs::read(&lib_path)
+        .map_err(|e| InputError::new(format!("--library {}: {e}", lib_path.display())))?;
+    let start = Start::new(a.y0, a.valve).with_chambers(chambers);
+    let bytes = fmu_archive(&rig, start, &source, &library)?;
+    crate::calibrate::io::write_atomic(&a.out, &bytes)?;
+    println!(
+        "wrote {} (FMI 2.0 co-simulation, rig from {source}, {} bytes)",
+        a.out.display(),
+        bytes.len()
+    );
+    Ok(0)
+}
