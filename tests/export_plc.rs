@@ -1,0 +1,264 @@
+//! Issue 14, acceptance 3: the C export of a `sequence` law, compiled with gcc, runs in
+//! closed loop against the simulator ([`Plant`]) through a small harness program (one
+//! controller cycle per line on a pipe), and gives the same throttle command trace as the
+//! Rust law ([`LawState`] sampled at the same cycle instants) to 1e-12, and the same stop.
+//! (The ST export is printed from the same description; `blark` parses it in
+//! python/tests/test_plc.py.)
+
+use pneuhyd::experiment::Experiment;
+use pneuhyd::law::LawState;
+use pneuhyd::model::Y;
+use pneuhyd::params::Rig;
+use pneuhyd::plant::Plant;
+use pneuhyd::simulate::{SimOptions, Start};
+use std::io::{BufRead, BufReader, Write};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+const RATE_HZ: f64 = 1000.0;
+
+const HARNESS: &str = r#"
+#include <stdio.h>
+#include "law.h"
+/* One cycle per input line "t y enable"; prints the command with 17 digits. */
+int main(void) {
+    pneuhyd_law_state s;
+    double t, y;
+    int enable;
+    pneuhyd_law_init(&s);
+    while (scanf("%lf %lf %d", &t, &y, &enable) == 3) {
+        printf("%.17g\n", pneuhyd_law_cycle(&s, t, y, enable != 0));
+        fflush(stdout);
+    }
+    return 0;
+}
+"#;
+
+/// Exports `exp_text` with `pneuhyd export c` and compiles the harness with gcc.
+fn build_harness(dir: &Path, exp_text: &str) -> std::path::PathBuf {
+    let exp = dir.join("design.toml");
+    std::fs::write(&exp, exp_text).unwrap();
+    let header = dir.join("law.h");
+    let code = pneuhyd::cli::run_from([
+        "pneuhyd",
+        "export",
+        "c",
+        exp.to_str().unwrap(),
+        "--out",
+        header.to_str().unwrap(),
+    ])
+    .unwrap();
+    assert_eq!(code, 0);
+    std::fs::write(dir.join("harness.c"), HARNESS).unwrap();
+    let exe = dir.join("harness");
+    let out = Command::new("gcc")
+        .args(["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-o"])
+        .arg(&exe)
+        .arg(dir.join("harness.c"))
+        .current_dir(dir)
+        .output()
+        .expect("gcc runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+/// One closed-loop run: each cycle reads the position, asks the controller for the
+/// command (`None` = enable off), holds it until the next cycle.
+struct Run {
+    u: Vec<f64>,
+    y: Vec<f64>,
+}
+
+fn closed_loop(
+    rig: &Rig,
+    start: Start,
+    t_end: f64,
+    enable: &dyn Fn(usize) -> bool,
+    controller: &mut dyn FnMut(usize, f64, f64, bool) -> f64,
+) -> Run {
+    let opts = SimOptions::default();
+    let mut plant = Plant::new(rig, start, &opts).unwrap();
+    let n = (t_end * RATE_HZ).round() as usize;
+    let mut run = Run {
+        u: vec![],
+        y: vec![],
+    };
+    for k in 0..=n {
+        let t = k as f64 / RATE_HZ;
+        let y = plant.state()[Y];
+        let u = controller(k, t, y, enable(k));
+        run.u.push(u);
+        run.y.push(y);
+        if k < n {
+            plant.advance((k + 1) as f64 / RATE_HZ, u, 0.0).unwrap();
+        }
+    }
+    run
+}
+
+/// The Rust law at the cycle instants: `LawState` fired with the reading and evaluated,
+/// restarted (time from 0) when enable rises again, closed while enable is off.
+fn rust_law(exp: &Experiment) -> impl FnMut(usize, f64, f64, bool) -> f64 + '_ {
+    let mut law: Option<(LawState, f64)> = None;
+    move |_, t, y, on| {
+        if !on {
+            law = None;
+            return 0.0;
+        }
+        let (state, t_on) = law.get_or_insert_with(|| (LawState::new(&exp.law, exp.run.valve), t));
+        let tl = t - *t_on;
+        state.fire_due(tl, y);
+        state.u(tl).0
+    }
+}
+
+/// The compiled C law through the harness, given the same time since enable rose.
+fn c_law(exe: &Path) -> impl FnMut(usize, f64, f64, bool) -> f64 {
+    let mut child = Command::new(exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut t_on: Option<f64> = None;
+    let mut line = String::new();
+    move |_, t, y, on| {
+        if !on {
+            t_on = None;
+        } else if t_on.is_none() {
+            t_on = Some(t);
+        }
+        let tl = t - t_on.unwrap_or(t);
+        writeln!(stdin, "{tl:?} {y:?} {}", on as i32).unwrap();
+        stdin.flush().unwrap();
+        line.clear();
+        stdout.read_line(&mut line).unwrap();
+        line.trim().parse().unwrap()
+    }
+}
+
+/// The first cycle from which the command stays 0 to the end (the lock), if any.
+fn lock_cycle(u: &[f64]) -> Option<usize> {
+    let last_open = u.iter().rposition(|&x| x != 0.0)?;
+    (last_open + 1 < u.len()).then_some(last_open + 1)
+}
+
+fn compare(exp_text: &str, enable: &dyn Fn(usize) -> bool) -> (Run, Run) {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = build_harness(dir.path(), exp_text);
+    let exp = Experiment::from_str_in(exp_text, dir.path()).unwrap();
+    let rig = Rig::reference();
+    let start = exp.run.start();
+    let rust = closed_loop(&rig, start, exp.run.t_end, enable, &mut rust_law(&exp));
+    let c = closed_loop(&rig, start, exp.run.t_end, enable, &mut c_law(&exe));
+    let worst = rust
+        .u
+        .iter()
+        .zip(&c.u)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 1e-12, "throttle commands differ by {worst:e}");
+    assert_eq!(lock_cycle(&rust.u), lock_cycle(&c.u), "the stop differs");
+    let (yr, yc) = (rust.y.last().unwrap(), c.y.last().unwrap());
+    assert!((yr - yc).abs() <= 1e-9, "final positions {yr} and {yc}");
+    (rust, c)
+}
+
+/// The designed law of the standard target (what `pneuhyd design --y0 0.02 --y-op 0.13
+/// --tol 5e-5 --t-c 0.03 --horizon 3` writes): the same commands and the same stop; on
+/// the PLC's 1 kHz cycle the load still locks within a few tolerances of the target.
+#[test]
+fn the_c_export_of_a_designed_law_runs_like_the_rust_law_in_closed_loop() {
+    let target = pneuhyd::design::Target {
+        y0: 0.02,
+        y_op: 0.13,
+        tol: 5e-5,
+        t_c: 0.03,
+        horizon: 3.0,
+        valve: 1,
+        chambers: pneuhyd::simulate::Chambers::Settled,
+    };
+    let d = pneuhyd::design::design(
+        &Rig::reference(),
+        &pneuhyd::design::Uncertainty::None,
+        &pneuhyd::design::DesignRequest::new(target),
+    )
+    .unwrap();
+    let text = pneuhyd::design::report::design_toml(&d);
+    let (rust, _) = compare(&text, &|_| true);
+    let lock = lock_cycle(&rust.u).expect("the law closes the throttle");
+    assert!(lock < rust.u.len() - 500, "locked at cycle {lock}");
+    let y_end = *rust.y.last().unwrap();
+    assert!((y_end - 0.13).abs() < 5e-4, "sampled law ends at {y_end}");
+}
+
+/// A retracting law with a time step after a position step, a step that fires during
+/// the previous ramp, an opening that jumps (ramp 0), and a disable/re-enable while the
+/// load creeps (a disable closes at once; at full speed the oil would cavitate): on
+/// re-enable every step whose trigger already passed fires in the same cycle, in order.
+#[test]
+fn edge_cases_of_the_state_machine_agree_between_c_and_rust() {
+    let text = r#"
+[law]
+kind = "sequence"
+t_c = 0.03
+
+[[law.step]]
+at_t = 0.0
+u = 0.5
+ramp = 0.6
+
+[[law.step]]
+at_y = 0.44
+u = 0.2
+ramp = 0.1
+
+[[law.step]]
+at_t = 0.9
+u = 0.1
+ramp = 0.0
+
+[[law.step]]
+at_y = 0.40
+u = 0.0
+ramp = 0.05
+
+[run]
+y0 = 0.45
+valve = -1
+t_end = 3.0
+"#;
+    let off = |k: usize| !(1200..1230).contains(&k);
+    let (rust, _) = compare(text, &off);
+    // Disabled cycles command 0.
+    assert!((1200..1230).all(|k| rust.u[k] == 0.0));
+    // Re-enabled (cycle 1230, t = 0) below the first position level: steps 1 and 2
+    // fire in the same cycle, so the opening ramps from 0 to step 2's 0.2 over 0.1 s;
+    // step 3 (at_t = 0.9) then waits for 0.9 s after the re-enable.
+    assert_eq!(rust.u[1230], 0.0);
+    assert!((rust.u[1231] - 0.2 * 0.001 / 0.1).abs() < 1e-12);
+    // (t = 2.13 - 1.23 rounds to either side of 0.9, so look one cycle around it.)
+    assert_eq!(rust.u[2129], 0.2);
+    assert_eq!(rust.u[2131], 0.1);
+    // Step 4 closes the throttle as the load passes 0.40 m moving down, and it stays;
+    // closing from the 0.1 creep over 50 ms, the load travels about 0.3 mm more
+    // (about half the creep speed of 12 mm/s for 50 ms).
+    let lock = lock_cycle(&rust.u).expect("locks");
+    let y_end = *rust.y.last().unwrap();
+    let crossing = rust
+        .y
+        .iter()
+        .position(|&y| y <= 0.40)
+        .expect("crosses 0.40");
+    assert!(rust.u[crossing - 1] == 0.1 && rust.u[crossing + 1] < 0.1);
+    assert!(
+        (crossing + 50..=crossing + 51).contains(&lock),
+        "{crossing} {lock}"
+    );
+    assert!(y_end < 0.40 && y_end > 0.3995, "{y_end}");
+}
