@@ -116,13 +116,8 @@ fn rust_law(exp: &Experiment) -> impl FnMut(usize, f64, f64, bool) -> f64 + '_ {
     }
 }
 
-/// The compiled C law through the harness, given the same time since enable rose.
-fn c_law(exe: &Path) -> impl FnMut(usize, f64, f64, bool) -> f64 {
-    let mut child = Command::new(exe)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
+/// The compiled C law through the harness process, given the same time since enable rose.
+fn c_law(child: &mut std::process::Child) -> impl FnMut(usize, f64, f64, bool) -> f64 {
     let mut stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     let mut t_on: Option<f64> = None;
@@ -155,7 +150,14 @@ fn compare(exp_text: &str, enable: &dyn Fn(usize) -> bool) -> (Run, Run) {
     let rig = Rig::reference();
     let start = exp.run.start();
     let rust = closed_loop(&rig, start, exp.run.t_end, enable, &mut rust_law(&exp));
-    let c = closed_loop(&rig, start, exp.run.t_end, enable, &mut c_law(&exe));
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let c = closed_loop(&rig, start, exp.run.t_end, enable, &mut c_law(&mut child));
+    // The closure (and with it the harness's stdin) is gone: the harness ends.
+    assert!(child.wait().unwrap().success());
     let worst = rust
         .u
         .iter()

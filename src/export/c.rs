@@ -133,7 +133,7 @@ pub fn header(m: &Machine, prefix: &str) -> String {
             value(val)
         );
     }
-    s += &format!("\n/* State kept between cycles. */\ntypedef struct {{\n");
+    s += "\n/* State kept between cycles. */\ntypedef struct {\n";
     for v in m.vars_of(Role::State) {
         s += &format!("    {} {}; /* {} */\n", ty(v.ty), v.name, v.doc);
     }
