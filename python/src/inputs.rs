@@ -55,18 +55,21 @@ pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
 /// profile paths relative to the working directory) or an experiment TOML path. A dict
 /// is written as TOML and parsed by the same reader as the file, so both take the same
 /// keys and give the same messages.
-pub fn experiment_from(obj: &Bound<'_, PyAny>) -> PyResult<Experiment> {
+/// The path is returned with it, so that later checks can name the file as the CLI does.
+pub fn experiment_from(obj: &Bound<'_, PyAny>) -> PyResult<(Experiment, Option<PathBuf>)> {
     if let Ok(d) = obj.cast::<PyDict>() {
         let value = to_toml(d.as_any(), "experiment")?;
         let text = toml::to_string(&value)
             .map_err(|e| PyValueError::new_err(format!("experiment: {e}")))?;
         return Experiment::from_str_in(&text, Path::new("."))
+            .map(|e| (e, None))
             .map_err(|e| input_err(e.context("experiment")));
     }
     let path: PathBuf = obj.extract().map_err(|_| {
         PyValueError::new_err("experiment: expected a dict or the path of an experiment TOML file")
     })?;
-    Experiment::from_file(&path).map_err(input_err)
+    let exp = Experiment::from_file(&path).map_err(input_err)?;
+    Ok((exp, Some(path)))
 }
 
 /// A Python value (dict, list, str, int, float, bool) as a TOML value.

@@ -232,8 +232,13 @@ pub fn simulate(
     source: String,
 ) -> PyResult<PyTrace> {
     let rig = rig_from(rig.as_ref())?;
-    let exp = experiment_from(&experiment)?;
-    exp.validate(&rig).map_err(input_err)?;
+    let (exp, path) = experiment_from(&experiment)?;
+    exp.validate(&rig).map_err(|e| {
+        input_err(match &path {
+            Some(p) => e.in_file(p),
+            None => e.context("experiment"),
+        })
+    })?;
     if !(rtol > 0.0 && rtol < 0.1) {
         return Err(PyValueError::new_err(format!(
             "--rtol {rtol}: must lie in (0, 0.1)"

@@ -190,3 +190,13 @@ def test_calibrate_writes_what_the_cli_writes(root, cli, tmp_path):
     assert r["exit"] == 0 and [g["id"] for g in r["groups"]] == ["A"]
     for f in ["summary.csv", "groups/A/FIT.json"]:
         assert (tmp_path / "py" / f).read_bytes() == (tmp_path / "cli" / f).read_bytes(), f
+
+
+def test_an_experiment_file_error_names_the_file_as_the_cli_does(cli, tmp_path):
+    exp = tmp_path / "far.toml"
+    exp.write_text("[law]\nkind = 'speed'\nu_p = 0.5\nt_a = 0.1\n[run]\ny0 = 0.9\nt_end = 1.0\n")
+    msg = cli_message(cli("simulate", "--experiment", exp, "--out", tmp_path / "o.csv", check=False))
+    assert "outside the stroke" in msg
+    with pytest.raises(ValueError) as e:
+        pneuhyd.simulate(exp)
+    assert str(e.value) == msg
