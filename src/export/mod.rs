@@ -5,9 +5,10 @@
 //!   the archive;
 //! * [`machine`] — the `sequence` law's state machine as one description (constants and
 //!   the cycle algorithm) that [`st`] (IEC 61131-3 Structured Text) and [`c`] (a
-//!   header-only C file) render.
+//!   header-only C file) render through one printer, [`syntax`].
 
 pub mod c;
 pub mod fmu;
 pub mod machine;
 pub mod st;
+pub mod syntax;

@@ -2,35 +2,19 @@
 //! `t`, `y`, `enable`, the output `u_cmd`, the state between cycles and the law's
 //! constants (`VAR CONSTANT`), and the cycle as its body.
 
-use super::machine::{real_literal, Expr, Machine, Op, Role, Stmt, Ty, Value};
+use super::machine::{Machine, Role, Value};
+use super::syntax::Syntax;
 
-fn ty(t: Ty) -> &'static str {
-    match t {
-        Ty::Real => "LREAL",
-        Ty::Int => "INT",
-        Ty::Bool => "BOOL",
-    }
-}
-
-fn value(v: &Value) -> String {
-    let b = |x: bool| if x { "TRUE" } else { "FALSE" }.to_string();
-    match v {
-        Value::Real(x) => real_literal(*x),
-        Value::Int(i) => i.to_string(),
-        Value::Bool(x) => b(*x),
-        Value::Reals(xs) => format!(
-            "[{}]",
-            xs.iter()
-                .map(|x| real_literal(*x))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-        Value::Bools(xs) => format!(
-            "[{}]",
-            xs.iter().map(|x| b(*x)).collect::<Vec<_>>().join(", ")
-        ),
-    }
-}
+/// Structured Text's spelling.
+const ST: Syntax = Syntax {
+    bools: ["TRUE", "FALSE"],
+    types: ["LREAL", "INT", "BOOL"],
+    array: ["[", "]"],
+    and_not: ["AND", "NOT "],
+    assign: " := ",
+    if_: ["IF ", " THEN", "ELSE", "END_IF;"],
+    while_: ["WHILE ", " DO", "END_WHILE;"],
+};
 
 fn decl(v: &super::machine::Var) -> String {
     let len = match &v.value {
@@ -39,67 +23,19 @@ fn decl(v: &super::machine::Var) -> String {
         _ => None,
     };
     let t = match len {
-        Some(n) => format!("ARRAY[0..{}] OF {}", n.max(1) - 1, ty(v.ty)),
-        None => ty(v.ty).to_string(),
+        Some(n) => format!("ARRAY[0..{}] OF {}", n.max(1) - 1, ST.ty(v.ty)),
+        None => ST.ty(v.ty).to_string(),
     };
     let init = v
         .value
         .as_ref()
-        .map(|x| format!(" := {}", value(x)))
+        .map(|x| format!(" := {}", ST.value(x)))
         .unwrap_or_default();
     format!(
         "    {} : {t}{init}; (* {} *)\n",
         v.name,
         v.doc.replace("*)", "* )")
     )
-}
-
-fn expr(e: &Expr) -> String {
-    match e {
-        Expr::Real(x) => real_literal(*x),
-        Expr::Int(i) => i.to_string(),
-        Expr::Bool(b) => if *b { "TRUE" } else { "FALSE" }.into(),
-        Expr::Var(n) => n.to_string(),
-        Expr::Index(n, i) => format!("{n}[{}]", expr(i)),
-        Expr::Not(a) => format!("NOT ({})", expr(a)),
-        Expr::Bin(op, a, b) => {
-            let o = match op {
-                Op::Add => "+",
-                Op::Sub => "-",
-                Op::Mul => "*",
-                Op::Div => "/",
-                Op::Lt => "<",
-                Op::Le => "<=",
-                Op::Ge => ">=",
-                Op::Gt => ">",
-                Op::And => "AND",
-            };
-            format!("({} {o} {})", expr(a), expr(b))
-        }
-    }
-}
-
-fn stmts(out: &mut String, s: &[Stmt], depth: usize) {
-    let pad = "    ".repeat(depth);
-    for st in s {
-        match st {
-            Stmt::Set(n, e) => out.push_str(&format!("{pad}{n} := {};\n", expr(e))),
-            Stmt::If(c, a, b) => {
-                out.push_str(&format!("{pad}IF {} THEN\n", expr(c)));
-                stmts(out, a, depth + 1);
-                if !b.is_empty() {
-                    out.push_str(&format!("{pad}ELSE\n"));
-                    stmts(out, b, depth + 1);
-                }
-                out.push_str(&format!("{pad}END_IF;\n"));
-            }
-            Stmt::While(c, b) => {
-                out.push_str(&format!("{pad}WHILE {} DO\n", expr(c)));
-                stmts(out, b, depth + 1);
-                out.push_str(&format!("{pad}END_WHILE;\n"));
-            }
-        }
-    }
 }
 
 /// The Structured Text of `m` as a function block named `name`.
@@ -131,7 +67,7 @@ pub fn structured_text(m: &Machine, name: &str) -> String {
         }
         s += "END_VAR\n";
     }
-    stmts(&mut s, &m.cycle, 0);
+    ST.stmts(&mut s, &m.cycle, 0, &|n| n.to_string());
     s += "END_FUNCTION_BLOCK\n";
     s
 }
