@@ -41,7 +41,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
-    /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code.
+    /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
+    /// (docs/export.md).
     Export(export::ExportArgs),
 }
 
