@@ -11,6 +11,7 @@ pub mod stdout;
 mod bench;
 mod calibrate;
 pub mod design;
+mod export;
 mod fit;
 pub mod outputs;
 mod report;
@@ -51,6 +52,9 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
+    /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
+    /// (docs/export.md).
+    Export(export::ExportArgs),
 }
 
 /// Options every command takes: the rig file and overrides.
@@ -167,6 +171,7 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Design(a) => design::run(*a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Report(a) => report::run(a),
+        Command::Export(a) => export::run(a),
     }
 }
 
