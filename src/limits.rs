@@ -18,6 +18,18 @@ pub const MAX_SAMPLES: usize = 2_000_000;
 /// one fit together (the fit holds residual vectors and Jacobians over every sample).
 pub const MAX_TRACE_ROWS: usize = 1_000_000;
 
+/// Most `samples × (free parameters + 3)` of one fit (all its traces together). A fit
+/// holds, per sample, its replayed states and residuals (about 0.6 kB) and a Jacobian
+/// column and its finite-difference runs per free parameter (about 0.23 kB each); this
+/// keeps one fit under about 0.8 GB (0.81 GB at 500,000 samples with 3 free parameters; in
+/// BENCHMARKS.md, "Limits"). A batch runs `--jobs` fits at a time.
+pub const MAX_FIT_WORK: usize = 3_000_000;
+
+/// Longest span of one trace read by `fit` or `calibrate`, in seconds (1,000,000 rows at
+/// 1 kHz). A replay steps through a trace at most 50 ms at a time whatever its samples,
+/// so a few rows with absurd times (20,000 s) would cost a fit hours.
+pub const MAX_TRACE_SECONDS: f64 = 1000.0;
+
 /// Largest trace, profile, experiment or rig file read, in bytes.
 pub const MAX_INPUT_BYTES: u64 = 256 << 20;
 
@@ -26,6 +38,9 @@ pub const MAX_JOBS: usize = 256;
 
 /// Most start points of a fit (`--multistart`).
 pub const MAX_MULTISTART: usize = 1000;
+
+/// Most timed repetitions of `bench --repeat`.
+pub const MAX_REPEAT: usize = 100_000;
 
 /// Most Monte-Carlo rigs of a design check (`--monte-carlo`): about 1 ms each.
 pub const MAX_MONTE_CARLO: usize = 100_000;
@@ -39,6 +54,79 @@ pub fn count(flag: &str, n: usize, max: usize) -> Result<usize, InputError> {
     } else {
         Ok(n)
     }
+}
+
+/// Refuses a fit of `samples` samples with `free` free parameters above [`MAX_FIT_WORK`].
+pub fn fit_size(samples: usize, free: usize) -> Result<(), InputError> {
+    let work = samples.saturating_mul(free.saturating_add(3));
+    if work > MAX_FIT_WORK {
+        Err(InputError::new(format!(
+            "{samples} samples with {free} free parameters: a fit takes at most {} samples \
+             with that many (samples x (free + 3) <= {MAX_FIT_WORK}, a limit of pneuhyd that \
+             keeps a fit under about 0.8 GB, see docs/limits.md); fit fewer or shorter traces, \
+             or decimate them",
+            MAX_FIT_WORK / (free + 3)
+        )))
+    } else {
+        Ok(())
+    }
+}
+
+/// Longest interval between samples that a replayed trace may hold, as a multiple of its
+/// (lower) median interval, when it is also longer than [`GAP_MIN_S`]. A replay steps
+/// through a gap at most 50 ms at a time, so a 1000 s hole in a 1 kHz log costs the fit
+/// minutes for data that is not there; a logger that stalled that long recorded two runs.
+pub const GAP_FACTOR: f64 = 1000.0;
+
+/// A gap shorter than this is never refused (slow loggers, short traces).
+pub const GAP_MIN_S: f64 = 1.0;
+
+/// Refuses a trace that a replay would spend unbounded work on: one spanning more than
+/// [`MAX_TRACE_SECONDS`], or with a gap of more than [`GAP_FACTOR`] median intervals and
+/// [`GAP_MIN_S`]. Checked where a trace is about to be fitted (`fit`, each trace of
+/// `calibrate`), not by the reader: a trace file with such times is well formed.
+pub fn replay_span(trace: &crate::trace::Trace) -> Result<(), InputError> {
+    let t = &trace.time;
+    let (Some(first), Some(last)) = (t.first(), t.last()) else {
+        return Ok(());
+    };
+    if let Some((k, gap, median)) = long_gap(t) {
+        return Err(InputError::new(format!(
+            "{}: a gap of {gap:.6e} s between samples {k} and {} (t = {} s and {} s; {:.0} times \
+             the median sample interval {median:.3e} s): a trace is one continuous recording; \
+             split the file at the gap (see docs/limits.md)",
+            trace.source,
+            k + 1,
+            t[k - 1],
+            t[k],
+            gap / median
+        )));
+    }
+    let span = last - first;
+    if span > MAX_TRACE_SECONDS {
+        return Err(InputError::new(format!(
+            "{}: the trace spans {span:.6e} s, more than the {MAX_TRACE_SECONDS} s that pneuhyd \
+             replays (a limit, see docs/limits.md): are the times in seconds?",
+            trace.source
+        )));
+    }
+    Ok(())
+}
+
+/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`] median
+/// intervals and [`GAP_MIN_S`], with the gap and the median.
+fn long_gap(time: &[f64]) -> Option<(usize, f64, f64)> {
+    if time.len() < 3 {
+        return None;
+    }
+    let mut dts: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
+    // The lower median: with two intervals, the short one is the sampling interval.
+    let mid = (dts.len() - 1) / 2;
+    let median = *dts.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let limit = (GAP_FACTOR * median).max(GAP_MIN_S);
+    time.windows(2)
+        .position(|w| w[1] - w[0] > limit)
+        .map(|i| (i + 1, time[i + 1] - time[i], median))
 }
 
 /// The number of samples at `rate_hz` from 0 to `t_end`, refused above [`MAX_SAMPLES`];
@@ -67,5 +155,23 @@ mod tests {
         assert_eq!(samples("run", 3.0, 1000.0), Ok(3001));
         assert!(samples("run", 1e9, 1000.0).is_err());
         assert!(samples("run", f64::INFINITY, 1.0).is_err());
+        assert!(fit_size(500_000, 3).is_ok());
+        let e = fit_size(500_001, 3).unwrap_err();
+        assert!(e.message.contains("at most 500000 samples"), "{e}");
+        assert!(fit_size(usize::MAX, usize::MAX).is_err());
+        let trace = |time: Vec<f64>| crate::trace::Trace {
+            source: "t.csv".into(),
+            time,
+            ..Default::default()
+        };
+        assert!(replay_span(&trace((0..2000).map(|k| k as f64 * 1e-3).collect())).is_ok());
+        let e = replay_span(&trace(vec![0.0, 0.01, 20000.0])).unwrap_err();
+        assert!(
+            e.message
+                .contains("a gap of 1.999999e4 s between samples 2 and 3"),
+            "{e}"
+        );
+        let e = replay_span(&trace((0..20).map(|k| k as f64 * 100.0).collect())).unwrap_err();
+        assert!(e.message.contains("spans 1.900000e3 s"), "{e}");
     }
 }

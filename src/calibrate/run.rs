@@ -203,6 +203,7 @@ fn usable(t: &Trace) -> Result<(), String> {
     }
     t.valve().map_err(|e| e.message)?;
     t.meta_f64("y0").map_err(|e| e.message)?;
+    crate::limits::replay_span(t).map_err(|e| e.message)?;
     Ok(())
 }
 
@@ -282,8 +283,12 @@ fn run_group(
         remove(&fit_path)?;
     } else {
         let settings = ctx.settings.fit_settings();
-        let outcome = contained("fit", || fit_api::fit(&ctx.rig, &good, &settings, bar))
-            .map_err(|e| e.to_string());
+        let samples: usize = good.iter().map(Trace::len).sum();
+        let outcome = match crate::limits::fit_size(samples, settings.free.len()) {
+            Err(e) => Err(e.message),
+            Ok(()) => contained("fit", || fit_api::fit(&ctx.rig, &good, &settings, bar))
+                .map_err(|e| e.to_string()),
+        };
         match outcome {
             Err(why) => {
                 remove(&fit_path)?;

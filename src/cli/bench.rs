@@ -12,7 +12,7 @@ pub struct BenchArgs {
     /// Relative tolerance of the integrator.
     #[arg(long, default_value_t = crate::simulate::DEFAULT_RTOL)]
     rtol: f64,
-    /// Timed repetitions per scenario (the median is reported).
+    /// Timed repetitions per scenario (the median is reported; at most 100000).
     #[arg(long, default_value_t = 200)]
     repeat: usize,
     /// Print JSON `{"scenarios": [{"name", "median_us", "steps", "rhs"}, ...]}`.
@@ -33,6 +33,14 @@ struct Row {
 }
 
 pub fn run(a: BenchArgs) -> CmdResult {
+    crate::limits::count("--repeat", a.repeat, crate::limits::MAX_REPEAT)?;
+    if !(a.rtol > 0.0 && a.rtol < 0.1) {
+        return Err(crate::error::InputError::new(format!(
+            "--rtol {}: must lie in (0, 0.1)",
+            a.rtol
+        ))
+        .into());
+    }
     let opts = SimOptions {
         rtol: a.rtol,
         ..Default::default()

@@ -189,14 +189,11 @@ pub fn run(a: FitArgs) -> CmdResult {
     };
     let traces = read_all(&a.traces, &read_opts)?;
     let validation = read_all(&a.validate, &read_opts)?;
-    let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
-    if rows > limits::MAX_TRACE_ROWS {
-        return Err(InputError::new(format!(
-            "the traces hold {rows} samples together, more than the {} one fit takes (a limit of pneuhyd, see docs/limits.md)",
-            limits::MAX_TRACE_ROWS
-        ))
-        .into());
+    for t in traces.iter().chain(&validation) {
+        limits::replay_span(t)?;
     }
+    let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
+    limits::fit_size(rows, settings.free.len()).map_err(|e| e.context("fit"))?;
     for tr in validation.iter() {
         fit::replay_law(tr)?;
     }

@@ -131,7 +131,6 @@ impl Parser<'_> {
         }
         let mut blank_at: Option<usize> = None;
         let mut prev_time: Option<(f64, usize, String)> = None;
-        let mut row_lines: Vec<usize> = Vec::new();
         for (no, line) in lines {
             if line.trim().is_empty() {
                 blank_at.get_or_insert(no);
@@ -208,7 +207,6 @@ impl Parser<'_> {
                             ));
                         }
                         trace.time.push(t);
-                        row_lines.push(no);
                     }
                     Channel::Position => {
                         let y = value.ok_or_else(|| {
@@ -229,18 +227,6 @@ impl Parser<'_> {
             return Err(self.err(
                 hno,
                 format!("{}: no data rows after the header", label(col)),
-            ));
-        }
-        if let Some((k, gap, median)) = long_gap(&trace.time) {
-            let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);
-            return Err(self.err(
-                row_lines[k],
-                format!(
-                    "{}: a gap of {gap:.6e} s after line {} ({:.0} times the median sample interval {median:.3e} s): a trace is one continuous recording; split the file at the gap",
-                    label(col),
-                    row_lines[k - 1],
-                    gap / median
-                ),
             ));
         }
         Ok(trace)
@@ -485,28 +471,4 @@ fn split_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static
             fields.push(field.trim().to_string());
         }
     }
-}
-
-/// Longest interval between samples that a trace may hold, as a multiple of its median
-/// interval, when it is also longer than [`GAP_MIN_S`]. A replay steps through a gap at
-/// most 50 ms at a time, so a 1000 s hole in a 1 kHz log costs the fit minutes for data
-/// that is not there; a logger that stalled for that long has recorded two runs.
-pub const GAP_FACTOR: f64 = 1000.0;
-
-/// A gap shorter than this is never refused (slow loggers, short traces).
-pub const GAP_MIN_S: f64 = 1.0;
-
-/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`] median
-/// intervals and [`GAP_MIN_S`], with the gap and the median.
-fn long_gap(time: &[f64]) -> Option<(usize, f64, f64)> {
-    if time.len() < 3 {
-        return None;
-    }
-    let mut dts: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
-    let mid = dts.len() / 2;
-    let median = *dts.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let limit = (GAP_FACTOR * median).max(GAP_MIN_S);
-    time.windows(2)
-        .position(|w| w[1] - w[0] > limit)
-        .map(|i| (i + 1, time[i + 1] - time[i], median))
 }
