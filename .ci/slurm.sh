@@ -7,7 +7,7 @@
 # Self-installing (Debian's slurm-wlm and munge) and self-starting: munged, slurmctld and
 # slurmd on localhost as one node, configured in a temporary directory, stopped at the
 # end. Needs root (apt-get, daemons). Bounded: every wait has a timeout; the whole script
-# takes about a minute once the packages are installed.
+# takes about 20 s once the packages are installed.
 #
 # If Slurm cannot run (no root, no package, daemons that do not come up), the same job
 # scripts run with the array indices set by hand (SLURM_ARRAY_TASK_ID=1..8), the merge
@@ -40,10 +40,11 @@ pids=()
 started_munged=0
 cleanup() {
     for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+    for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
     if [ "$started_munged" = 1 ] && [ -s /run/munge/munged.pid ]; then
         kill "$(cat /run/munge/munged.pid)" 2>/dev/null || true
     fi
-    rm -rf "$work"
+    rm -rf "$work" || true
 }
 trap cleanup EXIT
 
@@ -89,7 +90,7 @@ SlurmdPort=6818
 ProctrackType=proctrack/linuxproc
 TaskPlugin=task/none
 JobAcctGatherType=jobacct_gather/none
-SchedulerType=sched/backfill
+SchedulerType=sched/builtin
 SelectType=select/cons_tres
 SelectTypeParameters=CR_CPU
 ReturnToService=2
