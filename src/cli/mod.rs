@@ -119,13 +119,35 @@ fn command_line_error(e: &clap::Error) -> i32 {
         let _ = e.print();
         return e.exit_code();
     }
-    warn(&format!("pneuhyd: error: {}", one_line_clap(e)));
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    warn(&format!("pneuhyd: error: {}", one_line_clap(e, &args)));
     crate::error::exit::BAD_INPUT
 }
 
+/// The subcommand path that `args` (program name first) name, e.g. `pneuhyd design
+/// lead-table`: where the help for a bad flag is.
+fn command_path(args: &[std::ffi::OsString]) -> String {
+    use clap::CommandFactory;
+    let mut cmd = Cli::command();
+    let mut path = vec!["pneuhyd".to_string()];
+    for a in args.iter().skip(1) {
+        let Some(a) = a.to_str() else { break };
+        match cmd.find_subcommand(a) {
+            Some(sub) => {
+                path.push(a.to_string());
+                let sub = sub.clone();
+                cmd = sub;
+            }
+            None if a.starts_with('-') => continue,
+            None => break,
+        }
+    }
+    path.join(" ")
+}
+
 /// clap's message as one line: the error, its tips, and the command whose `--help`
-/// explains the flags.
-pub fn one_line_clap(e: &clap::Error) -> String {
+/// explains the flags (`args`: the command line, program name first).
+pub fn one_line_clap(e: &clap::Error, args: &[std::ffi::OsString]) -> String {
     let text = e.render().to_string();
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     let first = lines.next().unwrap_or("bad command line");
@@ -134,22 +156,15 @@ pub fn one_line_clap(e: &clap::Error) -> String {
         .unwrap_or(first)
         .trim()
         .to_string();
-    let mut command = "pneuhyd".to_string();
+    let command = command_path(args);
     let mut in_usage = false;
     for l in lines {
         if let Some(tip) = l.strip_prefix("tip:") {
             msg += &format!(" ({})", tip.trim());
         } else if l.starts_with("For more information") {
             continue;
-        } else if let Some(usage) = l.strip_prefix("Usage:") {
+        } else if l.starts_with("Usage:") {
             in_usage = true;
-            let words: Vec<&str> = usage
-                .split_whitespace()
-                .take_while(|w| !w.starts_with(['-', '<', '[']))
-                .collect();
-            if !words.is_empty() {
-                command = words.join(" ");
-            }
         } else if !in_usage {
             // The continuation of the error, e.g. the missing arguments.
             msg += &format!(" {l}");
@@ -177,7 +192,8 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    let cli = Cli::try_parse_from(args).map_err(|e| InputError::new(one_line_clap(&e)))?;
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    let cli = Cli::try_parse_from(&args).map_err(|e| InputError::new(one_line_clap(&e, &args)))?;
     dispatch(cli)
 }
 
