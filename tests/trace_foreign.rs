@@ -16,7 +16,11 @@ fn foreign_export_equals_its_si_twin() {
             .expect("valid map");
     let foreign = read_trace(
         &dir.join("foreign_export.tsv"),
-        &ReadOptions { p_0: 1.013e5, map },
+        &ReadOptions {
+            p_0: 1.013e5,
+            map,
+            ..ReadOptions::default()
+        },
     )
     .expect("foreign export reads");
     let si = read_trace(&dir.join("foreign_export_si.csv"), &ReadOptions::default())

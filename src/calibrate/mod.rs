@@ -231,6 +231,7 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
             Some(m) => ColumnMap::parse(m)?,
             None => ColumnMap::empty(),
         },
+        ..ReadOptions::default()
     };
     let found = discover::discover(&opts.dir, Some(&opts.out))?;
     if found.is_empty() {

@@ -162,6 +162,7 @@ pub fn run(a: FitArgs) -> CmdResult {
             Some(m) => ColumnMap::parse(m).map_err(|e| e.context("--map"))?,
             None => ColumnMap::empty(),
         },
+        ..ReadOptions::default()
     };
     let traces = read_all(&a.traces, &read_opts)?;
     let validation = read_all(&a.validate, &read_opts)?;

@@ -15,6 +15,9 @@ pub struct MapEntry {
     pub column: String,
     /// The unit the column's values are in (the channel's SI unit if not given).
     pub unit: Unit,
+    /// Whether the entry states the unit (`:UNIT`); a binary file's own unit property
+    /// is then checked against it, else it is used.
+    pub unit_given: bool,
     /// The entry as the user wrote it, so that errors can quote it.
     pub entry: String,
 }
@@ -59,8 +62,8 @@ impl ColumnMap {
                     names.join(", ")
                 ))
             })?;
-            let (column, unit) = match rest.rsplit_once(':') {
-                None => (rest.trim(), channel.si_unit()),
+            let (column, unit, unit_given) = match rest.rsplit_once(':') {
+                None => (rest.trim(), channel.si_unit(), false),
                 Some((col, u)) => {
                     let u = u.trim();
                     let unit = channel
@@ -75,7 +78,7 @@ impl ColumnMap {
                                 channel.allowed_units()
                             ))
                         })?;
-                    (col.trim(), unit)
+                    (col.trim(), unit, true)
                 }
             };
             if column.is_empty() {
@@ -99,6 +102,7 @@ impl ColumnMap {
                 channel,
                 column: column.to_string(),
                 unit,
+                unit_given,
                 entry: entry.to_string(),
             });
         }

@@ -8,6 +8,8 @@
 //! bit for bit, so a simulation can be refitted without loss.
 #![warn(missing_docs)]
 
+mod dialect;
+pub mod formats;
 mod map;
 mod read;
 mod write;
@@ -15,6 +17,8 @@ mod write;
 #[cfg(test)]
 mod tests;
 
+pub use dialect::Dialect;
+pub use formats::Format;
 pub use map::{ColumnMap, MapEntry};
 pub use read::{parse_trace, read_trace};
 pub(crate) use write::write_atomic;
@@ -476,15 +480,19 @@ impl Trace {
     }
 }
 
-/// How to read a trace: the atmospheric pressure for gauge (`barg`) columns and the
-/// column map for foreign exports. Passed explicitly because both depend on the rig
-/// and the command line, not on the file.
+/// How to read a trace: the atmospheric pressure for gauge (`barg`) columns, the
+/// column map, CSV dialect and format for foreign exports. Passed explicitly because
+/// they depend on the rig and the command line, not on the file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReadOptions {
     /// Atmospheric pressure, Pa: `barg` values become `value * 1e5 + p_0`.
     pub p_0: f64,
     /// Column map from `--map`; empty = columns by their SPEC §4 names.
     pub map: ColumnMap,
+    /// How a CSV file is laid out where it differs from SPEC §4 (`--delimiter`, ...).
+    pub dialect: Dialect,
+    /// The reader to use (`--format`); `None` = by the file's extension.
+    pub format: Option<Format>,
 }
 
 impl ReadOptions {
@@ -493,6 +501,8 @@ impl ReadOptions {
         ReadOptions {
             p_0: rig.p_0,
             map: ColumnMap::empty(),
+            dialect: Dialect::default(),
+            format: None,
         }
     }
 }

@@ -7,9 +7,16 @@ use crate::error::InputError;
 use crate::params::suggest;
 use std::path::Path;
 
-/// Reads a trace file (SPEC §4). Every problem is an [`InputError`] whose one-line
-/// message names the file, the line and the column, so a user can fix the file.
+/// Reads a trace file: CSV (SPEC §4) or, by `opts.format` or the extension, TDMS, MDF4
+/// or MAT (see [`super::formats`]). Every problem is an [`InputError`] whose one-line
+/// message names the file and the line and column (CSV) or the channel (binary formats),
+/// so a user can fix the file.
 pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
+    super::formats::read_any(path, opts)
+}
+
+/// Reads a CSV trace file (SPEC §4, with `opts.dialect`).
+pub(crate) fn read_trace_csv(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
     let bytes = std::fs::read(path)
         .map_err(|e| InputError::new(format!("{source}: cannot read the trace: {e}")))?;
@@ -47,10 +54,19 @@ impl Parser<'_> {
 
     fn run(&self, text: &str) -> Result<Trace, InputError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let dialect = &self.opts.dialect;
+        let is_comment = |line: &str| {
+            dialect
+                .comment
+                .is_some_and(|c| line.trim_start().starts_with(c))
+        };
         let mut lines = text
             .split('\n')
             .enumerate()
-            .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)));
+            .skip(dialect.skip_lines)
+            .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
+            .filter(|(_, l)| !is_comment(l))
+            .peekable();
 
         // Metadata, comments and blank lines up to the header.
         let mut meta: Vec<(String, String)> = Vec::new();
@@ -98,15 +114,28 @@ impl Parser<'_> {
             break;
         }
         let Some((hno, hline)) = header else {
-            return Err(self.err(
-                last,
-                "no header row (expected a line naming the columns, e.g. 'time_s,position_m')",
-            ));
+            let what = if dialect.columns.is_some() {
+                "no data rows (expected values for the --columns)"
+            } else {
+                "no header row (expected a line naming the columns, e.g. 'time_s,position_m')"
+            };
+            return Err(self.err(last, what));
         };
 
-        let delim = detect_delimiter(hline);
-        let names = split_fields(hline, delim)
-            .map_err(|(i, why)| self.err(hno, format!("header, column {}: {why}", i + 1)))?;
+        let delim = dialect.delimiter.unwrap_or_else(|| detect_delimiter(hline));
+        if dialect.decimal_comma && delim == ',' {
+            return Err(self.err(
+                hno,
+                "--decimal-comma: the fields are separated by ',' as well (give --delimiter)",
+            ));
+        }
+        let names = match &dialect.columns {
+            Some(cols) => cols.clone(),
+            None => split_fields(hline, delim)
+                .map_err(|(i, why)| self.err(hno, format!("header, column {}: {why}", i + 1)))?,
+        };
+        // A headerless file's first content line is a data row.
+        let first_row = dialect.columns.as_ref().map(|_| (hno, hline));
         let label = |i: usize| -> String {
             match names.get(i) {
                 Some(n) if !n.is_empty() => format!("column '{}'", show(n)),
@@ -130,7 +159,7 @@ impl Parser<'_> {
         }
         let mut blank_at: Option<usize> = None;
         let mut prev_time: Option<(f64, usize, String)> = None;
-        for (no, line) in lines {
+        for (no, line) in first_row.into_iter().chain(lines) {
             if line.trim().is_empty() {
                 blank_at.get_or_insert(no);
                 continue;
@@ -358,9 +387,10 @@ impl Parser<'_> {
         if t.is_empty() {
             return Ok(None);
         }
-        // Decimal comma, as in exports that separate fields with ';'.
+        // Decimal comma: as asked for, or as in exports that separate fields with ';'.
         let owned;
-        let num = if delim == ';' && !t.contains('.') && t.matches(',').count() == 1 {
+        let comma_ok = self.opts.dialect.decimal_comma || delim == ';';
+        let num = if comma_ok && !t.contains('.') && t.matches(',').count() == 1 {
             owned = t.replace(',', ".");
             owned.as_str()
         } else {

@@ -11,6 +11,7 @@ fn parse_map(text: &str, map: &str) -> Result<Trace, InputError> {
     let opts = ReadOptions {
         p_0: 1.013e5,
         map: ColumnMap::parse(map).expect("valid map"),
+        ..ReadOptions::default()
     };
     parse_trace(text, SRC, &opts)
 }
