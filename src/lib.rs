@@ -17,6 +17,7 @@ pub mod error;
 pub mod experiment;
 pub mod fit;
 pub mod integrator;
+pub mod job;
 pub mod law;
 pub mod model;
 pub mod params;

@@ -1,4 +1,5 @@
-//! Finding the traces of a batch: every `*.csv` under DIR, in sorted order, and the `rig`
+//! Finding the traces of a batch: every file under DIR that `--pattern` matches (by
+//! default `*.csv` and the binary readers' extensions), in sorted order, and the `rig`
 //! each one declares.
 //!
 //! Files are named by their path relative to DIR with `/` separators, so outputs do not
@@ -13,7 +14,9 @@
 //! on a file the reader rejects — so a broken file is reported with the rig it belongs to,
 //! and every shard can group the whole batch without parsing every trace.
 
+use super::input::Matcher;
 use crate::error::InputError;
+use crate::trace::Format;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 
@@ -28,9 +31,20 @@ pub struct Found {
     pub rig: Option<String>,
 }
 
-/// Walks `dir` for `*.csv` files (extension compared case-insensitively), skipping hidden
-/// entries and `exclude` (the output directory), sorted by relative path.
+/// Walks `dir` for the files a batch reads by default (`*.csv` and the binary readers'
+/// extensions, compared case-insensitively), skipping hidden entries and `exclude` (the
+/// output directory), sorted by relative path.
 pub fn discover(dir: &Path, exclude: Option<&Path>) -> Result<Vec<Found>, InputError> {
+    let matcher = super::input::InputSettings::default().matcher()?;
+    discover_matching(dir, exclude, &matcher)
+}
+
+/// [`discover`] for the files `matcher` accepts (`--pattern`).
+pub fn discover_matching(
+    dir: &Path,
+    exclude: Option<&Path>,
+    matcher: &Matcher,
+) -> Result<Vec<Found>, InputError> {
     let meta = std::fs::metadata(dir).map_err(|e| {
         InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
     })?;
@@ -42,10 +56,13 @@ pub fn discover(dir: &Path, exclude: Option<&Path>) -> Result<Vec<Found>, InputE
     }
     let exclude = exclude.and_then(|p| p.canonicalize().ok());
     let mut out = Vec::new();
-    walk(dir, "", exclude.as_deref(), &mut out)?;
+    walk(dir, "", exclude.as_deref(), matcher, &mut out)?;
     out.sort_by(|a, b| a.rel.cmp(&b.rel));
     for f in &mut out {
-        f.rig = scan_rig(&f.path);
+        f.rig = match Format::of_path(&f.path) {
+            Format::Csv => scan_rig(&f.path),
+            binary => scan_binary_rig(&f.path, binary),
+        };
     }
     Ok(out)
 }
@@ -54,6 +71,7 @@ fn walk(
     dir: &Path,
     prefix: &str,
     exclude: Option<&Path>,
+    matcher: &Matcher,
     out: &mut Vec<Found>,
 ) -> Result<(), InputError> {
     if let (Some(ex), Ok(c)) = (exclude, dir.canonicalize()) {
@@ -85,8 +103,8 @@ fn walk(
             if path.join("batch.json").is_file() {
                 continue;
             }
-            walk(&path, &rel, exclude, out)?;
-        } else if is_csv(&name) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
+            walk(&path, &rel, exclude, matcher, out)?;
+        } else if matcher.matches(&rel) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
             out.push(Found {
                 rel,
                 path,
@@ -97,8 +115,11 @@ fn walk(
     Ok(())
 }
 
-fn is_csv(name: &str) -> bool {
-    name.len() > 4 && name[name.len() - 4..].eq_ignore_ascii_case(".csv")
+/// The `rig` metadata of a TDMS, MDF4 or MAT file (its reader's metadata), if any.
+fn scan_binary_rig(path: &Path, format: Format) -> Option<String> {
+    let meta = crate::trace::formats::scan_meta(path, format)?;
+    let v = meta.into_iter().find(|(k, _)| k == "rig")?.1;
+    (!v.trim().is_empty()).then(|| v.trim().to_string())
 }
 
 /// The value of the first `# rig = X` metadata line before the header, trimmed; `None` if

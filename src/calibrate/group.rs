@@ -1,5 +1,5 @@
-//! Grouping the traces of a batch into fits: one joint fit per `rig` metadata value; a
-//! trace without it is a group of its own.
+//! Grouping the traces of a batch into fits: one joint fit per `rig` metadata value (or,
+//! with `--group-by folder`, per folder); a trace without it is a group of its own.
 //!
 //! Group ids: the `rig` value, or for an ungrouped trace its file stem (`run3` for
 //! `day1/run3.csv`). When a stem is ambiguous — two ungrouped files share it, or it equals
@@ -14,6 +14,7 @@
 
 use super::discover::Found;
 use super::hash::fnv1a64;
+use super::input::GroupBy;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// One group of the batch: the traces of one joint fit.
@@ -27,6 +28,28 @@ pub struct GroupPlan {
     pub rig: Option<String>,
     /// The traces, relative paths in sorted order.
     pub files: Vec<String>,
+}
+
+/// Groups discovered files as `--group-by` says: by metadata ([`plan`]) or by folder,
+/// where a file in a subfolder of DIR belongs to the rig named by that folder's relative
+/// path and a file directly in DIR keeps its metadata grouping.
+pub fn plan_by(found: &[Found], by: GroupBy) -> Vec<GroupPlan> {
+    match by {
+        GroupBy::Metadata => plan(found),
+        GroupBy::Folder => {
+            let by_folder: Vec<Found> = found
+                .iter()
+                .map(|f| Found {
+                    rig: match f.rel.rsplit_once('/') {
+                        Some((folder, _)) => Some(folder.to_string()),
+                        None => f.rig.clone(),
+                    },
+                    ..f.clone()
+                })
+                .collect();
+            plan(&by_folder)
+        }
+    }
 }
 
 /// Groups discovered files (see the module docs); the result is sorted by id.
@@ -80,8 +103,13 @@ pub fn plan(found: &[Found]) -> Vec<GroupPlan> {
     out
 }
 
+/// `rel` without the extension of its file name (`.csv`, `.tdms`, ...).
 fn without_ext(rel: &str) -> &str {
-    &rel[..rel.len().saturating_sub(4)]
+    let name_start = rel.rfind('/').map_or(0, |j| j + 1);
+    match rel.rfind('.') {
+        Some(i) if i > name_start => &rel[..i],
+        _ => rel,
+    }
 }
 
 fn stem(rel: &str) -> &str {

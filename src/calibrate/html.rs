@@ -489,6 +489,7 @@ fn reproduce(h: &mut String, b: &Batch) {
     if let Some(m) = &s.map {
         let _ = write!(cmd, " --map '{m}'");
     }
+    cmd.push_str(&input_flags(&s.input));
     let reference = Rig::reference();
     for (k, v) in &s.rig {
         if reference.get(k) != Some(*v) {
@@ -506,6 +507,13 @@ fn reproduce(h: &mut String, b: &Batch) {
         esc(&b.settings_sha256),
         esc(&cmd),
         esc(&serde_json::to_string_pretty(s).unwrap_or_default())
+    );
+    let _ = write!(
+        h,
+        "<p>Or rerun it from the job file written beside this report: \
+         <code>pneuhyd calibrate DIR --out OUTDIR --job job.toml</code>.</p>\n\
+         <details><summary>job.toml</summary><pre>{}</pre></details>\n",
+        esc(&crate::job::record(s))
     );
     h.push_str(
         "<details><summary>input files (SHA-256, check with <code>sha256sum</code>)</summary>\
@@ -531,4 +539,42 @@ fn reproduce(h: &mut String, b: &Batch) {
         .collect();
     h.push_str(&keys.join("; "));
     h.push_str("</p></details>\n");
+}
+
+/// The `--pattern`, `--group-by`, `--format` and dialect flags of non-default input
+/// settings, as they would be typed (so the command above reproduces the run).
+fn input_flags(i: &super::input::InputSettings) -> String {
+    let mut f = String::new();
+    for p in &i.patterns {
+        let _ = write!(f, " --pattern '{p}'");
+    }
+    if i.group_by != super::input::GroupBy::Metadata {
+        let _ = write!(f, " --group-by {}", i.group_by.name());
+    }
+    if let Some(fmt) = i.format {
+        let _ = write!(f, " --format {}", fmt.name());
+    }
+    let d = &i.dialect;
+    if let Some(c) = d.delimiter {
+        match c {
+            '\t' => f.push_str(" --delimiter tab"),
+            ' ' => f.push_str(" --delimiter space"),
+            c => {
+                let _ = write!(f, " --delimiter '{c}'");
+            }
+        }
+    }
+    if d.decimal_comma {
+        f.push_str(" --decimal-comma");
+    }
+    if d.skip_lines > 0 {
+        let _ = write!(f, " --skip-lines {}", d.skip_lines);
+    }
+    if let Some(c) = d.comment {
+        let _ = write!(f, " --comment '{c}'");
+    }
+    if let Some(cols) = &d.columns {
+        let _ = write!(f, " --columns {}", cols.join(","));
+    }
+    f
 }

@@ -2,8 +2,10 @@
 //! directory, one joint fit per rig, and write a summary and a report a person can trust.
 //!
 //! One job per module:
-//! - [`discover`]: find the `*.csv` traces under DIR (sorted) and the `rig` each declares;
-//! - [`group`]: group them into fits (one per rig; an ungrouped trace alone);
+//! - [`input`]: which files (`--pattern`), how they are read (`--format`, CSV dialect)
+//!   and grouped (`--group-by`);
+//! - [`discover`]: find the matching traces under DIR (sorted) and the `rig` each declares;
+//! - [`group`]: group them into fits (one per rig or folder; an ungrouped trace alone);
 //! - [`shard`]: the stable share of the groups for `--shard K/N`;
 //! - [`hash`]: SHA-256 (input hashes, resume keys) and FNV-1a (shards), written out;
 //! - [`run`]: load, hash, fit (in parallel, panics contained per group), check and write
@@ -22,6 +24,7 @@ pub mod fmt;
 pub mod group;
 pub mod hash;
 pub mod html;
+pub mod input;
 pub mod io;
 pub mod plots;
 pub mod report;
@@ -62,6 +65,7 @@ impl BatchSettings {
             max_iters: d.max_iters,
             profile: d.profile,
             map: None,
+            input: input::InputSettings::default(),
             rig: rig_map(rig),
         }
     }
@@ -126,7 +130,7 @@ impl BatchSettings {
         if let Some(m) = &self.map {
             ColumnMap::parse(m).map_err(|e| e.context("--map"))?;
         }
-        Ok(())
+        self.input.validate()
     }
 
     /// The fitter's settings.
@@ -184,7 +188,7 @@ pub fn rig_map(rig: &Rig) -> BTreeMap<String, f64> {
 /// A calibration batch to run.
 #[derive(Debug, Clone)]
 pub struct Options {
-    /// Directory searched (recursively) for `*.csv` traces.
+    /// Directory searched (recursively) for traces (see [`input`]).
     pub dir: PathBuf,
     /// Output directory.
     pub out: PathBuf,
@@ -231,17 +235,20 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
             Some(m) => ColumnMap::parse(m)?,
             None => ColumnMap::empty(),
         },
-        ..ReadOptions::default()
+        dialect: s.input.dialect.clone(),
+        format: s.input.format,
     };
-    let found = discover::discover(&opts.dir, Some(&opts.out))?;
+    let matcher = s.input.matcher()?;
+    let found = discover::discover_matching(&opts.dir, Some(&opts.out), &matcher)?;
     if found.is_empty() {
         return Err(InputError::new(format!(
-            "{}: no *.csv trace files found (searched recursively)",
-            opts.dir.display()
+            "{}: no {} trace files found (searched recursively; choose the files with --pattern)",
+            opts.dir.display(),
+            crate::trace::join_or(&s.input.patterns_in_force())
         ))
         .into());
     }
-    let plans = group::plan(&found);
+    let plans = group::plan_by(&found, s.input.group_by);
     let mine: Vec<&group::GroupPlan> = plans.iter().filter(|g| opts.shard.owns(&g.id)).collect();
     let groups_dir = opts.out.join("groups");
     io::create_dir(&groups_dir)?;
@@ -266,6 +273,7 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
         here: mine.iter().map(|g| g.id.clone()).collect(),
     };
     io::write_json(&opts.out.join("batch.json"), &manifest)?;
+    io::write_atomic(&opts.out.join("job.toml"), crate::job::record(s).as_bytes())?;
     let batch = report::load(std::slice::from_ref(&opts.out), opts.shard.n > 1)?;
     report::write(&batch, &opts.out)?;
     let exit = batch.exit_code();

@@ -22,7 +22,7 @@ use super::store::{
 use crate::error::{Error, InputError};
 use crate::model::{PH1, PH2, PP1, PP2, Y};
 use crate::params::Rig;
-use crate::trace::{parse_trace, Channel, ReadOptions, Trace};
+use crate::trace::{formats::parse_bytes, Channel, ReadOptions, Trace};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -131,12 +131,15 @@ pub fn run_groups(
 /// A trace file read and hashed; parsed only when the group is not skipped.
 struct Loaded {
     input: FileInput,
+    /// Where the file lies (its extension picks the reader; TDMS and MDF4 reopen it).
+    path: std::path::PathBuf,
     bytes: Result<Vec<u8>, String>,
 }
 
 fn load(found: &Found) -> Loaded {
     match std::fs::read(&found.path) {
         Ok(b) => Loaded {
+            path: found.path.clone(),
             input: FileInput {
                 file: found.rel.clone(),
                 sha256: super::hash::sha256(&b),
@@ -145,6 +148,7 @@ fn load(found: &Found) -> Loaded {
             bytes: Ok(b),
         },
         Err(e) => Loaded {
+            path: found.path.clone(),
             input: FileInput {
                 file: found.rel.clone(),
                 sha256: String::new(),
@@ -158,15 +162,10 @@ fn load(found: &Found) -> Loaded {
 /// Parses a loaded file as a trace the fit can use (the trace reader's rules and
 /// messages, with the relative path as the source).
 fn parse(l: Loaded, read: &ReadOptions) -> (FileInput, Result<Trace, String>) {
-    let trace = l.bytes.and_then(|bytes| match String::from_utf8(bytes) {
-        Err(e) => {
-            let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
-            let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
-            Err(format!("{}:{line}: not valid UTF-8 text", l.input.file))
-        }
-        Ok(text) => parse_trace(&text, &l.input.file, read)
+    let trace = l.bytes.and_then(|bytes| {
+        parse_bytes(&bytes, &l.path, &l.input.file, read)
             .map_err(|e| e.message)
-            .and_then(|t| usable(&t).map(|()| t)),
+            .and_then(|t| usable(&t).map(|()| t))
     });
     (l.input, trace)
 }

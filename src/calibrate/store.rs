@@ -56,6 +56,13 @@ pub struct BatchSettings {
     pub profile: Vec<String>,
     /// `--map` column map, if given.
     pub map: Option<String>,
+    /// How files are found, read and grouped (`--pattern`, `--group-by`, `--format`, the
+    /// CSV dialect); absent from the JSON when all are defaults.
+    #[serde(
+        default,
+        skip_serializing_if = "super::input::InputSettings::is_default"
+    )]
+    pub input: super::input::InputSettings,
     /// The start rig: every parameter (start values of the free ones, fixed values of the
     /// others).
     pub rig: BTreeMap<String, f64>,

@@ -1,10 +1,14 @@
 //! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration (SPEC §5).
 
+use super::input::ReadArgs;
 use super::{CmdResult, RigArgs};
+use crate::calibrate::input::{GroupBy, InputSettings};
 use crate::calibrate::shard::Shard;
 use crate::calibrate::store::GroupStatus;
 use crate::calibrate::{self, BatchSettings, Bound, Options};
 use crate::error::InputError;
+use crate::job::{self, CalibrateJob};
+use crate::params::Rig;
 use clap::Args;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -21,43 +25,65 @@ some traces failed or a group did not converge (the batch completes and summary.
 why for each trace); 2 on bad input (one line on stderr, nothing written); 1 when an \
 output cannot be written.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
 per trace), OUTDIR/report.html (self-contained), OUTDIR/groups/<group>/FIT.json per group, \
-plus the records that --resume and `pneuhyd report` read (batch.json, \
-groups/<group>/{result,curves,inputs}.json). See docs/calibrate.md."
+OUTDIR/job.toml (the effective settings as a job file for --job), plus the records that \
+--resume and `pneuhyd report` read (batch.json, groups/<group>/{result,curves,inputs}.json). \
+See docs/calibrate.md, docs/formats.md (TDMS, MDF4, MAT, CSV dialects) and docs/jobs.md."
 )]
 pub struct CalibrateArgs {
-    /// Directory searched recursively for trace files (*.csv, SPEC §4). Traces with the
-    /// same `# rig = NAME` metadata are fitted jointly; a trace without it alone.
+    /// Directory searched recursively for trace files (--pattern; by default *.csv,
+    /// *.tdms, *.mf4, *.mdf, *.mat). Traces with the same `rig` metadata are fitted
+    /// jointly (--group-by metadata); a trace without it alone. May come from --job.
     #[arg(value_name = "DIR")]
-    dir: PathBuf,
+    dir: Option<PathBuf>,
+    /// Settings from a job file (TOML: the flags' settings under their names; see
+    /// docs/jobs.md). Flags given as well override the file. Every run writes its
+    /// effective settings as OUTDIR/job.toml, a job file that reproduces it.
+    #[arg(long, value_name = "JOB.toml")]
+    job: Option<PathBuf>,
     /// Parameters to fit, comma-separated (names of SPEC §3); the others stay at the rig's
-    /// values.
-    #[arg(long, value_name = "NAMES", default_value = calibrate::DEFAULT_FREE)]
-    free: String,
+    /// values [default: c_eta,v_h0,v_p0,e_oil].
+    #[arg(long, value_name = "NAMES")]
+    free: Option<String>,
     /// Output directory (created if needed). If it lies inside DIR it is not searched.
+    /// May come from --job.
     #[arg(long, value_name = "OUTDIR")]
-    out: PathBuf,
+    out: Option<PathBuf>,
     /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).
     #[arg(long = "bound", value_name = "NAME=LO:HI")]
     bounds: Vec<String>,
-    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead.
-    #[arg(long, value_name = "METHOD", default_value_t = calibrate::fit_defaults().method)]
-    method: String,
-    /// Number of starts of the fitter per group.
-    #[arg(long, value_name = "N", default_value_t = calibrate::fit_defaults().multistart)]
-    multistart: usize,
-    /// Relative tolerance of the fit (the fitter's rtol).
-    #[arg(long, value_name = "RTOL", default_value_t = calibrate::fit_defaults().rtol)]
-    rtol: f64,
+    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead
+    /// [default: levenberg-marquardt].
+    #[arg(long, value_name = "METHOD")]
+    method: Option<String>,
+    /// Number of starts of the fitter per group [default: 1].
+    #[arg(long, value_name = "N")]
+    multistart: Option<usize>,
+    /// Relative tolerance of the fit (the fitter's rtol) [default: 1e-7].
+    #[arg(long, value_name = "RTOL")]
+    rtol: Option<f64>,
     /// Iteration limit of the fitter per group (0: the fitter's own default, 100 for
-    /// Levenberg–Marquardt and 4000 for Nelder–Mead).
-    #[arg(long, value_name = "N", default_value_t = calibrate::fit_defaults().max_iters)]
-    max_iters: usize,
+    /// Levenberg–Marquardt and 4000 for Nelder–Mead) [default: 0].
+    #[arg(long, value_name = "N")]
+    max_iters: Option<usize>,
     /// Free parameters to profile (comma-separated).
     #[arg(long, value_name = "NAMES")]
     profile: Option<String>,
-    /// Column map for foreign exports, `CHANNEL=COLUMN[:UNIT],...` (as for `fit`).
+    /// Column map for foreign exports, `CHANNEL=NAME[:UNIT],...` (as for `fit`; NAME is a
+    /// column, a TDMS/MDF4 `group/channel` or a MAT `variable`/`struct/field`).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
+    /// Which files under DIR are traces: a glob on the file name, or on the path
+    /// relative to DIR when it contains '/' (repeatable; case-insensitive)
+    /// [default: *.csv *.tdms *.mf4 *.mdf *.mat].
+    #[arg(long, value_name = "GLOB")]
+    pattern: Vec<String>,
+    /// How traces are grouped into joint fits: metadata (the `rig` each file declares)
+    /// or folder (one rig per folder under DIR; files directly in DIR by metadata)
+    /// [default: metadata].
+    #[arg(long, value_name = "HOW")]
+    group_by: Option<String>,
+    #[command(flatten)]
+    read: ReadArgs,
     /// Groups fitted in parallel [default: the number of CPU cores]. The outputs do not
     /// depend on it.
     #[arg(long, value_name = "N")]
@@ -109,42 +135,96 @@ fn parse_bound(s: &str) -> Result<Bound, InputError> {
     })
 }
 
-/// The batch options these arguments describe.
+/// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
+/// rig file and values with `--set` over them.
+fn start_rig(a: &CalibrateArgs, job: &CalibrateJob) -> Result<Rig, InputError> {
+    if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
+        return a.rig.load();
+    }
+    let mut rig = match &job.rig_file {
+        Some(p) => Rig::from_toml_file(p)?,
+        None => Rig::reference(),
+    };
+    for (k, v) in job.rig.iter().flatten() {
+        rig.set(k, *v).map_err(|e| e.context("job file, [rig]"))?;
+    }
+    rig.apply_overrides(&a.rig.set)?;
+    Ok(rig)
+}
+
+/// The batch options these arguments describe: each flag given, else the job file's
+/// value, else the default.
 fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
-    let rig = a.rig.load()?;
-    let mut s = BatchSettings::new(names(&a.free), &rig);
-    s.bounds = a
-        .bounds
-        .iter()
-        .map(|b| parse_bound(b))
-        .collect::<Result<_, _>>()?;
-    s.method = a.method.clone();
-    s.multistart = a.multistart;
-    s.rtol = a.rtol;
-    s.max_iters = a.max_iters;
+    let job: CalibrateJob = match &a.job {
+        Some(p) => job::load(p)?,
+        None => CalibrateJob::default(),
+    };
+    let rig = start_rig(a, &job)?;
+    let free = match (&a.free, &job.free) {
+        (Some(f), _) => names(f),
+        (None, Some(f)) => f.clone(),
+        (None, None) => names(calibrate::DEFAULT_FREE),
+    };
+    let mut s = BatchSettings::new(free, &rig);
+    s.bounds = if !a.bounds.is_empty() {
+        a.bounds
+            .iter()
+            .map(|b| parse_bound(b))
+            .collect::<Result<_, _>>()?
+    } else {
+        job.bounds.as_ref().map(job::bounds_of).unwrap_or_default()
+    };
+    if let Some(m) = a.method.clone().or(job.method.clone()) {
+        s.method = m;
+    }
+    s.multistart = a.multistart.or(job.multistart).unwrap_or(s.multistart);
+    s.rtol = a.rtol.or(job.rtol).unwrap_or(s.rtol);
+    s.max_iters = a.max_iters.or(job.max_iters).unwrap_or(s.max_iters);
     if let Some(p) = &a.profile {
         s.profile = names(p);
+    } else if let Some(p) = &job.profile {
+        s.profile = p.clone();
     }
-    s.map = a.map.clone();
+    s.map = a.map.clone().or(job.map.clone());
+    let base = job.input.clone().unwrap_or_default();
+    s.input = InputSettings {
+        patterns: if a.pattern.is_empty() {
+            base.patterns
+        } else {
+            a.pattern.clone()
+        },
+        group_by: match &a.group_by {
+            Some(g) => GroupBy::parse(g)?,
+            None => base.group_by,
+        },
+        format: a.read.format(base.format)?,
+        dialect: a.read.dialect(base.dialect)?,
+    };
     s.validate()?;
     let shard = match &a.shard {
         Some(x) => Shard::parse(x)?,
         None => Shard::ALL,
     };
-    let jobs = match a.jobs {
+    let jobs = match a.jobs.or(job.jobs) {
         Some(0) => return Err(InputError::new("--jobs: must be at least 1")),
         Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    if !a.dir.is_dir() {
+    let dir = a.dir.clone().or(job.dir.clone()).ok_or_else(|| {
+        InputError::new("calibrate: give the DIR of traces (or `dir` in the --job file)")
+    })?;
+    let out = a.out.clone().or(job.out.clone()).ok_or_else(|| {
+        InputError::new("--out: give the output directory (or `out` in the --job file)")
+    })?;
+    if !dir.is_dir() {
         return Err(InputError::new(format!(
             "{}: no such directory (calibrate takes the directory that holds the traces)",
-            a.dir.display()
+            dir.display()
         )));
     }
     Ok(Options {
-        dir: a.dir.clone(),
-        out: a.out.clone(),
+        dir,
+        out,
         rig,
         settings: s,
         jobs,

@@ -1,8 +1,13 @@
-//! `pneuhyd fit TRACE.csv... --free NAME,NAME,... --out FIT.json` (SPEC §5).
+//! `pneuhyd fit TRACE... --free NAME,NAME,... --out FIT.json` (SPEC §5), with the trace
+//! readers' flags, per-file metadata flags and `--job`.
 
+use super::input::ReadArgs;
+use super::meta_flags::{self, MetaFlag};
 use super::{CmdResult, RigArgs};
 use crate::error::{Error, InputError};
 use crate::fit::{self, FitSettings, Method};
+use crate::job::{self, FitJob};
+use crate::params::Rig;
 use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -17,49 +22,56 @@ enum MethodArg {
 }
 
 #[derive(Debug, Args)]
+#[command(
+    after_help = "Trace files: CSV (trace columns such as time_s, position_mm, any delimiter; see --delimiter \
+and the other dialect flags), NI TDMS, ASAM MDF4 and MATLAB .mat, chosen by extension or \
+--format; --map names their channels. A job file (--job) holds any of these settings; flags \
+override it. See docs/formats.md and docs/jobs.md."
+)]
 pub struct FitArgs {
-    /// Measured traces (CSV, SPEC §4), fitted jointly: one rig, each trace replayed from
-    /// its recorded throttle_u and its own fitted initial position. Metadata read:
-    /// `# valve` (1 or -1, default 1) and `# chambers` (settled, the default; reversed: the
-    /// log starts at the valve switch; exhausted: both chambers start at p_0).
-    #[arg(value_name = "TRACE.csv", required = true)]
+    /// Measured traces, fitted jointly: one rig, each trace replayed from its recorded
+    /// throttle opening and its own fitted initial position. Metadata read: `valve` (1 or
+    /// -1, default 1) and `chambers` (settled, the default; reversed: the log starts at
+    /// the valve switch; exhausted: both chambers start at p_0); set them with --valve,
+    /// --chambers, --meta without editing the files. May come from --job.
+    #[arg(value_name = "TRACE")]
     traces: Vec<PathBuf>,
+    /// Settings from a job file (TOML: the flags' settings under their names, traces
+    /// included; see docs/jobs.md). Flags given as well override the file.
+    #[arg(long, value_name = "JOB.toml")]
+    job: Option<PathBuf>,
     /// Parameters to identify, comma-separated names of SPEC §3 (e.g. c_eta,v_h0,e_oil).
-    /// Strictly positive ones are fitted in log space.
-    #[arg(
-        long,
-        value_name = "NAME,NAME,...",
-        value_delimiter = ',',
-        required = true
-    )]
+    /// Strictly positive ones are fitted in log space. Required (here or in --job).
+    #[arg(long, value_name = "NAME,NAME,...", value_delimiter = ',')]
     free: Vec<String>,
     /// Output FIT.json (parameters with stderr and 95% intervals, correlation, RMSE per
     /// trace and channel, warnings, settings); written atomically, deterministic.
+    /// Required (here or in --job).
     #[arg(long, value_name = "FIT.json")]
-    out: PathBuf,
+    out: Option<PathBuf>,
     /// Bounds of a free parameter in its unit, e.g. `--bounds e_oil=1e8:5e9` (repeatable).
     /// Default: start/100 .. start*100 (log-space parameters), start ± 100·scale otherwise.
     #[arg(long, value_name = "NAME=LO:HI")]
     bounds: Vec<String>,
     /// Solver: Levenberg–Marquardt (lm) or Nelder–Mead; the uncertainty comes from the
-    /// Jacobian at the optimum either way.
-    #[arg(long, value_enum, default_value = "lm")]
-    method: MethodArg,
+    /// Jacobian at the optimum either way [default: lm].
+    #[arg(long, value_enum)]
+    method: Option<MethodArg>,
     /// Number of start points: the given start plus N-1 Halton points in a box of a
     /// decade (or one scale) around it, within the bounds. Each gets a short probe run,
-    /// the two best continue to convergence, the lowest cost is kept.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    multistart: usize,
-    /// Seed of the multi-start points.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// the two best continue to convergence, the lowest cost is kept [default: 1].
+    #[arg(long, value_name = "N")]
+    multistart: Option<usize>,
+    /// Seed of the multi-start points [default: 1].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Trust the pressure sensors' absolute readings: do not eliminate an unknown
     /// constant offset per pressure channel and trace (by default each is eliminated,
     /// since real transducers read with offsets of the order of a kPa).
     #[arg(long)]
     absolute_pressures: bool,
     /// Traces to check the fitted rig on (not fitted; only their initial position is).
-    #[arg(long, value_name = "TRACE.csv", num_args = 1..)]
+    #[arg(long, value_name = "TRACE", num_args = 1..)]
     validate: Vec<PathBuf>,
     /// Write an SVG of measured vs model position and pressures, with residuals, per
     /// trace (written atomically).
@@ -74,15 +86,37 @@ pub struct FitArgs {
     /// trace (robust second differences, floored at the quantisation step).
     #[arg(long, value_name = "CHANNEL=SIGMA")]
     noise: Vec<String>,
-    /// Relative tolerance of the simulations during the search.
-    #[arg(long, default_value_t = fit::DEFAULT_FIT_RTOL)]
-    rtol: f64,
-    /// Iteration limit of the solver (0: LM 200, Nelder–Mead 4000).
-    #[arg(long, default_value_t = 0)]
-    max_iters: usize,
-    /// Column map for foreign exports: CHANNEL=COLUMN[:UNIT],... (see SPEC §4 units).
+    /// Relative tolerance of the simulations during the search [default: 1e-7].
+    #[arg(long)]
+    rtol: Option<f64>,
+    /// Iteration limit of the solver (0: LM 200, Nelder–Mead 4000) [default: 0].
+    #[arg(long)]
+    max_iters: Option<usize>,
+    /// Channel map for foreign files: CHANNEL=NAME[:UNIT],... where NAME is a CSV column,
+    /// a TDMS or MDF4 `group/channel` (or just `channel` when unique) or a MAT
+    /// `variable` or `struct/field`; UNIT as the trace CSV's column suffixes (s, ms; m, mm;
+    /// m_s; pa, bar, barg). A binary file's own unit is used when UNIT is left out and
+    /// checked against it when given (docs/formats.md).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
+    #[command(flatten)]
+    read: ReadArgs,
+    /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
+    /// (retract): for every trace, or for the one FILE names (its path as given, or its
+    /// file name); overrides the file's `valve` metadata (repeatable).
+    #[arg(long, value_name = "[FILE:]V", allow_hyphen_values = true)]
+    valve: Vec<String>,
+    /// How the pneumatic chambers stood at the start, `[FILE:]settled|reversed|exhausted`
+    /// (as --valve; overrides `chambers` metadata).
+    #[arg(long, value_name = "[FILE:]NAME")]
+    chambers: Vec<String>,
+    /// Rig name recorded with the traces, `[FILE:]NAME` (as --valve; overrides `rig`).
+    #[arg(long, value_name = "[FILE:]NAME")]
+    rig_name: Vec<String>,
+    /// Any metadata, `[FILE:]KEY=VALUE` (e.g. `run2.tdms:valve=-1`), applied after
+    /// --valve, --chambers and --rig-name (repeatable).
+    #[arg(long, value_name = "[FILE:]KEY=VALUE")]
+    meta: Vec<String>,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -126,46 +160,143 @@ fn parse_noise(s: &str) -> Result<(String, f64), InputError> {
     Ok((name.trim().to_string(), v))
 }
 
-fn read_all(paths: &[PathBuf], opts: &ReadOptions) -> Result<Vec<Trace>, InputError> {
-    paths.iter().map(|p| read_trace(p, opts)).collect()
+fn read_all(
+    paths: &[PathBuf],
+    opts: &ReadOptions,
+    meta: &[MetaFlag],
+) -> Result<Vec<Trace>, InputError> {
+    let mut traces: Vec<Trace> = paths
+        .iter()
+        .map(|p| read_trace(p, opts))
+        .collect::<Result<_, _>>()?;
+    meta_flags::apply(meta, paths, &mut traces)?;
+    Ok(traces)
+}
+
+/// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
+/// rig file and values with `--set` over them.
+fn start_rig(a: &FitArgs, job: &FitJob) -> Result<Rig, InputError> {
+    if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
+        return a.rig.load();
+    }
+    let mut rig = match &job.rig_file {
+        Some(p) => Rig::from_toml_file(p)?,
+        None => Rig::reference(),
+    };
+    for (k, v) in job.rig.iter().flatten() {
+        rig.set(k, *v).map_err(|e| e.context("job file, [rig]"))?;
+    }
+    rig.apply_overrides(&a.rig.set)?;
+    Ok(rig)
+}
+
+/// A flag's values if given, else the job's.
+fn or_job<T: Clone>(flag: &[T], job: &[T]) -> Vec<T> {
+    if flag.is_empty() {
+        job.to_vec()
+    } else {
+        flag.to_vec()
+    }
 }
 
 pub fn run(a: FitArgs) -> CmdResult {
     let t0 = Instant::now();
-    let rig = a.rig.load()?;
-    let settings = FitSettings {
-        free: a.free.iter().map(|s| s.trim().to_string()).collect(),
-        bounds: a
-            .bounds
+    let job: FitJob = match &a.job {
+        Some(p) => job::load(p)?,
+        None => FitJob::default(),
+    };
+    let rig = start_rig(&a, &job)?;
+    let traces_given = or_job(&a.traces, &job.traces);
+    if traces_given.is_empty() {
+        return Err(InputError::new(
+            "fit: give at least one TRACE (or `traces` in the --job file)",
+        )
+        .into());
+    }
+    let out_path = a.out.clone().or(job.out.clone()).ok_or_else(|| {
+        InputError::new("--out: give the FIT.json to write (or `out` in the --job file)")
+    })?;
+    let free: Vec<String> = if a.free.is_empty() {
+        job.free.clone().unwrap_or_default()
+    } else {
+        a.free.iter().map(|s| s.trim().to_string()).collect()
+    };
+    if free.is_empty() {
+        return Err(InputError::new(
+            "--free: name the parameters to fit (or `free` in the --job file)",
+        )
+        .into());
+    }
+    let bounds = if a.bounds.is_empty() {
+        job.bounds
+            .iter()
+            .flatten()
+            .map(|(n, [lo, hi])| (n.clone(), *lo, *hi))
+            .collect()
+    } else {
+        a.bounds
             .iter()
             .map(|s| parse_bounds(s))
-            .collect::<Result<_, _>>()?,
-        method: match a.method {
+            .collect::<Result<_, _>>()?
+    };
+    let method = match (a.method, &job.method) {
+        (Some(m), _) => m,
+        (None, Some(m)) => MethodArg::from_str(m, true).map_err(|_| {
+            InputError::new(format!(
+                "job file: method '{m}': expected lm or nelder-mead"
+            ))
+        })?,
+        (None, None) => MethodArg::Lm,
+    };
+    let noise = if a.noise.is_empty() {
+        job.noise
+            .iter()
+            .flatten()
+            .map(|(k, v)| (k.clone(), *v))
+            .collect()
+    } else {
+        a.noise
+            .iter()
+            .map(|s| parse_noise(s))
+            .collect::<Result<_, _>>()?
+    };
+    let settings = FitSettings {
+        free,
+        bounds,
+        method: match method {
             MethodArg::Lm => Method::LevenbergMarquardt,
             MethodArg::NelderMead => Method::NelderMead,
         },
-        multistart: a.multistart,
-        rtol: a.rtol,
-        max_iters: a.max_iters,
-        profile: a.profile.clone(),
-        noise: a
-            .noise
-            .iter()
-            .map(|s| parse_noise(s))
-            .collect::<Result<_, _>>()?,
-        seed: a.seed,
-        sensor_offsets: !a.absolute_pressures,
+        multistart: a.multistart.or(job.multistart).unwrap_or(1),
+        rtol: a.rtol.or(job.rtol).unwrap_or(fit::DEFAULT_FIT_RTOL),
+        max_iters: a.max_iters.or(job.max_iters).unwrap_or(0),
+        profile: or_job(&a.profile, job.profile.as_deref().unwrap_or_default()),
+        noise,
+        seed: a.seed.or(job.seed).unwrap_or(1),
+        sensor_offsets: !(a.absolute_pressures || job.absolute_pressures == Some(true)),
     };
+    let map = a.map.clone().or(job.map.clone());
     let read_opts = ReadOptions {
         p_0: rig.p_0,
-        map: match &a.map {
+        map: match &map {
             Some(m) => ColumnMap::parse(m).map_err(|e| e.context("--map"))?,
             None => ColumnMap::empty(),
         },
-        ..ReadOptions::default()
+        dialect: a.read.dialect(job.dialect.clone().unwrap_or_default())?,
+        format: a.read.format(job.format)?,
     };
-    let traces = read_all(&a.traces, &read_opts)?;
-    let validation = read_all(&a.validate, &read_opts)?;
+    let validate = or_job(&a.validate, &job.validate);
+    let mut all_paths = traces_given.clone();
+    all_paths.extend(validate.iter().cloned());
+    let meta = meta_flags::parse(
+        &or_job(&a.valve, &job.valve),
+        &or_job(&a.chambers, &job.chambers),
+        &or_job(&a.rig_name, &job.rig_name),
+        &or_job(&a.meta, &job.meta),
+        &all_paths,
+    )?;
+    let traces = read_all(&traces_given, &read_opts, &meta)?;
+    let validation = read_all(&validate, &read_opts, &meta)?;
     for tr in validation.iter() {
         fit::replay_law(tr)?;
     }
@@ -190,8 +321,8 @@ pub fn run(a: FitArgs) -> CmdResult {
         out.validation = fit::validate_traces(&fitted, &validation, &settings)?;
     }
     pb.finish_and_clear();
-    fit::write_fit_json(&a.out, &out)?;
-    if let Some(p) = &a.plot {
+    fit::write_fit_json(&out_path, &out)?;
+    if let Some(p) = a.plot.as_ref().or(job.plot.as_ref()) {
         let fitted = fitted_rig(&rig, &out)?;
         let mut all = traces.clone();
         all.extend(validation.iter().cloned());

@@ -10,6 +10,8 @@ mod bench;
 mod calibrate;
 pub mod design;
 mod fit;
+mod input;
+mod meta_flags;
 mod report;
 mod simulate;
 mod synth;

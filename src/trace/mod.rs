@@ -208,7 +208,7 @@ impl Unit {
 }
 
 /// `a`, `a or b`, `a, b or c`.
-fn join_or(items: &[String]) -> String {
+pub(crate) fn join_or(items: &[String]) -> String {
     match items {
         [] => String::new(),
         [one] => one.clone(),

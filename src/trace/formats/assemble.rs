@@ -44,7 +44,7 @@ pub(super) fn assemble(
                 index,
                 format!(
                     "is mapped to two channels (also by map entry '{}')",
-                    show(&other.entry.map_or("", |x| &x.entry))
+                    show(other.entry.map_or("", |x| &x.entry))
                 ),
             ));
         }

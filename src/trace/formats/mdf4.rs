@@ -36,8 +36,10 @@ pub(super) fn read(bytes: &[u8], path: &Path, source: &str) -> Result<RawFile, I
     })?;
     let mdf = mdf4_rs::MDF::from_file(p)
         .map_err(|e| InputError::new(format!("{source}: not a readable MDF4 file: {e}")))?;
-    let mut raw = RawFile::default();
-    raw.meta = common_properties(&header_comment(&mdf));
+    let mut raw = RawFile {
+        meta: common_properties(&header_comment(&mdf)),
+        ..RawFile::default()
+    };
     for (gi, g) in mdf.channel_groups().iter().enumerate() {
         let gname = g
             .name()
