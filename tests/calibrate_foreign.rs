@@ -363,3 +363,56 @@ fn fit_metadata_flags_override_the_files() {
     assert_eq!(code, 2);
     assert!(err.contains("--valve '2'"), "{err}");
 }
+
+/// `fit --job` reproduces the flag-driven fit byte for byte; flags override the file.
+#[test]
+fn a_fit_job_reproduces_the_flag_driven_fit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let trace = fixture("twin_waveform.tdms");
+    let map = "position=Rig T/Position:mm,throttle=Rig T/Command,p_h1=Rig T/P_H1:bar";
+    let by_flags = tmp.path().join("flags.json");
+    let (code, _, err) = run(&[
+        "fit",
+        s(&trace),
+        "--free",
+        FREE,
+        "--map",
+        map,
+        "--valve",
+        "1",
+        "--out",
+        s(&by_flags),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let job = tmp.path().join("fit.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "traces = [{:?}]\nfree = [\"c_eta\", \"e_oil\"]\nmap = \"{map}\"\nvalve = [\"1\"]\nout = \"job.json\"\n",
+            s(&trace)
+        ),
+    )
+    .unwrap();
+    let (code, _, err) = run(&["fit", "--job", s(&job)]);
+    assert_eq!(code, 0, "{err}");
+    let a = std::fs::read(&by_flags).unwrap();
+    assert!(
+        a == std::fs::read(tmp.path().join("job.json")).unwrap(),
+        "FIT.json differs"
+    );
+    // A flag overrides the job's value.
+    let over = tmp.path().join("over.json");
+    let (code, _, err) = run(&[
+        "fit",
+        "--job",
+        s(&job),
+        "--free",
+        "c_eta",
+        "--out",
+        s(&over),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&over).unwrap()).unwrap();
+    assert_eq!(v["params"].as_object().unwrap().len(), 1);
+}

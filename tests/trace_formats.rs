@@ -249,3 +249,48 @@ fn bad_files_name_the_file_and_the_channel() {
         assert!(m.contains(why), "{m}");
     }
 }
+
+/// A file cut at any byte, or with any byte flipped, is read or refused, never a panic:
+/// loggers that stop mid-write and damaged copies are what a batch meets.
+#[test]
+fn damaged_copies_never_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, map) in FIXTURES {
+        let bytes = std::fs::read(data(name)).unwrap();
+        let ext = name.rsplit('.').next().unwrap();
+        let p = tmp.path().join(format!("cut.{ext}"));
+        let n = bytes.len();
+        // Every cut in the first 400 bytes (headers, metadata), then every 211th.
+        let cuts = (0..n.min(400)).chain((400..n).step_by(211));
+        for cut in cuts {
+            std::fs::write(&p, &bytes[..cut]).unwrap();
+            if std::env::var("SWEEP_TRACE").is_ok() {
+                eprintln!("{name} cut {cut}");
+            }
+            let r = std::panic::catch_unwind(|| read_trace(&p, &opts(map)));
+            let r = r.unwrap_or_else(|_| panic!("{name} cut at {cut}: panic"));
+            if let Err(e) = r {
+                assert!(
+                    !e.message.contains('\n'),
+                    "{name} cut at {cut}: {}",
+                    e.message
+                );
+            }
+        }
+        let mut seed = 0x5eed_u64;
+        for k in 0..200 {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let mut b = bytes.clone();
+            let at = (seed >> 17) as usize % n;
+            b[at] ^= 1 << ((seed >> 7) % 8);
+            std::fs::write(&p, &b).unwrap();
+            if std::env::var("SWEEP_TRACE").is_ok() {
+                eprintln!("{name} flip {k} at {at}");
+            }
+            let r = std::panic::catch_unwind(|| read_trace(&p, &opts(map)));
+            assert!(r.is_ok(), "{name}: flip {k} at byte {at}: panic");
+        }
+    }
+}

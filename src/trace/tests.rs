@@ -454,3 +454,80 @@ fn channel_accessors() {
     );
     assert_eq!(Channel::from_name("P_H2"), Some(Channel::PH2));
 }
+
+fn parse_dialect(text: &str, d: Dialect, map: &str) -> Result<Trace, InputError> {
+    let opts = ReadOptions {
+        map: ColumnMap::parse(map).expect("valid map"),
+        dialect: d,
+        ..ReadOptions::default()
+    };
+    parse_trace(text, SRC, &opts)
+}
+
+#[test]
+fn dialects_read_a_logger_export_like_the_plain_file() {
+    let plain = parse(
+        "# valve = 1\ntime_s,throttle_u,position_m\n0,0,0.02\n0.001,0.5,0.0201\n0.002,1,0.0203\n",
+    )
+    .unwrap();
+    // A preamble, a comment character, tabs and decimal commas, foreign names.
+    let export = "Logger XY 3.1\r\nexported 15.12.2026 = today\r\n# valve = 1\r\n\
+                  % channels: t, u, y\r\nt\tu\ty\r\n0\t0\t0,02\r\n% pause\r\n\
+                  0,001\t0,5\t0,0201\r\n0,002\t1\t0,0203\r\n";
+    let d = Dialect {
+        skip_lines: 2,
+        comment: Some('%'),
+        decimal_comma: true,
+        ..Dialect::default()
+    };
+    let t = parse_dialect(export, d.clone(), "time=t,throttle=u,position=y").unwrap();
+    assert_eq!(
+        (&t.time, &t.position, &t.throttle),
+        (&plain.time, &plain.position, &plain.throttle)
+    );
+    assert_eq!(t.meta, plain.meta);
+    // Without the preamble skipped, the first line is taken for the header.
+    let e = parse_dialect(
+        export,
+        Dialect {
+            skip_lines: 0,
+            ..d.clone()
+        },
+        "",
+    )
+    .unwrap_err();
+    assert!(
+        e.message.starts_with(&format!("{SRC}:1: ")),
+        "{}",
+        e.message
+    );
+    // Messages count lines from the top of the file, skipped ones included.
+    let bad = export.replace("0,0201", "0,02x1");
+    assert_err(
+        parse_dialect(&bad, d, "time=t,throttle=u,position=y"),
+        8,
+        "y",
+        "not a number",
+    );
+
+    // A file without a header row, named by --columns, with a forced delimiter.
+    let headerless = "0|0|0.02\n0.001|0.5|0.0201\n0.002|1|0.0203\n";
+    let d = Dialect {
+        delimiter: Some('|'),
+        columns: Some(vec![
+            "time_s".into(),
+            "throttle_u".into(),
+            "position_m".into(),
+        ]),
+        ..Dialect::default()
+    };
+    let t = parse_dialect(headerless, d, "").unwrap();
+    assert_eq!((&t.time, &t.position), (&plain.time, &plain.position));
+    // A decimal comma with ',' as the delimiter cannot be told apart: refused.
+    let d = Dialect {
+        decimal_comma: true,
+        ..Dialect::default()
+    };
+    let e = parse_dialect("time_s,position_m\n0,0.02\n", d, "").unwrap_err();
+    assert!(e.message.contains("--decimal-comma"), "{}", e.message);
+}

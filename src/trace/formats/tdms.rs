@@ -22,12 +22,14 @@
 use super::{RawFile, Signal, TimeBase};
 use crate::error::InputError;
 use crate::trace::ReadOptions;
+use std::collections::HashMap;
 use std::io::Cursor;
 use std::path::Path;
 use tdms::data_type::{TDMSValue, TdmsDataType};
 use tdms::segment::{Channel as TdmsChannel, Endianness, Segment};
 
 const LEAD_IN: u64 = 28;
+const TOC_META_DATA: u32 = 1 << 1;
 const TOC_RAW_DATA: u32 = 1 << 3;
 const TOC_INTERLEAVED: u32 = 1 << 5;
 const TOC_DAQMX: u32 = 1 << 7;
@@ -64,7 +66,7 @@ pub(super) fn read(
                 },
                 None => TimeBase::Unstated,
             };
-            let values = channel_values(&file, ch, &segments, &group, &name);
+            let values = channel_values(&file, ch, &segments, &group, &name, bytes.len() as u64);
             raw.signals.push(Signal {
                 name: full,
                 values,
@@ -91,6 +93,7 @@ fn walk_segments(
     }
     let mut cur = Cursor::new(bytes);
     let mut segments: Vec<Segment> = Vec::new();
+    let mut sizes: HashMap<String, u64> = HashMap::new();
     let mut start = 0u64;
     while start < len {
         if len - start < LEAD_IN || &bytes[start as usize..start as usize + 4] != b"TDSm" {
@@ -109,6 +112,14 @@ fn walk_segments(
             .checked_add(LEAD_IN)
             .and_then(|s| s.checked_add(next))
             .filter(|&e| e <= len && next != u64::MAX);
+        if let Some(end) = end {
+            // The crate loops without end on a segment whose channels declare no data at
+            // all; such a segment is refused before the crate sees it.
+            if lead_in_has_meta(lead) {
+                guard_metadata(&bytes[..end as usize], start, big, &mut sizes)
+                    .map_err(|why| InputError::new(format!("{source}: {why}")))?;
+            }
+        }
         cur.set_position(start);
         let seg = Segment::new(&mut cur, segments.last());
         let Some(end) = end else {
@@ -151,6 +162,117 @@ fn walk_segments(
         start = end;
     }
     Ok(segments)
+}
+
+fn lead_in_has_meta(lead: &[u8]) -> bool {
+    u32::from_le_bytes([lead[4], lead[5], lead[6], lead[7]]) & TOC_META_DATA != 0
+}
+
+/// Reads a segment's metadata (object paths, raw data indexes, properties) with every
+/// length checked against the bytes, as the crate would interpret it (an object without
+/// an index of its own keeps its previous one, `sizes`: bytes per chunk by path), and
+/// refuses the segment when it lists channels but their data add up to nothing.
+fn guard_metadata(
+    bytes: &[u8],
+    start: u64,
+    big: bool,
+    sizes: &mut HashMap<String, u64>,
+) -> Result<(), String> {
+    let mut at = start as usize + LEAD_IN as usize;
+    let damaged =
+        |what: &str| format!("damaged TDMS metadata in the segment at byte {start}: {what}");
+    let take = |n: usize, at: &mut usize| -> Result<&[u8], String> {
+        let s = bytes
+            .get(
+                *at..at
+                    .checked_add(n)
+                    .ok_or_else(|| damaged("a length overflows"))?,
+            )
+            .ok_or_else(|| damaged("a length runs past the segment"))?;
+        *at += n;
+        Ok(s)
+    };
+    let u32_ = |b: &[u8]| {
+        let a = [b[0], b[1], b[2], b[3]];
+        if big {
+            u32::from_be_bytes(a)
+        } else {
+            u32::from_le_bytes(a)
+        }
+    };
+    let u64_ = |b: &[u8]| {
+        let a: [u8; 8] = b[..8].try_into().expect("8 bytes");
+        if big {
+            u64::from_be_bytes(a)
+        } else {
+            u64::from_le_bytes(a)
+        }
+    };
+    let objects = u32_(take(4, &mut at)?);
+    let mut channels = 0usize;
+    let mut chunk: u64 = 0;
+    for _ in 0..objects {
+        let len = u32_(take(4, &mut at)?) as usize;
+        let path = String::from_utf8_lossy(take(len, &mut at)?).into_owned();
+        let is_channel = path.contains("'/'");
+        let index = u32_(take(4, &mut at)?);
+        let own = match index {
+            0xFFFF_FFFF | 0 => None,
+            0x6912_0000 | 0x6913_0000 => return Ok(()), // DAQmx: refused later, by name
+            n if n >= 20 => {
+                let body = take(n as usize - 4, &mut at)?;
+                let ty = u32_(&body[0..4]);
+                let dim = u32_(&body[4..8]) as u64;
+                let count = u64_(&body[8..16]);
+                let size = if ty == 0x20 {
+                    (body.len() >= 24).then(|| u64_(&body[16..24]))
+                } else {
+                    type_size(ty).map(|s| s * dim * count)
+                };
+                Some(size.ok_or_else(|| damaged(&format!("unknown data type {ty:#x}")))?)
+            }
+            _ => return Err(damaged("a raw data index of impossible length")),
+        };
+        if let Some(sz) = own {
+            sizes.insert(path.clone(), sz);
+        }
+        if is_channel {
+            channels += 1;
+            chunk = chunk.saturating_add(*sizes.get(&path).unwrap_or(&0));
+        }
+        let props = u32_(take(4, &mut at)?);
+        for _ in 0..props {
+            let n = u32_(take(4, &mut at)?) as usize;
+            take(n, &mut at)?;
+            let ty = u32_(take(4, &mut at)?);
+            let n = if ty == 0x20 {
+                u32_(take(4, &mut at)?) as usize
+            } else {
+                type_size(ty)
+                    .ok_or_else(|| damaged(&format!("property of unknown type {ty:#x}")))?
+                    as usize
+            };
+            take(n, &mut at)?;
+        }
+    }
+    if channels > 0 && chunk == 0 {
+        return Err(format!(
+            "the segment at byte {start} lists {channels} channels without any data, which the TDMS reader (tdms 0.3) cannot read"
+        ));
+    }
+    Ok(())
+}
+
+/// Bytes of one value of a TDMS data type (`None`: unknown or variable length).
+fn type_size(ty: u32) -> Option<u64> {
+    Some(match ty {
+        0x01 | 0x05 | 0x21 => 1,
+        0x02 | 0x06 => 2,
+        0x03 | 0x07 | 0x09 | 0x19 => 4,
+        0x04 | 0x08 | 0x0A | 0x1A | 0x08_000C => 8,
+        0x0B | 0x1B | 0x44 | 0x10_000D => 16,
+        _ => return None,
+    })
 }
 
 /// The channel of a segment to name in a message: one a map entry names, else the first.
@@ -257,21 +379,35 @@ fn channel_values(
     segments: &[Segment],
     group: &str,
     name: &str,
+    file_len: u64,
 ) -> Result<Vec<f64>, String> {
     let dt = ch.data_type;
+    let declared = declared_count(segments, group, name);
+    let size = TdmsDataType::get_size(dt).max(1) as u64;
+    if declared.saturating_mul(size) > file_len {
+        return Err(format!(
+            "its segments declare {declared} values, more than the file holds (damaged file?)"
+        ));
+    }
+    // The crate's iterators can run past a damaged segment; never read more than declared.
+    let limit = declared as usize + 1;
     let v: Vec<f64> = match dt {
-        TdmsDataType::DoubleFloat(_) => collect(file.channel_data_double_float(ch)),
-        TdmsDataType::DoubleFloatWithUnit(_) => collect(file.channel_data_double_float_unit(ch)),
-        TdmsDataType::SingleFloat(_) => collect(file.channel_data_single_float(ch)),
-        TdmsDataType::SingleFloatWithUnit(_) => collect(file.channel_data_single_float_unit(ch)),
-        TdmsDataType::I8(_) => collect(file.channel_data_i8(ch)),
-        TdmsDataType::I16(_) => collect(file.channel_data_i16(ch)),
-        TdmsDataType::I32(_) => collect(file.channel_data_i32(ch)),
-        TdmsDataType::I64(_) => collect(file.channel_data_i64(ch)),
-        TdmsDataType::U8(_) => collect(file.channel_data_u8(ch)),
-        TdmsDataType::U16(_) => collect(file.channel_data_u16(ch)),
-        TdmsDataType::U32(_) => collect(file.channel_data_u32(ch)),
-        TdmsDataType::U64(_) => collect(file.channel_data_u64(ch)),
+        TdmsDataType::DoubleFloat(_) => collect(file.channel_data_double_float(ch), limit),
+        TdmsDataType::DoubleFloatWithUnit(_) => {
+            collect(file.channel_data_double_float_unit(ch), limit)
+        }
+        TdmsDataType::SingleFloat(_) => collect(file.channel_data_single_float(ch), limit),
+        TdmsDataType::SingleFloatWithUnit(_) => {
+            collect(file.channel_data_single_float_unit(ch), limit)
+        }
+        TdmsDataType::I8(_) => collect(file.channel_data_i8(ch), limit),
+        TdmsDataType::I16(_) => collect(file.channel_data_i16(ch), limit),
+        TdmsDataType::I32(_) => collect(file.channel_data_i32(ch), limit),
+        TdmsDataType::I64(_) => collect(file.channel_data_i64(ch), limit),
+        TdmsDataType::U8(_) => collect(file.channel_data_u8(ch), limit),
+        TdmsDataType::U16(_) => collect(file.channel_data_u16(ch), limit),
+        TdmsDataType::U32(_) => collect(file.channel_data_u32(ch), limit),
+        TdmsDataType::U64(_) => collect(file.channel_data_u64(ch), limit),
         TdmsDataType::String => return Err("is a string channel, not numbers".into()),
         TdmsDataType::Void => return Err("holds no data".into()),
         other => {
@@ -281,7 +417,6 @@ fn channel_values(
         }
     }
     .map_err(|e| format!("cannot be read: {e}"))?;
-    let declared = declared_count(segments, group, name);
     if v.len() as u64 != declared {
         return Err(format!(
             "{} values read but its segments declare {declared} (damaged file?)",
@@ -308,8 +443,9 @@ sample!(f64, f32, i8, i16, i32, i64, u8, u16, u32, u64);
 
 fn collect<T: Sample, I: Iterator<Item = T>>(
     it: Result<I, tdms::TdmsError>,
+    limit: usize,
 ) -> Result<Vec<f64>, tdms::TdmsError> {
-    Ok(it?.map(Sample::to_f64).collect())
+    Ok(it?.take(limit).map(Sample::to_f64).collect())
 }
 
 /// Values of `group/name` the segments declare: per segment that lists it with raw
@@ -338,4 +474,38 @@ fn declared_count(segments: &[Segment], group: &str, name: &str) -> u64 {
         total += idx.number_of_values * (raw / s.chunk_size);
     }
     total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A segment that lists a channel without data (LabVIEW writes such segments for
+    /// property changes) would make the crate loop for ever: refused instead.
+    #[test]
+    fn a_segment_of_channels_without_data_is_refused_not_looped_on() {
+        let mut b = b"TDSm".to_vec();
+        b.extend_from_slice(&[0u8; 24]);
+        let path = b"/'g'/'c'";
+        b.extend_from_slice(&1u32.to_le_bytes());
+        b.extend_from_slice(&(path.len() as u32).to_le_bytes());
+        b.extend_from_slice(path);
+        b.extend_from_slice(&0xFFFF_FFFFu32.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes());
+        let mut sizes = HashMap::new();
+        let e = guard_metadata(&b, 0, false, &mut sizes).unwrap_err();
+        assert!(e.contains("without any data"), "{e}");
+        // With an index of 10 doubles it passes; a cut-off index is damage, not a panic.
+        let mut ok = b[..b.len() - 8].to_vec();
+        ok.extend_from_slice(&20u32.to_le_bytes());
+        ok.extend_from_slice(&0x0Au32.to_le_bytes());
+        ok.extend_from_slice(&1u32.to_le_bytes());
+        ok.extend_from_slice(&10u64.to_le_bytes());
+        ok.extend_from_slice(&0u32.to_le_bytes());
+        assert!(guard_metadata(&ok, 0, false, &mut HashMap::new()).is_ok());
+        let cut = &ok[..ok.len() - 6];
+        assert!(guard_metadata(cut, 0, false, &mut HashMap::new())
+            .unwrap_err()
+            .contains("damaged"));
+    }
 }
