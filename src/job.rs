@@ -173,6 +173,25 @@ impl Resolve for FitJob {
     }
 }
 
+/// The start rig a job names: `rig_file` (else the reference rig), its `[rig]` values
+/// over it, then the command line's `--set` overrides over both. (Used when `--rig` is
+/// not given; `--rig` replaces the job's rig entirely.)
+pub fn job_rig(
+    rig_file: Option<&Path>,
+    values: Option<&BTreeMap<String, f64>>,
+    set: &[String],
+) -> Result<crate::params::Rig, InputError> {
+    let mut rig = match rig_file {
+        Some(p) => crate::params::Rig::from_toml_file(p)?,
+        None => crate::params::Rig::reference(),
+    };
+    for (k, v) in values.into_iter().flatten() {
+        rig.set(k, *v).map_err(|e| e.context("job file, [rig]"))?;
+    }
+    rig.apply_overrides(set)?;
+    Ok(rig)
+}
+
 /// `NAME = [LO, HI]` tables as bounds.
 pub fn bounds_of(t: &BTreeMap<String, [f64; 2]>) -> Vec<Bound> {
     t.iter()

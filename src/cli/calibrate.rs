@@ -141,15 +141,7 @@ fn start_rig(a: &CalibrateArgs, job: &CalibrateJob) -> Result<Rig, InputError> {
     if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
         return a.rig.load();
     }
-    let mut rig = match &job.rig_file {
-        Some(p) => Rig::from_toml_file(p)?,
-        None => Rig::reference(),
-    };
-    for (k, v) in job.rig.iter().flatten() {
-        rig.set(k, *v).map_err(|e| e.context("job file, [rig]"))?;
-    }
-    rig.apply_overrides(&a.rig.set)?;
-    Ok(rig)
+    job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &a.rig.set)
 }
 
 /// The batch options these arguments describe: each flag given, else the job file's
@@ -302,4 +294,35 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
         );
     }
     Ok(out.exit)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The flags are optional (so that a job file can set them) and their help states
+    /// the defaults in words: those words must be the fitter's actual defaults.
+    #[test]
+    fn help_states_the_real_defaults() {
+        let mut cli = crate::cli::Cli::command();
+        let sub = cli.find_subcommand_mut("calibrate").expect("calibrate");
+        let help = sub.render_long_help().to_string();
+        let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
+        let d = crate::calibrate::fit_defaults();
+        for want in [
+            format!("[default: {}]", crate::calibrate::DEFAULT_FREE),
+            format!("[default: {}]", d.method),
+            format!("[default: {}]", d.multistart),
+            format!("[default: {:e}]", d.rtol),
+            format!("[default: {}]", d.max_iters),
+            format!(
+                "[default: {}]",
+                crate::calibrate::input::default_patterns().join(" ")
+            ),
+        ] {
+            assert!(help.contains(&want), "help lacks {want}");
+        }
+        assert!(help.contains("docs/jobs.md") && help.contains("docs/formats.md"));
+        assert!(!help.contains("SPEC §5"));
+    }
 }

@@ -179,15 +179,7 @@ fn start_rig(a: &FitArgs, job: &FitJob) -> Result<Rig, InputError> {
     if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
         return a.rig.load();
     }
-    let mut rig = match &job.rig_file {
-        Some(p) => Rig::from_toml_file(p)?,
-        None => Rig::reference(),
-    };
-    for (k, v) in job.rig.iter().flatten() {
-        rig.set(k, *v).map_err(|e| e.context("job file, [rig]"))?;
-    }
-    rig.apply_overrides(&a.rig.set)?;
-    Ok(rig)
+    job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &a.rig.set)
 }
 
 /// A flag's values if given, else the job's.
