@@ -13,6 +13,8 @@ mod calibrate;
 pub mod design;
 mod export;
 mod fit;
+mod input;
+mod meta_flags;
 pub mod outputs;
 mod report;
 mod simulate;
