@@ -27,12 +27,23 @@ cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experimen
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 207 --out datasets/B/sequence_no_pressures.csv
 cargo run --release -- synth --rig datasets/rigs/B.toml --rig-name B --experiment datasets/experiments/valve_switch.toml --seed 208 --out datasets/B/valve_switch.csv
 
-# Rig C: entrained air 0.1 %, spool lag 4 ms; default sensors.
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u030.toml --spool-lag 0.004 --air-fraction 0.001 --seed 301 --out datasets/C/speed_u030.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u060.toml --spool-lag 0.004 --air-fraction 0.001 --seed 302 --out datasets/C/speed_u060.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u100.toml --spool-lag 0.004 --air-fraction 0.001 --seed 303 --out datasets/C/speed_u100.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_1.toml --spool-lag 0.004 --air-fraction 0.001 --seed 304 --out datasets/C/position_1.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_2.toml --spool-lag 0.004 --air-fraction 0.001 --seed 305 --out datasets/C/position_2.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/retract_u060.toml --spool-lag 0.004 --air-fraction 0.001 --seed 306 --out datasets/C/retract_u060.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/sequence_steps.toml --spool-lag 0.004 --air-fraction 0.001 --drop p_h1,p_h2,p_p1,p_p2 --seed 307 --out datasets/C/sequence_no_pressures.csv
-cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/valve_switch.toml --spool-lag 0.004 --air-fraction 0.001 --seed 308 --out datasets/C/valve_switch.csv
+# Rig C: entrained air 0.1 %, first-order spool lag 4 ms (rig parameters); default sensors.
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u030.toml --seed 301 --out datasets/C/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u060.toml --seed 302 --out datasets/C/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/speed_u100.toml --seed 303 --out datasets/C/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_1.toml --seed 304 --out datasets/C/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/position_2.toml --seed 305 --out datasets/C/position_2.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/retract_u060.toml --seed 306 --out datasets/C/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 307 --out datasets/C/sequence_no_pressures.csv
+cargo run --release -- synth --rig datasets/rigs/C.toml --rig-name C --experiment datasets/experiments/valve_switch.toml --seed 308 --out datasets/C/valve_switch.csv
+
+# Rig D: second-order spool, entrained air 0.15 %, sensor delay 2 ms, Coulomb friction (rig parameters); default sensors.
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/speed_u030.toml --seed 401 --out datasets/D/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/speed_u060.toml --seed 402 --out datasets/D/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/speed_u100.toml --seed 403 --out datasets/D/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/position_1.toml --seed 404 --out datasets/D/position_1.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/position_2.toml --seed 405 --out datasets/D/position_2.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/retract_u060.toml --seed 406 --out datasets/D/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 407 --out datasets/D/sequence_no_pressures.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/valve_switch.toml --seed 408 --out datasets/D/valve_switch.csv
+cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/throttle_steps.toml --seed 409 --out datasets/D/throttle_steps.csv

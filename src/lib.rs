@@ -25,5 +25,6 @@ pub mod random;
 pub mod record;
 pub mod scenarios;
 pub mod simulate;
+pub mod spool;
 pub mod synth;
 pub mod trace;

@@ -59,9 +59,9 @@ pub struct Model {
 }
 
 /// Free air entrained in the oil: bubbles that make the effective bulk modulus depend on
-/// the pressure. Real rigs have it, the model of SPEC §1 (constant `e_oil`) does not, so
-/// it is not a rig parameter of SPEC §3; the rig emulator (`pneuhyd synth`) uses it to
-/// make traces the fitted model cannot match exactly.
+/// the pressure. Real rigs have it, the model of SPEC §1 (constant `e_oil`) does not; it
+/// is the rig parameter `air_fraction` of SPEC §3b (`a` below, at `p_ref = p_0`,
+/// compressed adiabatically with `n = chi`), off by default.
 ///
 /// With `a` the volume of free air per volume of oil at the reference pressure `p_ref`,
 /// the bubbles compressed polytropically (`p V^n` constant) and the oil with modulus
@@ -290,7 +290,46 @@ impl Model {
             c_throttle: rig.s_nh * (2.0 / rig.rho).sqrt(),
             rt: rig.r_gas * rig.t_a_k,
             flow: FlowLaw::new(chi, rig.z_lam),
-            air: None,
+            air: (rig.air_fraction != 0.0).then(|| EntrainedAir::for_rig(rig.air_fraction, &rig)),
+        }
+    }
+
+    /// Friction force opposing the motion at velocity `v` and its slope `dF/dv`: Coulomb
+    /// `f_c tanh(v / v_s)`, or with a breakaway force `f_s` different from `f_c` the
+    /// Stribeck curve of SPEC §3b, `(f_c + (f_s - f_c) exp(-(v/v_st)^2)) tanh(v / v_s)`.
+    /// The tanh regularises the sign at rest, so the curve rises to about `f_s` within a
+    /// few `v_s` and falls to `f_c` beyond a few `v_st`.
+    #[inline]
+    pub fn friction(&self, v: f64) -> (f64, f64) {
+        let r = &self.rig;
+        let f_s = r.static_friction();
+        if r.f_c == 0.0 && f_s == 0.0 {
+            return (0.0, 0.0);
+        }
+        let th = (v / r.v_s).tanh();
+        if f_s == r.f_c {
+            // Written as before the Stribeck term existed, so Coulomb runs keep their bits.
+            return (r.f_c * th, r.f_c / r.v_s * (1.0 - th * th));
+        }
+        let dth = (1.0 - th * th) / r.v_s;
+        let w = v / r.v_st;
+        let g = (-w * w).exp();
+        let level = r.f_c + (f_s - r.f_c) * g;
+        let dlevel = (f_s - r.f_c) * g * (-2.0 * w / r.v_st);
+        (level * th, dlevel * th + level * dth)
+    }
+
+    /// Oil flow from H1 to H2 (throttle and laminar leakage `g_leak dp`, SPEC §3b) at
+    /// opening `u`, its derivative with respect to `dp` and its throttle part per unit
+    /// opening.
+    #[inline]
+    pub fn oil_flow(&self, u: f64, dp: f64) -> (f64, f64, f64) {
+        let (q, dq, q_u) = self.throttle_flow(u, dp);
+        let g = self.rig.g_leak;
+        if g == 0.0 {
+            (q, dq, q_u)
+        } else {
+            (q + g * dp, dq + g, q_u)
         }
     }
 
@@ -367,7 +406,7 @@ impl Model {
     /// Flows at state `x` and opening `u`.
     pub fn flows(&self, u: f64, x: &State) -> Flows {
         Flows {
-            q: self.throttle_flow(u, x[PH1] - x[PH2]).0,
+            q: self.oil_flow(u, x[PH1] - x[PH2]).0,
             mdot1: self.valve_flow(self.src1, x[PP1]).0,
             mdot2: self.valve_flow(x[PP2], self.sink2).0,
         }
@@ -379,17 +418,12 @@ impl Model {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let q = self.throttle_flow(u, x[PH1] - x[PH2]).0;
+        let q = self.oil_flow(u, x[PH1] - x[PH2]).0;
         let m1 = self.valve_flow(self.src1, x[PP1]).0;
         let m2 = self.valve_flow(x[PP2], self.sink2).0;
         let (dy, dv) = match motion {
             Motion::Free => {
-                let coulomb = if r.f_c != 0.0 {
-                    r.f_c * (v / r.v_s).tanh()
-                } else {
-                    0.0
-                };
-                let f = self.static_force(x) - r.c_eta * v - coulomb;
+                let f = self.static_force(x) - r.c_eta * v - self.friction(v).0;
                 (v, f / r.m_r)
             }
             _ => (0.0, 0.0),
@@ -412,19 +446,13 @@ impl Model {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let (q, dq, q_u) = self.throttle_flow(u, x[PH1] - x[PH2]);
+        let (q, dq, q_u) = self.oil_flow(u, x[PH1] - x[PH2]);
         let (m1, _, dm1_dp1) = self.valve_flow(self.src1, x[PP1]);
         let (m2, dm2_dp2, _) = self.valve_flow(x[PP2], self.sink2);
         let mut j = Jac::zeros();
         if motion == Motion::Free {
-            let coulomb_slope = if r.f_c != 0.0 {
-                let th = (v / r.v_s).tanh();
-                r.f_c / r.v_s * (1.0 - th * th)
-            } else {
-                0.0
-            };
             j[(Y, V)] = 1.0;
-            j[(V, V)] = (-r.c_eta - coulomb_slope) / r.m_r;
+            j[(V, V)] = (-r.c_eta - self.friction(v).1) / r.m_r;
             j[(V, PH1)] = -r.s_h / r.m_r;
             j[(V, PH2)] = r.s_h / r.m_r;
             j[(V, PP1)] = r.s_p / r.m_r;

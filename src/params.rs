@@ -54,6 +54,26 @@ pub struct Rig {
     pub dp_lam: f64,
     /// Pressure ratio above which the valve flow is linear.
     pub z_lam: f64,
+    // Effects of a physical rig (SPEC §3b); each is off at its default, which leaves the
+    // model of SPEC §1 bit for bit as it was.
+    /// Free air per oil volume at `p_0` (see [`crate::model::EntrainedAir`]); 0 = none.
+    pub air_fraction: f64,
+    /// First-order spool lag `spool_tau u_s' = u_cmd - u_s`, s; 0 = none.
+    pub spool_tau: f64,
+    /// Natural frequency of a second-order spool, rad/s; 0 = none (used when > 0).
+    pub spool_wn: f64,
+    /// Damping ratio of the second-order spool.
+    pub spool_zeta: f64,
+    /// Delay of every sensor behind the plant, s; position triggers act on the delayed
+    /// reading.
+    pub sensor_delay: f64,
+    /// Static (breakaway) friction force, N; `None` = equal to `f_c` (no Stribeck
+    /// effect). An `Option` rather than a number because its default follows `f_c`.
+    pub f_s: Option<f64>,
+    /// Stribeck velocity, m/s.
+    pub v_st: f64,
+    /// Laminar leakage conductance between H1 and H2, m³/(s Pa); 0 = none.
+    pub g_leak: f64,
 }
 
 /// The rule a parameter value must satisfy.
@@ -67,6 +87,8 @@ pub enum Rule {
     Positive,
     /// Finite and strictly between the bounds.
     Between(f64, f64),
+    /// Finite, at least the first bound and below the second.
+    FromBelow(f64, f64),
 }
 
 impl Rule {
@@ -82,6 +104,8 @@ impl Rule {
             Rule::Positive => Err("must be > 0".into()),
             Rule::Between(lo, hi) if v > lo && v < hi => Ok(()),
             Rule::Between(lo, hi) => Err(format!("must lie strictly between {lo} and {hi}")),
+            Rule::FromBelow(lo, hi) if v >= lo && v < hi => Ok(()),
+            Rule::FromBelow(lo, hi) => Err(format!("must be >= {lo} and < {hi}")),
         }
     }
 }
@@ -101,28 +125,43 @@ pub struct ParamInfo {
     pub scale: f64,
     /// Whether the value is strictly positive so that a fit works in log space.
     pub log_scale: bool,
+    /// Whether this is an effect of a physical rig (SPEC §3b): written to files only when
+    /// it differs from its "off" value, so outputs of rigs without effects keep their bytes.
+    pub effect: bool,
 }
 
 macro_rules! param_table {
-    ($( $field:ident, $unit:expr, $rule:expr, $scale:expr, $log:expr, $meaning:expr; )*) => {
-        /// Every rig parameter, in the order of SPEC §3.
+    ($( $field:ident, $unit:expr, $rule:expr, $scale:expr, $log:expr, $effect:expr, $meaning:expr; )*) => {
+        /// Every rig parameter, in the order of SPEC §3 and then §3b.
         pub const PARAMS: &[ParamInfo] = &[
-            $( ParamInfo { name: stringify!($field), unit: $unit, meaning: $meaning, rule: $rule, scale: $scale, log_scale: $log }, )*
+            $( ParamInfo { name: stringify!($field), unit: $unit, meaning: $meaning, rule: $rule, scale: $scale, log_scale: $log, effect: $effect }, )*
+            ParamInfo { name: "f_s", unit: "N", meaning: "static (breakaway) friction of the Stribeck curve (default: = f_c)", rule: Rule::NonNegative, scale: 10.0, log_scale: false, effect: true },
+            ParamInfo { name: "v_st", unit: "m/s", meaning: "Stribeck velocity", rule: Rule::Positive, scale: 0.01, log_scale: true, effect: true },
+            ParamInfo { name: "g_leak", unit: "m^3/(s Pa)", meaning: "laminar leakage conductance between H1 and H2", rule: Rule::NonNegative, scale: 1e-14, log_scale: false, effect: true },
         ];
 
         impl Rig {
-            /// Value of a parameter by name.
+            /// Value of a parameter by name (`f_s` reads `f_c` while it follows it).
             pub fn get(&self, name: &str) -> Option<f64> {
                 match name {
                     $( stringify!($field) => Some(self.$field), )*
+                    "f_s" => Some(self.static_friction()),
+                    "v_st" => Some(self.v_st),
+                    "g_leak" => Some(self.g_leak),
                     _ => None,
                 }
             }
 
-            /// Mutable reference to a parameter by name.
+            /// Mutable reference to a parameter by name (`f_s` stops following `f_c`).
             pub fn get_mut(&mut self, name: &str) -> Option<&mut f64> {
                 match name {
                     $( stringify!($field) => Some(&mut self.$field), )*
+                    "f_s" => {
+                        let f_c = self.f_c;
+                        Some(self.f_s.get_or_insert(f_c))
+                    }
+                    "v_st" => Some(&mut self.v_st),
+                    "g_leak" => Some(&mut self.g_leak),
                     _ => None,
                 }
             }
@@ -131,28 +170,44 @@ macro_rules! param_table {
 }
 
 param_table! {
-    m_r, "kg", Rule::Positive, 5.0, true, "mass of the mobile assembly piston-rod-load";
-    c_eta, "N s/m", Rule::NonNegative, 300.0, true, "viscous damping factor";
-    f_r, "N", Rule::Finite, 10.0, false, "external force (opposes y growth)";
-    f_c, "N", Rule::NonNegative, 10.0, false, "Coulomb friction";
-    v_s, "m/s", Rule::Positive, 0.005, true, "velocity scale of the Coulomb term";
-    stroke, "m", Rule::Positive, 0.5, true, "maximum travel of the rods";
-    s_p, "m^2", Rule::Positive, 4.9e-4, true, "pneumatic piston area";
-    s_h, "m^2", Rule::Positive, 8.8e-4, true, "hydraulic annulus area";
-    v_p0, "m^3", Rule::Positive, 2.0e-5, true, "pneumatic dead volume, each chamber";
-    v_h0, "m^3", Rule::Positive, 4.0e-5, true, "hydraulic dead volume, each chamber";
-    e_oil, "Pa", Rule::Positive, 7.0e8, true, "effective oil bulk modulus";
-    rho, "kg/m^3", Rule::Positive, 870.0, true, "oil density";
-    p_a, "Pa", Rule::Positive, 7.0e5, true, "supply pressure (absolute)";
-    p_0, "Pa", Rule::Positive, 1.013e5, true, "atmospheric pressure";
-    t_a_k, "K", Rule::Positive, 293.15, true, "air temperature";
-    r_gas, "J/(kg K)", Rule::Positive, 287.05, true, "specific gas constant of air";
-    chi, "-", Rule::Between(1.0, 2.0), 1.4, false, "adiabatic exponent";
-    s_np, "m^2", Rule::Positive, 1.0e-5, true, "effective flow area of the valve DPa with its tubing";
-    s_nh, "m^2", Rule::Positive, 3.93e-6, true, "effective throttle area at nominal opening";
-    p_hc, "Pa", Rule::Positive, 5.0e5, true, "hydraulic precharge (absolute)";
-    dp_lam, "Pa", Rule::Positive, 1.0e3, true, "laminar pressure scale of the throttle law";
-    z_lam, "-", Rule::Between(0.0, 1.0), 0.999, false, "pressure ratio above which the valve flow is linear";
+    m_r, "kg", Rule::Positive, 5.0, true, false, "mass of the mobile assembly piston-rod-load";
+    c_eta, "N s/m", Rule::NonNegative, 300.0, true, false, "viscous damping factor";
+    f_r, "N", Rule::Finite, 10.0, false, false, "external force (opposes y growth)";
+    f_c, "N", Rule::NonNegative, 10.0, false, false, "Coulomb friction";
+    v_s, "m/s", Rule::Positive, 0.005, true, false, "velocity scale of the Coulomb term";
+    stroke, "m", Rule::Positive, 0.5, true, false, "maximum travel of the rods";
+    s_p, "m^2", Rule::Positive, 4.9e-4, true, false, "pneumatic piston area";
+    s_h, "m^2", Rule::Positive, 8.8e-4, true, false, "hydraulic annulus area";
+    v_p0, "m^3", Rule::Positive, 2.0e-5, true, false, "pneumatic dead volume, each chamber";
+    v_h0, "m^3", Rule::Positive, 4.0e-5, true, false, "hydraulic dead volume, each chamber";
+    e_oil, "Pa", Rule::Positive, 7.0e8, true, false, "effective oil bulk modulus";
+    rho, "kg/m^3", Rule::Positive, 870.0, true, false, "oil density";
+    p_a, "Pa", Rule::Positive, 7.0e5, true, false, "supply pressure (absolute)";
+    p_0, "Pa", Rule::Positive, 1.013e5, true, false, "atmospheric pressure";
+    t_a_k, "K", Rule::Positive, 293.15, true, false, "air temperature";
+    r_gas, "J/(kg K)", Rule::Positive, 287.05, true, false, "specific gas constant of air";
+    chi, "-", Rule::Between(1.0, 2.0), 1.4, false, false, "adiabatic exponent";
+    s_np, "m^2", Rule::Positive, 1.0e-5, true, false, "effective flow area of the valve DPa with its tubing";
+    s_nh, "m^2", Rule::Positive, 3.93e-6, true, false, "effective throttle area at nominal opening";
+    p_hc, "Pa", Rule::Positive, 5.0e5, true, false, "hydraulic precharge (absolute)";
+    dp_lam, "Pa", Rule::Positive, 1.0e3, true, false, "laminar pressure scale of the throttle law";
+    z_lam, "-", Rule::Between(0.0, 1.0), 0.999, false, false, "pressure ratio above which the valve flow is linear";
+    air_fraction, "-", Rule::FromBelow(0.0, 0.5), 1e-3, false, true, "free air per oil volume at p_0 (entrained air)";
+    spool_tau, "s", Rule::NonNegative, 5e-3, false, true, "first-order throttle spool lag";
+    spool_wn, "rad/s", Rule::NonNegative, 500.0, false, true, "natural frequency of a second-order spool (0 = none)";
+    spool_zeta, "-", Rule::Positive, 0.7, true, true, "damping ratio of the second-order spool";
+    sensor_delay, "s", Rule::NonNegative, 1e-3, false, true, "delay of every sensor behind the plant";
+}
+
+/// The "off" value of each effect parameter (SPEC §3b), `None` for `f_s` (off when equal
+/// to `f_c`) and for parameters of SPEC §3.
+fn effect_off(name: &str) -> Option<f64> {
+    Some(match name {
+        "air_fraction" | "spool_tau" | "spool_wn" | "sensor_delay" | "g_leak" => 0.0,
+        "spool_zeta" => 0.7,
+        "v_st" => 0.01,
+        _ => return None,
+    })
 }
 
 impl Default for Rig {
@@ -187,7 +242,40 @@ impl Rig {
             p_hc: 5.0e5,
             dp_lam: 1.0e3,
             z_lam: 0.999,
+            air_fraction: 0.0,
+            spool_tau: 0.0,
+            spool_wn: 0.0,
+            spool_zeta: 0.7,
+            sensor_delay: 0.0,
+            f_s: None,
+            v_st: 0.01,
+            g_leak: 0.0,
         }
+    }
+
+    /// The breakaway force of the Stribeck curve: `f_s`, or `f_c` while `f_s` follows it.
+    pub fn static_friction(&self) -> f64 {
+        self.f_s.unwrap_or(self.f_c)
+    }
+
+    /// Whether a parameter is at its "off" value: an effect (SPEC §3b) that is not there.
+    /// Parameters of SPEC §3 are never "off".
+    pub fn is_off(&self, name: &str) -> bool {
+        match name {
+            "f_s" => self.f_s.is_none_or(|f| f == self.f_c),
+            _ => effect_off(name).is_some_and(|off| self.get(name) == Some(off)),
+        }
+    }
+
+    /// The parameters a file of this rig lists, by name, in table order: every one of
+    /// SPEC §3, and the effects of §3b only where they are on (so the outputs of a rig
+    /// without effects keep the bytes they had before the effects existed).
+    pub fn listed(&self) -> Vec<(&'static str, f64)> {
+        PARAMS
+            .iter()
+            .filter(|p| !(p.effect && self.is_off(p.name)))
+            .map(|p| (p.name, self.get(p.name).expect("name from table")))
+            .collect()
     }
 
     /// Information about a parameter, or an error that suggests the nearest valid name.
@@ -217,6 +305,13 @@ impl Rig {
             p.rule
                 .check(v)
                 .map_err(|why| InputError::new(format!("parameter '{}' = {v}: {why}", p.name)))?;
+        }
+        if self.spool_tau > 0.0 && self.spool_wn > 0.0 {
+            return Err(InputError::new(format!(
+                "parameters 'spool_tau' = {} and 'spool_wn' = {}: a spool is first-order \
+                 (spool_tau) or second-order (spool_wn, spool_zeta), not both",
+                self.spool_tau, self.spool_wn
+            )));
         }
         if self.p_a <= self.p_0 {
             return Err(InputError::new(format!(
@@ -282,11 +377,11 @@ impl Rig {
         self.validate()
     }
 
-    /// The TOML text of this rig (every parameter, in table order).
+    /// The TOML text of this rig (every parameter of [`Rig::listed`], in table order).
     pub fn to_toml(&self) -> String {
         let mut out = String::new();
-        for p in PARAMS {
-            out.push_str(&format!("{} = {:?}\n", p.name, self.get(p.name).unwrap()));
+        for (name, value) in self.listed() {
+            out.push_str(&format!("{name} = {value:?}\n"));
         }
         out
     }
@@ -331,7 +426,7 @@ mod tests {
     fn reference_rig_is_valid_and_matches_table_order() {
         let rig = Rig::reference();
         rig.validate().unwrap();
-        assert_eq!(PARAMS.len(), 22);
+        assert_eq!(PARAMS.len(), 30);
         for p in PARAMS {
             assert!(rig.get(p.name).is_some(), "{}", p.name);
         }

@@ -3,7 +3,7 @@
 
 use crate::law::Law;
 use crate::model::{PH1, PH2, PP1, PP2, V, Y};
-use crate::params::{Rig, PARAMS};
+use crate::params::Rig;
 use crate::simulate::{Chambers, SimResult, Start};
 use crate::trace::Trace;
 
@@ -55,11 +55,8 @@ pub fn sim_trace(source: &str, rig: &Rig, law: &Law, start: Start, res: &SimResu
     if let Some(t) = res.t_stop {
         tr.set_meta("t_stop", format!("{t}"));
     }
-    for p in PARAMS {
-        tr.set_meta(
-            format!("rig.{}", p.name),
-            format!("{}", rig.get(p.name).unwrap_or(f64::NAN)),
-        );
+    for (name, value) in rig.listed() {
+        tr.set_meta(format!("rig.{name}"), format!("{value}"));
     }
     tr
 }

@@ -8,6 +8,7 @@ use crate::law::{Law, LawState};
 pub use crate::model::Chambers;
 use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
+use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
 
 /// Default relative tolerance. S1 and S2 meet 1 µm in position and 100 Pa in pressure
 /// against the tight reference already at 1e-4; 1e-5 keeps a tenfold margin (and the
@@ -111,20 +112,20 @@ pub struct SimResult {
     pub events: Vec<EventRecord>,
 }
 
-/// One integration segment: the law is linear in time, the motion mode fixed. Shared with
-/// the fitter's replay so that both integrate exactly the same system.
+/// One integration segment: the command is linear in time, the spool follows it in
+/// closed form ([`SpoolPiece`]), the motion mode is fixed. Shared with the fitter's replay
+/// so that both integrate exactly the same system.
 pub(crate) struct Segment<'a> {
     pub(crate) model: &'a Model,
-    pub(crate) t0: f64,
-    pub(crate) u0: f64,
-    pub(crate) slope: f64,
+    pub(crate) opening: SpoolPiece,
     pub(crate) motion: Motion,
 }
 
 impl Segment<'_> {
+    /// The throttle opening the oil sees at `t`.
     #[inline]
     pub(crate) fn u(&self, t: f64) -> f64 {
-        (self.u0 + self.slope * (t - self.t0)).clamp(0.0, 1.0)
+        self.opening.opening(t).0
     }
 }
 
@@ -135,8 +136,9 @@ impl System<6> for Segment<'_> {
     }
     #[inline]
     fn jacobian(&self, t: f64, x: &State) -> (Jac, State) {
-        let (j, f_u) = self.model.jacobian(self.u(t), self.motion, x);
-        (j, f_u * self.slope)
+        let (u, du) = self.opening.opening(t);
+        let (j, f_u) = self.model.jacobian(u, self.motion, x);
+        (j, f_u * du)
     }
     #[inline]
     fn admissible(&self, x: &State) -> bool {
@@ -334,9 +336,19 @@ pub(crate) struct Driven {
 }
 
 /// The run itself, shared by [`simulate`] and the fit's replay: cuts it into segments at
-/// every kink and time trigger of the law, arms the position triggers and end stops as
-/// events, fires the law's triggers and applies the end-stop rule where they land, and
-/// hands every sample `(t, u, x)` at `times` to `sample`.
+/// every kink and time trigger of the law and every seat or full-open contact of the
+/// spool, arms the position triggers and end stops as events, fires the law's triggers
+/// and applies the end-stop rule where they land, and hands every sample
+/// `(t, u_cmd(t), x(t - sensor_delay))` at `times` to `sample`.
+///
+/// **Sensor delay** (SPEC §3b). Every sensor reads the plant `d = sensor_delay` late, so
+/// the sample at `t` holds the plant at `max(t - d, 0)` (at rest before the start), and
+/// the controller's position triggers act on the delayed reading: a level the plant
+/// passes at `t'` fires at `t' + d`, a time event of the run. A level armed at `t` (the
+/// next step of a sequence) that the plant already passed in `(t - d, t]` is found in the
+/// dense output of the last steps; one the reading already passed fires at once. Time
+/// triggers are the controller's clock and are not delayed; the logged command is not
+/// delayed either.
 pub(crate) fn drive<S: Stepper>(
     model: &Model,
     law: &Law,
@@ -346,35 +358,65 @@ pub(crate) fn drive<S: Stepper>(
     sample: &mut dyn FnMut(f64, f64, &State),
 ) -> Result<Driven, S::Error> {
     let t_end = times.last().copied().unwrap_or(0.0);
+    let delay = model.rig.sensor_delay;
+    let spool = Spool::of(&model.rig);
     let mut x = checked_initial_state(model, start.y0, start.chambers)?;
+    let x_start = x;
     let mut law_state = LawState::new(law, start.valve);
     let c = model.rig.stroke;
     let mut motion = initial_motion(start.y0, c, start.valve);
     let mut events_log = vec![];
     let mut t = 0.0;
+    // Samples: the plant state is taken at `t_k - d` (`next_plant`), the logged command
+    // at `t_k` (`next_sample`), so with a delay a sample waits in `held` for its command.
+    let plant_time = |k: usize| (times[k] - delay).max(0.0);
+    let mut next_plant = 0usize;
     let mut next_sample = 0usize;
+    let mut held: std::collections::VecDeque<State> = Default::default();
     let fired_before = law_state.fired.len();
     law_state.fire_due(0.0, x[Y]);
     log_fired(&law_state, fired_before, &mut events_log);
+    let mut spool_state = SpoolState::at_rest(law_state.u(0.0).0);
+    // Delayed position triggers: `(fire time, reading, level)` of levels the plant passed.
+    let mut pending: Vec<(f64, f64, f64)> = vec![];
+    // The steps of the last `d` seconds, for levels armed after the plant passed them.
+    let mut recent: std::collections::VecDeque<Step<6>> = Default::default();
     // Samples at t = 0 (and any before the first step).
-    while next_sample < times.len() && times[next_sample] <= 0.0 {
-        sample(times[next_sample], law_state.u(0.0).0, &x);
+    while next_plant < times.len() && plant_time(next_plant) <= 0.0 {
+        held.push_back(x);
+        next_plant += 1;
+    }
+    while next_sample < next_plant && times[next_sample] <= 0.0 {
+        sample(
+            times[next_sample],
+            law_state.u(0.0).0,
+            &held.pop_front().unwrap(),
+        );
         next_sample += 1;
     }
     while t < t_end {
-        let t_seg = law_state.next_time_event(t).min(t_end);
+        let t_law = law_state
+            .next_time_event(t)
+            .min(t_end)
+            .min(pending.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
         let (u0, slope) = law_state.u(t);
+        let opening = SpoolPiece::new(spool, t, u0, slope, spool_state);
+        let contact = opening.next_contact(t, t_law).filter(|c| c.0 < t_law);
+        let t_seg = contact.map_or(t_law, |c| c.0);
         let seg = Segment {
             model,
-            t0: t,
-            u0,
-            slope,
+            opening,
             motion,
         };
         let mut list = vec![];
         let dir = law_state.direction();
-        let triggers = law_state.position_triggers();
-        for &(_, level) in &triggers {
+        let triggers: Vec<f64> = law_state
+            .position_triggers()
+            .into_iter()
+            .map(|(_, level)| level)
+            .filter(|l| !pending.iter().any(|p| p.2 == *l))
+            .collect();
+        for &level in &triggers {
             list.push(Ev::Level { level, dir });
         }
         match motion {
@@ -388,11 +430,21 @@ pub(crate) fn drive<S: Stepper>(
         let events = Events { model, list };
         let mut emit = |s: &Step<6>| {
             let t1 = s.t1();
-            while next_sample < times.len() && times[next_sample] <= t1 {
+            while next_plant < times.len() && plant_time(next_plant) <= t1 {
+                let ts = plant_time(next_plant);
+                held.push_back(if ts >= t1 { s.x1 } else { s.at(ts) });
+                next_plant += 1;
+            }
+            while next_sample < next_plant && times[next_sample] <= t1 {
                 let ts = times[next_sample];
-                let xs = if ts >= t1 { s.x1 } else { s.at(ts) };
-                sample(ts, seg.u(ts), &xs);
+                sample(ts, seg.opening.command(ts), &held.pop_front().unwrap());
                 next_sample += 1;
+            }
+            if delay > 0.0 {
+                recent.push_back(*s);
+                while recent.front().is_some_and(|r| r.t1() < t1 - delay) {
+                    recent.pop_front();
+                }
             }
         };
         let r = stepper.piece(&seg, &events, &mut t, &mut x, t_seg, &mut emit)?;
@@ -403,16 +455,27 @@ pub(crate) fn drive<S: Stepper>(
             }
             .into());
         }
+        spool_state = match contact {
+            Some((tc, Contact::Seat)) if matches!(r, Advance::Reached) && t >= tc => {
+                SpoolState::SEATED
+            }
+            _ => seg.opening.state(t),
+        };
+        let before = law_state.fired.len();
         match r {
+            Advance::Reached if delay > 0.0 => {
+                // Time triggers at the controller's clock, no position passed.
+                law_state.fire_due(t, -dir * f64::INFINITY);
+            }
             Advance::Reached => {
-                let before = law_state.fired.len();
                 law_state.fire_due(t, x[Y]);
-                log_fired(&law_state, before, &mut events_log);
             }
             Advance::Event(k) if k < triggers.len() => {
-                let before = law_state.fired.len();
-                law_state.fire_due(t, x[Y]);
-                log_fired(&law_state, before, &mut events_log);
+                if delay > 0.0 {
+                    pending.push((t + delay, x[Y], triggers[k]));
+                } else {
+                    law_state.fire_due(t, x[Y]);
+                }
             }
             Advance::Event(k) => match events.list[k] {
                 Ev::Top(_) | Ev::Bottom => {
@@ -434,10 +497,34 @@ pub(crate) fn drive<S: Stepper>(
                 Ev::Level { .. } => unreachable!("levels come first"),
             },
         }
+        if delay > 0.0 {
+            // Delayed position fires now due, in the order the plant passed them.
+            pending.retain(|&(tf, reading, _)| {
+                if tf <= t {
+                    law_state.fire_due(t, reading);
+                    false
+                } else {
+                    true
+                }
+            });
+            if law_state.fired.len() > before {
+                // Newly armed levels: judged on the delayed reading and the recent past.
+                arm_delayed(&mut law_state, &mut pending, &recent, &x_start, t, delay);
+            }
+        }
+        log_fired(&law_state, before, &mut events_log);
     }
     // Times beyond the last step (t_end reached exactly): repeat the final state.
+    while next_plant < times.len() {
+        held.push_back(x);
+        next_plant += 1;
+    }
     while next_sample < times.len() {
-        sample(times[next_sample], law_state.u(t).0, &x);
+        sample(
+            times[next_sample],
+            law_state.u(t).0,
+            &held.pop_front().unwrap(),
+        );
         next_sample += 1;
     }
     Ok(Driven {
@@ -445,6 +532,57 @@ pub(crate) fn drive<S: Stepper>(
         t_stop: law_state.t_stop,
         events: events_log,
     })
+}
+
+/// The plant's position at `t` from the recent steps (the start before the first).
+fn recent_position(recent: &std::collections::VecDeque<Step<6>>, x_start: &State, t: f64) -> f64 {
+    match recent.iter().find(|s| s.t1() >= t) {
+        Some(s) if t >= s.t0 => s.at(t)[Y],
+        Some(s) => s.x0[Y],
+        None => recent.back().map_or(x_start[Y], |s| s.x1[Y]),
+    }
+}
+
+/// Position levels the law armed at `t` under a sensor delay `d`: a level the delayed
+/// reading `y(t - d)` has passed fires at once (and may arm the next); one the plant
+/// passed in `(t - d, t]` fires `d` after that crossing (located by bisection on the dense
+/// output); the rest are left for the segment's events.
+fn arm_delayed(
+    law_state: &mut LawState,
+    pending: &mut Vec<(f64, f64, f64)>,
+    recent: &std::collections::VecDeque<Step<6>>,
+    x_start: &State,
+    t: f64,
+    d: f64,
+) {
+    let dir = law_state.direction();
+    law_state.fire_due(t, recent_position(recent, x_start, t - d));
+    for (_, level) in law_state.position_triggers() {
+        if pending.iter().any(|p| p.2 == level) {
+            continue;
+        }
+        let g = |y: f64| dir * (y - level);
+        let from = t - d;
+        let Some(s) = recent.iter().find(|s| s.t1() > from && g(s.x1[Y]) >= 0.0) else {
+            continue;
+        };
+        let (mut lo, mut hi) = (s.t0.max(from), s.t1());
+        let mut y_hi = s.x1[Y];
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            let ym = s.at(mid)[Y];
+            if g(ym) >= 0.0 {
+                hi = mid;
+                y_hi = ym;
+            } else {
+                lo = mid;
+            }
+        }
+        pending.push((hi + d, y_hi, level));
+    }
 }
 
 /// The inelastic end stop: puts the load exactly on the stop at rest and says whether it

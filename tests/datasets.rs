@@ -139,8 +139,8 @@ fn the_card_documents_every_command_and_the_true_parameters() {
             "datasets/README.md lacks the command\n{line}"
         );
     }
-    // The parameter table: `| name | unit | reference | A | B | C |`.
-    let rigs: Vec<Rig> = ["A", "B", "C"]
+    // The parameter table: `| name | unit | reference | A | B | C | D |`.
+    let rigs: Vec<Rig> = ["A", "B", "C", "D"]
         .iter()
         .map(|r| Rig::from_toml_file(&root().join(format!("datasets/rigs/{r}.toml"))).unwrap())
         .collect();
@@ -153,7 +153,7 @@ fn the_card_documents_every_command_and_the_true_parameters() {
         let cells: Vec<f64> = row
             .split('|')
             .skip(3)
-            .take(4)
+            .take(5)
             .map(|c| {
                 let c = c.trim().trim_matches('*');
                 c.parse().unwrap_or_else(|_| panic!("'{c}' in {row}"))

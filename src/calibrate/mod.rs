@@ -31,7 +31,7 @@ pub mod store;
 pub mod summary;
 
 use crate::error::{Error, InputError};
-use crate::params::{Rig, PARAMS};
+use crate::params::Rig;
 use crate::trace::{ColumnMap, ReadOptions};
 use fit_api::{FitSettings, Method};
 use shard::Shard;
@@ -170,14 +170,9 @@ pub fn fit_defaults() -> BatchSettings {
 
 /// Every parameter of a rig by name.
 pub fn rig_map(rig: &Rig) -> BTreeMap<String, f64> {
-    PARAMS
-        .iter()
-        .map(|p| {
-            (
-                p.name.to_string(),
-                rig.get(p.name).expect("name from table"),
-            )
-        })
+    rig.listed()
+        .into_iter()
+        .map(|(name, value)| (name.to_string(), value))
         .collect()
 }
 

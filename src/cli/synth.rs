@@ -78,33 +78,6 @@ pub struct SynthArgs {
         allow_negative_numbers = true
     )]
     throttle_step: f64,
-    /// Time constant of the throttle spool's first-order lag behind its command,
-    /// `tau du_s/dt = u_cmd - u_s`, s (0 = none). The trace logs the command.
-    #[arg(
-        long,
-        value_name = "TAU",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    spool_lag: f64,
-    /// Free air entrained in the oil, volume per oil volume at p_0: the bulk modulus
-    /// becomes `E(p) = e_oil / (1 + a (p_0/p)^(1/chi) e_oil / (chi p))` (0 = pure oil).
-    #[arg(
-        long,
-        value_name = "A",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    air_fraction: f64,
-    /// Delay of every sensor behind the plant, s; the controller's position triggers
-    /// act on the delayed reading (0 = none).
-    #[arg(
-        long,
-        value_name = "S",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    sensor_delay: f64,
     /// Channels to leave out, comma-separated: throttle, velocity, p_h1, p_h2, p_p1,
     /// p_p2.
     #[arg(long, value_name = "CHANNELS", value_delimiter = ',')]
@@ -154,9 +127,6 @@ impl SynthArgs {
             pressure_offset: self.pressure_offset,
             pressure_step: self.pressure_step,
             throttle_step: self.throttle_step,
-            sensor_delay: self.sensor_delay,
-            spool_lag: self.spool_lag,
-            air_fraction: self.air_fraction,
             drop,
             velocity: self.velocity,
             rtol: self.rtol,

@@ -34,7 +34,7 @@ pub use json::{read_fit_json, to_json_string, write_fit_json};
 pub use replay::{replay, replay_law, replay_with};
 
 use crate::error::{Error, InputError};
-use crate::params::{Rig, PARAMS};
+use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::{Channel, Trace};
 use json::nullable;
@@ -737,9 +737,10 @@ pub fn fit(
     }
 
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
-    let rig_map = PARAMS
-        .iter()
-        .map(|p| (p.name.to_string(), fitted.get(p.name).unwrap()))
+    let rig_map = fitted
+        .listed()
+        .into_iter()
+        .map(|(name, value)| (name.to_string(), value))
         .collect();
     let correlation = Correlation {
         names: setup.free.iter().map(|p| p.name.clone()).collect(),

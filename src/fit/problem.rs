@@ -279,6 +279,7 @@ fn rule_interval(rule: Rule) -> (f64, f64) {
             let m = 1e-9 * (b - a);
             (a + m, b - m)
         }
+        Rule::FromBelow(a, b) => (a, b - 1e-9 * (b - a)),
     }
 }
 
@@ -513,6 +514,7 @@ fn rule_text(rule: Rule) -> String {
         Rule::NonNegative => "must be >= 0".into(),
         Rule::Positive => "must be > 0".into(),
         Rule::Between(a, b) => format!("must lie strictly between {a} and {b}"),
+        Rule::FromBelow(a, b) => format!("must be >= {a} and < {b}"),
     }
 }
 

@@ -1,11 +1,11 @@
 //! The rig emulator behind `pneuhyd synth`: measured-like traces from a rig and an
 //! experiment, for testing the fitter and the calibrator on data whose truth is known.
 //!
-//! A trace is made in two stages. The **plant** is the model of SPEC §1, optionally with
-//! effects that a real rig has and the fitted model does not (see [`effects`]): a
-//! first-order lag of the throttle spool behind its command, a pressure-dependent bulk
-//! modulus from entrained air ([`crate::model::EntrainedAir`]) and a sensor delay. The
-//! **data logger** then samples it at the DAQ rate like a rig's sensors do:
+//! A trace is made in two stages. The **plant** is the model of SPEC §1 with the rig's
+//! effects of SPEC §3b (spool, entrained air, sensor delay, Stribeck friction, leakage),
+//! simulated by [`crate::simulate`] exactly as `simulate` and the fit's replay do: the
+//! model owns the effects, so the emulator has no second copy of them. The **data
+//! logger** then samples it at the DAQ rate like a rig's sensors do:
 //!
 //! ```text
 //! position_m(t_k) = Q(y(t_k - d) + sigma_y n_k,         q_y)     (encoder)
@@ -20,23 +20,20 @@
 //! in-house generator of [`noise`] seeded by [`SynthOptions::seed`], so the same inputs
 //! give the same bytes.
 
-pub mod effects;
 pub mod noise;
 
 use crate::error::{Error, InputError, SimError};
 use crate::experiment::Experiment;
-use crate::law::Law;
-use crate::model::{Chambers, EntrainedAir, Model, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::model::{Chambers, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::record::law_meta;
-use crate::simulate::{sample_times, simulate_model, SimOptions, DEFAULT_RTOL};
+use crate::simulate::{sample_times, simulate, SimOptions, DEFAULT_RTOL};
 use crate::trace::{Channel, Trace};
-use effects::{detect_fire, quantise, realise_command, spool_lag};
-use noise::Rng;
+use noise::{quantise, Rng};
 
-/// Settings of the emulated rig's sensors and effects. The defaults are a plausible
-/// test rig: a 1 µm encoder with 5 µm noise, pressure sensors with 500 Pa noise and
-/// offsets of about 1000 Pa, a 1 Pa ADC, a 1 kHz DAQ, no plant effects.
+/// Settings of the emulated rig's sensors (the plant's effects are rig parameters). The
+/// defaults are a plausible test rig: a 1 µm encoder with 5 µm noise, pressure sensors
+/// with 500 Pa noise and offsets of about 1000 Pa, a 1 Pa ADC, a 1 kHz DAQ.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthOptions {
     /// Seed of every random number of the trace.
@@ -57,13 +54,6 @@ pub struct SynthOptions {
     pub pressure_step: f64,
     /// Quantisation step of the logged throttle command (0 = none).
     pub throttle_step: f64,
-    /// Delay of every sensor behind the plant, s; the controller acts on the delayed
-    /// position too.
-    pub sensor_delay: f64,
-    /// Time constant of the throttle spool's first-order lag behind its command, s.
-    pub spool_lag: f64,
-    /// Free air per oil volume at `p_0` (see [`EntrainedAir`]); 0 = pure oil.
-    pub air_fraction: f64,
     /// Channels left out of the trace (`throttle`, `velocity`, `p_h1`, ...).
     pub drop: Vec<Channel>,
     /// Whether to write the plant's velocity (noise-free) as `velocity_m_s`.
@@ -84,9 +74,6 @@ impl Default for SynthOptions {
             pressure_offset: 1000.0,
             pressure_step: 1.0,
             throttle_step: 1e-5,
-            sensor_delay: 0.0,
-            spool_lag: 0.0,
-            air_fraction: 0.0,
             drop: vec![],
             velocity: false,
             rtol: DEFAULT_RTOL,
@@ -95,8 +82,8 @@ impl Default for SynthOptions {
 }
 
 impl SynthOptions {
-    /// Perfect sensors (no noise, offsets or quantisation) and no effects: the trace
-    /// holds the model's own values, as `simulate` would give them.
+    /// Perfect sensors (no noise, offsets or quantisation): the trace holds the model's
+    /// own values, as `simulate` would give them.
     pub fn ideal() -> SynthOptions {
         SynthOptions {
             position_noise: 0.0,
@@ -131,25 +118,16 @@ impl SynthOptions {
         nonneg("pressure-offset", self.pressure_offset)?;
         nonneg("pressure-step", self.pressure_step)?;
         nonneg("throttle-step", self.throttle_step)?;
-        nonneg("spool-lag", self.spool_lag)?;
-        nonneg("sensor-delay", self.sensor_delay)?;
-        nonneg("air-fraction", self.air_fraction)?;
         if self.throttle_step > 0.5 {
             return Err(InputError::new(format!(
                 "--throttle-step {}: must be at most 0.5 (the opening spans 0 to 1)",
                 self.throttle_step
             )));
         }
-        if self.air_fraction >= 0.5 {
+        if rig.sensor_delay >= exp.run.t_end {
             return Err(InputError::new(format!(
-                "--air-fraction {}: must be below 0.5 (free air per oil volume at p_0)",
-                self.air_fraction
-            )));
-        }
-        if self.sensor_delay >= exp.run.t_end {
-            return Err(InputError::new(format!(
-                "--sensor-delay {}: must be shorter than the run (t_end = {})",
-                self.sensor_delay, exp.run.t_end
+                "parameter 'sensor_delay' = {}: must be shorter than the run (t_end = {})",
+                rig.sensor_delay, exp.run.t_end
             )));
         }
         if !(self.rtol > 0.0 && self.rtol < 0.1) {
@@ -189,76 +167,26 @@ pub struct Emulation {
     pub times: Vec<f64>,
     /// The throttle command at the DAQ times.
     pub command: Vec<f64>,
-    /// The plant's state at `max(t_k - delay, 0)`.
+    /// The plant's state at `max(t_k - sensor_delay, 0)`.
     pub plant: Vec<State>,
-    /// Position triggers the controller fired, `(t, reading)` (lag or delay only; the
-    /// direct simulation locates them itself).
-    pub fires: Vec<(f64, f64)>,
-    /// Plant simulations run.
-    pub passes: usize,
+    /// Instant the controller's stop fired, if it did.
+    pub t_stop: Option<f64>,
 }
-
-/// Spacing of the samples the trigger search interpolates between, s (widened for runs
-/// so long that it would take more than [`DETECT_MAX_SAMPLES`]).
-const DETECT_DT: f64 = 2.5e-4;
-/// Largest number of samples of a trigger-search simulation.
-const DETECT_MAX_SAMPLES: f64 = 1e6;
 
 /// Runs the emulated rig (plant and controller) through an experiment.
 pub fn emulate(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Emulation, SimError> {
-    let start = exp.run.start();
-    let model =
-        Model::new(*rig, start.valve).with_air(EntrainedAir::for_rig(opts.air_fraction, rig));
     let sim = SimOptions {
         rtol: opts.rtol,
         ..SimOptions::default()
     };
-    let t_end = exp.run.t_end;
-    let times = sample_times(t_end, opts.rate_for(exp));
-    let d = opts.sensor_delay;
-    if opts.spool_lag == 0.0 && d == 0.0 {
-        // The plant sees the law itself: the simulator locates its triggers.
-        let res = simulate_model(&model, &exp.law, start, &times, &sim)?;
-        return Ok(Emulation {
-            times,
-            command: res.samples.u,
-            plant: res.samples.x,
-            fires: vec![],
-            passes: 1,
-        });
-    }
-    let sensed: Vec<f64> = times.iter().map(|&t| (t - d).max(0.0)).collect();
-    let detect_dt = DETECT_DT.max((t_end - d) / DETECT_MAX_SAMPLES);
-    let mut detect_times = sample_times(t_end - d, 1.0 / detect_dt);
-    if detect_times.last() < Some(&(t_end - d)) {
-        detect_times.push(t_end - d);
-    }
-    let mut fires = vec![];
-    let mut passes = 0;
-    loop {
-        let cmd = realise_command(&exp.law, start.valve, &fires, t_end);
-        let plant_law = Law::Profile {
-            knots: spool_lag(&cmd.knots, opts.spool_lag),
-            stop: None,
-        };
-        if !cmd.armed.is_empty() {
-            passes += 1;
-            let res = simulate_model(&model, &plant_law, start, &detect_times, &sim)?;
-            if let Some(f) = detect_fire(&res.samples.t, &res.samples.x, &cmd, d, t_end) {
-                fires.push(f);
-                continue;
-            }
-        }
-        passes += 1;
-        let res = simulate_model(&model, &plant_law, start, &sensed, &sim)?;
-        return Ok(Emulation {
-            command: cmd.sample(&times),
-            times,
-            plant: res.samples.x,
-            fires,
-            passes,
-        });
-    }
+    let times = sample_times(exp.run.t_end, opts.rate_for(exp));
+    let res = simulate(rig, &exp.law, exp.run.start(), &times, &sim)?;
+    Ok(Emulation {
+        times,
+        command: res.samples.u,
+        plant: res.samples.x,
+        t_stop: res.t_stop,
+    })
 }
 
 /// Generates a measured-like trace of `exp` on `rig` (see the module documentation).
@@ -270,7 +198,7 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     exp.validate(rig)?;
     opts.validate(rig, exp)?;
     let em = emulate(rig, exp, opts)?;
-    Ok(record(exp, opts, &em))
+    Ok(record(rig, exp, opts, &em))
 }
 
 /// The pressure channels with their state index and noise stream.
@@ -282,7 +210,7 @@ const PRESSURES: [(Channel, usize); 4] = [
 ];
 
 /// The data logger: sensors applied to an emulation.
-fn record(exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> Trace {
+fn record(rig: &Rig, exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> Trace {
     let n = em.times.len();
     let keep = |c: Channel| !opts.drop.contains(&c);
     // One stream per sensor (0 position, 1-4 pressure noise, 5 the offsets), drawn for
@@ -343,10 +271,23 @@ fn record(exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> Trace {
     meta.push(("y0".into(), format!("{}", exp.run.y0)));
     meta.push(("seed".into(), format!("{}", opts.seed)));
     meta.extend(law_meta(&exp.law));
+    // The emulator's provenance: the plant's effects. Three keys were always written
+    // (under their first names) and stay so; the other effects appear when they are on.
     for (k, v) in [
-        ("effect.spool_lag_s", opts.spool_lag),
-        ("effect.air_fraction", opts.air_fraction),
-        ("effect.sensor_delay_s", opts.sensor_delay),
+        ("effect.spool_lag_s", rig.spool_tau),
+        ("effect.air_fraction", rig.air_fraction),
+        ("effect.sensor_delay_s", rig.sensor_delay),
+    ] {
+        meta.push((k.into(), format!("{v}")));
+    }
+    for (name, v) in rig.listed() {
+        let legacy = ["spool_tau", "air_fraction", "sensor_delay"];
+        let effect = Rig::info(name).is_ok_and(|p| p.effect);
+        if effect && !legacy.contains(&name) {
+            meta.push((format!("effect.{name}"), format!("{v}")));
+        }
+    }
+    for (k, v) in [
         ("daq.rate_hz", opts.rate_for(exp)),
         ("sensor.position_noise_m", opts.position_noise),
         ("sensor.position_step_m", opts.position_step),

@@ -5,6 +5,7 @@
 //!
 //! Every sensor draws from its own stream ([`Rng::stream`]), so that changing one
 //! sensor's settings (or dropping its column) leaves the noise of the others unchanged.
+//! The sensors' resolution is [`quantise`].
 
 use crate::random::splitmix64;
 
@@ -70,6 +71,22 @@ impl Rng {
     }
 }
 
+/// `x` rounded to the nearest multiple of `step` (`step = 0`: unchanged), computed as
+/// `k / (1 / step)` when `1 / step` is a whole number so that decimal steps give short
+/// decimal output (`1e-6` gives `0.020027`, not `0.020027000000000002`).
+pub fn quantise(x: f64, step: f64) -> f64 {
+    if step <= 0.0 {
+        return x;
+    }
+    let k = (x / step).round();
+    let inv = (1.0 / step).round();
+    if inv >= 1.0 && (inv * step - 1.0).abs() < 1e-12 {
+        k / inv
+    } else {
+        k * step
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -123,5 +140,18 @@ mod tests {
         assert!((var - 1.0).abs() < 0.01, "variance {var}");
         let u: Vec<f64> = (0..1000).map(|_| r.uniform()).collect();
         assert!(u.iter().all(|&x| x > 0.0 && x <= 1.0));
+    }
+
+    #[test]
+    fn quantiser_honours_the_step() {
+        assert_eq!(quantise(0.020_027_4, 1e-6), 0.020027);
+        assert_eq!(format!("{}", quantise(0.020_027_4, 1e-6)), "0.020027");
+        assert_eq!(quantise(534_900.500_1, 1.0), 534_901.0);
+        assert_eq!(quantise(0.3, 0.0), 0.3);
+        let q = 0.5 / (1u64 << 19) as f64;
+        for x in [0.0, 0.1234567, 0.4999, 1e-7] {
+            let v = quantise(x, q);
+            assert!((v / q - (v / q).round()).abs() == 0.0 && (v - x).abs() <= 0.5 * q);
+        }
     }
 }

@@ -1,5 +1,6 @@
 use super::*;
 use crate::experiment::Run;
+use crate::law::Law;
 use crate::model::Chambers;
 use crate::scenarios::s2_law;
 use crate::trace::format_trace;
@@ -178,16 +179,15 @@ fn dropping_a_channel_leaves_the_others_unchanged() {
 
 #[test]
 fn sensor_delay_shifts_the_readings_and_the_stop() {
-    let rig = Rig::reference();
+    let mut rig = Rig::reference();
     let d = 0.004;
+    rig.sensor_delay = d;
+    let plain = Rig::reference();
     // Without position triggers the readings are the plant d seconds earlier.
     let exp = speed(0.6);
-    let opts = SynthOptions {
-        sensor_delay: d,
-        ..SynthOptions::ideal()
-    };
+    let opts = SynthOptions::ideal();
     let tr = synthesize(&rig, &exp, &opts).unwrap();
-    let res = exp.simulate(&rig, &SimOptions::default()).unwrap();
+    let res = exp.simulate(&plain, &SimOptions::default()).unwrap();
     for k in 0..tr.len() {
         let want = res.samples.x[k.saturating_sub(4)][Y];
         assert!((tr.position[k] - want).abs() < 1e-8, "k {k}");
@@ -195,17 +195,11 @@ fn sensor_delay_shifts_the_readings_and_the_stop() {
     }
     // With the sensor stop the controller sees the crossing d late.
     let exp = s2_short();
-    let direct = exp.simulate(&rig, &SimOptions::default()).unwrap();
+    let direct = exp.simulate(&plain, &SimOptions::default()).unwrap();
     let em = emulate(&rig, &exp, &opts).unwrap();
-    assert_eq!(em.fires.len(), 1);
     let t_op = direct.t_stop.unwrap();
-    assert!(
-        (em.fires[0].0 - (t_op + d)).abs() < 1e-6,
-        "{:?} vs {t_op}",
-        em.fires
-    );
-    assert!((em.fires[0].1 - (0.13 - 5e-5)).abs() < 1e-9);
-    assert_eq!(em.passes, 2);
+    let t_fire = em.t_stop.unwrap();
+    assert!((t_fire - (t_op + d)).abs() < 1e-9, "{t_fire} vs {t_op}");
 }
 
 #[test]
@@ -213,25 +207,15 @@ fn spool_lag_tends_to_the_direct_run_and_its_stop_is_consistent() {
     let rig = Rig::reference();
     let exp = s2_short();
     let direct = emulate(&rig, &exp, &SynthOptions::ideal()).unwrap();
-    let t_op = exp
-        .simulate(&rig, &SimOptions::default())
-        .unwrap()
-        .t_stop
-        .unwrap();
-    let tiny = emulate(
-        &rig,
-        &exp,
-        &SynthOptions {
-            spool_lag: 1e-6,
-            ..SynthOptions::ideal()
-        },
-    )
-    .unwrap();
-    assert!(
-        (tiny.fires[0].0 - t_op).abs() < 1e-5,
-        "{:?} vs {t_op}",
-        tiny.fires
-    );
+    let t_op = direct.t_stop.unwrap();
+    let with_tau = |tau: f64| {
+        let mut r = rig;
+        r.spool_tau = tau;
+        emulate(&r, &exp, &SynthOptions::ideal()).unwrap()
+    };
+    let tiny = with_tau(1e-6);
+    let t_tiny = tiny.t_stop.unwrap();
+    assert!((t_tiny - t_op).abs() < 1e-5, "{t_tiny} vs {t_op}");
     let gap = direct
         .plant
         .iter()
@@ -240,16 +224,8 @@ fn spool_lag_tends_to_the_direct_run_and_its_stop_is_consistent() {
         .fold(0.0, f64::max);
     assert!(gap < 1e-6, "{gap}");
     // A 10 ms spool: the load lags, so the stop comes later.
-    let lag = emulate(
-        &rig,
-        &exp,
-        &SynthOptions {
-            spool_lag: 0.01,
-            ..SynthOptions::ideal()
-        },
-    )
-    .unwrap();
-    let t_lag = lag.fires[0].0;
+    let lag = with_tau(0.01);
+    let t_lag = lag.t_stop.unwrap();
     assert!(t_lag > t_op + 1e-3, "{t_lag} vs {t_op}");
     // The fire instant is where the lagged plant really crosses the level.
     let k = (t_lag * 1000.0).floor() as usize;
@@ -265,25 +241,9 @@ fn entrained_air_leaves_the_steady_speed_but_changes_the_pressures() {
     let rig = Rig::reference();
     let exp = speed(0.5);
     let pure = emulate(&rig, &exp, &SynthOptions::ideal()).unwrap();
-    let zero = emulate(
-        &rig,
-        &exp,
-        &SynthOptions {
-            air_fraction: 0.0,
-            ..SynthOptions::ideal()
-        },
-    )
-    .unwrap();
-    assert_eq!(pure.plant, zero.plant);
-    let airy = emulate(
-        &rig,
-        &exp,
-        &SynthOptions {
-            air_fraction: 0.003,
-            ..SynthOptions::ideal()
-        },
-    )
-    .unwrap();
+    let mut airy_rig = rig;
+    airy_rig.air_fraction = 0.003;
+    let airy = emulate(&airy_rig, &exp, &SynthOptions::ideal()).unwrap();
     let (a, b) = (pure.plant.last().unwrap(), airy.plant.last().unwrap());
     assert!((a[V] / b[V] - 1.0).abs() < 1e-4, "{} vs {}", a[V], b[V]);
     // The throttle's drop carries the same flow; the mean level shifts, because the
@@ -303,17 +263,10 @@ fn entrained_air_leaves_the_steady_speed_but_changes_the_pressures() {
 
 #[test]
 fn retract_runs_move_down() {
-    let rig = Rig::reference();
+    let mut rig = Rig::reference();
+    rig.spool_tau = 0.005;
     let exp = experiment(Law::Speed { u_p: 0.6, t_a: 0.1 }, 0.45, -1, 1.0);
-    let tr = synthesize(
-        &rig,
-        &exp,
-        &SynthOptions {
-            spool_lag: 0.005,
-            ..SynthOptions::default()
-        },
-    )
-    .unwrap();
+    let tr = synthesize(&rig, &exp, &SynthOptions::default()).unwrap();
     assert!(tr.position.last().unwrap() < &0.42);
     assert_eq!(tr.valve().unwrap(), -1);
 }
@@ -333,11 +286,12 @@ fn bad_settings_name_the_flag() {
         ..Default::default()
     })
     .contains("--drop position"));
-    assert!(msg(SynthOptions {
-        sensor_delay: 2.0,
-        ..Default::default()
-    })
-    .contains("shorter than the run"));
+    let mut late = rig;
+    late.sensor_delay = 2.0;
+    assert!(synthesize(&late, &exp, &SynthOptions::default())
+        .unwrap_err()
+        .to_string()
+        .starts_with("parameter 'sensor_delay' = 2: must be shorter than the run"));
     assert!(msg(SynthOptions {
         rig_name: Some("A\nB".into()),
         ..Default::default()
@@ -352,18 +306,10 @@ fn bad_settings_name_the_flag() {
 
 #[test]
 fn start_inside_the_band_fires_at_once_with_a_lag() {
-    let rig = Rig::reference();
+    let mut rig = Rig::reference();
+    rig.spool_tau = 0.005;
     let exp = experiment(s2_law(), 0.13, 1, 0.5);
-    let em = emulate(
-        &rig,
-        &exp,
-        &SynthOptions {
-            spool_lag: 0.005,
-            ..SynthOptions::ideal()
-        },
-    )
-    .unwrap();
-    assert_eq!(em.fires.len(), 1);
-    assert_eq!(em.fires[0].0, 0.0);
+    let em = emulate(&rig, &exp, &SynthOptions::ideal()).unwrap();
+    assert_eq!(em.t_stop, Some(0.0));
     assert!(em.command.iter().all(|&u| u == 0.0));
 }
