@@ -655,6 +655,36 @@ mod tests {
     }
 
     #[test]
+    fn jacobian_with_every_effect_matches_finite_differences() {
+        // Air, leakage and a Stribeck curve (f_s != f_c) whose bump spans the sample
+        // states' velocities (0, 1 mm/s, 3 cm/s, 6 cm/s, 10 cm/s).
+        for valve in [1i8, -1] {
+            let mut rig = Rig::reference();
+            rig.f_c = 15.0;
+            rig.f_s = Some(40.0);
+            rig.v_st = 0.02;
+            rig.air_fraction = 0.002;
+            rig.g_leak = 3e-13;
+            assert_jacobian_matches_finite_differences(&Model::new(rig, valve));
+        }
+    }
+
+    #[test]
+    fn leakage_moves_oil_from_the_higher_to_the_lower_pressure() {
+        let mut rig = Rig::reference();
+        rig.g_leak = 1e-13;
+        let m = Model::new(rig, 1);
+        let x = State::new(0.2, 0.0, 5.3e5, 2.2e5, 6.9e5, 1.02e5);
+        // Closed throttle: q is the leak alone, and the oil lost by H1 is gained by H2.
+        assert_eq!(m.flows(0.0, &x).q, 1e-13 * 3.1e5);
+        let dx = m.rhs(0.0, Motion::Free, &x);
+        let (vh1, vh2, _, _) = m.volumes(x[Y]);
+        let out1 = dx[PH1] * vh1 / rig.e_oil;
+        let in2 = dx[PH2] * vh2 / rig.e_oil;
+        assert!((out1 + in2).abs() < 1e-12 * in2.abs() && in2 > 0.0);
+    }
+
+    #[test]
     fn entrained_air_modulus_reduces_to_e_oil_and_has_the_right_slope() {
         let rig = Rig::reference();
         let none = EntrainedAir::for_rig(0.0, &rig);

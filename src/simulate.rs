@@ -616,3 +616,39 @@ pub fn sample_times(t_end: f64, rate_hz: f64) -> Vec<f64> {
     let n = (t_end * rate_hz + 1e-9).floor() as usize;
     (0..=n).map(|k| k as f64 / rate_hz).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_time_derivative_is_the_spool_rate_times_the_opening_sensitivity() {
+        // The Rosenbrock method needs df/dt of a segment: f_u du/dt with the spool's rate.
+        let mut rig = Rig::reference();
+        rig.spool_wn = 300.0;
+        rig.spool_zeta = 0.5;
+        let model = Model::new(rig, 1);
+        let x = State::new(0.13, 0.06, 5.35e5, 2.2e5, 6.9984e5, 1.01323e5);
+        let start = SpoolState { u: 0.3, du: 20.0 };
+        for spool in [Spool::of(&rig), Spool::First { tau: 0.004 }, Spool::Direct] {
+            let seg = Segment {
+                model: &model,
+                opening: SpoolPiece::new(spool, 1.0, 0.5, -2.0, start),
+                motion: Motion::Free,
+            };
+            for t in [1.001, 1.004, 1.02] {
+                let (_, f_t) = seg.jacobian(t, &x);
+                let h = 1e-8;
+                let fd = (seg.rhs(t + h, &x) - seg.rhs(t - h, &x)) / (2.0 * h);
+                for i in 0..6 {
+                    assert!(
+                        (fd[i] - f_t[i]).abs() <= 1e-5 * fd[i].abs().max(1.0),
+                        "{spool:?} t {t} [{i}]: {} vs fd {}",
+                        f_t[i],
+                        fd[i]
+                    );
+                }
+            }
+        }
+    }
+}

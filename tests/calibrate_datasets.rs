@@ -4,8 +4,8 @@
 //! - The exact-model rigs A and B: every true parameter of the dataset card
 //!   (`datasets/rigs/*.toml`) lies inside its reported 95 % interval, and no trace of
 //!   theirs is flagged as unexplained.
-//! - The entrained-air rig C: every trace is flagged as not explained by the model, and
-//!   the report marks the rig so.
+//! - The rigs with effects the base model lacks, C and D (SPEC §3b): every trace is
+//!   flagged as not explained by the model, and the report marks the rigs so.
 //! - The committed `fits/` is this run's output, byte for byte.
 
 use pneuhyd::params::Rig;
@@ -52,7 +52,7 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
     .to_vec();
     assert_eq!(pneuhyd::cli::run_from(&argv).unwrap(), 0);
 
-    for rig in ["A", "B", "C"] {
+    for rig in ["A", "B", "C", "D"] {
         let text = std::fs::read_to_string(out.join(format!("groups/{rig}/result.json"))).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(v["status"], "fitted", "{rig}: {}", v["reason"]);
@@ -75,7 +75,8 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
             }
         }
         let rows = v["rows"].as_array().unwrap();
-        assert_eq!(rows.len(), 8, "{rig}: {} traces", rows.len());
+        let n_traces = if rig == "D" { 9 } else { 8 };
+        assert_eq!(rows.len(), n_traces, "{rig}: {} traces", rows.len());
         let flagged = rows
             .iter()
             .filter(|r| {
@@ -86,8 +87,13 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
                     .any(|w| w.as_str().unwrap().contains("the model does not explain"))
             })
             .count();
-        if rig == "C" {
-            assert_eq!(flagged, rows.len(), "rig C: only {flagged} traces flagged");
+        if rig == "C" || rig == "D" {
+            // The base model has none of these rigs' effects (`fit --select` adds them).
+            assert_eq!(
+                flagged,
+                rows.len(),
+                "rig {rig}: only {flagged} traces flagged"
+            );
         } else {
             assert!(
                 outside.is_empty(),
@@ -100,14 +106,15 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
         }
     }
 
-    // The report marks rig C (and only C) in its overview and its section heading.
+    // The report marks rigs C and D (and only those) in its overview and section headings.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert_eq!(
         html.matches("fitted; model mismatch in").count(),
-        2,
-        "the report should mark exactly one rig, twice"
+        4,
+        "the report should mark exactly two rigs, twice each"
     );
     assert!(html.contains("fitted; model mismatch in 8 of 8 traces"));
+    assert!(html.contains("fitted; model mismatch in 9 of 9 traces"));
 
     let fresh = files(&out);
     let committed = files(&root().join("fits"));
