@@ -103,7 +103,10 @@ fn recovers_known_rig_within_intervals() {
     }
     // Every parameter of SPEC §3; the effects of §3b only where on (none here).
     assert_eq!(out.rig.len(), truth.listed().len());
-    assert_eq!(out.rig.len(), pneuhyd::params::PARAMS.iter().filter(|p| !p.effect).count());
+    assert_eq!(
+        out.rig.len(),
+        pneuhyd::params::PARAMS.iter().filter(|p| !p.effect).count()
+    );
     // Non-finite numbers (v_p0's standard error) are written as null and read back.
     let text = fit::to_json_string(&out).unwrap();
     let back: FitOutcome = serde_json::from_str(&text).unwrap();

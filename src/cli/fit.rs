@@ -83,6 +83,16 @@ pub struct FitArgs {
     /// Column map for foreign exports: CHANNEL=COLUMN[:UNIT],... (see SPEC §4 units).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
+    /// Choose the model structure: effects of a physical rig to consider on top of the
+    /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
+    /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
+    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates fitted in
+    /// parallel; an effect is kept when it lowers the BIC and its likelihood ratio is
+    /// significant at 1 %. The table (cost, residual variance, AICc, BIC, parameters) is
+    /// printed and stored under "selection" in FIT.json; the chosen effects' parameters
+    /// are fitted like the others. See docs/effects.md.
+    #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
+    select: Vec<String>,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -163,6 +173,7 @@ pub fn run(a: FitArgs) -> CmdResult {
             None => ColumnMap::empty(),
         },
     };
+    let effects = fit::select::parse_effects(&a.select)?;
     let traces = read_all(&a.traces, &read_opts)?;
     let validation = read_all(&a.validate, &read_opts)?;
     for tr in validation.iter() {
@@ -175,7 +186,11 @@ pub fn run(a: FitArgs) -> CmdResult {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
     );
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
-    let result = fit::fit(&rig, &traces, &settings, Some(&pb));
+    let result = if effects.is_empty() {
+        fit::fit(&rig, &traces, &settings, Some(&pb))
+    } else {
+        fit::select::select(&rig, &traces, &settings, &effects, Some(&pb))
+    };
     let mut out = match result {
         Ok(o) => o,
         Err(e) => {
@@ -198,6 +213,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         fits.extend(out.validation.iter().cloned());
         fit::report::plot_fit(p, &fitted, &all, &fits)?;
     }
+    print!("{}", fit::select::table(&out.selection));
     print!(
         "{}",
         fit::report::text(&out, Some(t0.elapsed().as_secs_f64()))

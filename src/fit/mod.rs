@@ -9,7 +9,8 @@
 //! * [`problem`] — the weighted least-squares problem (transform, residuals, Jacobian);
 //! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
 //!   likelihood intervals;
-//! * [`json`], [`report`] — FIT.json and the text report.
+//! * [`json`], [`report`] — FIT.json and the text report;
+//! * [`select`] — structure selection among the effects of SPEC §3b (`--select`).
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -32,13 +33,16 @@ pub mod quality;
 pub mod replay;
 pub mod report;
 pub mod search;
+pub mod select;
 pub mod settings;
 pub mod uncertainty;
 mod validate;
 
 pub use assess::{FINAL_FD_STEP, FINAL_RTOL, MISFIT_VARIANCE};
 pub use json::{read_fit_json, to_json_string, write_fit_json};
-pub use outcome::{Correlation, FitOutcome, ParamEstimate, Profile, StartSummary, TraceFit};
+pub use outcome::{
+    Correlation, FitOutcome, ParamEstimate, Profile, SelectionRow, StartSummary, TraceFit,
+};
 pub use quality::MISFIT_RMSE;
 pub use replay::{replay, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
@@ -143,6 +147,7 @@ pub fn fit(
         starts: found.summaries(&setup),
         profiles,
         params: a.params,
+        selection: vec![],
     })
 }
 

@@ -164,6 +164,47 @@ pub struct FitOutcome {
     pub starts: Vec<StartSummary>,
     /// Profile-likelihood intervals by name.
     pub profiles: BTreeMap<String, Profile>,
+    /// Structure selection (`fit --select`): every structure fitted, in the order fitted
+    /// (absent from FIT.json without `--select`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub selection: Vec<SelectionRow>,
+}
+
+/// One structure fitted by `--select` (see [`super::select`]).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct SelectionRow {
+    /// `base`, or `base+EFFECT+...` in the order the effects were added.
+    pub structure: String,
+    /// The effects on top of the base.
+    pub effects: Vec<String>,
+    /// Cost `½‖r‖²` at its optimum.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub cost: f64,
+    /// Residual variance (1 = the noise level).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub residual_variance: f64,
+    /// Fitted coordinates `k` (parameters, initial positions, eliminated offsets).
+    pub n_params: usize,
+    /// Residuals `n`.
+    pub n_residuals: usize,
+    /// `‖r‖² + 2k + 2k(k+1)/(n-k-1)`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub aicc: f64,
+    /// `‖r‖² + k ln n`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub bic: f64,
+    /// Likelihood ratio `‖r_parent‖² - ‖r‖²` against the structure it extends (`null`
+    /// for the base).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub lrt: f64,
+    /// The 1 % critical value of χ² for the added parameters.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub lrt_crit_1pct: f64,
+    /// Whether its fit converged.
+    pub converged: bool,
+    /// Whether it is the structure chosen.
+    pub chosen: bool,
 }
 
 /// The settings record of FIT.json: the effective settings (bounds resolved, traces
@@ -273,6 +314,7 @@ impl Default for FitOutcome {
             condition_number: f64::NAN,
             starts: vec![],
             profiles: BTreeMap::new(),
+            selection: vec![],
         }
     }
 }

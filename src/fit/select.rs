@@ -1,0 +1,437 @@
+//! Structure selection (`fit --select EFFECT,...`): which effects of a physical rig
+//! (SPEC §3b) the data ask for.
+//!
+//! **Search.** Forward selection from the `--free` base: each round fits every structure
+//! that adds one not yet chosen effect (`spool` and `spool2` exclude each other), in
+//! parallel with rayon, each started from the current best fit's values with the new
+//! effect's parameters at a small "on" value ([`Effect::start`]); the best candidate is
+//! kept if the criteria below accept it, and the next round starts from it. With `E`
+//! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets; a
+//! forward path can miss an effect that helps only together with another, which the
+//! report's table lets the user see.
+//!
+//! **Criteria.** The residuals are weighted by the channels' noise levels, estimated
+//! from the data independently of the model, so `-2 ln L = ‖r‖² + const` with `k` the
+//! number of fitted coordinates (rig parameters, initial positions and eliminated
+//! offsets, `k = n - dof`). Reported for every structure: AICc
+//! `= ‖r‖² + 2k + 2k(k+1)/(n-k-1)`, BIC `= ‖r‖² + k ln n`, and for each accepted step the
+//! likelihood-ratio statistic `‖r_parent‖² - ‖r‖²` (χ² with `Δk` degrees of freedom when
+//! the effect is absent). A candidate is **accepted when it lowers the BIC and the
+//! likelihood ratio exceeds the 1 % critical value**. Why BIC rather than AICc decides:
+//! with 10⁴–10⁵ residuals AICc's penalty of 2 per parameter admits an absent effect with
+//! probability P(χ²₁ > 2) ≈ 16 % per candidate (AIC is efficient for prediction, not
+//! consistent for structure), BIC's `ln n` ≈ 11 keeps that below 0.1 %; a real effect
+//! lowers `‖r‖²` by thousands. AICc is in the table for comparison.
+
+use super::outcome::{FitOutcome, SelectionRow};
+use super::problem::Evaluator;
+use super::settings::FitSettings;
+use crate::error::{Error, InputError};
+use crate::params::{suggest, Rig};
+use crate::trace::Trace;
+use rayon::prelude::*;
+use std::sync::atomic::AtomicU64;
+
+/// An effect `--select` can add.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Entrained air: `air_fraction`.
+    Air,
+    /// First-order spool: `spool_tau`.
+    Spool,
+    /// Second-order spool: `spool_wn`, `spool_zeta`.
+    Spool2,
+    /// Sensor delay: `sensor_delay`.
+    Delay,
+    /// Stribeck friction: `f_s`, `v_st`.
+    Stribeck,
+    /// Leakage H1 ↔ H2: `g_leak`.
+    Leak,
+}
+
+impl Effect {
+    /// Every effect, in the order of SPEC §3b.
+    pub const ALL: [Effect; 6] = [
+        Effect::Air,
+        Effect::Spool,
+        Effect::Spool2,
+        Effect::Delay,
+        Effect::Stribeck,
+        Effect::Leak,
+    ];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Effect::Air => "air",
+            Effect::Spool => "spool",
+            Effect::Spool2 => "spool2",
+            Effect::Delay => "delay",
+            Effect::Stribeck => "stribeck",
+            Effect::Leak => "leak",
+        }
+    }
+
+    /// The rig parameters it frees.
+    pub fn params(self) -> &'static [&'static str] {
+        match self {
+            Effect::Air => &["air_fraction"],
+            Effect::Spool => &["spool_tau"],
+            Effect::Spool2 => &["spool_wn", "spool_zeta"],
+            Effect::Delay => &["sensor_delay"],
+            Effect::Stribeck => &["f_s", "v_st"],
+            Effect::Leak => &["g_leak"],
+        }
+    }
+
+    /// Whether two effects cannot be in one structure (the two spool models).
+    pub fn excludes(self, other: Effect) -> bool {
+        matches!(
+            (self, other),
+            (Effect::Spool, Effect::Spool2) | (Effect::Spool2, Effect::Spool)
+        )
+    }
+
+    /// Puts the effect "on" at a small value a fit can move from (an effect exactly at
+    /// "off" may sit on its bound, and `spool_wn = 0` is no spool at all), unless the
+    /// rig already has it on. The values are about a tenth to a half of what rigs show:
+    /// `air_fraction` 2e-4, `spool_tau` 2 ms, `spool_wn` 350 rad/s with `spool_zeta` 0.7
+    /// (a 4 ms lag), `sensor_delay` 0.5 ms, `f_s` 10 N above `f_c`, `g_leak` 1e-14.
+    pub fn start(self, rig: &mut Rig) {
+        match self {
+            Effect::Air if rig.air_fraction == 0.0 => rig.air_fraction = 2e-4,
+            Effect::Spool if rig.spool_tau == 0.0 => {
+                rig.spool_tau = 2e-3;
+                rig.spool_wn = 0.0;
+            }
+            Effect::Spool2 if rig.spool_wn == 0.0 => {
+                rig.spool_wn = 350.0;
+                rig.spool_zeta = 0.7;
+                rig.spool_tau = 0.0;
+            }
+            Effect::Delay if rig.sensor_delay == 0.0 => rig.sensor_delay = 5e-4,
+            Effect::Stribeck if rig.is_off("f_s") => rig.f_s = Some(rig.f_c + 10.0),
+            Effect::Leak if rig.g_leak == 0.0 => rig.g_leak = 1e-14,
+            _ => {}
+        }
+    }
+
+    /// Bounds for its parameters when the user gives none: wide, but keeping
+    /// `spool_wn` off 0 (no spool at all, a different model) and `spool_zeta` sane.
+    pub fn default_bounds(self) -> &'static [(&'static str, f64, f64)] {
+        match self {
+            Effect::Air => &[("air_fraction", 0.0, 0.05)],
+            Effect::Spool => &[("spool_tau", 0.0, 0.1)],
+            Effect::Spool2 => &[("spool_wn", 20.0, 1e4), ("spool_zeta", 0.1, 5.0)],
+            Effect::Delay => &[("sensor_delay", 0.0, 0.05)],
+            Effect::Stribeck => &[("f_s", 0.0, 2e3), ("v_st", 1e-4, 1.0)],
+            Effect::Leak => &[("g_leak", 0.0, 1e-11)],
+        }
+    }
+}
+
+/// Parses `--select` names, with a suggestion for a misspelt one.
+pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
+    let mut out = vec![];
+    for n in names {
+        let n = n.trim();
+        let e = Effect::ALL
+            .into_iter()
+            .find(|e| e.name() == n)
+            .ok_or_else(|| {
+                InputError::new(format!(
+                    "--select: unknown effect '{n}'{} (air, spool, spool2, delay, stribeck, leak)",
+                    suggest(n, Effect::ALL.iter().map(|e| e.name()))
+                ))
+            })?;
+        if !out.contains(&e) {
+            out.push(e);
+        }
+    }
+    Ok(out)
+}
+
+/// The 1 % critical value of χ² with `k` degrees of freedom (`k` = 1..=4 as effects
+/// have; larger `k` by the Wilson–Hilferty approximation).
+pub fn chi2_crit_1pct(k: usize) -> f64 {
+    match k {
+        1 => 6.634_896_601,
+        2 => 9.210_340_372,
+        3 => 11.344_866_73,
+        4 => 13.276_704_14,
+        _ => {
+            let k = k as f64;
+            let z = 2.326_347_874;
+            let a = 2.0 / (9.0 * k);
+            k * (1.0 - a + z * a.sqrt()).powi(3)
+        }
+    }
+}
+
+/// One fitted structure: the optimum of its search (no covariance: only the chosen
+/// structure gets the full fit with its intervals, which is what keeps the selection fast).
+struct Fitted {
+    effects: Vec<Effect>,
+    /// `½‖r‖²` at the optimum.
+    cost: f64,
+    /// Fitted coordinates: free parameters, initial positions, eliminated offsets.
+    k: usize,
+    /// Residuals.
+    n: usize,
+    converged: bool,
+    /// The rig at the optimum (the next round starts from it).
+    rig: Rig,
+}
+
+impl Fitted {
+    /// Searches the optimum of one structure.
+    fn search(
+        rig: &Rig,
+        traces: &[Trace],
+        settings: &FitSettings,
+        effects: Vec<Effect>,
+        progress: Option<&indicatif::ProgressBar>,
+    ) -> Result<Fitted, Error> {
+        let (setup, _) = super::problem_setup(rig, traces, settings)?;
+        let sims = AtomicU64::new(0);
+        let x0 = setup.theta0();
+        Evaluator::new(&setup, &sims, progress)
+            .nominal(&x0)
+            .map_err(|e| {
+                Error::Input(InputError::new(format!(
+                    "the start rig cannot be replayed: {e}"
+                )))
+            })?;
+        let found = super::search::search(&setup, &x0, settings, &sims, progress)?;
+        let win = found.winner();
+        let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
+        Ok(Fitted {
+            effects,
+            cost: win.cost,
+            k: setup.n_theta() + n_offsets,
+            n: setup.m,
+            converged: win.converged,
+            rig: setup.rig_at(&win.theta).map_err(Error::Input)?,
+        })
+    }
+
+    /// `‖r‖²`.
+    fn chi2(&self) -> f64 {
+        2.0 * self.cost
+    }
+    fn bic(&self) -> f64 {
+        self.chi2() + self.k as f64 * (self.n as f64).ln()
+    }
+    fn aicc(&self) -> f64 {
+        let (n, k) = (self.n as f64, self.k as f64);
+        self.chi2() + 2.0 * k + 2.0 * k * (k + 1.0) / (n - k - 1.0)
+    }
+    fn row(&self, parent: Option<&Fitted>) -> SelectionRow {
+        let names: Vec<&str> = self.effects.iter().map(|e| e.name()).collect();
+        let (lrt, crit) = match parent {
+            Some(p) => (
+                p.chi2() - self.chi2(),
+                chi2_crit_1pct(self.k.saturating_sub(p.k).max(1)),
+            ),
+            None => (f64::NAN, f64::NAN),
+        };
+        SelectionRow {
+            structure: structure_name(&self.effects),
+            effects: names.iter().map(|s| s.to_string()).collect(),
+            cost: self.cost,
+            residual_variance: self.chi2() / (self.n - self.k) as f64,
+            n_params: self.k,
+            n_residuals: self.n,
+            aicc: self.aicc(),
+            bic: self.bic(),
+            lrt,
+            lrt_crit_1pct: crit,
+            converged: self.converged,
+            chosen: false,
+        }
+    }
+}
+
+/// `base` or `base+air+spool2...`.
+fn structure_name(effects: &[Effect]) -> String {
+    let names: Vec<&str> = effects.iter().map(|e| e.name()).collect();
+    if names.is_empty() {
+        "base".into()
+    } else {
+        format!("base+{}", names.join("+"))
+    }
+}
+
+/// The settings of a structure: the base's free list and bounds plus the effects'.
+fn settings_for(base: &FitSettings, effects: &[Effect]) -> FitSettings {
+    let mut s = base.clone();
+    for e in effects {
+        for p in e.params() {
+            if !s.free.iter().any(|f| f == p) {
+                s.free.push(p.to_string());
+            }
+        }
+        for &(name, lo, hi) in e.default_bounds() {
+            if !s.bounds.iter().any(|b| b.0 == name) {
+                s.bounds.push((name.to_string(), lo, hi));
+            }
+        }
+    }
+    s
+}
+
+/// Fits the base structure and forward-selects among `effects` (see the module
+/// documentation). Returns the chosen structure's fit with the `selection` table filled
+/// (every structure fitted, in the order fitted) and a line in its warnings naming the
+/// choice.
+pub fn select(
+    rig: &Rig,
+    traces: &[Trace],
+    settings: &FitSettings,
+    effects: &[Effect],
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<FitOutcome, Error> {
+    for e in effects {
+        if let Some(p) = e
+            .params()
+            .iter()
+            .find(|p| settings.free.iter().any(|f| f == *p))
+        {
+            return Err(Error::Input(InputError::new(format!(
+                "--select {}: its parameter {p} is already in --free",
+                e.name()
+            ))));
+        }
+    }
+    let base = Fitted::search(rig, traces, settings, vec![], progress)?;
+    let mut rows = vec![base.row(None)];
+    let mut best = base;
+    loop {
+        let tried: Vec<Effect> = effects
+            .iter()
+            .copied()
+            .filter(|e| !best.effects.contains(e) && !best.effects.iter().any(|b| b.excludes(*e)))
+            .collect();
+        if tried.is_empty() {
+            break;
+        }
+        let fits: Vec<Result<Fitted, Error>> = tried
+            .par_iter()
+            .map(|&e| {
+                let mut structure = best.effects.clone();
+                structure.push(e);
+                let mut r = best.rig;
+                e.start(&mut r);
+                let s = settings_for(settings, &structure);
+                Fitted::search(&r, traces, &s, structure, progress)
+            })
+            .collect();
+        let mut round = vec![];
+        for f in fits {
+            match f {
+                Ok(f) => round.push(f),
+                // A candidate whose start cannot be replayed is not a structure the data
+                // can have; a bad setting would have failed the base fit already.
+                Err(Error::Input(e)) if e.message.contains("cannot be replayed") => {}
+                Err(e) => return Err(e),
+            }
+        }
+        for f in &round {
+            rows.push(f.row(Some(&best)));
+        }
+        let Some(winner) = round.into_iter().min_by(|a, b| a.bic().total_cmp(&b.bic())) else {
+            break;
+        };
+        let lrt = best.chi2() - winner.chi2();
+        let crit = chi2_crit_1pct(winner.k.saturating_sub(best.k).max(1));
+        if winner.bic() < best.bic() && lrt > crit {
+            best = winner;
+        } else {
+            break;
+        }
+    }
+    let chosen = structure_name(&best.effects);
+    for r in rows.iter_mut() {
+        r.chosen = r.structure == chosen;
+    }
+    // The chosen structure's full fit (intervals, warnings, per-trace quality), from its
+    // optimum: the search there takes a step or two.
+    let mut out = super::fit(
+        &best.rig,
+        traces,
+        &settings_for(settings, &best.effects),
+        progress,
+    )?;
+    out.warnings.insert(
+        0,
+        format!(
+            "structure selection: {chosen} chosen from {} fitted structures (lowest BIC, \
+             each added effect significant at 1 % by the likelihood ratio)",
+            rows.len()
+        ),
+    );
+    out.selection = rows;
+    Ok(out)
+}
+
+/// The selection table as text (empty without a selection).
+pub fn table(rows: &[SelectionRow]) -> String {
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut s = format!(
+        "{:<32} {:>5} {:>14} {:>9} {:>14} {:>14} {:>11}  chosen\n",
+        "structure", "k", "cost", "res.var", "AICc", "BIC", "LR (1% crit)"
+    );
+    for r in rows {
+        let lr = if r.lrt.is_nan() {
+            String::from("-")
+        } else {
+            format!("{:.1} ({:.1})", r.lrt, r.lrt_crit_1pct)
+        };
+        s += &format!(
+            "{:<32} {:>5} {:>14.1} {:>9.4} {:>14.1} {:>14.1} {:>11}  {}\n",
+            r.structure,
+            r.n_params,
+            r.cost,
+            r.residual_variance,
+            r.aicc,
+            r.bic,
+            lr,
+            if r.chosen { "*" } else { "" }
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn effects_parse_with_suggestions_and_exclude_each_other() {
+        let e = parse_effects(&["air".into(), "spool2".into(), "air".into()]).unwrap();
+        assert_eq!(e, vec![Effect::Air, Effect::Spool2]);
+        let err = parse_effects(&["stribek".into()]).unwrap_err().to_string();
+        assert!(
+            err.contains("unknown effect 'stribek'") && err.contains("'stribeck'"),
+            "{err}"
+        );
+        assert!(Effect::Spool.excludes(Effect::Spool2) && !Effect::Air.excludes(Effect::Delay));
+        // Every effect's parameters are rig parameters, and its start turns it on.
+        for e in Effect::ALL {
+            let mut rig = Rig::reference();
+            e.start(&mut rig);
+            rig.validate().unwrap();
+            assert!(e.params().iter().any(|p| !rig.is_off(p)), "{e:?}");
+        }
+    }
+
+    #[test]
+    fn chi2_critical_values_match_tables() {
+        // Tables: 6.635, 9.210, 11.345, 13.277, 15.086 (k = 5), 23.209 (k = 10).
+        assert!((chi2_crit_1pct(5) - 15.086).abs() < 0.02);
+        assert!((chi2_crit_1pct(10) - 23.209).abs() < 0.02);
+        assert!((chi2_crit_1pct(1) - 6.635).abs() < 1e-3);
+    }
+}
