@@ -8,6 +8,7 @@ use super::profile;
 use super::search::RunResult;
 use super::settings::FitSettings;
 use super::uncertainty::{self, Uncertainty};
+use super::whiteness::{self, BlockWhiteness};
 use crate::error::{Error, InputError};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -45,7 +46,16 @@ pub(crate) struct Assessment {
     pub values: Vec<f64>,
     /// Their 95% intervals, natural units.
     pub ci95: Vec<(f64, f64)>,
+    /// Whiteness of the residuals per trace and channel.
+    pub whiteness: Vec<BlockWhiteness>,
+    /// Warnings about coloured residuals.
+    pub colour_warnings: Vec<String>,
 }
+
+/// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
+/// counts its residuals as coloured (chance alone fails 1 %; a few per cent more allow
+/// for the quantisation and the noise estimates).
+pub const COLOURED_SHARE: f64 = 0.05;
 
 /// Uncertainty at the optimum `win` from a precise Jacobian: central differences of
 /// frozen runs on a tight-tolerance nominal run (accurate to ~1e-6, see [`FINAL_RTOL`]).
@@ -72,6 +82,16 @@ pub(crate) fn assess(
         .map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);
+    // Whiteness per trace and channel, and the coloured-residual (sandwich) covariance.
+    let blocks = whiteness::blocks(setup);
+    let white: Vec<BlockWhiteness> = blocks
+        .par_iter()
+        .map(|b| whiteness::block_whiteness(b, &nominal.r.as_slice()[b.start..b.start + b.len]))
+        .collect();
+    let bread = &u.cov / u.s2;
+    let cov_c = whiteness::sandwich(&jac, &nominal.r, &bread, &blocks, &white);
+    let n_coloured = white.iter().filter(|w| !w.white).count();
+    let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
     // Check each linearised interval against the likelihood along the parameter (on the
     // search tolerance, whose residuals are consistent with each other).
     let ev_work = Evaluator::new(setup, sims, progress);
@@ -108,7 +128,20 @@ pub(crate) fn assess(
         } else {
             (c.lo, c.hi)
         };
-        let ci = [p.from_theta(lo), p.from_theta(hi)];
+        let ci_white = [p.from_theta(lo), p.from_theta(hi)];
+        let se_c = cov_c[(i, i)].sqrt();
+        let (clo, chi) = uncertainty::ci95(th, se_c, u.dof);
+        let ci_c = [p.from_theta(clo.max(p.lo)), p.from_theta(chi.min(p.hi))];
+        let ci = if coloured && se_c.is_finite() {
+            [ci_white[0].min(ci_c[0]), ci_white[1].max(ci_c[1])]
+        } else {
+            ci_white
+        };
+        let se_used = if coloured && se_c.is_finite() {
+            se.max(se_c)
+        } else {
+            se
+        };
         let v = p.from_theta(th);
         if !linear_used {
             let open: Vec<&str> = [("lower", c.open[0]), ("upper", c.open[1])]
@@ -141,16 +174,43 @@ pub(crate) fn assess(
             p.name.clone(),
             ParamEstimate {
                 value: v,
-                stderr: p.dvalue_dtheta(th).abs() * se,
+                stderr: p.dvalue_dtheta(th).abs() * se_used,
                 ci95: ci,
                 unit: p.info.unit.to_string(),
                 start: p.start,
                 log_space: p.log,
                 stderr_fitted: se,
                 bounds: [p.bounds.0, p.bounds.1],
-                ci95_method: if linear_used { "linear" } else { "likelihood" }.into(),
+                ci95_method: if coloured && se_c.is_finite() {
+                    "coloured"
+                } else if linear_used {
+                    "linear"
+                } else {
+                    "likelihood"
+                }
+                .into(),
+                stderr_coloured: p.dvalue_dtheta(th).abs() * se_c,
+                ci95_coloured: ci_c,
+                ci95_white: ci_white,
             },
         );
+    }
+    let mut colour_warnings = vec![];
+    if coloured {
+        let widest = setup
+            .free
+            .iter()
+            .enumerate()
+            .map(|(i, _)| (cov_c[(i, i)] / u.cov[(i, i)]).sqrt())
+            .filter(|x| x.is_finite())
+            .fold(1.0, f64::max);
+        colour_warnings.push(format!(
+            "the residuals are not white in {n_coloured} of {} trace channels (Ljung–Box, \
+             1 %): the model leaves structure in them, and intervals that assume white \
+             residuals would be too narrow; stderr and ci95 are from the coloured-residual \
+             (sandwich) covariance where it is wider (up to {widest:.2} times)",
+            white.len()
+        ));
     }
     Ok(Assessment {
         nominal,
@@ -159,6 +219,8 @@ pub(crate) fn assess(
         interval_warnings,
         values,
         ci95,
+        whiteness: white,
+        colour_warnings,
     })
 }
 

@@ -10,7 +10,8 @@
 //! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
 //!   likelihood intervals;
 //! * [`json`], [`report`] — FIT.json and the text report;
-//! * [`select`] — structure selection among the effects of SPEC §3b (`--select`).
+//! * [`select`] — structure selection among the effects of SPEC §3b (`--select`);
+//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance.
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -37,6 +38,7 @@ pub mod select;
 pub mod settings;
 pub mod uncertainty;
 mod validate;
+pub mod whiteness;
 
 pub use assess::{FINAL_FD_STEP, FINAL_RTOL, MISFIT_VARIANCE};
 pub use json::{read_fit_json, to_json_string, write_fit_json};
@@ -89,6 +91,7 @@ pub fn fit(
     let win = found.winner();
     let a = assess::assess(&setup, win, settings, &sims, progress)?;
     warnings.extend(a.interval_warnings.iter().cloned());
+    warnings.extend(a.colour_warnings.iter().cloned());
     if found.starts.len() > 1 {
         warnings.extend(search::multistart_warnings(&setup, &found, &a.u.stderr));
     }
@@ -148,6 +151,7 @@ pub fn fit(
         profiles,
         params: a.params,
         selection: vec![],
+        whiteness: a.whiteness,
     })
 }
 

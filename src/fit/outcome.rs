@@ -44,8 +44,19 @@ pub struct ParamEstimate {
     /// How `ci95` was obtained: `"linear"` (from the covariance; checked against the
     /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
     /// are where the likelihood along the parameter, the others re-optimised to first
-    /// order, reaches the 95% level; clipped to the bounds).
+    /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
+    /// residuals are not white, see [`super::whiteness`]: `stderr` and `ci95` are the
+    /// wider of the white ones and the coloured-residual sandwich's).
     pub ci95_method: String,
+    /// Standard error from the coloured-residual (sandwich) covariance, natural units.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_coloured: f64,
+    /// 95% interval from the coloured-residual covariance (`θ ± t·stderr`, mapped back).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_coloured: [f64; 2],
+    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"`).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_white: [f64; 2],
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -168,6 +179,8 @@ pub struct FitOutcome {
     /// (absent from FIT.json without `--select`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub selection: Vec<SelectionRow>,
+    /// Whiteness of the residuals per trace and channel (Ljung–Box, sandwich bandwidth).
+    pub whiteness: Vec<super::whiteness::BlockWhiteness>,
 }
 
 /// One structure fitted by `--select` (see [`super::select`]).
@@ -252,6 +265,9 @@ impl Default for ParamEstimate {
             stderr_fitted: f64::NAN,
             bounds: NAN2,
             ci95_method: String::new(),
+            stderr_coloured: f64::NAN,
+            ci95_coloured: NAN2,
+            ci95_white: NAN2,
         }
     }
 }
@@ -315,6 +331,7 @@ impl Default for FitOutcome {
             starts: vec![],
             profiles: BTreeMap::new(),
             selection: vec![],
+            whiteness: vec![],
         }
     }
 }

@@ -26,6 +26,7 @@
 use super::outcome::{FitOutcome, SelectionRow};
 use super::problem::Evaluator;
 use super::settings::FitSettings;
+use super::whiteness::chi2_crit_1pct;
 use crate::error::{Error, InputError};
 use crate::params::{suggest, Rig};
 use crate::trace::Trace;
@@ -149,23 +150,6 @@ pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
         }
     }
     Ok(out)
-}
-
-/// The 1 % critical value of χ² with `k` degrees of freedom (`k` = 1..=4 as effects
-/// have; larger `k` by the Wilson–Hilferty approximation).
-pub fn chi2_crit_1pct(k: usize) -> f64 {
-    match k {
-        1 => 6.634_896_601,
-        2 => 9.210_340_372,
-        3 => 11.344_866_73,
-        4 => 13.276_704_14,
-        _ => {
-            let k = k as f64;
-            let z = 2.326_347_874;
-            let a = 2.0 / (9.0 * k);
-            k * (1.0 - a + z * a.sqrt()).powi(3)
-        }
-    }
 }
 
 /// One fitted structure: the optimum of its search (no covariance: only the chosen
@@ -425,13 +409,5 @@ mod tests {
             rig.validate().unwrap();
             assert!(e.params().iter().any(|p| !rig.is_off(p)), "{e:?}");
         }
-    }
-
-    #[test]
-    fn chi2_critical_values_match_tables() {
-        // Tables: 6.635, 9.210, 11.345, 13.277, 15.086 (k = 5), 23.209 (k = 10).
-        assert!((chi2_crit_1pct(5) - 15.086).abs() < 0.02);
-        assert!((chi2_crit_1pct(10) - 23.209).abs() < 0.02);
-        assert!((chi2_crit_1pct(1) - 6.635).abs() < 1e-3);
     }
 }
