@@ -15,9 +15,11 @@
 //!   `s_i = r_i J_i` the score of residual `i` and Bartlett weights `w_l = 1 - |l|/(L+1)`
 //!   (which keep `M` positive semi-definite). Blocks are independent of each other
 //!   (different sensors and runs). For white residuals `M -> s² JᵀJ` and the sandwich is
-//!   the usual covariance. The bandwidth `L` follows each block's own correlation: twice
-//!   the first lag at which `|ρ_l|` falls below `2/√n`, at least Newey–West's
-//!   `4 (n/100)^(2/9)`, at most `min(n/10, 400)`.
+//!   the usual covariance. The bandwidth `L` follows each block's own correlation: four
+//!   times the first lag at which `|ρ_l|` falls below `2/√n` (the Bartlett weights
+//!   shrink the lags near `L`; at twice, an AR(1) with `φ = 0.8` lost a quarter of its
+//!   long-run variance), at least Newey–West's `4 (n/100)^(2/9)`, at most
+//!   `min(n/10, 400)`.
 //!
 //! Why this rather than an effective-sample-size factor or a block bootstrap: the factor
 //! inflates every parameter alike, though a coloured pressure channel hurts the
@@ -33,7 +35,7 @@ pub const LB_LAGS: usize = 20;
 /// Largest bandwidth of the sandwich, samples.
 pub const MAX_BANDWIDTH: usize = 400;
 
-/// The 1 % critical value of χ² with `k` degrees of freedom (tabulated for `k <= 4`,
+/// The 1 % critical value of χ² with `k` degrees of freedom (tabulated for `k <= 10`,
 /// Wilson–Hilferty beyond, good to 0.1 % at `k = 20`).
 pub fn chi2_crit_1pct(k: usize) -> f64 {
     match k {
@@ -41,6 +43,12 @@ pub fn chi2_crit_1pct(k: usize) -> f64 {
         2 => 9.210_340_372,
         3 => 11.344_866_73,
         4 => 13.276_704_14,
+        5 => 15.086_272_47,
+        6 => 16.811_893_83,
+        7 => 18.475_306_91,
+        8 => 20.090_235_03,
+        9 => 21.665_994_33,
+        10 => 23.209_251_16,
         _ => {
             let k = k as f64;
             let z = 2.326_347_874;
@@ -151,7 +159,7 @@ pub fn block_whiteness(b: &Block, r: &[f64]) -> BlockWhiteness {
         .position(|x| x.abs() < band)
         .map_or(max_l, |i| i + 1);
     let nw = (4.0 * (nf / 100.0).powf(2.0 / 9.0)).floor() as usize;
-    let bandwidth = (2 * first_small).max(nw).min(max_l);
+    let bandwidth = (4 * first_small).max(nw).min(max_l);
     let ratio = 1.0
         + 2.0
             * (1..=bandwidth.min(rho.len()))
@@ -272,6 +280,9 @@ mod tests {
     fn critical_values_match_tables() {
         assert!((chi2_crit_1pct(1) - 6.635).abs() < 1e-3);
         assert!((chi2_crit_1pct(5) - 15.086).abs() < 0.02);
+        assert!((chi2_crit_1pct(10) - 23.209).abs() < 1e-3);
+        // Wilson–Hilferty beyond the table: 37.566 (k = 20), 63.691 (k = 40).
         assert!((chi2_crit_1pct(20) - 37.566).abs() < 0.05);
+        assert!((chi2_crit_1pct(40) - 63.691).abs() < 0.05);
     }
 }

@@ -1,0 +1,197 @@
+//! `fit --select` on the shipped datasets (issue 10, acceptance 1 and 2): the selection
+//! finds the effects each rig has (D: a spool model, air and the delay; C: air and the
+//! first-order spool), fits them to the noise and recovers the physical parameters
+//! within their intervals; on the exact-model rigs A and B it keeps the base structure.
+//! The FIT.json of a selection carries the table and the chosen effects' parameters.
+
+use pneuhyd::fit::{self, select, FitOutcome, FitSettings};
+use pneuhyd::params::Rig;
+use pneuhyd::trace::{read_trace, ReadOptions, Trace};
+use std::path::Path;
+
+const BASE: [&str; 5] = ["c_eta", "v_h0", "v_p0", "e_oil", "f_c"];
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn traces(rig: &str, only: Option<&[&str]>) -> Vec<Trace> {
+    let mut paths: Vec<_> = std::fs::read_dir(root().join("datasets").join(rig))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "csv")
+                && only.is_none_or(|o| o.iter().any(|n| p.file_stem().unwrap() == *n))
+        })
+        .collect();
+    paths.sort();
+    paths
+        .iter()
+        .map(|p| read_trace(p, &ReadOptions::default()).unwrap())
+        .collect()
+}
+
+fn run_select(rig: &str, only: Option<&[&str]>) -> FitOutcome {
+    let settings = FitSettings {
+        free: BASE.iter().map(|s| s.to_string()).collect(),
+        ..Default::default()
+    };
+    let effects = select::parse_effects(
+        &["air", "spool", "spool2", "delay", "stribeck", "leak"].map(String::from),
+    )
+    .unwrap();
+    let out = select::select(
+        &Rig::reference(),
+        &traces(rig, only),
+        &settings,
+        &effects,
+        None,
+    )
+    .unwrap_or_else(|e| panic!("{rig}: {e}"));
+    eprint!("{rig}:\n{}", select::table(&out.selection));
+    out
+}
+
+fn chosen(out: &FitOutcome) -> Vec<String> {
+    let rows: Vec<_> = out.selection.iter().filter(|r| r.chosen).collect();
+    assert_eq!(rows.len(), 1, "exactly one chosen structure");
+    rows[0].effects.clone()
+}
+
+/// Residual variance at most 2 (noise level 1), and the four physical parameters within
+/// their ci95 and within 5 / 15 / 25 / 20 % of the truth.
+fn check_recovery(rig: &str, out: &FitOutcome) {
+    let truth = Rig::from_toml_file(&root().join(format!("datasets/rigs/{rig}.toml"))).unwrap();
+    assert!(out.converged, "{rig}: {}", out.reason);
+    assert!(
+        out.residual_variance <= 2.0,
+        "{rig}: residual variance {}",
+        out.residual_variance
+    );
+    for (name, tol) in [
+        ("c_eta", 0.05),
+        ("v_h0", 0.15),
+        ("v_p0", 0.25),
+        ("e_oil", 0.20),
+    ] {
+        let p = &out.params[name];
+        let t = truth.get(name).unwrap();
+        eprintln!(
+            "{rig} {name}: {:.6e} in [{:.6e}, {:.6e}], truth {t:.6e}",
+            p.value, p.ci95[0], p.ci95[1]
+        );
+        assert!(
+            (p.value / t - 1.0).abs() < tol,
+            "{rig} {name}: {} vs {t}",
+            p.value
+        );
+        assert!(
+            p.ci95[0] <= t && t <= p.ci95[1],
+            "{rig} {name}: {:?} misses {t}",
+            p.ci95
+        );
+    }
+}
+
+#[test]
+fn selection_finds_rig_d_s_spool_air_and_delay() {
+    let out = run_select("D", None);
+    let c = chosen(&out);
+    assert!(c.contains(&"air".to_string()), "{c:?}");
+    assert!(c.contains(&"delay".to_string()), "{c:?}");
+    assert!(c.iter().any(|e| e.starts_with("spool")), "{c:?}");
+    assert!(
+        !c.contains(&"leak".to_string()) && !c.contains(&"stribeck".to_string()),
+        "{c:?}"
+    );
+    check_recovery("D", &out);
+    // The chosen effects' parameters are fitted like the others.
+    for p in ["air_fraction", "sensor_delay"] {
+        assert!(out.params.contains_key(p), "{p} not in params");
+    }
+    // FIT.json holds the table and reads back.
+    let text = fit::to_json_string(&out).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let rows = v["selection"].as_array().unwrap();
+    assert!(rows.len() >= 7);
+    for k in [
+        "structure",
+        "cost",
+        "residual_variance",
+        "aicc",
+        "bic",
+        "n_params",
+        "chosen",
+    ] {
+        assert!(rows[0].get(k).is_some(), "selection row lacks {k}");
+    }
+    let back: FitOutcome = serde_json::from_str(&text).unwrap();
+    assert_eq!(fit::to_json_string(&back).unwrap(), text);
+    assert_eq!(back.selection.len(), out.selection.len());
+    // With the right structure the residuals are white again, so the intervals are the
+    // white-noise ones.
+    let coloured = out.whiteness.iter().filter(|w| !w.white).count();
+    assert!(
+        coloured * 20 <= out.whiteness.len(),
+        "{coloured} coloured channels"
+    );
+}
+
+#[test]
+fn selection_finds_rig_c_s_air_and_first_order_spool() {
+    let out = run_select("C", None);
+    let mut c = chosen(&out);
+    c.sort();
+    assert_eq!(c, vec!["air".to_string(), "spool".to_string()]);
+    check_recovery("C", &out);
+}
+
+#[test]
+fn selection_keeps_the_base_structure_on_exact_model_rigs() {
+    // Four runs of each (the speeds, a positioning and the valve switch: every channel
+    // and start kind), to keep the test short.
+    let only: &[&str] = &["speed_u030", "speed_u100", "position_1", "valve_switch"];
+    for rig in ["A", "B"] {
+        let out = run_select(rig, Some(only));
+        let c = chosen(&out);
+        assert!(c.is_empty(), "{rig}: chose {c:?}");
+        let truth = Rig::from_toml_file(&root().join(format!("datasets/rigs/{rig}.toml"))).unwrap();
+        for name in ["c_eta", "v_h0", "e_oil"] {
+            let p = &out.params[name];
+            let t = truth.get(name).unwrap();
+            assert!(
+                p.ci95[0] <= t && t <= p.ci95[1],
+                "{rig} {name}: {:?} misses {t}",
+                p.ci95
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_select_names_exit_2_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fit.json");
+    let tr = root().join("datasets/A/speed_u030.csv");
+    for (args, want) in [
+        (vec!["--select", "stribek"], "unknown effect 'stribek'"),
+        (
+            vec!["--select", "air", "--free", "c_eta,air_fraction"],
+            "already in --free",
+        ),
+    ] {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"));
+        cmd.arg("fit").arg(&tr).arg("--out").arg(&out);
+        if !args.contains(&"--free") {
+            cmd.args(["--free", "c_eta"]);
+        }
+        let o = cmd.args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(want) && err.trim_end().lines().count() == 1,
+            "{args:?}: {err}"
+        );
+        assert!(!out.exists());
+    }
+}
