@@ -88,5 +88,6 @@ pub mod random;
 pub mod record;
 pub mod scenarios;
 pub mod simulate;
+pub mod spool;
 pub mod synth;
 pub mod trace;

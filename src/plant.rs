@@ -16,6 +16,7 @@ use crate::simulate::{
     checked_initial_state, hit_end_stop, initial_motion, tolerances, Ev, Events, Segment,
     SimOptions, Start,
 };
+use crate::spool::{Spool, SpoolPiece, SpoolState};
 
 /// The rig under an external throttle command (see the module docs).
 #[derive(Debug, Clone)]
@@ -83,11 +84,11 @@ impl Plant {
         let c = self.model.rig.stroke;
         let mut contacts = vec![];
         while self.t < t_end {
+            // The opening is the input as given: the FMU's user drives the valve, so a
+            // spool lag of the rig is not applied here (see docs/export.md).
             let seg = Segment {
                 model: &self.model,
-                t0,
-                u0,
-                slope,
+                opening: SpoolPiece::new(Spool::Direct, t0, u0, slope, SpoolState::SEATED),
                 motion: self.motion,
             };
             let list = match self.motion {

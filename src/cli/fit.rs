@@ -102,6 +102,16 @@ pub struct FitArgs {
     /// checked against it when given (docs/formats.md).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
+    /// Choose the model structure: effects of a physical rig to consider on top of the
+    /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
+    /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
+    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates fitted in
+    /// parallel; an effect is kept when it lowers the BIC and its likelihood ratio is
+    /// significant at 1 %. The table (cost, residual variance, AICc, BIC, parameters) is
+    /// printed and stored under "selection" in FIT.json; the chosen effects' parameters
+    /// are fitted like the others. See docs/effects.md.
+    #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
+    select: Vec<String>,
     #[command(flatten)]
     read: ReadArgs,
     /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
@@ -307,6 +317,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         dialect: a.read.dialect(job.dialect.clone().unwrap_or_default())?,
         format: a.read.format(job.format)?,
     };
+    let effects = fit::select::parse_effects(&a.select)?;
     let validate = or_job(&a.validate, &job.validate);
     check_files(
         &traces_given,
@@ -342,7 +353,11 @@ pub fn run(a: FitArgs) -> CmdResult {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
     );
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
-    let result = fit::fit(&rig, &traces, &settings, Some(&pb));
+    let result = if effects.is_empty() {
+        fit::fit(&rig, &traces, &settings, Some(&pb))
+    } else {
+        fit::select::select(&rig, &traces, &settings, &effects, Some(&pb))
+    };
     let mut out = match result {
         Ok(o) => o,
         Err(e) => {
@@ -364,6 +379,10 @@ pub fn run(a: FitArgs) -> CmdResult {
         let mut fits = out.traces.clone();
         fits.extend(out.validation.iter().cloned());
         fit::report::plot_fit(p, &fitted, &all, &fits)?;
+    }
+    let table = fit::select::table(&out.selection);
+    if !table.is_empty() {
+        say!("{}", table.trim_end_matches('\n'));
     }
     let text = fit::report::text(&out, Some(t0.elapsed().as_secs_f64()));
     say!("{}", text.trim_end_matches('\n'));

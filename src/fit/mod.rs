@@ -15,7 +15,9 @@
 //! * [`problem`] — the weighted least-squares problem (transform, residuals, Jacobian);
 //! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
 //!   likelihood intervals;
-//! * [`json`], [`report`] — FIT.json and the text report.
+//! * [`json`], [`report`] — FIT.json and the text report;
+//! * [`select`] — structure selection among the effects of SPEC §3b (`--select`);
+//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance.
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -38,13 +40,17 @@ pub mod quality;
 pub mod replay;
 pub mod report;
 pub mod search;
+pub mod select;
 pub mod settings;
 pub mod uncertainty;
 mod validate;
+pub mod whiteness;
 
 pub use assess::{FINAL_FD_STEP, FINAL_RTOL, MISFIT_VARIANCE};
 pub use json::{read_fit_json, to_json_string, write_fit_json};
-pub use outcome::{Correlation, FitOutcome, ParamEstimate, Profile, StartSummary, TraceFit};
+pub use outcome::{
+    Correlation, FitOutcome, ParamEstimate, Profile, SelectionRow, StartSummary, TraceFit,
+};
 pub use quality::MISFIT_RMSE;
 pub use replay::{replay, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
@@ -52,7 +58,7 @@ pub use settings::{FitSettings, Method, SettingsError, DEFAULT_FIT_RTOL};
 pub use validate::validate_traces;
 
 use crate::error::{Error, InputError};
-use crate::params::{Rig, PARAMS};
+use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::Trace;
 use problem::{Evaluator, Setup};
@@ -91,6 +97,7 @@ pub fn fit(
     let win = found.winner();
     let a = assess::assess(&setup, win, settings, &sims, progress)?;
     warnings.extend(a.interval_warnings.iter().cloned());
+    warnings.extend(a.colour_warnings.iter().cloned());
     if found.starts.len() > 1 {
         warnings.extend(search::multistart_warnings(&setup, &found, &a.u.stderr));
     }
@@ -136,9 +143,10 @@ pub fn fit(
         simulations: sims.load(Ordering::Relaxed),
         settings: outcome::settings_record(settings, &setup),
         version: env!("CARGO_PKG_VERSION").to_string(),
-        rig: PARAMS
-            .iter()
-            .map(|p| (p.name.to_string(), fitted.get(p.name).expect("table name")))
+        rig: fitted
+            .listed()
+            .into_iter()
+            .map(|(name, value)| (name.to_string(), value))
             .collect(),
         cost: 0.5 * a.nominal.r.norm_squared(),
         n_residuals: setup.m,
@@ -148,6 +156,8 @@ pub fn fit(
         starts: found.summaries(&setup),
         profiles,
         params: a.params,
+        selection: vec![],
+        whiteness: a.whiteness,
     })
 }
 

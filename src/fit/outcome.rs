@@ -44,8 +44,19 @@ pub struct ParamEstimate {
     /// How `ci95` was obtained: `"linear"` (from the covariance; checked against the
     /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
     /// are where the likelihood along the parameter, the others re-optimised to first
-    /// order, reaches the 95% level; clipped to the bounds).
+    /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
+    /// residuals are not white, see [`super::whiteness`]: `stderr` and `ci95` are the
+    /// wider of the white ones and the coloured-residual sandwich's).
     pub ci95_method: String,
+    /// Standard error from the coloured-residual (sandwich) covariance, natural units.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_coloured: f64,
+    /// 95% interval from the coloured-residual covariance (`θ ± t·stderr`, mapped back).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_coloured: [f64; 2],
+    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"`).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_white: [f64; 2],
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -164,6 +175,49 @@ pub struct FitOutcome {
     pub starts: Vec<StartSummary>,
     /// Profile-likelihood intervals by name.
     pub profiles: BTreeMap<String, Profile>,
+    /// Structure selection (`fit --select`): every structure fitted, in the order fitted
+    /// (absent from FIT.json without `--select`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub selection: Vec<SelectionRow>,
+    /// Whiteness of the residuals per trace and channel (Ljung–Box, sandwich bandwidth).
+    pub whiteness: Vec<super::whiteness::BlockWhiteness>,
+}
+
+/// One structure fitted by `--select` (see [`super::select`]).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct SelectionRow {
+    /// `base`, or `base+EFFECT+...` in the order the effects were added.
+    pub structure: String,
+    /// The effects on top of the base.
+    pub effects: Vec<String>,
+    /// Cost `½‖r‖²` at its optimum.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub cost: f64,
+    /// Residual variance (1 = the noise level).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub residual_variance: f64,
+    /// Fitted coordinates `k` (parameters, initial positions, eliminated offsets).
+    pub n_params: usize,
+    /// Residuals `n`.
+    pub n_residuals: usize,
+    /// `‖r‖² + 2k + 2k(k+1)/(n-k-1)`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub aicc: f64,
+    /// `‖r‖² + k ln n`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub bic: f64,
+    /// Likelihood ratio `‖r_parent‖² - ‖r‖²` against the structure it extends (`null`
+    /// for the base).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub lrt: f64,
+    /// The 1 % critical value of χ² for the added parameters.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub lrt_crit_1pct: f64,
+    /// Whether its fit converged.
+    pub converged: bool,
+    /// Whether it is the structure chosen.
+    pub chosen: bool,
 }
 
 /// The settings record of FIT.json: the effective settings (bounds resolved, traces
@@ -211,6 +265,9 @@ impl Default for ParamEstimate {
             stderr_fitted: f64::NAN,
             bounds: NAN2,
             ci95_method: String::new(),
+            stderr_coloured: f64::NAN,
+            ci95_coloured: NAN2,
+            ci95_white: NAN2,
         }
     }
 }
@@ -273,6 +330,8 @@ impl Default for FitOutcome {
             condition_number: f64::NAN,
             starts: vec![],
             profiles: BTreeMap::new(),
+            selection: vec![],
+            whiteness: vec![],
         }
     }
 }
