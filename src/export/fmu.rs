@@ -325,7 +325,18 @@ mod tests {
             } else {
                 v * (1.0 + 1e-3 * i as f64)
             };
-            let v = if p.name == "z_lam" { 0.9876 } else { v };
+            // The effects of a physical rig have their own admissible ranges, and the two
+            // spool models exclude each other: an "on" value for each (second-order off).
+            let v = match p.name {
+                "z_lam" => 0.9876,
+                "air_fraction" => 0.01,
+                "spool_tau" => 0.004,
+                "spool_wn" => 0.0,
+                "sensor_delay" => 0.002,
+                "g_leak" => 1e-13,
+                "f_s" => rig.f_c * 1.5 + 1.0,
+                _ => v,
+            };
             rig.set(p.name, v).unwrap();
         }
         let start = Start::new(0.123, -1).with_chambers(Chambers::Reversed);
