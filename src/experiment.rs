@@ -1,4 +1,4 @@
-//! Experiment files (SPEC §5): a `[law]` table and a `[run]` table, plus the profile
+//! Experiment files: a `[law]` table and a `[run]` table, plus the profile
 //! CSV a `profile` law points to. Every error names the file, the table and the key.
 
 use crate::error::InputError;

@@ -3,7 +3,7 @@
 //!
 //! Why in-house: the model has 6 states, a cheap analytic Jacobian, input kinks that must
 //! not be stepped over and a lightly damped oil-column mode after the lock, which BDF
-//! codes of order 3–5 handle badly (see `../shared/STACK.md`). A one-step method restarts
+//! codes of order 3–5 handle badly (see BENCHMARKS.md). A one-step method restarts
 //! for free at every kink, and at this size a 6×6 LU per step is cheaper than anything a
 //! general-purpose crate can offer. The integrator is generic in the state dimension so
 //! an augmented (sensitivity) system can reuse it unchanged.

@@ -1,4 +1,4 @@
-//! Throttle laws (SPEC §2): their description ([`Law`]) and the run-time state machine
+//! Throttle laws (docs/model.md): their description ([`Law`]) and the run-time state machine
 //! ([`LawState`]) that the simulation drives through time and position events.
 //!
 //! Every law is a piecewise-linear opening schedule plus triggers. The schedule's knots
@@ -106,7 +106,7 @@ impl Law {
         }
     }
 
-    /// The law's scalar parameters by their experiment-file names (SPEC §2), in file
+    /// The law's scalar parameters by their experiment-file names (docs/model.md), in file
     /// order. A profile's knots and a sequence's steps are not scalars: see the variants
     /// (and [`SeqStep::params`]). Every writer of a law (the experiment TOML, the trace
     /// metadata, the design report) spells it out from this one list.
@@ -140,7 +140,7 @@ impl Law {
         }
     }
 
-    /// Checks the law's own rules (SPEC §2), naming the offending key.
+    /// Checks the law's own rules (docs/model.md), naming the offending key.
     pub fn validate(&self) -> Result<(), InputError> {
         let unit = |name: &str, u: f64| -> Result<(), InputError> {
             if !(0.0..=1.0).contains(&u) || !u.is_finite() {
@@ -303,7 +303,7 @@ impl Law {
             .collect()
     }
 
-    /// Equivalent `sequence` steps for an extending positioning law (SPEC §2), used by
+    /// Equivalent `sequence` steps for an extending positioning law (docs/model.md), used by
     /// tests and by the designer's baseline.
     pub fn positioning_as_sequence(&self) -> Option<Law> {
         match *self {

@@ -1,4 +1,4 @@
-//! The rig's equations of motion (SPEC §1): right-hand side, analytic Jacobian, the
+//! The rig's equations of motion (docs/model.md): right-hand side, analytic Jacobian, the
 //! valve and throttle flow laws, the initial static balance and the end-stop force test.
 //!
 //! This is the only place where the physics is written down; the integrator, the
@@ -59,8 +59,8 @@ pub struct Model {
 }
 
 /// Free air entrained in the oil: bubbles that make the effective bulk modulus depend on
-/// the pressure. Real rigs have it, the model of SPEC §1 (constant `e_oil`) does not; it
-/// is the rig parameter `air_fraction` of SPEC §3b (`a` below, at `p_ref = p_0`,
+/// the pressure. Real rigs have it, the base model (constant `e_oil`) does not; it
+/// is the rig parameter `air_fraction` of docs/effects.md (`a` below, at `p_ref = p_0`,
 /// compressed adiabatically with `n = chi`), off by default.
 ///
 /// With `a` the volume of free air per volume of oil at the reference pressure `p_ref`,
@@ -218,14 +218,14 @@ pub struct Flows {
 /// How the pneumatic chambers stand when a run starts (the `[run] chambers` key and the
 /// `# chambers` metadata line).
 ///
-/// SPEC §1 starts every run from settled chambers: the valve was switched long before
+/// By default every run starts from settled chambers: the valve was switched long before
 /// the throttle opens. A rig log that begins at the valve switch sees the chambers
 /// swing to supply and exhaust against the locked load instead. Those transients are
 /// what tells the pneumatic dead volume `v_p0` apart, so the other two starts exist.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Chambers {
-    /// Settled for the run's valve position (SPEC §1): the driving chamber at `p_a`,
+    /// Settled for the run's valve position (docs/model.md): the driving chamber at `p_a`,
     /// the other at `p_0`.
     #[default]
     Settled,
@@ -296,7 +296,7 @@ impl Model {
 
     /// Friction force opposing the motion at velocity `v` and its slope `dF/dv`: Coulomb
     /// `f_c tanh(v / v_s)`, or with a breakaway force `f_s` different from `f_c` the
-    /// Stribeck curve of SPEC §3b, `(f_c + (f_s - f_c) exp(-(v/v_st)^2)) tanh(v / v_s)`.
+    /// Stribeck curve of docs/effects.md, `(f_c + (f_s - f_c) exp(-(v/v_st)^2)) tanh(v / v_s)`.
     /// The tanh regularises the sign at rest, so the curve rises to about `f_s` within a
     /// few `v_s` and falls to `f_c` beyond a few `v_st`.
     #[inline]
@@ -319,7 +319,7 @@ impl Model {
         (level * th, dlevel * th + level * dth)
     }
 
-    /// Oil flow from H1 to H2 (throttle and laminar leakage `g_leak dp`, SPEC §3b) at
+    /// Oil flow from H1 to H2 (throttle and laminar leakage `g_leak dp`, docs/effects.md) at
     /// opening `u`, its derivative with respect to `dp` and its throttle part per unit
     /// opening.
     #[inline]
@@ -492,7 +492,7 @@ impl Model {
         (j, f_u)
     }
 
-    /// Initial state (SPEC §1): valve switched, throttle closed, chambers settled.
+    /// Initial state (docs/model.md): valve switched, throttle closed, chambers settled.
     pub fn initial_state(&self, y0: f64) -> State {
         self.initial_state_with(y0, Chambers::Settled)
     }
@@ -500,7 +500,7 @@ impl Model {
     /// Initial state with the pneumatic chambers as `chambers` says, the load at rest at
     /// `y0` and the hydraulic pressures in static balance with those chamber pressures
     /// around the precharge `p_hc` (the throttle has been shut long enough for the oil
-    /// to settle). [`Chambers::Settled`] is SPEC §1's start.
+    /// to settle). [`Chambers::Settled`] is the default start.
     pub fn initial_state_with(&self, y0: f64, chambers: Chambers) -> State {
         let r = &self.rig;
         let (pp1, pp2) = chambers.pressures(r, self.valve);

@@ -1,4 +1,4 @@
-//! Rig parameters (SPEC §3): the typed struct, the reference rig, TOML files and
+//! Rig parameters (docs/model.md): the typed struct, the reference rig, TOML files and
 //! `--set NAME=VALUE` overrides, and validation that names the parameter and the rule.
 //!
 //! Parameters are addressed by name everywhere (files, command line, the fitter's
@@ -54,8 +54,8 @@ pub struct Rig {
     pub dp_lam: f64,
     /// Pressure ratio above which the valve flow is linear.
     pub z_lam: f64,
-    // Effects of a physical rig (SPEC §3b); each is off at its default, which leaves the
-    // model of SPEC §1 bit for bit as it was.
+    // Effects of a physical rig (docs/effects.md); each is off at its default, which leaves the
+    // base model bit for bit as it was.
     /// Free air per oil volume at `p_0` (see [`crate::model::EntrainedAir`]); 0 = none.
     pub air_fraction: f64,
     /// First-order spool lag `spool_tau u_s' = u_cmd - u_s`, s; 0 = none.
@@ -125,14 +125,14 @@ pub struct ParamInfo {
     pub scale: f64,
     /// Whether the value is strictly positive so that a fit works in log space.
     pub log_scale: bool,
-    /// Whether this is an effect of a physical rig (SPEC §3b): written to files only when
+    /// Whether this is an effect of a physical rig (docs/effects.md): written to files only when
     /// it differs from its "off" value, so outputs of rigs without effects keep their bytes.
     pub effect: bool,
 }
 
 macro_rules! param_table {
     ($( $field:ident, $unit:expr, $rule:expr, $scale:expr, $log:expr, $effect:expr, $meaning:expr; )*) => {
-        /// Every rig parameter, in the order of SPEC §3 and then §3b.
+        /// Every rig parameter, in the order of the table in docs/model.md.
         pub const PARAMS: &[ParamInfo] = &[
             $( ParamInfo { name: stringify!($field), unit: $unit, meaning: $meaning, rule: $rule, scale: $scale, log_scale: $log, effect: $effect }, )*
             ParamInfo { name: "f_s", unit: "N", meaning: "static (breakaway) friction of the Stribeck curve (default: = f_c)", rule: Rule::NonNegative, scale: 10.0, log_scale: false, effect: true },
@@ -199,8 +199,8 @@ param_table! {
     sensor_delay, "s", Rule::NonNegative, 1e-3, false, true, "delay of every sensor behind the plant";
 }
 
-/// The "off" value of each effect parameter (SPEC §3b), `None` for `f_s` (off when equal
-/// to `f_c`) and for parameters of SPEC §3.
+/// The "off" value of each effect parameter (docs/effects.md), `None` for `f_s` (off when equal
+/// to `f_c`) and for the base parameters.
 fn effect_off(name: &str) -> Option<f64> {
     Some(match name {
         "air_fraction" | "spool_tau" | "spool_wn" | "sensor_delay" | "g_leak" => 0.0,
@@ -217,7 +217,7 @@ impl Default for Rig {
 }
 
 impl Rig {
-    /// The reference rig of SPEC §3.
+    /// The reference rig (docs/model.md).
     pub fn reference() -> Rig {
         Rig {
             m_r: 5.0,
@@ -258,8 +258,8 @@ impl Rig {
         self.f_s.unwrap_or(self.f_c)
     }
 
-    /// Whether a parameter is at its "off" value: an effect (SPEC §3b) that is not there.
-    /// Parameters of SPEC §3 are never "off".
+    /// Whether a parameter is at its "off" value: an effect (docs/effects.md) that is not there.
+    /// Base parameters are never "off".
     pub fn is_off(&self, name: &str) -> bool {
         match name {
             "f_s" => self.f_s.is_none_or(|f| f == self.f_c),
@@ -268,7 +268,7 @@ impl Rig {
     }
 
     /// The parameters a file of this rig lists, by name, in table order: every one of
-    /// SPEC §3, and the effects of §3b only where they are on (so the outputs of a rig
+    /// every base parameter, and the effects only where they are on (so the outputs of a rig
     /// without effects keep the bytes they had before the effects existed).
     pub fn listed(&self) -> Vec<(&'static str, f64)> {
         PARAMS
@@ -322,7 +322,7 @@ impl Rig {
         Ok(())
     }
 
-    /// Loads a rig TOML file (names of SPEC §3 at the top level or under `[rig]`);
+    /// Loads a rig TOML file (rig parameter names at the top level or under `[rig]`);
     /// names it does not give keep the reference values.
     pub fn from_toml_file(path: &Path) -> Result<Rig, InputError> {
         let text = crate::input_file::read_text(path).map_err(|e| {

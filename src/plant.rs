@@ -29,7 +29,7 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// The rig at rest at `start` (SPEC §1's initial state for its chambers), `t = 0`.
+    /// The rig at rest at `start` (the default initial state for its chambers), `t = 0`.
     /// An error if the precharge cannot hold the load in static balance.
     pub fn new(rig: &Rig, start: Start, opts: &SimOptions) -> Result<Plant, SimError> {
         let model = Model::new(*rig, start.valve);

@@ -1,6 +1,7 @@
 //! Small SVG plotting helpers on plotters (SVG backend only, no system libraries):
 //! [`line_chart`] draws one panel of labelled series, [`svg_grid`] lays panels out in a
-//! grid and writes the file atomically. Reused by `fit --plot` and the batch calibrator.
+//! grid and writes the file atomically. Used by `fit --plot` (the batch report draws its
+//! own inline SVG, `calibrate::plots`).
 //!
 //! ```no_run
 //! use pneuhyd::plot::{line_chart, svg_grid, Series, Style};

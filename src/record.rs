@@ -1,4 +1,4 @@
-//! Turning a simulation into a trace (SPEC §4): all eight SI channels, and metadata that
+//! Turning a simulation into a trace (docs/model.md): all eight SI channels, and metadata that
 //! records the rig, the law, `y0` and `valve`, so a trace says how it was made.
 
 use crate::law::Law;

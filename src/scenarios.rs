@@ -1,4 +1,4 @@
-//! The standard scenarios of SPEC §6, shared by tests, benchmarks and `pneuhyd bench`.
+//! The standard scenarios of docs/model.md, shared by tests, benchmarks and `pneuhyd bench`.
 
 use crate::law::Law;
 use crate::params::Rig;

@@ -47,7 +47,7 @@ pub struct Start {
 }
 
 impl Start {
-    /// SPEC §1's start: at rest at `y0`, chambers settled for `valve`.
+    /// The default start: at rest at `y0`, chambers settled for `valve`.
     pub fn new(y0: f64, valve: i8) -> Start {
         Start {
             y0,
@@ -341,7 +341,7 @@ pub(crate) struct Driven {
 /// and applies the end-stop rule where they land, and hands every sample
 /// `(t, u_cmd(t), x(t - sensor_delay))` at `times` to `sample`.
 ///
-/// **Sensor delay** (SPEC §3b). Every sensor reads the plant `d = sensor_delay` late, so
+/// **Sensor delay** (docs/effects.md). Every sensor reads the plant `d = sensor_delay` late, so
 /// the sample at `t` holds the plant at `max(t - d, 0)` (at rest before the start), and
 /// the controller's position triggers act on the delayed reading: a level the plant
 /// passes at `t'` fires at `t' + d`, a time event of the run. A level armed at `t` (the

@@ -1,4 +1,4 @@
-//! The throttle spool (SPEC §3b): how the opening the oil sees follows the logged command.
+//! The throttle spool (docs/effects.md): how the opening the oil sees follows the logged command.
 //!
 //! The spool depends on the command history only, never on the plant state, and the
 //! command is piecewise linear between the law's kinks. So instead of widening the

@@ -1,7 +1,7 @@
 //! How a batch's files are found, read and grouped: `--pattern`, `--group-by`,
 //! `--format` and the CSV dialect. Part of the batch settings (so they are in the resume
 //! key and the report), and left out of `batch.json` when all are the defaults, so a
-//! batch of SPEC CSV files records exactly what it did before these options existed.
+//! batch of standard CSV files records exactly what it did before these options existed.
 
 use crate::error::InputError;
 use crate::trace::{Dialect, Format};
@@ -10,7 +10,7 @@ use crate::trace::{Dialect, Format};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GroupBy {
-    /// By the `rig` metadata each file declares; a file without it alone (SPEC §5).
+    /// By the `rig` metadata each file declares; a file without it alone.
     #[default]
     Metadata,
     /// By the folder a file lies in (relative to DIR): a folder per rig, as labs store

@@ -1,7 +1,7 @@
 //! `summary.csv`: one row per trace of the batch, sorted by file.
 //!
 //! Columns: `file, rig, group, status, role, n_samples, y0_m`, then per free parameter (in
-//! `--free` order) `NAME, NAME_stderr, NAME_ci95_lo, NAME_ci95_hi` (SI units of SPEC §3: the
+//! `--free` order) `NAME, NAME_stderr, NAME_ci95_lo, NAME_ci95_hi` (SI units of the parameter table: the
 //! group's joint estimate, repeated on each of its traces), then `rmse_position_m,
 //! rmse_p_h1_pa, rmse_p_h2_pa, rmse_p_p1_pa, rmse_p_p2_pa` (this trace; empty where the
 //! channel is not measured), `reason` (why the trace failed or the fit did not converge)

@@ -1,4 +1,4 @@
-//! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration (SPEC §5).
+//! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration.
 
 use super::input::ReadArgs;
 use super::{CmdResult, RigArgs};
@@ -41,7 +41,7 @@ pub struct CalibrateArgs {
     /// effective settings as OUTDIR/job.toml, a job file that reproduces it.
     #[arg(long, value_name = "JOB.toml")]
     job: Option<PathBuf>,
-    /// Parameters to fit, comma-separated (names of SPEC §3); the others stay at the rig's
+    /// Parameters to fit, comma-separated (rig parameter names, docs/model.md); the others stay at the rig's
     /// values [default: c_eta,v_h0,v_p0,e_oil].
     #[arg(long, value_name = "NAMES")]
     free: Option<String>,
@@ -332,6 +332,6 @@ mod tests {
             assert!(help.contains(&want), "help lacks {want}");
         }
         assert!(help.contains("docs/jobs.md") && help.contains("docs/formats.md"));
-        assert!(!help.contains("SPEC §5"));
+        assert!(!help.contains("SPEC"));
     }
 }

@@ -1,4 +1,4 @@
-//! `pneuhyd design`: the command-line face of [`crate::design`] (SPEC §5, issue 5).
+//! `pneuhyd design`: the command-line face of [`crate::design`].
 //!
 //! This file belongs to the binary (it names the library as `crate::`), so the CLI
 //! wiring only has to add `Design(cli_design::DesignArgs)` to its subcommands and call
@@ -94,7 +94,7 @@ pub struct DesignArgs {
     /// Directional valve, 1 (extend) or -1 (retract); default: towards the target.
     #[arg(long, allow_negative_numbers = true)]
     pub valve: Option<i8>,
-    /// How the pneumatic chambers stand when the law starts: settled (SPEC §1, the
+    /// How the pneumatic chambers stand when the law starts: settled (the default, the
     /// valve switched long before) or reversed (the cycle begins at the valve switch, so
     /// the driving chamber is still filling); written to DESIGN.toml's [run].
     #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]

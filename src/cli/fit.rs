@@ -1,4 +1,4 @@
-//! `pneuhyd fit TRACE... --free NAME,NAME,... --out FIT.json` (SPEC §5), with the trace
+//! `pneuhyd fit TRACE... --free NAME,NAME,... --out FIT.json`, with the trace
 //! readers' flags, per-file metadata flags and `--job`.
 
 use super::input::ReadArgs;
@@ -42,7 +42,7 @@ pub struct FitArgs {
     /// included; see docs/jobs.md). Flags given as well override the file.
     #[arg(long, value_name = "JOB.toml")]
     job: Option<PathBuf>,
-    /// Parameters to identify, comma-separated names of SPEC §3 (e.g. c_eta,v_h0,e_oil).
+    /// Parameters to identify, comma-separated rig parameter names (docs/model.md) (e.g. c_eta,v_h0,e_oil).
     /// Strictly positive ones are fitted in log space. Required (here or in --job).
     #[arg(long, value_name = "NAME,NAME,...", value_delimiter = ',')]
     free: Vec<String>,

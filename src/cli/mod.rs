@@ -1,4 +1,4 @@
-//! Command-line interface (SPEC §5). Each subcommand lives in its own module; this one
+//! Command-line interface. Each subcommand lives in its own module; this one
 //! holds the options every command shares and maps errors to exit statuses.
 
 use crate::error::{Error, InputError};
@@ -42,7 +42,7 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Identify rig parameters from measured traces, with uncertainty (FIT.json).
     Fit(fit::FitArgs),
-    /// Time the standard scenarios S1 and S2 (SPEC §6) on this machine.
+    /// Time the standard scenarios S1 and S2 (docs/model.md) on this machine.
     Bench(bench::BenchArgs),
     /// Design a throttle law (clarabel QPs) that reaches a target and locks within a tolerance.
     Design(Box<design::DesignArgs>),
@@ -62,7 +62,7 @@ enum Command {
 /// Options every command takes: the rig file and overrides.
 #[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct RigArgs {
-    /// Rig parameter file (TOML, names of SPEC §3); missing names take the reference rig.
+    /// Rig parameter file (TOML, rig parameter names, docs/model.md); missing names take the reference rig.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
     /// Override one parameter, e.g. `--set c_eta=250` (repeatable, applied in order).

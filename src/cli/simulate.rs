@@ -18,7 +18,7 @@ pub struct SimulateArgs {
     /// "exhausted" (both chambers at p_0)).
     #[arg(long, value_name = "EXP.toml")]
     experiment: PathBuf,
-    /// Output trace (CSV, SI columns of SPEC §4); written atomically.
+    /// Output trace (CSV, SI columns); written atomically.
     #[arg(long, value_name = "TRACE.csv")]
     out: PathBuf,
     /// Relative tolerance of the integrator.

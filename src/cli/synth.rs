@@ -16,7 +16,7 @@ pub struct SynthArgs {
     /// chambers), as for `simulate`.
     #[arg(long, value_name = "EXP.toml")]
     experiment: PathBuf,
-    /// Output trace (CSV of SPEC §4, pressures in Pa); written atomically.
+    /// Output trace (trace CSV, pressures in Pa); written atomically.
     #[arg(long, value_name = "TRACE.csv")]
     out: PathBuf,
     /// Seed of every random number in the trace: the same inputs and seed give the

@@ -44,7 +44,7 @@ pub struct Target {
     pub horizon: f64,
     /// Directional valve, `1` extend (upward), `-1` retract.
     pub valve: i8,
-    /// How the pneumatic chambers stand when the law starts (`settled` as SPEC §1, or
+    /// How the pneumatic chambers stand when the law starts (`settled`, the default, or
     /// `reversed` for a cycle that begins at the valve switch).
     pub chambers: Chambers,
 }

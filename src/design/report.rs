@@ -1,4 +1,4 @@
-//! The outputs of a design (SPEC §5): DESIGN.toml, an experiment file that
+//! The outputs of a design: DESIGN.toml, an experiment file that
 //! `pneuhyd simulate` runs as the rig would, and DESIGN.json, the numbers a reviewer
 //! needs to trust it — settle time and final error per scenario and in the worst case,
 //! pressure extremes, the QP loop's work and clarabel's solve times, and the baseline.

@@ -184,7 +184,7 @@ pub fn model_description(rig: &Rig, start: Start, source: &str) -> String {
   fmiVersion="2.0"
   modelName="pneuhyd rig"
   guid="{guid}"
-  description="pneumo-hydraulic positioning actuator (pneuhyd model, SPEC section 1), rig from {source}"
+  description="pneumo-hydraulic positioning actuator (pneuhyd model), rig from {source}"
   generationTool="pneuhyd {version}"
   variableNamingConvention="flat"
   numberOfEventIndicators="0">

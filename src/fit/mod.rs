@@ -16,7 +16,7 @@
 //! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
 //!   likelihood intervals;
 //! * [`json`], [`report`] — FIT.json and the text report;
-//! * [`select`] — structure selection among the effects of SPEC §3b (`--select`);
+//! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
 //! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance.
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own

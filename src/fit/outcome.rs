@@ -155,7 +155,7 @@ pub struct FitOutcome {
     pub settings: serde_json::Value,
     /// pneuhyd version.
     pub version: String,
-    /// The full fitted rig, every SPEC §3 name.
+    /// The full fitted rig, every parameter name.
     pub rig: BTreeMap<String, f64>,
     /// Final cost `½ Σ ((model − measured)/σ)²`.
     #[serde(deserialize_with = "nullable::f64")]

@@ -43,7 +43,7 @@ pub const FD_STEP: f64 = 1e-4;
 /// A free rig parameter and its transform.
 #[derive(Debug, Clone)]
 pub struct FreeParam {
-    /// Name (SPEC §3).
+    /// Name (a rig parameter).
     pub name: String,
     /// Table entry.
     pub info: &'static ParamInfo,
@@ -295,7 +295,7 @@ impl Setup {
     ) -> Result<(Setup, Vec<String>), InputError> {
         if free.is_empty() {
             return Err(InputError::new(
-                "--free: no parameter to fit (give NAME,NAME,... of SPEC §3)",
+                "--free: no parameter to fit (give NAME,NAME,... of the rig parameters)",
             ));
         }
         Setup::build(rig, traces, free, bounds, noise, opts)
@@ -503,7 +503,7 @@ fn rule_text(rule: Rule) -> String {
 /// A trial point that could not be evaluated (a rule broken, a simulation failed).
 #[derive(Debug, Clone, PartialEq)]
 pub enum EvalError {
-    /// The parameters break a rule of SPEC §3.
+    /// The parameters break a rule of the parameter table.
     Params(String),
     /// A replay failed.
     Sim(String, SimError),

@@ -1,5 +1,5 @@
 //! Structure selection (`fit --select EFFECT,...`): which effects of a physical rig
-//! (SPEC §3b) the data ask for.
+//! (docs/effects.md) the data ask for.
 //!
 //! **Search.** Forward selection from the `--free` base: each round fits every structure
 //! that adds one not yet chosen effect (`spool` and `spool2` exclude each other), in
@@ -51,7 +51,7 @@ pub enum Effect {
 }
 
 impl Effect {
-    /// Every effect, in the order of SPEC §3b.
+    /// Every effect, in the order of docs/effects.md.
     pub const ALL: [Effect; 6] = [
         Effect::Air,
         Effect::Spool,

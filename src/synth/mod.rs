@@ -1,8 +1,8 @@
 //! The rig emulator behind `pneuhyd synth`: measured-like traces from a rig and an
 //! experiment, for testing the fitter and the calibrator on data whose truth is known.
 //!
-//! A trace is made in two stages. The **plant** is the model of SPEC §1 with the rig's
-//! effects of SPEC §3b (spool, entrained air, sensor delay, Stribeck friction, leakage),
+//! A trace is made in two stages. The **plant** is the model (docs/model.md) with the rig's
+//! effects of docs/effects.md (spool, entrained air, sensor delay, Stribeck friction, leakage),
 //! simulated by [`crate::simulate`] exactly as `simulate` and the fit's replay do: the
 //! model owns the effects, so the emulator has no second copy of them. The **data
 //! logger** then samples it at the DAQ rate like a rig's sensors do:

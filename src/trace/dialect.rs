@@ -8,7 +8,7 @@
 use super::show;
 use crate::error::InputError;
 
-/// How a CSV-like trace file is laid out, where it differs from SPEC §4.
+/// How a CSV-like trace file is laid out, where it differs from the standard trace CSV.
 #[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Dialect {

@@ -1,5 +1,5 @@
 //! `--map CHANNEL=COLUMN[:UNIT],...`: reading foreign exports whose columns do not
-//! follow the SPEC §4 names, without first rewriting the file.
+//! follow the standard names, without first rewriting the file.
 
 use super::{show, Channel, Unit};
 use crate::error::InputError;
@@ -23,14 +23,14 @@ pub struct MapEntry {
 }
 
 /// Which header column feeds which channel, for files whose column names are not the
-/// SPEC §4 ones. A mapped channel ignores the by-name lookup entirely.
+/// standard ones. A mapped channel ignores the by-name lookup entirely.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ColumnMap {
     entries: Vec<MapEntry>,
 }
 
 impl ColumnMap {
-    /// The map that maps nothing: every channel is found by its SPEC §4 column name.
+    /// The map that maps nothing: every channel is found by its standard column name.
     pub fn empty() -> ColumnMap {
         ColumnMap::default()
     }

@@ -1,4 +1,4 @@
-//! Trace files (SPEC §4): measured or simulated time series of the rig's channels.
+//! Trace files (docs/model.md): measured or simulated time series of the rig's channels.
 //!
 //! Measured traces are what the fitter identifies parameters from, and they come from
 //! many data loggers, so the reader is forgiving about layout (any column order, comma,
@@ -29,7 +29,7 @@ use crate::model::Chambers;
 use crate::params::Rig;
 
 /// One signal of a trace. The fitter, the plots and the reader all address channels by
-/// this enum so that the column names of SPEC §4 live in one place.
+/// this enum so that the column names live in one place.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Channel {
     /// Sample time, s (required).
@@ -377,7 +377,7 @@ impl Trace {
         }
     }
 
-    /// The directional-valve position of the run from `# valve` (SPEC §1): 1 (extend,
+    /// The directional-valve position of the run from `# valve` (docs/model.md): 1 (extend,
     /// the default when absent) or -1 (retract); anything else is an error.
     pub fn valve(&self) -> Result<i8, InputError> {
         let Some(v) = self.meta("valve") else {
@@ -555,9 +555,9 @@ impl Trace {
 pub struct ReadOptions {
     /// Atmospheric pressure, Pa: `barg` values become `value * 1e5 + p_0`.
     pub p_0: f64,
-    /// Column map from `--map`; empty = columns by their SPEC §4 names.
+    /// Column map from `--map`; empty = columns by their standard names.
     pub map: ColumnMap,
-    /// How a CSV file is laid out where it differs from SPEC §4 (`--delimiter`, ...).
+    /// How a CSV file is laid out where it differs from the standard trace CSV (`--delimiter`, ...).
     pub dialect: Dialect,
     /// The reader to use (`--format`); `None` = by the file's extension.
     pub format: Option<Format>,

@@ -8,7 +8,7 @@ use crate::limits::MAX_TRACE_ROWS;
 use crate::params::suggest;
 use std::path::Path;
 
-/// Reads a trace file: CSV (SPEC §4) or, by `opts.format` or the extension, TDMS, MDF4
+/// Reads a trace file: CSV (docs/model.md) or, by `opts.format` or the extension, TDMS, MDF4
 /// or MAT (see [`super::formats`]). Every problem is an [`InputError`] whose one-line
 /// message names the file and the line and column (CSV) or the channel (binary formats),
 /// so a user can fix the file.
@@ -16,7 +16,7 @@ pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> 
     super::formats::read_any(path, opts)
 }
 
-/// Reads a CSV trace file (SPEC §4, with `opts.dialect`).
+/// Reads a CSV trace file (docs/model.md, with `opts.dialect`).
 pub(crate) fn read_trace_csv(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
     let bytes = crate::input_file::read_bytes(path)
@@ -262,7 +262,7 @@ impl Parser<'_> {
     }
 
     /// Decides which header column feeds which channel: map entries first, then the
-    /// SPEC names; rejects duplicates, bad unit suffixes and missing required columns.
+    /// standard names; rejects duplicates, bad unit suffixes and missing required columns.
     fn bind_columns(
         &self,
         names: &[String],

@@ -1,4 +1,4 @@
-//! The trace writer: the SPEC §4 simulated-trace layout, written atomically.
+//! The trace writer: the simulated-trace layout (docs/model.md), written atomically.
 
 use super::{Channel, Trace};
 use crate::error::InputError;

@@ -3,7 +3,7 @@
 //!
 //! - **Binding.** A `--map` entry names a signal by its full name (`group/channel`,
 //!   `struct/field`) or, when that is unique in the file, by its last part. Channels
-//!   without a map entry are found by their SPEC §4 column names (`position_mm`, ...).
+//!   without a map entry are found by their standard column names (`position_mm`, ...).
 //! - **Units.** A map entry's `:UNIT` must agree with the unit the file states; without
 //!   `:UNIT` the file's unit is used (SI when the file states none). A stated unit this
 //!   reader does not know is an error unless the map says what it is.
@@ -223,7 +223,7 @@ impl Assembler<'_> {
         )))
     }
 
-    /// A signal named by the SPEC §4 column name of `c` (`position_mm`), if exactly one.
+    /// A signal named by the standard column name of `c` (`position_mm`), if exactly one.
     fn by_spec_name(&self, c: Channel) -> Result<Option<(usize, Unit)>, InputError> {
         let mut hit: Option<(usize, Unit)> = None;
         for (i, s) in self.raw.signals.iter().enumerate() {
@@ -377,7 +377,7 @@ impl Assembler<'_> {
                     ));
                 }
                 // A DAQ rate of a whole number of hertz: sample k at k / rate, as a
-                // CSV logger writes it (SPEC §5), correctly rounded, rather than the
+                // CSV logger writes it (as `simulate` does), correctly rounded, rather than the
                 // accumulated rounding of k * increment.
                 let rate = (1.0 / step).round();
                 let v = if rate >= 1.0 && (rate * step - 1.0).abs() < 1e-12 {
@@ -452,7 +452,7 @@ enum FileUnit {
     Unknown,
 }
 
-/// Reads a file's unit text for channel `c`: SI and the SPEC §4 units under their usual
+/// Reads a file's unit text for channel `c`: SI and the trace CSV's units under their usual
 /// spellings (`m/s`, `bar(g)`, an empty or `-` unit for the relative throttle opening).
 fn parse_unit(c: Channel, text: Option<&str>) -> FileUnit {
     let Some(t) = text.map(str::trim) else {

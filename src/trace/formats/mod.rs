@@ -1,10 +1,10 @@
 //! Trace files as rigs record them: NI TDMS, ASAM MDF4 and MATLAB `.mat`, besides the CSV
-//! of SPEC §4.
+//! of the trace CSV (docs/model.md).
 //!
 //! Each binary reader only lists what the file holds, as named [`Signal`]s with their
 //! units, time bases and the file's metadata ([`RawFile`]); [`assemble`] (in
 //! `assemble.rs`) then turns that into a [`Trace`] by one set of rules for every format:
-//! channels by `--map` or by their SPEC names, units checked against the file's own unit
+//! channels by `--map` or by their standard names, units checked against the file's own unit
 //! properties, and channels on other time bases resampled onto the position's. So the
 //! three readers cannot drift apart in how they bind, convert or complain.
 //!
@@ -27,7 +27,7 @@ use std::path::Path;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
-    /// Delimited text (SPEC §4), with the [`super::Dialect`] options.
+    /// Delimited text (docs/model.md), with the [`super::Dialect`] options.
     Csv,
     /// NI TDMS (LabVIEW, NI DAQ loggers).
     Tdms,
