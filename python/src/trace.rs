@@ -217,6 +217,7 @@ pub fn read_options(rig: &pneuhyd::params::Rig, map: Option<&str>) -> PyResult<R
             Some(m) => ColumnMap::parse(m).map_err(|e| input_err(e.context("--map")))?,
             None => ColumnMap::empty(),
         },
+        ..ReadOptions::for_rig(rig)
     })
 }
 
