@@ -66,6 +66,10 @@ def test_every_rig_parameter_is_a_parameter_with_its_unit_and_the_rigs_value(fmu
     import tomllib
 
     values = tomllib.loads((root / RIG).read_text())
+    defaults = {p["name"]: p["default"] for p in pneuhyd.parameters()}
+    # The static friction of the Stribeck curve follows f_c when the rig does not give it
+    # (docs/effects.md): no Stribeck peak.
+    values.setdefault("f_s", values.get("f_c", defaults["f_c"]))
     for p in pneuhyd.parameters():
         v = by_name[p["name"]]
         assert v.causality == "parameter" and v.variability == "fixed", p["name"]

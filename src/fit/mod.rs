@@ -61,7 +61,7 @@ use crate::error::{Error, InputError};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::Trace;
-use problem::{Evaluator, Setup};
+use problem::Setup;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -84,14 +84,7 @@ pub fn fit(
     let (setup, mut warnings) = problem_setup(rig, traces, settings)?;
     let sims = AtomicU64::new(0);
     let x0 = setup.theta0();
-    // The start must be simulable: that failure is the user's to see, not a rejected trial.
-    Evaluator::new(&setup, &sims, progress)
-        .nominal(&x0)
-        .map_err(|e| {
-            Error::Input(InputError::new(format!(
-                "the start rig cannot be replayed: {e}"
-            )))
-        })?;
+    search::check_start(&setup, &x0, &sims, progress)?;
 
     let found = search::search(&setup, &x0, settings, &sims, progress)?;
     let win = found.winner();

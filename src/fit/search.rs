@@ -129,6 +129,24 @@ impl Search {
     }
 }
 
+/// Checks that the start `x0` can be simulated: that failure is the user's to see (a bad
+/// start rig or trace), not a trial point the solver rejects.
+pub(crate) fn check_start(
+    setup: &Setup,
+    x0: &DVector<f64>,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<(), Error> {
+    Evaluator::new(setup, sims, progress)
+        .nominal(x0)
+        .map(|_| ())
+        .map_err(|e| {
+            Error::Input(InputError::new(format!(
+                "the start rig cannot be replayed: {e}"
+            )))
+        })
+}
+
 /// Runs the search from the start `x0` (and `settings.multistart − 1` seeded points
 /// around it). Fails only when no start could be fitted at all.
 pub(crate) fn search(

@@ -24,7 +24,6 @@
 //! lowers `‖r‖²` by thousands. AICc is in the table for comparison.
 
 use super::outcome::{FitOutcome, SelectionRow};
-use super::problem::Evaluator;
 use super::settings::FitSettings;
 use super::whiteness::chi2_crit_1pct;
 use crate::error::{Error, InputError};
@@ -179,13 +178,7 @@ impl Fitted {
         let (setup, _) = super::problem_setup(rig, traces, settings)?;
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
-        Evaluator::new(&setup, &sims, progress)
-            .nominal(&x0)
-            .map_err(|e| {
-                Error::Input(InputError::new(format!(
-                    "the start rig cannot be replayed: {e}"
-                )))
-            })?;
+        super::search::check_start(&setup, &x0, &sims, progress)?;
         let found = super::search::search(&setup, &x0, settings, &sims, progress)?;
         let win = found.winner();
         let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
