@@ -1,4 +1,4 @@
-//! One printer of a [`Machine`]'s cycle for both languages: a [`Syntax`] says how ST or C
+//! One printer of a [`super::machine::Machine`]'s cycle for both languages: a [`Syntax`] says how ST or C
 //! spells literals, operators and control flow, and the caller says how a variable is
 //! named (C reaches the state through a pointer). [`super::st`] and [`super::c`] add
 //! only their declarations.

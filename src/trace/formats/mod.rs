@@ -1,9 +1,8 @@
-//! Trace files as rigs record them: NI TDMS, ASAM MDF4 and MATLAB `.mat`, besides the CSV
-//! of the trace CSV (docs/model.md).
+//! Trace files as rigs record them: NI TDMS, ASAM MDF4 and MATLAB `.mat`, besides the
+//! trace CSV (docs/model.md).
 //!
-//! Each binary reader only lists what the file holds, as named [`Signal`]s with their
-//! units, time bases and the file's metadata ([`RawFile`]); [`assemble`] (in
-//! `assemble.rs`) then turns that into a [`Trace`] by one set of rules for every format:
+//! Each binary reader only lists what the file holds, as named signals with their units,
+//! time bases and the file's metadata (a `RawFile`); `assemble` (in `assemble.rs`) then turns that into a [`Trace`] by one set of rules for every format:
 //! channels by `--map` or by their standard names, units checked against the file's own unit
 //! properties, and channels on other time bases resampled onto the position's. So the
 //! three readers cannot drift apart in how they bind, convert or complain.
