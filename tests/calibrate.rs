@@ -9,6 +9,9 @@
 //! cannot converge within the `--max-iters 10` budget the broken-batch test gives every
 //! group: a genuinely non-converging group.
 
+mod common;
+
+use common::tree;
 use pneuhyd::law::Law;
 use pneuhyd::params::Rig;
 use pneuhyd::record::sim_trace;
@@ -124,24 +127,6 @@ fn calibrate(dir: &Path, out: &Path, extra: &[&str]) -> Run {
         stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
         stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
     }
-}
-
-/// Every file under `dir` (relative path -> bytes).
-fn tree(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(base: &Path, d: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        for e in std::fs::read_dir(d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(base, &p, out);
-            } else {
-                let rel = p.strip_prefix(base).unwrap().display().to_string();
-                out.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 fn summary(out: &Path) -> Vec<BTreeMap<String, String>> {

@@ -9,10 +9,9 @@
 
 mod common;
 
-use common::{make_trace, runs, Rng};
+use common::{make_trace, runs, tree, Rng};
 use pneuhyd::params::Rig;
 use pneuhyd::trace::{format_trace, write_trace};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -31,24 +30,6 @@ fn run(args: &[&str]) -> (i32, String, String) {
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
-}
-
-/// Every file under `dir` (relative path -> bytes).
-fn tree(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(base: &Path, d: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        for e in std::fs::read_dir(d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(base, &p, out);
-            } else {
-                let rel = p.strip_prefix(base).unwrap().to_string_lossy().into_owned();
-                out.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 const TSV_MAP: &str = "time=Zeit,throttle=Ventil,position=Weg,p_h1=PH1,p_h2=PH2,p_p1=PP1,p_p2=PP2";
