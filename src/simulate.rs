@@ -10,9 +10,12 @@ use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
 
-/// Default relative tolerance. S1 and S2 meet 1 µm in position and 100 Pa in pressure
-/// against the tight reference already at 1e-4; 1e-5 keeps a tenfold margin (and the
-/// stop instant within about 3e-8 s) for rigs stiffer than the reference (BENCHMARKS.md).
+/// Default relative tolerance. Against a run at rtol 1e-11, S2 (3 s at 1 kHz) meets 1 µm
+/// in position everywhere from rtol 1e-4 on, but 100 Pa in pressure only from 2.5e-5:
+/// the largest pressure error is 642 Pa at 1e-4, 150 Pa at 5e-5, 101 Pa at 3e-5, 81 Pa at
+/// 2.5e-5 and 67 Pa at 2e-5 (2e-5 is the loosest of the usual 1-2-5 steps that meets
+/// both). 1e-5 gives 8.5e-9 m and 34 Pa, a margin of about three in pressure for rigs
+/// stiffer than the reference, with the stop instant within 2.3e-8 s (BENCHMARKS.md).
 pub const DEFAULT_RTOL: f64 = 1e-5;
 
 /// Integration settings.

@@ -37,7 +37,9 @@ use std::sync::{Arc, Mutex};
 /// Unit of the `y0` coordinates: θ = y0 / 1 mm.
 pub const Y0_UNIT: f64 = 1e-3;
 
-/// Finite-difference step in θ (a relative change of 1e-6 for log-scaled parameters).
+/// Finite-difference step in θ: a relative change of 1e-4 for a log-scaled parameter
+/// (θ = ln value, so the value moves by the factor e^1e-4), 1e-4 of its `scale` for the
+/// others, 1e-4 mm (0.1 µm) for a `y0`.
 pub const FD_STEP: f64 = 1e-4;
 
 /// A free rig parameter and its transform.
