@@ -27,6 +27,18 @@ pub trait System<const N: usize> {
     fn diagnose(&self, _x: &SVector<f64, N>) -> Option<String> {
         None
     }
+    /// Whether the system is at rest at `(t, x)` and stays there until the end of the
+    /// current piece (for the rig: throttle shut, load still, pressures settled). At rest
+    /// the step is no longer limited by [`Tolerances::h_max`], only by the error control
+    /// and the stop time, so a long wait after the lock costs a handful of steps.
+    fn at_rest(&self, _t: f64, _x: &SVector<f64, N>) -> bool {
+        false
+    }
+    /// Sets the components of an accepted state that are too small to mean anything to
+    /// exactly zero, so that no value decays into the subnormal range, where every
+    /// floating-point operation costs tens of times more. Called after every accepted
+    /// step; by default nothing is flushed.
+    fn flush(&self, _x: &mut SVector<f64, N>) {}
 }
 
 /// Work counters, reported with every simulation.
@@ -342,7 +354,12 @@ impl<const N: usize> Integrator<N> {
         let mut last_reject = false;
         while *t < t_stop {
             let remaining = t_stop - *t;
-            let mut h = self.h.min(self.tol.h_max).min(remaining);
+            let h_max = if sys.at_rest(*t, x) {
+                remaining
+            } else {
+                self.tol.h_max
+            };
+            let mut h = self.h.min(h_max).min(remaining);
             // Avoid a sliver step before the stop time.
             if h < remaining && h > 0.5 * remaining {
                 h = 0.5 * remaining;
@@ -395,6 +412,7 @@ impl<const N: usize> Integrator<N> {
                         out(&s);
                         *t = s.t1();
                         *x = s.x1;
+                        sys.flush(x);
                         self.h = h.max(1e-12);
                         return Ok(Advance::Event(k));
                     }
@@ -410,6 +428,7 @@ impl<const N: usize> Integrator<N> {
             out(&step);
             *t = if h == remaining { t_stop } else { step.t1() };
             *x = step.x1;
+            sys.flush(x);
             // Step-size prediction (Gustafsson's controller, as in RODAS).
             let e = err.max(1e-10);
             let mut fac = (SAFE * e.powf(-0.25)).clamp(FAC_MIN, FAC_MAX);

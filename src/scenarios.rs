@@ -7,7 +7,7 @@ use crate::simulate::{sample_times, Start};
 /// A named simulation setup on the reference rig.
 #[derive(Debug, Clone)]
 pub struct Scenario {
-    /// Short name (`S1`, `S2`).
+    /// Short name (`S1`, `S2`, `S2_60s`).
     pub name: &'static str,
     /// The rig.
     pub rig: Rig,
@@ -59,5 +59,15 @@ pub fn s2() -> Scenario {
         law: s2_law(),
         start: Start::new(0.02, 1),
         t_end: 3.0,
+    }
+}
+
+/// S2 run on to 60 s: the same positioning, then 57 s with the load locked at rest, the
+/// case of long `design` horizons and logs (rest detection, docs/model.md).
+pub fn s2_60s() -> Scenario {
+    Scenario {
+        name: "S2_60s",
+        t_end: 60.0,
+        ..s2()
     }
 }

@@ -132,6 +132,24 @@ impl Segment<'_> {
     }
 }
 
+/// Below this speed the load counts as still (1 pm/s: a micrometre in eleven days).
+pub const REST_SPEED: f64 = 1e-12;
+
+/// Below this rate every chamber pressure counts as settled (1 mPa/s: 0.06 Pa a minute,
+/// far below any sensor's resolution).
+pub const REST_PRESSURE_RATE: f64 = 1e-3;
+
+/// A state component whose magnitude falls below this fraction of its natural scale
+/// (stroke, 0.1 m/s, supply pressure: the scales of the absolute tolerances) after a step
+/// is set to exactly zero ([`System::flush`]).
+///
+/// Why: after the lock the load's velocity decays like `exp(-29 t)` towards an exact
+/// zero and reaches the subnormal range (below 2.2e-308) some 20 s later, where each
+/// simulated second cost 23 times more. At 1e-30 of its scale (1e-31 m/s for the
+/// velocity) a value lies 15 orders of magnitude or more below the absolute tolerance at
+/// any rtol above 1e-15, and some 275 orders above the subnormal range.
+pub const FLUSH_TO_ZERO: f64 = 1e-30;
+
 impl System<6> for Segment<'_> {
     #[inline]
     fn rhs(&self, t: f64, x: &State) -> State {
@@ -163,6 +181,34 @@ impl System<6> for Segment<'_> {
             "the chamber would reach vacuum"
         };
         Some(format!("{name} falls to {:.0} Pa: {hint}", x[i]))
+    }
+    /// At rest: the throttle stays shut to the end of the segment, the load moves slower
+    /// than [`REST_SPEED`] and no pressure changes faster than [`REST_PRESSURE_RATE`].
+    /// With the throttle shut the locked oil column holds the load, so nothing can start
+    /// it moving again within the segment (a leak or an unsettled chamber shows up as a
+    /// pressure rate and keeps the normal step limit).
+    ///
+    /// The check costs one right-hand side (not counted in [`Stats`]) and is only made
+    /// once the load is that slow with the throttle shut.
+    fn at_rest(&self, t: f64, x: &State) -> bool {
+        x[V].abs() < REST_SPEED && self.opening.shut() && {
+            let f = self.rhs(t, x);
+            // Nor would it reach REST_SPEED within a second.
+            f[V].abs() < REST_SPEED
+                && [PH1, PH2, PP1, PP2]
+                    .iter()
+                    .all(|&i| f[i].abs() < REST_PRESSURE_RATE)
+        }
+    }
+    #[inline]
+    fn flush(&self, x: &mut State) {
+        let r = &self.model.rig;
+        let scale = [r.stroke, 0.1, r.p_a, r.p_a, r.p_a, r.p_a];
+        for (v, s) in x.iter_mut().zip(scale) {
+            if v.abs() < FLUSH_TO_ZERO * s {
+                *v = 0.0;
+            }
+        }
     }
 }
 

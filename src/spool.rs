@@ -162,6 +162,18 @@ impl SpoolPiece {
         }
     }
 
+    /// Whether the opening is 0 over the whole piece: the command is constant at or below
+    /// 0 and the spool starts still between that command and its seat, so neither a lag
+    /// nor an overshoot can lift it.
+    pub fn shut(&self) -> bool {
+        self.b == 0.0
+            && self.a <= 0.0
+            && match self.spool {
+                Spool::Direct => true,
+                _ => self.start.du == 0.0 && self.start.u <= 0.0 && self.start.u >= self.a,
+            }
+    }
+
     /// The opening at `t`, held in [0, 1], and its rate (0 where it is held).
     #[inline]
     pub fn opening(&self, t: f64) -> (f64, f64) {

@@ -604,3 +604,40 @@ fn every_start_of_the_chambers_mirrors_between_the_valve_positions() {
         assert!(moved > 0.02, "{}: moved only {moved} m", chambers.name());
     }
 }
+
+/// S2 run on to 60 s: once locked at rest the integrator takes long steps (a handful
+/// for the 57 s after the lock instead of 20 a second), no sample holds a subnormal
+/// number, the first 3 s are S2's, and the whole run stays within 1 µm and
+/// 100 Pa of a tight run. A leak keeps the load creeping: no rest, and still accurate.
+#[test]
+fn long_rest_after_the_lock_takes_long_steps_and_no_subnormals() {
+    let sc = pneuhyd::scenarios::s2_60s();
+    let t = sc.times();
+    let short = run(&sc.rig, &sc.law, sc.start, &s2().times(), 1e-5);
+    let long = run(&sc.rig, &sc.law, sc.start, &t, 1e-5);
+    // The first 3 s: S2's trajectory (the steps differ only where the short run stops).
+    for (a, b) in long.samples.x.iter().zip(&short.samples.x) {
+        assert!((a[Y] - b[Y]).abs() < 1e-8, "{a:?} vs {b:?}");
+        for i in [PH1, PH2, PP1, PP2] {
+            assert!((a[i] - b[i]).abs() < 50.0, "{a:?} vs {b:?}");
+        }
+    }
+    let extra = long.stats.steps - short.stats.steps;
+    assert!(extra <= 20, "{extra} steps from 3 s to 60 s");
+    for x in &long.samples.x {
+        assert!(x.iter().all(|v| *v == 0.0 || v.is_normal()), "{x:?}");
+    }
+    let tight = run(&sc.rig, &sc.law, sc.start, &t, 1e-11);
+    assert!(max_diff(&long, &tight, Y) < 1e-6);
+    for i in [PH1, PH2, PP1, PP2] {
+        assert!(max_diff(&long, &tight, i) < 100.0, "{i}");
+    }
+    // With a leak the pressures equalise through it and the load creeps: never at rest.
+    let mut leaky = sc.rig;
+    leaky.g_leak = 1e-14;
+    let creep = run(&leaky, &sc.law, sc.start, &t, 1e-5);
+    let creep_tight = run(&leaky, &sc.law, sc.start, &t, 1e-11);
+    assert!(creep.stats.steps - short.stats.steps > 57 * 20 / 2);
+    assert!(max_diff(&creep, &creep_tight, Y) < 1e-6);
+    assert!((creep.final_state[Y] - long.final_state[Y]).abs() > 1e-5);
+}

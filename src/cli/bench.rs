@@ -46,14 +46,14 @@ pub fn run(a: BenchArgs) -> CmdResult {
         ..Default::default()
     };
     let mut rows = vec![];
-    for sc in [scenarios::s1(), scenarios::s2()] {
+    for sc in [scenarios::s1(), scenarios::s2(), scenarios::s2_60s()] {
         rows.push(time_scenario(&sc, &opts, a.repeat.max(1))?);
     }
     if a.json {
         say!("{}", serde_json::json!({ "scenarios": rows }));
     } else {
         say!(
-            "{:<4} {:>11} {:>9} {:>7} {:>6} {:>7}",
+            "{:<7} {:>11} {:>9} {:>7} {:>6} {:>7}",
             "",
             "median µs",
             "min µs",
@@ -63,7 +63,7 @@ pub fn run(a: BenchArgs) -> CmdResult {
         );
         for r in &rows {
             say!(
-                "{:<4} {:>11.1} {:>9.1} {:>7} {:>6} {:>7}",
+                "{:<7} {:>11.1} {:>9.1} {:>7} {:>6} {:>7}",
                 r.name,
                 r.median_us,
                 r.min_us,

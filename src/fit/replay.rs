@@ -335,6 +335,7 @@ fn frozen_piece(
                 emit(&s);
                 *t = if last { t_seg } else { s.t1() };
                 *x = s.x1;
+                seg.flush(x);
             }
             Ok(Advance::Reached)
         }
@@ -350,6 +351,7 @@ fn frozen_piece(
                 emit(&s);
                 *t = s.t1();
                 *x = s.x1;
+                seg.flush(x);
             }
             // Newton on the length of the last step: g_k(x(t + h)) = 0, iterated to
             // rounding level so that the landing time is a smooth function of the rig.
@@ -381,6 +383,7 @@ fn frozen_piece(
             emit(&s);
             *t = s.t1();
             *x = s.x1;
+            seg.flush(x);
             Ok(Advance::Event(k))
         }
     }
