@@ -119,9 +119,11 @@ static void reinit(void *mem, double t, N_Vector X, long *st, long *nf, long *nj
   CVodeReInit(mem, t, X);
 }
 
+static double T_END = 3.0; static int NS = 3000;
+
 static int cmp(const void *a, const void *b) { double x = *(double *)a, y = *(double *)b; return (x > y) - (x < y); }
 
-/* One run; fills out[3001*6] when non-null; returns steps etc. */
+/* One run to T_END; fills out[(NS+1)*6] when non-null; returns steps etc. */
 static void run(double rtol, double *out, long *steps, long *nrhs, long *njac) {
   SUNContext ctx; SUNContext_Create(NULL, &ctx);
   N_Vector X = N_VNew_Serial(6, ctx), AT = N_VNew_Serial(6, ctx);
@@ -140,11 +142,11 @@ static void run(double rtol, double *out, long *steps, long *nrhs, long *njac) {
   CVodeSetMaxNumSteps(mem, 1000000);
   CVodeRootInit(mem, 1, groot);
   CVodeSetStabLimDet(mem, SUNTRUE);
-  double kinks[8] = {TAR, TR, TF, 3.0}; int nk = 4, ki = 0;
+  double kinks[8] = {TAR, TR, TF, T_END}; int nk = 4, ki = 0;
   double t = 0.0; int k = 1;
   if (out) memcpy(out, x, 6 * sizeof(double));
   long st_total = 0, rhs_total = 0, jac_total = 0;
-  while (k <= 3000) {
+  while (k <= NS) {
     double tout = k * 1e-3;
     double tstop = kinks[ki];
     CVodeSetStopTime(mem, tstop);
@@ -155,12 +157,12 @@ static void run(double rtol, double *out, long *steps, long *nrhs, long *njac) {
       t_op = t;
       CVodeRootInit(mem, 0, NULL);
       /* new kinks: t_op + TC */
-      nk = 0; kinks[nk++] = t_op + TC; kinks[nk++] = 3.0; ki = 0;
+      nk = 0; kinks[nk++] = t_op + TC; kinks[nk++] = T_END; ki = 0;
       reinit(mem, t, X, &st_total, &rhs_total, &jac_total);
       continue;
     }
     if (flag == CV_TSTOP_RETURN || (t >= tstop)) {
-      if (tstop < 3.0) { ki++; reinit(mem, t, X, &st_total, &rhs_total, &jac_total); }
+      if (tstop < T_END) { ki++; reinit(mem, t, X, &st_total, &rhs_total, &jac_total); }
     }
     if (t >= tout - 1e-15) { if (out) memcpy(out + 6 * k, x, 6 * sizeof(double)); k++; }
   }
@@ -172,15 +174,16 @@ static void run(double rtol, double *out, long *steps, long *nrhs, long *njac) {
 }
 
 int main(int argc, char **argv) {
-  if (argc < 4) { fprintf(stderr, "usage: %s RTOL REPEAT OUT.csv\n", argv[0]); return 2; }
+  if (argc < 4) { fprintf(stderr, "usage: %s RTOL REPEAT OUT.csv [T_END]\n", argv[0]); return 2; }
   double rtol = atof(argv[1]); int rep = atoi(argv[2]);
+  if (argc > 4) { T_END = atof(argv[4]); NS = (int)(T_END * 1000.0 + 0.5); }
   double chi = CHI;
   double K = sqrt(chi / RG * pow(2.0 / (chi + 1.0), (chi + 1.0) / (chi - 1.0)));
   cvalve = K * SNP / sqrt(TA); cthr = SNH * sqrt(2.0 / RHO); rt = RG * TA;
   bcrit = pow(2.0 / (chi + 1.0), chi / (chi - 1.0)); e1 = 2.0 / chi; e2 = (chi + 1.0) / chi;
   ipsib = 1.0 / (pow(bcrit, e1) - pow(bcrit, e2));
   nlam = sqrt((pow(ZL, e1) - pow(ZL, e2)) * ipsib); slam = nlam / (1.0 - ZL);
-  static double out[3001 * 6];
+  double *out = malloc(sizeof(double) * 6 * (NS + 1));
   long steps, nrhs, njac;
   run(rtol, out, &steps, &nrhs, &njac);
   double first_top = t_op;
@@ -189,7 +192,7 @@ int main(int argc, char **argv) {
   qsort(us, rep, sizeof(double), cmp);
   FILE *f = fopen(argv[3], "w");
   fprintf(f, "time_s,position_m,velocity_m_s,p_h1_pa,p_h2_pa,p_p1_pa,p_p2_pa\n");
-  for (int k = 0; k <= 3000; k++) {
+  for (int k = 0; k <= NS; k++) {
     fprintf(f, "%.3f", k * 1e-3);
     for (int i = 0; i < 6; i++) fprintf(f, ",%.17g", out[6 * k + i]);
     fprintf(f, "\n");
