@@ -492,6 +492,159 @@ impl Model {
         (j, f_u)
     }
 
+    /// `∂f/∂p` at opening `u` and fixed state `x` for the rig parameter `name`, in natural
+    /// units (per N, per m³, ...): the parameter columns of the forward sensitivity
+    /// equations, next to the state Jacobian [`Model::jacobian`].
+    ///
+    /// `Some(0)` for the parameters that do not enter `f` at fixed `x` and `u`: `p_hc`
+    /// (only the initial balance), `spool_tau`, `spool_wn`, `spool_zeta` (only the opening
+    /// `u(t)`) and `sensor_delay` (only the sampling); their sensitivities enter through the
+    /// initial state, the input and the sample times instead. `None` for `chi` and `z_lam`,
+    /// which reshape the valve's flow function and its constants: a caller differentiates
+    /// those columns by finite differences. `f_s` while it follows `f_c` is differentiated as
+    /// the breakaway force set apart from `f_c` (what changing it does).
+    pub fn rhs_param_derivative(
+        &self,
+        name: &str,
+        u: f64,
+        motion: Motion,
+        x: &State,
+    ) -> Option<State> {
+        let r = &self.rig;
+        let (y, v) = (x[Y], x[V]);
+        let (vh1, vh2, vp1, vp2) = self.volumes(y);
+        let c = r.stroke;
+        let dp = x[PH1] - x[PH2];
+        let (q, _, per_u) = self.oil_flow(u, dp);
+        let q_thr = u * per_u;
+        let (m1, dm1_da, _) = self.valve_flow(self.src1, x[PP1]);
+        let (m2, _, dm2_db) = self.valve_flow(x[PP2], self.sink2);
+        let (e1, _) = self.modulus(x[PH1]);
+        let (e2, _) = self.modulus(x[PH2]);
+        let sv = r.s_h * v;
+        let free = motion == Motion::Free;
+        let f = self.rhs(u, motion, x);
+        let mut d = State::zeros();
+        // Oil flow q changed by dq: the hydraulic rows.
+        let by_q = |d: &mut State, dq: f64| {
+            d[PH1] = -e1 / vh1 * dq;
+            d[PH2] = e2 / vh2 * dq;
+        };
+        // Effective moduli changed by (de1, de2).
+        let by_e = |d: &mut State, de1: f64, de2: f64| {
+            d[PH1] = de1 / vh1 * (sv - q);
+            d[PH2] = de2 / vh2 * (q - sv);
+        };
+        // Net force on the load changed by df (free motion only).
+        let by_force = |d: &mut State, df: f64| {
+            if free {
+                d[V] = df / r.m_r;
+            }
+        };
+        // The friction curve's parameter derivatives, from its definition in `friction`.
+        let th = (v / r.v_s).tanh();
+        let w = v / r.v_st;
+        let g = (-w * w).exp();
+        let f_s = r.static_friction();
+        let level = r.f_c + (f_s - r.f_c) * g;
+        // Air: g_a = a κ with κ = (p_ref / p)^(1/n) e_oil / (n p), E = e_oil / (1 + g_a).
+        let air = self.air.unwrap_or(EntrainedAir::for_rig(0.0, r));
+        let kappa = |p: f64| (air.p_ref / p).powf(1.0 / air.n) * r.e_oil / (air.n * p);
+        let de_da = |p: f64| {
+            let k = kappa(p);
+            -r.e_oil * k / (1.0 + air.fraction * k).powi(2)
+        };
+        match name {
+            "m_r" => by_force(&mut d, -f[V]),
+            "c_eta" => by_force(&mut d, -v),
+            "f_r" => by_force(&mut d, -1.0),
+            "f_c" => by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 }),
+            "f_s" => by_force(&mut d, -th * g),
+            "v_st" => by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st),
+            "v_s" => by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s)),
+            "v_h0" => {
+                d[PH1] = -f[PH1] / vh1;
+                d[PH2] = -f[PH2] / vh2;
+            }
+            "v_p0" => {
+                d[PP1] = -f[PP1] / vp1;
+                d[PP2] = -f[PP2] / vp2;
+            }
+            "stroke" => {
+                d[PH1] = -f[PH1] * r.s_h / vh1;
+                d[PP2] = -f[PP2] * r.s_p / vp2;
+            }
+            "s_h" => {
+                by_force(&mut d, -dp);
+                d[PH1] = e1 * (v / vh1 - (sv - q) * (c - y) / (vh1 * vh1));
+                d[PH2] = e2 * (-v / vh2 - (q - sv) * y / (vh2 * vh2));
+            }
+            "s_p" => {
+                by_force(&mut d, x[PP1] - x[PP2]);
+                d[PP1] = -f[PP1] * y / vp1 - r.chi / vp1 * x[PP1] * v;
+                d[PP2] = -f[PP2] * (c - y) / vp2 + r.chi / vp2 * x[PP2] * v;
+            }
+            "e_oil" => {
+                // E = e_oil / (1 + κ a e_oil/e_oil ...): dE/de_oil = 1 / (1 + g_a)^2.
+                let de = |p: f64| (1.0 + air.fraction * kappa(p)).powi(-2);
+                if self.air.is_some() {
+                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
+                } else {
+                    by_e(&mut d, 1.0, 1.0);
+                }
+            }
+            "air_fraction" => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
+            "g_leak" => by_q(&mut d, dp),
+            "s_nh" => by_q(
+                &mut d,
+                u * (2.0 / r.rho).sqrt()
+                    * dp
+                    * (dp * dp + r.dp_lam * r.dp_lam).sqrt().sqrt().recip(),
+            ),
+            "rho" => by_q(&mut d, -q_thr / (2.0 * r.rho)),
+            "dp_lam" => by_q(
+                &mut d,
+                -q_thr * r.dp_lam / (2.0 * (dp * dp + r.dp_lam * r.dp_lam)),
+            ),
+            "s_np" => {
+                d[PP1] = r.chi / vp1 * m1 * self.rt / r.s_np;
+                d[PP2] = -r.chi / vp2 * m2 * self.rt / r.s_np;
+            }
+            // m rt ∝ sqrt(T_a) and ∝ sqrt(R) (K ∝ R^-1/2, the valve ∝ T_a^-1/2, rt ∝ R T_a).
+            "t_a_k" | "r_gas" => {
+                let p = if name == "t_a_k" { r.t_a_k } else { r.r_gas };
+                d[PP1] = r.chi / vp1 * m1 * self.rt / (2.0 * p);
+                d[PP2] = -r.chi / vp2 * m2 * self.rt / (2.0 * p);
+            }
+            "p_a" | "p_0" => {
+                // The valve's upstream of P1 and downstream of P2 are p_a or p_0 by the valve
+                // position; p_0 is also the reference pressure of the entrained air.
+                let (up1, down2) = if self.valve > 0 {
+                    ("p_a", "p_0")
+                } else {
+                    ("p_0", "p_a")
+                };
+                if name == up1 {
+                    d[PP1] = r.chi / vp1 * self.rt * dm1_da;
+                }
+                if name == down2 {
+                    d[PP2] = -r.chi / vp2 * self.rt * dm2_db;
+                }
+                if name == "p_0" && self.air.is_some() {
+                    // g_a ∝ p_ref^(1/n): dE/dp_ref = -E g_a / (n p_ref (1 + g_a)).
+                    let de = |p: f64| {
+                        let ga = air.fraction * kappa(p);
+                        -r.e_oil * ga / ((1.0 + ga).powi(2) * air.n * air.p_ref)
+                    };
+                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
+                }
+            }
+            "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => {}
+            _ => return None,
+        }
+        Some(d)
+    }
+
     /// Initial state (docs/model.md): valve switched, throttle closed, chambers settled.
     pub fn initial_state(&self, y0: f64) -> State {
         self.initial_state_with(y0, Chambers::Settled)
@@ -667,6 +820,63 @@ mod tests {
             rig.g_leak = 3e-13;
             assert_jacobian_matches_finite_differences(&Model::new(rig, valve));
         }
+    }
+
+    /// Every rig parameter's `∂f/∂p` against central differences of the right-hand side,
+    /// with and without the effects, both valves, free and held, three openings; `chi`
+    /// and `z_lam` are the documented finite-difference fallbacks.
+    #[test]
+    fn parameter_derivatives_match_finite_differences() {
+        let mut effects = Rig::reference();
+        effects.f_c = 15.0;
+        effects.f_s = Some(40.0);
+        effects.v_st = 0.02;
+        effects.air_fraction = 0.002;
+        effects.g_leak = 3e-13;
+        let mut coulomb = Rig::reference();
+        coulomb.f_c = 15.0;
+        let mut fallbacks = vec![];
+        for base in [Rig::reference(), coulomb, effects] {
+            for valve in [1i8, -1] {
+                let m = Model::new(base, valve);
+                for info in crate::params::PARAMS {
+                    let name = info.name;
+                    let value = base.get(name).unwrap();
+                    let h = 1e-6 * value.abs().max(info.scale);
+                    let at = |dv: f64| {
+                        let mut r = base;
+                        *r.get_mut(name).unwrap() = value + dv;
+                        Model::new(r, valve)
+                    };
+                    let (mp, mm) = (at(h), at(-h));
+                    for x in sample_states() {
+                        for motion in [Motion::Free, Motion::AtTop] {
+                            for &u in &[0.0, 0.37, 1.0] {
+                                let Some(d) = m.rhs_param_derivative(name, u, motion, &x) else {
+                                    fallbacks.push(name);
+                                    continue;
+                                };
+                                let fd =
+                                    (mp.rhs(u, motion, &x) - mm.rhs(u, motion, &x)) / (2.0 * h);
+                                let f = m.rhs(u, motion, &x);
+                                let scale = value.abs().max(info.scale);
+                                for i in 0..6 {
+                                    let (got, want) = (d[i] * scale, fd[i] * scale);
+                                    let tol = 1e-6 * want.abs() + 1e-7 * f[i].abs() + 1e-12;
+                                    assert!(
+                                        (got - want).abs() <= tol,
+                                        "{name} valve {valve} {motion:?} u {u} row {i}: {got:e} vs fd {want:e}, x {x:?}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        fallbacks.sort();
+        fallbacks.dedup();
+        assert_eq!(fallbacks, ["chi", "z_lam"]);
     }
 
     #[test]
