@@ -212,7 +212,7 @@ fn profile_with_trigger_stops_the_load() {
 }
 
 #[test]
-fn bench_json_has_both_scenarios() {
+fn bench_json_has_every_scenario() {
     let o = bin()
         .args(["bench", "--json", "--repeat", "3"])
         .output()
@@ -225,7 +225,10 @@ fn bench_json_has_both_scenarios() {
         .iter()
         .map(|s| s["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["S1", "S2"]);
+    assert_eq!(names, ["S1", "S2", "S2_60s"]);
+    // S2_60s rests for 57 s after the lock: a handful of steps more than S2 (rest detection).
+    let steps = |i: usize| v["scenarios"][i]["steps"].as_u64().unwrap();
+    assert!(steps(2) > steps(1) && steps(2) < steps(1) + 30, "{v}");
     for s in v["scenarios"].as_array().unwrap() {
         assert!(
             s["median_us"].as_f64().unwrap() > 0.0
