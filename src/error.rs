@@ -5,8 +5,6 @@
 //! explained for users in `docs/exit-status.md`; every command takes its status from
 //! here, so the two cannot drift apart.
 
-use std::path::Path;
-
 /// The exit statuses of `pneuhyd` (docs/exit-status.md). One table for every command.
 pub mod exit {
     /// The work was done; every output was written.
@@ -22,35 +20,210 @@ pub mod exit {
     pub const BATCH_PROBLEMS: i32 = 3;
 }
 
-/// A problem with what the user gave us: a file, a flag, a parameter. Exit status 2.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{message}")]
-pub struct InputError {
-    /// One-line message naming the place and the problem.
-    pub message: String,
+/// Where in the user's input a problem is: the file, the line and column in it, and the
+/// key (parameter, metadata key, channel, column or setting name) it is about. Each part
+/// is optional: a flag has no file, a binary trace has channels but no lines.
+///
+/// Modelled on rust-csv's `Position`: code and tests read the place from here instead of
+/// searching the message. The message shows `file:line: ` in front (see
+/// [`InputError`]); the column and the key are named in words by the message itself
+/// (`column 'p_h1_bar'`, `parameter 'c_eta'`), which reads better than a bare number.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Place {
+    /// The file, as the message names it (the path as given, or a trace's source).
+    pub file: Option<String>,
+    /// The line in the file, from 1 (physical lines, metadata and skipped lines counted).
+    pub line: Option<usize>,
+    /// The column: in a table file (CSV, profile) the field, from 1.
+    pub column: Option<usize>,
+    /// The name the problem is about: a parameter, a metadata key, a column or channel
+    /// name, a table key.
+    pub key: Option<String>,
 }
 
+impl Place {
+    /// The place "in `file`".
+    pub fn file(file: impl Into<String>) -> Place {
+        Place {
+            file: Some(file.into()),
+            ..Place::default()
+        }
+    }
+
+    /// The place "line `line` of `file`".
+    pub fn line(file: impl Into<String>, line: usize) -> Place {
+        Place {
+            line: Some(line),
+            ..Place::file(file)
+        }
+    }
+
+    /// The place "the name `key`" (a parameter, metadata key, channel; no file yet).
+    pub fn key(key: impl Into<String>) -> Place {
+        Place {
+            key: Some(key.into()),
+            ..Place::default()
+        }
+    }
+
+    /// This place, at column (field) `column`.
+    pub fn with_column(self, column: usize) -> Place {
+        Place {
+            column: Some(column),
+            ..self
+        }
+    }
+
+    /// This place, about the name `key`.
+    pub fn with_key(self, key: impl Into<String>) -> Place {
+        Place {
+            key: Some(key.into()),
+            ..self
+        }
+    }
+
+    /// What the message shows in front of the problem: `file:line: `, `file: `,
+    /// `line N: ` or nothing.
+    fn prefix(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (&self.file, self.line) {
+            (Some(file), Some(line)) => write!(f, "{file}:{line}: "),
+            (Some(file), None) => write!(f, "{file}: "),
+            (None, Some(line)) => write!(f, "line {line}: "),
+            (None, None) => Ok(()),
+        }
+    }
+}
+
+/// A problem with what the user gave us: a file, a flag, a parameter. Exit status 2.
+///
+/// Shown as one line: the [`context`](InputError::context) labels, the place's
+/// `file:line: ` and what is wrong, e.g. `run1.csv:7: column 'time_s': 'x' is not a
+/// number`. The parts stay apart so that code and tests can ask where (`e.line()`)
+/// without parsing the text.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct InputError {
+    /// Where the problem is, if the reader knows (the innermost place: the profile
+    /// file's line, not the experiment file that names the profile). Boxed, as rust-csv
+    /// boxes its error, so that a `Result<_, InputError>` stays small on the happy path.
+    pub place: Option<Box<Place>>,
+    /// What is wrong, in words, without the place's `file:line: ` prefix.
+    pub what: String,
+    /// Outer labels the error was found within, outermost first: a flag (`--robust`)
+    /// or a file around the file of the place (an experiment around its profile).
+    pub context: Vec<String>,
+}
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for c in &self.context {
+            write!(f, "{c}: ")?;
+        }
+        if let Some(p) = &self.place {
+            p.prefix(f)?;
+        }
+        f.write_str(&self.what)
+    }
+}
+
+impl std::error::Error for InputError {}
+
 impl InputError {
-    /// A new input error with the given message.
-    pub fn new(message: impl Into<String>) -> Self {
+    /// A new input error with the given message and no place (the message names it).
+    pub fn new(what: impl Into<String>) -> Self {
         InputError {
-            message: message.into(),
+            what: what.into(),
+            ..InputError::default()
         }
     }
 
-    /// Prefixes the message with a file name (unless it already starts with it).
-    pub fn in_file(self, path: &Path) -> Self {
-        let p = path.display().to_string();
-        if self.message.starts_with(&p) {
-            self
+    /// An input error at `place`.
+    pub fn at(place: Place, what: impl Into<String>) -> Self {
+        InputError {
+            place: Some(Box::new(place)),
+            ..InputError::new(what)
+        }
+    }
+
+    /// An input error about the file `file` as a whole (`file: what`).
+    pub fn for_file(file: impl Into<String>, what: impl Into<String>) -> Self {
+        InputError::at(Place::file(file), what)
+    }
+
+    /// An input error at line `line` of `file` (`file:line: what`).
+    pub fn at_line(file: impl Into<String>, line: usize, what: impl Into<String>) -> Self {
+        InputError::at(Place::line(file, line), what)
+    }
+
+    /// An input error about the name `key` (a parameter, a metadata key, a channel);
+    /// the message names the key itself, [`InputError::in_file`] adds the file.
+    pub fn at_key(key: impl Into<String>, what: impl Into<String>) -> Self {
+        InputError::at(Place::key(key), what)
+    }
+
+    /// This error, at column (field) `column` of its place.
+    pub fn with_column(mut self, column: usize) -> Self {
+        self.place = Some(Box::new(self.place_or_default().with_column(column)));
+        self
+    }
+
+    /// This error, about the name `key`.
+    pub fn with_key(mut self, key: impl Into<String>) -> Self {
+        self.place = Some(Box::new(self.place_or_default().with_key(key)));
+        self
+    }
+
+    /// Places the error in the file `path` (a path, or a trace's source name): does
+    /// nothing if the message starts with it already, fills the place's file if it has
+    /// none, and otherwise (the place is in another file, or the error has a context) puts the
+    /// file in front as the outermost context.
+    pub fn in_file(mut self, path: impl AsRef<std::path::Path>) -> Self {
+        let p = path.as_ref().display().to_string();
+        // A message that starts with the file names it already (also one written as
+        // text by `InputError::new(format!("{file}: ..."))`).
+        if self.to_string().starts_with(&p) {
+            return self;
+        }
+        if self.context.is_empty() && self.file().is_none() {
+            let place = self.place_or_default();
+            self.place = Some(Box::new(Place {
+                file: Some(p),
+                ..place
+            }));
         } else {
-            InputError::new(format!("{p}: {}", self.message))
+            self.context.insert(0, p);
         }
+        self
     }
 
-    /// Prefixes the message with a context such as a flag or a table name.
-    pub fn context(self, what: &str) -> Self {
-        InputError::new(format!("{what}: {}", self.message))
+    /// Puts a context such as a flag or a table name in front (`what: message`).
+    pub fn context(mut self, what: &str) -> Self {
+        self.context.insert(0, what.to_string());
+        self
+    }
+
+    /// The place, taken out (an empty one if none).
+    fn place_or_default(&mut self) -> Place {
+        self.place.take().map(|p| *p).unwrap_or_default()
+    }
+
+    /// The file of the place, if known.
+    pub fn file(&self) -> Option<&str> {
+        self.place.as_ref()?.file.as_deref()
+    }
+
+    /// The line of the place, if known (from 1).
+    pub fn line(&self) -> Option<usize> {
+        self.place.as_ref()?.line
+    }
+
+    /// The column (field) of the place, if known (from 1).
+    pub fn column(&self) -> Option<usize> {
+        self.place.as_ref()?.column
+    }
+
+    /// The name the error is about, if known.
+    pub fn key(&self) -> Option<&str> {
+        self.place.as_ref()?.key.as_deref()
     }
 }
 
@@ -119,5 +292,63 @@ impl SimError {
     /// Whether the run failed before its first step (a non-physical initial state).
     pub fn at_start(&self) -> bool {
         matches!(self, SimError::NonPhysical { t, .. } if *t == 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn the_message_shows_the_place_in_front_and_the_parts_stay_apart() {
+        let e = InputError::at_line("run.csv", 7, "column 'time_s': 'x' is not a number")
+            .with_column(1)
+            .with_key("time_s");
+        assert_eq!(
+            e.to_string(),
+            "run.csv:7: column 'time_s': 'x' is not a number"
+        );
+        assert_eq!(
+            (e.file(), e.line(), e.column(), e.key()),
+            (Some("run.csv"), Some(7), Some(1), Some("time_s"))
+        );
+        assert_eq!(e.what, "column 'time_s': 'x' is not a number");
+        assert_eq!(InputError::for_file("a.toml", "x").to_string(), "a.toml: x");
+        assert_eq!(InputError::new("x").to_string(), "x");
+        // A key alone shows nothing in front: the message names the key in words.
+        let k = InputError::at_key("c_eta", "parameter 'c_eta' = -1: must be > 0");
+        assert_eq!(k.to_string(), "parameter 'c_eta' = -1: must be > 0");
+        assert_eq!(k.key(), Some("c_eta"));
+    }
+
+    #[test]
+    fn in_file_fills_the_place_once_and_nests_another_file_as_context() {
+        let k =
+            InputError::at_key("c_eta", "parameter 'c_eta': bad").in_file(Path::new("rig.toml"));
+        assert_eq!(k.to_string(), "rig.toml: parameter 'c_eta': bad");
+        assert_eq!((k.file(), k.key()), (Some("rig.toml"), Some("c_eta")));
+        // The same file again: unchanged (also for a message that spells the file).
+        assert_eq!(k.clone().in_file(Path::new("rig.toml")), k);
+        let text = InputError::new("rig.toml: bad");
+        assert_eq!(text.clone().in_file(Path::new("rig.toml")), text);
+        // The place lies in another file: that place stays, the outer file goes in front.
+        let inner = InputError::at_line("prof.csv", 3, "bad").in_file(Path::new("exp.toml"));
+        assert_eq!(inner.to_string(), "exp.toml: prof.csv:3: bad");
+        assert_eq!((inner.file(), inner.line()), (Some("prof.csv"), Some(3)));
+        // A context stays outside the file it was given in.
+        let c = InputError::at_key("f_c", "x").context("job file, [rig]");
+        assert_eq!(
+            c.clone().in_file(Path::new("job.toml")).to_string(),
+            "job.toml: job file, [rig]: x"
+        );
+        assert_eq!(
+            c.context("--robust").to_string(),
+            "--robust: job file, [rig]: x"
+        );
+        assert_eq!(
+            InputError::new("x").in_file(Path::new("a.csv")),
+            InputError::for_file("a.csv", "x")
+        );
     }
 }

@@ -37,22 +37,25 @@ impl Run {
     /// Checks the run against the rig (the start must lie on the stroke).
     pub fn validate(&self, rig: &Rig) -> Result<(), InputError> {
         if !(self.y0 >= 0.0 && self.y0 <= rig.stroke) {
-            return Err(InputError::new(format!(
-                "run: 'y0' = {} lies outside the stroke [0, {}]",
-                self.y0, rig.stroke
-            )));
+            return Err(InputError::at_key(
+                "y0",
+                format!(
+                    "run: 'y0' = {} lies outside the stroke [0, {}]",
+                    self.y0, rig.stroke
+                ),
+            ));
         }
         if !(self.t_end > 0.0 && self.t_end.is_finite()) {
-            return Err(InputError::new(format!(
-                "run: 't_end' = {} must be > 0",
-                self.t_end
-            )));
+            return Err(InputError::at_key(
+                "t_end",
+                format!("run: 't_end' = {} must be > 0", self.t_end),
+            ));
         }
         if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) {
-            return Err(InputError::new(format!(
-                "run: 'rate_hz' = {} must be > 0",
-                self.rate_hz
-            )));
+            return Err(InputError::at_key(
+                "rate_hz",
+                format!("run: 'rate_hz' = {} must be > 0", self.rate_hz),
+            ));
         }
         crate::limits::samples("run", self.t_end, self.rate_hz)?;
         Ok(())
@@ -85,10 +88,13 @@ impl<'a> Keys<'a> {
         let what = what.into();
         for k in table.keys() {
             if !allowed.contains(&k.as_str()) {
-                return Err(InputError::new(format!(
-                    "{what}: unknown key '{k}'{}",
-                    suggest(k, allowed.iter().copied())
-                )));
+                return Err(InputError::at_key(
+                    k.as_str(),
+                    format!(
+                        "{what}: unknown key '{k}'{}",
+                        suggest(k, allowed.iter().copied())
+                    ),
+                ));
             }
         }
         Ok(Keys { table, what })
@@ -99,17 +105,20 @@ impl<'a> Keys<'a> {
             None => Ok(None),
             Some(toml::Value::Float(f)) => Ok(Some(*f)),
             Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-            Some(v) => Err(InputError::new(format!(
-                "{}: '{key}' must be a number, found {}",
-                self.what,
-                v.type_str()
-            ))),
+            Some(v) => Err(InputError::at_key(
+                key,
+                format!(
+                    "{}: '{key}' must be a number, found {}",
+                    self.what,
+                    v.type_str()
+                ),
+            )),
         }
     }
 
     fn req(&self, key: &str) -> Result<f64, InputError> {
         self.opt(key)?
-            .ok_or_else(|| InputError::new(format!("{}: missing key '{key}'", self.what)))
+            .ok_or_else(|| InputError::at_key(key, format!("{}: missing key '{key}'", self.what)))
     }
 }
 
@@ -117,10 +126,10 @@ impl Experiment {
     /// Reads an experiment file; a profile path is resolved relative to it.
     pub fn from_file(path: &Path) -> Result<Experiment, InputError> {
         let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::new(format!(
-                "{}: cannot read experiment file: {e}",
-                path.display()
-            ))
+            InputError::for_file(
+                path.display().to_string(),
+                format!("cannot read experiment file: {e}"),
+            )
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
         Experiment::from_str_in(&text, base).map_err(|e| e.in_file(path))
@@ -134,25 +143,29 @@ impl Experiment {
         })?;
         for k in doc.keys() {
             if k != "law" && k != "run" {
-                return Err(InputError::new(format!(
-                    "unknown table '{k}'{} (an experiment has [law] and [run])",
-                    suggest(k, ["law", "run"].into_iter())
-                )));
+                return Err(InputError::at_key(
+                    k.as_str(),
+                    format!(
+                        "unknown table '{k}'{} (an experiment has [law] and [run])",
+                        suggest(k, ["law", "run"].into_iter())
+                    ),
+                ));
             }
         }
         let law_t = match doc.get("law") {
             Some(toml::Value::Table(t)) => t,
-            _ => return Err(InputError::new("missing [law] table")),
+            _ => return Err(InputError::at_key("law", "missing [law] table")),
         };
         let run_t = match doc.get("run") {
             Some(toml::Value::Table(t)) => t,
-            _ => return Err(InputError::new("missing [run] table")),
+            _ => return Err(InputError::at_key("run", "missing [run] table")),
         };
         let kind = match law_t.get("kind") {
             Some(toml::Value::String(s)) => s.as_str(),
-            Some(_) => return Err(InputError::new("law: 'kind' must be a string")),
+            Some(_) => return Err(InputError::at_key("kind", "law: 'kind' must be a string")),
             None => {
-                return Err(InputError::new(
+                return Err(InputError::at_key(
+                    "kind",
                     "law: missing key 'kind' (speed, positioning, profile or sequence)",
                 ))
             }
@@ -194,7 +207,8 @@ impl Experiment {
                 let file = match law_t.get("profile") {
                     Some(toml::Value::String(s)) => base.join(s),
                     _ => {
-                        return Err(InputError::new(
+                        return Err(InputError::at_key(
+                            "profile",
                             "law: a profile law needs profile = \"FILE.csv\"",
                         ))
                     }
@@ -219,13 +233,21 @@ impl Experiment {
                 let t_c = Keys::new(law_t, "law", &["kind", "step", "t_c"])?.opt("t_c")?;
                 let steps = match law_t.get("step") {
                     Some(toml::Value::Array(a)) => a,
-                    _ => return Err(InputError::new("law: a sequence needs [[law.step]] tables")),
+                    _ => {
+                        return Err(InputError::at_key(
+                            "step",
+                            "law: a sequence needs [[law.step]] tables",
+                        ))
+                    }
                 };
                 let mut out = vec![];
                 for (i, s) in steps.iter().enumerate() {
                     let what = format!("law.step {}", i + 1);
                     let toml::Value::Table(t) = s else {
-                        return Err(InputError::new(format!("{what}: must be a table")));
+                        return Err(InputError::at_key(
+                            "step",
+                            format!("{what}: must be a table"),
+                        ));
                     };
                     let k = Keys::new(t, what.clone(), &["at_t", "at_y", "u", "ramp"])?;
                     let trigger = match (k.opt("at_t")?, k.opt("at_y")?) {
@@ -246,13 +268,16 @@ impl Experiment {
                 Law::Sequence { steps: out, t_c }
             }
             other => {
-                return Err(InputError::new(format!(
-                    "law: unknown kind '{other}'{} (speed, positioning, profile or sequence)",
-                    suggest(
-                        other,
-                        ["speed", "positioning", "profile", "sequence"].into_iter()
-                    )
-                )))
+                return Err(InputError::at_key(
+                    "kind",
+                    format!(
+                        "law: unknown kind '{other}'{} (speed, positioning, profile or sequence)",
+                        suggest(
+                            other,
+                            ["speed", "positioning", "profile", "sequence"].into_iter()
+                        )
+                    ),
+                ))
             }
         };
         law.validate()?;
@@ -324,17 +349,20 @@ fn run_chambers(run_t: &toml::Table) -> Result<Chambers, InputError> {
     match run_t.get("chambers") {
         None => Ok(Chambers::Settled),
         Some(toml::Value::String(s)) => Chambers::from_name(s).ok_or_else(|| {
-            InputError::new(format!(
-                "run: 'chambers' = \"{}\" is not a start of the chambers{} ({})",
-                one_line(s),
-                suggest(s, Chambers::ALL.into_iter().map(Chambers::name)),
-                names()
-            ))
+            InputError::at_key(
+                "chambers",
+                format!(
+                    "run: 'chambers' = \"{}\" is not a start of the chambers{} ({})",
+                    one_line(s),
+                    suggest(s, Chambers::ALL.into_iter().map(Chambers::name)),
+                    names()
+                ),
+            )
         }),
-        Some(v) => Err(InputError::new(format!(
-            "run: 'chambers' = {v} must be a string ({})",
-            names()
-        ))),
+        Some(v) => Err(InputError::at_key(
+            "chambers",
+            format!("run: 'chambers' = {v} must be a string ({})", names()),
+        )),
     }
 }
 
@@ -343,9 +371,10 @@ fn run_valve(run_t: &toml::Table) -> Result<i8, InputError> {
         None => Ok(1),
         Some(toml::Value::Integer(1)) => Ok(1),
         Some(toml::Value::Integer(-1)) => Ok(-1),
-        Some(v) => Err(InputError::new(format!(
-            "run: 'valve' = {v} must be 1 (extend) or -1 (retract)"
-        ))),
+        Some(v) => Err(InputError::at_key(
+            "valve",
+            format!("run: 'valve' = {v} must be 1 (extend) or -1 (retract)"),
+        )),
     }
 }
 
@@ -390,11 +419,12 @@ impl Profile {
         let v = &self.meta[i].1;
         match v.parse::<f64>() {
             Ok(x) if x.is_finite() => Ok(Some(x)),
-            _ => Err(InputError::new(format!(
-                "{source}:{}: metadata '{key}' = '{}' is not a number",
+            _ => Err(InputError::at_line(
+                source,
                 self.meta_lines[i],
-                one_line(v)
-            ))),
+                format!("metadata '{key}' = '{}' is not a number", one_line(v)),
+            )
+            .with_key(key)),
         }
     }
 }
@@ -403,7 +433,10 @@ impl Profile {
 /// `time_ms`) and `throttle_u`, then knots. Errors name file, line and column.
 pub fn read_profile(path: &Path) -> Result<Profile, InputError> {
     let text = crate::input_file::read_text(path).map_err(|e| {
-        InputError::new(format!("{}: cannot read profile file: {e}", path.display()))
+        InputError::for_file(
+            path.display().to_string(),
+            format!("cannot read profile file: {e}"),
+        )
     })?;
     parse_profile(&text, &path.display().to_string())
 }
@@ -413,7 +446,11 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
     let mut meta = vec![];
     let mut meta_lines = vec![];
     let mut lines = text.lines().enumerate().peekable();
-    let err = |line: usize, msg: String| InputError::new(format!("{source}:{line}: {msg}"));
+    let err = |line: usize, msg: String| InputError::at_line(source, line, msg);
+    // An error at field `index` (from 0) of a line; the key is the column's name.
+    let err_at = |line: usize, index: usize, name: &str, msg: String| {
+        err(line, msg).with_column(index + 1).with_key(name)
+    };
     while let Some(&(no, l)) = lines.peek() {
         let l = l.trim();
         if let Some(rest) = l.strip_prefix('#') {
@@ -429,9 +466,10 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
         }
     }
     let Some((hl, header)) = lines.next() else {
-        return Err(InputError::new(format!(
-            "{source}: no header row (expected time_s,throttle_u)"
-        )));
+        return Err(InputError::for_file(
+            source,
+            "no header row (expected time_s,throttle_u)",
+        ));
     };
     let cols: Vec<&str> = header
         .trim_start_matches('\u{feff}')
@@ -443,12 +481,12 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
     } else if let Some(i) = cols.iter().position(|c| *c == "time_ms") {
         (i, 1e-3)
     } else {
-        return Err(err(hl + 1, "missing column 'time_s' (or 'time_ms')".into()));
+        return Err(err(hl + 1, "missing column 'time_s' (or 'time_ms')".into()).with_key("time_s"));
     };
     let ui = cols
         .iter()
         .position(|c| *c == "throttle_u")
-        .ok_or_else(|| err(hl + 1, "missing column 'throttle_u'".into()))?;
+        .ok_or_else(|| err(hl + 1, "missing column 'throttle_u'".into()).with_key("throttle_u"))?;
     let mut knots = vec![];
     for (i, l) in lines {
         if l.trim().is_empty() {
@@ -457,26 +495,40 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
         let f: Vec<&str> = l.split(',').map(|c| c.trim()).collect();
         let get = |idx: usize, name: &str| -> Result<f64, InputError> {
             let s = f.get(idx).copied().unwrap_or("");
-            let v: f64 = s
-                .parse()
-                .map_err(|_| err(i + 1, format!("column '{name}': '{s}' is not a number")))?;
+            let v: f64 = s.parse().map_err(|_| {
+                err_at(
+                    i + 1,
+                    idx,
+                    name,
+                    format!("column '{name}': '{s}' is not a number"),
+                )
+            })?;
             if !v.is_finite() {
-                return Err(err(i + 1, format!("column '{name}': '{s}' is not finite")));
+                return Err(err_at(
+                    i + 1,
+                    idx,
+                    name,
+                    format!("column '{name}': '{s}' is not finite"),
+                ));
             }
             Ok(v)
         };
         let t = get(ti, cols[ti])? * scale;
         let u = get(ui, "throttle_u")?;
         if !(0.0..=1.0).contains(&u) {
-            return Err(err(
+            return Err(err_at(
                 i + 1,
+                ui,
+                "throttle_u",
                 format!("column 'throttle_u': {u} is outside [0, 1]"),
             ));
         }
         if let Some(&(tp, _)) = knots.last() {
             if t < tp {
-                return Err(err(
+                return Err(err_at(
                     i + 1,
+                    ti,
+                    cols[ti],
                     format!(
                         "column '{}': time {t} goes backwards (previous {tp})",
                         cols[ti]
@@ -487,9 +539,7 @@ pub fn parse_profile(text: &str, source: &str) -> Result<Profile, InputError> {
         knots.push((t, u));
     }
     if knots.is_empty() {
-        return Err(InputError::new(format!(
-            "{source}: the profile has no knots"
-        )));
+        return Err(InputError::for_file(source, "the profile has no knots"));
     }
     Ok(Profile {
         knots,
@@ -606,7 +656,7 @@ mod tests {
         assert_eq!(p.meta_f("y_trigger", "p.csv"), Ok(Some(0.1)));
         // D3: a typo in a number is an error naming the line, not a dropped stop.
         let p = parse_profile("# y_trigger = 0.13O\ntime_s,throttle_u\n0,0\n", "p.csv").unwrap();
-        let e = p.meta_f("y_trigger", "p.csv").unwrap_err().message;
+        let e = p.meta_f("y_trigger", "p.csv").unwrap_err().to_string();
         assert_eq!(e, "p.csv:1: metadata 'y_trigger' = '0.13O' is not a number");
     }
 }

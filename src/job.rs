@@ -118,15 +118,17 @@ pub struct FitJob {
 
 /// Reads a job file: TOML of type `T`, its relative paths resolved against its folder.
 pub fn load<T: serde::de::DeserializeOwned + Resolve>(path: &Path) -> Result<T, InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        InputError::new(format!("{}: cannot read the job file: {e}", path.display()))
+    let text = crate::input_file::read_text(path).map_err(|e| {
+        InputError::for_file(
+            path.display().to_string(),
+            format!("cannot read the job file: {e}"),
+        )
     })?;
     let mut job: T = toml::from_str(&text).map_err(|e| {
-        InputError::new(format!(
-            "{}: {}",
-            path.display(),
-            crate::params::one_line(&e.to_string())
-        ))
+        InputError::for_file(
+            path.display().to_string(),
+            crate::params::one_line(&e.to_string()),
+        )
     })?;
     let base = path.parent().unwrap_or(Path::new(""));
     job.resolve(base);
@@ -243,14 +245,13 @@ mod tests {
         std::fs::write(&p, "free = [\"c_eta\"]\nmultistarts = 2\n").unwrap();
         let e = load::<CalibrateJob>(&p).unwrap_err();
         assert!(
-            e.message.contains("job.toml") && e.message.contains("multistarts"),
-            "{}",
-            e.message
+            e.to_string().contains("job.toml") && e.to_string().contains("multistarts"),
+            "{e}"
         );
         std::fs::write(&p, "rtol = \"small\"\n").unwrap();
         assert!(load::<CalibrateJob>(&p)
             .unwrap_err()
-            .message
+            .to_string()
             .contains("rtol"));
         std::fs::write(&p, "dir = \"traces\"\n[input]\ngroup_by = \"folder\"\n").unwrap();
         let j = load::<CalibrateJob>(&p).unwrap();

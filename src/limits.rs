@@ -151,13 +151,16 @@ mod tests {
     fn counts_and_samples_are_refused_above_their_limit_with_the_flag_named() {
         assert_eq!(count("--jobs", 8, MAX_JOBS), Ok(8));
         let e = count("--jobs", 100_000, MAX_JOBS).unwrap_err();
-        assert!(e.message.starts_with("--jobs 100000: at most 256"), "{e}");
+        assert!(
+            e.to_string().starts_with("--jobs 100000: at most 256"),
+            "{e}"
+        );
         assert_eq!(samples("run", 3.0, 1000.0), Ok(3001));
         assert!(samples("run", 1e9, 1000.0).is_err());
         assert!(samples("run", f64::INFINITY, 1.0).is_err());
         assert!(fit_size(500_000, 3).is_ok());
         let e = fit_size(500_001, 3).unwrap_err();
-        assert!(e.message.contains("at most 500000 samples"), "{e}");
+        assert!(e.to_string().contains("at most 500000 samples"), "{e}");
         assert!(fit_size(usize::MAX, usize::MAX).is_err());
         let trace = |time: Vec<f64>| crate::trace::Trace {
             source: "t.csv".into(),
@@ -167,11 +170,11 @@ mod tests {
         assert!(replay_span(&trace((0..2000).map(|k| k as f64 * 1e-3).collect())).is_ok());
         let e = replay_span(&trace(vec![0.0, 0.01, 20000.0])).unwrap_err();
         assert!(
-            e.message
+            e.to_string()
                 .contains("a gap of 1.999999e4 s between samples 2 and 3"),
             "{e}"
         );
         let e = replay_span(&trace((0..20).map(|k| k as f64 * 100.0).collect())).unwrap_err();
-        assert!(e.message.contains("spans 1.900000e3 s"), "{e}");
+        assert!(e.to_string().contains("spans 1.900000e3 s"), "{e}");
     }
 }

@@ -281,19 +281,22 @@ impl Rig {
     /// Information about a parameter, or an error that suggests the nearest valid name.
     pub fn info(name: &str) -> Result<&'static ParamInfo, InputError> {
         PARAMS.iter().find(|p| p.name == name).ok_or_else(|| {
-            InputError::new(format!(
-                "unknown parameter '{name}'{}",
-                suggest(name, PARAMS.iter().map(|p| p.name))
-            ))
+            InputError::at_key(
+                name,
+                format!(
+                    "unknown parameter '{name}'{}",
+                    suggest(name, PARAMS.iter().map(|p| p.name))
+                ),
+            )
         })
     }
 
     /// Sets a parameter by name after checking its rule.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), InputError> {
         let info = Rig::info(name)?;
-        info.rule
-            .check(value)
-            .map_err(|why| InputError::new(format!("parameter '{name}' = {value}: {why}")))?;
+        info.rule.check(value).map_err(|why| {
+            InputError::at_key(name, format!("parameter '{name}' = {value}: {why}"))
+        })?;
         *self.get_mut(name).expect("name from table") = value;
         Ok(())
     }
@@ -302,22 +305,28 @@ impl Rig {
     pub fn validate(&self) -> Result<(), InputError> {
         for p in PARAMS {
             let v = self.get(p.name).expect("name from table");
-            p.rule
-                .check(v)
-                .map_err(|why| InputError::new(format!("parameter '{}' = {v}: {why}", p.name)))?;
+            p.rule.check(v).map_err(|why| {
+                InputError::at_key(p.name, format!("parameter '{}' = {v}: {why}", p.name))
+            })?;
         }
         if self.spool_tau > 0.0 && self.spool_wn > 0.0 {
-            return Err(InputError::new(format!(
-                "parameters 'spool_tau' = {} and 'spool_wn' = {}: a spool is first-order \
-                 (spool_tau) or second-order (spool_wn, spool_zeta), not both",
-                self.spool_tau, self.spool_wn
-            )));
+            return Err(InputError::at_key(
+                "spool_wn",
+                format!(
+                    "parameters 'spool_tau' = {} and 'spool_wn' = {}: a spool is first-order \
+                     (spool_tau) or second-order (spool_wn, spool_zeta), not both",
+                    self.spool_tau, self.spool_wn
+                ),
+            ));
         }
         if self.p_a <= self.p_0 {
-            return Err(InputError::new(format!(
-                "parameter 'p_a' = {} must exceed 'p_0' = {} (the supply drives the load)",
-                self.p_a, self.p_0
-            )));
+            return Err(InputError::at_key(
+                "p_a",
+                format!(
+                    "parameter 'p_a' = {} must exceed 'p_0' = {} (the supply drives the load)",
+                    self.p_a, self.p_0
+                ),
+            ));
         }
         Ok(())
     }
@@ -326,7 +335,10 @@ impl Rig {
     /// names it does not give keep the reference values.
     pub fn from_toml_file(path: &Path) -> Result<Rig, InputError> {
         let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::new(format!("{}: cannot read rig file: {e}", path.display()))
+            InputError::for_file(
+                path.display().to_string(),
+                format!("cannot read rig file: {e}"),
+            )
         })?;
         Rig::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
@@ -348,10 +360,13 @@ impl Rig {
                 other => {
                     // Validate the name first so an unknown key is reported as such.
                     Rig::info(key)?;
-                    return Err(InputError::new(format!(
-                        "parameter '{key}': expected a number, found {}",
-                        other.type_str()
-                    )));
+                    return Err(InputError::at_key(
+                        key.as_str(),
+                        format!(
+                            "parameter '{key}': expected a number, found {}",
+                            other.type_str()
+                        ),
+                    ));
                 }
             };
             rig.set(key, v)?;
@@ -370,7 +385,10 @@ impl Rig {
             let name = name.trim();
             Rig::info(name).map_err(|e| e.context("--set"))?;
             let v: f64 = value.trim().parse().map_err(|_| {
-                InputError::new(format!("--set {name}: '{}' is not a number", value.trim()))
+                InputError::at_key(
+                    name,
+                    format!("--set {name}: '{}' is not a number", value.trim()),
+                )
             })?;
             self.set(name, v).map_err(|e| e.context("--set"))?;
         }

@@ -401,7 +401,7 @@ fn profile_likelihood_interval() {
 
 fn input_error(r: Result<FitOutcome, Error>) -> String {
     match r {
-        Err(Error::Input(e)) => e.message,
+        Err(Error::Input(e)) => e.to_string(),
         Err(e) => panic!("not an input error: {e}"),
         Ok(_) => panic!("accepted bad input"),
     }

@@ -367,7 +367,7 @@ fn fuzz_trace_reader_and_fit_entry_point() {
             pneuhyd::trace::parse_trace(&text, file, &Default::default()).map(|_| ())
         });
         match r {
-            Ok(Err(e)) if e.message.contains('\n') => Err(format!("multi-line: {e}")),
+            Ok(Err(e)) if e.to_string().contains('\n') => Err(format!("multi-line: {e}")),
             Ok(_) => Ok(()),
             Err(_) => Err("parse_trace panicked".into()),
         }

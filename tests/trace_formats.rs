@@ -145,7 +145,7 @@ fn units_are_checked_against_the_files_own() {
         &opts("position=Rig T/Position:m,throttle=Rig T/Command"),
     )
     .unwrap_err();
-    let m = e.message;
+    let m = e.to_string();
     assert!(
         m.contains("twin_waveform.tdms: channel 'position' ('Rig T/Position')"),
         "{m}"
@@ -166,11 +166,7 @@ fn units_are_checked_against_the_files_own() {
     );
     // An ambiguous short name (both groups have a 'time' channel) asks for group/channel.
     let e = read_trace(&data("twin.mf4"), &opts("position=slow/pos,time=time")).unwrap_err();
-    assert!(
-        e.message.contains("name it as group/channel"),
-        "{}",
-        e.message
-    );
+    assert!(e.to_string().contains("name it as group/channel"), "{e}");
 }
 
 /// The CSV twin that holds the values each fixture stores, in its units (mm, bar): the
@@ -242,7 +238,7 @@ fn bad_files_name_the_file_and_the_channel() {
     ];
     for (name, map, channel, why) in cases {
         let e = read_trace(&data(name), &opts(map)).unwrap_err();
-        let m = &e.message;
+        let m = &e.to_string();
         assert!(!m.contains('\n'), "{m}");
         assert!(m.contains(&format!("{name}: ")), "{m}");
         assert!(m.contains(channel), "{m}");
@@ -270,11 +266,7 @@ fn damaged_copies_never_panic() {
             let r = std::panic::catch_unwind(|| read_trace(&p, &opts(map)));
             let r = r.unwrap_or_else(|_| panic!("{name} cut at {cut}: panic"));
             if let Err(e) = r {
-                assert!(
-                    !e.message.contains('\n'),
-                    "{name} cut at {cut}: {}",
-                    e.message
-                );
+                assert!(!e.to_string().contains('\n'), "{name} cut at {cut}: {e}");
             }
         }
         let mut seed = 0x5eed_u64;

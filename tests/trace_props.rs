@@ -103,8 +103,8 @@ fn check(r: Result<Trace, pneuhyd::error::InputError>) {
             );
         }
         Err(e) => {
-            assert!(e.message.starts_with("fuzz.csv"), "{}", e.message);
-            assert!(!e.message.contains('\n'), "{}", e.message);
+            assert!(e.to_string().starts_with("fuzz.csv"), "{e}");
+            assert!(!e.to_string().contains('\n'), "{e}");
         }
     }
 }
@@ -176,7 +176,7 @@ proptest! {
     fn format_then_parse_round_trips_exactly(t in trace()) {
         let text = format_trace(&t);
         let back = parse_trace(&text, "prop.csv", &ReadOptions::default())
-            .map_err(|e| TestCaseError::fail(format!("{}\n{text}", e.message)))?;
+            .map_err(|e| TestCaseError::fail(format!("{e}\n{text}")))?;
         prop_assert_eq!(&back.meta, &t.meta);
         prop_assert_eq!(bits(&back), bits(&t));
         prop_assert_eq!(back, t);
@@ -216,9 +216,9 @@ proptest! {
     fn write_then_read_round_trips_exactly(t in trace()) {
         let dir = tempfile::tempdir().map_err(|e| TestCaseError::fail(e.to_string()))?;
         let path = dir.path().join("trace.csv");
-        write_trace(&path, &t).map_err(|e| TestCaseError::fail(e.message))?;
+        write_trace(&path, &t).map_err(|e| TestCaseError::fail(e.to_string()))?;
         let mut back = read_trace(&path, &ReadOptions::default())
-            .map_err(|e| TestCaseError::fail(e.message))?;
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
         prop_assert_eq!(&back.source, &path.display().to_string());
         back.source = t.source.clone();
         prop_assert_eq!(bits(&back), bits(&t));

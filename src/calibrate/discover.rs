@@ -56,13 +56,16 @@ pub fn discover_matching(
     matcher: &Matcher,
 ) -> Result<Vec<Found>, InputError> {
     let meta = std::fs::metadata(dir).map_err(|e| {
-        InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+        InputError::for_file(
+            dir.display().to_string(),
+            format!("cannot read the directory: {e}"),
+        )
     })?;
     if !meta.is_dir() {
-        return Err(InputError::new(format!(
-            "{}: not a directory (calibrate takes the directory that holds the traces)",
-            dir.display()
-        )));
+        return Err(InputError::for_file(
+            dir.display().to_string(),
+            "not a directory (calibrate takes the directory that holds the traces)",
+        ));
     }
     // An exclusion that does not exist (yet) excludes nothing.
     let exclude = exclude.and_then(|p| p.canonicalize().ok());
@@ -131,11 +134,17 @@ fn walk(
         }
     }
     let entries = std::fs::read_dir(dir).map_err(|e| {
-        InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+        InputError::for_file(
+            dir.display().to_string(),
+            format!("cannot read the directory: {e}"),
+        )
     })?;
     for entry in entries {
         let entry = entry.map_err(|e| {
-            InputError::new(format!("{}: cannot read the directory: {e}", dir.display()))
+            InputError::for_file(
+                dir.display().to_string(),
+                format!("cannot read the directory: {e}"),
+            )
         })?;
         let os_name = entry.file_name();
         let name = name_text(&os_name);
@@ -148,9 +157,9 @@ fn walk(
         } else {
             format!("{prefix}/{name}")
         };
-        let ft = entry
-            .file_type()
-            .map_err(|e| InputError::new(format!("{}: cannot stat: {e}", path.display())))?;
+        let ft = entry.file_type().map_err(|e| {
+            InputError::for_file(path.display().to_string(), format!("cannot stat: {e}"))
+        })?;
         if ft.is_dir() {
             if path.join("batch.json").is_file() {
                 continue;

@@ -165,7 +165,7 @@ mod tests {
         assert!(bad
             .validate()
             .unwrap_err()
-            .message
+            .to_string()
             .starts_with("--pattern '[a'"));
         assert!(InputSettings::default().is_default());
         assert_eq!(GroupBy::parse("folder").unwrap(), GroupBy::Folder);

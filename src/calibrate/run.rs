@@ -114,7 +114,7 @@ pub fn run_groups(
     }
     results
         .into_iter()
-        .map(|r| r.map_err(|e| Error::Io(e.message)))
+        .map(|r| r.map_err(|e| Error::Io(e.to_string())))
         .collect()
 }
 
@@ -168,7 +168,7 @@ fn load(found: &Found) -> Loaded {
 fn parse(l: Loaded, read: &ReadOptions) -> (FileInput, Result<Trace, String>) {
     let trace = l.bytes.and_then(|bytes| {
         parse_bytes(&bytes, &l.path, &l.input.file, read)
-            .map_err(|e| e.message)
+            .map_err(|e| e.to_string())
             .and_then(|t| usable(&t).map(|()| t))
     });
     (l.input, trace)
@@ -191,9 +191,9 @@ fn usable(t: &Trace) -> Result<(), String> {
             t.source
         ));
     }
-    t.valve().map_err(|e| e.message)?;
-    t.meta_f64("y0").map_err(|e| e.message)?;
-    crate::limits::replay_span(t).map_err(|e| e.message)?;
+    t.valve().map_err(|e| e.to_string())?;
+    t.meta_f64("y0").map_err(|e| e.to_string())?;
+    crate::limits::replay_span(t).map_err(|e| e.to_string())?;
     Ok(())
 }
 
@@ -275,7 +275,7 @@ fn run_group(
         let settings = ctx.settings.fit_settings();
         let samples: usize = good.iter().map(Trace::len).sum();
         let outcome = match crate::limits::fit_size(samples, settings.free.len()) {
-            Err(e) => Err(e.message),
+            Err(e) => Err(e.to_string()),
             Ok(()) => contained("fit", || fit_api::fit(&ctx.rig, &good, &settings, bar))
                 .map_err(|e| e.to_string()),
         };

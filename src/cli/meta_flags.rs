@@ -168,7 +168,7 @@ mod tests {
                 &paths,
             )
             .unwrap_err();
-            assert!(e.message.starts_with("--"), "{}", e.message);
+            assert!(e.to_string().starts_with("--"), "{e}");
         }
         assert!(parse(&[], &[], &[], &["novalue".into()], &paths).is_err());
     }

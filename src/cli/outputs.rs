@@ -257,8 +257,11 @@ mod tests {
         let link = d.path().join("L.csv");
         std::os::unix::fs::symlink(&t, &link).unwrap();
         let e = check_files(&[&t], &[out("--out", &t)]).unwrap_err();
-        assert!(e.message.starts_with("--out "), "{e}");
-        assert!(e.message.contains("refusing to overwrite an input"), "{e}");
+        assert!(e.to_string().starts_with("--out "), "{e}");
+        assert!(
+            e.to_string().contains("refusing to overwrite an input"),
+            "{e}"
+        );
         // Through a link, and through `..`.
         assert!(check_files(&[&t], &[out("--out", &link)]).is_err());
         let dotted = d.path().join("sub/../T.csv");
@@ -266,7 +269,7 @@ mod tests {
         assert!(check_files(&[&t], &[out("--plot", &dotted)]).is_err());
         let f = d.path().join("F.json");
         let e = check_files(&[&t], &[out("--out", &f), out("--plot", &f)]).unwrap_err();
-        assert!(e.message.contains("the same file as --out"), "{e}");
+        assert!(e.to_string().contains("the same file as --out"), "{e}");
         assert!(check_files(&[&t], &[out("--out", &f)]).is_ok());
         assert_eq!(std::fs::read(&t).unwrap(), b"x");
         assert!(!f.exists(), "the check writes nothing");
@@ -277,10 +280,10 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let long = d.path().join("x".repeat(256));
         let e = check_files(&[], &[out("--out", &long)]).unwrap_err();
-        assert!(e.message.contains("256 bytes"), "{e}");
+        assert!(e.to_string().contains("256 bytes"), "{e}");
         assert!(check_files(&[], &[out("--out", &d.path().join("x".repeat(255)))]).is_ok());
         let e = check_files(&[], &[out("--out", &d.path().join("no/f.csv"))]).unwrap_err();
-        assert!(e.message.contains("does not exist"), "{e}");
+        assert!(e.to_string().contains("does not exist"), "{e}");
     }
 
     #[test]
@@ -290,9 +293,9 @@ mod tests {
         std::fs::create_dir_all(data.join("A")).unwrap();
         std::fs::write(data.join("A/run1.csv"), "t").unwrap();
         let e = check_out_dir(out("--out", &data), &data).unwrap_err();
-        assert!(e.message.contains("is the input directory"), "{e}");
+        assert!(e.to_string().contains("is the input directory"), "{e}");
         let e = check_out_dir(out("--out", &data.join("A")), &data).unwrap_err();
-        assert!(e.message.contains("holds the trace"), "{e}");
+        assert!(e.to_string().contains("holds the trace"), "{e}");
         // A directory of outputs inside DIR is fine: the search skips it.
         std::fs::create_dir_all(data.join("fits")).unwrap();
         std::fs::write(data.join("fits/summary.csv"), "file").unwrap();

@@ -141,6 +141,6 @@ mod tests {
     #[test]
     fn wrong_types_are_an_error() {
         let e = parse_fit_json(r#"{"params": {"c_eta": {"value": "abc"}}}"#).unwrap_err();
-        assert!(e.message.starts_with("not a FIT.json"), "{e}");
+        assert!(e.to_string().starts_with("not a FIT.json"), "{e}");
     }
 }

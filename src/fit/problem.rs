@@ -614,7 +614,7 @@ impl<'a> Evaluator<'a> {
             }
         }
         let s = self.setup;
-        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.message))?;
+        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
         let runs: Vec<_> = s
             .traces
             .par_iter()
@@ -691,7 +691,9 @@ impl<'a> Evaluator<'a> {
                 let mut tp = th.clone();
                 tp[i] += h;
                 let td = &s.traces[k];
-                let rig = s.rig_at(&tp).map_err(|e| EvalError::Params(e.message))?;
+                let rig = s
+                    .rig_at(&tp)
+                    .map_err(|e| EvalError::Params(e.to_string()))?;
                 let y0 = s.y0_at(&tp, k);
                 let x = match td.input.run_frozen(&rig, y0, &nom.plans[k]) {
                     Ok(o) => o.x,

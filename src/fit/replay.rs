@@ -123,7 +123,7 @@ pub fn replay_with(
 ) -> Result<SimResult, SimError> {
     let input = ReplayInput::from_trace(trace).map_err(|e| SimError::NonPhysical {
         t: 0.0,
-        why: e.message,
+        why: e.to_string(),
     })?;
     simulate(
         rig,

@@ -309,7 +309,7 @@ pub fn select(
                 Ok(f) => round.push(f),
                 // A candidate whose start cannot be replayed is not a structure the data
                 // can have; a bad setting would have failed the base fit already.
-                Err(Error::Input(e)) if e.message.contains("cannot be replayed") => {}
+                Err(Error::Input(e)) if e.to_string().contains("cannot be replayed") => {}
                 Err(e) => return Err(e),
             }
         }

@@ -151,7 +151,7 @@ impl FitSettings {
             let name = name.trim();
             if !self.free.iter().any(|f| f.trim() == name) {
                 let why = match Rig::info(name) {
-                    Err(e) => e.message,
+                    Err(e) => e.to_string(),
                     Ok(_) => format!("'{name}' is not a free parameter (add it to --free)"),
                 };
                 return Err(SettingsError {

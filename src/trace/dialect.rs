@@ -155,7 +155,7 @@ mod tests {
         assert_eq!(Dialect::parse_delimiter("|").unwrap(), '|');
         for bad in ["", ";;", "a", "\"", "."] {
             let e = Dialect::parse_delimiter(bad).unwrap_err();
-            assert!(e.message.starts_with("--delimiter"), "{}", e.message);
+            assert!(e.to_string().starts_with("--delimiter"), "{e}");
         }
         assert_eq!(Dialect::parse_comment("%").unwrap(), '%');
         assert!(Dialect::parse_comment("#").is_err());
@@ -168,7 +168,7 @@ mod tests {
         assert!(d
             .validate()
             .unwrap_err()
-            .message
+            .to_string()
             .starts_with("--decimal-comma"));
         assert!(Dialect::parse_columns("a,,b").is_err());
         assert!(Dialect::default().is_default());

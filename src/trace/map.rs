@@ -46,7 +46,9 @@ impl ColumnMap {
             if entry.is_empty() {
                 continue;
             }
-            let fail = |why: String| InputError::new(format!("map entry '{}': {why}", show(entry)));
+            let fail = |why: String| {
+                InputError::at_key(entry, format!("map entry '{}': {why}", show(entry)))
+            };
             let Some((ch, rest)) = entry.split_once('=') else {
                 return Err(fail(
                     "expected CHANNEL=COLUMN[:UNIT], e.g. 'position=pos:mm'".into(),

@@ -367,12 +367,15 @@ impl Trace {
             None => Ok(None),
             Some(v) => match v.trim().parse::<f64>() {
                 Ok(x) if x.is_finite() => Ok(Some(x)),
-                _ => Err(InputError::new(format!(
-                    "{}: metadata '{}' = '{}' is not a finite number",
-                    self.source,
-                    show(key),
-                    show(v)
-                ))),
+                _ => Err(InputError::for_file(
+                    &*self.source,
+                    format!(
+                        "metadata '{}' = '{}' is not a finite number",
+                        show(key),
+                        show(v)
+                    ),
+                )
+                .with_key(key)),
             },
         }
     }
@@ -386,11 +389,14 @@ impl Trace {
         match v.trim().parse::<f64>() {
             Ok(1.0) => Ok(1),
             Ok(-1.0) => Ok(-1),
-            _ => Err(InputError::new(format!(
-                "{}: metadata 'valve' = '{}': expected 1 (extend) or -1 (retract)",
-                self.source,
-                show(v)
-            ))),
+            _ => Err(InputError::for_file(
+                &*self.source,
+                format!(
+                    "metadata 'valve' = '{}': expected 1 (extend) or -1 (retract)",
+                    show(v)
+                ),
+            )
+            .with_key("valve")),
         }
     }
 
@@ -401,12 +407,15 @@ impl Trace {
             return Ok(Chambers::Settled);
         };
         Chambers::from_name(v.trim()).ok_or_else(|| {
-            InputError::new(format!(
-                "{}: metadata 'chambers' = '{}': expected {}",
-                self.source,
-                show(v),
-                Chambers::ALL.map(Chambers::name).join(", ")
-            ))
+            InputError::for_file(
+                &*self.source,
+                format!(
+                    "metadata 'chambers' = '{}': expected {}",
+                    show(v),
+                    Chambers::ALL.map(Chambers::name).join(", ")
+                ),
+            )
+            .with_key("chambers")
         })
     }
 
@@ -463,24 +472,40 @@ impl Trace {
         let src = &self.source;
         let n = self.time.len();
         if n == 0 {
-            return Err(InputError::new(format!(
-                "{src}: column 'time_s': the trace has no samples"
-            )));
+            return Err(InputError::for_file(
+                src,
+                format!(
+                    "column '{}': the trace has no samples",
+                    Channel::Time.si_column()
+                ),
+            )
+            .with_key(Channel::Time.si_column()));
         }
         if self.position.len() != n {
-            return Err(InputError::new(format!(
-                "{src}: column 'position_m' has {} samples but 'time_s' has {n}",
-                self.position.len()
-            )));
+            return Err(InputError::for_file(
+                src,
+                format!(
+                    "column '{}' has {} samples but '{}' has {n}",
+                    Channel::Position.si_column(),
+                    self.position.len(),
+                    Channel::Time.si_column()
+                ),
+            )
+            .with_key(Channel::Position.si_column()));
         }
         for c in Channel::ALL {
             if let Some(ch) = self.channel(c) {
                 if ch.len() != n {
-                    return Err(InputError::new(format!(
-                        "{src}: column '{}' has {} samples but 'time_s' has {n}",
-                        c.si_column(),
-                        ch.len()
-                    )));
+                    return Err(InputError::for_file(
+                        src,
+                        format!(
+                            "column '{}' has {} samples but '{}' has {n}",
+                            c.si_column(),
+                            ch.len(),
+                            Channel::Time.si_column()
+                        ),
+                    )
+                    .with_key(c.si_column()));
                 }
             }
         }
@@ -502,11 +527,11 @@ impl Trace {
                     None
                 };
                 if let Some(why) = bad {
-                    return Err(InputError::new(format!(
-                        "{src}: sample {}: column '{}': {why}",
-                        i + 1,
-                        c.si_column()
-                    )));
+                    return Err(InputError::for_file(
+                        src,
+                        format!("sample {}: column '{}': {why}", i + 1, c.si_column()),
+                    )
+                    .with_key(c.si_column()));
                 }
             }
         }
@@ -526,10 +551,10 @@ impl Trace {
                 None
             };
             if let Some(why) = why {
-                return Err(InputError::new(format!(
-                    "{src}: metadata key '{}' {why}",
-                    show(k)
-                )));
+                return Err(
+                    InputError::for_file(src, format!("metadata key '{}' {why}", show(k)))
+                        .with_key(k.as_str()),
+                );
             }
             seen.push(k);
         }

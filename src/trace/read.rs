@@ -20,11 +20,11 @@ pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> 
 pub(crate) fn read_trace_csv(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
     let bytes = crate::input_file::read_bytes(path)
-        .map_err(|e| InputError::new(format!("{source}: cannot read the trace: {e}")))?;
+        .map_err(|e| InputError::for_file(&*source, format!("cannot read the trace: {e}")))?;
     let text = String::from_utf8(bytes).map_err(|e| {
         let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
         let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
-        InputError::new(format!("{source}:{line}: not valid UTF-8 text"))
+        InputError::at_line(&*source, line, "not valid UTF-8 text")
     })?;
     parse_trace(&text, &source, opts)
 }
@@ -50,7 +50,23 @@ struct Binding {
 
 impl Parser<'_> {
     fn err(&self, line: usize, msg: impl std::fmt::Display) -> InputError {
-        InputError::new(format!("{}:{line}: {msg}", self.source))
+        InputError::at_line(self.source, line, msg.to_string())
+    }
+
+    /// An error at field `index` (from 0) of line `line`; the place's key is the
+    /// field's column name, if the header gives one.
+    fn err_at_field(
+        &self,
+        line: usize,
+        names: &[String],
+        index: usize,
+        msg: impl std::fmt::Display,
+    ) -> InputError {
+        let e = self.err(line, msg).with_column(index + 1);
+        match names.get(index) {
+            Some(n) if !n.is_empty() => e.with_key(n.as_str()),
+            _ => e,
+        }
     }
 
     fn run(&self, text: &str) -> Result<Trace, InputError> {
@@ -91,20 +107,27 @@ impl Parser<'_> {
                         ));
                     }
                     if t.contains('\r') {
-                        return Err(self.err(
-                            no,
-                            format!("metadata '{}': stray carriage return in the line", show(k)),
-                        ));
+                        return Err(self
+                            .err(
+                                no,
+                                format!(
+                                    "metadata '{}': stray carriage return in the line",
+                                    show(k)
+                                ),
+                            )
+                            .with_key(k));
                     }
                     if let Some(j) = meta.iter().position(|(mk, _)| mk == k) {
-                        return Err(self.err(
-                            no,
-                            format!(
-                                "metadata key '{}' given twice (first on line {})",
-                                show(k),
-                                meta_lines[j]
-                            ),
-                        ));
+                        return Err(self
+                            .err(
+                                no,
+                                format!(
+                                    "metadata key '{}' given twice (first on line {})",
+                                    show(k),
+                                    meta_lines[j]
+                                ),
+                            )
+                            .with_key(k));
                     }
                     meta.push((k.to_string(), v.to_string()));
                     meta_lines.push(no);
@@ -132,8 +155,10 @@ impl Parser<'_> {
         }
         let names = match &dialect.columns {
             Some(cols) => cols.clone(),
-            None => split_fields(hline, delim)
-                .map_err(|(i, why)| self.err(hno, format!("header, column {}: {why}", i + 1)))?,
+            None => split_fields(hline, delim).map_err(|(i, why)| {
+                self.err(hno, format!("header, column {}: {why}", i + 1))
+                    .with_column(i + 1)
+            })?,
         };
         // A headerless file's first content line is a data row.
         let first_row = dialect.columns.as_ref().map(|_| (hno, hline));
@@ -174,11 +199,14 @@ impl Parser<'_> {
                     ),
                 ));
             }
-            let fields = split_fields(line, delim)
-                .map_err(|(i, why)| self.err(no, format!("{}: {why}", label(i))))?;
+            let fields = split_fields(line, delim).map_err(|(i, why)| {
+                self.err_at_field(no, &names, i, format!("{}: {why}", label(i)))
+            })?;
             if fields.len() < names.len() {
-                return Err(self.err(
+                return Err(self.err_at_field(
                     no,
+                    &names,
+                    fields.len(),
                     format!(
                         "{}: missing value (the row has {} fields, the header has {})",
                         label(fields.len()),
@@ -188,8 +216,10 @@ impl Parser<'_> {
                 ));
             }
             if fields.len() > names.len() {
-                return Err(self.err(
+                return Err(self.err_at_field(
                     no,
+                    &names,
+                    names.len(),
                     format!(
                         "the row has {} fields but the header has {} (last {}); extra field '{}'",
                         fields.len(),
@@ -205,19 +235,26 @@ impl Parser<'_> {
                 };
                 let raw = fields[b.index].as_str();
                 let col = label(b.index);
-                let value = self
-                    .value(raw, b.unit, c, delim)
-                    .map_err(|why| self.err(no, format!("{col}: {why}")))?;
+                let value = self.value(raw, b.unit, c, delim).map_err(|why| {
+                    self.err_at_field(no, &names, b.index, format!("{col}: {why}"))
+                })?;
                 match c {
                     Channel::Time => {
                         let t = value.ok_or_else(|| {
-                            self.err(no, format!("{col}: empty value (a time is required)"))
+                            self.err_at_field(
+                                no,
+                                &names,
+                                b.index,
+                                format!("{col}: empty value (a time is required)"),
+                            )
                         })?;
                         if let Some((pt, pl, praw)) = &prev_time {
                             if t <= *pt {
                                 let how = if t == *pt { "repeats" } else { "is before" };
-                                return Err(self.err(
+                                return Err(self.err_at_field(
                                     no,
+                                    &names,
+                                    b.index,
                                     format!(
                                         "{col}: time '{}' {how} the previous row's '{}' (line {pl}); times must strictly increase",
                                         show(raw.trim()),
@@ -239,7 +276,12 @@ impl Parser<'_> {
                     }
                     Channel::Position => {
                         let y = value.ok_or_else(|| {
-                            self.err(no, format!("{col}: empty value (a position is required)"))
+                            self.err_at_field(
+                                no,
+                                &names,
+                                b.index,
+                                format!("{col}: empty value (a position is required)"),
+                            )
                         })?;
                         trace.position.push(y);
                     }
@@ -253,8 +295,10 @@ impl Parser<'_> {
         }
         if trace.time.is_empty() {
             let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);
-            return Err(self.err(
+            return Err(self.err_at_field(
                 hno,
+                &names,
+                col,
                 format!("{}: no data rows after the header", label(col)),
             ));
         }
@@ -288,20 +332,24 @@ impl Parser<'_> {
                         .map(|n| format!("'{}'", show(n)))
                         .collect();
                     let more = if names.len() > 12 { ", ..." } else { "" };
-                    return Err(self.err(
-                        hno,
-                        format!(
-                            "column '{}' (map entry '{}') is not in the header{}; the header has {}{more}",
-                            show(&e.column),
-                            show(&e.entry),
-                            suggest(&e.column, names.iter().map(String::as_str)),
-                            listed.join(", ")
-                        ),
-                    ));
+                    return Err(self
+                        .err(
+                            hno,
+                            format!(
+                                "column '{}' (map entry '{}') is not in the header{}; the header has {}{more}",
+                                show(&e.column),
+                                show(&e.entry),
+                                suggest(&e.column, names.iter().map(String::as_str)),
+                                listed.join(", ")
+                            ),
+                        )
+                        .with_key(e.column.as_str()));
                 }
                 _ => {
-                    return Err(self.err(
+                    return Err(self.err_at_field(
                         hno,
+                        names,
+                        found[1],
                         format!(
                             "column '{}' (map entry '{}') appears {} times in the header",
                             show(&e.column),
@@ -312,8 +360,10 @@ impl Parser<'_> {
                 }
             };
             if used[index] {
-                return Err(self.err(
+                return Err(self.err_at_field(
                     hno,
+                    names,
+                    index,
                     format!(
                         "column '{}' is mapped to two channels (map entry '{}')",
                         show(&names[index]),
@@ -352,8 +402,10 @@ impl Parser<'_> {
                     } else {
                         format!("has unknown unit suffix '{}'", show(suffix))
                     };
-                    return Err(self.err(
+                    return Err(self.err_at_field(
                         hno,
+                        names,
+                        i,
                         format!(
                             "column '{}' {what} (expected {}, or map it with --map {c}=COLUMN:UNIT)",
                             show(name),
@@ -362,8 +414,10 @@ impl Parser<'_> {
                     ));
                 };
                 if let Some(prev) = bindings[c as usize] {
-                    return Err(self.err(
+                    return Err(self.err_at_field(
                         hno,
+                        names,
+                        i,
                         format!(
                             "column '{}' duplicates column '{}' (both give channel '{c}')",
                             show(name),
@@ -378,13 +432,15 @@ impl Parser<'_> {
 
         for c in [Channel::Time, Channel::Position] {
             if bindings[c as usize].is_none() {
-                return Err(self.err(
-                    hno,
-                    format!(
-                        "no column for channel '{c}' (expected a column named {}, or map one with --map {c}=COLUMN:UNIT)",
-                        c.allowed_columns()
-                    ),
-                ));
+                return Err(self
+                    .err(
+                        hno,
+                        format!(
+                            "no column for channel '{c}' (expected a column named {}, or map one with --map {c}=COLUMN:UNIT)",
+                            c.allowed_columns()
+                        ),
+                    )
+                    .with_key(c.name()));
             }
         }
         Ok(bindings)

@@ -20,7 +20,7 @@ fn parse_map(text: &str, map: &str) -> Result<Trace, InputError> {
 #[track_caller]
 fn assert_err(r: Result<Trace, InputError>, line: usize, column: &str, also: &str) {
     let e = r.expect_err("expected an error");
-    let m = &e.message;
+    let m = &e.to_string();
     assert!(
         m.starts_with(&format!("{SRC}:{line}: ")),
         "no '{SRC}:{line}:' in: {m}"
@@ -162,11 +162,10 @@ fn no_data_rows() {
     assert_err(parse(text), 2, "time_s", "no data rows");
     let e = parse("").unwrap_err();
     assert!(
-        e.message.starts_with("data/run1.csv:1: no header row"),
-        "{}",
-        e.message
+        e.to_string().starts_with("data/run1.csv:1: no header row"),
+        "{e}"
     );
-    assert!(e.message.contains("'time_s"), "{}", e.message);
+    assert!(e.to_string().contains("'time_s"), "{e}");
 }
 
 #[test]
@@ -187,30 +186,26 @@ fn quoting_errors_name_the_column() {
 fn metadata_errors() {
     let e = parse("# valve = 1\n# valve = -1\ntime_s,position_m\n0,0\n").unwrap_err();
     assert!(
-        e.message
+        e.to_string()
             .starts_with("data/run1.csv:2: metadata key 'valve' given twice (first on line 1)"),
-        "{}",
-        e.message
+        "{e}"
     );
     let e = parse("# = 3\ntime_s,position_m\n0,0\n").unwrap_err();
     assert!(
-        e.message
+        e.to_string()
             .starts_with("data/run1.csv:1: metadata line has an empty key"),
-        "{}",
-        e.message
+        "{e}"
     );
     let t = parse("# valve = 2\n# y0 = abc\ntime_s,position_m\n0,0\n").unwrap();
     let e = t.valve().unwrap_err();
     assert!(
-        e.message.contains(SRC) && e.message.contains("'valve'"),
-        "{}",
-        e.message
+        e.to_string().contains(SRC) && e.to_string().contains("'valve'"),
+        "{e}"
     );
     let e = t.meta_f64("y0").unwrap_err();
     assert!(
-        e.message.contains(SRC) && e.message.contains("'y0'"),
-        "{}",
-        e.message
+        e.to_string().contains(SRC) && e.to_string().contains("'y0'"),
+        "{e}"
     );
     let t = parse("# valve = -1\ntime_s,position_m\n0,0\n").unwrap();
     assert_eq!(t.valve().unwrap(), -1);
@@ -223,11 +218,10 @@ fn metadata_errors() {
     let t = parse("# chambers = open\ntime_s,position_m\n0,0\n").unwrap();
     let e = t.chambers().unwrap_err();
     assert!(
-        e.message.starts_with(SRC)
-            && e.message.contains("'chambers' = 'open'")
-            && e.message.contains("settled, reversed, exhausted"),
-        "{}",
-        e.message
+        e.to_string().starts_with(SRC)
+            && e.to_string().contains("'chambers' = 'open'")
+            && e.to_string().contains("settled, reversed, exhausted"),
+        "{e}"
     );
 }
 
@@ -327,7 +321,7 @@ fn column_map_errors_name_the_entry() {
         ("p_h1=x:psi", "expected pa, bar or barg"),
     ] {
         let e = ColumnMap::parse(map).unwrap_err();
-        assert!(e.message.contains(also), "{map}: {}", e.message);
+        assert!(e.to_string().contains(also), "{map}: {e}");
     }
     let m = ColumnMap::parse(" time = a:b:MS , ,p_p2=x ").unwrap();
     assert_eq!(m.get(Channel::Time).unwrap().column, "a:b");
@@ -380,11 +374,7 @@ fn write_is_atomic_and_validates() {
     let mut bad = t.clone();
     bad.time[2] = 0.0005;
     let e = write_trace(&path, &bad).unwrap_err();
-    assert!(
-        e.message.contains("sample 3: column 'time_s'"),
-        "{}",
-        e.message
-    );
+    assert!(e.to_string().contains("sample 3: column 'time_s'"), "{e}");
     bad = t.clone();
     bad.set_meta("a=b", "c");
     assert!(write_trace(&path, &bad).is_err());
@@ -402,25 +392,24 @@ fn write_is_atomic_and_validates() {
         .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("out.csv")]);
     let e = write_trace(&dir.path().join("no/such/dir/x.csv"), &t).unwrap_err();
-    assert!(e.message.contains("x.csv"), "{}", e.message);
+    assert!(e.to_string().contains("x.csv"), "{e}");
 }
 
 #[test]
 fn read_errors_name_the_file() {
     let e = read_trace(Path::new("/nonexistent/run.csv"), &ReadOptions::default()).unwrap_err();
     assert!(
-        e.message.starts_with("/nonexistent/run.csv: cannot read"),
-        "{}",
-        e.message
+        e.to_string()
+            .starts_with("/nonexistent/run.csv: cannot read"),
+        "{e}"
     );
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.csv");
     std::fs::write(&path, b"time_s,position_m\n0,0\n\xff\n").unwrap();
     let e = read_trace(&path, &ReadOptions::default()).unwrap_err();
     assert!(
-        e.message.ends_with("bad.csv:3: not valid UTF-8 text"),
-        "{}",
-        e.message
+        e.to_string().ends_with("bad.csv:3: not valid UTF-8 text"),
+        "{e}"
     );
 }
 
@@ -496,11 +485,7 @@ fn dialects_read_a_logger_export_like_the_plain_file() {
         "",
     )
     .unwrap_err();
-    assert!(
-        e.message.starts_with(&format!("{SRC}:1: ")),
-        "{}",
-        e.message
-    );
+    assert!(e.to_string().starts_with(&format!("{SRC}:1: ")), "{e}");
     // Messages count lines from the top of the file, skipped ones included.
     let bad = export.replace("0,0201", "0,02x1");
     assert_err(
@@ -529,5 +514,5 @@ fn dialects_read_a_logger_export_like_the_plain_file() {
         ..Dialect::default()
     };
     let e = parse_dialect("time_s,position_m\n0,0.02\n", d, "").unwrap_err();
-    assert!(e.message.contains("--decimal-comma"), "{}", e.message);
+    assert!(e.to_string().contains("--decimal-comma"), "{e}");
 }

@@ -51,16 +51,17 @@ pub fn write_trace(path: &Path, trace: &Trace) -> Result<(), InputError> {
 /// Atomic write of `bytes` to `path` (temporary file + rename).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InputError> {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    let shown = path.display();
+    let shown = path.display().to_string();
     let Some(name) = path.file_name() else {
-        return Err(InputError::new(format!("{shown}: not a file path")));
+        return Err(InputError::for_file(shown, "not a file path"));
     };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let fail =
-        |what: &str, e: std::io::Error| InputError::new(format!("{shown}: cannot {what}: {e}"));
+    let fail = |what: &str, e: std::io::Error| {
+        InputError::for_file(shown.as_str(), format!("cannot {what}: {e}"))
+    };
     let mut attempts = 0;
     let (tmp, mut file) = loop {
         attempts += 1;

@@ -69,10 +69,11 @@ pub(super) fn assemble(
         }
     }
     let Some(pos) = bound[Channel::Position as usize].as_ref() else {
-        return Err(InputError::new(format!(
-            "{source}: channel 'position': no signal for it in the file (name one with --map position=NAME[:UNIT]; the file has {})",
+        return Err(InputError::for_file(source, format!(
+            "channel 'position': no signal for it in the file (name one with --map position=NAME[:UNIT]; the file has {})",
             a.listing()
-        )));
+        ))
+        .with_key(Channel::Position.name()));
     };
     let time_signal = bound[Channel::Time as usize].as_ref();
 
@@ -153,11 +154,14 @@ struct Assembler<'a> {
 
 impl Assembler<'_> {
     fn err(&self, c: Channel, index: usize, why: impl std::fmt::Display) -> InputError {
-        InputError::new(format!(
-            "{}: channel '{c}' ('{}'): {why}",
+        InputError::for_file(
             self.source,
-            show(&self.raw.signals[index].name)
-        ))
+            format!(
+                "channel '{c}' ('{}'): {why}",
+                show(&self.raw.signals[index].name)
+            ),
+        )
+        .with_key(c.name())
     }
 
     /// The first signal names of the file, for messages.
@@ -201,26 +205,29 @@ impl Assembler<'_> {
                         .iter()
                         .map(|&i| format!("'{}'", show(&sigs[i].name)))
                         .collect();
-                    return Err(InputError::new(format!(
-                        "{}: channel '{}': map entry '{}' matches {} signals ({}); name it as group/channel",
-                        self.source,
+                    return Err(InputError::for_file(self.source, format!(
+                        "channel '{}': map entry '{}' matches {} signals ({}); name it as group/channel",
                         e.channel,
                         show(&e.entry),
                         many.len(),
                         names.join(", ")
-                    )));
+                    ))
+                    .with_key(e.channel.name()));
                 }
             }
         }
-        Err(InputError::new(format!(
-            "{}: channel '{}': '{}' (map entry '{}') is not in the file{}; the file has {}",
+        Err(InputError::for_file(
             self.source,
-            e.channel,
-            show(want),
-            show(&e.entry),
-            crate::params::suggest(want, sigs.iter().map(|s| s.name.as_str())),
-            self.listing()
-        )))
+            format!(
+                "channel '{}': '{}' (map entry '{}') is not in the file{}; the file has {}",
+                e.channel,
+                show(want),
+                show(&e.entry),
+                crate::params::suggest(want, sigs.iter().map(|s| s.name.as_str())),
+                self.listing()
+            ),
+        )
+        .with_key(e.channel.name()))
     }
 
     /// A signal named by the standard column name of `c` (`position_mm`), if exactly one.
@@ -237,12 +244,12 @@ impl Assembler<'_> {
                 continue;
             };
             if let Some((j, _)) = hit {
-                return Err(InputError::new(format!(
-                    "{}: channel '{c}': both '{}' and '{}' are named for it; choose one with --map {c}=NAME",
-                    self.source,
+                return Err(InputError::for_file(self.source, format!(
+                    "channel '{c}': both '{}' and '{}' are named for it; choose one with --map {c}=NAME",
                     show(&self.raw.signals[j].name),
                     show(&s.name)
-                )));
+                ))
+                .with_key(c.name()));
             }
             hit = Some((i, unit));
         }

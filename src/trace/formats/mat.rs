@@ -62,7 +62,7 @@ enum Value {
 }
 
 pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
-    let fail = |why: String| InputError::new(format!("{source}: {why}"));
+    let fail = |why: String| InputError::for_file(source, why);
     if bytes.len() < 128 {
         return Err(fail(
             "not a MAT-file (shorter than its 128-byte header)".into(),
@@ -370,21 +370,20 @@ mod tests {
     #[test]
     fn garbage_and_other_versions_are_refused_with_a_reason() {
         let e = read(b"short", "x.mat").unwrap_err();
-        assert!(
-            e.message.starts_with("x.mat: not a MAT-file"),
-            "{}",
-            e.message
-        );
+        assert!(e.to_string().starts_with("x.mat: not a MAT-file"), "{e}");
         let mut h = vec![b' '; 128];
         h[..10].copy_from_slice(b"MATLAB 7.3");
-        assert!(read(&h, "x.mat").unwrap_err().message.contains("HDF5"));
+        assert!(read(&h, "x.mat").unwrap_err().to_string().contains("HDF5"));
         h[..10].copy_from_slice(b"MATLAB 5.0");
-        assert!(read(&h, "x.mat").unwrap_err().message.contains("level-5"));
+        assert!(read(&h, "x.mat")
+            .unwrap_err()
+            .to_string()
+            .contains("level-5"));
         h[126..].copy_from_slice(b"IM");
         assert!(read(&h, "x.mat").unwrap().signals.is_empty());
         // A tag that promises more bytes than there are.
         h.extend_from_slice(&[14, 0, 0, 0, 0, 1, 0, 0, 1, 2]);
         let e = read(&h, "x.mat").unwrap_err();
-        assert!(e.message.contains("truncated"), "{}", e.message);
+        assert!(e.to_string().contains("truncated"), "{e}");
     }
 }

@@ -25,17 +25,19 @@ pub(super) fn read(bytes: &[u8], path: &Path, source: &str) -> Result<RawFile, I
     // The identification and header blocks are 64 + 104 bytes; the crate indexes them
     // without a length check.
     if bytes.len() < 168 || &bytes[..3] != b"MDF" || bytes.get(8) != Some(&b'4') {
-        return Err(InputError::new(format!(
-            "{source}: not an MDF4 file (no 'MDF' identification with version 4.x at byte 0)"
-        )));
+        return Err(InputError::for_file(
+            source,
+            "not an MDF4 file (no 'MDF' identification with version 4.x at byte 0)",
+        ));
     }
     let p = path.to_str().ok_or_else(|| {
-        InputError::new(format!(
-            "{source}: the MDF4 reader needs a UTF-8 path to open the file"
-        ))
+        InputError::for_file(
+            source,
+            "the MDF4 reader needs a UTF-8 path to open the file",
+        )
     })?;
     let mdf = mdf4_rs::MDF::from_file(p)
-        .map_err(|e| InputError::new(format!("{source}: not a readable MDF4 file: {e}")))?;
+        .map_err(|e| InputError::for_file(source, format!("not a readable MDF4 file: {e}")))?;
     let mut raw = RawFile {
         meta: common_properties(&header_comment(&mdf)),
         ..RawFile::default()

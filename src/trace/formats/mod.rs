@@ -135,8 +135,8 @@ pub fn read_any(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     if format == Format::Csv {
         return super::read::read_trace_csv(path, opts);
     }
-    let bytes = std::fs::read(path)
-        .map_err(|e| InputError::new(format!("{source}: cannot read the trace: {e}")))?;
+    let bytes = crate::input_file::read_bytes(path)
+        .map_err(|e| InputError::for_file(&*source, format!("cannot read the trace: {e}")))?;
     parse_binary(format, &bytes, path, &source, opts)
 }
 
@@ -153,7 +153,7 @@ pub fn parse_bytes(
         let text = std::str::from_utf8(bytes).map_err(|e| {
             let ok = &bytes[..e.valid_up_to()];
             let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
-            InputError::new(format!("{source}:{line}: not valid UTF-8 text"))
+            InputError::at_line(source, line, "not valid UTF-8 text")
         })?;
         return super::read::parse_trace(text, source, opts);
     }
@@ -192,7 +192,7 @@ pub fn scan_meta(path: &Path, format: Format) -> Option<Vec<(String, String)>> {
     if format == Format::Csv {
         return None;
     }
-    let bytes = std::fs::read(path).ok()?;
+    let bytes = crate::input_file::read_bytes(path).ok()?;
     let source = path.display().to_string();
     load_raw(format, &bytes, path, &source, &ReadOptions::default())
         .ok()

@@ -42,7 +42,7 @@ pub(super) fn read(
 ) -> Result<RawFile, InputError> {
     let segments = walk_segments(bytes, source, opts)?;
     let file = tdms::TDMSFile::from_path(path)
-        .map_err(|e| InputError::new(format!("{source}: not a readable TDMS file: {e}")))?;
+        .map_err(|e| InputError::for_file(source, format!("not a readable TDMS file: {e}")))?;
     let mut raw = RawFile::default();
     for (path, props) in object_properties(&segments) {
         // The file object is `/`, a group `/'name'`; only channels have `'/'` in the path.
@@ -87,9 +87,10 @@ fn walk_segments(
 ) -> Result<Vec<Segment>, InputError> {
     let len = bytes.len() as u64;
     if len < LEAD_IN || &bytes[..4] != b"TDSm" {
-        return Err(InputError::new(format!(
-            "{source}: not a TDMS file (no 'TDSm' lead-in at byte 0)"
-        )));
+        return Err(InputError::for_file(
+            source,
+            "not a TDMS file (no 'TDSm' lead-in at byte 0)",
+        ));
     }
     let mut cur = Cursor::new(bytes);
     let mut segments: Vec<Segment> = Vec::new();
@@ -97,9 +98,10 @@ fn walk_segments(
     let mut start = 0u64;
     while start < len {
         if len - start < LEAD_IN || &bytes[start as usize..start as usize + 4] != b"TDSm" {
-            return Err(InputError::new(format!(
-                "{source}: the file is truncated or damaged: no segment lead-in at byte {start}"
-            )));
+            return Err(InputError::for_file(
+                source,
+                format!("the file is truncated or damaged: no segment lead-in at byte {start}"),
+            ));
         }
         let lead = &bytes[start as usize..start as usize + LEAD_IN as usize];
         let big = u32::from_le_bytes([lead[4], lead[5], lead[6], lead[7]]) & (1 << 6) != 0;
@@ -117,7 +119,7 @@ fn walk_segments(
             // all; such a segment is refused before the crate sees it.
             if lead_in_has_meta(lead) {
                 guard_metadata(&bytes[..end as usize], start, big, &mut sizes)
-                    .map_err(|why| InputError::new(format!("{source}: {why}")))?;
+                    .map_err(|why| InputError::for_file(source, why))?;
             }
         }
         cur.set_position(start);
@@ -128,8 +130,8 @@ fn walk_segments(
                 .and_then(|s| named_channel(&s, opts))
                 .map(|c| format!("channel '{c}': "))
                 .unwrap_or_default();
-            return Err(InputError::new(format!(
-                "{source}: {who}the file is truncated: the segment at byte {start} needs {} bytes, the file has {len} (the logger stopped while writing?)",
+            return Err(InputError::for_file(source, format!(
+                "{who}the file is truncated: the segment at byte {start} needs {} bytes, the file has {len} (the logger stopped while writing?)",
                 if next == u64::MAX {
                     "an unknown number of".to_string()
                 } else {
@@ -138,9 +140,7 @@ fn walk_segments(
             )));
         };
         let seg = seg.map_err(|e| {
-            InputError::new(format!(
-                "{source}: damaged TDMS segment at byte {start}: {e}"
-            ))
+            InputError::for_file(source, format!("damaged TDMS segment at byte {start}: {e}"))
         })?;
         for (group, chans) in &seg.groups {
             for name in chans.iter().flat_map(|c| c.keys()) {
@@ -152,9 +152,11 @@ fn walk_segments(
                     None
                 };
                 if let Some(what) = what {
-                    return Err(InputError::new(format!(
-                        "{source}: channel '{group}/{name}': {what}"
-                    )));
+                    return Err(InputError::for_file(
+                        source,
+                        format!("channel '{group}/{name}': {what}"),
+                    )
+                    .with_key(format!("{group}/{name}")));
                 }
             }
         }
