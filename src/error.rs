@@ -100,6 +100,19 @@ impl Place {
 /// `file:line: ` and what is wrong, e.g. `run1.csv:7: column 'time_s': 'x' is not a
 /// number`. The parts stay apart so that code and tests can ask where (`e.line()`)
 /// without parsing the text.
+///
+/// ```
+/// use pneuhyd::trace::{parse_trace, ReadOptions};
+///
+/// let text = "time_s,position_m\n0,0.02\n0.001,0.02x\n";
+/// let e = parse_trace(text, "run1.csv", &ReadOptions::default()).unwrap_err();
+/// assert_eq!((e.file(), e.line()), (Some("run1.csv"), Some(3)));
+/// assert_eq!((e.column(), e.key()), (Some(2), Some("position_m")));
+/// assert_eq!(
+///     e.to_string(),
+///     "run1.csv:3: column 'position_m': '0.02x' is not a number"
+/// );
+/// ```
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct InputError {
     /// Where the problem is, if the reader knows (the innermost place: the profile

@@ -612,9 +612,9 @@ mod tests {
     #[test]
     fn errors_name_key() {
         let bad = S2.replace("t_r = 1.0", "t_rr = 1.0");
-        let m = Experiment::from_str_in(&bad, Path::new("."))
-            .unwrap_err()
-            .to_string();
+        let e = Experiment::from_str_in(&bad, Path::new(".")).unwrap_err();
+        assert_eq!((e.file(), e.key()), (None, Some("t_rr")));
+        let m = e.to_string();
         assert!(
             m.contains("unknown key 't_rr'") && m.contains("did you mean 't_r'"),
             "{m}"
@@ -629,23 +629,60 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("[0, 1]"));
+        let bad = S2.replace("y0 = 0.02", "y0 = \"a\"");
+        assert_ne!(bad, S2);
+        let e = Experiment::from_str_in(&bad, Path::new(".")).unwrap_err();
+        assert_eq!(e.key(), Some("y0"), "{e}");
+        assert_eq!(e.to_string(), "run: 'y0' must be a number, found string");
+    }
+
+    #[test]
+    fn a_profile_error_keeps_its_place_inside_the_experiment_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let prof = dir.path().join("prof.csv");
+        std::fs::write(&prof, "# y_trigger = 0.13O\ntime_s,throttle_u\n0,0\n").unwrap();
+        let exp = dir.path().join("e.toml");
+        let text =
+            "[law]\nkind = \"profile\"\nprofile = \"prof.csv\"\n\n[run]\ny0 = 0.02\nt_end = 0.5\n";
+        std::fs::write(&exp, text).unwrap();
+        let e = Experiment::from_file(&exp).unwrap_err();
+        let prof_name = prof.display().to_string();
+        assert_eq!(
+            (e.file(), e.line(), e.key()),
+            (Some(prof_name.as_str()), Some(1), Some("y_trigger"))
+        );
+        assert_eq!(e.context, vec![exp.display().to_string()]);
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: {prof_name}:1: metadata 'y_trigger' = '0.13O' is not a number",
+                exp.display()
+            )
+        );
     }
 
     #[test]
     fn profile_errors_name_line_and_column() {
-        let m = parse_profile(
+        let e = parse_profile(
             "# t_c = 0.03\ntime_s,throttle_u\n0,0\n0.5,0.5\n0.4,0.5\n",
             "p.csv",
         )
-        .unwrap_err()
-        .to_string();
+        .unwrap_err();
+        assert_eq!(
+            (e.file(), e.line(), e.column(), e.key()),
+            (Some("p.csv"), Some(5), Some(1), Some("time_s"))
+        );
+        let m = e.to_string();
         assert!(
             m.starts_with("p.csv:5: column 'time_s'") && m.contains("backwards"),
             "{m}"
         );
-        let m = parse_profile("time_s,throttle_u\n0,x\n", "p.csv")
-            .unwrap_err()
-            .to_string();
+        let e = parse_profile("time_s,throttle_u\n0,x\n", "p.csv").unwrap_err();
+        assert_eq!(
+            (e.line(), e.column(), e.key()),
+            (Some(2), Some(2), Some("throttle_u"))
+        );
+        let m = e.to_string();
         assert!(m.starts_with("p.csv:2: column 'throttle_u'"), "{m}");
         let p = parse_profile(
             "# y_trigger = 0.1\ntime_ms,throttle_u\n0,0\n100,1\n",
@@ -656,7 +693,11 @@ mod tests {
         assert_eq!(p.meta_f("y_trigger", "p.csv"), Ok(Some(0.1)));
         // D3: a typo in a number is an error naming the line, not a dropped stop.
         let p = parse_profile("# y_trigger = 0.13O\ntime_s,throttle_u\n0,0\n", "p.csv").unwrap();
-        let e = p.meta_f("y_trigger", "p.csv").unwrap_err().to_string();
-        assert_eq!(e, "p.csv:1: metadata 'y_trigger' = '0.13O' is not a number");
+        let e = p.meta_f("y_trigger", "p.csv").unwrap_err();
+        assert_eq!((e.line(), e.key()), (Some(1), Some("y_trigger")));
+        assert_eq!(
+            e.to_string(),
+            "p.csv:1: metadata 'y_trigger' = '0.13O' is not a number"
+        );
     }
 }

@@ -244,6 +244,7 @@ mod tests {
         let p = dir.path().join("job.toml");
         std::fs::write(&p, "free = [\"c_eta\"]\nmultistarts = 2\n").unwrap();
         let e = load::<CalibrateJob>(&p).unwrap_err();
+        assert_eq!(e.file(), Some(p.display().to_string().as_str()), "{e}");
         assert!(
             e.to_string().contains("job.toml") && e.to_string().contains("multistarts"),
             "{e}"

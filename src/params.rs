@@ -452,7 +452,9 @@ mod tests {
 
     #[test]
     fn unknown_name_suggests_nearest() {
-        let e = Rig::reference().set("c_etta", 1.0).unwrap_err().to_string();
+        let e = Rig::reference().set("c_etta", 1.0).unwrap_err();
+        assert_eq!(e.key(), Some("c_etta"));
+        let e = e.to_string();
         assert!(
             e.contains("unknown parameter 'c_etta'") && e.contains("did you mean 'c_eta'"),
             "{e}"
@@ -479,6 +481,40 @@ mod tests {
             .contains("finite"));
         rig.set("f_r", -20.0).unwrap();
         assert_eq!(rig.f_r, -20.0);
+        assert_eq!(rig.set("v_h0", 0.0).unwrap_err().key(), Some("v_h0"));
+    }
+
+    #[test]
+    fn a_rig_file_error_names_the_file_and_the_parameter() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rig.toml");
+        std::fs::write(
+            &path,
+            "c_eta = 250
+e_oil = -1
+",
+        )
+        .unwrap();
+        let e = Rig::from_toml_file(&path).unwrap_err();
+        let file = path.display().to_string();
+        assert_eq!((e.file(), e.key()), (Some(file.as_str()), Some("e_oil")));
+        assert!(
+            e.to_string()
+                .starts_with(&format!("{file}: parameter 'e_oil' = -1: ")),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            "[rig]
+c_eta = true
+",
+        )
+        .unwrap();
+        let e = Rig::from_toml_file(&path).unwrap_err();
+        assert_eq!((e.file(), e.key()), (Some(file.as_str()), Some("c_eta")));
+        let e = Rig::from_toml_file(&dir.path().join("none.toml")).unwrap_err();
+        assert!(e.file().is_some_and(|f| f.ends_with("none.toml")), "{e}");
+        assert!(e.what.starts_with("cannot read rig file: "), "{e}");
     }
 
     #[test]
@@ -506,11 +542,15 @@ mod tests {
         rig.apply_overrides(&["c_eta=200", "e_oil = 1e9"]).unwrap();
         assert_eq!((rig.c_eta, rig.e_oil), (200.0, 1e9));
         assert!(rig.apply_overrides(&["c_eta"]).is_err());
-        assert!(rig
-            .apply_overrides(&["c_eta=abc"])
-            .unwrap_err()
-            .to_string()
-            .contains("not a number"));
+        let e = rig.apply_overrides(&["c_eta=abc"]).unwrap_err();
+        assert_eq!(e.key(), Some("c_eta"));
+        assert_eq!(e.to_string(), "--set c_eta: 'abc' is not a number");
+        // A --set name the table does not know: the place is the name, the flag is context.
+        let e = rig.apply_overrides(&["c_etx=1"]).unwrap_err();
+        assert_eq!(
+            (e.key(), e.context.as_slice()),
+            (Some("c_etx"), &["--set".to_string()][..])
+        );
         assert!(rig
             .apply_overrides(&["p_a=1e4"])
             .unwrap_err()

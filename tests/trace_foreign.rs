@@ -57,6 +57,7 @@ fn foreign_export_equals_its_si_twin() {
 fn foreign_export_without_map_names_the_missing_channel() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/foreign_export.tsv");
     let e = read_trace(&path, &ReadOptions::default()).unwrap_err();
+    assert_eq!((e.line(), e.key()), (Some(4), Some("time")), "{e}");
     assert!(e.to_string().contains("foreign_export.tsv:4:"), "{e}");
     assert!(e.to_string().contains("'time'"), "{e}");
 }

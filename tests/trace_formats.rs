@@ -145,6 +145,7 @@ fn units_are_checked_against_the_files_own() {
         &opts("position=Rig T/Position:m,throttle=Rig T/Command"),
     )
     .unwrap_err();
+    assert_eq!(e.key(), Some("position"), "{e}");
     let m = e.to_string();
     assert!(
         m.contains("twin_waveform.tdms: channel 'position' ('Rig T/Position')"),
@@ -167,6 +168,7 @@ fn units_are_checked_against_the_files_own() {
     // An ambiguous short name (both groups have a 'time' channel) asks for group/channel.
     let e = read_trace(&data("twin.mf4"), &opts("position=slow/pos,time=time")).unwrap_err();
     assert!(e.to_string().contains("name it as group/channel"), "{e}");
+    assert_eq!(e.key(), Some("time"), "{e}");
 }
 
 /// The CSV twin that holds the values each fixture stores, in its units (mm, bar): the
@@ -240,6 +242,14 @@ fn bad_files_name_the_file_and_the_channel() {
         let e = read_trace(&data(name), &opts(map)).unwrap_err();
         let m = &e.to_string();
         assert!(!m.contains('\n'), "{m}");
+        // The place is the file (binary formats have no lines) and, where the reader
+        // got as far as binding channels, the channel.
+        let file = data(name).display().to_string();
+        assert_eq!((e.file(), e.line()), (Some(file.as_str()), None), "{m}");
+        assert_eq!(*m, format!("{file}: {}", e.what));
+        if channel.starts_with("channel 'position'") {
+            assert_eq!(e.key(), Some("position"), "{m}");
+        }
         assert!(m.contains(&format!("{name}: ")), "{m}");
         assert!(m.contains(channel), "{m}");
         assert!(m.contains(why), "{m}");

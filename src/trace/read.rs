@@ -191,8 +191,10 @@ impl Parser<'_> {
                 continue;
             }
             if let Some(b) = blank_at {
-                return Err(self.err(
+                return Err(self.err_at_field(
                     b,
+                    &names,
+                    0,
                     format!(
                         "blank line between data rows (expected values for {}; only trailing blank lines are allowed)",
                         label(0)

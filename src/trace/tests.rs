@@ -16,21 +16,27 @@ fn parse_map(text: &str, map: &str) -> Result<Trace, InputError> {
     parse_trace(text, SRC, &opts)
 }
 
-/// Asserts an error whose message names the file, the line and the column.
+/// Asserts an error at line `line` of the file about the column (or channel) named
+/// `column`, read from its place; and that the one-line message shows the place in front
+/// (`file:line: `), names the column and says `also`.
 #[track_caller]
-fn assert_err(r: Result<Trace, InputError>, line: usize, column: &str, also: &str) {
+fn assert_err(r: Result<Trace, InputError>, line: usize, column: &str, also: &str) -> InputError {
     let e = r.expect_err("expected an error");
+    assert_eq!((e.file(), e.line()), (Some(SRC), Some(line)), "{e}");
+    assert_eq!(e.key(), Some(column), "{e}");
     let m = &e.to_string();
-    assert!(
-        m.starts_with(&format!("{SRC}:{line}: ")),
-        "no '{SRC}:{line}:' in: {m}"
-    );
-    assert!(
-        m.contains(&format!("'{column}'")),
-        "no column '{column}' in: {m}"
-    );
+    assert_eq!(*m, format!("{SRC}:{line}: {}", e.what));
+    assert!(m.contains(&format!("'{column}'")), "no '{column}' in: {m}");
     assert!(m.contains(also), "no '{also}' in: {m}");
     assert!(!m.contains('\n'), "multi-line message: {m}");
+    e
+}
+
+/// The field (from 1) an error points at.
+#[track_caller]
+fn field_of(e: InputError) -> usize {
+    e.column()
+        .unwrap_or_else(|| panic!("no column in the place of: {e}"))
 }
 
 const GOOD: &str =
@@ -56,7 +62,8 @@ fn reads_a_simple_file() {
 #[test]
 fn malformed_number() {
     let text = "# rig = A\ntime_s,position_mm\n0,1\n0.1,abc\n";
-    assert_err(parse(text), 4, "position_mm", "'abc' is not a number");
+    let e = assert_err(parse(text), 4, "position_mm", "'abc' is not a number");
+    assert_eq!(field_of(e), 2);
 }
 
 #[test]
@@ -128,11 +135,18 @@ fn wrong_number_of_fields() {
         "the row has 2 fields, the header has 3",
     );
     let text = "time_s,position_m,p_h1_pa\n0,0,1e5,7\n";
-    assert_err(
-        parse(text),
-        2,
-        "p_h1_pa",
-        "the row has 4 fields but the header has 3",
+    // The extra field has no column name: the place is its field number.
+    let e = parse(text).unwrap_err();
+    assert_eq!(
+        (e.line(), e.column(), e.key()),
+        (Some(2), Some(4), None),
+        "{e}"
+    );
+    assert!(
+        e.to_string().starts_with(
+            "data/run1.csv:2: the row has 4 fields but the header has 3 (last column 'p_h1_pa')"
+        ),
+        "{e}"
     );
 }
 
@@ -151,7 +165,8 @@ fn bad_unit_suffixes_are_errors() {
 #[test]
 fn duplicate_columns_are_errors() {
     let text = "time_s,position_m,time_ms\n0,0,0\n";
-    assert_err(parse(text), 1, "time_ms", "duplicates column 'time_s'");
+    let e = assert_err(parse(text), 1, "time_ms", "duplicates column 'time_s'");
+    assert_eq!(field_of(e), 3);
     let text = "time_s,p_p1_pa,position_m,p_p1_bar\n0,1e5,0,1\n";
     assert_err(parse(text), 1, "p_p1_bar", "duplicates column 'p_p1_pa'");
 }
@@ -177,7 +192,8 @@ fn blank_line_inside_data() {
 #[test]
 fn quoting_errors_name_the_column() {
     let text = "time_s,position_m\n0,\"0.1\n";
-    assert_err(parse(text), 2, "position_m", "unterminated quote");
+    let e = assert_err(parse(text), 2, "position_m", "unterminated quote");
+    assert_eq!(field_of(e), 2);
     let text = "time_s,position_m\n\"0\"x,0\n";
     assert_err(parse(text), 2, "time_s", "text after a closing quote");
 }
@@ -185,12 +201,14 @@ fn quoting_errors_name_the_column() {
 #[test]
 fn metadata_errors() {
     let e = parse("# valve = 1\n# valve = -1\ntime_s,position_m\n0,0\n").unwrap_err();
+    assert_eq!((e.line(), e.key()), (Some(2), Some("valve")), "{e}");
     assert!(
         e.to_string()
             .starts_with("data/run1.csv:2: metadata key 'valve' given twice (first on line 1)"),
         "{e}"
     );
     let e = parse("# = 3\ntime_s,position_m\n0,0\n").unwrap_err();
+    assert_eq!((e.file(), e.line()), (Some(SRC), Some(1)), "{e}");
     assert!(
         e.to_string()
             .starts_with("data/run1.csv:1: metadata line has an empty key"),
@@ -198,11 +216,16 @@ fn metadata_errors() {
     );
     let t = parse("# valve = 2\n# y0 = abc\ntime_s,position_m\n0,0\n").unwrap();
     let e = t.valve().unwrap_err();
+    assert_eq!(
+        (e.file(), e.line(), e.key()),
+        (Some(SRC), None, Some("valve"))
+    );
     assert!(
         e.to_string().contains(SRC) && e.to_string().contains("'valve'"),
         "{e}"
     );
     let e = t.meta_f64("y0").unwrap_err();
+    assert_eq!((e.file(), e.key()), (Some(SRC), Some("y0")));
     assert!(
         e.to_string().contains(SRC) && e.to_string().contains("'y0'"),
         "{e}"
@@ -217,6 +240,7 @@ fn metadata_errors() {
     assert_eq!(t.chambers().unwrap(), Chambers::Reversed);
     let t = parse("# chambers = open\ntime_s,position_m\n0,0\n").unwrap();
     let e = t.chambers().unwrap_err();
+    assert_eq!((e.file(), e.key()), (Some(SRC), Some("chambers")));
     assert!(
         e.to_string().starts_with(SRC)
             && e.to_string().contains("'chambers' = 'open'")
@@ -322,6 +346,9 @@ fn column_map_errors_name_the_entry() {
     ] {
         let e = ColumnMap::parse(map).unwrap_err();
         assert!(e.to_string().contains(also), "{map}: {e}");
+        // The place names the entry as written, so a caller can point at it.
+        let entry = e.key().expect("the entry");
+        assert!(map.split(',').any(|m| m.trim() == entry), "{map}: {entry}");
     }
     let m = ColumnMap::parse(" time = a:b:MS , ,p_p2=x ").unwrap();
     assert_eq!(m.get(Channel::Time).unwrap().column, "a:b");
@@ -374,6 +401,7 @@ fn write_is_atomic_and_validates() {
     let mut bad = t.clone();
     bad.time[2] = 0.0005;
     let e = write_trace(&path, &bad).unwrap_err();
+    assert_eq!((e.file(), e.key()), (Some("sim.csv"), Some("time_s")));
     assert!(e.to_string().contains("sample 3: column 'time_s'"), "{e}");
     bad = t.clone();
     bad.set_meta("a=b", "c");
@@ -391,13 +419,15 @@ fn write_is_atomic_and_validates() {
         .map(|e| e.unwrap().file_name())
         .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("out.csv")]);
-    let e = write_trace(&dir.path().join("no/such/dir/x.csv"), &t).unwrap_err();
-    assert!(e.to_string().contains("x.csv"), "{e}");
+    let out = dir.path().join("no/such/dir/x.csv");
+    let e = write_trace(&out, &t).unwrap_err();
+    assert_eq!(e.file(), Some(out.display().to_string().as_str()), "{e}");
 }
 
 #[test]
 fn read_errors_name_the_file() {
     let e = read_trace(Path::new("/nonexistent/run.csv"), &ReadOptions::default()).unwrap_err();
+    assert_eq!((e.file(), e.line()), (Some("/nonexistent/run.csv"), None));
     assert!(
         e.to_string()
             .starts_with("/nonexistent/run.csv: cannot read"),
@@ -407,6 +437,11 @@ fn read_errors_name_the_file() {
     let path = dir.path().join("bad.csv");
     std::fs::write(&path, b"time_s,position_m\n0,0\n\xff\n").unwrap();
     let e = read_trace(&path, &ReadOptions::default()).unwrap_err();
+    assert_eq!(e.file(), Some(path.display().to_string().as_str()));
+    assert_eq!(
+        (e.line(), e.what.as_str()),
+        (Some(3), "not valid UTF-8 text")
+    );
     assert!(
         e.to_string().ends_with("bad.csv:3: not valid UTF-8 text"),
         "{e}"
@@ -485,6 +520,7 @@ fn dialects_read_a_logger_export_like_the_plain_file() {
         "",
     )
     .unwrap_err();
+    assert_eq!(e.line(), Some(1), "{e}");
     assert!(e.to_string().starts_with(&format!("{SRC}:1: ")), "{e}");
     // Messages count lines from the top of the file, skipped ones included.
     let bad = export.replace("0,0201", "0,02x1");
