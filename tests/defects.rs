@@ -314,6 +314,36 @@ fn d07_a_closed_or_full_stdout_keeps_the_exit_status_of_the_work() {
     assert_eq!(o.status.code(), Some(2));
 }
 
+#[test]
+fn d07b_a_full_stderr_keeps_the_exit_status_of_the_work() {
+    // `--verbose` writes its statistics to stderr, a bad flag writes its error there: with
+    // stderr on a full device neither may panic (exit 101) or change the status.
+    let d = sandbox();
+    let exp = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/experiments/s1_speed.toml");
+    let bin = robust::bin();
+    for (args, code) in [
+        (
+            format!(
+                "simulate --experiment {} --out t.csv --verbose",
+                exp.display()
+            ),
+            0,
+        ),
+        ("simulate --experiment none.toml --out u.csv".to_string(), 2),
+    ] {
+        let o = std::process::Command::new("bash")
+            .arg("-c")
+            .arg(format!("\"$0\" {args} 2> /dev/full"))
+            .arg(&bin)
+            .current_dir(d.path())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(code), "{args}");
+    }
+    assert!(d.path().join("t.csv").is_file());
+    assert!(!d.path().join("u.csv").exists());
+}
+
 /// A finished one-group batch in `d/out` (data in `d/data`).
 fn small_batch(d: &Path) {
     write_trace(&d.join("data"), "A/run1.csv", "# rig = A\n");

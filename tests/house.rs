@@ -102,3 +102,27 @@ fn fit_json_is_read_by_one_typed_reader() {
     let cov = pneuhyd::design::FitCovariance::from_fit(&typed).unwrap();
     assert_eq!(cov.params.len(), typed.params.len());
 }
+
+#[test]
+fn library_and_commands_never_print_with_the_panicking_macros() {
+    // `println!` / `eprintln!` panic when the stream is closed or full (`2>/dev/full`,
+    // `| head`): command output goes through `say!`, warnings and errors through
+    // `cli::warn`, which drop a failed write and keep the exit status of the work.
+    let mut offenders = vec![];
+    for (path, code) in library_sources() {
+        for mac in ["println!(", "eprintln!(", "print!(", "eprint!(", "dbg!("] {
+            let hits = code
+                .match_indices(mac)
+                .filter(|(i, _)| {
+                    // `eprintln!(` contains `println!(`; count each macro by its own name.
+                    let before = code[..*i].chars().next_back();
+                    !before.is_some_and(|c| c.is_alphanumeric() || c == '_')
+                })
+                .count();
+            if hits > 0 {
+                offenders.push(format!("{path}: {mac} x{hits}"));
+            }
+        }
+    }
+    assert!(offenders.is_empty(), "panicking prints: {offenders:#?}");
+}

@@ -139,7 +139,7 @@ fn run_law(a: LawArgs, lang: Language) -> CmdResult {
         Language::C => header(&machine, &name),
     };
     crate::calibrate::io::write_atomic(&a.out, text.as_bytes())?;
-    println!(
+    say!(
         "wrote {} ({} steps, from {source})",
         a.out.display(),
         match &exp.law {
@@ -214,7 +214,7 @@ fn run_fmu(a: FmuArgs) -> CmdResult {
     let start = Start::new(a.y0, a.valve).with_chambers(chambers);
     let bytes = fmu_archive(&rig, start, &source, &library)?;
     crate::calibrate::io::write_atomic(&a.out, &bytes)?;
-    println!(
+    say!(
         "wrote {} (FMI 2.0 co-simulation, rig from {source}, {} bytes)",
         a.out.display(),
         bytes.len()

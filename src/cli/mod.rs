@@ -106,6 +106,9 @@ pub fn main() -> i32 {
 }
 
 /// One line on stderr; a failing stderr is ignored (there is nowhere left to say it).
+/// Every command writes its warnings and errors through here, never `eprintln!`, which
+/// panics on a closed or full stderr (`2>/dev/full`) and would turn the work's exit
+/// status into 101.
 fn warn(line: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr().lock(), "{line}");

@@ -58,7 +58,10 @@ pub fn run(a: SimulateArgs) -> CmdResult {
         .into());
     }
     for w in exp.law.speed_warnings() {
-        eprintln!("pneuhyd: warning: {}: {w}", a.experiment.display());
+        super::warn(&format!(
+            "pneuhyd: warning: {}: {w}",
+            a.experiment.display()
+        ));
     }
     let opts = SimOptions {
         rtol: a.rtol,
@@ -75,12 +78,15 @@ pub fn run(a: SimulateArgs) -> CmdResult {
     write_trace(&a.out, &trace)?;
     if a.verbose {
         let s = res.stats;
-        eprintln!(
+        super::warn(&format!(
             "steps {} (rejected {}), rhs {}, jacobians {}",
             s.steps, s.rejected, s.rhs, s.jac
-        );
+        ));
         for e in &res.events {
-            eprintln!("event {:?} at t = {:.9} s, y = {:.9} m", e.kind, e.t, e.y);
+            super::warn(&format!(
+                "event {:?} at t = {:.9} s, y = {:.9} m",
+                e.kind, e.t, e.y
+            ));
         }
     }
     Ok(0)

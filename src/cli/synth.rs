@@ -151,7 +151,10 @@ pub fn run(a: SynthArgs) -> CmdResult {
         }],
     )?;
     for w in exp.law.speed_warnings() {
-        eprintln!("pneuhyd: warning: {}: {w}", a.experiment.display());
+        super::warn(&format!(
+            "pneuhyd: warning: {}: {w}",
+            a.experiment.display()
+        ));
     }
     let mut trace = synthesize(&rig, &exp, &opts)?;
     trace.source = a.out.display().to_string();
