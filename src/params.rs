@@ -281,19 +281,22 @@ impl Rig {
     /// Information about a parameter, or an error that suggests the nearest valid name.
     pub fn info(name: &str) -> Result<&'static ParamInfo, InputError> {
         PARAMS.iter().find(|p| p.name == name).ok_or_else(|| {
-            InputError::new(format!(
-                "unknown parameter '{name}'{}",
-                suggest(name, PARAMS.iter().map(|p| p.name))
-            ))
+            InputError::at_key(
+                name,
+                format!(
+                    "unknown parameter '{name}'{}",
+                    suggest(name, PARAMS.iter().map(|p| p.name))
+                ),
+            )
         })
     }
 
     /// Sets a parameter by name after checking its rule.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), InputError> {
         let info = Rig::info(name)?;
-        info.rule
-            .check(value)
-            .map_err(|why| InputError::new(format!("parameter '{name}' = {value}: {why}")))?;
+        info.rule.check(value).map_err(|why| {
+            InputError::at_key(name, format!("parameter '{name}' = {value}: {why}"))
+        })?;
         *self.get_mut(name).expect("name from table") = value;
         Ok(())
     }
@@ -302,22 +305,28 @@ impl Rig {
     pub fn validate(&self) -> Result<(), InputError> {
         for p in PARAMS {
             let v = self.get(p.name).expect("name from table");
-            p.rule
-                .check(v)
-                .map_err(|why| InputError::new(format!("parameter '{}' = {v}: {why}", p.name)))?;
+            p.rule.check(v).map_err(|why| {
+                InputError::at_key(p.name, format!("parameter '{}' = {v}: {why}", p.name))
+            })?;
         }
         if self.spool_tau > 0.0 && self.spool_wn > 0.0 {
-            return Err(InputError::new(format!(
-                "parameters 'spool_tau' = {} and 'spool_wn' = {}: a spool is first-order \
-                 (spool_tau) or second-order (spool_wn, spool_zeta), not both",
-                self.spool_tau, self.spool_wn
-            )));
+            return Err(InputError::at_key(
+                "spool_wn",
+                format!(
+                    "parameters 'spool_tau' = {} and 'spool_wn' = {}: a spool is first-order \
+                     (spool_tau) or second-order (spool_wn, spool_zeta), not both",
+                    self.spool_tau, self.spool_wn
+                ),
+            ));
         }
         if self.p_a <= self.p_0 {
-            return Err(InputError::new(format!(
-                "parameter 'p_a' = {} must exceed 'p_0' = {} (the supply drives the load)",
-                self.p_a, self.p_0
-            )));
+            return Err(InputError::at_key(
+                "p_a",
+                format!(
+                    "parameter 'p_a' = {} must exceed 'p_0' = {} (the supply drives the load)",
+                    self.p_a, self.p_0
+                ),
+            ));
         }
         Ok(())
     }
@@ -326,7 +335,10 @@ impl Rig {
     /// names it does not give keep the reference values.
     pub fn from_toml_file(path: &Path) -> Result<Rig, InputError> {
         let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::new(format!("{}: cannot read rig file: {e}", path.display()))
+            InputError::for_file(
+                path.display().to_string(),
+                format!("cannot read rig file: {e}"),
+            )
         })?;
         Rig::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
@@ -348,10 +360,13 @@ impl Rig {
                 other => {
                     // Validate the name first so an unknown key is reported as such.
                     Rig::info(key)?;
-                    return Err(InputError::new(format!(
-                        "parameter '{key}': expected a number, found {}",
-                        other.type_str()
-                    )));
+                    return Err(InputError::at_key(
+                        key.as_str(),
+                        format!(
+                            "parameter '{key}': expected a number, found {}",
+                            other.type_str()
+                        ),
+                    ));
                 }
             };
             rig.set(key, v)?;
@@ -370,7 +385,10 @@ impl Rig {
             let name = name.trim();
             Rig::info(name).map_err(|e| e.context("--set"))?;
             let v: f64 = value.trim().parse().map_err(|_| {
-                InputError::new(format!("--set {name}: '{}' is not a number", value.trim()))
+                InputError::at_key(
+                    name,
+                    format!("--set {name}: '{}' is not a number", value.trim()),
+                )
             })?;
             self.set(name, v).map_err(|e| e.context("--set"))?;
         }
@@ -434,7 +452,9 @@ mod tests {
 
     #[test]
     fn unknown_name_suggests_nearest() {
-        let e = Rig::reference().set("c_etta", 1.0).unwrap_err().to_string();
+        let e = Rig::reference().set("c_etta", 1.0).unwrap_err();
+        assert_eq!(e.key(), Some("c_etta"));
+        let e = e.to_string();
         assert!(
             e.contains("unknown parameter 'c_etta'") && e.contains("did you mean 'c_eta'"),
             "{e}"
@@ -461,6 +481,40 @@ mod tests {
             .contains("finite"));
         rig.set("f_r", -20.0).unwrap();
         assert_eq!(rig.f_r, -20.0);
+        assert_eq!(rig.set("v_h0", 0.0).unwrap_err().key(), Some("v_h0"));
+    }
+
+    #[test]
+    fn a_rig_file_error_names_the_file_and_the_parameter() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rig.toml");
+        std::fs::write(
+            &path,
+            "c_eta = 250
+e_oil = -1
+",
+        )
+        .unwrap();
+        let e = Rig::from_toml_file(&path).unwrap_err();
+        let file = path.display().to_string();
+        assert_eq!((e.file(), e.key()), (Some(file.as_str()), Some("e_oil")));
+        assert!(
+            e.to_string()
+                .starts_with(&format!("{file}: parameter 'e_oil' = -1: ")),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            "[rig]
+c_eta = true
+",
+        )
+        .unwrap();
+        let e = Rig::from_toml_file(&path).unwrap_err();
+        assert_eq!((e.file(), e.key()), (Some(file.as_str()), Some("c_eta")));
+        let e = Rig::from_toml_file(&dir.path().join("none.toml")).unwrap_err();
+        assert!(e.file().is_some_and(|f| f.ends_with("none.toml")), "{e}");
+        assert!(e.what.starts_with("cannot read rig file: "), "{e}");
     }
 
     #[test]
@@ -488,11 +542,15 @@ mod tests {
         rig.apply_overrides(&["c_eta=200", "e_oil = 1e9"]).unwrap();
         assert_eq!((rig.c_eta, rig.e_oil), (200.0, 1e9));
         assert!(rig.apply_overrides(&["c_eta"]).is_err());
-        assert!(rig
-            .apply_overrides(&["c_eta=abc"])
-            .unwrap_err()
-            .to_string()
-            .contains("not a number"));
+        let e = rig.apply_overrides(&["c_eta=abc"]).unwrap_err();
+        assert_eq!(e.key(), Some("c_eta"));
+        assert_eq!(e.to_string(), "--set c_eta: 'abc' is not a number");
+        // A --set name the table does not know: the place is the name, the flag is context.
+        let e = rig.apply_overrides(&["c_etx=1"]).unwrap_err();
+        assert_eq!(
+            (e.key(), e.context.as_slice()),
+            (Some("c_etx"), &["--set".to_string()][..])
+        );
         assert!(rig
             .apply_overrides(&["p_a=1e4"])
             .unwrap_err()
