@@ -82,6 +82,7 @@ pub mod law;
 pub mod limits;
 pub mod model;
 pub mod params;
+pub mod plan;
 pub mod plant;
 pub mod plot;
 pub mod random;

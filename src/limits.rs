@@ -45,6 +45,9 @@ pub const MAX_REPEAT: usize = 100_000;
 /// Most Monte-Carlo rigs of a design check (`--monte-carlo`): about 1 ms each.
 pub const MAX_MONTE_CARLO: usize = 100_000;
 
+/// Most runs `plan --runs` plans at once (each costs a refinement of ~25 candidates).
+pub const MAX_PLAN_RUNS: usize = 20;
+
 /// A count `n` given with `flag`, refused above `max`.
 pub fn count(flag: &str, n: usize, max: usize) -> Result<usize, InputError> {
     if n > max {

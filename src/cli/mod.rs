@@ -16,6 +16,7 @@ mod fit;
 mod input;
 mod meta_flags;
 pub mod outputs;
+mod plan;
 mod report;
 mod simulate;
 mod synth;
@@ -54,6 +55,9 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
+    /// Plan the next experiment: the run that most reduces what a fit leaves uncertain
+    /// (docs/plan.md).
+    Plan(Box<plan::PlanArgs>),
     /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
     /// (docs/export.md).
     Export(export::ExportArgs),
@@ -189,6 +193,7 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Report(a) => report::run(a),
         Command::Export(a) => export::run(a),
+        Command::Plan(a) => plan::run(*a),
     }
 }
 

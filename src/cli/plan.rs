@@ -1,0 +1,262 @@
+//! `pneuhyd plan`: the command-line face of [`crate::plan`].
+//!
+//! Outputs are checked before the work starts and written through a temporary file and a
+//! rename once everything is rendered, so a failed run leaves no output file.
+
+use super::outputs::{self, Output};
+use super::CmdResult;
+pub use super::RigArgs;
+use crate::design::problem::{DEFAULT_P_MAX, DEFAULT_P_MIN};
+use crate::error::{Error, InputError};
+use crate::fit::read_fit_json;
+use crate::limits;
+use crate::plan::criterion::Criterion;
+use crate::plan::library::Limits;
+use crate::plan::{self, report, PlanRequest};
+use crate::trace::{read_trace, Channel, ReadOptions, Trace};
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Plan the next experiment(s): which run most reduces the uncertainty a fit leaves.
+#[derive(Args, Debug, Clone)]
+#[command(
+    long_about = "Plan the next experiment (docs/plan.md): from a fit's rig and the \
+information it already has (the Fisher information of the fitted traces, rebuilt by \
+replaying --traces at the fitted rig; without --traces the inverse of FIT.json's \
+covariance), choose the run(s) that most reduce the uncertainty of the target parameters. \
+The search space is the run start (settled, reversed, exhausted), y0, the valve direction \
+and a throttle `sequence` (shut for a while, open to a level as fast as the valve allows, \
+close on a position trigger), within the stroke, --t-c and [--p-min, --p-max]. Stage 1 \
+weights a candidate library (A/c-optimal: a clarabel second-order-cone program; D-optimal: \
+the Fedorov-Wynn algorithm); stage 2 refines the chosen runs' parameters by a compass \
+search.\n\n\
+Writes NEXT.toml (--out; with --runs K > 1, NEXT-1.toml ... NEXT-K.toml), experiment files \
+that `pneuhyd simulate` and `pneuhyd synth` run as they are, and optionally PLAN.json \
+(--report): the predicted standard error of every free parameter now and after each run, \
+the correlations after, each run's duration. A target that no run can determine from the \
+channels measured is named; when no target can be helped, plan exits with status 2 and \
+says why."
+)]
+pub struct PlanArgs {
+    /// The fit to plan for: FIT.json of `pneuhyd fit` (its rig, free parameters, noise
+    /// levels and covariance).
+    #[arg(long, value_name = "FIT.json")]
+    pub fit: PathBuf,
+    /// The traces that fit used: their information is rebuilt by replaying them at the
+    /// fitted rig (more precise than FIT.json's covariance, which is used without them).
+    #[arg(long, num_args = 1.., value_name = "TRACE")]
+    pub traces: Vec<PathBuf>,
+    /// Output experiment file (NEXT.toml; NEXT-1.toml ... with --runs > 1).
+    #[arg(long, value_name = "NEXT.toml")]
+    pub out: PathBuf,
+    /// Also write PLAN.json: predicted standard errors now and after each run, correlations,
+    /// durations, stage 1's weights.
+    #[arg(long, value_name = "PLAN.json")]
+    pub report: Option<PathBuf>,
+    /// Target parameters, NAME,... (free parameters of the fit) [default: those the fit
+    /// determines to worse than 5 %, else all free ones].
+    #[arg(long, value_delimiter = ',', value_name = "NAME,...")]
+    pub target: Vec<String>,
+    /// Design criterion: a (sum of the targets' relative variances), c (one target's
+    /// variance) or d (log det of the targets' covariance).
+    #[arg(long, default_value = "a", value_parser = parse_criterion, value_name = "a|c|d")]
+    pub criterion: Criterion,
+    /// Length of each planned log, s.
+    #[arg(long = "t-end", default_value_t = 2.0, value_name = "S")]
+    pub t_end: f64,
+    /// Number of runs to plan.
+    #[arg(long, default_value_t = 1, value_name = "K")]
+    pub runs: usize,
+    /// Full-stroke time of the throttle, s: an opening change du takes at least |du| t_c.
+    #[arg(long = "t-c", default_value_t = 0.03, value_name = "S")]
+    pub t_c: f64,
+    /// Lowest admissible hydraulic pressure, Pa absolute (as `design`).
+    #[arg(long = "p-min", default_value_t = DEFAULT_P_MIN, value_name = "PA")]
+    pub p_min: f64,
+    /// Highest admissible hydraulic pressure, Pa absolute (as `design`).
+    #[arg(long = "p-max", default_value_t = DEFAULT_P_MAX, value_name = "PA")]
+    pub p_max: f64,
+    /// Sample rate of the planned logs, Hz.
+    #[arg(long = "rate-hz", default_value_t = 1000.0, value_name = "HZ")]
+    pub rate_hz: f64,
+    /// Noise level of a channel, CHANNEL=SIGMA (SI; repeatable), over the median the fit
+    /// found on its traces; needed when FIT.json records none.
+    #[arg(long, value_name = "CHANNEL=SIGMA")]
+    pub noise: Vec<String>,
+    /// Candidate evaluations the local refinement may spend per run (0: none).
+    #[arg(long = "refine-budget", default_value_t = 24, value_name = "N")]
+    pub refine_budget: usize,
+    #[command(flatten)]
+    /// Rig file and overrides for what FIT.json does not record.
+    pub rig: RigArgs,
+}
+
+fn parse_criterion(s: &str) -> Result<Criterion, String> {
+    Criterion::from_name(s).ok_or_else(|| format!("'{s}' is not a criterion (a, c, d)"))
+}
+
+fn parse_noise(s: &str) -> Result<(Channel, f64), InputError> {
+    let (name, v) = s.split_once('=').ok_or_else(|| {
+        InputError::new(format!(
+            "--noise '{s}': expected CHANNEL=SIGMA (e.g. p_h1=500)"
+        ))
+    })?;
+    let c = Channel::from_name(name.trim())
+        .filter(|c| c.is_fitted())
+        .ok_or_else(|| {
+            InputError::new(format!(
+                "--noise '{s}': '{}' is not a fitted channel ({})",
+                name.trim(),
+                Channel::FITTED.map(Channel::name).join(", ")
+            ))
+        })?;
+    let v: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| InputError::new(format!("--noise '{s}': '{}' is not a number", v.trim())))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(InputError::new(format!("--noise '{s}': SIGMA must be > 0")));
+    }
+    Ok((c, v))
+}
+
+fn positive(flag: &str, v: f64) -> Result<f64, InputError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(InputError::new(format!("{flag} {v}: must be a number > 0")))
+    }
+}
+
+/// Runs `pneuhyd plan`; returns the exit status.
+pub fn run(a: PlanArgs) -> CmdResult {
+    let t0 = Instant::now();
+    if a.runs == 0 {
+        return Err(InputError::new("--runs 0: plan at least one run").into());
+    }
+    limits::count("--runs", a.runs, limits::MAX_PLAN_RUNS)?;
+    let lim = Limits {
+        t_c: positive("--t-c", a.t_c)?,
+        p_min: positive("--p-min", a.p_min)?,
+        p_max: positive("--p-max", a.p_max)?,
+        t_end: positive("--t-end", a.t_end)?,
+        rate_hz: positive("--rate-hz", a.rate_hz)?,
+    };
+    if lim.p_min >= lim.p_max {
+        return Err(InputError::new(format!(
+            "--p-min {} must be below --p-max {}",
+            lim.p_min, lim.p_max
+        ))
+        .into());
+    }
+    limits::samples("--t-end", lim.t_end, lim.rate_hz)?;
+    let paths: Vec<PathBuf> = (0..a.runs)
+        .map(|k| report::run_path(&a.out, k, a.runs))
+        .collect();
+    check_files(&a, &paths)?;
+    let noise: Vec<(Channel, f64)> = a
+        .noise
+        .iter()
+        .map(|s| parse_noise(s))
+        .collect::<Result<_, _>>()?;
+    let base = a.rig.load()?;
+    let fit = read_fit_json(&a.fit)?;
+    let ctx = plan::context_from_fit(&fit, &base, &noise).map_err(|e| e.in_file(&a.fit))?;
+    let traces = read_traces(&a.traces, &ctx.rig)?;
+    let n_samples: usize = traces.iter().map(Trace::len).sum();
+    limits::fit_size(n_samples, ctx.p())?;
+    let req = PlanRequest {
+        targets: if a.target.is_empty() {
+            None
+        } else {
+            Some(a.target.iter().map(|s| s.trim().to_string()).collect())
+        },
+        criterion: a.criterion,
+        runs: a.runs,
+        limits: lim,
+        refine_budget: a.refine_budget,
+    };
+    let plan = plan::plan(&fit, ctx, &traces, &req)?;
+    // Render everything, then write.
+    let tomls = report::run_tomls(&plan);
+    let json = a
+        .report
+        .as_ref()
+        .map(|_| serde_json::to_string_pretty(&report::plan_json(&plan, &paths, &a.fit)))
+        .transpose()
+        .map_err(|e| Error::Io(format!("--report: {e}")))?;
+    for (p, t) in paths.iter().zip(&tomls) {
+        crate::trace::write_atomic(p, t.as_bytes())?;
+    }
+    if let (Some(p), Some(j)) = (&a.report, &json) {
+        crate::trace::write_atomic(p, format!("{j}\n").as_bytes())?;
+    }
+    let names = &plan.ctx.free;
+    say!(
+        "plan: {} run(s), criterion {} on {} ({} candidates, {} beyond the limits; stage 1 {}); {:.1} s",
+        plan.runs.len(),
+        plan.criterion.name(),
+        plan.targets.iter().map(|&t| names[t].as_str()).collect::<Vec<_>>().join(","),
+        plan.library.len() + plan.rejected,
+        plan.rejected,
+        plan.weights.method,
+        t0.elapsed().as_secs_f64()
+    );
+    for (k, (r, p)) in plan.runs.iter().zip(&paths).enumerate() {
+        let c = &r.candidate;
+        say!(
+            "run {}: {} start, valve {:+}, y0 {:.4} m, shut {:.3} s, open {:.3}, close after {:.4} m, {} s -> {}",
+            k + 1,
+            c.chambers.name(),
+            c.valve,
+            c.y0,
+            c.t_open,
+            c.u_open,
+            c.travel,
+            r.experiment.run.t_end,
+            p.display()
+        );
+    }
+    let last = plan.cov_final();
+    for (i, n) in names.iter().enumerate() {
+        say!(
+            "  {n:<12} stderr now {:.3e} ({:.3} %), after {:.3e} ({:.3} %)",
+            plan.natural(i, plan.cov_now[(i, i)]),
+            100.0 * plan.cov_now[(i, i)].sqrt(),
+            plan.natural(i, last[(i, i)]),
+            100.0 * last[(i, i)].sqrt()
+        );
+    }
+    for r in &plan.remarks {
+        super::warn(&format!("pneuhyd: warning: {r}"));
+    }
+    Ok(0)
+}
+
+fn read_traces(paths: &[PathBuf], rig: &crate::params::Rig) -> Result<Vec<Trace>, InputError> {
+    let opts = ReadOptions::for_rig(rig);
+    paths.iter().map(|p| read_trace(p, &opts)).collect()
+}
+
+/// Refuses, before the work, outputs that would overwrite an input or each other.
+fn check_files(a: &PlanArgs, paths: &[PathBuf]) -> Result<(), InputError> {
+    let mut inputs: Vec<&Path> = vec![a.fit.as_path()];
+    inputs.extend(a.traces.iter().map(PathBuf::as_path));
+    inputs.extend(a.rig.rig.as_deref());
+    outputs::check_distinct_inputs(&a.traces.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
+    let mut outs: Vec<Output> = paths
+        .iter()
+        .map(|p| Output {
+            flag: "--out",
+            path: p,
+        })
+        .collect();
+    if let Some(r) = &a.report {
+        outs.push(Output {
+            flag: "--report",
+            path: r,
+        });
+    }
+    outputs::check_files(&inputs, &outs)
+}

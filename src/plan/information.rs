@@ -1,0 +1,304 @@
+//! Fisher information of runs about the free parameters, in *relative* coordinates.
+//!
+//! **Coordinates.** Every information matrix here is about `δ_i = Δvalue_i / ref_i`, with
+//! `ref_i` the fitted value (its scale from the parameter table when the value is 0), so
+//! a variance of 1e-4 is a relative standard error of 1 % whatever the unit, and the
+//! criteria of [`super::criterion`] weigh `v_p0` (1e-5 m³) and `e_oil` (1e9 Pa) alike.
+//!
+//! **Where the information comes from.** A run's information is `JᵀJ` of the fit's own
+//! weighted residuals (`(model − measured)/σ`), taken through the fit's own problem
+//! ([`crate::fit::problem::Setup`]): the same channels, the same elimination of the
+//! pressure sensors' offsets (mean removed per channel), the same frozen-step finite
+//! differences, and the run's initial position as a nuisance parameter, eliminated by a
+//! Schur complement. So the prediction for a planned run is what the fit's covariance
+//! will say once the run's trace is added, up to the noise and the point of
+//! linearisation. [`run_jacobian`] is the only place that obtains a Jacobian: when the
+//! fit gets exact forward sensitivities, it is the one call to switch.
+//!
+//! A planned run is turned into the trace the rig would log by the emulator with perfect
+//! sensors ([`crate::synth::SynthOptions::ideal`]), restricted to the channels the fitted
+//! traces had, and weighted by the noise levels the fit found on them.
+
+use crate::error::{Error, InputError};
+use crate::experiment::Experiment;
+use crate::fit::problem::{Evaluator, Setup};
+use crate::fit::{DEFAULT_FIT_RTOL, FINAL_FD_STEP, FINAL_RTOL};
+use crate::params::{ParamInfo, Rig};
+use crate::simulate::SimOptions;
+use crate::synth::{synthesize, SynthOptions};
+use crate::trace::{Channel, Trace};
+use nalgebra::{DMatrix, DVector};
+use std::sync::atomic::AtomicU64;
+
+/// How precisely a run's information is computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Precision {
+    /// The fit's search Jacobian: forward differences at the fit's tolerance (about 1e-3
+    /// relative): ranking the candidate library.
+    Screening,
+    /// The fit's covariance Jacobian: central differences at a tight tolerance (a few
+    /// 1e-6): the reported predictions.
+    Final,
+}
+
+impl Precision {
+    fn rtol(self) -> f64 {
+        match self {
+            Precision::Screening => DEFAULT_FIT_RTOL,
+            Precision::Final => FINAL_RTOL,
+        }
+    }
+}
+
+/// The fitted rig and what the information is about: the free parameters, their values
+/// and reference scales, the measured channels with their noise levels.
+#[derive(Debug, Clone)]
+pub struct Context {
+    /// The fitted rig (free parameters at their fitted values).
+    pub rig: Rig,
+    /// Free parameter names, in FIT.json's order.
+    pub free: Vec<String>,
+    /// Their fitted values, natural units.
+    pub values: Vec<f64>,
+    /// `ref_i` of the module docs: relative coordinate `δ_i = Δvalue_i / ref_i`.
+    pub refs: Vec<f64>,
+    /// Noise level σ of every channel the rig measures (position first), SI.
+    pub noise: Vec<(Channel, f64)>,
+    /// Whether the pressure sensors' offsets are eliminated (the fit's setting).
+    pub sensor_offsets: bool,
+}
+
+impl Context {
+    /// Number of free parameters.
+    pub fn p(&self) -> usize {
+        self.free.len()
+    }
+
+    /// The table entries of the free parameters.
+    pub fn infos(&self) -> Result<Vec<&'static ParamInfo>, InputError> {
+        self.free.iter().map(|n| Rig::info(n)).collect()
+    }
+
+    /// The reference scale of a parameter (see the module docs).
+    pub fn reference(info: &ParamInfo, value: f64) -> f64 {
+        if value.abs() > 0.0 && value.is_finite() {
+            value.abs()
+        } else {
+            info.scale
+        }
+    }
+
+    fn noise_list(&self) -> Vec<(String, f64)> {
+        self.noise
+            .iter()
+            .map(|(c, s)| (c.name().to_string(), *s))
+            .collect()
+    }
+
+    fn setup(&self, traces: &[Trace], precision: Precision) -> Result<Setup, InputError> {
+        let opts = SimOptions {
+            rtol: precision.rtol(),
+            ..Default::default()
+        };
+        let (mut setup, _) =
+            Setup::new(&self.rig, traces, &self.free, &[], &self.noise_list(), opts)?;
+        if !self.sensor_offsets {
+            setup
+                .traces
+                .iter_mut()
+                .for_each(|t| t.keep_absolute_pressures());
+        }
+        Ok(setup)
+    }
+}
+
+/// The weighted-residual Jacobian of `traces` at the fitted rig, each trace from its
+/// initial position `y0s[k]`: one column per free parameter (in the fit's coordinates θ),
+/// then one per trace for its `y0`. The one function through which `plan` obtains
+/// sensitivities (see the module docs).
+pub fn run_jacobian(
+    ctx: &Context,
+    traces: &[Trace],
+    y0s: &[f64],
+    precision: Precision,
+) -> Result<(Setup, DMatrix<f64>), Error> {
+    let setup = ctx.setup(traces, precision)?;
+    let mut th = setup.theta0();
+    let nf = setup.free.len();
+    for (k, y0) in y0s.iter().enumerate() {
+        th[nf + k] = y0 / crate::fit::problem::Y0_UNIT;
+    }
+    let sims = AtomicU64::new(0);
+    let ev = Evaluator::new(&setup, &sims, None);
+    let (central, step) = match precision {
+        Precision::Screening => (false, crate::fit::problem::FD_STEP),
+        Precision::Final => (true, FINAL_FD_STEP),
+    };
+    let jac = ev.jacobian_full(&th, central, step).map_err(|e| {
+        Error::Input(InputError::new(format!(
+            "the fitted rig cannot replay the runs: {e}"
+        )))
+    })?;
+    Ok((setup, jac))
+}
+
+/// Information about the free parameters (relative coordinates) of `traces` replayed at
+/// the fitted rig from `y0s`, their initial positions eliminated as nuisances.
+pub fn traces_information(
+    ctx: &Context,
+    traces: &[Trace],
+    y0s: &[f64],
+    precision: Precision,
+) -> Result<DMatrix<f64>, Error> {
+    let (setup, jac) = run_jacobian(ctx, traces, y0s, precision)?;
+    let nf = setup.free.len();
+    let full = jac.transpose() * &jac;
+    let reduced = schur_eliminate(&full, nf);
+    // θ → relative: δ_i = dvalue/dθ · Δθ / ref_i.
+    let th = setup.theta0();
+    let d = DVector::from_iterator(
+        nf,
+        setup
+            .free
+            .iter()
+            .enumerate()
+            .map(|(i, p)| ctx.refs[i] / p.dvalue_dtheta(th[i])),
+    );
+    Ok(scale_sym(&reduced, &d))
+}
+
+/// The trace a planned experiment gives on the fitted rig, as the rig's logger would
+/// record it with perfect sensors, with only the channels the rig measures.
+pub fn planned_trace(ctx: &Context, exp: &Experiment) -> Result<Trace, Error> {
+    let measured: Vec<Channel> = ctx.noise.iter().map(|(c, _)| *c).collect();
+    let drop: Vec<Channel> = Channel::PRESSURES
+        .into_iter()
+        .filter(|c| !measured.contains(c))
+        .collect();
+    let opts = SynthOptions {
+        drop,
+        velocity: false,
+        ..SynthOptions::ideal()
+    };
+    synthesize(&ctx.rig, exp, &opts)
+}
+
+/// Information of one planned experiment (relative coordinates).
+pub fn experiment_information(
+    ctx: &Context,
+    exp: &Experiment,
+    precision: Precision,
+) -> Result<DMatrix<f64>, Error> {
+    let trace = planned_trace(ctx, exp)?;
+    traces_information(ctx, &[trace], &[exp.run.y0], precision)
+}
+
+/// The Schur complement `A − B D⁻¹ Bᵀ` of the trailing block `D` (rows/columns `p..`) of
+/// a symmetric positive semi-definite matrix: the information about the first `p`
+/// coordinates with the rest unknown. A nuisance direction without information (a
+/// zero pivot) carries none to eliminate and is skipped.
+pub fn schur_eliminate(m: &DMatrix<f64>, p: usize) -> DMatrix<f64> {
+    let n = m.nrows();
+    let mut a = m.clone();
+    // Gaussian elimination of the nuisance pivots one by one (numerically the same as
+    // the block formula; D is small and well conditioned: one y0 per trace).
+    for k in p..n {
+        let piv = a[(k, k)];
+        if piv.is_nan() || piv <= 0.0 {
+            continue;
+        }
+        for i in 0..n {
+            if i == k {
+                continue;
+            }
+            let f = a[(i, k)] / piv;
+            if f == 0.0 {
+                continue;
+            }
+            for j in 0..n {
+                a[(i, j)] -= f * a[(k, j)];
+            }
+        }
+    }
+    let mut out = a.view((0, 0), (p, p)).into_owned();
+    symmetrise(&mut out);
+    out
+}
+
+/// `diag(d) · m · diag(d)`.
+pub fn scale_sym(m: &DMatrix<f64>, d: &DVector<f64>) -> DMatrix<f64> {
+    let mut out = m.clone();
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            out[(i, j)] *= d[i] * d[j];
+        }
+    }
+    symmetrise(&mut out);
+    out
+}
+
+/// Makes a matrix exactly symmetric (the mean of it and its transpose).
+pub fn symmetrise(m: &mut DMatrix<f64>) {
+    for i in 0..m.nrows() {
+        for j in 0..i {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}
+
+/// Information from a covariance given as relative standard errors and correlations:
+/// the inverse of the covariance restricted to the parameters with a finite standard
+/// error; a parameter without one gets no information at all.
+pub fn information_from_covariance(rel_stderr: &[f64], correlation: &DMatrix<f64>) -> DMatrix<f64> {
+    let p = rel_stderr.len();
+    let known: Vec<usize> = (0..p)
+        .filter(|&i| rel_stderr[i].is_finite() && rel_stderr[i] > 0.0)
+        .collect();
+    let mut out = DMatrix::zeros(p, p);
+    if known.is_empty() {
+        return out;
+    }
+    let k = known.len();
+    let cov = DMatrix::from_fn(k, k, |a, b| {
+        let (i, j) = (known[a], known[b]);
+        let r = if i == j { 1.0 } else { correlation[(i, j)] };
+        let r = if r.is_finite() { r } else { 0.0 };
+        r * rel_stderr[i] * rel_stderr[j]
+    });
+    let inv = crate::plan::criterion::pseudo_inverse(&cov);
+    for a in 0..k {
+        for b in 0..k {
+            out[(known[a], known[b])] = inv[(a, b)];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schur_complement_matches_the_block_formula() {
+        // A 3×3 SPD matrix, eliminating the last coordinate.
+        let m = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
+        let s = schur_eliminate(&m, 2);
+        let a = m.view((0, 0), (2, 2)).into_owned();
+        let b = m.view((0, 2), (2, 1)).into_owned();
+        let d = m[(2, 2)];
+        let want = a - &b * b.transpose() / d;
+        assert!((s - want).norm() < 1e-14);
+    }
+
+    #[test]
+    fn information_inverts_the_covariance() {
+        let se = [0.01, 0.2];
+        let corr = DMatrix::from_row_slice(2, 2, &[1.0, 0.6, 0.6, 1.0]);
+        let info = information_from_covariance(&se, &corr);
+        let cov = DMatrix::from_row_slice(2, 2, &[1e-4, 0.6 * 0.002, 0.6 * 0.002, 0.04]);
+        let id = info * cov;
+        assert!((id - DMatrix::identity(2, 2)).norm() < 1e-9);
+    }
+}

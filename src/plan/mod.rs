@@ -1,0 +1,551 @@
+//! The next experiment: which run(s) most reduce what a fit does not know (docs/plan.md).
+//!
+//! [`plan`] conducts four steps, one module each:
+//!
+//! 1. [`information`] — the information in hand: the Fisher information of the traces
+//!    already fitted, rebuilt by replaying them at the fitted rig (or, without traces, the
+//!    inverse of FIT.json's covariance), and that of every candidate run, both through
+//!    the fit's own residuals and Jacobian;
+//! 2. [`library`] — the candidate runs (start of the chambers × valve × `y0` × a
+//!    parametrised throttle `sequence`), within the rig's limits;
+//! 3. [`convex`] — stage 1, the approximate design: weights over the library minimising
+//!    the [`criterion`] (A/c: a clarabel second-order-cone program; D: Fedorov–Wynn),
+//!    rounded to the requested number of runs by a greedy choice among the weighted
+//!    candidates;
+//! 4. [`refine`] — stage 2, a derivative-free pattern search on each chosen run's
+//!    continuous parameters (`y0`, waiting time, opening, travel) against the criterion
+//!    of the whole plan.
+//!
+//! The predictions are then recomputed with the fit's covariance-grade Jacobian, and
+//! [`report`] writes the experiment files and PLAN.json.
+//!
+//! Determinism: the library, the search and every parallel map have a fixed order; the
+//! result does not depend on the thread count.
+
+pub mod convex;
+pub mod criterion;
+pub mod information;
+pub mod library;
+pub mod refine;
+pub mod report;
+
+use crate::error::{Error, InputError};
+use crate::experiment::Experiment;
+use crate::fit::FitOutcome;
+use crate::params::Rig;
+use crate::trace::{Channel, Trace};
+use criterion::{covariance, Criterion};
+use information::{Context, Precision};
+use library::{Candidate, Limits};
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+
+/// Relative standard error above which a fitted parameter counts as poorly determined
+/// (the default targets).
+pub const POORLY_DETERMINED: f64 = 0.05;
+
+/// Largest number of weighted candidates the rounding chooses among.
+pub const SUPPORT_MAX: usize = 8;
+
+/// What to plan.
+#[derive(Debug, Clone)]
+pub struct PlanRequest {
+    /// Target parameters (`None`: those the fit determines poorly, else every free one).
+    pub targets: Option<Vec<String>>,
+    /// The criterion.
+    pub criterion: Criterion,
+    /// Number of runs to plan.
+    pub runs: usize,
+    /// The limits of a run.
+    pub limits: Limits,
+    /// Evaluations the local refinement may spend per run.
+    pub refine_budget: usize,
+}
+
+/// Where the information in hand came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InfoSource {
+    /// Replaying the fitted traces.
+    Traces,
+    /// Inverting FIT.json's covariance.
+    Covariance,
+}
+
+impl InfoSource {
+    /// Name in PLAN.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            InfoSource::Traces => "traces",
+            InfoSource::Covariance => "covariance",
+        }
+    }
+}
+
+/// One planned run.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    /// Its parameters.
+    pub candidate: Candidate,
+    /// Its experiment file.
+    pub experiment: Experiment,
+    /// Its information (relative coordinates, covariance-grade Jacobian).
+    pub info: DMatrix<f64>,
+    /// Information (relative) after this run and the runs before it.
+    pub info_after: DMatrix<f64>,
+    /// Covariance (relative) after this run and the runs before it.
+    pub cov_after: DMatrix<f64>,
+    /// Criterion of stage 1's choice before the refinement, and after it.
+    pub criterion_before_refine: f64,
+    /// Criterion after the refinement (screening Jacobian).
+    pub criterion_after_refine: f64,
+    /// Pattern-search evaluations spent.
+    pub refine_evaluations: usize,
+}
+
+/// A plan.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The fitted rig and the coordinates.
+    pub ctx: Context,
+    /// The target indices into `ctx.free`.
+    pub targets: Vec<usize>,
+    /// Targets no feasible run can inform (left out of the criterion).
+    pub unidentifiable: Vec<String>,
+    /// Where the information in hand came from.
+    pub source: InfoSource,
+    /// The criterion.
+    pub criterion: Criterion,
+    /// Information in hand (relative).
+    pub info_now: DMatrix<f64>,
+    /// Covariance in hand (relative).
+    pub cov_now: DMatrix<f64>,
+    /// The runs, in order.
+    pub runs: Vec<PlannedRun>,
+    /// Stage 1: weights over the feasible library.
+    pub weights: convex::Weights,
+    /// The feasible candidates of the library.
+    pub library: Vec<Candidate>,
+    /// Candidates left out for breaking a limit.
+    pub rejected: usize,
+    /// Plain-words remarks (a run that barely helps, targets left out).
+    pub remarks: Vec<String>,
+}
+
+impl Plan {
+    /// Relative stderr → natural units for parameter `i`.
+    pub fn natural(&self, i: usize, rel_var: f64) -> f64 {
+        rel_var.sqrt() * self.ctx.refs[i]
+    }
+
+    /// Covariance after all runs.
+    pub fn cov_final(&self) -> &DMatrix<f64> {
+        self.runs
+            .last()
+            .map(|r| &r.cov_after)
+            .unwrap_or(&self.cov_now)
+    }
+}
+
+/// The fitted rig, free parameters and noise levels of a fit (FIT.json), over `base`
+/// (the rig a user gives; FIT.json's `rig` and `params` values override it). `noise`
+/// overrides the noise levels the fit found, per channel.
+pub fn context_from_fit(
+    fit: &FitOutcome,
+    base: &Rig,
+    noise: &[(Channel, f64)],
+) -> Result<Context, InputError> {
+    if fit.params.is_empty() {
+        return Err(InputError::new(
+            "'params' is missing or empty: the fit has no free parameter to plan for",
+        ));
+    }
+    let mut rig = *base;
+    for (name, v) in &fit.rig {
+        rig.set(name, *v).map_err(|e| e.context("rig"))?;
+    }
+    let listed: Vec<String> = fit
+        .settings
+        .get("free")
+        .and_then(|f| f.as_array())
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    let free: Vec<String> =
+        if listed.len() == fit.params.len() && listed.iter().all(|n| fit.params.contains_key(n)) {
+            listed
+        } else {
+            fit.params.keys().cloned().collect()
+        };
+    let mut values = vec![];
+    let mut refs = vec![];
+    for name in &free {
+        let info = Rig::info(name).map_err(|e| e.context("params"))?;
+        let v = fit.params[name].value;
+        if !v.is_finite() {
+            return Err(InputError::new(format!(
+                "params.{name}: missing or non-numeric 'value'"
+            )));
+        }
+        rig.set(name, v)
+            .map_err(|e| e.context(&format!("params.{name}")))?;
+        values.push(v);
+        refs.push(Context::reference(info, v));
+    }
+    rig.validate().map_err(|e| e.context("the fitted rig"))?;
+    // Noise per channel: the median over the fitted traces, overridden by `noise`.
+    let mut levels: Vec<(Channel, f64)> = vec![];
+    for c in Channel::FITTED {
+        if let Some(&(_, s)) = noise.iter().rev().find(|(n, _)| *n == c) {
+            levels.push((c, s));
+            continue;
+        }
+        let mut v: Vec<f64> = fit
+            .traces
+            .iter()
+            .filter_map(|t| t.noise.get(c.name()).copied())
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .collect();
+        if v.is_empty() {
+            continue;
+        }
+        v.sort_by(f64::total_cmp);
+        levels.push((c, v[v.len() / 2]));
+    }
+    if !levels.iter().any(|(c, _)| *c == Channel::Position) {
+        return Err(InputError::new(
+            "the fit records no noise level of the position (no 'traces' with 'noise'): \
+             give the channels' noise levels with --noise position=SIGMA,p_h1=SIGMA,...",
+        ));
+    }
+    let sensor_offsets = fit
+        .settings
+        .get("sensor_offsets")
+        .and_then(|v| v.as_bool())
+        .unwrap_or(true);
+    Ok(Context {
+        rig,
+        free,
+        values,
+        refs,
+        noise: levels,
+        sensor_offsets,
+    })
+}
+
+/// Relative standard errors and correlation of FIT.json, in `ctx.free` order.
+fn fit_relative_covariance(fit: &FitOutcome, ctx: &Context) -> (Vec<f64>, DMatrix<f64>) {
+    let se: Vec<f64> = ctx
+        .free
+        .iter()
+        .enumerate()
+        .map(|(i, n)| fit.params[n].stderr / ctx.refs[i])
+        .collect();
+    let p = ctx.p();
+    let pos = |n: &str| fit.correlation.names.iter().position(|x| x == n);
+    let corr = DMatrix::from_fn(p, p, |i, j| {
+        if i == j {
+            return 1.0;
+        }
+        match (pos(&ctx.free[i]), pos(&ctx.free[j])) {
+            (Some(a), Some(b)) => fit
+                .correlation
+                .matrix
+                .get(a)
+                .and_then(|r| r.get(b))
+                .copied()
+                .unwrap_or(0.0),
+            _ => 0.0,
+        }
+    });
+    (se, corr)
+}
+
+/// The information in hand: from `traces` replayed at the fitted rig (each from the `y0`
+/// the fit found for it, matched by source, else its first position sample), or without
+/// traces from FIT.json's covariance. Scaled by `1/s²` when the fit's residual variance
+/// `s²` exceeds 1 (a model that misses the data by more than the noise; the planned
+/// runs are scaled alike).
+pub fn information_now(
+    fit: &FitOutcome,
+    ctx: &Context,
+    traces: &[Trace],
+) -> Result<(DMatrix<f64>, InfoSource), Error> {
+    if traces.is_empty() {
+        let (se, corr) = fit_relative_covariance(fit, ctx);
+        return Ok((
+            information::information_from_covariance(&se, &corr),
+            InfoSource::Covariance,
+        ));
+    }
+    let y0s: Vec<f64> = traces
+        .iter()
+        .map(|t| {
+            fit.traces
+                .iter()
+                .find(|f| f.source == t.source && f.y0.is_finite())
+                .map(|f| f.y0)
+                .unwrap_or(t.position[0])
+        })
+        .collect();
+    let m = information::traces_information(ctx, traces, &y0s, Precision::Final)?;
+    Ok((m / misfit_scale(fit), InfoSource::Traces))
+}
+
+/// `max(s², 1)` of a fit (1 when it has none).
+pub fn misfit_scale(fit: &FitOutcome) -> f64 {
+    let s2 = fit.residual_variance;
+    if s2.is_finite() && s2 > 1.0 {
+        s2
+    } else {
+        1.0
+    }
+}
+
+/// The default targets: free parameters with a relative standard error above
+/// [`POORLY_DETERMINED`] (or none), else every free parameter.
+pub fn default_targets(ctx: &Context, cov_now: &DMatrix<f64>) -> Vec<usize> {
+    let poor: Vec<usize> = (0..ctx.p())
+        .filter(|&i| {
+            let se = cov_now[(i, i)].sqrt();
+            se.is_nan() || se > POORLY_DETERMINED
+        })
+        .collect();
+    if poor.is_empty() {
+        (0..ctx.p()).collect()
+    } else {
+        poor
+    }
+}
+
+/// The feasible candidates, their informations, and how many were left out.
+type Library = (Vec<Candidate>, Vec<DMatrix<f64>>, usize);
+
+/// Information of every candidate that respects the limits (screening precision), in
+/// library order; the rest are counted.
+fn library_information(ctx: &Context, lim: &Limits, scale: f64) -> Result<Library, Error> {
+    let cands = library::library(&ctx.rig, lim)?;
+    let evaluated: Vec<Result<Option<DMatrix<f64>>, Error>> = cands
+        .par_iter()
+        .map(|c| candidate_information(ctx, c, lim, Precision::Screening, scale))
+        .collect();
+    let mut keep = vec![];
+    let mut infos = vec![];
+    let mut rejected = 0;
+    for (c, r) in cands.into_iter().zip(evaluated) {
+        match r? {
+            Some(m) => {
+                keep.push(c);
+                infos.push(m);
+            }
+            None => rejected += 1,
+        }
+    }
+    Ok((keep, infos, rejected))
+}
+
+/// A candidate's information, or `None` when it breaks a limit (or cannot be replayed).
+pub fn candidate_information(
+    ctx: &Context,
+    c: &Candidate,
+    lim: &Limits,
+    precision: Precision,
+    scale: f64,
+) -> Result<Option<DMatrix<f64>>, Error> {
+    if c.violation(&ctx.rig, lim)?.is_some() {
+        return Ok(None);
+    }
+    match information::experiment_information(ctx, &c.experiment(lim), precision) {
+        Ok(m) => Ok(Some(m / scale)),
+        Err(Error::Sim(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// Plans `req.runs` runs for the fit `fit` (module docs). An impossible request — no
+/// candidate within the limits, or no target that any feasible run informs — is an
+/// [`Error::Input`] naming why.
+pub fn plan(
+    fit: &FitOutcome,
+    ctx: Context,
+    traces: &[Trace],
+    req: &PlanRequest,
+) -> Result<Plan, Error> {
+    let lim = req.limits;
+    let scale = misfit_scale(fit);
+    let named: Option<Vec<usize>> = match &req.targets {
+        Some(names) => Some(
+            names
+                .iter()
+                .map(|n| {
+                    ctx.free.iter().position(|f| f == n).ok_or_else(|| {
+                        InputError::new(format!(
+                            "--target {n}: not a free parameter of the fit ({})",
+                            ctx.free.join(", ")
+                        ))
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+        ),
+        None => None,
+    };
+    if req.criterion == Criterion::C && named.as_ref().is_some_and(|t| t.len() != 1) {
+        return Err(InputError::new(format!(
+            "--criterion c: the c-optimal design is for one target parameter, {} given \
+             (use --criterion a for several)",
+            named.as_ref().map_or(0, Vec::len)
+        ))
+        .into());
+    }
+    let (info_now, source) = information_now(fit, &ctx, traces)?;
+    let cov_now = covariance(&info_now);
+    let mut targets = named.unwrap_or_else(|| default_targets(&ctx, &cov_now));
+    if req.criterion == Criterion::C && targets.len() != 1 {
+        return Err(InputError::new(format!(
+            "--criterion c: the c-optimal design is for one target parameter, {} given \
+             (use --criterion a for several)",
+            targets.len()
+        ))
+        .into());
+    }
+    let (library, infos, rejected) = library_information(&ctx, &lim, scale)?;
+    if library.is_empty() {
+        return Err(InputError::new(format!(
+            "no candidate run respects the limits (stroke margin, --p-min {} Pa, --p-max \
+             {} Pa, --t-end {} s) on the fitted rig",
+            lim.p_min, lim.p_max, lim.t_end
+        ))
+        .into());
+    }
+    // Which targets can any feasible run inform at all?
+    let mut all = info_now.clone();
+    for f in &infos {
+        all += f;
+    }
+    let cov_all = covariance(&all);
+    let unidentifiable: Vec<String> = targets
+        .iter()
+        .filter(|&&t| !cov_all[(t, t)].is_finite())
+        .map(|&t| ctx.free[t].clone())
+        .collect();
+    let mut remarks = vec![];
+    if !unidentifiable.is_empty() {
+        targets.retain(|&t| cov_all[(t, t)].is_finite());
+        if targets.is_empty() {
+            return Err(InputError::new(format!(
+                "no feasible run helps: {} cannot be determined from the channels measured \
+                 ({}) by any run of the library, even all of them together (structurally \
+                 unidentifiable: only a combination with other free parameters enters the \
+                 model); fix {} or measure more",
+                unidentifiable.join(", "),
+                ctx.noise
+                    .iter()
+                    .map(|(c, _)| c.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if unidentifiable.len() == 1 {
+                    "it"
+                } else {
+                    "them"
+                }
+            ))
+            .into());
+        }
+        remarks.push(format!(
+            "no feasible run can determine {} (structurally unidentifiable from the channels \
+             measured): planned for the other targets only",
+            unidentifiable.join(", ")
+        ));
+    }
+    let weights =
+        convex::optimal_weights(req.criterion, &info_now, &infos, &targets, req.runs as f64)
+            .map_err(|e| Error::Io(format!("plan: stage 1 failed: {e}")))?;
+    let chosen = refine::round(
+        req.criterion,
+        &info_now,
+        &infos,
+        &weights.w,
+        &targets,
+        req.runs,
+    );
+    // Stage 2, run by run, the others held.
+    let mut picked: Vec<(Candidate, DMatrix<f64>)> = chosen
+        .iter()
+        .map(|&i| (library[i], infos[i].clone()))
+        .collect();
+    let mut refine_stats = vec![];
+    for k in 0..picked.len() {
+        let mut others = info_now.clone();
+        for (j, (_, f)) in picked.iter().enumerate() {
+            if j != k {
+                others += f;
+            }
+        }
+        let r = refine::refine(
+            &ctx,
+            &picked[k].0,
+            &picked[k].1,
+            &others,
+            &targets,
+            req.criterion,
+            &lim,
+            scale,
+            req.refine_budget,
+        )?;
+        refine_stats.push((r.before, r.after, r.evaluations));
+        picked[k] = (r.candidate, r.info);
+    }
+    // Covariance-grade predictions.
+    let finals: Vec<Result<Option<DMatrix<f64>>, Error>> = picked
+        .par_iter()
+        .map(|(c, _)| candidate_information(&ctx, c, &lim, Precision::Final, scale))
+        .collect();
+    let mut runs = vec![];
+    let mut m = info_now.clone();
+    for (((c, _), f), (before, after, evals)) in picked.iter().zip(finals).zip(refine_stats) {
+        let f = f?.ok_or_else(|| {
+            Error::Io("plan: a refined run cannot be replayed at the covariance tolerance".into())
+        })?;
+        m += &f;
+        runs.push(PlannedRun {
+            candidate: *c,
+            experiment: c.experiment(&lim),
+            info: f,
+            cov_after: covariance(&m),
+            info_after: m.clone(),
+            criterion_before_refine: before,
+            criterion_after_refine: after,
+            refine_evaluations: evals,
+        });
+    }
+    let plan = Plan {
+        ctx,
+        targets,
+        unidentifiable,
+        source,
+        criterion: req.criterion,
+        info_now,
+        cov_now,
+        runs,
+        weights,
+        library,
+        rejected,
+        remarks,
+    };
+    let mut plan = plan;
+    let helps = plan.targets.iter().any(|&t| {
+        let now = plan.cov_now[(t, t)];
+        let after = plan.cov_final()[(t, t)];
+        after.is_nan() || after.sqrt() < 0.95 * now.sqrt()
+    });
+    if !helps {
+        plan.remarks.push(
+            "no feasible run helps much: the planned runs reduce no target's standard error \
+             by more than 5 %"
+                .to_string(),
+        );
+    }
+    Ok(plan)
+}
