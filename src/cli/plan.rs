@@ -3,6 +3,7 @@
 //! Outputs are checked before the work starts and written through a temporary file and a
 //! rename once everything is rendered, so a failed run leaves no output file.
 
+use super::input::ReadArgs;
 use super::outputs::{self, Output};
 use super::CmdResult;
 pub use super::RigArgs;
@@ -13,7 +14,7 @@ use crate::limits;
 use crate::plan::criterion::Criterion;
 use crate::plan::library::Limits;
 use crate::plan::{self, report, PlanRequest};
-use crate::trace::{read_trace, Channel, ReadOptions, Trace};
+use crate::trace::{read_trace, Channel, ColumnMap, ReadOptions, Trace};
 use clap::Args;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -87,6 +88,13 @@ pub struct PlanArgs {
     /// Candidate evaluations the local refinement may spend per run (0: none).
     #[arg(long = "refine-budget", default_value_t = 24, value_name = "N")]
     pub refine_budget: usize,
+    /// Channel map for the --traces, as `fit --map` (CHANNEL=NAME[:UNIT],...;
+    /// docs/formats.md).
+    #[arg(long, value_name = "MAP")]
+    pub map: Option<String>,
+    #[command(flatten)]
+    /// How the --traces are read (as `fit`).
+    pub read: ReadArgs,
     #[command(flatten)]
     /// Rig file and overrides for what FIT.json does not record.
     pub rig: RigArgs,
@@ -163,7 +171,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
     let base = a.rig.load()?;
     let fit = read_fit_json(&a.fit)?;
     let ctx = plan::context_from_fit(&fit, &base, &noise).map_err(|e| e.in_file(&a.fit))?;
-    let traces = read_traces(&a.traces, &ctx.rig)?;
+    let traces = read_traces(&a, &ctx.rig)?;
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     limits::fit_size(n_samples, ctx.p())?;
     let req = PlanRequest {
@@ -234,9 +242,18 @@ pub fn run(a: PlanArgs) -> CmdResult {
     Ok(0)
 }
 
-fn read_traces(paths: &[PathBuf], rig: &crate::params::Rig) -> Result<Vec<Trace>, InputError> {
-    let opts = ReadOptions::for_rig(rig);
-    paths.iter().map(|p| read_trace(p, &opts)).collect()
+/// The --traces, read as `fit` reads them (reader, dialect, channel map).
+fn read_traces(a: &PlanArgs, rig: &crate::params::Rig) -> Result<Vec<Trace>, InputError> {
+    let opts = ReadOptions {
+        p_0: rig.p_0,
+        map: match &a.map {
+            Some(m) => ColumnMap::parse(m).map_err(|e| e.context("--map"))?,
+            None => ColumnMap::empty(),
+        },
+        dialect: a.read.dialect(Default::default())?,
+        format: a.read.format(None)?,
+    };
+    a.traces.iter().map(|p| read_trace(p, &opts)).collect()
 }
 
 /// Refuses, before the work, outputs that would overwrite an input or each other.
