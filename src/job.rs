@@ -10,7 +10,7 @@
 //! See docs/jobs.md.
 
 use crate::calibrate::input::InputSettings;
-use crate::calibrate::{BatchSettings, Bound};
+use crate::calibrate::BatchSettings;
 use crate::error::InputError;
 use crate::trace::{Dialect, Format};
 use std::collections::BTreeMap;
@@ -29,7 +29,7 @@ pub struct CalibrateJob {
     /// `--free`, in order.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub free: Option<Vec<String>>,
-    /// `--bound NAME=LO:HI`, as `NAME = [LO, HI]`.
+    /// `--bounds NAME=LO:HI`, as `NAME = [LO, HI]`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bounds: Option<BTreeMap<String, [f64; 2]>>,
     /// `--method`.
@@ -38,6 +38,21 @@ pub struct CalibrateJob {
     /// `--multistart`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub multistart: Option<usize>,
+    /// `--seed`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// `--absolute-pressures`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub absolute_pressures: Option<bool>,
+    /// `--noise CHANNEL=SIGMA`, as `CHANNEL = SIGMA`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise: Option<BTreeMap<String, f64>>,
+    /// `--select`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub select: Option<Vec<String>>,
+    /// `--fail-on` (does not change the outputs, only the exit status).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fail_on: Option<Vec<String>>,
     /// `--rtol`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rtol: Option<f64>,
@@ -92,6 +107,10 @@ pub struct FitJob {
     pub profile: Option<Vec<String>>,
     /// `--noise CHANNEL=SIGMA`, as `CHANNEL = SIGMA`.
     pub noise: Option<BTreeMap<String, f64>>,
+    /// `--select`.
+    pub select: Option<Vec<String>>,
+    /// `--fail-on`.
+    pub fail_on: Option<Vec<String>>,
     /// `--rtol`.
     pub rtol: Option<f64>,
     /// `--max-iters`.
@@ -193,13 +212,9 @@ pub fn job_rig(
 }
 
 /// `NAME = [LO, HI]` tables as bounds.
-pub fn bounds_of(t: &BTreeMap<String, [f64; 2]>) -> Vec<Bound> {
+pub fn bounds_of(t: &BTreeMap<String, [f64; 2]>) -> Vec<(String, f64, f64)> {
     t.iter()
-        .map(|(n, [lo, hi])| Bound {
-            name: n.clone(),
-            lo: *lo,
-            hi: *hi,
-        })
+        .map(|(n, [lo, hi])| (n.clone(), *lo, *hi))
         .collect()
 }
 
@@ -207,18 +222,23 @@ pub fn bounds_of(t: &BTreeMap<String, [f64; 2]>) -> Vec<Bound> {
 /// same job runs on next week's folder). Written as `OUTDIR/job.toml`.
 pub fn record(s: &BatchSettings) -> String {
     let job = CalibrateJob {
-        free: Some(s.free.clone()),
-        bounds: (!s.bounds.is_empty()).then(|| {
-            s.bounds
+        free: Some(s.fit.free.clone()),
+        bounds: (!s.fit.bounds.is_empty()).then(|| {
+            s.fit
+                .bounds
                 .iter()
-                .map(|b| (b.name.clone(), [b.lo, b.hi]))
+                .map(|(n, lo, hi)| (n.clone(), [*lo, *hi]))
                 .collect()
         }),
-        method: Some(s.method.clone()),
-        multistart: Some(s.multistart),
-        rtol: Some(s.rtol),
-        max_iters: Some(s.max_iters),
-        profile: (!s.profile.is_empty()).then(|| s.profile.clone()),
+        method: Some(s.fit.method.name().to_string()),
+        multistart: Some(s.fit.multistart),
+        seed: Some(s.fit.seed),
+        absolute_pressures: (!s.fit.sensor_offsets).then_some(true),
+        noise: (!s.fit.noise.is_empty()).then(|| s.fit.noise.iter().cloned().collect()),
+        rtol: Some(s.fit.rtol),
+        max_iters: Some(s.fit.max_iters),
+        profile: (!s.fit.profile.is_empty()).then(|| s.fit.profile.clone()),
+        select: (!s.select.is_empty()).then(|| s.select.clone()),
         map: s.map.clone(),
         input: (!s.input.is_default()).then(|| s.input.clone()),
         rig: Some(s.rig.clone()),
@@ -267,20 +287,16 @@ mod tests {
             vec!["c_eta".into(), "e_oil".into()],
             &crate::params::Rig::reference(),
         );
-        s.bounds = vec![Bound {
-            name: "c_eta".into(),
-            lo: 50.0,
-            hi: 2000.0,
-        }];
+        s.fit.bounds = vec![("c_eta".into(), 50.0, 2000.0)];
         s.input.patterns = vec!["*.tsv".into()];
         s.input.dialect.decimal_comma = true;
         s.input.dialect.delimiter = Some('\t');
         let text = record(&s);
         let j: CalibrateJob = toml::from_str(&text).unwrap();
-        assert_eq!(j.free.as_ref(), Some(&s.free));
-        assert_eq!(bounds_of(j.bounds.as_ref().unwrap()), s.bounds);
+        assert_eq!(j.free.as_ref(), Some(&s.fit.free));
+        assert_eq!(bounds_of(j.bounds.as_ref().unwrap()), s.fit.bounds);
         assert_eq!(j.input.as_ref(), Some(&s.input));
         assert_eq!(j.rig.as_ref(), Some(&s.rig));
-        assert_eq!(j.rtol, Some(s.rtol));
+        assert_eq!(j.rtol, Some(s.fit.rtol));
     }
 }

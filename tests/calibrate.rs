@@ -189,7 +189,7 @@ fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
     // The corrupt file is in rig A's group but takes no part in its fit.
     assert_eq!(by_file["bad/corrupt.csv"]["group"], "A");
     assert_eq!(by_file["bad/corrupt.csv"]["rig"], "A");
-    assert_eq!(status("bad/corrupt.csv"), "error");
+    assert_eq!(status("bad/corrupt.csv"), "failed");
     assert!(
         reason("bad/corrupt.csv").contains("bad/corrupt.csv:4")
             && reason("bad/corrupt.csv").contains("position_m"),
@@ -197,20 +197,20 @@ fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
         reason("bad/corrupt.csv")
     );
     assert!(by_file["bad/corrupt.csv"]["c_eta"].is_empty());
-    assert_eq!(status("bad/empty.csv"), "error");
+    assert_eq!(status("bad/empty.csv"), "failed");
     assert!(
         reason("bad/empty.csv").contains("no header row"),
         "{}",
         reason("bad/empty.csv")
     );
-    assert_eq!(status("bad/backwards.csv"), "error");
+    assert_eq!(status("bad/backwards.csv"), "failed");
     assert_eq!(by_file["bad/backwards.csv"]["group"], "D");
     assert!(
         reason("bad/backwards.csv").contains("strictly increase"),
         "{}",
         reason("bad/backwards.csv")
     );
-    assert_eq!(status("C/run1.csv"), "not_converged");
+    assert_eq!(status("C/run1.csv"), "not-converged");
     assert!(
         reason("C/run1.csv").contains("did not converge"),
         "{}",
@@ -246,11 +246,7 @@ fn broken_inputs_are_reported_and_the_batch_completes_with_exit_3() {
     for banned in ["http://", "https://", "src=", "url(", "@import"] {
         assert!(!html.contains(banned), "report contains {banned}");
     }
-    assert!(
-        r.stdout.contains("group C: did not converge"),
-        "{}",
-        r.stdout
-    );
+    assert!(r.stdout.contains("group C: not-converged"), "{}", r.stdout);
     assert!(r.stdout.contains("exit status 3"), "{}", r.stdout);
 }
 
@@ -285,7 +281,7 @@ fn resume_after_an_interruption_gives_the_same_bytes_and_skips_unchanged_groups(
     }
     let r = calibrate(&data, &out, &["--resume"]);
     assert_eq!(r.code, 3, "{}", r.stderr);
-    assert!(r.stdout.contains("group A: fitted"), "{}", r.stdout);
+    assert!(r.stdout.contains("group A: ok"), "{}", r.stdout);
     assert!(
         r.stdout
             .contains("group B: skipped, inputs and settings unchanged"),
@@ -311,7 +307,7 @@ fn resume_after_an_interruption_gives_the_same_bytes_and_skips_unchanged_groups(
     )
     .unwrap();
     let r = calibrate(&data, &out, &["--resume"]);
-    assert!(r.stdout.contains("group E: fitted"), "{}", r.stdout);
+    assert!(r.stdout.contains("group E: ok"), "{}", r.stdout);
     assert!(
         r.stdout.contains("resume: 6 groups skipped"),
         "{}",

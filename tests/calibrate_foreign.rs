@@ -291,11 +291,16 @@ fn bad_files_exit_2_alone_and_are_flagged_in_a_batch() {
                 .to_string()
         };
         assert!(
-            row(bad).contains(",error,") && row(bad).contains(channel),
+            row(bad).contains(",failed,") && row(bad).contains(channel),
             "{}",
             row(bad)
         );
-        assert!(row(good).contains(",ok,"), "{}", row(good));
+        // Fitted (its own verdict: e_oil is hardly determined by one short trace).
+        assert!(
+            row(good).contains(",ok,") || row(good).contains(",fitted-with-warnings,"),
+            "{}",
+            row(good)
+        );
     }
 }
 
@@ -326,9 +331,10 @@ fn fit_metadata_flags_override_the_files() {
         let v: serde_json::Value = serde_json::from_str(json).unwrap();
         v["rmse_position_m"].as_f64().unwrap()
     };
-    // Replayed as an extend run the retract log cannot be explained ...
+    // Replayed as an extend run the retract log cannot be explained (a mismatch: exit 3
+    // under the default --fail-on) ...
     let (code, _, err, wrong) = fit(&[]);
-    assert_eq!(code, 0, "{err}");
+    assert_eq!(code, 3, "{err}");
     // ... told it is a retract run (for all files, then by file name), it is.
     let (code, _, err, right) = fit(&["--valve", "-1"]);
     assert_eq!(code, 0, "{err}");

@@ -56,6 +56,9 @@ fn d01_no_svd_panic_when_every_other_coordinate_is_on_a_bound() {
             "time=t:s,throttle=cmd,position=pos:mm",
             "--out",
             "h.json",
+            // Noise-free traces sit at the mismatch threshold; not what is tested here.
+            "--fail-on",
+            "not-converged",
         ],
         &["h.json"],
         120,
@@ -283,7 +286,7 @@ fn d07_a_closed_or_full_stdout_keeps_the_exit_status_of_the_work() {
     let bin = robust::bin();
     for (redirect, warns) in [("| true", false), ("> /dev/full", true)] {
         let script = format!(
-            "\"$0\" fit T.csv --free c_eta --out f.json {redirect}; exit ${{PIPESTATUS[0]}}"
+            "\"$0\" fit T.csv --free c_eta --out f.json --fail-on not-converged {redirect}; exit ${{PIPESTATUS[0]}}"
         );
         let o = std::process::Command::new("bash")
             .arg("-c")
@@ -320,7 +323,17 @@ fn small_batch(d: &Path) {
     write_trace(&d.join("data"), "B/run1.csv", "# rig = B\n");
     let o = run_in(
         d,
-        &["calibrate", "data", "--free", "c_eta", "--out", "out"],
+        // Noise-free traces sit at the mismatch threshold; not what is tested here.
+        &[
+            "calibrate",
+            "data",
+            "--free",
+            "c_eta",
+            "--out",
+            "out",
+            "--fail-on",
+            "not-converged",
+        ],
         120,
     );
     assert_eq!(o.code, 0, "{}", o.stderr);
@@ -338,7 +351,14 @@ fn d08_report_survives_a_hand_edited_short_key() {
         std::fs::write(&p, text.replace(&key, short)).unwrap();
         let o = run_checked(
             d.path(),
-            &["report", "out", "--out", "merged"],
+            &[
+                "report",
+                "out",
+                "--out",
+                "merged",
+                "--fail-on",
+                "not-converged",
+            ],
             &["merged"],
             60,
         );
@@ -443,6 +463,8 @@ fn d11_resume_rewrites_a_truncated_fit_json_and_drops_a_removed_rig() {
         "--out",
         "out",
         "--resume",
+        "--fail-on",
+        "not-converged",
     ];
     let o = run_in(d.path(), &args, 120);
     assert_eq!(o.code, 0, "{}", o.stderr);
@@ -571,7 +593,16 @@ fn d13_one_exit_status_table_and_output_failures_before_the_work() {
     let ok = format!("{}.json", "y".repeat(250));
     let o = run_checked(
         d.path(),
-        &["fit", "T.csv", "--free", "c_eta", "--out", &ok],
+        &[
+            "fit",
+            "T.csv",
+            "--free",
+            "c_eta",
+            "--out",
+            &ok,
+            "--fail-on",
+            "not-converged",
+        ],
         &[&ok],
         60,
     );

@@ -211,7 +211,12 @@ fn unmodelled_entrained_air_is_reported_honestly() {
         .flat_map(|t| t.rmse.iter().map(move |(c, r)| r / t.noise[c]))
         .fold(0.0, f64::max);
     assert!(worst > 1.5, "{worst}");
-    let w = out.warnings.join("\n");
+    let w = out
+        .warnings
+        .iter()
+        .map(|w| w.to_string())
+        .collect::<Vec<_>>()
+        .join("\n");
     assert!(w.contains("times the noise level"), "{w}");
     assert!(w.contains("this channel is not fitted to the noise"), "{w}");
     assert!(w.contains("v_p0"), "{w}");
@@ -420,8 +425,9 @@ fn bad_input_is_an_input_error_with_a_clear_message() {
     );
     let e = input_error(fit::fit(&rig, &tr, &settings(&["c_eta", "c_eta"]), None));
     assert!(e.contains("named twice"), "{e}");
+    // The library names the setting (the command line maps it to its flag).
     let e = input_error(fit::fit(&rig, &tr, &settings(&[]), None));
-    assert!(e.contains("--free"), "{e}");
+    assert!(e.contains("setting free"), "{e}");
     let mut no_u = tr[0].clone();
     no_u.source = "runs/no_throttle.csv".into();
     no_u.throttle = None;
@@ -437,7 +443,7 @@ fn bad_input_is_an_input_error_with_a_clear_message() {
         };
         let e = input_error(fit::fit(&rig, &tr, &s, None));
         assert!(
-            e.contains("--bounds c_eta") && e.contains("lower bound"),
+            e.contains("setting bounds = c_eta") && e.contains("LO < HI"),
             "{e}"
         );
     }
@@ -446,7 +452,7 @@ fn bad_input_is_an_input_error_with_a_clear_message() {
         ..settings(&["c_eta"])
     };
     let e = input_error(fit::fit(&rig, &tr, &s, None));
-    assert!(e.contains("not a free parameter"), "{e}");
+    assert!(e.contains("not in `free`"), "{e}");
     let s = FitSettings {
         bounds: vec![("e_oil".into(), -1.0, 1e9)],
         ..settings(&["e_oil"])
@@ -458,13 +464,13 @@ fn bad_input_is_an_input_error_with_a_clear_message() {
         ..settings(&["c_eta"])
     };
     let e = input_error(fit::fit(&rig, &tr, &s, None));
-    assert!(e.contains("--profile") && e.contains("v_h0"), "{e}");
+    assert!(e.contains("setting profile") && e.contains("v_h0"), "{e}");
     let s = FitSettings {
         noise: vec![("p_h9".into(), 1.0)],
         ..settings(&["c_eta"])
     };
     let e = input_error(fit::fit(&rig, &tr, &s, None));
-    assert!(e.contains("--noise"), "{e}");
+    assert!(e.contains("setting noise"), "{e}");
     // A start value outside the bounds is moved in, with a warning.
     let s = FitSettings {
         bounds: vec![("c_eta".into(), 320.0, 500.0)],

@@ -50,7 +50,11 @@ impl PyFitResult {
     /// Everything to read before trusting the numbers.
     #[getter]
     fn warnings(&self) -> Vec<String> {
-        self.outcome.warnings.clone()
+        self.outcome
+            .warnings
+            .iter()
+            .map(|w| w.to_string())
+            .collect()
     }
 
     /// Whether the solver met its convergence test.

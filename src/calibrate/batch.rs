@@ -12,6 +12,7 @@ use super::store::{
     BatchSettings, Curves, GroupInputs, GroupResult, GroupStatus, Manifest, RowStatus, FORMAT,
 };
 use crate::error::InputError;
+use crate::fit::{Gate, Warning};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -48,18 +49,41 @@ pub struct Batch {
 }
 
 impl Batch {
-    /// Exit status the batch calls for: 0 when every trace fitted in a converged fit, 3
-    /// when a trace failed or a group did not converge.
-    pub fn exit_code(&self) -> i32 {
-        let bad = self
+    /// Why the batch calls for exit status 3: `failed traces` when a trace failed (always),
+    /// and the name of each gate of `fail_on` a rig trips; empty for exit status 0.
+    pub fn exit_reasons(&self, fail_on: &[Gate]) -> Vec<String> {
+        let mut why = vec![];
+        if self
             .groups
             .iter()
             .flat_map(|g| &g.result.rows)
-            .any(|r| r.status != RowStatus::Ok);
-        if bad {
-            3
-        } else {
+            .any(|r| r.status == RowStatus::Failed)
+        {
+            why.push("failed traces".to_string());
+        }
+        for gate in fail_on {
+            let trips = self.groups.iter().any(|g| {
+                let r = &g.result;
+                let converged = r.status != GroupStatus::NotConverged;
+                let row_warnings = r.rows.iter().flat_map(|row| row.warnings.iter());
+                let all: Vec<Warning> = r.warnings.iter().chain(row_warnings).cloned().collect();
+                r.status != GroupStatus::Failed
+                    && r.status != GroupStatus::NoTraces
+                    && gate.trips(converged, &all)
+            });
+            if trips {
+                why.push(gate.name().to_string());
+            }
+        }
+        why
+    }
+
+    /// Exit status the batch calls for under `fail_on` (see [`Batch::exit_reasons`]).
+    pub fn exit_code(&self, fail_on: &[Gate]) -> i32 {
+        if self.exit_reasons(fail_on).is_empty() {
             0
+        } else {
+            3
         }
     }
 

@@ -13,10 +13,12 @@
 
 use super::fmt::sig;
 use super::store::Row;
+use crate::fit::{Warning, WarningKind};
 use crate::trace::Channel;
 
-/// RMSE / noise ratio above which a trace is flagged as not explained by the model.
-pub const MISMATCH_RATIO: f64 = 3.0;
+/// RMSE / noise ratio above which a trace is flagged as not explained by the model (the
+/// fitter's own criterion, [`crate::fit::verdict::is_mismatch`]).
+pub use crate::fit::verdict::MISMATCH_RATIO;
 
 /// |correlation| above which two parameters are reported as strongly correlated.
 pub const CORRELATION_WARN: f64 = 0.95;
@@ -26,11 +28,7 @@ pub const OUTLIER_Z: f64 = 3.5;
 
 /// RMSE floor of a channel (by name), SI: 1 µm for the position, 100 Pa for pressures.
 pub fn floor(channel: &str) -> f64 {
-    if channel == Channel::Position.name() {
-        1e-6
-    } else {
-        100.0
-    }
+    crate::fit::verdict::mismatch_floor(channel)
 }
 
 /// The unit and scale a channel (by name, as the records store it) is shown in: (factor
@@ -40,7 +38,7 @@ pub fn display_unit(channel: &str) -> (f64, &'static str) {
 }
 
 /// Mismatch warning of one trace (at most one, naming every channel concerned).
-pub fn trace_warnings(row: &Row) -> Vec<String> {
+pub fn trace_warnings(row: &Row) -> Vec<Warning> {
     // Position first, then the pressures in file order, then anything else the fitter adds.
     let order = |c: &str| Channel::FITTED.iter().position(|o| o.name() == c);
     let mut channels: Vec<&String> = row.rmse.keys().collect();
@@ -49,8 +47,7 @@ pub fn trace_warnings(row: &Row) -> Vec<String> {
     for ch in channels {
         let Some(rmse) = row.rmse[ch] else { continue };
         let noise = row.noise.get(ch).copied().flatten();
-        let level = noise.unwrap_or(0.0).max(floor(ch));
-        if rmse > MISMATCH_RATIO * level {
+        if crate::fit::verdict::is_mismatch(ch, rmse, noise) {
             let (k, unit) = display_unit(ch);
             let against = match noise {
                 Some(n) if n >= floor(ch) => format!(
@@ -66,12 +63,17 @@ pub fn trace_warnings(row: &Row) -> Vec<String> {
     if bad.is_empty() {
         return vec![];
     }
-    vec![format!(
-        "{}: the model does not explain this trace: {}; look for entrained air, unmodelled \
-         friction or a leak",
-        row.file,
-        bad.join(", ")
-    )]
+    vec![Warning::new(
+        WarningKind::Mismatch,
+        format!(
+            "{}: the model does not explain this trace: {}; look for entrained air, \
+             unmodelled friction or a leak (fit --select), the units of the columns or the \
+             valve sign",
+            row.file,
+            bad.join(", ")
+        ),
+    )
+    .trace(row.file.clone())]
 }
 
 /// One rig's estimate of one parameter for [`outliers`]: `(group, param, value, ci_lo,
@@ -186,7 +188,9 @@ mod tests {
         let w = trace_warnings(&row(5e-5, 2e-6));
         assert_eq!(w.len(), 1);
         assert!(
-            w[0].contains("position RMSE 50.0 µm is 25× the measurement noise"),
+            w[0].contains("position RMSE 50.0 µm is 25× the measurement noise")
+                && w[0].kind == WarningKind::Mismatch
+                && w[0].trace.as_deref() == Some("a.csv"),
             "{}",
             w[0]
         );

@@ -13,6 +13,7 @@ use super::batch::{Batch, LoadedGroup};
 use super::fmt::{pct, sig, sig_opt};
 use super::plots::{self, esc, Point};
 use super::store::{GroupResult, GroupStatus, Row, RowStatus};
+use crate::fit::{Verdict, WarningKind};
 use crate::params::Rig;
 use crate::trace::Channel;
 use std::fmt::Write as _;
@@ -33,36 +34,36 @@ pre{background:#f4f4f4;padding:8px;font-size:12px;overflow-x:auto}\
 code{font-size:12px}.small{font-size:12px;color:#555}details{margin:8px 0}\
 summary{cursor:pointer;color:#225}figure{margin:8px 0}figcaption{font-size:13px;color:#333}";
 
-fn status_html(s: GroupStatus) -> String {
-    let class = if s == GroupStatus::Fitted {
-        "ok"
-    } else {
-        "bad"
+/// A verdict as a coloured word: green `ok`, amber `fitted-with-warnings`, red otherwise.
+fn verdict_html(v: Verdict) -> String {
+    let class = match v {
+        Verdict::Ok => "ok",
+        Verdict::FittedWithWarnings => "warn",
+        _ => "bad",
     };
-    format!("<span class=\"{class}\">{}</span>", s.words())
+    format!("<span class=\"{class}\">{}</span>", v.word())
 }
 
-/// The group's status, with a fitted group whose traces the model does not explain
-/// marked as such: its values are a best fit of the wrong model, not the rig's.
+/// The rig's verdict, with the count of traces the model does not explain (its values
+/// are then a best fit of the wrong model, not the rig's) and the structure chosen.
 fn group_status_html(r: &GroupResult) -> String {
-    let unexplained = r.rows.iter().filter(|row| !row.warnings.is_empty()).count();
-    if r.status == GroupStatus::Fitted && unexplained > 0 {
-        format!(
-            "<span class=\"warn\">fitted; model mismatch in {unexplained} of {} traces</span>",
-            r.rows.len()
-        )
-    } else {
-        status_html(r.status)
+    let unexplained = r
+        .rows
+        .iter()
+        .filter(|row| row.status == Verdict::Mismatch)
+        .count();
+    let mut s = verdict_html(r.verdict);
+    if r.verdict == Verdict::Mismatch {
+        let _ = write!(s, " ({unexplained} of {} traces)", r.rows.len());
     }
+    if let Some(st) = &r.structure {
+        let _ = write!(s, " <span class=\"small\">{}</span>", esc(st));
+    }
+    s
 }
 
 fn row_status_html(s: RowStatus) -> String {
-    let (class, word) = match s {
-        RowStatus::Ok => ("ok", "ok"),
-        RowStatus::NotConverged => ("bad", "not converged"),
-        RowStatus::Error => ("bad", "error"),
-    };
-    format!("<span class=\"{class}\">{word}</span>")
+    verdict_html(s)
 }
 
 fn anchor(g: &LoadedGroup) -> String {
@@ -103,26 +104,30 @@ pub fn report_html(b: &Batch) -> String {
 
 fn verdict(h: &mut String, b: &Batch) {
     let rows: Vec<&Row> = b.groups.iter().flat_map(|g| &g.result.rows).collect();
-    let count = |s: RowStatus| rows.iter().filter(|r| r.status == s).count();
-    let (ok, nc, err) = (
-        count(RowStatus::Ok),
-        count(RowStatus::NotConverged),
-        count(RowStatus::Error),
-    );
-    let fitted = b
-        .groups
-        .iter()
-        .filter(|g| g.result.status == GroupStatus::Fitted)
-        .count();
+    let counts = |of: &dyn Fn(Verdict) -> usize| {
+        Verdict::ALL
+            .iter()
+            .map(|&v| format!("{} {}", of(v), v.word()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let groups = counts(&|v| b.groups.iter().filter(|g| g.result.verdict == v).count());
+    let traces = counts(&|v| rows.iter().filter(|r| r.status == v).count());
     let _ = writeln!(
         h,
-        "<p><b>{} traces in {} groups.</b> {fitted} of {} groups fitted and converged; \
-         {ok} traces fitted, {nc} in fits that did not converge, {err} failed. Free parameters: \
-         {}.</p>",
+        "<p><b>{} traces in {} groups.</b> Groups: {groups}. Traces: {traces}. Free \
+         parameters: {}{}.</p>",
         rows.len(),
         b.groups.len(),
-        b.groups.len(),
-        esc(&b.settings.free.join(", "))
+        esc(&b.settings.fit.free.join(", ")),
+        if b.settings.select.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; effects selected per rig among {}",
+                esc(&b.settings.select.join(", "))
+            )
+        }
     );
     if !b.missing.is_empty() {
         let _ = writeln!(
@@ -152,33 +157,35 @@ fn verdict(h: &mut String, b: &Batch) {
             ));
         }
         for row in &r.rows {
-            if row.status == RowStatus::Error && r.status != GroupStatus::Failed {
+            if row.status == RowStatus::Failed && r.status != GroupStatus::Failed {
                 unusable.push(format!(
                     "<code>{}</code>: {}",
                     esc(&row.file),
                     esc(row.reason.as_deref().unwrap_or("unknown error"))
                 ));
             }
-            for w in &row.warnings {
-                mismatch.push(format!("{link}: {}", esc(w)));
+            for w in row
+                .warnings
+                .iter()
+                .filter(|w| w.kind == WarningKind::Mismatch)
+            {
+                mismatch.push(format!("{link}: {}", esc(&w.text)));
             }
         }
-        // A trace listed as unexplained is not listed again channel by channel (the
-        // fitter's per-channel residual warnings stay in the rig's own section).
-        let unexplained: Vec<String> = r
-            .rows
-            .iter()
-            .filter(|row| !row.warnings.is_empty())
-            .map(|row| format!("{}: ", row.file))
-            .collect();
-        for w in &r.warnings {
-            if w.starts_with("the fit did not converge")
-                || w.starts_with("the fit failed")
-                || unexplained.iter().any(|f| w.starts_with(f.as_str()))
-            {
+        // Listed above already: the failure or non-convergence, and the traces the model
+        // does not explain (their per-channel residual warnings stay in the rig's own
+        // section). Every other warning of the rig and of its other traces below.
+        let others = r.warnings.iter().chain(
+            r.rows
+                .iter()
+                .filter(|row| row.status != Verdict::Mismatch)
+                .flat_map(|row| &row.warnings),
+        );
+        for w in others {
+            if matches!(w.kind, WarningKind::NotConverged | WarningKind::Failed) {
                 continue;
             }
-            let w = esc(w);
+            let w = esc(&w.text);
             match other.iter_mut().find(|(t, _)| *t == w) {
                 Some((_, gs)) => gs.push(link.clone()),
                 None => other.push((w, vec![link.clone()])),
@@ -220,7 +227,7 @@ fn overview(h: &mut String, b: &Batch) {
         "<h2>Rigs at a glance</h2>\n<table>\n<tr><th>group</th><th>status</th>\
                 <th>traces used</th><th>position RMSE [µm]</th>",
     );
-    for p in &b.settings.free {
+    for p in &b.settings.fit.free {
         let unit = Rig::info(p).map(|i| i.unit).unwrap_or("");
         let _ = write!(h, "<th>{} [{}] ± 95 %</th>", esc(p), esc(unit));
     }
@@ -230,7 +237,7 @@ fn overview(h: &mut String, b: &Batch) {
         let used = r
             .rows
             .iter()
-            .filter(|x| x.status != RowStatus::Error)
+            .filter(|x| x.status != RowStatus::Failed)
             .count();
         let outl = b.outliers_of(&g.plan.id);
         let _ = write!(
@@ -249,7 +256,7 @@ fn overview(h: &mut String, b: &Batch) {
                 3
             )
         );
-        for p in &b.settings.free {
+        for p in &b.settings.fit.free {
             let est = r
                 .fit
                 .as_ref()
@@ -286,7 +293,7 @@ fn comparison(h: &mut String, b: &Batch) {
          the estimate, the whisker its 95 % interval. Red: stands out among the rigs; hollow: \
          the fit did not converge. Dashed green: median of the rigs; dotted grey: start value.</p>\n",
     );
-    for p in &b.settings.free {
+    for p in &b.settings.fit.free {
         let unit = Rig::info(p).map(|i| i.unit).unwrap_or("");
         let start = b.settings.rig.get(p).copied();
         let pts: Vec<Point> = with_fit
@@ -337,10 +344,10 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
     } else if let Some(why) = &r.reason {
         let _ = writeln!(h, "<p class=\"bad\">{}</p>", esc(why));
     }
-    let mut warnings: Vec<String> = r.warnings.iter().map(|w| esc(w)).collect();
+    let mut warnings: Vec<String> = r.warnings.iter().map(|w| esc(&w.text)).collect();
     warnings.extend(b.outliers_of(&g.plan.id).iter().map(|o| esc(&o.text)));
     for row in &r.rows {
-        warnings.extend(row.warnings.iter().map(|w| esc(w)));
+        warnings.extend(row.warnings.iter().map(|w| esc(&w.text)));
     }
     if !warnings.is_empty() {
         h.push_str("<ul class=\"warn\">\n");
@@ -348,6 +355,9 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
             let _ = writeln!(h, "<li>{w}</li>");
         }
         h.push_str("</ul>\n");
+    }
+    if let Some(fit) = &r.fit {
+        selection_table(h, &fit.selection);
     }
     if let Some(fit) = &r.fit {
         h.push_str(
@@ -426,6 +436,44 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
     }
 }
 
+/// The structures `--select` compared for a rig, in the order fitted, the chosen one
+/// marked (the same table `fit --select` prints).
+fn selection_table(h: &mut String, rows: &[crate::fit::SelectionRow]) {
+    if rows.is_empty() {
+        return;
+    }
+    h.push_str(
+        "<h3>Structure selection</h3>\n<table>\n<tr><th>structure</th><th>k</th>\
+         <th>cost</th><th>residual variance</th><th>AICc</th><th>BIC</th>\
+         <th>likelihood ratio (1 % critical)</th><th>chosen</th></tr>\n",
+    );
+    for r in rows {
+        let lrt = if r.lrt.is_finite() {
+            format!("{} ({})", sig(r.lrt, 4), sig(r.lrt_crit_1pct, 3))
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td><code>{}</code></td><td class=\"n\">{}</td><td class=\"n\">{}</td>\
+             <td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td>\
+             <td class=\"n\">{lrt}</td><td>{}</td></tr>",
+            esc(&r.structure),
+            r.n_params,
+            sig(r.cost, 6),
+            sig(r.residual_variance, 4),
+            sig(r.aicc, 8),
+            sig(r.bic, 8),
+            if r.chosen {
+                "<b class=\"ok\">chosen</b>"
+            } else {
+                ""
+            }
+        );
+    }
+    h.push_str("</table>\n");
+}
+
 fn traces_table(h: &mut String, g: &LoadedGroup) {
     const CH: [Channel; 5] = Channel::FITTED;
     h.push_str("<h3>Traces</h3>\n<table>\n<tr><th>file</th><th>status</th><th>samples</th>");
@@ -460,7 +508,7 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
         let (k, _) = Channel::Position.display_unit();
         let noise = row.noise.get(Channel::Position.name()).copied().flatten();
         let note = match (&row.reason, row.status) {
-            (Some(r), RowStatus::Error) => esc(r),
+            (Some(r), RowStatus::Failed) => esc(r),
             _ => String::new(),
         };
         let _ = writeln!(
@@ -474,17 +522,31 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
 
 fn reproduce(h: &mut String, b: &Batch) {
     let s = &b.settings;
-    let mut cmd = format!("pneuhyd calibrate DIR --free {}", s.free.join(","));
-    for bd in &s.bounds {
-        let _ = write!(cmd, " --bound {}={}:{}", bd.name, bd.lo, bd.hi);
+    let f = &s.fit;
+    let mut cmd = format!("pneuhyd calibrate DIR --free {}", f.free.join(","));
+    for (name, lo, hi) in &f.bounds {
+        let _ = write!(cmd, " --bounds {name}={lo}:{hi}");
     }
     let _ = write!(
         cmd,
-        " --method {} --multistart {} --rtol {} --max-iters {}",
-        s.method, s.multistart, s.rtol, s.max_iters
+        " --method {} --multistart {} --seed {} --rtol {} --max-iters {}",
+        f.method.name(),
+        f.multistart,
+        f.seed,
+        f.rtol,
+        f.max_iters
     );
-    if !s.profile.is_empty() {
-        let _ = write!(cmd, " --profile {}", s.profile.join(","));
+    if !f.sensor_offsets {
+        cmd.push_str(" --absolute-pressures");
+    }
+    for (ch, sigma) in &f.noise {
+        let _ = write!(cmd, " --noise {ch}={sigma}");
+    }
+    if !f.profile.is_empty() {
+        let _ = write!(cmd, " --profile {}", f.profile.join(","));
+    }
+    if !s.select.is_empty() {
+        let _ = write!(cmd, " --select {}", s.select.join(","));
     }
     if let Some(m) = &s.map {
         let _ = write!(cmd, " --map '{m}'");

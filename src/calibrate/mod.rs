@@ -36,99 +36,56 @@ pub mod store;
 pub mod summary;
 
 use crate::error::{Error, InputError};
+use crate::fit::SettingsError;
 use crate::params::Rig;
 use crate::trace::{ColumnMap, ReadOptions};
-use fit_api::{FitSettings, Method};
+use fit_api::FitSettings;
 use shard::Shard;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-pub use store::{BatchSettings, Bound};
+pub use store::BatchSettings;
 
 /// The default `--free` list: the parameters a lab calibrates on each rig.
 pub const DEFAULT_FREE: &str = "c_eta,v_h0,v_p0,e_oil";
 
-/// Method names as on the command line and in the settings.
-pub const METHODS: [&str; 2] = ["levenberg-marquardt", "nelder-mead"];
-
 impl BatchSettings {
     /// Settings with the fitter's defaults for everything but the free list and the rig.
     pub fn new(free: Vec<String>, rig: &Rig) -> BatchSettings {
-        let d = FitSettings::default();
         BatchSettings {
-            free,
-            bounds: vec![],
-            method: match d.method {
-                Method::LevenbergMarquardt => METHODS[0],
-                Method::NelderMead => METHODS[1],
-            }
-            .to_string(),
-            multistart: d.multistart,
-            rtol: d.rtol,
-            max_iters: d.max_iters,
-            profile: d.profile,
+            fit: FitSettings {
+                free,
+                ..FitSettings::default()
+            },
+            select: vec![],
             map: None,
             input: input::InputSettings::default(),
             rig: rig_map(rig),
         }
     }
 
-    /// Checks names, bounds and limits; every problem is one line naming the flag.
-    pub fn validate(&self) -> Result<(), InputError> {
-        if self.free.is_empty() {
-            return Err(InputError::new(
-                "--free: name at least one parameter to fit",
-            ));
-        }
-        for (i, n) in self.free.iter().enumerate() {
-            Rig::info(n).map_err(|e| e.context("--free"))?;
-            if self.free[..i].contains(n) {
-                return Err(InputError::new(format!("--free: '{n}' is named twice")));
-            }
-        }
-        for b in &self.bounds {
-            let what = format!("--bound {}={}:{}", b.name, b.lo, b.hi);
-            Rig::info(&b.name).map_err(|e| e.context("--bound"))?;
-            if !self.free.contains(&b.name) {
-                return Err(InputError::new(format!(
-                    "{what}: '{}' is not in --free",
-                    b.name
-                )));
-            }
-            if !(b.lo.is_finite() && b.hi.is_finite() && b.lo < b.hi) {
-                return Err(InputError::new(format!("{what}: need finite LO < HI")));
-            }
-            if let Some(&v) = self.rig.get(&b.name) {
-                if v < b.lo || v > b.hi {
-                    return Err(InputError::new(format!(
-                        "{what}: the start value {v} lies outside (set it with --set {}=VALUE)",
-                        b.name
-                    )));
+    /// The fit settings' own checks ([`FitSettings::validate`]) and those that need the
+    /// start rig (a bound must hold its parameter's start value), naming the field.
+    pub fn check_fit(&self) -> Result<(), SettingsError> {
+        self.fit.validate()?;
+        for (name, lo, hi) in &self.fit.bounds {
+            if let Some(&v) = self.rig.get(name.trim()) {
+                if v < *lo || v > *hi {
+                    return Err(SettingsError {
+                        field: "bounds",
+                        value: Some(format!("{name}={lo}:{hi}")),
+                        why: format!("the start value {v} lies outside (change it with `set`)"),
+                    });
                 }
             }
         }
-        if !METHODS.contains(&self.method.as_str()) {
-            return Err(InputError::new(format!(
-                "--method '{}': expected {}",
-                self.method,
-                METHODS.join(" or ")
-            )));
-        }
-        if self.multistart == 0 {
-            return Err(InputError::new("--multistart: must be at least 1"));
-        }
-        if !(self.rtol > 0.0 && self.rtol < 0.1) {
-            return Err(InputError::new(format!(
-                "--rtol {}: must lie in (0, 0.1)",
-                self.rtol
-            )));
-        }
-        for p in &self.profile {
-            if !self.free.contains(p) {
-                return Err(InputError::new(format!(
-                    "--profile: '{p}' is not in --free"
-                )));
-            }
-        }
+        Ok(())
+    }
+
+    /// Checks names, bounds, effects and the reading settings; every problem is one line
+    /// naming the setting.
+    pub fn validate(&self) -> Result<(), InputError> {
+        self.check_fit()?;
+        crate::fit::select::parse_effects(&self.select)?;
         if let Some(m) = &self.map {
             ColumnMap::parse(m).map_err(|e| e.context("--map"))?;
         }
@@ -136,27 +93,8 @@ impl BatchSettings {
     }
 
     /// The fitter's settings.
-    // The update keeps this compiling if the fitter's settings gain fields.
-    #[allow(clippy::needless_update)]
     fn fit_settings(&self) -> FitSettings {
-        FitSettings {
-            free: self.free.clone(),
-            bounds: self
-                .bounds
-                .iter()
-                .map(|b| (b.name.clone(), b.lo, b.hi))
-                .collect(),
-            method: if self.method == METHODS[1] {
-                Method::NelderMead
-            } else {
-                Method::LevenbergMarquardt
-            },
-            multistart: self.multistart,
-            rtol: self.rtol,
-            max_iters: self.max_iters,
-            profile: self.profile.clone(),
-            ..FitSettings::default()
-        }
+        self.fit.clone()
     }
 
     /// SHA-256 of the settings' compact JSON.
@@ -201,6 +139,8 @@ pub struct Options {
     pub resume: bool,
     /// Progress bars on stderr.
     pub progress: bool,
+    /// What makes the exit status 3 besides failed traces (`--fail-on`).
+    pub fail_on: Vec<crate::fit::Gate>,
 }
 
 /// What a batch run did.
@@ -212,8 +152,10 @@ pub struct Outcome {
     pub total_groups: usize,
     /// The batch as written.
     pub batch: report::Batch,
-    /// Exit status: 0 every trace fitted in a converged fit, 3 otherwise.
+    /// Exit status: 0 every trace fitted and no rig has a `fail_on` kind, 3 otherwise.
     pub exit: i32,
+    /// Why the exit status is 3 (`failed traces`, the gates tripped), empty for 0.
+    pub exit_why: Vec<String>,
 }
 
 /// Runs a batch (see the module docs) and writes its outputs under `opts.out`.
@@ -274,11 +216,12 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
     io::write_atomic(&opts.out.join("job.toml"), crate::job::record(s).as_bytes())?;
     let batch = report::load(std::slice::from_ref(&opts.out), opts.shard.n > 1)?;
     report::write(&batch, &opts.out)?;
-    let exit = batch.exit_code();
+    let exit_why = batch.exit_reasons(&opts.fail_on);
     Ok(Outcome {
         runs,
         total_groups: plans.len(),
         batch,
-        exit,
+        exit: if exit_why.is_empty() { 0 } else { 3 },
+        exit_why,
     })
 }

@@ -20,6 +20,7 @@ use super::store::{
     GroupStatus, ParamDigest, Row, RowStatus, TraceCurves, FORMAT,
 };
 use crate::error::{Error, InputError};
+use crate::fit::{Verdict, Warning, WarningKind};
 use crate::params::Rig;
 use crate::trace::{formats::parse_bytes, Channel, ReadOptions, Trace};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -52,6 +53,8 @@ pub struct GroupRun {
     pub id: String,
     /// Outcome.
     pub status: GroupStatus,
+    /// Verdict on the rig.
+    pub verdict: Verdict,
     /// Whether `--resume` skipped it (outputs unchanged from an earlier run).
     pub skipped: bool,
     /// Traces in the group.
@@ -258,6 +261,8 @@ fn run_group(
         dir: plan.dir.clone(),
         rig: plan.rig.clone(),
         status: GroupStatus::NoTraces,
+        verdict: Verdict::Failed,
+        structure: None,
         reason: None,
         fit: None,
         warnings: vec![],
@@ -274,19 +279,31 @@ fn run_group(
     } else {
         let settings = ctx.settings.fit_settings();
         let samples: usize = good.iter().map(Trace::len).sum();
-        let outcome = match crate::limits::fit_size(samples, settings.free.len()) {
-            Err(e) => Err(e.message),
-            Ok(()) => contained("fit", || fit_api::fit(&ctx.rig, &good, &settings, bar))
-                .map_err(|e| e.to_string()),
+        let outcome = match (
+            crate::limits::fit_size(samples, settings.free.len()),
+            fit_api::parse_effects(&ctx.settings.select),
+        ) {
+            (Err(e), _) | (_, Err(e)) => Err(e.message),
+            (Ok(()), Ok(effects)) => contained("fit", || {
+                if effects.is_empty() {
+                    fit_api::fit(&ctx.rig, &good, &settings, bar)
+                } else {
+                    fit_api::select(&ctx.rig, &good, &settings, &effects, bar)
+                }
+            })
+            .map_err(|e| e.to_string()),
         };
         match outcome {
             Err(why) => {
                 remove(&fit_path)?;
                 result.status = GroupStatus::Failed;
-                result.warnings.push(format!("the fit failed: {why}"));
+                // The fitter's message names the traces and the cause; said once.
+                result
+                    .warnings
+                    .push(Warning::new(WarningKind::Failed, why.clone()));
                 for t in &good {
                     let mut r = error_row(inputs_by_file[t.source.as_str()], String::new());
-                    r.reason = Some(format!("the group's fit failed: {why}"));
+                    r.reason = Some(why.clone());
                     r.n_samples = Some(t.len());
                     rows.push(r);
                 }
@@ -295,7 +312,7 @@ fn run_group(
             }
             Ok(out) => {
                 fit_api::write_fit_json(&fit_path, &out)?;
-                let digest = digest(&out, &ctx.settings.free);
+                let digest = digest(&out, &ctx.settings.fit.free);
                 result.status = if out.converged {
                     GroupStatus::Fitted
                 } else {
@@ -303,12 +320,27 @@ fn run_group(
                 };
                 if !out.converged {
                     result.reason = Some(out.reason.clone());
-                    result.warnings.push(format!(
-                        "the fit did not converge ({}); do not trust its values",
-                        out.reason
+                    result.warnings.push(Warning::new(
+                        WarningKind::NotConverged,
+                        format!(
+                            "the fit did not converge ({}); do not trust its values",
+                            out.reason
+                        ),
                     ));
                 }
-                result.warnings.extend(out.warnings.iter().cloned());
+                result.structure = out
+                    .selection
+                    .iter()
+                    .find(|s| s.chosen)
+                    .map(|s| s.structure.clone());
+                // Warnings that name a trace go to its row; the fitter's own mismatch
+                // verdict is replaced by the batch's (same criterion, display units).
+                let (per_trace, whole): (Vec<&Warning>, Vec<&Warning>) = out
+                    .warnings
+                    .iter()
+                    .filter(|w| w.kind != WarningKind::Mismatch)
+                    .partition(|w| w.trace.is_some());
+                result.warnings.extend(whole.into_iter().cloned());
                 let by_source: BTreeMap<&str, (&fit_api::TraceFit, &str)> = out
                     .traces
                     .iter()
@@ -327,7 +359,14 @@ fn run_group(
                         row.status = RowStatus::NotConverged;
                         row.reason = Some(format!("the fit did not converge: {}", out.reason));
                     }
-                    row.warnings = checks::trace_warnings(&row);
+                    row.warnings.extend(checks::trace_warnings(&row));
+                    row.warnings.extend(
+                        per_trace
+                            .iter()
+                            .filter(|w| w.trace.as_deref() == Some(t.source.as_str()))
+                            .map(|w| (*w).clone()),
+                    );
+                    row.status = row_verdict(out.converged, &result.warnings, &row.warnings);
                     let y0 = row.y0.unwrap_or(t.position[0]);
                     rows.push(row);
                     let sim = match &fitted {
@@ -353,6 +392,7 @@ fn run_group(
     }
     rows.sort_by(|a, b| a.file.cmp(&b.file));
     curves.traces.sort_by(|a, b| a.file.cmp(&b.file));
+    result.verdict = group_verdict(result.status, &result.warnings, &rows);
     result.rows = rows;
     write_json_compact(&dir.join("curves.json"), &curves)?;
     write_json(&dir.join("result.json"), &result)?;
@@ -375,16 +415,41 @@ fn complete(dir: &Path, inputs: &GroupInputs) -> Option<GroupResult> {
     (result.format == FORMAT && result.group == inputs.group && fit_ok).then_some(result)
 }
 
+/// The verdict on a trace of a fit that ran: its own warnings (mismatch) and its rig's
+/// (a parameter on a bound or undetermined, no convergence).
+fn row_verdict(converged: bool, group: &[Warning], row: &[Warning]) -> Verdict {
+    let all: Vec<Warning> = group.iter().chain(row).cloned().collect();
+    Verdict::of(converged, &all)
+}
+
+/// The verdict on a rig: failed without a fit, else the worst of its fit's and its
+/// fitted traces' (a trace that could not be read is `failed` itself and counted apart;
+/// the rig was fitted without it).
+pub fn group_verdict(status: GroupStatus, warnings: &[Warning], rows: &[Row]) -> Verdict {
+    match status {
+        GroupStatus::Failed | GroupStatus::NoTraces => Verdict::Failed,
+        GroupStatus::NotConverged => Verdict::NotConverged,
+        GroupStatus::Fitted => rows
+            .iter()
+            .map(|r| r.status)
+            .filter(|v| *v != Verdict::Failed)
+            .chain([Verdict::of(true, warnings)])
+            .max()
+            .unwrap_or(Verdict::Ok),
+    }
+}
+
 fn summarize(r: &GroupResult, skipped: bool) -> GroupRun {
     GroupRun {
         id: r.group.clone(),
+        verdict: r.verdict,
         status: r.status,
         skipped,
         traces: r.rows.len(),
         errors: r
             .rows
             .iter()
-            .filter(|r| r.status == RowStatus::Error)
+            .filter(|r| r.status == RowStatus::Failed)
             .count(),
     }
 }
@@ -448,7 +513,7 @@ fn error_row(input: &FileInput, reason: String) -> Row {
         file: input.file.clone(),
         sha256: input.sha256.clone(),
         bytes: input.bytes,
-        status: RowStatus::Error,
+        status: RowStatus::Failed,
         role: None,
         n_samples: None,
         y0: None,
@@ -482,10 +547,13 @@ fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) 
             row.rmse = conv(&tf.rmse);
             row.noise = conv(&tf.noise);
         }
-        None => row.warnings.push(format!(
-            "{}: the fitter reported nothing for this trace",
-            t.source
-        )),
+        None => row.warnings.push(
+            Warning::new(
+                WarningKind::Other,
+                format!("{}: the fitter reported nothing for this trace", t.source),
+            )
+            .trace(t.source.clone()),
+        ),
     }
     row
 }
@@ -525,6 +593,7 @@ fn digest(out: &fit_api::FitOutcome, free: &[String]) -> FitDigest {
         iterations: out.iterations,
         simulations: out.simulations,
         version: out.version.clone(),
+        selection: out.selection.clone(),
     }
 }
 

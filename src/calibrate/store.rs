@@ -14,6 +14,11 @@
 //! infinity, and the report shows them as "not identifiable" or "n/a".
 
 use super::group::GroupPlan;
+use crate::fit::{FitSettings, SelectionRow, Verdict, Warning};
+
+fn failed() -> Verdict {
+    Verdict::Failed
+}
 use super::shard::Shard;
 use std::collections::BTreeMap;
 
@@ -25,39 +30,25 @@ pub fn num(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
-/// A `--bound NAME=LO:HI`.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Bound {
-    /// Parameter name.
-    pub name: String,
-    /// Lower bound, SI.
-    pub lo: f64,
-    /// Upper bound, SI.
-    pub hi: f64,
-}
-
 /// Everything besides the traces that decides a group's result: hashed into the resume
 /// key, shown in the report so a run can be reproduced, and checked equal across shards.
+///
+/// The fit settings are `fit`'s own [`FitSettings`], flattened into the record (so a
+/// batch.json keeps `free`, `bounds`, `method`, ... at its top level, and one from an
+/// older run, with `"method": "levenberg-marquardt"`, still loads).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BatchSettings {
-    /// Free parameters, in the order given.
-    pub free: Vec<String>,
-    /// Bounds.
-    pub bounds: Vec<Bound>,
-    /// `levenberg-marquardt` or `nelder-mead`.
-    pub method: String,
-    /// Number of starts.
-    pub multistart: usize,
-    /// Relative tolerance of the fit.
-    pub rtol: f64,
-    /// Iteration limit.
-    pub max_iters: usize,
-    /// Parameters to profile.
-    pub profile: Vec<String>,
-    /// `--map` column map, if given.
+    /// The fit of each group.
+    #[serde(flatten)]
+    pub fit: FitSettings,
+    /// Effects among which the structure of each group is selected (`fit`'s effect
+    /// names: air, spool, spool2, delay, stribeck, leak); empty: the base structure only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub select: Vec<String>,
+    /// Column map for foreign files, if given.
     pub map: Option<String>,
-    /// How files are found, read and grouped (`--pattern`, `--group-by`, `--format`, the
-    /// CSV dialect); absent from the JSON when all are defaults.
+    /// How files are found, read and grouped (patterns, grouping, format, the CSV
+    /// dialect); absent from the JSON when all are defaults.
     #[serde(
         default,
         skip_serializing_if = "super::input::InputSettings::is_default"
@@ -142,28 +133,11 @@ impl GroupStatus {
     }
 }
 
-/// Outcome of a trace.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RowStatus {
-    /// Part of a converged fit.
-    Ok,
-    /// Part of a fit that did not converge.
-    NotConverged,
-    /// Unreadable, unusable, or its group's fit failed.
-    Error,
-}
-
-impl RowStatus {
-    /// The word in summary.csv.
-    pub fn word(self) -> &'static str {
-        match self {
-            RowStatus::Ok => "ok",
-            RowStatus::NotConverged => "not_converged",
-            RowStatus::Error => "error",
-        }
-    }
-}
+/// Verdict on a trace: `ok`, `fitted-with-warnings` (its rig's fit has a parameter on a
+/// bound or not determined), `mismatch` (the model does not explain this trace),
+/// `not-converged` (its rig's fit did not converge), `failed` (unreadable, unusable, or
+/// its rig's fit failed). Records of older runs (`not_converged`, `error`) still read.
+pub type RowStatus = Verdict;
 
 /// One trace of a group, as reported.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -174,7 +148,7 @@ pub struct Row {
     pub sha256: String,
     /// Size in bytes.
     pub bytes: u64,
-    /// Status.
+    /// Verdict.
     pub status: RowStatus,
     /// `fit` or `validation` when the fitter used it.
     pub role: Option<String>,
@@ -188,8 +162,9 @@ pub struct Row {
     pub noise: BTreeMap<String, Option<f64>>,
     /// Why the trace failed (status error / not_converged).
     pub reason: Option<String>,
-    /// Plain-words warnings about this trace.
-    pub warnings: Vec<String>,
+    /// Warnings about this trace (the batch's mismatch check, the fitter's per-channel
+    /// ones).
+    pub warnings: Vec<Warning>,
 }
 
 /// One fitted parameter, as reported.
@@ -232,6 +207,9 @@ pub struct FitDigest {
     pub simulations: u64,
     /// Fitter version.
     pub version: String,
+    /// The structure selection (`--select`): every structure fitted, in the order fitted.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub selection: Vec<SelectionRow>,
 }
 
 /// `groups/<g>/result.json`.
@@ -247,12 +225,20 @@ pub struct GroupResult {
     pub rig: Option<String>,
     /// Outcome.
     pub status: GroupStatus,
+    /// The verdict on the rig: the worst of its traces' and its fit's (see
+    /// [`crate::fit::verdict`]).
+    #[serde(default = "failed")]
+    pub verdict: Verdict,
+    /// The structure fitted: `base`, or `base+EFFECT+...` chosen by `--select`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure: Option<String>,
     /// Why the fit failed or did not converge.
     pub reason: Option<String>,
     /// The fit, if it ran.
     pub fit: Option<FitDigest>,
-    /// Plain-words warnings about the group (the fitter's and the batch's own checks).
-    pub warnings: Vec<String>,
+    /// Warnings about the group as a whole (the fitter's that name no trace; those that
+    /// do are in their trace's row).
+    pub warnings: Vec<Warning>,
     /// One row per trace, sorted by file.
     pub rows: Vec<Row>,
 }

@@ -1,12 +1,14 @@
 //! `summary.csv`: one row per trace of the batch, sorted by file.
 //!
-//! Columns: `file, rig, group, status, role, n_samples, y0_m`, then per free parameter (in
+//! Columns: `file, rig, group, status, structure, role, n_samples, y0_m`, then per free parameter (in
 //! `--free` order) `NAME, NAME_stderr, NAME_ci95_lo, NAME_ci95_hi` (SI units of the parameter table: the
 //! group's joint estimate, repeated on each of its traces), then `rmse_position_m,
 //! rmse_p_h1_pa, rmse_p_h2_pa, rmse_p_p1_pa, rmse_p_p2_pa` (this trace; empty where the
 //! channel is not measured), `reason` (why the trace failed or the fit did not converge)
 //! and `warnings` (plain words, `; `-separated: the trace's, its group's and cross-rig
-//! outliers). `status` is `ok`, `not_converged` or `error`. Numbers are written in Rust's
+//! outliers). `status` is the trace's verdict: `ok`, `fitted-with-warnings`, `mismatch`,
+//! `not-converged` or `failed` ([`crate::fit::Verdict`]); `structure` the structure its
+//! rig was fitted with under `--select` (`base+air+spool`, ...; empty without). Numbers are written in Rust's
 //! shortest round-trip form; a missing number is an empty field.
 
 use super::batch::Batch;
@@ -16,12 +18,13 @@ use crate::trace::Channel;
 
 /// The text of summary.csv.
 pub fn summary_csv(batch: &Batch) -> String {
-    let free = &batch.settings.free;
+    let free = &batch.settings.fit.free;
     let mut header: Vec<String> = [
         "file",
         "rig",
         "group",
         "status",
+        "structure",
         "role",
         "n_samples",
         "y0_m",
@@ -69,11 +72,12 @@ pub fn summary_csv(batch: &Batch) -> String {
                 r.rig.clone().unwrap_or_default(),
                 g.plan.id.clone(),
                 row.status.word().to_string(),
+                r.structure.clone().unwrap_or_default(),
                 row.role.clone().unwrap_or_default(),
                 row.n_samples.map(|n| n.to_string()).unwrap_or_default(),
                 csv_num(row.y0),
             ];
-            if row.status == super::store::RowStatus::Error && r.fit.is_some() {
+            if row.status == super::store::RowStatus::Failed && r.fit.is_some() {
                 // An unreadable trace took no part in its group's fit.
                 f.extend(std::iter::repeat_n(String::new(), group_fields.len()));
             } else {
@@ -83,9 +87,9 @@ pub fn summary_csv(batch: &Batch) -> String {
                 f.push(csv_num(row.rmse.get(ch.name()).copied().flatten()));
             }
             f.push(row.reason.clone().unwrap_or_default());
-            let mut w: Vec<String> = row.warnings.clone();
-            if row.status != super::store::RowStatus::Error || r.fit.is_none() {
-                w.extend(r.warnings.iter().cloned());
+            let mut w: Vec<String> = row.warnings.iter().map(|w| w.text.clone()).collect();
+            if row.status != super::store::RowStatus::Failed || r.fit.is_none() {
+                w.extend(r.warnings.iter().map(|w| w.text.clone()));
                 w.extend(outl.iter().cloned());
             }
             f.push(w.join("; "));

@@ -1,12 +1,13 @@
 //! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration.
 
+use super::fit_flags::{settings_error, FitFlags, JobFit};
 use super::input::ReadArgs;
 use super::{CmdResult, RigArgs};
 use crate::calibrate::input::{GroupBy, InputSettings};
 use crate::calibrate::shard::Shard;
-use crate::calibrate::store::GroupStatus;
-use crate::calibrate::{self, BatchSettings, Bound, Options};
+use crate::calibrate::{self, BatchSettings, Options};
 use crate::error::InputError;
+use crate::fit::Verdict;
 use crate::job::{self, CalibrateJob};
 use crate::params::Rig;
 use clap::Args;
@@ -14,15 +15,19 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Exit status: 0 every trace fitted in a converged fit; 3 some traces failed (unreadable,
-/// unusable, or their group's fit failed) or a group's fit did not converge — the batch
-/// still completes and reports each with its reason; 2 bad input (DIR missing or without
+/// Exit status: 0 every trace fitted and no rig has a `--fail-on` kind; 3 some traces
+/// failed (unreadable, unusable, or their group's fit failed) or a rig has a `--fail-on`
+/// kind (default: mismatch, not-converged) — the batch still completes and reports each
+/// with its reason; 2 bad input (DIR missing or without
 /// traces, bad --shard, unknown --free name, ...) or an unwritable OUTDIR, with one line
 /// on stderr. The one table is `crate::error::exit` (docs/exit-status.md).
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
-some traces failed or a group did not converge (the batch completes and summary.csv says \
+    after_help = "Status of each trace and rig (report, summary.csv): ok; \
+fitted-with-warnings (a parameter on a bound or not determined by the data); mismatch (the \
+model does not explain the trace: RMSE above 3x its noise); not-converged; failed. Exit \
+status: 0 when every trace fitted and no rig has a --fail-on kind; 3 when some traces failed \
+or a rig has one (default mismatch,not-converged; the batch completes and summary.csv says \
 why for each trace); 2 on bad input or an output that cannot be written (one line on \
 stderr); see docs/exit-status.md.\n\nOutputs (all written atomically): OUTDIR/summary.csv (one row \
 per trace), OUTDIR/report.html (self-contained), OUTDIR/groups/<group>/FIT.json per group, \
@@ -41,34 +46,14 @@ pub struct CalibrateArgs {
     /// effective settings as OUTDIR/job.toml, a job file that reproduces it.
     #[arg(long, value_name = "JOB.toml")]
     job: Option<PathBuf>,
-    /// Parameters to fit, comma-separated (rig parameter names, docs/model.md); the others stay at the rig's
-    /// values [default: c_eta,v_h0,v_p0,e_oil].
-    #[arg(long, value_name = "NAMES")]
-    free: Option<String>,
+    /// Parameters to fit, comma-separated rig parameter names (docs/model.md); the others
+    /// stay at the rig's values [default: c_eta,v_h0,v_p0,e_oil].
+    #[arg(long, value_name = "NAME,NAME,...", value_delimiter = ',')]
+    free: Vec<String>,
     /// Output directory (created if needed). If it lies inside DIR it is not searched, so
     /// it may not be DIR nor a directory of DIR that holds traces. May come from --job.
     #[arg(long, value_name = "OUTDIR")]
     out: Option<PathBuf>,
-    /// Bound a free parameter, `NAME=LO:HI` in SI units (repeatable).
-    #[arg(long = "bound", value_name = "NAME=LO:HI")]
-    bounds: Vec<String>,
-    /// Optimisation method of the fitter: levenberg-marquardt or nelder-mead
-    /// [default: levenberg-marquardt].
-    #[arg(long, value_name = "METHOD")]
-    method: Option<String>,
-    /// Number of starts of the fitter per group [default: 1].
-    #[arg(long, value_name = "N")]
-    multistart: Option<usize>,
-    /// Relative tolerance of the fit (the fitter's rtol) [default: 1e-7].
-    #[arg(long, value_name = "RTOL")]
-    rtol: Option<f64>,
-    /// Iteration limit of the fitter per group (0: the fitter's own default, 100 for
-    /// Levenberg–Marquardt and 4000 for Nelder–Mead) [default: 0].
-    #[arg(long, value_name = "N")]
-    max_iters: Option<usize>,
-    /// Free parameters to profile (comma-separated).
-    #[arg(long, value_name = "NAMES")]
-    profile: Option<String>,
     /// Column map for foreign exports, `CHANNEL=NAME[:UNIT],...` (as for `fit`; NAME is a
     /// column, a TDMS/MDF4 `group/channel` or a MAT `variable`/`struct/field`).
     #[arg(long, value_name = "MAP")]
@@ -83,6 +68,8 @@ pub struct CalibrateArgs {
     /// [default: metadata].
     #[arg(long, value_name = "HOW")]
     group_by: Option<String>,
+    #[command(flatten)]
+    fit: FitFlags,
     #[command(flatten)]
     read: ReadArgs,
     /// Groups fitted in parallel [default: the number of CPU cores; at most 256]. The
@@ -112,30 +99,6 @@ fn traces(n: usize) -> String {
     }
 }
 
-fn names(s: &str) -> Vec<String> {
-    s.split(',')
-        .map(str::trim)
-        .filter(|n| !n.is_empty())
-        .map(String::from)
-        .collect()
-}
-
-fn parse_bound(s: &str) -> Result<Bound, InputError> {
-    let bad = || {
-        InputError::new(format!(
-            "--bound '{s}': expected NAME=LO:HI, e.g. c_eta=50:2000"
-        ))
-    };
-    let (name, range) = s.split_once('=').ok_or_else(bad)?;
-    let (lo, hi) = range.split_once(':').ok_or_else(bad)?;
-    let num = |x: &str| x.trim().parse::<f64>().map_err(|_| bad());
-    Ok(Bound {
-        name: name.trim().to_string(),
-        lo: num(lo)?,
-        hi: num(hi)?,
-    })
-}
-
 /// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
 /// rig file and values with `--set` over them.
 fn start_rig(a: &CalibrateArgs, job: &CalibrateJob) -> Result<Rig, InputError> {
@@ -153,31 +116,31 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         None => CalibrateJob::default(),
     };
     let rig = start_rig(a, &job)?;
-    let free = match (&a.free, &job.free) {
-        (Some(f), _) => names(f),
-        (None, Some(f)) => f.clone(),
-        (None, None) => names(calibrate::DEFAULT_FREE),
+    let free = match (a.free.is_empty(), &job.free) {
+        (false, _) => a.free.iter().map(|f| f.trim().to_string()).collect(),
+        (true, Some(f)) => f.clone(),
+        (true, None) => calibrate::DEFAULT_FREE
+            .split(',')
+            .map(String::from)
+            .collect(),
     };
-    let mut s = BatchSettings::new(free, &rig);
-    s.bounds = if !a.bounds.is_empty() {
-        a.bounds
-            .iter()
-            .map(|b| parse_bound(b))
-            .collect::<Result<_, _>>()?
-    } else {
-        job.bounds.as_ref().map(job::bounds_of).unwrap_or_default()
+    let jf = JobFit {
+        bounds: job.bounds.as_ref(),
+        method: job.method.as_ref(),
+        multistart: job.multistart,
+        seed: job.seed,
+        absolute_pressures: job.absolute_pressures,
+        profile: job.profile.as_ref(),
+        noise: job.noise.as_ref(),
+        rtol: job.rtol,
+        max_iters: job.max_iters,
+        select: job.select.as_ref(),
+        fail_on: job.fail_on.as_ref(),
     };
-    if let Some(m) = a.method.clone().or(job.method.clone()) {
-        s.method = m;
-    }
-    s.multistart = a.multistart.or(job.multistart).unwrap_or(s.multistart);
-    s.rtol = a.rtol.or(job.rtol).unwrap_or(s.rtol);
-    s.max_iters = a.max_iters.or(job.max_iters).unwrap_or(s.max_iters);
-    if let Some(p) = &a.profile {
-        s.profile = names(p);
-    } else if let Some(p) = &job.profile {
-        s.profile = p.clone();
-    }
+    let mut s = BatchSettings::new(vec![], &rig);
+    s.fit = a.fit.settings(free, &jf)?;
+    s.select = a.fit.select(&jf)?;
+    let gates = a.fit.fail_on(&jf)?;
     s.map = a.map.clone().or(job.map.clone());
     let base = job.input.clone().unwrap_or_default();
     s.input = InputSettings {
@@ -193,6 +156,7 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         format: a.read.format(base.format)?,
         dialect: a.read.dialect(base.dialect)?,
     };
+    s.check_fit().map_err(settings_error)?;
     s.validate()?;
     let shard = match &a.shard {
         Some(x) => Shard::parse(x)?,
@@ -209,7 +173,6 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
     let out = a.out.clone().or(job.out.clone()).ok_or_else(|| {
         InputError::new("--out: give the output directory (or `out` in the --job file); see `pneuhyd calibrate --help`")
     })?;
-    crate::limits::count("--multistart", s.multistart, crate::limits::MAX_MULTISTART)?;
     if !dir.is_dir() {
         return Err(InputError::new(format!(
             "{}: no such directory (calibrate takes the directory that holds the traces)",
@@ -232,6 +195,7 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         shard,
         resume: a.resume,
         progress: std::io::stderr().is_terminal(),
+        fail_on: gates,
     })
 }
 
@@ -251,19 +215,18 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
             say!(
                 "group {}: skipped, inputs and settings unchanged ({}; {}{errors})",
                 r.id,
-                r.status.words(),
+                r.verdict.word(),
                 traces(r.traces)
             );
         } else {
             say!(
                 "group {}: {} ({}{errors})",
                 r.id,
-                r.status.words(),
+                r.verdict.word(),
                 traces(r.traces)
             );
         }
     }
-    let count = |s: GroupStatus| out.runs.iter().filter(|r| r.status == s).count();
     let n_traces: usize = out.runs.iter().map(|r| r.traces).sum();
     let failed: usize = out.runs.iter().map(|r| r.errors).sum();
     let share = if opts.shard.n > 1 {
@@ -276,14 +239,18 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
     } else {
         String::new()
     };
+    let counts: Vec<String> = Verdict::ALL
+        .iter()
+        .map(|&v| {
+            let n = out.runs.iter().filter(|r| r.verdict == v).count();
+            format!("{n} {}", v.word())
+        })
+        .collect();
     say!(
-        "{} in {} groups{share}: {} fitted, {} not converged, {} failed, {} without a readable trace; {failed} traces failed{}",
+        "{} in {} groups{share}: {}; {failed} traces failed{}",
         traces(n_traces),
         out.runs.len(),
-        count(GroupStatus::Fitted),
-        count(GroupStatus::NotConverged),
-        count(GroupStatus::Failed),
-        count(GroupStatus::NoTraces),
+        counts.join(", "),
         if opts.resume {
             format!("; resume: {skipped} groups skipped")
         } else {
@@ -298,40 +265,10 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
     );
     if out.exit != 0 {
         say!(
-            "exit status {}: some traces failed or a fit did not converge (see summary.csv)",
-            out.exit
+            "exit status {}: {} (see summary.csv; the kinds that fail are set by --fail-on, docs/exit-status.md)",
+            out.exit,
+            out.exit_why.join(", ")
         );
     }
     Ok(out.exit)
-}
-
-#[cfg(test)]
-mod tests {
-    use clap::CommandFactory;
-
-    /// The flags are optional (so that a job file can set them) and their help states
-    /// the defaults in words: those words must be the fitter's actual defaults.
-    #[test]
-    fn help_states_the_real_defaults() {
-        let mut cli = crate::cli::Cli::command();
-        let sub = cli.find_subcommand_mut("calibrate").expect("calibrate");
-        let help = sub.render_long_help().to_string();
-        let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
-        let d = crate::calibrate::fit_defaults();
-        for want in [
-            format!("[default: {}]", crate::calibrate::DEFAULT_FREE),
-            format!("[default: {}]", d.method),
-            format!("[default: {}]", d.multistart),
-            format!("[default: {:e}]", d.rtol),
-            format!("[default: {}]", d.max_iters),
-            format!(
-                "[default: {}]",
-                crate::calibrate::input::default_patterns().join(" ")
-            ),
-        ] {
-            assert!(help.contains(&want), "help lacks {want}");
-        }
-        assert!(help.contains("docs/jobs.md") && help.contains("docs/formats.md"));
-        assert!(!help.contains("SPEC"));
-    }
 }

@@ -32,10 +32,10 @@ enum ExportCommand {
     /// p_h2, p_p1, p_p2; every rig parameter, y0 and chambers as parameters).
     Fmu(FmuArgs),
     /// A designed `sequence` law as an IEC 61131-3 Structured Text function block
-    /// (inputs t, y, enable; output u_cmd).
+    /// (inputs t, y, enable; output u_cmd; docs/export.md).
     St(LawArgs),
     /// The same state machine as a header-only C file (`<prefix>_cycle(state, t, y,
-    /// enable)` returns the command).
+    /// enable)` returns the command; docs/export.md).
     C(LawArgs),
 }
 

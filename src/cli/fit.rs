@@ -1,34 +1,32 @@
 //! `pneuhyd fit TRACE... --free NAME,NAME,... --out FIT.json`, with the trace
 //! readers' flags, per-file metadata flags and `--job`.
 
+use super::fit_flags::{FitFlags, JobFit};
 use super::input::ReadArgs;
 use super::meta_flags::{self, MetaFlag};
 use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
 use crate::error::{Error, InputError};
-use crate::fit::{self, FitSettings, Method};
+use crate::fit;
 use crate::job::{self, FitJob};
 use crate::limits;
 use crate::params::Rig;
 use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum MethodArg {
-    /// Bounded Levenberg–Marquardt least squares (fast, the default).
-    Lm,
-    /// Nelder–Mead simplex on the same cost (derivative-free, slower).
-    NelderMead,
-}
 
 #[derive(Debug, Args)]
 #[command(
     after_help = "Trace files: CSV (trace columns such as time_s, position_mm, any delimiter; see --delimiter \
 and the other dialect flags), NI TDMS, ASAM MDF4 and MATLAB .mat, chosen by extension or \
 --format; --map names their channels. A job file (--job) holds any of these settings; flags \
-override it. See docs/formats.md and docs/jobs.md."
+override it. See docs/formats.md and docs/jobs.md.\n\nStatus (printed, and in FIT.json): \
+ok; fitted-with-warnings (a parameter on a bound or not determined by the data); mismatch (a \
+trace the model does not explain: RMSE above 3x its noise); not-converged. Exit status: 0 \
+done; 3 the fit has one of the --fail-on kinds (default mismatch,not-converged; FIT.json is \
+written either way); 2 bad input (one line on stderr, nothing written); see docs/fit.md and \
+docs/exit-status.md."
 )]
 pub struct FitArgs {
     /// Measured traces, fitted jointly: one rig, each trace replayed from its recorded
@@ -51,28 +49,6 @@ pub struct FitArgs {
     /// Required (here or in --job).
     #[arg(long, value_name = "FIT.json")]
     out: Option<PathBuf>,
-    /// Bounds of a free parameter in its unit, e.g. `--bounds e_oil=1e8:5e9` (repeatable).
-    /// Default: start/100 .. start*100 (log-space parameters), start ± 100·scale otherwise.
-    #[arg(long, value_name = "NAME=LO:HI")]
-    bounds: Vec<String>,
-    /// Solver: Levenberg–Marquardt (lm) or Nelder–Mead; the uncertainty comes from the
-    /// Jacobian at the optimum either way [default: lm].
-    #[arg(long, value_enum)]
-    method: Option<MethodArg>,
-    /// Number of start points: the given start plus N-1 Halton points in a box of a
-    /// decade (or one scale) around it, within the bounds. Each gets a short probe run,
-    /// the two best continue to convergence, the lowest cost is kept (at most 1000)
-    /// [default: 1].
-    #[arg(long, value_name = "N")]
-    multistart: Option<usize>,
-    /// Seed of the multi-start points [default: 1].
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Trust the pressure sensors' absolute readings: do not eliminate an unknown
-    /// constant offset per pressure channel and trace (by default each is eliminated,
-    /// since real transducers read with offsets of the order of a kPa).
-    #[arg(long)]
-    absolute_pressures: bool,
     /// Traces to check the fitted rig on (not fitted; only their initial position is).
     #[arg(long, value_name = "TRACE", num_args = 1..)]
     validate: Vec<PathBuf>,
@@ -80,21 +56,6 @@ pub struct FitArgs {
     /// trace (written atomically).
     #[arg(long, value_name = "FIT.svg")]
     plot: Option<PathBuf>,
-    /// Profile-likelihood 95% interval of a free parameter (repeatable): the others are
-    /// refitted on a grid of its values. Stored under "profiles" in FIT.json.
-    #[arg(long, value_name = "NAME")]
-    profile: Vec<String>,
-    /// Noise level of a channel in SI (position in m, pressures in Pa), e.g.
-    /// `--noise position=1e-5` (repeatable); channels not given are estimated from each
-    /// trace (robust second differences, floored at the quantisation step).
-    #[arg(long, value_name = "CHANNEL=SIGMA")]
-    noise: Vec<String>,
-    /// Relative tolerance of the simulations during the search [default: 1e-7].
-    #[arg(long)]
-    rtol: Option<f64>,
-    /// Iteration limit of the solver (0: LM 200, Nelder–Mead 4000) [default: 0].
-    #[arg(long)]
-    max_iters: Option<usize>,
     /// Channel map for foreign files: CHANNEL=NAME[:UNIT],... where NAME is a CSV column,
     /// a TDMS or MDF4 `group/channel` (or just `channel` when unique) or a MAT
     /// `variable` or `struct/field`; UNIT as the trace CSV's column suffixes (s, ms; m, mm;
@@ -102,16 +63,8 @@ pub struct FitArgs {
     /// checked against it when given (docs/formats.md).
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
-    /// Choose the model structure: effects of a physical rig to consider on top of the
-    /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
-    /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
-    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates fitted in
-    /// parallel; an effect is kept when it lowers the BIC and its likelihood ratio is
-    /// significant at 1 %. The table (cost, residual variance, AICc, BIC, parameters) is
-    /// printed and stored under "selection" in FIT.json; the chosen effects' parameters
-    /// are fitted like the others. See docs/effects.md.
-    #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
-    select: Vec<String>,
+    #[command(flatten)]
+    fit: FitFlags,
     #[command(flatten)]
     read: ReadArgs,
     /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
@@ -132,45 +85,6 @@ pub struct FitArgs {
     meta: Vec<String>,
     #[command(flatten)]
     rig: RigArgs,
-}
-
-fn parse_bounds(s: &str) -> Result<(String, f64, f64), InputError> {
-    let bad = || {
-        InputError::new(format!(
-            "--bounds '{s}': expected NAME=LO:HI, e.g. e_oil=1e8:5e9"
-        ))
-    };
-    let (name, range) = s.split_once('=').ok_or_else(bad)?;
-    let (lo, hi) = range.split_once(':').ok_or_else(bad)?;
-    let num = |v: &str| -> Result<f64, InputError> {
-        v.trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|x| !x.is_nan())
-            .ok_or_else(|| {
-                InputError::new(format!("--bounds '{s}': '{}' is not a number", v.trim()))
-            })
-    };
-    let (lo, hi) = (num(lo)?, num(hi)?);
-    if lo >= hi {
-        return Err(InputError::new(format!(
-            "--bounds '{s}': the lower bound {lo} must be below the upper bound {hi}"
-        )));
-    }
-    Ok((name.trim().to_string(), lo, hi))
-}
-
-fn parse_noise(s: &str) -> Result<(String, f64), InputError> {
-    let (name, v) = s.split_once('=').ok_or_else(|| {
-        InputError::new(format!(
-            "--noise '{s}': expected CHANNEL=SIGMA, e.g. position=1e-5"
-        ))
-    })?;
-    let v: f64 = v
-        .trim()
-        .parse()
-        .map_err(|_| InputError::new(format!("--noise '{s}': '{}' is not a number", v.trim())))?;
-    Ok((name.trim().to_string(), v))
 }
 
 fn read_all(
@@ -259,54 +173,22 @@ pub fn run(a: FitArgs) -> CmdResult {
         )
         .into());
     }
-    let bounds = if a.bounds.is_empty() {
-        job.bounds
-            .iter()
-            .flatten()
-            .map(|(n, [lo, hi])| (n.clone(), *lo, *hi))
-            .collect()
-    } else {
-        a.bounds
-            .iter()
-            .map(|s| parse_bounds(s))
-            .collect::<Result<_, _>>()?
+    let jf = JobFit {
+        bounds: job.bounds.as_ref(),
+        method: job.method.as_ref(),
+        multistart: job.multistart,
+        seed: job.seed,
+        absolute_pressures: job.absolute_pressures,
+        profile: job.profile.as_ref(),
+        noise: job.noise.as_ref(),
+        rtol: job.rtol,
+        max_iters: job.max_iters,
+        select: job.select.as_ref(),
+        fail_on: job.fail_on.as_ref(),
     };
-    let method = match (a.method, &job.method) {
-        (Some(m), _) => m,
-        (None, Some(m)) => MethodArg::from_str(m, true).map_err(|_| {
-            InputError::new(format!(
-                "job file: method '{m}': expected lm or nelder-mead"
-            ))
-        })?,
-        (None, None) => MethodArg::Lm,
-    };
-    let noise = if a.noise.is_empty() {
-        job.noise
-            .iter()
-            .flatten()
-            .map(|(k, v)| (k.clone(), *v))
-            .collect()
-    } else {
-        a.noise
-            .iter()
-            .map(|s| parse_noise(s))
-            .collect::<Result<_, _>>()?
-    };
-    let settings = FitSettings {
-        free,
-        bounds,
-        method: match method {
-            MethodArg::Lm => Method::LevenbergMarquardt,
-            MethodArg::NelderMead => Method::NelderMead,
-        },
-        multistart: a.multistart.or(job.multistart).unwrap_or(1),
-        rtol: a.rtol.or(job.rtol).unwrap_or(fit::DEFAULT_FIT_RTOL),
-        max_iters: a.max_iters.or(job.max_iters).unwrap_or(0),
-        profile: or_job(&a.profile, job.profile.as_deref().unwrap_or_default()),
-        noise,
-        seed: a.seed.or(job.seed).unwrap_or(1),
-        sensor_offsets: !(a.absolute_pressures || job.absolute_pressures == Some(true)),
-    };
+    let settings = a.fit.settings(free, &jf)?;
+    let select = a.fit.select(&jf)?;
+    let gates = a.fit.fail_on(&jf)?;
     let map = a.map.clone().or(job.map.clone());
     let read_opts = ReadOptions {
         p_0: rig.p_0,
@@ -317,7 +199,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         dialect: a.read.dialect(job.dialect.clone().unwrap_or_default())?,
         format: a.read.format(job.format)?,
     };
-    let effects = fit::select::parse_effects(&a.select)?;
+    let effects = fit::select::parse_effects(&select)?;
     let validate = or_job(&a.validate, &job.validate);
     check_files(
         &traces_given,
@@ -326,7 +208,6 @@ pub fn run(a: FitArgs) -> CmdResult {
         &out_path,
         a.plot.as_ref().or(job.plot.as_ref()),
     )?;
-    limits::count("--multistart", settings.multistart, limits::MAX_MULTISTART)?;
     let mut all_paths = traces_given.clone();
     all_paths.extend(validate.iter().cloned());
     let meta = meta_flags::parse(
@@ -386,7 +267,21 @@ pub fn run(a: FitArgs) -> CmdResult {
     }
     let text = fit::report::text(&out, Some(t0.elapsed().as_secs_f64()));
     say!("{}", text.trim_end_matches('\n'));
-    Ok(0)
+    say!("status: {}", out.status);
+    let tripped: Vec<&str> = gates
+        .iter()
+        .filter(|g| g.trips(out.converged, &out.warnings))
+        .map(|g| g.name())
+        .collect();
+    if tripped.is_empty() {
+        Ok(0)
+    } else {
+        say!(
+            "exit status 3: the fit has {} (--fail-on; see docs/exit-status.md)",
+            tripped.join(", ")
+        );
+        Ok(3)
+    }
 }
 
 fn fitted_rig(

@@ -13,12 +13,14 @@ mod calibrate;
 pub mod design;
 mod export;
 mod fit;
+mod fit_flags;
 mod input;
 mod meta_flags;
 pub mod outputs;
 mod report;
 mod simulate;
 mod synth;
+mod vocabulary;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.
 #[derive(Debug, Parser)]

@@ -8,8 +8,9 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Exit status: 0 when every trace fitted in a converged fit; 3 when \
-some traces failed or a group did not converge; 2 when an OUTDIR is not a finished calibrate \
+    after_help = "Exit status: 0 when every trace fitted and no rig has a --fail-on \
+kind; 3 when some traces failed or a rig has one (default mismatch,not-converged, as for \
+calibrate); 2 when an OUTDIR is not a finished calibrate \
 output, the OUTDIRs are not shards of one batch, a shard is missing, or an output cannot be \
 written (docs/exit-status.md).\n\nThe merged \
 summary.csv and report.html are byte for byte what one unsharded calibrate run writes."
@@ -25,9 +26,31 @@ pub struct ReportArgs {
     /// Write a report of the groups present even if some shards are missing (exit 3).
     #[arg(long)]
     partial: bool,
+    /// Exit with status 3 when any rig has one of these, comma-separated: mismatch,
+    /// bound, undetermined, not-converged (as `calibrate --fail-on`; docs/exit-status.md)
+    /// [default: mismatch,not-converged].
+    #[arg(long, value_name = "WHAT,...", value_delimiter = ',')]
+    fail_on: Vec<String>,
 }
 
 pub fn run(a: ReportArgs) -> CmdResult {
+    let gates = if a.fail_on.is_empty() {
+        crate::fit::Gate::DEFAULT.to_vec()
+    } else {
+        a.fail_on
+            .iter()
+            .filter(|n| !n.trim().is_empty())
+            .map(|n| {
+                crate::fit::Gate::from_name(n).ok_or_else(|| {
+                    crate::error::InputError::new(format!(
+                        "--fail-on: unknown '{}' (expected {})",
+                        n.trim(),
+                        crate::fit::Gate::ALL.map(crate::fit::Gate::name).join(", ")
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?
+    };
     let batch = report::load(&a.outdirs, a.partial)?;
     let out = a.out.clone().unwrap_or_else(|| a.outdirs[0].clone());
     report::write(&batch, &out)?;
@@ -39,7 +62,7 @@ pub fn run(a: ReportArgs) -> CmdResult {
         out.display(),
         out.display()
     );
-    let mut code = batch.exit_code();
+    let mut code = batch.exit_code(&gates);
     if !batch.missing.is_empty() {
         say!(
             "partial: {} of {} groups missing",

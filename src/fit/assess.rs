@@ -8,6 +8,7 @@ use super::profile;
 use super::search::RunResult;
 use super::settings::FitSettings;
 use super::uncertainty::{self, Uncertainty};
+use super::verdict::{Hint, Warning, WarningKind};
 use super::whiteness::{self, BlockWhiteness};
 use crate::error::{Error, InputError};
 use rayon::prelude::*;
@@ -41,7 +42,7 @@ pub(crate) struct Assessment {
     /// The fitted parameters with their intervals, by name.
     pub params: BTreeMap<String, ParamEstimate>,
     /// Intervals whose linear approximation failed the likelihood check.
-    pub interval_warnings: Vec<String>,
+    pub interval_warnings: Vec<Warning>,
     /// Values of the free parameters, natural units, in `setup.free` order.
     pub values: Vec<f64>,
     /// Their 95% intervals, natural units.
@@ -49,7 +50,7 @@ pub(crate) struct Assessment {
     /// Whiteness of the residuals per trace and channel.
     pub whiteness: Vec<BlockWhiteness>,
     /// Warnings about coloured residuals.
-    pub colour_warnings: Vec<String>,
+    pub colour_warnings: Vec<Warning>,
 }
 
 /// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
@@ -149,7 +150,10 @@ pub(crate) fn assess(
                 .filter(|x| x.1)
                 .map(|x| x.0)
                 .collect();
-            interval_warnings.push(format!(
+            interval_warnings.push(
+                Warning::new(
+                    WarningKind::Interval,
+                    format!(
                 "the linearised 95% interval of {} is not reliable (the cost along {} is far \
                  from quadratic); its interval [{:.6e}, {:.6e}] follows the likelihood along \
                  the parameter instead{}",
@@ -166,7 +170,10 @@ pub(crate) fn assess(
                         p.name
                     )
                 }
-            ));
+            ),
+                )
+                .parameter(p.name.clone()),
+            );
         }
         values.push(v);
         ci95.push((ci[0], ci[1]));
@@ -204,13 +211,19 @@ pub(crate) fn assess(
             .map(|(i, _)| (cov_c[(i, i)] / u.cov[(i, i)]).sqrt())
             .filter(|x| x.is_finite())
             .fold(1.0, f64::max);
-        colour_warnings.push(format!(
-            "the residuals are not white in {n_coloured} of {} trace channels (Ljung–Box, \
+        colour_warnings.push(
+            Warning::new(
+                WarningKind::Coloured,
+                format!(
+                    "the residuals are not white in {n_coloured} of {} trace channels (Ljung–Box, \
              1 %): the model leaves structure in them, and intervals that assume white \
              residuals would be too narrow; stderr and ci95 are from the coloured-residual \
              (sandwich) covariance where it is wider (up to {widest:.2} times)",
-            white.len()
-        ));
+                    white.len()
+                ),
+            )
+            .value(widest),
+        );
     }
     Ok(Assessment {
         nominal,
@@ -226,7 +239,7 @@ pub(crate) fn assess(
 
 /// What the user should doubt about the parameters: poorly determined or correlated
 /// ones, values on a bound, a solver that did not converge, residuals above the noise.
-pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment) -> Vec<String> {
+pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment) -> Vec<Warning> {
     let mut warnings =
         uncertainty::identifiability_warnings(&setup.theta_names(), &a.u, &a.values, &a.ci95);
     for (i, p) in setup.free.iter().enumerate() {
@@ -234,26 +247,45 @@ pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment)
         let w = 1e-6 * (p.hi - p.lo).abs().max(1.0);
         if th <= p.lo + w || th >= p.hi - w {
             let side = if th <= p.lo + w { "lower" } else { "upper" };
-            warnings.push(format!(
-                "{} = {:.6e} sits at its {side} bound: the best value may lie beyond it, \
-                 and its interval is not reliable; widen --bounds {}",
-                p.name,
-                p.from_theta(th),
-                p.name
-            ));
+            let hint = Hint::WidenBounds {
+                parameter: p.name.clone(),
+            };
+            warnings.push(
+                Warning::new(
+                    WarningKind::Bound,
+                    format!(
+                        "{} = {:.6e} sits at its {side} bound: the best value may lie beyond \
+                         it, and its interval is not reliable; {hint}",
+                        p.name,
+                        p.from_theta(th),
+                    ),
+                )
+                .parameter(p.name.clone())
+                .value(p.from_theta(th))
+                .hint(hint),
+            );
         }
     }
     if !win.converged {
-        warnings.push(format!("the solver did not converge: {}", win.reason));
+        warnings.push(Warning::new(
+            WarningKind::NotConverged,
+            format!("the solver did not converge: {}", win.reason),
+        ));
     }
     let s2 = a.u.s2;
     if s2.is_finite() && s2 > MISFIT_VARIANCE {
-        warnings.push(format!(
+        warnings.push(
+            Warning::new(
+                WarningKind::Misfit,
+                format!(
             "the residuals are {:.2} times the noise level (residual variance {s2:.3}): the \
              model does not describe the data to the noise (an unmodelled effect, or noise \
              that is not white); the intervals are scaled by it but assume the model is right",
             s2.sqrt()
-        ));
+        ),
+            )
+            .value(s2),
+        );
     }
     warnings
 }

@@ -17,7 +17,8 @@
 //!   likelihood intervals;
 //! * [`json`], [`report`] — FIT.json and the text report;
 //! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
-//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance.
+//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance;
+//! * [`verdict`] — structured warnings, the verdict of a fit, `--fail-on` gates, hints.
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -44,6 +45,7 @@ pub mod select;
 pub mod settings;
 pub mod uncertainty;
 mod validate;
+pub mod verdict;
 pub mod whiteness;
 
 pub use assess::{FINAL_FD_STEP, FINAL_RTOL, MISFIT_VARIANCE};
@@ -56,6 +58,7 @@ pub use replay::{replay, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
 pub use settings::{FitSettings, Method, SettingsError, DEFAULT_FIT_RTOL};
 pub use validate::validate_traces;
+pub use verdict::{Gate, Hint, Verdict, Warning, WarningKind};
 
 use crate::error::{Error, InputError};
 use crate::params::Rig;
@@ -81,7 +84,11 @@ pub fn fit(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<FitOutcome, Error> {
     settings.validate().map_err(InputError::from)?;
-    let (setup, mut warnings) = problem_setup(rig, traces, settings)?;
+    let (setup, start_warnings) = problem_setup(rig, traces, settings)?;
+    let mut warnings: Vec<Warning> = start_warnings
+        .into_iter()
+        .map(|t| Warning::new(WarningKind::Start, t))
+        .collect();
     let sims = AtomicU64::new(0);
     let x0 = setup.theta0();
     search::check_start(&setup, &x0, &sims, progress)?;
@@ -108,18 +115,26 @@ pub fn fit(
             .expect("validated: profiled parameters are free");
         let pr = profile::profile(&setup, &sims, progress, &win.theta, i, &a.u, settings);
         if pr.ci95.iter().any(|v| v.is_nan()) {
-            warnings.push(format!(
-                "the profile likelihood of {name} does not reach the 95% level on {} side(s) \
-                 within the grid: the data do not bound it there",
-                pr.ci95.iter().filter(|v| v.is_nan()).count()
-            ));
+            warnings.push(
+                Warning::new(
+                    WarningKind::Profile,
+                    format!(
+                        "the profile likelihood of {name} does not reach the 95% level on {} \
+                         side(s) within the grid: the data do not bound it there",
+                        pr.ci95.iter().filter(|v| v.is_nan()).count()
+                    ),
+                )
+                .parameter(name),
+            );
         }
         profiles.insert(name.to_string(), pr);
     }
 
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
     let nf = setup.free.len();
+    let status = Verdict::of(win.converged, &warnings);
     Ok(FitOutcome {
+        status,
         correlation: Correlation {
             names: setup.free.iter().map(|p| p.name.clone()).collect(),
             matrix: (0..nf)

@@ -10,6 +10,7 @@ use super::assess::{FINAL_FD_STEP, FINAL_RTOL};
 use super::json::nullable;
 use super::problem::{self, Setup};
 use super::settings::FitSettings;
+use super::verdict::{Verdict, Warning};
 use std::collections::BTreeMap;
 
 /// One fitted parameter.
@@ -129,6 +130,10 @@ pub struct StartSummary {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct FitOutcome {
+    /// The verdict: `ok`, `fitted-with-warnings` (a parameter on a bound or not
+    /// determined), `mismatch` (a trace the model does not explain), `not-converged`
+    /// (see [`super::verdict`]).
+    pub status: Verdict,
     /// Fitted parameters by name.
     pub params: BTreeMap<String, ParamEstimate>,
     /// Their correlation matrix (`null` is read as none).
@@ -145,8 +150,9 @@ pub struct FitOutcome {
     pub traces: Vec<TraceFit>,
     /// Per-trace quality on validation traces (not fitted; only their `y0` is).
     pub validation: Vec<TraceFit>,
-    /// Everything the user should read before trusting the numbers.
-    pub warnings: Vec<String>,
+    /// Everything the user should read before trusting the numbers, as structured
+    /// values (kind, parameter, trace, channel, number, hint, text).
+    pub warnings: Vec<Warning>,
     /// Solver iterations of the winning start.
     pub iterations: u64,
     /// Simulations run in total (all starts, Jacobians, profiles).
@@ -310,6 +316,7 @@ impl Default for StartSummary {
 impl Default for FitOutcome {
     fn default() -> Self {
         FitOutcome {
+            status: Verdict::Ok,
             params: BTreeMap::new(),
             correlation: Correlation::default(),
             rmse_position_m: f64::NAN,

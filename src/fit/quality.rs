@@ -5,6 +5,7 @@
 
 use super::outcome::TraceFit;
 use super::problem::{Setup, TraceData, Y0_UNIT};
+use super::verdict::{self, Warning, WarningKind};
 use crate::model::State;
 use crate::trace::Channel;
 use nalgebra::DVector;
@@ -76,7 +77,7 @@ pub(crate) struct Quality {
     /// RMSE of the position over all traces, m (NaN without a position channel).
     pub rmse_position_m: f64,
     /// A warning for every channel whose RMSE exceeds [`MISFIT_RMSE`] times its noise.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// Quality of the fitted traces of `setup` at θ `theta`, from the model `states` of each
@@ -99,16 +100,52 @@ pub(crate) fn trace_fits(
                 pos_n += s.n;
             }
             if s.rmse > MISFIT_RMSE * s.sigma {
-                warnings.push(format!(
-                    "{}: the {} residuals (RMSE {:.3e}) are {:.2} times its noise level \
-                     ({:.3e}): this channel is not fitted to the noise",
-                    td.source,
+                warnings.push(
+                    Warning::new(
+                        WarningKind::ChannelMisfit,
+                        format!(
+                            "{}: the {} residuals (RMSE {:.3e}) are {:.2} times its noise \
+                             level ({:.3e}): this channel is not fitted to the noise",
+                            td.source,
+                            s.channel.name(),
+                            s.rmse,
+                            s.rmse / s.sigma,
+                            s.sigma
+                        ),
+                    )
+                    .trace(td.source.clone())
+                    .channel(s.channel.name())
+                    .value(s.rmse / s.sigma),
+                );
+            }
+        }
+        let bad: Vec<String> = stats
+            .iter()
+            .filter(|s| verdict::is_mismatch(s.channel.name(), s.rmse, Some(s.sigma)))
+            .map(|s| {
+                format!(
+                    "{} RMSE {:.3e} is {:.1}× its noise level {:.3e}",
                     s.channel.name(),
                     s.rmse,
                     s.rmse / s.sigma,
                     s.sigma
-                ));
-            }
+                )
+            })
+            .collect();
+        if !bad.is_empty() {
+            warnings.push(
+                Warning::new(
+                    WarningKind::Mismatch,
+                    format!(
+                        "{}: the model does not explain this trace: {}; look for an \
+                         unmodelled effect (fit --select), the units of the columns or the \
+                         valve sign",
+                        td.source,
+                        bad.join(", ")
+                    ),
+                )
+                .trace(td.source.clone()),
+            );
         }
         traces.push(trace_fit(
             td,

@@ -8,6 +8,7 @@ use super::nm;
 use super::outcome::StartSummary;
 use super::problem::{Evaluator, Setup};
 use super::settings::{FitSettings, Method};
+use super::verdict::{Warning, WarningKind};
 use crate::error::{Error, InputError};
 use nalgebra::DVector;
 use rayon::prelude::*;
@@ -285,16 +286,19 @@ pub(crate) fn multistart_warnings(
     setup: &Setup,
     search: &Search,
     stderr: &DVector<f64>,
-) -> Vec<String> {
+) -> Vec<Warning> {
     let (runs, best) = (&search.runs, search.best);
     let mut w = vec![];
     let b = search.winner();
     let nf = setup.free.len();
     let failed = runs.iter().filter(|r| r.is_err()).count();
     if failed > 0 {
-        w.push(format!(
-            "{failed} of {} start points could not be simulated or fitted",
-            runs.len()
+        w.push(Warning::new(
+            WarningKind::Multistart,
+            format!(
+                "{failed} of {} start points could not be simulated or fitted",
+                runs.len()
+            ),
         ));
     }
     let s2 = 2.0 * b.cost / setup.m.max(1) as f64;
@@ -310,12 +314,15 @@ pub(crate) fn multistart_warnings(
             .map(|j| setup.free[j].name.as_str())
             .collect();
         if close && !far.is_empty() {
-            w.push(format!(
-                "start {i} converged to a different point (in {}) with an equally good fit \
+            w.push(Warning::new(
+                WarningKind::Multistart,
+                format!(
+                    "start {i} converged to a different point (in {}) with an equally good fit \
                  (cost {:.6e} vs {:.6e}): the minimum is not unique",
-                far.join(", "),
-                r.cost,
-                b.cost
+                    far.join(", "),
+                    r.cost,
+                    b.cost
+                ),
             ));
         }
     }

@@ -341,10 +341,13 @@ pub fn select(
     )?;
     out.warnings.insert(
         0,
-        format!(
-            "structure selection: {chosen} chosen from {} fitted structures (lowest BIC, \
-             each added effect significant at 1 % by the likelihood ratio)",
-            rows.len()
+        super::verdict::Warning::new(
+            super::verdict::WarningKind::Selection,
+            format!(
+                "structure selection: {chosen} chosen from {} fitted structures (lowest BIC, \
+                 each added effect significant at 1 % by the likelihood ratio)",
+                rows.len()
+            ),
         ),
     );
     out.selection = rows;

@@ -16,11 +16,14 @@ use crate::trace::Channel;
 /// uses a more precise one ([`super::assess::FINAL_RTOL`]).
 pub const DEFAULT_FIT_RTOL: f64 = 1e-7;
 
-/// The solver.
+/// The solver. Stored under its one name (`lm`, `nelder-mead`); records of older runs
+/// that spell it `levenberg-marquardt` read as `lm`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Method {
     /// Bounded Levenberg–Marquardt on the weighted residuals (the default).
+    #[serde(rename = "lm", alias = "levenberg-marquardt")]
     LevenbergMarquardt,
+    #[serde(rename = "nelder-mead")]
     /// argmin's Nelder–Mead on `½‖r‖²`, with restarts; derivative-free, slower.
     NelderMead,
 }
@@ -31,6 +34,18 @@ impl Method {
         match self {
             Method::LevenbergMarquardt => "lm",
             Method::NelderMead => "nelder-mead",
+        }
+    }
+
+    /// Every method, in the order of the help texts.
+    pub const ALL: [Method; 2] = [Method::LevenbergMarquardt, Method::NelderMead];
+
+    /// The method of a name: `lm` or `nelder-mead` (and the older `levenberg-marquardt`).
+    pub fn from_name(name: &str) -> Option<Method> {
+        match name.trim() {
+            "lm" | "levenberg-marquardt" => Some(Method::LevenbergMarquardt),
+            "nelder-mead" => Some(Method::NelderMead),
+            _ => None,
         }
     }
 
@@ -45,13 +60,18 @@ impl Method {
     }
 }
 
-/// What to fit and how.
-#[derive(Debug, Clone, PartialEq)]
+/// What to fit and how: the one settings type of `fit`, `calibrate` (which embeds it in
+/// its batch settings) and the Python binding. Serialised with the field names below;
+/// every field has a default when read, so records of older runs still load.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct FitSettings {
     /// Free parameters (names of the rig's parameter table), in the order of the report.
     pub free: Vec<String>,
     /// Bounds `(name, lo, hi)` in natural units; free parameters without bounds get
     /// `start/100 .. start·100` (log-scaled) or `start ± 100·scale`, within their rule.
+    /// Stored as `[{"name", "lo", "hi"}, ...]`.
+    #[serde(with = "bounds_record")]
     pub bounds: Vec<(String, f64, f64)>,
     /// The solver.
     pub method: Method,
@@ -95,13 +115,45 @@ impl Default for FitSettings {
     }
 }
 
+/// The stored form of the bounds: one `{name, lo, hi}` object per bound.
+mod bounds_record {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    struct Bound {
+        name: String,
+        lo: f64,
+        hi: f64,
+    }
+
+    pub fn serialize<S: Serializer>(b: &[(String, f64, f64)], s: S) -> Result<S::Ok, S::Error> {
+        b.iter()
+            .map(|(name, lo, hi)| Bound {
+                name: name.clone(),
+                lo: *lo,
+                hi: *hi,
+            })
+            .collect::<Vec<_>>()
+            .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<Vec<(String, f64, f64)>, D::Error> {
+        Ok(Vec::<Bound>::deserialize(d)?
+            .into_iter()
+            .map(|b| (b.name, b.lo, b.hi))
+            .collect())
+    }
+}
+
 /// A setting that cannot be used: which field, with which value, and why.
 ///
-/// The field is named as the setting is (`rtol`, `profile`, `noise`, ...), which is also
-/// the name of `fit`'s flag; [`std::fmt::Display`] renders the one-line message the
-/// command line prints (`--rtol 1: must lie in (0, 0.1)`).
+/// The field is named as the setting is (`rtol`, `profile`, `noise`, `max_iters`, ...):
+/// the library knows no flags. The command line maps the field to its flag (`cli/`);
+/// [`std::fmt::Display`] here names the setting (`setting rtol = 1: must lie in (0, 0.1)`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("--{field}{}: {why}", value.as_ref().map(|v| format!(" {v}")).unwrap_or_default())]
+#[error("setting {field}{}: {why}", value.as_ref().map(|v| format!(" = {v}")).unwrap_or_default())]
 pub struct SettingsError {
     /// The setting.
     pub field: &'static str,
@@ -118,9 +170,52 @@ impl From<SettingsError> for InputError {
 }
 
 impl FitSettings {
-    /// Checks everything that does not depend on the rig or the traces: the tolerance,
-    /// the noise levels, that profiled parameters are known and free.
+    /// Checks everything that does not depend on the rig or the traces: the free list
+    /// (known names, none twice), the bounds (of free parameters, finite, LO < HI), the
+    /// tolerance, the noise levels, that profiled parameters are known and free.
     pub fn validate(&self) -> Result<(), SettingsError> {
+        let err = |field: &'static str, value: Option<String>, why: String| SettingsError {
+            field,
+            value,
+            why,
+        };
+        if self.free.iter().all(|f| f.trim().is_empty()) {
+            return Err(err(
+                "free",
+                None,
+                "name at least one rig parameter to fit".into(),
+            ));
+        }
+        for (i, n) in self.free.iter().enumerate() {
+            let n = n.trim();
+            if let Err(e) = Rig::info(n) {
+                return Err(err("free", None, e.message));
+            }
+            if self.free[..i].iter().any(|f| f.trim() == n) {
+                return Err(err("free", None, format!("'{n}' is named twice")));
+            }
+        }
+        for (name, lo, hi) in &self.bounds {
+            let value = Some(format!("{name}={lo}:{hi}"));
+            let name = name.trim();
+            if let Err(e) = Rig::info(name) {
+                return Err(err("bounds", value, e.message));
+            }
+            if !self.free.iter().any(|f| f.trim() == name) {
+                return Err(err(
+                    "bounds",
+                    value,
+                    format!("'{name}' is not in `free` (only free parameters have bounds)"),
+                ));
+            }
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(err(
+                    "bounds",
+                    value,
+                    "the bounds must be finite numbers with LO < HI".into(),
+                ));
+            }
+        }
         if !(self.rtol > 0.0 && self.rtol < 0.1) {
             return Err(SettingsError {
                 field: "rtol",
@@ -152,7 +247,7 @@ impl FitSettings {
             if !self.free.iter().any(|f| f.trim() == name) {
                 let why = match Rig::info(name) {
                     Err(e) => e.message,
-                    Ok(_) => format!("'{name}' is not a free parameter (add it to --free)"),
+                    Ok(_) => format!("'{name}' is not a free parameter (add it to `free`)"),
                 };
                 return Err(SettingsError {
                     field: "profile",
@@ -187,7 +282,7 @@ mod tests {
     fn each_bad_setting_names_its_field() {
         let e = with(|s| s.rtol = 0.5).unwrap_err();
         assert_eq!((e.field, e.value.as_deref()), ("rtol", Some("0.5")));
-        assert_eq!(e.to_string(), "--rtol 0.5: must lie in (0, 0.1)");
+        assert_eq!(e.to_string(), "setting rtol = 0.5: must lie in (0, 0.1)");
         let e = with(|s| s.noise = vec![("velocity".into(), 1e-6)]).unwrap_err();
         assert_eq!(e.field, "noise");
         let e = with(|s| s.noise = vec![("p_h1".into(), -1.0)]).unwrap_err();
@@ -198,6 +293,42 @@ mod tests {
         let e = with(|s| s.profile = vec!["no_such".into()]).unwrap_err();
         assert_eq!(e.field, "profile");
         assert!(!e.why.contains("not a free parameter"), "{e}");
+        let e = with(|s| s.free.push("c_eta".into())).unwrap_err();
+        assert_eq!(e.field, "free");
+        let e = with(|s| s.bounds = vec![("v_h0".into(), 1e-6, 1e-4)]).unwrap_err();
+        assert_eq!(e.field, "bounds");
+        let e = with(|s| s.bounds = vec![("e_oil".into(), 2e9, 1e8)]).unwrap_err();
+        assert_eq!(e.field, "bounds");
+        assert!(
+            !e.to_string().contains("--"),
+            "the library names no flag: {e}"
+        );
+    }
+
+    #[test]
+    fn settings_round_trip_and_older_method_spelling_loads() {
+        let s = FitSettings {
+            free: vec!["c_eta".into(), "e_oil".into()],
+            bounds: vec![("e_oil".into(), 1e8, 5e9)],
+            method: Method::NelderMead,
+            ..FitSettings::default()
+        };
+        let j = serde_json::to_string(&s).unwrap();
+        assert!(j.contains(r#""method":"nelder-mead""#), "{j}");
+        assert!(
+            j.contains(r#""bounds":[{"name":"e_oil","lo":100000000.0,"hi":5000000000.0}]"#),
+            "{j}"
+        );
+        assert_eq!(serde_json::from_str::<FitSettings>(&j).unwrap(), s);
+        let old: FitSettings =
+            serde_json::from_str(r#"{"free":["c_eta"],"method":"levenberg-marquardt"}"#).unwrap();
+        assert_eq!(old.method, Method::LevenbergMarquardt);
+        assert_eq!(old.rtol, DEFAULT_FIT_RTOL);
+        assert_eq!(
+            Method::from_name("levenberg-marquardt"),
+            Some(Method::LevenbergMarquardt)
+        );
+        assert_eq!(Method::from_name("lm").map(Method::name), Some("lm"));
     }
 
     #[test]

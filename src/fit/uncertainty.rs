@@ -16,6 +16,7 @@
 //! e.g. logarithms of positive parameters); mapping intervals to natural units is the
 //! caller's business, and [`identifiability_warnings`] takes the natural values for that.
 
+use super::verdict::{Warning, WarningKind};
 use nalgebra::{DMatrix, DVector};
 
 /// Default relative singular-value cutoff of [`from_jacobian`]: singular values of the
@@ -346,55 +347,81 @@ pub fn identifiability_warnings(
     u: &Uncertainty,
     values_natural: &[f64],
     ci_natural: &[(f64, f64)],
-) -> Vec<String> {
+) -> Vec<Warning> {
     let p = u.stderr.len();
     let mut w = Vec::new();
     if u.dof == 0 {
-        w.push(
+        w.push(Warning::new(
+            WarningKind::Undetermined,
             "no residual degrees of freedom (no more observations than fitted parameters): \
              the noise level cannot be estimated, so no uncertainties are available"
                 .to_string(),
-        );
+        ));
     }
     if u.rank_deficient {
         if u.singular_directions.is_empty() {
-            w.push(format!(
-                "the uncertainty analysis failed (non-finite Jacobian or residuals, or \
+            w.push(Warning::new(
+                WarningKind::Undetermined,
+                format!(
+                    "the uncertainty analysis failed (non-finite Jacobian or residuals, or \
                  mismatched sizes): JᵀJ treated as singular, rank {} of {p}",
-                u.rank
+                    u.rank
+                ),
             ));
         } else {
-            w.push(format!(
+            w.push(
+                Warning::new(
+                    WarningKind::Undetermined,
+                    format!(
                 "JᵀJ is singular (numerical rank {} of {p}, condition number {:.3e}): the data \
                  cannot determine every parameter; fix some of them or add measurements that \
                  separate them",
                 u.rank, u.condition_number
-            ));
+            ),
+                )
+                .value(u.condition_number),
+            );
             for d in &u.singular_directions {
-                w.push(format!(
-                    "changing the parameters along {} leaves the fit unchanged: these \
+                w.push(Warning::new(
+                    WarningKind::Undetermined,
+                    format!(
+                        "changing the parameters along {} leaves the fit unchanged: these \
                      parameters are not identifiable separately",
-                    fmt_combination(names, d)
+                        fmt_combination(names, d)
+                    ),
                 ));
             }
         }
     } else if u.condition_number > COND_WARN {
-        w.push(format!(
-            "the fit is ill-conditioned (condition number {:.3e} of the scaled Jacobian): \
+        w.push(
+            Warning::new(
+                WarningKind::IllConditioned,
+                format!(
+                    "the fit is ill-conditioned (condition number {:.3e} of the scaled Jacobian): \
              small changes in the data move the parameters a lot",
-            u.condition_number
-        ));
+                    u.condition_number
+                ),
+            )
+            .value(u.condition_number),
+        );
     }
     for a in 0..p {
         for b in (a + 1)..p {
             let c = u.correlation[(a, b)];
             if c.is_finite() && c.abs() > 0.95 {
-                w.push(format!(
+                w.push(
+                    Warning::new(
+                        WarningKind::Correlated,
+                        format!(
                     "{} and {} are strongly correlated (correlation {c:+.3}): the data mainly \
                      determine a combination of them, not each one",
                     name_of(names, a),
                     name_of(names, b)
-                ));
+                ),
+                    )
+                    .parameter(name_of(names, a))
+                    .value(c),
+                );
             }
         }
     }
@@ -403,15 +430,29 @@ pub fn identifiability_warnings(
         let (lo, hi) = ci_natural[i];
         let name = name_of(names, i);
         if !(lo.is_finite() && hi.is_finite()) {
-            w.push(format!(
+            w.push(
+                Warning::new(
+                    WarningKind::Undetermined,
+                    format!(
                 "{name} = {v:.6e} has no finite 95% confidence interval: it is not determined \
                  by the data"
-            ));
+            ),
+                )
+                .parameter(name.clone())
+                .value(v),
+            );
         } else if (hi - lo).abs() > v.abs() {
-            w.push(format!(
+            w.push(
+                Warning::new(
+                    WarningKind::Undetermined,
+                    format!(
                 "the 95% confidence interval of {name}, [{lo:.6e}, {hi:.6e}], is wider than \
                  the value itself ({v:.6e}): the data hardly determine {name}"
-            ));
+            ),
+                )
+                .parameter(name.clone())
+                .value(v),
+            );
         }
     }
     w

@@ -1,0 +1,251 @@
+//! Tests of the command line's one vocabulary: `fit` and `calibrate` take the same fit
+//! flags with the same defaults, every hint the tool prints parses on the command that
+//! prints it, every settings field maps to a flag of both, and every `--help` points to
+//! the project's docs (never to SPEC).
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::fit_flags::{flag_of, FIELDS};
+    use crate::fit::{FitSettings, Hint};
+    use clap::CommandFactory;
+    use std::collections::BTreeSet;
+
+    fn command(name: &str) -> clap::Command {
+        let mut cli = crate::cli::Cli::command();
+        cli.build();
+        cli.find_subcommand(name).expect(name).clone()
+    }
+
+    /// Long flags of a command, its aliases (visible or not) included.
+    fn flags(cmd: &clap::Command) -> BTreeSet<String> {
+        let mut out = BTreeSet::new();
+        for a in cmd.get_arguments() {
+            if let Some(l) = a.get_long() {
+                out.insert(format!("--{l}"));
+            }
+            for al in a.get_all_aliases().unwrap_or_default() {
+                out.insert(format!("--{al}"));
+            }
+        }
+        out.insert("--help".into());
+        out
+    }
+
+    /// Arguments that make each command parse, before the ones under test.
+    fn base(cmd: &str) -> Vec<&'static str> {
+        match cmd {
+            "fit" => vec![
+                "pneuhyd", "fit", "a.csv", "--free", "c_eta", "--out", "o.json",
+            ],
+            _ => vec!["pneuhyd", "calibrate", "dir", "--out", "out"],
+        }
+    }
+
+    fn parses(cmd: &str, extra: &[String]) -> Result<(), String> {
+        let mut args: Vec<String> = base(cmd).into_iter().map(String::from).collect();
+        args.extend(extra.iter().cloned());
+        crate::cli::Cli::command()
+            .try_get_matches_from(&args)
+            .map(|_| ())
+            .map_err(|e| format!("{args:?}: {e}"))
+    }
+
+    #[test]
+    fn fit_and_calibrate_share_the_fit_flags_and_their_help() {
+        let (fit, cal) = (command("fit"), command("calibrate"));
+        let shared = [
+            "free",
+            "bounds",
+            "method",
+            "multistart",
+            "seed",
+            "absolute-pressures",
+            "profile",
+            "noise",
+            "rtol",
+            "max-iters",
+            "select",
+            "fail-on",
+            "map",
+            "set",
+            "rig",
+            "job",
+        ];
+        for name in shared {
+            let of = |c: &clap::Command| {
+                c.get_arguments()
+                    .find(|a| a.get_long() == Some(name))
+                    .map(|a| {
+                        (
+                            a.get_value_delimiter(),
+                            a.get_value_names().map(|v| v.to_vec()),
+                            a.get_possible_values()
+                                .iter()
+                                .map(|p| p.get_name().to_string())
+                                .collect::<Vec<_>>(),
+                        )
+                    })
+            };
+            let (f, c) = (of(&fit), of(&cal));
+            assert!(
+                f.is_some() && c.is_some(),
+                "--{name}: fit {f:?}, calibrate {c:?}"
+            );
+            assert_eq!(f, c, "--{name} takes different values on fit and calibrate");
+        }
+        // The older spellings still parse (hidden aliases).
+        for cmd in ["fit", "calibrate"] {
+            parses(cmd, &["--bound".into(), "c_eta=1:2".into()]).unwrap();
+            parses(cmd, &["--method".into(), "levenberg-marquardt".into()]).unwrap();
+            parses(cmd, &["--profile".into(), "c_eta,e_oil".into()]).unwrap();
+            parses(
+                cmd,
+                &[
+                    "--profile".into(),
+                    "c_eta".into(),
+                    "--profile".into(),
+                    "e_oil".into(),
+                ],
+            )
+            .unwrap();
+        }
+    }
+
+    #[test]
+    fn help_states_the_real_defaults_on_both() {
+        let d = FitSettings::default();
+        for cmd in ["fit", "calibrate"] {
+            let help = command(cmd).render_long_help().to_string();
+            let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
+            for want in [
+                format!("[default: {}]", d.method.name()),
+                format!("[default: {}]", d.multistart),
+                format!("[default: {:e}]", d.rtol),
+                format!("[default: {}]", d.max_iters),
+                format!("[default: {}]", d.seed),
+                format!(
+                    "[default: {}]",
+                    crate::fit::Gate::DEFAULT
+                        .map(crate::fit::Gate::name)
+                        .join(",")
+                ),
+            ] {
+                assert!(help.contains(&want), "{cmd} --help lacks {want}");
+            }
+        }
+        let help = command("calibrate").render_long_help().to_string();
+        let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(help.contains(&format!("[default: {}]", crate::calibrate::DEFAULT_FREE)));
+        assert!(help.contains(&format!(
+            "[default: {}]",
+            crate::calibrate::input::default_patterns().join(" ")
+        )));
+    }
+
+    #[test]
+    fn every_hint_parses_on_the_commands_that_print_it() {
+        for make in Hint::EXAMPLES {
+            let hint = make();
+            let text = hint.to_string();
+            let flag = hint.args()[0].clone();
+            assert!(text.contains(&flag), "hint '{text}' does not name {flag}");
+            for cmd in ["fit", "calibrate"] {
+                parses(cmd, &hint.args()).unwrap_or_else(|e| panic!("hint '{text}': {e}"));
+            }
+        }
+    }
+
+    #[test]
+    fn every_settings_field_is_a_flag_of_both() {
+        for field in FIELDS {
+            let flag = flag_of(field);
+            for cmd in ["fit", "calibrate"] {
+                assert!(
+                    flags(&command(cmd)).contains(&flag),
+                    "setting {field}: {cmd} has no {flag}"
+                );
+            }
+        }
+    }
+
+    /// Every `--flag` a message of the library spells: fit's messages reach the user of
+    /// `fit` and of `calibrate`, the batch's those of `calibrate` and `report`.
+    #[test]
+    fn flags_named_in_library_messages_exist_on_their_commands() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let (fit, cal, rep) = (
+            flags(&command("fit")),
+            flags(&command("calibrate")),
+            flags(&command("report")),
+        );
+        let re = regex_lite_flags;
+        for (dir, must) in [("fit", vec![&fit, &cal]), ("calibrate", vec![&cal])] {
+            for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+                let path = entry.unwrap().path();
+                let text = std::fs::read_to_string(&path).unwrap();
+                // Only the code, not the tests at the end of a file.
+                let code = text.split("#[cfg(test)]").next().unwrap_or("");
+                for flag in re(code) {
+                    let ok = must.iter().all(|f| f.contains(&flag))
+                        || (dir == "calibrate" && rep.contains(&flag));
+                    assert!(
+                        ok,
+                        "{}: names {flag}, which a command printing it lacks",
+                        path.display()
+                    );
+                }
+            }
+        }
+    }
+
+    /// `--name` tokens inside string literals (a light scan: between double quotes).
+    fn regex_lite_flags(code: &str) -> BTreeSet<String> {
+        let mut out = BTreeSet::new();
+        for lit in code.split('"').skip(1).step_by(2) {
+            let b = lit.as_bytes();
+            let mut i = 0;
+            while i + 2 < b.len() {
+                if b[i] == b'-'
+                    && b[i + 1] == b'-'
+                    && b[i + 2].is_ascii_lowercase()
+                    && (i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'-'))
+                {
+                    let mut j = i + 2;
+                    while j < b.len()
+                        && (b[j].is_ascii_lowercase() || b[j].is_ascii_digit() || b[j] == b'-')
+                    {
+                        j += 1;
+                    }
+                    out.insert(lit[i..j].trim_end_matches('-').to_string());
+                    i = j;
+                } else {
+                    i += 1;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_help_points_to_docs_and_never_to_spec() {
+        let mut cli = crate::cli::Cli::command();
+        cli.build();
+        let mut stack: Vec<(String, clap::Command)> = vec![("pneuhyd".into(), cli)];
+        let mut bad = vec![];
+        while let Some((name, mut cmd)) = stack.pop() {
+            let help = cmd.render_long_help().to_string();
+            if help.contains("SPEC") || help.contains("../shared") || !help.contains("docs/") {
+                bad.push(name.clone());
+            }
+            for sub in cmd.get_subcommands() {
+                if sub.get_name() != "help" {
+                    stack.push((format!("{name} {}", sub.get_name()), sub.clone()));
+                }
+            }
+        }
+        assert!(
+            bad.is_empty(),
+            "--help names SPEC or ../shared, or points to no docs/ page: {bad:?}"
+        );
+    }
+}
