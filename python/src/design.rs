@@ -221,9 +221,9 @@ pub fn calibrate_dir<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let rig = rig_from(rig.as_ref())?;
     let mut s = BatchSettings::new(free, &rig);
-    s.multistart = multistart;
-    s.rtol = rtol;
-    s.max_iters = max_iters;
+    s.fit.multistart = multistart;
+    s.fit.rtol = rtol;
+    s.fit.max_iters = max_iters;
     s.map = map;
     s.validate().map_err(input_err)?;
     if !dir.is_dir() {
@@ -241,6 +241,7 @@ pub fn calibrate_dir<'py>(
         shard: calibrate::shard::Shard::ALL,
         resume,
         progress: false,
+        fail_on: pneuhyd::fit::Gate::DEFAULT.to_vec(),
     };
     let outcome = py.detach(|| calibrate::calibrate(&opts)).map_err(to_py)?;
     let d = PyDict::new(py);
@@ -250,6 +251,7 @@ pub fn calibrate_dir<'py>(
         let g = PyDict::new(py);
         g.set_item("id", &r.id)?;
         g.set_item("status", r.status.words())?;
+        g.set_item("verdict", r.verdict.word())?;
         g.set_item("traces", r.traces)?;
         g.set_item("errors", r.errors)?;
         g.set_item("skipped", r.skipped)?;
