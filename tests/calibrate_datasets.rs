@@ -1,11 +1,17 @@
-//! The main job on the shipped datasets (issue 6, acceptance 1): `calibrate datasets
-//! --free c_eta,v_h0,v_p0,e_oil,f_c --out fits`, run in this process.
+//! The main job on the shipped datasets (issue 6, acceptance 1; issue 12, item 3; issue
+//! 10, item 2): `calibrate datasets --free c_eta,v_h0,v_p0,e_oil,f_c --select
+//! air,spool,spool2,delay,stribeck,leak --out fits`, run in this process.
 //!
-//! - The exact-model rigs A and B: every true parameter of the dataset card
-//!   (`datasets/rigs/*.toml`) lies inside its reported 95 % interval, and no trace of
-//!   theirs is flagged as unexplained.
-//! - The rigs with effects the base model lacks, C and D (SPEC §3b): every trace is
-//!   flagged as not explained by the model, and the report marks the rigs so.
+//! - It exits 0 under the default `--fail-on mismatch,not-converged`: no rig is a
+//!   mismatch once each is fitted with the effects its data choose.
+//! - The exact-model rigs A and B keep the base structure; rig C (entrained air, a
+//!   first-order spool) gets `air` and `spool`; rig D (a second-order spool, air, a 2 ms
+//!   sensor delay, friction) `spool2`, `air` and `delay`. (Until issue 12, C and D were
+//!   fitted with the base model and asserted to be flagged as unexplained; the issue asks
+//!   for them to be explained with `--select`, so that is what is asserted now.)
+//! - For every rig, every true parameter of the dataset card (`datasets/rigs/*.toml`),
+//!   the chosen effects' included, lies inside its reported 95 % interval, and no trace
+//!   is a mismatch.
 //! - The committed `fits/` is this run's output, byte for byte.
 
 use pneuhyd::params::Rig;
@@ -13,6 +19,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 const FREE: &str = "c_eta,v_h0,v_p0,e_oil,f_c";
+const SELECT: &str = "air,spool,spool2,delay,stribeck,leak";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -36,7 +43,7 @@ fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 }
 
 #[test]
-fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
+fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fits() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("fits");
     let argv: Vec<String> = [
@@ -45,6 +52,8 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
         root().join("datasets").to_str().unwrap(),
         "--free",
         FREE,
+        "--select",
+        SELECT,
         "--out",
         out.to_str().unwrap(),
     ]
@@ -77,44 +86,40 @@ fn main_job_recovers_the_card_truths_flags_rig_c_and_reproduces_fits() {
         let rows = v["rows"].as_array().unwrap();
         let n_traces = if rig == "D" { 9 } else { 8 };
         assert_eq!(rows.len(), n_traces, "{rig}: {} traces", rows.len());
-        let flagged = rows
-            .iter()
-            .filter(|r| {
-                r["warnings"]
+        assert!(
+            outside.is_empty(),
+            "rig {rig}: truth outside the CI of {outside:?}"
+        );
+        assert_ne!(v["verdict"], "mismatch", "rig {rig}");
+        for r in rows {
+            assert_ne!(r["status"], "mismatch", "rig {rig}: {}", r["file"]);
+            assert!(
+                !r["warnings"]
                     .as_array()
                     .unwrap()
                     .iter()
-                    .any(|w| w.as_str().unwrap().contains("the model does not explain"))
-            })
-            .count();
-        if rig == "C" || rig == "D" {
-            // The base model has none of these rigs' effects (`fit --select` adds them).
-            assert_eq!(
-                flagged,
-                rows.len(),
-                "rig {rig}: only {flagged} traces flagged"
-            );
-        } else {
-            assert!(
-                outside.is_empty(),
-                "rig {rig}: truth outside the CI of {outside:?}"
-            );
-            assert_eq!(
-                flagged, 0,
-                "rig {rig}: {flagged} traces flagged as unexplained"
+                    .any(|w| w["kind"] == "mismatch"),
+                "rig {rig}: {}",
+                r["file"]
             );
         }
+        let structure = v["structure"].as_str().unwrap_or_default().to_string();
+        let effects: Vec<&str> = structure.split('+').skip(1).collect();
+        let mut sorted = effects.clone();
+        sorted.sort();
+        let want: &[&str] = match rig {
+            "C" => &["air", "spool"],
+            "D" => &["air", "delay", "spool2"],
+            _ => &[],
+        };
+        assert_eq!(sorted, want, "rig {rig}: structure {structure}");
+        assert!(structure.starts_with("base"), "rig {rig}: {structure}");
     }
 
-    // The report marks rigs C and D (and only those) in its overview and section headings.
+    // The report shows each rig's structure and its comparison table.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert_eq!(
-        html.matches("fitted; model mismatch in").count(),
-        4,
-        "the report should mark exactly two rigs, twice each"
-    );
-    assert!(html.contains("fitted; model mismatch in 8 of 8 traces"));
-    assert!(html.contains("fitted; model mismatch in 9 of 9 traces"));
+    assert_eq!(html.matches("<h3>Structure selection</h3>").count(), 4);
+    assert!(html.contains("0 mismatch"));
 
     let fresh = files(&out);
     let committed = files(&root().join("fits"));
