@@ -133,7 +133,8 @@ impl Experiment {
             InputError::new(format!("malformed TOML: {}", one_line(&e.to_string())))
         })?;
         for k in doc.keys() {
-            if k != "law" && k != "run" {
+            // `[design]`: what `pneuhyd design` predicted, read by `pneuhyd check`.
+            if k != "law" && k != "run" && k != "design" {
                 return Err(InputError::new(format!(
                     "unknown table '{k}'{} (an experiment has [law] and [run])",
                     suggest(k, ["law", "run"].into_iter())

@@ -100,5 +100,6 @@ fn fit_json_is_read_by_one_typed_reader() {
     let fit = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/groups/B/FIT.json");
     let typed = pneuhyd::fit::read_fit_json(&fit).unwrap();
     let cov = pneuhyd::design::FitCovariance::from_fit(&typed).unwrap();
-    assert_eq!(cov.params.len(), typed.params.len());
+    // Every fitted parameter is either in the covariance or taken over its interval.
+    assert_eq!(cov.params.len() + cov.intervals.len(), typed.params.len());
 }

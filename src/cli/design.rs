@@ -9,7 +9,9 @@
 use crate::design::lead_table::{lead_table, to_csv, LeadTableRequest};
 use crate::design::problem::{DEFAULT_P_MAX, DEFAULT_P_MIN};
 use crate::design::uncertainty::parse_spread;
-use crate::design::{design, plot, report, DesignRequest, FitCovariance, Target, Uncertainty};
+use crate::design::{
+    design, plot, report, trust, DesignRequest, FitCovariance, Target, Uncertainty,
+};
 use crate::error::{Error, InputError};
 use crate::simulate::Chambers;
 use clap::{Args, Subcommand};
@@ -72,13 +74,21 @@ pub struct DesignArgs {
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
     /// Robust to relative spreads of rig parameters, NAME=REL,... (for example
-    /// c_eta=0.15,s_nh=0.05): the corners of the box value·(1 ± REL).
-    #[arg(long, value_name = "NAME=REL,...", conflicts_with = "robust")]
+    /// c_eta=0.15,s_nh=0.05, or effects: spool_wn=0.2,sensor_delay=0.25,air_fraction=1):
+    /// the corners of the box value·(1 ± REL). With --robust, around the fitted values.
+    #[arg(long, value_name = "NAME=REL,...")]
     pub spread: Option<String>,
-    /// Robust to a fit's uncertainty: FIT.json of `pneuhyd fit` (values replace the
-    /// rig's; sigma points ±2σ of the covariance of the log-parameters).
+    /// Robust to a fit's uncertainty: FIT.json of `pneuhyd fit` (its fitted rig, effects
+    /// included, is the plant; --set applies on top; sigma points ±2σ of the covariance of
+    /// every fitted parameter; a parameter the fit does not determine is taken over its
+    /// interval). A fit flagged as not explaining its traces is refused (docs/design.md).
     #[arg(long, value_name = "FIT.json")]
     pub robust: Option<PathBuf>,
+    /// Design from a --robust fit even though it is flagged (residual variance above the
+    /// noise, residuals not white, a parameter on a bound); every report then says so in
+    /// its first line.
+    #[arg(long = "accept-fit-warnings", requires = "robust")]
+    pub accept_fit_warnings: bool,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
     /// tolerance on the nominal rig, and report how it fares on the scenarios.
     #[arg(long)]
@@ -171,17 +181,33 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         args.monte_carlo,
         crate::limits::MAX_MONTE_CARLO,
     )?;
-    let rig = args.rig.load()?;
-    let uncertainty = match (&args.spread, &args.robust) {
-        (Some(_), Some(_)) => {
-            return Err(InputError::new("design: give --spread or --robust, not both").into())
+    let mut forced = None;
+    let (rig, uncertainty) = match (&args.spread, &args.robust) {
+        (s, Some(p)) => {
+            let fit = crate::fit::read_fit_json(p).map_err(|e| e.context("--robust"))?;
+            let flags = trust::flags(&fit);
+            let path = p.display().to_string();
+            if !flags.is_empty() {
+                if !args.accept_fit_warnings {
+                    return Err(InputError::new(trust::refusal(&path, &flags)).into());
+                }
+                forced = Some(trust::forced_line(&path, &flags));
+            }
+            let rig = fitted_rig(&args.rig, &fit, p)?;
+            let cov =
+                FitCovariance::from_fit(&fit).map_err(|e| e.in_file(p).context("--robust"))?;
+            let u = match s {
+                Some(s) => Uncertainty::FitSpread(cov, parse_spread(s)?),
+                None => Uncertainty::Fit(cov),
+            };
+            (rig, u)
         }
-        (Some(s), None) => Uncertainty::Spread(parse_spread(s)?),
-        (None, Some(p)) => {
-            Uncertainty::Fit(FitCovariance::from_json_file(p).map_err(|e| e.context("--robust"))?)
-        }
-        (None, None) => Uncertainty::None,
+        (Some(s), None) => (args.rig.load()?, Uncertainty::Spread(parse_spread(s)?)),
+        (None, None) => (args.rig.load()?, Uncertainty::None),
     };
+    if let Some(f) = &forced {
+        say!("design: {f}");
+    }
     let y0 = required(args.y0, "--y0")?;
     let y_op = required(args.y_op, "--y-op")?;
     let out = args
@@ -203,7 +229,8 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.baseline = args.baseline;
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
-    let d = design(&rig, &uncertainty, &req)?;
+    let mut d = design(&rig, &uncertainty, &req)?;
+    d.forced = forced;
     // Render everything before writing anything.
     let toml = report::design_toml(&d);
     let json = args
@@ -245,6 +272,9 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             None => say!("baseline (paper law): no grid point meets the tolerance"),
         }
     }
+    for note in &d.notes {
+        say!("note: {note}");
+    }
     if let Some(mc) = &d.monte_carlo {
         say!(
             "monte carlo: {} of {} rigs within tol (worst final error {:+.4} mm)",
@@ -271,6 +301,26 @@ fn check_files(args: &DesignArgs) -> Result<(), InputError> {
         .filter_map(|(flag, p)| p.as_deref().map(|path| Output { flag, path }))
         .collect();
     outputs::check_files(&inputs, &outputs)
+}
+
+/// The plant of a --robust design: the rig file (or the reference), the fitted rig of
+/// FIT.json on top (every parameter it lists, effects included), then --set.
+fn fitted_rig(
+    args: &RigArgs,
+    fit: &crate::fit::FitOutcome,
+    path: &Path,
+) -> Result<crate::params::Rig, InputError> {
+    let mut r = match &args.rig {
+        Some(p) => crate::params::Rig::from_toml_file(p)?,
+        None => crate::params::Rig::reference(),
+    };
+    for (k, v) in &fit.rig {
+        r.set(k, *v)
+            .map_err(|e| e.in_file(path).context("--robust"))?;
+    }
+    r.apply_overrides(&args.set)?;
+    r.validate()?;
+    Ok(r)
 }
 
 fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {

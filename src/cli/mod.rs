@@ -10,6 +10,7 @@ use std::path::PathBuf;
 pub mod stdout;
 mod bench;
 mod calibrate;
+mod check;
 pub mod design;
 mod export;
 mod fit;
@@ -54,6 +55,9 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
+    /// Compare traces recorded with a designed law against the design (exit 3 when a
+    /// stop lies outside the band).
+    Check(check::CheckArgs),
     /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
     /// (docs/export.md).
     Export(export::ExportArgs),
@@ -189,6 +193,7 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Report(a) => report::run(a),
         Command::Export(a) => export::run(a),
+        Command::Check(a) => check::run(a),
     }
 }
 

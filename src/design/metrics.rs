@@ -26,7 +26,8 @@ pub struct Ramp {
 }
 
 impl Ramp {
-    fn at(&self, t: f64) -> f64 {
+    /// The opening this ramp commands at `t`.
+    pub fn at(&self, t: f64) -> f64 {
         if t >= self.t1 {
             self.u1
         } else if t <= self.t0 {
@@ -149,6 +150,9 @@ pub struct Metrics {
     /// Time from the end of the ramp before the close to the start of the close, s
     /// (negative: the close interrupted that ramp). `None` without a close.
     pub close_gap: Option<f64>,
+    /// Largest excursion of the sampled (sensor) position beyond `y_op` in the direction
+    /// of motion, m (0: never past the target).
+    pub overshoot: f64,
 }
 
 impl Metrics {
@@ -170,6 +174,7 @@ impl Metrics {
             t_closed: None,
             valve_excess: f64::NAN,
             close_gap: None,
+            overshoot: f64::NAN,
         }
     }
 }
@@ -391,7 +396,15 @@ pub fn metrics(law: &Law, result: &SimResult, target: &Target) -> Metrics {
             0.0
         },
         close_gap,
+        overshoot: overshoot(&s.x, target),
     }
+}
+
+/// Largest `dir (y - y_op)` over the samples, at least 0.
+pub fn overshoot(x: &[State], target: &Target) -> f64 {
+    x.iter()
+        .map(|x| target.dir() * (x[Y] - target.y_op))
+        .fold(0.0, f64::max)
 }
 
 /// Simulates `law` on `rig` for `target` (output at [`super::problem::OUTPUT_RATE_HZ`] to the horizon)

@@ -14,15 +14,17 @@
 //! Modules, one job each: [`problem`] (target, design vector, metrics), [`uncertainty`]
 //! (scenarios and Monte-Carlo draws), [`sqp`] (the QP loop), [`baseline`] (grid search
 //! of the paper's law), [`lead_table`] (closing leads for a controller), [`report`]
-//! (DESIGN.toml / DESIGN.json), [`plot`] (SVG).
+//! (DESIGN.toml / DESIGN.json), [`plot`] (SVG), [`trust`] (the gates on a fit).
 
 pub mod baseline;
+pub mod check;
 pub mod lead_table;
 pub mod metrics;
 pub mod plot;
 pub mod problem;
 pub mod report;
 pub mod sqp;
+pub mod trust;
 pub mod uncertainty;
 
 pub use metrics::Metrics;
@@ -160,8 +162,14 @@ pub struct Design {
     pub nominal_rig: Rig,
     /// The scenarios designed for (nominal first).
     pub scenarios: Vec<RigScenario>,
-    /// Where they came from (`"none"`, `"spread"`, `"fit"`).
+    /// Where they came from (`"none"`, `"spread"`, `"fit"`, `"fit+spread"`).
     pub uncertainty_kind: &'static str,
+    /// What the designer made of the uncertainty (undetermined parameters taken over
+    /// their intervals, ...), one line each.
+    pub notes: Vec<String>,
+    /// Set when the design was made from a fit flagged as untrustworthy
+    /// (`--accept-fit-warnings`): the flags, for the first line of every report.
+    pub forced: Option<String>,
     /// The design vector.
     pub vector: DesignVector,
     /// Its law.
@@ -170,6 +178,9 @@ pub struct Design {
     pub outcomes: Vec<ScenarioOutcome>,
     /// The QP loop's work.
     pub sqp: SqpStats,
+    /// The scenarios the QP loop designed for (see [`screen`]); the law is verified on
+    /// every scenario.
+    pub designed_for: Vec<String>,
     /// The baseline, when asked for.
     pub baseline: Option<BaselineOutcome>,
     /// The Monte-Carlo check, when asked for.
@@ -216,14 +227,6 @@ impl Design {
 
 fn worst_error(it: impl Iterator<Item = f64>) -> f64 {
     it.fold(0.0, |a: f64, e| if e.abs() > a.abs() { e } else { a })
-}
-
-fn kind_of(u: &Uncertainty) -> &'static str {
-    match u {
-        Uncertainty::None => "none",
-        Uncertainty::Spread(_) => "spread",
-        Uncertainty::Fit(_) => "fit",
-    }
 }
 
 /// Checks a request before any optimisation, so an impossible one gets a message that
@@ -465,29 +468,62 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
         ..Default::default()
     };
     let z0 = initial_guess(&nominal_rig, &target, &search_opts)?;
-    let problem = Problem {
-        target,
-        limits: req.limits,
-        margins: req.margins,
-        scenarios: &scenarios,
-    };
-    let verify = |z: &DesignVector| -> Result<bool, Error> {
-        let o = outcomes(
-            &scenarios,
-            &z.law(&target),
-            &target,
-            &req.limits,
-            &verify_opts,
-        )?;
-        Ok(o.iter().all(|o| o.passes()))
-    };
     let polish = SqpSettings {
         rtol: VERIFY_RTOL,
         max_iter: 12,
         delta0: 0.3,
         ..req.sqp
     };
-    let (vector, sqp_stats) = sqp::solve_and_polish(&problem, z0, &req.sqp, Some(polish), verify)?;
+    let verify = |z: &DesignVector| -> Result<Vec<ScenarioOutcome>, Error> {
+        outcomes(
+            &scenarios,
+            &z.law(&target),
+            &target,
+            &req.limits,
+            &verify_opts,
+        )
+    };
+    // Design for the scenarios that matter; verify on all of them, and add the ones the
+    // law fails (cutting planes) until it passes everywhere or nothing is left to add.
+    let mut active = screen(
+        &scenarios,
+        &z0.law(&target),
+        &target,
+        &req.margins,
+        &search_opts,
+    );
+    let mut z = z0;
+    let mut stats: Option<SqpStats> = None;
+    let vector = loop {
+        let sub: Vec<RigScenario> = active.iter().map(|&i| scenarios[i].clone()).collect();
+        let problem = Problem {
+            target,
+            limits: req.limits,
+            margins: req.margins,
+            scenarios: &sub,
+        };
+        let (v, st) = sqp::solve_and_polish(&problem, z, &req.sqp, Some(polish), |z| {
+            Ok(verify(z)?.iter().all(|o| o.passes()))
+        })?;
+        match &mut stats {
+            Some(s) => s.absorb(st),
+            None => stats = Some(st),
+        }
+        let failing: Vec<usize> = verify(&v)?
+            .iter()
+            .enumerate()
+            .filter(|(i, o)| !o.passes() && !active.contains(i))
+            .map(|(i, _)| i)
+            .collect();
+        if failing.is_empty() {
+            break v;
+        }
+        active.extend(failing);
+        active.sort_unstable();
+        z = v;
+    };
+    let sqp_stats = stats.expect("one round at least");
+    let designed_for: Vec<String> = active.iter().map(|&i| scenarios[i].name.clone()).collect();
     let law = vector.law(&target);
     let outs = outcomes(&scenarios, &law, &target, &req.limits, &verify_opts)?;
     if let Some(bad) = outs.iter().find(|o| !o.passes()) {
@@ -557,16 +593,64 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     Ok(Design {
         request: req.clone(),
         nominal_rig,
-        uncertainty_kind: kind_of(uncertainty),
+        uncertainty_kind: uncertainty.kind(),
+        notes: uncertainty.notes(),
+        forced: None,
         scenarios,
         vector,
         law,
         outcomes: outs,
         sqp: sqp_stats,
+        designed_for,
         baseline,
         monte_carlo,
         timing,
     })
+}
+
+/// A scenario whose outcome under the starting law differs from the nominal rig's by
+/// less than this fraction of `tol` in final error (and by less than [`SCREEN_SETTLE`]
+/// in settle time and the pressure margin in the pressure extremes) is left out of the
+/// QP loop: it adds constraints that say what the nominal rig's already say. Sigma points
+/// of a fit that determines its parameters to 0.01 % are such scenarios.
+pub const SCREEN_ERROR: f64 = 0.02;
+/// Settle-time difference below which a scenario is screened out, s.
+pub const SCREEN_SETTLE: f64 = 1.0e-3;
+
+/// Indices of the scenarios the QP loop designs for: the nominal rig and every scenario
+/// whose outcome under `law` differs from the nominal's (see [`SCREEN_ERROR`]), or whose
+/// simulation fails. Every design is verified on all scenarios, and one that fails a
+/// screened-out scenario is re-designed with it ([`design`]), so screening saves
+/// simulations, never a constraint.
+pub fn screen(
+    scenarios: &[RigScenario],
+    law: &Law,
+    target: &Target,
+    margins: &Margins,
+    opts: &SimOptions,
+) -> Vec<usize> {
+    let ms: Vec<Option<Metrics>> = scenarios
+        .par_iter()
+        .map(|s| evaluate(&s.rig, law, target, opts).ok().map(|r| r.0))
+        .collect();
+    let Some(n) = ms[0] else {
+        return (0..scenarios.len()).collect();
+    };
+    let differs = |m: &Metrics| {
+        let settle = match (m.settle_time, n.settle_time) {
+            (Some(a), Some(b)) => (a - b).abs() > SCREEN_SETTLE,
+            (None, None) => false,
+            _ => true,
+        };
+        (m.final_error - n.final_error).abs() > SCREEN_ERROR * target.tol
+            || settle
+            || (m.p_h_min - n.p_h_min).abs() > margins.pressure
+            || (m.p_h_max - n.p_h_max).abs() > margins.pressure
+            || m.locked != n.locked
+    };
+    (0..scenarios.len())
+        .filter(|&i| i == 0 || ms[i].as_ref().is_none_or(differs))
+        .collect()
 }
 
 /// Runs a law on many rigs and counts those that end locked within `±tol`.

@@ -40,9 +40,32 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
         },
         _ => None,
     };
+    // The nominal and the worst scenario (largest |final error|) in detail.
+    let worst = (0..d.outcomes.len())
+        .max_by(|&a, &b| {
+            d.outcomes[a]
+                .metrics
+                .final_error
+                .abs()
+                .total_cmp(&d.outcomes[b].metrics.final_error.abs())
+        })
+        .unwrap_or(0);
+    let mut picked = vec![(0usize, BLACK)];
+    if worst != 0 {
+        picked.push((worst, RED));
+    }
+    let details: Vec<(String, RGBColor, Detail)> = picked
+        .iter()
+        .map(|&(i, c)| {
+            detail(&d.scenarios[i].rig, &d.law, &target).map(|x| {
+                let role = if i == 0 { "nominal" } else { "worst" };
+                (format!("{role} ({})", d.scenarios[i].name), c, x)
+            })
+        })
+        .collect::<Result<_, _>>()?;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (1000, 1200)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1000, 1500)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let (title, rest) = root.split_vertically(40);
         title
@@ -57,7 +80,7 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                 ("sans-serif", 20),
             )
             .map_err(plot_err)?;
-        let panels = rest.split_evenly((4, 1));
+        let panels = rest.split_evenly((5, 1));
         let t_end = target.horizon;
         let t_settle = d.worst_settle_time().unwrap_or(t_end);
         let t_close = d
@@ -137,6 +160,31 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                     _ => (p.2 - target.y_op) * 1e3,
                 }
             };
+            if which == 1 {
+                // The spool opening the oil sees, next to the commands.
+                for (name, color, dt) in &details {
+                    let pts =
+                        dt.t.iter()
+                            .zip(&dt.opening)
+                            .filter(|p| *p.0 >= x0 && *p.0 <= x1)
+                            .map(|(&t, &u)| (t, u));
+                    chart
+                        .draw_series(LineSeries::new(pts, color.stroke_width(3)))
+                        .map_err(plot_err)?
+                        .label(format!("spool opening, {name}"))
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
+                        });
+                }
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 11))
+                    .draw()
+                    .map_err(plot_err)?;
+            }
             if which == 0 {
                 for b in [-target.tol * 1e3, target.tol * 1e3] {
                     chart
@@ -190,7 +238,242 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                     .map_err(plot_err)?;
             }
         }
+        close_panel(&panels[4], &details, &target)?;
         root.present().map_err(plot_err)?;
     }
     Ok(svg)
+}
+
+/// The last panel: around the close trigger, the sensor reading (thick) and the true
+/// position (thin) of the nominal and worst scenarios relative to `y_op`, with the
+/// instants the triggers fired marked on both (circle: what the sensor read, cross: where
+/// the plant was).
+fn close_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    details: &[(String, RGBColor, Detail)],
+    target: &super::Target,
+) -> Result<(), Error> {
+    let last_fire = details
+        .iter()
+        .filter_map(|(_, _, d)| d.triggers.last().map(|f| f.t))
+        .fold(f64::NAN, f64::max);
+    let (x0, x1) = if last_fire.is_finite() {
+        (last_fire - 0.03, (last_fire + 0.06).min(target.horizon))
+    } else {
+        (0.0, target.horizon)
+    };
+    let err = |y: f64| (y - target.y_op) * 1e3;
+    let mut lo = -target.tol * 1e3;
+    let mut hi = target.tol * 1e3;
+    for (_, _, d) in details {
+        for (k, &t) in d.t.iter().enumerate() {
+            if t >= x0 && t <= x1 {
+                lo = lo.min(err(d.reading[k])).min(err(d.truth[k]));
+                hi = hi.max(err(d.reading[k])).max(err(d.truth[k]));
+            }
+        }
+    }
+    let pad = 0.05 * (hi - lo);
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            "the close: sensor reading (thick) vs true position (thin); o = trigger as read, x = plant at the fire",
+            ("sans-serif", 14),
+        )
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("y - y_op (mm)")
+        .draw()
+        .map_err(plot_err)?;
+    for b in [-target.tol * 1e3, target.tol * 1e3] {
+        chart
+            .draw_series(LineSeries::new(vec![(x0, b), (x1, b)], BLACK.mix(0.4)))
+            .map_err(plot_err)?;
+    }
+    for (name, color, d) in details {
+        let pts = |ys: &[f64]| -> Vec<(f64, f64)> {
+            d.t.iter()
+                .zip(ys)
+                .filter(|p| *p.0 >= x0 && *p.0 <= x1)
+                .map(|(&t, &y)| (t, err(y)))
+                .collect()
+        };
+        chart
+            .draw_series(LineSeries::new(pts(&d.reading), color.stroke_width(3)))
+            .map_err(plot_err)?
+            .label(format!("reading, {name}"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
+            });
+        chart
+            .draw_series(LineSeries::new(pts(&d.truth), color.stroke_width(1)))
+            .map_err(plot_err)?;
+        for f in d.triggers.iter().filter(|f| f.t >= x0 && f.t <= x1) {
+            chart
+                .draw_series([Circle::new(
+                    (f.t, err(f.reading_m)),
+                    5,
+                    color.stroke_width(2),
+                )])
+                .map_err(plot_err)?;
+            chart
+                .draw_series([Cross::new((f.t, err(f.true_m)), 5, color.stroke_width(2))])
+                .map_err(plot_err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 11))
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
+
+/// A position trigger of the law as it fired: when, what the (delayed) sensor read, and
+/// where the plant truly was at that instant.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TriggerFire {
+    /// Fire time, s.
+    pub t: f64,
+    /// The sensor reading at the fire (the trigger's level), m.
+    pub reading_m: f64,
+    /// The plant's true position at the fire, m (`sensor_delay` further on).
+    pub true_m: f64,
+}
+
+/// One run in detail: the command, the spool opening the oil sees, the sensor reading and
+/// the true position at the 1 kHz samples, and the position triggers as they fired.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detail {
+    /// Sample times, s.
+    pub t: Vec<f64>,
+    /// Logged command.
+    pub command: Vec<f64>,
+    /// Spool opening (the command through the spool, held at the seat and at 1).
+    pub opening: Vec<f64>,
+    /// Sensor reading (the plant `sensor_delay` late), m.
+    pub reading: Vec<f64>,
+    /// True position, m.
+    pub truth: Vec<f64>,
+    /// Position triggers as they fired.
+    pub triggers: Vec<TriggerFire>,
+}
+
+/// Linear interpolation of `(t, y)` samples at `x` (held at the ends).
+fn interp(t: &[f64], y: &[f64], x: f64) -> f64 {
+    match t.iter().position(|&tk| tk >= x) {
+        None => *y.last().unwrap_or(&f64::NAN),
+        Some(0) => y[0],
+        Some(k) => y[k - 1] + (y[k] - y[k - 1]) * (x - t[k - 1]) / (t[k] - t[k - 1]),
+    }
+}
+
+/// The opening the oil sees at `times` for the command `ramps` (see
+/// [`super::metrics::opening_history`]): the spool's closed form over each linear piece
+/// of the command, seated at the closed seat as in the simulation.
+pub fn spool_opening(
+    rig: &crate::params::Rig,
+    ramps: &[super::metrics::Ramp],
+    times: &[f64],
+) -> Vec<f64> {
+    use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
+    let cmd = |t: f64| {
+        ramps
+            .iter()
+            .rev()
+            .find(|r| r.t0 <= t)
+            .map_or(0.0, |r| r.at(t))
+            .clamp(0.0, 1.0)
+    };
+    let mut knots: Vec<f64> = ramps.iter().flat_map(|r| [r.t0, r.t1]).collect();
+    knots.push(times.last().copied().unwrap_or(0.0));
+    knots.retain(|k| k.is_finite() && *k >= 0.0);
+    knots.sort_by(f64::total_cmp);
+    knots.dedup();
+    let spool = Spool::of(rig);
+    let mut state = SpoolState::at_rest(cmd(0.0));
+    let mut out = Vec::with_capacity(times.len());
+    let mut k = 0;
+    let mut t0 = 0.0;
+    for &t1 in knots.iter().filter(|&&k| k > 0.0) {
+        let a = cmd(t0);
+        let b = (cmd(t1) - a) / (t1 - t0);
+        let mut piece = SpoolPiece::new(spool, t0, a, b, state);
+        let mut seat = piece.next_contact(t0, t1).filter(|c| c.1 == Contact::Seat);
+        while k < times.len() && times[k] <= t1 {
+            if let Some((tc, _)) = seat.filter(|c| times[k] >= c.0) {
+                piece = SpoolPiece::new(spool, tc, a + b * (tc - t0), b, SpoolState::SEATED);
+                seat = piece
+                    .next_contact(tc, t1)
+                    .filter(|c| c.1 == Contact::Seat && c.0 > tc);
+            }
+            out.push(piece.opening(times[k]).0);
+            k += 1;
+        }
+        state = match seat {
+            Some(_) => SpoolState::SEATED,
+            None => piece.state(t1),
+        };
+        t0 = t1;
+    }
+    while out.len() < times.len() {
+        out.push(*out.last().unwrap_or(&0.0));
+    }
+    out
+}
+
+/// Simulates `law` on `rig` at the verifying tolerance and returns it in [`Detail`].
+pub fn detail(
+    rig: &crate::params::Rig,
+    law: &crate::law::Law,
+    target: &super::Target,
+) -> Result<Detail, Error> {
+    use crate::model::Y;
+    use crate::simulate::{EventKind, SimOptions};
+    let opts = SimOptions {
+        rtol: super::VERIFY_RTOL,
+        ..Default::default()
+    };
+    let (_, r) = super::metrics::evaluate(rig, law, target, &opts)?;
+    let s = &r.samples;
+    let d = rig.sensor_delay;
+    let reading: Vec<f64> = s.x.iter().map(|x| x[Y]).collect();
+    // The sample at t holds the plant at t - d: the plant at t is the reading at t + d.
+    let truth: Vec<f64> =
+        s.t.iter()
+            .map(|&t| {
+                if t + d <= *s.t.last().unwrap_or(&0.0) {
+                    interp(&s.t, &reading, t + d)
+                } else {
+                    r.final_state[Y]
+                }
+            })
+            .collect();
+    let triggers = r
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::Step && e.t > 0.0)
+        .map(|e| TriggerFire {
+            t: e.t,
+            reading_m: interp(&s.t, &reading, e.t),
+            true_m: interp(&s.t, &truth, e.t),
+        })
+        .collect();
+    let ramps = super::metrics::opening_history(law, &r);
+    Ok(Detail {
+        opening: spool_opening(rig, &ramps, &s.t),
+        command: s.u.clone(),
+        t: s.t.clone(),
+        reading,
+        truth,
+        triggers,
+    })
 }

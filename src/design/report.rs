@@ -12,6 +12,9 @@ pub fn design_toml(d: &Design) -> String {
     let t = &d.request.target;
     let n = d.nominal();
     let mut s = String::new();
+    if let Some(f) = &d.forced {
+        s += &format!("# {f}\n");
+    }
     s += "# pneuhyd design: position-triggered sequence law (issue 5)\n";
     s += &format!(
         "# target y0 = {} m -> y_op = {} m, tol = {} m, t_c = {} s, horizon = {} s\n",
@@ -26,8 +29,35 @@ pub fn design_toml(d: &Design) -> String {
             .unwrap_or("-".into()),
         d.worst_final_error() * 1e3
     );
+    for note in &d.notes {
+        s += &format!("# note: {note}\n");
+    }
     s += "# steps: open fast; ramp down to the creep at a position; close at a lead before y_op\n";
     s += &d.experiment().to_toml();
+    s += &prediction_toml(d);
+    s
+}
+
+/// The `[design]` table of DESIGN.toml: the target and what the design predicts on the
+/// nominal rig and in the worst scenario, so that `pneuhyd check` can compare traces
+/// recorded with the law against it (`simulate` and `export` ignore the table).
+fn prediction_toml(d: &Design) -> String {
+    let t = &d.request.target;
+    let n = d.nominal();
+    let mut s = String::from("\n[design]\n");
+    s += &format!(
+        "y_op = {:?}\ntol = {:?}\nvalve = {}\n",
+        t.y_op, t.tol, t.valve
+    );
+    s += &format!("final_error_m = {:?}\n", n.final_error);
+    if let Some(ts) = n.settle_time {
+        s += &format!("settle_time_s = {ts:?}\n");
+    }
+    s += &format!("overshoot_m = {:?}\n", n.overshoot);
+    s += &format!("worst_final_error_m = {:?}\n", d.worst_final_error());
+    if let Some(ts) = d.worst_settle_time() {
+        s += &format!("worst_settle_time_s = {ts:?}\n");
+    }
     s
 }
 
@@ -46,6 +76,7 @@ fn metrics_json(o: &ScenarioOutcome) -> Value {
         "u_at_close": m.u_at_close,
         "t_closed_s": m.t_closed,
         "valve_excess_s": m.valve_excess,
+        "overshoot_m": m.overshoot,
         "passes": o.passes(),
         "violations": o.violations,
     })
@@ -117,6 +148,8 @@ pub fn report_json(d: &Design) -> Value {
         })
     });
     json!({
+        "forced": d.forced,
+        "notes": d.notes,
         "request": {
             "target": d.request.target,
             "limits": d.request.limits,
@@ -126,6 +159,7 @@ pub fn report_json(d: &Design) -> Value {
         "uncertainty": {
             "kind": d.uncertainty_kind,
             "scenarios": d.outcomes.len(),
+            "designed_for": d.designed_for,
         },
         "nominal_rig": d.nominal_rig,
         "law": law_json(&d.law),

@@ -127,7 +127,7 @@ impl SqpStats {
         self.qp_solve_times_s.iter().sum()
     }
 
-    fn absorb(&mut self, o: SqpStats) {
+    pub(crate) fn absorb(&mut self, o: SqpStats) {
         self.iterations += o.iterations;
         self.qp_solves += o.qp_solves;
         self.qp_solve_times_s.extend(o.qp_solve_times_s);

@@ -71,6 +71,91 @@ pub struct FitCovariance {
     pub params: Vec<FitParam>,
     /// Correlation matrix in the order of `params`.
     pub correlation: DMatrix<f64>,
+    /// Parameters the fit does not determine: uncertain over an interval instead.
+    pub intervals: Vec<IntervalParam>,
+    /// What the designer made of the fit (one line each, for the report).
+    pub notes: Vec<String>,
+}
+
+/// A fitted parameter the data do not determine (see [`undetermined`]): the design takes
+/// it anywhere in `[lo, hi]` (its ci95, else its bounds, within its physical domain), with
+/// both ends as scenarios, instead of a Gaussian of a standard error that means nothing.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IntervalParam {
+    /// Rig parameter name.
+    pub name: String,
+    /// Fitted value (the nominal rig's), inside `[lo, hi]`.
+    pub value: f64,
+    /// Lower end.
+    pub lo: f64,
+    /// Upper end.
+    pub hi: f64,
+}
+
+/// Why a fitted parameter is not determined, or `None` when it is: no standard error, a
+/// relative error above 1 in log space, or a 95 % interval wider than the value itself
+/// (the fit's own identifiability criterion, docs/fit.md).
+pub fn undetermined(
+    value: f64,
+    sigma: Option<f64>,
+    log: bool,
+    ci: Option<(f64, f64)>,
+) -> Option<String> {
+    match (sigma, ci) {
+        (None, _) => Some("no standard error".into()),
+        (Some(s), _) if log && s > 1.0 => Some(format!(
+            "its standard error {:.3e} is more than the value itself",
+            s * value
+        )),
+        (_, Some((lo, hi))) if (hi - lo).abs() > value.abs() => Some(format!(
+            "its 95 % interval [{lo:.6e}, {hi:.6e}] is wider than the value {value:.6e}"
+        )),
+        (Some(s), None) if !log && 3.92 * s > value.abs() => Some(format!(
+            "its standard error {s:.3e} makes a 95 % interval wider than the value {value:.6e}"
+        )),
+        _ => None,
+    }
+}
+
+/// The interval an undetermined parameter is taken over: its ci95 (clipped to its bounds)
+/// when finite and not a point, else its bounds, always within its physical domain.
+fn interval_of(
+    name: &str,
+    value: f64,
+    ci: Option<(f64, f64)>,
+    bounds: [f64; 2],
+) -> Option<(f64, f64)> {
+    let b = (bounds[0].is_finite() && bounds[1].is_finite() && bounds[1] > bounds[0])
+        .then_some((bounds[0], bounds[1]));
+    let (lo, hi) = match (ci.filter(|(lo, hi)| hi > lo), b) {
+        (Some((lo, hi)), Some((bl, bh))) => (lo.max(bl), hi.min(bh)),
+        (Some(c), None) => c,
+        (None, Some(b)) => b,
+        (None, None) => return None,
+    };
+    let (lo, hi) = (
+        clamp_to_domain(name, lo.min(value)),
+        clamp_to_domain(name, hi.max(value)),
+    );
+    (hi > lo).then_some((lo, hi))
+}
+
+/// `v` moved into the parameter's physical domain (its [`crate::params::Rule`]): a sigma
+/// point or an interval end beyond a physical limit (a friction below zero, a spool lag
+/// below zero) is held at the limit, where the rig is still a rig.
+pub fn clamp_to_domain(name: &str, v: f64) -> f64 {
+    use crate::params::Rule;
+    let Ok(info) = Rig::info(name) else { return v };
+    match info.rule {
+        Rule::Finite => v,
+        Rule::NonNegative => v.max(0.0),
+        Rule::Positive => v.max(f64::MIN_POSITIVE),
+        Rule::Between(lo, hi) => {
+            let e = 1e-9 * (hi - lo);
+            v.clamp(lo + e, hi - e)
+        }
+        Rule::FromBelow(lo, hi) => v.clamp(lo, hi - 1e-9 * (hi - lo)),
+    }
 }
 
 /// Where the scenarios come from.
@@ -83,6 +168,9 @@ pub enum Uncertainty {
     Spread(Vec<(String, f64)>),
     /// A fit's covariance.
     Fit(FitCovariance),
+    /// A fit's covariance and, on top of its values, relative spreads (the rig may drift
+    /// from what was fitted: a spool that wears, air that comes and goes).
+    FitSpread(FitCovariance, Vec<(String, f64)>),
 }
 
 /// Sigma-point radius in whitened coordinates (see the module docs).
@@ -132,10 +220,8 @@ pub fn parse_spread(spec: &str) -> Result<Vec<(String, f64)>, InputError> {
 impl FitCovariance {
     /// Reads a FIT.json file (see the module docs for the interpretation).
     pub fn from_json_file(path: &Path) -> Result<FitCovariance, InputError> {
-        let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::new(format!("{}: cannot read fit file: {e}", path.display()))
-        })?;
-        FitCovariance::from_json_str(&text).map_err(|e| e.in_file(path))
+        let fit = crate::fit::read_fit_json(path)?;
+        FitCovariance::from_fit(&fit).map_err(|e| e.in_file(path))
     }
 
     /// Parses FIT.json text (through the fitter's one typed reader).
@@ -146,7 +232,9 @@ impl FitCovariance {
 
     /// The covariance of a fit's parameters: each parameter's standard error (or, without
     /// one, its ci95 read as ±1.96 σ), in log space where the parameter is log-scaled, and
-    /// the correlation matrix (identity when the fit has none).
+    /// the correlation matrix (identity when the fit has none). A parameter the fit does
+    /// not determine (see [`undetermined`]) goes to [`FitCovariance::intervals`] instead,
+    /// with a note.
     pub fn from_fit(fit: &FitOutcome) -> Result<FitCovariance, InputError> {
         if fit.params.is_empty() {
             return Err(InputError::new(
@@ -154,7 +242,9 @@ impl FitCovariance {
             ));
         }
         let finite = |x: f64| Some(x).filter(|x| x.is_finite());
-        let mut out = vec![];
+        let mut all = vec![];
+        let mut intervals = vec![];
+        let mut notes = vec![];
         for (name, entry) in &fit.params {
             let info = Rig::info(name).map_err(|e| e.context("params"))?;
             let what = format!("params.{name}");
@@ -172,52 +262,50 @@ impl FitCovariance {
                 (Some(lo), Some(hi)) if hi >= lo => Some((lo, hi)),
                 _ => None,
             };
+            if let Some(s) = stderr.filter(|s| *s < 0.0) {
+                return Err(InputError::new(format!("{what}: stderr {s} must be >= 0")));
+            }
             let sigma = match (stderr, ci) {
-                (Some(s), _) if s >= 0.0 => {
-                    if log {
-                        s / value
-                    } else {
-                        s
-                    }
-                }
-                (Some(s), _) => {
-                    return Err(InputError::new(format!("{what}: stderr {s} must be >= 0")))
-                }
-                (None, Some((lo, hi))) => {
-                    if log {
-                        if lo <= 0.0 {
-                            return Err(InputError::new(format!(
-                                "{what}: no stderr, and ci95 [{lo}, {hi}] does not stay positive"
-                            )));
-                        }
-                        (hi / lo).ln() / 3.92
-                    } else {
-                        (hi - lo) / 3.92
-                    }
-                }
-                (None, None) => {
+                (Some(s), _) => Some(if log { s / value } else { s }),
+                (None, Some((lo, hi))) if log && lo <= 0.0 => {
                     return Err(InputError::new(format!(
-                        "{what}: needs 'stderr' (or 'ci95': [lo, hi])"
+                        "{what}: no stderr, and ci95 [{lo}, {hi}] does not stay positive"
                     )))
                 }
+                (None, Some((lo, hi))) if log => Some((hi / lo).ln() / 3.92),
+                (None, Some((lo, hi))) => Some((hi - lo) / 3.92),
+                (None, None) => None,
             };
-            if log && sigma > 1.0 {
-                return Err(InputError::new(format!(
-                    "{what}: stderr {} is more than the value itself; the fit does not determine '{name}'",
-                    sigma * value
-                )));
+            if let Some(why) = undetermined(value, sigma, log, ci) {
+                let (lo, hi) = interval_of(name, value, ci, entry.bounds).ok_or_else(|| {
+                    InputError::new(format!(
+                        "{what}: the fit does not determine '{name}' ({why}) and gives neither a finite ci95 nor bounds to treat it as uncertain over"
+                    ))
+                })?;
+                notes.push(format!(
+                    "the fit does not determine '{name}' ({why}): the design treats it as uncertain over [{lo:.6e}, {hi:.6e}] (the ends are scenarios)"
+                ));
+                intervals.push(IntervalParam {
+                    name: name.clone(),
+                    value: value.clamp(lo, hi),
+                    lo,
+                    hi,
+                });
+                continue;
             }
-            out.push(FitParam {
+            all.push(FitParam {
                 name: name.clone(),
                 value,
-                sigma,
+                sigma: sigma.unwrap_or(0.0),
                 log,
             });
         }
-        let corr = correlation_of(&fit.correlation, &out)?;
+        let corr = correlation_of(&fit.correlation, &all, &intervals)?;
         let fit = FitCovariance {
-            params: out,
+            params: all,
             correlation: corr,
+            intervals,
+            notes,
         };
         fit.factor()?;
         Ok(fit)
@@ -263,11 +351,15 @@ impl FitCovariance {
     ) -> Result<(Rig, Vec<(String, f64)>), InputError> {
         let mut rig = *base;
         let mut vals = vec![];
+        for p in &self.intervals {
+            rig.set(&p.name, p.value)
+                .map_err(|e| InputError::new(format!("robust scenario: {e}")))?;
+        }
         for (p, th) in self.params.iter().zip(theta.iter()) {
             let v = if p.log {
                 p.value * th.exp()
             } else {
-                p.value + th
+                clamp_to_domain(&p.name, p.value + th)
             };
             rig.set(&p.name, v)
                 .map_err(|e| InputError::new(format!("robust scenario: {e}")))?;
@@ -282,7 +374,13 @@ impl FitCovariance {
 /// Corners of `{-1, 1}^k` in a fixed order (none for `k = 0`: no uncertain direction).
 /// The correlation matrix of `params` (in their order) from a fit's correlation record:
 /// checked to be square, within [-1, 1] and symmetric; identity when the record is empty.
-fn correlation_of(c: &Correlation, params: &[FitParam]) -> Result<DMatrix<f64>, InputError> {
+/// Names of parameters taken over an interval (`skip`) may appear in the record; their
+/// rows and columns are dropped.
+fn correlation_of(
+    c: &Correlation,
+    params: &[FitParam],
+    skip: &[IntervalParam],
+) -> Result<DMatrix<f64>, InputError> {
     let n = params.len();
     let mut corr = DMatrix::<f64>::identity(n, n);
     if c.names.is_empty() && c.matrix.is_empty() {
@@ -297,11 +395,12 @@ fn correlation_of(c: &Correlation, params: &[FitParam]) -> Result<DMatrix<f64>, 
     }
     let mut idx = vec![];
     for nm in &c.names {
-        let i = params.iter().position(|p| &p.name == nm).ok_or_else(|| {
-            InputError::new(format!(
+        let i = params.iter().position(|p| &p.name == nm);
+        if i.is_none() && !skip.iter().any(|p| &p.name == nm) {
+            return Err(InputError::new(format!(
                 "correlation: '{nm}' is not among the fitted params"
-            ))
-        })?;
+            )));
+        }
         idx.push(i);
     }
     for (r, row) in c.matrix.iter().enumerate() {
@@ -326,8 +425,8 @@ fn correlation_of(c: &Correlation, params: &[FitParam]) -> Result<DMatrix<f64>, 
                     col + 1
                 )));
             }
-            if r != col {
-                corr[(idx[r], idx[col])] = v;
+            if let (true, Some(i), Some(j)) = (r != col, idx[r], idx[col]) {
+                corr[(i, j)] = v;
             }
         }
     }
@@ -369,17 +468,203 @@ fn pct(rel: f64) -> String {
     }
 }
 
-impl Uncertainty {
-    /// The nominal rig: `base`, with a fit's values when the uncertainty is a fit.
-    pub fn nominal(&self, base: &Rig) -> Result<Rig, InputError> {
-        match self {
-            Uncertainty::Fit(f) => Ok(f.rig_at(base, &DVector::zeros(f.params.len()))?.0),
-            _ => Ok(*base),
+/// One box dimension of the scenarios: a spread `value (1 ± rel)` or the interval of a
+/// parameter the fit does not determine.
+#[derive(Debug, Clone)]
+struct BoxDim {
+    name: String,
+    kind: BoxKind,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum BoxKind {
+    /// `v0 (1 ± rel)`.
+    Rel { v0: f64, rel: f64 },
+    /// `[lo, hi]`.
+    Abs { lo: f64, hi: f64 },
+}
+
+impl BoxDim {
+    /// The value and its label at side `s` (`-1` low end, `1` high end).
+    fn at(&self, s: f64) -> (f64, String) {
+        match self.kind {
+            BoxKind::Rel { v0, rel } => (
+                v0 * (1.0 + s * rel),
+                format!("{}{}", self.name, pct(s * rel)),
+            ),
+            BoxKind::Abs { lo, hi } => {
+                let v = if s < 0.0 { lo } else { hi };
+                (v, format!("{}={v:.3e}", self.name))
+            }
         }
     }
 
-    /// The scenarios: the nominal rig first, then the corners or sigma points (see the
-    /// module docs).
+    /// A uniform draw from `u` in [0, 1).
+    fn draw(&self, u: f64) -> f64 {
+        match self.kind {
+            BoxKind::Rel { v0, rel } => v0 * (1.0 + rel * (2.0 * u - 1.0)),
+            BoxKind::Abs { lo, hi } => lo + (hi - lo) * u,
+        }
+    }
+}
+
+/// The spread's box dimensions around `nominal` (zero spreads left out).
+fn spread_dims(spread: &[(String, f64)], nominal: &Rig) -> Result<Vec<BoxDim>, InputError> {
+    let mut out = vec![];
+    for (name, rel) in spread.iter().filter(|(_, r)| *r > 0.0) {
+        let v0 = nominal.get(name).unwrap_or(0.0);
+        if v0 == 0.0 {
+            return Err(InputError::new(format!(
+                "--spread {name}: the nominal value is 0, a relative spread cannot move it"
+            )));
+        }
+        out.push(BoxDim {
+            name: name.clone(),
+            kind: BoxKind::Rel { v0, rel: *rel },
+        });
+    }
+    Ok(out)
+}
+
+/// The intervals of a fit's undetermined parameters as box dimensions.
+fn interval_dims(fit: &FitCovariance) -> Vec<BoxDim> {
+    fit.intervals
+        .iter()
+        .map(|p| BoxDim {
+            name: p.name.clone(),
+            kind: BoxKind::Abs { lo: p.lo, hi: p.hi },
+        })
+        .collect()
+}
+
+/// The box's scenarios: its corners (at most [`MAX_CORNER_DIMS`] dimensions), else the
+/// `2n` one-at-a-time ends.
+fn box_scenarios(
+    dims: &[BoxDim],
+    nominal: &Rig,
+    what: &str,
+) -> Result<Vec<RigScenario>, InputError> {
+    let k = dims.len();
+    let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
+        corners(k)
+    } else {
+        (0..2 * k)
+            .map(|j| {
+                let mut w = vec![0.0; k];
+                w[j / 2] = if j % 2 == 0 { -1.0 } else { 1.0 };
+                w
+            })
+            .collect()
+    };
+    let mut out = vec![];
+    for w in points {
+        let mut rig = *nominal;
+        let mut name = vec![];
+        let mut vals = vec![];
+        for (dim, s) in dims.iter().zip(&w) {
+            if *s == 0.0 {
+                continue;
+            }
+            let (v, label) = dim.at(*s);
+            rig.set(&dim.name, v).map_err(|e| e.context(what))?;
+            name.push(label);
+            vals.push((dim.name.clone(), v));
+        }
+        rig.validate().map_err(|e| e.context(what))?;
+        out.push(RigScenario {
+            name: name.join(" "),
+            rig,
+            params: vals,
+        });
+    }
+    Ok(out)
+}
+
+/// The sigma points of a fit's Gaussian part (see the module docs).
+fn sigma_scenarios(fit: &FitCovariance, nominal: &Rig) -> Result<Vec<RigScenario>, InputError> {
+    let l = fit.factor()?;
+    let k = l.ncols();
+    let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
+        corners(k)
+            .into_iter()
+            .map(|c| c.into_iter().map(|s| s * SIGMA_RADIUS).collect())
+            .collect()
+    } else {
+        let a = SIGMA_RADIUS * (k as f64).sqrt();
+        (0..2 * k)
+            .map(|j| {
+                let mut w = vec![0.0; k];
+                w[j / 2] = if j % 2 == 0 { -a } else { a };
+                w
+            })
+            .collect()
+    };
+    let mut out = vec![];
+    for w in points {
+        let wv = DVector::from_vec(w.clone());
+        let theta = &l * wv;
+        let (rig, vals) = fit.rig_at(nominal, &theta)?;
+        let name = format!(
+            "sigma({})",
+            w.iter()
+                .map(|x| format!("{x:+.3}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        );
+        out.push(RigScenario {
+            name,
+            rig,
+            params: vals,
+        });
+    }
+    Ok(out)
+}
+
+impl Uncertainty {
+    /// The fit, if the uncertainty has one.
+    pub fn fit(&self) -> Option<&FitCovariance> {
+        match self {
+            Uncertainty::Fit(f) | Uncertainty::FitSpread(f, _) => Some(f),
+            _ => None,
+        }
+    }
+
+    /// Short name of the kind for reports: `none`, `spread`, `fit`, `fit+spread`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Uncertainty::None => "none",
+            Uncertainty::Spread(_) => "spread",
+            Uncertainty::Fit(_) => "fit",
+            Uncertainty::FitSpread(..) => "fit+spread",
+        }
+    }
+
+    /// The nominal rig: `base`, with a fit's values when the uncertainty has a fit.
+    pub fn nominal(&self, base: &Rig) -> Result<Rig, InputError> {
+        match self.fit() {
+            Some(f) => Ok(f.rig_at(base, &DVector::zeros(f.params.len()))?.0),
+            None => Ok(*base),
+        }
+    }
+
+    /// The box dimensions: the fit's undetermined parameters, then the spread.
+    fn box_dims(&self, nominal: &Rig) -> Result<Vec<BoxDim>, InputError> {
+        let mut dims = self.fit().map(interval_dims).unwrap_or_default();
+        match self {
+            Uncertainty::Spread(s) | Uncertainty::FitSpread(_, s) => {
+                dims.extend(spread_dims(s, nominal)?)
+            }
+            _ => {}
+        }
+        Ok(dims)
+    }
+
+    /// The scenarios: the nominal rig first, then a fit's sigma points, then the corners
+    /// (or one-at-a-time ends) of the box of the spread and of the parameters the fit
+    /// does not determine (see the module docs).
     pub fn scenarios(&self, base: &Rig) -> Result<Vec<RigScenario>, InputError> {
         let nominal = self.nominal(base)?;
         let mut out = vec![RigScenario {
@@ -387,101 +672,29 @@ impl Uncertainty {
             rig: nominal,
             params: vec![],
         }];
-        match self {
-            Uncertainty::None => {}
-            Uncertainty::Spread(spread) => {
-                let spread: Vec<&(String, f64)> = spread.iter().filter(|(_, r)| *r > 0.0).collect();
-                let k = spread.len();
-                let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
-                    corners(k)
-                } else {
-                    (0..2 * k)
-                        .map(|j| {
-                            let mut w = vec![0.0; k];
-                            w[j / 2] = if j % 2 == 0 { -1.0 } else { 1.0 };
-                            w
-                        })
-                        .collect()
-                };
-                for w in points {
-                    let mut rig = nominal;
-                    let mut name = vec![];
-                    let mut vals = vec![];
-                    for ((pname, rel), s) in spread.iter().zip(&w) {
-                        if *s == 0.0 {
-                            continue;
-                        }
-                        let v0 = nominal.get(pname).unwrap_or(0.0);
-                        if v0 == 0.0 {
-                            return Err(InputError::new(format!(
-                                "--spread {pname}: the nominal value is 0, a relative spread cannot move it"
-                            )));
-                        }
-                        let v = v0 * (1.0 + s * rel);
-                        rig.set(pname, v).map_err(|e| e.context("--spread"))?;
-                        name.push(format!("{pname}{}", pct(s * rel)));
-                        vals.push((pname.clone(), v));
-                    }
-                    rig.validate().map_err(|e| e.context("--spread"))?;
-                    out.push(RigScenario {
-                        name: name.join(" "),
-                        rig,
-                        params: vals,
-                    });
-                }
-            }
-            Uncertainty::Fit(fit) => {
-                let l = fit.factor()?;
-                let k = l.ncols();
-                let points: Vec<Vec<f64>> = if k <= MAX_CORNER_DIMS {
-                    corners(k)
-                        .into_iter()
-                        .map(|c| c.into_iter().map(|s| s * SIGMA_RADIUS).collect())
-                        .collect()
-                } else {
-                    let a = SIGMA_RADIUS * (k as f64).sqrt();
-                    (0..2 * k)
-                        .map(|j| {
-                            let mut w = vec![0.0; k];
-                            w[j / 2] = if j % 2 == 0 { -a } else { a };
-                            w
-                        })
-                        .collect()
-                };
-                for w in points {
-                    let wv = DVector::from_vec(w.clone());
-                    let theta = &l * wv;
-                    let (rig, vals) = fit.rig_at(&nominal, &theta)?;
-                    let name = format!(
-                        "sigma({})",
-                        w.iter()
-                            .map(|x| format!("{x:+.3}")
-                                .trim_end_matches('0')
-                                .trim_end_matches('.')
-                                .to_string())
-                            .collect::<Vec<_>>()
-                            .join(",")
-                    );
-                    out.push(RigScenario {
-                        name,
-                        rig,
-                        params: vals,
-                    });
-                }
-            }
+        if let Some(fit) = self.fit() {
+            out.extend(sigma_scenarios(fit, &nominal)?);
         }
+        let what = if matches!(self, Uncertainty::Fit(_)) {
+            "--robust"
+        } else {
+            "--spread"
+        };
+        out.extend(box_scenarios(&self.box_dims(&nominal)?, &nominal, what)?);
         Ok(out)
     }
 
     /// `n` rigs drawn from the uncertainty with a fixed seed: Gaussian in the working
-    /// space for a fit, uniform in the box for a spread, the nominal rig otherwise.
-    /// Draws that violate a parameter's rule are redrawn (at most 100 times each).
+    /// space for a fit, uniform in the box for a spread and for the parameters a fit does
+    /// not determine, the nominal rig otherwise. Draws that violate a parameter's rule
+    /// are redrawn (at most 100 times each).
     pub fn sample(&self, base: &Rig, n: usize, seed: u64) -> Result<Vec<Rig>, InputError> {
         let nominal = self.nominal(base)?;
-        let factor = match self {
-            Uncertainty::Fit(fit) => Some(fit.factor()?),
-            _ => None,
-        };
+        let factor = self.fit().map(|f| f.factor()).transpose()?;
+        let mut dims = self.fit().map(interval_dims).unwrap_or_default();
+        if let Uncertainty::FitSpread(_, s) = self {
+            dims.extend(spread_dims(s, &nominal)?);
+        }
         let mut rng = SplitMix64(seed);
         let mut out = Vec::with_capacity(n);
         for _ in 0..n {
@@ -502,12 +715,18 @@ impl Uncertainty {
                         }
                         ok.and_then(|_| rig.validate()).map(|_| rig)
                     }
-                    Uncertainty::Fit(fit) => {
+                    Uncertainty::Fit(fit) | Uncertainty::FitSpread(fit, _) => {
                         let l = factor.as_ref().expect("factor of a fit");
                         let xi =
                             DVector::from_iterator(l.ncols(), (0..l.ncols()).map(|_| rng.normal()));
                         let theta = l * xi;
-                        fit.rig_at(&nominal, &theta).map(|r| r.0)
+                        fit.rig_at(&nominal, &theta).and_then(|(mut rig, _)| {
+                            for d in &dims {
+                                rig.set(&d.name, d.draw(rng.uniform()))?;
+                            }
+                            rig.validate()?;
+                            Ok(rig)
+                        })
                     }
                 };
                 match drawn {
@@ -525,11 +744,30 @@ impl Uncertainty {
 
     /// Names of the uncertain parameters.
     pub fn names(&self) -> Vec<String> {
-        match self {
-            Uncertainty::None => vec![],
-            Uncertainty::Spread(s) => s.iter().map(|(n, _)| n.clone()).collect(),
-            Uncertainty::Fit(f) => f.params.iter().map(|p| p.name.clone()).collect(),
+        let mut out: Vec<String> = self
+            .fit()
+            .map(|f| {
+                f.params
+                    .iter()
+                    .map(|p| p.name.clone())
+                    .chain(f.intervals.iter().map(|p| p.name.clone()))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if let Uncertainty::Spread(s) | Uncertainty::FitSpread(_, s) = self {
+            out.extend(
+                s.iter()
+                    .map(|(n, _)| n.clone())
+                    .filter(|n| !out.contains(n))
+                    .collect::<Vec<_>>(),
+            );
         }
+        out
+    }
+
+    /// What the designer made of the uncertainty (notes for the report).
+    pub fn notes(&self) -> Vec<String> {
+        self.fit().map(|f| f.notes.clone()).unwrap_or_default()
     }
 }
 
@@ -655,5 +893,59 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("malformed JSON"));
+    }
+
+    #[test]
+    fn an_undetermined_parameter_is_taken_over_its_interval() {
+        // f_c at its physical limit 0 with an interval wider than the value, and a
+        // log-scaled v_h0 with a relative error above 1: neither is fatal.
+        let text = r#"{"params": {"c_eta": {"value": 250.0, "stderr": 25.0, "ci95": [205, 305]},
+            "f_c": {"value": 0.0, "stderr": 0.002, "ci95": [0, 0.004], "bounds": [0, 1000]},
+            "v_h0": {"value": 4e-5, "stderr": 8e-5, "ci95": [1e-6, 1e-3], "bounds": [1e-6, 4e-4]}},
+            "correlation": {"names": ["c_eta", "f_c", "v_h0"], "matrix": [[1, 0.3, 0.1], [0.3, 1, 0], [0.1, 0, 1]]}}"#;
+        let f = FitCovariance::from_json_str(text).unwrap();
+        assert_eq!(f.params.len(), 1);
+        let names: Vec<_> = f.intervals.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["f_c", "v_h0"]);
+        assert_eq!((f.intervals[0].lo, f.intervals[0].hi), (0.0, 0.004));
+        assert_eq!((f.intervals[1].lo, f.intervals[1].hi), (1e-6, 4e-4));
+        assert!(f
+            .notes
+            .iter()
+            .any(|n| n.contains("does not determine 'v_h0'")));
+        let u = Uncertainty::Fit(f);
+        let sc = u.scenarios(&Rig::reference()).unwrap();
+        // nominal, 2 sigma points of c_eta, 4 corners of the two intervals.
+        assert_eq!(sc.len(), 7);
+        assert!(sc
+            .iter()
+            .all(|s| s.rig.f_c >= 0.0 && s.rig.validate().is_ok()));
+        assert!(sc.iter().any(|s| s.rig.v_h0 == 4e-4) && sc.iter().any(|s| s.rig.v_h0 == 1e-6));
+        for r in u.sample(&Rig::reference(), 200, 3).unwrap() {
+            assert!((0.0..=0.004).contains(&r.f_c) && (1e-6..=4e-4).contains(&r.v_h0));
+        }
+    }
+
+    #[test]
+    fn a_spread_of_effects_on_top_of_a_fit() {
+        let mut rig = Rig::reference();
+        rig.spool_wn = 220.0;
+        rig.air_fraction = 0.0015;
+        let f = FitCovariance::from_json_str(FIT).unwrap();
+        let u = Uncertainty::FitSpread(f, parse_spread("spool_wn=0.2,air_fraction=1").unwrap());
+        let sc = u.scenarios(&rig).unwrap();
+        // nominal, 4 sigma corners, 4 spread corners around the fitted values.
+        assert_eq!(sc.len(), 9);
+        let corner = sc
+            .iter()
+            .find(|s| s.name == "spool_wn-20% air_fraction+100%")
+            .unwrap();
+        assert!(
+            (corner.rig.spool_wn - 176.0).abs() < 1e-9
+                && (corner.rig.air_fraction - 0.003).abs() < 1e-15
+        );
+        assert_eq!(corner.rig.c_eta, 250.0);
+        assert!(sc.iter().any(|s| s.rig.air_fraction == 0.0));
+        assert_eq!(u.kind(), "fit+spread");
     }
 }

@@ -1,0 +1,207 @@
+//! `pneuhyd check`: traces recorded on the rig running a designed law against what the
+//! design predicted (the loop an engineer closes on the shop floor).
+//!
+//! Per trace: the **stop error** (the mean position over the last [`REST_WINDOW`] of the
+//! trace, minus `y_op`: the load is locked there, and averaging takes the sensor noise
+//! out), the **settle time** and the **overshoot**, both on the position smoothed by a
+//! centred moving mean of [`SMOOTH`] samples (so a 5 µm sensor noise does not cross a
+//! 50 µm band edge by chance), and whether the stop lies in the band `±tol`. The
+//! prediction comes from the `[design]` table that `pneuhyd design` writes into
+//! DESIGN.toml; the design's own figures are on the delayed sensor reading too, so a
+//! sensor delay shifts both alike.
+
+use crate::error::InputError;
+use crate::trace::Trace;
+use std::path::Path;
+
+/// Length of the final rest window the stop position is averaged over, s.
+pub const REST_WINDOW: f64 = 0.05;
+/// Samples of the centred moving mean for the settle time and the overshoot.
+pub const SMOOTH: usize = 9;
+
+/// What DESIGN.toml's `[design]` table says.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Prediction {
+    /// Target position, m.
+    pub y_op: f64,
+    /// Half width of the band, m.
+    pub tol: f64,
+    /// Direction of motion (`1` up, `-1` down).
+    pub valve: i8,
+    /// Predicted final error on the nominal rig, m.
+    pub final_error: f64,
+    /// Predicted settle time on the nominal rig, s.
+    pub settle_time: Option<f64>,
+    /// Predicted overshoot on the nominal rig, m.
+    pub overshoot: f64,
+    /// Worst final error over the design's scenarios, m.
+    pub worst_final_error: f64,
+}
+
+impl Prediction {
+    /// Reads the `[design]` table of a DESIGN.toml (see [`super::report::design_toml`]).
+    pub fn from_file(path: &Path) -> Result<Prediction, InputError> {
+        let text = crate::input_file::read_text(path).map_err(|e| {
+            InputError::new(format!("{}: cannot read design file: {e}", path.display()))
+        })?;
+        Prediction::from_toml_str(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// Parses the `[design]` table.
+    pub fn from_toml_str(text: &str) -> Result<Prediction, InputError> {
+        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            InputError::new(format!(
+                "malformed TOML: {}",
+                crate::params::one_line(&e.to_string())
+            ))
+        })?;
+        let t = match doc.get("design") {
+            Some(toml::Value::Table(t)) => t,
+            _ => {
+                return Err(InputError::new(
+                    "no [design] table: this is not a DESIGN.toml written by `pneuhyd design` (make one with `pneuhyd design ... --out DESIGN.toml`)",
+                ))
+            }
+        };
+        let num = |k: &str| -> Result<Option<f64>, InputError> {
+            match t.get(k) {
+                None => Ok(None),
+                Some(toml::Value::Float(f)) if f.is_finite() => Ok(Some(*f)),
+                Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
+                Some(v) => Err(InputError::new(format!(
+                    "design: '{k}' must be a finite number, found {v}"
+                ))),
+            }
+        };
+        let req =
+            |k: &str| num(k)?.ok_or_else(|| InputError::new(format!("design: missing key '{k}'")));
+        let tol = req("tol")?;
+        if tol <= 0.0 {
+            return Err(InputError::new(format!("design: tol = {tol} must be > 0")));
+        }
+        let valve = req("valve")?;
+        if valve != 1.0 && valve != -1.0 {
+            return Err(InputError::new(format!(
+                "design: valve = {valve} must be 1 or -1"
+            )));
+        }
+        Ok(Prediction {
+            y_op: req("y_op")?,
+            tol,
+            valve: valve as i8,
+            final_error: req("final_error_m")?,
+            settle_time: num("settle_time_s")?,
+            overshoot: num("overshoot_m")?.unwrap_or(0.0),
+            worst_final_error: num("worst_final_error_m")?.unwrap_or(f64::NAN),
+        })
+    }
+}
+
+/// What one recorded trace achieved.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Achieved {
+    /// The trace's source.
+    pub source: String,
+    /// Mean position of the final rest window minus `y_op`, m.
+    pub stop_error: f64,
+    /// Standard deviation of the position in that window, m (the sensor noise, if the
+    /// load is at rest).
+    pub rest_noise: f64,
+    /// Settle time of the smoothed position (band `±tol`), s; `None`: it ends outside.
+    pub settle_time: Option<f64>,
+    /// Largest excursion of the smoothed position beyond `y_op`, m.
+    pub overshoot: f64,
+    /// Whether the stop lies within `±tol`.
+    pub within: bool,
+}
+
+/// The centred moving mean of `SMOOTH` samples (shorter at the ends).
+fn smooth(y: &[f64]) -> Vec<f64> {
+    let h = SMOOTH / 2;
+    (0..y.len())
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(h), (i + h + 1).min(y.len()));
+            y[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect()
+}
+
+/// Measures one trace against the prediction's target.
+pub fn achieved(trace: &Trace, p: &Prediction) -> Result<Achieved, InputError> {
+    let (t, y) = (&trace.time, &trace.position);
+    let n = t.len().min(y.len());
+    if n < 2 {
+        return Err(InputError::new(format!(
+            "{}: a trace needs at least 2 samples to check a stop",
+            trace.source
+        )));
+    }
+    let t_end = t[n - 1];
+    let from = t_end - REST_WINDOW;
+    let rest: Vec<f64> = (0..n).filter(|&k| t[k] >= from).map(|k| y[k]).collect();
+    let mean = rest.iter().sum::<f64>() / rest.len() as f64;
+    let var = rest.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / rest.len() as f64;
+    let ys = smooth(&y[..n]);
+    let out = |v: f64| (v - p.y_op).abs() > p.tol;
+    let settle_time = if out(ys[n - 1]) {
+        None
+    } else {
+        Some(match (0..n).rev().find(|&k| out(ys[k])) {
+            Some(k) => t[k + 1],
+            None => t[0],
+        })
+    };
+    let dir = if p.valve >= 0 { 1.0 } else { -1.0 };
+    let overshoot = ys.iter().map(|v| dir * (v - p.y_op)).fold(0.0, f64::max);
+    let stop_error = mean - p.y_op;
+    Ok(Achieved {
+        source: trace.source.clone(),
+        stop_error,
+        rest_noise: var.sqrt(),
+        settle_time,
+        overshoot,
+        within: stop_error.abs() <= p.tol,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pred() -> Prediction {
+        Prediction::from_toml_str(
+            "[law]\nkind = \"speed\"\n[design]\ny_op = 0.1\ntol = 5e-5\nvalve = 1\nfinal_error_m = 1e-6\nsettle_time_s = 0.5\n",
+        )
+        .unwrap()
+    }
+
+    fn trace(f: impl Fn(f64) -> f64) -> Trace {
+        let mut tr = Trace::new("t.csv", vec![], vec![]);
+        tr.time = (0..=1000).map(|k| k as f64 * 1e-3).collect();
+        tr.position = tr.time.iter().map(|&t| f(t)).collect();
+        tr
+    }
+
+    #[test]
+    fn a_ramp_into_the_band_settles_at_its_entry_and_stops_where_it_rests() {
+        // A creep of 20 mm/s up to 0.1 + 20 µm (at t = 0.501): enters the band at 0.4975 s.
+        let tr = trace(|t| (0.09 + 0.02 * t).min(0.1 + 2e-5));
+        let a = achieved(&tr, &pred()).unwrap();
+        assert!((a.stop_error - 2e-5).abs() < 1e-12, "{a:?}");
+        assert!(a.within && a.rest_noise < 1e-12);
+        let ts = a.settle_time.unwrap();
+        assert!((ts - 0.4975).abs() < 1e-3, "{ts}");
+        assert!((a.overshoot - 2e-5).abs() < 1e-9);
+        let far = achieved(&trace(|t| (0.09 + 0.02 * t).min(0.1 + 8e-5)), &pred()).unwrap();
+        assert!(!far.within && far.settle_time.is_none());
+    }
+
+    #[test]
+    fn a_file_without_a_design_table_is_named() {
+        let e = Prediction::from_toml_str("[law]\nkind = \"speed\"\n").unwrap_err();
+        assert!(e.to_string().contains("[design]"));
+        let e =
+            Prediction::from_toml_str("[design]\ny_op = 0.1\ntol = -1\nvalve = 1\n").unwrap_err();
+        assert!(e.to_string().contains("tol"));
+    }
+}

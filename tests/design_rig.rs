@@ -1,0 +1,216 @@
+//! Issue 11: designs that land on the real rig. The design's plant carries the rig's
+//! effects (spool, air, delay), `--spread` takes effect parameters and combines with
+//! `--robust`, a flagged fit is refused (exit 2) unless `--accept-fit-warnings` (then the
+//! reports say so first), a parameter the fit does not determine is taken over its
+//! interval, and `pneuhyd check` measures traces recorded with the law against the
+//! design (exit 3 outside the band). The heavy chain (fit --select, 50 seeds) is
+//! `datasets/design_land.sh`, its figures in BENCHMARKS.md.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn pneuhyd(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+        .args(args)
+        .output()
+        .expect("run pneuhyd")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pneuhyd_design_rig_{}_{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+const D_TARGET: [&str; 10] = [
+    "--y0",
+    "0.05",
+    "--y-op",
+    "0.2",
+    "--tol",
+    "5e-5",
+    "--t-c",
+    "0.03",
+    "--horizon",
+    "4",
+];
+
+/// Stop errors (µm) of the `check` table's rows, and its exit status.
+fn check(design: &Path, traces: &[PathBuf]) -> (Vec<f64>, i32, String) {
+    let mut args = vec!["check", s(design)];
+    args.extend(traces.iter().map(|p| s(p)));
+    let o = pneuhyd(&args);
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let errs = out
+        .lines()
+        .filter(|l| l.contains(".csv"))
+        .map(|l| l.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap())
+        .collect();
+    (errs, o.status.code().unwrap(), out)
+}
+
+fn predicted_error_um(design: &Path) -> f64 {
+    let text = std::fs::read_to_string(design).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("final_error_m = "))
+        .unwrap();
+    line["final_error_m = ".len()..].parse::<f64>().unwrap() * 1e6
+}
+
+fn synth(design: &Path, sets: &[&str], seed: u64, out: &Path) {
+    let rig = root().join("datasets/rigs/D.toml");
+    let seed = seed.to_string();
+    let mut args = vec![
+        "synth",
+        "--experiment",
+        s(design),
+        "--rig",
+        s(&rig),
+        "--seed",
+        &seed,
+        "--out",
+        s(out),
+    ];
+    for x in sets {
+        args.extend(["--set", x]);
+    }
+    let o = pneuhyd(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Rig D (second-order spool, air, 2 ms delay) with the spread of the issue over the
+/// effects: the law stops in the band on the nominal rig and on the four drifted rigs,
+/// `check` reads the stop within 5 µm of the design's prediction on the nominal rig, and
+/// a rig far outside the spread (the spool three times slower) is caught with exit 3.
+#[test]
+fn rig_d_law_lands_on_drifted_rigs_and_check_measures_it() {
+    let dir = tmp("d");
+    let design = dir.join("d.toml");
+    let rig = root().join("datasets/rigs/D.toml");
+    let mut args = vec!["design", "--rig", s(&rig)];
+    args.extend(D_TARGET);
+    args.extend([
+        "--spread",
+        "spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1",
+        "--out",
+        s(&design),
+    ]);
+    let o = pneuhyd(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let variants: [(&str, &[&str]); 6] = [
+        ("nominal", &[]),
+        ("spool 20 % slower", &["spool_wn=176"]),
+        ("delay +0.5 ms", &["sensor_delay=0.0025"]),
+        ("c_eta -10 %", &["c_eta=252"]),
+        ("c_eta +10 %", &["c_eta=308"]),
+        ("air doubled", &["air_fraction=0.003"]),
+    ];
+    for (k, (name, sets)) in variants.iter().enumerate() {
+        let tr = dir.join(format!("v{k}.csv"));
+        synth(&design, sets, 1 + k as u64, &tr);
+        let (errs, code, out) = check(&design, std::slice::from_ref(&tr));
+        assert_eq!(code, 0, "{name}: {out}");
+        assert!(errs[0].abs() <= 50.0, "{name}: stop error {} µm", errs[0]);
+        if k == 0 {
+            let pred = predicted_error_um(&design);
+            assert!(
+                (errs[0] - pred).abs() <= 5.0,
+                "check {} µm vs the design's {pred} µm",
+                errs[0]
+            );
+        }
+    }
+    let slow = dir.join("slow.csv");
+    synth(&design, &["spool_wn=73"], 9, &slow);
+    let (errs, code, out) = check(&design, &[slow]);
+    assert_eq!(code, 3, "{out}");
+    assert!(errs[0].abs() > 50.0 && out.contains("NO"), "{out}");
+}
+
+/// The shipped base-model fit of rig C does not explain its traces: refused with exit 2,
+/// one line naming the flags and the ways out; forced with --accept-fit-warnings, the
+/// first line of stdout and of DESIGN.toml says so.
+#[test]
+fn a_flagged_fit_is_refused_unless_forced() {
+    let dir = tmp("gate");
+    let fit = root().join("fits/groups/C/FIT.json");
+    let out = dir.join("c.toml");
+    let target = [
+        "--y0",
+        "0.02",
+        "--y-op",
+        "0.13",
+        "--tol",
+        "5e-5",
+        "--t-c",
+        "0.03",
+        "--horizon",
+        "3",
+    ];
+    let mut args = vec!["design", "--robust", s(&fit), "--out", s(&out)];
+    args.extend(target);
+    let o = pneuhyd(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    for want in [
+        "residual variance",
+        "whiteness",
+        "--select",
+        "more or longer experiments",
+        "--accept-fit-warnings",
+    ] {
+        assert!(err.contains(want), "missing '{want}': {err}");
+    }
+    assert!(!out.exists(), "nothing written on refusal");
+    args.push("--accept-fit-warnings");
+    let o = pneuhyd(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.lines().next().unwrap().contains("FORCED"),
+        "{stdout}"
+    );
+    let toml = std::fs::read_to_string(&out).unwrap();
+    assert!(toml
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("# FORCED with --accept-fit-warnings"));
+    // f_c sits at its physical limit 0 and the fit hardly determines it: not a flag, a note.
+    assert!(
+        stdout.contains("the fit does not determine 'f_c'"),
+        "{stdout}"
+    );
+}
+
+/// `check` refuses bad input with one line and exit 2: a file that is not a design, a
+/// missing trace.
+#[test]
+fn check_bad_input_is_one_line_exit_2() {
+    let dir = tmp("bad");
+    let not_design = root().join("examples/experiments/s2_positioning.toml");
+    let tr = dir.join("none.csv");
+    for (args, want) in [
+        (vec!["check", s(&not_design), s(&tr)], "[design]"),
+        (
+            vec!["check", s(&dir.join("missing.toml")), s(&tr)],
+            "missing.toml",
+        ),
+    ] {
+        let o = pneuhyd(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(want), "{err}");
+    }
+}
