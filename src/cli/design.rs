@@ -184,7 +184,8 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     let mut forced = None;
     let (rig, uncertainty) = match (&args.spread, &args.robust) {
         (s, Some(p)) => {
-            let fit = crate::fit::read_fit_json(p).map_err(|e| e.context("--robust"))?;
+            let fit =
+                crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
             let flags = trust::flags(&fit);
             let path = p.display().to_string();
             if !flags.is_empty() {

@@ -77,6 +77,14 @@ pub struct FitCovariance {
     pub notes: Vec<String>,
 }
 
+/// Reads a FIT.json for a design (through the fitter's one typed reader), with a message
+/// that says which file could not be read.
+pub fn read_fit_file(path: &Path) -> Result<FitOutcome, InputError> {
+    let text = crate::input_file::read_text(path)
+        .map_err(|e| InputError::new(format!("{}: cannot read fit file: {e}", path.display())))?;
+    crate::fit::json::parse_fit_json(&text).map_err(|e| e.in_file(path))
+}
+
 /// A fitted parameter the data do not determine (see [`undetermined`]): the design takes
 /// it anywhere in `[lo, hi]` (its ci95, else its bounds, within its physical domain), with
 /// both ends as scenarios, instead of a Gaussian of a standard error that means nothing.
@@ -92,26 +100,26 @@ pub struct IntervalParam {
     pub hi: f64,
 }
 
-/// Why a fitted parameter is not determined, or `None` when it is: no standard error, a
-/// relative error above 1 in log space, or a 95 % interval wider than the value itself
-/// (the fit's own identifiability criterion, docs/fit.md).
+/// Why a fitted parameter is not determined, or `None` when it is: no standard error,
+/// a relative error above 1 in log space (the Gaussian would put sigma points at a few
+/// per cent or many times the value), or a 95 % interval that reaches a bound of the fit
+/// (the likelihood does not close there, so the interval is not a Gaussian's).
 pub fn undetermined(
     value: f64,
     sigma: Option<f64>,
     log: bool,
     ci: Option<(f64, f64)>,
+    bounds: [f64; 2],
 ) -> Option<String> {
+    let at = |c: f64, b: f64| b.is_finite() && (c - b).abs() <= 1e-9 * b.abs().max(1e-300);
     match (sigma, ci) {
         (None, _) => Some("no standard error".into()),
         (Some(s), _) if log && s > 1.0 => Some(format!(
             "its standard error {:.3e} is more than the value itself",
             s * value
         )),
-        (_, Some((lo, hi))) if (hi - lo).abs() > value.abs() => Some(format!(
-            "its 95 % interval [{lo:.6e}, {hi:.6e}] is wider than the value {value:.6e}"
-        )),
-        (Some(s), None) if !log && 3.92 * s > value.abs() => Some(format!(
-            "its standard error {s:.3e} makes a 95 % interval wider than the value {value:.6e}"
+        (_, Some((lo, hi))) if at(lo, bounds[0]) || at(hi, bounds[1]) => Some(format!(
+            "its 95 % interval [{lo:.6e}, {hi:.6e}] reaches a bound of the fit"
         )),
         _ => None,
     }
@@ -220,8 +228,7 @@ pub fn parse_spread(spec: &str) -> Result<Vec<(String, f64)>, InputError> {
 impl FitCovariance {
     /// Reads a FIT.json file (see the module docs for the interpretation).
     pub fn from_json_file(path: &Path) -> Result<FitCovariance, InputError> {
-        let fit = crate::fit::read_fit_json(path)?;
-        FitCovariance::from_fit(&fit).map_err(|e| e.in_file(path))
+        FitCovariance::from_fit(&read_fit_file(path)?).map_err(|e| e.in_file(path))
     }
 
     /// Parses FIT.json text (through the fitter's one typed reader).
@@ -276,7 +283,7 @@ impl FitCovariance {
                 (None, Some((lo, hi))) => Some((hi - lo) / 3.92),
                 (None, None) => None,
             };
-            if let Some(why) = undetermined(value, sigma, log, ci) {
+            if let Some(why) = undetermined(value, sigma, log, ci, entry.bounds) {
                 let (lo, hi) = interval_of(name, value, ci, entry.bounds).ok_or_else(|| {
                     InputError::new(format!(
                         "{what}: the fit does not determine '{name}' ({why}) and gives neither a finite ci95 nor bounds to treat it as uncertain over"
@@ -897,7 +904,7 @@ mod tests {
 
     #[test]
     fn an_undetermined_parameter_is_taken_over_its_interval() {
-        // f_c at its physical limit 0 with an interval wider than the value, and a
+        // f_c at its physical limit 0 with an interval that reaches the bound there, and a
         // log-scaled v_h0 with a relative error above 1: neither is fatal.
         let text = r#"{"params": {"c_eta": {"value": 250.0, "stderr": 25.0, "ci95": [205, 305]},
             "f_c": {"value": 0.0, "stderr": 0.002, "ci95": [0, 0.004], "bounds": [0, 1000]},
