@@ -142,7 +142,8 @@ impl Experiment {
             InputError::new(format!("malformed TOML: {}", one_line(&e.to_string())))
         })?;
         for k in doc.keys() {
-            if k != "law" && k != "run" {
+            // `[design]`: what `pneuhyd design` predicted, read by `pneuhyd check`.
+            if k != "law" && k != "run" && k != "design" {
                 return Err(InputError::at_key(
                     k.as_str(),
                     format!(

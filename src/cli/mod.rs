@@ -10,6 +10,7 @@ use std::path::PathBuf;
 pub mod stdout;
 mod bench;
 mod calibrate;
+mod check;
 pub mod design;
 mod export;
 mod fit;
@@ -60,6 +61,9 @@ enum Command {
     /// Plan the next experiment: the run that most reduces what a fit leaves uncertain
     /// (docs/plan.md).
     Plan(Box<plan::PlanArgs>),
+    /// Compare traces recorded with a designed law against the design (exit 3 when a
+    /// stop lies outside the band).
+    Check(check::CheckArgs),
     /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
     /// (docs/export.md).
     Export(export::ExportArgs),
@@ -199,6 +203,7 @@ fn dispatch(cli: Cli) -> CmdResult {
         Command::Report(a) => report::run(a),
         Command::Export(a) => export::run(a),
         Command::Plan(a) => plan::run(*a),
+        Command::Check(a) => check::run(a),
     }
 }
 
