@@ -81,6 +81,7 @@ pub mod job;
 pub mod law;
 pub mod limits;
 pub mod model;
+pub mod numfmt;
 pub mod params;
 pub mod plant;
 pub mod plot;

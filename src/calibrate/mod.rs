@@ -68,6 +68,7 @@ impl BatchSettings {
             profile: d.profile,
             map: None,
             input: input::InputSettings::default(),
+            no_checks: false,
             rig: rig_map(rig),
         }
     }

@@ -242,9 +242,19 @@ fn run_group(
 
     let mut rows: Vec<Row> = vec![];
     let mut good: Vec<Trace> = vec![];
+    let mut plausibility: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for l in loaded {
         let (input, trace) = parse(l, &ctx.read);
-        match trace {
+        let checked = trace.and_then(|t| {
+            if ctx.settings.no_checks {
+                return Ok(t);
+            }
+            let warnings =
+                crate::trace::plausible::require(&t, ctx.rig.stroke).map_err(|e| e.message)?;
+            plausibility.insert(t.source.clone(), warnings);
+            Ok(t)
+        });
+        match checked {
             Ok(t) => good.push(t),
             Err(msg) => rows.push(error_row(&input, msg)),
         }
@@ -328,6 +338,8 @@ fn run_group(
                         row.reason = Some(format!("the fit did not converge: {}", out.reason));
                     }
                     row.warnings = checks::trace_warnings(&row);
+                    row.warnings
+                        .extend(plausibility.remove(&t.source).unwrap_or_default());
                     let y0 = row.y0.unwrap_or(t.position[0]);
                     rows.push(row);
                     let sim = match &fitted {

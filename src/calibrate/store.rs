@@ -63,6 +63,10 @@ pub struct BatchSettings {
         skip_serializing_if = "super::input::InputSettings::is_default"
     )]
     pub input: super::input::InputSettings,
+    /// `--no-checks`: fit traces that fail the plausibility checks
+    /// ([`crate::trace::plausible`]); absent from the JSON when the checks run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub no_checks: bool,
     /// The start rig: every parameter (start values of the free ones, fixed values of the
     /// others).
     pub rig: BTreeMap<String, f64>,

@@ -100,6 +100,12 @@ pub struct CalibrateArgs {
     /// continues where it stopped. The outputs are the same as without it.
     #[arg(long)]
     resume: bool,
+    /// Skip the plausibility checks of each trace before the fit (docs/formats.md, "Checks
+    /// before a fit"). Without this flag a trace whose position leaves the stroke, whose
+    /// pressures lie outside 1 kPa–100 MPa absolute, whose times are not seconds or which
+    /// moves against its valve is an error row naming the fix; the batch goes on.
+    #[arg(long)]
+    no_checks: bool,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -179,6 +185,7 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         s.profile = p.clone();
     }
     s.map = a.map.clone().or(job.map.clone());
+    s.no_checks = a.no_checks;
     let base = job.input.clone().unwrap_or_default();
     s.input = InputSettings {
         patterns: if a.pattern.is_empty() {

@@ -112,6 +112,12 @@ pub struct FitArgs {
     /// are fitted like the others. See docs/effects.md.
     #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
     select: Vec<String>,
+    /// Skip the plausibility checks of the traces before the fit (docs/formats.md, "Checks
+    /// before a fit"): position within the stroke, pressures within 1 kPa–100 MPa absolute,
+    /// times in seconds, motion in the valve's direction. Without this flag a trace that
+    /// fails one is refused with exit 2 and a line naming the column and the likely fix.
+    #[arg(long)]
+    no_checks: bool,
     #[command(flatten)]
     read: ReadArgs,
     /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
@@ -339,6 +345,11 @@ pub fn run(a: FitArgs) -> CmdResult {
     let traces = read_all(&traces_given, &read_opts, &meta)?;
     let validation = read_all(&validate, &read_opts, &meta)?;
     for t in traces.iter().chain(&validation) {
+        if !a.no_checks {
+            for w in crate::trace::plausible::require(t, rig.stroke)? {
+                eprintln!("pneuhyd: warning: {w}");
+            }
+        }
         limits::replay_span(t)?;
     }
     let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
