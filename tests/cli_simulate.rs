@@ -60,6 +60,58 @@ fn simulate_writes_the_trace_of_spec_4() {
     assert_eq!(first, std::fs::read(dir.path().join("out.csv")).unwrap());
 }
 
+/// Issue 12, item 9: one line on stdout saying what was written, where the rod ended and
+/// when the sensor stop fired, with the numbers of the trace itself.
+#[test]
+fn simulate_prints_a_one_line_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = write(dir.path(), "s2.toml", S2);
+    let out = dir.path().join("s2.csv");
+    let o = bin()
+        .args(["simulate", "--experiment"])
+        .arg(&exp)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(text.lines().count(), 1, "{text}");
+    let tr = pneuhyd::trace::read_trace(&out, &Default::default()).unwrap();
+    let y_mm = tr.position.last().unwrap() * 1e3;
+    assert!(
+        text.starts_with(&format!(
+            "{}: 3001 samples over 0 .. 3 s; final position ",
+            out.display()
+        )),
+        "{text}"
+    );
+    // The final position to a µm, and the stop of a positioning run between its
+    // approach and the end of the run.
+    let shown: f64 = text
+        .split("final position ")
+        .nth(1)
+        .unwrap()
+        .split(" mm")
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((shown - y_mm).abs() < 1e-3, "{text}");
+    let stop: f64 = text
+        .split("sensor stop at t = ")
+        .nth(1)
+        .unwrap()
+        .trim_end()
+        .trim_end_matches(" s")
+        .parse()
+        .unwrap();
+    assert!(stop > 0.1 && stop < 3.0, "{text}");
+    // The sensor stop fires at y_op = 130 mm on the way up; the throttle closes within
+    // t_c, so the rod comes to rest a little beyond it.
+    assert!(y_mm > 130.0 && y_mm < 131.0, "{text}");
+}
+
 #[test]
 fn bad_inputs_exit_2_with_one_line_and_no_output() {
     let dir = tempfile::tempdir().unwrap();

@@ -18,7 +18,8 @@ pub struct SimulateArgs {
     /// "exhausted" (both chambers at p_0)).
     #[arg(long, value_name = "EXP.toml")]
     experiment: PathBuf,
-    /// Output trace (CSV, SI columns); written atomically.
+    /// Output trace (CSV, SI columns); written atomically. On success one line on stdout
+    /// names it with its samples, the final position and the sensor-stop instant.
     #[arg(long, value_name = "TRACE.csv")]
     out: PathBuf,
     /// Relative tolerance of the integrator.
@@ -29,6 +30,29 @@ pub struct SimulateArgs {
     verbose: bool,
     #[command(flatten)]
     rig: RigArgs,
+}
+
+/// The one line printed on success: what was written, where the rod ended, when the
+/// sensor stop fired (`s2.csv: 3001 samples over 0 .. 3 s; final position 130.01 mm;
+/// sensor stop at t = 1.07 s`).
+fn summary(out: &str, trace: &crate::trace::Trace, t_stop: Option<f64>) -> String {
+    use crate::numfmt::{quantity, sig};
+    let (first, last) = (
+        trace.time.first().copied().unwrap_or(f64::NAN),
+        trace.time.last().copied().unwrap_or(f64::NAN),
+    );
+    let y = trace.position.last().copied().unwrap_or(f64::NAN);
+    let stop = match t_stop {
+        Some(t) => format!("sensor stop at t = {} s", sig(t, 6)),
+        None => "no sensor stop".to_string(),
+    };
+    format!(
+        "{out}: {} samples over {} .. {} s; final position {}; {stop}",
+        trace.len(),
+        sig(first, 6),
+        sig(last, 6),
+        quantity(y, 6, "m"),
+    )
 }
 
 /// Refuses an output that would overwrite the experiment, its profile or the rig file.
@@ -73,6 +97,10 @@ pub fn run(a: SimulateArgs) -> CmdResult {
         &res,
     );
     write_trace(&a.out, &trace)?;
+    say!(
+        "{}",
+        summary(&a.out.display().to_string(), &trace, res.t_stop)
+    );
     if a.verbose {
         let s = res.stats;
         eprintln!(
