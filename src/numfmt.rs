@@ -153,6 +153,26 @@ pub fn value_pm(value: f64, stderr: f64) -> String {
     }
 }
 
+/// The value alone as [`value_pm`] shows it, to the decimal place of the error's second
+/// significant digit (`260.006`, `5.213e-5`), for a table whose error has its own column.
+pub fn value_to(value: f64, stderr: f64) -> String {
+    if !value.is_finite() {
+        return "n/a".into();
+    }
+    if !(stderr.is_finite() && stderr > 0.0) || value == 0.0 {
+        return sig(value, 6);
+    }
+    let es = magnitude(stderr);
+    let ev = magnitude(value);
+    if (-3..6).contains(&ev.max(es)) {
+        fixed(value, (1 - es).max(0) as usize)
+    } else {
+        let digits = (ev - es + 2).clamp(2, 17) as usize;
+        let s = format!("{value:.prec$e}", prec = digits - 1);
+        s
+    }
+}
+
 /// [`value_pm`] in `unit` with its engineering prefix, and the relative error:
 /// `900.3 ± 1.2 MPa (0.13 %)`.
 pub fn value_pm_unit(value: f64, stderr: f64, unit: &str) -> String {
@@ -225,6 +245,15 @@ mod tests {
             "900.3 ± 1.2 MPa (0.13 %)"
         );
         assert_eq!(value_pm_unit(0.0, 0.5, "N"), "0 ± 0.50 N");
+    }
+
+    #[test]
+    fn a_value_alone_keeps_the_digits_of_its_error() {
+        assert_eq!(value_to(260.00612, 0.01213), "260.006");
+        assert_eq!(value_to(5.2134e-5, 1.23e-7), "5.213e-5");
+        assert_eq!(value_to(9.0034e8, 1.2e6), "9.003e8");
+        assert_eq!(value_to(0.0, 0.5), "0");
+        assert_eq!(value_to(3.5, f64::NAN), "3.5");
     }
 
     #[test]

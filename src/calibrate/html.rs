@@ -13,6 +13,7 @@ use super::batch::{Batch, LoadedGroup};
 use super::fmt::{pct, sig, sig_opt};
 use super::plots::{self, esc, Point};
 use super::store::{GroupResult, GroupStatus, Row, RowStatus};
+use crate::numfmt;
 use crate::params::Rig;
 use crate::trace::Channel;
 use std::fmt::Write as _;
@@ -256,9 +257,7 @@ fn overview(h: &mut String, b: &Batch) {
                 .and_then(|f| f.params.iter().find(|x| &x.name == p));
             let cell = match est {
                 Some(e) => match (e.value, e.ci95) {
-                    (Some(v), [Some(lo), Some(hi)]) => {
-                        format!("{} ± {}", sig(v, 4), sig(0.5 * (hi - lo), 2))
-                    }
+                    (Some(v), [Some(lo), Some(hi)]) => numfmt::value_pm(v, 0.5 * (hi - lo)),
                     (Some(v), _) => format!("{} (no interval)", sig(v, 4)),
                     _ => "n/a".into(),
                 },
@@ -359,7 +358,10 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
             let meaning = Rig::info(&p.name).map(|i| i.meaning).unwrap_or("");
             let (ci, rel) = match (p.value, p.ci95) {
                 (Some(v), [Some(lo), Some(hi)]) => (
-                    format!("{} … {}", sig(lo, 4), sig(hi, 4)),
+                    {
+                        let [lo, hi] = numfmt::interval(lo, hi, 4);
+                        format!("{lo} … {hi}")
+                    },
                     if v != 0.0 {
                         pct(0.5 * (hi - lo) / v.abs())
                     } else {
@@ -374,7 +376,10 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
                  <td class=\"n\">{rel}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td>{}</td></tr>",
                 esc(&p.name),
                 esc(meaning),
-                sig_opt(p.value, 5),
+                match (p.value, p.stderr) {
+                    (Some(v), Some(se)) => numfmt::value_to(v, se),
+                    (v, _) => sig_opt(v, 5),
+                },
                 p.stderr.map(|s| sig(s, 3)).unwrap_or_else(|| "∞".into()),
                 sig_opt(p.start, 4),
                 esc(&p.unit)

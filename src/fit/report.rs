@@ -3,19 +3,18 @@
 //! done, and the warnings.
 
 use super::outcome::{FitOutcome, TraceFit};
+use crate::numfmt::{self, interval, quantity, sig, value_pm_unit};
 use crate::trace::Channel;
 use std::fmt::Write;
 
-fn num(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v:.6e}")
-    } else {
-        "-".to_string()
-    }
-}
+/// |correlation| from which a pair of parameters is listed (lmfit's default).
+pub const CORRELATION_SHOWN: f64 = 0.1;
 
-fn unit_of(channel: &str) -> &'static str {
-    Channel::from_name(channel).map_or("", Channel::si_symbol)
+/// A channel's quantity (RMSE, noise) with three digits and its prefixed SI unit
+/// (`10.2 µm`, `1.95 kPa`).
+fn channel_quantity(channel: &str, v: f64) -> String {
+    let unit = Channel::from_name(channel).map_or("", Channel::si_symbol);
+    quantity(v, 3, unit)
 }
 
 fn trace_rows(out: &mut String, rows: &[TraceFit]) {
@@ -27,7 +26,7 @@ fn trace_rows(out: &mut String, rows: &[TraceFit]) {
         .max(5);
     let _ = writeln!(
         out,
-        "  {:<w$}  {:<8}  {:>13}  {:>13}  {:>7}",
+        "  {:<w$}  {:<8}  {:>10}  {:>10}  {:>7}",
         "trace", "channel", "RMSE", "noise", "RMSE/σ"
     );
     for t in rows {
@@ -35,25 +34,88 @@ fn trace_rows(out: &mut String, rows: &[TraceFit]) {
             let s = t.noise.get(c).copied().unwrap_or(f64::NAN);
             let _ = writeln!(
                 out,
-                "  {:<w$}  {:<8}  {:>11} {:<2}{:>11} {:<2}  {:>6.2}",
+                "  {:<w$}  {:<8}  {:>10}  {:>10}  {:>7.2}",
                 t.source,
                 c,
-                num(*r),
-                unit_of(c),
-                num(s),
-                unit_of(c),
+                channel_quantity(c, *r),
+                channel_quantity(c, s),
                 r / s
             );
         }
         let _ = writeln!(
             out,
-            "  {:<w$}  {:<8}  {:>11} m   ± {}",
+            "  {:<w$}  {:<8}  {}",
             t.source,
             "y0",
-            num(t.y0),
-            num(t.y0_stderr)
+            value_pm_unit(t.y0, t.y0_stderr, "m")
         );
     }
+}
+
+/// One parameter's line parts: `value ± stderr unit (rel)`, the 95 % interval in the
+/// same prefixed unit, and the notes (`init = 300`, log space, how the interval came).
+fn param_cells(p: &super::outcome::ParamEstimate) -> [String; 3] {
+    let (f, prefix) = numfmt::prefix(p.value, &p.unit);
+    let unit = if p.unit == "-" {
+        String::new()
+    } else {
+        format!(" {prefix}{}", p.unit)
+    };
+    let [lo, hi] = interval(p.ci95[0] / f, p.ci95[1] / f, 4);
+    let mut notes = vec![format!("init = {}", quantity(p.start, 6, &p.unit))];
+    if p.log_space {
+        notes.push("log".into());
+    }
+    match p.ci95_method.as_str() {
+        "likelihood" => notes.push("interval from the likelihood".into()),
+        "coloured" => notes.push("interval for coloured residuals".into()),
+        _ => {}
+    }
+    [
+        value_pm_unit(p.value, p.stderr, &p.unit),
+        format!("[{lo}, {hi}]{unit}"),
+        format!("({})", notes.join("; ")),
+    ]
+}
+
+/// The pairs of parameters with |correlation| >= [`CORRELATION_SHOWN`], strongest first
+/// (ties: in name order), as `a, b: +0.981`.
+fn correlated_pairs(out: &FitOutcome) -> Vec<String> {
+    let names = &out.correlation.names;
+    let mut pairs: Vec<(f64, &str, &str)> = vec![];
+    for (i, a) in names.iter().enumerate() {
+        for (j, b) in names.iter().enumerate().skip(i + 1) {
+            let r = out
+                .correlation
+                .matrix
+                .get(i)
+                .and_then(|row| row.get(j))
+                .copied()
+                .unwrap_or(f64::NAN);
+            if r.abs() >= CORRELATION_SHOWN {
+                pairs.push((r, a, b));
+            }
+        }
+    }
+    pairs.sort_by(|x, y| y.0.abs().total_cmp(&x.0.abs()));
+    pairs
+        .into_iter()
+        .map(|(r, a, b)| format!("{a}, {b}: {r:+.3}"))
+        .collect()
+}
+
+/// AIC and BIC of the fit, `‖r‖² + 2k` and `‖r‖² + k ln n` with `k = n − dof` (every
+/// fitted coordinate: parameters, initial positions, eliminated offsets), as the
+/// structure selection defines them (docs/effects.md).
+pub fn information_criteria(out: &FitOutcome) -> (f64, f64, usize) {
+    let n = out.n_residuals;
+    let k = n.saturating_sub(out.dof);
+    let rr = 2.0 * out.cost;
+    (
+        rr + 2.0 * k as f64,
+        rr + k as f64 * (n.max(1) as f64).ln(),
+        k,
+    )
 }
 
 /// The report text. `wall_s` (printed only here, never in FIT.json) is the wall time.
@@ -61,44 +123,53 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
     let mut s = String::new();
     let names = &out.correlation.names;
     let w = names.iter().map(|n| n.len()).max().unwrap_or(9).max(9);
-    let _ = writeln!(
-        s,
-        "{:<w$}  {:>13}  {:>13}  {:>29}  unit",
-        "parameter", "value", "stderr", "95% interval"
+    let cells: Vec<[String; 3]> = names.iter().map(|n| param_cells(&out.params[n])).collect();
+    let wv = cells
+        .iter()
+        .map(|c| c[0].chars().count())
+        .max()
+        .unwrap_or(0);
+    let wi = cells
+        .iter()
+        .map(|c| c[1].chars().count())
+        .max()
+        .unwrap_or(0);
+    let head = format!(
+        "{:<w$}  {:<wv$}  95% interval",
+        "parameter", "value ± stderr (relative)"
     );
-    for n in names {
-        let p = &out.params[n];
+    let _ = writeln!(s, "{head}");
+    for (n, c) in names.iter().zip(&cells) {
         let _ = writeln!(
             s,
-            "{:<w$}  {:>13}  {:>13}  [{:>13}, {:>13}]  {}{}",
-            n,
-            num(p.value),
-            num(p.stderr),
-            num(p.ci95[0]),
-            num(p.ci95[1]),
-            p.unit,
-            match (p.log_space, p.ci95_method == "likelihood") {
-                (true, true) => "  (log; interval from the likelihood)",
-                (true, false) => "  (log)",
-                (false, true) => "  (interval from the likelihood)",
-                (false, false) => "",
-            }
+            "{n:<w$}  {}{}  {}{}  {}",
+            c[0],
+            " ".repeat(wv - c[0].chars().count()),
+            c[1],
+            " ".repeat(wi - c[1].chars().count()),
+            c[2]
         );
     }
     if !out.profiles.is_empty() {
         let _ = writeln!(s, "profile-likelihood 95% intervals:");
         for (n, p) in &out.profiles {
-            let _ = writeln!(s, "  {n}: [{}, {}]", num(p.ci95[0]), num(p.ci95[1]));
+            let [lo, hi] = interval(p.ci95[0], p.ci95[1], 4);
+            let unit = out.params.get(n).map_or("", |p| p.unit.as_str());
+            let _ = writeln!(s, "  {n}: [{lo}, {hi}] {unit}");
         }
     }
     if names.len() > 1 {
-        let _ = writeln!(s, "correlation:");
-        for (i, n) in names.iter().enumerate() {
-            let row: Vec<String> = out.correlation.matrix[i]
-                .iter()
-                .map(|v| format!("{v:>7.3}"))
-                .collect();
-            let _ = writeln!(s, "  {n:<w$} {}", row.join(" "));
+        let pairs = correlated_pairs(out);
+        if pairs.is_empty() {
+            let _ = writeln!(s, "correlations: none with |r| >= {CORRELATION_SHOWN}");
+        } else {
+            let _ = writeln!(
+                s,
+                "correlations (|r| >= {CORRELATION_SHOWN}, strongest first):"
+            );
+            for p in pairs {
+                let _ = writeln!(s, "  {p}");
+            }
         }
     }
     let _ = writeln!(s, "fitted traces:");
@@ -107,13 +178,18 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
         let _ = writeln!(s, "validation traces (rig fixed, only y0 fitted):");
         trace_rows(&mut s, &out.validation);
     }
+    let (aic, bic, k) = information_criteria(out);
     let _ = writeln!(
         s,
-        "position RMSE {} m; residual variance {:.4} (1 = noise level), {} residuals, {} dof",
-        num(out.rmse_position_m),
-        out.residual_variance,
+        "position RMSE {}; residual variance {} (1 = noise level), {} residuals, {} dof",
+        quantity(out.rmse_position_m, 3, "m"),
+        sig(out.residual_variance, 4),
         out.n_residuals,
         out.dof
+    );
+    let _ = writeln!(
+        s,
+        "AIC {aic:.1}, BIC {bic:.1} ({k} fitted coordinates: parameters, initial positions, offsets)"
     );
     let _ = write!(
         s,
@@ -243,4 +319,94 @@ pub fn plot_fit(
         }
     })?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::outcome::{Correlation, ParamEstimate};
+
+    fn outcome() -> FitOutcome {
+        let mut out = FitOutcome::default();
+        let p = |value, stderr, lo, hi, unit: &str, start| ParamEstimate {
+            value,
+            stderr,
+            ci95: [lo, hi],
+            unit: unit.into(),
+            start,
+            log_space: true,
+            ci95_method: "linear".into(),
+            ..ParamEstimate::default()
+        };
+        out.params.insert(
+            "c_eta".into(),
+            p(260.00612, 0.01213, 259.9823, 260.0299, "N s/m", 300.0),
+        );
+        out.params.insert(
+            "e_oil".into(),
+            p(9.0034e8, 1.2e6, 8.98e8, 9.027e8, "Pa", 7e8),
+        );
+        let mut f_c = p(0.0, 0.5, 0.0, 0.98, "N", 10.0);
+        f_c.log_space = false;
+        out.params.insert("f_c".into(), f_c);
+        out.correlation = Correlation {
+            names: vec!["c_eta".into(), "e_oil".into(), "f_c".into()],
+            matrix: vec![
+                vec![1.0, -0.05, 0.62],
+                vec![-0.05, 1.0, -0.981],
+                vec![0.62, -0.981, 1.0],
+            ],
+        };
+        out.cost = 1000.0;
+        out.n_residuals = 2010;
+        out.dof = 2000;
+        out.residual_variance = 1.0;
+        out.rmse_position_m = 1.02e-5;
+        out
+    }
+
+    #[test]
+    fn parameters_show_the_digits_their_error_supports() {
+        let t = text(&outcome(), None);
+        let line = |name: &str| {
+            t.lines()
+                .find(|l| l.starts_with(name))
+                .unwrap_or_else(|| panic!("{name} in\n{t}"))
+                .to_string()
+        };
+        let c = line("c_eta");
+        assert!(c.contains("260.006 ± 0.012 N s/m (0.0047 %)"), "{c}");
+        assert!(c.contains("[259.98, 260.03] N s/m"), "{c}");
+        assert!(c.contains("(init = 300 N s/m; log)"), "{c}");
+        let e = line("e_oil");
+        assert!(e.contains("900.3 ± 1.2 MPa (0.13 %)"), "{e}");
+        assert!(e.contains("[898, 902.7] MPa"), "{e}");
+        assert!(e.contains("(init = 700 MPa; log)"), "{e}");
+        let f = line("f_c");
+        assert!(
+            f.contains("0 ± 0.50 N") && f.contains("(init = 10 N)"),
+            "{f}"
+        );
+        assert!(!t.contains("e0"), "no 0.000000e0 style numbers:\n{t}");
+    }
+
+    #[test]
+    fn correlations_are_sorted_pairs_and_the_criteria_are_printed() {
+        let t = text(&outcome(), None);
+        let i = t
+            .find("correlations (|r| >= 0.1, strongest first):")
+            .expect(&t);
+        let rest: Vec<&str> = t[i..].lines().skip(1).take(2).collect();
+        assert_eq!(
+            rest,
+            ["  e_oil, f_c: -0.981", "  c_eta, f_c: +0.620"],
+            "{t}"
+        );
+        assert!(!t.contains("c_eta, e_oil"), "{t}");
+        // ‖r‖² = 2000, k = 10: AIC = 2020, BIC = 2000 + 10 ln 2010.
+        let (aic, bic, k) = information_criteria(&outcome());
+        assert_eq!((aic, k), (2020.0, 10));
+        assert!((bic - (2000.0 + 10.0 * 2010f64.ln())).abs() < 1e-9);
+        assert!(t.contains("AIC 2020.0, BIC 2076.1 (10 fitted"), "{t}");
+    }
 }
