@@ -1,6 +1,7 @@
 //! Small SVG plotting helpers on plotters (SVG backend only, no system libraries):
 //! [`line_chart`] draws one panel of labelled series, [`svg_grid`] lays panels out in a
-//! grid and writes the file atomically. Used by `fit --plot` (the batch report draws its
+//! grid and writes the file atomically; [`decimate`] keeps a long signal's peaks in a
+//! few hundred points. Used by `fit --plot` (the batch report draws its
 //! own inline SVG, `calibrate::plots`).
 //!
 //! ```no_run
@@ -25,8 +26,11 @@ pub type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 pub enum Style {
     /// A polyline.
     Line,
-    /// Small dots (measurements).
+    /// Small dots.
     Points,
+    /// Measurements: a wide, light polyline under the model's thin one (a tenth of the
+    /// bytes of dots, and the model stays visible on top).
+    Measured,
 }
 
 /// One named series `(x, y)` of a chart.
@@ -53,6 +57,17 @@ impl<'a> Series<'a> {
             y,
             color,
             style: Style::Line,
+        }
+    }
+
+    /// A measured series (see [`Style::Measured`]).
+    pub fn measured(label: &'a str, x: &'a [f64], y: &'a [f64], color: usize) -> Self {
+        Series {
+            label,
+            x,
+            y,
+            color,
+            style: Style::Measured,
         }
     }
 
@@ -139,7 +154,8 @@ pub fn line_chart(
         .x_desc(x_label)
         .y_desc(y_label)
         .label_style(("sans-serif", 11))
-        .light_line_style(RGBColor(235, 235, 235))
+        .max_light_lines(0)
+        .bold_line_style(RGBColor(232, 232, 232))
         .draw()
         .map_err(err)?;
     for s in series {
@@ -155,6 +171,9 @@ pub fn line_chart(
                 .map_err(err)?,
             Style::Points => chart
                 .draw_series(pts.map(|p| Circle::new(p, 1, c.filled())))
+                .map_err(err)?,
+            Style::Measured => chart
+                .draw_series(LineSeries::new(pts, c.mix(0.35).stroke_width(3)))
                 .map_err(err)?,
         };
         anno.label(s.label)
@@ -195,6 +214,38 @@ pub fn svg_grid(
     crate::trace::write_atomic(path, text.as_bytes())
 }
 
+/// `(x, y)` reduced for display to the first and last sample and, in each of `buckets`
+/// equal runs of samples, the lowest and the highest (in time order): a polyline through
+/// them has every peak of the full one, at most `2·buckets + 2` points. Non-finite
+/// samples are dropped.
+pub fn decimate(x: &[f64], y: &[f64], buckets: usize) -> (Vec<f64>, Vec<f64>) {
+    let pts: Vec<(f64, f64)> = x
+        .iter()
+        .zip(y)
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(&a, &b)| (a, b))
+        .collect();
+    let n = pts.len();
+    if buckets == 0 || n <= 2 * buckets + 2 {
+        return pts.into_iter().unzip();
+    }
+    let mut keep: Vec<usize> = vec![0];
+    for b in 0..buckets {
+        let (lo, hi) = (b * n / buckets, ((b + 1) * n / buckets).min(n));
+        if lo >= hi {
+            continue;
+        }
+        let by_y = |i: &usize, j: &usize| pts[*i].1.total_cmp(&pts[*j].1);
+        let min = (lo..hi).min_by(by_y).unwrap_or(lo);
+        let max = (lo..hi).max_by(by_y).unwrap_or(lo);
+        keep.push(min.min(max));
+        keep.push(min.max(max));
+    }
+    keep.push(n - 1);
+    keep.dedup();
+    keep.into_iter().map(|i| pts[i]).unzip()
+}
+
 /// At most `n` evenly spaced indices of `0..len` (first and last included), to keep
 /// SVG files small.
 pub fn thin(len: usize, n: usize) -> Vec<usize> {
@@ -202,4 +253,33 @@ pub fn thin(len: usize, n: usize) -> Vec<usize> {
         return (0..len).collect();
     }
     (0..n).map(|k| k * (len - 1) / (n - 1)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_every_peak_and_the_ends() {
+        // A 10 kHz chirp with one-sample spikes: the decimated polyline has the same
+        // extremes per bucket, so no spike is lost.
+        let n = 20_001;
+        let x: Vec<f64> = (0..n).map(|i| i as f64 * 1e-4).collect();
+        let mut y: Vec<f64> = x.iter().map(|t| (40.0 * t * t).sin()).collect();
+        y[777] = 5.0;
+        y[15_000] = -7.0;
+        let (dx, dy) = decimate(&x, &y, 200);
+        assert!(dx.len() <= 402, "{}", dx.len());
+        assert_eq!((dx[0], *dx.last().unwrap()), (x[0], x[n - 1]));
+        assert!(dx.windows(2).all(|w| w[0] < w[1]), "time order");
+        assert!(dy.contains(&5.0) && dy.contains(&-7.0));
+        for b in 0..200 {
+            let (lo, hi) = (b * n / 200, (b + 1) * n / 200);
+            let max = y[lo..hi].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert!(dy.contains(&max), "bucket {b}");
+        }
+        // Short series pass through; NaN is dropped.
+        let (sx, sy) = decimate(&[0.0, 1.0, 2.0], &[1.0, f64::NAN, 3.0], 200);
+        assert_eq!((sx, sy), (vec![0.0, 2.0], vec![1.0, 3.0]));
+    }
 }

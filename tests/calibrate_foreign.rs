@@ -326,8 +326,13 @@ fn fit_metadata_flags_override_the_files() {
         let v: serde_json::Value = serde_json::from_str(json).unwrap();
         v["rmse_position_m"].as_f64().unwrap()
     };
-    // Replayed as an extend run the retract log cannot be explained ...
-    let (code, _, err, wrong) = fit(&[]);
+    // The checks before a fit see a retract log replayed as an extend run and refuse it
+    // (issue 12, item 2) ...
+    let (code, _, err, _) = fit(&[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("add `# valve = -1`"), "{err}");
+    // ... and, fitted anyway, it cannot be explained ...
+    let (code, _, err, wrong) = fit(&["--no-checks"]);
     assert_eq!(code, 0, "{err}");
     // ... told it is a retract run (for all files, then by file name), it is.
     let (code, _, err, right) = fit(&["--valve", "-1"]);

@@ -159,7 +159,8 @@ where
     Ok(())
 }
 
-/// The figure of one trace: position, pressures and position residual against time.
+/// The figure of one trace: position, pressures, position residual and pressure
+/// residuals against time (the panels of the channels it has).
 pub fn trace_figure(tc: &TraceCurves) -> String {
     let mut buf = String::new();
     match draw_trace(&mut buf, tc) {
@@ -227,6 +228,37 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
                     .collect(),
             },
         );
+    }
+    // Pressure residuals, measured − simulated less each channel's mean over the plotted
+    // samples: the batch's fits eliminate a constant sensor offset per pressure channel
+    // and trace, and this is (to the sampling of the plot) that offset.
+    let with_sim: Vec<&&ChannelCurve> = pressures
+        .iter()
+        .filter(|c| !c.simulated.is_empty())
+        .collect();
+    if !with_sim.is_empty() {
+        panels.push(Panel {
+            title: "pressure residuals (measured − simulated, sensor offsets eliminated)".into(),
+            y_desc: "Δp [kPa]",
+            series: with_sim
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let mut r: Vec<Option<f64>> = c
+                        .measured
+                        .iter()
+                        .zip(&c.simulated)
+                        .map(|(m, s)| Some((*m)? - (*s)?))
+                        .collect();
+                    let fin: Vec<f64> = r.iter().flatten().copied().collect();
+                    if !fin.is_empty() {
+                        let mean = fin.iter().sum::<f64>() / fin.len() as f64;
+                        r.iter_mut().flatten().for_each(|x| *x -= mean);
+                    }
+                    (c.name.clone(), i + 1, vec![], runs(&tc.t, &r, 1e-3))
+                })
+                .collect(),
+        });
     }
     if panels.is_empty() {
         return Err("no channel to plot".into());

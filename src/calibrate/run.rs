@@ -86,11 +86,16 @@ pub fn run_groups(
         plans
             .par_iter()
             .map(|plan| {
+                // The fitter counts simulations, whose total nobody knows beforehand: a
+                // spinner with the count, never a bar of simulations over traces.
                 let bar = multi.as_ref().map(|m| {
-                    let pb = m.add(ProgressBar::new(plan.files.len() as u64));
+                    let pb = m.add(ProgressBar::no_length());
                     pb.set_style(
-                        ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
-                            .expect("static template"),
+                        ProgressStyle::with_template(&format!(
+                            "{{prefix:>12}} {{spinner}} {} trace(s): {{pos}} simulations {{msg}}",
+                            plan.files.len()
+                        ))
+                        .expect("static template"),
                     );
                     pb.set_prefix(plan.id.chars().take(12).collect::<String>());
                     pb

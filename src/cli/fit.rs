@@ -389,7 +389,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         all.extend(validation.iter().cloned());
         let mut fits = out.traces.clone();
         fits.extend(out.validation.iter().cloned());
-        fit::report::plot_fit(p, &fitted, &all, &fits)?;
+        fit::report::plot_fit(p, &fitted, &all, &fits, settings.sensor_offsets)?;
     }
     let table = fit::select::table(&out.selection);
     if !table.is_empty() {

@@ -206,115 +206,159 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
     s
 }
 
+/// Buckets of [`crate::plot::decimate`] per series of `fit --plot`: at most 242 points a
+/// series (about one per 2 px of a panel), every peak kept; an eight-trace plot stays
+/// under 500 kB.
+pub const PLOT_BUCKETS: usize = 120;
+
 /// `fit --plot`: one row per trace — measured vs model position, position residual,
-/// measured vs model pressures (those present), pressure residuals — replaying each trace
-/// on the fitted rig from its fitted `y0` (`fits[k]` belongs to `traces[k]`).
+/// measured vs model pressures, pressure residuals (the panels of channels the trace has;
+/// residuals are measured − model, pressures less the eliminated sensor offset, i.e.
+/// each channel's mean residual, when offsets are eliminated) — replaying each trace on
+/// the fitted rig from its fitted `y0` (`fits[k]` belongs to `traces[k]`). Every series is
+/// decimated for display with its peaks kept.
 pub fn plot_fit(
     path: &std::path::Path,
     fitted: &crate::params::Rig,
     traces: &[crate::trace::Trace],
     fits: &[TraceFit],
+    offsets_eliminated: bool,
 ) -> Result<(), crate::error::Error> {
-    use crate::plot::{line_chart, svg_grid, thin, Series};
-    use crate::trace::Channel;
+    use crate::plot::{decimate, line_chart, svg_grid, Series};
     let mut models = vec![];
     for (tr, f) in traces.iter().zip(fits) {
         models.push(super::replay::replay(fitted, tr, f.y0)?);
     }
-    let cols = 4;
+    // Panels of a row: position, its residual, then (when the trace has pressures) the
+    // pressures and their residuals.
+    let panels = |tr: &crate::trace::Trace| -> usize {
+        if Channel::PRESSURES.iter().any(|c| tr.has(*c)) {
+            4
+        } else {
+            2
+        }
+    };
+    let cols = traces.iter().map(panels).max().unwrap_or(2);
     svg_grid(path, traces.len(), cols, (520, 300), |i, area| {
         let (k, panel) = (i / cols, i % cols);
         let tr = &traces[k];
+        if panel >= panels(tr) {
+            return Ok(());
+        }
         let sim = &models[k];
-        let idx = thin(tr.len(), 500);
-        let t: Vec<f64> = idx.iter().map(|&i| tr.time[i]).collect();
         let name = std::path::Path::new(&tr.source)
             .file_name()
             .map_or(tr.source.clone(), |n| n.to_string_lossy().into_owned());
-        let model = |c: Channel, i: usize| {
-            super::replay::channel_value(c, &sim.samples.x[i]).unwrap_or(f64::NAN)
-        };
-        let meas = |c: Channel, i: usize| tr.value(c, i).unwrap_or(f64::NAN);
-        match panel {
-            0 | 1 => {
-                let ym: Vec<f64> = idx
-                    .iter()
-                    .map(|&i| meas(Channel::Position, i) * 1e3)
-                    .collect();
-                let ys: Vec<f64> = idx
-                    .iter()
-                    .map(|&i| model(Channel::Position, i) * 1e3)
-                    .collect();
-                if panel == 0 {
-                    line_chart(
-                        area,
-                        &format!("{name}: position"),
-                        "t [s]",
-                        "y [mm]",
-                        &[
-                            Series::points("measured", &t, &ym, 6),
-                            Series::line("model", &t, &ys, 0),
-                        ],
-                    )
-                } else {
-                    let r: Vec<f64> = ym.iter().zip(&ys).map(|(m, s)| (s - m) * 1e3).collect();
-                    line_chart(
-                        area,
-                        &format!("{name}: position residual"),
-                        "t [s]",
-                        "model - measured [µm]",
-                        &[Series::points("", &t, &r, 0)],
-                    )
+        // Measured, model and residual of a channel at full resolution, scaled by `f`.
+        let curves = |c: Channel, f: f64| {
+            let m: Vec<f64> = (0..tr.len())
+                .map(|i| tr.value(c, i).unwrap_or(f64::NAN) * f)
+                .collect();
+            let s: Vec<f64> = (0..tr.len())
+                .map(|i| {
+                    sim.samples
+                        .x
+                        .get(i)
+                        .and_then(|x| super::replay::channel_value(c, x))
+                        .unwrap_or(f64::NAN)
+                        * f
+                })
+                .collect();
+            let mut r: Vec<f64> = m.iter().zip(&s).map(|(m, s)| m - s).collect();
+            if c.is_pressure() && offsets_eliminated {
+                let fin: Vec<f64> = r.iter().copied().filter(|x| x.is_finite()).collect();
+                if !fin.is_empty() {
+                    let mean = fin.iter().sum::<f64>() / fin.len() as f64;
+                    r.iter_mut().for_each(|x| *x -= mean);
                 }
             }
-            _ => {
-                let present: Vec<Channel> = Channel::PRESSURES
-                    .iter()
-                    .copied()
-                    .filter(|c| tr.has(*c))
-                    .collect();
-                let data: Vec<(String, Vec<f64>, Vec<f64>)> = present
-                    .iter()
-                    .map(|&c| {
-                        let m: Vec<f64> = idx.iter().map(|&i| meas(c, i) / 1e5).collect();
-                        let s: Vec<f64> = idx.iter().map(|&i| model(c, i) / 1e5).collect();
-                        (c.name().to_string(), m, s)
-                    })
-                    .collect();
-                let labels: Vec<(String, String)> = data
-                    .iter()
-                    .map(|d| (format!("{} measured", d.0), format!("{} model", d.0)))
-                    .collect();
-                let resid: Vec<Vec<f64>> = data
-                    .iter()
-                    .map(|d| d.1.iter().zip(&d.2).map(|(m, s)| (s - m) * 100.0).collect())
-                    .collect();
-                let mut series = vec![];
-                for (j, d) in data.iter().enumerate() {
-                    if panel == 2 {
-                        series.push(Series::points(&labels[j].0, &t, &d.1, 6));
-                        series.push(Series::line(&labels[j].1, &t, &d.2, j));
-                    } else {
-                        series.push(Series::points(&d.0, &t, &resid[j], j));
-                    }
-                }
+            (m, s, r)
+        };
+        let dec = |y: &[f64]| decimate(&tr.time, y, PLOT_BUCKETS);
+        if panel < 2 {
+            let (m, s, r) = curves(Channel::Position, 1e3);
+            if panel == 0 {
+                let (tm, ym) = dec(&m);
+                let (ts, ys) = dec(&s);
+                line_chart(
+                    area,
+                    &format!("{name}: position"),
+                    "t [s]",
+                    "y [mm]",
+                    &[
+                        Series::measured("measured", &tm, &ym, 6),
+                        Series::line("model", &ts, &ys, 0),
+                    ],
+                )
+            } else {
+                let r: Vec<f64> = r.iter().map(|x| x * 1e3).collect();
+                let (tr_, yr) = dec(&r);
+                line_chart(
+                    area,
+                    &format!("{name}: position residual"),
+                    "t [s]",
+                    "measured - model [µm]",
+                    &[Series::line("", &tr_, &yr, 0)],
+                )
+            }
+        } else {
+            let present: Vec<Channel> = Channel::PRESSURES
+                .iter()
+                .copied()
+                .filter(|c| tr.has(*c))
+                .collect();
+            let mut owned: Vec<(String, Vec<f64>, Vec<f64>)> = vec![];
+            for &c in &present {
+                let (m, s, r) = curves(c, 1e-5);
                 if panel == 2 {
-                    line_chart(
-                        area,
-                        &format!("{name}: pressures"),
-                        "t [s]",
-                        "p [bar]",
-                        &series,
-                    )
+                    let (tm, ym) = dec(&m);
+                    let (ts, ys) = dec(&s);
+                    owned.push((format!("{c} measured"), tm, ym));
+                    owned.push((format!("{c} model"), ts, ys));
                 } else {
-                    line_chart(
-                        area,
-                        &format!("{name}: pressure residuals"),
-                        "t [s]",
-                        "model - measured [kPa]",
-                        &series,
-                    )
+                    let r: Vec<f64> = r.iter().map(|x| x * 100.0).collect();
+                    let (t, y) = dec(&r);
+                    owned.push((c.name().to_string(), t, y));
                 }
+            }
+            let series: Vec<Series> = owned
+                .iter()
+                .enumerate()
+                .map(|(n, (label, t, y))| {
+                    if panel == 2 {
+                        if n % 2 == 0 {
+                            Series::measured(label, t, y, n / 2)
+                        } else {
+                            Series::line(label, t, y, n / 2)
+                        }
+                    } else {
+                        Series::line(label, t, y, n)
+                    }
+                })
+                .collect();
+            if panel == 2 {
+                line_chart(
+                    area,
+                    &format!("{name}: pressures"),
+                    "t [s]",
+                    "p [bar]",
+                    &series,
+                )
+            } else {
+                line_chart(
+                    area,
+                    &format!(
+                        "{name}: pressure residuals{}",
+                        if offsets_eliminated {
+                            " (offsets eliminated)"
+                        } else {
+                            ""
+                        }
+                    ),
+                    "t [s]",
+                    "measured - model [kPa]",
+                    &series,
+                )
             }
         }
     })?;
@@ -408,5 +452,38 @@ mod tests {
         assert_eq!((aic, k), (2020.0, 10));
         assert!((bic - (2000.0 + 10.0 * 2010f64.ln())).abs() < 1e-9);
         assert!(t.contains("AIC 2020.0, BIC 2076.1 (10 fitted"), "{t}");
+    }
+
+    #[test]
+    fn the_fit_plot_of_a_dataset_is_small_and_has_the_panels_of_its_channels() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/A");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+            .collect();
+        files.sort();
+        let traces: Vec<crate::trace::Trace> = files
+            .iter()
+            .map(|f| crate::trace::read_trace(f, &Default::default()).unwrap())
+            .collect();
+        let fits: Vec<TraceFit> = traces
+            .iter()
+            .map(|t| TraceFit {
+                y0: t.position[0],
+                ..TraceFit::default()
+            })
+            .collect();
+        let tmp = tempfile::tempdir().unwrap();
+        let svg = tmp.path().join("fit.svg");
+        plot_fit(&svg, &crate::params::Rig::reference(), &traces, &fits, true).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        eprintln!("fit --plot of datasets/A: {} bytes", text.len());
+        assert!(text.len() < 500_000, "{} bytes", text.len());
+        assert!(text.contains("speed_u060.csv: pressure residuals (offsets eliminated)"));
+        assert!(text.contains("measured - model [kPa]"));
+        assert!(text.contains("sequence_no_pressures.csv: position residual"));
+        assert!(!text.contains("sequence_no_pressures.csv: pressures"));
     }
 }
