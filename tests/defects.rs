@@ -42,7 +42,8 @@ fn d01_no_svd_panic_when_every_other_coordinate_is_on_a_bound() {
         &["g.json"],
         120,
     );
-    // The shipped foreign export.
+    // The shipped foreign export, its millisecond times mapped as seconds (which the
+    // checks before a fit refuse, so skipped here: this is about the solver).
     let tsv = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/foreign_export.tsv");
     std::fs::copy(&tsv, d.path().join("foreign_export.tsv")).unwrap();
     let o = run_checked(
@@ -54,6 +55,7 @@ fn d01_no_svd_panic_when_every_other_coordinate_is_on_a_bound() {
             "v_h0",
             "--map",
             "time=t:s,throttle=cmd,position=pos:mm",
+            "--no-checks",
             "--out",
             "h.json",
         ],

@@ -174,7 +174,9 @@ fn pressure_ranges(t: &Trace) -> Vec<Finding> {
         let Some((lo, hi)) = min_max(&values(t, c)) else {
             continue;
         };
-        if lo >= PRESSURE_MIN && hi <= PRESSURE_MAX {
+        // A constant channel is a sensor that did not record (0 Pa: unplugged), which the
+        // constant-channel warning and the fitter's own message name better than a unit.
+        if (lo >= PRESSURE_MIN && hi <= PRESSURE_MAX) || lo == hi {
             continue;
         }
         let bar = c.column(super::Unit::Bar);
