@@ -57,6 +57,13 @@ if grep -n -i -E 'https?://|src=|url\(|@import|<script|<link|<iframe|<object|<em
 fi
 echo "ok: no external references in $(basename "$report") ($(wc -c < "$report") bytes)"
 
+# 1b. The trace figures carry a pressure-residual panel (issue 12, item 7).
+grep -q 'pressure residuals (measured − simulated, sensor offsets eliminated)' "$report" || {
+  echo "FAIL: $report has no pressure-residual panel" >&2
+  exit 1
+}
+echo "ok: pressure-residual panels present"
+
 # 2. Render.
 browser=$(command -v chromium || command -v chromium-browser || true)
 if [ -z "$browser" ]; then
