@@ -206,10 +206,10 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
     s
 }
 
-/// Buckets of [`crate::plot::decimate`] per series of `fit --plot`: at most 242 points a
-/// series (about one per 2 px of a panel), every peak kept; an eight-trace plot stays
-/// under 500 kB.
-pub const PLOT_BUCKETS: usize = 120;
+/// Buckets of [`crate::plot::decimate`] per series of `fit --plot`: at most 202 points a
+/// series (about one per 2 px of a panel), every peak kept; the eight traces of
+/// datasets/A plot to about 460 kB (the limit tested is 500 kB; 4.1 MB before).
+pub const PLOT_BUCKETS: usize = 100;
 
 /// `fit --plot`: one row per trace — measured vs model position, position residual,
 /// measured vs model pressures, pressure residuals (the panels of channels the trace has;
