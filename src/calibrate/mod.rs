@@ -59,6 +59,7 @@ impl BatchSettings {
             select: vec![],
             map: None,
             input: input::InputSettings::default(),
+            no_checks: false,
             rig: rig_map(rig),
         }
     }

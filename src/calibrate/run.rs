@@ -89,11 +89,16 @@ pub fn run_groups(
         plans
             .par_iter()
             .map(|plan| {
+                // The fitter counts simulations, whose total nobody knows beforehand: a
+                // spinner with the count, never a bar of simulations over traces.
                 let bar = multi.as_ref().map(|m| {
-                    let pb = m.add(ProgressBar::new(plan.files.len() as u64));
+                    let pb = m.add(ProgressBar::no_length());
                     pb.set_style(
-                        ProgressStyle::with_template("{prefix:>12} {bar:30} {pos}/{len} {msg}")
-                            .expect("static template"),
+                        ProgressStyle::with_template(&format!(
+                            "{{prefix:>12}} {{spinner}} {} trace(s): {{pos}} simulations {{msg}}",
+                            plan.files.len()
+                        ))
+                        .expect("static template"),
                     );
                     pb.set_prefix(plan.id.chars().take(12).collect::<String>());
                     pb
@@ -245,9 +250,19 @@ fn run_group(
 
     let mut rows: Vec<Row> = vec![];
     let mut good: Vec<Trace> = vec![];
+    let mut plausibility: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for l in loaded {
         let (input, trace) = parse(l, &ctx.read);
-        match trace {
+        let checked = trace.and_then(|t| {
+            if ctx.settings.no_checks {
+                return Ok(t);
+            }
+            let warnings =
+                crate::trace::plausible::require(&t, ctx.rig.stroke).map_err(|e| e.to_string())?;
+            plausibility.insert(t.source.clone(), warnings);
+            Ok(t)
+        });
+        match checked {
             Ok(t) => good.push(t),
             Err(msg) => rows.push(error_row(&input, msg)),
         }
@@ -360,6 +375,13 @@ fn run_group(
                         row.reason = Some(format!("the fit did not converge: {}", out.reason));
                     }
                     row.warnings.extend(checks::trace_warnings(&row));
+                    row.warnings.extend(
+                        plausibility
+                            .remove(&t.source)
+                            .unwrap_or_default()
+                            .into_iter()
+                            .map(|w| Warning::new(WarningKind::Plausibility, w).trace(&t.source)),
+                    );
                     row.warnings.extend(
                         per_trace
                             .iter()

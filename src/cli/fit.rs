@@ -65,6 +65,12 @@ pub struct FitArgs {
     map: Option<String>,
     #[command(flatten)]
     fit: FitFlags,
+    /// Skip the plausibility checks of the traces before the fit (docs/formats.md, "Checks
+    /// before a fit"): position within the stroke, pressures within 1 kPa–100 MPa absolute,
+    /// times in seconds, motion in the valve's direction. Without this flag a trace that
+    /// fails one is refused with exit 2 and a line naming the column and the likely fix.
+    #[arg(long)]
+    no_checks: bool,
     #[command(flatten)]
     read: ReadArgs,
     /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
@@ -220,6 +226,11 @@ pub fn run(a: FitArgs) -> CmdResult {
     let traces = read_all(&traces_given, &read_opts, &meta)?;
     let validation = read_all(&validate, &read_opts, &meta)?;
     for t in traces.iter().chain(&validation) {
+        if !a.no_checks {
+            for w in crate::trace::plausible::require(t, rig.stroke)? {
+                eprintln!("pneuhyd: warning: {w}");
+            }
+        }
         limits::replay_span(t)?;
     }
     let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
@@ -259,7 +270,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         all.extend(validation.iter().cloned());
         let mut fits = out.traces.clone();
         fits.extend(out.validation.iter().cloned());
-        fit::report::plot_fit(p, &fitted, &all, &fits)?;
+        fit::report::plot_fit(p, &fitted, &all, &fits, settings.sensor_offsets)?;
     }
     let table = fit::select::table(&out.selection);
     if !table.is_empty() {

@@ -65,6 +65,9 @@ pub enum WarningKind {
     Selection,
     /// A fixed parameter the data say should be freed.
     Fixed,
+    /// A finding of the checks before a fit that can be legitimate (a throttle that
+    /// never opens, a constant channel).
+    Plausibility,
     /// A fit that failed.
     Failed,
     /// A rig whose value stands out among the rigs of a batch.
