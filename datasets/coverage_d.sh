@@ -6,16 +6,19 @@
 #   right  : the structure --select chooses on D (second-order spool, air, delay);
 #   nearly : a first-order spool where the rig has a second-order one (coloured residuals).
 # Prints one line per fit and at the end, per structure and for c_eta, v_h0, v_p0 and
-# e_oil, how often ci95 (what FIT.json reports), ci95_white and ci95_coloured hold the
-# truth. Takes about 20 s per seed on 2 cores. Nothing under datasets/ is written.
+# e_oil, how often ci95 (what FIT.json reports), ci95_white, ci95_coloured and
+# ci95_between hold the truth. Takes about 20 s per seed on 2 cores. Nothing under
+# datasets/ is written. STRUCTURES="nearly" (or "right") runs one structure only.
 # Usage: sh datasets/coverage_d.sh [N]      (needs python3)
 set -eu
 cd "$(dirname "$0")/.."
-cargo build --release --quiet
-bin=target/release/pneuhyd
+# PNEUHYD_BIN: a copy of the binary, so that a rebuild during the run changes nothing.
+bin=${PNEUHYD_BIN:-target/release/pneuhyd}
+[ -n "${PNEUHYD_BIN:-}" ] || cargo build --release --quiet
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 n=${1:-50}
+structures=${STRUCTURES:-right nearly}
 common="--set air_fraction=2e-4 --set sensor_delay=5e-4 --bounds air_fraction=0:0.05 --bounds sensor_delay=0:0.05"
 right="--free c_eta,v_h0,v_p0,e_oil,f_c,air_fraction,sensor_delay,spool_wn,spool_zeta $common --set spool_wn=350 --set spool_zeta=0.7 --bounds spool_wn=20:1e4 --bounds spool_zeta=0.1:5"
 nearly="--free c_eta,v_h0,v_p0,e_oil,f_c,air_fraction,sensor_delay,spool_tau $common --set spool_tau=2e-3 --bounds spool_tau=0:0.1"
@@ -30,11 +33,12 @@ while [ "$k" -le "$n" ]; do
     # shellcheck disable=SC2086
     $bin $args
   done
-  # Word splitting of the flag lists is intended.
-  # shellcheck disable=SC2086
-  $bin fit "$d"/D/*.csv $right --out "$d/right.json" > /dev/null 2>&1 || true
-  # shellcheck disable=SC2086
-  $bin fit "$d"/D/*.csv $nearly --out "$d/nearly.json" > /dev/null 2>&1 || true
+  for s in $structures; do
+    if [ "$s" = right ]; then flags=$right; else flags=$nearly; fi
+    # Word splitting of the flag lists is intended.
+    # shellcheck disable=SC2086
+    $bin fit "$d"/D/*.csv $flags --out "$d/$s.json" > /dev/null 2>&1 || true
+  done
   python3 - "$d" "$k" <<'PY'
 import json, sys, os
 d, k = sys.argv[1], sys.argv[2]
@@ -42,12 +46,12 @@ truth = {"c_eta": 280.0, "v_h0": 3.8e-5, "v_p0": 2.3e-5, "e_oil": 9e8}
 for s in ["right", "nearly"]:
     p = os.path.join(d, s + ".json")
     if not os.path.exists(p):
-        print(f"k {k} {s}: fit failed"); continue
+        continue
     v = json.load(open(p))
     cells = []
     for name, t in truth.items():
         e = v["params"][name]
-        flags = "".join("1" if e[c][0] <= t <= e[c][1] else "0" for c in ["ci95", "ci95_white", "ci95_coloured"])
+        flags = "".join("1" if e[c][0] <= t <= e[c][1] else "0" for c in ["ci95", "ci95_white", "ci95_coloured", "ci95_between"])
         cells.append(f"{name} {flags}")
     print(f"k {k} {s}: res.var {v['residual_variance']:.4f} " + " ".join(cells), flush=True)
 PY
@@ -58,10 +62,12 @@ import json, sys, glob
 truth = {"c_eta": 280.0, "v_h0": 3.8e-5, "v_p0": 2.3e-5, "e_oil": 9e8}
 for s in ["right", "nearly"]:
     fits = [json.load(open(p)) for p in sorted(glob.glob(f"{sys.argv[1]}/k*/{s}.json"))]
+    if not fits:
+        continue
     print(f"{s}: {len(fits)} fits")
     for name, t in truth.items():
         row = []
-        for c in ["ci95", "ci95_white", "ci95_coloured"]:
+        for c in ["ci95", "ci95_white", "ci95_coloured", "ci95_between"]:
             n_in = sum(1 for v in fits if v["params"][name][c][0] <= t <= v["params"][name][c][1])
             row.append(f"{c} {100 * n_in / max(len(fits), 1):.0f} %")
         print(f"  {name}: " + ", ".join(row))

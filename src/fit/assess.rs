@@ -2,9 +2,11 @@
 //! (each checked against the likelihood along the parameter), and the warnings about the
 //! parameters (identifiability, bounds, convergence, misfit).
 
+use super::between;
 use super::outcome::ParamEstimate;
 use super::problem::{EvalError, Evaluator, Nominal, Setup};
 use super::profile;
+use super::score::{self, ScoreTest};
 use super::search::RunResult;
 use super::settings::FitSettings;
 use super::uncertainty::{self, Uncertainty};
@@ -50,6 +52,8 @@ pub(crate) struct Assessment {
     pub whiteness: Vec<BlockWhiteness>,
     /// Warnings about coloured residuals.
     pub colour_warnings: Vec<String>,
+    /// Fixed parameters the data contradict (score tests).
+    pub score_tests: Vec<ScoreTest>,
 }
 
 /// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
@@ -90,8 +94,38 @@ pub(crate) fn assess(
         .collect();
     let bread = &u.cov / u.s2;
     let cov_c = whiteness::sandwich(&jac, &nominal.r, &bread, &blocks, &white);
+    let score_tests = score::score_tests(
+        &score::AtOptimum {
+            setup: &final_setup,
+            theta: &win.theta,
+            jac: &jac,
+            bread: &bread,
+            r: &nominal.r,
+            s2: u.s2,
+            dof: u.dof,
+            blocks: &blocks,
+            white: &white,
+        },
+        sims,
+        progress,
+    );
     let n_coloured = white.iter().filter(|w| !w.white).count();
     let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
+    // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where
+    // the fit says its model is wrong: coloured residuals or a misfit above the noise.
+    let rows: Vec<between::TraceRows> = setup
+        .traces
+        .iter()
+        .enumerate()
+        .map(|(k, t)| between::TraceRows {
+            start: t.offset,
+            len: t.len,
+            y0_col: nf + k,
+        })
+        .collect();
+    let cov_b = between::covariance(&jac, &nominal.r, nf, &rows);
+    let t_b = uncertainty::t_quantile_975(rows.len().saturating_sub(1));
+    let wrong = coloured || (u.s2.is_finite() && u.s2 > MISFIT_VARIANCE);
     // Check each linearised interval against the likelihood along the parameter (on the
     // search tolerance, whose residuals are consistent with each other).
     let ev_work = Evaluator::new(setup, sims, progress);
@@ -109,6 +143,7 @@ pub(crate) fn assess(
         .collect();
     let mut params = BTreeMap::new();
     let mut interval_warnings = vec![];
+    let mut between_used: Vec<(String, f64)> = vec![];
     let mut values = vec![];
     let mut ci95 = vec![];
     for (i, p) in setup.free.iter().enumerate() {
@@ -132,16 +167,28 @@ pub(crate) fn assess(
         let se_c = cov_c[(i, i)].sqrt();
         let (clo, chi) = uncertainty::ci95(th, se_c, u.dof);
         let ci_c = [p.from_theta(clo.max(p.lo)), p.from_theta(chi.min(p.hi))];
-        let ci = if coloured && se_c.is_finite() {
+        let use_c = coloured && se_c.is_finite();
+        let mut ci = if use_c {
             [ci_white[0].min(ci_c[0]), ci_white[1].max(ci_c[1])]
         } else {
             ci_white
         };
-        let se_used = if coloured && se_c.is_finite() {
-            se.max(se_c)
-        } else {
-            se
-        };
+        let mut se_used = if use_c { se.max(se_c) } else { se };
+        let se_b = cov_b
+            .as_ref()
+            .map_or(f64::NAN, |c| c[(i, i)].max(0.0).sqrt());
+        let ci_b = [
+            p.from_theta((th - t_b * se_b).max(p.lo)),
+            p.from_theta((th + t_b * se_b).min(p.hi)),
+        ];
+        // An infinite between-trace stderr (one trace alone informs the parameter) is no
+        // check at all, not a reason to report the whole bound range.
+        let use_b = wrong && se_b.is_finite() && (ci_b[0] < ci[0] || ci_b[1] > ci[1]);
+        if use_b {
+            ci = [ci[0].min(ci_b[0]), ci[1].max(ci_b[1])];
+            se_used = se_used.max(se_b * t_b / t);
+            between_used.push((p.name.clone(), se_b * t_b / (se * t)));
+        }
         let v = p.from_theta(th);
         if !linear_used {
             let open: Vec<&str> = [("lower", c.open[0]), ("upper", c.open[1])]
@@ -181,7 +228,9 @@ pub(crate) fn assess(
                 log_space: p.log,
                 stderr_fitted: se,
                 bounds: [p.bounds.0, p.bounds.1],
-                ci95_method: if coloured && se_c.is_finite() {
+                ci95_method: if use_b {
+                    "between-trace"
+                } else if use_c {
                     "coloured"
                 } else if linear_used {
                     "linear"
@@ -192,6 +241,8 @@ pub(crate) fn assess(
                 stderr_coloured: p.dvalue_dtheta(th).abs() * se_c,
                 ci95_coloured: ci_c,
                 ci95_white: ci_white,
+                stderr_between: p.dvalue_dtheta(th).abs() * se_b,
+                ci95_between: ci_b,
             },
         );
     }
@@ -212,6 +263,17 @@ pub(crate) fn assess(
             white.len()
         ));
     }
+    if !between_used.is_empty() {
+        let widest = between_used.iter().map(|x| x.1).fold(1.0, f64::max);
+        let names: Vec<&str> = between_used.iter().map(|x| x.0.as_str()).collect();
+        colour_warnings.push(format!(
+            "the traces disagree more than the noise explains (leave-one-trace-out \
+             spread): the ci95 of {} are widened to the between-trace intervals (up to \
+             {widest:.1} times the white-noise width); a wrong model can still be biased \
+             beyond them",
+            names.join(", ")
+        ));
+    }
     Ok(Assessment {
         nominal,
         u,
@@ -221,6 +283,7 @@ pub(crate) fn assess(
         ci95,
         whiteness: white,
         colour_warnings,
+        score_tests,
     })
 }
 

@@ -17,7 +17,9 @@
 //!   likelihood intervals;
 //! * [`json`], [`report`] — FIT.json and the text report;
 //! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
-//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance.
+//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance;
+//! * [`between`] — the leave-one-trace-out (between-trace) covariance of a wrong model;
+//! * [`score`] — score tests of the fixed parameters (is one held at a wrong value?).
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -28,6 +30,7 @@
 //! order, nothing depends on time; the outcome is identical for any thread count.
 
 pub mod assess;
+pub mod between;
 pub mod json;
 pub mod lm;
 pub mod multistart;
@@ -39,6 +42,7 @@ pub mod profile;
 pub mod quality;
 pub mod replay;
 pub mod report;
+pub mod score;
 pub mod search;
 pub mod select;
 pub mod settings;
@@ -91,6 +95,7 @@ pub fn fit(
     let a = assess::assess(&setup, win, settings, &sims, progress)?;
     warnings.extend(a.interval_warnings.iter().cloned());
     warnings.extend(a.colour_warnings.iter().cloned());
+    warnings.extend(a.score_tests.iter().map(score::warning));
     if found.starts.len() > 1 {
         warnings.extend(search::multistart_warnings(&setup, &found, &a.u.stderr));
     }
@@ -151,6 +156,7 @@ pub fn fit(
         params: a.params,
         selection: vec![],
         whiteness: a.whiteness,
+        score_tests: a.score_tests,
     })
 }
 

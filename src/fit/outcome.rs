@@ -46,7 +46,9 @@ pub struct ParamEstimate {
     /// are where the likelihood along the parameter, the others re-optimised to first
     /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
     /// residuals are not white, see [`super::whiteness`]: `stderr` and `ci95` are the
-    /// wider of the white ones and the coloured-residual sandwich's).
+    /// wider of the white ones and the coloured-residual sandwich's), or
+    /// `"between-trace"` (the model is flagged as wrong and the traces disagree more than
+    /// the noise explains, see [`super::between`]: the widest of the three).
     pub ci95_method: String,
     /// Standard error from the coloured-residual (sandwich) covariance, natural units.
     #[serde(deserialize_with = "nullable::f64")]
@@ -54,9 +56,17 @@ pub struct ParamEstimate {
     /// 95% interval from the coloured-residual covariance (`θ ± t·stderr`, mapped back).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_coloured: [f64; 2],
-    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"`).
+    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"` or
+    /// `"between-trace"`).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_white: [f64; 2],
+    /// Standard error from the spread of the leave-one-trace-out estimates (see
+    /// [`super::between`]), natural units; `inf` when one trace alone informs it.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_between: f64,
+    /// 95% interval from it (Student's t with one degree of freedom less than traces).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_between: [f64; 2],
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -181,6 +191,10 @@ pub struct FitOutcome {
     pub selection: Vec<SelectionRow>,
     /// Whiteness of the residuals per trace and channel (Ljung–Box, sandwich bandwidth).
     pub whiteness: Vec<super::whiteness::BlockWhiteness>,
+    /// Fixed parameters the score test flags as contradicted by the data, most
+    /// significant first (see [`super::score`]; absent from FIT.json when none is).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub score_tests: Vec<super::score::ScoreTest>,
 }
 
 /// One structure fitted by `--select` (see [`super::select`]).
@@ -268,6 +282,8 @@ impl Default for ParamEstimate {
             stderr_coloured: f64::NAN,
             ci95_coloured: NAN2,
             ci95_white: NAN2,
+            stderr_between: f64::NAN,
+            ci95_between: NAN2,
         }
     }
 }
@@ -332,6 +348,7 @@ impl Default for FitOutcome {
             profiles: BTreeMap::new(),
             selection: vec![],
             whiteness: vec![],
+            score_tests: vec![],
         }
     }
 }

@@ -178,6 +178,23 @@ pub fn block_whiteness(b: &Block, r: &[f64]) -> BlockWhiteness {
     }
 }
 
+/// The long-run variance of a sum of per-residual scores `s` (one entry per residual):
+/// `Σ_blocks Σ_{|l|<=L} w_l Σ_i s_i s_{i+l}`, the one-column case of the sandwich's
+/// meat, with each block's bandwidth and the Bartlett weights.
+pub fn long_run_sum(s: &[f64], blocks: &[Block], white: &[BlockWhiteness]) -> f64 {
+    let mut sum = 0.0;
+    for (b, w) in blocks.iter().zip(white) {
+        let x = &s[b.start..b.start + b.len];
+        sum += x.iter().map(|v| v * v).sum::<f64>();
+        for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
+            let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
+            let g: f64 = x[..b.len - l].iter().zip(&x[l..]).map(|(a, c)| a * c).sum();
+            sum += 2.0 * wl * g;
+        }
+    }
+    sum
+}
+
 /// The sandwich covariance `A M A` (see the module documentation) from the Jacobian `j`,
 /// the residuals `r`, `a = (JᵀJ)⁻¹` (the white covariance divided by `s²`) and each
 /// block's bandwidth. All NaN if `a` is not finite (an unidentifiable parameter).

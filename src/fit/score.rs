@@ -1,0 +1,333 @@
+//! Is a fixed parameter held at a value the data contradict? A score (Lagrange-multiplier)
+//! test at the optimum for each fixed rig parameter the data inform.
+//!
+//! **Why.** A fit with a parameter held at a wrong value (rig A's `v_p0` at the reference
+//! 2.0e-5 where the rig has 2.2e-5) moves the free parameters to make up for it; their
+//! intervals then miss the truth, and the only hint is a residual variance a little
+//! above 1. Refitting with every parameter free to find out is what the user cannot
+//! afford; the score test needs one Jacobian column per fixed parameter.
+//!
+//! **The statistic.** Freeing `p` adds the column `j_p` (its derivative of the weighted
+//! residuals, in the coordinates the fit would use). After the free coordinates `J`
+//! (rig parameters, initial positions; offsets are already projected out of every
+//! column) are projected out, `j̃ = (I − J (JᵀJ)⁻¹ Jᵀ) j_p`, the Gauss–Newton step along
+//! `p` lowers `‖r‖²` by `(j̃ᵀr)² / j̃ᵀj̃` (at the optimum `Jᵀr = 0`, so `j̃ᵀr = j_pᵀr`,
+//! the score). When `p` is at its true value and the model is right, the score is a sum
+//! of independent noise terms and `LM = (j̃ᵀr)² / Var(j̃ᵀr)` is χ²₁. `Var` is the larger
+//! of the white-noise `s² j̃ᵀj̃` and the Newey–West long-run variance of the scores
+//! `j̃_i r_i` per trace channel (the bandwidths of the coloured-residual covariance, see
+//! [`super::whiteness`]), so residuals coloured by some other defect do not pass for a
+//! misplaced parameter.
+//!
+//! **Which parameters.** Every parameter of the base model (the effects are `--select`'s
+//! business) that is not free, whose value can move both ways (not on the bound of its
+//! rule, e.g. `f_c = 0`), and that the data inform: freed, its standard error in fitted
+//! coordinates would be below [`INFORMED_STDERR`] (a factor e for a log-space parameter,
+//! one typical scale otherwise), and its column is not inside the span of the free ones
+//! (`‖j̃‖ > COLLINEAR · ‖j_p‖`).
+//!
+//! **Several at once.** The misfit of one wrong parameter also projects onto the columns
+//! of others (a wrong `v_p0` onto the valve's flow area, say). So the tests run forward:
+//! the most significant parameter is flagged, its column joins the free ones (the
+//! residuals take its Gauss–Newton step), and the rest are tested again, until none is
+//! significant. Significance is family-wise 1 % over the tested parameters (Bonferroni,
+//! `α = 0.01 / m`): with twenty tests a right model raises a false alarm in 1 % of fits.
+//! And a flagged parameter must account for at least [`MISFIT_SHARE`] of the misfit
+//! above the noise (`‖r‖² − dof`, the residuals being in units of the noise): a model
+//! that lacks effects (rig D fitted without its spool, air and delay) leaves a misfit of
+//! 1.3·10⁷ noise variances, of which freeing the piston area would remove 5·10³ —
+//! significant, and still no reason to free it; the residual-variance and whiteness warnings speak for
+//! that misfit.
+
+use super::problem::{Evaluator, FreeParam, Setup};
+use super::whiteness::{self, Block, BlockWhiteness};
+use crate::params::PARAMS;
+use nalgebra::{DMatrix, DVector};
+use std::sync::atomic::AtomicU64;
+
+/// Family-wise significance level of the score tests of one fit.
+pub const FAMILY_ALPHA: f64 = 0.01;
+
+/// A fixed parameter counts as informed by the data when, freed, its standard error in
+/// fitted coordinates would be below this.
+pub const INFORMED_STDERR: f64 = 1.0;
+
+/// A column whose part outside the span of the free columns is below this fraction of
+/// its norm is not tested: the free parameters already do what it would (and the
+/// finite-difference error of the column, ~1e-6 relative, would dominate the rest).
+pub const COLLINEAR: f64 = 1e-3;
+
+/// A flagged parameter must account for at least this share of the misfit above the
+/// noise, `‖r‖² − dof`: one that would remove a sliver of a large misfit is not its cause
+/// (the residual-variance and whiteness warnings speak for that misfit).
+pub const MISFIT_SHARE: f64 = 0.1;
+
+/// Central-difference step in θ of the tested columns (as the final Jacobian's).
+const STEP: f64 = super::assess::FINAL_FD_STEP;
+
+/// One fixed parameter the score test flags (FIT.json `score_tests`).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct ScoreTest {
+    /// The fixed parameter.
+    pub param: String,
+    /// The value it is fixed at.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
+    pub value: f64,
+    /// The score statistic `LM` (χ²₁ when the value is right): about the drop in
+    /// `‖r‖²`, in units of the noise variance, that freeing it would bring.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
+    pub statistic: f64,
+    /// `P(χ²₁ > statistic)`.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
+    pub p_value: f64,
+    /// The significance level it was tested at (`FAMILY_ALPHA` / number tested).
+    #[serde(deserialize_with = "super::json::nullable::f64")]
+    pub alpha: f64,
+    /// The residual variance to expect with it (and the ones flagged before it) freed,
+    /// to first order: near 1 when it is all the fit lacks.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
+    pub residual_variance_freed: f64,
+}
+
+/// The warning of a flagged parameter (one function, so that whoever turns warnings
+/// into structured values changes one place).
+pub fn warning(t: &ScoreTest) -> String {
+    let rest = if t.residual_variance_freed > super::assess::MISFIT_VARIANCE {
+        format!(
+            "; the residual variance would still be about {:.3}, so the model lacks more \
+             than this parameter (an effect: see --select)",
+            t.residual_variance_freed
+        )
+    } else {
+        String::new()
+    };
+    format!(
+        "fixing {} at {:e} is not supported by the data; free it (score test {:.1}, \
+         p = {:.1e}){rest}",
+        t.param, t.value, t.statistic, t.p_value
+    )
+}
+
+/// `P(χ²₁ > x) = erfc(√(x/2))`.
+pub fn chi2_1_sf(x: f64) -> f64 {
+    if x <= 0.0 {
+        return 1.0;
+    }
+    erfc((0.5 * x).sqrt())
+}
+
+/// The complementary error function, fractional error below 1.2e-7 everywhere (Press et
+/// al., Numerical Recipes, `erfcc`, a Chebyshev fit).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// The fixed parameters a fit could test: base-model parameters, not free.
+fn candidates(setup: &Setup) -> Vec<FreeParam> {
+    PARAMS
+        .iter()
+        .filter(|i| !i.effect && !setup.free.iter().any(|p| p.name == i.name))
+        .filter_map(|info| {
+            let v = setup.base.get(info.name)?;
+            let p = FreeParam {
+                name: info.name.to_string(),
+                info,
+                log: info.log_scale,
+                lo: f64::NEG_INFINITY,
+                hi: f64::INFINITY,
+                start: v,
+                bounds: (f64::NAN, f64::NAN),
+            };
+            // Both sides of the stencil must be admissible rigs.
+            let th = p.to_theta(v);
+            let ok = [th - STEP, th + STEP].iter().all(|&t| {
+                let mut rig = setup.base;
+                rig.set(info.name, p.from_theta(t)).is_ok() && rig.validate().is_ok()
+            });
+            ok.then_some(p)
+        })
+        .collect()
+}
+
+/// What the score tests need from the assessed optimum.
+pub(crate) struct AtOptimum<'a> {
+    /// The set-up of the final Jacobian (its tight tolerance).
+    pub setup: &'a Setup,
+    /// Full θ at the optimum.
+    pub theta: &'a DVector<f64>,
+    /// The Jacobian there (every θ coordinate).
+    pub jac: &'a DMatrix<f64>,
+    /// `(JᵀJ)⁻¹`.
+    pub bread: &'a DMatrix<f64>,
+    /// The residuals there.
+    pub r: &'a DVector<f64>,
+    /// The residual variance.
+    pub s2: f64,
+    /// The residual degrees of freedom.
+    pub dof: usize,
+    /// Trace channels and their whiteness (bandwidths).
+    pub blocks: &'a [Block],
+    pub white: &'a [BlockWhiteness],
+}
+
+/// The flagged fixed parameters, most significant first (see the module documentation).
+/// Empty when nothing is tested or the optimum's covariance is not finite (a singular
+/// fit has other warnings to give first); a column that cannot be computed is skipped.
+pub(crate) fn score_tests(
+    o: &AtOptimum<'_>,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Vec<ScoreTest> {
+    if !(o.s2.is_finite() && o.s2 > 0.0 && o.bread.iter().all(|v| v.is_finite())) {
+        return vec![];
+    }
+    let Ok(fitted) = o.setup.rig_at(o.theta) else {
+        return vec![];
+    };
+    let nf = o.setup.free.len();
+    let mut aug = o.setup.clone();
+    aug.base = fitted;
+    let cands = candidates(&aug);
+    if cands.is_empty() {
+        return vec![];
+    }
+    let nc = cands.len();
+    let mut th: Vec<f64> = o.theta.as_slice()[..nf].to_vec();
+    th.extend(cands.iter().map(|p| p.to_theta(p.start)));
+    th.extend_from_slice(&o.theta.as_slice()[nf..]);
+    let th = DVector::from_vec(th);
+    aug.free.extend(cands.iter().cloned());
+    let mut ev = Evaluator::new(&aug, sims, progress);
+    ev.active = (nf..nf + nc).collect();
+    let Ok(cols) = ev.jacobian_full(&th, true, STEP) else {
+        return vec![];
+    };
+    // Project the free coordinates out of each column.
+    let mut tilde: Vec<Option<DVector<f64>>> = (0..nc)
+        .map(|c| {
+            let j = cols.column(c).into_owned();
+            let jt = &j - o.jac * (o.bread * (o.jac.transpose() * &j));
+            let (n, nt) = (j.norm(), jt.norm());
+            let informed = nt > COLLINEAR * n && (o.s2 / (nt * nt)).sqrt() < INFORMED_STDERR;
+            informed.then_some(jt)
+        })
+        .collect();
+    let tested = tilde.iter().filter(|t| t.is_some()).count();
+    if tested == 0 {
+        return vec![];
+    }
+    let alpha = FAMILY_ALPHA / tested as f64;
+    let mut r = o.r.clone();
+    let mut flagged = vec![];
+    loop {
+        let stat = |jt: &DVector<f64>| {
+            let (g, nn) = (jt.dot(&r), jt.norm_squared());
+            // The scores' long-run variance on the residuals with `p` freed (its
+            // Gauss–Newton step taken): structure that freeing `p` removes is the signal,
+            // structure it leaves is noise to the test.
+            let scores: Vec<f64> = jt
+                .iter()
+                .zip(r.iter())
+                .map(|(a, b)| a * (b - a * g / nn))
+                .collect();
+            let var = (o.s2 * nn).max(whiteness::long_run_sum(&scores, o.blocks, o.white));
+            g * g / var
+        };
+        let best = tilde
+            .iter()
+            .enumerate()
+            .filter_map(|(c, t)| t.as_ref().map(|jt| (c, stat(jt))))
+            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+        let Some((c, lm)) = best else { break };
+        let drop = tilde[c]
+            .as_ref()
+            .map_or(0.0, |jt| jt.dot(&r).powi(2) / jt.norm_squared());
+        let excess = r.norm_squared() - o.dof as f64;
+        let p = chi2_1_sf(lm);
+        if !(p < alpha && drop >= MISFIT_SHARE * excess) {
+            break;
+        }
+        flagged.push(ScoreTest {
+            param: cands[c].name.clone(),
+            value: cands[c].start,
+            statistic: lm,
+            p_value: p,
+            alpha,
+            residual_variance_freed: (r.norm_squared() - drop)
+                / (o.dof.saturating_sub(flagged.len() + 1).max(1)) as f64,
+        });
+        // Its column joins the free ones: the residuals take its Gauss–Newton step and
+        // the other columns lose their component along it.
+        let jt = tilde[c].take().expect("a tested column");
+        let nn = jt.norm_squared();
+        r -= &jt * (jt.dot(&r) / nn);
+        for t in tilde.iter_mut().flatten() {
+            let k = jt.dot(t) / nn;
+            *t -= &jt * k;
+        }
+        for t in tilde.iter_mut() {
+            let keep = t
+                .as_ref()
+                .is_some_and(|v| (o.s2 / v.norm_squared()).sqrt() < INFORMED_STDERR);
+            if !keep {
+                *t = None;
+            }
+        }
+    }
+    flagged
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi2_tail_matches_tables() {
+        // P(χ²₁ > x) at the 5 %, 1 % and 0.1 % points, and far in the tail.
+        assert!((chi2_1_sf(3.841_458_821) - 0.05).abs() < 1e-7);
+        assert!((chi2_1_sf(6.634_896_601) - 0.01).abs() < 1e-8);
+        assert!((chi2_1_sf(10.827_566_17) - 0.001).abs() < 1e-9);
+        assert!((chi2_1_sf(50.0) / 1.537_459_794_428e-12 - 1.0).abs() < 1e-6);
+        assert_eq!(chi2_1_sf(0.0), 1.0);
+        assert!((erfc(-1.0) - 1.842_700_792_949_715).abs() < 1e-7);
+    }
+
+    #[test]
+    fn warning_names_the_parameter_its_value_and_the_fix() {
+        let t = ScoreTest {
+            param: "v_p0".into(),
+            value: 2e-5,
+            statistic: 1234.5,
+            p_value: 0.0,
+            alpha: 5e-4,
+            residual_variance_freed: 1.01,
+        };
+        let w = warning(&t);
+        assert!(
+            w.starts_with("fixing v_p0 at 2e-5 is not supported by the data; free it"),
+            "{w}"
+        );
+        assert!(!w.contains("--select"), "{w}");
+        let more = warning(&ScoreTest {
+            residual_variance_freed: 40.0,
+            ..t
+        });
+        assert!(more.contains("see --select"), "{more}");
+    }
+}
