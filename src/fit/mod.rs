@@ -19,6 +19,8 @@
 //! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
 //! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance;
 //! * [`verdict`] — structured warnings, the verdict of a fit, `--fail-on` gates, hints.
+//! * [`between`] — the leave-one-trace-out (between-trace) covariance of a wrong model;
+//! * [`score`] — score tests of the fixed parameters (is one held at a wrong value?).
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and
@@ -29,6 +31,7 @@
 //! order, nothing depends on time; the outcome is identical for any thread count.
 
 pub mod assess;
+pub mod between;
 pub mod json;
 pub mod lm;
 pub mod multistart;
@@ -40,6 +43,7 @@ pub mod profile;
 pub mod quality;
 pub mod replay;
 pub mod report;
+pub mod score;
 pub mod search;
 pub mod select;
 pub mod settings;
@@ -98,6 +102,7 @@ pub fn fit(
     let a = assess::assess(&setup, win, settings, &sims, progress)?;
     warnings.extend(a.interval_warnings.iter().cloned());
     warnings.extend(a.colour_warnings.iter().cloned());
+    warnings.extend(a.score_tests.iter().map(score::warning));
     if found.starts.len() > 1 {
         warnings.extend(search::multistart_warnings(&setup, &found, &a.u.stderr));
     }
@@ -166,6 +171,7 @@ pub fn fit(
         params: a.params,
         selection: vec![],
         whiteness: a.whiteness,
+        score_tests: a.score_tests,
     })
 }
 
