@@ -39,8 +39,8 @@
 //! significant, and still no reason to free it; the residual-variance and whiteness warnings speak for
 //! that misfit.
 
-use super::verdict::{Hint, Warning, WarningKind};
 use super::problem::{Evaluator, FreeParam, Setup};
+use super::verdict::{Hint, Warning, WarningKind};
 use super::whiteness::{self, Block, BlockWhiteness};
 use crate::params::PARAMS;
 use nalgebra::{DMatrix, DVector};
@@ -326,6 +326,9 @@ mod tests {
             residual_variance_freed: 1.01,
         };
         let w = warning(&t);
+        assert_eq!(w.kind, WarningKind::Fixed);
+        assert_eq!(w.parameter.as_deref(), Some("v_p0"));
+        let w = w.to_string();
         assert!(
             w.starts_with("fixing v_p0 at 2e-5 is not supported by the data; free it"),
             "{w}"

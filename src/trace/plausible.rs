@@ -292,8 +292,9 @@ mod tests {
 
     fn only_error(tr: &Trace) -> String {
         let e = require(tr, 0.5).expect_err("an error");
-        assert!(!e.message.contains('\n'), "{e}");
-        e.message
+        let shown = e.to_string();
+        assert!(!shown.contains('\n'), "{shown}");
+        shown
     }
 
     #[test]
