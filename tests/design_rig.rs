@@ -142,7 +142,29 @@ fn rig_d_law_lands_on_drifted_rigs_and_check_measures_it() {
 #[test]
 fn a_flagged_fit_is_refused_unless_forced() {
     let dir = tmp("gate");
-    let fit = root().join("fits/groups/C/FIT.json");
+    // Rig C fitted with the base model only (no --select): the fit does not explain its
+    // traces (residual variance far above the noise, coloured residuals). The committed
+    // fits/ now fit C with its effects, so the flagged fit is made here.
+    let fit = dir.join("c_base.json");
+    let data = root().join("datasets/C");
+    let mut traces: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    traces.sort();
+    let mut fit_args = vec!["fit"];
+    fit_args.extend(traces.iter().map(String::as_str));
+    fit_args.extend(["--free", "c_eta,v_h0,v_p0,e_oil,f_c", "--out", s(&fit)]);
+    let o = pneuhyd(&fit_args);
+    // exit 3: the default --fail-on gates on the mismatch, and FIT.json is written.
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let out = dir.join("c.toml");
     let target = [
         "--y0",

@@ -212,7 +212,7 @@ fn in_a_batch_an_implausible_trace_is_its_own_error_row() {
             .to_string()
     };
     let bad = row("mm.csv");
-    assert!(bad.contains("error"), "{bad}");
+    assert!(bad.contains(",failed,"), "{bad}");
     assert!(
         bad.contains("millimetres? name the column position_mm"),
         "{bad}"

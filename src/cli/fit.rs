@@ -228,7 +228,7 @@ pub fn run(a: FitArgs) -> CmdResult {
     for t in traces.iter().chain(&validation) {
         if !a.no_checks {
             for w in crate::trace::plausible::require(t, rig.stroke)? {
-                eprintln!("pneuhyd: warning: {w}");
+                super::warn(&format!("pneuhyd: warning: {w}"));
             }
         }
         limits::replay_span(t)?;
