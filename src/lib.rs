@@ -69,7 +69,6 @@
 //! ```
 
 pub mod calibrate;
-pub mod cli;
 pub mod design;
 pub mod error;
 pub mod experiment;

@@ -14,6 +14,9 @@
 //!   is a mismatch.
 //! - The committed `fits/` is this run's output, byte for byte.
 
+#[path = "support/cli.rs"]
+mod cli;
+
 use pneuhyd::params::Rig;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -59,7 +62,7 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
     ]
     .map(String::from)
     .to_vec();
-    assert_eq!(pneuhyd::cli::run_from(&argv).unwrap(), 0);
+    assert_eq!(cli::run_from(&argv).unwrap(), 0);
 
     for rig in ["A", "B", "C", "D"] {
         let text = std::fs::read_to_string(out.join(format!("groups/{rig}/result.json"))).unwrap();

@@ -1,11 +1,14 @@
 //! `pneuhyd export`: the FMU archive's layout and determinism, and bad input (one
 //! message naming the flag or file, exit status 2, no output file).
 
-use pneuhyd::cli::run_from;
+mod support {
+    pub mod cli;
+}
 use std::io::Read;
 use std::path::Path;
+use support::cli::{run_from, Failure};
 
-fn run(args: &[&str]) -> Result<i32, pneuhyd::error::Error> {
+fn run(args: &[&str]) -> Result<i32, Failure> {
     let mut v = vec!["pneuhyd"];
     v.extend_from_slice(args);
     run_from(v)

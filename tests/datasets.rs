@@ -5,6 +5,9 @@
 //! The commands are parsed out of the script and run in this process through the same
 //! command-line parser as the binary, so what is tested is exactly what is documented.
 
+#[path = "support/cli.rs"]
+mod cli;
+
 use pneuhyd::params::{Rig, PARAMS};
 use pneuhyd::trace::{read_trace, ReadOptions};
 use std::collections::BTreeSet;
@@ -87,7 +90,7 @@ fn every_trace_regenerates_byte_for_byte() {
                 }
             }))
             .collect();
-        match pneuhyd::cli::run_from(&argv) {
+        match cli::run_from(&argv) {
             Ok(0) => {}
             other => panic!("{line}: {other:?}"),
         }

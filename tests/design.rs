@@ -3,10 +3,9 @@
 //! fit's covariance checked by Monte Carlo, the design's wall time, infeasible requests,
 //! and the CLI (`run`) with its outputs and the lead table.
 
-#[allow(dead_code)]
-use pneuhyd::cli::design as cli_design;
+#[path = "support/cli.rs"]
+mod cli;
 
-use clap::Parser;
 use pneuhyd::design::metrics::{metrics, opening_history};
 use pneuhyd::design::problem::{Limits, Target, LOCK_SPEED};
 use pneuhyd::design::uncertainty::parse_spread;
@@ -447,18 +446,6 @@ fn binding_pressure_floor_is_met() {
 
 /// The CLI: `run` writes DESIGN.toml (an experiment `simulate` runs), DESIGN.json and the
 /// SVG; a bad request exits 2 and writes nothing.
-#[derive(Parser)]
-#[command(name = "pneuhyd")]
-struct Cli {
-    #[command(subcommand)]
-    cmd: Cmd,
-}
-
-#[derive(clap::Subcommand)]
-enum Cmd {
-    Design(cli_design::DesignArgs),
-}
-
 /// `pneuhyd design` from 0.02 m to `y_op` (tol 50 µm, t_c 30 ms, horizon 2 s) into
 /// `out`, with `extra` flags.
 fn design_argv<'a>(y_op: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
@@ -482,13 +469,6 @@ fn design_argv<'a>(y_op: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a st
     v
 }
 
-fn parse(args: &[&str]) -> cli_design::DesignArgs {
-    let Cmd::Design(a) = Cli::try_parse_from(args)
-        .unwrap_or_else(|e| panic!("{e}"))
-        .cmd;
-    a
-}
-
 #[test]
 fn cli_writes_runnable_outputs_and_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();
@@ -496,7 +476,7 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
     let rig = p("rig.toml");
     std::fs::write(&rig, "[rig]\nc_eta = 300\n").unwrap();
     let (toml, json, svg) = (p("DESIGN.toml"), p("DESIGN.json"), p("design.svg"));
-    let a = parse(&design_argv(
+    let a = design_argv(
         "0.13",
         &toml,
         &[
@@ -514,8 +494,8 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
             "--monte-carlo",
             "20",
         ],
-    ));
-    assert_eq!(cli_design::run(a).unwrap(), 0);
+    );
+    assert_eq!(cli::run_from(a).unwrap(), 0);
     let exp = Experiment::from_file(std::path::Path::new(&toml)).unwrap();
     let r = exp
         .simulate(&Rig::reference(), &SimOptions::default())
@@ -530,33 +510,37 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
 
     // Infeasible: exit 2, one message, no output file.
     let bad = p("BAD.toml");
-    let a = parse(&design_argv("0.7", &bad, &[]));
-    let e = cli_design::run(a).unwrap_err();
+    let a = design_argv("0.7", &bad, &[]);
+    let e = cli::run_from(a).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains("stroke"), "{e}");
     assert!(!std::path::Path::new(&bad).exists());
     // Bad flags name the flag.
-    let a = parse(&design_argv("0.13", &bad, &["--spread", "c_etta=0.1"]));
-    let e = cli_design::run(a).unwrap_err();
+    let a = design_argv("0.13", &bad, &["--spread", "c_etta=0.1"]);
+    let e = cli::run_from(a).unwrap_err();
     assert!(
         e.to_string().contains("--spread") && e.to_string().contains("c_eta"),
         "{e}"
     );
-    let a = parse(&design_argv(
-        "0.13",
-        &bad,
-        &["--robust", &p("missing.json")],
-    ));
-    assert!(cli_design::run(a)
+    let missing = p("missing.json");
+    let a = design_argv("0.13", &bad, &["--robust", &missing]);
+    assert!(cli::run_from(a)
         .unwrap_err()
         .to_string()
         .contains("cannot read fit file"));
     // Missing required flags are clap errors; the sub-subcommand lifts them.
-    assert!(Cli::try_parse_from(["pneuhyd", "design", "--y0", "0.02"]).is_err());
-    let help = Cli::try_parse_from(["pneuhyd", "design", "--help"])
-        .err()
-        .unwrap()
-        .to_string();
+    assert_eq!(
+        cli::run_from(["pneuhyd", "design", "--y0", "0.02"])
+            .unwrap_err()
+            .exit_code(),
+        2
+    );
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+        .args(["design", "--help"])
+        .output()
+        .unwrap();
+    assert!(help.status.success());
+    let help = String::from_utf8_lossy(&help.stdout);
     assert!(
         help.contains("lead-table") && help.contains("--spread") && help.contains("--p-min"),
         "{help}"
@@ -568,7 +552,7 @@ fn cli_writes_runnable_outputs_and_fails_cleanly() {
 fn lead_table_leads_stop_the_load_at_the_target() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("leads.csv").display().to_string();
-    let a = parse(&[
+    let a = [
         "pneuhyd",
         "design",
         "lead-table",
@@ -580,8 +564,8 @@ fn lead_table_leads_stop_the_load_at_the_target() {
         "0.05,0.3,1",
         "--targets",
         "0.13,0.4",
-    ]);
-    assert_eq!(cli_design::run(a).unwrap(), 0);
+    ];
+    assert_eq!(cli::run_from(a).unwrap(), 0);
     let text = std::fs::read_to_string(&out).unwrap();
     let rows: Vec<Vec<f64>> = text
         .lines()
@@ -605,7 +589,7 @@ fn lead_table_leads_stop_the_load_at_the_target() {
         "leads grow with the creep: {by_creep:?}"
     );
     // Bad input names the problem.
-    let a = parse(&[
+    let a = [
         "pneuhyd",
         "design",
         "lead-table",
@@ -615,9 +599,6 @@ fn lead_table_leads_stop_the_load_at_the_target() {
         &out,
         "--creeps",
         "1.5",
-    ]);
-    assert!(cli_design::run(a)
-        .unwrap_err()
-        .to_string()
-        .contains("(0, 1]"));
+    ];
+    assert!(cli::run_from(a).unwrap_err().to_string().contains("(0, 1]"));
 }

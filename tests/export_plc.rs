@@ -5,6 +5,9 @@
 //! (The ST export is printed from the same description; `blark` parses it in
 //! python/tests/test_plc.py.)
 
+#[path = "support/cli.rs"]
+mod cli;
+
 use pneuhyd::experiment::Experiment;
 use pneuhyd::law::LawState;
 use pneuhyd::model::Y;
@@ -39,7 +42,7 @@ fn build_harness(dir: &Path, exp_text: &str) -> std::path::PathBuf {
     let exp = dir.join("design.toml");
     std::fs::write(&exp, exp_text).unwrap();
     let header = dir.join("law.h");
-    let code = pneuhyd::cli::run_from([
+    let code = cli::run_from([
         "pneuhyd",
         "export",
         "c",

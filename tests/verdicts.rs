@@ -6,6 +6,9 @@
 //! Rig C of the datasets has entrained air and a spool lag that the base model lacks, so
 //! with the base structure every one of its traces is far above its noise (RMSE > 3σ).
 
+#[path = "support/cli.rs"]
+mod cli;
+
 use std::path::Path;
 
 const FREE: &str = "c_eta,v_h0,v_p0,e_oil,f_c";
@@ -19,7 +22,7 @@ fn run(args: &[&str]) -> i32 {
         .chain(args.iter().copied())
         .map(String::from)
         .collect();
-    pneuhyd::cli::run_from(&argv).unwrap_or_else(|e| panic!("{args:?}: {e}"))
+    cli::run_from(&argv).unwrap_or_else(|e| panic!("{args:?}: {e}"))
 }
 
 #[test]

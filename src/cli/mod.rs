@@ -207,17 +207,5 @@ fn dispatch(cli: Cli) -> CmdResult {
     }
 }
 
-/// Runs a command line (`args[0]` the program name) in this process, for tests that
-/// replay documented commands; a malformed command line is an [`InputError`].
-pub fn run_from<I, T>(args: I) -> CmdResult
-where
-    I: IntoIterator<Item = T>,
-    T: Into<std::ffi::OsString> + Clone,
-{
-    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
-    let cli = Cli::try_parse_from(&args).map_err(|e| InputError::new(one_line_clap(&e, &args)))?;
-    dispatch(cli)
-}
-
 /// Result of a command: its exit status.
 pub type CmdResult = Result<i32, Error>;

@@ -22,7 +22,7 @@ pub use dialect::Dialect;
 pub use formats::Format;
 pub use map::{ColumnMap, MapEntry};
 pub use read::{parse_trace, read_trace};
-pub(crate) use write::write_atomic;
+pub use write::write_atomic;
 pub use write::{format_trace, write_trace};
 
 use crate::error::InputError;
@@ -287,7 +287,7 @@ pub(crate) fn join_or(items: &[String]) -> String {
 
 /// A string fit to quote in a one-line message: control characters escaped, long
 /// text cut, so that garbage input cannot break the message format.
-pub(crate) fn show(s: &str) -> String {
+pub fn show(s: &str) -> String {
     const MAX: usize = 40;
     let mut out = String::new();
     for (i, ch) in s.chars().enumerate() {

@@ -49,7 +49,7 @@ pub fn write_trace(path: &Path, trace: &Trace) -> Result<(), InputError> {
 }
 
 /// Atomic write of `bytes` to `path` (temporary file + rename).
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InputError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InputError> {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
     let shown = path.display().to_string();
     let Some(name) = path.file_name() else {
