@@ -47,7 +47,8 @@ def test_fit_on_dataset_a_equals_the_cli_fit_json(root, cli, tmp_path, monkeypat
         assert list(p["ci95"]) == q["ci95"]
     assert res.correlation["names"] == FREE
     np.testing.assert_array_equal(res.correlation["matrix"], np.array(cli_json["correlation"]["matrix"]))
-    assert res.warnings == cli_json["warnings"]
+    # `warnings` are the texts; FIT.json stores each as an object (kind, parameter, text).
+    assert res.warnings == [w["text"] for w in cli_json["warnings"]]
     assert "c_eta" in res.report()
     # Traces given as Trace objects fit the same.
     objs = [pneuhyd.read_trace(t) for t in traces]
