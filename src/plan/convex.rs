@@ -24,10 +24,9 @@
 //!   cross-check of the cone program (the test `fedorov_wynn_agrees_with_the_cone_program`).
 
 use super::criterion::{target_covariance, Criterion};
+use crate::design::sqp::solve_conic;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::SupportedConeT;
 use nalgebra::{DMatrix, SymmetricEigen};
 
 /// Relative Frank–Wolfe gap at which the vertex-direction algorithm stops.
@@ -209,19 +208,7 @@ pub fn socp_weights(
     for qi in q.iter_mut().skip(nw).take(nt) {
         *qi = 1.0;
     }
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(300)
-        .build()
-        .map_err(|e| format!("clarabel settings: {e:?}"))?;
-    let mut solver = DefaultSolver::new(&pm, &q, &a, &b, &cones, settings)
-        .map_err(|e| format!("clarabel setup: {e}"))?;
-    solver.solve();
-    let sol = &solver.solution;
-    match sol.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-        other => return Err(format!("clarabel returned {other:?}")),
-    }
+    let sol = solve_conic(&pm, &q, &a, &b, &cones, 300)?;
     let mut w: Vec<f64> = sol.x[..n].iter().map(|v| v.max(0.0)).collect();
     let sum: f64 = w.iter().sum();
     if sum > 0.0 {
