@@ -124,9 +124,28 @@ pub(crate) fn assess(
             y0_col: nf + k,
         })
         .collect();
-    let cov_b = between::covariance(&jac, &nominal.r, nf, &rows);
-    let t_b = uncertainty::t_quantile_975(rows.len().saturating_sub(1));
     let wrong = coloured || (u.s2.is_finite() && u.s2 > MISFIT_VARIANCE);
+    let cov_b = between::covariance(&jac, &nominal.r, nf, &rows).map(|lin| {
+        // A wrong model's leave-one-out moves are large: refit them (see `between`). A
+        // parameter only one trace informs keeps its infinite linearised variance.
+        let refit = wrong
+            .then(|| between::refit_covariance(setup, &win.theta, settings, sims, progress))
+            .flatten();
+        match refit {
+            Some(mut c) => {
+                for i in 0..nf {
+                    if lin[(i, i)].is_infinite() {
+                        c[(i, i)] = f64::INFINITY;
+                    } else {
+                        c[(i, i)] = c[(i, i)].max(lin[(i, i)]);
+                    }
+                }
+                c
+            }
+            None => lin,
+        }
+    });
+    let t_b = uncertainty::t_quantile_975(rows.len().saturating_sub(1));
     // Check each linearised interval against the likelihood along the parameter (on the
     // search tolerance, whose residuals are consistent with each other).
     let ev_work = Evaluator::new(setup, sims, progress);

@@ -24,11 +24,26 @@
 //! and the valve-switch run) makes `H − H_t` singular: its between-trace variance is
 //! infinite — the other traces cannot check it.
 //!
+//! **Refitted, where the fit says its model is wrong.** The linearisation holds for a right
+//! model, whose leave-one-out moves are small. A wrong model's are not: on rig D fitted
+//! with the first-order spool, the one-step estimate put the between-trace ci95 of
+//! `e_oil` at [3.6e8, 8.2e8] around 5.4e8, while the refits without single traces go to
+//! 3.8e9, 2.5e10 and 2.6e10: the cost valley along air against oil stiffness is curved,
+//! and one Gauss–Newton step stays near its floor. So when [`super::assess`] flags the
+//! model as wrong, [`refit_covariance`] refits each leave-one-trace-out problem from the
+//! optimum (one LM run each, a few iterations from a warm start, the traces in parallel)
+//! and the jackknife uses those estimates. A right model never pays for it.
+//!
 //! Where it is used is decided in [`super::assess`]: only when the fit already says the
 //! model is wrong (coloured residuals or a residual variance above the noise), so the
 //! intervals of a right model keep their white-noise width.
 
+use super::problem::{Evaluator, Setup};
+use super::search::solve;
+use super::settings::FitSettings;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use std::sync::atomic::AtomicU64;
 
 /// Relative eigenvalue cutoff of the leave-one-out information `H − H_t` (scaled to a
 /// unit diagonal): below it a direction counts as not informed without trace `t`.
@@ -107,17 +122,64 @@ pub fn covariance(
         }
         deltas.push(DVector::from_fn(nf, |i, _| delta[i] / d[i]));
     }
-    let mean = deltas.iter().fold(DVector::zeros(nf), |a, x| a + x) / g as f64;
-    let mut cov = deltas.iter().fold(DMatrix::zeros(nf, nf), |a, x| {
-        let e = x - &mean;
-        a + &e * e.transpose()
-    }) * ((g - 1) as f64 / g as f64);
+    let mut cov = jackknife(&deltas);
     for (i, &u) in uninformed.iter().enumerate() {
         if u {
             cov[(i, i)] = f64::INFINITY;
         }
     }
     Some(cov)
+}
+
+/// The jackknife covariance `(g − 1)/g Σ (x_t − x̄)(x_t − x̄)ᵀ` of `g` leave-one-out
+/// estimates (or moves; only their spread counts).
+fn jackknife(xs: &[DVector<f64>]) -> DMatrix<f64> {
+    let g = xs.len();
+    let nf = xs[0].len();
+    let mean = xs.iter().fold(DVector::zeros(nf), |a, x| a + x) / g as f64;
+    xs.iter().fold(DMatrix::zeros(nf, nf), |a, x| {
+        let e = x - &mean;
+        a + &e * e.transpose()
+    }) * ((g - 1) as f64 / g as f64)
+}
+
+/// The between-trace covariance of the rig parameters from **refits**: each trace left
+/// out in turn, the rest refitted by the fit's own solver from the optimum `theta`
+/// (fitted coordinates; the left-out trace's `y0` dropped). `None` with fewer than three
+/// traces or when a refit fails (the caller keeps the linearised estimate). The refits
+/// run in parallel and are collected in trace order, so the result does not depend on
+/// the thread count.
+pub(crate) fn refit_covariance(
+    setup: &Setup,
+    theta: &DVector<f64>,
+    settings: &FitSettings,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Option<DMatrix<f64>> {
+    let g = setup.traces.len();
+    let nf = setup.free.len();
+    if g < 3 || nf == 0 {
+        return None;
+    }
+    let estimates: Vec<Option<DVector<f64>>> = (0..g)
+        .into_par_iter()
+        .map(|k| {
+            let sub = setup.without_trace(k);
+            let x0 = theta.clone().remove_row(nf + k);
+            let run = solve(
+                Evaluator::new(&sub, sims, progress),
+                &x0,
+                settings.method,
+                settings.max_iters,
+            )
+            .ok()?;
+            run.cost
+                .is_finite()
+                .then(|| run.theta.rows(0, nf).into_owned())
+        })
+        .collect();
+    let estimates: Option<Vec<DVector<f64>>> = estimates.into_iter().collect();
+    Some(jackknife(&estimates?))
 }
 
 #[cfg(test)]

@@ -433,6 +433,20 @@ impl Setup {
         ))
     }
 
+    /// The same problem without trace `k` (its rows and its `y0`), for leave-one-trace-out
+    /// refits.
+    pub fn without_trace(&self, k: usize) -> Setup {
+        let mut s = self.clone();
+        s.traces.remove(k);
+        let mut m = 0;
+        for td in &mut s.traces {
+            td.offset = m;
+            m += td.len;
+        }
+        s.m = m;
+        s
+    }
+
     /// Number of θ coordinates (free parameters + one `y0` per trace).
     pub fn n_theta(&self) -> usize {
         self.free.len() + self.traces.len()

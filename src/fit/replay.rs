@@ -63,17 +63,21 @@ impl ReplayInput {
             return Err(InputError::new(format!("{src}: the trace has no samples")));
         }
         let t_shift = trace.time[0];
-        let knots: Vec<(f64, f64)> = trace
+        let samples: Vec<(f64, f64)> = trace
             .time
             .iter()
             .zip(u)
             .filter_map(|(&t, u)| u.map(|u| (t - t_shift, u)))
             .collect();
-        if knots.is_empty() {
+        if samples.is_empty() {
             return Err(InputError::new(format!(
                 "{src}: column 'throttle_u' has no value: the trace cannot be replayed"
             )));
         }
+        let knots = match CommandReplay::of(trace)? {
+            CommandReplay::Auto => command_knots(&samples),
+            CommandReplay::Linear => samples,
+        };
         Ok(ReplayInput {
             knots: merge_collinear(&knots, 1e-12),
             times: trace.time.iter().map(|&t| t - t_shift).collect(),
@@ -90,6 +94,86 @@ impl ReplayInput {
             stop: None,
         }
     }
+}
+
+/// How a replay reads the logged throttle command between its samples, from the trace's
+/// `# throttle_replay` metadata (docs/formats.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandReplay {
+    /// Linear between samples, except isolated jumps (see [`command_knots`]): the default.
+    Auto,
+    /// Linear between every two samples (`# throttle_replay = linear`).
+    Linear,
+}
+
+impl CommandReplay {
+    /// The trace's choice; a value other than `auto` or `linear` is an error naming the
+    /// file and the key.
+    pub fn of(trace: &Trace) -> Result<CommandReplay, InputError> {
+        match trace.meta("throttle_replay").map(str::trim) {
+            None | Some("auto") => Ok(CommandReplay::Auto),
+            Some("linear") => Ok(CommandReplay::Linear),
+            Some(v) => Err(InputError::for_file(
+                &*trace.source,
+                format!(
+                    "metadata 'throttle_replay' = '{}': expected auto or linear",
+                    crate::trace::show(v)
+                ),
+            )
+            .with_key("throttle_replay")),
+        }
+    }
+}
+
+/// Smallest change of the command between two samples that can be a jump (of the full
+/// opening 1): far above a logger's quantisation (1e-5 in `synth`), far below any step
+/// a controller makes on purpose.
+const JUMP_MIN: f64 = 0.01;
+/// A change is isolated when its neighbours change by at most this fraction of it.
+const JUMP_ISOLATION: f64 = 0.02;
+
+/// The knots of the command a replay follows, from the logged samples `(t, u)`.
+///
+/// Why not simply linear: a controller's command is held between its own updates, so a
+/// step in it shows in a 1 kHz log as one sample-to-sample change with no change on
+/// either side. Replayed linearly, that step becomes a 1 ms ramp; a spool (and the oil
+/// column behind it) responds to the jump and the ramp differently at second order, and
+/// on rig D of the datasets that difference alone biased `e_oil` by 0.36 % on noise-free
+/// traces, many standard errors. So an *isolated* change (at least [`JUMP_MIN`], its two
+/// neighbouring changes at most [`JUMP_ISOLATION`] of it, over a gap of at most 1.5 median
+/// sample periods) is replayed as a jump at the midpoint between the two samples, the
+/// instant the log places it with the least error. Every other change stays linear:
+/// ramps span several samples, and a ramp shorter than one period that straddles a
+/// sample shows as two changes of comparable size, which are not isolated.
+pub fn command_knots(samples: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let n = samples.len();
+    if n < 2 {
+        return samples.to_vec();
+    }
+    let mut gaps: Vec<f64> = samples.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    gaps.sort_by(f64::total_cmp);
+    let period = gaps[gaps.len() / 2];
+    let change = |k: usize| samples[k + 1].1 - samples[k].1;
+    let mut knots = Vec::with_capacity(n + 4);
+    knots.push(samples[0]);
+    for k in 0..n - 1 {
+        let d = change(k);
+        let before = if k > 0 { change(k - 1).abs() } else { 0.0 };
+        let after = if k + 2 < n { change(k + 1).abs() } else { 0.0 };
+        let (t0, u0) = samples[k];
+        let (t1, u1) = samples[k + 1];
+        let isolated = d.abs() >= JUMP_MIN
+            && before <= JUMP_ISOLATION * d.abs()
+            && after <= JUMP_ISOLATION * d.abs()
+            && t1 - t0 <= 1.5 * period;
+        if isolated {
+            let tm = 0.5 * (t0 + t1);
+            knots.push((tm, u0));
+            knots.push((tm, u1));
+        }
+        knots.push((t1, u1));
+    }
+    knots
 }
 
 /// The throttle law a fit replays for `trace` (its `throttle_u` column as a `profile`
@@ -471,6 +555,89 @@ mod tests {
             }
             other => panic!("expected a non-physical start, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn an_isolated_change_becomes_a_jump_at_the_midpoint_and_ramps_stay_linear() {
+        let h = 1e-3;
+        let at = |k: usize| k as f64 * h;
+        // A step between samples 3 and 4.
+        let step: Vec<(f64, f64)> = (0..8)
+            .map(|k| (at(k), if k < 4 { 0.0 } else { 0.6 }))
+            .collect();
+        let knots = command_knots(&step);
+        let law = crate::law::Schedule::new(merge_collinear(&knots, 1e-12));
+        assert_eq!(law.eval(3.4999e-3).0, 0.0);
+        assert_eq!(law.eval(3.5e-3).0, 0.6);
+        assert_eq!(law.eval(at(4)).0, 0.6);
+        // A ramp over five samples, a ramp shorter than a period that straddles a sample
+        // (two comparable changes), a change below JUMP_MIN and a jump across a gap in the
+        // log all stay linear: every knot is a sample.
+        let ramp: Vec<(f64, f64)> = (0..10)
+            .map(|k| (at(k), (k as f64 - 2.0).clamp(0.0, 5.0) * 0.1))
+            .collect();
+        let short = vec![
+            (at(0), 0.0),
+            (at(1), 0.0),
+            (at(2), 0.4),
+            (at(3), 1.0),
+            (at(4), 1.0),
+        ];
+        let tiny = vec![(at(0), 0.0), (at(1), 0.0), (at(2), 0.005), (at(3), 0.005)];
+        let gap = vec![
+            (at(0), 0.0),
+            (at(1), 0.0),
+            (at(2), 0.0),
+            (at(9), 0.5),
+            (at(10), 0.5),
+        ];
+        for samples in [ramp, short, tiny, gap] {
+            assert_eq!(command_knots(&samples), samples);
+        }
+    }
+
+    #[test]
+    fn a_stepped_command_replays_the_spool_rig_that_logged_it() {
+        // A second-order spool under a command that jumps half a sample after a DAQ
+        // instant, as a controller's held output does: the replay's jump at the midpoint
+        // reproduces the plant to integration accuracy; a linear 1 ms ramp does not.
+        let mut rig = Rig::reference();
+        rig.spool_wn = 220.0;
+        rig.spool_zeta = 0.6;
+        let step = |t: f64, u: f64| crate::law::SeqStep {
+            trigger: crate::law::Trigger::AtTime(t),
+            u,
+            ramp: 0.0,
+        };
+        let law = Law::Sequence {
+            steps: vec![step(0.1005, 0.6), step(0.4005, 0.2)],
+            t_c: None,
+        };
+        let times = sample_times(0.7, 1000.0);
+        let start = Start::new(0.02, 1);
+        let opts = SimOptions {
+            rtol: 1e-9,
+            ..Default::default()
+        };
+        let truth = simulate(&rig, &law, start, &times, &opts).unwrap();
+        let mut tr = sim_trace("steps.csv", &rig, &law, start, &truth);
+        let worst_p = |tr: &Trace| {
+            let out = replay_with(&rig, tr, 0.02, &opts).unwrap();
+            out.samples
+                .x
+                .iter()
+                .zip(&truth.samples.x)
+                .map(|(a, b)| (a[crate::model::PH1] - b[crate::model::PH1]).abs())
+                .fold(0.0, f64::max)
+        };
+        let auto = worst_p(&tr);
+        tr.set_meta("throttle_replay", "linear");
+        let linear = worst_p(&tr);
+        assert!(auto < 1.0, "jump replay misses p_h1 by {auto} Pa");
+        assert!(linear > 100.0 * auto, "linear {linear} Pa, jumps {auto} Pa");
+        tr.set_meta("throttle_replay", "hold");
+        let err = ReplayInput::from_trace(&tr).unwrap_err();
+        assert_eq!(err.key(), Some("throttle_replay"));
     }
 
     #[test]
