@@ -112,6 +112,38 @@ mod tests {
     }
 
     #[test]
+    fn every_command_that_takes_a_rig_takes_it_with_the_same_flags_and_help() {
+        // `design` (and the other commands with a plant) share the rig flags with `fit`:
+        // the same names, the same help, so `--rig`/`--set` mean one thing everywhere.
+        let help = |cmd: &clap::Command, long: &str| {
+            cmd.get_arguments()
+                .find(|a| a.get_long() == Some(long))
+                .and_then(|a| a.get_help())
+                .map(|h| h.to_string())
+                .unwrap_or_else(|| panic!("{}: no --{long}", cmd.get_name()))
+        };
+        let fit = command("fit");
+        for name in ["design", "simulate", "synth", "plan", "calibrate"] {
+            let cmd = command(name);
+            for long in ["rig", "set"] {
+                assert_eq!(help(&cmd, long), help(&fit, long), "{name} --{long}");
+            }
+        }
+        // The directional valve takes the same values on design as in a trace's metadata.
+        let design = command("design");
+        let args = |v: &'static str| {
+            vec![
+                "pneuhyd", "design", "--y0", "0.02", "--y-op", "0.2", "--tol", "5e-5", "--t-c",
+                "0.03", "--horizon", "3", "--out", "d.toml", "--valve", v,
+            ]
+        };
+        for v in ["1", "-1"] {
+            assert!(crate::cli::Cli::command().try_get_matches_from(args(v)).is_ok(), "{v}");
+        }
+        assert!(design.get_arguments().any(|a| a.get_long() == Some("chambers")));
+    }
+
+    #[test]
     fn help_states_the_real_defaults_on_both() {
         let d = FitSettings::default();
         for cmd in ["fit", "calibrate"] {

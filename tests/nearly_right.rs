@@ -1,0 +1,69 @@
+//! Honest intervals under a remaining mismatch (issue 10, acceptance 3, one seed of it;
+//! `datasets/coverage_d.sh` runs 50). Rig D has a second-order spool; fitted with the
+//! first-order `spool` instead, the residuals are close to the noise but coloured and
+//! the fit is biased (`e_oil` near 5.4e8 for a true 9e8). The white-noise interval of
+//! `e_oil` then excludes the truth by dozens of its widths; the reported `ci95` must not:
+//! the fit flags its model as wrong and widens the intervals to the leave-one-trace-out
+//! refits' spread, and says so in a warning.
+
+use pneuhyd::fit::{self, FitSettings, WarningKind};
+use pneuhyd::params::Rig;
+use pneuhyd::trace::{read_trace, ReadOptions};
+use std::path::Path;
+
+#[test]
+fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/D");
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+        .collect();
+    paths.sort();
+    let traces: Vec<_> = paths
+        .iter()
+        .map(|p| read_trace(p, &ReadOptions::default()).unwrap())
+        .collect();
+    // The start of `datasets/coverage_d.sh`'s "nearly" structure.
+    let mut rig = Rig::reference();
+    rig.air_fraction = 2e-4;
+    rig.sensor_delay = 5e-4;
+    rig.spool_tau = 2e-3;
+    let free = "c_eta,v_h0,v_p0,e_oil,f_c,air_fraction,sensor_delay,spool_tau";
+    let settings = FitSettings {
+        free: free.split(',').map(String::from).collect(),
+        bounds: vec![
+            ("air_fraction".into(), 0.0, 0.05),
+            ("sensor_delay".into(), 0.0, 0.05),
+            ("spool_tau".into(), 0.0, 0.1),
+        ],
+        ..Default::default()
+    };
+    let out = fit::fit(&rig, &traces, &settings, None).unwrap();
+    // Rig D's truth (datasets/rigs/D.toml).
+    let truth = [
+        ("c_eta", 280.0),
+        ("v_h0", 3.8e-5),
+        ("v_p0", 2.3e-5),
+        ("e_oil", 9e8),
+    ];
+    for (name, t) in truth {
+        let p = &out.params[name];
+        assert!(
+            p.ci95[0] <= t && t <= p.ci95[1],
+            "{name}: truth {t} outside ci95 {:?} ({})",
+            p.ci95,
+            p.ci95_method
+        );
+    }
+    // The bias is real: the white-noise interval of e_oil misses the truth, so the
+    // widening above is what covers it, and the fit says why.
+    let e = &out.params["e_oil"];
+    assert!(e.ci95_white[1] < 9e8, "white ci95 {:?}", e.ci95_white);
+    assert_eq!(e.ci95_method, "between-trace");
+    assert!(out
+        .warnings
+        .iter()
+        .any(|w| w.kind == WarningKind::Interval && w.text.contains("traces disagree")));
+    assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Coloured));
+}
