@@ -136,9 +136,9 @@ fn rig_d_law_lands_on_drifted_rigs_and_check_measures_it() {
     assert!(errs[0].abs() > 50.0 && out.contains("NO"), "{out}");
 }
 
-/// The shipped base-model fit of rig C does not explain its traces: refused with exit 2,
-/// one line naming the flags and the ways out; forced with --accept-fit-warnings, the
-/// first line of stdout and of DESIGN.toml says so.
+/// The base-model fit of rig C does not explain its traces: refused with exit 2, one line
+/// naming the flags and the ways out; forced with --accept-fit-warnings, the first line
+/// says so (and on a fit whose intervals allow a law, so does DESIGN.toml).
 #[test]
 fn a_flagged_fit_is_refused_unless_forced() {
     let dir = tmp("gate");
@@ -194,6 +194,44 @@ fn a_flagged_fit_is_refused_unless_forced() {
         assert!(err.contains(want), "missing '{want}': {err}");
     }
     assert!(!out.exists(), "nothing written on refusal");
+    // Forced: the design says so first. Under the base model the traces disagree so much
+    // that the leave-one-trace-out refits leave e_oil and v_h0 over their whole bounds
+    // (honest: a wrong model cannot pin them), so no law holds the band on every rig the
+    // fit allows: one line, exit 2, and still nothing written.
+    args.push("--accept-fit-warnings");
+    let o = pneuhyd(&args);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        format!("{stdout}{err}").lines().next().unwrap().contains("FORCED"),
+        "{stdout}{err}"
+    );
+    assert_eq!(o.status.code(), Some(2), "{stdout}{err}");
+    assert!(err.contains("no throttle law found"), "{err}");
+    assert!(!out.exists(), "nothing written when no law is found");
+    // A mildly flagged fit (the README's rig A example, v_p0 held 10 % off: residual
+    // variance 1.28) is refused as well, and forced it gives a design whose DESIGN.toml
+    // and report start with FORCED.
+    let fit_a = dir.join("a_held.json");
+    let data = root().join("datasets/A");
+    let mut traces: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    traces.sort();
+    let mut fit_args = vec!["fit"];
+    fit_args.extend(traces.iter().map(String::as_str));
+    fit_args.extend(["--free", "c_eta,v_h0,e_oil", "--out", s(&fit_a)]);
+    let o = pneuhyd(&fit_args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("a.toml");
+    let mut args = vec!["design", "--robust", s(&fit_a), "--out", s(&out)];
+    args.extend(target);
+    let o = pneuhyd(&args);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.exists(), "nothing written on refusal");
     args.push("--accept-fit-warnings");
     let o = pneuhyd(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -208,11 +246,6 @@ fn a_flagged_fit_is_refused_unless_forced() {
         .next()
         .unwrap()
         .starts_with("# FORCED with --accept-fit-warnings"));
-    // f_c sits at its physical limit 0 and the fit hardly determines it: not a flag, a note.
-    assert!(
-        stdout.contains("the fit does not determine 'f_c'"),
-        "{stdout}"
-    );
 }
 
 /// `check` refuses bad input with one line and exit 2: a file that is not a design, a
