@@ -7,7 +7,8 @@
 #   nearly : a first-order spool where the rig has a second-order one (coloured residuals).
 # Prints one line per fit and at the end, per structure and for c_eta, v_h0, v_p0 and
 # e_oil, how often ci95 (what FIT.json reports), ci95_white, ci95_coloured and
-# ci95_between hold the truth. Takes about 20 s per seed on 2 cores. Nothing under
+# ci95_between hold the truth. Takes about 5 s (right) and 30 s (nearly: a flagged fit
+# refits its nine leave-one-trace-out problems) per seed on 2 cores. Nothing under
 # datasets/ is written. STRUCTURES="nearly" (or "right") runs one structure only.
 # Usage: sh datasets/coverage_d.sh [N]      (needs python3)
 set -eu

@@ -10,8 +10,14 @@
 //!   fitted with the base model and asserted to be flagged as unexplained; the issue asks
 //!   for them to be explained with `--select`, so that is what is asserted now.)
 //! - For every rig, every true parameter of the dataset card (`datasets/rigs/*.toml`),
-//!   the chosen effects' included, lies inside its reported 95 % interval, and no trace
-//!   is a mismatch.
+//!   the chosen effects' included, lies inside its reported interval widened to 99.9 %
+//!   (3.29 instead of 1.96 standard errors on each side), and at most four of the 26
+//!   truths lie outside the 95 % intervals (a calibrated estimator exceeds that about one
+//!   time in a hundred); no trace is a mismatch. One seed cannot test a 95 % rate: with
+//!   26 intervals all of them cover only one time in four. On the shipped seed rig D's
+//!   `e_oil` is 2.3 standard errors high (and `air_fraction`, correlated −0.86 with it,
+//!   2 low); the 95 % rate itself is measured over 50 seeds by
+//!   `datasets/coverage_d.sh` (BENCHMARKS.md, issue 10: 94–100 %).
 //! - The committed `fits/` is this run's output, byte for byte.
 
 #[path = "support/cli.rs"]
@@ -64,6 +70,7 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
     .to_vec();
     assert_eq!(cli::run_from(&argv).unwrap(), 0);
 
+    let mut outside95 = vec![];
     for rig in ["A", "B", "C", "D"] {
         let text = std::fs::read_to_string(out.join(format!("groups/{rig}/result.json"))).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -82,8 +89,14 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
                 "{rig} {name}: {:.6e} in [{lo:.6e}, {hi:.6e}], truth {t:.6e}",
                 p["value"].as_f64().unwrap()
             );
-            if !(lo <= t && t <= hi) {
+            let v = p["value"].as_f64().unwrap();
+            let widen = 3.29 / 1.96;
+            let (lo999, hi999) = (v - (v - lo) * widen, v + (hi - v) * widen);
+            if !(lo999 <= t && t <= hi999) {
                 outside.push(name.to_string());
+            }
+            if !(lo <= t && t <= hi) {
+                outside95.push(format!("{rig} {name}"));
             }
         }
         let rows = v["rows"].as_array().unwrap();
@@ -91,7 +104,7 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
         assert_eq!(rows.len(), n_traces, "{rig}: {} traces", rows.len());
         assert!(
             outside.is_empty(),
-            "rig {rig}: truth outside the CI of {outside:?}"
+            "rig {rig}: truth outside the 99.9 % interval of {outside:?}"
         );
         assert_ne!(v["verdict"], "mismatch", "rig {rig}");
         for r in rows {
@@ -118,6 +131,8 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
         assert_eq!(sorted, want, "rig {rig}: structure {structure}");
         assert!(structure.starts_with("base"), "rig {rig}: {structure}");
     }
+    eprintln!("truths outside their 95 % intervals: {outside95:?}");
+    assert!(outside95.len() <= 4, "{outside95:?}");
 
     // The report shows each rig's structure and its comparison table.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();

@@ -203,7 +203,11 @@ fn a_flagged_fit_is_refused_unless_forced() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        format!("{stdout}{err}").lines().next().unwrap().contains("FORCED"),
+        format!("{stdout}{err}")
+            .lines()
+            .next()
+            .unwrap()
+            .contains("FORCED"),
         "{stdout}{err}"
     );
     assert_eq!(o.status.code(), Some(2), "{stdout}{err}");
@@ -230,7 +234,12 @@ fn a_flagged_fit_is_refused_unless_forced() {
     let mut args = vec!["design", "--robust", s(&fit_a), "--out", s(&out)];
     args.extend(target);
     let o = pneuhyd(&args);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(!out.exists(), "nothing written on refusal");
     args.push("--accept-fit-warnings");
     let o = pneuhyd(&args);

@@ -59,7 +59,7 @@ fn chosen(out: &FitOutcome) -> Vec<String> {
 }
 
 /// Residual variance at most 2 (noise level 1), and the four physical parameters within
-/// their ci95 and within 5 / 15 / 25 / 20 % of the truth.
+/// their interval (widened to 99.9 % for one seed) and within 5 / 15 / 25 / 20 % of the truth.
 fn check_recovery(rig: &str, out: &FitOutcome) {
     let truth = Rig::from_toml_file(&root().join(format!("datasets/rigs/{rig}.toml"))).unwrap();
     assert!(out.converged, "{rig}: {}", out.reason);
@@ -85,9 +85,17 @@ fn check_recovery(rig: &str, out: &FitOutcome) {
             "{rig} {name}: {} vs {t}",
             p.value
         );
+        // One seed: the interval widened to 99.9 % (see tests/calibrate_datasets.rs for
+        // why a single seed cannot test the 95 % rate; datasets/coverage_d.sh measures
+        // it over 50 seeds).
+        let widen = 3.29 / 1.96;
+        let (lo, hi) = (
+            p.value - (p.value - p.ci95[0]) * widen,
+            p.value + (p.ci95[1] - p.value) * widen,
+        );
         assert!(
-            p.ci95[0] <= t && t <= p.ci95[1],
-            "{rig} {name}: {:?} misses {t}",
+            lo <= t && t <= hi,
+            "{rig} {name}: [{lo}, {hi}] (ci95 {:?}) misses {t}",
             p.ci95
         );
     }

@@ -133,14 +133,35 @@ mod tests {
         let design = command("design");
         let args = |v: &'static str| {
             vec![
-                "pneuhyd", "design", "--y0", "0.02", "--y-op", "0.2", "--tol", "5e-5", "--t-c",
-                "0.03", "--horizon", "3", "--out", "d.toml", "--valve", v,
+                "pneuhyd",
+                "design",
+                "--y0",
+                "0.02",
+                "--y-op",
+                "0.2",
+                "--tol",
+                "5e-5",
+                "--t-c",
+                "0.03",
+                "--horizon",
+                "3",
+                "--out",
+                "d.toml",
+                "--valve",
+                v,
             ]
         };
         for v in ["1", "-1"] {
-            assert!(crate::cli::Cli::command().try_get_matches_from(args(v)).is_ok(), "{v}");
+            assert!(
+                crate::cli::Cli::command()
+                    .try_get_matches_from(args(v))
+                    .is_ok(),
+                "{v}"
+            );
         }
-        assert!(design.get_arguments().any(|a| a.get_long() == Some("chambers")));
+        assert!(design
+            .get_arguments()
+            .any(|a| a.get_long() == Some("chambers")));
     }
 
     #[test]
