@@ -85,8 +85,9 @@ pub fn flags(fit: &FitOutcome) -> Vec<FitFlag> {
         out.push(FitFlag {
             flag: "on a bound",
             detail: format!(
-                "{name} = {v:.6e} sits at its {side} bound ({:.6e}): the data want it beyond, so its value and interval are not what the rig has (widen --bounds {name} and refit)",
-                if side == "lower" { lo } else { hi }
+                "{name} = {} sits at its {side} bound ({}): the data want it beyond, so its value and interval are not what the rig has (widen --bounds {name} and refit)",
+                crate::numfmt::sig(v, 4),
+                crate::numfmt::sig(if side == "lower" { lo } else { hi }, 4)
             ),
         });
     }

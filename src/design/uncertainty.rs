@@ -115,11 +115,13 @@ pub fn undetermined(
     match (sigma, ci) {
         (None, _) => Some("no standard error".into()),
         (Some(s), _) if log && s > 1.0 => Some(format!(
-            "its standard error {:.3e} is more than the value itself",
-            s * value
+            "its standard error {} is more than the value itself",
+            crate::numfmt::sig(s * value, 2)
         )),
         (_, Some((lo, hi))) if at(lo, bounds[0]) || at(hi, bounds[1]) => Some(format!(
-            "its 95 % interval [{lo:.6e}, {hi:.6e}] reaches a bound of the fit"
+            "its 95 % interval [{}, {}] reaches a bound of the fit",
+            crate::numfmt::interval(lo, hi, 4)[0],
+            crate::numfmt::interval(lo, hi, 4)[1]
         )),
         _ => None,
     }
@@ -290,7 +292,9 @@ impl FitCovariance {
                     ))
                 })?;
                 notes.push(format!(
-                    "the fit does not determine '{name}' ({why}): the design treats it as uncertain over [{lo:.6e}, {hi:.6e}] (the ends are scenarios)"
+                    "the fit does not determine '{name}' ({why}): the design treats it as uncertain over [{}, {}] (the ends are scenarios)",
+                    crate::numfmt::interval(lo, hi, 4)[0],
+                    crate::numfmt::interval(lo, hi, 4)[1]
                 ));
                 intervals.push(IntervalParam {
                     name: name.clone(),

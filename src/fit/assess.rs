@@ -221,12 +221,12 @@ pub(crate) fn assess(
                     WarningKind::Interval,
                     format!(
                 "the linearised 95% interval of {} is not reliable (the cost along {} is far \
-                 from quadratic); its interval [{:.6e}, {:.6e}] follows the likelihood along \
+                 from quadratic); its interval [{}, {}] follows the likelihood along \
                  the parameter instead{}",
                 p.name,
                 p.name,
-                ci[0],
-                ci[1],
+                crate::numfmt::interval(ci[0], ci[1], 4)[0],
+                crate::numfmt::interval(ci[0], ci[1], 4)[1],
                 if open.is_empty() {
                     String::new()
                 } else {
@@ -342,10 +342,10 @@ pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment)
                 Warning::new(
                     WarningKind::Bound,
                     format!(
-                        "{} = {:.6e} sits at its {side} bound: the best value may lie beyond \
+                        "{} = {} sits at its {side} bound: the best value may lie beyond \
                          it, and its interval is not reliable; {hint}",
                         p.name,
-                        p.from_theta(th),
+                        crate::numfmt::sig(p.from_theta(th), 4),
                     ),
                 )
                 .parameter(p.name.clone())

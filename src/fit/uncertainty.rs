@@ -17,6 +17,7 @@
 //! caller's business, and [`identifiability_warnings`] takes the natural values for that.
 
 use super::verdict::{Warning, WarningKind};
+use crate::numfmt::{interval, sig};
 use nalgebra::{DMatrix, DVector};
 
 /// Default relative singular-value cutoff of [`from_jacobian`]: singular values of the
@@ -373,10 +374,10 @@ pub fn identifiability_warnings(
                 Warning::new(
                     WarningKind::Undetermined,
                     format!(
-                "JᵀJ is singular (numerical rank {} of {p}, condition number {:.3e}): the data \
+                "JᵀJ is singular (numerical rank {} of {p}, condition number {}): the data \
                  cannot determine every parameter; fix some of them or add measurements that \
                  separate them",
-                u.rank, u.condition_number
+                u.rank, sig(u.condition_number, 2)
             ),
                 )
                 .value(u.condition_number),
@@ -397,9 +398,9 @@ pub fn identifiability_warnings(
             Warning::new(
                 WarningKind::IllConditioned,
                 format!(
-                    "the fit is ill-conditioned (condition number {:.3e} of the scaled Jacobian): \
+                    "the fit is ill-conditioned (condition number {} of the scaled Jacobian): \
              small changes in the data move the parameters a lot",
-                    u.condition_number
+                    sig(u.condition_number, 2)
                 ),
             )
             .value(u.condition_number),
@@ -434,9 +435,10 @@ pub fn identifiability_warnings(
                 Warning::new(
                     WarningKind::Undetermined,
                     format!(
-                "{name} = {v:.6e} has no finite 95% confidence interval: it is not determined \
-                 by the data"
-            ),
+                        "{name} = {} has no finite 95% confidence interval: it is not determined \
+                 by the data",
+                        sig(v, 4)
+                    ),
                 )
                 .parameter(name.clone())
                 .value(v),
@@ -446,9 +448,12 @@ pub fn identifiability_warnings(
                 Warning::new(
                     WarningKind::Undetermined,
                     format!(
-                "the 95% confidence interval of {name}, [{lo:.6e}, {hi:.6e}], is wider than \
-                 the value itself ({v:.6e}): the data hardly determine {name}"
-            ),
+                        "the 95% confidence interval of {name}, [{}, {}], is wider than \
+                 the value itself ({}): the data hardly determine {name}",
+                        interval(lo, hi, 3)[0],
+                        interval(lo, hi, 3)[1],
+                        sig(v, 3)
+                    ),
                 )
                 .parameter(name.clone())
                 .value(v),
