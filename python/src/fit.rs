@@ -82,7 +82,8 @@ impl PyFitResult {
     }
 
     /// Per-trace quality: list of dicts with `source`, the fitted `y0` (and
-    /// `y0_stderr`), `n_samples`, and `rmse` and `noise` (channel → SI value).
+    /// `y0_stderr`), `n_samples`, `rmse` and `noise` (channel → SI value), and
+    /// `sensor_offset` (pressure channel → its eliminated offset, measured − model, Pa).
     #[getter]
     fn traces<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
         self.outcome
@@ -96,6 +97,7 @@ impl PyFitResult {
                 d.set_item("n_samples", t.n_samples)?;
                 d.set_item("rmse", t.rmse.clone())?;
                 d.set_item("noise", t.noise.clone())?;
+                d.set_item("sensor_offset", t.sensor_offset.clone())?;
                 Ok(d)
             })
             .collect()

@@ -101,6 +101,13 @@ pub struct TraceFit {
     /// Standard error of `y0`, m.
     #[serde(deserialize_with = "nullable::f64")]
     pub y0_stderr: f64,
+    /// Pressure channel name → its sensor's estimated constant offset, Pa: measured −
+    /// model averaged over the channel's samples at the optimum, the constant the fit
+    /// eliminates from that channel's residuals. Only channels whose offset the fit
+    /// eliminates appear (empty with `--absolute-pressures`); FIT.json files written
+    /// before this field existed read as empty.
+    #[serde(deserialize_with = "nullable::map")]
+    pub sensor_offset: BTreeMap<String, f64>,
 }
 
 /// A profile-likelihood interval of one parameter.
@@ -303,6 +310,7 @@ impl Default for TraceFit {
             rmse: BTreeMap::new(),
             noise: BTreeMap::new(),
             y0_stderr: f64::NAN,
+            sensor_offset: BTreeMap::new(),
         }
     }
 }

@@ -27,6 +27,26 @@ pub(crate) struct ChannelStat {
     pub sum_sq: f64,
     /// Number of samples of the channel.
     pub n: usize,
+    /// The channel's estimated sensor offset, measured − model averaged over its samples
+    /// (SI), where the fit eliminates one ([`super::problem::has_sensor_offset`]); `None`
+    /// where the channel's residuals keep their mean.
+    pub offset: Option<f64>,
+}
+
+/// The least-squares constant offset of `ch`'s sensor at model states `x`: the mean of
+/// measured − model, the same constant [`super::problem::ChannelData::raw_residuals`]
+/// removes (with the opposite sign, since residuals there are model − measured).
+fn sensor_offset(ch: &super::problem::ChannelData, x: &[State]) -> Option<f64> {
+    if !ch.offset_free || ch.idx.is_empty() {
+        return None;
+    }
+    let sum: f64 = ch
+        .idx
+        .iter()
+        .zip(&ch.meas)
+        .map(|(&i, &m)| m - super::replay::channel_value(ch.channel, &x[i]).unwrap_or(f64::NAN))
+        .sum();
+    Some(sum / ch.idx.len() as f64)
 }
 
 /// Per-channel statistics of trace `td` against model states `x` at its samples.
@@ -42,6 +62,7 @@ pub(crate) fn channel_stats(td: &TraceData, x: &[State]) -> Vec<ChannelStat> {
                 sigma: ch.sigma,
                 sum_sq,
                 n: ch.idx.len(),
+                offset: sensor_offset(ch, x),
             }
         })
         .collect()
@@ -67,6 +88,10 @@ pub(crate) fn trace_fit(
             .map(|s| (s.channel.name().to_string(), s.sigma))
             .collect::<BTreeMap<_, _>>(),
         y0_stderr,
+        sensor_offset: stats
+            .iter()
+            .filter_map(|s| Some((s.channel.name().to_string(), s.offset?)))
+            .collect::<BTreeMap<_, _>>(),
     }
 }
 

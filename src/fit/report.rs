@@ -49,6 +49,22 @@ fn trace_rows(out: &mut String, rows: &[TraceFit]) {
             "y0",
             value_pm_unit(t.y0, t.y0_stderr, "m")
         );
+        // The eliminated sensor offsets (measured − model): a reading kPa off hints at a
+        // drifting or mis-zeroed transducer, which the RMSEs above cannot show.
+        if !t.sensor_offset.is_empty() {
+            let list: Vec<String> = t
+                .sensor_offset
+                .iter()
+                .map(|(c, v)| format!("{c} {}", channel_quantity(c, *v)))
+                .collect();
+            let _ = writeln!(
+                out,
+                "  {:<w$}  {:<8}  {}",
+                t.source,
+                "offsets",
+                list.join(", ")
+            );
+        }
     }
 }
 

@@ -1,0 +1,115 @@
+//! FIT.json records each pressure sensor's eliminated offset (issue 12, item 7): on
+//! exact-model traces with known constant offsets added per trace and channel, the
+//! recorded `sensor_offset` (measured − model at the optimum) equals the added offset
+//! within a few times its noise σ/√n; a fit told the sensors have no offset records none;
+//! a FIT.json written before the field existed still reads.
+
+mod common;
+
+use common::{free4, traces, truth};
+use pneuhyd::fit::{self, FitSettings};
+use pneuhyd::params::Rig;
+use pneuhyd::trace::Channel;
+
+const PRESSURES: [Channel; 4] = [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2];
+
+/// The offset added to channel `j` of trace `k`: −6 … +6 kPa, different per trace and
+/// channel, so a mix-up of traces or channels cannot pass.
+fn known_offset(k: usize, j: usize) -> f64 {
+    3000.0 * (((k * 4 + j) % 5) as f64 - 2.0) + 250.0 * j as f64
+}
+
+/// The traces of `common::traces` with `known_offset` added to every pressure sample.
+fn traces_with_offsets() -> Vec<pneuhyd::trace::Trace> {
+    let mut tr = traces(&truth(), 1);
+    for (k, t) in tr.iter_mut().enumerate() {
+        for (j, c) in PRESSURES.into_iter().enumerate() {
+            if let Some(Some(col)) = t.channel_slot_mut(c) {
+                col.iter_mut()
+                    .flatten()
+                    .for_each(|p| *p += known_offset(k, j));
+            }
+        }
+    }
+    tr
+}
+
+/// Fits `free` from `start` and checks every recorded offset against the added one:
+/// `|recorded − added| < 4σ/√n + extra` (σ the channel's noise level, n its samples).
+/// Returns the largest deviation in units of σ/√n.
+fn check(start: &Rig, free: &[String], extra: f64) -> f64 {
+    let tr = traces_with_offsets();
+    let s = FitSettings {
+        free: free.to_vec(),
+        ..Default::default()
+    };
+    let out = fit::fit(start, &tr, &s, None).unwrap();
+    assert!(out.converged, "{}", out.reason);
+    let (mut checked, mut worst) = (0, 0.0f64);
+    for (k, (t, f)) in tr.iter().zip(&out.traces).enumerate() {
+        for (j, c) in PRESSURES.into_iter().enumerate() {
+            let n = (0..t.len()).filter(|&i| t.value(c, i).is_some()).count();
+            if n == 0 {
+                assert!(!f.sensor_offset.contains_key(c.name()), "{}", f.source);
+                continue;
+            }
+            let est = f.sensor_offset[c.name()];
+            let added = known_offset(k, j);
+            let se = f.noise[c.name()] / (n as f64).sqrt();
+            assert!(
+                (est - added).abs() < 4.0 * se + extra,
+                "{} {c}: recorded offset {est:.1} Pa, added {added:.1} Pa (σ/√n {se:.1} Pa, \
+                 extra {extra} Pa)",
+                f.source
+            );
+            worst = worst.max((est - added).abs() / se);
+            checked += 1;
+        }
+    }
+    assert!(checked >= 8, "only {checked} channels carried an offset");
+    // The field is in FIT.json and survives a round trip; the text report lists it.
+    let json = fit::to_json_string(&out).unwrap();
+    assert!(json.contains("\"sensor_offset\""));
+    let back = fit::json::parse_fit_json(&json).unwrap();
+    assert_eq!(back.traces[0].sensor_offset, out.traces[0].sensor_offset);
+    assert!(fit::report::text(&out, None).contains("offsets"));
+    worst
+}
+
+/// At the true rig (only `c_eta` refitted, from its true value) the model's pressures are
+/// the noise-free ones, so the recorded offset is the added one plus the mean of the
+/// channel's noise: within 4σ/√n (about 180 Pa here), with nothing extra allowed.
+#[test]
+fn recorded_offsets_equal_the_added_ones_within_their_noise() {
+    let worst = check(&truth(), &["c_eta".to_string()], 0.0);
+    eprintln!("largest deviation {worst:.2} σ/√n");
+}
+
+/// Fitted from the reference rig with the four parameters free, the estimated parameters'
+/// own error shifts the model's mean pressures a little (the offsets and the dead volumes
+/// share the pressure level): seen up to 0.26 σ (520 Pa) on the hydraulic side, so 0.3 σ
+/// (600 Pa) is allowed on top of 4σ/√n — still far below the 3 kPa steps between the
+/// added offsets, so a sign error or a mix-up of traces or channels fails.
+#[test]
+fn recorded_offsets_follow_the_added_ones_after_a_full_fit() {
+    check(&Rig::reference(), &free4(), 0.3 * common::SIGMA_P);
+}
+
+#[test]
+fn no_offset_is_recorded_when_none_is_eliminated_and_old_files_still_read() {
+    let truth = truth();
+    let tr = traces(&truth, 2);
+    let s = FitSettings {
+        free: vec!["c_eta".into()],
+        sensor_offsets: false,
+        ..Default::default()
+    };
+    let out = fit::fit(&Rig::reference(), &tr[..1], &s, None).unwrap();
+    assert!(out.traces.iter().all(|t| t.sensor_offset.is_empty()));
+    // A per-trace entry as FIT.json had it before `sensor_offset`.
+    let old = r#"{"params": {}, "traces": [{"source": "a.csv", "y0": 0.02, "n_samples": 10,
+        "rmse": {"position": 1e-5}, "noise": {"position": 1e-5}, "y0_stderr": 1e-7}]}"#;
+    let f = fit::json::parse_fit_json(old).unwrap();
+    assert_eq!(f.traces[0].source, "a.csv");
+    assert!(f.traces[0].sensor_offset.is_empty());
+}
