@@ -14,6 +14,8 @@
 //! .unwrap();
 //! ```
 
+pub mod legend;
+
 use crate::error::InputError;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -104,8 +106,9 @@ fn err(e: impl std::fmt::Display) -> InputError {
     InputError::new(format!("plot: {e}"))
 }
 
-/// Draws `series` into `area` with a caption, axis labels, a mesh and a legend. The
-/// axis ranges cover all finite data (padded by 5%).
+/// Draws `series` into `area` with a caption, axis labels, a mesh and a legend where it
+/// covers no data ([`legend::place`]). The axis ranges cover all finite data (padded by
+/// 5%).
 pub fn line_chart(
     area: &Area<'_>,
     caption: &str,
@@ -142,13 +145,45 @@ pub fn line_chart(
     };
     let (x0, x1) = pad(x0, x1);
     let (y0, y1) = pad(y0, y1);
-    let mut chart = ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", 15))
-        .margin(6)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
+    let frame = legend::Frame {
+        caption,
+        caption_size: 15,
+        y_label_area: 60,
+        x: (x0, x1),
+        y: (y0, y1),
+    };
+    let entries: Vec<legend::Entry> = series
+        .iter()
+        .filter(|s| !s.label.is_empty())
+        .map(|s| legend::Entry {
+            label: s.label.to_string(),
+            color: match s.style {
+                Style::Measured => mix_white(color(s.color), 0.35),
+                _ => color(s.color),
+            },
+            width: if s.style == Style::Measured { 3 } else { 2 },
+        })
+        .collect();
+    let placed = if entries.is_empty() {
+        None
+    } else {
+        let lines: Vec<Vec<(f64, f64)>> = series
+            .iter()
+            .flat_map(|s| {
+                let pts =
+                    s.x.iter()
+                        .zip(s.y)
+                        .filter(|(x, y)| x.is_finite() && y.is_finite())
+                        .map(|(&x, &y)| (x, y));
+                match s.style {
+                    Style::Points => pts.map(|p| vec![p]).collect::<Vec<_>>(),
+                    _ => vec![pts.collect()],
+                }
+            })
+            .collect();
+        Some(legend::place(&frame, area.dim_in_pixel(), &entries, &lines).map_err(err)?)
+    };
+    let mut chart = frame.build(area, placed.map_or(0, |p| p.0)).map_err(err)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
@@ -165,7 +200,7 @@ pub fn line_chart(
                 .zip(s.y)
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .map(|(&x, &y)| (x, y));
-        let anno = match s.style {
+        match s.style {
             Style::Line => chart
                 .draw_series(LineSeries::new(pts, c.stroke_width(1)))
                 .map_err(err)?,
@@ -176,19 +211,18 @@ pub fn line_chart(
                 .draw_series(LineSeries::new(pts, c.mix(0.35).stroke_width(3)))
                 .map_err(err)?,
         };
-        anno.label(s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], c));
     }
-    if series.iter().any(|s| !s.label.is_empty()) {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(RGBColor(200, 200, 200))
-            .label_font(("sans-serif", 11))
-            .draw()
-            .map_err(err)?;
+    if let Some((_, r)) = placed {
+        legend::draw(area, r, &entries).map_err(err)?;
     }
     Ok(())
+}
+
+/// `c` at opacity `a` over white, as an opaque colour (the legend swatch of a
+/// translucent series).
+fn mix_white(c: RGBColor, a: f64) -> RGBColor {
+    let f = |v: u8| (255.0 - a * (255.0 - v as f64)).round() as u8;
+    RGBColor(f(c.0), f(c.1), f(c.2))
 }
 
 /// An SVG of `rows × cols` panels, each `panel` pixels, filled by `draw(index, area)`

@@ -22,6 +22,10 @@ use std::fmt::Write as _;
 /// Most trace figures shown open per group; the rest are behind a "more" fold.
 const OPEN_FIGURES: usize = 3;
 
+/// The page's only style. Printed, every fold opens: `details::details-content` is the
+/// slot a closed `<details>` hides its content in (Chromium 131 and later), and a
+/// separate `@media print` block keeps the other print rules alive in a browser that
+/// rejects that selector. No script: the report stays free of anything to run.
 const CSS: &str = "body{font-family:sans-serif;margin:24px auto;max-width:1100px;color:#222;\
 line-height:1.35}h1{font-size:24px}h2{font-size:19px;border-bottom:2px solid #ccd;\
 padding-bottom:3px;margin-top:34px}h3{font-size:15px;margin:18px 0 6px}\
@@ -33,7 +37,9 @@ th{background:#eef}td.n{text-align:right;font-variant-numeric:tabular-nums}\
 .box.problems{border-color:#e0b0b0;background:#fff7f7}ul{margin:4px 0}li{margin:2px 0}\
 pre{background:#f4f4f4;padding:8px;font-size:12px;overflow-x:auto}\
 code{font-size:12px}.small{font-size:12px;color:#555}details{margin:8px 0}\
-summary{cursor:pointer;color:#225}figure{margin:8px 0}figcaption{font-size:13px;color:#333}";
+summary{cursor:pointer;color:#225}figure{margin:8px 0}figcaption{font-size:13px;color:#333}\
+@media print{body{max-width:none;margin:0}figure,tr{break-inside:avoid}}\
+@media print{details::details-content{content-visibility:visible;display:block}}";
 
 /// A verdict as a coloured word: green `ok`, amber `fitted-with-warnings`, red otherwise.
 fn verdict_html(v: Verdict) -> String {

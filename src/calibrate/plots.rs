@@ -8,6 +8,7 @@
 use super::checks::median;
 use super::fmt::sig;
 use super::store::{ChannelCurve, TraceCurves};
+use crate::plot::legend;
 use crate::trace::Channel;
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -119,12 +120,39 @@ where
         ))?;
         return Ok(());
     };
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, ("sans-serif", 14))
-        .margin(6)
-        .x_label_area_size(30)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x.0..x.1, y0..y1)?;
+    let frame = legend::Frame {
+        caption: &p.title,
+        caption_size: 14,
+        y_label_area: 64,
+        x,
+        y: (y0, y1),
+    };
+    let entries: Vec<legend::Entry> = p
+        .series
+        .iter()
+        .filter(|s| !s.0.is_empty())
+        .map(|s| legend::Entry {
+            label: s.0.clone(),
+            color: SIMULATED[s.1 % 5],
+            width: 2,
+        })
+        .collect();
+    let placed = if entries.is_empty() {
+        None
+    } else {
+        let lines: Vec<Vec<(f64, f64)>> = p
+            .series
+            .iter()
+            .flat_map(|s| s.2.iter().chain(s.3.iter()).cloned())
+            .collect();
+        Some(legend::place(
+            &frame,
+            area.dim_in_pixel(),
+            &entries,
+            &lines,
+        )?)
+    };
+    let mut chart = frame.build(area, placed.map_or(0, |p| p.0))?;
     chart
         .configure_mesh()
         .x_desc("time [s]")
@@ -133,28 +161,17 @@ where
         .max_light_lines(0)
         .bold_line_style(RGBColor(232, 232, 232))
         .draw()?;
-    for (label, ci, meas, sim) in &p.series {
+    for (_, ci, meas, sim) in &p.series {
         let (mc, sc) = (MEASURED[ci % 5], SIMULATED[ci % 5]);
         for run in meas {
             chart.draw_series(LineSeries::new(run.clone(), mc.stroke_width(3)))?;
         }
-        for (i, run) in sim.iter().enumerate() {
-            let s = chart.draw_series(LineSeries::new(run.clone(), sc.stroke_width(1)))?;
-            if i == 0 && !label.is_empty() {
-                s.label(label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], sc.stroke_width(2))
-                });
-            }
+        for run in sim {
+            chart.draw_series(LineSeries::new(run.clone(), sc.stroke_width(1)))?;
         }
     }
-    if p.series.iter().any(|s| !s.0.is_empty()) {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::MiddleRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(200, 200, 200))
-            .label_font(("sans-serif", 11))
-            .draw()?;
+    if let Some((_, r)) = placed {
+        legend::draw(area, r, &entries)?;
     }
     Ok(())
 }
