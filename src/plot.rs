@@ -181,7 +181,7 @@ pub fn line_chart(
                 }
             })
             .collect();
-        Some(legend::place(&frame, area.dim_in_pixel(), &entries, &lines).map_err(err)?)
+        Some(legend::place(&frame, area.dim_in_pixel(), &entries, &lines, 0).map_err(err)?)
     };
     let mut chart = frame.build(area, placed.map_or(0, |p| p.0)).map_err(err)?;
     chart

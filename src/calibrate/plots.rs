@@ -99,20 +99,69 @@ struct Panel<'a> {
     series: Vec<(String, usize, Runs, Runs)>,
 }
 
-fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    p: &Panel,
-    x: (f64, f64),
-) -> Res<()>
-where
-    DB::ErrorType: 'static,
-{
+/// A panel's chart frame, legend rows and data polylines (`None`: the panel has no data).
+struct Layout<'a> {
+    frame: legend::Frame<'a>,
+    entries: Vec<legend::Entry>,
+    lines: Vec<Vec<(f64, f64)>>,
+}
+
+fn layout<'a>(p: &'a Panel, x: (f64, f64)) -> Option<Layout<'a>> {
     let all = p
         .series
         .iter()
         .flat_map(|s| s.2.iter().chain(s.3.iter()))
         .flat_map(|r| r.iter().map(|pt| pt.1));
-    let Some((y0, y1)) = range(all) else {
+    let (y0, y1) = range(all)?;
+    Some(Layout {
+        frame: legend::Frame {
+            caption: &p.title,
+            caption_size: 14,
+            y_label_area: 64,
+            x,
+            y: (y0, y1),
+        },
+        entries: p
+            .series
+            .iter()
+            .filter(|s| !s.0.is_empty())
+            .map(|s| legend::Entry {
+                label: s.0.clone(),
+                color: SIMULATED[s.1 % 5],
+                width: 2,
+            })
+            .collect(),
+        lines: p
+            .series
+            .iter()
+            .flat_map(|s| s.2.iter().chain(s.3.iter()).cloned())
+            .collect(),
+    })
+}
+
+/// The legend placement of a panel of `dim` px with at least `min_room` px right of its
+/// plot (`None`: no legend).
+fn placement(l: &Layout, dim: (u32, u32), min_room: u32) -> Res<Option<(u32, legend::Rect)>> {
+    if l.entries.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(legend::place(
+        &l.frame, dim, &l.entries, &l.lines, min_room,
+    )?))
+}
+
+/// Draws panel `p` on `area` with `room` px kept free right of the plot (the room the
+/// figure's widest outside legend needs, so that the stacked time axes line up).
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    p: &Panel,
+    x: (f64, f64),
+    room: u32,
+) -> Res<()>
+where
+    DB::ErrorType: 'static,
+{
+    let Some(l) = layout(p, x) else {
         area.draw(&Text::new(
             format!("{}: no data", p.title),
             (60, 20),
@@ -120,39 +169,8 @@ where
         ))?;
         return Ok(());
     };
-    let frame = legend::Frame {
-        caption: &p.title,
-        caption_size: 14,
-        y_label_area: 64,
-        x,
-        y: (y0, y1),
-    };
-    let entries: Vec<legend::Entry> = p
-        .series
-        .iter()
-        .filter(|s| !s.0.is_empty())
-        .map(|s| legend::Entry {
-            label: s.0.clone(),
-            color: SIMULATED[s.1 % 5],
-            width: 2,
-        })
-        .collect();
-    let placed = if entries.is_empty() {
-        None
-    } else {
-        let lines: Vec<Vec<(f64, f64)>> = p
-            .series
-            .iter()
-            .flat_map(|s| s.2.iter().chain(s.3.iter()).cloned())
-            .collect();
-        Some(legend::place(
-            &frame,
-            area.dim_in_pixel(),
-            &entries,
-            &lines,
-        )?)
-    };
-    let mut chart = frame.build(area, placed.map_or(0, |p| p.0))?;
+    let placed = placement(&l, area.dim_in_pixel(), room)?;
+    let mut chart = l.frame.build(area, placed.map_or(room, |p| p.0))?;
     chart
         .configure_mesh()
         .x_desc("time [s]")
@@ -171,7 +189,7 @@ where
         }
     }
     if let Some((_, r)) = placed {
-        legend::draw(area, r, &entries)?;
+        legend::draw(area, r, &l.entries)?;
     }
     Ok(())
 }
@@ -284,8 +302,15 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
     let root = SVGBackend::with_string(buf, (860, h)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((panels.len(), 1));
+    // The room the widest outside legend needs, kept on every panel: one time axis.
+    let mut room = 0;
     for (a, p) in areas.iter().zip(&panels) {
-        draw_panel(a, p, x)?;
+        if let Some(l) = layout(p, x) {
+            room = room.max(placement(&l, a.dim_in_pixel(), 0)?.map_or(0, |p| p.0));
+        }
+    }
+    for (a, p) in areas.iter().zip(&panels) {
+        draw_panel(a, p, x, room)?;
     }
     root.present()?;
     Ok(())

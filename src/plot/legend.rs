@@ -165,21 +165,24 @@ impl Frame<'_> {
     }
 }
 
-/// Where the legend of `entries` goes on a panel of `dim` px whose chart `frame` builds,
-/// given the data `lines` (polylines in data coordinates; a one-point line is a dot):
-/// the room to reserve right of the plotting area (0 when the box fits inside) and the
-/// box, relative to the panel.
+/// Where the legend of `entries` goes on a panel of `dim` px whose chart `frame` builds
+/// with at least `min_room` px reserved on the right (panels stacked on one time axis
+/// share the widest one's room, so their axes line up), given the data `lines`
+/// (polylines in data coordinates; a one-point line is a dot): the room to reserve right
+/// of the plotting area (`min_room` when the box fits inside) and the box, relative to
+/// the panel.
 pub fn place(
     frame: &Frame<'_>,
     dim: (u32, u32),
     entries: &[Entry],
     lines: &[Vec<(f64, f64)>],
+    min_room: u32,
 ) -> Result<(u32, Rect), Box<dyn std::error::Error>> {
     let (w, h) = size(entries);
     let mut scratch = String::new();
     let root = SVGBackend::with_string(&mut scratch, dim).into_drawing_area();
     let (plot, px) = {
-        let chart = frame.build(&root, 0).map_err(|e| e.to_string())?;
+        let chart = frame.build(&root, min_room).map_err(|e| e.to_string())?;
         let (xr, yr) = chart.plotting_area().get_pixel_range();
         let px: Vec<Vec<(f64, f64)>> = lines
             .iter()
@@ -223,11 +226,11 @@ pub fn place(
             y1: y + h,
         };
         if x >= plot.x0 && y >= plot.y0 && !r.grown(CLEAR).meets_any(&px) {
-            return Ok((0, r));
+            return Ok((min_room, r));
         }
     }
     // No free spot: beside the plotting area, which shrinks to make room.
-    let room = (w + 2 * INSET) as u32;
+    let room = ((w + 2 * INSET) as u32).max(min_room);
     let chart = frame.build(&root, room).map_err(|e| e.to_string())?;
     let (xr, yr) = chart.plotting_area().get_pixel_range();
     let x0 = xr.end + INSET;
@@ -313,15 +316,19 @@ mod tests {
         }];
         // A line along the bottom leaves the top right corner free.
         let low = vec![vec![(0.0, -0.9), (1.0, -0.9)]];
-        let (room, r) = place(&frame, (500, 300), &entries, &low).unwrap();
+        let (room, r) = place(&frame, (500, 300), &entries, &low, 0).unwrap();
         assert_eq!(room, 0);
         assert!(r.x0 > 250 && r.y0 < 100, "{r:?}");
         // A dense zigzag over the whole range leaves no spot: outside, right.
         let zig: Vec<(f64, f64)> = (0..=200)
             .map(|i| (i as f64 / 200.0, if i % 2 == 0 { -1.0 } else { 1.0 }))
             .collect();
-        let (room, r) = place(&frame, (500, 300), &entries, &[zig]).unwrap();
+        let (room, r) = place(&frame, (500, 300), &entries, &[zig.clone()], 0).unwrap();
         assert!(room > 0);
         assert!(r.x1 <= 500, "{r:?}");
+        // A wider room asked for is kept, and the box still lies beside the plot.
+        let (wide, r2) = place(&frame, (500, 300), &entries, &[zig], room + 40).unwrap();
+        assert_eq!(wide, room + 40);
+        assert!(r2.x0 < r.x0 && r2.x1 <= 500, "{r2:?} vs {r:?}");
     }
 }
