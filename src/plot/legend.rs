@@ -323,7 +323,7 @@ mod tests {
         let zig: Vec<(f64, f64)> = (0..=200)
             .map(|i| (i as f64 / 200.0, if i % 2 == 0 { -1.0 } else { 1.0 }))
             .collect();
-        let (room, r) = place(&frame, (500, 300), &entries, &[zig.clone()], 0).unwrap();
+        let (room, r) = place(&frame, (500, 300), &entries, std::slice::from_ref(&zig), 0).unwrap();
         assert!(room > 0);
         assert!(r.x1 <= 500, "{r:?}");
         // A wider room asked for is kept, and the box still lies beside the plot.
