@@ -8,6 +8,7 @@
 use super::checks::median;
 use super::fmt::sig;
 use super::store::{ChannelCurve, TraceCurves};
+use crate::plot::legend;
 use crate::trace::Channel;
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -98,20 +99,69 @@ struct Panel<'a> {
     series: Vec<(String, usize, Runs, Runs)>,
 }
 
-fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    p: &Panel,
-    x: (f64, f64),
-) -> Res<()>
-where
-    DB::ErrorType: 'static,
-{
+/// A panel's chart frame, legend rows and data polylines (`None`: the panel has no data).
+struct Layout<'a> {
+    frame: legend::Frame<'a>,
+    entries: Vec<legend::Entry>,
+    lines: Vec<Vec<(f64, f64)>>,
+}
+
+fn layout<'a>(p: &'a Panel, x: (f64, f64)) -> Option<Layout<'a>> {
     let all = p
         .series
         .iter()
         .flat_map(|s| s.2.iter().chain(s.3.iter()))
         .flat_map(|r| r.iter().map(|pt| pt.1));
-    let Some((y0, y1)) = range(all) else {
+    let (y0, y1) = range(all)?;
+    Some(Layout {
+        frame: legend::Frame {
+            caption: &p.title,
+            caption_size: 14,
+            y_label_area: 64,
+            x,
+            y: (y0, y1),
+        },
+        entries: p
+            .series
+            .iter()
+            .filter(|s| !s.0.is_empty())
+            .map(|s| legend::Entry {
+                label: s.0.clone(),
+                color: SIMULATED[s.1 % 5],
+                width: 2,
+            })
+            .collect(),
+        lines: p
+            .series
+            .iter()
+            .flat_map(|s| s.2.iter().chain(s.3.iter()).cloned())
+            .collect(),
+    })
+}
+
+/// The legend placement of a panel of `dim` px with at least `min_room` px right of its
+/// plot (`None`: no legend).
+fn placement(l: &Layout, dim: (u32, u32), min_room: u32) -> Res<Option<(u32, legend::Rect)>> {
+    if l.entries.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(legend::place(
+        &l.frame, dim, &l.entries, &l.lines, min_room,
+    )?))
+}
+
+/// Draws panel `p` on `area` with `room` px kept free right of the plot (the room the
+/// figure's widest outside legend needs, so that the stacked time axes line up).
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    p: &Panel,
+    x: (f64, f64),
+    room: u32,
+) -> Res<()>
+where
+    DB::ErrorType: 'static,
+{
+    let Some(l) = layout(p, x) else {
         area.draw(&Text::new(
             format!("{}: no data", p.title),
             (60, 20),
@@ -119,12 +169,8 @@ where
         ))?;
         return Ok(());
     };
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, ("sans-serif", 14))
-        .margin(6)
-        .x_label_area_size(30)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x.0..x.1, y0..y1)?;
+    let placed = placement(&l, area.dim_in_pixel(), room)?;
+    let mut chart = l.frame.build(area, placed.map_or(room, |p| p.0))?;
     chart
         .configure_mesh()
         .x_desc("time [s]")
@@ -133,28 +179,17 @@ where
         .max_light_lines(0)
         .bold_line_style(RGBColor(232, 232, 232))
         .draw()?;
-    for (label, ci, meas, sim) in &p.series {
+    for (_, ci, meas, sim) in &p.series {
         let (mc, sc) = (MEASURED[ci % 5], SIMULATED[ci % 5]);
         for run in meas {
             chart.draw_series(LineSeries::new(run.clone(), mc.stroke_width(3)))?;
         }
-        for (i, run) in sim.iter().enumerate() {
-            let s = chart.draw_series(LineSeries::new(run.clone(), sc.stroke_width(1)))?;
-            if i == 0 && !label.is_empty() {
-                s.label(label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], sc.stroke_width(2))
-                });
-            }
+        for run in sim {
+            chart.draw_series(LineSeries::new(run.clone(), sc.stroke_width(1)))?;
         }
     }
-    if p.series.iter().any(|s| !s.0.is_empty()) {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::MiddleRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(200, 200, 200))
-            .label_font(("sans-serif", 11))
-            .draw()?;
+    if let Some((_, r)) = placed {
+        legend::draw(area, r, &l.entries)?;
     }
     Ok(())
 }
@@ -267,8 +302,15 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
     let root = SVGBackend::with_string(buf, (860, h)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((panels.len(), 1));
+    // The room the widest outside legend needs, kept on every panel: one time axis.
+    let mut room = 0;
     for (a, p) in areas.iter().zip(&panels) {
-        draw_panel(a, p, x)?;
+        if let Some(l) = layout(p, x) {
+            room = room.max(placement(&l, a.dim_in_pixel(), 0)?.map_or(0, |p| p.0));
+        }
+    }
+    for (a, p) in areas.iter().zip(&panels) {
+        draw_panel(a, p, x, room)?;
     }
     root.present()?;
     Ok(())
