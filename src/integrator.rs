@@ -151,6 +151,38 @@ impl<const N: usize> Step<N> {
         self.x0 * th1 + (self.x1 + (self.kd1 + self.kd2 * th) * th1) * th
     }
 
+    /// Time derivative of the dense output [`Step::at`] at `t` (one-sided at the ends),
+    /// for the sensitivity of a sample to the instant it is taken at.
+    #[inline]
+    pub fn rate(&self, t: f64) -> SVector<f64, N> {
+        if self.h <= 0.0 {
+            return SVector::zeros();
+        }
+        let th = ((t - self.t0) / self.h).clamp(0.0, 1.0);
+        (self.x1 - self.x0 + self.kd1 * (1.0 - 2.0 * th) + self.kd2 * (th * (2.0 - 3.0 * th)))
+            / self.h
+    }
+
+    /// The dense-output polynomial of a sensitivity column over this step: `at` with the
+    /// derivatives `(s0, s1, dkd1, dkd2)` of `(x0, x1, kd1, kd2)` in place of them.
+    #[inline]
+    pub fn dense_of(
+        &self,
+        t: f64,
+        s0: &SVector<f64, N>,
+        s1: &SVector<f64, N>,
+        dkd1: &SVector<f64, N>,
+        dkd2: &SVector<f64, N>,
+    ) -> SVector<f64, N> {
+        let th = if self.h > 0.0 {
+            ((t - self.t0) / self.h).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let th1 = 1.0 - th;
+        s0 * th1 + (s1 + (dkd1 + dkd2 * th) * th1) * th
+    }
+
     /// End time of the step.
     pub fn t1(&self) -> f64 {
         self.t0 + self.h
@@ -159,6 +191,7 @@ impl<const N: usize> Step<N> {
 
 /// Takes one Rodas4 step of length `h` from `(t, x)`. Returns `None` when the iteration
 /// matrix is singular or a stage is not finite.
+#[inline]
 pub fn rodas4_step<S: System<N>, const N: usize>(
     sys: &S,
     t: f64,
@@ -166,6 +199,61 @@ pub fn rodas4_step<S: System<N>, const N: usize>(
     h: f64,
     stats: &mut Stats,
 ) -> Option<Step<N>> {
+    rodas4_stages(sys, t, x, h, stats).map(|(s, _)| s)
+}
+
+/// Rodas4's stage coefficients `alpha_i` (stage times `t + alpha_i h`).
+pub const STAGE_TIMES: [f64; 6] = [0.0, CC2, CC3, CC4, 1.0, 1.0];
+/// Rodas4's `gamma_i` (the `∂f/∂t` weight `d_i h` of stage `i`).
+pub const STAGE_DT: [f64; 6] = [D1, D2, D3, D4, 0.0, 0.0];
+/// Rodas4's `a_ij`: stage state `U_i = x + sum_j a_ij k_j` (row 5 is `U_5 + k_5`, the
+/// method's stiffly accurate last stage, written out as coefficients).
+pub const STAGE_A: [[f64; 5]; 6] = [
+    [0.0; 5],
+    [A21, 0.0, 0.0, 0.0, 0.0],
+    [A31, A32, 0.0, 0.0, 0.0],
+    [A41, A42, A43, 0.0, 0.0],
+    [A51, A52, A53, A54, 0.0],
+    [A51, A52, A53, A54, 1.0],
+];
+/// Rodas4's `c_ij / h` coupling of stage `i` to the earlier increments `k_j`.
+pub const STAGE_C: [[f64; 5]; 6] = [
+    [0.0; 5],
+    [C21, 0.0, 0.0, 0.0, 0.0],
+    [C31, C32, 0.0, 0.0, 0.0],
+    [C41, C42, C43, 0.0, 0.0],
+    [C51, C52, C53, C54, 0.0],
+    [C61, C62, C63, C64, C65],
+];
+/// Dense-output weights of `kd1` and `kd2` ([`Step::at`]).
+pub const DENSE_H: [[f64; 5]; 2] = [[H21, H22, H23, H24, H25], [H31, H32, H33, H34, H35]];
+
+/// The inside of one accepted Rodas4 step, for the sensitivity equations
+/// (`crate::sensitivity`), which differentiate the step itself: the factorised iteration
+/// matrix `W = I / (gamma h) - J`, the Jacobian, the stage states `U_i` and the stage
+/// increments `k_i`.
+#[derive(Debug, Clone, Copy)]
+pub struct Stages<const N: usize> {
+    /// `∂f/∂x` at the step's start.
+    pub jac: SMatrix<f64, N, N>,
+    /// LU factors of `W`.
+    pub lu: Lu<N>,
+    /// Stage states `U_1 = x, ..., U_6`.
+    pub u: [SVector<f64, N>; 6],
+    /// Stage increments `k_1, ..., k_6` (`x_1 = U_6 + k_6`).
+    pub k: [SVector<f64, N>; 6],
+}
+
+/// [`rodas4_step`] that also returns its [`Stages`] (the same arithmetic, so the same
+/// bits: `rodas4_step` is this function with the stages dropped).
+#[inline]
+pub fn rodas4_stages<S: System<N>, const N: usize>(
+    sys: &S,
+    t: f64,
+    x: &SVector<f64, N>,
+    h: f64,
+    stats: &mut Stats,
+) -> Option<(Step<N>, Stages<N>)> {
     let (j, ft) = sys.jacobian(t, x);
     stats.jac += 1;
     let mut w = -j;
@@ -178,39 +266,48 @@ pub fn rodas4_step<S: System<N>, const N: usize>(
     let solve = |b: SVector<f64, N>| Some(lu.solve(b));
     let f1 = sys.rhs(t, x);
     let k1 = solve(f1 + ft * (D1 * h))?;
-    let u = x + k1 * A21;
-    let k2 = solve(sys.rhs(t + CC2 * h, &u) + ft * (D2 * h) + k1 * (C21 * ih))?;
-    let u = x + k1 * A31 + k2 * A32;
-    let k3 = solve(sys.rhs(t + CC3 * h, &u) + ft * (D3 * h) + (k1 * C31 + k2 * C32) * ih)?;
-    let u = x + k1 * A41 + k2 * A42 + k3 * A43;
+    let u2 = x + k1 * A21;
+    let k2 = solve(sys.rhs(t + CC2 * h, &u2) + ft * (D2 * h) + k1 * (C21 * ih))?;
+    let u3 = x + k1 * A31 + k2 * A32;
+    let k3 = solve(sys.rhs(t + CC3 * h, &u3) + ft * (D3 * h) + (k1 * C31 + k2 * C32) * ih)?;
+    let u4 = x + k1 * A41 + k2 * A42 + k3 * A43;
     let k4 =
-        solve(sys.rhs(t + CC4 * h, &u) + ft * (D4 * h) + (k1 * C41 + k2 * C42 + k3 * C43) * ih)?;
-    let u = x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54;
-    let k5 = solve(sys.rhs(t + h, &u) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih)?;
-    let u = u + k5;
+        solve(sys.rhs(t + CC4 * h, &u4) + ft * (D4 * h) + (k1 * C41 + k2 * C42 + k3 * C43) * ih)?;
+    let u5 = x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54;
+    let k5 = solve(sys.rhs(t + h, &u5) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih)?;
+    let u6 = u5 + k5;
     let k6 =
-        solve(sys.rhs(t + h, &u) + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih)?;
+        solve(sys.rhs(t + h, &u6) + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih)?;
     stats.rhs += 6;
-    let x1 = u + k6;
+    let x1 = u6 + k6;
     if !x1.iter().all(|v| v.is_finite()) {
         return None;
     }
-    Some(Step {
-        t0: t,
-        h,
-        x0: *x,
-        x1,
-        err: k6,
-        kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
-        kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
-    })
+    Some((
+        Step {
+            t0: t,
+            h,
+            x0: *x,
+            x1,
+            err: k6,
+            kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
+            kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
+        },
+        Stages {
+            jac: j,
+            lu,
+            u: [*x, u2, u3, u4, u5, u6],
+            k: [k1, k2, k3, k4, k5, k6],
+        },
+    ))
 }
 
 /// Dense LU factorisation with partial pivoting of a small stack matrix.
 ///
 /// Written out because nalgebra's LU needs type-level dimension bounds that a const
 /// generic `N` cannot name; for N = 6 this loop is also as fast as it gets.
-struct Lu<const N: usize> {
+#[derive(Debug, Clone, Copy)]
+pub struct Lu<const N: usize> {
     a: SMatrix<f64, N, N>,
     perm: [usize; N],
 }
@@ -252,8 +349,9 @@ impl<const N: usize> Lu<N> {
         Some(Lu { a, perm })
     }
 
+    /// `W^-1 b`.
     #[inline]
-    fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N> {
+    pub fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N> {
         let mut x = SVector::<f64, N>::zeros();
         for i in 0..N {
             let mut s = b[self.perm[i]];

@@ -88,6 +88,7 @@ pub mod plot;
 pub mod random;
 pub mod record;
 pub mod scenarios;
+pub mod sensitivity;
 pub mod simulate;
 pub mod spool;
 pub mod synth;

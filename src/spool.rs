@@ -120,6 +120,26 @@ impl SpoolPiece {
         }
     }
 
+    /// The same command piece for another spool starting from another state (the
+    /// perturbed spool of a sensitivity column, `crate::sensitivity`).
+    pub fn with_spool(&self, spool: Spool, start: SpoolState) -> SpoolPiece {
+        SpoolPiece {
+            spool,
+            start,
+            ..*self
+        }
+    }
+
+    /// The spool's state at the piece's start.
+    pub fn start(&self) -> SpoolState {
+        self.start
+    }
+
+    /// The spool model.
+    pub fn spool(&self) -> Spool {
+        self.spool
+    }
+
     /// The command at `t` (clamped to [0, 1], as logged).
     #[inline]
     pub fn command(&self, t: f64) -> f64 {

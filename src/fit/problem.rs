@@ -752,6 +752,87 @@ impl<'a> Evaluator<'a> {
     }
 }
 
+impl Evaluator<'_> {
+    /// Jacobian of the residuals with respect to the active coordinates at full θ from the
+    /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
+    /// states those of the nominal run), or `None` where they do not cover the problem
+    /// (a parameter without an analytic `∂f/∂p`, a law with position triggers, a re-taken
+    /// step that differs): the caller then takes finite differences.
+    pub fn jacobian_sensitivity(
+        &self,
+        th: &DVector<f64>,
+    ) -> Result<Option<DMatrix<f64>>, EvalError> {
+        use crate::sensitivity::{self, Column, SensError};
+        let s = self.setup;
+        let nom = self.nominal(th)?;
+        let nf = s.free.len();
+        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
+        let runs: Vec<Result<Option<(Vec<usize>, Vec<Vec<State>>)>, EvalError>> = s
+            .traces
+            .par_iter()
+            .enumerate()
+            .map(|(k, td)| {
+                // The active columns that touch trace k, with their θ index.
+                let mut cols = vec![];
+                let mut which = vec![];
+                for (j, &i) in self.active.iter().enumerate() {
+                    if i < nf {
+                        cols.push(Column::Param(s.free[i].name.clone()));
+                    } else if i - nf == k {
+                        cols.push(Column::Y0);
+                    } else {
+                        continue;
+                    }
+                    which.push(j);
+                }
+                let input = &td.input;
+                let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
+                    .with_chambers(input.chambers);
+                match sensitivity::run(&rig, &input.law(), start, &input.times, &s.opts, &cols) {
+                    Ok(run) if run.x == nom.states[k] => Ok(Some((which, run.s))),
+                    Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
+                    Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
+                }
+            })
+            .collect();
+        self.count(s.traces.len() as u64);
+        let mut jac = DMatrix::zeros(s.m, self.active.len());
+        for (td, run) in s.traces.iter().zip(runs) {
+            let Some((which, sens)) = run? else {
+                return Ok(None);
+            };
+            for (c, &j) in which.iter().enumerate() {
+                let i = self.active[j];
+                let dv = if i < nf {
+                    s.free[i].dvalue_dtheta(th[i])
+                } else {
+                    Y0_UNIT
+                };
+                let mut o = td.offset;
+                for ch in &td.channels {
+                    let si = ch
+                        .channel
+                        .state_index()
+                        .expect("a fitted channel is a state");
+                    let start = o;
+                    for &idx in &ch.idx {
+                        jac[(o, j)] = sens[idx][c][si] * dv / ch.sigma;
+                        o += 1;
+                    }
+                    if ch.offset_free && o > start {
+                        let n = (o - start) as f64;
+                        let mean = (start..o).map(|r| jac[(r, j)]).sum::<f64>() / n;
+                        for r in start..o {
+                            jac[(r, j)] -= mean;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Some(jac))
+    }
+}
+
 impl Operator for Evaluator<'_> {
     type Param = DVector<f64>;
     type Output = DVector<f64>;

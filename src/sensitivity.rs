@@ -1,0 +1,552 @@
+//! Forward sensitivities `S = ∂x/∂p` of a replay, integrated with the state by the same
+//! Rodas4 steps (issue #17): the fit's Jacobian without a perturbed run per column.
+//!
+//! **Scheme: internal differentiation of the discrete step.** Each accepted step
+//! `x_1 = Φ_h(t_0, x_0; p)` is differentiated exactly: with `W = I/(γh) − J(t_0, x_0)` and
+//! the stages `W k_i = f(t_i, U_i) + d_i h f_t + Σ c_ij k_j / h`, the derivative along a
+//! column is
+//!
+//! ```text
+//! W dk_i = J(U_i) dU_i + f_p(t_i, U_i) + d_i h df_t + Σ c_ij dk_j / h + dJ k_i,
+//! dU_i = S_0 + Σ a_ij dk_j,        S_1 = dU_6 + dk_6,
+//! ```
+//!
+//! where `dJ`, `df_t` are the derivatives of the step's Jacobian and time derivative
+//! along `(S_0, e_p)` (a central difference of the analytic Jacobian, step `1e-5` of the
+//! parameter's scale: its error is ~1e-10 relative, and only it needs a second
+//! derivative). `J(U_i)` is the analytic state Jacobian at each stage and `f_p` the
+//! analytic [`Model::rhs_param_derivative`]; every column's six stage solves reuse the
+//! step's LU. Why this and not the staggered direct method (`S' = J S + f_p` through the
+//! same stages): the fit's residuals are the *discrete* solution, whose derivative differs
+//! from the exact sensitivity by up to ~1e4·rtol relative on the lightly damped oil column
+//! (see `fit::assess::FINAL_RTOL`), a few 1e-6 at rtol 1e-10 and 1e-3 at the search's
+//! 1e-7. The staggered method approximates the exact sensitivity, so it disagrees with
+//! the discrete one by that much; the internal derivative *is* the derivative of what the
+//! fit minimises (what finite differences of frozen replays approximate, without their
+//! truncation and rounding error), at any tolerance.
+//!
+//! The sample's dense output is differentiated the same way (the `kd` terms from the
+//! `dk_i`), and flushed components ([`crate::integrator::System::flush`]) have zero
+//! sensitivity.
+//!
+//! **Parameters outside the right-hand side.**
+//! - The spool (`spool_tau`, `spool_wn`, `spool_zeta`) enters through the opening
+//!   `u(t; p)`: `f_p = f_u ∂u/∂p` with `∂u/∂p` of the closed form of [`crate::spool`],
+//!   by a central difference of that closed form (no integration involved: the spool's
+//!   perturbed state is carried from piece to piece exactly as the simulator carries the
+//!   nominal one, seated where it seats); 0 where the opening is held at 0 or 1.
+//! - The sensor delay `d` only shifts the sampling instant, `x(t − d)`: its column is
+//!   `−x'(t − d)`, the time derivative of the dense output (0 before the start).
+//!
+//! **Jumps.** At the start, `S = ∂x_0/∂p` of the static balance
+//! ([`Model::initial_state_with`], a central difference of that closed form). At an end stop
+//! `g(x) = 0` the event time moves by `dτ = −(g_x S⁻ + g_p)/(g_x f⁻)` and the reset
+//! `x⁺ = R(x⁻)` (position on the stop, velocity 0) gives
+//! `S⁺ = R_x (S⁻ + f⁻ dτ) + R_p − f⁺ dτ`; a release from a stop changes only the mode
+//! (`f` is continuous there, the formula gives no jump). Segment boundaries at fixed
+//! instants (kinks and jumps of the replayed command) carry `S` across unchanged, and so
+//! do spool contacts, whose instant moves with the spool's parameters but where the
+//! opening is continuous. A law with position triggers (not a replay) is not covered:
+//! [`SensError::Unsupported`], and the caller uses finite differences.
+
+use crate::error::SimError;
+use crate::integrator::{
+    rodas4_stages, Advance, EventSet, Integrator, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
+    STAGE_DT, STAGE_TIMES,
+};
+use crate::law::Law;
+use crate::model::{Model, Motion, State, V, Y};
+use crate::params::Rig;
+use crate::simulate::Stepper;
+use crate::simulate::{drive, hit_end_stop, tolerances, Ev, Events, Segment, SimOptions, Start};
+use crate::spool::{Spool, SpoolPiece, SpoolState};
+
+/// What a sensitivity column differentiates by (natural units).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Column {
+    /// A rig parameter by name.
+    Param(String),
+    /// The initial position `y0`, m.
+    Y0,
+}
+
+/// Why sensitivities could not be computed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SensError {
+    /// The run itself failed.
+    Sim(SimError),
+    /// Something the scheme does not cover (the caller falls back to finite differences).
+    Unsupported(String),
+}
+
+impl From<SimError> for SensError {
+    fn from(e: SimError) -> Self {
+        SensError::Sim(e)
+    }
+}
+
+/// A run with its sensitivities at the samples.
+#[derive(Debug, Clone)]
+pub struct SensRun {
+    /// States at the sample times (exactly those of the adaptive run).
+    pub x: Vec<State>,
+    /// `s[k][j]`: `∂x(t_k)/∂(column j)` at sample `k`.
+    pub s: Vec<Vec<State>>,
+    /// Integrator work of the nominal run (the re-taken steps are not counted).
+    pub stats: Stats,
+}
+
+/// Relative step of the central differences of closed forms and of the Jacobian.
+const EPS: f64 = 1e-5;
+
+/// A column prepared: its kind, perturbation and the perturbed models.
+struct Col {
+    kind: Kind,
+    /// Perturbation in natural units.
+    eps: f64,
+    /// Model at `p ± eps` (the nominal one for `y0` and the delay).
+    plus: Model,
+    minus: Model,
+    /// The spool at `p ± eps`, if it differs from the nominal one.
+    spools: Option<(Spool, Spool)>,
+    /// The perturbed spool pieces of the current segment.
+    pieces: Option<(SpoolPiece, SpoolPiece)>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Kind {
+    Param(String),
+    Y0,
+    Delay,
+}
+
+/// The adaptive replay of [`crate::fit::replay::ReplayInput::run_adaptive`] with the
+/// sensitivities of `columns` carried along: the same integrator on the same segments,
+/// so the states are bit for bit those of the nominal run.
+pub fn run(
+    rig: &Rig,
+    law: &Law,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+    columns: &[Column],
+) -> Result<SensRun, SensError> {
+    let model = Model::new(*rig, start.valve);
+    let mut cols = vec![];
+    let spool = Spool::of(rig);
+    for c in columns {
+        let kind = match c {
+            Column::Param(n) if n == "sensor_delay" => Kind::Delay,
+            Column::Param(n) => Kind::Param(n.clone()),
+            Column::Y0 => Kind::Y0,
+        };
+        let (eps, plus, minus, spools) = match &kind {
+            Kind::Param(name) => {
+                let info =
+                    Rig::info(name).map_err(|e| SensError::Unsupported(format!("{name}: {e}")))?;
+                let v = rig.get(name).expect("known name");
+                let eps = EPS * v.abs().max(info.scale);
+                let at = |dv: f64| {
+                    let mut r = *rig;
+                    *r.get_mut(name).expect("known name") = v + dv;
+                    r
+                };
+                let (rp, rm) = (at(eps), at(-eps));
+                let (sp, sm) = (Spool::of(&rp), Spool::of(&rm));
+                let spools = (sp != spool || sm != spool).then_some((sp, sm));
+                if matches!(name.as_str(), "chi" | "z_lam") {
+                    return Err(SensError::Unsupported(format!(
+                        "{name} has no analytic ∂f/∂p"
+                    )));
+                }
+                (
+                    eps,
+                    Model::new(rp, start.valve),
+                    Model::new(rm, start.valve),
+                    spools,
+                )
+            }
+            Kind::Y0 => (EPS * rig.stroke.max(1e-3), model, model, None),
+            Kind::Delay => (0.0, model, model, None),
+        };
+        cols.push(Col {
+            kind,
+            eps,
+            plus,
+            minus,
+            spools,
+            pieces: None,
+        });
+    }
+    // The start: ∂x0/∂p of the static balance.
+    let s0: Vec<State> = cols
+        .iter()
+        .map(|c| match c.kind {
+            Kind::Param(_) => {
+                (c.plus.initial_state_with(start.y0, start.chambers)
+                    - c.minus.initial_state_with(start.y0, start.chambers))
+                    / (2.0 * c.eps)
+            }
+            Kind::Y0 => {
+                (model.initial_state_with(start.y0 + c.eps, start.chambers)
+                    - model.initial_state_with(start.y0 - c.eps, start.chambers))
+                    / (2.0 * c.eps)
+            }
+            Kind::Delay => State::zeros(),
+        })
+        .collect();
+    let delay = rig.sensor_delay;
+    let mut st = SensStepper {
+        integ: Integrator::new(tolerances(rig, opts), 1e-4),
+        model: &model,
+        cols,
+        s: s0,
+        times,
+        delay,
+        next_plant: 0,
+        out: Vec::with_capacity(times.len()),
+        started: false,
+    };
+    // Samples at t <= 0 hold the start, as in `drive`.
+    while st.next_plant < times.len() && st.plant_time(st.next_plant) <= 0.0 {
+        st.out.push(st.s.clone());
+        st.next_plant += 1;
+    }
+    let mut x = Vec::with_capacity(times.len());
+    drive(&model, law, start, times, &mut st, &mut |_, _, s| {
+        x.push(*s)
+    })?;
+    // Times beyond the last step: the final state.
+    while st.out.len() < times.len() {
+        let mut last = st.s.clone();
+        for (j, c) in st.cols.iter().enumerate() {
+            if c.kind == Kind::Delay {
+                last[j] = State::zeros();
+            }
+        }
+        st.out.push(last);
+    }
+    Ok(SensRun {
+        x,
+        s: st.out,
+        stats: st.integ.stats,
+    })
+}
+
+struct SensStepper<'a> {
+    integ: Integrator<6>,
+    model: &'a Model,
+    cols: Vec<Col>,
+    /// Current sensitivities, one per column.
+    s: Vec<State>,
+    times: &'a [f64],
+    delay: f64,
+    next_plant: usize,
+    out: Vec<Vec<State>>,
+    started: bool,
+}
+
+impl SensStepper<'_> {
+    fn plant_time(&self, k: usize) -> f64 {
+        (self.times[k] - self.delay).max(0.0)
+    }
+}
+
+/// Value of event `ev` for a model (the stroke and the static force depend on the rig).
+fn event_g(ev: &Ev, model: &Model, x: &State) -> f64 {
+    match *ev {
+        Ev::Level { level, dir } => dir * (x[Y] - level),
+        Ev::Top(_) => x[Y] - model.rig.stroke,
+        Ev::Bottom => -x[Y],
+        Ev::Release(dir) => dir * model.static_force(x),
+    }
+}
+
+impl Stepper for SensStepper<'_> {
+    type Error = SensError;
+    fn piece(
+        &mut self,
+        seg: &Segment<'_>,
+        events: &Events<'_>,
+        t: &mut f64,
+        x: &mut State,
+        t_seg: f64,
+        emit: &mut dyn FnMut(&Step<6>),
+    ) -> Result<Advance, SensError> {
+        if events.list.iter().any(|e| matches!(e, Ev::Level { .. })) {
+            return Err(SensError::Unsupported(
+                "position triggers (a law with a stop) are not differentiated".into(),
+            ));
+        }
+        // The perturbed spools start this piece where the perturbed spools of the last one
+        // stand now, or seated where the nominal one is seated.
+        let nominal_start = seg.opening.start();
+        for c in &mut self.cols {
+            if let Some((sp, sm)) = c.spools {
+                let (a, b) = if nominal_start == SpoolState::SEATED || !self.started {
+                    (nominal_start, nominal_start)
+                } else {
+                    let (pp, pm) = c.pieces.expect("pieces of the last segment");
+                    (pp.state(*t), pm.state(*t))
+                };
+                c.pieces = Some((seg.opening.with_spool(sp, a), seg.opening.with_spool(sm, b)));
+            }
+        }
+        self.started = true;
+        // Where the nominal opening stands over this segment (contacts are segment
+        // boundaries): following the spool, or held at 0 or 1.
+        let mid = seg.opening.state(0.5 * (*t + t_seg)).u;
+        let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
+            None
+        } else {
+            Some(mid.clamp(0.0, 1.0))
+        };
+        let model: &Model = self.model;
+        let SensStepper {
+            integ,
+            cols,
+            s,
+            times,
+            delay,
+            next_plant,
+            out,
+            ..
+        } = self;
+        let mut failed: Option<SensError> = None;
+        let r = integ.advance(seg, t, x, t_seg, events, &mut |step| {
+            emit(step);
+            if failed.is_some() {
+                return;
+            }
+            let plant = |k: usize| (times[k] - *delay).max(0.0);
+            match propagate(seg, cols, s, step, held) {
+                Ok(dense) => {
+                    let t1 = step.t1();
+                    while *next_plant < times.len() && plant(*next_plant) <= t1 {
+                        let k = *next_plant;
+                        let ts = plant(k);
+                        let row: Vec<State> = cols
+                            .iter()
+                            .enumerate()
+                            .map(|(j, c)| {
+                                if c.kind == Kind::Delay {
+                                    if times[k] - *delay > 0.0 {
+                                        -step.rate(ts.min(t1))
+                                    } else {
+                                        State::zeros()
+                                    }
+                                } else if ts >= t1 {
+                                    dense[j].1
+                                } else {
+                                    let (s0, s1, d1, d2) = &dense[j];
+                                    step.dense_of(ts, s0, s1, d1, d2)
+                                }
+                            })
+                            .collect();
+                        out.push(row);
+                        *next_plant += 1;
+                    }
+                    // Flushed components are constants.
+                    let mut xf = step.x1;
+                    seg.flush(&mut xf);
+                    for (j, sj) in s.iter_mut().enumerate() {
+                        *sj = dense[j].1;
+                        for i in 0..6 {
+                            if xf[i] == 0.0 && step.x1[i] != 0.0 {
+                                sj[i] = 0.0;
+                            }
+                        }
+                    }
+                }
+                Err(e) => failed = Some(e),
+            }
+        })?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        if let Advance::Event(k) = r {
+            jump(seg, model, events, k, *t, x, cols, s)?;
+        }
+        Ok(r)
+    }
+}
+
+/// `(S_0, S_1, dkd1, dkd2)` of one column over a step.
+type ColumnStep = (State, State, State, State);
+
+/// The opening `(u, du/dt)` of a perturbed spool piece over a segment in which the
+/// nominal opening follows the spool (`held = None`) or is held at a value: the same
+/// branch as the nominal one, so that a perturbation never straddles a contact (the
+/// instant of which moves with the spool's parameters; the nominal segment's end is the
+/// left limit).
+#[inline]
+fn opening_in(piece: &SpoolPiece, t: f64, held: Option<f64>) -> (f64, f64) {
+    match (piece.spool(), held) {
+        (Spool::Direct, _) => piece.opening(t),
+        (_, Some(v)) => (v, 0.0),
+        (_, None) => {
+            let st = piece.state(t);
+            (st.u, st.du)
+        }
+    }
+}
+
+/// Carries every column's sensitivity across one accepted step (see the module's doc).
+fn propagate(
+    seg: &Segment<'_>,
+    cols: &[Col],
+    s: &[State],
+    step: &Step<6>,
+    held: Option<f64>,
+) -> Result<Vec<ColumnStep>, SensError> {
+    let mut stats = Stats::default();
+    let (t0, h, x0) = (step.t0, step.h, step.x0);
+    let (again, stages) = rodas4_stages(seg, t0, &x0, h, &mut stats)
+        .ok_or_else(|| SensError::Unsupported("a step could not be re-taken".into()))?;
+    if again.x1 != step.x1 {
+        return Err(SensError::Unsupported(
+            "a re-taken step differs from the integrator's".into(),
+        ));
+    }
+    let model = seg.model;
+    let ih = 1.0 / h;
+    // Stage times, openings and the state Jacobian with the opening sensitivity f_u.
+    let mut ts = [0.0; 6];
+    let mut us = [0.0; 6];
+    let mut jac = [stages.jac; 6];
+    let mut f_u = [State::zeros(); 6];
+    for i in 0..6 {
+        ts[i] = t0 + STAGE_TIMES[i] * h;
+        us[i] = seg.opening.opening(ts[i]).0;
+        let (j, fu) = model.jacobian(us[i], seg.motion, &stages.u[i]);
+        if i > 0 {
+            jac[i] = j;
+        }
+        f_u[i] = fu;
+    }
+    let mut res = Vec::with_capacity(cols.len());
+    for (c, s0) in cols.iter().zip(s) {
+        if c.kind == Kind::Delay {
+            res.push((
+                State::zeros(),
+                State::zeros(),
+                State::zeros(),
+                State::zeros(),
+            ));
+            continue;
+        }
+        let (op_p, op_m) = c.pieces.unwrap_or((seg.opening, seg.opening));
+        let e = c.eps;
+        let jac_at = |m: &Model, op: &SpoolPiece, x: &State| {
+            let (u, du) = if c.pieces.is_some() {
+                opening_in(op, t0, held)
+            } else {
+                seg.opening.opening(t0)
+            };
+            let (j, fu) = m.jacobian(u, seg.motion, x);
+            (j, fu * du)
+        };
+        let (jp, ftp) = jac_at(&c.plus, &op_p, &(x0 + s0 * e));
+        let (jm, ftm) = jac_at(&c.minus, &op_m, &(x0 - s0 * e));
+        let d_jac = (jp - jm) / (2.0 * e);
+        let d_ft = (ftp - ftm) / (2.0 * e);
+        let mut dk = [State::zeros(); 6];
+        let mut du6 = State::zeros();
+        for i in 0..6 {
+            let mut du = *s0;
+            for l in 0..i.min(5) {
+                du += dk[l] * STAGE_A[i][l];
+            }
+            let mut rhs = jac[i] * du + d_jac * stages.k[i] + d_ft * (STAGE_DT[i] * h);
+            for l in 0..i {
+                rhs += dk[l] * (STAGE_C[i][l] * ih);
+            }
+            if let Kind::Param(name) = &c.kind {
+                let fp = model
+                    .rhs_param_derivative(name, us[i], seg.motion, &stages.u[i])
+                    .ok_or_else(|| SensError::Unsupported(format!("no ∂f/∂{name}")))?;
+                rhs += fp;
+                if c.pieces.is_some() && held.is_none() {
+                    let du_dp = (op_p.state(ts[i]).u - op_m.state(ts[i]).u) / (2.0 * e);
+                    rhs += f_u[i] * du_dp;
+                }
+            }
+            dk[i] = stages.lu.solve(rhs);
+            if i == 5 {
+                du6 = du;
+            }
+        }
+        let s1 = du6 + dk[5];
+        let mut d1 = State::zeros();
+        let mut d2 = State::zeros();
+        for l in 0..5 {
+            d1 += dk[l] * DENSE_H[0][l];
+            d2 += dk[l] * DENSE_H[1][l];
+        }
+        if !s1.iter().all(|v| v.is_finite()) {
+            return Err(SensError::Unsupported("a sensitivity is not finite".into()));
+        }
+        res.push((*s0, s1, d1, d2));
+    }
+    Ok(res)
+}
+
+/// The sensitivity jump at event `k`, landed on at `(t_e, x⁻)` (module doc, **Jumps**).
+#[allow(clippy::too_many_arguments)]
+fn jump(
+    seg: &Segment<'_>,
+    model: &Model,
+    events: &Events<'_>,
+    k: usize,
+    t_e: f64,
+    x: &State,
+    cols: &[Col],
+    s: &mut [State],
+) -> Result<(), SensError> {
+    let ev = &events.list[k];
+    let f_minus = seg.rhs(t_e, x);
+    let (x_plus, motion_plus, reset) = match ev {
+        Ev::Top(_) | Ev::Bottom => {
+            let mut xp = *x;
+            let m = hit_end_stop(model, &mut xp, matches!(ev, Ev::Top(_)));
+            (xp, m, true)
+        }
+        Ev::Release(_) => (*x, Motion::Free, false),
+        Ev::Level { .. } => {
+            return Err(SensError::Unsupported("position trigger".into()));
+        }
+    };
+    let after = Segment {
+        model,
+        opening: seg.opening,
+        motion: motion_plus,
+    };
+    let f_plus = after.rhs(t_e, &x_plus);
+    let g_dot = events.g_dot(k, x, &f_minus);
+    if g_dot == 0.0 || !g_dot.is_finite() {
+        return Err(SensError::Unsupported(
+            "an event reached tangentially".into(),
+        ));
+    }
+    for (c, sj) in cols.iter().zip(s.iter_mut()) {
+        if c.kind == Kind::Delay {
+            continue;
+        }
+        let g_p = if c.eps > 0.0 {
+            (event_g(ev, &c.plus, x) - event_g(ev, &c.minus, x)) / (2.0 * c.eps)
+        } else {
+            0.0
+        };
+        let dtau = -(events.g_dot(k, x, sj) + g_p) / g_dot;
+        let mut before = *sj + f_minus * dtau;
+        if reset {
+            before[V] = 0.0;
+            before[Y] = match ev {
+                Ev::Top(_) => (c.plus.rig.stroke - c.minus.rig.stroke) / (2.0 * c.eps),
+                _ => 0.0,
+            };
+        }
+        *sj = before - f_plus * dtau;
+    }
+    Ok(())
+}
