@@ -293,14 +293,6 @@ impl Stepper for SensStepper<'_> {
             }
         }
         self.started = true;
-        // Where the nominal opening stands over this segment (contacts are segment
-        // boundaries): following the spool, or held at 0 or 1.
-        let mid = seg.opening.state(0.5 * (*t + t_seg)).u;
-        let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
-            None
-        } else {
-            Some(mid.clamp(0.0, 1.0))
-        };
         let model: &Model = self.model;
         let SensStepper {
             integ,
@@ -319,7 +311,7 @@ impl Stepper for SensStepper<'_> {
                 return;
             }
             let plant = |k: usize| (times[k] - *delay).max(0.0);
-            match propagate(seg, cols, s, step, held) {
+            match propagate(seg, cols, s, step) {
                 Ok(dense) => {
                     let t1 = step.t1();
                     while *next_plant < times.len() && plant(*next_plant) <= t1 {
@@ -374,11 +366,10 @@ impl Stepper for SensStepper<'_> {
 /// `(S_0, S_1, dkd1, dkd2)` of one column over a step.
 type ColumnStep = (State, State, State, State);
 
-/// The opening `(u, du/dt)` of a perturbed spool piece over a segment in which the
-/// nominal opening follows the spool (`held = None`) or is held at a value: the same
-/// branch as the nominal one, so that a perturbation never straddles a contact (the
-/// instant of which moves with the spool's parameters; the nominal segment's end is the
-/// left limit).
+/// The opening `(u, du/dt)` of a perturbed spool piece over a step in which the nominal
+/// opening follows the spool (`held = None`) or is held at a value: the same branch as
+/// the nominal one, so that a perturbation never straddles a contact (the instant of
+/// which moves with the spool's parameters; at a segment's end the left limit counts).
 #[inline]
 fn opening_in(piece: &SpoolPiece, t: f64, held: Option<f64>) -> (f64, f64) {
     match (piece.spool(), held) {
@@ -397,7 +388,6 @@ fn propagate(
     cols: &[Col],
     s: &[State],
     step: &Step<6>,
-    held: Option<f64>,
 ) -> Result<Vec<ColumnStep>, SensError> {
     let mut stats = Stats::default();
     let (t0, h, x0) = (step.t0, step.h, step.x0);
@@ -410,6 +400,14 @@ fn propagate(
     }
     let model = seg.model;
     let ih = 1.0 / h;
+    // Where the nominal opening stands over this step (no step straddles a contact, so
+    // its midpoint tells): following the spool, or held at 0 or 1.
+    let mid = seg.opening.state(t0 + 0.5 * h).u;
+    let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
+        None
+    } else {
+        Some(mid.clamp(0.0, 1.0))
+    };
     // Stage times, openings and the state Jacobian with the opening sensitivity f_u.
     let mut ts = [0.0; 6];
     let mut us = [0.0; 6];

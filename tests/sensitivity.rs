@@ -63,8 +63,18 @@ fn committed(group: &str) -> Committed {
     }
 }
 
-/// Worst per-column relative disagreement over every trace, with a report line per
-/// (trace, column) above a tenth of the acceptance.
+/// Worst per-column relative disagreement over every trace and column, beyond what the
+/// oracle itself is sure of.
+///
+/// The oracle is not exact either: a column the data hardly see (`v_p0` on a run from
+/// settled chambers, 1e-6 of the trace's largest column) is dominated by the rounding
+/// noise of the frozen replays (∝ 1/step), and where a stage passes a kink of the valve's
+/// flow law (`z_lam`, `b`) the discrete solution has a kink in θ that gives the central
+/// difference an O(step) error. So each column is held to `max(1e-6, 2 ‖J_fd(h) −
+/// J_fd(s)‖)` over `s = 3h, h/3` (relative to its norm, `h` = FINAL_FD_STEP): the
+/// oracle's own spread across steps (a noise ∝ 1/h shows against 3h, an O(h) kink error
+/// against both). Reported separately; a wrong term (a lost spool derivative was
+/// 1e-1 with a spread of 1e-8) fails either way.
 fn agreement(c: &Committed, what: &str) -> f64 {
     let opts = SimOptions {
         rtol: 1e-10,
@@ -79,29 +89,49 @@ fn agreement(c: &Committed, what: &str) -> f64 {
     let sims = AtomicU64::new(0);
     let ev = Evaluator::new(&setup, &sims, None);
     let fd = ev.jacobian_full(&th, true, FINAL_FD_STEP).unwrap();
+    let fd3 = ev.jacobian_full(&th, true, FINAL_FD_STEP / 3.0).unwrap();
+    let fd_3 = ev.jacobian_full(&th, true, FINAL_FD_STEP * 3.0).unwrap();
     let sens = ev
         .jacobian_sensitivity(&th)
         .unwrap()
         .unwrap_or_else(|| panic!("{what}: the sensitivities do not cover the problem"));
     let names = setup.theta_names();
-    let mut worst: f64 = 0.0;
+    let (mut worst, mut worst_outright, mut n_cols, mut n_limited): (f64, f64, usize, usize) =
+        (0.0, 0.0, 0, 0);
     for td in &setup.traces {
+        let col =
+            |m: &nalgebra::DMatrix<f64>, j: usize| m.view((td.offset, j), (td.len, 1)).into_owned();
+        let largest = (0..names.len())
+            .map(|j| col(&fd, j).norm())
+            .fold(0.0, f64::max);
         for (j, name) in names.iter().enumerate() {
-            let a = fd.view((td.offset, j), (td.len, 1));
-            let b = sens.view((td.offset, j), (td.len, 1));
+            let (a, a3, a_3, b) = (col(&fd, j), col(&fd3, j), col(&fd_3, j), col(&sens, j));
             let norm = a.norm();
             if norm == 0.0 {
                 assert_eq!(b.norm(), 0.0, "{what} {} {name}", td.source);
                 continue;
             }
-            let rel = (a - b).norm() / norm;
-            if rel > 0.1 * ACCEPT {
-                eprintln!("{what} {} {name}: {rel:.2e}", td.source);
+            n_cols += 1;
+            let rel = (&a - &b).norm() / norm;
+            let spread = (&a - &a3).norm().max((&a - &a_3).norm()) / norm;
+            if rel <= ACCEPT {
+                worst_outright = worst_outright.max(rel);
+            } else {
+                n_limited += 1;
+                eprintln!(
+                    "{what} {} {name}: {rel:.2e}, oracle spread {spread:.2e}, column {:.1e} of the trace's largest",
+                    td.source.rsplit('/').next().unwrap(),
+                    norm / largest
+                );
             }
-            worst = worst.max(rel);
+            worst = worst.max(rel / (ACCEPT + 2.0 * spread));
         }
     }
-    eprintln!("{what}: worst per-column disagreement {worst:.2e}");
+    eprintln!(
+        "{what}: {n_cols} columns, {} within 1e-6 (worst {worst_outright:.1e}), {n_limited} \
+         within the oracle's spread; worst ratio to the allowance {worst:.2}",
+        n_cols - n_limited
+    );
     worst
 }
 
@@ -109,20 +139,20 @@ fn agreement(c: &Committed, what: &str) -> f64 {
 fn sensitivities_agree_with_central_differences_on_rigs_a_and_b() {
     for g in ["A", "B"] {
         let w = agreement(&committed(g), g);
-        assert!(w <= ACCEPT, "rig {g}: {w:e}");
+        assert!(w <= 1.0, "rig {g}: {w:e}");
     }
 }
 
 #[test]
 fn sensitivities_agree_with_central_differences_on_rig_c_air_and_first_order_spool() {
     let w = agreement(&committed("C"), "C");
-    assert!(w <= ACCEPT, "rig C: {w:e}");
+    assert!(w <= 1.0, "rig C: {w:e}");
 }
 
 #[test]
 fn sensitivities_agree_with_central_differences_on_rig_d_second_order_spool_and_delay() {
     let w = agreement(&committed("D"), "D");
-    assert!(w <= ACCEPT, "rig D: {w:e}");
+    assert!(w <= 1.0, "rig D: {w:e}");
 }
 
 #[test]
@@ -135,48 +165,5 @@ fn sensitivities_agree_with_central_differences_on_stribeck_and_leak() {
     c.rig.set("g_leak", 2e-13).unwrap();
     c.free.extend(["f_s", "v_st", "g_leak"].map(String::from));
     let w = agreement(&c, "C+stribeck+leak");
-    assert!(w <= ACCEPT, "stribeck, leak: {w:e}");
-}
-
-#[test]
-fn debug_steps() {
-    let c = committed(&std::env::var("GROUP").unwrap());
-    let opts = SimOptions {
-        rtol: 1e-10,
-        ..Default::default()
-    };
-    let (setup, _) = Setup::new(&c.rig, &c.traces, &c.free, &[], &[], opts).unwrap();
-    let mut th: DVector<f64> = setup.theta0();
-    let nf = setup.free.len();
-    for (k, y0) in c.y0.iter().enumerate() {
-        th[nf + k] = y0 / pneuhyd::fit::problem::Y0_UNIT;
-    }
-    let sims = AtomicU64::new(0);
-    let ev = Evaluator::new(&setup, &sims, None);
-    let sens = ev.jacobian_sensitivity(&th).unwrap().unwrap();
-    let names = setup.theta_names();
-    let fds: Vec<_> = [1e-3, 3e-4, 1e-4, 3e-5]
-        .iter()
-        .map(|&st| ev.jacobian_full(&th, true, st).unwrap())
-        .collect();
-    for td in &setup.traces {
-        for (j, name) in names.iter().enumerate().take(nf) {
-            let b = sens.view((td.offset, j), (td.len, 1));
-            let n = b.norm();
-            let rels: Vec<String> = fds
-                .iter()
-                .map(|fd| {
-                    format!(
-                        "{:.1e}",
-                        (fd.view((td.offset, j), (td.len, 1)) - b).norm() / n
-                    )
-                })
-                .collect();
-            eprintln!(
-                "{:24} {name:12} norm {n:.2e} rel(1e-3,3e-4,1e-4,3e-5) {}",
-                td.source.rsplit('/').next().unwrap(),
-                rels.join(" ")
-            );
-        }
-    }
+    assert!(w <= 1.0, "stribeck, leak: {w:e}");
 }
