@@ -83,7 +83,7 @@ pub(crate) fn assess(
     };
     let nominal = ev.nominal(&win.theta).map_err(fail)?;
     let jac = ev
-        .jacobian_full(&win.theta, true, FINAL_FD_STEP)
+        .jacobian_precise(&win.theta, FINAL_FD_STEP)
         .map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);

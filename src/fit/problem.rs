@@ -14,7 +14,10 @@
 //! trace (see [`super::noise`]). Order: trace by trace, channel by channel in
 //! [`Channel::ALL`] order, samples in time order.
 //!
-//! **Jacobian.** Forward differences in θ (central for the final covariance Jacobian),
+//! **Jacobian.** The final covariance Jacobian comes from the forward sensitivities of
+//! [`crate::sensitivity`] (one run per trace, exact for the discrete solution; see
+//! [`Evaluator::jacobian_precise`]) wherever they cover the free parameters. The search,
+//! and the fallback: forward differences in θ (central for the final Jacobian),
 //! each perturbed run frozen on the nominal run's step sequence ([`mod@super::replay`]), so
 //! the quotient differentiates the discrete solution without step-selection noise. The
 //! runs are independent tasks, one per (trace, column)
@@ -752,7 +755,26 @@ impl<'a> Evaluator<'a> {
     }
 }
 
+/// One trace's sensitivity run: the active columns it touches, and `∂x/∂column` at each
+/// sample (`[sample][column]`).
+type TraceSens = (Vec<usize>, Vec<Vec<State>>);
+
 impl Evaluator<'_> {
+    /// The precise Jacobian at full θ: from the forward sensitivities where they cover the
+    /// problem ([`Evaluator::jacobian_sensitivity`], exact for the discrete solution), else
+    /// central differences of frozen runs with θ step `fd_step` (the fallback and the
+    /// test oracle, `tests/sensitivity.rs`).
+    pub fn jacobian_precise(
+        &self,
+        th: &DVector<f64>,
+        fd_step: f64,
+    ) -> Result<DMatrix<f64>, EvalError> {
+        match self.jacobian_sensitivity(th)? {
+            Some(j) => Ok(j),
+            None => self.jacobian_full(th, true, fd_step),
+        }
+    }
+
     /// Jacobian of the residuals with respect to the active coordinates at full θ from the
     /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
     /// states those of the nominal run), or `None` where they do not cover the problem
@@ -767,7 +789,7 @@ impl Evaluator<'_> {
         let nom = self.nominal(th)?;
         let nf = s.free.len();
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
-        let runs: Vec<Result<Option<(Vec<usize>, Vec<Vec<State>>)>, EvalError>> = s
+        let runs: Vec<Result<Option<TraceSens>, EvalError>> = s
             .traces
             .par_iter()
             .enumerate()
