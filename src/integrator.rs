@@ -199,7 +199,7 @@ pub fn rodas4_step<S: System<N>, const N: usize>(
     h: f64,
     stats: &mut Stats,
 ) -> Option<Step<N>> {
-    rodas4_stages(sys, t, x, h, stats).map(|(s, _)| s)
+    rodas4_core::<S, N, false>(sys, t, x, h, stats).map(|(s, _)| s)
 }
 
 /// Rodas4's stage coefficients `alpha_i` (stage times `t + alpha_i h`).
@@ -245,8 +245,7 @@ pub struct Stages<const N: usize> {
 }
 
 /// [`rodas4_step`] that also returns its [`Stages`] (the same arithmetic, so the same
-/// bits: `rodas4_step` is this function with the stages dropped).
-#[inline]
+/// bits).
 pub fn rodas4_stages<S: System<N>, const N: usize>(
     sys: &S,
     t: f64,
@@ -254,6 +253,19 @@ pub fn rodas4_stages<S: System<N>, const N: usize>(
     h: f64,
     stats: &mut Stats,
 ) -> Option<(Step<N>, Stages<N>)> {
+    rodas4_core::<S, N, true>(sys, t, x, h, stats).map(|(s, st)| (s, st.expect("kept")))
+}
+
+/// The one Rodas4 step behind [`rodas4_step`] and [`rodas4_stages`]; `KEEP` says whether
+/// the stages are returned (a compile-time choice, so the plain step copies nothing).
+#[inline]
+fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
+    sys: &S,
+    t: f64,
+    x: &SVector<f64, N>,
+    h: f64,
+    stats: &mut Stats,
+) -> Option<(Step<N>, Option<Stages<N>>)> {
     let (j, ft) = sys.jacobian(t, x);
     stats.jac += 1;
     let mut w = -j;
@@ -293,12 +305,12 @@ pub fn rodas4_stages<S: System<N>, const N: usize>(
             kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
             kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
         },
-        Stages {
+        KEEP.then(|| Stages {
             jac: j,
             lu,
             u: [*x, u2, u3, u4, u5, u6],
             k: [k1, k2, k3, k4, k5, k6],
-        },
+        }),
     ))
 }
 
@@ -716,6 +728,30 @@ mod tests {
             p1 > 3.7 && p2 > 3.7,
             "observed orders {p1} {p2}, errors {errs:?}"
         );
+    }
+
+    #[test]
+    fn the_step_with_its_stages_is_the_plain_step_bit_for_bit() {
+        // The sensitivities differentiate the stages of the very step the simulator took.
+        let mut st = Stats::default();
+        let x = Vector2::new(0.3, -0.2);
+        let plain = rodas4_step(&Osc, 0.7, &x, 0.13, &mut st).unwrap();
+        let (s, stages) = rodas4_stages(&Osc, 0.7, &x, 0.13, &mut st).unwrap();
+        assert_eq!(
+            (s.x1, s.err, s.kd1, s.kd2),
+            (plain.x1, plain.err, plain.kd1, plain.kd2)
+        );
+        assert_eq!(stages.u[5] + stages.k[5], s.x1);
+        assert_eq!(stages.u[0], x);
+        // W k_1 = f(t, x) + D1 h f_t with W = I / (gamma h) - J.
+        let w = Matrix2::identity() / (GAMMA * 0.13) - stages.jac;
+        let (_, ft) = Osc.jacobian(0.7, &x);
+        let r = w * stages.k[0] - (Osc.rhs(0.7, &x) + ft * (D1 * 0.13));
+        assert!(r.norm() < 1e-14, "{r}");
+        // The dense output's rate is the derivative of `at`.
+        let (t, d) = (0.7 + 0.4 * 0.13, 1e-6);
+        let fd = (s.at(t + d) - s.at(t - d)) / (2.0 * d);
+        assert!((fd - s.rate(t)).norm() < 1e-8, "{fd} vs {}", s.rate(t));
     }
 
     #[test]
