@@ -305,12 +305,16 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
             kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
             kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
         },
-        KEEP.then(|| Stages {
-            jac: j,
-            lu,
-            u: [*x, u2, u3, u4, u5, u6],
-            k: [k1, k2, k3, k4, k5, k6],
-        }),
+        if KEEP {
+            Some(Stages {
+                jac: j,
+                lu,
+                u: [*x, u2, u3, u4, u5, u6],
+                k: [k1, k2, k3, k4, k5, k6],
+            })
+        } else {
+            None
+        },
     ))
 }
 
