@@ -26,7 +26,8 @@ use std::sync::Arc;
 /// makes the second derivative in `ln e_oil` large).
 pub const FINAL_RTOL: f64 = 1e-10;
 
-/// Central-difference step in θ of the final Jacobian.
+/// Central-difference step in θ of the final Jacobian where the sensitivities do not
+/// cover the problem (`chi`, `z_lam` free, or a law with position triggers).
 pub const FINAL_FD_STEP: f64 = 1e-4;
 
 /// Residual variance (in units of the noise variance) above which the fit warns that the
@@ -62,8 +63,10 @@ pub(crate) struct Assessment {
 /// for the quantisation and the noise estimates).
 pub const COLOURED_SHARE: f64 = 0.05;
 
-/// Uncertainty at the optimum `win` from a precise Jacobian: central differences of
-/// frozen runs on a tight-tolerance nominal run (accurate to ~1e-6, see [`FINAL_RTOL`]).
+/// Uncertainty at the optimum `win` from a precise Jacobian on a tight-tolerance nominal
+/// run: the forward sensitivities of its Rodas4 steps where they cover every free
+/// parameter (exact for the discrete solution, `crate::sensitivity`), else central
+/// differences of frozen runs (accurate to ~1e-6, see [`FINAL_RTOL`]).
 pub(crate) fn assess(
     setup: &Setup,
     win: &RunResult,
@@ -83,7 +86,7 @@ pub(crate) fn assess(
     };
     let nominal = ev.nominal(&win.theta).map_err(fail)?;
     let jac = ev
-        .jacobian_full(&win.theta, true, FINAL_FD_STEP)
+        .jacobian_precise(&win.theta, FINAL_FD_STEP)
         .map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);

@@ -14,7 +14,10 @@
 //! trace (see [`super::noise`]). Order: trace by trace, channel by channel in
 //! [`Channel::ALL`] order, samples in time order.
 //!
-//! **Jacobian.** Forward differences in θ (central for the final covariance Jacobian),
+//! **Jacobian.** The final covariance Jacobian comes from the forward sensitivities of
+//! [`crate::sensitivity`] (one run per trace, exact for the discrete solution; see
+//! [`Evaluator::jacobian_precise`]) wherever they cover the free parameters. The search,
+//! and the fallback: forward differences in θ (central for the final Jacobian),
 //! each perturbed run frozen on the nominal run's step sequence ([`mod@super::replay`]), so
 //! the quotient differentiates the discrete solution without step-selection noise. The
 //! runs are independent tasks, one per (trace, column)
@@ -749,6 +752,106 @@ impl<'a> Evaluator<'a> {
             }
         }
         Ok(jac)
+    }
+}
+
+/// One trace's sensitivity run: the active columns it touches, and `∂x/∂column` at each
+/// sample (`[sample][column]`).
+type TraceSens = (Vec<usize>, Vec<Vec<State>>);
+
+impl Evaluator<'_> {
+    /// The precise Jacobian at full θ: from the forward sensitivities where they cover the
+    /// problem ([`Evaluator::jacobian_sensitivity`], exact for the discrete solution), else
+    /// central differences of frozen runs with θ step `fd_step` (the fallback and the
+    /// test oracle, `tests/sensitivity.rs`).
+    pub fn jacobian_precise(
+        &self,
+        th: &DVector<f64>,
+        fd_step: f64,
+    ) -> Result<DMatrix<f64>, EvalError> {
+        match self.jacobian_sensitivity(th)? {
+            Some(j) => Ok(j),
+            None => self.jacobian_full(th, true, fd_step),
+        }
+    }
+
+    /// Jacobian of the residuals with respect to the active coordinates at full θ from the
+    /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
+    /// states those of the nominal run), or `None` where they do not cover the problem
+    /// (a parameter without an analytic `∂f/∂p`, a law with position triggers, a re-taken
+    /// step that differs): the caller then takes finite differences.
+    pub fn jacobian_sensitivity(
+        &self,
+        th: &DVector<f64>,
+    ) -> Result<Option<DMatrix<f64>>, EvalError> {
+        use crate::sensitivity::{self, Column, SensError};
+        let s = self.setup;
+        let nom = self.nominal(th)?;
+        let nf = s.free.len();
+        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
+        let runs: Vec<Result<Option<TraceSens>, EvalError>> = s
+            .traces
+            .par_iter()
+            .enumerate()
+            .map(|(k, td)| {
+                // The active columns that touch trace k, with their θ index.
+                let mut cols = vec![];
+                let mut which = vec![];
+                for (j, &i) in self.active.iter().enumerate() {
+                    if i < nf {
+                        cols.push(Column::Param(s.free[i].name.clone()));
+                    } else if i - nf == k {
+                        cols.push(Column::Y0);
+                    } else {
+                        continue;
+                    }
+                    which.push(j);
+                }
+                let input = &td.input;
+                let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
+                    .with_chambers(input.chambers);
+                match sensitivity::run(&rig, &input.law(), start, &input.times, &s.opts, &cols) {
+                    Ok(run) if run.x == nom.states[k] => Ok(Some((which, run.s))),
+                    Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
+                    Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
+                }
+            })
+            .collect();
+        self.count(s.traces.len() as u64);
+        let mut jac = DMatrix::zeros(s.m, self.active.len());
+        for (td, run) in s.traces.iter().zip(runs) {
+            let Some((which, sens)) = run? else {
+                return Ok(None);
+            };
+            for (c, &j) in which.iter().enumerate() {
+                let i = self.active[j];
+                let dv = if i < nf {
+                    s.free[i].dvalue_dtheta(th[i])
+                } else {
+                    Y0_UNIT
+                };
+                let mut o = td.offset;
+                for ch in &td.channels {
+                    let si = ch
+                        .channel
+                        .state_index()
+                        .expect("a fitted channel is a state");
+                    let start = o;
+                    for &idx in &ch.idx {
+                        jac[(o, j)] = sens[idx][c][si] * dv / ch.sigma;
+                        o += 1;
+                    }
+                    if ch.offset_free && o > start {
+                        let n = (o - start) as f64;
+                        let mean = (start..o).map(|r| jac[(r, j)]).sum::<f64>() / n;
+                        for r in start..o {
+                            jac[(r, j)] -= mean;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Some(jac))
     }
 }
 
