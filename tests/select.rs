@@ -3,6 +3,8 @@
 //! first-order spool), fits them to the noise and recovers the physical parameters
 //! within their intervals; on the exact-model rigs A and B it keeps the base structure.
 //! The FIT.json of a selection carries the table and the chosen effects' parameters.
+//! Rigs C and D are checked on the main job's own FIT.json (committed under `fits/`,
+//! proven current by `tests/calibrate_datasets.rs`); A and B are selected here.
 
 use pneuhyd::fit::{self, select, FitOutcome, FitSettings};
 use pneuhyd::params::Rig;
@@ -101,9 +103,17 @@ fn check_recovery(rig: &str, out: &FitOutcome) {
     }
 }
 
+/// The main job's selection of a rig, from the committed `fits/` (which
+/// `tests/calibrate_datasets.rs` proves to be byte for byte what the main job writes
+/// today): the same `--select` on the same traces, so it is not fitted a second time.
+fn main_job_fit(rig: &str) -> FitOutcome {
+    fit::read_fit_json(&root().join(format!("fits/groups/{rig}/FIT.json")))
+        .unwrap_or_else(|e| panic!("{rig}: {e}"))
+}
+
 #[test]
 fn selection_finds_rig_d_s_spool_air_and_delay() {
-    let out = run_select("D", None);
+    let out = main_job_fit("D");
     let c = chosen(&out);
     assert!(c.contains(&"air".to_string()), "{c:?}");
     assert!(c.contains(&"delay".to_string()), "{c:?}");
@@ -147,7 +157,7 @@ fn selection_finds_rig_d_s_spool_air_and_delay() {
 
 #[test]
 fn selection_finds_rig_c_s_air_and_first_order_spool() {
-    let out = run_select("C", None);
+    let out = main_job_fit("C");
     let mut c = chosen(&out);
     c.sort();
     assert_eq!(c, vec!["air".to_string(), "spool".to_string()]);
