@@ -1,5 +1,6 @@
 //! How much do the traces disagree? A leave-one-trace-out jackknife of the fitted rig
-//! parameters, linearised at the optimum (no refits).
+//! parameters: linearised at the optimum for every fit, refitted for a fit flagged as
+//! wrong.
 //!
 //! **Why.** A model that is nearly right (a first-order spool fitted to a second-order
 //! one) is not only left with coloured residuals: it is *biased*. Rig D fitted with the
@@ -13,8 +14,8 @@
 //! the noise's variance again (the jackknife is consistent), with a wrong one it grows
 //! with the disagreement.
 //!
-//! **Linearised.** Refitting once per trace would multiply the fit's cost by the number
-//! of traces. At the optimum, leaving trace `t` out moves the rig parameters by one
+//! **Linearised (every fit).** Refitting once per trace would multiply the fit's cost by
+//! the number of traces. At the optimum, leaving trace `t` out moves the rig parameters by one
 //! Gauss–Newton step, `δ_t = (H − H_t)⁻¹ s_t`, where `H_t` is the information of trace
 //! `t` about the rig parameters with its own initial position profiled out (`J_gᵀJ_g −
 //! J_gᵀj_y j_yᵀJ_g / j_yᵀj_y` over its rows), `H = Σ H_t`, and `s_t = J_gᵀ r` over its
