@@ -31,7 +31,7 @@
 //! `e_oil` at [3.6e8, 8.2e8] around 5.4e8, while the refits without single traces go to
 //! 3.8e9, 2.5e10 and 2.6e10: the cost valley along air against oil stiffness is curved,
 //! and one Gauss–Newton step stays near its floor. So when [`super::assess`] flags the
-//! model as wrong, [`refit_covariance`] refits each leave-one-trace-out problem from the
+//! model as wrong, `refit_covariance` refits each leave-one-trace-out problem from the
 //! optimum (one LM run each, a few iterations from a warm start, the traces in parallel)
 //! and the jackknife uses those estimates. A right model never pays for it.
 //!

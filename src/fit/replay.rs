@@ -128,9 +128,9 @@ impl CommandReplay {
 /// Smallest change of the command between two samples that can be a jump (of the full
 /// opening 1): far above a logger's quantisation (1e-5 in `synth`), far below any step
 /// a controller makes on purpose.
-const JUMP_MIN: f64 = 0.01;
+pub const JUMP_MIN: f64 = 0.01;
 /// A change is isolated when its neighbours change by at most this fraction of it.
-const JUMP_ISOLATION: f64 = 0.02;
+pub const JUMP_ISOLATION: f64 = 0.02;
 
 /// The knots of the command a replay follows, from the logged samples `(t, u)`.
 ///
