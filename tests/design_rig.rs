@@ -30,6 +30,21 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `pneuhyd fit` of every trace of `datasets/RIG` with `--free FREE`, FIT.json to `out`.
+fn fit_dataset(rig: &str, free: &str, out: &Path) -> Output {
+    let mut traces: Vec<String> = std::fs::read_dir(root().join("datasets").join(rig))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    traces.sort();
+    let mut args = vec!["fit"];
+    args.extend(traces.iter().map(String::as_str));
+    args.extend(["--free", free, "--out", s(out)]);
+    pneuhyd(&args)
+}
+
 const D_TARGET: [&str; 10] = [
     "--y0",
     "0.05",
@@ -146,18 +161,7 @@ fn a_flagged_fit_is_refused_unless_forced() {
     // traces (residual variance far above the noise, coloured residuals). The committed
     // fits/ now fit C with its effects, so the flagged fit is made here.
     let fit = dir.join("c_base.json");
-    let data = root().join("datasets/C");
-    let mut traces: Vec<String> = std::fs::read_dir(&data)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    traces.sort();
-    let mut fit_args = vec!["fit"];
-    fit_args.extend(traces.iter().map(String::as_str));
-    fit_args.extend(["--free", "c_eta,v_h0,v_p0,e_oil,f_c", "--out", s(&fit)]);
-    let o = pneuhyd(&fit_args);
+    let o = fit_dataset("C", "c_eta,v_h0,v_p0,e_oil,f_c", &fit);
     // exit 3: the default --fail-on gates on the mismatch, and FIT.json is written.
     assert_eq!(
         o.status.code(),
@@ -217,18 +221,7 @@ fn a_flagged_fit_is_refused_unless_forced() {
     // variance 1.28) is refused as well, and forced it gives a design whose DESIGN.toml
     // and report start with FORCED.
     let fit_a = dir.join("a_held.json");
-    let data = root().join("datasets/A");
-    let mut traces: Vec<String> = std::fs::read_dir(&data)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    traces.sort();
-    let mut fit_args = vec!["fit"];
-    fit_args.extend(traces.iter().map(String::as_str));
-    fit_args.extend(["--free", "c_eta,v_h0,e_oil", "--out", s(&fit_a)]);
-    let o = pneuhyd(&fit_args);
+    let o = fit_dataset("A", "c_eta,v_h0,e_oil", &fit_a);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.join("a.toml");
     let mut args = vec!["design", "--robust", s(&fit_a), "--out", s(&out)];
