@@ -83,6 +83,16 @@ impl<'a> Series<'a> {
             style: Style::Points,
         }
     }
+
+    /// The drawable points: `(x, y)` pairs with both finite (what the legend placement
+    /// avoids and what is drawn, from one place).
+    fn finite_points(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.x
+            .iter()
+            .zip(self.y)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|(&x, &y)| (x, y))
+    }
 }
 
 /// Okabe–Ito palette (distinguishable with colour-vision deficiencies).
@@ -170,11 +180,7 @@ pub fn line_chart(
         let lines: Vec<Vec<(f64, f64)>> = series
             .iter()
             .flat_map(|s| {
-                let pts =
-                    s.x.iter()
-                        .zip(s.y)
-                        .filter(|(x, y)| x.is_finite() && y.is_finite())
-                        .map(|(&x, &y)| (x, y));
+                let pts = s.finite_points();
                 match s.style {
                     Style::Points => pts.map(|p| vec![p]).collect::<Vec<_>>(),
                     _ => vec![pts.collect()],
@@ -195,11 +201,7 @@ pub fn line_chart(
         .map_err(err)?;
     for s in series {
         let c = color(s.color);
-        let pts =
-            s.x.iter()
-                .zip(s.y)
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .map(|(&x, &y)| (x, y));
+        let pts = s.finite_points();
         match s.style {
             Style::Line => chart
                 .draw_series(LineSeries::new(pts, c.stroke_width(1)))
