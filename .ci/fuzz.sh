@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 PNEUHYD_FUZZ_CASES=${FUZZ_CASES:-300} timeout 300 \
-    cargo test --release --test fuzz -- --nocapture >"$log" 2>&1
+    cargo test --release --test integration fuzz:: -- --nocapture >"$log" 2>&1
 status=$?
 grep -E '^fuzz |^test result' "$log"
 [ "$status" -eq 0 ] || { cat "$log"; echo "fuzz.sh: failed (status $status)"; }

@@ -9,7 +9,7 @@
 //! cannot converge within the `--max-iters 10` budget the broken-batch test gives every
 //! group: a genuinely non-converging group.
 
-mod common;
+use crate::common;
 
 use common::tree;
 use pneuhyd::law::Law;

@@ -20,8 +20,7 @@
 //!   `datasets/coverage_d.sh` (BENCHMARKS.md, issue 10: 94–100 %).
 //! - The committed `fits/` is this run's output, byte for byte.
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 use pneuhyd::params::Rig;
 use std::collections::BTreeMap;

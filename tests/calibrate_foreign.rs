@@ -7,7 +7,7 @@
 //! - bad TDMS, MDF4 and MAT files exit 2 with one line naming file and channel, and in a
 //!   batch they are flagged while the rest completes (exit 3).
 
-mod common;
+use crate::common;
 
 use common::{make_trace, runs, tree, Rng};
 use pneuhyd::params::Rig;

@@ -1,12 +1,9 @@
 //! `pneuhyd export`: the FMU archive's layout and determinism, and bad input (one
 //! message naming the flag or file, exit status 2, no output file).
 
-mod support {
-    pub mod cli;
-}
+use crate::cli::{run_from, Failure};
 use std::io::Read;
 use std::path::Path;
-use support::cli::{run_from, Failure};
 
 fn run(args: &[&str]) -> Result<i32, Failure> {
     let mut v = vec!["pneuhyd"];

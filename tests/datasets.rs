@@ -5,8 +5,7 @@
 //! The commands are parsed out of the script and run in this process through the same
 //! command-line parser as the binary, so what is tested is exactly what is documented.
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 use pneuhyd::params::{Rig, PARAMS};
 use pneuhyd::trace::{read_trace, ReadOptions};

@@ -5,7 +5,7 @@
 //! about. The corpus of `tests/fuzz/corpus/` replays the same inputs through the fuzz
 //! harnesses.
 
-mod robust;
+use crate::robust;
 
 use robust::{run_checked, run_in, write_experiment, write_trace};
 use std::path::Path;

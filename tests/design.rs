@@ -3,8 +3,7 @@
 //! fit's covariance checked by Monte Carlo, the design's wall time, infeasible requests,
 //! and the CLI (`run`) with its outputs and the lead table.
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 use pneuhyd::design::metrics::{metrics, opening_history};
 use pneuhyd::design::problem::{Limits, Target, LOCK_SPEED};
@@ -319,7 +318,7 @@ fn robust_fit_design_holds_for_95_percent_of_monte_carlo_rigs() {
 
 /// Acceptance 4 (measured, not asserted): one design's wall time on this machine, with
 /// the QP count and clarabel's solve times. Other tests run in parallel, so this is an
-/// upper bound; `cargo test --release --test design -- --test-threads=1` isolates it.
+/// upper bound; `cargo test --release --test integration design:: -- --test-threads=1` isolates it.
 #[test]
 fn timing_of_one_design() {
     let u = Uncertainty::Spread(parse_spread(SPREAD).unwrap());

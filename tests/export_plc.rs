@@ -5,8 +5,7 @@
 //! (The ST export is printed from the same description; `blark` parses it in
 //! python/tests/test_plc.py.)
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 use pneuhyd::experiment::Experiment;
 use pneuhyd::law::LawState;

@@ -2,10 +2,10 @@
 //! `tests/common/mod.rs`): recovery with honest intervals, far starts, an unmodelled
 //! effect, Jacobian accuracy, determinism across thread counts, bad input, the CLI.
 //!
-//! Ignored (run with `cargo test --release --test fit -- --ignored --nocapture`):
+//! Ignored (run with `cargo test --release --test integration fit:: -- --ignored --nocapture`):
 //! the coverage calibration over 24 noise seeds and the speed measurement.
 
-mod common;
+use crate::common;
 
 use common::{free4, runs, traces, truth, Rng};
 use pneuhyd::error::Error;

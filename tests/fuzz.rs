@@ -20,7 +20,7 @@
 //! runs more, and the campaign of BENCHMARKS.md ran 2,000 per target). Every file of the
 //! corpus is also replayed unmutated, every time.
 
-mod robust;
+use crate::robust;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestCaseError, TestRunner};

@@ -127,3 +127,30 @@ fn library_and_commands_never_print_with_the_panicking_macros() {
     }
     assert!(offenders.is_empty(), "panicking prints: {offenders:#?}");
 }
+
+/// Cargo.toml sets `autotests = false` so that the tests are one binary: a new
+/// `tests/*.rs` file runs only if `tests/integration.rs` declares it, so this fails on a
+/// file that would otherwise be silently skipped.
+#[test]
+fn every_test_file_is_a_module_of_the_integration_binary() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    let root = std::fs::read_to_string(dir.join("integration.rs")).unwrap();
+    let declared: std::collections::BTreeSet<&str> = root
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("mod ")?.strip_suffix(';'))
+        .collect();
+    let mut missing = vec![];
+    for e in std::fs::read_dir(&dir).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(stem) = name.strip_suffix(".rs") {
+            if stem != "integration" && !declared.contains(stem) {
+                missing.push(name);
+            }
+        }
+    }
+    missing.sort();
+    assert!(
+        missing.is_empty(),
+        "tests/integration.rs does not declare {missing:?}: add `mod NAME;` there"
+    );
+}

@@ -4,7 +4,7 @@
 //! within a few times its noise σ/√n; a fit told the sensors have no offset records none;
 //! a FIT.json written before the field existed still reads.
 
-mod common;
+use crate::common;
 
 use common::{free4, traces, truth};
 use pneuhyd::fit::{self, FitSettings};

@@ -6,8 +6,7 @@
 //! Rig C of the datasets has entrained air and a spool lag that the base model lacks, so
 //! with the base structure every one of its traces is far above its noise (RMSE > 3σ).
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 use std::path::Path;
 

@@ -1,0 +1,45 @@
+//! The integration tests, one binary.
+//!
+//! Every `tests/*.rs` file is a module of this one test crate (Cargo.toml sets
+//! `autotests = false`), so the README's test command compiles and links one test
+//! executable instead of thirty, and its tests share the two cores instead of running
+//! binary after binary. Run one file's tests with its module path as the filter:
+//! `cargo test --release --test integration fit::` (the trailing `::` keeps `fit` from
+//! matching `fit_*` names elsewhere).
+
+// Shared helpers.
+#[path = "support/cli.rs"]
+mod cli;
+mod common;
+mod robust;
+
+mod calibrate;
+mod calibrate_datasets;
+mod calibrate_foreign;
+mod cli_export;
+mod cli_simulate;
+mod datasets;
+mod defects;
+mod design;
+mod design_rig;
+mod docs_sync;
+mod effects;
+mod export_plc;
+mod fit;
+mod fuzz;
+mod house;
+mod legends;
+mod lm_solver;
+mod nearly_right;
+mod physics;
+mod plan;
+mod plant;
+mod plausible;
+mod score;
+mod select;
+mod sensitivity;
+mod sensor_offsets;
+mod trace_foreign;
+mod trace_formats;
+mod trace_props;
+mod verdicts;
