@@ -113,3 +113,59 @@ fn no_offset_is_recorded_when_none_is_eliminated_and_old_files_still_read() {
     assert_eq!(f.traces[0].source, "a.csv");
     assert!(f.traces[0].sensor_offset.is_empty());
 }
+
+/// The report's trace table shows each trace's eliminated offsets as the group's FIT.json
+/// records them (the committed `fits/`, which `calibrate_datasets::` checks is the main
+/// job's output byte for byte): each recorded channel within half the largest standard
+/// error σ/√n of the trace's offsets (to whose first digit the report rounds), and no other channel (the traces recorded without some pressure sensors show
+/// only the others).
+#[test]
+fn the_report_lists_the_offsets_fit_json_records() {
+    let fits = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let html = std::fs::read_to_string(fits.join("report.html")).unwrap();
+    let mut rows = 0;
+    for rig in ["A", "B", "C", "D"] {
+        let path = fits.join("groups").join(rig).join("FIT.json");
+        let out = fit::read_fit_json(&path).unwrap();
+        for t in &out.traces {
+            let start = format!("<tr><td><code>{}</code>", t.source);
+            let row = html
+                .split('\n')
+                .find(|l| l.starts_with(&start))
+                .unwrap_or_else(|| panic!("no report row for {}", t.source));
+            for c in PRESSURES {
+                assert_eq!(
+                    row.contains(&format!("{c} ")),
+                    t.sensor_offset.contains_key(c.name()),
+                    "{}: {c} in {row}",
+                    t.source
+                );
+            }
+            // "p_h1 -1.64, p_h2 -1.33, p_p1 -0.14, p_p2 0.23 kPa", rounded to the decimal
+            // place of the first digit of σ/√n.
+            let n = t.n_samples as f64;
+            let se = t
+                .sensor_offset
+                .keys()
+                .map(|c| t.noise[c.as_str()] / n.sqrt())
+                .fold(0.0, f64::max);
+            for (c, v) in &t.sensor_offset {
+                let at = row.find(&format!("{c} ")).unwrap();
+                let number = row[at + c.len() + 1..].split([' ', ',']).next().unwrap();
+                let shown: f64 = number.parse::<f64>().unwrap() * 1e3;
+                assert!(
+                    (shown - v).abs() <= 0.5 * se,
+                    "{} {c}: report {shown} Pa, FIT.json {v} Pa (largest σ/√n {se:.1} Pa)",
+                    t.source
+                );
+                assert!(se > 1.0, "{}: σ/√n {se}", t.source);
+            }
+            assert!(row.contains(" kPa</td>") == !t.sensor_offset.is_empty());
+            rows += usize::from(!t.sensor_offset.is_empty());
+        }
+    }
+    assert!(
+        rows >= 24,
+        "only {rows} traces with offsets in the four rigs"
+    );
+}

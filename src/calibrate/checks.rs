@@ -180,6 +180,7 @@ mod tests {
             y0: None,
             rmse: BTreeMap::from([("position".to_string(), Some(rmse))]),
             noise: BTreeMap::from([("position".to_string(), Some(noise))]),
+            sensor_offset: BTreeMap::new(),
             reason: None,
             warnings: vec![],
         };

@@ -493,7 +493,10 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
         let _ = write!(h, "<th>RMSE {c} [{unit}]</th>");
     }
     let (_, pu) = Channel::Position.display_unit();
-    let _ = writeln!(h, "<th>noise position [{pu}]</th><th>note</th></tr>");
+    let _ = writeln!(
+        h,
+        "<th>noise position [{pu}]</th><th>pressure sensor offsets</th><th>note</th></tr>"
+    );
     for row in &g.result.rows {
         let _ = write!(
             h,
@@ -524,11 +527,56 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
         };
         let _ = writeln!(
             h,
-            "<td class=\"n\">{}</td><td>{note}</td></tr>",
-            noise.map(|v| sig(v * k, 3)).unwrap_or_default()
+            "<td class=\"n\">{}</td><td>{}</td><td>{note}</td></tr>",
+            noise.map(|v| sig(v * k, 3)).unwrap_or_default(),
+            esc(&offsets_cell(row))
         );
     }
     h.push_str("</table>\n");
+}
+
+/// The constants the fit eliminated from a trace's pressure channels (measured − model):
+/// a sensor kPa off is a mis-zeroed or drifting transducer, which the RMSEs cannot show.
+/// In kPa, to the decimal place of the first significant digit of the largest standard
+/// error `σ/√n` among them (σ the channel's noise level), so an offset within its noise
+/// reads `0.00`: `p_h1 -1.64, p_h2 -1.33, p_p1 -0.14, p_p2 0.23 kPa`.
+fn offsets_cell(row: &Row) -> String {
+    let n = row.n_samples.unwrap_or(0).max(1) as f64;
+    let mut stderr: f64 = 0.0;
+    let mut values = vec![];
+    for (c, v) in &row.sensor_offset {
+        let Some(v) = *v else { continue };
+        if let Some(sigma) = row.noise.get(c).copied().flatten() {
+            stderr = stderr.max(sigma / n.sqrt());
+        }
+        values.push((c, v));
+    }
+    if values.is_empty() {
+        return String::new();
+    }
+    let decimals = if stderr > 0.0 {
+        (-(stderr / 1e3).log10().floor()).clamp(0.0, 6.0) as usize
+    } else {
+        3
+    };
+    let list: Vec<String> = values
+        .iter()
+        .map(|(c, v)| {
+            let s = format!("{:.decimals$}", v / 1e3);
+            // -0.00 is 0.00
+            let s = if s
+                .trim_start_matches('-')
+                .chars()
+                .all(|d| d == '0' || d == '.')
+            {
+                s.trim_start_matches('-').to_string()
+            } else {
+                s
+            };
+            format!("{c} {s}")
+        })
+        .collect();
+    format!("{} kPa", list.join(", "))
 }
 
 fn reproduce(h: &mut String, b: &Batch) {

@@ -541,6 +541,7 @@ fn error_row(input: &FileInput, reason: String) -> Row {
         y0: None,
         rmse: BTreeMap::new(),
         noise: BTreeMap::new(),
+        sensor_offset: BTreeMap::new(),
         reason: Some(reason),
         warnings: vec![],
     }
@@ -558,6 +559,7 @@ fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) 
         y0: None,
         rmse: BTreeMap::new(),
         noise: BTreeMap::new(),
+        sensor_offset: BTreeMap::new(),
         reason: None,
         warnings: vec![],
     };
@@ -568,6 +570,7 @@ fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) 
             row.n_samples = Some(tf.n_samples);
             row.rmse = conv(&tf.rmse);
             row.noise = conv(&tf.noise);
+            row.sensor_offset = conv(&tf.sensor_offset);
         }
         None => row.warnings.push(
             Warning::new(

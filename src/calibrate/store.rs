@@ -164,6 +164,10 @@ pub struct Row {
     pub rmse: BTreeMap<String, Option<f64>>,
     /// Channel -> estimated measurement noise in SI.
     pub noise: BTreeMap<String, Option<f64>>,
+    /// Pressure channel -> its sensor's constant offset the fit eliminated, Pa (FIT.json's
+    /// `sensor_offset`; empty with `--absolute-pressures` and in older records).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub sensor_offset: BTreeMap<String, Option<f64>>,
     /// Why the trace failed (status error / not_converged).
     pub reason: Option<String>,
     /// Warnings about this trace (the batch's mismatch check, the fitter's per-channel
