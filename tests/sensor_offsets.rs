@@ -160,7 +160,7 @@ fn the_report_lists_the_offsets_fit_json_records() {
                 );
                 assert!(se > 1.0, "{}: σ/√n {se}", t.source);
             }
-            assert!(row.contains(" kPa</td>") == !t.sensor_offset.is_empty());
+            assert_eq!(row.contains(" kPa</td>"), !t.sensor_offset.is_empty());
             rows += usize::from(!t.sensor_offset.is_empty());
         }
     }
