@@ -153,8 +153,10 @@ def design(
     monte_carlo: int = 0,
     seed: int = 1,
     threads: Optional[int] = None,
+    accept_fit_warnings: bool = False,
 ) -> Design:
-    """``pneuhyd design``: a sequence law that locks within ±tol of y_op."""
+    """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
+    ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
 
 def calibrate(
     dir: PathLike,

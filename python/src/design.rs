@@ -4,7 +4,8 @@
 use crate::inputs::{input_err, on_threads, rig_from, to_py};
 use numpy::PyArray1;
 use pneuhyd::calibrate::{self, BatchSettings, Options};
-use pneuhyd::design::uncertainty::parse_spread;
+use pneuhyd::design::trust;
+use pneuhyd::design::uncertainty::{parse_spread, read_fit_file};
 use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Target};
 use pneuhyd::design::{Design, Uncertainty};
 use pneuhyd::law::Law;
@@ -118,11 +119,15 @@ impl PyDesign {
 
 /// Designs a throttle law from `y0` to `y_op` that locks within ±`tol` before
 /// `horizon`: `pneuhyd design`. `spread` is a dict name → relative spread (or the CLI's
-/// "NAME=REL,..." text); `robust` a FIT.json path. The GIL is released while it runs.
+/// "NAME=REL,..." text); `robust` a FIT.json path: the design's nominal rig is then
+/// `rig` (default the reference) with the fit's values, and a fit the design cannot trust
+/// (a misfit, coloured residuals, a parameter on a bound) is refused unless
+/// `accept_fit_warnings=True`, as `pneuhyd design --robust` does. The GIL is released
+/// while it runs.
 #[pyfunction]
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
-                    monte_carlo=0, seed=1, threads=None))]
+                    monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -142,8 +147,10 @@ pub fn design_law(
     monte_carlo: usize,
     seed: u64,
     threads: Option<usize>,
+    accept_fit_warnings: bool,
 ) -> PyResult<PyDesign> {
-    let rig = rig_from(rig.as_ref())?;
+    let mut rig = rig_from(rig.as_ref())?;
+    let mut forced = None;
     let spread = match spread.filter(|s| !s.is_none()) {
         None => None,
         Some(s) => match s.extract::<String>() {
@@ -162,9 +169,23 @@ pub fn design_law(
             ))
         }
         (Some(s), None) => Uncertainty::Spread(s),
-        (None, Some(p)) => Uncertainty::Fit(
-            FitCovariance::from_json_file(&p).map_err(|e| input_err(e.context("robust")))?,
-        ),
+        (None, Some(p)) => {
+            let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
+            let (fitted, forced_by) = trust::fitted_basis(
+                &p.display().to_string(),
+                &fit,
+                rig,
+                accept_fit_warnings,
+                "accept_fit_warnings=True",
+            )
+            .map_err(input_err)?;
+            rig = fitted;
+            forced = forced_by;
+            Uncertainty::Fit(
+                FitCovariance::from_fit(&fit)
+                    .map_err(|e| input_err(e.in_file(&p).context("robust")))?,
+            )
+        }
         (None, None) => Uncertainty::None,
     };
     let chambers = Chambers::from_name(chambers).ok_or_else(|| {
@@ -193,9 +214,9 @@ pub fn design_law(
     req.monte_carlo = monte_carlo;
     req.seed = seed;
     let d = py.detach(|| on_threads(threads, || pdesign::design(&rig, &uncertainty, &req)))?;
-    Ok(PyDesign {
-        design: d.map_err(to_py)?,
-    })
+    let mut design = d.map_err(to_py)?;
+    design.forced = forced;
+    Ok(PyDesign { design })
 }
 
 /// Fits every trace under `dir`, one joint fit per rig, and writes `out/summary.csv`,

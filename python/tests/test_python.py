@@ -181,6 +181,28 @@ def test_design_equals_the_cli_design_toml(cli, tmp_path):
         pneuhyd.design(**args, spread="c_eta=0.1", robust=str(out))
 
 
+def test_robust_design_uses_the_fitted_rig_and_refuses_a_flagged_fit(root, cli, tmp_path):
+    """design(robust=FIT.json) is `pneuhyd design --robust`: the same DESIGN.toml (the
+    fitted rig as nominal, its covariance as the scenarios), and a fit the design cannot
+    trust is refused unless accept_fit_warnings=True, which then heads the report."""
+    fit = root / "fits" / "groups" / "A" / "FIT.json"
+    args = dict(y0=0.02, y_op=0.13, tol=5e-5, t_c=0.03, horizon=3.0)
+    out = tmp_path / "design.toml"
+    cli("design", "--y0", 0.02, "--y-op", 0.13, "--tol", 5e-5, "--t-c", 0.03, "--horizon", 3,
+        "--robust", fit, "--out", out)
+    assert pneuhyd.design(**args, robust=str(fit)).to_toml() == out.read_text()
+    # The same fit with a misfit: residual variance 50 (the fitter warns above 1.1).
+    flagged = tmp_path / "flagged.json"
+    d = json.loads(fit.read_text())
+    d["residual_variance"] = 50.0
+    flagged.write_text(json.dumps(d))
+    with pytest.raises(ValueError, match="accept_fit_warnings=True") as e:
+        pneuhyd.design(**args, robust=str(flagged))
+    assert "residual variance" in str(e.value)
+    forced = pneuhyd.design(**args, robust=str(flagged), accept_fit_warnings=True).to_toml()
+    assert forced.splitlines()[0].startswith("# FORCED with accept_fit_warnings=True")
+
+
 def test_calibrate_writes_what_the_cli_writes(root, cli, tmp_path):
     src = tmp_path / "in" / "A"
     src.mkdir(parents=True)

@@ -186,15 +186,17 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         (s, Some(p)) => {
             let fit =
                 crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
-            let flags = trust::flags(&fit);
-            let path = p.display().to_string();
-            if !flags.is_empty() {
-                if !args.accept_fit_warnings {
-                    return Err(InputError::new(trust::refusal(&path, &flags)).into());
-                }
-                forced = Some(trust::forced_line(&path, &flags));
-            }
-            let rig = fitted_rig(&args.rig, &fit, p)?;
+            let (mut rig, forced_by) = trust::fitted_basis(
+                &p.display().to_string(),
+                &fit,
+                args.rig.base()?,
+                args.accept_fit_warnings,
+                trust::FORCE_FLAG,
+            )?;
+            forced = forced_by;
+            // `--set` is the last word, over the fit's values.
+            rig.apply_overrides(&args.rig.set)?;
+            rig.validate()?;
             let cov =
                 FitCovariance::from_fit(&fit).map_err(|e| e.in_file(p).context("--robust"))?;
             let u = match s {
@@ -306,24 +308,6 @@ fn check_files(args: &DesignArgs) -> Result<(), InputError> {
 
 /// The plant of a --robust design: the rig file (or the reference), the fitted rig of
 /// FIT.json on top (every parameter it lists, effects included), then --set.
-fn fitted_rig(
-    args: &RigArgs,
-    fit: &crate::fit::FitOutcome,
-    path: &Path,
-) -> Result<crate::params::Rig, InputError> {
-    let mut r = match &args.rig {
-        Some(p) => crate::params::Rig::from_toml_file(p)?,
-        None => crate::params::Rig::reference(),
-    };
-    for (k, v) in &fit.rig {
-        r.set(k, *v)
-            .map_err(|e| e.in_file(path).context("--robust"))?;
-    }
-    r.apply_overrides(&args.set)?;
-    r.validate()?;
-    Ok(r)
-}
-
 fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
     let inputs: Vec<&Path> = a.rig.rig.iter().map(PathBuf::as_path).collect();
     outputs::check_files(

@@ -83,12 +83,18 @@ pub struct RigArgs {
 impl RigArgs {
     /// The rig these options describe.
     pub fn load(&self) -> Result<Rig, InputError> {
-        let mut rig = match &self.rig {
-            Some(p) => Rig::from_toml_file(p)?,
-            None => Rig::reference(),
-        };
+        let mut rig = self.base()?;
         rig.apply_overrides(&self.set)?;
         Ok(rig)
+    }
+
+    /// The rig file (or the reference rig) before the `--set` overrides, for a command
+    /// that sets other values first (a design on a fit).
+    pub fn base(&self) -> Result<Rig, InputError> {
+        match &self.rig {
+            Some(p) => Rig::from_toml_file(p),
+            None => Ok(Rig::reference()),
+        }
     }
 }
 

@@ -5,8 +5,9 @@
 //! are biased beyond their intervals, and a law designed on it misses the band on the rig
 //! it was fitted to (issue 11: +377 µm on rig C from the base-model fit). A parameter
 //! sitting on a bound of the fit (not on a physical limit) is not where the data want it.
-//! [`flags`] names each of these from the typed FIT.json ([`FitOutcome`]); the CLI
-//! refuses a flagged fit unless `--accept-fit-warnings`, and then says so first.
+//! [`flags`] names each of these from the typed FIT.json ([`FitOutcome`]); a design
+//! ([`fitted_basis`], the CLI and the Python package alike) refuses a flagged fit unless
+//! `--accept-fit-warnings` (`accept_fit_warnings=True`), and then says so first.
 //!
 //! The thresholds are the fitter's own ([`MISFIT_VARIANCE`], [`COLOURED_SHARE`]), so a
 //! fit that `pneuhyd fit` warns about is exactly a fit that `design` refuses.
@@ -94,10 +95,19 @@ pub fn flags(fit: &FitOutcome) -> Vec<FitFlag> {
     out
 }
 
-/// The refusal: every flag, and the ways forward.
+/// How the command line forces a design past the gates.
+pub const FORCE_FLAG: &str = "--accept-fit-warnings";
+
+/// The refusal: every flag, and the ways forward (`force` names how the caller designs
+/// anyway: [`FORCE_FLAG`] on the command line, a keyword in Python).
 pub fn refusal(path: &str, flags: &[FitFlag]) -> String {
+    refusal_forced_by(path, flags, FORCE_FLAG)
+}
+
+/// [`refusal`] with the caller's way of forcing.
+pub fn refusal_forced_by(path: &str, flags: &[FitFlag], force: &str) -> String {
     format!(
-        "--robust {path}: the fit is flagged ({}), so a law designed on it would not land on the rig; ways out: refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select air,spool,spool2,delay,stribeck,leak`, docs/effects.md), record more or longer experiments (docs/calibrate.md), or design anyway with --accept-fit-warnings",
+        "--robust {path}: the fit is flagged ({}), so a law designed on it would not land on the rig; ways out: refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select air,spool,spool2,delay,stribeck,leak`, docs/effects.md), record more or longer experiments (docs/calibrate.md), or design anyway with {force}",
         flags
             .iter()
             .map(|f| f.to_string())
@@ -108,14 +118,42 @@ pub fn refusal(path: &str, flags: &[FitFlag]) -> String {
 
 /// The first line of a report of a design forced past the gates.
 pub fn forced_line(path: &str, flags: &[FitFlag]) -> String {
+    forced_line_by(path, flags, FORCE_FLAG)
+}
+
+fn forced_line_by(path: &str, flags: &[FitFlag], force: &str) -> String {
     format!(
-        "FORCED with --accept-fit-warnings: the fit {path} is flagged ({}); the design may not land on the rig",
-        flags
-            .iter()
-            .map(|f| f.flag)
-            .collect::<Vec<_>>()
-            .join(", ")
+        "FORCED with {force}: the fit {path} is flagged ({}); the design may not land on the rig",
+        flags.iter().map(|f| f.flag).collect::<Vec<_>>().join(", ")
     )
+}
+
+/// What a robust design takes from a fit, for every front end alike (the command line,
+/// the Python package): the nominal rig is `base` with the fit's values set, and a flagged
+/// fit is refused unless `accept` (then the returned line heads the design's report).
+/// `force` names how the caller accepts (see [`refusal_forced_by`]).
+pub fn fitted_basis(
+    path: &str,
+    fit: &FitOutcome,
+    mut base: Rig,
+    accept: bool,
+    force: &str,
+) -> Result<(Rig, Option<String>), crate::error::InputError> {
+    let fl = flags(fit);
+    let forced = if fl.is_empty() {
+        None
+    } else if accept {
+        Some(forced_line_by(path, &fl, force))
+    } else {
+        return Err(crate::error::InputError::new(refusal_forced_by(
+            path, &fl, force,
+        )));
+    };
+    for (k, v) in &fit.rig {
+        base.set(k, *v)
+            .map_err(|e| e.in_file(path).context("--robust"))?;
+    }
+    Ok((base, forced))
 }
 
 #[cfg(test)]
