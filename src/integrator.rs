@@ -13,6 +13,10 @@ use nalgebra::{SMatrix, SVector};
 
 /// A non-autonomous ODE system `dx/dt = f(t, x)` with its Jacobian.
 pub trait System<const N: usize> {
+    /// How the iteration matrix `W = I / (gamma h) - J` is factorised: [`Lu`] (dense,
+    /// partial pivoting) for any system; a system whose Jacobian has a known sparsity
+    /// pattern may name a factorisation that exploits it (the rig: `crate::model::RigLu`).
+    type Lu: Factor<N>;
     /// The right-hand side.
     fn rhs(&self, t: f64, x: &SVector<f64, N>) -> SVector<f64, N>;
     /// `(∂f/∂x, ∂f/∂t)` at `(t, x)`.
@@ -199,7 +203,7 @@ pub fn rodas4_step<S: System<N>, const N: usize>(
     h: f64,
     stats: &mut Stats,
 ) -> Option<Step<N>> {
-    rodas4_core::<S, N, false>(sys, t, x, h, stats).map(|(s, _)| s)
+    rodas4_core::<S, N, false>(sys, t, x, h, stats, &mut None)
 }
 
 /// Rodas4's stage coefficients `alpha_i` (stage times `t + alpha_i h`).
@@ -233,11 +237,11 @@ pub const DENSE_H: [[f64; 5]; 2] = [[H21, H22, H23, H24, H25], [H31, H32, H33, H
 /// matrix `W = I / (gamma h) - J`, the Jacobian, the stage states `U_i` and the stage
 /// increments `k_i`.
 #[derive(Debug, Clone, Copy)]
-pub struct Stages<const N: usize> {
+pub struct Stages<const N: usize, L = Lu<N>> {
     /// `∂f/∂x` at the step's start.
     pub jac: SMatrix<f64, N, N>,
-    /// LU factors of `W`.
-    pub lu: Lu<N>,
+    /// The factors of `W` ([`System::Lu`]).
+    pub lu: L,
     /// Stage states `U_1 = x, ..., U_6`.
     pub u: [SVector<f64, N>; 6],
     /// Stage increments `k_1, ..., k_6` (`x_1 = U_6 + k_6`).
@@ -252,12 +256,15 @@ pub fn rodas4_stages<S: System<N>, const N: usize>(
     x: &SVector<f64, N>,
     h: f64,
     stats: &mut Stats,
-) -> Option<(Step<N>, Stages<N>)> {
-    rodas4_core::<S, N, true>(sys, t, x, h, stats).map(|(s, st)| (s, st.expect("kept")))
+) -> Option<(Step<N>, Stages<N, S::Lu>)> {
+    let mut stages = None;
+    let step = rodas4_core::<S, N, true>(sys, t, x, h, stats, &mut stages)?;
+    Some((step, stages.expect("kept")))
 }
 
 /// The one Rodas4 step behind [`rodas4_step`] and [`rodas4_stages`]; `KEEP` says whether
-/// the stages are returned (a compile-time choice, so the plain step copies nothing).
+/// the stages are written to `keep` (a compile-time choice, so the plain step copies
+/// nothing: returning them in a tuple cost two copies of a kilobyte per step).
 #[inline]
 fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     sys: &S,
@@ -265,15 +272,11 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     x: &SVector<f64, N>,
     h: f64,
     stats: &mut Stats,
-) -> Option<(Step<N>, Option<Stages<N>>)> {
+    keep: &mut Option<Stages<N, S::Lu>>,
+) -> Option<Step<N>> {
     let (j, ft) = sys.jacobian(t, x);
     stats.jac += 1;
-    let mut w = -j;
-    let ig = 1.0 / (GAMMA * h);
-    for i in 0..N {
-        w[(i, i)] += ig;
-    }
-    let lu = Lu::factor(w)?;
+    let lu = S::Lu::factor(&j, 1.0 / (GAMMA * h))?;
     let ih = 1.0 / h;
     let solve = |b: SVector<f64, N>| Some(lu.solve(b));
     let f1 = sys.rhs(t, x);
@@ -295,50 +298,71 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     if !x1.iter().all(|v| v.is_finite()) {
         return None;
     }
-    Some((
-        Step {
-            t0: t,
-            h,
-            x0: *x,
-            x1,
-            err: k6,
-            kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
-            kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
-        },
-        if KEEP {
-            Some(Stages {
-                jac: j,
-                lu,
-                u: [*x, u2, u3, u4, u5, u6],
-                k: [k1, k2, k3, k4, k5, k6],
-            })
-        } else {
-            None
-        },
-    ))
+    if KEEP {
+        *keep = Some(Stages {
+            jac: j,
+            lu,
+            u: [*x, u2, u3, u4, u5, u6],
+            k: [k1, k2, k3, k4, k5, k6],
+        });
+    }
+    Some(Step {
+        t0: t,
+        h,
+        x0: *x,
+        x1,
+        err: k6,
+        kd1: k1 * H21 + k2 * H22 + k3 * H23 + k4 * H24 + k5 * H25,
+        kd2: k1 * H31 + k2 * H32 + k3 * H33 + k4 * H34 + k5 * H35,
+    })
 }
 
-/// Dense LU factorisation with partial pivoting of a small stack matrix.
+/// A factorisation of the Rosenbrock iteration matrix `W = ig I - J` (`ig = 1 / (gamma h)`),
+/// made once per step and solved six times (once per stage).
+pub trait Factor<const N: usize>: Copy + std::fmt::Debug {
+    /// Factorises `W = ig I - j`; `None` if `W` is singular or not finite.
+    fn factor(j: &SMatrix<f64, N, N>, ig: f64) -> Option<Self>;
+    /// `W^-1 b`.
+    fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N>;
+}
+
+/// Dense LU factorisation with partial pivoting of a small stack matrix, for any system.
 ///
 /// Written out because nalgebra's LU needs type-level dimension bounds that a const
-/// generic `N` cannot name; for N = 6 this loop is also as fast as it gets.
+/// generic `N` cannot name. Row-major fixed-size arrays (the loops' bounds are constants,
+/// so no bounds checks) and reciprocal pivots: a solve multiplies where it used to
+/// divide, so its `N` back-substitution steps are no longer a chain of serial divisions.
 #[derive(Debug, Clone, Copy)]
 pub struct Lu<const N: usize> {
-    a: SMatrix<f64, N, N>,
+    /// `L` below the diagonal (unit diagonal implied), `U` on and above it, rows permuted.
+    a: [[f64; N]; N],
+    /// `1 / U_ii`.
+    inv: [f64; N],
     perm: [usize; N],
 }
 
 impl<const N: usize> Lu<N> {
-    fn factor(mut a: SMatrix<f64, N, N>) -> Option<Self> {
+    /// Factorises `w` itself (not `ig I - j`).
+    pub fn of(w: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut a = [[0.0; N]; N];
+        for (i, row) in a.iter_mut().enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = w[(i, k)];
+                if !v.is_finite() {
+                    return None;
+                }
+            }
+        }
         let mut perm = [0usize; N];
         for (i, p) in perm.iter_mut().enumerate() {
             *p = i;
         }
+        let mut inv = [0.0; N];
         for k in 0..N {
             let mut piv = k;
-            let mut best = a[(k, k)].abs();
-            for i in k + 1..N {
-                let v = a[(i, k)].abs();
+            let mut best = a[k][k].abs();
+            for (i, row) in a.iter().enumerate().skip(k + 1) {
+                let v = row[k].abs();
                 if v > best {
                     best = v;
                     piv = i;
@@ -348,42 +372,56 @@ impl<const N: usize> Lu<N> {
                 return None;
             }
             if piv != k {
-                a.swap_rows(k, piv);
+                a.swap(k, piv);
                 perm.swap(k, piv);
             }
-            let inv = 1.0 / a[(k, k)];
-            for i in k + 1..N {
-                let l = a[(i, k)] * inv;
-                a[(i, k)] = l;
-                if l != 0.0 {
-                    for j in k + 1..N {
-                        a[(i, j)] -= l * a[(k, j)];
-                    }
+            let r = 1.0 / a[k][k];
+            inv[k] = r;
+            let pivot_row = a[k];
+            for row in a.iter_mut().skip(k + 1) {
+                let l = row[k] * r;
+                row[k] = l;
+                for j in k + 1..N {
+                    row[j] -= l * pivot_row[j];
                 }
             }
         }
-        Some(Lu { a, perm })
+        Some(Lu { a, inv, perm })
     }
 
     /// `W^-1 b`.
     #[inline]
     pub fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N> {
-        let mut x = SVector::<f64, N>::zeros();
+        let mut x = [0.0; N];
         for i in 0..N {
             let mut s = b[self.perm[i]];
             for j in 0..i {
-                s -= self.a[(i, j)] * x[j];
+                s -= self.a[i][j] * x[j];
             }
             x[i] = s;
         }
         for i in (0..N).rev() {
             let mut s = x[i];
             for j in i + 1..N {
-                s -= self.a[(i, j)] * x[j];
+                s -= self.a[i][j] * x[j];
             }
-            x[i] = s / self.a[(i, i)];
+            x[i] = s * self.inv[i];
         }
-        x
+        SVector::from(x)
+    }
+}
+
+impl<const N: usize> Factor<N> for Lu<N> {
+    fn factor(j: &SMatrix<f64, N, N>, ig: f64) -> Option<Self> {
+        let mut w = -j;
+        for i in 0..N {
+            w[(i, i)] += ig;
+        }
+        Lu::of(&w)
+    }
+    #[inline]
+    fn solve(&self, b: SVector<f64, N>) -> SVector<f64, N> {
+        Lu::solve(self, b)
     }
 }
 
@@ -510,7 +548,7 @@ impl<const N: usize> Integrator<N> {
             if err.is_nan() || err > 1.0 {
                 self.stats.rejected += 1;
                 let fac = if err.is_finite() {
-                    (SAFE * err.powf(-0.25)).clamp(FAC_MIN, 1.0)
+                    (SAFE / err.sqrt().sqrt()).clamp(FAC_MIN, 1.0)
                 } else {
                     0.25
                 };
@@ -544,10 +582,13 @@ impl<const N: usize> Integrator<N> {
             *x = step.x1;
             sys.flush(x);
             // Step-size prediction (Gustafsson's controller, as in RODAS).
+            // The fourth roots by two square roots: `powf` cost three calls per step,
+            // about 5 % of a simulation's instructions.
             let e = err.max(1e-10);
-            let mut fac = (SAFE * e.powf(-0.25)).clamp(FAC_MIN, FAC_MAX);
+            let e4 = e.sqrt().sqrt();
+            let mut fac = (SAFE / e4).clamp(FAC_MIN, FAC_MAX);
             if self.h_acc > 0.0 {
-                let gus = SAFE * (self.h_acc / h) * (self.err_acc / e).powf(0.25) / e.powf(0.25);
+                let gus = SAFE * (self.h_acc / h) * (self.err_acc / e).sqrt().sqrt() / e4;
                 fac = fac.min(gus.clamp(FAC_MIN, FAC_MAX));
             }
             if last_reject {
@@ -686,6 +727,7 @@ mod tests {
     /// x'' = -x + forcing, written as a 2-state system with a time-dependent term.
     struct Osc;
     impl System<2> for Osc {
+        type Lu = Lu<2>;
         fn rhs(&self, t: f64, x: &Vector2<f64>) -> Vector2<f64> {
             Vector2::new(x[1], -x[0] + t.cos() * 0.0 + 0.5 * t)
         }
@@ -776,6 +818,7 @@ mod tests {
         // L-stability: y' = -1e6 (y - cos t) stays on the slow manifold with h = 0.1.
         struct Stiff;
         impl System<1> for Stiff {
+            type Lu = Lu<1>;
             fn rhs(&self, t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
                 SVector::<f64, 1>::new(-1e6 * (x[0] - t.cos()))
             }

@@ -6,7 +6,7 @@ use crate::error::SimError;
 use crate::integrator::{Advance, EventSet, Integrator, Stats, Step, System, Tolerances};
 use crate::law::{Law, LawState};
 pub use crate::model::Chambers;
-use crate::model::{Jac, Model, Motion, State, PH1, PH2, PP1, PP2, V, Y};
+use crate::model::{Jac, Model, Motion, RigLu, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
 
@@ -151,6 +151,7 @@ pub const REST_PRESSURE_RATE: f64 = 1e-3;
 pub const FLUSH_TO_ZERO: f64 = 1e-30;
 
 impl System<6> for Segment<'_> {
+    type Lu = RigLu;
     #[inline]
     fn rhs(&self, t: f64, x: &State) -> State {
         self.model.rhs(self.u(t), self.motion, x)
@@ -479,6 +480,19 @@ pub(crate) fn drive<S: Stepper>(
         let events = Events { model, list };
         let mut emit = |s: &Step<6>| {
             let t1 = s.t1();
+            if delay == 0.0 {
+                // No sensor delay: every sample straight from the dense output (the queue
+                // below holds each one for no time at all, at a third of the cost of a run
+                // of 3001 samples).
+                while next_sample < times.len() && times[next_sample] <= t1 {
+                    let ts = times[next_sample];
+                    let x = if ts >= t1 { s.x1 } else { s.at(ts) };
+                    sample(ts, seg.opening.command(ts), &x);
+                    next_sample += 1;
+                }
+                next_plant = next_sample;
+                return;
+            }
             while next_plant < times.len() && plant_time(next_plant) <= t1 {
                 let ts = plant_time(next_plant);
                 held.push_back(if ts >= t1 { s.x1 } else { s.at(ts) });
