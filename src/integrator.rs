@@ -81,7 +81,8 @@ pub struct Tolerances<const N: usize> {
 }
 
 // Rodas4 coefficients (Hairer & Wanner, RODAS, METH = 1).
-const GAMMA: f64 = 0.25;
+/// Rodas4's diagonal `gamma`: the iteration matrix is `W = I / (gamma h) - J`.
+pub const GAMMA: f64 = 0.25;
 const A21: f64 = 1.544;
 const A31: f64 = 0.946_678_528_081_582_6;
 const A32: f64 = 0.255_701_169_898_328_4;
@@ -395,15 +396,15 @@ impl<const N: usize> Lu<N> {
         let mut x = [0.0; N];
         for i in 0..N {
             let mut s = b[self.perm[i]];
-            for j in 0..i {
-                s -= self.a[i][j] * x[j];
+            for (l, xj) in self.a[i][..i].iter().zip(&x[..i]) {
+                s -= l * xj;
             }
             x[i] = s;
         }
         for i in (0..N).rev() {
             let mut s = x[i];
-            for j in i + 1..N {
-                s -= self.a[i][j] * x[j];
+            for (u, xj) in self.a[i][i + 1..].iter().zip(&x[i + 1..]) {
+                s -= u * xj;
             }
             x[i] = s * self.inv[i];
         }

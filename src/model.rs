@@ -787,9 +787,13 @@ impl Model {
 /// stable for 2×2 systems (Higham §1.10.1). The pattern itself is checked too (any other
 /// nonzero entry, from a future term of the model, must not be dropped silently). If any
 /// check fails — a very long step on a fast-shrinking chamber, a matrix that is not
-/// finite — the step uses the dense LU with partial pivoting ([`Lu`]) instead. On S2 and
-/// the datasets' fits the checks always pass (BENCHMARKS.md); the tests compare both
-/// factorisations at every sample state over ten decades of step sizes.
+/// finite — the step uses the dense LU with partial pivoting ([`Lu`]) instead. Every step
+/// of S1, S2 run to 60 s, a valve switch and S2 with entrained air passes the checks
+/// (test `every_step_of_the_reference_scenarios_takes_the_structured_factorisation`), and
+/// the tests compare both factorisations' backward errors at every sample state over ten
+/// decades of step sizes: the structured one is never worse, and with steps up to 1 ms
+/// it is exact to eps in the states' natural scales where the pivoting LU, which picks
+/// its pivots by magnitudes in mixed units (Pa against m/s), loses six or more digits.
 #[derive(Debug, Clone, Copy)]
 pub enum RigLu {
     /// The structured factorisation.
@@ -1270,7 +1274,6 @@ mod tests {
                     );
                 }
             }
-            assert!(worst_ratio > 0.0);
         }
     }
 

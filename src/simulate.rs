@@ -683,6 +683,75 @@ pub fn sample_times(t_end: f64, rate_hz: f64) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::integrator::{Factor, GAMMA};
+
+    /// The integrator, counting the accepted steps whose iteration matrix the rig's
+    /// structured factorisation takes (the others fall back to pivoting).
+    struct Probe {
+        integ: Integrator<6>,
+        structured: usize,
+        steps: usize,
+    }
+
+    impl Stepper for Probe {
+        type Error = SimError;
+        fn piece(
+            &mut self,
+            seg: &Segment<'_>,
+            events: &Events<'_>,
+            t: &mut f64,
+            x: &mut State,
+            t_seg: f64,
+            emit: &mut dyn FnMut(&Step<6>),
+        ) -> Result<Advance, SimError> {
+            let (mut structured, mut steps) = (0, 0);
+            let r = self.integ.advance(seg, t, x, t_seg, events, &mut |s| {
+                let (j, _) = seg.jacobian(s.t0, &s.x0);
+                let lu = <RigLu as Factor<6>>::factor(&j, 1.0 / (GAMMA * s.h)).unwrap();
+                structured += lu.is_structured() as usize;
+                steps += 1;
+                emit(s)
+            });
+            self.structured += structured;
+            self.steps += steps;
+            r
+        }
+    }
+
+    #[test]
+    fn every_step_of_the_reference_scenarios_takes_the_structured_factorisation() {
+        // S1, S2 (its lock and the rest after it included), a valve switch against the
+        // locked load, and S2 on a rig with entrained air (the one non-dissipative term the
+        // dominance check can trip on).
+        let mut airy = crate::scenarios::s2_60s();
+        airy.rig.air_fraction = 0.004;
+        let mut switch = crate::scenarios::s2();
+        switch.start = switch.start.with_chambers(Chambers::Reversed);
+        for sc in [
+            crate::scenarios::s1(),
+            crate::scenarios::s2_60s(),
+            switch,
+            airy,
+        ] {
+            let model = Model::new(sc.rig, sc.start.valve);
+            let mut probe = Probe {
+                integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
+                structured: 0,
+                steps: 0,
+            };
+            drive(
+                &model,
+                &sc.law,
+                sc.start,
+                &sc.times(),
+                &mut probe,
+                &mut |_, _, _| {},
+            )
+            .unwrap();
+            assert!(probe.steps > 100, "{}", sc.name);
+            assert_eq!(probe.structured, probe.steps, "{}", sc.name);
+        }
+    }
 
     #[test]
     fn segment_time_derivative_is_the_spool_rate_times_the_opening_sensitivity() {
