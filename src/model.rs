@@ -767,9 +767,10 @@ impl Model {
 /// the 2×2 hydraulic block) bordered by the two mechanical states. Eliminating the
 /// pressures first creates no fill-in outside the border: `W x = b` is
 /// `x_m = S^-1 (b_m - W_mp A^-1 b_p)` and `x_p = A^-1 b_p - G x_m` with `G = A^-1 W_pm`
-/// and the 2×2 Schur complement `S = W_mm - W_mp G`. A solve costs about 30 flops instead
-/// of the dense LU's 36 multiply-adds through a permutation, and the factorisation about
-/// 50 instead of about 90 with a pivot search and row swaps.
+/// and the 2×2 Schur complement `S = W_mm - W_mp G`. A solve costs 40 flops with short
+/// dependency chains instead of the dense LU's 66 through a permutation, and the
+/// factorisation about 40 flops and 5 divisions instead of about 125 and 6 with a pivot
+/// search and row swaps.
 ///
 /// **Why no pivot search.** Gaussian elimination without pivoting is backward stable on
 /// a matrix diagonally dominant by rows (growth factor at most 2, Higham, *Accuracy and
