@@ -510,139 +510,45 @@ impl Model {
         motion: Motion,
         x: &State,
     ) -> Option<State> {
-        let r = &self.rig;
-        let (y, v) = (x[Y], x[V]);
-        let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let c = r.stroke;
+        self.param_pieces(u, motion, x).derivative(name)
+    }
+
+    /// The pieces of `f` that [`Model::rhs_param_derivative`] needs at `(u, x)`, evaluated
+    /// once: the forward sensitivities take every parameter column at the same stage, so
+    /// the flows, moduli and `f` itself are shared by all of them
+    /// ([`ParamPieces::derivative`] is then a few multiplications per column).
+    pub fn param_pieces(&self, u: f64, motion: Motion, x: &State) -> ParamPieces<'_> {
+        let (vh1, vh2, vp1, vp2) = self.volumes(x[Y]);
         let dp = x[PH1] - x[PH2];
         let (q, _, per_u) = self.oil_flow(u, dp);
-        let q_thr = u * per_u;
         let (m1, dm1_da, _) = self.valve_flow(self.src1, x[PP1]);
         let (m2, _, dm2_db) = self.valve_flow(x[PP2], self.sink2);
         let (e1, _) = self.modulus(x[PH1]);
         let (e2, _) = self.modulus(x[PH2]);
-        let sv = r.s_h * v;
-        let free = motion == Motion::Free;
-        let f = self.rhs(u, motion, x);
-        let mut d = State::zeros();
-        // Oil flow q changed by dq: the hydraulic rows.
-        let by_q = |d: &mut State, dq: f64| {
-            d[PH1] = -e1 / vh1 * dq;
-            d[PH2] = e2 / vh2 * dq;
-        };
-        // Effective moduli changed by (de1, de2).
-        let by_e = |d: &mut State, de1: f64, de2: f64| {
-            d[PH1] = de1 / vh1 * (sv - q);
-            d[PH2] = de2 / vh2 * (q - sv);
-        };
-        // Net force on the load changed by df (free motion only).
-        let by_force = |d: &mut State, df: f64| {
-            if free {
-                d[V] = df / r.m_r;
-            }
-        };
-        // The friction curve's parameter derivatives, from its definition in `friction`.
-        let th = (v / r.v_s).tanh();
-        let w = v / r.v_st;
-        let g = (-w * w).exp();
-        let f_s = r.static_friction();
-        let level = r.f_c + (f_s - r.f_c) * g;
-        // Air: g_a = a κ with κ = (p_ref / p)^(1/n) e_oil / (n p), E = e_oil / (1 + g_a).
-        let air = self.air.unwrap_or(EntrainedAir::for_rig(0.0, r));
-        let kappa = |p: f64| (air.p_ref / p).powf(1.0 / air.n) * r.e_oil / (air.n * p);
-        let de_da = |p: f64| {
-            let k = kappa(p);
-            -r.e_oil * k / (1.0 + air.fraction * k).powi(2)
-        };
-        match name {
-            "m_r" => by_force(&mut d, -f[V]),
-            "c_eta" => by_force(&mut d, -v),
-            "f_r" => by_force(&mut d, -1.0),
-            "f_c" => by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 }),
-            "f_s" => by_force(&mut d, -th * g),
-            "v_st" => by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st),
-            "v_s" => by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s)),
-            "v_h0" => {
-                d[PH1] = -f[PH1] / vh1;
-                d[PH2] = -f[PH2] / vh2;
-            }
-            "v_p0" => {
-                d[PP1] = -f[PP1] / vp1;
-                d[PP2] = -f[PP2] / vp2;
-            }
-            "stroke" => {
-                d[PH1] = -f[PH1] * r.s_h / vh1;
-                d[PP2] = -f[PP2] * r.s_p / vp2;
-            }
-            "s_h" => {
-                by_force(&mut d, -dp);
-                d[PH1] = e1 * (v / vh1 - (sv - q) * (c - y) / (vh1 * vh1));
-                d[PH2] = e2 * (-v / vh2 - (q - sv) * y / (vh2 * vh2));
-            }
-            "s_p" => {
-                by_force(&mut d, x[PP1] - x[PP2]);
-                d[PP1] = -f[PP1] * y / vp1 - r.chi / vp1 * x[PP1] * v;
-                d[PP2] = -f[PP2] * (c - y) / vp2 + r.chi / vp2 * x[PP2] * v;
-            }
-            "e_oil" => {
-                // E = e_oil / (1 + κ a e_oil/e_oil ...): dE/de_oil = 1 / (1 + g_a)^2.
-                let de = |p: f64| (1.0 + air.fraction * kappa(p)).powi(-2);
-                if self.air.is_some() {
-                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
-                } else {
-                    by_e(&mut d, 1.0, 1.0);
-                }
-            }
-            "air_fraction" => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
-            "g_leak" => by_q(&mut d, dp),
-            "s_nh" => by_q(
-                &mut d,
-                u * (2.0 / r.rho).sqrt()
-                    * dp
-                    * (dp * dp + r.dp_lam * r.dp_lam).sqrt().sqrt().recip(),
-            ),
-            "rho" => by_q(&mut d, -q_thr / (2.0 * r.rho)),
-            "dp_lam" => by_q(
-                &mut d,
-                -q_thr * r.dp_lam / (2.0 * (dp * dp + r.dp_lam * r.dp_lam)),
-            ),
-            "s_np" => {
-                d[PP1] = r.chi / vp1 * m1 * self.rt / r.s_np;
-                d[PP2] = -r.chi / vp2 * m2 * self.rt / r.s_np;
-            }
-            // m rt ∝ sqrt(T_a) and ∝ sqrt(R) (K ∝ R^-1/2, the valve ∝ T_a^-1/2, rt ∝ R T_a).
-            "t_a_k" | "r_gas" => {
-                let p = if name == "t_a_k" { r.t_a_k } else { r.r_gas };
-                d[PP1] = r.chi / vp1 * m1 * self.rt / (2.0 * p);
-                d[PP2] = -r.chi / vp2 * m2 * self.rt / (2.0 * p);
-            }
-            "p_a" | "p_0" => {
-                // The valve's upstream of P1 and downstream of P2 are p_a or p_0 by the valve
-                // position; p_0 is also the reference pressure of the entrained air.
-                let (up1, down2) = if self.valve > 0 {
-                    ("p_a", "p_0")
-                } else {
-                    ("p_0", "p_a")
-                };
-                if name == up1 {
-                    d[PP1] = r.chi / vp1 * self.rt * dm1_da;
-                }
-                if name == down2 {
-                    d[PP2] = -r.chi / vp2 * self.rt * dm2_db;
-                }
-                if name == "p_0" && self.air.is_some() {
-                    // g_a ∝ p_ref^(1/n): dE/dp_ref = -E g_a / (n p_ref (1 + g_a)).
-                    let de = |p: f64| {
-                        let ga = air.fraction * kappa(p);
-                        -r.e_oil * ga / ((1.0 + ga).powi(2) * air.n * air.p_ref)
-                    };
-                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
-                }
-            }
-            "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => {}
-            _ => return None,
+        ParamPieces {
+            model: self,
+            u,
+            x: *x,
+            free: motion == Motion::Free,
+            vols: (vh1, vh2, vp1, vp2),
+            dp,
+            q,
+            q_thr: u * per_u,
+            m: (m1, dm1_da, m2, dm2_db),
+            e: (e1, e2),
+            f: self.rhs(u, motion, x),
+            friction: {
+                let w = x[V] / self.rig.v_st;
+                ((x[V] / self.rig.v_s).tanh(), w, (-w * w).exp())
+            },
+            air: self.air.unwrap_or(EntrainedAir::for_rig(0.0, &self.rig)),
+            kappa: self.air.map(|a| {
+                (
+                    air_kappa(&a, self.rig.e_oil, x[PH1]),
+                    air_kappa(&a, self.rig.e_oil, x[PH2]),
+                )
+            }),
         }
-        Some(d)
     }
 
     /// Initial state (docs/model.md): valve switched, throttle closed, chambers settled.
@@ -705,6 +611,173 @@ impl Model {
     /// `R T_a`, J/kg.
     pub fn rt(&self) -> f64 {
         self.rt
+    }
+}
+
+/// The shared pieces of `f` at one `(u, x)` ([`Model::param_pieces`]).
+#[derive(Debug, Clone, Copy)]
+pub struct ParamPieces<'a> {
+    model: &'a Model,
+    u: f64,
+    x: State,
+    free: bool,
+    /// `(V_h1, V_h2, V_p1, V_p2)`.
+    vols: (f64, f64, f64, f64),
+    dp: f64,
+    q: f64,
+    q_thr: f64,
+    /// `(m_1, ∂m_1/∂a, m_2, ∂m_2/∂b)` of the two valve flows.
+    m: (f64, f64, f64, f64),
+    /// Effective moduli of the two hydraulic chambers.
+    e: (f64, f64),
+    f: State,
+    /// `(tanh(v/v_s), v/v_st, exp(−(v/v_st)²))` of the friction curve.
+    friction: (f64, f64, f64),
+    /// The entrained air (a fraction of 0 where the model has none).
+    air: EntrainedAir,
+    /// `κ` of the air at the two hydraulic pressures, where the model has air.
+    kappa: Option<(f64, f64)>,
+}
+
+/// Air: `g_a = a κ` with `κ = (p_ref / p)^(1/n) e_oil / (n p)`, `E = e_oil / (1 + g_a)`.
+fn air_kappa(air: &EntrainedAir, e_oil: f64, p: f64) -> f64 {
+    (air.p_ref / p).powf(1.0 / air.n) * e_oil / (air.n * p)
+}
+
+impl ParamPieces<'_> {
+    /// `∂f/∂p` for the rig parameter `name` (the contract of
+    /// [`Model::rhs_param_derivative`]).
+    pub fn derivative(&self, name: &str) -> Option<State> {
+        let model = self.model;
+        let r = &model.rig;
+        let (x, u, free, f) = (&self.x, self.u, self.free, &self.f);
+        let (y, v) = (x[Y], x[V]);
+        let (vh1, vh2, vp1, vp2) = self.vols;
+        let c = r.stroke;
+        let (dp, q, q_thr) = (self.dp, self.q, self.q_thr);
+        let (m1, dm1_da, m2, dm2_db) = self.m;
+        let (e1, e2) = self.e;
+        let sv = r.s_h * v;
+        let mut d = State::zeros();
+        // Oil flow q changed by dq: the hydraulic rows.
+        let by_q = |d: &mut State, dq: f64| {
+            d[PH1] = -e1 / vh1 * dq;
+            d[PH2] = e2 / vh2 * dq;
+        };
+        // Effective moduli changed by (de1, de2).
+        let by_e = |d: &mut State, de1: f64, de2: f64| {
+            d[PH1] = de1 / vh1 * (sv - q);
+            d[PH2] = de2 / vh2 * (q - sv);
+        };
+        // Net force on the load changed by df (free motion only).
+        let by_force = |d: &mut State, df: f64| {
+            if free {
+                d[V] = df / r.m_r;
+            }
+        };
+        // The friction curve's parameter derivatives, from its definition in `friction`.
+        let (th, w, g) = self.friction;
+        let f_s = r.static_friction();
+        let level = r.f_c + (f_s - r.f_c) * g;
+        let air = self.air;
+        let kappa = |p: f64| match self.kappa {
+            Some((k1, _)) if p == x[PH1] => k1,
+            Some((_, k2)) if p == x[PH2] => k2,
+            _ => air_kappa(&air, r.e_oil, p),
+        };
+        let de_da = |p: f64| {
+            let k = kappa(p);
+            -r.e_oil * k / (1.0 + air.fraction * k).powi(2)
+        };
+        match name {
+            "m_r" => by_force(&mut d, -f[V]),
+            "c_eta" => by_force(&mut d, -v),
+            "f_r" => by_force(&mut d, -1.0),
+            "f_c" => by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 }),
+            "f_s" => by_force(&mut d, -th * g),
+            "v_st" => by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st),
+            "v_s" => by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s)),
+            "v_h0" => {
+                d[PH1] = -f[PH1] / vh1;
+                d[PH2] = -f[PH2] / vh2;
+            }
+            "v_p0" => {
+                d[PP1] = -f[PP1] / vp1;
+                d[PP2] = -f[PP2] / vp2;
+            }
+            "stroke" => {
+                d[PH1] = -f[PH1] * r.s_h / vh1;
+                d[PP2] = -f[PP2] * r.s_p / vp2;
+            }
+            "s_h" => {
+                by_force(&mut d, -dp);
+                d[PH1] = e1 * (v / vh1 - (sv - q) * (c - y) / (vh1 * vh1));
+                d[PH2] = e2 * (-v / vh2 - (q - sv) * y / (vh2 * vh2));
+            }
+            "s_p" => {
+                by_force(&mut d, x[PP1] - x[PP2]);
+                d[PP1] = -f[PP1] * y / vp1 - r.chi / vp1 * x[PP1] * v;
+                d[PP2] = -f[PP2] * (c - y) / vp2 + r.chi / vp2 * x[PP2] * v;
+            }
+            "e_oil" => {
+                // E = e_oil / (1 + κ a e_oil/e_oil ...): dE/de_oil = 1 / (1 + g_a)^2.
+                let de = |p: f64| (1.0 + air.fraction * kappa(p)).powi(-2);
+                if model.air.is_some() {
+                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
+                } else {
+                    by_e(&mut d, 1.0, 1.0);
+                }
+            }
+            "air_fraction" => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
+            "g_leak" => by_q(&mut d, dp),
+            "s_nh" => by_q(
+                &mut d,
+                u * (2.0 / r.rho).sqrt()
+                    * dp
+                    * (dp * dp + r.dp_lam * r.dp_lam).sqrt().sqrt().recip(),
+            ),
+            "rho" => by_q(&mut d, -q_thr / (2.0 * r.rho)),
+            "dp_lam" => by_q(
+                &mut d,
+                -q_thr * r.dp_lam / (2.0 * (dp * dp + r.dp_lam * r.dp_lam)),
+            ),
+            "s_np" => {
+                d[PP1] = r.chi / vp1 * m1 * model.rt / r.s_np;
+                d[PP2] = -r.chi / vp2 * m2 * model.rt / r.s_np;
+            }
+            // m rt ∝ sqrt(T_a) and ∝ sqrt(R) (K ∝ R^-1/2, the valve ∝ T_a^-1/2, rt ∝ R T_a).
+            "t_a_k" | "r_gas" => {
+                let p = if name == "t_a_k" { r.t_a_k } else { r.r_gas };
+                d[PP1] = r.chi / vp1 * m1 * model.rt / (2.0 * p);
+                d[PP2] = -r.chi / vp2 * m2 * model.rt / (2.0 * p);
+            }
+            "p_a" | "p_0" => {
+                // The valve's upstream of P1 and downstream of P2 are p_a or p_0 by the valve
+                // position; p_0 is also the reference pressure of the entrained air.
+                let (up1, down2) = if model.valve > 0 {
+                    ("p_a", "p_0")
+                } else {
+                    ("p_0", "p_a")
+                };
+                if name == up1 {
+                    d[PP1] = r.chi / vp1 * model.rt * dm1_da;
+                }
+                if name == down2 {
+                    d[PP2] = -r.chi / vp2 * model.rt * dm2_db;
+                }
+                if name == "p_0" && model.air.is_some() {
+                    // g_a ∝ p_ref^(1/n): dE/dp_ref = -E g_a / (n p_ref (1 + g_a)).
+                    let de = |p: f64| {
+                        let ga = air.fraction * kappa(p);
+                        -r.e_oil * ga / ((1.0 + ga).powi(2) * air.n * air.p_ref)
+                    };
+                    by_e(&mut d, de(x[PH1]), de(x[PH2]));
+                }
+            }
+            "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => {}
+            _ => return None,
+        }
+        Some(d)
     }
 }
 

@@ -55,7 +55,7 @@ use crate::integrator::{
     STAGE_DT, STAGE_TIMES,
 };
 use crate::law::Law;
-use crate::model::{Model, Motion, State, V, Y};
+use crate::model::{Model, Motion, ParamPieces, State, V, Y};
 use crate::params::Rig;
 use crate::simulate::Stepper;
 use crate::simulate::{drive, hit_end_stop, tolerances, Ev, Events, Segment, SimOptions, Start};
@@ -83,6 +83,30 @@ impl From<SimError> for SensError {
     fn from(e: SimError) -> Self {
         SensError::Sim(e)
     }
+}
+
+/// Whether the scheme differentiates `column` at all (a law with position triggers is
+/// found out only by running): every rig parameter with an analytic `∂f/∂p`
+/// ([`Model::rhs_param_derivative`]; not `chi`, `z_lam`), the sensor delay and `y0`.
+pub fn covers(column: &Column) -> bool {
+    match column {
+        Column::Y0 => true,
+        Column::Param(n) => !matches!(n.as_str(), "chi" | "z_lam") && Rig::info(n).is_ok(),
+    }
+}
+
+/// How the derivative of a step's Jacobian along a column (the only second derivative
+/// of the scheme) is taken: a central difference (error ~1e-10 relative: the
+/// covariance's and the score tests' Jacobian) or a forward one against the step's own
+/// Jacobian (error ~1e-5 relative in that term, one Jacobian per column and step
+/// instead of two: the search's, where only the path depends on it and the optimum does
+/// not).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Curvature {
+    /// `(J(p + ε) − J(p − ε)) / 2ε` along the column: two Jacobians per column and step.
+    Central,
+    /// `(J(p + ε) − J(p)) / ε`, the step's own `J(p)` shared: one per column and step.
+    Forward,
 }
 
 /// A run with its sensitivities at the samples.
@@ -130,6 +154,19 @@ pub fn run(
     times: &[f64],
     opts: &SimOptions,
     columns: &[Column],
+) -> Result<SensRun, SensError> {
+    run_with(rig, law, start, times, opts, columns, Curvature::Central)
+}
+
+/// [`run`] with the step Jacobian's derivative taken as `curvature` says.
+pub fn run_with(
+    rig: &Rig,
+    law: &Law,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+    columns: &[Column],
+    curvature: Curvature,
 ) -> Result<SensRun, SensError> {
     let model = Model::new(*rig, start.valve);
     let mut cols = vec![];
@@ -206,6 +243,8 @@ pub fn run(
         next_plant: 0,
         out: Vec::with_capacity(times.len()),
         started: false,
+        buf: Vec::new(),
+        curvature,
     };
     // Samples at t <= 0 hold the start, as in `drive`.
     while st.next_plant < times.len() && st.plant_time(st.next_plant) <= 0.0 {
@@ -244,6 +283,9 @@ struct SensStepper<'a> {
     next_plant: usize,
     out: Vec<Vec<State>>,
     started: bool,
+    /// Every column's step, reused from step to step.
+    buf: Vec<ColumnStep>,
+    curvature: Curvature,
 }
 
 impl SensStepper<'_> {
@@ -302,8 +344,11 @@ impl Stepper for SensStepper<'_> {
             delay,
             next_plant,
             out,
+            buf,
+            curvature,
             ..
         } = self;
+        let curvature = *curvature;
         let mut failed: Option<SensError> = None;
         let r = integ.advance(seg, t, x, t_seg, events, &mut |step| {
             emit(step);
@@ -311,8 +356,9 @@ impl Stepper for SensStepper<'_> {
                 return;
             }
             let plant = |k: usize| (times[k] - *delay).max(0.0);
-            match propagate(seg, cols, s, step) {
-                Ok(dense) => {
+            match propagate(seg, cols, s, step, buf, curvature) {
+                Ok(()) => {
+                    let dense = &*buf;
                     let t1 = step.t1();
                     while *next_plant < times.len() && plant(*next_plant) <= t1 {
                         let k = *next_plant;
@@ -388,7 +434,9 @@ fn propagate(
     cols: &[Col],
     s: &[State],
     step: &Step<6>,
-) -> Result<Vec<ColumnStep>, SensError> {
+    res: &mut Vec<ColumnStep>,
+    curvature: Curvature,
+) -> Result<(), SensError> {
     let mut stats = Stats::default();
     let (t0, h, x0) = (step.t0, step.h, step.x0);
     let (again, stages) = rodas4_stages(seg, t0, &x0, h, &mut stats)
@@ -422,7 +470,18 @@ fn propagate(
         }
         f_u[i] = fu;
     }
-    let mut res = Vec::with_capacity(cols.len());
+    // The pieces of f shared by every parameter column's ∂f/∂p, once per stage.
+    let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
+    let pieces: [Option<ParamPieces<'_>>; 6] = std::array::from_fn(|i| {
+        any_param.then(|| model.param_pieces(us[i], seg.motion, &stages.u[i]))
+    });
+    // The unperturbed end of a forward difference, shared by the columns without spools.
+    let base = (curvature == Curvature::Forward).then(|| {
+        let (u, du) = seg.opening.opening(t0);
+        let (j, fu) = model.jacobian(u, seg.motion, &x0);
+        (j, fu * du)
+    });
+    res.clear();
     for (c, s0) in cols.iter().zip(s) {
         if c.kind == Kind::Delay {
             res.push((
@@ -433,7 +492,10 @@ fn propagate(
             ));
             continue;
         }
-        let (op_p, op_m) = c.pieces.unwrap_or((seg.opening, seg.opening));
+        let (op_p, op_m) = match &c.pieces {
+            Some((p, m)) => (p, m),
+            None => (&seg.opening, &seg.opening),
+        };
         let e = c.eps;
         let jac_at = |m: &Model, op: &SpoolPiece, x: &State| {
             let (u, du) = if c.pieces.is_some() {
@@ -444,10 +506,20 @@ fn propagate(
             let (j, fu) = m.jacobian(u, seg.motion, x);
             (j, fu * du)
         };
-        let (jp, ftp) = jac_at(&c.plus, &op_p, &(x0 + s0 * e));
-        let (jm, ftm) = jac_at(&c.minus, &op_m, &(x0 - s0 * e));
-        let d_jac = (jp - jm) / (2.0 * e);
-        let d_ft = (ftp - ftm) / (2.0 * e);
+        let (jp, ftp) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
+        let (d_jac, d_ft) = match curvature {
+            Curvature::Central => {
+                let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
+                ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
+            }
+            Curvature::Forward => {
+                let (j0, ft0) = match base {
+                    Some(b) if c.pieces.is_none() => b,
+                    _ => jac_at(model, &seg.opening, &x0),
+                };
+                ((jp - j0) / e, (ftp - ft0) / e)
+            }
+        };
         let mut dk = [State::zeros(); 6];
         let mut du6 = State::zeros();
         for i in 0..6 {
@@ -460,8 +532,9 @@ fn propagate(
                 rhs += dk[l] * (STAGE_C[i][l] * ih);
             }
             if let Kind::Param(name) = &c.kind {
-                let fp = model
-                    .rhs_param_derivative(name, us[i], seg.motion, &stages.u[i])
+                let fp = pieces[i]
+                    .as_ref()
+                    .and_then(|p| p.derivative(name))
                     .ok_or_else(|| SensError::Unsupported(format!("no ∂f/∂{name}")))?;
                 rhs += fp;
                 if c.pieces.is_some() && held.is_none() {
@@ -486,7 +559,7 @@ fn propagate(
         }
         res.push((*s0, s1, d1, d2));
     }
-    Ok(res)
+    Ok(())
 }
 
 /// The sensitivity jump at event `k`, landed on at `(t_e, x⁻)` (module doc, **Jumps**).

@@ -167,3 +167,96 @@ fn sensitivities_agree_with_central_differences_on_stribeck_and_leak() {
     let w = agreement(&c, "C+stribeck+leak");
     assert!(w <= 1.0, "stribeck, leak: {w:e}");
 }
+
+/// Setup and θ of a committed fit at relative tolerance `rtol`, with `extra` freed too.
+fn at_optimum(c: &Committed, rtol: f64, extra: &[&str]) -> (Setup, DVector<f64>) {
+    let opts = SimOptions {
+        rtol,
+        ..Default::default()
+    };
+    let mut free = c.free.clone();
+    free.extend(extra.iter().map(|s| s.to_string()));
+    let (setup, _) = Setup::new(&c.rig, &c.traces, &free, &[], &[], opts).unwrap();
+    let mut th: DVector<f64> = setup.theta0();
+    let nf = setup.free.len();
+    for (k, y0) in c.y0.iter().enumerate() {
+        th[nf + k] = y0 / pneuhyd::fit::problem::Y0_UNIT;
+    }
+    (setup, th)
+}
+
+/// Worst per-column relative difference `‖a − b‖ / ‖b‖`, trace by trace.
+fn worst_column(setup: &Setup, a: &nalgebra::DMatrix<f64>, b: &nalgebra::DMatrix<f64>) -> f64 {
+    let mut worst: f64 = 0.0;
+    for td in &setup.traces {
+        for j in 0..a.ncols() {
+            let va = a.view((td.offset, j), (td.len, 1));
+            let vb = b.view((td.offset, j), (td.len, 1));
+            if vb.norm() > 0.0 {
+                worst = worst.max((va - vb).norm() / vb.norm());
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn search_jacobian_is_the_sensitivities_with_a_forward_curvature() {
+    // The search's Jacobian (`Evaluator::jacobian(.., false, FD_STEP)`, as LM calls it)
+    // at the search's rtol comes from the sensitivities with the step Jacobian's
+    // derivative taken one-sided (relative step 1e-5): that term is then good to ~1e-5
+    // relative, so the columns agree with the central-curvature sensitivities to well
+    // within 1e-4, and with the forward differences the search used before (θ step 1e-4,
+    // truncation error O(1e-4) relative on curved columns) to a few 1e-3.
+    let c = committed("A");
+    let (setup, th) = at_optimum(&c, pneuhyd::fit::DEFAULT_FIT_RTOL, &[]);
+    let sims = AtomicU64::new(0);
+    let ev = Evaluator::new(&setup, &sims, None);
+    let search = ev
+        .jacobian(&th, false, pneuhyd::fit::problem::FD_STEP)
+        .unwrap();
+    let exact = ev.jacobian_sensitivity(&th).unwrap().unwrap();
+    let fd = ev
+        .jacobian_full(&th, false, pneuhyd::fit::problem::FD_STEP)
+        .unwrap();
+    let (w_exact, w_fd) = (
+        worst_column(&setup, &search, &exact),
+        worst_column(&setup, &search, &fd),
+    );
+    eprintln!(
+        "search Jacobian against central curvature {w_exact:.1e}, against forward FD {w_fd:.1e}"
+    );
+    assert!(w_exact < 1e-4, "{w_exact:e}");
+    assert!(w_fd < 1e-2, "{w_fd:e}");
+    assert!(
+        w_exact > 0.0,
+        "the forward curvature is a different computation"
+    );
+}
+
+#[test]
+fn a_column_without_analytic_derivative_falls_back_to_differences_alone() {
+    // `chi` has no analytic ∂f/∂p: with it free, `Evaluator::jacobian` takes its column
+    // by central differences (bit for bit the oracle's) and every other column from the
+    // sensitivities (those of the problem without `chi`, to the rounding of `chi`'s
+    // round trip through θ).
+    let c = committed("A");
+    let (with_chi, th) = at_optimum(&c, 1e-10, &["chi"]);
+    let (without, th0) = at_optimum(&c, 1e-10, &[]);
+    let sims = AtomicU64::new(0);
+    let ev = Evaluator::new(&with_chi, &sims, None);
+    let mixed = ev.jacobian(&th, true, FINAL_FD_STEP).unwrap();
+    assert!(ev.jacobian_sensitivity(&th).unwrap().is_none());
+    let fd = ev.jacobian_full(&th, true, FINAL_FD_STEP).unwrap();
+    let ev0 = Evaluator::new(&without, &sims, None);
+    let sens = ev0.jacobian_sensitivity(&th0).unwrap().unwrap();
+    let names = with_chi.theta_names();
+    let names0 = without.theta_names();
+    let chi = names.iter().position(|n| n == "chi").unwrap();
+    assert_eq!(mixed.column(chi), fd.column(chi));
+    for (j0, n) in names0.iter().enumerate() {
+        let j = names.iter().position(|m| m == n).unwrap();
+        let d = (mixed.column(j) - sens.column(j0)).norm() / sens.column(j0).norm();
+        assert!(d < 1e-9, "{n}: {d:e}");
+    }
+}

@@ -14,21 +14,24 @@
 //! trace (see [`super::noise`]). Order: trace by trace, channel by channel in
 //! [`Channel::ALL`] order, samples in time order.
 //!
-//! **Jacobian.** The final covariance Jacobian comes from the forward sensitivities of
-//! [`crate::sensitivity`] (one run per trace, exact for the discrete solution; see
-//! [`Evaluator::jacobian_precise`]) wherever they cover the free parameters. The search,
-//! and the fallback: forward differences in θ (central for the final Jacobian),
-//! each perturbed run frozen on the nominal run's step sequence ([`mod@super::replay`]), so
-//! the quotient differentiates the discrete solution without step-selection noise. The
-//! runs are independent tasks, one per (trace, column)
-//! pair that touches the trace (a `y0` column only touches its own trace), executed with
-//! rayon and assembled in a fixed order: the result does not depend on the thread count.
+//! **Jacobian.** [`Evaluator::jacobian`]: the forward sensitivities of
+//! [`crate::sensitivity`] (one run per trace, exact for the discrete solution) wherever
+//! they cover a (column, trace) pair — the search's (at its rtol, the step Jacobian's
+//! derivative one-sided), the final covariance's and the score tests' (central) — and
+//! differences in θ elsewhere: forward in the search, central for the final Jacobian,
+//! each perturbed run frozen on the nominal run's step sequence ([`mod@super::replay`]),
+//! so the quotient differentiates the discrete solution without step-selection noise.
+//! The runs are independent tasks, one per trace for the sensitivities and one per
+//! (trace, column) pair that touches the trace for the differences (a `y0` column only
+//! touches its own trace), executed with rayon and assembled in a fixed order: the result
+//! does not depend on the thread count.
 
 use super::noise::estimate_sigma;
 use super::replay::{channel_value, Frozen, ReplayInput, StepPlan};
 use crate::error::{InputError, SimError};
 use crate::model::State;
 use crate::params::{ParamInfo, Rig, Rule};
+use crate::sensitivity::Curvature;
 use crate::simulate::SimOptions;
 use crate::trace::{Channel, Trace};
 use argmin::core::{CostFunction, Error as ArgminError, Jacobian, Operator};
@@ -677,15 +680,67 @@ impl<'a> Evaluator<'a> {
         central: bool,
         step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
-        let s = self.setup;
         let nom = self.nominal(th)?;
+        let tasks = self.fd_tasks(th, central, step, |_, _| true);
+        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        self.fd_fill(th, &nom, &tasks, &mut jac)?;
+        Ok(jac)
+    }
+
+    /// The Jacobian at full θ from the forward sensitivities wherever they cover a
+    /// (column, trace) pair, by finite differences of frozen runs elsewhere (forward, or
+    /// central if `central`, θ step `step`): a column without an analytic `∂f/∂p`
+    /// (`chi`, `z_lam`) on every trace, every column of a trace the sensitivities do not
+    /// cover (a law with position triggers). The search's Jacobian (at the search's
+    /// rtol, exact for the discrete solution LM minimises), the covariance's (at the
+    /// final rtol) and the score tests'.
+    pub fn jacobian(
+        &self,
+        th: &DVector<f64>,
+        central: bool,
+        step: f64,
+    ) -> Result<DMatrix<f64>, EvalError> {
+        let nom = self.nominal(th)?;
+        let use_col: Vec<bool> = (0..self.active.len())
+            .map(|j| crate::sensitivity::covers(&self.column(j)))
+            .collect();
+        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        let curvature = if central {
+            Curvature::Central
+        } else {
+            Curvature::Forward
+        };
+        let covered = self.sens_fill(th, &nom, &use_col, curvature, &mut jac)?;
+        let tasks = self.fd_tasks(th, central, step, |j, k| !use_col[j] || !covered[k]);
+        self.fd_fill(th, &nom, &tasks, &mut jac)?;
+        Ok(jac)
+    }
+
+    /// The sensitivity column of active coordinate `j`.
+    fn column(&self, j: usize) -> crate::sensitivity::Column {
+        use crate::sensitivity::Column;
+        let i = self.active[j];
+        match self.setup.free.get(i) {
+            Some(p) => Column::Param(p.name.clone()),
+            None => Column::Y0,
+        }
+    }
+
+    /// The finite-difference runs of the (active column `j`, trace `k`) pairs that `want`
+    /// names: `(j, θ index i, k, signed step, whether the next task is its
+    /// central-difference partner)`. A column whose central stencil would leave the
+    /// bounds (a parameter on its bound, e.g. a friction of 0 that a negative step would
+    /// make unphysical) falls back to a one-sided difference pointing into the box.
+    fn fd_tasks(
+        &self,
+        th: &DVector<f64>,
+        central: bool,
+        step: f64,
+        want: impl Fn(usize, usize) -> bool,
+    ) -> Vec<FdTask> {
+        let s = self.setup;
         let nf = s.free.len();
         let (lo, hi) = (s.lower(), s.upper());
-        // Tasks: (column j in the active set, θ index i, trace k, signed step, whether the
-        // next task is its central-difference partner). A column whose central stencil
-        // would leave the bounds (a parameter on its bound, e.g. a friction of 0 that a
-        // negative step would make unphysical) falls back to a one-sided difference
-        // pointing into the box.
         let mut tasks = vec![];
         for (j, &i) in self.active.iter().enumerate() {
             let fits_up = th[i] + step <= hi[i];
@@ -693,7 +748,7 @@ impl<'a> Evaluator<'a> {
             let two_sided = central && fits_up && fits_down;
             let h = if fits_up { step } else { -step };
             for k in 0..s.traces.len() {
-                if i >= nf && i - nf != k {
+                if (i >= nf && i - nf != k) || !want(j, k) {
                     continue;
                 }
                 if two_sided {
@@ -704,6 +759,19 @@ impl<'a> Evaluator<'a> {
                 }
             }
         }
+        tasks
+    }
+
+    /// Runs the finite-difference `tasks` (in parallel) and writes their quotients into
+    /// `jac`, in task order.
+    fn fd_fill(
+        &self,
+        th: &DVector<f64>,
+        nom: &Nominal,
+        tasks: &[FdTask],
+        jac: &mut DMatrix<f64>,
+    ) -> Result<(), EvalError> {
+        let s = self.setup;
         let results: Vec<Result<Vec<f64>, EvalError>> = tasks
             .par_iter()
             .map(|&(_, i, k, h, _)| {
@@ -733,7 +801,6 @@ impl<'a> Evaluator<'a> {
             })
             .collect();
         self.count(tasks.len() as u64);
-        let mut jac = DMatrix::zeros(s.m, self.active.len());
         // Central differences: the + and − runs of a (column, trace) pair are adjacent.
         let mut it = tasks.iter().zip(results);
         while let Some((&(j, _, k, h, paired), res)) = it.next() {
@@ -751,42 +818,64 @@ impl<'a> Evaluator<'a> {
                 }
             }
         }
-        Ok(jac)
+        Ok(())
     }
 }
+
+/// A finite-difference run of [`Evaluator::fd_tasks`].
+type FdTask = (usize, usize, usize, f64, bool);
 
 /// One trace's sensitivity run: the active columns it touches, and `∂x/∂column` at each
 /// sample (`[sample][column]`).
 type TraceSens = (Vec<usize>, Vec<Vec<State>>);
 
 impl Evaluator<'_> {
-    /// The precise Jacobian at full θ: from the forward sensitivities where they cover the
-    /// problem ([`Evaluator::jacobian_sensitivity`], exact for the discrete solution), else
-    /// central differences of frozen runs with θ step `fd_step` (the fallback and the
-    /// test oracle, `tests/sensitivity.rs`).
+    /// The precise Jacobian at full θ (the covariance's): from the forward sensitivities
+    /// where they cover the problem (exact for the discrete solution), else central
+    /// differences of frozen runs with θ step `fd_step` (the fallback; the test oracle is
+    /// [`Evaluator::jacobian_full`], `tests/sensitivity.rs`).
     pub fn jacobian_precise(
         &self,
         th: &DVector<f64>,
         fd_step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
-        match self.jacobian_sensitivity(th)? {
-            Some(j) => Ok(j),
-            None => self.jacobian_full(th, true, fd_step),
-        }
+        self.jacobian(th, true, fd_step)
     }
 
     /// Jacobian of the residuals with respect to the active coordinates at full θ from the
     /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
-    /// states those of the nominal run), or `None` where they do not cover the problem
-    /// (a parameter without an analytic `∂f/∂p`, a law with position triggers, a re-taken
-    /// step that differs): the caller then takes finite differences.
+    /// states those of the nominal run), or `None` where they do not cover the whole
+    /// problem (a parameter without an analytic `∂f/∂p`, a law with position triggers, a
+    /// re-taken step that differs).
     pub fn jacobian_sensitivity(
         &self,
         th: &DVector<f64>,
     ) -> Result<Option<DMatrix<f64>>, EvalError> {
-        use crate::sensitivity::{self, Column, SensError};
-        let s = self.setup;
+        let use_col: Vec<bool> = (0..self.active.len())
+            .map(|j| crate::sensitivity::covers(&self.column(j)))
+            .collect();
+        if use_col.iter().any(|u| !u) {
+            return Ok(None);
+        }
         let nom = self.nominal(th)?;
+        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        let covered = self.sens_fill(th, &nom, &use_col, Curvature::Central, &mut jac)?;
+        Ok(covered.iter().all(|&c| c).then_some(jac))
+    }
+
+    /// Writes the sensitivity columns `use_col` of every trace into `jac` (one run per
+    /// trace, in parallel); per trace, whether the sensitivities covered it (else its
+    /// columns are left at 0 for finite differences).
+    fn sens_fill(
+        &self,
+        th: &DVector<f64>,
+        nom: &Nominal,
+        use_col: &[bool],
+        curvature: Curvature,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<Vec<bool>, EvalError> {
+        use crate::sensitivity::{self, SensError};
+        let s = self.setup;
         let nf = s.free.len();
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
         let runs: Vec<Result<Option<TraceSens>, EvalError>> = s
@@ -794,35 +883,48 @@ impl Evaluator<'_> {
             .par_iter()
             .enumerate()
             .map(|(k, td)| {
-                // The active columns that touch trace k, with their θ index.
-                let mut cols = vec![];
-                let mut which = vec![];
-                for (j, &i) in self.active.iter().enumerate() {
-                    if i < nf {
-                        cols.push(Column::Param(s.free[i].name.clone()));
-                    } else if i - nf == k {
-                        cols.push(Column::Y0);
-                    } else {
-                        continue;
-                    }
-                    which.push(j);
+                // The covered active columns that touch trace k.
+                let which: Vec<usize> = (0..self.active.len())
+                    .filter(|&j| {
+                        let i = self.active[j];
+                        use_col[j] && (i < nf || i - nf == k)
+                    })
+                    .collect();
+                if which.is_empty() {
+                    return Ok(Some((which, vec![])));
                 }
+                let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
                 let input = &td.input;
                 let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
                     .with_chambers(input.chambers);
-                match sensitivity::run(&rig, &input.law(), start, &input.times, &s.opts, &cols) {
+                let law = input.law();
+                match sensitivity::run_with(
+                    &rig,
+                    &law,
+                    start,
+                    &input.times,
+                    &s.opts,
+                    &cols,
+                    curvature,
+                ) {
                     Ok(run) if run.x == nom.states[k] => Ok(Some((which, run.s))),
                     Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
                     Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
                 }
             })
             .collect();
-        self.count(s.traces.len() as u64);
-        let mut jac = DMatrix::zeros(s.m, self.active.len());
+        self.count(
+            runs.iter()
+                .filter(|r| matches!(r, Ok(Some((w, _))) if !w.is_empty()))
+                .count() as u64,
+        );
+        let mut covered = Vec::with_capacity(runs.len());
         for (td, run) in s.traces.iter().zip(runs) {
             let Some((which, sens)) = run? else {
-                return Ok(None);
+                covered.push(false);
+                continue;
             };
+            covered.push(true);
             for (c, &j) in which.iter().enumerate() {
                 let i = self.active[j];
                 let dv = if i < nf {
@@ -851,7 +953,7 @@ impl Evaluator<'_> {
                 }
             }
         }
-        Ok(Some(jac))
+        Ok(covered)
     }
 }
 
@@ -868,7 +970,7 @@ impl Jacobian for Evaluator<'_> {
     type Param = DVector<f64>;
     type Jacobian = DMatrix<f64>;
     fn jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, ArgminError> {
-        self.jacobian_full(&self.full(x), false, FD_STEP)
+        Evaluator::jacobian(self, &self.full(x), false, FD_STEP)
             .map_err(|e| ArgminError::msg(e.to_string()))
     }
 }

@@ -222,7 +222,7 @@ pub(crate) fn score_tests(
     aug.free.extend(cands.iter().cloned());
     let mut ev = Evaluator::new(&aug, sims, progress);
     ev.active = (nf..nf + nc).collect();
-    let Ok(cols) = ev.jacobian_full(&th, true, STEP) else {
+    let Ok(cols) = ev.jacobian(&th, true, STEP) else {
         return vec![];
     };
     // Project the free coordinates out of each column.
