@@ -206,32 +206,59 @@ fn search_jacobian_is_the_sensitivities_with_a_forward_curvature() {
     // at the search's rtol comes from the sensitivities with the step Jacobian's
     // derivative taken one-sided (relative step 1e-5): that term is then good to ~1e-5
     // relative, so the columns agree with the central-curvature sensitivities to well
-    // within 1e-4, and with the forward differences the search used before (θ step 1e-4,
-    // truncation error O(1e-4) relative on curved columns) to a few 1e-3.
+    // within 1e-4; and with the forward differences the search used before (θ step h =
+    // 1e-4) as far as those are sure of themselves: their error (truncation O(h), rounding
+    // noise O(1/h)) shows in their change from h to h/2, and each column is held to 3×
+    // that change plus 1e-6 of the trace's largest column (a column the data hardly see,
+    // `v_p0` on a run from settled chambers at 4e-7 of the largest, differs by a few
+    // 1e-2 of itself: 1e-8 of the Jacobian, nothing an LM step can feel).
     let c = committed("A");
     let (setup, th) = at_optimum(&c, pneuhyd::fit::DEFAULT_FIT_RTOL, &[]);
     let sims = AtomicU64::new(0);
     let ev = Evaluator::new(&setup, &sims, None);
-    let search = ev
-        .jacobian(&th, false, pneuhyd::fit::problem::FD_STEP)
-        .unwrap();
+    let h = pneuhyd::fit::problem::FD_STEP;
+    let search = ev.jacobian(&th, false, h).unwrap();
     let exact = ev.jacobian_sensitivity(&th).unwrap().unwrap();
-    let fd = ev
-        .jacobian_full(&th, false, pneuhyd::fit::problem::FD_STEP)
-        .unwrap();
-    let (w_exact, w_fd) = (
-        worst_column(&setup, &search, &exact),
-        worst_column(&setup, &search, &fd),
-    );
+    let fd = ev.jacobian_full(&th, false, h).unwrap();
+    let fd2 = ev.jacobian_full(&th, false, h / 2.0).unwrap();
+    let w_exact = worst_column(&setup, &search, &exact);
+    let (mut w_fd, mut worst_ratio): (f64, f64) = (0.0, 0.0);
+    for td in &setup.traces {
+        let largest = (0..fd.ncols())
+            .map(|j| fd.view((td.offset, j), (td.len, 1)).norm())
+            .fold(0.0, f64::max);
+        for j in 0..search.ncols() {
+            let col = |m: &nalgebra::DMatrix<f64>| m.view((td.offset, j), (td.len, 1)).into_owned();
+            let (a, f, f2) = (col(&search), col(&fd), col(&fd2));
+            if f.norm() == 0.0 {
+                continue;
+            }
+            let rel = (&a - &f).norm() / f.norm();
+            let spread = (&f - &f2).norm() / f.norm();
+            w_fd = w_fd.max(rel);
+            if rel > 1e-6 + 3.0 * spread {
+                // Reported; held to the allowance below.
+                eprintln!(
+                    "{} {}: {rel:.1e}, FD spread {spread:.1e}, column {:.1e} of the largest",
+                    td.source.rsplit('/').next().unwrap(),
+                    setup.theta_names()[j],
+                    f.norm() / largest
+                );
+            }
+            let allowance = 1e-6 * largest / f.norm() + 3.0 * spread;
+            worst_ratio = worst_ratio.max(rel / allowance);
+        }
+    }
     eprintln!(
-        "search Jacobian against central curvature {w_exact:.1e}, against forward FD {w_fd:.1e}"
+        "search Jacobian against central curvature {w_exact:.1e}; against forward FD {w_fd:.1e} \
+         (worst ratio to the FD's allowance {worst_ratio:.2})"
     );
     assert!(w_exact < 1e-4, "{w_exact:e}");
-    assert!(w_fd < 1e-2, "{w_fd:e}");
     assert!(
         w_exact > 0.0,
         "the forward curvature is a different computation"
     );
+    assert!(worst_ratio <= 1.0, "{worst_ratio:e}");
 }
 
 #[test]
