@@ -71,10 +71,14 @@ fn committed(group: &str) -> Committed {
 /// noise of the frozen replays (∝ 1/step), and where a stage passes a kink of the valve's
 /// flow law (`z_lam`, `b`) the discrete solution has a kink in θ that gives the central
 /// difference an O(step) error. So each column is held to `max(1e-6, 2 ‖J_fd(h) −
-/// J_fd(s)‖)` over `s = 3h, h/3` (relative to its norm, `h` = FINAL_FD_STEP): the
-/// oracle's own spread across steps (a noise ∝ 1/h shows against 3h, an O(h) kink error
-/// against both). Reported separately; a wrong term (a lost spool derivative was
-/// 1e-1 with a spread of 1e-8) fails either way.
+/// J_fd(s)‖)` over `s = 3h, h/3, h/10` (relative to its norm, `h` = FINAL_FD_STEP):
+/// the oracle's own spread across steps (a noise ∝ 1/h shows against 3h, an O(h) kink
+/// error against both). A third kind needs `h/10`: on a run with a valve switch, the
+/// `v_p0` column's central differences scatter without converging (rig B's
+/// valve_switch, measured: 3.8e-5, 2.2e-5, 1.7e-5, 2.1e-5, 9e-7, 1.2e-5, 1.2e-5 from the
+/// sensitivities at h = 1e-3 … 1e-6), which `3h` and `h/3` alone showed as 5e-6.
+/// Reported separately; a wrong term (a lost spool derivative was 1e-1 with a spread of
+/// 1e-8) fails either way.
 fn agreement(c: &Committed, what: &str) -> f64 {
     let opts = SimOptions {
         rtol: 1e-10,
@@ -91,6 +95,7 @@ fn agreement(c: &Committed, what: &str) -> f64 {
     let fd = ev.jacobian_full(&th, true, FINAL_FD_STEP).unwrap();
     let fd3 = ev.jacobian_full(&th, true, FINAL_FD_STEP / 3.0).unwrap();
     let fd_3 = ev.jacobian_full(&th, true, FINAL_FD_STEP * 3.0).unwrap();
+    let fd10 = ev.jacobian_full(&th, true, FINAL_FD_STEP / 10.0).unwrap();
     let sens = ev
         .jacobian_sensitivity(&th)
         .unwrap()
@@ -105,7 +110,13 @@ fn agreement(c: &Committed, what: &str) -> f64 {
             .map(|j| col(&fd, j).norm())
             .fold(0.0, f64::max);
         for (j, name) in names.iter().enumerate() {
-            let (a, a3, a_3, b) = (col(&fd, j), col(&fd3, j), col(&fd_3, j), col(&sens, j));
+            let (a, a3, a_3, a10, b) = (
+                col(&fd, j),
+                col(&fd3, j),
+                col(&fd_3, j),
+                col(&fd10, j),
+                col(&sens, j),
+            );
             let norm = a.norm();
             if norm == 0.0 {
                 assert_eq!(b.norm(), 0.0, "{what} {} {name}", td.source);
@@ -113,7 +124,11 @@ fn agreement(c: &Committed, what: &str) -> f64 {
             }
             n_cols += 1;
             let rel = (&a - &b).norm() / norm;
-            let spread = (&a - &a3).norm().max((&a - &a_3).norm()) / norm;
+            let spread = (&a - &a3)
+                .norm()
+                .max((&a - &a_3).norm())
+                .max((&a - &a10).norm())
+                / norm;
             if rel <= ACCEPT {
                 worst_outright = worst_outright.max(rel);
             } else {
