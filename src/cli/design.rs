@@ -194,7 +194,9 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
                 trust::FORCE_FLAG,
             )?;
             forced = forced_by;
-            // `--set` is the last word, over the fit's values.
+            // The plant: the rig file (or the reference), the fitted rig of FIT.json on
+            // top (every parameter it lists, effects included), then `--set` as the last
+            // word.
             rig.apply_overrides(&args.rig.set)?;
             rig.validate()?;
             let cov =
@@ -306,8 +308,6 @@ fn check_files(args: &DesignArgs) -> Result<(), InputError> {
     outputs::check_files(&inputs, &outputs)
 }
 
-/// The plant of a --robust design: the rig file (or the reference), the fitted rig of
-/// FIT.json on top (every parameter it lists, effects included), then --set.
 fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
     let inputs: Vec<&Path> = a.rig.rig.iter().map(PathBuf::as_path).collect();
     outputs::check_files(

@@ -117,10 +117,6 @@ pub fn refusal_forced_by(path: &str, flags: &[FitFlag], force: &str) -> String {
 }
 
 /// The first line of a report of a design forced past the gates.
-pub fn forced_line(path: &str, flags: &[FitFlag]) -> String {
-    forced_line_by(path, flags, FORCE_FLAG)
-}
-
 fn forced_line_by(path: &str, flags: &[FitFlag], force: &str) -> String {
     format!(
         "FORCED with {force}: the fit {path} is flagged ({}); the design may not land on the rig",
