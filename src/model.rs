@@ -1128,18 +1128,24 @@ mod tests {
         }
     }
 
+    /// Air, leakage and a Stribeck curve (f_s != f_c) whose bump spans the sample
+    /// states' velocities (0, 1 mm/s, 3 cm/s, 6 cm/s, 10 cm/s).
+    fn rig_with_every_effect() -> Rig {
+        let mut rig = Rig::reference();
+        rig.f_c = 15.0;
+        rig.f_s = Some(40.0);
+        rig.v_st = 0.02;
+        rig.air_fraction = 0.002;
+        rig.g_leak = 3e-13;
+        rig
+    }
+
     #[test]
     fn jacobian_with_every_effect_matches_finite_differences() {
         // Air, leakage and a Stribeck curve (f_s != f_c) whose bump spans the sample
         // states' velocities (0, 1 mm/s, 3 cm/s, 6 cm/s, 10 cm/s).
         for valve in [1i8, -1] {
-            let mut rig = Rig::reference();
-            rig.f_c = 15.0;
-            rig.f_s = Some(40.0);
-            rig.v_st = 0.02;
-            rig.air_fraction = 0.002;
-            rig.g_leak = 3e-13;
-            assert_jacobian_matches_finite_differences(&Model::new(rig, valve));
+            assert_jacobian_matches_finite_differences(&Model::new(rig_with_every_effect(), valve));
         }
     }
 
@@ -1148,12 +1154,7 @@ mod tests {
     /// and `z_lam` are the documented finite-difference fallbacks.
     #[test]
     fn parameter_derivatives_match_finite_differences() {
-        let mut effects = Rig::reference();
-        effects.f_c = 15.0;
-        effects.f_s = Some(40.0);
-        effects.v_st = 0.02;
-        effects.air_fraction = 0.002;
-        effects.g_leak = 3e-13;
+        let effects = rig_with_every_effect();
         let mut coulomb = Rig::reference();
         coulomb.f_c = 15.0;
         let mut fallbacks = vec![];
@@ -1384,12 +1385,7 @@ mod tests {
         // six or seven digits (1e-11 to 1e-9); with longer steps the throttle's stiffness
         // makes both lose about as much (1e-11), the structured one never more.
         let igs: Vec<f64> = (0..=10).map(|k| 4.0 / 10f64.powi(k - 9)).collect();
-        let mut effects = Rig::reference();
-        effects.f_c = 15.0;
-        effects.f_s = Some(40.0);
-        effects.v_st = 0.02;
-        effects.air_fraction = 0.002;
-        effects.g_leak = 3e-13;
+        let effects = rig_with_every_effect();
         // Per ig: (structured, matrices, worst structured, worst pivoting backward error),
         // and the structured count of the base model (no entrained air).
         let mut per: Vec<(usize, usize, f64, f64)> = vec![(0, 0, 0.0, 0.0); igs.len()];

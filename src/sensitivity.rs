@@ -146,19 +146,9 @@ enum Kind {
 
 /// The adaptive replay of [`crate::fit::replay::ReplayInput::run_adaptive`] with the
 /// sensitivities of `columns` carried along: the same integrator on the same segments,
-/// so the states are bit for bit those of the nominal run.
-pub fn run(
-    rig: &Rig,
-    law: &Law,
-    start: Start,
-    times: &[f64],
-    opts: &SimOptions,
-    columns: &[Column],
-) -> Result<SensRun, SensError> {
-    run_with(rig, law, start, times, opts, columns, Curvature::Central)
-}
-
-/// [`run`] with the step Jacobian's derivative taken as `curvature` says.
+/// so the states are bit for bit those of the nominal run. The step Jacobian's
+/// derivative is taken as `curvature` says (central for the covariance, forward for the
+/// search).
 pub fn run_with(
     rig: &Rig,
     law: &Law,
