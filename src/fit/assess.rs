@@ -18,16 +18,22 @@ use std::collections::BTreeMap;
 use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
 
-/// Relative tolerance of the runs behind the final Jacobian (the covariance). The
-/// derivative of the discrete solution differs from the exact one by up to `~1e4·rtol`
-/// relative on the lightly damped oil-column dynamics (measured on the test traces: 1.5e-3
-/// at 1e-7, 1.6e-4 at 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6; central
-/// differences remove the truncation error of forward ones (the ringing after a lock
-/// makes the second derivative in `ln e_oil` large).
+/// Relative tolerance of runs whose derivative must approximate the exact solution's
+/// rather than the discrete one a fit minimises: the plan's predictions
+/// ([`crate::plan`]) and the Jacobian accuracy tests. The derivative of the discrete
+/// solution differs from the exact one by up to `~1e4·rtol` relative on the lightly
+/// damped oil-column dynamics (measured on the test traces: 1.5e-3 at 1e-7, 1.6e-4 at
+/// 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6.
+///
+/// The fit's own covariance does not use it (issue #17): the estimate is the optimum of
+/// the discrete problem at the fit's tolerance, so the derivative of *that* problem
+/// (exact, from the sensitivities) is the one its covariance needs. Against the old
+/// covariance at 1e-10 the committed fits' standard errors moved by at most 2.8e-5 of
+/// themselves, and the tight runs had cost over half of a fit.
 pub const FINAL_RTOL: f64 = 1e-10;
 
-/// Central-difference step in θ of the final Jacobian where the sensitivities do not
-/// cover the problem (`chi`, `z_lam` free, or a law with position triggers).
+/// Central-difference step in θ of the covariance's Jacobian where the sensitivities do
+/// not cover the problem (`chi`, `z_lam` free, or a law with position triggers).
 pub const FINAL_FD_STEP: f64 = 1e-4;
 
 /// Residual variance (in units of the noise variance) above which the fit warns that the
@@ -38,7 +44,7 @@ pub const MISFIT_VARIANCE: f64 = 1.1;
 
 /// The optimum, assessed.
 pub(crate) struct Assessment {
-    /// The tight-tolerance run at the optimum (its states give the per-trace quality).
+    /// The run at the optimum (its states give the per-trace quality).
     pub nominal: Arc<Nominal>,
     /// Covariance, standard errors, correlations and degrees of freedom.
     pub u: Uncertainty,
@@ -63,10 +69,11 @@ pub(crate) struct Assessment {
 /// for the quantisation and the noise estimates).
 pub const COLOURED_SHARE: f64 = 0.05;
 
-/// Uncertainty at the optimum `win` from a precise Jacobian on a tight-tolerance nominal
-/// run: the forward sensitivities of its Rodas4 steps where they cover every free
-/// parameter (exact for the discrete solution, `crate::sensitivity`), else central
-/// differences of frozen runs (accurate to ~1e-6, see [`FINAL_RTOL`]).
+/// Uncertainty at the optimum `win`, on the search's own discrete problem (its
+/// tolerance): the Jacobian from the forward sensitivities of the Rodas4 steps where they
+/// cover every free parameter (exact for the discrete solution, `crate::sensitivity`),
+/// else central differences of frozen runs (see [`FINAL_RTOL`] for why not a tighter
+/// tolerance). The same runs give the score tests' columns.
 pub(crate) fn assess(
     setup: &Setup,
     win: &RunResult,
@@ -75,19 +82,15 @@ pub(crate) fn assess(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Assessment, Error> {
     let nf = setup.free.len();
-    let mut final_setup = setup.clone();
-    final_setup.opts.rtol = settings.rtol.min(FINAL_RTOL);
-    let ev = Evaluator::new(&final_setup, sims, progress);
+    let ev = Evaluator::new(setup, sims, progress);
     let fail = |e: EvalError| {
         Error::Input(InputError::new(format!(
-            "the optimum cannot be replayed at rtol {:e}: {e}",
-            final_setup.opts.rtol
+            "the optimum cannot be replayed: {e}"
         )))
     };
     let nominal = ev.nominal(&win.theta).map_err(fail)?;
-    let jac = ev
-        .jacobian_precise(&win.theta, FINAL_FD_STEP)
-        .map_err(fail)?;
+    let (jac, score_cols) =
+        score::optimum_columns(setup, &win.theta, sims, progress).map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);
     // Whiteness per trace and channel, and the coloured-residual (sandwich) covariance.
@@ -98,21 +101,16 @@ pub(crate) fn assess(
         .collect();
     let bread = &u.cov / u.s2;
     let cov_c = whiteness::sandwich(&jac, &nominal.r, &bread, &blocks, &white);
-    let score_tests = score::score_tests(
-        &score::AtOptimum {
-            setup: &final_setup,
-            theta: &win.theta,
-            jac: &jac,
-            bread: &bread,
-            r: &nominal.r,
-            s2: u.s2,
-            dof: u.dof,
-            blocks: &blocks,
-            white: &white,
-        },
-        sims,
-        progress,
-    );
+    let at = score::AtOptimum {
+        jac: &jac,
+        bread: &bread,
+        r: &nominal.r,
+        s2: u.s2,
+        dof: u.dof,
+        blocks: &blocks,
+        white: &white,
+    };
+    let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, &c));
     let n_coloured = white.iter().filter(|w| !w.white).count();
     let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
     // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where
@@ -151,8 +149,7 @@ pub(crate) fn assess(
     let t_b = uncertainty::t_quantile_975(rows.len().saturating_sub(1));
     // Check each linearised interval against the likelihood along the parameter (on the
     // search tolerance, whose residuals are consistent with each other).
-    let ev_work = Evaluator::new(setup, sims, progress);
-    let r_work = ev_work.residuals(&win.theta).map_err(fail)?;
+    let r_work = &nominal.r;
     let t = uncertainty::t_quantile_975(u.dof);
     let checks: Vec<profile::Checked> = (0..nf)
         .into_par_iter()
@@ -161,7 +158,7 @@ pub(crate) fn assess(
             // Each check has its own evaluator: a shared cache would make the number of
             // simulations depend on how the threads interleave.
             let ev = Evaluator::new(setup, sims, progress);
-            profile::check_interval(&ev, &win.theta, &r_work, u.s2, &jac, i, u.stderr[i], t)
+            profile::check_interval(&ev, &win.theta, r_work, u.s2, &jac, i, u.stderr[i], t)
         })
         .collect();
     let mut params = BTreeMap::new();

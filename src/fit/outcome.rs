@@ -6,7 +6,7 @@
 //! (`value` and `stderr` or `ci95`) and `correlation`, reads into the same type; whoever
 //! needs a field checks it (see `design`'s use of a fit's covariance).
 
-use super::assess::{FINAL_FD_STEP, FINAL_RTOL};
+use super::assess::FINAL_FD_STEP;
 use super::json::nullable;
 use super::problem::{self, Setup};
 use super::settings::FitSettings;
@@ -272,7 +272,7 @@ pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> serde_json::Val
         "noise": noise,
         "seed": s.seed,
         "fd_step": problem::FD_STEP,
-        "final_rtol": s.rtol.min(FINAL_RTOL),
+        "final_rtol": s.rtol,
         "final_fd_step": FINAL_FD_STEP,
         "traces": setup.traces.iter().map(|t| t.source.clone()).collect::<Vec<_>>(),
     })

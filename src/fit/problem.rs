@@ -700,18 +700,30 @@ impl<'a> Evaluator<'a> {
         central: bool,
         step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
-        let nom = self.nominal(th)?;
-        let use_col: Vec<bool> = (0..self.active.len())
-            .map(|j| crate::sensitivity::covers(&self.column(j)))
-            .collect();
-        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
         let curvature = if central {
             Curvature::Central
         } else {
             Curvature::Forward
         };
+        self.jacobian_with(th, curvature, central, step)
+    }
+
+    /// [`Evaluator::jacobian`] with the sensitivities' `curvature` and the finite
+    /// differences' stencil (`central_fd`) chosen apart.
+    pub fn jacobian_with(
+        &self,
+        th: &DVector<f64>,
+        curvature: Curvature,
+        central_fd: bool,
+        step: f64,
+    ) -> Result<DMatrix<f64>, EvalError> {
+        let nom = self.nominal(th)?;
+        let use_col: Vec<bool> = (0..self.active.len())
+            .map(|j| crate::sensitivity::covers(&self.column(j)))
+            .collect();
+        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
         let covered = self.sens_fill(th, &nom, &use_col, curvature, &mut jac)?;
-        let tasks = self.fd_tasks(th, central, step, |j, k| !use_col[j] || !covered[k]);
+        let tasks = self.fd_tasks(th, central_fd, step, |j, k| !use_col[j] || !covered[k]);
         self.fd_fill(th, &nom, &tasks, &mut jac)?;
         Ok(jac)
     }
@@ -830,16 +842,18 @@ type FdTask = (usize, usize, usize, f64, bool);
 type TraceSens = (Vec<usize>, Vec<Vec<State>>);
 
 impl Evaluator<'_> {
-    /// The precise Jacobian at full θ (the covariance's): from the forward sensitivities
-    /// where they cover the problem (exact for the discrete solution), else central
-    /// differences of frozen runs with θ step `fd_step` (the fallback; the test oracle is
-    /// [`Evaluator::jacobian_full`], `tests/sensitivity.rs`).
+    /// The assessment's Jacobian at full θ (the covariance's and the score tests'): the
+    /// forward sensitivities where they cover the problem (exact for the discrete
+    /// solution; the step Jacobian's derivative one-sided, within ~5e-6 per column of
+    /// the central one), else central differences of frozen runs with θ step `fd_step`
+    /// (the fallback; the test oracle is [`Evaluator::jacobian_full`],
+    /// `tests/sensitivity.rs`).
     pub fn jacobian_precise(
         &self,
         th: &DVector<f64>,
         fd_step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
-        self.jacobian(th, true, fd_step)
+        self.jacobian_with(th, Curvature::Forward, true, fd_step)
     }
 
     /// Jacobian of the residuals with respect to the active coordinates at full θ from the

@@ -39,7 +39,7 @@
 //! significant, and still no reason to free it; the residual-variance and whiteness warnings speak for
 //! that misfit.
 
-use super::problem::{Evaluator, FreeParam, Setup};
+use super::problem::{EvalError, Evaluator, FreeParam, Setup};
 use super::verdict::{Hint, Warning, WarningKind};
 use super::whiteness::{self, Block, BlockWhiteness};
 use crate::params::PARAMS;
@@ -63,7 +63,8 @@ pub const COLLINEAR: f64 = 1e-3;
 /// (the residual-variance and whiteness warnings speak for that misfit).
 pub const MISFIT_SHARE: f64 = 0.1;
 
-/// Central-difference step in θ of the tested columns (as the final Jacobian's).
+/// Central-difference step in θ of the columns the sensitivities do not cover (`chi`,
+/// `z_lam`, laws with position triggers; the covariance's and the tested ones).
 const STEP: f64 = super::assess::FINAL_FD_STEP;
 
 /// One fixed parameter the score test flags (FIT.json `score_tests`).
@@ -172,12 +173,55 @@ fn candidates(setup: &Setup) -> Vec<FreeParam> {
         .collect()
 }
 
+/// The fixed parameters tested and their columns at the optimum (in `cands` order),
+/// from the same sensitivity runs as the free columns of the covariance
+/// ([`optimum_columns`]).
+pub(crate) struct ScoreColumns {
+    cands: Vec<FreeParam>,
+    cols: DMatrix<f64>,
+}
+
+/// The assessment's Jacobian at full θ `theta` of `setup` (every θ coordinate:
+/// [`Evaluator::jacobian_precise`]) and, in the same runs, the score tests' candidate
+/// columns (`None` when there is nothing to test). One sensitivity run per trace
+/// carries both: the candidates are extra columns at the fitted rig, so the run's fixed
+/// cost is paid once.
+pub(crate) fn optimum_columns(
+    setup: &Setup,
+    theta: &DVector<f64>,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<(DMatrix<f64>, Option<ScoreColumns>), EvalError> {
+    let plain = || Evaluator::new(setup, sims, progress).jacobian_precise(theta, STEP);
+    let Ok(fitted) = setup.rig_at(theta) else {
+        return Ok((plain()?, None));
+    };
+    let nf = setup.free.len();
+    let mut aug = setup.clone();
+    aug.base = fitted;
+    let cands = candidates(&aug);
+    if cands.is_empty() {
+        return Ok((plain()?, None));
+    }
+    let nc = cands.len();
+    let mut th: Vec<f64> = theta.as_slice()[..nf].to_vec();
+    th.extend(cands.iter().map(|p| p.to_theta(p.start)));
+    th.extend_from_slice(&theta.as_slice()[nf..]);
+    let th = DVector::from_vec(th);
+    aug.free.extend(cands.iter().cloned());
+    let all = Evaluator::new(&aug, sims, progress).jacobian_precise(&th, STEP)?;
+    let free: Vec<usize> = (0..nf).chain(nf + nc..all.ncols()).collect();
+    Ok((
+        all.select_columns(free.iter()),
+        Some(ScoreColumns {
+            cols: all.columns(nf, nc).into_owned(),
+            cands,
+        }),
+    ))
+}
+
 /// What the score tests need from the assessed optimum.
 pub(crate) struct AtOptimum<'a> {
-    /// The set-up of the final Jacobian (its tight tolerance).
-    pub setup: &'a Setup,
-    /// Full θ at the optimum.
-    pub theta: &'a DVector<f64>,
     /// The Jacobian there (every θ coordinate).
     pub jac: &'a DMatrix<f64>,
     /// `(JᵀJ)⁻¹`.
@@ -193,38 +237,15 @@ pub(crate) struct AtOptimum<'a> {
     pub white: &'a [BlockWhiteness],
 }
 
-/// The flagged fixed parameters, most significant first (see the module documentation).
-/// Empty when nothing is tested or the optimum's covariance is not finite (a singular
-/// fit has other warnings to give first); a column that cannot be computed is skipped.
-pub(crate) fn score_tests(
-    o: &AtOptimum<'_>,
-    sims: &AtomicU64,
-    progress: Option<&indicatif::ProgressBar>,
-) -> Vec<ScoreTest> {
+/// The flagged fixed parameters among the candidates `c`, most significant first (see
+/// the module documentation). Empty when the optimum's covariance is not finite (a
+/// singular fit has other warnings to give first).
+pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest> {
     if !(o.s2.is_finite() && o.s2 > 0.0 && o.bread.iter().all(|v| v.is_finite())) {
         return vec![];
     }
-    let Ok(fitted) = o.setup.rig_at(o.theta) else {
-        return vec![];
-    };
-    let nf = o.setup.free.len();
-    let mut aug = o.setup.clone();
-    aug.base = fitted;
-    let cands = candidates(&aug);
-    if cands.is_empty() {
-        return vec![];
-    }
+    let (cands, cols) = (&c.cands, &c.cols);
     let nc = cands.len();
-    let mut th: Vec<f64> = o.theta.as_slice()[..nf].to_vec();
-    th.extend(cands.iter().map(|p| p.to_theta(p.start)));
-    th.extend_from_slice(&o.theta.as_slice()[nf..]);
-    let th = DVector::from_vec(th);
-    aug.free.extend(cands.iter().cloned());
-    let mut ev = Evaluator::new(&aug, sims, progress);
-    ev.active = (nf..nf + nc).collect();
-    let Ok(cols) = ev.jacobian(&th, true, STEP) else {
-        return vec![];
-    };
     // Project the free coordinates out of each column.
     let mut tilde: Vec<Option<DVector<f64>>> = (0..nc)
         .map(|c| {

@@ -11,9 +11,9 @@ use crate::trace::Channel;
 
 /// Default relative tolerance of the simulations during the search. The residual runs
 /// must be far more accurate than the sensors: at 1e-7 the model error on the test
-/// traces is below 2e-4 of the noise level. The search Jacobian (forward frozen-step
-/// differences) is then good to ~1e-3 relative, plenty for the solver; the covariance
-/// uses a more precise one ([`super::assess::FINAL_RTOL`]).
+/// traces is below 2e-4 of the noise level. The covariance and the score tests at the
+/// optimum are taken on the same discrete problem (exact sensitivities of its steps; see
+/// [`super::assess::FINAL_RTOL`] for why not a tighter one).
 pub const DEFAULT_FIT_RTOL: f64 = 1e-7;
 
 /// The solver. Stored under its one name (`lm`, `nelder-mead`); records of older runs
