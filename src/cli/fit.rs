@@ -13,6 +13,7 @@ use crate::limits;
 use crate::params::Rig;
 use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
 use clap::Args;
+use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -100,10 +101,11 @@ fn read_all(
     opts: &ReadOptions,
     meta: &[MetaFlag],
 ) -> Result<Vec<Trace>, InputError> {
-    let mut traces: Vec<Trace> = paths
-        .iter()
-        .map(|p| read_trace(p, opts))
-        .collect::<Result<_, _>>()?;
+    // Read side by side, the errors taken in file order (the first bad file is named,
+    // whatever the threads).
+    let read: Vec<Result<Trace, InputError>> =
+        paths.par_iter().map(|p| read_trace(p, opts)).collect();
+    let mut traces: Vec<Trace> = read.into_iter().collect::<Result<_, _>>()?;
     meta_flags::apply(meta, paths, &mut traces)?;
     Ok(traces)
 }

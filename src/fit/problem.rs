@@ -642,9 +642,13 @@ impl<'a> Evaluator<'a> {
             .par_iter()
             .enumerate()
             .map(|(k, td)| {
-                td.input
+                let (out, plan) = td
+                    .input
                     .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
-                    .map_err(|e| EvalError::Sim(td.source.clone(), e))
+                    .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
+                let mut r = vec![0.0; td.len];
+                td.residuals_into(&out.x, &mut r);
+                Ok((out.x, plan, r))
             })
             .collect();
         self.count(s.traces.len() as u64);
@@ -652,10 +656,10 @@ impl<'a> Evaluator<'a> {
         let mut plans = vec![];
         let mut states = vec![];
         for (td, run) in s.traces.iter().zip(runs) {
-            let (out, plan) = run?;
-            td.residuals_into(&out.x, &mut r.as_mut_slice()[td.offset..td.offset + td.len]);
+            let (x, plan, rk) = run?;
+            r.as_mut_slice()[td.offset..td.offset + td.len].copy_from_slice(&rk);
             plans.push(plan);
-            states.push(out.x);
+            states.push(x);
         }
         let nom = Arc::new(Nominal {
             theta: th.clone(),
@@ -837,9 +841,9 @@ impl<'a> Evaluator<'a> {
 /// A finite-difference run of [`Evaluator::fd_tasks`].
 type FdTask = (usize, usize, usize, f64, bool);
 
-/// One trace's sensitivity run: the active columns it touches, and `∂x/∂column` at each
-/// sample (`[sample][column]`).
-type TraceSens = (Vec<usize>, Vec<Vec<State>>);
+/// One trace's sensitivity run: the active columns it touches, and its rows of them
+/// ([`Evaluator::sens_block`], column after column).
+type TraceSens = (Vec<usize>, Vec<f64>);
 
 impl Evaluator<'_> {
     /// The assessment's Jacobian at full θ (the covariance's and the score tests'): the
@@ -921,7 +925,10 @@ impl Evaluator<'_> {
                     &cols,
                     curvature,
                 ) {
-                    Ok(run) if run.x == nom.states[k] => Ok(Some((which, run.s))),
+                    Ok(run) if run.x == nom.states[k] => {
+                        let block = self.sens_block(th, td, &which, &run.s);
+                        Ok(Some((which, block)))
+                    }
                     Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
                     Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
                 }
@@ -934,40 +941,60 @@ impl Evaluator<'_> {
         );
         let mut covered = Vec::with_capacity(runs.len());
         for (td, run) in s.traces.iter().zip(runs) {
-            let Some((which, sens)) = run? else {
+            let Some((which, block)) = run? else {
                 covered.push(false);
                 continue;
             };
             covered.push(true);
             for (c, &j) in which.iter().enumerate() {
-                let i = self.active[j];
-                let dv = if i < nf {
-                    s.free[i].dvalue_dtheta(th[i])
-                } else {
-                    Y0_UNIT
-                };
-                let mut o = td.offset;
-                for ch in &td.channels {
-                    let si = ch
-                        .channel
-                        .state_index()
-                        .expect("a fitted channel is a state");
-                    let start = o;
-                    for &idx in &ch.idx {
-                        jac[(o, j)] = sens[idx][c][si] * dv / ch.sigma;
-                        o += 1;
-                    }
-                    if ch.offset_free && o > start {
-                        let n = (o - start) as f64;
-                        let mean = (start..o).map(|r| jac[(r, j)]).sum::<f64>() / n;
-                        for r in start..o {
-                            jac[(r, j)] -= mean;
-                        }
-                    }
-                }
+                jac.column_mut(j).as_mut_slice()[td.offset..td.offset + td.len]
+                    .copy_from_slice(&block[c * td.len..(c + 1) * td.len]);
             }
         }
         Ok(covered)
+    }
+}
+
+impl Evaluator<'_> {
+    /// Trace `td`'s rows of the active columns `which` from its state sensitivities
+    /// `sens` (`[sample][column]`), column after column: the residuals' weights, the
+    /// θ coordinates' scale, the sensor offsets projected out. Built on the worker that
+    /// ran the trace, so the caller only copies.
+    fn sens_block(
+        &self,
+        th: &DVector<f64>,
+        td: &TraceData,
+        which: &[usize],
+        sens: &[Vec<State>],
+    ) -> Vec<f64> {
+        let s = self.setup;
+        let nf = s.free.len();
+        let mut block = vec![0.0; td.len * which.len()];
+        for (c, &j) in which.iter().enumerate() {
+            let i = self.active[j];
+            let dv = if i < nf {
+                s.free[i].dvalue_dtheta(th[i])
+            } else {
+                Y0_UNIT
+            };
+            let col = &mut block[c * td.len..(c + 1) * td.len];
+            let mut o = 0;
+            for ch in &td.channels {
+                let si = ch
+                    .channel
+                    .state_index()
+                    .expect("a fitted channel is a state");
+                let start = o;
+                for &idx in &ch.idx {
+                    col[o] = sens[idx][c][si] * dv / ch.sigma;
+                    o += 1;
+                }
+                if ch.offset_free && o > start {
+                    remove_mean(&mut col[start..o]);
+                }
+            }
+        }
+        block
     }
 }
 

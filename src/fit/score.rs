@@ -44,6 +44,7 @@ use super::verdict::{Hint, Warning, WarningKind};
 use super::whiteness::{self, Block, BlockWhiteness};
 use crate::params::PARAMS;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
 
 /// Family-wise significance level of the score tests of one fit.
@@ -248,6 +249,7 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
     let nc = cands.len();
     // Project the free coordinates out of each column.
     let mut tilde: Vec<Option<DVector<f64>>> = (0..nc)
+        .into_par_iter()
         .map(|c| {
             let j = cols.column(c).into_owned();
             let jt = &j - o.jac * (o.bread * (o.jac.transpose() * &j));
@@ -277,10 +279,16 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
             let var = (o.s2 * nn).max(whiteness::long_run_sum(&scores, o.blocks, o.white));
             g * g / var
         };
-        let best = tilde
+        // Each statistic is independent of the others: computed side by side, compared
+        // in candidate order (the same winner whatever the threads).
+        let stats: Vec<Option<f64>> = tilde
+            .par_iter()
+            .map(|t| t.as_ref().map(|jt| stat(jt)))
+            .collect();
+        let best = stats
             .iter()
             .enumerate()
-            .filter_map(|(c, t)| t.as_ref().map(|jt| (c, stat(jt))))
+            .filter_map(|(c, st)| st.map(|v| (c, v)))
             .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
         let Some((c, lm)) = best else { break };
         let drop = tilde[c]
