@@ -283,7 +283,7 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
         // in candidate order (the same winner whatever the threads).
         let stats: Vec<Option<f64>> = tilde
             .par_iter()
-            .map(|t| t.as_ref().map(|jt| stat(jt)))
+            .map(|t| t.as_ref().map(&stat))
             .collect();
         let best = stats
             .iter()
