@@ -99,6 +99,53 @@ pub(crate) fn profile(
     }
 }
 
+/// The column space of a tall matrix `A` (rank-revealing), for the squared norm of a
+/// vector's projection onto it. `A = QR` (Householder), and the directions kept are the
+/// left singular vectors `U_R` of the small `R` whose singular values exceed `1e-10` of
+/// the largest (those of `A`): the projection is `‖U_Rᵀ (Qᵀ r)‖²`, with `Qᵀ r` applied
+/// from the reflectors. Why not the SVD of `A` with its `m × k` left vectors: it costs
+/// several times the QR on 10⁴–10⁵ rows, once per parameter checked (issue #17).
+struct Span {
+    /// The QR of `A` and the kept directions in its `Q` coordinates (`k × kept`); `None`
+    /// for an empty `A` (nothing to project onto).
+    qr: Option<(
+        nalgebra::linalg::QR<f64, nalgebra::Dyn, nalgebra::Dyn>,
+        nalgebra::DMatrix<f64>,
+    )>,
+}
+
+impl Span {
+    fn of(a: &nalgebra::DMatrix<f64>) -> Span {
+        // nalgebra's decompositions panic on an empty matrix, so they are not asked; a fit
+        // has more residuals than coordinates (`dof > 0`), so `A` is never wide.
+        if a.is_empty() || a.nrows() < a.ncols() {
+            return Span { qr: None };
+        }
+        let qr = a.clone().qr();
+        let Some(svd) = qr.r().try_svd(true, false, f64::EPSILON, 10_000) else {
+            return Span { qr: None };
+        };
+        let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
+        let u = svd.u.expect("asked for");
+        let keep: Vec<usize> = (0..svd.singular_values.len())
+            .filter(|&i| svd.singular_values[i] > 1e-10 * smax)
+            .collect();
+        Span {
+            qr: Some((qr, u.select_columns(keep.iter()))),
+        }
+    }
+
+    /// `‖P r‖²`, `P` the orthogonal projector onto the span.
+    fn projected_norm2(&self, r: &DVector<f64>) -> f64 {
+        let Some((qr, u)) = &self.qr else {
+            return 0.0;
+        };
+        let mut y = r.clone();
+        qr.q_tr_mul(&mut y);
+        u.tr_mul(&y.rows(0, u.nrows())).norm_squared()
+    }
+}
+
 /// The 95% interval of one parameter after checking the linear approximation.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Checked {
@@ -138,8 +185,8 @@ pub(crate) fn check_interval(
     t: f64,
 ) -> Checked {
     let p = &ev.setup.free[k];
-    // Orthonormal basis of the other columns (SVD, rank-revealing); coordinates held at a
-    // bound stay there.
+    // The span of the other columns (rank-revealing); coordinates held at a bound stay
+    // there.
     let (lo_b, hi_b) = (ev.setup.lower(), ev.setup.upper());
     let movable: Vec<usize> = (0..jac.ncols())
         .filter(|&j| {
@@ -147,38 +194,16 @@ pub(crate) fn check_interval(
             j != k && theta_hat[j] > lo_b[j] + w && theta_hat[j] < hi_b[j] - w
         })
         .collect();
-    let others = jac.select_columns(movable.iter());
-    // No other coordinate free to move (all on bounds, or k is the only free one): the
-    // basis is empty and Δ is the plain likelihood along θ_k. nalgebra's SVD panics on
-    // an empty matrix, so it is not asked.
-    let svd = if others.is_empty() {
-        None
-    } else {
-        others.clone().try_svd(true, false, f64::EPSILON, 10_000)
-    };
-    let basis = match svd {
-        Some(svd) => {
-            let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
-            let u = svd.u.unwrap();
-            let keep: Vec<usize> = (0..svd.singular_values.len())
-                .filter(|&i| svd.singular_values[i] > 1e-10 * smax)
-                .collect();
-            u.select_columns(keep.iter())
-        }
-        None => nalgebra::DMatrix::zeros(jac.nrows(), 0),
-    };
+    let span = Span::of(&jac.select_columns(movable.iter()));
     // The same first-order re-optimisation applied at the optimum, so that Δ(θ̂) = 0.
-    let base = r_hat.norm_squared() - basis.tr_mul(r_hat).norm_squared();
+    let base = r_hat.norm_squared() - span.projected_norm2(r_hat);
     let mut evaluations = 0usize;
     let mut delta = |a: f64| -> f64 {
         evaluations += 1;
         let mut th = theta_hat.clone();
         th[k] = a;
         match ev.residuals(&th) {
-            Ok(r) => {
-                let proj = basis.tr_mul(&r);
-                (r.norm_squared() - proj.norm_squared() - base) / s2
-            }
+            Ok(r) => (r.norm_squared() - span.projected_norm2(&r) - base) / s2,
             Err(_) => f64::INFINITY,
         }
     };
@@ -256,5 +281,34 @@ pub(crate) fn check_interval(
         linear_ok: ok[0] && ok[1],
         open,
         evaluations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// `‖P r‖²` against the normal equations' fit `‖A (AᵀA)⁻¹ Aᵀ r‖²` on a well-posed
+    /// matrix, and a repeated column (rank 2 of 3) that must not count twice.
+    #[test]
+    fn span_projects_like_least_squares_and_reveals_rank() {
+        let m = 200;
+        let a = DMatrix::from_fn(m, 3, |i, j| {
+            let t = i as f64 / m as f64;
+            [1.0, t, (7.0 * t).sin()][j]
+        });
+        let r = DVector::from_fn(m, |i, _| ((i * 37 % 11) as f64 - 5.0) + 0.3 * i as f64);
+        let ata = a.transpose() * &a;
+        let fit = &a * ata.try_inverse().unwrap() * (a.transpose() * &r);
+        let want = fit.norm_squared();
+        let got = Span::of(&a).projected_norm2(&r);
+        assert!((got - want).abs() < 1e-12 * want, "{got} vs {want}");
+        // The second column repeated: the same span, rank 2 + the sine.
+        let dup = DMatrix::from_fn(m, 4, |i, j| a[(i, [0, 1, 1, 2][j])]);
+        let got_dup = Span::of(&dup).projected_norm2(&r);
+        assert!((got_dup - want).abs() < 1e-10 * want, "{got_dup} vs {want}");
+        // Nothing to project onto.
+        assert_eq!(Span::of(&DMatrix::zeros(m, 0)).projected_norm2(&r), 0.0);
     }
 }

@@ -281,10 +281,7 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
         };
         // Each statistic is independent of the others: computed side by side, compared
         // in candidate order (the same winner whatever the threads).
-        let stats: Vec<Option<f64>> = tilde
-            .par_iter()
-            .map(|t| t.as_ref().map(&stat))
-            .collect();
+        let stats: Vec<Option<f64>> = tilde.par_iter().map(|t| t.as_ref().map(&stat)).collect();
         let best = stats
             .iter()
             .enumerate()
