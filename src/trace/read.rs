@@ -184,7 +184,9 @@ impl Parser<'_> {
             }
         }
         let mut blank_at: Option<usize> = None;
-        let mut prev_time: Option<(f64, usize, String)> = None;
+        let mut prev_time: Option<(f64, usize)> = None;
+        // The previous row's time as written, for the message (one buffer, reused).
+        let mut prev_raw = String::new();
         for (no, line) in first_row.into_iter().chain(lines) {
             if line.trim().is_empty() {
                 blank_at.get_or_insert(no);
@@ -236,9 +238,11 @@ impl Parser<'_> {
                     continue;
                 };
                 let raw = fields[b.index].as_str();
-                let col = label(b.index);
+                // The column's label only for an error message (formatting it for every
+                // value was a fifth of reading a trace).
+                let col = || label(b.index);
                 let value = self.value(raw, b.unit, c, delim).map_err(|why| {
-                    self.err_at_field(no, &names, b.index, format!("{col}: {why}"))
+                    self.err_at_field(no, &names, b.index, format!("{}: {why}", col()))
                 })?;
                 match c {
                     Channel::Time => {
@@ -247,10 +251,10 @@ impl Parser<'_> {
                                 no,
                                 &names,
                                 b.index,
-                                format!("{col}: empty value (a time is required)"),
+                                format!("{}: empty value (a time is required)", col()),
                             )
                         })?;
-                        if let Some((pt, pl, praw)) = &prev_time {
+                        if let Some((pt, pl)) = &prev_time {
                             if t <= *pt {
                                 let how = if t == *pt { "repeats" } else { "is before" };
                                 return Err(self.err_at_field(
@@ -258,14 +262,17 @@ impl Parser<'_> {
                                     &names,
                                     b.index,
                                     format!(
-                                        "{col}: time '{}' {how} the previous row's '{}' (line {pl}); times must strictly increase",
+                                        "{}: time '{}' {how} the previous row's '{}' (line {pl}); times must strictly increase",
+                                        col(),
                                         show(raw.trim()),
-                                        show(praw)
+                                        show(&prev_raw)
                                     ),
                                 ));
                             }
                         }
-                        prev_time = Some((t, no, raw.trim().to_string()));
+                        prev_time = Some((t, no));
+                        prev_raw.clear();
+                        prev_raw.push_str(raw.trim());
                         if trace.time.len() == MAX_TRACE_ROWS {
                             return Err(self.err(
                                 no,
@@ -282,7 +289,7 @@ impl Parser<'_> {
                                 no,
                                 &names,
                                 b.index,
-                                format!("{col}: empty value (a position is required)"),
+                                format!("{}: empty value (a position is required)", col()),
                             )
                         })?;
                         trace.position.push(y);
