@@ -419,10 +419,16 @@ impl Setup {
             *base.get_mut(&p.name).unwrap() = p.start;
         }
         base.validate().map_err(|e| e.context("start rig"))?;
+        // Each trace's data (its noise estimates sort its samples) side by side; the
+        // first bad trace in order is the one named.
+        let built: Vec<Result<TraceData, InputError>> = traces
+            .par_iter()
+            .map(|tr| TraceData::new(tr, noise))
+            .collect();
         let mut tds = vec![];
         let mut m = 0;
-        for tr in traces {
-            let mut td = TraceData::new(tr, noise)?;
+        for td in built {
+            let mut td = td?;
             td.offset = m;
             m += td.len;
             tds.push(td);
