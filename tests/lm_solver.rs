@@ -166,7 +166,7 @@ fn exp_decay_noisy_covariance_matches_analytic_linearisation() {
     };
     let rep = levenberg_marquardt(p, v(&[1.0, 0.5, 0.0]), &LmOptions::default()).unwrap();
     assert!(rep.converged, "{}", rep.reason);
-    let u = from_jacobian(&rep.jacobian, &rep.residual);
+    let u = from_jacobian(rep.jacobian.as_ref().unwrap(), &rep.residual);
     assert_eq!(u.dof, 37);
     assert!(!u.rank_deficient);
     let ja = exp_jacobian_analytic(&t, &rep.x);
@@ -198,7 +198,7 @@ fn exp_decay_95_percent_intervals_are_calibrated() {
         let p = ExpDecay { t, y, fd: false };
         let rep = levenberg_marquardt(p, v(&[1.0, 0.5, 0.0]), &LmOptions::default()).unwrap();
         assert!(rep.converged, "seed {seed}: {}", rep.reason);
-        let u = from_jacobian(&rep.jacobian, &rep.residual);
+        let u = from_jacobian(rep.jacobian.as_ref().unwrap(), &rep.residual);
         for k in 0..3 {
             let (lo, hi) = ci95(rep.x[k], u.stderr[k], u.dof);
             if lo <= TRUTH[k] && TRUTH[k] <= hi {
@@ -282,7 +282,7 @@ fn linear_regression_gives_ols_and_its_covariance() {
     );
     let rel = (&rep.x - &beta_ols).norm() / beta_ols.norm();
     assert!(rel < 1e-10, "beta rel error {rel}");
-    let u = from_jacobian(&rep.jacobian, &rep.residual);
+    let u = from_jacobian(rep.jacobian.as_ref().unwrap(), &rep.residual);
     let rc = max_rel(&u.cov, &cov_ols);
     assert!(rc < 1e-10, "cov rel error {rc}");
 
@@ -459,7 +459,7 @@ fn rank_deficient_jacobian_is_reported_not_nan() {
     assert!(rep.x.iter().all(|v| v.is_finite()));
     assert!((rep.x[0] + rep.x[1] - 3.0).abs() < 0.05, "{:?}", rep.x);
 
-    let u = from_jacobian(&rep.jacobian, &rep.residual);
+    let u = from_jacobian(rep.jacobian.as_ref().unwrap(), &rep.residual);
     assert!(u.rank_deficient);
     assert_eq!(u.rank, 2);
     assert!(u.condition_number.is_infinite() || u.condition_number > 1e10);

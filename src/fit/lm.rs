@@ -51,6 +51,10 @@ const LAMBDA_MIN: f64 = 1e-30;
 /// of sweeps for finite input, the cap only guards against a runaway.
 const SVD_MAX_ITER: usize = 10_000;
 
+/// A trial step within this relative distance (in the Marquardt-scaled norm) of the last
+/// step that raised the cost is rejected without an evaluation.
+const REPEAT_TOL: f64 = 1e-2;
+
 /// Options of [`levenberg_marquardt`] and [`LevenbergMarquardt::new`]. Collected in one
 /// struct so that the command-line layer can fill them from flags and files.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,6 +88,10 @@ pub struct LmOptions {
     /// the start). `1e-3` suits a rough start; a tiny value (e.g. `1e-12`) makes the first
     /// step a Gauss–Newton step, which solves a linear problem at once.
     pub lambda0: f64,
+    /// Evaluate the Jacobian at the final point when ftol or xtol stops the solver at an
+    /// accepted step. `false` saves that evaluation for callers that do not use
+    /// [`LmReport::jacobian`] (it is then `None`).
+    pub final_jacobian: bool,
 }
 
 impl Default for LmOptions {
@@ -100,6 +108,7 @@ impl Default for LmOptions {
             max_step: None,
             extrapolate: false,
             lambda0: 1e-3,
+            final_jacobian: true,
         }
     }
 }
@@ -187,6 +196,56 @@ struct StepCache {
     qtr: DVector<f64>,
 }
 
+/// Rows per block of [`blocked_qr`]: a fixed count (not a share of the threads), so the
+/// blocks and the order of their reduction, hence every bit of the result, are the same
+/// for any thread count. 4096 rows × a dozen columns is a few hundred kB per block: large
+/// enough that the final QR of the stacked R factors is negligible.
+const QR_BLOCK_ROWS: usize = 4096;
+
+/// `(R, first k entries of Qᵀr)` of the QR factorisation of the columns `cols` of `j`
+/// (`k = min(rows, cols)`), as a tall-skinny QR: each block of [`QR_BLOCK_ROWS`] rows is
+/// factored in parallel (Householder, `Qᵀr` applied without forming `Q`), the blocks' R
+/// factors and reduced right-hand sides are stacked in block order and factored once
+/// more. The same R and `Qᵀr` as one QR of the whole matrix up to rounding (an orthogonal
+/// transformation of the same least-squares problem): why it exists is that the whole
+/// factorisation of a fit's 40,000 × 10 Jacobian was serial main-thread work every
+/// accepted LM step.
+fn blocked_qr(j: &DMatrix<f64>, cols: &[usize], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    use rayon::prelude::*;
+    let (m, n) = (j.nrows(), cols.len());
+    let factor = |a: DMatrix<f64>, mut b: DVector<f64>| {
+        let k = a.nrows().min(n);
+        let qr = a.qr();
+        qr.q_tr_mul(&mut b);
+        (qr.r(), b.rows(0, k).into_owned())
+    };
+    let starts: Vec<usize> = (0..m).step_by(QR_BLOCK_ROWS).collect();
+    if starts.len() <= 1 {
+        return factor(j.select_columns(cols.iter()), r.clone());
+    }
+    let parts: Vec<(DMatrix<f64>, DVector<f64>)> = starts
+        .par_iter()
+        .map(|&s0| {
+            let len = QR_BLOCK_ROWS.min(m - s0);
+            let mut a = DMatrix::zeros(len, n);
+            for (c, &col) in cols.iter().enumerate() {
+                a.column_mut(c).copy_from(&j.view((s0, col), (len, 1)));
+            }
+            factor(a, r.rows(s0, len).into_owned())
+        })
+        .collect();
+    let rows: usize = parts.iter().map(|(rm, _)| rm.nrows()).sum();
+    let mut a = DMatrix::zeros(rows, n);
+    let mut b = DVector::zeros(rows);
+    let mut at = 0;
+    for (rm, qb) in &parts {
+        a.view_mut((at, 0), (rm.nrows(), n)).copy_from(rm);
+        b.rows_mut(at, qb.len()).copy_from(qb);
+        at += rm.nrows();
+    }
+    factor(a, b)
+}
+
 /// The Levenberg–Marquardt solver. Use [`levenberg_marquardt`] for the common case; build it
 /// with [`LevenbergMarquardt::new`] to drive it through your own argmin [`Executor`].
 ///
@@ -202,6 +261,12 @@ pub struct LevenbergMarquardt {
     upper: Option<DVector<f64>>,
     max_step: Option<DVector<f64>>,
     extrapolate: bool,
+    final_jacobian: bool,
+    /// False when the solver stopped at a point where it evaluated no Jacobian (the
+    /// state's Jacobian is then the previous point's).
+    jacobian_at_x: bool,
+    /// The step of the last trial that raised the cost, from the current point.
+    bad_step: Option<DVector<f64>>,
     lambda: f64,
     nu: f64,
     diag: DVector<f64>,
@@ -290,6 +355,9 @@ impl LevenbergMarquardt {
             upper: opts.upper.clone(),
             max_step: opts.max_step.clone(),
             extrapolate: opts.extrapolate,
+            final_jacobian: opts.final_jacobian,
+            jacobian_at_x: true,
+            bad_step: None,
             lambda: opts.lambda0,
             nu: 2.0,
             diag: DVector::zeros(0),
@@ -392,11 +460,7 @@ impl LevenbergMarquardt {
                 qtr: DVector::zeros(0),
             };
         }
-        let jf = j.select_columns(free.iter());
-        let qr = jf.qr();
-        let q = qr.q();
-        let r_mat = qr.r();
-        let qtr = q.tr_mul(r);
+        let (r_mat, qtr) = blocked_qr(j, &free, r);
         StepCache { free, r_mat, qtr }
     }
 
@@ -557,6 +621,8 @@ where
         self.rejected = 0;
         self.failed = 0;
         self.cache = None;
+        self.jacobian_at_x = true;
+        self.bad_step = None;
         self.diag = DVector::zeros(0);
         self.update_diag(&j);
         let g = j.tr_mul(&r);
@@ -674,6 +740,23 @@ where
             let kv = argmin::kv!("lambda" => lambda_used; "accepted" => false; "pred" => pred;);
             return Ok((state, Some(kv)));
         }
+        if let Some(q) = &self.bad_step {
+            // Nearly the step whose trial point just raised the cost: when the bounds or
+            // `max_step` cut the step, more damping leaves it unchanged until λ grows a
+            // lot, and the same point would be simulated again for the same verdict.
+            let dq = self.diag.component_mul(q).norm();
+            if self.diag.component_mul(&(&p - q)).norm() <= REPEAT_TOL * dq {
+                self.reject();
+                if self.lambda > LAMBDA_MAX || !self.lambda.is_finite() {
+                    self.status = LmStatus::LambdaBlowUp {
+                        lambda: self.lambda,
+                    };
+                }
+                let kv =
+                    argmin::kv!("lambda" => lambda_used; "accepted" => false; "repeat" => true;);
+                return Ok((state, Some(kv)));
+            }
+        }
         let mut rho = f64::NEG_INFINITY;
         let mut accepted = None;
         let mut evaluated = None;
@@ -692,7 +775,15 @@ where
                 // try doubling it while the cost keeps falling, one residual each.
                 let (mut x_b, mut r_b, mut c_b) = (x_t.clone(), r_t, c_t);
                 let mut extrapolated = 0u32;
-                if self.extrapolate && rho > 0.75 {
+                // Worth a residual only where doubling can pay: the cost fell clearly more
+                // than the model said (a curved valley the model underestimates), or the
+                // model itself predicts that twice the step reduces more than the step,
+                // `2a − 2b > a − b/2` for `m(α) = α·a − α²·b/2` (a damped or clamped
+                // step). A well-predicted Gauss–Newton step (`a = b`) doubled returns to
+                // the start's model cost: that trial would be spent for nothing.
+                let slope = -g.dot(&p);
+                let curv = jp.norm_squared();
+                if self.extrapolate && rho > 0.75 && (rho > 1.5 || slope > 1.5 * curv) {
                     let mut alpha = 2.0;
                     for _ in 0..6 {
                         let x_e = self.project(&(&x + &p * alpha));
@@ -711,33 +802,49 @@ where
                         }
                     }
                 }
+                // The tests that need no Jacobian at the new point.
+                let rel_a = (cost - c_b) / cost;
+                let rel_p = pred / cost;
+                let dxn_t = self.diag.component_mul(&x_b).norm();
+                let early = if extrapolated > 0 {
+                    None
+                } else if rel_a.abs() <= self.ftol && rel_p <= self.ftol && rho <= 2.0 {
+                    Some(LmStatus::Ftol {
+                        actual: rel_a,
+                        predicted: rel_p,
+                    })
+                } else if dp <= self.xtol * (dxn_t + self.xtol) {
+                    Some(LmStatus::Xtol {
+                        relative_step: dp / (dxn_t + self.xtol),
+                    })
+                } else {
+                    None
+                };
+                if let (Some(st), false) = (&early, self.final_jacobian) {
+                    // Stopped, and the caller does not want the Jacobian here.
+                    self.status = st.clone();
+                    self.jacobian_at_x = false;
+                    self.cache = None;
+                    let kv =
+                        argmin::kv!("lambda" => lambda_used; "rho" => rho; "accepted" => true;);
+                    return Ok((state.param(x_b).residuals(r_b).cost(c_b), Some(kv)));
+                }
                 if let Some(j_t) = try_jacobian(problem, &x_b, m, n)? {
-                    accepted = Some((x_b, r_b, c_b, j_t, cost - c_b, extrapolated));
+                    accepted = Some((x_b, r_b, c_b, j_t, early));
                 }
             }
         }
 
-        if let Some((x_t, r_t, c_t, j_t, ared, extrapolated)) = accepted {
+        if let Some((x_t, r_t, c_t, j_t, early)) = accepted {
             self.lambda *= (1.0 / 3.0_f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
             self.lambda = self.lambda.max(LAMBDA_MIN);
             self.nu = 2.0;
-            self.cache = None;
+            self.bad_step = None;
             let g_t = j_t.tr_mul(&r_t);
-            let rel_a = ared / cost;
-            let rel_p = pred / cost;
-            let dxn_t = self.diag.component_mul(&x_t).norm();
             let sg = self.scaled_gradient(&x_t, &j_t, &r_t, &g_t);
-            if extrapolated > 0 {
-                // Still moving fast: no convergence test on this step.
-            } else if rel_a.abs() <= self.ftol && rel_p <= self.ftol && rho <= 2.0 {
-                self.status = LmStatus::Ftol {
-                    actual: rel_a,
-                    predicted: rel_p,
-                };
-            } else if dp <= self.xtol * (dxn_t + self.xtol) {
-                self.status = LmStatus::Xtol {
-                    relative_step: dp / (dxn_t + self.xtol),
-                };
+            self.cache = None;
+            if let Some(st) = early {
+                self.status = st;
             } else if sg <= self.gtol {
                 self.status = LmStatus::Gtol {
                     scaled_gradient: sg,
@@ -762,6 +869,9 @@ where
         // Rejected: either the cost did not drop as the model promised, or the trial point
         // could not be evaluated.
         self.reject();
+        if evaluated.is_some_and(|a| a < 0.0) {
+            self.bad_step = Some(p.clone());
+        }
         match evaluated {
             Some(ared) if !truncated || pred > 0.0 => {
                 let rel_a = ared / cost;
@@ -817,8 +927,10 @@ pub struct LmReport<P> {
     /// Residual vector at `x`.
     pub residual: DVector<f64>,
     /// Jacobian at `x` (rows = residuals, columns = parameters); feed it to
-    /// [`crate::fit::uncertainty::from_jacobian`].
-    pub jacobian: DMatrix<f64>,
+    /// [`crate::fit::uncertainty::from_jacobian`]. `None` when
+    /// [`LmOptions::final_jacobian`] was off and the solver stopped at a point where it
+    /// did not need one.
+    pub jacobian: Option<DMatrix<f64>>,
     /// `½‖r‖²` at `x` (not argmin's GaussNewton convention `‖r‖`).
     pub cost: f64,
     /// Iterations run (trial steps, accepted or rejected).
@@ -868,7 +980,11 @@ where
         .get_residuals()
         .ok_or_else(|| bug("residuals"))?
         .clone();
-    let jacobian = state.get_jacobian().ok_or_else(|| bug("jacobian"))?.clone();
+    let jacobian = if res.solver().jacobian_at_x {
+        Some(state.get_jacobian().ok_or_else(|| bug("jacobian"))?.clone())
+    } else {
+        None
+    };
     let status = res.solver().status();
     let converged = status.is_converged();
     let reason = match status {
@@ -1030,7 +1146,7 @@ mod tests {
         let p = linear();
         let r = p.apply(&rep.x).unwrap();
         assert!((r - &rep.residual).norm() < 1e-14);
-        assert_eq!(rep.jacobian, p.a);
+        assert_eq!(rep.jacobian, Some(p.a));
     }
 
     #[test]
@@ -1050,6 +1166,33 @@ mod tests {
             x0: DVector::from_vec(vec![1.0]),
         };
         assert!(levenberg_marquardt(p, x0, &LmOptions::default()).is_err());
+    }
+
+    /// The blocked QR is a QR of the whole matrix: `RᵀR = JᵀJ` and `Rᵀ(Qᵀr) = Jᵀr` on the
+    /// selected columns (what the step solve depends on; the R factors themselves may
+    /// differ in the signs of their rows), for a matrix of several blocks and a ragged
+    /// last block shorter than the column count, with a column left out.
+    #[test]
+    fn blocked_qr_keeps_the_normal_equations() {
+        let mut seed = 777_u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for m in [3 * QR_BLOCK_ROWS + 2, QR_BLOCK_ROWS, 7] {
+            let j = DMatrix::from_fn(m, 5, |i, c| rnd() * (1.0 + c as f64) + (i % 7) as f64);
+            let r = DVector::from_fn(m, |_, _| rnd());
+            let cols = [0, 2, 3, 4];
+            let (rm, qtr) = blocked_qr(&j, &cols, &r);
+            let jf = j.select_columns(cols.iter());
+            let (ata, atb) = (jf.tr_mul(&jf), jf.tr_mul(&r));
+            assert_eq!((rm.nrows(), rm.ncols(), qtr.len()), (4, 4, 4), "m = {m}");
+            let e1 = (rm.tr_mul(&rm) - &ata).amax() / ata.amax();
+            let e2 = (rm.tr_mul(&qtr) - &atb).amax() / atb.amax();
+            assert!(e1 < 1e-12 && e2 < 1e-12, "m = {m}: {e1:e}, {e2:e}");
+        }
     }
 
     /// Random bounded linear least-squares problems: the result must satisfy the KKT
@@ -1095,6 +1238,85 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `r = x − 1` with a Jacobian of the wrong sign: every step points away from the
+    /// optimum and raises the cost; with `max_step` clamping it, more damping leaves the
+    /// step unchanged for a while. No point may be simulated twice for the same verdict.
+    struct WrongSlope {
+        seen: std::cell::RefCell<Vec<f64>>,
+    }
+
+    impl Operator for WrongSlope {
+        type Param = DVector<f64>;
+        type Output = DVector<f64>;
+        fn apply(&self, x: &DVector<f64>) -> Result<DVector<f64>, Error> {
+            self.seen.borrow_mut().push(x[0]);
+            Ok(DVector::from_vec(vec![x[0] - 1.0]))
+        }
+    }
+
+    impl Jacobian for WrongSlope {
+        type Param = DVector<f64>;
+        type Jacobian = DMatrix<f64>;
+        fn jacobian(&self, _x: &DVector<f64>) -> Result<DMatrix<f64>, Error> {
+            Ok(DMatrix::from_element(1, 1, -1.0))
+        }
+    }
+
+    #[test]
+    fn a_clamped_step_that_raised_the_cost_is_not_simulated_again() {
+        let o = LmOptions {
+            max_step: Some(DVector::from_vec(vec![0.1])),
+            ..Default::default()
+        };
+        let p = WrongSlope {
+            seen: Default::default(),
+        };
+        let x0 = DVector::from_vec(vec![0.0]);
+        let rep = levenberg_marquardt(p, x0.clone(), &o).unwrap();
+        assert_eq!(rep.x, x0, "no trial lowers the cost");
+        let seen = rep.problem.seen.borrow();
+        // Trials only: the first entry is the start.
+        for (a, &xa) in seen[1..].iter().enumerate() {
+            for &xb in &seen[a + 2..] {
+                assert!(
+                    (xa - xb).abs() > REPEAT_TOL * xa.abs(),
+                    "{xa} and {xb} simulated twice: {seen:?}"
+                );
+            }
+        }
+        // λ grows by 2, 4, 8, ...: the clamped step (0.1) stays for about five
+        // rejections, which are now one evaluation.
+        assert!(
+            rep.iterations >= seen.len() as u64 + 3,
+            "{} {}",
+            rep.iterations,
+            seen.len()
+        );
+    }
+
+    /// Without the final Jacobian the solver takes the same path to the same point and
+    /// saves exactly that one evaluation.
+    #[test]
+    fn final_jacobian_off_changes_nothing_but_one_evaluation() {
+        let x0 = DVector::from_vec(vec![3.0, -2.0]);
+        let on = levenberg_marquardt(linear(), x0.clone(), &LmOptions::default()).unwrap();
+        let o = LmOptions {
+            final_jacobian: false,
+            ..Default::default()
+        };
+        let off = levenberg_marquardt(linear(), x0, &o).unwrap();
+        assert!(on.converged && off.converged);
+        assert_eq!(on.x, off.x);
+        assert_eq!(on.cost, off.cost);
+        assert_eq!(on.iterations, off.iterations);
+        assert_eq!(on.reason, off.reason);
+        if on.reason.contains("ftol") || on.reason.contains("xtol") {
+            assert_eq!(off.n_jacobian_evals + 1, on.n_jacobian_evals);
+            assert!(off.jacobian.is_none());
+        }
+        assert!(on.jacobian.is_some());
     }
 
     #[test]

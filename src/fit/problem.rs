@@ -553,8 +553,8 @@ pub struct Nominal {
     pub states: Vec<Vec<State>>,
 }
 
-/// Evaluation engine shared by the solvers: counts simulations, caches the last nominal
-/// point. A set of θ coordinates can be held fixed (profile likelihood): the solver then
+/// Evaluation engine shared by the solvers: counts simulations, caches the last two nominal
+/// points. A set of θ coordinates can be held fixed (profile likelihood): the solver then
 /// sees only the `active` ones.
 pub struct Evaluator<'a> {
     /// The problem.
@@ -567,8 +567,14 @@ pub struct Evaluator<'a> {
     pub template: DVector<f64>,
     /// θ indices the solver varies, in order.
     pub active: Vec<usize>,
-    cache: Mutex<Option<Arc<Nominal>>>,
+    /// The last [`NOMINAL_CACHE`] nominal points, the most recent first.
+    cache: Mutex<Vec<Arc<Nominal>>>,
 }
+
+/// Nominal points an [`Evaluator`] keeps. Two, because LM's extrapolation evaluates a
+/// longer step that fails and then wants the Jacobian at the point before it: with one,
+/// that point was simulated again (a fifth of the search's runs on rig A's 4-trace fit).
+const NOMINAL_CACHE: usize = 2;
 
 impl<'a> Evaluator<'a> {
     /// An evaluator varying every θ coordinate.
@@ -584,7 +590,7 @@ impl<'a> Evaluator<'a> {
             progress,
             template: DVector::zeros(n),
             active: (0..n).collect(),
-            cache: Mutex::new(None),
+            cache: Mutex::new(Vec::new()),
         }
     }
 
@@ -603,7 +609,7 @@ impl<'a> Evaluator<'a> {
             progress,
             template,
             active: (0..n).filter(|&i| i != fixed).collect(),
-            cache: Mutex::new(None),
+            cache: Mutex::new(Vec::new()),
         }
     }
 
@@ -630,9 +636,12 @@ impl<'a> Evaluator<'a> {
 
     /// Adaptive runs of every trace at full θ (in parallel), with their plans.
     pub fn nominal(&self, th: &DVector<f64>) -> Result<Arc<Nominal>, EvalError> {
-        if let Some(c) = self.cache.lock().unwrap().as_ref() {
-            if &c.theta == th {
-                return Ok(Arc::clone(c));
+        {
+            let mut c = self.cache.lock().unwrap();
+            if let Some(i) = c.iter().position(|n| &n.theta == th) {
+                let hit = c.remove(i);
+                c.insert(0, Arc::clone(&hit));
+                return Ok(hit);
             }
         }
         let s = self.setup;
@@ -663,7 +672,10 @@ impl<'a> Evaluator<'a> {
             plans,
             states,
         });
-        *self.cache.lock().unwrap() = Some(Arc::clone(&nom));
+        let mut c = self.cache.lock().unwrap();
+        c.insert(0, Arc::clone(&nom));
+        c.truncate(NOMINAL_CACHE);
+        drop(c);
         Ok(nom)
     }
 

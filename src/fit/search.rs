@@ -62,6 +62,8 @@ pub(crate) fn solve(
                 upper: Some(ev.reduce(&ev.setup.upper())),
                 max_step: Some(ev.reduce(&ev.setup.max_step())),
                 extrapolate: true,
+                // The fit's covariance comes from its own, precise Jacobian.
+                final_jacobian: false,
                 ..Default::default()
             };
             let start = ev.reduce(x0);
