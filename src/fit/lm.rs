@@ -24,8 +24,10 @@
 //! reports `‖r‖` instead.
 //!
 //! **Iterations.** One argmin iteration is one trial step (accepted or rejected), so each
-//! iteration costs one residual evaluation (none if the bounds clamp the whole step away),
-//! plus one Jacobian evaluation when the step is accepted.
+//! iteration costs one residual evaluation (none if the bounds clamp the whole step away,
+//! or if the step is within [`REPEAT_TOL`] of the last one that raised the cost), plus one
+//! Jacobian evaluation when the step is accepted (none at the last one with
+//! [`LmOptions::final_jacobian`] off).
 
 use argmin::core::{
     ArgminError, Error, Executor, IterState, Jacobian, Operator, Problem, Solver, State,
@@ -53,7 +55,7 @@ const SVD_MAX_ITER: usize = 10_000;
 
 /// A trial step within this relative distance (in the Marquardt-scaled norm) of the last
 /// step that raised the cost is rejected without an evaluation.
-const REPEAT_TOL: f64 = 1e-2;
+pub const REPEAT_TOL: f64 = 1e-2;
 
 /// Options of [`levenberg_marquardt`] and [`LevenbergMarquardt::new`]. Collected in one
 /// struct so that the command-line layer can fill them from flags and files.
@@ -82,7 +84,9 @@ pub struct LmOptions {
     pub max_step: Option<DVector<f64>>,
     /// After a well-predicted accepted step, try doubling it (up to 6 times, one residual
     /// evaluation each) while the cost keeps falling. Speeds up the slow creep of
-    /// Gauss–Newton along curved valleys; off by default.
+    /// Gauss–Newton along curved valleys; off by default. Tried only where it can pay: the
+    /// cost fell by more than 1.5× the predicted reduction, or the quadratic model itself
+    /// predicts that the doubled step reduces more (a damped or clamped step).
     pub extrapolate: bool,
     /// Initial damping, relative to the Marquardt scaling (so `λ·D²` is `λ·diag(JᵀJ)` at
     /// the start). `1e-3` suits a rough start; a tiny value (e.g. `1e-12`) makes the first

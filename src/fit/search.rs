@@ -38,9 +38,13 @@ pub(crate) struct RunResult {
 /// Near the optimum `cost ≈ m·s²/2`, and the predicted reduction of a step is
 /// `½·d²·s²` where `d` is the distance to the optimum in standard errors (Mahalanobis
 /// units, so correlations are accounted for). Stopping when both the actual and the
-/// predicted relative reductions are below `1e-4/m` therefore stops within about 0.01
-/// standard errors of the optimum: statistically exact, without chasing digits along
-/// directions the data do not determine (at most 1e-8, at least 1e-15).
+/// predicted relative reductions are below `1e-3/m` (at most 1e-8, at least 1e-15)
+/// therefore stops on a step of at most `√(1e-3) ≈ 0.03` standard errors (0.019 for the
+/// 36,000 residuals of rig A's 4-trace fit, where the 1e-8 cap applies): statistically
+/// exact, without chasing digits along directions the data do not determine. Measured
+/// (BENCHMARKS.md, "LM's evaluations and serial share"): that fit stops within 2.5e-7
+/// standard errors of where a 100× tighter tolerance stops, and a rounding-level change of
+/// the step moves the committed fits by less than 1e-7 standard errors.
 pub fn lm_ftol(m: usize) -> f64 {
     (1e-3 / m.max(1) as f64).clamp(1e-15, 1e-8)
 }
