@@ -235,12 +235,17 @@ pub const DENSE_H: [[f64; 5]; 2] = [[H21, H22, H23, H24, H25], [H31, H32, H33, H
 
 /// The inside of one accepted Rodas4 step, for the sensitivity equations
 /// (`crate::sensitivity`), which differentiate the step itself: the factorised iteration
-/// matrix `W = I / (gamma h) - J`, the Jacobian, the stage states `U_i` and the stage
-/// increments `k_i`.
+/// matrix `W = I / (gamma h) - J`, the Jacobian, the stage states `U_i`, their
+/// right-hand sides and the stage increments `k_i`.
 #[derive(Debug, Clone, Copy)]
 pub struct Stages<const N: usize, L = Lu<N>> {
     /// `∂f/∂x` at the step's start.
     pub jac: SMatrix<f64, N, N>,
+    /// `∂f/∂t` at the step's start (what [`System::jacobian`] returned with `jac`).
+    pub ft: SVector<f64, N>,
+    /// `f(t_i, U_i)` at the six stages (the sensitivities' `∂f/∂p` needs `f` there too,
+    /// and would otherwise evaluate it again).
+    pub f: [SVector<f64, N>; 6],
     /// The factors of `W` ([`System::Lu`]).
     pub lu: L,
     /// Stage states `U_1 = x, ..., U_6`.
@@ -283,17 +288,20 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     let f1 = sys.rhs(t, x);
     let k1 = solve(f1 + ft * (D1 * h))?;
     let u2 = x + k1 * A21;
-    let k2 = solve(sys.rhs(t + CC2 * h, &u2) + ft * (D2 * h) + k1 * (C21 * ih))?;
+    let f2 = sys.rhs(t + CC2 * h, &u2);
+    let k2 = solve(f2 + ft * (D2 * h) + k1 * (C21 * ih))?;
     let u3 = x + k1 * A31 + k2 * A32;
-    let k3 = solve(sys.rhs(t + CC3 * h, &u3) + ft * (D3 * h) + (k1 * C31 + k2 * C32) * ih)?;
+    let f3 = sys.rhs(t + CC3 * h, &u3);
+    let k3 = solve(f3 + ft * (D3 * h) + (k1 * C31 + k2 * C32) * ih)?;
     let u4 = x + k1 * A41 + k2 * A42 + k3 * A43;
-    let k4 =
-        solve(sys.rhs(t + CC4 * h, &u4) + ft * (D4 * h) + (k1 * C41 + k2 * C42 + k3 * C43) * ih)?;
+    let f4 = sys.rhs(t + CC4 * h, &u4);
+    let k4 = solve(f4 + ft * (D4 * h) + (k1 * C41 + k2 * C42 + k3 * C43) * ih)?;
     let u5 = x + k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54;
-    let k5 = solve(sys.rhs(t + h, &u5) + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih)?;
+    let f5 = sys.rhs(t + h, &u5);
+    let k5 = solve(f5 + (k1 * C51 + k2 * C52 + k3 * C53 + k4 * C54) * ih)?;
     let u6 = u5 + k5;
-    let k6 =
-        solve(sys.rhs(t + h, &u6) + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih)?;
+    let f6 = sys.rhs(t + h, &u6);
+    let k6 = solve(f6 + (k1 * C61 + k2 * C62 + k3 * C63 + k4 * C64 + k5 * C65) * ih)?;
     stats.rhs += 6;
     let x1 = u6 + k6;
     if !x1.iter().all(|v| v.is_finite()) {
@@ -302,6 +310,8 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     if KEEP {
         *keep = Some(Stages {
             jac: j,
+            ft,
+            f: [f1, f2, f3, f4, f5, f6],
             lu,
             u: [*x, u2, u3, u4, u5, u6],
             k: [k1, k2, k3, k4, k5, k6],
@@ -501,6 +511,44 @@ impl<const N: usize> Integrator<N> {
         events: &E,
         out: &mut dyn FnMut(&Step<N>),
     ) -> Result<Advance, SimError> {
+        self.advance_core::<S, E, _, false>(sys, t, x, t_stop, events, &mut |s, _| out(s))
+    }
+
+    /// [`Integrator::advance`] that also hands `out` each accepted step's [`Stages`], for
+    /// the sensitivities, which differentiate exactly the steps taken (before, they
+    /// re-took every accepted step with [`rodas4_stages`]: one more Jacobian, LU and six
+    /// right-hand sides per step). The same steps bit for bit: every trial is the same
+    /// [`rodas4_core`] arithmetic, which only also keeps its stages; a step shortened onto
+    /// an event is re-taken once with its stages (not counted in [`Stats`]).
+    pub fn advance_with_stages<S: System<N>, E: EventSet<N>>(
+        &mut self,
+        sys: &S,
+        t: &mut f64,
+        x: &mut SVector<f64, N>,
+        t_stop: f64,
+        events: &E,
+        out: &mut dyn FnMut(&Step<N>, &Stages<N, S::Lu>),
+    ) -> Result<Advance, SimError> {
+        self.advance_core::<S, E, _, true>(sys, t, x, t_stop, events, &mut |s, st| {
+            out(s, st.expect("kept"))
+        })
+    }
+
+    /// The loop behind [`Integrator::advance`] and [`Integrator::advance_with_stages`];
+    /// `KEEP` as in [`rodas4_core`]. `out` gets the stages if `KEEP` (else `None`).
+    fn advance_core<S: System<N>, E: EventSet<N>, F, const KEEP: bool>(
+        &mut self,
+        sys: &S,
+        t: &mut f64,
+        x: &mut SVector<f64, N>,
+        t_stop: f64,
+        events: &E,
+        out: &mut F,
+    ) -> Result<Advance, SimError>
+    where
+        F: FnMut(&Step<N>, Option<&Stages<N, S::Lu>>),
+    {
+        let mut keep: Option<Stages<N, S::Lu>> = None;
         const SAFE: f64 = 0.9;
         const FAC_MIN: f64 = 0.2; // largest shrink per rejection is 1/5
         const FAC_MAX: f64 = 6.0;
@@ -536,7 +584,7 @@ impl<const N: usize> Integrator<N> {
                     max_steps: self.tol.max_steps,
                 });
             }
-            let step = match rodas4_step(sys, *t, x, h, &mut self.stats) {
+            let step = match rodas4_core::<S, N, KEEP>(sys, *t, x, h, &mut self.stats, &mut keep) {
                 Some(s) if sys.admissible(&s.x1) => s,
                 _ => {
                     self.stats.rejected += 1;
@@ -562,7 +610,23 @@ impl<const N: usize> Integrator<N> {
                 match self.refine_event(sys, &step, k, th, events) {
                     Some(s) => {
                         self.stats.steps += 1;
-                        out(&s);
+                        if KEEP {
+                            let mut uncounted = Stats::default();
+                            let kept = rodas4_stages(sys, s.t0, &s.x0, s.h, &mut uncounted)
+                                .filter(|(again, _)| again.x1 == s.x1)
+                                .map(|(_, st)| st);
+                            if kept.is_none() {
+                                // Unreachable (the same arithmetic on the same numbers).
+                                return Err(SimError::StepCollapse {
+                                    t: s.t0,
+                                    h: s.h,
+                                    why: "the step onto an event could not be re-taken".into(),
+                                });
+                            }
+                            out(&s, kept.as_ref());
+                        } else {
+                            out(&s, None);
+                        }
                         *t = s.t1();
                         *x = s.x1;
                         sys.flush(x);
@@ -578,7 +642,7 @@ impl<const N: usize> Integrator<N> {
                 }
             }
             self.stats.steps += 1;
-            out(&step);
+            out(&step, keep.as_ref());
             *t = if h == remaining { t_stop } else { step.t1() };
             *x = step.x1;
             sys.flush(x);

@@ -531,6 +531,34 @@ impl Model {
         (j, f_u)
     }
 
+    /// `j x` for a matrix with the sparsity of [`Model::jacobian`] ([`JAC_PATTERN`]): the
+    /// sensitivities multiply twelve vectors per column and step by stage Jacobians and
+    /// their derivatives, and 16 of the 36 entries are structurally zero. The sums run in
+    /// nalgebra's order (column by column), so the result is the dense product's bit for
+    /// bit, up to the sign of an exact zero.
+    #[inline]
+    pub fn jac_mul(j: &Jac, x: &State) -> State {
+        debug_assert!((0..6).all(|r| (0..6).all(|c| JAC_PATTERN[r][c] || j[(r, c)] == 0.0)));
+        State::new(
+            j[(Y, V)] * x[V],
+            j[(V, V)] * x[V]
+                + j[(V, PH1)] * x[PH1]
+                + j[(V, PH2)] * x[PH2]
+                + j[(V, PP1)] * x[PP1]
+                + j[(V, PP2)] * x[PP2],
+            j[(PH1, Y)] * x[Y]
+                + j[(PH1, V)] * x[V]
+                + j[(PH1, PH1)] * x[PH1]
+                + j[(PH1, PH2)] * x[PH2],
+            j[(PH2, Y)] * x[Y]
+                + j[(PH2, V)] * x[V]
+                + j[(PH2, PH1)] * x[PH1]
+                + j[(PH2, PH2)] * x[PH2],
+            j[(PP1, Y)] * x[Y] + j[(PP1, V)] * x[V] + j[(PP1, PP1)] * x[PP1],
+            j[(PP2, Y)] * x[Y] + j[(PP2, V)] * x[V] + j[(PP2, PP2)] * x[PP2],
+        )
+    }
+
     /// `∂f/∂p` at opening `u` and fixed state `x` for the rig parameter `name`, in natural
     /// units (per N, per m³, ...): the parameter columns of the forward sensitivity
     /// equations, next to the state Jacobian [`Model::jacobian`].
@@ -557,6 +585,18 @@ impl Model {
     /// the flows, moduli and `f` itself are shared by all of them
     /// ([`ParamPieces::derivative`] is then a few multiplications per column).
     pub fn param_pieces(&self, u: f64, motion: Motion, x: &State) -> ParamPieces<'_> {
+        self.param_pieces_with(u, motion, x, self.rhs(u, motion, x))
+    }
+
+    /// [`Model::param_pieces`] with `f = rhs(u, motion, x)` already at hand (a Rodas4
+    /// stage has evaluated it: [`crate::integrator::Stages::f`]).
+    pub fn param_pieces_with(
+        &self,
+        u: f64,
+        motion: Motion,
+        x: &State,
+        f: State,
+    ) -> ParamPieces<'_> {
         let (vh1, vh2, vp1, vp2) = self.volumes(x[Y]);
         let dp = x[PH1] - x[PH2];
         let (q, _, per_u) = self.oil_flow(u, dp);
@@ -575,7 +615,7 @@ impl Model {
             q_thr: u * per_u,
             m: (m1, dm1_da, m2, dm2_db),
             e: (e1, e2),
-            f: self.rhs(u, motion, x),
+            f,
             friction: {
                 let w = x[V] / self.rig.v_st;
                 ((x[V] / self.rig.v_s).tanh(), w, (-w * w).exp())
@@ -862,6 +902,22 @@ impl Factor<6> for RigLu {
     }
 }
 
+/// Where [`Model::jacobian`] can be nonzero (`JAC_PATTERN[row][column]`, rows and columns
+/// `y, v, p_h1, p_h2, p_p1, p_p2`): the position moves with the velocity; the velocity
+/// with itself (damping, friction) and the four pressures (forces); each hydraulic
+/// pressure with the position and velocity (its chamber's volume) and both hydraulic
+/// pressures (the throttle, the modulus); each pneumatic pressure with the position,
+/// the velocity and itself (its valve). [`Model::jac_mul`] multiplies by this pattern
+/// only; test `the_jacobian_has_the_pattern_jac_mul_assumes` holds the model to it.
+pub const JAC_PATTERN: [[bool; 6]; 6] = [
+    [false, true, false, false, false, false],
+    [false, true, true, true, true, true],
+    [true, true, true, true, false, false],
+    [true, true, true, true, false, false],
+    [true, true, false, false, true, false],
+    [true, true, false, false, false, true],
+];
+
 /// The shared pieces of `f` at one `(u, x)` ([`Model::param_pieces`]).
 #[derive(Debug, Clone, Copy)]
 pub struct ParamPieces<'a> {
@@ -1138,6 +1194,34 @@ mod tests {
         rig.air_fraction = 0.002;
         rig.g_leak = 3e-13;
         rig
+    }
+
+    #[test]
+    fn the_jacobian_has_the_pattern_jac_mul_assumes() {
+        // Model::jac_mul multiplies by JAC_PATTERN's entries only: the Jacobian must be
+        // exactly zero elsewhere, on every sample state, both valves, free and held, with
+        // and without the effects, at three openings; and on the pattern the product is
+        // the dense one (same sums, same order).
+        let probe = State::new(0.7, -1.3, 2.9, 0.31, -5.0, 1.1e-3);
+        for rig in [Rig::reference(), rig_with_every_effect()] {
+            for valve in [1i8, -1] {
+                let m = Model::new(rig, valve);
+                for x in sample_states() {
+                    for motion in [Motion::Free, Motion::AtBottom, Motion::AtTop] {
+                        for u in [0.0, 0.3, 1.0] {
+                            let (j, _) = m.jacobian(u, motion, &x);
+                            for (r, row) in JAC_PATTERN.iter().enumerate() {
+                                for (c, &on) in row.iter().enumerate() {
+                                    assert!(on || j[(r, c)] == 0.0, "J[{r}][{c}] at {x:?}");
+                                }
+                            }
+                            assert_eq!(Model::jac_mul(&j, &probe), j * probe, "at {x:?}");
+                            assert_eq!(Model::jac_mul(&j, &x), j * x, "at {x:?}");
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -51,11 +51,11 @@
 
 use crate::error::SimError;
 use crate::integrator::{
-    rodas4_stages, Advance, EventSet, Integrator, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
+    Advance, EventSet, Integrator, Stages, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
     STAGE_DT, STAGE_TIMES,
 };
 use crate::law::Law;
-use crate::model::{Model, Motion, ParamPieces, State, V, Y};
+use crate::model::{Jac, Model, Motion, RigLu, State, V, Y};
 use crate::params::Rig;
 use crate::simulate::Stepper;
 use crate::simulate::{drive, hit_end_stop, tolerances, Ev, Events, Segment, SimOptions, Start};
@@ -234,6 +234,7 @@ pub fn run_with(
         out: Vec::with_capacity(times.len()),
         started: false,
         buf: Vec::new(),
+        work: Vec::new(),
         curvature,
     };
     // Samples at t <= 0 hold the start, as in `drive`.
@@ -275,6 +276,8 @@ struct SensStepper<'a> {
     started: bool,
     /// Every column's step, reused from step to step.
     buf: Vec<ColumnStep>,
+    /// Every column's work inside a step, reused from step to step.
+    work: Vec<ColumnWork>,
     curvature: Curvature,
 }
 
@@ -335,18 +338,19 @@ impl Stepper for SensStepper<'_> {
             next_plant,
             out,
             buf,
+            work,
             curvature,
             ..
         } = self;
         let curvature = *curvature;
         let mut failed: Option<SensError> = None;
-        let r = integ.advance(seg, t, x, t_seg, events, &mut |step| {
+        let r = integ.advance_with_stages(seg, t, x, t_seg, events, &mut |step, stages| {
             emit(step);
             if failed.is_some() {
                 return;
             }
             let plant = |k: usize| (times[k] - *delay).max(0.0);
-            match propagate(seg, cols, s, step, buf, curvature) {
+            match propagate(seg, cols, s, step, stages, work, buf, curvature) {
                 Ok(()) => {
                     let dense = &*buf;
                     let t1 = step.t1();
@@ -418,24 +422,35 @@ fn opening_in(piece: &SpoolPiece, t: f64, held: Option<f64>) -> (f64, f64) {
     }
 }
 
-/// Carries every column's sensitivity across one accepted step (see the module's doc).
+/// One column's work inside a step: the derivatives of the step's Jacobian and `∂f/∂t`
+/// along the column, of the stage increments (`dk_i`) and of the last stage state.
+#[derive(Debug, Clone, Copy)]
+struct ColumnWork {
+    d_jac: Jac,
+    d_ft: State,
+    dk: [State; 6],
+    du6: State,
+}
+
+/// Carries every column's sensitivity across one accepted step (see the module's doc),
+/// from the stages the integrator kept of that very step.
+///
+/// Stage by stage, all columns at once: the stage's Jacobian `J(U_i)`, opening
+/// sensitivity and the pieces of `∂f/∂p` are evaluated once and used by every column
+/// (nothing of a stage is kept beyond it), and the products with the Jacobians skip
+/// their structural zeros ([`Model::jac_mul`]).
+#[allow(clippy::too_many_arguments)]
 fn propagate(
     seg: &Segment<'_>,
     cols: &[Col],
     s: &[State],
     step: &Step<6>,
+    stages: &Stages<6, RigLu>,
+    work: &mut Vec<ColumnWork>,
     res: &mut Vec<ColumnStep>,
     curvature: Curvature,
 ) -> Result<(), SensError> {
-    let mut stats = Stats::default();
     let (t0, h, x0) = (step.t0, step.h, step.x0);
-    let (again, stages) = rodas4_stages(seg, t0, &x0, h, &mut stats)
-        .ok_or_else(|| SensError::Unsupported("a step could not be re-taken".into()))?;
-    if again.x1 != step.x1 {
-        return Err(SensError::Unsupported(
-            "a re-taken step differs from the integrator's".into(),
-        ));
-    }
     let model = seg.model;
     let ih = 1.0 / h;
     // Where the nominal opening stands over this step (no step straddles a contact, so
@@ -446,40 +461,17 @@ fn propagate(
     } else {
         Some(mid.clamp(0.0, 1.0))
     };
-    // Stage times, openings and the state Jacobian with the opening sensitivity f_u.
-    let mut ts = [0.0; 6];
-    let mut us = [0.0; 6];
-    let mut jac = [stages.jac; 6];
-    let mut f_u = [State::zeros(); 6];
-    for i in 0..6 {
-        ts[i] = t0 + STAGE_TIMES[i] * h;
-        us[i] = seg.opening.opening(ts[i]).0;
-        let (j, fu) = model.jacobian(us[i], seg.motion, &stages.u[i]);
-        if i > 0 {
-            jac[i] = j;
-        }
-        f_u[i] = fu;
-    }
-    // The pieces of f shared by every parameter column's ∂f/∂p, once per stage.
-    let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
-    let pieces: [Option<ParamPieces<'_>>; 6] = std::array::from_fn(|i| {
-        any_param.then(|| model.param_pieces(us[i], seg.motion, &stages.u[i]))
-    });
-    // The unperturbed end of a forward difference, shared by the columns without spools.
-    let base = (curvature == Curvature::Forward).then(|| {
-        let (u, du) = seg.opening.opening(t0);
-        let (j, fu) = model.jacobian(u, seg.motion, &x0);
-        (j, fu * du)
-    });
-    res.clear();
+    // The derivative of the step's Jacobian and time derivative along each column.
+    work.clear();
     for (c, s0) in cols.iter().zip(s) {
+        let zero = State::zeros();
         if c.kind == Kind::Delay {
-            res.push((
-                State::zeros(),
-                State::zeros(),
-                State::zeros(),
-                State::zeros(),
-            ));
+            work.push(ColumnWork {
+                d_jac: Jac::zeros(),
+                d_ft: zero,
+                dk: [zero; 6],
+                du6: zero,
+            });
             continue;
         }
         let (op_p, op_m) = match &c.pieces {
@@ -502,47 +494,87 @@ fn propagate(
                 let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
                 ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
             }
+            // The unperturbed end is the step's own Jacobian (`System::jacobian` at the
+            // step's start), except where the column's spool reads the opening its own way.
+            Curvature::Forward if c.pieces.is_none() => {
+                ((jp - stages.jac) / e, (ftp - stages.ft) / e)
+            }
             Curvature::Forward => {
-                let (j0, ft0) = match base {
-                    Some(b) if c.pieces.is_none() => b,
-                    _ => jac_at(model, &seg.opening, &x0),
-                };
+                let (j0, ft0) = jac_at(model, &seg.opening, &x0);
                 ((jp - j0) / e, (ftp - ft0) / e)
             }
         };
-        let mut dk = [State::zeros(); 6];
-        let mut du6 = State::zeros();
-        for i in 0..6 {
+        work.push(ColumnWork {
+            d_jac,
+            d_ft,
+            dk: [zero; 6],
+            du6: zero,
+        });
+    }
+    // The opening's sensitivity f_u is needed only by columns whose spool moves it.
+    let spool_moves = held.is_none() && cols.iter().any(|c| c.pieces.is_some());
+    let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
+    let mut stage_jac = (Jac::zeros(), State::zeros());
+    for i in 0..6 {
+        let ts = t0 + STAGE_TIMES[i] * h;
+        let u = seg.opening.opening(ts).0;
+        let ui = &stages.u[i];
+        // J(U_1) is the step's own Jacobian; the others are evaluated here.
+        let jac_i = if i == 0 {
+            if spool_moves {
+                stage_jac.1 = model.jacobian(u, seg.motion, ui).1;
+            }
+            &stages.jac
+        } else {
+            stage_jac = model.jacobian(u, seg.motion, ui);
+            &stage_jac.0
+        };
+        let f_u = stage_jac.1;
+        let pieces = any_param.then(|| model.param_pieces_with(u, seg.motion, ui, stages.f[i]));
+        for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
+            if c.kind == Kind::Delay {
+                continue;
+            }
             let mut du = *s0;
             for l in 0..i.min(5) {
-                du += dk[l] * STAGE_A[i][l];
+                du += w.dk[l] * STAGE_A[i][l];
             }
-            let mut rhs = jac[i] * du + d_jac * stages.k[i] + d_ft * (STAGE_DT[i] * h);
+            let mut rhs = Model::jac_mul(jac_i, &du)
+                + Model::jac_mul(&w.d_jac, &stages.k[i])
+                + w.d_ft * (STAGE_DT[i] * h);
             for l in 0..i {
-                rhs += dk[l] * (STAGE_C[i][l] * ih);
+                rhs += w.dk[l] * (STAGE_C[i][l] * ih);
             }
             if let Kind::Param(name) = &c.kind {
-                let fp = pieces[i]
+                let fp = pieces
                     .as_ref()
                     .and_then(|p| p.derivative(name))
                     .ok_or_else(|| SensError::Unsupported(format!("no ∂f/∂{name}")))?;
                 rhs += fp;
-                if c.pieces.is_some() && held.is_none() {
-                    let du_dp = (op_p.state(ts[i]).u - op_m.state(ts[i]).u) / (2.0 * e);
-                    rhs += f_u[i] * du_dp;
+                if let (Some((op_p, op_m)), None) = (&c.pieces, held) {
+                    let du_dp = (op_p.state(ts).u - op_m.state(ts).u) / (2.0 * c.eps);
+                    rhs += f_u * du_dp;
                 }
             }
-            dk[i] = stages.lu.solve(rhs);
+            w.dk[i] = stages.lu.solve(rhs);
             if i == 5 {
-                du6 = du;
+                w.du6 = du;
             }
         }
-        let s1 = du6 + dk[5];
+    }
+    res.clear();
+    for ((c, s0), w) in cols.iter().zip(s).zip(work.iter()) {
+        if c.kind == Kind::Delay {
+            let zero = State::zeros();
+            res.push((zero, zero, zero, zero));
+            continue;
+        }
+        let s1 = w.du6 + w.dk[5];
         let mut d1 = State::zeros();
         let mut d2 = State::zeros();
         for l in 0..5 {
-            d1 += dk[l] * DENSE_H[0][l];
-            d2 += dk[l] * DENSE_H[1][l];
+            d1 += w.dk[l] * DENSE_H[0][l];
+            d2 += w.dk[l] * DENSE_H[1][l];
         }
         if !s1.iter().all(|v| v.is_finite()) {
             return Err(SensError::Unsupported("a sensitivity is not finite".into()));

@@ -302,3 +302,73 @@ fn a_column_without_analytic_derivative_falls_back_to_differences_alone() {
         assert!(d < 1e-9, "{n}: {d:e}");
     }
 }
+
+/// The cost of the sensitivity runs alone (issue #17): rig A's four traces of the
+/// held-out-style fit (`speed_u030`, `speed_u060`, `position_1`, `valve_switch`) at the
+/// committed rig, the search's five columns (`c_eta`, `v_h0`, `v_p0`, `e_oil`, `y0`)
+/// with the forward curvature at the search's rtol, then the covariance's (central
+/// curvature, rtol 1e-10), each 4-trace Jacobian `REPS` times. Ignored: it measures and
+/// checks only that the runs succeed (`SENS_COST=Forward` or `Central` runs one kind alone). Instruction counts (BENCHMARKS.md) come from
+/// `valgrind --tool=callgrind --toggle-collect='pneuhyd::sensitivity::run_with*'` on the
+/// integration binary with `--ignored --exact sensitivity::cost_of_the_sensitivity_runs`.
+#[test]
+#[ignore]
+fn cost_of_the_sensitivity_runs() {
+    use pneuhyd::sensitivity::{run_with, Column, Curvature};
+    const REPS: usize = 3;
+    let rig = committed("A").rig;
+    let traces: Vec<Trace> = ["speed_u030", "speed_u060", "position_1", "valve_switch"]
+        .iter()
+        .map(|n| {
+            let path = root().join(format!("datasets/A/{n}.csv"));
+            read_trace(&path, &ReadOptions::default()).unwrap()
+        })
+        .collect();
+    let free: Vec<String> = ["c_eta", "v_h0", "v_p0", "e_oil"].map(String::from).into();
+    let cols: Vec<Column> = free
+        .iter()
+        .map(|n| Column::Param(n.clone()))
+        .chain([Column::Y0])
+        .collect();
+    for (curvature, rtol) in [
+        (Curvature::Forward, pneuhyd::fit::DEFAULT_FIT_RTOL),
+        (Curvature::Central, 1e-10),
+    ] {
+        // `SENS_COST=Forward` (or `Central`) measures that one alone.
+        if std::env::var("SENS_COST").is_ok_and(|v| v != format!("{curvature:?}")) {
+            continue;
+        }
+        let opts = SimOptions {
+            rtol,
+            ..Default::default()
+        };
+        let (setup, _) = Setup::new(&rig, &traces, &free, &[], &[], opts).unwrap();
+        let th = setup.theta0();
+        let t0 = std::time::Instant::now();
+        let mut steps = 0;
+        for _ in 0..REPS {
+            for (k, td) in setup.traces.iter().enumerate() {
+                let input = &td.input;
+                let start = pneuhyd::simulate::Start::new(setup.y0_at(&th, k), input.valve)
+                    .with_chambers(input.chambers);
+                let run = run_with(
+                    &rig,
+                    &input.law(),
+                    start,
+                    &input.times,
+                    &setup.opts,
+                    &cols,
+                    curvature,
+                )
+                .unwrap();
+                assert_eq!(run.s.len(), input.times.len());
+                steps += run.stats.steps;
+            }
+        }
+        eprintln!(
+            "{curvature:?} rtol {rtol:e}: {:.2} ms per 4-trace Jacobian, {} steps per trace",
+            t0.elapsed().as_secs_f64() * 1e3 / REPS as f64,
+            steps / (4 * REPS)
+        );
+    }
+}
