@@ -616,10 +616,6 @@ impl Model {
             m: (m1, dm1_da, m2, dm2_db),
             e: (e1, e2),
             f,
-            friction: {
-                let w = x[V] / self.rig.v_st;
-                ((x[V] / self.rig.v_s).tanh(), w, (-w * w).exp())
-            },
             air: self.air.unwrap_or(EntrainedAir::for_rig(0.0, &self.rig)),
             kappa: self.air.map(|a| {
                 (
@@ -935,8 +931,6 @@ pub struct ParamPieces<'a> {
     /// Effective moduli of the two hydraulic chambers.
     e: (f64, f64),
     f: State,
-    /// `(tanh(v/v_s), v/v_st, exp(−(v/v_st)²))` of the friction curve.
-    friction: (f64, f64, f64),
     /// The entrained air (a fraction of 0 where the model has none).
     air: EntrainedAir,
     /// `κ` of the air at the two hydraulic pressures, where the model has air.
@@ -979,10 +973,15 @@ impl ParamPieces<'_> {
                 d[V] = df / r.m_r;
             }
         };
-        // The friction curve's parameter derivatives, from its definition in `friction`.
-        let (th, w, g) = self.friction;
-        let f_s = r.static_friction();
-        let level = r.f_c + (f_s - r.f_c) * g;
+        // The friction curve's parameter derivatives, from its definition in `friction`:
+        // `(tanh(v/v_s), v/v_st, exp(−(v/v_st)²))`, evaluated for those columns only (a
+        // `tanh` and an `exp` were a third of `param_pieces` for the other columns).
+        let friction = || {
+            let w = v / r.v_st;
+            let (th, g) = ((v / r.v_s).tanh(), (-w * w).exp());
+            let f_s = r.static_friction();
+            (th, w, g, f_s, r.f_c + (f_s - r.f_c) * g)
+        };
         let air = self.air;
         let kappa = |p: f64| match self.kappa {
             Some((k1, _)) if p == x[PH1] => k1,
@@ -997,10 +996,22 @@ impl ParamPieces<'_> {
             "m_r" => by_force(&mut d, -f[V]),
             "c_eta" => by_force(&mut d, -v),
             "f_r" => by_force(&mut d, -1.0),
-            "f_c" => by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 }),
-            "f_s" => by_force(&mut d, -th * g),
-            "v_st" => by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st),
-            "v_s" => by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s)),
+            "f_c" => {
+                let (th, _, g, _, _) = friction();
+                by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 })
+            }
+            "f_s" => {
+                let (th, _, g, _, _) = friction();
+                by_force(&mut d, -th * g)
+            }
+            "v_st" => {
+                let (th, w, g, f_s, _) = friction();
+                by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st)
+            }
+            "v_s" => {
+                let (th, _, _, _, level) = friction();
+                by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s))
+            }
             "v_h0" => {
                 d[PH1] = -f[PH1] / vh1;
                 d[PH2] = -f[PH2] / vh2;

@@ -110,14 +110,33 @@ pub enum Curvature {
 }
 
 /// A run with its sensitivities at the samples.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct SensRun {
     /// States at the sample times (exactly those of the adaptive run).
     pub x: Vec<State>,
-    /// `s[k][j]`: `∂x(t_k)/∂(column j)` at sample `k`.
-    pub s: Vec<Vec<State>>,
+    /// `s[k * columns + j]`: `∂x(t_k)/∂(column j)` at sample `k` ([`SensRun::at`]): one
+    /// flat vector, where a vector per sample cost an allocation per sample.
+    pub s: Vec<State>,
+    /// Number of columns.
+    pub columns: usize,
     /// Integrator work of the nominal run (the re-taken steps are not counted).
     pub stats: Stats,
+}
+
+impl SensRun {
+    /// `∂x(t_k)/∂(column j)`.
+    #[inline]
+    pub fn at(&self, k: usize, j: usize) -> &State {
+        &self.s[k * self.columns + j]
+    }
+
+    /// Number of samples.
+    pub fn samples(&self) -> usize {
+        self.s
+            .len()
+            .checked_div(self.columns)
+            .unwrap_or(self.x.len())
+    }
 }
 
 /// Relative step of the central differences of closed forms and of the Jacobian.
@@ -231,7 +250,7 @@ pub fn run_with(
         times,
         delay,
         next_plant: 0,
-        out: Vec::with_capacity(times.len()),
+        out: Vec::with_capacity(times.len() * columns.len()),
         started: false,
         buf: Vec::new(),
         work: Vec::new(),
@@ -239,7 +258,7 @@ pub fn run_with(
     };
     // Samples at t <= 0 hold the start, as in `drive`.
     while st.next_plant < times.len() && st.plant_time(st.next_plant) <= 0.0 {
-        st.out.push(st.s.clone());
+        st.out.extend_from_slice(&st.s);
         st.next_plant += 1;
     }
     let mut x = Vec::with_capacity(times.len());
@@ -247,18 +266,19 @@ pub fn run_with(
         x.push(*s)
     })?;
     // Times beyond the last step: the final state.
-    while st.out.len() < times.len() {
-        let mut last = st.s.clone();
-        for (j, c) in st.cols.iter().enumerate() {
-            if c.kind == Kind::Delay {
-                last[j] = State::zeros();
-            }
+    while st.out.len() < times.len() * columns.len() {
+        for (c, sj) in st.cols.iter().zip(&st.s) {
+            st.out.push(if c.kind == Kind::Delay {
+                State::zeros()
+            } else {
+                *sj
+            });
         }
-        st.out.push(last);
     }
     Ok(SensRun {
         x,
         s: st.out,
+        columns: columns.len(),
         stats: st.integ.stats,
     })
 }
@@ -272,7 +292,8 @@ struct SensStepper<'a> {
     times: &'a [f64],
     delay: f64,
     next_plant: usize,
-    out: Vec<Vec<State>>,
+    /// The sensitivities at the samples so far, flat as [`SensRun::s`].
+    out: Vec<State>,
     started: bool,
     /// Every column's step, reused from step to step.
     buf: Vec<ColumnStep>,
@@ -357,25 +378,20 @@ impl Stepper for SensStepper<'_> {
                     while *next_plant < times.len() && plant(*next_plant) <= t1 {
                         let k = *next_plant;
                         let ts = plant(k);
-                        let row: Vec<State> = cols
-                            .iter()
-                            .enumerate()
-                            .map(|(j, c)| {
-                                if c.kind == Kind::Delay {
-                                    if times[k] - *delay > 0.0 {
-                                        -step.rate(ts.min(t1))
-                                    } else {
-                                        State::zeros()
-                                    }
-                                } else if ts >= t1 {
-                                    dense[j].1
+                        out.extend(cols.iter().enumerate().map(|(j, c)| {
+                            if c.kind == Kind::Delay {
+                                if times[k] - *delay > 0.0 {
+                                    -step.rate(ts.min(t1))
                                 } else {
-                                    let (s0, s1, d1, d2) = &dense[j];
-                                    step.dense_of(ts, s0, s1, d1, d2)
+                                    State::zeros()
                                 }
-                            })
-                            .collect();
-                        out.push(row);
+                            } else if ts >= t1 {
+                                dense[j].1
+                            } else {
+                                let (s0, s1, d1, d2) = &dense[j];
+                                step.dense_of(ts, s0, s1, d1, d2)
+                            }
+                        }));
                         *next_plant += 1;
                     }
                     // Flushed components are constants.
@@ -461,17 +477,20 @@ fn propagate(
     } else {
         Some(mid.clamp(0.0, 1.0))
     };
-    // The derivative of the step's Jacobian and time derivative along each column.
-    work.clear();
-    for (c, s0) in cols.iter().zip(s) {
-        let zero = State::zeros();
+    // The derivative of the step's Jacobian and time derivative along each column. The
+    // work is updated in place (every `dk_i` is written before it is read).
+    let zero = State::zeros();
+    work.resize(
+        cols.len(),
+        ColumnWork {
+            d_jac: Jac::zeros(),
+            d_ft: zero,
+            dk: [zero; 6],
+            du6: zero,
+        },
+    );
+    for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
         if c.kind == Kind::Delay {
-            work.push(ColumnWork {
-                d_jac: Jac::zeros(),
-                d_ft: zero,
-                dk: [zero; 6],
-                du6: zero,
-            });
             continue;
         }
         let (op_p, op_m) = match &c.pieces {
@@ -489,7 +508,7 @@ fn propagate(
             (j, fu * du)
         };
         let (jp, ftp) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
-        let (d_jac, d_ft) = match curvature {
+        (w.d_jac, w.d_ft) = match curvature {
             Curvature::Central => {
                 let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
                 ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
@@ -504,12 +523,6 @@ fn propagate(
                 ((jp - j0) / e, (ftp - ft0) / e)
             }
         };
-        work.push(ColumnWork {
-            d_jac,
-            d_ft,
-            dk: [zero; 6],
-            du6: zero,
-        });
     }
     // The opening's sensitivity f_u is needed only by columns whose spool moves it.
     let spool_moves = held.is_none() && cols.iter().any(|c| c.pieces.is_some());

@@ -361,7 +361,7 @@ fn cost_of_the_sensitivity_runs() {
                     curvature,
                 )
                 .unwrap();
-                assert_eq!(run.s.len(), input.times.len());
+                assert_eq!(run.samples(), input.times.len());
                 steps += run.stats.steps;
             }
         }

@@ -827,7 +827,7 @@ type FdTask = (usize, usize, usize, f64, bool);
 
 /// One trace's sensitivity run: the active columns it touches, and `∂x/∂column` at each
 /// sample (`[sample][column]`).
-type TraceSens = (Vec<usize>, Vec<Vec<State>>);
+type TraceSens = (Vec<usize>, crate::sensitivity::SensRun);
 
 impl Evaluator<'_> {
     /// The precise Jacobian at full θ (the covariance's): from the forward sensitivities
@@ -891,7 +891,7 @@ impl Evaluator<'_> {
                     })
                     .collect();
                 if which.is_empty() {
-                    return Ok(Some((which, vec![])));
+                    return Ok(Some((which, Default::default())));
                 }
                 let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
                 let input = &td.input;
@@ -907,7 +907,7 @@ impl Evaluator<'_> {
                     &cols,
                     curvature,
                 ) {
-                    Ok(run) if run.x == nom.states[k] => Ok(Some((which, run.s))),
+                    Ok(run) if run.x == nom.states[k] => Ok(Some((which, run))),
                     Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
                     Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
                 }
@@ -940,7 +940,7 @@ impl Evaluator<'_> {
                         .expect("a fitted channel is a state");
                     let start = o;
                     for &idx in &ch.idx {
-                        jac[(o, j)] = sens[idx][c][si] * dv / ch.sigma;
+                        jac[(o, j)] = sens.at(idx, c)[si] * dv / ch.sigma;
                         o += 1;
                     }
                     if ch.offset_free && o > start {
