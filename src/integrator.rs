@@ -308,14 +308,22 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
         return None;
     }
     if KEEP {
-        *keep = Some(Stages {
+        // Field by field into the caller's slot: a `Stages` built and moved in cost seven
+        // block copies per step.
+        let st = keep.get_or_insert_with(|| Stages {
             jac: j,
             ft,
-            f: [f1, f2, f3, f4, f5, f6],
+            f: [f1; 6],
             lu,
-            u: [*x, u2, u3, u4, u5, u6],
-            k: [k1, k2, k3, k4, k5, k6],
+            u: [u2; 6],
+            k: [k1; 6],
         });
+        st.jac = j;
+        st.ft = ft;
+        st.lu = lu;
+        (st.f[0], st.f[1], st.f[2], st.f[3], st.f[4], st.f[5]) = (f1, f2, f3, f4, f5, f6);
+        (st.u[0], st.u[1], st.u[2], st.u[3], st.u[4], st.u[5]) = (*x, u2, u3, u4, u5, u6);
+        (st.k[0], st.k[1], st.k[2], st.k[3], st.k[4], st.k[5]) = (k1, k2, k3, k4, k5, k6);
     }
     Some(Step {
         t0: t,
@@ -863,6 +871,61 @@ mod tests {
         let (t, d) = (0.7 + 0.4 * 0.13, 1e-6);
         let fd = (s.at(t + d) - s.at(t - d)) / (2.0 * d);
         assert!((fd - s.rate(t)).norm() < 1e-8, "{fd} vs {}", s.rate(t));
+    }
+
+    #[test]
+    fn advancing_with_stages_takes_the_plain_steps_bit_for_bit() {
+        // The sensitivities differentiate the stages `advance_with_stages` hands over: the
+        // steps, the counters and the end state must be those of `advance`, through an
+        // event (its shortened step's stages re-taken) and on to a stop time.
+        struct Cross;
+        impl EventSet<2> for Cross {
+            fn len(&self) -> usize {
+                1
+            }
+            fn g(&self, _: usize, x: &Vector2<f64>) -> f64 {
+                0.2 - x[0]
+            }
+            fn g_dot(&self, _: usize, _: &Vector2<f64>, f: &Vector2<f64>) -> f64 {
+                -f[0]
+            }
+        }
+        let tol = Tolerances {
+            rtol: 1e-7,
+            atol: Vector2::new(1e-9, 1e-9),
+            h_max: 0.5,
+            max_steps: 10000,
+        };
+        let run = |keep: bool| {
+            let mut int = Integrator::new(tol, 1e-4);
+            let (mut t, mut x) = (0.0, Vector2::new(1.0, 0.0));
+            let mut steps: Vec<Step<2>> = vec![];
+            let mut ends = vec![];
+            for stop in [10.0, 6.0] {
+                let r = if keep {
+                    int.advance_with_stages(&Osc, &mut t, &mut x, stop, &Cross, &mut |s, st| {
+                        let w = Matrix2::identity() / (GAMMA * s.h) - st.jac;
+                        let r = w * st.k[0] - (st.f[0] + st.ft * (D1 * s.h));
+                        assert!(r.norm() < 1e-12 * st.k[0].norm() / s.h, "{r}");
+                        assert_eq!((st.u[0], st.u[5] + st.k[5]), (s.x0, s.x1));
+                        assert_eq!(st.f[3], Osc.rhs(s.t0 + CC4 * s.h, &st.u[3]));
+                        steps.push(*s);
+                    })
+                } else {
+                    int.advance(&Osc, &mut t, &mut x, stop, &Cross, &mut |s| steps.push(*s))
+                };
+                ends.push((r.unwrap(), t, x));
+            }
+            let bits: Vec<_> = steps
+                .iter()
+                .map(|s| (s.t0, s.h, s.x1, s.kd1, s.kd2))
+                .collect();
+            (bits, ends, int.stats)
+        };
+        let (plain, kept) = (run(false), run(true));
+        assert_eq!(plain.1[0].0, Advance::Event(0));
+        assert!(plain.0.len() > 20);
+        assert_eq!(plain, kept);
     }
 
     #[test]

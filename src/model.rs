@@ -590,6 +590,7 @@ impl Model {
 
     /// [`Model::param_pieces`] with `f = rhs(u, motion, x)` already at hand (a Rodas4
     /// stage has evaluated it: [`crate::integrator::Stages::f`]).
+    #[inline]
     pub fn param_pieces_with(
         &self,
         u: f64,
@@ -942,10 +943,105 @@ fn air_kappa(air: &EntrainedAir, e_oil: f64, p: f64) -> f64 {
     (air.p_ref / p).powf(1.0 / air.n) * e_oil / (air.n * p)
 }
 
+/// A rig parameter with an analytic `∂f/∂p` ([`ParamPieces::derivative_of`]), resolved
+/// from its name once ([`Param::of`], the one place that spells the names here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    /// `m_r`.
+    MR,
+    /// `c_eta`.
+    CEta,
+    /// `f_r`.
+    FR,
+    /// `f_c`.
+    FC,
+    /// `f_s`.
+    FS,
+    /// `v_st`.
+    VSt,
+    /// `v_s`.
+    VS,
+    /// `v_h0`.
+    VH0,
+    /// `v_p0`.
+    VP0,
+    /// `stroke`.
+    Stroke,
+    /// `s_h`.
+    SH,
+    /// `s_p`.
+    SP,
+    /// `e_oil`.
+    EOil,
+    /// `air_fraction`.
+    AirFraction,
+    /// `g_leak`.
+    GLeak,
+    /// `s_nh`.
+    SNh,
+    /// `rho`.
+    Rho,
+    /// `dp_lam`.
+    DpLam,
+    /// `s_np`.
+    SNp,
+    /// `t_a_k`.
+    TaK,
+    /// `r_gas`.
+    RGas,
+    /// `p_a`.
+    PA,
+    /// `p_0`.
+    P0,
+    /// `p_hc`, `spool_tau`, `spool_wn`, `spool_zeta`, `sensor_delay`: not in `f` at fixed
+    /// `x` and `u` (`∂f/∂p = 0`; they act through the start, the opening, the sampling).
+    Zero,
+}
+
+impl Param {
+    /// The parameter called `name`; `None` for the ones without an analytic `∂f/∂p`
+    /// (`chi`, `z_lam`) and unknown names.
+    pub fn of(name: &str) -> Option<Param> {
+        Some(match name {
+            "m_r" => Param::MR,
+            "c_eta" => Param::CEta,
+            "f_r" => Param::FR,
+            "f_c" => Param::FC,
+            "f_s" => Param::FS,
+            "v_st" => Param::VSt,
+            "v_s" => Param::VS,
+            "v_h0" => Param::VH0,
+            "v_p0" => Param::VP0,
+            "stroke" => Param::Stroke,
+            "s_h" => Param::SH,
+            "s_p" => Param::SP,
+            "e_oil" => Param::EOil,
+            "air_fraction" => Param::AirFraction,
+            "g_leak" => Param::GLeak,
+            "s_nh" => Param::SNh,
+            "rho" => Param::Rho,
+            "dp_lam" => Param::DpLam,
+            "s_np" => Param::SNp,
+            "t_a_k" => Param::TaK,
+            "r_gas" => Param::RGas,
+            "p_a" => Param::PA,
+            "p_0" => Param::P0,
+            "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => Param::Zero,
+            _ => return None,
+        })
+    }
+}
+
 impl ParamPieces<'_> {
     /// `∂f/∂p` for the rig parameter `name` (the contract of
     /// [`Model::rhs_param_derivative`]).
     pub fn derivative(&self, name: &str) -> Option<State> {
+        Param::of(name).map(|p| self.derivative_of(p))
+    }
+
+    /// `∂f/∂p` for a parameter resolved once ([`Param::of`]): the sensitivities take it
+    /// six times per column and step, where matching the name cost a fifth of the call.
+    pub fn derivative_of(&self, which: Param) -> State {
         let model = self.model;
         let r = &model.rig;
         let (x, u, free, f) = (&self.x, self.u, self.free, &self.f);
@@ -992,49 +1088,49 @@ impl ParamPieces<'_> {
             let k = kappa(p);
             -r.e_oil * k / (1.0 + air.fraction * k).powi(2)
         };
-        match name {
-            "m_r" => by_force(&mut d, -f[V]),
-            "c_eta" => by_force(&mut d, -v),
-            "f_r" => by_force(&mut d, -1.0),
-            "f_c" => {
+        match which {
+            Param::MR => by_force(&mut d, -f[V]),
+            Param::CEta => by_force(&mut d, -v),
+            Param::FR => by_force(&mut d, -1.0),
+            Param::FC => {
                 let (th, _, g, _, _) = friction();
                 by_force(&mut d, -th * if r.f_s.is_some() { 1.0 - g } else { 1.0 })
             }
-            "f_s" => {
+            Param::FS => {
                 let (th, _, g, _, _) = friction();
                 by_force(&mut d, -th * g)
             }
-            "v_st" => {
+            Param::VSt => {
                 let (th, w, g, f_s, _) = friction();
                 by_force(&mut d, -th * (f_s - r.f_c) * g * 2.0 * w * w / r.v_st)
             }
-            "v_s" => {
+            Param::VS => {
                 let (th, _, _, _, level) = friction();
                 by_force(&mut d, level * (1.0 - th * th) * v / (r.v_s * r.v_s))
             }
-            "v_h0" => {
+            Param::VH0 => {
                 d[PH1] = -f[PH1] / vh1;
                 d[PH2] = -f[PH2] / vh2;
             }
-            "v_p0" => {
+            Param::VP0 => {
                 d[PP1] = -f[PP1] / vp1;
                 d[PP2] = -f[PP2] / vp2;
             }
-            "stroke" => {
+            Param::Stroke => {
                 d[PH1] = -f[PH1] * r.s_h / vh1;
                 d[PP2] = -f[PP2] * r.s_p / vp2;
             }
-            "s_h" => {
+            Param::SH => {
                 by_force(&mut d, -dp);
                 d[PH1] = e1 * (v / vh1 - (sv - q) * (c - y) / (vh1 * vh1));
                 d[PH2] = e2 * (-v / vh2 - (q - sv) * y / (vh2 * vh2));
             }
-            "s_p" => {
+            Param::SP => {
                 by_force(&mut d, x[PP1] - x[PP2]);
                 d[PP1] = -f[PP1] * y / vp1 - r.chi / vp1 * x[PP1] * v;
                 d[PP2] = -f[PP2] * (c - y) / vp2 + r.chi / vp2 * x[PP2] * v;
             }
-            "e_oil" => {
+            Param::EOil => {
                 // E = e_oil / (1 + κ a e_oil/e_oil ...): dE/de_oil = 1 / (1 + g_a)^2.
                 let de = |p: f64| (1.0 + air.fraction * kappa(p)).powi(-2);
                 if model.air.is_some() {
@@ -1043,44 +1139,48 @@ impl ParamPieces<'_> {
                     by_e(&mut d, 1.0, 1.0);
                 }
             }
-            "air_fraction" => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
-            "g_leak" => by_q(&mut d, dp),
-            "s_nh" => by_q(
+            Param::AirFraction => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
+            Param::GLeak => by_q(&mut d, dp),
+            Param::SNh => by_q(
                 &mut d,
                 u * (2.0 / r.rho).sqrt()
                     * dp
                     * (dp * dp + r.dp_lam * r.dp_lam).sqrt().sqrt().recip(),
             ),
-            "rho" => by_q(&mut d, -q_thr / (2.0 * r.rho)),
-            "dp_lam" => by_q(
+            Param::Rho => by_q(&mut d, -q_thr / (2.0 * r.rho)),
+            Param::DpLam => by_q(
                 &mut d,
                 -q_thr * r.dp_lam / (2.0 * (dp * dp + r.dp_lam * r.dp_lam)),
             ),
-            "s_np" => {
+            Param::SNp => {
                 d[PP1] = r.chi / vp1 * m1 * model.rt / r.s_np;
                 d[PP2] = -r.chi / vp2 * m2 * model.rt / r.s_np;
             }
             // m rt ∝ sqrt(T_a) and ∝ sqrt(R) (K ∝ R^-1/2, the valve ∝ T_a^-1/2, rt ∝ R T_a).
-            "t_a_k" | "r_gas" => {
-                let p = if name == "t_a_k" { r.t_a_k } else { r.r_gas };
+            Param::TaK | Param::RGas => {
+                let p = if which == Param::TaK {
+                    r.t_a_k
+                } else {
+                    r.r_gas
+                };
                 d[PP1] = r.chi / vp1 * m1 * model.rt / (2.0 * p);
                 d[PP2] = -r.chi / vp2 * m2 * model.rt / (2.0 * p);
             }
-            "p_a" | "p_0" => {
+            Param::PA | Param::P0 => {
                 // The valve's upstream of P1 and downstream of P2 are p_a or p_0 by the valve
                 // position; p_0 is also the reference pressure of the entrained air.
                 let (up1, down2) = if model.valve > 0 {
-                    ("p_a", "p_0")
+                    (Param::PA, Param::P0)
                 } else {
-                    ("p_0", "p_a")
+                    (Param::P0, Param::PA)
                 };
-                if name == up1 {
+                if which == up1 {
                     d[PP1] = r.chi / vp1 * model.rt * dm1_da;
                 }
-                if name == down2 {
+                if which == down2 {
                     d[PP2] = -r.chi / vp2 * model.rt * dm2_db;
                 }
-                if name == "p_0" && model.air.is_some() {
+                if which == Param::P0 && model.air.is_some() {
                     // g_a ∝ p_ref^(1/n): dE/dp_ref = -E g_a / (n p_ref (1 + g_a)).
                     let de = |p: f64| {
                         let ga = air.fraction * kappa(p);
@@ -1089,10 +1189,9 @@ impl ParamPieces<'_> {
                     by_e(&mut d, de(x[PH1]), de(x[PH2]));
                 }
             }
-            "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => {}
-            _ => return None,
+            Param::Zero => {}
         }
-        Some(d)
+        d
     }
 }
 

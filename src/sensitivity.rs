@@ -55,7 +55,7 @@ use crate::integrator::{
     STAGE_DT, STAGE_TIMES,
 };
 use crate::law::Law;
-use crate::model::{Jac, Model, Motion, RigLu, State, V, Y};
+use crate::model::{Jac, Model, Motion, Param, RigLu, State, V, Y};
 use crate::params::Rig;
 use crate::simulate::Stepper;
 use crate::simulate::{drive, hit_end_stop, tolerances, Ev, Events, Segment, SimOptions, Start};
@@ -145,6 +145,8 @@ const EPS: f64 = 1e-5;
 /// A column prepared: its kind, perturbation and the perturbed models.
 struct Col {
     kind: Kind,
+    /// The parameter's `∂f/∂p`, resolved once (a rig parameter's column only).
+    param: Option<Param>,
     /// Perturbation in natural units.
     eps: f64,
     /// Model at `p ± eps` (the nominal one for `y0` and the delay).
@@ -186,7 +188,7 @@ pub fn run_with(
             Column::Param(n) => Kind::Param(n.clone()),
             Column::Y0 => Kind::Y0,
         };
-        let (eps, plus, minus, spools) = match &kind {
+        let (param, eps, plus, minus, spools) = match &kind {
             Kind::Param(name) => {
                 let info =
                     Rig::info(name).map_err(|e| SensError::Unsupported(format!("{name}: {e}")))?;
@@ -200,23 +202,25 @@ pub fn run_with(
                 let (rp, rm) = (at(eps), at(-eps));
                 let (sp, sm) = (Spool::of(&rp), Spool::of(&rm));
                 let spools = (sp != spool || sm != spool).then_some((sp, sm));
-                if matches!(name.as_str(), "chi" | "z_lam") {
+                let Some(param) = Param::of(name) else {
                     return Err(SensError::Unsupported(format!(
                         "{name} has no analytic ∂f/∂p"
                     )));
-                }
+                };
                 (
+                    Some(param),
                     eps,
                     Model::new(rp, start.valve),
                     Model::new(rm, start.valve),
                     spools,
                 )
             }
-            Kind::Y0 => (EPS * rig.stroke.max(1e-3), model, model, None),
-            Kind::Delay => (0.0, model, model, None),
+            Kind::Y0 => (None, EPS * rig.stroke.max(1e-3), model, model, None),
+            Kind::Delay => (None, 0.0, model, model, None),
         };
         cols.push(Col {
             kind,
+            param,
             eps,
             plus,
             minus,
@@ -527,22 +531,23 @@ fn propagate(
     // The opening's sensitivity f_u is needed only by columns whose spool moves it.
     let spool_moves = held.is_none() && cols.iter().any(|c| c.pieces.is_some());
     let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
-    let mut stage_jac = (Jac::zeros(), State::zeros());
     for i in 0..6 {
         let ts = t0 + STAGE_TIMES[i] * h;
         let u = seg.opening.opening(ts).0;
         let ui = &stages.u[i];
         // J(U_1) is the step's own Jacobian; the others are evaluated here.
-        let jac_i = if i == 0 {
-            if spool_moves {
-                stage_jac.1 = model.jacobian(u, seg.motion, ui).1;
-            }
-            &stages.jac
+        let stage_jac;
+        let (jac_i, f_u) = if i == 0 {
+            let f_u = if spool_moves {
+                model.jacobian(u, seg.motion, ui).1
+            } else {
+                State::zeros()
+            };
+            (&stages.jac, f_u)
         } else {
             stage_jac = model.jacobian(u, seg.motion, ui);
-            &stage_jac.0
+            (&stage_jac.0, stage_jac.1)
         };
-        let f_u = stage_jac.1;
         let pieces = any_param.then(|| model.param_pieces_with(u, seg.motion, ui, stages.f[i]));
         for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
             if c.kind == Kind::Delay {
@@ -558,12 +563,8 @@ fn propagate(
             for l in 0..i {
                 rhs += w.dk[l] * (STAGE_C[i][l] * ih);
             }
-            if let Kind::Param(name) = &c.kind {
-                let fp = pieces
-                    .as_ref()
-                    .and_then(|p| p.derivative(name))
-                    .ok_or_else(|| SensError::Unsupported(format!("no ∂f/∂{name}")))?;
-                rhs += fp;
+            if let (Some(param), Some(p)) = (c.param, &pieces) {
+                rhs += p.derivative_of(param);
                 if let (Some((op_p, op_m)), None) = (&c.pieces, held) {
                     let du_dp = (op_p.state(ts).u - op_m.state(ts).u) / (2.0 * c.eps);
                     rhs += f_u * du_dp;
