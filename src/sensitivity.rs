@@ -502,20 +502,22 @@ fn propagate(
             None => (&seg.opening, &seg.opening),
         };
         let e = c.eps;
+        // `((∂f/∂x, f_u), du/dt)`: the Jacobian returned as `Model::jacobian` made it
+        // (re-packing it with `f_u du/dt` cost a block copy per call).
         let jac_at = |m: &Model, op: &SpoolPiece, x: &State| {
             let (u, du) = if c.pieces.is_some() {
                 opening_in(op, t0, held)
             } else {
                 seg.opening.opening(t0)
             };
-            let (j, fu) = m.jacobian(u, seg.motion, x);
-            (j, fu * du)
+            (m.jacobian(u, seg.motion, x), du)
         };
-        let (jp, ftp) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
+        let ((jp, fup), dup) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
+        let ftp = fup * dup;
         (w.d_jac, w.d_ft) = match curvature {
             Curvature::Central => {
-                let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
-                ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
+                let ((jm, fum), dum) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
+                ((jp - jm) / (2.0 * e), (ftp - fum * dum) / (2.0 * e))
             }
             // The unperturbed end is the step's own Jacobian (`System::jacobian` at the
             // step's start), except where the column's spool reads the opening its own way.
@@ -523,8 +525,8 @@ fn propagate(
                 ((jp - stages.jac) / e, (ftp - stages.ft) / e)
             }
             Curvature::Forward => {
-                let (j0, ft0) = jac_at(model, &seg.opening, &x0);
-                ((jp - j0) / e, (ftp - ft0) / e)
+                let ((j0, fu0), du0) = jac_at(model, &seg.opening, &x0);
+                ((jp - j0) / e, (ftp - fu0 * du0) / e)
             }
         };
     }
