@@ -538,17 +538,11 @@ fn propagate(
         let u = seg.opening.opening(ts).0;
         let ui = &stages.u[i];
         // J(U_1) is the step's own Jacobian; the others are evaluated here.
-        let stage_jac;
-        let (jac_i, f_u) = if i == 0 {
-            let f_u = if spool_moves {
-                model.jacobian(u, seg.motion, ui).1
-            } else {
-                State::zeros()
-            };
-            (&stages.jac, f_u)
-        } else {
-            stage_jac = model.jacobian(u, seg.motion, ui);
-            (&stage_jac.0, stage_jac.1)
+        let stage_jac = (i > 0).then(|| model.jacobian(u, seg.motion, ui));
+        let (jac_i, f_u) = match &stage_jac {
+            Some((j, f_u)) => (j, *f_u),
+            None if spool_moves => (&stages.jac, model.jacobian(u, seg.motion, ui).1),
+            None => (&stages.jac, State::zeros()),
         };
         let pieces = any_param.then(|| model.param_pieces_with(u, seg.motion, ui, stages.f[i]));
         for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
