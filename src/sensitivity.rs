@@ -550,14 +550,14 @@ fn propagate(
                 continue;
             }
             let mut du = *s0;
-            for l in 0..i.min(5) {
-                du += w.dk[l] * STAGE_A[i][l];
+            for (dk, a) in w.dk[..i.min(5)].iter().zip(&STAGE_A[i]) {
+                du += dk * *a;
             }
             let mut rhs = Model::jac_mul(jac_i, &du)
                 + Model::jac_mul(&w.d_jac, &stages.k[i])
                 + w.d_ft * (STAGE_DT[i] * h);
-            for l in 0..i {
-                rhs += w.dk[l] * (STAGE_C[i][l] * ih);
+            for (dk, c) in w.dk[..i].iter().zip(&STAGE_C[i]) {
+                rhs += dk * (c * ih);
             }
             if let (Some(param), Some(p)) = (c.param, &pieces) {
                 rhs += p.derivative_of(param);
@@ -582,9 +582,9 @@ fn propagate(
         let s1 = w.du6 + w.dk[5];
         let mut d1 = State::zeros();
         let mut d2 = State::zeros();
-        for l in 0..5 {
-            d1 += w.dk[l] * DENSE_H[0][l];
-            d2 += w.dk[l] * DENSE_H[1][l];
+        for (dk, (h1, h2)) in w.dk[..5].iter().zip(DENSE_H[0].iter().zip(&DENSE_H[1])) {
+            d1 += dk * *h1;
+            d2 += dk * *h2;
         }
         if !s1.iter().all(|v| v.is_finite()) {
             return Err(SensError::Unsupported("a sensitivity is not finite".into()));
