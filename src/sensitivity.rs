@@ -16,7 +16,8 @@
 //! parameter's scale: its error is ~1e-10 relative, and only it needs a second
 //! derivative). `J(U_i)` is the analytic state Jacobian at each stage and `f_p` the
 //! analytic [`Model::rhs_param_derivative`]; every column's six stage solves reuse the
-//! step's LU. Why this and not the staggered direct method (`S' = J S + f_p` through the
+//! step's LU, and the stages are those the integrator kept of the very step it took
+//! ([`Integrator::advance_with_stages`]: no step is taken twice). Why this and not the staggered direct method (`S' = J S + f_p` through the
 //! same stages): the fit's residuals are the *discrete* solution, whose derivative differs
 //! from the exact sensitivity by up to ~1e4·rtol relative on the lightly damped oil column
 //! (see `fit::assess::FINAL_RTOL`), a few 1e-6 at rtol 1e-10 and 1e-3 at the search's
@@ -119,7 +120,8 @@ pub struct SensRun {
     pub s: Vec<State>,
     /// Number of columns.
     pub columns: usize,
-    /// Integrator work of the nominal run (the re-taken steps are not counted).
+    /// Integrator work of the nominal run (a step shortened onto an event, re-taken once
+    /// for its stages, is not counted twice).
     pub stats: Stats,
 }
 
