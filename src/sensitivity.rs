@@ -16,7 +16,8 @@
 //! parameter's scale: its error is ~1e-10 relative, and only it needs a second
 //! derivative). `J(U_i)` is the analytic state Jacobian at each stage and `f_p` the
 //! analytic [`Model::rhs_param_derivative`]; every column's six stage solves reuse the
-//! step's LU. Why this and not the staggered direct method (`S' = J S + f_p` through the
+//! step's LU, and the stages are those the integrator kept of the very step it took
+//! ([`Integrator::advance_with_stages`]: no step is taken twice). Why this and not the staggered direct method (`S' = J S + f_p` through the
 //! same stages): the fit's residuals are the *discrete* solution, whose derivative differs
 //! from the exact sensitivity by up to ~1e4·rtol relative on the lightly damped oil column
 //! (see `fit::assess::FINAL_RTOL`), a few 1e-6 at rtol 1e-10 and 1e-3 at the search's
@@ -51,11 +52,11 @@
 
 use crate::error::SimError;
 use crate::integrator::{
-    rodas4_stages, Advance, EventSet, Integrator, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
+    Advance, EventSet, Integrator, Stages, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
     STAGE_DT, STAGE_TIMES,
 };
 use crate::law::Law;
-use crate::model::{Model, Motion, ParamPieces, State, V, Y};
+use crate::model::{Jac, Model, Motion, Param, RigLu, State, V, Y};
 use crate::params::Rig;
 use crate::simulate::Stepper;
 use crate::simulate::{drive, hit_end_stop, tolerances, Ev, Events, Segment, SimOptions, Start};
@@ -110,14 +111,34 @@ pub enum Curvature {
 }
 
 /// A run with its sensitivities at the samples.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct SensRun {
     /// States at the sample times (exactly those of the adaptive run).
     pub x: Vec<State>,
-    /// `s[k][j]`: `∂x(t_k)/∂(column j)` at sample `k`.
-    pub s: Vec<Vec<State>>,
-    /// Integrator work of the nominal run (the re-taken steps are not counted).
+    /// `s[k * columns + j]`: `∂x(t_k)/∂(column j)` at sample `k` ([`SensRun::at`]): one
+    /// flat vector, where a vector per sample cost an allocation per sample.
+    pub s: Vec<State>,
+    /// Number of columns.
+    pub columns: usize,
+    /// Integrator work of the nominal run (a step shortened onto an event, re-taken once
+    /// for its stages, is not counted twice).
     pub stats: Stats,
+}
+
+impl SensRun {
+    /// `∂x(t_k)/∂(column j)`.
+    #[inline]
+    pub fn at(&self, k: usize, j: usize) -> &State {
+        &self.s[k * self.columns + j]
+    }
+
+    /// Number of samples.
+    pub fn samples(&self) -> usize {
+        self.s
+            .len()
+            .checked_div(self.columns)
+            .unwrap_or(self.x.len())
+    }
 }
 
 /// Relative step of the central differences of closed forms and of the Jacobian.
@@ -126,6 +147,8 @@ const EPS: f64 = 1e-5;
 /// A column prepared: its kind, perturbation and the perturbed models.
 struct Col {
     kind: Kind,
+    /// The parameter's `∂f/∂p`, resolved once (a rig parameter's column only).
+    param: Option<Param>,
     /// Perturbation in natural units.
     eps: f64,
     /// Model at `p ± eps` (the nominal one for `y0` and the delay).
@@ -167,7 +190,7 @@ pub fn run_with(
             Column::Param(n) => Kind::Param(n.clone()),
             Column::Y0 => Kind::Y0,
         };
-        let (eps, plus, minus, spools) = match &kind {
+        let (param, eps, plus, minus, spools) = match &kind {
             Kind::Param(name) => {
                 let info =
                     Rig::info(name).map_err(|e| SensError::Unsupported(format!("{name}: {e}")))?;
@@ -181,23 +204,25 @@ pub fn run_with(
                 let (rp, rm) = (at(eps), at(-eps));
                 let (sp, sm) = (Spool::of(&rp), Spool::of(&rm));
                 let spools = (sp != spool || sm != spool).then_some((sp, sm));
-                if matches!(name.as_str(), "chi" | "z_lam") {
+                let Some(param) = Param::of(name) else {
                     return Err(SensError::Unsupported(format!(
                         "{name} has no analytic ∂f/∂p"
                     )));
-                }
+                };
                 (
+                    Some(param),
                     eps,
                     Model::new(rp, start.valve),
                     Model::new(rm, start.valve),
                     spools,
                 )
             }
-            Kind::Y0 => (EPS * rig.stroke.max(1e-3), model, model, None),
-            Kind::Delay => (0.0, model, model, None),
+            Kind::Y0 => (None, EPS * rig.stroke.max(1e-3), model, model, None),
+            Kind::Delay => (None, 0.0, model, model, None),
         };
         cols.push(Col {
             kind,
+            param,
             eps,
             plus,
             minus,
@@ -231,14 +256,15 @@ pub fn run_with(
         times,
         delay,
         next_plant: 0,
-        out: Vec::with_capacity(times.len()),
+        out: Vec::with_capacity(times.len() * columns.len()),
         started: false,
         buf: Vec::new(),
+        work: Vec::new(),
         curvature,
     };
     // Samples at t <= 0 hold the start, as in `drive`.
     while st.next_plant < times.len() && st.plant_time(st.next_plant) <= 0.0 {
-        st.out.push(st.s.clone());
+        st.out.extend_from_slice(&st.s);
         st.next_plant += 1;
     }
     let mut x = Vec::with_capacity(times.len());
@@ -246,18 +272,19 @@ pub fn run_with(
         x.push(*s)
     })?;
     // Times beyond the last step: the final state.
-    while st.out.len() < times.len() {
-        let mut last = st.s.clone();
-        for (j, c) in st.cols.iter().enumerate() {
-            if c.kind == Kind::Delay {
-                last[j] = State::zeros();
-            }
+    while st.out.len() < times.len() * columns.len() {
+        for (c, sj) in st.cols.iter().zip(&st.s) {
+            st.out.push(if c.kind == Kind::Delay {
+                State::zeros()
+            } else {
+                *sj
+            });
         }
-        st.out.push(last);
     }
     Ok(SensRun {
         x,
         s: st.out,
+        columns: columns.len(),
         stats: st.integ.stats,
     })
 }
@@ -271,10 +298,13 @@ struct SensStepper<'a> {
     times: &'a [f64],
     delay: f64,
     next_plant: usize,
-    out: Vec<Vec<State>>,
+    /// The sensitivities at the samples so far, flat as [`SensRun::s`].
+    out: Vec<State>,
     started: bool,
     /// Every column's step, reused from step to step.
     buf: Vec<ColumnStep>,
+    /// Every column's work inside a step, reused from step to step.
+    work: Vec<ColumnWork>,
     curvature: Curvature,
 }
 
@@ -335,43 +365,39 @@ impl Stepper for SensStepper<'_> {
             next_plant,
             out,
             buf,
+            work,
             curvature,
             ..
         } = self;
         let curvature = *curvature;
         let mut failed: Option<SensError> = None;
-        let r = integ.advance(seg, t, x, t_seg, events, &mut |step| {
+        let r = integ.advance_with_stages(seg, t, x, t_seg, events, &mut |step, stages| {
             emit(step);
             if failed.is_some() {
                 return;
             }
             let plant = |k: usize| (times[k] - *delay).max(0.0);
-            match propagate(seg, cols, s, step, buf, curvature) {
+            match propagate(seg, cols, s, step, stages, work, buf, curvature) {
                 Ok(()) => {
                     let dense = &*buf;
                     let t1 = step.t1();
                     while *next_plant < times.len() && plant(*next_plant) <= t1 {
                         let k = *next_plant;
                         let ts = plant(k);
-                        let row: Vec<State> = cols
-                            .iter()
-                            .enumerate()
-                            .map(|(j, c)| {
-                                if c.kind == Kind::Delay {
-                                    if times[k] - *delay > 0.0 {
-                                        -step.rate(ts.min(t1))
-                                    } else {
-                                        State::zeros()
-                                    }
-                                } else if ts >= t1 {
-                                    dense[j].1
+                        out.extend(cols.iter().enumerate().map(|(j, c)| {
+                            if c.kind == Kind::Delay {
+                                if times[k] - *delay > 0.0 {
+                                    -step.rate(ts.min(t1))
                                 } else {
-                                    let (s0, s1, d1, d2) = &dense[j];
-                                    step.dense_of(ts, s0, s1, d1, d2)
+                                    State::zeros()
                                 }
-                            })
-                            .collect();
-                        out.push(row);
+                            } else if ts >= t1 {
+                                dense[j].1
+                            } else {
+                                let (s0, s1, d1, d2) = &dense[j];
+                                step.dense_of(ts, s0, s1, d1, d2)
+                            }
+                        }));
                         *next_plant += 1;
                     }
                     // Flushed components are constants.
@@ -418,24 +444,35 @@ fn opening_in(piece: &SpoolPiece, t: f64, held: Option<f64>) -> (f64, f64) {
     }
 }
 
-/// Carries every column's sensitivity across one accepted step (see the module's doc).
+/// One column's work inside a step: the derivatives of the step's Jacobian and `∂f/∂t`
+/// along the column, of the stage increments (`dk_i`) and of the last stage state.
+#[derive(Debug, Clone, Copy)]
+struct ColumnWork {
+    d_jac: Jac,
+    d_ft: State,
+    dk: [State; 6],
+    du6: State,
+}
+
+/// Carries every column's sensitivity across one accepted step (see the module's doc),
+/// from the stages the integrator kept of that very step.
+///
+/// Stage by stage, all columns at once: the stage's Jacobian `J(U_i)`, opening
+/// sensitivity and the pieces of `∂f/∂p` are evaluated once and used by every column
+/// (nothing of a stage is kept beyond it), and the products with the Jacobians skip
+/// their structural zeros ([`Model::jac_mul`]).
+#[allow(clippy::too_many_arguments)]
 fn propagate(
     seg: &Segment<'_>,
     cols: &[Col],
     s: &[State],
     step: &Step<6>,
+    stages: &Stages<6, RigLu>,
+    work: &mut Vec<ColumnWork>,
     res: &mut Vec<ColumnStep>,
     curvature: Curvature,
 ) -> Result<(), SensError> {
-    let mut stats = Stats::default();
     let (t0, h, x0) = (step.t0, step.h, step.x0);
-    let (again, stages) = rodas4_stages(seg, t0, &x0, h, &mut stats)
-        .ok_or_else(|| SensError::Unsupported("a step could not be re-taken".into()))?;
-    if again.x1 != step.x1 {
-        return Err(SensError::Unsupported(
-            "a re-taken step differs from the integrator's".into(),
-        ));
-    }
     let model = seg.model;
     let ih = 1.0 / h;
     // Where the nominal opening stands over this step (no step straddles a contact, so
@@ -446,40 +483,20 @@ fn propagate(
     } else {
         Some(mid.clamp(0.0, 1.0))
     };
-    // Stage times, openings and the state Jacobian with the opening sensitivity f_u.
-    let mut ts = [0.0; 6];
-    let mut us = [0.0; 6];
-    let mut jac = [stages.jac; 6];
-    let mut f_u = [State::zeros(); 6];
-    for i in 0..6 {
-        ts[i] = t0 + STAGE_TIMES[i] * h;
-        us[i] = seg.opening.opening(ts[i]).0;
-        let (j, fu) = model.jacobian(us[i], seg.motion, &stages.u[i]);
-        if i > 0 {
-            jac[i] = j;
-        }
-        f_u[i] = fu;
-    }
-    // The pieces of f shared by every parameter column's ∂f/∂p, once per stage.
-    let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
-    let pieces: [Option<ParamPieces<'_>>; 6] = std::array::from_fn(|i| {
-        any_param.then(|| model.param_pieces(us[i], seg.motion, &stages.u[i]))
-    });
-    // The unperturbed end of a forward difference, shared by the columns without spools.
-    let base = (curvature == Curvature::Forward).then(|| {
-        let (u, du) = seg.opening.opening(t0);
-        let (j, fu) = model.jacobian(u, seg.motion, &x0);
-        (j, fu * du)
-    });
-    res.clear();
-    for (c, s0) in cols.iter().zip(s) {
+    // The derivative of the step's Jacobian and time derivative along each column. The
+    // work is updated in place (every `dk_i` is written before it is read).
+    let zero = State::zeros();
+    work.resize(
+        cols.len(),
+        ColumnWork {
+            d_jac: Jac::zeros(),
+            d_ft: zero,
+            dk: [zero; 6],
+            du6: zero,
+        },
+    );
+    for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
         if c.kind == Kind::Delay {
-            res.push((
-                State::zeros(),
-                State::zeros(),
-                State::zeros(),
-                State::zeros(),
-            ));
             continue;
         }
         let (op_p, op_m) = match &c.pieces {
@@ -487,62 +504,89 @@ fn propagate(
             None => (&seg.opening, &seg.opening),
         };
         let e = c.eps;
+        // `((∂f/∂x, f_u), du/dt)`: the Jacobian returned as `Model::jacobian` made it
+        // (re-packing it with `f_u du/dt` cost a block copy per call).
         let jac_at = |m: &Model, op: &SpoolPiece, x: &State| {
             let (u, du) = if c.pieces.is_some() {
                 opening_in(op, t0, held)
             } else {
                 seg.opening.opening(t0)
             };
-            let (j, fu) = m.jacobian(u, seg.motion, x);
-            (j, fu * du)
+            (m.jacobian(u, seg.motion, x), du)
         };
-        let (jp, ftp) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
-        let (d_jac, d_ft) = match curvature {
+        let ((jp, fup), dup) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
+        let ftp = fup * dup;
+        (w.d_jac, w.d_ft) = match curvature {
             Curvature::Central => {
-                let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
-                ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
+                let ((jm, fum), dum) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
+                ((jp - jm) / (2.0 * e), (ftp - fum * dum) / (2.0 * e))
+            }
+            // The unperturbed end is the step's own Jacobian (`System::jacobian` at the
+            // step's start), except where the column's spool reads the opening its own way.
+            Curvature::Forward if c.pieces.is_none() => {
+                ((jp - stages.jac) / e, (ftp - stages.ft) / e)
             }
             Curvature::Forward => {
-                let (j0, ft0) = match base {
-                    Some(b) if c.pieces.is_none() => b,
-                    _ => jac_at(model, &seg.opening, &x0),
-                };
-                ((jp - j0) / e, (ftp - ft0) / e)
+                let ((j0, fu0), du0) = jac_at(model, &seg.opening, &x0);
+                ((jp - j0) / e, (ftp - fu0 * du0) / e)
             }
         };
-        let mut dk = [State::zeros(); 6];
-        let mut du6 = State::zeros();
-        for i in 0..6 {
+    }
+    // The opening's sensitivity f_u is needed only by columns whose spool moves it.
+    let spool_moves = held.is_none() && cols.iter().any(|c| c.pieces.is_some());
+    let any_param = cols.iter().any(|c| matches!(c.kind, Kind::Param(_)));
+    for i in 0..6 {
+        let ts = t0 + STAGE_TIMES[i] * h;
+        let u = seg.opening.opening(ts).0;
+        let ui = &stages.u[i];
+        // J(U_1) is the step's own Jacobian; the others are evaluated here.
+        let stage_jac = (i > 0).then(|| model.jacobian(u, seg.motion, ui));
+        let (jac_i, f_u) = match &stage_jac {
+            Some((j, f_u)) => (j, *f_u),
+            None if spool_moves => (&stages.jac, model.jacobian(u, seg.motion, ui).1),
+            None => (&stages.jac, State::zeros()),
+        };
+        let pieces = any_param.then(|| model.param_pieces_with(u, seg.motion, ui, stages.f[i]));
+        for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
+            if c.kind == Kind::Delay {
+                continue;
+            }
             let mut du = *s0;
-            for l in 0..i.min(5) {
-                du += dk[l] * STAGE_A[i][l];
+            for (dk, a) in w.dk[..i.min(5)].iter().zip(&STAGE_A[i]) {
+                du += dk * *a;
             }
-            let mut rhs = jac[i] * du + d_jac * stages.k[i] + d_ft * (STAGE_DT[i] * h);
-            for l in 0..i {
-                rhs += dk[l] * (STAGE_C[i][l] * ih);
+            let mut rhs = Model::jac_mul(jac_i, &du)
+                + Model::jac_mul(&w.d_jac, &stages.k[i])
+                + w.d_ft * (STAGE_DT[i] * h);
+            for (dk, c) in w.dk[..i].iter().zip(&STAGE_C[i]) {
+                rhs += dk * (c * ih);
             }
-            if let Kind::Param(name) = &c.kind {
-                let fp = pieces[i]
-                    .as_ref()
-                    .and_then(|p| p.derivative(name))
-                    .ok_or_else(|| SensError::Unsupported(format!("no ∂f/∂{name}")))?;
-                rhs += fp;
-                if c.pieces.is_some() && held.is_none() {
-                    let du_dp = (op_p.state(ts[i]).u - op_m.state(ts[i]).u) / (2.0 * e);
-                    rhs += f_u[i] * du_dp;
+            if let (Some(param), Some(p)) = (c.param, &pieces) {
+                rhs += p.derivative_of(param);
+                if let (Some((op_p, op_m)), None) = (&c.pieces, held) {
+                    let du_dp = (op_p.state(ts).u - op_m.state(ts).u) / (2.0 * c.eps);
+                    rhs += f_u * du_dp;
                 }
             }
-            dk[i] = stages.lu.solve(rhs);
+            w.dk[i] = stages.lu.solve(rhs);
             if i == 5 {
-                du6 = du;
+                w.du6 = du;
             }
         }
-        let s1 = du6 + dk[5];
+    }
+    res.clear();
+    for ((c, s0), w) in cols.iter().zip(s).zip(work.iter()) {
+        if c.kind == Kind::Delay {
+            let zero = State::zeros();
+            res.push((zero, zero, zero, zero));
+            continue;
+        }
+        let s1 = w.du6 + w.dk[5];
         let mut d1 = State::zeros();
         let mut d2 = State::zeros();
-        for l in 0..5 {
-            d1 += dk[l] * DENSE_H[0][l];
-            d2 += dk[l] * DENSE_H[1][l];
+        for (dk, (h1, h2)) in w.dk[..5].iter().zip(DENSE_H[0].iter().zip(&DENSE_H[1])) {
+            d1 += dk * *h1;
+            d2 += dk * *h2;
         }
         if !s1.iter().all(|v| v.is_finite()) {
             return Err(SensError::Unsupported("a sensitivity is not finite".into()));

@@ -882,7 +882,7 @@ impl Evaluator<'_> {
     /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
     /// states those of the nominal run), or `None` where they do not cover the whole
     /// problem (a parameter without an analytic `∂f/∂p`, a law with position triggers, a
-    /// re-taken step that differs).
+    /// run whose states differ from the nominal run's).
     pub fn jacobian_sensitivity(
         &self,
         th: &DVector<f64>,
@@ -927,7 +927,7 @@ impl Evaluator<'_> {
                     })
                     .collect();
                 if which.is_empty() {
-                    return Ok(Some((which, vec![])));
+                    return Ok(Some((which, Default::default())));
                 }
                 let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
                 let input = &td.input;
@@ -944,7 +944,7 @@ impl Evaluator<'_> {
                     curvature,
                 ) {
                     Ok(run) if run.x == nom.states[k] => {
-                        let block = self.sens_block(th, td, &which, &run.s);
+                        let block = self.sens_block(th, td, &which, &run);
                         Ok(Some((which, block)))
                     }
                     Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
@@ -974,8 +974,8 @@ impl Evaluator<'_> {
 }
 
 impl Evaluator<'_> {
-    /// Trace `td`'s rows of the active columns `which` from its state sensitivities
-    /// `sens` (`[sample][column]`), column after column: the residuals' weights, the
+    /// Trace `td`'s rows of the active columns `which` from its sensitivity run `sens`
+    /// (`∂x/∂column` at each sample), column after column: the residuals' weights, the
     /// θ coordinates' scale, the sensor offsets projected out. Built on the worker that
     /// ran the trace, so the caller only copies.
     fn sens_block(
@@ -983,7 +983,7 @@ impl Evaluator<'_> {
         th: &DVector<f64>,
         td: &TraceData,
         which: &[usize],
-        sens: &[Vec<State>],
+        sens: &crate::sensitivity::SensRun,
     ) -> Vec<f64> {
         let s = self.setup;
         let nf = s.free.len();
@@ -1004,7 +1004,7 @@ impl Evaluator<'_> {
                     .expect("a fitted channel is a state");
                 let start = o;
                 for &idx in &ch.idx {
-                    col[o] = sens[idx][c][si] * dv / ch.sigma;
+                    col[o] = sens.at(idx, c)[si] * dv / ch.sigma;
                     o += 1;
                 }
                 if ch.offset_free && o > start {
