@@ -56,7 +56,8 @@ pub const INFORMED_STDERR: f64 = 1.0;
 
 /// A column whose part outside the span of the free columns is below this fraction of
 /// its norm is not tested: the free parameters already do what it would (and the
-/// finite-difference error of the column, ~1e-6 relative, would dominate the rest).
+/// column's own error, ~1e-6 relative where it comes from finite differences, would
+/// dominate the rest).
 pub const COLLINEAR: f64 = 1e-3;
 
 /// A flagged parameter must account for at least this share of the misfit above the
@@ -184,9 +185,9 @@ pub(crate) struct ScoreColumns {
 
 /// The assessment's Jacobian at full θ `theta` of `setup` (every θ coordinate:
 /// [`Evaluator::jacobian_precise`]) and, in the same runs, the score tests' candidate
-/// columns (`None` when there is nothing to test). One sensitivity run per trace
-/// carries both: the candidates are extra columns at the fitted rig, so the run's fixed
-/// cost is paid once.
+/// columns (`None` when there is nothing to test, or a candidate's column cannot be
+/// computed). One sensitivity run per trace carries both: the candidates are extra
+/// columns at the fitted rig, so the run's fixed cost is paid once.
 pub(crate) fn optimum_columns(
     setup: &Setup,
     theta: &DVector<f64>,
@@ -210,7 +211,11 @@ pub(crate) fn optimum_columns(
     th.extend_from_slice(&theta.as_slice()[nf..]);
     let th = DVector::from_vec(th);
     aug.free.extend(cands.iter().cloned());
-    let all = Evaluator::new(&aug, sims, progress).jacobian_precise(&th, STEP)?;
+    // A candidate column that cannot be computed (a perturbed replay that fails) costs
+    // the tests, not the fit: the free columns are then taken alone.
+    let Ok(all) = Evaluator::new(&aug, sims, progress).jacobian_precise(&th, STEP) else {
+        return Ok((plain()?, None));
+    };
     let free: Vec<usize> = (0..nf).chain(nf + nc..all.ncols()).collect();
     Ok((
         all.select_columns(free.iter()),
