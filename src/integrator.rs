@@ -526,7 +526,7 @@ impl<const N: usize> Integrator<N> {
     /// the sensitivities, which differentiate exactly the steps taken (before, they
     /// re-took every accepted step with [`rodas4_stages`]: one more Jacobian, LU and six
     /// right-hand sides per step). The same steps bit for bit: every trial is the same
-    /// [`rodas4_core`] arithmetic, which only also keeps its stages; a step shortened onto
+    /// `rodas4_core` arithmetic, which only also keeps its stages; a step shortened onto
     /// an event is re-taken once with its stages (not counted in [`Stats`]).
     pub fn advance_with_stages<S: System<N>, E: EventSet<N>>(
         &mut self,

@@ -36,8 +36,9 @@ pub enum Precision {
     /// The fit's search Jacobian: forward differences at the fit's tolerance (about 1e-3
     /// relative): ranking the candidate library.
     Screening,
-    /// The fit's covariance Jacobian: central differences at a tight tolerance (a few
-    /// 1e-6): the reported predictions.
+    /// Central differences at a tight tolerance (a few 1e-6 from the exact solution's
+    /// derivative; the fit's own covariance, from the sensitivities at its tolerance, has
+    /// standard errors within 3e-5 of these): the reported predictions.
     Final,
 }
 
