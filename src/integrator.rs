@@ -797,6 +797,20 @@ mod tests {
     use super::*;
     use nalgebra::{Matrix2, Vector2};
 
+    /// The oscillator's position crossing 0.2 (an event the tests step onto).
+    struct Cross;
+    impl EventSet<2> for Cross {
+        fn len(&self) -> usize {
+            1
+        }
+        fn g(&self, _: usize, x: &Vector2<f64>) -> f64 {
+            0.2 - x[0]
+        }
+        fn g_dot(&self, _: usize, _: &Vector2<f64>, f: &Vector2<f64>) -> f64 {
+            -f[0]
+        }
+    }
+
     /// x'' = -x + forcing, written as a 2-state system with a time-dependent term.
     struct Osc;
     impl System<2> for Osc {
@@ -878,18 +892,6 @@ mod tests {
         // The sensitivities differentiate the stages `advance_with_stages` hands over: the
         // steps, the counters and the end state must be those of `advance`, through an
         // event (its shortened step's stages re-taken) and on to a stop time.
-        struct Cross;
-        impl EventSet<2> for Cross {
-            fn len(&self) -> usize {
-                1
-            }
-            fn g(&self, _: usize, x: &Vector2<f64>) -> f64 {
-                0.2 - x[0]
-            }
-            fn g_dot(&self, _: usize, _: &Vector2<f64>, f: &Vector2<f64>) -> f64 {
-                -f[0]
-            }
-        }
         let tol = Tolerances {
             rtol: 1e-7,
             atol: Vector2::new(1e-9, 1e-9),
@@ -973,18 +975,6 @@ mod tests {
 
     #[test]
     fn adaptive_run_meets_tolerance_and_event_is_exact() {
-        struct Cross;
-        impl EventSet<2> for Cross {
-            fn len(&self) -> usize {
-                1
-            }
-            fn g(&self, _: usize, x: &Vector2<f64>) -> f64 {
-                0.2 - x[0]
-            }
-            fn g_dot(&self, _: usize, _: &Vector2<f64>, f: &Vector2<f64>) -> f64 {
-                -f[0]
-            }
-        }
         let tol = Tolerances {
             rtol: 1e-8,
             atol: Vector2::new(1e-10, 1e-10),

@@ -89,8 +89,7 @@ pub(crate) fn assess(
         )))
     };
     let nominal = ev.nominal(&win.theta).map_err(fail)?;
-    let (jac, score_cols) =
-        score::optimum_columns(setup, &win.theta, sims, progress).map_err(fail)?;
+    let (jac, score_cols) = score::optimum_columns(&ev, &win.theta).map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);
     // Whiteness per trace and channel, and the coloured-residual (sandwich) covariance.

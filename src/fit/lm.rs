@@ -1178,13 +1178,8 @@ mod tests {
     /// last block shorter than the column count, with a column left out.
     #[test]
     fn blocked_qr_keeps_the_normal_equations() {
-        let mut seed = 777_u64;
-        let mut rnd = move || {
-            seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut gen = crate::random::SplitMix64(777);
+        let mut rnd = move || gen.uniform() * 2.0 - 1.0;
         for m in [3 * QR_BLOCK_ROWS + 2, QR_BLOCK_ROWS, 7] {
             let j = DMatrix::from_fn(m, 5, |i, c| rnd() * (1.0 + c as f64) + (i % 7) as f64);
             let r = DVector::from_fn(m, |_, _| rnd());

@@ -45,7 +45,6 @@ use super::whiteness::{self, Block, BlockWhiteness};
 use crate::params::PARAMS;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
-use std::sync::atomic::AtomicU64;
 
 /// Family-wise significance level of the score tests of one fit.
 pub const FAMILY_ALPHA: f64 = 0.01;
@@ -183,18 +182,18 @@ pub(crate) struct ScoreColumns {
     cols: DMatrix<f64>,
 }
 
-/// The assessment's Jacobian at full θ `theta` of `setup` (every θ coordinate:
+/// The assessment's Jacobian at full θ `theta` of `ev`'s problem (every θ coordinate:
 /// [`Evaluator::jacobian_precise`]) and, in the same runs, the score tests' candidate
 /// columns (`None` when there is nothing to test, or a candidate's column cannot be
 /// computed). One sensitivity run per trace carries both: the candidates are extra
 /// columns at the fitted rig, so the run's fixed cost is paid once.
 pub(crate) fn optimum_columns(
-    setup: &Setup,
+    ev: &Evaluator<'_>,
     theta: &DVector<f64>,
-    sims: &AtomicU64,
-    progress: Option<&indicatif::ProgressBar>,
 ) -> Result<(DMatrix<f64>, Option<ScoreColumns>), EvalError> {
-    let plain = || Evaluator::new(setup, sims, progress).jacobian_precise(theta, STEP);
+    let (setup, sims, progress) = (ev.setup, ev.sims, ev.progress);
+    // Without candidates, the caller's evaluator (its nominal run at `theta` cached).
+    let plain = || ev.jacobian_precise(theta, STEP);
     let Ok(fitted) = setup.rig_at(theta) else {
         return Ok((plain()?, None));
     };
