@@ -28,6 +28,7 @@
 
 use super::noise::estimate_sigma;
 use super::replay::{channel_value, Frozen, ReplayInput, StepPlan};
+use super::schedule::TraceOrder;
 use crate::error::{InputError, SimError};
 use crate::model::State;
 use crate::params::{ParamInfo, Rig, Rule};
@@ -275,6 +276,9 @@ pub struct Setup {
     pub opts: SimOptions,
     /// Total number of residuals.
     pub m: usize,
+    /// The order the per-trace work is handed to the threads (longest first; only the
+    /// schedule depends on it, never a result).
+    pub order: TraceOrder,
 }
 
 fn rule_interval(rule: Rule) -> (f64, f64) {
@@ -437,6 +441,7 @@ impl Setup {
             Setup {
                 base,
                 free: params,
+                order: TraceOrder::new(tds.len()),
                 traces: tds,
                 opts,
                 m,
@@ -450,6 +455,7 @@ impl Setup {
     pub fn without_trace(&self, k: usize) -> Setup {
         let mut s = self.clone();
         s.traces.remove(k);
+        s.order = TraceOrder::new(s.traces.len());
         let mut m = 0;
         for td in &mut s.traces {
             td.offset = m;
@@ -652,20 +658,16 @@ impl<'a> Evaluator<'a> {
         }
         let s = self.setup;
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
-        let runs: Vec<_> = s
-            .traces
-            .par_iter()
-            .enumerate()
-            .map(|(k, td)| {
-                let (out, plan) = td
-                    .input
-                    .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
-                    .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
-                let mut r = vec![0.0; td.len];
-                td.residuals_into(&out.x, &mut r);
-                Ok((out.x, plan, r))
-            })
-            .collect();
+        let runs: Vec<_> = s.order.map(|k| {
+            let td = &s.traces[k];
+            let (out, plan) = td
+                .input
+                .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
+                .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
+            let mut r = vec![0.0; td.len];
+            td.residuals_into(&out.x, &mut r);
+            Ok((out.x, plan, r))
+        });
         self.count(s.traces.len() as u64);
         let mut r = DVector::zeros(s.m);
         let mut plans = vec![];
@@ -676,6 +678,8 @@ impl<'a> Evaluator<'a> {
             plans.push(plan);
             states.push(x);
         }
+        s.order
+            .learn(&plans.iter().map(StepPlan::n_steps).collect::<Vec<_>>());
         let nom = Arc::new(Nominal {
             theta: th.clone(),
             r,
@@ -914,44 +918,33 @@ impl Evaluator<'_> {
         let s = self.setup;
         let nf = s.free.len();
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
-        let runs: Vec<Result<Option<TraceSens>, EvalError>> = s
-            .traces
-            .par_iter()
-            .enumerate()
-            .map(|(k, td)| {
-                // The covered active columns that touch trace k.
-                let which: Vec<usize> = (0..self.active.len())
-                    .filter(|&j| {
-                        let i = self.active[j];
-                        use_col[j] && (i < nf || i - nf == k)
-                    })
-                    .collect();
-                if which.is_empty() {
-                    return Ok(Some((which, Default::default())));
+        let runs: Vec<Result<Option<TraceSens>, EvalError>> = s.order.map(|k| {
+            let td = &s.traces[k];
+            // The covered active columns that touch trace k.
+            let which: Vec<usize> = (0..self.active.len())
+                .filter(|&j| {
+                    let i = self.active[j];
+                    use_col[j] && (i < nf || i - nf == k)
+                })
+                .collect();
+            if which.is_empty() {
+                return Ok(Some((which, Default::default())));
+            }
+            let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
+            let input = &td.input;
+            let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
+                .with_chambers(input.chambers);
+            let law = input.law();
+            match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
+            {
+                Ok(run) if run.x == nom.states[k] => {
+                    let block = self.sens_block(th, td, &which, &run);
+                    Ok(Some((which, block)))
                 }
-                let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
-                let input = &td.input;
-                let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
-                    .with_chambers(input.chambers);
-                let law = input.law();
-                match sensitivity::run_with(
-                    &rig,
-                    &law,
-                    start,
-                    &input.times,
-                    &s.opts,
-                    &cols,
-                    curvature,
-                ) {
-                    Ok(run) if run.x == nom.states[k] => {
-                        let block = self.sens_block(th, td, &which, &run);
-                        Ok(Some((which, block)))
-                    }
-                    Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
-                    Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
-                }
-            })
-            .collect();
+                Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
+                Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
+            }
+        });
         self.count(
             runs.iter()
                 .filter(|r| matches!(r, Ok(Some((w, _))) if !w.is_empty()))
