@@ -200,56 +200,6 @@ struct StepCache {
     qtr: DVector<f64>,
 }
 
-/// Rows per block of [`blocked_qr`]: a fixed count (not a share of the threads), so the
-/// blocks and the order of their reduction, hence every bit of the result, are the same
-/// for any thread count. 4096 rows × a dozen columns is a few hundred kB per block: large
-/// enough that the final QR of the stacked R factors is negligible.
-const QR_BLOCK_ROWS: usize = 4096;
-
-/// `(R, first k entries of Qᵀr)` of the QR factorisation of the columns `cols` of `j`
-/// (`k = min(rows, cols)`), as a tall-skinny QR: each block of [`QR_BLOCK_ROWS`] rows is
-/// factored in parallel (Householder, `Qᵀr` applied without forming `Q`), the blocks' R
-/// factors and reduced right-hand sides are stacked in block order and factored once
-/// more. The same R and `Qᵀr` as one QR of the whole matrix up to rounding (an orthogonal
-/// transformation of the same least-squares problem): why it exists is that the whole
-/// factorisation of a fit's 40,000 × 10 Jacobian was serial main-thread work every
-/// accepted LM step.
-fn blocked_qr(j: &DMatrix<f64>, cols: &[usize], r: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
-    use rayon::prelude::*;
-    let (m, n) = (j.nrows(), cols.len());
-    let factor = |a: DMatrix<f64>, mut b: DVector<f64>| {
-        let k = a.nrows().min(n);
-        let qr = a.qr();
-        qr.q_tr_mul(&mut b);
-        (qr.r(), b.rows(0, k).into_owned())
-    };
-    let starts: Vec<usize> = (0..m).step_by(QR_BLOCK_ROWS).collect();
-    if starts.len() <= 1 {
-        return factor(j.select_columns(cols.iter()), r.clone());
-    }
-    let parts: Vec<(DMatrix<f64>, DVector<f64>)> = starts
-        .par_iter()
-        .map(|&s0| {
-            let len = QR_BLOCK_ROWS.min(m - s0);
-            let mut a = DMatrix::zeros(len, n);
-            for (c, &col) in cols.iter().enumerate() {
-                a.column_mut(c).copy_from(&j.view((s0, col), (len, 1)));
-            }
-            factor(a, r.rows(s0, len).into_owned())
-        })
-        .collect();
-    let rows: usize = parts.iter().map(|(rm, _)| rm.nrows()).sum();
-    let mut a = DMatrix::zeros(rows, n);
-    let mut b = DVector::zeros(rows);
-    let mut at = 0;
-    for (rm, qb) in &parts {
-        a.view_mut((at, 0), (rm.nrows(), n)).copy_from(rm);
-        b.rows_mut(at, qb.len()).copy_from(qb);
-        at += rm.nrows();
-    }
-    factor(a, b)
-}
-
 /// The Levenberg–Marquardt solver. Use [`levenberg_marquardt`] for the common case; build it
 /// with [`LevenbergMarquardt::new`] to drive it through your own argmin [`Executor`].
 ///
@@ -464,7 +414,7 @@ impl LevenbergMarquardt {
                 qtr: DVector::zeros(0),
             };
         }
-        let (r_mat, qtr) = blocked_qr(j, &free, r);
+        let (r_mat, qtr) = super::tsqr::blocked_qr(j, &free, r);
         StepCache { free, r_mat, qtr }
     }
 
@@ -1170,28 +1120,6 @@ mod tests {
             x0: DVector::from_vec(vec![1.0]),
         };
         assert!(levenberg_marquardt(p, x0, &LmOptions::default()).is_err());
-    }
-
-    /// The blocked QR is a QR of the whole matrix: `RᵀR = JᵀJ` and `Rᵀ(Qᵀr) = Jᵀr` on the
-    /// selected columns (what the step solve depends on; the R factors themselves may
-    /// differ in the signs of their rows), for a matrix of several blocks and a ragged
-    /// last block shorter than the column count, with a column left out.
-    #[test]
-    fn blocked_qr_keeps_the_normal_equations() {
-        let mut gen = crate::random::SplitMix64(777);
-        let mut rnd = move || gen.uniform() * 2.0 - 1.0;
-        for m in [3 * QR_BLOCK_ROWS + 2, QR_BLOCK_ROWS, 7] {
-            let j = DMatrix::from_fn(m, 5, |i, c| rnd() * (1.0 + c as f64) + (i % 7) as f64);
-            let r = DVector::from_fn(m, |_, _| rnd());
-            let cols = [0, 2, 3, 4];
-            let (rm, qtr) = blocked_qr(&j, &cols, &r);
-            let jf = j.select_columns(cols.iter());
-            let (ata, atb) = (jf.tr_mul(&jf), jf.tr_mul(&r));
-            assert_eq!((rm.nrows(), rm.ncols(), qtr.len()), (4, 4, 4), "m = {m}");
-            let e1 = (rm.tr_mul(&rm) - &ata).amax() / ata.amax();
-            let e2 = (rm.tr_mul(&qtr) - &atb).amax() / atb.amax();
-            assert!(e1 < 1e-12 && e2 < 1e-12, "m = {m}: {e1:e}, {e2:e}");
-        }
     }
 
     /// Random bounded linear least-squares problems: the result must satisfy the KKT

@@ -136,12 +136,15 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
             }
         })
         .collect();
-    // At least p rows so that the SVD yields all p right singular vectors; zero rows do
-    // not change JᵀJ.
-    let mut js = DMatrix::<f64>::zeros(m.max(p), p);
+    // The SVD of the equilibrated `J S⁻¹` is that of `R S⁻¹`, `R` the (parallel, blocked)
+    // QR factor of `J` (`J S⁻¹ = Q (R S⁻¹)`, `Q` orthonormal): a `p × p` SVD instead of one
+    // of the tall matrix on the calling thread. At least p rows so that the SVD yields all
+    // p right singular vectors; zero rows do not change JᵀJ.
+    let r_j = super::tsqr::r_factor(j);
+    let mut js = DMatrix::<f64>::zeros(p, p);
     for c in 0..p {
-        for i in 0..m {
-            js[(i, c)] = j[(i, c)] / scale[c];
+        for i in 0..r_j.nrows() {
+            js[(i, c)] = r_j[(i, c)] / scale[c];
         }
     }
     let Some(svd) = js.try_svd(false, true, f64::EPSILON, SVD_MAX_ITER) else {
