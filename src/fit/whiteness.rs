@@ -28,6 +28,7 @@
 
 use super::problem::Setup;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// Lags of the Ljung–Box test.
 pub const LB_LAGS: usize = 20;
@@ -209,18 +210,26 @@ pub fn sandwich(
     if !a.iter().all(|v| v.is_finite()) {
         return DMatrix::from_element(p, p, f64::NAN);
     }
+    // Each block's long-run score covariance on its own worker (they are independent),
+    // summed in block order: the same bits for any thread count.
+    let parts: Vec<DMatrix<f64>> = blocks
+        .par_iter()
+        .zip(white.par_iter())
+        .map(|(b, w)| {
+            // Scores of the block, one row per residual.
+            let s = DMatrix::from_fn(b.len, p, |i, c| r[b.start + i] * j[(b.start + i, c)]);
+            let mut meat = s.tr_mul(&s);
+            for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
+                let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
+                let g = s.rows(0, b.len - l).tr_mul(&s.rows(l, b.len - l));
+                meat += (&g + g.transpose()) * wl;
+            }
+            meat
+        })
+        .collect();
     let mut meat = DMatrix::<f64>::zeros(p, p);
-    for (b, w) in blocks.iter().zip(white) {
-        // Scores of the block, one row per residual.
-        let s = DMatrix::from_fn(b.len, p, |i, c| r[b.start + i] * j[(b.start + i, c)]);
-        meat += s.transpose() * &s;
-        for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
-            let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
-            let head = s.rows(0, b.len - l);
-            let tail = s.rows(l, b.len - l);
-            let g = head.transpose() * tail;
-            meat += (&g + g.transpose()) * wl;
-        }
+    for part in parts {
+        meat += part;
     }
     a * meat * a
 }
