@@ -79,14 +79,14 @@ pub fn covariance(
         let jg = jac.view((t.start, 0), (t.len, nf));
         let jy = jac.view((t.start, t.y0_col), (t.len, 1));
         let rt = r.rows(t.start, t.len);
-        let mut h = jg.transpose() * jg;
-        let hy = jg.transpose() * jy;
+        let mut h = jg.tr_mul(&jg);
+        let hy = jg.tr_mul(&jy);
         let yy = jy.norm_squared();
         if yy > 0.0 {
             h -= &hy * hy.transpose() / yy;
         }
         infos.push(h);
-        scores.push(jg.transpose() * rt);
+        scores.push(jg.tr_mul(&rt));
     }
     let total: DMatrix<f64> = infos.iter().fold(DMatrix::zeros(nf, nf), |a, h| a + h);
     let mut uninformed = vec![false; nf];

@@ -617,10 +617,10 @@ where
             .get_residuals()
             .ok_or_else(|| missing("residuals"))?
             .clone();
-        let j = state
-            .get_jacobian()
-            .ok_or_else(|| missing("jacobian"))?
-            .clone();
+        // Borrowed, not cloned: the Jacobian is tens of MB on a large fit, and a copy per
+        // trial was serial work on the calling thread (its last use is the model's
+        // prediction, before the state moves on).
+        let j = state.get_jacobian().ok_or_else(|| missing("jacobian"))?;
         let g = state
             .get_gradient()
             .ok_or_else(|| missing("gradient"))?
@@ -629,7 +629,7 @@ where
         let (m, n) = (r.len(), x.len());
 
         if self.cache.is_none() {
-            self.cache = Some(self.build_cache(&x, &j, &r, &g));
+            self.cache = Some(self.build_cache(&x, j, &r, &g));
         }
         let step = self
             .cache
@@ -679,7 +679,7 @@ where
             let kv = argmin::kv!("lambda" => lambda_used; "accepted" => false;);
             return Ok((state, Some(kv)));
         }
-        let jp = &j * &p;
+        let jp = j * &p;
         let pred = -g.dot(&p) - 0.5 * jp.norm_squared();
 
         if pred <= 0.0 && -pred > self.ftol * cost {

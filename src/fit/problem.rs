@@ -865,8 +865,6 @@ type FdTask = (usize, usize, usize, f64, bool);
 
 /// One trace's sensitivity run: the active columns it touches, and its rows of them
 /// ([`Evaluator::sens_block`], column after column).
-type TraceSens = (Vec<usize>, Vec<f64>);
-
 impl Evaluator<'_> {
     /// The assessment's Jacobian at full θ (the covariance's and the score tests'): the
     /// forward sensitivities where they cover the problem (exact for the discrete
@@ -918,7 +916,9 @@ impl Evaluator<'_> {
         let s = self.setup;
         let nf = s.free.len();
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
-        let runs: Vec<Result<Option<TraceSens>, EvalError>> = s.order.map(|k| {
+        let rows = trace_rows(jac, &s.traces);
+        // Per trace: `Some(number of columns written)` where the sensitivities covered it.
+        let runs: Vec<Result<Option<usize>, EvalError>> = s.order.map_with(rows, |k, mut rows| {
             let td = &s.traces[k];
             // The covered active columns that touch trace k.
             let which: Vec<usize> = (0..self.active.len())
@@ -928,7 +928,7 @@ impl Evaluator<'_> {
                 })
                 .collect();
             if which.is_empty() {
-                return Ok(Some((which, Default::default())));
+                return Ok(Some(0));
             }
             let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
             let input = &td.input;
@@ -938,8 +938,8 @@ impl Evaluator<'_> {
             match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
             {
                 Ok(run) if run.x == nom.states[k] => {
-                    let block = self.sens_block(th, td, &which, &run);
-                    Ok(Some((which, block)))
+                    self.write_sens_rows(th, td, &which, &run, &mut rows);
+                    Ok(Some(which.len()))
                 }
                 Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
                 Err(SensError::Sim(e)) => Err(EvalError::Sim(td.source.clone(), e)),
@@ -947,20 +947,12 @@ impl Evaluator<'_> {
         });
         self.count(
             runs.iter()
-                .filter(|r| matches!(r, Ok(Some((w, _))) if !w.is_empty()))
+                .filter(|r| matches!(r, Ok(Some(w)) if *w > 0))
                 .count() as u64,
         );
         let mut covered = Vec::with_capacity(runs.len());
-        for (td, run) in s.traces.iter().zip(runs) {
-            let Some((which, block)) = run? else {
-                covered.push(false);
-                continue;
-            };
-            covered.push(true);
-            for (c, &j) in which.iter().enumerate() {
-                jac.column_mut(j).as_mut_slice()[td.offset..td.offset + td.len]
-                    .copy_from_slice(&block[c * td.len..(c + 1) * td.len]);
-            }
+        for run in runs {
+            covered.push(run?.is_some());
         }
         Ok(covered)
     }
@@ -969,18 +961,19 @@ impl Evaluator<'_> {
 impl Evaluator<'_> {
     /// Trace `td`'s rows of the active columns `which` from its sensitivity run `sens`
     /// (`∂x/∂column` at each sample), column after column: the residuals' weights, the
-    /// θ coordinates' scale, the sensor offsets projected out. Built on the worker that
-    /// ran the trace, so the caller only copies.
-    fn sens_block(
+    /// θ coordinates' scale, the sensor offsets projected out. Written by the worker that
+    /// ran the trace straight into its rows of the Jacobian (`rows[j]`, active column j;
+    /// see [`trace_rows`]), so the calling thread neither copies nor waits on a copy.
+    fn write_sens_rows(
         &self,
         th: &DVector<f64>,
         td: &TraceData,
         which: &[usize],
         sens: &crate::sensitivity::SensRun,
-    ) -> Vec<f64> {
+        rows: &mut [&mut [f64]],
+    ) {
         let s = self.setup;
         let nf = s.free.len();
-        let mut block = vec![0.0; td.len * which.len()];
         for (c, &j) in which.iter().enumerate() {
             let i = self.active[j];
             let dv = if i < nf {
@@ -988,7 +981,7 @@ impl Evaluator<'_> {
             } else {
                 Y0_UNIT
             };
-            let col = &mut block[c * td.len..(c + 1) * td.len];
+            let col = &mut *rows[j];
             let mut o = 0;
             for ch in &td.channels {
                 let si = ch
@@ -1005,7 +998,6 @@ impl Evaluator<'_> {
                 }
             }
         }
-        block
     }
 }
 
@@ -1057,4 +1049,30 @@ impl CostFunction for Evaluator<'_> {
             c
         })
     }
+}
+
+/// Each trace's rows of every column of `jac`, as disjoint mutable slices: `out[k][j]` is
+/// trace k's rows of column j. The traces' rows are consecutive in trace order (their
+/// offsets), so each column splits into one piece per trace.
+fn trace_rows<'m>(jac: &'m mut DMatrix<f64>, traces: &[TraceData]) -> Vec<Vec<&'m mut [f64]>> {
+    let m = jac.nrows();
+    let n = jac.ncols();
+    let mut out: Vec<Vec<&mut [f64]>> = traces.iter().map(|_| vec![]).collect();
+    if m == 0 {
+        // No rows at all: every trace's pieces are empty (`chunks_mut` takes no 0).
+        for rows in &mut out {
+            rows.extend((0..n).map(|_| <&mut [f64]>::default()));
+        }
+        return out;
+    }
+    for column in jac.as_mut_slice().chunks_mut(m) {
+        let mut rest = column;
+        for (k, td) in traces.iter().enumerate() {
+            debug_assert_eq!(m - rest.len(), td.offset, "trace rows are consecutive");
+            let (head, tail) = rest.split_at_mut(td.len);
+            out[k].push(head);
+            rest = tail;
+        }
+    }
+    out
 }

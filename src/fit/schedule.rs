@@ -49,8 +49,26 @@ impl TraceOrder {
         T: Send,
         F: Fn(usize) -> T + Sync,
     {
+        let n = self.get().len();
+        self.map_with((0..n).map(|_| ()).collect(), |k, ()| f(k))
+    }
+
+    /// [`TraceOrder::map`] where task `k` also owns `data[k]` (e.g. its rows of a shared
+    /// matrix, as disjoint mutable slices, so that a worker writes its results in place).
+    pub fn map_with<D, T, F>(&self, data: Vec<D>, f: F) -> Vec<T>
+    where
+        D: Send,
+        T: Send,
+        F: Fn(usize, D) -> T + Sync,
+    {
         let order = self.get();
-        let done: Vec<(usize, T)> = order.par_iter().map(|&k| (k, f(k))).collect();
+        assert_eq!(data.len(), order.len(), "one datum per trace");
+        let mut data: Vec<Option<D>> = data.into_iter().map(Some).collect();
+        let tasks: Vec<(usize, D)> = order
+            .iter()
+            .map(|&k| (k, data[k].take().expect("every trace is in the order once")))
+            .collect();
+        let done: Vec<(usize, T)> = tasks.into_par_iter().map(|(k, d)| (k, f(k, d))).collect();
         let mut out: Vec<Option<T>> = (0..order.len()).map(|_| None).collect();
         for (k, v) in done {
             out[k] = Some(v);
@@ -82,6 +100,14 @@ mod tests {
         assert_eq!(o.get(), vec![3, 1, 4, 0, 2]);
         let squares = o.map(|k| k * k);
         assert_eq!(squares, vec![0, 1, 4, 9, 16]);
+        let mut cells = [0usize; 5];
+        let slots: Vec<&mut usize> = cells.iter_mut().collect();
+        let seen = o.map_with(slots, |k, slot| {
+            *slot = 10 + k;
+            k
+        });
+        assert_eq!(seen, vec![0, 1, 2, 3, 4]);
+        assert_eq!(cells, [10, 11, 12, 13, 14]);
         assert_eq!(o.clone().get(), o.get());
     }
 }

@@ -256,7 +256,7 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
         .into_par_iter()
         .map(|c| {
             let j = cols.column(c).into_owned();
-            let jt = &j - o.jac * (o.bread * (o.jac.transpose() * &j));
+            let jt = &j - o.jac * (o.bread * o.jac.tr_mul(&j));
             let (n, nt) = (j.norm(), jt.norm());
             let informed = nt > COLLINEAR * n && (o.s2 / (nt * nt)).sqrt() < INFORMED_STDERR;
             informed.then_some(jt)

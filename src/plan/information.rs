@@ -153,7 +153,7 @@ pub fn traces_information(
 ) -> Result<DMatrix<f64>, Error> {
     let (setup, jac) = run_jacobian(ctx, traces, y0s, precision)?;
     let nf = setup.free.len();
-    let full = jac.transpose() * &jac;
+    let full = jac.tr_mul(&jac);
     let reduced = schur_eliminate(&full, nf);
     // θ → relative: δ_i = dvalue/dθ · Δθ / ref_i.
     let th = setup.theta0();
