@@ -109,7 +109,7 @@ pub(crate) fn assess(
         blocks: &blocks,
         white: &white,
     };
-    let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, &c));
+    let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, c));
     let n_coloured = white.iter().filter(|w| !w.white).count();
     let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
     // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where

@@ -245,24 +245,30 @@ pub(crate) struct AtOptimum<'a> {
 /// The flagged fixed parameters among the candidates `c`, most significant first (see
 /// the module documentation). Empty when the optimum's covariance is not finite (a
 /// singular fit has other warnings to give first).
-pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest> {
+pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> {
     if !(o.s2.is_finite() && o.s2 > 0.0 && o.bread.iter().all(|v| v.is_finite())) {
         return vec![];
     }
-    let (cands, cols) = (&c.cands, &c.cols);
+    let ScoreColumns { cands, cols } = c;
     let nc = cands.len();
-    // Project the free coordinates out of each column.
-    let mut tilde: Vec<Option<DVector<f64>>> = (0..nc)
-        .into_par_iter()
+    let norms: Vec<f64> = cols.column_iter().map(|c| c.norm()).collect();
+    // Project the free coordinates out of every column at once, in place:
+    // `J̃ = C − J ((JᵀJ)⁻¹ JᵀC)`, one matrix product into the columns' own storage
+    // (matrixmultiply's blocked kernel). A matrix-vector product and a fresh vector per
+    // candidate were most of the tests' cost on a calibrate batch.
+    let coef = o.bread * (o.jac.transpose() * &cols);
+    let mut tilde = cols;
+    tilde.gemm(-1.0, o.jac, &coef, 1.0);
+    let informed =
+        |t: nalgebra::DVectorView<'_, f64>| (o.s2 / t.norm_squared()).sqrt() < INFORMED_STDERR;
+    // Which candidates are still tested.
+    let mut live: Vec<bool> = (0..nc)
         .map(|c| {
-            let j = cols.column(c).into_owned();
-            let jt = &j - o.jac * (o.bread * o.jac.tr_mul(&j));
-            let (n, nt) = (j.norm(), jt.norm());
-            let informed = nt > COLLINEAR * n && (o.s2 / (nt * nt)).sqrt() < INFORMED_STDERR;
-            informed.then_some(jt)
+            let t = tilde.column(c);
+            t.norm() > COLLINEAR * norms[c] && informed(t)
         })
         .collect();
-    let tested = tilde.iter().filter(|t| t.is_some()).count();
+    let tested = live.iter().filter(|&&l| l).count();
     if tested == 0 {
         return vec![];
     }
@@ -270,31 +276,33 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
     let mut r = o.r.clone();
     let mut flagged = vec![];
     loop {
-        let stat = |jt: &DVector<f64>| {
+        let stat = |c: usize| {
+            let jt = tilde.column(c);
             let (g, nn) = (jt.dot(&r), jt.norm_squared());
             // The scores' long-run variance on the residuals with `p` freed (its
             // Gauss–Newton step taken): structure that freeing `p` removes is the signal,
             // structure it leaves is noise to the test.
-            let scores: Vec<f64> = jt
-                .iter()
-                .zip(r.iter())
-                .map(|(a, b)| a * (b - a * g / nn))
-                .collect();
-            let var = (o.s2 * nn).max(whiteness::long_run_sum(&scores, o.blocks, o.white));
-            g * g / var
+            let step = g / nn;
+            let (jt, rs) = (jt.as_slice(), r.as_slice());
+            let long_run =
+                whiteness::long_run_sum_of(o.blocks, o.white, |i| jt[i] * (rs[i] - jt[i] * step));
+            g * g / (o.s2 * nn).max(long_run)
         };
         // Each statistic is independent of the others: computed side by side, compared
         // in candidate order (the same winner whatever the threads).
-        let stats: Vec<Option<f64>> = tilde.par_iter().map(|t| t.as_ref().map(&stat)).collect();
+        let stats: Vec<Option<f64>> = (0..nc)
+            .into_par_iter()
+            .map(|c| live[c].then(|| stat(c)))
+            .collect();
         let best = stats
             .iter()
             .enumerate()
             .filter_map(|(c, st)| st.map(|v| (c, v)))
             .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
         let Some((c, lm)) = best else { break };
-        let drop = tilde[c]
-            .as_ref()
-            .map_or(0.0, |jt| jt.dot(&r).powi(2) / jt.norm_squared());
+        let jt = tilde.column(c).into_owned();
+        let nn = jt.norm_squared();
+        let drop = jt.dot(&r).powi(2) / nn;
         let excess = r.norm_squared() - o.dof as f64;
         let p = chi2_1_sf(lm);
         if !(p < alpha && drop >= MISFIT_SHARE * excess) {
@@ -311,19 +319,13 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: &ScoreColumns) -> Vec<ScoreTest>
         });
         // Its column joins the free ones: the residuals take its Gauss–Newton step and
         // the other columns lose their component along it.
-        let jt = tilde[c].take().expect("a tested column");
-        let nn = jt.norm_squared();
+        live[c] = false;
         r -= &jt * (jt.dot(&r) / nn);
-        for t in tilde.iter_mut().flatten() {
-            let k = jt.dot(t) / nn;
-            *t -= &jt * k;
-        }
-        for t in tilde.iter_mut() {
-            let keep = t
-                .as_ref()
-                .is_some_and(|v| (o.s2 / v.norm_squared()).sqrt() < INFORMED_STDERR);
-            if !keep {
-                *t = None;
+        for (k, mut t) in tilde.column_iter_mut().enumerate() {
+            if live[k] {
+                let f = jt.dot(&t) / nn;
+                t.axpy(-f, &jt, 1.0);
+                live[k] = informed(t.as_view());
             }
         }
     }

@@ -183,9 +183,23 @@ pub fn block_whiteness(b: &Block, r: &[f64]) -> BlockWhiteness {
 /// `Σ_blocks Σ_{|l|<=L} w_l Σ_i s_i s_{i+l}`, the one-column case of the sandwich's
 /// meat, with each block's bandwidth and the Bartlett weights.
 pub fn long_run_sum(s: &[f64], blocks: &[Block], white: &[BlockWhiteness]) -> f64 {
+    long_run_sum_of(blocks, white, |i| s[i])
+}
+
+/// [`long_run_sum`] of the scores `score(i)` (`i` the residual's row), computed a block at
+/// a time into one reused buffer: the score tests call it once per candidate on
+/// tens of thousands of rows, where a whole score vector per call was a fresh allocation.
+pub fn long_run_sum_of(
+    blocks: &[Block],
+    white: &[BlockWhiteness],
+    score: impl Fn(usize) -> f64,
+) -> f64 {
     let mut sum = 0.0;
+    let mut buf: Vec<f64> = Vec::with_capacity(blocks.iter().map(|b| b.len).max().unwrap_or(0));
     for (b, w) in blocks.iter().zip(white) {
-        let x = &s[b.start..b.start + b.len];
+        buf.clear();
+        buf.extend((b.start..b.start + b.len).map(&score));
+        let x = &buf[..];
         sum += x.iter().map(|v| v * v).sum::<f64>();
         for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
             let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
@@ -218,10 +232,14 @@ pub fn sandwich(
         .map(|(b, w)| {
             // Scores of the block, one row per residual.
             let s = DMatrix::from_fn(b.len, p, |i, c| r[b.start + i] * j[(b.start + i, c)]);
-            let mut meat = s.tr_mul(&s);
+            // `transpose() *`, not `tr_mul`: the product of a materialised transpose goes
+            // through matrixmultiply's blocked kernel, several times faster here than
+            // `tr_mul`'s column dot products (measured with callgrind on a calibrate batch).
+            let st = s.transpose();
+            let mut meat = &st * &s;
             for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
                 let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
-                let g = s.rows(0, b.len - l).tr_mul(&s.rows(l, b.len - l));
+                let g = st.columns(0, b.len - l) * s.rows(l, b.len - l);
                 meat += (&g + g.transpose()) * wl;
             }
             meat
