@@ -6,6 +6,7 @@ use super::{show, Channel, ReadOptions, Trace, Unit};
 use crate::error::InputError;
 use crate::limits::MAX_TRACE_ROWS;
 use crate::params::suggest;
+use std::borrow::Cow;
 use std::path::Path;
 
 /// Reads a trace file: CSV (docs/model.md) or, by `opts.format` or the extension, TDMS, MDF4
@@ -155,10 +156,14 @@ impl Parser<'_> {
         }
         let names = match &dialect.columns {
             Some(cols) => cols.clone(),
-            None => split_fields(hline, delim).map_err(|(i, why)| {
-                self.err(hno, format!("header, column {}: {why}", i + 1))
-                    .with_column(i + 1)
-            })?,
+            None => split_fields(hline, delim)
+                .map_err(|(i, why)| {
+                    self.err(hno, format!("header, column {}: {why}", i + 1))
+                        .with_column(i + 1)
+                })?
+                .into_iter()
+                .map(Cow::into_owned)
+                .collect(),
         };
         // A headerless file's first content line is a data row.
         let first_row = dialect.columns.as_ref().map(|_| (hno, hline));
@@ -237,7 +242,7 @@ impl Parser<'_> {
                 let Some(b) = bindings[c as usize] else {
                     continue;
                 };
-                let raw = fields[b.index].as_str();
+                let raw: &str = &fields[b.index];
                 // The column's label only for an error message (formatting it for every
                 // value was a fifth of reading a trace).
                 let col = || label(b.index);
@@ -519,7 +524,19 @@ fn detect_delimiter(header: &str) -> char {
 
 /// Splits one line into trimmed fields; a field may be enclosed in double quotes
 /// (`""` inside is a quote). Errors give the 0-based field index and the reason.
-fn split_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static str)> {
+///
+/// A line without quotes (every data row a DAQ writes) is split in place: the fields
+/// borrow from the line. Building a `String` per field char by char was over half of
+/// reading a trace.
+fn split_fields(line: &str, delim: char) -> Result<Vec<Cow<'_, str>>, (usize, &'static str)> {
+    if !line.contains('"') {
+        return Ok(line.split(delim).map(|f| Cow::Borrowed(f.trim())).collect());
+    }
+    split_quoted_fields(line, delim).map(|v| v.into_iter().map(Cow::Owned).collect())
+}
+
+/// [`split_fields`] of a line with quotes, character by character.
+fn split_quoted_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static str)> {
     let is_space = |c: char| (c == ' ' || c == '\t') && c != delim;
     let mut fields = Vec::new();
     let mut chars = line.chars().peekable();
@@ -565,5 +582,43 @@ fn split_fields(line: &str, delim: char) -> Result<Vec<String>, (usize, &'static
             }
             fields.push(field.trim().to_string());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-place split of a line without quotes gives the fields the
+    /// character-by-character splitter gives, for every delimiter the reader detects and
+    /// the blanks, empty and trailing fields a DAQ writes.
+    #[test]
+    fn unquoted_lines_split_in_place_as_the_quote_aware_splitter_does() {
+        let lines = [
+            "0.001,1.5e5,2,3",
+            " 0.001 , 1.5e5 ,\t2,3 \r",
+            "a,,b,",
+            "",
+            ",",
+            "  x  ",
+            "1;2;3",
+            "1\t 2\t3",
+            "1 2  3",
+            "1|2|ü|4",
+        ];
+        for line in lines {
+            for delim in [',', ';', '\t', ' ', '|'] {
+                let fast: Vec<String> = split_fields(line, delim)
+                    .unwrap()
+                    .into_iter()
+                    .map(Cow::into_owned)
+                    .collect();
+                let slow = split_quoted_fields(line, delim).unwrap();
+                assert_eq!(fast, slow, "line {line:?}, delimiter {delim:?}");
+            }
+        }
+        // A quoted field still goes through the quote-aware path.
+        let q = split_fields("\"a,b\", \"say \"\"hi\"\"\",3", ',').unwrap();
+        assert_eq!(q, vec!["a,b", "say \"hi\"", "3"]);
     }
 }
