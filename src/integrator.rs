@@ -144,8 +144,10 @@ pub struct Step<const N: usize> {
 }
 
 impl<const N: usize> Step<N> {
-    /// Third-order dense output at `t` in `[t0, t0 + h]`.
-    #[inline]
+    /// Third-order dense output at `t` in `[t0, t0 + h]`. Always inlined: a run samples
+    /// it once per output sample, and the call with its result through memory was a
+    /// fifth of its cost.
+    #[inline(always)]
     pub fn at(&self, t: f64) -> SVector<f64, N> {
         let th = if self.h > 0.0 {
             ((t - self.t0) / self.h).clamp(0.0, 1.0)
@@ -191,6 +193,26 @@ impl<const N: usize> Step<N> {
     /// End time of the step.
     pub fn t1(&self) -> f64 {
         self.t0 + self.h
+    }
+
+    /// An interval `(lo, hi)` that holds component `i` of the dense output [`Step::at`] as
+    /// computed (rounding included) at every instant of the step, for event sets that
+    /// screen a step before sampling it ([`EventSet::cannot_fire`]).
+    ///
+    /// Why it holds: `at` is `x0 (1 - θ) + x1 θ + kd1 θ (1 - θ) + kd2 θ² (1 - θ)` for
+    /// `θ` in `[0, 1]`, so it lies within `[min(x0, x1), max(x0, x1)]` widened by
+    /// `|kd1| / 4 + 4 |kd2| / 27`, less than `(|kd1| + |kd2|) / 4`; its dozen rounded
+    /// operations move it by a few `eps` of `|x0| + |x1| + |kd1| + |kd2|`, and the
+    /// slack is 1e-12 of that (some 4500 `eps`), so the interval is conservative by
+    /// orders of magnitude. A component that is not finite gives a NaN bound, which no
+    /// comparison accepts.
+    #[inline]
+    pub fn range(&self, i: usize) -> (f64, f64) {
+        let (a, b) = (self.x0[i], self.x1[i]);
+        let (k1, k2) = (self.kd1[i].abs(), self.kd2[i].abs());
+        let slack = 1e-12 * (a.abs() + b.abs() + k1 + k2) + 1e-300;
+        let dev = 0.25 * (k1 + k2) + slack;
+        (a.min(b) - dev, a.max(b) + dev)
     }
 }
 
@@ -280,9 +302,13 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
     stats: &mut Stats,
     keep: &mut Option<Stages<N, S::Lu>>,
 ) -> Option<Step<N>> {
-    let (j, ft) = sys.jacobian(t, x);
+    // The Jacobian and the factors are used where they were returned (`&`): moving them
+    // out of the tuple and the `Option` cost two block copies (700 bytes) per step.
+    let jac = sys.jacobian(t, x);
+    let (j, ft) = (&jac.0, jac.1);
     stats.jac += 1;
-    let lu = S::Lu::factor(&j, 1.0 / (GAMMA * h))?;
+    let factored = S::Lu::factor(j, 1.0 / (GAMMA * h));
+    let lu = factored.as_ref()?;
     let ih = 1.0 / h;
     let solve = |b: SVector<f64, N>| Some(lu.solve(b));
     let f1 = sys.rhs(t, x);
@@ -311,16 +337,16 @@ fn rodas4_core<S: System<N>, const N: usize, const KEEP: bool>(
         // Field by field into the caller's slot: a `Stages` built and moved in cost seven
         // block copies per step.
         let st = keep.get_or_insert_with(|| Stages {
-            jac: j,
+            jac: *j,
             ft,
             f: [f1; 6],
-            lu,
+            lu: *lu,
             u: [u2; 6],
             k: [k1; 6],
         });
-        st.jac = j;
+        st.jac = *j;
         st.ft = ft;
-        st.lu = lu;
+        st.lu = *lu;
         (st.f[0], st.f[1], st.f[2], st.f[3], st.f[4], st.f[5]) = (f1, f2, f3, f4, f5, f6);
         (st.u[0], st.u[1], st.u[2], st.u[3], st.u[4], st.u[5]) = (*x, u2, u3, u4, u5, u6);
         (st.k[0], st.k[1], st.k[2], st.k[3], st.k[4], st.k[5]) = (k1, k2, k3, k4, k5, k6);
@@ -456,6 +482,16 @@ pub trait EventSet<const N: usize> {
     fn g(&self, k: usize, x: &SVector<f64, N>) -> f64;
     /// Time derivative of `g_k` along `dx/dt = f`, for Newton refinement.
     fn g_dot(&self, k: usize, x: &SVector<f64, N>, f: &SVector<f64, N>) -> f64;
+    /// Whether event `k` certainly does not fire inside step `s`: `true` only if `g_k` is
+    /// negative at every instant of the step's dense output as computed (for example
+    /// by [`Step::range`]), so the search skips sampling it. A screen, not a test: it
+    /// may answer `false` anywhere (the default), and it must never answer `true` where
+    /// a sample could reach `g >= 0`, or events would be missed. Why: sampling every
+    /// event's `g` at four points of every step was 9 % of a simulation's instructions,
+    /// for events that are almost always far away.
+    fn cannot_fire(&self, _k: usize, _s: &Step<N>) -> bool {
+        false
+    }
 }
 
 /// How an [`Integrator::advance`] call ended.
@@ -592,7 +628,10 @@ impl<const N: usize> Integrator<N> {
                     max_steps: self.tol.max_steps,
                 });
             }
-            let step = match rodas4_core::<S, N, KEEP>(sys, *t, x, h, &mut self.stats, &mut keep) {
+            // The step is looked at where it was returned (`&`): moving it out of the
+            // `Option` cost a 300-byte copy per trial.
+            let trial = rodas4_core::<S, N, KEEP>(sys, *t, x, h, &mut self.stats, &mut keep);
+            let step = match &trial {
                 Some(s) if sys.admissible(&s.x1) => s,
                 _ => {
                     self.stats.rejected += 1;
@@ -601,7 +640,7 @@ impl<const N: usize> Integrator<N> {
                     continue;
                 }
             };
-            let err = self.error_norm(&step);
+            let err = self.error_norm(step);
             if err.is_nan() || err > 1.0 {
                 self.stats.rejected += 1;
                 let fac = if err.is_finite() {
@@ -614,8 +653,8 @@ impl<const N: usize> Integrator<N> {
                 continue;
             }
             // Accepted: look for an event inside the step before committing it.
-            if let Some((k, th)) = self.first_event(&step, events) {
-                match self.refine_event(sys, &step, k, th, events) {
+            if let Some((k, th)) = self.first_event(step, events) {
+                match self.refine_event(sys, step, k, th, events) {
                     Some(s) => {
                         self.stats.steps += 1;
                         if KEEP {
@@ -650,7 +689,7 @@ impl<const N: usize> Integrator<N> {
                 }
             }
             self.stats.steps += 1;
-            out(&step, keep.as_ref());
+            out(step, keep.as_ref());
             *t = if h == remaining { t_stop } else { step.t1() };
             *x = step.x1;
             sys.flush(x);
@@ -686,37 +725,48 @@ impl<const N: usize> Integrator<N> {
         let mut best: Option<(usize, f64)> = None;
         for k in 0..events.len() {
             let g0 = events.g(k, &s.x0);
-            if g0 >= 0.0 {
+            if g0 >= 0.0 || events.cannot_fire(k, s) {
                 // Already on or past the root at the start: it fired there (the caller's
-                // business) or it is not armed in this direction.
+                // business) or it is not armed in this direction. Or it is certainly
+                // not reached within the step (the samples would all be negative).
                 continue;
             }
-            // Sample the dense output to catch a crossing inside the step.
-            let mut prev = (0.0, g0);
-            for &th in &[0.25, 0.5, 0.75, 1.0] {
-                let x = if th == 1.0 {
-                    s.x1
-                } else {
-                    s.at(s.t0 + th * s.h)
-                };
-                let g = events.g(k, &x);
-                if g >= 0.0 {
-                    let root = illinois(
-                        |th| events.g(k, &s.at(s.t0 + th * s.h)),
-                        prev.0,
-                        prev.1,
-                        th,
-                        g,
-                    );
-                    if best.is_none_or(|(_, b)| root < b) {
-                        best = Some((k, root));
-                    }
-                    break;
+            if let Some(root) = Self::crossing(s, events, k, g0) {
+                if best.is_none_or(|(_, b)| root < b) {
+                    best = Some((k, root));
                 }
-                prev = (th, g);
             }
         }
         best
+    }
+
+    /// Where event `k` (negative at the step's start, `g0`) first reaches 0 in step `s`,
+    /// as `theta`: the dense output sampled at a quarter, half, three quarters and the
+    /// end, the first bracket refined by [`illinois`]. Out of line on purpose: inlined,
+    /// the compiler computed the three sample states of every step ahead of the event
+    /// loop (they do not depend on `k`), screened away or not.
+    #[inline(never)]
+    fn crossing<E: EventSet<N>>(s: &Step<N>, events: &E, k: usize, g0: f64) -> Option<f64> {
+        let mut prev = (0.0, g0);
+        for &th in &[0.25, 0.5, 0.75, 1.0] {
+            let x = if th == 1.0 {
+                s.x1
+            } else {
+                s.at(s.t0 + th * s.h)
+            };
+            let g = events.g(k, &x);
+            if g >= 0.0 {
+                return Some(illinois(
+                    |th| events.g(k, &s.at(s.t0 + th * s.h)),
+                    prev.0,
+                    prev.1,
+                    th,
+                    g,
+                ));
+            }
+            prev = (th, g);
+        }
+        None
     }
 
     /// Lands exactly on the root of event `k` by re-stepping from the step's start with

@@ -780,8 +780,9 @@ impl RigLu {
     }
 
     /// The structured factorisation, or `None` if a check of [`RigLu`]'s doc fails.
+    /// Built in place as the enum (an `Arrow` wrapped afterwards was one more copy).
     #[inline]
-    fn arrow(j: &Jac, ig: f64) -> Option<Arrow> {
+    fn arrow(j: &Jac, ig: f64) -> Option<RigLu> {
         const ZERO: [(usize, usize); 15] = [
             (Y, Y),
             (Y, PH1),
@@ -841,7 +842,7 @@ impl RigLu {
         {
             return None;
         }
-        Some(Arrow {
+        Some(RigLu::Arrow(Arrow {
             r4,
             r5,
             r2,
@@ -852,7 +853,7 @@ impl RigLu {
             g,
             s,
             rdet: 1.0 / det,
-        })
+        }))
     }
 
     /// `W^-1 b`.
@@ -888,10 +889,7 @@ impl RigLu {
 impl Factor<6> for RigLu {
     #[inline]
     fn factor(j: &Jac, ig: f64) -> Option<RigLu> {
-        match RigLu::arrow(j, ig) {
-            Some(a) => Some(RigLu::Arrow(a)),
-            None => <Lu<6> as Factor<6>>::factor(j, ig).map(RigLu::Dense),
-        }
+        RigLu::arrow(j, ig).or_else(|| <Lu<6> as Factor<6>>::factor(j, ig).map(RigLu::Dense))
     }
     #[inline]
     fn solve(&self, b: State) -> State {

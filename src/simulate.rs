@@ -243,6 +243,24 @@ impl EventSet<6> for Events<'_> {
             Ev::Release(dir) => dir * self.model.static_force(x),
         }
     }
+    /// The position events are screened by the range of the position over the step
+    /// ([`Step::range`]): each fires where `y` reaches its level, and `g`'s sign is that of
+    /// `y - level` exactly (a rounded difference keeps its sign, `dir` is ±1). The release
+    /// is not screened.
+    #[inline]
+    fn cannot_fire(&self, k: usize, s: &Step<6>) -> bool {
+        let (lo, hi) = match self.list[k] {
+            Ev::Release(_) => return false,
+            _ => s.range(Y),
+        };
+        match self.list[k] {
+            Ev::Level { level, dir } if dir == 1.0 => hi < level,
+            Ev::Level { level, dir } if dir == -1.0 => lo > level,
+            Ev::Top(c) => hi < c,
+            Ev::Bottom => lo > 0.0,
+            _ => false,
+        }
+    }
     fn g_dot(&self, k: usize, _x: &State, f: &State) -> f64 {
         let r = &self.model.rig;
         match self.list[k] {
@@ -483,13 +501,20 @@ pub(crate) fn drive<S: Stepper>(
             if delay == 0.0 {
                 // No sensor delay: every sample straight from the dense output (the queue
                 // below holds each one for no time at all, at a third of the cost of a run
-                // of 3001 samples).
-                while next_sample < times.len() && times[next_sample] <= t1 {
-                    let ts = times[next_sample];
+                // of 3001 samples). The samples due in this step are counted in a local
+                // and taken from a subslice: through the closure's captured references
+                // each sample reloaded the counter and the times after the `sample` call.
+                let from = next_sample;
+                let rest = &times[from..];
+                let due = rest
+                    .iter()
+                    .position(|&ts| !(ts <= t1))
+                    .unwrap_or(rest.len());
+                for &ts in &times[from..from + due] {
                     let x = if ts >= t1 { s.x1 } else { s.at(ts) };
                     sample(ts, seg.opening.command(ts), &x);
-                    next_sample += 1;
                 }
+                next_sample = from + due;
                 next_plant = next_sample;
                 return;
             }
