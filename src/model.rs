@@ -59,6 +59,10 @@ pub struct Model {
     flow: FlowLaw,
     /// Free air entrained in the oil (an effect of real rigs, off by default).
     air: Option<EntrainedAir>,
+    /// No friction, no leakage and no entrained air: the base model of the reference
+    /// scenarios, whose right-hand side skips those three tests ([`Model::rhs`]). Like
+    /// the other derived constants, it holds for the `rig` the model was built with.
+    plain: bool,
 }
 
 /// Free air entrained in the oil: bubbles that make the effective bulk modulus depend on
@@ -313,6 +317,10 @@ impl Model {
             inv_m: 1.0 / rig.m_r,
             flow: FlowLaw::new(chi, rig.z_lam),
             air: (rig.air_fraction != 0.0).then(|| EntrainedAir::for_rig(rig.air_fraction, &rig)),
+            plain: rig.f_c == 0.0
+                && rig.static_friction() == 0.0
+                && rig.g_leak == 0.0
+                && rig.air_fraction == 0.0,
         }
     }
 
@@ -360,6 +368,7 @@ impl Model {
     /// A fraction of 0 gives back the constant-modulus model exactly.
     pub fn with_air(mut self, air: EntrainedAir) -> Model {
         self.air = (air.fraction != 0.0).then_some(air);
+        self.plain = self.plain && self.air.is_none();
         self
     }
 
@@ -444,17 +453,43 @@ impl Model {
     }
 
     /// `dx/dt` at opening `u`.
+    ///
+    /// Two copies of one body ([`Model::rhs_with`]): the base model's skips the tests for
+    /// friction, leakage and entrained air, whose branches and the register spills around
+    /// their calls were a sixth of the right-hand side's instructions on the reference
+    /// scenarios. Both compute the same expressions, so the same bits: without those
+    /// effects the general body's friction is `0` (`f - 0 = f` exactly), its oil flow the
+    /// throttle's and its modulus `e_oil`.
     #[inline]
     pub fn rhs(&self, u: f64, motion: Motion, x: &State) -> State {
+        if self.plain {
+            self.rhs_with::<true>(u, motion, x)
+        } else {
+            self.rhs_with::<false>(u, motion, x)
+        }
+    }
+
+    /// The body of [`Model::rhs`]; `PLAIN` says the model has no friction, leakage or
+    /// entrained air (`self.plain`).
+    #[inline(always)]
+    fn rhs_with<const PLAIN: bool>(&self, u: f64, motion: Motion, x: &State) -> State {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let q = self.oil_flow(u, x[PH1] - x[PH2]).0;
+        let q = if PLAIN {
+            self.throttle_flow(u, x[PH1] - x[PH2]).0
+        } else {
+            self.oil_flow(u, x[PH1] - x[PH2]).0
+        };
         let m1 = self.valve_flow(self.src1, x[PP1]).0;
         let m2 = self.valve_flow(x[PP2], self.sink2).0;
         let (dy, dv) = match motion {
             Motion::Free => {
-                let f = self.static_force(x) - r.c_eta * v - self.friction(v).0;
+                let f = if PLAIN {
+                    self.static_force(x) - r.c_eta * v
+                } else {
+                    self.static_force(x) - r.c_eta * v - self.friction(v).0
+                };
                 (v, f * self.inv_m)
             }
             _ => (0.0, 0.0),
@@ -463,8 +498,11 @@ impl Model {
         // four to five times a multiplication's throughput).
         let (ivh1, ivh2, ivp1, ivp2) = Self::inverse_volumes(vh1, vh2, vp1, vp2);
         let sv = r.s_h * v;
-        let e1 = self.modulus(x[PH1]).0;
-        let e2 = self.modulus(x[PH2]).0;
+        let (e1, e2) = if PLAIN {
+            (r.e_oil, r.e_oil)
+        } else {
+            (self.modulus(x[PH1]).0, self.modulus(x[PH2]).0)
+        };
         State::new(
             dy,
             dv,
@@ -856,12 +894,14 @@ impl RigLu {
         }))
     }
 
-    /// `W^-1 b`.
-    #[inline]
+    /// `W^-1 b`. Always inlined into the step's six stages (the call with its vectors
+    /// through memory was a quarter of a solve's instructions); the fallback's solve stays
+    /// out of line.
+    #[inline(always)]
     pub fn solve(&self, b: State) -> State {
         let a = match self {
             RigLu::Arrow(a) => a,
-            RigLu::Dense(lu) => return lu.solve(b),
+            RigLu::Dense(lu) => return Self::dense_solve(lu, b),
         };
         // A^-1 b_p: the two pneumatic chambers, then the hydraulic block.
         let y4 = b[PP1] * a.r4;
@@ -886,12 +926,20 @@ impl RigLu {
     }
 }
 
+impl RigLu {
+    /// The fallback's solve, out of line (see [`RigLu::solve`]).
+    #[inline(never)]
+    fn dense_solve(lu: &Lu<6>, b: State) -> State {
+        lu.solve(b)
+    }
+}
+
 impl Factor<6> for RigLu {
     #[inline]
     fn factor(j: &Jac, ig: f64) -> Option<RigLu> {
         RigLu::arrow(j, ig).or_else(|| <Lu<6> as Factor<6>>::factor(j, ig).map(RigLu::Dense))
     }
-    #[inline]
+    #[inline(always)]
     fn solve(&self, b: State) -> State {
         RigLu::solve(self, b)
     }
