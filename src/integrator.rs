@@ -981,6 +981,69 @@ mod tests {
     }
 
     #[test]
+    fn the_range_of_a_step_holds_its_dense_output_and_is_tight() {
+        // The event screen skips a step's samples where `range` says a level is out of
+        // reach: every dense-output value of the step must lie inside it, and it must not
+        // be so loose that it never screens anything. Steps of every length on the
+        // oscillator, and on a stiff 1-state decay (`h λ` up to 150), whose `kd1` and `kd2`
+        // nearly cancel: there the bound, which adds their magnitudes, is loose (the screen
+        // then just samples), and only the containment is checked.
+        struct Decay;
+        impl System<1> for Decay {
+            type Lu = Lu<1>;
+            fn rhs(&self, _t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
+                x * -50.0
+            }
+            fn jacobian(
+                &self,
+                _: f64,
+                _: &SVector<f64, 1>,
+            ) -> (SMatrix<f64, 1, 1>, SVector<f64, 1>) {
+                (SMatrix::<f64, 1, 1>::new(-50.0), SVector::<f64, 1>::zeros())
+            }
+        }
+        let mut st = Stats::default();
+        let mut steps: Vec<(Vec<f64>, [(f64, f64); 2], f64, bool)> = vec![];
+        for h in [1e-6, 1e-3, 0.1, 0.7, 3.0] {
+            let s = rodas4_step(&Osc, 0.3, &Vector2::new(0.9, -0.4), h, &mut st).unwrap();
+            let vals: Vec<f64> = (0..=1000)
+                .flat_map(|i| {
+                    let x = s.at(s.t0 + s.h * i as f64 / 1000.0);
+                    [x[0], x[1]]
+                })
+                .collect();
+            // Tight only on steps up to a ninth of the period (h = 3 is half of one:
+            // the bound is then 2.7 times the spread).
+            steps.push((vals, [s.range(0), s.range(1)], h, h <= 0.7));
+            let d = rodas4_step(&Decay, 0.0, &SVector::<f64, 1>::new(2.0), h, &mut st).unwrap();
+            let vals = (0..=1000)
+                .map(|i| d.at(d.t0 + d.h * i as f64 / 1000.0)[0])
+                .collect();
+            let r = d.range(0);
+            steps.push((vals, [r, r], h, false));
+        }
+        for (vals, ranges, h, tight) in &steps {
+            for (j, v) in vals.iter().enumerate() {
+                let (lo, hi) = ranges[j % 2];
+                assert!(lo <= *v && *v <= hi, "h {h}: {v} outside [{lo}, {hi}]");
+            }
+            // Tight: the interval is at most twice as wide as the values' own spread
+            // plus a hair, for the oscillator's steps that resolve its period.
+            for c in (0..2).filter(|_| *tight) {
+                let own: Vec<f64> = vals.iter().skip(c).step_by(2).copied().collect();
+                let spread = own.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
+                    - own.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+                let (lo, hi) = ranges[c];
+                assert!(
+                    hi - lo <= 2.0 * spread + 1e-9,
+                    "h {h}: width {} vs {spread}",
+                    hi - lo
+                );
+            }
+        }
+    }
+
+    #[test]
     fn dense_output_is_third_order_accurate() {
         let mut errs = vec![];
         for &h in &[0.2, 0.1, 0.05] {

@@ -1541,6 +1541,45 @@ mod tests {
     }
 
     #[test]
+    fn the_base_models_right_hand_side_is_the_general_one_bit_for_bit() {
+        // `rhs` takes a shortcut for the base model (no friction, leakage or air): the
+        // same expressions without the terms that are exactly zero there, so the same bits
+        // as the general body on every state, opening, motion and both valves.
+        for valve in [1, -1] {
+            let plain = Model::new(Rig::reference(), valve);
+            assert!(plain.plain);
+            let general = Model {
+                plain: false,
+                ..plain
+            };
+            for x in sample_states() {
+                for u in [0.0, 0.37, 1.0] {
+                    for motion in [Motion::Free, Motion::AtTop, Motion::AtBottom] {
+                        let (a, b) = (plain.rhs(u, motion, &x), general.rhs(u, motion, &x));
+                        let bits = |s: State| s.map(f64::to_bits);
+                        assert_eq!(bits(a), bits(b), "{x} u {u} {motion:?}");
+                    }
+                }
+            }
+        }
+        // Any effect turns the shortcut off.
+        let mut rig = Rig::reference();
+        for set in [
+            |r: &mut Rig| r.f_c = 10.0,
+            |r: &mut Rig| r.f_s = Some(5.0),
+            |r: &mut Rig| r.g_leak = 1e-12,
+            |r: &mut Rig| r.air_fraction = 0.01,
+        ] {
+            let mut r = rig;
+            set(&mut r);
+            assert!(!Model::new(r, 1).plain);
+        }
+        rig.air_fraction = 0.0;
+        let air = EntrainedAir::for_rig(0.01, &rig);
+        assert!(!Model::new(rig, 1).with_air(air).plain);
+    }
+
+    #[test]
     fn closed_throttle_conserves_oil_in_each_chamber() {
         let m = Model::new(Rig::reference(), 1);
         let x = State::new(0.2, 0.05, 5.3e5, 2.2e5, 6.9e5, 1.02e5);

@@ -778,6 +778,84 @@ mod tests {
         }
     }
 
+    /// The integrator, checking on every accepted step that an event the screen rules out
+    /// ([`EventSet::cannot_fire`]) is negative on a fine grid of the step's dense output,
+    /// and counting how often it rules one out.
+    struct Screen {
+        integ: Integrator<6>,
+        screened: usize,
+        looked: usize,
+    }
+
+    impl Stepper for Screen {
+        type Error = SimError;
+        fn piece(
+            &mut self,
+            seg: &Segment<'_>,
+            events: &Events<'_>,
+            t: &mut f64,
+            x: &mut State,
+            t_seg: f64,
+            emit: &mut dyn FnMut(&Step<6>),
+        ) -> Result<Advance, SimError> {
+            let (mut screened, mut looked) = (0, 0);
+            let r = self.integ.advance(seg, t, x, t_seg, events, &mut |s| {
+                for k in 0..events.len() {
+                    looked += 1;
+                    if events.cannot_fire(k, s) {
+                        screened += 1;
+                        for i in 0..=200 {
+                            let g = events.g(k, &s.at(s.t0 + s.h * i as f64 / 200.0));
+                            assert!(g < 0.0, "event {k} screened at t {} but g = {g}", s.t0);
+                        }
+                    }
+                }
+                emit(s)
+            });
+            self.screened += screened;
+            self.looked += looked;
+            r
+        }
+    }
+
+    #[test]
+    fn the_event_screen_rules_out_only_events_that_cannot_fire() {
+        // S1, S2 (a level stop, then the lock), S2 run to 60 s and a valve switch against
+        // the locked load (the release event, which is never screened).
+        let mut switch = crate::scenarios::s2();
+        switch.start = switch.start.with_chambers(Chambers::Reversed);
+        for sc in [
+            crate::scenarios::s1(),
+            crate::scenarios::s2(),
+            crate::scenarios::s2_60s(),
+            switch,
+        ] {
+            let model = Model::new(sc.rig, sc.start.valve);
+            let mut screen = Screen {
+                integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
+                screened: 0,
+                looked: 0,
+            };
+            drive(
+                &model,
+                &sc.law,
+                sc.start,
+                &sc.times(),
+                &mut screen,
+                &mut |_, _, _| {},
+            )
+            .unwrap();
+            // The screen must pay: most events of most steps are far away.
+            assert!(
+                screen.screened * 10 >= screen.looked * 8,
+                "{}: {} of {}",
+                sc.name,
+                screen.screened,
+                screen.looked
+            );
+        }
+    }
+
     #[test]
     fn segment_time_derivative_is_the_spool_rate_times_the_opening_sensitivity() {
         // The Rosenbrock method needs df/dt of a segment: f_u du/dt with the spool's rate.
