@@ -1003,7 +1003,9 @@ mod tests {
             }
         }
         let mut st = Stats::default();
-        let mut steps: Vec<(Vec<f64>, [(f64, f64); 2], f64, bool)> = vec![];
+        // (dense-output values, the ranges of the two components, h, whether tight)
+        type Case = (Vec<f64>, [(f64, f64); 2], f64, bool);
+        let mut steps: Vec<Case> = vec![];
         for h in [1e-6, 1e-3, 0.1, 0.7, 3.0] {
             let s = rodas4_step(&Osc, 0.3, &Vector2::new(0.9, -0.4), h, &mut st).unwrap();
             let vals: Vec<f64> = (0..=1000)

@@ -254,8 +254,8 @@ impl EventSet<6> for Events<'_> {
             _ => s.range(Y),
         };
         match self.list[k] {
-            Ev::Level { level, dir } if dir == 1.0 => hi < level,
-            Ev::Level { level, dir } if dir == -1.0 => lo > level,
+            Ev::Level { level, dir: 1.0 } => hi < level,
+            Ev::Level { level, dir: -1.0 } => lo > level,
             Ev::Top(c) => hi < c,
             Ev::Bottom => lo > 0.0,
             _ => false,
@@ -505,11 +505,7 @@ pub(crate) fn drive<S: Stepper>(
                 // and taken from a subslice: through the closure's captured references
                 // each sample reloaded the counter and the times after the `sample` call.
                 let from = next_sample;
-                let rest = &times[from..];
-                let due = rest
-                    .iter()
-                    .position(|&ts| !(ts <= t1))
-                    .unwrap_or(rest.len());
+                let due = times[from..].iter().take_while(|&&ts| ts <= t1).count();
                 for &ts in &times[from..from + due] {
                     let x = if ts >= t1 { s.x1 } else { s.at(ts) };
                     sample(ts, seg.opening.command(ts), &x);
