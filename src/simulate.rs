@@ -9,6 +9,7 @@ pub use crate::model::Chambers;
 use crate::model::{Jac, Model, Motion, RigLu, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
+use std::cmp::Ordering::{Equal, Less};
 
 /// Default relative tolerance. Against a run at rtol 1e-11, S2 (3 s at 1 kHz) meets 1 µm
 /// in position everywhere from rtol 1e-4 on, but 100 Pa in pressure only from 2.5e-5:
@@ -505,7 +506,13 @@ pub(crate) fn drive<S: Stepper>(
                 // and taken from a subslice: through the closure's captured references
                 // each sample reloaded the counter and the times after the `sample` call.
                 let from = next_sample;
-                let due = times[from..].iter().take_while(|&&ts| ts <= t1).count();
+                let rest = &times[from..];
+                // The old loop's `ts <= t1`, negated (a NaN stops it too): `take_while`
+                // cost one instruction more per sample.
+                let due = rest
+                    .iter()
+                    .position(|ts| !matches!(ts.partial_cmp(&t1), Some(Less | Equal)))
+                    .unwrap_or(rest.len());
                 for &ts in &times[from..from + due] {
                     let x = if ts >= t1 { s.x1 } else { s.at(ts) };
                     sample(ts, seg.opening.command(ts), &x);
