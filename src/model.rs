@@ -59,6 +59,10 @@ pub struct Model {
     flow: FlowLaw,
     /// Free air entrained in the oil (an effect of real rigs, off by default).
     air: Option<EntrainedAir>,
+    /// No friction, no leakage and no entrained air: the base model of the reference
+    /// scenarios, whose right-hand side skips those three tests ([`Model::rhs`]). Like
+    /// the other derived constants, it holds for the `rig` the model was built with.
+    plain: bool,
 }
 
 /// Free air entrained in the oil: bubbles that make the effective bulk modulus depend on
@@ -313,6 +317,10 @@ impl Model {
             inv_m: 1.0 / rig.m_r,
             flow: FlowLaw::new(chi, rig.z_lam),
             air: (rig.air_fraction != 0.0).then(|| EntrainedAir::for_rig(rig.air_fraction, &rig)),
+            plain: rig.f_c == 0.0
+                && rig.static_friction() == 0.0
+                && rig.g_leak == 0.0
+                && rig.air_fraction == 0.0,
         }
     }
 
@@ -360,6 +368,7 @@ impl Model {
     /// A fraction of 0 gives back the constant-modulus model exactly.
     pub fn with_air(mut self, air: EntrainedAir) -> Model {
         self.air = (air.fraction != 0.0).then_some(air);
+        self.plain = self.plain && self.air.is_none();
         self
     }
 
@@ -444,17 +453,43 @@ impl Model {
     }
 
     /// `dx/dt` at opening `u`.
+    ///
+    /// Two copies of one body ([`Model::rhs_with`]): the base model's skips the tests for
+    /// friction, leakage and entrained air, whose branches and the register spills around
+    /// their calls were a sixth of the right-hand side's instructions on the reference
+    /// scenarios. Both compute the same expressions, so the same bits: without those
+    /// effects the general body's friction is `0` (`f - 0 = f` exactly), its oil flow the
+    /// throttle's and its modulus `e_oil`.
     #[inline]
     pub fn rhs(&self, u: f64, motion: Motion, x: &State) -> State {
+        if self.plain {
+            self.rhs_with::<true>(u, motion, x)
+        } else {
+            self.rhs_with::<false>(u, motion, x)
+        }
+    }
+
+    /// The body of [`Model::rhs`]; `PLAIN` says the model has no friction, leakage or
+    /// entrained air (`self.plain`).
+    #[inline(always)]
+    fn rhs_with<const PLAIN: bool>(&self, u: f64, motion: Motion, x: &State) -> State {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let q = self.oil_flow(u, x[PH1] - x[PH2]).0;
+        let q = if PLAIN {
+            self.throttle_flow(u, x[PH1] - x[PH2]).0
+        } else {
+            self.oil_flow(u, x[PH1] - x[PH2]).0
+        };
         let m1 = self.valve_flow(self.src1, x[PP1]).0;
         let m2 = self.valve_flow(x[PP2], self.sink2).0;
         let (dy, dv) = match motion {
             Motion::Free => {
-                let f = self.static_force(x) - r.c_eta * v - self.friction(v).0;
+                let f = if PLAIN {
+                    self.static_force(x) - r.c_eta * v
+                } else {
+                    self.static_force(x) - r.c_eta * v - self.friction(v).0
+                };
                 (v, f * self.inv_m)
             }
             _ => (0.0, 0.0),
@@ -463,8 +498,11 @@ impl Model {
         // four to five times a multiplication's throughput).
         let (ivh1, ivh2, ivp1, ivp2) = Self::inverse_volumes(vh1, vh2, vp1, vp2);
         let sv = r.s_h * v;
-        let e1 = self.modulus(x[PH1]).0;
-        let e2 = self.modulus(x[PH2]).0;
+        let (e1, e2) = if PLAIN {
+            (r.e_oil, r.e_oil)
+        } else {
+            (self.modulus(x[PH1]).0, self.modulus(x[PH2]).0)
+        };
         State::new(
             dy,
             dv,
@@ -780,8 +818,9 @@ impl RigLu {
     }
 
     /// The structured factorisation, or `None` if a check of [`RigLu`]'s doc fails.
+    /// Built in place as the enum (an `Arrow` wrapped afterwards was one more copy).
     #[inline]
-    fn arrow(j: &Jac, ig: f64) -> Option<Arrow> {
+    fn arrow(j: &Jac, ig: f64) -> Option<RigLu> {
         const ZERO: [(usize, usize); 15] = [
             (Y, Y),
             (Y, PH1),
@@ -841,7 +880,7 @@ impl RigLu {
         {
             return None;
         }
-        Some(Arrow {
+        Some(RigLu::Arrow(Arrow {
             r4,
             r5,
             r2,
@@ -852,15 +891,17 @@ impl RigLu {
             g,
             s,
             rdet: 1.0 / det,
-        })
+        }))
     }
 
-    /// `W^-1 b`.
-    #[inline]
+    /// `W^-1 b`. Always inlined into the step's six stages (the call with its vectors
+    /// through memory was a quarter of a solve's instructions); the fallback's solve stays
+    /// out of line.
+    #[inline(always)]
     pub fn solve(&self, b: State) -> State {
         let a = match self {
             RigLu::Arrow(a) => a,
-            RigLu::Dense(lu) => return lu.solve(b),
+            RigLu::Dense(lu) => return Self::dense_solve(lu, b),
         };
         // A^-1 b_p: the two pneumatic chambers, then the hydraulic block.
         let y4 = b[PP1] * a.r4;
@@ -885,15 +926,20 @@ impl RigLu {
     }
 }
 
+impl RigLu {
+    /// The fallback's solve, out of line (see [`RigLu::solve`]).
+    #[inline(never)]
+    fn dense_solve(lu: &Lu<6>, b: State) -> State {
+        lu.solve(b)
+    }
+}
+
 impl Factor<6> for RigLu {
     #[inline]
     fn factor(j: &Jac, ig: f64) -> Option<RigLu> {
-        match RigLu::arrow(j, ig) {
-            Some(a) => Some(RigLu::Arrow(a)),
-            None => <Lu<6> as Factor<6>>::factor(j, ig).map(RigLu::Dense),
-        }
+        RigLu::arrow(j, ig).or_else(|| <Lu<6> as Factor<6>>::factor(j, ig).map(RigLu::Dense))
     }
-    #[inline]
+    #[inline(always)]
     fn solve(&self, b: State) -> State {
         RigLu::solve(self, b)
     }
@@ -1492,6 +1538,45 @@ mod tests {
         assert_eq!(p(Chambers::Reversed), (r.p_0, r.p_a));
         assert_eq!(p(Chambers::Exhausted), (r.p_0, r.p_0));
         assert_eq!(Chambers::Reversed.pressures(&r, -1), (r.p_a, r.p_0));
+    }
+
+    #[test]
+    fn the_base_models_right_hand_side_is_the_general_one_bit_for_bit() {
+        // `rhs` takes a shortcut for the base model (no friction, leakage or air): the
+        // same expressions without the terms that are exactly zero there, so the same bits
+        // as the general body on every state, opening, motion and both valves.
+        for valve in [1, -1] {
+            let plain = Model::new(Rig::reference(), valve);
+            assert!(plain.plain);
+            let general = Model {
+                plain: false,
+                ..plain
+            };
+            for x in sample_states() {
+                for u in [0.0, 0.37, 1.0] {
+                    for motion in [Motion::Free, Motion::AtTop, Motion::AtBottom] {
+                        let (a, b) = (plain.rhs(u, motion, &x), general.rhs(u, motion, &x));
+                        let bits = |s: State| s.map(f64::to_bits);
+                        assert_eq!(bits(a), bits(b), "{x} u {u} {motion:?}");
+                    }
+                }
+            }
+        }
+        // Any effect turns the shortcut off.
+        let mut rig = Rig::reference();
+        for set in [
+            |r: &mut Rig| r.f_c = 10.0,
+            |r: &mut Rig| r.f_s = Some(5.0),
+            |r: &mut Rig| r.g_leak = 1e-12,
+            |r: &mut Rig| r.air_fraction = 0.01,
+        ] {
+            let mut r = rig;
+            set(&mut r);
+            assert!(!Model::new(r, 1).plain);
+        }
+        rig.air_fraction = 0.0;
+        let air = EntrainedAir::for_rig(0.01, &rig);
+        assert!(!Model::new(rig, 1).with_air(air).plain);
     }
 
     #[test]

@@ -9,6 +9,7 @@ pub use crate::model::Chambers;
 use crate::model::{Jac, Model, Motion, RigLu, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::spool::{Contact, Spool, SpoolPiece, SpoolState};
+use std::cmp::Ordering::{Equal, Less};
 
 /// Default relative tolerance. Against a run at rtol 1e-11, S2 (3 s at 1 kHz) meets 1 µm
 /// in position everywhere from rtol 1e-4 on, but 100 Pa in pressure only from 2.5e-5:
@@ -241,6 +242,24 @@ impl EventSet<6> for Events<'_> {
             Ev::Top(c) => x[Y] - c,
             Ev::Bottom => -x[Y],
             Ev::Release(dir) => dir * self.model.static_force(x),
+        }
+    }
+    /// The position events are screened by the range of the position over the step
+    /// ([`Step::range`]): each fires where `y` reaches its level, and `g`'s sign is that of
+    /// `y - level` exactly (a rounded difference keeps its sign, `dir` is ±1). The release
+    /// is not screened.
+    #[inline]
+    fn cannot_fire(&self, k: usize, s: &Step<6>) -> bool {
+        let (lo, hi) = match self.list[k] {
+            Ev::Release(_) => return false,
+            _ => s.range(Y),
+        };
+        match self.list[k] {
+            Ev::Level { level, dir: 1.0 } => hi < level,
+            Ev::Level { level, dir: -1.0 } => lo > level,
+            Ev::Top(c) => hi < c,
+            Ev::Bottom => lo > 0.0,
+            _ => false,
         }
     }
     fn g_dot(&self, k: usize, _x: &State, f: &State) -> f64 {
@@ -483,13 +502,22 @@ pub(crate) fn drive<S: Stepper>(
             if delay == 0.0 {
                 // No sensor delay: every sample straight from the dense output (the queue
                 // below holds each one for no time at all, at a third of the cost of a run
-                // of 3001 samples).
-                while next_sample < times.len() && times[next_sample] <= t1 {
-                    let ts = times[next_sample];
+                // of 3001 samples). The samples due in this step are counted in a local
+                // and taken from a subslice: through the closure's captured references
+                // each sample reloaded the counter and the times after the `sample` call.
+                let from = next_sample;
+                let rest = &times[from..];
+                // The old loop's `ts <= t1`, negated (a NaN stops it too): `take_while`
+                // cost one instruction more per sample.
+                let due = rest
+                    .iter()
+                    .position(|ts| !matches!(ts.partial_cmp(&t1), Some(Less | Equal)))
+                    .unwrap_or(rest.len());
+                for &ts in &times[from..from + due] {
                     let x = if ts >= t1 { s.x1 } else { s.at(ts) };
                     sample(ts, seg.opening.command(ts), &x);
-                    next_sample += 1;
                 }
+                next_sample = from + due;
                 next_plant = next_sample;
                 return;
             }
@@ -750,6 +778,84 @@ mod tests {
             .unwrap();
             assert!(probe.steps > 100, "{}", sc.name);
             assert_eq!(probe.structured, probe.steps, "{}", sc.name);
+        }
+    }
+
+    /// The integrator, checking on every accepted step that an event the screen rules out
+    /// ([`EventSet::cannot_fire`]) is negative on a fine grid of the step's dense output,
+    /// and counting how often it rules one out.
+    struct Screen {
+        integ: Integrator<6>,
+        screened: usize,
+        looked: usize,
+    }
+
+    impl Stepper for Screen {
+        type Error = SimError;
+        fn piece(
+            &mut self,
+            seg: &Segment<'_>,
+            events: &Events<'_>,
+            t: &mut f64,
+            x: &mut State,
+            t_seg: f64,
+            emit: &mut dyn FnMut(&Step<6>),
+        ) -> Result<Advance, SimError> {
+            let (mut screened, mut looked) = (0, 0);
+            let r = self.integ.advance(seg, t, x, t_seg, events, &mut |s| {
+                for k in 0..events.len() {
+                    looked += 1;
+                    if events.cannot_fire(k, s) {
+                        screened += 1;
+                        for i in 0..=200 {
+                            let g = events.g(k, &s.at(s.t0 + s.h * i as f64 / 200.0));
+                            assert!(g < 0.0, "event {k} screened at t {} but g = {g}", s.t0);
+                        }
+                    }
+                }
+                emit(s)
+            });
+            self.screened += screened;
+            self.looked += looked;
+            r
+        }
+    }
+
+    #[test]
+    fn the_event_screen_rules_out_only_events_that_cannot_fire() {
+        // S1, S2 (a level stop, then the lock), S2 run to 60 s and a valve switch against
+        // the locked load (the release event, which is never screened).
+        let mut switch = crate::scenarios::s2();
+        switch.start = switch.start.with_chambers(Chambers::Reversed);
+        for sc in [
+            crate::scenarios::s1(),
+            crate::scenarios::s2(),
+            crate::scenarios::s2_60s(),
+            switch,
+        ] {
+            let model = Model::new(sc.rig, sc.start.valve);
+            let mut screen = Screen {
+                integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
+                screened: 0,
+                looked: 0,
+            };
+            drive(
+                &model,
+                &sc.law,
+                sc.start,
+                &sc.times(),
+                &mut screen,
+                &mut |_, _, _| {},
+            )
+            .unwrap();
+            // The screen must pay: most events of most steps are far away.
+            assert!(
+                screen.screened * 10 >= screen.looked * 8,
+                "{}: {} of {}",
+                sc.name,
+                screen.screened,
+                screen.looked
+            );
         }
     }
 
