@@ -17,6 +17,7 @@ use crate::fit::{Verdict, WarningKind};
 use crate::numfmt;
 use crate::params::Rig;
 use crate::trace::Channel;
+use rayon::prelude::*;
 use std::fmt::Write as _;
 
 /// Most trace figures shown open per group; the rest are behind a "more" fold.
@@ -96,8 +97,20 @@ pub fn report_html(b: &Batch) -> String {
     verdict(&mut h, b);
     overview(&mut h, b);
     comparison(&mut h, b);
-    for g in &b.groups {
-        group_section(&mut h, b, g);
+    // Each group's section (its trace figures are most of the page's cost) is written
+    // on its own worker and the sections are joined in group order: the same bytes for
+    // any thread count, and no serial tail after the batch's fits.
+    let sections: Vec<String> = b
+        .groups
+        .par_iter()
+        .map(|g| {
+            let mut s = String::new();
+            group_section(&mut s, b, g);
+            s
+        })
+        .collect();
+    for s in sections {
+        h.push_str(&s);
     }
     reproduce(&mut h, b);
     let _ = write!(
