@@ -119,58 +119,111 @@ pub struct BlockWhiteness {
     pub variance_ratio: f64,
 }
 
-/// Autocorrelations `ρ_1..ρ_max` of `r` (mean removed).
-fn autocorrelation(r: &[f64], max: usize) -> Vec<f64> {
-    let n = r.len();
-    let mean = r.iter().sum::<f64>() / n as f64;
-    let d: Vec<f64> = r.iter().map(|x| x - mean).collect();
-    let c0: f64 = d.iter().map(|x| x * x).sum();
-    (1..=max.min(n.saturating_sub(1)))
-        .map(|l| {
-            if c0 > 0.0 {
-                d[..n - l]
-                    .iter()
-                    .zip(&d[l..])
-                    .map(|(a, b)| a * b)
-                    .sum::<f64>()
-                    / c0
+/// `Σ a_i b_i` with four independent partial sums (combined in a fixed order, so the
+/// same bits on every run). Why not `iter().sum()`: one running sum is a chain of
+/// dependent additions the compiler may not reorder, so it runs at one addition per
+/// floating-point latency; the whiteness statistics take 200 lags of every trace
+/// channel and were a tenth of a fit's assessment.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut acc = [0.0f64; 4];
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Autocorrelations `ρ_1, ρ_2, …` of a block's residuals (mean removed), computed as far
+/// as they are asked for: the test and the bandwidth need 20 lags of white residuals,
+/// and the full 200-lag range only where the correlation is slow to die out.
+struct Autocorrelation {
+    /// The residuals minus their mean.
+    d: Vec<f64>,
+    /// `Σ d_i²`.
+    c0: f64,
+    /// `ρ_1..ρ_len` so far.
+    rho: Vec<f64>,
+    /// The most lags there are (`min(max, n − 1)`).
+    limit: usize,
+}
+
+impl Autocorrelation {
+    fn new(r: &[f64], max: usize) -> Autocorrelation {
+        let n = r.len();
+        let mean = r.iter().sum::<f64>() / n as f64;
+        let d: Vec<f64> = r.iter().map(|x| x - mean).collect();
+        let c0: f64 = d.iter().map(|x| x * x).sum();
+        Autocorrelation {
+            d,
+            c0,
+            rho: vec![],
+            limit: max.min(n.saturating_sub(1)),
+        }
+    }
+
+    /// `ρ_1..ρ_k` (`k` capped at the limit).
+    fn first(&mut self, k: usize) -> &[f64] {
+        let n = self.d.len();
+        while self.rho.len() < k.min(self.limit) {
+            let l = self.rho.len() + 1;
+            let v = if self.c0 > 0.0 {
+                dot(&self.d[..n - l], &self.d[l..]) / self.c0
             } else {
                 0.0
-            }
-        })
-        .collect()
+            };
+            self.rho.push(v);
+        }
+        &self.rho[..k.min(self.limit)]
+    }
 }
 
 /// Whiteness of one block's residuals.
 pub fn block_whiteness(b: &Block, r: &[f64]) -> BlockWhiteness {
     let n = r.len();
     let max_l = MAX_BANDWIDTH.min(n / 10).max(1);
-    let rho = autocorrelation(r, max_l.max(LB_LAGS));
-    let h = LB_LAGS.min(rho.len());
+    let mut ac = Autocorrelation::new(r, max_l.max(LB_LAGS));
+    let rho = ac.first(LB_LAGS);
+    let h = rho.len();
     let nf = n as f64;
     let q = nf
         * (nf + 2.0)
         * (0..h)
             .map(|i| rho[i] * rho[i] / (nf - (i + 1) as f64))
             .sum::<f64>();
+    let rho1 = rho.first().copied().unwrap_or(0.0);
     let crit = chi2_crit_1pct(h.max(1));
     let band = 2.0 / nf.sqrt();
-    let first_small = rho
-        .iter()
-        .position(|x| x.abs() < band)
-        .map_or(max_l, |i| i + 1);
+    // The first lag whose correlation is inside the noise band, extending the lags one
+    // at a time only while none is.
+    let mut first_small = max_l;
+    for k in 1..=ac.limit {
+        if ac.first(k)[k - 1].abs() < band {
+            first_small = k;
+            break;
+        }
+    }
     let nw = (4.0 * (nf / 100.0).powf(2.0 / 9.0)).floor() as usize;
     let bandwidth = (4 * first_small).max(nw).min(max_l);
+    let rho = ac.first(bandwidth);
     let ratio = 1.0
         + 2.0
-            * (1..=bandwidth.min(rho.len()))
+            * (1..=rho.len())
                 .map(|l| (1.0 - l as f64 / (bandwidth + 1) as f64) * rho[l - 1])
                 .sum::<f64>();
     BlockWhiteness {
         source: b.source.clone(),
         channel: b.channel.clone(),
         n,
-        rho1: rho.first().copied().unwrap_or(0.0),
+        rho1,
         ljung_box: q,
         critical_1pct: crit,
         white: q < crit,
@@ -200,10 +253,10 @@ pub fn long_run_sum_of(
         buf.clear();
         buf.extend((b.start..b.start + b.len).map(&score));
         let x = &buf[..];
-        sum += x.iter().map(|v| v * v).sum::<f64>();
+        sum += dot(x, x);
         for l in 1..=w.bandwidth.min(b.len.saturating_sub(1)) {
             let wl = 1.0 - l as f64 / (w.bandwidth + 1) as f64;
-            let g: f64 = x[..b.len - l].iter().zip(&x[l..]).map(|(a, c)| a * c).sum();
+            let g = dot(&x[..b.len - l], &x[l..]);
             sum += 2.0 * wl * g;
         }
     }
@@ -255,6 +308,23 @@ pub fn sandwich(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The four-way dot product is the plain one up to rounding, for every length's
+    /// remainder (0 to 3) and the empty slice.
+    #[test]
+    fn blocked_dot_is_the_plain_sum() {
+        let x = normals(1003, 3);
+        let y = normals(1003, 4);
+        for n in [0usize, 1, 2, 3, 4, 5, 7, 1000, 1003] {
+            let plain: f64 = x[..n].iter().zip(&y[..n]).map(|(a, b)| a * b).sum();
+            let scale: f64 = x[..n].iter().zip(&y[..n]).map(|(a, b)| (a * b).abs()).sum();
+            let d = dot(&x[..n], &y[..n]);
+            assert!(
+                (d - plain).abs() <= 1e-14 * scale.max(1e-300),
+                "n = {n}: {d} vs {plain}"
+            );
+        }
+    }
     use crate::random::splitmix64;
 
     fn normals(n: usize, seed: u64) -> Vec<f64> {
