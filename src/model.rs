@@ -454,7 +454,7 @@ impl Model {
 
     /// `dx/dt` at opening `u`.
     ///
-    /// Two copies of one body ([`Model::rhs_with`]): the base model's skips the tests for
+    /// Two copies of one body (`Model::rhs_with`): the base model's skips the tests for
     /// friction, leakage and entrained air, whose branches and the register spills around
     /// their calls were a sixth of the right-hand side's instructions on the reference
     /// scenarios. Both compute the same expressions, so the same bits: without those

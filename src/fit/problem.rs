@@ -863,8 +863,6 @@ impl<'a> Evaluator<'a> {
 /// A finite-difference run of [`Evaluator::fd_tasks`].
 type FdTask = (usize, usize, usize, f64, bool);
 
-/// One trace's sensitivity run: the active columns it touches, and its rows of them
-/// ([`Evaluator::sens_block`], column after column).
 impl Evaluator<'_> {
     /// The assessment's Jacobian at full θ (the covariance's and the score tests'): the
     /// forward sensitivities where they cover the problem (exact for the discrete
