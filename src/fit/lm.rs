@@ -238,8 +238,12 @@ fn violated(text: impl Into<String>) -> Error {
     ArgminError::ConditionViolated { text: text.into() }.into()
 }
 
+/// Whether every entry is finite, checked in parallel chunks (a Jacobian of several MB
+/// every accepted step was serial work on the calling thread).
 fn all_finite(v: &[f64]) -> bool {
-    v.iter().all(|x| x.is_finite())
+    use rayon::prelude::*;
+    v.par_chunks(1 << 15)
+        .all(|c| c.iter().all(|x| x.is_finite()))
 }
 
 fn column_norms(j: &DMatrix<f64>) -> DVector<f64> {

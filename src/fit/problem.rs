@@ -669,15 +669,17 @@ impl<'a> Evaluator<'a> {
             Ok((out.x, plan, r))
         });
         self.count(s.traces.len() as u64);
-        let mut r = DVector::zeros(s.m);
+        // The traces' rows are consecutive in trace order: appended, not zeroed and copied.
+        let mut r = Vec::with_capacity(s.m);
         let mut plans = vec![];
         let mut states = vec![];
-        for (td, run) in s.traces.iter().zip(runs) {
+        for run in runs {
             let (x, plan, rk) = run?;
-            r.as_mut_slice()[td.offset..td.offset + td.len].copy_from_slice(&rk);
+            r.extend_from_slice(&rk);
             plans.push(plan);
             states.push(x);
         }
+        let r = DVector::from_vec(r);
         s.order
             .learn(&plans.iter().map(StepPlan::n_steps).collect::<Vec<_>>());
         let nom = Arc::new(Nominal {
@@ -708,7 +710,7 @@ impl<'a> Evaluator<'a> {
     ) -> Result<DMatrix<f64>, EvalError> {
         let nom = self.nominal(th)?;
         let tasks = self.fd_tasks(th, central, step, |_, _| true);
-        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        let mut jac = zeros(self.setup.m, self.active.len());
         self.fd_fill(th, &nom, &tasks, &mut jac)?;
         Ok(jac)
     }
@@ -747,7 +749,7 @@ impl<'a> Evaluator<'a> {
         let use_col: Vec<bool> = (0..self.active.len())
             .map(|j| crate::sensitivity::covers(&self.column(j)))
             .collect();
-        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        let mut jac = zeros(self.setup.m, self.active.len());
         let covered = self.sens_fill(th, &nom, &use_col, curvature, &mut jac)?;
         let tasks = self.fd_tasks(th, central_fd, step, |j, k| !use_col[j] || !covered[k]);
         self.fd_fill(th, &nom, &tasks, &mut jac)?;
@@ -894,7 +896,7 @@ impl Evaluator<'_> {
             return Ok(None);
         }
         let nom = self.nominal(th)?;
-        let mut jac = DMatrix::zeros(self.setup.m, self.active.len());
+        let mut jac = zeros(self.setup.m, self.active.len());
         let covered = self.sens_fill(th, &nom, &use_col, Curvature::Central, &mut jac)?;
         Ok(covered.iter().all(|&c| c).then_some(jac))
     }
@@ -1073,4 +1075,12 @@ fn trace_rows<'m>(jac: &'m mut DMatrix<f64>, traces: &[TraceData]) -> Vec<Vec<&'
         }
     }
     out
+}
+
+/// An `m × n` matrix of zeros, zeroed in parallel. Why not `DMatrix::zeros`: a fit's
+/// Jacobian is several MB, and since freed memory is kept for reuse (`src/main.rs`) the
+/// allocator cannot hand out fresh zero pages, so the zeroing was a fifth of the calling
+/// thread's instructions between the parallel phases.
+fn zeros(m: usize, n: usize) -> DMatrix<f64> {
+    DMatrix::from_vec(m, n, (0..m * n).into_par_iter().map(|_| 0.0).collect())
 }
