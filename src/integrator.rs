@@ -847,6 +847,45 @@ mod tests {
     use super::*;
     use nalgebra::{Matrix2, Vector2};
 
+    /// `y' = −rate (y − c(t))`: relaxation at `rate` towards `c = cos t` (`forced`) or 0,
+    /// the one-state stiff test problem of the step tests.
+    struct Relax {
+        rate: f64,
+        forced: bool,
+    }
+
+    impl Relax {
+        fn decay(rate: f64) -> Relax {
+            Relax {
+                rate,
+                forced: false,
+            }
+        }
+
+        fn towards_cos(rate: f64) -> Relax {
+            Relax { rate, forced: true }
+        }
+    }
+
+    impl System<1> for Relax {
+        type Lu = Lu<1>;
+        fn rhs(&self, t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
+            let c = if self.forced { t.cos() } else { 0.0 };
+            SVector::<f64, 1>::new(-self.rate * (x[0] - c))
+        }
+        fn jacobian(&self, t: f64, _x: &SVector<f64, 1>) -> (SMatrix<f64, 1, 1>, SVector<f64, 1>) {
+            let f_t = if self.forced {
+                -self.rate * t.sin()
+            } else {
+                0.0
+            };
+            (
+                SMatrix::<f64, 1, 1>::new(-self.rate),
+                SVector::<f64, 1>::new(f_t),
+            )
+        }
+    }
+
     /// The oscillator's position crossing 0.2 (an event the tests step onto).
     struct Cross;
     impl EventSet<2> for Cross {
@@ -988,20 +1027,6 @@ mod tests {
         // oscillator, and on a stiff 1-state decay (`h λ` up to 150), whose `kd1` and `kd2`
         // nearly cancel: there the bound, which adds their magnitudes, is loose (the screen
         // then just samples), and only the containment is checked.
-        struct Decay;
-        impl System<1> for Decay {
-            type Lu = Lu<1>;
-            fn rhs(&self, _t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
-                x * -50.0
-            }
-            fn jacobian(
-                &self,
-                _: f64,
-                _: &SVector<f64, 1>,
-            ) -> (SMatrix<f64, 1, 1>, SVector<f64, 1>) {
-                (SMatrix::<f64, 1, 1>::new(-50.0), SVector::<f64, 1>::zeros())
-            }
-        }
         let mut st = Stats::default();
         // (dense-output values, the ranges of the two components, h, whether tight)
         type Case = (Vec<f64>, [(f64, f64); 2], f64, bool);
@@ -1017,7 +1042,14 @@ mod tests {
             // Tight only on steps up to a ninth of the period (h = 3 is half of one:
             // the bound is then 2.7 times the spread).
             steps.push((vals, [s.range(0), s.range(1)], h, h <= 0.7));
-            let d = rodas4_step(&Decay, 0.0, &SVector::<f64, 1>::new(2.0), h, &mut st).unwrap();
+            let d = rodas4_step(
+                &Relax::decay(50.0),
+                0.0,
+                &SVector::<f64, 1>::new(2.0),
+                h,
+                &mut st,
+            )
+            .unwrap();
             let vals = (0..=1000)
                 .map(|i| d.at(d.t0 + d.h * i as f64 / 1000.0)[0])
                 .collect();
@@ -1061,27 +1093,10 @@ mod tests {
     #[test]
     fn stiff_decay_is_damped_at_huge_steps() {
         // L-stability: y' = -1e6 (y - cos t) stays on the slow manifold with h = 0.1.
-        struct Stiff;
-        impl System<1> for Stiff {
-            type Lu = Lu<1>;
-            fn rhs(&self, t: f64, x: &SVector<f64, 1>) -> SVector<f64, 1> {
-                SVector::<f64, 1>::new(-1e6 * (x[0] - t.cos()))
-            }
-            fn jacobian(
-                &self,
-                t: f64,
-                _x: &SVector<f64, 1>,
-            ) -> (SMatrix<f64, 1, 1>, SVector<f64, 1>) {
-                (
-                    SMatrix::<f64, 1, 1>::new(-1e6),
-                    SVector::<f64, 1>::new(-1e6 * t.sin()),
-                )
-            }
-        }
         let mut x = SVector::<f64, 1>::new(5.0);
         let mut st = Stats::default();
         for i in 0..10 {
-            x = rodas4_step(&Stiff, i as f64 * 0.1, &x, 0.1, &mut st)
+            x = rodas4_step(&Relax::towards_cos(1e6), i as f64 * 0.1, &x, 0.1, &mut st)
                 .unwrap()
                 .x1;
         }

@@ -713,15 +713,14 @@ mod tests {
     use super::*;
     use crate::integrator::{Factor, GAMMA};
 
-    /// The integrator, counting the accepted steps whose iteration matrix the rig's
-    /// structured factorisation takes (the others fall back to pivoting).
-    struct Probe {
+    /// The integrator, with `on_step` shown every accepted step (with its segment and
+    /// events) before it is emitted: how the tests below look inside a run.
+    struct Watch<F> {
         integ: Integrator<6>,
-        structured: usize,
-        steps: usize,
+        on_step: F,
     }
 
-    impl Stepper for Probe {
+    impl<F: FnMut(&Segment<'_>, &Events<'_>, &Step<6>)> Stepper for Watch<F> {
         type Error = SimError;
         fn piece(
             &mut self,
@@ -732,25 +731,42 @@ mod tests {
             t_seg: f64,
             emit: &mut dyn FnMut(&Step<6>),
         ) -> Result<Advance, SimError> {
-            let (mut structured, mut steps) = (0, 0);
-            let r = self.integ.advance(seg, t, x, t_seg, events, &mut |s| {
-                let (j, _) = seg.jacobian(s.t0, &s.x0);
-                let lu = <RigLu as Factor<6>>::factor(&j, 1.0 / (GAMMA * s.h)).unwrap();
-                structured += lu.is_structured() as usize;
-                steps += 1;
+            let Watch { integ, on_step } = self;
+            integ.advance(seg, t, x, t_seg, events, &mut |s| {
+                on_step(seg, events, s);
                 emit(s)
-            });
-            self.structured += structured;
-            self.steps += steps;
-            r
+            })
         }
+    }
+
+    /// Runs scenario `sc` at the default tolerances with `on_step` watching every step.
+    fn watch_steps(
+        sc: &crate::scenarios::Scenario,
+        on_step: impl FnMut(&Segment<'_>, &Events<'_>, &Step<6>),
+    ) {
+        let model = Model::new(sc.rig, sc.start.valve);
+        let mut watch = Watch {
+            integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
+            on_step,
+        };
+        drive(
+            &model,
+            &sc.law,
+            sc.start,
+            &sc.times(),
+            &mut watch,
+            &mut |_, _, _| {},
+        )
+        .unwrap();
     }
 
     #[test]
     fn every_step_of_the_reference_scenarios_takes_the_structured_factorisation() {
         // S1, S2 (its lock and the rest after it included), a valve switch against the
         // locked load, and S2 on a rig with entrained air (the one non-dissipative term the
-        // dominance check can trip on).
+        // dominance check can trip on). Each accepted step's iteration matrix is factored
+        // again to ask which path the rig's factorisation takes (the other falls back to
+        // pivoting).
         let mut airy = crate::scenarios::s2_60s();
         airy.rig.air_fraction = 0.004;
         let mut switch = crate::scenarios::s2();
@@ -761,48 +777,34 @@ mod tests {
             switch,
             airy,
         ] {
-            let model = Model::new(sc.rig, sc.start.valve);
-            let mut probe = Probe {
-                integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
-                structured: 0,
-                steps: 0,
-            };
-            drive(
-                &model,
-                &sc.law,
-                sc.start,
-                &sc.times(),
-                &mut probe,
-                &mut |_, _, _| {},
-            )
-            .unwrap();
-            assert!(probe.steps > 100, "{}", sc.name);
-            assert_eq!(probe.structured, probe.steps, "{}", sc.name);
+            let (mut structured, mut steps) = (0usize, 0usize);
+            watch_steps(&sc, |seg, _, s| {
+                let (j, _) = seg.jacobian(s.t0, &s.x0);
+                let lu = <RigLu as Factor<6>>::factor(&j, 1.0 / (GAMMA * s.h)).unwrap();
+                structured += lu.is_structured() as usize;
+                steps += 1;
+            });
+            assert!(steps > 100, "{}", sc.name);
+            assert_eq!(structured, steps, "{}", sc.name);
         }
     }
 
-    /// The integrator, checking on every accepted step that an event the screen rules out
-    /// ([`EventSet::cannot_fire`]) is negative on a fine grid of the step's dense output,
-    /// and counting how often it rules one out.
-    struct Screen {
-        integ: Integrator<6>,
-        screened: usize,
-        looked: usize,
-    }
-
-    impl Stepper for Screen {
-        type Error = SimError;
-        fn piece(
-            &mut self,
-            seg: &Segment<'_>,
-            events: &Events<'_>,
-            t: &mut f64,
-            x: &mut State,
-            t_seg: f64,
-            emit: &mut dyn FnMut(&Step<6>),
-        ) -> Result<Advance, SimError> {
-            let (mut screened, mut looked) = (0, 0);
-            let r = self.integ.advance(seg, t, x, t_seg, events, &mut |s| {
+    #[test]
+    fn the_event_screen_rules_out_only_events_that_cannot_fire() {
+        // S1, S2 (a level stop, then the lock), S2 run to 60 s and a valve switch against
+        // the locked load (the release event, which is never screened). On every accepted
+        // step, an event the screen rules out ([`EventSet::cannot_fire`]) must be negative
+        // on a fine grid of the step's dense output.
+        let mut switch = crate::scenarios::s2();
+        switch.start = switch.start.with_chambers(Chambers::Reversed);
+        for sc in [
+            crate::scenarios::s1(),
+            crate::scenarios::s2(),
+            crate::scenarios::s2_60s(),
+            switch,
+        ] {
+            let (mut screened, mut looked) = (0usize, 0usize);
+            watch_steps(&sc, |_, events, s| {
                 for k in 0..events.len() {
                     looked += 1;
                     if events.cannot_fire(k, s) {
@@ -813,48 +815,14 @@ mod tests {
                         }
                     }
                 }
-                emit(s)
             });
-            self.screened += screened;
-            self.looked += looked;
-            r
-        }
-    }
-
-    #[test]
-    fn the_event_screen_rules_out_only_events_that_cannot_fire() {
-        // S1, S2 (a level stop, then the lock), S2 run to 60 s and a valve switch against
-        // the locked load (the release event, which is never screened).
-        let mut switch = crate::scenarios::s2();
-        switch.start = switch.start.with_chambers(Chambers::Reversed);
-        for sc in [
-            crate::scenarios::s1(),
-            crate::scenarios::s2(),
-            crate::scenarios::s2_60s(),
-            switch,
-        ] {
-            let model = Model::new(sc.rig, sc.start.valve);
-            let mut screen = Screen {
-                integ: Integrator::new(tolerances(&sc.rig, &SimOptions::default()), 1e-4),
-                screened: 0,
-                looked: 0,
-            };
-            drive(
-                &model,
-                &sc.law,
-                sc.start,
-                &sc.times(),
-                &mut screen,
-                &mut |_, _, _| {},
-            )
-            .unwrap();
             // The screen must pay: most events of most steps are far away.
             assert!(
-                screen.screened * 10 >= screen.looked * 8,
+                screened * 10 >= looked * 8,
                 "{}: {} of {}",
                 sc.name,
-                screen.screened,
-                screen.looked
+                screened,
+                looked
             );
         }
     }

@@ -720,8 +720,8 @@ impl<'a> Evaluator<'a> {
     /// central if `central`, θ step `step`): a column without an analytic `∂f/∂p`
     /// (`chi`, `z_lam`) on every trace, every column of a trace the sensitivities do not
     /// cover (a law with position triggers). The search's Jacobian (at the search's
-    /// rtol, exact for the discrete solution LM minimises), the covariance's (at the
-    /// final rtol) and the score tests'.
+    /// rtol, exact for the discrete solution LM minimises; the assessment's is
+    /// [`Evaluator::jacobian_precise`]).
     pub fn jacobian(
         &self,
         th: &DVector<f64>,

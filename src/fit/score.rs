@@ -285,7 +285,7 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> 
             let step = g / nn;
             let (jt, rs) = (jt.as_slice(), r.as_slice());
             let long_run =
-                whiteness::long_run_sum_of(o.blocks, o.white, |i| jt[i] * (rs[i] - jt[i] * step));
+                whiteness::long_run_sum(o.blocks, o.white, |i| jt[i] * (rs[i] - jt[i] * step));
             g * g / (o.s2 * nn).max(long_run)
         };
         // Each statistic is independent of the others: computed side by side, compared

@@ -232,17 +232,12 @@ pub fn block_whiteness(b: &Block, r: &[f64]) -> BlockWhiteness {
     }
 }
 
-/// The long-run variance of a sum of per-residual scores `s` (one entry per residual):
-/// `Σ_blocks Σ_{|l|<=L} w_l Σ_i s_i s_{i+l}`, the one-column case of the sandwich's
-/// meat, with each block's bandwidth and the Bartlett weights.
-pub fn long_run_sum(s: &[f64], blocks: &[Block], white: &[BlockWhiteness]) -> f64 {
-    long_run_sum_of(blocks, white, |i| s[i])
-}
-
-/// [`long_run_sum`] of the scores `score(i)` (`i` the residual's row), computed a block at
-/// a time into one reused buffer: the score tests call it once per candidate on
-/// tens of thousands of rows, where a whole score vector per call was a fresh allocation.
-pub fn long_run_sum_of(
+/// The long-run variance of a sum of per-residual scores `score(i)` (`i` the residual's
+/// row): `Σ_blocks Σ_{|l|<=L} w_l Σ_i s_i s_{i+l}`, the one-column case of the sandwich's
+/// meat, with each block's bandwidth and the Bartlett weights. Computed a block at a time
+/// into one reused buffer: the score tests call it once per candidate on tens of
+/// thousands of rows, where a whole score vector per call was a fresh allocation.
+pub fn long_run_sum(
     blocks: &[Block],
     white: &[BlockWhiteness],
     score: impl Fn(usize) -> f64,
