@@ -211,6 +211,47 @@ impl FlowLaw {
         (n, dn)
     }
 
+    /// `(∂N/∂chi, ∂N/∂z_lam)` at fixed `z` (`0 <= z <= 1`): the flow function's own
+    /// parameter derivatives, for the sensitivities of those two rig parameters.
+    ///
+    /// On the subsonic branch `N² = ψ(z)/ψ(b)` with `∂ψ/∂chi = ln z (z^e2 − 2 z^e1)/chi²`
+    /// at fixed `z`; `ψ(b)` moves only through the exponents, since `b` maximises `ψ`
+    /// (`ψ'(b) = 0`: the critical ratio's own motion is of second order). On the linear
+    /// branch `N = N(z_lam) (1 − z)/(1 − z_lam)`, so both parameters act through `N(z_lam)`
+    /// and `z_lam` also through the slope. Choked (`z <= b`), `N = 1` depends on neither.
+    pub fn param_derivatives(&self, z: f64) -> (f64, f64) {
+        if z > self.z_lam {
+            let w = (1.0 - z) / (1.0 - self.z_lam);
+            if self.z_lam > self.b {
+                let (n, dn) = self.subsonic(self.z_lam);
+                (
+                    w * self.subsonic_dchi(self.z_lam, n),
+                    w * (dn + n / (1.0 - self.z_lam)),
+                )
+            } else {
+                (0.0, w / (1.0 - self.z_lam))
+            }
+        } else if z > self.b {
+            let n = self.subsonic(z).0;
+            (self.subsonic_dchi(z, n), 0.0)
+        } else {
+            (0.0, 0.0)
+        }
+    }
+
+    /// `∂N/∂chi` of the subsonic branch at fixed `z`, where `N(z) = n` (see
+    /// [`FlowLaw::param_derivatives`]): `2 N ∂N = (∂ψ(z) − N² ∂ψ(b)) / ψ(b)`.
+    fn subsonic_dchi(&self, z: f64, n: f64) -> f64 {
+        if n <= 0.0 {
+            return 0.0;
+        }
+        let dpsi = |z: f64| {
+            let (_, a, c) = Self::psi(z, self.inv_chi);
+            z.ln() * (c - 2.0 * a) * self.inv_chi * self.inv_chi
+        };
+        0.5 * (dpsi(z) - n * n * dpsi(self.b)) * self.inv_psi_b / n
+    }
+
     /// `N(z)` and `dN/dz` for `0 <= z <= 1`.
     #[inline(always)]
     pub fn eval(&self, z: f64) -> (f64, f64) {
@@ -401,6 +442,27 @@ impl Model {
             let (n, dn) = self.flow.eval(z);
             (-c * b * n, -c * dn, -c * (n - z * dn))
         }
+    }
+
+    /// `(∂m/∂chi, ∂m/∂z_lam)` of [`Model::valve_flow`] from `a` to `b`: through the flow
+    /// function ([`FlowLaw::param_derivatives`]) and, for `chi`, through the flow
+    /// coefficient `K(chi)` of `c_valve`
+    /// (`d ln K/d chi = (1/chi − 1/(chi − 1) − 2 ln(2/(chi + 1))/(chi − 1)²)/2`).
+    pub fn valve_flow_param_derivatives(&self, a: f64, b: f64) -> (f64, f64) {
+        let c = self.c_valve;
+        let chi = self.rig.chi;
+        let dlnk = 0.5
+            * (1.0 / chi
+                - 1.0 / (chi - 1.0)
+                - 2.0 * (2.0 / (chi + 1.0)).ln() / ((chi - 1.0) * (chi - 1.0)));
+        let (up, z, sign) = if a >= b {
+            (a, b / a, 1.0)
+        } else {
+            (b, a / b, -1.0)
+        };
+        let n = self.flow.eval(z).0;
+        let (dn_chi, dn_zl) = self.flow.param_derivatives(z);
+        (sign * c * up * (dn_chi + n * dlnk), sign * c * up * dn_zl)
     }
 
     /// Oil flow through the throttle from H1 to H2 at opening `u`, its derivative with
@@ -604,9 +666,9 @@ impl Model {
     /// `Some(0)` for the parameters that do not enter `f` at fixed `x` and `u`: `p_hc`
     /// (only the initial balance), `spool_tau`, `spool_wn`, `spool_zeta` (only the opening
     /// `u(t)`) and `sensor_delay` (only the sampling); their sensitivities enter through the
-    /// initial state, the input and the sample times instead. `None` for `chi` and `z_lam`,
-    /// which reshape the valve's flow function and its constants: a caller differentiates
-    /// those columns by finite differences. `f_s` while it follows `f_c` is differentiated as
+    /// initial state, the input and the sample times instead. `chi` and `z_lam` reshape the
+    /// valve's flow function ([`FlowLaw::param_derivatives`]). `None` for unknown names.
+    /// `f_s` while it follows `f_c` is differentiated as
     /// the breakaway force set apart from `f_c` (what changing it does).
     pub fn rhs_param_derivative(
         &self,
@@ -1039,14 +1101,18 @@ pub enum Param {
     PA,
     /// `p_0`.
     P0,
+    /// `chi`: the chambers' adiabatic exponent, the valve's flow function and coefficient,
+    /// and the entrained air's polytropic exponent.
+    Chi,
+    /// `z_lam`: the valve's linear threshold.
+    ZLam,
     /// `p_hc`, `spool_tau`, `spool_wn`, `spool_zeta`, `sensor_delay`: not in `f` at fixed
     /// `x` and `u` (`∂f/∂p = 0`; they act through the start, the opening, the sampling).
     Zero,
 }
 
 impl Param {
-    /// The parameter called `name`; `None` for the ones without an analytic `∂f/∂p`
-    /// (`chi`, `z_lam`) and unknown names.
+    /// The parameter called `name`; `None` for unknown names.
     pub fn of(name: &str) -> Option<Param> {
         Some(match name {
             "m_r" => Param::MR,
@@ -1072,6 +1138,8 @@ impl Param {
             "r_gas" => Param::RGas,
             "p_a" => Param::PA,
             "p_0" => Param::P0,
+            "chi" => Param::Chi,
+            "z_lam" => Param::ZLam,
             "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => Param::Zero,
             _ => return None,
         })
@@ -1235,6 +1303,31 @@ impl ParamPieces<'_> {
                     by_e(&mut d, de(x[PH1]), de(x[PH2]));
                 }
             }
+            Param::Chi | Param::ZLam => {
+                let (dm1, dm2) = (
+                    model.valve_flow_param_derivatives(model.src1, x[PP1]),
+                    model.valve_flow_param_derivatives(x[PP2], model.sink2),
+                );
+                if which == Param::ZLam {
+                    d[PP1] = r.chi / vp1 * model.rt * dm1.1;
+                    d[PP2] = -r.chi / vp2 * model.rt * dm2.1;
+                } else {
+                    // `f_p = chi (..)/V_p`: the factor itself and the flows inside.
+                    d[PP1] = f[PP1] / r.chi + r.chi / vp1 * model.rt * dm1.0;
+                    d[PP2] = f[PP2] / r.chi - r.chi / vp2 * model.rt * dm2.0;
+                    if model.air.is_some() {
+                        // The bubbles' exponent n = chi: κ ∝ (p_ref/p)^(1/n)/n, so
+                        // ∂κ/∂n = −κ (ln(p_ref/p)/n + 1)/n and ∂E/∂n = −e_oil a ∂κ/∂n/(1 + a κ)².
+                        let de = |p: f64| {
+                            let k = kappa(p);
+                            let dk = -k * ((air.p_ref / p).ln() / air.n + 1.0) / air.n;
+                            -r.e_oil * air.fraction * dk / (1.0 + air.fraction * k).powi(2)
+                        };
+                        d[PH1] = de(x[PH1]) / vh1 * (sv - q);
+                        d[PH2] = de(x[PH2]) / vh2 * (q - sv);
+                    }
+                }
+            }
             Param::Zero => {}
         }
         d
@@ -1390,8 +1483,8 @@ mod tests {
     }
 
     /// Every rig parameter's `∂f/∂p` against central differences of the right-hand side,
-    /// with and without the effects, both valves, free and held, three openings; `chi`
-    /// and `z_lam` are the documented finite-difference fallbacks.
+    /// with and without the effects, both valves, free and held, three openings: every
+    /// parameter has one (no finite-difference fallback remains).
     #[test]
     fn parameter_derivatives_match_finite_differences() {
         let effects = rig_with_every_effect();
@@ -1404,13 +1497,24 @@ mod tests {
                 for info in crate::params::PARAMS {
                     let name = info.name;
                     let value = base.get(name).unwrap();
-                    let h = 1e-6 * value.abs().max(info.scale);
+                    // The flow function's parameters: near z = 1 its `ψ = z^e1 − z^e2`
+                    // cancels to ~1e-13 relative, which a step of 1e-6 turns into
+                    // differences good to only 1e-4 (measured on the valve flow at
+                    // z = 0.9998), so those two take a five-point stencil (truncation
+                    // O(h⁴)) with steps that stay inside each branch of the sample states.
+                    let wide = match name {
+                        "chi" => Some(1e-3),
+                        "z_lam" => Some(5e-6),
+                        _ => None,
+                    };
+                    let h = wide.unwrap_or(1e-6) * value.abs().max(info.scale);
                     let at = |dv: f64| {
                         let mut r = base;
                         *r.get_mut(name).unwrap() = value + dv;
                         Model::new(r, valve)
                     };
                     let (mp, mm) = (at(h), at(-h));
+                    let (mp2, mm2) = (at(2.0 * h), at(-2.0 * h));
                     for x in sample_states() {
                         for motion in [Motion::Free, Motion::AtTop] {
                             for &u in &[0.0, 0.37, 1.0] {
@@ -1418,8 +1522,12 @@ mod tests {
                                     fallbacks.push(name);
                                     continue;
                                 };
-                                let fd =
-                                    (mp.rhs(u, motion, &x) - mm.rhs(u, motion, &x)) / (2.0 * h);
+                                let f = |m: &Model| m.rhs(u, motion, &x);
+                                let fd = if wide.is_some() {
+                                    (f(&mm2) - f(&mp2) + (f(&mp) - f(&mm)) * 8.0) / (12.0 * h)
+                                } else {
+                                    (f(&mp) - f(&mm)) / (2.0 * h)
+                                };
                                 let f = m.rhs(u, motion, &x);
                                 let scale = value.abs().max(info.scale);
                                 for i in 0..6 {
@@ -1438,7 +1546,7 @@ mod tests {
         }
         fallbacks.sort();
         fallbacks.dedup();
-        assert_eq!(fallbacks, ["chi", "z_lam"]);
+        assert!(fallbacks.is_empty(), "{fallbacks:?}");
     }
 
     #[test]

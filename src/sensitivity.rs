@@ -87,12 +87,12 @@ impl From<SimError> for SensError {
 }
 
 /// Whether the scheme differentiates `column` at all (a law with position triggers is
-/// found out only by running): every rig parameter with an analytic `∂f/∂p`
-/// ([`Model::rhs_param_derivative`]; not `chi`, `z_lam`), the sensor delay and `y0`.
+/// found out only by running): every rig parameter (each has an analytic `∂f/∂p`,
+/// [`Model::rhs_param_derivative`]), the sensor delay and `y0`.
 pub fn covers(column: &Column) -> bool {
     match column {
         Column::Y0 => true,
-        Column::Param(n) => !matches!(n.as_str(), "chi" | "z_lam") && Rig::info(n).is_ok(),
+        Column::Param(n) => Rig::info(n).is_ok() && Param::of(n).is_some(),
     }
 }
 

@@ -277,29 +277,68 @@ fn search_jacobian_is_the_sensitivities_with_a_forward_curvature() {
 }
 
 #[test]
-fn a_column_without_analytic_derivative_falls_back_to_differences_alone() {
-    // `chi` has no analytic ∂f/∂p: with it free, `Evaluator::jacobian` takes its column
-    // by central differences (bit for bit the oracle's) and every other column from the
-    // sensitivities (those of the problem without `chi`, to the rounding of `chi`'s
-    // round trip through θ).
-    let c = committed("A");
-    let (with_chi, th) = at_optimum(&c, 1e-10, &["chi"]);
-    let (without, th0) = at_optimum(&c, 1e-10, &[]);
+fn sensitivities_agree_with_central_differences_on_the_flow_law_parameters() {
+    // `chi` and `z_lam` reshape the valve's flow function (its exponents, the critical
+    // ratio, the linear branch), the adiabatic exponent also the chambers' equations:
+    // freed with rig A's committed parameters, their columns are the sensitivities', and
+    // they agree with the central differences as every other column does. The `y0` and
+    // base columns are checked again with them.
+    let mut c = committed("A");
+    c.free.extend(["chi", "z_lam"].map(String::from));
+    let w = agreement(&c, "A+chi+z_lam");
+    assert!(w <= 1.0, "chi, z_lam: {w:e}");
+    // The oracle is poor on `z_lam` at its usual step: the linear branch's slope
+    // `1/(1 − z_lam)` has a curvature of order `1/(1 − z_lam)² = 1e6`, so the central
+    // difference at h = 1e-4 is off by ~(h/(1 − z_lam))²/6 ≈ 1e-3 relative. It converges
+    // to the sensitivities as h² (measured: 1.2e-3, 1.2e-5, 1.4e-6 at h, h/10, h/30 on
+    // every trace but the valve switch, whose h/30 column meets the oracle's own noise
+    // floor at 6e-6): at h/10 within a fiftieth, at h/30 within a 150th of the h error.
+    let (setup, th) = at_optimum(&c, 1e-10, &[]);
     let sims = AtomicU64::new(0);
-    let ev = Evaluator::new(&with_chi, &sims, None);
-    let mixed = ev.jacobian(&th, true, FINAL_FD_STEP).unwrap();
-    assert!(ev.jacobian_sensitivity(&th).unwrap().is_none());
-    let fd = ev.jacobian_full(&th, true, FINAL_FD_STEP).unwrap();
-    let ev0 = Evaluator::new(&without, &sims, None);
-    let sens = ev0.jacobian_sensitivity(&th0).unwrap().unwrap();
-    let names = with_chi.theta_names();
-    let names0 = without.theta_names();
-    let chi = names.iter().position(|n| n == "chi").unwrap();
-    assert_eq!(mixed.column(chi), fd.column(chi));
-    for (j0, n) in names0.iter().enumerate() {
-        let j = names.iter().position(|m| m == n).unwrap();
-        let d = (mixed.column(j) - sens.column(j0)).norm() / sens.column(j0).norm();
-        assert!(d < 1e-9, "{n}: {d:e}");
+    let ev = Evaluator::new(&setup, &sims, None);
+    let sens = ev.jacobian_sensitivity(&th).unwrap().unwrap();
+    let j = setup
+        .theta_names()
+        .iter()
+        .position(|n| n == "z_lam")
+        .unwrap();
+    let rel_at = |h: f64| {
+        let fd = ev.jacobian_full(&th, true, h).unwrap();
+        setup
+            .traces
+            .iter()
+            .map(|td| {
+                let a = fd.view((td.offset, j), (td.len, 1));
+                let b = sens.view((td.offset, j), (td.len, 1));
+                (a - b).norm() / a.norm()
+            })
+            .collect::<Vec<f64>>()
+    };
+    let (r1, r10, r30) = (
+        rel_at(FINAL_FD_STEP),
+        rel_at(FINAL_FD_STEP / 10.0),
+        rel_at(FINAL_FD_STEP / 30.0),
+    );
+    let show = |r: &[f64]| {
+        r.iter()
+            .map(|v| format!("{v:.1e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    eprintln!(
+        "z_lam against central differences at h: {}; h/10: {}; h/30: {}",
+        show(&r1),
+        show(&r10),
+        show(&r30)
+    );
+    for k in 0..r1.len() {
+        assert!(
+            r10[k] < r1[k] / 50.0 && r30[k] < r1[k] / 150.0,
+            "trace {k}: {} {} {}",
+            r1[k],
+            r10[k],
+            r30[k]
+        );
     }
 }
 

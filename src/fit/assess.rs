@@ -33,7 +33,7 @@ use std::sync::Arc;
 pub const FINAL_RTOL: f64 = 1e-10;
 
 /// Central-difference step in θ of the covariance's Jacobian where the sensitivities do
-/// not cover the problem (`chi`, `z_lam` free, or a law with position triggers).
+/// not cover the problem (a law with position triggers).
 pub const FINAL_FD_STEP: f64 = 1e-4;
 
 /// Residual variance (in units of the noise variance) above which the fit warns that the

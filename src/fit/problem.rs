@@ -717,9 +717,8 @@ impl<'a> Evaluator<'a> {
 
     /// The Jacobian at full θ from the forward sensitivities wherever they cover a
     /// (column, trace) pair, by finite differences of frozen runs elsewhere (forward, or
-    /// central if `central`, θ step `step`): a column without an analytic `∂f/∂p`
-    /// (`chi`, `z_lam`) on every trace, every column of a trace the sensitivities do not
-    /// cover (a law with position triggers). The search's Jacobian (at the search's
+    /// central if `central`, θ step `step`): every column of a trace the sensitivities do
+    /// not cover (a law with position triggers). The search's Jacobian (at the search's
     /// rtol, exact for the discrete solution LM minimises; the assessment's is
     /// [`Evaluator::jacobian_precise`]).
     pub fn jacobian(

@@ -64,8 +64,8 @@ pub const COLLINEAR: f64 = 1e-3;
 /// (the residual-variance and whiteness warnings speak for that misfit).
 pub const MISFIT_SHARE: f64 = 0.1;
 
-/// Central-difference step in θ of the columns the sensitivities do not cover (`chi`,
-/// `z_lam`, laws with position triggers; the covariance's and the tested ones).
+/// Central-difference step in θ of the columns the sensitivities do not cover (laws with
+/// position triggers; the covariance's and the tested ones).
 const STEP: f64 = super::assess::FINAL_FD_STEP;
 
 /// One fixed parameter the score test flags (FIT.json `score_tests`).
