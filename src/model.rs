@@ -141,6 +141,11 @@ pub struct FlowLaw {
     z_lam: f64,
     n_lam: f64,
     slope_lam: f64,
+    /// The constants of [`FlowLaw::dn_dchi`], set once: `∂ψ(b)/∂chi`, `N(z_lam)`'s
+    /// derivatives by `chi` and `z_lam`, and `d ln K/d chi` of the valve coefficient.
+    dpsi_b: f64,
+    dn_lam: (f64, f64),
+    dlnk: f64,
 }
 
 impl FlowLaw {
@@ -161,9 +166,18 @@ impl FlowLaw {
             z_lam,
             n_lam: 0.0,
             slope_lam: 0.0,
+            dpsi_b: 0.0,
+            dn_lam: (0.0, 0.0),
+            dlnk: 0.5
+                * (1.0 / chi
+                    - 1.0 / (chi - 1.0)
+                    - 2.0 * (2.0 / (chi + 1.0)).ln() / ((chi - 1.0) * (chi - 1.0))),
         };
+        law.dpsi_b = law.dpsi_dchi(b);
         if z_lam > b {
-            law.n_lam = law.subsonic(z_lam).0;
+            let (n, dn) = law.subsonic(z_lam);
+            law.n_lam = n;
+            law.dn_lam = (law.subsonic_dchi(z_lam).0, dn);
         } else {
             law.n_lam = 1.0;
         }
@@ -211,45 +225,60 @@ impl FlowLaw {
         (n, dn)
     }
 
-    /// `(∂N/∂chi, ∂N/∂z_lam)` at fixed `z` (`0 <= z <= 1`): the flow function's own
-    /// parameter derivatives, for the sensitivities of those two rig parameters.
+    /// `(∂N/∂chi, N)` at fixed `z` (`0 <= z <= 1`): the flow function's derivative by
+    /// its exponent (with [`FlowLaw::dn_dzlam`], by its threshold), for the sensitivities
+    /// of those two rig parameters.
     ///
     /// On the subsonic branch `N² = ψ(z)/ψ(b)` with `∂ψ/∂chi = ln z (z^e2 − 2 z^e1)/chi²`
     /// at fixed `z`; `ψ(b)` moves only through the exponents, since `b` maximises `ψ`
     /// (`ψ'(b) = 0`: the critical ratio's own motion is of second order). On the linear
     /// branch `N = N(z_lam) (1 − z)/(1 − z_lam)`, so both parameters act through `N(z_lam)`
-    /// and `z_lam` also through the slope. Choked (`z <= b`), `N = 1` depends on neither.
-    pub fn param_derivatives(&self, z: f64) -> (f64, f64) {
+    /// (constants of the law) and `z_lam` also through the slope. Choked (`z <= b`),
+    /// `N = 1` depends on neither.
+    pub fn dn_dchi(&self, z: f64) -> (f64, f64) {
         if z > self.z_lam {
             let w = (1.0 - z) / (1.0 - self.z_lam);
-            if self.z_lam > self.b {
-                let (n, dn) = self.subsonic(self.z_lam);
-                (
-                    w * self.subsonic_dchi(self.z_lam, n),
-                    w * (dn + n / (1.0 - self.z_lam)),
-                )
-            } else {
-                (0.0, w / (1.0 - self.z_lam))
-            }
+            (w * self.dn_lam.0, self.slope_lam * (1.0 - z))
         } else if z > self.b {
-            let n = self.subsonic(z).0;
-            (self.subsonic_dchi(z, n), 0.0)
+            self.subsonic_dchi(z)
         } else {
-            (0.0, 0.0)
+            (0.0, 1.0)
         }
     }
 
-    /// `∂N/∂chi` of the subsonic branch at fixed `z`, where `N(z) = n` (see
-    /// [`FlowLaw::param_derivatives`]): `2 N ∂N = (∂ψ(z) − N² ∂ψ(b)) / ψ(b)`.
-    fn subsonic_dchi(&self, z: f64, n: f64) -> f64 {
-        if n <= 0.0 {
-            return 0.0;
+    /// `∂N/∂z_lam` at fixed `z` (see [`FlowLaw::dn_dchi`]): only the linear branch moves.
+    pub fn dn_dzlam(&self, z: f64) -> f64 {
+        if z > self.z_lam {
+            let w = (1.0 - z) / (1.0 - self.z_lam);
+            w * (self.dn_lam.1 + self.n_lam / (1.0 - self.z_lam))
+        } else {
+            0.0
         }
-        let dpsi = |z: f64| {
-            let (_, a, c) = Self::psi(z, self.inv_chi);
-            z.ln() * (c - 2.0 * a) * self.inv_chi * self.inv_chi
-        };
-        0.5 * (dpsi(z) - n * n * dpsi(self.b)) * self.inv_psi_b / n
+    }
+
+    /// `∂ψ/∂chi` at fixed `z`.
+    fn dpsi_dchi(&self, z: f64) -> f64 {
+        let (_, a, c) = Self::psi(z, self.inv_chi);
+        z.ln() * (c - 2.0 * a) * self.inv_chi * self.inv_chi
+    }
+
+    /// `(∂N/∂chi, N)` of the subsonic branch at fixed `z` (see
+    /// [`FlowLaw::dn_dchi`]): `2 N ∂N = (∂ψ(z) − N² ∂ψ(b)) / ψ(b)`, from one
+    /// `powf` and one `ln`.
+    fn subsonic_dchi(&self, z: f64) -> (f64, f64) {
+        let (psi, a, c) = Self::psi(z, self.inv_chi);
+        let n = (psi.max(0.0) * self.inv_psi_b).sqrt();
+        if n <= 0.0 {
+            return (0.0, n);
+        }
+        let dpsi = z.ln() * (c - 2.0 * a) * self.inv_chi * self.inv_chi;
+        (0.5 * (dpsi - n * n * self.dpsi_b) * self.inv_psi_b / n, n)
+    }
+
+    /// `d ln K/d chi` of the valve's flow coefficient `K(chi)` (docs/model.md):
+    /// `(1/chi − 1/(chi − 1) − 2 ln(2/(chi + 1))/(chi − 1)²)/2`.
+    pub fn dlnk_dchi(&self) -> f64 {
+        self.dlnk
     }
 
     /// `N(z)` and `dN/dz` for `0 <= z <= 1`.
@@ -444,25 +473,29 @@ impl Model {
         }
     }
 
-    /// `(∂m/∂chi, ∂m/∂z_lam)` of [`Model::valve_flow`] from `a` to `b`: through the flow
-    /// function ([`FlowLaw::param_derivatives`]) and, for `chi`, through the flow
-    /// coefficient `K(chi)` of `c_valve`
-    /// (`d ln K/d chi = (1/chi − 1/(chi − 1) − 2 ln(2/(chi + 1))/(chi − 1)²)/2`).
-    pub fn valve_flow_param_derivatives(&self, a: f64, b: f64) -> (f64, f64) {
+    /// `∂m/∂chi` of [`Model::valve_flow`] from `a` to `b`: through the flow function
+    /// ([`FlowLaw::dn_dchi`]) and the flow coefficient `K(chi)` of `c_valve`
+    /// ([`FlowLaw::dlnk_dchi`]).
+    pub fn valve_flow_dchi(&self, a: f64, b: f64) -> f64 {
         let c = self.c_valve;
-        let chi = self.rig.chi;
-        let dlnk = 0.5
-            * (1.0 / chi
-                - 1.0 / (chi - 1.0)
-                - 2.0 * (2.0 / (chi + 1.0)).ln() / ((chi - 1.0) * (chi - 1.0)));
+        let dlnk = self.flow.dlnk_dchi();
         let (up, z, sign) = if a >= b {
             (a, b / a, 1.0)
         } else {
             (b, a / b, -1.0)
         };
-        let n = self.flow.eval(z).0;
-        let (dn_chi, dn_zl) = self.flow.param_derivatives(z);
-        (sign * c * up * (dn_chi + n * dlnk), sign * c * up * dn_zl)
+        let (dn_chi, n) = self.flow.dn_dchi(z);
+        sign * c * up * (dn_chi + n * dlnk)
+    }
+
+    /// `∂m/∂z_lam` of [`Model::valve_flow`] from `a` to `b` ([`FlowLaw::dn_dzlam`]).
+    pub fn valve_flow_dzlam(&self, a: f64, b: f64) -> f64 {
+        let (up, z, sign) = if a >= b {
+            (a, b / a, 1.0)
+        } else {
+            (b, a / b, -1.0)
+        };
+        sign * self.c_valve * up * self.flow.dn_dzlam(z)
     }
 
     /// Oil flow through the throttle from H1 to H2 at opening `u`, its derivative with
@@ -667,7 +700,7 @@ impl Model {
     /// (only the initial balance), `spool_tau`, `spool_wn`, `spool_zeta` (only the opening
     /// `u(t)`) and `sensor_delay` (only the sampling); their sensitivities enter through the
     /// initial state, the input and the sample times instead. `chi` and `z_lam` reshape the
-    /// valve's flow function ([`FlowLaw::param_derivatives`]). `None` for unknown names.
+    /// valve's flow function ([`FlowLaw::dn_dchi`]). `None` for unknown names.
     /// `f_s` while it follows `f_c` is differentiated as
     /// the breakaway force set apart from `f_c` (what changing it does).
     pub fn rhs_param_derivative(
@@ -1303,29 +1336,26 @@ impl ParamPieces<'_> {
                     by_e(&mut d, de(x[PH1]), de(x[PH2]));
                 }
             }
-            Param::Chi | Param::ZLam => {
-                let (dm1, dm2) = (
-                    model.valve_flow_param_derivatives(model.src1, x[PP1]),
-                    model.valve_flow_param_derivatives(x[PP2], model.sink2),
-                );
-                if which == Param::ZLam {
-                    d[PP1] = r.chi / vp1 * model.rt * dm1.1;
-                    d[PP2] = -r.chi / vp2 * model.rt * dm2.1;
-                } else {
-                    // `f_p = chi (..)/V_p`: the factor itself and the flows inside.
-                    d[PP1] = f[PP1] / r.chi + r.chi / vp1 * model.rt * dm1.0;
-                    d[PP2] = f[PP2] / r.chi - r.chi / vp2 * model.rt * dm2.0;
-                    if model.air.is_some() {
-                        // The bubbles' exponent n = chi: κ ∝ (p_ref/p)^(1/n)/n, so
-                        // ∂κ/∂n = −κ (ln(p_ref/p)/n + 1)/n and ∂E/∂n = −e_oil a ∂κ/∂n/(1 + a κ)².
-                        let de = |p: f64| {
-                            let k = kappa(p);
-                            let dk = -k * ((air.p_ref / p).ln() / air.n + 1.0) / air.n;
-                            -r.e_oil * air.fraction * dk / (1.0 + air.fraction * k).powi(2)
-                        };
-                        d[PH1] = de(x[PH1]) / vh1 * (sv - q);
-                        d[PH2] = de(x[PH2]) / vh2 * (q - sv);
-                    }
+            Param::ZLam => {
+                d[PP1] = r.chi / vp1 * model.rt * model.valve_flow_dzlam(model.src1, x[PP1]);
+                d[PP2] = -r.chi / vp2 * model.rt * model.valve_flow_dzlam(x[PP2], model.sink2);
+            }
+            Param::Chi => {
+                // `f_p = chi (..)/V_p`: the factor itself and the flows inside.
+                let dm1 = model.valve_flow_dchi(model.src1, x[PP1]);
+                let dm2 = model.valve_flow_dchi(x[PP2], model.sink2);
+                d[PP1] = f[PP1] / r.chi + r.chi / vp1 * model.rt * dm1;
+                d[PP2] = f[PP2] / r.chi - r.chi / vp2 * model.rt * dm2;
+                if model.air.is_some() {
+                    // The bubbles' exponent n = chi: κ ∝ (p_ref/p)^(1/n)/n, so
+                    // ∂κ/∂n = −κ (ln(p_ref/p)/n + 1)/n and ∂E/∂n = −e_oil a ∂κ/∂n/(1 + a κ)².
+                    let de = |p: f64| {
+                        let k = kappa(p);
+                        let dk = -k * ((air.p_ref / p).ln() / air.n + 1.0) / air.n;
+                        -r.e_oil * air.fraction * dk / (1.0 + air.fraction * k).powi(2)
+                    };
+                    d[PH1] = de(x[PH1]) / vh1 * (sv - q);
+                    d[PH2] = de(x[PH2]) / vh2 * (q - sv);
                 }
             }
             Param::Zero => {}
