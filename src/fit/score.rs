@@ -212,14 +212,25 @@ pub(crate) fn optimum_columns(
     aug.free.extend(cands.iter().cloned());
     // A candidate column that cannot be computed (a perturbed replay that fails) costs
     // the tests, not the fit: the free columns are then taken alone.
-    let Ok(all) = Evaluator::new(&aug, sims, progress).jacobian_precise(&th, STEP) else {
+    // The candidates' columns first: the column-major Jacobian then splits into theirs
+    // and the fit's by cutting its storage once, where selecting the fit's columns and
+    // copying the candidates' out cost two fresh matrices (7 MB on rig A's 4-trace fit,
+    // 6 ms of the calling thread). Each column's arithmetic does not depend on the order.
+    let mut aug_ev = Evaluator::new(&aug, sims, progress);
+    aug_ev.active = (nf..nf + nc)
+        .chain(0..nf)
+        .chain(nf + nc..th.len())
+        .collect();
+    let Ok(all) = aug_ev.jacobian_precise(&th, STEP) else {
         return Ok((plain()?, None));
     };
-    let free: Vec<usize> = (0..nf).chain(nf + nc..all.ncols()).collect();
+    let (m, n) = all.shape();
+    let mut storage: Vec<f64> = all.data.into();
+    let jac = DMatrix::from_vec(m, n - nc, storage.split_off(m * nc));
     Ok((
-        all.select_columns(free.iter()),
+        jac,
         Some(ScoreColumns {
-            cols: all.columns(nf, nc).into_owned(),
+            cols: DMatrix::from_vec(m, nc, storage),
             cands,
         }),
     ))
@@ -252,13 +263,25 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> 
     let ScoreColumns { cands, cols } = c;
     let nc = cands.len();
     let norms: Vec<f64> = cols.column_iter().map(|c| c.norm()).collect();
-    // Project the free coordinates out of every column at once, in place:
-    // `J̃ = C − J ((JᵀJ)⁻¹ JᵀC)`, one matrix product into the columns' own storage
-    // (matrixmultiply's blocked kernel). A matrix-vector product and a fresh vector per
-    // candidate were most of the tests' cost on a calibrate batch.
-    let coef = o.bread * (o.jac.transpose() * &cols);
+    // Project the free coordinates out of every column, in place:
+    // `J̃ = C − J ((JᵀJ)⁻¹ JᵀC)`, column by column in parallel (each a matrix-vector
+    // product of the tall `J` into the column's own storage, so the same bits whatever
+    // the threads). A fresh vector per candidate was most of the tests' cost on a
+    // calibrate batch, and one serial matrix product 4 ms of the calling thread's time
+    // on rig A's 4-trace fit.
+    let m = cols.nrows();
+    let jtc: Vec<DVector<f64>> = cols
+        .as_slice()
+        .par_chunks(m.max(1))
+        .map(|c| o.jac.tr_mul(&nalgebra::DVectorView::from_slice(c, m)))
+        .collect();
+    let coef = o.bread * DMatrix::from_columns(&jtc);
     let mut tilde = cols;
-    tilde.gemm(-1.0, o.jac, &coef, 1.0);
+    tilde
+        .as_mut_slice()
+        .par_chunks_mut(m.max(1))
+        .zip(coef.column_iter().collect::<Vec<_>>())
+        .for_each(|(t, k)| nalgebra::DVectorViewMut::from_slice(t, m).gemv(-1.0, o.jac, &k, 1.0));
     let informed =
         |t: nalgebra::DVectorView<'_, f64>| (o.s2 / t.norm_squared()).sqrt() < INFORMED_STDERR;
     // Which candidates are still tested.
