@@ -247,7 +247,7 @@ fn all_finite(v: &[f64]) -> bool {
 }
 
 fn column_norms(j: &DMatrix<f64>) -> DVector<f64> {
-    DVector::from_iterator(j.ncols(), j.column_iter().map(|c| c.norm()))
+    super::tall::column_norms(j)
 }
 
 impl LevenbergMarquardt {
@@ -383,8 +383,7 @@ impl LevenbergMarquardt {
             return 0.0;
         }
         let mut worst = 0.0_f64;
-        for (i, c) in j.column_iter().enumerate() {
-            let cn = c.norm();
+        for (i, &cn) in column_norms(j).iter().enumerate() {
             if cn > 0.0 && !self.is_held(x, g, i) {
                 worst = worst.max(g[i].abs() / (cn * rn));
             }
@@ -583,7 +582,7 @@ where
         self.bad_step = None;
         self.diag = DVector::zeros(0);
         self.update_diag(&j);
-        let g = j.tr_mul(&r);
+        let g = super::tall::tr_mul(&j, &r);
         let cost = 0.5 * r.norm_squared();
         let sg = self.scaled_gradient(&x, &j, &r, &g);
         if sg <= self.gtol {
@@ -683,7 +682,7 @@ where
             let kv = argmin::kv!("lambda" => lambda_used; "accepted" => false;);
             return Ok((state, Some(kv)));
         }
-        let jp = j * &p;
+        let jp = super::tall::mul(j, &p);
         let pred = -g.dot(&p) - 0.5 * jp.norm_squared();
 
         if pred <= 0.0 && -pred > self.ftol * cost {
@@ -798,7 +797,7 @@ where
             self.lambda = self.lambda.max(LAMBDA_MIN);
             self.nu = 2.0;
             self.bad_step = None;
-            let g_t = j_t.tr_mul(&r_t);
+            let g_t = super::tall::tr_mul(&j_t, &r_t);
             let sg = self.scaled_gradient(&x_t, &j_t, &r_t, &g_t);
             self.cache = None;
             if let Some(st) = early {

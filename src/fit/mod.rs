@@ -48,6 +48,7 @@ pub mod score;
 pub mod search;
 pub mod select;
 pub mod settings;
+mod tall;
 mod tsqr;
 pub mod uncertainty;
 mod validate;
