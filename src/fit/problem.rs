@@ -973,27 +973,37 @@ impl Evaluator<'_> {
     ) {
         let s = self.setup;
         let nf = s.free.len();
-        for (c, &j) in which.iter().enumerate() {
-            let i = self.active[j];
-            let dv = if i < nf {
-                s.free[i].dvalue_dtheta(th[i])
-            } else {
-                Y0_UNIT
-            };
-            let col = &mut *rows[j];
-            let mut o = 0;
-            for ch in &td.channels {
-                let si = ch
-                    .channel
-                    .state_index()
-                    .expect("a fitted channel is a state");
-                let start = o;
-                for &idx in &ch.idx {
-                    col[o] = sens.at(idx, c)[si] * dv / ch.sigma;
-                    o += 1;
+        let dv: Vec<f64> = which
+            .iter()
+            .map(|&j| {
+                let i = self.active[j];
+                if i < nf {
+                    s.free[i].dvalue_dtheta(th[i])
+                } else {
+                    Y0_UNIT
                 }
-                if ch.offset_free && o > start {
-                    remove_mean(&mut col[start..o]);
+            })
+            .collect();
+        // Sample by sample, every column at once: a sample's sensitivities are adjacent
+        // in `sens` (a column's are a stride of all the columns apart, which on the
+        // assessment's 20 columns missed the cache at every read and made this the
+        // last, lone task of the Jacobian phases). Each entry is the same expression.
+        let mut o = 0;
+        for ch in &td.channels {
+            let si = ch
+                .channel
+                .state_index()
+                .expect("a fitted channel is a state");
+            let start = o;
+            for &idx in &ch.idx {
+                for (c, &j) in which.iter().enumerate() {
+                    rows[j][o] = sens.at(idx, c)[si] * dv[c] / ch.sigma;
+                }
+                o += 1;
+            }
+            if ch.offset_free && o > start {
+                for &j in which {
+                    remove_mean(&mut rows[j][start..o]);
                 }
             }
         }
