@@ -92,74 +92,44 @@ pub(crate) fn assess(
     let (jac, score_cols) = score::optimum_columns(&ev, &win.theta).map_err(fail)?;
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     let u = uncertainty::with_eliminated(uncertainty::from_jacobian(&jac, &nominal.r), n_offsets);
-    // Whiteness per trace and channel, and the coloured-residual (sandwich) covariance.
-    let blocks = whiteness::blocks(setup);
-    let white: Vec<BlockWhiteness> = blocks
-        .par_iter()
-        .map(|b| whiteness::block_whiteness(b, &nominal.r.as_slice()[b.start..b.start + b.len]))
-        .collect();
-    let bread = &u.cov / u.s2;
-    let cov_c = whiteness::sandwich(&jac, &nominal.r, &bread, &blocks, &white);
-    let at = score::AtOptimum {
-        jac: &jac,
-        bread: &bread,
-        r: &nominal.r,
-        s2: u.s2,
-        dof: u.dof,
-        blocks: &blocks,
-        white: &white,
-    };
-    let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, c));
-    let n_coloured = white.iter().filter(|w| !w.white).count();
-    let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
-    // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where
-    // the fit says its model is wrong: coloured residuals or a misfit above the noise.
-    let rows: Vec<between::TraceRows> = setup
-        .traces
-        .iter()
-        .enumerate()
-        .map(|(k, t)| between::TraceRows {
-            start: t.offset,
-            len: t.len,
-            y0_col: nf + k,
-        })
-        .collect();
-    let wrong = coloured || (u.s2.is_finite() && u.s2 > MISFIT_VARIANCE);
-    let cov_b = between::covariance(&jac, &nominal.r, nf, &rows).map(|lin| {
-        // A wrong model's leave-one-out moves are large: refit them (see `between`). A
-        // parameter only one trace informs keeps its infinite linearised variance.
-        let refit = wrong
-            .then(|| between::refit_covariance(setup, &win.theta, settings, sims, progress))
-            .flatten();
-        match refit {
-            Some(mut c) => {
-                for i in 0..nf {
-                    if lin[(i, i)].is_infinite() {
-                        c[(i, i)] = f64::INFINITY;
-                    } else {
-                        c[(i, i)] = c[(i, i)].max(lin[(i, i)]);
-                    }
-                }
-                c
-            }
-            None => lin,
-        }
-    });
-    let t_b = uncertainty::t_quantile_975(rows.len().saturating_sub(1));
-    // Check each linearised interval against the likelihood along the parameter (on the
-    // search tolerance, whose residuals are consistent with each other).
-    let r_work = &nominal.r;
+    // Two independent halves follow the covariance: what the residuals' structure says
+    // (whiteness, the sandwich, the score tests, the between-trace covariance) and the
+    // interval checks (simulations along each parameter). Side by side, the first's
+    // serial products hide among the second's runs.
+    let (structure, checks) = rayon::join(
+        || {
+            residual_structure(
+                setup, win, settings, sims, progress, &nominal, &jac, &u, score_cols,
+            )
+        },
+        || {
+            // Check each linearised interval against the likelihood along the parameter
+            // (on the search tolerance, whose residuals are consistent with each other).
+            let t = uncertainty::t_quantile_975(u.dof);
+            (0..nf)
+                .into_par_iter()
+                .filter(|_| u.s2.is_finite())
+                .map(|i| {
+                    // Each check has its own evaluator: a shared cache would make the
+                    // number of simulations depend on how the threads interleave.
+                    let ev = Evaluator::new(setup, sims, progress);
+                    let (r, se) = (&nominal.r, u.stderr[i]);
+                    profile::check_interval(&ev, &win.theta, r, u.s2, &jac, i, se, t)
+                })
+                .collect::<Vec<profile::Checked>>()
+        },
+    );
+    let ResidualStructure {
+        white,
+        cov_c,
+        score_tests,
+        n_coloured,
+        coloured,
+        wrong,
+        cov_b,
+    } = structure;
+    let t_b = uncertainty::t_quantile_975(setup.traces.len().saturating_sub(1));
     let t = uncertainty::t_quantile_975(u.dof);
-    let checks: Vec<profile::Checked> = (0..nf)
-        .into_par_iter()
-        .filter(|_| u.s2.is_finite())
-        .map(|i| {
-            // Each check has its own evaluator: a shared cache would make the number of
-            // simulations depend on how the threads interleave.
-            let ev = Evaluator::new(setup, sims, progress);
-            profile::check_interval(&ev, &win.theta, r_work, u.s2, &jac, i, u.stderr[i], t)
-        })
-        .collect();
     let mut params = BTreeMap::new();
     let mut interval_warnings = vec![];
     let mut between_used: Vec<(String, f64)> = vec![];
@@ -322,6 +292,101 @@ pub(crate) fn assess(
         colour_warnings,
         score_tests,
     })
+}
+
+/// What the residuals at the optimum say beyond their variance ([`assess`]).
+struct ResidualStructure {
+    /// Whiteness per trace and channel.
+    white: Vec<BlockWhiteness>,
+    /// The coloured-residual (sandwich) covariance.
+    cov_c: nalgebra::DMatrix<f64>,
+    /// Fixed parameters the data contradict.
+    score_tests: Vec<ScoreTest>,
+    /// Trace channels whose residuals are not white, and whether that makes them coloured.
+    n_coloured: usize,
+    coloured: bool,
+    /// Coloured residuals or a misfit above the noise: the model is wrong.
+    wrong: bool,
+    /// The between-trace (leave-one-trace-out) covariance, where it exists.
+    cov_b: Option<nalgebra::DMatrix<f64>>,
+}
+
+/// Whiteness, sandwich covariance, score tests and between-trace covariance at the
+/// optimum (the half of [`assess`] that needs no simulation but the wrong model's refits).
+#[allow(clippy::too_many_arguments)]
+fn residual_structure(
+    setup: &Setup,
+    win: &RunResult,
+    settings: &FitSettings,
+    sims: &AtomicU64,
+    progress: Option<&indicatif::ProgressBar>,
+    nominal: &Nominal,
+    jac: &nalgebra::DMatrix<f64>,
+    u: &Uncertainty,
+    score_cols: Option<score::ScoreColumns>,
+) -> ResidualStructure {
+    let nf = setup.free.len();
+    let blocks = whiteness::blocks(setup);
+    let white: Vec<BlockWhiteness> = blocks
+        .par_iter()
+        .map(|b| whiteness::block_whiteness(b, &nominal.r.as_slice()[b.start..b.start + b.len]))
+        .collect();
+    let bread = &u.cov / u.s2;
+    let cov_c = whiteness::sandwich(jac, &nominal.r, &bread, &blocks, &white);
+    let at = score::AtOptimum {
+        jac,
+        bread: &bread,
+        r: &nominal.r,
+        s2: u.s2,
+        dof: u.dof,
+        blocks: &blocks,
+        white: &white,
+    };
+    let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, c));
+    let n_coloured = white.iter().filter(|w| !w.white).count();
+    let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
+    // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where
+    // the fit says its model is wrong: coloured residuals or a misfit above the noise.
+    let rows: Vec<between::TraceRows> = setup
+        .traces
+        .iter()
+        .enumerate()
+        .map(|(k, t)| between::TraceRows {
+            start: t.offset,
+            len: t.len,
+            y0_col: nf + k,
+        })
+        .collect();
+    let wrong = coloured || (u.s2.is_finite() && u.s2 > MISFIT_VARIANCE);
+    let cov_b = between::covariance(jac, &nominal.r, nf, &rows).map(|lin| {
+        // A wrong model's leave-one-out moves are large: refit them (see `between`). A
+        // parameter only one trace informs keeps its infinite linearised variance.
+        let refit = wrong
+            .then(|| between::refit_covariance(setup, &win.theta, settings, sims, progress))
+            .flatten();
+        match refit {
+            Some(mut c) => {
+                for i in 0..nf {
+                    if lin[(i, i)].is_infinite() {
+                        c[(i, i)] = f64::INFINITY;
+                    } else {
+                        c[(i, i)] = c[(i, i)].max(lin[(i, i)]);
+                    }
+                }
+                c
+            }
+            None => lin,
+        }
+    });
+    ResidualStructure {
+        white,
+        cov_c,
+        score_tests,
+        n_coloured,
+        coloured,
+        wrong,
+        cov_b,
+    }
 }
 
 /// What the user should doubt about the parameters: poorly determined or correlated
