@@ -916,23 +916,9 @@ impl RigLu {
     /// Built in place as the enum (an `Arrow` wrapped afterwards was one more copy).
     #[inline]
     fn arrow(j: &Jac, ig: f64) -> Option<RigLu> {
-        const ZERO: [(usize, usize); 15] = [
-            (Y, Y),
-            (Y, PH1),
-            (Y, PH2),
-            (Y, PP1),
-            (Y, PP2),
-            (V, Y),
-            (PH1, PP1),
-            (PH1, PP2),
-            (PH2, PP1),
-            (PH2, PP2),
-            (PP1, PH1),
-            (PP1, PH2),
-            (PP1, PP2),
-            (PP2, PH1),
-            (PP2, PH2),
-        ];
+        // Every structural zero of the pattern, from the pattern itself (a hand-kept
+        // list once missed `(p_p2, p_p1)`).
+        const ZERO: [(usize, usize); 16] = structural_zeros(&JAC_PATTERN);
         if ZERO.iter().any(|&(i, k)| j[(i, k)] != 0.0) || !(ig > 0.0 && ig.is_finite()) {
             return None;
         }
@@ -1038,6 +1024,25 @@ impl Factor<6> for RigLu {
     fn solve(&self, b: State) -> State {
         RigLu::solve(self, b)
     }
+}
+
+/// The `(row, column)` entries `pattern` marks as zero, row by row (`N` of them).
+const fn structural_zeros<const N: usize>(pattern: &[[bool; 6]; 6]) -> [(usize, usize); N] {
+    let mut out = [(0, 0); N];
+    let (mut n, mut r) = (0, 0);
+    while r < 6 {
+        let mut c = 0;
+        while c < 6 {
+            if !pattern[r][c] {
+                out[n] = (r, c);
+                n += 1;
+            }
+            c += 1;
+        }
+        r += 1;
+    }
+    assert!(n == N, "the count of structural zeros");
+    out
 }
 
 /// Where [`Model::jacobian`] can be nonzero (`JAC_PATTERN[row][column]`, rows and columns
@@ -1870,7 +1875,17 @@ mod tests {
         // A term outside the pattern (a future model's spring on y, say) is not dropped.
         let mut off = j;
         off[(V, Y)] = -3e4;
-        for jj in [bad, off] {
+        // So is one at any other structural zero.
+        let mut poked = vec![bad, off];
+        for (r, c) in (0..6).flat_map(|r| (0..6).map(move |c| (r, c))) {
+            if !JAC_PATTERN[r][c] {
+                let mut p = j;
+                p[(r, c)] = 0.1 * ig;
+                poked.push(p);
+            }
+        }
+        assert_eq!(poked.len(), 18);
+        for jj in poked {
             let f = <RigLu as Factor<6>>::factor(&jj, ig).unwrap();
             assert!(!f.is_structured());
             let w = Jac::identity() * ig - jj;
