@@ -115,13 +115,15 @@ struct Span {
 }
 
 impl Span {
-    fn of(a: &nalgebra::DMatrix<f64>) -> Span {
+    /// The span of `a`'s columns (taken by value: the QR works in its storage, where a
+    /// copy of the 40,000-row matrix per parameter checked was pure cost).
+    fn of(a: nalgebra::DMatrix<f64>) -> Span {
         // nalgebra's decompositions panic on an empty matrix, so they are not asked; a fit
         // has more residuals than coordinates (`dof > 0`), so `A` is never wide.
         if a.is_empty() || a.nrows() < a.ncols() {
             return Span { qr: None };
         }
-        let qr = a.clone().qr();
+        let qr = a.qr();
         let Some(svd) = qr.r().try_svd(true, false, f64::EPSILON, 10_000) else {
             return Span { qr: None };
         };
@@ -194,7 +196,7 @@ pub(crate) fn check_interval(
             j != k && theta_hat[j] > lo_b[j] + w && theta_hat[j] < hi_b[j] - w
         })
         .collect();
-    let span = Span::of(&jac.select_columns(movable.iter()));
+    let span = Span::of(jac.select_columns(movable.iter()));
     // The same first-order re-optimisation applied at the optimum, so that Δ(θ̂) = 0.
     let base = r_hat.norm_squared() - span.projected_norm2(r_hat);
     let mut evaluations = 0usize;
@@ -302,13 +304,13 @@ mod tests {
         let ata = a.transpose() * &a;
         let fit = &a * ata.try_inverse().unwrap() * (a.transpose() * &r);
         let want = fit.norm_squared();
-        let got = Span::of(&a).projected_norm2(&r);
+        let got = Span::of(a.clone()).projected_norm2(&r);
         assert!((got - want).abs() < 1e-12 * want, "{got} vs {want}");
         // The second column repeated: the same span, rank 2 + the sine.
         let dup = DMatrix::from_fn(m, 4, |i, j| a[(i, [0, 1, 1, 2][j])]);
-        let got_dup = Span::of(&dup).projected_norm2(&r);
+        let got_dup = Span::of(dup).projected_norm2(&r);
         assert!((got_dup - want).abs() < 1e-10 * want, "{got_dup} vs {want}");
         // Nothing to project onto.
-        assert_eq!(Span::of(&DMatrix::zeros(m, 0)).projected_norm2(&r), 0.0);
+        assert_eq!(Span::of(DMatrix::zeros(m, 0)).projected_norm2(&r), 0.0);
     }
 }
