@@ -10,6 +10,7 @@ use crate::error::{Error, InputError};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::Trace;
+use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
 
 /// How well a fitted rig reproduces traces it was not fitted to: only each trace's `y0`
@@ -25,8 +26,9 @@ pub fn validate_traces(
         ..Default::default()
     };
     let failed = |e: problem::EvalError| Error::Input(InputError::new(format!("validation: {e}")));
-    let mut out = vec![];
-    for tr in traces {
+    // Each trace is its own one-coordinate problem: side by side, returned (and the first
+    // bad one named) in the given order.
+    let one = |tr: &Trace| -> Result<TraceFit, Error> {
         // A fit of nothing but y0: every rig parameter fixed.
         let (mut setup, _) = Setup::new_y0_only(fitted, tr, &settings.noise, opts)?;
         if !settings.sensor_offsets {
@@ -49,8 +51,10 @@ pub fn validate_traces(
         .map_err(|e| Error::Input(InputError::new(format!("validation: {e}"))))?;
         let ev = Evaluator::new(&setup, &sims, None);
         let nom = ev.nominal(&run.theta).map_err(failed)?;
+        // The y0 column from the sensitivities, as in a fit (differences only where
+        // they do not cover the trace).
         let u = ev
-            .jacobian_full(&run.theta, false, problem::FD_STEP)
+            .jacobian(&run.theta, false, problem::FD_STEP)
             .ok()
             .map(|j| {
                 // The eliminated pressure offsets cost degrees of freedom as in a fit.
@@ -59,12 +63,12 @@ pub fn validate_traces(
             });
         let td = &setup.traces[0];
         let stats = quality::channel_stats(td, &nom.states[0]);
-        out.push(quality::trace_fit(
+        Ok(quality::trace_fit(
             td,
             &stats,
             setup.y0_at(&run.theta, 0),
             u.map_or(f64::NAN, |u| u.stderr[0] * Y0_UNIT),
-        ));
-    }
-    Ok(out)
+        ))
+    };
+    traces.par_iter().map(one).collect()
 }
