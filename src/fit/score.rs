@@ -267,8 +267,8 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> 
     // `J̃ = C − J ((JᵀJ)⁻¹ JᵀC)`, column by column in parallel (each a matrix-vector
     // product of the tall `J` into the column's own storage, so the same bits whatever
     // the threads). A fresh vector per candidate was most of the tests' cost on a
-    // calibrate batch, and one serial matrix product 4 ms of the calling thread's time
-    // on rig A's 4-trace fit.
+    // calibrate batch, and the two serial matrix products that replaced it kept the
+    // second thread waiting on rig A's 4-trace fit.
     let m = cols.nrows();
     let jtc: Vec<DVector<f64>> = cols
         .as_slice()
