@@ -183,6 +183,29 @@ fn sensitivities_agree_with_central_differences_on_stribeck_and_leak() {
     assert!(w <= 1.0, "stribeck, leak: {w:e}");
 }
 
+#[test]
+fn sensitivities_agree_with_central_differences_on_every_base_parameter() {
+    // Acceptance 1 of issue #17 says "every parameter": beyond the ones the committed fits
+    // free, every base parameter of the table freed at once on rig A's committed fit and
+    // all eight of its traces (end stops, a valve switch, settled and switched chambers),
+    // each column against the central differences as in the other tests. This is where
+    // `stroke` (the end stops' position and the reset onto them), `p_hc` and the areas
+    // (the initial balance), `p_a`, `p_0` (the valve's supply and exhaust) and the gas
+    // constants are differentiated through a whole replay, not only through `∂f/∂p`.
+    // Measured: 175 columns, 114 within 1e-6, the rest within the oracle's own spread
+    // (worst ratio 0.59). `p_hc` raises both hydraulic pressures together, which the
+    // pressure sensors' eliminated offsets absorb: its column is 1e-13 of the largest,
+    // the oracle's rounding noise, so it is held only to that noise.
+    let mut c = committed("A");
+    for info in pneuhyd::params::PARAMS {
+        if !info.effect && !c.free.iter().any(|f| f == info.name) {
+            c.free.push(info.name.to_string());
+        }
+    }
+    let w = agreement(&c, "A, every base parameter");
+    assert!(w <= 1.0, "every base parameter: {w:e}");
+}
+
 /// Setup and θ of a committed fit at relative tolerance `rtol`, with `extra` freed too.
 fn at_optimum(c: &Committed, rtol: f64, extra: &[&str]) -> (Setup, DVector<f64>) {
     let opts = SimOptions {
