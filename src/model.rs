@@ -1351,7 +1351,9 @@ impl ParamPieces<'_> {
                 let dm2 = model.valve_flow_dchi(x[PP2], model.sink2);
                 d[PP1] = f[PP1] / r.chi + r.chi / vp1 * model.rt * dm1;
                 d[PP2] = f[PP2] / r.chi - r.chi / vp2 * model.rt * dm2;
-                if model.air.is_some() {
+                // The rig's air is compressed with the rig's exponent
+                // (`EntrainedAir::for_rig`), so its `n` moves with `chi` too.
+                if model.air.is_some_and(|a| a.n == r.chi) {
                     // The bubbles' exponent n = chi: κ ∝ (p_ref/p)^(1/n)/n, so
                     // ∂κ/∂n = −κ (ln(p_ref/p)/n + 1)/n and ∂E/∂n = −e_oil a ∂κ/∂n/(1 + a κ)².
                     let de = |p: f64| {

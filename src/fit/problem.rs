@@ -882,8 +882,8 @@ impl Evaluator<'_> {
     /// Jacobian of the residuals with respect to the active coordinates at full θ from the
     /// forward sensitivities of [`crate::sensitivity`] (one run per trace, its steps and
     /// states those of the nominal run), or `None` where they do not cover the whole
-    /// problem (a parameter without an analytic `∂f/∂p`, a law with position triggers, a
-    /// run whose states differ from the nominal run's).
+    /// problem (a law with position triggers, an event reached tangentially, a run whose
+    /// states differ from the nominal run's).
     pub fn jacobian_sensitivity(
         &self,
         th: &DVector<f64>,
