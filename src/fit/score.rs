@@ -270,16 +270,19 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> 
     // calibrate batch, and the two serial matrix products that replaced it kept the
     // second thread waiting on rig A's 4-trace fit.
     let m = cols.nrows();
+    if m == 0 {
+        return vec![];
+    }
     let jtc: Vec<DVector<f64>> = cols
         .as_slice()
-        .par_chunks(m.max(1))
+        .par_chunks(m)
         .map(|c| o.jac.tr_mul(&nalgebra::DVectorView::from_slice(c, m)))
         .collect();
     let coef = o.bread * DMatrix::from_columns(&jtc);
     let mut tilde = cols;
     tilde
         .as_mut_slice()
-        .par_chunks_mut(m.max(1))
+        .par_chunks_mut(m)
         .zip(coef.column_iter().collect::<Vec<_>>())
         .for_each(|(t, k)| nalgebra::DVectorViewMut::from_slice(t, m).gemv(-1.0, o.jac, &k, 1.0));
     let informed =
