@@ -477,25 +477,26 @@ impl Model {
     /// ([`FlowLaw::dn_dchi`]) and the flow coefficient `K(chi)` of `c_valve`
     /// ([`FlowLaw::dlnk_dchi`]).
     pub fn valve_flow_dchi(&self, a: f64, b: f64) -> f64 {
-        let c = self.c_valve;
-        let dlnk = self.flow.dlnk_dchi();
-        let (up, z, sign) = if a >= b {
-            (a, b / a, 1.0)
-        } else {
-            (b, a / b, -1.0)
-        };
+        let (signed_up, z) = Self::upstream(a, b);
         let (dn_chi, n) = self.flow.dn_dchi(z);
-        sign * c * up * (dn_chi + n * dlnk)
+        self.c_valve * signed_up * (dn_chi + n * self.flow.dlnk_dchi())
     }
 
     /// `∂m/∂z_lam` of [`Model::valve_flow`] from `a` to `b` ([`FlowLaw::dn_dzlam`]).
     pub fn valve_flow_dzlam(&self, a: f64, b: f64) -> f64 {
-        let (up, z, sign) = if a >= b {
-            (a, b / a, 1.0)
+        let (signed_up, z) = Self::upstream(a, b);
+        self.c_valve * signed_up * self.flow.dn_dzlam(z)
+    }
+
+    /// The valve flow's upstream pressure, signed as the flow (`+a` from `a` to `b`,
+    /// `−b` back), and its pressure ratio `z <= 1`: the branch [`Model::valve_flow`]
+    /// takes, for its parameter derivatives.
+    fn upstream(a: f64, b: f64) -> (f64, f64) {
+        if a >= b {
+            (a, b / a)
         } else {
-            (b, a / b, -1.0)
-        };
-        sign * self.c_valve * up * self.flow.dn_dzlam(z)
+            (-b, a / b)
+        }
     }
 
     /// Oil flow through the throttle from H1 to H2 at opening `u`, its derivative with

@@ -246,10 +246,6 @@ fn all_finite(v: &[f64]) -> bool {
         .all(|c| c.iter().all(|x| x.is_finite()))
 }
 
-fn column_norms(j: &DMatrix<f64>) -> DVector<f64> {
-    super::tall::column_norms(j)
-}
-
 impl LevenbergMarquardt {
     /// Checks the options (non-negative finite tolerances, positive finite `lambda0`, bounds
     /// of equal length without NaN and with `lower <= upper`) and builds the solver. The
@@ -370,11 +366,11 @@ impl LevenbergMarquardt {
     }
 
     /// `max_j |pg_j| / (‖J_j‖·‖r‖)` with the projected gradient `pg` (zero for held
-    /// variables); zero when the residual is zero.
+    /// variables) and `J`'s column norms `cn`; zero when the residual is zero.
     fn scaled_gradient(
         &self,
         x: &DVector<f64>,
-        j: &DMatrix<f64>,
+        cn: &DVector<f64>,
         r: &DVector<f64>,
         g: &DVector<f64>,
     ) -> f64 {
@@ -383,7 +379,7 @@ impl LevenbergMarquardt {
             return 0.0;
         }
         let mut worst = 0.0_f64;
-        for (i, &cn) in column_norms(j).iter().enumerate() {
+        for (i, &cn) in cn.iter().enumerate() {
             if cn > 0.0 && !self.is_held(x, g, i) {
                 worst = worst.max(g[i].abs() / (cn * rn));
             }
@@ -391,8 +387,8 @@ impl LevenbergMarquardt {
         worst
     }
 
-    fn update_diag(&mut self, j: &DMatrix<f64>) {
-        let cn = column_norms(j);
+    /// Marquardt's scaling from the column norms `cn` of a new Jacobian (the largest seen).
+    fn update_diag(&mut self, cn: &DVector<f64>) {
         if self.diag.len() != cn.len() {
             self.diag = cn.map(|v| if v > 0.0 { v } else { 1.0 });
         } else {
@@ -581,10 +577,13 @@ where
         self.jacobian_at_x = true;
         self.bad_step = None;
         self.diag = DVector::zeros(0);
-        self.update_diag(&j);
+        // One pass for the column norms of each new Jacobian: the scaling and the
+        // gradient test both need them.
+        let cn = super::tall::column_norms(&j);
+        self.update_diag(&cn);
         let g = super::tall::tr_mul(&j, &r);
         let cost = 0.5 * r.norm_squared();
-        let sg = self.scaled_gradient(&x, &j, &r, &g);
+        let sg = self.scaled_gradient(&x, &cn, &r, &g);
         if sg <= self.gtol {
             self.status = LmStatus::Gtol {
                 scaled_gradient: sg,
@@ -798,7 +797,8 @@ where
             self.nu = 2.0;
             self.bad_step = None;
             let g_t = super::tall::tr_mul(&j_t, &r_t);
-            let sg = self.scaled_gradient(&x_t, &j_t, &r_t, &g_t);
+            let cn = super::tall::column_norms(&j_t);
+            let sg = self.scaled_gradient(&x_t, &cn, &r_t, &g_t);
             self.cache = None;
             if let Some(st) = early {
                 self.status = st;
@@ -807,7 +807,7 @@ where
                     scaled_gradient: sg,
                 };
             }
-            self.update_diag(&j_t);
+            self.update_diag(&cn);
             let kv = argmin::kv!(
                 "lambda" => lambda_used; "rho" => rho; "accepted" => true;
                 "scaled_gradient" => sg;
