@@ -70,5 +70,9 @@ pub fn validate_traces(
             u.map_or(f64::NAN, |u| u.stderr[0] * Y0_UNIT),
         ))
     };
-    traces.par_iter().map(one).collect()
+    // Collected whole before the first error is taken, so the one named is the first in
+    // the given order whatever the threads (rayon's own `Result` collect keeps whichever
+    // failed first in time).
+    let all: Vec<Result<TraceFit, Error>> = traces.par_iter().map(one).collect();
+    all.into_iter().collect()
 }
