@@ -1386,6 +1386,27 @@ mod tests {
         ]
     }
 
+    /// The flow law's parameter derivatives against values computed apart from this code:
+    /// mpmath at 40 digits, differentiating the closed form of docs/model.md
+    /// (`mp.dps = 40; diff(lambda c: N(c, 0.999, z), 1.4)` with `N` written out from `b`,
+    /// `ψ` and the linear branch), on the subsonic and the linear branch.
+    #[test]
+    fn flow_law_parameter_derivatives_match_arbitrary_precision_values() {
+        let law = FlowLaw::new(1.4, 0.999);
+        let z_lin = 699_840.0 / 700_000.0;
+        let cases = [
+            (law.dn_dchi(z_lin).0, -0.003_674_471_844_963_76),
+            (law.dn_dchi(0.93).0, -0.115_017_726_909_487_2),
+            (law.dn_dzlam(z_lin), 7.468_260_318_386_44),
+        ];
+        for (got, want) in cases {
+            assert!((got - want).abs() <= 1e-10 * want.abs(), "{got} vs {want}");
+        }
+        // Choked: N = 1 whatever the exponent; subsonic: the threshold does not enter.
+        assert_eq!(law.dn_dchi(0.3), (0.0, 1.0));
+        assert_eq!(law.dn_dzlam(0.93), 0.0);
+    }
+
     #[test]
     fn flow_law_constants_match_spec() {
         let law = FlowLaw::new(1.4, 0.999);
