@@ -481,25 +481,35 @@ where
     }
 }
 
-/// Like [`try_residual`] for the Jacobian (shape `m × n`).
+/// Like [`try_residual`] for the Jacobian (shape `m × n`) at `x`, whose residual is `r`:
+/// the Jacobian with its gradient `Jᵀr` and column norms ([`super::tall::column_stats`]),
+/// `None` where an entry is not finite.
 fn try_jacobian<O>(
     problem: &mut Problem<O>,
     x: &DVector<f64>,
-    m: usize,
+    r: &DVector<f64>,
     n: usize,
-) -> Result<Option<DMatrix<f64>>, Error>
+) -> Result<Option<JacobianAt>, Error>
 where
     O: Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
 {
+    let m = r.len();
     match problem.jacobian(x) {
         Ok(j) if j.shape() != (m, n) => Err(violated(format!(
             "Levenberg-Marquardt: Jacobian is {}x{}, expected {m}x{n}",
             j.nrows(),
             j.ncols()
         ))),
-        Ok(j) if all_finite(j.as_slice()) => Ok(Some(j)),
-        _ => Ok(None),
+        Ok(j) => Ok(super::tall::column_stats(&j, r).map(|(g, cn)| JacobianAt { j, g, cn })),
+        Err(_) => Ok(None),
     }
+}
+
+/// A new Jacobian with what the iteration takes of it at once: `Jᵀr` and the column norms.
+struct JacobianAt {
+    j: DMatrix<f64>,
+    g: DVector<f64>,
+    cn: DVector<f64>,
 }
 
 impl<O> Solver<O, LmState> for LevenbergMarquardt
@@ -563,11 +573,13 @@ where
                 j.ncols()
             )));
         }
-        if !all_finite(j.as_slice()) {
+        // One pass over each column for the finiteness check, the gradient and the
+        // column norms (the scaling and the gradient test both need them).
+        let Some((g, cn)) = super::tall::column_stats(&j, &r) else {
             return Err(violated(
                 "Levenberg-Marquardt: Jacobian at the initial point is not finite",
             ));
-        }
+        };
         self.lambda = self.lambda0;
         self.nu = 2.0;
         self.status = LmStatus::Running;
@@ -577,11 +589,7 @@ where
         self.jacobian_at_x = true;
         self.bad_step = None;
         self.diag = DVector::zeros(0);
-        // One pass for the column norms of each new Jacobian: the scaling and the
-        // gradient test both need them.
-        let cn = super::tall::column_norms(&j);
         self.update_diag(&cn);
-        let g = super::tall::tr_mul(&j, &r);
         let cost = 0.5 * r.norm_squared();
         let sg = self.scaled_gradient(&x, &cn, &r, &g);
         if sg <= self.gtol {
@@ -785,7 +793,7 @@ where
                         argmin::kv!("lambda" => lambda_used; "rho" => rho; "accepted" => true;);
                     return Ok((state.param(x_b).residuals(r_b).cost(c_b), Some(kv)));
                 }
-                if let Some(j_t) = try_jacobian(problem, &x_b, m, n)? {
+                if let Some(j_t) = try_jacobian(problem, &x_b, &r_b, n)? {
                     accepted = Some((x_b, r_b, c_b, j_t, early));
                 }
             }
@@ -796,8 +804,7 @@ where
             self.lambda = self.lambda.max(LAMBDA_MIN);
             self.nu = 2.0;
             self.bad_step = None;
-            let g_t = super::tall::tr_mul(&j_t, &r_t);
-            let cn = super::tall::column_norms(&j_t);
+            let JacobianAt { j: j_t, g: g_t, cn } = j_t;
             let sg = self.scaled_gradient(&x_t, &cn, &r_t, &g_t);
             self.cache = None;
             if let Some(st) = early {

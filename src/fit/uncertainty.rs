@@ -96,14 +96,15 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
     let (m, p) = j.shape();
     let n = r.len();
     let dof = n.saturating_sub(p);
-    let usable = m == n
-        && j.iter().all(|v| v.is_finite())
-        && r.iter().all(|v| v.is_finite())
-        && rcond.is_finite()
-        && rcond >= 0.0;
-    if !usable {
+    // The finiteness check and the column norms (for the equilibration below) in one
+    // parallel pass over the columns: on a fit's 40,000-row Jacobian both were serial
+    // passes of the calling thread.
+    let stats = (m == n && r.iter().all(|v| v.is_finite()) && rcond.is_finite() && rcond >= 0.0)
+        .then(|| super::tall::column_stats(j, r))
+        .flatten();
+    let Some((_, norms)) = stats else {
         return Uncertainty::unusable(p, dof);
-    }
+    };
     let s2 = if dof > 0 {
         r.norm_squared() / dof as f64
     } else {
@@ -125,16 +126,9 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
 
     // Column equilibration: S = column norms (1 for zero columns, which then give a zero
     // singular value with the unit vector of that parameter).
-    let scale: Vec<f64> = j
-        .column_iter()
-        .map(|c| {
-            let v = c.norm();
-            if v > 0.0 && v.is_finite() {
-                v
-            } else {
-                1.0
-            }
-        })
+    let scale: Vec<f64> = norms
+        .iter()
+        .map(|&v| if v > 0.0 && v.is_finite() { v } else { 1.0 })
         .collect();
     // The SVD of the equilibrated `J S⁻¹` is that of `R S⁻¹`, `R` the (parallel, blocked)
     // QR factor of `J` (`J S⁻¹ = Q (R S⁻¹)`, `Q` orthonormal): a `p × p` SVD instead of one
