@@ -658,24 +658,25 @@ impl<'a> Evaluator<'a> {
         }
         let s = self.setup;
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
-        let runs: Vec<_> = s.order.map(|k| {
-            let td = &s.traces[k];
-            let (out, plan) = td
-                .input
-                .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
-                .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
-            let mut r = vec![0.0; td.len];
-            td.residuals_into(&out.x, &mut r);
-            Ok((out.x, plan, r))
-        });
+        // Each worker writes its trace's residuals straight into their rows (consecutive
+        // in trace order): the calling thread neither assembles nor copies them.
+        let mut r = vec![0.0; s.m];
+        let runs: Vec<_> = s
+            .order
+            .map_with(trace_slices(&mut r, &s.traces), |k, rows| {
+                let td = &s.traces[k];
+                let (out, plan) = td
+                    .input
+                    .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
+                    .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
+                td.residuals_into(&out.x, rows);
+                Ok((out.x, plan))
+            });
         self.count(s.traces.len() as u64);
-        // The traces' rows are consecutive in trace order: appended, not zeroed and copied.
-        let mut r = Vec::with_capacity(s.m);
         let mut plans = vec![];
         let mut states = vec![];
         for run in runs {
-            let (x, plan, rk) = run?;
-            r.extend_from_slice(&rk);
+            let (x, plan) = run?;
             plans.push(plan);
             states.push(x);
         }
@@ -1058,6 +1059,22 @@ impl CostFunction for Evaluator<'_> {
             c
         })
     }
+}
+
+/// Each trace's rows of the residual vector `r` (consecutive in trace order), as disjoint
+/// mutable slices.
+fn trace_slices<'v>(r: &'v mut [f64], traces: &[TraceData]) -> Vec<&'v mut [f64]> {
+    let m = r.len();
+    let mut rest = r;
+    let mut out = Vec::with_capacity(traces.len());
+    for td in traces {
+        debug_assert_eq!(m - rest.len(), td.offset, "trace rows are consecutive");
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(td.len);
+        out.push(head);
+        rest = tail;
+    }
+    debug_assert!(rest.is_empty(), "the traces' rows are the whole vector");
+    out
 }
 
 /// Each trace's rows of every column of `jac`, as disjoint mutable slices: `out[k][j]` is
