@@ -8,12 +8,16 @@
 //! **Where the information comes from.** A run's information is `JᵀJ` of the fit's own
 //! weighted residuals (`(model − measured)/σ`), taken through the fit's own problem
 //! ([`crate::fit::problem::Setup`]): the same channels, the same elimination of the
-//! pressure sensors' offsets (mean removed per channel), the same frozen-step finite
-//! differences, and the run's initial position as a nuisance parameter, eliminated by a
-//! Schur complement. So the prediction for a planned run is what the fit's covariance
-//! will say once the run's trace is added, up to the noise and the point of
-//! linearisation. [`run_jacobian`] is the only place that obtains a Jacobian: when the
-//! fit gets exact forward sensitivities, it is the one call to switch.
+//! pressure sensors' offsets (mean removed per channel), the same Jacobian (the forward
+//! sensitivities of the replays, finite differences of frozen runs only where they do
+//! not cover a trace), and the run's initial position as a nuisance parameter,
+//! eliminated by a Schur complement. So the prediction for a planned run is what the
+//! fit's covariance will say once the run's trace is added, up to the noise and the
+//! point of linearisation. [`run_jacobian`] is the only place that obtains a Jacobian.
+//! (It took finite differences until the fit's Jacobian came from the sensitivities;
+//! the switch moved no planned run and no prediction beyond their third digit, and
+//! saved no time: a one-trace sensitivity run costs about what its 1 + n frozen
+//! replays did.)
 //!
 //! A planned run is turned into the trace the rig would log by the emulator with perfect
 //! sensors ([`crate::synth::SynthOptions::ideal`]), restricted to the channels the fitted
@@ -33,12 +37,12 @@ use std::sync::atomic::AtomicU64;
 /// How precisely a run's information is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Precision {
-    /// The fit's search Jacobian: forward differences at the fit's tolerance (about 1e-3
-    /// relative): ranking the candidate library.
+    /// The fit's search Jacobian, at the fit's tolerance: ranking the candidate library.
     Screening,
-    /// Central differences at a tight tolerance (a few 1e-6 from the exact solution's
-    /// derivative; the fit's own covariance, from the sensitivities at its tolerance, has
-    /// standard errors within 3e-5 of these): the reported predictions.
+    /// The assessment's Jacobian at a tight tolerance (the discrete solution's derivative
+    /// there is within a few 1e-6 of the exact solution's; the fit's own covariance, at
+    /// its tolerance, has standard errors within 3e-5 of these): the reported
+    /// predictions.
     Final,
 }
 
@@ -131,11 +135,14 @@ pub fn run_jacobian(
     }
     let sims = AtomicU64::new(0);
     let ev = Evaluator::new(&setup, &sims, None);
-    let (central, step) = match precision {
-        Precision::Screening => (false, crate::fit::problem::FD_STEP),
-        Precision::Final => (true, FINAL_FD_STEP),
-    };
-    let jac = ev.jacobian_full(&th, central, step).map_err(|e| {
+    // The fit's own Jacobians: the forward sensitivities of the replays (exact for the
+    // discrete solution), finite differences of frozen runs only where they do not cover
+    // a trace (forward for screening, central for the final predictions).
+    let jac = match precision {
+        Precision::Screening => ev.jacobian(&th, false, crate::fit::problem::FD_STEP),
+        Precision::Final => ev.jacobian_precise(&th, FINAL_FD_STEP),
+    }
+    .map_err(|e| {
         Error::Input(InputError::new(format!(
             "the fitted rig cannot replay the runs: {e}"
         )))
