@@ -32,7 +32,15 @@ wall() {
   "$@" >/dev/null 2>&1
   echo $((($(date +%s%N) - s) / 1000))
 }
+# The other build's 1- and 2-thread fits, into $o1 and $o2.
+run_other() {
+  o1=$(RAYON_NUM_THREADS=1 wall "$other" "${fit[@]}" --out "$work/e.json")
+  o2=$(RAYON_NUM_THREADS=2 wall "$other" "${fit[@]}" --out "$work/f.json")
+}
 for ((r = 0; r < rounds; r++)); do
+  # Every other round the other build goes first: a build's place in the round moved
+  # its times by a few per cent in trials.
+  if [ -n "$other" ] && ((r % 2 == 1)); then run_other; fi
   one=$(RAYON_NUM_THREADS=1 wall "$bin" "${fit[@]}" --out "$work/a.json")
   two=$(RAYON_NUM_THREADS=2 wall "$bin" "${fit[@]}" --out "$work/b.json")
   (RAYON_NUM_THREADS=1 wall "$bin" "${fit[@]}" --out "$work/c.json" >"$work/pa") &
@@ -41,8 +49,7 @@ for ((r = 0; r < rounds; r++)); do
   pair=$((($(cat "$work/pa") + $(cat "$work/pb")) / 2))
   line="$one $two $pair"
   if [ -n "$other" ]; then
-    o1=$(RAYON_NUM_THREADS=1 wall "$other" "${fit[@]}" --out "$work/e.json")
-    o2=$(RAYON_NUM_THREADS=2 wall "$other" "${fit[@]}" --out "$work/f.json")
+    if ((r % 2 == 0)); then run_other; fi
     line="$line $o1 $o2"
   fi
   echo "$line" >>"$work/rounds"
