@@ -234,7 +234,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.baseline = args.baseline;
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
-    let mut d = design(&rig, &uncertainty, &req)?;
+    let mut d = super::on_pool(|| design(&rig, &uncertainty, &req))?;
     d.forced = forced;
     // Render everything before writing anything.
     let toml = report::design_toml(&d);

@@ -249,11 +249,13 @@ pub fn run(a: FitArgs) -> CmdResult {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
     );
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
-    let result = if effects.is_empty() {
-        fit::fit(&rig, &traces, &settings, Some(&pb))
-    } else {
-        fit::select::select(&rig, &traces, &settings, &effects, Some(&pb))
-    };
+    let result = super::on_pool(|| {
+        if effects.is_empty() {
+            fit::fit(&rig, &traces, &settings, Some(&pb))
+        } else {
+            fit::select::select(&rig, &traces, &settings, &effects, Some(&pb))
+        }
+    });
     let mut out = match result {
         Ok(o) => o,
         Err(e) => {
@@ -264,7 +266,7 @@ pub fn run(a: FitArgs) -> CmdResult {
     if !validation.is_empty() {
         pb.set_message("validation");
         let fitted = fitted_rig(&rig, &out)?;
-        out.validation = fit::validate_traces(&fitted, &validation, &settings)?;
+        out.validation = super::on_pool(|| fit::validate_traces(&fitted, &validation, &settings))?;
     }
     pb.finish_and_clear();
     fit::write_fit_json(&out_path, &out)?;

@@ -121,6 +121,19 @@ pub fn main() -> i32 {
     code
 }
 
+/// Runs a command's computation on a thread of rayon's pool, the calling thread waiting
+/// for it once. Why: called from the main thread, every parallel phase (a fit has about a
+/// hundred: residuals, Jacobians, their products) is handed to the pool while the main
+/// thread sleeps until the phase is done, and each hand-off and wake-up costs tens of
+/// microseconds on a virtual machine; run from a worker, the phases start and end among
+/// the pool's own threads, the caller taking its share. Measured on rig A's 4-trace fit
+/// (30 interleaved rounds): −3 % wall on 1 thread, −1 % on 2 (BENCHMARKS.md). Only the
+/// computation, not the parsing of input: a worker's stack is Rust's default 2 MiB, the
+/// main thread's 8 MiB.
+fn on_pool<T: Send>(work: impl FnOnce() -> T + Send) -> T {
+    rayon::scope(|_| work())
+}
+
 /// One line on stderr; a failing stderr is ignored (there is nowhere left to say it).
 /// Every command writes its warnings and errors through here, never `eprintln!`, which
 /// panics on a closed or full stderr (`2>/dev/full`) and would turn the work's exit

@@ -185,7 +185,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
         limits: lim,
         refine_budget: a.refine_budget,
     };
-    let plan = plan::plan(&fit, ctx, &traces, &req)?;
+    let plan = super::on_pool(|| plan::plan(&fit, ctx, &traces, &req))?;
     // Render everything, then write.
     let tomls = report::run_tomls(&plan);
     let json = a
