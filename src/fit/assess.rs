@@ -83,6 +83,12 @@ pub(crate) fn assess(
 ) -> Result<Assessment, Error> {
     let nf = setup.free.len();
     let ev = Evaluator::new(setup, sims, progress);
+    // The search's own runs at the optimum, where its evaluator still held them: the
+    // same setup, so the same runs.
+    let ev = match &win.at_end {
+        Some(n) if n.theta == win.theta => ev.with_nominal(Arc::clone(n)),
+        _ => ev,
+    };
     let fail = |e: EvalError| {
         Error::Input(InputError::new(format!(
             "the optimum cannot be replayed: {e}"

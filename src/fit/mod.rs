@@ -98,9 +98,9 @@ pub fn fit(
         .collect();
     let sims = AtomicU64::new(0);
     let x0 = setup.theta0();
-    search::check_start(&setup, &x0, &sims, progress)?;
+    let at_start = search::check_start(&setup, &x0, &sims, progress)?;
 
-    let found = search::search(&setup, &x0, settings, &sims, progress)?;
+    let found = search::search(&setup, &x0, at_start, settings, &sims, progress)?;
     let win = found.winner();
     let a = assess::assess(&setup, win, settings, &sims, progress)?;
     warnings.extend(a.interval_warnings.iter().cloned());

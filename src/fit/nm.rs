@@ -111,6 +111,7 @@ pub(crate) fn nelder_mead(
     let th = DVector::from_iterator(th.len(), (0..th.len()).map(|i| th[i].clamp(lo[i], hi[i])));
     let cost = 0.5 * ev.residuals(&th).map_err(|e| e.to_string())?.norm_squared();
     Ok(RunResult {
+        at_end: ev.cached(&th),
         theta: th,
         cost,
         converged,

@@ -581,6 +581,10 @@ pub struct Evaluator<'a> {
     pub active: Vec<usize>,
     /// The last [`NOMINAL_CACHE`] nominal points, the most recent first.
     cache: Mutex<Vec<Arc<Nominal>>>,
+    /// The point of the last Jacobian, which for LM is its last accepted point: kept
+    /// apart from the cache, which the trials after it may have filled, so that
+    /// [`Evaluator::cached`] still has the optimum a search stopped at on a rejected step.
+    at_jacobian: Mutex<Option<Arc<Nominal>>>,
 }
 
 /// Nominal points an [`Evaluator`] keeps. Two, because LM's extrapolation evaluates a
@@ -603,6 +607,7 @@ impl<'a> Evaluator<'a> {
             template: DVector::zeros(n),
             active: (0..n).collect(),
             cache: Mutex::new(Vec::new()),
+            at_jacobian: Mutex::new(None),
         }
     }
 
@@ -622,7 +627,36 @@ impl<'a> Evaluator<'a> {
             template,
             active: (0..n).filter(|&i| i != fixed).collect(),
             cache: Mutex::new(Vec::new()),
+            at_jacobian: Mutex::new(None),
         }
+    }
+
+    /// This evaluator with `nominal` (runs made at its θ by another evaluator of the same
+    /// setup) in its cache, so that the point is not simulated again.
+    pub fn with_nominal(self, nominal: Arc<Nominal>) -> Self {
+        self.cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(0, nominal);
+        self
+    }
+
+    /// The runs at full θ `th` if this evaluator still holds them (one of its last
+    /// [`NOMINAL_CACHE`] points), for another evaluator of the same setup
+    /// ([`Evaluator::with_nominal`]).
+    pub fn cached(&self, th: &DVector<f64>) -> Option<Arc<Nominal>> {
+        let at_jacobian = self
+            .at_jacobian
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        self.cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .chain(&at_jacobian)
+            .find(|n| &n.theta == th)
+            .cloned()
     }
 
     /// Full θ of an active-coordinate vector.
@@ -746,6 +780,7 @@ impl<'a> Evaluator<'a> {
         step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
         let nom = self.nominal(th)?;
+        *self.at_jacobian.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::clone(&nom));
         let use_col: Vec<bool> = (0..self.active.len())
             .map(|j| crate::sensitivity::covers(&self.column(j)))
             .collect();

@@ -6,13 +6,14 @@ use super::lm;
 use super::multistart;
 use super::nm;
 use super::outcome::StartSummary;
-use super::problem::{Evaluator, Setup};
+use super::problem::{Evaluator, Nominal, Setup};
 use super::settings::{FitSettings, Method};
 use super::verdict::{Warning, WarningKind};
 use crate::error::{Error, InputError};
 use nalgebra::DVector;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
 
 /// Levenberg–Marquardt iterations of each multi-start probe run.
 pub const MULTISTART_PROBE_LM: usize = 15;
@@ -31,6 +32,9 @@ pub(crate) struct RunResult {
     pub converged: bool,
     pub reason: String,
     pub iterations: u64,
+    /// The runs at `theta` where the solver's evaluator still held them: the assessment
+    /// starts from them instead of simulating the optimum again.
+    pub at_end: Option<Arc<Nominal>>,
 }
 
 /// Relative cost-reduction tolerance of Levenberg–Marquardt for `m` residuals.
@@ -72,8 +76,10 @@ pub(crate) fn solve(
             };
             let start = ev.reduce(x0);
             let rep = lm::levenberg_marquardt(ev, start, &opts).map_err(|e| e.to_string())?;
+            let theta = rep.problem.full(&rep.x);
             Ok(RunResult {
-                theta: rep.problem.full(&rep.x),
+                at_end: rep.problem.cached(&theta),
+                theta,
                 cost: rep.cost,
                 converged: rep.converged,
                 reason: rep.reason,
@@ -143,10 +149,9 @@ pub(crate) fn check_start(
     x0: &DVector<f64>,
     sims: &AtomicU64,
     progress: Option<&indicatif::ProgressBar>,
-) -> Result<(), Error> {
+) -> Result<Arc<Nominal>, Error> {
     Evaluator::new(setup, sims, progress)
         .nominal(x0)
-        .map(|_| ())
         .map_err(|e| {
             Error::Input(InputError::new(format!(
                 "the start rig cannot be replayed: {e}"
@@ -155,10 +160,13 @@ pub(crate) fn check_start(
 }
 
 /// Runs the search from the start `x0` (and `settings.multistart − 1` seeded points
-/// around it). Fails only when no start could be fitted at all.
+/// around it). `at_start` is [`check_start`]'s runs at `x0`: the search from `x0` begins
+/// with them instead of simulating the point again. Fails only when no start could be
+/// fitted at all.
 pub(crate) fn search(
     setup: &Setup,
     x0: &DVector<f64>,
+    at_start: Arc<Nominal>,
     settings: &FitSettings,
     sims: &AtomicU64,
     progress: Option<&indicatif::ProgressBar>,
@@ -191,12 +199,16 @@ pub(crate) fn search(
     let mut runs: Vec<Result<RunResult, String>> = starts
         .par_iter()
         .map(|s| {
-            solve(
-                Evaluator::new(setup, sims, progress),
-                s,
-                settings.method,
-                budget,
-            )
+            let ev = Evaluator::new(setup, sims, progress);
+            // Each start has its own evaluator (a shared cache would make the number of
+            // simulations depend on how the threads interleave); the given start's may
+            // begin with the check's runs, whatever the threads.
+            let ev = if s == x0 {
+                ev.with_nominal(Arc::clone(&at_start))
+            } else {
+                ev
+            };
+            solve(ev, s, settings.method, budget)
         })
         .collect();
     if !single {

@@ -178,8 +178,8 @@ impl Fitted {
         let (setup, _) = super::problem_setup(rig, traces, settings)?;
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
-        super::search::check_start(&setup, &x0, &sims, progress)?;
-        let found = super::search::search(&setup, &x0, settings, &sims, progress)?;
+        let at_start = super::search::check_start(&setup, &x0, &sims, progress)?;
+        let found = super::search::search(&setup, &x0, at_start, settings, &sims, progress)?;
         let win = found.winner();
         let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
         Ok(Fitted {
