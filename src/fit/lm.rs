@@ -66,6 +66,15 @@ pub struct LmOptions {
     /// Stop when both the actual and the predicted relative reduction of the cost in a step
     /// are at most `ftol` (MINPACK's criterion). `0` disables it.
     pub ftol: f64,
+    /// Relative cost noise the `ftol` test may ignore on a rejected trial: a trial whose
+    /// predicted relative reduction is at most `ftol` but whose cost *rose* by at most
+    /// `cost_noise` (relative) also stops the solver at the current point (Ftol). Why: a
+    /// cost that is the output of an adaptive simulation is not smooth at the level of its
+    /// tolerance, and near the optimum MINPACK's test (`|actual| <= ftol`) can then reject
+    /// trial after trial, raising λ, until a step is short enough for the rise to fall
+    /// under `ftol`, at one evaluation each, without moving the point. `0` (the default)
+    /// keeps MINPACK's test alone.
+    pub cost_noise: f64,
     /// Stop when the scaled step `‖D·p‖` is at most `xtol·(‖D·x‖ + xtol)`. `0` disables it.
     pub xtol: f64,
     /// Stop when the scaled gradient `max_j |J_jᵀ r| / (‖J_j‖·‖r‖)` — the largest cosine
@@ -105,6 +114,7 @@ impl Default for LmOptions {
         LmOptions {
             max_iters: 100,
             ftol: 1e-10,
+            cost_noise: 0.0,
             xtol: 1e-10,
             gtol: 1e-12,
             lower: None,
@@ -208,6 +218,7 @@ struct StepCache {
 #[derive(Debug, Clone)]
 pub struct LevenbergMarquardt {
     ftol: f64,
+    cost_noise: f64,
     xtol: f64,
     gtol: f64,
     lambda0: f64,
@@ -253,6 +264,7 @@ impl LevenbergMarquardt {
     pub fn new(opts: &LmOptions) -> Result<Self, Error> {
         for (name, v) in [
             ("ftol", opts.ftol),
+            ("cost_noise", opts.cost_noise),
             ("xtol", opts.xtol),
             ("gtol", opts.gtol),
         ] {
@@ -302,6 +314,7 @@ impl LevenbergMarquardt {
         }
         Ok(LevenbergMarquardt {
             ftol: opts.ftol,
+            cost_noise: opts.cost_noise,
             xtol: opts.xtol,
             gtol: opts.gtol,
             lambda0: opts.lambda0,
@@ -840,7 +853,8 @@ where
             Some(ared) if !truncated || pred > 0.0 => {
                 let rel_a = ared / cost;
                 let rel_p = pred / cost;
-                if rel_a.abs() <= self.ftol && rel_p.abs() <= self.ftol {
+                let within_noise = rel_a < 0.0 && -rel_a <= self.cost_noise;
+                if (rel_a.abs() <= self.ftol || within_noise) && rel_p.abs() <= self.ftol {
                     self.status = LmStatus::Ftol {
                         actual: rel_a,
                         predicted: rel_p,
@@ -1254,6 +1268,75 @@ mod tests {
             assert!(off.jacobian.is_none());
         }
         assert!(on.jacobian.is_some());
+    }
+
+    /// A linear problem whose residuals carry a rough, deterministic perturbation of
+    /// relative size `eps` (a stand-in for a cost that is the output of an adaptive
+    /// simulation: not smooth at the level of its tolerance).
+    struct Rough {
+        lin: Linear,
+        eps: f64,
+    }
+
+    impl Operator for Rough {
+        type Param = DVector<f64>;
+        type Output = DVector<f64>;
+        fn apply(&self, x: &DVector<f64>) -> Result<DVector<f64>, Error> {
+            let h = (x.iter().sum::<f64>() * 1e6).sin() * 43_758.545_3;
+            let u = h - h.floor();
+            Ok(self.lin.apply(x)?.map(|v| v * (1.0 + self.eps * u)))
+        }
+    }
+
+    impl Jacobian for Rough {
+        type Param = DVector<f64>;
+        type Jacobian = DMatrix<f64>;
+        fn jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, Error> {
+            self.lin.jacobian(x)
+        }
+    }
+
+    /// Near the optimum of a rough cost, MINPACK's test rejects trial after trial (the
+    /// cost rises by its roughness, above `ftol`, however short the step); with
+    /// `cost_noise` above the roughness the first such trial stops the solver, at a point
+    /// as good.
+    #[test]
+    fn cost_noise_stops_on_a_rise_within_the_noise() {
+        let exact = {
+            let l = linear();
+            (l.a.tr_mul(&l.a)).lu().solve(&l.a.tr_mul(&l.b)).unwrap()
+        };
+        let rough = || Rough {
+            lin: linear(),
+            eps: 1e-7,
+        };
+        let x0 = DVector::from_vec(vec![3.0, -2.0]);
+        let plain = levenberg_marquardt(rough(), x0.clone(), &LmOptions::default()).unwrap();
+        let o = LmOptions {
+            cost_noise: 1e-6,
+            ..Default::default()
+        };
+        let noisy = levenberg_marquardt(rough(), x0, &o).unwrap();
+        assert!(
+            noisy.converged && noisy.reason.contains("ftol"),
+            "{}",
+            noisy.reason
+        );
+        assert!(
+            noisy.n_residual_evals < plain.n_residual_evals,
+            "{} against {}",
+            noisy.n_residual_evals,
+            plain.n_residual_evals
+        );
+        for rep in [&plain, &noisy] {
+            assert!((&rep.x - &exact).amax() < 1e-6, "{} from {exact}", rep.x);
+        }
+        // A negative noise level is refused.
+        let o = LmOptions {
+            cost_noise: -1.0,
+            ..Default::default()
+        };
+        assert!(LevenbergMarquardt::new(&o).is_err());
     }
 
     #[test]

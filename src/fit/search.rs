@@ -53,6 +53,18 @@ pub fn lm_ftol(m: usize) -> f64 {
     (1e-3 / m.max(1) as f64).clamp(1e-15, 1e-8)
 }
 
+/// The relative rise of the cost that LM's `ftol` test may take for the replays' own noise
+/// ([`lm::LmOptions::cost_noise`]): ten times [`lm_ftol`]. A rise of `10·ftol·cost` is a
+/// move of at most `√(2·10·1e-3/m · m/2) = 0.1` standard errors (with `cost ≈ m·s²/2`),
+/// and the rejected trial that shows it predicted less than `ftol` (0.03 standard errors)
+/// from the current point: nothing either way that the covariance could tell. Measured
+/// on rig A's 4-trace fit: its last accepted point was followed by five rejected trials
+/// whose cost rose by 1.28–1.32e-8 relative against an `ftol` of 1e-8, until λ had grown
+/// 2.7e8-fold; the point, hence the fit, is the same.
+pub fn lm_cost_noise(m: usize) -> f64 {
+    10.0 * lm_ftol(m)
+}
+
 /// Runs the chosen solver from full θ `x0` on `ev` (its active coordinates).
 pub(crate) fn solve(
     ev: Evaluator<'_>,
@@ -66,6 +78,7 @@ pub(crate) fn solve(
             let opts = lm::LmOptions {
                 max_iters: limit as u64,
                 ftol: lm_ftol(ev.setup.m),
+                cost_noise: lm_cost_noise(ev.setup.m),
                 lower: Some(ev.reduce(&ev.setup.lower())),
                 upper: Some(ev.reduce(&ev.setup.upper())),
                 max_step: Some(ev.reduce(&ev.setup.max_step())),
