@@ -641,9 +641,9 @@ impl<'a> Evaluator<'a> {
         self
     }
 
-    /// The runs at full θ `th` if this evaluator still holds them (one of its last
-    /// [`NOMINAL_CACHE`] points), for another evaluator of the same setup
-    /// ([`Evaluator::with_nominal`]).
+    /// The runs at full θ `th` if this evaluator still holds them (one of its last two
+    /// points, or the point of its last Jacobian), for another evaluator of the same
+    /// setup ([`Evaluator::with_nominal`]).
     pub fn cached(&self, th: &DVector<f64>) -> Option<Arc<Nominal>> {
         let at_jacobian = self
             .at_jacobian
