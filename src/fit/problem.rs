@@ -779,13 +779,28 @@ impl<'a> Evaluator<'a> {
         central_fd: bool,
         step: f64,
     ) -> Result<DMatrix<f64>, EvalError> {
+        self.jacobian_mixed(th, curvature, central_fd, step, &[])
+    }
+
+    /// [`Evaluator::jacobian_with`], the traces `by_differences` taken by finite
+    /// differences whatever the sensitivities cover: how a test reaches the fallback,
+    /// which no dataset trace needs (a replay the sensitivities do not cover, or whose
+    /// states differ from the nominal run's).
+    fn jacobian_mixed(
+        &self,
+        th: &DVector<f64>,
+        curvature: Curvature,
+        central_fd: bool,
+        step: f64,
+        by_differences: &[usize],
+    ) -> Result<DMatrix<f64>, EvalError> {
         let nom = self.nominal(th)?;
         *self.at_jacobian.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::clone(&nom));
         let use_col: Vec<bool> = (0..self.active.len())
             .map(|j| crate::sensitivity::covers(&self.column(j)))
             .collect();
         let mut jac = zeros(self.setup.m, self.active.len());
-        let covered = self.sens_fill(th, &nom, &use_col, curvature, &mut jac)?;
+        let covered = self.sens_fill(th, &nom, &use_col, curvature, by_differences, &mut jac)?;
         let tasks = self.fd_tasks(th, central_fd, step, |j, k| !use_col[j] || !covered[k]);
         self.fd_fill(th, &nom, &tasks, &mut jac)?;
         Ok(jac)
@@ -932,19 +947,21 @@ impl Evaluator<'_> {
         }
         let nom = self.nominal(th)?;
         let mut jac = zeros(self.setup.m, self.active.len());
-        let covered = self.sens_fill(th, &nom, &use_col, Curvature::Central, &mut jac)?;
+        let covered = self.sens_fill(th, &nom, &use_col, Curvature::Central, &[], &mut jac)?;
         Ok(covered.iter().all(|&c| c).then_some(jac))
     }
 
-    /// Writes the sensitivity columns `use_col` of every trace into `jac` (one run per
-    /// trace, in parallel); per trace, whether the sensitivities covered it (else its
-    /// columns are left at 0 for finite differences).
+    /// Writes the sensitivity columns `use_col` of every trace but those in `skip` into
+    /// `jac` (one run per trace, in parallel); per trace, whether the sensitivities
+    /// covered it (else, as for the skipped ones, its columns are left at 0 for finite
+    /// differences).
     fn sens_fill(
         &self,
         th: &DVector<f64>,
         nom: &Nominal,
         use_col: &[bool],
         curvature: Curvature,
+        skip: &[usize],
         jac: &mut DMatrix<f64>,
     ) -> Result<Vec<bool>, EvalError> {
         use crate::sensitivity::{self, SensError};
@@ -964,6 +981,9 @@ impl Evaluator<'_> {
                 .collect();
             if which.is_empty() {
                 return Ok(Some(0));
+            }
+            if skip.contains(&k) {
+                return Ok(None);
             }
             let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
             let input = &td.input;
@@ -1144,4 +1164,85 @@ fn trace_rows<'m>(jac: &'m mut DMatrix<f64>, traces: &[TraceData]) -> Vec<Vec<&'
 /// thread's instructions between the parallel phases.
 fn zeros(m: usize, n: usize) -> DMatrix<f64> {
     DMatrix::from_vec(m, n, (0..m * n).into_par_iter().map(|_| 0.0).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::{read_trace, ReadOptions};
+
+    /// Rig A's committed rig and three of its dataset traces, fitted for two parameters.
+    fn rig_a_setup() -> Setup {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let rig =
+            crate::params::Rig::from_toml_file(&root.join("datasets/rigs/A.toml")).expect("rig A");
+        let traces: Vec<Trace> = ["speed_u030", "position_1", "valve_switch"]
+            .iter()
+            .map(|n| {
+                read_trace(
+                    &root.join(format!("datasets/A/{n}.csv")),
+                    &ReadOptions::default(),
+                )
+                .expect("a dataset trace")
+            })
+            .collect();
+        let free: Vec<String> = ["c_eta", "e_oil"].map(String::from).into();
+        Setup::new(&rig, &traces, &free, &[], &[], SimOptions::default())
+            .expect("a setup")
+            .0
+    }
+
+    /// A Jacobian whose middle trace falls back to finite differences puts each trace's
+    /// rows where they belong: that trace's rows are, bit for bit, those of the
+    /// all-differences Jacobian (the same frozen runs from the same nominal point), every
+    /// other trace's those of the all-sensitivities one, and its `y0` column is zero
+    /// outside its rows. The two kinds agree to the differences' own accuracy, which is
+    /// what makes the mixture a Jacobian at all.
+    #[test]
+    fn a_trace_by_finite_differences_fills_its_own_rows_only() {
+        let setup = rig_a_setup();
+        let sims = AtomicU64::new(0);
+        let ev = Evaluator::new(&setup, &sims, None);
+        let th = setup.theta0();
+        let sens = ev
+            .jacobian_mixed(&th, Curvature::Forward, false, FD_STEP, &[])
+            .expect("sensitivities");
+        let mixed = ev
+            .jacobian_mixed(&th, Curvature::Forward, false, FD_STEP, &[1])
+            .expect("mixed");
+        let fd = ev.jacobian_full(&th, false, FD_STEP).expect("differences");
+        let n = setup.n_theta();
+        assert_eq!(mixed.shape(), (setup.m, n));
+        for (k, td) in setup.traces.iter().enumerate() {
+            let rows = td.offset..td.offset + td.len;
+            let want = if k == 1 { &fd } else { &sens };
+            for j in 0..n {
+                for i in rows.clone() {
+                    assert_eq!(
+                        mixed[(i, j)].to_bits(),
+                        want[(i, j)].to_bits(),
+                        "trace {k}, row {i}, column {j}"
+                    );
+                }
+            }
+            // The y0 columns of the other traces are zero on these rows.
+            for other in (0..setup.traces.len()).filter(|&o| o != k) {
+                let j = setup.free.len() + other;
+                assert!(
+                    rows.clone().all(|i| mixed[(i, j)] == 0.0),
+                    "trace {k}, y0 of {other}"
+                );
+            }
+        }
+        // Forward differences at the θ step 1e-4 against the exact discrete derivative
+        // (measured: 5e-5 for c_eta, 1.8e-3 for e_oil, 2e-9 for the trace's y0; the
+        // other traces' y0 columns are zero in both).
+        let td = &setup.traces[1];
+        for j in 0..n {
+            let a = sens.view((td.offset, j), (td.len, 1));
+            let b = fd.view((td.offset, j), (td.len, 1));
+            let rel = (a - b).norm() / a.norm().max(f64::MIN_POSITIVE);
+            assert!(rel < 5e-3, "column {j}: {rel:e}");
+        }
+    }
 }
