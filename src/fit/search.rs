@@ -221,7 +221,14 @@ pub(crate) fn search(
             } else {
                 ev
             };
-            solve(ev, s, settings.method, budget)
+            // A probe does not keep its end point's runs: with up to 1000 starts they
+            // would all be held at once (the runs of every trace, per start).
+            solve(ev, s, settings.method, budget).map(|mut r| {
+                if !single {
+                    r.at_end = None;
+                }
+                r
+            })
         })
         .collect();
     if !single {
@@ -252,6 +259,12 @@ pub(crate) fn search(
             sources(setup)
         ))));
     };
+    // Only the winner's runs go on to the assessment.
+    for (i, r) in runs.iter_mut().enumerate() {
+        if let (true, Ok(r)) = (i != best, r) {
+            r.at_end = None;
+        }
+    }
     Ok(Search { starts, runs, best })
 }
 
