@@ -1147,12 +1147,8 @@ fn trace_rows<'m>(jac: &'m mut DMatrix<f64>, traces: &[TraceData]) -> Vec<Vec<&'
         return out;
     }
     for column in jac.as_mut_slice().chunks_mut(m) {
-        let mut rest = column;
-        for (k, td) in traces.iter().enumerate() {
-            debug_assert_eq!(m - rest.len(), td.offset, "trace rows are consecutive");
-            let (head, tail) = rest.split_at_mut(td.len);
-            out[k].push(head);
-            rest = tail;
+        for (k, rows) in trace_slices(column, traces).into_iter().enumerate() {
+            out[k].push(rows);
         }
     }
     out

@@ -2,12 +2,12 @@
 //! Levenberg–Marquardt iteration takes every step, split across the threads.
 //!
 //! Why: on rig A's 4-trace fit they were most of what the calling thread did between
-//! the parallel simulations (`Jᵀr`, `J p`, the column norms, the finiteness check: a few
-//! 38,020 × 8 passes per iteration), so on two threads the second waited for them. Each result is bit for bit
-//! nalgebra's serial one, so a fit's bytes do not depend on the thread count (nor did
-//! they change): a column's dot product or norm is the same call on the same column, and
-//! a row block of `J p` is the same product on those rows (each row's sum runs over the
-//! columns in the same order whatever the block).
+//! the parallel simulations (`Jᵀr`, `J p`, the column norms, the finiteness check: a
+//! few 38,020 × 8 passes per iteration), so on two threads the second waited for them.
+//! Each result is bit for bit nalgebra's serial one, so a fit's bytes do not depend on
+//! the thread count (nor did they change): a column's dot product or norm is the same
+//! call on the same column, and a row block of `J p` is the same product on those rows
+//! (each row's sum runs over the columns in the same order whatever the block).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;

@@ -39,17 +39,23 @@ pub fn validate_traces(
         }
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
-        Evaluator::new(&setup, &sims, None)
+        // The start is checked once; the search begins with that run, and the assessment
+        // with the search's run at its end (the fit's own hand-over, `fit::search`).
+        let at_start = Evaluator::new(&setup, &sims, None)
             .nominal(&x0)
             .map_err(failed)?;
         let run = solve(
-            Evaluator::new(&setup, &sims, None),
+            Evaluator::new(&setup, &sims, None).with_nominal(at_start),
             &x0,
             Method::LevenbergMarquardt,
             0,
         )
         .map_err(|e| Error::Input(InputError::new(format!("validation: {e}"))))?;
         let ev = Evaluator::new(&setup, &sims, None);
+        let ev = match &run.at_end {
+            Some(n) if n.theta == run.theta => ev.with_nominal(std::sync::Arc::clone(n)),
+            _ => ev,
+        };
         let nom = ev.nominal(&run.theta).map_err(failed)?;
         // The y0 column from the sensitivities, as in a fit (differences only where
         // they do not cover the trace).

@@ -15,9 +15,9 @@
 //! fit's covariance will say once the run's trace is added, up to the noise and the
 //! point of linearisation. [`run_jacobian`] is the only place that obtains a Jacobian.
 //! (It took finite differences until the fit's Jacobian came from the sensitivities;
-//! the switch moved no planned run and no prediction beyond their third digit, and
-//! saved no time: a one-trace sensitivity run costs about what its 1 + n frozen
-//! replays did.)
+//! the switch moved no planned run and no printed prediction but one, in its fifth
+//! digit, and saved no time: a one-trace sensitivity run costs about what its 1 + n
+//! frozen replays did.)
 //!
 //! A planned run is turned into the trace the rig would log by the emulator with perfect
 //! sensors ([`crate::synth::SynthOptions::ideal`]), restricted to the channels the fitted
