@@ -23,11 +23,36 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// A real x86-64 ELF shared object, built by gcc, that exports the FMI 2.0 co-simulation
+/// functions except `leave_out` (stubs: the archive's tests do not load it; FMPy loads
+/// the real library in python/tests/test_fmu.py).
+fn stub_library(dir: &Path, leave_out: Option<&str>) -> std::path::PathBuf {
+    let c = dir.join("stub.c");
+    let body: String = pneuhyd::export::library::FMI2_CO_SIMULATION
+        .iter()
+        .filter(|f| Some(**f) != leave_out)
+        .map(|f| format!("void {f}(void) {{}}\n"))
+        .collect();
+    std::fs::write(&c, body).unwrap();
+    let so = dir.join(if leave_out.is_some() {
+        "partial.so"
+    } else {
+        "lib.so"
+    });
+    let ok = std::process::Command::new("gcc")
+        .args(["-shared", "-fPIC", "-o"])
+        .arg(&so)
+        .arg(&c)
+        .status()
+        .expect("gcc runs (it is on the machine; .ci/python.sh installs it otherwise)");
+    assert!(ok.success());
+    so
+}
+
 #[test]
 fn the_fmu_archive_has_the_standard_layout_and_the_same_bytes_every_time() {
     let dir = tempfile::tempdir().unwrap();
-    let lib = dir.path().join("lib.so");
-    std::fs::write(&lib, b"stand-in for libpneuhyd_fmu.so").unwrap();
+    let lib = stub_library(dir.path(), None);
     let (a, b) = (dir.path().join("a.fmu"), dir.path().join("b.fmu"));
     for out in [&a, &b] {
         let code = run(&[
@@ -61,7 +86,7 @@ fn the_fmu_archive_has_the_standard_layout_and_the_same_bytes_every_time() {
         .unwrap()
         .read_to_end(&mut so)
         .unwrap();
-    assert_eq!(so, b"stand-in for libpneuhyd_fmu.so");
+    assert_eq!(so, std::fs::read(&lib).unwrap());
     let mut toml = String::new();
     zip.by_name("resources/model.toml")
         .unwrap()
@@ -83,8 +108,7 @@ fn the_fmu_archive_has_the_standard_layout_and_the_same_bytes_every_time() {
 #[test]
 fn the_fmu_takes_the_fitted_rig_of_a_fit_json() {
     let dir = tempfile::tempdir().unwrap();
-    let lib = dir.path().join("lib.so");
-    std::fs::write(&lib, b"x").unwrap();
+    let lib = stub_library(dir.path(), None);
     let out = dir.path().join("a.fmu");
     let fit = "fits/groups/A/FIT.json";
     assert_eq!(
@@ -125,8 +149,7 @@ fn bad_export_input_names_the_flag_or_file_and_writes_nothing() {
         msg.starts_with("--library") && msg.contains("missing.so"),
         "{msg}"
     );
-    let lib = dir.path().join("lib.so");
-    std::fs::write(&lib, b"x").unwrap();
+    let lib = stub_library(dir.path(), None);
     let l = s(&lib);
     assert!(
         input_error(&["export", "fmu", "--library", l, "--y0", "0.7", "--out", o])
@@ -194,4 +217,121 @@ fn bad_export_input_names_the_flag_or_file_and_writes_nothing() {
         run(&["export", "c", s(&design), "--out", s(&st)]).unwrap(),
         0
     );
+}
+
+#[test]
+fn an_fmu_binary_must_be_a_shared_object_exporting_the_fmi_functions() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.fmu");
+    let o = s(&out);
+    let text = dir.path().join("passwd.so");
+    std::fs::write(&text, "root:x:0:0:root:/root:/bin/bash\n").unwrap();
+    let msg = input_error(&["export", "fmu", "--library", s(&text), "--out", o]);
+    assert!(msg.contains("not an ELF shared object"), "{msg}");
+    let partial = stub_library(dir.path(), Some("fmi2DeSerializeFMUstate"));
+    let msg = input_error(&["export", "fmu", "--library", s(&partial), "--out", o]);
+    assert!(
+        msg.contains("does not export 1 of the 34") && msg.contains("fmi2DeSerializeFMUstate"),
+        "{msg}"
+    );
+    // A device is refused by the input rules before a byte is read.
+    let msg = input_error(&["export", "fmu", "--library", "/dev/zero", "--out", o]);
+    assert!(msg.contains("not a regular file"), "{msg}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_export_never_replaces_its_input_not_even_through_a_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let design = dir.path().join("D.toml");
+    let text = "[law]\nkind = \"sequence\"\n[[law.step]]\nat_t = 0.0\nu = 0.5\nramp = 0.1\n[run]\ny0 = 0.02\nt_end = 1.0\n";
+    std::fs::write(&design, text).unwrap();
+    let link = dir.path().join("link.toml");
+    std::os::unix::fs::symlink(&design, &link).unwrap();
+    for lang in ["st", "c"] {
+        for out in [&design, &link] {
+            let msg = input_error(&["export", lang, s(&design), "--out", s(out)]);
+            assert!(msg.contains("refusing to overwrite an input"), "{msg}");
+        }
+    }
+    assert_eq!(std::fs::read_to_string(&design).unwrap(), text);
+    let lib = stub_library(dir.path(), None);
+    let lib_bytes = std::fs::read(&lib).unwrap();
+    let rig = dir.path().join("R.toml");
+    std::fs::write(&rig, "c_eta = 250.0\n").unwrap();
+    let fit = dir.path().join("F.json");
+    std::fs::copy("fits/groups/A/FIT.json", &fit).unwrap();
+    let fit_bytes = std::fs::read(&fit).unwrap();
+    let l = s(&lib);
+    for (flag, input) in [("--rig", &rig), ("--fit", &fit)] {
+        let msg = input_error(&[
+            "export",
+            "fmu",
+            flag,
+            s(input),
+            "--library",
+            l,
+            "--out",
+            s(input),
+        ]);
+        assert!(msg.contains("refusing to overwrite an input"), "{msg}");
+    }
+    let msg = input_error(&["export", "fmu", "--library", l, "--out", l]);
+    assert!(msg.contains("refusing to overwrite an input"), "{msg}");
+    assert_eq!(std::fs::read_to_string(&rig).unwrap(), "c_eta = 250.0\n");
+    assert_eq!(std::fs::read(&fit).unwrap(), fit_bytes);
+    assert_eq!(std::fs::read(&lib).unwrap(), lib_bytes);
+}
+
+#[test]
+fn st_names_follow_iec_61131_3_and_long_sequences_get_wide_counters() {
+    let dir = tempfile::tempdir().unwrap();
+    let design = dir.path().join("d.toml");
+    std::fs::write(&design, "[law]\nkind = \"sequence\"\n[[law.step]]\nat_t = 0.0\nu = 0.5\nramp = 0.1\n[run]\ny0 = 0.02\nt_end = 1.0\n").unwrap();
+    let st = dir.path().join("x.st");
+    for kw in [
+        "IF", "VAR", "WHILE", "AND", "MOD", "FUNCTION", "RETURN", "end_if", "enable",
+    ] {
+        let msg = input_error(&["export", "st", s(&design), "--name", kw, "--out", s(&st)]);
+        assert!(msg.starts_with(&format!("--name '{kw}'")), "{msg}");
+    }
+    assert!(!st.exists());
+    let short = pneuhyd::export::machine::Machine::new(&steps(3), 1, None, "t");
+    let text = pneuhyd::export::st::structured_text(&short, "FB_Law");
+    assert!(
+        text.contains("next_step : INT") && !text.contains("DINT"),
+        "{text}"
+    );
+    // 40,000 steps: next_step counts up to N_STEPS, past INT's 32,767.
+    let long = pneuhyd::export::machine::Machine::new(&steps(40_000), 1, None, "t");
+    let text = pneuhyd::export::st::structured_text(&long, "FB_Law");
+    assert!(text.contains("next_step : DINT") && text.contains("N_STEPS : DINT := 40000"));
+    let c = pneuhyd::export::c::header(&long, "law");
+    assert!(c.contains("long next_step"), "{}", &c[..c.len().min(2000)]);
+}
+
+fn steps(n: usize) -> Vec<pneuhyd::law::SeqStep> {
+    (0..n)
+        .map(|i| pneuhyd::law::SeqStep {
+            trigger: pneuhyd::law::Trigger::AtTime(i as f64 * 1e-3),
+            u: 0.5,
+            ramp: 0.0,
+        })
+        .collect()
+}
+
+#[test]
+fn the_fmu_library_defines_exactly_the_listed_fmi_functions() {
+    let src = std::fs::read_to_string("fmu/src/c_api.rs").unwrap();
+    let defined: std::collections::BTreeSet<&str> = src
+        .split("extern \"C\" fn ")
+        .skip(1)
+        .filter_map(|rest| rest.split('(').next())
+        .filter(|name| name.starts_with("fmi2"))
+        .collect();
+    let listed: std::collections::BTreeSet<&str> = pneuhyd::export::library::FMI2_CO_SIMULATION
+        .iter()
+        .copied()
+        .collect();
+    assert_eq!(defined, listed);
 }

@@ -70,3 +70,23 @@ def test_only_a_sequence_law_is_exported(cli, root, tmp_path):
             check=False)
     assert p.returncode == 2 and "only a 'sequence' law" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.st").exists()
+
+
+@pytest.mark.parametrize("word", ["IF", "VAR", "WHILE", "FUNCTION", "RETURN"])
+def test_a_reserved_word_as_the_block_name_is_refused_and_would_not_parse(cli, exports, tmp_path, word):
+    """`--name` is checked against IEC 61131-3's reserved words: blark, which we did not
+    write, confirms that such a block would not parse, and the CLI refuses it up front."""
+    text = (exports / "law.st").read_text()
+    bad = tmp_path / "bad.st"
+    bad.write_text(text.replace("FB_PneuhydLaw", word))
+    assert blark_parse(bad).returncode != 0
+    out = tmp_path / "x.st"
+    p = cli("export", "st", exports / "design.toml", "--name", word, "--out", out, check=False)
+    assert p.returncode == 2 and "reserved word" in p.stderr and not out.exists()
+
+
+def test_an_accepted_name_parses(cli, exports, tmp_path):
+    out = tmp_path / "named.st"
+    cli("export", "st", exports / "design.toml", "--name", "Axis_3_Stop", "--out", out)
+    p = blark_parse(out)
+    assert p.returncode == 0, p.stdout + p.stderr

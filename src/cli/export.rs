@@ -1,17 +1,22 @@
-//! `pneuhyd export`: the rig and the designed laws for other tools (issue 14).
+//! `pneuhyd export`: the rig and the designed laws for other tools (docs/export.md).
 //!
 //! * `export fmu` — an FMI 2.0 co-simulation FMU of a rig (file or FIT.json);
 //! * `export st` / `export c` — a designed `sequence` law as an IEC 61131-3 function block
 //!   or a header-only C file, both rendered from [`crate::export::machine`].
 //!
-//! Every output is rendered in memory and written through a temporary file and a rename.
+//! Every output is checked against the inputs before any work (an output never replaces
+//! an input, through a link or another name: [`super::outputs::check_files`]), then
+//! rendered in memory and written through a temporary file and a rename.
 
+use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
 use crate::error::InputError;
 use crate::experiment::Experiment;
 use crate::export::c::header;
 use crate::export::fmu::fmu_archive;
+use crate::export::library::read_fmu_binary;
 use crate::export::machine::Machine;
+use crate::export::names;
 use crate::export::st::structured_text;
 use crate::model::Chambers;
 use crate::params::Rig;
@@ -119,6 +124,13 @@ enum Language {
 }
 
 fn run_law(a: LawArgs, lang: Language) -> CmdResult {
+    outputs::check_files(
+        &[&a.design],
+        &[Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )?;
     let exp = Experiment::from_file(&a.design)?;
     let source = a.design.display().to_string();
     let machine = Machine::from_experiment(&exp, &source).map_err(|e| e.in_file(&a.design))?;
@@ -126,13 +138,12 @@ fn run_law(a: LawArgs, lang: Language) -> CmdResult {
         Language::St => "FB_PneuhydLaw".into(),
         Language::C => "pneuhyd_law".into(),
     });
-    let ident = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
-    if !ident {
-        return Err(InputError::new(format!(
-            "--name '{name}': not an identifier (a letter, then letters, digits and _)"
-        ))
-        .into());
+    let problem = match lang {
+        Language::St => names::st_name_problem(&name, &machine.names()),
+        Language::C => names::c_prefix_problem(&name),
+    };
+    if let Some(why) = problem {
+        return Err(InputError::new(format!("--name '{name}': {why}")).into());
     }
     let text = match lang {
         Language::St => structured_text(&machine, &name),
@@ -189,6 +200,17 @@ fn library_path(given: Option<&Path>) -> Result<PathBuf, InputError> {
 }
 
 fn run_fmu(a: FmuArgs) -> CmdResult {
+    let lib_path = library_path(a.library.as_deref())?;
+    let mut inputs: Vec<&Path> = a.fit.iter().map(PathBuf::as_path).collect();
+    inputs.extend(a.rig.rig.as_deref());
+    inputs.push(&lib_path);
+    outputs::check_files(
+        &inputs,
+        &[Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )?;
     let (rig, source) = load_rig(a.fit.as_deref(), &a.rig)?;
     rig.validate()?;
     if a.valve != 1 && a.valve != -1 {
@@ -208,9 +230,7 @@ fn run_fmu(a: FmuArgs) -> CmdResult {
             Chambers::ALL.map(Chambers::name).join(", ")
         ))
     })?;
-    let lib_path = library_path(a.library.as_deref())?;
-    let library = std::fs::read(&lib_path)
-        .map_err(|e| InputError::new(format!("--library {}: {e}", lib_path.display())))?;
+    let library = read_fmu_binary(&lib_path, "--library")?;
     let start = Start::new(a.y0, a.valve).with_chambers(chambers);
     let bytes = fmu_archive(&rig, start, &source, &library)?;
     crate::calibrate::io::write_atomic(&a.out, &bytes)?;

@@ -16,9 +16,24 @@ const C: Syntax = Syntax {
     while_: ["while (", ") {", "}"],
 };
 
+/// C's spelling for `m`: `int` for its counters while they fit in the 16 bits C
+/// guarantees, `long` (at least 32) for a longer sequence.
+fn syntax_for(m: &Machine) -> Syntax {
+    let int = if m.max_int() <= i64::from(i16::MAX) {
+        "int"
+    } else {
+        "long"
+    };
+    Syntax {
+        types: ["double", int, "bool"],
+        ..C
+    }
+}
+
 /// The header of `m` with identifiers prefixed `prefix` (`prefix_state`, `prefix_init`,
 /// `prefix_cycle`, `PREFIX_TRIGGER`, ...).
 pub fn header(m: &Machine, prefix: &str) -> String {
+    let c = syntax_for(m);
     let upper = prefix.to_ascii_uppercase();
     let name = |n: &str| match m.role(n) {
         Role::State => format!("s->{n}"),
@@ -45,14 +60,14 @@ pub fn header(m: &Machine, prefix: &str) -> String {
         s += &format!(
             "/* {} */\nstatic const {} {upper}_{}{dims} = {};\n",
             v.doc,
-            C.ty(v.ty),
+            c.ty(v.ty),
             v.name,
-            C.value(val)
+            c.value(val)
         );
     }
     s += "\n/* State kept between cycles. */\ntypedef struct {\n";
     for v in m.vars_of(Role::State) {
-        s += &format!("    {} {}; /* {} */\n", C.ty(v.ty), v.name, v.doc);
+        s += &format!("    {} {}; /* {} */\n", c.ty(v.ty), v.name, v.doc);
     }
     s += &format!("}} {prefix}_state;\n\n");
     s += &format!("/* The state before the first cycle (also what enable = false returns to). */\nstatic inline void {prefix}_init({prefix}_state *s) {{\n");
@@ -60,13 +75,13 @@ pub fn header(m: &Machine, prefix: &str) -> String {
         s += &format!(
             "    s->{} = {};\n",
             v.name,
-            C.value(v.value.as_ref().expect("state has an initial value"))
+            c.value(v.value.as_ref().expect("state has an initial value"))
         );
     }
     s += "}\n\n";
     let inputs: Vec<String> = m
         .vars_of(Role::Input)
-        .map(|v| format!("{} {}", C.ty(v.ty), v.name))
+        .map(|v| format!("{} {}", c.ty(v.ty), v.name))
         .collect();
     let docs: Vec<String> = m
         .vars_of(Role::Input)
@@ -81,17 +96,17 @@ pub fn header(m: &Machine, prefix: &str) -> String {
         inputs.join(", ")
     );
     for v in m.vars_of(Role::Output) {
-        s += &format!("    {} u_cmd;\n", C.ty(v.ty));
+        s += &format!("    {} u_cmd;\n", c.ty(v.ty));
     }
     for v in m.vars_of(Role::Local) {
         s += &format!(
             "    {} {} = {};\n",
-            C.ty(v.ty),
+            c.ty(v.ty),
             v.name,
-            C.value(v.value.as_ref().expect("locals have values"))
+            c.value(v.value.as_ref().expect("locals have values"))
         );
     }
-    C.stmts(&mut s, &m.cycle, 1, &name);
+    c.stmts(&mut s, &m.cycle, 1, &name);
     s += "    return u_cmd;\n}\n\n";
     s += &format!("#endif /* {upper}_H */\n");
     s

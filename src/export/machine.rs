@@ -328,6 +328,25 @@ impl Machine {
     }
 
     /// The variables of a role, in declaration order.
+    /// The largest integer the cycle holds: `next_step` runs up to `N_STEPS`. The
+    /// printers size their integer type by it (IEC 61131-3's `INT` and C's `int` are only
+    /// sure to hold 16 bits).
+    pub fn max_int(&self) -> i64 {
+        self.vars
+            .iter()
+            .filter_map(|v| match v.value {
+                Some(Value::Int(i)) => Some(i.abs()),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The names of every variable, input and constant of the cycle.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.vars.iter().map(|v| v.name).collect()
+    }
+
     pub fn vars_of(&self, role: Role) -> impl Iterator<Item = &Var> {
         self.vars.iter().filter(move |x| x.role == role)
     }
