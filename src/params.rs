@@ -108,6 +108,17 @@ impl Rule {
             Rule::FromBelow(lo, hi) => Err(format!("must be >= {lo} and < {hi}")),
         }
     }
+
+    /// The ends of the physical domain (infinite where there is none). A fitted value on
+    /// a search bound that is one of these ends is at a physical limit (a friction of
+    /// zero: a rig without friction), not held back by the search box.
+    pub fn domain(self) -> (f64, f64) {
+        match self {
+            Rule::Finite => (f64::NEG_INFINITY, f64::INFINITY),
+            Rule::NonNegative | Rule::Positive => (0.0, f64::INFINITY),
+            Rule::Between(lo, hi) | Rule::FromBelow(lo, hi) => (lo, hi),
+        }
+    }
 }
 
 /// Description of one named parameter.

@@ -140,3 +140,55 @@ fn fit_gates_its_exit_status_the_same_way() {
         0
     );
 }
+
+/// One verdict everywhere: on every fit the main job wrote (fits/), the status in
+/// FIT.json is the one the warning table gives, the row of summary.csv says the same, and
+/// `design --robust`'s gate reads that status and acts on it (a designable verdict is
+/// designed on, anything worse refused).
+#[test]
+fn fit_json_calibrate_and_the_design_gate_agree_on_every_fit_of_the_datasets() {
+    use pneuhyd::design::trust;
+    use pneuhyd::fit::verdict::Verdict;
+    let summary = std::fs::read_to_string(root().join("fits/summary.csv")).unwrap();
+    let groups = root().join("fits/groups");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&groups).unwrap() {
+        let dir = entry.unwrap().path();
+        let path = dir.join("FIT.json");
+        let fit = pneuhyd::fit::read_fit_json(&path).unwrap();
+        let group = dir.file_name().unwrap().to_str().unwrap();
+        assert_eq!(
+            fit.status,
+            Verdict::of(fit.converged, &fit.warnings),
+            "{group}: FIT.json's status is not its warnings' verdict"
+        );
+        assert_eq!(trust::verdict(&fit), fit.status, "{group}");
+        let gate = trust::fitted_basis(
+            "FIT.json",
+            &fit,
+            pneuhyd::params::Rig::reference(),
+            false,
+            trust::FORCE_FLAG,
+        );
+        assert_eq!(gate.is_ok(), fit.status.designable(), "{group}");
+        if let Ok(b) = gate {
+            assert_eq!(b.first_line.is_some(), fit.status != Verdict::Ok, "{group}");
+        }
+        // summary.csv: the worst verdict among the rig's fitted traces is the rig's.
+        let mut rows = csv::Reader::from_reader(summary.as_bytes());
+        let worst = rows
+            .records()
+            .map(Result::unwrap)
+            .filter(|r| &r[1] == group && &r[5] == "fit")
+            .map(|r| {
+                Verdict::ALL
+                    .into_iter()
+                    .find(|v| v.word() == &r[3])
+                    .unwrap_or_else(|| panic!("{group}: status {}", &r[3]))
+            })
+            .max();
+        assert_eq!(worst, Some(fit.status), "{group}: summary.csv");
+        seen += 1;
+    }
+    assert_eq!(seen, 4);
+}

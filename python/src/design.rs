@@ -150,7 +150,7 @@ pub fn design_law(
     accept_fit_warnings: bool,
 ) -> PyResult<PyDesign> {
     let mut rig = rig_from(rig.as_ref())?;
-    let mut forced = None;
+    let mut fit_line: Option<(String, bool)> = None;
     let spread = match spread.filter(|s| !s.is_none()) {
         None => None,
         Some(s) => match s.extract::<String>() {
@@ -171,7 +171,7 @@ pub fn design_law(
         (Some(s), None) => Uncertainty::Spread(s),
         (None, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
-            let (fitted, forced_by) = trust::fitted_basis(
+            let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
                 rig,
@@ -179,8 +179,8 @@ pub fn design_law(
                 "accept_fit_warnings=True",
             )
             .map_err(input_err)?;
-            rig = fitted;
-            forced = forced_by;
+            rig = basis.rig;
+            fit_line = basis.first_line.map(|l| (l, basis.forced));
             Uncertainty::Fit(
                 FitCovariance::from_fit(&fit)
                     .map_err(|e| input_err(e.in_file(&p).context("robust")))?,
@@ -215,7 +215,11 @@ pub fn design_law(
     req.seed = seed;
     let d = py.detach(|| on_threads(threads, || pdesign::design(&rig, &uncertainty, &req)))?;
     let mut design = d.map_err(to_py)?;
-    design.forced = forced;
+    match fit_line {
+        Some((line, true)) => design.forced = Some(line),
+        Some((line, false)) => design.notes.insert(0, line),
+        None => {}
+    }
     Ok(PyDesign { design })
 }
 

@@ -191,14 +191,16 @@ def test_robust_design_uses_the_fitted_rig_and_refuses_a_flagged_fit(root, cli, 
     cli("design", "--y0", 0.02, "--y-op", 0.13, "--tol", 5e-5, "--t-c", 0.03, "--horizon", 3,
         "--robust", fit, "--out", out)
     assert pneuhyd.design(**args, robust=str(fit)).to_toml() == out.read_text()
-    # The same fit with a misfit: residual variance 50 (the fitter warns above 1.1).
+    # The same fit with a trace the model does not explain: the gate reads the typed
+    # warnings, as the CLI's does (the recorded status cannot hide them).
     flagged = tmp_path / "flagged.json"
     d = json.loads(fit.read_text())
-    d["residual_variance"] = 50.0
+    d["warnings"].append({"kind": "mismatch", "trace": "position_1.csv",
+                          "text": "position_1.csv: the model does not explain it"})
     flagged.write_text(json.dumps(d))
     with pytest.raises(ValueError, match="accept_fit_warnings=True") as e:
         pneuhyd.design(**args, robust=str(flagged))
-    assert "residual variance" in str(e.value)
+    assert "status is mismatch" in str(e.value)
     forced = pneuhyd.design(**args, robust=str(flagged), accept_fit_warnings=True).to_toml()
     assert forced.splitlines()[0].startswith("# FORCED with accept_fit_warnings=True")
 

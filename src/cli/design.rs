@@ -84,9 +84,10 @@ pub struct DesignArgs {
     /// interval). A fit flagged as not explaining its traces is refused (docs/design.md).
     #[arg(long, value_name = "FIT.json")]
     pub robust: Option<PathBuf>,
-    /// Design from a --robust fit even though it is flagged (residual variance above the
-    /// noise, residuals not white, a parameter on a bound); every report then says so in
-    /// its first line.
+    /// Design from a --robust fit whose status is mismatch, not-converged or failed (a
+    /// fitted-with-warnings fit needs no force: the design notes it and takes the warned
+    /// parameters over their intervals); every report then says FORCED in its first line.
+    /// See docs/design.md.
     #[arg(long = "accept-fit-warnings", requires = "robust")]
     pub accept_fit_warnings: bool,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
@@ -181,19 +182,20 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         args.monte_carlo,
         crate::limits::MAX_MONTE_CARLO,
     )?;
-    let mut forced = None;
+    let mut fit_line: Option<(String, bool)> = None;
     let (rig, uncertainty) = match (&args.spread, &args.robust) {
         (s, Some(p)) => {
             let fit =
                 crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
-            let (mut rig, forced_by) = trust::fitted_basis(
+            let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
                 args.rig.base()?,
                 args.accept_fit_warnings,
                 trust::FORCE_FLAG,
             )?;
-            forced = forced_by;
+            let mut rig = basis.rig;
+            fit_line = basis.first_line.map(|l| (l, basis.forced));
             // The plant: the rig file (or the reference), the fitted rig of FIT.json on
             // top (every parameter it lists, effects included), then `--set` as the last
             // word.
@@ -210,8 +212,8 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         (Some(s), None) => (args.rig.load()?, Uncertainty::Spread(parse_spread(s)?)),
         (None, None) => (args.rig.load()?, Uncertainty::None),
     };
-    if let Some(f) = &forced {
-        say!("design: {f}");
+    if let Some((line, _)) = &fit_line {
+        say!("design: {line}");
     }
     let y0 = required(args.y0, "--y0")?;
     let y_op = required(args.y_op, "--y-op")?;
@@ -235,7 +237,11 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
     let mut d = super::on_pool(|| design(&rig, &uncertainty, &req))?;
-    d.forced = forced;
+    match fit_line {
+        Some((line, true)) => d.forced = Some(line),
+        Some((line, false)) => d.notes.insert(0, line),
+        None => {}
+    }
     // Render everything before writing anything.
     let toml = report::design_toml(&d);
     let json = args

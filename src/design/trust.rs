@@ -1,155 +1,165 @@
-//! Trust gates on the fit a robust design rests on (`design --robust FIT.json`).
+//! The gate on the fit a robust design rests on (`design --robust FIT.json`).
 //!
-//! A design is only as good as its plant. A fit whose residuals are well above the
-//! noise, or not white, has left an effect of the rig out of its model: its parameters
-//! are biased beyond their intervals, and a law designed on it misses the band on the rig
-//! it was fitted to (issue 11: +377 µm on rig C from the base-model fit). A parameter
-//! sitting on a bound of the fit (not on a physical limit) is not where the data want it.
-//! [`flags`] names each of these from the typed FIT.json ([`FitOutcome`]); a design
-//! ([`fitted_basis`], the CLI and the Python package alike) refuses a flagged fit unless
-//! `--accept-fit-warnings` (`accept_fit_warnings=True`), and then says so first.
+//! A design is only as good as its plant. The gate reads the fit's own verdict, the
+//! `status` of FIT.json made no better than its typed warnings say
+//! ([`crate::fit::verdict::WarningKind::verdict`], the one table `fit`, `calibrate`, the
+//! report and the Python package use), and keeps no second copy of the fitter's checks:
 //!
-//! The thresholds are the fitter's own ([`MISFIT_VARIANCE`], [`COLOURED_SHARE`]), so a
-//! fit that `pneuhyd fit` warns about is exactly a fit that `design` refuses.
+//! - `ok`: the design rests on it as it is;
+//! - `fitted-with-warnings`: the design goes ahead and says so on its first line; the
+//!   parameters the warnings name (on a bound, not determined) are taken as uncertain over
+//!   their intervals, as undetermined ones always are ([`warned_parameters`]);
+//! - `mismatch`, `not-converged`, `failed`: the values are not the rig's, so the design is
+//!   refused unless forced (`--accept-fit-warnings`, `accept_fit_warnings=True`), and a
+//!   forced design says so first.
 
-use crate::fit::assess::COLOURED_SHARE;
-use crate::fit::{FitOutcome, MISFIT_VARIANCE};
-use crate::params::{Rig, Rule};
+use crate::fit::verdict::{Verdict, Warning, WarningKind};
+use crate::fit::FitOutcome;
+use crate::params::Rig;
 
-/// One reason not to trust a fit, with its name (as in the messages) and the numbers.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct FitFlag {
-    /// Short name: `residual variance`, `whiteness` or `on a bound`.
-    pub flag: &'static str,
-    /// What exactly, with the numbers.
-    pub detail: String,
-}
-
-impl std::fmt::Display for FitFlag {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.flag, self.detail)
-    }
-}
-
-/// The physical limits of a parameter (its rule's ends), where a bound is not a flag: a
-/// friction of zero at the bound 0 is a rig without friction, not a fit held back.
-fn physical_limits(name: &str) -> (f64, f64) {
-    match Rig::info(name).map(|i| i.rule) {
-        Ok(Rule::NonNegative) | Ok(Rule::Positive) => (0.0, f64::INFINITY),
-        Ok(Rule::Between(lo, hi)) | Ok(Rule::FromBelow(lo, hi)) => (lo, hi),
-        _ => (f64::NEG_INFINITY, f64::INFINITY),
-    }
-}
-
-/// Why the fit does not explain its traces, or holds a parameter at a bound of the search
-/// (empty: nothing to refuse). Numbers a hand-written FIT.json leaves out (no residual
-/// variance, no whiteness record, no bounds) raise no flag.
-pub fn flags(fit: &FitOutcome) -> Vec<FitFlag> {
-    let mut out = vec![];
-    let s2 = fit.residual_variance;
-    if s2.is_finite() && s2 > MISFIT_VARIANCE {
-        out.push(FitFlag {
-            flag: "residual variance",
-            detail: format!(
-                "{s2:.3} times the noise variance (above {MISFIT_VARIANCE}): the model does not describe the traces to the noise"
-            ),
-        });
-    }
-    let n = fit.whiteness.len();
-    let failed = fit.whiteness.iter().filter(|w| !w.white).count();
-    if n > 0 && failed as f64 > COLOURED_SHARE * n as f64 {
-        out.push(FitFlag {
-            flag: "whiteness",
-            detail: format!(
-                "the residuals are not white in {failed} of {n} trace channels (Ljung-Box, 1 %): the model leaves structure in them"
-            ),
-        });
-    }
-    for (name, p) in &fit.params {
-        let [lo, hi] = p.bounds;
-        let v = p.value;
-        if !(lo.is_finite() && hi.is_finite() && v.is_finite() && hi > lo) {
-            continue;
-        }
-        // The fitter's test, in its working coordinate (log space for log-scaled ones).
-        let th = |x: f64| if p.log_space && x > 0.0 { x.ln() } else { x };
-        let (tlo, thi, tv) = (th(lo), th(hi), th(v));
-        let w = 1e-6 * (thi - tlo).abs().max(1.0);
-        let (plo, phi) = physical_limits(name);
-        let side = if tv <= tlo + w && lo > plo {
-            "lower"
-        } else if tv >= thi - w && hi < phi {
-            "upper"
-        } else {
-            continue;
-        };
-        out.push(FitFlag {
-            flag: "on a bound",
-            detail: format!(
-                "{name} = {} sits at its {side} bound ({}): the data want it beyond, so its value and interval are not what the rig has (widen --bounds {name} and refit)",
-                crate::numfmt::sig(v, 4),
-                crate::numfmt::sig(if side == "lower" { lo } else { hi }, 4)
-            ),
-        });
-    }
-    out
-}
-
-/// How the command line forces a design past the gates.
+/// How the command line forces a design past the gate.
 pub const FORCE_FLAG: &str = "--accept-fit-warnings";
 
-/// The refusal: every flag, and the ways forward (`force` names how the caller designs
-/// anyway: [`FORCE_FLAG`] on the command line, a keyword in Python).
-pub fn refusal(path: &str, flags: &[FitFlag]) -> String {
-    refusal_forced_by(path, flags, FORCE_FLAG)
+/// The verdict a design reads from a fit: its recorded status, made no better than its
+/// typed warnings imply (a hand-edited `status` cannot hide a warning the file carries).
+pub fn verdict(fit: &FitOutcome) -> Verdict {
+    fit.status.max(Verdict::of(true, &fit.warnings))
 }
 
-/// [`refusal`] with the caller's way of forcing.
-pub fn refusal_forced_by(path: &str, flags: &[FitFlag], force: &str) -> String {
+/// The parameters a fit's warnings say are not sound (on a bound of the search, not
+/// determined): a design takes them over their intervals rather than a Gaussian.
+pub fn warned_parameters(fit: &FitOutcome) -> Vec<String> {
+    let mut names: Vec<String> = fit
+        .warnings
+        .iter()
+        .filter(|w| matches!(w.kind, WarningKind::Bound | WarningKind::Undetermined))
+        .filter_map(|w| w.parameter.clone())
+        .filter(|p| fit.params.contains_key(p))
+        .collect();
+    names.sort();
+    names.dedup();
+    names
+}
+
+/// The reasons behind a verdict, one short phrase each (a warning's parameter, trace or
+/// kind), for the one-line messages.
+fn reasons(fit: &FitOutcome) -> String {
+    let phrase = |w: &Warning| {
+        let kind = serde_json::to_value(w.kind)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        match (&w.parameter, &w.trace) {
+            (Some(p), _) => format!("{kind} {p}"),
+            (None, Some(t)) => format!("{kind} in {t}"),
+            (None, None) => kind,
+        }
+    };
+    let mut list: Vec<String> = Verdict::reasons(&fit.warnings).map(phrase).collect();
+    if !fit.converged && list.is_empty() {
+        list.push("the solver did not converge".into());
+    }
+    list.dedup();
+    list.join(", ")
+}
+
+/// What to do about a refused fit, from its warnings' own hints first.
+fn ways_out(fit: &FitOutcome, force: &str) -> String {
+    let mut ways: Vec<String> = fit
+        .warnings
+        .iter()
+        .filter(|w| w.kind.verdict() > Verdict::Ok)
+        .filter_map(|w| w.hint.as_ref().map(ToString::to_string))
+        .collect();
+    ways.dedup();
+    let v = verdict(fit);
+    if v == Verdict::Mismatch {
+        ways.push(
+            "refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select air,spool,spool2,delay,stribeck,leak`, docs/effects.md), or leave out the trace the model does not explain".into(),
+        );
+    }
+    if v == Verdict::NotConverged {
+        ways.push("refit from several starts (--multistart) or other start values".into());
+    }
+    ways.push(format!("design anyway with {force}"));
+    ways.join("; ")
+}
+
+/// The refusal of a fit whose verdict a design cannot rest on.
+pub fn refusal(path: &str, fit: &FitOutcome, force: &str) -> String {
     format!(
-        "--robust {path}: the fit is flagged ({}), so a law designed on it would not land on the rig; ways out: refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select air,spool,spool2,delay,stribeck,leak`, docs/effects.md), record more or longer experiments (docs/calibrate.md), or design anyway with {force}",
-        flags
-            .iter()
-            .map(|f| f.to_string())
-            .collect::<Vec<_>>()
-            .join("; ")
+        "--robust {path}: the fit's status is {} ({}), so its values are not the rig's and a law designed on them would not land on it; ways out: {}",
+        verdict(fit),
+        reasons(fit),
+        ways_out(fit, force)
     )
 }
 
-/// The first line of a report of a design forced past the gates.
-fn forced_line_by(path: &str, flags: &[FitFlag], force: &str) -> String {
-    format!(
-        "FORCED with {force}: the fit {path} is flagged ({}); the design may not land on the rig",
-        flags.iter().map(|f| f.flag).collect::<Vec<_>>().join(", ")
-    )
+/// The first line of a design on a fit that is not `ok` (`None` for an `ok` fit).
+fn first_line(path: &str, fit: &FitOutcome, forced: bool, force: &str) -> Option<String> {
+    let v = verdict(fit);
+    if v == Verdict::Ok {
+        return None;
+    }
+    let warned = warned_parameters(fit);
+    let taken = if warned.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; {} taken as uncertain over their intervals",
+            warned.join(", ")
+        )
+    };
+    Some(if forced {
+        format!(
+            "FORCED with {force}: the fit {path} is {v} ({}); the design may not land on the rig{taken}",
+            reasons(fit)
+        )
+    } else {
+        format!("the fit {path} is {v} ({}){taken}", reasons(fit))
+    })
 }
 
 /// What a robust design takes from a fit, for every front end alike (the command line,
-/// the Python package): the nominal rig is `base` with the fit's values set, and a flagged
-/// fit is refused unless `accept` (then the returned line heads the design's report).
-/// `force` names how the caller accepts (see [`refusal_forced_by`]).
+/// the Python package).
+#[derive(Debug, Clone)]
+pub struct FittedBasis {
+    /// The nominal rig: the base rig with the fit's values set.
+    pub rig: Rig,
+    /// The fit's verdict, as the gate read it.
+    pub verdict: Verdict,
+    /// The line a design report opens with when the fit is not `ok`.
+    pub first_line: Option<String>,
+    /// Whether that line is the note of a forced design.
+    pub forced: bool,
+}
+
+/// The gate and the nominal rig (see the module docs): `base` with the fit's values set,
+/// or the refusal when the verdict is worse than `fitted-with-warnings` and `accept` is
+/// false. `force` names how the caller accepts ([`FORCE_FLAG`] on the command line, a
+/// keyword in Python).
 pub fn fitted_basis(
     path: &str,
     fit: &FitOutcome,
     mut base: Rig,
     accept: bool,
     force: &str,
-) -> Result<(Rig, Option<String>), crate::error::InputError> {
-    let fl = flags(fit);
-    let forced = if fl.is_empty() {
-        None
-    } else if accept {
-        Some(forced_line_by(path, &fl, force))
-    } else {
-        return Err(crate::error::InputError::new(refusal_forced_by(
-            path, &fl, force,
-        )));
-    };
-    for (k, v) in &fit.rig {
-        base.set(k, *v)
+) -> Result<FittedBasis, crate::error::InputError> {
+    let v = verdict(fit);
+    let forced = !v.designable();
+    if forced && !accept {
+        return Err(crate::error::InputError::new(refusal(path, fit, force)));
+    }
+    for (k, val) in &fit.rig {
+        base.set(k, *val)
             .map_err(|e| e.in_file(path).context("--robust"))?;
     }
-    Ok((base, forced))
+    Ok(FittedBasis {
+        rig: base,
+        verdict: v,
+        first_line: first_line(path, fit, forced, force),
+        forced,
+    })
 }
 
 #[cfg(test)]
@@ -160,33 +170,76 @@ mod tests {
     fn fit(extra: &str) -> FitOutcome {
         parse_fit_json(&format!(
             r#"{{"params": {{"c_eta": {{"value": 250.0, "stderr": 2.0, "ci95": [246, 254], "bounds": [10, 1000], "log_space": true}},
-            "f_c": {{"value": 0.0, "stderr": 0.002, "ci95": [0, 0.004], "bounds": [0, 1000]}}}}{extra}}}"#
+            "g_leak": {{"value": 4.0e-13, "stderr": 2e-14, "ci95": [3.6e-13, 4.4e-13], "bounds": [0, 1.4e-12]}}}},
+            "rig": {{"c_eta": 250.0, "g_leak": 4.0e-13}}, "converged": true{extra}}}"#
         ))
         .unwrap()
     }
 
     #[test]
-    fn a_clean_fit_and_a_physical_limit_raise_no_flag() {
-        assert!(flags(&fit(r#", "residual_variance": 1.002"#)).is_empty());
+    fn an_ok_fit_with_a_tiny_parameter_mid_range_is_designed_on_as_it_is() {
+        let f = fit(r#", "status": "ok", "residual_variance": 1.002"#);
+        let b = fitted_basis("F.json", &f, Rig::reference(), false, FORCE_FLAG).unwrap();
+        assert_eq!(
+            (b.verdict, b.first_line, b.forced),
+            (Verdict::Ok, None, false)
+        );
+        assert_eq!(b.rig.g_leak, 4.0e-13);
+        // The design's uncertainty takes it as a Gaussian of its standard error: nothing
+        // about a value of 4e-13 in bounds of 1.4e-12 is a bound or undetermined.
+        let cov = crate::design::uncertainty::FitCovariance::from_fit(&f).unwrap();
+        assert!(
+            cov.intervals.is_empty() && cov.notes.is_empty(),
+            "{:?}",
+            cov.notes
+        );
     }
 
     #[test]
-    fn misfit_colour_and_bounds_are_flagged_by_name() {
-        let f = fit(
-            r#", "residual_variance": 127.4, "whiteness": [{"white": false}, {"white": true}]"#,
-        );
-        let names: Vec<_> = flags(&f).iter().map(|f| f.flag).collect();
-        assert_eq!(names, ["residual variance", "whiteness"]);
-        let mut f = fit("");
-        f.params.get_mut("c_eta").unwrap().value = 1000.0;
-        let fl = flags(&f);
-        assert_eq!(fl.len(), 1);
-        assert!(fl[0].detail.contains("c_eta") && fl[0].detail.contains("upper"));
-        let msg = refusal("FIT.json", &fl);
+    fn fitted_with_warnings_designs_with_a_first_line_and_takes_the_warned_over_intervals() {
+        let f = fit(r#", "status": "fitted-with-warnings", "warnings": [
+            {"kind": "bound", "parameter": "c_eta", "text": "c_eta sits at its upper bound"},
+            {"kind": "correlated", "parameter": "g_leak", "text": "correlated"}]"#);
+        let b = fitted_basis("F.json", &f, Rig::reference(), false, FORCE_FLAG).unwrap();
+        let line = b.first_line.unwrap();
+        assert!(!b.forced);
         assert!(
-            msg.contains("on a bound")
+            line.contains("fitted-with-warnings")
+                && line.contains("bound c_eta")
+                && line.contains("c_eta taken as uncertain"),
+            "{line}"
+        );
+        assert_eq!(warned_parameters(&f), ["c_eta"]);
+    }
+
+    #[test]
+    fn a_mismatch_is_refused_unless_forced_and_a_hidden_warning_counts() {
+        // The status says ok, but the file carries a mismatch: the warning wins.
+        let f = fit(r#", "status": "ok", "warnings": [
+            {"kind": "mismatch", "trace": "run3.csv", "text": "run3.csv is not explained"}]"#);
+        assert_eq!(verdict(&f), Verdict::Mismatch);
+        let e = fitted_basis("F.json", &f, Rig::reference(), false, FORCE_FLAG).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("status is mismatch")
+                && msg.contains("mismatch in run3.csv")
                 && msg.contains("--select")
-                && msg.contains("--accept-fit-warnings")
+                && msg.contains(FORCE_FLAG),
+            "{msg}"
+        );
+        let b = fitted_basis("F.json", &f, Rig::reference(), true, FORCE_FLAG).unwrap();
+        assert!(b.forced && b.first_line.unwrap().starts_with("FORCED with"));
+    }
+
+    #[test]
+    fn a_fit_that_did_not_converge_is_refused() {
+        let f = fit(r#", "status": "not-converged""#);
+        let msg = fitted_basis("F.json", &f, Rig::reference(), false, "x=True")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("not-converged") && msg.contains("x=True"),
+            "{msg}"
         );
     }
 }

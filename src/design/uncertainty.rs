@@ -242,8 +242,9 @@ impl FitCovariance {
     /// The covariance of a fit's parameters: each parameter's standard error (or, without
     /// one, its ci95 read as ±1.96 σ), in log space where the parameter is log-scaled, and
     /// the correlation matrix (identity when the fit has none). A parameter the fit does
-    /// not determine (see [`undetermined`]) goes to [`FitCovariance::intervals`] instead,
-    /// with a note.
+    /// not determine (see [`undetermined`]), or that the fit's own warnings name (on a
+    /// bound, not determined: [`super::trust::warned_parameters`]), goes to
+    /// [`FitCovariance::intervals`] instead, with a note.
     pub fn from_fit(fit: &FitOutcome) -> Result<FitCovariance, InputError> {
         if fit.params.is_empty() {
             return Err(InputError::new(
@@ -251,6 +252,7 @@ impl FitCovariance {
             ));
         }
         let finite = |x: f64| Some(x).filter(|x| x.is_finite());
+        let warned = super::trust::warned_parameters(fit);
         let mut all = vec![];
         let mut intervals = vec![];
         let mut notes = vec![];
@@ -285,7 +287,13 @@ impl FitCovariance {
                 (None, Some((lo, hi))) => Some((hi - lo) / 3.92),
                 (None, None) => None,
             };
-            if let Some(why) = undetermined(value, sigma, log, ci, entry.bounds) {
+            let why = undetermined(value, sigma, log, ci, entry.bounds).or_else(|| {
+                warned.contains(name).then(|| {
+                    "the fit's own warnings name it: on a bound of its search or not determined"
+                        .to_string()
+                })
+            });
+            if let Some(why) = why {
                 let (lo, hi) = interval_of(name, value, ci, entry.bounds).ok_or_else(|| {
                     InputError::new(format!(
                         "{what}: the fit does not determine '{name}' ({why}) and gives neither a finite ci95 nor bounds to treat it as uncertain over"

@@ -402,9 +402,30 @@ pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment)
         uncertainty::identifiability_warnings(&setup.theta_names(), &a.u, &a.values, &a.ci95);
     for (i, p) in setup.free.iter().enumerate() {
         let th = win.theta[i];
+        // θ is ln(value) or value/scale, so one relative width serves every parameter.
         let w = 1e-6 * (p.hi - p.lo).abs().max(1.0);
         if th <= p.lo + w || th >= p.hi - w {
-            let side = if th <= p.lo + w { "lower" } else { "upper" };
+            let lower = th <= p.lo + w;
+            let side = if lower { "lower" } else { "upper" };
+            let (dlo, dhi) = p.info.rule.domain();
+            let bound = if lower { p.bounds.0 } else { p.bounds.1 };
+            if (lower && bound <= dlo) || (!lower && bound >= dhi) {
+                // A bound that is the physical limit: nothing lies beyond it to widen to.
+                warnings.push(
+                    Warning::new(
+                        WarningKind::Limit,
+                        format!(
+                            "{} = {} is at its physical limit: the data show none of it, and \
+                             its interval is one-sided there",
+                            p.name,
+                            crate::numfmt::sig(p.from_theta(th), 4),
+                        ),
+                    )
+                    .parameter(p.name.clone())
+                    .value(p.from_theta(th)),
+                );
+                continue;
+            }
             let hint = Hint::WidenBounds {
                 parameter: p.name.clone(),
             };

@@ -3,8 +3,9 @@
 //! the [`Verdict`] of a fit or a trace, the [`Gate`]s of `--fail-on`, and the [`Hint`]s
 //! a warning gives (each names a setting the user can change).
 //!
-//! A verdict is derived from the warnings' kinds only, never from their text, so the
-//! report, summary.csv, FIT.json and the exit status agree by construction.
+//! A verdict is derived from the warnings' kinds only, never from their text, through one
+//! table ([`WarningKind::verdict`]), so the report, summary.csv, FIT.json, the exit
+//! status, `design --robust`'s gate and the Python package agree by construction.
 
 use std::fmt;
 
@@ -29,8 +30,8 @@ pub fn is_mismatch(channel: &str, rmse: f64, noise: Option<f64>) -> bool {
     rmse > MISMATCH_RATIO * noise.unwrap_or(0.0).max(mismatch_floor(channel))
 }
 
-/// What a warning is about. The kinds that decide a [`Verdict`] are `mismatch`
-/// (→ mismatch), `bound` and `undetermined` (→ fitted-with-warnings) and `not-converged`.
+/// What a warning is about. Which [`Verdict`] each kind implies is the table of
+/// [`WarningKind::verdict`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WarningKind {
@@ -42,6 +43,9 @@ pub enum WarningKind {
     Misfit,
     /// A parameter on a bound of its search box.
     Bound,
+    /// A parameter at a limit of its physical domain (a friction of zero, no air): the
+    /// rig shows none of the effect, and the interval is one-sided there. Not a flaw.
+    Limit,
     /// A parameter the data do not determine (no finite or a very wide interval, a
     /// singular Jacobian, no degrees of freedom).
     Undetermined,
@@ -259,7 +263,9 @@ pub enum Verdict {
     /// Fitted, converged, explained to the noise, every parameter determined inside its
     /// bounds.
     Ok,
-    /// Fitted and converged, but a parameter sits on a bound or is not determined.
+    /// Fitted and converged, but a parameter sits on a bound or is not determined, or the
+    /// residuals are above the noise or not white, or a fixed parameter should be freed
+    /// ([`WarningKind::verdict`]).
     FittedWithWarnings,
     /// Fitted and converged, but the model does not explain the data (RMSE ≫ noise): the
     /// values are a best fit of the wrong model.
@@ -270,6 +276,43 @@ pub enum Verdict {
     /// No fit: the traces could not be used or the fit failed.
     #[serde(alias = "error")]
     Failed,
+}
+
+impl WarningKind {
+    /// The verdict a warning of this kind implies on its own: the one table every front
+    /// end reads (see [`Verdict::of`]).
+    ///
+    /// - `failed`, `not-converged`, `mismatch`: the values are not the rig's.
+    /// - `fitted-with-warnings`: the values are a fit of the data, but something in them
+    ///   is not sound: a parameter on a bound of the search or not determined, residuals
+    ///   above the noise over the fit (`misfit`) or in one channel (`channel-misfit`) or
+    ///   not white (`coloured`), or a fixed parameter the data contradict (`fixed`, the
+    ///   score test).
+    /// - everything else (correlations, intervals that follow the likelihood, notes of
+    ///   the selection, of the start or of the checks before the fit, a parameter at its
+    ///   physical limit) informs and leaves the verdict `ok`.
+    pub fn verdict(self) -> Verdict {
+        use WarningKind as K;
+        match self {
+            K::Failed => Verdict::Failed,
+            K::NotConverged => Verdict::NotConverged,
+            K::Mismatch => Verdict::Mismatch,
+            K::Bound | K::Undetermined | K::Misfit | K::ChannelMisfit | K::Coloured | K::Fixed => {
+                Verdict::FittedWithWarnings
+            }
+            K::Limit
+            | K::Correlated
+            | K::IllConditioned
+            | K::Interval
+            | K::Multistart
+            | K::Start
+            | K::Profile
+            | K::Selection
+            | K::Plausibility
+            | K::Outlier
+            | K::Other => Verdict::Ok,
+        }
+    }
 }
 
 impl Verdict {
@@ -293,18 +336,33 @@ impl Verdict {
         }
     }
 
-    /// The verdict of a fit that ran (converged or not) with these warnings.
+    /// The verdict of a fit that ran (converged or not) with these warnings: the worst
+    /// of what its warnings' kinds imply ([`WarningKind::verdict`]).
     pub fn of(converged: bool, warnings: &[Warning]) -> Verdict {
-        let has = |k: WarningKind| warnings.iter().any(|w| w.kind == k);
-        if !converged || has(WarningKind::NotConverged) {
-            Verdict::NotConverged
-        } else if has(WarningKind::Mismatch) {
-            Verdict::Mismatch
-        } else if has(WarningKind::Bound) || has(WarningKind::Undetermined) {
-            Verdict::FittedWithWarnings
+        let worst = warnings
+            .iter()
+            .map(|w| w.kind.verdict())
+            .max()
+            .unwrap_or(Verdict::Ok);
+        if converged {
+            worst
         } else {
-            Verdict::Ok
+            worst.max(Verdict::NotConverged)
         }
+    }
+
+    /// The warnings that make a fit's verdict what it is (those whose kind implies more
+    /// than `ok`), for a message that says why.
+    pub fn reasons(warnings: &[Warning]) -> impl Iterator<Item = &Warning> {
+        warnings.iter().filter(|w| w.kind.verdict() > Verdict::Ok)
+    }
+
+    /// Whether a design may rest on a fit of this verdict without being forced: `ok`, and
+    /// `fitted-with-warnings` (the design then says so first and treats the warned
+    /// parameters as uncertain over their intervals). A mismatch, a fit that did not
+    /// converge and a failed one describe no rig.
+    pub fn designable(self) -> bool {
+        self <= Verdict::FittedWithWarnings
     }
 }
 
@@ -388,6 +446,29 @@ mod tests {
             Verdict::of(false, &w(WarningKind::Mismatch)),
             Verdict::NotConverged
         );
+        for k in [
+            WarningKind::Misfit,
+            WarningKind::ChannelMisfit,
+            WarningKind::Coloured,
+            WarningKind::Fixed,
+            WarningKind::Undetermined,
+        ] {
+            assert_eq!(
+                Verdict::of(true, &w(k)),
+                Verdict::FittedWithWarnings,
+                "{k:?}"
+            );
+        }
+        assert_eq!(Verdict::of(true, &w(WarningKind::Limit)), Verdict::Ok);
+        let mixed = [
+            Warning::new(WarningKind::Bound, "b"),
+            Warning::new(WarningKind::Mismatch, "m"),
+            Warning::new(WarningKind::Correlated, "c"),
+        ];
+        assert_eq!(Verdict::of(true, &mixed), Verdict::Mismatch);
+        let why: Vec<_> = Verdict::reasons(&mixed).map(|w| w.text.as_str()).collect();
+        assert_eq!(why, ["b", "m"]);
+        assert!(Verdict::FittedWithWarnings.designable() && !Verdict::Mismatch.designable());
         assert!(Gate::Mismatch.trips(true, &w(WarningKind::Mismatch)));
         assert!(!Gate::Bound.trips(true, &w(WarningKind::Mismatch)));
         assert!(Gate::NotConverged.trips(false, &[]));
