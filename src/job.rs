@@ -203,7 +203,7 @@ pub fn job_rig(
     set: &[String],
 ) -> Result<crate::params::Rig, InputError> {
     let mut rig = match rig_file {
-        Some(p) => crate::params::Rig::from_toml_file(p)?,
+        Some(p) => crate::rig_file::load(p)?,
         None => crate::params::Rig::reference(),
     };
     for (k, v) in values.into_iter().flatten() {

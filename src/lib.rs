@@ -87,6 +87,7 @@ pub mod plant;
 pub mod plot;
 pub mod random;
 pub mod record;
+pub mod rig_file;
 pub mod scenarios;
 pub mod sensitivity;
 pub mod simulate;

@@ -6,7 +6,7 @@
 
 use pneuhyd::{
     calibrate, design, error, experiment, export, fit, job, law, limits, model, numfmt, params,
-    plan, record, scenarios, simulate, synth, trace,
+    plan, record, rig_file, scenarios, simulate, synth, trace,
 };
 
 mod cli;

@@ -26,6 +26,7 @@ mod docs_sync;
 mod effects;
 mod export_plc;
 mod fit;
+mod fitted_rig;
 mod fuzz;
 mod house;
 mod legends;

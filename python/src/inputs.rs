@@ -48,7 +48,7 @@ pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
     let path: PathBuf = obj.extract().map_err(|_| {
         PyValueError::new_err("rig: expected a dict of parameters or the path of a rig TOML file")
     })?;
-    Rig::from_toml_file(&path).map_err(input_err)
+    pneuhyd::rig_file::load(&path).map_err(input_err)
 }
 
 /// The experiment: a dict shaped like the TOML file (`{"law": {...}, "run": {...}}`,

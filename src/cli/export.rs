@@ -2,7 +2,8 @@
 //!
 //! * `export fmu` — an FMI 2.0 co-simulation FMU of a rig (file or FIT.json);
 //! * `export st` / `export c` — a designed `sequence` law as an IEC 61131-3 function block
-//!   or a header-only C file, both rendered from [`crate::export::machine`].
+//!   or a header-only C file, both rendered from [`crate::export::machine`];
+//! * `export rig` — the fitted rig of a FIT.json as a rig TOML.
 //!
 //! Every output is checked against the inputs before any work (an output never replaces
 //! an input, through a link or another name: [`super::outputs::check_files`]), then
@@ -42,6 +43,19 @@ enum ExportCommand {
     /// The same state machine as a header-only C file (`<prefix>_cycle(state, t, y,
     /// enable)` returns the command; docs/export.md).
     C(LawArgs),
+    /// A fitted rig as a rig TOML file (every parameter; for `--rig` anywhere, a
+    /// simulator, a colleague; docs/export.md).
+    Rig(RigExportArgs),
+}
+
+#[derive(Debug, Args)]
+struct RigExportArgs {
+    /// The fit: a FIT.json of `pneuhyd fit` or `pneuhyd calibrate`.
+    #[arg(long, value_name = "FIT.json")]
+    fit: PathBuf,
+    /// Output rig file (TOML, every rig parameter of docs/model.md); written atomically.
+    #[arg(long, value_name = "RIG.toml")]
+    out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -114,7 +128,37 @@ pub fn run(a: ExportArgs) -> CmdResult {
         ExportCommand::Fmu(f) => run_fmu(f),
         ExportCommand::St(l) => run_law(l, Language::St),
         ExportCommand::C(l) => run_law(l, Language::C),
+        ExportCommand::Rig(r) => run_rig(r),
     }
+}
+
+/// `export rig`: the fitted rig of a FIT.json as TOML, headed by where it came from and
+/// the fit's status (a comment, so the file reads back as the same rig).
+fn run_rig(a: RigExportArgs) -> CmdResult {
+    outputs::check_files(
+        &[&a.fit],
+        &[Output {
+            flag: "--out",
+            path: &a.out,
+        }],
+    )?;
+    let fit = crate::fit::read_fit_json(&a.fit)?;
+    let rig = crate::rig_file::load(&a.fit)?;
+    let text = format!(
+        "# The fitted rig of {} (status {}), written by pneuhyd {} export rig.\n# Per-trace estimates (y0, sensor offsets) belong to the traces and are not here.\n{}",
+        a.fit.display(),
+        crate::design::trust::verdict(&fit),
+        env!("CARGO_PKG_VERSION"),
+        rig.to_toml()
+    );
+    crate::calibrate::io::write_atomic(&a.out, text.as_bytes())?;
+    say!(
+        "wrote {} (the fitted rig of {}, {} parameters)",
+        a.out.display(),
+        a.fit.display(),
+        rig.listed().len()
+    );
+    Ok(0)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -172,7 +216,7 @@ fn load_rig(fit: Option<&Path>, rig: &RigArgs) -> Result<(Rig, String), InputErr
     };
     let out = crate::fit::read_fit_json(path)?;
     let mut r = match &rig.rig {
-        Some(p) => Rig::from_toml_file(p)?,
+        Some(p) => crate::rig_file::load(p)?,
         None => Rig::reference(),
     };
     for (k, v) in &out.rig {

@@ -72,7 +72,8 @@ enum Command {
 /// Options every command takes: the rig file and overrides.
 #[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct RigArgs {
-    /// Rig parameter file (TOML, rig parameter names, docs/model.md); missing names take the reference rig.
+    /// Rig parameter file (TOML, rig parameter names, docs/model.md; missing names take the
+    /// reference rig), or a FIT.json of `fit`/`calibrate`: its fitted rig.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
     /// Override one parameter, e.g. `--set c_eta=250` (repeatable, applied in order).
@@ -92,7 +93,7 @@ impl RigArgs {
     /// that sets other values first (a design on a fit).
     pub fn base(&self) -> Result<Rig, InputError> {
         match &self.rig {
-            Some(p) => Rig::from_toml_file(p),
+            Some(p) => crate::rig_file::load(p),
             None => Ok(Rig::reference()),
         }
     }

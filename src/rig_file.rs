@@ -1,0 +1,78 @@
+//! A rig read from the file a user names with `--rig`: a rig TOML (docs/model.md), or a
+//! FIT.json of `fit` or `calibrate`, whose fitted rig it then is.
+//!
+//! A fitted rig is a rig: the values FIT.json's `rig` lists (every parameter of the
+//! table, the fitted effects among them) on the reference rig. What a fit estimates per
+//! trace (the start `y0`, sensor offsets, the command phase) belongs to its traces, not
+//! to the rig, and is not taken. The two formats are told apart by their text, not by the
+//! file's name: a JSON object starts with `{`, which no TOML document can.
+
+use crate::error::InputError;
+use crate::params::Rig;
+use std::path::Path;
+
+/// Whether `text` is JSON (a FIT.json) rather than TOML.
+fn is_json(text: &str) -> bool {
+    text.trim_start().starts_with('{')
+}
+
+/// The rig of a FIT.json's text: the reference rig with the fitted rig's values (its
+/// `rig` table; a hand-written file with only `params` gives their values).
+pub fn rig_of_fit_text(text: &str) -> Result<Rig, InputError> {
+    let fit = crate::fit::json::parse_fit_json(text)?;
+    let mut rig = Rig::reference();
+    if fit.rig.is_empty() {
+        for (name, p) in &fit.params {
+            rig.set(name, p.value).map_err(|e| e.context("params"))?;
+        }
+    } else {
+        for (name, value) in &fit.rig {
+            rig.set(name, *value).map_err(|e| e.context("rig"))?;
+        }
+    }
+    rig.validate()?;
+    Ok(rig)
+}
+
+/// The rig of `path`: a rig TOML or a FIT.json (see the module docs).
+pub fn load(path: &Path) -> Result<Rig, InputError> {
+    let text = crate::input_file::read_text(path).map_err(|e| {
+        InputError::for_file(
+            path.display().to_string(),
+            format!("cannot read rig file: {e}"),
+        )
+    })?;
+    if is_json(&text) {
+        rig_of_fit_text(&text).map_err(|e| e.in_file(path))
+    } else {
+        Rig::from_toml_str(&text).map_err(|e| e.in_file(path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fit_json_is_its_fitted_rig_and_a_toml_is_a_rig() {
+        let dir = tempfile::tempdir().unwrap();
+        let fit = dir.path().join("FIT.json");
+        std::fs::write(
+            &fit,
+            r#"{"params": {"c_eta": {"value": 261.5, "stderr": 0.1}}, "rig": {"c_eta": 261.5, "spool_tau": 0.004}}"#,
+        )
+        .unwrap();
+        let r = load(&fit).unwrap();
+        assert_eq!((r.c_eta, r.spool_tau), (261.5, 0.004));
+        assert_eq!(r.v_h0, Rig::reference().v_h0);
+        let toml = dir.path().join("rig.txt");
+        std::fs::write(&toml, r.to_toml()).unwrap();
+        assert_eq!(load(&toml).unwrap(), r);
+        std::fs::write(&fit, r#"{"params": {"c_eta": {"value": -1}}}"#).unwrap();
+        let e = load(&fit).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&fit.display().to_string()) && e.contains("c_eta"),
+            "{e}"
+        );
+    }
+}
