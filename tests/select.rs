@@ -54,6 +54,22 @@ fn run_select(rig: &str, only: Option<&[&str]>) -> FitOutcome {
     out
 }
 
+/// A structure that extends another contains it, so no row at its optimum has a negative
+/// likelihood ratio against its parent: a row that does is marked as not at its optimum
+/// and is never chosen (the rows the table used to show as plain results).
+fn no_row_ends_above_its_parent_as_a_result(rig: &str, out: &FitOutcome) {
+    for r in &out.selection {
+        // The selection's own tolerance, on ‖r‖² = 2 × cost: the cost's roughness.
+        let above = r.lrt.is_finite() && r.lrt < -2e-6 * (r.cost.abs() + r.lrt.abs()) - 2e-6;
+        if above {
+            assert!(!r.at_optimum && !r.chosen && r.refitted, "{rig}: {r:?}");
+            assert!(select::row_mark(r).contains("did not converge to its optimum"));
+        } else {
+            assert!(r.at_optimum, "{rig}: {r:?}");
+        }
+    }
+}
+
 fn chosen(out: &FitOutcome) -> Vec<String> {
     let rows: Vec<_> = out.selection.iter().filter(|r| r.chosen).collect();
     assert_eq!(rows.len(), 1, "exactly one chosen structure");
@@ -114,6 +130,7 @@ fn main_job_fit(rig: &str) -> FitOutcome {
 #[test]
 fn selection_finds_rig_d_s_spool_air_and_delay() {
     let out = main_job_fit("D");
+    no_row_ends_above_its_parent_as_a_result("D", &out);
     let c = chosen(&out);
     assert!(c.contains(&"air".to_string()), "{c:?}");
     assert!(c.contains(&"delay".to_string()), "{c:?}");
@@ -140,6 +157,8 @@ fn selection_finds_rig_d_s_spool_air_and_delay() {
         "bic",
         "n_params",
         "chosen",
+        "refitted",
+        "at_optimum",
     ] {
         assert!(rows[0].get(k).is_some(), "selection row lacks {k}");
     }
@@ -158,6 +177,7 @@ fn selection_finds_rig_d_s_spool_air_and_delay() {
 #[test]
 fn selection_finds_rig_c_s_air_and_first_order_spool() {
     let out = main_job_fit("C");
+    no_row_ends_above_its_parent_as_a_result("C", &out);
     let mut c = chosen(&out);
     c.sort();
     assert_eq!(c, vec!["air".to_string(), "spool".to_string()]);
@@ -171,6 +191,7 @@ fn selection_keeps_the_base_structure_on_exact_model_rigs() {
     let only: &[&str] = &["speed_u030", "speed_u100", "position_1", "valve_switch"];
     for rig in ["A", "B"] {
         let out = run_select(rig, Some(only));
+        no_row_ends_above_its_parent_as_a_result(rig, &out);
         let c = chosen(&out);
         assert!(c.is_empty(), "{rig}: chose {c:?}");
         let truth = Rig::from_toml_file(&root().join(format!("datasets/rigs/{rig}.toml"))).unwrap();
@@ -212,4 +233,13 @@ fn bad_select_names_exit_2_with_one_line() {
         );
         assert!(!out.exists());
     }
+}
+
+/// Rig A's main-job selection had `base+spool2` at a cost 40 % above the base with no
+/// word about it: now it is searched again from the base's optimum and, still above (its
+/// bounds keep the spool from switching off), marked and excluded.
+#[test]
+fn rig_a_s_stuck_candidate_is_marked_not_shown_as_a_result() {
+    let out = main_job_fit("A");
+    no_row_ends_above_its_parent_as_a_result("A", &out);
 }

@@ -490,6 +490,8 @@ fn selection_table(h: &mut String, rows: &[crate::fit::SelectionRow]) {
             sig(r.bic, 8),
             if r.chosen {
                 "<b class=\"ok\">chosen</b>"
+            } else if !r.at_optimum {
+                "<span class=\"bad\">did not converge to its optimum: excluded</span>"
             } else {
                 ""
             }

@@ -25,7 +25,7 @@ use std::time::Instant;
 #[command(
     after_help = "Status of each trace and rig (report, summary.csv): ok; \
 fitted-with-warnings (a parameter on a bound or not determined by the data, residuals above \
-the noise or not white, a fixed parameter the data contradict); mismatch (the \
+the noise, a fixed parameter the data contradict); mismatch (the \
 model does not explain the trace: RMSE above 3x its noise); not-converged; failed. Exit \
 status: 0 when every trace fitted and no rig has a --fail-on kind; 3 when some traces failed \
 or a rig has one (default mismatch,not-converged; the batch completes and summary.csv says \

@@ -24,7 +24,7 @@ and the other dialect flags), NI TDMS, ASAM MDF4 and MATLAB .mat, chosen by exte
 --format; --map names their channels. A job file (--job) holds any of these settings; flags \
 override it. See docs/formats.md and docs/jobs.md.\n\nStatus (printed, and in FIT.json): \
 ok; fitted-with-warnings (a parameter on a bound or not determined by the data, residuals above \
-the noise or not white, a fixed parameter the data contradict); mismatch (a \
+the noise, a fixed parameter the data contradict); mismatch (a \
 trace the model does not explain: RMSE above 3x its noise); not-converged. Exit status: 0 \
 done; 3 the fit has one of the --fail-on kinds (default mismatch,not-converged; FIT.json is \
 written either way); 2 bad input (one line on stderr, nothing written); see docs/fit.md and \

@@ -245,6 +245,19 @@ pub struct SelectionRow {
     pub converged: bool,
     /// Whether it is the structure chosen.
     pub chosen: bool,
+    /// Whether its search was run a second time, from the structure it extends with the
+    /// new effect nearly off, because the first ended above that structure's cost.
+    #[serde(default)]
+    pub refitted: bool,
+    /// Whether it ended at an optimum: `false` when even the second search ended above
+    /// the cost of the structure it extends, which a nested structure cannot have at its
+    /// optimum. Such a row is shown as not at its optimum and never chosen.
+    #[serde(default = "yes")]
+    pub at_optimum: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// The settings record of FIT.json: the effective settings (bounds resolved, traces

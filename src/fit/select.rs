@@ -10,6 +10,17 @@
 //! forward path can miss an effect that helps only together with another, which the
 //! report's table lets the user see.
 //!
+//! **A candidate above its base.** A structure that adds an effect contains the one it
+//! extends (the effect switched off), so at its optimum its cost is never higher. A
+//! search that ends higher (rig A's `base+spool2` at 50543 against 36024, from a start
+//! with the spool on at 4 ms) is stuck, not a result: it is searched again from the
+//! parent's optimum with the effect nearly off ([`Effect::start_nearly_off`]), where it
+//! starts at the parent's cost and can only go down. If it still ends higher it is marked
+//! as not at its optimum and never chosen: either the search is stuck, or the effect's
+//! bounds keep it from switching off (`spool_wn` at most 1e4 rad/s leaves a lag and a
+//! resonance the base does not have; rig A's `base+spool2` ends at its bounds, 36129
+//! against 36025). Either way it is no better structure, and the table says so.
+//!
 //! **Criteria.** The residuals are weighted by the channels' noise levels, estimated
 //! from the data independently of the model, so `-2 ln L = ‖r‖² + const` with `k` the
 //! number of fitted coordinates (rig parameters, initial positions and eliminated
@@ -116,6 +127,30 @@ impl Effect {
         }
     }
 
+    /// Puts the effect on at a value where it barely acts (within its default bounds),
+    /// so that the structure starts at the cost of the one without it: the second start
+    /// of a candidate whose first search ended above its parent (see the module docs).
+    pub fn start_nearly_off(self, rig: &mut Rig) {
+        match self {
+            Effect::Air => rig.air_fraction = 1e-7,
+            Effect::Spool => {
+                rig.spool_tau = 1e-5;
+                rig.spool_wn = 0.0;
+            }
+            Effect::Spool2 => {
+                rig.spool_wn = 5e3;
+                rig.spool_zeta = 0.9;
+                rig.spool_tau = 0.0;
+            }
+            Effect::Delay => rig.sensor_delay = 1e-6,
+            Effect::Stribeck => {
+                rig.f_s = Some(rig.f_c + 1e-3);
+                rig.v_st = rig.v_st.clamp(1e-3, 1.0);
+            }
+            Effect::Leak => rig.g_leak = 1e-17,
+        }
+    }
+
     /// Bounds for its parameters when the user gives none: wide, but keeping
     /// `spool_wn` off 0 (no spool at all, a different model) and `spool_zeta` sane.
     pub fn default_bounds(self) -> &'static [(&'static str, f64, f64)] {
@@ -164,6 +199,8 @@ struct Fitted {
     converged: bool,
     /// The rig at the optimum (the next round starts from it).
     rig: Rig,
+    /// Searched a second time (see the module docs).
+    refitted: bool,
 }
 
 impl Fitted {
@@ -189,7 +226,15 @@ impl Fitted {
             n: setup.m,
             converged: win.converged,
             rig: setup.rig_at(&win.theta).map_err(Error::Input)?,
+            refitted: false,
         })
+    }
+
+    /// Whether this structure ended above `parent`, the structure it extends: beyond the
+    /// cost's own roughness (an adaptive replay's cost is rough at ~1e-8 relative), which
+    /// no optimum of a nested structure can.
+    fn above(&self, parent: &Fitted) -> bool {
+        self.cost > parent.cost * (1.0 + 1e-6) + 1e-6
     }
 
     /// `‖r‖²`.
@@ -225,6 +270,8 @@ impl Fitted {
             lrt_crit_1pct: crit,
             converged: self.converged,
             chosen: false,
+            refitted: self.refitted,
+            at_optimum: parent.is_none_or(|p| !self.above(p)),
         }
     }
 }
@@ -300,7 +347,26 @@ pub fn select(
                 let mut r = best.rig;
                 e.start(&mut r);
                 let s = settings_for(settings, &structure);
-                Fitted::search(&r, traces, &s, structure, progress)
+                let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
+                match first {
+                    Ok(f) if f.above(&best) => {
+                        let mut r = best.rig;
+                        e.start_nearly_off(&mut r);
+                        let again = Fitted::search(&r, traces, &s, structure, progress);
+                        // The better of the two searches, marked as searched twice.
+                        match again {
+                            Ok(mut g) if g.cost < f.cost => {
+                                g.refitted = true;
+                                Ok(g)
+                            }
+                            _ => Ok(Fitted {
+                                refitted: true,
+                                ..f
+                            }),
+                        }
+                    }
+                    other => other,
+                }
             })
             .collect();
         let mut round = vec![];
@@ -316,7 +382,11 @@ pub fn select(
         for f in &round {
             rows.push(f.row(Some(&best)));
         }
-        let Some(winner) = round.into_iter().min_by(|a, b| a.bic().total_cmp(&b.bic())) else {
+        let Some(winner) = round
+            .into_iter()
+            .filter(|f| !f.above(&best))
+            .min_by(|a, b| a.bic().total_cmp(&b.bic()))
+        else {
             break;
         };
         let lrt = best.chi2() - winner.chi2();
@@ -378,10 +448,21 @@ pub fn table(rows: &[SelectionRow]) -> String {
             r.aicc,
             r.bic,
             lr,
-            if r.chosen { "*" } else { "" }
+            row_mark(r)
         );
     }
     s
+}
+
+/// The last column of a selection row: chosen, or why a row is no result.
+pub fn row_mark(r: &SelectionRow) -> &'static str {
+    if r.chosen {
+        "*"
+    } else if !r.at_optimum {
+        "did not converge to its optimum (above the structure it extends from two starts: stuck, or held on by its bounds): excluded"
+    } else {
+        ""
+    }
 }
 
 #[cfg(test)]

@@ -285,22 +285,27 @@ impl WarningKind {
     /// - `failed`, `not-converged`, `mismatch`: the values are not the rig's.
     /// - `fitted-with-warnings`: the values are a fit of the data, but something in them
     ///   is not sound: a parameter on a bound of the search or not determined, residuals
-    ///   above the noise over the fit (`misfit`) or in one channel (`channel-misfit`) or
-    ///   not white (`coloured`), or a fixed parameter the data contradict (`fixed`, the
-    ///   score test).
-    /// - everything else (correlations, intervals that follow the likelihood, notes of
-    ///   the selection, of the start or of the checks before the fit, a parameter at its
-    ///   physical limit) informs and leaves the verdict `ok`.
+    ///   above the noise over the whole fit (`misfit`, residual variance above 1.1), or
+    ///   a fixed parameter the data contradict (`fixed`, the score test).
+    /// - everything else informs and leaves the verdict `ok`: correlations, intervals
+    ///   that follow the likelihood, notes of the selection, of the start or of the checks
+    ///   before the fit, a parameter at its physical limit, and one channel of one trace a
+    ///   little above its noise (`channel-misfit`, below the 3× of a mismatch: with a few
+    ///   dozen channels one of them lies there by chance; the fit's residual variance
+    ///   says whether the misfit matters as a whole), and residuals that are not white
+    ///   (`coloured`: the intervals are then the coloured-residual ones, wider where they
+    ///   must be, so the numbers stay honest; a few non-white channels of a short trace
+    ///   are common on a right model).
     pub fn verdict(self) -> Verdict {
         use WarningKind as K;
         match self {
             K::Failed => Verdict::Failed,
             K::NotConverged => Verdict::NotConverged,
             K::Mismatch => Verdict::Mismatch,
-            K::Bound | K::Undetermined | K::Misfit | K::ChannelMisfit | K::Coloured | K::Fixed => {
-                Verdict::FittedWithWarnings
-            }
-            K::Limit
+            K::Bound | K::Undetermined | K::Misfit | K::Fixed => Verdict::FittedWithWarnings,
+            K::ChannelMisfit
+            | K::Coloured
+            | K::Limit
             | K::Correlated
             | K::IllConditioned
             | K::Interval
@@ -446,10 +451,13 @@ mod tests {
             Verdict::of(false, &w(WarningKind::Mismatch)),
             Verdict::NotConverged
         );
+        assert_eq!(
+            Verdict::of(true, &w(WarningKind::ChannelMisfit)),
+            Verdict::Ok
+        );
+        assert_eq!(Verdict::of(true, &w(WarningKind::Coloured)), Verdict::Ok);
         for k in [
             WarningKind::Misfit,
-            WarningKind::ChannelMisfit,
-            WarningKind::Coloured,
             WarningKind::Fixed,
             WarningKind::Undetermined,
         ] {
