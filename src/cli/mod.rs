@@ -46,15 +46,17 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Identify rig parameters from measured traces, with uncertainty (FIT.json).
     Fit(fit::FitArgs),
-    /// Time the standard scenarios S1 and S2 (docs/model.md) on this machine.
+    /// Time the standard scenarios S1, S2 and S2_60s (docs/model.md) on this machine.
     Bench(bench::BenchArgs),
     /// Design a throttle law (clarabel QPs) that reaches a target and locks within a tolerance.
     Design(Box<design::DesignArgs>),
     /// Emulate a measuring rig: a measured-like trace (sensor noise, offsets and
-    /// quantisation; optional spool lag, entrained air, sensor delay) of an experiment.
+    /// quantisation; the rig's effects: spool lag, entrained air, sensor delay, Stribeck
+    /// friction, leakage) of an experiment.
     Synth(synth::SynthArgs),
     /// Fit every trace under DIR, one joint fit per rig; write summary.csv, report.html and
-    /// one FIT.json per rig (exit 3 if some traces failed).
+    /// one FIT.json per rig (exit 3 if some traces failed or a rig has a --fail-on kind,
+    /// by default a mismatch or a fit that did not converge).
     Calibrate(calibrate::CalibrateArgs),
     /// Merge the outputs of `calibrate --shard` runs into one summary.csv and report.html.
     Report(report::ReportArgs),
@@ -64,8 +66,8 @@ enum Command {
     /// Compare traces recorded with a designed law against the design (exit 3 when a
     /// stop lies outside the band).
     Check(check::CheckArgs),
-    /// Export for other tools: an FMU of a rig, a designed law as PLC (ST) or C code
-    /// (docs/export.md).
+    /// Export for other tools: an FMU of a rig, a fitted rig as a rig file, a designed law
+    /// as PLC (ST) or C code (docs/export.md).
     Export(export::ExportArgs),
 }
 

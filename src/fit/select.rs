@@ -409,6 +409,18 @@ pub fn select(
         &settings_for(settings, &best.effects),
         progress,
     )?;
+    // The chosen structure's fit started from the selection's optimum; its record keeps
+    // the start the user gave (and the effects' "on" values), as job.toml and the
+    // report's plots do, so that a reproduced run starts where this one did.
+    let mut start = *rig;
+    for e in &best.effects {
+        e.start(&mut start);
+    }
+    for (name, p) in out.params.iter_mut() {
+        if let Some(v) = start.get(name) {
+            p.start = v;
+        }
+    }
     out.warnings.insert(
         0,
         super::verdict::Warning::new(
