@@ -38,6 +38,16 @@
 //!   nominal one, seated where it seats); 0 where the opening is held at 0 or 1.
 //! - The sensor delay `d` only shifts the sampling instant, `x(t − d)`: its column is
 //!   `−x'(t − d)`, the time derivative of the dense output (0 before the start).
+//! - A command phase ([`Column::Phase`]) moves the instants `τ_j` of the replayed
+//!   command's isolated jumps, `dτ_j/dφ` each. Without a spool the opening itself jumps
+//!   there, so moving `τ` by `dτ` lets the old or the new opening act `dτ` longer: at
+//!   `τ` the sensitivity jumps by `(f(x, u⁻) − f(x, u⁺)) dτ/dφ`. Behind a spool the
+//!   opening is continuous (the jump reaches the spool, not the oil), and the column is
+//!   a spool column like `spool_wn`'s: `f_p = f_u ∂u/∂φ`, with the perturbed spools
+//!   started at `τ` in the state the closed form gives when the command jumps at
+//!   `τ ± ε dτ/dφ` ([`crate::spool::SpoolPiece::restarted`]: the spool's linear flow
+//!   run forwards or backwards over `ε dτ/dφ`), carried from piece to piece as the
+//!   parameters' perturbed spools are.
 //!
 //! **Jumps.** At the start, `S = ∂x_0/∂p` of the static balance
 //! ([`Model::initial_state_with`], a central difference of that closed form). At an end stop
@@ -69,6 +79,21 @@ pub enum Column {
     Param(String),
     /// The initial position `y0`, m.
     Y0,
+    /// A command phase: the replayed command's jumps that move with it, in time order.
+    Phase(Vec<JumpShift>),
+}
+
+/// A jump of the replayed command whose instant moves with a column.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JumpShift {
+    /// The jump's instant in the run (a knot time of the law: a segment starts there).
+    pub t: f64,
+    /// `dτ/d(column)`.
+    pub dt_dcol: f64,
+    /// The command before the jump.
+    pub u_before: f64,
+    /// The command after it.
+    pub u_after: f64,
 }
 
 /// Why sensitivities could not be computed.
@@ -91,7 +116,7 @@ impl From<SimError> for SensError {
 /// [`Model::rhs_param_derivative`]), the sensor delay and `y0`.
 pub fn covers(column: &Column) -> bool {
     match column {
-        Column::Y0 => true,
+        Column::Y0 | Column::Phase(_) => true,
         Column::Param(n) => Rig::info(n).is_ok() && Param::of(n).is_some(),
     }
 }
@@ -165,6 +190,8 @@ enum Kind {
     Param(String),
     Y0,
     Delay,
+    /// A command phase: its jumps and the next one to reach.
+    Phase(Vec<JumpShift>, usize),
 }
 
 /// The adaptive replay of [`crate::fit::replay::ReplayInput::run_adaptive`] with the
@@ -189,6 +216,7 @@ pub fn run_with(
             Column::Param(n) if n == "sensor_delay" => Kind::Delay,
             Column::Param(n) => Kind::Param(n.clone()),
             Column::Y0 => Kind::Y0,
+            Column::Phase(jumps) => Kind::Phase(jumps.clone(), 0),
         };
         let (param, eps, plus, minus, spools) = match &kind {
             Kind::Param(name) => {
@@ -219,6 +247,15 @@ pub fn run_with(
             }
             Kind::Y0 => (None, EPS * rig.stroke.max(1e-3), model, model, None),
             Kind::Delay => (None, 0.0, model, model, None),
+            // A spool sees the moved jump as a perturbed spool state: the nominal spool,
+            // its own pieces (see the module's doc).
+            Kind::Phase(..) => (
+                None,
+                EPS,
+                model,
+                model,
+                (spool != Spool::Direct).then_some((spool, spool)),
+            ),
         };
         cols.push(Col {
             kind,
@@ -244,7 +281,7 @@ pub fn run_with(
                     - model.initial_state_with(start.y0 - c.eps, start.chambers))
                     / (2.0 * c.eps)
             }
-            Kind::Delay => State::zeros(),
+            Kind::Delay | Kind::Phase(..) => State::zeros(),
         })
         .collect();
     let delay = rig.sensor_delay;
@@ -343,7 +380,8 @@ impl Stepper for SensStepper<'_> {
         // The perturbed spools start this piece where the perturbed spools of the last one
         // stand now, or seated where the nominal one is seated.
         let nominal_start = seg.opening.start();
-        for c in &mut self.cols {
+        for (c, sj) in self.cols.iter_mut().zip(self.s.iter_mut()) {
+            let last = c.pieces;
             if let Some((sp, sm)) = c.spools {
                 let (a, b) = if nominal_start == SpoolState::SEATED || !self.started {
                     (nominal_start, nominal_start)
@@ -352,6 +390,36 @@ impl Stepper for SensStepper<'_> {
                     (pp.state(*t), pm.state(*t))
                 };
                 c.pieces = Some((seg.opening.with_spool(sp, a), seg.opening.with_spool(sm, b)));
+            }
+            let Kind::Phase(jumps, next) = &mut c.kind else {
+                continue;
+            };
+            // A jump this piece starts at moves with the phase (module doc).
+            while let Some(j) = jumps.get(*next).copied().filter(|j| j.t <= *t) {
+                *next += 1;
+                if j.t != *t {
+                    continue;
+                }
+                match (c.spools, last) {
+                    (Some((sp, _)), Some((pp, pm))) => {
+                        // The spool's state at τ had the jump come at τ + shift: the last
+                        // piece's spool up to then, the new command's from there.
+                        let shift = c.eps * j.dt_dcol;
+                        let moved = |before: &SpoolPiece, dt: f64| {
+                            let at = *t + dt;
+                            seg.opening.restarted(at, before.state(at)).state(*t)
+                        };
+                        c.pieces = Some((
+                            seg.opening.with_spool(sp, moved(&pp, shift)),
+                            seg.opening.with_spool(sp, moved(&pm, -shift)),
+                        ));
+                    }
+                    (Some(_), None) => {}
+                    (None, _) => {
+                        let f = |u: f64| self.model.rhs(u.clamp(0.0, 1.0), seg.motion, x);
+                        *sj += (f(j.u_before) - f(j.u_after)) * j.dt_dcol;
+                    }
+                }
             }
         }
         self.started = true;
@@ -563,6 +631,9 @@ fn propagate(
             }
             if let (Some(param), Some(p)) = (c.param, &pieces) {
                 rhs += p.derivative_of(param);
+            }
+            // The spool columns' opening sensitivity (a parameter's, or a command phase's).
+            if c.param.is_some() || matches!(c.kind, Kind::Phase(..)) {
                 if let (Some((op_p, op_m)), None) = (&c.pieces, held) {
                     let du_dp = (op_p.state(ts).u - op_m.state(ts).u) / (2.0 * c.eps);
                     rhs += f_u * du_dp;

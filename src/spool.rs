@@ -130,6 +130,19 @@ impl SpoolPiece {
         }
     }
 
+    /// The same command line, `a + b (t − t0)` continued, with the spool in state `start`
+    /// at another instant `t0` (before or after this piece's): the spool of a command
+    /// jump moved in time (the command phase's sensitivity, `crate::sensitivity`). The
+    /// closed form holds for either direction, as the spool's flow is linear.
+    pub fn restarted(&self, t0: f64, start: SpoolState) -> SpoolPiece {
+        SpoolPiece {
+            t0,
+            a: self.a + self.b * (t0 - self.t0),
+            start,
+            ..*self
+        }
+    }
+
     /// The spool's state at the piece's start.
     pub fn start(&self) -> SpoolState {
         self.start

@@ -304,8 +304,8 @@ fn jacobian_agrees_with_tight_reference() {
     let mut rp = rig;
     rp.e_oil *= f64::exp(h);
     let y0 = s_ref.y0_at(&th, 0);
-    let (a, _) = td.input.run_adaptive(&rig, y0, &opts).unwrap();
-    let (b, _) = td.input.run_adaptive(&rp, y0, &opts).unwrap();
+    let (a, _) = td.input.run_adaptive(&rig, y0, None, &opts).unwrap();
+    let (b, _) = td.input.run_adaptive(&rp, y0, None, &opts).unwrap();
     let mut ra = vec![0.0; td.len];
     let mut rb = vec![0.0; td.len];
     td.residuals_into(&a.x, &mut ra);

@@ -394,8 +394,14 @@ fn run_group(
                     let sim = match &fitted {
                         Err(why) => Err(why.clone()),
                         Ok(rig) => {
-                            contained("replay", || fit_api::replay(rig, t, y0)).map_err(|e| match e
-                            {
+                            contained("replay", || match tf {
+                                // As the fit replayed it: its y0 and command phase.
+                                Some((f, _)) if f.y0.is_finite() => {
+                                    fit_api::replay_fitted(rig, t, f)
+                                }
+                                _ => fit_api::replay(rig, t, y0),
+                            })
+                            .map_err(|e| match e {
                                 Contained::Failed(e) => {
                                     format!("the replay with the fitted rig failed: {e}")
                                 }

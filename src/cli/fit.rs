@@ -34,9 +34,11 @@ pub struct FitArgs {
     /// throttle opening and its own fitted initial position. Metadata read: `valve` (1 or
     /// -1, default 1) and `chambers` (settled, the default; reversed: the log starts at
     /// the valve switch; exhausted: both chambers start at p_0) and `throttle_replay`
-    /// (auto, the default: isolated jumps of the logged command are replayed as jumps;
-    /// linear; docs/formats.md); set them with --valve, --chambers, --meta without
-    /// editing the files. May come from --job.
+    /// (auto, the default: isolated jumps of the logged command are replayed as jumps at
+    /// a command phase fitted per trace; zoh: from the sample that first logs the new
+    /// value; midpoint: half a sample earlier; linear; docs/formats.md, "How a fit reads
+    /// the throttle"); set them with --valve, --chambers, --meta without editing the
+    /// files. May come from --job.
     #[arg(value_name = "TRACE")]
     traces: Vec<PathBuf>,
     /// Settings from a job file (TOML: the flags' settings under their names, traces

@@ -166,7 +166,7 @@ pub(crate) fn refit_covariance(
         .into_par_iter()
         .map(|k| {
             let sub = setup.without_trace(k);
-            let x0 = theta.clone().remove_row(nf + k);
+            let x0 = setup.theta_without_trace(theta, k);
             let run = solve(
                 Evaluator::new(&sub, sims, progress),
                 &x0,

@@ -61,7 +61,7 @@ pub use outcome::{
     Correlation, FitOutcome, ParamEstimate, Profile, SelectionRow, StartSummary, TraceFit,
 };
 pub use quality::MISFIT_RMSE;
-pub use replay::{replay, replay_law, replay_with};
+pub use replay::{replay, replay_at, replay_fitted, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
 pub use settings::{FitSettings, Method, SettingsError, DEFAULT_FIT_RTOL};
 pub use validate::validate_traces;

@@ -108,6 +108,21 @@ pub struct TraceFit {
     /// before this field existed read as empty.
     #[serde(deserialize_with = "nullable::map")]
     pub sensor_offset: BTreeMap<String, f64>,
+    /// How the logged command was replayed (the trace's `# throttle_replay`: `auto`,
+    /// `zoh`, `midpoint` or `linear`, docs/formats.md); empty in FIT.json files written
+    /// before this field existed (they replayed `midpoint`, then called `auto`).
+    pub throttle_replay: String,
+    /// Number of isolated jumps of the logged command the replay put at
+    /// `command_phase`.
+    pub command_jumps: usize,
+    /// The command phase φ of the isolated jumps: each acts φ of its sample period
+    /// before the first sample that logs the new value. Fitted for `auto`, 0 for `zoh`,
+    /// 0.5 for `midpoint`; `null` without an isolated jump or for `linear`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub command_phase: f64,
+    /// Standard error of a fitted `command_phase` (`null` where it was fixed or absent).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub command_phase_stderr: f64,
 }
 
 /// A profile-likelihood interval of one parameter.
@@ -311,6 +326,10 @@ impl Default for TraceFit {
             noise: BTreeMap::new(),
             y0_stderr: f64::NAN,
             sensor_offset: BTreeMap::new(),
+            throttle_replay: String::new(),
+            command_jumps: 0,
+            command_phase: f64::NAN,
+            command_phase_stderr: f64::NAN,
         }
     }
 }

@@ -4,10 +4,14 @@
 //!
 //! **Coordinates θ.** One entry per free rig parameter, then one per trace for its initial
 //! position `y0` (a nuisance parameter: the first sample is noisy, and the run's start
-//! determines the whole trajectory). A parameter with `log_scale` in
-//! [`crate::params::PARAMS`] is fitted as `ln(value)` (so 1e-5 m³ and 1e9 Pa are steered
-//! alike and stay positive); any other as `value / scale`; `y0` as `y0 / 1 mm`. Bounds are
-//! mapped through the same transform.
+//! determines the whole trajectory), then one per trace whose command phase is fitted
+//! (`# throttle_replay = auto` with an isolated jump: where inside its sample period the
+//! logged jumps act, [`super::replay::CommandJump::instant`]; a property of the logging
+//! set-up, another nuisance). A parameter with `log_scale` in [`crate::params::PARAMS`] is
+//! fitted as `ln(value)` (so 1e-5 m³ and 1e9 Pa are steered alike and stay positive); any
+//! other as `value / scale`; `y0` as `y0 / 1 mm`; a phase as itself, bounded to [0, 1]
+//! (0 is the sample that first logs the new value, so a controller's log, which sits
+//! there, is reachable). Bounds are mapped through the same transform.
 //!
 //! **Residuals.** For each trace, channel (position and every pressure present) and
 //! measured sample: `(model − measured) / σ`, with `σ` the channel's noise level in that
@@ -27,7 +31,7 @@
 //! does not depend on the thread count.
 
 use super::noise::estimate_sigma;
-use super::replay::{channel_value, Frozen, ReplayInput, StepPlan};
+use super::replay::{channel_value, Frozen, ReplayInput, StepPlan, PHASE_START};
 use super::schedule::TraceOrder;
 use crate::error::{InputError, SimError};
 use crate::model::State;
@@ -279,6 +283,8 @@ pub struct Setup {
     /// The order the per-trace work is handed to the threads (longest first; only the
     /// schedule depends on it, never a result).
     pub order: TraceOrder,
+    /// The traces whose command phase is a θ coordinate, in θ order (after the `y0`s).
+    pub phased: Vec<usize>,
 }
 
 fn rule_interval(rule: Rule) -> (f64, f64) {
@@ -442,6 +448,7 @@ impl Setup {
                 base,
                 free: params,
                 order: TraceOrder::new(tds.len()),
+                phased: phased_traces(&tds),
                 traces: tds,
                 opts,
                 m,
@@ -450,12 +457,13 @@ impl Setup {
         ))
     }
 
-    /// The same problem without trace `k` (its rows and its `y0`), for leave-one-trace-out
-    /// refits.
+    /// The same problem without trace `k` (its rows, its `y0` and its command phase), for
+    /// leave-one-trace-out refits; [`Setup::theta_without_trace`] maps a θ onto it.
     pub fn without_trace(&self, k: usize) -> Setup {
         let mut s = self.clone();
         s.traces.remove(k);
         s.order = TraceOrder::new(s.traces.len());
+        s.phased = phased_traces(&s.traces);
         let mut m = 0;
         for td in &mut s.traces {
             td.offset = m;
@@ -465,9 +473,51 @@ impl Setup {
         s
     }
 
-    /// Number of θ coordinates (free parameters + one `y0` per trace).
+    /// θ of [`Setup::without_trace`]`(k)`: `th` without trace `k`'s `y0` and phase.
+    pub fn theta_without_trace(&self, th: &DVector<f64>, k: usize) -> DVector<f64> {
+        let drop = [Some(self.free.len() + k), self.phase_index(k)];
+        DVector::from_iterator(
+            th.len() - drop.iter().flatten().count(),
+            (0..th.len())
+                .filter(|i| !drop.contains(&Some(*i)))
+                .map(|i| th[i]),
+        )
+    }
+
+    /// Number of θ coordinates (free parameters, one `y0` per trace, one phase per
+    /// phased trace).
     pub fn n_theta(&self) -> usize {
-        self.free.len() + self.traces.len()
+        self.free.len() + self.traces.len() + self.phased.len()
+    }
+
+    /// θ index of trace `k`'s command phase, if it is fitted.
+    pub fn phase_index(&self, k: usize) -> Option<usize> {
+        let p = self.phased.iter().position(|&t| t == k)?;
+        Some(self.free.len() + self.traces.len() + p)
+    }
+
+    /// Trace `k`'s command phase at θ where it is fitted (`None`: the phase its replay
+    /// input fixes, or none).
+    pub fn phase_at(&self, th: &DVector<f64>, k: usize) -> Option<f64> {
+        self.phase_index(k).map(|i| th[i])
+    }
+
+    /// The trace a nuisance coordinate `i` belongs to (`None` for a rig parameter, which
+    /// touches every trace).
+    pub fn nuisance_trace(&self, i: usize) -> Option<usize> {
+        let (nf, nt) = (self.free.len(), self.traces.len());
+        if i < nf {
+            None
+        } else if i < nf + nt {
+            Some(i - nf)
+        } else {
+            Some(self.phased[i - nf - nt])
+        }
+    }
+
+    /// Whether θ coordinate `i` moves trace `k`'s residuals.
+    pub fn touches(&self, i: usize, k: usize) -> bool {
+        self.nuisance_trace(i).is_none_or(|t| t == k)
     }
 
     /// The start point θ₀.
@@ -476,6 +526,9 @@ impl Setup {
         for t in &self.traces {
             th.push(t.y0_start.clamp(0.0, self.base.stroke) / Y0_UNIT);
         }
+        for &k in &self.phased {
+            th.push(self.traces[k].input.phase.unwrap_or(PHASE_START));
+        }
         DVector::from_vec(th)
     }
 
@@ -483,6 +536,7 @@ impl Setup {
     pub fn lower(&self) -> DVector<f64> {
         let mut v: Vec<f64> = self.free.iter().map(|p| p.lo).collect();
         v.extend(self.traces.iter().map(|_| 0.0));
+        v.extend(self.phased.iter().map(|_| 0.0));
         DVector::from_vec(v)
     }
 
@@ -490,14 +544,17 @@ impl Setup {
     pub fn upper(&self) -> DVector<f64> {
         let mut v: Vec<f64> = self.free.iter().map(|p| p.hi).collect();
         v.extend(self.traces.iter().map(|_| self.base.stroke / Y0_UNIT));
+        v.extend(self.phased.iter().map(|_| 1.0));
         DVector::from_vec(v)
     }
 
     /// Largest Levenberg–Marquardt step per θ coordinate: 1 for rig parameters (a factor
-    /// e = 2.7 in log space, one `scale` otherwise), 1 mm for `y0`.
+    /// e = 2.7 in log space, one `scale` otherwise), 1 mm for `y0`, half a sample period
+    /// for a command phase.
     pub fn max_step(&self) -> DVector<f64> {
         let mut v: Vec<f64> = self.free.iter().map(|_| 1.0).collect();
         v.extend(self.traces.iter().map(|_| 1e-3 / Y0_UNIT));
+        v.extend(self.phased.iter().map(|_| 0.5));
         DVector::from_vec(v)
     }
 
@@ -516,12 +573,25 @@ impl Setup {
         th[self.free.len() + k] * Y0_UNIT
     }
 
-    /// Names of the θ coordinates: the free parameters, then `y0[SOURCE]`.
+    /// Names of the θ coordinates: the free parameters, then `y0[SOURCE]`, then
+    /// `command_phase[SOURCE]`.
     pub fn theta_names(&self) -> Vec<String> {
         let mut v: Vec<String> = self.free.iter().map(|p| p.name.clone()).collect();
         v.extend(self.traces.iter().map(|t| format!("y0[{}]", t.source)));
+        v.extend(
+            self.phased
+                .iter()
+                .map(|&k| format!("command_phase[{}]", self.traces[k].source)),
+        );
         v
     }
+}
+
+/// The traces whose command phase the fit estimates ([`ReplayInput::phase_is_free`]).
+fn phased_traces(traces: &[TraceData]) -> Vec<usize> {
+    (0..traces.len())
+        .filter(|&k| traces[k].input.phase_is_free())
+        .collect()
 }
 
 fn rule_text(rule: Rule) -> String {
@@ -701,7 +771,7 @@ impl<'a> Evaluator<'a> {
                 let td = &s.traces[k];
                 let (out, plan) = td
                     .input
-                    .run_adaptive(&rig, s.y0_at(th, k), &s.opts)
+                    .run_adaptive(&rig, s.y0_at(th, k), s.phase_at(th, k), &s.opts)
                     .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
                 td.residuals_into(&out.x, rows);
                 Ok((out.x, plan))
@@ -797,7 +867,7 @@ impl<'a> Evaluator<'a> {
         let nom = self.nominal(th)?;
         *self.at_jacobian.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::clone(&nom));
         let use_col: Vec<bool> = (0..self.active.len())
-            .map(|j| crate::sensitivity::covers(&self.column(j)))
+            .map(|j| crate::sensitivity::covers(&self.column(j, None)))
             .collect();
         let mut jac = zeros(self.setup.m, self.active.len());
         let covered = self.sens_fill(th, &nom, &use_col, curvature, by_differences, &mut jac)?;
@@ -806,14 +876,23 @@ impl<'a> Evaluator<'a> {
         Ok(jac)
     }
 
-    /// The sensitivity column of active coordinate `j`.
-    fn column(&self, j: usize) -> crate::sensitivity::Column {
+    /// The sensitivity column of active coordinate `j` on trace `k` (a command phase's
+    /// column needs its trace's jumps at θ `th`; without a trace, an empty list: what
+    /// [`crate::sensitivity::covers`] is asked).
+    fn column(&self, j: usize, at: Option<(usize, &DVector<f64>)>) -> crate::sensitivity::Column {
         use crate::sensitivity::Column;
+        let s = self.setup;
         let i = self.active[j];
-        match self.setup.free.get(i) {
-            Some(p) => Column::Param(p.name.clone()),
-            None => Column::Y0,
+        if let Some(p) = s.free.get(i) {
+            return Column::Param(p.name.clone());
         }
+        if i < s.free.len() + s.traces.len() {
+            return Column::Y0;
+        }
+        Column::Phase(at.map_or_else(Vec::new, |(k, th)| {
+            let input = &s.traces[k].input;
+            input.jump_shifts(s.phase_at(th, k).or(input.phase).unwrap_or(PHASE_START))
+        }))
     }
 
     /// The finite-difference runs of the (active column `j`, trace `k`) pairs that `want`
@@ -829,7 +908,6 @@ impl<'a> Evaluator<'a> {
         want: impl Fn(usize, usize) -> bool,
     ) -> Vec<FdTask> {
         let s = self.setup;
-        let nf = s.free.len();
         let (lo, hi) = (s.lower(), s.upper());
         let mut tasks = vec![];
         for (j, &i) in self.active.iter().enumerate() {
@@ -838,7 +916,7 @@ impl<'a> Evaluator<'a> {
             let two_sided = central && fits_up && fits_down;
             let h = if fits_up { step } else { -step };
             for k in 0..s.traces.len() {
-                if (i >= nf && i - nf != k) || !want(j, k) {
+                if !s.touches(i, k) || !want(j, k) {
                     continue;
                 }
                 if two_sided {
@@ -872,13 +950,14 @@ impl<'a> Evaluator<'a> {
                     .rig_at(&tp)
                     .map_err(|e| EvalError::Params(e.to_string()))?;
                 let y0 = s.y0_at(&tp, k);
-                let x = match td.input.run_frozen(&rig, y0, &nom.plans[k]) {
+                let phase = s.phase_at(&tp, k);
+                let x = match td.input.run_frozen(&rig, y0, phase, &nom.plans[k]) {
                     Ok(o) => o.x,
                     Err(Frozen::Mismatch) => {
                         // The event structure changed: an adaptive run is the honest answer.
                         self.count(1);
                         td.input
-                            .run_adaptive(&rig, y0, &s.opts)
+                            .run_adaptive(&rig, y0, phase, &s.opts)
                             .map_err(|e| EvalError::Sim(td.source.clone(), e))?
                             .0
                             .x
@@ -940,7 +1019,7 @@ impl Evaluator<'_> {
         th: &DVector<f64>,
     ) -> Result<Option<DMatrix<f64>>, EvalError> {
         let use_col: Vec<bool> = (0..self.active.len())
-            .map(|j| crate::sensitivity::covers(&self.column(j)))
+            .map(|j| crate::sensitivity::covers(&self.column(j, None)))
             .collect();
         if use_col.iter().any(|u| !u) {
             return Ok(None);
@@ -966,7 +1045,6 @@ impl Evaluator<'_> {
     ) -> Result<Vec<bool>, EvalError> {
         use crate::sensitivity::{self, SensError};
         let s = self.setup;
-        let nf = s.free.len();
         let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
         let rows = trace_rows(jac, &s.traces);
         // Per trace: `Some(number of columns written)` where the sensitivities covered it.
@@ -974,10 +1052,7 @@ impl Evaluator<'_> {
             let td = &s.traces[k];
             // The covered active columns that touch trace k.
             let which: Vec<usize> = (0..self.active.len())
-                .filter(|&j| {
-                    let i = self.active[j];
-                    use_col[j] && (i < nf || i - nf == k)
-                })
+                .filter(|&j| use_col[j] && s.touches(self.active[j], k))
                 .collect();
             if which.is_empty() {
                 return Ok(Some(0));
@@ -985,11 +1060,14 @@ impl Evaluator<'_> {
             if skip.contains(&k) {
                 return Ok(None);
             }
-            let cols: Vec<_> = which.iter().map(|&j| self.column(j)).collect();
+            let cols: Vec<_> = which
+                .iter()
+                .map(|&j| self.column(j, Some((k, th))))
+                .collect();
             let input = &td.input;
             let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
                 .with_chambers(input.chambers);
-            let law = input.law();
+            let law = input.law_at(s.phase_at(th, k));
             match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
             {
                 Ok(run) if run.x == nom.states[k] => {
@@ -1035,8 +1113,11 @@ impl Evaluator<'_> {
                 let i = self.active[j];
                 if i < nf {
                     s.free[i].dvalue_dtheta(th[i])
-                } else {
+                } else if i < nf + s.traces.len() {
                     Y0_UNIT
+                } else {
+                    // A command phase is its own θ coordinate.
+                    1.0
                 }
             })
             .collect();

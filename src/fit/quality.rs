@@ -68,14 +68,22 @@ pub(crate) fn channel_stats(td: &TraceData, x: &[State]) -> Vec<ChannelStat> {
         .collect()
 }
 
-/// The per-trace record of one trace from its channel statistics.
+/// The per-trace record of one trace from its channel statistics; `phase` is its fitted
+/// command phase with its standard error (`None`: the phase its replay fixes, if any).
 pub(crate) fn trace_fit(
     td: &TraceData,
     stats: &[ChannelStat],
     y0: f64,
     y0_stderr: f64,
+    phase: Option<(f64, f64)>,
 ) -> TraceFit {
+    let (command_phase, command_phase_stderr) =
+        phase.unwrap_or((td.input.phase.unwrap_or(f64::NAN), f64::NAN));
     TraceFit {
+        throttle_replay: td.input.replay.name().to_string(),
+        command_jumps: td.input.jumps.len(),
+        command_phase,
+        command_phase_stderr,
         source: td.source.clone(),
         y0,
         n_samples: td.n_samples,
@@ -177,6 +185,7 @@ pub(crate) fn trace_fits(
             &stats,
             setup.y0_at(theta, k),
             stderr[nf + k] * Y0_UNIT,
+            setup.phase_index(k).map(|i| (theta[i], stderr[i])),
         ));
     }
     Quality {

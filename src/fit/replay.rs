@@ -28,6 +28,7 @@ use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step,
 use crate::law::{merge_collinear, Law};
 use crate::model::{Model, State};
 use crate::params::Rig;
+use crate::sensitivity::JumpShift;
 use crate::simulate::{drive, Chambers, Events, Segment, Stepper};
 use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
@@ -36,7 +37,8 @@ use crate::trace::{Channel, Trace};
 /// sample times (shifted the same way) and the valve position.
 #[derive(Debug, Clone)]
 pub struct ReplayInput {
-    /// Piecewise-linear opening `(t, u)`, collinear knots merged.
+    /// Piecewise-linear opening `(t, u)`, collinear knots merged, with the isolated
+    /// jumps at [`ReplayInput::phase`] (see [`CommandTiming`]).
     pub knots: Vec<(f64, f64)>,
     /// Sample times from 0.
     pub times: Vec<f64>,
@@ -46,11 +48,22 @@ pub struct ReplayInput {
     pub valve: i8,
     /// How the pneumatic chambers stood at the first sample, from `# chambers`.
     pub chambers: Chambers,
+    /// How the logged command is read between samples (`# throttle_replay`).
+    pub replay: CommandReplay,
+    /// The logged command `(t, u)` from 0, what [`ReplayInput::law_at`] rebuilds the
+    /// knots from at another phase.
+    pub samples: Vec<(f64, f64)>,
+    /// The isolated jumps of the logged command (none for `linear`).
+    pub jumps: Vec<CommandJump>,
+    /// The command phase of `knots`: `None` without jumps.
+    pub phase: Option<f64>,
 }
 
 impl ReplayInput {
     /// The replay input of a trace; an error (naming the file) if the trace has no
-    /// `throttle_u` column, no throttle value at all, or a bad `# valve`.
+    /// `throttle_u` column, no throttle value at all, or a bad `# valve`. The isolated
+    /// jumps sit at the phase the trace's `# throttle_replay` names (`auto`: at the start
+    /// value of the fitted phase, [`PHASE_START`]).
     pub fn from_trace(trace: &Trace) -> Result<ReplayInput, InputError> {
         let src = &trace.source;
         let Some(u) = trace.channel(Channel::Throttle) else {
@@ -74,17 +87,64 @@ impl ReplayInput {
                 "{src}: column 'throttle_u' has no value: the trace cannot be replayed"
             )));
         }
-        let knots = match CommandReplay::of(trace)? {
-            CommandReplay::Auto => command_knots(&samples),
-            CommandReplay::Linear => samples,
+        let replay = CommandReplay::of(trace)?;
+        let jumps = match replay {
+            CommandReplay::Linear => vec![],
+            _ => isolated_jumps(&samples),
         };
-        Ok(ReplayInput {
-            knots: merge_collinear(&knots, 1e-12),
+        let phase = (!jumps.is_empty()).then(|| replay.fixed_phase().unwrap_or(PHASE_START));
+        let mut input = ReplayInput {
+            knots: vec![],
             times: trace.time.iter().map(|&t| t - t_shift).collect(),
             t_shift,
             valve: trace.valve()?,
             chambers: trace.chambers()?,
-        })
+            replay,
+            samples,
+            jumps,
+            phase,
+        };
+        input.knots = input.knots_at(phase);
+        Ok(input)
+    }
+
+    /// The isolated jumps as the replay at `phase` places them, with `dτ/dφ`: what the
+    /// sensitivity of the command phase moves ([`crate::sensitivity::Column::Phase`]).
+    pub fn jump_shifts(&self, phase: f64) -> Vec<JumpShift> {
+        self.jumps
+            .iter()
+            .map(|j| JumpShift {
+                t: j.instant(phase).clamp(j.t_before, j.t_after),
+                dt_dcol: -j.period(),
+                u_before: j.u_before,
+                u_after: j.u_after,
+            })
+            .collect()
+    }
+
+    /// Whether the trace's command phase is a fitted coordinate: `auto` with at least one
+    /// isolated jump (a trace without one has no phase to estimate).
+    pub fn phase_is_free(&self) -> bool {
+        self.replay == CommandReplay::Auto && !self.jumps.is_empty()
+    }
+
+    /// The same input with its jumps at `phase` (the fitted phase of a FIT.json trace, or
+    /// a trial value of the fit); unchanged without jumps.
+    pub fn with_phase(mut self, phase: f64) -> ReplayInput {
+        if !self.jumps.is_empty() {
+            self.phase = Some(phase);
+            self.knots = self.knots_at(self.phase);
+        }
+        self
+    }
+
+    /// The knots with the isolated jumps at `phase` (every change linear without one).
+    fn knots_at(&self, phase: Option<f64>) -> Vec<(f64, f64)> {
+        let knots = match phase {
+            Some(phi) if !self.jumps.is_empty() => jump_knots(&self.samples, &self.jumps, phi),
+            _ => self.samples.clone(),
+        };
+        merge_collinear(&knots, 1e-12)
     }
 
     /// The replayed throttle as a `profile` law without a stop trigger.
@@ -94,34 +154,115 @@ impl ReplayInput {
             stop: None,
         }
     }
+
+    /// The replayed throttle with the jumps at `phase` (`None`: at [`ReplayInput::phase`]).
+    pub fn law_at(&self, phase: Option<f64>) -> Law {
+        match phase {
+            Some(phi) if self.phase.is_some() && Some(phi) != self.phase => Law::Profile {
+                knots: self.knots_at(Some(phi)),
+                stop: None,
+            },
+            _ => self.law(),
+        }
+    }
 }
 
 /// How a replay reads the logged throttle command between its samples, from the trace's
-/// `# throttle_replay` metadata (docs/formats.md).
+/// `# throttle_replay` metadata (docs/formats.md, "How a fit reads the throttle").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandReplay {
-    /// Linear between samples, except isolated jumps (see [`command_knots`]): the default.
+    /// Linear between samples, except isolated jumps, whose instant inside their sample
+    /// period (the command phase) the fit estimates per trace: the default.
     Auto,
+    /// Isolated jumps act from the sample that first logs the new value (phase 0): a
+    /// controller that logs its own output (`# throttle_replay = zoh`).
+    Zoh,
+    /// Isolated jumps at the midpoint between their two samples (phase 0.5:
+    /// `# throttle_replay = midpoint`, the default of earlier builds).
+    Midpoint,
     /// Linear between every two samples (`# throttle_replay = linear`).
     Linear,
 }
 
 impl CommandReplay {
-    /// The trace's choice; a value other than `auto` or `linear` is an error naming the
-    /// file and the key.
+    /// The names of the choices, as the metadata spells them.
+    pub const NAMES: [&'static str; 4] = ["auto", "zoh", "midpoint", "linear"];
+
+    /// The trace's choice; a value other than those of [`CommandReplay::NAMES`] is an
+    /// error naming the file and the key.
     pub fn of(trace: &Trace) -> Result<CommandReplay, InputError> {
         match trace.meta("throttle_replay").map(str::trim) {
             None | Some("auto") => Ok(CommandReplay::Auto),
+            Some("zoh") => Ok(CommandReplay::Zoh),
+            Some("midpoint") => Ok(CommandReplay::Midpoint),
             Some("linear") => Ok(CommandReplay::Linear),
             Some(v) => Err(InputError::for_file(
                 &*trace.source,
                 format!(
-                    "metadata 'throttle_replay' = '{}': expected auto or linear",
+                    "metadata 'throttle_replay' = '{}': expected auto, zoh, midpoint or linear",
                     crate::trace::show(v)
                 ),
             )
             .with_key("throttle_replay")),
         }
+    }
+
+    /// The name as the metadata spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandReplay::Auto => "auto",
+            CommandReplay::Zoh => "zoh",
+            CommandReplay::Midpoint => "midpoint",
+            CommandReplay::Linear => "linear",
+        }
+    }
+
+    /// The phase a fixed choice puts the jumps at (`None` for `auto`, fitted, and
+    /// `linear`, which has no jumps).
+    pub fn fixed_phase(self) -> Option<f64> {
+        match self {
+            CommandReplay::Zoh => Some(0.0),
+            CommandReplay::Midpoint => Some(0.5),
+            CommandReplay::Auto | CommandReplay::Linear => None,
+        }
+    }
+}
+
+/// Start value of a fitted command phase: the midpoint, the instant a log places a jump
+/// with the least error when nothing else is known (and what earlier builds fixed).
+pub const PHASE_START: f64 = 0.5;
+
+/// An isolated jump of the logged command (see [`isolated_jumps`]): the last sample
+/// with the old value and the first with the new one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandJump {
+    /// Time of the last sample logging the old value, from the trace's first sample.
+    pub t_before: f64,
+    /// Time of the first sample logging the new value.
+    pub t_after: f64,
+    /// The old value.
+    pub u_before: f64,
+    /// The new value.
+    pub u_after: f64,
+}
+
+impl CommandJump {
+    /// The instant the jump acts at command phase `phi`: `t_after − φ·(t_after −
+    /// t_before)`, so φ = 0 is the sample that first logs the new value (a controller
+    /// logging its own output, `zoh`) and φ = 0.5 the midpoint.
+    pub fn instant(&self, phi: f64) -> f64 {
+        if phi == 0.5 {
+            // The midpoint exactly as earlier builds computed it (`midpoint` replays the
+            // same bytes).
+            0.5 * (self.t_before + self.t_after)
+        } else {
+            self.t_after - phi * self.period()
+        }
+    }
+
+    /// `dτ/dφ` of [`CommandJump::instant`]: minus the jump's sample period.
+    pub fn period(&self) -> f64 {
+        self.t_after - self.t_before
     }
 }
 
@@ -132,7 +273,7 @@ pub const JUMP_MIN: f64 = 0.01;
 /// A change is isolated when its neighbours change by at most this fraction of it.
 pub const JUMP_ISOLATION: f64 = 0.02;
 
-/// The knots of the command a replay follows, from the logged samples `(t, u)`.
+/// The isolated jumps of the logged samples `(t, u)`.
 ///
 /// Why not simply linear: a controller's command is held between its own updates, so a
 /// step in it shows in a 1 kHz log as one sample-to-sample change with no change on
@@ -141,21 +282,20 @@ pub const JUMP_ISOLATION: f64 = 0.02;
 /// on rig D of the datasets that difference alone biased `e_oil` by 0.36 % on noise-free
 /// traces, many standard errors. So an *isolated* change (at least [`JUMP_MIN`], its two
 /// neighbouring changes at most [`JUMP_ISOLATION`] of it, over a gap of at most 1.5 median
-/// sample periods) is replayed as a jump at the midpoint between the two samples, the
-/// instant the log places it with the least error. Every other change stays linear:
-/// ramps span several samples, and a ramp shorter than one period that straddles a
-/// sample shows as two changes of comparable size, which are not isolated.
-pub fn command_knots(samples: &[(f64, f64)]) -> Vec<(f64, f64)> {
+/// sample periods) is replayed as a jump, somewhere in its sample period: where depends on
+/// the logging set-up, not on the rig ([`CommandJump::instant`]). Every other change stays
+/// linear: ramps span several samples, and a ramp shorter than one period that straddles
+/// a sample shows as two changes of comparable size, which are not isolated.
+pub fn isolated_jumps(samples: &[(f64, f64)]) -> Vec<CommandJump> {
     let n = samples.len();
     if n < 2 {
-        return samples.to_vec();
+        return vec![];
     }
     let mut gaps: Vec<f64> = samples.windows(2).map(|w| w[1].0 - w[0].0).collect();
     gaps.sort_by(f64::total_cmp);
     let period = gaps[gaps.len() / 2];
     let change = |k: usize| samples[k + 1].1 - samples[k].1;
-    let mut knots = Vec::with_capacity(n + 4);
-    knots.push(samples[0]);
+    let mut jumps = vec![];
     for k in 0..n - 1 {
         let d = change(k);
         let before = if k > 0 { change(k - 1).abs() } else { 0.0 };
@@ -167,13 +307,44 @@ pub fn command_knots(samples: &[(f64, f64)]) -> Vec<(f64, f64)> {
             && after <= JUMP_ISOLATION * d.abs()
             && t1 - t0 <= 1.5 * period;
         if isolated {
-            let tm = 0.5 * (t0 + t1);
-            knots.push((tm, u0));
-            knots.push((tm, u1));
+            jumps.push(CommandJump {
+                t_before: t0,
+                t_after: t1,
+                u_before: u0,
+                u_after: u1,
+            });
+        }
+    }
+    jumps
+}
+
+/// The knots through the logged `samples` with each of `jumps` (found by
+/// [`isolated_jumps`] on the same samples) a jump at command phase `phi` and every other
+/// change linear (not yet merged).
+pub fn jump_knots(samples: &[(f64, f64)], jumps: &[CommandJump], phi: f64) -> Vec<(f64, f64)> {
+    let mut knots = Vec::with_capacity(samples.len() + 2 * jumps.len());
+    let mut next = jumps.iter().peekable();
+    knots.push(samples[0]);
+    for w in samples.windows(2) {
+        let ((t0, u0), (t1, u1)) = (w[0], w[1]);
+        if let Some(j) = next.next_if(|j| j.t_before == t0) {
+            // At φ = 1 the jump sits on the earlier sample, at φ = 0 on the later one.
+            let tau = j.instant(phi).clamp(t0, t1);
+            knots.push((tau, u0));
+            knots.push((tau, u1));
         }
         knots.push((t1, u1));
     }
     knots
+}
+
+/// The knots of the command with every isolated jump at the midpoint between its two
+/// samples (`# throttle_replay = midpoint`).
+pub fn command_knots(samples: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    if samples.len() < 2 {
+        return samples.to_vec();
+    }
+    jump_knots(samples, &isolated_jumps(samples), 0.5)
 }
 
 /// The throttle law a fit replays for `trace` (its `throttle_u` column as a `profile`
@@ -205,17 +376,54 @@ pub fn replay_with(
     y0: f64,
     opts: &SimOptions,
 ) -> Result<SimResult, SimError> {
+    replay_at(rig, trace, y0, None, opts)
+}
+
+/// [`replay_with`] with the trace's isolated jumps at command phase `phase` (a fitted
+/// phase, FIT.json's `command_phase`; `None`: the phase the trace's `# throttle_replay`
+/// names, [`PHASE_START`] for `auto`): how a fitted trace is replayed again.
+pub fn replay_at(
+    rig: &Rig,
+    trace: &Trace,
+    y0: f64,
+    phase: Option<f64>,
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
     let input = ReplayInput::from_trace(trace).map_err(|e| SimError::NonPhysical {
         t: 0.0,
         why: e.to_string(),
     })?;
     simulate(
         rig,
-        &input.law(),
+        &input.law_at(phase),
         Start::new(y0, input.valve).with_chambers(input.chambers),
         &input.times,
         opts,
     )
+}
+
+/// The model's trace of a fitted trace `tf` (a FIT.json record) under the recorded
+/// throttle, replayed as the fit replayed it: from its fitted `y0`, under the
+/// `throttle_replay` it recorded and at its fitted (or fixed) command phase, at the
+/// fit's default tolerance. Every later use of a fitted trace (the plot, the batch's
+/// curves) goes through it, so that none replays the jumps elsewhere than the fit did.
+pub fn replay_fitted(
+    rig: &Rig,
+    trace: &Trace,
+    tf: &super::outcome::TraceFit,
+) -> Result<SimResult, SimError> {
+    let mut trace = std::borrow::Cow::Borrowed(trace);
+    if CommandReplay::NAMES.contains(&tf.throttle_replay.as_str()) {
+        trace
+            .to_mut()
+            .set_meta("throttle_replay", tf.throttle_replay.as_str());
+    }
+    let phase = tf.command_phase.is_finite().then_some(tf.command_phase);
+    let opts = SimOptions {
+        rtol: super::settings::DEFAULT_FIT_RTOL,
+        ..Default::default()
+    };
+    replay_at(rig, &trace, tf.y0, phase, &opts)
 }
 
 /// How one integration piece (between kinks, or ending at an event) ended.
@@ -231,6 +439,9 @@ enum PieceEnd {
 struct Piece {
     /// Start time of the piece in the nominal run.
     t0: f64,
+    /// End time of the piece in the nominal run (a segment's end moves with a jump of the
+    /// command when the command phase is perturbed).
+    t1: f64,
     /// Accepted step sizes.
     steps: Vec<f64>,
     end: PieceEnd,
@@ -275,16 +486,18 @@ enum Mode<'p> {
 }
 
 impl ReplayInput {
-    /// Adaptive replay (as `simulate` would do it) that records its step plan.
+    /// Adaptive replay (as `simulate` would do it) that records its step plan, the
+    /// isolated jumps at command phase `phase` (`None`: at [`ReplayInput::phase`]).
     pub fn run_adaptive(
         &self,
         rig: &Rig,
         y0: f64,
+        phase: Option<f64>,
         opts: &SimOptions,
     ) -> Result<(ReplayOutput, StepPlan), SimError> {
         let integ = Integrator::new(tolerances(rig, opts), 1e-4);
         let mut mode = Mode::Adaptive(Box::new(integ), StepPlan::default());
-        let x = self.drive(rig, y0, &mut mode).map_err(|e| match e {
+        let x = self.drive(rig, y0, phase, &mut mode).map_err(|e| match e {
             Frozen::Sim(e) => e,
             Frozen::Mismatch => unreachable!("adaptive runs have no plan to mismatch"),
         })?;
@@ -300,10 +513,16 @@ impl ReplayInput {
         }
     }
 
-    /// Frozen replay on the steps of `plan` (no error control).
-    pub fn run_frozen(&self, rig: &Rig, y0: f64, plan: &StepPlan) -> Result<ReplayOutput, Frozen> {
+    /// Frozen replay on the steps of `plan` (no error control), the jumps at `phase`.
+    pub fn run_frozen(
+        &self,
+        rig: &Rig,
+        y0: f64,
+        phase: Option<f64>,
+        plan: &StepPlan,
+    ) -> Result<ReplayOutput, Frozen> {
         let mut mode = Mode::Frozen(plan, 0, Stats::default());
-        let x = self.drive(rig, y0, &mut mode)?;
+        let x = self.drive(rig, y0, phase, &mut mode)?;
         let Mode::Frozen(_, used, stats) = mode else {
             unreachable!()
         };
@@ -313,13 +532,19 @@ impl ReplayInput {
         Ok(ReplayOutput { x, stats })
     }
 
-    fn drive(&self, rig: &Rig, y0: f64, mode: &mut Mode<'_>) -> Result<Vec<State>, Frozen> {
+    fn drive(
+        &self,
+        rig: &Rig,
+        y0: f64,
+        phase: Option<f64>,
+        mode: &mut Mode<'_>,
+    ) -> Result<Vec<State>, Frozen> {
         let model = Model::new(*rig, self.valve);
         let start = Start::new(y0, self.valve).with_chambers(self.chambers);
         let mut out: Vec<State> = Vec::with_capacity(self.times.len());
         drive(
             &model,
-            &self.law(),
+            &self.law_at(phase),
             start,
             &self.times,
             mode,
@@ -358,6 +583,7 @@ impl Stepper for Mode<'_> {
                 })?;
                 plan.pieces.push(Piece {
                     t0,
+                    t1: *t,
                     steps,
                     end: match r {
                         Advance::Reached => PieceEnd::Reached,
@@ -376,8 +602,9 @@ impl Stepper for Mode<'_> {
 }
 
 /// Follows one recorded piece with fixed steps. A piece that ended at its segment's end
-/// keeps its steps (scaled to the piece's length if its start moved); one that ended at an
-/// event keeps all but its last step, whose length Newton's method fits to the event.
+/// keeps its steps (scaled to the piece's length if its start or end moved: an event
+/// before it, a jump of the command at a perturbed phase); one that ended at an event
+/// keeps all but its last step, whose length Newton's method fits to the event.
 #[allow(clippy::too_many_arguments)]
 fn frozen_piece(
     seg: &Segment<'_>,
@@ -403,8 +630,9 @@ fn frozen_piece(
     };
     match piece.end {
         PieceEnd::Reached => {
-            let nominal = t_seg - piece.t0;
-            let factor = if *t == piece.t0 || nominal <= 0.0 {
+            // Exactly 1 where neither end moved, so such a piece is followed bit for bit.
+            let nominal = piece.t1 - piece.t0;
+            let factor = if nominal <= 0.0 {
                 1.0
             } else {
                 (t_seg - *t) / nominal
@@ -506,20 +734,20 @@ mod tests {
             rtol: 1e-7,
             ..Default::default()
         };
-        let (out, plan) = input.run_adaptive(&rig, 0.3, &opts).unwrap();
+        let (out, plan) = input.run_adaptive(&rig, 0.3, None, &opts).unwrap();
         let sim = replay_with(&rig, &tr, 0.3, &opts).unwrap();
         assert_eq!(out.x, sim.samples.x);
         assert!(sim
             .events
             .iter()
             .any(|e| e.kind == crate::simulate::EventKind::EndStop));
-        let frozen = input.run_frozen(&rig, 0.3, &plan).unwrap();
+        let frozen = input.run_frozen(&rig, 0.3, None, &plan).unwrap();
         assert_eq!(frozen.x, out.x);
         // A perturbed frozen run stays close to an adaptive one at the perturbed rig.
         let mut r2 = rig;
         r2.e_oil *= 1.01;
-        let f2 = input.run_frozen(&r2, 0.3, &plan).unwrap();
-        let (a2, _) = input.run_adaptive(&r2, 0.3, &opts).unwrap();
+        let f2 = input.run_frozen(&r2, 0.3, None, &plan).unwrap();
+        let (a2, _) = input.run_adaptive(&r2, 0.3, None, &opts).unwrap();
         let worst =
             f2.x.iter()
                 .zip(&a2.x)
@@ -541,14 +769,14 @@ mod tests {
         let input = ReplayInput::from_trace(&tr).unwrap();
         assert_eq!(input.chambers, Chambers::Reversed);
         let (out, _) = input
-            .run_adaptive(&rig, 0.05, &SimOptions::default())
+            .run_adaptive(&rig, 0.05, None, &SimOptions::default())
             .unwrap();
         assert_eq!(out.x, res.samples.x);
         assert_eq!((out.x[0][PP1], out.x[0][PP2]), (rig.p_0, rig.p_a));
         // A precharge that cannot hold the reversed pneumatic force: an error at t = 0.
         let mut weak = rig;
         weak.p_hc = 5e4;
-        match input.run_adaptive(&weak, 0.05, &SimOptions::default()) {
+        match input.run_adaptive(&weak, 0.05, None, &SimOptions::default()) {
             Err(SimError::NonPhysical { t, why }) => {
                 assert_eq!(t, 0.0);
                 assert!(why.contains("precharge"), "{why}");
@@ -638,6 +866,56 @@ mod tests {
         tr.set_meta("throttle_replay", "hold");
         let err = ReplayInput::from_trace(&tr).unwrap_err();
         assert_eq!(err.key(), Some("throttle_replay"));
+    }
+
+    #[test]
+    fn the_command_phase_places_each_jump_in_its_sample_period() {
+        let h = 1e-3;
+        let at = |k: usize| k as f64 * h;
+        // A step first logged at sample 4 and one back down first logged at sample 8.
+        let samples: Vec<(f64, f64)> = (0..12)
+            .map(|k| (at(k), if (4..8).contains(&k) { 0.6 } else { 0.1 }))
+            .collect();
+        let jumps = isolated_jumps(&samples);
+        assert_eq!(jumps.len(), 2);
+        assert_eq!((jumps[0].t_before, jumps[0].t_after), (at(3), at(4)));
+        for phi in [0.0, 0.25, 0.5, 0.9, 1.0] {
+            let law = crate::law::Schedule::new(merge_collinear(
+                &jump_knots(&samples, &jumps, phi),
+                1e-12,
+            ));
+            for (j, (before, after)) in jumps.iter().zip([(0.1, 0.6), (0.6, 0.1)]) {
+                // τ = t_after − φ Δt: φ = 0 the sample that first logs the new value.
+                let tau = j.t_after - phi * h;
+                assert!((j.instant(phi) - tau).abs() < 1e-15, "{phi}");
+                assert_eq!(law.eval(j.instant(phi)).0, after, "φ {phi}");
+                assert_eq!(law.eval(j.instant(phi) - 1e-9).0, before, "φ {phi}");
+            }
+        }
+        // The replay choices: zoh and midpoint fix the phase, auto fits it, linear has no
+        // jumps; a trace without an isolated jump has no phase whatever the choice.
+        let mut tr = profile_trace(1, 0.02, 0.02, |t| if t < 0.0095 { 0.0 } else { 0.5 });
+        let input = |tr: &Trace| ReplayInput::from_trace(tr).unwrap();
+        assert!(input(&tr).phase_is_free());
+        assert_eq!(input(&tr).phase, Some(PHASE_START));
+        for (name, phase) in [
+            ("zoh", Some(0.0)),
+            ("midpoint", Some(0.5)),
+            ("linear", None),
+        ] {
+            tr.set_meta("throttle_replay", name);
+            let i = input(&tr);
+            assert_eq!((i.phase, i.phase_is_free()), (phase, false), "{name}");
+            assert_eq!(i.replay.name(), name);
+        }
+        tr.set_meta("throttle_replay", "later");
+        let e = ReplayInput::from_trace(&tr).unwrap_err().to_string();
+        assert!(e.contains("expected auto, zoh, midpoint or linear"), "{e}");
+        let ramp = profile_trace(1, 0.02, 0.02, |t| t * 10.0);
+        assert_eq!(
+            (input(&ramp).phase, input(&ramp).phase_is_free()),
+            (None, false)
+        );
     }
 
     #[test]

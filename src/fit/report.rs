@@ -17,6 +17,32 @@ fn channel_quantity(channel: &str, v: f64) -> String {
     quantity(v, 3, unit)
 }
 
+/// The command phase of a trace's isolated jumps (docs/formats.md, "How a fit reads the
+/// throttle"): fitted with its standard error, or the fixed one its replay named; `None`
+/// for a trace without jumps.
+fn phase_line(t: &TraceFit) -> Option<String> {
+    if !t.command_phase.is_finite() {
+        return None;
+    }
+    let jumps = match t.command_jumps {
+        1 => "1 jump".to_string(),
+        n => format!("{n} jumps"),
+    };
+    Some(if t.command_phase_stderr.is_finite() {
+        format!(
+            "{} of a sample period before the first sample logging each jump (fitted, \
+             {jumps})",
+            numfmt::value_pm(t.command_phase, t.command_phase_stderr)
+        )
+    } else {
+        format!(
+            "{} of a sample period ({}, fixed, {jumps})",
+            sig(t.command_phase, 3),
+            t.throttle_replay
+        )
+    })
+}
+
 fn trace_rows(out: &mut String, rows: &[TraceFit]) {
     let w = rows
         .iter()
@@ -49,6 +75,9 @@ fn trace_rows(out: &mut String, rows: &[TraceFit]) {
             "y0",
             value_pm_unit(t.y0, t.y0_stderr, "m")
         );
+        if let Some(line) = phase_line(t) {
+            let _ = writeln!(out, "  {:<w$}  {:<8}  {line}", t.source, "phase");
+        }
         // The eliminated sensor offsets (measured − model): a reading kPa off hints at a
         // drifting or mis-zeroed transducer, which the RMSEs above cannot show.
         if !t.sensor_offset.is_empty() {
@@ -243,7 +272,7 @@ pub fn plot_fit(
     use crate::plot::{decimate, line_chart, svg_grid, Series};
     let mut models = vec![];
     for (tr, f) in traces.iter().zip(fits) {
-        models.push(super::replay::replay(fitted, tr, f.y0)?);
+        models.push(super::replay::replay_fitted(fitted, tr, f)?);
     }
     // Panels of a row: position, its residual, then (when the trace has pressures) the
     // pressures and their residuals.

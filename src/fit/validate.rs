@@ -14,7 +14,8 @@ use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
 
 /// How well a fitted rig reproduces traces it was not fitted to: only each trace's `y0`
-/// is fitted (it is no rig parameter); RMSE and noise per channel as for fitted traces.
+/// (and, replayed `auto` with an isolated jump, its command phase: a property of the
+/// logging, not of the rig) is fitted; RMSE and noise per channel as for fitted traces.
 pub fn validate_traces(
     fitted: &Rig,
     traces: &[Trace],
@@ -73,7 +74,11 @@ pub fn validate_traces(
             td,
             &stats,
             setup.y0_at(&run.theta, 0),
-            u.map_or(f64::NAN, |u| u.stderr[0] * Y0_UNIT),
+            u.as_ref().map_or(f64::NAN, |u| u.stderr[0] * Y0_UNIT),
+            setup.phase_index(0).map(|i| {
+                let se = u.as_ref().map_or(f64::NAN, |u| u.stderr[i]);
+                (run.theta[i], se)
+            }),
         ))
     };
     // Collected whole before the first error is taken, so the one named is the first in

@@ -125,6 +125,7 @@ pub fn run_jacobian(
     ctx: &Context,
     traces: &[Trace],
     y0s: &[f64],
+    phases: &[Option<f64>],
     precision: Precision,
 ) -> Result<(Setup, DMatrix<f64>), Error> {
     let setup = ctx.setup(traces, precision)?;
@@ -132,6 +133,13 @@ pub fn run_jacobian(
     let nf = setup.free.len();
     for (k, y0) in y0s.iter().enumerate() {
         th[nf + k] = y0 / crate::fit::problem::Y0_UNIT;
+    }
+    // A fitted trace's jumps where the fit put them (its command phase, a nuisance
+    // eliminated with the y0s).
+    for (k, phase) in phases.iter().enumerate() {
+        if let (Some(i), Some(phi)) = (setup.phase_index(k), phase) {
+            th[i] = *phi;
+        }
     }
     let sims = AtomicU64::new(0);
     let ev = Evaluator::new(&setup, &sims, None);
@@ -151,14 +159,16 @@ pub fn run_jacobian(
 }
 
 /// Information about the free parameters (relative coordinates) of `traces` replayed at
-/// the fitted rig from `y0s`, their initial positions eliminated as nuisances.
+/// the fitted rig from `y0s` (and their jumps at `phases`, where given and fitted), their
+/// initial positions and command phases eliminated as nuisances.
 pub fn traces_information(
     ctx: &Context,
     traces: &[Trace],
     y0s: &[f64],
+    phases: &[Option<f64>],
     precision: Precision,
 ) -> Result<DMatrix<f64>, Error> {
-    let (setup, jac) = run_jacobian(ctx, traces, y0s, precision)?;
+    let (setup, jac) = run_jacobian(ctx, traces, y0s, phases, precision)?;
     let nf = setup.free.len();
     let full = jac.tr_mul(&jac);
     let reduced = schur_eliminate(&full, nf);
@@ -198,7 +208,7 @@ pub fn experiment_information(
     precision: Precision,
 ) -> Result<DMatrix<f64>, Error> {
     let trace = planned_trace(ctx, exp)?;
-    traces_information(ctx, &[trace], &[exp.run.y0], precision)
+    traces_information(ctx, &[trace], &[exp.run.y0], &[], precision)
 }
 
 /// The Schur complement `A − B D⁻¹ Bᵀ` of the trailing block `D` (rows/columns `p..`) of

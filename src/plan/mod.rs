@@ -264,7 +264,8 @@ fn fit_relative_covariance(fit: &FitOutcome, ctx: &Context) -> (Vec<f64>, DMatri
 }
 
 /// The information in hand: from `traces` replayed at the fitted rig (each from the `y0`
-/// the fit found for it, matched by source, else its first position sample), or without
+/// and command phase the fit found for it, matched by source, else its first position
+/// sample and the phase its replay starts from), or without
 /// traces from FIT.json's covariance. Scaled by `1/s²` when the fit's residual variance
 /// `s²` exceeds 1 (a model that misses the data by more than the noise; the planned
 /// runs are scaled alike).
@@ -280,17 +281,20 @@ pub fn information_now(
             InfoSource::Covariance,
         ));
     }
+    let fitted = |t: &Trace| {
+        fit.traces
+            .iter()
+            .find(|f| f.source == t.source && f.y0.is_finite())
+    };
     let y0s: Vec<f64> = traces
         .iter()
-        .map(|t| {
-            fit.traces
-                .iter()
-                .find(|f| f.source == t.source && f.y0.is_finite())
-                .map(|f| f.y0)
-                .unwrap_or(t.position[0])
-        })
+        .map(|t| fitted(t).map_or(t.position[0], |f| f.y0))
         .collect();
-    let m = information::traces_information(ctx, traces, &y0s, Precision::Final)?;
+    let phases: Vec<Option<f64>> = traces
+        .iter()
+        .map(|t| fitted(t).map(|f| f.command_phase).filter(|p| p.is_finite()))
+        .collect();
+    let m = information::traces_information(ctx, traces, &y0s, &phases, Precision::Final)?;
     Ok((m / misfit_scale(fit), InfoSource::Traces))
 }
 
