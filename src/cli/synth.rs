@@ -5,7 +5,7 @@ use super::{CmdResult, RigArgs};
 use crate::error::InputError;
 use crate::experiment::Experiment;
 use crate::params::suggest;
-use crate::synth::{synthesize, SynthOptions};
+use crate::synth::{synthesize, LogPhase, SynthOptions};
 use crate::trace::{write_trace, Channel};
 use clap::Args;
 use std::path::PathBuf;
@@ -89,6 +89,15 @@ pub struct SynthArgs {
     /// Relative tolerance of the plant's integration.
     #[arg(long, default_value_t = crate::simulate::DEFAULT_RTOL)]
     rtol: f64,
+    /// Where the commanded jumps (sequence steps with ramp = 0 at at_t) fall in the DAQ's
+    /// sample period, as a logging set-up puts them: each is moved to PHI of a period
+    /// before the first sample at or after its at_t and logged from that sample on.
+    /// `controller` (0: the jump on the sample instant, logged there, as a controller
+    /// logs its own output), `midpoint` (0.5), `random` (one phase per trace, from the
+    /// seed) or a number in [0, 1). Written as `# daq.command_phase`. Default: the
+    /// experiment's own instants. See docs/formats.md, "How a fit reads the throttle".
+    #[arg(long, value_name = "PHI")]
+    log_phase: Option<String>,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -130,6 +139,7 @@ impl SynthArgs {
             drop,
             velocity: self.velocity,
             rtol: self.rtol,
+            log_phase: self.log_phase.as_deref().map(LogPhase::parse).transpose()?,
         })
     }
 }

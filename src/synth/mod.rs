@@ -19,11 +19,23 @@
 //! by default (a rig has no velocity sensor). Every random number comes from the
 //! in-house generator of [`noise`] seeded by [`SynthOptions::seed`], so the same inputs
 //! give the same bytes.
+//!
+//! **Where a commanded jump falls in the sample period** is a property of the logging
+//! set-up, which the fit estimates as the trace's command phase (docs/formats.md, "How a
+//! fit reads the throttle"). By default the plant's jumps are where the experiment puts
+//! them, and a sample logs a jump from the first instant after it. With
+//! [`SynthOptions::log_phase`] every jump of a time-triggered step (a `sequence` step with
+//! `ramp = 0` at `at_t`) is moved to `t_k − φ / rate`, `t_k` the first DAQ instant at or
+//! after the experiment's `at_t`, and logged from `t_k` on: φ = 0 is a controller that
+//! logs its own output (the jump on the sample instant, logged there), φ = 0.5 a jump at
+//! mid-sample, `random` one φ per trace drawn from the seed. The trace records φ as
+//! `# daq.command_phase`.
 
 pub mod noise;
 
 use crate::error::{Error, InputError, SimError};
 use crate::experiment::Experiment;
+use crate::law::{Law, Trigger};
 use crate::model::{Chambers, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
 use crate::record::law_meta;
@@ -60,6 +72,74 @@ pub struct SynthOptions {
     pub velocity: bool,
     /// Relative tolerance of the plant's integration.
     pub rtol: f64,
+    /// Where the jumps of time-triggered steps fall in the sample period (module doc);
+    /// `None`: where the experiment puts them.
+    pub log_phase: Option<LogPhase>,
+}
+
+/// The command phase of a synthesised trace's jumps ([`SynthOptions::log_phase`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LogPhase {
+    /// This phase, in [0, 1): 0 a controller's own log, 0.5 mid-sample.
+    Fixed(f64),
+    /// One phase per trace, uniform in [0, 1), drawn from the seed.
+    Random,
+}
+
+impl LogPhase {
+    /// The named conventions `controller` (0), `midpoint` (0.5), `random`, or a phase
+    /// in [0, 1); an error naming the flag otherwise.
+    pub fn parse(v: &str) -> Result<LogPhase, InputError> {
+        match v.trim() {
+            "controller" => Ok(LogPhase::Fixed(0.0)),
+            "midpoint" => Ok(LogPhase::Fixed(0.5)),
+            "random" => Ok(LogPhase::Random),
+            t => match t.parse::<f64>() {
+                Ok(phi) if (0.0..1.0).contains(&phi) => Ok(LogPhase::Fixed(phi)),
+                _ => Err(InputError::new(format!(
+                    "--log-phase {t}: expected controller, midpoint, random or a phase in [0, 1)"
+                ))),
+            },
+        }
+    }
+
+    /// The phase of a trace made with `seed` (its own random stream, so the noise of the
+    /// sensors is the same whatever the phase).
+    pub fn phase(self, seed: u64) -> f64 {
+        match self {
+            LogPhase::Fixed(phi) => phi,
+            LogPhase::Random => Rng::stream(seed, 6).uniform(),
+        }
+    }
+}
+
+/// `exp` with every jump of a time-triggered step moved to command phase `phi` on the
+/// DAQ grid of `rate` (module doc), and the DAQ instants at which such a jump is logged
+/// on the instant itself (φ = 0) with the command from there, `(k, u)`.
+fn with_log_phase(exp: &Experiment, rate: f64, phi: f64) -> (Experiment, Vec<(usize, f64)>) {
+    let mut exp = exp.clone();
+    let mut on_sample = vec![];
+    if let Law::Sequence { steps, .. } = &mut exp.law {
+        for step in steps.iter_mut() {
+            let Trigger::AtTime(at) = step.trigger else {
+                continue;
+            };
+            if step.ramp != 0.0 || at <= 0.0 {
+                continue;
+            }
+            let k = (at * rate - 1e-9).ceil().max(1.0) as usize;
+            let moved = if phi == 0.0 {
+                k as f64 / rate
+            } else {
+                (k as f64 - phi) / rate
+            };
+            step.trigger = Trigger::AtTime(moved);
+            if phi == 0.0 {
+                on_sample.push((k, step.u.clamp(0.0, 1.0)));
+            }
+        }
+    }
+    (exp, on_sample)
 }
 
 impl Default for SynthOptions {
@@ -77,6 +157,7 @@ impl Default for SynthOptions {
             drop: vec![],
             velocity: false,
             rtol: DEFAULT_RTOL,
+            log_phase: None,
         }
     }
 }
@@ -197,8 +278,25 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     rig.validate()?;
     exp.validate(rig)?;
     opts.validate(rig, exp)?;
-    let em = emulate(rig, exp, opts)?;
-    Ok(record(rig, exp, opts, &em))
+    let Some(log_phase) = opts.log_phase else {
+        let em = emulate(rig, exp, opts)?;
+        return Ok(record(rig, exp, opts, &em));
+    };
+    let phi = log_phase.phase(opts.seed);
+    let (moved, on_sample) = with_log_phase(exp, opts.rate_for(exp), phi);
+    moved
+        .validate(rig)
+        .map_err(|e| e.context("--log-phase: the moved steps"))?;
+    let mut em = emulate(rig, &moved, opts)?;
+    // A controller logs the value it outputs from that sample on.
+    for (k, u) in on_sample {
+        if let Some(c) = em.command.get_mut(k) {
+            *c = u;
+        }
+    }
+    let mut tr = record(rig, &moved, opts, &em);
+    tr.set_meta("daq.command_phase", format!("{phi}"));
+    Ok(tr)
 }
 
 /// The pressure channels with their state index and noise stream.
