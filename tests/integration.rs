@@ -18,6 +18,7 @@ mod calibrate_datasets;
 mod calibrate_foreign;
 mod cli_export;
 mod cli_simulate;
+mod command_timing;
 mod datasets;
 mod defects;
 mod design;
