@@ -701,6 +701,25 @@ impl<'a> Evaluator<'a> {
         }
     }
 
+    /// An evaluator of the same setup that varies this one's active coordinates but
+    /// `held`, which stay at their values in `template` (a full θ).
+    pub fn holding(&self, held: &[usize], template: DVector<f64>) -> Evaluator<'a> {
+        Evaluator {
+            setup: self.setup,
+            sims: self.sims,
+            progress: self.progress,
+            template,
+            active: self
+                .active
+                .iter()
+                .copied()
+                .filter(|i| !held.contains(i))
+                .collect(),
+            cache: Mutex::new(Vec::new()),
+            at_jacobian: Mutex::new(None),
+        }
+    }
+
     /// This evaluator with `nominal` (runs made at its θ by another evaluator of the same
     /// setup) in its cache, so that the point is not simulated again.
     pub fn with_nominal(self, nominal: Arc<Nominal>) -> Self {

@@ -66,7 +66,41 @@ pub fn lm_cost_noise(m: usize) -> f64 {
 }
 
 /// Runs the chosen solver from full θ `x0` on `ev` (its active coordinates).
+///
+/// Command phases (docs/formats.md, "How a fit reads the throttle") are released only
+/// once the rest has converged with them held at their values in `x0`: the second run
+/// starts at the first one's optimum, so the fit never ends above the one with the
+/// phases fixed. Released from the start, a phase took a nearly right model elsewhere:
+/// rig D's traces fitted with a first-order spool went with the stepped run's phase to
+/// 0.02 and `e_oil` to 12 GPa, at a residual variance of 2.36 where the phase held at the
+/// midpoint gives 2.15. A right model's phase moves by a fraction of a sample from the
+/// held optimum, a few iterations more.
 pub(crate) fn solve(
+    ev: Evaluator<'_>,
+    x0: &DVector<f64>,
+    method: Method,
+    max_iters: usize,
+) -> Result<RunResult, String> {
+    let setup = ev.setup;
+    let phases: Vec<usize> = (0..setup.traces.len())
+        .filter_map(|k| setup.phase_index(k))
+        .filter(|i| ev.active.contains(i))
+        .collect();
+    if phases.is_empty() || phases.len() == ev.active.len() {
+        return solve_once(ev, x0, method, max_iters);
+    }
+    let held = solve_once(ev.holding(&phases, x0.clone()), x0, method, max_iters)?;
+    let ev = match &held.at_end {
+        Some(n) if n.theta == held.theta => ev.with_nominal(Arc::clone(n)),
+        _ => ev,
+    };
+    let mut run = solve_once(ev, &held.theta, method, max_iters)?;
+    run.iterations += held.iterations;
+    Ok(run)
+}
+
+/// One run of the chosen solver from full θ `x0` on `ev`'s active coordinates.
+fn solve_once(
     ev: Evaluator<'_>,
     x0: &DVector<f64>,
     method: Method,
