@@ -294,7 +294,21 @@ pub fn information_now(
         .iter()
         .map(|t| fitted(t).map(|f| f.command_phase).filter(|p| p.is_finite()))
         .collect();
-    let m = information::traces_information(ctx, traces, &y0s, &phases, Precision::Final)?;
+    // Each trace's command read as the fit read it (its `throttle_replay`, which may have
+    // come from a --meta flag rather than the file).
+    let traces: Vec<Trace> = traces
+        .iter()
+        .map(|t| {
+            let mut t = t.clone();
+            if let Some(f) = fitted(&t).filter(|f| {
+                crate::fit::replay::CommandReplay::NAMES.contains(&f.throttle_replay.as_str())
+            }) {
+                t.set_meta("throttle_replay", f.throttle_replay.as_str());
+            }
+            t
+        })
+        .collect();
+    let m = information::traces_information(ctx, &traces, &y0s, &phases, Precision::Final)?;
     Ok((m / misfit_scale(fit), InfoSource::Traces))
 }
 
