@@ -220,7 +220,10 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
     let _ = writeln!(s, "fitted traces:");
     trace_rows(&mut s, &out.traces);
     if !out.validation.is_empty() {
-        let _ = writeln!(s, "validation traces (rig fixed, only y0 fitted):");
+        let _ = writeln!(
+            s,
+            "validation traces (rig fixed, only y0 and a command phase fitted):"
+        );
         trace_rows(&mut s, &out.validation);
     }
     let (aic, bic, k) = information_criteria(out);
