@@ -380,3 +380,72 @@ fn synth_moves_the_steps_onto_the_phase_and_a_controller_logs_the_new_value_at_o
     }
     assert_eq!(LogPhase::parse("controller").unwrap(), LogPhase::Fixed(0.0));
 }
+
+#[test]
+fn the_command_line_makes_a_controllers_log_and_fits_it_as_told() {
+    use crate::cli::run_from;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let rig = root().join("datasets/rigs/D.toml").display().to_string();
+    let exp = root()
+        .join("datasets/experiments/throttle_steps.toml")
+        .display()
+        .to_string();
+    let synth = |phase: &str, out: &str| {
+        run_from([
+            "pneuhyd",
+            "synth",
+            "--rig",
+            &rig,
+            "--experiment",
+            &exp,
+            "--seed",
+            "3",
+            "--log-phase",
+            phase,
+            "--out",
+            &p(out),
+        ])
+    };
+    assert_eq!(synth("controller", "steps.csv").unwrap(), 0);
+    // A phase outside [0, 1): exit 2, one line naming the flag, nothing written.
+    let e = synth("1.5", "bad.csv").unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    assert!(e.message.starts_with("--log-phase 1.5:"), "{e}");
+    assert!(!dir.path().join("bad.csv").exists());
+    // zoh for this one file, through --meta, and the default auto: both say so per trace.
+    let fit = |extra: &[&str], out: &str| {
+        let mut argv = vec![
+            "pneuhyd".to_string(),
+            "fit".into(),
+            p("steps.csv"),
+            "--rig".into(),
+            rig.clone(),
+            "--free".into(),
+            "c_eta,e_oil,spool_wn".into(),
+            "--out".into(),
+            p(out),
+        ];
+        argv.extend(extra.iter().map(|s| s.to_string()));
+        assert_eq!(run_from(&argv).unwrap(), 0);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p(out)).unwrap()).unwrap();
+        v["traces"][0].clone()
+    };
+    let meta = format!("{}:throttle_replay=zoh", p("steps.csv"));
+    let zoh = fit(&["--meta", &meta], "zoh.json");
+    assert_eq!(zoh["throttle_replay"], "zoh");
+    assert_eq!(zoh["command_phase"], 0.0);
+    assert!(zoh["command_phase_stderr"].is_null());
+    assert_eq!(zoh["command_jumps"], 3);
+    let auto = fit(&[], "auto.json");
+    assert_eq!(auto["throttle_replay"], "auto");
+    let (phi, se) = (
+        auto["command_phase"].as_f64().unwrap(),
+        auto["command_phase_stderr"].as_f64().unwrap(),
+    );
+    assert!(
+        phi <= 1.96 * se && se < 0.05,
+        "{phi} ± {se} for a controller's log"
+    );
+}
