@@ -43,5 +43,6 @@ mod sensitivity;
 mod sensor_offsets;
 mod trace_foreign;
 mod trace_formats;
+mod trace_overrides;
 mod trace_props;
 mod verdicts;

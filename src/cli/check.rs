@@ -3,7 +3,7 @@
 
 use crate::design::check::{achieved, Prediction, REST_WINDOW, SMOOTH};
 use crate::error::{Error, InputError};
-use crate::trace::{read_trace, ReadOptions};
+use crate::trace::ReadOptions;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -28,18 +28,33 @@ pub struct CheckArgs {
     /// docs/formats.md).
     #[arg(value_name = "TRACE", required = true)]
     pub traces: Vec<PathBuf>,
+    #[command(flatten)]
+    /// The traces' metadata given on the command line (as `fit`).
+    pub meta: super::meta_flags::MetaArgs,
+    /// Skip the plausibility checks of the traces (as `fit --no-checks`; docs/formats.md,
+    /// "Checks before a fit").
+    #[arg(long)]
+    pub no_checks: bool,
+    #[command(flatten)]
+    /// The rig the traces were recorded on (its stroke bounds the position check).
+    pub rig: super::RigArgs,
 }
 
 /// Runs `pneuhyd check`; returns the exit status (3: a stop outside the band).
 pub fn run(args: CheckArgs) -> Result<i32, Error> {
     let p = Prediction::from_file(&args.design)?;
-    let rows = args
-        .traces
+    let meta = args.meta.parse(&args.traces)?;
+    let stroke = args.rig.load()?.stroke;
+    let traces = super::meta_flags::read_traces(
+        &args.traces,
+        &ReadOptions::default(),
+        &meta,
+        !args.no_checks,
+        stroke,
+    )?;
+    let rows = traces
         .iter()
-        .map(|path| {
-            let tr = read_trace(path, &ReadOptions::default())?;
-            achieved(&tr, &p)
-        })
+        .map(|tr| achieved(tr, &p))
         .collect::<Result<Vec<_>, InputError>>()?;
     let um = |x: f64| x * 1e6;
     let s = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.4}"));

@@ -3,7 +3,7 @@
 
 use super::fit_flags::{FitFlags, JobFit};
 use super::input::ReadArgs;
-use super::meta_flags::{self, MetaFlag};
+use super::meta_flags;
 use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
 use crate::error::{Error, InputError};
@@ -11,9 +11,8 @@ use crate::fit;
 use crate::job::{self, FitJob};
 use crate::limits;
 use crate::params::Rig;
-use crate::trace::{read_trace, ColumnMap, ReadOptions, Trace};
+use crate::trace::{ColumnMap, ReadOptions, Trace};
 use clap::Args;
-use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -79,38 +78,10 @@ pub struct FitArgs {
     no_checks: bool,
     #[command(flatten)]
     read: ReadArgs,
-    /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
-    /// (retract): for every trace, or for the one FILE names (its path as given, or its
-    /// file name); overrides the file's `valve` metadata (repeatable).
-    #[arg(long, value_name = "[FILE:]V", allow_hyphen_values = true)]
-    valve: Vec<String>,
-    /// How the pneumatic chambers stood at the start, `[FILE:]settled|reversed|exhausted`
-    /// (as --valve; overrides `chambers` metadata).
-    #[arg(long, value_name = "[FILE:]NAME")]
-    chambers: Vec<String>,
-    /// Rig name recorded with the traces, `[FILE:]NAME` (as --valve; overrides `rig`).
-    #[arg(long, value_name = "[FILE:]NAME")]
-    rig_name: Vec<String>,
-    /// Any metadata, `[FILE:]KEY=VALUE` (e.g. `run2.tdms:valve=-1`), applied after
-    /// --valve, --chambers and --rig-name (repeatable).
-    #[arg(long, value_name = "[FILE:]KEY=VALUE")]
-    meta: Vec<String>,
+    #[command(flatten)]
+    meta: meta_flags::MetaArgs,
     #[command(flatten)]
     rig: RigArgs,
-}
-
-fn read_all(
-    paths: &[PathBuf],
-    opts: &ReadOptions,
-    meta: &[MetaFlag],
-) -> Result<Vec<Trace>, InputError> {
-    // Read side by side, the errors taken in file order (the first bad file is named,
-    // whatever the threads).
-    let read: Vec<Result<Trace, InputError>> =
-        paths.par_iter().map(|p| read_trace(p, opts)).collect();
-    let mut traces: Vec<Trace> = read.into_iter().collect::<Result<_, _>>()?;
-    meta_flags::apply(meta, paths, &mut traces)?;
-    Ok(traces)
 }
 
 /// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
@@ -224,20 +195,16 @@ pub fn run(a: FitArgs) -> CmdResult {
     let mut all_paths = traces_given.clone();
     all_paths.extend(validate.iter().cloned());
     let meta = meta_flags::parse(
-        &or_job(&a.valve, &job.valve),
-        &or_job(&a.chambers, &job.chambers),
-        &or_job(&a.rig_name, &job.rig_name),
-        &or_job(&a.meta, &job.meta),
+        &or_job(&a.meta.valve, &job.valve),
+        &or_job(&a.meta.chambers, &job.chambers),
+        &or_job(&a.meta.rig_name, &job.rig_name),
+        &or_job(&a.meta.meta, &job.meta),
         &all_paths,
     )?;
-    let traces = read_all(&traces_given, &read_opts, &meta)?;
-    let validation = read_all(&validate, &read_opts, &meta)?;
+    let checks = !a.no_checks;
+    let traces = meta_flags::read_traces(&traces_given, &read_opts, &meta, checks, rig.stroke)?;
+    let validation = meta_flags::read_traces(&validate, &read_opts, &meta, checks, rig.stroke)?;
     for t in traces.iter().chain(&validation) {
-        if !a.no_checks {
-            for w in crate::trace::plausible::require(t, rig.stroke)? {
-                super::warn(&format!("pneuhyd: warning: {w}"));
-            }
-        }
         limits::replay_span(t)?;
     }
     let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();

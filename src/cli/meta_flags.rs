@@ -1,11 +1,80 @@
-//! `fit --valve`, `--chambers`, `--rig-name` and `--meta`: a trace's metadata given on the
-//! command line instead of edited into the file, for every trace or for one
-//! (`FILE:VALUE`, `FILE:KEY=VALUE`). They take precedence over the file's own metadata.
+//! `--valve`, `--chambers`, `--rig-name` and `--meta`: a trace's metadata given on the
+//! command line instead of edited into the file, for every trace or for those FILE names
+//! (`FILE:VALUE`, `FILE:KEY=VALUE`; FILE a path as given, a file name, or a shell pattern
+//! such as `retract_*.csv`). They take precedence over the file's own metadata.
+//!
+//! Every command that replays traces (`fit` and its `--validate`, `plan`, `check`) takes
+//! the same flags ([`MetaArgs`], one definition) and reads its traces through
+//! [`read_traces`]: the flags applied, then the same plausibility checks (the motion in
+//! the valve's direction among them), so a retract run without `# valve = -1` is named
+//! and refused by each of them alike instead of being replayed as an extend run.
 
 use crate::error::InputError;
 use crate::model::Chambers;
-use crate::trace::{show, Trace};
+use crate::trace::{read_trace, show, ReadOptions, Trace};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
+
+/// The metadata flags, as every trace-reading command takes them.
+#[derive(Debug, Clone, Default, PartialEq, Eq, clap::Args)]
+pub struct MetaArgs {
+    /// Directional-valve position of the runs, `[FILE:]1` (extend) or `[FILE:]-1`
+    /// (retract): for every trace, or for those FILE names (its path as given, its file
+    /// name, or a pattern like `retract_*.csv`); overrides the file's `valve` metadata
+    /// (repeatable).
+    #[arg(long, value_name = "[FILE:]V", allow_hyphen_values = true)]
+    pub valve: Vec<String>,
+    /// How the pneumatic chambers stood at the start, `[FILE:]settled|reversed|exhausted`
+    /// (as --valve; overrides `chambers` metadata).
+    #[arg(long, value_name = "[FILE:]NAME")]
+    pub chambers: Vec<String>,
+    /// Rig name recorded with the traces, `[FILE:]NAME` (as --valve; overrides `rig`).
+    #[arg(long, value_name = "[FILE:]NAME")]
+    pub rig_name: Vec<String>,
+    /// Any metadata, `[FILE:]KEY=VALUE` (e.g. `run2.tdms:valve=-1`,
+    /// `'retract_*.csv:valve=-1'`), applied after --valve, --chambers and --rig-name
+    /// (repeatable).
+    #[arg(long, value_name = "[FILE:]KEY=VALUE")]
+    pub meta: Vec<String>,
+}
+
+impl MetaArgs {
+    /// The flags parsed against the traces they may name.
+    pub fn parse(&self, traces: &[PathBuf]) -> Result<Vec<MetaFlag>, InputError> {
+        parse(
+            &self.valve,
+            &self.chambers,
+            &self.rig_name,
+            &self.meta,
+            traces,
+        )
+    }
+}
+
+/// Reads `paths` side by side (the errors taken in file order, so the first bad file is
+/// named whatever the threads), applies the metadata flags, and runs the plausibility
+/// checks before any replay unless `checks` is false; the checks' warnings go to
+/// stderr. `stroke` is the rig's, for the position check.
+pub fn read_traces(
+    paths: &[PathBuf],
+    opts: &ReadOptions,
+    meta: &[MetaFlag],
+    checks: bool,
+    stroke: f64,
+) -> Result<Vec<Trace>, InputError> {
+    let read: Vec<Result<Trace, InputError>> =
+        paths.par_iter().map(|p| read_trace(p, opts)).collect();
+    let mut traces: Vec<Trace> = read.into_iter().collect::<Result<_, _>>()?;
+    apply(meta, paths, &mut traces)?;
+    if checks {
+        for t in &traces {
+            for w in crate::trace::plausible::require(t, stroke)? {
+                super::warn(&format!("pneuhyd: warning: {w}"));
+            }
+        }
+    }
+    Ok(traces)
+}
 
 /// One metadata value from the command line.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -21,10 +90,21 @@ pub struct MetaFlag {
     pub value: String,
 }
 
-/// Whether `name` (from a flag) designates the trace at `path`: the path as given, or
-/// its file name.
+/// Whether `name` (from a flag) designates the trace at `path`: the path as given, its
+/// file name, or a shell pattern (`*`, `?`, `[...]`) matching either.
 fn designates(name: &str, path: &Path) -> bool {
-    path.as_os_str() == name || path.file_name().is_some_and(|f| f == name)
+    if path.as_os_str() == name || path.file_name().is_some_and(|f| f == name) {
+        return true;
+    }
+    if !name.contains(['*', '?', '[']) {
+        return false;
+    }
+    glob::Pattern::new(name).is_ok_and(|pat| {
+        pat.matches_path(path)
+            || path
+                .file_name()
+                .is_some_and(|f| pat.matches_path(Path::new(f)))
+    })
 }
 
 /// Splits `[FILE:]REST` where FILE must designate one of `traces` (so a value may itself

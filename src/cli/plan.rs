@@ -14,7 +14,7 @@ use crate::limits;
 use crate::plan::criterion::Criterion;
 use crate::plan::library::Limits;
 use crate::plan::{self, report, PlanRequest};
-use crate::trace::{read_trace, Channel, ColumnMap, ReadOptions, Trace};
+use crate::trace::{Channel, ColumnMap, ReadOptions, Trace};
 use clap::Args;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -95,6 +95,14 @@ pub struct PlanArgs {
     #[command(flatten)]
     /// How the --traces are read (as `fit`).
     pub read: ReadArgs,
+    #[command(flatten)]
+    /// The --traces' metadata given on the command line (as `fit`).
+    pub meta: super::meta_flags::MetaArgs,
+    /// Skip the plausibility checks of the --traces (as `fit --no-checks`; docs/formats.md,
+    /// "Checks before a fit"): without it a trace moving against its valve, or outside the
+    /// stroke, is refused with exit 2 before it is replayed.
+    #[arg(long)]
+    pub no_checks: bool,
     #[command(flatten)]
     /// Rig file and overrides for what FIT.json does not record.
     pub rig: RigArgs,
@@ -242,7 +250,8 @@ pub fn run(a: PlanArgs) -> CmdResult {
     Ok(0)
 }
 
-/// The --traces, read as `fit` reads them (reader, dialect, channel map).
+/// The --traces, read as `fit` reads them (reader, dialect, channel map, the metadata
+/// flags, the plausibility checks).
 fn read_traces(a: &PlanArgs, rig: &crate::params::Rig) -> Result<Vec<Trace>, InputError> {
     let opts = ReadOptions {
         p_0: rig.p_0,
@@ -253,7 +262,8 @@ fn read_traces(a: &PlanArgs, rig: &crate::params::Rig) -> Result<Vec<Trace>, Inp
         dialect: a.read.dialect(Default::default())?,
         format: a.read.format(None)?,
     };
-    a.traces.iter().map(|p| read_trace(p, &opts)).collect()
+    let meta = a.meta.parse(&a.traces)?;
+    super::meta_flags::read_traces(&a.traces, &opts, &meta, !a.no_checks, rig.stroke)
 }
 
 /// Refuses, before the work, outputs that would overwrite an input or each other.
