@@ -6,13 +6,17 @@
 # among them); then `fit --select` with default settings, `design --robust FIT.json` with
 # no force flag, and the law on the rig and on five perturbed copies (c_eta ±10 %, the
 # spool 20 % slower, the delay +0.5 ms, the air doubled), measured with `pneuhyd check`.
+# The fit pins the rig to a fraction of a per cent, so the design also spreads the effects
+# the copies move (`--spread spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1`,
+# as datasets/design_land.sh does for rig D): a rig that drifts after its fit is not in
+# the fit's intervals.
 # Prints the fit's status, residual variance, each physical parameter against the truth
 # with its ci95 half-width, the wall times, and each copy's stop errors.
-# Usage: bash datasets/chain_controller_log.sh [OUT_DIR] [SEEDS_PER_COPY]
+# Usage: [PNEUHYD=BINARY] bash datasets/chain_controller_log.sh [OUT_DIR] [SEEDS_PER_COPY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release --quiet
-P=$PWD/target/release/pneuhyd
+if [ -z "${PNEUHYD:-}" ]; then cargo build --release --quiet; fi
+P=${PNEUHYD:-$PWD/target/release/pneuhyd}
 OUT=${1:-$(mktemp -d)}
 N=${2:-5}
 mkdir -p "$OUT/traces"
@@ -51,7 +55,8 @@ for w in fit["warnings"]:
     print("  warning:", w["kind"], w["text"][:160])
 PY
 t0=$(date +%s.%N)
-$P design --robust "$OUT/fit.json" --y0 0.05 --y-op 0.2 --tol 5e-5 --t-c 0.03 --horizon 4 \
+$P design --robust "$OUT/fit.json" --spread spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1 \
+    --y0 0.05 --y-op 0.2 --tol 5e-5 --t-c 0.03 --horizon 4 \
     --out "$OUT/d.toml" --report "$OUT/d.json" > "$OUT/design.log" 2>&1 || { echo "design failed:"; cat "$OUT/design.log"; exit 1; }
 t1=$(date +%s.%N)
 echo "design in $(echo "$t1 - $t0" | bc) s: $(tail -1 "$OUT/design.log" | cut -c1-200)"

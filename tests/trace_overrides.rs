@@ -130,3 +130,52 @@ fn every_trace_reading_command_refuses_a_retract_run_without_its_valve_and_takes
     args.extend(pattern);
     assert!(matches!(accepted(&args), 0 | 3));
 }
+
+/// Lengths and times take units, and a bare value that is implausible in SI gets the
+/// hint of the unit a person most likely meant, naming the flag.
+#[test]
+fn design_flags_take_units_and_hint_at_millimetres_and_milliseconds() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d.toml");
+    let o = s(&out);
+    let base = |y0: &'static str, tc: &'static str| {
+        vec![
+            "pneuhyd",
+            "design",
+            "--y0",
+            y0,
+            "--y-op",
+            "0.13",
+            "--tol",
+            "5e-5",
+            "--t-c",
+            tc,
+            "--horizon",
+            "3",
+            "--out",
+            o,
+        ]
+    };
+    let e = run_from(base("20", "0.03")).unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("--y0 20:") && msg.contains("millimetres? write 20mm"),
+        "{msg}"
+    );
+    let e = run_from(base("0.02", "30")).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("--t-c 30:") && msg.contains("milliseconds? write 30ms"),
+        "{msg}"
+    );
+    let e = run_from(base("20xx", "0.03")).unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    assert!(e.to_string().contains("--y0") && e.to_string().contains("not a unit of length"));
+    assert!(!out.exists());
+    // The same design in units and in SI: the same bytes.
+    assert_eq!(run_from(base("20mm", "30ms")).unwrap(), 0);
+    let with_units = std::fs::read(&out).unwrap();
+    assert_eq!(run_from(base("0.02", "0.03")).unwrap(), 0);
+    assert_eq!(std::fs::read(&out).unwrap(), with_units);
+}

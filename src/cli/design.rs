@@ -48,20 +48,23 @@ pub struct DesignArgs {
     #[command(flatten)]
     /// Rig file and overrides.
     pub rig: RigArgs,
-    /// Initial position of the load, m.
-    #[arg(long, required = true, allow_negative_numbers = true)]
+    /// Initial position of the load: m, or with a unit (`20mm`).
+    #[arg(long, required = true, allow_negative_numbers = true, value_parser = super::units::length)]
     pub y0: Option<f64>,
-    /// Target position, m.
-    #[arg(long = "y-op", required = true, allow_negative_numbers = true)]
+    /// Target position: m, or with a unit (`130mm`).
+    #[arg(long = "y-op", required = true, allow_negative_numbers = true, value_parser = super::units::length)]
     pub y_op: Option<f64>,
-    /// Half width of the band the load must settle in, m (for example 5e-5).
-    #[arg(long, required = true)]
+    /// Half width of the band the load must settle in: m, or with a unit (`5e-5`,
+    /// `50um`).
+    #[arg(long, required = true, value_parser = super::units::length)]
     pub tol: Option<f64>,
-    /// Full-stroke time of the throttle, s: an opening change du takes at least |du| t_c.
-    #[arg(long = "t-c", required = true)]
+    /// Full-stroke time of the throttle: s, or with a unit (`30ms`); an opening change du
+    /// takes at least |du| t_c.
+    #[arg(long = "t-c", required = true, value_parser = super::units::seconds)]
     pub t_c: Option<f64>,
-    /// Horizon, s: the load must be settled and locked before it; DESIGN.toml runs to it.
-    #[arg(long, required = true)]
+    /// Horizon: s, or with a unit; the load must be settled and locked before it;
+    /// DESIGN.toml runs to it.
+    #[arg(long, required = true, value_parser = super::units::seconds)]
     pub horizon: Option<f64>,
     /// Output experiment file (DESIGN.toml).
     #[arg(long, required = true, value_name = "DESIGN.toml")]
@@ -160,6 +163,36 @@ pub struct LeadTableArgs {
     pub valve: i8,
 }
 
+/// Refuses, naming the flag, a position outside the stroke and a full-stroke time no
+/// shorter than the horizon, with the unit a person most likely meant (a bare `--y0 20`
+/// is 20 m; `--t-c 30` is 30 s, which the design would only blame on the horizon).
+fn check_target_units(
+    rig: &crate::params::Rig,
+    y0: f64,
+    y_op: f64,
+    t_c: Option<f64>,
+    horizon: Option<f64>,
+) -> Result<(), InputError> {
+    for (flag, v) in [("--y0", y0), ("--y-op", y_op)] {
+        if !(0.0..=rig.stroke).contains(&v) {
+            return Err(InputError::new(format!(
+                "{flag} {v}: {v} m lies outside the stroke [0, {}] m{}",
+                rig.stroke,
+                super::units::millimetres_hint(v, rig.stroke)
+            )));
+        }
+    }
+    if let (Some(tc), Some(h)) = (t_c, horizon) {
+        if tc >= h {
+            return Err(InputError::new(format!(
+                "--t-c {tc}: a full-stroke time of {tc} s is not shorter than the horizon {h} s{}",
+                super::units::milliseconds_hint(tc)
+            )));
+        }
+    }
+    Ok(())
+}
+
 fn required<T: Copy>(v: Option<T>, flag: &str) -> Result<T, InputError> {
     v.ok_or_else(|| InputError::new(format!("design: {flag} is required")))
 }
@@ -217,6 +250,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     }
     let y0 = required(args.y0, "--y0")?;
     let y_op = required(args.y_op, "--y-op")?;
+    check_target_units(&rig, y0, y_op, args.t_c, args.horizon)?;
     let out = args
         .out
         .clone()

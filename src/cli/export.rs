@@ -107,8 +107,8 @@ struct FmuArgs {
     /// Output FMU file.
     #[arg(long, value_name = "RIG.fmu")]
     out: PathBuf,
-    /// Default initial position of the FMU's parameter y0, m.
-    #[arg(long, default_value_t = 0.02)]
+    /// Default initial position of the FMU's parameter y0: m, or with a unit (`20mm`).
+    #[arg(long, default_value_t = 0.02, value_parser = super::units::length)]
     y0: f64,
     /// Default directional valve, 1 (extend) or -1 (retract).
     #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
@@ -262,8 +262,10 @@ fn run_fmu(a: FmuArgs) -> CmdResult {
     }
     if !(a.y0 >= 0.0 && a.y0 <= rig.stroke) {
         return Err(InputError::new(format!(
-            "--y0 {}: lies outside the stroke [0, {}]",
-            a.y0, rig.stroke
+            "--y0 {}: lies outside the stroke [0, {}]{}",
+            a.y0,
+            rig.stroke,
+            super::units::millimetres_hint(a.y0, rig.stroke)
         ))
         .into());
     }

@@ -22,6 +22,7 @@ mod plan;
 mod report;
 mod simulate;
 mod synth;
+mod units;
 mod vocabulary;
 
 /// Simulation, identification and throttle-law design for a pneumo-hydraulic actuator.

@@ -64,13 +64,13 @@ pub struct PlanArgs {
     #[arg(long, default_value = "a", value_parser = parse_criterion, value_name = "a|c|d")]
     pub criterion: Criterion,
     /// Length of each planned log, s.
-    #[arg(long = "t-end", default_value_t = 2.0, value_name = "S")]
+    #[arg(long = "t-end", default_value_t = 2.0, value_name = "S", value_parser = super::units::seconds)]
     pub t_end: f64,
     /// Number of runs to plan.
     #[arg(long, default_value_t = 1, value_name = "K")]
     pub runs: usize,
     /// Full-stroke time of the throttle, s: an opening change du takes at least |du| t_c.
-    #[arg(long = "t-c", default_value_t = 0.03, value_name = "S")]
+    #[arg(long = "t-c", default_value_t = 0.03, value_name = "S", value_parser = super::units::seconds)]
     pub t_c: f64,
     /// Lowest admissible hydraulic pressure, Pa absolute (as `design`).
     #[arg(long = "p-min", default_value_t = DEFAULT_P_MIN, value_name = "PA")]
