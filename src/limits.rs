@@ -33,6 +33,19 @@ pub const MAX_TRACE_SECONDS: f64 = 1000.0;
 /// Largest trace, profile, experiment or rig file read, in bytes.
 pub const MAX_INPUT_BYTES: u64 = 256 << 20;
 
+/// Most bytes a binary trace reader (TDMS, MDF4, MAT) may hold besides the file itself:
+/// inflated data (MAT v7 variables, MDF4 DZ blocks), decoded values (8 bytes each, more in
+/// the MDF4 crate's decoded form) and the parser's index of the file (the TDMS crate's
+/// chunk positions). Each is checked against what is left *before* it is allocated, so a
+/// 146 kB decompression bomb or a damaged length field is refused with this limit named
+/// instead of taking gigabytes first. 1,000,000 rows of 20 double channels need 160 MB.
+pub const MAX_DECODED_BYTES: usize = 512 << 20;
+
+/// Deepest nesting a binary trace reader follows (MAT structs within structs). A real
+/// log nests two or three levels; a damaged or hostile file of 20,000 levels would
+/// overflow the stack of a recursive parser.
+pub const MAX_NESTING: usize = 32;
+
 /// Most worker threads (`--jobs`).
 pub const MAX_JOBS: usize = 256;
 

@@ -35,6 +35,7 @@ mod physics;
 mod plan;
 mod plant;
 mod plausible;
+mod reader_guards;
 mod score;
 mod select;
 mod sensitivity;

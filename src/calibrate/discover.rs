@@ -8,6 +8,11 @@
 //! `batch.json` (the output of an earlier run or of another shard: its summary.csv is no
 //! trace).
 //! Symbolic links to files are followed; links to directories are not (no cycles).
+//! Every other entry whose name matches is a candidate too, whatever it is: a FIFO, a
+//! socket, a device or a dangling link named `*.csv` is listed, so that the reader's
+//! refusal ("not a regular file", "No such file") becomes its error row instead of the
+//! file silently missing from the batch. Nothing here opens such an entry: the metadata
+//! scans read regular files only (a FIFO would block them).
 //! A file reached twice (a link to another trace, a hard link) is fitted once: the later
 //! name in sorted order becomes an error row that names the first, so a trace never
 //! counts twice in a joint fit (which would shrink its standard errors by √2).
@@ -74,6 +79,10 @@ pub fn discover_matching(
     out.sort_by(|a, b| a.rel.cmp(&b.rel));
     mark_repeats(&mut out);
     for f in &mut out {
+        // Only a regular file is opened: a FIFO would block the scan.
+        if !f.path.is_file() {
+            continue;
+        }
         f.rig = match Format::of_path(&f.path) {
             Format::Csv => scan_rig(&f.path),
             binary => scan_binary_rig(&f.path, binary),
@@ -165,7 +174,7 @@ fn walk(
                 continue;
             }
             walk(&path, &rel, exclude, matcher, out)?;
-        } else if matcher.matches(&rel) && (ft.is_file() || (ft.is_symlink() && path.is_file())) {
+        } else if matcher.matches(&rel) && !(ft.is_symlink() && path.is_dir()) {
             out.push(Found {
                 rel,
                 path,
@@ -256,9 +265,21 @@ mod tests {
             std::fs::create_dir_all(p.parent().unwrap()).unwrap();
             std::fs::write(p, "time_s,position_m\n").unwrap();
         }
+        // A dangling link and a FIFO that match are listed (their reader refuses them, as
+        // error rows); a link to a directory is not followed.
+        std::os::unix::fs::symlink(d.join("gone.csv"), d.join("dangling.csv")).unwrap();
+        std::os::unix::fs::symlink(d.join("sub"), d.join("dirlink.csv")).unwrap();
+        let fifo = std::process::Command::new("mkfifo")
+            .arg(d.join("pipe.csv"))
+            .status()
+            .is_ok_and(|s| s.success());
         let found = discover(d, Some(&d.join("out"))).unwrap();
         let rels: Vec<&str> = found.iter().map(|f| f.rel.as_str()).collect();
-        assert_eq!(rels, ["a.CSV", "b.csv", "sub/c.csv"]);
+        let mut want = vec!["a.CSV", "b.csv", "dangling.csv", "sub/c.csv"];
+        if fifo {
+            want.insert(3, "pipe.csv");
+        }
+        assert_eq!(rels, want);
         assert!(discover(&d.join("missing"), None).is_err());
     }
 }

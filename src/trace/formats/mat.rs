@@ -14,9 +14,16 @@
 //! are also the trace's metadata (`valve = 1`, `rig = 'A'`). Everything else (matrices,
 //! complex, cells, objects, sparse) is a signal that says what it is when a map names it.
 //! Level-7.3 files are HDF5 and are refused with a hint to save with `-v7`.
+//!
+//! Every length in the file is checked before it is allocated: inflated variables and
+//! decoded numbers are taken from the reader's [`Budget`] (docs/limits.md), field names
+//! are at most [`MAX_FIELD_NAME`] bytes, and structs nest at most [`MAX_NESTING`] deep (the
+//! parser recurses, and 20,000 levels would overflow its stack).
 
+use super::guard::{inflate_zlib, Budget};
 use super::{RawFile, Signal, TimeBase};
 use crate::error::InputError;
+use crate::limits::MAX_NESTING;
 use crate::trace::show;
 
 const MI_INT8: u32 = 1;
@@ -39,9 +46,14 @@ const MX_OBJECT: u32 = 3;
 const MX_CHAR: u32 = 4;
 const MX_SPARSE: u32 = 5;
 
-/// Inflated variables larger than this are refused (a damaged length field must not
-/// exhaust memory).
-const MAX_INFLATED: usize = 1 << 30;
+/// Longest struct field name, in bytes with its padding. MATLAB's names are at most 63
+/// characters (`namelengthmax`), so MATLAB and scipy pad them to 32 or 64 bytes; a longer
+/// one is damage, and a field-name table of one-byte names across a whole variable would
+/// cost a `String` per byte.
+const MAX_FIELD_NAME: usize = 256;
+
+/// The size of a decoded field name besides its bytes (a `String` and its slot).
+const NAME_OVERHEAD: usize = 48;
 
 /// A decoded array.
 enum Value {
@@ -86,6 +98,7 @@ pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
         }
     };
     let mut raw = RawFile::default();
+    let mut budget = Budget::new();
     let mut r = Reader {
         b: &bytes[128..],
         at: 0,
@@ -97,16 +110,10 @@ pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
             .element()
             .map_err(|why| fail(format!("damaged data element at byte {offset}: {why}")))?;
         let (name, value) = match ty {
-            MI_MATRIX => matrix(data, le),
+            MI_MATRIX => matrix(data, le, 0, &mut budget),
             MI_COMPRESSED => {
-                let inflated =
-                    miniz_oxide::inflate::decompress_to_vec_zlib_with_limit(data, MAX_INFLATED)
-                        .map_err(|e| {
-                            fail(format!(
-                                "compressed variable at byte {offset} does not inflate ({:?}); the file is damaged or truncated",
-                                e.status
-                            ))
-                        })?;
+                let inflated = inflate(data, le, &mut budget)
+                    .map_err(|why| fail(format!("compressed variable at byte {offset}: {why}")))?;
                 let mut inner = Reader {
                     b: &inflated,
                     at: 0,
@@ -118,7 +125,7 @@ pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
                 if ty != MI_MATRIX {
                     continue;
                 }
-                matrix(data, le)
+                matrix(data, le, 0, &mut budget)
             }
             _ => continue,
         }
@@ -126,6 +133,30 @@ pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
         add(&mut raw, &name, value, 0);
     }
     Ok(raw)
+}
+
+/// A compressed variable inflated: the tag at its start says how long the variable is,
+/// and that length is taken from the budget before the rest is inflated, so a bomb is
+/// refused by what it declares; the inflater then stops at that length.
+fn inflate(data: &[u8], le: bool, budget: &mut Budget) -> Result<Vec<u8>, String> {
+    let (head, ended) = inflate_zlib(data, 8)?;
+    if ended {
+        return Ok(head);
+    }
+    let word = [head[4], head[5], head[6], head[7]];
+    let n = if le {
+        u32::from_le_bytes(word)
+    } else {
+        u32::from_be_bytes(word)
+    };
+    let size = n as usize + 8;
+    budget.take(size, "inflating it")?;
+    match inflate_zlib(data, size)? {
+        (all, true) => Ok(all),
+        (_, false) => Err(format!(
+            "inflates to more than the {size} bytes its tag declares (damaged file)"
+        )),
+    }
 }
 
 /// Adds a variable (or struct field) as signals and metadata (see the module docs).
@@ -239,17 +270,18 @@ impl<'a> Reader<'a> {
         Ok((ty, data))
     }
 
-    fn numbers(&mut self) -> Result<(u32, Vec<f64>), String> {
+    fn numbers(&mut self, budget: &mut Budget) -> Result<(u32, Vec<f64>), String> {
         let (ty, d) = self.element()?;
-        Ok((ty, decode(ty, d, self.le)?))
+        Ok((ty, decode(ty, d, self.le, budget)?))
     }
 }
 
-/// Numbers of a numeric element of type `ty`.
-fn decode(ty: u32, d: &[u8], le: bool) -> Result<Vec<f64>, String> {
+/// Numbers of a numeric element of type `ty`, each taken from the budget as an f64.
+fn decode(ty: u32, d: &[u8], le: bool, budget: &mut Budget) -> Result<Vec<f64>, String> {
     macro_rules! each {
         ($t:ty) => {{
             const N: usize = std::mem::size_of::<$t>();
+            budget.take_items((d.len() / N) as u64, 8, "decoding its numbers")?;
             d.chunks_exact(N)
                 .map(|c| {
                     let a: [u8; N] = c.try_into().expect("chunk of N bytes");
@@ -277,27 +309,44 @@ fn decode(ty: u32, d: &[u8], le: bool) -> Result<Vec<f64>, String> {
     })
 }
 
-/// Decodes an miMATRIX element's data: its name and value.
-fn matrix(d: &[u8], le: bool) -> Result<(String, Value), String> {
+/// Decodes an miMATRIX element's data: its name and value. `depth` counts the structs
+/// it is nested in.
+fn matrix(
+    d: &[u8],
+    le: bool,
+    depth: usize,
+    budget: &mut Budget,
+) -> Result<(String, Value), String> {
     if d.is_empty() {
         return Ok((String::new(), Value::Other("an empty array")));
     }
+    if depth > MAX_NESTING {
+        return Err(format!(
+            "structs nested more than {MAX_NESTING} levels deep (a limit of pneuhyd, see \
+             docs/limits.md)"
+        ));
+    }
     let mut r = Reader { b: d, at: 0, le };
-    let (_, flags) = r.numbers()?;
+    let (_, flags) = r.numbers(budget)?;
     let word = *flags.first().ok_or("no array flags")? as u32;
     let class = word & 0xff;
     let complex = word & 0x0800 != 0;
-    let (_, dims) = r.numbers()?;
+    let (_, dims) = r.numbers(budget)?;
     let dims: Vec<usize> = dims.iter().map(|&x| x.max(0.0) as usize).collect();
-    let count: usize = dims.iter().product();
+    let count = dims
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .ok_or("dimensions whose product overflows")?;
     let (_, name) = r.element()?;
+    budget.take(name.len().saturating_mul(3), "its name")?;
     let name = String::from_utf8_lossy(name).into_owned();
     let value = match class {
         MX_CHAR => {
             let (ty, data) = r.element()?;
+            budget.take(data.len().saturating_mul(3), "its text")?;
             let text = match ty {
                 MI_UTF16 | MI_UINT16 => {
-                    let units: Vec<u16> = decode(MI_UINT16, data, le)?
+                    let units: Vec<u16> = decode(MI_UINT16, data, le, budget)?
                         .into_iter()
                         .map(|x| x as u16)
                         .collect();
@@ -308,9 +357,18 @@ fn matrix(d: &[u8], le: bool) -> Result<(String, Value), String> {
             Value::Char { dims, text }
         }
         MX_STRUCT => {
-            let (_, len) = r.numbers()?;
+            let (_, len) = r.numbers(budget)?;
             let len = *len.first().ok_or("no field name length")? as usize;
+            if len > MAX_FIELD_NAME {
+                return Err(format!(
+                    "field names of {len} bytes (MATLAB writes at most 64, this reader takes \
+                     {MAX_FIELD_NAME})"
+                ));
+            }
             let (_, names) = r.element()?;
+            if let Some(n) = names.len().checked_div(len) {
+                budget.take_items(n as u64, NAME_OVERHEAD + len, "its field names")?;
+            }
             let names: Vec<String> = if len == 0 {
                 vec![]
             } else {
@@ -334,7 +392,7 @@ fn matrix(d: &[u8], le: bool) -> Result<(String, Value), String> {
                     if ty != MI_MATRIX {
                         return Err(format!("field '{}' is not an array", show(&f)));
                     }
-                    fields.push((f, matrix(data, le)?.1));
+                    fields.push((f, matrix(data, le, depth + 1, budget)?.1));
                 }
                 Value::Struct { dims, fields }
             }
@@ -343,7 +401,7 @@ fn matrix(d: &[u8], le: bool) -> Result<(String, Value), String> {
         MX_OBJECT => Value::Other("an object"),
         MX_SPARSE => Value::Other("a sparse matrix"),
         6..=15 => {
-            let (_, data) = r.numbers()?;
+            let (_, data) = r.numbers(budget)?;
             if data.len() != count {
                 return Err(format!(
                     "variable '{}' has {} values for dimensions {}",

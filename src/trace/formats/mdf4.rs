@@ -1,78 +1,98 @@
 //! ASAM MDF4 files, read with the `mdf4-rs` crate (0.3.0: the newest release that builds
 //! on Rust 1.95; 0.4–0.6 need 1.97).
 //!
-//! The crate walks data groups, channel groups and channels, decodes records (also data
-//! lists and, with its `compression` feature, DZ blocks) and applies the channels'
-//! conversions (linear, rational, algebraic, tables); its values are the physical ones.
-//! Here each channel group's master channel (channel type master or virtual master,
-//! synchronised on time) becomes the time base of that group's other channels; a group's
-//! name is its acquisition name (`group/channel` in `--map`), or `groupN` (1-based)
-//! without one. The header comment's `<common_properties>` entries (`<e name="rig">A</e>`)
-//! are the trace's metadata, as asammdf and most loggers write them.
+//! The crate's index (`MdfIndex`, read through a byte-range reader over the file's bytes)
+//! walks data groups, channel groups and channels, decodes records (also data lists) and
+//! applies the channels' conversions (linear, rational, algebraic, tables); its values are
+//! the physical ones. Here each channel group's master channel (channel type master or
+//! virtual master, synchronised on time) becomes the time base of that group's other
+//! channels; a group's name is its acquisition name (`group/channel` in `--map`), or
+//! `groupN` (1-based) without one. The header comment's `<common_properties>` entries
+//! (`<e name="rig">A</e>`) are the trace's metadata, as asammdf and most loggers write them.
+//!
+//! Before the crate sees the file, [`layout`] walks the same links itself
+//! (`layout.rs`): every block inside the file and of the kind its link promises, no link
+//! chain that loops, no channel group of 0-byte records over data, the decoded values
+//! within the reader's budget. What it finds lets this reader go beyond the crate:
+//! - **DZ blocks** (asammdf's `compression=1|2`) are inflated here, within the budget and
+//!   checked against the size they declare, and handed to the crate as plain DT blocks
+//!   appended to a copy of the file (0.3.0 reads DZ only in its index, without a bound on
+//!   the inflated size, and transposes the last partial row wrongly).
+//! - **MDF 4.00–4.09** files are handed over as 4.10 (0.3.0 refuses every version below
+//!   4.10, although the blocks it reads are laid out alike).
+
+mod layout;
 
 use super::{RawFile, Signal, TimeBase};
 use crate::error::InputError;
-use mdf4_rs::DecodedValue;
-use std::path::Path;
+use mdf4_rs::index::ByteRangeReader;
+use mdf4_rs::{DecodedValue, MdfIndex};
 
-/// Channel types of the MDF4 standard (CN block `cn_type`) that give a group's time.
+/// Channel types of the MDF4 standard (CN block `cn_type`).
 const MASTER: u8 = 2;
 const VIRTUAL_MASTER: u8 = 3;
+const VLSD: u8 = 1;
 /// `cn_sync_type` of a master synchronised on time.
 const SYNC_TIME: u8 = 1;
 
-pub(super) fn read(bytes: &[u8], path: &Path, source: &str) -> Result<RawFile, InputError> {
-    // The identification and header blocks are 64 + 104 bytes; the crate indexes them
-    // without a length check.
-    if bytes.len() < 168 || &bytes[..3] != b"MDF" || bytes.get(8) != Some(&b'4') {
-        return Err(InputError::for_file(
-            source,
-            "not an MDF4 file (no 'MDF' identification with version 4.x at byte 0)",
-        ));
+pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
+    let fail = |why: String| InputError::for_file(source, why);
+    let layout = layout::Layout::of(bytes).map_err(fail)?;
+    let view = layout.view(bytes);
+    let mut reader = Slice(&view);
+    let index = MdfIndex::from_reader(&mut reader, view.len() as u64)
+        .map_err(|e| fail(format!("not a readable MDF4 file: {e}")))?;
+    if index.channel_groups.len() != layout.groups.len() {
+        return Err(fail(format!(
+            "the MDF4 reader found {} channel groups where the file links {}; damaged file?",
+            index.channel_groups.len(),
+            layout.groups.len()
+        )));
     }
-    let p = path.to_str().ok_or_else(|| {
-        InputError::for_file(
-            source,
-            "the MDF4 reader needs a UTF-8 path to open the file",
-        )
-    })?;
-    let mdf = mdf4_rs::MDF::from_file(p)
-        .map_err(|e| InputError::for_file(source, format!("not a readable MDF4 file: {e}")))?;
     let mut raw = RawFile {
-        meta: common_properties(&header_comment(&mdf)),
+        meta: common_properties(&header_comment(bytes)),
         ..RawFile::default()
     };
-    for (gi, g) in mdf.channel_groups().iter().enumerate() {
+    for (gi, (g, lg)) in index.channel_groups.iter().zip(&layout.groups).enumerate() {
         let gname = g
-            .name()
-            .ok()
-            .flatten()
-            .map(|n| n.trim().to_string())
+            .name
+            .as_deref()
+            .map(str::trim)
             .filter(|n| !n.is_empty())
+            .map(str::to_string)
             .unwrap_or_else(|| format!("group{}", gi + 1));
+        if g.channels.len() != lg.channels.len() {
+            return Err(fail(format!(
+                "group '{gname}': the MDF4 reader found {} channels where the file links {}; damaged file?",
+                g.channels.len(),
+                lg.channels.len()
+            )));
+        }
         let first = raw.signals.len();
         let mut master = None;
-        for ch in g.channels() {
-            let b = ch.block();
+        for (ci, (ch, lc)) in g.channels.iter().zip(&lg.channels).enumerate() {
             let name = ch
-                .name()
-                .ok()
-                .flatten()
-                .unwrap_or_else(|| format!("channel{}", raw.signals.len() - first + 1));
-            if (b.channel_type == MASTER || b.channel_type == VIRTUAL_MASTER)
-                && b.sync_type == SYNC_TIME
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("channel{}", ci + 1));
+            if (lc.channel_type == MASTER || lc.channel_type == VIRTUAL_MASTER)
+                && lc.sync_type == SYNC_TIME
                 && master.is_none()
             {
                 master = Some(raw.signals.len());
             }
-            let values = match ch.values() {
-                Ok(v) => numbers(&v),
-                Err(e) => Err(format!("cannot be decoded: {e}")),
+            let values = if lc.channel_type == VLSD {
+                Err("is a variable-length channel (text or bytes), not numbers".to_string())
+            } else {
+                match index.read_channel_values(gi, ci, &mut reader) {
+                    Ok(v) => numbers(&v, lg.cycle_count),
+                    Err(e) => Err(format!("cannot be decoded: {e}")),
+                }
             };
             raw.signals.push(Signal {
                 name: format!("{gname}/{}", name.trim()),
                 values,
-                unit: ch.unit().ok().flatten(),
+                unit: ch.unit.clone(),
                 time: TimeBase::Unstated,
             });
         }
@@ -87,14 +107,39 @@ pub(super) fn read(bytes: &[u8], path: &Path, source: &str) -> Result<RawFile, I
     Ok(raw)
 }
 
+/// The file's bytes as the crate reads them: every range inside them, or an error (the
+/// crate trusts the links it follows; here a link past the end is an error, not a panic).
+struct Slice<'a>(&'a [u8]);
+
+impl ByteRangeReader for Slice<'_> {
+    type Error = mdf4_rs::Error;
+
+    fn read_range(&mut self, offset: u64, length: u64) -> Result<Vec<u8>, mdf4_rs::Error> {
+        usize::try_from(offset)
+            .ok()
+            .zip(usize::try_from(length).ok())
+            .and_then(|(at, n)| self.0.get(at..at.checked_add(n)?))
+            .map(<[u8]>::to_vec)
+            .ok_or_else(|| {
+                mdf4_rs::Error::BlockSerializationError(format!(
+                    "a block of {length} bytes at byte {offset} runs past the end of the file \
+                     ({} bytes)",
+                    self.0.len()
+                ))
+            })
+    }
+}
+
 /// The header block's comment (an MD block's XML or a TX block's text), empty if none.
-fn header_comment(mdf: &mdf4_rs::MDF) -> String {
+fn header_comment(bytes: &[u8]) -> String {
     use mdf4_rs::blocks::{BlockParse, MetadataBlock, TextBlock};
-    let raw = mdf.raw();
-    let Ok(at) = usize::try_from(raw.header.comment_addr) else {
+    let Some(at) = layout::link(bytes, 64, 5).and_then(|a| usize::try_from(a).ok()) else {
         return String::new();
     };
-    let Some(block) = raw.mmap.get(at..).filter(|b| at > 0 && b.len() >= 24) else {
+    let Some(len) = layout::block_len(bytes, at as u64) else {
+        return String::new();
+    };
+    let Some(block) = bytes.get(at..at + len).filter(|_| at > 0) else {
         return String::new();
     };
     match &block[..4] {
@@ -108,10 +153,17 @@ fn header_comment(mdf: &mdf4_rs::MDF) -> String {
     }
 }
 
-/// Physical values as numbers; an invalid sample (invalidation bit) or a text value
-/// makes the signal unusable, with the reason.
-fn numbers(v: &[Option<DecodedValue>]) -> Result<Vec<f64>, String> {
+/// Physical values as numbers, as many as the group declares records; an invalid sample
+/// (invalidation bit) or a text value makes the signal unusable, with the reason.
+fn numbers(v: &[Option<DecodedValue>], records: u64) -> Result<Vec<f64>, String> {
+    if (v.len() as u64) < records {
+        return Err(format!(
+            "its group declares {records} records but its data blocks hold {} (truncated file?)",
+            v.len()
+        ));
+    }
     v.iter()
+        .take(records as usize)
         .enumerate()
         .map(|(k, x)| match x {
             Some(DecodedValue::Float(f)) => Ok(*f),

@@ -11,6 +11,7 @@
 //! anything that is not a known binary extension is read as CSV, as before.
 
 mod assemble;
+mod guard;
 mod mat;
 mod mdf4;
 mod tdms;
@@ -178,10 +179,14 @@ fn load_raw(
     source: &str,
     opts: &ReadOptions,
 ) -> Result<RawFile, InputError> {
+    // Each reader checks the sizes the file declares against its budget first; the
+    // barrier catches what a third-party parser still panics on (guard.rs).
     match format {
-        Format::Tdms => tdms::read(bytes, path, source, opts),
-        Format::Mdf4 => mdf4::read(bytes, path, source),
-        Format::Mat => mat::read(bytes, source),
+        Format::Tdms => guard::barrier("TDMS", "tdms", source, || {
+            tdms::read(bytes, path, source, opts)
+        }),
+        Format::Mdf4 => guard::barrier("MDF4", "mdf4-rs", source, || mdf4::read(bytes, source)),
+        Format::Mat => guard::barrier("MAT", "MAT", source, || mat::read(bytes, source)),
         Format::Csv => unreachable!("CSV is read as text"),
     }
 }

@@ -10,6 +10,13 @@
 //!   a cut-off segment is an error naming the channel whose data it held.
 //! - **Sample counts.** The crate's value iterators end quietly on a read error; every
 //!   channel's count is checked against what its segments declare.
+//! - **Sizes the file declares.** The crate trusts them: a lead-in whose
+//!   `next_segment_offset` is 2^62 makes it list a chunk position for every chunk-sized
+//!   step up to that offset (gigabytes before it fails), and a segment of one-byte chunks
+//!   costs it 16 bytes per byte. Every segment must end inside the file, and its metadata
+//!   and chunk index are taken from the reader's [`Budget`] (docs/limits.md) before the
+//!   crate parses it; a cut-off segment is parsed, for its channel names, only as far as
+//!   the file goes.
 //! - **Layouts not read.** Interleaved segments (the crate marks its reader for them
 //!   untested, and no third-party writer here produces them to test against) and DAQmx
 //!   raw data (not supported by the crate) are refused with a message, never guessed at.
@@ -19,6 +26,7 @@
 //! file and of the groups (not NI's own `wf_*`, `NI_*`, `name`, `description`) become
 //! the trace's metadata, group properties over file ones.
 
+use super::guard::Budget;
 use super::{RawFile, Signal, TimeBase};
 use crate::error::InputError;
 use crate::trace::ReadOptions;
@@ -40,7 +48,8 @@ pub(super) fn read(
     source: &str,
     opts: &ReadOptions,
 ) -> Result<RawFile, InputError> {
-    let segments = walk_segments(bytes, source, opts)?;
+    let mut budget = Budget::new();
+    let segments = walk_segments(bytes, source, opts, &mut budget)?;
     let file = tdms::TDMSFile::from_path(path)
         .map_err(|e| InputError::for_file(source, format!("not a readable TDMS file: {e}")))?;
     let mut raw = RawFile::default();
@@ -66,7 +75,7 @@ pub(super) fn read(
                 },
                 None => TimeBase::Unstated,
             };
-            let values = channel_values(&file, ch, &segments, &group, &name, bytes.len() as u64);
+            let values = channel_values(&file, ch, &segments, &group, &name, &mut budget);
             raw.signals.push(Signal {
                 name: full,
                 values,
@@ -84,6 +93,7 @@ fn walk_segments(
     bytes: &[u8],
     source: &str,
     opts: &ReadOptions,
+    budget: &mut Budget,
 ) -> Result<Vec<Segment>, InputError> {
     let len = bytes.len() as u64;
     if len < LEAD_IN || &bytes[..4] != b"TDSm" {
@@ -114,19 +124,8 @@ fn walk_segments(
             .checked_add(LEAD_IN)
             .and_then(|s| s.checked_add(next))
             .filter(|&e| e <= len && next != u64::MAX);
-        if let Some(end) = end {
-            // The crate loops without end on a segment whose channels declare no data at
-            // all; such a segment is refused before the crate sees it.
-            if lead_in_has_meta(lead) {
-                guard_metadata(&bytes[..end as usize], start, big, &mut sizes)
-                    .map_err(|why| InputError::for_file(source, why))?;
-            }
-        }
-        cur.set_position(start);
-        let seg = Segment::new(&mut cur, segments.last());
         let Some(end) = end else {
-            let who = seg
-                .ok()
+            let who = cut_segment(&bytes[start as usize..], big, &sizes, segments.last())
                 .and_then(|s| named_channel(&s, opts))
                 .map(|c| format!("channel '{c}': "))
                 .unwrap_or_default();
@@ -139,7 +138,15 @@ fn walk_segments(
                 }
             )));
         };
-        let seg = seg.map_err(|e| {
+        // The crate loops without end on a segment whose channels declare no data at
+        // all; such a segment is refused before the crate sees it, as is one whose
+        // metadata or chunk index would exceed the budget.
+        if lead_in_has_meta(lead) {
+            guard_metadata(&bytes[..end as usize], start, big, &mut sizes, budget)
+                .map_err(|why| InputError::for_file(source, why))?;
+        }
+        cur.set_position(start);
+        let seg = Segment::new(&mut cur, segments.last()).map_err(|e| {
             InputError::for_file(source, format!("damaged TDMS segment at byte {start}: {e}"))
         })?;
         for (group, chans) in &seg.groups {
@@ -166,6 +173,30 @@ fn walk_segments(
     Ok(segments)
 }
 
+/// The segment at the start of `rest`, which the file cuts off, parsed as far as the file
+/// goes (its lead-in's length set to what is there) for the channel names a message
+/// gives; `None` when even that part is damaged.
+fn cut_segment(
+    rest: &[u8],
+    big: bool,
+    sizes: &HashMap<String, u64>,
+    previous: Option<&Segment>,
+) -> Option<Segment> {
+    let mut part = rest.to_vec();
+    let there = (part.len() as u64).checked_sub(LEAD_IN)?;
+    let there = if big {
+        there.to_be_bytes()
+    } else {
+        there.to_le_bytes()
+    };
+    part[12..20].copy_from_slice(&there);
+    if lead_in_has_meta(&part) {
+        let mut sizes = sizes.clone();
+        guard_metadata(&part, 0, big, &mut sizes, &mut Budget::new()).ok()?;
+    }
+    Segment::new(&mut Cursor::new(&part[..]), previous).ok()
+}
+
 fn lead_in_has_meta(lead: &[u8]) -> bool {
     u32::from_le_bytes([lead[4], lead[5], lead[6], lead[7]]) & TOC_META_DATA != 0
 }
@@ -173,12 +204,16 @@ fn lead_in_has_meta(lead: &[u8]) -> bool {
 /// Reads a segment's metadata (object paths, raw data indexes, properties) with every
 /// length checked against the bytes, as the crate would interpret it (an object without
 /// an index of its own keeps its previous one, `sizes`: bytes per chunk by path), and
-/// refuses the segment when it lists channels but their data add up to nothing.
+/// refuses the segment when it lists channels but their data add up to nothing. `bytes`
+/// ends where the segment ends. What the crate will hold for it (its objects and
+/// properties, about three copies of each, and a chunk position per channel and chunk)
+/// is taken from `budget`.
 fn guard_metadata(
     bytes: &[u8],
     start: u64,
     big: bool,
     sizes: &mut HashMap<String, u64>,
+    budget: &mut Budget,
 ) -> Result<(), String> {
     let mut at = start as usize + LEAD_IN as usize;
     let damaged =
@@ -213,9 +248,11 @@ fn guard_metadata(
     let objects = u32_(take(4, &mut at)?);
     let mut channels = 0usize;
     let mut chunk: u64 = 0;
+    let mut held = 0usize;
     for _ in 0..objects {
         let len = u32_(take(4, &mut at)?) as usize;
         let path = String::from_utf8_lossy(take(len, &mut at)?).into_owned();
+        held = held.saturating_add(OBJECT_BYTES + 3 * len);
         let is_channel = path.contains("'/'");
         let index = u32_(take(4, &mut at)?);
         let own = match index {
@@ -246,6 +283,7 @@ fn guard_metadata(
         for _ in 0..props {
             let n = u32_(take(4, &mut at)?) as usize;
             take(n, &mut at)?;
+            held = held.saturating_add(PROPERTY_BYTES + 3 * n);
             let ty = u32_(take(4, &mut at)?);
             let n = if ty == 0x20 {
                 u32_(take(4, &mut at)?) as usize
@@ -255,6 +293,7 @@ fn guard_metadata(
                     as usize
             };
             take(n, &mut at)?;
+            held = held.saturating_add(3 * n);
         }
     }
     if channels > 0 && chunk == 0 {
@@ -262,8 +301,26 @@ fn guard_metadata(
             "the segment at byte {start} lists {channels} channels without any data, which the TDMS reader (tdms 0.3) cannot read"
         ));
     }
+    let what = format!("the metadata of the segment at byte {start}");
+    budget.take(held, &what)?;
+    if channels > 0 {
+        // The crate lists, per channel, one position per chunk up to the segment's end.
+        let chunks = (bytes.len() as u64 - start) / chunk + 1;
+        let what = format!("the chunk index of the segment at byte {start}");
+        budget.take_items(
+            chunks.saturating_mul(channels as u64),
+            2 * CHUNK_BYTES,
+            &what,
+        )?;
+    }
     Ok(())
 }
+
+/// Bytes the crate holds per metadata object and property besides their text, and per
+/// chunk position (two u64); estimates on the safe side, for the budget.
+const OBJECT_BYTES: usize = 400;
+const PROPERTY_BYTES: usize = 120;
+const CHUNK_BYTES: usize = 16;
 
 /// Bytes of one value of a TDMS data type (`None`: unknown or variable length).
 fn type_size(ty: u32) -> Option<u64> {
@@ -381,16 +438,18 @@ fn channel_values(
     segments: &[Segment],
     group: &str,
     name: &str,
-    file_len: u64,
+    budget: &mut Budget,
 ) -> Result<Vec<f64>, String> {
     let dt = ch.data_type;
     let declared = declared_count(segments, group, name);
     let size = TdmsDataType::get_size(dt).max(1) as u64;
+    let file_len = segments.last().map_or(0, |s| s.end_pos);
     if declared.saturating_mul(size) > file_len {
         return Err(format!(
             "its segments declare {declared} values, more than the file holds (damaged file?)"
         ));
     }
+    budget.take_items(declared, 8, "its values")?;
     // The crate's iterators can run past a damaged segment; never read more than declared.
     let limit = declared as usize + 1;
     let v: Vec<f64> = match dt {
@@ -472,8 +531,11 @@ fn declared_count(segments: &[Segment], group: &str, name: &str) -> u64 {
         // The crate's raw_data_offset counts from the segment start (lead-in included).
         let raw = s
             .end_pos
-            .saturating_sub(s.start_pos + s.lead_in.raw_data_offset);
-        total += idx.number_of_values * (raw / s.chunk_size);
+            .saturating_sub(s.start_pos.saturating_add(s.lead_in.raw_data_offset));
+        total = idx
+            .number_of_values
+            .saturating_mul(raw / s.chunk_size)
+            .saturating_add(total);
     }
     total
 }
@@ -495,7 +557,7 @@ mod tests {
         b.extend_from_slice(&0xFFFF_FFFFu32.to_le_bytes());
         b.extend_from_slice(&0u32.to_le_bytes());
         let mut sizes = HashMap::new();
-        let e = guard_metadata(&b, 0, false, &mut sizes).unwrap_err();
+        let e = guard_metadata(&b, 0, false, &mut sizes, &mut Budget::new()).unwrap_err();
         assert!(e.contains("without any data"), "{e}");
         // With an index of 10 doubles it passes; a cut-off index is damage, not a panic.
         let mut ok = b[..b.len() - 8].to_vec();
@@ -504,10 +566,12 @@ mod tests {
         ok.extend_from_slice(&1u32.to_le_bytes());
         ok.extend_from_slice(&10u64.to_le_bytes());
         ok.extend_from_slice(&0u32.to_le_bytes());
-        assert!(guard_metadata(&ok, 0, false, &mut HashMap::new()).is_ok());
+        assert!(guard_metadata(&ok, 0, false, &mut HashMap::new(), &mut Budget::new()).is_ok());
         let cut = &ok[..ok.len() - 6];
-        assert!(guard_metadata(cut, 0, false, &mut HashMap::new())
-            .unwrap_err()
-            .contains("damaged"));
+        assert!(
+            guard_metadata(cut, 0, false, &mut HashMap::new(), &mut Budget::new())
+                .unwrap_err()
+                .contains("damaged")
+        );
     }
 }

@@ -157,6 +157,16 @@ def write_mdf4(meta, cols):
     write_csv_twin("twin_mf4.csv", meta, twin)
     # A log whose position channel was never recorded.
     save("bad_missing_channel.mf4", [cmd], fast)
+    write_mdf4_variants()
+
+
+def write_mdf4_variants():
+    """twin.mf4 as MDF 4.00, and with its data in DZ blocks (deflate; transposed deflate),
+    as asammdf writes them: each must read as twin.mf4 does."""
+    with MDF(os.path.join(HERE, "twin.mf4")) as m:
+        m.convert("4.00").save(os.path.join(HERE, "twin_v400.mf4"), overwrite=True)
+        m.save(os.path.join(HERE, "twin_dz.mf4"), overwrite=True, compression=1)
+        m.save(os.path.join(HERE, "twin_dz_transposed.mf4"), overwrite=True, compression=2)
 
 
 def write_mat(meta, cols):
