@@ -61,6 +61,30 @@ pub const MAX_MONTE_CARLO: usize = 100_000;
 /// Most runs `plan --runs` plans at once (each costs a refinement of ~25 candidates).
 pub const MAX_PLAN_RUNS: usize = 20;
 
+/// Most samples of one run `plan` evaluates (`--t-end` × `--rate-hz` + 1): 100 s at
+/// 1 kHz. `plan` simulates its 144 candidate runs and their sensitivities, two at a time,
+/// and refines the best; it takes about 80 µs and 1.5 kB per sample of a candidate
+/// (measured: 20 s at 1 kHz in 5.7 s and 44 MB; 1000 s took 80 s and 1.56 GB), so this
+/// keeps it under about 10 s and 0.2 GB.
+pub const MAX_PLAN_SAMPLES: usize = 100_000;
+
+/// The samples of one planned run, refused above [`MAX_PLAN_SAMPLES`] with both flags
+/// and the budget named.
+pub fn plan_samples(t_end: f64, rate_hz: f64) -> Result<usize, InputError> {
+    let n = t_end * rate_hz + 1.0;
+    if n.is_finite() && n <= MAX_PLAN_SAMPLES as f64 {
+        Ok(n as usize)
+    } else {
+        Err(InputError::new(format!(
+            "--t-end {t_end} s at --rate-hz {rate_hz} Hz: {n:.0} samples per candidate run, \
+             more than the {MAX_PLAN_SAMPLES} that plan evaluates (a limit of pneuhyd that keeps \
+             plan under about 10 s and 0.2 GB: it simulates 144 candidates with their \
+             sensitivities, about 80 µs and 1.5 kB per sample; see docs/limits.md); plan \
+             shorter runs or a lower rate"
+        )))
+    }
+}
+
 /// A count `n` given with `flag`, refused above `max`.
 pub fn count(flag: &str, n: usize, max: usize) -> Result<usize, InputError> {
     if n > max {
@@ -86,6 +110,43 @@ pub fn fit_size(samples: usize, free: usize) -> Result<(), InputError> {
     } else {
         Ok(())
     }
+}
+
+/// Most bytes of one fit's dense Jacobian: residual rows (samples × fitted channels of
+/// all its traces) × columns (free parameters + one `y0` per trace) × 8 bytes. A joint
+/// fit of many short traces grows as the square of their number here (1000 traces of 150
+/// samples: 750,000 rows × 1001 columns, 6 GB), far inside [`MAX_FIT_WORK`]; a fit holds
+/// about five such matrices at once (sensitivities, finite differences, the solver's
+/// working copies: 200 such traces took 1.35 GB for a 0.24 GB Jacobian), so this keeps
+/// the Jacobians of one fit under about 1 GB.
+pub const MAX_JACOBIAN_BYTES: usize = 192 << 20;
+
+/// Refuses, before any work, a fit of `traces` whose Jacobian would exceed
+/// [`MAX_JACOBIAN_BYTES`], with the estimate and the budget named.
+pub fn fit_memory(traces: &[crate::trace::Trace], free: usize) -> Result<(), InputError> {
+    use crate::trace::Channel;
+    let rows: usize = traces
+        .iter()
+        .map(|t| {
+            let channels = Channel::FITTED.iter().filter(|c| t.has(**c)).count();
+            t.len().saturating_mul(channels)
+        })
+        .fold(0, usize::saturating_add);
+    let columns = free.saturating_add(traces.len());
+    let bytes = rows.saturating_mul(columns).saturating_mul(8);
+    if bytes <= MAX_JACOBIAN_BYTES {
+        return Ok(());
+    }
+    Err(InputError::new(format!(
+        "{} traces, {rows} residual rows, {free} free parameters: the joint fit's Jacobian \
+         would take {rows} x {columns} x 8 bytes = {} MB, more than the {} MB one fit may \
+         hold (a limit of pneuhyd that keeps a fit under about 1 GB; a joint fit carries one \
+         y0 column per trace, see docs/limits.md); fit fewer or shorter traces at once, or \
+         split them into several groups",
+        traces.len(),
+        bytes >> 20,
+        MAX_JACOBIAN_BYTES >> 20
+    )))
 }
 
 /// Longest interval between samples that a replayed trace may hold, as a multiple of its
@@ -178,6 +239,25 @@ mod tests {
         let e = fit_size(500_001, 3).unwrap_err();
         assert!(e.to_string().contains("at most 500000 samples"), "{e}");
         assert!(fit_size(usize::MAX, usize::MAX).is_err());
+        // The Jacobian estimate: rows (samples x channels) x (free + traces) x 8 bytes.
+        let short = |n: usize| {
+            let mut t = crate::trace::Trace::new(
+                "t.csv",
+                (0..n).map(|k| k as f64 * 1e-3).collect(),
+                vec![0.02; n],
+            );
+            t.p_h1 = Some(vec![Some(2e5); n]);
+            t
+        };
+        assert!(fit_memory(&vec![short(150); 100], 3).is_ok());
+        let e = fit_memory(&vec![short(150); 1000], 3)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("300000 x 1003 x 8 bytes = 2295 MB, more than the 192 MB"),
+            "{e}"
+        );
+        assert!(fit_memory(&[short(500_000)], 3).is_ok());
         let trace = |time: Vec<f64>| crate::trace::Trace {
             source: "t.csv".into(),
             time,

@@ -28,6 +28,7 @@ mod export_plc;
 mod fit;
 mod fuzz;
 mod house;
+mod input_checks;
 mod legends;
 mod lm_solver;
 mod nearly_right;

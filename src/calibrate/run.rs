@@ -295,7 +295,8 @@ fn run_group(
         let settings = ctx.settings.fit_settings();
         let samples: usize = good.iter().map(Trace::len).sum();
         let outcome = match (
-            crate::limits::fit_size(samples, settings.free.len()),
+            crate::limits::fit_size(samples, settings.free.len())
+                .and_then(|()| crate::limits::fit_memory(&good, settings.free.len())),
             fit_api::parse_effects(&ctx.settings.select),
         ) {
             (Err(e), _) | (_, Err(e)) => Err(e.to_string()),

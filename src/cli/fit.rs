@@ -239,6 +239,7 @@ pub fn run(a: FitArgs) -> CmdResult {
     }
     let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
     limits::fit_size(rows, settings.free.len()).map_err(|e| e.context("fit"))?;
+    limits::fit_memory(&traces, settings.free.len()).map_err(|e| e.context("fit"))?;
     for tr in validation.iter() {
         fit::replay_law(tr)?;
     }

@@ -220,11 +220,15 @@ impl FitFlags {
                 .map(|s| parse_noise(s))
                 .collect::<Result<_, _>>()?
         };
-        let profile = or_job(&self.profile, job.profile)
-            .into_iter()
-            .map(|p| p.trim().to_string())
-            .filter(|p| !p.is_empty())
-            .collect();
+        // Each name once, in the order first given (as `--free`): 5000 repeats of a name
+        // would each cost a profile of the fit.
+        let mut profile: Vec<String> = Vec::new();
+        for p in or_job(&self.profile, job.profile) {
+            let p = p.trim();
+            if !p.is_empty() && !profile.iter().any(|q| q == p) {
+                profile.push(p.to_string());
+            }
+        }
         let s = FitSettings {
             free,
             bounds,

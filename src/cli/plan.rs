@@ -158,7 +158,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
         ))
         .into());
     }
-    limits::samples("--t-end", lim.t_end, lim.rate_hz)?;
+    limits::plan_samples(lim.t_end, lim.rate_hz)?;
     let paths: Vec<PathBuf> = (0..a.runs)
         .map(|k| report::run_path(&a.out, k, a.runs))
         .collect();
@@ -174,6 +174,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
     let traces = read_traces(&a, &ctx.rig)?;
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     limits::fit_size(n_samples, ctx.p())?;
+    limits::fit_memory(&traces, ctx.p())?;
     let req = PlanRequest {
         targets: if a.target.is_empty() {
             None

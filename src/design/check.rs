@@ -9,6 +9,12 @@
 //! prediction comes from the `[design]` table that `pneuhyd design` writes into
 //! DESIGN.toml; the design's own figures are on the delayed sensor reading too, so a
 //! sensor delay shifts both alike.
+//!
+//! The table is checked as `design` checks its flags (a hand-edited or damaged file must
+//! not be compared against): `tol > 0`, `y_op ± tol` within the stroke (the reference
+//! rig's: `check` takes no rig), a `valve` of 1 or −1 that agrees with `[run]`'s valve
+//! and with the direction from `[run]`'s `y0` to `y_op`, a non-negative overshoot and
+//! settle time.
 
 use crate::error::InputError;
 use crate::trace::Trace;
@@ -85,7 +91,7 @@ impl Prediction {
                 "design: valve = {valve} must be 1 or -1"
             )));
         }
-        Ok(Prediction {
+        let p = Prediction {
             y_op: req("y_op")?,
             tol,
             valve: valve as i8,
@@ -93,7 +99,65 @@ impl Prediction {
             settle_time: num("settle_time_s")?,
             overshoot: num("overshoot_m")?.unwrap_or(0.0),
             worst_final_error: num("worst_final_error_m")?.unwrap_or(f64::NAN),
-        })
+        };
+        p.consistent(doc.get("run"))?;
+        Ok(p)
+    }
+
+    /// The checks `design` makes of its flags, on the table (see the module docs), and
+    /// its agreement with the `[run]` table the design wrote next to it.
+    fn consistent(&self, run: Option<&toml::Value>) -> Result<(), InputError> {
+        let stroke = crate::params::Rig::reference().stroke;
+        if !(self.y_op - self.tol >= 0.0 && self.y_op + self.tol <= stroke) {
+            return Err(InputError::new(format!(
+                "design: y_op ± tol = {} ± {} m lies outside the stroke [0, {stroke}] m of the \
+                 reference rig; `pneuhyd design` writes no such target",
+                self.y_op, self.tol
+            ))
+            .with_key("y_op"));
+        }
+        for (key, v) in [
+            ("overshoot_m", Some(self.overshoot)),
+            ("settle_time_s", self.settle_time),
+        ] {
+            if let Some(v) = v.filter(|v| *v < 0.0) {
+                return Err(
+                    InputError::new(format!("design: {key} = {v} must be >= 0")).with_key(key)
+                );
+            }
+        }
+        let Some(run) = run.and_then(toml::Value::as_table) else {
+            return Ok(());
+        };
+        if let Some(v) = run.get("valve") {
+            let same = v.as_integer() == Some(i64::from(self.valve))
+                || v.as_float() == Some(f64::from(self.valve));
+            if !same {
+                return Err(InputError::new(format!(
+                    "design: valve = {} contradicts [run] valve = {v}; `pneuhyd design` writes \
+                     the same valve into both",
+                    self.valve
+                ))
+                .with_key("valve"));
+            }
+        }
+        let y0 = run
+            .get("y0")
+            .and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)));
+        if let Some(y0) = y0 {
+            if f64::from(self.valve) * (self.y_op - y0) < 0.0 {
+                return Err(InputError::new(format!(
+                    "design: valve = {} moves the load {} but y_op = {} m lies {} [run] y0 = \
+                     {y0} m",
+                    self.valve,
+                    if self.valve > 0 { "up" } else { "down" },
+                    self.y_op,
+                    if self.valve > 0 { "below" } else { "above" },
+                ))
+                .with_key("valve"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -203,5 +267,49 @@ mod tests {
         let e =
             Prediction::from_toml_str("[design]\ny_op = 0.1\ntol = -1\nvalve = 1\n").unwrap_err();
         assert!(e.to_string().contains("tol"));
+    }
+
+    /// What `design` would refuse as flags is refused in the table too.
+    #[test]
+    fn a_design_table_no_design_writes_is_refused_with_its_key() {
+        let table = |design: &str, run: &str| {
+            format!(
+                "[run]\ny0 = 0.02\n{run}\n[design]\nfinal_error_m = 1e-6\nvalve = 1\n{design}\n"
+            )
+        };
+        let ok = table("y_op = 0.1\ntol = 5e-5\novershoot_m = 1e-5", "valve = 1");
+        assert!(Prediction::from_toml_str(&ok).is_ok());
+        for (design, run, key, why) in [
+            ("y_op = 0.1\ntol = 1e308", "", "y_op", "outside the stroke"),
+            ("y_op = 10.0\ntol = 5e-5", "", "y_op", "outside the stroke"),
+            (
+                "y_op = 0.1\ntol = 5e-5",
+                "valve = -1",
+                "valve",
+                "contradicts [run] valve = -1",
+            ),
+            (
+                "y_op = 0.01\ntol = 5e-5",
+                "",
+                "valve",
+                "lies below [run] y0 = 0.02 m",
+            ),
+            (
+                "y_op = 0.1\ntol = 5e-5\novershoot_m = -1e-3",
+                "",
+                "overshoot_m",
+                "must be >= 0",
+            ),
+            (
+                "y_op = 0.1\ntol = 5e-5\nsettle_time_s = -1.0",
+                "",
+                "settle_time_s",
+                ">= 0",
+            ),
+        ] {
+            let e = Prediction::from_toml_str(&table(design, run)).unwrap_err();
+            assert_eq!(e.key(), Some(key), "{design}: {e}");
+            assert!(e.to_string().contains(why), "{design}: {e}");
+        }
     }
 }

@@ -8,7 +8,8 @@
 //! and the fix in one line:
 //!
 //! - the position outside `[−0.01, stroke + 0.01]` m (millimetres?);
-//! - a pressure outside 1 kPa – 100 MPa absolute (bar, bar gauge, gauge Pa?);
+//! - a pressure outside 1 kPa – 100 MPa absolute (bar, bar gauge, gauge Pa?), constant
+//!   or not (0 Pa throughout: an unplugged sensor);
 //! - sample intervals that are not seconds (milliseconds?);
 //! - motion against the `valve` sign (a retract run without `# valve = -1`?);
 //! - a throttle that never opens, and a constant channel: warnings only, since a locked
@@ -174,9 +175,20 @@ fn pressure_ranges(t: &Trace) -> Vec<Finding> {
         let Some((lo, hi)) = min_max(&values(t, c)) else {
             continue;
         };
-        // A constant channel is a sensor that did not record (0 Pa: unplugged), which the
-        // constant-channel warning and the fitter's own message name better than a unit.
-        if (lo >= PRESSURE_MIN && hi <= PRESSURE_MAX) || lo == hi {
+        // A constant channel gets the same range check as any other: −5e5 Pa or 1e12 Pa
+        // throughout is no pressure either (a fit of it "converges", with a sensor
+        // offset of 1e12 Pa). Only its message differs: 0 Pa throughout is a sensor that
+        // is not plugged in.
+        if lo >= PRESSURE_MIN && hi <= PRESSURE_MAX {
+            continue;
+        }
+        if lo == 0.0 && hi == 0.0 {
+            out.push(error(format!(
+                "{}: channel '{}' reads 0 Pa (absolute) in every sample, which no pressure \
+                 is: an unplugged sensor? drop the column (or map it away)",
+                t.source,
+                c.name()
+            )));
             continue;
         }
         let bar = c.column(super::Unit::Bar);
@@ -188,12 +200,15 @@ fn pressure_ranges(t: &Trace) -> Vec<Finding> {
         } else {
             "check the unit: pressures are Pa absolute".to_string()
         };
+        let values = if lo == hi {
+            format!("is constant at {} Pa, outside", g(lo))
+        } else {
+            format!("values {} .. {} Pa lie outside", g(lo), g(hi))
+        };
         out.push(error(format!(
-            "{}: column '{}': values {} .. {} Pa lie outside 1 kPa .. 100 MPa absolute: {fix}",
+            "{}: column '{}': {values} 1 kPa .. 100 MPa absolute: {fix}",
             t.source,
             c.si_column(),
-            g(lo),
-            g(hi)
         )));
     }
     out
@@ -396,6 +411,31 @@ mod tests {
         assert!(check(&tr, 0.5)
             .iter()
             .all(|f| f.severity == Severity::Warning));
+    }
+
+    #[test]
+    fn a_constant_pressure_gets_the_range_check_of_any_channel() {
+        for (v, want) in [
+            (
+                -5e5,
+                "column 'p_h2_pa': is constant at -500000 Pa, outside 1 kPa .. 100 MPa",
+            ),
+            (1e12, "column 'p_h2_pa': is constant at 1e12 Pa, outside"),
+            (0.0, "channel 'p_h2' reads 0 Pa (absolute) in every sample"),
+        ] {
+            let mut tr = run();
+            tr.p_h2 = Some(vec![Some(v); tr.len()]);
+            let e = only_error(&tr);
+            assert!(e.contains(want), "{v}: {e}");
+        }
+        // A constant value inside the range stays a warning (a sensor at rest).
+        let mut tr = run();
+        tr.p_h2 = Some(vec![Some(5e5); tr.len()]);
+        let w = require(&tr, 0.5).expect("warnings only");
+        assert!(
+            w.iter().any(|w| w.contains("'p_h2_pa' is constant")),
+            "{w:?}"
+        );
     }
 
     #[test]
