@@ -14,7 +14,14 @@
 //!   `simulate`;
 //! - `fit_json` — FIT.json as `design --robust` reads it (and the in-process readers);
 //! - `records` — inputs.json, result.json, curves.json, batch.json and FIT.json of a batch,
-//!   as `report` and `calibrate --resume` read them.
+//!   as `report` and `calibrate --resume` read them;
+//! - `daq` — the TDMS, MDF4 and MAT readers through `fit`, on the files the third-party
+//!   writers made (tests/data/formats) and the damaged ones of the corpus, with binary
+//!   mutations (bits flipped, bytes cut, 8-byte words overwritten by hostile lengths and
+//!   links such as `u64::MAX` and 2^62), and in process;
+//! - `job` — calibrate job files (`calibrate --job`);
+//! - `plan` — FIT.json as `plan` reads it (the correlation and variance checks);
+//! - `check` — DESIGN.toml's `[design]` and `[run]` tables as `check` reads them.
 //!
 //! Cases per target: `PNEUHYD_FUZZ_CASES` (default 24 in `cargo test`; `.ci/fuzz.sh`
 //! runs more, and the campaign of BENCHMARKS.md ran 2,000 per target). Every file of the
@@ -275,6 +282,18 @@ fn campaign(
     seeds: Vec<(String, Vec<u8>)>,
     case: impl Fn(&str, &[u8]) -> Result<(), String>,
 ) {
+    campaign_with(target, seeds, mutation(), apply, cases(), case)
+}
+
+/// [`campaign`] with its own mutations (`strategy`, applied by `apply`) and `n` cases.
+fn campaign_with<M: std::fmt::Debug + Clone>(
+    target: &str,
+    seeds: Vec<(String, Vec<u8>)>,
+    strategy: impl Strategy<Value = M>,
+    apply: fn(&[u8], &[M]) -> Vec<u8>,
+    n_cases: u32,
+    case: impl Fn(&str, &[u8]) -> Result<(), String>,
+) {
     TARGET.with(|t| *t.borrow_mut() = target.to_string());
     for (name, bytes) in &seeds {
         if let Err(e) = case(name, bytes) {
@@ -282,12 +301,12 @@ fn campaign(
         }
     }
     let mut runner = TestRunner::new(Config {
-        cases: cases(),
+        cases: n_cases,
         failure_persistence: None,
         ..Config::default()
     });
     let n = seeds.len();
-    let strategy = (0..n, prop::collection::vec(mutation(), 1..4));
+    let strategy = (0..n, prop::collection::vec(strategy, 1..4));
     let result = runner.run(&strategy, |(i, muts)| {
         let (name, seed) = &seeds[i];
         let input = apply(seed, &muts);
@@ -311,8 +330,7 @@ fn campaign(
         })
         .unwrap_or_default();
     eprintln!(
-        "fuzz {target}: {} mutated cases + {n} seeds, property held; {}",
-        cases(),
+        "fuzz {target}: {n_cases} mutated cases + {n} seeds, property held; {}",
         codes.join(", ")
     );
 }
@@ -563,5 +581,192 @@ fn fuzz_batch_records_through_report_and_resume() {
             }
         }
         Ok(())
+    });
+}
+
+/// A binary mutation: a reader meets lengths and links more than text.
+#[derive(Debug, Clone)]
+enum BinaryMutation {
+    Flip(prop::sample::Index, u8),
+    Truncate(prop::sample::Index),
+    Delete(prop::sample::Index, usize),
+    /// An aligned 8-byte word set to a hostile value (a length, a link, an offset).
+    Word(prop::sample::Index, prop::sample::Index),
+    /// A 4-byte word likewise (MAT tags, TDMS lengths, MDF4 record sizes).
+    Half(prop::sample::Index, prop::sample::Index),
+}
+
+/// Values a damaged length or link field holds.
+const HOSTILE_WORDS: &[u64] = &[
+    0,
+    1,
+    8,
+    24,
+    64,
+    0x7fff_ffff,
+    0xffff_ffff,
+    1 << 40,
+    1 << 62,
+    u64::MAX,
+];
+
+fn binary_mutation() -> impl Strategy<Value = BinaryMutation> {
+    let ix = any::<prop::sample::Index>;
+    prop_oneof![
+        3 => (ix(), any::<u8>()).prop_map(|(i, b)| BinaryMutation::Flip(i, b)),
+        1 => ix().prop_map(BinaryMutation::Truncate),
+        1 => (ix(), 1usize..64).prop_map(|(i, n)| BinaryMutation::Delete(i, n)),
+        3 => (ix(), ix()).prop_map(|(i, v)| BinaryMutation::Word(i, v)),
+        2 => (ix(), ix()).prop_map(|(i, v)| BinaryMutation::Half(i, v)),
+    ]
+}
+
+fn apply_binary(seed: &[u8], muts: &[BinaryMutation]) -> Vec<u8> {
+    let mut b = seed.to_vec();
+    for m in muts {
+        let n = b.len();
+        match m {
+            BinaryMutation::Flip(i, v) if n > 0 => b[i.index(n)] ^= v | 1,
+            BinaryMutation::Truncate(i) => b.truncate(i.index(n + 1)),
+            BinaryMutation::Delete(i, k) if n > 0 => {
+                let at = i.index(n);
+                b.drain(at..(at + k).min(n));
+            }
+            BinaryMutation::Word(i, v) if n >= 8 => {
+                let at = i.index(n / 8) * 8;
+                let w = HOSTILE_WORDS[v.index(HOSTILE_WORDS.len())];
+                b[at..at + 8].copy_from_slice(&w.to_le_bytes());
+            }
+            BinaryMutation::Half(i, v) if n >= 4 => {
+                let at = i.index(n / 4) * 4;
+                let w = HOSTILE_WORDS[v.index(HOSTILE_WORDS.len())] as u32;
+                b[at..at + 4].copy_from_slice(&w.to_le_bytes());
+            }
+            _ => {}
+        }
+    }
+    b
+}
+
+/// The map a user gives for a binary fixture (by its name, as tests/trace_formats.rs).
+fn daq_map(name: &str) -> &'static str {
+    if name.ends_with(".mf4") {
+        "position=slow/pos,throttle=cmd,p_h1=P_H1,p_h2=P_H2,p_p1=P_P1,p_p2=P_P2"
+    } else if name.contains("timechannel") {
+        "time=Log/t,position=Log/y,throttle=Log/u,p_h1=Log/p_h1,p_h2=Log/p_h2,p_p1=Log/p_p1,p_p2=Log/p_p2"
+    } else if name.ends_with(".tdms") {
+        "position=Rig T/Position:mm,throttle=Rig T/Command,p_h1=Rig T/P_H1:bar,\
+         p_h2=Rig T/P_H2:bar,p_p1=Rig T/P_P1:bar,p_p2=Rig T/P_P2:bar"
+    } else if name.contains("struct") {
+        "time=run/t,position=run/pos_mm:mm,throttle=run/u,p_h1=run/p_h1:bar,p_h2=run/p_h2:bar,\
+         p_p1=run/p_p1:bar,p_p2=run/p_p2:bar"
+    } else {
+        ""
+    }
+}
+
+#[test]
+fn fuzz_daq_readers_through_fit() {
+    let mut seeds = corpus("daq");
+    let formats = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/formats");
+    for f in [
+        "twin_waveform.tdms",
+        "twin_timechannel.tdms",
+        "twin.mf4",
+        "twin_dz.mf4",
+        "twin_v400.mf4",
+        "twin_struct.mat",
+        "twin_flat.mat",
+    ] {
+        seeds.push((f.into(), std::fs::read(formats.join(f)).unwrap()));
+    }
+    campaign_with(
+        "daq",
+        seeds,
+        binary_mutation(),
+        apply_binary,
+        cases(),
+        |name, bytes| {
+            let ext = name.rsplit('.').next().unwrap_or("bin");
+            let file = format!("t.{ext}");
+            let map = daq_map(name);
+            let mut args = vec!["fit", &file, "--free", "c_eta", "--out", "f.json"];
+            if !map.is_empty() {
+                args.extend(["--map", map]);
+            }
+            one_case(&[(&file, bytes)], &args, &["f.json"], 120)?;
+            // In process too: an error or a trace, never a panic.
+            let d = tempfile::tempdir().unwrap();
+            let p = d.path().join(&file);
+            std::fs::write(&p, bytes).unwrap();
+            let opts = pneuhyd::trace::ReadOptions {
+                map: pneuhyd::trace::ColumnMap::parse(map).unwrap(),
+                ..Default::default()
+            };
+            match std::panic::catch_unwind(|| pneuhyd::trace::read_trace(&p, &opts)) {
+                Ok(Err(e)) if e.to_string().contains('\n') => Err(format!("multi-line: {e}")),
+                Ok(_) => Ok(()),
+                Err(_) => Err("read_trace panicked".into()),
+            }
+        },
+    );
+}
+
+/// A calibrate job of the short trace: its own settings and a rig table.
+const JOB: &[u8] = b"free = [\"c_eta\"]\nmethod = \"lm\"\nmultistart = 1\nseed = 1\nmax_iters = 5\nrtol = 1e-6\n\n[rig]\nc_eta = 300.0\ne_oil = 700000000.0\nm_r = 5.0\nstroke = 0.5\n";
+
+#[test]
+fn fuzz_job_files_through_calibrate() {
+    let mut seeds = corpus("job");
+    seeds.push(("job.toml".into(), JOB.to_vec()));
+    let trace = short_trace();
+    campaign("job", seeds, |_, bytes| {
+        one_case(
+            &[("job.toml", bytes), ("data/A.csv", &trace)],
+            &["calibrate", "data", "--out", "out", "--job", "job.toml"],
+            &["out"],
+            120,
+        )
+        .map(|_| ())
+    });
+}
+
+#[test]
+fn fuzz_fit_json_through_plan() {
+    let seeds = corpus("fit_json");
+    // A short planned run without refinement keeps a valid file's plan under a second.
+    campaign("plan", seeds, |_, bytes| {
+        one_case(
+            &[("FIT.json", bytes)],
+            &[
+                "plan",
+                "--fit",
+                "FIT.json",
+                "--out",
+                "NEXT.toml",
+                "--t-end",
+                "0.3",
+                "--refine-budget",
+                "0",
+            ],
+            &["NEXT.toml"],
+            120,
+        )
+        .map(|_| ())
+    });
+}
+
+#[test]
+fn fuzz_design_table_through_check() {
+    let seeds = corpus("check");
+    let trace = short_trace();
+    campaign("check", seeds, |_, bytes| {
+        one_case(
+            &[("D.toml", bytes), ("t.csv", &trace)],
+            &["check", "D.toml", "t.csv"],
+            &[],
+            60,
+        )
+        .map(|_| ())
     });
 }
