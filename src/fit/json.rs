@@ -113,7 +113,7 @@ fn check_numbers(fit: &FitOutcome) -> Result<(), InputError> {
                 return bad(
                     "correlation",
                     format!(
-                        "{} = {a} but its mirror is {b}: the matrix must be symmetric",
+                        "{} = {a} but its mirror is {b}: the matrix is not symmetric",
                         at()
                     ),
                 );
