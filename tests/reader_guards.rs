@@ -2,7 +2,8 @@
 //! by the third-party writers (asammdf, nptdms; tests/data/formats/make_fixtures.py) with
 //! a field changed, and MAT files built byte by byte where no writer makes them (20,000
 //! nested structs, a decompression bomb). Each is refused with exit 2 and one line
-//! naming the file, within a memory limit the process runs under (`prlimit --as`), and a
+//! naming the file, within a memory limit the process runs under (`prlimit --as` of
+//! 256 MB, a quarter of what one of these files used to take or more), and a
 //! batch that holds them gives each its error row and fits the rest.
 
 use crate::robust;
@@ -143,7 +144,7 @@ fn damaged_mdf4_files_are_one_line_each_not_a_panic() {
     let d = tempfile::tempdir().unwrap();
     for (name, bytes, why) in damaged_mdf4() {
         std::fs::write(d.path().join(name), &bytes).unwrap();
-        let o = run_limited(d.path(), 2048, &fit_args(name, MF4_MAP));
+        let o = run_limited(d.path(), 256, &fit_args(name, MF4_MAP));
         refused(&o, d.path(), name, why);
         let r = std::panic::catch_unwind(|| read_trace(&d.path().join(name), &opts(MF4_MAP)));
         assert!(matches!(r, Ok(Err(_))), "{name}: {r:?}");
@@ -292,8 +293,14 @@ fn mat_decompression_bombs_are_refused_within_the_memory_limit() {
     });
     assert!(bomb.len() < 1 << 20, "{}", bomb.len());
     std::fs::write(d.path().join("bomb.mat"), &bomb).unwrap();
-    let o = run_limited(d.path(), 1024, &fit_args("bomb.mat", ""));
+    let o = run_limited(d.path(), 256, &fit_args("bomb.mat", ""));
     refused(&o, d.path(), "bomb.mat", "docs/limits.md");
+    // Refused by what its header declares, before it is inflated: no 500 MB are taken.
+    assert!(
+        o.stderr
+            .contains("inflating and decoding it needs 4500000064 bytes"),
+        "{o:?}"
+    );
     // A variable that declares 4 GB is refused by its tag, before anything is inflated.
     let liar = compressed(|w| {
         w.write_all(&14u32.to_le_bytes()).unwrap();
@@ -301,7 +308,7 @@ fn mat_decompression_bombs_are_refused_within_the_memory_limit() {
         w.write_all(&[0u8; 4096]).unwrap();
     });
     std::fs::write(d.path().join("liar.mat"), &liar).unwrap();
-    let o = run_limited(d.path(), 1024, &fit_args("liar.mat", ""));
+    let o = run_limited(d.path(), 256, &fit_args("liar.mat", ""));
     refused(&o, d.path(), "liar.mat", "docs/limits.md");
     // Field names of a megabyte each, and a table of millions of one-byte names.
     for (file, len, names) in [
@@ -323,7 +330,7 @@ fn mat_decompression_bombs_are_refused_within_the_memory_limit() {
             w.write_all(&vec![b'a'; names]).unwrap();
         });
         std::fs::write(d.path().join(file), &m).unwrap();
-        let o = run_limited(d.path(), 1024, &fit_args(file, ""));
+        let o = run_limited(d.path(), 256, &fit_args(file, ""));
         assert_eq!(o.code, 2, "{file}: {o:?}");
         assert_eq!(o.stderr.lines().count(), 1, "{file}: {o:?}");
         assert!(o.stderr.contains("field names"), "{file}: {o:?}");
@@ -343,7 +350,7 @@ fn a_tdms_segment_claiming_exabytes_is_refused_within_the_memory_limit() {
     let d = tempfile::tempdir().unwrap();
     for (name, next) in [("e62.tdms", 1u64 << 62), ("e40.tdms", 1 << 40)] {
         std::fs::write(d.path().join(name), tdms_with_next_segment(next)).unwrap();
-        let o = run_limited(d.path(), 1024, &fit_args(name, TDMS_MAP));
+        let o = run_limited(d.path(), 256, &fit_args(name, TDMS_MAP));
         refused(&o, d.path(), name, "truncated");
         // The cut-off segment is still parsed for the channel it held.
         assert!(o.stderr.contains("channel 'Rig T/Position'"), "{o:?}");

@@ -48,6 +48,12 @@ impl Budget {
         Ok(())
     }
 
+    /// Whether `bytes` more would still fit, for `what`, without taking them: a size the
+    /// file declares for later, checked before the work that leads there.
+    pub fn fits(&self, bytes: usize, what: &str) -> Result<(), String> {
+        Budget { left: self.left }.take(bytes, what)
+    }
+
     /// `count` items of `size` bytes each, for `what`, without overflow.
     pub fn take_items(&mut self, count: u64, size: usize, what: &str) -> Result<(), String> {
         let bytes = usize::try_from(count)
@@ -141,6 +147,7 @@ mod tests {
         assert!(e.starts_with("the variable 'x' needs 11 bytes"), "{e}");
         assert!(e.contains("docs/limits.md"), "{e}");
         assert!(b.take_items(u64::MAX, 8, "all").is_err());
+        assert!(b.fits(11, "x").is_err() && b.fits(10, "x").is_ok());
         assert!(b.take(10, "the rest").is_ok());
     }
 

@@ -135,11 +135,12 @@ pub(super) fn read(bytes: &[u8], source: &str) -> Result<RawFile, InputError> {
     Ok(raw)
 }
 
-/// A compressed variable inflated: the tag at its start says how long the variable is,
-/// and that length is taken from the budget before the rest is inflated, so a bomb is
-/// refused by what it declares; the inflater then stops at that length.
+/// A compressed variable inflated: the tag and array header at its start say how long
+/// the variable is and how many numbers it holds, and both (the inflated bytes and the
+/// decoded numbers) must fit the budget before the rest is inflated, so a bomb is refused
+/// by what it declares; the inflater then stops at that length.
 fn inflate(data: &[u8], le: bool, budget: &mut Budget) -> Result<Vec<u8>, String> {
-    let (head, ended) = inflate_zlib(data, 8)?;
+    let (head, ended) = inflate_zlib(data, HEAD)?;
     if ended {
         return Ok(head);
     }
@@ -150,6 +151,10 @@ fn inflate(data: &[u8], le: bool, budget: &mut Budget) -> Result<Vec<u8>, String
         u32::from_be_bytes(word)
     };
     let size = n as usize + 8;
+    budget.fits(
+        size.saturating_add(declared_numbers(&head[8..], le).saturating_mul(8)),
+        "inflating and decoding it",
+    )?;
     budget.take(size, "inflating it")?;
     match inflate_zlib(data, size)? {
         (all, true) => Ok(all),
@@ -157,6 +162,26 @@ fn inflate(data: &[u8], le: bool, budget: &mut Budget) -> Result<Vec<u8>, String
             "inflates to more than the {size} bytes its tag declares (damaged file)"
         )),
     }
+}
+
+/// Bytes of a compressed variable inflated first, for its tag and array header.
+const HEAD: usize = 256;
+
+/// The numbers a (possibly cut) miMATRIX header declares: the product of its dimensions
+/// for a numeric class, else 0 (structs and text are charged as they are read).
+fn declared_numbers(head: &[u8], le: bool) -> usize {
+    let mut r = Reader { b: head, at: 0, le };
+    let mut scratch = Budget::new();
+    let (Ok((_, flags)), Ok((_, dims))) = (r.numbers(&mut scratch), r.numbers(&mut scratch)) else {
+        return 0;
+    };
+    let class = flags.first().map_or(0, |w| *w as u32 & 0xff);
+    if !(6..=15).contains(&class) {
+        return 0;
+    }
+    dims.iter()
+        .map(|&d| d.max(0.0) as usize)
+        .fold(1usize, usize::saturating_mul)
 }
 
 /// Adds a variable (or struct field) as signals and metadata (see the module docs).
