@@ -170,10 +170,16 @@ impl SpoolPiece {
                 let de0 = u0.du - b;
                 let k = de0 + zeta * wn * e0;
                 let k2 = wn * wn * (zeta * zeta - 1.0);
-                let (c, n) = oscillator(k2, s);
-                let env = (-zeta * wn * s).exp();
-                let e = env * (e0 * c + k * n);
-                let de = -zeta * wn * e + env * (e0 * k2 * n + k * c);
+                let (e, de) = if k2 > 0.0 {
+                    let (c, n) = overdamped_modes(wn, zeta, k2, s);
+                    let e = e0 * c + k * n;
+                    (e, -zeta * wn * e + e0 * k2 * n + k * c)
+                } else {
+                    let (c, n) = oscillator(k2, s);
+                    let env = (-zeta * wn * s).exp();
+                    let e = env * (e0 * c + k * n);
+                    (e, -zeta * wn * e + env * (e0 * k2 * n + k * c))
+                };
                 SpoolState {
                     u: a + b * s - lag + e,
                     du: b + de,
@@ -286,20 +292,39 @@ impl SpoolPiece {
     }
 }
 
-/// `(c(s), n(s))` of the homogeneous second-order response for `k2 = wn² (zeta² - 1)`:
-/// `(cos(wd s), sin(wd s) / wd)`, `(cosh(mu s), sinh(mu s) / mu)` or `(1, s)`.
+/// `(c(s), n(s))` of the homogeneous second-order response for `k2 = wn² (zeta² - 1) <= 0`:
+/// `(cos(wd s), sin(wd s) / wd)` or `(1, s)`; the caller multiplies by the envelope
+/// `exp(-zeta wn s)`, which keeps both bounded. The over-damped case is
+/// [`overdamped_modes`].
 #[inline]
 fn oscillator(k2: f64, s: f64) -> (f64, f64) {
     if k2 < 0.0 {
         let wd = (-k2).sqrt();
         let (sn, cs) = (wd * s).sin_cos();
         (cs, sn / wd)
-    } else if k2 > 0.0 {
-        let mu = k2.sqrt();
-        ((mu * s).cosh(), (mu * s).sinh() / mu)
     } else {
         (1.0, s)
     }
+}
+
+/// The over-damped modes with their envelope already applied:
+/// `(exp(-zeta wn s) cosh(mu s), exp(-zeta wn s) sinh(mu s) / mu)`, `mu = sqrt(k2)`.
+///
+/// Why not envelope times `cosh`: the two factors run apart, `cosh(mu s)` overflows to
+/// infinity once `mu s > 710` while the envelope has already underflowed to 0, and
+/// `0 · inf` is NaN. With `wn = 616 rad/s, zeta = 3` that is 0.4 s into a command piece:
+/// every run whose throttle held still that long failed with a collapsed step (the
+/// integrator rejects a NaN opening). Both products are decaying exponentials, written
+/// as such: `exp(-slow s) (1 + d / 2)` and `-exp(-slow s) d / (2 mu)` with the slow rate
+/// `slow = zeta wn - mu = wn² / (zeta wn + mu)` (no cancellation for a large `zeta`) and
+/// `d = expm1(-2 mu s)` (exact for a small `mu s`, where `sinh(mu s) / mu -> s`).
+#[inline]
+fn overdamped_modes(wn: f64, zeta: f64, k2: f64, s: f64) -> (f64, f64) {
+    let mu = k2.sqrt();
+    let slow = wn * wn / (zeta * wn + mu);
+    let es = (-slow * s).exp();
+    let d = (-2.0 * mu * s).exp_m1();
+    (es * (1.0 + 0.5 * d), -es * d / (2.0 * mu))
 }
 
 #[cfg(test)]
@@ -407,6 +432,37 @@ mod tests {
         assert!(peak.du.abs() < 1e-10);
         // Settles on the command.
         assert!((p.state(0.2).u - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_overdamped_spool_follows_its_textbook_step_response_long_after_cosh_overflows() {
+        // wn = 616 rad/s, zeta = 30: the fast and slow rates are 36,950 and 10.27 1/s, and
+        // mu s passes 710 (where cosh(mu s) overflows) 38 ms into the piece. The step
+        // response from rest is u = 1 - (lf e^(-ls s) - ls e^(-lf s)) / (lf - ls).
+        let (wn, zeta) = (616.0, 30.0);
+        let root = (zeta * zeta - 1.0f64).sqrt();
+        let (lf, ls) = (wn * (zeta + root), wn / (zeta + root));
+        let p = SpoolPiece::new(
+            Spool::Second { wn, zeta },
+            0.0,
+            1.0,
+            0.0,
+            SpoolState::at_rest(0.0),
+        );
+        for s in [1e-4, 0.01, 0.05, 0.1, 0.5, 1.0, 3.0, 100.0] {
+            let want = 1.0 - (lf * (-ls * s).exp() - ls * (-lf * s).exp()) / (lf - ls);
+            let want_du = lf * ls / (lf - ls) * ((-ls * s).exp() - (-lf * s).exp());
+            let st = p.state(s);
+            assert!(
+                (st.u - want).abs() < 1e-13 && (st.du - want_du).abs() < 1e-9,
+                "s {s}: {st:?}, want u {want}, du {want_du}"
+            );
+            let (u, du) = p.opening(s);
+            assert!(u.is_finite() && du.is_finite() && (0.0..=1.0).contains(&u));
+        }
+        // Half way up the slow mode, 67 ms in: far from 1, so the check above is not
+        // only the settled value.
+        assert!(p.state(0.0675).u < 0.51 && p.state(0.0675).u > 0.49);
     }
 
     #[test]
