@@ -22,6 +22,7 @@ mod datasets;
 mod defects;
 mod design;
 mod design_rig;
+mod design_scenarios;
 mod docs_sync;
 mod effects;
 mod export_plc;

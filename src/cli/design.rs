@@ -281,8 +281,12 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         say!("note: {note}");
     }
     if let Some(mc) = &d.monte_carlo {
+        let failed = match mc.failed_simulations {
+            0 => String::new(),
+            n => format!("; {n} draws could not be simulated and count as outside"),
+        };
         say!(
-            "monte carlo: {} of {} rigs within tol (worst final error {:+.4} mm)",
+            "monte carlo: {} of {} rigs within tol (worst final error {:+.4} mm){failed}",
             mc.within_tol,
             mc.draws,
             mc.worst_final_error * 1e3

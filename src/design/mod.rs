@@ -12,10 +12,12 @@
 //! simulation of every scenario.
 //!
 //! Modules, one job each: [`problem`] (target, design vector, metrics), [`uncertainty`]
-//! (scenarios and Monte-Carlo draws), [`sqp`] (the QP loop), [`baseline`] (grid search
+//! (scenarios and Monte-Carlo draws), [`admit`] (scenarios the model can simulate, pulled
+//! toward the nominal rig where it cannot), [`sqp`] (the QP loop), [`baseline`] (grid search
 //! of the paper's law), [`lead_table`] (closing leads for a controller), [`report`]
 //! (DESIGN.toml / DESIGN.json), [`plot`] (SVG), [`trust`] (the gates on a fit).
 
+pub mod admit;
 pub mod baseline;
 pub mod check;
 pub mod lead_table;
@@ -31,7 +33,7 @@ pub use metrics::Metrics;
 pub use problem::{DesignVector, Limits, Margins, Problem, Target};
 pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
 
-use crate::error::{Error, InputError};
+use crate::error::{Error, InputError, SimError};
 use crate::experiment::{Experiment, Run};
 use crate::law::Law;
 use crate::model::{Model, PH1, PH2, Y};
@@ -134,6 +136,9 @@ pub struct MonteCarlo {
     pub draws: usize,
     /// Draws that end locked within `±tol`.
     pub within_tol: usize,
+    /// Draws whose simulation failed (counted as outside `±tol`): a rig the model cannot
+    /// follow under the law is not one the law is known to stop.
+    pub failed_simulations: usize,
     /// Fraction of the draws within tol.
     pub fraction: f64,
     /// Final error of largest magnitude, m.
@@ -167,6 +172,9 @@ pub struct Design {
     /// What the designer made of the uncertainty (undetermined parameters taken over
     /// their intervals, ...), one line each.
     pub notes: Vec<String>,
+    /// The scenarios that did not simulate and were pulled toward the nominal rig
+    /// ([`admit`]); each also has a line in `notes`.
+    pub pulled: Vec<admit::Pull>,
     /// Set when the design was made from a fit flagged as untrustworthy
     /// (`--accept-fit-warnings`): the flags, for the first line of every report.
     pub forced: Option<String>,
@@ -230,8 +238,25 @@ fn worst_error(it: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Checks a request before any optimisation, so an impossible one gets a message that
-/// names the constraint that cannot be met (exit 2) instead of a failed search.
+/// names the constraint that cannot be met (exit 2) instead of a failed search: the
+/// checks without a simulation ([`check_target`]), then the horizon against each
+/// scenario's full-opening run ([`check_reach`]).
 pub fn check_request(scenarios: &[RigScenario], req: &DesignRequest) -> Result<(), Error> {
+    check_target(scenarios, req)?;
+    let opts = SimOptions::default();
+    let runs: Vec<Result<Option<f64>, SimError>> = scenarios
+        .par_iter()
+        .map(|s| baseline::time_to_band(&s.rig, &req.target, req.target.horizon, &opts))
+        .collect();
+    let reach = admit::all_or_first_failure(runs, |k| k)
+        .map_err(|f| admit::failure(&scenarios[f.index], "at full opening", &f.error))?;
+    check_reach(scenarios, &reach, &req.target)
+}
+
+/// The checks of [`check_request`] that need no simulation: finite numbers, the target
+/// inside the stroke, the tolerance above what the simulation can resolve, the
+/// pressures at rest within the limits in every scenario.
+pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<(), Error> {
     let t = &req.target;
     let l = &req.limits;
     for (name, v) in [
@@ -328,14 +353,19 @@ pub fn check_request(scenarios: &[RigScenario], req: &DesignRequest) -> Result<(
             .into());
         }
     }
-    // The horizon must leave time to get there at full opening and lock.
-    let opts = SimOptions::default();
-    let reach: Vec<(String, Option<f64>)> = scenarios
-        .par_iter()
-        .map(|s| baseline::time_to_band(&s.rig, t, t.horizon, &opts).map(|r| (s.name.clone(), r)))
-        .collect::<Result<_, _>>()?;
-    for (name, r) in reach {
-        match r {
+    Ok(())
+}
+
+/// The horizon must leave time to get there at full opening and lock: `reach` is each
+/// scenario's time to the band at full opening ([`baseline::time_to_band`]).
+pub fn check_reach(
+    scenarios: &[RigScenario],
+    reach: &[Option<f64>],
+    t: &Target,
+) -> Result<(), Error> {
+    for (s, r) in scenarios.iter().zip(reach) {
+        let name = &s.name;
+        match *r {
             None => {
                 return Err(InputError::new(format!(
                     "--horizon = {} s is too short: even at full opening the load does not reach y_op - tol before it in scenario '{name}'; the constraint 'locked within ±tol before the horizon' cannot be met",
@@ -393,7 +423,7 @@ fn outcomes(
     limits: &Limits,
     opts: &SimOptions,
 ) -> Result<Vec<ScenarioOutcome>, Error> {
-    Ok(scenarios
+    let runs: Vec<Result<ScenarioOutcome, SimError>> = scenarios
         .par_iter()
         .map(|s| {
             evaluate(&s.rig, law, target, opts).map(|(m, _)| ScenarioOutcome {
@@ -403,7 +433,14 @@ fn outcomes(
                 metrics: m,
             })
         })
-        .collect::<Result<_, _>>()?)
+        .collect();
+    admit::all_or_first_failure(runs, |k| k).map_err(|f| {
+        admit::failure(
+            &scenarios[f.index],
+            "under the law being verified",
+            &f.error,
+        )
+    })
 }
 
 /// Like [`outcomes`], but a scenario whose simulation fails counts as failing (with the
@@ -455,8 +492,8 @@ fn hint(violation: &str) -> &'static str {
 /// constraint that cannot be met.
 pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Result<Design, Error> {
     let t0 = Instant::now();
-    let scenarios = uncertainty.scenarios(base)?;
-    check_request(&scenarios, req)?;
+    let mut scenarios = uncertainty.scenarios(base)?;
+    check_target(&scenarios, req)?;
     let target = req.target;
     let nominal_rig = scenarios[0].rig;
     let search_opts = SimOptions {
@@ -467,7 +504,27 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
         rtol: VERIFY_RTOL,
         ..Default::default()
     };
-    let z0 = initial_guess(&nominal_rig, &target, &search_opts)?;
+    let z0 = initial_guess(&nominal_rig, &target, &search_opts).map_err(|e| match e {
+        Error::Sim(e) => admit::failure(&scenarios[0], "under the starting law", &e),
+        other => other,
+    })?;
+    // Every scenario must run the first simulations of the design: the full-opening run
+    // of the horizon check and the starting law (whose metrics the screening reuses). A
+    // scenario that cannot is pulled toward the nominal rig until it can (`admit`).
+    let law0 = z0.law(&target);
+    let reach_opts = SimOptions::default();
+    let (first_runs, pulls) = admit::admit(&mut scenarios, |rig| {
+        let reach = baseline::time_to_band(rig, &target, target.horizon, &reach_opts)?;
+        let (m, _) = evaluate(rig, &law0, &target, &search_opts)?;
+        Ok((reach, m))
+    })?;
+    let pulled: Vec<admit::Pull> = pulls.into_iter().flatten().collect();
+    if !pulled.is_empty() {
+        // A pulled point has new pressures at rest.
+        check_target(&scenarios, req)?;
+    }
+    let reach: Vec<Option<f64>> = first_runs.iter().map(|r| r.0).collect();
+    check_reach(&scenarios, &reach, &target)?;
     let polish = SqpSettings {
         rtol: VERIFY_RTOL,
         max_iter: 12,
@@ -485,13 +542,8 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     };
     // Design for the scenarios that matter; verify on all of them, and add the ones the
     // law fails (cutting planes) until it passes everywhere or nothing is left to add.
-    let mut active = screen(
-        &scenarios,
-        &z0.law(&target),
-        &target,
-        &req.margins,
-        &search_opts,
-    );
+    let first_metrics: Vec<Option<Metrics>> = first_runs.iter().map(|r| Some(r.1)).collect();
+    let mut active = screen_metrics(&first_metrics, &target, &req.margins);
     let mut z = z0;
     let mut stats: Option<SqpStats> = None;
     let vector = loop {
@@ -578,6 +630,8 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     } else {
         None
     };
+    let mut notes = uncertainty.notes();
+    notes.extend(pulled.iter().map(admit::Pull::note));
     let monte_carlo = if req.monte_carlo > 0 {
         let tm = Instant::now();
         let rigs = uncertainty.sample(base, req.monte_carlo, req.seed)?;
@@ -594,7 +648,8 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
         request: req.clone(),
         nominal_rig,
         uncertainty_kind: uncertainty.kind(),
-        notes: uncertainty.notes(),
+        notes,
+        pulled,
         forced: None,
         scenarios,
         vector,
@@ -633,8 +688,14 @@ pub fn screen(
         .par_iter()
         .map(|s| evaluate(&s.rig, law, target, opts).ok().map(|r| r.0))
         .collect();
+    screen_metrics(&ms, target, margins)
+}
+
+/// [`screen`] on metrics already simulated (`None`: the simulation failed), one per
+/// scenario, nominal first.
+pub fn screen_metrics(ms: &[Option<Metrics>], target: &Target, margins: &Margins) -> Vec<usize> {
     let Some(n) = ms[0] else {
-        return (0..scenarios.len()).collect();
+        return (0..ms.len()).collect();
     };
     let differs = |m: &Metrics| {
         let settle = match (m.settle_time, n.settle_time) {
@@ -648,28 +709,31 @@ pub fn screen(
             || (m.p_h_max - n.p_h_max).abs() > margins.pressure
             || m.locked != n.locked
     };
-    (0..scenarios.len())
+    (0..ms.len())
         .filter(|&i| i == 0 || ms[i].as_ref().is_none_or(differs))
         .collect()
 }
 
-/// Runs a law on many rigs and counts those that end locked within `±tol`.
+/// Runs a law on many rigs and counts those that end locked within `±tol`; a rig whose
+/// simulation fails is counted apart and as outside the band.
 pub fn monte_carlo(
     rigs: &[Rig],
     law: &Law,
     target: &Target,
     opts: &SimOptions,
 ) -> Result<MonteCarlo, Error> {
-    let ms: Vec<Metrics> = rigs
+    let runs: Vec<Option<Metrics>> = rigs
         .par_iter()
-        .map(|r| evaluate(r, law, target, opts).map(|x| x.0))
-        .collect::<Result<_, _>>()?;
+        .map(|r| evaluate(r, law, target, opts).ok().map(|x| x.0))
+        .collect();
+    let ms: Vec<Metrics> = runs.iter().flatten().copied().collect();
     let within = ms
         .iter()
         .filter(|m| m.final_error.abs() <= target.tol && m.locked)
         .count();
     Ok(MonteCarlo {
         draws: rigs.len(),
+        failed_simulations: rigs.len() - ms.len(),
         within_tol: within,
         fraction: if rigs.is_empty() {
             0.0

@@ -160,6 +160,7 @@ pub fn report_json(d: &Design) -> Value {
             "kind": d.uncertainty_kind,
             "scenarios": d.outcomes.len(),
             "designed_for": d.designed_for,
+            "pulled": d.pulled,
         },
         "nominal_rig": d.nominal_rig,
         "law": law_json(&d.law),

@@ -23,6 +23,7 @@
 //!
 //! clarabel reads only the upper triangle of `P`; the QP builder fills exactly that.
 
+use super::admit::{all_or_first_failure, failure, Failed};
 use super::metrics::{evaluate, Metrics};
 use super::problem::{
     constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, Target, N_VARS,
@@ -185,13 +186,14 @@ pub fn evaluate_point(
     problem: &Problem,
     z: &[f64; N_VARS],
     opts: &SimOptions,
-) -> Result<Point, SimError> {
+) -> Result<Point, Failed> {
     let law = DesignVector::from_array(z).law(&problem.target);
-    let metrics: Vec<Metrics> = problem
+    let runs: Vec<Result<Metrics, SimError>> = problem
         .scenarios
         .par_iter()
         .map(|s| evaluate(&s.rig, &law, &problem.target, opts).map(|r| r.0))
-        .collect::<Result<_, _>>()?;
+        .collect();
+    let metrics = all_or_first_failure(runs, |k| k)?;
     Ok(point_of(problem, *z, metrics))
 }
 
@@ -233,7 +235,7 @@ fn linearize(
     opts: &SimOptions,
     fd_step: f64,
     sims: &mut usize,
-) -> Result<Linearization, SimError> {
+) -> Result<Linearization, Failed> {
     let scales = DesignVector::scales();
     let lin = linear_constraints(&problem.target);
     // Step per variable: forward unless that leaves the linear constraints.
@@ -254,7 +256,7 @@ fn linearize(
         .flat_map(|i| (0..ns).map(move |s| (i, s)))
         .collect();
     let target = problem.target;
-    let results: Vec<Metrics> = jobs
+    let runs: Vec<Result<Metrics, SimError>> = jobs
         .par_iter()
         .map(|&(i, s)| {
             let mut z = p.z;
@@ -262,7 +264,8 @@ fn linearize(
             let law = DesignVector::from_array(&z).law(&target);
             evaluate(&problem.scenarios[s].rig, &law, &target, opts).map(|r| r.0)
         })
-        .collect::<Result<_, _>>()?;
+        .collect();
+    let results = all_or_first_failure(runs, |k| jobs[k].1)?;
     *sims += jobs.len();
     let nr = ns * ROWS_PER_SCENARIO;
     let mut g = [0.0; N_VARS];
@@ -527,8 +530,8 @@ pub fn repair(z: &mut [f64; N_VARS], target: &Target) {
     z[6] = z[6].max(z[3] * t_c).clamp(0.0, target.horizon);
 }
 
-/// Runs the loop from `z0`. A simulation failure at the start is an error; one at a
-/// trial step only shrinks the trust region.
+/// Runs the loop from `z0`. A simulation failure at the start is an error naming the
+/// scenario (status 2); one at a trial step only shrinks the trust region.
 pub fn solve(
     problem: &Problem,
     z0: DesignVector,
@@ -542,9 +545,12 @@ pub fn solve(
     let mut stats = SqpStats::default();
     let mut z = z0.to_array();
     repair(&mut z, &problem.target);
-    let mut p = evaluate_point(problem, &z, &opts)?;
+    let named = |f: Failed, during: &str| failure(&problem.scenarios[f.index], during, &f.error);
+    let mut p = evaluate_point(problem, &z, &opts)
+        .map_err(|f| named(f, "under the design loop's starting law"))?;
     stats.simulations += problem.scenarios.len();
-    let mut lin = linearize(problem, &p, &opts, st.fd_step, &mut stats.simulations)?;
+    let mut lin = linearize(problem, &p, &opts, st.fd_step, &mut stats.simulations)
+        .map_err(|f| named(f, "while the design loop linearises its starting law"))?;
     let mut b = [[0.0; N_VARS]; N_VARS];
     for (i, row) in b.iter_mut().enumerate() {
         row[i] = 1e-3;
