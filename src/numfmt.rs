@@ -9,8 +9,16 @@
 //! - units that take an engineering prefix (Pa, N, m, s) get one, so the mantissa lies
 //!   in [1, 1000): `900.3 ± 1.2 MPa`; compound units (m³, N s/m) stay SI with a power of
 //!   ten;
+//! - a value whose standard error is larger than the value itself is not rounded to
+//!   the error (which would print `0 ± 0.20` for 4.0e-5): it shows two significant
+//!   digits of its own and the error one, in the error's prefix, and says what that
+//!   means: `4.0e-5 ± 0.2 m^3, undetermined` ([`undetermined`]);
 //! - an interval shows enough digits for its ends to differ;
-//! - zero is `0`, never `0.000000e0`; trailing zeros are dropped.
+//! - zero is `0`, never `0.000000e0`; trailing zeros are dropped (except in
+//!   [`sig_zeros`], the fixed-width form of the batch report's tables).
+//!
+//! Every place that rounds a value to its standard error goes through [`value_pm`],
+//! [`value_to`] or [`value_pm_unit`], so the rule above holds everywhere at once.
 
 /// `x` with at most `digits` significant digits, trailing zeros dropped: plain for
 /// 1e-3 <= |x| < 1e6 (`260.01`, `0.0123`), otherwise `m.mme±x` (`5.2e-5`, `7e8`); `0`
@@ -27,10 +35,58 @@ pub fn sig(x: f64, digits: usize) -> String {
     let e = exponent_after_rounding(x, digits);
     if (-3..6).contains(&e) {
         let decimals = (digits as i32 - 1 - e).max(0) as usize;
+        // More integer digits than significant ones: round them away too (505846 to two
+        // digits is 510000, not 505846).
+        let x = if e + 1 > digits as i32 {
+            let unit = 10f64.powi(e + 1 - digits as i32);
+            (x / unit).round() * unit
+        } else {
+            x
+        };
         trim(&format!("{x:.decimals$}"))
     } else {
         scientific(x, digits)
     }
+}
+
+/// `x` with `digits` significant digits, trailing zeros **kept** (`300.0`, `7.000e8`,
+/// `4.0e-5`): plain notation for 1e-3 <= |x| < 1e5, otherwise scientific; `0` for zero,
+/// `n/a` when not finite. The columns of the batch report use it (the digits say how
+/// precisely a number is known, `1.50` is not `1.5`), and so does an undetermined value.
+pub fn sig_zeros(x: f64, digits: usize) -> String {
+    if !x.is_finite() {
+        return "n/a".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let digits = digits.max(1);
+    let mag = x.abs().log10().floor() as i32;
+    if (-3..5).contains(&mag) {
+        let decimals = (digits as i32 - 1 - mag).max(0) as usize;
+        let s = format!("{x:.decimals$}");
+        // Rounding can carry into a new digit (9.9996 -> 10.000): one decimal fewer.
+        let r: f64 = s.parse().unwrap_or(x);
+        if r != 0.0 && r.abs().log10().floor() as i32 > mag && decimals > 0 {
+            return format!("{x:.prec$}", prec = decimals - 1);
+        }
+        s
+    } else {
+        format!("{x:.prec$e}", prec = digits - 1)
+    }
+}
+
+/// Whether a value is undetermined by its standard error: the error is larger than the
+/// value (a zero value is never: `0 ± 0.5 N` is a friction known to be small). Such a
+/// value is printed with its own digits, not rounded to the error (module docs).
+pub fn undetermined(value: f64, stderr: f64) -> bool {
+    value != 0.0 && value.is_finite() && stderr.is_finite() && stderr > value.abs()
+}
+
+/// An undetermined value and its error: two significant digits of the value, one of
+/// the error (`4.0e-5 ± 0.2`).
+fn undetermined_pm(value: f64, stderr: f64) -> String {
+    format!("{} ± {}", sig_zeros(value, 2), sig(stderr, 1))
 }
 
 /// `x` to `decimals` decimal places (plain notation), trailing zeros kept: the value of a
@@ -136,6 +192,9 @@ pub fn value_pm(value: f64, stderr: f64) -> String {
     if !(stderr.is_finite() && stderr > 0.0) {
         return format!("{} ± n/a", sig(value, 6));
     }
+    if undetermined(value, stderr) {
+        return undetermined_pm(value, stderr);
+    }
     let es = magnitude(stderr);
     let ev = if value == 0.0 { es } else { magnitude(value) };
     let top = ev.max(es);
@@ -162,6 +221,9 @@ pub fn value_to(value: f64, stderr: f64) -> String {
     if !(stderr.is_finite() && stderr > 0.0) || value == 0.0 {
         return sig(value, 6);
     }
+    if undetermined(value, stderr) {
+        return sig_zeros(value, 2);
+    }
     let es = magnitude(stderr);
     let ev = magnitude(value);
     if (-3..6).contains(&ev.max(es)) {
@@ -174,14 +236,28 @@ pub fn value_to(value: f64, stderr: f64) -> String {
 }
 
 /// [`value_pm`] in `unit` with its engineering prefix, and the relative error:
-/// `900.3 ± 1.2 MPa (0.13 %)`.
+/// `900.3 ± 1.2 MPa (0.13 %)`; an undetermined value says so instead of a relative
+/// error of thousands of per cent: `4.0e-5 ± 0.2 m^3, undetermined`.
 pub fn value_pm_unit(value: f64, stderr: f64, unit: &str) -> String {
-    let (f, p) = prefix(value, unit);
+    let (f, p) = pm_prefix(value, stderr, unit);
     let mut s = join_unit(value_pm(value / f, stderr / f), p, unit);
-    if value != 0.0 && value.is_finite() && stderr.is_finite() && stderr > 0.0 {
+    if undetermined(value, stderr) {
+        s.push_str(", undetermined");
+    } else if value != 0.0 && value.is_finite() && stderr.is_finite() && stderr > 0.0 {
         s.push_str(&format!(" ({})", percent(stderr / value.abs())));
     }
     s
+}
+
+/// The engineering prefix [`value_pm_unit`] shows a value and its error in: the
+/// value's, or the error's when the value is undetermined (so `40 µm ± 0.2 m` reads
+/// `0.040 ± 200 mm`). A table that puts the interval beside it uses the same.
+pub fn pm_prefix(value: f64, stderr: f64, unit: &str) -> (f64, &'static str) {
+    if undetermined(value, stderr) {
+        prefix(stderr, unit)
+    } else {
+        prefix(value, unit)
+    }
 }
 
 /// A fraction as a percentage with two significant digits (`12 %`, `0.0046 %`).
@@ -232,8 +308,7 @@ mod tests {
         assert_eq!(value_pm(0.5, 0.25), "0.50 ± 0.25");
         assert_eq!(value_pm(5.2134e-5, 1.23e-7), "(5.213 ± 0.012)e-5");
         assert_eq!(value_pm(9.01e8, 1.2e6), "(9.010 ± 0.012)e8");
-        // An error larger than the value still shows two digits of the error.
-        assert_eq!(value_pm(0.3, 4.5), "0.3 ± 4.5");
+        // A zero value is not undetermined: two digits of its error.
         assert_eq!(value_pm(0.0, 0.031), "0 ± 0.031");
         assert_eq!(value_pm(1.5, f64::NAN), "1.5 ± n/a");
         assert_eq!(
@@ -245,6 +320,57 @@ mod tests {
             "900.3 ± 1.2 MPa (0.13 %)"
         );
         assert_eq!(value_pm_unit(0.0, 0.5, "N"), "0 ± 0.50 N");
+    }
+
+    #[test]
+    fn a_value_smaller_than_its_error_keeps_its_own_digits() {
+        // The fit that printed `v_p0 0 ± 0.20 m^3 (505846 %)` for a value of 4.0e-5.
+        assert_eq!(
+            value_pm_unit(3.954e-5, 0.2, "m^3"),
+            "4.0e-5 ± 0.2 m^3, undetermined"
+        );
+        assert_eq!(value_pm(3.954e-5, 0.2), "4.0e-5 ± 0.2");
+        assert_eq!(value_to(3.954e-5, 0.2), "4.0e-5");
+        assert_eq!(value_pm(0.3, 4.5), "0.30 ± 4");
+        assert_eq!(value_pm(-0.3, 0.31), "-0.30 ± 0.3");
+        // A prefixed unit takes the error's prefix: 40 µm ± 0.2 m reads in millimetres.
+        assert_eq!(
+            value_pm_unit(4.0e-5, 0.2, "m"),
+            "0.040 ± 200 mm, undetermined"
+        );
+        assert_eq!(pm_prefix(4.0e-5, 0.2, "m"), (1e-3, "m"));
+        assert_eq!(
+            value_pm_unit(2.0e6, 3.0e9, "Pa"),
+            "0.0020 ± 3 GPa, undetermined"
+        );
+        // At the boundary an error equal to the value is still rounded to: 100 %.
+        assert!(!undetermined(0.5, 0.5) && undetermined(0.5, 0.51));
+        assert_eq!(value_pm_unit(0.5, 0.5, "-"), "0.50 ± 0.50 (100 %)");
+        // Zero and non-finite errors are never undetermined.
+        assert!(!undetermined(0.0, 1.0) && !undetermined(1.0, f64::NAN));
+        assert_eq!(value_pm_unit(0.0, 0.5, "N"), "0 ± 0.50 N");
+    }
+
+    #[test]
+    fn large_plain_numbers_are_rounded_to_their_significant_digits() {
+        assert_eq!(sig(505_846.0, 2), "510000");
+        assert_eq!(sig(12_345.0, 3), "12300");
+        assert_eq!(sig(300.0, 2), "300");
+        assert_eq!(sig(-98_765.0, 1), "-100000");
+        assert_eq!(percent(5058.46), "510000 %");
+    }
+
+    #[test]
+    fn the_fixed_width_form_keeps_its_trailing_zeros() {
+        assert_eq!(sig_zeros(300.0, 4), "300.0");
+        assert_eq!(sig_zeros(7.0e8, 4), "7.000e8");
+        assert_eq!(sig_zeros(4.0e-5, 3), "4.00e-5");
+        assert_eq!(sig_zeros(0.0123456, 3), "0.0123");
+        assert_eq!(sig_zeros(-12.345, 3), "-12.3");
+        assert_eq!(sig_zeros(9.9996, 4), "10.00");
+        assert_eq!(sig_zeros(0.0099996, 3), "0.0100");
+        assert_eq!(sig_zeros(12345.0, 3), "12345");
+        assert_eq!(sig_zeros(f64::INFINITY, 4), "n/a");
     }
 
     #[test]

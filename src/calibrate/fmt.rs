@@ -1,30 +1,10 @@
 //! Number formatting for the report and the summary: fixed rules, so that the same numbers
 //! always give the same text.
 
-/// `x` with `digits` significant digits: plain notation for 1e-3 <= |x| < 1e5, otherwise
-/// scientific (`7.012e8`); `0` for zero, `n/a` for non-finite values.
-pub fn sig(x: f64, digits: usize) -> String {
-    if !x.is_finite() {
-        return "n/a".into();
-    }
-    if x == 0.0 {
-        return "0".into();
-    }
-    let digits = digits.max(1);
-    let mag = x.abs().log10().floor() as i32;
-    if (-3..5).contains(&mag) {
-        let decimals = (digits as i32 - 1 - mag).max(0) as usize;
-        let s = format!("{x:.decimals$}");
-        // Rounding can carry into a new digit (9.9996 -> 10.000): one decimal fewer.
-        let r: f64 = s.parse().unwrap_or(x);
-        if r != 0.0 && r.abs().log10().floor() as i32 > mag && decimals > 0 {
-            return format!("{x:.prec$}", prec = decimals - 1);
-        }
-        s
-    } else {
-        format!("{x:.prec$e}", prec = digits - 1)
-    }
-}
+/// `x` with `digits` significant digits, trailing zeros kept (`300.0`, `7.000e8`):
+/// the one implementation is [`crate::numfmt::sig_zeros`], which also formats an
+/// undetermined value; the batch report's tables use it under this name.
+pub use crate::numfmt::sig_zeros as sig;
 
 /// An optional number with [`sig`], empty text for `None`.
 pub fn sig_opt(x: Option<f64>, digits: usize) -> String {
@@ -59,16 +39,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn significant_digits() {
-        assert_eq!(sig(300.0, 4), "300.0");
-        assert_eq!(sig(7.0e8, 4), "7.000e8");
-        assert_eq!(sig(4.0e-5, 3), "4.00e-5");
-        assert_eq!(sig(0.0123456, 3), "0.0123");
-        assert_eq!(sig(-12.345, 3), "-12.3");
-        assert_eq!(sig(9.9996, 4), "10.00");
-        assert_eq!(sig(0.0099996, 3), "0.0100");
-        assert_eq!(sig(12345.0, 3), "12345");
-        assert_eq!(sig(f64::INFINITY, 4), "n/a");
+    fn percent_keeps_the_digits_of_the_table() {
         assert_eq!(pct(0.1234), "12 %");
+        assert_eq!(pct(0.01), "1.0 %");
+        assert_eq!(sig_opt(None, 3), "n/a");
     }
 }

@@ -71,7 +71,7 @@ fn trace_rows(out: &mut String, rows: &[TraceFit]) {
 /// One parameter's line parts: `value ± stderr unit (rel)`, the 95 % interval in the
 /// same prefixed unit, and the notes (`init = 300`, log space, how the interval came).
 fn param_cells(p: &super::outcome::ParamEstimate) -> [String; 3] {
-    let (f, prefix) = numfmt::prefix(p.value, &p.unit);
+    let (f, prefix) = numfmt::pm_prefix(p.value, p.stderr, &p.unit);
     let unit = if p.unit == "-" {
         String::new()
     } else {
@@ -448,6 +448,40 @@ mod tests {
             "{f}"
         );
         assert!(!t.contains("e0"), "no 0.000000e0 style numbers:\n{t}");
+    }
+
+    #[test]
+    fn a_parameter_its_error_does_not_determine_shows_its_own_digits() {
+        // The fit that printed `v_p0 0 ± 0.20 m^3 (505846 %)` for a value of 4.0e-5, and a
+        // sensor delay of 0.4 ms ± 3 ms, whose interval is in the error's prefix too.
+        let mut out = outcome();
+        let mut p = out.params["c_eta"].clone();
+        p.value = 3.954e-5;
+        p.stderr = 0.2;
+        p.ci95 = [2.4e-7, 2.4e-3];
+        p.unit = "m^3".into();
+        p.start = 2e-5;
+        out.params.insert("v_p0".into(), p.clone());
+        p.value = 4.0e-4;
+        p.stderr = 3.0e-3;
+        p.ci95 = [0.0, 6.3e-3];
+        p.unit = "s".into();
+        p.log_space = false;
+        out.params.insert("sensor_delay".into(), p);
+        out.correlation = Correlation {
+            names: vec!["v_p0".into(), "sensor_delay".into()],
+            matrix: vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+        };
+        let t = text(&out, None);
+        let line = |name: &str| t.lines().find(|l| l.starts_with(name)).unwrap().to_string();
+        let v = line("v_p0");
+        assert!(v.contains("4.0e-5 ± 0.2 m^3, undetermined"), "{v}");
+        assert!(!v.contains('%') && !v.contains(" 0 ±"), "{v}");
+        let d = line("sensor_delay");
+        assert!(
+            d.contains("0.40 ± 3 ms, undetermined") && d.contains("[0, 6.3] ms"),
+            "{d}"
+        );
     }
 
     #[test]
