@@ -146,6 +146,50 @@ pub fn samples(what: &str, t_end: f64, rate_hz: f64) -> Result<usize, InputError
     }
 }
 
+/// Longest design horizon, s: a design simulates every scenario to the horizon hundreds
+/// of times, and the lock settles within a fraction of a second of the close, so a
+/// horizon of minutes only adds locked waiting.
+pub const MAX_DESIGN_HORIZON_S: f64 = 600.0;
+
+/// Budget of a design's QP loop: scenarios × horizon, simulated seconds per pass over
+/// the scenarios (33 scenarios of 600 s; a pass is repeated a few hundred times, so this
+/// is about five minutes on two cores).
+pub const MAX_DESIGN_SCENARIO_SECONDS: f64 = 20_000.0;
+
+/// Budget of a design's Monte-Carlo check: draws × horizon, simulated seconds (100,000
+/// draws of a 3 s horizon, about 100 s on two cores).
+pub const MAX_MONTE_CARLO_SECONDS: f64 = 300_000.0;
+
+/// Points per curve of a design's SVG plot: a curve with more samples is thinned to the
+/// first, lowest, highest and last sample of each of [`PLOT_COLUMNS`] columns, which is
+/// what a 1000-pixel plot can show (a 600 s horizon at 1 kHz made a 19 MB file).
+pub const PLOT_COLUMNS: usize = 1000;
+
+/// A design's budgets ([`MAX_DESIGN_SCENARIO_SECONDS`], [`MAX_MONTE_CARLO_SECONDS`]):
+/// `scenarios` over `horizon` s and `draws` Monte-Carlo rigs, refused with the flags
+/// that change them.
+pub fn design_work(scenarios: usize, horizon: f64, draws: usize) -> Result<(), InputError> {
+    let loop_s = scenarios as f64 * horizon;
+    if loop_s > MAX_DESIGN_SCENARIO_SECONDS {
+        return Err(InputError::new(format!(
+            "design: {scenarios} scenarios x --horizon {horizon} s = {loop_s:.0} simulated s per \
+             pass, above the budget of {MAX_DESIGN_SCENARIO_SECONDS:.0} s (a limit of pneuhyd, see \
+             docs/limits.md): shorten --horizon (the lock settles within a second of the close) \
+             or narrow the uncertainty"
+        )));
+    }
+    let mc_s = draws as f64 * horizon;
+    if mc_s > MAX_MONTE_CARLO_SECONDS {
+        return Err(InputError::new(format!(
+            "--monte-carlo {draws} x --horizon {horizon} s = {mc_s:.0} simulated s, above the \
+             budget of {MAX_MONTE_CARLO_SECONDS:.0} s (a limit of pneuhyd, see docs/limits.md): \
+             at this horizon at most {} draws",
+            (MAX_MONTE_CARLO_SECONDS / horizon).floor()
+        )));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -86,3 +86,80 @@ fn a_monte_carlo_draw_that_cannot_be_simulated_is_counted_outside_the_band() {
     assert_eq!((mc.draws, mc.failed_simulations), (2, 1), "{mc:?}");
     assert!(mc.within_tol <= 1);
 }
+
+#[test]
+fn design_budgets_refuse_too_much_work_before_any_simulation() {
+    use pneuhyd::design::uncertainty::parse_spread;
+    let long = Target {
+        horizon: 600.0,
+        ..s2_target()
+    };
+    let mut req = DesignRequest::new(long);
+    req.monte_carlo = 1000;
+    let t = std::time::Instant::now();
+    let e = design::design(&Rig::reference(), &Uncertainty::None, &req).unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("--monte-carlo 1000 x --horizon 600 s = 600000 simulated s, above the budget of 300000 s")
+            && msg.ends_with("at this horizon at most 500 draws"),
+        "{msg}"
+    );
+    assert!(t.elapsed().as_secs_f64() < 0.5, "refused before simulating");
+    // Scenarios x horizon: the 33 corners of five spreads over 600 s fit the budget,
+    // one scenario more does not.
+    assert!(pneuhyd::limits::design_work(33, 600.0, 0).is_ok());
+    let e = pneuhyd::limits::design_work(34, 600.0, 0).unwrap_err();
+    assert!(e.to_string().contains("shorten --horizon"), "{e}");
+    let e = design::design(
+        &Rig::reference(),
+        &Uncertainty::Spread(parse_spread("c_eta=0.1").unwrap()),
+        &DesignRequest::new(Target {
+            horizon: 601.0,
+            ..s2_target()
+        }),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("must lie in (0, 600]"), "{e}");
+}
+
+#[test]
+fn a_long_horizon_plot_is_thinned_and_the_bar_counts_the_simulations() {
+    let target = Target {
+        horizon: 60.0,
+        ..s2_target()
+    };
+    let bar = indicatif::ProgressBar::hidden();
+    let said = std::sync::Mutex::new(vec![]);
+    let say = |l: &str| said.lock().unwrap().push(l.to_string());
+    let watch = design::Watch {
+        bar: Some(&bar),
+        say: Some(&say),
+    };
+    let d = design::design_watched(
+        &Rig::reference(),
+        &Uncertainty::None,
+        &DesignRequest::new(target),
+        watch,
+    )
+    .unwrap();
+    // Probe (2), the loop's own count, a verification per round and the final one.
+    assert!(
+        bar.position() as usize >= d.sqp.simulations + 3,
+        "{} vs {}",
+        bar.position(),
+        d.sqp.simulations
+    );
+    let svg = design::plot::design_svg(&d, false).unwrap();
+    // 60,001 samples per curve unthinned (about 3 MB for this one rig); thinned, each of
+    // the curves has at most 4000 points.
+    assert!(svg.len() < 600_000, "{} bytes", svg.len());
+    // The same design unwatched, bit for bit.
+    let plain = design::design(
+        &Rig::reference(),
+        &Uncertainty::None,
+        &DesignRequest::new(target),
+    )
+    .unwrap();
+    assert_eq!(plain.law, d.law);
+}

@@ -10,7 +10,7 @@ use crate::design::lead_table::{lead_table, to_csv, LeadTableRequest};
 use crate::design::problem::{DEFAULT_P_MAX, DEFAULT_P_MIN};
 use crate::design::uncertainty::parse_spread;
 use crate::design::{
-    design, plot, report, trust, DesignRequest, FitCovariance, Target, Uncertainty,
+    design_watched, plot, report, trust, DesignRequest, FitCovariance, Target, Uncertainty, Watch,
 };
 use crate::error::{Error, InputError};
 use crate::simulate::Chambers;
@@ -60,7 +60,8 @@ pub struct DesignArgs {
     /// Full-stroke time of the throttle, s: an opening change du takes at least |du| t_c.
     #[arg(long = "t-c", required = true)]
     pub t_c: Option<f64>,
-    /// Horizon, s: the load must be settled and locked before it; DESIGN.toml runs to it.
+    /// Horizon, s: the load must be settled and locked before it; DESIGN.toml runs to it
+    /// (at most 600 s, and scenarios x horizon at most 20000 s: docs/limits.md).
     #[arg(long, required = true)]
     pub horizon: Option<f64>,
     /// Output experiment file (DESIGN.toml).
@@ -70,7 +71,8 @@ pub struct DesignArgs {
     /// pressure extremes, QP iterations and clarabel solve times, the baseline.
     #[arg(long, value_name = "DESIGN.json")]
     pub report: Option<PathBuf>,
-    /// Also write an SVG plot of opening, position and speed for every scenario.
+    /// Also write an SVG plot of opening, position and speed for every scenario (curves
+    /// thinned to what 1000 pixel columns show: docs/limits.md).
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
     /// Robust to relative spreads of rig parameters, NAME=REL,... (for example
@@ -110,7 +112,8 @@ pub struct DesignArgs {
     #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]
     pub chambers: Chambers,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
-    /// the fraction that ends locked within tol (at most 100000).
+    /// the fraction that ends locked within tol (at most 100000, and draws x horizon at
+    /// most 300000 s: docs/limits.md; an estimate first when it takes longer than 10 s).
     #[arg(long = "monte-carlo", default_value_t = 0, value_name = "N")]
     pub monte_carlo: usize,
     /// Seed of the Monte-Carlo draws.
@@ -234,7 +237,30 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.baseline = args.baseline;
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
-    let mut d = super::on_pool(|| design(&rig, &uncertainty, &req))?;
+    // A progress bar on a terminal (indicatif draws nothing when stderr is not one), and
+    // the estimates before long work on stderr either way.
+    let bar =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} design: {msg}: {pos} simulations, {elapsed}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let say = |line: &str| super::warn(line);
+    let watch = Watch {
+        bar: Some(&bar),
+        say: Some(&say),
+    };
+    let result = super::on_pool(|| design_watched(&rig, &uncertainty, &req, watch));
+    let mut d = match result {
+        Ok(d) => d,
+        Err(e) => {
+            bar.finish_and_clear();
+            return Err(e);
+        }
+    };
     d.forced = forced;
     // Render everything before writing anything.
     let toml = report::design_toml(&d);
@@ -244,10 +270,12 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         .map(|_| serde_json::to_string_pretty(&report::report_json(&d)))
         .transpose()
         .map_err(|e| Error::Io(format!("report: {e}")))?;
+    bar.set_message("plot");
     let svg = match &args.plot {
-        Some(_) => Some(plot::design_svg(&d, true)?),
+        Some(_) => Some(plot::design_svg(&d, true).inspect_err(|_| bar.finish_and_clear())?),
         None => None,
     };
+    bar.finish_and_clear();
     write_atomic(&out, toml.as_bytes())?;
     if let (Some(p), Some(j)) = (&args.report, &json) {
         write_atomic(p, j.as_bytes())?;

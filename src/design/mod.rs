@@ -278,11 +278,15 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     if t.t_c < 0.0 {
         return Err(InputError::new(format!("--t-c = {} must be >= 0", t.t_c)).into());
     }
-    if t.horizon <= 0.0 || t.horizon > 600.0 {
-        return Err(
-            InputError::new(format!("--horizon = {} s must lie in (0, 600]", t.horizon)).into(),
-        );
+    let max_h = crate::limits::MAX_DESIGN_HORIZON_S;
+    if t.horizon <= 0.0 || t.horizon > max_h {
+        return Err(InputError::new(format!(
+            "--horizon = {} s must lie in (0, {max_h}] (a limit of pneuhyd, see docs/limits.md)",
+            t.horizon
+        ))
+        .into());
     }
+    crate::limits::design_work(scenarios.len(), t.horizon, req.monte_carlo)?;
     if !(l.p_min >= 0.0 && l.p_min < l.p_max) {
         return Err(InputError::new(format!(
             "pressure limits: need 0 <= --p-min < --p-max (got {} Pa, {} Pa)",
@@ -491,6 +495,63 @@ fn hint(violation: &str) -> &'static str {
 /// Monte-Carlo check when asked. An infeasible request is an [`Error::Input`] naming the
 /// constraint that cannot be met.
 pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Result<Design, Error> {
+    design_watched(base, uncertainty, req, Watch::default())
+}
+
+/// What a long design tells its user while it runs: a progress bar counting the
+/// simulations (the CLI's, drawn only on a terminal), and a line before work that will
+/// take longer than [`LONG_WORK_S`], with how long and what would take a tenth of it.
+#[derive(Clone, Copy, Default)]
+pub struct Watch<'a> {
+    /// The bar: its message names the phase, its position counts simulations.
+    pub bar: Option<&'a indicatif::ProgressBar>,
+    /// Where the estimates go (one line each).
+    pub say: Option<&'a (dyn Fn(&str) + Sync)>,
+}
+
+impl Watch<'_> {
+    fn phase(&self, what: &str) {
+        if let Some(b) = self.bar {
+            b.set_message(what.to_string());
+        }
+    }
+
+    fn ran(&self, n: usize) {
+        if let Some(b) = self.bar {
+            b.inc(n as u64);
+        }
+    }
+
+    fn say(&self, line: &str) {
+        if let Some(f) = self.say {
+            match self.bar {
+                Some(b) => b.suspend(|| f(line)),
+                None => f(line),
+            }
+        }
+    }
+}
+
+/// Work that takes longer than this is announced with an estimate, s.
+pub const LONG_WORK_S: f64 = 10.0;
+
+/// Passes over the designed-for scenarios that a QP loop takes, fewest and most seen
+/// (S2 with a spread: 53; a 17-corner fit: 258), for the estimate of its time.
+const LOOP_PASSES: (f64, f64) = (50.0, 260.0);
+
+/// `x` seconds as the estimates print them: two significant digits.
+fn seconds(x: f64) -> String {
+    format!("{} s", crate::numfmt::sig(x, 2))
+}
+
+/// [`design`] with a progress bar and estimates ([`Watch`]); the same design, bit for
+/// bit.
+pub fn design_watched(
+    base: &Rig,
+    uncertainty: &Uncertainty,
+    req: &DesignRequest,
+    watch: Watch,
+) -> Result<Design, Error> {
     let t0 = Instant::now();
     let mut scenarios = uncertainty.scenarios(base)?;
     check_target(&scenarios, req)?;
@@ -513,11 +574,17 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     // scenario that cannot is pulled toward the nominal rig until it can (`admit`).
     let law0 = z0.law(&target);
     let reach_opts = SimOptions::default();
+    watch.phase("scenarios");
+    let t_probe = Instant::now();
     let (first_runs, pulls) = admit::admit(&mut scenarios, |rig| {
-        let reach = baseline::time_to_band(rig, &target, target.horizon, &reach_opts)?;
+        let reach = baseline::time_to_band(rig, &target, target.horizon, &reach_opts);
+        watch.ran(1);
         let (m, _) = evaluate(rig, &law0, &target, &search_opts)?;
-        Ok((reach, m))
+        watch.ran(1);
+        Ok((reach?, m))
     })?;
+    // Wall time of one simulation on this machine's pool, for the estimates.
+    let per_sim = t_probe.elapsed().as_secs_f64() / (2 * scenarios.len()) as f64;
     let pulled: Vec<admit::Pull> = pulls.into_iter().flatten().collect();
     if !pulled.is_empty() {
         // A pulled point has new pressures at rest.
@@ -544,6 +611,22 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     // law fails (cutting planes) until it passes everywhere or nothing is left to add.
     let first_metrics: Vec<Option<Metrics>> = first_runs.iter().map(|r| Some(r.1)).collect();
     let mut active = screen_metrics(&first_metrics, &target, &req.margins);
+    let per_pass = per_sim * active.len() as f64;
+    let (lo, hi) = (per_pass * LOOP_PASSES.0, per_pass * LOOP_PASSES.1);
+    if hi > LONG_WORK_S {
+        watch.say(&format!(
+            "design: about {} to {} for {} of {} scenarios over a {} s horizon; --horizon {} takes about {} to {}",
+            seconds(lo),
+            seconds(hi),
+            active.len(),
+            scenarios.len(),
+            target.horizon,
+            crate::numfmt::sig(target.horizon / 10.0, 2),
+            seconds(lo / 10.0),
+            seconds(hi / 10.0)
+        ));
+    }
+    watch.phase("QP loop");
     let mut z = z0;
     let mut stats: Option<SqpStats> = None;
     let vector = loop {
@@ -554,14 +637,26 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
             margins: req.margins,
             scenarios: &sub,
         };
-        let (v, st) = sqp::solve_and_polish(&problem, z, &req.sqp, Some(polish), |z| {
-            Ok(verify(z)?.iter().all(|o| o.passes()))
-        })?;
+        let (v, st) = sqp::solve_and_polish(
+            &problem,
+            z,
+            &req.sqp,
+            Some(polish),
+            |z| {
+                let ok = verify(z)?.iter().all(|o| o.passes());
+                watch.ran(scenarios.len());
+                Ok(ok)
+            },
+            watch.bar,
+        )?;
         match &mut stats {
             Some(s) => s.absorb(st),
             None => stats = Some(st),
         }
-        let failing: Vec<usize> = verify(&v)?
+        watch.phase("verification");
+        let verified = verify(&v)?;
+        watch.ran(scenarios.len());
+        let failing: Vec<usize> = verified
             .iter()
             .enumerate()
             .filter(|(i, o)| !o.passes() && !active.contains(i))
@@ -577,7 +672,10 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     let sqp_stats = stats.expect("one round at least");
     let designed_for: Vec<String> = active.iter().map(|&i| scenarios[i].name.clone()).collect();
     let law = vector.law(&target);
+    let t_verify = Instant::now();
     let outs = outcomes(&scenarios, &law, &target, &req.limits, &verify_opts)?;
+    watch.ran(scenarios.len());
+    let per_verify = t_verify.elapsed().as_secs_f64() / scenarios.len() as f64;
     if let Some(bad) = outs.iter().find(|o| !o.passes()) {
         let v = &bad.violations[0];
         let also = if bad.violations.len() > 1 {
@@ -599,6 +697,7 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
         ..Default::default()
     };
     let baseline = if req.baseline {
+        watch.phase("baseline");
         let tb = Instant::now();
         let b = baseline::search(
             &nominal_rig,
@@ -635,7 +734,22 @@ pub fn design(base: &Rig, uncertainty: &Uncertainty, req: &DesignRequest) -> Res
     let monte_carlo = if req.monte_carlo > 0 {
         let tm = Instant::now();
         let rigs = uncertainty.sample(base, req.monte_carlo, req.seed)?;
-        let mc = monte_carlo(&rigs, &law, &target, &verify_opts)?;
+        let est = per_verify * rigs.len() as f64;
+        if est > LONG_WORK_S {
+            watch.say(&format!(
+                "monte carlo: about {} for {} draws; --monte-carlo {} takes about {}",
+                seconds(est),
+                rigs.len(),
+                rigs.len() / 10,
+                seconds(est / 10.0)
+            ));
+        }
+        watch.phase("monte carlo");
+        if let Some(b) = watch.bar {
+            b.set_position(0);
+            b.set_length(rigs.len() as u64);
+        }
+        let mc = monte_carlo_watched(&rigs, &law, &target, &verify_opts, &watch)?;
         timing.monte_carlo_s = tm.elapsed().as_secs_f64();
         Some(MonteCarlo {
             seed: req.seed,
@@ -722,9 +836,24 @@ pub fn monte_carlo(
     target: &Target,
     opts: &SimOptions,
 ) -> Result<MonteCarlo, Error> {
+    monte_carlo_watched(rigs, law, target, opts, &Watch::default())
+}
+
+/// [`monte_carlo`], counting each draw on the bar.
+fn monte_carlo_watched(
+    rigs: &[Rig],
+    law: &Law,
+    target: &Target,
+    opts: &SimOptions,
+    watch: &Watch,
+) -> Result<MonteCarlo, Error> {
     let runs: Vec<Option<Metrics>> = rigs
         .par_iter()
-        .map(|r| evaluate(r, law, target, opts).ok().map(|x| x.0))
+        .map(|r| {
+            let m = evaluate(r, law, target, opts).ok().map(|x| x.0);
+            watch.ran(1);
+            m
+        })
         .collect();
     let ms: Vec<Metrics> = runs.iter().flatten().copied().collect();
     let within = ms

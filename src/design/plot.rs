@@ -20,6 +20,50 @@ struct Panel<'a> {
     which: usize,
 }
 
+/// A curve over `[x0, x1]` as a plot of [`crate::limits::PLOT_COLUMNS`] columns can show
+/// it: within each column its first, lowest, highest and last point, in time order, so
+/// every peak and the line between the columns survive (a min/max decimation). A curve
+/// that has no more points than that is kept whole. A 600 s horizon at 1 kHz is 600,001
+/// points per curve; thinned it is at most 4000.
+pub fn thin(points: impl Iterator<Item = (f64, f64)>, x0: f64, x1: f64) -> Vec<(f64, f64)> {
+    let columns = crate::limits::PLOT_COLUMNS;
+    let points: Vec<(f64, f64)> = points.collect();
+    if points.len() <= 4 * columns || x1 <= x0 {
+        return points;
+    }
+    let column = |x: f64| (((x - x0) / (x1 - x0) * columns as f64) as usize).min(columns - 1);
+    let mut out = Vec::with_capacity(4 * columns);
+    let mut start = 0;
+    while start < points.len() {
+        let c = column(points[start].0);
+        let mut end = start + 1;
+        while end < points.len() && column(points[end].0) == c {
+            end += 1;
+        }
+        let run = &points[start..end];
+        let by_y = |a: &&(f64, f64), b: &&(f64, f64)| a.1.total_cmp(&b.1);
+        let lo = run
+            .iter()
+            .enumerate()
+            .min_by(|a, b| by_y(&a.1, &b.1))
+            .map(|p| p.0);
+        let hi = run
+            .iter()
+            .enumerate()
+            .max_by(|a, b| by_y(&a.1, &b.1))
+            .map(|p| p.0);
+        let mut keep: Vec<usize> = [Some(0), lo, hi, Some(run.len() - 1)]
+            .into_iter()
+            .flatten()
+            .collect();
+        keep.sort_unstable();
+        keep.dedup();
+        out.extend(keep.into_iter().map(|k| run[k]));
+        start = end;
+    }
+    out
+}
+
 fn plot_err<E: std::fmt::Debug>(e: E) -> Error {
     Error::Io(format!("plot: {e:?}"))
 }
@@ -163,11 +207,14 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
             if which == 1 {
                 // The spool opening the oil sees, next to the commands.
                 for (name, color, dt) in &details {
-                    let pts =
+                    let pts = thin(
                         dt.t.iter()
                             .zip(&dt.opening)
                             .filter(|p| *p.0 >= x0 && *p.0 <= x1)
-                            .map(|(&t, &u)| (t, u));
+                            .map(|(&t, &u)| (t, u)),
+                        x0,
+                        x1,
+                    );
                     chart
                         .draw_series(LineSeries::new(pts, color.stroke_width(3)))
                         .map_err(plot_err)?
@@ -194,10 +241,13 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
             }
             for (i, (name, tr)) in traces.iter().enumerate() {
                 let color = Palette99::pick(i).to_rgba();
-                let pts = tr
-                    .iter()
-                    .filter(|p| p.0 >= x0 && p.0 <= x1)
-                    .map(|p| (p.0, pick(p).clamp(lo, hi)));
+                let pts = thin(
+                    tr.iter()
+                        .filter(|p| p.0 >= x0 && p.0 <= x1)
+                        .map(|p| (p.0, pick(p).clamp(lo, hi))),
+                    x0,
+                    x1,
+                );
                 let s = chart
                     .draw_series(LineSeries::new(
                         pts,
@@ -210,11 +260,13 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                 }
             }
             if let Some(b) = &base {
-                let pts: Vec<(f64, f64)> = b
-                    .iter()
-                    .filter(|p| p.0 >= x0 && p.0 <= x1)
-                    .map(|p| (p.0, pick(p).clamp(lo, hi)))
-                    .collect();
+                let pts: Vec<(f64, f64)> = thin(
+                    b.iter()
+                        .filter(|p| p.0 >= x0 && p.0 <= x1)
+                        .map(|p| (p.0, pick(p).clamp(lo, hi))),
+                    x0,
+                    x1,
+                );
                 // Dashed: every other pair of samples.
                 let dashes = pts.chunks(6).step_by(2).map(|c| c.to_vec());
                 for (k, dash) in dashes.enumerate() {
@@ -297,11 +349,12 @@ fn close_panel<DB: DrawingBackend>(
     }
     for (name, color, d) in details {
         let pts = |ys: &[f64]| -> Vec<(f64, f64)> {
-            d.t.iter()
-                .zip(ys)
-                .filter(|p| *p.0 >= x0 && *p.0 <= x1)
-                .map(|(&t, &y)| (t, err(y)))
-                .collect()
+            let pts =
+                d.t.iter()
+                    .zip(ys)
+                    .filter(|p| *p.0 >= x0 && *p.0 <= x1)
+                    .map(|(&t, &y)| (t, err(y)));
+            thin(pts, x0, x1)
         };
         chart
             .draw_series(LineSeries::new(pts(&d.reading), color.stroke_width(3)))
@@ -367,9 +420,12 @@ pub struct Detail {
     pub triggers: Vec<TriggerFire>,
 }
 
-/// Linear interpolation of `(t, y)` samples at `x` (held at the ends).
+/// Linear interpolation of `(t, y)` samples at `x` (held at the ends), `t` increasing.
+/// The bracket is found by
+/// bisection: the plot asks for every sample, and a scan from the start made the plot of
+/// a 600 s horizon (600,001 samples) take minutes.
 fn interp(t: &[f64], y: &[f64], x: f64) -> f64 {
-    match t.iter().position(|&tk| tk >= x) {
+    match Some(t.partition_point(|&tk| tk < x)).filter(|&k| k < t.len()) {
         None => *y.last().unwrap_or(&f64::NAN),
         Some(0) => y[0],
         Some(k) => y[k - 1] + (y[k] - y[k - 1]) * (x - t[k - 1]) / (t[k] - t[k - 1]),
@@ -476,4 +532,49 @@ pub fn detail(
         truth,
         triggers,
     })
+}
+
+#[cfg(test)]
+mod thin_tests {
+    use super::thin;
+
+    #[test]
+    fn a_long_curve_keeps_its_extremes_and_ends_in_at_most_four_points_per_column() {
+        // 600 s at 1 kHz of a 50 Hz ringing that decays, with one spike in the middle.
+        let n = 600_001;
+        let pts = (0..n).map(|k| {
+            let t = k as f64 * 1e-3;
+            let y = (-t / 100.0).exp() * (2.0 * std::f64::consts::PI * 50.0 * t).sin()
+                + if k == 300_123 { 5.0 } else { 0.0 };
+            (t, y)
+        });
+        let all: Vec<(f64, f64)> = pts.clone().collect();
+        let th = thin(pts, 0.0, 600.0);
+        assert!(th.len() <= 4 * crate::limits::PLOT_COLUMNS, "{}", th.len());
+        assert_eq!((th[0], *th.last().unwrap()), (all[0], all[n - 1]));
+        assert!(th.windows(2).all(|w| w[0].0 < w[1].0), "time order");
+        // Every column keeps the curve's own lowest and highest sample: the spike and the
+        // envelope are there.
+        assert!(th.contains(&all[300_123]));
+        let column = |t: f64| ((t / 600.0 * 1000.0) as usize).min(999);
+        for col in [0usize, 1, 499, 999] {
+            let seg: Vec<f64> = all
+                .iter()
+                .filter(|p| column(p.0) == col)
+                .map(|p| p.1)
+                .collect();
+            assert!(seg.len() >= 600);
+            let max = seg.iter().copied().fold(f64::MIN, f64::max);
+            let min = seg.iter().copied().fold(f64::MAX, f64::min);
+            let kept: Vec<f64> = th
+                .iter()
+                .filter(|p| column(p.0) == col)
+                .map(|p| p.1)
+                .collect();
+            assert!(kept.contains(&max) && kept.contains(&min), "column {col}");
+        }
+        // A short curve is kept whole.
+        let short: Vec<(f64, f64)> = (0..3001).map(|k| (k as f64 * 1e-3, k as f64)).collect();
+        assert_eq!(thin(short.iter().copied(), 0.0, 3.0), short);
+    }
 }

@@ -35,6 +35,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
+use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 /// Settings of the loop.
@@ -536,7 +537,16 @@ pub fn solve(
     problem: &Problem,
     z0: DesignVector,
     st: &SqpSettings,
+    progress: Option<&ProgressBar>,
 ) -> Result<(DesignVector, Point, SqpStats), Error> {
+    // The bar counts simulations; it is told after each batch how many ran since.
+    let mut told = 0usize;
+    let mut tell = |stats: &SqpStats| {
+        if let Some(pb) = progress {
+            pb.inc((stats.simulations - told) as u64);
+        }
+        told = stats.simulations;
+    };
     let opts = SimOptions {
         rtol: st.rtol,
         ..Default::default()
@@ -551,6 +561,7 @@ pub fn solve(
     stats.simulations += problem.scenarios.len();
     let mut lin = linearize(problem, &p, &opts, st.fd_step, &mut stats.simulations)
         .map_err(|f| named(f, "while the design loop linearises its starting law"))?;
+    tell(&stats);
     let mut b = [[0.0; N_VARS]; N_VARS];
     for (i, row) in b.iter_mut().enumerate() {
         row[i] = 1e-3;
@@ -634,6 +645,7 @@ pub fn solve(
         }
         rec.accepted = accepted;
         stats.history.push(rec);
+        tell(&stats);
         if accepted {
             stats.accepted += 1;
         } else {
@@ -657,13 +669,14 @@ pub fn solve_and_polish(
     st: &SqpSettings,
     polish: Option<SqpSettings>,
     accept: impl Fn(&DesignVector) -> Result<bool, Error>,
+    progress: Option<&ProgressBar>,
 ) -> Result<(DesignVector, SqpStats), Error> {
-    let (z, _, mut stats) = solve(problem, z0, st)?;
+    let (z, _, mut stats) = solve(problem, z0, st, progress)?;
     if accept(&z)? {
         return Ok((z, stats));
     }
     if let Some(pst) = polish {
-        let (z2, _, s2) = solve(problem, z, &pst)?;
+        let (z2, _, s2) = solve(problem, z, &pst, progress)?;
         stats.absorb(s2);
         return Ok((z2, stats));
     }
