@@ -579,9 +579,10 @@ pub fn design_watched(
     let (first_runs, pulls) = admit::admit(&mut scenarios, |rig| {
         let reach = baseline::time_to_band(rig, &target, target.horizon, &reach_opts);
         watch.ran(1);
+        let reach = reach?;
         let (m, _) = evaluate(rig, &law0, &target, &search_opts)?;
         watch.ran(1);
-        Ok((reach?, m))
+        Ok((reach, m))
     })?;
     // Wall time of one simulation on this machine's pool, for the estimates.
     let per_sim = t_probe.elapsed().as_secs_f64() / (2 * scenarios.len()) as f64;
