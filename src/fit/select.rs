@@ -10,6 +10,10 @@
 //! forward path can miss an effect that helps only together with another, which the
 //! report's table lets the user see.
 //!
+//! **Ties.** Two candidates of one round whose BICs differ by less than 2 are not told
+//! apart by the data (Kass & Raftery's "not worth more than a bare mention"); the one with
+//! fewer parameters is kept ([`simplest_within_tie`]).
+//!
 //! **A candidate above its base.** A structure that adds an effect contains the one it
 //! extends (the effect switched off), so at its optimum its cost is never higher. A
 //! search that ends higher (rig A's `base+spool2` at 50543 against 36024, from a start
@@ -276,6 +280,30 @@ impl Fitted {
     }
 }
 
+/// BIC difference under which two structures are not told apart: Kass & Raftery's
+/// "not worth more than a bare mention" (a Bayes factor below e ≈ 2.7).
+const BIC_TIE: f64 = 2.0;
+
+/// The round's structure to keep, given the lowest-BIC one (`winner`, an index into
+/// `round`): a structure with fewer parameters whose BIC is within [`BIC_TIE`] of it, and
+/// which passes the criteria against `parent` too, is kept instead (the fewest
+/// parameters, then the lower BIC). Rig C's first round: `base+spool2` (over-damped,
+/// `spool_zeta` 2, i.e. two real lags) beat `base+spool` by 1.4 while the air that rig
+/// also has was still missing; the first-order spool is the truth there.
+fn simplest_within_tie(round: &[Fitted], winner: usize, parent: &Fitted) -> usize {
+    let best_bic = round[winner].bic();
+    let passes = |f: &Fitted| {
+        f.bic() < parent.bic()
+            && parent.chi2() - f.chi2() > chi2_crit_1pct(f.k.saturating_sub(parent.k).max(1))
+    };
+    round
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.bic() - best_bic < BIC_TIE && f.k < round[winner].k && passes(f))
+        .min_by(|a, b| a.1.k.cmp(&b.1.k).then(a.1.bic().total_cmp(&b.1.bic())))
+        .map_or(winner, |(i, _)| i)
+}
+
 /// `base` or `base+air+spool2...`.
 fn structure_name(effects: &[Effect]) -> String {
     let names: Vec<&str> = effects.iter().map(|e| e.name()).collect();
@@ -382,11 +410,17 @@ pub fn select(
         for f in &round {
             rows.push(f.row(Some(&best)));
         }
-        let Some(winner) = round
-            .into_iter()
-            .filter(|f| !f.above(&best))
-            .min_by(|a, b| a.bic().total_cmp(&b.bic()))
+        let round: Vec<Fitted> = round.into_iter().filter(|f| !f.above(&best)).collect();
+        let Some(mut winner) = round
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.bic().total_cmp(&b.1.bic()))
+            .map(|(i, _)| i)
         else {
+            break;
+        };
+        winner = simplest_within_tie(&round, winner, &best);
+        let Some(winner) = round.into_iter().nth(winner) else {
             break;
         };
         let lrt = best.chi2() - winner.chi2();
