@@ -4,7 +4,7 @@
 # on top of the 24 per target that `cargo test` runs. A failure prints the shrunk input.
 # The targets: traces, experiments, profiles, rigs, FIT.json (design and plan), batch
 # records, the binary DAQ readers (TDMS, MDF4, MAT, with binary mutations), calibrate
-# job files and check's DESIGN.toml. The DAQ target runs under an address-space limit
+# job files, check's DESIGN.toml and the designs of export st/c. The DAQ target runs under an address-space limit
 # (prlimit, inherited by every run of the binary), so a reader that allocates past its
 # budget before refusing a file aborts and fails the property.
 set -uo pipefail

@@ -770,3 +770,31 @@ fn fuzz_design_table_through_check() {
         .map(|_| ())
     });
 }
+
+/// Designed laws through the PLC and C exports: a damaged DESIGN.toml, and names taken
+/// from the mutated text, are refused with one line (exit 2) and nothing written, or give
+/// the one output; the input is never replaced.
+#[test]
+fn fuzz_design_files_through_export_st_and_c() {
+    let seeds = corpus("export");
+    campaign("export", seeds, |_, bytes| {
+        // A name made of the input's first word: keywords, digits and punctuation come up.
+        let name: String = String::from_utf8_lossy(bytes)
+            .split_whitespace()
+            .nth(1)
+            .unwrap_or("x")
+            .chars()
+            .take(40)
+            .collect();
+        for (lang, out) in [("st", "law.st"), ("c", "law.h")] {
+            one_case(
+                &[("D.toml", bytes)],
+                &["export", lang, "D.toml", "--name", &name, "--out", out],
+                &[out],
+                60,
+            )?;
+        }
+        one_case(&[("D.toml", bytes)], &["export", "st", "D.toml", "--out", "D.toml"], &[], 60)
+            .map(|_| ())
+    });
+}

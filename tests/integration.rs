@@ -16,6 +16,7 @@ mod robust;
 mod calibrate;
 mod calibrate_datasets;
 mod calibrate_foreign;
+mod chain;
 mod cli_export;
 mod cli_simulate;
 mod command_timing;
