@@ -19,6 +19,7 @@
 //! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
 //! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance;
 //! * [`verdict`] — structured warnings, the verdict of a fit, `--fail-on` gates, hints.
+//! * [`leverage`] — each trace's share of the information about each rig parameter;
 //! * [`between`] — the leave-one-trace-out (between-trace) covariance of a wrong model;
 //! * [`score`] — score tests of the fixed parameters (is one held at a wrong value?).
 //!
@@ -33,6 +34,7 @@
 pub mod assess;
 pub mod between;
 pub mod json;
+pub mod leverage;
 pub mod lm;
 pub mod multistart;
 pub mod nm;

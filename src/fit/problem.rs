@@ -465,6 +465,14 @@ impl Setup {
         s
     }
 
+    /// The θ coordinates that belong to trace `k` alone (today its `y0`): the Jacobian
+    /// columns that touch only its rows, profiled out of its information about the rig
+    /// (`super::leverage`), and the coordinates [`Setup::without_trace`] drops. A new
+    /// per-trace coordinate is listed here.
+    pub fn trace_coordinates(&self, k: usize) -> Vec<usize> {
+        vec![self.free.len() + k]
+    }
+
     /// Number of θ coordinates (free parameters + one `y0` per trace).
     pub fn n_theta(&self) -> usize {
         self.free.len() + self.traces.len()
