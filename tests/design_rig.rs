@@ -198,10 +198,10 @@ fn a_flagged_fit_is_refused_unless_forced() {
         assert!(err.contains(want), "missing '{want}': {err}");
     }
     assert!(!out.exists(), "nothing written on refusal");
-    // Forced: the design says so first. Under the base model the traces disagree so much
-    // that the leave-one-trace-out refits leave e_oil and v_h0 over their whole bounds
-    // (honest: a wrong model cannot pin them), so no law holds the band on every rig the
-    // fit allows: one line, exit 2, and still nothing written.
+    // Forced: the design says so first, in its output and in DESIGN.toml. (Under the base
+    // model only the valve-switch run informs e_oil and v_h0, so they keep their
+    // noise-based intervals, docs/effects.md "What cannot explode", and a law is found
+    // for the rigs the fit allows.)
     args.push("--accept-fit-warnings");
     let o = pneuhyd(&args);
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -214,9 +214,13 @@ fn a_flagged_fit_is_refused_unless_forced() {
             .contains("FORCED"),
         "{stdout}{err}"
     );
-    assert_eq!(o.status.code(), Some(2), "{stdout}{err}");
-    assert!(err.contains("no throttle law found"), "{err}");
-    assert!(!out.exists(), "nothing written when no law is found");
+    assert_eq!(o.status.code(), Some(0), "{stdout}{err}");
+    let toml = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        toml.starts_with("# FORCED with --accept-fit-warnings"),
+        "{toml}"
+    );
+    std::fs::remove_file(&out).unwrap();
     // A mildly flagged fit (the README's rig A example, v_p0 held 10 % off: residual
     // variance 1.28) is refused as well, and forced it gives a design whose DESIGN.toml
     // and report start with FORCED.

@@ -13,6 +13,7 @@ mod cli;
 mod common;
 mod robust;
 
+mod between_trace;
 mod calibrate;
 mod calibrate_datasets;
 mod calibrate_foreign;

@@ -66,4 +66,48 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
         .iter()
         .any(|w| w.kind == WarningKind::Interval && w.text.contains("traces disagree")));
     assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Coloured));
+    // Honest and useful: the widening is where the traces disagree, not everywhere. Over
+    // the free parameters the median ci95 is at most 3 times as wide as the
+    // coloured-residual one (50 seeds of `datasets/coverage_d.sh`: median 1.2; e_oil
+    // alone about 6.6, which its bias needs), and each parameter's recorded width ratio
+    // is its ci95 against its white interval.
+    let width = |c: [f64; 2]| c[1] - c[0];
+    let mut against_coloured: Vec<f64> = out
+        .params
+        .values()
+        .map(|p| width(p.ci95) / width(p.ci95_coloured))
+        .collect();
+    against_coloured.sort_by(f64::total_cmp);
+    let median = against_coloured[against_coloured.len() / 2];
+    assert!(median <= 3.0, "ci95 / coloured widths {against_coloured:?}");
+    for (name, p) in &out.params {
+        let ratio = width(p.ci95) / width(p.ci95_white);
+        assert!(
+            (p.ci95_width_ratio - ratio).abs() <= 1e-9 * ratio,
+            "{name}: {} vs {ratio}",
+            p.ci95_width_ratio
+        );
+        assert!(
+            ratio >= 1.0 - 1e-12,
+            "{name}: narrower than white ({ratio})"
+        );
+    }
+    // v_p0: only the valve-switch run informs it (docs/effects.md, "When the traces
+    // disagree"), so it has no between-trace interval, keeps the coloured one (which
+    // holds its truth above) and a note names that run.
+    let v = &out.params["v_p0"];
+    let share = v
+        .leverage
+        .iter()
+        .find(|(src, _)| src.ends_with("valve_switch.csv"))
+        .map(|x| *x.1)
+        .unwrap();
+    assert!(share >= 0.9, "{:?}", v.leverage);
+    assert!(v.ci95_between[0].is_nan() && v.stderr_between.is_nan());
+    assert_eq!(v.ci95_method, "coloured");
+    assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Interval
+        && w.parameter.as_deref() == Some("v_p0")
+        && w.trace
+            .as_deref()
+            .is_some_and(|t| t.ends_with("valve_switch.csv"))));
 }

@@ -2,7 +2,8 @@
 //! (each checked against the likelihood along the parameter), and the warnings about the
 //! parameters (identifiability, bounds, convergence, misfit).
 
-use super::between;
+use super::between::{self, BetweenTrace};
+use super::leverage::{Leverage, TraceInformation, TraceRows};
 use super::outcome::ParamEstimate;
 use super::problem::{EvalError, Evaluator, Nominal, Setup};
 use super::profile;
@@ -132,13 +133,16 @@ pub(crate) fn assess(
         n_coloured,
         coloured,
         wrong,
+        leverage,
         cov_b,
     } = structure;
-    let t_b = uncertainty::t_quantile_975(setup.traces.len().saturating_sub(1));
+    let t_b = uncertainty::t_quantile_975(cov_b.as_ref().map_or(0, |b| b.dof));
     let t = uncertainty::t_quantile_975(u.dof);
     let mut params = BTreeMap::new();
     let mut interval_warnings = vec![];
     let mut between_used: Vec<(String, f64)> = vec![];
+    let mut colour_warnings = vec![];
+    let mut dominated_warnings = vec![];
     let mut values = vec![];
     let mut ci95 = vec![];
     for (i, p) in setup.free.iter().enumerate() {
@@ -169,20 +173,26 @@ pub(crate) fn assess(
             ci_white
         };
         let mut se_used = if use_c { se.max(se_c) } else { se };
-        let se_b = cov_b
-            .as_ref()
-            .map_or(f64::NAN, |c| c[(i, i)].max(0.0).sqrt());
-        let ci_b = [
-            p.from_theta((th - t_b * se_b).max(p.lo)),
-            p.from_theta((th + t_b * se_b).min(p.hi)),
-        ];
-        // An infinite between-trace stderr (one trace alone informs the parameter) is no
-        // check at all, not a reason to report the whole bound range.
+        let se_b = cov_b.as_ref().map_or(f64::NAN, |b| b.stderr(i));
+        let ci_b = if se_b.is_nan() {
+            [f64::NAN; 2]
+        } else {
+            [
+                p.from_theta((th - t_b * se_b).max(p.lo)),
+                p.from_theta((th + t_b * se_b).min(p.hi)),
+            ]
+        };
+        // A dominated parameter has no between-trace variance (NaN), one along a
+        // direction only one trace informs an infinite one: neither is a check, and
+        // neither is a reason to report the whole bound range.
         let use_b = wrong && se_b.is_finite() && (ci_b[0] < ci[0] || ci_b[1] > ci[1]);
         if use_b {
             ci = [ci[0].min(ci_b[0]), ci[1].max(ci_b[1])];
             se_used = se_used.max(se_b * t_b / t);
-            between_used.push((p.name.clone(), se_b * t_b / (se * t)));
+        }
+        let width_ratio = (ci[1] - ci[0]) / (ci_white[1] - ci_white[0]);
+        if use_b {
+            between_used.push((p.name.clone(), width_ratio));
         }
         let v = p.from_theta(th);
         if !linear_used {
@@ -244,10 +254,24 @@ pub(crate) fn assess(
                 ci95_white: ci_white,
                 stderr_between: p.dvalue_dtheta(th).abs() * se_b,
                 ci95_between: ci_b,
+                ci95_width_ratio: width_ratio,
+                leverage: setup
+                    .traces
+                    .iter()
+                    .zip(&leverage.share)
+                    .map(|(tr, s)| (tr.source.clone(), s[i]))
+                    .collect(),
             },
         );
+        if let (true, Some(k)) = (wrong, leverage.dominant[i]) {
+            dominated_warnings.push(dominated_warning(
+                &p.name,
+                &setup.traces[k].source,
+                leverage.share[k][i],
+                width_ratio,
+            ));
+        }
     }
-    let mut colour_warnings = vec![];
     if coloured {
         let widest = setup
             .free
@@ -271,22 +295,13 @@ pub(crate) fn assess(
         );
     }
     if !between_used.is_empty() {
-        let widest = between_used.iter().map(|x| x.1).fold(1.0, f64::max);
-        let names: Vec<&str> = between_used.iter().map(|x| x.0.as_str()).collect();
-        colour_warnings.push(
-            Warning::new(
-                WarningKind::Interval,
-                format!(
-                    "the traces disagree more than the noise explains (leave-one-trace-out \
-                     spread): the ci95 of {} are widened to the between-trace intervals (up \
-                     to {widest:.1} times the white-noise width); a wrong model can still be \
-                     biased beyond them",
-                    names.join(", ")
-                ),
-            )
-            .value(widest),
-        );
+        colour_warnings.push(between_warning(
+            setup,
+            &between_used,
+            cov_b.as_ref().map_or(&[][..], |b| &b.dropped[..]),
+        ));
     }
+    colour_warnings.extend(dominated_warnings);
     Ok(Assessment {
         nominal,
         u,
@@ -313,8 +328,10 @@ struct ResidualStructure {
     coloured: bool,
     /// Coloured residuals or a misfit above the noise: the model is wrong.
     wrong: bool,
-    /// The between-trace (leave-one-trace-out) covariance, where it exists.
-    cov_b: Option<nalgebra::DMatrix<f64>>,
+    /// Each trace's share of the information about each rig parameter.
+    leverage: Leverage,
+    /// The between-trace (leave-one-trace-out jackknife) covariance, where it exists.
+    cov_b: Option<BetweenTrace>,
 }
 
 /// Whiteness, sandwich covariance, score tests and between-trace covariance at the
@@ -351,38 +368,23 @@ fn residual_structure(
     let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, c));
     let n_coloured = white.iter().filter(|w| !w.white).count();
     let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
-    // The traces' disagreement (leave-one-trace-out jackknife, linearised), used where
-    // the fit says its model is wrong: coloured residuals or a misfit above the noise.
-    let rows: Vec<between::TraceRows> = setup
-        .traces
-        .iter()
-        .enumerate()
-        .map(|(k, t)| between::TraceRows {
-            start: t.offset,
-            len: t.len,
-            y0_col: nf + k,
-        })
-        .collect();
+    // Who informs what, and the traces' disagreement (jackknife over the traces,
+    // linearised), used where the fit says its model is wrong: coloured residuals or a
+    // misfit above the noise.
+    let rows = trace_rows(setup);
+    let info = TraceInformation::new(jac, &nominal.r, nf, &rows);
+    let leverage = Leverage::new(&info);
     let wrong = coloured || (u.s2.is_finite() && u.s2 > MISFIT_VARIANCE);
-    let cov_b = between::covariance(jac, &nominal.r, nf, &rows).map(|lin| {
-        // A wrong model's leave-one-out moves are large: refit them (see `between`). A
-        // parameter only one trace informs keeps its infinite linearised variance.
+    let cov_b = between::covariance(&info, &leverage).map(|lin| {
+        // A wrong model's leave-one-out moves are large: refit them (see `between`).
         let refit = wrong
-            .then(|| between::refit_covariance(setup, &win.theta, settings, sims, progress))
+            .then(|| {
+                between::refit_covariance(
+                    setup, &win.theta, settings, sims, progress, &info, &leverage, &rows,
+                )
+            })
             .flatten();
-        match refit {
-            Some(mut c) => {
-                for i in 0..nf {
-                    if lin[(i, i)].is_infinite() {
-                        c[(i, i)] = f64::INFINITY;
-                    } else {
-                        c[(i, i)] = c[(i, i)].max(lin[(i, i)]);
-                    }
-                }
-                c
-            }
-            None => lin,
-        }
+        between::combine(lin, refit)
     });
     ResidualStructure {
         white,
@@ -391,8 +393,78 @@ fn residual_structure(
         n_coloured,
         coloured,
         wrong,
+        leverage,
         cov_b,
     }
+}
+
+/// Each trace's rows in the residual vector and its own θ coordinates.
+fn trace_rows(setup: &Setup) -> Vec<TraceRows> {
+    setup
+        .traces
+        .iter()
+        .enumerate()
+        .map(|(k, t)| TraceRows {
+            start: t.offset,
+            len: t.len,
+            nuisance_cols: setup.trace_coordinates(k),
+        })
+        .collect()
+}
+
+/// The note of a parameter one trace dominates ([`super::leverage`]) in a fit whose
+/// intervals are otherwise widened to the traces' disagreement.
+fn dominated_warning(name: &str, trace: &str, share: f64, width_ratio: f64) -> Warning {
+    let without = if share >= 1.0 - 1e-6 {
+        format!("without it the other traces do not determine {name}")
+    } else {
+        format!(
+            "without it the variance of {name} would be {:.0} times larger",
+            1.0 / (1.0 - share)
+        )
+    };
+    Warning::new(
+        WarningKind::Interval,
+        format!(
+            "{trace} carries {:.1} % of the information about {name} ({without}): the \
+             traces cannot check each other on {name}, so it gets no between-trace \
+             interval and keeps its noise-based ci95 ({width_ratio:.2} times the \
+             white-noise width); a bias that trace shares with the model is not covered",
+            100.0 * share
+        ),
+    )
+    .parameter(name)
+    .trace(trace)
+    .value(share)
+}
+
+/// The warning of a fit whose intervals the traces' disagreement widened: which
+/// parameters, by how much against the white-noise width, and which refits were left
+/// out.
+fn between_warning(setup: &Setup, used: &[(String, f64)], dropped: &[(usize, String)]) -> Warning {
+    let widest = used.iter().map(|x| x.1).fold(1.0, f64::max);
+    let names: Vec<String> = used.iter().map(|(n, r)| format!("{n} ({r:.1}×)")).collect();
+    let left_out: Vec<String> = dropped
+        .iter()
+        .map(|(k, p)| {
+            format!(
+                "; the refit without {} was left out (it put {p} on a bound)",
+                setup.traces[*k].source
+            )
+        })
+        .collect();
+    Warning::new(
+        WarningKind::Interval,
+        format!(
+            "the traces disagree more than the noise explains (leave-one-trace-out \
+             spread, jackknife): the ci95 of {} are widened to the between-trace intervals \
+             (width against the white-noise interval in brackets){}; a wrong model can \
+             still be biased beyond them",
+            names.join(", "),
+            left_out.concat()
+        ),
+    )
+    .value(widest)
 }
 
 /// What the user should doubt about the parameters: poorly determined or correlated

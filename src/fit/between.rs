@@ -1,6 +1,8 @@
-//! How much do the traces disagree? A leave-one-trace-out jackknife of the fitted rig
-//! parameters: linearised at the optimum for every fit, refitted for a fit flagged as
-//! wrong.
+//! How much do the traces disagree? A between-trace covariance of the fitted rig
+//! parameters: the delete-one-trace jackknife (the traces as clusters; CV3 of the
+//! cluster-robust family) with Student's t on `g' − 1` degrees of freedom, made bounded
+//! by the traces' leverage ([`super::leverage`]). Its leave-one-out estimates are
+//! linearised at the optimum for every fit and refitted for a fit flagged as wrong.
 //!
 //! **Why.** A model that is nearly right (a first-order spool fitted to a second-order
 //! one) is not only left with coloured residuals: it is *biased*. Rig D fitted with the
@@ -9,178 +11,322 @@
 //! measures how the noise moves the estimate, stays narrow around the wrong value: a
 //! linearised variance cannot cover a bias. What a wrong model does show is traces that
 //! want different parameters: refitted without `position_1`, that `e_oil` goes to 3.9e9,
-//! without `speed_u100` to 2e10, without any other run it stays at 5.5e8. The spread of
-//! leave-one-trace-out estimates is the between-trace variance; with a right model it is
-//! the noise's variance again (the jackknife is consistent), with a wrong one it grows
-//! with the disagreement.
+//! without `speed_u100` to 2e10, without any other run it stays at 5.5e8.
 //!
-//! **Linearised (every fit).** Refitting once per trace would multiply the fit's cost by
-//! the number of traces. At the optimum, leaving trace `t` out moves the rig parameters by one
-//! Gauss–Newton step, `δ_t = (H − H_t)⁻¹ s_t`, where `H_t` is the information of trace
-//! `t` about the rig parameters with its own initial position profiled out (`J_gᵀJ_g −
-//! J_gᵀj_y j_yᵀJ_g / j_yᵀj_y` over its rows), `H = Σ H_t`, and `s_t = J_gᵀ r` over its
-//! rows (its score; `Σ s_t = 0` at the optimum). The jackknife covariance is
-//! `(g − 1)/g Σ_t (δ_t − δ̄)(δ_t − δ̄)ᵀ` with `g` traces, and its intervals use Student's
-//! t with `g − 1` degrees of freedom. A parameter that only one trace informs (`v_p0`
-//! and the valve-switch run) makes `H − H_t` singular: its between-trace variance is
-//! infinite — the other traces cannot check it.
+//! **Which estimator, and why the jackknife.** Write `H = Σ_t H_t` for the information
+//! about the rig parameters and `s_t` for trace `t`'s score, each trace's own nuisances
+//! profiled out, and `λ` for trace `t`'s share of the information along a direction
+//! (the eigenvalues of `H^(−1/2) H_t H^(−1/2)`). To first order the small-sample
+//! cluster-robust covariances differ in how much they inflate each trace's term
+//! `H^(−1/2) s_t` along such a direction: by 1 (CV0, which the infinitesimal jackknife
+//! over traces is), by `(1 − λ)^(−1/2)` (CV2, Bell–McCaffrey) or by `(1 − λ)^(−1)` (CV3,
+//! the delete-one jackknife). Measured on rig D's nearly right model over 50 noise seeds
+//! (`datasets/coverage_d.sh`), the truth of `e_oil` lay inside the refitted CV2 interval
+//! in 64 % of the seeds and inside the refitted jackknife's in 100 %; the infinitesimal
+//! jackknife is linearised, and its kind of interval (the linearised jackknife) covered
+//! `e_oil` in 2 %. What a wrong model needs covered is the traces' disagreement, which
+//! the high-leverage traces carry (the stepped run holds 69 % of `e_oil`'s information
+//! there), and CV2 and CV0 discount exactly those. With few, unequal clusters CV3 is
+//! also the more reliable of the family in the econometric literature (MacKinnon,
+//! Nielsen and Webb 2023). Its drawback is the one that made the intervals explode: its
+//! inflation `(1 − λ)⁻¹` is unbounded as a share goes to 1. Dropping the one
+//! valve-switch run leaves `v_p0` without data; its refit ran to a bound and took every
+//! correlated parameter along (`e_oil` [1.2e7, 7e10], `v_p0` exactly its bounds, 12600
+//! times the white-noise width, while the sandwich held the truth). So:
 //!
-//! **Refitted, where the fit says its model is wrong.** The linearisation holds for a right
-//! model, whose leave-one-out moves are small. A wrong model's are not: on rig D fitted
-//! with the first-order spool, the one-step estimate put the between-trace ci95 of
-//! `e_oil` at [3.6e8, 8.2e8] around 5.4e8, while the refits without single traces go to
-//! 3.8e9, 2.5e10 and 2.6e10: the cost valley along air against oil stiffness is curved,
-//! and one Gauss–Newton step stays near its floor. So when [`super::assess`] flags the
-//! model as wrong, `refit_covariance` refits each leave-one-trace-out problem from the
-//! optimum (one LM run each, a few iterations from a warm start, the traces in parallel)
-//! and the jackknife uses those estimates. A right model never pays for it.
+//! - A parameter that one trace informs for 90 % or more ([`super::leverage`]) gets no
+//!   between-trace variance (NaN): the others cannot check it. The leave-one-out
+//!   estimate without that trace holds it at the fit's value (so that the refit cannot
+//!   run it to a bound and take its correlated partners along); the others leave it
+//!   free, so that a parameter correlated with it is not credited with information it
+//!   takes. Every remaining parameter's leave-one-out variance is then at most about ten
+//!   times its full-data one. The dominated parameter's interval stays the white,
+//!   coloured or likelihood one ([`super::assess`] says which, in a warning naming the
+//!   trace).
+//! - A refit that lands on a bound of a parameter (where the fit is not on it) is never
+//!   averaged in: its move says where the box is, not where the data are. It is named.
+//! - A direction of the remaining parameters that no other trace informs gives its
+//!   parameters an infinite variance: no bound rather than a wrong one.
 //!
-//! Where it is used is decided in [`super::assess`]: only when the fit already says the
-//! model is wrong (coloured residuals or a residual variance above the noise), so the
-//! intervals of a right model keep their white-noise width.
+//! The covariance is `V = (g − 1)/g' Σ_t (δ_t − δ̄)(δ_t − δ̄)ᵀ` over the `g'` of `g`
+//! traces whose leave-one-out move `δ_t` is used (the jackknife's `(g − 1)/g` with the
+//! dropped ones' share of the sum filled in by the others), and its intervals use t with
+//! `g' − 1` degrees of freedom (Bell–McCaffrey's Satterthwaite degrees of freedom would be
+//! fewer where the leverage is uneven; they are not computed).
+//!
+//! **Linearised (every fit)** the moves are one Gauss–Newton step, `δ_t = (H − H_t)⁻¹
+//! s_t` (the parameters `t` dominates held), and cost no simulation. **Refitted, where the
+//! fit says its model is wrong** ([`super::assess`]: coloured residuals or a residual
+//! variance above the noise): the linearisation holds for a right model, whose
+//! leave-one-out moves are small, not for a wrong one (on rig D with the first-order
+//! spool one Gauss–Newton step put the between-trace ci95 of `e_oil` at [3.6e8, 8.2e8]
+//! around 5.4e8 while the refits go to 3.8e9, 2.5e10 and 2.6e10), so each
+//! leave-one-trace-out problem is refitted from the optimum (one LM run each,
+//! warm-started, the traces in parallel) and the larger of the two variances is used. A
+//! right model never pays for the refits.
 
-use super::problem::{Evaluator, Setup};
+use super::leverage::{pseudo_inverse, Leverage, TraceInformation, RCOND};
+use super::problem::{Evaluator, FreeParam, Setup};
 use super::search::solve;
 use super::settings::FitSettings;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
 
-/// Relative eigenvalue cutoff of the leave-one-out information `H − H_t` (scaled to a
-/// unit diagonal): below it a direction counts as not informed without trace `t`.
-const RCOND: f64 = 1e-10;
+pub use super::leverage::TraceRows;
 
-/// The rows of one trace in the residual vector and its `y0` column.
-pub struct TraceRows {
-    /// First residual.
-    pub start: usize,
-    /// Number of residuals.
-    pub len: usize,
-    /// Column of its initial position in the Jacobian.
-    pub y0_col: usize,
+/// A between-trace covariance.
+#[derive(Debug, Clone)]
+pub struct BetweenTrace {
+    /// `nf × nf`, fitted coordinates. NaN in the rows and columns of a dominated
+    /// parameter (no between-trace variance); `inf` on the diagonal of a parameter along
+    /// a direction that only one trace informs.
+    pub cov: DMatrix<f64>,
+    /// Degrees of freedom of its t quantile: the traces whose move is used, minus one.
+    pub dof: usize,
+    /// Traces whose refit was left out, each with the parameter it put on a bound.
+    pub dropped: Vec<(usize, String)>,
 }
 
-/// The between-trace (leave-one-trace-out jackknife) covariance of the first `nf`
-/// Jacobian columns (the rig parameters), in fitted coordinates. `inf` on the diagonal
-/// of a parameter that one trace alone informs; `None` with fewer than three traces.
-pub fn covariance(
-    jac: &DMatrix<f64>,
-    r: &DVector<f64>,
-    nf: usize,
-    traces: &[TraceRows],
-) -> Option<DMatrix<f64>> {
-    let g = traces.len();
-    if g < 3 || nf == 0 {
-        return None;
-    }
-    let mut infos = vec![];
-    let mut scores = vec![];
-    for t in traces {
-        let jg = jac.view((t.start, 0), (t.len, nf));
-        let jy = jac.view((t.start, t.y0_col), (t.len, 1));
-        let rt = r.rows(t.start, t.len);
-        let mut h = jg.tr_mul(&jg);
-        let hy = jg.tr_mul(&jy);
-        let yy = jy.norm_squared();
-        if yy > 0.0 {
-            h -= &hy * hy.transpose() / yy;
+impl BetweenTrace {
+    /// Standard error of parameter `i` in fitted coordinates (NaN when it has none).
+    pub fn stderr(&self, i: usize) -> f64 {
+        let v = self.cov[(i, i)];
+        if v.is_nan() {
+            f64::NAN
+        } else {
+            v.max(0.0).sqrt()
         }
-        infos.push(h);
-        scores.push(jg.tr_mul(&rt));
     }
-    let total: DMatrix<f64> = infos.iter().fold(DMatrix::zeros(nf, nf), |a, h| a + h);
-    let mut uninformed = vec![false; nf];
-    let mut deltas = vec![];
-    for (h, s) in infos.iter().zip(&scores) {
-        let m = &total - h;
-        let d: Vec<f64> = (0..nf)
-            .map(|i| {
-                let v = m[(i, i)];
-                if v > 0.0 {
-                    v.sqrt()
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        let ms = DMatrix::from_fn(nf, nf, |i, j| m[(i, j)] / (d[i] * d[j]));
-        let eig = ms.symmetric_eigen();
-        let top = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
-        let mut delta = DVector::zeros(nf);
-        let ss = DVector::from_fn(nf, |i, _| s[i] / d[i]);
-        for k in 0..nf {
-            let v = eig.eigenvectors.column(k);
-            let lam = eig.eigenvalues[k];
-            if lam > RCOND * top && lam > 0.0 {
-                delta += v * (v.dot(&ss) / lam);
-            } else {
-                for i in 0..nf {
-                    if v[i] * v[i] > 1e-8 {
-                        uninformed[i] = true;
-                    }
-                }
+}
+
+/// The rig parameters a leave-one-out estimate without trace `t` holds at the fit's
+/// values: the ones `t` dominates (no other trace determines them).
+fn held_without(lev: &Leverage, t: usize) -> Vec<usize> {
+    (0..lev.dominant.len())
+        .filter(|&i| lev.dominant[i] == Some(t))
+        .collect()
+}
+
+/// The linearised leave-one-out moves of the undominated parameters `keep`: per trace
+/// `t`, `δ_t = (H − H_t)⁺ s_t` over every parameter but the ones `t` dominates (held:
+/// the others stay free, so that a parameter correlated with a dominated one is not
+/// credited with the information its partner takes), restricted to `keep`; and the
+/// kept parameters (positions in `keep`) along a direction that some `H − H_t` does not
+/// inform.
+fn linear_moves(
+    info: &TraceInformation,
+    lev: &Leverage,
+    keep: &[usize],
+) -> (Vec<DVector<f64>>, Vec<usize>) {
+    let nf = lev.dominant.len();
+    let total = info.total();
+    let mut lost = vec![];
+    let mut moves = vec![];
+    for (t, (h, s)) in info.info.iter().zip(&info.score).enumerate() {
+        let held = held_without(lev, t);
+        let free: Vec<usize> = (0..nf).filter(|i| !held.contains(i)).collect();
+        let n = free.len();
+        let m = DMatrix::from_fn(n, n, |a, b| {
+            total[(free[a], free[b])] - h[(free[a], free[b])]
+        });
+        let sf = DVector::from_fn(n, |a, _| s[free[a]]);
+        let d = pseudo_inverse(&m) * sf;
+        let at = |i: usize| free.iter().position(|&j| j == i);
+        for a in uninformed(&m) {
+            if let Some(pos) = keep.iter().position(|&i| i == free[a]) {
+                lost.push(pos);
             }
         }
-        deltas.push(DVector::from_fn(nf, |i, _| delta[i] / d[i]));
+        moves.push(DVector::from_fn(keep.len(), |a, _| {
+            at(keep[a]).map_or(0.0, |p| d[p])
+        }));
     }
-    let mut cov = jackknife(&deltas);
-    for (i, &u) in uninformed.iter().enumerate() {
-        if u {
-            cov[(i, i)] = f64::INFINITY;
+    lost.sort_unstable();
+    lost.dedup();
+    (moves, lost)
+}
+
+/// The coordinates of `m` (symmetric, positive semi-definite) along a direction it does
+/// not inform (an eigenvalue below [`RCOND`] of the largest, at a unit diagonal); none
+/// for a matrix with a non-finite entry (its moves are NaN already).
+fn uninformed(m: &DMatrix<f64>) -> Vec<usize> {
+    let n = m.nrows();
+    if !m.iter().all(|x| x.is_finite()) {
+        return vec![];
+    }
+    let d: Vec<f64> = (0..n)
+        .map(|i| {
+            if m[(i, i)] > 0.0 {
+                m[(i, i)].sqrt()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let eig = DMatrix::from_fn(n, n, |i, j| m[(i, j)] / (d[i] * d[j])).symmetric_eigen();
+    let top = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    let mut out = vec![];
+    for j in 0..n {
+        if eig.eigenvalues[j] <= RCOND * top || eig.eigenvalues[j] <= 0.0 {
+            let v = eig.eigenvectors.column(j);
+            out.extend((0..n).filter(|&i| v[i] * v[i] > 1e-8));
         }
     }
-    Some(cov)
+    out
 }
 
-/// The jackknife covariance `(g − 1)/g Σ (x_t − x̄)(x_t − x̄)ᵀ` of `g` leave-one-out
-/// estimates (or moves; only their spread counts).
-fn jackknife(xs: &[DVector<f64>]) -> DMatrix<f64> {
-    let g = xs.len();
-    let nf = xs[0].len();
-    let mean = xs.iter().fold(DVector::zeros(nf), |a, x| a + x) / g as f64;
-    xs.iter().fold(DMatrix::zeros(nf, nf), |a, x| {
+/// `(g − 1)/g' Σ (δ − δ̄)(δ − δ̄)ᵀ` of the `g'` used moves of `g` traces, in the
+/// `nf × nf` layout: NaN for the parameters not in `keep`, `inf` on the diagonal of the
+/// `lost` ones (positions in `keep`).
+fn jackknife(
+    nf: usize,
+    g: usize,
+    keep: &[usize],
+    moves: &[DVector<f64>],
+    lost: &[usize],
+) -> DMatrix<f64> {
+    let k = keep.len();
+    let used = moves.len() as f64;
+    let mean = moves.iter().fold(DVector::zeros(k), |a, x| a + x) / used;
+    let v = moves.iter().fold(DMatrix::zeros(k, k), |a, x| {
         let e = x - &mean;
         a + &e * e.transpose()
-    }) * ((g - 1) as f64 / g as f64)
+    }) * ((g - 1) as f64 / used);
+    let mut cov = DMatrix::from_element(nf, nf, f64::NAN);
+    for a in 0..k {
+        for b in 0..k {
+            cov[(keep[a], keep[b])] = v[(a, b)];
+        }
+    }
+    for &a in lost {
+        cov[(keep[a], keep[a])] = f64::INFINITY;
+    }
+    cov
 }
 
-/// The between-trace covariance of the rig parameters from **refits**: each trace left
-/// out in turn, the rest refitted by the fit's own solver from the optimum `theta`
-/// (fitted coordinates; the left-out trace's `y0` dropped). `None` with fewer than three
-/// traces or when a refit fails (the caller keeps the linearised estimate). The refits
-/// run in parallel and are collected in trace order, so the result does not depend on
-/// the thread count.
+/// The between-trace covariance from the linearised leave-one-out moves (every fit).
+/// `None` with fewer than three traces or when every parameter is dominated.
+pub fn covariance(info: &TraceInformation, lev: &Leverage) -> Option<BetweenTrace> {
+    let g = info.info.len();
+    let nf = lev.dominant.len();
+    let keep = lev.undominated();
+    if g < 3 || keep.is_empty() {
+        return None;
+    }
+    let (moves, lost) = linear_moves(info, lev, &keep);
+    Some(BetweenTrace {
+        cov: jackknife(nf, g, &keep, &moves, &lost),
+        dof: g - 1,
+        dropped: vec![],
+    })
+}
+
+/// Which bound of its search box a parameter's fitted coordinate `th` sits on, if any:
+/// within `1e-6` of the box width (at least 1), the test of the fit's own bound warning.
+pub fn at_bound(p: &FreeParam, th: f64) -> Option<&'static str> {
+    let w = 1e-6 * (p.hi - p.lo).abs().max(1.0);
+    if th <= p.lo + w {
+        Some("lower")
+    } else if th >= p.hi - w {
+        Some("upper")
+    } else {
+        None
+    }
+}
+
+/// The between-trace covariance from **refits**: each trace left out in turn, the rest
+/// refitted by the fit's own solver from the optimum `theta` (fitted coordinates; the
+/// left-out trace's own coordinates `rows[k].nuisance_cols` dropped, the dominated rig
+/// parameters held). A refit that lands on a bound is left out and named; `None` when a
+/// refit fails or fewer than three remain (the caller keeps the linearised estimate).
+/// The refits run in parallel and are collected in trace order, so the result does not
+/// depend on the thread count.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn refit_covariance(
     setup: &Setup,
     theta: &DVector<f64>,
     settings: &FitSettings,
     sims: &AtomicU64,
     progress: Option<&indicatif::ProgressBar>,
-) -> Option<DMatrix<f64>> {
+    info: &TraceInformation,
+    lev: &Leverage,
+    rows: &[TraceRows],
+) -> Option<BetweenTrace> {
     let g = setup.traces.len();
     let nf = setup.free.len();
-    if g < 3 || nf == 0 {
+    let keep = lev.undominated();
+    if g < 3 || keep.is_empty() || rows.len() != g {
         return None;
     }
-    let estimates: Vec<Option<DVector<f64>>> = (0..g)
+    let moves: Vec<Result<DVector<f64>, Option<String>>> = (0..g)
         .into_par_iter()
         .map(|k| {
             let sub = setup.without_trace(k);
-            let x0 = theta.clone().remove_row(nf + k);
-            let run = solve(
-                Evaluator::new(&sub, sims, progress),
-                &x0,
-                settings.method,
-                settings.max_iters,
-            )
-            .ok()?;
-            run.cost
-                .is_finite()
-                .then(|| run.theta.rows(0, nf).into_owned())
+            let mut own = rows[k].nuisance_cols.clone();
+            own.sort_unstable();
+            let x0 = theta.clone().remove_rows_at(&own);
+            if x0.len() != sub.n_theta() {
+                return Err(None);
+            }
+            let held = held_without(lev, k);
+            let mut ev = Evaluator::new(&sub, sims, progress);
+            ev.template = x0.clone();
+            ev.active.retain(|i| !held.contains(i));
+            let run = solve(ev, &x0, settings.method, settings.max_iters).map_err(|_| None)?;
+            if !run.cost.is_finite() {
+                return Err(None);
+            }
+            for &i in &keep {
+                let p = &setup.free[i];
+                if let Some(side) = at_bound(p, run.theta[i]) {
+                    if at_bound(p, theta[i]) != Some(side) {
+                        return Err(Some(p.name.clone()));
+                    }
+                }
+            }
+            Ok(DVector::from_fn(keep.len(), |a, _| {
+                run.theta[keep[a]] - theta[keep[a]]
+            }))
         })
         .collect();
-    let estimates: Option<Vec<DVector<f64>>> = estimates.into_iter().collect();
-    Some(jackknife(&estimates?))
+    let mut used = vec![];
+    let mut dropped = vec![];
+    for (k, m) in moves.into_iter().enumerate() {
+        match m {
+            Ok(d) => used.push(d),
+            Err(Some(name)) => dropped.push((k, name)),
+            Err(None) => return None,
+        }
+    }
+    if used.len() < 3 {
+        return None;
+    }
+    // The directions one trace alone informs are as lost as in the linearised estimate.
+    let (_, lost) = linear_moves(info, lev, &keep);
+    Some(BetweenTrace {
+        cov: jackknife(nf, g, &keep, &used, &lost),
+        dof: used.len() - 1,
+        dropped,
+    })
+}
+
+/// The refitted estimate where there is one, its variances raised to the linearised ones
+/// (the linearisation can see a disagreement a refit's local minimum misses), with the
+/// refits' degrees of freedom.
+pub fn combine(linear: BetweenTrace, refit: Option<BetweenTrace>) -> BetweenTrace {
+    match refit {
+        None => linear,
+        Some(mut r) => {
+            for i in 0..r.cov.nrows() {
+                let l = linear.cov[(i, i)];
+                if l.is_infinite() || l > r.cov[(i, i)] {
+                    r.cov[(i, i)] = l;
+                }
+            }
+            r
+        }
+    }
 }
 
 #[cfg(test)]
@@ -214,15 +360,20 @@ mod tests {
             rows.push(TraceRows {
                 start: at,
                 len: d.len(),
-                y0_col: 1 + k,
+                nuisance_cols: vec![1 + k],
             });
             at += d.len();
         }
         let beta = (j.transpose() * &j).try_inverse().unwrap() * j.transpose() * &y;
-        // Residuals model − measured (as the fit's); the jackknife needs only their sign
+        // Residuals model − measured (as the fit's); the estimate needs only their sign
         // convention to match the Jacobian's.
         let r = &j * &beta - &y;
         (j, r, rows, beta[0])
+    }
+
+    fn between(j: &DMatrix<f64>, r: &DVector<f64>, nf: usize, rows: &[TraceRows]) -> BetweenTrace {
+        let info = TraceInformation::new(j, r, nf, rows);
+        covariance(&info, &Leverage::new(&info)).unwrap()
     }
 
     #[test]
@@ -230,10 +381,12 @@ mod tests {
         let g = 10;
         let n = 200;
         let xs: Vec<f64> = (0..n).map(|i| i as f64 / n as f64).collect();
-        // Right model: y = 2 x + c_k + noise. The jackknife variance of the slope is
-        // about the white one, σ² / Σ_k Σ_i (x_i - x̄)² (= 1 / (g n / 12) for σ = 1).
+        // Right model: y = 2 x + c_k + noise. With equal traces the jackknife is unbiased
+        // for the white variance of the slope, σ² / Σ_k Σ_i (x_i - x̄)² (= 1 / (g n / 12)
+        // for σ = 1): the mean ratio over 40 seeds is 1 within its sampling error (each
+        // ratio is about χ²₉ / 9, so the mean's standard deviation is √(2/9)/√40 = 0.075).
         let mut ratios = vec![];
-        for seed in 0..20u64 {
+        for seed in 0..40u64 {
             let data: Vec<Vec<(f64, f64)>> = (0..g)
                 .map(|k| {
                     let e = normals(n, 100 * seed + k as u64);
@@ -244,15 +397,16 @@ mod tests {
                 })
                 .collect();
             let (j, r, rows, _) = slope_fit(&data);
-            let cov = covariance(&j, &r, 1, &rows).unwrap();
+            let b = between(&j, &r, 1, &rows);
+            assert_eq!(b.dof, g - 1);
             let white = 1.0 / xs.iter().map(|x| (x - 0.5).powi(2)).sum::<f64>() / g as f64;
-            ratios.push(cov[(0, 0)] / white);
+            ratios.push(b.cov[(0, 0)] / white);
         }
         let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-        assert!((mean - 1.0).abs() < 0.2, "mean ratio {mean}: {ratios:?}");
+        assert!((mean - 1.0).abs() < 0.25, "mean ratio {mean}: {ratios:?}");
         // Wrong model: each trace has its own slope 2 ± 0.5 (a mismatch the common slope
-        // cannot follow). The white variance knows nothing of it; the jackknife's is about
-        // the spread of the slopes over g, 0.25 / 10 here, far above the white 0.006.
+        // cannot follow). The white variance knows nothing of it; the between-trace one is
+        // about the spread of the slopes over g, 0.25 / 10 here, far above the white 0.006.
         let data: Vec<Vec<(f64, f64)>> = (0..g)
             .map(|k| {
                 let b = 2.0 + if k % 2 == 0 { 0.5 } else { -0.5 };
@@ -261,7 +415,7 @@ mod tests {
             })
             .collect();
         let (j, r, rows, b) = slope_fit(&data);
-        let cov = covariance(&j, &r, 1, &rows).unwrap();
+        let cov = between(&j, &r, 1, &rows).cov;
         assert!((b - 2.0).abs() < 0.2, "{b}");
         assert!(
             cov[(0, 0)] > 0.5 * 0.25 / g as f64,
@@ -271,7 +425,7 @@ mod tests {
     }
 
     #[test]
-    fn a_parameter_only_one_trace_informs_has_no_between_trace_bound() {
+    fn a_parameter_only_one_trace_informs_has_no_between_trace_variance() {
         // Slope informed by trace 0 only (the others have x = 0).
         let n = 50;
         let data: Vec<Vec<(f64, f64)>> = (0..4)
@@ -286,8 +440,62 @@ mod tests {
             })
             .collect();
         let (j, r, rows, _) = slope_fit(&data);
-        let cov = covariance(&j, &r, 1, &rows).unwrap();
-        assert!(cov[(0, 0)].is_infinite());
-        assert!(covariance(&j, &r, 1, &rows[..2]).is_none());
+        let info = TraceInformation::new(&j, &r, 1, &rows);
+        let lev = Leverage::new(&info);
+        assert_eq!(lev.dominant[0], Some(0));
+        // Every parameter dominated: nothing to compute.
+        assert!(covariance(&info, &lev).is_none());
+        let info2 = TraceInformation::new(&j, &r, 1, &rows[..2]);
+        assert!(covariance(&info2, &Leverage::new(&info2)).is_none());
+    }
+
+    #[test]
+    fn a_dominated_parameter_does_not_widen_the_others() {
+        // Two slopes: `a` on x in every trace, `b` on x² in trace 0 only and strongly
+        // correlated with `a` there. A leave-one-out estimate without trace 0 loses `b`;
+        // were `b` free, it would take `a` along. Here `b` is dominated (no variance),
+        // held without trace 0 and free without any other, and `a`'s between-trace
+        // variance stays near its white one over 40 seeds: the mean ratio is 1 within its
+        // sampling error (about √(2/5)/√40 = 0.1 for χ²₅ / 5 ratios; holding `b` in every
+        // estimate instead gave 0.74, short by the information `b` takes from `a`).
+        let g = 6;
+        let n = 200;
+        let mut ratios = vec![];
+        for seed in 0..40u64 {
+            let m = g * n;
+            let mut j = DMatrix::zeros(m, 2 + g);
+            let mut y = DVector::zeros(m);
+            let mut rows = vec![];
+            for k in 0..g {
+                let e = normals(n, 1000 * seed + k as u64);
+                for (i, noise) in e.iter().enumerate() {
+                    let x = i as f64 / n as f64;
+                    let row = k * n + i;
+                    j[(row, 0)] = x;
+                    if k == 0 {
+                        j[(row, 1)] = x * x;
+                    }
+                    j[(row, 2 + k)] = 1.0;
+                    y[row] = x + noise;
+                }
+                rows.push(TraceRows {
+                    start: k * n,
+                    len: n,
+                    nuisance_cols: vec![2 + k],
+                });
+            }
+            let beta = (j.transpose() * &j).try_inverse().unwrap() * j.transpose() * &y;
+            let r = &j * &beta - &y;
+            let info = TraceInformation::new(&j, &r, 2, &rows);
+            let lev = Leverage::new(&info);
+            assert_eq!(lev.dominant, vec![None, Some(0)]);
+            let b = covariance(&info, &lev).unwrap();
+            assert!(b.cov[(1, 1)].is_nan());
+            // The white variance of `a` (`b` free, as in the fit), (H⁻¹)_aa.
+            let white = info.total().try_inverse().unwrap()[(0, 0)];
+            ratios.push(b.cov[(0, 0)] / white);
+        }
+        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        assert!((mean - 1.0).abs() < 0.2, "mean ratio {mean}: {ratios:?}");
     }
 }

@@ -61,13 +61,25 @@ pub struct ParamEstimate {
     /// `"between-trace"`).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_white: [f64; 2],
-    /// Standard error from the spread of the leave-one-trace-out estimates (see
-    /// [`super::between`]), natural units; `inf` when one trace alone informs it.
+    /// Standard error from the traces' disagreement (jackknife over the traces, see
+    /// [`super::between`]), natural units; `null` when one trace dominates the
+    /// parameter, `inf` when it lies along a direction only one trace informs.
     #[serde(deserialize_with = "nullable::f64")]
     pub stderr_between: f64,
-    /// 95% interval from it (Student's t with one degree of freedom less than traces).
+    /// 95% interval from it (Student's t with one degree of freedom less than the
+    /// traces it uses); NaN when one trace dominates the parameter (see `leverage`).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_between: [f64; 2],
+    /// Width of `ci95` over the width of `ci95_white`: how much the residuals' structure
+    /// and the traces' disagreement widened the interval (1 for a white-noise interval).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub ci95_width_ratio: f64,
+    /// Each trace's share of the information about the parameter (by source; see
+    /// [`super::leverage`]): without a trace of share `s` its variance would grow by
+    /// `1/(1 − s)`. A parameter one trace informs for 90 % or more gets no between-trace
+    /// interval.
+    #[serde(deserialize_with = "nullable::map")]
+    pub leverage: BTreeMap<String, f64>,
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -297,6 +309,8 @@ impl Default for ParamEstimate {
             ci95_white: NAN2,
             stderr_between: f64::NAN,
             ci95_between: NAN2,
+            ci95_width_ratio: f64::NAN,
+            leverage: BTreeMap::new(),
         }
     }
 }
