@@ -7,7 +7,8 @@
 #   nearly : a first-order spool where the rig has a second-order one (coloured residuals).
 # Prints one line per fit and at the end, per structure and for c_eta, v_h0, v_p0 and
 # e_oil, how often ci95 (what FIT.json reports), ci95_white, ci95_coloured and
-# ci95_between hold the truth. Takes about 5 s (right) and 30 s (nearly: a flagged fit
+# ci95_between hold the truth, and the median width of ci95 against the coloured and
+# white ones. Takes about 5 s (right) and 30 s (nearly: a flagged fit
 # refits its nine leave-one-trace-out problems) per seed on 2 cores. Nothing under
 # datasets/ is written. STRUCTURES="nearly" (or "right") runs one structure only.
 # Usage: sh datasets/coverage_d.sh [N]      (needs python3)
@@ -52,7 +53,8 @@ for s in ["right", "nearly"]:
     cells = []
     for name, t in truth.items():
         e = v["params"][name]
-        flags = "".join("1" if e[c][0] <= t <= e[c][1] else "0" for c in ["ci95", "ci95_white", "ci95_coloured", "ci95_between"])
+        # "-": no such interval (a trace dominates the parameter: no between-trace one).
+        flags = "".join("-" if e[c][0] is None else "1" if e[c][0] <= t <= e[c][1] else "0" for c in ["ci95", "ci95_white", "ci95_coloured", "ci95_between"])
         cells.append(f"{name} {flags}")
     print(f"k {k} {s}: res.var {v['residual_variance']:.4f} " + " ".join(cells), flush=True)
 PY
@@ -69,7 +71,24 @@ for s in ["right", "nearly"]:
     for name, t in truth.items():
         row = []
         for c in ["ci95", "ci95_white", "ci95_coloured", "ci95_between"]:
-            n_in = sum(1 for v in fits if v["params"][name][c][0] <= t <= v["params"][name][c][1])
-            row.append(f"{c} {100 * n_in / max(len(fits), 1):.0f} %")
+            have = [v["params"][name][c] for v in fits if v["params"][name][c][0] is not None]
+            n_in = sum(1 for lo, hi in have if lo <= t <= hi)
+            row.append(f"{c} {100 * n_in / max(len(have), 1):.0f} % of {len(have)}")
         print(f"  {name}: " + ", ".join(row))
+    # Widths: the reported ci95 against the coloured-residual and the white-noise ones
+    # (median over the seeds), and how often a trace dominates the parameter.
+    def width(e, c):
+        return e[c][1] - e[c][0]
+    def median(xs):
+        xs = sorted(xs)
+        return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
+    every = []
+    for name in sorted(fits[0]["params"]):
+        es = [v["params"][name] for v in fits]
+        col = [width(e, "ci95") / width(e, "ci95_coloured") for e in es]
+        white = [width(e, "ci95") / width(e, "ci95_white") for e in es]
+        dominated = sum(1 for e in es if e["ci95_between"][0] is None)
+        every.extend(col)
+        print(f"  {name}: median ci95 width {median(col):.2f} x coloured, {median(white):.1f} x white (max {max(white):.1f}); no between-trace interval in {dominated} of {len(es)}")
+    print(f"  all parameters: median ci95 width {median(every):.2f} x coloured")
 PY
