@@ -82,13 +82,13 @@ fn a_run_that_alone_informs_a_parameter_does_not_blow_up_the_intervals() {
     // estimate checks it; it keeps the coloured-residual interval, which holds the truth,
     // and a note names the run and the parameter.
     let v = &out.params["v_p0"];
-    let share = v
-        .leverage
+    let valve_switch = out
+        .traces
         .iter()
-        .find(|(src, _)| src.ends_with("valve_switch.csv"))
-        .map(|x| *x.1)
+        .find(|t| t.source.ends_with("valve_switch.csv"))
         .unwrap();
-    assert!(share > 0.99, "{:?}", v.leverage);
+    let share = valve_switch.leverage["v_p0"];
+    assert!(share > 0.99, "{:?}", valve_switch.leverage);
     assert!(v.ci95_between[0].is_nan(), "{:?}", v.ci95_between);
     assert_eq!(v.ci95, v.ci95_coloured);
     assert!(v.ci95[0] <= 2.3e-5 && 2.3e-5 <= v.ci95[1], "{:?}", v.ci95);

@@ -96,13 +96,13 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
     // disagree"), so it has no between-trace interval, keeps the coloured one (which
     // holds its truth above) and a note names that run.
     let v = &out.params["v_p0"];
-    let share = v
-        .leverage
+    let valve_switch = out
+        .traces
         .iter()
-        .find(|(src, _)| src.ends_with("valve_switch.csv"))
-        .map(|x| *x.1)
+        .find(|t| t.source.ends_with("valve_switch.csv"))
         .unwrap();
-    assert!(share >= 0.9, "{:?}", v.leverage);
+    let share = valve_switch.leverage["v_p0"];
+    assert!(share >= 0.9, "{:?}", valve_switch.leverage);
     assert!(v.ci95_between[0].is_nan() && v.stderr_between.is_nan());
     assert_eq!(v.ci95_method, "coloured");
     assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Interval

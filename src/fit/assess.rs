@@ -63,6 +63,8 @@ pub(crate) struct Assessment {
     pub colour_warnings: Vec<Warning>,
     /// Fixed parameters the data contradict (score tests).
     pub score_tests: Vec<ScoreTest>,
+    /// Per trace, each rig parameter's share of its information in that trace.
+    pub trace_leverage: Vec<BTreeMap<String, f64>>,
 }
 
 /// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
@@ -255,12 +257,6 @@ pub(crate) fn assess(
                 stderr_between: p.dvalue_dtheta(th).abs() * se_b,
                 ci95_between: ci_b,
                 ci95_width_ratio: width_ratio,
-                leverage: setup
-                    .traces
-                    .iter()
-                    .zip(&leverage.share)
-                    .map(|(tr, s)| (tr.source.clone(), s[i]))
-                    .collect(),
             },
         );
         if let (true, Some(k)) = (wrong, leverage.dominant[i]) {
@@ -312,6 +308,18 @@ pub(crate) fn assess(
         whiteness: white,
         colour_warnings,
         score_tests,
+        trace_leverage: leverage
+            .share
+            .iter()
+            .map(|s| {
+                setup
+                    .free
+                    .iter()
+                    .zip(s)
+                    .map(|(p, &x)| (p.name.clone(), x))
+                    .collect()
+            })
+            .collect(),
     })
 }
 

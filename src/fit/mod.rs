@@ -112,8 +112,11 @@ pub fn fit(
         warnings.extend(search::multistart_warnings(&setup, &found, &a.u.stderr));
     }
     warnings.extend(assess::parameter_warnings(&setup, win, &a));
-    let quality = quality::trace_fits(&setup, &a.nominal.states, &win.theta, &a.u.stderr);
-    warnings.extend(quality.warnings);
+    let mut quality = quality::trace_fits(&setup, &a.nominal.states, &win.theta, &a.u.stderr);
+    warnings.extend(std::mem::take(&mut quality.warnings));
+    for (t, lev) in quality.traces.iter_mut().zip(&a.trace_leverage) {
+        t.leverage = lev.clone();
+    }
 
     let mut profiles = BTreeMap::new();
     for name in &settings.profile {

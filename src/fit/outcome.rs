@@ -74,12 +74,6 @@ pub struct ParamEstimate {
     /// and the traces' disagreement widened the interval (1 for a white-noise interval).
     #[serde(deserialize_with = "nullable::f64")]
     pub ci95_width_ratio: f64,
-    /// Each trace's share of the information about the parameter (by source; see
-    /// [`super::leverage`]): without a trace of share `s` its variance would grow by
-    /// `1/(1 − s)`. A parameter one trace informs for 90 % or more gets no between-trace
-    /// interval.
-    #[serde(deserialize_with = "nullable::map")]
-    pub leverage: BTreeMap<String, f64>,
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -120,6 +114,11 @@ pub struct TraceFit {
     /// before this field existed read as empty.
     #[serde(deserialize_with = "nullable::map")]
     pub sensor_offset: BTreeMap<String, f64>,
+    /// Rig parameter name → this trace's share of the information about it (see
+    /// [`super::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
+    /// parameter one trace informs for 90 % or more gets no between-trace interval.
+    #[serde(deserialize_with = "nullable::map")]
+    pub leverage: BTreeMap<String, f64>,
 }
 
 /// A profile-likelihood interval of one parameter.
@@ -310,7 +309,6 @@ impl Default for ParamEstimate {
             stderr_between: f64::NAN,
             ci95_between: NAN2,
             ci95_width_ratio: f64::NAN,
-            leverage: BTreeMap::new(),
         }
     }
 }
@@ -325,6 +323,7 @@ impl Default for TraceFit {
             noise: BTreeMap::new(),
             y0_stderr: f64::NAN,
             sensor_offset: BTreeMap::new(),
+            leverage: BTreeMap::new(),
         }
     }
 }

@@ -92,6 +92,8 @@ pub(crate) fn trace_fit(
             .iter()
             .filter_map(|s| Some((s.channel.name().to_string(), s.offset?)))
             .collect::<BTreeMap<_, _>>(),
+        // The fit's assessment knows the shares (super::leverage); a validation has none.
+        leverage: BTreeMap::new(),
     }
 }
 
