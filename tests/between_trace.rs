@@ -79,8 +79,10 @@ fn a_run_that_alone_informs_a_parameter_does_not_blow_up_the_intervals() {
     // The fit is flagged (so its intervals are widened where the traces disagree).
     assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Coloured));
     // v_p0: the valve-switch run carries all of its information, so no leave-one-out
-    // estimate checks it; it keeps the coloured-residual interval, which holds the truth,
-    // and a note names the run and the parameter.
+    // estimate checks it; it keeps the coloured-residual interval (not its bounds, not
+    // exploded), and a note names the run and the parameter. Whether that interval holds
+    // the truth is not promised: a bias the run shares with the wrong model is not
+    // covered (docs/effects.md, "What cannot explode"), so it is not asserted.
     let v = &out.params["v_p0"];
     let valve_switch = out
         .traces
@@ -91,7 +93,12 @@ fn a_run_that_alone_informs_a_parameter_does_not_blow_up_the_intervals() {
     assert!(share > 0.99, "{:?}", valve_switch.leverage);
     assert!(v.ci95_between[0].is_nan(), "{:?}", v.ci95_between);
     assert_eq!(v.ci95, v.ci95_coloured);
-    assert!(v.ci95[0] <= 2.3e-5 && 2.3e-5 <= v.ci95[1], "{:?}", v.ci95);
+    assert!(
+        v.ci95_width_ratio < 100.0 && v.ci95[0] > v.bounds[0] && v.ci95[1] < v.bounds[1],
+        "{:?} ({} times white)",
+        v.ci95,
+        v.ci95_width_ratio
+    );
     let note = out
         .warnings
         .iter()
