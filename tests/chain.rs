@@ -47,8 +47,17 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
         let exp = format!("datasets/experiments/{name}.toml");
         let seed = (101 + i).to_string();
         let args = [
-            "synth", "--experiment", &exp, "--rig", rig, "--log-phase", "controller",
-            "--seed", &seed, "--out", s(&out),
+            "synth",
+            "--experiment",
+            &exp,
+            "--rig",
+            rig,
+            "--log-phase",
+            "controller",
+            "--seed",
+            &seed,
+            "--out",
+            s(&out),
         ];
         assert_eq!(run(&args), 0);
         traces.push(out);
@@ -68,7 +77,13 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
     let out = pneuhyd::fit::read_fit_json(&fit).unwrap();
     assert!(out.residual_variance <= 1.1, "{}", out.residual_variance);
     let truth = pneuhyd::params::Rig::from_toml_file(Path::new(rig)).unwrap();
-    let limits = [("c_eta", 0.05), ("v_h0", 0.15), ("v_p0", 0.15), ("f_c", 0.15), ("e_oil", 0.30)];
+    let limits = [
+        ("c_eta", 0.05),
+        ("v_h0", 0.15),
+        ("v_p0", 0.15),
+        ("f_c", 0.15),
+        ("e_oil", 0.30),
+    ];
     for (name, p) in &out.params {
         let t = truth.get(name).unwrap();
         assert!(
@@ -86,14 +101,32 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
     assert!(!stepped.is_empty(), "the stepped run has isolated jumps");
     for t in stepped {
         let (phi, se) = (t.command_phase, t.command_phase_stderr);
-        assert!(phi.is_finite() && phi <= 3.0 * se.max(1e-3), "{}: φ = {phi} ± {se}", t.source);
+        assert!(
+            phi.is_finite() && phi <= 3.0 * se.max(1e-3),
+            "{}: φ = {phi} ± {se}",
+            t.source
+        );
     }
 
     let design = d.join("d.toml");
     let args = [
-        "design", "--robust", s(&fit), "--spread",
-        "spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1", "--y0", "0.05", "--y-op",
-        "0.2", "--tol", "5e-5", "--t-c", "0.03", "--horizon", "4", "--out", s(&design),
+        "design",
+        "--robust",
+        s(&fit),
+        "--spread",
+        "spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1",
+        "--y0",
+        "0.05",
+        "--y-op",
+        "0.2",
+        "--tol",
+        "5e-5",
+        "--t-c",
+        "0.03",
+        "--horizon",
+        "4",
+        "--out",
+        s(&design),
     ];
     assert_eq!(run(&args), 0, "the design is not refused");
     for (name, set) in [
@@ -105,12 +138,24 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
         ("air2", Some("air_fraction=0.003")),
     ] {
         let log = d.join(format!("law_{name}.csv"));
-        let mut args = vec!["synth", "--experiment", s(&design), "--rig", rig, "--seed", "7"];
+        let mut args = vec![
+            "synth",
+            "--experiment",
+            s(&design),
+            "--rig",
+            rig,
+            "--seed",
+            "7",
+        ];
         if let Some(kv) = set {
             args.extend(["--set", kv]);
         }
         args.extend(["--out", s(&log)]);
         assert_eq!(run(&args), 0);
-        assert_eq!(run(&["check", s(&design), s(&log)]), 0, "{name}: the stop leaves the band");
+        assert_eq!(
+            run(&["check", s(&design), s(&log)]),
+            0,
+            "{name}: the stop leaves the band"
+        );
     }
 }

@@ -794,7 +794,12 @@ fn fuzz_design_files_through_export_st_and_c() {
                 60,
             )?;
         }
-        one_case(&[("D.toml", bytes)], &["export", "st", "D.toml", "--out", "D.toml"], &[], 60)
-            .map(|_| ())
+        one_case(
+            &[("D.toml", bytes)],
+            &["export", "st", "D.toml", "--out", "D.toml"],
+            &[],
+            60,
+        )
+        .map(|_| ())
     });
 }

@@ -61,13 +61,19 @@ pub struct ParamEstimate {
     /// `"between-trace"`).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_white: [f64; 2],
-    /// Standard error from the spread of the leave-one-trace-out estimates (see
-    /// [`super::between`]), natural units; `inf` when one trace alone informs it.
+    /// Standard error from the traces' disagreement (jackknife over the traces, see
+    /// [`super::between`]), natural units; `null` when one trace dominates the
+    /// parameter, `inf` when it lies along a direction only one trace informs.
     #[serde(deserialize_with = "nullable::f64")]
     pub stderr_between: f64,
-    /// 95% interval from it (Student's t with one degree of freedom less than traces).
+    /// 95% interval from it (Student's t with one degree of freedom less than the
+    /// traces it uses); NaN when one trace dominates the parameter (see `leverage`).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_between: [f64; 2],
+    /// Width of `ci95` over the width of `ci95_white`: how much the residuals' structure
+    /// and the traces' disagreement widened the interval (1 for a white-noise interval).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub ci95_width_ratio: f64,
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -123,6 +129,11 @@ pub struct TraceFit {
     /// Standard error of a fitted `command_phase` (`null` where it was fixed or absent).
     #[serde(deserialize_with = "nullable::f64")]
     pub command_phase_stderr: f64,
+    /// Rig parameter name → this trace's share of the information about it (see
+    /// [`super::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
+    /// parameter one trace informs for 90 % or more gets no between-trace interval.
+    #[serde(deserialize_with = "nullable::map")]
+    pub leverage: BTreeMap<String, f64>,
 }
 
 /// A profile-likelihood interval of one parameter.
@@ -325,6 +336,7 @@ impl Default for ParamEstimate {
             ci95_white: NAN2,
             stderr_between: f64::NAN,
             ci95_between: NAN2,
+            ci95_width_ratio: f64::NAN,
         }
     }
 }
@@ -343,6 +355,7 @@ impl Default for TraceFit {
             command_jumps: 0,
             command_phase: f64::NAN,
             command_phase_stderr: f64::NAN,
+            leverage: BTreeMap::new(),
         }
     }
 }

@@ -484,6 +484,16 @@ impl Setup {
         )
     }
 
+    /// The θ coordinates that belong to trace `k` alone (its `y0` and command phase): the Jacobian
+    /// columns that touch only its rows, profiled out of its information about the rig
+    /// (`super::leverage`), and the coordinates [`Setup::without_trace`] drops. A new
+    /// per-trace coordinate is listed here.
+    pub fn trace_coordinates(&self, k: usize) -> Vec<usize> {
+        (self.free.len()..self.n_theta())
+            .filter(|&i| self.nuisance_trace(i) == Some(k))
+            .collect()
+    }
+
     /// Number of θ coordinates (free parameters, one `y0` per trace, one phase per
     /// phased trace).
     pub fn n_theta(&self) -> usize {
