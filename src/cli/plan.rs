@@ -237,13 +237,26 @@ pub fn run(a: PlanArgs) -> CmdResult {
     }
     let last = plan.cov_final();
     for (i, n) in names.iter().enumerate() {
-        say!(
-            "  {n:<12} stderr now {:.3e} ({:.3} %), after {:.3e} ({:.3} %)",
+        // A percentage is of today's estimate: where that estimate is itself not
+        // determined (relative stderr of 50 % or more) the percentage would promise a
+        // precision of an unknown value, so only the absolute figures are printed.
+        let now = plan.cov_now[(i, i)].sqrt();
+        let (abs_now, abs_after) = (
             plan.natural(i, plan.cov_now[(i, i)]),
-            100.0 * plan.cov_now[(i, i)].sqrt(),
             plan.natural(i, last[(i, i)]),
-            100.0 * last[(i, i)].sqrt()
         );
+        if now < crate::plan::report::UNDETERMINED_RELATIVE {
+            say!(
+                "  {n:<12} stderr now {abs_now:.3e} ({:.3} %), after {abs_after:.3e} ({:.3} %)",
+                100.0 * now,
+                100.0 * last[(i, i)].sqrt()
+            );
+        } else {
+            say!(
+                "  {n:<12} stderr now {abs_now:.3e}, after {abs_after:.3e} (today's estimate is undetermined, ±{:.0} %: no percentage of it is promised)",
+                100.0 * now
+            );
+        }
     }
     for r in &plan.remarks {
         super::warn(&format!("pneuhyd: warning: {r}"));

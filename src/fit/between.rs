@@ -237,7 +237,8 @@ pub fn at_bound(p: &FreeParam, th: f64) -> Option<&'static str> {
 
 /// The between-trace covariance from **refits**: each trace left out in turn, the rest
 /// refitted by the fit's own solver from the optimum `theta` (fitted coordinates; the
-/// left-out trace's own coordinates (its `y0` and command phase, [`Setup::theta_without_trace`]) dropped, the dominated rig
+/// left-out trace's own coordinates, its `y0` and command phase, dropped:
+/// [`Setup::theta_without_trace`]; the dominated rig
 /// parameters held). A refit that lands on a bound is left out and named; `None` when a
 /// refit fails or fewer than three remain (the caller keeps the linearised estimate).
 /// The refits run in parallel and are collected in trace order, so the result does not

@@ -6,6 +6,11 @@ use nalgebra::DMatrix;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
+/// Relative standard error of today's estimate from which it counts as undetermined: a
+/// percentage of it would promise the precision of an unknown value, so `plan` states
+/// such a target's predictions in absolute terms only.
+pub const UNDETERMINED_RELATIVE: f64 = 0.5;
+
 /// The experiment file of run `k` (0-based) of `n`: `out` itself for one run, else
 /// `STEM-<k+1>.EXT` next to it.
 pub fn run_path(out: &Path, k: usize, n: usize) -> PathBuf {
@@ -100,6 +105,10 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
                             "stderr_now": num(plan.natural(i, plan.cov_now[(i, i)])),
                             "stderr_after": num(plan.natural(i, a)),
                             "relative_stderr_after": num(a.sqrt()),
+                            // Whether today's estimate is determined, so that a relative
+                            // figure means something (the CLI prints none otherwise).
+                            "estimate_determined":
+                                plan.cov_now[(i, i)].sqrt() < UNDETERMINED_RELATIVE,
                         }),
                     )
                 })
