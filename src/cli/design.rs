@@ -26,7 +26,7 @@ pub use super::RigArgs;
 #[command(
     args_conflicts_with_subcommands = true,
     subcommand_negates_reqs = true,
-    long_about = "Design a throttle law (issue 5): a position-triggered `sequence` law \
+    long_about = "Design a throttle law (docs/design.md): a position-triggered `sequence` law \
 (open fast; ramp down to a creep opening at a position; close at a lead before the \
 target) sized by a sequence of clarabel QPs on the full nonlinear simulation, so that \
 the load settles within ±tol of y_op and is locked before the horizon on the nominal rig \

@@ -15,7 +15,7 @@ pub fn design_toml(d: &Design) -> String {
     if let Some(f) = &d.forced {
         s += &format!("# {f}\n");
     }
-    s += "# pneuhyd design: position-triggered sequence law (issue 5)\n";
+    s += "# pneuhyd design: position-triggered sequence law (docs/design.md)\n";
     s += &format!(
         "# target y0 = {} m -> y_op = {} m, tol = {} m, t_c = {} s, horizon = {} s\n",
         t.y0, t.y_op, t.tol, t.t_c, t.horizon
