@@ -50,6 +50,9 @@ pub struct CalibrateJob {
     /// `--select`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub select: Option<Vec<String>>,
+    /// `--select-mode`: screen or full.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub select_mode: Option<String>,
     /// `--fail-on` (does not change the outputs, only the exit status).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fail_on: Option<Vec<String>>,
@@ -109,6 +112,8 @@ pub struct FitJob {
     pub noise: Option<BTreeMap<String, f64>>,
     /// `--select`.
     pub select: Option<Vec<String>>,
+    /// `--select-mode`: screen or full.
+    pub select_mode: Option<String>,
     /// `--fail-on`.
     pub fail_on: Option<Vec<String>>,
     /// `--rtol`.
@@ -241,6 +246,7 @@ pub fn record(s: &BatchSettings) -> String {
         max_iters: Some(s.fit.max_iters),
         profile: (!s.fit.profile.is_empty()).then(|| s.fit.profile.clone()),
         select: (!s.select.is_empty()).then(|| s.select.clone()),
+        select_mode: (!s.select.is_empty()).then(|| s.fit.select_mode.name().to_string()),
         map: s.map.clone(),
         input: (!s.input.is_default()).then(|| s.input.clone()),
         rig: Some(s.rig.clone()),

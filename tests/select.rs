@@ -243,3 +243,117 @@ fn rig_a_s_stuck_candidate_is_marked_not_shown_as_a_result() {
     let out = main_job_fit("A");
     no_row_ends_above_its_parent_as_a_result("A", &out);
 }
+
+/// The selection of `traces` in one mode.
+fn select_in(traces: &[Trace], mode: fit::SelectMode) -> FitOutcome {
+    let settings = FitSettings {
+        free: BASE.iter().map(|s| s.to_string()).collect(),
+        select_mode: mode,
+        ..Default::default()
+    };
+    let effects = select::parse_effects(
+        &["air", "spool", "spool2", "delay", "stribeck", "leak"].map(String::from),
+    )
+    .unwrap();
+    select::select(&Rig::reference(), traces, &settings, &effects, None).unwrap()
+}
+
+/// The screened selection against the full one on one rig: the same structure, every
+/// estimate within 0.1 of its standard error of the full selection's, fewer structures
+/// fitted, and every candidate's score in the table.
+fn screen_agrees_with_full(rig: &str, traces: &[Trace]) -> FitOutcome {
+    let full = select_in(traces, fit::SelectMode::Full);
+    let screen = select_in(traces, fit::SelectMode::Screen);
+    eprint!(
+        "{rig} full:\n{}{rig} screen:\n{}",
+        select::table(&full.selection),
+        select::table(&screen.selection)
+    );
+    assert_eq!(chosen(&screen), chosen(&full), "{rig}");
+    assert_eq!(
+        screen.params.keys().collect::<Vec<_>>(),
+        full.params.keys().collect::<Vec<_>>()
+    );
+    for (name, f) in &full.params {
+        let s = &screen.params[name];
+        assert!(
+            (s.value - f.value).abs() <= 0.1 * f.stderr,
+            "{rig} {name}: screen {} vs full {} ± {}",
+            s.value,
+            f.value,
+            f.stderr
+        );
+    }
+    no_row_ends_above_its_parent_as_a_result(rig, &screen);
+    // The full mode fits every row and scores none; the screen scores every candidate
+    // and leaves the unfitted rows without a cost.
+    assert!(full.selection.iter().all(|r| r.fitted && r.score.is_nan()));
+    let fitted = screen.selection.iter().filter(|r| r.fitted).count();
+    assert!(fitted < full.selection.len(), "{rig}: {fitted} fitted");
+    for r in &screen.selection[1..] {
+        assert!(r.score.is_finite() && r.score >= 0.0, "{rig}: {r:?}");
+        assert!(r.score_crit_1pct > 5.0, "{rig}: {r:?}");
+        assert_eq!(r.fitted, r.cost.is_finite(), "{rig}: {r:?}");
+        // Every structure the screen fitted, the full mode fitted the same way.
+        if r.fitted {
+            let f = full
+                .selection
+                .iter()
+                .find(|f| f.structure == r.structure)
+                .unwrap_or_else(|| panic!("{rig}: {} not in the full table", r.structure));
+            assert_eq!(f.cost, r.cost, "{rig}: {}", r.structure);
+        }
+    }
+    // The chosen structure's own scores passed: the path was screened, not guessed.
+    for r in screen
+        .selection
+        .iter()
+        .filter(|r| r.chosen && r.lrt.is_finite())
+    {
+        assert!(r.score > r.score_crit_1pct, "{rig}: {r:?}");
+    }
+    screen
+}
+
+const FOUR: [&str; 4] = ["speed_u030", "speed_u100", "position_1", "valve_switch"];
+
+#[test]
+fn screened_selection_agrees_with_the_full_one_on_rigs_c_and_d() {
+    for rig in ["C", "D"] {
+        screen_agrees_with_full(rig, &traces(rig, Some(&FOUR)));
+    }
+}
+
+/// An emulated rig with the two effects neither dataset has, leakage and Stribeck
+/// friction (`synth`, seed 7): both modes find both.
+#[test]
+fn screened_selection_agrees_with_the_full_one_on_a_leaking_sticking_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("E.toml");
+    std::fs::write(
+        &rig,
+        "c_eta = 290.0\nv_h0 = 3.9e-5\nv_p0 = 2.2e-5\ne_oil = 8.0e8\nf_c = 15.0\n\
+         f_s = 60.0\nv_st = 0.005\ng_leak = 3e-13\n",
+    )
+    .unwrap();
+    let mut tr = vec![];
+    for e in FOUR {
+        let out = dir.path().join(format!("{e}.csv"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+            .arg("synth")
+            .arg("--experiment")
+            .arg(root().join(format!("datasets/experiments/{e}.toml")))
+            .arg("--rig")
+            .arg(&rig)
+            .arg("--out")
+            .arg(&out)
+            .args(["--seed", "7"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+    }
+    let mut c = chosen(&screen_agrees_with_full("E", &tr));
+    c.sort();
+    assert_eq!(c, vec!["leak".to_string(), "stribeck".to_string()]);
+}

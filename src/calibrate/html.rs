@@ -461,7 +461,8 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
 }
 
 /// The structures `--select` compared for a rig, in the order fitted, the chosen one
-/// marked (the same table `fit --select` prints).
+/// marked (the same table `fit --select` prints): each candidate's score statistic, and
+/// which candidates the screen left unfitted.
 fn selection_table(h: &mut String, rows: &[crate::fit::SelectionRow]) {
     if rows.is_empty() {
         return;
@@ -469,27 +470,41 @@ fn selection_table(h: &mut String, rows: &[crate::fit::SelectionRow]) {
     h.push_str(
         "<h3>Structure selection</h3>\n<table>\n<tr><th>structure</th><th>k</th>\
          <th>cost</th><th>residual variance</th><th>AICc</th><th>BIC</th>\
-         <th>likelihood ratio (1 % critical)</th><th>chosen</th></tr>\n",
+         <th>likelihood ratio (1 % critical)</th><th>score (1 % critical)</th>\
+         <th>chosen</th></tr>\n",
     );
-    for r in rows {
-        let lrt = if r.lrt.is_finite() {
-            format!("{} ({})", sig(r.lrt, 4), sig(r.lrt_crit_1pct, 3))
+    let pair = |v: f64, c: f64, d: usize| {
+        if v.is_finite() {
+            format!("{} ({})", sig(v, d), sig(c, 3))
         } else {
             String::new()
-        };
+        }
+    };
+    let num = |v: f64, d: usize| {
+        if v.is_finite() {
+            sig(v, d)
+        } else {
+            String::new()
+        }
+    };
+    for r in rows {
         let _ = writeln!(
             h,
             "<tr><td><code>{}</code></td><td class=\"n\">{}</td><td class=\"n\">{}</td>\
              <td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td>\
-             <td class=\"n\">{lrt}</td><td>{}</td></tr>",
+             <td class=\"n\">{}</td><td class=\"n\">{}</td><td>{}</td></tr>",
             esc(&r.structure),
             r.n_params,
-            sig(r.cost, 6),
-            sig(r.residual_variance, 4),
-            sig(r.aicc, 8),
-            sig(r.bic, 8),
+            num(r.cost, 6),
+            num(r.residual_variance, 4),
+            num(r.aicc, 8),
+            num(r.bic, 8),
+            pair(r.lrt, r.lrt_crit_1pct, 4),
+            pair(r.score, r.score_crit_1pct, 4),
             if r.chosen {
                 "<b class=\"ok\">chosen</b>"
+            } else if !r.fitted {
+                "not fitted (screened)"
             } else if !r.at_optimum {
                 "<span class=\"bad\">did not converge to its optimum: excluded</span>"
             } else {

@@ -142,6 +142,7 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         rtol: job.rtol,
         max_iters: job.max_iters,
         select: job.select.as_ref(),
+        select_mode: job.select_mode.as_ref(),
         fail_on: job.fail_on.as_ref(),
     };
     let mut s = BatchSettings::new(vec![], &rig);

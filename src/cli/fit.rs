@@ -197,6 +197,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         rtol: job.rtol,
         max_iters: job.max_iters,
         select: job.select.as_ref(),
+        select_mode: job.select_mode.as_ref(),
         fail_on: job.fail_on.as_ref(),
     };
     let settings = a.fit.settings(free, &jf)?;

@@ -3,7 +3,7 @@
 //! (the library's [`SettingsError::field`]) to its flag.
 
 use crate::error::InputError;
-use crate::fit::{FitSettings, Gate, Method, SettingsError};
+use crate::fit::{FitSettings, Gate, Method, SelectMode, SettingsError};
 use clap::{Args, ValueEnum};
 use std::collections::BTreeMap;
 
@@ -14,6 +14,14 @@ enum MethodArg {
     Lm,
     /// Nelder–Mead simplex on the same cost (derivative-free, slower).
     NelderMead,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SelectModeArg {
+    /// Rank the candidates by their score statistic, fit the best one or two per round.
+    Screen,
+    /// Fit every candidate in every round.
+    Full,
 }
 
 /// How the fit runs (shared by `fit` and `calibrate`; docs/fit.md).
@@ -68,6 +76,13 @@ pub struct FitFlags {
     /// parameters are fitted like the others. See docs/effects.md.
     #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
     select: Vec<String>,
+    /// How --select searches: screen (each round ranks the candidates by a score
+    /// statistic at the current optimum and fits only the best one or two; stops when
+    /// none passes its critical value) or full (fits every candidate each round: slower,
+    /// the reference where the two would disagree, see docs/effects.md)
+    /// [default: screen].
+    #[arg(long, value_enum, value_name = "MODE")]
+    select_mode: Option<SelectModeArg>,
     /// Exit with status 3 when any rig's fit has one of these, comma-separated: mismatch
     /// (a trace the model does not explain: RMSE above 3× its noise), bound (a parameter
     /// on a bound), undetermined (a parameter the data do not determine), not-converged.
@@ -90,6 +105,7 @@ pub struct JobFit<'a> {
     pub rtol: Option<f64>,
     pub max_iters: Option<usize>,
     pub select: Option<&'a Vec<String>>,
+    pub select_mode: Option<&'a String>,
     pub fail_on: Option<&'a Vec<String>>,
 }
 
@@ -117,7 +133,7 @@ pub fn settings_error(e: SettingsError) -> InputError {
 }
 
 /// Every settings field an error or hint may name (FitSettings' and the batch's).
-pub const FIELDS: [&str; 13] = [
+pub const FIELDS: [&str; 14] = [
     "free",
     "bounds",
     "method",
@@ -129,6 +145,7 @@ pub const FIELDS: [&str; 13] = [
     "rtol",
     "max_iters",
     "select",
+    "select_mode",
     "set",
     "fail_on",
 ];
@@ -208,6 +225,17 @@ impl FitFlags {
             })?,
             (None, None) => d.method,
         };
+        let select_mode = match (self.select_mode, job.select_mode) {
+            (Some(SelectModeArg::Screen), _) => SelectMode::Screen,
+            (Some(SelectModeArg::Full), _) => SelectMode::Full,
+            (None, Some(m)) => SelectMode::from_name(m).ok_or_else(|| {
+                InputError::new(format!(
+                    "job file: select_mode '{m}': expected {}",
+                    SelectMode::ALL.map(SelectMode::name).join(" or ")
+                ))
+            })?,
+            (None, None) => d.select_mode,
+        };
         let noise = if self.noise.is_empty() {
             job.noise
                 .iter()
@@ -236,6 +264,7 @@ impl FitFlags {
             noise,
             seed: self.seed.or(job.seed).unwrap_or(d.seed),
             sensor_offsets: !(self.absolute_pressures || job.absolute_pressures == Some(true)),
+            select_mode,
         };
         s.validate().map_err(settings_error)?;
         crate::limits::count("--multistart", s.multistart, crate::limits::MAX_MULTISTART)?;

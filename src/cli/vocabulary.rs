@@ -65,6 +65,7 @@ mod tests {
             "rtol",
             "max-iters",
             "select",
+            "select-mode",
             "fail-on",
             "map",
             "set",

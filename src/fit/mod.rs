@@ -63,7 +63,7 @@ pub use outcome::{
 pub use quality::MISFIT_RMSE;
 pub use replay::{replay, replay_at, replay_fitted, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
-pub use settings::{FitSettings, Method, SettingsError, DEFAULT_FIT_RTOL};
+pub use settings::{FitSettings, Method, SelectMode, SettingsError, DEFAULT_FIT_RTOL};
 pub use validate::validate_traces;
 pub use verdict::{Gate, Hint, Verdict, Warning, WarningKind};
 

@@ -269,6 +269,27 @@ pub struct SelectionRow {
     /// optimum. Such a row is shown as not at its optimum and never chosen.
     #[serde(default = "yes")]
     pub at_optimum: bool,
+    /// Whether its structure was searched at all: `false` for a candidate the screen
+    /// (`--select-mode screen`) ranked below those fitted in its round, whose cost, AICc,
+    /// BIC and likelihood ratio are then `null`. Rows of older FIT.json files, which
+    /// fitted every candidate, read as fitted.
+    #[serde(default = "yes")]
+    pub fitted: bool,
+    /// The candidate's score statistic at the optimum of the structure it extends (see
+    /// [`super::select`]): the likelihood ratio its Gauss–Newton step predicts, in units
+    /// of the noise variance like `lrt`; 0 when the score points towards "off"; `null`
+    /// for the base and under `--select-mode full`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub score: f64,
+    /// The 1 % critical value the score is compared with (the one-sided mixture
+    /// `½χ²₀ + ½χ²₁` for a one-parameter effect off at a bound, χ² with the added
+    /// parameters otherwise); `null` where `score` is.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub score_crit_1pct: f64,
+    /// The cost `½‖r‖²` the score predicts at the candidate's optimum (`null` where
+    /// `score` is).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub predicted_cost: f64,
 }
 
 fn yes() -> bool {

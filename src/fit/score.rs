@@ -358,6 +358,94 @@ pub(crate) fn score_tests(o: &AtOptimum<'_>, c: ScoreColumns) -> Vec<ScoreTest> 
     flagged
 }
 
+/// The 1 % critical value of the one-sided score of one parameter at a bound: under
+/// "effect absent" the statistic is ½χ²₀ + ½χ²₁ (half the time the score points towards
+/// "off" and the constrained step is zero), so `P(χ²₁ > c) = 2 %`, `c = 5.4119`.
+pub const ONE_SIDED_CRIT_1PCT: f64 = 5.411_894_431;
+
+/// A candidate effect's screen (see [`super::select`], "Screening"): the likelihood
+/// ratio a Gauss–Newton step of the candidate structure predicts against its parent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct EffectScore {
+    /// `max(0, ‖r_parent‖² − ‖r_predicted‖²)`, 0 when the one-sided step points
+    /// towards "off".
+    pub statistic: f64,
+    /// Its 1 % critical value.
+    pub crit: f64,
+    /// The predicted cost `½‖r‖²` at the candidate's optimum.
+    pub predicted_cost: f64,
+}
+
+/// The score of the candidate structure `setup` at full θ `theta` (the parent's optimum
+/// with the effect on at its small start value), against the parent's cost
+/// `parent_cost`: one nominal run and one sensitivity Jacobian of every θ coordinate, the
+/// Gauss–Newton step of the linearised problem `min ‖r + J δ‖`, and the cost it predicts.
+/// `effect` are the θ indices of the effect's parameters; `one_sided` says the effect
+/// has one parameter whose natural value 0 is "off" (a step below it is a step to the
+/// parent: statistic 0).
+pub(crate) fn effect_score(
+    ev: &Evaluator<'_>,
+    theta: &DVector<f64>,
+    parent_cost: f64,
+    effect: &[usize],
+    one_sided: bool,
+) -> Result<EffectScore, EvalError> {
+    let r = ev.nominal(theta)?.r.clone();
+    let jac = ev.jacobian_precise(theta, STEP)?;
+    let cost_start = 0.5 * r.norm_squared();
+    // Column scaling keeps the normal equations' condition to that of the problem's
+    // geometry, not its units; a pseudo-inverse drops directions the data do not see
+    // (a y0 the trace does not move, an offset-like column).
+    let n = jac.ncols();
+    let scale: Vec<f64> = jac
+        .column_iter()
+        .map(|c| {
+            let s = c.norm();
+            if s > 0.0 {
+                1.0 / s
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let d = DVector::from_vec(scale);
+    let g = jac.tr_mul(&r).component_mul(&d);
+    let mut jtj = jac.tr_mul(&jac);
+    for i in 0..n {
+        for j in 0..n {
+            jtj[(i, j)] *= d[i] * d[j];
+        }
+    }
+    let svd = jtj.svd(true, true);
+    let step = svd
+        .solve(&(-&g), 1e-12 * svd.singular_values.max())
+        .map_err(|e| EvalError::Params(format!("screen: {e}")))?
+        .component_mul(&d);
+    // Predicted reduction of ½‖r‖² along the Gauss–Newton step: −½ gᵀδ (unscaled).
+    let reduction = -0.5 * jac.tr_mul(&r).dot(&step);
+    let predicted_cost = (cost_start - reduction.max(0.0)).max(0.0);
+    let towards_off = one_sided
+        && effect.iter().any(|&i| {
+            let p = &ev.setup.free[i];
+            p.from_theta(theta[i] + step[i]) <= 0.0
+        });
+    let statistic = if towards_off || !predicted_cost.is_finite() {
+        0.0
+    } else {
+        (2.0 * (parent_cost - predicted_cost)).max(0.0)
+    };
+    let crit = if one_sided {
+        ONE_SIDED_CRIT_1PCT
+    } else {
+        whiteness::chi2_crit_1pct(effect.len().max(1))
+    };
+    Ok(EffectScore {
+        statistic,
+        crit,
+        predicted_cost,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

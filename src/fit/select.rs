@@ -1,14 +1,50 @@
 //! Structure selection (`fit --select EFFECT,...`): which effects of a physical rig
 //! (docs/effects.md) the data ask for.
 //!
-//! **Search.** Forward selection from the `--free` base: each round fits every structure
-//! that adds one not yet chosen effect (`spool` and `spool2` exclude each other), in
+//! **Search.** Forward selection from the `--free` base: each round considers every
+//! structure that adds one not yet chosen effect (`spool` and `spool2` exclude each other), in
 //! parallel with rayon, each started from the current best fit's values with the new
-//! effect's parameters at a small "on" value ([`Effect::start`]); the best candidate is
+//! effect's parameters at a small "on" value ([`Effect::start`]); `--select-mode full`
+//! fits them all, the default screens them first (below); the best candidate is
 //! kept if the criteria below accept it, and the next round starts from it. With `E`
 //! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets; a
 //! forward path can miss an effect that helps only together with another, which the
 //! report's table lets the user see.
+//!
+//! **Screening** (`--select-mode screen`, the default). Fitting every candidate of a
+//! round is most of a selection's time, and a round keeps at most one. So each candidate
+//! is first scored at the current optimum, at the cost of one nominal run and one
+//! sensitivity Jacobian: the structure `best + e` is linearised at `best`'s optimum (its
+//! rig parameters, initial positions and command phases) with `e` at its small "on"
+//! start ([`Effect::start`]), and the Gauss–Newton step of `min ‖r + J δ‖` over every
+//! coordinate predicts the candidate's cost; the score statistic is the likelihood ratio
+//! it predicts, `‖r_best‖² − ‖r_predicted‖²` (residuals in units of the noise, so this is
+//! the Lagrange-multiplier statistic `(j̃ᵀr)²/j̃ᵀj̃` of [`super::score`], taken from the
+//! "on" side). Why there and not at "off": an effect switched off sits at a boundary
+//! where the plain score is uninformative or undefined (`spool_tau = 0` removes the spool
+//! state, so there is no derivative to take; `spool_wn = 0` is no spool at all; `g_leak`
+//! and `air_fraction` at 0 are on their bounds), while a small "on" value is where the
+//! candidate's own search starts, so the prediction is the first step that search would
+//! take. The test is **one-sided** for the one-parameter effects off at 0 (air, spool,
+//! delay, leak): a step that takes the parameter below 0 points to the parent, the
+//! statistic is 0, and under "effect absent" it is distributed as the mixture
+//! `½χ²₀ + ½χ²₁`, 1 % critical value 5.41 ([`super::score::ONE_SIDED_CRIT_1PCT`]);
+//! spool2 and stribeck (two parameters, interior at their start) use χ²₂, 9.21.
+//! Candidates whose score passes are fitted in order of score, the best one, and the
+//! second beside it when its score is within [`SECOND_FIT_SHARE`] of the first's (a close
+//! race a linear prediction may rank wrongly; two fits run side by side on two cores);
+//! the best fitted by BIC is accepted by exactly the criteria below, else the next passing
+//! ones are fitted; the selection stops when no candidate passes its screen or none that
+//! passes is accepted. Every candidate keeps its score in the table; those not fitted are
+//! marked so. A fitted candidate is searched as in the full mode, so a structure both
+//! modes choose has the same fit, to the bit. Where the two can disagree: the screen
+//! ranks by a linear prediction, so when two candidates would both be accepted, the
+//! screen takes the better fitted of the one or two it ranks first, the full mode the
+//! lowest BIC of all (docs/effects.md, "Structure selection").
+//!
+//! **What candidates skip.** Candidates are searched only (no covariance, no
+//! between-trace intervals, no profiles, no score tests of fixed parameters): the
+//! chosen structure alone gets the full fit.
 //!
 //! **A candidate above its base.** A structure that adds an effect contains the one it
 //! extends (the effect switched off), so at its optimum its cost is never higher. A
@@ -35,7 +71,8 @@
 //! lowers `‖r‖²` by thousands. AICc is in the table for comparison.
 
 use super::outcome::{FitOutcome, SelectionRow};
-use super::settings::FitSettings;
+use super::score::EffectScore;
+use super::settings::{FitSettings, SelectMode};
 use super::whiteness::chi2_crit_1pct;
 use crate::error::{Error, InputError};
 use crate::params::{suggest, Rig};
@@ -201,6 +238,9 @@ struct Fitted {
     rig: Rig,
     /// Searched a second time (see the module docs).
     refitted: bool,
+    /// θ after the rig parameters at the optimum: initial positions and command phases
+    /// (where a candidate's screen is taken).
+    tail: Vec<f64>,
 }
 
 impl Fitted {
@@ -227,6 +267,7 @@ impl Fitted {
             converged: win.converged,
             rig: setup.rig_at(&win.theta).map_err(Error::Input)?,
             refitted: false,
+            tail: win.theta.as_slice()[setup.free.len()..].to_vec(),
         })
     }
 
@@ -272,6 +313,10 @@ impl Fitted {
             chosen: false,
             refitted: self.refitted,
             at_optimum: parent.is_none_or(|p| !self.above(p)),
+            fitted: true,
+            score: f64::NAN,
+            score_crit_1pct: f64::NAN,
+            predicted_cost: f64::NAN,
         }
     }
 }
@@ -302,6 +347,239 @@ fn settings_for(base: &FitSettings, effects: &[Effect]) -> FitSettings {
         }
     }
     s
+}
+
+/// What a round of the forward selection leaves: its rows (in candidate order) and the
+/// structure it accepts, if any.
+struct Round {
+    rows: Vec<SelectionRow>,
+    accepted: Option<Fitted>,
+}
+
+/// Searches the structure `best + e` from `best`'s optimum with `e` at its start value,
+/// and a second time with `e` nearly off when the first ends above `best` (see the
+/// module docs). `None` when its start cannot be replayed: not a structure the data can
+/// have (a bad setting would have failed the base fit already).
+fn fit_candidate(
+    best: &Fitted,
+    e: Effect,
+    traces: &[Trace],
+    settings: &FitSettings,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Option<Fitted>, Error> {
+    let mut structure = best.effects.clone();
+    structure.push(e);
+    let mut r = best.rig;
+    e.start(&mut r);
+    let s = settings_for(settings, &structure);
+    let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
+    let out = match first {
+        Ok(f) if f.above(best) => {
+            let mut r = best.rig;
+            e.start_nearly_off(&mut r);
+            let again = Fitted::search(&r, traces, &s, structure, progress);
+            // The better of the two searches, marked as searched twice.
+            match again {
+                Ok(mut g) if g.cost < f.cost => {
+                    g.refitted = true;
+                    Ok(g)
+                }
+                _ => Ok(Fitted {
+                    refitted: true,
+                    ..f
+                }),
+            }
+        }
+        other => other,
+    };
+    match out {
+        Ok(f) => Ok(Some(f)),
+        Err(Error::Input(e)) if e.to_string().contains("cannot be replayed") => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// The best of the fitted candidates `fits` by BIC among those at their optimum, if it
+/// passes the criteria against `best` (see the module docs).
+fn accept(best: &Fitted, fits: Vec<Fitted>) -> Option<Fitted> {
+    let winner = fits
+        .into_iter()
+        .filter(|f| !f.above(best))
+        .min_by(|a, b| a.bic().total_cmp(&b.bic()))?;
+    let lrt = best.chi2() - winner.chi2();
+    let crit = chi2_crit_1pct(winner.k.saturating_sub(best.k).max(1));
+    (winner.bic() < best.bic() && lrt > crit).then_some(winner)
+}
+
+/// A round of `--select-mode full`: every candidate fitted, in parallel.
+fn full_round(
+    best: &Fitted,
+    tried: &[Effect],
+    traces: &[Trace],
+    settings: &FitSettings,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Round, Error> {
+    let fits: Vec<Result<Option<Fitted>, Error>> = tried
+        .par_iter()
+        .map(|&e| fit_candidate(best, e, traces, settings, progress))
+        .collect();
+    let mut round = vec![];
+    for f in fits {
+        if let Some(f) = f? {
+            round.push(f);
+        }
+    }
+    let rows = round.iter().map(|f| f.row(Some(best))).collect();
+    Ok(Round {
+        rows,
+        accepted: accept(best, round),
+    })
+}
+
+/// The screen of candidate `e` at `best`'s optimum: the structure `best + e` with `e` at
+/// its start value and every other θ coordinate at `best`'s optimum. `Ok(None)` when
+/// that point cannot be replayed.
+fn screen_candidate(
+    best: &Fitted,
+    e: Effect,
+    traces: &[Trace],
+    settings: &FitSettings,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Option<Screened>, Error> {
+    let mut structure = best.effects.clone();
+    structure.push(e);
+    let mut r = best.rig;
+    e.start(&mut r);
+    let s = settings_for(settings, &structure);
+    let (setup, _) = super::problem_setup(&r, traces, &s)?;
+    let mut theta = setup.theta0();
+    let nf = setup.free.len();
+    if theta.len() == nf + best.tail.len() {
+        theta.as_mut_slice()[nf..].copy_from_slice(&best.tail);
+    }
+    let effect: Vec<usize> = e
+        .params()
+        .iter()
+        .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
+        .collect();
+    let one_sided = e.params().len() == 1;
+    let sims = AtomicU64::new(0);
+    let ev = super::problem::Evaluator::new(&setup, &sims, progress);
+    let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
+    match super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided) {
+        Ok(sc) => Ok(Some((sc, setup.n_theta() + n_offsets, setup.m))),
+        Err(_) => Ok(None),
+    }
+}
+
+/// A candidate's screen: its score, its fitted coordinates `k` and residuals `n`.
+type Screened = (EffectScore, usize, usize);
+
+/// Of two candidates that pass the screen, the second is fitted beside the first when
+/// its score is at least this fraction of the first's: a close race, which the
+/// linearised prediction may rank wrongly.
+pub const SECOND_FIT_SHARE: f64 = 0.5;
+
+/// A round of `--select-mode screen` (see the module docs, "Screening").
+fn screen_round(
+    best: &Fitted,
+    tried: &[Effect],
+    traces: &[Trace],
+    settings: &FitSettings,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Round, Error> {
+    let screens: Vec<Result<Option<Screened>, Error>> = tried
+        .par_iter()
+        .map(|&e| screen_candidate(best, e, traces, settings, progress))
+        .collect();
+    let mut scored: Vec<(Effect, EffectScore, usize, usize)> = vec![];
+    for (&e, s) in tried.iter().zip(screens) {
+        if let Some((sc, k, n)) = s? {
+            scored.push((e, sc, k, n));
+        }
+    }
+    // Passing candidates, highest score first (ties: the order of --select).
+    let mut order: Vec<usize> = (0..scored.len())
+        .filter(|&i| scored[i].1.statistic > scored[i].1.crit)
+        .collect();
+    order.sort_by(|&a, &b| {
+        scored[b]
+            .1
+            .statistic
+            .total_cmp(&scored[a].1.statistic)
+            .then(a.cmp(&b))
+    });
+    let mut fitted: Vec<(usize, SelectionRow)> = vec![];
+    let mut accepted = None;
+    let mut pos = 0;
+    while pos < order.len() {
+        let top = scored[order[pos]].1.statistic;
+        let mut batch = vec![order[pos]];
+        if let Some(&next) = order.get(pos + 1) {
+            if scored[next].1.statistic >= SECOND_FIT_SHARE * top {
+                batch.push(next);
+            }
+        }
+        pos += batch.len();
+        let fits: Vec<Result<Option<Fitted>, Error>> = batch
+            .par_iter()
+            .map(|&i| fit_candidate(best, scored[i].0, traces, settings, progress))
+            .collect();
+        let mut this = vec![];
+        for (&i, f) in batch.iter().zip(fits) {
+            if let Some(f) = f? {
+                fitted.push((i, f.row(Some(best))));
+                this.push(f);
+            }
+        }
+        if let Some(w) = accept(best, this) {
+            accepted = Some(w);
+            break;
+        }
+    }
+    let rows = scored
+        .iter()
+        .enumerate()
+        .map(|(i, (e, sc, k, n))| {
+            let mut row = match fitted.iter().find(|(j, _)| *j == i) {
+                Some((_, r)) => r.clone(),
+                None => {
+                    let mut effects = best.effects.clone();
+                    effects.push(*e);
+                    unfitted_row(&effects, *k, *n)
+                }
+            };
+            row.score = sc.statistic;
+            row.score_crit_1pct = sc.crit;
+            row.predicted_cost = sc.predicted_cost;
+            row
+        })
+        .collect();
+    Ok(Round { rows, accepted })
+}
+
+/// The row of a candidate that was screened and not fitted.
+fn unfitted_row(effects: &[Effect], k: usize, n: usize) -> SelectionRow {
+    SelectionRow {
+        structure: structure_name(effects),
+        effects: effects.iter().map(|e| e.name().to_string()).collect(),
+        cost: f64::NAN,
+        residual_variance: f64::NAN,
+        n_params: k,
+        n_residuals: n,
+        aicc: f64::NAN,
+        bic: f64::NAN,
+        lrt: f64::NAN,
+        lrt_crit_1pct: f64::NAN,
+        converged: false,
+        chosen: false,
+        refitted: false,
+        at_optimum: true,
+        fitted: false,
+        score: f64::NAN,
+        score_crit_1pct: f64::NAN,
+        predicted_cost: f64::NAN,
+    }
 }
 
 /// Fits the base structure and forward-selects among `effects` (see the module
@@ -339,62 +617,14 @@ pub fn select(
         if tried.is_empty() {
             break;
         }
-        let fits: Vec<Result<Fitted, Error>> = tried
-            .par_iter()
-            .map(|&e| {
-                let mut structure = best.effects.clone();
-                structure.push(e);
-                let mut r = best.rig;
-                e.start(&mut r);
-                let s = settings_for(settings, &structure);
-                let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
-                match first {
-                    Ok(f) if f.above(&best) => {
-                        let mut r = best.rig;
-                        e.start_nearly_off(&mut r);
-                        let again = Fitted::search(&r, traces, &s, structure, progress);
-                        // The better of the two searches, marked as searched twice.
-                        match again {
-                            Ok(mut g) if g.cost < f.cost => {
-                                g.refitted = true;
-                                Ok(g)
-                            }
-                            _ => Ok(Fitted {
-                                refitted: true,
-                                ..f
-                            }),
-                        }
-                    }
-                    other => other,
-                }
-            })
-            .collect();
-        let mut round = vec![];
-        for f in fits {
-            match f {
-                Ok(f) => round.push(f),
-                // A candidate whose start cannot be replayed is not a structure the data
-                // can have; a bad setting would have failed the base fit already.
-                Err(Error::Input(e)) if e.to_string().contains("cannot be replayed") => {}
-                Err(e) => return Err(e),
-            }
-        }
-        for f in &round {
-            rows.push(f.row(Some(&best)));
-        }
-        let Some(winner) = round
-            .into_iter()
-            .filter(|f| !f.above(&best))
-            .min_by(|a, b| a.bic().total_cmp(&b.bic()))
-        else {
-            break;
+        let round = match settings.select_mode {
+            SelectMode::Full => full_round(&best, &tried, traces, settings, progress)?,
+            SelectMode::Screen => screen_round(&best, &tried, traces, settings, progress)?,
         };
-        let lrt = best.chi2() - winner.chi2();
-        let crit = chi2_crit_1pct(winner.k.saturating_sub(best.k).max(1));
-        if winner.bic() < best.bic() && lrt > crit {
-            best = winner;
-        } else {
-            break;
+        rows.extend(round.rows);
+        match round.accepted {
+            Some(w) => best = w,
+            None => break,
         }
     }
     let chosen = structure_name(&best.effects);
@@ -421,19 +651,32 @@ pub fn select(
             p.start = v;
         }
     }
+    let fitted = rows.iter().filter(|r| r.fitted).count();
+    let screened = match rows.len() - fitted {
+        0 => String::new(),
+        n => format!(" ({n} more screened by their score statistic and not fitted)"),
+    };
     out.warnings.insert(
         0,
         super::verdict::Warning::new(
             super::verdict::WarningKind::Selection,
             format!(
-                "structure selection: {chosen} chosen from {} fitted structures (lowest BIC, \
-                 each added effect significant at 1 % by the likelihood ratio)",
-                rows.len()
+                "structure selection: {chosen} chosen from {fitted} fitted structures{screened} \
+                 (lowest BIC, each added effect significant at 1 % by the likelihood ratio)"
             ),
         ),
     );
     out.selection = rows;
     Ok(out)
+}
+
+/// A number of the table, `-` where there is none (a row screened and not fitted).
+fn num(v: f64, prec: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.prec$}")
+    } else {
+        "-".into()
+    }
 }
 
 /// The selection table as text (empty without a selection).
@@ -442,24 +685,27 @@ pub fn table(rows: &[SelectionRow]) -> String {
         return String::new();
     }
     let mut s = format!(
-        "{:<32} {:>5} {:>14} {:>9} {:>14} {:>14} {:>11}  chosen\n",
-        "structure", "k", "cost", "res.var", "AICc", "BIC", "LR (1% crit)"
+        "{:<32} {:>5} {:>14} {:>9} {:>14} {:>14} {:>11} {:>15}  chosen\n",
+        "structure", "k", "cost", "res.var", "AICc", "BIC", "LR (1% crit)", "score (1% crit)"
     );
-    for r in rows {
-        let lr = if r.lrt.is_nan() {
+    let pair = |v: f64, c: f64| {
+        if v.is_nan() {
             String::from("-")
         } else {
-            format!("{:.1} ({:.1})", r.lrt, r.lrt_crit_1pct)
-        };
+            format!("{v:.1} ({c:.1})")
+        }
+    };
+    for r in rows {
         s += &format!(
-            "{:<32} {:>5} {:>14.1} {:>9.4} {:>14.1} {:>14.1} {:>11}  {}\n",
+            "{:<32} {:>5} {:>14} {:>9} {:>14} {:>14} {:>11} {:>15}  {}\n",
             r.structure,
             r.n_params,
-            r.cost,
-            r.residual_variance,
-            r.aicc,
-            r.bic,
-            lr,
+            num(r.cost, 1),
+            num(r.residual_variance, 4),
+            num(r.aicc, 1),
+            num(r.bic, 1),
+            pair(r.lrt, r.lrt_crit_1pct),
+            pair(r.score, r.score_crit_1pct),
             row_mark(r)
         );
     }
@@ -470,6 +716,8 @@ pub fn table(rows: &[SelectionRow]) -> String {
 pub fn row_mark(r: &SelectionRow) -> &'static str {
     if r.chosen {
         "*"
+    } else if !r.fitted {
+        "not fitted (screened)"
     } else if !r.at_optimum {
         "did not converge to its optimum (above the structure it extends from two starts: stuck, or held on by its bounds): excluded"
     } else {

@@ -60,6 +60,38 @@ impl Method {
     }
 }
 
+/// How `--select` searches the structures (docs/effects.md, "Structure selection").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SelectMode {
+    /// Each round ranks the candidates by a score statistic at the current optimum and
+    /// fits only the best one or two (the default: a tenth of the fits).
+    #[default]
+    Screen,
+    /// Each round fits every candidate (the forward selection before screening).
+    Full,
+}
+
+impl SelectMode {
+    /// The name on the command line (`screen`, `full`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SelectMode::Screen => "screen",
+            SelectMode::Full => "full",
+        }
+    }
+
+    /// Every mode, in the order of the help texts.
+    pub const ALL: [SelectMode; 2] = [SelectMode::Screen, SelectMode::Full];
+
+    /// The mode of a name.
+    pub fn from_name(name: &str) -> Option<SelectMode> {
+        SelectMode::ALL
+            .into_iter()
+            .find(|m| m.name() == name.trim())
+    }
+}
+
 /// What to fit and how: the one settings type of `fit`, `calibrate` (which embeds it in
 /// its batch settings) and the Python binding. Serialised with the field names below;
 /// every field has a default when read, so records of older runs still load.
@@ -96,6 +128,8 @@ pub struct FitSettings {
     /// real transducers read with offsets of the order of a kPa. Off for traces whose
     /// sensors are known to be referenced, which keeps the absolute pressure levels.
     pub sensor_offsets: bool,
+    /// How a structure selection searches (only read by `--select`).
+    pub select_mode: SelectMode,
 }
 
 impl Default for FitSettings {
@@ -111,6 +145,7 @@ impl Default for FitSettings {
             noise: vec![],
             seed: 1,
             sensor_offsets: true,
+            select_mode: SelectMode::Screen,
         }
     }
 }
