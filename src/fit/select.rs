@@ -661,8 +661,9 @@ pub fn select(
         super::verdict::Warning::new(
             super::verdict::WarningKind::Selection,
             format!(
-                "structure selection: {chosen} chosen from {fitted} fitted structures{screened} \
-                 (lowest BIC, each added effect significant at 1 % by the likelihood ratio)"
+                "structure selection: {chosen} chosen from {fitted} fitted structure{}{screened} \
+                 (lowest BIC, each added effect significant at 1 % by the likelihood ratio)",
+                if fitted == 1 { "" } else { "s" }
             ),
         ),
     );
