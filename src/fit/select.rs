@@ -466,10 +466,20 @@ fn screen_candidate(
     let sims = AtomicU64::new(0);
     let ev = super::problem::Evaluator::new(&setup, &sims, progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
-    match super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided) {
-        Ok(sc) => Ok(Some((sc, setup.n_theta() + n_offsets, setup.m))),
-        Err(_) => Ok(None),
+    // A start that cannot be replayed is dropped as the full mode drops it; a screen
+    // that fails after that (a Jacobian run) leaves the candidate unscored, and it is
+    // fitted rather than passed over.
+    if ev.nominal(&theta).is_err() {
+        return Ok(None);
     }
+    let sc = super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided).unwrap_or(
+        EffectScore {
+            statistic: f64::NAN,
+            crit: f64::NAN,
+            predicted_cost: f64::NAN,
+        },
+    );
+    Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
 /// A candidate's screen: its score, its fitted coordinates `k` and residuals `n`.
@@ -500,7 +510,10 @@ fn screen_round(
     }
     // Passing candidates, highest score first (ties: the order of --select).
     let mut order: Vec<usize> = (0..scored.len())
-        .filter(|&i| scored[i].1.statistic > scored[i].1.crit)
+        .filter(|&i| {
+            let sc = &scored[i].1;
+            sc.statistic > sc.crit || sc.statistic.is_nan()
+        })
         .collect();
     order.sort_by(|&a, &b| {
         scored[b]
