@@ -303,3 +303,52 @@ impl FitFlags {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cmd {
+        #[command(flatten)]
+        fit: FitFlags,
+    }
+
+    fn settings(args: &[&str], job: &JobFit) -> Result<FitSettings, InputError> {
+        let cmd = Cmd::try_parse_from(std::iter::once("x").chain(args.iter().copied())).unwrap();
+        cmd.fit.settings(vec!["c_eta".into()], job)
+    }
+
+    #[test]
+    fn select_mode_comes_from_the_flag_then_the_job_then_the_default() {
+        let none = JobFit::default();
+        assert_eq!(
+            settings(&[], &none).unwrap().select_mode,
+            SelectMode::Screen
+        );
+        let full = "full".to_string();
+        let job = JobFit {
+            select_mode: Some(&full),
+            ..JobFit::default()
+        };
+        assert_eq!(settings(&[], &job).unwrap().select_mode, SelectMode::Full);
+        assert_eq!(
+            settings(&["--select-mode", "screen"], &job)
+                .unwrap()
+                .select_mode,
+            SelectMode::Screen
+        );
+        let bad = "sideways".to_string();
+        let job = JobFit {
+            select_mode: Some(&bad),
+            ..JobFit::default()
+        };
+        let e = settings(&[], &job).unwrap_err().to_string();
+        assert!(
+            e.contains("select_mode 'sideways'") && e.contains("screen or full"),
+            "{e}"
+        );
+        assert!(Cmd::try_parse_from(["x", "--select-mode", "sideways"]).is_err());
+    }
+}
