@@ -304,6 +304,11 @@ fn screen_agrees_with_full(rig: &str, traces: &[Trace]) -> FitOutcome {
             assert_eq!(f.cost, r.cost, "{rig}: {}", r.structure);
         }
     }
+    // The unfitted rows' missing numbers are `null` in FIT.json and read back.
+    let text = fit::to_json_string(&screen).unwrap();
+    let back: FitOutcome = serde_json::from_str(&text).unwrap();
+    assert_eq!(fit::to_json_string(&back).unwrap(), text);
+    assert!(back.selection.iter().any(|r| !r.fitted && r.cost.is_nan()));
     // The chosen structure's own scores passed: the path was screened, not guessed.
     for r in screen
         .selection
