@@ -3,7 +3,7 @@
 //! (the library's [`SettingsError::field`]) to its flag.
 
 use crate::error::InputError;
-use crate::fit::{FitSettings, Gate, Method, SettingsError};
+use crate::fit::{FitSettings, Gate, Method, SelectMode, SettingsError};
 use clap::{Args, ValueEnum};
 use std::collections::BTreeMap;
 
@@ -14,6 +14,14 @@ enum MethodArg {
     Lm,
     /// Nelder–Mead simplex on the same cost (derivative-free, slower).
     NelderMead,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SelectModeArg {
+    /// Rank the candidates by their score statistic, fit the best one or two per round.
+    Screen,
+    /// Fit every candidate in every round.
+    Full,
 }
 
 /// How the fit runs (shared by `fit` and `calibrate`; docs/fit.md).
@@ -61,13 +69,20 @@ pub struct FitFlags {
     /// Choose the model structure: effects of a physical rig to consider on top of the
     /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
     /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
-    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates fitted in
-    /// parallel; an effect is kept when it lowers the BIC and its likelihood ratio is
+    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates screened by
+    /// their score statistic and the best fitted (see --select-mode); an effect is kept when it lowers the BIC and its likelihood ratio is
     /// significant at 1 %. The comparison table is printed (fit) or shown in the report
     /// (calibrate, per rig) and stored under "selection" in FIT.json; the chosen effects'
     /// parameters are fitted like the others. See docs/effects.md.
     #[arg(long, value_name = "EFFECT,...", value_delimiter = ',')]
     select: Vec<String>,
+    /// How --select searches: screen (each round ranks the candidates by a score
+    /// statistic at the current optimum and fits only the best one or two; stops when
+    /// none passes its critical value) or full (fits every candidate each round: slower,
+    /// the reference where the two would disagree, see docs/effects.md)
+    /// [default: screen].
+    #[arg(long, value_enum, value_name = "MODE")]
+    select_mode: Option<SelectModeArg>,
     /// Exit with status 3 when any rig's fit has one of these, comma-separated: mismatch
     /// (a trace the model does not explain: RMSE above 3× its noise), bound (a parameter
     /// on a bound), undetermined (a parameter the data do not determine), not-converged.
@@ -90,6 +105,7 @@ pub struct JobFit<'a> {
     pub rtol: Option<f64>,
     pub max_iters: Option<usize>,
     pub select: Option<&'a Vec<String>>,
+    pub select_mode: Option<&'a String>,
     pub fail_on: Option<&'a Vec<String>>,
 }
 
@@ -117,7 +133,7 @@ pub fn settings_error(e: SettingsError) -> InputError {
 }
 
 /// Every settings field an error or hint may name (FitSettings' and the batch's).
-pub const FIELDS: [&str; 13] = [
+pub const FIELDS: [&str; 14] = [
     "free",
     "bounds",
     "method",
@@ -129,6 +145,7 @@ pub const FIELDS: [&str; 13] = [
     "rtol",
     "max_iters",
     "select",
+    "select_mode",
     "set",
     "fail_on",
 ];
@@ -208,6 +225,17 @@ impl FitFlags {
             })?,
             (None, None) => d.method,
         };
+        let select_mode = match (self.select_mode, job.select_mode) {
+            (Some(SelectModeArg::Screen), _) => SelectMode::Screen,
+            (Some(SelectModeArg::Full), _) => SelectMode::Full,
+            (None, Some(m)) => SelectMode::from_name(m).ok_or_else(|| {
+                InputError::new(format!(
+                    "job file: select_mode '{m}': expected {}",
+                    SelectMode::ALL.map(SelectMode::name).join(" or ")
+                ))
+            })?,
+            (None, None) => d.select_mode,
+        };
         let noise = if self.noise.is_empty() {
             job.noise
                 .iter()
@@ -240,6 +268,7 @@ impl FitFlags {
             noise,
             seed: self.seed.or(job.seed).unwrap_or(d.seed),
             sensor_offsets: !(self.absolute_pressures || job.absolute_pressures == Some(true)),
+            select_mode,
         };
         s.validate().map_err(settings_error)?;
         crate::limits::count("--multistart", s.multistart, crate::limits::MAX_MULTISTART)?;
@@ -276,5 +305,54 @@ impl FitFlags {
                 })
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cmd {
+        #[command(flatten)]
+        fit: FitFlags,
+    }
+
+    fn settings(args: &[&str], job: &JobFit) -> Result<FitSettings, InputError> {
+        let cmd = Cmd::try_parse_from(std::iter::once("x").chain(args.iter().copied())).unwrap();
+        cmd.fit.settings(vec!["c_eta".into()], job)
+    }
+
+    #[test]
+    fn select_mode_comes_from_the_flag_then_the_job_then_the_default() {
+        let none = JobFit::default();
+        assert_eq!(
+            settings(&[], &none).unwrap().select_mode,
+            SelectMode::Screen
+        );
+        let full = "full".to_string();
+        let job = JobFit {
+            select_mode: Some(&full),
+            ..JobFit::default()
+        };
+        assert_eq!(settings(&[], &job).unwrap().select_mode, SelectMode::Full);
+        assert_eq!(
+            settings(&["--select-mode", "screen"], &job)
+                .unwrap()
+                .select_mode,
+            SelectMode::Screen
+        );
+        let bad = "sideways".to_string();
+        let job = JobFit {
+            select_mode: Some(&bad),
+            ..JobFit::default()
+        };
+        let e = settings(&[], &job).unwrap_err().to_string();
+        assert!(
+            e.contains("select_mode 'sideways'") && e.contains("screen or full"),
+            "{e}"
+        );
+        assert!(Cmd::try_parse_from(["x", "--select-mode", "sideways"]).is_err());
     }
 }
