@@ -235,12 +235,35 @@ fn bad_select_names_exit_2_with_one_line() {
     }
 }
 
-/// Rig A's main-job selection had `base+spool2` at a cost 40 % above the base with no
-/// word about it: now it is searched again from the base's optimum and, still above (its
-/// bounds keep the spool from switching off), marked and excluded.
+/// Rig A's full selection had `base+spool2` at a cost 40 % above the base with no word
+/// about it: now it is searched again from the base's optimum and, still above (its
+/// bounds keep the spool from switching off), marked and excluded. (The screened main
+/// job no longer fits it: its score does not pass.)
 #[test]
 fn rig_a_s_stuck_candidate_is_marked_not_shown_as_a_result() {
-    let out = main_job_fit("A");
+    let settings = FitSettings {
+        free: BASE.iter().map(|s| s.to_string()).collect(),
+        select_mode: fit::SelectMode::Full,
+        ..Default::default()
+    };
+    let effects = select::parse_effects(&["spool2".to_string()]).unwrap();
+    let out = select::select(
+        &Rig::reference(),
+        &traces("A", None),
+        &settings,
+        &effects,
+        None,
+    )
+    .unwrap();
+    let stuck = out
+        .selection
+        .iter()
+        .find(|r| r.structure == "base+spool2")
+        .unwrap();
+    assert!(
+        stuck.refitted && !stuck.at_optimum && !stuck.chosen,
+        "{stuck:?}"
+    );
     no_row_ends_above_its_parent_as_a_result("A", &out);
 }
 
