@@ -200,6 +200,9 @@ pub fn fit_traces(
         noise: noise.unwrap_or_default().into_iter().collect(),
         seed,
         sensor_offsets: !absolute_pressures,
+        // The Python fit does not select effects (no `select` yet), so the selection's
+        // mode has no effect; the default keeps FIT.json's settings record the CLI's.
+        select_mode: Default::default(),
     };
     let traces = traces_from(&traces, &rig, map.as_deref())?;
     let validation = match validate {

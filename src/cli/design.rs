@@ -382,13 +382,7 @@ fn check_files(args: &DesignArgs) -> Result<(), InputError> {
 
 fn run_lead_table(a: LeadTableArgs) -> Result<i32, Error> {
     let inputs: Vec<&Path> = a.rig.rig.iter().map(PathBuf::as_path).collect();
-    outputs::check_files(
-        &inputs,
-        &[Output {
-            flag: "--out",
-            path: &a.out,
-        }],
-    )?;
+    outputs::check_out(&inputs, &a.out)?;
     let rig = a.rig.load()?;
     let mut req = LeadTableRequest::defaults(&rig, a.t_c, a.valve);
     if !a.creeps.is_empty() {

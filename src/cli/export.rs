@@ -9,7 +9,7 @@
 //! an input, through a link or another name: [`super::outputs::check_files`]), then
 //! rendered in memory and written through a temporary file and a rename.
 
-use super::outputs::{self, Output};
+use super::outputs;
 use super::{CmdResult, RigArgs};
 use crate::error::InputError;
 use crate::experiment::Experiment;
@@ -135,13 +135,7 @@ pub fn run(a: ExportArgs) -> CmdResult {
 /// `export rig`: the fitted rig of a FIT.json as TOML, headed by where it came from and
 /// the fit's status (a comment, so the file reads back as the same rig).
 fn run_rig(a: RigExportArgs) -> CmdResult {
-    outputs::check_files(
-        &[&a.fit],
-        &[Output {
-            flag: "--out",
-            path: &a.out,
-        }],
-    )?;
+    outputs::check_out(&[&a.fit], &a.out)?;
     let fit = crate::fit::read_fit_json(&a.fit)?;
     let rig = crate::rig_file::load(&a.fit)?;
     let text = format!(
@@ -168,13 +162,7 @@ enum Language {
 }
 
 fn run_law(a: LawArgs, lang: Language) -> CmdResult {
-    outputs::check_files(
-        &[&a.design],
-        &[Output {
-            flag: "--out",
-            path: &a.out,
-        }],
-    )?;
+    outputs::check_out(&[&a.design], &a.out)?;
     let exp = Experiment::from_file(&a.design)?;
     let source = a.design.display().to_string();
     let machine = Machine::from_experiment(&exp, &source).map_err(|e| e.in_file(&a.design))?;
@@ -248,13 +236,7 @@ fn run_fmu(a: FmuArgs) -> CmdResult {
     let mut inputs: Vec<&Path> = a.fit.iter().map(PathBuf::as_path).collect();
     inputs.extend(a.rig.rig.as_deref());
     inputs.push(&lib_path);
-    outputs::check_files(
-        &inputs,
-        &[Output {
-            flag: "--out",
-            path: &a.out,
-        }],
-    )?;
+    outputs::check_out(&inputs, &a.out)?;
     let (rig, source) = load_rig(a.fit.as_deref(), &a.rig)?;
     rig.validate()?;
     if a.valve != 1 && a.valve != -1 {

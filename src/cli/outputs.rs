@@ -118,6 +118,17 @@ pub fn check_files(inputs: &[&Path], outputs: &[Output]) -> Result<(), InputErro
     Ok(())
 }
 
+/// [`check_files`] for a command with one output file, named by `--out`.
+pub fn check_out(inputs: &[&Path], out: &Path) -> Result<(), InputError> {
+    check_files(
+        inputs,
+        &[Output {
+            flag: "--out",
+            path: out,
+        }],
+    )
+}
+
 /// Refuses input files that are one file reached twice (the same name twice, two
 /// overlapping globs, a link): a trace counted twice in a joint fit would shrink every
 /// standard error by √2.

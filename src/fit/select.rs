@@ -384,6 +384,21 @@ struct Round {
     accepted: Option<Fitted>,
 }
 
+/// The structure `best + e`, its start (`best`'s optimum with `e` at its "on" value,
+/// [`Effect::start`]) and its settings: where a candidate's search and its screen begin.
+fn candidate_start(
+    best: &Fitted,
+    e: Effect,
+    settings: &FitSettings,
+) -> (Vec<Effect>, Rig, FitSettings) {
+    let mut structure = best.effects.clone();
+    structure.push(e);
+    let mut r = best.rig;
+    e.start(&mut r);
+    let s = settings_for(settings, &structure);
+    (structure, r, s)
+}
+
 /// Searches the structure `best + e` from `best`'s optimum with `e` at its start value,
 /// and a second time with `e` nearly off when the first ends above `best` (see the
 /// module docs). `None` when its start cannot be replayed: not a structure the data can
@@ -395,11 +410,7 @@ fn fit_candidate(
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Fitted>, Error> {
-    let mut structure = best.effects.clone();
-    structure.push(e);
-    let mut r = best.rig;
-    e.start(&mut r);
-    let s = settings_for(settings, &structure);
+    let (structure, r, s) = candidate_start(best, e, settings);
     let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
     let out = match first {
         Ok(f) if f.above(best) => {
@@ -478,11 +489,7 @@ fn screen_candidate(
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
-    let mut structure = best.effects.clone();
-    structure.push(e);
-    let mut r = best.rig;
-    e.start(&mut r);
-    let s = settings_for(settings, &structure);
+    let (_, r, s) = candidate_start(best, e, settings);
     let (setup, _) = super::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
