@@ -38,7 +38,7 @@ use crate::trace::{Channel, Trace};
 #[derive(Debug, Clone)]
 pub struct ReplayInput {
     /// Piecewise-linear opening `(t, u)`, collinear knots merged, with the isolated
-    /// jumps at [`ReplayInput::phase`] (see [`CommandTiming`]).
+    /// jumps at [`ReplayInput::phase`] (see [`CommandReplay`]).
     pub knots: Vec<(f64, f64)>,
     /// Sample times from 0.
     pub times: Vec<f64>,

@@ -13,7 +13,7 @@
 //!
 //! **Ties.** Two candidates of one round whose BICs differ by less than 2 are not told
 //! apart by the data (Kass & Raftery's "not worth more than a bare mention"); the one with
-//! fewer parameters is kept ([`simplest_within_tie`]).
+//! fewer parameters is kept (`simplest_within_tie`).
 //!
 //! **Screening** (`--select-mode screen`, the default). Fitting every candidate of a
 //! round is most of a selection's time, and a round keeps at most one. So each candidate
