@@ -231,13 +231,13 @@ fn valve_direction(t: &Trace) -> Option<Finding> {
         (
             "falls",
             "valve = 1 (extend) drives it up",
-            "a retract run? add `# valve = -1` to the file",
+            "a retract run? add `# valve = -1` to the file, or give `--valve FILE:-1`",
         )
     } else {
         (
             "rises",
             "valve = -1 (retract) drives it down",
-            "an extend run? set `# valve = 1` in the file",
+            "an extend run? set `# valve = 1` in the file, or give `--valve FILE:1`",
         )
     };
     Some(error(format!(
