@@ -265,6 +265,16 @@ fn zoh_fits_a_controllers_log_as_well_as_the_truth_and_midpoint_does_not() {
     };
     assert!(!misfit(&zoh), "{:?}", zoh.warnings);
     assert!(misfit(&mid), "{:?}", mid.warnings);
+    // The misfit stays with its trace: a warning names the stepped run and its channel,
+    // the window where it is worst, and the one-verdict table makes the fit
+    // fitted-with-warnings (its residual variance is above the noise), not ok.
+    let named = mid.warnings.iter().find(|w| {
+        w.kind == WarningKind::ChannelMisfit
+            && w.trace.as_deref() == Some(sm.source.as_str())
+            && w.text.contains("worst from")
+    });
+    assert!(named.is_some(), "{:?}", mid.warnings);
+    assert_ne!(mid.status, pneuhyd::fit::verdict::Verdict::Ok);
 }
 
 /// The command phase's sensitivity column against central differences of frozen

@@ -36,6 +36,7 @@ pub mod between;
 pub mod json;
 pub mod leverage;
 pub mod lm;
+pub mod misfit;
 pub mod multistart;
 pub mod nm;
 pub mod noise;

@@ -129,6 +129,17 @@ pub(crate) fn trace_fits(
     let (mut pos_sq, mut pos_n) = (0.0, 0usize);
     for (k, td) in setup.traces.iter().enumerate() {
         let stats = channel_stats(td, &states[k]);
+        // Where in the trace each misfit channel is worst, and what the run does there.
+        let window = |c: Channel| {
+            td.channels
+                .iter()
+                .find(|ch| ch.channel == c)
+                .and_then(|ch| {
+                    let d = ch.raw_residuals(&states[k]);
+                    super::misfit::worst_window(td, &ch.idx, &d, ch.sigma)
+                })
+                .map_or(String::new(), |w| w.describe())
+        };
         for s in &stats {
             if s.channel == Channel::Position {
                 pos_sq += s.sum_sq;
@@ -140,12 +151,13 @@ pub(crate) fn trace_fits(
                         WarningKind::ChannelMisfit,
                         format!(
                             "{}: the {} residuals (RMSE {:.3e}) are {:.2} times its noise \
-                             level ({:.3e}): this channel is not fitted to the noise",
+                             level ({:.3e}){}: this channel is not fitted to the noise",
                             td.source,
                             s.channel.name(),
                             s.rmse,
                             s.rmse / s.sigma,
-                            s.sigma
+                            s.sigma,
+                            window(s.channel)
                         ),
                     )
                     .trace(td.source.clone())
@@ -159,11 +171,12 @@ pub(crate) fn trace_fits(
             .filter(|s| verdict::is_mismatch(s.channel.name(), s.rmse, Some(s.sigma)))
             .map(|s| {
                 format!(
-                    "{} RMSE {:.3e} is {:.1}× its noise level {:.3e}",
+                    "{} RMSE {:.3e} is {:.1}× its noise level {:.3e}{}",
                     s.channel.name(),
                     s.rmse,
                     s.rmse / s.sigma,
-                    s.sigma
+                    s.sigma,
+                    window(s.channel)
                 )
             })
             .collect();
