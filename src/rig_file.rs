@@ -8,6 +8,7 @@
 //! file's name: a JSON object starts with `{`, which no TOML document can.
 
 use crate::error::InputError;
+use crate::fit::FitOutcome;
 use crate::params::Rig;
 use std::path::Path;
 
@@ -16,22 +17,36 @@ fn is_json(text: &str) -> bool {
     text.trim_start().starts_with('{')
 }
 
-/// The rig of a FIT.json's text: the reference rig with the fitted rig's values (its
-/// `rig` table; a hand-written file with only `params` gives their values).
-pub fn rig_of_fit_text(text: &str) -> Result<Rig, InputError> {
-    let fit = crate::fit::json::parse_fit_json(text)?;
-    let mut rig = Rig::reference();
-    if fit.rig.is_empty() {
+/// `base` with the values of a fit's `rig` table set on it (every parameter the fit
+/// lists, its effects among them): the one place a fitted rig is laid over another
+/// (`export fmu --fit`, `design --robust`, [`rig_of_fit`]). Not validated: callers set
+/// their own overrides first.
+pub fn fitted_on(mut base: Rig, fit: &FitOutcome) -> Result<Rig, InputError> {
+    for (name, value) in &fit.rig {
+        base.set(name, *value)?;
+    }
+    Ok(base)
+}
+
+/// The rig of a fit: the reference rig with the fitted rig's values (its `rig` table; a
+/// hand-written file with only `params` gives their values), validated.
+pub fn rig_of_fit(fit: &FitOutcome) -> Result<Rig, InputError> {
+    let rig = if fit.rig.is_empty() {
+        let mut rig = Rig::reference();
         for (name, p) in &fit.params {
             rig.set(name, p.value).map_err(|e| e.context("params"))?;
         }
+        rig
     } else {
-        for (name, value) in &fit.rig {
-            rig.set(name, *value).map_err(|e| e.context("rig"))?;
-        }
-    }
+        fitted_on(Rig::reference(), fit).map_err(|e| e.context("rig"))?
+    };
     rig.validate()?;
     Ok(rig)
+}
+
+/// The rig of a FIT.json's text ([`rig_of_fit`]).
+pub fn rig_of_fit_text(text: &str) -> Result<Rig, InputError> {
+    rig_of_fit(&crate::fit::json::parse_fit_json(text)?)
 }
 
 /// The rig of `path`: a rig TOML or a FIT.json (see the module docs).

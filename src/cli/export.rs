@@ -137,7 +137,7 @@ pub fn run(a: ExportArgs) -> CmdResult {
 fn run_rig(a: RigExportArgs) -> CmdResult {
     outputs::check_out(&[&a.fit], &a.out)?;
     let fit = crate::fit::read_fit_json(&a.fit)?;
-    let rig = crate::rig_file::load(&a.fit)?;
+    let rig = crate::rig_file::rig_of_fit(&fit).map_err(|e| e.in_file(&a.fit))?;
     let text = format!(
         "# The fitted rig of {} (status {}), written by pneuhyd {} export rig.\n# Per-trace estimates (y0, sensor offsets) belong to the traces and are not here.\n{}",
         a.fit.display(),
@@ -203,13 +203,11 @@ fn load_rig(fit: Option<&Path>, rig: &RigArgs) -> Result<(Rig, String), InputErr
         return Ok((rig.load()?, source));
     };
     let out = crate::fit::read_fit_json(path)?;
-    let mut r = match &rig.rig {
+    let base = match &rig.rig {
         Some(p) => crate::rig_file::load(p)?,
         None => Rig::reference(),
     };
-    for (k, v) in &out.rig {
-        r.set(k, *v).map_err(|e| e.in_file(path))?;
-    }
+    let mut r = crate::rig_file::fitted_on(base, &out).map_err(|e| e.in_file(path))?;
     r.apply_overrides(&rig.set)?;
     Ok((r, path.display().to_string()))
 }

@@ -141,7 +141,7 @@ pub struct FittedBasis {
 pub fn fitted_basis(
     path: &str,
     fit: &FitOutcome,
-    mut base: Rig,
+    base: Rig,
     accept: bool,
     force: &str,
 ) -> Result<FittedBasis, crate::error::InputError> {
@@ -150,12 +150,10 @@ pub fn fitted_basis(
     if forced && !accept {
         return Err(crate::error::InputError::new(refusal(path, fit, force)));
     }
-    for (k, val) in &fit.rig {
-        base.set(k, *val)
-            .map_err(|e| e.in_file(path).context("--robust"))?;
-    }
+    let rig =
+        crate::rig_file::fitted_on(base, fit).map_err(|e| e.in_file(path).context("--robust"))?;
     Ok(FittedBasis {
-        rig: base,
+        rig,
         verdict: v,
         first_line: first_line(path, fit, forced, force),
         forced,

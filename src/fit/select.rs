@@ -454,6 +454,22 @@ fn accept(best: &Fitted, fits: Vec<Fitted>) -> Option<Fitted> {
     (winner.bic() < best.bic() && lrt > crit).then_some(winner)
 }
 
+/// `work` on every candidate side by side, in the order of `tried`, those it keeps
+/// (`Some`) with their effect; the first error in that order, whatever the threads.
+fn each_candidate<T: Send>(
+    tried: &[Effect],
+    work: impl Fn(Effect) -> Result<Option<T>, Error> + Sync,
+) -> Result<Vec<(Effect, T)>, Error> {
+    let done: Vec<Result<Option<T>, Error>> = tried.par_iter().map(|&e| work(e)).collect();
+    let mut out = vec![];
+    for (&e, r) in tried.iter().zip(done) {
+        if let Some(t) = r? {
+            out.push((e, t));
+        }
+    }
+    Ok(out)
+}
+
 /// A round of `--select-mode full`: every candidate fitted, in parallel.
 fn full_round(
     best: &Fitted,
@@ -462,16 +478,12 @@ fn full_round(
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Round, Error> {
-    let fits: Vec<Result<Option<Fitted>, Error>> = tried
-        .par_iter()
-        .map(|&e| fit_candidate(best, e, traces, settings, progress))
-        .collect();
-    let mut round = vec![];
-    for f in fits {
-        if let Some(f) = f? {
-            round.push(f);
-        }
-    }
+    let round: Vec<Fitted> = each_candidate(tried, |e| {
+        fit_candidate(best, e, traces, settings, progress)
+    })?
+    .into_iter()
+    .map(|(_, f)| f)
+    .collect();
     let rows = round.iter().map(|f| f.row(Some(best))).collect();
     Ok(Round {
         rows,
@@ -537,16 +549,12 @@ fn screen_round(
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Round, Error> {
-    let screens: Vec<Result<Option<Screened>, Error>> = tried
-        .par_iter()
-        .map(|&e| screen_candidate(best, e, traces, settings, progress))
-        .collect();
-    let mut scored: Vec<(Effect, EffectScore, usize, usize)> = vec![];
-    for (&e, s) in tried.iter().zip(screens) {
-        if let Some((sc, k, n)) = s? {
-            scored.push((e, sc, k, n));
-        }
-    }
+    let scored: Vec<(Effect, EffectScore, usize, usize)> = each_candidate(tried, |e| {
+        screen_candidate(best, e, traces, settings, progress)
+    })?
+    .into_iter()
+    .map(|(e, (sc, k, n))| (e, sc, k, n))
+    .collect();
     // Passing candidates, highest score first (ties: the order of --select).
     let mut order: Vec<usize> = (0..scored.len())
         .filter(|&i| {
