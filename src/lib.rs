@@ -92,5 +92,6 @@ pub mod scenarios;
 pub mod sensitivity;
 pub mod simulate;
 pub mod spool;
+pub mod stats;
 pub mod synth;
 pub mod trace;

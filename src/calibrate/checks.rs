@@ -14,14 +14,12 @@
 use super::fmt::sig;
 use super::store::Row;
 use crate::fit::{Warning, WarningKind};
+use crate::stats::median;
 use crate::trace::Channel;
 
 /// RMSE / noise ratio above which a trace is flagged as not explained by the model (the
 /// fitter's own criterion, [`crate::fit::verdict::is_mismatch`]).
 pub use crate::fit::verdict::MISMATCH_RATIO;
-
-/// |correlation| above which two parameters are reported as strongly correlated.
-pub const CORRELATION_WARN: f64 = 0.95;
 
 /// Robust z-score above which a rig's value is reported as an outlier among the rigs.
 pub const OUTLIER_Z: f64 = 3.5;
@@ -113,8 +111,7 @@ pub fn outliers(values: &[Estimate]) -> Vec<Outlier> {
                 .map(|(_, o)| o.2)
                 .collect();
             let med = median(&others);
-            let dev: Vec<f64> = others.iter().map(|x| (x - med).abs()).collect();
-            let mad = 1.4826 * median(&dev);
+            let mad = 1.4826 * crate::stats::mad(&others, med);
             let inside = matches!((r.3, r.4), (Some(lo), Some(hi)) if lo <= med && med <= hi);
             if inside {
                 continue;
@@ -147,20 +144,6 @@ pub fn outliers(values: &[Estimate]) -> Vec<Outlier> {
     }
     out.sort_by(|a, b| (&a.group, &a.param).cmp(&(&b.group, &b.param)));
     out
-}
-
-/// Median of a non-empty slice (mean of the middle two for even lengths).
-pub fn median(x: &[f64]) -> f64 {
-    let mut v = x.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 #[cfg(test)]

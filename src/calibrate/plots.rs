@@ -5,10 +5,10 @@
 //! here, because they are tables of shapes rather than charts with axes to fit. Every
 //! figure is a pure function of the stored numbers, so the same batch gives the same bytes.
 
-use super::checks::median;
 use super::fmt::sig;
 use super::store::{ChannelCurve, TraceCurves};
 use crate::plot::legend;
+use crate::stats::median;
 use crate::trace::Channel;
 use plotters::prelude::*;
 use std::fmt::Write as _;

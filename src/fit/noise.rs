@@ -20,6 +20,8 @@
 //! Gaps (`None`) are skipped: differences are formed only over three consecutive samples
 //! that are all present.
 
+use crate::stats::median;
+
 /// Robust white-noise standard deviation of a uniformly sampled signal with gaps, with
 /// the floors described in the module documentation. `None` if fewer than 3 consecutive
 /// present samples exist.
@@ -46,9 +48,8 @@ pub fn estimate_sigma(x: &[Option<f64>]) -> Option<f64> {
     if d.is_empty() {
         return None;
     }
-    let med = median(&mut d.clone());
-    let mut dev: Vec<f64> = d.iter().map(|v| (v - med).abs()).collect();
-    let mad = median(&mut dev);
+    let med = median(&d);
+    let mad = crate::stats::mad(&d, med);
     let sigma = 1.482_602_218_505_602 * mad / 6f64.sqrt();
     let quant = if q.is_finite() { q / 12f64.sqrt() } else { 0.0 };
     let floor = 1e-9 * big;
@@ -58,20 +59,6 @@ pub fn estimate_sigma(x: &[Option<f64>]) -> Option<f64> {
     } else {
         // A constant signal of zeros: any positive weight will do.
         Some(f64::MIN_POSITIVE.sqrt())
-    }
-}
-
-/// Median (sorts the slice; the mean of the two middle values for an even length).
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
 

@@ -33,6 +33,10 @@ const NULL_TOL: f64 = 1e-8;
 /// "ill-conditioned" warning.
 const COND_WARN: f64 = 1e8;
 
+/// |correlation| above which two parameters are reported as strongly correlated (the fit's
+/// warning and the batch report's column use the same figure).
+pub const CORRELATION_WARN: f64 = 0.95;
+
 /// Iteration cap of the SVD (it converges in a few sweeps for finite input).
 const SVD_MAX_ITER: usize = 10_000;
 
@@ -406,7 +410,7 @@ pub fn identifiability_warnings(
     for a in 0..p {
         for b in (a + 1)..p {
             let c = u.correlation[(a, b)];
-            if c.is_finite() && c.abs() > 0.95 {
+            if c.is_finite() && c.abs() > CORRELATION_WARN {
                 w.push(
                     Warning::new(
                         WarningKind::Correlated,

@@ -120,13 +120,9 @@ fn min_max(v: &[f64]) -> Option<(f64, f64)> {
     )
 }
 
-/// The lower median of `v` (empty: `None`).
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mid = (v.len() - 1) / 2;
-    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+/// The median of `v` (empty: `None`).
+fn median(v: Vec<f64>) -> Option<f64> {
+    (!v.is_empty()).then(|| crate::stats::median(&v))
 }
 
 fn time_scale(t: &Trace) -> Option<Finding> {
