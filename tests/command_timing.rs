@@ -459,3 +459,68 @@ fn the_command_line_makes_a_controllers_log_and_fits_it_as_told() {
         "{phi} ± {se} for a controller's log"
     );
 }
+
+/// A misfit stays with its trace: a controller's log replayed at mid-sample misfits only
+/// the stepped run (the other runs' commands are ramps, where half a sample is nothing),
+/// and the fit reports what the other runs say without it. Refitted without the stepped
+/// run they fit to the noise, and the spool frequency the misfit pulled off comes back
+/// toward the truth by more than two of the joint fit's standard errors.
+#[test]
+fn the_refit_without_the_misfit_trace_shows_the_others_at_the_noise() {
+    let truth = rig("D");
+    let runs = ["throttle_steps", "speed_u060", "speed_u100", "position_1"];
+    let mut trs = vec![];
+    for (i, name) in runs.iter().enumerate() {
+        let opts = SynthOptions {
+            seed: 5101 + i as u64,
+            log_phase: Some(LogPhase::Fixed(0.0)),
+            ..SynthOptions::default()
+        };
+        let mut tr = synthesize(&truth, &experiment(name), &opts).unwrap();
+        tr.source = format!("{name}.csv");
+        tr.set_meta("throttle_replay", "midpoint");
+        trs.push(tr);
+    }
+    let out = fit_from_off(&truth, &trs);
+    let w = out
+        .without_trace
+        .as_ref()
+        .unwrap_or_else(|| panic!("no refit without a trace: {:?}", out.warnings));
+    eprintln!("{w:?}");
+    assert_eq!(w.trace, "throttle_steps.csv");
+    assert_eq!(w.channel, "position");
+    assert!(w.ratio > pneuhyd::fit::MISFIT_RMSE, "{w:?}");
+    // The others at the noise without it (three runs' worth of residuals: a variance
+    // estimate good to about ±1 %), and better than in the joint fit, which bends the
+    // rig to the stepped run.
+    assert!(
+        (w.residual_variance - 1.0).abs() < 0.03,
+        "{}",
+        w.residual_variance
+    );
+    assert!(w.residual_variance <= w.others_residual_variance, "{w:?}");
+    // The parameters the stepped run pulled move back toward the truth (measured on
+    // this seed: v_h0 4.57e-5 -> 3.87e-5 for a true 3.8e-5, e_oil 8.32e8 -> 8.89e8 for
+    // 9e8, spool_wn 217.6 -> 221.1 for 220), each beyond two white-noise standard errors.
+    for name in ["spool_wn", "v_h0", "e_oil"] {
+        assert!(
+            w.moved.iter().any(|m| m.parameter == name),
+            "{name} not among the moves: {w:?}"
+        );
+    }
+    for m in &w.moved {
+        let t = truth.get(&m.parameter).unwrap();
+        assert!(
+            (m.without - t).abs() < (m.value - t).abs(),
+            "{m:?} for a true {t}"
+        );
+    }
+    // A warning says it, named with the trace, and it does not change the verdict.
+    let said = out
+        .warnings
+        .iter()
+        .find(|x| x.kind == WarningKind::WithoutTrace)
+        .unwrap();
+    assert_eq!(said.trace.as_deref(), Some("throttle_steps.csv"));
+    assert!(said.text.contains("spool_wn"), "{}", said.text);
+}

@@ -114,7 +114,22 @@ pub fn fit(
     }
     warnings.extend(assess::parameter_warnings(&setup, win, &a));
     let mut quality = quality::trace_fits(&setup, &a.nominal.states, &win.theta, &a.u.stderr);
+    // Where one trace carries a misfit the others do not share, what they say without it.
+    let without_trace = misfit::without_worst_trace(
+        &setup,
+        &win.theta,
+        &a.nominal.r,
+        settings,
+        &sims,
+        progress,
+        &quality.warnings,
+        &a.u.stderr,
+        &a.trace_leverage,
+    );
     warnings.extend(std::mem::take(&mut quality.warnings));
+    if let Some(w) = &without_trace {
+        warnings.push(w.warning(setup.traces.len()));
+    }
     for (t, lev) in quality.traces.iter_mut().zip(&a.trace_leverage) {
         t.leverage = lev.clone();
     }
@@ -181,6 +196,7 @@ pub fn fit(
         selection: vec![],
         whiteness: a.whiteness,
         score_tests: a.score_tests,
+        without_trace,
     })
 }
 

@@ -234,6 +234,10 @@ pub struct FitOutcome {
     /// significant first (see [`super::score`]; absent from FIT.json when none is).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub score_tests: Vec<super::score::ScoreTest>,
+    /// The refit without the trace that carries the largest channel misfit, when others
+    /// fit to the noise (see [`super::misfit::WithoutTrace`]; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub without_trace: Option<super::misfit::WithoutTrace>,
 }
 
 /// One structure fitted by `--select` (see [`super::select`]).
@@ -430,6 +434,7 @@ impl Default for FitOutcome {
             selection: vec![],
             whiteness: vec![],
             score_tests: vec![],
+            without_trace: None,
         }
     }
 }

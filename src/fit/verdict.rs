@@ -76,6 +76,8 @@ pub enum WarningKind {
     Failed,
     /// A rig whose value stands out among the rigs of a batch.
     Outlier,
+    /// What the other traces say without the one that carries a misfit (a refit).
+    WithoutTrace,
     /// Anything else (and the plain strings of older records).
     #[serde(other)]
     Other,
@@ -315,6 +317,7 @@ impl WarningKind {
             | K::Selection
             | K::Plausibility
             | K::Outlier
+            | K::WithoutTrace
             | K::Other => Verdict::Ok,
         }
     }
