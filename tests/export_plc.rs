@@ -1,7 +1,9 @@
-//! Issue 14, acceptance 3: the C export of a `sequence` law, compiled with gcc, runs in
-//! closed loop against the simulator ([`Plant`]) through a small harness program (one
-//! controller cycle per line on a pipe), and gives the same throttle command trace as the
-//! Rust law ([`LawState`] sampled at the same cycle instants) to 1e-12, and the same stop.
+//! The C export of a `sequence` law (docs/export.md), compiled with gcc, runs in closed
+//! loop against the simulator ([`Plant`]) through a small harness program (one
+//! controller cycle per line on a pipe: the cycle period, the reading, enable), and gives
+//! the same throttle command trace as the Rust law ([`LawState`] sampled at the same
+//! cycle instants, counted from the rise of enable as the block's own clock counts them)
+//! to 1e-12, the same stop, and the run's direction valve while enabled (0 while not).
 //! (The ST export is printed from the same description; `blark` parses it in
 //! python/tests/test_plc.py.)
 
@@ -22,14 +24,16 @@ const RATE_HZ: f64 = 1000.0;
 const HARNESS: &str = r#"
 #include <stdio.h>
 #include "law.h"
-/* One cycle per input line "t y enable"; prints the command with 17 digits. */
+/* One cycle per input line "dt y enable"; prints the throttle command with 17 digits
+   and the direction valve's command. */
 int main(void) {
     pneuhyd_law_state s;
-    double t, y;
+    double dt, y, u;
     int enable;
     pneuhyd_law_init(&s);
-    while (scanf("%lf %lf %d", &t, &y, &enable) == 3) {
-        printf("%.17g\n", pneuhyd_law_cycle(&s, t, y, enable != 0));
+    while (scanf("%lf %lf %d", &dt, &y, &enable) == 3) {
+        u = pneuhyd_law_cycle(&s, dt, y, enable != 0);
+        printf("%.17g %d\n", u, s.valve_cmd);
         fflush(stdout);
     }
     return 0;
@@ -69,31 +73,36 @@ fn build_harness(dir: &Path, exp_text: &str) -> std::path::PathBuf {
 }
 
 /// One closed-loop run: each cycle reads the position, asks the controller for the
-/// command (`None` = enable off), holds it until the next cycle.
+/// throttle and valve commands, holds them until the next cycle.
 struct Run {
     u: Vec<f64>,
+    valve: Vec<i32>,
     y: Vec<f64>,
 }
+
+/// A controller cycle: (cycle, reading, enable) → (throttle command, valve command).
+type Controller<'a> = dyn FnMut(usize, f64, bool) -> (f64, i32) + 'a;
 
 fn closed_loop(
     rig: &Rig,
     start: Start,
     t_end: f64,
     enable: &dyn Fn(usize) -> bool,
-    controller: &mut dyn FnMut(usize, f64, f64, bool) -> f64,
+    controller: &mut Controller<'_>,
 ) -> Run {
     let opts = SimOptions::default();
     let mut plant = Plant::new(rig, start, &opts).unwrap();
     let n = (t_end * RATE_HZ).round() as usize;
     let mut run = Run {
         u: vec![],
+        valve: vec![],
         y: vec![],
     };
     for k in 0..=n {
-        let t = k as f64 / RATE_HZ;
         let y = plant.state()[Y];
-        let u = controller(k, t, y, enable(k));
+        let (u, valve) = controller(k, y, enable(k));
         run.u.push(u);
+        run.valve.push(valve);
         run.y.push(y);
         if k < n {
             plant.advance((k + 1) as f64 / RATE_HZ, u, 0.0).unwrap();
@@ -102,40 +111,38 @@ fn closed_loop(
     run
 }
 
-/// The Rust law at the cycle instants: `LawState` fired with the reading and evaluated,
-/// restarted (time from 0) when enable rises again, closed while enable is off.
-fn rust_law(exp: &Experiment) -> impl FnMut(usize, f64, f64, bool) -> f64 + '_ {
+/// The Rust law at the cycle instants: `LawState` fired with the reading and evaluated
+/// at `n · dt`, `n` the cycles since enable rose (restarted from 0 when it rises again),
+/// closed while enable is off; the valve is the run's while enabled, 0 while not.
+fn rust_law(exp: &Experiment) -> impl FnMut(usize, f64, bool) -> (f64, i32) + '_ {
     let mut law: Option<(LawState, f64)> = None;
-    move |_, t, y, on| {
+    let valve = if exp.run.valve >= 0 { 1 } else { -1 };
+    move |_, y, on| {
         if !on {
             law = None;
-            return 0.0;
+            return (0.0, 0);
         }
-        let (state, t_on) = law.get_or_insert_with(|| (LawState::new(&exp.law, exp.run.valve), t));
-        let tl = t - *t_on;
-        state.fire_due(tl, y);
-        state.u(tl).0
+        let (state, n) = law.get_or_insert_with(|| (LawState::new(&exp.law, exp.run.valve), 0.0));
+        let t = *n * (1.0 / RATE_HZ);
+        *n += 1.0;
+        state.fire_due(t, y);
+        (state.u(t).0, valve)
     }
 }
 
-/// The compiled C law through the harness process, given the same time since enable rose.
-fn c_law(child: &mut std::process::Child) -> impl FnMut(usize, f64, f64, bool) -> f64 {
+/// The compiled C law through the harness process: it is given only the cycle period,
+/// and keeps its own clock.
+fn c_law(child: &mut std::process::Child) -> impl FnMut(usize, f64, bool) -> (f64, i32) {
     let mut stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut t_on: Option<f64> = None;
     let mut line = String::new();
-    move |_, t, y, on| {
-        if !on {
-            t_on = None;
-        } else if t_on.is_none() {
-            t_on = Some(t);
-        }
-        let tl = t - t_on.unwrap_or(t);
-        writeln!(stdin, "{tl:?} {y:?} {}", on as i32).unwrap();
+    move |_, y, on| {
+        writeln!(stdin, "{:?} {y:?} {}", 1.0 / RATE_HZ, on as i32).unwrap();
         stdin.flush().unwrap();
         line.clear();
         stdout.read_line(&mut line).unwrap();
-        line.trim().parse().unwrap()
+        let (u, valve) = line.trim().split_once(' ').unwrap();
+        (u.parse().unwrap(), valve.parse().unwrap())
     }
 }
 
@@ -167,6 +174,7 @@ fn compare(exp_text: &str, enable: &dyn Fn(usize) -> bool) -> (Run, Run) {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(worst <= 1e-12, "throttle commands differ by {worst:e}");
+    assert_eq!(rust.valve, c.valve, "the valve commands differ");
     assert_eq!(lock_cycle(&rust.u), lock_cycle(&c.u), "the stop differs");
     let (yr, yc) = (rust.y.last().unwrap(), c.y.last().unwrap());
     assert!((yr - yc).abs() <= 1e-9, "final positions {yr} and {yc}");
@@ -241,6 +249,12 @@ t_end = 3.0
     let (rust, _) = compare(text, &off);
     // Disabled cycles command 0.
     assert!((1200..1230).all(|k| rust.u[k] == 0.0));
+    // The retract valve while enabled, the rest state (0) while not.
+    assert!((1200..1230).all(|k| rust.valve[k] == 0));
+    assert!(rust.valve[..1200]
+        .iter()
+        .chain(&rust.valve[1230..])
+        .all(|&v| v == -1));
     // Re-enabled (cycle 1230, t = 0) below the first position level: steps 1 and 2
     // fire in the same cycle, so the opening ramps from 0 to step 2's 0.2 over 0.1 s;
     // step 3 (at_t = 0.9) then waits for 0.9 s after the re-enable.

@@ -9,7 +9,9 @@
 //! that instant to its `u` over its `ramp` (0: at once). The ramp is evaluated in
 //! `LawState`'s arithmetic (slope `(u1 - u0) / ((t0 + ramp) - t0)`, opening clamped to
 //! [0, 1]), so a sampled `LawState` and the exported code give the same command.
-//! `enable = FALSE` closes the throttle and re-arms the first step.
+//! `enable = FALSE` closes the throttle and re-arms the first step. The block keeps its
+//! own clock from the cycle period `dt` (the first enabled cycle is `t = 0`, then `dt`,
+//! `2 dt`, ...) and commands the direction valve (`valve_cmd`) as well as the throttle.
 
 use crate::error::InputError;
 use crate::experiment::Experiment;
@@ -200,10 +202,13 @@ impl Machine {
             doc: doc.into(),
         };
         let mut vars = vec![
-            Var { name: "t", role: Role::Input, ty: Ty::Real, value: None, doc: "time since the motion started (enable rose), s".into() },
+            Var { name: "dt", role: Role::Input, ty: Ty::Real, value: None, doc: "the controller's cycle period, s (the law keeps its own clock: t = cycles since enable rose times dt)".into() },
             Var { name: "y", role: Role::Input, ty: Ty::Real, value: None, doc: "position reading, m".into() },
             Var { name: "enable", role: Role::Input, ty: Ty::Bool, value: None, doc: "run the law; FALSE closes the throttle and re-arms the first step".into() },
             Var { name: "u_cmd", role: Role::Output, ty: Ty::Real, value: None, doc: "throttle command, relative opening 0..1".into() },
+            Var { name: "valve_cmd", role: Role::Output, ty: Ty::Int, value: Some(Value::Int(0)), doc: "direction valve command: VALVE (1 extend, -1 retract) while enabled, 0 while disabled (map 0 to the valve's rest state)".into() },
+            Var { name: "n_cycle", role: Role::State, ty: Ty::Real, value: Some(Value::Real(0.0)), doc: "enabled cycles since enable rose (a whole number, exact in a 64-bit real up to 2^53)".into() },
+            real("t", Role::State, 0.0, "time since the motion started (enable rose), s: n_cycle * dt"),
             Var { name: "next_step", role: Role::State, ty: Ty::Int, value: Some(Value::Int(0)), doc: "index of the next step to fire (N_STEPS: all fired)".into() },
             real("t0", Role::State, 0.0, "start of the current ramp, s"),
             real("u0", Role::State, 0.0, "opening at the start of the current ramp"),
@@ -215,6 +220,7 @@ impl Machine {
             Var { name: "due", role: Role::Local, ty: Ty::Bool, value: Some(Value::Bool(false)), doc: "the armed step's trigger is due".into() },
             Var { name: "N_STEPS", role: Role::Const, ty: Ty::Int, value: Some(Value::Int(n as i64)), doc: "number of steps".into() },
             real("DIR", Role::Const, dir, "direction of motion (1 up, -1 down): position triggers fire when DIR * (y - level) >= 0"),
+            Var { name: "VALVE", role: Role::Const, ty: Ty::Int, value: Some(Value::Int(if valve >= 0 { 1 } else { -1 })), doc: "the run's direction valve: 1 extend, -1 retract".into() },
             Var { name: "IS_TIME", role: Role::Const, ty: Ty::Bool, value: Some(Value::Bools(is_time)), doc: "step triggered by time (TRUE, at_t) or by position (FALSE, at_y)".into() },
             Var { name: "TRIGGER", role: Role::Const, ty: Ty::Real, value: Some(Value::Reals(trigger)), doc: "at_t (s) or at_y (m) of each step".into() },
             Var { name: "TARGET", role: Role::Const, ty: Ty::Real, value: Some(Value::Reals(steps.iter().map(|s| s.u).collect())), doc: "target opening u of each step".into() },
@@ -279,10 +285,18 @@ impl Machine {
                 vec![],
             ),
         ];
-        let mut run = opening_now();
+        // The law's clock: the cycle's instant from the count of enabled cycles (a sum of
+        // dt would drift by rounding; a product of whole numbers and dt does not).
+        let mut run = vec![set("t", bin(Op::Mul, v("n_cycle"), v("dt")))];
+        run.extend(opening_now());
         run.push(set("busy", Expr::Bool(true)));
         run.push(Stmt::While(v("busy"), pass));
+        run.push(set("n_cycle", bin(Op::Add, v("n_cycle"), r(1.0))));
+        run.push(set("valve_cmd", v("VALVE")));
         let reset = vec![
+            set("n_cycle", r(0.0)),
+            set("t", r(0.0)),
+            set("valve_cmd", Expr::Int(0)),
             set("next_step", Expr::Int(0)),
             set("t0", r(0.0)),
             set("u0", r(0.0)),
