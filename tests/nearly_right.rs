@@ -67,13 +67,11 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
         .any(|w| w.kind == WarningKind::Interval && w.text.contains("traces disagree")));
     assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Coloured));
     // Honest and useful: the widening is where the traces disagree, not everywhere. Over
-    // the free parameters the median ci95 is at most 4 times as wide as the
-    // coloured-residual one, and each parameter's recorded width ratio is its ci95
-    // against its white interval. The goal is 3: before the command phase was fitted,
-    // 50 seeds of `datasets/coverage_d.sh` gave a median of 2.2 (e_oil alone about 12,
-    // which its bias needs); with it this seed gives 3.7, because the first-order spool
-    // of this nearly right model moves throttle_steps' phase to 0.23 and the traces
-    // then disagree more. Not yet understood; recorded in BENCHMARKS.md.
+    // the free parameters the median ci95 is at most 3 times as wide as the
+    // coloured-residual one (the between-trace covariance is CR2: the jackknife's
+    // inflation of the high-leverage runs gave 3.7 on this seed), and each parameter's
+    // recorded width ratio is its ci95 against its white interval. Over many seeds:
+    // BENCHMARKS.md, "Between-trace intervals: CR2".
     let width = |c: [f64; 2]| c[1] - c[0];
     let mut against_coloured: Vec<f64> = out
         .params
@@ -82,7 +80,8 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
         .collect();
     against_coloured.sort_by(f64::total_cmp);
     let median = against_coloured[against_coloured.len() / 2];
-    assert!(median <= 4.0, "ci95 / coloured widths {against_coloured:?}");
+    eprintln!("ci95 / coloured widths {against_coloured:?}");
+    assert!(median <= 3.0, "ci95 / coloured widths {against_coloured:?}");
     for (name, p) in &out.params {
         let ratio = width(p.ci95) / width(p.ci95_white);
         assert!(

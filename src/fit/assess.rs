@@ -338,7 +338,7 @@ struct ResidualStructure {
     wrong: bool,
     /// Each trace's share of the information about each rig parameter.
     leverage: Leverage,
-    /// The between-trace (leave-one-trace-out jackknife) covariance, where it exists.
+    /// The between-trace (leave-one-trace-out, CR2) covariance, where it exists.
     cov_b: Option<BetweenTrace>,
 }
 
@@ -376,7 +376,7 @@ fn residual_structure(
     let score_tests = score_cols.map_or_else(Vec::new, |c| score::score_tests(&at, c));
     let n_coloured = white.iter().filter(|w| !w.white).count();
     let coloured = (n_coloured as f64) > COLOURED_SHARE * white.len() as f64;
-    // Who informs what, and the traces' disagreement (jackknife over the traces,
+    // Who informs what, and the traces' disagreement (CR2 over the traces,
     // linearised), used where the fit says its model is wrong: coloured residuals or a
     // misfit above the noise.
     let rows = trace_rows(setup);
@@ -465,7 +465,7 @@ fn between_warning(setup: &Setup, used: &[(String, f64)], dropped: &[(usize, Str
         WarningKind::Interval,
         format!(
             "the traces disagree more than the noise explains (leave-one-trace-out \
-             spread, jackknife): the ci95 of {} are widened to the between-trace intervals \
+             spread, CR2): the ci95 of {} are widened to the between-trace intervals \
              (width against the white-noise interval in brackets){}; a wrong model can \
              still be biased beyond them",
             names.join(", "),

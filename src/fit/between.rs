@@ -1,8 +1,8 @@
 //! How much do the traces disagree? A between-trace covariance of the fitted rig
-//! parameters: the delete-one-trace jackknife (the traces as clusters; CV3 of the
-//! cluster-robust family) with Student's t on `g' − 1` degrees of freedom, made bounded
-//! by the traces' leverage ([`super::leverage`]). Its leave-one-out estimates are
-//! linearised at the optimum for every fit and refitted for a fit flagged as wrong.
+//! parameters: the traces as clusters, each trace's leave-one-out move scaled as CR2
+//! (Bell–McCaffrey) scales it, with Student's t on `g' − 1` degrees of freedom, made
+//! bounded by the traces' leverage ([`super::leverage`]). Its leave-one-out estimates
+//! are linearised at the optimum for every fit and refitted for a fit flagged as wrong.
 //!
 //! **Why.** A model that is nearly right (a first-order spool fitted to a second-order
 //! one) is not only left with coloured residuals: it is *biased*. Rig D fitted with the
@@ -13,26 +13,35 @@
 //! want different parameters: refitted without `position_1`, that `e_oil` goes to 3.9e9,
 //! without `speed_u100` to 2e10, without any other run it stays at 5.5e8.
 //!
-//! **Which estimator, and why the jackknife.** Write `H = Σ_t H_t` for the information
-//! about the rig parameters and `s_t` for trace `t`'s score, each trace's own nuisances
-//! profiled out, and `λ` for trace `t`'s share of the information along a direction
-//! (the eigenvalues of `H^(−1/2) H_t H^(−1/2)`). To first order the small-sample
+//! **Which estimator, and why CR2.** Write `H = Σ_t H_t` for the information about the
+//! rig parameters and `s_t` for trace `t`'s score, each trace's own nuisances profiled
+//! out, and `λ` for trace `t`'s share of the information along a direction (the
+//! eigenvalues of `H^(−1/2) H_t H^(−1/2)`). To first order the small-sample
 //! cluster-robust covariances differ in how much they inflate each trace's term
-//! `H^(−1/2) s_t` along such a direction: by 1 (CV0, which the infinitesimal jackknife
-//! over traces is), by `(1 − λ)^(−1/2)` (CV2, Bell–McCaffrey) or by `(1 − λ)^(−1)` (CV3,
-//! the delete-one jackknife). Measured on rig D's nearly right model over 50 noise seeds
-//! (`datasets/coverage_d.sh`), the truth of `e_oil` lay inside the refitted CV2 interval
-//! in 64 % of the seeds and inside the refitted jackknife's in 100 %; the infinitesimal
-//! jackknife is linearised, and its kind of interval (the linearised jackknife) covered
-//! `e_oil` in 2 %. What a wrong model needs covered is the traces' disagreement, which
-//! the high-leverage traces carry (the stepped run holds 69 % of `e_oil`'s information
-//! there), and CV2 and CV0 discount exactly those. With few, unequal clusters CV3 is
-//! also the more reliable of the family in the econometric literature (MacKinnon,
-//! Nielsen and Webb 2023). Its drawback is the one that made the intervals explode: its
-//! inflation `(1 − λ)⁻¹` is unbounded as a share goes to 1. Dropping the one
-//! valve-switch run leaves `v_p0` without data; its refit ran to a bound and took every
-//! correlated parameter along (`e_oil` [1.2e7, 7e10], `v_p0` exactly its bounds, 12600
-//! times the white-noise width, while the sandwich held the truth). So:
+//! `H^(−1/2) s_t` along such a direction: by 1 (CV0, the infinitesimal jackknife over
+//! traces), by `(1 − λ)^(−1/2)` (CV2, Bell–McCaffrey) or by `(1 − λ)^(−1)` (CV3, the
+//! delete-one jackknife). The leave-one-out move `δ_t` carries CV3's inflation, so CV2's
+//! term is `(1 − λ)^(1/2) δ_t`; along parameter `i` the share is the trace's leverage
+//! `s_t,i`, and the covariance is `V = (g/g') Σ_t D_t δ_t δ_tᵀ D_t` with `D_t =
+//! diag((1 − s_t,i)^(1/2))`, over the `g'` of `g` traces whose move is used (the left-out
+//! refits' part filled in by the others' mean). Under a right model it is unbiased for
+//! the noise's variance (the working-model property that makes CR2 the standard
+//! small-sample choice); the jackknife's `(g − 1)/g Σ δ_t²` is unbiased only for equal
+//! shares and overstates the variance as they grow uneven. Measured on rig D's nearly right model over the same noise seeds
+//! (`datasets/coverage_d.sh`, BENCHMARKS.md "Between-trace intervals: CR2"): CR2 and the
+//! jackknife both hold the truth of c_eta, v_h0, v_p0, e_oil and f_c in every seed, and
+//! CR2's intervals are 2.5 times the coloured-residual width at the median where the
+//! jackknife's were 3.9 times; CR2 misses `air_fraction`, whose bias every trace shares,
+//! by a few per cent of its half-width in a quarter of the seeds (the warning says a
+//! wrong model can be biased beyond its intervals). Bell–McCaffrey's Satterthwaite
+//! degrees of freedom are not used: with the uneven leverage of a rig's runs (the stepped
+//! run holds most of `e_oil`'s information) they fall to 1–2 and give intervals wider
+//! than the jackknife's (4.3 times the coloured width at the median on the same fits).
+//! Every CR estimator's weak point is a share near 1, where CV3's inflation is unbounded
+//! and CV2 has nothing left to compare: dropping the one valve-switch run leaves `v_p0`
+//! without data; its refit ran to a bound and took every correlated parameter along
+//! (`e_oil` [1.2e7, 7e10], `v_p0` exactly its bounds, 12600 times the white-noise width,
+//! while the sandwich held the truth). So:
 //!
 //! - A parameter that one trace informs for 90 % or more ([`super::leverage`]) gets no
 //!   between-trace variance (NaN): the others cannot check it. The leave-one-out
@@ -48,11 +57,7 @@
 //! - A direction of the remaining parameters that no other trace informs gives its
 //!   parameters an infinite variance: no bound rather than a wrong one.
 //!
-//! The covariance is `V = (g − 1)/g' Σ_t (δ_t − δ̄)(δ_t − δ̄)ᵀ` over the `g'` of `g`
-//! traces whose leave-one-out move `δ_t` is used (the jackknife's `(g − 1)/g` with the
-//! dropped ones' share of the sum filled in by the others), and its intervals use t with
-//! `g' − 1` degrees of freedom (Bell–McCaffrey's Satterthwaite degrees of freedom would be
-//! fewer where the leverage is uneven; they are not computed).
+//! Its intervals use t with `g' − 1` degrees of freedom.
 //!
 //! **Linearised (every fit)** the moves are one Gauss–Newton step, `δ_t = (H − H_t)⁻¹
 //! s_t` (the parameters `t` dominates held), and cost no simulation. **Refitted, where the
@@ -176,23 +181,37 @@ fn uninformed(m: &DMatrix<f64>) -> Vec<usize> {
     out
 }
 
-/// `(g − 1)/g' Σ (δ − δ̄)(δ − δ̄)ᵀ` of the `g'` used moves of `g` traces, in the
-/// `nf × nf` layout: NaN for the parameters not in `keep`, `inf` on the diagonal of the
-/// `lost` ones (positions in `keep`).
-fn jackknife(
+/// `(g/g') Σ_t D_t δ_t (D_t δ_t)ᵀ` over the `g'` used moves `δ_t` (of traces `traces`,
+/// among `g`: the left-out refits' part of the sum filled in by the others' mean), with
+/// `D_t = diag((1 − s_t,i)^½)` from trace `t`'s share `s_t,i` of each kept parameter's
+/// information: the CR2 (Bell–McCaffrey) covariance to first order (see the module
+/// documentation), in the `nf × nf` layout: NaN for the parameters not in `keep`, `inf`
+/// on the diagonal of the `lost` ones (positions in `keep`).
+fn cr2(
     nf: usize,
     g: usize,
     keep: &[usize],
     moves: &[DVector<f64>],
+    traces: &[usize],
+    lev: &Leverage,
     lost: &[usize],
 ) -> DMatrix<f64> {
     let k = keep.len();
-    let used = moves.len() as f64;
-    let mean = moves.iter().fold(DVector::zeros(k), |a, x| a + x) / used;
-    let v = moves.iter().fold(DMatrix::zeros(k, k), |a, x| {
-        let e = x - &mean;
-        a + &e * e.transpose()
-    }) * ((g - 1) as f64 / used);
+    let v = moves
+        .iter()
+        .zip(traces)
+        .fold(DMatrix::zeros(k, k), |a, (x, &t)| {
+            let e = DVector::from_fn(k, |i, _| {
+                let s = lev.share[t][keep[i]];
+                x[i] * if s.is_finite() {
+                    (1.0 - s).max(0.0).sqrt()
+                } else {
+                    1.0
+                }
+            });
+            a + &e * e.transpose()
+        })
+        * (g as f64 / moves.len().max(1) as f64);
     let mut cov = DMatrix::from_element(nf, nf, f64::NAN);
     for a in 0..k {
         for b in 0..k {
@@ -215,8 +234,9 @@ pub fn covariance(info: &TraceInformation, lev: &Leverage) -> Option<BetweenTrac
         return None;
     }
     let (moves, lost) = linear_moves(info, lev, &keep);
+    let traces: Vec<usize> = (0..g).collect();
     Some(BetweenTrace {
-        cov: jackknife(nf, g, &keep, &moves, &lost),
+        cov: cr2(nf, g, &keep, &moves, &traces, lev, &lost),
         dof: g - 1,
         dropped: vec![],
     })
@@ -290,10 +310,14 @@ pub(crate) fn refit_covariance(
         })
         .collect();
     let mut used = vec![];
+    let mut used_k = vec![];
     let mut dropped = vec![];
     for (k, m) in moves.into_iter().enumerate() {
         match m {
-            Ok(d) => used.push(d),
+            Ok(d) => {
+                used.push(d);
+                used_k.push(k);
+            }
             Err(Some(name)) => dropped.push((k, name)),
             Err(None) => return None,
         }
@@ -304,7 +328,7 @@ pub(crate) fn refit_covariance(
     // The directions one trace alone informs are as lost as in the linearised estimate.
     let (_, lost) = linear_moves(info, lev, &keep);
     Some(BetweenTrace {
-        cov: jackknife(nf, g, &keep, &used, &lost),
+        cov: cr2(nf, g, &keep, &used, &used_k, lev, &lost),
         dof: used.len() - 1,
         dropped,
     })
@@ -380,7 +404,7 @@ mod tests {
         let g = 10;
         let n = 200;
         let xs: Vec<f64> = (0..n).map(|i| i as f64 / n as f64).collect();
-        // Right model: y = 2 x + c_k + noise. With equal traces the jackknife is unbiased
+        // Right model: y = 2 x + c_k + noise. With equal traces CR2 is unbiased
         // for the white variance of the slope, σ² / Σ_k Σ_i (x_i - x̄)² (= 1 / (g n / 12)
         // for σ = 1): the mean ratio over 40 seeds is 1 within its sampling error (each
         // ratio is about χ²₉ / 9, so the mean's standard deviation is √(2/9)/√40 = 0.075).
