@@ -73,7 +73,7 @@ pub fn experiment_from(obj: &Bound<'_, PyAny>) -> PyResult<(Experiment, Option<P
 }
 
 /// A Python value (dict, list, str, int, float, bool) as a TOML value.
-fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
+pub fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
     if obj.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(obj.extract()?));
     }

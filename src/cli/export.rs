@@ -13,12 +13,10 @@ use super::outputs;
 use super::{CmdResult, RigArgs};
 use crate::error::InputError;
 use crate::experiment::Experiment;
-use crate::export::c::header;
 use crate::export::fmu::fmu_archive;
 use crate::export::library::read_fmu_binary;
 use crate::export::machine::Machine;
-use crate::export::names;
-use crate::export::st::structured_text;
+use crate::export::Language;
 use crate::model::Chambers;
 use crate::params::Rig;
 use crate::simulate::Start;
@@ -137,28 +135,15 @@ pub fn run(a: ExportArgs) -> CmdResult {
 fn run_rig(a: RigExportArgs) -> CmdResult {
     outputs::check_out(&[&a.fit], &a.out)?;
     let fit = crate::fit::read_fit_json(&a.fit)?;
-    let rig = crate::rig_file::rig_of_fit(&fit).map_err(|e| e.in_file(&a.fit))?;
-    let text = format!(
-        "# The fitted rig of {} (status {}), written by pneuhyd {} export rig.\n# Per-trace estimates (y0, sensor offsets) belong to the traces and are not here.\n{}",
-        a.fit.display(),
-        crate::design::trust::verdict(&fit),
-        env!("CARGO_PKG_VERSION"),
-        rig.to_toml()
-    );
+    let (text, n) = crate::export::fitted_rig_toml(&a.fit.display().to_string(), &fit)
+        .map_err(|e| e.in_file(&a.fit))?;
     crate::calibrate::io::write_atomic(&a.out, text.as_bytes())?;
     say!(
-        "wrote {} (the fitted rig of {}, {} parameters)",
+        "wrote {} (the fitted rig of {}, {n} parameters)",
         a.out.display(),
         a.fit.display(),
-        rig.listed().len()
     );
     Ok(0)
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Language {
-    St,
-    C,
 }
 
 fn run_law(a: LawArgs, lang: Language) -> CmdResult {
@@ -166,21 +151,14 @@ fn run_law(a: LawArgs, lang: Language) -> CmdResult {
     let exp = Experiment::from_file(&a.design)?;
     let source = a.design.display().to_string();
     let machine = Machine::from_experiment(&exp, &source).map_err(|e| e.in_file(&a.design))?;
-    let name = a.name.clone().unwrap_or_else(|| match lang {
-        Language::St => "FB_PneuhydLaw".into(),
-        Language::C => "pneuhyd_law".into(),
-    });
-    let problem = match lang {
-        Language::St => names::st_name_problem(&name, &machine.names()),
-        Language::C => names::c_prefix_problem(&name),
-    };
-    if let Some(why) = problem {
+    let name = a
+        .name
+        .clone()
+        .unwrap_or_else(|| lang.default_name().to_string());
+    if let Some(why) = lang.name_problem(&name, &machine) {
         return Err(InputError::new(format!("--name '{name}': {why}")).into());
     }
-    let text = match lang {
-        Language::St => structured_text(&machine, &name),
-        Language::C => header(&machine, &name),
-    };
+    let text = lang.render(&machine, &name);
     crate::calibrate::io::write_atomic(&a.out, text.as_bytes())?;
     say!(
         "wrote {} ({} steps, from {source})",

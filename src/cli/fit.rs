@@ -222,25 +222,10 @@ pub fn run(a: FitArgs) -> CmdResult {
     );
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
     let result = super::on_pool(|| {
-        if effects.is_empty() {
-            fit::fit(&rig, &traces, &settings, Some(&pb))
-        } else {
-            fit::select::select(&rig, &traces, &settings, &effects, Some(&pb))
-        }
+        fit::fit_and_validate(&rig, &traces, &validation, &settings, &effects, Some(&pb))
     });
-    let mut out = match result {
-        Ok(o) => o,
-        Err(e) => {
-            pb.finish_and_clear();
-            return Err(e);
-        }
-    };
-    if !validation.is_empty() {
-        pb.set_message("validation");
-        let fitted = fitted_rig(&rig, &out)?;
-        out.validation = super::on_pool(|| fit::validate_traces(&fitted, &validation, &settings))?;
-    }
     pb.finish_and_clear();
+    let out = result?;
     fit::write_fit_json(&out_path, &out)?;
     if let Some(p) = a.plot.as_ref().or(job.plot.as_ref()) {
         let fitted = fitted_rig(&rig, &out)?;

@@ -4,9 +4,8 @@
 use super::{CmdResult, RigArgs};
 use crate::error::InputError;
 use crate::experiment::Experiment;
-use crate::params::suggest;
 use crate::synth::{synthesize, LogPhase, SynthOptions};
-use crate::trace::{write_trace, Channel};
+use crate::trace::write_trace;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -105,20 +104,7 @@ pub struct SynthArgs {
 impl SynthArgs {
     /// The emulator's settings these flags describe.
     fn options(&self) -> Result<SynthOptions, InputError> {
-        let mut drop = vec![];
-        for name in &self.drop {
-            let name = name.trim();
-            let names = Channel::ALL.map(|c| c.name());
-            let c = Channel::from_name(name).ok_or_else(|| {
-                InputError::new(format!(
-                    "--drop: unknown channel '{name}'{} (throttle, velocity, p_h1, p_h2, p_p1 or p_p2)",
-                    suggest(name, names.into_iter())
-                ))
-            })?;
-            if !drop.contains(&c) {
-                drop.push(c);
-            }
-        }
+        let drop = SynthOptions::drop_channels(&self.drop).map_err(|e| e.context("--drop"))?;
         let rig_name = self.rig_name.clone().or_else(|| {
             self.rig
                 .rig
@@ -175,6 +161,7 @@ pub fn run(a: SynthArgs) -> CmdResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::trace::Channel;
     use clap::Parser;
 
     #[derive(Parser)]

@@ -78,6 +78,30 @@ use problem::Setup;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+/// A fit as `pneuhyd fit` runs it, for every front end (the CLI and the Python package):
+/// the joint fit of `traces` on `rig`, with the forward selection among `effects` when
+/// any are given ([`select::select`]), then the fitted rig checked on the `validation`
+/// traces (only their `y0` fitted; [`validate_traces`]).
+pub fn fit_and_validate(
+    rig: &Rig,
+    traces: &[Trace],
+    validation: &[Trace],
+    settings: &FitSettings,
+    effects: &[select::Effect],
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<FitOutcome, Error> {
+    let mut out = if effects.is_empty() {
+        fit(rig, traces, settings, progress)?
+    } else {
+        select::select(rig, traces, settings, effects, progress)?
+    };
+    if !validation.is_empty() {
+        let fitted = crate::rig_file::fitted_on(*rig, &out)?;
+        out.validation = validate_traces(&fitted, validation, settings)?;
+    }
+    Ok(out)
+}
+
 /// Identifies the free parameters of `rig` from `traces` (one shared rig; each trace
 /// replayed from its own fitted `y0`), with uncertainty, warnings and per-trace quality.
 /// `progress` (optional) counts simulations. Bad settings or traces, and a start rig

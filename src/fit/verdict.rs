@@ -279,6 +279,59 @@ pub enum Verdict {
 }
 
 impl WarningKind {
+    /// Every kind, in the order of the type (for front ends that list them, such as the
+    /// Python package's `WarningKind` enum). The test below checks it against the
+    /// exhaustive table of [`WarningKind::verdict`].
+    pub const ALL: [WarningKind; 20] = [
+        WarningKind::Mismatch,
+        WarningKind::ChannelMisfit,
+        WarningKind::Misfit,
+        WarningKind::Bound,
+        WarningKind::Limit,
+        WarningKind::Undetermined,
+        WarningKind::Correlated,
+        WarningKind::IllConditioned,
+        WarningKind::NotConverged,
+        WarningKind::Coloured,
+        WarningKind::Interval,
+        WarningKind::Multistart,
+        WarningKind::Start,
+        WarningKind::Profile,
+        WarningKind::Selection,
+        WarningKind::Fixed,
+        WarningKind::Plausibility,
+        WarningKind::Failed,
+        WarningKind::Outlier,
+        WarningKind::Other,
+    ];
+
+    /// The word FIT.json stores for this kind (`channel-misfit`, ...).
+    pub fn word(self) -> &'static str {
+        use WarningKind as K;
+        match self {
+            K::Mismatch => "mismatch",
+            K::ChannelMisfit => "channel-misfit",
+            K::Misfit => "misfit",
+            K::Bound => "bound",
+            K::Limit => "limit",
+            K::Undetermined => "undetermined",
+            K::Correlated => "correlated",
+            K::IllConditioned => "ill-conditioned",
+            K::NotConverged => "not-converged",
+            K::Coloured => "coloured",
+            K::Interval => "interval",
+            K::Multistart => "multistart",
+            K::Start => "start",
+            K::Profile => "profile",
+            K::Selection => "selection",
+            K::Fixed => "fixed",
+            K::Plausibility => "plausibility",
+            K::Failed => "failed",
+            K::Outlier => "outlier",
+            K::Other => "other",
+        }
+    }
+
     /// The verdict a warning of this kind implies on its own: the one table every front
     /// end reads (see [`Verdict::of`]).
     ///
@@ -433,6 +486,17 @@ impl Gate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_kind_is_listed_once_under_the_word_fit_json_stores() {
+        let mut words = std::collections::BTreeSet::new();
+        for k in WarningKind::ALL {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.word(), "{k:?}");
+            let back: WarningKind = serde_json::from_value(k.word().into()).unwrap();
+            assert_eq!(back, k);
+            assert!(words.insert(k.word()), "{k:?} listed twice");
+        }
+    }
 
     #[test]
     fn verdicts_follow_the_kinds_not_the_words() {

@@ -163,6 +163,26 @@ impl Default for SynthOptions {
 }
 
 impl SynthOptions {
+    /// The channels named in `names` (each once, in the order given), for
+    /// [`SynthOptions::drop`]; an unknown name is an error suggesting the nearest one.
+    pub fn drop_channels(names: &[String]) -> Result<Vec<Channel>, InputError> {
+        let mut drop = vec![];
+        for name in names {
+            let name = name.trim();
+            let all = Channel::ALL.map(|c| c.name());
+            let c = Channel::from_name(name).ok_or_else(|| {
+                InputError::new(format!(
+                    "unknown channel '{name}'{} (throttle, velocity, p_h1, p_h2, p_p1 or p_p2)",
+                    crate::params::suggest(name, all.into_iter())
+                ))
+            })?;
+            if !drop.contains(&c) {
+                drop.push(c);
+            }
+        }
+        Ok(drop)
+    }
+
     /// Perfect sensors (no noise, offsets or quantisation): the trace holds the model's
     /// own values, as `simulate` would give them.
     pub fn ideal() -> SynthOptions {

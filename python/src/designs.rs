@@ -1,9 +1,8 @@
-//! `design()` and its `Design`, and `calibrate()`: the CLI's `pneuhyd design` and
-//! `pneuhyd calibrate` on the library, the GIL released while they run.
+//! `design()` and its `Design`: the CLI's `pneuhyd design` on the library, the GIL
+//! released while it runs.
 
 use crate::inputs::{input_err, on_threads, rig_from, to_py};
 use numpy::PyArray1;
-use pneuhyd::calibrate::{self, BatchSettings, Options};
 use pneuhyd::design::trust;
 use pneuhyd::design::uncertainty::{parse_spread, read_fit_file};
 use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Target};
@@ -221,67 +220,4 @@ pub fn design_law(
         None => {}
     }
     Ok(PyDesign { design })
-}
-
-/// Fits every trace under `dir`, one joint fit per rig, and writes `out/summary.csv`,
-/// `out/report.html` and one FIT.json per group: `pneuhyd calibrate`. Returns a dict with
-/// `exit` (0, or 3 when some traces failed) and `groups` (id, status, traces, errors,
-/// skipped). The GIL is released while it runs.
-#[pyfunction]
-#[pyo3(name = "calibrate", signature = (dir, free, out, *, rig=None, jobs=None, resume=false, multistart=1,
-                    rtol=pneuhyd::fit::DEFAULT_FIT_RTOL, max_iters=0, map=None))]
-#[allow(clippy::too_many_arguments)]
-pub fn calibrate_dir<'py>(
-    py: Python<'py>,
-    dir: PathBuf,
-    free: Vec<String>,
-    out: PathBuf,
-    rig: Option<Bound<'py, PyAny>>,
-    jobs: Option<usize>,
-    resume: bool,
-    multistart: usize,
-    rtol: f64,
-    max_iters: usize,
-    map: Option<String>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let rig = rig_from(rig.as_ref())?;
-    let mut s = BatchSettings::new(free, &rig);
-    s.fit.multistart = multistart;
-    s.fit.rtol = rtol;
-    s.fit.max_iters = max_iters;
-    s.map = map;
-    s.validate().map_err(input_err)?;
-    if !dir.is_dir() {
-        return Err(PyValueError::new_err(format!(
-            "{}: no such directory (calibrate takes the directory that holds the traces)",
-            dir.display()
-        )));
-    }
-    let opts = Options {
-        dir,
-        out,
-        rig,
-        settings: s,
-        jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
-        shard: calibrate::shard::Shard::ALL,
-        resume,
-        progress: false,
-        fail_on: pneuhyd::fit::Gate::DEFAULT.to_vec(),
-    };
-    let outcome = py.detach(|| calibrate::calibrate(&opts)).map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item("exit", outcome.exit)?;
-    let mut groups = vec![];
-    for r in &outcome.runs {
-        let g = PyDict::new(py);
-        g.set_item("id", &r.id)?;
-        g.set_item("status", r.status.words())?;
-        g.set_item("verdict", r.verdict.word())?;
-        g.set_item("traces", r.traces)?;
-        g.set_item("errors", r.errors)?;
-        g.set_item("skipped", r.skipped)?;
-        groups.push(g);
-    }
-    d.set_item("groups", groups)?;
-    Ok(d)
 }
