@@ -14,7 +14,7 @@ Array = npt.NDArray[np.float64]
 __version__: str
 
 class Trace:
-    """One trace (SPEC units: SI, pressures absolute); NaN where a sample is missing."""
+    """One trace (SI units, pressures absolute); NaN where a sample is missing."""
 
     def __init__(
         self,

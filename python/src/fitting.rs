@@ -238,10 +238,7 @@ impl PyFitWarning {
 
 /// The traces of `items` (paths, read as `pneuhyd fit` reads them, or `Trace`s), each
 /// with the path the metadata overrides designate it by (a `Trace`'s `source`).
-fn traces_from(
-    items: &Bound<'_, PyAny>,
-    opts: &ReadOptions,
-) -> PyResult<Vec<(PathBuf, Option<Trace>)>> {
+fn traces_from(items: &Bound<'_, PyAny>) -> PyResult<Vec<(PathBuf, Option<Trace>)>> {
     let mut out = vec![];
     for item in items.try_iter()? {
         let item = item?;
@@ -253,7 +250,6 @@ fn traces_from(
         let path: PathBuf = item.extract().map_err(|_| {
             PyValueError::new_err("traces: each item must be a path or a pneuhyd.Trace")
         })?;
-        let _ = opts;
         out.push((path, None));
     }
     Ok(out)
@@ -382,7 +378,7 @@ pub fn fit_traces(
                 "traces: expected a list of paths or Traces, not one string",
             ))
         }
-        Some(t) => traces_from(&t, &opts)?,
+        Some(t) => traces_from(&t)?,
         None => job.traces.iter().map(|p| (p.clone(), None)).collect(),
     };
     if given.is_empty() {
@@ -391,7 +387,7 @@ pub fn fit_traces(
         ));
     }
     let checked = match validate.filter(|v| !v.is_none()) {
-        Some(v) => traces_from(&v, &opts)?,
+        Some(v) => traces_from(&v)?,
         None => job.validate.iter().map(|p| (p.clone(), None)).collect(),
     };
     check_files(&given, &checked, &job)?;

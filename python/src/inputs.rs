@@ -26,7 +26,7 @@ pub fn input_err(e: InputError) -> PyErr {
     to_py(Error::Input(e))
 }
 
-/// The rig: `None` = the reference rig; a dict of SPEC names → values (missing names keep
+/// The rig: `None` = the reference rig; a dict of rig parameter names (docs/model.md) → values (missing names keep
 /// the reference value, each value checked by its rule); or a TOML file path.
 pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
@@ -108,7 +108,7 @@ pub fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
     )))
 }
 
-/// The rig parameter table (SPEC §3 and its extensions) as a list of dicts with `name`,
+/// The rig parameter table (docs/model.md) as a list of dicts with `name`,
 /// `unit`, `meaning` and the reference value `default`, straight from the library's table.
 #[pyfunction]
 pub fn parameters(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {

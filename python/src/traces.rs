@@ -1,4 +1,4 @@
-//! The `Trace` class: a trace of SPEC §4 in SI units, with its channels as numpy arrays
+//! The `Trace` class: a trace (docs/formats.md) in SI units, with its channels as numpy arrays
 //! (gaps as NaN), its metadata as a dict and `to_pandas()`; `read_trace` and `simulate`.
 
 use crate::inputs::{experiment_from, input_err, rig_from, to_py};
@@ -175,7 +175,7 @@ impl PyTrace {
         format_trace(&self.inner)
     }
 
-    /// Writes the trace (CSV of SPEC §4, SI columns) atomically.
+    /// Writes the trace (trace CSV, SI columns; docs/formats.md) atomically.
     fn write(&self, path: PathBuf) -> PyResult<()> {
         write_trace(&path, &self.inner).map_err(input_err)
     }
@@ -194,7 +194,7 @@ impl PyTrace {
     }
 }
 
-/// Reads a trace CSV (SPEC §4). `map` is the CLI's `--map` (CHANNEL=COLUMN[:UNIT],...);
+/// Reads a trace CSV (docs/formats.md). `map` is the CLI's `--map` (CHANNEL=COLUMN[:UNIT],...);
 /// `barg` columns use the rig's `p_0`. Raises ValueError with the CLI's message.
 #[pyfunction]
 #[pyo3(signature = (path, map=None, rig=None))]

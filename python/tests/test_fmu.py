@@ -1,4 +1,4 @@
-"""Acceptance 2 of issue 14: the FMU of a rig (`pneuhyd export fmu`) validates with
+"""The FMU of a rig (`pneuhyd export fmu`) validates with
 FMPy, and FMPy driving it with an S2 trace's throttle column reproduces `pneuhyd
 simulate` of the same rig to <= 1 um and <= 100 Pa at the communication points."""
 

@@ -1,4 +1,4 @@
-"""Acceptance 3 of issue 14 (ST side): `pneuhyd export st` of a designed law parses with
+"""`pneuhyd export st` of a designed law parses with
 a third-party IEC 61131-3 parser (blark), and carries the same constants as the C export.
 The C export's closed-loop check against the Rust law is tests/export_plc.rs."""
 

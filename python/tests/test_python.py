@@ -1,4 +1,4 @@
-"""Acceptance 1 of issue 14: the Python package agrees with the CLI (fit to 1e-12
+"""The Python package agrees with the CLI (fit to 1e-12
 relative, simulate byte for byte), bad input raises ValueError with the CLI's message,
 and the GIL is released while a fit runs."""
 
@@ -47,8 +47,11 @@ def test_fit_on_dataset_a_equals_the_cli_fit_json(root, cli, tmp_path, monkeypat
         assert list(p["ci95"]) == q["ci95"]
     assert res.correlation["names"] == FREE
     np.testing.assert_array_equal(res.correlation["matrix"], np.array(cli_json["correlation"]["matrix"]))
-    # `warnings` are the texts; FIT.json stores each as an object (kind, parameter, text).
-    assert res.warnings == [w["text"] for w in cli_json["warnings"]]
+    # The warnings are FIT.json's warning objects, typed; the status is FIT.json's.
+    assert [w.message for w in res.warnings] == [w["text"] for w in cli_json["warnings"]]
+    assert [w.kind for w in res.warnings] == [w["kind"] for w in cli_json["warnings"]]
+    assert [w.parameter for w in res.warnings] == [w.get("parameter") for w in cli_json["warnings"]]
+    assert isinstance(res.status, pneuhyd.Status) and res.status == cli_json["status"]
     assert "c_eta" in res.report()
     # Traces given as Trace objects fit the same.
     objs = [pneuhyd.read_trace(t) for t in traces]
@@ -104,7 +107,7 @@ def test_bad_parameters_raise_value_error_naming_them(cli, tmp_path):
         pneuhyd.simulate(exp, rig={"m_r": -1.0})
     with pytest.raises(ValueError, match="unknown key 'u_q'"):
         pneuhyd.simulate({"law": {"kind": "speed", "u_q": 0.5, "t_a": 0.1}, "run": exp["run"]})
-    with pytest.raises(ValueError, match="no trace to fit"):
+    with pytest.raises(ValueError, match="give at least one trace"):
         pneuhyd.fit([], free=["c_eta"])
 
 
@@ -211,7 +214,7 @@ def test_calibrate_writes_what_the_cli_writes(root, cli, tmp_path):
     for name in ["speed_u030.csv", "position_1.csv"]:
         (src / name).write_bytes((root / "datasets" / "A" / name).read_bytes())
     cli("calibrate", tmp_path / "in", "--free", "c_eta,e_oil", "--out", tmp_path / "cli", "--jobs", "2")
-    r = pneuhyd.calibrate(tmp_path / "in", ["c_eta", "e_oil"], tmp_path / "py", jobs=2)
+    r = pneuhyd.calibrate(tmp_path / "in", tmp_path / "py", free=["c_eta", "e_oil"], jobs=2)
     assert r["exit"] == 0 and [g["id"] for g in r["groups"]] == ["A"]
     for f in ["summary.csv", "groups/A/FIT.json"]:
         assert (tmp_path / "py" / f).read_bytes() == (tmp_path / "cli" / f).read_bytes(), f

@@ -1,0 +1,242 @@
+"""The Python package at par with the command line: every command has a function under
+its name, every fit and calibrate flag a keyword under its name with the same default
+(read by the job file's own type), and the same settings give the same bytes. The
+README's main job runs from Python and writes byte for byte what the CLI writes."""
+
+import filecmp
+import re
+
+import pytest
+
+import pneuhyd
+
+MAIN_FREE = "c_eta,v_h0,v_p0,e_oil,f_c"
+MAIN_SELECT = "air,spool,spool2,delay,stribeck,leak"
+
+
+def files_under(d):
+    return sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file())
+
+
+def assert_same_tree(a, b):
+    """Same files, each with the same bytes (no file ignored)."""
+    names = files_under(a)
+    assert names == files_under(b)
+    assert names, "nothing written"
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_the_readme_main_job_from_python_writes_the_clis_bytes(root, cli, tmp_path, monkeypatch):
+    """`calibrate datasets --free ... --select ... --out DIR`: every output file (report,
+    summary, job.toml, every group's FIT.json and records) is the same from Python."""
+    monkeypatch.chdir(root)
+    cli("calibrate", "datasets", "--free", MAIN_FREE, "--select", MAIN_SELECT,
+        "--out", tmp_path / "cli")
+    r = pneuhyd.calibrate("datasets", tmp_path / "py", free=MAIN_FREE, select=MAIN_SELECT)
+    assert r["exit"] == 0 and [g["id"] for g in r["groups"]] == ["A", "B", "C", "D"]
+    assert all(isinstance(g["verdict"], pneuhyd.Status) for g in r["groups"])
+    assert_same_tree(tmp_path / "cli", tmp_path / "py")
+
+
+def commands(cli, *path):
+    """The subcommands `pneuhyd PATH --help` lists."""
+    text = cli(*path, "--help").stdout
+    block = text.split("Commands:")[1].split("Options:")[0]
+    names = [line.split()[0] for line in block.splitlines() if line.startswith("  ")]
+    return [n for n in names if n != "help"]
+
+
+def test_every_command_has_a_function_under_its_name(cli):
+    names = commands(cli)
+    assert "calibrate" in names and "export" in names
+    # `bench` times the CLI's own scenarios on this machine: it has no Python face.
+    for name in names:
+        if name == "export":
+            for what in commands(cli, "export"):
+                assert callable(getattr(pneuhyd, f"export_{what}")), what
+        elif name != "bench":
+            assert callable(getattr(pneuhyd, name)), name
+
+
+def flags(cli, command):
+    text = cli(command, "--help").stdout
+    found = re.findall(r"^\s+(?:-[a-zA-Z], )?--([a-z][a-z0-9-]*)", text, flags=re.M)
+    return sorted({f.replace("-", "_") for f in found} - {"help", "version"})
+
+
+def job_keys(message):
+    return set(re.findall(r"`([a-z_0-9]+)`", message.split("expected one of")[1]))
+
+
+# Flags that are not a key of the job file but a keyword of the function all the same.
+READ_KEYWORDS = {"format", "delimiter", "decimal_comma", "skip_lines", "comment", "columns"}
+
+
+@pytest.mark.parametrize("command", ["fit", "calibrate"])
+def test_every_flag_is_a_keyword_and_an_unknown_one_gets_the_job_files_error(cli, tmp_path, command):
+    job = tmp_path / "job.toml"
+    job.write_text('free = ["c_eta"]\nmultistarts = 2\n')
+    args = ["--job", job, "--out", tmp_path / "o"]
+    args = [command, "datasets/A/speed_u060.csv" if command == "fit" else "datasets", *args]
+    p = cli(*args, check=False)
+    assert p.returncode == 2
+    file_error = p.stderr.strip().split("^ ")[-1]
+    assert file_error.startswith("unknown field `multistarts`"), p.stderr
+    with pytest.raises(ValueError) as e:
+        getattr(pneuhyd, command)(["datasets/A/speed_u060.csv"] if command == "fit" else "datasets",
+                                  free=["c_eta"], multistarts=2)
+    assert str(e.value) == f"{command}: {file_error}"
+    extra = {"fit": {"traces", "validate", "no_checks", "set", "job", "rig"},
+             "calibrate": {"dir", "out", "no_checks", "set", "job", "rig", "pattern", "group_by",
+                           "resume", "shard"}}[command]
+    accepted = job_keys(file_error) | READ_KEYWORDS | extra
+    missing = [f for f in flags(cli, command) if f not in accepted]
+    assert not missing, f"{command} flags without a Python keyword: {missing}"
+
+
+def semicolon_copy(src, dst, drop=()):
+    """A copy of a trace with ';' between fields and some metadata lines left out."""
+    out = []
+    for line in src.read_text().splitlines():
+        if line.startswith("#"):
+            if not any(line.startswith(f"# {k} =") for k in drop):
+                out.append(line)
+        else:
+            out.append(line.replace(",", ";"))
+    dst.write_text("\n".join(out) + "\n")
+
+
+def test_fit_options_give_the_clis_fit_json_and_exit_status(root, cli, tmp_path, monkeypatch):
+    """select, select_mode, fail_on, valve, chambers, meta and delimiter on metadata-less
+    ';' copies of rig A's retract run and valve switch: the same FIT.json and exit
+    status as the CLI; without the valve override the retract run is refused."""
+    monkeypatch.chdir(tmp_path)
+    a = root / "datasets" / "A"
+    semicolon_copy(a / "retract_u060.csv", tmp_path / "retract_nometa.csv", drop=["valve"])
+    semicolon_copy(a / "valve_switch.csv", tmp_path / "switch_nometa.csv", drop=["chambers"])
+    semicolon_copy(a / "speed_u030.csv", tmp_path / "speed.csv")
+    traces = ["retract_nometa.csv", "switch_nometa.csv", "speed.csv"]
+    settings = dict(free="c_eta,e_oil", select="delay,leak", select_mode="full",
+                    fail_on="bound,undetermined,mismatch", delimiter=";",
+                    meta="retract_*.csv:valve=-1", chambers="switch_nometa.csv:reversed",
+                    valve=["speed.csv:1"])
+    p = cli("fit", *[tmp_path / t for t in traces], "--free", "c_eta,e_oil", "--select", "delay,leak",
+            "--select-mode", "full", "--fail-on", "bound,undetermined,mismatch", "--delimiter", ";",
+            "--meta", "retract_*.csv:valve=-1", "--chambers", "switch_nometa.csv:reversed",
+            "--valve", "speed.csv:1", "--out", tmp_path / "cli.json", check=False)
+    assert p.returncode in (0, 3), p.stderr
+    res = pneuhyd.fit([str(tmp_path / t) for t in traces], **settings)
+    assert res.to_json() == (tmp_path / "cli.json").read_text()
+    assert res.exit_status == p.returncode
+    assert [s["structure"] for s in __import__("json").loads(res.to_json())["selection"]][0] == "base"
+    assert res.selection_table().strip() and res.selection_table().strip() in p.stdout
+    # The overrides are what makes the batch readable: without them the retract run
+    # moves against its (default, extend) valve and is refused, as on the command line.
+    del settings["meta"]
+    with pytest.raises(ValueError, match="retract_nometa.csv"):
+        pneuhyd.fit([str(tmp_path / t) for t in traces], **settings)
+
+
+def test_status_and_warning_kinds_are_the_librarys_tables():
+    assert [s.value for s in pneuhyd.Status] == [
+        "ok", "fitted-with-warnings", "mismatch", "not-converged", "failed"]
+    assert pneuhyd.Status("mismatch") is pneuhyd.Status.MISMATCH
+    assert pneuhyd.WarningKind.CHANNEL_MISFIT == "channel-misfit"
+    assert len(set(pneuhyd.WarningKind)) == len(list(pneuhyd.WarningKind)) >= 20
+
+
+def test_a_fit_result_carries_typed_warnings(root):
+    res = pneuhyd.fit([str(root / "datasets" / "A" / "speed_u060.csv")], free=["c_eta", "e_oil", "v_p0"])
+    assert isinstance(res.status, pneuhyd.Status)
+    assert res.warnings, "a one-trace fit of v_p0 has something to say"
+    for w in res.warnings:
+        assert isinstance(w, pneuhyd.FitWarning) and isinstance(w.kind, pneuhyd.WarningKind)
+        assert str(w) == w.message and isinstance(w.status, pneuhyd.Status)
+    # The fit's status is the worst its warnings imply (converged fit).
+    order = list(pneuhyd.Status)
+    worst = max((order.index(w.status) for w in res.warnings), default=0)
+    assert res.converged and order.index(res.status) == worst
+
+
+def test_synth_writes_the_clis_trace(cli, tmp_path):
+    exp = "examples/experiments/s2_positioning.toml"
+    cli("synth", "--experiment", exp, "--seed", 7, "--rig", "datasets/rigs/B.toml", "--drop", "p_h1",
+        "--log-phase", "midpoint", "--pressure-noise", 800, "--out", tmp_path / "cli.csv")
+    tr = pneuhyd.synth(exp, seed=7, rig="datasets/rigs/B.toml", drop=["p_h1"], log_phase="midpoint",
+                       pressure_noise=800.0, out=tmp_path / "py.csv")
+    assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
+    assert tr.meta["rig"] == "B" and "p_h1" not in tr.channels
+    with pytest.raises(ValueError, match="unknown channel 'p_hl'"):
+        pneuhyd.synth(exp, seed=1, drop=["p_hl"])
+
+
+@pytest.fixture(scope="module")
+def designed(tmp_path_factory):
+    d = tmp_path_factory.mktemp("design")
+    (d / "design.toml").write_text(pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3.0).to_toml())
+    return d
+
+
+def test_exports_write_the_clis_bytes(root, cli, designed, tmp_path):
+    for what, suffix in [("st", "st"), ("c", "h")]:
+        cli("export", what, designed / "design.toml", "--out", tmp_path / f"cli.{suffix}")
+        text = getattr(pneuhyd, f"export_{what}")(designed / "design.toml", tmp_path / f"py.{suffix}")
+        assert (tmp_path / f"py.{suffix}").read_text() == text == (tmp_path / f"cli.{suffix}").read_text()
+    fit = root / "fits" / "groups" / "B" / "FIT.json"
+    cli("export", "rig", "--fit", fit, "--out", tmp_path / "cli.toml")
+    pneuhyd.export_rig(fit, tmp_path / "py.toml")
+    assert filecmp.cmp(tmp_path / "py.toml", tmp_path / "cli.toml", shallow=False)
+    lib = root / "target" / "release" / "libpneuhyd_fmu.so"
+    if lib.exists():
+        cli("export", "fmu", "--fit", fit, "--y0", "0.1", "--out", tmp_path / "cli.fmu")
+        pneuhyd.export_fmu(tmp_path / "py.fmu", fit=fit, y0=0.1, library=lib)
+        assert filecmp.cmp(tmp_path / "py.fmu", tmp_path / "cli.fmu", shallow=False)
+    with pytest.raises(ValueError, match="name 'END_IF'"):
+        pneuhyd.export_st(designed / "design.toml", tmp_path / "x.st", name="END_IF")
+
+
+def test_check_agrees_with_the_cli(cli, designed, tmp_path):
+    """A synthetic run of the designed law on its own rig stops in the band (exit 0); on
+    a rig whose throttle passes half as much again (s_nh 6e-6 m² against 3.93e-6) it
+    runs past the band (exit 3), in Python as on the command line."""
+    runs = []
+    for name, rig in [("same", None), ("drifted", {"s_nh": 6e-6})]:
+        out = tmp_path / f"{name}.csv"
+        pneuhyd.synth(designed / "design.toml", seed=3, rig=rig, out=out)
+        runs.append(out)
+    for run, expected in zip(runs, [0, 3]):
+        p = cli("check", designed / "design.toml", run, check=False)
+        r = pneuhyd.check(designed / "design.toml", [run])
+        assert p.returncode == r["exit"] == expected, p.stdout
+        (row,) = r["traces"]
+        assert row["within"] == (expected == 0)
+        assert f"{row['stop_error'] * 1e6:+8.1f} µm" in p.stdout
+
+
+def test_plan_writes_the_clis_experiments(root, cli, tmp_path):
+    fit = root / "fits" / "groups" / "A" / "FIT.json"
+    cli("plan", "--fit", fit, "--out", tmp_path / "cli.toml", "--runs", 2, "--criterion", "d")
+    r = pneuhyd.plan(fit, tmp_path / "py.toml", runs=2, criterion="d")
+    for k in (1, 2):
+        assert (tmp_path / f"py-{k}.toml").read_bytes() == (tmp_path / f"cli-{k}.toml").read_bytes()
+        assert r["experiments"][k - 1] == (tmp_path / f"cli-{k}.toml").read_text()
+
+
+def test_report_merges_shards_as_the_cli_does(root, cli, tmp_path):
+    src = tmp_path / "in"
+    for rig in ["A", "B"]:
+        (src / rig).mkdir(parents=True)
+        name = "speed_u060.csv"
+        (src / rig / name).write_bytes((root / "datasets" / rig / name).read_bytes())
+    for k in (1, 2):
+        r = pneuhyd.calibrate(src, tmp_path / f"s{k}", free="c_eta", shard=f"{k}/2", jobs=1)
+        assert len(r["groups"]) == 1 and r["total_groups"] == 2
+    shards = [tmp_path / "s1", tmp_path / "s2"]
+    p = cli("report", *shards, "--out", tmp_path / "cli", check=False)
+    assert p.returncode in (0, 3), p.stderr
+    assert pneuhyd.report(shards, out=tmp_path / "py") == p.returncode
+    for f in ["summary.csv", "report.html"]:
+        assert (tmp_path / "py" / f).read_bytes() == (tmp_path / "cli" / f).read_bytes(), f
+    with pytest.raises(ValueError, match="fail_on: unknown 'sideways'|--fail-on: unknown 'sideways'"):
+        pneuhyd.report(shards, out=tmp_path / "py", fail_on=["sideways"])
