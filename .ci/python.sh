@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14: the Python package, the FMU and the PLC/C exports, tested from Python with
+# The Python package, the FMU and the PLC/C exports, tested from Python with
 # third-party tools (pytest, FMPy, blark, gcc). Installs what it needs itself; called by
 # one line of .ci/run after `cargo test --release`, so the workspace members below reuse
 # the root target/ (only pyo3/numpy and the two member crates are compiled here).

@@ -1,5 +1,6 @@
 """Type stubs of pneuhyd (the Rust extension pneuhyd._pneuhyd)."""
 
+import enum
 import os
 from typing import Any, Iterable, Mapping, Optional, Sequence, Tuple, Union
 
@@ -12,6 +13,64 @@ ExperimentLike = Union[PathLike, Mapping[str, Any]]
 Array = npt.NDArray[np.float64]
 
 __version__: str
+
+StrList = Union[str, Sequence[str]]
+"""A list, or (for the CLI's comma-separated flags) one string ``"a,b"``."""
+
+class Status(str, enum.Enum):
+    """A fit's verdict, best first (FIT.json's ``status``; docs/exit-status.md). Built
+    from the library's table at import; these are its members."""
+
+    OK = "ok"
+    FITTED_WITH_WARNINGS = "fitted-with-warnings"
+    MISMATCH = "mismatch"
+    NOT_CONVERGED = "not-converged"
+    FAILED = "failed"
+
+class WarningKind(str, enum.Enum):
+    """What a fit's warning is about (FIT.json's ``warnings[].kind``)."""
+
+    MISMATCH = "mismatch"
+    CHANNEL_MISFIT = "channel-misfit"
+    MISFIT = "misfit"
+    BOUND = "bound"
+    LIMIT = "limit"
+    UNDETERMINED = "undetermined"
+    CORRELATED = "correlated"
+    ILL_CONDITIONED = "ill-conditioned"
+    NOT_CONVERGED = "not-converged"
+    COLOURED = "coloured"
+    INTERVAL = "interval"
+    MULTISTART = "multistart"
+    START = "start"
+    PROFILE = "profile"
+    SELECTION = "selection"
+    FIXED = "fixed"
+    PLAUSIBILITY = "plausibility"
+    FAILED = "failed"
+    OUTLIER = "outlier"
+    OTHER = "other"
+
+class FitWarning:
+    """One warning of a fit: FIT.json's warning object, typed."""
+
+    @property
+    def kind(self) -> WarningKind: ...
+    @property
+    def status(self) -> Status:
+        """The status this kind of warning makes a fit at least."""
+    @property
+    def parameter(self) -> Optional[str]: ...
+    @property
+    def trace(self) -> Optional[str]: ...
+    @property
+    def channel(self) -> Optional[str]: ...
+    @property
+    def value(self) -> Optional[float]: ...
+    @property
+    def hint(self) -> Optional[str]: ...
+    @property
+    def message(self) -> str: ...
 
 class Trace:
     """One trace (SI units, pressures absolute); NaN where a sample is missing."""
@@ -68,7 +127,16 @@ class FitResult:
     def correlation(self) -> dict[str, Any]:
         """{"names": [...], "matrix": ndarray}"""
     @property
-    def warnings(self) -> list[str]: ...
+    def warnings(self) -> list[FitWarning]: ...
+    @property
+    def status(self) -> Status: ...
+    @property
+    def failed_on(self) -> list[str]:
+        """The ``fail_on`` kinds this fit has."""
+    @property
+    def exit_status(self) -> int:
+        """0, or 3 when the fit has a ``fail_on`` kind (as ``pneuhyd fit``)."""
+    def selection_table(self) -> str: ...
     @property
     def converged(self) -> bool: ...
     @property
@@ -116,24 +184,44 @@ def replay(trace: Union[PathLike, Trace], rig: RigLike = None, y0: Optional[floa
     """The model's run under the trace's recorded throttle (what a fit compares)."""
 
 def fit(
-    traces: Iterable[Union[PathLike, Trace]],
-    free: Sequence[str],
+    traces: Optional[Iterable[Union[PathLike, Trace]]] = None,
+    free: Optional[StrList] = None,
     *,
-    rig: RigLike = None,
-    bounds: Optional[Mapping[str, Tuple[float, float]]] = None,
-    method: str = "lm",
-    multistart: int = 1,
-    seed: int = 1,
-    absolute_pressures: bool = False,
     validate: Optional[Iterable[Union[PathLike, Trace]]] = None,
-    profile: Optional[Sequence[str]] = None,
-    noise: Optional[Mapping[str, float]] = None,
-    rtol: float = 1e-7,
-    max_iters: int = 0,
-    map: Optional[str] = None,
     threads: Optional[int] = None,
+    job: Optional[PathLike] = None,
+    rig: RigLike = None,
+    set: Optional[Sequence[str]] = None,
+    bounds: Optional[Mapping[str, Tuple[float, float]]] = None,
+    method: Optional[str] = None,
+    multistart: Optional[int] = None,
+    seed: Optional[int] = None,
+    absolute_pressures: Optional[bool] = None,
+    profile: Optional[StrList] = None,
+    noise: Optional[Mapping[str, float]] = None,
+    select: Optional[StrList] = None,
+    select_mode: Optional[str] = None,
+    fail_on: Optional[StrList] = None,
+    rtol: Optional[float] = None,
+    max_iters: Optional[int] = None,
+    map: Optional[str] = None,
+    valve: Union[None, int, str, Sequence[str]] = None,
+    chambers: Optional[StrList] = None,
+    rig_name: Optional[StrList] = None,
+    meta: Optional[StrList] = None,
+    no_checks: bool = False,
+    format: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal_comma: bool = False,
+    skip_lines: Optional[int] = None,
+    comment: Optional[str] = None,
+    columns: Optional[StrList] = None,
+    out: Optional[PathLike] = None,
+    plot: Optional[PathLike] = None,
 ) -> FitResult:
-    """``pneuhyd fit``: identify the ``free`` parameters; the GIL is released."""
+    """``pneuhyd fit``: every keyword is the flag (or fit job-file key) of the same name,
+    with its default when left out or None (docs/jobs.md); an unknown one raises the job
+    file's error. ``out``/``plot`` also write FIT.json/the SVG. The GIL is released."""
 
 def design(
     y0: float,
@@ -159,16 +247,135 @@ def design(
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
 
 def calibrate(
-    dir: PathLike,
-    free: Sequence[str],
+    dir: Optional[PathLike] = None,
+    out: Optional[PathLike] = None,
+    *,
+    job: Optional[PathLike] = None,
+    free: Optional[StrList] = None,
+    rig: RigLike = None,
+    set: Optional[Sequence[str]] = None,
+    bounds: Optional[Mapping[str, Tuple[float, float]]] = None,
+    method: Optional[str] = None,
+    multistart: Optional[int] = None,
+    seed: Optional[int] = None,
+    absolute_pressures: Optional[bool] = None,
+    profile: Optional[StrList] = None,
+    noise: Optional[Mapping[str, float]] = None,
+    select: Optional[StrList] = None,
+    select_mode: Optional[str] = None,
+    fail_on: Optional[StrList] = None,
+    rtol: Optional[float] = None,
+    max_iters: Optional[int] = None,
+    map: Optional[str] = None,
+    jobs: Optional[int] = None,
+    pattern: Optional[StrList] = None,
+    group_by: Optional[str] = None,
+    format: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal_comma: bool = False,
+    skip_lines: Optional[int] = None,
+    comment: Optional[str] = None,
+    columns: Optional[StrList] = None,
+    no_checks: bool = False,
+    resume: bool = False,
+    shard: Optional[str] = None,
+) -> dict[str, Any]:
+    """``pneuhyd calibrate DIR --out OUT``: every keyword is the flag (or calibrate
+    job-file key) of the same name, with its default (free: c_eta,v_h0,v_p0,e_oil).
+    Returns {"exit": 0|3, "exit_why", "groups": [...], "total_groups"}; the outputs are
+    byte for byte the CLI's."""
+
+def report(
+    outdirs: Sequence[PathLike],
+    *,
+    out: Optional[PathLike] = None,
+    partial: bool = False,
+    fail_on: Optional[Sequence[str]] = None,
+) -> int:
+    """``pneuhyd report``: merge calibrate shards; returns the exit status (0 or 3)."""
+
+def synth(
+    experiment: ExperimentLike,
+    *,
+    seed: int,
+    out: Optional[PathLike] = None,
+    rig: RigLike = None,
+    rig_name: Optional[str] = None,
+    rate: Optional[float] = None,
+    position_noise: Optional[float] = None,
+    position_step: Optional[float] = None,
+    pressure_noise: Optional[float] = None,
+    pressure_offset: Optional[float] = None,
+    pressure_step: Optional[float] = None,
+    throttle_step: Optional[float] = None,
+    drop: Optional[Sequence[str]] = None,
+    velocity: bool = False,
+    rtol: Optional[float] = None,
+    log_phase: Union[None, str, float] = None,
+) -> Trace:
+    """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
+    5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step
+    1e-5)."""
+
+def check(
+    design: PathLike,
+    traces: Sequence[PathLike],
+    *,
+    rig: RigLike = None,
+    no_checks: bool = False,
+    valve: Union[None, int, str, Sequence[str]] = None,
+    chambers: Optional[StrList] = None,
+    rig_name: Optional[StrList] = None,
+    meta: Optional[StrList] = None,
+) -> dict[str, Any]:
+    """``pneuhyd check``: {"prediction": {...}, "traces": [...], "exit": 0|3}."""
+
+def plan(
+    fit: PathLike,
+    out: PathLike,
+    *,
+    traces: Optional[Sequence[PathLike]] = None,
+    report: Optional[PathLike] = None,
+    target: Optional[Sequence[str]] = None,
+    criterion: str = "a",
+    t_end: float = 2.0,
+    runs: int = 1,
+    t_c: float = 0.03,
+    p_min: float = 0.3e5,
+    p_max: float = 100.0e5,
+    rate_hz: float = 1000.0,
+    noise: Optional[Mapping[str, float]] = None,
+    refine_budget: int = 24,
+    map: Optional[str] = None,
+    rig: RigLike = None,
+    no_checks: bool = False,
+    valve: Union[None, int, str, Sequence[str]] = None,
+    chambers: Optional[StrList] = None,
+    rig_name: Optional[StrList] = None,
+    meta: Optional[StrList] = None,
+    threads: Optional[int] = None,
+) -> dict[str, Any]:
+    """``pneuhyd plan``: writes NEXT.toml (or NEXT-k.toml) and PLAN.json; returns
+    {"experiments": [...], "paths": [...], "plan": PLAN.json text}."""
+
+def export_st(design: PathLike, out: PathLike, *, name: Optional[str] = None) -> str:
+    """``pneuhyd export st``: the law as an IEC 61131-3 function block; returns the text."""
+
+def export_c(design: PathLike, out: PathLike, *, name: Optional[str] = None) -> str:
+    """``pneuhyd export c``: the law as a header-only C99 file; returns the text."""
+
+def export_rig(fit: PathLike, out: PathLike) -> str:
+    """``pneuhyd export rig``: a FIT.json's fitted rig as a rig TOML; returns the text."""
+
+def export_fmu(
     out: PathLike,
     *,
     rig: RigLike = None,
-    jobs: Optional[int] = None,
-    resume: bool = False,
-    multistart: int = 1,
-    rtol: float = 1e-7,
-    max_iters: int = 0,
-    map: Optional[str] = None,
-) -> dict[str, Any]:
-    """``pneuhyd calibrate``: returns {"exit": 0|3, "groups": [...]}."""
+    fit: Optional[PathLike] = None,
+    y0: float = 0.02,
+    valve: int = 1,
+    chambers: str = "settled",
+    library: Optional[PathLike] = None,
+) -> int:
+    """``pneuhyd export fmu``: an FMI 2.0 co-simulation FMU (Linux x86-64); ``library``
+    defaults to libpneuhyd_fmu.so beside a ``pneuhyd`` on PATH. Returns its size."""

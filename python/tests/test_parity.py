@@ -3,7 +3,9 @@ its name, every fit and calibrate flag a keyword under its name with the same de
 (read by the job file's own type), and the same settings give the same bytes. The
 README's main job runs from Python and writes byte for byte what the CLI writes."""
 
+import ast
 import filecmp
+import pathlib
 import re
 
 import pytest
@@ -93,6 +95,27 @@ def test_every_flag_is_a_keyword_and_an_unknown_one_gets_the_job_files_error(cli
     accepted = job_keys(file_error) | READ_KEYWORDS | extra
     missing = [f for f in flags(cli, command) if f not in accepted]
     assert not missing, f"{command} flags without a Python keyword: {missing}"
+    # The typed stubs list every flag, and nothing the function would refuse.
+    stub = stub_parameters(command)
+    assert not [f for f in flags(cli, command) if f not in stub]
+    assert not [k for k in stub if k not in accepted | {"threads"}]
+
+
+STUBS = pathlib.Path(pneuhyd.__file__).with_name("__init__.pyi")
+
+
+def stub_tree():
+    return ast.parse(STUBS.read_text())
+
+
+def stub_parameters(function):
+    (f,) = [n for n in stub_tree().body if isinstance(n, ast.FunctionDef) and n.name == function]
+    return {a.arg for a in f.args.args + f.args.kwonlyargs}
+
+
+def stub_enum(name):
+    (c,) = [n for n in stub_tree().body if isinstance(n, ast.ClassDef) and n.name == name]
+    return [n.value.value for n in c.body if isinstance(n, ast.Assign)]
 
 
 def semicolon_copy(src, dst, drop=()):
@@ -139,6 +162,9 @@ def test_fit_options_give_the_clis_fit_json_and_exit_status(root, cli, tmp_path,
 
 
 def test_status_and_warning_kinds_are_the_librarys_tables():
+    # The stubs list the members the library's tables give at import.
+    assert stub_enum("Status") == [s.value for s in pneuhyd.Status]
+    assert stub_enum("WarningKind") == [k.value for k in pneuhyd.WarningKind]
     assert [s.value for s in pneuhyd.Status] == [
         "ok", "fitted-with-warnings", "mismatch", "not-converged", "failed"]
     assert pneuhyd.Status("mismatch") is pneuhyd.Status.MISMATCH
