@@ -246,6 +246,18 @@ def design(
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
 
+def lead_table(
+    t_c: float,
+    *,
+    out: Optional[PathLike] = None,
+    rig: RigLike = None,
+    creeps: Optional[Sequence[float]] = None,
+    targets: Optional[Sequence[float]] = None,
+    close_ramp: Optional[float] = None,
+    valve: int = 1,
+) -> str:
+    """``pneuhyd design lead-table``: the closing-lead CSV (written to ``out`` if given)."""
+
 def calibrate(
     dir: Optional[PathLike] = None,
     out: Optional[PathLike] = None,

@@ -221,3 +221,46 @@ pub fn design_law(
     }
     Ok(PyDesign { design })
 }
+
+/// The closing lead that stops the load at each target, for a grid of creep openings
+/// and targets: `pneuhyd design lead-table` (its defaults when `creeps`, `targets` or
+/// `close_ramp` are left out). Writes the CSV to `out` when given and returns its text.
+#[pyfunction]
+#[pyo3(signature = (t_c, *, out=None, rig=None, creeps=None, targets=None, close_ramp=None, valve=1))]
+pub fn lead_table(
+    py: Python<'_>,
+    t_c: f64,
+    out: Option<PathBuf>,
+    rig: Option<Bound<'_, PyAny>>,
+    creeps: Option<Vec<f64>>,
+    targets: Option<Vec<f64>>,
+    close_ramp: Option<f64>,
+    valve: i8,
+) -> PyResult<String> {
+    use pneuhyd::design::lead_table::{lead_table, to_csv, LeadTableRequest};
+    if let Some(o) = &out {
+        let inputs: Vec<PathBuf> = rig
+            .as_ref()
+            .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
+            .and_then(|r| r.extract().ok())
+            .into_iter()
+            .collect();
+        let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+        crate::cli::outputs::check_out(&inputs, o).map_err(input_err)?;
+    }
+    let rig = rig_from(rig.as_ref())?;
+    let mut req = LeadTableRequest::defaults(&rig, t_c, valve);
+    if let Some(c) = creeps.filter(|c| !c.is_empty()) {
+        req.creeps = c;
+    }
+    if let Some(t) = targets.filter(|t| !t.is_empty()) {
+        req.targets = t;
+    }
+    req.close_ramp = close_ramp;
+    let rows = py.detach(|| lead_table(&rig, &req)).map_err(to_py)?;
+    let text = to_csv(&rows, &req);
+    if let Some(o) = &out {
+        pneuhyd::trace::write_atomic(o, text.as_bytes()).map_err(input_err)?;
+    }
+    Ok(text)
+}

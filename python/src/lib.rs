@@ -44,6 +44,7 @@ fn _pneuhyd(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(inputs::parameters, m)?)?;
     m.add_function(wrap_pyfunction!(fitting::fit_traces, m)?)?;
     m.add_function(wrap_pyfunction!(designs::design_law, m)?)?;
+    m.add_function(wrap_pyfunction!(designs::lead_table, m)?)?;
     m.add_function(wrap_pyfunction!(batch::calibrate_dir, m)?)?;
     m.add_function(wrap_pyfunction!(batch::report, m)?)?;
     m.add_function(wrap_pyfunction!(vocabulary::statuses, m)?)?;

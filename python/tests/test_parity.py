@@ -57,6 +57,10 @@ def test_every_command_has_a_function_under_its_name(cli):
         if name == "export":
             for what in commands(cli, "export"):
                 assert callable(getattr(pneuhyd, f"export_{what}")), what
+        elif name == "design":
+            assert callable(pneuhyd.design)
+            for what in commands(cli, "design"):
+                assert callable(getattr(pneuhyd, what.replace("-", "_"))), what
         elif name != "bench":
             assert callable(getattr(pneuhyd, name)), name
 
@@ -220,6 +224,14 @@ def test_exports_write_the_clis_bytes(root, cli, designed, tmp_path):
         assert filecmp.cmp(tmp_path / "py.fmu", tmp_path / "cli.fmu", shallow=False)
     with pytest.raises(ValueError, match="name 'END_IF'"):
         pneuhyd.export_st(designed / "design.toml", tmp_path / "x.st", name="END_IF")
+
+
+def test_lead_table_writes_the_clis_csv(cli, tmp_path):
+    cli("design", "lead-table", "--t-c", 0.03, "--creeps", "0.1,0.2", "--targets", "0.1,0.3",
+        "--rig", "datasets/rigs/B.toml", "--out", tmp_path / "cli.csv")
+    text = pneuhyd.lead_table(0.03, creeps=[0.1, 0.2], targets=[0.1, 0.3], rig="datasets/rigs/B.toml",
+                              out=tmp_path / "py.csv")
+    assert (tmp_path / "py.csv").read_text() == text == (tmp_path / "cli.csv").read_text()
 
 
 def test_check_agrees_with_the_cli(cli, designed, tmp_path):
