@@ -224,11 +224,11 @@ def fit(
     file's error. ``out``/``plot`` also write FIT.json/the SVG. The GIL is released."""
 
 def design(
-    y0: float,
-    y_op: float,
-    tol: float,
-    t_c: float,
-    horizon: float,
+    y0: Union[float, str],
+    y_op: Union[float, str],
+    tol: Union[float, str],
+    t_c: Union[float, str],
+    horizon: Union[float, str],
     *,
     rig: RigLike = None,
     spread: Union[None, str, Mapping[str, float]] = None,
@@ -242,6 +242,9 @@ def design(
     seed: int = 1,
     threads: Optional[int] = None,
     accept_fit_warnings: bool = False,
+    out: Optional[PathLike] = None,
+    report: Optional[PathLike] = None,
+    plot: Optional[PathLike] = None,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""

@@ -3,7 +3,8 @@
 //! Python keyword is read by the very code that reads the flag or job-file key of the
 //! same name: the fit settings from a job table ([`fit_flags`]), the per-file metadata
 //! overrides and the checks before a fit ([`meta_flags`]), the CSV dialect
-//! ([`input`]) and the output checks ([`outputs`]). Nothing here is a copy.
+//! ([`input`]), the output checks ([`outputs`]) and lengths and times with units
+//! ([`units`]: `"20mm"`, `"30ms"`). Nothing here is a copy.
 
 #![allow(dead_code)]
 
@@ -15,6 +16,8 @@ pub mod input;
 pub mod meta_flags;
 #[path = "../../src/cli/outputs.rs"]
 pub mod outputs;
+#[path = "../../src/cli/units.rs"]
+pub mod units;
 
 use pyo3::prelude::*;
 

@@ -1,6 +1,7 @@
 //! `design()` and its `Design`: the CLI's `pneuhyd design` on the library, the GIL
 //! released while it runs.
 
+use crate::cli::{outputs, units};
 use crate::inputs::{input_err, on_threads, rig_from, to_py};
 use numpy::PyArray1;
 use pneuhyd::design::trust;
@@ -9,6 +10,7 @@ use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Tar
 use pneuhyd::design::{Design, Uncertainty};
 use pneuhyd::law::Law;
 use pneuhyd::simulate::Chambers;
+use pneuhyd::trace::write_atomic;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -126,15 +128,16 @@ impl PyDesign {
 #[pyfunction]
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
-                    monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false))]
+                    monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
+                    out=None, report=None, plot=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
-    y0: f64,
-    y_op: f64,
-    tol: f64,
-    t_c: f64,
-    horizon: f64,
+    y0: Bound<'_, PyAny>,
+    y_op: Bound<'_, PyAny>,
+    tol: Bound<'_, PyAny>,
+    t_c: Bound<'_, PyAny>,
+    horizon: Bound<'_, PyAny>,
     rig: Option<Bound<'_, PyAny>>,
     spread: Option<Bound<'_, PyAny>>,
     robust: Option<PathBuf>,
@@ -147,7 +150,27 @@ pub fn design_law(
     seed: u64,
     threads: Option<usize>,
     accept_fit_warnings: bool,
+    out: Option<PathBuf>,
+    report: Option<PathBuf>,
+    plot: Option<PathBuf>,
 ) -> PyResult<PyDesign> {
+    let y0 = quantity(&y0, "y0", units::length)?;
+    let y_op = quantity(&y_op, "y_op", units::length)?;
+    let tol = quantity(&tol, "tol", units::length)?;
+    let t_c = quantity(&t_c, "t_c", units::seconds)?;
+    let horizon = quantity(&horizon, "horizon", units::seconds)?;
+    let mut inputs: Vec<PathBuf> = robust.iter().cloned().collect();
+    inputs.extend(
+        rig.as_ref()
+            .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
+            .and_then(|r| r.extract::<PathBuf>().ok()),
+    );
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let outs: Vec<outputs::Output> = [("out", &out), ("report", &report), ("plot", &plot)]
+        .into_iter()
+        .filter_map(|(flag, p)| p.as_deref().map(|path| outputs::Output { flag, path }))
+        .collect();
+    outputs::check_files(&inputs, &outs).map_err(input_err)?;
     let mut rig = rig_from(rig.as_ref())?;
     let mut fit_line: Option<(String, bool)> = None;
     let spread = match spread.filter(|s| !s.is_none()) {
@@ -219,6 +242,25 @@ pub fn design_law(
         Some((line, false)) => design.notes.insert(0, line),
         None => {}
     }
+    // Rendered before anything is written, as the CLI does.
+    let json = report
+        .as_ref()
+        .map(|_| serde_json::to_string_pretty(&report::report_json(&design)))
+        .transpose()
+        .map_err(|e| PyValueError::new_err(format!("report: {e}")))?;
+    let svg = match &plot {
+        Some(_) => Some(pneuhyd::design::plot::design_svg(&design, true).map_err(to_py)?),
+        None => None,
+    };
+    if let Some(p) = &out {
+        write_atomic(p, report::design_toml(&design).as_bytes()).map_err(input_err)?;
+    }
+    if let (Some(p), Some(j)) = (&report, &json) {
+        write_atomic(p, j.as_bytes()).map_err(input_err)?;
+    }
+    if let (Some(p), Some(s)) = (&plot, &svg) {
+        write_atomic(p, s.as_bytes()).map_err(input_err)?;
+    }
     Ok(PyDesign { design })
 }
 
@@ -227,6 +269,7 @@ pub fn design_law(
 /// `close_ramp` are left out). Writes the CSV to `out` when given and returns its text.
 #[pyfunction]
 #[pyo3(signature = (t_c, *, out=None, rig=None, creeps=None, targets=None, close_ramp=None, valve=1))]
+#[allow(clippy::too_many_arguments)]
 pub fn lead_table(
     py: Python<'_>,
     t_c: f64,
@@ -263,4 +306,20 @@ pub fn lead_table(
         pneuhyd::trace::write_atomic(o, text.as_bytes()).map_err(input_err)?;
     }
     Ok(text)
+}
+
+/// A length or a time given as a number (SI) or as the CLI's text with a unit
+/// (`"20mm"`, `"30ms"`), read by the CLI's own parser.
+fn quantity(
+    v: &Bound<'_, PyAny>,
+    name: &str,
+    parse: fn(&str) -> Result<f64, String>,
+) -> PyResult<f64> {
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(x);
+    }
+    let text: String = v.extract().map_err(|_| {
+        PyValueError::new_err(format!("{name}: expected a number or a text with a unit"))
+    })?;
+    parse(&text).map_err(|e| PyValueError::new_err(format!("{name} '{text}': {e}")))
 }

@@ -5,6 +5,7 @@ README's main job runs from Python and writes byte for byte what the CLI writes.
 
 import ast
 import filecmp
+import json
 import pathlib
 import re
 
@@ -156,7 +157,7 @@ def test_fit_options_give_the_clis_fit_json_and_exit_status(root, cli, tmp_path,
     res = pneuhyd.fit([str(tmp_path / t) for t in traces], **settings)
     assert res.to_json() == (tmp_path / "cli.json").read_text()
     assert res.exit_status == p.returncode
-    assert [s["structure"] for s in __import__("json").loads(res.to_json())["selection"]][0] == "base"
+    assert [s["structure"] for s in json.loads(res.to_json())["selection"]][0] == "base"
     assert res.selection_table().strip() and res.selection_table().strip() in p.stdout
     # The overrides are what makes the batch readable: without them the retract run
     # moves against its (default, extend) valve and is refused, as on the command line.
@@ -206,6 +207,31 @@ def designed(tmp_path_factory):
     d = tmp_path_factory.mktemp("design")
     (d / "design.toml").write_text(pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3.0).to_toml())
     return d
+
+
+def test_design_writes_the_clis_files_and_takes_units(cli, tmp_path):
+    cli("design", "--y0", "20mm", "--y-op", "130mm", "--tol", "50um", "--t-c", "30ms", "--horizon", 3,
+        "--out", tmp_path / "cli.toml", "--report", tmp_path / "cli.json", "--plot", tmp_path / "cli.svg")
+    d = pneuhyd.design("20mm", "130mm", "50um", "30ms", 3.0, out=tmp_path / "py.toml",
+                       report=tmp_path / "py.json", plot=tmp_path / "py.svg")
+    for f in ["toml", "svg"]:
+        assert (tmp_path / f"py.{f}").read_bytes() == (tmp_path / f"cli.{f}").read_bytes(), f
+    # DESIGN.json records how long the run took (wall clock): everything else is equal.
+    wall = {"baseline_s", "clarabel_solve_times_s", "clarabel_total_s", "design_s",
+            "monte_carlo_s", "qp_time_s", "timing_s"}
+
+    def without_wall(x):
+        if isinstance(x, dict):
+            return {k: without_wall(v) for k, v in x.items() if k not in wall}
+        if isinstance(x, list):
+            return [without_wall(v) for v in x]
+        return x
+
+    py_json, cli_json = (json.loads((tmp_path / f"{w}.json").read_text()) for w in ["py", "cli"])
+    assert without_wall(py_json) == without_wall(cli_json)
+    assert d.to_toml() == (tmp_path / "cli.toml").read_text()
+    with pytest.raises(ValueError, match="y0 '20 furlongs'"):
+        pneuhyd.design("20 furlongs", 0.13, 5e-5, 0.03, 3.0)
 
 
 def test_exports_write_the_clis_bytes(root, cli, designed, tmp_path):
