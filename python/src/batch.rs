@@ -1,6 +1,6 @@
 //! `calibrate()` and `report()`: the CLI's `pneuhyd calibrate` and `pneuhyd report` on
 //! the library, the GIL released while they run. `calibrate`'s keywords are the keys of
-//! a calibrate job file ([`crate::settings`]), so the same settings give the same bytes
+//! a calibrate job file (`crate::settings`), so the same settings give the same bytes
 //! in every output as the command line.
 
 use crate::cli::fit_flags::{settings_error, JobFit};

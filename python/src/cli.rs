@@ -1,10 +1,10 @@
 //! The command line's own flag logic, compiled into this crate from the CLI's sources
 //! (`src/cli/`, which belongs to the `pneuhyd` binary, not to the library), so that a
 //! Python keyword is read by the very code that reads the flag or job-file key of the
-//! same name: the fit settings from a job table ([`fit_flags`]), the per-file metadata
-//! overrides and the checks before a fit ([`meta_flags`]), the CSV dialect
-//! ([`input`]), the output checks ([`outputs`]) and lengths and times with units
-//! ([`units`]: `"20mm"`, `"30ms"`). Nothing here is a copy.
+//! same name: the fit settings from a job table (`fit_flags`), the per-file metadata
+//! overrides and the checks before a fit (`meta_flags`), the CSV dialect
+//! (`input`), the output checks (`outputs`) and lengths and times with units
+//! (`units`: `"20mm"`, `"30ms"`). Nothing here is a copy.
 
 #![allow(dead_code)]
 
@@ -25,14 +25,14 @@ thread_local! {
     static PENDING: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// A warning the CLI prints on stderr, kept until [`flush_warnings`] raises it as a
+/// A warning the CLI prints on stderr, kept until `flush_warnings` raises it as a
 /// Python `UserWarning` (so that a `warnings` filter set to "error" turns it into an
 /// exception that propagates, as it would from Python code).
 pub fn warn(line: &str) {
     PENDING.with(|p| p.borrow_mut().push(line.to_string()));
 }
 
-/// Issues the warnings kept by [`warn`] on this thread, in order.
+/// Issues the warnings kept by `warn` on this thread, in order.
 pub fn flush_warnings(py: Python<'_>) -> PyResult<()> {
     let lines = PENDING.with(|p| std::mem::take(&mut *p.borrow_mut()));
     for line in lines {

@@ -174,7 +174,7 @@ impl PyFitResult {
 }
 
 /// A member of the Python enum `pneuhyd.NAME` by its value (the enums are built in
-/// `pneuhyd/__init__.py` from the library's tables, [`crate::vocabulary`]).
+/// `pneuhyd/__init__.py` from the library's tables, `crate::vocabulary`).
 pub fn enum_member<'py>(py: Python<'py>, name: &str, value: &str) -> PyResult<Bound<'py, PyAny>> {
     py.import("pneuhyd")?.getattr(name)?.call1((value,))
 }
@@ -324,7 +324,7 @@ pub fn rig_keyword(kw: &Bound<'_, PyDict>) -> PyResult<()> {
 /// Identifies the `free` parameters from `traces` (paths or `Trace`s, one shared rig):
 /// `pneuhyd fit` with the same settings. Every other keyword is a key of a fit job file
 /// (docs/jobs.md) under its name, with its default; see the module docs of
-/// [`crate::settings`]. The GIL is released while it runs.
+/// `crate::settings`. The GIL is released while it runs.
 #[pyfunction]
 #[pyo3(name = "fit", signature = (traces=None, free=None, *, validate=None, threads=None, **settings))]
 pub fn fit_traces(

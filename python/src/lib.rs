@@ -4,20 +4,20 @@
 //! exceptions that carry the CLI's one-line message. Every command of the CLI has a
 //! function here under its name, with the CLI's defaults.
 //!
-//! * [`inputs`] — rig and experiment from dicts or TOML paths, errors as exceptions;
-//! * [`settings`] — keyword arguments read as a job file's table;
-//! * [`cli`] — the CLI's own flag logic, compiled in from `src/cli/`;
-//! * [`traces`] — the `Trace` class (numpy arrays, metadata, pandas), `simulate`, `synth`;
-//! * [`fitting`] — `fit()`, the `FitResult` and `FitWarning` classes;
-//! * [`batch`] — `calibrate()` and `report()`;
-//! * [`designs`] — `design()` and the `Design` class;
-//! * [`commands`] — `plan()`, `check()`, `export_*()`;
-//! * [`vocabulary`] — the tables `Status` and `WarningKind` are built from.
+//! * `inputs` — rig and experiment from dicts or TOML paths, errors as exceptions;
+//! * `settings` — keyword arguments read as a job file's table;
+//! * `cli` — the CLI's own flag logic, compiled in from `src/cli/`;
+//! * `traces` — the `Trace` class (numpy arrays, metadata, pandas), `simulate`, `synth`;
+//! * `fitting` — `fit()`, the `FitResult` and `FitWarning` classes;
+//! * `batch` — `calibrate()` and `report()`;
+//! * `designs` — `design()` and the `Design` class;
+//! * `commands` — `plan()`, `check()`, `export_*()`;
+//! * `vocabulary` — the tables `Status` and `WarningKind` are built from.
 
 use pyo3::prelude::*;
 
 // The library's modules under the names the CLI's sources use (`crate::fit`, ...), as the
-// binary's `main.rs` names them, so that [`cli`] compiles here unchanged.
+// binary's `main.rs` names them, so that `cli` compiles here unchanged.
 use pneuhyd::{error, fit, limits, model, trace};
 
 mod batch;

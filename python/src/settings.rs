@@ -5,7 +5,7 @@
 //! command line's. A `job=` path loads a job file first; the keywords override it, as
 //! flags do. The CSV-dialect flags (`delimiter`, `decimal_comma`, `skip_lines`,
 //! `comment`, `columns`, `format`) are taken flat, as on the command line, and applied by
-//! the CLI's own code ([`crate::cli::input::ReadArgs`]).
+//! the CLI's own code (`crate::cli::input::ReadArgs`).
 
 use crate::cli::input::ReadArgs;
 use crate::inputs::{input_err, to_toml};
