@@ -176,7 +176,10 @@ def simulate(
     experiment: ExperimentLike,
     rig: RigLike = None,
     rtol: float = 1e-5,
-    source: str = "<python>",
+    source: Optional[str] = None,
+    *,
+    out: Optional[PathLike] = None,
+    set: Optional[Sequence[str]] = None,
 ) -> Trace:
     """``pneuhyd simulate``: the trace of an experiment on a rig."""
 
@@ -245,6 +248,7 @@ def design(
     out: Optional[PathLike] = None,
     report: Optional[PathLike] = None,
     plot: Optional[PathLike] = None,
+    set: Optional[Sequence[str]] = None,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
@@ -258,6 +262,7 @@ def lead_table(
     targets: Optional[Sequence[float]] = None,
     close_ramp: Optional[float] = None,
     valve: int = 1,
+    set: Optional[Sequence[str]] = None,
 ) -> str:
     """``pneuhyd design lead-table``: the closing-lead CSV (written to ``out`` if given)."""
 
@@ -327,6 +332,7 @@ def synth(
     velocity: bool = False,
     rtol: Optional[float] = None,
     log_phase: Union[None, str, float] = None,
+    set: Optional[Sequence[str]] = None,
 ) -> Trace:
     """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
     5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step
@@ -342,6 +348,7 @@ def check(
     chambers: Optional[StrList] = None,
     rig_name: Optional[StrList] = None,
     meta: Optional[StrList] = None,
+    set: Optional[Sequence[str]] = None,
 ) -> dict[str, Any]:
     """``pneuhyd check``: {"prediction": {...}, "traces": [...], "exit": 0|3}."""
 
@@ -369,6 +376,13 @@ def plan(
     rig_name: Optional[StrList] = None,
     meta: Optional[StrList] = None,
     threads: Optional[int] = None,
+    set: Optional[Sequence[str]] = None,
+    format: Optional[str] = None,
+    delimiter: Optional[str] = None,
+    decimal_comma: bool = False,
+    skip_lines: Optional[int] = None,
+    comment: Optional[str] = None,
+    columns: Optional[StrList] = None,
 ) -> dict[str, Any]:
     """``pneuhyd plan``: writes NEXT.toml (or NEXT-k.toml) and PLAN.json; returns
     {"experiments": [...], "paths": [...], "plan": PLAN.json text}."""
@@ -391,6 +405,7 @@ def export_fmu(
     valve: int = 1,
     chambers: str = "settled",
     library: Optional[PathLike] = None,
+    set: Optional[Sequence[str]] = None,
 ) -> int:
     """``pneuhyd export fmu``: an FMI 2.0 co-simulation FMU (Linux x86-64); ``library``
     defaults to libpneuhyd_fmu.so beside a ``pneuhyd`` on PATH. Returns its size."""

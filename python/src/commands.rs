@@ -3,7 +3,7 @@
 //! checked against the inputs before any work and written atomically, as the CLI does.
 
 use crate::cli::{meta_flags, outputs};
-use crate::inputs::{experiment_from, input_err, on_threads, rig_from, to_py};
+use crate::inputs::{experiment_from, input_err, on_threads, rig_from, rig_with_set, to_py};
 use crate::traces::PyTrace;
 use pneuhyd::design::check::{achieved, Prediction};
 use pneuhyd::error::InputError;
@@ -47,7 +47,7 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
 #[pyo3(signature = (experiment, *, seed, out=None, rig=None, rig_name=None, rate=None,
                     position_noise=None, position_step=None, pressure_noise=None,
                     pressure_offset=None, pressure_step=None, throttle_step=None, drop=None,
-                    velocity=false, rtol=None, log_phase=None))]
+                    velocity=false, rtol=None, log_phase=None, set=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn synth(
     py: Python<'_>,
@@ -67,9 +67,10 @@ pub fn synth(
     velocity: bool,
     rtol: Option<f64>,
     log_phase: Option<Bound<'_, PyAny>>,
+    set: Option<Vec<String>>,
 ) -> PyResult<PyTrace> {
     let rig_file = rig_path(rig.as_ref());
-    let rig = rig_from(rig.as_ref())?;
+    let rig = rig_with_set(rig.as_ref(), set.as_deref())?;
     let (exp, exp_path) = experiment_from(&experiment)?;
     exp.validate(&rig).map_err(|e| {
         input_err(match &exp_path {
@@ -167,7 +168,7 @@ fn meta_values(v: Option<Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
 /// settle_time, overshoot, within) and `exit` (0, or 3 when a stop lies outside ±tol).
 #[pyfunction]
 #[pyo3(signature = (design, traces, *, rig=None, no_checks=false, valve=None, chambers=None,
-                    rig_name=None, meta=None))]
+                    rig_name=None, meta=None, set=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn check<'py>(
     py: Python<'py>,
@@ -179,12 +180,13 @@ pub fn check<'py>(
     chambers: Option<Bound<'py, PyAny>>,
     rig_name: Option<Bound<'py, PyAny>>,
     meta: Option<Bound<'py, PyAny>>,
+    set: Option<Vec<String>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     if traces.is_empty() {
         return Err(PyValueError::new_err("traces: give at least one trace"));
     }
     let p = Prediction::from_file(&design).map_err(input_err)?;
-    let stroke = rig_from(rig.as_ref())?.stroke;
+    let stroke = rig_with_set(rig.as_ref(), set.as_deref())?.stroke;
     let traces = read_with_meta(
         py,
         &traces,
@@ -253,7 +255,7 @@ fn positive(name: &str, v: f64) -> PyResult<f64> {
                     t_end=2.0, runs=1, t_c=0.03, p_min=pneuhyd::design::problem::DEFAULT_P_MIN,
                     p_max=pneuhyd::design::problem::DEFAULT_P_MAX, rate_hz=1000.0, noise=None,
                     refine_budget=24, map=None, rig=None, no_checks=false, valve=None,
-                    chambers=None, rig_name=None, meta=None, threads=None))]
+                    chambers=None, rig_name=None, meta=None, threads=None, set=None, **read))]
 #[allow(clippy::too_many_arguments)]
 pub fn plan_next<'py>(
     py: Python<'py>,
@@ -279,7 +281,22 @@ pub fn plan_next<'py>(
     rig_name: Option<Bound<'py, PyAny>>,
     meta: Option<Bound<'py, PyAny>>,
     threads: Option<usize>,
+    set: Option<Vec<String>>,
+    read: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let read = match read {
+        Some(kw) => {
+            let kw = kw.copy()?;
+            let r = crate::settings::read_args(&kw)?;
+            if let Some((k, _)) = kw.iter().next() {
+                return Err(PyValueError::new_err(format!(
+                    "plan: unexpected keyword {k} (the reading keywords are format, delimiter, decimal_comma, skip_lines, comment, columns)"
+                )));
+            }
+            r
+        }
+        None => crate::cli::input::ReadArgs::default(),
+    };
     let criterion = Criterion::from_name(criterion).ok_or_else(|| {
         PyValueError::new_err(format!(
             "criterion: '{criterion}' is not a criterion (a, c, d)"
@@ -344,7 +361,7 @@ pub fn plan_next<'py>(
         }
         sigmas.push((c, v));
     }
-    let base: Rig = rig_from(rig.as_ref())?;
+    let base: Rig = rig_with_set(rig.as_ref(), set.as_deref())?;
     let fitted = read_fit_json(&fit).map_err(input_err)?;
     let ctx =
         plan::context_from_fit(&fitted, &base, &sigmas).map_err(|e| input_err(e.in_file(&fit)))?;
@@ -354,7 +371,8 @@ pub fn plan_next<'py>(
             Some(m) => ColumnMap::parse(m).map_err(|e| input_err(e.context("map")))?,
             None => ColumnMap::empty(),
         },
-        ..ReadOptions::default()
+        dialect: read.dialect(Default::default()).map_err(input_err)?,
+        format: read.format(None).map_err(input_err)?,
     };
     let traces = read_with_meta(
         py,
@@ -465,7 +483,8 @@ fn library_path(given: Option<PathBuf>) -> PyResult<PathBuf> {
 /// values under it): `pneuhyd export fmu`, with its defaults (y0 0.02 m, valve 1,
 /// chambers settled). Returns the number of bytes written.
 #[pyfunction]
-#[pyo3(signature = (out, *, rig=None, fit=None, y0=0.02, valve=1, chambers="settled", library=None))]
+#[pyo3(signature = (out, *, rig=None, fit=None, y0=0.02, valve=1, chambers="settled", library=None, set=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn export_fmu(
     out: PathBuf,
     rig: Option<Bound<'_, PyAny>>,
@@ -474,6 +493,7 @@ pub fn export_fmu(
     valve: i8,
     chambers: &str,
     library: Option<PathBuf>,
+    set: Option<Vec<String>>,
 ) -> PyResult<usize> {
     let lib_path = library_path(library)?;
     let rig_file = rig_path(rig.as_ref());
@@ -482,7 +502,7 @@ pub fn export_fmu(
     inputs.push(&lib_path);
     outputs::check_out(&inputs, &out).map_err(input_err)?;
     let base = rig_from(rig.as_ref())?;
-    let (rig, source) = match &fit {
+    let (mut rig, source) = match &fit {
         Some(p) => {
             let outcome = read_fit_json(p).map_err(input_err)?;
             let r = pneuhyd::rig_file::fitted_on(base, &outcome)
@@ -494,6 +514,9 @@ pub fn export_fmu(
             rig_file.map_or("the reference rig".to_string(), |p| p.display().to_string()),
         ),
     };
+    // `set` as the last word, over the fitted rig (as `--set` over `--fit`).
+    rig.apply_overrides(set.as_deref().unwrap_or_default())
+        .map_err(|e| input_err(e.context("set")))?;
     rig.validate().map_err(input_err)?;
     if valve != 1 && valve != -1 {
         return Err(PyValueError::new_err(format!(

@@ -120,7 +120,7 @@ impl PyDesign {
 
 /// Designs a throttle law from `y0` to `y_op` that locks within ±`tol` before
 /// `horizon`: `pneuhyd design`. `spread` is a dict name → relative spread (or the CLI's
-/// "NAME=REL,..." text); `robust` a FIT.json path: the design's nominal rig is then
+/// "NAME=REL,..." text; with `robust`, around the fitted values); `robust` a FIT.json path: the design's nominal rig is then
 /// `rig` (default the reference) with the fit's values, and a fit the design cannot trust
 /// (a misfit, coloured residuals, a parameter on a bound) is refused unless
 /// `accept_fit_warnings=True`, as `pneuhyd design --robust` does. The GIL is released
@@ -129,7 +129,7 @@ impl PyDesign {
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
                     monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
-                    out=None, report=None, plot=None))]
+                    out=None, report=None, plot=None, set=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -153,6 +153,7 @@ pub fn design_law(
     out: Option<PathBuf>,
     report: Option<PathBuf>,
     plot: Option<PathBuf>,
+    set: Option<Vec<String>>,
 ) -> PyResult<PyDesign> {
     let y0 = quantity(&y0, "y0", units::length)?;
     let y_op = quantity(&y_op, "y_op", units::length)?;
@@ -184,14 +185,11 @@ pub fn design_law(
             }
         },
     };
+    // The plant as the CLI builds it: the rig (or the reference), the fitted rig of
+    // `robust` on top, then `set` as the last word.
+    let set = set.unwrap_or_default();
     let uncertainty = match (spread, robust) {
-        (Some(_), Some(_)) => {
-            return Err(PyValueError::new_err(
-                "design: give spread or robust, not both",
-            ))
-        }
-        (Some(s), None) => Uncertainty::Spread(s),
-        (None, Some(p)) => {
+        (s, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
@@ -203,12 +201,19 @@ pub fn design_law(
             .map_err(input_err)?;
             rig = basis.rig;
             fit_line = basis.first_line.map(|l| (l, basis.forced));
-            Uncertainty::Fit(
-                FitCovariance::from_fit(&fit)
-                    .map_err(|e| input_err(e.in_file(&p).context("robust")))?,
-            )
+            rig.apply_overrides(&set).map_err(input_err)?;
+            rig.validate().map_err(input_err)?;
+            let cov = FitCovariance::from_fit(&fit)
+                .map_err(|e| input_err(e.in_file(&p).context("robust")))?;
+            match s {
+                Some(s) => Uncertainty::FitSpread(cov, s),
+                None => Uncertainty::Fit(cov),
+            }
         }
-        (None, None) => Uncertainty::None,
+        (s, None) => {
+            rig.apply_overrides(&set).map_err(input_err)?;
+            s.map_or(Uncertainty::None, Uncertainty::Spread)
+        }
     };
     let chambers = Chambers::from_name(chambers).ok_or_else(|| {
         PyValueError::new_err(format!(
@@ -268,7 +273,7 @@ pub fn design_law(
 /// and targets: `pneuhyd design lead-table` (its defaults when `creeps`, `targets` or
 /// `close_ramp` are left out). Writes the CSV to `out` when given and returns its text.
 #[pyfunction]
-#[pyo3(signature = (t_c, *, out=None, rig=None, creeps=None, targets=None, close_ramp=None, valve=1))]
+#[pyo3(signature = (t_c, *, out=None, rig=None, creeps=None, targets=None, close_ramp=None, valve=1, set=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn lead_table(
     py: Python<'_>,
@@ -279,6 +284,7 @@ pub fn lead_table(
     targets: Option<Vec<f64>>,
     close_ramp: Option<f64>,
     valve: i8,
+    set: Option<Vec<String>>,
 ) -> PyResult<String> {
     use pneuhyd::design::lead_table::{lead_table, to_csv, LeadTableRequest};
     if let Some(o) = &out {
@@ -291,7 +297,7 @@ pub fn lead_table(
         let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
         crate::cli::outputs::check_out(&inputs, o).map_err(input_err)?;
     }
-    let rig = rig_from(rig.as_ref())?;
+    let rig = crate::inputs::rig_with_set(rig.as_ref(), set.as_deref())?;
     let mut req = LeadTableRequest::defaults(&rig, t_c, valve);
     if let Some(c) = creeps.filter(|c| !c.is_empty()) {
         req.creeps = c;

@@ -404,12 +404,14 @@ pub fn fit_traces(
         &all_paths,
     )
     .map_err(input_err)?;
-    let fitted = read_all(&given, &opts, &meta, checks, rig.stroke);
+    // Read and checked with the GIL released too: the checks walk every sample.
+    let read = py.detach(|| -> Result<_, InputError> {
+        let fitted = read_all(&given, &opts, &meta, checks, rig.stroke)?;
+        let validation = read_all(&checked, &opts, &meta, checks, rig.stroke)?;
+        Ok((fitted, validation))
+    });
     crate::cli::flush_warnings(py)?;
-    let fitted = fitted.map_err(input_err)?;
-    let validation = read_all(&checked, &opts, &meta, checks, rig.stroke);
-    crate::cli::flush_warnings(py)?;
-    let validation = validation.map_err(input_err)?;
+    let (fitted, validation) = read.map_err(input_err)?;
     for t in fitted.iter().chain(&validation) {
         limits::replay_span(t).map_err(input_err)?;
     }

@@ -51,6 +51,14 @@ pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
     pneuhyd::rig_file::load(&path).map_err(input_err)
 }
 
+/// The rig of `rig_from` with the CLI's `--set NAME=VALUE` overrides over it, in order.
+pub fn rig_with_set(obj: Option<&Bound<'_, PyAny>>, set: Option<&[String]>) -> PyResult<Rig> {
+    let mut rig = rig_from(obj)?;
+    rig.apply_overrides(set.unwrap_or_default())
+        .map_err(|e| input_err(e.context("set")))?;
+    Ok(rig)
+}
+
 /// The experiment: a dict shaped like the TOML file (`{"law": {...}, "run": {...}}`,
 /// profile paths relative to the working directory) or an experiment TOML path. A dict
 /// is written as TOML and parsed by the same reader as the file, so both take the same

@@ -224,15 +224,22 @@ pub fn read_options(rig: &pneuhyd::params::Rig, map: Option<&str>) -> PyResult<R
 /// Simulates an experiment (dict or TOML path) on a rig (dict, TOML path or None for the
 /// reference rig): the trace `pneuhyd simulate` writes. The GIL is released meanwhile.
 #[pyfunction]
-#[pyo3(signature = (experiment, rig=None, rtol=pneuhyd::simulate::DEFAULT_RTOL, source="<python>".to_string()))]
+#[pyo3(signature = (experiment, rig=None, rtol=pneuhyd::simulate::DEFAULT_RTOL, source=None, *, out=None, set=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate(
     py: Python<'_>,
     experiment: Bound<'_, PyAny>,
     rig: Option<Bound<'_, PyAny>>,
     rtol: f64,
-    source: String,
+    source: Option<String>,
+    out: Option<PathBuf>,
+    set: Option<Vec<String>>,
 ) -> PyResult<PyTrace> {
-    let rig = rig_from(rig.as_ref())?;
+    let rig_file: Option<PathBuf> = rig
+        .as_ref()
+        .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
+        .and_then(|r| r.extract().ok());
+    let rig = crate::inputs::rig_with_set(rig.as_ref(), set.as_deref())?;
     let (exp, path) = experiment_from(&experiment)?;
     exp.validate(&rig).map_err(|e| {
         input_err(match &path {
@@ -240,6 +247,27 @@ pub fn simulate(
             None => e.context("experiment"),
         })
     })?;
+    if let Some(o) = &out {
+        let mut inputs: Vec<&std::path::Path> = path.iter().map(PathBuf::as_path).collect();
+        inputs.extend(exp.profile_path.as_deref());
+        inputs.extend(rig_file.as_deref());
+        crate::cli::outputs::check_files(
+            &inputs,
+            &[crate::cli::outputs::Output {
+                flag: "out",
+                path: o,
+            }],
+        )
+        .map_err(input_err)?;
+    }
+    for w in exp.law.speed_warnings() {
+        crate::cli::warn(&format!("experiment: {w}"));
+    }
+    crate::cli::flush_warnings(py)?;
+    let source = source.unwrap_or_else(|| match &out {
+        Some(o) => o.display().to_string(),
+        None => "<python>".to_string(),
+    });
     if !(rtol > 0.0 && rtol < 0.1) {
         return Err(PyValueError::new_err(format!(
             "--rtol {rtol}: must lie in (0, 0.1)"
@@ -252,9 +280,11 @@ pub fn simulate(
     let res = py
         .detach(|| exp.simulate(&rig, &opts))
         .map_err(|e| to_py(Error::Sim(e)))?;
-    Ok(PyTrace {
-        inner: sim_trace(&source, &rig, &exp.law, exp.run.start(), &res),
-    })
+    let inner = sim_trace(&source, &rig, &exp.law, exp.run.start(), &res);
+    if let Some(o) = &out {
+        write_trace(o, &inner).map_err(input_err)?;
+    }
+    Ok(PyTrace { inner })
 }
 
 /// The model's run under a trace's recorded throttle (what the fit compares with the

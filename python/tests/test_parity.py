@@ -123,6 +123,37 @@ def stub_enum(name):
     return [n.value.value for n in c.body if isinstance(n, ast.Assign)]
 
 
+# Every other command: (CLI path, Python function, flags it has no keyword for and why).
+OTHER_COMMANDS = [
+    (["simulate"], "simulate", {"verbose"}),  # the integrator's counts on stderr: `Trace` has the run
+    (["synth"], "synth", set()),
+    (["design"], "design", set()),
+    (["design", "lead-table"], "lead_table", set()),
+    (["plan"], "plan", set()),
+    (["check"], "check", set()),
+    (["report"], "report", set()),
+    (["export", "fmu"], "export_fmu", set()),
+    (["export", "st"], "export_st", set()),
+    (["export", "c"], "export_c", set()),
+    (["export", "rig"], "export_rig", set()),
+]
+
+
+@pytest.mark.parametrize("path,function,without", OTHER_COMMANDS, ids=lambda x: str(x))
+def test_every_flag_of_every_command_is_a_keyword(cli, path, function, without):
+    import inspect
+
+    text = cli(*path, "--help").stdout
+    found = re.findall(r"^\s+(?:-[a-zA-Z], )?--([a-z][a-z0-9-]*)", text, flags=re.M)
+    wanted = {f.replace("-", "_") for f in found} - {"help", "version"} - without
+    params = inspect.signature(getattr(pneuhyd, function)).parameters
+    keywords = set(params)
+    if "read" in params:  # **read: the CSV-dialect flags, as on the command line
+        keywords |= READ_KEYWORDS
+    assert not sorted(wanted - keywords), f"{' '.join(path)}: flags without a keyword"
+    assert not sorted(wanted - stub_parameters(function) - READ_KEYWORDS)
+
+
 def semicolon_copy(src, dst, drop=()):
     """A copy of a trace with ';' between fields and some metadata lines left out."""
     out = []

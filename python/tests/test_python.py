@@ -180,7 +180,8 @@ def test_design_equals_the_cli_design_toml(cli, tmp_path):
     # Every scenario ends locked within the tolerance, as its own metrics say.
     for r in runs:
         assert r["passes"] and abs(r["y"][-1] - 0.13) <= 5e-5
-    with pytest.raises(ValueError, match="give spread or robust"):
+    # robust= must be a FIT.json (spread= then spreads around its fitted values).
+    with pytest.raises(ValueError, match="robust"):
         pneuhyd.design(**args, spread="c_eta=0.1", robust=str(out))
 
 
