@@ -21,11 +21,8 @@ fn is_json(text: &str) -> bool {
 /// lists, its effects among them): the one place a fitted rig is laid over another
 /// (`export fmu --fit`, `design --robust`, [`rig_of_fit`]). Not validated: callers set
 /// their own overrides first.
-pub fn fitted_on(mut base: Rig, fit: &FitOutcome) -> Result<Rig, InputError> {
-    for (name, value) in &fit.rig {
-        base.set(name, *value)?;
-    }
-    Ok(base)
+pub fn fitted_on(base: Rig, fit: &FitOutcome) -> Result<Rig, InputError> {
+    fit.laid_over(base)
 }
 
 /// The rig of a fit: the reference rig with the fitted rig's values (its `rig` table; a

@@ -96,7 +96,7 @@ pub fn fit_and_validate(
         select::select(rig, traces, settings, effects, progress)?
     };
     if !validation.is_empty() {
-        let fitted = crate::rig_file::fitted_on(*rig, &out)?;
+        let fitted = out.laid_over(*rig)?;
         out.validation = validate_traces(&fitted, validation, settings)?;
     }
     Ok(out)

@@ -236,6 +236,21 @@ pub struct FitOutcome {
     pub score_tests: Vec<super::score::ScoreTest>,
 }
 
+impl FitOutcome {
+    /// `base` with this fit's `rig` values set on it (every parameter the fit lists, its
+    /// effects among them), not validated: the one place a fitted rig is laid over
+    /// another (`crate::rig_file::fitted_on` is this, for those who hold a rig file).
+    pub fn laid_over(
+        &self,
+        mut base: crate::params::Rig,
+    ) -> Result<crate::params::Rig, crate::error::InputError> {
+        for (name, value) in &self.rig {
+            base.set(name, *value)?;
+        }
+        Ok(base)
+    }
+}
+
 /// One structure fitted by `--select` (see [`super::select`]).
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
