@@ -26,7 +26,7 @@ pub fn input_err(e: InputError) -> PyErr {
     to_py(Error::Input(e))
 }
 
-/// The rig: `None` = the reference rig; a dict of SPEC names → values (missing names keep
+/// The rig: `None` = the reference rig; a dict of rig parameter names (docs/model.md) → values (missing names keep
 /// the reference value, each value checked by its rule); or a TOML file path.
 pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
@@ -51,6 +51,14 @@ pub fn rig_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Rig> {
     pneuhyd::rig_file::load(&path).map_err(input_err)
 }
 
+/// The rig of `rig_from` with the CLI's `--set NAME=VALUE` overrides over it, in order.
+pub fn rig_with_set(obj: Option<&Bound<'_, PyAny>>, set: Option<&[String]>) -> PyResult<Rig> {
+    let mut rig = rig_from(obj)?;
+    rig.apply_overrides(set.unwrap_or_default())
+        .map_err(|e| input_err(e.context("set")))?;
+    Ok(rig)
+}
+
 /// The experiment: a dict shaped like the TOML file (`{"law": {...}, "run": {...}}`,
 /// profile paths relative to the working directory) or an experiment TOML path. A dict
 /// is written as TOML and parsed by the same reader as the file, so both take the same
@@ -73,7 +81,7 @@ pub fn experiment_from(obj: &Bound<'_, PyAny>) -> PyResult<(Experiment, Option<P
 }
 
 /// A Python value (dict, list, str, int, float, bool) as a TOML value.
-fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
+pub fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
     if obj.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(obj.extract()?));
     }
@@ -108,7 +116,7 @@ fn to_toml(obj: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
     )))
 }
 
-/// The rig parameter table (SPEC §3 and its extensions) as a list of dicts with `name`,
+/// The rig parameter table (docs/model.md) as a list of dicts with `name`,
 /// `unit`, `meaning` and the reference value `default`, straight from the library's table.
 #[pyfunction]
 pub fn parameters(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {

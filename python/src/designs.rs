@@ -1,15 +1,16 @@
-//! `design()` and its `Design`, and `calibrate()`: the CLI's `pneuhyd design` and
-//! `pneuhyd calibrate` on the library, the GIL released while they run.
+//! `design()` and its `Design`: the CLI's `pneuhyd design` on the library, the GIL
+//! released while it runs.
 
+use crate::cli::{outputs, units};
 use crate::inputs::{input_err, on_threads, rig_from, to_py};
 use numpy::PyArray1;
-use pneuhyd::calibrate::{self, BatchSettings, Options};
 use pneuhyd::design::trust;
 use pneuhyd::design::uncertainty::{parse_spread, read_fit_file};
 use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Target};
 use pneuhyd::design::{Design, Uncertainty};
 use pneuhyd::law::Law;
 use pneuhyd::simulate::Chambers;
+use pneuhyd::trace::write_atomic;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -119,7 +120,7 @@ impl PyDesign {
 
 /// Designs a throttle law from `y0` to `y_op` that locks within ±`tol` before
 /// `horizon`: `pneuhyd design`. `spread` is a dict name → relative spread (or the CLI's
-/// "NAME=REL,..." text); `robust` a FIT.json path: the design's nominal rig is then
+/// "NAME=REL,..." text; with `robust`, around the fitted values); `robust` a FIT.json path: the design's nominal rig is then
 /// `rig` (default the reference) with the fit's values, and a fit the design cannot trust
 /// (a misfit, coloured residuals, a parameter on a bound) is refused unless
 /// `accept_fit_warnings=True`, as `pneuhyd design --robust` does. The GIL is released
@@ -127,15 +128,16 @@ impl PyDesign {
 #[pyfunction]
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
-                    monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false))]
+                    monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
+                    out=None, report=None, plot=None, set=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
-    y0: f64,
-    y_op: f64,
-    tol: f64,
-    t_c: f64,
-    horizon: f64,
+    y0: Bound<'_, PyAny>,
+    y_op: Bound<'_, PyAny>,
+    tol: Bound<'_, PyAny>,
+    t_c: Bound<'_, PyAny>,
+    horizon: Bound<'_, PyAny>,
     rig: Option<Bound<'_, PyAny>>,
     spread: Option<Bound<'_, PyAny>>,
     robust: Option<PathBuf>,
@@ -148,7 +150,28 @@ pub fn design_law(
     seed: u64,
     threads: Option<usize>,
     accept_fit_warnings: bool,
+    out: Option<PathBuf>,
+    report: Option<PathBuf>,
+    plot: Option<PathBuf>,
+    set: Option<Vec<String>>,
 ) -> PyResult<PyDesign> {
+    let y0 = quantity(&y0, "y0", units::length)?;
+    let y_op = quantity(&y_op, "y_op", units::length)?;
+    let tol = quantity(&tol, "tol", units::length)?;
+    let t_c = quantity(&t_c, "t_c", units::seconds)?;
+    let horizon = quantity(&horizon, "horizon", units::seconds)?;
+    let mut inputs: Vec<PathBuf> = robust.iter().cloned().collect();
+    inputs.extend(
+        rig.as_ref()
+            .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
+            .and_then(|r| r.extract::<PathBuf>().ok()),
+    );
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let outs: Vec<outputs::Output> = [("out", &out), ("report", &report), ("plot", &plot)]
+        .into_iter()
+        .filter_map(|(flag, p)| p.as_deref().map(|path| outputs::Output { flag, path }))
+        .collect();
+    outputs::check_files(&inputs, &outs).map_err(input_err)?;
     let mut rig = rig_from(rig.as_ref())?;
     let mut fit_line: Option<(String, bool)> = None;
     let spread = match spread.filter(|s| !s.is_none()) {
@@ -162,14 +185,11 @@ pub fn design_law(
             }
         },
     };
+    // The plant as the CLI builds it: the rig (or the reference), the fitted rig of
+    // `robust` on top, then `set` as the last word.
+    let set = set.unwrap_or_default();
     let uncertainty = match (spread, robust) {
-        (Some(_), Some(_)) => {
-            return Err(PyValueError::new_err(
-                "design: give spread or robust, not both",
-            ))
-        }
-        (Some(s), None) => Uncertainty::Spread(s),
-        (None, Some(p)) => {
+        (s, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
@@ -181,12 +201,19 @@ pub fn design_law(
             .map_err(input_err)?;
             rig = basis.rig;
             fit_line = basis.first_line.map(|l| (l, basis.forced));
-            Uncertainty::Fit(
-                FitCovariance::from_fit(&fit)
-                    .map_err(|e| input_err(e.in_file(&p).context("robust")))?,
-            )
+            rig.apply_overrides(&set).map_err(input_err)?;
+            rig.validate().map_err(input_err)?;
+            let cov = FitCovariance::from_fit(&fit)
+                .map_err(|e| input_err(e.in_file(&p).context("robust")))?;
+            match s {
+                Some(s) => Uncertainty::FitSpread(cov, s),
+                None => Uncertainty::Fit(cov),
+            }
         }
-        (None, None) => Uncertainty::None,
+        (s, None) => {
+            rig.apply_overrides(&set).map_err(input_err)?;
+            s.map_or(Uncertainty::None, Uncertainty::Spread)
+        }
     };
     let chambers = Chambers::from_name(chambers).ok_or_else(|| {
         PyValueError::new_err(format!(
@@ -220,68 +247,85 @@ pub fn design_law(
         Some((line, false)) => design.notes.insert(0, line),
         None => {}
     }
+    // Rendered before anything is written, as the CLI does.
+    let json = report
+        .as_ref()
+        .map(|_| serde_json::to_string_pretty(&report::report_json(&design)))
+        .transpose()
+        .map_err(|e| PyValueError::new_err(format!("report: {e}")))?;
+    let svg = match &plot {
+        Some(_) => Some(pneuhyd::design::plot::design_svg(&design, true).map_err(to_py)?),
+        None => None,
+    };
+    if let Some(p) = &out {
+        write_atomic(p, report::design_toml(&design).as_bytes()).map_err(input_err)?;
+    }
+    if let (Some(p), Some(j)) = (&report, &json) {
+        write_atomic(p, j.as_bytes()).map_err(input_err)?;
+    }
+    if let (Some(p), Some(s)) = (&plot, &svg) {
+        write_atomic(p, s.as_bytes()).map_err(input_err)?;
+    }
     Ok(PyDesign { design })
 }
 
-/// Fits every trace under `dir`, one joint fit per rig, and writes `out/summary.csv`,
-/// `out/report.html` and one FIT.json per group: `pneuhyd calibrate`. Returns a dict with
-/// `exit` (0, or 3 when some traces failed) and `groups` (id, status, traces, errors,
-/// skipped). The GIL is released while it runs.
+/// The closing lead that stops the load at each target, for a grid of creep openings
+/// and targets: `pneuhyd design lead-table` (its defaults when `creeps`, `targets` or
+/// `close_ramp` are left out). Writes the CSV to `out` when given and returns its text.
 #[pyfunction]
-#[pyo3(name = "calibrate", signature = (dir, free, out, *, rig=None, jobs=None, resume=false, multistart=1,
-                    rtol=pneuhyd::fit::DEFAULT_FIT_RTOL, max_iters=0, map=None))]
+#[pyo3(signature = (t_c, *, out=None, rig=None, creeps=None, targets=None, close_ramp=None, valve=1, set=None))]
 #[allow(clippy::too_many_arguments)]
-pub fn calibrate_dir<'py>(
-    py: Python<'py>,
-    dir: PathBuf,
-    free: Vec<String>,
-    out: PathBuf,
-    rig: Option<Bound<'py, PyAny>>,
-    jobs: Option<usize>,
-    resume: bool,
-    multistart: usize,
-    rtol: f64,
-    max_iters: usize,
-    map: Option<String>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let rig = rig_from(rig.as_ref())?;
-    let mut s = BatchSettings::new(free, &rig);
-    s.fit.multistart = multistart;
-    s.fit.rtol = rtol;
-    s.fit.max_iters = max_iters;
-    s.map = map;
-    s.validate().map_err(input_err)?;
-    if !dir.is_dir() {
-        return Err(PyValueError::new_err(format!(
-            "{}: no such directory (calibrate takes the directory that holds the traces)",
-            dir.display()
-        )));
+pub fn lead_table(
+    py: Python<'_>,
+    t_c: f64,
+    out: Option<PathBuf>,
+    rig: Option<Bound<'_, PyAny>>,
+    creeps: Option<Vec<f64>>,
+    targets: Option<Vec<f64>>,
+    close_ramp: Option<f64>,
+    valve: i8,
+    set: Option<Vec<String>>,
+) -> PyResult<String> {
+    use pneuhyd::design::lead_table::{lead_table, to_csv, LeadTableRequest};
+    if let Some(o) = &out {
+        let inputs: Vec<PathBuf> = rig
+            .as_ref()
+            .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
+            .and_then(|r| r.extract().ok())
+            .into_iter()
+            .collect();
+        let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+        crate::cli::outputs::check_out(&inputs, o).map_err(input_err)?;
     }
-    let opts = Options {
-        dir,
-        out,
-        rig,
-        settings: s,
-        jobs: jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
-        shard: calibrate::shard::Shard::ALL,
-        resume,
-        progress: false,
-        fail_on: pneuhyd::fit::Gate::DEFAULT.to_vec(),
-    };
-    let outcome = py.detach(|| calibrate::calibrate(&opts)).map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item("exit", outcome.exit)?;
-    let mut groups = vec![];
-    for r in &outcome.runs {
-        let g = PyDict::new(py);
-        g.set_item("id", &r.id)?;
-        g.set_item("status", r.status.words())?;
-        g.set_item("verdict", r.verdict.word())?;
-        g.set_item("traces", r.traces)?;
-        g.set_item("errors", r.errors)?;
-        g.set_item("skipped", r.skipped)?;
-        groups.push(g);
+    let rig = crate::inputs::rig_with_set(rig.as_ref(), set.as_deref())?;
+    let mut req = LeadTableRequest::defaults(&rig, t_c, valve);
+    if let Some(c) = creeps.filter(|c| !c.is_empty()) {
+        req.creeps = c;
     }
-    d.set_item("groups", groups)?;
-    Ok(d)
+    if let Some(t) = targets.filter(|t| !t.is_empty()) {
+        req.targets = t;
+    }
+    req.close_ramp = close_ramp;
+    let rows = py.detach(|| lead_table(&rig, &req)).map_err(to_py)?;
+    let text = to_csv(&rows, &req);
+    if let Some(o) = &out {
+        pneuhyd::trace::write_atomic(o, text.as_bytes()).map_err(input_err)?;
+    }
+    Ok(text)
+}
+
+/// A length or a time given as a number (SI) or as the CLI's text with a unit
+/// (`"20mm"`, `"30ms"`), read by the CLI's own parser.
+fn quantity(
+    v: &Bound<'_, PyAny>,
+    name: &str,
+    parse: fn(&str) -> Result<f64, String>,
+) -> PyResult<f64> {
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(x);
+    }
+    let text: String = v.extract().map_err(|_| {
+        PyValueError::new_err(format!("{name}: expected a number or a text with a unit"))
+    })?;
+    parse(&text).map_err(|e| PyValueError::new_err(format!("{name} '{text}': {e}")))
 }
