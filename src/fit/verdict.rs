@@ -284,7 +284,7 @@ impl WarningKind {
     /// Every kind, in the order of the type (for front ends that list them, such as the
     /// Python package's `WarningKind` enum). The test below checks it against the
     /// exhaustive table of [`WarningKind::verdict`].
-    pub const ALL: [WarningKind; 20] = [
+    pub const ALL: [WarningKind; 21] = [
         WarningKind::Mismatch,
         WarningKind::ChannelMisfit,
         WarningKind::Misfit,
@@ -304,6 +304,7 @@ impl WarningKind {
         WarningKind::Plausibility,
         WarningKind::Failed,
         WarningKind::Outlier,
+        WarningKind::WithoutTrace,
         WarningKind::Other,
     ];
 
@@ -330,6 +331,7 @@ impl WarningKind {
             K::Plausibility => "plausibility",
             K::Failed => "failed",
             K::Outlier => "outlier",
+            K::WithoutTrace => "without-trace",
             K::Other => "other",
         }
     }
