@@ -69,6 +69,7 @@
 //! ```
 
 pub mod calibrate;
+pub mod conic;
 pub mod design;
 pub mod error;
 pub mod experiment;

@@ -39,6 +39,7 @@ mod lm_solver;
 mod nearly_right;
 mod physics;
 mod plan;
+mod plan_robust;
 mod plant;
 mod plausible;
 mod reader_guards;

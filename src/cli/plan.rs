@@ -13,6 +13,8 @@ use crate::fit::read_fit_json;
 use crate::limits;
 use crate::plan::criterion::Criterion;
 use crate::plan::library::Limits;
+use crate::plan::robust::{Aggregate, RobustRequest, PROMISE_FACTOR};
+use crate::plan::samples::{DEFAULT_SAMPLES, SAMPLES_RANGE};
 use crate::plan::{self, report, PlanRequest};
 use crate::trace::{Channel, ColumnMap, ReadOptions, Trace};
 use clap::Args;
@@ -37,7 +39,14 @@ that `pneuhyd simulate` and `pneuhyd synth` run as they are, and optionally PLAN
 (--report): the predicted standard error of every free parameter now and after each run, \
 the correlations after, each run's duration. A target that no run can determine from the \
 channels measured is named; when no target can be helped, plan exits with status 2 and \
-says why."
+says why.\n\n\
+--robust plans for today's uncertainty instead of today's estimate: the criterion is \
+evaluated at --samples points (from the fit's profile intervals where its linearised \
+covariance means nothing, from its covariance elsewhere) and its mean (expected) or \
+worst case (minimax) is optimised, with weights shared by the samples; PLAN.json then \
+gives every predicted standard error's range over the samples, and stdout says when a \
+range spans more than a factor of 3. --after NEXT.csv (or a folder of new runs) first \
+refits with the new runs, then plans the next one (docs/plan.md, \"The loop\")."
 )]
 pub struct PlanArgs {
     /// The fit to plan for: FIT.json of `pneuhyd fit` (its rig, free parameters, noise
@@ -103,9 +112,32 @@ pub struct PlanArgs {
     /// stroke, is refused with exit 2 before it is replayed.
     #[arg(long)]
     pub no_checks: bool,
+    /// Plan for today's uncertainty, not its estimate: the criterion's mean over the
+    /// samples (`expected`, the default when the flag has no value) or its worst case
+    /// (`minimax`); the local refinement then follows the same aggregate over 8 of the
+    /// samples (docs/plan.md, "Robust planning").
+    #[arg(long, value_name = "expected|minimax", num_args = 0..=1,
+          default_missing_value = "expected", value_parser = parse_aggregate)]
+    pub robust: Option<Aggregate>,
+    /// Number of samples of today's uncertainty for --robust (8 to 256).
+    #[arg(long, default_value_t = DEFAULT_SAMPLES, value_name = "N")]
+    pub samples: usize,
+    /// New runs done since the fit (trace files, or folders of them): refit with the
+    /// --traces and these, then plan the next run from the refit (docs/plan.md, "The
+    /// loop"). Needs --traces.
+    #[arg(long, num_args = 1.., value_name = "NEXT.csv|DIR")]
+    pub after: Vec<PathBuf>,
+    /// With --after: also write the refit (FIT.json), for the next round's --fit.
+    #[arg(long = "fit-out", value_name = "FIT.json")]
+    pub fit_out: Option<PathBuf>,
     #[command(flatten)]
     /// Rig file and overrides for what FIT.json does not record.
     pub rig: RigArgs,
+}
+
+fn parse_aggregate(s: &str) -> Result<Aggregate, String> {
+    Aggregate::from_name(s)
+        .ok_or_else(|| format!("'{s}' is not a robust criterion (expected, minimax)"))
 }
 
 fn parse_criterion(s: &str) -> Result<Criterion, String> {
@@ -167,10 +199,27 @@ pub fn run(a: PlanArgs) -> CmdResult {
         .into());
     }
     limits::plan_samples(lim.t_end, lim.rate_hz)?;
+    if a.robust.is_some() && !(SAMPLES_RANGE.0..=SAMPLES_RANGE.1).contains(&a.samples) {
+        return Err(InputError::new(format!(
+            "--samples {}: must lie in {}..={}",
+            a.samples, SAMPLES_RANGE.0, SAMPLES_RANGE.1
+        ))
+        .into());
+    }
+    if !a.after.is_empty() && a.traces.is_empty() {
+        return Err(InputError::new(
+            "--after: the refit needs today's traces too: give them with --traces",
+        )
+        .into());
+    }
+    if a.fit_out.is_some() && a.after.is_empty() {
+        return Err(InputError::new("--fit-out: only with --after (it writes the refit)").into());
+    }
+    let after = expand_after(&a.after)?;
     let paths: Vec<PathBuf> = (0..a.runs)
         .map(|k| report::run_path(&a.out, k, a.runs))
         .collect();
-    check_files(&a, &paths)?;
+    check_files(&a, &paths, &after)?;
     let noise: Vec<(Channel, f64)> = a
         .noise
         .iter()
@@ -179,7 +228,25 @@ pub fn run(a: PlanArgs) -> CmdResult {
     let base = a.rig.load()?;
     let fit = read_fit_json(&a.fit)?;
     let ctx = plan::context_from_fit(&fit, &base, &noise).map_err(|e| e.in_file(&a.fit))?;
-    let traces = read_traces(&a, &ctx.rig)?;
+    let mut all_paths = a.traces.clone();
+    all_paths.extend(after.iter().cloned());
+    let traces = read_traces(&a, &all_paths, &ctx.rig)?;
+    let (fit, ctx, refit) = if after.is_empty() {
+        (fit, ctx, None)
+    } else {
+        let t1 = Instant::now();
+        let refit = super::on_pool(|| plan::sequential::refit(&fit, &ctx, &traces))?;
+        let ctx1 = plan::context_from_fit(&refit, &base, &noise)?;
+        let json = crate::fit::to_json_string(&refit)?;
+        say!(
+            "after: refitted with {} new run(s) ({} traces, {:.1} s): {}",
+            after.len(),
+            traces.len(),
+            t1.elapsed().as_secs_f64(),
+            refit_summary(&fit, &refit, &ctx1.free)
+        );
+        (refit, ctx1, Some(json))
+    };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     limits::fit_size(n_samples, ctx.p())?;
     limits::fit_memory(&traces, ctx.p())?;
@@ -194,7 +261,19 @@ pub fn run(a: PlanArgs) -> CmdResult {
         limits: lim,
         refine_budget: a.refine_budget,
     };
-    let plan = super::on_pool(|| plan::plan(&fit, ctx, &traces, &req))?;
+    let plan = super::on_pool(|| match a.robust {
+        None => plan::plan(&fit, ctx, &traces, &req),
+        Some(aggregate) => plan::plan_robust(
+            &fit,
+            ctx,
+            &traces,
+            &req,
+            &RobustRequest {
+                aggregate,
+                samples: a.samples,
+            },
+        ),
+    })?;
     // Render everything, then write.
     let tomls = report::run_tomls(&plan);
     let json = a
@@ -209,11 +288,19 @@ pub fn run(a: PlanArgs) -> CmdResult {
     if let (Some(p), Some(j)) = (&a.report, &json) {
         crate::trace::write_atomic(p, format!("{j}\n").as_bytes())?;
     }
+    if let (Some(p), Some(j)) = (&a.fit_out, &refit) {
+        crate::trace::write_atomic(p, format!("{j}\n").as_bytes())?;
+    }
     let names = &plan.ctx.free;
     say!(
-        "plan: {} run(s), criterion {} on {} ({} candidates, {} beyond the limits; stage 1 {}); {:.1} s",
+        "plan: {} run(s), criterion {}{} on {} ({} candidates, {} beyond the limits; stage 1 {}); {:.1} s",
         plan.runs.len(),
         plan.criterion.name(),
+        plan.robust.as_ref().map_or(String::new(), |r| format!(
+            " ({} over {} samples of today's uncertainty)",
+            r.request.aggregate.name(),
+            r.set.kept.len()
+        )),
         plan.targets.iter().map(|&t| names[t].as_str()).collect::<Vec<_>>().join(","),
         plan.library.len() + plan.rejected,
         plan.rejected,
@@ -245,16 +332,40 @@ pub fn run(a: PlanArgs) -> CmdResult {
             plan.natural(i, plan.cov_now[(i, i)]),
             plan.natural(i, last[(i, i)]),
         );
+        let range = plan.robust.as_ref().map_or(String::new(), |r| {
+            let [lo, hi] = r.ranges_after.last().map_or(r.range_now[i], |v| v[i]);
+            format!(" [{lo:.3e}, {hi:.3e} over the samples]")
+        });
         if now < crate::plan::report::UNDETERMINED_RELATIVE {
             say!(
-                "  {n:<12} stderr now {abs_now:.3e} ({:.3} %), after {abs_after:.3e} ({:.3} %)",
+                "  {n:<12} stderr now {abs_now:.3e} ({:.3} %), after {abs_after:.3e} ({:.3} %){range}",
                 100.0 * now,
                 100.0 * last[(i, i)].sqrt()
             );
         } else {
             say!(
-                "  {n:<12} stderr now {abs_now:.3e}, after {abs_after:.3e} (today's estimate is undetermined, ±{:.0} %: no percentage of it is promised)",
+                "  {n:<12} stderr now {abs_now:.3e}, after {abs_after:.3e}{range} (today's estimate is undetermined, ±{:.0} %: no percentage of it is promised)",
                 100.0 * now
+            );
+        }
+    }
+    if let Some(r) = &plan.robust {
+        let wide: Vec<&str> = plan
+            .targets
+            .iter()
+            .filter(|&&t| !(r.span_final(t) <= PROMISE_FACTOR))
+            .map(|&t| names[t].as_str())
+            .collect();
+        if !wide.is_empty() {
+            let profiled = r.set.samples.profiled(names);
+            let unknown = if profiled.is_empty() {
+                wide.join(", ")
+            } else {
+                profiled.join(", ")
+            };
+            say!(
+                "the stderr after the plan spans more than a factor of {PROMISE_FACTOR} over the samples for {}: the fit does not know {unknown} well enough to promise a number: run 1 first, then plan again",
+                wide.join(", ")
             );
         }
     }
@@ -266,7 +377,11 @@ pub fn run(a: PlanArgs) -> CmdResult {
 
 /// The --traces, read as `fit` reads them (reader, dialect, channel map, the metadata
 /// flags, the plausibility checks).
-fn read_traces(a: &PlanArgs, rig: &crate::params::Rig) -> Result<Vec<Trace>, InputError> {
+fn read_traces(
+    a: &PlanArgs,
+    paths: &[PathBuf],
+    rig: &crate::params::Rig,
+) -> Result<Vec<Trace>, InputError> {
     let opts = ReadOptions {
         p_0: rig.p_0,
         map: match &a.map {
@@ -276,16 +391,60 @@ fn read_traces(a: &PlanArgs, rig: &crate::params::Rig) -> Result<Vec<Trace>, Inp
         dialect: a.read.dialect(Default::default())?,
         format: a.read.format(None)?,
     };
-    let meta = a.meta.parse(&a.traces)?;
-    super::meta_flags::read_traces(&a.traces, &opts, &meta, !a.no_checks, rig.stroke)
+    let meta = a.meta.parse(paths)?;
+    super::meta_flags::read_traces(paths, &opts, &meta, !a.no_checks, rig.stroke)
+}
+
+/// The --after paths with every folder replaced by the trace files in it (as `calibrate`
+/// finds them: sorted, hidden entries skipped).
+fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, InputError> {
+    let mut out = vec![];
+    for p in paths {
+        if p.is_dir() {
+            let found = crate::calibrate::discover::discover(p, None)
+                .map_err(|e| e.context("--after"))?;
+            if found.is_empty() {
+                return Err(InputError::new(format!(
+                    "--after {}: the folder holds no trace file",
+                    p.display()
+                )));
+            }
+            out.extend(found.into_iter().filter(|f| f.same_as.is_none()).map(|f| f.path));
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+/// One line on what the refit changed: each free parameter's value and stderr before
+/// and after.
+fn refit_summary(before: &crate::fit::FitOutcome, after: &crate::fit::FitOutcome, free: &[String]) -> String {
+    free.iter()
+        .filter_map(|n| {
+            let (b, a) = (before.params.get(n)?, after.params.get(n)?);
+            Some(format!(
+                "{n} {:.4e} ± {:.2e} -> {:.4e} ± {:.2e}",
+                b.value, b.stderr, a.value, a.stderr
+            ))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Refuses, before the work, outputs that would overwrite an input or each other.
-fn check_files(a: &PlanArgs, paths: &[PathBuf]) -> Result<(), InputError> {
+fn check_files(a: &PlanArgs, paths: &[PathBuf], after: &[PathBuf]) -> Result<(), InputError> {
     let mut inputs: Vec<&Path> = vec![a.fit.as_path()];
     inputs.extend(a.traces.iter().map(PathBuf::as_path));
+    inputs.extend(after.iter().map(PathBuf::as_path));
     inputs.extend(a.rig.rig.as_deref());
-    outputs::check_distinct_inputs(&a.traces.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
+    outputs::check_distinct_inputs(
+        &a.traces
+            .iter()
+            .chain(after)
+            .map(PathBuf::as_path)
+            .collect::<Vec<_>>(),
+    )?;
     let mut outs: Vec<Output> = paths
         .iter()
         .map(|p| Output {
@@ -296,6 +455,12 @@ fn check_files(a: &PlanArgs, paths: &[PathBuf]) -> Result<(), InputError> {
     if let Some(r) = &a.report {
         outs.push(Output {
             flag: "--report",
+            path: r,
+        });
+    }
+    if let Some(r) = &a.fit_out {
+        outs.push(Output {
+            flag: "--fit-out",
             path: r,
         });
     }

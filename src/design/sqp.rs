@@ -32,9 +32,8 @@ use super::problem::{
 use crate::error::{Error, SimError};
 use crate::simulate::SimOptions;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use crate::conic::solve_conic;
+use clarabel::solver::SupportedConeT;
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 
@@ -437,7 +436,7 @@ fn solve_qp(
     let pc = CscMatrix::from(&pm);
     let ac = CscMatrix::from(&a);
     let cones = [SupportedConeT::NonnegativeConeT(a.len())];
-    let sol = solve_conic(&pc, &q, &ac, &rhs, &cones, 200)?;
+    let sol = solve_conic(&pc, &q, &ac, &rhs, &cones, 200).map_err(|e| e.to_string())?;
     let mut d = [0.0; N_VARS];
     d.copy_from_slice(&sol.x[..N_VARS]);
     let lam = sol.z[..nr].to_vec();
@@ -681,48 +680,4 @@ pub fn solve_and_polish(
         return Ok((z2, stats));
     }
     Ok((z, stats))
-}
-
-/// The primal and dual solution of a clarabel cone program `min ½xᵀPx + qᵀx` subject
-/// to `Ax + s = b`, `s` in `cones` (one place for the solver's settings and status
-/// handling: the design's QPs and `plan`'s experiment weights both solve through it).
-pub struct ConicSolution {
-    /// The primal solution.
-    pub x: Vec<f64>,
-    /// The dual solution (one multiplier per row of `A`).
-    pub z: Vec<f64>,
-    /// Interior-point iterations taken.
-    pub iterations: u32,
-    /// clarabel's own solve time, seconds.
-    pub solve_time: f64,
-}
-
-/// Solves the cone program quietly within `max_iter` interior-point iterations; an
-/// error names what clarabel refused or returned (anything but solved / almost solved).
-pub fn solve_conic(
-    p: &CscMatrix<f64>,
-    q: &[f64],
-    a: &CscMatrix<f64>,
-    b: &[f64],
-    cones: &[SupportedConeT<f64>],
-    max_iter: u32,
-) -> Result<ConicSolution, String> {
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(max_iter)
-        .build()
-        .map_err(|e| format!("clarabel settings: {e:?}"))?;
-    let mut solver = DefaultSolver::new(p, q, a, b, cones, settings)
-        .map_err(|e| format!("clarabel setup: {e}"))?;
-    solver.solve();
-    let sol = &solver.solution;
-    match sol.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(ConicSolution {
-            x: sol.x.clone(),
-            z: sol.z.clone(),
-            iterations: sol.iterations,
-            solve_time: sol.solve_time,
-        }),
-        other => Err(format!("clarabel returned {other:?}")),
-    }
 }

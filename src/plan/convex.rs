@@ -24,7 +24,8 @@
 //!   cross-check of the cone program (the test `fedorov_wynn_agrees_with_the_cone_program`).
 
 use super::criterion::{target_covariance, Criterion};
-use crate::design::sqp::solve_conic;
+use super::robust::Aggregate;
+use crate::conic::{solve_conic, ConicError};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::SupportedConeT;
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -67,11 +68,49 @@ pub fn optimal_weights(
     f: &[DMatrix<f64>],
     targets: &[usize],
     runs: f64,
-) -> Result<Weights, String> {
+) -> Result<Weights, ConicError> {
+    robust_weights(
+        criterion,
+        Aggregate::Expected,
+        std::slice::from_ref(m0),
+        std::slice::from_ref(&f.to_vec()),
+        targets,
+        runs,
+    )
+}
+
+/// Stage 1 over samples (module docs, "Robust"): one set of weights shared by every
+/// sample `s`, minimising the aggregate over `s` of the criterion of
+/// `M₀,s + Σ w_i F_s,i`. With one sample and [`Aggregate::Expected`] it is
+/// [`optimal_weights`].
+pub fn robust_weights(
+    criterion: Criterion,
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
+    targets: &[usize],
+    runs: f64,
+) -> Result<Weights, ConicError> {
     match criterion {
-        Criterion::A | Criterion::C => socp_weights(m0, f, targets, runs),
-        Criterion::D => Ok(fedorov_wynn(criterion, m0, f, targets, runs)),
+        Criterion::A | Criterion::C => socp_weights(aggregate, m0, f, targets, runs),
+        Criterion::D => Ok(fedorov_wynn(criterion, aggregate, m0, f, targets, runs)),
     }
+}
+
+/// The aggregate criterion of the weights `w` over the samples.
+pub fn aggregate_value(
+    criterion: Criterion,
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
+    w: &[f64],
+    targets: &[usize],
+) -> f64 {
+    aggregate.of(
+        m0.iter()
+            .zip(f)
+            .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets)),
+    )
 }
 
 /// A matrix factor `L` (p × r) with `L Lᵀ = m` for a positive semi-definite `m`
@@ -87,134 +126,165 @@ fn factor(m: &DMatrix<f64>) -> DMatrix<f64> {
     })
 }
 
-/// The A/c cone program of the module docs.
+/// Triplets of a sparse matrix being built row by row, with its right-hand side.
+#[derive(Default)]
+struct Rows {
+    ri: Vec<usize>,
+    ci: Vec<usize>,
+    vi: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl Rows {
+    fn push(&mut self, row: usize, col: usize, v: f64) {
+        self.ri.push(row);
+        self.ci.push(col);
+        self.vi.push(v);
+    }
+}
+
+/// The A/c cone program of the module docs, over the samples (one sample: the nominal
+/// program).
 pub fn socp_weights(
-    m0: &DMatrix<f64>,
-    f: &[DMatrix<f64>],
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
     targets: &[usize],
     runs: f64,
-) -> Result<Weights, String> {
-    let p = m0.nrows();
-    let n = f.len();
+) -> Result<Weights, ConicError> {
+    let ns = m0.len();
+    let p = m0[0].nrows();
+    let n = f[0].len();
     let k = targets.len();
-    // Scaling: unit diagonal of M₀ + mean F.
-    let mut avg = m0.clone();
-    for fi in f {
-        avg += fi * (runs / n as f64);
+    // Per sample: the scaling (unit diagonal of M₀ + mean F) and the factors.
+    let mut scales = vec![];
+    let mut factors = vec![];
+    for (m0s, fs) in m0.iter().zip(f) {
+        let mut avg = m0s.clone();
+        for fi in fs {
+            avg += fi * (runs / n as f64);
+        }
+        let s: Vec<f64> = (0..p)
+            .map(|i| {
+                let d = avg[(i, i)];
+                if d > 0.0 {
+                    1.0 / d.sqrt()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let scale = |m: &DMatrix<f64>| DMatrix::from_fn(p, p, |i, j| m[(i, j)] * s[i] * s[j]);
+        let mut ls = vec![factor(&scale(m0s))];
+        ls.extend(fs.iter().map(|fi| factor(&scale(fi))));
+        scales.push(s);
+        factors.push(ls);
     }
-    let s: Vec<f64> = (0..p)
-        .map(|i| {
-            let d = avg[(i, i)];
-            if d > 0.0 {
-                1.0 / d.sqrt()
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    let scale = |m: &DMatrix<f64>| DMatrix::from_fn(p, p, |i, j| m[(i, j)] * s[i] * s[j]);
-    let mut ls = vec![factor(&scale(m0))];
-    ls.extend(f.iter().map(|fi| factor(&scale(fi))));
-    // Scaled K: K' = S K (columns e_t scaled by s_t).
-    // Variables: w (n), t (n + 1), then Z_i (r_i × k, column-major) for i = 0..=n.
+    // Variables: w (n), t_s,i (ns·(n + 1)), τ (minimax only), then Z_s,i (r_s,i × k,
+    // column-major).
     let nw = n;
-    let nt = n + 1;
-    let mut zoff = vec![0usize; n + 1];
+    let nt = ns * (n + 1);
+    let tau = nw + nt;
+    let ntau = usize::from(aggregate == Aggregate::Minimax);
+    let mut zoff = vec![vec![0usize; n + 1]; ns];
     let mut nz = 0;
-    for (i, l) in ls.iter().enumerate() {
-        zoff[i] = nw + nt + nz;
-        nz += l.ncols() * k;
+    for (s, ls) in factors.iter().enumerate() {
+        for (i, l) in ls.iter().enumerate() {
+            zoff[s][i] = nw + nt + ntau + nz;
+            nz += l.ncols() * k;
+        }
     }
-    let nx = nw + nt + nz;
-    let (mut ri, mut ci, mut vi) = (vec![], vec![], vec![]);
-    let mut b = vec![];
+    let nx = nw + nt + ntau + nz;
+    let t_of = |s: usize, i: usize| nw + s * (n + 1) + i;
+    let mut a = Rows::default();
     let mut cones = vec![];
     let mut row = 0usize;
-    // Σ_i L_i Z_i = K' (p·k rows, column by column).
-    for (col, &target) in targets.iter().enumerate() {
-        for r in 0..p {
-            for (i, l) in ls.iter().enumerate() {
-                for c in 0..l.ncols() {
-                    let v = l[(r, c)];
-                    if v != 0.0 {
-                        ri.push(row);
-                        ci.push(zoff[i] + col * l.ncols() + c);
-                        vi.push(v);
+    // Σ_i L_s,i Z_s,i = K'_s (p·k rows per sample, column by column).
+    for (s, ls) in factors.iter().enumerate() {
+        for (col, &target) in targets.iter().enumerate() {
+            for r in 0..p {
+                for (i, l) in ls.iter().enumerate() {
+                    for c in 0..l.ncols() {
+                        let v = l[(r, c)];
+                        if v != 0.0 {
+                            a.push(row, zoff[s][i] + col * l.ncols() + c, v);
+                        }
                     }
                 }
+                a.b.push(if r == target { scales[s][r] } else { 0.0 });
+                row += 1;
             }
-            b.push(if r == target { s[r] } else { 0.0 });
-            row += 1;
         }
     }
     // Σ w = R.
     for i in 0..n {
-        ri.push(row);
-        ci.push(i);
-        vi.push(1.0);
+        a.push(row, i, 1.0);
     }
-    b.push(runs);
+    a.b.push(runs);
     row += 1;
-    cones.push(SupportedConeT::ZeroConeT(p * k + 1));
-    // w ≥ 0.
+    cones.push(SupportedConeT::ZeroConeT(ns * p * k + 1));
+    // w ≥ 0; minimax: τ − Σ_i t_s,i ≥ 0 for every sample.
     for i in 0..n {
-        ri.push(row + i);
-        ci.push(i);
-        vi.push(-1.0);
-        b.push(0.0);
+        a.push(row + i, i, -1.0);
+        a.b.push(0.0);
     }
     row += n;
-    cones.push(SupportedConeT::NonnegativeConeT(n));
-    // Rotated cones: s = (t + w, t − w, 2 vec Z) = b − A x.
-    for (i, l) in ls.iter().enumerate() {
-        let t = nw + i;
-        // First row: t + w (prior: t + 1).
-        ri.push(row);
-        ci.push(t);
-        vi.push(-1.0);
-        if i == 0 {
-            b.push(1.0);
-        } else {
-            ri.push(row);
-            ci.push(i - 1);
-            vi.push(-1.0);
-            b.push(0.0);
+    if aggregate == Aggregate::Minimax {
+        for s in 0..ns {
+            a.push(row, tau, -1.0);
+            for i in 0..=n {
+                a.push(row, t_of(s, i), 1.0);
+            }
+            a.b.push(0.0);
+            row += 1;
         }
-        // Second row: t − w (prior: t − 1).
-        ri.push(row + 1);
-        ci.push(t);
-        vi.push(-1.0);
-        if i == 0 {
-            b.push(-1.0);
-        } else {
-            ri.push(row + 1);
-            ci.push(i - 1);
-            vi.push(1.0);
-            b.push(0.0);
-        }
-        let dim = l.ncols() * k;
-        for z in 0..dim {
-            ri.push(row + 2 + z);
-            ci.push(zoff[i] + z);
-            vi.push(-2.0);
-            b.push(0.0);
-        }
-        cones.push(SupportedConeT::SecondOrderConeT(dim + 2));
-        row += dim + 2;
     }
-    let a = CscMatrix::new_from_triplets(row, nx, ri, ci, vi);
+    cones.push(SupportedConeT::NonnegativeConeT(n + ntau * ns));
+    // Rotated cones: s = (t + w, t − w, 2 vec Z) = b − A x (today's term: w = 1).
+    for (s, ls) in factors.iter().enumerate() {
+        for (i, l) in ls.iter().enumerate() {
+            let t = t_of(s, i);
+            a.push(row, t, -1.0);
+            if i == 0 {
+                a.b.push(1.0);
+            } else {
+                a.push(row, i - 1, -1.0);
+                a.b.push(0.0);
+            }
+            a.push(row + 1, t, -1.0);
+            if i == 0 {
+                a.b.push(-1.0);
+            } else {
+                a.push(row + 1, i - 1, 1.0);
+                a.b.push(0.0);
+            }
+            let dim = l.ncols() * k;
+            for z in 0..dim {
+                a.push(row + 2 + z, zoff[s][i] + z, -2.0);
+                a.b.push(0.0);
+            }
+            cones.push(SupportedConeT::SecondOrderConeT(dim + 2));
+            row += dim + 2;
+        }
+    }
+    let am = CscMatrix::new_from_triplets(row, nx, a.ri, a.ci, a.vi);
     let pm = CscMatrix::new_from_triplets(nx, nx, vec![], vec![], vec![]);
     let mut q = vec![0.0; nx];
-    for qi in q.iter_mut().skip(nw).take(nt) {
-        *qi = 1.0;
+    match aggregate {
+        Aggregate::Expected => {
+            for qi in q.iter_mut().skip(nw).take(nt) {
+                *qi = 1.0 / ns as f64;
+            }
+        }
+        Aggregate::Minimax => q[tau] = 1.0,
     }
-    let sol = solve_conic(&pm, &q, &a, &b, &cones, 300)?;
+    let sol = solve_conic(&pm, &q, &am, &a.b, &cones, 300)?;
     let mut w: Vec<f64> = sol.x[..n].iter().map(|v| v.max(0.0)).collect();
     let sum: f64 = w.iter().sum();
     if sum > 0.0 {
         w.iter_mut().for_each(|v| *v *= runs / sum);
     }
-    let value = Criterion::A.value(&design_information(m0, f, &w), targets);
+    let value = aggregate_value(Criterion::A, aggregate, m0, f, &w, targets);
     Ok(Weights {
         w,
         value,
@@ -230,36 +300,141 @@ fn derivative(minv_k: &DMatrix<f64>, g: &DMatrix<f64>, fi: &DMatrix<f64>) -> f64
     -(g * x).trace()
 }
 
-/// The Fedorov–Wynn vertex-direction algorithm for any criterion (module docs).
-pub fn fedorov_wynn(
+/// Sharpness of the smooth maximum the vertex-direction algorithm follows for
+/// [`Aggregate::Minimax`]: `(1/β) ln Σ_s exp(β u_s)` exceeds `max_s u_s` by at most
+/// `ln(S)/β` (with `u_s` the log of the A/c criterion, or the D criterion itself, a
+/// log already: 0.04 for 64 samples, 4 % of a variance).
+pub const MINIMAX_BETA: f64 = 100.0;
+
+/// Per-sample criterion values and derivatives towards each candidate at weights `w`.
+fn sample_derivatives(
     criterion: Criterion,
     m0: &DMatrix<f64>,
     f: &[DMatrix<f64>],
+    w: &[f64],
     targets: &[usize],
-    runs: f64,
-) -> Weights {
-    let n = f.len();
+) -> (f64, Vec<f64>) {
     let p = m0.nrows();
     let kmat = DMatrix::from_fn(
         p,
         targets.len(),
         |i, j| if i == targets[j] { 1.0 } else { 0.0 },
     );
+    let m = design_information(m0, f, w);
+    let minv = super::criterion::pseudo_inverse(&m);
+    let minv_k = &minv * &kmat;
+    let kmk = target_covariance(&m, targets);
+    let g = match criterion {
+        Criterion::D => super::criterion::pseudo_inverse(&kmk),
+        _ => DMatrix::identity(targets.len(), targets.len()),
+    };
+    (
+        criterion.value_of(&kmk),
+        f.iter().map(|fi| derivative(&minv_k, &g, fi)).collect(),
+    )
+}
+
+/// The smooth maximum of [`MINIMAX_BETA`] of per-sample values `u` (already logged).
+fn smooth_max(u: &[f64]) -> (f64, Vec<f64>) {
+    let umax = u.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    if !umax.is_finite() {
+        return (umax, vec![1.0 / u.len() as f64; u.len()]);
+    }
+    let e: Vec<f64> = u.iter().map(|x| (MINIMAX_BETA * (x - umax)).exp()).collect();
+    let sum: f64 = e.iter().sum();
+    (
+        umax + sum.ln() / MINIMAX_BETA,
+        e.iter().map(|x| x / sum).collect(),
+    )
+}
+
+/// The value of [`smooth_objective`] alone (the line search's).
+fn smooth_value(
+    criterion: Criterion,
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
+    w: &[f64],
+    targets: &[usize],
+) -> f64 {
+    let v = m0
+        .iter()
+        .zip(f)
+        .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets));
+    match aggregate {
+        Aggregate::Expected => Aggregate::Expected.of(v),
+        Aggregate::Minimax => {
+            let logged = criterion != Criterion::D;
+            let u: Vec<f64> = v.map(|x| if logged { x.ln() } else { x }).collect();
+            smooth_max(&u).0
+        }
+    }
+}
+
+/// The smooth objective the vertex-direction algorithm descends, and its gradient in the
+/// weights: the mean of the criterion over the samples, or the smooth maximum of
+/// [`MINIMAX_BETA`] (one sample, expected: the criterion itself).
+fn smooth_objective(
+    criterion: Criterion,
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
+    w: &[f64],
+    targets: &[usize],
+) -> (f64, Vec<f64>) {
+    let per: Vec<(f64, Vec<f64>)> = m0
+        .iter()
+        .zip(f)
+        .map(|(m, fs)| sample_derivatives(criterion, m, fs, w, targets))
+        .collect();
+    let n = w.len();
+    let ns = per.len() as f64;
+    match aggregate {
+        Aggregate::Expected => {
+            let v = per.iter().map(|(v, _)| v).sum::<f64>() / ns;
+            let d = (0..n)
+                .map(|i| per.iter().map(|(_, d)| d[i]).sum::<f64>() / ns)
+                .collect();
+            (v, d)
+        }
+        Aggregate::Minimax => {
+            let logged = criterion != Criterion::D;
+            let u: Vec<f64> = per
+                .iter()
+                .map(|(v, _)| if logged { v.ln() } else { *v })
+                .collect();
+            let (v, pi) = smooth_max(&u);
+            let d = (0..n)
+                .map(|i| {
+                    per.iter()
+                        .zip(&pi)
+                        .map(|((vs, ds), ps)| ps * if logged { ds[i] / vs } else { ds[i] })
+                        .sum()
+                })
+                .collect();
+            (v, d)
+        }
+    }
+}
+
+/// The Fedorov–Wynn vertex-direction algorithm for any criterion (module docs), over the
+/// samples (one sample, expected: the nominal algorithm).
+pub fn fedorov_wynn(
+    criterion: Criterion,
+    aggregate: Aggregate,
+    m0: &[DMatrix<f64>],
+    f: &[Vec<DMatrix<f64>>],
+    targets: &[usize],
+    runs: f64,
+) -> Weights {
+    let n = f[0].len();
     let mut w = vec![runs / n as f64; n];
-    let value = |w: &[f64]| criterion.value(&design_information(m0, f, w), targets);
+    let value = |w: &[f64]| smooth_value(criterion, aggregate, m0, f, w, targets);
     let mut v = value(&w);
     let mut iterations = 0;
     for it in 0..FW_MAX_ITER {
         iterations = it as u32 + 1;
-        let m = design_information(m0, f, &w);
-        let minv = super::criterion::pseudo_inverse(&m);
-        let minv_k = &minv * &kmat;
-        let kmk = target_covariance(&m, targets);
-        let g = match criterion {
-            Criterion::D => super::criterion::pseudo_inverse(&kmk),
-            _ => DMatrix::identity(targets.len(), targets.len()),
-        };
-        let d: Vec<f64> = f.iter().map(|fi| derivative(&minv_k, &g, fi)).collect();
+        let (_, d) = smooth_objective(criterion, aggregate, m0, f, &w, targets);
         let (best, dbest) =
             d.iter().enumerate().fold(
                 (0, f64::INFINITY),
@@ -330,8 +505,8 @@ pub fn fedorov_wynn(
         v = vn;
     }
     Weights {
+        value: aggregate_value(criterion, aggregate, m0, f, &w, targets),
         w,
-        value: v,
         method: "Fedorov-Wynn",
         iterations,
     }
@@ -340,6 +515,7 @@ pub fn fedorov_wynn(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plan::refine::round_by;
 
     /// A small random-looking library on 3 parameters: rank-one informations.
     fn library() -> (DMatrix<f64>, Vec<DMatrix<f64>>) {
@@ -361,12 +537,35 @@ mod tests {
         (m0, f)
     }
 
+    /// The library "at another truth": every candidate's sensitivity to parameter 2
+    /// scaled by `g` (as a dead volume that is larger or smaller than estimated scales the
+    /// fill's sensitivity to it), today's information alike.
+    fn library_at(g: f64) -> (DMatrix<f64>, Vec<DMatrix<f64>>) {
+        let (m0, f) = library();
+        let d = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&[1.0, 1.0, g]));
+        (&d * m0 * &d, f.iter().map(|fi| &d * fi * &d).collect())
+    }
+
+    fn samples() -> (Vec<DMatrix<f64>>, Vec<Vec<DMatrix<f64>>>) {
+        [0.05, 0.3, 1.0, 3.0, 12.0]
+            .iter()
+            .map(|&g| library_at(g))
+            .unzip()
+    }
+
     #[test]
     fn fedorov_wynn_agrees_with_the_cone_program() {
         let (m0, f) = library();
         for targets in [vec![2], vec![1, 2], vec![0, 1, 2]] {
-            let s = socp_weights(&m0, &f, &targets, 1.0).unwrap();
-            let fw = fedorov_wynn(Criterion::A, &m0, &f, &targets, 1.0);
+            let s = optimal_weights(Criterion::A, &m0, &f, &targets, 1.0).unwrap();
+            let fw = fedorov_wynn(
+                Criterion::A,
+                Aggregate::Expected,
+                std::slice::from_ref(&m0),
+                std::slice::from_ref(&f),
+                &targets,
+                1.0,
+            );
             assert!(
                 (s.value - fw.value).abs() <= 1e-4 * s.value,
                 "targets {targets:?}: SOCP {} vs Fedorov-Wynn {}",
@@ -387,13 +586,100 @@ mod tests {
     #[test]
     fn d_optimal_weights_beat_every_single_candidate() {
         let (m0, f) = library();
-        let d = fedorov_wynn(Criterion::D, &m0, &f, &[0, 1, 2], 2.0);
+        let d = optimal_weights(Criterion::D, &m0, &f, &[0, 1, 2], 2.0).unwrap();
         assert!((d.w.iter().sum::<f64>() - 2.0).abs() < 1e-9);
         for i in 0..f.len() {
             let mut w = vec![0.0; f.len()];
             w[i] = 2.0;
             let v = Criterion::D.value(&design_information(&m0, &f, &w), &[0, 1, 2]);
             assert!(v >= d.value - 1e-9);
+        }
+    }
+
+    /// The relaxation with weights shared by the samples (docs/plan.md, "Robust"): any
+    /// whole-run plan is a feasible point of it, so its optimum bounds every rounded
+    /// plan's aggregate criterion from below; and no shared design can do better, on
+    /// average or in the worst case, than each sample's own optimum there, so the
+    /// aggregate of the per-sample optima bounds it from below in turn.
+    #[test]
+    fn the_shared_weight_relaxation_bounds_the_rounded_plan() {
+        let (m0s, fs) = samples();
+        for aggregate in [Aggregate::Expected, Aggregate::Minimax] {
+            for (criterion, targets) in [
+                (Criterion::A, vec![2]),
+                (Criterion::A, vec![1, 2]),
+                (Criterion::D, vec![0, 1, 2]),
+            ] {
+                for runs in [1usize, 2, 3] {
+                    let r = runs as f64;
+                    let relaxed =
+                        robust_weights(criterion, aggregate, &m0s, &fs, &targets, r).unwrap();
+                    assert!((relaxed.w.iter().sum::<f64>() - r).abs() < 1e-9);
+                    let rounded = round_by(&relaxed.w, runs, |chosen| {
+                        let mut w = vec![0.0; fs[0].len()];
+                        chosen.iter().for_each(|&i| w[i] += 1.0);
+                        aggregate_value(criterion, aggregate, &m0s, &fs, &w, &targets)
+                    });
+                    let mut w = vec![0.0; fs[0].len()];
+                    rounded.iter().for_each(|&i| w[i] += 1.0);
+                    let v_round = aggregate_value(criterion, aggregate, &m0s, &fs, &w, &targets);
+                    // D values are logs (may be negative): compare on an absolute scale; the
+                    // smooth maximum may miss the minimax optimum by ln(S)/β.
+                    let tol = if criterion == Criterion::D {
+                        2e-3 + (m0s.len() as f64).ln() / MINIMAX_BETA
+                    } else {
+                        2e-3 * relaxed.value.abs()
+                    };
+                    let what = format!("{aggregate:?} {criterion:?} {targets:?} R={runs}");
+                    assert!(
+                        relaxed.value <= v_round + tol,
+                        "{what}: relaxed {} above rounded {v_round}",
+                        relaxed.value
+                    );
+                    let own: Vec<f64> = m0s
+                        .iter()
+                        .zip(&fs)
+                        .map(|(m, f)| {
+                            robust_weights(
+                                criterion,
+                                Aggregate::Expected,
+                                std::slice::from_ref(m),
+                                std::slice::from_ref(f),
+                                &targets,
+                                r,
+                            )
+                            .unwrap()
+                            .value
+                        })
+                        .collect();
+                    let floor = aggregate.of(own.iter().cloned());
+                    assert!(
+                        relaxed.value >= floor - tol,
+                        "{what}: relaxed {} below the per-sample optima's {floor}",
+                        relaxed.value
+                    );
+                }
+            }
+        }
+    }
+
+    /// The minimax design is no worse in the worst case than the expected one, and the
+    /// expected design no worse on average than the minimax one: each optimises its own
+    /// aggregate.
+    #[test]
+    fn each_aggregate_wins_on_its_own_terms() {
+        let (m0s, fs) = samples();
+        for (criterion, targets) in [(Criterion::A, vec![2]), (Criterion::D, vec![0, 1, 2])] {
+            let e = robust_weights(criterion, Aggregate::Expected, &m0s, &fs, &targets, 1.0)
+                .unwrap();
+            let m = robust_weights(criterion, Aggregate::Minimax, &m0s, &fs, &targets, 1.0)
+                .unwrap();
+            let at = |w: &[f64], a| aggregate_value(criterion, a, &m0s, &fs, w, &targets);
+            let tol = |v: f64| 2e-3 * v.abs().max(1.0) + (m0s.len() as f64).ln() / MINIMAX_BETA;
+            let (ee, em) = (at(&e.w, Aggregate::Expected), at(&e.w, Aggregate::Minimax));
+            let (me, mm) = (at(&m.w, Aggregate::Expected), at(&m.w, Aggregate::Minimax));
+            assert!(mm <= em + tol(em), "{criterion:?}: worst case {mm} vs {em}");
+            assert!(ee <= me + tol(me), "{criterion:?}: mean {ee} vs {me}");
         }
     }
 }

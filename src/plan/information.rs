@@ -44,6 +44,11 @@ pub enum Precision {
     /// its tolerance, has standard errors within 3e-5 of these): the reported
     /// predictions.
     Final,
+    /// The search Jacobian at the simulator's default tolerance (1e-5): a robust plan's
+    /// library at each of its samples, where the spread over the samples is far larger
+    /// than what the tolerance moves (the test `sample_precision_moves_a_candidate_little`
+    /// bounds it).
+    Sample,
 }
 
 impl Precision {
@@ -51,6 +56,7 @@ impl Precision {
         match self {
             Precision::Screening => DEFAULT_FIT_RTOL,
             Precision::Final => FINAL_RTOL,
+            Precision::Sample => crate::simulate::DEFAULT_RTOL,
         }
     }
 }
@@ -147,7 +153,9 @@ pub fn run_jacobian(
     // discrete solution), finite differences of frozen runs only where they do not cover
     // a trace (forward for screening, central for the final predictions).
     let jac = match precision {
-        Precision::Screening => ev.jacobian(&th, false, crate::fit::problem::FD_STEP),
+        Precision::Screening | Precision::Sample => {
+            ev.jacobian(&th, false, crate::fit::problem::FD_STEP)
+        }
         Precision::Final => ev.jacobian_precise(&th, FINAL_FD_STEP),
     }
     .map_err(|e| {

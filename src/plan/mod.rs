@@ -28,6 +28,9 @@ pub mod information;
 pub mod library;
 pub mod refine;
 pub mod report;
+pub mod robust;
+pub mod samples;
+pub mod sequential;
 
 use crate::error::{Error, InputError};
 use crate::experiment::Experiment;
@@ -38,6 +41,7 @@ use criterion::{covariance, Criterion};
 use information::{Context, Precision};
 use library::{Candidate, Limits};
 use nalgebra::DMatrix;
+use robust::{RobustRequest, SampleSet};
 use rayon::prelude::*;
 
 /// Relative standard error above which a fitted parameter counts as poorly determined
@@ -129,6 +133,42 @@ pub struct Plan {
     pub rejected: usize,
     /// Plain-words remarks (a run that barely helps, targets left out).
     pub remarks: Vec<String>,
+    /// What the robust plan found over the samples (`None`: a nominal plan).
+    pub robust: Option<RobustOutcome>,
+}
+
+/// A robust plan's view over the samples of today's uncertainty ([`robust`]).
+#[derive(Debug, Clone)]
+pub struct RobustOutcome {
+    /// What was asked.
+    pub request: RobustRequest,
+    /// The library evaluated at every sample.
+    pub set: SampleSet,
+    /// The aggregate criterion (screening precision) of today's information.
+    pub criterion_now: f64,
+    /// Stage 1's relaxed optimum: the aggregate criterion at the shared weights.
+    pub criterion_relaxed: f64,
+    /// The aggregate criterion of the rounded plan (the whole runs, before the
+    /// covariance-grade predictions); never below `criterion_relaxed` (docs/plan.md).
+    pub criterion_rounded: f64,
+    /// The aggregate criterion after the robust refinement (screening precision).
+    pub criterion_refined: f64,
+    /// `[lo, hi]` over the samples of every free parameter's standard error today,
+    /// natural units.
+    pub range_now: Vec<[f64; 2]>,
+    /// The same after runs 1..k, for every k.
+    pub ranges_after: Vec<Vec<[f64; 2]>>,
+}
+
+impl RobustOutcome {
+    /// `hi / lo` of parameter `i`'s range after all runs.
+    pub fn span_final(&self, i: usize) -> f64 {
+        let r = self
+            .ranges_after
+            .last()
+            .map_or(self.range_now[i], |v| v[i]);
+        r[1] / r[0]
+    }
 }
 
 impl Plan {
@@ -274,6 +314,17 @@ pub fn information_now(
     ctx: &Context,
     traces: &[Trace],
 ) -> Result<(DMatrix<f64>, InfoSource), Error> {
+    information_now_at(fit, ctx, traces, Precision::Final)
+}
+
+/// [`information_now`] at a given precision (a robust plan's samples use the screening
+/// one), at the rig and coordinates of `ctx` (a sample's, for a robust plan).
+pub fn information_now_at(
+    fit: &FitOutcome,
+    ctx: &Context,
+    traces: &[Trace],
+    precision: Precision,
+) -> Result<(DMatrix<f64>, InfoSource), Error> {
     if traces.is_empty() {
         let (se, corr) = fit_relative_covariance(fit, ctx);
         return Ok((
@@ -308,7 +359,7 @@ pub fn information_now(
             t
         })
         .collect();
-    let m = information::traces_information(ctx, &traces, &y0s, &phases, Precision::Final)?;
+    let m = information::traces_information(ctx, &traces, &y0s, &phases, precision)?;
     Ok((m / misfit_scale(fit), InfoSource::Traces))
 }
 
@@ -390,6 +441,31 @@ pub fn plan(
     ctx: Context,
     traces: &[Trace],
     req: &PlanRequest,
+) -> Result<Plan, Error> {
+    plan_with(fit, ctx, traces, req, None)
+}
+
+/// [`plan`] for the samples of today's uncertainty ([`robust`]): stage 1 and the
+/// rounding optimise the expected or worst-case criterion over them, with weights
+/// shared by every sample; stage 2 refines each run for the same aggregate over
+/// [`robust::REFINE_SAMPLES`] of the samples. The predictions at the estimate are as
+/// [`plan`]'s, and [`Plan::robust`] holds their ranges over the samples.
+pub fn plan_robust(
+    fit: &FitOutcome,
+    ctx: Context,
+    traces: &[Trace],
+    req: &PlanRequest,
+    robust: &RobustRequest,
+) -> Result<Plan, Error> {
+    plan_with(fit, ctx, traces, req, Some(robust))
+}
+
+fn plan_with(
+    fit: &FitOutcome,
+    ctx: Context,
+    traces: &[Trace],
+    req: &PlanRequest,
+    robust: Option<&RobustRequest>,
 ) -> Result<Plan, Error> {
     let lim = req.limits;
     let scale = misfit_scale(fit);
@@ -477,23 +553,59 @@ pub fn plan(
             unidentifiable.join(", ")
         ));
     }
-    let weights =
-        convex::optimal_weights(req.criterion, &info_now, &infos, &targets, req.runs as f64)
-            .map_err(|e| Error::Io(format!("plan: stage 1 failed: {e}")))?;
-    let chosen = refine::round(
-        req.criterion,
-        &info_now,
-        &infos,
-        &weights.w,
-        &targets,
-        req.runs,
-    );
+    let stage1 = |e: crate::conic::ConicError| Error::Io(format!("plan: stage 1 failed: {e}"));
+    let (weights, chosen, robust_set) = match robust {
+        None => {
+            let weights = convex::optimal_weights(
+                req.criterion,
+                &info_now,
+                &infos,
+                &targets,
+                req.runs as f64,
+            )
+            .map_err(stage1)?;
+            let chosen = refine::round(
+                req.criterion,
+                &info_now,
+                &infos,
+                &weights.w,
+                &targets,
+                req.runs,
+            );
+            (weights, chosen, None)
+        }
+        Some(r) => {
+            let drawn = samples::draw(fit, &ctx.free, r.samples);
+            let set = robust::evaluate(fit, &ctx, traces, drawn, &library, &lim, scale)?;
+            let weights = convex::robust_weights(
+                req.criterion,
+                r.aggregate,
+                &set.info_now,
+                &set.infos,
+                &targets,
+                req.runs as f64,
+            )
+            .map_err(stage1)?;
+            let chosen = refine::round_by(&weights.w, req.runs, |ch| {
+                r.aggregate.of(set.values(req.criterion, ch, &targets))
+            });
+            (weights, chosen, Some((*r, set)))
+        }
+    };
     // Stage 2, run by run, the others held.
     let mut picked: Vec<(Candidate, DMatrix<f64>)> = chosen
         .iter()
         .map(|&i| (library[i], infos[i].clone()))
         .collect();
     let mut refine_stats = vec![];
+    // A robust plan's runs at every kept sample (from the library, replaced as refined).
+    let mut at_samples: Vec<Vec<DMatrix<f64>>> = match &robust_set {
+        Some((_, set)) => chosen
+            .iter()
+            .map(|&i| set.infos.iter().map(|row| row[i].clone()).collect())
+            .collect(),
+        None => vec![],
+    };
     for k in 0..picked.len() {
         let mut others = info_now.clone();
         for (j, (_, f)) in picked.iter().enumerate() {
@@ -501,19 +613,86 @@ pub fn plan(
                 others += f;
             }
         }
-        let r = refine::refine(
-            &ctx,
-            &picked[k].0,
-            &picked[k].1,
-            &others,
-            &targets,
-            req.criterion,
-            &lim,
-            scale,
-            req.refine_budget,
-        )?;
-        refine_stats.push((r.before, r.after, r.evaluations));
-        picked[k] = (r.candidate, r.info);
+        match &robust_set {
+            None => {
+                let r = refine::refine(
+                    &ctx,
+                    &picked[k].0,
+                    &picked[k].1,
+                    &others,
+                    &targets,
+                    req.criterion,
+                    &lim,
+                    scale,
+                    req.refine_budget,
+                )?;
+                refine_stats.push((r.before, r.after, r.evaluations));
+                picked[k] = (r.candidate, r.info);
+            }
+            Some((request, set)) => {
+                // The aggregate over a subset of the samples, the other runs held; a
+                // poll whose targets' stderr spans more than PROMISE_FACTOR over the
+                // subset (or more than the start's, when that already does) is refused:
+                // the refinement keeps the plan's promise.
+                let held: Vec<&[DMatrix<f64>]> = at_samples
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != k)
+                    .map(|(_, v)| v.as_slice())
+                    .collect();
+                let base = set.information_with(&held);
+                let t0 = targets[0];
+                let key: Vec<f64> = base
+                    .iter()
+                    .zip(&at_samples[k])
+                    .zip(&set.ctxs)
+                    .map(|((b, f), c)| covariance(&(b + f))[(t0, t0)].sqrt() * c.refs[t0])
+                    .collect();
+                let sub = set.refine_subset(&key);
+                let with = |fs: &[DMatrix<f64>]| -> Vec<DMatrix<f64>> {
+                    sub.iter().zip(fs).map(|(&s, f)| &base[s] + f).collect()
+                };
+                let value = |fs: &[DMatrix<f64>]| {
+                    request.aggregate.of(
+                        with(fs)
+                            .iter()
+                            .map(|m| req.criterion.value(m, &targets)),
+                    )
+                };
+                let start_sub: Vec<DMatrix<f64>> =
+                    sub.iter().map(|&s| at_samples[k][s].clone()).collect();
+                let before = value(&start_sub);
+                let promise = set
+                    .target_span(&with(&start_sub), &sub, &targets)
+                    .max(robust::PROMISE_FACTOR);
+                type State = (DMatrix<f64>, Vec<DMatrix<f64>>);
+                let (c, (f, _), after, evals) = refine::compass(
+                    &ctx,
+                    &lim,
+                    (picked[k].0, (picked[k].1.clone(), start_sub), before),
+                    req.refine_budget,
+                    |c| -> Result<Option<(State, f64)>, Error> {
+                        let Some(f) =
+                            candidate_information(&ctx, c, &lim, Precision::Screening, scale)?
+                        else {
+                            return Ok(None);
+                        };
+                        let fs = set.run_information(c, &sub, &lim, scale)?;
+                        if set.target_span(&with(&fs), &sub, &targets) > promise {
+                            return Ok(None);
+                        }
+                        let v = value(&fs);
+                        Ok(Some(((f, fs), v)))
+                    },
+                )?;
+                if c != picked[k].0 {
+                    let all: Vec<usize> = (0..set.ctxs.len()).collect();
+                    at_samples[k] = set.run_information(&c, &all, &lim, scale)?;
+                }
+                refine_stats.push((before, after, evals));
+                picked[k] = (c, f);
+            }
+        }
     }
     // Covariance-grade predictions.
     let finals: Vec<Result<Option<DMatrix<f64>>, Error>> = picked
@@ -538,7 +717,45 @@ pub fn plan(
             refine_evaluations: evals,
         });
     }
-    let plan = Plan {
+    let robust = robust_set.map(|(request, set)| {
+        let ranges = |k: usize| -> Vec<[f64; 2]> {
+            let held: Vec<&[DMatrix<f64>]> = at_samples[..k].iter().map(Vec::as_slice).collect();
+            let covs: Vec<DMatrix<f64>> =
+                set.information_with(&held).iter().map(covariance).collect();
+            (0..ctx.p()).map(|i| set.stderr_range(&covs, i)).collect()
+        };
+        let all: Vec<&[DMatrix<f64>]> = at_samples.iter().map(Vec::as_slice).collect();
+        let agg = |chosen: &[usize]| {
+            request
+                .aggregate
+                .of(set.values(req.criterion, chosen, &targets))
+        };
+        RobustOutcome {
+            request,
+            criterion_now: agg(&[]),
+            criterion_relaxed: weights.value,
+            criterion_rounded: agg(&chosen),
+            criterion_refined: request.aggregate.of(
+                set.information_with(&all)
+                    .iter()
+                    .map(|m| req.criterion.value(m, &targets)),
+            ),
+            range_now: ranges(0),
+            ranges_after: (1..=chosen.len()).map(ranges).collect(),
+            set,
+        }
+    });
+    if let Some(r) = &robust {
+        let left_out = r.set.samples.points.len() - r.set.kept.len();
+        if left_out > 0 {
+            remarks.push(format!(
+                "{left_out} of {} samples of today's uncertainty were left out: today's \
+                 traces cannot be replayed there",
+                r.set.samples.points.len()
+            ));
+        }
+    }
+    let mut plan = Plan {
         ctx,
         targets,
         unidentifiable,
@@ -551,8 +768,8 @@ pub fn plan(
         library,
         rejected,
         remarks,
+        robust,
     };
-    let mut plan = plan;
     let helps = plan.targets.iter().any(|&t| {
         let now = plan.cov_now[(t, t)];
         let after = plan.cov_final()[(t, t)];

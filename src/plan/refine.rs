@@ -37,15 +37,31 @@ pub fn round(
     targets: &[usize],
     runs: usize,
 ) -> Vec<usize> {
+    round_by(w, runs, |chosen| {
+        let mut m = m0.clone();
+        for &i in chosen {
+            m += &f[i];
+        }
+        criterion.value(&m, targets)
+    })
+}
+
+/// [`round`] for any criterion of a list of chosen candidates (repeats allowed): the
+/// robust plan rounds on the aggregate over its samples.
+pub fn round_by(w: &[f64], runs: usize, value: impl Fn(&[usize]) -> f64) -> Vec<usize> {
     let mut order: Vec<usize> = (0..w.len()).collect();
     order.sort_by(|&a, &b| w[b].total_cmp(&w[a]).then(a.cmp(&b)));
     order.truncate(super::SUPPORT_MAX.max(1));
-    let mut m = m0.clone();
-    let mut picked = vec![];
+    let mut picked: Vec<usize> = vec![];
     for _ in 0..runs {
         let best = order
             .iter()
-            .map(|&i| (i, criterion.value(&(&m + &f[i]), targets)))
+            .map(|&i| {
+                picked.push(i);
+                let v = value(&picked);
+                picked.pop();
+                (i, v)
+            })
             .fold((order[0], f64::INFINITY), |acc, (i, v)| {
                 if v < acc.1 {
                     (i, v)
@@ -53,7 +69,6 @@ pub fn round(
                     acc
                 }
             });
-        m += &f[best.0];
         picked.push(best.0);
     }
     picked
@@ -89,8 +104,43 @@ pub fn refine(
     budget: usize,
 ) -> Result<Refined, Error> {
     let value = |f: &DMatrix<f64>| criterion.value(&(others + f), targets);
-    let mut best = (*start, start_info.clone(), value(start_info));
-    let before = best.2;
+    let before = value(start_info);
+    let (candidate, info, after, evaluations) = compass(
+        ctx,
+        lim,
+        (*start, start_info.clone(), before),
+        budget,
+        |c| {
+            Ok(
+                super::candidate_information(ctx, c, lim, Precision::Screening, scale)?
+                    .map(|f| {
+                        let v = value(&f);
+                        (f, v)
+                    }),
+            )
+        },
+    )?;
+    Ok(Refined {
+        candidate,
+        info,
+        before,
+        after,
+        evaluations,
+    })
+}
+
+/// The compass search of the module docs from `start` (the candidate, what `eval` knows
+/// of it, its criterion), within `budget` evaluations: `eval` gives a polled
+/// candidate's state and criterion, `None` when it breaks a limit. Returns the best
+/// candidate, its state, its criterion and the evaluations spent.
+pub fn compass<T: Send>(
+    ctx: &Context,
+    lim: &Limits,
+    start: (Candidate, T, f64),
+    budget: usize,
+    eval: impl Fn(&Candidate) -> Result<Option<(T, f64)>, Error> + Sync,
+) -> Result<(Candidate, T, f64, usize), Error> {
+    let mut best = start;
     let mut step = FIRST_STEP;
     let mut evaluations = 0;
     while step >= MIN_STEP && evaluations < budget {
@@ -109,14 +159,11 @@ pub fn refine(
         }
         polls.truncate(budget - evaluations);
         evaluations += polls.len();
-        let results: Vec<Result<Option<DMatrix<f64>>, Error>> = polls
-            .par_iter()
-            .map(|c| super::candidate_information(ctx, c, lim, Precision::Screening, scale))
-            .collect();
+        let results: Vec<Result<Option<(T, f64)>, Error>> =
+            polls.par_iter().map(|c| eval(c)).collect();
         let mut improved = false;
         for (c, r) in polls.iter().zip(results) {
-            if let Some(f) = r? {
-                let v = value(&f);
+            if let Some((f, v)) = r? {
                 if v < best.2 * (1.0 - 1e-9) {
                     best = (*c, f, v);
                     improved = true;
@@ -127,11 +174,5 @@ pub fn refine(
             step *= 0.5;
         }
     }
-    Ok(Refined {
-        candidate: best.0,
-        info: best.1,
-        before,
-        after: best.2,
-        evaluations,
-    })
+    Ok((best.0, best.1, best.2, evaluations))
 }

@@ -93,15 +93,14 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
         .runs
         .iter()
         .zip(paths)
-        .map(|(r, path)| {
+        .enumerate()
+        .map(|(k, (r, path))| {
             let predicted: serde_json::Map<String, Value> = names
                 .iter()
                 .enumerate()
                 .map(|(i, n)| {
                     let a = r.cov_after[(i, i)];
-                    (
-                        n.clone(),
-                        json!({
+                    let mut entry = json!({
                             "stderr_now": num(plan.natural(i, plan.cov_now[(i, i)])),
                             "stderr_after": num(plan.natural(i, a)),
                             "relative_stderr_after": num(a.sqrt()),
@@ -109,8 +108,12 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
                             // figure means something (the CLI prints none otherwise).
                             "estimate_determined":
                                 plan.cov_now[(i, i)].sqrt() < UNDETERMINED_RELATIVE,
-                        }),
-                    )
+                    });
+                    if let Some(rb) = &plan.robust {
+                        let [lo, hi] = rb.ranges_after[k][i];
+                        entry["stderr_after_range"] = json!([num(lo), num(hi)]);
+                    }
+                    (n.clone(), entry)
                 })
                 .collect();
             let corr_after = correlation(&r.cov_after);
@@ -156,6 +159,36 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
         .collect();
     support.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let lim = plan.runs.first().map(|r| r.experiment.run);
+    let robust = plan.robust.as_ref().map(|rb| {
+        let spread: serde_json::Map<String, Value> = names
+            .iter()
+            .zip(&rb.set.samples.spread)
+            .enumerate()
+            .map(|(i, (n, sp))| {
+                let mut v = json!({
+                    "from": sp.name(),
+                    "stderr_now_range": [num(rb.range_now[i][0]), num(rb.range_now[i][1])],
+                });
+                if let super::samples::Spread::Profile { lo, hi, log } = *sp {
+                    v["interval"] = json!([num(lo), num(hi)]);
+                    v["log_uniform"] = json!(log);
+                }
+                (n.clone(), v)
+            })
+            .collect();
+        json!({
+            "aggregate": rb.request.aggregate.name(),
+            "samples": rb.set.samples.points.len(),
+            "samples_used": rb.set.kept.len(),
+            "seed": super::samples::SEED,
+            "parameters": spread,
+            "infeasible_at_samples": rb.set.infeasible,
+            "criterion_now": num(rb.criterion_now),
+            "criterion_relaxed": num(rb.criterion_relaxed),
+            "criterion_rounded": num(rb.criterion_rounded),
+            "criterion_refined": num(rb.criterion_refined),
+        })
+    });
     json!({
         "fit": fit.display().to_string(),
         "version": env!("CARGO_PKG_VERSION"),
@@ -177,6 +210,7 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
             "support": support.iter().map(|&(i, w)| json!({"weight": w, "candidate": plan.library[i]})).collect::<Vec<_>>(),
         },
         "rate_hz": lim.map(|r| r.rate_hz),
+        "robust": robust,
         "runs": runs,
     })
 }
