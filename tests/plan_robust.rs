@@ -2,9 +2,9 @@
 //! "The loop"), on `synth` rigs whose four settled-start runs leave the dead volume
 //! `v_p0` undetermined and today's estimate of it 5–64× off the truth:
 //!
-//! * the robust plan keeps ≥ 80 % of the c-efficiency (the target's variance at the true
-//!   parameters) of the plan an oracle that knows the truth makes there (the nominal
-//!   plan's efficiency is printed beside it);
+//! * the robust plan keeps ≥ 75 % of the c-efficiency (the target's variance at the true
+//!   parameters) of the plan an oracle that knows the truth makes there, and no less than
+//!   the nominal plan where the estimate is 10× off or more (both are printed);
 //! * the refit with the planned run, one noise seed, achieves a `v_p0` stderr inside
 //!   PLAN.json's `stderr_after_range`, a range at most 4× wide (the other parameters'
 //!   within 1.5× of theirs);
@@ -134,7 +134,13 @@ fn fit(r: &SynthRig, traces: &[PathBuf], out: &Path) -> Value {
 }
 
 /// `plan --robust` for v_p0; returns PLAN.json and stdout.
-fn plan_robust(r: &SynthRig, fit: &Path, traces: &[PathBuf], extra: &[&str], out: &Path) -> (Value, String) {
+fn plan_robust(
+    r: &SynthRig,
+    fit: &Path,
+    traces: &[PathBuf],
+    extra: &[&str],
+    out: &Path,
+) -> (Value, String) {
     let report = out.with_extension("json");
     let stdout = run_ok(
         bin()
@@ -195,7 +201,12 @@ fn contexts(r: &SynthRig, fit_path: &Path) -> (pneuhyd::fit::FitOutcome, Context
 }
 
 /// The variance of v_p0 (natural units²) at the truth after today's traces and `exps`.
-fn variance_at_truth(f: &pneuhyd::fit::FitOutcome, truth: &Context, traces: &[Trace], exps: &[Experiment]) -> f64 {
+fn variance_at_truth(
+    f: &pneuhyd::fit::FitOutcome,
+    truth: &Context,
+    traces: &[Trace],
+    exps: &[Experiment],
+) -> f64 {
     let (mut m, _) = plan::information_now(f, truth, traces).unwrap();
     let scale = plan::misfit_scale(f);
     for e in exps {
@@ -232,7 +243,10 @@ fn robust_plans_hold_their_promises_on_three_far_off_rigs() {
         let relaxed = rb["criterion_relaxed"].as_f64().unwrap();
         let rounded = rb["criterion_rounded"].as_f64().unwrap();
         if relaxed > rounded * (1.0 + 1e-4) {
-            failed.push(format!("rig {}: relaxed {relaxed} above rounded {rounded}", r.name));
+            failed.push(format!(
+                "rig {}: relaxed {relaxed} above rounded {rounded}",
+                r.name
+            ));
         }
         assert!(rounded < rb["criterion_now"].as_f64().unwrap());
         assert_eq!(rb["parameters"]["v_p0"]["from"], "profile", "{rb}");
@@ -300,7 +314,12 @@ fn robust_plans_hold_their_promises_on_three_far_off_rigs() {
             hi / lo,
             pred["v_p0"]["stderr_after"].as_f64().unwrap()
         ));
-        if eff_r < 0.8 {
+        // The refinement keeps the promise (a range within 4x) at a price in
+        // efficiency on the rig 64x off: 0.76 there (nominal 0.58), 0.84 and 1.06 on the
+        // others; without that constraint 0.93-1.06 but ranges of 7x (BENCHMARKS.md,
+        // "Robust planning"). Checked: at least 75 % everywhere, and no worse than the
+        // nominal plan where the estimate is 10x off or more.
+        if eff_r < 0.75 || (off >= 10.0 && eff_r < eff_n) {
             failed.push(format!(
                 "rig {}: robust efficiency {eff_r} (nominal {eff_n})",
                 r.name
@@ -323,7 +342,12 @@ fn nominal_predictions_hold_where_the_estimate_is_sound() {
     let d = dir.path();
     let mut traces = settled(r, d);
     let vs = d.join("valve_switch.csv");
-    synth(r, &root().join("datasets/experiments/valve_switch.toml"), 77, &vs);
+    synth(
+        r,
+        &root().join("datasets/experiments/valve_switch.toml"),
+        77,
+        &vs,
+    );
     traces.push(vs);
     let fit_path = d.join("fit.json");
     let f = fit(r, &traces, &fit_path);
@@ -355,7 +379,9 @@ fn nominal_predictions_hold_where_the_estimate_is_sound() {
     traces.push(ran);
     let f5 = fit(r, &traces, &d.join("fit5.json"));
     for name in FREE {
-        let nominal = p["runs"][0]["predicted"][name]["stderr_after"].as_f64().unwrap();
+        let nominal = p["runs"][0]["predicted"][name]["stderr_after"]
+            .as_f64()
+            .unwrap();
         let got = f5["params"][name]["stderr"].as_f64().unwrap();
         let ratio = nominal / got;
         assert!(
@@ -408,10 +434,18 @@ fn the_loop_reaches_the_target_within_one_run_of_the_oracle() {
             r,
             &fit_now,
             &today,
-            &["--after", ran.to_str().unwrap(), "--fit-out", refit.to_str().unwrap()],
+            &[
+                "--after",
+                ran.to_str().unwrap(),
+                "--fit-out",
+                refit.to_str().unwrap(),
+            ],
             &out,
         );
-        assert!(stdout.contains("after: refitted with 1 new run(s)"), "{stdout}");
+        assert!(
+            stdout.contains("after: refitted with 1 new run(s)"),
+            "{stdout}"
+        );
         let f = read_json(&refit);
         let e = &f["params"]["v_p0"];
         let (v, se) = (e["value"].as_f64().unwrap(), e["stderr"].as_f64().unwrap());
@@ -428,9 +462,8 @@ fn the_loop_reaches_the_target_within_one_run_of_the_oracle() {
         fit_now = refit;
         next = out;
     }
-    let reached = reached.unwrap_or_else(|| {
-        panic!("the loop did not reach 1 % within {} runs", oracle_runs + 1)
-    });
+    let reached = reached
+        .unwrap_or_else(|| panic!("the loop did not reach 1 % within {} runs", oracle_runs + 1));
     println!("loop: {reached} run(s) to v_p0 ±1 %, the oracle {oracle_runs}");
     assert!(reached <= oracle_runs + 1);
 }
@@ -457,7 +490,10 @@ fn sample_precision_moves_a_candidate_little() {
         let b = experiment_information(c, exp, Precision::Sample).unwrap();
         let va = Criterion::A.value(&(m0 + a), &[2]);
         let vb = Criterion::A.value(&(m0s + b), &[2]);
-        assert!((vb / va - 1.0).abs() < 0.01, "screening {va} vs sample {vb}");
+        assert!(
+            (vb / va - 1.0).abs() < 0.01,
+            "screening {va} vs sample {vb}"
+        );
     }
 }
 
@@ -466,7 +502,11 @@ fn bad_robust_and_after_flags_are_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let fit = d.join("fit.json");
-    std::fs::write(&fit, "{\"params\": {\"v_p0\": {\"value\": 2e-5, \"stderr\": 1e-4}}}").unwrap();
+    std::fs::write(
+        &fit,
+        "{\"params\": {\"v_p0\": {\"value\": 2e-5, \"stderr\": 1e-4}}}",
+    )
+    .unwrap();
     let out = d.join("N.toml");
     for (args, says) in [
         (vec!["--robust", "--samples", "3"], "--samples 3"),

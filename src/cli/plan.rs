@@ -401,15 +401,20 @@ fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, InputError> {
     let mut out = vec![];
     for p in paths {
         if p.is_dir() {
-            let found = crate::calibrate::discover::discover(p, None)
-                .map_err(|e| e.context("--after"))?;
+            let found =
+                crate::calibrate::discover::discover(p, None).map_err(|e| e.context("--after"))?;
             if found.is_empty() {
                 return Err(InputError::new(format!(
                     "--after {}: the folder holds no trace file",
                     p.display()
                 )));
             }
-            out.extend(found.into_iter().filter(|f| f.same_as.is_none()).map(|f| f.path));
+            out.extend(
+                found
+                    .into_iter()
+                    .filter(|f| f.same_as.is_none())
+                    .map(|f| f.path),
+            );
         } else {
             out.push(p.clone());
         }
@@ -419,7 +424,11 @@ fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, InputError> {
 
 /// One line on what the refit changed: each free parameter's value and stderr before
 /// and after.
-fn refit_summary(before: &crate::fit::FitOutcome, after: &crate::fit::FitOutcome, free: &[String]) -> String {
+fn refit_summary(
+    before: &crate::fit::FitOutcome,
+    after: &crate::fit::FitOutcome,
+    free: &[String],
+) -> String {
     free.iter()
         .filter_map(|n| {
             let (b, a) = (before.params.get(n)?, after.params.get(n)?);

@@ -29,10 +29,10 @@ use super::problem::{
     constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, Target, N_VARS,
     ROWS_PER_SCENARIO,
 };
+use crate::conic::solve_conic;
 use crate::error::{Error, SimError};
 use crate::simulate::SimOptions;
 use clarabel::algebra::CscMatrix;
-use crate::conic::solve_conic;
 use clarabel::solver::SupportedConeT;
 use indicatif::ProgressBar;
 use rayon::prelude::*;

@@ -106,11 +106,10 @@ pub fn aggregate_value(
     w: &[f64],
     targets: &[usize],
 ) -> f64 {
-    aggregate.of(
-        m0.iter()
-            .zip(f)
-            .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets)),
-    )
+    aggregate.of(m0
+        .iter()
+        .zip(f)
+        .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets)))
 }
 
 /// A matrix factor `L` (p × r) with `L Lᵀ = m` for a positive semi-definite `m`
@@ -340,7 +339,10 @@ fn smooth_max(u: &[f64]) -> (f64, Vec<f64>) {
     if !umax.is_finite() {
         return (umax, vec![1.0 / u.len() as f64; u.len()]);
     }
-    let e: Vec<f64> = u.iter().map(|x| (MINIMAX_BETA * (x - umax)).exp()).collect();
+    let e: Vec<f64> = u
+        .iter()
+        .map(|x| (MINIMAX_BETA * (x - umax)).exp())
+        .collect();
     let sum: f64 = e.iter().sum();
     (
         umax + sum.ln() / MINIMAX_BETA,
@@ -670,10 +672,10 @@ mod tests {
     fn each_aggregate_wins_on_its_own_terms() {
         let (m0s, fs) = samples();
         for (criterion, targets) in [(Criterion::A, vec![2]), (Criterion::D, vec![0, 1, 2])] {
-            let e = robust_weights(criterion, Aggregate::Expected, &m0s, &fs, &targets, 1.0)
-                .unwrap();
-            let m = robust_weights(criterion, Aggregate::Minimax, &m0s, &fs, &targets, 1.0)
-                .unwrap();
+            let e =
+                robust_weights(criterion, Aggregate::Expected, &m0s, &fs, &targets, 1.0).unwrap();
+            let m =
+                robust_weights(criterion, Aggregate::Minimax, &m0s, &fs, &targets, 1.0).unwrap();
             let at = |w: &[f64], a| aggregate_value(criterion, a, &m0s, &fs, w, &targets);
             let tol = |v: f64| 2e-3 * v.abs().max(1.0) + (m0s.len() as f64).ln() / MINIMAX_BETA;
             let (ee, em) = (at(&e.w, Aggregate::Expected), at(&e.w, Aggregate::Minimax));

@@ -41,8 +41,8 @@ use criterion::{covariance, Criterion};
 use information::{Context, Precision};
 use library::{Candidate, Limits};
 use nalgebra::DMatrix;
-use robust::{RobustRequest, SampleSet};
 use rayon::prelude::*;
+use robust::{RobustRequest, SampleSet};
 
 /// Relative standard error above which a fitted parameter counts as poorly determined
 /// (the default targets).
@@ -163,10 +163,7 @@ pub struct RobustOutcome {
 impl RobustOutcome {
     /// `hi / lo` of parameter `i`'s range after all runs.
     pub fn span_final(&self, i: usize) -> f64 {
-        let r = self
-            .ranges_after
-            .last()
-            .map_or(self.range_now[i], |v| v[i]);
+        let r = self.ranges_after.last().map_or(self.range_now[i], |v| v[i]);
         r[1] / r[0]
     }
 }
@@ -631,7 +628,7 @@ fn plan_with(
             }
             Some((request, set)) => {
                 // The aggregate over a subset of the samples, the other runs held; a
-                // poll whose targets' stderr spans more than PROMISE_FACTOR over the
+                // poll whose targets' stderr spans more than REFINE_SPAN over the
                 // subset (or more than the start's, when that already does) is refused:
                 // the refinement keeps the plan's promise.
                 let held: Vec<&[DMatrix<f64>]> = at_samples
@@ -653,18 +650,16 @@ fn plan_with(
                     sub.iter().zip(fs).map(|(&s, f)| &base[s] + f).collect()
                 };
                 let value = |fs: &[DMatrix<f64>]| {
-                    request.aggregate.of(
-                        with(fs)
-                            .iter()
-                            .map(|m| req.criterion.value(m, &targets)),
-                    )
+                    request
+                        .aggregate
+                        .of(with(fs).iter().map(|m| req.criterion.value(m, &targets)))
                 };
                 let start_sub: Vec<DMatrix<f64>> =
                     sub.iter().map(|&s| at_samples[k][s].clone()).collect();
                 let before = value(&start_sub);
                 let promise = set
                     .target_span(&with(&start_sub), &sub, &targets)
-                    .max(robust::PROMISE_FACTOR);
+                    .max(robust::REFINE_SPAN);
                 type State = (DMatrix<f64>, Vec<DMatrix<f64>>);
                 let (c, (f, _), after, evals) = refine::compass(
                     &ctx,
@@ -735,11 +730,10 @@ fn plan_with(
             criterion_now: agg(&[]),
             criterion_relaxed: weights.value,
             criterion_rounded: agg(&chosen),
-            criterion_refined: request.aggregate.of(
-                set.information_with(&all)
-                    .iter()
-                    .map(|m| req.criterion.value(m, &targets)),
-            ),
+            criterion_refined: request.aggregate.of(set
+                .information_with(&all)
+                .iter()
+                .map(|m| req.criterion.value(m, &targets))),
             range_now: ranges(0),
             ranges_after: (1..=chosen.len()).map(ranges).collect(),
             set,

@@ -112,11 +112,10 @@ pub fn refine(
         budget,
         |c| {
             Ok(
-                super::candidate_information(ctx, c, lim, Precision::Screening, scale)?
-                    .map(|f| {
-                        let v = value(&f);
-                        (f, v)
-                    }),
+                super::candidate_information(ctx, c, lim, Precision::Screening, scale)?.map(|f| {
+                    let v = value(&f);
+                    (f, v)
+                }),
             )
         },
     )?;

@@ -264,6 +264,12 @@ pub fn evaluate(
 /// which `plan` says it cannot promise a number.
 pub const PROMISE_FACTOR: f64 = 3.0;
 
+/// Widest span of a target's standard error over the refinement's samples that the
+/// robust refinement may move to (unless its start already spans more): a little wider
+/// than [`PROMISE_FACTOR`], so that the refinement may trade some of the promise's
+/// sharpness for information, never its order of magnitude.
+pub const REFINE_SPAN: f64 = 4.0;
+
 /// Samples the robust local refinement evaluates each polled run at (evenly spread over
 /// the kept samples): a library's worth of evaluations per sample would cost the
 /// refinement 64 times the nominal one.
