@@ -1,4 +1,4 @@
-//! `pneuhyd plan` end to end (issue 18): on four settled-start runs of rig A, whose fit
+//! `pneuhyd plan` end to end: on four settled-start runs of rig A, whose fit
 //! leaves `v_p0` undetermined, the planned run pins `v_p0` down once its synth trace is
 //! fitted, and the predicted standard errors are those the refit achieves. The many-seed
 //! version of the check is `tests/plan_acceptance.sh` (figures in BENCHMARKS.md).

@@ -1,5 +1,5 @@
 #!/bin/sh
-# The many-seed acceptance checks of `pneuhyd plan` (issue 18; figures in BENCHMARKS.md,
+# The many-seed acceptance checks of `pneuhyd plan` (docs/plan.md; figures in BENCHMARKS.md,
 # "Planning the next experiment"). From the repository root, after
 # `cargo build --release`:
 #

@@ -353,7 +353,10 @@ pub fn run(a: PlanArgs) -> CmdResult {
         let wide: Vec<&str> = plan
             .targets
             .iter()
-            .filter(|&&t| !(r.span_final(t) <= PROMISE_FACTOR))
+            .filter(|&&t| {
+                let span = r.span_final(t);
+                span.is_nan() || span > PROMISE_FACTOR
+            })
             .map(|&t| names[t].as_str())
             .collect();
         if !wide.is_empty() {

@@ -158,8 +158,7 @@ pub fn compass<T: Send>(
         }
         polls.truncate(budget - evaluations);
         evaluations += polls.len();
-        let results: Vec<Result<Option<(T, f64)>, Error>> =
-            polls.par_iter().map(|c| eval(c)).collect();
+        let results: Vec<Result<Option<(T, f64)>, Error>> = polls.par_iter().map(&eval).collect();
         let mut improved = false;
         for (c, r) in polls.iter().zip(results) {
             if let Some((f, v)) = r? {

@@ -19,7 +19,7 @@ use crate::random::SplitMix64;
 use nalgebra::DMatrix;
 
 /// Seed of the draws.
-pub const SEED: u64 = 0x5eed_0f_9a11;
+pub const SEED: u64 = 0x005e_ed0f_9a11;
 
 /// Default number of samples.
 pub const DEFAULT_SAMPLES: usize = 48;
