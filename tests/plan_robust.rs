@@ -528,3 +528,40 @@ fn bad_robust_and_after_flags_are_refused_before_any_work() {
         assert!(!out.exists());
     }
 }
+
+/// The same fit gives the same robust plan, byte for byte, on one thread or two: the
+/// samples are seeded and their evaluations collected in a fixed order.
+#[test]
+fn a_robust_plan_does_not_depend_on_the_thread_count() {
+    let r = &RIGS[0];
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let traces = settled(r, d);
+    let fit_path = d.join("fit.json");
+    fit(r, &traces, &fit_path);
+    let mut outs = vec![];
+    for threads in ["1", "2"] {
+        let next = d.join(format!("NEXT-{threads}.toml"));
+        let report = d.join("PLAN.json");
+        run_ok(
+            bin()
+                .env("RAYON_NUM_THREADS", threads)
+                .args(["plan", "--fit"])
+                .arg(&fit_path)
+                .arg("--traces")
+                .args(&traces)
+                .args(["--target", "v_p0", "--robust", "minimax", "--samples", "8"])
+                .args(["--refine-budget", "8", "--out"])
+                .arg(&next)
+                .arg("--report")
+                .arg(&report),
+        );
+        let json = std::fs::read_to_string(&report).unwrap();
+        // The experiment path differs by name only.
+        let json = json.replace(&format!("NEXT-{threads}.toml"), "NEXT.toml");
+        outs.push((std::fs::read(&next).unwrap(), json));
+    }
+    assert!(outs[0] == outs[1], "one thread and two differ");
+    let p: Value = serde_json::from_str(&outs[0].1).unwrap();
+    assert_eq!(p["robust"]["aggregate"], "minimax");
+}
