@@ -599,14 +599,30 @@ pub fn design_watched(
         delta0: 0.3,
         ..req.sqp
     };
-    let verify = |z: &DesignVector| -> Result<Vec<ScenarioOutcome>, Error> {
-        outcomes(
+    // The law a loop accepts is verified once: the loop's own acceptance test, the check
+    // for scenarios to add and the final outcomes all ask about the same vector, so the
+    // last verification is kept (same simulations, same bits).
+    let last_verified: std::sync::Mutex<Option<([f64; problem::N_VARS], Vec<ScenarioOutcome>)>> =
+        std::sync::Mutex::new(None);
+    let verify_time = std::sync::Mutex::new(0.0f64);
+    let verify = |z: &DesignVector| -> Result<(Vec<ScenarioOutcome>, bool), Error> {
+        let key = z.to_array();
+        if let Some((k, o)) = last_verified.lock().expect("verification memo").as_ref() {
+            if k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits()) {
+                return Ok((o.clone(), false));
+            }
+        }
+        let tv = Instant::now();
+        let o = outcomes(
             &scenarios,
             &z.law(&target),
             &target,
             &req.limits,
             &verify_opts,
-        )
+        )?;
+        *verify_time.lock().expect("verification time") = tv.elapsed().as_secs_f64();
+        *last_verified.lock().expect("verification memo") = Some((key, o.clone()));
+        Ok((o, true))
     };
     // Design for the scenarios that matter; verify on all of them, and add the ones the
     // law fails (cutting planes) until it passes everywhere or nothing is left to add.
@@ -630,6 +646,8 @@ pub fn design_watched(
     watch.phase("QP loop");
     let mut z = z0;
     let mut stats: Option<SqpStats> = None;
+    // Each round starts from the last round's solution and curvature (sqp::solve_warm).
+    let mut curvature: Option<sqp::Curvature> = None;
     let vector = loop {
         let sub: Vec<RigScenario> = active.iter().map(|&i| scenarios[i].clone()).collect();
         let problem = Problem {
@@ -638,25 +656,30 @@ pub fn design_watched(
             margins: req.margins,
             scenarios: &sub,
         };
-        let (v, st) = sqp::solve_and_polish(
+        let (v, st) = sqp::solve_and_polish_warm(
             &problem,
             z,
             &req.sqp,
             Some(polish),
             |z| {
-                let ok = verify(z)?.iter().all(|o| o.passes());
-                watch.ran(scenarios.len());
-                Ok(ok)
+                let (o, ran) = verify(z)?;
+                if ran {
+                    watch.ran(scenarios.len());
+                }
+                Ok(o.iter().all(|o| o.passes()))
             },
             watch.bar,
+            &mut curvature,
         )?;
         match &mut stats {
             Some(s) => s.absorb(st),
             None => stats = Some(st),
         }
         watch.phase("verification");
-        let verified = verify(&v)?;
-        watch.ran(scenarios.len());
+        let (verified, ran) = verify(&v)?;
+        if ran {
+            watch.ran(scenarios.len());
+        }
         let failing: Vec<usize> = verified
             .iter()
             .enumerate()
@@ -673,10 +696,11 @@ pub fn design_watched(
     let sqp_stats = stats.expect("one round at least");
     let designed_for: Vec<String> = active.iter().map(|&i| scenarios[i].name.clone()).collect();
     let law = vector.law(&target);
-    let t_verify = Instant::now();
-    let outs = outcomes(&scenarios, &law, &target, &req.limits, &verify_opts)?;
-    watch.ran(scenarios.len());
-    let per_verify = t_verify.elapsed().as_secs_f64() / scenarios.len() as f64;
+    let (outs, ran) = verify(&vector)?;
+    if ran {
+        watch.ran(scenarios.len());
+    }
+    let per_verify = *verify_time.lock().expect("verification time") / scenarios.len() as f64;
     if let Some(bad) = outs.iter().find(|o| !o.passes()) {
         let v = &bad.violations[0];
         let also = if bad.violations.len() > 1 {

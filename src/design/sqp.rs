@@ -230,12 +230,60 @@ fn satisfies(lin: &[LinearConstraint], z: &[f64; N_VARS]) -> bool {
     })
 }
 
+/// Slack, in the units of [`constraint_rows`], that a scenario keeps on every row it can
+/// approach (final error, pressures, the closing deadline, the closing gap) to count as
+/// *quiet* at a point: its final error within ±0.5 tol (the rows are `±e − 0.9`), its
+/// pressures 0.4 bar inside the margins, its close 40 ms before the deadline and at least
+/// 4 ms after the ramp down. The valve row is left out: while the close starts after the
+/// ramp down (gap ≥ 4 ms), it is the linear function `u_creep t_c − ramp_close` of the
+/// design, the same in every scenario and exact under a secant update.
+///
+/// A quiet scenario is not re-linearised by finite differences at the next point (seven
+/// simulations saved); its rows' gradients are carried by a Broyden secant update from its
+/// own simulated rows at the two points. Why that is safe: a quiet scenario is still
+/// simulated at every trial point, so the merit that accepts or rejects a step is exact,
+/// and it is re-linearised as soon as it leaves this slack; only the QP's model of rows
+/// far from binding is approximate. Every design is then verified on every scenario at
+/// the tight tolerance ([`super::design`]).
+pub const QUIET_SLACK: f64 = 0.4;
+
+/// Whether a scenario's rows (one scenario's slice of [`Point::rows`]) keep
+/// [`QUIET_SLACK`] on every row it can approach.
+pub fn quiet(rows: &[f64]) -> bool {
+    rows.iter()
+        .enumerate()
+        .all(|(k, r)| k == VALVE_ROW || *r <= -QUIET_SLACK)
+}
+
+/// Index of the valve-speed row among a scenario's rows (see [`QUIET_SLACK`]).
+const VALVE_ROW: usize = 4;
+
+/// The secant (Broyden) update of a gradient `j` (unscaled) for a change `dc` of its
+/// function over the step `dz`, in the scaled variables where the trust region is round.
+fn secant(j: &mut [f64; N_VARS], dz: &[f64; N_VARS], dc: f64) {
+    let s = DesignVector::scales();
+    let sd: Vec<f64> = (0..N_VARS).map(|i| dz[i] / s[i]).collect();
+    let ss: f64 = sd.iter().map(|x| x * x).sum();
+    if ss <= 1e-300 {
+        return;
+    }
+    let pred: f64 = (0..N_VARS).map(|i| j[i] * s[i] * sd[i]).sum();
+    let r = (dc - pred) / ss;
+    for i in 0..N_VARS {
+        j[i] += r * sd[i] / s[i];
+    }
+}
+
+/// The linearisation at `p`: finite differences for every scenario, or, given the
+/// previous point and its linearisation, for the nominal rig and every scenario that is
+/// not [`quiet`] at `p`, the others by [`secant`] updates.
 fn linearize(
     problem: &Problem,
     p: &Point,
     opts: &SimOptions,
     fd_step: f64,
     sims: &mut usize,
+    prev: Option<(&Point, &Linearization)>,
 ) -> Result<Linearization, Failed> {
     let scales = DesignVector::scales();
     let lin = linear_constraints(&problem.target);
@@ -253,8 +301,12 @@ fn linearize(
         })
         .collect();
     let ns = problem.scenarios.len();
+    let rows_of = |s: usize| &p.rows[s * ROWS_PER_SCENARIO..(s + 1) * ROWS_PER_SCENARIO];
+    let fresh: Vec<bool> = (0..ns)
+        .map(|s| prev.is_none() || s == 0 || !quiet(rows_of(s)))
+        .collect();
     let jobs: Vec<(usize, usize)> = (0..N_VARS)
-        .flat_map(|i| (0..ns).map(move |s| (i, s)))
+        .flat_map(|i| (0..ns).filter(|&s| fresh[s]).map(move |s| (i, s)))
         .collect();
     let target = problem.target;
     let runs: Vec<Result<Metrics, SimError>> = jobs
@@ -273,9 +325,30 @@ fn linearize(
     let mut jr = vec![[0.0; N_VARS]; nr];
     let mut je = vec![[0.0; N_VARS]; ns];
     let tol = target.tol;
+    if let Some((pp, pl)) = prev {
+        let dz: [f64; N_VARS] = std::array::from_fn(|i| p.z[i] - pp.z[i]);
+        for s in (0..ns).filter(|&s| !fresh[s]) {
+            for k in 0..ROWS_PER_SCENARIO {
+                let idx = s * ROWS_PER_SCENARIO + k;
+                jr[idx] = pl.jr[idx];
+                secant(&mut jr[idx], &dz, p.rows[idx] - pp.rows[idx]);
+            }
+            je[s] = pl.je[s];
+            let de = (p.metrics[s].final_error - pp.metrics[s].final_error) / tol;
+            secant(&mut je[s], &dz, de);
+        }
+    }
+    let nf = fresh.iter().filter(|f| **f).count();
+    let col: Vec<usize> = (0..ns)
+        .scan(0usize, |k, s| {
+            let c = *k;
+            *k += usize::from(fresh[s]);
+            Some(c)
+        })
+        .collect();
     for i in 0..N_VARS {
         let h = steps[i];
-        let per = &results[i * ns..(i + 1) * ns];
+        let per = &results[i * nf..(i + 1) * nf];
         let m0 = &p.metrics[0];
         let m1 = &per[0];
         g[i] = match (m0.settle_time, m1.settle_time) {
@@ -285,7 +358,8 @@ fn linearize(
                 _ => 0.0,
             },
         };
-        for (s, m) in per.iter().enumerate() {
+        for s in (0..ns).filter(|&s| fresh[s]) {
+            let m = &per[col[s]];
             let rows = constraint_rows(m, &target, &problem.limits, &problem.margins);
             for (k, r) in rows.iter().enumerate() {
                 let idx = s * ROWS_PER_SCENARIO + k;
@@ -531,6 +605,14 @@ pub fn repair(z: &mut [f64; N_VARS], target: &Target) {
     z[6] = z[6].max(z[3] * t_c).clamp(0.0, target.horizon);
 }
 
+/// A feasible loop stops when [`STALL_STEPS`] accepted steps in a row each lower the merit
+/// by less than this, s: 0.1 ms of nominal settle time, the last digit DESIGN.toml
+/// reports it to, is no gain worth another pass over the scenarios (a tail of such steps
+/// is the quasi-Newton model creeping along an active constraint).
+pub const STALL_GAIN: f64 = 1.0e-4;
+/// Accepted steps of less than [`STALL_GAIN`] in a row that stop the loop.
+pub const STALL_STEPS: usize = 3;
+
 /// Runs the loop from `z0`. A simulation failure at the start is an error naming the
 /// scenario (status 2); one at a trial step only shrinks the trust region.
 pub fn solve(
@@ -538,6 +620,24 @@ pub fn solve(
     z0: DesignVector,
     st: &SqpSettings,
     progress: Option<&ProgressBar>,
+) -> Result<(DesignVector, Point, SqpStats), Error> {
+    solve_warm(problem, z0, st, progress, &mut None)
+}
+
+/// The quasi-Newton curvature a loop ends with, to start the next round from: a round
+/// that adds scenarios, or the polish at the tight tolerance, starts from the last
+/// round's solution *and* its Hessian model instead of a scaled identity, so it does not
+/// spend its first steps relearning the curvature of the same design variables.
+pub type Curvature = [[f64; N_VARS]; N_VARS];
+
+/// [`solve`], starting from `warm`'s curvature when there is one, and leaving the final
+/// curvature there.
+pub fn solve_warm(
+    problem: &Problem,
+    z0: DesignVector,
+    st: &SqpSettings,
+    progress: Option<&ProgressBar>,
+    warm: &mut Option<Curvature>,
 ) -> Result<(DesignVector, Point, SqpStats), Error> {
     // The bar counts simulations; it is told after each batch how many ran since.
     let mut told = 0usize;
@@ -559,14 +659,18 @@ pub fn solve(
     let mut p = evaluate_point(problem, &z, &opts)
         .map_err(|f| named(f, "under the design loop's starting law"))?;
     stats.simulations += problem.scenarios.len();
-    let mut lin = linearize(problem, &p, &opts, st.fd_step, &mut stats.simulations)
+    let mut lin = linearize(problem, &p, &opts, st.fd_step, &mut stats.simulations, None)
         .map_err(|f| named(f, "while the design loop linearises its starting law"))?;
     tell(&stats);
-    let mut b = [[0.0; N_VARS]; N_VARS];
-    for (i, row) in b.iter_mut().enumerate() {
-        row[i] = 1e-3;
-    }
+    let mut b = warm.unwrap_or_else(|| {
+        let mut b = [[0.0; N_VARS]; N_VARS];
+        for (i, row) in b.iter_mut().enumerate() {
+            row[i] = 1e-3;
+        }
+        b
+    });
     let mut delta = st.delta0;
+    let mut small_gains = 0usize;
     stats.reason = "iteration limit".into();
     for it in 1..=st.max_iter {
         stats.iterations = it;
@@ -621,7 +725,15 @@ pub fn solve(
             let ratio = ared / pred;
             rec.ratio = ratio;
             if ratio >= 0.1 {
-                match linearize(problem, &trial, &opts, st.fd_step, &mut stats.simulations) {
+                let prev = Some((&p, &lin));
+                match linearize(
+                    problem,
+                    &trial,
+                    &opts,
+                    st.fd_step,
+                    &mut stats.simulations,
+                    prev,
+                ) {
                     Ok(nl) => {
                         let g_old = lagrangian_grad(&lin, &qp.lam, &qp.nu);
                         let g_new = lagrangian_grad(&nl, &qp.lam, &qp.nu);
@@ -632,6 +744,11 @@ pub fn solve(
                             y[i] = g_new[i] - g_old[i];
                         }
                         bfgs(&mut b, &sd, &y);
+                        small_gains = if ared < STALL_GAIN && trial.max_violation() <= 0.0 {
+                            small_gains + 1
+                        } else {
+                            0
+                        };
                         lin = nl;
                         p = trial;
                         accepted = true;
@@ -646,6 +763,12 @@ pub fn solve(
         rec.accepted = accepted;
         stats.history.push(rec);
         tell(&stats);
+        if small_gains >= STALL_STEPS {
+            stats.accepted += 1;
+            stats.converged = true;
+            stats.reason = "feasible and the merit stalls".into();
+            break;
+        }
         if accepted {
             stats.accepted += 1;
         } else {
@@ -658,6 +781,7 @@ pub fn solve(
             }
         }
     }
+    *warm = Some(b);
     Ok((DesignVector::from_array(&p.z), p, stats))
 }
 
@@ -671,12 +795,25 @@ pub fn solve_and_polish(
     accept: impl Fn(&DesignVector) -> Result<bool, Error>,
     progress: Option<&ProgressBar>,
 ) -> Result<(DesignVector, SqpStats), Error> {
-    let (z, _, mut stats) = solve(problem, z0, st, progress)?;
+    solve_and_polish_warm(problem, z0, st, polish, accept, progress, &mut None)
+}
+
+/// [`solve_and_polish`] from `warm`'s curvature (see [`solve_warm`]), which it updates.
+pub fn solve_and_polish_warm(
+    problem: &Problem,
+    z0: DesignVector,
+    st: &SqpSettings,
+    polish: Option<SqpSettings>,
+    accept: impl Fn(&DesignVector) -> Result<bool, Error>,
+    progress: Option<&ProgressBar>,
+    warm: &mut Option<Curvature>,
+) -> Result<(DesignVector, SqpStats), Error> {
+    let (z, _, mut stats) = solve_warm(problem, z0, st, progress, warm)?;
     if accept(&z)? {
         return Ok((z, stats));
     }
     if let Some(pst) = polish {
-        let (z2, _, s2) = solve(problem, z, &pst, progress)?;
+        let (z2, _, s2) = solve_warm(problem, z, &pst, progress, warm)?;
         stats.absorb(s2);
         return Ok((z2, stats));
     }
