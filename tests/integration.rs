@@ -24,6 +24,7 @@ mod command_timing;
 mod datasets;
 mod defects;
 mod design;
+mod design_hold;
 mod design_rig;
 mod design_scenarios;
 mod docs_sync;

@@ -15,8 +15,12 @@ use std::path::PathBuf;
 over the last 50 ms minus y_op), the settle time and the overshoot (on a 9-sample centred \
 moving mean of the position, band ±tol), next to the design's nominal prediction, and whether \
 the stop lies within ±tol. See docs/design.md.",
-    after_help = "Exit status: 0 every trace stops within ±tol; 3 some trace stops outside \
-the band (the rig has drifted from the design's plant: refit and redesign); 2 bad input \
+    after_help = "With a design made with --hold, also per trace the lock, the time the load \
+held ±tol after it and the creep rate it shows, against the design's; a trace that leaves \
+the band before the hold is over counts as a failure (exit 3).\n\n\
+Exit status: 0 every trace stops within ±tol (and holds, with --hold); 3 some trace stops \
+outside the band or leaves it before the hold is over (the rig has drifted from the \
+design's plant: refit and redesign); 2 bad input \
 (one line naming the file, line or key). See docs/exit-status.md."
 )]
 pub struct CheckArgs {
@@ -80,6 +84,55 @@ pub fn run(args: CheckArgs) -> Result<i32, Error> {
             if a.within { "yes" } else { "NO" }
         );
     }
+    if let Some(h) = p.hold {
+        say!(
+            "hold: asked {} s after the lock; predicted creep {:+.1} µm/s, stop {:+.1} µm at the lock, {:+.1} µm {} s later",
+            h.hold,
+            um(h.creep_rate),
+            um(h.lock_error),
+            um(h.end_error),
+            h.hold
+        );
+        say!("trace                                    lock s   at lock     held s      creep        holds");
+        for a in &rows {
+            if let Some(r) = a.hold {
+                say!(
+                    "{:<40} {:>7.4} {:>+8.1} µm {:>8.3}{} {:>+8.1} µm/s  {}",
+                    a.source,
+                    r.lock_time,
+                    um(r.lock_error),
+                    r.held,
+                    if r.to_end { "+" } else { " " },
+                    um(r.creep),
+                    if r.holds {
+                        "yes"
+                    } else if r.to_end {
+                        "SHORT"
+                    } else {
+                        "NO"
+                    }
+                );
+            }
+        }
+    }
+    let unheld = rows
+        .iter()
+        .filter(|a| a.hold.is_some_and(|h| !h.holds && !h.to_end))
+        .count();
+    let short = rows
+        .iter()
+        .filter(|a| a.hold.is_some_and(|h| !h.holds && h.to_end))
+        .count();
+    if short > 0 {
+        super::warn(&format!(
+            "pneuhyd: warning: {short} trace(s) end before the hold is over and cannot show it: record at least the run of DESIGN.toml (horizon + hold)"
+        ));
+    }
+    if unheld > 0 {
+        super::warn(&format!(
+            "pneuhyd: warning: {unheld} trace(s) leave ±tol before the hold is over: the leak creeps faster than the design's plant; refit (`pneuhyd fit --select ...,leak`) and redesign"
+        ));
+    }
     let outside = rows.iter().filter(|a| !a.within).count();
     say!(
         "check: {} of {} traces stop within ±tol (stop: mean of the last {} ms; settle and overshoot on a {SMOOTH}-sample moving mean)",
@@ -91,6 +144,9 @@ pub fn run(args: CheckArgs) -> Result<i32, Error> {
         super::warn(&format!(
             "pneuhyd: warning: {outside} trace(s) stop outside ±tol: the rig no longer behaves like the design's plant; refit (`pneuhyd fit --select ...`) and redesign"
         ));
+        return Ok(3);
+    }
+    if unheld > 0 {
         return Ok(3);
     }
     Ok(0)

@@ -115,6 +115,14 @@ pub struct DesignArgs {
     /// the driving chamber is still filling); written to DESIGN.toml's [run].
     #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]
     pub chambers: Chambers,
+    /// Hold the band after the lock: s, or with a unit (`1`, `500ms`). With a leak
+    /// (g_leak > 0) the locked load creeps; the design keeps it within ±tol from the
+    /// lock until this long after it (pre-biasing the stop against the creep), reports
+    /// the creep rate and the hold per scenario, and exits 2 saying how long the best
+    /// stop holds when none can hold this long (docs/design.md, "Holding a leaky lock").
+    /// DESIGN.toml's run then lasts horizon + hold.
+    #[arg(long, value_parser = super::units::seconds, value_name = "T")]
+    pub hold: Option<f64>,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
     /// the fraction that ends locked within tol (at most 100000, and draws x horizon at
     /// most 300000 s: docs/limits.md; an estimate first when it takes longer than 10 s).
@@ -273,6 +281,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.baseline = args.baseline;
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
+    req.hold = args.hold;
     // A progress bar on a terminal (indicatif draws nothing when stderr is not one), and
     // the estimates before long work on stderr either way.
     let bar =
@@ -334,6 +343,23 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         d.sqp.total_qp_time() * 1e3,
         d.timing.design_s
     );
+    if let (Some(t), Some((w, name))) = (d.request.hold, d.worst_hold()) {
+        let rates: Vec<f64> = d.outcomes.iter().filter_map(|o| o.creep_rate).collect();
+        let (lo, hi) = rates
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &r| {
+                (a.0.min(r), a.1.max(r))
+            });
+        let n = d.nominal();
+        say!(
+            "hold: ±tol held {} s after the lock in every scenario (asked {t} s; shortest '{name}'); creep {} … {} µm/s; nominal stop {:+.1} µm at the lock, {:+.1} µm {t} s later",
+            crate::numfmt::sig(w, 3),
+            crate::numfmt::sig(lo * 1e6, 3),
+            crate::numfmt::sig(hi * 1e6, 3),
+            n.hold.map_or(f64::NAN, |h| h.lock_error * 1e6),
+            n.hold.map_or(f64::NAN, |h| h.end_error * 1e6),
+        );
+    }
     if let Some(b) = &d.baseline {
         match b.scenarios.first() {
             Some(bn) => say!(

@@ -42,6 +42,24 @@ pub struct Prediction {
     pub overshoot: f64,
     /// Worst final error over the design's scenarios, m.
     pub worst_final_error: f64,
+    /// With `design --hold`: the hold asked for, and what the design predicted of it.
+    pub hold: Option<HoldPrediction>,
+}
+
+/// The `[design]` table's hold keys (`design --hold`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct HoldPrediction {
+    /// The hold asked for after the lock, s.
+    pub hold: f64,
+    /// Predicted lock instant on the nominal rig, s (used when a trace has no throttle
+    /// column to find its own).
+    pub lock_time: f64,
+    /// Predicted error at the lock, m.
+    pub lock_error: f64,
+    /// Predicted error `hold` after the lock, m.
+    pub end_error: f64,
+    /// Derived creep rate of the nominal rig, m/s.
+    pub creep_rate: f64,
 }
 
 impl Prediction {
@@ -99,6 +117,20 @@ impl Prediction {
             settle_time: num("settle_time_s")?,
             overshoot: num("overshoot_m")?.unwrap_or(0.0),
             worst_final_error: num("worst_final_error_m")?.unwrap_or(f64::NAN),
+            hold: match num("hold_s")? {
+                None => None,
+                Some(h) if h > 0.0 => Some(HoldPrediction {
+                    hold: h,
+                    lock_time: req("lock_time_s")?,
+                    lock_error: req("lock_error_m")?,
+                    end_error: req("hold_end_error_m")?,
+                    creep_rate: req("creep_rate_m_s")?,
+                }),
+                Some(h) => {
+                    return Err(InputError::new(format!("design: hold_s = {h} must be > 0"))
+                        .with_key("hold_s"))
+                }
+            },
         };
         p.consistent(doc.get("run"))?;
         Ok(p)
@@ -177,6 +209,29 @@ pub struct Achieved {
     pub overshoot: f64,
     /// Whether the stop lies within `±tol`.
     pub within: bool,
+    /// With a hold in the design: how the trace held the band after its lock.
+    pub hold: Option<HoldAchieved>,
+}
+
+/// How a recorded trace held the band after its lock (a design with `--hold`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct HoldAchieved {
+    /// The lock: the first sample after which the trace's throttle stays at 0, or the
+    /// design's predicted lock instant when the trace has no throttle column, s.
+    pub lock_time: f64,
+    /// Smoothed position error at the lock, m.
+    pub lock_error: f64,
+    /// Time from the lock until the smoothed position first leaves `±tol`, s; without an
+    /// exit, the trace's span after the lock (then `to_end` is set).
+    pub held: f64,
+    /// Whether the load was still in the band at the end of the trace.
+    pub to_end: bool,
+    /// The creep rate the trace shows: the least-squares slope of the position from
+    /// 0.1 s after the lock to the end, m/s.
+    pub creep: f64,
+    /// Whether the trace shows the hold asked for: in the band from the lock to `hold`
+    /// after it.
+    pub holds: bool,
 }
 
 /// The centred moving mean of `SMOOTH` samples (shorter at the ends).
@@ -218,14 +273,81 @@ pub fn achieved(trace: &Trace, p: &Prediction) -> Result<Achieved, InputError> {
     let dir = if p.valve >= 0 { 1.0 } else { -1.0 };
     let overshoot = ys.iter().map(|v| dir * (v - p.y_op)).fold(0.0, f64::max);
     let stop_error = mean - p.y_op;
+    let hold = p.hold.map(|h| hold_achieved(trace, &t[..n], &ys, p, &h));
     Ok(Achieved {
         source: trace.source.clone(),
         stop_error,
         rest_noise: var.sqrt(),
         settle_time,
         overshoot,
-        within: stop_error.abs() <= p.tol,
+        // With a hold, the trace runs to horizon + hold, past what the design promises
+        // (±tol from the lock to hold after it, and at the horizon): the stop is judged at
+        // the lock and over the hold instead of at the trace's end.
+        within: match hold {
+            Some(h) => h.lock_error.abs() <= p.tol && (h.holds || h.to_end),
+            None => stop_error.abs() <= p.tol,
+        },
+        hold,
     })
+}
+
+/// The hold of a trace after its lock (see [`HoldAchieved`]); `ys` is the smoothed
+/// position.
+fn hold_achieved(
+    trace: &Trace,
+    t: &[f64],
+    ys: &[f64],
+    p: &Prediction,
+    h: &HoldPrediction,
+) -> HoldAchieved {
+    let n = t.len();
+    // The lock: after the last sample with the throttle open, if the trace records it.
+    let lock_time = trace
+        .throttle
+        .as_ref()
+        .and_then(|u| {
+            let last_open = (0..n.min(u.len()))
+                .rev()
+                .find(|&k| u[k].is_some_and(|v| v > 0.0))?;
+            Some(t[(last_open + 1).min(n - 1)])
+        })
+        .unwrap_or(h.lock_time);
+    let k0 = t.partition_point(|&s| s < lock_time).min(n - 1);
+    let out = |v: f64| (v - p.y_op).abs() > p.tol;
+    let exit = (k0..n).find(|&k| out(ys[k]));
+    let (held, to_end) = match exit {
+        Some(k) => (t[k] - lock_time, false),
+        None => (t[n - 1] - lock_time, true),
+    };
+    // Least-squares slope from 0.1 s after the lock.
+    let from = lock_time + crate::design::problem::LOCK_MARGIN;
+    let pts: Vec<(f64, f64)> = (0..n)
+        .filter(|&k| t[k] >= from)
+        .map(|k| (t[k], trace.position[k]))
+        .collect();
+    let creep = if pts.len() >= 2 {
+        let m = pts.len() as f64;
+        let (st, sy) = pts.iter().fold((0.0, 0.0), |a, q| (a.0 + q.0, a.1 + q.1));
+        let (mt, my) = (st / m, sy / m);
+        let (num, den) = pts.iter().fold((0.0, 0.0), |a, q| {
+            (a.0 + (q.0 - mt) * (q.1 - my), a.1 + (q.0 - mt).powi(2))
+        });
+        if den > 0.0 {
+            num / den
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
+    HoldAchieved {
+        lock_time,
+        lock_error: ys[k0] - p.y_op,
+        held,
+        to_end,
+        creep,
+        holds: !out(ys[k0]) && held + 1e-9 >= h.hold,
+    }
 }
 
 #[cfg(test)]

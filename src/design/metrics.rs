@@ -153,6 +153,57 @@ pub struct Metrics {
     /// Largest excursion of the sampled (sensor) position beyond `y_op` in the direction
     /// of motion, m (0: never past the target).
     pub overshoot: f64,
+    /// The hold after the lock, when the design asks for one (`design --hold`) and the
+    /// throttle closed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold: Option<HoldMetrics>,
+}
+
+/// How the load held the band after the lock (`design --hold T`): the lock is the
+/// instant the throttle is shut (`t_closed`); the run is simulated to `T` past the
+/// horizon, so the window `[t_closed, t_closed + T]` is always inside it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct HoldMetrics {
+    /// Position error at the lock, m.
+    pub lock_error: f64,
+    /// Position error `T` after the lock, m.
+    pub end_error: f64,
+    /// Time from the lock until the load first leaves `±tol`, s; when it does not leave
+    /// the band within the simulated run, the run's span after the lock plus the time the
+    /// steady creep needs to cross what is left of the band (see `extrapolated`).
+    pub held: f64,
+    /// Whether `held` goes beyond the simulated run (the load was still in the band at
+    /// its end).
+    pub extrapolated: bool,
+    /// The creep speed the simulation shows: the slope of the position from
+    /// `LOCK_MARGIN` after the lock to the end of the run, m/s.
+    pub creep: f64,
+}
+
+impl Metrics {
+    /// The lowest and highest position errors the band must hold: the final error, and
+    /// with a hold also the errors at the lock and `T` after it. The creep is monotone,
+    /// so these ends bound the whole window.
+    pub fn band_errors(&self) -> (f64, f64) {
+        match self.hold {
+            None => (self.final_error, self.final_error),
+            Some(h) => {
+                let e = [self.final_error, h.lock_error, h.end_error];
+                (
+                    e.iter().copied().fold(f64::INFINITY, f64::min),
+                    e.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                )
+            }
+        }
+    }
+
+    /// The error the design's margin term centres in the band: the final error, and with
+    /// a hold the middle of the window's errors, so a creeping stop is pre-biased by half
+    /// its creep (docs/design.md, "Holding a leaky lock").
+    pub fn centre_error(&self) -> f64 {
+        let (lo, hi) = self.band_errors();
+        0.5 * (lo + hi)
+    }
 }
 
 impl Metrics {
@@ -175,6 +226,7 @@ impl Metrics {
             valve_excess: f64::NAN,
             close_gap: None,
             overshoot: f64::NAN,
+            hold: None,
         }
     }
 }
@@ -397,7 +449,89 @@ pub fn metrics(law: &Law, result: &SimResult, target: &Target) -> Metrics {
         },
         close_gap,
         overshoot: overshoot(&s.x, target),
+        hold: None,
     }
+}
+
+/// Position error at `t` on the samples (linear between them), m.
+fn error_at(t: &[f64], x: &[State], at: f64, y_op: f64) -> f64 {
+    let k = t.partition_point(|&s| s <= at);
+    if k == 0 {
+        return x[0][Y] - y_op;
+    }
+    if k >= t.len() {
+        return x[t.len() - 1][Y] - y_op;
+    }
+    let (t0, t1) = (t[k - 1], t[k]);
+    let w = if t1 > t0 { (at - t0) / (t1 - t0) } else { 0.0 };
+    x[k - 1][Y] + w * (x[k][Y] - x[k - 1][Y]) - y_op
+}
+
+/// The hold metrics of a run simulated `hold` past the horizon (see [`HoldMetrics`]);
+/// `None` when the throttle never closed. `rate` is the derived steady creep
+/// ([`super::creep::creep_rate`]), for the extrapolation past the run's end.
+pub fn hold_metrics(
+    result: &SimResult,
+    t_closed: Option<f64>,
+    target: &Target,
+    hold: f64,
+    rate: f64,
+) -> Option<HoldMetrics> {
+    let tc = t_closed?;
+    let s = &result.samples;
+    let (t, x) = (&s.t, &s.x);
+    let n = t.len().min(x.len());
+    if n < 2 {
+        return None;
+    }
+    let (t, x) = (&t[..n], &x[..n]);
+    let (y_op, tol) = (target.y_op, target.tol);
+    let lock_error = error_at(t, x, tc, y_op);
+    let end_error = error_at(t, x, tc + hold, y_op);
+    let t_end = t[n - 1];
+    let k0 = t.partition_point(|&s| s <= tc);
+    let exit = if lock_error.abs() > tol {
+        Some(tc)
+    } else {
+        (k0..n).find(|&k| (x[k][Y] - y_op).abs() > tol).map(|k| {
+            // Linear between the last sample inside and the first outside.
+            let (ya, yb) = (x[k - 1][Y] - y_op, x[k][Y] - y_op);
+            let edge = tol * yb.signum();
+            let w = if yb != ya {
+                (edge - ya) / (yb - ya)
+            } else {
+                0.0
+            };
+            t[k - 1] + w.clamp(0.0, 1.0) * (t[k] - t[k - 1])
+        })
+    };
+    let from = tc + super::problem::LOCK_MARGIN;
+    let creep = if t_end > from + 1e-3 {
+        (x[n - 1][Y] - y_op - error_at(t, x, from, y_op)) / (t_end - from)
+    } else {
+        0.0
+    };
+    let (held, extrapolated) = match exit {
+        Some(te) => (te - tc, false),
+        None => {
+            let e = x[n - 1][Y] - y_op;
+            let left = if rate > 0.0 {
+                (tol - e) / rate
+            } else if rate < 0.0 {
+                (tol + e) / -rate
+            } else {
+                f64::INFINITY
+            };
+            (t_end - tc + left.max(0.0), true)
+        }
+    };
+    Some(HoldMetrics {
+        lock_error,
+        end_error,
+        held,
+        extrapolated,
+        creep,
+    })
 }
 
 /// Largest `dir (y - y_op)` over the samples, at least 0.
@@ -417,6 +551,44 @@ pub fn evaluate(
 ) -> Result<(Metrics, SimResult), SimError> {
     let r = simulate(rig, law, target.start(), &target.times(), opts)?;
     Ok((metrics(law, &r, target), r))
+}
+
+/// [`evaluate`] with a hold of `hold` s after the lock (`None`: none, the same run as
+/// [`evaluate`]): the run goes on `hold` past the horizon at the same output rate; the
+/// metrics of the horizon are those of the run cut there, and [`Metrics::hold`] says how
+/// the load held. The result returned is the whole run.
+pub fn evaluate_held(
+    rig: &Rig,
+    law: &Law,
+    target: &Target,
+    hold: Option<f64>,
+    opts: &SimOptions,
+) -> Result<(Metrics, SimResult), SimError> {
+    let Some(hold) = hold.filter(|h| *h > 0.0) else {
+        return evaluate(rig, law, target, opts);
+    };
+    let mut times = target.times();
+    let n_h = times.len();
+    let h0 = times[n_h - 1];
+    let rate = super::problem::OUTPUT_RATE_HZ;
+    let extra = (hold * rate).ceil() as usize;
+    times.extend((1..=extra).map(|k| h0 + k as f64 / rate));
+    let r = simulate(rig, law, target.start(), &times, opts)?;
+    let head = SimResult {
+        samples: crate::simulate::Samples {
+            t: r.samples.t[..n_h].to_vec(),
+            u: r.samples.u[..n_h.min(r.samples.u.len())].to_vec(),
+            x: r.samples.x[..n_h].to_vec(),
+        },
+        stats: r.stats.clone(),
+        t_stop: r.t_stop.filter(|t| *t <= h0),
+        final_state: r.samples.x[n_h - 1],
+        events: r.events.iter().filter(|e| e.t <= h0).cloned().collect(),
+    };
+    let mut m = metrics(law, &head, target);
+    let creep = super::creep::creep_rate(rig, target.valve);
+    m.hold = hold_metrics(&r, m.t_closed, target, hold, creep);
+    Ok((m, r))
 }
 
 #[cfg(test)]

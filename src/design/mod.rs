@@ -20,6 +20,7 @@
 pub mod admit;
 pub mod baseline;
 pub mod check;
+pub mod creep;
 pub mod lead_table;
 pub mod metrics;
 pub mod plot;
@@ -39,8 +40,8 @@ use crate::law::Law;
 use crate::model::{Model, PH1, PH2, Y};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
-use metrics::evaluate;
-use problem::{violations, LOCK_MARGIN};
+use metrics::{evaluate, evaluate_held};
+use problem::{violations_held, LOCK_MARGIN};
 use rayon::prelude::*;
 use sqp::{SqpSettings, SqpStats};
 use std::time::Instant;
@@ -70,6 +71,10 @@ pub struct DesignRequest {
     pub monte_carlo: usize,
     /// Seed of the Monte-Carlo draws.
     pub seed: u64,
+    /// How long the load must hold `±tol` after it locks, s (`design --hold`; `None`:
+    /// only at the horizon). See [`creep`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold: Option<f64>,
 }
 
 impl DesignRequest {
@@ -83,6 +88,7 @@ impl DesignRequest {
             baseline: false,
             monte_carlo: 0,
             seed: 1,
+            hold: None,
         }
     }
 }
@@ -98,6 +104,10 @@ pub struct ScenarioOutcome {
     pub metrics: Metrics,
     /// Hard constraints it fails (empty: passes).
     pub violations: Vec<String>,
+    /// With `--hold`: the derived steady creep speed of the locked load, m/s
+    /// ([`creep::creep_rate`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub creep_rate: Option<f64>,
 }
 
 impl ScenarioOutcome {
@@ -208,6 +218,18 @@ impl Design {
         worst_error(self.outcomes.iter().map(|o| o.metrics.final_error))
     }
 
+    /// With `--hold`: the shortest hold over the scenarios, s, and its scenario.
+    pub fn worst_hold(&self) -> Option<(f64, &str)> {
+        self.request.hold?;
+        self.outcomes
+            .iter()
+            .filter_map(|o| o.metrics.hold.map(|h| (h.held, o.name.as_str())))
+            .fold(None, |a, b| match a {
+                Some(a) if a.0 <= b.0 => Some(a),
+                _ => Some(b),
+            })
+    }
+
     /// The latest settle time over the scenarios, s.
     pub fn worst_settle_time(&self) -> Option<f64> {
         self.outcomes
@@ -216,7 +238,8 @@ impl Design {
             .try_fold(0.0f64, |a, t| t.map(|t| a.max(t)))
     }
 
-    /// The experiment `simulate` runs: the law and `[run]` with `t_end` = horizon.
+    /// The experiment `simulate` runs: the law and `[run]` with `t_end` = horizon (plus
+    /// the hold, with `--hold`).
     pub fn experiment(&self) -> Experiment {
         let t = &self.request.target;
         Experiment {
@@ -224,7 +247,9 @@ impl Design {
             run: Run {
                 y0: t.y0,
                 valve: t.valve,
-                t_end: t.horizon,
+                // With a hold, the run covers the hold window whatever the lock instant
+                // (the lock comes before the horizon), so a recording of it shows the hold.
+                t_end: t.horizon + self.request.hold.unwrap_or(0.0),
                 rate_hz: problem::OUTPUT_RATE_HZ,
                 chambers: t.chambers,
             },
@@ -360,6 +385,40 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     Ok(())
 }
 
+/// Refuses a `--hold` no stop can meet (exit 2): in a scenario whose locked load creeps
+/// at `v` ([`creep::creep_rate`]), even a stop at one edge of the band leaves it after
+/// [`creep::best_hold`] `= 2 tol / |v|`; the message says how long that best stop holds
+/// and what would make the hold possible.
+pub fn check_hold(scenarios: &[RigScenario], t: &Target, hold: Option<f64>) -> Result<(), Error> {
+    let Some(h) = hold else { return Ok(()) };
+    if !(h.is_finite() && h > 0.0) {
+        return Err(InputError::new(format!("--hold = {h} s must be a finite number > 0")).into());
+    }
+    let worst = scenarios
+        .iter()
+        .map(|s| (s, creep::creep_rate(&s.rig, t.valve)))
+        .fold(None, |a: Option<(&RigScenario, f64)>, b| match a {
+            Some(a) if a.1.abs() >= b.1.abs() => Some(a),
+            _ => Some(b),
+        });
+    let Some((s, v)) = worst else { return Ok(()) };
+    let best = creep::best_hold(v, t.tol);
+    if best < h {
+        return Err(InputError::new(format!(
+            "--hold {h} s cannot be met: in scenario '{}' (g_leak = {} m^3/(s Pa)) the locked load creeps at {} µm/s, so even a stop at one edge of ±tol = ±{} µm leaves the band after {} s, the best any stop holds; ask for --hold {} or less, widen --tol to at least {} µm, or mend the leak (docs/design.md, \"Holding a leaky lock\")",
+            s.name,
+            crate::numfmt::sig(s.rig.g_leak, 3),
+            crate::numfmt::sig(v * 1e6, 3),
+            crate::numfmt::sig(t.tol * 1e6, 3),
+            crate::numfmt::sig(best, 3),
+            crate::numfmt::sig(best, 2),
+            crate::numfmt::sig(0.5 * v.abs() * h * 1e6, 3)
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 /// The horizon must leave time to get there at full opening and lock: `reach` is each
 /// scenario's time to the band at full opening ([`baseline::time_to_band`]).
 pub fn check_reach(
@@ -399,6 +458,18 @@ pub fn check_reach(
 /// the other side leaves the physical domain, and the loop must start from a law it
 /// can simulate. It shortens the ramps itself where the valve and the pressures allow.
 pub fn initial_guess(rig: &Rig, target: &Target, opts: &SimOptions) -> Result<DesignVector, Error> {
+    initial_guess_held(rig, target, None, opts)
+}
+
+/// [`initial_guess`] for a hold of `hold` s after the lock: the lead is the coast to the
+/// lock (not to the horizon, which a leak creeps past), plus half the creep over the hold,
+/// so the starting law stops short by that much and creeps across the band's middle.
+pub fn initial_guess_held(
+    rig: &Rig,
+    target: &Target,
+    hold: Option<f64>,
+    opts: &SimOptions,
+) -> Result<DesignVector, Error> {
     let t_c = target.t_c.max(0.03);
     let travel = target.travel();
     let u_fast = 1.0;
@@ -413,8 +484,13 @@ pub fn initial_guess(rig: &Rig, target: &Target, opts: &SimOptions) -> Result<De
         lead: 0.0,
         ramp_close: min_ramp(u_creep),
     };
-    let (m, _) = evaluate(rig, &d.law(target), target, opts)?;
-    let coast = target.dir() * m.final_error;
+    let (m, _) = evaluate_held(rig, &d.law(target), target, hold, opts)?;
+    let coast = match (hold, m.hold) {
+        (Some(t), Some(h)) => {
+            target.dir() * (h.lock_error + 0.5 * t * creep::creep_rate(rig, target.valve))
+        }
+        _ => target.dir() * m.final_error,
+    };
     d.lead = coast.clamp(0.0, 0.5 * travel);
     d.d_slow = (d.lead + 0.006).min(travel);
     Ok(d)
@@ -425,16 +501,18 @@ fn outcomes(
     law: &Law,
     target: &Target,
     limits: &Limits,
+    hold: Option<f64>,
     opts: &SimOptions,
 ) -> Result<Vec<ScenarioOutcome>, Error> {
     let runs: Vec<Result<ScenarioOutcome, SimError>> = scenarios
         .par_iter()
         .map(|s| {
-            evaluate(&s.rig, law, target, opts).map(|(m, _)| ScenarioOutcome {
+            evaluate_held(&s.rig, law, target, hold, opts).map(|(m, _)| ScenarioOutcome {
                 name: s.name.clone(),
                 params: s.params.clone(),
-                violations: violations(&m, target, limits),
+                violations: violations_held(&m, target, limits, hold),
                 metrics: m,
+                creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
             })
         })
         .collect();
@@ -455,23 +533,29 @@ fn outcomes_tolerant(
     law: &Law,
     target: &Target,
     limits: &Limits,
+    hold: Option<f64>,
     opts: &SimOptions,
 ) -> Vec<ScenarioOutcome> {
     scenarios
         .par_iter()
-        .map(|s| match evaluate(&s.rig, law, target, opts) {
-            Ok((m, _)) => ScenarioOutcome {
-                name: s.name.clone(),
-                params: s.params.clone(),
-                violations: violations(&m, target, limits),
-                metrics: m,
-            },
-            Err(e) => ScenarioOutcome {
-                name: s.name.clone(),
-                params: s.params.clone(),
-                violations: vec![format!("simulation failed: {e}")],
-                metrics: Metrics::failed(),
-            },
+        .map(|s| {
+            let creep_rate = hold.map(|_| creep::creep_rate(&s.rig, target.valve));
+            match evaluate_held(&s.rig, law, target, hold, opts) {
+                Ok((m, _)) => ScenarioOutcome {
+                    name: s.name.clone(),
+                    params: s.params.clone(),
+                    violations: violations_held(&m, target, limits, hold),
+                    metrics: m,
+                    creep_rate,
+                },
+                Err(e) => ScenarioOutcome {
+                    name: s.name.clone(),
+                    params: s.params.clone(),
+                    violations: vec![format!("simulation failed: {e}")],
+                    metrics: Metrics::failed(),
+                    creep_rate,
+                },
+            }
         })
         .collect()
 }
@@ -565,10 +649,13 @@ pub fn design_watched(
         rtol: VERIFY_RTOL,
         ..Default::default()
     };
-    let z0 = initial_guess(&nominal_rig, &target, &search_opts).map_err(|e| match e {
-        Error::Sim(e) => admit::failure(&scenarios[0], "under the starting law", &e),
-        other => other,
-    })?;
+    let hold = req.hold.filter(|h| *h > 0.0);
+    check_hold(&scenarios, &target, hold)?;
+    let z0 =
+        initial_guess_held(&nominal_rig, &target, hold, &search_opts).map_err(|e| match e {
+            Error::Sim(e) => admit::failure(&scenarios[0], "under the starting law", &e),
+            other => other,
+        })?;
     // Every scenario must run the first simulations of the design: the full-opening run
     // of the horizon check and the starting law (whose metrics the screening reuses). A
     // scenario that cannot is pulled toward the nominal rig until it can (`admit`).
@@ -580,7 +667,7 @@ pub fn design_watched(
         let reach = baseline::time_to_band(rig, &target, target.horizon, &reach_opts);
         watch.ran(1);
         let reach = reach?;
-        let (m, _) = evaluate(rig, &law0, &target, &search_opts)?;
+        let (m, _) = evaluate_held(rig, &law0, &target, hold, &search_opts)?;
         watch.ran(1);
         Ok((reach, m))
     })?;
@@ -618,6 +705,7 @@ pub fn design_watched(
             &z.law(&target),
             &target,
             &req.limits,
+            hold,
             &verify_opts,
         )?;
         *verify_time.lock().expect("verification time") = tv.elapsed().as_secs_f64();
@@ -655,6 +743,7 @@ pub fn design_watched(
             limits: req.limits,
             margins: req.margins,
             scenarios: &sub,
+            hold,
         };
         let (v, st) = sqp::solve_and_polish_warm(
             &problem,
@@ -709,8 +798,24 @@ pub fn design_watched(
             String::new()
         };
         let others = outs.iter().filter(|o| !o.passes()).count() - 1;
+        let held = match hold {
+            Some(t) => {
+                let (name, h) = outs
+                    .iter()
+                    .filter_map(|o| o.metrics.hold.map(|h| (&o.name, h.held)))
+                    .fold(
+                        (&bad.name, f64::INFINITY),
+                        |a, b| if b.1 < a.1 { b } else { a },
+                    );
+                format!(
+                    "; with --hold {t} s the best design holds ±tol {} s after the lock (scenario '{name}')",
+                    crate::numfmt::sig(if h.is_finite() { h } else { 0.0 }, 3)
+                )
+            }
+            None => String::new(),
+        };
         return Err(InputError::new(format!(
-            "no throttle law found that meets every constraint: in scenario '{}' the best design has {v}{also}{}; {}",
+            "no throttle law found that meets every constraint: in scenario '{}' the best design has {v}{also}{}{held}; {}",
             bad.name,
             if others > 0 { format!(", and {others} more scenario(s) fail") } else { String::new() },
             hint(v)
@@ -738,6 +843,7 @@ pub fn design_watched(
                     &b.law,
                     &target,
                     &req.limits,
+                    hold,
                     &verify_opts,
                 ),
                 law: Some(b.law),
@@ -774,7 +880,7 @@ pub fn design_watched(
             b.set_position(0);
             b.set_length(rigs.len() as u64);
         }
-        let mc = monte_carlo_watched(&rigs, &law, &target, &verify_opts, &watch)?;
+        let mc = monte_carlo_watched(&rigs, &law, &target, hold, &verify_opts, &watch)?;
         timing.monte_carlo_s = tm.elapsed().as_secs_f64();
         Some(MonteCarlo {
             seed: req.seed,
@@ -861,7 +967,7 @@ pub fn monte_carlo(
     target: &Target,
     opts: &SimOptions,
 ) -> Result<MonteCarlo, Error> {
-    monte_carlo_watched(rigs, law, target, opts, &Watch::default())
+    monte_carlo_watched(rigs, law, target, None, opts, &Watch::default())
 }
 
 /// [`monte_carlo`], counting each draw on the bar.
@@ -869,21 +975,26 @@ fn monte_carlo_watched(
     rigs: &[Rig],
     law: &Law,
     target: &Target,
+    hold: Option<f64>,
     opts: &SimOptions,
     watch: &Watch,
 ) -> Result<MonteCarlo, Error> {
     let runs: Vec<Option<Metrics>> = rigs
         .par_iter()
         .map(|r| {
-            let m = evaluate(r, law, target, opts).ok().map(|x| x.0);
+            let m = evaluate_held(r, law, target, hold, opts).ok().map(|x| x.0);
             watch.ran(1);
             m
         })
         .collect();
     let ms: Vec<Metrics> = runs.iter().flatten().copied().collect();
+    let holds = |m: &Metrics| match hold {
+        None => true,
+        Some(t) => m.hold.is_some_and(|h| h.held + 1e-9 >= t),
+    };
     let within = ms
         .iter()
-        .filter(|m| m.final_error.abs() <= target.tol && m.locked)
+        .filter(|m| m.final_error.abs() <= target.tol && m.locked && holds(m))
         .count();
     Ok(MonteCarlo {
         draws: rigs.len(),

@@ -104,6 +104,8 @@ pub struct Problem<'a> {
     pub margins: Margins,
     /// Scenarios; the first is the nominal rig, whose settle time is the objective.
     pub scenarios: &'a [RigScenario],
+    /// The hold asked for after the lock, s (`design --hold`; `None`: none).
+    pub hold: Option<f64>,
 }
 
 /// Number of design variables.
@@ -335,7 +337,7 @@ pub fn constraint_rows(
     limits: &Limits,
     margins: &Margins,
 ) -> [f64; ROWS_PER_SCENARIO] {
-    let e = m.final_error / target.tol;
+    let (lo, hi) = m.band_errors();
     let band = 1.0 - margins.error;
     let t_scale = target.t_c.max(0.01);
     let closed = match m.t_closed {
@@ -343,8 +345,8 @@ pub fn constraint_rows(
         None => 10.0,
     };
     [
-        e - band,
-        -e - band,
+        hi / target.tol - band,
+        -lo / target.tol - band,
         (limits.p_min + margins.pressure - m.p_h_min_smooth) / 1e5,
         (m.p_h_max_smooth - limits.p_max + margins.pressure) / 1e5,
         m.valve_excess / t_scale,
@@ -356,6 +358,17 @@ pub fn constraint_rows(
 /// The hard constraints of issue 5 on one simulation, with no margins: the names and
 /// values of those that fail (empty: the law meets them all).
 pub fn violations(m: &Metrics, target: &Target, limits: &Limits) -> Vec<String> {
+    violations_held(m, target, limits, None)
+}
+
+/// [`violations`], and with a hold of `hold` s: the load within `±tol` from the lock to
+/// `hold` after it.
+pub fn violations_held(
+    m: &Metrics,
+    target: &Target,
+    limits: &Limits,
+    hold: Option<f64>,
+) -> Vec<String> {
     let mut v = vec![];
     if m.final_error.abs() > target.tol {
         v.push(format!(
@@ -392,6 +405,18 @@ pub fn violations(m: &Metrics, target: &Target, limits: &Limits) -> Vec<String> 
             "a ramp is {:.2e} s faster than the valve allows",
             m.valve_excess
         ));
+    }
+    if let Some(t) = hold.filter(|t| *t > 0.0) {
+        match m.hold {
+            Some(h) if h.held + 1e-9 < t => v.push(format!(
+                "the load holds ±tol only {} s after the lock, not the {t} s of --hold (lock error {:+.4} mm, creep {:+.1} µm/s)",
+                crate::numfmt::sig(h.held, 3),
+                h.lock_error * 1e3,
+                h.creep * 1e6
+            )),
+            Some(_) => {}
+            None => v.push("no lock to hold: the throttle never closes".into()),
+        }
     }
     v
 }

@@ -58,10 +58,38 @@ fn prediction_toml(d: &Design) -> String {
     if let Some(ts) = d.worst_settle_time() {
         s += &format!("worst_settle_time_s = {ts:?}\n");
     }
+    if let (Some(hold), Some(h)) = (d.request.hold, n.hold) {
+        s += &format!("hold_s = {hold:?}\n");
+        if let Some(tc) = n.t_closed {
+            s += &format!("lock_time_s = {tc:?}\n");
+        }
+        s += &format!("lock_error_m = {:?}\n", h.lock_error);
+        s += &format!("hold_end_error_m = {:?}\n", h.end_error);
+        let rate = d.outcomes[0].creep_rate.unwrap_or(0.0);
+        s += &format!("creep_rate_m_s = {rate:?}\n");
+        if let Some((w, _)) = d.worst_hold() {
+            s += &format!("worst_hold_s = {w:?}\n");
+        }
+    }
     s
 }
 
 fn metrics_json(o: &ScenarioOutcome) -> Value {
+    let mut v = metrics_json_plain(o);
+    if let (Some(rate), Value::Object(map)) = (o.creep_rate, &mut v) {
+        map.insert("creep_rate_m_s".into(), json!(rate));
+        if let Some(h) = o.metrics.hold {
+            map.insert("creep_simulated_m_s".into(), json!(h.creep));
+            map.insert("lock_error_m".into(), json!(h.lock_error));
+            map.insert("hold_end_error_m".into(), json!(h.end_error));
+            map.insert("hold_s".into(), json!(h.held));
+            map.insert("hold_extrapolated".into(), json!(h.extrapolated));
+        }
+    }
+    v
+}
+
+fn metrics_json_plain(o: &ScenarioOutcome) -> Value {
     let m = &o.metrics;
     json!({
         "name": o.name,
@@ -127,6 +155,27 @@ pub fn law_json(law: &Law) -> Value {
     Value::Object(o)
 }
 
+fn request_json(d: &Design) -> Value {
+    let mut r = json!({
+        "target": d.request.target,
+        "limits": d.request.limits,
+        "margins": d.request.margins,
+        "sqp": d.request.sqp,
+    });
+    if let (Some(h), Value::Object(map)) = (d.request.hold, &mut r) {
+        map.insert("hold_s".into(), json!(h));
+        map.insert(
+            "hold_definition".into(),
+            json!("the load within ±tol from the lock (the throttle shut) to hold_s after it, on the run simulated hold_s past the horizon; hold_s per scenario is the time to the first exit, extrapolated with the steady creep rate when the run ends inside the band"),
+        );
+        if let Some((w, name)) = d.worst_hold() {
+            map.insert("worst_hold_s".into(), json!(w));
+            map.insert("worst_hold_scenario".into(), json!(name));
+        }
+    }
+    r
+}
+
 /// DESIGN.json.
 pub fn report_json(d: &Design) -> Value {
     let s = &d.sqp;
@@ -150,12 +199,7 @@ pub fn report_json(d: &Design) -> Value {
     json!({
         "forced": d.forced,
         "notes": d.notes,
-        "request": {
-            "target": d.request.target,
-            "limits": d.request.limits,
-            "margins": d.request.margins,
-            "sqp": d.request.sqp,
-        },
+        "request": request_json(d),
         "uncertainty": {
             "kind": d.uncertainty_kind,
             "scenarios": d.outcomes.len(),

@@ -24,7 +24,7 @@
 //! clarabel reads only the upper triangle of `P`; the QP builder fills exactly that.
 
 use super::admit::{all_or_first_failure, failure, Failed};
-use super::metrics::{evaluate, Metrics};
+use super::metrics::{evaluate_held, Metrics};
 use super::problem::{
     constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, Target, N_VARS,
     ROWS_PER_SCENARIO,
@@ -167,7 +167,10 @@ impl Point {
     }
 
     fn errs(&self, tol: f64) -> Vec<f64> {
-        self.metrics.iter().map(|m| m.final_error / tol).collect()
+        self.metrics
+            .iter()
+            .map(|m| m.centre_error() / tol)
+            .collect()
     }
 }
 
@@ -192,7 +195,7 @@ pub fn evaluate_point(
     let runs: Vec<Result<Metrics, SimError>> = problem
         .scenarios
         .par_iter()
-        .map(|s| evaluate(&s.rig, &law, &problem.target, opts).map(|r| r.0))
+        .map(|s| evaluate_held(&s.rig, &law, &problem.target, problem.hold, opts).map(|r| r.0))
         .collect();
     let metrics = all_or_first_failure(runs, |k| k)?;
     Ok(point_of(problem, *z, metrics))
@@ -315,7 +318,8 @@ fn linearize(
             let mut z = p.z;
             z[i] += steps[i];
             let law = DesignVector::from_array(&z).law(&target);
-            evaluate(&problem.scenarios[s].rig, &law, &target, opts).map(|r| r.0)
+            let rig = &problem.scenarios[s].rig;
+            evaluate_held(rig, &law, &target, problem.hold, opts).map(|r| r.0)
         })
         .collect();
     let results = all_or_first_failure(runs, |k| jobs[k].1)?;
@@ -334,7 +338,7 @@ fn linearize(
                 secant(&mut jr[idx], &dz, p.rows[idx] - pp.rows[idx]);
             }
             je[s] = pl.je[s];
-            let de = (p.metrics[s].final_error - pp.metrics[s].final_error) / tol;
+            let de = (p.metrics[s].centre_error() - pp.metrics[s].centre_error()) / tol;
             secant(&mut je[s], &dz, de);
         }
     }
@@ -365,7 +369,7 @@ fn linearize(
                 let idx = s * ROWS_PER_SCENARIO + k;
                 jr[idx][i] = (r - p.rows[idx]) / h;
             }
-            je[s][i] = (m.final_error - p.metrics[s].final_error) / (tol * h);
+            je[s][i] = (m.centre_error() - p.metrics[s].centre_error()) / (tol * h);
         }
     }
     Ok(Linearization { g, jr, je })
