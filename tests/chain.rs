@@ -10,8 +10,9 @@
 //! truth lies inside its ci95, the ci95 half-widths are within 5 % (c_eta), 15 % (v_h0,
 //! v_p0, f_c) and 30 % (e_oil), the design is not refused, and the law stops within its
 //! ±50 µm band on the rig and on every copy. The fit pins the rig to a fraction of a per
-//! cent, so the design also spreads what the copies move (`--spread`, docs/design.md):
-//! a rig that drifts after its fit is outside the fit's intervals by construction.
+//! cent, and a rig that drifts after its fit is outside the fit's intervals by
+//! construction: the design's default drift allowance of the effects (docs/design.md,
+//! "Drift after the fit") covers the copies without a `--spread`.
 //! `datasets/chain_controller_log.sh` is the same chain with more seeds and its timings.
 
 use crate::cli::run_from;
@@ -109,12 +110,13 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
     }
 
     let design = d.join("d.toml");
+    let report = d.join("d.json");
     let args = [
         "design",
         "--robust",
         s(&fit),
-        "--spread",
-        "spool_wn=0.2,sensor_delay=0.25,c_eta=0.1,air_fraction=1",
+        "--report",
+        s(&report),
         "--y0",
         "0.05",
         "--y-op",
@@ -129,6 +131,17 @@ fn a_controller_logged_rig_is_fitted_designed_for_and_stopped_within_its_band() 
         s(&design),
     ];
     assert_eq!(run(&args), 0, "the design is not refused");
+    // The default drift allowance covers the fitted rig's effects (docs/design.md).
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let drift = &j["uncertainty"]["drift"];
+    for (name, rel) in [
+        ("spool_wn", 0.2),
+        ("sensor_delay", 0.25),
+        ("air_fraction", 1.0),
+    ] {
+        assert_eq!(drift[name].as_f64(), Some(rel), "{drift}");
+    }
     for (name, set) in [
         ("nominal", None),
         ("c_eta_lo", Some("c_eta=252")),

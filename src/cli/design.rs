@@ -95,6 +95,13 @@ pub struct DesignArgs {
     /// See docs/design.md.
     #[arg(long = "accept-fit-warnings", requires = "robust")]
     pub accept_fit_warnings: bool,
+    /// With --robust: design for the fit's intervals only, without the default drift
+    /// allowance of the effects that are on in the fitted rig (spool_tau and spool_wn
+    /// ±20 %, sensor_delay ±25 %, air_fraction ±100 %, g_leak ±25 % around the fitted
+    /// values; a --spread of the same name overrides its entry). See docs/design.md,
+    /// "Drift after the fit".
+    #[arg(long = "no-drift", requires = "robust")]
+    pub no_drift: bool,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
     /// tolerance on the nominal rig, and report how it fares on the scenarios.
     #[arg(long)]
@@ -227,6 +234,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         crate::limits::MAX_MONTE_CARLO,
     )?;
     let mut fit_line: Option<(String, bool)> = None;
+    let mut drift: Vec<(String, f64)> = vec![];
     let (rig, uncertainty) = match (&args.spread, &args.robust) {
         (s, Some(p)) => {
             let fit =
@@ -247,9 +255,19 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             rig.validate()?;
             let cov =
                 FitCovariance::from_fit(&fit).map_err(|e| e.in_file(p).context("--robust"))?;
-            let u = match s {
-                Some(s) => Uncertainty::FitSpread(cov, parse_spread(s)?),
-                None => Uncertainty::Fit(cov),
+            let mut spread = s
+                .as_deref()
+                .map(parse_spread)
+                .transpose()?
+                .unwrap_or_default();
+            if !args.no_drift {
+                drift = crate::design::drift::allowances(&rig, &spread);
+                spread.extend(drift.iter().cloned());
+            }
+            let u = if spread.is_empty() {
+                Uncertainty::Fit(cov)
+            } else {
+                Uncertainty::FitSpread(cov, spread)
             };
             (rig, u)
         }
@@ -306,6 +324,10 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             return Err(e);
         }
     };
+    if !drift.is_empty() {
+        d.notes.insert(0, crate::design::drift::note(&drift));
+        d.drift = drift;
+    }
     match fit_line {
         Some((line, true)) => d.forced = Some(line),
         Some((line, false)) => d.notes.insert(0, line),

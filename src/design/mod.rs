@@ -21,6 +21,7 @@ pub mod admit;
 pub mod baseline;
 pub mod check;
 pub mod creep;
+pub mod drift;
 pub mod lead_table;
 pub mod metrics;
 pub mod plot;
@@ -185,6 +186,9 @@ pub struct Design {
     /// The scenarios that did not simulate and were pulled toward the nominal rig
     /// ([`admit`]); each also has a line in `notes`.
     pub pulled: Vec<admit::Pull>,
+    /// The drift allowance the scenarios include beyond a fit's intervals
+    /// ([`drift`]): (parameter, relative half-width); empty without one.
+    pub drift: Vec<(String, f64)>,
     /// Set when the design was made from a fit flagged as untrustworthy
     /// (`--accept-fit-warnings`): the flags, for the first line of every report.
     pub forced: Option<String>,
@@ -895,6 +899,7 @@ pub fn design_watched(
         uncertainty_kind: uncertainty.kind(),
         notes,
         pulled,
+        drift: vec![],
         forced: None,
         scenarios,
         vector,

@@ -155,6 +155,21 @@ pub fn law_json(law: &Law) -> Value {
     Value::Object(o)
 }
 
+fn uncertainty_json(d: &Design) -> Value {
+    let mut u = json!({
+        "kind": d.uncertainty_kind,
+        "scenarios": d.outcomes.len(),
+        "designed_for": d.designed_for,
+        "pulled": d.pulled,
+    });
+    if let (false, Value::Object(map)) = (d.drift.is_empty(), &mut u) {
+        let drift: serde_json::Map<String, Value> =
+            d.drift.iter().map(|(n, r)| (n.clone(), json!(r))).collect();
+        map.insert("drift".into(), Value::Object(drift));
+    }
+    u
+}
+
 fn request_json(d: &Design) -> Value {
     let mut r = json!({
         "target": d.request.target,
@@ -200,12 +215,7 @@ pub fn report_json(d: &Design) -> Value {
         "forced": d.forced,
         "notes": d.notes,
         "request": request_json(d),
-        "uncertainty": {
-            "kind": d.uncertainty_kind,
-            "scenarios": d.outcomes.len(),
-            "designed_for": d.designed_for,
-            "pulled": d.pulled,
-        },
+        "uncertainty": uncertainty_json(d),
         "nominal_rig": d.nominal_rig,
         "law": law_json(&d.law),
         "design_vector": d.vector,
