@@ -580,7 +580,7 @@ pub fn evaluate_held(
             u: r.samples.u[..n_h.min(r.samples.u.len())].to_vec(),
             x: r.samples.x[..n_h].to_vec(),
         },
-        stats: r.stats.clone(),
+        stats: r.stats,
         t_stop: r.t_stop.filter(|t| *t <= h0),
         final_state: r.samples.x[n_h - 1],
         events: r.events.iter().filter(|e| e.t <= h0).cloned().collect(),
