@@ -15,7 +15,9 @@
 //! (scenarios and Monte-Carlo draws), [`admit`] (scenarios the model can simulate, pulled
 //! toward the nominal rig where it cannot), [`sqp`] (the QP loop), [`baseline`] (grid search
 //! of the paper's law), [`lead_table`] (closing leads for a controller), [`report`]
-//! (DESIGN.toml / DESIGN.json), [`plot`] (SVG), [`trust`] (the gates on a fit).
+//! (DESIGN.toml / DESIGN.json), [`plot`] (SVG), [`trust`] (the gates on a fit),
+//! [`creep`] (the creep of a leaky lock, for `--hold`), [`drift`] (the default drift
+//! allowance of a fit's effects).
 
 pub mod admit;
 pub mod baseline;
