@@ -95,6 +95,13 @@ pub struct DesignArgs {
     /// See docs/design.md.
     #[arg(long = "accept-fit-warnings", requires = "robust")]
     pub accept_fit_warnings: bool,
+    /// With --robust: design for the fit's intervals only, without the default drift
+    /// allowance of the effects that are on in the fitted rig (spool_tau and spool_wn
+    /// ±20 %, sensor_delay ±25 %, air_fraction ±100 %, g_leak ±25 % around the fitted
+    /// values; a --spread of the same name overrides its entry). See docs/design.md,
+    /// "Drift after the fit".
+    #[arg(long = "no-drift", requires = "robust")]
+    pub no_drift: bool,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
     /// tolerance on the nominal rig, and report how it fares on the scenarios.
     #[arg(long)]
@@ -115,6 +122,14 @@ pub struct DesignArgs {
     /// the driving chamber is still filling); written to DESIGN.toml's [run].
     #[arg(long, default_value = "settled", value_parser = parse_chambers, value_name = "START")]
     pub chambers: Chambers,
+    /// Hold the band after the lock: s, or with a unit (`1`, `500ms`). With a leak
+    /// (g_leak > 0) the locked load creeps; the design keeps it within ±tol from the
+    /// lock until this long after it (pre-biasing the stop against the creep), reports
+    /// the creep rate and the hold per scenario, and exits 2 saying how long the best
+    /// stop holds when none can hold this long (docs/design.md, "Holding a leaky lock").
+    /// DESIGN.toml's run then lasts horizon + hold.
+    #[arg(long, value_parser = super::units::seconds, value_name = "T")]
+    pub hold: Option<f64>,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
     /// the fraction that ends locked within tol (at most 100000, and draws x horizon at
     /// most 300000 s: docs/limits.md; an estimate first when it takes longer than 10 s).
@@ -219,6 +234,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         crate::limits::MAX_MONTE_CARLO,
     )?;
     let mut fit_line: Option<(String, bool)> = None;
+    let mut drift: Vec<(String, f64)> = vec![];
     let (rig, uncertainty) = match (&args.spread, &args.robust) {
         (s, Some(p)) => {
             let fit =
@@ -239,9 +255,19 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             rig.validate()?;
             let cov =
                 FitCovariance::from_fit(&fit).map_err(|e| e.in_file(p).context("--robust"))?;
-            let u = match s {
-                Some(s) => Uncertainty::FitSpread(cov, parse_spread(s)?),
-                None => Uncertainty::Fit(cov),
+            let mut spread = s
+                .as_deref()
+                .map(parse_spread)
+                .transpose()?
+                .unwrap_or_default();
+            if !args.no_drift {
+                drift = crate::design::drift::allowances(&rig, &spread);
+                spread.extend(drift.iter().cloned());
+            }
+            let u = if spread.is_empty() {
+                Uncertainty::Fit(cov)
+            } else {
+                Uncertainty::FitSpread(cov, spread)
             };
             (rig, u)
         }
@@ -273,6 +299,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     req.baseline = args.baseline;
     req.monte_carlo = args.monte_carlo;
     req.seed = args.seed;
+    req.hold = args.hold;
     // A progress bar on a terminal (indicatif draws nothing when stderr is not one), and
     // the estimates before long work on stderr either way.
     let bar =
@@ -297,6 +324,10 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             return Err(e);
         }
     };
+    if !drift.is_empty() {
+        d.notes.insert(0, crate::design::drift::note(&drift));
+        d.drift = drift;
+    }
     match fit_line {
         Some((line, true)) => d.forced = Some(line),
         Some((line, false)) => d.notes.insert(0, line),
@@ -334,6 +365,23 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         d.sqp.total_qp_time() * 1e3,
         d.timing.design_s
     );
+    if let (Some(t), Some((w, name))) = (d.request.hold, d.worst_hold()) {
+        let rates: Vec<f64> = d.outcomes.iter().filter_map(|o| o.creep_rate).collect();
+        let (lo, hi) = rates
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |a, &r| {
+                (a.0.min(r), a.1.max(r))
+            });
+        let n = d.nominal();
+        say!(
+            "hold: ±tol held {} s after the lock in every scenario (asked {t} s; shortest '{name}'); creep {} … {} µm/s; nominal stop {:+.1} µm at the lock, {:+.1} µm {t} s later",
+            crate::numfmt::sig(w, 3),
+            crate::numfmt::sig(lo * 1e6, 3),
+            crate::numfmt::sig(hi * 1e6, 3),
+            n.hold.map_or(f64::NAN, |h| h.lock_error * 1e6),
+            n.hold.map_or(f64::NAN, |h| h.end_error * 1e6),
+        );
+    }
     if let Some(b) = &d.baseline {
         match b.scenarios.first() {
             Some(bn) => say!(
