@@ -76,7 +76,6 @@ pub mod export;
 pub mod fit;
 pub mod input_file;
 pub mod integrator;
-pub mod job;
 pub mod law;
 pub mod limits;
 pub mod model;

@@ -5,8 +5,8 @@
 //! below.
 
 use pneuhyd::{
-    calibrate, design, error, experiment, export, fit, job, law, limits, model, numfmt, params,
-    plan, record, rig_file, scenarios, simulate, synth, trace,
+    calibrate, design, error, experiment, export, fit, input_file, law, limits, model, numfmt,
+    params, plan, record, rig_file, scenarios, simulate, synth, trace,
 };
 
 mod cli;

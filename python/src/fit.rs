@@ -203,6 +203,7 @@ pub fn fit_traces(
         // The Python fit does not select effects (no `select` yet), so the selection's
         // mode has no effect; the default keeps FIT.json's settings record the CLI's.
         select_mode: Default::default(),
+        ..Default::default()
     };
     let traces = traces_from(&traces, &rig, map.as_deref())?;
     let validation = match validate {

@@ -140,12 +140,12 @@ fn verdict(h: &mut String, b: &Batch) {
         rows.len(),
         b.groups.len(),
         esc(&b.settings.fit.free.join(", ")),
-        if b.settings.select.is_empty() {
+        if b.settings.fit.select.is_empty() {
             String::new()
         } else {
             format!(
                 "; effects selected per rig among {}",
-                esc(&b.settings.select.join(", "))
+                esc(&b.settings.fit.select.join(", "))
             )
         }
     );
@@ -611,32 +611,10 @@ fn offsets_cell(row: &Row) -> String {
 
 fn reproduce(h: &mut String, b: &Batch) {
     let s = &b.settings;
-    let f = &s.fit;
-    let mut cmd = format!("pneuhyd calibrate DIR --free {}", f.free.join(","));
-    for (name, lo, hi) in &f.bounds {
-        let _ = write!(cmd, " --bounds {name}={lo}:{hi}");
-    }
-    let _ = write!(
-        cmd,
-        " --method {} --multistart {} --seed {} --rtol {} --max-iters {}",
-        f.method.name(),
-        f.multistart,
-        f.seed,
-        f.rtol,
-        f.max_iters
+    let mut cmd = format!(
+        "pneuhyd calibrate DIR {}",
+        crate::fit::FitSettingsPatch::record(&s.fit).shell_line()
     );
-    if !f.sensor_offsets {
-        cmd.push_str(" --absolute-pressures");
-    }
-    for (ch, sigma) in &f.noise {
-        let _ = write!(cmd, " --noise {ch}={sigma}");
-    }
-    if !f.profile.is_empty() {
-        let _ = write!(cmd, " --profile {}", f.profile.join(","));
-    }
-    if !s.select.is_empty() {
-        let _ = write!(cmd, " --select {}", s.select.join(","));
-    }
     if let Some(m) = &s.map {
         let _ = write!(cmd, " --map '{m}'");
     }
@@ -664,7 +642,7 @@ fn reproduce(h: &mut String, b: &Batch) {
         "<p>Or rerun it from the job file written beside this report: \
          <code>pneuhyd calibrate DIR --out OUTDIR --job job.toml</code>.</p>\n\
          <details><summary>job.toml</summary><pre>{}</pre></details>\n",
-        esc(&crate::job::record(s))
+        esc(&s.job_file())
     );
     h.push_str(
         "<details><summary>input files (SHA-256, check with <code>sha256sum</code>)</summary>\

@@ -36,7 +36,7 @@ pub mod store;
 pub mod summary;
 
 use crate::error::{Error, InputError};
-use crate::fit::SettingsError;
+use crate::fit::{FitSettingsPatch, SettingsError};
 use crate::params::Rig;
 use crate::trace::{ColumnMap, ReadOptions};
 use fit_api::FitSettings;
@@ -56,7 +56,6 @@ impl BatchSettings {
                 free,
                 ..FitSettings::default()
             },
-            select: vec![],
             map: None,
             input: input::InputSettings::default(),
             no_checks: false,
@@ -68,25 +67,13 @@ impl BatchSettings {
     /// start rig (a bound must hold its parameter's start value), naming the field.
     pub fn check_fit(&self) -> Result<(), SettingsError> {
         self.fit.validate()?;
-        for (name, lo, hi) in &self.fit.bounds {
-            if let Some(&v) = self.rig.get(name.trim()) {
-                if v < *lo || v > *hi {
-                    return Err(SettingsError {
-                        field: "bounds",
-                        value: Some(format!("{name}={lo}:{hi}")),
-                        why: format!("the start value {v} lies outside (change it with `set`)"),
-                    });
-                }
-            }
-        }
-        Ok(())
+        self.fit.check_start(&self.rig, true)
     }
 
     /// Checks names, bounds, effects and the reading settings; every problem is one line
     /// naming the setting.
     pub fn validate(&self) -> Result<(), InputError> {
         self.check_fit()?;
-        crate::fit::select::parse_effects(&self.select)?;
         if let Some(m) = &self.map {
             ColumnMap::parse(m).map_err(|e| e.context("--map"))?;
         }
@@ -96,6 +83,34 @@ impl BatchSettings {
     /// The fitter's settings.
     fn fit_settings(&self) -> FitSettings {
         self.fit.clone()
+    }
+
+    /// The job file that reproduces a batch with these settings (locations left out: the
+    /// same job runs on next week's folder), written as `OUTDIR/job.toml`: the fit
+    /// settings as [`FitSettingsPatch::record`] gives them, then the batch's own keys.
+    pub fn job_file(&self) -> String {
+        #[derive(serde::Serialize)]
+        struct Job<'a> {
+            #[serde(flatten)]
+            fit: FitSettingsPatch,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            map: Option<&'a String>,
+            rig: &'a BTreeMap<String, f64>,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            input: Option<&'a input::InputSettings>,
+        }
+        let job = Job {
+            fit: FitSettingsPatch::record(&self.fit),
+            map: self.map.as_ref(),
+            rig: &self.rig,
+            input: (!self.input.is_default()).then_some(&self.input),
+        };
+        let body = toml::to_string(&job).expect("a job serialises");
+        format!(
+            "# pneuhyd calibrate job: the effective settings of this run. Rerun with\n\
+             #   pneuhyd calibrate DIR --out OUTDIR --job job.toml\n\
+             # (flags given with it override these values; see docs/jobs.md)\n{body}"
+        )
     }
 
     /// SHA-256 of the settings' compact JSON.
@@ -214,7 +229,7 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
         here: mine.iter().map(|g| g.id.clone()).collect(),
     };
     io::write_json(&opts.out.join("batch.json"), &manifest)?;
-    io::write_atomic(&opts.out.join("job.toml"), crate::job::record(s).as_bytes())?;
+    io::write_atomic(&opts.out.join("job.toml"), s.job_file().as_bytes())?;
     let batch = report::load(std::slice::from_ref(&opts.out), opts.shard.n > 1)?;
     report::write(&batch, &opts.out)?;
     let exit_why = batch.exit_reasons(&opts.fail_on);

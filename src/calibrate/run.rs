@@ -297,7 +297,7 @@ fn run_group(
         let outcome = match (
             crate::limits::fit_size(samples, settings.free.len())
                 .and_then(|()| crate::limits::fit_memory(&good, settings.free.len())),
-            fit_api::parse_effects(&ctx.settings.select),
+            fit_api::parse_effects(&ctx.settings.fit.select),
         ) {
             (Err(e), _) | (_, Err(e)) => Err(e.to_string()),
             (Ok(()), Ok(effects)) => contained("fit", || {

@@ -33,18 +33,15 @@ pub fn num(x: f64) -> Option<f64> {
 /// Everything besides the traces that decides a group's result: hashed into the resume
 /// key, shown in the report so a run can be reproduced, and checked equal across shards.
 ///
-/// The fit settings are `fit`'s own [`FitSettings`], flattened into the record (so a
-/// batch.json keeps `free`, `bounds`, `method`, ... at its top level, and one from an
-/// older run, with `"method": "levenberg-marquardt"`, still loads).
+/// The fit settings are `fit`'s own [`FitSettings`] (the effects to select among
+/// included), flattened into the record (so a batch.json keeps `free`, `bounds`,
+/// `method`, ... at its top level, and one from an older run, with `"method":
+/// "levenberg-marquardt"`, still loads).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BatchSettings {
     /// The fit of each group.
     #[serde(flatten)]
     pub fit: FitSettings,
-    /// Effects among which the structure of each group is selected (`fit`'s effect
-    /// names: air, spool, spool2, delay, stribeck, leak); empty: the base structure only.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub select: Vec<String>,
     /// Column map for foreign files, if given.
     pub map: Option<String>,
     /// How files are found, read and grouped (patterns, grouping, format, the CSV

@@ -1,15 +1,14 @@
 //! `pneuhyd calibrate DIR --free NAMES --out OUTDIR`: batch calibration.
 
-use super::fit_flags::{settings_error, FitFlags, JobFit};
+use super::fit_flags::{self, settings_error};
 use super::input::ReadArgs;
+use super::job::{self, CalibrateJob};
 use super::{CmdResult, RigArgs};
 use crate::calibrate::input::{GroupBy, InputSettings};
 use crate::calibrate::shard::Shard;
 use crate::calibrate::{self, BatchSettings, Options};
 use crate::error::InputError;
-use crate::fit::Verdict;
-use crate::job::{self, CalibrateJob};
-use crate::params::Rig;
+use crate::fit::{FitSettings, FitSettingsPatch, Verdict};
 use clap::Args;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -47,10 +46,6 @@ pub struct CalibrateArgs {
     /// effective settings as OUTDIR/job.toml, a job file that reproduces it.
     #[arg(long, value_name = "JOB.toml")]
     job: Option<PathBuf>,
-    /// Parameters to fit, comma-separated rig parameter names (docs/model.md); the others
-    /// stay at the rig's values [default: c_eta,v_h0,v_p0,e_oil].
-    #[arg(long, value_name = "NAME,NAME,...", value_delimiter = ',')]
-    free: Vec<String>,
     /// Output directory (created if needed). If it lies inside DIR it is not searched, so
     /// it may not be DIR nor a directory of DIR that holds traces. May come from --job.
     #[arg(long, value_name = "OUTDIR")]
@@ -70,7 +65,7 @@ pub struct CalibrateArgs {
     #[arg(long, value_name = "HOW")]
     group_by: Option<String>,
     #[command(flatten)]
-    fit: FitFlags,
+    fit: FitSettingsPatch,
     #[command(flatten)]
     read: ReadArgs,
     /// Groups fitted in parallel [default: the number of CPU cores; at most 256]. The
@@ -106,15 +101,6 @@ fn traces(n: usize) -> String {
     }
 }
 
-/// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
-/// rig file and values with `--set` over them.
-fn start_rig(a: &CalibrateArgs, job: &CalibrateJob) -> Result<Rig, InputError> {
-    if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
-        return a.rig.load();
-    }
-    job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &a.rig.set)
-}
-
 /// The batch options these arguments describe: each flag given, else the job file's
 /// value, else the default.
 fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
@@ -122,33 +108,17 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         Some(p) => job::load(p)?,
         None => CalibrateJob::default(),
     };
-    let rig = start_rig(a, &job)?;
-    let free = match (a.free.is_empty(), &job.free) {
-        (false, _) => a.free.iter().map(|f| f.trim().to_string()).collect(),
-        (true, Some(f)) => f.clone(),
-        (true, None) => calibrate::DEFAULT_FREE
+    let rig = job::start_rig(&a.rig, job.rig_file.as_deref(), job.rig.as_ref())?;
+    let mut s = BatchSettings::new(vec![], &rig);
+    let base = FitSettings {
+        free: calibrate::DEFAULT_FREE
             .split(',')
             .map(String::from)
             .collect(),
+        ..FitSettings::default()
     };
-    let jf = JobFit {
-        bounds: job.bounds.as_ref(),
-        method: job.method.as_ref(),
-        multistart: job.multistart,
-        seed: job.seed,
-        absolute_pressures: job.absolute_pressures,
-        profile: job.profile.as_ref(),
-        noise: job.noise.as_ref(),
-        rtol: job.rtol,
-        max_iters: job.max_iters,
-        select: job.select.as_ref(),
-        select_mode: job.select_mode.as_ref(),
-        fail_on: job.fail_on.as_ref(),
-    };
-    let mut s = BatchSettings::new(vec![], &rig);
-    s.fit = a.fit.settings(free, &jf)?;
-    s.select = a.fit.select(&jf)?;
-    let gates = a.fit.fail_on(&jf)?;
+    s.fit = fit_flags::build(&base, &job.fit, &a.fit)?;
+    let gates = fit_flags::gates(&job.fit, &a.fit)?;
     s.map = a.map.clone().or(job.map.clone());
     s.no_checks = a.no_checks;
     let base = job.input.clone().unwrap_or_default();

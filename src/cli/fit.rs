@@ -1,16 +1,15 @@
 //! `pneuhyd fit TRACE... --free NAME,NAME,... --out FIT.json`, with the trace
 //! readers' flags, per-file metadata flags and `--job`.
 
-use super::fit_flags::{FitFlags, JobFit};
+use super::fit_flags;
 use super::input::ReadArgs;
+use super::job::{self, or_job, FitJob};
 use super::meta_flags;
 use super::outputs::{self, Output};
 use super::{CmdResult, RigArgs};
 use crate::error::{Error, InputError};
-use crate::fit;
-use crate::job::{self, FitJob};
+use crate::fit::{self, FitSettings, FitSettingsPatch};
 use crate::limits;
-use crate::params::Rig;
 use crate::trace::{ColumnMap, ReadOptions, Trace};
 use clap::Args;
 use std::path::PathBuf;
@@ -45,10 +44,6 @@ pub struct FitArgs {
     /// included; see docs/jobs.md). Flags given as well override the file.
     #[arg(long, value_name = "JOB.toml")]
     job: Option<PathBuf>,
-    /// Parameters to identify, comma-separated rig parameter names (docs/model.md) (e.g. c_eta,v_h0,e_oil).
-    /// Strictly positive ones are fitted in log space. Required (here or in --job).
-    #[arg(long, value_name = "NAME,NAME,...", value_delimiter = ',')]
-    free: Vec<String>,
     /// Output FIT.json (parameters with stderr and 95% intervals, correlation, RMSE per
     /// trace and channel, warnings, settings); written atomically, deterministic.
     /// Required (here or in --job).
@@ -69,7 +64,7 @@ pub struct FitArgs {
     #[arg(long, value_name = "MAP")]
     map: Option<String>,
     #[command(flatten)]
-    fit: FitFlags,
+    fit: FitSettingsPatch,
     /// Skip the plausibility checks of the traces before the fit (docs/formats.md, "Checks
     /// before a fit"): position within the stroke, pressures within 1 kPa–100 MPa absolute,
     /// times in seconds, motion in the valve's direction. Without this flag a trace that
@@ -82,24 +77,6 @@ pub struct FitArgs {
     meta: meta_flags::MetaArgs,
     #[command(flatten)]
     rig: RigArgs,
-}
-
-/// The rig: `--rig`/`--set` when `--rig` is given or the job names none, else the job's
-/// rig file and values with `--set` over them.
-fn start_rig(a: &FitArgs, job: &FitJob) -> Result<Rig, InputError> {
-    if a.rig.rig.is_some() || (job.rig_file.is_none() && job.rig.is_none()) {
-        return a.rig.load();
-    }
-    job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &a.rig.set)
-}
-
-/// A flag's values if given, else the job's.
-fn or_job<T: Clone>(flag: &[T], job: &[T]) -> Vec<T> {
-    if flag.is_empty() {
-        job.to_vec()
-    } else {
-        flag.to_vec()
-    }
 }
 
 /// Refuses, before any work, outputs that would overwrite an input or each other, and a
@@ -135,7 +112,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         Some(p) => job::load(p)?,
         None => FitJob::default(),
     };
-    let rig = start_rig(&a, &job)?;
+    let rig = job::start_rig(&a.rig, job.rig_file.as_deref(), job.rig.as_ref())?;
     let traces_given = or_job(&a.traces, &job.traces);
     if traces_given.is_empty() {
         return Err(InputError::new(
@@ -146,34 +123,19 @@ pub fn run(a: FitArgs) -> CmdResult {
     let out_path = a.out.clone().or(job.out.clone()).ok_or_else(|| {
         InputError::new("--out: give the FIT.json to write (or `out` in the --job file); see `pneuhyd fit --help`")
     })?;
-    let free: Vec<String> = if a.free.is_empty() {
-        job.free.clone().unwrap_or_default()
-    } else {
-        a.free.iter().map(|s| s.trim().to_string()).collect()
-    };
-    if free.is_empty() {
+    if a.fit
+        .free
+        .as_ref()
+        .or(job.fit.free.as_ref())
+        .is_none_or(|f| f.iter().all(|n| n.trim().is_empty()))
+    {
         return Err(InputError::new(
             "--free: name the parameters to fit (or `free` in the --job file); see `pneuhyd fit --help`",
         )
         .into());
     }
-    let jf = JobFit {
-        bounds: job.bounds.as_ref(),
-        method: job.method.as_ref(),
-        multistart: job.multistart,
-        seed: job.seed,
-        absolute_pressures: job.absolute_pressures,
-        profile: job.profile.as_ref(),
-        noise: job.noise.as_ref(),
-        rtol: job.rtol,
-        max_iters: job.max_iters,
-        select: job.select.as_ref(),
-        select_mode: job.select_mode.as_ref(),
-        fail_on: job.fail_on.as_ref(),
-    };
-    let settings = a.fit.settings(free, &jf)?;
-    let select = a.fit.select(&jf)?;
-    let gates = a.fit.fail_on(&jf)?;
+    let settings = fit_flags::build(&FitSettings::default(), &job.fit, &a.fit)?;
+    let gates = fit_flags::gates(&job.fit, &a.fit)?;
     let map = a.map.clone().or(job.map.clone());
     let read_opts = ReadOptions {
         p_0: rig.p_0,
@@ -184,7 +146,7 @@ pub fn run(a: FitArgs) -> CmdResult {
         dialect: a.read.dialect(job.dialect.clone().unwrap_or_default())?,
         format: a.read.format(job.format)?,
     };
-    let effects = fit::select::parse_effects(&select)?;
+    let effects = fit::select::parse_effects(&settings.select)?;
     let validate = or_job(&a.validate, &job.validate);
     check_files(
         &traces_given,
@@ -195,13 +157,13 @@ pub fn run(a: FitArgs) -> CmdResult {
     )?;
     let mut all_paths = traces_given.clone();
     all_paths.extend(validate.iter().cloned());
-    let meta = meta_flags::parse(
-        &or_job(&a.meta.valve, &job.valve),
-        &or_job(&a.meta.chambers, &job.chambers),
-        &or_job(&a.meta.rig_name, &job.rig_name),
-        &or_job(&a.meta.meta, &job.meta),
-        &all_paths,
-    )?;
+    let meta = meta_flags::MetaArgs {
+        valve: or_job(&a.meta.valve, &job.valve),
+        chambers: or_job(&a.meta.chambers, &job.chambers),
+        rig_name: or_job(&a.meta.rig_name, &job.rig_name),
+        meta: or_job(&a.meta.meta, &job.meta),
+    }
+    .parse(&all_paths)?;
     let checks = !a.no_checks;
     let traces = meta_flags::read_traces(&traces_given, &read_opts, &meta, checks, rig.stroke)?;
     let validation = meta_flags::read_traces(&validate, &read_opts, &meta, checks, rig.stroke)?;

@@ -16,6 +16,7 @@ mod export;
 mod fit;
 mod fit_flags;
 mod input;
+mod job;
 mod meta_flags;
 pub mod outputs;
 mod plan;

@@ -5,7 +5,7 @@
 
 #[cfg(test)]
 mod tests {
-    use crate::cli::fit_flags::{flag_of, FIELDS};
+    use crate::cli::fit_flags::{flag_of, flag_table};
     use crate::fit::{FitSettings, Hint};
     use clap::CommandFactory;
     use std::collections::BTreeSet;
@@ -211,12 +211,107 @@ mod tests {
 
     #[test]
     fn every_settings_field_is_a_flag_of_both() {
-        for field in FIELDS {
-            let flag = flag_of(field);
-            for cmd in ["fit", "calibrate"] {
+        let (fit, cal) = (flags(&command("fit")), flags(&command("calibrate")));
+        for (field, flag) in flag_table() {
+            assert!(fit.contains(&flag), "setting {field}: fit has no {flag}");
+            if field != "rig_name" {
                 assert!(
-                    flags(&command(cmd)).contains(&flag),
-                    "setting {field}: {cmd} has no {flag}"
+                    cal.contains(&flag),
+                    "setting {field}: calibrate has no {flag}"
+                );
+            }
+        }
+    }
+
+    /// A patch with every field given (no `..`: a new setting must be added here, and
+    /// then the test below checks it everywhere).
+    fn full_patch() -> crate::fit::FitSettingsPatch {
+        crate::fit::FitSettingsPatch {
+            free: Some(vec!["c_eta".into(), "e_oil".into()]),
+            bounds: Some(vec![("e_oil".into(), 1e8, 5e9)]),
+            method: Some(crate::fit::Method::NelderMead),
+            multistart: Some(3),
+            seed: Some(7),
+            absolute_pressures: Some(true),
+            noise: Some(vec![("position".into(), 2e-6)]),
+            select: Some(vec!["air".into(), "leak".into()]),
+            select_mode: Some(crate::fit::SelectMode::Full),
+            fail_on: Some(vec!["bound".into()]),
+            rtol: Some(1e-6),
+            max_iters: Some(50),
+            profile: Some(vec!["c_eta".into()]),
+            exclude_trace: Some(vec!["valve_*.csv".into()]),
+            weight: Some(vec![("retract_*.csv".into(), 0.25)]),
+        }
+    }
+
+    /// The one-place property: every field of the settings patch is a flag of `fit` and
+    /// `calibrate` (and the flags parse back to the patch), a key of a job file (read
+    /// back to the same patch), a key of FIT.json's settings record and a flag of the
+    /// report's reproduce command, without a list kept by hand anywhere.
+    #[test]
+    fn every_setting_is_a_flag_a_job_key_a_record_key_and_in_the_reproduce_command() {
+        use crate::fit::{FitSettings, FitSettingsPatch, SettingsRecord};
+        use clap::Parser;
+        let full = full_patch();
+        let keys = FitSettingsPatch::keys();
+        let fields = serde_json::to_value(&full).unwrap();
+        assert_eq!(
+            fields.as_object().unwrap().len(),
+            keys.len(),
+            "every field given"
+        );
+        // Flags: on both commands, and the command line of the patch parses back to it.
+        let (fit, cal) = (flags(&command("fit")), flags(&command("calibrate")));
+        #[derive(Parser)]
+        struct Cmd {
+            #[command(flatten)]
+            fit: FitSettingsPatch,
+        }
+        let line = full.command_line();
+        let back = Cmd::try_parse_from(std::iter::once("x".to_string()).chain(line.clone()))
+            .unwrap_or_else(|e| panic!("{line:?}: {e}"));
+        assert_eq!(back.fit, full, "{line:?}");
+        // A job file: every key written, read back to the same patch.
+        let text = toml::to_string(&full).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("job.toml");
+        std::fs::write(&p, &text).unwrap();
+        let job: crate::cli::job::CalibrateJob = crate::cli::job::load(&p).unwrap();
+        assert_eq!(job.fit, full, "{text}");
+        // FIT.json's record and the batch's reproduce command, from the built settings.
+        let base = FitSettings::default();
+        let built = FitSettings::build(&base, &FitSettingsPatch::default(), &full).unwrap();
+        let record = serde_json::to_value(SettingsRecord::of(&built)).unwrap();
+        let reproduce = FitSettingsPatch::record(&built).command_line();
+        // Recorded elsewhere in FIT.json (the `selection` table) or not a setting of the
+        // fit's numbers (the exit status).
+        let not_in_record = ["select", "select_mode", "fail_on"];
+        for key in &keys {
+            let flag = flag_of(key);
+            assert!(
+                fit.contains(&flag) && cal.contains(&flag),
+                "{key}: {flag} missing"
+            );
+            assert!(line.contains(&flag), "{key}: {flag} not in {line:?}");
+            assert!(
+                text.lines()
+                    .any(|l| l.starts_with(&format!("{key} ")) || l == format!("[{key}]")),
+                "{key} not in the job file:\n{text}"
+            );
+            let in_record = match key.as_str() {
+                "absolute_pressures" => record.get("sensor_offsets"),
+                k => record.get(k),
+            };
+            assert_eq!(
+                in_record.is_some(),
+                !not_in_record.contains(&key.as_str()),
+                "{key} in FIT.json's settings: {record}"
+            );
+            if key != "fail_on" {
+                assert!(
+                    reproduce.contains(&flag),
+                    "{key}: {flag} not in the reproduce command {reproduce:?}"
                 );
             }
         }

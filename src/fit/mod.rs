@@ -66,7 +66,10 @@ pub use outcome::{
 pub use quality::MISFIT_RMSE;
 pub use replay::{replay, replay_at, replay_fitted, replay_law, replay_with};
 pub use search::{lm_ftol, MULTISTART_FINISH, MULTISTART_PROBE_LM, MULTISTART_PROBE_NM};
-pub use settings::{FitSettings, Method, SelectMode, SettingsError, DEFAULT_FIT_RTOL};
+pub use settings::{
+    Chosen, FitSettings, FitSettingsPatch, Method, SelectMode, SettingsError, SettingsRecord,
+    DEFAULT_FIT_RTOL,
+};
 pub use validate::validate_traces;
 pub use verdict::{Gate, Hint, Verdict, Warning, WarningKind};
 
@@ -94,6 +97,10 @@ pub fn fit(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<FitOutcome, Error> {
     settings.validate().map_err(InputError::from)?;
+    let excluded = settings
+        .choose_traces(traces)
+        .map_err(InputError::from)?
+        .excluded;
     let (setup, start_warnings) = problem_setup(rig, traces, settings)?;
     let mut warnings: Vec<Warning> = start_warnings
         .into_iter()
@@ -163,7 +170,10 @@ pub fn fit(
         warnings,
         iterations: win.iterations,
         simulations: sims.load(Ordering::Relaxed),
-        settings: outcome::settings_record(settings, &setup),
+        settings: SettingsRecord {
+            excluded,
+            ..outcome::settings_record(settings, &setup)
+        },
         version: env!("CARGO_PKG_VERSION").to_string(),
         rig: fitted
             .listed()
@@ -195,14 +205,29 @@ fn problem_setup(
         rtol: settings.rtol,
         ..Default::default()
     };
+    let chosen = settings.choose_traces(traces)?;
+    let kept: Vec<Trace>;
+    let fitted: &[Trace] = if chosen.excluded.is_empty() {
+        traces
+    } else {
+        kept = chosen.traces.iter().map(|t| (*t).clone()).collect();
+        &kept
+    };
     let (mut setup, warnings) = Setup::new(
         rig,
-        traces,
+        fitted,
         &settings.free,
         &settings.bounds,
         &settings.noise,
         opts,
     )?;
+    // A weight w divides the trace's noise variance: σ → σ/√w for each of its channels,
+    // so its residuals count w times as much in the cost and in the covariance.
+    for (t, w) in setup.traces.iter_mut().zip(&chosen.weights) {
+        if *w != 1.0 {
+            t.channels.iter_mut().for_each(|c| c.sigma /= w.sqrt());
+        }
+    }
     if !settings.sensor_offsets {
         setup
             .traces

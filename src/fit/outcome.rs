@@ -9,7 +9,7 @@
 use super::assess::FINAL_FD_STEP;
 use super::json::nullable;
 use super::problem::{self, Setup};
-use super::settings::FitSettings;
+use super::settings::{FitSettings, SettingsRecord};
 use super::verdict::{Verdict, Warning};
 use std::collections::BTreeMap;
 
@@ -200,8 +200,9 @@ pub struct FitOutcome {
     pub iterations: u64,
     /// Simulations run in total (all starts, Jacobians, profiles).
     pub simulations: u64,
-    /// The settings of the fit (effective bounds included).
-    pub settings: serde_json::Value,
+    /// The settings of the fit (effective bounds included; `null` reads as none).
+    #[serde(deserialize_with = "nullable::or_default")]
+    pub settings: SettingsRecord,
     /// pneuhyd version.
     pub version: String,
     /// The full fitted rig, every parameter name.
@@ -309,33 +310,20 @@ fn yes() -> bool {
 
 /// The settings record of FIT.json: the effective settings (bounds resolved, traces
 /// named) and the numerical constants behind the numbers.
-pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> serde_json::Value {
-    let bounds: serde_json::Map<String, serde_json::Value> = setup
-        .free
-        .iter()
-        .map(|p| (p.name.clone(), serde_json::json!([p.bounds.0, p.bounds.1])))
-        .collect();
-    let noise: serde_json::Map<String, serde_json::Value> = s
-        .noise
-        .iter()
-        .map(|(k, v)| (k.clone(), serde_json::json!(v)))
-        .collect();
-    serde_json::json!({
-        "free": setup.free.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
-        "bounds": bounds,
-        "method": s.method.name(),
-        "multistart": s.multistart.max(1),
-        "rtol": s.rtol,
-        "max_iters": s.max_iters,
-        "sensor_offsets": s.sensor_offsets,
-        "profile": s.profile,
-        "noise": noise,
-        "seed": s.seed,
-        "fd_step": problem::FD_STEP,
-        "final_rtol": s.rtol,
-        "final_fd_step": FINAL_FD_STEP,
-        "traces": setup.traces.iter().map(|t| t.source.clone()).collect::<Vec<_>>(),
-    })
+pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> SettingsRecord {
+    SettingsRecord {
+        bounds: setup
+            .free
+            .iter()
+            .map(|p| (p.name.clone(), [p.bounds.0, p.bounds.1]))
+            .collect(),
+        free: setup.free.iter().map(|p| p.name.clone()).collect(),
+        fd_step: problem::FD_STEP,
+        final_rtol: s.rtol,
+        final_fd_step: FINAL_FD_STEP,
+        traces: setup.traces.iter().map(|t| t.source.clone()).collect(),
+        ..SettingsRecord::of(s)
+    }
 }
 
 const NAN2: [f64; 2] = [f64::NAN; 2];
@@ -417,7 +405,7 @@ impl Default for FitOutcome {
             warnings: vec![],
             iterations: 0,
             simulations: 0,
-            settings: serde_json::Value::Null,
+            settings: SettingsRecord::default(),
             version: String::new(),
             rig: BTreeMap::new(),
             cost: f64::NAN,

@@ -163,16 +163,7 @@ pub fn context_from_fit(
     for (name, v) in &fit.rig {
         rig.set(name, *v).map_err(|e| e.context("rig"))?;
     }
-    let listed: Vec<String> = fit
-        .settings
-        .get("free")
-        .and_then(|f| f.as_array())
-        .map(|a| {
-            a.iter()
-                .filter_map(|v| v.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default();
+    let listed: Vec<String> = fit.settings.free.clone();
     let free: Vec<String> =
         if listed.len() == fit.params.len() && listed.iter().all(|n| fit.params.contains_key(n)) {
             listed
@@ -220,11 +211,7 @@ pub fn context_from_fit(
              give the channels' noise levels with --noise position=SIGMA,p_h1=SIGMA,...",
         ));
     }
-    let sensor_offsets = fit
-        .settings
-        .get("sensor_offsets")
-        .and_then(|v| v.as_bool())
-        .unwrap_or(true);
+    let sensor_offsets = fit.settings.sensor_offsets;
     Ok(Context {
         rig,
         free,
