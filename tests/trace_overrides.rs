@@ -1,8 +1,10 @@
 //! One set of metadata flags on every command that replays traces: the same retract run
 //! without `# valve = -1` is refused by `fit`, `fit --validate`, `plan` and `check` alike
-//! (exit 2, one line naming the file, the column and the valve), instead of being
-//! replayed as an extend run, and each of them takes `--valve FILE:-1` or a pattern
-//! (`--meta 'retract_*.csv:valve=-1'`) to say what the file does not.
+//! (exit 2, one line naming the file, the column and the valve), and by `calibrate` as a
+//! failed trace of its batch (the batch goes on, exit 3), instead of being replayed as an
+//! extend run; each of them takes `--valve FILE:-1` or a pattern (`--meta
+//! 'retract_*.csv:valve=-1'`) to say what the file does not. `report` replays nothing: it
+//! shows the batch's overrides in its command and job file.
 
 use crate::cli::run_from;
 use std::path::{Path, PathBuf};
@@ -178,4 +180,94 @@ fn design_flags_take_units_and_hint_at_millimetres_and_milliseconds() {
     let with_units = std::fs::read(&out).unwrap();
     assert_eq!(run_from(base("0.02", "0.03")).unwrap(), 0);
     assert_eq!(std::fs::read(&out).unwrap(), with_units);
+}
+
+/// `calibrate` applies the same overrides to the traces of its batch, before the checks
+/// and the fit: without them the metadata-less retract run fails (named, exit 3), with a
+/// pattern it is fitted as the retract run it is; the override is part of the batch's
+/// settings (its hash, job.toml, the report's command), so a changed override refits.
+#[test]
+fn calibrate_and_report_take_the_same_overrides() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let traces = d.join("traces");
+    std::fs::create_dir(&traces).unwrap();
+    without_valve(Path::new("datasets/A/retract_u060.csv"), &traces);
+    let out = d.join("out");
+    let (t, o) = (s(&traces), s(&out));
+    let base = ["calibrate", t, "--free", "c_eta", "--out", o, "--jobs", "1"];
+
+    // Without the override: the trace is a failed row naming the valve.
+    assert_eq!(accepted(&base), 3);
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(
+        summary.contains("retract_nometa.csv") && summary.contains("valve = 1 (extend)"),
+        "{summary}"
+    );
+    let sha = |p: &Path| {
+        let b: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.join("batch.json")).unwrap()).unwrap();
+        b["settings_sha256"].as_str().unwrap().to_string()
+    };
+    let before = sha(&out);
+
+    // With a pattern: fitted as a retract run; the override is in the settings.
+    let mut args = base.to_vec();
+    args.extend(["--meta", "retract_*.csv:valve=-1", "--resume"]);
+    assert_eq!(accepted(&args), 0);
+    assert_ne!(
+        sha(&out),
+        before,
+        "a changed override changes the settings' hash"
+    );
+    let fit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("groups/A/FIT.json")).unwrap())
+            .unwrap();
+    assert_eq!(fit["traces"][0]["source"], "retract_nometa.csv");
+    let job = std::fs::read_to_string(out.join("job.toml")).unwrap();
+    assert!(
+        job.contains(r#"meta = ["retract_*.csv:valve=-1"]"#),
+        "{job}"
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("--meta &#39;retract_*.csv:valve=-1&#39;")
+            || html.contains("--meta 'retract_*.csv:valve=-1'"),
+        "the report's command names the override"
+    );
+
+    // The written job file reproduces the batch, override included.
+    let again = d.join("again");
+    assert_eq!(
+        accepted(&[
+            "calibrate",
+            t,
+            "--out",
+            s(&again),
+            "--job",
+            s(&out.join("job.toml")),
+            "--jobs",
+            "1"
+        ]),
+        0
+    );
+    assert_eq!(sha(&again), sha(&out));
+
+    // `report` merges the stored batch: the same report, the same exit status.
+    let merged = d.join("merged");
+    assert_eq!(accepted(&["report", o, "--out", s(&merged)]), 0);
+    assert_eq!(
+        std::fs::read(merged.join("report.html")).unwrap(),
+        std::fs::read(out.join("report.html")).unwrap()
+    );
+
+    // A bad value names its flag, before any work.
+    let mut bad = base.to_vec();
+    bad.extend(["--valve", "retract_*.csv:2"]);
+    let e = run_from(std::iter::once("pneuhyd").chain(bad)).unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    assert!(
+        e.to_string().starts_with("--valve 'retract_*.csv:2'"),
+        "{e}"
+    );
 }

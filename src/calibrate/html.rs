@@ -615,6 +615,16 @@ fn reproduce(h: &mut String, b: &Batch) {
         "pneuhyd calibrate DIR {}",
         crate::fit::FitSettingsPatch::record(&s.fit).shell_line()
     );
+    let o = &s.overrides;
+    for (flag, texts) in [
+        ("--valve", &o.valve),
+        ("--chambers", &o.chambers),
+        ("--meta", &o.meta),
+    ] {
+        for t in texts {
+            let _ = write!(cmd, " {flag} '{}'", t.replace('\'', r"'\''"));
+        }
+    }
     if let Some(m) = &s.map {
         let _ = write!(cmd, " --map '{m}'");
     }

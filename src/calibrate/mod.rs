@@ -59,6 +59,7 @@ impl BatchSettings {
             map: None,
             input: input::InputSettings::default(),
             no_checks: false,
+            overrides: Default::default(),
             rig: rig_map(rig),
         }
     }
@@ -66,7 +67,7 @@ impl BatchSettings {
     /// The fit settings' own checks ([`FitSettings::validate`]) and those that need the
     /// start rig (a bound must hold its parameter's start value), naming the field.
     pub fn check_fit(&self) -> Result<(), SettingsError> {
-        self.fit.validate()?;
+        self.fit.validate_given()?;
         self.fit.check_start(&self.rig, true)
     }
 
@@ -93,6 +94,8 @@ impl BatchSettings {
         struct Job<'a> {
             #[serde(flatten)]
             fit: FitSettingsPatch,
+            #[serde(flatten)]
+            overrides: &'a crate::trace::overrides::OverrideTexts,
             #[serde(skip_serializing_if = "Option::is_none")]
             map: Option<&'a String>,
             rig: &'a BTreeMap<String, f64>,
@@ -101,6 +104,7 @@ impl BatchSettings {
         }
         let job = Job {
             fit: FitSettingsPatch::record(&self.fit),
+            overrides: &self.overrides,
             map: self.map.as_ref(),
             rig: &self.rig,
             input: (!self.input.is_default()).then_some(&self.input),
@@ -203,6 +207,23 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
         ))
         .into());
     }
+    let overrides = s
+        .overrides
+        .parse(
+            &found
+                .iter()
+                .map(|f| PathBuf::from(&f.rel))
+                .collect::<Vec<_>>(),
+        )
+        .map_err(|e| InputError::new(e.to_string()))?;
+    if let Some(o) = overrides.iter().find(|o| o.key == "rig") {
+        return Err(InputError::new(format!(
+            "metadata `rig` = '{}': a batch groups its traces by the files' own `rig` \
+             (or by folder, `group_by`), so it cannot be given beside them",
+            crate::trace::show(&o.value)
+        ))
+        .into());
+    }
     let plans = group::plan_by(&found, s.input.group_by);
     let mine: Vec<&group::GroupPlan> = plans.iter().filter(|g| opts.shard.owns(&g.id)).collect();
     let groups_dir = opts.out.join("groups");
@@ -213,6 +234,7 @@ pub fn calibrate(opts: &Options) -> Result<Outcome, Error> {
         settings: s,
         settings_sha256: settings_sha256.clone(),
         read,
+        overrides,
         groups_dir: &groups_dir,
     };
     let by_rel: BTreeMap<String, discover::Found> =

@@ -42,6 +42,8 @@ pub struct Context<'a> {
     pub settings_sha256: String,
     /// How traces are read.
     pub read: ReadOptions,
+    /// Metadata given beside the files, applied to each trace as it is read.
+    pub overrides: Vec<crate::trace::overrides::Override>,
     /// `OUTDIR/groups`.
     pub groups_dir: &'a Path,
 }
@@ -172,10 +174,20 @@ fn load(found: &Found) -> Loaded {
 }
 
 /// Parses a loaded file as a trace the fit can use (the trace reader's rules and
-/// messages, with the relative path as the source).
-fn parse(l: Loaded, read: &ReadOptions) -> (FileInput, Result<Trace, String>) {
+/// messages, with the relative path as the source), the batch's metadata overrides
+/// applied.
+fn parse(
+    l: Loaded,
+    read: &ReadOptions,
+    overrides: &[crate::trace::overrides::Override],
+) -> (FileInput, Result<Trace, String>) {
+    let rel = [std::path::PathBuf::from(&l.input.file)];
     let trace = l.bytes.and_then(|bytes| {
         parse_bytes(&bytes, &l.path, &l.input.file, read)
+            .and_then(|mut t| {
+                crate::trace::overrides::apply(overrides, &rel, std::slice::from_mut(&mut t))
+                    .map(|()| t)
+            })
             .map_err(|e| e.to_string())
             .and_then(|t| usable(&t).map(|()| t))
     });
@@ -252,7 +264,7 @@ fn run_group(
     let mut good: Vec<Trace> = vec![];
     let mut plausibility: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for l in loaded {
-        let (input, trace) = parse(l, &ctx.read);
+        let (input, trace) = parse(l, &ctx.read, &ctx.overrides);
         let checked = trace.and_then(|t| {
             if ctx.settings.no_checks {
                 return Ok(t);

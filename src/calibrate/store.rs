@@ -55,6 +55,15 @@ pub struct BatchSettings {
     /// ([`crate::trace::plausible`]); absent from the JSON when the checks run.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub no_checks: bool,
+    /// Metadata given beside the files (`valve`, `chambers`, any key but `rig`, for every
+    /// trace or those a FILE pattern names; [`crate::trace::overrides`]), applied to each
+    /// trace as it is read, before the checks and the fit; absent from the JSON when none
+    /// is given.
+    #[serde(
+        default,
+        skip_serializing_if = "crate::trace::overrides::OverrideTexts::is_empty"
+    )]
+    pub overrides: crate::trace::overrides::OverrideTexts,
     /// The start rig: every parameter (start values of the free ones, fixed values of the
     /// others).
     pub rig: BTreeMap<String, f64>,

@@ -67,6 +67,8 @@ pub struct CalibrateArgs {
     #[command(flatten)]
     fit: FitSettingsPatch,
     #[command(flatten)]
+    meta: super::meta_flags::BatchMetaArgs,
+    #[command(flatten)]
     read: ReadArgs,
     /// Groups fitted in parallel [default: the number of CPU cores; at most 256]. The
     /// outputs do not depend on it.
@@ -165,6 +167,27 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
         },
         &dir,
     )?;
+    s.overrides = crate::trace::overrides::OverrideTexts {
+        valve: job::or_job(&a.meta.valve, &job.valve),
+        chambers: job::or_job(&a.meta.chambers, &job.chambers),
+        rig_name: vec![],
+        meta: job::or_job(&a.meta.meta, &job.meta),
+    };
+    if !s.overrides.is_empty() {
+        // Read against the batch's files here, so that a bad value names its flag.
+        let found = calibrate::discover::discover_matching(&dir, Some(&out), &s.input.matcher()?)?;
+        let rel: Vec<PathBuf> = found.iter().map(|f| PathBuf::from(&f.rel)).collect();
+        let parsed = s
+            .overrides
+            .parse(&rel)
+            .map_err(super::meta_flags::override_error)?;
+        if parsed.iter().any(|o| o.key == "rig") {
+            return Err(InputError::new(
+                "--meta: calibrate groups the traces by their own `rig` metadata (or by folder, \
+                 --group-by folder); it cannot be given on the command line",
+            ));
+        }
+    }
     Ok(Options {
         dir,
         out,

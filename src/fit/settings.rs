@@ -799,7 +799,7 @@ impl FitSettings {
             v.sort_by(|a, b| a.0.cmp(&b.0));
             s.weight = v;
         }
-        s.validate()?;
+        s.validate_given()?;
         Ok(s)
     }
 
@@ -810,11 +810,19 @@ impl FitSettings {
     /// the trace patterns and weights.
     pub fn validate(&self) -> Result<(), SettingsError> {
         self.validate_fit()?;
-        self.validate_selection()?;
+        self.validate_selection(false)?;
         self.validate_traces()
     }
 
-    fn validate_selection(&self) -> Result<(), SettingsError> {
+    /// [`FitSettings::validate`] and the rules that hold only for settings as a person
+    /// gives them (not for the fits a selection runs with them): no effect to select
+    /// among may have a parameter in `free`.
+    pub fn validate_given(&self) -> Result<(), SettingsError> {
+        self.validate()?;
+        self.validate_selection(true)
+    }
+
+    fn validate_selection(&self, given: bool) -> Result<(), SettingsError> {
         use super::select::Effect;
         for n in &self.select {
             let n = n.trim();
@@ -828,11 +836,13 @@ impl FitSettings {
                     ),
                 });
             };
-            if let Some(p) = e
+            // A selection's own fits free the effects' parameters (and keep `select`), so
+            // this rule holds for the settings as given, not for every fit run with them.
+            let taken = e
                 .params()
                 .iter()
-                .find(|p| self.free.iter().any(|f| f == *p))
-            {
+                .find(|p| self.free.iter().any(|f| f == *p));
+            if let (true, Some(p)) = (given, taken) {
                 return Err(SettingsError {
                     field: "select",
                     value: Some(n.to_string()),

@@ -11,6 +11,7 @@
 mod dialect;
 pub mod formats;
 mod map;
+pub mod overrides;
 pub mod plausible;
 mod read;
 mod write;
