@@ -600,10 +600,13 @@ pub struct SettingsRecord {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub exclude_trace: Vec<String>,
     /// Relative step of the finite differences during the search.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
     pub fd_step: f64,
     /// Relative step of the finite differences at the optimum.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
     pub final_fd_step: f64,
     /// Simulation tolerance at the optimum.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
     pub final_rtol: f64,
     /// Free parameters, in order.
     pub free: Vec<String>,
@@ -618,6 +621,7 @@ pub struct SettingsRecord {
     /// Profiled parameters.
     pub profile: Vec<String>,
     /// Simulation tolerance during the search.
+    #[serde(deserialize_with = "super::json::nullable::f64")]
     pub rtol: f64,
     /// Seed of the multi-start points.
     pub seed: u64,
