@@ -30,6 +30,7 @@ mod docs_sync;
 mod effects;
 mod export_plc;
 mod fit;
+mod fit_settings;
 mod fitted_rig;
 mod fuzz;
 mod house;

@@ -176,6 +176,7 @@ mod tests {
             bytes: 0,
             status: super::super::store::RowStatus::Ok,
             role: None,
+            weight: None,
             n_samples: None,
             y0: None,
             rmse: BTreeMap::from([("position".to_string(), Some(rmse))]),

@@ -532,10 +532,11 @@ fn traces_table(h: &mut String, g: &LoadedGroup) {
             h,
             "<tr><td><code>{}</code>{}</td><td>{}</td><td class=\"n\">{}</td>",
             esc(&row.file),
-            if row.role.as_deref() == Some("validation") {
-                " (validation)"
-            } else {
-                ""
+            match (row.role.as_deref(), row.weight) {
+                (Some("validation"), _) => " (validation)".to_string(),
+                (Some("excluded"), _) => " (excluded from the fit)".to_string(),
+                (_, Some(w)) => format!(" (weight {})", sig(w, 3)),
+                _ => String::new(),
             },
             row_status_html(row.status),
             row.n_samples.map(|n| n.to_string()).unwrap_or_default()

@@ -380,9 +380,26 @@ fn run_group(
                     )
                     .collect();
                 let fitted = fitted_rig(&ctx.rig, &out.rig);
+                let weights: BTreeMap<&str, f64> = settings
+                    .choose_traces(&good)
+                    .map(|c| {
+                        c.traces
+                            .iter()
+                            .zip(c.weights)
+                            .map(|(t, w)| (t.source.as_str(), w))
+                            .collect()
+                    })
+                    .unwrap_or_default();
                 for t in &good {
                     let tf = by_source.get(t.source.as_str());
                     let mut row = ok_row(inputs_by_file[t.source.as_str()], t, tf.copied());
+                    if out.settings.excluded.contains(&t.source) {
+                        row.role = Some("excluded".into());
+                    }
+                    row.weight = weights
+                        .get(t.source.as_str())
+                        .copied()
+                        .filter(|w| *w != 1.0);
                     if !out.converged {
                         row.status = RowStatus::NotConverged;
                         row.reason = Some(format!("the fit did not converge: {}", out.reason));
@@ -556,6 +573,7 @@ fn error_row(input: &FileInput, reason: String) -> Row {
         bytes: input.bytes,
         status: RowStatus::Failed,
         role: None,
+        weight: None,
         n_samples: None,
         y0: None,
         rmse: BTreeMap::new(),
@@ -574,6 +592,7 @@ fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) 
         bytes: input.bytes,
         status: RowStatus::Ok,
         role: None,
+        weight: None,
         n_samples: Some(t.len()),
         y0: None,
         rmse: BTreeMap::new(),

@@ -160,8 +160,13 @@ pub struct Row {
     pub bytes: u64,
     /// Verdict.
     pub status: RowStatus,
-    /// `fit` or `validation` when the fitter used it.
+    /// `fit` or `validation` when the fitter used it, `excluded` when the settings'
+    /// `exclude_trace` left it out.
     pub role: Option<String>,
+    /// Its weight in the fit when not 1 (the settings' `weight`: its noise variance
+    /// divided by it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight: Option<f64>,
     /// Samples.
     pub n_samples: Option<usize>,
     /// Initial position used by the fit, m.

@@ -167,6 +167,9 @@ pub fn run(a: FitArgs) -> CmdResult {
     let checks = !a.no_checks;
     let traces = meta_flags::read_traces(&traces_given, &read_opts, &meta, checks, rig.stroke)?;
     let validation = meta_flags::read_traces(&validate, &read_opts, &meta, checks, rig.stroke)?;
+    settings
+        .choose_traces(&traces)
+        .map_err(fit_flags::settings_error)?;
     for t in traces.iter().chain(&validation) {
         limits::replay_span(t)?;
     }
@@ -211,6 +214,19 @@ pub fn run(a: FitArgs) -> CmdResult {
         let mut fits = out.traces.clone();
         fits.extend(out.validation.iter().cloned());
         fit::report::plot_fit(p, &fitted, &all, &fits, settings.sensor_offsets)?;
+    }
+    for e in &out.settings.excluded {
+        say!("excluded from the fit: {e} (--exclude-trace)");
+    }
+    if !out.settings.weight.is_empty() {
+        if let Ok(c) = settings.choose_traces(&traces) {
+            for (t, w) in c.traces.iter().zip(&c.weights).filter(|(_, w)| **w != 1.0) {
+                say!(
+                    "weighted: {} by {w} (its noise variance divided by it; --weight)",
+                    t.source
+                );
+            }
+        }
     }
     let table = fit::select::table(&out.selection);
     if !table.is_empty() {

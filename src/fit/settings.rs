@@ -1010,7 +1010,7 @@ impl FitSettings {
                 return Err(err(
                     "bounds",
                     value,
-                    "the bounds must be finite numbers with LO < HI".into(),
+                    "the lower bound must be below the upper bound, both finite numbers".into(),
                 ));
             }
         }
