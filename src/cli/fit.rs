@@ -136,6 +136,9 @@ pub fn run(a: FitArgs) -> CmdResult {
     }
     let settings = fit_flags::build(&FitSettings::default(), &job.fit, &a.fit)?;
     let gates = fit_flags::gates(&job.fit, &a.fit)?;
+    settings
+        .check_start(&crate::calibrate::rig_map(&rig), false)
+        .map_err(fit_flags::settings_error)?;
     let map = a.map.clone().or(job.map.clone());
     let read_opts = ReadOptions {
         p_0: rig.p_0,

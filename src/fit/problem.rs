@@ -300,6 +300,13 @@ fn rule_interval(rule: Rule) -> (f64, f64) {
     }
 }
 
+/// An error of the fit settings, as [`super::settings::SettingsError`] names it (the
+/// setting, never a flag): the set-up re-checks the settings against the rig, for the
+/// callers that did not check them first.
+fn setting(field: &'static str, value: Option<String>, why: String) -> InputError {
+    super::settings::SettingsError { field, value, why }.into()
+}
+
 impl Setup {
     /// Checks the settings against the rig and the traces and prepares the problem.
     /// Returns the setup and warnings (a start value moved into its bounds).
@@ -312,8 +319,10 @@ impl Setup {
         opts: SimOptions,
     ) -> Result<(Setup, Vec<String>), InputError> {
         if free.is_empty() {
-            return Err(InputError::new(
-                "--free: no parameter to fit (give NAME,NAME,... of the rig parameters)",
+            return Err(setting(
+                "free",
+                None,
+                "name at least one rig parameter to fit".into(),
             ));
         }
         Setup::build(rig, traces, free, bounds, noise, opts)
@@ -347,17 +356,21 @@ impl Setup {
         let mut params: Vec<FreeParam> = vec![];
         for name in free {
             let name = name.trim();
-            let info = Rig::info(name).map_err(|e| e.context("--free"))?;
+            let info = Rig::info(name).map_err(|e| setting("free", None, e.to_string()))?;
             if params.iter().any(|p| p.name == name) {
-                return Err(InputError::new(format!("--free: '{name}' is named twice")));
+                return Err(setting("free", None, format!("'{name}' is named twice")));
             }
             let v = rig.get(name).expect("known name");
             let log = info.log_scale;
             if log && v <= 0.0 {
-                return Err(InputError::new(format!(
-                    "--free {name}: the start value {v} must be > 0 (the parameter is fitted \
-                     in log space); give one with --set {name}=VALUE"
-                )));
+                return Err(setting(
+                    "free",
+                    Some(name.to_string()),
+                    format!(
+                        "the start value {v} must be > 0 (the parameter is fitted in log \
+                         space); give one with `set` {name}=VALUE"
+                    ),
+                ));
             }
             let (rlo, rhi) = rule_interval(info.rule);
             let (dlo, dhi) = if log {
@@ -381,23 +394,27 @@ impl Setup {
                     continue;
                 }
                 if blo.is_nan() || bhi.is_nan() || blo >= bhi {
-                    return Err(InputError::new(format!(
-                        "--bounds {name}={blo}:{bhi}: the lower bound must be below the upper"
-                    )));
+                    return Err(setting(
+                        "bounds",
+                        Some(format!("{name}={blo}:{bhi}")),
+                        "the lower bound must be below the upper bound".into(),
+                    ));
                 }
                 if log && *blo <= 0.0 {
-                    return Err(InputError::new(format!(
-                        "--bounds {name}={blo}:{bhi}: {name} is fitted in log space, so its \
-                         lower bound must be > 0"
-                    )));
+                    return Err(setting(
+                        "bounds",
+                        Some(format!("{name}={blo}:{bhi}")),
+                        format!("{name} is fitted in log space, so its lower bound must be > 0"),
+                    ));
                 }
                 lo = blo.max(rlo);
                 hi = bhi.min(rhi);
                 if lo >= hi {
-                    return Err(InputError::new(format!(
-                        "--bounds {name}={blo}:{bhi}: no admissible value ({name} {})",
-                        rule_text(info.rule)
-                    )));
+                    return Err(setting(
+                        "bounds",
+                        Some(format!("{name}={blo}:{bhi}")),
+                        format!("no admissible value ({name} {})", rule_text(info.rule)),
+                    ));
                 }
             }
             if log && lo <= 0.0 {
@@ -417,11 +434,12 @@ impl Setup {
         }
         for (bn, _, _) in bounds {
             if !params.iter().any(|p| p.name == bn.trim()) {
-                Rig::info(bn.trim()).map_err(|e| e.context("--bounds"))?;
-                return Err(InputError::new(format!(
-                    "--bounds: '{}' is not a free parameter (add it to --free)",
-                    bn.trim()
-                )));
+                Rig::info(bn.trim()).map_err(|e| setting("bounds", None, e.to_string()))?;
+                return Err(setting(
+                    "bounds",
+                    None,
+                    format!("'{}' is not a free parameter (add it to `free`)", bn.trim()),
+                ));
             }
         }
         let mut base = *rig;

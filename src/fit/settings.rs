@@ -1010,7 +1010,8 @@ impl FitSettings {
                 return Err(err(
                     "bounds",
                     value,
-                    "the lower bound must be below the upper bound, both finite numbers".into(),
+                    "the lower bound must be below the upper bound (finite numbers, LO < HI)"
+                        .into(),
                 ));
             }
         }
