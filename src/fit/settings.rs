@@ -833,9 +833,10 @@ impl FitSettings {
             let Some(e) = Effect::ALL.into_iter().find(|e| e.name() == n) else {
                 return Err(SettingsError {
                     field: "select",
-                    value: Some(n.to_string()),
+                    value: None,
                     why: format!(
-                        "unknown effect (expected {})",
+                        "unknown effect '{n}'{} (expected {})",
+                        crate::params::suggest(n, Effect::ALL.iter().map(|e| e.name())),
                         Effect::ALL.map(Effect::name).join(", ")
                     ),
                 });
