@@ -34,23 +34,13 @@ pub struct ReportArgs {
 }
 
 pub fn run(a: ReportArgs) -> CmdResult {
-    let gates = if a.fail_on.is_empty() {
-        crate::fit::Gate::DEFAULT.to_vec()
-    } else {
-        a.fail_on
-            .iter()
-            .filter(|n| !n.trim().is_empty())
-            .map(|n| {
-                crate::fit::Gate::from_name(n).ok_or_else(|| {
-                    crate::error::InputError::new(format!(
-                        "--fail-on: unknown '{}' (expected {})",
-                        n.trim(),
-                        crate::fit::Gate::ALL.map(crate::fit::Gate::name).join(", ")
-                    ))
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?
-    };
+    // The same gates and message as fit's and calibrate's --fail-on.
+    let gates = crate::fit::FitSettingsPatch {
+        fail_on: Some(a.fail_on.clone()),
+        ..Default::default()
+    }
+    .gates()
+    .map_err(super::fit_flags::settings_error)?;
     let batch = report::load(&a.outdirs, a.partial)?;
     let out = a.out.clone().unwrap_or_else(|| a.outdirs[0].clone());
     report::write(&batch, &out)?;
