@@ -42,6 +42,8 @@ pub struct Context<'a> {
     pub settings_sha256: String,
     /// How traces are read.
     pub read: ReadOptions,
+    /// Metadata given beside the files, applied to each trace as it is read.
+    pub overrides: Vec<crate::trace::overrides::Override>,
     /// `OUTDIR/groups`.
     pub groups_dir: &'a Path,
 }
@@ -172,10 +174,20 @@ fn load(found: &Found) -> Loaded {
 }
 
 /// Parses a loaded file as a trace the fit can use (the trace reader's rules and
-/// messages, with the relative path as the source).
-fn parse(l: Loaded, read: &ReadOptions) -> (FileInput, Result<Trace, String>) {
+/// messages, with the relative path as the source), the batch's metadata overrides
+/// applied.
+fn parse(
+    l: Loaded,
+    read: &ReadOptions,
+    overrides: &[crate::trace::overrides::Override],
+) -> (FileInput, Result<Trace, String>) {
+    let rel = [std::path::PathBuf::from(&l.input.file)];
     let trace = l.bytes.and_then(|bytes| {
         parse_bytes(&bytes, &l.path, &l.input.file, read)
+            .and_then(|mut t| {
+                crate::trace::overrides::apply(overrides, &rel, std::slice::from_mut(&mut t))
+                    .map(|()| t)
+            })
             .map_err(|e| e.to_string())
             .and_then(|t| usable(&t).map(|()| t))
     });
@@ -252,7 +264,7 @@ fn run_group(
     let mut good: Vec<Trace> = vec![];
     let mut plausibility: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for l in loaded {
-        let (input, trace) = parse(l, &ctx.read);
+        let (input, trace) = parse(l, &ctx.read, &ctx.overrides);
         let checked = trace.and_then(|t| {
             if ctx.settings.no_checks {
                 return Ok(t);
@@ -297,7 +309,7 @@ fn run_group(
         let outcome = match (
             crate::limits::fit_size(samples, settings.free.len())
                 .and_then(|()| crate::limits::fit_memory(&good, settings.free.len())),
-            fit_api::parse_effects(&ctx.settings.select),
+            fit_api::parse_effects(&ctx.settings.fit.select),
         ) {
             (Err(e), _) | (_, Err(e)) => Err(e.to_string()),
             (Ok(()), Ok(effects)) => contained("fit", || {
@@ -368,9 +380,26 @@ fn run_group(
                     )
                     .collect();
                 let fitted = fitted_rig(&ctx.rig, &out.rig);
+                let weights: BTreeMap<&str, f64> = settings
+                    .choose_traces(&good)
+                    .map(|c| {
+                        c.traces
+                            .iter()
+                            .zip(c.weights)
+                            .map(|(t, w)| (t.source.as_str(), w))
+                            .collect()
+                    })
+                    .unwrap_or_default();
                 for t in &good {
                     let tf = by_source.get(t.source.as_str());
                     let mut row = ok_row(inputs_by_file[t.source.as_str()], t, tf.copied());
+                    if out.settings.excluded.contains(&t.source) {
+                        row.role = Some("excluded".into());
+                    }
+                    row.weight = weights
+                        .get(t.source.as_str())
+                        .copied()
+                        .filter(|w| *w != 1.0);
                     if !out.converged {
                         row.status = RowStatus::NotConverged;
                         row.reason = Some(format!("the fit did not converge: {}", out.reason));
@@ -544,6 +573,7 @@ fn error_row(input: &FileInput, reason: String) -> Row {
         bytes: input.bytes,
         status: RowStatus::Failed,
         role: None,
+        weight: None,
         n_samples: None,
         y0: None,
         rmse: BTreeMap::new(),
@@ -562,6 +592,7 @@ fn ok_row(input: &FileInput, t: &Trace, tf: Option<(&fit_api::TraceFit, &str)>) 
         bytes: input.bytes,
         status: RowStatus::Ok,
         role: None,
+        weight: None,
         n_samples: Some(t.len()),
         y0: None,
         rmse: BTreeMap::new(),

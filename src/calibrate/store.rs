@@ -33,18 +33,15 @@ pub fn num(x: f64) -> Option<f64> {
 /// Everything besides the traces that decides a group's result: hashed into the resume
 /// key, shown in the report so a run can be reproduced, and checked equal across shards.
 ///
-/// The fit settings are `fit`'s own [`FitSettings`], flattened into the record (so a
-/// batch.json keeps `free`, `bounds`, `method`, ... at its top level, and one from an
-/// older run, with `"method": "levenberg-marquardt"`, still loads).
+/// The fit settings are `fit`'s own [`FitSettings`] (the effects to select among
+/// included), flattened into the record (so a batch.json keeps `free`, `bounds`,
+/// `method`, ... at its top level, and one from an older run, with `"method":
+/// "levenberg-marquardt"`, still loads).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BatchSettings {
     /// The fit of each group.
     #[serde(flatten)]
     pub fit: FitSettings,
-    /// Effects among which the structure of each group is selected (`fit`'s effect
-    /// names: air, spool, spool2, delay, stribeck, leak); empty: the base structure only.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub select: Vec<String>,
     /// Column map for foreign files, if given.
     pub map: Option<String>,
     /// How files are found, read and grouped (patterns, grouping, format, the CSV
@@ -58,6 +55,15 @@ pub struct BatchSettings {
     /// ([`crate::trace::plausible`]); absent from the JSON when the checks run.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub no_checks: bool,
+    /// Metadata given beside the files (`valve`, `chambers`, any key but `rig`, for every
+    /// trace or those a FILE pattern names; [`crate::trace::overrides`]), applied to each
+    /// trace as it is read, before the checks and the fit; absent from the JSON when none
+    /// is given.
+    #[serde(
+        default,
+        skip_serializing_if = "crate::trace::overrides::OverrideTexts::is_empty"
+    )]
+    pub overrides: crate::trace::overrides::OverrideTexts,
     /// The start rig: every parameter (start values of the free ones, fixed values of the
     /// others).
     pub rig: BTreeMap<String, f64>,
@@ -154,8 +160,13 @@ pub struct Row {
     pub bytes: u64,
     /// Verdict.
     pub status: RowStatus,
-    /// `fit` or `validation` when the fitter used it.
+    /// `fit` or `validation` when the fitter used it, `excluded` when the settings'
+    /// `exclude_trace` left it out.
     pub role: Option<String>,
+    /// Its weight in the fit when not 1 (the settings' `weight`: its noise variance
+    /// divided by it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight: Option<f64>,
     /// Samples.
     pub n_samples: Option<usize>,
     /// Initial position used by the fit, m.

@@ -12,64 +12,28 @@ use super::information::Context;
 use crate::error::{Error, InputError};
 use crate::fit::{FitOutcome, FitSettings};
 use crate::trace::Trace;
-use serde_json::Value;
 
-/// The fit settings of `fit` (FIT.json's `settings` record) for the free parameters of
-/// `ctx`.
+/// The fit settings of `fit` (FIT.json's typed `settings` record) for the free
+/// parameters of `ctx`: their bounds, the noise levels given, the search tolerance.
 pub fn refit_settings(fit: &FitOutcome, ctx: &Context) -> FitSettings {
     let st = &fit.settings;
-    let pairs = |v: Option<&Value>| -> Vec<(String, f64, f64)> {
-        match v {
-            // {"name": [lo, hi], ...}
-            Some(Value::Object(m)) => m
-                .iter()
-                .filter_map(|(k, b)| {
-                    let b = b.as_array()?;
-                    Some((k.clone(), b.first()?.as_f64()?, b.get(1)?.as_f64()?))
-                })
-                .collect(),
-            // [{"name": .., "lo": .., "hi": ..}, ...]
-            Some(Value::Array(a)) => a
-                .iter()
-                .filter_map(|b| {
-                    Some((
-                        b.get("name")?.as_str()?.to_string(),
-                        b.get("lo")?.as_f64()?,
-                        b.get("hi")?.as_f64()?,
-                    ))
-                })
-                .collect(),
-            _ => vec![],
-        }
-    };
-    let noise: Vec<(String, f64)> = match st.get("noise") {
-        Some(Value::Object(m)) => m
-            .iter()
-            .filter_map(|(k, v)| Some((k.clone(), v.as_f64()?)))
-            .collect(),
-        Some(Value::Array(a)) => a
-            .iter()
-            .filter_map(|p| {
-                let p = p.as_array()?;
-                Some((p.first()?.as_str()?.to_string(), p.get(1)?.as_f64()?))
-            })
-            .collect(),
-        _ => vec![],
-    };
-    let mut s = FitSettings {
+    FitSettings {
         free: ctx.free.clone(),
-        bounds: pairs(st.get("bounds"))
-            .into_iter()
-            .filter(|(n, _, _)| ctx.free.contains(n))
+        bounds: st
+            .bounds
+            .iter()
+            .filter(|(n, _)| ctx.free.contains(n))
+            .map(|(n, b)| (n.clone(), b[0], b[1]))
             .collect(),
-        noise,
+        noise: st.noise.iter().map(|(k, v)| (k.clone(), *v)).collect(),
         sensor_offsets: ctx.sensor_offsets,
+        rtol: if st.rtol.is_finite() && st.rtol > 0.0 {
+            st.rtol
+        } else {
+            FitSettings::default().rtol
+        },
         ..FitSettings::default()
-    };
-    if let Some(r) = st.get("rtol").and_then(Value::as_f64) {
-        s.rtol = r;
     }
-    s
 }
 
 /// Refits `fit` with `traces` (today's and the new ones), from the fit's start over its
