@@ -59,7 +59,7 @@ pub struct Model {
     flow: FlowLaw,
     /// Free air entrained in the oil (an effect of real rigs, off by default).
     air: Option<EntrainedAir>,
-    /// No friction, no leakage and no entrained air: the base model of the reference
+    /// No friction, no leakage, no entrained air and a stiff supply: the base model of the reference
     /// scenarios, whose right-hand side skips those three tests ([`Model::rhs`]). Like
     /// the other derived constants, it holds for the `rig` the model was built with.
     plain: bool,
@@ -390,7 +390,115 @@ impl Model {
             plain: rig.f_c == 0.0
                 && rig.static_friction() == 0.0
                 && rig.g_leak == 0.0
-                && rig.air_fraction == 0.0,
+                && rig.air_fraction == 0.0
+                && rig.supply_droop == 0.0,
+        }
+    }
+
+    /// The port's opening at spool opening `u` and its slope `d opening/du`: with a spool
+    /// overlap `o` (docs/effects.md) the port opens only past it,
+    /// `clamp((u − o)/(1 − o), 0, 1)` (`u <= 1` already); without one, `(u, 1)`. The kink
+    /// at `u = o` is a segment boundary of every run ([`crate::spool::SpoolPiece::next_contact`]),
+    /// so no step straddles it and the slope is that of the step's side.
+    #[inline]
+    pub fn port(&self, u: f64) -> (f64, f64) {
+        let o = self.rig.spool_overlap;
+        if o == 0.0 {
+            (u, 1.0)
+        } else if u > o {
+            ((u - o) / (1.0 - o), 1.0 / (1.0 - o))
+        } else {
+            (0.0, 0.0)
+        }
+    }
+
+    /// `∂(port opening)/∂o` at spool opening `u` (see [`Model::port`]): `(u − 1)/(1 − o)²`
+    /// where the port is open, 0 where it is shut.
+    #[inline]
+    fn port_doverlap(&self, u: f64) -> f64 {
+        let o = self.rig.spool_overlap;
+        if u > o {
+            (u - 1.0) / ((1.0 - o) * (1.0 - o))
+        } else {
+            0.0
+        }
+    }
+
+    /// The supply's normalised flow `n` towards a fed chamber at pressure `p_c` and its
+    /// partial derivatives `(n, ∂n/∂p_c, ∂n/∂p_a, ∂n/∂chi, ∂n/∂z_lam)`: the valve's flow
+    /// from `p_a` over its choked flow from `p_a`, `n = N(p_c/p_a)` in [0, 1], and
+    /// `n = −(p_c/p_a) N(p_a/p_c)` for the back flow of a chamber above the supply
+    /// (the valve law is antisymmetric). See [`Model::supply_at`].
+    fn supply_ratio(&self, p_c: f64) -> (f64, f64, f64, f64, f64) {
+        let pa = self.rig.p_a;
+        if p_c <= pa {
+            let z = p_c / pa;
+            let (n, dn) = self.flow.eval(z);
+            (
+                n,
+                dn / pa,
+                -dn * z / pa,
+                self.flow.dn_dchi(z).0,
+                self.flow.dn_dzlam(z),
+            )
+        } else {
+            let (w, r) = (pa / p_c, p_c / pa);
+            let (n, dn) = self.flow.eval(w);
+            (
+                -r * n,
+                -n / pa + dn / p_c,
+                p_c * n / (pa * pa) - dn / pa,
+                -r * self.flow.dn_dchi(w).0,
+                -r * self.flow.dn_dzlam(w),
+            )
+        }
+    }
+
+    /// The supply pressure at the valve feeding a chamber at `p_c`, and `∂p_s/∂p_c`:
+    /// `p_s = p_a − droop n |n|` with `n` the normalised flow of [`Model::supply_ratio`].
+    /// A supply line whose resistance is turbulent drops a pressure that grows with the
+    /// square of the mass flow it carries; `droop` is that drop at choked flow (docs/effects.md,
+    /// "Supply droop"). `n` is the flow the valve would pass from the undrooped supply, the
+    /// first term in `droop/p_a` of the flow it passes (so `p_s` is explicit, with no
+    /// algebraic loop); at no flow the supply is `p_a` exactly, so settled chambers start
+    /// as without droop.
+    #[inline]
+    pub fn supply_at(&self, p_c: f64) -> (f64, f64) {
+        let d = self.rig.supply_droop;
+        let (n, dn, ..) = self.supply_ratio(p_c);
+        (self.rig.p_a - d * n * n.abs(), -2.0 * d * n.abs() * dn)
+    }
+
+    /// The fed chamber's [`Fed`] at `x`, from the chamber volumes and the valve flows'
+    /// slopes in their outer pressures.
+    fn fed(&self, x: &State, vp1: f64, vp2: f64, dm1_da: f64, dm2_db: f64) -> Fed {
+        let (row, p_c, coef) = if self.valve > 0 {
+            (PP1, x[PP1], self.rig.chi / vp1 * self.rt * dm1_da)
+        } else {
+            (PP2, x[PP2], -self.rig.chi / vp2 * self.rt * dm2_db)
+        };
+        let (n, _, dn_pa, dn_chi, dn_zlam) = self.supply_ratio(p_c);
+        Fed {
+            row,
+            coef,
+            n,
+            dn: (dn_pa, dn_chi, dn_zlam),
+        }
+    }
+
+    /// The valve's outer pressures at `x`: P1's upstream and its slope in `p_p1`, P2's
+    /// downstream and its slope in `p_p2`. The fed chamber's is the drooped supply
+    /// ([`Model::supply_at`]), the vented one's `p_0`; without droop they are constants.
+    #[inline]
+    fn ports(&self, x: &State) -> (f64, f64, f64, f64) {
+        if self.rig.supply_droop == 0.0 {
+            (self.src1, 0.0, self.sink2, 0.0)
+        } else if self.valve > 0 {
+            let (ps, d) = self.supply_at(x[PP1]);
+            (ps, d, self.sink2, 0.0)
+        } else {
+            let (ps, d) = self.supply_at(x[PP2]);
+            (self.src1, 0.0, ps, d)
         }
     }
 
@@ -541,10 +649,11 @@ impl Model {
 
     /// Flows at state `x` and opening `u`.
     pub fn flows(&self, u: f64, x: &State) -> Flows {
+        let (m1, m2) = self.air_flows(x);
         Flows {
-            q: self.oil_flow(u, x[PH1] - x[PH2]).0,
-            mdot1: self.valve_flow(self.src1, x[PP1]).0,
-            mdot2: self.valve_flow(x[PP2], self.sink2).0,
+            q: self.oil_flow(self.port(u).0, x[PH1] - x[PH2]).0,
+            mdot1: m1,
+            mdot2: m2,
         }
     }
 
@@ -558,6 +667,7 @@ impl Model {
     /// throttle's and its modulus `e_oil`.
     #[inline]
     pub fn rhs(&self, u: f64, motion: Motion, x: &State) -> State {
+        let u = self.port(u).0;
         if self.plain {
             self.rhs_with::<true>(u, motion, x)
         } else {
@@ -577,8 +687,14 @@ impl Model {
         } else {
             self.oil_flow(u, x[PH1] - x[PH2]).0
         };
-        let m1 = self.valve_flow(self.src1, x[PP1]).0;
-        let m2 = self.valve_flow(x[PP2], self.sink2).0;
+        let (up1, down2) = if PLAIN {
+            (self.src1, self.sink2)
+        } else {
+            let (a, _, b, _) = self.ports(x);
+            (a, b)
+        };
+        let m1 = self.valve_flow(up1, x[PP1]).0;
+        let m2 = self.valve_flow(x[PP2], down2).0;
         let (dy, dv) = match motion {
             Motion::Free => {
                 let f = if PLAIN {
@@ -615,9 +731,18 @@ impl Model {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
+        let (u, du_port) = self.port(u);
         let (q, dq, q_u) = self.oil_flow(u, x[PH1] - x[PH2]);
-        let (m1, _, dm1_dp1) = self.valve_flow(self.src1, x[PP1]);
-        let (m2, dm2_dp2, _) = self.valve_flow(x[PP2], self.sink2);
+        let (up1, dup1, down2, ddown2) = self.ports(x);
+        let (m1, dm1_da, mut dm1_dp1) = self.valve_flow(up1, x[PP1]);
+        let (m2, mut dm2_dp2, dm2_db) = self.valve_flow(x[PP2], down2);
+        // A drooping supply moves with the fed chamber's pressure.
+        if dup1 != 0.0 {
+            dm1_dp1 += dm1_da * dup1;
+        }
+        if ddown2 != 0.0 {
+            dm2_dp2 += dm2_db * ddown2;
+        }
         let mut j = Jac::zeros();
         let im = self.inv_m;
         if motion == Motion::Free {
@@ -660,8 +785,8 @@ impl Model {
             }
         }
         let mut f_u = State::zeros();
-        f_u[PH1] = -a1 * q_u;
-        f_u[PH2] = a2 * q_u;
+        f_u[PH1] = -a1 * q_u * du_port;
+        f_u[PH2] = a2 * q_u * du_port;
         (j, f_u)
     }
 
@@ -734,14 +859,22 @@ impl Model {
     ) -> ParamPieces<'_> {
         let (vh1, vh2, vp1, vp2) = self.volumes(x[Y]);
         let dp = x[PH1] - x[PH2];
+        let u_spool = u;
+        let u = self.port(u).0;
         let (q, _, per_u) = self.oil_flow(u, dp);
-        let (m1, dm1_da, _) = self.valve_flow(self.src1, x[PP1]);
-        let (m2, _, dm2_db) = self.valve_flow(x[PP2], self.sink2);
+        let (up1, _, down2, _) = self.ports(x);
+        let (m1, dm1_da, _) = self.valve_flow(up1, x[PP1]);
+        let (m2, _, dm2_db) = self.valve_flow(x[PP2], down2);
         let (e1, _) = self.modulus(x[PH1]);
         let (e2, _) = self.modulus(x[PH2]);
+        let fed = (self.rig.supply_droop != 0.0).then(|| self.fed(x, vp1, vp2, dm1_da, dm2_db));
         ParamPieces {
             model: self,
             u,
+            u_spool,
+            per_u,
+            ports: (up1, down2),
+            fed,
             x: *x,
             free: motion == Motion::Free,
             vols: (vh1, vh2, vp1, vp2),
@@ -812,9 +945,10 @@ impl Model {
     /// `d(p V)/dt = chi R T_a mdot - (chi - 1) p dV/dt` for each chamber; the mass balance
     /// test integrates the flows along a run and checks the pressures against it.
     pub fn air_flows(&self, x: &State) -> (f64, f64) {
+        let (up1, _, down2, _) = self.ports(x);
         (
-            self.valve_flow(self.src1, x[PP1]).0,
-            self.valve_flow(x[PP2], self.sink2).0,
+            self.valve_flow(up1, x[PP1]).0,
+            self.valve_flow(x[PP2], down2).0,
         )
     }
 
@@ -1066,7 +1200,16 @@ pub const JAC_PATTERN: [[bool; 6]; 6] = [
 #[derive(Debug, Clone, Copy)]
 pub struct ParamPieces<'a> {
     model: &'a Model,
+    /// The port's opening ([`Model::port`]).
     u: f64,
+    /// The spool's opening it comes from.
+    u_spool: f64,
+    /// The throttle's flow per unit port opening.
+    per_u: f64,
+    /// The valve's outer pressures (P1's upstream, P2's downstream).
+    ports: (f64, f64),
+    /// The chamber the drooping supply feeds, where the supply droops.
+    fed: Option<Fed>,
     x: State,
     free: bool,
     /// `(V_h1, V_h2, V_p1, V_p2)`.
@@ -1083,6 +1226,17 @@ pub struct ParamPieces<'a> {
     air: EntrainedAir,
     /// `κ` of the air at the two hydraulic pressures, where the model has air.
     kappa: Option<(f64, f64)>,
+}
+
+/// The chamber a drooping supply feeds ([`Model::supply_at`]): its row of `f`, the
+/// coefficient `∂f_row/∂p_s`, and the normalised flow `n` with its partial derivatives by
+/// `p_a`, `chi` and `z_lam`, so a parameter's `∂f/∂p` gains `coef ∂p_s/∂p`.
+#[derive(Debug, Clone, Copy)]
+struct Fed {
+    row: usize,
+    coef: f64,
+    n: f64,
+    dn: (f64, f64, f64),
 }
 
 /// Air: `g_a = a κ` with `κ = (p_ref / p)^(1/n) e_oil / (n p)`, `E = e_oil / (1 + g_a)`.
@@ -1124,6 +1278,10 @@ pub enum Param {
     AirFraction,
     /// `g_leak`.
     GLeak,
+    /// `spool_overlap`: the port's opening at a given spool opening.
+    Overlap,
+    /// `supply_droop`: the fed chamber's supply pressure.
+    SupplyDroop,
     /// `s_nh`.
     SNh,
     /// `rho`.
@@ -1169,6 +1327,8 @@ impl Param {
             "e_oil" => Param::EOil,
             "air_fraction" => Param::AirFraction,
             "g_leak" => Param::GLeak,
+            "spool_overlap" => Param::Overlap,
+            "supply_droop" => Param::SupplyDroop,
             "s_nh" => Param::SNh,
             "rho" => Param::Rho,
             "dp_lam" => Param::DpLam,
@@ -1294,6 +1454,14 @@ impl ParamPieces<'_> {
             }
             Param::AirFraction => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
             Param::GLeak => by_q(&mut d, dp),
+            Param::Overlap => by_q(&mut d, self.per_u * model.port_doverlap(self.u_spool)),
+            Param::SupplyDroop => {
+                // Off (a stiff supply), the pieces skip the fed chamber: taken here.
+                let fed = self
+                    .fed
+                    .unwrap_or_else(|| model.fed(x, vp1, vp2, dm1_da, dm2_db));
+                d[fed.row] = -fed.coef * fed.n * fed.n.abs();
+            }
             Param::SNh => by_q(
                 &mut d,
                 u * (2.0 / r.rho).sqrt()
@@ -1333,6 +1501,10 @@ impl ParamPieces<'_> {
                 if which == down2 {
                     d[PP2] = -r.chi / vp2 * model.rt * dm2_db;
                 }
+                // The drooped supply moves with p_a through the normalised flow too.
+                if let (Param::PA, Some(fed)) = (which, self.fed) {
+                    d[fed.row] += fed.coef * droop_slope(r.supply_droop, &fed, fed.dn.0);
+                }
                 if which == Param::P0 && model.air.is_some() {
                     // g_a ∝ p_ref^(1/n): dE/dp_ref = -E g_a / (n p_ref (1 + g_a)).
                     let de = |p: f64| {
@@ -1343,15 +1515,23 @@ impl ParamPieces<'_> {
                 }
             }
             Param::ZLam => {
-                d[PP1] = r.chi / vp1 * model.rt * model.valve_flow_dzlam(model.src1, x[PP1]);
-                d[PP2] = -r.chi / vp2 * model.rt * model.valve_flow_dzlam(x[PP2], model.sink2);
+                let (up1, down2) = self.ports;
+                d[PP1] = r.chi / vp1 * model.rt * model.valve_flow_dzlam(up1, x[PP1]);
+                d[PP2] = -r.chi / vp2 * model.rt * model.valve_flow_dzlam(x[PP2], down2);
+                if let Some(fed) = self.fed {
+                    d[fed.row] += fed.coef * droop_slope(r.supply_droop, &fed, fed.dn.2);
+                }
             }
             Param::Chi => {
                 // `f_p = chi (..)/V_p`: the factor itself and the flows inside.
-                let dm1 = model.valve_flow_dchi(model.src1, x[PP1]);
-                let dm2 = model.valve_flow_dchi(x[PP2], model.sink2);
+                let (up1, down2) = self.ports;
+                let dm1 = model.valve_flow_dchi(up1, x[PP1]);
+                let dm2 = model.valve_flow_dchi(x[PP2], down2);
                 d[PP1] = f[PP1] / r.chi + r.chi / vp1 * model.rt * dm1;
                 d[PP2] = f[PP2] / r.chi - r.chi / vp2 * model.rt * dm2;
+                if let Some(fed) = self.fed {
+                    d[fed.row] += fed.coef * droop_slope(r.supply_droop, &fed, fed.dn.1);
+                }
                 // The rig's air is compressed with the rig's exponent
                 // (`EntrainedAir::for_rig`), so its `n` moves with `chi` too.
                 if model.air.is_some_and(|a| a.n == r.chi) {
@@ -1370,6 +1550,12 @@ impl ParamPieces<'_> {
         }
         d
     }
+}
+
+/// `∂p_s/∂p` of the drooped supply `p_a − droop n |n|` through `n` ([`Model::supply_at`]),
+/// for `dn = ∂n/∂p`.
+fn droop_slope(droop: f64, fed: &Fed, dn: f64) -> f64 {
+    -2.0 * droop * fed.n.abs() * dn
 }
 
 #[cfg(test)]
@@ -1501,6 +1687,10 @@ mod tests {
         rig.v_st = 0.02;
         rig.air_fraction = 0.002;
         rig.g_leak = 3e-13;
+        // 3 % overlap (the openings 0.37 and 1 open the port, 0 does not) and a supply
+        // that droops by 0.25 bar at choked flow.
+        rig.spool_overlap = 0.03;
+        rig.supply_droop = 2.5e4;
         rig
     }
 
@@ -1566,13 +1756,24 @@ mod tests {
                         "z_lam" => Some(5e-6),
                         _ => None,
                     };
-                    let h = wide.unwrap_or(1e-6) * value.abs().max(info.scale);
+                    // The droop moves the supply by `droop n²`, small beside the chamber's
+                    // rate near `z = 1`: a step of 1e-6 of its scale (0.01 Pa) would leave
+                    // the difference to rounding, so it takes 1 Pa.
+                    let step = match name {
+                        "supply_droop" => 1e-4,
+                        _ => 1e-6,
+                    };
+                    let h = wide.unwrap_or(step) * value.abs().max(info.scale);
                     let at = |dv: f64| {
                         let mut r = base;
                         *r.get_mut(name).unwrap() = value + dv;
                         Model::new(r, valve)
                     };
                     let (mp, mm) = (at(h), at(-h));
+                    // On the floor of its domain (an effect off at 0) a parameter is
+                    // differentiated from above, by a one-sided second-order difference:
+                    // below it the overlap would open a closed port.
+                    let at_floor = value - 2.0 * h < info.rule.domain().0;
                     let (mp2, mm2) = (at(2.0 * h), at(-2.0 * h));
                     for x in sample_states() {
                         for motion in [Motion::Free, Motion::AtTop] {
@@ -1584,6 +1785,8 @@ mod tests {
                                 let f = |m: &Model| m.rhs(u, motion, &x);
                                 let fd = if wide.is_some() {
                                     (f(&mm2) - f(&mp2) + (f(&mp) - f(&mm)) * 8.0) / (12.0 * h)
+                                } else if at_floor {
+                                    (f(&mp) * 4.0 - f(&m) * 3.0 - f(&mp2)) / (2.0 * h)
                                 } else {
                                     (f(&mp) - f(&mm)) / (2.0 * h)
                                 };
@@ -1736,6 +1939,7 @@ mod tests {
             |r: &mut Rig| r.f_s = Some(5.0),
             |r: &mut Rig| r.g_leak = 1e-12,
             |r: &mut Rig| r.air_fraction = 0.01,
+            |r: &mut Rig| r.supply_droop = 1e4,
         ] {
             let mut r = rig;
             set(&mut r);

@@ -74,6 +74,12 @@ pub struct Rig {
     pub v_st: f64,
     /// Laminar leakage conductance between H1 and H2, m³/(s Pa); 0 = none.
     pub g_leak: f64,
+    /// Overlap of the throttle spool, as a fraction of its travel: the port opens only
+    /// past it, `opening = clamp((u_s - o)/(1 - o), 0, 1)`; 0 = none.
+    pub spool_overlap: f64,
+    /// Droop of the supply pressure at choked valve flow, Pa: a supply line whose
+    /// pressure drop grows with the square of the flow it carries; 0 = a stiff supply.
+    pub supply_droop: f64,
 }
 
 /// The rule a parameter value must satisfy.
@@ -149,6 +155,8 @@ macro_rules! param_table {
             ParamInfo { name: "f_s", unit: "N", meaning: "static (breakaway) friction of the Stribeck curve (default: = f_c)", rule: Rule::NonNegative, scale: 10.0, log_scale: false, effect: true },
             ParamInfo { name: "v_st", unit: "m/s", meaning: "Stribeck velocity", rule: Rule::Positive, scale: 0.01, log_scale: true, effect: true },
             ParamInfo { name: "g_leak", unit: "m^3/(s Pa)", meaning: "laminar leakage conductance between H1 and H2", rule: Rule::NonNegative, scale: 1e-14, log_scale: false, effect: true },
+            ParamInfo { name: "spool_overlap", unit: "-", meaning: "spool overlap: the port opens past this fraction of the spool's travel", rule: Rule::FromBelow(0.0, 0.5), scale: 0.01, log_scale: false, effect: true },
+            ParamInfo { name: "supply_droop", unit: "Pa", meaning: "droop of the supply pressure at choked valve flow", rule: Rule::NonNegative, scale: 1e4, log_scale: false, effect: true },
         ];
 
         impl Rig {
@@ -159,6 +167,8 @@ macro_rules! param_table {
                     "f_s" => Some(self.static_friction()),
                     "v_st" => Some(self.v_st),
                     "g_leak" => Some(self.g_leak),
+                    "spool_overlap" => Some(self.spool_overlap),
+                    "supply_droop" => Some(self.supply_droop),
                     _ => None,
                 }
             }
@@ -173,6 +183,8 @@ macro_rules! param_table {
                     }
                     "v_st" => Some(&mut self.v_st),
                     "g_leak" => Some(&mut self.g_leak),
+                    "spool_overlap" => Some(&mut self.spool_overlap),
+                    "supply_droop" => Some(&mut self.supply_droop),
                     _ => None,
                 }
             }
@@ -214,7 +226,8 @@ param_table! {
 /// to `f_c`) and for the base parameters.
 fn effect_off(name: &str) -> Option<f64> {
     Some(match name {
-        "air_fraction" | "spool_tau" | "spool_wn" | "sensor_delay" | "g_leak" => 0.0,
+        "air_fraction" | "spool_tau" | "spool_wn" | "sensor_delay" | "g_leak" | "spool_overlap"
+        | "supply_droop" => 0.0,
         "spool_zeta" => 0.7,
         "v_st" => 0.01,
         _ => return None,
@@ -261,6 +274,8 @@ impl Rig {
             f_s: None,
             v_st: 0.01,
             g_leak: 0.0,
+            spool_overlap: 0.0,
+            supply_droop: 0.0,
         }
     }
 
@@ -336,6 +351,17 @@ impl Rig {
                 format!(
                     "parameter 'p_a' = {} must exceed 'p_0' = {} (the supply drives the load)",
                     self.p_a, self.p_0
+                ),
+            ));
+        }
+        if self.supply_droop >= self.p_a - self.p_0 {
+            return Err(InputError::at_key(
+                "supply_droop",
+                format!(
+                    "parameter 'supply_droop' = {} must be below 'p_a' - 'p_0' = {} (the \
+                     drooped supply must still drive the load at choked flow)",
+                    self.supply_droop,
+                    self.p_a - self.p_0
                 ),
             ));
         }
@@ -455,7 +481,7 @@ mod tests {
     fn reference_rig_is_valid_and_matches_table_order() {
         let rig = Rig::reference();
         rig.validate().unwrap();
-        assert_eq!(PARAMS.len(), 30);
+        assert_eq!(PARAMS.len(), 32);
         for p in PARAMS {
             assert!(rig.get(p.name).is_some(), "{}", p.name);
         }

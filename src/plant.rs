@@ -86,9 +86,16 @@ impl Plant {
         while self.t < t_end {
             // The opening is the input as given: the FMU's user drives the valve, so a
             // spool lag of the rig is not applied here (see docs/export.md).
+            // A spool overlap is the port's, so it acts on the input, and its kink is a
+            // step boundary as in a simulation.
+            let opening = SpoolPiece::new(Spool::Direct, t0, u0, slope, SpoolState::SEATED)
+                .with_edge(self.model.rig.spool_overlap);
+            let t_seg = opening
+                .next_contact(self.t, t_end)
+                .map_or(t_end, |c| c.0);
             let seg = Segment {
                 model: &self.model,
-                opening: SpoolPiece::new(Spool::Direct, t0, u0, slope, SpoolState::SEATED),
+                opening,
                 motion: self.motion,
             };
             let list = match self.motion {
@@ -102,7 +109,7 @@ impl Plant {
             };
             let r =
                 self.integ
-                    .advance(&seg, &mut self.t, &mut self.x, t_end, &events, &mut |_| {})?;
+                    .advance(&seg, &mut self.t, &mut self.x, t_seg, &events, &mut |_| {})?;
             if !self.x.iter().all(|v| v.is_finite()) {
                 return Err(SimError::NonPhysical {
                     t: self.t,

@@ -469,7 +469,8 @@ pub(crate) fn drive<S: Stepper>(
             .min(t_end)
             .min(pending.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
         let (u0, slope) = law_state.u(t);
-        let opening = SpoolPiece::new(spool, t, u0, slope, spool_state);
+        let opening =
+            SpoolPiece::new(spool, t, u0, slope, spool_state).with_edge(model.rig.spool_overlap);
         let contact = opening.next_contact(t, t_law).filter(|c| c.0 < t_law);
         let t_seg = contact.map_or(t_law, |c| c.0);
         let seg = Segment {

@@ -91,6 +91,9 @@ pub enum Contact {
     Seat,
     /// The spool passes the full opening (the opening saturates or leaves saturation).
     FullOpen,
+    /// The spool passes its overlap (the port starts or stops opening,
+    /// [`crate::model::Model::port`]); the spool travels on.
+    Overlap,
 }
 
 /// Band above 1 within which a spool counts as "at the full opening": a spool resting at
@@ -105,6 +108,8 @@ pub struct SpoolPiece {
     a: f64,
     b: f64,
     start: SpoolState,
+    /// The spool's overlap: the opening at which the port starts to open (0 = none).
+    edge: f64,
 }
 
 impl SpoolPiece {
@@ -117,7 +122,15 @@ impl SpoolPiece {
             a,
             b,
             start,
+            edge: 0.0,
         }
+    }
+
+    /// The same piece with the spool's overlap `edge` (the rig's `spool_overlap`): its
+    /// crossings are contacts too ([`Contact::Overlap`]), so that the kink of the port's
+    /// opening there is a segment boundary.
+    pub fn with_edge(self, edge: f64) -> SpoolPiece {
+        SpoolPiece { edge, ..self }
     }
 
     /// The same command piece for another spool starting from another state (the
@@ -238,19 +251,30 @@ impl SpoolPiece {
     /// The search steps `0.1 / wn` (a sixtieth of the period or less, so a dip below the
     /// seat shorter than that is at most 1e-3 of the oscillation's amplitude deep) while
     /// the transient lasts, then checks the remaining ramp, which is monotone.
+    /// With an overlap ([`SpoolPiece::with_edge`]) the spool's crossings of it are
+    /// contacts too, for every spool: the direct one's in closed form, the lagging ones' by
+    /// the same search (a first-order spool's transient decays with `1/tau`).
     pub fn next_contact(&self, t_from: f64, t_to: f64) -> Option<(f64, Contact)> {
-        let Spool::Second { wn, zeta } = self.spool else {
-            return None;
-        };
         if t_to <= t_from {
             return None;
         }
+        let (wn, zeta) = match self.spool {
+            Spool::Second { wn, zeta } => (wn, zeta),
+            _ if self.edge == 0.0 => return None,
+            Spool::Direct => return self.direct_edge(t_from, t_to),
+            // A first-order lag decays like a critically damped spool of `wn = 1/tau`
+            // at half its rate, which the search below covers.
+            Spool::First { tau } => (1.0 / tau, 1.0),
+        };
+        let edge = self.edge;
         let region = |t: f64| {
             let u = self.state(t).u;
             if u < 0.0 {
                 -1
             } else if u > 1.0 + FULL_BAND {
                 1
+            } else if edge > 0.0 && u <= edge + FULL_BAND {
+                2
             } else {
                 0
             }
@@ -262,9 +286,14 @@ impl SpoolPiece {
         } else {
             zeta * wn
         };
-        let lag = 2.0 * zeta * self.b / wn;
-        let e0 = self.start.u - (self.a - lag);
-        let k = self.start.du - self.b + zeta * wn * e0;
+        let (e0, k) = match self.spool {
+            Spool::First { tau } => (self.start.u - self.a + self.b * tau, 0.0),
+            _ => {
+                let lag = 2.0 * zeta * self.b / wn;
+                let e0 = self.start.u - (self.a - lag);
+                (e0, self.start.du - self.b + zeta * wn * e0)
+            }
+        };
         let size = 1.0 + e0.abs() + k.abs() / wn;
         let t_calm = self.t0 + (size.ln() + 16.0 * std::f64::consts::LN_10) / (0.5 * slow);
         let ds = 0.1 / wn;
@@ -291,10 +320,10 @@ impl SpoolPiece {
                         hi = mid;
                     }
                 }
-                let kind = if region(hi) < 0 {
-                    Contact::Seat
-                } else {
-                    Contact::FullOpen
+                let kind = match (region(lo), region(hi)) {
+                    (_, -1) => Contact::Seat,
+                    (2, _) | (_, 2) => Contact::Overlap,
+                    _ => Contact::FullOpen,
                 };
                 return Some((hi, kind));
             }
@@ -302,6 +331,22 @@ impl SpoolPiece {
             ra = rb;
         }
         None
+    }
+}
+
+impl SpoolPiece {
+    /// The direct spool's crossing of its overlap in `(t_from, t_to]`: the command line
+    /// `a + b (t − t0)` reaches `edge` once at most.
+    fn direct_edge(&self, t_from: f64, t_to: f64) -> Option<(f64, Contact)> {
+        // The level sits a rounding band above the overlap, as in `next_contact`'s
+        // search: a piece that starts on it, from a contact, does not meet it again.
+        let level = self.edge + FULL_BAND;
+        let shut = |t: f64| self.a + self.b * (t - self.t0) <= level;
+        if self.b == 0.0 || shut(t_from) == shut(t_to) {
+            return None;
+        }
+        let tc = self.t0 + (level - self.a) / self.b;
+        (tc > t_from).then_some((tc.min(t_to), Contact::Overlap))
     }
 }
 

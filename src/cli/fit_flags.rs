@@ -69,7 +69,8 @@ pub struct FitFlags {
     /// Choose the model structure: effects of a physical rig to consider on top of the
     /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
     /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
-    /// stribeck (f_s, v_st), leak (g_leak). Forward selection, candidates screened by
+    /// stribeck (f_s, v_st), leak (g_leak), overlap (spool_overlap), supply
+    /// (supply_droop). Forward selection, candidates screened by
     /// their score statistic and the best fitted (see --select-mode); an effect is kept when it lowers the BIC and its likelihood ratio is
     /// significant at 1 %. The comparison table is printed (fit) or shown in the report
     /// (calibrate, per rig) and stored under "selection" in FIT.json; the chosen effects'

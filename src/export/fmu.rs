@@ -334,6 +334,8 @@ mod tests {
                 "spool_wn" => 0.0,
                 "sensor_delay" => 0.002,
                 "g_leak" => 1e-13,
+                "spool_overlap" => 0.03,
+                "supply_droop" => 2.5e4,
                 "f_s" => rig.f_c * 1.5 + 1.0,
                 _ => v,
             };

@@ -99,17 +99,23 @@ pub enum Effect {
     Stribeck,
     /// Leakage H1 ↔ H2: `g_leak`.
     Leak,
+    /// Spool overlap (a dead band of the command): `spool_overlap`.
+    Overlap,
+    /// A supply that droops with the flow: `supply_droop`.
+    Supply,
 }
 
 impl Effect {
     /// Every effect, in the order of docs/effects.md.
-    pub const ALL: [Effect; 6] = [
+    pub const ALL: [Effect; 8] = [
         Effect::Air,
         Effect::Spool,
         Effect::Spool2,
         Effect::Delay,
         Effect::Stribeck,
         Effect::Leak,
+        Effect::Overlap,
+        Effect::Supply,
     ];
 
     /// The name on the command line.
@@ -121,6 +127,8 @@ impl Effect {
             Effect::Delay => "delay",
             Effect::Stribeck => "stribeck",
             Effect::Leak => "leak",
+            Effect::Overlap => "overlap",
+            Effect::Supply => "supply",
         }
     }
 
@@ -133,6 +141,8 @@ impl Effect {
             Effect::Delay => &["sensor_delay"],
             Effect::Stribeck => &["f_s", "v_st"],
             Effect::Leak => &["g_leak"],
+            Effect::Overlap => &["spool_overlap"],
+            Effect::Supply => &["supply_droop"],
         }
     }
 
@@ -148,7 +158,8 @@ impl Effect {
     /// "off" may sit on its bound, and `spool_wn = 0` is no spool at all), unless the
     /// rig already has it on. The values are about a tenth to a half of what rigs show:
     /// `air_fraction` 2e-4, `spool_tau` 2 ms, `spool_wn` 350 rad/s with `spool_zeta` 0.7
-    /// (a 4 ms lag), `sensor_delay` 0.5 ms, `f_s` 10 N above `f_c`, `g_leak` 1e-14.
+    /// (a 4 ms lag), `sensor_delay` 0.5 ms, `f_s` 10 N above `f_c`, `g_leak` 1e-14,
+    /// `spool_overlap` 0.5 %, `supply_droop` 2 kPa.
     pub fn start(self, rig: &mut Rig) {
         match self {
             Effect::Air if rig.air_fraction == 0.0 => rig.air_fraction = 2e-4,
@@ -164,6 +175,8 @@ impl Effect {
             Effect::Delay if rig.sensor_delay == 0.0 => rig.sensor_delay = 5e-4,
             Effect::Stribeck if rig.is_off("f_s") => rig.f_s = Some(rig.f_c + 10.0),
             Effect::Leak if rig.g_leak == 0.0 => rig.g_leak = 1e-14,
+            Effect::Overlap if rig.spool_overlap == 0.0 => rig.spool_overlap = 5e-3,
+            Effect::Supply if rig.supply_droop == 0.0 => rig.supply_droop = 2e3,
             _ => {}
         }
     }
@@ -189,6 +202,8 @@ impl Effect {
                 rig.v_st = rig.v_st.clamp(1e-3, 1.0);
             }
             Effect::Leak => rig.g_leak = 1e-17,
+            Effect::Overlap => rig.spool_overlap = 1e-6,
+            Effect::Supply => rig.supply_droop = 1.0,
         }
     }
 
@@ -202,6 +217,8 @@ impl Effect {
             Effect::Delay => &[("sensor_delay", 0.0, 0.05)],
             Effect::Stribeck => &[("f_s", 0.0, 2e3), ("v_st", 1e-4, 1.0)],
             Effect::Leak => &[("g_leak", 0.0, 1e-11)],
+            Effect::Overlap => &[("spool_overlap", 0.0, 0.3)],
+            Effect::Supply => &[("supply_droop", 0.0, 2e5)],
         }
     }
 }
@@ -216,8 +233,9 @@ pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
             .find(|e| e.name() == n)
             .ok_or_else(|| {
                 InputError::new(format!(
-                    "--select: unknown effect '{n}'{} (air, spool, spool2, delay, stribeck, leak)",
-                    suggest(n, Effect::ALL.iter().map(|e| e.name()))
+                    "--select: unknown effect '{n}'{} ({})",
+                    suggest(n, Effect::ALL.iter().map(|e| e.name())),
+                    Effect::ALL.map(|e| e.name()).join(", ")
                 ))
             })?;
         if !out.contains(&e) {
