@@ -234,6 +234,19 @@ fn effect_off(name: &str) -> Option<f64> {
     })
 }
 
+/// What a parameter that a fit should not move is, where it is one: the rig's drawn
+/// geometry (`s_h`, `s_p`, `stroke`: measured off the drawing, not identified) or a
+/// numerical constant of the model (`v_s`, the regularisation of the Coulomb sign;
+/// `z_lam`, the valve law's linear threshold). A score test that contradicts one of these
+/// points at something the model lacks, not at its value (docs/effects.md).
+pub fn not_fitted_kind(name: &str) -> Option<&'static str> {
+    match name {
+        "s_h" | "s_p" | "stroke" => Some("fixed geometry"),
+        "v_s" | "z_lam" => Some("a numerical constant of the model"),
+        _ => None,
+    }
+}
+
 impl Default for Rig {
     fn default() -> Self {
         Rig::reference()

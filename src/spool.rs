@@ -100,6 +100,10 @@ pub enum Contact {
 /// 1 must not produce crossings from rounding noise.
 const FULL_BAND: f64 = 1e-12;
 
+/// A crossing of the overlap within this time (s) of a piece's start is the contact the
+/// piece started from, seen again through the rounding of the restarted closed form.
+const SLIVER: f64 = 1e-12;
+
 /// The spool over one linear piece of the command, `u_cmd(t) = a + b (t - t0)`.
 #[derive(Debug, Clone, Copy)]
 pub struct SpoolPiece {
@@ -325,6 +329,13 @@ impl SpoolPiece {
                     (2, _) | (_, 2) => Contact::Overlap,
                     _ => Contact::FullOpen,
                 };
+                // A piece restarted on the overlap (the last piece's contact) sits on it to
+                // rounding: a crossing within a sliver of its start is that contact again.
+                if kind == Contact::Overlap && hi <= t_from + SLIVER {
+                    ta = hi;
+                    ra = region(hi);
+                    continue;
+                }
                 return Some((hi, kind));
             }
             ta = tb;
@@ -346,7 +357,7 @@ impl SpoolPiece {
             return None;
         }
         let tc = self.t0 + (level - self.a) / self.b;
-        (tc > t_from).then_some((tc.min(t_to), Contact::Overlap))
+        (tc > t_from + SLIVER).then_some((tc.min(t_to), Contact::Overlap))
     }
 }
 
@@ -521,6 +532,34 @@ mod tests {
         // Half way up the slow mode, 67 ms in: far from 1, so the check above is not
         // only the settled value.
         assert!(p.state(0.0675).u < 0.51 && p.state(0.0675).u > 0.49);
+    }
+
+    #[test]
+    fn the_overlap_is_crossed_where_the_closed_form_meets_it_once() {
+        // A ramp of 10/s behind each spool and directly: the crossing of a 0.1 % and a
+        // 3 % overlap is where the closed form meets the overlap (to the rounding band),
+        // and the piece restarted there meets it no more.
+        for spool in [
+            Spool::Direct,
+            Spool::First { tau: 0.004 },
+            Spool::Second { wn: 220.0, zeta: 0.6 },
+        ] {
+            for edge in [0.001, 0.03] {
+                let piece = SpoolPiece::new(spool, 0.0, 0.0, 10.0, SpoolState::at_rest(0.0))
+                    .with_edge(edge);
+                let (tc, kind) = piece.next_contact(0.0, 0.1).expect("a crossing");
+                assert_eq!(kind, Contact::Overlap, "{spool:?}");
+                let u = piece.state(tc).u;
+                assert!((u - edge).abs() < 1e-9, "{spool:?} {edge}: u {u} at {tc}");
+                let (a, b) = (piece.command(tc), 10.0);
+                let next = SpoolPiece::new(spool, tc, a, b, piece.state(tc)).with_edge(edge);
+                let again = next.next_contact(tc, 0.09);
+                assert!(
+                    again.is_none_or(|(t, k)| k != Contact::Overlap && t > tc + 1e-3),
+                    "{spool:?} {edge}: {again:?} after {tc}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The effects of a physical rig (SPEC §3b), each against what is physically true of it:
+//! The effects of a physical rig (docs/effects.md), each against what is physically true of it:
 //!
 //! - leakage: a locked load creeps at the rate the leak predicts, `v = g_leak dp / S_H`;
 //! - entrained air: the locked oil column's compliance is the integral of `1/E(p)`
@@ -9,7 +9,11 @@
 //!   samples are the plant `sensor_delay` late, and a level armed after the plant passed
 //!   it fires `sensor_delay` after the crossing;
 //! - Stribeck: the load breaks away only when the drive exceeds `f_s`;
-//! - every effect at its "off" value gives back the SPEC §1 model bit for bit.
+//! - spool overlap: the plant sees the port open past the overlap, behind either spool,
+//!   and a command inside the overlap leaves the port shut;
+//! - supply droop: the supply drops with the square of the valve's flow, by the droop
+//!   at choked flow, and not at all at no flow;
+//! - every effect at its "off" value gives back the base model of docs/model.md bit for bit.
 //!
 //! Bad values of every new parameter are rejected on the command line (exit 2, one line
 //! naming the parameter, no file written).
@@ -252,6 +256,158 @@ fn the_plant_sees_the_spool_opening() {
 }
 
 #[test]
+fn the_plant_sees_the_port_past_the_spool_overlap() {
+    // The spool test's command (steps up, down, to zero, a ramp) behind both spools with a
+    // 3 % overlap, against the RK4 spool opening mapped through the overlap,
+    // `clamp((u − o)/(1 − o), 0, 1)`, replayed as a dense profile on a rig without one.
+    let o = 0.03;
+    let knots = vec![
+        (0.0, 0.0),
+        (0.1, 0.0),
+        (0.1, 0.7),
+        (0.5, 0.7),
+        (0.5, 0.2),
+        (0.7, 0.2),
+        (0.8, 0.9),
+        (1.0, 0.9),
+        (1.0, 0.0),
+    ];
+    let law = Law::Profile {
+        knots: knots.clone(),
+        stop: None,
+    };
+    let sched = pneuhyd::law::Schedule::new(knots);
+    let cmd = |t: f64| sched.eval(t).0;
+    let times = sample_times(1.2, 1000.0);
+    let start = Start::new(0.05, 1);
+    for (name, spool) in [("first", None), ("second", Some((250.0, 0.35)))] {
+        let mut rig = Rig::reference();
+        match spool {
+            Some((wn, z)) => {
+                rig.spool_wn = wn;
+                rig.spool_zeta = z;
+            }
+            None => rig.spool_tau = 0.006,
+        }
+        rig.spool_overlap = o;
+        let with_overlap = simulate(&rig, &law, start, &times, &tight()).unwrap();
+        let port: Vec<(f64, f64)> = reference_opening(cmd, spool, 0.006, 1.2)
+            .into_iter()
+            .map(|(t, u)| (t, ((u - o) / (1.0 - o)).clamp(0.0, 1.0)))
+            .collect();
+        let replayed = simulate(
+            &Rig::reference(),
+            &Law::Profile {
+                knots: port,
+                stop: None,
+            },
+            start,
+            &times,
+            &tight(),
+        )
+        .unwrap();
+        let gap = with_overlap
+            .samples
+            .x
+            .iter()
+            .zip(&replayed.samples.x)
+            .map(|(a, b)| (a[Y] - b[Y]).abs())
+            .fold(0.0, f64::max);
+        assert!(gap < 2e-7, "{name}-order spool: the plants differ by {gap} m");
+        // The overlap is felt: without it the load travels further (by more than a
+        // thousand times that gap).
+        rig.spool_overlap = 0.0;
+        let without = simulate(&rig, &law, start, &times, &tight()).unwrap();
+        let (a, b) = (
+            with_overlap.samples.x.last().unwrap()[Y],
+            without.samples.x.last().unwrap()[Y],
+        );
+        assert!(b - a > 2e-4, "{name}: {a} with the overlap, {b} without");
+    }
+}
+
+#[test]
+fn a_command_inside_the_overlap_leaves_the_port_shut() {
+    // A speed run ramping to u = 2.5 % on a rig with 3 % overlap is the run with the
+    // throttle shut: the locked load only settles on its oil column (the two differ only
+    // by the integrator's path, the shut run's steps growing at rest).
+    let times = sample_times(0.6, 1000.0);
+    let start = Start::new(0.1, 1);
+    let o = 0.03;
+    let mut rig = Rig::reference();
+    rig.spool_overlap = o;
+    let speed = |u_p: f64| Law::Speed { u_p, t_a: 0.1 };
+    let inside = simulate(&rig, &speed(0.025), start, &times, &tight()).unwrap();
+    let shut = simulate(&rig, &speed(0.0), start, &times, &tight()).unwrap();
+    let gap = |a: &[pneuhyd::model::State], b: &[pneuhyd::model::State]| {
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| (a[Y] - b[Y]).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(gap(&inside.samples.x, &shut.samples.x) < 1e-9);
+    let moved = (inside.samples.x.last().unwrap()[Y] - 0.1).abs();
+    assert!(moved < 1e-5, "the shut port let the load move {moved} m");
+    // Past the overlap the port opens as the command rescaled to it does on a rig without
+    // one: shut until the ramp reaches o, then (u − o)/(1 − o).
+    let u = 0.5;
+    let open = simulate(&rig, &speed(u), start, &times, &tight()).unwrap();
+    let t_o = 0.1 * o / u;
+    let rescaled = Law::Profile {
+        knots: vec![
+            (0.0, 0.0),
+            (t_o, 0.0),
+            (0.1, (u - o) / (1.0 - o)),
+            (0.6, (u - o) / (1.0 - o)),
+        ],
+        stop: None,
+    };
+    let plain = simulate(&Rig::reference(), &rescaled, start, &times, &tight()).unwrap();
+    let g = gap(&open.samples.x, &plain.samples.x);
+    assert!(g < 1e-9, "{g} m");
+    assert!(open.samples.x.last().unwrap()[Y] > 0.12);
+}
+
+#[test]
+fn a_drooping_supply_drops_with_the_square_of_the_flow() {
+    // At choked flow the supply is `p_a − droop`, at no flow `p_a`; in between the drop
+    // over the droop is the square of the valve's flow from `p_a` over its choked flow.
+    let mut rig = Rig::reference();
+    rig.supply_droop = 2.5e4;
+    for valve in [1i8, -1] {
+        let m = Model::new(rig, valve);
+        let stiff = Model::new(Rig::reference(), valve);
+        let b = pneuhyd::model::FlowLaw::new(rig.chi, rig.z_lam).critical_ratio();
+        assert_eq!(m.supply_at(0.3 * b * rig.p_a).0, rig.p_a - 2.5e4);
+        assert_eq!(m.supply_at(rig.p_a).0, rig.p_a);
+        let choked = stiff.valve_flow(rig.p_a, 0.5 * b * rig.p_a).0;
+        for z in [0.6, 0.8, 0.95, 0.999] {
+            let p_c = z * rig.p_a;
+            let ratio = stiff.valve_flow(rig.p_a, p_c).0 / choked;
+            let drop = rig.p_a - m.supply_at(p_c).0;
+            assert!(
+                (drop - 2.5e4 * ratio * ratio).abs() < 1e-9 * 2.5e4,
+                "z {z}: {drop}"
+            );
+        }
+    }
+    // A run from exhausted chambers fills P1 from the drooped supply, so more slowly,
+    // and settles at the same supply pressure (no flow, no droop).
+    let times = sample_times(1.5, 1000.0);
+    let start = Start::new(0.1, 1).with_chambers(Chambers::Exhausted);
+    let law = Law::Speed { u_p: 0.0, t_a: 0.1 };
+    let stiff = simulate(&Rig::reference(), &law, start, &times, &tight()).unwrap();
+    let droop = simulate(&rig, &law, start, &times, &tight()).unwrap();
+    let k = 10; // 10 ms: filling, choked
+    assert!(droop.samples.x[k][4] < stiff.samples.x[k][4]);
+    let (a, b) = (
+        droop.samples.x.last().unwrap()[4],
+        stiff.samples.x.last().unwrap()[4],
+    );
+    assert!((a - b).abs() < 1.0 && (a - rig.p_a).abs() < 1.0, "{a} {b}");
+}
+
+#[test]
 fn the_stop_fires_exactly_sensor_delay_after_the_plant_passes() {
     let law = s2_law();
     let times = sample_times(3.0, 1000.0);
@@ -465,6 +621,30 @@ fn bad_effect_parameters_exit_2_with_one_line_and_no_file() {
             &["--set", "spool_tau=0.004", "--set", "spool_wn=200"],
             "not both",
         ),
+        (
+            &["--set", "spool_overlap=0.5"],
+            "'spool_overlap' = 0.5: must be >= 0 and < 0.5",
+        ),
+        (
+            &["--set", "spool_overlap=-0.01"],
+            "'spool_overlap' = -0.01: must be >= 0 and < 0.5",
+        ),
+        (
+            &["--set", "spool_overlap=inf"],
+            "'spool_overlap' = inf: must be a finite number",
+        ),
+        (
+            &["--set", "supply_droop=-100"],
+            "'supply_droop' = -100: must be >= 0",
+        ),
+        (
+            &["--set", "supply_droop=6e5"],
+            "'supply_droop' = 600000 must be below 'p_a' - 'p_0' = 598700",
+        ),
+        (
+            &["--set", "supply_droop=abc"],
+            "--set supply_droop: 'abc' is not a number",
+        ),
     ];
     for (args, want) in cases {
         let (code, err, exists) = simulate_cli(d, args);
@@ -500,6 +680,10 @@ fn bad_effect_parameters_exit_2_with_one_line_and_no_file() {
             "f_c=10",
             "--set",
             "g_leak=1e-14",
+            "--set",
+            "spool_overlap=0.03",
+            "--set",
+            "supply_droop=25000",
         ],
     );
     assert_eq!(code, 0, "{err}");

@@ -184,6 +184,22 @@ fn sensitivities_agree_with_central_differences_on_stribeck_and_leak() {
 }
 
 #[test]
+fn sensitivities_agree_with_central_differences_on_overlap_and_supply_droop() {
+    // A 3 % spool overlap (its crossings are segment boundaries, behind rig C's
+    // first-order spool and rig D's second-order one) and a supply drooping 0.25 bar at
+    // choked flow, freed with the committed fits' parameters.
+    for g in ["C", "D"] {
+        let mut c = committed(g);
+        c.rig.set("spool_overlap", 0.03).unwrap();
+        c.rig.set("supply_droop", 2.5e4).unwrap();
+        c.free
+            .extend(["spool_overlap", "supply_droop"].map(String::from));
+        let w = agreement(&c, &format!("{g}+overlap+supply"));
+        assert!(w <= 1.0, "rig {g}, overlap, supply: {w:e}");
+    }
+}
+
+#[test]
 fn sensitivities_agree_with_central_differences_on_every_base_parameter() {
     // Acceptance 1 of issue #17 says "every parameter": beyond the ones the committed fits
     // free, every base parameter of the table freed at once on rig A's committed fit and

@@ -94,8 +94,18 @@ pub struct ScoreTest {
 }
 
 /// The warning of a flagged parameter: kind `fixed`, with the statistic as its value and
-/// the hint to free the parameter.
+/// the hint to free the parameter; for the rig's drawn geometry or a numerical constant
+/// ([`crate::params::not_fitted_kind`]) no hint to free it: the text points to `--select`.
 pub fn warning(t: &ScoreTest) -> Warning {
+    if let Some(kind) = crate::params::not_fitted_kind(&t.param) {
+        let text = format!(
+            "the data contradict {} = {:e} (score test {:.1}, p = {:.1e}), but {} is {kind},              not a parameter to fit: the model lacks an effect; try --select (docs/effects.md)",
+            t.param, t.value, t.statistic, t.p_value, t.param
+        );
+        return Warning::new(WarningKind::Fixed, text)
+            .parameter(&t.param)
+            .value(t.statistic);
+    }
     let rest = if t.residual_variance_freed > super::assess::MISFIT_VARIANCE {
         format!(
             "; the residual variance would still be about {:.3}, so the model lacks more \
@@ -485,5 +495,31 @@ mod tests {
             ..t
         });
         assert!(more.contains("see --select"), "{more}");
+    }
+
+    #[test]
+    fn geometry_and_numerical_constants_are_never_offered_to_free() {
+        for (param, kind) in [
+            ("s_h", "fixed geometry"),
+            ("s_p", "fixed geometry"),
+            ("stroke", "fixed geometry"),
+            ("v_s", "a numerical constant"),
+            ("z_lam", "a numerical constant"),
+        ] {
+            let w = warning(&ScoreTest {
+                param: param.into(),
+                value: 1e-3,
+                statistic: 5e3,
+                p_value: 0.0,
+                alpha: 5e-4,
+                residual_variance_freed: 90.0,
+            });
+            assert!(w.hint.is_none(), "{param}");
+            let text = w.to_string();
+            assert!(
+                text.contains(kind) && text.contains("try --select") && !text.contains("free it"),
+                "{text}"
+            );
+        }
     }
 }
