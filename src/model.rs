@@ -402,10 +402,19 @@ impl Model {
     /// so no step straddles it and the slope is that of the step's side.
     #[inline]
     pub fn port(&self, u: f64) -> (f64, f64) {
+        self.port_on(u, u > self.rig.spool_overlap)
+    }
+
+    /// [`Model::port`] on a given side of the overlap: `open`, the line
+    /// `(u − o)/(1 − o)` (continued below `o`), else shut. The sensitivities evaluate
+    /// perturbed openings on the nominal step's side, so that a perturbation never
+    /// straddles the corner (as a perturbed spool never straddles a contact).
+    #[inline]
+    pub fn port_on(&self, u: f64, open: bool) -> (f64, f64) {
         let o = self.rig.spool_overlap;
         if o == 0.0 {
             (u, 1.0)
-        } else if u > o {
+        } else if open {
             ((u - o) / (1.0 - o), 1.0 / (1.0 - o))
         } else {
             (0.0, 0.0)
@@ -415,9 +424,9 @@ impl Model {
     /// `∂(port opening)/∂o` at spool opening `u` (see [`Model::port`]): `(u − 1)/(1 − o)²`
     /// where the port is open, 0 where it is shut.
     #[inline]
-    fn port_doverlap(&self, u: f64) -> f64 {
+    fn port_doverlap(&self, u: f64, open: bool) -> f64 {
         let o = self.rig.spool_overlap;
-        if u > o {
+        if open {
             (u - 1.0) / ((1.0 - o) * (1.0 - o))
         } else {
             0.0
@@ -728,10 +737,17 @@ impl Model {
     /// Analytic Jacobian `∂f/∂x` and `∂f/∂u` at opening `u`.
     #[inline]
     pub fn jacobian(&self, u: f64, motion: Motion, x: &State) -> (Jac, State) {
+        self.jacobian_on(u, u > self.rig.spool_overlap, motion, x)
+    }
+
+    /// [`Model::jacobian`] with the port on a given side of the overlap
+    /// ([`Model::port_on`]).
+    #[inline]
+    pub fn jacobian_on(&self, u: f64, open: bool, motion: Motion, x: &State) -> (Jac, State) {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
-        let (u, du_port) = self.port(u);
+        let (u, du_port) = self.port_on(u, open);
         let (q, dq, q_u) = self.oil_flow(u, x[PH1] - x[PH2]);
         let (up1, dup1, down2, ddown2) = self.ports(x);
         let (m1, dm1_da, mut dm1_dp1) = self.valve_flow(up1, x[PP1]);
@@ -857,10 +873,24 @@ impl Model {
         x: &State,
         f: State,
     ) -> ParamPieces<'_> {
+        self.param_pieces_on(u, u > self.rig.spool_overlap, motion, x, f)
+    }
+
+    /// [`Model::param_pieces_with`] with the port on a given side of the overlap
+    /// ([`Model::port_on`]): the sensitivities take a step's stages on the step's side.
+    #[inline]
+    pub fn param_pieces_on(
+        &self,
+        u: f64,
+        open: bool,
+        motion: Motion,
+        x: &State,
+        f: State,
+    ) -> ParamPieces<'_> {
         let (vh1, vh2, vp1, vp2) = self.volumes(x[Y]);
         let dp = x[PH1] - x[PH2];
         let u_spool = u;
-        let u = self.port(u).0;
+        let u = self.port_on(u, open).0;
         let (q, _, per_u) = self.oil_flow(u, dp);
         let (up1, _, down2, _) = self.ports(x);
         let (m1, dm1_da, _) = self.valve_flow(up1, x[PP1]);
@@ -872,6 +902,7 @@ impl Model {
             model: self,
             u,
             u_spool,
+            open,
             per_u,
             ports: (up1, down2),
             fed,
@@ -1204,6 +1235,8 @@ pub struct ParamPieces<'a> {
     u: f64,
     /// The spool's opening it comes from.
     u_spool: f64,
+    /// The side of the overlap the port is taken on ([`Model::port_on`]).
+    open: bool,
     /// The throttle's flow per unit port opening.
     per_u: f64,
     /// The valve's outer pressures (P1's upstream, P2's downstream).
@@ -1454,7 +1487,10 @@ impl ParamPieces<'_> {
             }
             Param::AirFraction => by_e(&mut d, de_da(x[PH1]), de_da(x[PH2])),
             Param::GLeak => by_q(&mut d, dp),
-            Param::Overlap => by_q(&mut d, self.per_u * model.port_doverlap(self.u_spool)),
+            Param::Overlap => by_q(
+                &mut d,
+                self.per_u * model.port_doverlap(self.u_spool, self.open),
+            ),
             Param::SupplyDroop => {
                 // Off (a stiff supply), the pieces skip the fed chamber: taken here.
                 let fed = self

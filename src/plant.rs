@@ -90,9 +90,7 @@ impl Plant {
             // step boundary as in a simulation.
             let opening = SpoolPiece::new(Spool::Direct, t0, u0, slope, SpoolState::SEATED)
                 .with_edge(self.model.rig.spool_overlap);
-            let t_seg = opening
-                .next_contact(self.t, t_end)
-                .map_or(t_end, |c| c.0);
+            let t_seg = opening.next_contact(self.t, t_end).map_or(t_end, |c| c.0);
             let seg = Segment {
                 model: &self.model,
                 opening,

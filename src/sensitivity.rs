@@ -551,6 +551,9 @@ fn propagate(
     } else {
         Some(mid.clamp(0.0, 1.0))
     };
+    // Which side of a spool overlap the nominal port is on over this step (no step
+    // straddles its corner either): perturbed openings are taken on that side.
+    let port_open = seg.opening.opening(t0 + 0.5 * h).0 > model.rig.spool_overlap;
     // The derivative of the step's Jacobian and time derivative along each column. The
     // work is updated in place (every `dk_i` is written before it is read).
     let zero = State::zeros();
@@ -580,7 +583,7 @@ fn propagate(
             } else {
                 seg.opening.opening(t0)
             };
-            (m.jacobian(u, seg.motion, x), du)
+            (m.jacobian_on(u, port_open, seg.motion, x), du)
         };
         let ((jp, fup), dup) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
         let ftp = fup * dup;
@@ -608,13 +611,17 @@ fn propagate(
         let u = seg.opening.opening(ts).0;
         let ui = &stages.u[i];
         // J(U_1) is the step's own Jacobian; the others are evaluated here.
-        let stage_jac = (i > 0).then(|| model.jacobian(u, seg.motion, ui));
+        let stage_jac = (i > 0).then(|| model.jacobian_on(u, port_open, seg.motion, ui));
         let (jac_i, f_u) = match &stage_jac {
             Some((j, f_u)) => (j, *f_u),
-            None if spool_moves => (&stages.jac, model.jacobian(u, seg.motion, ui).1),
+            None if spool_moves => (
+                &stages.jac,
+                model.jacobian_on(u, port_open, seg.motion, ui).1,
+            ),
             None => (&stages.jac, State::zeros()),
         };
-        let pieces = any_param.then(|| model.param_pieces_with(u, seg.motion, ui, stages.f[i]));
+        let pieces =
+            any_param.then(|| model.param_pieces_on(u, port_open, seg.motion, ui, stages.f[i]));
         for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
             if c.kind == Kind::Delay {
                 continue;

@@ -542,7 +542,10 @@ mod tests {
         for spool in [
             Spool::Direct,
             Spool::First { tau: 0.004 },
-            Spool::Second { wn: 220.0, zeta: 0.6 },
+            Spool::Second {
+                wn: 220.0,
+                zeta: 0.6,
+            },
         ] {
             for edge in [0.001, 0.03] {
                 let piece = SpoolPiece::new(spool, 0.0, 0.0, 10.0, SpoolState::at_rest(0.0))

@@ -313,7 +313,10 @@ fn the_plant_sees_the_port_past_the_spool_overlap() {
             .zip(&replayed.samples.x)
             .map(|(a, b)| (a[Y] - b[Y]).abs())
             .fold(0.0, f64::max);
-        assert!(gap < 2e-7, "{name}-order spool: the plants differ by {gap} m");
+        assert!(
+            gap < 2e-7,
+            "{name}-order spool: the plants differ by {gap} m"
+        );
         // The overlap is felt: without it the load travels further (by more than a
         // thousand times that gap).
         rig.spool_overlap = 0.0;
