@@ -385,3 +385,82 @@ fn screened_selection_agrees_with_the_full_one_on_a_leaking_sticking_rig() {
     c.sort();
     assert_eq!(c, vec!["leak".to_string(), "stribeck".to_string()]);
 }
+
+/// A worn rig: 3 % spool overlap, a supply drooping 0.25 bar at choked flow and a leak,
+/// emulated (`synth`) on six runs, one of them a positioning run that holds the load
+/// locked for over 2 s. The selection over the whole table, the new effects included,
+/// finds exactly those three and explains the traces (residual variance at most 1.1);
+/// every true parameter lies inside its ci95 at the stated 95 % (one seed: widened to
+/// 99.9 % as in `check_recovery`). Measured on this build: `base+overlap+leak+supply`,
+/// residual variance 0.995, every truth inside its plain ci95, 11.2 s for the whole
+/// selection on 2 loaded cores.
+#[test]
+fn selection_finds_a_worn_rig_s_overlap_drooping_supply_and_leak() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = "c_eta = 290.0\nf_c = 12.0\nv_h0 = 4.1e-5\nv_p0 = 2.1e-5\ne_oil = 8.0e8\n\
+                 g_leak = 2e-13\nspool_overlap = 0.03\nsupply_droop = 2.5e4\n";
+    let rig = dir.path().join("worn.toml");
+    std::fs::write(&rig, truth).unwrap();
+    let hold = dir.path().join("position_hold.toml");
+    let position_1 =
+        std::fs::read_to_string(root().join("datasets/experiments/position_1.toml")).unwrap();
+    std::fs::write(&hold, position_1.replace("t_end = 2.0", "t_end = 3.5")).unwrap();
+    let mut experiments: Vec<_> = [
+        "speed_u030",
+        "speed_u060",
+        "speed_u100",
+        "retract_u060",
+        "valve_switch",
+    ]
+    .iter()
+    .map(|e| root().join(format!("datasets/experiments/{e}.toml")))
+    .collect();
+    experiments.push(hold);
+    let mut tr = vec![];
+    for (i, e) in experiments.iter().enumerate() {
+        let out = dir.path().join(format!("{i}.csv"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+            .arg("synth")
+            .arg("--experiment")
+            .arg(e)
+            .arg("--rig")
+            .arg(&rig)
+            .arg("--out")
+            .arg(&out)
+            .args(["--seed", &format!("{}", 501 + i)])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+    }
+    let settings = FitSettings {
+        free: BASE.iter().map(|s| s.to_string()).collect(),
+        ..Default::default()
+    };
+    let all: Vec<String> = select::Effect::ALL
+        .iter()
+        .map(|e| e.name().to_string())
+        .collect();
+    let effects = select::parse_effects(&all).unwrap();
+    let out = select::select(&Rig::reference(), &tr, &settings, &effects, None).unwrap();
+    eprint!("worn:\n{}", select::table(&out.selection));
+    let mut c = chosen(&out);
+    c.sort();
+    assert_eq!(c, ["leak", "overlap", "supply"].map(String::from));
+    assert!(out.converged, "{}", out.reason);
+    assert!(out.residual_variance <= 1.1, "{}", out.residual_variance);
+    let truth = Rig::from_toml_str(truth).unwrap();
+    for (name, p) in &out.params {
+        let t = truth.get(name).unwrap();
+        let widen = 3.29 / 1.96;
+        let (lo, hi) = (
+            p.value - (p.value - p.ci95[0]) * widen,
+            p.value + (p.ci95[1] - p.value) * widen,
+        );
+        eprintln!(
+            "worn {name}: {:.6e} in {:?}, truth {t:.6e}",
+            p.value, p.ci95
+        );
+        assert!(lo <= t && t <= hi, "{name}: [{lo}, {hi}] misses {t}");
+    }
+}
