@@ -464,7 +464,7 @@ impl Model {
     }
 
     /// The supply pressure at the valve feeding a chamber at `p_c`, and `∂p_s/∂p_c`:
-    /// `p_s = p_a − droop n |n|` with `n` the normalised flow of [`Model::supply_ratio`].
+    /// `p_s = p_a − droop n |n|` with `n` the normalised flow of `Model::supply_ratio`.
     /// A supply line whose resistance is turbulent drops a pressure that grows with the
     /// square of the mass flow it carries; `droop` is that drop at choked flow (docs/effects.md,
     /// "Supply droop"). `n` is the flow the valve would pass from the undrooped supply, the
