@@ -42,7 +42,7 @@ pub struct BatchSettings {
     #[serde(flatten)]
     pub fit: FitSettings,
     /// Effects among which the structure of each group is selected (`fit`'s effect
-    /// names: air, spool, spool2, delay, stribeck, leak); empty: the base structure only.
+    /// names: air, spool, spool2, delay, stribeck, leak, overlap, supply); empty: the base structure only.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub select: Vec<String>,
     /// Column map for foreign files, if given.
