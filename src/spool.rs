@@ -91,11 +91,18 @@ pub enum Contact {
     Seat,
     /// The spool passes the full opening (the opening saturates or leaves saturation).
     FullOpen,
+    /// The spool passes its overlap (the port starts or stops opening,
+    /// [`crate::model::Model::port`]); the spool travels on.
+    Overlap,
 }
 
 /// Band above 1 within which a spool counts as "at the full opening": a spool resting at
 /// 1 must not produce crossings from rounding noise.
 const FULL_BAND: f64 = 1e-12;
+
+/// A crossing of the overlap within this time (s) of a piece's start is the contact the
+/// piece started from, seen again through the rounding of the restarted closed form.
+const SLIVER: f64 = 1e-12;
 
 /// The spool over one linear piece of the command, `u_cmd(t) = a + b (t - t0)`.
 #[derive(Debug, Clone, Copy)]
@@ -105,6 +112,8 @@ pub struct SpoolPiece {
     a: f64,
     b: f64,
     start: SpoolState,
+    /// The spool's overlap: the opening at which the port starts to open (0 = none).
+    edge: f64,
 }
 
 impl SpoolPiece {
@@ -117,7 +126,15 @@ impl SpoolPiece {
             a,
             b,
             start,
+            edge: 0.0,
         }
+    }
+
+    /// The same piece with the spool's overlap `edge` (the rig's `spool_overlap`): its
+    /// crossings are contacts too ([`Contact::Overlap`]), so that the kink of the port's
+    /// opening there is a segment boundary.
+    pub fn with_edge(self, edge: f64) -> SpoolPiece {
+        SpoolPiece { edge, ..self }
     }
 
     /// The same command piece for another spool starting from another state (the
@@ -238,19 +255,30 @@ impl SpoolPiece {
     /// The search steps `0.1 / wn` (a sixtieth of the period or less, so a dip below the
     /// seat shorter than that is at most 1e-3 of the oscillation's amplitude deep) while
     /// the transient lasts, then checks the remaining ramp, which is monotone.
+    /// With an overlap ([`SpoolPiece::with_edge`]) the spool's crossings of it are
+    /// contacts too, for every spool: the direct one's in closed form, the lagging ones' by
+    /// the same search (a first-order spool's transient decays with `1/tau`).
     pub fn next_contact(&self, t_from: f64, t_to: f64) -> Option<(f64, Contact)> {
-        let Spool::Second { wn, zeta } = self.spool else {
-            return None;
-        };
         if t_to <= t_from {
             return None;
         }
+        let (wn, zeta) = match self.spool {
+            Spool::Second { wn, zeta } => (wn, zeta),
+            _ if self.edge == 0.0 => return None,
+            Spool::Direct => return self.direct_edge(t_from, t_to),
+            // A first-order lag decays like a critically damped spool of `wn = 1/tau`
+            // at half its rate, which the search below covers.
+            Spool::First { tau } => (1.0 / tau, 1.0),
+        };
+        let edge = self.edge;
         let region = |t: f64| {
             let u = self.state(t).u;
             if u < 0.0 {
                 -1
             } else if u > 1.0 + FULL_BAND {
                 1
+            } else if edge > 0.0 && u <= edge + FULL_BAND {
+                2
             } else {
                 0
             }
@@ -262,9 +290,14 @@ impl SpoolPiece {
         } else {
             zeta * wn
         };
-        let lag = 2.0 * zeta * self.b / wn;
-        let e0 = self.start.u - (self.a - lag);
-        let k = self.start.du - self.b + zeta * wn * e0;
+        let (e0, k) = match self.spool {
+            Spool::First { tau } => (self.start.u - self.a + self.b * tau, 0.0),
+            _ => {
+                let lag = 2.0 * zeta * self.b / wn;
+                let e0 = self.start.u - (self.a - lag);
+                (e0, self.start.du - self.b + zeta * wn * e0)
+            }
+        };
         let size = 1.0 + e0.abs() + k.abs() / wn;
         let t_calm = self.t0 + (size.ln() + 16.0 * std::f64::consts::LN_10) / (0.5 * slow);
         let ds = 0.1 / wn;
@@ -291,17 +324,40 @@ impl SpoolPiece {
                         hi = mid;
                     }
                 }
-                let kind = if region(hi) < 0 {
-                    Contact::Seat
-                } else {
-                    Contact::FullOpen
+                let kind = match (region(lo), region(hi)) {
+                    (_, -1) => Contact::Seat,
+                    (2, _) | (_, 2) => Contact::Overlap,
+                    _ => Contact::FullOpen,
                 };
+                // A piece restarted on the overlap (the last piece's contact) sits on it to
+                // rounding: a crossing within a sliver of its start is that contact again.
+                if kind == Contact::Overlap && hi <= t_from + SLIVER {
+                    ta = hi;
+                    ra = region(hi);
+                    continue;
+                }
                 return Some((hi, kind));
             }
             ta = tb;
             ra = rb;
         }
         None
+    }
+}
+
+impl SpoolPiece {
+    /// The direct spool's crossing of its overlap in `(t_from, t_to]`: the command line
+    /// `a + b (t − t0)` reaches `edge` once at most.
+    fn direct_edge(&self, t_from: f64, t_to: f64) -> Option<(f64, Contact)> {
+        // The level sits a rounding band above the overlap, as in `next_contact`'s
+        // search: a piece that starts on it, from a contact, does not meet it again.
+        let level = self.edge + FULL_BAND;
+        let shut = |t: f64| self.a + self.b * (t - self.t0) <= level;
+        if self.b == 0.0 || shut(t_from) == shut(t_to) {
+            return None;
+        }
+        let tc = self.t0 + (level - self.a) / self.b;
+        (tc > t_from + SLIVER).then_some((tc.min(t_to), Contact::Overlap))
     }
 }
 
@@ -476,6 +532,37 @@ mod tests {
         // Half way up the slow mode, 67 ms in: far from 1, so the check above is not
         // only the settled value.
         assert!(p.state(0.0675).u < 0.51 && p.state(0.0675).u > 0.49);
+    }
+
+    #[test]
+    fn the_overlap_is_crossed_where_the_closed_form_meets_it_once() {
+        // A ramp of 10/s behind each spool and directly: the crossing of a 0.1 % and a
+        // 3 % overlap is where the closed form meets the overlap (to the rounding band),
+        // and the piece restarted there meets it no more.
+        for spool in [
+            Spool::Direct,
+            Spool::First { tau: 0.004 },
+            Spool::Second {
+                wn: 220.0,
+                zeta: 0.6,
+            },
+        ] {
+            for edge in [0.001, 0.03] {
+                let piece = SpoolPiece::new(spool, 0.0, 0.0, 10.0, SpoolState::at_rest(0.0))
+                    .with_edge(edge);
+                let (tc, kind) = piece.next_contact(0.0, 0.1).expect("a crossing");
+                assert_eq!(kind, Contact::Overlap, "{spool:?}");
+                let u = piece.state(tc).u;
+                assert!((u - edge).abs() < 1e-9, "{spool:?} {edge}: u {u} at {tc}");
+                let (a, b) = (piece.command(tc), 10.0);
+                let next = SpoolPiece::new(spool, tc, a, b, piece.state(tc)).with_edge(edge);
+                let again = next.next_contact(tc, 0.09);
+                assert!(
+                    again.is_none_or(|(t, k)| k != Contact::Overlap && t > tc + 1e-3),
+                    "{spool:?} {edge}: {again:?} after {tc}"
+                );
+            }
+        }
     }
 
     #[test]
