@@ -85,6 +85,7 @@ pub mod params;
 pub mod plan;
 pub mod plant;
 pub mod plot;
+pub mod population;
 pub mod random;
 pub mod record;
 pub mod rig_file;

@@ -6,7 +6,7 @@
 
 use pneuhyd::{
     calibrate, design, error, experiment, export, fit, job, law, limits, model, numfmt, params,
-    plan, record, rig_file, scenarios, simulate, synth, trace,
+    plan, population, record, rig_file, scenarios, simulate, synth, trace,
 };
 
 mod cli;

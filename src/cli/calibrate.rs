@@ -96,6 +96,8 @@ pub struct CalibrateArgs {
     no_checks: bool,
     #[command(flatten)]
     rig: RigArgs,
+    #[command(flatten)]
+    population: super::population_flags::PopulationFlags,
 }
 
 fn traces(n: usize) -> String {
@@ -209,6 +211,12 @@ fn options(a: &CalibrateArgs) -> Result<Options, InputError> {
 }
 
 pub fn run(a: CalibrateArgs) -> CmdResult {
+    if let Some(r) = a
+        .population
+        .standalone(a.out.as_deref(), &a.fit.fail_on(&JobFit::default())?)
+    {
+        return Ok(r?);
+    }
     let opts = options(&a)?;
     let t0 = Instant::now();
     let out = calibrate::calibrate(&opts)?;
@@ -279,5 +287,5 @@ pub fn run(a: CalibrateArgs) -> CmdResult {
             out.exit_why.join(", ")
         );
     }
-    Ok(out.exit)
+    Ok(a.population.after_fits(&opts.out, &opts.fail_on, out.exit))
 }

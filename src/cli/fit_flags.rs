@@ -85,7 +85,8 @@ pub struct FitFlags {
     select_mode: Option<SelectModeArg>,
     /// Exit with status 3 when any rig's fit has one of these, comma-separated: mismatch
     /// (a trace the model does not explain: RMSE above 3× its noise), bound (a parameter
-    /// on a bound), undetermined (a parameter the data do not determine), not-converged.
+    /// on a bound), undetermined (a parameter the data do not determine), not-converged,
+    /// outlier (a rig off its fleet's population: calibrate --population, docs/fleet.md).
     /// The outputs are written either way; statuses in docs/exit-status.md
     /// [default: mismatch,not-converged].
     #[arg(long, value_name = "WHAT,...", value_delimiter = ',')]

@@ -19,9 +19,11 @@ mod input;
 mod meta_flags;
 pub mod outputs;
 mod plan;
+mod population_flags;
 mod report;
 mod simulate;
 mod synth;
+mod synth_fleet;
 mod units;
 mod vocabulary;
 

@@ -13,12 +13,15 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct SynthArgs {
     /// Experiment file: a [law] table and a [run] table (y0, valve, t_end, rate_hz,
-    /// chambers), as for `simulate`.
-    #[arg(long, value_name = "EXP.toml")]
-    experiment: PathBuf,
-    /// Output trace (trace CSV, pressures in Pa); written atomically.
+    /// chambers), as for `simulate`. With --fleet, repeatable: every rig runs each.
+    #[arg(long, value_name = "EXP.toml", required = true)]
+    experiment: Vec<PathBuf>,
+    /// Output trace (trace CSV, pressures in Pa); written atomically. With --fleet, the
+    /// fleet's directory.
     #[arg(long, value_name = "TRACE.csv")]
     out: PathBuf,
+    #[command(flatten)]
+    fleet: crate::cli::synth_fleet::FleetFlags,
     /// Seed of every random number in the trace: the same inputs and seed give the
     /// same bytes.
     #[arg(long, value_name = "N")]
@@ -146,11 +149,20 @@ impl SynthArgs {
 
 pub fn run(a: SynthArgs) -> CmdResult {
     let rig = a.rig.load()?;
-    let exp = Experiment::from_file(&a.experiment)?;
-    exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
     let opts = a.options()?;
+    if let Some(r) = a.fleet.run(&rig, &a.experiment, &a.out, &opts) {
+        return r;
+    }
+    let [experiment] = a.experiment.as_slice() else {
+        return Err(InputError::new(
+            "--experiment: give one experiment (several only with --fleet)",
+        )
+        .into());
+    };
+    let exp = Experiment::from_file(experiment)?;
+    exp.validate(&rig).map_err(|e| e.in_file(experiment))?;
     crate::limits::samples("--rate", exp.run.t_end, opts.rate_for(&exp))?;
-    let mut inputs = vec![a.experiment.as_path()];
+    let mut inputs = vec![experiment.as_path()];
     inputs.extend(exp.profile_path.as_deref());
     inputs.extend(a.rig.rig.as_deref());
     super::outputs::check_files(
@@ -161,10 +173,7 @@ pub fn run(a: SynthArgs) -> CmdResult {
         }],
     )?;
     for w in exp.law.speed_warnings() {
-        super::warn(&format!(
-            "pneuhyd: warning: {}: {w}",
-            a.experiment.display()
-        ));
+        super::warn(&format!("pneuhyd: warning: {}: {w}", experiment.display()));
     }
     let mut trace = synthesize(&rig, &exp, &opts)?;
     trace.source = a.out.display().to_string();

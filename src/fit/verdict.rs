@@ -389,15 +389,19 @@ pub enum Gate {
     Undetermined,
     /// A fit that did not converge.
     NotConverged,
+    /// A rig off its fleet's population (`calibrate --population`, docs/fleet.md): no
+    /// single fit trips it; the population step does.
+    Outlier,
 }
 
 impl Gate {
     /// Every gate, in the order of the help text.
-    pub const ALL: [Gate; 4] = [
+    pub const ALL: [Gate; 5] = [
         Gate::Mismatch,
         Gate::Bound,
         Gate::Undetermined,
         Gate::NotConverged,
+        Gate::Outlier,
     ];
 
     /// The default of `--fail-on` (fit and calibrate): mismatch and not-converged.
@@ -410,6 +414,7 @@ impl Gate {
             Gate::Bound => "bound",
             Gate::Undetermined => "undetermined",
             Gate::NotConverged => "not-converged",
+            Gate::Outlier => "outlier",
         }
     }
 
@@ -426,6 +431,7 @@ impl Gate {
             Gate::Bound => has(WarningKind::Bound),
             Gate::Undetermined => has(WarningKind::Undetermined),
             Gate::NotConverged => !converged || has(WarningKind::NotConverged),
+            Gate::Outlier => false,
         }
     }
 }

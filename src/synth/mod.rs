@@ -31,6 +31,7 @@
 //! mid-sample, `random` one φ per trace drawn from the seed. The trace records φ as
 //! `# daq.command_phase`.
 
+pub mod fleet;
 pub mod noise;
 
 use crate::error::{Error, InputError, SimError};
