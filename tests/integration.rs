@@ -31,6 +31,7 @@ mod effects;
 mod export_plc;
 mod fit;
 mod fitted_rig;
+mod fleet;
 mod fuzz;
 mod house;
 mod input_checks;

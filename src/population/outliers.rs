@@ -10,14 +10,20 @@
 //! fitted once and each rig scored in-sample, its own weight in the fit being at most
 //! 1 %).
 //!
-//! A rig is flagged when its p-value is below `ALPHA / n` (Bonferroni over the `n`
-//! rigs: a fleet without odd rigs gets a false flag in at most 5 % of fleets). The
+//! A rig odd in one parameter only is diluted in a `d²` over all of them, so each
+//! parameter is also tested alone: `t_j = r_j / √V_jj` against Student's t with `m − 1`
+//! degrees of freedom (the normal above [`LOO_MAX`]), Bonferroni over the `k`
+//! parameters. With a diagonal population (too few rigs for a full covariance) the
+//! parameters are modelled independent and the per-parameter test is the only one; with
+//! a full one the rig's p-value is twice the smaller of the two (Bonferroni over the two
+//! tests). A rig is flagged when its p-value is below `ALPHA / n` (Bonferroni over the
+//! `n` rigs: a fleet without odd rigs gets a false flag in at most 5 % of fleets). The
 //! flagged rigs are left out and the population refitted until the flags no longer
 //! change (an aerated rig would otherwise widen the spread enough to hide a second odd
 //! one).
 
 use super::em::{em, spd_inverse, EmFit, Obs};
-use super::stats::{chi2_sf, f_sf};
+use super::stats::{chi2_sf, f_sf, t2_sf};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -57,7 +63,7 @@ pub struct Screened {
     pub rounds: usize,
 }
 
-fn score(o: &Obs, f: &EmFit, m: usize, out_of_sample: bool, threshold: f64) -> Score {
+fn score(o: &Obs, f: &EmFit, m: usize, out_of_sample: bool, full: bool, threshold: f64) -> Score {
     let k = o.idx.len();
     let r = DVector::from_fn(k, |a, _| o.y[a] - f.mu[o.idx[a]]);
     let mut v = DMatrix::from_fn(k, k, |a, b| f.omega[(o.idx[a], o.idx[b])]) + &o.c;
@@ -65,12 +71,29 @@ fn score(o: &Obs, f: &EmFit, m: usize, out_of_sample: bool, threshold: f64) -> S
         v += DMatrix::from_fn(k, k, |a, b| f.v_mu[(o.idx[a], o.idx[b])]);
     }
     let d2 = spd_inverse(&v).map_or(f64::INFINITY, |vi| (r.transpose() * vi * &r)[(0, 0)]);
-    let p_value = if out_of_sample && m > k + 1 {
+    let omnibus = if out_of_sample && m > k + 1 {
         let (kf, mf) = (k as f64, m as f64);
         f_sf(d2 * (mf - kf) / (kf * (mf - 1.0)), kf, mf - kf)
     } else {
         chi2_sf(d2, k)
     };
+    let single = (0..k)
+        .map(|a| {
+            let t = r[a] / v[(a, a)].sqrt();
+            if out_of_sample && m > 2 {
+                t2_sf(t, (m - 1) as f64)
+            } else {
+                chi2_sf(t * t, 1)
+            }
+        })
+        .fold(1.0, f64::min)
+        * k as f64;
+    let p_value = if full {
+        2.0 * omnibus.min(single)
+    } else {
+        single
+    }
+    .min(1.0);
     let z = (0..k).map(|a| (o.idx[a], r[a], v[(a, a)])).collect();
     Score {
         d2,
@@ -102,7 +125,7 @@ pub fn screen(obs: &[Obs], p: usize, full: bool) -> Screened {
             .into_par_iter()
             .map(|i| {
                 if flags[i] {
-                    score(&obs[i], &fit, m, true, threshold)
+                    score(&obs[i], &fit, m, true, full, threshold)
                 } else if loo && m > 2 {
                     let others: Vec<Obs> = obs
                         .iter()
@@ -111,12 +134,12 @@ pub fn screen(obs: &[Obs], p: usize, full: bool) -> Screened {
                         .map(|(_, o)| o.clone())
                         .collect();
                     if !covers(&others, p) {
-                        return score(&obs[i], &fit, m, false, threshold);
+                        return score(&obs[i], &fit, m, false, full, threshold);
                     }
                     let f = em(&others, p, full, Some((&fit.mu, &fit.omega)));
-                    score(&obs[i], &f, m - 1, true, threshold)
+                    score(&obs[i], &f, m - 1, true, full, threshold)
                 } else {
-                    score(&obs[i], &fit, m, false, threshold)
+                    score(&obs[i], &fit, m, false, full, threshold)
                 }
             })
             .collect();

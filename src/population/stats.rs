@@ -150,6 +150,11 @@ pub fn f_sf(f: f64, d1: f64, d2: f64) -> f64 {
     beta_i(0.5 * d2, 0.5 * d1, d2 / (d2 + d1 * f))
 }
 
+/// `P(|T_ν| > t)`, two-sided Student t.
+pub fn t2_sf(t: f64, nu: f64) -> f64 {
+    beta_i(0.5 * nu, 0.5, nu / (nu + t * t))
+}
+
 /// The standard normal quantile (Acklam's rational approximation, relative error below
 /// 1.2e-9, one Halley step not needed at that accuracy for intervals).
 pub fn normal_quantile(p: f64) -> f64 {
@@ -228,6 +233,9 @@ mod tests {
         assert!((t_quantile(0.975, 5.0) - 2.570_582).abs() < 5e-3);
         assert!((t_quantile(0.975, 11.0) - 2.200_985).abs() < 1e-3);
         assert!((t_quantile(0.975, 39.0) - 2.022_691).abs() < 1e-4);
+        // t table: P(|T_10| > 2.228139) = 0.05, P(|T_38| > 2.711558) = 0.01
+        assert!((t2_sf(2.228_139, 10.0) - 0.05).abs() < 1e-6);
+        assert!((t2_sf(2.711_558, 38.0) - 0.01).abs() < 1e-6);
         assert!((ln_gamma(10.0) - 362_880f64.ln()).abs() < 1e-10);
     }
 }
