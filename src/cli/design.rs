@@ -95,6 +95,13 @@ pub struct DesignArgs {
     /// See docs/design.md.
     #[arg(long = "accept-fit-warnings", requires = "robust")]
     pub accept_fit_warnings: bool,
+    /// One law for a fleet: population.json of `calibrate --population` (its centre rig
+    /// is the plant, --set on top; sigma points ±2 population spreads; with
+    /// --monte-carlo N, the fraction of N rigs drawn from the population inside ±tol,
+    /// beside the law designed for the centre rig alone on the same rigs). See
+    /// docs/fleet.md.
+    #[arg(long, value_name = "population.json", conflicts_with_all = ["robust", "spread"])]
+    pub fleet: Option<PathBuf>,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
     /// tolerance on the nominal rig, and report how it fares on the scenarios.
     #[arg(long)]
@@ -220,6 +227,18 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     )?;
     let mut fit_line: Option<(String, bool)> = None;
     let (rig, uncertainty) = match (&args.spread, &args.robust) {
+        _ if args.fleet.is_some() => {
+            let p = args
+                .fleet
+                .as_deref()
+                .unwrap_or_else(|| std::path::Path::new(""));
+            let pop = crate::population::json::read(p).map_err(|e| e.context("--fleet"))?;
+            let (mut rig, u) =
+                crate::design::fleet::uncertainty(&pop, &format!("--fleet {}", p.display()))?;
+            rig.apply_overrides(&args.rig.set)?;
+            rig.validate()?;
+            (rig, u)
+        }
         (s, Some(p)) => {
             let fit =
                 crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
@@ -348,6 +367,13 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     for note in &d.notes {
         say!("note: {note}");
     }
+    if args.fleet.is_some() && d.monte_carlo.is_none() {
+        let pass = d.outcomes.iter().filter(|o| o.passes()).count();
+        say!(
+            "fleet: the law meets the target on {pass} of {} population sigma points (±2 spreads: about 95 % of a Gaussian population inside them); --monte-carlo N checks it on N drawn rigs",
+            d.outcomes.len()
+        );
+    }
     if let Some(mc) = &d.monte_carlo {
         let failed = match mc.failed_simulations {
             0 => String::new(),
@@ -359,6 +385,18 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             mc.draws,
             mc.worst_final_error * 1e3
         );
+        if args.fleet.is_some() {
+            let n = crate::design::fleet::nominal_fate(&rig, &uncertainty, &req)?;
+            say!(
+                "fleet: this law stops {} of {} drawn rigs within ±tol ({:.1} %); the law designed for the centre rig alone, on the same rigs: {} ({:.1} %, worst final error {:+.4} mm)",
+                mc.within_tol,
+                mc.draws,
+                100.0 * mc.fraction,
+                n.within_tol,
+                100.0 * n.fraction,
+                n.worst_final_error * 1e3
+            );
+        }
     }
     Ok(0)
 }
@@ -368,6 +406,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
 fn check_files(args: &DesignArgs) -> Result<(), InputError> {
     let mut inputs: Vec<&Path> = args.rig.rig.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.robust.as_deref());
+    inputs.extend(args.fleet.as_deref());
     let flags = [
         ("--out", &args.out),
         ("--report", &args.report),

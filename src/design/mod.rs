@@ -20,6 +20,7 @@
 pub mod admit;
 pub mod baseline;
 pub mod check;
+pub mod fleet;
 pub mod lead_table;
 pub mod metrics;
 pub mod plot;
