@@ -508,7 +508,7 @@ fn forty_rigs_end_to_end() {
         let sd_err = q.sd / ts - 1.0;
         ok &= inside && sd_err.abs() <= 0.25;
         println!(
-            "{name}: mean {:.4e} [{:.4e}, {:.4e}] truth {tm:.4e} inside {inside}; sd {:.4} [{:.4}, {:.4}] truth {ts:.4} ({:+.1} %)",
+            "{name}: mean {:.4e} [{:.4e}, {:.4e}] truth {tm:.4e} inside {inside}; sd {:.3e} [{:.3e}, {:.3e}] truth {ts:.3e} ({:+.1} %)",
             q.mean, q.mean_ci95[0], q.mean_ci95[1], q.sd, q.sd_ci95[0], q.sd_ci95[1], 100.0 * sd_err
         );
     }
