@@ -158,3 +158,20 @@ for f in "$repo"/fits/groups/*/FIT.json; do
     n=$((n + 1))
 done
 say "$mode: merged summary.csv and report.html and $n FIT.json equal the unsharded fits/ byte for byte"
+
+# The population step after the sharded batch, on one machine (docs/fleet.md, "Shards"):
+# from the shards' FIT.json it gives the population of the unsharded fits/ (every field
+# but each rig's FIT.json path).
+shard_dirs=$(ls -d fits/shard-* | paste -sd, -)
+pneuhyd calibrate --population-from "$shard_dirs" --out fits/population-shards
+pneuhyd calibrate --population-from "$repo/fits" --out fits/population-one
+python3 - fits/population-shards/population.json fits/population-one/population.json <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:3])
+for p in (a, b):
+    for r in p["rigs"].values():
+        r.pop("source")
+if a != b:
+    sys.exit("slurm.sh: the shards' population differs from the unsharded one")
+PY
+say "$mode: the population of the $n shards' FIT.json equals the unsharded one"

@@ -8,5 +8,5 @@ set -eu
 cd "$(dirname "$0")/.."
 for seed in "${@:-40}"; do
     FLEET_SEED=$seed cargo test --release --test integration fleet::forty_rigs_end_to_end -- --ignored --nocapture 2>&1 \
-        | grep -E '^(seed|c_eta|e_oil|v_h0|air_fraction|flagged|  R|test )'
+        | grep -E '^(seed|batch|c_eta|e_oil|v_h0|air_fraction|flagged|  R|test )'
 done

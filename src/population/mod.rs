@@ -10,7 +10,7 @@
 //!   flagged rigs;
 //! - [`spread`]: the restricted profile-likelihood interval of a spread;
 //! - [`stats`]: the distribution functions they need;
-//! - [`json`]: population.json.
+//! - [`json`]: the file population.json.
 //!
 //! Coordinates: a parameter that `crate::params` marks log-scaled is modelled as
 //! log-normal across the fleet (the EM works on `ln value`, a rig's standard error
@@ -414,9 +414,13 @@ pub fn estimate(records: &[RigRecord]) -> Result<PopulationFile, InputError> {
                     ratio: f64::NAN,
                     z: f64::NAN,
                     text: format!(
-                        "{name} = {} {}: an effect only {} of the {n_ok} rigs have",
+                        "{name} = {}{}: an effect only {} of the {n_ok} rigs have",
                         crate::numfmt::sig(pe.value, 3),
-                        pe.unit,
+                        if pe.unit == "-" || pe.unit.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" {}", pe.unit)
+                        },
                         holders.len()
                     ),
                 });
