@@ -454,6 +454,10 @@ fn small_fleet_end_to_end() {
         text.contains("outlier R08") && text.contains("c_eta ×"),
         "{text}"
     );
+    // the fleet page: one panel per population parameter, one row per flagged rig
+    let page = std::fs::read_to_string(out.join("fleet.html")).unwrap();
+    assert_eq!(page.matches("<svg").count(), p.params.len());
+    assert_eq!(page.matches("<tr class=\"odd\">").count(), 3);
     // the population step alone on the calibrated OUTDIR: the same bytes, exit 3 again
     let again = base.join("again");
     let o = bin()

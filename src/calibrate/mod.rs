@@ -22,6 +22,7 @@ pub mod batch;
 pub mod checks;
 pub mod discover;
 mod fit_api;
+pub mod fleet_page;
 pub mod fmt;
 pub mod group;
 pub mod hash;

@@ -92,10 +92,12 @@ fn estimate_and_write(from: &[PathBuf], out: &Path, gates: &[Gate]) -> Result<i3
         .map_err(|e| InputError::new(format!("{}: cannot create: {e}", out.display())))?;
     let path = out.join("population.json");
     population::json::write(&path, &p)?;
+    crate::calibrate::fleet_page::write(out, &p)?;
     say_population(&p);
     say!(
-        "wrote {} ({} FIT.json read) in {:.2} s (wall)",
+        "wrote {} and {} ({} FIT.json read) in {:.2} s (wall)",
         path.display(),
+        out.join("fleet.html").display(),
         records.len(),
         t0.elapsed().as_secs_f64()
     );
