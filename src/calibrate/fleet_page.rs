@@ -48,7 +48,7 @@ fn panel(pop: &PopulationFile, name: &str) -> Result<String, InputError> {
         x0 = x0.min(v);
         x1 = x1.max(v);
     }
-    if !(x1 > x0) {
+    if x1.partial_cmp(&x0) != Some(std::cmp::Ordering::Greater) {
         x1 = x0 + 1.0;
     }
     let pad = 0.05 * (x1 - x0);
