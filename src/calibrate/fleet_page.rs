@@ -198,6 +198,6 @@ vermillion: a flagged rig; green: the population's density.</p>\n",
         h.push('\n');
     }
     h.push_str("<h2>One law for the fleet</h2>\n<p>The fraction of the fleet a law stops inside the band: \
-<code>pneuhyd design --fleet population.json ... --monte-carlo N</code> (docs/fleet.md).</p>\n</body></html>\n");
+<code>pneuhyd design</code> on this population.json with a Monte-Carlo check (docs/fleet.md, \"One law for the fleet\").</p>\n</body></html>\n");
     crate::trace::write_atomic(&out.join("fleet.html"), h.as_bytes())
 }

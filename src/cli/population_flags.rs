@@ -14,12 +14,13 @@ pub struct PopulationFlags {
     /// After the per-rig fits, estimate the fleet's population from OUTDIR/groups/*/FIT.json
     /// (each rig's estimates and covariance; log-normal in the log-scaled parameters),
     /// shrink each rig's values towards it, flag the rigs it does not explain (with
-    /// --fail-on outlier: exit 3) and write OUTDIR/population.json. See docs/fleet.md.
+    /// --fail-on outlier: exit 3) and write OUTDIR/population.json and the fleet page
+    /// OUTDIR/fleet.html. See docs/fleet.md.
     #[arg(long)]
     pub population: bool,
     /// Do not fit: read the FIT.json of these calibrated OUTDIRs (repeatable or
     /// comma-separated: one batch's, or its shards') and write the population to
-    /// --out/population.json. DIR is not needed; --fail-on outlier gates as with
+    /// --out/population.json (and fleet.html). DIR is not needed; --fail-on outlier gates as with
     /// --population. See docs/fleet.md, "Shards".
     #[arg(long, value_name = "OUTDIR", value_delimiter = ',')]
     pub population_from: Vec<PathBuf>,
