@@ -33,6 +33,7 @@ mod export_plc;
 mod fit;
 mod fit_settings;
 mod fitted_rig;
+mod fleet;
 mod fuzz;
 mod house;
 mod input_checks;

@@ -20,9 +20,11 @@ mod job;
 mod meta_flags;
 pub mod outputs;
 mod plan;
+mod population_flags;
 mod report;
 mod simulate;
 mod synth;
+mod synth_fleet;
 mod units;
 mod vocabulary;
 

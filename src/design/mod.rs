@@ -24,6 +24,7 @@ pub mod baseline;
 pub mod check;
 pub mod creep;
 pub mod drift;
+pub mod fleet;
 pub mod lead_table;
 pub mod metrics;
 pub mod plot;
