@@ -458,6 +458,9 @@ fn small_fleet_end_to_end() {
     let page = std::fs::read_to_string(out.join("fleet.html")).unwrap();
     assert_eq!(page.matches("<svg").count(), p.params.len());
     assert_eq!(page.matches("<tr class=\"odd\">").count(), 3);
+    // and the batch's report links to it, once, under its title
+    let report = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert_eq!(report.matches("<a href=\"fleet.html\">").count(), 1);
     // the population step alone on the calibrated OUTDIR: the same bytes, exit 3 again
     let again = base.join("again");
     let o = bin()

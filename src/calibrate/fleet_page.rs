@@ -199,5 +199,26 @@ vermillion: a flagged rig; green: the population's density.</p>\n",
     }
     h.push_str("<h2>One law for the fleet</h2>\n<p>The fraction of the fleet a law stops inside the band: \
 <code>pneuhyd design</code> on this population.json with a Monte-Carlo check (docs/fleet.md, \"One law for the fleet\").</p>\n</body></html>\n");
-    crate::trace::write_atomic(&out.join("fleet.html"), h.as_bytes())
+    crate::trace::write_atomic(&out.join("fleet.html"), h.as_bytes())?;
+    link_from_report(out)
+}
+
+/// The paragraph report.html gets once the fleet page exists beside it.
+const REPORT_LINK: &str = "<p><b>Fleet:</b> <a href=\"fleet.html\">the population of these \
+rigs</a> (spreads, each rig's estimate against them, outliers; docs/fleet.md).</p>\n";
+
+/// Adds the link to the fleet page under report.html's title (the report is written with
+/// the batch, before the population step), once; a directory without a report (the
+/// population of other directories' fits) is left as it is.
+fn link_from_report(out: &Path) -> Result<(), InputError> {
+    let path = out.join("report.html");
+    let Ok(html) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    const TITLE: &str = "<h1>Calibration report</h1>\n";
+    if html.contains(REPORT_LINK) || !html.contains(TITLE) {
+        return Ok(());
+    }
+    let linked = html.replacen(TITLE, &format!("{TITLE}{REPORT_LINK}"), 1);
+    crate::trace::write_atomic(&path, linked.as_bytes())
 }
