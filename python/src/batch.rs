@@ -3,7 +3,9 @@
 //! a calibrate job file (`crate::settings`), so the same settings give the same bytes
 //! in every output as the command line.
 
-use crate::cli::fit_flags::{settings_error, JobFit};
+use crate::cli::fit_flags::{self, settings_error};
+use crate::cli::job::{or_job, CalibrateJob};
+use crate::cli::meta_flags;
 use crate::cli::outputs;
 use crate::fitting::rig_keyword;
 use crate::inputs::{input_err, to_py};
@@ -12,28 +14,29 @@ use pneuhyd::calibrate::input::{GroupBy, InputSettings};
 use pneuhyd::calibrate::shard::Shard;
 use pneuhyd::calibrate::{self, BatchSettings, Options};
 use pneuhyd::error::InputError;
-use pneuhyd::fit::Gate;
-use pneuhyd::job::{self, CalibrateJob};
+use pneuhyd::fit::{FitSettings, FitSettingsPatch, Gate};
+use pneuhyd::trace::overrides::OverrideTexts;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use std::path::PathBuf;
 
-/// The fit table of a calibrate job, as the CLI hands it to its fit flags.
-fn job_fit(job: &CalibrateJob) -> JobFit<'_> {
-    JobFit {
-        bounds: job.bounds.as_ref(),
-        method: job.method.as_ref(),
-        multistart: job.multistart,
-        seed: job.seed,
-        absolute_pressures: job.absolute_pressures,
-        profile: job.profile.as_ref(),
-        noise: job.noise.as_ref(),
-        rtol: job.rtol,
-        max_iters: job.max_iters,
-        select: job.select.as_ref(),
-        select_mode: job.select_mode.as_ref(),
-        fail_on: job.fail_on.as_ref(),
+/// The job keywords over the job file's (`kw`, `file`), as the flags stand over a job
+/// file: each given keyword replaces the file's value. The fit settings stay apart (the
+/// two patches go to `FitSettings::build`).
+fn over_file(kw: CalibrateJob, file: &CalibrateJob) -> CalibrateJob {
+    CalibrateJob {
+        fit: kw.fit,
+        dir: kw.dir.or(file.dir.clone()),
+        out: kw.out.or(file.out.clone()),
+        map: kw.map.or(file.map.clone()),
+        jobs: kw.jobs.or(file.jobs),
+        rig_file: kw.rig_file.or(file.rig_file.clone()),
+        rig: kw.rig.or(file.rig.clone()),
+        input: kw.input.or(file.input.clone()),
+        valve: or_job(&kw.valve, &file.valve),
+        chambers: or_job(&kw.chambers, &file.chambers),
+        meta: or_job(&kw.meta, &file.meta),
     }
 }
 
@@ -64,21 +67,20 @@ fn options(
     let set: Vec<String> = take(kw, "set")?.unwrap_or_default();
     let pattern = strings(kw, "pattern")?;
     let group_by: Option<String> = take(kw, "group_by")?;
-    let job: CalibrateJob = job_of(kw, "calibrate")?;
-    let rig = job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &set).map_err(input_err)?;
-    let free = match &job.free {
-        Some(f) => f.clone(),
-        None => calibrate::DEFAULT_FREE
+    let (given, file): (CalibrateJob, CalibrateJob) = job_of(kw, "calibrate")?;
+    let job = over_file(given, &file);
+    let rig = crate::cli::job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &set)
+        .map_err(input_err)?;
+    let mut s = BatchSettings::new(vec![], &rig);
+    let base = FitSettings {
+        free: calibrate::DEFAULT_FREE
             .split(',')
             .map(String::from)
             .collect(),
+        ..FitSettings::default()
     };
-    let jf = job_fit(&job);
-    let flags = crate::cli::no_fit_flags();
-    let mut s = BatchSettings::new(vec![], &rig);
-    s.fit = flags.settings(free, &jf).map_err(input_err)?;
-    s.select = flags.select(&jf).map_err(input_err)?;
-    let gates = flags.fail_on(&jf).map_err(input_err)?;
+    s.fit = fit_flags::build(&base, &file.fit, &job.fit).map_err(input_err)?;
+    let gates = fit_flags::gates(&file.fit, &job.fit).map_err(input_err)?;
     s.map = job.map.clone();
     s.no_checks = no_checks;
     let base = job.input.clone().unwrap_or_default();
@@ -128,6 +130,33 @@ fn options(
         &dir,
     )
     .map_err(input_err)?;
+    s.overrides = OverrideTexts {
+        valve: job.valve.clone(),
+        chambers: job.chambers.clone(),
+        rig_name: vec![],
+        meta: job.meta.clone(),
+    };
+    if !s.overrides.is_empty() {
+        // Read against the batch's files here, as the CLI does, so that a bad value is
+        // named before any work.
+        let found = calibrate::discover::discover_matching(
+            &dir,
+            Some(&out),
+            &s.input.matcher().map_err(input_err)?,
+        )
+        .map_err(input_err)?;
+        let rel: Vec<PathBuf> = found.iter().map(|f| PathBuf::from(&f.rel)).collect();
+        let parsed = s
+            .overrides
+            .parse(&rel)
+            .map_err(|e| input_err(meta_flags::override_error(e)))?;
+        if parsed.iter().any(|o| o.key == "rig") {
+            return Err(input_err(InputError::new(
+                "meta: calibrate groups the traces by their own `rig` metadata (or by folder, \
+                 group_by=\"folder\"); it cannot be given as a keyword",
+            )));
+        }
+    }
     Ok(Options {
         dir,
         out,
@@ -205,11 +234,11 @@ pub fn report(
     let gates = match fail_on.filter(|f| !f.is_empty()) {
         None => Gate::DEFAULT.to_vec(),
         Some(names) => {
-            let jf = JobFit {
-                fail_on: Some(&names),
-                ..JobFit::default()
+            let given = FitSettingsPatch {
+                fail_on: Some(names),
+                ..FitSettingsPatch::default()
             };
-            crate::cli::no_fit_flags().fail_on(&jf).map_err(input_err)?
+            fit_flags::gates(&FitSettingsPatch::default(), &given).map_err(input_err)?
         }
     };
     let batch = calibrate::report::load(&outdirs, partial).map_err(input_err)?;

@@ -1,10 +1,21 @@
 //! The command line's own flag logic, compiled into this crate from the CLI's sources
 //! (`src/cli/`, which belongs to the `pneuhyd` binary, not to the library), so that a
 //! Python keyword is read by the very code that reads the flag or job-file key of the
-//! same name: the fit settings from a job table (`fit_flags`), the per-file metadata
-//! overrides and the checks before a fit (`meta_flags`), the CSV dialect
-//! (`input`), the output checks (`outputs`) and lengths and times with units
-//! (`units`: `"20mm"`, `"30ms"`). Nothing here is a copy.
+//! same name. The vocabularies themselves are the library's (the fit settings are
+//! `pneuhyd::fit::FitSettingsPatch` and `FitSettings::build`, the metadata overrides
+//! `pneuhyd::trace::overrides`), and Python calls them directly; what is compiled in
+//! here is only what the library does not hold:
+//!
+//! * `job` — the job files (`job=`) and their key types, which the keywords are read
+//!   into, so that a keyword is a job key with the job file's own error;
+//! * `fit_flags` — a settings error named by its flag (used by `meta_flags`' errors and
+//!   the batch's settings checks, so Python's messages are the CLI's);
+//! * `meta_flags` — reading traces with the overrides applied and the checks before a
+//!   fit, warnings kept for Python (`warn`);
+//! * `input` — the CSV-dialect flags; `outputs` — the output checks;
+//! * `units` — lengths and times with units (`"20mm"`, `"30ms"`).
+//!
+//! Nothing here is a copy.
 
 #![allow(dead_code)]
 
@@ -12,6 +23,8 @@
 pub mod fit_flags;
 #[path = "../../src/cli/input.rs"]
 pub mod input;
+#[path = "../../src/cli/job.rs"]
+pub mod job;
 #[path = "../../src/cli/meta_flags.rs"]
 pub mod meta_flags;
 #[path = "../../src/cli/outputs.rs"]
@@ -48,14 +61,19 @@ pub fn flush_warnings(py: Python<'_>) -> PyResult<()> {
     Ok(())
 }
 
-/// The fit flags with none given: the job table alone decides (the CLI's defaults for
-/// what it leaves out).
-pub fn no_fit_flags() -> fit_flags::FitFlags {
-    use clap::Parser;
-    #[derive(Parser)]
-    struct NoFlags {
-        #[command(flatten)]
-        fit: fit_flags::FitFlags,
+/// The command line's rig options, as `job::start_rig` (compiled in with the job module)
+/// names them. Python never calls it: its `rig=`/`set=` keywords are the job's
+/// `rig`/`rig_file` keys, read by `job::job_rig`, which this type's `load` is too.
+pub struct RigArgs {
+    /// `--rig FILE`.
+    pub rig: Option<std::path::PathBuf>,
+    /// `--set NAME=VALUE` values.
+    pub set: Vec<String>,
+}
+
+impl RigArgs {
+    /// The rig file (or the reference rig) with the `--set` values over it.
+    pub fn load(&self) -> Result<pneuhyd::params::Rig, pneuhyd::error::InputError> {
+        job::job_rig(self.rig.as_deref(), None, &self.set)
     }
-    NoFlags::parse_from(["pneuhyd"]).fit
 }

@@ -144,7 +144,14 @@ fn read_with_meta(
     no_checks: bool,
     stroke: f64,
 ) -> PyResult<Vec<Trace>> {
-    let flags = meta_flags::parse(&valve, &chambers, &rig_name, &meta, paths).map_err(input_err)?;
+    let flags = meta_flags::MetaArgs {
+        valve,
+        chambers,
+        rig_name,
+        meta,
+    }
+    .parse(paths)
+    .map_err(input_err)?;
     let traces = meta_flags::read_traces(paths, opts, &flags, !no_checks, stroke);
     crate::cli::flush_warnings(py)?;
     traces.map_err(input_err)

@@ -1,17 +1,18 @@
 //! `fit()` and its `FitResult`: the CLI's `pneuhyd fit` with the same settings, the same
 //! outcome (`to_json()` is FIT.json) and the GIL released while it runs.
 
-use crate::cli::fit_flags::JobFit;
+use crate::cli::fit_flags::{self, settings_error};
+use crate::cli::job::{or_job, FitJob};
 use crate::cli::{meta_flags, outputs};
 use crate::inputs::{input_err, on_threads, to_py};
 use crate::settings::{job_of, read_args, take, take_bool};
 use crate::traces::PyTrace;
 use numpy::PyArray2;
 use pneuhyd::error::InputError;
-use pneuhyd::fit::{self, FitOutcome, Gate};
-use pneuhyd::job::{self, FitJob};
+use pneuhyd::fit::{self, FitOutcome, FitSettings, Gate};
 use pneuhyd::limits;
 use pneuhyd::params::Rig;
+use pneuhyd::trace::overrides::{self, Override};
 use pneuhyd::trace::{read_trace, ColumnMap, ReadOptions, Trace};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -260,7 +261,7 @@ fn traces_from(items: &Bound<'_, PyAny>) -> PyResult<Vec<(PathBuf, Option<Trace>
 fn read_all(
     items: &[(PathBuf, Option<Trace>)],
     opts: &ReadOptions,
-    meta: &[meta_flags::MetaFlag],
+    meta: &[Override],
     checks: bool,
     stroke: f64,
 ) -> Result<Vec<Trace>, InputError> {
@@ -276,7 +277,7 @@ fn read_all(
             None => read_trace(p, opts),
         })
         .collect::<Result<Vec<_>, _>>()?;
-    meta_flags::apply(meta, &paths, &mut traces)?;
+    overrides::apply(meta, &paths, &mut traces)?;
     if checks {
         for t in &traces {
             for w in pneuhyd::trace::plausible::require(t, stroke)? {
@@ -287,21 +288,25 @@ fn read_all(
     Ok(traces)
 }
 
-/// The fit table of a fit job, as the CLI hands it to its fit flags.
-fn job_fit(job: &FitJob) -> JobFit<'_> {
-    JobFit {
-        bounds: job.bounds.as_ref(),
-        method: job.method.as_ref(),
-        multistart: job.multistart,
-        seed: job.seed,
-        absolute_pressures: job.absolute_pressures,
-        profile: job.profile.as_ref(),
-        noise: job.noise.as_ref(),
-        rtol: job.rtol,
-        max_iters: job.max_iters,
-        select: job.select.as_ref(),
-        select_mode: job.select_mode.as_ref(),
-        fail_on: job.fail_on.as_ref(),
+/// The job keywords over the job file's (`kw`, `file`), as the flags stand over a job
+/// file: each given keyword replaces the file's value. The fit settings stay apart (the
+/// two patches go to `FitSettings::build`).
+fn over_file(kw: FitJob, file: &FitJob) -> FitJob {
+    FitJob {
+        fit: kw.fit,
+        traces: or_job(&kw.traces, &file.traces),
+        validate: or_job(&kw.validate, &file.validate),
+        out: kw.out.or(file.out.clone()),
+        plot: kw.plot.or(file.plot.clone()),
+        map: kw.map.or(file.map.clone()),
+        rig_file: kw.rig_file.or(file.rig_file.clone()),
+        rig: kw.rig.or(file.rig.clone()),
+        format: kw.format.or(file.format),
+        dialect: kw.dialect.or(file.dialect.clone()),
+        valve: or_job(&kw.valve, &file.valve),
+        chambers: or_job(&kw.chambers, &file.chambers),
+        rig_name: or_job(&kw.rig_name, &file.rig_name),
+        meta: or_job(&kw.meta, &file.meta),
     }
 }
 
@@ -346,20 +351,27 @@ pub fn fit_traces(
     let read = read_args(&kw)?;
     let checks = !take_bool(&kw, "no_checks")?;
     let set: Vec<String> = take(&kw, "set")?.unwrap_or_default();
-    let job: FitJob = job_of(&kw, "fit")?;
-    let rig: Rig =
-        job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &set).map_err(input_err)?;
-    let free = job.free.clone().unwrap_or_default();
-    if free.is_empty() {
+    let (given, file): (FitJob, FitJob) = job_of(&kw, "fit")?;
+    let job = over_file(given, &file);
+    let rig: Rig = crate::cli::job::job_rig(job.rig_file.as_deref(), job.rig.as_ref(), &set)
+        .map_err(input_err)?;
+    if job
+        .fit
+        .free
+        .as_ref()
+        .or(file.fit.free.as_ref())
+        .is_none_or(|f| f.iter().all(|n| n.trim().is_empty()))
+    {
         return Err(PyValueError::new_err(
             "free: name the parameters to fit (or `free` in the job file)",
         ));
     }
-    let jf = job_fit(&job);
-    let flags = crate::cli::no_fit_flags();
-    let fit_settings = flags.settings(free, &jf).map_err(input_err)?;
-    let select = flags.select(&jf).map_err(input_err)?;
-    let gates = flags.fail_on(&jf).map_err(input_err)?;
+    let fit_settings =
+        fit_flags::build(&FitSettings::default(), &file.fit, &job.fit).map_err(input_err)?;
+    let gates = fit_flags::gates(&file.fit, &job.fit).map_err(input_err)?;
+    fit_settings
+        .check_start(&pneuhyd::calibrate::rig_map(&rig), false)
+        .map_err(|e| input_err(settings_error(e)))?;
     let opts = ReadOptions {
         p_0: rig.p_0,
         map: match &job.map {
@@ -371,7 +383,7 @@ pub fn fit_traces(
             .map_err(input_err)?,
         format: read.format(job.format).map_err(input_err)?,
     };
-    let effects = fit::select::parse_effects(&select).map_err(input_err)?;
+    let effects = fit::select::parse_effects(&fit_settings.select).map_err(input_err)?;
     let given = match traces.filter(|t| !t.is_none()) {
         Some(t) if t.is_instance_of::<PyString>() => {
             return Err(PyValueError::new_err(
@@ -396,13 +408,13 @@ pub fn fit_traces(
         .chain(&checked)
         .map(|(p, _)| p.clone())
         .collect();
-    let meta = meta_flags::parse(
-        &job.valve,
-        &job.chambers,
-        &job.rig_name,
-        &job.meta,
-        &all_paths,
-    )
+    let meta = meta_flags::MetaArgs {
+        valve: job.valve.clone(),
+        chambers: job.chambers.clone(),
+        rig_name: job.rig_name.clone(),
+        meta: job.meta.clone(),
+    }
+    .parse(&all_paths)
     .map_err(input_err)?;
     // Read and checked with the GIL released too: the checks walk every sample.
     let read = py.detach(|| -> Result<_, InputError> {
@@ -412,6 +424,9 @@ pub fn fit_traces(
     });
     crate::cli::flush_warnings(py)?;
     let (fitted, validation) = read.map_err(input_err)?;
+    fit_settings
+        .choose_traces(&fitted)
+        .map_err(|e| input_err(settings_error(e)))?;
     for t in fitted.iter().chain(&validation) {
         limits::replay_span(t).map_err(input_err)?;
     }

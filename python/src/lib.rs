@@ -18,7 +18,7 @@ use pyo3::prelude::*;
 
 // The library's modules under the names the CLI's sources use (`crate::fit`, ...), as the
 // binary's `main.rs` names them, so that `cli` compiles here unchanged.
-use pneuhyd::{error, fit, limits, model, trace};
+use pneuhyd::{calibrate, error, fit, input_file, params, rig_file, trace};
 
 mod batch;
 mod cli;

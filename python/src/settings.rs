@@ -1,20 +1,22 @@
-//! Keyword arguments as a job table: `fit(**settings)` and `calibrate(**settings)` take
-//! the keys of the job file of the same command (docs/jobs.md), under the same names, and
-//! read them with the same serde type (`pneuhyd::job::FitJob`, `CalibrateJob`), so an
-//! unknown or mistyped keyword gets the job file's own error and every default is the
-//! command line's. A `job=` path loads a job file first; the keywords override it, as
-//! flags do. The CSV-dialect flags (`delimiter`, `decimal_comma`, `skip_lines`,
+//! Keyword arguments as a job file: `fit(**settings)` and `calibrate(**settings)` take
+//! the keys of the job file of the same command (docs/jobs.md), under the same names. The
+//! fit settings among them are read into the library's `FitSettingsPatch` (serde, the
+//! type the job file's fit keys and the command line's fit flags are), the command's own
+//! keys into the CLI's job type (`crate::cli::job::FitJob`, `CalibrateJob`), each key on
+//! its own, so an unknown or mistyped keyword gets the job file's own error. A `job=`
+//! path loads a job file first (`crate::cli::job::load`, as `--job` reads it); the
+//! keywords stand over it as flags do: their patch is `FitSettings::build`'s `flags`, the
+//! file's its `job`. The CSV-dialect flags (`delimiter`, `decimal_comma`, `skip_lines`,
 //! `comment`, `columns`, `format`) are taken flat, as on the command line, and applied by
 //! the CLI's own code (`crate::cli::input::ReadArgs`).
 
 use crate::cli::input::ReadArgs;
+use crate::cli::job::{self, Job};
 use crate::inputs::{input_err, to_toml};
-use pneuhyd::job::{self, Resolve};
+use pneuhyd::fit::FitSettingsPatch;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
-use serde::de::DeserializeOwned;
-use serde::Serialize;
 use std::path::PathBuf;
 
 /// Keys the command line takes as comma-separated lists (`--free a,b`): a Python string
@@ -23,7 +25,7 @@ const COMMA_LISTS: [&str; 4] = ["free", "profile", "select", "fail_on"];
 
 /// Keys whose job value is a list of per-file strings (`--valve [FILE:]V`, repeatable): a
 /// single value (a string, or the integer valve) is a list of one.
-const REPEATED: [&str; 4] = ["valve", "chambers", "rig_name", "meta"];
+const REPEATED: [&str; 5] = ["valve", "chambers", "rig_name", "meta", "exclude_trace"];
 
 /// The CSV-dialect and reader flags, taken out of `kw` (each `None` if not given).
 pub fn read_args(kw: &Bound<'_, PyDict>) -> PyResult<ReadArgs> {
@@ -91,24 +93,21 @@ pub fn take<'py, T: pyo3::conversion::FromPyObjectOwned<'py>>(
     }
 }
 
-/// The job of type `T` the keywords in `kw` describe, over the job file `kw["job"]` if
-/// given (read as `--job` reads it). `None` values count as not given. `what` names the
-/// function in errors.
-pub fn job_of<T>(kw: &Bound<'_, PyDict>, what: &str) -> PyResult<T>
+/// The keywords in `kw` and the job file `kw["job"]` (if given; else `T::default()`):
+/// `(keywords, file)`, each a job of type `T` whose `fit` is its fit-settings patch.
+/// `None` values count as not given. `what` names the function in errors.
+pub fn job_of<T>(kw: &Bound<'_, PyDict>, what: &str) -> PyResult<(T, T)>
 where
-    T: DeserializeOwned + Serialize + Resolve + Default,
+    T: Job + Default,
 {
     let file: Option<PathBuf> = take(kw, "job")?;
-    let mut table = match &file {
-        Some(p) => {
-            let j: T = job::load(p).map_err(input_err)?;
-            match toml::Value::try_from(&j) {
-                Ok(toml::Value::Table(t)) => t,
-                _ => toml::Table::new(),
-            }
-        }
-        None => toml::Table::new(),
+    let from_file = match &file {
+        Some(p) => job::load::<T>(p).map_err(input_err)?,
+        None => T::default(),
     };
+    let keys = FitSettingsPatch::keys();
+    let mut fit = toml::Table::new();
+    let mut own = toml::Table::new();
     for (k, v) in kw.iter() {
         if v.is_none() {
             continue;
@@ -139,18 +138,30 @@ where
         } else {
             to_toml(&v, &key)?
         };
-        table.insert(key, v);
+        if keys.contains(&key) {
+            fit.insert(key, v);
+        } else {
+            own.insert(key, v);
+        }
     }
-    let job: T = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| {
-            PyValueError::new_err(format!(
-                "{what}: {}",
-                pneuhyd::params::one_line(e.message())
-            ))
-        })?;
+    let bad = |key: &str, e: toml::de::Error| {
+        PyValueError::new_err(format!(
+            "{what}: `{key}`: {}",
+            pneuhyd::params::one_line(e.message())
+        ))
+    };
+    // Each key on its own, as a job file's are read, so that an error names its key.
+    for (k, v) in fit.iter() {
+        let one: toml::Table = [(k.clone(), v.clone())].into_iter().collect();
+        one.try_into::<FitSettingsPatch>().map_err(|e| bad(k, e))?;
+    }
+    for (k, v) in own.iter() {
+        let one: toml::Table = [(k.clone(), v.clone())].into_iter().collect();
+        one.try_into::<T>().map_err(|e| bad(k, e))?;
+    }
+    let mut given: T = own.try_into().map_err(|e| bad("", e))?;
+    *given.fit_mut() = fit.try_into().map_err(|e| bad("", e))?;
     // Relative paths given as keywords are the caller's (the working directory's); those
-    // of a job file were made relative to its folder when it was read, so the merged
-    // table is not resolved again.
-    Ok(job)
+    // of a job file were made relative to its folder when it was read.
+    Ok((given, from_file))
 }
