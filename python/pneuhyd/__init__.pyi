@@ -207,6 +207,8 @@ def fit(
     fail_on: Optional[StrList] = None,
     rtol: Optional[float] = None,
     max_iters: Optional[int] = None,
+    exclude_trace: Optional[StrList] = None,
+    weight: Optional[Mapping[str, float]] = None,
     map: Optional[str] = None,
     valve: Union[None, int, str, Sequence[str]] = None,
     chambers: Optional[StrList] = None,
@@ -249,6 +251,8 @@ def design(
     report: Optional[PathLike] = None,
     plot: Optional[PathLike] = None,
     set: Optional[Sequence[str]] = None,
+    hold: Union[None, float, str] = None,
+    no_drift: bool = False,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
@@ -286,7 +290,12 @@ def calibrate(
     fail_on: Optional[StrList] = None,
     rtol: Optional[float] = None,
     max_iters: Optional[int] = None,
+    exclude_trace: Optional[StrList] = None,
+    weight: Optional[Mapping[str, float]] = None,
     map: Optional[str] = None,
+    valve: Union[None, int, str, Sequence[str]] = None,
+    chambers: Optional[StrList] = None,
+    meta: Optional[StrList] = None,
     jobs: Optional[int] = None,
     pattern: Optional[StrList] = None,
     group_by: Optional[str] = None,

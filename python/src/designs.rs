@@ -129,7 +129,7 @@ impl PyDesign {
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
                     monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
-                    out=None, report=None, plot=None, set=None))]
+                    out=None, report=None, plot=None, set=None, hold=None, no_drift=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -154,7 +154,18 @@ pub fn design_law(
     report: Option<PathBuf>,
     plot: Option<PathBuf>,
     set: Option<Vec<String>>,
+    hold: Option<Bound<'_, PyAny>>,
+    no_drift: bool,
 ) -> PyResult<PyDesign> {
+    if no_drift && robust.is_none() {
+        return Err(PyValueError::new_err(
+            "no_drift: only with robust (it leaves out the drift allowance of a robust design)",
+        ));
+    }
+    let hold = hold
+        .filter(|h| !h.is_none())
+        .map(|h| quantity(&h, "hold", units::seconds))
+        .transpose()?;
     let y0 = quantity(&y0, "y0", units::length)?;
     let y_op = quantity(&y_op, "y_op", units::length)?;
     let tol = quantity(&tol, "tol", units::length)?;
@@ -174,6 +185,7 @@ pub fn design_law(
     outputs::check_files(&inputs, &outs).map_err(input_err)?;
     let mut rig = rig_from(rig.as_ref())?;
     let mut fit_line: Option<(String, bool)> = None;
+    let mut drift: Vec<(String, f64)> = vec![];
     let spread = match spread.filter(|s| !s.is_none()) {
         None => None,
         Some(s) => match s.extract::<String>() {
@@ -205,9 +217,15 @@ pub fn design_law(
             rig.validate().map_err(input_err)?;
             let cov = FitCovariance::from_fit(&fit)
                 .map_err(|e| input_err(e.in_file(&p).context("robust")))?;
-            match s {
-                Some(s) => Uncertainty::FitSpread(cov, s),
-                None => Uncertainty::Fit(cov),
+            let mut spread = s.unwrap_or_default();
+            if !no_drift {
+                drift = pneuhyd::design::drift::allowances(&rig, &spread);
+                spread.extend(drift.iter().cloned());
+            }
+            if spread.is_empty() {
+                Uncertainty::Fit(cov)
+            } else {
+                Uncertainty::FitSpread(cov, spread)
             }
         }
         (s, None) => {
@@ -240,8 +258,13 @@ pub fn design_law(
     req.baseline = baseline;
     req.monte_carlo = monte_carlo;
     req.seed = seed;
+    req.hold = hold;
     let d = py.detach(|| on_threads(threads, || pdesign::design(&rig, &uncertainty, &req)))?;
     let mut design = d.map_err(to_py)?;
+    if !drift.is_empty() {
+        design.notes.insert(0, pneuhyd::design::drift::note(&drift));
+        design.drift = drift;
+    }
     match fit_line {
         Some((line, true)) => design.forced = Some(line),
         Some((line, false)) => design.notes.insert(0, line),

@@ -72,12 +72,20 @@ def flags(cli, command):
     return sorted({f.replace("-", "_") for f in found} - {"help", "version"})
 
 
-def job_keys(message):
-    return set(re.findall(r"`([a-z_0-9]+)`", message.split("expected one of")[1]))
-
-
 # Flags that are not a key of the job file but a keyword of the function all the same.
 READ_KEYWORDS = {"format", "delimiter", "decimal_comma", "skip_lines", "comment", "columns"}
+
+
+def keyword_known(command, key):
+    """Whether `command` takes keyword `key`: given a value no key accepts (a table of
+    tables) on input that cannot be read, it fails on the value or the input, never with
+    the job file's "unknown field"."""
+    where = ["/nonexistent/a.csv"] if command == "fit" else "/nonexistent"
+    try:
+        getattr(pneuhyd, command)(where, **{key: {"probe": {"x": 1}}})
+    except ValueError as e:
+        return "unknown field" not in str(e)
+    raise AssertionError(f"{command}({key}=...) did not fail")
 
 
 @pytest.mark.parametrize("command", ["fit", "calibrate"])
@@ -88,22 +96,26 @@ def test_every_flag_is_a_keyword_and_an_unknown_one_gets_the_job_files_error(cli
     args = [command, "datasets/A/speed_u060.csv" if command == "fit" else "datasets", *args]
     p = cli(*args, check=False)
     assert p.returncode == 2
-    file_error = p.stderr.strip().split("^ ")[-1]
-    assert file_error.startswith("unknown field `multistarts`"), p.stderr
+    file_error = p.stderr.strip().split(f"{job}:2: ")[-1]
+    assert file_error.startswith("`multistarts`: unknown field `multistarts`"), p.stderr
     with pytest.raises(ValueError) as e:
         getattr(pneuhyd, command)(["datasets/A/speed_u060.csv"] if command == "fit" else "datasets",
                                   free=["c_eta"], multistarts=2)
     assert str(e.value) == f"{command}: {file_error}"
-    extra = {"fit": {"traces", "validate", "no_checks", "set", "job", "rig"},
+    extra = {"fit": {"traces", "validate", "no_checks", "set", "job", "rig", "threads"},
              "calibrate": {"dir", "out", "no_checks", "set", "job", "rig", "pattern", "group_by",
                            "resume", "shard"}}[command]
-    accepted = job_keys(file_error) | READ_KEYWORDS | extra
-    missing = [f for f in flags(cli, command) if f not in accepted]
+
+    def accepted(key):
+        return key in READ_KEYWORDS | extra or keyword_known(command, key)
+
+    assert not keyword_known(command, "multistarts")
+    missing = [f for f in flags(cli, command) if not accepted(f)]
     assert not missing, f"{command} flags without a Python keyword: {missing}"
     # The typed stubs list every flag, and nothing the function would refuse.
     stub = stub_parameters(command)
     assert not [f for f in flags(cli, command) if f not in stub]
-    assert not [k for k in stub if k not in accepted | {"threads"}]
+    assert not [k for k in stub if not accepted(k)]
 
 
 STUBS = pathlib.Path(pneuhyd.__file__).with_name("__init__.pyi")
