@@ -49,6 +49,7 @@ class WarningKind(str, enum.Enum):
     PLAUSIBILITY = "plausibility"
     FAILED = "failed"
     OUTLIER = "outlier"
+    WITHOUT_TRACE = "without-trace"
     OTHER = "other"
 
 class FitWarning:
@@ -386,6 +387,10 @@ def plan(
     meta: Optional[StrList] = None,
     threads: Optional[int] = None,
     set: Optional[Sequence[str]] = None,
+    robust: Union[None, bool, str] = None,
+    samples: int = 48,
+    after: Optional[Sequence[PathLike]] = None,
+    fit_out: Optional[PathLike] = None,
     format: Optional[str] = None,
     delimiter: Optional[str] = None,
     decimal_comma: bool = False,

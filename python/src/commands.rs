@@ -262,7 +262,8 @@ fn positive(name: &str, v: f64) -> PyResult<f64> {
                     t_end=2.0, runs=1, t_c=0.03, p_min=pneuhyd::design::problem::DEFAULT_P_MIN,
                     p_max=pneuhyd::design::problem::DEFAULT_P_MAX, rate_hz=1000.0, noise=None,
                     refine_budget=24, map=None, rig=None, no_checks=false, valve=None,
-                    chambers=None, rig_name=None, meta=None, threads=None, set=None, **read))]
+                    chambers=None, rig_name=None, meta=None, threads=None, set=None, robust=None,
+                    samples=pneuhyd::plan::samples::DEFAULT_SAMPLES, after=None, fit_out=None, **read))]
 #[allow(clippy::too_many_arguments)]
 pub fn plan_next<'py>(
     py: Python<'py>,
@@ -289,8 +290,38 @@ pub fn plan_next<'py>(
     meta: Option<Bound<'py, PyAny>>,
     threads: Option<usize>,
     set: Option<Vec<String>>,
+    robust: Option<Bound<'py, PyAny>>,
+    samples: usize,
+    after: Option<Vec<PathBuf>>,
+    fit_out: Option<PathBuf>,
     read: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    use pneuhyd::plan::robust::{Aggregate, RobustRequest};
+    use pneuhyd::plan::samples::SAMPLES_RANGE;
+    // `robust=True` is the flag without a value (`expected`), as on the command line.
+    let robust = match robust.filter(|r| !r.is_none()) {
+        None => None,
+        Some(r) if r.is_instance_of::<pyo3::types::PyBool>() => {
+            r.extract::<bool>()?.then_some(Aggregate::Expected)
+        }
+        Some(r) => {
+            let name: String = r.extract().map_err(|_| {
+                PyValueError::new_err("robust: expected True, \"expected\" or \"minimax\"")
+            })?;
+            Some(Aggregate::from_name(name.trim()).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "robust: '{name}' is not a robust criterion (expected, minimax)"
+                ))
+            })?)
+        }
+    };
+    if robust.is_some() && !(SAMPLES_RANGE.0..=SAMPLES_RANGE.1).contains(&samples) {
+        return Err(PyValueError::new_err(format!(
+            "samples {samples}: must lie in {}..={}",
+            SAMPLES_RANGE.0, SAMPLES_RANGE.1
+        )));
+    }
+    let after = after.unwrap_or_default();
     let read = match read {
         Some(kw) => {
             let kw = kw.copy()?;
@@ -328,15 +359,33 @@ pub fn plan_next<'py>(
     }
     pneuhyd::limits::plan_samples(lim.t_end, lim.rate_hz).map_err(input_err)?;
     let traces = traces.unwrap_or_default();
+    if !after.is_empty() && traces.is_empty() {
+        return Err(PyValueError::new_err(
+            "after: the refit needs today's traces too: give them with traces",
+        ));
+    }
+    if fit_out.is_some() && after.is_empty() {
+        return Err(PyValueError::new_err(
+            "fit_out: only with after (it writes the refit)",
+        ));
+    }
+    let after = expand_after(&after).map_err(input_err)?;
     let paths: Vec<PathBuf> = (0..runs)
         .map(|k| plan_report::run_path(&out, k, runs))
         .collect();
     let rig_file = rig_path(rig.as_ref());
     let mut inputs: Vec<&Path> = vec![fit.as_path()];
     inputs.extend(traces.iter().map(PathBuf::as_path));
+    inputs.extend(after.iter().map(PathBuf::as_path));
     inputs.extend(rig_file.as_deref());
-    outputs::check_distinct_inputs(&traces.iter().map(PathBuf::as_path).collect::<Vec<_>>())
-        .map_err(input_err)?;
+    outputs::check_distinct_inputs(
+        &traces
+            .iter()
+            .chain(&after)
+            .map(PathBuf::as_path)
+            .collect::<Vec<_>>(),
+    )
+    .map_err(input_err)?;
     let mut outs: Vec<outputs::Output> = paths
         .iter()
         .map(|p| outputs::Output {
@@ -347,6 +396,12 @@ pub fn plan_next<'py>(
     if let Some(r) = &report {
         outs.push(outputs::Output {
             flag: "report",
+            path: r,
+        });
+    }
+    if let Some(r) = &fit_out {
+        outs.push(outputs::Output {
+            flag: "fit_out",
             path: r,
         });
     }
@@ -381,9 +436,11 @@ pub fn plan_next<'py>(
         dialect: read.dialect(Default::default()).map_err(input_err)?,
         format: read.format(None).map_err(input_err)?,
     };
+    let mut all_paths = traces.clone();
+    all_paths.extend(after.iter().cloned());
     let traces = read_with_meta(
         py,
-        &traces,
+        &all_paths,
         &opts,
         meta_values(valve)?,
         meta_values(chambers)?,
@@ -392,6 +449,18 @@ pub fn plan_next<'py>(
         no_checks,
         ctx.rig.stroke,
     )?;
+    // With `after`: refitted on today's traces and the new runs, then planned from the
+    // refit, as `plan --after` does.
+    let (fitted, ctx, refit) = if after.is_empty() {
+        (fitted, ctx, None)
+    } else {
+        let refit = py
+            .detach(|| on_threads(threads, || plan::sequential::refit(&fitted, &ctx, &traces)))?
+            .map_err(to_py)?;
+        let ctx1 = plan::context_from_fit(&refit, &base, &sigmas).map_err(input_err)?;
+        let json = pneuhyd::fit::to_json_string(&refit).map_err(input_err)?;
+        (refit, ctx1, Some(json))
+    };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     pneuhyd::limits::fit_size(n_samples, ctx.p()).map_err(input_err)?;
     pneuhyd::limits::fit_memory(&traces, ctx.p()).map_err(input_err)?;
@@ -403,7 +472,18 @@ pub fn plan_next<'py>(
         refine_budget,
     };
     let planned = py
-        .detach(|| on_threads(threads, || plan::plan(&fitted, ctx, &traces, &req)))?
+        .detach(|| {
+            on_threads(threads, || match robust {
+                None => plan::plan(&fitted, ctx, &traces, &req),
+                Some(aggregate) => plan::plan_robust(
+                    &fitted,
+                    ctx,
+                    &traces,
+                    &req,
+                    &RobustRequest { aggregate, samples },
+                ),
+            })
+        })?
         .map_err(to_py)?;
     let tomls = plan_report::run_tomls(&planned);
     let json = serde_json::to_string_pretty(&plan_report::plan_json(&planned, &paths, &fit))
@@ -414,6 +494,9 @@ pub fn plan_next<'py>(
     if let Some(r) = &report {
         write_atomic(r, format!("{json}\n").as_bytes()).map_err(input_err)?;
     }
+    if let (Some(p), Some(j)) = (&fit_out, &refit) {
+        write_atomic(p, format!("{j}\n").as_bytes()).map_err(input_err)?;
+    }
     for r in &planned.remarks {
         crate::cli::warn(r);
     }
@@ -423,6 +506,34 @@ pub fn plan_next<'py>(
     d.set_item("paths", paths)?;
     d.set_item("plan", json)?;
     Ok(d)
+}
+
+/// The `after` paths with every folder replaced by the trace files in it, as `plan
+/// --after` takes them (the CLI's helper lives in its `plan` module, which is not
+/// compiled in: the same library calls, sorted, hidden entries and duplicates skipped).
+fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, pneuhyd::error::InputError> {
+    let mut out = vec![];
+    for p in paths {
+        if p.is_dir() {
+            let found =
+                pneuhyd::calibrate::discover::discover(p, None).map_err(|e| e.context("after"))?;
+            if found.is_empty() {
+                return Err(pneuhyd::error::InputError::new(format!(
+                    "after {}: the folder holds no trace file",
+                    p.display()
+                )));
+            }
+            out.extend(
+                found
+                    .into_iter()
+                    .filter(|f| f.same_as.is_none())
+                    .map(|f| f.path),
+            );
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
 }
 
 /// `export st` / `export c`: the designed law of `design` as code in `lang`.
