@@ -145,8 +145,13 @@ where
         }
     }
     let bad = |key: &str, e: toml::de::Error| {
+        let at = if key.is_empty() {
+            String::new()
+        } else {
+            format!("`{key}`: ")
+        };
         PyValueError::new_err(format!(
-            "{what}: `{key}`: {}",
+            "{what}: {at}{}",
             pneuhyd::params::one_line(e.message())
         ))
     };
