@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 15, acceptance 2: the fuzz harnesses of tests/fuzz.rs for a bounded number of
+# The fuzz harnesses of tests/fuzz.rs for a bounded number of
 # cases per target (FUZZ_CASES, default 300: about a minute on 2 cores; at most 5 min),
 # on top of the 24 per target that `cargo test` runs. A failure prints the shrunk input.
 # The targets: traces, experiments, profiles, rigs, FIT.json (design and plan), batch

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 15, item 3: the sharded main job on a real Slurm, exactly as docs/calibrate.md
+# The sharded main job on a real Slurm, exactly as docs/calibrate.md
 # shows it (examples/slurm/*, which the doc quotes verbatim): a job array of
 # `calibrate --shard K/8` and a dependent `report` merge, whose summary.csv, report.html
 # and per-group FIT.json must equal the committed unsharded output in fits/ byte for byte.

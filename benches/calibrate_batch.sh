@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Times `pneuhyd calibrate` on a generated batch (issue 6, acceptance 5): N traces (default
+# Times `pneuhyd calibrate` on a generated batch (BENCHMARKS.md, "Batch calibration"): N traces (default
 # 100) of 3 s at 1 kHz in N/5 rigs of 5 traces each, fitted on JOBS threads (default 2).
 #
 #   benches/calibrate_batch.sh [N] [JOBS]

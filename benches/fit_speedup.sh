@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The 2-thread speed-up of one fit (issue 17), measured against this machine's own 2-core
+# The 2-thread speed-up of one fit (BENCHMARKS.md), measured against this machine's own 2-core
 # ceiling in the same minute.
 #
 #   benches/fit_speedup.sh [ROUNDS] [OTHER_BINARY]

@@ -1,4 +1,4 @@
-//! Criterion benchmarks of the standard scenarios S1 and S2 (SPEC §6) at the default
+//! Criterion benchmarks of the standard scenarios S1 and S2 (docs/model.md, "The standard scenarios") at the default
 //! tolerance and at the tolerance used for CVODE's comparison figure.
 
 use criterion::{criterion_group, criterion_main, Criterion};

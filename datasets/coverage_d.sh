@@ -1,5 +1,5 @@
 #!/bin/sh
-# Acceptance 3 of issue 10: coverage of the 95 % intervals on rig D's set-up. For each
+# Coverage of the 95 % intervals on rig D's set-up. For each
 # seed shift k = 1..N (default 50) the nine runs of rig D are regenerated with seeds
 # 401+1000k ... 409+1000k into a temporary directory and fitted twice from the reference
 # rig (effects at small "on" values, as `fit --select` starts them):

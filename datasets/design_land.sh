@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Issue 11 end to end: calibrate -> design -> the law on the emulated rig.
+# End to end (docs/design.md, "End to end"): calibrate -> design -> the law on the emulated rig.
 #   rig C: fit --select on datasets/C, design --robust FIT.json, then the law on synth of
 #          rigs/C.toml over 50 noise seeds, measured with `pneuhyd check`;
 #   rig D: fit --select on datasets/D, design --robust FIT.json --spread (effects), then
 #          the law on the nominal rig D and on rigs with the spool 20 % slower, the delay
 #          +0.5 ms, c_eta +-10 % and the air doubled (10 seeds each), and the settle time
 #          against the same request designed on rig D without its effects.
-# Usage: bash datasets/design_land.sh [OUT_DIR]   (figures in BENCHMARKS.md, issue 11)
+# Usage: bash datasets/design_land.sh [OUT_DIR]   (figures in BENCHMARKS.md, "Designs that land on the rig")
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

@@ -1,14 +1,13 @@
-//! The main job on the shipped datasets (issue 6, acceptance 1; issue 12, item 3; issue
-//! 10, item 2): `calibrate datasets --free c_eta,v_h0,v_p0,e_oil,f_c --select
+//! The main job on the shipped datasets (README.md, docs/calibrate.md): `calibrate datasets --free c_eta,v_h0,v_p0,e_oil,f_c --select
 //! air,spool,spool2,delay,stribeck,leak --out fits`, run in this process.
 //!
 //! - It exits 0 under the default `--fail-on mismatch,not-converged`: no rig is a
 //!   mismatch once each is fitted with the effects its data choose.
 //! - The exact-model rigs A and B keep the base structure; rig C (entrained air, a
 //!   first-order spool) gets `air` and `spool`; rig D (a second-order spool, air, a 2 ms
-//!   sensor delay, friction) `spool2`, `air` and `delay`. (Until issue 12, C and D were
-//!   fitted with the base model and asserted to be flagged as unexplained; the issue asks
-//!   for them to be explained with `--select`, so that is what is asserted now.)
+//!   sensor delay, friction) `spool2`, `air` and `delay`. (C and D are not
+//!   explained by the base model alone; with `--select` they must be, so that is what is
+//!   asserted.)
 //! - For every rig, every true parameter of the dataset card (`datasets/rigs/*.toml`),
 //!   the chosen effects' included, lies inside its reported interval widened to 99.9 %
 //!   (3.29 instead of 1.96 standard errors on each side), and at most four of the 26
@@ -17,7 +16,7 @@
 //!   26 intervals all of them cover only one time in four. On the shipped seed rig D's
 //!   `e_oil` is 2.3 standard errors high (and `air_fraction`, correlated −0.86 with it,
 //!   2 low); the 95 % rate itself is measured over 50 seeds by
-//!   `datasets/coverage_d.sh` (BENCHMARKS.md, issue 10: 94–100 %).
+//!   `datasets/coverage_d.sh` (BENCHMARKS.md, "Effects, structure selection and intervals": 94–100 %).
 //! - The committed `fits/` is this run's output, byte for byte.
 
 use crate::cli;

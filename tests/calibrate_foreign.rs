@@ -1,4 +1,4 @@
-//! Batches as labs store them (issue 13, acceptance 2–4):
+//! Batches as labs store them (docs/formats.md):
 //! - a folder per rig of `.tsv` exports with a preamble, foreign column names and decimal
 //!   commas calibrates with `--group-by folder --pattern '*.tsv' --map ... --skip-lines
 //!   ... --decimal-comma` into one joint fit per folder, equal to the CSV batch;
@@ -332,7 +332,7 @@ fn fit_metadata_flags_override_the_files() {
         v["rmse_position_m"].as_f64().unwrap()
     };
     // The checks before a fit see a retract log replayed as an extend run and refuse it
-    // (issue 12, item 2) ...
+    // (docs/formats.md, "Checks before a fit") ...
     let (code, _, err, _) = fit(&[]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("add `# valve = -1`"), "{err}");

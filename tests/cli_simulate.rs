@@ -60,7 +60,7 @@ fn simulate_writes_the_trace_of_spec_4() {
     assert_eq!(first, std::fs::read(dir.path().join("out.csv")).unwrap());
 }
 
-/// Issue 12, item 9: one line on stdout saying what was written, where the rod ended and
+/// One line on stdout saying what was written, where the rod ended and
 /// when the sensor stop fired, with the numbers of the trace itself.
 #[test]
 fn simulate_prints_a_one_line_summary() {

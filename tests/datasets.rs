@@ -1,4 +1,4 @@
-//! The shipped datasets (issue 3, acceptance 1): every trace under `datasets/`
+//! The shipped datasets (datasets/README.md): every trace under `datasets/`
 //! regenerates byte for byte from the commands of `datasets/regenerate.sh`, which the
 //! dataset card `datasets/README.md` documents; the card's parameter table is the rigs'.
 //!

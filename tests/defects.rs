@@ -1,5 +1,5 @@
-//! Issue 15, acceptance 1: one test per defect D1–D13 of the fuzz campaign, on the
-//! reproducers of the issue (or smaller ones). Each runs the release binary and checks the
+//! One test per defect D1–D13 of the fuzz campaign, on the reproducers found then (or
+//! smaller ones). Each runs the release binary and checks the
 //! robustness property of `tests/robust` (exit 0–3, one error line on failure, nothing
 //! written on failure, no input modified, nothing left behind) plus what the defect was
 //! about. The corpus of `tests/fuzz/corpus/` replays the same inputs through the fuzz

@@ -1,4 +1,4 @@
-//! Acceptance tests of issue 5 (`pneuhyd design`): S2's target with a parameter spread,
+//! Acceptance tests of `pneuhyd design` (docs/design.md): S2's target with a parameter spread,
 //! every constraint on the nonlinear simulation of every scenario, the robust design on a
 //! fit's covariance checked by Monte Carlo, the design's wall time, infeasible requests,
 //! and the CLI (`run`) with its outputs and the lead table.
@@ -17,7 +17,7 @@ use pneuhyd::simulate::{sample_times, simulate, Chambers, SimOptions};
 use std::sync::OnceLock;
 use std::time::Instant;
 
-/// S2's target (SPEC §6) with the horizon of S2's run.
+/// S2's target (docs/model.md, "The standard scenarios") with the horizon of S2's run.
 fn s2_target() -> Target {
     Target {
         y0: 0.02,
@@ -117,7 +117,7 @@ fn s2_report_shows_baseline_failing_where_design_passes() {
         assert_eq!(ds["passes"], true);
     }
     println!("baseline fails where the design passes: {fails:?}");
-    // The report carries the figures issue 5 asks for.
+    // The report carries the figures docs/design.md names.
     for key in [
         "nominal_settle_time_s",
         "worst_final_error_m",

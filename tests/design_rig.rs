@@ -1,4 +1,4 @@
-//! Issue 11: designs that land on the real rig. The design's plant carries the rig's
+//! Designs that land on the real rig. The design's plant carries the rig's
 //! effects (spool, air, delay), `--spread` takes effect parameters and combines with
 //! `--robust`, a fit whose verdict is worse than fitted-with-warnings is refused (exit
 //! 2) unless `--accept-fit-warnings` (then the reports say so first), a parameter the fit does not determine is taken over its

@@ -1,4 +1,4 @@
-//! Identification end to end (issue 4) on exact-model synthetic traces (see
+//! Identification end to end (docs/fit.md) on exact-model synthetic traces (see
 //! `tests/common/mod.rs`): recovery with honest intervals, far starts, an unmodelled
 //! effect, Jacobian accuracy, determinism across thread counts, bad input, the CLI.
 //!
@@ -87,7 +87,7 @@ fn recovers_known_rig_within_intervals() {
         "{:?}",
         out.warnings
     );
-    // FIT.json holds the SPEC §5 keys and the full rig.
+    // FIT.json holds the keys of docs/model.md, "FIT.json", and the full rig.
     let v: serde_json::Value = serde_json::from_str(&fit::to_json_string(&out).unwrap()).unwrap();
     for k in [
         "params",
@@ -101,7 +101,7 @@ fn recovers_known_rig_within_intervals() {
     ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
-    // Every parameter of SPEC §3; the effects of §3b only where on (none here).
+    // Every parameter of docs/model.md, "Rig parameters"; the effects only where on (none here).
     assert_eq!(out.rig.len(), truth.listed().len());
     assert_eq!(
         out.rig.len(),
@@ -114,7 +114,7 @@ fn recovers_known_rig_within_intervals() {
     assert_eq!(out.correlation.names, free4());
 }
 
-/// The runs above start from settled chambers (SPEC §1) and leave v_p0 open. A log that
+/// The runs above start from settled chambers (docs/model.md) and leave v_p0 open. A log that
 /// starts at the valve switch (`# chambers = reversed`, written by `sim_trace` and read
 /// back by the replay) sees P1 fill against the locked load, and that pins v_p0 down.
 #[test]

@@ -1,4 +1,4 @@
-//! Issue 15, item 2: fuzz harnesses that run in `cargo test` and, longer, in
+//! Fuzz harnesses that run in `cargo test` and, longer, in
 //! `.ci/fuzz.sh`. `cargo fuzz` needs a nightly toolchain, which this project does not
 //! use, so the inputs come from proptest: each case is a seed file (a valid one, or a
 //! reproducer of `tests/fuzz/corpus/`) with a few random mutations (bytes flipped,

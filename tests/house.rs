@@ -1,4 +1,4 @@
-//! Facts about the code's structure that reviews rely on (issue 16, acceptance 2): one
+//! Facts about the code's structure that reviews rely on: one
 //! vocabulary of channels, one typed reader of FIT.json, docs that stand alone.
 //!
 //! Adding a channel: the lists the fitter, the batch checks, summary.csv, the report's

@@ -1,4 +1,4 @@
-//! Legends cover no data and no text (issue 12, item 7 and acceptance 3), checked on the
+//! Legends cover no data and no text (docs/calibrate.md), checked on the
 //! SVG itself: every figure kind is rendered from real data — `fit --plot` of datasets/A,
 //! the report's trace figures from the committed `fits/groups/*/curves.json`, a panel
 //! whose data fill every corner — and the committed `fits/report.html` is checked as it

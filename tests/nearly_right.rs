@@ -1,5 +1,5 @@
-//! Honest intervals under a remaining mismatch (issue 10, acceptance 3, one seed of it;
-//! `datasets/coverage_d.sh` runs 50). Rig D has a second-order spool; fitted with the
+//! Honest intervals under a remaining mismatch (docs/effects.md, "Whiteness
+//! and honest intervals"; one seed here, `datasets/coverage_d.sh` runs 50). Rig D has a second-order spool; fitted with the
 //! first-order `spool` instead, the residuals are close to the noise but coloured and
 //! the fit is biased (`e_oil` near 5.4e8 for a true 9e8). The white-noise interval of
 //! `e_oil` then excludes the truth by dozens of its widths; the reported `ci95` must not:

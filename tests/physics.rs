@@ -1,4 +1,4 @@
-//! Physical truths of the simulator: the reference scenarios of SPEC §6, convergence,
+//! Physical truths of the simulator: the standard scenarios (docs/model.md), convergence,
 //! mirror symmetry, the analytic steady speed, the lock, conservation and the
 //! equivalence of a `sequence` law with the `positioning` law it spells out.
 
@@ -31,7 +31,7 @@ fn max_diff(a: &SimResult, b: &SimResult, i: usize) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// SPEC §6 S1 at the default tolerance.
+/// S1 (docs/model.md, "The standard scenarios") at the default tolerance.
 #[test]
 fn s1_matches_reference_values() {
     let sc = s1();
@@ -65,7 +65,7 @@ fn s1_matches_reference_values() {
     }
 }
 
-/// SPEC §6 S2 at the default tolerance: positions within 1 µm, t_op within 1e-6 s.
+/// S2 (docs/model.md, "The standard scenarios") at the default tolerance: positions within 1 µm, t_op within 1e-6 s.
 #[test]
 fn s2_matches_reference_values() {
     let sc = s2();
@@ -176,7 +176,7 @@ fn retract_is_mirror_of_extend() {
     }
 }
 
-/// Valve mass flow straight from SPEC §1 (written again here, independently of the model).
+/// Valve mass flow straight from docs/model.md, "The actuator and its equations" (written again here, independently of the model).
 fn mdot(rig: &Rig, p_up: f64, p_dn: f64) -> f64 {
     if p_up < p_dn {
         return -mdot(rig, p_dn, p_up);

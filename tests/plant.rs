@@ -59,7 +59,7 @@ fn the_plant_under_a_sampled_s2_throttle_equals_simulate_of_the_same_profile() {
     let run = drive(&mut plant, &times, &s2.samples.u);
     let (dy, dp) = worst(&run, &reference.samples.x);
     assert!(dy <= 1e-6 && dp <= 100.0, "dy {dy:e} m, dp {dp:e} Pa");
-    // And the load ends locked where the law leaves it (SPEC §6: 0.130137321 m).
+    // And the load ends locked where the law leaves it (docs/model.md, "The standard scenarios": 0.130137321 m).
     assert!((run.last().unwrap()[0] - 0.130137321).abs() < 2e-6);
 }
 

@@ -1,4 +1,4 @@
-//! The plausibility checks before a fit (issue 12, item 2 and acceptance 1): every
+//! The plausibility checks before a fit (docs/formats.md, "Checks before a fit"): every
 //! shipped trace passes; the usual slips (millimetres in `position_m`, bar in `_pa`,
 //! milliseconds in `time_s`, a retract run without `# valve = -1`) make `fit` exit 2 with
 //! one line naming the column and the fix, and nothing written; `--no-checks` skips them;

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Acceptance 3 of issue 6: report.html renders in headless Chromium and makes no external
+# report.html renders in headless Chromium and makes no external
 # request. Run separately from `cargo test` (it may install a system package):
 #
 #   tests/render_report.sh [REPORT.html]
@@ -12,12 +12,12 @@
 #    headless with networking features off and takes a screenshot;
 # 3. the PNG is decoded (python3 + zlib, no other module) and must be a real picture:
 #    at least 1 % of its pixels non-white and at least 8 distinct colours;
-# 4. legends cover nothing (issue 12, acceptance 3): in every inline SVG, inside each legend
+# 4. legends cover nothing: in every inline SVG, inside each legend
 #    box (the unfilled rect with the legend border #C8C8C8, grown by 1 px) lies no segment
 #    of a data polyline, no data dot and no text but the legend's own labels (#333333;
 #    a text's box is estimated from its anchor, size and rotation at 0.55 em a character).
 #    python3 with the standard library only; the same check as tests/legends.rs;
-# 5. printing shows every trace (issue 12, item 7): Chromium prints the page to PDF,
+# 5. printing shows every trace: Chromium prints the page to PDF,
 #    pdftotext (poppler-utils, installed with apt-get if missing) reads it back, and every
 #    trace figure's position panel title must be in the text — including the figures a
 #    closed <details> fold hides on screen.
@@ -66,7 +66,7 @@ if grep -n -i -E 'https?://|src=|url\(|@import|<script|<link|<iframe|<object|<em
 fi
 echo "ok: no external references in $(basename "$report") ($(wc -c < "$report") bytes)"
 
-# 1b. The trace figures carry a pressure-residual panel (issue 12, item 7).
+# 1b. The trace figures carry a pressure-residual panel.
 grep -q 'pressure residuals (measured − simulated, sensor offsets eliminated)' "$report" || {
   echo "FAIL: $report has no pressure-residual panel" >&2
   exit 1

@@ -1,4 +1,4 @@
-//! Score tests of the fixed parameters (issue 12, item 4 and acceptance 2): the README's
+//! Score tests of the fixed parameters (docs/effects.md): the README's
 //! `fit datasets/A/*.csv --free c_eta,v_h0,e_oil` holds rig A's `v_p0` (2.2e-5) at the
 //! reference 2.0e-5 and must say so; with `v_p0` freed every interval holds rig A's
 //! truth and nothing is flagged; on a right model with everything relevant free (rig B,

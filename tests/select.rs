@@ -1,4 +1,4 @@
-//! `fit --select` on the shipped datasets (issue 10, acceptance 1 and 2): the selection
+//! `fit --select` on the shipped datasets (docs/effects.md): the selection
 //! finds the effects each rig has (D: a spool model, air and the delay; C: air and the
 //! first-order spool), fits them to the noise and recovers the physical parameters
 //! within their intervals; on the exact-model rigs A and B it keeps the base structure.

@@ -1,4 +1,4 @@
-//! FIT.json records each pressure sensor's eliminated offset (issue 12, item 7): on
+//! FIT.json records each pressure sensor's eliminated offset (docs/fit.md, FIT.json): on
 //! exact-model traces with known constant offsets added per trace and channel, the
 //! recorded `sensor_offset` (measured − model at the optimum) equals the added offset
 //! within a few times its noise σ/√n; a fit told the sensors have no offset records none;

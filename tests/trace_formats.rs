@@ -41,7 +41,7 @@ const FIXTURES: [(&str, &str); 5] = [
         "time=run/t,position=run/pos_mm:mm,throttle=run/u,p_h1=run/p_h1:bar,p_h2=run/p_h2:bar,\
          p_p1=run/p_p1:bar,p_p2=run/p_p2:bar",
     ),
-    // SPEC column names as variable names: no map needed.
+    // The standard column names (docs/model.md, "Trace files") as variable names: no map needed.
     ("twin_flat.mat", ""),
 ];
 

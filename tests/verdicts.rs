@@ -1,4 +1,4 @@
-//! Verdicts that gate (issue 12, item 3): a rig the model does not explain is `mismatch`
+//! Verdicts that gate (docs/fit.md, "Statuses"): a rig the model does not explain is `mismatch`
 //! in summary.csv, result.json, FIT.json and the report, and the exit status is 3 under
 //! the default `--fail-on` (mismatch, not-converged) of `calibrate`, `report` and `fit`;
 //! `--fail-on not-converged` lets the same outputs exit 0.

@@ -1,4 +1,4 @@
-/* S2 (SPEC §6) with SUNDIALS CVODE (BDF, dense analytic Jacobian): the comparison point
+/* S2 (docs/model.md, "The standard scenarios") with SUNDIALS CVODE (BDF, dense analytic Jacobian): the comparison point
  * for `pneuhyd bench`. Same model, same law, same event (root of y - (y_op - tol)), the
  * law's kinks as stop times with a re-initialisation after each, output at 1 kHz.
  *
@@ -14,7 +14,7 @@
 #include <sunmatrix/sunmatrix_dense.h>
 #include <time.h>
 
-/* Reference rig (SPEC §3). */
+/* Reference rig (docs/model.md, "Rig parameters"). */
 static const double M = 5.0, CETA = 300.0, FR = 0.0, C = 0.5, SP = 4.908738521e-4, SH = 8.765043503e-4,
                     VP0 = 2.0e-5, VH0 = 4.0e-5, E = 7.0e8, RHO = 870.0, PA = 7.0e5, P0 = 1.013e5, TA = 293.15,
                     RG = 287.05, CHI = 1.4, SNP = 1.0e-5, SNH = 3.93e-6, PHC = 5.0e5, DPL = 1.0e3, ZL = 0.999;

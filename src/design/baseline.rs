@@ -3,7 +3,7 @@
 //! close over `t_c`), grid-searched for the fastest one that meets the tolerance on the
 //! nominal rig — what a careful engineer tunes by hand.
 //!
-//! The grid (504 points, as in issue 5): `u_p = 1` with the fastest opening ramp the
+//! The grid (504 points): `u_p = 1` with the fastest opening ramp the
 //! valve allows (`t_a = t_c`), creeps `u_f` in {0.03, 0.05, 0.07, 0.1}, ramp-down times
 //! `t_f - t_r` in {`(u_p - u_f) t_c` (the valve's limit), 0.1 s, 0.25 s}, and 42 values of
 //! `t_r` from `t_a` to the instant a full-open run reaches the band. The feasible `t_r`

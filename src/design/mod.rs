@@ -1,4 +1,4 @@
-//! Throttle-law design (issue 5): a position-triggered `sequence` law that brings the
+//! Throttle-law design (docs/design.md): a position-triggered `sequence` law that brings the
 //! load from `y0` to `y_op` and locks it within `±tol` before a horizon, for the nominal
 //! rig and for every scenario of what the fit left unknown, as fast as possible.
 //!

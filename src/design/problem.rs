@@ -9,7 +9,7 @@ use crate::law::{Law, SeqStep, Trigger};
 use crate::simulate::{sample_times, Chambers, Start};
 
 /// Default lower limit of the hydraulic pressures: 0.3 bar absolute, below which the
-/// oil cavitates (issue 5).
+/// oil cavitates.
 pub const DEFAULT_P_MIN: f64 = 0.3e5;
 /// Default upper limit of the hydraulic pressures, Pa absolute. The rig table has no
 /// rating; 100 bar is the nominal pressure of the compact hydraulic cylinders of this
@@ -355,7 +355,7 @@ pub fn constraint_rows(
     ]
 }
 
-/// The hard constraints of issue 5 on one simulation, with no margins: the names and
+/// The hard constraints of a design on one simulation, with no margins: the names and
 /// values of those that fail (empty: the law meets them all).
 pub fn violations(m: &Metrics, target: &Target, limits: &Limits) -> Vec<String> {
     violations_held(m, target, limits, None)
