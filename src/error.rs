@@ -94,6 +94,21 @@ impl Place {
     }
 }
 
+/// What kind of problem an [`InputError`] is, for code that decides on it (modelled on
+/// rust-csv's `ErrorKind`): callers match on the kind, never on the message's words.
+/// Most errors are only shown to the user and stay [`Other`](InputErrorKind::Other).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum InputErrorKind {
+    /// Any problem no caller decides on: the message says what it is.
+    #[default]
+    Other,
+    /// The model cannot replay the traces: at the fit's start rig, at its optimum, or a
+    /// trace with no throttle value at all. Structure selection drops such a candidate
+    /// instead of failing.
+    NotReplayable,
+}
+
 /// A problem with what the user gave us: a file, a flag, a parameter. Exit status 2.
 ///
 /// Shown as one line: the [`context`](InputError::context) labels, the place's
@@ -124,6 +139,8 @@ pub struct InputError {
     /// Outer labels the error was found within, outermost first: a flag (`--robust`)
     /// or a file around the file of the place (an experiment around its profile).
     pub context: Vec<String>,
+    /// What kind of problem it is, for callers that decide on it ([`InputErrorKind`]).
+    pub kind: InputErrorKind,
 }
 
 impl std::fmt::Display for InputError {
@@ -171,6 +188,12 @@ impl InputError {
     /// the message names the key itself, [`InputError::in_file`] adds the file.
     pub fn at_key(key: impl Into<String>, what: impl Into<String>) -> Self {
         InputError::at(Place::key(key), what)
+    }
+
+    /// This error, of the kind `kind`.
+    pub fn with_kind(mut self, kind: InputErrorKind) -> Self {
+        self.kind = kind;
+        self
     }
 
     /// This error, at column (field) `column` of its place.
@@ -363,5 +386,15 @@ mod tests {
             InputError::new("x").in_file(Path::new("a.csv")),
             InputError::for_file("a.csv", "x")
         );
+    }
+
+    #[test]
+    fn the_kind_stays_through_places_and_contexts() {
+        let e = InputError::new("the optimum cannot be replayed: x")
+            .with_kind(InputErrorKind::NotReplayable)
+            .in_file(Path::new("a.csv"))
+            .context("--select");
+        assert_eq!(e.kind, InputErrorKind::NotReplayable);
+        assert_eq!(InputError::new("x").kind, InputErrorKind::Other);
     }
 }

@@ -13,7 +13,7 @@ use super::settings::FitSettings;
 use super::uncertainty::{self, Uncertainty};
 use super::verdict::{Hint, Warning, WarningKind};
 use super::whiteness::{self, BlockWhiteness};
-use crate::error::{Error, InputError};
+use crate::error::{Error, InputError, InputErrorKind};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicU64;
@@ -93,9 +93,10 @@ pub(crate) fn assess(
         _ => ev,
     };
     let fail = |e: EvalError| {
-        Error::Input(InputError::new(format!(
-            "the optimum cannot be replayed: {e}"
-        )))
+        Error::Input(
+            InputError::new(format!("the optimum cannot be replayed: {e}"))
+                .with_kind(InputErrorKind::NotReplayable),
+        )
     };
     let nominal = ev.nominal(&win.theta).map_err(fail)?;
     let (jac, score_cols) = score::optimum_columns(&ev, &win.theta).map_err(fail)?;

@@ -23,7 +23,7 @@
 //! piece earlier, say) reports [`Frozen::Mismatch`]; the caller falls back to an adaptive
 //! run.
 
-use crate::error::{InputError, SimError};
+use crate::error::{InputError, InputErrorKind, SimError};
 use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
 use crate::law::{merge_collinear, Law};
 use crate::model::{Model, State};
@@ -85,7 +85,8 @@ impl ReplayInput {
         if samples.is_empty() {
             return Err(InputError::new(format!(
                 "{src}: column 'throttle_u' has no value: the trace cannot be replayed"
-            )));
+            ))
+            .with_kind(InputErrorKind::NotReplayable));
         }
         let replay = CommandReplay::of(trace)?;
         let jumps = match replay {

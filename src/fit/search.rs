@@ -9,7 +9,7 @@ use super::outcome::StartSummary;
 use super::problem::{Evaluator, Nominal, Setup};
 use super::settings::{FitSettings, Method};
 use super::verdict::{Warning, WarningKind};
-use crate::error::{Error, InputError};
+use crate::error::{Error, InputError, InputErrorKind};
 use nalgebra::DVector;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
@@ -200,9 +200,10 @@ pub(crate) fn check_start(
     Evaluator::new(setup, sims, progress)
         .nominal(x0)
         .map_err(|e| {
-            Error::Input(InputError::new(format!(
-                "the start rig cannot be replayed: {e}"
-            )))
+            Error::Input(
+                InputError::new(format!("the start rig cannot be replayed: {e}"))
+                    .with_kind(InputErrorKind::NotReplayable),
+            )
         })
 }
 

@@ -78,7 +78,7 @@ use super::outcome::{FitOutcome, SelectionRow};
 use super::score::EffectScore;
 use super::settings::{FitSettings, SelectMode};
 use super::whiteness::chi2_crit_1pct;
-use crate::error::{Error, InputError};
+use crate::error::{Error, InputError, InputErrorKind};
 use crate::params::{suggest, Rig};
 use crate::trace::Trace;
 use rayon::prelude::*;
@@ -451,7 +451,7 @@ fn fit_candidate(
     };
     match out {
         Ok(f) => Ok(Some(f)),
-        Err(Error::Input(e)) if e.to_string().contains("cannot be replayed") => Ok(None),
+        Err(Error::Input(e)) if e.kind == InputErrorKind::NotReplayable => Ok(None),
         Err(e) => Err(e),
     }
 }
