@@ -75,6 +75,7 @@ pub mod error;
 pub mod experiment;
 pub mod export;
 pub mod fit;
+pub mod hash;
 pub mod input_file;
 pub mod integrator;
 pub mod law;

@@ -1,5 +1,6 @@
-//! The fitter as the calibrator sees it: the names it uses, re-exported from
-//! [`crate::fit`], so the batch code depends on one narrow surface.
+//! The fitter as the calibrator runs it: its entry points, re-exported from
+//! [`crate::fit`], so the batch code runs fits through one narrow surface (the fit's
+//! vocabulary types it imports from `crate::fit` directly).
 
 pub use crate::fit::select::{parse_effects, select};
 pub use crate::fit::{

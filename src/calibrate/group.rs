@@ -13,8 +13,8 @@
 //! on any file system.
 
 use super::discover::Found;
-use super::hash::fnv1a64;
 use super::input::GroupBy;
+use crate::hash::fnv1a64;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// One group of the batch: the traces of one joint fit.

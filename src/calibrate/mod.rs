@@ -7,7 +7,8 @@
 //! - [`discover`]: find the matching traces under DIR (sorted) and the `rig` each declares;
 //! - [`group`]: group them into fits (one per rig or folder; an ungrouped trace alone);
 //! - [`shard`]: the stable share of the groups for `--shard K/N`;
-//! - [`hash`]: SHA-256 (input hashes, resume keys) and FNV-1a (shards), written out;
+//! - [`crate::hash`] (shared with the FMU export): SHA-256 (input hashes, resume keys)
+//!   and FNV-1a (shards);
 //! - [`run`]: load, hash, fit (in parallel, panics contained per group), check and write
 //!   each group's outputs;
 //! - [`checks`]: plain-words warnings (model mismatch, identifiability, outliers);
@@ -16,7 +17,10 @@
 //! - [`report`]: write the batch-wide outputs from it;
 //! - [`summary`], [`html`], [`plots`]: summary.csv, report.html and its inline SVG.
 //!
-//! The single-rig fitter is reached only through `fit_api` (see that file).
+//! The single-rig fitter is run only through `fit_api` (its entry points: fit, select,
+//! replay, write FIT.json). The fit's vocabulary (settings, warnings, verdicts and the
+//! mismatch criterion, gates) is imported from [`crate::fit`] directly, as every reader
+//! of a fit's outcome does.
 
 pub mod batch;
 pub mod checks;
@@ -25,7 +29,6 @@ mod fit_api;
 pub mod fleet_page;
 pub mod fmt;
 pub mod group;
-pub mod hash;
 pub mod html;
 pub mod input;
 pub mod io;
@@ -120,7 +123,7 @@ impl BatchSettings {
 
     /// SHA-256 of the settings' compact JSON.
     pub fn sha256(&self) -> String {
-        hash::sha256(
+        crate::hash::sha256(
             serde_json::to_string(self)
                 .expect("settings serialise")
                 .as_bytes(),

@@ -13,7 +13,6 @@ use super::discover::Found;
 use super::fit_api;
 use super::fmt::round9;
 use super::group::GroupPlan;
-use super::hash::Sha256;
 use super::io::{read_json, write_json, write_json_compact};
 use super::store::{
     num, BatchSettings, ChannelCurve, Curves, FileInput, FitDigest, GroupInputs, GroupResult,
@@ -21,6 +20,7 @@ use super::store::{
 };
 use crate::error::{Error, InputError};
 use crate::fit::{Verdict, Warning, WarningKind};
+use crate::hash::Sha256;
 use crate::params::Rig;
 use crate::trace::{formats::parse_bytes, Channel, ReadOptions, Trace};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -156,7 +156,7 @@ fn load(found: &Found) -> Loaded {
             path: found.path.clone(),
             input: FileInput {
                 file: found.rel.clone(),
-                sha256: super::hash::sha256(&b),
+                sha256: crate::hash::sha256(&b),
                 bytes: b.len() as u64,
             },
             bytes: Ok(b),

@@ -5,8 +5,8 @@
 //! job of an array agrees on the split without talking to the others, and adding traces to
 //! one rig never moves another rig between shards.
 
-use super::hash::fnv1a64;
 use crate::error::InputError;
+use crate::hash::fnv1a64;
 
 /// Shard `k` (1-based) of `n`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -75,7 +75,7 @@ pub fn guid() -> String {
     for (i, p) in PARAMS.iter().enumerate() {
         text += &format!("par {} {} {}\n", p.name, VR_RIG + i as u32, p.unit);
     }
-    let h = crate::calibrate::hash::sha256(text.as_bytes());
+    let h = crate::hash::sha256(text.as_bytes());
     format!(
         "{{{}-{}-{}-{}-{}}}",
         &h[0..8],

@@ -1,4 +1,5 @@
-//! Content hashes:
+//! Content hashes, the one home of hashing for every module (`calibrate`'s input
+//! hashes, resume keys and shards; `export`'s FMU GUID):
 //!
 //! - [`sha256`] (FIPS 180-4, from the `sha2` crate: the standard fixes every output bit, so
 //!   no version of the crate can move a byte of a record) names input files and keys
