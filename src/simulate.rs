@@ -363,6 +363,10 @@ pub fn simulate_model(
 /// What carries the state across one piece of a segment (up to the segment's end or
 /// the first event): the adaptive integrator for [`simulate`]; in the fit, the same
 /// integrator recording its steps, or a replay of recorded steps.
+///
+/// Its implementations (here, in `fit::replay` and in `sensitivity`) repeat the
+/// signature of [`Stepper::piece`] and nothing else: the bodies differ, and a macro to
+/// save the seven lines would hide the one seam the simulation and the fit share.
 pub(crate) trait Stepper {
     /// Why a piece failed.
     type Error: From<SimError>;

@@ -513,15 +513,7 @@ fn outcomes(
 ) -> Result<Vec<ScenarioOutcome>, Error> {
     let runs: Vec<Result<ScenarioOutcome, SimError>> = scenarios
         .par_iter()
-        .map(|s| {
-            evaluate_held(&s.rig, law, target, hold, opts).map(|(m, _)| ScenarioOutcome {
-                name: s.name.clone(),
-                params: s.params.clone(),
-                violations: violations_held(&m, target, limits, hold),
-                metrics: m,
-                creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
-            })
-        })
+        .map(|s| outcome(s, law, target, limits, hold, opts))
         .collect();
     admit::all_or_first_failure(runs, |k| k).map_err(|f| {
         admit::failure(
@@ -546,25 +538,33 @@ fn outcomes_tolerant(
     scenarios
         .par_iter()
         .map(|s| {
-            let creep_rate = hold.map(|_| creep::creep_rate(&s.rig, target.valve));
-            match evaluate_held(&s.rig, law, target, hold, opts) {
-                Ok((m, _)) => ScenarioOutcome {
-                    name: s.name.clone(),
-                    params: s.params.clone(),
-                    violations: violations_held(&m, target, limits, hold),
-                    metrics: m,
-                    creep_rate,
-                },
-                Err(e) => ScenarioOutcome {
-                    name: s.name.clone(),
-                    params: s.params.clone(),
-                    violations: vec![format!("simulation failed: {e}")],
-                    metrics: Metrics::failed(),
-                    creep_rate,
-                },
-            }
+            outcome(s, law, target, limits, hold, opts).unwrap_or_else(|e| ScenarioOutcome {
+                name: s.name.clone(),
+                params: s.params.clone(),
+                violations: vec![format!("simulation failed: {e}")],
+                metrics: Metrics::failed(),
+                creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
+            })
         })
         .collect()
+}
+
+/// The law on one scenario: its metrics and the constraints it fails.
+fn outcome(
+    s: &RigScenario,
+    law: &Law,
+    target: &Target,
+    limits: &Limits,
+    hold: Option<f64>,
+    opts: &SimOptions,
+) -> Result<ScenarioOutcome, SimError> {
+    evaluate_held(&s.rig, law, target, hold, opts).map(|(m, _)| ScenarioOutcome {
+        name: s.name.clone(),
+        params: s.params.clone(),
+        violations: violations_held(&m, target, limits, hold),
+        metrics: m,
+        creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
+    })
 }
 
 /// The hint that goes with a failed constraint.

@@ -355,14 +355,11 @@ pub fn combine(linear: BetweenTrace, refit: Option<BetweenTrace>) -> BetweenTrac
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::random::splitmix64;
+    use crate::random::SplitMix64;
 
     fn normals(n: usize, seed: u64) -> Vec<f64> {
-        let mut s = seed;
-        let mut u = || ((splitmix64(&mut s) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-        (0..n)
-            .map(|_| (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos())
-            .collect()
+        let mut g = SplitMix64(seed);
+        (0..n).map(|_| g.normal()).collect()
     }
 
     /// A common slope `b` and one intercept per trace (the `y0`), fitted by least squares:

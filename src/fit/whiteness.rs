@@ -320,14 +320,11 @@ mod tests {
             );
         }
     }
-    use crate::random::splitmix64;
+    use crate::random::SplitMix64;
 
     fn normals(n: usize, seed: u64) -> Vec<f64> {
-        let mut s = seed;
-        let mut u = || ((splitmix64(&mut s) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-        (0..n)
-            .map(|_| (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos())
-            .collect()
+        let mut g = SplitMix64(seed);
+        (0..n).map(|_| g.normal()).collect()
     }
 
     fn block(n: usize) -> Block {
