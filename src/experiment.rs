@@ -3,7 +3,7 @@
 
 use crate::error::InputError;
 use crate::error::SimError;
-use crate::law::{Law, SeqStep, StopTrigger, Trigger};
+use crate::law::{Law, Positioning, SeqStep, StopTrigger, Trigger};
 use crate::params::{one_line, suggest, Rig};
 use crate::simulate::{sample_times, simulate, Chambers, SimOptions, SimResult, Start};
 use std::path::{Path, PathBuf};
@@ -188,7 +188,7 @@ impl Experiment {
                         "kind", "u_p", "t_a", "t_r", "u_f", "t_f", "y_op", "tol", "t_c",
                     ],
                 )?;
-                Law::Positioning {
+                Law::Positioning(Positioning {
                     u_p: k.req("u_p")?,
                     t_a: k.req("t_a")?,
                     t_r: k.req("t_r")?,
@@ -197,7 +197,7 @@ impl Experiment {
                     y_op: k.req("y_op")?,
                     tol: k.req("tol")?,
                     t_c: k.opt("t_c")?.unwrap_or(0.0),
-                }
+                })
             }
             "profile" => {
                 let k = Keys::new(

@@ -50,6 +50,29 @@ pub struct StopTrigger {
     pub t_c: f64,
 }
 
+/// The parameters of a `positioning` law (docs/model.md, "Throttle laws"): a struct of
+/// its own so that code reads `p.t_r` instead of spelling out all eight fields, and a
+/// variant can be built from another (`Positioning { y_op, ..p }`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Positioning {
+    /// Programmed opening of the fast phase.
+    pub u_p: f64,
+    /// Opening ramp time, s.
+    pub t_a: f64,
+    /// Start of the ramp down, s.
+    pub t_r: f64,
+    /// Creep opening.
+    pub u_f: f64,
+    /// End of the ramp down, s.
+    pub t_f: f64,
+    /// Target position, m.
+    pub y_op: f64,
+    /// Half width of the stop band, m.
+    pub tol: f64,
+    /// Closing time, s.
+    pub t_c: f64,
+}
+
 /// A throttle law as described in an experiment file.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub enum Law {
@@ -61,24 +84,7 @@ pub enum Law {
         t_a: f64,
     },
     /// Eq. 7 with the sensor stop.
-    Positioning {
-        /// Programmed opening of the fast phase.
-        u_p: f64,
-        /// Opening ramp time, s.
-        t_a: f64,
-        /// Start of the ramp down, s.
-        t_r: f64,
-        /// Creep opening.
-        u_f: f64,
-        /// End of the ramp down, s.
-        t_f: f64,
-        /// Target position, m.
-        y_op: f64,
-        /// Half width of the stop band, m.
-        tol: f64,
-        /// Closing time, s.
-        t_c: f64,
-    },
+    Positioning(Positioning),
     /// Piecewise-linear knots, held after the last, with an optional stop.
     Profile {
         /// Knots `(time, opening)`, times non-decreasing.
@@ -100,7 +106,7 @@ impl Law {
     pub fn kind(&self) -> &'static str {
         match self {
             Law::Speed { .. } => "speed",
-            Law::Positioning { .. } => "positioning",
+            Law::Positioning(_) => "positioning",
             Law::Profile { .. } => "profile",
             Law::Sequence { .. } => "sequence",
         }
@@ -113,24 +119,15 @@ impl Law {
     pub fn params(&self) -> Vec<(&'static str, f64)> {
         match self {
             Law::Speed { u_p, t_a } => vec![("u_p", *u_p), ("t_a", *t_a)],
-            Law::Positioning {
-                u_p,
-                t_a,
-                t_r,
-                u_f,
-                t_f,
-                y_op,
-                tol,
-                t_c,
-            } => vec![
-                ("u_p", *u_p),
-                ("t_a", *t_a),
-                ("t_r", *t_r),
-                ("u_f", *u_f),
-                ("t_f", *t_f),
-                ("y_op", *y_op),
-                ("tol", *tol),
-                ("t_c", *t_c),
+            Law::Positioning(p) => vec![
+                ("u_p", p.u_p),
+                ("t_a", p.t_a),
+                ("t_r", p.t_r),
+                ("u_f", p.u_f),
+                ("t_f", p.t_f),
+                ("y_op", p.y_op),
+                ("tol", p.tol),
+                ("t_c", p.t_c),
             ],
             Law::Profile { stop, .. } => stop
                 .iter()
@@ -167,7 +164,7 @@ impl Law {
                     return Err(InputError::new(format!("law: 't_a' = {t_a} must be > 0")));
                 }
             }
-            Law::Positioning {
+            Law::Positioning(Positioning {
                 u_p,
                 t_a,
                 t_r,
@@ -176,7 +173,7 @@ impl Law {
                 y_op,
                 tol,
                 t_c,
-            } => {
+            }) => {
                 unit("u_p", *u_p)?;
                 unit("u_f", *u_f)?;
                 nonneg("tol", *tol)?;
@@ -248,19 +245,11 @@ impl Law {
     /// Ramps faster than the throttle can move (`|du|` in less than `|du| t_c`).
     pub fn speed_warnings(&self) -> Vec<String> {
         let (t_c, ramps): (f64, Vec<(f64, f64, String)>) = match self {
-            Law::Positioning {
-                u_p,
-                t_a,
-                t_r,
-                u_f,
-                t_f,
-                t_c,
-                ..
-            } => (
-                *t_c,
+            Law::Positioning(p) => (
+                p.t_c,
                 vec![
-                    (*u_p, *t_a, "opening ramp".into()),
-                    ((u_p - u_f).abs(), t_f - t_r, "ramp down".into()),
+                    (p.u_p, p.t_a, "opening ramp".into()),
+                    ((p.u_p - p.u_f).abs(), p.t_f - p.t_r, "ramp down".into()),
                 ],
             ),
             Law::Profile {
@@ -307,7 +296,7 @@ impl Law {
     /// tests and by the designer's baseline.
     pub fn positioning_as_sequence(&self) -> Option<Law> {
         match *self {
-            Law::Positioning {
+            Law::Positioning(Positioning {
                 u_p,
                 t_a,
                 t_r,
@@ -316,7 +305,7 @@ impl Law {
                 y_op,
                 tol,
                 t_c,
-            } => Some(Law::Sequence {
+            }) => Some(Law::Sequence {
                 steps: vec![
                     SeqStep {
                         trigger: Trigger::AtTime(0.0),
@@ -433,21 +422,17 @@ impl LawState {
             Law::Speed { u_p, t_a } => {
                 (Schedule::new(vec![(0.0, 0.0), (*t_a, *u_p)]), vec![], None)
             }
-            Law::Positioning {
-                u_p,
-                t_a,
-                t_r,
-                u_f,
-                t_f,
-                y_op,
-                tol,
-                t_c,
-            } => (
-                Schedule::new(vec![(0.0, 0.0), (*t_a, *u_p), (*t_r, *u_p), (*t_f, *u_f)]),
+            Law::Positioning(p) => (
+                Schedule::new(vec![
+                    (0.0, 0.0),
+                    (p.t_a, p.u_p),
+                    (p.t_r, p.u_p),
+                    (p.t_f, p.u_f),
+                ]),
                 vec![],
                 Some(StopTrigger {
-                    level: y_op - dir * tol,
-                    t_c: *t_c,
+                    level: p.y_op - dir * p.tol,
+                    t_c: p.t_c,
                 }),
             ),
             Law::Profile { knots, stop } => {
@@ -638,7 +623,7 @@ mod tests {
 
     #[test]
     fn validation_names_the_rule() {
-        let bad = Law::Positioning {
+        let bad = Law::Positioning(Positioning {
             u_p: 0.75,
             t_a: 0.5,
             t_r: 0.2,
@@ -647,7 +632,7 @@ mod tests {
             y_op: 0.13,
             tol: 5e-5,
             t_c: 0.03,
-        };
+        });
         assert!(bad
             .validate()
             .unwrap_err()
@@ -672,7 +657,7 @@ mod tests {
 
     #[test]
     fn speed_warning_for_fast_ramps() {
-        let law = Law::Positioning {
+        let law = Law::Positioning(Positioning {
             u_p: 1.0,
             t_a: 0.01,
             t_r: 1.0,
@@ -681,7 +666,7 @@ mod tests {
             y_op: 0.13,
             tol: 5e-5,
             t_c: 0.03,
-        };
+        });
         let w = law.speed_warnings();
         assert_eq!(w.len(), 1);
         assert!(w[0].contains("opening ramp"));

@@ -1,6 +1,6 @@
 //! The standard scenarios of docs/model.md, shared by tests, benchmarks and `pneuhyd bench`.
 
-use crate::law::Law;
+use crate::law::{Law, Positioning};
 use crate::params::Rig;
 use crate::simulate::{sample_times, Start};
 
@@ -39,7 +39,7 @@ pub fn s1() -> Scenario {
 
 /// The paper's positioning law of S2.
 pub fn s2_law() -> Law {
-    Law::Positioning {
+    Law::Positioning(Positioning {
         u_p: 0.75,
         t_a: 0.1,
         t_r: 1.0,
@@ -48,7 +48,7 @@ pub fn s2_law() -> Law {
         y_op: 0.13,
         tol: 5e-5,
         t_c: 0.03,
-    }
+    })
 }
 
 /// S2: positioning with the sensor stop and a 30 ms closing.

@@ -2,7 +2,7 @@
 //! mirror symmetry, the analytic steady speed, the lock, conservation and the
 //! equivalence of a `sequence` law with the `positioning` law it spells out.
 
-use pneuhyd::law::{Law, SeqStep, Trigger};
+use pneuhyd::law::{Law, Positioning, SeqStep, Trigger};
 use pneuhyd::model::{Model, State, PH1, PH2, PP1, PP2, V, Y};
 use pneuhyd::params::Rig;
 use pneuhyd::scenarios::{s1, s2, s2_law};
@@ -138,29 +138,13 @@ fn retract_is_mirror_of_extend() {
     let c = rig.stroke;
     let t = sample_times(3.0, 1000.0);
     let up = run(&rig, &s2_law(), Start::new(0.02, 1), &t, 1e-10);
-    let Law::Positioning {
-        u_p,
-        t_a,
-        t_r,
-        u_f,
-        t_f,
-        tol,
-        t_c,
-        ..
-    } = s2_law()
-    else {
+    let Law::Positioning(p) = s2_law() else {
         unreachable!()
     };
-    let down_law = Law::Positioning {
-        u_p,
-        t_a,
-        t_r,
-        u_f,
-        t_f,
+    let down_law = Law::Positioning(Positioning {
         y_op: c - 0.13,
-        tol,
-        t_c,
-    };
+        ..p
+    });
     let down = run(&rig, &down_law, Start::new(c - 0.02, -1), &t, 1e-10);
     assert!((up.t_stop.unwrap() - down.t_stop.unwrap()).abs() < 1e-8);
     for (a, b) in up.samples.x.iter().zip(&down.samples.x) {

@@ -15,7 +15,7 @@
 use super::metrics::{evaluate, Metrics};
 use super::problem::{violations, Limits, Target};
 use crate::error::{Error, SimError};
-use crate::law::Law;
+use crate::law::{Law, Positioning};
 use crate::params::Rig;
 use crate::simulate::{simulate, SimOptions};
 use rayon::prelude::*;
@@ -54,7 +54,7 @@ pub struct Baseline {
 fn paper_law(target: &Target, u_f: f64, ramp: f64, t_r: f64) -> Law {
     let u_p = 1.0;
     let t_a = (u_p * target.t_c).max(1e-3);
-    Law::Positioning {
+    Law::Positioning(Positioning {
         u_p,
         t_a,
         t_r: t_r.max(t_a),
@@ -63,7 +63,7 @@ fn paper_law(target: &Target, u_f: f64, ramp: f64, t_r: f64) -> Law {
         y_op: target.y_op,
         tol: target.tol,
         t_c: target.t_c,
-    }
+    })
 }
 
 /// Time at which a run at full opening first reaches the band `y_op - dir tol`, if it

@@ -72,23 +72,15 @@ pub fn opening_history(law: &Law, result: &SimResult) -> Vec<Ramp> {
                 push(&mut cur, ev.t, step.u, step.ramp);
             }
         }
-        Law::Positioning {
-            u_p,
-            t_a,
-            t_r,
-            u_f,
-            t_f,
-            t_c,
-            ..
-        } => {
+        Law::Positioning(p) => {
             let t_stop = result.t_stop;
             let before = |t: f64| t_stop.is_none_or(|s| t < s);
-            push(&mut cur, 0.0, *u_p, *t_a);
-            if before(*t_r) {
-                push(&mut cur, *t_r, *u_f, t_f - t_r);
+            push(&mut cur, 0.0, p.u_p, p.t_a);
+            if before(p.t_r) {
+                push(&mut cur, p.t_r, p.u_f, p.t_f - p.t_r);
             }
             if let Some(s) = t_stop {
-                push(&mut cur, s, 0.0, *t_c);
+                push(&mut cur, s, 0.0, p.t_c);
             }
         }
         Law::Speed { u_p, t_a } => push(&mut cur, 0.0, *u_p, *t_a),
