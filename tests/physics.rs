@@ -1,8 +1,8 @@
-//! Physical truths of the simulator: the reference scenarios of SPEC §6, convergence,
+//! Physical truths of the simulator: the standard scenarios (docs/model.md), convergence,
 //! mirror symmetry, the analytic steady speed, the lock, conservation and the
 //! equivalence of a `sequence` law with the `positioning` law it spells out.
 
-use pneuhyd::law::{Law, SeqStep, Trigger};
+use pneuhyd::law::{Law, Positioning, SeqStep, Trigger};
 use pneuhyd::model::{Model, State, PH1, PH2, PP1, PP2, V, Y};
 use pneuhyd::params::Rig;
 use pneuhyd::scenarios::{s1, s2, s2_law};
@@ -31,7 +31,7 @@ fn max_diff(a: &SimResult, b: &SimResult, i: usize) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// SPEC §6 S1 at the default tolerance.
+/// S1 (docs/model.md, "The standard scenarios") at the default tolerance.
 #[test]
 fn s1_matches_reference_values() {
     let sc = s1();
@@ -65,7 +65,7 @@ fn s1_matches_reference_values() {
     }
 }
 
-/// SPEC §6 S2 at the default tolerance: positions within 1 µm, t_op within 1e-6 s.
+/// S2 (docs/model.md, "The standard scenarios") at the default tolerance: positions within 1 µm, t_op within 1e-6 s.
 #[test]
 fn s2_matches_reference_values() {
     let sc = s2();
@@ -138,29 +138,13 @@ fn retract_is_mirror_of_extend() {
     let c = rig.stroke;
     let t = sample_times(3.0, 1000.0);
     let up = run(&rig, &s2_law(), Start::new(0.02, 1), &t, 1e-10);
-    let Law::Positioning {
-        u_p,
-        t_a,
-        t_r,
-        u_f,
-        t_f,
-        tol,
-        t_c,
-        ..
-    } = s2_law()
-    else {
+    let Law::Positioning(p) = s2_law() else {
         unreachable!()
     };
-    let down_law = Law::Positioning {
-        u_p,
-        t_a,
-        t_r,
-        u_f,
-        t_f,
+    let down_law = Law::Positioning(Positioning {
         y_op: c - 0.13,
-        tol,
-        t_c,
-    };
+        ..p
+    });
     let down = run(&rig, &down_law, Start::new(c - 0.02, -1), &t, 1e-10);
     assert!((up.t_stop.unwrap() - down.t_stop.unwrap()).abs() < 1e-8);
     for (a, b) in up.samples.x.iter().zip(&down.samples.x) {
@@ -176,7 +160,7 @@ fn retract_is_mirror_of_extend() {
     }
 }
 
-/// Valve mass flow straight from SPEC §1 (written again here, independently of the model).
+/// Valve mass flow straight from docs/model.md, "The actuator and its equations" (written again here, independently of the model).
 fn mdot(rig: &Rig, p_up: f64, p_dn: f64) -> f64 {
     if p_up < p_dn {
         return -mdot(rig, p_dn, p_up);

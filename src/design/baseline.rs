@@ -3,7 +3,7 @@
 //! close over `t_c`), grid-searched for the fastest one that meets the tolerance on the
 //! nominal rig — what a careful engineer tunes by hand.
 //!
-//! The grid (504 points, as in issue 5): `u_p = 1` with the fastest opening ramp the
+//! The grid (504 points): `u_p = 1` with the fastest opening ramp the
 //! valve allows (`t_a = t_c`), creeps `u_f` in {0.03, 0.05, 0.07, 0.1}, ramp-down times
 //! `t_f - t_r` in {`(u_p - u_f) t_c` (the valve's limit), 0.1 s, 0.25 s}, and 42 values of
 //! `t_r` from `t_a` to the instant a full-open run reaches the band. The feasible `t_r`
@@ -15,7 +15,7 @@
 use super::metrics::{evaluate, Metrics};
 use super::problem::{violations, Limits, Target};
 use crate::error::{Error, SimError};
-use crate::law::Law;
+use crate::law::{Law, Positioning};
 use crate::params::Rig;
 use crate::simulate::{simulate, SimOptions};
 use rayon::prelude::*;
@@ -54,7 +54,7 @@ pub struct Baseline {
 fn paper_law(target: &Target, u_f: f64, ramp: f64, t_r: f64) -> Law {
     let u_p = 1.0;
     let t_a = (u_p * target.t_c).max(1e-3);
-    Law::Positioning {
+    Law::Positioning(Positioning {
         u_p,
         t_a,
         t_r: t_r.max(t_a),
@@ -63,7 +63,7 @@ fn paper_law(target: &Target, u_f: f64, ramp: f64, t_r: f64) -> Law {
         y_op: target.y_op,
         tol: target.tol,
         t_c: target.t_c,
-    }
+    })
 }
 
 /// Time at which a run at full opening first reaches the band `y_op - dir tol`, if it
