@@ -42,8 +42,7 @@ fn main() {
                     .collect();
                 let t = Instant::now();
                 black_box(
-                    run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature)
-                        .unwrap(),
+                    run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature).unwrap(),
                 );
                 by_count[slot].push(t.elapsed().as_secs_f64());
             }
