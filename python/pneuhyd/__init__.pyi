@@ -254,9 +254,13 @@ def design(
     set: Optional[Sequence[str]] = None,
     hold: Union[None, float, str] = None,
     no_drift: bool = False,
+    fleet: Optional[PathLike] = None,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
-    ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``."""
+    ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``;
+    with ``fleet`` (a population.json, not with ``robust`` or ``spread``), one law for the
+    fleet: the population's centre rig is the plant (``set`` on top), its spread the
+    uncertainty (docs/fleet.md)."""
 
 def lead_table(
     t_c: float,
@@ -309,11 +313,16 @@ def calibrate(
     no_checks: bool = False,
     resume: bool = False,
     shard: Optional[str] = None,
+    population: bool = False,
+    population_from: Union[None, PathLike, Sequence[PathLike]] = None,
 ) -> dict[str, Any]:
     """``pneuhyd calibrate DIR --out OUT``: every keyword is the flag (or calibrate
     job-file key) of the same name, with its default (free: c_eta,v_h0,v_p0,e_oil).
     Returns {"exit": 0|3, "exit_why", "groups": [...], "total_groups"}; the outputs are
-    byte for byte the CLI's."""
+    byte for byte the CLI's. ``population=True`` then writes out/population.json and
+    out/fleet.html (the dict gets "population", that file's content, or None when it
+    cannot be estimated); ``population_from`` (calibrated OUTDIRs) does that alone, no
+    fits, returning {"exit", "exit_why", "population"} (docs/fleet.md)."""
 
 def report(
     outdirs: Sequence[PathLike],
@@ -343,10 +352,17 @@ def synth(
     rtol: Optional[float] = None,
     log_phase: Union[None, str, float] = None,
     set: Optional[Sequence[str]] = None,
-) -> Trace:
+    fleet: Optional[int] = None,
+    spread: Union[None, str, Sequence[str], Mapping[str, float]] = None,
+    defect: Union[None, str, Sequence[str]] = None,
+) -> Any:
     """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
     5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step
-    1e-5)."""
+    1e-5). With ``fleet=N``: ``experiment`` is an experiment file or a list of them,
+    ``out`` the fleet's directory, ``spread`` the log-normal spreads (NAME=REL), ``defect``
+    the planted defects (K:NAME*F or K:NAME=V); writes one folder of traces per rig and
+    truth.json, and returns truth.json's content (a dict) instead of a ``Trace``
+    (docs/fleet.md)."""
 
 def check(
     design: PathLike,

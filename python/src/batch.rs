@@ -190,11 +190,65 @@ pub fn calibrate_dir<'py>(
         Some(d) => d.copy()?,
         None => PyDict::new(py),
     };
+    let population = take_bool(&kw, "population")?;
+    // One OUTDIR, several comma-separated (as the flag), or a list.
+    let population_from: Vec<PathBuf> = match kw.get_item("population_from")? {
+        Some(v) if v.is_instance_of::<PyString>() => {
+            kw.del_item("population_from")?;
+            let text: String = v.extract()?;
+            text.split(',').map(PathBuf::from).collect()
+        }
+        Some(v) if !v.is_none() && v.extract::<PathBuf>().is_ok() => {
+            kw.del_item("population_from")?;
+            vec![v.extract()?]
+        }
+        _ => take(&kw, "population_from")?.unwrap_or_default(),
+    };
+    if !population_from.is_empty() {
+        // `--population-from`: no fits, the gates from `fail_on` alone, as the CLI.
+        let given = FitSettingsPatch {
+            fail_on: take(&kw, "fail_on")?,
+            ..FitSettingsPatch::default()
+        };
+        let gates =
+            fit_flags::gates(&FitSettingsPatch::default(), &given).map_err(input_err)?;
+        let out = out.ok_or_else(|| {
+            PyValueError::new_err(
+                "population_from: give out, the directory population.json is written to",
+            )
+        })?;
+        let d = PyDict::new(py);
+        let (exit, why) = population_step(py, &population_from, &out, &gates, &d)?;
+        d.set_item("exit", exit)?;
+        d.set_item("exit_why", why)?;
+        return Ok(d);
+    }
     let opts = options(dir, out, &kw)?;
     let outcome = py.detach(|| calibrate::calibrate(&opts)).map_err(to_py)?;
     let d = PyDict::new(py);
-    d.set_item("exit", outcome.exit)?;
-    d.set_item("exit_why", outcome.exit_why.clone())?;
+    let mut exit = outcome.exit;
+    let mut exit_why = outcome.exit_why.clone();
+    if population {
+        match population_step(py, &[opts.out.clone()], &opts.out, &opts.fail_on, &d) {
+            Ok((code, why)) => {
+                exit = exit.max(code);
+                exit_why.extend(why);
+            }
+            // As the CLI: the fits stay written, the population's error is a warning.
+            Err(e) if e.is_instance_of::<PyValueError>(py) => {
+                crate::cli::warn(&format!("pneuhyd: {}", e.value(py)));
+                crate::cli::flush_warnings(py)?;
+                d.set_item("population", py.None())?;
+                if opts.fail_on.contains(&Gate::Outlier) {
+                    exit = exit.max(3);
+                    exit_why.push("outlier (the population could not be estimated)".into());
+                }
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    d.set_item("exit", exit)?;
+    d.set_item("exit_why", exit_why)?;
     let mut groups = vec![];
     for r in &outcome.runs {
         let g = PyDict::new(py);
@@ -212,6 +266,42 @@ pub fn calibrate_dir<'py>(
     d.set_item("groups", groups)?;
     d.set_item("total_groups", outcome.total_groups)?;
     Ok(d)
+}
+
+/// The population step (`--population`, `--population-from`, docs/fleet.md): reads the
+/// FIT.json under `from`, writes `out/population.json` and `out/fleet.html`, sets
+/// `d["population"]` to population.json's content and warns of the rigs left out and
+/// the notes, as the CLI does on stderr. Returns the exit status the gates call for (3
+/// with `outlier` among them and a rig flagged) and why.
+fn population_step(
+    py: Python<'_>,
+    from: &[PathBuf],
+    out: &std::path::Path,
+    gates: &[Gate],
+    d: &Bound<'_, PyDict>,
+) -> PyResult<(i32, Vec<String>)> {
+    let (p, _) = py
+        .detach(|| pneuhyd::population::estimate_and_write(from, out))
+        .map_err(input_err)?;
+    for e in &p.excluded {
+        crate::cli::warn(&format!("pneuhyd: population: rig {} left out: {}", e.rig, e.why));
+    }
+    for note in &p.notes {
+        crate::cli::warn(&format!("pneuhyd: population: {note}"));
+    }
+    crate::cli::flush_warnings(py)?;
+    let text = serde_json::to_string(&p)
+        .map_err(|e| PyValueError::new_err(format!("population: {e}")))?;
+    d.set_item("population", py.import("json")?.call_method1("loads", (text,))?)?;
+    if gates.contains(&Gate::Outlier) && !p.outliers.is_empty() {
+        let why = format!(
+            "outlier ({} of {} rigs; fail_on outlier, docs/fleet.md)",
+            p.outliers.len(),
+            p.rigs.len()
+        );
+        return Ok((3, vec![why]));
+    }
+    Ok((0, vec![]))
 }
 
 /// Merges the outputs of `calibrate(shard=...)` runs into one summary.csv and

@@ -14,6 +14,7 @@ use pneuhyd::model::Chambers;
 use pneuhyd::params::Rig;
 use pneuhyd::plan::{self, criterion::Criterion, library::Limits, report as plan_report};
 use pneuhyd::simulate::Start;
+use pneuhyd::synth::fleet::{write_fleet, FleetSpec};
 use pneuhyd::synth::{synthesize, LogPhase, SynthOptions};
 use pneuhyd::trace::{write_atomic, write_trace, Channel, ColumnMap, ReadOptions, Trace};
 use pyo3::exceptions::PyValueError;
@@ -43,15 +44,20 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
 /// A measured-like trace of an experiment from the rig emulator: `pneuhyd synth`
 /// (sensor noise, offsets and quantisation, the rig's effects). Every keyword left out
 /// takes the CLI's default (`SynthOptions::default()`); `out` also writes the trace.
+/// With `fleet=N` (`synth --fleet N`, docs/fleet.md): `experiment` is one experiment
+/// file or a list of them, `out` the fleet's directory (one folder of traces per rig and
+/// truth.json), `spread` the population's log-normal spreads and `defect` the planted
+/// defects; returns the truth file's content as a dict.
 #[pyfunction]
 #[pyo3(signature = (experiment, *, seed, out=None, rig=None, rig_name=None, rate=None,
                     position_noise=None, position_step=None, pressure_noise=None,
                     pressure_offset=None, pressure_step=None, throttle_step=None, drop=None,
-                    velocity=false, rtol=None, log_phase=None, set=None))]
+                    velocity=false, rtol=None, log_phase=None, set=None, fleet=None,
+                    spread=None, defect=None))]
 #[allow(clippy::too_many_arguments)]
-pub fn synth(
-    py: Python<'_>,
-    experiment: Bound<'_, PyAny>,
+pub fn synth<'py>(
+    py: Python<'py>,
+    experiment: Bound<'py, PyAny>,
     seed: u64,
     out: Option<PathBuf>,
     rig: Option<Bound<'_, PyAny>>,
@@ -68,16 +74,14 @@ pub fn synth(
     rtol: Option<f64>,
     log_phase: Option<Bound<'_, PyAny>>,
     set: Option<Vec<String>>,
-) -> PyResult<PyTrace> {
+    fleet: Option<usize>,
+    spread: Option<Bound<'_, PyAny>>,
+    defect: Option<Bound<'_, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
     let rig_file = rig_path(rig.as_ref());
     let rig = rig_with_set(rig.as_ref(), set.as_deref())?;
-    let (exp, exp_path) = experiment_from(&experiment)?;
-    exp.validate(&rig).map_err(|e| {
-        input_err(match &exp_path {
-            Some(p) => e.in_file(p),
-            None => e.context("experiment"),
-        })
-    })?;
+    let spread = spread_texts(spread.as_ref())?;
+    let defect = string_list(defect.as_ref(), "defect")?;
     let d = SynthOptions::default();
     let log_phase = match log_phase.filter(|l| !l.is_none()) {
         None => None,
@@ -104,6 +108,73 @@ pub fn synth(
         rtol: rtol.unwrap_or(d.rtol),
         log_phase,
     };
+    let Some(n) = fleet else {
+        if !spread.is_empty() || !defect.is_empty() {
+            return Err(PyValueError::new_err("spread and defect go with fleet=N"));
+        }
+        return synth_one(py, &experiment, out, &rig, rig_file, &opts);
+    };
+    let out = out.ok_or_else(|| {
+        PyValueError::new_err("out: with fleet, give the directory the fleet is written to")
+    })?;
+    let experiments: Vec<PathBuf> = match experiment.extract::<PathBuf>() {
+        Ok(p) => vec![p],
+        Err(_) => experiment.extract().map_err(|_| {
+            PyValueError::new_err(
+                "experiment: with fleet, an experiment file or a list of them (each rig's trace is named after its file)",
+            )
+        })?,
+    };
+    let spec = FleetSpec::from_files(n, &spread, &defect, &rig, &experiments, &out, &opts)
+        .map_err(to_py)?;
+    let truth = py.detach(|| write_fleet(&spec, &out)).map_err(to_py)?;
+    let text = serde_json::to_string(&truth)
+        .map_err(|e| PyValueError::new_err(format!("truth: {e}")))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// A list keyword given as one string or a list of strings (`None`: empty).
+fn string_list(v: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<Vec<String>> {
+    match v.filter(|v| !v.is_none()) {
+        None => Ok(vec![]),
+        Some(v) => match v.extract::<String>() {
+            Ok(s) => Ok(vec![s]),
+            Err(_) => v.extract().map_err(|_| {
+                PyValueError::new_err(format!("{name}: expected a string or a list of strings"))
+            }),
+        },
+    }
+}
+
+/// `spread` as the CLI's `NAME=REL` items: a dict name → REL, or the text
+/// "NAME=REL,..." (or a list of such items).
+fn spread_texts(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
+    if let Some(d) = v.and_then(|v| v.cast::<PyDict>().ok()) {
+        let m: BTreeMap<String, f64> = d.extract()?;
+        return Ok(m.iter().map(|(k, v)| format!("{k}={v}")).collect());
+    }
+    Ok(string_list(v, "spread")?
+        .iter()
+        .flat_map(|s| s.split(',').map(String::from))
+        .collect())
+}
+
+/// One trace of one experiment (`synth` without `fleet`).
+fn synth_one<'py>(
+    py: Python<'py>,
+    experiment: &Bound<'py, PyAny>,
+    out: Option<PathBuf>,
+    rig: &Rig,
+    rig_file: Option<PathBuf>,
+    opts: &SynthOptions,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (exp, exp_path) = experiment_from(experiment)?;
+    exp.validate(rig).map_err(|e| {
+        input_err(match &exp_path {
+            Some(p) => e.in_file(p),
+            None => e.context("experiment"),
+        })
+    })?;
     pneuhyd::limits::samples("rate", exp.run.t_end, opts.rate_for(&exp)).map_err(input_err)?;
     if let Some(o) = &out {
         let mut inputs: Vec<&Path> = exp_path.iter().map(PathBuf::as_path).collect();
@@ -122,12 +193,12 @@ pub fn synth(
         crate::cli::warn(&format!("experiment: {w}"));
     }
     crate::cli::flush_warnings(py)?;
-    let mut trace = py.detach(|| synthesize(&rig, &exp, &opts)).map_err(to_py)?;
+    let mut trace = py.detach(|| synthesize(rig, &exp, opts)).map_err(to_py)?;
     if let Some(o) = &out {
         trace.source = o.display().to_string();
         write_trace(o, &trace).map_err(input_err)?;
     }
-    Ok(PyTrace { inner: trace })
+    Ok(Bound::new(py, PyTrace { inner: trace })?.into_any())
 }
 
 /// Reads `paths` as the CLI's trace-reading commands do (the metadata overrides, then

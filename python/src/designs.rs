@@ -129,7 +129,8 @@ impl PyDesign {
 #[pyo3(name = "design", signature = (y0, y_op, tol, t_c, horizon, *, rig=None, spread=None, robust=None,
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
                     monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
-                    out=None, report=None, plot=None, set=None, hold=None, no_drift=false))]
+                    out=None, report=None, plot=None, set=None, hold=None, no_drift=false,
+                    fleet=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -156,7 +157,13 @@ pub fn design_law(
     set: Option<Vec<String>>,
     hold: Option<Bound<'_, PyAny>>,
     no_drift: bool,
+    fleet: Option<PathBuf>,
 ) -> PyResult<PyDesign> {
+    if fleet.is_some() && (robust.is_some() || spread.as_ref().is_some_and(|s| !s.is_none())) {
+        return Err(PyValueError::new_err(
+            "fleet: not with robust or spread (the population gives the plant and its spread)",
+        ));
+    }
     if no_drift && robust.is_none() {
         return Err(PyValueError::new_err(
             "no_drift: only with robust (it leaves out the drift allowance of a robust design)",
@@ -172,6 +179,7 @@ pub fn design_law(
     let t_c = quantity(&t_c, "t_c", units::seconds)?;
     let horizon = quantity(&horizon, "horizon", units::seconds)?;
     let mut inputs: Vec<PathBuf> = robust.iter().cloned().collect();
+    inputs.extend(fleet.iter().cloned());
     inputs.extend(
         rig.as_ref()
             .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
@@ -201,6 +209,19 @@ pub fn design_law(
     // `robust` on top, then `set` as the last word.
     let set = set.unwrap_or_default();
     let uncertainty = match (spread, robust) {
+        _ if fleet.is_some() => {
+            // The population's centre rig is the plant, `set` on top (`design --fleet`).
+            let p = fleet.as_deref().unwrap_or_else(|| std::path::Path::new(""));
+            let pop = pneuhyd::population::json::read(p)
+                .map_err(|e| input_err(e.context("fleet")))?;
+            let (centre, u) =
+                pneuhyd::design::fleet::uncertainty(&pop, &format!("fleet {}", p.display()))
+                    .map_err(input_err)?;
+            rig = centre;
+            rig.apply_overrides(&set).map_err(input_err)?;
+            rig.validate().map_err(input_err)?;
+            u
+        }
         (s, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
             let basis = trust::fitted_basis(

@@ -87,19 +87,14 @@ fn say_population(p: &PopulationFile) {
 /// gates call for (3 when `outlier` is among them and a rig is flagged).
 fn estimate_and_write(from: &[PathBuf], out: &Path, gates: &[Gate]) -> Result<i32, InputError> {
     let t0 = std::time::Instant::now();
-    let records = population::input::read_fleet(from)?;
-    let p = population::estimate(&records)?;
-    std::fs::create_dir_all(out)
-        .map_err(|e| InputError::new(format!("{}: cannot create: {e}", out.display())))?;
+    let (p, read) = population::estimate_and_write(from, out)?;
     let path = out.join("population.json");
-    population::json::write(&path, &p)?;
-    crate::calibrate::fleet_page::write(out, &p)?;
     say_population(&p);
     say!(
         "wrote {} and {} ({} FIT.json read) in {:.2} s (wall)",
         path.display(),
         out.join("fleet.html").display(),
-        records.len(),
+        read,
         t0.elapsed().as_secs_f64()
     );
     if gates.contains(&Gate::Outlier) && !p.outliers.is_empty() {

@@ -4,15 +4,11 @@
 
 use super::CmdResult;
 use crate::error::InputError;
-use crate::experiment::Experiment;
 use crate::params::Rig;
-use crate::synth::fleet::{parse_spread, write_fleet, Defect, FleetSpec};
+use crate::synth::fleet::{write_fleet, FleetSpec};
 use crate::synth::SynthOptions;
 use clap::Args;
 use std::path::{Path, PathBuf};
-
-/// Most rigs of one fleet.
-const MAX_FLEET: usize = 10_000;
 
 #[derive(Debug, Args)]
 pub struct FleetFlags {
@@ -64,51 +60,15 @@ impl FleetFlags {
         out: &Path,
         sensors: &SynthOptions,
     ) -> CmdResult {
-        if n == 0 {
-            return Err(InputError::new("--fleet: must be at least 1").into());
-        }
-        crate::limits::count("--fleet", n, MAX_FLEET)?;
-        let spread = parse_spread(&self.spread)?;
-        let defects = self
-            .defect
-            .iter()
-            .map(|d| Defect::parse(d, n))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut exps: Vec<(String, Experiment)> = vec![];
-        for p in experiments {
-            let e = Experiment::from_file(p)?;
-            e.validate(base).map_err(|e| e.in_file(p))?;
-            crate::limits::samples("--rate", e.run.t_end, sensors.rate_for(&e))?;
-            let stem = p
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "run".into());
-            if exps.iter().any(|(s, _)| *s == stem) {
-                return Err(InputError::new(format!(
-                    "--experiment: two experiments named {stem}: each rig's trace is named after its experiment's file"
-                ))
-                .into());
-            }
-            exps.push((stem, e));
-        }
-        if out.is_file() {
-            return Err(InputError::new(format!(
-                "--out {}: with --fleet, a directory (this is a file)",
-                out.display()
-            ))
-            .into());
-        }
-        let spec = FleetSpec {
+        let spec = FleetSpec::from_files(
             n,
-            spread,
-            seed: sensors.seed,
-            defects,
-            base: *base,
-            experiments: exps,
-            sensors: sensors.clone(),
-        };
-        // every draw checked before anything is written
-        crate::synth::fleet::draw(&spec)?;
+            &self.spread,
+            &self.defect,
+            base,
+            experiments,
+            out,
+            sensors,
+        )?;
         let truth = write_fleet(&spec, out)?;
         say!(
             "wrote {} rigs × {} traces under {} and {}/truth.json ({} with planted defects: {})",

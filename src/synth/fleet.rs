@@ -88,6 +88,71 @@ pub struct FleetSpec {
     pub sensors: SynthOptions,
 }
 
+/// Most rigs of one fleet.
+pub const MAX_FLEET: usize = 10_000;
+
+impl FleetSpec {
+    /// The fleet `synth --fleet N --spread ... --defect ...` describes, from the flags'
+    /// texts and the experiment files (each trace is named after its file's stem), every
+    /// input checked and nothing written: shared by the CLI and the Python package, so
+    /// that both refuse the same input with the same line.
+    pub fn from_files(
+        n: usize,
+        spread: &[String],
+        defects: &[String],
+        base: &Rig,
+        experiments: &[PathBuf],
+        out: &Path,
+        sensors: &SynthOptions,
+    ) -> Result<FleetSpec, Error> {
+        if n == 0 {
+            return Err(InputError::new("--fleet: must be at least 1").into());
+        }
+        crate::limits::count("--fleet", n, MAX_FLEET)?;
+        let spread = parse_spread(spread)?;
+        let defects = defects
+            .iter()
+            .map(|d| Defect::parse(d, n))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut exps: Vec<(String, Experiment)> = vec![];
+        for p in experiments {
+            let e = Experiment::from_file(p)?;
+            e.validate(base).map_err(|e| e.in_file(p))?;
+            crate::limits::samples("--rate", e.run.t_end, sensors.rate_for(&e))?;
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "run".into());
+            if exps.iter().any(|(s, _)| *s == stem) {
+                return Err(InputError::new(format!(
+                    "--experiment: two experiments named {stem}: each rig's trace is named after its experiment's file"
+                ))
+                .into());
+            }
+            exps.push((stem, e));
+        }
+        if out.is_file() {
+            return Err(InputError::new(format!(
+                "--out {}: with --fleet, a directory (this is a file)",
+                out.display()
+            ))
+            .into());
+        }
+        let spec = FleetSpec {
+            n,
+            spread,
+            seed: sensors.seed,
+            defects,
+            base: *base,
+            experiments: exps,
+            sensors: sensors.clone(),
+        };
+        // every draw checked before anything is written
+        draw(&spec)?;
+        Ok(spec)
+    }
+}
+
 /// One parameter of the true population.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TruthParam {
