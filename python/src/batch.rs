@@ -210,8 +210,7 @@ pub fn calibrate_dir<'py>(
             fail_on: take(&kw, "fail_on")?,
             ..FitSettingsPatch::default()
         };
-        let gates =
-            fit_flags::gates(&FitSettingsPatch::default(), &given).map_err(input_err)?;
+        let gates = fit_flags::gates(&FitSettingsPatch::default(), &given).map_err(input_err)?;
         let out = out.ok_or_else(|| {
             PyValueError::new_err(
                 "population_from: give out, the directory population.json is written to",
@@ -229,14 +228,20 @@ pub fn calibrate_dir<'py>(
     let mut exit = outcome.exit;
     let mut exit_why = outcome.exit_why.clone();
     if population {
-        match population_step(py, &[opts.out.clone()], &opts.out, &opts.fail_on, &d) {
+        match population_step(
+            py,
+            std::slice::from_ref(&opts.out),
+            &opts.out,
+            &opts.fail_on,
+            &d,
+        ) {
             Ok((code, why)) => {
                 exit = exit.max(code);
                 exit_why.extend(why);
             }
             // As the CLI: the fits stay written, the population's error is a warning.
             Err(e) if e.is_instance_of::<PyValueError>(py) => {
-                crate::cli::warn(&format!("pneuhyd: {}", e.value(py)));
+                crate::cli::warn(&e.value(py).to_string());
                 crate::cli::flush_warnings(py)?;
                 d.set_item("population", py.None())?;
                 if opts.fail_on.contains(&Gate::Outlier) {
@@ -284,15 +289,18 @@ fn population_step(
         .detach(|| pneuhyd::population::estimate_and_write(from, out))
         .map_err(input_err)?;
     for e in &p.excluded {
-        crate::cli::warn(&format!("pneuhyd: population: rig {} left out: {}", e.rig, e.why));
+        crate::cli::warn(&format!("population: rig {} left out: {}", e.rig, e.why));
     }
     for note in &p.notes {
-        crate::cli::warn(&format!("pneuhyd: population: {note}"));
+        crate::cli::warn(&format!("population: {note}"));
     }
     crate::cli::flush_warnings(py)?;
-    let text = serde_json::to_string(&p)
-        .map_err(|e| PyValueError::new_err(format!("population: {e}")))?;
-    d.set_item("population", py.import("json")?.call_method1("loads", (text,))?)?;
+    let text =
+        serde_json::to_string(&p).map_err(|e| PyValueError::new_err(format!("population: {e}")))?;
+    d.set_item(
+        "population",
+        py.import("json")?.call_method1("loads", (text,))?,
+    )?;
     if gates.contains(&Gate::Outlier) && !p.outliers.is_empty() {
         let why = format!(
             "outlier ({} of {} rigs; fail_on outlier, docs/fleet.md)",

@@ -128,8 +128,8 @@ pub fn synth<'py>(
     let spec = FleetSpec::from_files(n, &spread, &defect, &rig, &experiments, &out, &opts)
         .map_err(to_py)?;
     let truth = py.detach(|| write_fleet(&spec, &out)).map_err(to_py)?;
-    let text = serde_json::to_string(&truth)
-        .map_err(|e| PyValueError::new_err(format!("truth: {e}")))?;
+    let text =
+        serde_json::to_string(&truth).map_err(|e| PyValueError::new_err(format!("truth: {e}")))?;
     py.import("json")?.call_method1("loads", (text,))
 }
 

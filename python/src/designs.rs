@@ -212,8 +212,8 @@ pub fn design_law(
         _ if fleet.is_some() => {
             // The population's centre rig is the plant, `set` on top (`design --fleet`).
             let p = fleet.as_deref().unwrap_or_else(|| std::path::Path::new(""));
-            let pop = pneuhyd::population::json::read(p)
-                .map_err(|e| input_err(e.context("fleet")))?;
+            let pop =
+                pneuhyd::population::json::read(p).map_err(|e| input_err(e.context("fleet")))?;
             let (centre, u) =
                 pneuhyd::design::fleet::uncertainty(&pop, &format!("fleet {}", p.display()))
                     .map_err(input_err)?;

@@ -5,11 +5,14 @@ writes the bytes of `pneuhyd synth --fleet N`, `calibrate(population=True)` and
 defect) serves all of them."""
 
 import json
+import os
+import subprocess
 
 import pytest
 
 import pneuhyd
-from test_parity import assert_same_tree
+from conftest import ROOT
+from test_parity import assert_same_tree, without_wall
 
 SPREAD = "c_eta=0.1,e_oil=0.2"
 DEFECT = "3:c_eta*4"
@@ -18,73 +21,101 @@ FREE = "c_eta,e_oil"
 SET = ["air_fraction=1e-3"]
 
 
+EXE = os.environ.get("PNEUHYD_BIN", str(ROOT / "target" / "release" / "pneuhyd"))
+
+
+def run_in(cwd, *args):
+    """`pneuhyd ARGS...` in `cwd` (population.json names each FIT.json by the path it
+    was read from, so both sides run with the same relative paths in their own folder)."""
+    return subprocess.run([EXE, *map(str, args)], cwd=cwd, capture_output=True, text=True)
+
+
 @pytest.fixture(scope="module")
-def fleet(root, cli, tmp_path_factory):
-    """The CLI's fleet, its calibration with --population, and the same from Python."""
+def fleet(root, tmp_path_factory):
+    """The CLI's fleet and its calibration with --population in base/cli, the same from
+    Python in base/py, each with the relative paths traces/ and out/."""
     base = tmp_path_factory.mktemp("fleet")
+    (base / "cli").mkdir()
+    (base / "py").mkdir()
     exps = [root / "datasets" / "experiments" / f"{e}.toml" for e in EXPERIMENTS]
     args = ["synth", "--fleet", "4", "--spread", SPREAD, "--defect", DEFECT,
-            "--set", SET[0], "--seed", "7", "--out", base / "cli_traces"]
+            "--set", SET[0], "--seed", "7", "--out", "traces"]
     for e in exps:
         args += ["--experiment", e]
-    cli(*args)
-    truth = pneuhyd.synth([str(e) for e in exps], seed=7, fleet=4, spread=SPREAD,
-                          defect=[DEFECT], set=SET, out=base / "py_traces")
-    p = cli("calibrate", base / "cli_traces", "--free", FREE, "--set", SET[0], "--population",
-            "--fail-on", "outlier", "--out", base / "cli_out", check=False)
+    p = run_in(base / "cli", *args)
+    assert p.returncode == 0, p.stderr
+    p = run_in(base / "cli", "calibrate", "traces", "--free", FREE, "--set", SET[0],
+               "--population", "--fail-on", "outlier", "--out", "out")
     assert p.returncode in (0, 3), p.stderr
-    r = pneuhyd.calibrate(base / "py_traces", base / "py_out", free=FREE, set=SET,
-                          population=True, fail_on="outlier")
+    assert "covariance is fitted diagonal" in p.stderr
+    cwd = os.getcwd()
+    os.chdir(base / "py")
+    try:
+        truth = pneuhyd.synth([str(e) for e in exps], seed=7, fleet=4, spread=SPREAD,
+                              defect=[DEFECT], set=SET, out="traces")
+        # the CLI's notes on stderr are warnings: here, a diagonal covariance from 4 rigs
+        with pytest.warns(UserWarning, match="covariance is fitted diagonal"):
+            r = pneuhyd.calibrate("traces", "out", free=FREE, set=SET, population=True,
+                                  fail_on="outlier")
+    finally:
+        os.chdir(cwd)
     return base, truth, p.returncode, r
 
 
 def test_synth_fleet_writes_the_clis_traces_and_truth(fleet):
     base, truth, _, _ = fleet
-    assert_same_tree(base / "cli_traces", base / "py_traces")
-    rigs = sorted(p.name for p in (base / "py_traces").iterdir() if p.is_dir())
+    assert_same_tree(base / "cli" / "traces", base / "py" / "traces")
+    rigs = sorted(p.name for p in (base / "py" / "traces").iterdir() if p.is_dir())
     assert rigs == ["R01", "R02", "R03", "R04"]
-    assert sorted(p.name for p in (base / "py_traces" / "R01").iterdir()) == \
+    assert sorted(p.name for p in (base / "py" / "traces" / "R01").iterdir()) == \
         [f"{e}.csv" for e in sorted(EXPERIMENTS)]
     # the returned dict is truth.json's content
-    assert truth == json.loads((base / "cli_traces" / "truth.json").read_text())
+    assert truth == json.loads((base / "cli" / "traces" / "truth.json").read_text())
     assert truth["outliers"] == ["R03"]
 
 
 def test_calibrate_population_writes_the_clis_population_and_exit_status(fleet):
     base, _, cli_exit, r = fleet
-    assert_same_tree(base / "cli_out", base / "py_out")
+    assert_same_tree(base / "cli" / "out", base / "py" / "out")
     assert r["exit"] == cli_exit
-    pop = json.loads((base / "cli_out" / "population.json").read_text())
+    pop = json.loads((base / "cli" / "out" / "population.json").read_text())
     assert r["population"] == pop
     assert set(pop["params"]) == {"c_eta", "e_oil"} and len(pop["rigs"]) == 4
+    assert (cli_exit == 3) == bool(pop["outliers"])
+    assert "R03" in pop["outliers"]  # the planted c_eta ×4
     if cli_exit == 3:
         assert any(w.startswith("outlier") for w in r["exit_why"])
 
 
-def test_population_from_gives_the_same_bytes_without_fits(fleet, cli):
+def test_population_from_gives_the_same_bytes_without_fits(fleet, monkeypatch):
     base, _, _, _ = fleet
-    p = cli("calibrate", "--population-from", base / "cli_out", "--out", base / "cli_again",
-            check=False)
+    p = run_in(base / "cli", "calibrate", "--population-from", "out", "--out", "again")
     assert p.returncode == 0, p.stderr
-    r = pneuhyd.calibrate(population_from=str(base / "py_out"), out=base / "py_again")
-    assert r["exit"] == 0
-    assert_same_tree(base / "cli_again", base / "py_again")
+    monkeypatch.chdir(base / "py")
+    with pytest.warns(UserWarning, match="diagonal"):
+        r = pneuhyd.calibrate(population_from="out", out="again")
+    assert r["exit"] == 0 and set(r) == {"exit", "exit_why", "population"}
+    assert_same_tree(base / "cli" / "again", base / "py" / "again")
     for name in ("population.json", "fleet.html"):
-        assert (base / "py_again" / name).read_bytes() == (base / "cli_out" / name).read_bytes()
+        assert (base / "py" / "again" / name).read_bytes() == \
+            (base / "py" / "out" / name).read_bytes(), name
 
 
-def test_design_for_the_fleet_writes_the_clis_law(fleet, cli):
+def test_design_for_the_fleet_writes_the_clis_law(fleet):
     base, _, _, _ = fleet
-    pop = base / "cli_out" / "population.json"
-    target = dict(y0=0.02, y_op=0.13, tol=5e-5, t_c=0.03, horizon=3)
-    cli("design", "--fleet", pop, "--y0", "0.02", "--y-op", "0.13", "--tol", "5e-5",
-        "--t-c", "0.03", "--horizon", "3", "--monte-carlo", "4",
-        "--out", base / "cli_law.toml", "--report", base / "cli_law.json")
-    d = pneuhyd.design(**target, fleet=pop, monte_carlo=4, out=base / "py_law.toml",
-                       report=base / "py_law.json")
-    for name in ("law.toml", "law.json"):
-        assert (base / f"py_{name}").read_bytes() == (base / f"cli_{name}").read_bytes(), name
+    pop = base / "cli" / "out" / "population.json"
+    p = run_in(base, "design", "--fleet", pop, "--y0", "0.02", "--y-op", "0.13", "--tol", "5e-5",
+               "--t-c", "0.03", "--horizon", "3", "--monte-carlo", "4",
+               "--out", base / "cli_law.toml", "--report", base / "cli_law.json")
+    assert p.returncode == 0, p.stderr
+    d = pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3, fleet=pop, monte_carlo=4,
+                       out=base / "py_law.toml", report=base / "py_law.json")
+    assert (base / "py_law.toml").read_bytes() == (base / "cli_law.toml").read_bytes()
     assert d.to_toml() == (base / "cli_law.toml").read_text()
+    # DESIGN.json: equal but for the wall-clock times; the Monte Carlo ran on 4 rigs
+    py_json, cli_json = (json.loads((base / f"{w}_law.json").read_text()) for w in ["py", "cli"])
+    assert without_wall(py_json) == without_wall(cli_json)
+    assert py_json["monte_carlo"]["draws"] == 4
 
 
 def test_fleet_keywords_refuse_what_the_cli_refuses(fleet, root, tmp_path):
@@ -98,7 +129,7 @@ def test_fleet_keywords_refuse_what_the_cli_refuses(fleet, root, tmp_path):
         pneuhyd.synth(exp, seed=1, fleet=2, defect="5:c_eta*2", out=tmp_path / "f")
     assert not (tmp_path / "f").exists()
     with pytest.raises(ValueError, match="not with robust or spread"):
-        pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3, fleet=base / "cli_out" / "population.json",
+        pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3, fleet=base / "cli" / "out" / "population.json",
                        spread="c_eta=0.1")
     with pytest.raises(ValueError, match="population_from: give out"):
-        pneuhyd.calibrate(population_from=str(base / "cli_out"))
+        pneuhyd.calibrate(population_from=str(base / "cli" / "out"))

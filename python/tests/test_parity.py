@@ -252,6 +252,20 @@ def designed(tmp_path_factory):
     return d
 
 
+# The keys of DESIGN.json that hold wall-clock times.
+WALL = {"baseline_s", "clarabel_solve_times_s", "clarabel_total_s", "design_s",
+        "monte_carlo_s", "qp_time_s", "timing_s"}
+
+
+def without_wall(x):
+    """DESIGN.json's content without the wall-clock times."""
+    if isinstance(x, dict):
+        return {k: without_wall(v) for k, v in x.items() if k not in WALL}
+    if isinstance(x, list):
+        return [without_wall(v) for v in x]
+    return x
+
+
 def test_design_writes_the_clis_files_and_takes_units(cli, tmp_path):
     cli("design", "--y0", "20mm", "--y-op", "130mm", "--tol", "50um", "--t-c", "30ms", "--horizon", 3,
         "--out", tmp_path / "cli.toml", "--report", tmp_path / "cli.json", "--plot", tmp_path / "cli.svg")
@@ -260,16 +274,6 @@ def test_design_writes_the_clis_files_and_takes_units(cli, tmp_path):
     for f in ["toml", "svg"]:
         assert (tmp_path / f"py.{f}").read_bytes() == (tmp_path / f"cli.{f}").read_bytes(), f
     # DESIGN.json records how long the run took (wall clock): everything else is equal.
-    wall = {"baseline_s", "clarabel_solve_times_s", "clarabel_total_s", "design_s",
-            "monte_carlo_s", "qp_time_s", "timing_s"}
-
-    def without_wall(x):
-        if isinstance(x, dict):
-            return {k: without_wall(v) for k, v in x.items() if k not in wall}
-        if isinstance(x, list):
-            return [without_wall(v) for v in x]
-        return x
-
     py_json, cli_json = (json.loads((tmp_path / f"{w}.json").read_text()) for w in ["py", "cli"])
     assert without_wall(py_json) == without_wall(cli_json)
     assert d.to_toml() == (tmp_path / "cli.toml").read_text()
