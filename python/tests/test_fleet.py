@@ -133,3 +133,19 @@ def test_fleet_keywords_refuse_what_the_cli_refuses(fleet, root, tmp_path):
                        spread="c_eta=0.1")
     with pytest.raises(ValueError, match="population_from: give out"):
         pneuhyd.calibrate(population_from=str(base / "cli" / "out"))
+
+
+def test_a_population_that_cannot_be_estimated_warns_and_keeps_the_fits(fleet, monkeypatch):
+    """One rig: the CLI's line on stderr is a warning, the fits stay written, and with
+    `fail_on` outlier the exit status is 3 (the check could not run), as on the CLI."""
+    base, _, _, _ = fleet
+    p = run_in(base / "cli", "calibrate", "traces/R01", "--free", FREE, "--set", SET[0],
+               "--population", "--fail-on", "outlier", "--out", "one")
+    assert p.returncode == 3 and "only one rig" in p.stderr, p.stderr
+    monkeypatch.chdir(base / "py")
+    with pytest.warns(UserWarning, match="only one rig"):
+        r = pneuhyd.calibrate("traces/R01", "one", free=FREE, set=SET, population=True,
+                              fail_on="outlier")
+    assert r["exit"] == 3 and r["population"] is None
+    assert not (base / "py" / "one" / "population.json").exists()
+    assert_same_tree(base / "cli" / "one", base / "py" / "one")
