@@ -507,6 +507,38 @@ mod tests {
             assert_eq!(back, k);
             assert!(words.insert(k.word()), "{k:?} listed twice");
         }
+        // A new kind must be listed: this match has no wildcard, so adding a variant
+        // stops it compiling until the variant has a place here, and the place must be
+        // in `ALL`.
+        fn place(k: WarningKind) -> usize {
+            use WarningKind as K;
+            match k {
+                K::Mismatch => 0,
+                K::ChannelMisfit => 1,
+                K::Misfit => 2,
+                K::Bound => 3,
+                K::Limit => 4,
+                K::Undetermined => 5,
+                K::Correlated => 6,
+                K::IllConditioned => 7,
+                K::NotConverged => 8,
+                K::Coloured => 9,
+                K::Interval => 10,
+                K::Multistart => 11,
+                K::Start => 12,
+                K::Profile => 13,
+                K::Selection => 14,
+                K::Fixed => 15,
+                K::Plausibility => 16,
+                K::Failed => 17,
+                K::Outlier => 18,
+                K::WithoutTrace => 19,
+                K::Other => 20,
+            }
+        }
+        let mut listed: Vec<usize> = WarningKind::ALL.iter().map(|&k| place(k)).collect();
+        listed.sort_unstable();
+        assert_eq!(listed, (0..=20).collect::<Vec<_>>());
     }
 
     #[test]
