@@ -440,7 +440,7 @@ pub fn plan_next<'py>(
             "fit_out: only with after (it writes the refit)",
         ));
     }
-    let after = expand_after(&after).map_err(input_err)?;
+    let after = pneuhyd::plan::sequential::expand_after(&after, "after").map_err(input_err)?;
     let paths: Vec<PathBuf> = (0..runs)
         .map(|k| plan_report::run_path(&out, k, runs))
         .collect();
@@ -577,34 +577,6 @@ pub fn plan_next<'py>(
     d.set_item("paths", paths)?;
     d.set_item("plan", json)?;
     Ok(d)
-}
-
-/// The `after` paths with every folder replaced by the trace files in it, as `plan
-/// --after` takes them (the CLI's helper lives in its `plan` module, which is not
-/// compiled in: the same library calls, sorted, hidden entries and duplicates skipped).
-fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, pneuhyd::error::InputError> {
-    let mut out = vec![];
-    for p in paths {
-        if p.is_dir() {
-            let found =
-                pneuhyd::calibrate::discover::discover(p, None).map_err(|e| e.context("after"))?;
-            if found.is_empty() {
-                return Err(pneuhyd::error::InputError::new(format!(
-                    "after {}: the folder holds no trace file",
-                    p.display()
-                )));
-            }
-            out.extend(
-                found
-                    .into_iter()
-                    .filter(|f| f.same_as.is_none())
-                    .map(|f| f.path),
-            );
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
 }
 
 /// `export st` / `export c`: the designed law of `design` as code in `lang`.

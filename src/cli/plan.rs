@@ -215,7 +215,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
     if a.fit_out.is_some() && a.after.is_empty() {
         return Err(InputError::new("--fit-out: only with --after (it writes the refit)").into());
     }
-    let after = expand_after(&a.after)?;
+    let after = crate::plan::sequential::expand_after(&a.after, "--after")?;
     let paths: Vec<PathBuf> = (0..a.runs)
         .map(|k| report::run_path(&a.out, k, a.runs))
         .collect();
@@ -396,33 +396,6 @@ fn read_traces(
     };
     let meta = a.meta.parse(paths)?;
     super::meta_flags::read_traces(paths, &opts, &meta, !a.no_checks, rig.stroke)
-}
-
-/// The --after paths with every folder replaced by the trace files in it (as `calibrate`
-/// finds them: sorted, hidden entries skipped).
-fn expand_after(paths: &[PathBuf]) -> Result<Vec<PathBuf>, InputError> {
-    let mut out = vec![];
-    for p in paths {
-        if p.is_dir() {
-            let found =
-                crate::calibrate::discover::discover(p, None).map_err(|e| e.context("--after"))?;
-            if found.is_empty() {
-                return Err(InputError::new(format!(
-                    "--after {}: the folder holds no trace file",
-                    p.display()
-                )));
-            }
-            out.extend(
-                found
-                    .into_iter()
-                    .filter(|f| f.same_as.is_none())
-                    .map(|f| f.path),
-            );
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
 }
 
 /// One line on what the refit changed: each free parameter's value and stderr before

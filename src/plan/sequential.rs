@@ -54,3 +54,34 @@ pub fn refit(fit: &FitOutcome, ctx: &Context, traces: &[Trace]) -> Result<FitOut
         .map_err(|e| InputError::new(format!("the fit's settings: {e}")))?;
     crate::fit::fit(&start, traces, &settings, None)
 }
+
+/// The new runs `paths` with every folder replaced by the trace files in it (as
+/// `calibrate` finds them: sorted, hidden entries and duplicate files skipped). `label`
+/// names the setting in messages (the CLI's `--after`, Python's `after`).
+pub fn expand_after(
+    paths: &[std::path::PathBuf],
+    label: &str,
+) -> Result<Vec<std::path::PathBuf>, InputError> {
+    let mut out = vec![];
+    for p in paths {
+        if p.is_dir() {
+            let found =
+                crate::calibrate::discover::discover(p, None).map_err(|e| e.context(label))?;
+            if found.is_empty() {
+                return Err(InputError::new(format!(
+                    "{label} {}: the folder holds no trace file",
+                    p.display()
+                )));
+            }
+            out.extend(
+                found
+                    .into_iter()
+                    .filter(|f| f.same_as.is_none())
+                    .map(|f| f.path),
+            );
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
