@@ -132,9 +132,14 @@ def test_fit_on_two_threads_releases_the_gil(root, monkeypatch):
     th.join()
     assert t1 - t0 > 0.3, "the fit is too short to tell"
     # Ticks well inside the call (away from the switch interval at either end).
+    # A held GIL stops the ticker for the whole call (a handful of ticks at most, at the
+    # interpreter's 5 ms switch points if the fit ever re-enters Python); a released one
+    # lets it tick at ~1 kHz, less when both cores are busy with the fit's own threads
+    # or another job. A tenth of the idle rate separates the two by a wide margin without
+    # failing on a loaded machine.
     inside = [t for t in ticks if t0 + 0.05 < t < t1 - 0.05]
     expected = (t1 - t0 - 0.1) / 0.0011
-    assert len(inside) > 0.3 * expected, (len(inside), expected)
+    assert len(inside) > max(20, 0.1 * expected), (len(inside), expected)
 
 
 def test_trace_objects_round_trip_and_go_to_pandas(tmp_path):
