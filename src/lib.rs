@@ -96,4 +96,5 @@ pub mod simulate;
 pub mod spool;
 pub mod stats;
 pub mod synth;
+pub mod thermal;
 pub mod trace;

@@ -80,6 +80,12 @@ pub struct Rig {
     /// Droop of the supply pressure at choked valve flow, Pa: a supply line whose
     /// pressure drop grows with the square of the flow it carries; 0 = a stiff supply.
     pub supply_droop: f64,
+    /// Temperature coefficient of the viscous damping, 1/K: a run whose oil is at `T` °C
+    /// sees `c_eta · exp(−thermal_k_eta (T − T_ref))` (see [`crate::thermal`]); 0 = none.
+    pub thermal_k_eta: f64,
+    /// Temperature coefficient of the oil's bulk modulus, 1/K, the same form for
+    /// `e_oil`; 0 = none.
+    pub thermal_k_oil: f64,
 }
 
 /// The rule a parameter value must satisfy.
@@ -157,6 +163,8 @@ macro_rules! param_table {
             ParamInfo { name: "g_leak", unit: "m^3/(s Pa)", meaning: "laminar leakage conductance between H1 and H2", rule: Rule::NonNegative, scale: 1e-14, log_scale: false, effect: true },
             ParamInfo { name: "spool_overlap", unit: "-", meaning: "spool overlap: the port opens past this fraction of the spool's travel", rule: Rule::FromBelow(0.0, 0.5), scale: 0.01, log_scale: false, effect: true },
             ParamInfo { name: "supply_droop", unit: "Pa", meaning: "droop of the supply pressure at choked valve flow", rule: Rule::NonNegative, scale: 1e4, log_scale: false, effect: true },
+            ParamInfo { name: "thermal_k_eta", unit: "1/K", meaning: "temperature coefficient of c_eta: c_eta(T) = c_eta exp(-k (T - 40 C))", rule: crate::thermal::K_RULE, scale: 0.01, log_scale: false, effect: true },
+            ParamInfo { name: "thermal_k_oil", unit: "1/K", meaning: "temperature coefficient of e_oil: e_oil(T) = e_oil exp(-k (T - 40 C))", rule: crate::thermal::K_RULE, scale: 0.01, log_scale: false, effect: true },
         ];
 
         impl Rig {
@@ -169,6 +177,8 @@ macro_rules! param_table {
                     "g_leak" => Some(self.g_leak),
                     "spool_overlap" => Some(self.spool_overlap),
                     "supply_droop" => Some(self.supply_droop),
+                    "thermal_k_eta" => Some(self.thermal_k_eta),
+                    "thermal_k_oil" => Some(self.thermal_k_oil),
                     _ => None,
                 }
             }
@@ -185,6 +195,8 @@ macro_rules! param_table {
                     "g_leak" => Some(&mut self.g_leak),
                     "spool_overlap" => Some(&mut self.spool_overlap),
                     "supply_droop" => Some(&mut self.supply_droop),
+                    "thermal_k_eta" => Some(&mut self.thermal_k_eta),
+                    "thermal_k_oil" => Some(&mut self.thermal_k_oil),
                     _ => None,
                 }
             }
@@ -227,7 +239,7 @@ param_table! {
 fn effect_off(name: &str) -> Option<f64> {
     Some(match name {
         "air_fraction" | "spool_tau" | "spool_wn" | "sensor_delay" | "g_leak" | "spool_overlap"
-        | "supply_droop" => 0.0,
+        | "supply_droop" | "thermal_k_eta" | "thermal_k_oil" => 0.0,
         "spool_zeta" => 0.7,
         "v_st" => 0.01,
         _ => return None,
@@ -289,6 +301,8 @@ impl Rig {
             g_leak: 0.0,
             spool_overlap: 0.0,
             supply_droop: 0.0,
+            thermal_k_eta: 0.0,
+            thermal_k_oil: 0.0,
         }
     }
 
@@ -494,7 +508,7 @@ mod tests {
     fn reference_rig_is_valid_and_matches_table_order() {
         let rig = Rig::reference();
         rig.validate().unwrap();
-        assert_eq!(PARAMS.len(), 32);
+        assert_eq!(PARAMS.len(), 34);
         for p in PARAMS {
             assert!(rig.get(p.name).is_some(), "{}", p.name);
         }

@@ -242,6 +242,7 @@ mod tests {
             profile: Some(vec!["c_eta".into()]),
             exclude_trace: Some(vec!["valve_*.csv".into()]),
             weight: Some(vec![("retract_*.csv".into(), 0.25)]),
+            per_trace: Some(vec!["e_oil".into()]),
         }
     }
 

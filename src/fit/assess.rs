@@ -65,6 +65,11 @@ pub(crate) struct Assessment {
     pub score_tests: Vec<ScoreTest>,
     /// Per trace, each rig parameter's share of its information in that trace.
     pub trace_leverage: Vec<BTreeMap<String, f64>>,
+    /// The coloured-residual (sandwich) covariance of every θ coordinate, used where
+    /// `coloured` (the per-trace values' intervals, [`super::per_trace`]).
+    pub cov_c: nalgebra::DMatrix<f64>,
+    /// Whether the residuals are coloured (the sandwich widens the intervals).
+    pub coloured: bool,
 }
 
 /// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
@@ -300,6 +305,8 @@ pub(crate) fn assess(
     }
     colour_warnings.extend(dominated_warnings);
     Ok(Assessment {
+        cov_c,
+        coloured,
         nominal,
         u,
         params,

@@ -41,6 +41,7 @@ pub mod multistart;
 pub mod nm;
 pub mod noise;
 pub mod outcome;
+pub mod per_trace;
 pub mod problem;
 pub mod profile;
 pub mod quality;
@@ -191,16 +192,27 @@ pub fn fit(
     }
 
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
-    let nf = setup.free.len();
     let status = Verdict::of(win.converged, &warnings);
+    let per_trace = per_trace::estimates(
+        &setup,
+        &win.theta,
+        &a.u,
+        &per_trace::Covariances {
+            white: &a.u.cov,
+            coloured: &a.cov_c,
+            use_coloured: a.coloured,
+        },
+    );
+    let mut params = a.params;
+    for p in &setup.per_trace {
+        if let Some(est) = per_trace.get(&p.name) {
+            params.insert(p.name.clone(), per_trace::mean_estimate(p, est));
+        }
+    }
     Ok(FitOutcome {
         status,
-        correlation: Correlation {
-            names: setup.free.iter().map(|p| p.name.clone()).collect(),
-            matrix: (0..nf)
-                .map(|r| (0..nf).map(|c| a.u.correlation[(r, c)]).collect())
-                .collect(),
-        },
+        correlation: per_trace::correlation(&setup, &win.theta, &a.u),
+        per_trace,
         rmse_position_m: quality.rmse_position_m,
         converged: win.converged,
         reason: win.reason.clone(),
@@ -226,7 +238,7 @@ pub fn fit(
         condition_number: a.u.condition_number,
         starts: found.summaries(&setup),
         profiles,
-        params: a.params,
+        params,
         selection: vec![],
         whiteness: a.whiteness,
         score_tests: a.score_tests,
@@ -253,10 +265,11 @@ fn problem_setup(
         kept = chosen.traces.iter().map(|t| (*t).clone()).collect();
         &kept
     };
-    let (mut setup, warnings) = Setup::new(
+    let (mut setup, warnings) = Setup::new_per_trace(
         rig,
         fitted,
         &settings.free,
+        &settings.per_trace,
         &settings.bounds,
         &settings.noise,
         opts,

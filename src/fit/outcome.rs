@@ -239,6 +239,11 @@ pub struct FitOutcome {
     /// fit to the noise (see [`super::misfit::WithoutTrace`]; absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub without_trace: Option<super::misfit::WithoutTrace>,
+    /// Parameters that differ by trace (`per_trace`, or `c_eta`/`e_oil` under the thermal
+    /// law): each trace's value, their mean and spread (see [`super::per_trace`]; absent
+    /// when none does).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_trace: BTreeMap<String, super::per_trace::PerTraceParam>,
 }
 
 impl FitOutcome {
@@ -334,9 +339,15 @@ pub(crate) fn settings_record(s: &FitSettings, setup: &Setup) -> SettingsRecord 
         bounds: setup
             .free
             .iter()
+            .chain(&setup.per_trace)
             .map(|p| (p.name.clone(), [p.bounds.0, p.bounds.1]))
             .collect(),
-        free: setup.free.iter().map(|p| p.name.clone()).collect(),
+        free: setup
+            .free
+            .iter()
+            .chain(&setup.per_trace)
+            .map(|p| p.name.clone())
+            .collect(),
         fd_step: problem::FD_STEP,
         final_rtol: s.rtol,
         final_fd_step: FINAL_FD_STEP,
@@ -438,6 +449,7 @@ impl Default for FitOutcome {
             whiteness: vec![],
             score_tests: vec![],
             without_trace: None,
+            per_trace: BTreeMap::new(),
         }
     }
 }

@@ -7,7 +7,11 @@
 //! determines the whole trajectory), then one per trace whose command phase is fitted
 //! (`# throttle_replay = auto` with an isolated jump: where inside its sample period the
 //! logged jumps act, [`super::replay::CommandJump::instant`]; a property of the logging
-//! set-up, another nuisance). A parameter with `log_scale` in [`crate::params::PARAMS`] is
+//! set-up, another nuisance), then, for each per-trace parameter (`per_trace`, see
+//! [`Setup::per_trace`]), one value per trace, parameter after parameter. A per-trace
+//! value touches its own trace only, so it is a trace coordinate like `y0`: its column
+//! is the shared column restricted to the trace's rows, its leverage is 1, and
+//! [`Setup::without_trace`] drops it. A parameter with `log_scale` in [`crate::params::PARAMS`] is
 //! fitted as `ln(value)` (so 1e-5 m³ and 1e9 Pa are steered alike and stay positive); any
 //! other as `value / scale`; `y0` as `y0 / 1 mm`; a phase as itself, bounded to [0, 1]
 //! (0 is the sample that first logs the new value, so a controller's log, which sits
@@ -152,6 +156,8 @@ pub struct TraceData {
     pub offset: usize,
     /// Number of residuals of this trace.
     pub len: usize,
+    /// The run's oil temperature, °C (`# oil_temp_c`; [`crate::thermal`]).
+    pub oil_temp: Option<f64>,
 }
 
 impl TraceData {
@@ -205,7 +211,9 @@ impl TraceData {
             });
         }
         let len = channels.iter().map(|c| c.idx.len()).sum();
+        let oil_temp = crate::thermal::trace_oil_temp(trace)?;
         Ok(TraceData {
+            oil_temp,
             source: trace.source.clone(),
             input,
             channels,
@@ -285,6 +293,10 @@ pub struct Setup {
     pub order: TraceOrder,
     /// The traces whose command phase is a θ coordinate, in θ order (after the `y0`s).
     pub phased: Vec<usize>,
+    /// The free parameters with one value per trace (`per_trace`), in θ order after the
+    /// command phases: parameter `p`'s value in trace `k` is θ coordinate
+    /// [`Setup::per_trace_index`]`(p, k)`. They are not in `free`.
+    pub per_trace: Vec<FreeParam>,
 }
 
 fn rule_interval(rule: Rule) -> (f64, f64) {
@@ -318,6 +330,20 @@ impl Setup {
         noise: &[(String, f64)],
         opts: SimOptions,
     ) -> Result<(Setup, Vec<String>), InputError> {
+        Setup::new_per_trace(rig, traces, free, &[], bounds, noise, opts)
+    }
+
+    /// [`Setup::new`] with the free parameters `per_trace` (each among `free`) fitted
+    /// with one value per trace.
+    pub fn new_per_trace(
+        rig: &Rig,
+        traces: &[Trace],
+        free: &[String],
+        per_trace: &[String],
+        bounds: &[(String, f64, f64)],
+        noise: &[(String, f64)],
+        opts: SimOptions,
+    ) -> Result<(Setup, Vec<String>), InputError> {
         if free.is_empty() {
             return Err(setting(
                 "free",
@@ -325,7 +351,68 @@ impl Setup {
                 "name at least one rig parameter to fit".into(),
             ));
         }
-        Setup::build(rig, traces, free, bounds, noise, opts)
+        let (mut setup, warnings) = Setup::build(rig, traces, free, bounds, noise, opts)?;
+        for name in per_trace {
+            let name = name.trim();
+            let Some(i) = setup.free.iter().position(|p| p.name == name) else {
+                Rig::info(name).map_err(|e| setting("per_trace", None, e.to_string()))?;
+                return Err(setting(
+                    "per_trace",
+                    Some(name.to_string()),
+                    format!("{name} is not fitted: a per-trace parameter must be in `free` too"),
+                ));
+            };
+            if setup.traces.len() < 2 {
+                return Err(setting(
+                    "per_trace",
+                    Some(name.to_string()),
+                    format!(
+                        "one value of {name} per trace needs two traces or more (this fit has                          {}); with one trace, fit it shared",
+                        setup.traces.len()
+                    ),
+                ));
+            }
+            let p = setup.free.remove(i);
+            setup.per_trace.push(p);
+        }
+        if setup.free.is_empty() && setup.per_trace.is_empty() {
+            return Err(setting(
+                "free",
+                None,
+                "name at least one rig parameter to fit".into(),
+            ));
+        }
+        setup.check_oil_temps()?;
+        Ok((setup, warnings))
+    }
+
+    /// Every trace carries an oil temperature where the rig follows it or a thermal
+    /// coefficient is fitted ([`crate::thermal`]): the set-up's one-line error names the
+    /// first trace without one.
+    fn check_oil_temps(&self) -> Result<(), InputError> {
+        let thermal_free = self
+            .free
+            .iter()
+            .chain(&self.per_trace)
+            .find(|p| p.name.starts_with("thermal_k_"));
+        for td in &self.traces {
+            if td.oil_temp.is_some() {
+                continue;
+            }
+            if let Some(p) = thermal_free {
+                return Err(InputError::for_file(
+                    td.source.clone(),
+                    format!(
+                        "no oil temperature ('# {} = ...'), so {} cannot be fitted: it is                          the change of c_eta/e_oil with the oil temperature of the runs                          (docs/effects.md, \"Oil temperature\")",
+                        crate::thermal::OIL_TEMP_KEY,
+                        p.name
+                    ),
+                )
+                .with_key(crate::thermal::OIL_TEMP_KEY));
+            }
+            crate::thermal::run_rig(&self.base, None, &td.source)?;
+        }
+        Ok(())
     }
 
     /// A setup that fits only the `y0` of one trace (validation of a fitted rig).
@@ -470,6 +557,7 @@ impl Setup {
                 traces: tds,
                 opts,
                 m,
+                per_trace: vec![],
             },
             warnings,
         ))
@@ -493,12 +581,10 @@ impl Setup {
 
     /// θ of [`Setup::without_trace`]`(k)`: `th` without trace `k`'s `y0` and phase.
     pub fn theta_without_trace(&self, th: &DVector<f64>, k: usize) -> DVector<f64> {
-        let drop = [Some(self.free.len() + k), self.phase_index(k)];
+        let drop = self.trace_coordinates(k);
         DVector::from_iterator(
-            th.len() - drop.iter().flatten().count(),
-            (0..th.len())
-                .filter(|i| !drop.contains(&Some(*i)))
-                .map(|i| th[i]),
+            th.len() - drop.len(),
+            (0..th.len()).filter(|i| !drop.contains(i)).map(|i| th[i]),
         )
     }
 
@@ -515,7 +601,32 @@ impl Setup {
     /// Number of θ coordinates (free parameters, one `y0` per trace, one phase per
     /// phased trace).
     pub fn n_theta(&self) -> usize {
+        self.per_trace_start() + self.per_trace.len() * self.traces.len()
+    }
+
+    /// θ index of the first per-trace value (after the command phases).
+    fn per_trace_start(&self) -> usize {
         self.free.len() + self.traces.len() + self.phased.len()
+    }
+
+    /// θ index of per-trace parameter `p`'s value in trace `k`.
+    pub fn per_trace_index(&self, p: usize, k: usize) -> usize {
+        self.per_trace_start() + p * self.traces.len() + k
+    }
+
+    /// The per-trace parameter and trace of θ coordinate `i`, if it is a per-trace value.
+    pub fn per_trace_of(&self, i: usize) -> Option<(usize, usize)> {
+        let s = self.per_trace_start();
+        let nt = self.traces.len();
+        (i >= s && nt > 0 && i < self.n_theta()).then(|| ((i - s) / nt, (i - s) % nt))
+    }
+
+    /// The transform of θ coordinate `i` where it is a rig parameter's (shared or
+    /// per-trace).
+    pub fn param_of(&self, i: usize) -> Option<&FreeParam> {
+        self.free
+            .get(i)
+            .or_else(|| self.per_trace_of(i).map(|(p, _)| &self.per_trace[p]))
     }
 
     /// θ index of trace `k`'s command phase, if it is fitted.
@@ -538,6 +649,8 @@ impl Setup {
             None
         } else if i < nf + nt {
             Some(i - nf)
+        } else if let Some((_, k)) = self.per_trace_of(i) {
+            Some(k)
         } else {
             Some(self.phased[i - nf - nt])
         }
@@ -557,6 +670,9 @@ impl Setup {
         for &k in &self.phased {
             th.push(self.traces[k].input.phase.unwrap_or(PHASE_START));
         }
+        for p in &self.per_trace {
+            th.extend(self.traces.iter().map(|_| p.to_theta(p.start)));
+        }
         DVector::from_vec(th)
     }
 
@@ -565,6 +681,9 @@ impl Setup {
         let mut v: Vec<f64> = self.free.iter().map(|p| p.lo).collect();
         v.extend(self.traces.iter().map(|_| 0.0));
         v.extend(self.phased.iter().map(|_| 0.0));
+        for p in &self.per_trace {
+            v.extend(self.traces.iter().map(|_| p.lo));
+        }
         DVector::from_vec(v)
     }
 
@@ -573,6 +692,9 @@ impl Setup {
         let mut v: Vec<f64> = self.free.iter().map(|p| p.hi).collect();
         v.extend(self.traces.iter().map(|_| self.base.stroke / Y0_UNIT));
         v.extend(self.phased.iter().map(|_| 1.0));
+        for p in &self.per_trace {
+            v.extend(self.traces.iter().map(|_| p.hi));
+        }
         DVector::from_vec(v)
     }
 
@@ -583,17 +705,77 @@ impl Setup {
         let mut v: Vec<f64> = self.free.iter().map(|_| 1.0).collect();
         v.extend(self.traces.iter().map(|_| 1e-3 / Y0_UNIT));
         v.extend(self.phased.iter().map(|_| 0.5));
+        v.extend((0..self.per_trace.len() * self.traces.len()).map(|_| 1.0));
         DVector::from_vec(v)
     }
 
-    /// The rig at θ; an error if a value breaks its rule (a trial point to reject).
+    /// The rig at θ; an error if a value breaks its rule (a trial point to reject). A
+    /// per-trace parameter has the mean of its traces' values here (the rig FIT.json
+    /// reports); each trace runs on [`Setup::rig_for`].
     pub fn rig_at(&self, th: &DVector<f64>) -> Result<Rig, InputError> {
+        let mut rig = self.shared_rig(th)?;
+        for (p, fp) in self.per_trace.iter().enumerate() {
+            let nt = self.traces.len();
+            let mean = (0..nt)
+                .map(|k| fp.from_theta(th[self.per_trace_index(p, k)]))
+                .sum::<f64>()
+                / nt as f64;
+            rig.set(&fp.name, mean)?;
+        }
+        rig.validate()?;
+        Ok(rig)
+    }
+
+    fn shared_rig(&self, th: &DVector<f64>) -> Result<Rig, InputError> {
         let mut rig = self.base;
         for (i, p) in self.free.iter().enumerate() {
             rig.set(&p.name, p.from_theta(th[i]))?;
         }
-        rig.validate()?;
         Ok(rig)
+    }
+
+    /// The rig trace `k` runs on at θ: the shared parameters, the trace's own per-trace
+    /// values, and the thermal law at its oil temperature ([`crate::thermal`]).
+    pub fn rig_for(&self, th: &DVector<f64>, k: usize) -> Result<Rig, InputError> {
+        let mut rig = self.shared_rig(th)?;
+        for (p, fp) in self.per_trace.iter().enumerate() {
+            rig.set(&fp.name, fp.from_theta(th[self.per_trace_index(p, k)]))?;
+        }
+        rig.validate()?;
+        let td = &self.traces[k];
+        crate::thermal::run_rig(&rig, td.oil_temp, &td.source)
+    }
+
+    /// Every trace's rig at θ ([`Setup::rig_for`]), as a trial point's error.
+    fn rigs_at(&self, th: &DVector<f64>) -> Result<Vec<Rig>, EvalError> {
+        (0..self.traces.len())
+            .map(|k| {
+                self.rig_for(th, k)
+                    .map_err(|e| EvalError::Params(e.to_string()))
+            })
+            .collect()
+    }
+
+    /// `∂(value the model sees in trace k)/∂θ_i` for rig-parameter coordinate `i` and
+    /// the run rig `run` of trace `k`, with the rig parameter whose sensitivity column
+    /// carries it: the parameter itself, or for a thermal coefficient the quantity it
+    /// moves (`c_eta` or `e_oil`, by `−(T − T_ref)` times its value at the run).
+    fn sens_factor(&self, th: &DVector<f64>, i: usize, k: usize, run: &Rig) -> f64 {
+        let p = self.param_of(i).expect("a rig-parameter coordinate");
+        let t = self.traces[k].oil_temp;
+        let dt = t.map_or(0.0, |t| t - crate::thermal::T_REF_C);
+        match p.name.as_str() {
+            "thermal_k_eta" => -dt * run.c_eta * p.info.scale,
+            "thermal_k_oil" => -dt * run.e_oil * p.info.scale,
+            name => {
+                let g = match (name, t) {
+                    ("c_eta", Some(t)) => crate::thermal::factor(run.thermal_k_eta, t),
+                    ("e_oil", Some(t)) => crate::thermal::factor(run.thermal_k_oil, t),
+                    _ => 1.0,
+                };
+                p.dvalue_dtheta(th[i]) * g
+            }
+        }
     }
 
     /// `y0` of trace `k` at θ.
@@ -611,6 +793,13 @@ impl Setup {
                 .iter()
                 .map(|&k| format!("command_phase[{}]", self.traces[k].source)),
         );
+        for p in &self.per_trace {
+            v.extend(
+                self.traces
+                    .iter()
+                    .map(|t| format!("{}[{}]", p.name, t.source)),
+            );
+        }
         v
     }
 }
@@ -808,7 +997,7 @@ impl<'a> Evaluator<'a> {
             }
         }
         let s = self.setup;
-        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
+        let rigs = s.rigs_at(th)?;
         // Each worker writes its trace's residuals straight into their rows (consecutive
         // in trace order): the calling thread neither assembles nor copies them.
         let mut r = vec![0.0; s.m];
@@ -818,7 +1007,7 @@ impl<'a> Evaluator<'a> {
                 let td = &s.traces[k];
                 let (out, plan) = td
                     .input
-                    .run_adaptive(&rig, s.y0_at(th, k), s.phase_at(th, k), &s.opts)
+                    .run_adaptive(&rigs[k], s.y0_at(th, k), s.phase_at(th, k), &s.opts)
                     .map_err(|e| EvalError::Sim(td.source.clone(), e))?;
                 td.residuals_into(&out.x, rows);
                 Ok((out.x, plan))
@@ -930,8 +1119,13 @@ impl<'a> Evaluator<'a> {
         use crate::sensitivity::Column;
         let s = self.setup;
         let i = self.active[j];
-        if let Some(p) = s.free.get(i) {
-            return Column::Param(p.name.clone());
+        if let Some(p) = s.param_of(i) {
+            // A thermal coefficient moves the value it scales (`Setup::sens_factor`).
+            return Column::Param(match p.name.as_str() {
+                "thermal_k_eta" => "c_eta".into(),
+                "thermal_k_oil" => "e_oil".into(),
+                n => n.to_string(),
+            });
         }
         if i < s.free.len() + s.traces.len() {
             return Column::Y0;
@@ -994,7 +1188,7 @@ impl<'a> Evaluator<'a> {
                 tp[i] += h;
                 let td = &s.traces[k];
                 let rig = s
-                    .rig_at(&tp)
+                    .rig_for(&tp, k)
                     .map_err(|e| EvalError::Params(e.to_string()))?;
                 let y0 = s.y0_at(&tp, k);
                 let phase = s.phase_at(&tp, k);
@@ -1092,7 +1286,7 @@ impl Evaluator<'_> {
     ) -> Result<Vec<bool>, EvalError> {
         use crate::sensitivity::{self, SensError};
         let s = self.setup;
-        let rig = s.rig_at(th).map_err(|e| EvalError::Params(e.to_string()))?;
+        let rigs = s.rigs_at(th)?;
         let rows = trace_rows(jac, &s.traces);
         // Per trace: `Some(number of columns written)` where the sensitivities covered it.
         let runs: Vec<Result<Option<usize>, EvalError>> = s.order.map_with(rows, |k, mut rows| {
@@ -1115,10 +1309,17 @@ impl Evaluator<'_> {
             let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
                 .with_chambers(input.chambers);
             let law = input.law_at(s.phase_at(th, k));
-            match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
-            {
+            match sensitivity::run_with(
+                &rigs[k],
+                &law,
+                start,
+                &input.times,
+                &s.opts,
+                &cols,
+                curvature,
+            ) {
                 Ok(run) if run.x == nom.states[k] => {
-                    self.write_sens_rows(th, td, &which, &run, &mut rows);
+                    self.write_sens_rows(th, (k, &rigs[k]), &which, &run, &mut rows);
                     Ok(Some(which.len()))
                 }
                 Ok(_) | Err(SensError::Unsupported(_)) => Ok(None),
@@ -1147,19 +1348,20 @@ impl Evaluator<'_> {
     fn write_sens_rows(
         &self,
         th: &DVector<f64>,
-        td: &TraceData,
+        (k, run): (usize, &Rig),
         which: &[usize],
         sens: &crate::sensitivity::SensRun,
         rows: &mut [&mut [f64]],
     ) {
         let s = self.setup;
+        let td = &s.traces[k];
         let nf = s.free.len();
         let dv: Vec<f64> = which
             .iter()
             .map(|&j| {
                 let i = self.active[j];
-                if i < nf {
-                    s.free[i].dvalue_dtheta(th[i])
+                if s.param_of(i).is_some() {
+                    s.sens_factor(th, i, k, run)
                 } else if i < nf + s.traces.len() {
                     Y0_UNIT
                 } else {

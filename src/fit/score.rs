@@ -162,6 +162,7 @@ fn candidates(setup: &Setup) -> Vec<FreeParam> {
     PARAMS
         .iter()
         .filter(|i| !i.effect && !setup.free.iter().any(|p| p.name == i.name))
+        .filter(|i| !setup.per_trace.iter().any(|p| p.name == i.name))
         .filter_map(|info| {
             let v = setup.base.get(info.name)?;
             let p = FreeParam {

@@ -159,6 +159,11 @@ pub struct FitSettings {
     /// patterns multiply). Sorted by pattern.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub weight: Vec<(String, f64)>,
+    /// Free parameters that get one value per trace (docs/effects.md, "Per-trace
+    /// parameters"): each must be in `free`, and the fit needs two traces or more.
+    /// Absent from the record when empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub per_trace: Vec<String>,
 }
 
 impl Default for FitSettings {
@@ -178,6 +183,7 @@ impl Default for FitSettings {
             select: vec![],
             exclude_trace: vec![],
             weight: vec![],
+            per_trace: vec![],
         }
     }
 }
@@ -331,6 +337,14 @@ pub struct FitSettingsPatch {
     #[arg(long, value_name = "PATTERN=W", value_parser = parse_weight)]
     #[serde(skip_serializing_if = "Option::is_none", with = "patch_tables::values")]
     pub weight: Option<Vec<(String, f64)>>,
+    /// Free parameters that get their own value in each trace, comma-separated, e.g.
+    /// `--per-trace c_eta` for oil that warms from run to run. Each must be in --free
+    /// and the fit needs two traces or more. FIT.json's "per_trace" gives each trace's
+    /// value with its stderr and ci95, their mean and their spread; "params" holds the
+    /// mean (docs/effects.md, "Per-trace parameters").
+    #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub per_trace: Option<Vec<String>>,
 }
 
 /// A JSON value as the command line writes it (numbers as Rust prints an `f64` or an
@@ -472,7 +486,8 @@ impl FitSettingsPatch {
             max_iters,
             profile,
             exclude_trace,
-            weight
+            weight,
+            per_trace
         )
     }
 
@@ -498,6 +513,7 @@ impl FitSettingsPatch {
             profile: some(&s.profile),
             exclude_trace: some(&s.exclude_trace),
             weight: (!s.weight.is_empty()).then(|| s.weight.clone()),
+            per_trace: some(&s.per_trace),
         }
     }
 
@@ -634,6 +650,9 @@ pub struct SettingsRecord {
     /// The `weight` patterns and weights.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub weight: BTreeMap<String, f64>,
+    /// The free parameters fitted per trace.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub per_trace: Vec<String>,
 }
 
 impl Default for SettingsRecord {
@@ -657,6 +676,7 @@ impl Default for SettingsRecord {
             sensor_offsets: d.sensor_offsets,
             traces: vec![],
             weight: BTreeMap::new(),
+            per_trace: vec![],
         }
     }
 }
@@ -677,6 +697,7 @@ impl SettingsRecord {
             seed: s.seed,
             sensor_offsets: s.sensor_offsets,
             weight: s.weight.iter().cloned().collect(),
+            per_trace: s.per_trace.clone(),
             ..SettingsRecord::default()
         }
     }
@@ -805,6 +826,9 @@ impl FitSettings {
             v.sort_by(|a, b| a.0.cmp(&b.0));
             s.weight = v;
         }
+        if let Some(v) = p.per_trace {
+            s.per_trace = names(v);
+        }
         s.validate_given()?;
         Ok(s)
     }
@@ -816,6 +840,7 @@ impl FitSettings {
     /// the trace patterns and weights.
     pub fn validate(&self) -> Result<(), SettingsError> {
         self.validate_fit()?;
+        self.validate_per_trace()?;
         self.validate_selection(false)?;
         self.validate_traces()
     }
@@ -855,6 +880,33 @@ impl FitSettings {
                     value: Some(n.to_string()),
                     why: format!("its parameter {p} is already in `free`"),
                 });
+            }
+        }
+        Ok(())
+    }
+
+    /// Each per-trace parameter is a known rig parameter, in `free`, named once, and not
+    /// profiled (a profile is of one shared value).
+    fn validate_per_trace(&self) -> Result<(), SettingsError> {
+        for (i, n) in self.per_trace.iter().enumerate() {
+            let err = |why: String| SettingsError {
+                field: "per_trace",
+                value: Some(n.clone()),
+                why,
+            };
+            Rig::info(n).map_err(|e| err(e.what.clone()))?;
+            if !self.free.iter().any(|f| f.trim() == n) {
+                return Err(err(format!(
+                    "{n} is not fitted: a per-trace parameter must be in `free` too"
+                )));
+            }
+            if self.per_trace[..i].contains(n) {
+                return Err(err("named twice".into()));
+            }
+            if self.profile.iter().any(|p| p.trim() == n) {
+                return Err(err(format!(
+                    "{n} has one value per trace, so it has no profile of one value"
+                )));
             }
         }
         Ok(())

@@ -1,0 +1,144 @@
+//! Oil that warms run by run (docs/effects.md, "Oil temperature"): the rig's viscous
+//! damping and, optionally, its oil's bulk modulus follow the oil temperature of each run,
+//!
+//! ```text
+//! c_eta(T) = c_eta · exp(−thermal_k_eta (T − T_ref))
+//! e_oil(T) = e_oil · exp(−thermal_k_oil (T − T_ref))
+//! ```
+//!
+//! so the rig's `c_eta` and `e_oil` are their values at the reference temperature
+//! [`T_REF_C`] and a run at `T` °C is simulated on [`at_oil_temp`]. Why exponential: an oil's
+//! viscosity falls by a nearly constant fraction per kelvin over the tens of kelvin a
+//! rig's oil moves through (the Andrade/Reynolds law `μ ∝ exp(−k T)`), the damping of a
+//! rod in its oil-filled seals is proportional to it, and the form keeps both positive for
+//! any `k`. Why 40 °C: mineral oils are graded by their viscosity at 40 °C (ISO 3448), so
+//! a fitted `c_eta` is the damping at the temperature the oil's data sheet quotes.
+//!
+//! The temperature is a property of the run (the trace's `# oil_temp_c`), not of the rig
+//! file: the model's equations are unchanged, the run's rig is. A trace without a
+//! temperature runs at the rig's values unless the rig follows the temperature, which
+//! needs one.
+
+use crate::error::InputError;
+use crate::params::{Rig, Rule};
+use crate::trace::Trace;
+
+/// The reference oil temperature of `c_eta` and `e_oil` under the thermal law, °C.
+pub const T_REF_C: f64 = 40.0;
+
+/// The rule of `thermal_k_eta` and `thermal_k_oil`, 1/K: a mineral oil's viscosity falls
+/// by 2–6 % per kelvin and its bulk modulus by well under 1 %; |k| ≥ 0.2/K (a factor of
+/// more than 7 over 10 K) is no oil.
+pub const K_RULE: Rule = Rule::Between(-0.2, 0.2);
+
+/// The oil temperatures a trace may give, °C (outside: a slip of the unit, such as
+/// kelvin, or a broken sensor).
+pub const OIL_TEMP_RANGE_C: (f64, f64) = (-40.0, 150.0);
+
+/// The metadata key (and column name) of a run's oil temperature.
+pub const OIL_TEMP_KEY: &str = "oil_temp_c";
+
+/// Factor `exp(−k (T − T_ref))` of a coefficient `k` at `t_c` °C.
+pub fn factor(k: f64, t_c: f64) -> f64 {
+    (-k * (t_c - T_REF_C)).exp()
+}
+
+/// Whether `rig` follows the oil temperature (a coefficient is non-zero).
+pub fn follows(rig: &Rig) -> bool {
+    rig.thermal_k_eta != 0.0 || rig.thermal_k_oil != 0.0
+}
+
+/// The rig a run at oil temperature `t_c` °C sees: `c_eta` and `e_oil` moved by the thermal
+/// law, everything else as `rig` (the coefficients kept, so the result still names them).
+pub fn at_oil_temp(rig: &Rig, t_c: f64) -> Rig {
+    let mut r = *rig;
+    r.c_eta *= factor(rig.thermal_k_eta, t_c);
+    r.e_oil *= factor(rig.thermal_k_oil, t_c);
+    r
+}
+
+/// The run's rig: [`at_oil_temp`] where the trace has a temperature, `rig` where it has
+/// none and the rig does not follow one; an error naming the trace where the rig follows
+/// the temperature and the trace has none.
+pub fn run_rig(rig: &Rig, t_c: Option<f64>, source: &str) -> Result<Rig, InputError> {
+    match t_c {
+        Some(t) => Ok(at_oil_temp(rig, t)),
+        None if follows(rig) => Err(InputError::for_file(
+            source,
+            format!(
+                "no oil temperature ('# {OIL_TEMP_KEY} = ...' or a column '{OIL_TEMP_KEY}'), \
+                 but the rig's c_eta/e_oil follow it (thermal_k_eta = {}, thermal_k_oil = {}; \
+                 docs/effects.md, \"Oil temperature\")",
+                rig.thermal_k_eta, rig.thermal_k_oil
+            ),
+        )
+        .with_key(OIL_TEMP_KEY)),
+        None => Ok(*rig),
+    }
+}
+
+/// The oil temperature of a trace, °C (`# oil_temp_c`), checked to be a number within
+/// [`OIL_TEMP_RANGE_C`]; `None` without one.
+pub fn trace_oil_temp(trace: &Trace) -> Result<Option<f64>, InputError> {
+    let Some(t) = trace.meta_f64(OIL_TEMP_KEY)? else {
+        return Ok(None);
+    };
+    check_oil_temp(t).map_err(|why| {
+        InputError::for_file(
+            &*trace.source,
+            format!("metadata '{OIL_TEMP_KEY}' = {t}: {why}"),
+        )
+        .with_key(OIL_TEMP_KEY)
+    })?;
+    Ok(Some(t))
+}
+
+/// Checks an oil temperature in °C.
+pub fn check_oil_temp(t: f64) -> Result<(), String> {
+    let (lo, hi) = OIL_TEMP_RANGE_C;
+    if t.is_finite() && (lo..=hi).contains(&t) {
+        Ok(())
+    } else {
+        Err(format!(
+            "an oil temperature in °C must lie in [{lo}, {hi}] (kelvin? subtract 273.15)"
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_law_is_one_at_the_reference_and_falls_with_a_positive_coefficient() {
+        let mut rig = Rig::reference();
+        rig.thermal_k_eta = 0.02;
+        rig.thermal_k_oil = 0.004;
+        let at_ref = at_oil_temp(&rig, T_REF_C);
+        assert_eq!((at_ref.c_eta, at_ref.e_oil), (rig.c_eta, rig.e_oil));
+        let warm = at_oil_temp(&rig, 50.0);
+        assert!((warm.c_eta / rig.c_eta - (-0.2f64).exp()).abs() < 1e-15);
+        assert!((warm.e_oil / rig.e_oil - (-0.04f64).exp()).abs() < 1e-15);
+        // Without coefficients a temperature changes nothing, and no temperature is fine.
+        let plain = Rig::reference();
+        assert_eq!(at_oil_temp(&plain, 25.0), plain);
+        assert_eq!(run_rig(&plain, None, "t.csv").unwrap(), plain);
+        let e = run_rig(&rig, None, "t.csv").unwrap_err();
+        assert_eq!((e.file(), e.key()), (Some("t.csv"), Some(OIL_TEMP_KEY)));
+        assert!(check_oil_temp(300.0).unwrap_err().contains("kelvin"));
+        assert!(check_oil_temp(f64::NAN).is_err() && check_oil_temp(25.0).is_ok());
+    }
+
+    #[test]
+    fn a_coefficient_outside_its_rule_is_refused_by_name() {
+        let mut rig = Rig::reference();
+        let e = rig.set("thermal_k_eta", 0.3).unwrap_err();
+        assert_eq!(e.key(), Some("thermal_k_eta"));
+        assert!(
+            e.to_string().contains("strictly between -0.2 and 0.2"),
+            "{e}"
+        );
+        rig.set("thermal_k_oil", -0.01).unwrap();
+        assert!(rig.is_off("thermal_k_eta") && !rig.is_off("thermal_k_oil"));
+    }
+}
