@@ -415,6 +415,7 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
             );
         }
         h.push_str("</table>\n");
+        per_trace_table(h, &fit.per_trace);
         if fit.correlation_names.len() >= 2 {
             let _ = write!(
                 h,
@@ -729,4 +730,50 @@ fn input_flags(i: &super::input::InputSettings) -> String {
         let _ = write!(f, " --columns {}", cols.join(","));
     }
     f
+}
+
+/// The values of each parameter that differs by trace, with their mean and spread
+/// (docs/effects.md, "Per-trace parameters").
+fn per_trace_table(
+    h: &mut String,
+    per: &std::collections::BTreeMap<String, crate::fit::per_trace::PerTraceParam>,
+) {
+    for (name, p) in per {
+        let _ = writeln!(
+            h,
+            "<h3>{} per trace ({})</h3>\n<table>\n<tr><th>trace</th><th>oil temperature</th>\
+             <th>estimate</th><th>95 % interval</th><th>std. error</th><th>unit</th></tr>",
+            esc(name),
+            if p.kind == "thermal" {
+                "thermal law"
+            } else {
+                "fitted per trace"
+            }
+        );
+        for t in &p.traces {
+            let [lo, hi] = numfmt::interval(t.ci95[0], t.ci95[1], 4);
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{lo} … {hi}</td>\
+                 <td class=\"n\">{}</td><td>{}</td></tr>",
+                esc(&t.source),
+                t.oil_temp_c.map_or("–".to_string(), |c| format!("{} °C", sig(c, 4))),
+                numfmt::value_to(t.value, t.stderr),
+                sig(t.stderr, 3),
+                esc(&p.unit)
+            );
+        }
+        let _ = writeln!(
+            h,
+            "</table>\n<p>mean {} ± {} {}; spread (sd across traces) {} ± {}; homogeneity χ² {} on {} dof (1 % critical {}).</p>",
+            numfmt::value_to(p.mean, p.mean_stderr),
+            sig(p.mean_stderr, 2),
+            esc(&p.unit),
+            sig(p.sd, 3),
+            sig(p.sd_stderr, 2),
+            sig(p.homogeneity, 4),
+            p.homogeneity_dof,
+            sig(p.homogeneity_crit_1pct, 4)
+        );
+    }
 }

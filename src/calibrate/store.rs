@@ -229,6 +229,9 @@ pub struct FitDigest {
     /// The structure selection (`--select`): every structure fitted, in the order fitted.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub selection: Vec<SelectionRow>,
+    /// Parameters that differ by trace (FIT.json's `per_trace`).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub per_trace: std::collections::BTreeMap<String, crate::fit::per_trace::PerTraceParam>,
 }
 
 /// `groups/<g>/result.json`.

@@ -100,6 +100,12 @@ pub struct SynthArgs {
     /// experiment's own instants. See docs/formats.md, "How a fit reads the throttle".
     #[arg(long, value_name = "PHI")]
     log_phase: Option<String>,
+    /// The run's oil temperature, °C (in [-40, 150]): written as `# oil_temp_c`, and the
+    /// plant runs with c_eta and e_oil at that temperature by the rig's thermal_k_eta and
+    /// thermal_k_oil (reference 40 °C; without them the temperature is only recorded).
+    /// See docs/effects.md, "Oil temperature".
+    #[arg(long, value_name = "CELSIUS", allow_negative_numbers = true)]
+    oil_temp: Option<f64>,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -129,6 +135,7 @@ impl SynthArgs {
             velocity: self.velocity,
             rtol: self.rtol,
             log_phase: self.log_phase.as_deref().map(LogPhase::parse).transpose()?,
+            oil_temp_c: self.oil_temp,
         })
     }
 }

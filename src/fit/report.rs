@@ -149,6 +149,42 @@ fn correlated_pairs(out: &FitOutcome) -> Vec<String> {
         .collect()
 }
 
+/// The per-trace values of each parameter that differs by trace, their mean and their
+/// spread (docs/effects.md, "Per-trace parameters").
+fn per_trace_rows(s: &mut String, out: &FitOutcome) {
+    for (name, p) in &out.per_trace {
+        let how = if p.kind == "thermal" {
+            format!("per trace by the thermal law at each run's oil temperature (reference {} °C)", crate::thermal::T_REF_C)
+        } else {
+            "fitted per trace".to_string()
+        };
+        let _ = writeln!(s, "{name}, {how}:");
+        let w = p.traces.iter().map(|t| t.source.len()).max().unwrap_or(5);
+        for t in &p.traces {
+            let [lo, hi] = interval(t.ci95[0], t.ci95[1], 4);
+            let temp = t
+                .oil_temp_c
+                .map_or(String::new(), |c| format!("  at {} °C", numfmt::sig(c, 4)));
+            let _ = writeln!(
+                s,
+                "  {:<w$}  {}  [{lo}, {hi}]{temp}",
+                t.source,
+                value_pm_unit(t.value, t.stderr, &p.unit)
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  mean {}; spread (sd across traces) {}; half range {} %; homogeneity χ² {} on {} dof (1 % critical {})",
+            value_pm_unit(p.mean, p.mean_stderr, &p.unit),
+            value_pm_unit(p.sd, p.sd_stderr, &p.unit),
+            numfmt::sig(100.0 * p.half_range_rel, 3),
+            numfmt::sig(p.homogeneity, 4),
+            p.homogeneity_dof,
+            numfmt::sig(p.homogeneity_crit_1pct, 4)
+        );
+    }
+}
+
 /// AIC and BIC of the fit, `‖r‖² + 2k` and `‖r‖² + k ln n` with `k = n − dof` (every
 /// fitted coordinate: parameters, initial positions, eliminated offsets), as the
 /// structure selection defines them (docs/effects.md).
@@ -195,6 +231,7 @@ pub fn text(out: &FitOutcome, wall_s: Option<f64>) -> String {
             c[2]
         );
     }
+    per_trace_rows(&mut s, out);
     if !out.profiles.is_empty() {
         let _ = writeln!(s, "profile-likelihood 95% intervals:");
         for (n, p) in &out.profiles {

@@ -103,11 +103,15 @@ pub enum Effect {
     Overlap,
     /// A supply that droops with the flow: `supply_droop`.
     Supply,
+    /// Damping that drifts from run to run: `c_eta` fitted per trace.
+    Drift,
+    /// Damping that follows each run's oil temperature: `thermal_k_eta`.
+    Thermal,
 }
 
 impl Effect {
     /// Every effect, in the order of docs/effects.md.
-    pub const ALL: [Effect; 8] = [
+    pub const ALL: [Effect; 10] = [
         Effect::Air,
         Effect::Spool,
         Effect::Spool2,
@@ -116,6 +120,8 @@ impl Effect {
         Effect::Leak,
         Effect::Overlap,
         Effect::Supply,
+        Effect::Drift,
+        Effect::Thermal,
     ];
 
     /// The name on the command line.
@@ -129,6 +135,8 @@ impl Effect {
             Effect::Leak => "leak",
             Effect::Overlap => "overlap",
             Effect::Supply => "supply",
+            Effect::Drift => "drift",
+            Effect::Thermal => "thermal",
         }
     }
 
@@ -143,6 +151,16 @@ impl Effect {
             Effect::Leak => &["g_leak"],
             Effect::Overlap => &["spool_overlap"],
             Effect::Supply => &["supply_droop"],
+            Effect::Drift => &[],
+            Effect::Thermal => &["thermal_k_eta"],
+        }
+    }
+
+    /// The free parameters it fits with one value per trace (`drift`: `c_eta`).
+    pub fn per_trace(self) -> &'static [&'static str] {
+        match self {
+            Effect::Drift => &["c_eta"],
+            _ => &[],
         }
     }
 
@@ -150,7 +168,10 @@ impl Effect {
     pub fn excludes(self, other: Effect) -> bool {
         matches!(
             (self, other),
-            (Effect::Spool, Effect::Spool2) | (Effect::Spool2, Effect::Spool)
+            (Effect::Spool, Effect::Spool2)
+                | (Effect::Spool2, Effect::Spool)
+                | (Effect::Drift, Effect::Thermal)
+                | (Effect::Thermal, Effect::Drift)
         )
     }
 
@@ -177,6 +198,7 @@ impl Effect {
             Effect::Leak if rig.g_leak == 0.0 => rig.g_leak = 1e-14,
             Effect::Overlap if rig.spool_overlap == 0.0 => rig.spool_overlap = 5e-3,
             Effect::Supply if rig.supply_droop == 0.0 => rig.supply_droop = 2e3,
+            Effect::Thermal if rig.thermal_k_eta == 0.0 => rig.thermal_k_eta = 2e-3,
             _ => {}
         }
     }
@@ -204,6 +226,8 @@ impl Effect {
             Effect::Leak => rig.g_leak = 1e-17,
             Effect::Overlap => rig.spool_overlap = 1e-6,
             Effect::Supply => rig.supply_droop = 1.0,
+            Effect::Drift => {}
+            Effect::Thermal => rig.thermal_k_eta = 1e-6,
         }
     }
 
@@ -219,6 +243,8 @@ impl Effect {
             Effect::Leak => &[("g_leak", 0.0, 1e-11)],
             Effect::Overlap => &[("spool_overlap", 0.0, 0.3)],
             Effect::Supply => &[("supply_droop", 0.0, 2e5)],
+            Effect::Drift => &[],
+            Effect::Thermal => &[("thermal_k_eta", 0.0, 0.1)],
         }
     }
 }
@@ -381,6 +407,14 @@ fn structure_name(effects: &[Effect]) -> String {
 fn settings_for(base: &FitSettings, effects: &[Effect]) -> FitSettings {
     let mut s = base.clone();
     for e in effects {
+        for p in e.per_trace() {
+            if !s.free.iter().any(|f| f == p) {
+                s.free.push(p.to_string());
+            }
+            if !s.per_trace.iter().any(|f| f == p) {
+                s.per_trace.push(p.to_string());
+            }
+        }
         for p in e.params() {
             if !s.free.iter().any(|f| f == p) {
                 s.free.push(p.to_string());
@@ -523,14 +557,24 @@ fn screen_candidate(
     let (setup, _) = super::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
-    if theta.len() == nf + best.tail.len() {
-        theta.as_mut_slice()[nf..].copy_from_slice(&best.tail);
+    // `best`'s initial positions, phases and per-trace values; a candidate that makes
+    // a parameter per-trace appends its values (at `best`'s shared value) after them.
+    if theta.len() >= nf + best.tail.len() {
+        theta.as_mut_slice()[nf..nf + best.tail.len()].copy_from_slice(&best.tail);
     }
-    let effect: Vec<usize> = e
+    let mut effect: Vec<usize> = e
         .params()
         .iter()
         .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
         .collect();
+    // A per-trace parameter's n columns span its shared column: the test of splitting
+    // it has n − 1 degrees of freedom, which is what `effect`'s length tells the score
+    // (the values of traces 2..n; the statistic itself takes every column).
+    for p in e.per_trace() {
+        if let Some(pp) = setup.per_trace.iter().position(|f| f.name == *p) {
+            effect.extend((1..setup.traces.len()).map(|k| setup.per_trace_index(pp, k)));
+        }
+    }
     let one_sided = e.params().len() == 1;
     let sims = AtomicU64::new(0);
     let ev = super::problem::Evaluator::new(&setup, &sims, progress);
@@ -683,6 +727,20 @@ pub fn select(
             ))));
         }
     }
+    // What the traces cannot support is not offered, and the fit says so in one line.
+    let mut not_offered = vec![];
+    let effects: Vec<Effect> = effects
+        .iter()
+        .copied()
+        .filter(|&e| match unsupported(e, traces, settings) {
+            Some(why) => {
+                not_offered.push(why);
+                false
+            }
+            None => true,
+        })
+        .collect();
+    let effects = &effects[..];
     let base = Fitted::search(rig, traces, settings, vec![], progress)?;
     let mut rows = vec![base.row(None)];
     let mut best = base;
@@ -745,8 +803,46 @@ pub fn select(
             ),
         ),
     );
+    for (i, why) in not_offered.into_iter().enumerate() {
+        out.warnings.insert(
+            1 + i,
+            super::verdict::Warning::new(super::verdict::WarningKind::Selection, why),
+        );
+    }
     out.selection = rows;
     Ok(out)
+}
+
+/// Why effect `e` cannot be offered on these traces, if it cannot: `thermal` needs an oil
+/// temperature in every trace, `drift` two traces or more and its parameter not already
+/// per-trace.
+fn unsupported(e: Effect, traces: &[Trace], settings: &FitSettings) -> Option<String> {
+    match e {
+        Effect::Thermal => {
+            let without: Vec<&str> = traces
+                .iter()
+                .filter(|t| !matches!(crate::thermal::trace_oil_temp(t), Ok(Some(_))))
+                .map(|t| t.source.as_str())
+                .collect();
+            (!without.is_empty()).then(|| {
+                format!(
+                    "--select thermal: not offered, {} of {} traces carry no oil temperature \
+                     ('# {} = ...', first {}); the run-to-run drift of c_eta is `drift`",
+                    without.len(),
+                    traces.len(),
+                    crate::thermal::OIL_TEMP_KEY,
+                    without[0]
+                )
+            })
+        }
+        Effect::Drift if traces.len() < 2 => {
+            Some("--select drift: not offered, one trace has nothing to drift against".into())
+        }
+        Effect::Drift if settings.per_trace.iter().any(|p| p == "c_eta") => {
+            Some("--select drift: not offered, c_eta is already fitted per trace".into())
+        }
+        _ => None,
+    }
 }
 
 /// A number of the table, `-` where there is none (a row screened and not fitted).
@@ -823,7 +919,11 @@ mod tests {
             let mut rig = Rig::reference();
             e.start(&mut rig);
             rig.validate().unwrap();
-            assert!(e.params().iter().any(|p| !rig.is_off(p)), "{e:?}");
+            assert!(
+                e.params().iter().any(|p| !rig.is_off(p)) || !e.per_trace().is_empty(),
+                "{e:?}"
+            );
         }
+        assert!(Effect::Drift.excludes(Effect::Thermal));
     }
 }

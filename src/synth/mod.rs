@@ -76,6 +76,10 @@ pub struct SynthOptions {
     /// Where the jumps of time-triggered steps fall in the sample period (module doc);
     /// `None`: where the experiment puts them.
     pub log_phase: Option<LogPhase>,
+    /// The run's oil temperature, °C: written as `# oil_temp_c`, and the plant runs on
+    /// the rig at it ([`crate::thermal::at_oil_temp`]: `c_eta` and `e_oil` follow the
+    /// rig's thermal coefficients). `None`: no temperature recorded, the rig as given.
+    pub oil_temp_c: Option<f64>,
 }
 
 /// The command phase of a synthesised trace's jumps ([`SynthOptions::log_phase`]).
@@ -159,6 +163,7 @@ impl Default for SynthOptions {
             velocity: false,
             rtol: DEFAULT_RTOL,
             log_phase: None,
+            oil_temp_c: None,
         }
     }
 }
@@ -250,6 +255,10 @@ impl SynthOptions {
                 )));
             }
         }
+        if let Some(t) = self.oil_temp_c {
+            crate::thermal::check_oil_temp(t)
+                .map_err(|why| InputError::new(format!("--oil-temp {t}: {why}")))?;
+        }
         if let Some(name) = &self.rig_name {
             if name.is_empty() || name.trim() != name || name.chars().any(|c| c.is_control()) {
                 return Err(InputError::new(format!(
@@ -299,9 +308,20 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     rig.validate()?;
     exp.validate(rig)?;
     opts.validate(rig, exp)?;
+    // The plant at the run's oil temperature; the trace records the temperature, as a
+    // rig's logger would, not the values it moves.
+    let plant = crate::thermal::run_rig(rig, opts.oil_temp_c, "synth")
+        .map_err(|e| InputError::new(format!("--oil-temp: {}", e.what)))?;
+    let with_temp = |mut tr: Trace| {
+        if let Some(t) = opts.oil_temp_c {
+            tr.set_meta(crate::thermal::OIL_TEMP_KEY, format!("{t}"));
+        }
+        tr
+    };
+    let rig = &plant;
     let Some(log_phase) = opts.log_phase else {
         let em = emulate(rig, exp, opts)?;
-        return Ok(record(rig, exp, opts, &em));
+        return Ok(with_temp(record(rig, exp, opts, &em)));
     };
     let phi = log_phase.phase(opts.seed);
     let (moved, on_sample) = with_log_phase(exp, opts.rate_for(exp), phi);
@@ -317,7 +337,7 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     }
     let mut tr = record(rig, &moved, opts, &em);
     tr.set_meta("daq.command_phase", format!("{phi}"));
-    Ok(tr)
+    Ok(with_temp(tr))
 }
 
 /// The pressure channels with their state index and noise stream.
