@@ -258,6 +258,8 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         (s, Some(p)) => {
             let fit =
                 crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
+            // Per-trace and thermal fits: the rig at the traces' mean (docs/design.md).
+            let fit = crate::fit::per_trace::design_view(&fit);
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
@@ -281,6 +283,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
                 .unwrap_or_default();
             if !args.no_drift {
                 drift = crate::design::drift::allowances(&rig, &spread);
+                drift.extend(crate::fit::per_trace::allowances(&fit, &spread));
                 spread.extend(drift.iter().cloned());
             }
             let u = if spread.is_empty() {

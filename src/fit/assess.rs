@@ -488,6 +488,18 @@ fn between_warning(setup: &Setup, used: &[(String, f64)], dropped: &[(usize, Str
 pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment) -> Vec<Warning> {
     let mut warnings =
         uncertainty::identifiability_warnings(&setup.theta_names(), &a.u, &a.values, &a.ci95);
+    // Per-trace values move together through the shared parameters, and each trace's with
+    // what that trace alone separates it from: FIT.json's `per_trace` states their
+    // uncertainty, a pair warning per trace would only repeat it.
+    let per_trace: Vec<String> = setup
+        .per_trace
+        .iter()
+        .map(|p| format!("{}[", p.name))
+        .collect();
+    warnings.retain(|w| {
+        w.kind != super::verdict::WarningKind::Correlated
+            || !per_trace.iter().any(|p| w.text.contains(p.as_str()))
+    });
     for (i, p) in setup.free.iter().enumerate() {
         let th = win.theta[i];
         // θ is ln(value) or value/scale, so one relative width serves every parameter.

@@ -455,3 +455,55 @@ pub(crate) fn correlation(setup: &Setup, th: &DVector<f64>, u: &Uncertainty) -> 
         .collect();
     super::Correlation { names, matrix }
 }
+
+/// The fit as a design sees it (docs/design.md, "A fit with per-trace parameters"): a law
+/// is designed for the rig at the **mean** of the traces' values, and their spread is an
+/// allowance around it ([`allowances`]). A per-trace parameter already has its mean in
+/// `params` and `rig`; a thermal one has its value at 40 °C there, which is replaced by
+/// the mean over the runs, and its coefficient (which needs a run's temperature a
+/// design does not have) leaves `params`, `rig` and the correlation matrix.
+pub fn design_view(fit: &super::FitOutcome) -> super::FitOutcome {
+    let mut out = fit.clone();
+    for (name, p) in &fit.per_trace {
+        if p.kind != "thermal" {
+            continue;
+        }
+        if let Some(e) = out.params.get_mut(name) {
+            e.value = p.mean;
+            e.stderr = p.mean_stderr;
+            e.ci95 = p.mean_ci95;
+            e.ci95_white = p.mean_ci95;
+            e.ci95_method = "per-trace mean".into();
+        }
+        out.rig.insert(name.clone(), p.mean);
+        let k = match name.as_str() {
+            "c_eta" => "thermal_k_eta",
+            _ => "thermal_k_oil",
+        };
+        out.params.remove(k);
+        out.rig.remove(k);
+        if let Some(i) = out.correlation.names.iter().position(|n| n == k) {
+            out.correlation.names.remove(i);
+            if i < out.correlation.matrix.len() {
+                out.correlation.matrix.remove(i);
+            }
+            for row in &mut out.correlation.matrix {
+                if i < row.len() {
+                    row.remove(i);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The allowance of each parameter that differs by trace, `(name, relative half-width)`:
+/// half the range of its traces' values over their mean, so that the box around the
+/// mean holds every trace's value. Parameters `spread` names keep the user's value.
+pub fn allowances(fit: &super::FitOutcome, spread: &[(String, f64)]) -> Vec<(String, f64)> {
+    fit.per_trace
+        .iter()
+        .filter(|(n, p)| p.half_range_rel.is_finite() && !spread.iter().any(|(s, _)| s == *n))
+        .map(|(n, p)| (n.clone(), p.half_range_rel))
+        .collect()
+}

@@ -154,7 +154,10 @@ fn correlated_pairs(out: &FitOutcome) -> Vec<String> {
 fn per_trace_rows(s: &mut String, out: &FitOutcome) {
     for (name, p) in &out.per_trace {
         let how = if p.kind == "thermal" {
-            format!("per trace by the thermal law at each run's oil temperature (reference {} °C)", crate::thermal::T_REF_C)
+            format!(
+                "per trace by the thermal law at each run's oil temperature (reference {} °C)",
+                crate::thermal::T_REF_C
+            )
         } else {
             "fitted per trace".to_string()
         };

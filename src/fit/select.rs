@@ -763,6 +763,12 @@ pub fn select(
             None => break,
         }
     }
+    if let Some((swapped, row)) = swap_exclusive(&best, effects, traces, settings, progress)? {
+        rows.push(row);
+        if let Some(w) = swapped {
+            best = w;
+        }
+    }
     let chosen = structure_name(&best.effects);
     for r in rows.iter_mut() {
         r.chosen = r.structure == chosen;
@@ -811,6 +817,50 @@ pub fn select(
     }
     out.selection = rows;
     Ok(out)
+}
+
+/// The last step of a forward path: a chosen effect that excludes another of the table
+/// (`spool`/`spool2`, `drift`/`thermal`) was never compared with it on the final
+/// structure, only in the round that chose it, when other effects were still missing
+/// (on rig E, `drift` soaks up part of the missing leak per trace and wins that round;
+/// with the leak in, `thermal` explains the same with five parameters fewer). So the
+/// final structure is fitted once more with each such effect replaced by the one it
+/// excludes; the swap is kept when its BIC is lower by more than [`BIC_TIE`] (`Some` of
+/// it), and its row is in the table either way.
+fn swap_exclusive(
+    best: &Fitted,
+    effects: &[Effect],
+    traces: &[Trace],
+    settings: &FitSettings,
+    progress: Option<&indicatif::ProgressBar>,
+) -> Result<Option<(Option<Fitted>, SelectionRow)>, Error> {
+    for (i, &e) in best.effects.iter().enumerate() {
+        let Some(&alt) = effects.iter().find(|a| e.excludes(**a)) else {
+            continue;
+        };
+        let mut structure = best.effects.clone();
+        structure[i] = alt;
+        // The replaced effect switched off (drift: its per-trace values go with its
+        // setting), the alternative at its start.
+        let mut r = best.rig;
+        match e {
+            Effect::Spool => r.spool_tau = 0.0,
+            Effect::Spool2 => r.spool_wn = 0.0,
+            Effect::Thermal => r.thermal_k_eta = 0.0,
+            _ => {}
+        }
+        alt.start(&mut r);
+        let s = settings_for(settings, &structure);
+        let f = match Fitted::search(&r, traces, &s, structure, progress) {
+            Ok(f) => f,
+            Err(Error::Input(e)) if e.kind == InputErrorKind::NotReplayable => continue,
+            Err(e) => return Err(e),
+        };
+        let row = f.row(None);
+        let better = f.converged && f.bic() < best.bic() - BIC_TIE;
+        return Ok(Some((better.then_some(f), row)));
+    }
+    Ok(None)
 }
 
 /// Why effect `e` cannot be offered on these traces, if it cannot: `thermal` needs an oil
