@@ -820,7 +820,7 @@ pub fn select(
 }
 
 /// The last step of a forward path: a chosen effect that excludes another of the table
-/// (`spool`/`spool2`, `drift`/`thermal`) was never compared with it on the final
+/// (`drift`/`thermal`) was never compared with it on the final
 /// structure, only in the round that chose it, when other effects were still missing
 /// (on rig E, `drift` soaks up part of the missing leak per trace and wins that round;
 /// with the leak in, `thermal` explains the same with five parameters fewer). So the
@@ -835,6 +835,11 @@ fn swap_exclusive(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<(Option<Fitted>, SelectionRow)>, Error> {
     for (i, &e) in best.effects.iter().enumerate() {
+        // Only the per-trace pair: the spools' choice is made by the tie rule of its
+        // round, and the committed selections keep their tables.
+        if !matches!(e, Effect::Drift | Effect::Thermal) {
+            continue;
+        }
         let Some(&alt) = effects.iter().find(|a| e.excludes(**a)) else {
             continue;
         };
@@ -843,11 +848,8 @@ fn swap_exclusive(
         // The replaced effect switched off (drift: its per-trace values go with its
         // setting), the alternative at its start.
         let mut r = best.rig;
-        match e {
-            Effect::Spool => r.spool_tau = 0.0,
-            Effect::Spool2 => r.spool_wn = 0.0,
-            Effect::Thermal => r.thermal_k_eta = 0.0,
-            _ => {}
+        if e == Effect::Thermal {
+            r.thermal_k_eta = 0.0;
         }
         alt.start(&mut r);
         let s = settings_for(settings, &structure);
