@@ -55,3 +55,4 @@ mod trace_formats;
 mod trace_overrides;
 mod trace_props;
 mod verdicts;
+mod worn_rig;
