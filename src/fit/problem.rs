@@ -1518,6 +1518,97 @@ mod tests {
             .0
     }
 
+    /// Per-trace columns are the shared column restricted to each trace's rows: at a
+    /// point where every trace's c_eta equals the shared fit's, the per-trace Jacobian's
+    /// column of trace k is, bit for bit, the shared column on trace k's rows and zero
+    /// elsewhere, and the other columns are those of the shared fit.
+    #[test]
+    fn per_trace_columns_are_the_shared_column_restricted_to_each_trace() {
+        let shared = rig_a_setup();
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let rig =
+            crate::params::Rig::from_toml_file(&root.join("datasets/rigs/A.toml")).expect("rig A");
+        let traces: Vec<Trace> = ["speed_u030", "position_1", "valve_switch"]
+            .iter()
+            .map(|n| {
+                read_trace(
+                    &root.join(format!("datasets/A/{n}.csv")),
+                    &ReadOptions::default(),
+                )
+                .expect("a dataset trace")
+            })
+            .collect();
+        let free: Vec<String> = ["c_eta", "e_oil"].map(String::from).into();
+        let per = Setup::new_per_trace(
+            &rig,
+            &traces,
+            &free,
+            &["c_eta".to_string()],
+            &[],
+            &[],
+            SimOptions::default(),
+        )
+        .expect("a per-trace setup")
+        .0;
+        let nt = traces.len();
+        assert_eq!(per.n_theta(), shared.n_theta() + nt - 1);
+        let sims = AtomicU64::new(0);
+        let (ev_s, ev_p) = (
+            Evaluator::new(&shared, &sims, None),
+            Evaluator::new(&per, &sims, None),
+        );
+        let (th_s, th_p) = (shared.theta0(), per.theta0());
+        let js = ev_s.jacobian_precise(&th_s, FD_STEP).expect("shared");
+        let jp = ev_p.jacobian_precise(&th_p, FD_STEP).expect("per-trace");
+        // Shared θ: c_eta, e_oil, y0 ×3, phases; per-trace θ: e_oil, y0 ×3, phases, c_eta ×3.
+        let rest = shared.n_theta() - 1;
+        for j in 0..rest {
+            assert_eq!(js.column(j + 1), jp.column(j), "column {j}");
+        }
+        for (k, td) in per.traces.iter().enumerate() {
+            let col = jp.column(per.per_trace_index(0, k));
+            for i in 0..per.m {
+                let inside = (td.offset..td.offset + td.len).contains(&i);
+                let want = if inside { js[(i, 0)] } else { 0.0 };
+                assert_eq!(col[i].to_bits(), want.to_bits(), "trace {k}, row {i}");
+            }
+        }
+    }
+
+    /// The thermal coefficient's analytic column (the c_eta sensitivity scaled by
+    /// −(T − T_ref)·c_eta at the run) agrees with central differences of frozen runs,
+    /// and c_eta's column carries the thermal factor.
+    #[test]
+    fn the_thermal_column_agrees_with_finite_differences() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let rig = crate::params::Rig::from_toml_file(&root.join("datasets_worn/E.toml"))
+            .expect("rig E");
+        let traces: Vec<Trace> = ["speed_u060", "valve_switch"]
+            .iter()
+            .map(|n| {
+                read_trace(
+                    &root.join(format!("datasets_worn/E/{n}.csv")),
+                    &ReadOptions::default(),
+                )
+                .expect("a dataset trace")
+            })
+            .collect();
+        let free: Vec<String> = ["c_eta", "thermal_k_eta"].map(String::from).into();
+        let setup = Setup::new(&rig, &traces, &free, &[], &[], SimOptions::default())
+            .expect("a setup")
+            .0;
+        let sims = AtomicU64::new(0);
+        let ev = Evaluator::new(&setup, &sims, None);
+        let th = setup.theta0();
+        let sens = ev.jacobian_precise(&th, FD_STEP).expect("sensitivities");
+        let fd = ev.jacobian_full(&th, true, FD_STEP).expect("differences");
+        for j in 0..2 {
+            let (a, b) = (sens.column(j), fd.column(j));
+            let rel = (a - b).norm() / a.norm();
+            assert!(rel < 1e-4, "column {j}: {rel:e}");
+        }
+    }
+
     /// A Jacobian whose middle trace falls back to finite differences puts each trace's
     /// rows where they belong: that trace's rows are, bit for bit, those of the
     /// all-differences Jacobian (the same frozen runs from the same nominal point), every
