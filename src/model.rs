@@ -1373,6 +1373,9 @@ impl Param {
             "chi" => Param::Chi,
             "z_lam" => Param::ZLam,
             "p_hc" | "spool_tau" | "spool_wn" | "spool_zeta" | "sensor_delay" => Param::Zero,
+            // The thermal law moves the run's c_eta and e_oil before the run
+            // (`crate::thermal::at_oil_temp`): the coefficients are not in `f`.
+            "thermal_k_eta" | "thermal_k_oil" => Param::Zero,
             _ => return None,
         })
     }

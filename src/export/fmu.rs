@@ -336,6 +336,8 @@ mod tests {
                 "g_leak" => 1e-13,
                 "spool_overlap" => 0.03,
                 "supply_droop" => 2.5e4,
+                "thermal_k_eta" => 0.007,
+                "thermal_k_oil" => 0.002,
                 "f_s" => rig.f_c * 1.5 + 1.0,
                 _ => v,
             };

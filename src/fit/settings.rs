@@ -283,7 +283,9 @@ pub struct FitSettingsPatch {
     /// --free base, comma-separated: air (air_fraction), spool (first-order, spool_tau),
     /// spool2 (second-order, spool_wn, spool_zeta; excludes spool), delay (sensor_delay),
     /// stribeck (f_s, v_st), leak (g_leak), overlap (spool_overlap), supply
-    /// (supply_droop). Forward selection, candidates screened by
+    /// (supply_droop), drift (c_eta fitted per trace), thermal (thermal_k_eta: c_eta
+    /// follows each trace's `# oil_temp_c`; offered only where every trace has one;
+    /// excludes drift). Forward selection, candidates screened by
     /// their score statistic and the best fitted (see --select-mode); an effect is kept
     /// when it lowers the BIC and its likelihood ratio is significant at 1 %. The
     /// comparison table is printed (fit) or shown in the report (calibrate, per rig) and
