@@ -129,6 +129,28 @@ mod tests {
         assert!(check_oil_temp(f64::NAN).is_err() && check_oil_temp(25.0).is_ok());
     }
 
+    /// A logged `oil_temp_c` column gives the run its mean; a header line and a column
+    /// together, or a value that is no number, are refused naming the column.
+    #[test]
+    fn an_oil_temperature_column_gives_its_mean() {
+        use crate::trace::{parse_trace, ReadOptions};
+        let text = "time_s,position_m,oil_temp_c\n0,0.02,27.0\n0.001,0.02,\n0.002,0.02,28.0\n";
+        let tr = parse_trace(text, "t.csv", &ReadOptions::default()).unwrap();
+        assert_eq!(trace_oil_temp(&tr).unwrap(), Some(27.5));
+        let twice = format!("# oil_temp_c = 27\n{text}");
+        let e = parse_trace(&twice, "t.csv", &ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("given twice"), "{e}");
+        let bad = text.replace("28.0", "warm");
+        let e = parse_trace(&bad, "t.csv", &ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("'warm' is not a number"), "{e}");
+        let kelvin = text.replace("27.0", "300.0").replace("28.0", "301.0");
+        let tr = parse_trace(&kelvin, "t.csv", &ReadOptions::default()).unwrap();
+        assert!(trace_oil_temp(&tr)
+            .unwrap_err()
+            .to_string()
+            .contains("kelvin"));
+    }
+
     #[test]
     fn a_coefficient_outside_its_rule_is_refused_by_name() {
         let mut rig = Rig::reference();

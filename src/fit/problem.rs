@@ -1581,8 +1581,8 @@ mod tests {
     #[test]
     fn the_thermal_column_agrees_with_finite_differences() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let rig = crate::params::Rig::from_toml_file(&root.join("datasets_worn/E.toml"))
-            .expect("rig E");
+        let rig =
+            crate::params::Rig::from_toml_file(&root.join("datasets_worn/E.toml")).expect("rig E");
         let traces: Vec<Trace> = ["speed_u060", "valve_switch"]
             .iter()
             .map(|n| {

@@ -174,6 +174,14 @@ impl Parser<'_> {
             }
         };
         let bindings = self.bind_columns(&names, hno)?;
+        // A run's oil temperature logged as a column: its mean over the run becomes the
+        // trace's `oil_temp_c` (crate::thermal: the model's parameters are constant over
+        // a run, and a run of seconds moves the oil by a fraction of a kelvin).
+        let oil_col = names
+            .iter()
+            .position(|n| n.eq_ignore_ascii_case(crate::thermal::OIL_TEMP_KEY))
+            .filter(|&i| bindings.iter().flatten().all(|b| b.index != i));
+        let (mut oil_sum, mut oil_n) = (0.0, 0usize);
 
         // Data rows.
         let mut trace = Trace {
@@ -237,6 +245,25 @@ impl Parser<'_> {
                         show(&fields[names.len()])
                     ),
                 ));
+            }
+            if let Some(i) = oil_col {
+                let raw = fields[i].trim();
+                if !raw.is_empty() {
+                    let t = raw
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|t| t.is_finite())
+                        .ok_or_else(|| {
+                            self.err_at_field(
+                                no,
+                                &names,
+                                i,
+                                format!("{}: '{}' is not a number", label(i), show(raw)),
+                            )
+                        })?;
+                    oil_sum += t;
+                    oil_n += 1;
+                }
             }
             for c in Channel::ALL {
                 let Some(b) = bindings[c as usize] else {
@@ -306,6 +333,25 @@ impl Parser<'_> {
                     }
                 }
             }
+        }
+        if let Some(i) = oil_col.filter(|_| oil_n > 0) {
+            if trace.meta(crate::thermal::OIL_TEMP_KEY).is_some() {
+                return Err(self.err_at_field(
+                    hno,
+                    &names,
+                    i,
+                    format!(
+                        "{}: the oil temperature is given twice, by this column and by the \
+                         '# {}' line; keep one",
+                        label(i),
+                        crate::thermal::OIL_TEMP_KEY
+                    ),
+                ));
+            }
+            trace.set_meta(
+                crate::thermal::OIL_TEMP_KEY,
+                format!("{}", oil_sum / oil_n as f64),
+            );
         }
         if trace.time.is_empty() {
             let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);
