@@ -210,6 +210,7 @@ def fit(
     max_iters: Optional[int] = None,
     exclude_trace: Optional[StrList] = None,
     weight: Optional[Mapping[str, float]] = None,
+    per_trace: Optional[StrList] = None,
     map: Optional[str] = None,
     valve: Union[None, int, str, Sequence[str]] = None,
     chambers: Optional[StrList] = None,
@@ -297,6 +298,7 @@ def calibrate(
     max_iters: Optional[int] = None,
     exclude_trace: Optional[StrList] = None,
     weight: Optional[Mapping[str, float]] = None,
+    per_trace: Optional[StrList] = None,
     map: Optional[str] = None,
     valve: Union[None, int, str, Sequence[str]] = None,
     chambers: Optional[StrList] = None,
@@ -355,6 +357,7 @@ def synth(
     fleet: Optional[int] = None,
     spread: Union[None, str, Sequence[str], Mapping[str, float]] = None,
     defect: Union[None, str, Sequence[str]] = None,
+    oil_temp: Optional[float] = None,
 ) -> Any:
     """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
     5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step

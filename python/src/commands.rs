@@ -53,7 +53,7 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
                     position_noise=None, position_step=None, pressure_noise=None,
                     pressure_offset=None, pressure_step=None, throttle_step=None, drop=None,
                     velocity=false, rtol=None, log_phase=None, set=None, fleet=None,
-                    spread=None, defect=None))]
+                    spread=None, defect=None, oil_temp=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn synth<'py>(
     py: Python<'py>,
@@ -77,6 +77,7 @@ pub fn synth<'py>(
     fleet: Option<usize>,
     spread: Option<Bound<'_, PyAny>>,
     defect: Option<Bound<'_, PyAny>>,
+    oil_temp: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let rig_file = rig_path(rig.as_ref());
     let rig = rig_with_set(rig.as_ref(), set.as_deref())?;
@@ -107,6 +108,7 @@ pub fn synth<'py>(
         velocity,
         rtol: rtol.unwrap_or(d.rtol),
         log_phase,
+        oil_temp_c: oil_temp,
     };
     let Some(n) = fleet else {
         if !spread.is_empty() || !defect.is_empty() {

@@ -21,7 +21,7 @@ use std::path::PathBuf;
 
 /// Keys the command line takes as comma-separated lists (`--free a,b`): a Python string
 /// is split on its commas, as the flag's value is.
-const COMMA_LISTS: [&str; 4] = ["free", "profile", "select", "fail_on"];
+const COMMA_LISTS: [&str; 5] = ["free", "profile", "select", "fail_on", "per_trace"];
 
 /// Keys whose job value is a list of per-file strings (`--valve [FILE:]V`, repeatable): a
 /// single value (a string, or the integer valve) is a list of one.
