@@ -65,6 +65,11 @@ pub(crate) struct Assessment {
     pub score_tests: Vec<ScoreTest>,
     /// Per trace, each rig parameter's share of its information in that trace.
     pub trace_leverage: Vec<BTreeMap<String, f64>>,
+    /// The coloured-residual (sandwich) covariance of every θ coordinate, used where
+    /// `coloured` (the per-trace values' intervals, [`super::per_trace`]).
+    pub cov_c: nalgebra::DMatrix<f64>,
+    /// Whether the residuals are coloured (the sandwich widens the intervals).
+    pub coloured: bool,
 }
 
 /// Share of trace-channel blocks allowed to fail the 1 % Ljung–Box test before the fit
@@ -300,6 +305,8 @@ pub(crate) fn assess(
     }
     colour_warnings.extend(dominated_warnings);
     Ok(Assessment {
+        cov_c,
+        coloured,
         nominal,
         u,
         params,
@@ -481,6 +488,18 @@ fn between_warning(setup: &Setup, used: &[(String, f64)], dropped: &[(usize, Str
 pub(crate) fn parameter_warnings(setup: &Setup, win: &RunResult, a: &Assessment) -> Vec<Warning> {
     let mut warnings =
         uncertainty::identifiability_warnings(&setup.theta_names(), &a.u, &a.values, &a.ci95);
+    // Per-trace values move together through the shared parameters, and each trace's with
+    // what that trace alone separates it from: FIT.json's `per_trace` states their
+    // uncertainty, a pair warning per trace would only repeat it.
+    let per_trace: Vec<String> = setup
+        .per_trace
+        .iter()
+        .map(|p| format!("{}[", p.name))
+        .collect();
+    warnings.retain(|w| {
+        w.kind != super::verdict::WarningKind::Correlated
+            || !per_trace.iter().any(|p| w.text.contains(p.as_str()))
+    });
     for (i, p) in setup.free.iter().enumerate() {
         let th = win.theta[i];
         // θ is ln(value) or value/scale, so one relative width serves every parameter.
