@@ -121,34 +121,6 @@ pub fn fit_size(samples: usize, free: usize) -> Result<(), InputError> {
 /// the Jacobians of one fit under about 1 GB.
 pub const MAX_JACOBIAN_BYTES: usize = 192 << 20;
 
-/// Refuses, before any work, a fit of `traces` whose Jacobian would exceed
-/// [`MAX_JACOBIAN_BYTES`], with the estimate and the budget named.
-pub fn fit_memory(traces: &[crate::trace::Trace], free: usize) -> Result<(), InputError> {
-    use crate::trace::Channel;
-    let rows: usize = traces
-        .iter()
-        .map(|t| {
-            let channels = Channel::FITTED.iter().filter(|c| t.has(**c)).count();
-            t.len().saturating_mul(channels)
-        })
-        .fold(0, usize::saturating_add);
-    let columns = free.saturating_add(traces.len());
-    let bytes = rows.saturating_mul(columns).saturating_mul(8);
-    if bytes <= MAX_JACOBIAN_BYTES {
-        return Ok(());
-    }
-    Err(InputError::new(format!(
-        "{} traces, {rows} residual rows, {free} free parameters: the joint fit's Jacobian \
-         would take {rows} x {columns} x 8 bytes = {} MB, more than the {} MB one fit may \
-         hold (a limit of pneuhyd that keeps a fit under about 1 GB; a joint fit carries one \
-         y0 column per trace, see docs/limits.md); fit fewer or shorter traces at once, or \
-         split them into several groups",
-        traces.len(),
-        bytes >> 20,
-        MAX_JACOBIAN_BYTES >> 20
-    )))
-}
-
 /// Longest interval between samples that a replayed trace may hold, as a multiple of its
 /// (lower) median interval, when it is also longer than [`GAP_MIN_S`]. A replay steps
 /// through a gap at most 50 ms at a time, so a 1000 s hole in a 1 kHz log costs the fit
@@ -157,54 +129,6 @@ pub const GAP_FACTOR: f64 = 1000.0;
 
 /// A gap shorter than this is never refused (slow loggers, short traces).
 pub const GAP_MIN_S: f64 = 1.0;
-
-/// Refuses a trace that a replay would spend unbounded work on: one spanning more than
-/// [`MAX_TRACE_SECONDS`], or with a gap of more than [`GAP_FACTOR`] median intervals and
-/// [`GAP_MIN_S`]. Checked where a trace is about to be fitted (`fit`, each trace of
-/// `calibrate`), not by the reader: a trace file with such times is well formed.
-pub fn replay_span(trace: &crate::trace::Trace) -> Result<(), InputError> {
-    let t = &trace.time;
-    let (Some(first), Some(last)) = (t.first(), t.last()) else {
-        return Ok(());
-    };
-    if let Some((k, gap, median)) = long_gap(t) {
-        return Err(InputError::new(format!(
-            "{}: a gap of {gap:.6e} s between samples {k} and {} (t = {} s and {} s; {:.0} times \
-             the median sample interval {median:.3e} s): a trace is one continuous recording; \
-             split the file at the gap (see docs/limits.md)",
-            trace.source,
-            k + 1,
-            t[k - 1],
-            t[k],
-            gap / median
-        )));
-    }
-    let span = last - first;
-    if span > MAX_TRACE_SECONDS {
-        return Err(InputError::new(format!(
-            "{}: the trace spans {span:.6e} s, more than the {MAX_TRACE_SECONDS} s that pneuhyd \
-             replays (a limit, see docs/limits.md): are the times in seconds?",
-            trace.source
-        )));
-    }
-    Ok(())
-}
-
-/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`] median
-/// intervals and [`GAP_MIN_S`], with the gap and the median.
-fn long_gap(time: &[f64]) -> Option<(usize, f64, f64)> {
-    if time.len() < 3 {
-        return None;
-    }
-    let mut dts: Vec<f64> = time.windows(2).map(|w| w[1] - w[0]).collect();
-    // The lower median: with two intervals, the short one is the sampling interval.
-    let mid = (dts.len() - 1) / 2;
-    let median = *dts.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let limit = (GAP_FACTOR * median).max(GAP_MIN_S);
-    time.windows(2)
-        .position(|w| w[1] - w[0] > limit)
-        .map(|i| (i + 1, time[i + 1] - time[i], median))
-}
 
 /// The number of samples at `rate_hz` from 0 to `t_end`, refused above [`MAX_SAMPLES`];
 /// `what` names the source of the times (a file and table, or a flag).
@@ -240,22 +164,22 @@ pub const MAX_MONTE_CARLO_SECONDS: f64 = 300_000.0;
 pub const PLOT_COLUMNS: usize = 1000;
 
 /// A design's budgets ([`MAX_DESIGN_SCENARIO_SECONDS`], [`MAX_MONTE_CARLO_SECONDS`]):
-/// `scenarios` over `horizon` s and `draws` Monte-Carlo rigs, refused with the flags
-/// that change them.
+/// `scenarios` over `horizon` s and `draws` Monte-Carlo rigs, refused with the settings
+/// that change them named (`` `horizon` ``, spelled by the front end).
 pub fn design_work(scenarios: usize, horizon: f64, draws: usize) -> Result<(), InputError> {
     let loop_s = scenarios as f64 * horizon;
     if loop_s > MAX_DESIGN_SCENARIO_SECONDS {
         return Err(InputError::new(format!(
-            "design: {scenarios} scenarios x --horizon {horizon} s = {loop_s:.0} simulated s per \
+            "design: {scenarios} scenarios x `horizon` {horizon} s = {loop_s:.0} simulated s per \
              pass, above the budget of {MAX_DESIGN_SCENARIO_SECONDS:.0} s (a limit of pneuhyd, see \
-             docs/limits.md): shorten --horizon (the lock settles within a second of the close) \
+             docs/limits.md): shorten `horizon` (the lock settles within a second of the close) \
              or narrow the uncertainty"
         )));
     }
     let mc_s = draws as f64 * horizon;
     if mc_s > MAX_MONTE_CARLO_SECONDS {
         return Err(InputError::new(format!(
-            "--monte-carlo {draws} x --horizon {horizon} s = {mc_s:.0} simulated s, above the \
+            "`monte_carlo` {draws} x `horizon` {horizon} s = {mc_s:.0} simulated s, above the \
              budget of {MAX_MONTE_CARLO_SECONDS:.0} s (a limit of pneuhyd, see docs/limits.md): \
              at this horizon at most {} draws",
             (MAX_MONTE_CARLO_SECONDS / horizon).floor()
@@ -283,38 +207,5 @@ mod tests {
         let e = fit_size(500_001, 3).unwrap_err();
         assert!(e.to_string().contains("at most 500000 samples"), "{e}");
         assert!(fit_size(usize::MAX, usize::MAX).is_err());
-        // The Jacobian estimate: rows (samples x channels) x (free + traces) x 8 bytes.
-        let short = |n: usize| {
-            let mut t = crate::trace::Trace::new(
-                "t.csv",
-                (0..n).map(|k| k as f64 * 1e-3).collect(),
-                vec![0.02; n],
-            );
-            t.p_h1 = Some(vec![Some(2e5); n]);
-            t
-        };
-        assert!(fit_memory(&vec![short(150); 100], 3).is_ok());
-        let e = fit_memory(&vec![short(150); 1000], 3)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("300000 x 1003 x 8 bytes = 2295 MB, more than the 192 MB"),
-            "{e}"
-        );
-        assert!(fit_memory(&[short(500_000)], 3).is_ok());
-        let trace = |time: Vec<f64>| crate::trace::Trace {
-            source: "t.csv".into(),
-            time,
-            ..Default::default()
-        };
-        assert!(replay_span(&trace((0..2000).map(|k| k as f64 * 1e-3).collect())).is_ok());
-        let e = replay_span(&trace(vec![0.0, 0.01, 20000.0])).unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("a gap of 1.999999e4 s between samples 2 and 3"),
-            "{e}"
-        );
-        let e = replay_span(&trace((0..20).map(|k| k as f64 * 100.0).collect())).unwrap_err();
-        assert!(e.to_string().contains("spans 1.900000e3 s"), "{e}");
     }
 }

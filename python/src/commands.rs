@@ -534,7 +534,7 @@ pub fn plan_next<'py>(
     };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     pneuhyd::limits::fit_size(n_samples, ctx.p()).map_err(input_err)?;
-    pneuhyd::limits::fit_memory(&traces, ctx.p()).map_err(input_err)?;
+    pneuhyd::trace::limits::fit_memory(&traces, ctx.p()).map_err(input_err)?;
     let req = plan::PlanRequest {
         targets: target.map(|t| t.iter().map(|s| s.trim().to_string()).collect()),
         criterion,

@@ -428,11 +428,11 @@ pub fn fit_traces(
         .choose_traces(&fitted)
         .map_err(|e| input_err(settings_error(e)))?;
     for t in fitted.iter().chain(&validation) {
-        limits::replay_span(t).map_err(input_err)?;
+        pneuhyd::trace::limits::replay_span(t).map_err(input_err)?;
     }
     let rows: usize = fitted.iter().chain(&validation).map(Trace::len).sum();
     limits::fit_size(rows, fit_settings.free.len()).map_err(|e| input_err(e.context("fit")))?;
-    limits::fit_memory(&fitted, fit_settings.free.len())
+    pneuhyd::trace::limits::fit_memory(&fitted, fit_settings.free.len())
         .map_err(|e| input_err(e.context("fit")))?;
     for tr in &validation {
         fit::replay_law(tr).map_err(input_err)?;

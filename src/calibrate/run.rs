@@ -213,7 +213,7 @@ fn usable(t: &Trace) -> Result<(), String> {
     }
     t.valve().map_err(|e| e.to_string())?;
     t.meta_f64("y0").map_err(|e| e.to_string())?;
-    crate::limits::replay_span(t).map_err(|e| e.to_string())?;
+    crate::trace::limits::replay_span(t).map_err(|e| e.to_string())?;
     Ok(())
 }
 
@@ -308,7 +308,7 @@ fn run_group(
         let samples: usize = good.iter().map(Trace::len).sum();
         let outcome = match (
             crate::limits::fit_size(samples, settings.free.len())
-                .and_then(|()| crate::limits::fit_memory(&good, settings.free.len())),
+                .and_then(|()| crate::trace::limits::fit_memory(&good, settings.free.len())),
             fit_api::parse_effects(&ctx.settings.fit.select),
         ) {
             (Err(e), _) | (_, Err(e)) => Err(e.to_string()),

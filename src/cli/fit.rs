@@ -174,11 +174,11 @@ pub fn run(a: FitArgs) -> CmdResult {
         .choose_traces(&traces)
         .map_err(fit_flags::settings_error)?;
     for t in traces.iter().chain(&validation) {
-        limits::replay_span(t)?;
+        crate::trace::limits::replay_span(t)?;
     }
     let rows: usize = traces.iter().chain(&validation).map(Trace::len).sum();
     limits::fit_size(rows, settings.free.len()).map_err(|e| e.context("fit"))?;
-    limits::fit_memory(&traces, settings.free.len()).map_err(|e| e.context("fit"))?;
+    crate::trace::limits::fit_memory(&traces, settings.free.len()).map_err(|e| e.context("fit"))?;
     for tr in validation.iter() {
         fit::replay_law(tr)?;
     }

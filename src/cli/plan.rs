@@ -249,7 +249,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
     };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     limits::fit_size(n_samples, ctx.p())?;
-    limits::fit_memory(&traces, ctx.p())?;
+    crate::trace::limits::fit_memory(&traces, ctx.p())?;
     let req = PlanRequest {
         targets: if a.target.is_empty() {
             None

@@ -10,6 +10,7 @@
 
 mod dialect;
 pub mod formats;
+pub mod limits;
 mod map;
 pub mod overrides;
 pub mod plausible;
@@ -20,9 +21,9 @@ mod write;
 mod tests;
 
 pub use dialect::Dialect;
-pub use formats::Format;
+pub use formats::{read_trace, Format};
 pub use map::{ColumnMap, MapEntry};
-pub use read::{parse_trace, read_trace};
+pub use read::parse_trace;
 pub use write::write_atomic;
 pub use write::{format_trace, write_trace};
 

@@ -9,14 +9,6 @@ use crate::params::suggest;
 use std::borrow::Cow;
 use std::path::Path;
 
-/// Reads a trace file: CSV (docs/model.md) or, by `opts.format` or the extension, TDMS, MDF4
-/// or MAT (see [`super::formats`]). Every problem is an [`InputError`] whose one-line
-/// message names the file and the line and column (CSV) or the channel (binary formats),
-/// so a user can fix the file.
-pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
-    super::formats::read_any(path, opts)
-}
-
 /// Reads a CSV trace file (docs/model.md, with `opts.dialect`).
 pub(crate) fn read_trace_csv(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
@@ -31,7 +23,7 @@ pub(crate) fn read_trace_csv(path: &Path, opts: &ReadOptions) -> Result<Trace, I
 }
 
 /// Parses the text of a trace file; `source` names it in messages and becomes
-/// [`Trace::source`]. The same as [`read_trace`] without the file system, for tests,
+/// [`Trace::source`]. The same as [`read_trace`](super::read_trace) without the file system, for tests,
 /// fuzzing and data that arrives by other means.
 pub fn parse_trace(text: &str, source: &str, opts: &ReadOptions) -> Result<Trace, InputError> {
     Parser { source, opts }.run(text)

@@ -129,8 +129,11 @@ pub(crate) struct RawFile {
     pub meta: Vec<(String, String)>,
 }
 
-/// Reads a trace file in the format `--format` or its extension says.
-pub fn read_any(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
+/// Reads a trace file: CSV (docs/model.md) or, by `opts.format` or the extension, TDMS, MDF4
+/// or MAT (see [this module](self)). Every problem is an [`InputError`] whose one-line
+/// message names the file and the line and column (CSV) or the channel (binary formats),
+/// so a user can fix the file.
+pub fn read_trace(path: &Path, opts: &ReadOptions) -> Result<Trace, InputError> {
     let source = path.display().to_string();
     let format = opts.format.unwrap_or_else(|| Format::of_path(path));
     if format == Format::Csv {
