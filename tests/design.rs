@@ -6,7 +6,8 @@
 use crate::cli;
 
 use pneuhyd::design::metrics::{metrics, opening_history};
-use pneuhyd::design::problem::{Limits, Target, LOCK_SPEED};
+use pneuhyd::design::problem::Limits;
+use pneuhyd::design::target::{Target, LOCK_SPEED};
 use pneuhyd::design::uncertainty::parse_spread;
 use pneuhyd::design::{self, report, Design, DesignRequest, FitCovariance, Uncertainty};
 use pneuhyd::error::Error;

@@ -2,7 +2,7 @@
 //! (an over-damped spool among them), and a Monte-Carlo draw that cannot be simulated is
 //! counted, not fatal (docs/design.md, "Scenarios that do not simulate").
 
-use pneuhyd::design::problem::Target;
+use pneuhyd::design::target::Target;
 use pneuhyd::design::{self, DesignRequest, FitCovariance, Uncertainty};
 use pneuhyd::params::Rig;
 use pneuhyd::simulate::{Chambers, SimOptions};
@@ -110,7 +110,7 @@ fn design_budgets_refuse_too_much_work_before_any_simulation() {
     // one scenario more does not.
     assert!(pneuhyd::limits::design_work(33, 600.0, 0).is_ok());
     let e = pneuhyd::limits::design_work(34, 600.0, 0).unwrap_err();
-    assert!(e.to_string().contains("shorten --horizon"), "{e}");
+    assert!(e.to_string().contains("shorten `horizon`"), "{e}");
     let e = design::design(
         &Rig::reference(),
         &Uncertainty::Spread(parse_spread("c_eta=0.1").unwrap()),

@@ -13,7 +13,8 @@
 //! would be tuned to.
 
 use super::metrics::{evaluate, Metrics};
-use super::problem::{violations, Limits, Target};
+use super::problem::{violations, Limits};
+use super::target::{Target, OUTPUT_RATE_HZ};
 use crate::error::{Error, SimError};
 use crate::law::{Law, Positioning};
 use crate::params::Rig;
@@ -78,7 +79,7 @@ pub fn time_to_band(
         u_p: 1.0,
         t_a: target.t_c.max(1e-3),
     };
-    let times = crate::simulate::sample_times(t_end, super::problem::OUTPUT_RATE_HZ);
+    let times = crate::simulate::sample_times(t_end, OUTPUT_RATE_HZ);
     let r = simulate(rig, &law, target.start(), &times, opts)?;
     let dir = target.dir();
     let level = target.y_op - dir * target.tol;

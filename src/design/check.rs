@@ -66,7 +66,10 @@ impl Prediction {
     /// Reads the `[design]` table of a DESIGN.toml (see [`super::report::design_toml`]).
     pub fn from_file(path: &Path) -> Result<Prediction, InputError> {
         let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::new(format!("{}: cannot read design file: {e}", path.display()))
+            InputError::for_file(
+                path.display().to_string(),
+                format!("cannot read design file: {e}"),
+            )
         })?;
         Prediction::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
@@ -320,7 +323,7 @@ fn hold_achieved(
         None => (t[n - 1] - lock_time, true),
     };
     // Least-squares slope from 0.1 s after the lock.
-    let from = lock_time + crate::design::problem::LOCK_MARGIN;
+    let from = lock_time + crate::design::target::LOCK_MARGIN;
     let pts: Vec<(f64, f64)> = (0..n)
         .filter(|&k| t[k] >= from)
         .map(|k| (t[k], trace.position[k]))

@@ -10,7 +10,7 @@
 //! until it is below 0.1 µm (a fixed-point iteration: the coast barely depends on where
 //! the close starts).
 
-use super::problem::OUTPUT_RATE_HZ;
+use super::target::OUTPUT_RATE_HZ;
 use crate::error::{Error, InputError};
 use crate::law::{Law, SeqStep, Trigger};
 use crate::model::{V, Y};

@@ -5,7 +5,7 @@
 //! by is computed here, from one function ([`evaluate`]), so that the design loop, the
 //! report and the tests cannot disagree about what "settled" or "locked" means.
 
-use super::problem::{Target, LOCK_SPEED};
+use super::target::{Target, LOCK_MARGIN, LOCK_SPEED, OUTPUT_RATE_HZ};
 use crate::error::SimError;
 use crate::law::Law;
 use crate::model::{State, PH1, PH2, V, Y};
@@ -497,7 +497,7 @@ pub fn hold_metrics(
             t[k - 1] + w.clamp(0.0, 1.0) * (t[k] - t[k - 1])
         })
     };
-    let from = tc + super::problem::LOCK_MARGIN;
+    let from = tc + LOCK_MARGIN;
     let creep = if t_end > from + 1e-3 {
         (x[n - 1][Y] - y_op - error_at(t, x, from, y_op)) / (t_end - from)
     } else {
@@ -533,7 +533,7 @@ pub fn overshoot(x: &[State], target: &Target) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Simulates `law` on `rig` for `target` (output at [`super::problem::OUTPUT_RATE_HZ`] to the horizon)
+/// Simulates `law` on `rig` for `target` (output at [`OUTPUT_RATE_HZ`] to the horizon)
 /// and computes its metrics.
 pub fn evaluate(
     rig: &Rig,
@@ -562,7 +562,7 @@ pub fn evaluate_held(
     let mut times = target.times();
     let n_h = times.len();
     let h0 = times[n_h - 1];
-    let rate = super::problem::OUTPUT_RATE_HZ;
+    let rate = OUTPUT_RATE_HZ;
     let extra = (hold * rate).ceil() as usize;
     times.extend((1..=extra).map(|k| h0 + k as f64 / rate));
     let r = simulate(rig, law, target.start(), &times, opts)?;

@@ -31,11 +31,13 @@ pub mod plot;
 pub mod problem;
 pub mod report;
 pub mod sqp;
+pub mod target;
 pub mod trust;
 pub mod uncertainty;
 
 pub use metrics::Metrics;
-pub use problem::{DesignVector, Limits, Margins, Problem, Target};
+pub use problem::{DesignVector, Limits, Margins, Problem};
+pub use target::Target;
 pub use uncertainty::{FitCovariance, RigScenario, Uncertainty};
 
 use crate::error::{Error, InputError, SimError};
@@ -45,10 +47,11 @@ use crate::model::{Model, PH1, PH2, Y};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use metrics::{evaluate, evaluate_held};
-use problem::{violations_held, LOCK_MARGIN};
+use problem::{violations_held, Violation};
 use rayon::prelude::*;
 use sqp::{SqpSettings, SqpStats};
 use std::time::Instant;
+use target::LOCK_MARGIN;
 
 /// Relative tolerance of the simulations that verify a design (and report it).
 pub const VERIFY_RTOL: f64 = 1e-6;
@@ -107,7 +110,7 @@ pub struct ScenarioOutcome {
     /// Metrics.
     pub metrics: Metrics,
     /// Hard constraints it fails (empty: passes).
-    pub violations: Vec<String>,
+    pub violations: Vec<Violation>,
     /// With `--hold`: the derived steady creep speed of the locked load, m/s
     /// ([`creep::creep_rate`]).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -257,7 +260,7 @@ impl Design {
                 // With a hold, the run covers the hold window whatever the lock instant
                 // (the lock comes before the horizon), so a recording of it shows the hold.
                 t_end: t.horizon + self.request.hold.unwrap_or(0.0),
-                rate_hz: problem::OUTPUT_RATE_HZ,
+                rate_hz: target::OUTPUT_RATE_HZ,
                 chambers: t.chambers,
             },
             profile_path: None,
@@ -292,28 +295,28 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     let t = &req.target;
     let l = &req.limits;
     for (name, v) in [
-        ("--y0", t.y0),
-        ("--y-op", t.y_op),
-        ("--tol", t.tol),
-        ("--t-c", t.t_c),
-        ("--horizon", t.horizon),
-        ("--p-min", l.p_min),
-        ("--p-max", l.p_max),
+        ("`y0`", t.y0),
+        ("`y_op`", t.y_op),
+        ("`tol`", t.tol),
+        ("`t_c`", t.t_c),
+        ("`horizon`", t.horizon),
+        ("`p_min`", l.p_min),
+        ("`p_max`", l.p_max),
     ] {
         if !v.is_finite() {
             return Err(InputError::new(format!("{name} = {v} must be a finite number")).into());
         }
     }
     if t.tol <= 0.0 {
-        return Err(InputError::new(format!("--tol = {} must be > 0", t.tol)).into());
+        return Err(InputError::new(format!("`tol` = {} must be > 0", t.tol)).into());
     }
     if t.t_c < 0.0 {
-        return Err(InputError::new(format!("--t-c = {} must be >= 0", t.t_c)).into());
+        return Err(InputError::new(format!("`t_c` = {} must be >= 0", t.t_c)).into());
     }
     let max_h = crate::limits::MAX_DESIGN_HORIZON_S;
     if t.horizon <= 0.0 || t.horizon > max_h {
         return Err(InputError::new(format!(
-            "--horizon = {} s must lie in (0, {max_h}] (a limit of pneuhyd, see docs/limits.md)",
+            "`horizon` = {} s must lie in (0, {max_h}] (a limit of pneuhyd, see docs/limits.md)",
             t.horizon
         ))
         .into());
@@ -321,13 +324,13 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     crate::limits::design_work(scenarios.len(), t.horizon, req.monte_carlo)?;
     if !(l.p_min >= 0.0 && l.p_min < l.p_max) {
         return Err(InputError::new(format!(
-            "pressure limits: need 0 <= --p-min < --p-max (got {} Pa, {} Pa)",
+            "pressure limits: need 0 <= `p_min` < `p_max` (got {} Pa, {} Pa)",
             l.p_min, l.p_max
         ))
         .into());
     }
     if t.valve != 1 && t.valve != -1 {
-        return Err(InputError::new(format!("--valve = {} must be 1 or -1", t.valve)).into());
+        return Err(InputError::new(format!("`valve` = {} must be 1 or -1", t.valve)).into());
     }
     let stroke = scenarios
         .iter()
@@ -335,7 +338,7 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
         .fold(f64::INFINITY, f64::min);
     if !(t.y0 >= 0.0 && t.y0 <= stroke) {
         return Err(InputError::new(format!(
-            "--y0 = {} m lies outside the stroke [0, {stroke}] m",
+            "`y0` = {} m lies outside the stroke [0, {stroke}] m",
             t.y0
         ))
         .into());
@@ -356,7 +359,7 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     }
     if t.dir() * (t.y_op - t.y0) < 0.0 {
         return Err(InputError::new(format!(
-            "--valve = {}: the valve moves the load {} but y_op = {} m lies {} y0 = {} m",
+            "`valve` = {}: the valve moves the load {} but y_op = {} m lies {} y0 = {} m",
             t.valve,
             if t.valve > 0 { "up" } else { "down" },
             t.y_op,
@@ -368,7 +371,7 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
     let floor = TOL_FLOOR_PER_STROKE * stroke;
     if t.tol < floor {
         return Err(InputError::new(format!(
-            "--tol = {:e} m is below what the limits allow: the constraint 'final position within ±tol' cannot be verified under {floor:e} m (10 × the simulation's position tolerance {VERIFY_RTOL:e} × stroke)",
+            "`tol` = {:e} m is below what the limits allow: the constraint 'final position within ±tol' cannot be verified under {floor:e} m (10 × the simulation's position tolerance {VERIFY_RTOL:e} × stroke)",
             t.tol
         ))
         .into());
@@ -399,7 +402,7 @@ pub fn check_target(scenarios: &[RigScenario], req: &DesignRequest) -> Result<()
 pub fn check_hold(scenarios: &[RigScenario], t: &Target, hold: Option<f64>) -> Result<(), Error> {
     let Some(h) = hold else { return Ok(()) };
     if !(h.is_finite() && h > 0.0) {
-        return Err(InputError::new(format!("--hold = {h} s must be a finite number > 0")).into());
+        return Err(InputError::new(format!("`hold` = {h} s must be a finite number > 0")).into());
     }
     let worst = scenarios
         .iter()
@@ -412,7 +415,7 @@ pub fn check_hold(scenarios: &[RigScenario], t: &Target, hold: Option<f64>) -> R
     let best = creep::best_hold(v, t.tol);
     if best < h {
         return Err(InputError::new(format!(
-            "--hold {h} s cannot be met: in scenario '{}' (g_leak = {} m^3/(s Pa)) the locked load creeps at {} µm/s, so even a stop at one edge of ±tol = ±{} µm leaves the band after {} s, the best any stop holds; ask for --hold {} or less, widen --tol to at least {} µm, or mend the leak (docs/design.md, \"Holding a leaky lock\")",
+            "`hold` {h} s cannot be met: in scenario '{}' (g_leak = {} m^3/(s Pa)) the locked load creeps at {} µm/s, so even a stop at one edge of ±tol = ±{} µm leaves the band after {} s, the best any stop holds; ask for `hold` {} or less, widen `tol` to at least {} µm, or mend the leak (docs/design.md, \"Holding a leaky lock\")",
             s.name,
             crate::numfmt::sig(s.rig.g_leak, 3),
             crate::numfmt::sig(v * 1e6, 3),
@@ -438,14 +441,14 @@ pub fn check_reach(
         match *r {
             None => {
                 return Err(InputError::new(format!(
-                    "--horizon = {} s is too short: even at full opening the load does not reach y_op - tol before it in scenario '{name}'; the constraint 'locked within ±tol before the horizon' cannot be met",
+                    "`horizon` = {} s is too short: even at full opening the load does not reach y_op - tol before it in scenario '{name}'; the constraint 'locked within ±tol before the horizon' cannot be met",
                     t.horizon
                 ))
                 .into())
             }
             Some(tr) if tr + LOCK_MARGIN > t.horizon => {
                 return Err(InputError::new(format!(
-                    "--horizon = {} s is too short: at full opening the load reaches the band only at {tr:.3} s in scenario '{name}', and the throttle must be closed {LOCK_MARGIN} s before the horizon for the lock to settle; the constraint 'locked within ±tol before the horizon' cannot be met (need more than {:.3} s)",
+                    "`horizon` = {} s is too short: at full opening the load reaches the band only at {tr:.3} s in scenario '{name}', and the throttle must be closed {LOCK_MARGIN} s before the horizon for the lock to settle; the constraint 'locked within ±tol before the horizon' cannot be met (need more than {:.3} s)",
                     t.horizon,
                     tr + LOCK_MARGIN
                 ))
@@ -541,7 +544,7 @@ fn outcomes_tolerant(
             outcome(s, law, target, limits, hold, opts).unwrap_or_else(|e| ScenarioOutcome {
                 name: s.name.clone(),
                 params: s.params.clone(),
-                violations: vec![format!("simulation failed: {e}")],
+                violations: vec![Violation::SimulationFailed(e.to_string())],
                 metrics: Metrics::failed(),
                 creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
             })
@@ -567,16 +570,14 @@ fn outcome(
     })
 }
 
-/// The hint that goes with a failed constraint.
-fn hint(violation: &str) -> &'static str {
-    if violation.starts_with("final error") {
-        "the tolerance is below what the valve speed, the pressure limits and the parameter spread allow within the horizon: widen --tol, narrow --spread, or lengthen --horizon"
-    } else if violation.contains("p_min") || violation.contains("p_max") {
-        "the pressure limits cannot be held: widen --p-min / --p-max or slow the valve (--t-c)"
-    } else if violation.contains("locked") || violation.contains("settled") {
-        "the horizon is too short to settle and lock: lengthen --horizon"
-    } else {
-        "relax the limits"
+/// The hint that goes with a failed constraint, naming the settings that would change
+/// it (`` `tol` ``: the front end spells each as its flag or keyword).
+fn hint(violation: &Violation) -> &'static str {
+    match violation {
+        Violation::FinalError { .. } => "the tolerance is below what the valve speed, the pressure limits and the parameter spread allow within the horizon: widen `tol`, narrow `spread`, or lengthen `horizon`",
+        Violation::BelowPMin { .. } | Violation::AbovePMax { .. } => "the pressure limits cannot be held: widen `p_min` / `p_max` or slow the valve (`t_c`)",
+        Violation::NotLocked { .. } | Violation::NotSettled => "the horizon is too short to settle and lock: lengthen `horizon`",
+        _ => "relax the limits",
     }
 }
 
@@ -727,7 +728,7 @@ pub fn design_watched(
     let (lo, hi) = (per_pass * LOOP_PASSES.0, per_pass * LOOP_PASSES.1);
     if hi > LONG_WORK_S {
         watch.say(&format!(
-            "design: about {} to {} for {} of {} scenarios over a {} s horizon; --horizon {} takes about {} to {}",
+            "design: about {} to {} for {} of {} scenarios over a {} s horizon; `horizon` {} takes about {} to {}",
             seconds(lo),
             seconds(hi),
             active.len(),
@@ -800,7 +801,14 @@ pub fn design_watched(
     if let Some(bad) = outs.iter().find(|o| !o.passes()) {
         let v = &bad.violations[0];
         let also = if bad.violations.len() > 1 {
-            format!(" (also: {})", bad.violations[1..].join("; "))
+            format!(
+                " (also: {})",
+                bad.violations[1..]
+                    .iter()
+                    .map(Violation::to_string)
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )
         } else {
             String::new()
         };
@@ -815,7 +823,7 @@ pub fn design_watched(
                         |a, b| if b.1 < a.1 { b } else { a },
                     );
                 format!(
-                    "; with --hold {t} s the best design holds ±tol {} s after the lock (scenario '{name}')",
+                    "; with `hold` {t} s the best design holds ±tol {} s after the lock (scenario '{name}')",
                     crate::numfmt::sig(if h.is_finite() { h } else { 0.0 }, 3)
                 )
             }
@@ -875,7 +883,7 @@ pub fn design_watched(
         let est = per_verify * rigs.len() as f64;
         if est > LONG_WORK_S {
             watch.say(&format!(
-                "monte carlo: about {} for {} draws; --monte-carlo {} takes about {}",
+                "monte carlo: about {} for {} draws; `monte_carlo` {} takes about {}",
                 seconds(est),
                 rigs.len(),
                 rigs.len() / 10,

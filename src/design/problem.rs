@@ -4,9 +4,9 @@
 //! (settle time, final error, lock, pressure extremes) is [`super::metrics`]' job.
 
 use super::metrics::Metrics;
+use super::target::{Target, LOCK_MARGIN};
 use super::uncertainty::RigScenario;
 use crate::law::{Law, SeqStep, Trigger};
-use crate::simulate::{sample_times, Chambers, Start};
 
 /// Default lower limit of the hydraulic pressures: 0.3 bar absolute, below which the
 /// oil cavitates.
@@ -16,65 +16,6 @@ pub const DEFAULT_P_MIN: f64 = 0.3e5;
 /// size (bore 40 mm), far above what the 7 bar air drive can produce in steady motion,
 /// so it only binds on the pressure peaks of a hard lock.
 pub const DEFAULT_P_MAX: f64 = 100.0e5;
-/// Speed below which a load with a closed throttle counts as locked, m/s. The oil
-/// column rings after the lock; at 1 mm/s its position amplitude is about 1 µm, a
-/// fiftieth of the tolerances the designer is asked for.
-pub const LOCK_SPEED: f64 = 1.0e-3;
-/// Time the throttle must be closed before the horizon, s: the oil-column ringing
-/// (about 150 Hz, damping ratio a few per cent) needs about this long to fall below
-/// [`LOCK_SPEED`] after a valve-speed-limited close.
-pub const LOCK_MARGIN: f64 = 0.1;
-/// Output rate of the simulations that the metrics are computed from, Hz.
-pub const OUTPUT_RATE_HZ: f64 = 1000.0;
-
-/// Where the load starts and must stop, how precisely, how soon, and how fast the
-/// throttle can move.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Target {
-    /// Initial position, m.
-    pub y0: f64,
-    /// Target position, m.
-    pub y_op: f64,
-    /// Half width of the band the load must settle in, m.
-    pub tol: f64,
-    /// Full-stroke time of the throttle, s: a change `du` of the opening takes at least
-    /// `|du| t_c`.
-    pub t_c: f64,
-    /// Horizon: the load must be settled and locked before this time, s.
-    pub horizon: f64,
-    /// Directional valve, `1` extend (upward), `-1` retract.
-    pub valve: i8,
-    /// How the pneumatic chambers stand when the law starts (`settled`, the default, or
-    /// `reversed` for a cycle that begins at the valve switch).
-    pub chambers: Chambers,
-}
-
-impl Target {
-    /// Direction of motion, `1.0` up or `-1.0` down.
-    pub fn dir(&self) -> f64 {
-        if self.valve >= 0 {
-            1.0
-        } else {
-            -1.0
-        }
-    }
-
-    /// Distance to travel, m (positive).
-    pub fn travel(&self) -> f64 {
-        self.dir() * (self.y_op - self.y0)
-    }
-
-    /// The start of the runs.
-    pub fn start(&self) -> Start {
-        Start::new(self.y0, self.valve).with_chambers(self.chambers)
-    }
-
-    /// Output times of every evaluation: `OUTPUT_RATE_HZ` from 0 to the horizon.
-    pub fn times(&self) -> Vec<f64> {
-        sample_times(self.horizon, OUTPUT_RATE_HZ)
-    }
-}
-
 /// Limits of the hydraulic pressures, Pa absolute.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Limits {
@@ -355,9 +296,120 @@ pub fn constraint_rows(
     ]
 }
 
-/// The hard constraints of a design on one simulation, with no margins: the names and
-/// values of those that fail (empty: the law meets them all).
-pub fn violations(m: &Metrics, target: &Target, limits: &Limits) -> Vec<String> {
+/// A hard constraint a design fails on one simulation, with the values that show by how
+/// much. Callers decide on the variant (the hint that goes with a failed design); the
+/// text a person reads is its [`std::fmt::Display`], which is also how a report stores it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Violation {
+    /// The final position lies outside `±tol` (both in m).
+    FinalError {
+        /// Final position minus target, m.
+        error: f64,
+        /// The tolerance, m.
+        tol: f64,
+    },
+    /// The load is not locked at the horizon.
+    NotLocked {
+        /// Throttle opening at the horizon.
+        opening: f64,
+        /// Load speed at the horizon, m/s.
+        speed: f64,
+    },
+    /// The load does not settle within `±tol` before the horizon.
+    NotSettled,
+    /// A hydraulic pressure falls below `p_min` (both in Pa).
+    BelowPMin {
+        /// Lowest hydraulic pressure, Pa.
+        p: f64,
+        /// The limit, Pa.
+        p_min: f64,
+    },
+    /// A hydraulic pressure rises above `p_max` (both in Pa).
+    AbovePMax {
+        /// Highest hydraulic pressure, Pa.
+        p: f64,
+        /// The limit, Pa.
+        p_max: f64,
+    },
+    /// A ramp is faster than the valve can move, by `excess` s.
+    TooFast {
+        /// How much faster, s.
+        excess: f64,
+    },
+    /// The locked load leaves `±tol` before the hold asked for has passed.
+    HoldShort {
+        /// How long it holds after the lock, s.
+        held: f64,
+        /// The hold asked for, s.
+        hold: f64,
+        /// Position error at the lock, m.
+        lock_error: f64,
+        /// Creep speed of the locked load, m/s.
+        creep: f64,
+    },
+    /// A hold was asked for, but the throttle never closes.
+    NoLock,
+    /// The simulation failed (its error, in words).
+    SimulationFailed(String),
+}
+
+impl std::fmt::Display for Violation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Violation::FinalError { error, tol } => write!(
+                f,
+                "final error {:+.4} mm outside ±tol = ±{:.4} mm",
+                error * 1e3,
+                tol * 1e3
+            ),
+            Violation::NotLocked { opening, speed } => write!(
+                f,
+                "load not locked at the horizon (opening {opening:.3}, speed {speed:.2e} m/s)"
+            ),
+            Violation::NotSettled => f.write_str("not settled before the horizon"),
+            Violation::BelowPMin { p, p_min } => write!(
+                f,
+                "hydraulic pressure {:.3} bar below p_min = {:.3} bar",
+                p / 1e5,
+                p_min / 1e5
+            ),
+            Violation::AbovePMax { p, p_max } => write!(
+                f,
+                "hydraulic pressure {:.3} bar above p_max = {:.3} bar",
+                p / 1e5,
+                p_max / 1e5
+            ),
+            Violation::TooFast { excess } => {
+                write!(f, "a ramp is {excess:.2e} s faster than the valve allows")
+            }
+            Violation::HoldShort {
+                held,
+                hold,
+                lock_error,
+                creep,
+            } => write!(
+                f,
+                "the load holds ±tol only {} s after the lock, not the {hold} s of the hold asked for (lock error {:+.4} mm, creep {:+.1} µm/s)",
+                crate::numfmt::sig(*held, 3),
+                lock_error * 1e3,
+                creep * 1e6
+            ),
+            Violation::NoLock => f.write_str("no lock to hold: the throttle never closes"),
+            Violation::SimulationFailed(e) => write!(f, "simulation failed: {e}"),
+        }
+    }
+}
+
+/// Stored as its text (a report's `violations` are the sentences a person reads).
+impl serde::Serialize for Violation {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// The hard constraints of a design on one simulation, with no margins: those that fail
+/// (empty: the law meets them all).
+pub fn violations(m: &Metrics, target: &Target, limits: &Limits) -> Vec<Violation> {
     violations_held(m, target, limits, None)
 }
 
@@ -368,54 +420,50 @@ pub fn violations_held(
     target: &Target,
     limits: &Limits,
     hold: Option<f64>,
-) -> Vec<String> {
+) -> Vec<Violation> {
     let mut v = vec![];
     if m.final_error.abs() > target.tol {
-        v.push(format!(
-            "final error {:+.4} mm outside ±tol = ±{:.4} mm",
-            m.final_error * 1e3,
-            target.tol * 1e3
-        ));
+        v.push(Violation::FinalError {
+            error: m.final_error,
+            tol: target.tol,
+        });
     }
     if !m.locked {
-        v.push(format!(
-            "load not locked at the horizon (opening {:.3}, speed {:.2e} m/s)",
-            m.final_opening, m.final_speed
-        ));
+        v.push(Violation::NotLocked {
+            opening: m.final_opening,
+            speed: m.final_speed,
+        });
     }
     if m.settle_time.is_none_or(|t| t > target.horizon) {
-        v.push("not settled before the horizon".into());
+        v.push(Violation::NotSettled);
     }
     if m.p_h_min < limits.p_min {
-        v.push(format!(
-            "hydraulic pressure {:.3} bar below p_min = {:.3} bar",
-            m.p_h_min / 1e5,
-            limits.p_min / 1e5
-        ));
+        v.push(Violation::BelowPMin {
+            p: m.p_h_min,
+            p_min: limits.p_min,
+        });
     }
     if m.p_h_max > limits.p_max {
-        v.push(format!(
-            "hydraulic pressure {:.3} bar above p_max = {:.3} bar",
-            m.p_h_max / 1e5,
-            limits.p_max / 1e5
-        ));
+        v.push(Violation::AbovePMax {
+            p: m.p_h_max,
+            p_max: limits.p_max,
+        });
     }
     if m.valve_excess > 1e-9 {
-        v.push(format!(
-            "a ramp is {:.2e} s faster than the valve allows",
-            m.valve_excess
-        ));
+        v.push(Violation::TooFast {
+            excess: m.valve_excess,
+        });
     }
     if let Some(t) = hold.filter(|t| *t > 0.0) {
         match m.hold {
-            Some(h) if h.held + 1e-9 < t => v.push(format!(
-                "the load holds ±tol only {} s after the lock, not the {t} s of --hold (lock error {:+.4} mm, creep {:+.1} µm/s)",
-                crate::numfmt::sig(h.held, 3),
-                h.lock_error * 1e3,
-                h.creep * 1e6
-            )),
+            Some(h) if h.held + 1e-9 < t => v.push(Violation::HoldShort {
+                held: h.held,
+                hold: t,
+                lock_error: h.lock_error,
+                creep: h.creep,
+            }),
             Some(_) => {}
-            None => v.push("no lock to hold: the throttle never closes".into()),
+            None => v.push(Violation::NoLock),
         }
     }
     v
@@ -424,6 +472,7 @@ pub fn violations_held(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simulate::Chambers;
 
     #[test]
     fn design_vector_round_trips_and_spells_three_steps() {

@@ -26,9 +26,10 @@
 use super::admit::{all_or_first_failure, failure, Failed};
 use super::metrics::{evaluate_held, Metrics};
 use super::problem::{
-    constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, Target, N_VARS,
+    constraint_rows, linear_constraints, DesignVector, LinearConstraint, Problem, N_VARS,
     ROWS_PER_SCENARIO,
 };
+use super::target::Target;
 use crate::conic::solve_conic;
 use crate::error::{Error, SimError};
 use crate::simulate::SimOptions;
