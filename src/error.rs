@@ -209,14 +209,19 @@ impl InputError {
     }
 
     /// Places the error in the file `path` (a path, or a trace's source name): does
-    /// nothing if the message starts with it already, fills the place's file if it has
-    /// none, and otherwise (the place is in another file, or the error has a context) puts the
-    /// file in front as the outermost context.
+    /// nothing if it is placed there already (its outermost context is that file, or it
+    /// has no context and its place is in that file), fills the place's file if it has
+    /// none, and otherwise (the place is in another file, or the error has a context)
+    /// puts the file in front as the outermost context. Decided on the place and the
+    /// contexts, never on the message's words: a message that names a file in its text
+    /// is given that file as its place ([`InputError::for_file`]).
     pub fn in_file(mut self, path: impl AsRef<std::path::Path>) -> Self {
         let p = path.as_ref().display().to_string();
-        // A message that starts with the file names it already (also one written as
-        // text by `InputError::new(format!("{file}: ..."))`).
-        if self.to_string().starts_with(&p) {
+        let placed = match self.context.first() {
+            Some(outer) => *outer == p,
+            None => self.file() == Some(p.as_str()),
+        };
+        if placed {
             return self;
         }
         if self.context.is_empty() && self.file().is_none() {
@@ -364,10 +369,15 @@ mod tests {
             InputError::at_key("c_eta", "parameter 'c_eta': bad").in_file(Path::new("rig.toml"));
         assert_eq!(k.to_string(), "rig.toml: parameter 'c_eta': bad");
         assert_eq!((k.file(), k.key()), (Some("rig.toml"), Some("c_eta")));
-        // The same file again: unchanged (also for a message that spells the file).
+        // The same file again: unchanged, also as the outermost context.
         assert_eq!(k.clone().in_file(Path::new("rig.toml")), k);
-        let text = InputError::new("rig.toml: bad");
-        assert_eq!(text.clone().in_file(Path::new("rig.toml")), text);
+        let placed = InputError::for_file("rig.toml", "bad");
+        assert_eq!(placed.clone().in_file(Path::new("rig.toml")), placed);
+        let outer = InputError::at_line("prof.csv", 3, "bad").in_file(Path::new("exp.toml"));
+        assert_eq!(outer.clone().in_file(Path::new("exp.toml")), outer);
+        // A message that merely spells a file is not placed in it: the place decides.
+        let text = InputError::new("rig.toml: bad").in_file(Path::new("rig.toml"));
+        assert_eq!(text.file(), Some("rig.toml"));
         // The place lies in another file: that place stays, the outer file goes in front.
         let inner = InputError::at_line("prof.csv", 3, "bad").in_file(Path::new("exp.toml"));
         assert_eq!(inner.to_string(), "exp.toml: prof.csv:3: bad");

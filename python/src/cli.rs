@@ -34,6 +34,14 @@ pub mod units;
 
 use pyo3::prelude::*;
 
+/// How Python spells a setting the library names (`free`, `sensor_offsets`): as its
+/// keyword in backquotes, which is its job-file key (`` `free` ``,
+/// `` `absolute_pressures` ``; [`fit_flags::keyword_of`]), as the library writes the
+/// settings whose keyword is their name (`` `tol` ``).
+pub fn spell_setting(field: &str) -> String {
+    format!("`{}`", fit_flags::keyword_of(field))
+}
+
 thread_local! {
     static PENDING: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
 }

@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 /// simulation `RuntimeError`, an output that cannot be written `OSError`. The message is
 /// the one the CLI prints after `pneuhyd: error: `.
 pub fn to_py(e: Error) -> PyErr {
-    let msg = e.to_string();
+    // The settings the library names, as Python's keywords (`sensor_offsets` is
+    // `absolute_pressures`).
+    let msg = crate::cli::fit_flags::spell(&e.to_string(), &[]);
     match e {
         Error::Input(_) => PyValueError::new_err(msg),
         Error::Sim(_) => PyRuntimeError::new_err(msg),

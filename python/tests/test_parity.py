@@ -349,5 +349,5 @@ def test_report_merges_shards_as_the_cli_does(root, cli, tmp_path):
     assert pneuhyd.report(shards, out=tmp_path / "py") == p.returncode
     for f in ["summary.csv", "report.html"]:
         assert (tmp_path / "py" / f).read_bytes() == (tmp_path / "cli" / f).read_bytes(), f
-    with pytest.raises(ValueError, match="fail_on: unknown 'sideways'|--fail-on: unknown 'sideways'"):
+    with pytest.raises(ValueError, match="`fail_on`: unknown 'sideways'"):
         pneuhyd.report(shards, out=tmp_path / "py", fail_on=["sideways"])

@@ -62,7 +62,7 @@ def test_calibrate_takes_the_metadata_overrides(root, cli, tmp_path):
     # row, as on the command line.
     r = pneuhyd.calibrate(tmp_path / "in", tmp_path / "py2", free=["c_eta", "e_oil"], jobs=1)
     assert r["exit"] == 3 and r["groups"][0]["errors"] == 1, r
-    with pytest.raises(ValueError, match="--valve 'sideways'"):
+    with pytest.raises(ValueError, match="`valve` 'sideways'"):
         pneuhyd.calibrate(tmp_path / "in", tmp_path / "py3", valve="sideways")
     with pytest.raises(ValueError, match="`rig_name`: unknown field"):
         pneuhyd.calibrate(tmp_path / "in", tmp_path / "py3", rig_name="X")

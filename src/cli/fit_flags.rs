@@ -41,17 +41,41 @@ pub fn flag_of(field: &str) -> String {
         .unwrap_or_else(|| format!("--{}", field.replace('_', "-")))
 }
 
-/// A settings error as the command line says it: the field named by its flag, and any
-/// other setting the explanation names in backquotes (`` `free` ``) as its flag.
-pub fn settings_error(e: SettingsError) -> InputError {
-    let mut why = e.why.clone();
-    for (field, flag) in flag_table() {
-        why = why.replace(&format!("`{field}`"), &flag);
+/// The job-file key of a setting, which is also its Python keyword (`max_iters`,
+/// `sensor_offsets` → `absolute_pressures`): its flag without the dashes. The binary
+/// only tests it; the Python package, which compiles this file in, spells by it.
+#[cfg_attr(not(test), allow(dead_code))]
+pub fn keyword_of(field: &str) -> String {
+    flag_of(field).trim_start_matches("--").replace('-', "_")
+}
+
+/// A library message with every setting it names in backquotes (`` `free` ``, the
+/// library's way of naming a setting) spelled as this front end spells it
+/// ([`super::spell_setting`]: the command line as its flag, Python as its keyword).
+/// `other` are names to look for besides the fit settings ([`flag_table`]), each with
+/// its spelling.
+pub fn spell(text: &str, other: &[(String, String)]) -> String {
+    let fit = flag_table()
+        .into_iter()
+        .map(|(field, _)| (super::spell_setting(&field), field));
+    let mut out = text.to_string();
+    for (spelled, field) in fit.chain(other.iter().map(|(f, s)| (s.clone(), f.clone()))) {
+        let quoted = format!("`{field}`");
+        if out.contains(&quoted) {
+            out = out.replace(&quoted, &spelled);
+        }
     }
+    out
+}
+
+/// A settings error as this front end says it: the field and any other setting the
+/// explanation names in backquotes (`` `free` ``) spelled by [`spell`].
+pub fn settings_error(e: SettingsError) -> InputError {
     InputError::new(format!(
-        "{}{}: {why}",
-        flag_of(e.field),
-        e.value.map(|v| format!(" {v}")).unwrap_or_default()
+        "{}{}: {}",
+        super::spell_setting(e.field),
+        e.value.map(|v| format!(" {v}")).unwrap_or_default(),
+        spell(&e.why, &[])
     ))
 }
 

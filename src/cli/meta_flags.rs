@@ -79,11 +79,12 @@ pub struct BatchMetaArgs {
     pub meta: Vec<String>,
 }
 
-/// An override error as the command line says it: the setting named by its flag.
+/// An override error as this front end says it: the setting named by its flag or
+/// keyword ([`super::spell_setting`]).
 pub fn override_error(e: OverrideError) -> InputError {
     InputError::new(format!(
         "{} '{}': {}",
-        super::fit_flags::flag_of(e.kind.name()),
+        super::spell_setting(e.kind.name()),
         show(&e.text),
         e.why
     ))

@@ -115,9 +115,10 @@ pub fn main() -> i32 {
     let code = match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
+            let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
             warn(&format!(
                 "pneuhyd: error: {}",
-                crate::params::one_line(&e.to_string())
+                crate::params::one_line(&spell_for(&e.to_string(), &args))
             ));
             e.exit_code()
         }
@@ -172,6 +173,11 @@ fn command_line_error(e: &clap::Error) -> i32 {
 /// The subcommand path that `args` (program name first) name, e.g. `pneuhyd design
 /// lead-table`: where the help for a bad flag is.
 fn command_path(args: &[std::ffi::OsString]) -> String {
+    running_command(args).0.join(" ")
+}
+
+/// The subcommand that `args` (program name first) name: its path and its clap command.
+fn running_command(args: &[std::ffi::OsString]) -> (Vec<String>, clap::Command) {
     use clap::CommandFactory;
     let mut cmd = Cli::command();
     let mut path = vec!["pneuhyd".to_string()];
@@ -187,7 +193,25 @@ fn command_path(args: &[std::ffi::OsString]) -> String {
             None => break,
         }
     }
-    path.join(" ")
+    (path, cmd)
+}
+
+/// How the command line spells a setting the library names (`free`, `p_min`): as its
+/// flag (`--free`, `--p-min`; [`fit_flags::flag_of`]).
+pub fn spell_setting(field: &str) -> String {
+    fit_flags::flag_of(field)
+}
+
+/// A library message with the settings it names in backquotes (`` `tol` ``) spelled as
+/// flags: the fit settings, and the arguments of the command that `args` run (their clap
+/// ids, `p_min` for `--p-min`), so the one table is clap's own.
+pub(crate) fn spell_for(text: &str, args: &[std::ffi::OsString]) -> String {
+    let flags: Vec<(String, String)> = running_command(args)
+        .1
+        .get_arguments()
+        .filter_map(|a| Some((a.get_id().to_string(), format!("--{}", a.get_long()?))))
+        .collect();
+    fit_flags::spell(text, &flags)
 }
 
 /// clap's message as one line: the error, its tips, and the command whose `--help`

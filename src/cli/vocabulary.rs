@@ -5,7 +5,7 @@
 
 #[cfg(test)]
 mod tests {
-    use crate::cli::fit_flags::{flag_of, flag_table};
+    use crate::cli::fit_flags::{flag_of, flag_table, keyword_of};
     use crate::fit::{FitSettings, Hint};
     use clap::CommandFactory;
     use std::collections::BTreeSet;
@@ -221,6 +221,27 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_setting_the_library_names_is_said_as_the_flag_of_the_running_command() {
+        // The library names settings in backquotes; the command line says flags, the
+        // fit settings' from their table and the running command's from its clap ids.
+        assert_eq!(keyword_of("sensor_offsets"), "absolute_pressures");
+        assert_eq!(keyword_of("max_iters"), "max_iters");
+        let args: Vec<std::ffi::OsString> = ["pneuhyd", "design", "--tol", "0"]
+            .iter()
+            .map(Into::into)
+            .collect();
+        assert_eq!(
+            crate::cli::spell_for("widen `tol` or `p_min`; add it to `free`", &args),
+            "widen --tol or --p-min; add it to --free"
+        );
+        // A backquoted word that names no setting stays as it is.
+        assert_eq!(
+            crate::cli::spell_for("run `pneuhyd calibrate` again", &args),
+            "run `pneuhyd calibrate` again"
+        );
     }
 
     /// A patch with every field given (no `..`: a new setting must be added here, and

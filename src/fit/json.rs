@@ -41,8 +41,9 @@ pub fn to_json_string(out: &FitOutcome) -> Result<String, InputError> {
 /// the batch all go through it). Missing fields take their defaults (see
 /// [`super::outcome`]); a malformed file is an error naming the file.
 pub fn read_fit_json(path: &Path) -> Result<FitOutcome, InputError> {
-    let text = crate::input_file::read_text(path)
-        .map_err(|e| InputError::new(format!("{}: cannot read: {e}", path.display())))?;
+    let text = crate::input_file::read_text(path).map_err(|e| {
+        InputError::for_file(path.display().to_string(), format!("cannot read: {e}"))
+    })?;
     parse_fit_json(&text).map_err(|e| e.in_file(path))
 }
 

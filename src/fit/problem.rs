@@ -188,7 +188,7 @@ impl TraceData {
                 None => estimate_sigma(&values).ok_or_else(|| {
                     InputError::new(format!(
                         "{}: channel '{}' has no three consecutive samples to estimate its \
-                         noise level from; give it with --noise {}=SIGMA",
+                         noise level from; give it with `noise` {}=SIGMA",
                         trace.source,
                         c.name(),
                         c.name()

@@ -286,7 +286,7 @@ pub(crate) fn search(
             .filter(|w| !w.trim().is_empty())
             .unwrap_or_else(|| {
                 "every start ended at a non-finite cost (a residual overflows: check the \
-                 traces' channels and --noise levels)"
+                 traces' channels and `noise` levels)"
                     .to_string()
             });
         return Err(Error::Input(InputError::new(format!(

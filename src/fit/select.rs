@@ -233,7 +233,7 @@ pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
             .find(|e| e.name() == n)
             .ok_or_else(|| {
                 InputError::new(format!(
-                    "--select: unknown effect '{n}'{} ({})",
+                    "`select`: unknown effect '{n}'{} ({})",
                     suggest(n, Effect::ALL.iter().map(|e| e.name())),
                     Effect::ALL.map(|e| e.name()).join(", ")
                 ))
@@ -678,7 +678,7 @@ pub fn select(
             .find(|p| settings.free.iter().any(|f| f == *p))
         {
             return Err(Error::Input(InputError::new(format!(
-                "--select {}: its parameter {p} is already in --free",
+                "`select` {}: its parameter {p} is already in `free`",
                 e.name()
             ))));
         }
