@@ -657,15 +657,14 @@ mod tests {
 
     #[test]
     fn speed_warning_for_fast_ramps() {
+        // The paper's S2 law, opened fully in 10 ms.
+        let Law::Positioning(s2) = crate::scenarios::s2_law() else {
+            unreachable!("S2 is a positioning law")
+        };
         let law = Law::Positioning(Positioning {
             u_p: 1.0,
             t_a: 0.01,
-            t_r: 1.0,
-            u_f: 0.1,
-            t_f: 1.2,
-            y_op: 0.13,
-            tol: 5e-5,
-            t_c: 0.03,
+            ..s2
         });
         let w = law.speed_warnings();
         assert_eq!(w.len(), 1);

@@ -1902,15 +1902,9 @@ mod tests {
     #[test]
     fn closed_throttle_conserves_oil_with_entrained_air() {
         let rig = Rig::reference();
-        let m = Model::new(rig, 1).with_air(EntrainedAir::for_rig(0.003, &rig));
-        let x = State::new(0.2, 0.05, 5.3e5, 2.2e5, 6.9e5, 1.02e5);
-        let dx = m.rhs(0.0, Motion::Free, &x);
-        let h = 1e-6;
-        let a = m.oil_content(&(x + dx * h));
-        let b = m.oil_content(&(x - dx * h));
-        let flux = m.rig.s_h * x[V];
-        assert!(((a.0 - b.0) / (2.0 * h)).abs() < 1e-7 * flux);
-        assert!(((a.1 - b.1) / (2.0 * h)).abs() < 1e-7 * flux);
+        assert_closed_throttle_conserves_oil(
+            &Model::new(rig, 1).with_air(EntrainedAir::for_rig(0.003, &rig)),
+        );
     }
 
     #[test]
@@ -1988,10 +1982,15 @@ mod tests {
 
     #[test]
     fn closed_throttle_conserves_oil_in_each_chamber() {
-        let m = Model::new(Rig::reference(), 1);
+        assert_closed_throttle_conserves_oil(&Model::new(Rig::reference(), 1));
+    }
+
+    /// With the throttle closed (q = 0) no oil enters or leaves either chamber: the
+    /// directional derivative of each chamber's oil content along the motion vanishes,
+    /// relative to the flux the moving piston displaces.
+    fn assert_closed_throttle_conserves_oil(m: &Model) {
         let x = State::new(0.2, 0.05, 5.3e5, 2.2e5, 6.9e5, 1.02e5);
         let dx = m.rhs(0.0, Motion::Free, &x);
-        // Directional derivative of the oil content along dx must vanish with q = 0.
         let h = 1e-6;
         let a = m.oil_content(&(x + dx * h));
         let b = m.oil_content(&(x - dx * h));

@@ -152,18 +152,12 @@ vermillion: a flagged rig; green: the population's density.</p>\n",
         } else {
             ("mean", "sd")
         };
+        let [mean, mean_lo, mean_hi, sd, sd_lo, sd_hi, shrinkage] = shown(q);
         let _ = writeln!(
             h,
-            "<tr><td>{name}</td><td>{c} {} {}</td><td>[{}, {}]</td><td>{s} {}</td><td>[{}, {}]</td><td>{}</td><td>{}</td></tr>",
-            sig(q.mean, 4),
+            "<tr><td>{name}</td><td>{c} {mean} {}</td><td>[{mean_lo}, {mean_hi}]</td><td>{s} {sd}</td><td>[{sd_lo}, {sd_hi}]</td><td>{}</td><td>{shrinkage}</td></tr>",
             esc(&q.unit),
-            sig(q.mean_ci95[0], 4),
-            sig(q.mean_ci95[1], 4),
-            sig(q.sd, 2),
-            sig(q.sd_ci95[0], 2),
-            sig(q.sd_ci95[1], 2),
             q.n_rigs,
-            sig(q.shrinkage, 2)
         );
     }
     h.push_str("</table>\n<h2>Outliers</h2>\n");
@@ -221,4 +215,18 @@ fn link_from_report(out: &Path) -> Result<(), InputError> {
     }
     let linked = html.replacen(TITLE, &format!("{TITLE}{REPORT_LINK}"), 1);
     crate::trace::write_atomic(&path, linked.as_bytes())
+}
+/// A population parameter's numbers with the digits each supports, as the fleet page and
+/// the command line show them: centre, its 95 % interval, spread, its 95 % interval,
+/// shrinkage (centres to 4 digits, spreads and shrinkage to 2).
+pub fn shown(q: &crate::population::json::PopParam) -> [String; 7] {
+    [
+        sig(q.mean, 4),
+        sig(q.mean_ci95[0], 4),
+        sig(q.mean_ci95[1], 4),
+        sig(q.sd, 2),
+        sig(q.sd_ci95[0], 2),
+        sig(q.sd_ci95[1], 2),
+        sig(q.shrinkage, 2),
+    ]
 }

@@ -45,16 +45,11 @@ fn say_population(p: &PopulationFile) {
         } else {
             format!(" {}", q.unit)
         };
+        let [mean, mean_lo, mean_hi, sd, sd_lo, sd_hi, shrinkage] =
+            crate::calibrate::fleet_page::shown(q);
         say!(
-            "  {name}: {what} {}{u} [{}, {}], {spread} {} [{}, {}] over {} rigs, shrinkage {}",
-            sig(q.mean, 4),
-            sig(q.mean_ci95[0], 4),
-            sig(q.mean_ci95[1], 4),
-            sig(q.sd, 2),
-            sig(q.sd_ci95[0], 2),
-            sig(q.sd_ci95[1], 2),
+            "  {name}: {what} {mean}{u} [{mean_lo}, {mean_hi}], {spread} {sd} [{sd_lo}, {sd_hi}] over {} rigs, shrinkage {shrinkage}",
             q.n_rigs,
-            sig(q.shrinkage, 2)
         );
     }
     for rig in &p.outliers {
