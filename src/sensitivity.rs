@@ -1,5 +1,5 @@
 //! Forward sensitivities `S = ∂x/∂p` of a replay, integrated with the state by the same
-//! Rodas4 steps (issue #17): the fit's Jacobian without a perturbed run per column.
+//! Rodas4 steps: the fit's Jacobian without a perturbed run per column.
 //!
 //! **Scheme: internal differentiation of the discrete step.** Each accepted step
 //! `x_1 = Φ_h(t_0, x_0; p)` is differentiated exactly: with `W = I/(γh) − J(t_0, x_0)` and

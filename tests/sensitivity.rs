@@ -201,7 +201,7 @@ fn sensitivities_agree_with_central_differences_on_overlap_and_supply_droop() {
 
 #[test]
 fn sensitivities_agree_with_central_differences_on_every_base_parameter() {
-    // Acceptance 1 of issue #17 says "every parameter": beyond the ones the committed fits
+    // The sensitivities must cover "every parameter": beyond the ones the committed fits
     // free, every base parameter of the table freed at once on rig A's committed fit and
     // all eight of its traces (end stops, a valve switch, settled and switched chambers),
     // each column against the central differences as in the other tests. This is where
@@ -381,7 +381,7 @@ fn sensitivities_agree_with_central_differences_on_the_flow_law_parameters() {
     }
 }
 
-/// The cost of the sensitivity runs alone (issue #17): rig A's four traces of the
+/// The cost of the sensitivity runs alone: rig A's four traces of the
 /// held-out-style fit (`speed_u030`, `speed_u060`, `position_1`, `valve_switch`) at the
 /// committed rig, the search's five columns (`c_eta`, `v_h0`, `v_p0`, `e_oil`, `y0`)
 /// with the forward curvature at the search's rtol, then the covariance's (central

@@ -26,7 +26,7 @@ use std::sync::Arc;
 /// damped oil-column dynamics (measured on the test traces: 1.5e-3 at 1e-7, 1.6e-4 at
 /// 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6.
 ///
-/// The fit's own covariance does not use it (issue #17): the estimate is the optimum of
+/// The fit's own covariance does not use it: the estimate is the optimum of
 /// the discrete problem at the fit's tolerance, so the derivative of *that* problem
 /// (exact, from the sensitivities) is the one its covariance needs. Against the old
 /// covariance at 1e-10 the committed fits' standard errors moved by at most 2.8e-5 of

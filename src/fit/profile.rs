@@ -104,7 +104,7 @@ pub(crate) fn profile(
 /// left singular vectors `U_R` of the small `R` whose singular values exceed `1e-10` of
 /// the largest (those of `A`): the projection is `‖U_Rᵀ (Qᵀ r)‖²`, with `Qᵀ r` applied
 /// from the reflectors. Why not the SVD of `A` with its `m × k` left vectors: it costs
-/// several times the QR on 10⁴–10⁵ rows, once per parameter checked (issue #17).
+/// several times the QR on 10⁴–10⁵ rows, once per parameter checked.
 struct Span {
     /// The QR of `A` and the kept directions in its `Q` coordinates (`k × kept`); `None`
     /// for an empty `A` (nothing to project onto).

@@ -3,7 +3,7 @@
 //!
 //! Why its own module: the LM's step solve and the covariance both factor the whole
 //! Jacobian, and either one done as a single Householder QR (or SVD) was serial work on the
-//! calling thread while the other core waited (issue #17). The blocks are a fixed number of
+//! calling thread while the other core waited. The blocks are a fixed number of
 //! rows, so the result is the same bits for any thread count.
 
 use nalgebra::{DMatrix, DVector};
