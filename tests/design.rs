@@ -369,7 +369,7 @@ fn infeasible_requests_name_the_constraint() {
         ..s2_target()
     }));
     assert!(
-        m.contains("--horizon") && m.contains("too short") && m.contains("before the horizon"),
+        m.contains("`horizon`") && m.contains("too short") && m.contains("before the horizon"),
         "{m}"
     );
     // Barely too short: the load reaches the band, but not with time to lock.
@@ -378,7 +378,7 @@ fn infeasible_requests_name_the_constraint() {
         ..s2_target()
     }));
     assert!(
-        m.contains("--horizon") && m.contains("must be closed"),
+        m.contains("`horizon`") && m.contains("must be closed"),
         "{m}"
     );
     let m = input_error(run(Target {
@@ -386,14 +386,14 @@ fn infeasible_requests_name_the_constraint() {
         ..s2_target()
     }));
     assert!(
-        m.contains("--tol") && m.contains("below what the limits allow"),
+        m.contains("`tol`") && m.contains("below what the limits allow"),
         "{m}"
     );
     let m = input_error(run(Target {
         valve: -1,
         ..s2_target()
     }));
-    assert!(m.contains("--valve"), "{m}");
+    assert!(m.contains("`valve`"), "{m}");
     // A pressure floor above what the oil holds at rest before the throttle opens.
     let mut req = DesignRequest::new(Target {
         horizon: 2.0,

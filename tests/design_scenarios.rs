@@ -101,7 +101,7 @@ fn design_budgets_refuse_too_much_work_before_any_simulation() {
     assert_eq!(e.exit_code(), 2);
     let msg = e.to_string();
     assert!(
-        msg.starts_with("--monte-carlo 1000 x --horizon 600 s = 600000 simulated s, above the budget of 300000 s")
+        msg.starts_with("`monte_carlo` 1000 x `horizon` 600 s = 600000 simulated s, above the budget of 300000 s")
             && msg.ends_with("at this horizon at most 500 draws"),
         "{msg}"
     );
