@@ -31,32 +31,21 @@
 //! Determinism: all randomness is seeded, all parallel work (rayon) is collected in a fixed
 //! order, nothing depends on time; the outcome is identical for any thread count.
 
-pub mod assess;
-pub mod between;
-pub mod json;
-pub mod leverage;
-pub mod lm;
-pub mod misfit;
-pub mod multistart;
-pub mod nm;
-pub mod noise;
-pub mod outcome;
-pub mod problem;
-pub mod profile;
-pub mod quality;
-pub mod replay;
-pub mod report;
-pub mod schedule;
-pub mod score;
-pub mod search;
-pub mod select;
-pub mod settings;
-mod tall;
-mod tsqr;
-pub mod uncertainty;
-mod validate;
-pub mod verdict;
-pub mod whiteness;
+pub mod assessment;
+pub mod evaluation;
+pub mod intervals;
+pub mod output;
+pub mod selection;
+pub mod solver;
+pub mod vocabulary;
+use assessment::validate;
+pub use assessment::{assess, misfit, quality};
+pub use evaluation::{noise, problem, replay, schedule};
+pub use intervals::{between, leverage, profile, score, uncertainty, whiteness};
+pub use output::{json, outcome, report};
+pub use selection::select;
+pub use solver::{lm, multistart, nm, search};
+pub use vocabulary::{settings, verdict};
 
 pub use assess::{FINAL_FD_STEP, FINAL_RTOL, MISFIT_VARIANCE};
 pub use json::{read_fit_json, to_json_string, write_fit_json};

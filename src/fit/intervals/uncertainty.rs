@@ -16,7 +16,7 @@
 //! e.g. logarithms of positive parameters); mapping intervals to natural units is the
 //! caller's business, and [`identifiability_warnings`] takes the natural values for that.
 
-use super::verdict::{Warning, WarningKind};
+use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use crate::numfmt::{interval, sig};
 use nalgebra::{DMatrix, DVector};
 
@@ -104,7 +104,7 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
     // parallel pass over the columns: on a fit's 40,000-row Jacobian both were serial
     // passes of the calling thread.
     let stats = (m == n && r.iter().all(|v| v.is_finite()) && rcond.is_finite() && rcond >= 0.0)
-        .then(|| super::tall::column_stats(j, r))
+        .then(|| crate::fit::evaluation::tall::column_stats(j, r))
         .flatten();
     let Some((_, norms)) = stats else {
         return Uncertainty::unusable(p, dof);
@@ -138,7 +138,7 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
     // QR factor of `J` (`J S⁻¹ = Q (R S⁻¹)`, `Q` orthonormal): a `p × p` SVD instead of one
     // of the tall matrix on the calling thread. At least p rows so that the SVD yields all
     // p right singular vectors; zero rows do not change JᵀJ.
-    let r_j = super::tsqr::r_factor(j);
+    let r_j = crate::fit::evaluation::tsqr::r_factor(j);
     let mut js = DMatrix::<f64>::zeros(p, p);
     for c in 0..p {
         for i in 0..r_j.nrows() {

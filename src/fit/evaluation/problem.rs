@@ -300,11 +300,11 @@ fn rule_interval(rule: Rule) -> (f64, f64) {
     }
 }
 
-/// An error of the fit settings, as [`super::settings::SettingsError`] names it (the
+/// An error of the fit settings, as [`crate::fit::vocabulary::settings::SettingsError`] names it (the
 /// setting, never a flag): the set-up re-checks the settings against the rig, for the
 /// callers that did not check them first.
 fn setting(field: &'static str, value: Option<String>, why: String) -> InputError {
-    super::settings::SettingsError { field, value, why }.into()
+    crate::fit::vocabulary::settings::SettingsError { field, value, why }.into()
 }
 
 impl Setup {
@@ -504,7 +504,7 @@ impl Setup {
 
     /// The θ coordinates that belong to trace `k` alone (its `y0` and command phase): the Jacobian
     /// columns that touch only its rows, profiled out of its information about the rig
-    /// (`super::leverage`), and the coordinates [`Setup::without_trace`] drops. A new
+    /// (`crate::fit::intervals::leverage`), and the coordinates [`Setup::without_trace`] drops. A new
     /// per-trace coordinate is listed here.
     pub fn trace_coordinates(&self, k: usize) -> Vec<usize> {
         (self.free.len()..self.n_theta())

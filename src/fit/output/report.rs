@@ -275,7 +275,9 @@ pub fn plot_fit(
     use crate::plot::{decimate, line_chart, svg_grid, Series};
     let mut models = vec![];
     for (tr, f) in traces.iter().zip(fits) {
-        models.push(super::replay::replay_fitted(fitted, tr, f)?);
+        models.push(crate::fit::evaluation::replay::replay_fitted(
+            fitted, tr, f,
+        )?);
     }
     // Panels of a row: position, its residual, then (when the trace has pressures) the
     // pressures and their residuals.
@@ -307,7 +309,7 @@ pub fn plot_fit(
                     sim.samples
                         .x
                         .get(i)
-                        .and_then(|x| super::replay::channel_value(c, x))
+                        .and_then(|x| crate::fit::evaluation::replay::channel_value(c, x))
                         .unwrap_or(f64::NAN)
                         * f
                 })

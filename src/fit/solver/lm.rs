@@ -426,7 +426,7 @@ impl LevenbergMarquardt {
                 qtr: DVector::zeros(0),
             };
         }
-        let (r_mat, qtr) = super::tsqr::blocked_qr(j, &free, r);
+        let (r_mat, qtr) = crate::fit::evaluation::tsqr::blocked_qr(j, &free, r);
         StepCache { free, r_mat, qtr }
     }
 
@@ -495,7 +495,7 @@ where
 }
 
 /// Like [`try_residual`] for the Jacobian (shape `m × n`) at `x`, whose residual is `r`:
-/// the Jacobian with its gradient `Jᵀr` and column norms ([`super::tall::column_stats`]),
+/// the Jacobian with its gradient `Jᵀr` and column norms ([`crate::fit::evaluation::tall::column_stats`]),
 /// `None` where an entry is not finite.
 fn try_jacobian<O>(
     problem: &mut Problem<O>,
@@ -513,7 +513,13 @@ where
             j.nrows(),
             j.ncols()
         ))),
-        Ok(j) => Ok(super::tall::column_stats(&j, r).map(|(g, cn)| JacobianAt { j, g, cn })),
+        Ok(j) => Ok(
+            crate::fit::evaluation::tall::column_stats(&j, r).map(|(g, cn)| JacobianAt {
+                j,
+                g,
+                cn,
+            }),
+        ),
         Err(_) => Ok(None),
     }
 }
@@ -588,7 +594,7 @@ where
         }
         // One pass over each column for the finiteness check, the gradient and the
         // column norms (the scaling and the gradient test both need them).
-        let Some((g, cn)) = super::tall::column_stats(&j, &r) else {
+        let Some((g, cn)) = crate::fit::evaluation::tall::column_stats(&j, &r) else {
             return Err(violated(
                 "Levenberg-Marquardt: Jacobian at the initial point is not finite",
             ));
@@ -702,7 +708,7 @@ where
             let kv = argmin::kv!("lambda" => lambda_used; "accepted" => false;);
             return Ok((state, Some(kv)));
         }
-        let jp = super::tall::mul(j, &p);
+        let jp = crate::fit::evaluation::tall::mul(j, &p);
         let pred = -g.dot(&p) - 0.5 * jp.norm_squared();
 
         if pred <= 0.0 && -pred > self.ftol * cost {

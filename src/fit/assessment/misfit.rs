@@ -8,11 +8,11 @@
 //! one event of a run, long enough that noise alone does not choose it (its mean square
 //! over 20+ samples of white noise stays within a factor of about 2 of σ²).
 
-use super::problem::{Evaluator, Setup, TraceData};
-use super::replay::ReplayInput;
-use super::search::solve;
-use super::settings::FitSettings;
-use super::verdict::{Warning, WarningKind};
+use crate::fit::evaluation::problem::{Evaluator, Setup, TraceData};
+use crate::fit::evaluation::replay::ReplayInput;
+use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::settings::FitSettings;
+use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use crate::model::Chambers;
 use crate::numfmt::sig;
 use nalgebra::DVector;

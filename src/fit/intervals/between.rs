@@ -50,7 +50,7 @@
 //!   free, so that a parameter correlated with it is not credited with information it
 //!   takes. Every remaining parameter's leave-one-out variance is then at most about ten
 //!   times its full-data one. The dominated parameter's interval stays the white,
-//!   coloured or likelihood one ([`super::assess`] says which, in a warning naming the
+//!   coloured or likelihood one ([`crate::fit::assessment::assess`] says which, in a warning naming the
 //!   trace).
 //! - A refit that lands on a bound of a parameter (where the fit is not on it) is never
 //!   averaged in: its move says where the box is, not where the data are. It is named.
@@ -61,7 +61,7 @@
 //!
 //! **Linearised (every fit)** the moves are one Gauss–Newton step, `δ_t = (H − H_t)⁻¹
 //! s_t` (the parameters `t` dominates held), and cost no simulation. **Refitted, where the
-//! fit says its model is wrong** ([`super::assess`]: coloured residuals or a residual
+//! fit says its model is wrong** ([`crate::fit::assessment::assess`]: coloured residuals or a residual
 //! variance above the noise): the linearisation holds for a right model, whose
 //! leave-one-out moves are small, not for a wrong one (on rig D with the first-order
 //! spool one Gauss–Newton step put the between-trace ci95 of `e_oil` at [3.6e8, 8.2e8]
@@ -71,9 +71,9 @@
 //! right model never pays for the refits.
 
 use super::leverage::{pseudo_inverse, Leverage, TraceInformation, RCOND};
-use super::problem::{Evaluator, FreeParam, Setup};
-use super::search::solve;
-use super::settings::FitSettings;
+use crate::fit::evaluation::problem::{Evaluator, FreeParam, Setup};
+use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::settings::FitSettings;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;

@@ -6,11 +6,11 @@
 //! (`value` and `stderr` or `ci95`) and `correlation`, reads into the same type; whoever
 //! needs a field checks it (see `design`'s use of a fit's covariance).
 
-use super::assess::FINAL_FD_STEP;
 use super::json::nullable;
-use super::problem::{self, Setup};
-use super::settings::{FitSettings, SettingsRecord};
-use super::verdict::{Verdict, Warning};
+use crate::fit::assessment::assess::FINAL_FD_STEP;
+use crate::fit::evaluation::problem::{self, Setup};
+use crate::fit::vocabulary::settings::{FitSettings, SettingsRecord};
+use crate::fit::vocabulary::verdict::{Verdict, Warning};
 use std::collections::BTreeMap;
 
 /// One fitted parameter.
@@ -46,10 +46,10 @@ pub struct ParamEstimate {
     /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
     /// are where the likelihood along the parameter, the others re-optimised to first
     /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
-    /// residuals are not white, see [`super::whiteness`]: `stderr` and `ci95` are the
+    /// residuals are not white, see [`crate::fit::intervals::whiteness`]: `stderr` and `ci95` are the
     /// wider of the white ones and the coloured-residual sandwich's), or
     /// `"between-trace"` (the model is flagged as wrong and the traces disagree more than
-    /// the noise explains, see [`super::between`]: the widest of the three).
+    /// the noise explains, see [`crate::fit::intervals::between`]: the widest of the three).
     pub ci95_method: String,
     /// Standard error from the coloured-residual (sandwich) covariance, natural units.
     #[serde(deserialize_with = "nullable::f64")]
@@ -62,7 +62,7 @@ pub struct ParamEstimate {
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_white: [f64; 2],
     /// Standard error from the traces' disagreement (jackknife over the traces, see
-    /// [`super::between`]), natural units; `null` when one trace dominates the
+    /// [`crate::fit::intervals::between`]), natural units; `null` when one trace dominates the
     /// parameter, `inf` when it lies along a direction only one trace informs.
     #[serde(deserialize_with = "nullable::f64")]
     pub stderr_between: f64,
@@ -130,7 +130,7 @@ pub struct TraceFit {
     #[serde(deserialize_with = "nullable::f64")]
     pub command_phase_stderr: f64,
     /// Rig parameter name → this trace's share of the information about it (see
-    /// [`super::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
+    /// [`crate::fit::intervals::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
     /// parameter one trace informs for 90 % or more gets no between-trace interval.
     #[serde(deserialize_with = "nullable::map")]
     pub leverage: BTreeMap<String, f64>,
@@ -175,7 +175,7 @@ pub struct StartSummary {
 pub struct FitOutcome {
     /// The verdict: `ok`, `fitted-with-warnings` (a parameter on a bound or not
     /// determined), `mismatch` (a trace the model does not explain), `not-converged`
-    /// (see [`super::verdict`]).
+    /// (see [`crate::fit::vocabulary::verdict`]).
     pub status: Verdict,
     /// Fitted parameters by name.
     pub params: BTreeMap<String, ParamEstimate>,
@@ -230,15 +230,15 @@ pub struct FitOutcome {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub selection: Vec<SelectionRow>,
     /// Whiteness of the residuals per trace and channel (Ljung–Box, sandwich bandwidth).
-    pub whiteness: Vec<super::whiteness::BlockWhiteness>,
+    pub whiteness: Vec<crate::fit::intervals::whiteness::BlockWhiteness>,
     /// Fixed parameters the score test flags as contradicted by the data, most
-    /// significant first (see [`super::score`]; absent from FIT.json when none is).
+    /// significant first (see [`crate::fit::intervals::score`]; absent from FIT.json when none is).
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub score_tests: Vec<super::score::ScoreTest>,
+    pub score_tests: Vec<crate::fit::intervals::score::ScoreTest>,
     /// The refit without the trace that carries the largest channel misfit, when others
-    /// fit to the noise (see [`super::misfit::WithoutTrace`]; absent otherwise).
+    /// fit to the noise (see [`crate::fit::assessment::misfit::WithoutTrace`]; absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub without_trace: Option<super::misfit::WithoutTrace>,
+    pub without_trace: Option<crate::fit::assessment::misfit::WithoutTrace>,
 }
 
 impl FitOutcome {
@@ -256,7 +256,7 @@ impl FitOutcome {
     }
 }
 
-/// One structure fitted by `--select` (see [`super::select`]).
+/// One structure fitted by `--select` (see [`crate::fit::selection::select`]).
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct SelectionRow {
@@ -307,7 +307,7 @@ pub struct SelectionRow {
     #[serde(default = "yes")]
     pub fitted: bool,
     /// The candidate's score statistic at the optimum of the structure it extends (see
-    /// [`super::select`]): the likelihood ratio its Gauss–Newton step predicts, in units
+    /// [`crate::fit::selection::select`]): the likelihood ratio its Gauss–Newton step predicts, in units
     /// of the noise variance like `lrt`; 0 when the score points towards "off"; `null`
     /// for the base and under `--select-mode full`.
     #[serde(deserialize_with = "nullable::f64")]

@@ -364,7 +364,7 @@ pub fn replay(rig: &Rig, trace: &Trace, y0: f64) -> Result<SimResult, SimError> 
         trace,
         y0,
         &SimOptions {
-            rtol: super::settings::DEFAULT_FIT_RTOL,
+            rtol: crate::fit::vocabulary::settings::DEFAULT_FIT_RTOL,
             ..Default::default()
         },
     )
@@ -411,7 +411,7 @@ pub fn replay_at(
 pub fn replay_fitted(
     rig: &Rig,
     trace: &Trace,
-    tf: &super::outcome::TraceFit,
+    tf: &crate::fit::output::outcome::TraceFit,
 ) -> Result<SimResult, SimError> {
     let mut trace = std::borrow::Cow::Borrowed(trace);
     if CommandReplay::NAMES.contains(&tf.throttle_replay.as_str()) {
@@ -421,7 +421,7 @@ pub fn replay_fitted(
     }
     let phase = tf.command_phase.is_finite().then_some(tf.command_phase);
     let opts = SimOptions {
-        rtol: super::settings::DEFAULT_FIT_RTOL,
+        rtol: crate::fit::vocabulary::settings::DEFAULT_FIT_RTOL,
         ..Default::default()
     };
     replay_at(rig, &trace, tf.y0, phase, &opts)

@@ -5,11 +5,11 @@
 use super::lm;
 use super::multistart;
 use super::nm;
-use super::outcome::StartSummary;
-use super::problem::{Evaluator, Nominal, Setup};
-use super::settings::{FitSettings, Method};
-use super::verdict::{Warning, WarningKind};
 use crate::error::{Error, InputError, InputErrorKind};
+use crate::fit::evaluation::problem::{Evaluator, Nominal, Setup};
+use crate::fit::output::outcome::StartSummary;
+use crate::fit::vocabulary::settings::{FitSettings, Method};
+use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use nalgebra::DVector;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;

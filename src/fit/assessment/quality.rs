@@ -3,9 +3,9 @@
 //! One computation for fitted traces and validation traces, so both report the same
 //! statistic.
 
-use super::outcome::TraceFit;
-use super::problem::{Setup, TraceData, Y0_UNIT};
-use super::verdict::{self, Warning, WarningKind};
+use crate::fit::evaluation::problem::{Setup, TraceData, Y0_UNIT};
+use crate::fit::output::outcome::TraceFit;
+use crate::fit::vocabulary::verdict::{self, Warning, WarningKind};
 use crate::model::State;
 use crate::trace::Channel;
 use nalgebra::DVector;
@@ -28,15 +28,15 @@ pub(crate) struct ChannelStat {
     /// Number of samples of the channel.
     pub n: usize,
     /// The channel's estimated sensor offset, measured − model averaged over its samples
-    /// (SI), where the fit eliminates one ([`super::problem::has_sensor_offset`]); `None`
+    /// (SI), where the fit eliminates one ([`crate::fit::evaluation::problem::has_sensor_offset`]); `None`
     /// where the channel's residuals keep their mean.
     pub offset: Option<f64>,
 }
 
 /// The least-squares constant offset of `ch`'s sensor at model states `x`: the mean of
-/// measured − model, the same constant [`super::problem::ChannelData::raw_residuals`]
+/// measured − model, the same constant [`crate::fit::evaluation::problem::ChannelData::raw_residuals`]
 /// removes (with the opposite sign, since residuals there are model − measured).
-fn sensor_offset(ch: &super::problem::ChannelData, x: &[State]) -> Option<f64> {
+fn sensor_offset(ch: &crate::fit::evaluation::problem::ChannelData, x: &[State]) -> Option<f64> {
     if !ch.offset_free || ch.idx.is_empty() {
         return None;
     }
@@ -44,7 +44,9 @@ fn sensor_offset(ch: &super::problem::ChannelData, x: &[State]) -> Option<f64> {
         .idx
         .iter()
         .zip(&ch.meas)
-        .map(|(&i, &m)| m - super::replay::channel_value(ch.channel, &x[i]).unwrap_or(f64::NAN))
+        .map(|(&i, &m)| {
+            m - crate::fit::evaluation::replay::channel_value(ch.channel, &x[i]).unwrap_or(f64::NAN)
+        })
         .sum();
     Some(sum / ch.idx.len() as f64)
 }

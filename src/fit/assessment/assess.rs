@@ -2,18 +2,18 @@
 //! (each checked against the likelihood along the parameter), and the warnings about the
 //! parameters (identifiability, bounds, convergence, misfit).
 
-use super::between::{self, BetweenTrace};
-use super::leverage::{Leverage, TraceInformation, TraceRows};
-use super::outcome::ParamEstimate;
-use super::problem::{EvalError, Evaluator, Nominal, Setup};
-use super::profile;
-use super::score::{self, ScoreTest};
-use super::search::RunResult;
-use super::settings::FitSettings;
-use super::uncertainty::{self, Uncertainty};
-use super::verdict::{Hint, Warning, WarningKind};
-use super::whiteness::{self, BlockWhiteness};
 use crate::error::{Error, InputError, InputErrorKind};
+use crate::fit::evaluation::problem::{EvalError, Evaluator, Nominal, Setup};
+use crate::fit::intervals::between::{self, BetweenTrace};
+use crate::fit::intervals::leverage::{Leverage, TraceInformation, TraceRows};
+use crate::fit::intervals::profile;
+use crate::fit::intervals::score::{self, ScoreTest};
+use crate::fit::intervals::uncertainty::{self, Uncertainty};
+use crate::fit::intervals::whiteness::{self, BlockWhiteness};
+use crate::fit::output::outcome::ParamEstimate;
+use crate::fit::solver::search::RunResult;
+use crate::fit::vocabulary::settings::FitSettings;
+use crate::fit::vocabulary::verdict::{Hint, Warning, WarningKind};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicU64;
@@ -421,7 +421,7 @@ fn trace_rows(setup: &Setup) -> Vec<TraceRows> {
         .collect()
 }
 
-/// The note of a parameter one trace dominates ([`super::leverage`]) in a fit whose
+/// The note of a parameter one trace dominates ([`crate::fit::intervals::leverage`]) in a fit whose
 /// intervals are otherwise widened to the traces' disagreement.
 fn dominated_warning(name: &str, trace: &str, share: f64, width_ratio: f64) -> Warning {
     let without = if share >= 1.0 - 1e-6 {

@@ -1,12 +1,12 @@
 //! Validation traces: how well a fitted rig reproduces traces it was not fitted to.
 
-use super::outcome::TraceFit;
-use super::problem::{self, Evaluator, Setup, Y0_UNIT};
 use super::quality;
-use super::search::solve;
-use super::settings::{FitSettings, Method};
-use super::uncertainty;
 use crate::error::{Error, InputError};
+use crate::fit::evaluation::problem::{self, Evaluator, Setup, Y0_UNIT};
+use crate::fit::intervals::uncertainty;
+use crate::fit::output::outcome::TraceFit;
+use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::settings::{FitSettings, Method};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::Trace;

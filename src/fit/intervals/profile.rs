@@ -8,11 +8,11 @@
 //! a bound is reached); the end points are interpolated linearly in `√Δ`, which is linear
 //! in θ for a linear model. The two sides run in parallel.
 
-use super::outcome::Profile;
-use super::problem::{Evaluator, Setup};
-use super::search::solve;
-use super::settings::{FitSettings, Method};
 use super::uncertainty::Uncertainty;
+use crate::fit::evaluation::problem::{Evaluator, Setup};
+use crate::fit::output::outcome::Profile;
+use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::settings::{FitSettings, Method};
 use nalgebra::DVector;
 use std::sync::atomic::AtomicU64;
 

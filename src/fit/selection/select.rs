@@ -23,7 +23,7 @@
 //! start ([`Effect::start`]), and the Gauss–Newton step of `min ‖r + J δ‖` over every
 //! coordinate predicts the candidate's cost; the score statistic is the likelihood ratio
 //! it predicts, `‖r_best‖² − ‖r_predicted‖²` (residuals in units of the noise, so this is
-//! the Lagrange-multiplier statistic `(j̃ᵀr)²/j̃ᵀj̃` of [`super::score`], taken from the
+//! the Lagrange-multiplier statistic `(j̃ᵀr)²/j̃ᵀj̃` of [`crate::fit::intervals::score`], taken from the
 //! "on" side). Why there and not at "off": an effect switched off sits at a boundary
 //! where the plain score is uninformative or undefined (`spool_tau = 0` removes the spool
 //! state, so there is no derivative to take; `spool_wn = 0` is no spool at all; `g_leak`
@@ -32,7 +32,7 @@
 //! take. The test is **one-sided** for the one-parameter effects off at 0 (air, spool,
 //! delay, leak): a step that takes the parameter below 0 points to the parent, the
 //! statistic is 0, and under "effect absent" it is distributed as the mixture
-//! `½χ²₀ + ½χ²₁`, 1 % critical value 5.41 ([`super::score::ONE_SIDED_CRIT_1PCT`]);
+//! `½χ²₀ + ½χ²₁`, 1 % critical value 5.41 ([`crate::fit::intervals::score::ONE_SIDED_CRIT_1PCT`]);
 //! spool2 and stribeck (two parameters, interior at their start) use χ²₂, 9.21.
 //! Candidates whose score passes are fitted in order of score, the best one, and the
 //! second beside it when its score is within [`SECOND_FIT_SHARE`] of the first's (a close
@@ -74,11 +74,11 @@
 //! consistent for structure), BIC's `ln n` ≈ 11 keeps that below 0.1 %; a real effect
 //! lowers `‖r‖²` by thousands. AICc is in the table for comparison.
 
-use super::outcome::{FitOutcome, SelectionRow};
-use super::score::EffectScore;
-use super::settings::{FitSettings, SelectMode};
-use super::whiteness::chi2_crit_1pct;
 use crate::error::{Error, InputError, InputErrorKind};
+use crate::fit::intervals::score::EffectScore;
+use crate::fit::intervals::whiteness::chi2_crit_1pct;
+use crate::fit::output::outcome::{FitOutcome, SelectionRow};
+use crate::fit::vocabulary::settings::{FitSettings, SelectMode};
 use crate::params::{suggest, Rig};
 use crate::trace::Trace;
 use rayon::prelude::*;
@@ -274,11 +274,12 @@ impl Fitted {
         effects: Vec<Effect>,
         progress: Option<&indicatif::ProgressBar>,
     ) -> Result<Fitted, Error> {
-        let (setup, _) = super::problem_setup(rig, traces, settings)?;
+        let (setup, _) = crate::fit::problem_setup(rig, traces, settings)?;
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
-        let at_start = super::search::check_start(&setup, &x0, &sims, progress)?;
-        let found = super::search::search(&setup, &x0, at_start, settings, &sims, progress)?;
+        let at_start = crate::fit::solver::search::check_start(&setup, &x0, &sims, progress)?;
+        let found =
+            crate::fit::solver::search::search(&setup, &x0, at_start, settings, &sims, progress)?;
         let win = found.winner();
         let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
         Ok(Fitted {
@@ -520,7 +521,7 @@ fn screen_candidate(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
     let (_, r, s) = candidate_start(best, e, settings);
-    let (setup, _) = super::problem_setup(&r, traces, &s)?;
+    let (setup, _) = crate::fit::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
     if theta.len() == nf + best.tail.len() {
@@ -533,7 +534,7 @@ fn screen_candidate(
         .collect();
     let one_sided = e.params().len() == 1;
     let sims = AtomicU64::new(0);
-    let ev = super::problem::Evaluator::new(&setup, &sims, progress);
+    let ev = crate::fit::evaluation::problem::Evaluator::new(&setup, &sims, progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     // A start that cannot be replayed is dropped as the full mode drops it; a screen
     // that fails after that (a Jacobian run) leaves the candidate unscored, and it is
@@ -541,13 +542,12 @@ fn screen_candidate(
     if ev.nominal(&theta).is_err() {
         return Ok(None);
     }
-    let sc = super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided).unwrap_or(
-        EffectScore {
+    let sc = crate::fit::intervals::score::effect_score(&ev, &theta, best.cost, &effect, one_sided)
+        .unwrap_or(EffectScore {
             statistic: f64::NAN,
             crit: f64::NAN,
             predicted_cost: f64::NAN,
-        },
-    );
+        });
     Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
@@ -711,7 +711,7 @@ pub fn select(
     }
     // The chosen structure's full fit (intervals, warnings, per-trace quality), from its
     // optimum: the search there takes a step or two.
-    let mut out = super::fit(
+    let mut out = crate::fit::fit(
         &best.rig,
         traces,
         &settings_for(settings, &best.effects),
@@ -736,8 +736,8 @@ pub fn select(
     };
     out.warnings.insert(
         0,
-        super::verdict::Warning::new(
-            super::verdict::WarningKind::Selection,
+        crate::fit::vocabulary::verdict::Warning::new(
+            crate::fit::vocabulary::verdict::WarningKind::Selection,
             format!(
                 "structure selection: {chosen} chosen from {fitted} fitted structure{}{screened} \
                  (lowest BIC, each added effect significant at 1 % by the likelihood ratio)",

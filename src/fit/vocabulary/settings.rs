@@ -3,7 +3,7 @@
 //!
 //! The checks here need nothing but the settings themselves; those that need the start
 //! rig (a log-scaled start must be positive, a bound must hold its start) stay with the
-//! problem set-up in [`super::problem`].
+//! problem set-up in [`crate::fit::evaluation::problem`].
 
 use super::verdict::Gate;
 use crate::error::InputError;
@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 /// must be far more accurate than the sensors: at 1e-7 the model error on the test
 /// traces is below 2e-4 of the noise level. The covariance and the score tests at the
 /// optimum are taken on the same discrete problem (exact sensitivities of its steps; see
-/// [`super::assess::FINAL_RTOL`] for why not a tighter one).
+/// [`crate::fit::assessment::assess::FINAL_RTOL`] for why not a tighter one).
 pub const DEFAULT_FIT_RTOL: f64 = 1e-7;
 
 /// The solver. Stored under its one name (`lm`, `nelder-mead`); records of older runs
@@ -123,8 +123,8 @@ pub struct FitSettings {
     /// The solver.
     pub method: Method,
     /// Number of start points (0 and 1: only the given start). With several, each gets a
-    /// short probe run ([`super::search::MULTISTART_PROBE_LM`] iterations) and the
-    /// [`super::search::MULTISTART_FINISH`] best continue to convergence; the lowest cost
+    /// short probe run ([`crate::fit::solver::search::MULTISTART_PROBE_LM`] iterations) and the
+    /// [`crate::fit::solver::search::MULTISTART_FINISH`] best continue to convergence; the lowest cost
     /// wins (ties: the lower start index).
     pub multistart: usize,
     /// Relative tolerance of the simulations.
@@ -602,13 +602,13 @@ pub struct SettingsRecord {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub exclude_trace: Vec<String>,
     /// Relative step of the finite differences during the search.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
     pub fd_step: f64,
     /// Relative step of the finite differences at the optimum.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
     pub final_fd_step: f64,
     /// Simulation tolerance at the optimum.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
     pub final_rtol: f64,
     /// Free parameters, in order.
     pub free: Vec<String>,
@@ -623,7 +623,7 @@ pub struct SettingsRecord {
     /// Profiled parameters.
     pub profile: Vec<String>,
     /// Simulation tolerance during the search.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
     pub rtol: f64,
     /// Seed of the multi-start points.
     pub seed: u64,
@@ -829,7 +829,7 @@ impl FitSettings {
     }
 
     fn validate_selection(&self, given: bool) -> Result<(), SettingsError> {
-        use super::select::Effect;
+        use crate::fit::selection::select::Effect;
         for n in &self.select {
             let n = n.trim();
             let Some(e) = Effect::ALL.into_iter().find(|e| e.name() == n) else {

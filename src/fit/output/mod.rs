@@ -1,0 +1,5 @@
+//! What a fit hands on: FIT.json's types, its reader and writer, and the text report.
+
+pub mod json;
+pub mod outcome;
+pub mod report;
