@@ -10,38 +10,14 @@ use crate::fit::intervals::profile;
 use crate::fit::intervals::score::{self, ScoreTest};
 use crate::fit::intervals::uncertainty::{self, Uncertainty};
 use crate::fit::intervals::whiteness::{self, BlockWhiteness};
-use crate::fit::output::outcome::ParamEstimate;
-use crate::fit::solver::search::RunResult;
+use crate::fit::solver::run::RunResult;
+use crate::fit::vocabulary::records::ParamEstimate;
 use crate::fit::vocabulary::settings::FitSettings;
-use crate::fit::vocabulary::verdict::{Hint, Warning, WarningKind};
+use crate::fit::vocabulary::verdict::{Hint, Warning, WarningKind, MISFIT_VARIANCE};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
-
-/// Relative tolerance of runs whose derivative must approximate the exact solution's
-/// rather than the discrete one a fit minimises: the plan's predictions
-/// ([`crate::plan`]) and the Jacobian accuracy tests. The derivative of the discrete
-/// solution differs from the exact one by up to `~1e4·rtol` relative on the lightly
-/// damped oil-column dynamics (measured on the test traces: 1.5e-3 at 1e-7, 1.6e-4 at
-/// 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6.
-///
-/// The fit's own covariance does not use it: the estimate is the optimum of
-/// the discrete problem at the fit's tolerance, so the derivative of *that* problem
-/// (exact, from the sensitivities) is the one its covariance needs. Against the old
-/// covariance at 1e-10 the committed fits' standard errors moved by at most 2.8e-5 of
-/// themselves, and the tight runs had cost over half of a fit.
-pub const FINAL_RTOL: f64 = 1e-10;
-
-/// Central-difference step in θ of the covariance's Jacobian where the sensitivities do
-/// not cover the problem (a law with position triggers).
-pub const FINAL_FD_STEP: f64 = 1e-4;
-
-/// Residual variance (in units of the noise variance) above which the fit warns that the
-/// model does not explain the data. A right model gives 1 within the accuracy of the
-/// noise estimates: each robust σ is good to about 3% (2000 samples), so the variance
-/// pooled over a fit's channels to about 1.5%.
-pub const MISFIT_VARIANCE: f64 = 1.1;
 
 /// The optimum, assessed.
 pub(crate) struct Assessment {
@@ -75,7 +51,7 @@ pub const COLOURED_SHARE: f64 = 0.05;
 /// Uncertainty at the optimum `win`, on the search's own discrete problem (its
 /// tolerance): the Jacobian from the forward sensitivities of the Rodas4 steps where they
 /// cover every free parameter (exact for the discrete solution, `crate::sensitivity`),
-/// else central differences of frozen runs (see [`FINAL_RTOL`] for why not a tighter
+/// else central differences of frozen runs (see [`FINAL_RTOL`](crate::fit::intervals::uncertainty::FINAL_RTOL) for why not a tighter
 /// tolerance). The same runs give the score tests' columns.
 pub(crate) fn assess(
     setup: &Setup,

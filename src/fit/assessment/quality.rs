@@ -4,7 +4,7 @@
 //! statistic.
 
 use crate::fit::evaluation::problem::{Setup, TraceData, Y0_UNIT};
-use crate::fit::output::outcome::TraceFit;
+use crate::fit::vocabulary::records::TraceFit;
 use crate::fit::vocabulary::verdict::{self, Warning, WarningKind};
 use crate::model::State;
 use crate::trace::Channel;

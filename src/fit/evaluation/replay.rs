@@ -411,7 +411,7 @@ pub fn replay_at(
 pub fn replay_fitted(
     rig: &Rig,
     trace: &Trace,
-    tf: &crate::fit::output::outcome::TraceFit,
+    tf: &crate::fit::vocabulary::records::TraceFit,
 ) -> Result<SimResult, SimError> {
     let mut trace = std::borrow::Cow::Borrowed(trace);
     if CommandReplay::NAMES.contains(&tf.throttle_replay.as_str()) {

@@ -10,8 +10,8 @@
 
 use super::uncertainty::Uncertainty;
 use crate::fit::evaluation::problem::{Evaluator, Setup};
-use crate::fit::output::outcome::Profile;
 use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::records::Profile;
 use crate::fit::vocabulary::settings::{FitSettings, Method};
 use nalgebra::DVector;
 use std::sync::atomic::AtomicU64;

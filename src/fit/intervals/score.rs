@@ -66,7 +66,7 @@ pub const MISFIT_SHARE: f64 = 0.1;
 
 /// Central-difference step in θ of the columns the sensitivities do not cover (laws with
 /// position triggers; the covariance's and the tested ones).
-const STEP: f64 = crate::fit::assessment::assess::FINAL_FD_STEP;
+const STEP: f64 = super::uncertainty::FINAL_FD_STEP;
 
 /// One fixed parameter the score test flags (FIT.json `score_tests`).
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -75,21 +75,21 @@ pub struct ScoreTest {
     /// The fixed parameter.
     pub param: String,
     /// The value it is fixed at.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub value: f64,
     /// The score statistic `LM` (χ²₁ when the value is right): about the drop in
     /// `‖r‖²`, in units of the noise variance, that freeing it would bring.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub statistic: f64,
     /// `P(χ²₁ > statistic)`.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub p_value: f64,
     /// The significance level it was tested at (`FAMILY_ALPHA` / number tested).
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub alpha: f64,
     /// The residual variance to expect with it (and the ones flagged before it) freed,
     /// to first order: near 1 when it is all the fit lacks.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub residual_variance_freed: f64,
 }
 
@@ -106,7 +106,7 @@ pub fn warning(t: &ScoreTest) -> Warning {
             .parameter(&t.param)
             .value(t.statistic);
     }
-    let rest = if t.residual_variance_freed > crate::fit::assessment::assess::MISFIT_VARIANCE {
+    let rest = if t.residual_variance_freed > crate::fit::vocabulary::verdict::MISFIT_VARIANCE {
         format!(
             "; the residual variance would still be about {:.3}, so the model lacks more \
              than this parameter (an effect: see --select)",

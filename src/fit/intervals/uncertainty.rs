@@ -40,6 +40,24 @@ pub const CORRELATION_WARN: f64 = 0.95;
 /// Iteration cap of the SVD (it converges in a few sweeps for finite input).
 const SVD_MAX_ITER: usize = 10_000;
 
+/// Relative tolerance of runs whose derivative must approximate the exact solution's
+/// rather than the discrete one a fit minimises: the plan's predictions
+/// ([`crate::plan`]) and the Jacobian accuracy tests. The derivative of the discrete
+/// solution differs from the exact one by up to `~1e4·rtol` relative on the lightly
+/// damped oil-column dynamics (measured on the test traces: 1.5e-3 at 1e-7, 1.6e-4 at
+/// 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6.
+///
+/// The fit's own covariance does not use it: the estimate is the optimum of
+/// the discrete problem at the fit's tolerance, so the derivative of *that* problem
+/// (exact, from the sensitivities) is the one its covariance needs. Against the old
+/// covariance at 1e-10 the committed fits' standard errors moved by at most 2.8e-5 of
+/// themselves, and the tight runs had cost over half of a fit.
+pub const FINAL_RTOL: f64 = 1e-10;
+
+/// Central-difference step in θ of the covariance's Jacobian where the sensitivities do
+/// not cover the problem (a law with position triggers).
+pub const FINAL_FD_STEP: f64 = 1e-4;
+
 /// The linearised uncertainty of a fit, in the fitted coordinates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Uncertainty {

@@ -101,13 +101,13 @@ pub struct BlockWhiteness {
     /// Residuals.
     pub n: usize,
     /// Lag-1 autocorrelation.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub rho1: f64,
     /// Ljung–Box statistic over [`LB_LAGS`] lags.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub ljung_box: f64,
     /// Its 1 % critical value.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub critical_1pct: f64,
     /// `ljung_box < critical_1pct`.
     pub white: bool,
@@ -115,7 +115,7 @@ pub struct BlockWhiteness {
     pub bandwidth: usize,
     /// Long-run variance over variance, `1 + 2 Σ w_l ρ_l` (1 for white residuals; the
     /// factor by which the block's information is overstated when it is taken as white).
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub variance_ratio: f64,
 }
 

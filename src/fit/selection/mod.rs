@@ -1,3 +1,5 @@
-//! Structure selection among the effects (docs/effects.md), on top of single fits.
+//! Single fits ([`single`]) and the structure selection among the effects
+//! (docs/effects.md) that runs them ([`select`]).
 
 pub mod select;
+pub mod single;

@@ -78,172 +78,12 @@ use crate::error::{Error, InputError, InputErrorKind};
 use crate::fit::intervals::score::EffectScore;
 use crate::fit::intervals::whiteness::chi2_crit_1pct;
 use crate::fit::output::outcome::{FitOutcome, SelectionRow};
+pub use crate::fit::vocabulary::effects::{parse_effects, Effect};
 use crate::fit::vocabulary::settings::{FitSettings, SelectMode};
-use crate::params::{suggest, Rig};
+use crate::params::Rig;
 use crate::trace::Trace;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
-
-/// An effect `--select` can add.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Effect {
-    /// Entrained air: `air_fraction`.
-    Air,
-    /// First-order spool: `spool_tau`.
-    Spool,
-    /// Second-order spool: `spool_wn`, `spool_zeta`.
-    Spool2,
-    /// Sensor delay: `sensor_delay`.
-    Delay,
-    /// Stribeck friction: `f_s`, `v_st`.
-    Stribeck,
-    /// Leakage H1 ↔ H2: `g_leak`.
-    Leak,
-    /// Spool overlap (a dead band of the command): `spool_overlap`.
-    Overlap,
-    /// A supply that droops with the flow: `supply_droop`.
-    Supply,
-}
-
-impl Effect {
-    /// Every effect, in the order of docs/effects.md.
-    pub const ALL: [Effect; 8] = [
-        Effect::Air,
-        Effect::Spool,
-        Effect::Spool2,
-        Effect::Delay,
-        Effect::Stribeck,
-        Effect::Leak,
-        Effect::Overlap,
-        Effect::Supply,
-    ];
-
-    /// The name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Effect::Air => "air",
-            Effect::Spool => "spool",
-            Effect::Spool2 => "spool2",
-            Effect::Delay => "delay",
-            Effect::Stribeck => "stribeck",
-            Effect::Leak => "leak",
-            Effect::Overlap => "overlap",
-            Effect::Supply => "supply",
-        }
-    }
-
-    /// The rig parameters it frees.
-    pub fn params(self) -> &'static [&'static str] {
-        match self {
-            Effect::Air => &["air_fraction"],
-            Effect::Spool => &["spool_tau"],
-            Effect::Spool2 => &["spool_wn", "spool_zeta"],
-            Effect::Delay => &["sensor_delay"],
-            Effect::Stribeck => &["f_s", "v_st"],
-            Effect::Leak => &["g_leak"],
-            Effect::Overlap => &["spool_overlap"],
-            Effect::Supply => &["supply_droop"],
-        }
-    }
-
-    /// Whether two effects cannot be in one structure (the two spool models).
-    pub fn excludes(self, other: Effect) -> bool {
-        matches!(
-            (self, other),
-            (Effect::Spool, Effect::Spool2) | (Effect::Spool2, Effect::Spool)
-        )
-    }
-
-    /// Puts the effect "on" at a small value a fit can move from (an effect exactly at
-    /// "off" may sit on its bound, and `spool_wn = 0` is no spool at all), unless the
-    /// rig already has it on. The values are about a tenth to a half of what rigs show:
-    /// `air_fraction` 2e-4, `spool_tau` 2 ms, `spool_wn` 350 rad/s with `spool_zeta` 0.7
-    /// (a 4 ms lag), `sensor_delay` 0.5 ms, `f_s` 10 N above `f_c`, `g_leak` 1e-14,
-    /// `spool_overlap` 0.5 %, `supply_droop` 2 kPa.
-    pub fn start(self, rig: &mut Rig) {
-        match self {
-            Effect::Air if rig.air_fraction == 0.0 => rig.air_fraction = 2e-4,
-            Effect::Spool if rig.spool_tau == 0.0 => {
-                rig.spool_tau = 2e-3;
-                rig.spool_wn = 0.0;
-            }
-            Effect::Spool2 if rig.spool_wn == 0.0 => {
-                rig.spool_wn = 350.0;
-                rig.spool_zeta = 0.7;
-                rig.spool_tau = 0.0;
-            }
-            Effect::Delay if rig.sensor_delay == 0.0 => rig.sensor_delay = 5e-4,
-            Effect::Stribeck if rig.is_off("f_s") => rig.f_s = Some(rig.f_c + 10.0),
-            Effect::Leak if rig.g_leak == 0.0 => rig.g_leak = 1e-14,
-            Effect::Overlap if rig.spool_overlap == 0.0 => rig.spool_overlap = 5e-3,
-            Effect::Supply if rig.supply_droop == 0.0 => rig.supply_droop = 2e3,
-            _ => {}
-        }
-    }
-
-    /// Puts the effect on at a value where it barely acts (within its default bounds),
-    /// so that the structure starts at the cost of the one without it: the second start
-    /// of a candidate whose first search ended above its parent (see the module docs).
-    pub fn start_nearly_off(self, rig: &mut Rig) {
-        match self {
-            Effect::Air => rig.air_fraction = 1e-7,
-            Effect::Spool => {
-                rig.spool_tau = 1e-5;
-                rig.spool_wn = 0.0;
-            }
-            Effect::Spool2 => {
-                rig.spool_wn = 5e3;
-                rig.spool_zeta = 0.9;
-                rig.spool_tau = 0.0;
-            }
-            Effect::Delay => rig.sensor_delay = 1e-6,
-            Effect::Stribeck => {
-                rig.f_s = Some(rig.f_c + 1e-3);
-                rig.v_st = rig.v_st.clamp(1e-3, 1.0);
-            }
-            Effect::Leak => rig.g_leak = 1e-17,
-            Effect::Overlap => rig.spool_overlap = 1e-6,
-            Effect::Supply => rig.supply_droop = 1.0,
-        }
-    }
-
-    /// Bounds for its parameters when the user gives none: wide, but keeping
-    /// `spool_wn` off 0 (no spool at all, a different model) and `spool_zeta` sane.
-    pub fn default_bounds(self) -> &'static [(&'static str, f64, f64)] {
-        match self {
-            Effect::Air => &[("air_fraction", 0.0, 0.05)],
-            Effect::Spool => &[("spool_tau", 0.0, 0.1)],
-            Effect::Spool2 => &[("spool_wn", 20.0, 1e4), ("spool_zeta", 0.1, 5.0)],
-            Effect::Delay => &[("sensor_delay", 0.0, 0.05)],
-            Effect::Stribeck => &[("f_s", 0.0, 2e3), ("v_st", 1e-4, 1.0)],
-            Effect::Leak => &[("g_leak", 0.0, 1e-11)],
-            Effect::Overlap => &[("spool_overlap", 0.0, 0.3)],
-            Effect::Supply => &[("supply_droop", 0.0, 2e5)],
-        }
-    }
-}
-
-/// Parses `--select` names, with a suggestion for a misspelt one.
-pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
-    let mut out = vec![];
-    for n in names {
-        let n = n.trim();
-        let e = Effect::ALL
-            .into_iter()
-            .find(|e| e.name() == n)
-            .ok_or_else(|| {
-                InputError::new(format!(
-                    "`select`: unknown effect '{n}'{} ({})",
-                    suggest(n, Effect::ALL.iter().map(|e| e.name())),
-                    Effect::ALL.map(|e| e.name()).join(", ")
-                ))
-            })?;
-        if !out.contains(&e) {
-            out.push(e);
-        }
-    }
-    Ok(out)
-}
 
 /// One fitted structure: the optimum of its search (no covariance: only the chosen
 /// structure gets the full fit with its intervals, which is what keeps the selection fast).
@@ -274,7 +114,7 @@ impl Fitted {
         effects: Vec<Effect>,
         progress: Option<&indicatif::ProgressBar>,
     ) -> Result<Fitted, Error> {
-        let (setup, _) = crate::fit::problem_setup(rig, traces, settings)?;
+        let (setup, _) = super::single::problem_setup(rig, traces, settings)?;
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
         let at_start = crate::fit::solver::search::check_start(&setup, &x0, &sims, progress)?;
@@ -521,7 +361,7 @@ fn screen_candidate(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
     let (_, r, s) = candidate_start(best, e, settings);
-    let (setup, _) = crate::fit::problem_setup(&r, traces, &s)?;
+    let (setup, _) = super::single::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
     if theta.len() == nf + best.tail.len() {
@@ -711,7 +551,7 @@ pub fn select(
     }
     // The chosen structure's full fit (intervals, warnings, per-trace quality), from its
     // optimum: the search there takes a step or two.
-    let mut out = crate::fit::fit(
+    let mut out = super::single::fit(
         &best.rig,
         traces,
         &settings_for(settings, &best.effects),

@@ -4,4 +4,5 @@
 pub mod lm;
 pub mod multistart;
 pub mod nm;
+pub(crate) mod run;
 pub mod search;

@@ -8,7 +8,7 @@
 //! reaches the minimum, so the search restarts from the best point with a fresh simplex
 //! until a restart gains less than `1e-3·s²` (at most 6 runs).
 
-use super::search::RunResult;
+use super::run::RunResult;
 use crate::fit::evaluation::problem::{Evaluator, FAILED_COST, Y0_UNIT};
 use argmin::core::{CostFunction, Error, Executor, State, TerminationReason};
 use argmin::solver::neldermead::NelderMead;

@@ -5,9 +5,10 @@
 use super::lm;
 use super::multistart;
 use super::nm;
+use super::run::RunResult;
 use crate::error::{Error, InputError, InputErrorKind};
 use crate::fit::evaluation::problem::{Evaluator, Nominal, Setup};
-use crate::fit::output::outcome::StartSummary;
+use crate::fit::vocabulary::records::StartSummary;
 use crate::fit::vocabulary::settings::{FitSettings, Method};
 use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use nalgebra::DVector;
@@ -23,19 +24,6 @@ pub const MULTISTART_PROBE_NM: usize = 400;
 
 /// How many of the best probe runs are continued to convergence.
 pub const MULTISTART_FINISH: usize = 2;
-
-/// Result of one solver run.
-#[derive(Debug, Clone)]
-pub(crate) struct RunResult {
-    pub theta: DVector<f64>,
-    pub cost: f64,
-    pub converged: bool,
-    pub reason: String,
-    pub iterations: u64,
-    /// The runs at `theta` where the solver's evaluator still held them: the assessment
-    /// starts from them instead of simulating the optimum again.
-    pub at_end: Option<Arc<Nominal>>,
-}
 
 /// Relative cost-reduction tolerance of Levenberg–Marquardt for `m` residuals.
 ///

@@ -602,13 +602,13 @@ pub struct SettingsRecord {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub exclude_trace: Vec<String>,
     /// Relative step of the finite differences during the search.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub fd_step: f64,
     /// Relative step of the finite differences at the optimum.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub final_fd_step: f64,
     /// Simulation tolerance at the optimum.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub final_rtol: f64,
     /// Free parameters, in order.
     pub free: Vec<String>,
@@ -623,7 +623,7 @@ pub struct SettingsRecord {
     /// Profiled parameters.
     pub profile: Vec<String>,
     /// Simulation tolerance during the search.
-    #[serde(deserialize_with = "crate::fit::output::json::nullable::f64")]
+    #[serde(deserialize_with = "crate::fit::vocabulary::nullable::f64")]
     pub rtol: f64,
     /// Seed of the multi-start points.
     pub seed: u64,
@@ -829,7 +829,7 @@ impl FitSettings {
     }
 
     fn validate_selection(&self, given: bool) -> Result<(), SettingsError> {
-        use crate::fit::selection::select::Effect;
+        use crate::fit::vocabulary::effects::Effect;
         for n in &self.select {
             let n = n.trim();
             let Some(e) = Effect::ALL.into_iter().find(|e| e.name() == n) else {

@@ -14,6 +14,12 @@ use std::fmt;
 /// reproduce it (an unmodelled effect, wrong units, a wrong valve sign, ...).
 pub const MISMATCH_RATIO: f64 = 3.0;
 
+/// Residual variance (in units of the noise variance) above which the fit warns that the
+/// model does not explain the data. A right model gives 1 within the accuracy of the
+/// noise estimates: each robust σ is good to about 3% (2000 samples), so the variance
+/// pooled over a fit's channels to about 1.5%.
+pub const MISFIT_VARIANCE: f64 = 1.1;
+
 /// RMSE floor of a channel, SI (1 µm for the position, 100 Pa for a pressure): below it
 /// no sensor resolves, so a perfect fit of noise-free data is not a mismatch.
 pub fn mismatch_floor(channel: &str) -> f64 {

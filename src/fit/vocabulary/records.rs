@@ -1,0 +1,229 @@
+//! The records a stage of the fit hands up, as FIT.json holds them: a fitted parameter
+//! ([`ParamEstimate`]), the correlation, a trace's fit ([`TraceFit`]), a profile and a
+//! start of the multi-start. Plain data with lenient defaults (NaN for numbers), below
+//! every stage so that the stage that fills one needs nothing above it; the whole
+//! outcome that gathers them is `FitOutcome`, in the output stage.
+
+use super::nullable;
+use std::collections::BTreeMap;
+
+/// One fitted parameter.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct ParamEstimate {
+    /// Fitted value (natural units).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub value: f64,
+    /// Standard error in natural units (first order: `|dvalue/dθ|·stderr_θ`; for a
+    /// log-scaled parameter `value·stderr_θ`). `null`/NaN when not determined.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr: f64,
+    /// 95% confidence interval, computed in θ (`θ ± t₀.₉₇₅·stderr_θ`) and mapped back,
+    /// hence asymmetric for log-scaled parameters — unless the check of the linear
+    /// approximation failed, see `ci95_method`.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95: [f64; 2],
+    /// SI unit.
+    pub unit: String,
+    /// Start value of the fit.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub start: f64,
+    /// Whether the parameter was fitted in log space.
+    pub log_space: bool,
+    /// Standard error in θ (log space: a relative error).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_fitted: f64,
+    /// Bounds used, natural units.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub bounds: [f64; 2],
+    /// How `ci95` was obtained: `"linear"` (from the covariance; checked against the
+    /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
+    /// are where the likelihood along the parameter, the others re-optimised to first
+    /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
+    /// residuals are not white, see [`crate::fit::intervals::whiteness`]: `stderr` and `ci95` are the
+    /// wider of the white ones and the coloured-residual sandwich's), or
+    /// `"between-trace"` (the model is flagged as wrong and the traces disagree more than
+    /// the noise explains, see [`crate::fit::intervals::between`]: the widest of the three).
+    pub ci95_method: String,
+    /// Standard error from the coloured-residual (sandwich) covariance, natural units.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_coloured: f64,
+    /// 95% interval from the coloured-residual covariance (`θ ± t·stderr`, mapped back).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_coloured: [f64; 2],
+    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"` or
+    /// `"between-trace"`).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_white: [f64; 2],
+    /// Standard error from the traces' disagreement (jackknife over the traces, see
+    /// [`crate::fit::intervals::between`]), natural units; `null` when one trace dominates the
+    /// parameter, `inf` when it lies along a direction only one trace informs.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub stderr_between: f64,
+    /// 95% interval from it (Student's t with one degree of freedom less than the
+    /// traces it uses); NaN when one trace dominates the parameter (see `leverage`).
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95_between: [f64; 2],
+    /// Width of `ci95` over the width of `ci95_white`: how much the residuals' structure
+    /// and the traces' disagreement widened the interval (1 for a white-noise interval).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub ci95_width_ratio: f64,
+}
+
+/// Correlation matrix of the fitted parameters.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Correlation {
+    /// Parameter names, in the order of the rows.
+    pub names: Vec<String>,
+    /// Correlation coefficients.
+    #[serde(deserialize_with = "nullable::matrix")]
+    pub matrix: Vec<Vec<f64>>,
+}
+
+/// How the fitted model reproduces one trace.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct TraceFit {
+    /// The trace's source (file path).
+    pub source: String,
+    /// Fitted initial position, m.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub y0: f64,
+    /// Number of samples.
+    pub n_samples: usize,
+    /// Channel name → RMSE of model − measured, SI (m, Pa).
+    #[serde(deserialize_with = "nullable::map")]
+    pub rmse: BTreeMap<String, f64>,
+    /// Channel name → noise level σ used as weight, SI.
+    #[serde(deserialize_with = "nullable::map")]
+    pub noise: BTreeMap<String, f64>,
+    /// Standard error of `y0`, m.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub y0_stderr: f64,
+    /// Pressure channel name → its sensor's estimated constant offset, Pa: measured −
+    /// model averaged over the channel's samples at the optimum, the constant the fit
+    /// eliminates from that channel's residuals. Only channels whose offset the fit
+    /// eliminates appear (empty with `--absolute-pressures`); FIT.json files written
+    /// before this field existed read as empty.
+    #[serde(deserialize_with = "nullable::map")]
+    pub sensor_offset: BTreeMap<String, f64>,
+    /// How the logged command was replayed (the trace's `# throttle_replay`: `auto`,
+    /// `zoh`, `midpoint` or `linear`, docs/formats.md); empty in FIT.json files written
+    /// before this field existed (they replayed `midpoint`, then called `auto`).
+    pub throttle_replay: String,
+    /// Number of isolated jumps of the logged command the replay put at
+    /// `command_phase`.
+    pub command_jumps: usize,
+    /// The command phase φ of the isolated jumps: each acts φ of its sample period
+    /// before the first sample that logs the new value. Fitted for `auto`, 0 for `zoh`,
+    /// 0.5 for `midpoint`; `null` without an isolated jump or for `linear`.
+    #[serde(deserialize_with = "nullable::f64")]
+    pub command_phase: f64,
+    /// Standard error of a fitted `command_phase` (`null` where it was fixed or absent).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub command_phase_stderr: f64,
+    /// Rig parameter name → this trace's share of the information about it (see
+    /// [`crate::fit::intervals::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
+    /// parameter one trace informs for 90 % or more gets no between-trace interval.
+    #[serde(deserialize_with = "nullable::map")]
+    pub leverage: BTreeMap<String, f64>,
+}
+
+/// A profile-likelihood interval of one parameter.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Profile {
+    /// Values of the parameter on the grid (natural units, ascending).
+    pub values: Vec<f64>,
+    /// `Δ = (‖r‖² − ‖r̂‖²)/s²` at each grid value, the others refitted.
+    #[serde(deserialize_with = "nullable::vec")]
+    pub delta: Vec<f64>,
+    /// Where `Δ <= 3.84` (95%), natural units; `null`/NaN on a side the grid did not close.
+    #[serde(deserialize_with = "nullable::pair")]
+    pub ci95: [f64; 2],
+}
+
+/// One start of a multi-start fit.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct StartSummary {
+    /// Start values of the free parameters, natural units.
+    #[serde(deserialize_with = "nullable::vec")]
+    pub start: Vec<f64>,
+    /// Final values of the free parameters, natural units (`null` if the start failed).
+    #[serde(deserialize_with = "nullable::vec")]
+    pub values: Vec<f64>,
+    /// Final cost `½‖r‖²` (`null` if the start could not be simulated).
+    #[serde(deserialize_with = "nullable::f64")]
+    pub cost: f64,
+    /// Whether the solver converged.
+    pub converged: bool,
+    /// Solver iterations.
+    pub iterations: u64,
+}
+
+const NAN2: [f64; 2] = [f64::NAN; 2];
+
+impl Default for ParamEstimate {
+    fn default() -> Self {
+        ParamEstimate {
+            value: f64::NAN,
+            stderr: f64::NAN,
+            ci95: NAN2,
+            unit: String::new(),
+            start: f64::NAN,
+            log_space: false,
+            stderr_fitted: f64::NAN,
+            bounds: NAN2,
+            ci95_method: String::new(),
+            stderr_coloured: f64::NAN,
+            ci95_coloured: NAN2,
+            ci95_white: NAN2,
+            stderr_between: f64::NAN,
+            ci95_between: NAN2,
+            ci95_width_ratio: f64::NAN,
+        }
+    }
+}
+
+impl Default for TraceFit {
+    fn default() -> Self {
+        TraceFit {
+            source: String::new(),
+            y0: f64::NAN,
+            n_samples: 0,
+            rmse: BTreeMap::new(),
+            noise: BTreeMap::new(),
+            y0_stderr: f64::NAN,
+            sensor_offset: BTreeMap::new(),
+            throttle_replay: String::new(),
+            command_jumps: 0,
+            command_phase: f64::NAN,
+            command_phase_stderr: f64::NAN,
+            leverage: BTreeMap::new(),
+        }
+    }
+}
+
+impl Default for Profile {
+    fn default() -> Self {
+        Profile {
+            values: vec![],
+            delta: vec![],
+            ci95: NAN2,
+        }
+    }
+}
+
+impl Default for StartSummary {
+    fn default() -> Self {
+        StartSummary {
+            start: vec![],
+            values: vec![],
+            cost: f64::NAN,
+            converged: false,
+            iterations: 0,
+        }
+    }
+}
