@@ -128,6 +128,64 @@ fn library_and_commands_never_print_with_the_panicking_macros() {
     assert!(offenders.is_empty(), "panicking prints: {offenders:#?}");
 }
 
+/// The fit's stages, bottom first (src/fit/mod.rs): a stage's code names only its own
+/// folder (`super::`, which reaches no further) and the stages below it, by their stage
+/// path, so the stages form a line with no import back up. A flat path (`crate::fit::problem`, the name the code
+/// outside the fit uses) inside the fit would hide which stage it reaches, so it is
+/// refused too.
+#[test]
+fn the_fit_stages_import_only_downwards() {
+    const STAGES: [&str; 7] = [
+        "vocabulary",
+        "evaluation",
+        "solver",
+        "intervals",
+        "assessment",
+        "output",
+        "selection",
+    ];
+    let mut offenders = vec![];
+    for (path, code) in library_sources() {
+        let Some(rest) = path.split("/src/fit/").nth(1) else {
+            continue;
+        };
+        let Some(stage) = STAGES
+            .iter()
+            .position(|s| rest.starts_with(&format!("{s}/")))
+        else {
+            continue;
+        };
+        // Code, not comments: a doc comment may point the reader anywhere.
+        let lines = code.lines().filter(|l| !l.trim_start().starts_with("//"));
+        for line in lines {
+            for (i, _) in line.match_indices("crate::fit::") {
+                let name: String = line[i + "crate::fit::".len()..]
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                match STAGES.iter().position(|s| *s == name) {
+                    Some(k) if k <= stage => {}
+                    Some(_) => offenders.push(format!("{path}: up to {name}")),
+                    None => offenders.push(format!("{path}: crate::fit::{name} names no stage")),
+                }
+            }
+        }
+    }
+    assert!(offenders.is_empty(), "{offenders:#?}");
+}
+
+/// The size limits sit below the readers that use them: `src/limits.rs` names no trace
+/// (the checks that need one are `src/trace/limits.rs`), so the trace module and the
+/// input files can both use its constants without a circle.
+#[test]
+fn the_limits_know_no_trace() {
+    let (_, code) = library_sources()
+        .into_iter()
+        .find(|(p, _)| p.ends_with("/src/limits.rs"))
+        .unwrap();
+    assert!(!code.contains("crate::trace"), "src/limits.rs uses a trace");
+}
+
 /// Cargo.toml sets `autotests = false` so that the tests are one binary: a new
 /// `tests/*.rs` file runs only if `tests/integration.rs` declares it, so this fails on a
 /// file that would otherwise be silently skipped.

@@ -1,27 +1,32 @@
 //! Parameter identification: which rig reproduces the measured traces, and how well each
 //! fitted parameter is known.
 //!
-//! [`fit`] conducts a pipeline, one module a stage:
-//! [`settings`] (what to fit, checked once) → [`problem`] (the weighted least-squares
-//! problem) → [`search`] (solver and multi-start) → [`assess`] (covariance, intervals,
-//! parameter warnings) → [`quality`] (per-trace residual statistics) → [`outcome`]
-//! (FIT.json's types). The stages use:
+//! The stages are sub-folders, each importing only those below it (a line, no import
+//! back up; `git grep -n "crate::fit::" src/fit` shows every cross-stage path):
 //!
-//! * [`lm`] — a bounded Levenberg–Marquardt least-squares solver (an argmin `Solver`);
-//! * [`uncertainty`] — the linearised covariance, intervals and identifiability warnings;
-//! * [`mod@replay`] — a trace's recorded throttle replayed through the model, with the
-//!   frozen-step runs that free finite-difference Jacobians of step-selection noise;
-//! * [`noise`] — the noise level of a channel estimated from the data;
-//! * [`problem`] — the weighted least-squares problem (transform, residuals, Jacobian);
-//! * [`multistart`], [`nm`], [`profile`] — start points, the Nelder–Mead driver, profile
-//!   likelihood intervals;
-//! * [`json`], [`report`] — FIT.json and the text report;
-//! * [`select`] — structure selection among the effects of docs/effects.md (`--select`);
-//! * [`whiteness`] — Ljung–Box per trace and channel, the coloured-residual covariance;
-//! * [`verdict`] — structured warnings, the verdict of a fit, `--fail-on` gates, hints.
-//! * [`leverage`] — each trace's share of the information about each rig parameter;
-//! * [`between`] — the leave-one-trace-out (between-trace) covariance of a wrong model;
-//! * [`score`] — score tests of the fixed parameters (is one held at a wrong value?).
+//! 1. [`vocabulary`] — what every stage speaks: the [`settings`] (checked once), the
+//!    [`verdict`] (warning kinds, gates, hints), the effects `select` may add, the records
+//!    each stage fills ([`TraceFit`], [`ParamEstimate`], ...) and how their NaNs read back
+//!    from JSON;
+//! 2. [`evaluation`] — the weighted least-squares [`problem`] (transform, residuals,
+//!    Jacobian), a trace's [`mod@replay`] through the model with the frozen-step runs, the
+//!    [`noise`] levels, the per-trace [`schedule`], the tall-matrix kernels;
+//! 3. [`solver`] — [`lm`] (a bounded Levenberg–Marquardt argmin `Solver`), [`nm`]
+//!    (Nelder–Mead), the [`multistart`] points and the [`search`] that runs them;
+//! 4. [`intervals`] — the linearised covariance and intervals ([`uncertainty`]), the
+//!    between-trace covariance of a wrong model ([`between`]), [`profile`] likelihoods,
+//!    each trace's [`leverage`], residual [`whiteness`], the [`score`] tests of the fixed
+//!    parameters;
+//! 5. [`assessment`] — the verdict on one optimum: intervals and parameter warnings
+//!    ([`assess`]), the worst trace's [`misfit`], per-trace [`quality`], validation;
+//! 6. [`output`] — FIT.json's [`outcome`], its reader and writer ([`json`]), the text
+//!    [`report`];
+//! 7. [`selection`] — a single fit of one structure ([`fit`], the stages in order) and
+//!    the structure selection among the effects of docs/effects.md that runs it
+//!    ([`select`]).
+//!
+//! This module only names them: the modules keep their flat paths (`fit::problem`,
+//! `fit::lm`) for the code outside the fit.
 //!
 //! [`fit`] ties them together: every trace is replayed on one shared rig, each from its own
 //! fitted initial position; the free parameters (in log space where they span decades) and

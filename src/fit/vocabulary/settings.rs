@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 /// must be far more accurate than the sensors: at 1e-7 the model error on the test
 /// traces is below 2e-4 of the noise level. The covariance and the score tests at the
 /// optimum are taken on the same discrete problem (exact sensitivities of its steps; see
-/// [`crate::fit::assessment::assess::FINAL_RTOL`] for why not a tighter one).
+/// [`crate::fit::intervals::uncertainty::FINAL_RTOL`] for why not a tighter one).
 pub const DEFAULT_FIT_RTOL: f64 = 1e-7;
 
 /// The solver. Stored under its one name (`lm`, `nelder-mead`); records of older runs
