@@ -8,7 +8,7 @@ use crate::error::InputError;
 use crate::limits::{GAP_FACTOR, GAP_MIN_S, MAX_JACOBIAN_BYTES, MAX_TRACE_SECONDS};
 
 /// Refuses, before any work, a fit of `traces` whose Jacobian would exceed
-/// [`MAX_JACOBIAN_BYTES`](crate::limits::MAX_JACOBIAN_BYTES), with the estimate and the budget named.
+/// [`MAX_JACOBIAN_BYTES`], with the estimate and the budget named.
 pub fn fit_memory(traces: &[Trace], free: usize) -> Result<(), InputError> {
     let rows: usize = traces
         .iter()
@@ -35,8 +35,8 @@ pub fn fit_memory(traces: &[Trace], free: usize) -> Result<(), InputError> {
 }
 
 /// Refuses a trace that a replay would spend unbounded work on: one spanning more than
-/// [`MAX_TRACE_SECONDS`](crate::limits::MAX_TRACE_SECONDS), or with a gap of more than [`GAP_FACTOR`](crate::limits::GAP_FACTOR) median intervals and
-/// [`GAP_MIN_S`](crate::limits::GAP_MIN_S). Checked where a trace is about to be fitted (`fit`, each trace of
+/// [`MAX_TRACE_SECONDS`], or with a gap of more than [`GAP_FACTOR`] median intervals and
+/// [`GAP_MIN_S`]. Checked where a trace is about to be fitted (`fit`, each trace of
 /// `calibrate`), not by the reader: a trace file with such times is well formed.
 pub fn replay_span(trace: &Trace) -> Result<(), InputError> {
     let t = &trace.time;
@@ -66,8 +66,8 @@ pub fn replay_span(trace: &Trace) -> Result<(), InputError> {
     Ok(())
 }
 
-/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`](crate::limits::GAP_FACTOR) median
-/// intervals and [`GAP_MIN_S`](crate::limits::GAP_MIN_S), with the gap and the median.
+/// The first sample (index `k`) that follows a gap longer than [`GAP_FACTOR`] median
+/// intervals and [`GAP_MIN_S`], with the gap and the median.
 fn long_gap(time: &[f64]) -> Option<(usize, f64, f64)> {
     if time.len() < 3 {
         return None;

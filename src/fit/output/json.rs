@@ -4,7 +4,7 @@
 //! JSON has no infinity or NaN; `serde_json` writes them as `null` (an unidentifiable
 //! parameter has an infinite standard error, a fit without residual degrees of freedom no
 //! interval). The `nullable` deserializers read `null` back as NaN, so that a FIT.json
-//! always round-trips into [`super::FitOutcome`].
+//! always round-trips into [`super::outcome::FitOutcome`].
 //!
 //! Reading checks what the numbers must be, not only their types (`plan` and `design`
 //! build a covariance from them): the correlation matrix square over its names,

@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// that cannot be replayed, are [`Error::Input`] (one line naming the cause); trial points
 /// whose simulation fails are rejected by the solver, not fatal.
 ///
-/// The pipeline: [`settings`] checked → [`problem::Setup`] built → [`search`] (solver,
+/// The pipeline: the [`FitSettings`] checked → [`Setup`] built → [`search`] (solver,
 /// multi-start) → [`assess`] (covariance, intervals, parameter warnings) → [`quality`]
 /// (per-trace residual statistics) → [`profile`]s → [`outcome::FitOutcome`].
 pub fn fit(
