@@ -349,9 +349,21 @@ mod tests {
             flags(&command("report")),
         );
         let re = regex_lite_flags;
-        for (dir, must) in [("fit", vec![&fit, &cal]), ("calibrate", vec![&cal])] {
-            for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+        // The files of a folder and of its sub-folders (the fit's stages).
+        fn files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+            for entry in std::fs::read_dir(dir).unwrap() {
                 let path = entry.unwrap().path();
+                if path.is_dir() {
+                    files(&path, out);
+                } else {
+                    out.push(path);
+                }
+            }
+        }
+        for (dir, must) in [("fit", vec![&fit, &cal]), ("calibrate", vec![&cal])] {
+            let mut paths = vec![];
+            files(&root.join(dir), &mut paths);
+            for path in paths {
                 let text = std::fs::read_to_string(&path).unwrap();
                 // Only the code, not the tests at the end of a file.
                 let code = text.split("#[cfg(test)]").next().unwrap_or("");
