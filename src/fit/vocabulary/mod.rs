@@ -1,7 +1,7 @@
 //! The fit's vocabulary, below every stage: the settings (what to fit, checked once), the
-//! effects structure selection may add, the records each stage fills (and how their NaNs
-//! read from JSON), and
-//! the verdicts (warning kinds, gates, hints) that every stage speaks.
+//! verdicts (warning kinds, gates, hints) every stage speaks, the effects structure
+//! selection may add, and the records each stage fills (with how their NaNs read back
+//! from JSON).
 
 pub mod effects;
 pub mod nullable;
