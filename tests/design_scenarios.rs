@@ -2,7 +2,7 @@
 //! (an over-damped spool among them), and a Monte-Carlo draw that cannot be simulated is
 //! counted, not fatal (docs/design.md, "Scenarios that do not simulate").
 
-use pneuhyd::design::problem::Target;
+use pneuhyd::design::target::Target;
 use pneuhyd::design::{self, DesignRequest, FitCovariance, Uncertainty};
 use pneuhyd::params::Rig;
 use pneuhyd::simulate::{Chambers, SimOptions};
@@ -101,7 +101,7 @@ fn design_budgets_refuse_too_much_work_before_any_simulation() {
     assert_eq!(e.exit_code(), 2);
     let msg = e.to_string();
     assert!(
-        msg.starts_with("--monte-carlo 1000 x --horizon 600 s = 600000 simulated s, above the budget of 300000 s")
+        msg.starts_with("`monte_carlo` 1000 x `horizon` 600 s = 600000 simulated s, above the budget of 300000 s")
             && msg.ends_with("at this horizon at most 500 draws"),
         "{msg}"
     );
@@ -110,7 +110,7 @@ fn design_budgets_refuse_too_much_work_before_any_simulation() {
     // one scenario more does not.
     assert!(pneuhyd::limits::design_work(33, 600.0, 0).is_ok());
     let e = pneuhyd::limits::design_work(34, 600.0, 0).unwrap_err();
-    assert!(e.to_string().contains("shorten --horizon"), "{e}");
+    assert!(e.to_string().contains("shorten `horizon`"), "{e}");
     let e = design::design(
         &Rig::reference(),
         &Uncertainty::Spread(parse_spread("c_eta=0.1").unwrap()),

@@ -736,7 +736,7 @@ fn input_flags(i: &super::input::InputSettings) -> String {
 /// (docs/effects.md, "Per-trace parameters").
 fn per_trace_table(
     h: &mut String,
-    per: &std::collections::BTreeMap<String, crate::fit::per_trace::PerTraceParam>,
+    per: &std::collections::BTreeMap<String, crate::fit::vocabulary::records::PerTraceParam>,
 ) {
     for (name, p) in per {
         let _ = writeln!(

@@ -231,7 +231,8 @@ pub struct FitDigest {
     pub selection: Vec<SelectionRow>,
     /// Parameters that differ by trace (FIT.json's `per_trace`).
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
-    pub per_trace: std::collections::BTreeMap<String, crate::fit::per_trace::PerTraceParam>,
+    pub per_trace:
+        std::collections::BTreeMap<String, crate::fit::vocabulary::records::PerTraceParam>,
 }
 
 /// `groups/<g>/result.json`.

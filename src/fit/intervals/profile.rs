@@ -8,11 +8,11 @@
 //! a bound is reached); the end points are interpolated linearly in `√Δ`, which is linear
 //! in θ for a linear model. The two sides run in parallel.
 
-use super::outcome::Profile;
-use super::problem::{Evaluator, Setup};
-use super::search::solve;
-use super::settings::{FitSettings, Method};
 use super::uncertainty::Uncertainty;
+use crate::fit::evaluation::problem::{Evaluator, Setup};
+use crate::fit::solver::search::solve;
+use crate::fit::vocabulary::records::Profile;
+use crate::fit::vocabulary::settings::{FitSettings, Method};
 use nalgebra::DVector;
 use std::sync::atomic::AtomicU64;
 
@@ -104,7 +104,7 @@ pub(crate) fn profile(
 /// left singular vectors `U_R` of the small `R` whose singular values exceed `1e-10` of
 /// the largest (those of `A`): the projection is `‖U_Rᵀ (Qᵀ r)‖²`, with `Qᵀ r` applied
 /// from the reflectors. Why not the SVD of `A` with its `m × k` left vectors: it costs
-/// several times the QR on 10⁴–10⁵ rows, once per parameter checked (issue #17).
+/// several times the QR on 10⁴–10⁵ rows, once per parameter checked.
 struct Span {
     /// The QR of `A` and the kept directions in its `Q` coordinates (`k × kept`); `None`
     /// for an empty `A` (nothing to project onto).

@@ -2,7 +2,7 @@
 //! "Per-trace parameters"): FIT.json's `per_trace`.
 //!
 //! Two kinds of fit make one: a parameter fitted with one value per trace (`per_trace`,
-//! each value a θ coordinate of its own trace, [`super::problem::Setup::per_trace`]), and
+//! each value a θ coordinate of its own trace, [`crate::fit::evaluation::problem::Setup::per_trace`]), and
 //! `c_eta` / `e_oil` under the thermal law ([`crate::thermal`]), whose value in each run
 //! follows from the shared value at 40 °C and the coefficient. For each, every trace's
 //! value (the one its run sees) gets a standard error and a 95 % interval from the fit's
@@ -21,103 +21,12 @@
 //! of each trace (they are its own coordinates), so a drift the fit has taken in no
 //! longer widens them.
 
-use super::outcome::ParamEstimate;
-use super::problem::Setup;
 use super::uncertainty::{t_quantile_975, Uncertainty};
 use super::whiteness::chi2_crit_1pct;
+use crate::fit::evaluation::problem::{FreeParam, Setup};
+use crate::fit::vocabulary::records::{Correlation, ParamEstimate, PerTraceParam, TraceValue};
 use nalgebra::{DMatrix, DVector};
 use std::collections::BTreeMap;
-
-/// One trace's value of a per-trace parameter.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
-pub struct TraceValue {
-    /// The trace's source.
-    pub source: String,
-    /// The run's oil temperature, °C, where the trace has one.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub oil_temp_c: Option<f64>,
-    /// The value the trace's run sees, natural units.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub value: f64,
-    /// Its standard error.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub stderr: f64,
-    /// Its 95 % interval (in log space for a log-scaled parameter, mapped back).
-    #[serde(deserialize_with = "super::json::nullable::pair")]
-    pub ci95: [f64; 2],
-}
-
-impl Default for TraceValue {
-    fn default() -> Self {
-        TraceValue {
-            source: String::new(),
-            oil_temp_c: None,
-            value: f64::NAN,
-            stderr: f64::NAN,
-            ci95: [f64::NAN; 2],
-        }
-    }
-}
-
-/// A parameter with one value per trace: FIT.json's `per_trace.NAME`.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
-pub struct PerTraceParam {
-    /// `per-trace` (one fitted value per trace) or `thermal` (the thermal law at each
-    /// run's oil temperature).
-    pub kind: String,
-    /// SI unit.
-    pub unit: String,
-    /// Every trace's value, in trace order.
-    pub traces: Vec<TraceValue>,
-    /// Mean over the traces.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub mean: f64,
-    /// Its standard error.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub mean_stderr: f64,
-    /// Its 95 % interval.
-    #[serde(deserialize_with = "super::json::nullable::pair")]
-    pub mean_ci95: [f64; 2],
-    /// Spread: the standard deviation of the values across the traces.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub sd: f64,
-    /// Standard error of the spread (delta method; the noise's share of it).
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub sd_stderr: f64,
-    /// Half the range of the values over their mean: the relative allowance `design`
-    /// takes around the mean.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub half_range_rel: f64,
-    /// Wald statistic of "every trace has the same value".
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub homogeneity: f64,
-    /// Its degrees of freedom (`n − 1`).
-    pub homogeneity_dof: usize,
-    /// Its 1 % critical value.
-    #[serde(deserialize_with = "super::json::nullable::f64")]
-    pub homogeneity_crit_1pct: f64,
-}
-
-impl Default for PerTraceParam {
-    fn default() -> Self {
-        PerTraceParam {
-            kind: String::new(),
-            unit: String::new(),
-            traces: vec![],
-            mean: f64::NAN,
-            mean_stderr: f64::NAN,
-            mean_ci95: [f64::NAN; 2],
-            sd: f64::NAN,
-            sd_stderr: f64::NAN,
-            half_range_rel: f64::NAN,
-            homogeneity: f64::NAN,
-            homogeneity_dof: 0,
-            homogeneity_crit_1pct: f64::NAN,
-        }
-    }
-}
 
 /// One quantity's value in each trace and its gradient in θ (each a sparse row).
 struct Rows {
@@ -382,7 +291,7 @@ pub(crate) fn estimates(
 
 /// The `params` entry of a per-trace parameter: its mean over the traces (the value the
 /// fitted rig has), with the mean's standard error and interval.
-pub(crate) fn mean_estimate(p: &super::problem::FreeParam, est: &PerTraceParam) -> ParamEstimate {
+pub(crate) fn mean_estimate(p: &FreeParam, est: &PerTraceParam) -> ParamEstimate {
     ParamEstimate {
         value: est.mean,
         stderr: est.mean_stderr,
@@ -409,7 +318,7 @@ pub(crate) fn mean_estimate(p: &super::problem::FreeParam, est: &PerTraceParam) 
 /// FIT.json's correlation matrix: the shared free parameters' (as the covariance has
 /// them), then each per-trace parameter's mean (in θ units: its log for a log-scaled
 /// one), so that `design --robust` draws the mean with its correlations.
-pub(crate) fn correlation(setup: &Setup, th: &DVector<f64>, u: &Uncertainty) -> super::Correlation {
+pub(crate) fn correlation(setup: &Setup, th: &DVector<f64>, u: &Uncertainty) -> Correlation {
     let nf = setup.free.len();
     let nt = setup.traces.len();
     let mut names: Vec<String> = setup.free.iter().map(|p| p.name.clone()).collect();
@@ -453,57 +362,5 @@ pub(crate) fn correlation(setup: &Setup, th: &DVector<f64>, u: &Uncertainty) -> 
                 .collect()
         })
         .collect();
-    super::Correlation { names, matrix }
-}
-
-/// The fit as a design sees it (docs/design.md, "A fit with per-trace parameters"): a law
-/// is designed for the rig at the **mean** of the traces' values, and their spread is an
-/// allowance around it ([`allowances`]). A per-trace parameter already has its mean in
-/// `params` and `rig`; a thermal one has its value at 40 °C there, which is replaced by
-/// the mean over the runs, and its coefficient (which needs a run's temperature a
-/// design does not have) leaves `params`, `rig` and the correlation matrix.
-pub fn design_view(fit: &super::FitOutcome) -> super::FitOutcome {
-    let mut out = fit.clone();
-    for (name, p) in &fit.per_trace {
-        if p.kind != "thermal" {
-            continue;
-        }
-        if let Some(e) = out.params.get_mut(name) {
-            e.value = p.mean;
-            e.stderr = p.mean_stderr;
-            e.ci95 = p.mean_ci95;
-            e.ci95_white = p.mean_ci95;
-            e.ci95_method = "per-trace mean".into();
-        }
-        out.rig.insert(name.clone(), p.mean);
-        let k = match name.as_str() {
-            "c_eta" => "thermal_k_eta",
-            _ => "thermal_k_oil",
-        };
-        out.params.remove(k);
-        out.rig.remove(k);
-        if let Some(i) = out.correlation.names.iter().position(|n| n == k) {
-            out.correlation.names.remove(i);
-            if i < out.correlation.matrix.len() {
-                out.correlation.matrix.remove(i);
-            }
-            for row in &mut out.correlation.matrix {
-                if i < row.len() {
-                    row.remove(i);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The allowance of each parameter that differs by trace, `(name, relative half-width)`:
-/// half the range of its traces' values over their mean, so that the box around the
-/// mean holds every trace's value. Parameters `spread` names keep the user's value.
-pub fn allowances(fit: &super::FitOutcome, spread: &[(String, f64)]) -> Vec<(String, f64)> {
-    fit.per_trace
-        .iter()
-        .filter(|(n, p)| p.half_range_rel.is_finite() && !spread.iter().any(|(s, _)| s == *n))
-        .map(|(n, p)| (n.clone(), p.half_range_rel))
-        .collect()
+    Correlation { names, matrix }
 }

@@ -16,7 +16,7 @@
 //! e.g. logarithms of positive parameters); mapping intervals to natural units is the
 //! caller's business, and [`identifiability_warnings`] takes the natural values for that.
 
-use super::verdict::{Warning, WarningKind};
+use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use crate::numfmt::{interval, sig};
 use nalgebra::{DMatrix, DVector};
 
@@ -39,6 +39,24 @@ pub const CORRELATION_WARN: f64 = 0.95;
 
 /// Iteration cap of the SVD (it converges in a few sweeps for finite input).
 const SVD_MAX_ITER: usize = 10_000;
+
+/// Relative tolerance of runs whose derivative must approximate the exact solution's
+/// rather than the discrete one a fit minimises: the plan's predictions
+/// ([`crate::plan`]) and the Jacobian accuracy tests. The derivative of the discrete
+/// solution differs from the exact one by up to `~1e4·rtol` relative on the lightly
+/// damped oil-column dynamics (measured on the test traces: 1.5e-3 at 1e-7, 1.6e-4 at
+/// 1e-8, 2e-5 at 1e-9), so 1e-10 gives a few 1e-6.
+///
+/// The fit's own covariance does not use it: the estimate is the optimum of
+/// the discrete problem at the fit's tolerance, so the derivative of *that* problem
+/// (exact, from the sensitivities) is the one its covariance needs. Against the old
+/// covariance at 1e-10 the committed fits' standard errors moved by at most 2.8e-5 of
+/// themselves, and the tight runs had cost over half of a fit.
+pub const FINAL_RTOL: f64 = 1e-10;
+
+/// Central-difference step in θ of the covariance's Jacobian where the sensitivities do
+/// not cover the problem (a law with position triggers).
+pub const FINAL_FD_STEP: f64 = 1e-4;
 
 /// The linearised uncertainty of a fit, in the fitted coordinates.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,7 +122,7 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
     // parallel pass over the columns: on a fit's 40,000-row Jacobian both were serial
     // passes of the calling thread.
     let stats = (m == n && r.iter().all(|v| v.is_finite()) && rcond.is_finite() && rcond >= 0.0)
-        .then(|| super::tall::column_stats(j, r))
+        .then(|| crate::fit::evaluation::tall::column_stats(j, r))
         .flatten();
     let Some((_, norms)) = stats else {
         return Uncertainty::unusable(p, dof);
@@ -138,7 +156,7 @@ pub fn from_jacobian_with_rcond(j: &DMatrix<f64>, r: &DVector<f64>, rcond: f64) 
     // QR factor of `J` (`J S⁻¹ = Q (R S⁻¹)`, `Q` orthonormal): a `p × p` SVD instead of one
     // of the tall matrix on the calling thread. At least p rows so that the SVD yields all
     // p right singular vectors; zero rows do not change JᵀJ.
-    let r_j = super::tsqr::r_factor(j);
+    let r_j = crate::fit::evaluation::tsqr::r_factor(j);
     let mut js = DMatrix::<f64>::zeros(p, p);
     for c in 0..p {
         for i in 0..r_j.nrows() {

@@ -23,7 +23,7 @@
 //! start ([`Effect::start`]), and the Gauss–Newton step of `min ‖r + J δ‖` over every
 //! coordinate predicts the candidate's cost; the score statistic is the likelihood ratio
 //! it predicts, `‖r_best‖² − ‖r_predicted‖²` (residuals in units of the noise, so this is
-//! the Lagrange-multiplier statistic `(j̃ᵀr)²/j̃ᵀj̃` of [`super::score`], taken from the
+//! the Lagrange-multiplier statistic `(j̃ᵀr)²/j̃ᵀj̃` of [`crate::fit::intervals::score`], taken from the
 //! "on" side). Why there and not at "off": an effect switched off sits at a boundary
 //! where the plain score is uninformative or undefined (`spool_tau = 0` removes the spool
 //! state, so there is no derivative to take; `spool_wn = 0` is no spool at all; `g_leak`
@@ -32,7 +32,7 @@
 //! take. The test is **one-sided** for the one-parameter effects off at 0 (air, spool,
 //! delay, leak): a step that takes the parameter below 0 points to the parent, the
 //! statistic is 0, and under "effect absent" it is distributed as the mixture
-//! `½χ²₀ + ½χ²₁`, 1 % critical value 5.41 ([`super::score::ONE_SIDED_CRIT_1PCT`]);
+//! `½χ²₀ + ½χ²₁`, 1 % critical value 5.41 ([`crate::fit::intervals::score::ONE_SIDED_CRIT_1PCT`]);
 //! spool2 and stribeck (two parameters, interior at their start) use χ²₂, 9.21.
 //! Candidates whose score passes are fitted in order of score, the best one, and the
 //! second beside it when its score is within [`SECOND_FIT_SHARE`] of the first's (a close
@@ -74,202 +74,16 @@
 //! consistent for structure), BIC's `ln n` ≈ 11 keeps that below 0.1 %; a real effect
 //! lowers `‖r‖²` by thousands. AICc is in the table for comparison.
 
-use super::outcome::{FitOutcome, SelectionRow};
-use super::score::EffectScore;
-use super::settings::{FitSettings, SelectMode};
-use super::whiteness::chi2_crit_1pct;
 use crate::error::{Error, InputError, InputErrorKind};
-use crate::params::{suggest, Rig};
+use crate::fit::intervals::score::EffectScore;
+use crate::fit::intervals::whiteness::chi2_crit_1pct;
+use crate::fit::output::outcome::{FitOutcome, SelectionRow};
+pub use crate::fit::vocabulary::effects::{parse_effects, Effect};
+use crate::fit::vocabulary::settings::{FitSettings, SelectMode};
+use crate::params::Rig;
 use crate::trace::Trace;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
-
-/// An effect `--select` can add.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Effect {
-    /// Entrained air: `air_fraction`.
-    Air,
-    /// First-order spool: `spool_tau`.
-    Spool,
-    /// Second-order spool: `spool_wn`, `spool_zeta`.
-    Spool2,
-    /// Sensor delay: `sensor_delay`.
-    Delay,
-    /// Stribeck friction: `f_s`, `v_st`.
-    Stribeck,
-    /// Leakage H1 ↔ H2: `g_leak`.
-    Leak,
-    /// Spool overlap (a dead band of the command): `spool_overlap`.
-    Overlap,
-    /// A supply that droops with the flow: `supply_droop`.
-    Supply,
-    /// Damping that drifts from run to run: `c_eta` fitted per trace.
-    Drift,
-    /// Damping that follows each run's oil temperature: `thermal_k_eta`.
-    Thermal,
-}
-
-impl Effect {
-    /// Every effect, in the order of docs/effects.md.
-    pub const ALL: [Effect; 10] = [
-        Effect::Air,
-        Effect::Spool,
-        Effect::Spool2,
-        Effect::Delay,
-        Effect::Stribeck,
-        Effect::Leak,
-        Effect::Overlap,
-        Effect::Supply,
-        Effect::Drift,
-        Effect::Thermal,
-    ];
-
-    /// The name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Effect::Air => "air",
-            Effect::Spool => "spool",
-            Effect::Spool2 => "spool2",
-            Effect::Delay => "delay",
-            Effect::Stribeck => "stribeck",
-            Effect::Leak => "leak",
-            Effect::Overlap => "overlap",
-            Effect::Supply => "supply",
-            Effect::Drift => "drift",
-            Effect::Thermal => "thermal",
-        }
-    }
-
-    /// The rig parameters it frees.
-    pub fn params(self) -> &'static [&'static str] {
-        match self {
-            Effect::Air => &["air_fraction"],
-            Effect::Spool => &["spool_tau"],
-            Effect::Spool2 => &["spool_wn", "spool_zeta"],
-            Effect::Delay => &["sensor_delay"],
-            Effect::Stribeck => &["f_s", "v_st"],
-            Effect::Leak => &["g_leak"],
-            Effect::Overlap => &["spool_overlap"],
-            Effect::Supply => &["supply_droop"],
-            Effect::Drift => &[],
-            Effect::Thermal => &["thermal_k_eta"],
-        }
-    }
-
-    /// The free parameters it fits with one value per trace (`drift`: `c_eta`).
-    pub fn per_trace(self) -> &'static [&'static str] {
-        match self {
-            Effect::Drift => &["c_eta"],
-            _ => &[],
-        }
-    }
-
-    /// Whether two effects cannot be in one structure (the two spool models).
-    pub fn excludes(self, other: Effect) -> bool {
-        matches!(
-            (self, other),
-            (Effect::Spool, Effect::Spool2)
-                | (Effect::Spool2, Effect::Spool)
-                | (Effect::Drift, Effect::Thermal)
-                | (Effect::Thermal, Effect::Drift)
-        )
-    }
-
-    /// Puts the effect "on" at a small value a fit can move from (an effect exactly at
-    /// "off" may sit on its bound, and `spool_wn = 0` is no spool at all), unless the
-    /// rig already has it on. The values are about a tenth to a half of what rigs show:
-    /// `air_fraction` 2e-4, `spool_tau` 2 ms, `spool_wn` 350 rad/s with `spool_zeta` 0.7
-    /// (a 4 ms lag), `sensor_delay` 0.5 ms, `f_s` 10 N above `f_c`, `g_leak` 1e-14,
-    /// `spool_overlap` 0.5 %, `supply_droop` 2 kPa.
-    pub fn start(self, rig: &mut Rig) {
-        match self {
-            Effect::Air if rig.air_fraction == 0.0 => rig.air_fraction = 2e-4,
-            Effect::Spool if rig.spool_tau == 0.0 => {
-                rig.spool_tau = 2e-3;
-                rig.spool_wn = 0.0;
-            }
-            Effect::Spool2 if rig.spool_wn == 0.0 => {
-                rig.spool_wn = 350.0;
-                rig.spool_zeta = 0.7;
-                rig.spool_tau = 0.0;
-            }
-            Effect::Delay if rig.sensor_delay == 0.0 => rig.sensor_delay = 5e-4,
-            Effect::Stribeck if rig.is_off("f_s") => rig.f_s = Some(rig.f_c + 10.0),
-            Effect::Leak if rig.g_leak == 0.0 => rig.g_leak = 1e-14,
-            Effect::Overlap if rig.spool_overlap == 0.0 => rig.spool_overlap = 5e-3,
-            Effect::Supply if rig.supply_droop == 0.0 => rig.supply_droop = 2e3,
-            Effect::Thermal if rig.thermal_k_eta == 0.0 => rig.thermal_k_eta = 2e-3,
-            _ => {}
-        }
-    }
-
-    /// Puts the effect on at a value where it barely acts (within its default bounds),
-    /// so that the structure starts at the cost of the one without it: the second start
-    /// of a candidate whose first search ended above its parent (see the module docs).
-    pub fn start_nearly_off(self, rig: &mut Rig) {
-        match self {
-            Effect::Air => rig.air_fraction = 1e-7,
-            Effect::Spool => {
-                rig.spool_tau = 1e-5;
-                rig.spool_wn = 0.0;
-            }
-            Effect::Spool2 => {
-                rig.spool_wn = 5e3;
-                rig.spool_zeta = 0.9;
-                rig.spool_tau = 0.0;
-            }
-            Effect::Delay => rig.sensor_delay = 1e-6,
-            Effect::Stribeck => {
-                rig.f_s = Some(rig.f_c + 1e-3);
-                rig.v_st = rig.v_st.clamp(1e-3, 1.0);
-            }
-            Effect::Leak => rig.g_leak = 1e-17,
-            Effect::Overlap => rig.spool_overlap = 1e-6,
-            Effect::Supply => rig.supply_droop = 1.0,
-            Effect::Drift => {}
-            Effect::Thermal => rig.thermal_k_eta = 1e-6,
-        }
-    }
-
-    /// Bounds for its parameters when the user gives none: wide, but keeping
-    /// `spool_wn` off 0 (no spool at all, a different model) and `spool_zeta` sane.
-    pub fn default_bounds(self) -> &'static [(&'static str, f64, f64)] {
-        match self {
-            Effect::Air => &[("air_fraction", 0.0, 0.05)],
-            Effect::Spool => &[("spool_tau", 0.0, 0.1)],
-            Effect::Spool2 => &[("spool_wn", 20.0, 1e4), ("spool_zeta", 0.1, 5.0)],
-            Effect::Delay => &[("sensor_delay", 0.0, 0.05)],
-            Effect::Stribeck => &[("f_s", 0.0, 2e3), ("v_st", 1e-4, 1.0)],
-            Effect::Leak => &[("g_leak", 0.0, 1e-11)],
-            Effect::Overlap => &[("spool_overlap", 0.0, 0.3)],
-            Effect::Supply => &[("supply_droop", 0.0, 2e5)],
-            Effect::Drift => &[],
-            Effect::Thermal => &[("thermal_k_eta", 0.0, 0.1)],
-        }
-    }
-}
-
-/// Parses `--select` names, with a suggestion for a misspelt one.
-pub fn parse_effects(names: &[String]) -> Result<Vec<Effect>, InputError> {
-    let mut out = vec![];
-    for n in names {
-        let n = n.trim();
-        let e = Effect::ALL
-            .into_iter()
-            .find(|e| e.name() == n)
-            .ok_or_else(|| {
-                InputError::new(format!(
-                    "--select: unknown effect '{n}'{} ({})",
-                    suggest(n, Effect::ALL.iter().map(|e| e.name())),
-                    Effect::ALL.map(|e| e.name()).join(", ")
-                ))
-            })?;
-        if !out.contains(&e) {
-            out.push(e);
-        }
-    }
-    Ok(out)
-}
 
 /// One fitted structure: the optimum of its search (no covariance: only the chosen
 /// structure gets the full fit with its intervals, which is what keeps the selection fast).
@@ -300,11 +114,12 @@ impl Fitted {
         effects: Vec<Effect>,
         progress: Option<&indicatif::ProgressBar>,
     ) -> Result<Fitted, Error> {
-        let (setup, _) = super::problem_setup(rig, traces, settings)?;
+        let (setup, _) = super::single::problem_setup(rig, traces, settings)?;
         let sims = AtomicU64::new(0);
         let x0 = setup.theta0();
-        let at_start = super::search::check_start(&setup, &x0, &sims, progress)?;
-        let found = super::search::search(&setup, &x0, at_start, settings, &sims, progress)?;
+        let at_start = crate::fit::solver::search::check_start(&setup, &x0, &sims, progress)?;
+        let found =
+            crate::fit::solver::search::search(&setup, &x0, at_start, settings, &sims, progress)?;
         let win = found.winner();
         let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
         Ok(Fitted {
@@ -554,7 +369,7 @@ fn screen_candidate(
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
     let (_, r, s) = candidate_start(best, e, settings);
-    let (setup, _) = super::problem_setup(&r, traces, &s)?;
+    let (setup, _) = super::single::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
     // `best`'s initial positions, phases and per-trace values; a candidate that makes
@@ -577,7 +392,7 @@ fn screen_candidate(
     }
     let one_sided = e.params().len() == 1;
     let sims = AtomicU64::new(0);
-    let ev = super::problem::Evaluator::new(&setup, &sims, progress);
+    let ev = crate::fit::evaluation::problem::Evaluator::new(&setup, &sims, progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     // A start that cannot be replayed is dropped as the full mode drops it; a screen
     // that fails after that (a Jacobian run) leaves the candidate unscored, and it is
@@ -585,13 +400,12 @@ fn screen_candidate(
     if ev.nominal(&theta).is_err() {
         return Ok(None);
     }
-    let sc = super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided).unwrap_or(
-        EffectScore {
+    let sc = crate::fit::intervals::score::effect_score(&ev, &theta, best.cost, &effect, one_sided)
+        .unwrap_or(EffectScore {
             statistic: f64::NAN,
             crit: f64::NAN,
             predicted_cost: f64::NAN,
-        },
-    );
+        });
     Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
@@ -722,7 +536,7 @@ pub fn select(
             .find(|p| settings.free.iter().any(|f| f == *p))
         {
             return Err(Error::Input(InputError::new(format!(
-                "--select {}: its parameter {p} is already in --free",
+                "`select` {}: its parameter {p} is already in `free`",
                 e.name()
             ))));
         }
@@ -775,7 +589,7 @@ pub fn select(
     }
     // The chosen structure's full fit (intervals, warnings, per-trace quality), from its
     // optimum: the search there takes a step or two.
-    let mut out = super::fit(
+    let mut out = super::single::fit(
         &best.rig,
         traces,
         &settings_for(settings, &best.effects),
@@ -800,8 +614,8 @@ pub fn select(
     };
     out.warnings.insert(
         0,
-        super::verdict::Warning::new(
-            super::verdict::WarningKind::Selection,
+        crate::fit::vocabulary::verdict::Warning::new(
+            crate::fit::vocabulary::verdict::WarningKind::Selection,
             format!(
                 "structure selection: {chosen} chosen from {fitted} fitted structure{}{screened} \
                  (lowest BIC, each added effect significant at 1 % by the likelihood ratio)",
@@ -812,7 +626,10 @@ pub fn select(
     for (i, why) in not_offered.into_iter().enumerate() {
         out.warnings.insert(
             1 + i,
-            super::verdict::Warning::new(super::verdict::WarningKind::Selection, why),
+            crate::fit::vocabulary::verdict::Warning::new(
+                crate::fit::vocabulary::verdict::WarningKind::Selection,
+                why,
+            ),
         );
     }
     out.selection = rows;

@@ -5,11 +5,12 @@
 use super::lm;
 use super::multistart;
 use super::nm;
-use super::outcome::StartSummary;
-use super::problem::{Evaluator, Nominal, Setup};
-use super::settings::{FitSettings, Method};
-use super::verdict::{Warning, WarningKind};
+use super::run::RunResult;
 use crate::error::{Error, InputError, InputErrorKind};
+use crate::fit::evaluation::problem::{Evaluator, Nominal, Setup};
+use crate::fit::vocabulary::records::StartSummary;
+use crate::fit::vocabulary::settings::{FitSettings, Method};
+use crate::fit::vocabulary::verdict::{Warning, WarningKind};
 use nalgebra::DVector;
 use rayon::prelude::*;
 use std::sync::atomic::AtomicU64;
@@ -23,19 +24,6 @@ pub const MULTISTART_PROBE_NM: usize = 400;
 
 /// How many of the best probe runs are continued to convergence.
 pub const MULTISTART_FINISH: usize = 2;
-
-/// Result of one solver run.
-#[derive(Debug, Clone)]
-pub(crate) struct RunResult {
-    pub theta: DVector<f64>,
-    pub cost: f64,
-    pub converged: bool,
-    pub reason: String,
-    pub iterations: u64,
-    /// The runs at `theta` where the solver's evaluator still held them: the assessment
-    /// starts from them instead of simulating the optimum again.
-    pub at_end: Option<Arc<Nominal>>,
-}
 
 /// Relative cost-reduction tolerance of Levenberg–Marquardt for `m` residuals.
 ///
@@ -286,7 +274,7 @@ pub(crate) fn search(
             .filter(|w| !w.trim().is_empty())
             .unwrap_or_else(|| {
                 "every start ended at a non-finite cost (a residual overflows: check the \
-                 traces' channels and --noise levels)"
+                 traces' channels and `noise` levels)"
                     .to_string()
             });
         return Err(Error::Input(InputError::new(format!(

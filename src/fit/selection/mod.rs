@@ -1,0 +1,5 @@
+//! Single fits ([`single`]) and the structure selection among the effects
+//! (docs/effects.md) that runs them ([`select`]).
+
+pub mod select;
+pub mod single;
