@@ -162,8 +162,9 @@ fn estimator_statistics_on_simulated_fleets() {
         worst_false = worst_false.max(f);
         for (name, median, sd) in POP {
             let q = &p.params[name];
-            // air_fraction is modelled normal (not log-scaled): its truth is the
-            // log-normal's mean and sd
+            // a parameter the population models normal has the log-normal's mean and
+            // sd for its truth (none here: every rig has air above zero, so air_fraction
+            // is log-normal too)
             let (t_mean, t_sd) = if q.log_space {
                 (median, sd)
             } else {
@@ -514,6 +515,173 @@ fn small_fleet_end_to_end() {
         "{err}"
     );
     assert!(!base.join("law2.toml").exists());
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// The spreads of a fleet that also spreads what moves a stop behind a position
+/// trigger: the spool lag and the sensor delay (20 % each, around 4 ms and 2 ms).
+const STOP_SPREAD: &str =
+    "c_eta=0.1,e_oil=0.2,v_h0=0.05,air_fraction=0.15,spool_tau=0.2,sensor_delay=0.2";
+const STOP_BASE: [&str; 6] = [
+    "--set",
+    "air_fraction=1e-3",
+    "--set",
+    "spool_tau=4e-3",
+    "--set",
+    "sensor_delay=2e-3",
+];
+
+/// The count `K` of "stops K of N" after `after` in a line of `design`'s output.
+fn stops(text: &str, after: &str) -> (usize, usize) {
+    let line = text
+        .lines()
+        .find(|l| l.contains(after))
+        .unwrap_or_else(|| panic!("{text}"));
+    let rest = &line[line.find(after).unwrap() + after.len()..];
+    let w: Vec<&str> = rest.split_whitespace().collect();
+    (w[0].parse().unwrap(), w[2].parse().unwrap())
+}
+
+/// One law for the fleet, checked on fresh rigs of the *true* population: a fleet of 12
+/// rigs × 2 traces that spreads the spool lag and the sensor delay as well as c_eta,
+/// e_oil, v_h0 and the air content is calibrated (every spread parameter fitted, every
+/// one of them log-normal in the population: all rigs have them above zero); `design
+/// --fleet --check-rigs` runs its law on 40 fresh rigs that `synth` draws from the
+/// spreads the fleet was drawn with (a 41st, with a planted defect, is left out). The
+/// fleet law stops at least 38 of 40 (95 %) within ±tol; the law designed for the centre
+/// rig alone, which ignores the spread of the spool lag and delay that move its stop,
+/// stops fewer, with a larger median stop error. The full 40 × 4 fleet against 200 fresh
+/// rigs is `datasets_fleet/fleet_law.sh` (BENCHMARKS.md). Also: `synth --fleet` into a
+/// directory of a bigger fleet refuses and deletes nothing.
+#[test]
+fn the_fleet_law_on_fresh_rigs_of_the_true_population() {
+    let base = tmp("law");
+    let traces = base.join("traces");
+    let o = bin()
+        .args([
+            "synth",
+            "--fleet",
+            "12",
+            "--seed",
+            "7",
+            "--spread",
+            STOP_SPREAD,
+        ])
+        .args(STOP_BASE)
+        .args(["--experiment", "datasets/experiments/speed_u060.toml"])
+        .args([
+            "--experiment",
+            "datasets/experiments/position_1.toml",
+            "--out",
+        ])
+        .arg(&traces)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // the same directory for a smaller fleet: one line, exit 2, nothing deleted
+    let o = bin()
+        .args([
+            "synth",
+            "--fleet",
+            "5",
+            "--seed",
+            "7",
+            "--spread",
+            "c_eta=0.1",
+        ])
+        .args([
+            "--experiment",
+            "datasets/experiments/speed_u060.toml",
+            "--out",
+        ])
+        .arg(&traces)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1 && err.contains("would not rewrite"),
+        "{err}"
+    );
+    assert!(traces.join("R12/position_1.csv").is_file());
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(traces.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["rigs"].as_object().unwrap().len(), 12);
+    // fresh rigs of the true population: the truth file alone (no experiment)
+    let fresh = base.join("fresh");
+    let o = bin()
+        .args([
+            "synth",
+            "--fleet",
+            "41",
+            "--seed",
+            "1007",
+            "--spread",
+            STOP_SPREAD,
+        ])
+        .args(STOP_BASE)
+        .args(["--defect", "41:spool_tau*3", "--out"])
+        .arg(&fresh)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(&fresh).unwrap().count(), 1);
+    let out = base.join("out");
+    let o = bin()
+        .arg("calibrate")
+        .arg(&traces)
+        .args([
+            "--free",
+            "c_eta,e_oil,v_h0,air_fraction,spool_tau,sensor_delay",
+        ])
+        .args(STOP_BASE)
+        .arg("--out")
+        .arg(&out)
+        .arg("--population")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = population::json::read(&out.join("population.json")).unwrap();
+    for name in ["air_fraction", "spool_tau", "sensor_delay", "c_eta"] {
+        assert!(p.params[name].log_space, "{name}");
+    }
+    let o = bin()
+        .args(["design", "--fleet"])
+        .arg(out.join("population.json"))
+        .args([
+            "--y0", "0.02", "--y-op", "0.13", "--tol", "5e-5", "--t-c", "0.03",
+        ])
+        .args(["--horizon", "3", "--check-rigs"])
+        .arg(&fresh)
+        .arg("--out")
+        .arg(base.join("law.toml"))
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    eprintln!("{said}");
+    assert!(
+        said.contains("(1 with a planted defect left out)"),
+        "{said}"
+    );
+    let (fleet, n) = stops(&said, "  this law stops ");
+    let (alone, n2) = stops(&said, "centre rig alone stops ");
+    assert_eq!((n, n2), (40, 40));
+    assert!(fleet >= 38, "{said}");
+    assert!(alone < fleet, "{said}");
+    let median = |who: &str| -> f64 {
+        let l = said.lines().find(|l| l.contains(who)).unwrap();
+        let r = &l[l.find("median ").unwrap() + 7..];
+        r.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    assert!(
+        median("centre rig alone") > median("  this law stops"),
+        "{said}"
+    );
     let _ = std::fs::remove_dir_all(&base);
 }
 

@@ -109,6 +109,13 @@ pub struct DesignArgs {
     /// docs/fleet.md.
     #[arg(long, value_name = "population.json", conflicts_with_all = ["robust", "spread"])]
     pub fleet: Option<PathBuf>,
+    /// With --fleet: also run the fleet law, and the law designed for the centre rig
+    /// alone, on the rigs of a `synth --fleet` truth file (DIR/truth.json or the file;
+    /// rigs with a planted defect left out): rigs of the true population rather than of
+    /// the fitted one. Reports per law the share within ±tol, the stop error and the
+    /// settle time. See docs/fleet.md.
+    #[arg(long = "check-rigs", value_name = "DIR", requires = "fleet")]
+    pub check_rigs: Option<PathBuf>,
     /// Also grid-search the paper's positioning law for the fastest one that meets the
     /// tolerance on the nominal rig, and report how it fares on the scenarios.
     #[arg(long)]
@@ -296,6 +303,15 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     if let Some((line, _)) = &fit_line {
         say!("design: {line}");
     }
+    // the rigs of --check-rigs, read before the design runs
+    let checked = match &args.check_rigs {
+        Some(p) => {
+            let (rigs, defective) = crate::design::fleet::truth_rigs(p)?;
+            Some((p.clone(), rigs, defective))
+        }
+        None => None,
+    };
+    let mut centre_law = None;
     let y0 = required(args.y0, "--y0")?;
     let y_op = required(args.y_op, "--y-op")?;
     check_target_units(&rig, y0, y_op, args.t_c, args.horizon)?;
@@ -434,7 +450,8 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             mc.worst_final_error * 1e3
         );
         if args.fleet.is_some() {
-            let n = crate::design::fleet::nominal_fate(&rig, &uncertainty, &req)?;
+            let law = centre_law.get_or_insert(crate::design::fleet::centre_law(&rig, &req)?);
+            let n = crate::design::fleet::nominal_fate(&rig, &uncertainty, &req, law)?;
             say!(
                 "fleet: this law stops {} of {} drawn rigs within ±tol ({:.1} %); the law designed for the centre rig alone, on the same rigs: {} ({:.1} %, worst final error {:+.4} mm)",
                 mc.within_tol,
@@ -446,6 +463,29 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             );
         }
     }
+    if let Some((truth, rigs, defective)) = &checked {
+        let law = centre_law.get_or_insert(crate::design::fleet::centre_law(&rig, &req)?);
+        let rigs: Vec<crate::params::Rig> = rigs.iter().map(|r| r.1).collect();
+        let fleet = crate::design::fleet::law_on_rigs(&rigs, &d.law, &req);
+        let alone = crate::design::fleet::law_on_rigs(&rigs, law, &req);
+        say!(
+            "fleet check on the {} rigs of {}{}:",
+            rigs.len(),
+            truth.display(),
+            match defective.len() {
+                0 => String::new(),
+                k => format!(" ({k} with a planted defect left out)"),
+            }
+        );
+        say!(
+            "  this law stops {}",
+            crate::design::fleet::describe(&fleet)
+        );
+        say!(
+            "  the law designed for the centre rig alone stops {}",
+            crate::design::fleet::describe(&alone)
+        );
+    }
     Ok(0)
 }
 
@@ -455,6 +495,7 @@ fn check_files(args: &DesignArgs) -> Result<(), InputError> {
     let mut inputs: Vec<&Path> = args.rig.rig.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.robust.as_deref());
     inputs.extend(args.fleet.as_deref());
+    inputs.extend(args.check_rigs.as_deref());
     let flags = [
         ("--out", &args.out),
         ("--report", &args.report),

@@ -12,8 +12,9 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct SynthArgs {
     /// Experiment file: a [law] table and a [run] table (y0, valve, t_end, rate_hz,
-    /// chambers), as for `simulate`. With --fleet, repeatable: every rig runs each.
-    #[arg(long, value_name = "EXP.toml", required = true)]
+    /// chambers), as for `simulate`. With --fleet, repeatable: every rig runs each
+    /// (none: truth.json only, the rigs for `design --fleet --check-rigs`).
+    #[arg(long, value_name = "EXP.toml")]
     experiment: Vec<PathBuf>,
     /// Output trace (trace CSV, pressures in Pa); written atomically. With --fleet, the
     /// fleet's directory.

@@ -70,6 +70,14 @@ impl FleetFlags {
             sensors,
         )?;
         let truth = write_fleet(&spec, out)?;
+        if spec.experiments.is_empty() {
+            say!(
+                "wrote {}/truth.json: {n} rigs, no traces (no --experiment); {} with planted defects",
+                out.display(),
+                truth.outliers.len()
+            );
+            return Ok(0);
+        }
         say!(
             "wrote {} rigs × {} traces under {} and {}/truth.json ({} with planted defects: {})",
             n,

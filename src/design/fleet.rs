@@ -5,15 +5,22 @@
 //! the corners of the whitened cube, which contains about 95 % of a Gaussian
 //! population for an error near linear in the parameters), and `--monte-carlo N` draws N
 //! rigs from it. Beside it, the law designed for the centre rig alone is run on the
-//! same draws, so the report says what robustness to the fleet buys.
+//! same draws, so the report says what robustness to the fleet buys. `--check-rigs`
+//! runs both laws on the rigs of a `synth --fleet` truth file instead: rigs of the
+//! *true* population, not of the fitted one.
 
+use super::metrics::{evaluate_held, Metrics};
 use super::uncertainty::{FitCovariance, FitParam, Uncertainty};
 use super::{design, monte_carlo, DesignRequest, MonteCarlo, VERIFY_RTOL};
 use crate::error::{Error, InputError};
+use crate::law::Law;
 use crate::params::Rig;
+use crate::population::coords;
 use crate::population::json::PopulationFile;
 use crate::simulate::SimOptions;
 use nalgebra::DMatrix;
+use rayon::prelude::*;
+use std::path::Path;
 
 /// The centre rig and the population as a design uncertainty. The centre rig is the
 /// population's `rig` (every parameter; the population ones at their centre).
@@ -34,14 +41,24 @@ pub fn uncertainty(pop: &PopulationFile, what: &str) -> Result<(Rig, Uncertainty
                 "{what}: correlation names {name}, which params lacks"
             ))
         })?;
-        let log = Rig::info(name)?.log_scale && q.mean > 0.0;
-        if log != q.log_space {
+        // log-normal where the population step made it so (crate::population::coords):
+        // never for a parameter that may be negative, always for a log-scaled one
+        let (must, may) = (
+            coords::log_scaled(name)?,
+            coords::log_capable(name)? && q.mean > 0.0,
+        );
+        if (q.log_space && !may) || (must && !q.log_space) {
             return Err(InputError::new(format!(
-                "{what}: params.{name}.log_space is {}, but pneuhyd models {name} {}",
+                "{what}: params.{name}.log_space is {}, but {name} {}",
                 q.log_space,
-                if log { "log-normal" } else { "normal" }
+                if must {
+                    "is always modelled log-normal"
+                } else {
+                    "cannot be log-normal here"
+                }
             )));
         }
+        let log = q.log_space;
         if !(q.sd.is_finite() && q.sd >= 0.0 && q.mean.is_finite()) {
             return Err(InputError::new(format!(
                 "{what}: params.{name}: mean and sd must be finite, sd >= 0"
@@ -77,21 +94,193 @@ pub fn uncertainty(pop: &PopulationFile, what: &str) -> Result<(Rig, Uncertainty
     Ok((rig, Uncertainty::Fit(cov)))
 }
 
-/// The law designed for the centre rig alone, run on the same `n` draws (seed) as the
+/// The law designed for the centre rig alone (no uncertainty, no Monte Carlo, no
+/// baseline): what the fleet law is compared with.
+pub fn centre_law(centre: &Rig, req: &DesignRequest) -> Result<Law, Error> {
+    let mut alone = req.clone();
+    alone.monte_carlo = 0;
+    alone.baseline = false;
+    Ok(design(centre, &Uncertainty::None, &alone)?.law)
+}
+
+/// The centre rig's own law ([`centre_law`]) run on the same `n` draws (seed) as the
 /// fleet law's Monte-Carlo check.
 pub fn nominal_fate(
     centre: &Rig,
     fleet: &Uncertainty,
     req: &DesignRequest,
+    law: &Law,
 ) -> Result<MonteCarlo, Error> {
-    let mut alone = req.clone();
-    alone.monte_carlo = 0;
-    alone.baseline = false;
-    let d = design(centre, &Uncertainty::None, &alone)?;
     let rigs = fleet.sample(centre, req.monte_carlo, req.seed)?;
     let opts = SimOptions {
         rtol: VERIFY_RTOL,
         ..Default::default()
     };
-    monte_carlo(&rigs, &d.law, &req.target, &opts)
+    monte_carlo(&rigs, law, &req.target, &opts)
+}
+
+/// The rigs of a `synth --fleet` truth file (`DIR/truth.json`, or the file itself): its
+/// base rig with each rig's drawn values on top, by name; the rigs with a planted
+/// defect are left out (they are not of the population a fleet law is designed for)
+/// and named in the second list.
+pub fn truth_rigs(path: &Path) -> Result<(Vec<(String, Rig)>, Vec<String>), InputError> {
+    let file = if path.is_dir() {
+        path.join("truth.json")
+    } else {
+        path.to_path_buf()
+    };
+    let what = format!("--check-rigs {}", file.display());
+    let text = std::fs::read_to_string(&file)
+        .map_err(|e| InputError::new(format!("{what}: cannot read: {e}")))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| InputError::new(format!("{what}: not JSON: {e}")))?;
+    let (Some(base), Some(rigs)) = (v["base"].as_object(), v["rigs"].as_object()) else {
+        return Err(InputError::new(format!(
+            "{what}: not a truth file of `synth --fleet` (no base or rigs)"
+        )));
+    };
+    let num = |x: &serde_json::Value, key: &str| {
+        x.as_f64()
+            .ok_or_else(|| InputError::new(format!("{what}: {key} is not a number")))
+    };
+    let mut rig0 = Rig::reference();
+    for (name, x) in base {
+        rig0.set(name, num(x, &format!("base.{name}"))?)
+            .map_err(|e| InputError::new(format!("{what}: base.{name}: {e}")))?;
+    }
+    let mut out = vec![];
+    let mut defective = vec![];
+    for (name, r) in rigs {
+        if r["defects"].as_array().is_some_and(|d| !d.is_empty()) {
+            defective.push(name.clone());
+            continue;
+        }
+        let mut rig = rig0;
+        if let Some(ps) = r["params"].as_object() {
+            for (p, x) in ps {
+                rig.set(p, num(x, &format!("rigs.{name}.params.{p}"))?)
+                    .map_err(|e| InputError::new(format!("{what}: rigs.{name}.{p}: {e}")))?;
+            }
+        }
+        rig.validate()
+            .map_err(|e| InputError::new(format!("{what}: rigs.{name}: {e}")))?;
+        out.push((name.clone(), rig));
+    }
+    if out.is_empty() {
+        return Err(InputError::new(format!(
+            "{what}: no rig without a planted defect"
+        )));
+    }
+    Ok((out, defective))
+}
+
+/// How one law fares on a set of rigs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LawOnRigs {
+    /// Rigs run.
+    pub rigs: usize,
+    /// Rigs that end locked within `±tol` (and hold, with a hold).
+    pub within_tol: usize,
+    /// Rigs whose simulation failed (counted outside).
+    pub failed: usize,
+    /// Median of `|stop error|`, m.
+    pub stop_error_median: f64,
+    /// Stop error of largest magnitude, signed, m.
+    pub stop_error_worst: f64,
+    /// Median settle time over the rigs that settle, s (NaN when none does).
+    pub settle_median: f64,
+    /// Longest settle time over the rigs that settle, s.
+    pub settle_worst: f64,
+    /// Rigs outside the band at the horizon (no settle time).
+    pub unsettled: usize,
+}
+
+impl LawOnRigs {
+    /// The share within `±tol`.
+    pub fn fraction(&self) -> f64 {
+        self.within_tol as f64 / self.rigs.max(1) as f64
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Runs `law` on every rig (at the verifying tolerance, in parallel; the figures do not
+/// depend on the thread count).
+pub fn law_on_rigs(rigs: &[Rig], law: &Law, req: &DesignRequest) -> LawOnRigs {
+    let opts = SimOptions {
+        rtol: VERIFY_RTOL,
+        ..Default::default()
+    };
+    let runs: Vec<Option<Metrics>> = rigs
+        .par_iter()
+        .map(|r| {
+            evaluate_held(r, law, &req.target, req.hold, &opts)
+                .ok()
+                .map(|x| x.0)
+        })
+        .collect();
+    let ms: Vec<&Metrics> = runs.iter().flatten().collect();
+    let holds = |m: &Metrics| match req.hold {
+        None => true,
+        Some(t) => m.hold.is_some_and(|h| h.held + 1e-9 >= t),
+    };
+    let within = ms
+        .iter()
+        .filter(|m| m.final_error.abs() <= req.target.tol && m.locked && holds(m))
+        .count();
+    let settles: Vec<f64> = ms.iter().filter_map(|m| m.settle_time).collect();
+    LawOnRigs {
+        rigs: rigs.len(),
+        within_tol: within,
+        failed: rigs.len() - ms.len(),
+        stop_error_median: median(ms.iter().map(|m| m.final_error.abs()).collect()),
+        stop_error_worst: ms.iter().map(|m| m.final_error).fold(0.0, |a: f64, e| {
+            if e.abs() > a.abs() {
+                e
+            } else {
+                a
+            }
+        }),
+        settle_median: median(settles.clone()),
+        settle_worst: settles.iter().copied().fold(f64::NAN, f64::max),
+        unsettled: ms.len() - settles.len(),
+    }
+}
+
+/// One line of [`LawOnRigs`] for the terminal: `196 of 200 (98.0 %) within ±tol, |stop
+/// error| median 3.1 µm (worst +52 µm), settle time median 1.08 s (longest 1.21 s)`.
+pub fn describe(r: &LawOnRigs) -> String {
+    let um = |x: f64| crate::numfmt::sig(x * 1e6, 2);
+    let mut s = format!(
+        "{} of {} ({:.1} %) within ±tol, |stop error| median {} µm (worst {}{} µm), settle time median {} s (longest {} s)",
+        r.within_tol,
+        r.rigs,
+        100.0 * r.fraction(),
+        um(r.stop_error_median),
+        if r.stop_error_worst >= 0.0 { "+" } else { "" },
+        um(r.stop_error_worst),
+        crate::numfmt::sig(r.settle_median, 3),
+        crate::numfmt::sig(r.settle_worst, 3),
+    );
+    if r.unsettled > 0 {
+        s.push_str(&format!(
+            ", {} outside the band at the horizon",
+            r.unsettled
+        ));
+    }
+    if r.failed > 0 {
+        s.push_str(&format!(", {} could not be simulated", r.failed));
+    }
+    s
 }

@@ -5,6 +5,7 @@
 //!
 //! One job per module:
 //! - [`input`]: read the FIT.json files of one or several OUTDIRs (shards);
+//! - [`coords`]: whether a parameter's population is log-normal or normal;
 //! - [`em`]: the two-stage EM with each rig's measurement error;
 //! - [`outliers`]: the leave-one-rig-out Mahalanobis check and the refit without the
 //!   flagged rigs;
@@ -12,10 +13,12 @@
 //! - [`stats`]: the distribution functions they need;
 //! - [`json`]: the file population.json.
 //!
-//! Coordinates: a parameter that `crate::params` marks log-scaled is modelled as
+//! Coordinates ([`coords`]): a parameter that `crate::params` marks log-scaled, or a
+//! magnitude bounded at zero that every rig has clearly above zero, is modelled as
 //! log-normal across the fleet (the EM works on `ln value`, a rig's standard error
 //! becoming `stderr/value`); the others as normal.
 
+pub mod coords;
 pub mod em;
 pub mod input;
 pub mod json;
@@ -48,12 +51,6 @@ pub const MIN_SHARE: f64 = 0.5;
 pub const FULL_MIN: usize = 10;
 /// See [`FULL_MIN`].
 pub const FULL_PER_PARAM: usize = 3;
-
-/// Whether a parameter is log-normal across the fleet (its `log_scale` in the table of
-/// `crate::params`).
-fn log_space(name: &str) -> Result<bool, InputError> {
-    Ok(Rig::info(name)?.log_scale)
-}
 
 /// One usable rig: its id, record and observation.
 struct Usable<'a> {
@@ -190,7 +187,7 @@ pub fn estimate(records: &[RigRecord]) -> Result<PopulationFile, InputError> {
     let mut names = vec![];
     let mut rare: Vec<(String, Vec<String>)> = vec![];
     for (name, rigs) in &count {
-        log_space(name).map_err(|e| InputError::new(format!("population: {e}")))?;
+        Rig::info(name).map_err(|e| InputError::new(format!("population: {e}")))?;
         if rigs.len() >= need {
             names.push(name.clone());
             if rigs.len() < n_ok {
@@ -219,10 +216,20 @@ pub fn estimate(records: &[RigRecord]) -> Result<PopulationFile, InputError> {
             "population: no parameter is fitted on at least {need} of the {n_ok} usable rigs (the rigs were fitted with different --free lists)"
         )));
     }
-    let logs: Vec<bool> = names
-        .iter()
-        .map(|n| log_space(n))
-        .collect::<Result<_, _>>()?;
+    let mut logs: Vec<bool> = vec![];
+    for name in &names {
+        let est: Vec<(&str, f64, f64)> = ok
+            .iter()
+            .filter_map(|(r, f)| {
+                f.params
+                    .get(name)
+                    .map(|pe| (r.rig.as_str(), pe.value, pe.stderr))
+            })
+            .collect();
+        let (log, why) = coords::choose(name, &est)?;
+        logs.push(log);
+        notes.extend(why);
+    }
     let p = names.len();
     let mut usable: Vec<Usable> = vec![];
     for (r, f) in &ok {

@@ -6,10 +6,11 @@
 //!
 //! The draws: for `NAME=REL`, `value = base · exp(REL · z)` with `z` standard normal, so
 //! the base value is the population's median and `REL` the standard deviation of
-//! `ln value` (about the relative spread). A parameter the population step models as
-//! normal (not log-scaled in `crate::params`) has, for this log-normal population, the
-//! mean `base · exp(REL²/2)` and standard deviation `mean · √(exp(REL²) − 1)`; the
-//! truth file gives both.
+//! `ln value` (about the relative spread). The truth file gives the population in the
+//! coordinates the population step models it in (`crate::population::coords`: log-normal
+//! for every parameter bounded at zero, since every drawn rig has it above zero) and,
+//! for a step that falls back to normal, the log-normal's mean `base · exp(REL²/2)` and
+//! standard deviation `mean · √(exp(REL²) − 1)`.
 
 use super::{synthesize, SynthOptions};
 use crate::error::{Error, InputError};
@@ -138,6 +139,7 @@ impl FleetSpec {
             ))
             .into());
         }
+        check_out(out, n, &exps)?;
         let spec = FleetSpec {
             n,
             spread,
@@ -151,6 +153,52 @@ impl FleetSpec {
         draw(&spec)?;
         Ok(spec)
     }
+}
+
+/// Refuses an `out` that holds something this fleet would not rewrite (a rig folder of
+/// a bigger fleet, a trace of another experiment, any other file): a stale rig left
+/// beside the new ones would join the next `calibrate` of the directory as if it were
+/// one of them. Nothing is deleted: what is there may be someone's data.
+fn check_out(out: &Path, n: usize, exps: &[(String, Experiment)]) -> Result<(), InputError> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(());
+    };
+    let rigs: std::collections::BTreeSet<String> = (0..n).map(|i| rig_name(i, n)).collect();
+    let traces: std::collections::BTreeSet<String> =
+        exps.iter().map(|(stem, _)| format!("{stem}.csv")).collect();
+    let mut stale: Vec<String> = vec![];
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
+        if name == "truth.json" && !is_dir {
+            continue;
+        }
+        if !(is_dir && rigs.contains(&name)) {
+            stale.push(name);
+            continue;
+        }
+        if let Ok(inner) = std::fs::read_dir(e.path()) {
+            for f in inner.flatten() {
+                let file = f.file_name().to_string_lossy().into_owned();
+                if !traces.contains(&file) {
+                    stale.push(format!("{name}/{file}"));
+                }
+            }
+        }
+    }
+    if stale.is_empty() {
+        return Ok(());
+    }
+    stale.sort();
+    let more = match stale.len() {
+        1 => String::new(),
+        k => format!(" and {} more", k - 1),
+    };
+    Err(InputError::new(format!(
+        "--out {}: holds {}{more}, which this fleet of {n} rigs would not rewrite (a stale rig would join the next calibrate of it); give a new or empty directory, or remove them (synth deletes nothing)",
+        out.display(),
+        stale[0]
+    )))
 }
 
 /// One parameter of the true population.
@@ -224,7 +272,8 @@ pub fn draw(spec: &FleetSpec) -> Result<(Vec<Rig>, Truth), InputError> {
         let median = spec.base.get(name).unwrap_or(0.0);
         let mean_linear = median * (0.5 * rel * rel).exp();
         let sd_linear = mean_linear * ((rel * rel).exp() - 1.0).sqrt();
-        let log_space = Rig::info(name)?.log_scale;
+        // the rigs all have it, above zero: log-normal wherever it can be
+        let log_space = crate::population::coords::log_capable(name)?;
         population.insert(
             name.clone(),
             TruthParam {
@@ -314,7 +363,10 @@ pub fn write_fleet(spec: &FleetSpec, out: &Path) -> Result<Truth, Error> {
             jobs.push((i, j, path, splitmix64(&mut state)));
         }
     }
-    for i in 0..spec.n {
+    // no experiment: the truth file alone (the rigs, for a check of a law on them)
+    std::fs::create_dir_all(out)
+        .map_err(|e| InputError::new(format!("{}: cannot create: {e}", out.display())))?;
+    for i in (0..spec.n).filter(|_| !spec.experiments.is_empty()) {
         let d = out.join(rig_name(i, spec.n));
         std::fs::create_dir_all(&d)
             .map_err(|e| InputError::new(format!("{}: cannot create: {e}", d.display())))?;
@@ -401,9 +453,9 @@ mod tests {
         let am = air.iter().sum::<f64>() / air.len() as f64;
         let t = &truth.population["air_fraction"];
         assert!(
-            !t.log_space && (am / t.mean - 1.0).abs() < 0.02,
+            t.log_space && t.mean == 1e-3 && (am / t.mean_linear - 1.0).abs() < 0.02,
             "{am} {}",
-            t.mean
+            t.mean_linear
         );
         assert_eq!(truth.outliers, vec!["R0007".to_string()]);
         // the defect doubles the drawn value: 2·exp(0.1 z) > 1.3 for z > −4.3
