@@ -124,6 +124,8 @@ fn estimator_statistics_on_simulated_fleets() {
     let fleets = 60;
     let mut covered = BTreeMap::new();
     let mut sd_ok = BTreeMap::new();
+    let mut sd_err: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut sd_covered = BTreeMap::new();
     let mut false_flags = 0;
     let mut worst_false = 0;
     let mut missed = 0;
@@ -177,6 +179,13 @@ fn estimator_statistics_on_simulated_fleets() {
             if (q.sd / t_sd - 1.0).abs() <= 0.25 {
                 *sd_ok.entry(name).or_insert(0) += 1;
             }
+            sd_err
+                .entry(name)
+                .or_insert_with(Vec::new)
+                .push(q.sd / t_sd - 1.0);
+            if q.sd_ci95[0] <= t_sd && t_sd <= q.sd_ci95[1] {
+                *sd_covered.entry(name).or_insert(0) += 1;
+            }
             assert!(
                 q.sd_ci95[0] <= q.sd && q.sd <= q.sd_ci95[1],
                 "{name}: {} {:?}",
@@ -185,7 +194,27 @@ fn estimator_statistics_on_simulated_fleets() {
             );
         }
     }
-    eprintln!("mean ci95 coverage {covered:?}, sd within 25 % {sd_ok:?} of {fleets} fleets; {false_flags} false flags, at most {worst_false} in a fleet");
+    eprintln!("mean ci95 coverage {covered:?}, sd within 25 % {sd_ok:?}, sd_ci95 coverage {sd_covered:?} of {fleets} fleets; {false_flags} false flags, at most {worst_false} in a fleet");
+    for (name, e) in &mut sd_err {
+        e.sort_by(f64::total_cmp);
+        let n = e.len();
+        let mean = e.iter().sum::<f64>() / n as f64;
+        let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+        eprintln!(
+            "{name}: relative sd error median {:+.3}, mean {mean:+.3} ± {:.3} (se), worst {:+.3} / {:+.3}",
+            e[n / 2],
+            sd / (n as f64).sqrt(),
+            e[0],
+            e[n - 1]
+        );
+        // the spread is unbiased: its mean relative error within 3 standard errors of
+        // zero (and of the slight downward bias every sd estimate has, E s < σ: 1/(4n),
+        // under 1 % here)
+        assert!(
+            mean.abs() < 3.0 * sd / (n as f64).sqrt() + 0.01,
+            "{name}: sd biased by {mean:+.3}"
+        );
+    }
     assert!(worst_false <= 1, "{worst_false} false flags in one fleet");
     // a ×2 rig drawn 2.5 spreads low is 4.4 spreads off: near the threshold
     assert!(
@@ -199,7 +228,13 @@ fn estimator_statistics_on_simulated_fleets() {
             "{name}: mean covered in {} of {fleets}",
             covered[name]
         );
-        // a log-normal sample's linear sd converges more slowly: 90 % of fleets
+        // the spread's likelihood interval at its rate (the same binomial slack)
+        assert!(
+            sd_covered[name] >= 52,
+            "{name}: sd covered in {} of {fleets}",
+            sd_covered[name]
+        );
+        // 25 % is 2.1 sampling errors of a spread from 37 rigs: 90 % of fleets
         assert!(
             sd_ok[name] >= 54,
             "{name}: sd within 25 % in {} of {fleets}",
@@ -721,13 +756,22 @@ fn forty_rigs_end_to_end() {
     for (name, _, _) in POP {
         let q = &p.params[name];
         let t = &truth["population"][name];
-        let (tm, ts) = (t["mean"].as_f64().unwrap(), t["sd"].as_f64().unwrap());
+        // the truth in the population's coordinates (normal: the log-normal's mean and sd)
+        let (tm, ts) = if q.log_space {
+            (t["median"].as_f64().unwrap(), t["sd_log"].as_f64().unwrap())
+        } else {
+            (
+                t["mean_linear"].as_f64().unwrap(),
+                t["sd_linear"].as_f64().unwrap(),
+            )
+        };
         let inside = q.mean_ci95[0] <= tm && tm <= q.mean_ci95[1];
         let sd_err = q.sd / ts - 1.0;
         ok &= inside && sd_err.abs() <= 0.25;
         println!(
-            "{name}: mean {:.4e} [{:.4e}, {:.4e}] truth {tm:.4e} inside {inside}; sd {:.3e} [{:.3e}, {:.3e}] truth {ts:.3e} ({:+.1} %)",
-            q.mean, q.mean_ci95[0], q.mean_ci95[1], q.sd, q.sd_ci95[0], q.sd_ci95[1], 100.0 * sd_err
+            "{name}: mean {:.4e} [{:.4e}, {:.4e}] truth {tm:.4e} inside {inside}; sd {:.3e} [{:.3e}, {:.3e}] truth {ts:.3e} ({:+.1} %) {}",
+            q.mean, q.mean_ci95[0], q.mean_ci95[1], q.sd, q.sd_ci95[0], q.sd_ci95[1], 100.0 * sd_err,
+            if q.log_space { "log-normal" } else { "normal" }
         );
     }
     let planted = ["R03", "R17", "R29"];

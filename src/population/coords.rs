@@ -11,11 +11,13 @@
 //! So the population models log-normal:
 //! - every log-scaled parameter;
 //! - a parameter bounded below at zero (rule `NonNegative`, `Positive` or `FromBelow(0, _)`)
-//!   when every rig that fitted it has an estimate clearly above zero: at least
-//!   [`LOG_MIN_Z`] standard errors, so that the rig's error in `ln value`,
-//!   `stderr/value`, is at most 1/[`LOG_MIN_Z`] and still near Gaussian. One rig at zero
-//!   (without the effect) or with a value its data do not separate from zero keeps the
-//!   parameter normal, with a note naming the rig.
+//!   when every rig that fitted it has an estimate above zero and at least
+//!   [`LOG_MIN_SHARE`] of them clearly so, by [`LOG_MIN_Z`] standard errors or more (for
+//!   those the error in `ln value`, `stderr/value`, is at most 1/[`LOG_MIN_Z`] and near
+//!   Gaussian; the few poorly determined ones, a rig whose own fit is a mismatch say,
+//!   carry little weight in either coordinate). One rig at zero (without the effect),
+//!   or a fleet piled near zero (`g_leak` on tight rigs), keeps the parameter normal,
+//!   with a note naming a rig.
 
 use crate::error::InputError;
 use crate::params::{Rig, Rule};
@@ -23,6 +25,9 @@ use crate::params::{Rig, Rule};
 /// A bounded-at-zero parameter is log-normal across the fleet when every rig's estimate
 /// is at least this many standard errors above zero.
 pub const LOG_MIN_Z: f64 = 3.0;
+
+/// The share of the rigs whose estimate must be [`LOG_MIN_Z`] standard errors above zero.
+pub const LOG_MIN_SHARE: f64 = 0.9;
 
 /// Whether a parameter is fitted in log space (its `log_scale` in `crate::params`).
 pub fn log_scaled(name: &str) -> Result<bool, InputError> {
@@ -51,20 +56,37 @@ pub fn choose(
     if !log_capable(name)? {
         return Ok((false, None));
     }
-    let usable = estimates
+    let usable: Vec<&(&str, f64, f64)> = estimates
         .iter()
-        .filter(|(_, v, s)| v.is_finite() && s.is_finite() && *s >= 0.0);
-    for &(rig, v, s) in usable {
-        if !(v > 0.0 && v >= LOG_MIN_Z * s) {
-            return Ok((
-                false,
-                Some(format!(
-                    "{name} is modelled normal, not log-normal: {rig}'s estimate {} ± {} is not {LOG_MIN_Z} standard errors above zero",
-                    crate::numfmt::sig(v, 3),
-                    crate::numfmt::sig(s, 2)
-                )),
-            ));
-        }
+        .filter(|(_, v, s)| v.is_finite() && s.is_finite() && *s >= 0.0)
+        .collect();
+    let normal = |rig: &str, v: f64, s: f64, why: &str| {
+        Ok((
+            false,
+            Some(format!(
+                "{name} is modelled normal, not log-normal: {rig}'s estimate {} ± {} {why}",
+                crate::numfmt::sig(v, 3),
+                crate::numfmt::sig(s, 2)
+            )),
+        ))
+    };
+    if let Some(&&(rig, v, s)) = usable.iter().find(|e| e.1 <= 0.0) {
+        return normal(rig, v, s, "is not above zero");
+    }
+    let vague: Vec<&&(&str, f64, f64)> = usable.iter().filter(|e| e.1 < LOG_MIN_Z * e.2).collect();
+    let allowed = ((1.0 - LOG_MIN_SHARE) * usable.len() as f64 + 1e-9).floor() as usize;
+    if vague.len() > allowed {
+        let &&(rig, v, s) = vague[0];
+        return normal(
+            rig,
+            v,
+            s,
+            &format!(
+                "is not {LOG_MIN_Z} standard errors above zero, and {} of the {} rigs' are not",
+                vague.len(),
+                usable.len()
+            ),
+        );
     }
     Ok((true, None))
 }
@@ -85,6 +107,12 @@ mod tests {
         assert!(!log && why.unwrap().contains("B's estimate"));
         let (log, why) = choose("spool_tau", &[("A", 4e-3, 1e-4), ("C", 1e-4, 5e-5)]).unwrap();
         assert!(!log && why.unwrap().contains("C's"));
+        // one vague rig in ten (a mismatch's 50 % error) does not: nine of ten are clear
+        let mut ten: Vec<(&str, f64, f64)> = vec![("V", 1.4e-3, 7e-4)];
+        ten.extend(std::iter::repeat_n(("A", 1e-3, 1e-5), 9));
+        assert_eq!(choose("air_fraction", &ten).unwrap(), (true, None));
+        ten[1] = ("W", 1e-3, 5e-4);
+        assert!(!choose("air_fraction", &ten).unwrap().0);
         // a parameter that may be negative never is
         assert_eq!(choose("f_r", &[("A", 5.0, 0.1)]).unwrap(), (false, None));
         assert!(!log_capable("chi").unwrap() && log_capable("sensor_delay").unwrap());
