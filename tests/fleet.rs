@@ -179,10 +179,7 @@ fn estimator_statistics_on_simulated_fleets() {
             if (q.sd / t_sd - 1.0).abs() <= 0.25 {
                 *sd_ok.entry(name).or_insert(0) += 1;
             }
-            sd_err
-                .entry(name)
-                .or_insert_with(Vec::new)
-                .push(q.sd / t_sd - 1.0);
+            sd_err.entry(name).or_default().push(q.sd / t_sd - 1.0);
             if q.sd_ci95[0] <= t_sd && t_sd <= q.sd_ci95[1] {
                 *sd_covered.entry(name).or_insert(0) += 1;
             }

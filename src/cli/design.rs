@@ -305,10 +305,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     }
     // the rigs of --check-rigs, read before the design runs
     let checked = match &args.check_rigs {
-        Some(p) => {
-            let (rigs, defective) = crate::design::fleet::truth_rigs(p)?;
-            Some((p.clone(), rigs, defective))
-        }
+        Some(p) => Some((p.clone(), crate::design::fleet::truth_rigs(p)?)),
         None => None,
     };
     let mut centre_law = None;
@@ -463,9 +460,10 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             );
         }
     }
-    if let Some((truth, rigs, defective)) = &checked {
+    if let Some((truth, t)) = &checked {
         let law = centre_law.get_or_insert(crate::design::fleet::centre_law(&rig, &req)?);
-        let rigs: Vec<crate::params::Rig> = rigs.iter().map(|r| r.1).collect();
+        let rigs: Vec<crate::params::Rig> = t.rigs.iter().map(|r| r.1).collect();
+        let defective = &t.defective;
         let fleet = crate::design::fleet::law_on_rigs(&rigs, &d.law, &req);
         let alone = crate::design::fleet::law_on_rigs(&rigs, law, &req);
         say!(

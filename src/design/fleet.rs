@@ -119,11 +119,19 @@ pub fn nominal_fate(
     monte_carlo(&rigs, law, &req.target, &opts)
 }
 
+/// The rigs of a `synth --fleet` truth file.
+#[derive(Debug, Clone)]
+pub struct TruthRigs {
+    /// Each rig without a planted defect, by name: the base rig with its drawn values.
+    pub rigs: Vec<(String, Rig)>,
+    /// The rigs with a planted defect, left out (they are not of the population a fleet
+    /// law is designed for).
+    pub defective: Vec<String>,
+}
+
 /// The rigs of a `synth --fleet` truth file (`DIR/truth.json`, or the file itself): its
-/// base rig with each rig's drawn values on top, by name; the rigs with a planted
-/// defect are left out (they are not of the population a fleet law is designed for)
-/// and named in the second list.
-pub fn truth_rigs(path: &Path) -> Result<(Vec<(String, Rig)>, Vec<String>), InputError> {
+/// base rig with each rig's drawn values on top (see [`TruthRigs`]).
+pub fn truth_rigs(path: &Path) -> Result<TruthRigs, InputError> {
     let file = if path.is_dir() {
         path.join("truth.json")
     } else {
@@ -171,7 +179,10 @@ pub fn truth_rigs(path: &Path) -> Result<(Vec<(String, Rig)>, Vec<String>), Inpu
             "{what}: no rig without a planted defect"
         )));
     }
-    Ok((out, defective))
+    Ok(TruthRigs {
+        rigs: out,
+        defective,
+    })
 }
 
 /// How one law fares on a set of rigs.
