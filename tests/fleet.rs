@@ -696,6 +696,26 @@ fn the_fleet_law_on_fresh_rigs_of_the_true_population() {
         String::from_utf8_lossy(&o.stderr)
     );
     eprintln!("{said}");
+    // a file that is not a truth file: one line, exit 2, before any design, nothing written
+    let o = bin()
+        .args(["design", "--fleet"])
+        .arg(out.join("population.json"))
+        .args([
+            "--y0", "0.02", "--y-op", "0.13", "--tol", "5e-5", "--t-c", "0.03",
+        ])
+        .args(["--horizon", "3", "--check-rigs"])
+        .arg(out.join("population.json"))
+        .arg("--out")
+        .arg(base.join("law2.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.lines().count() == 1 && err.contains("not a truth file of `synth --fleet`"),
+        "{err}"
+    );
+    assert!(!base.join("law2.toml").exists());
     assert!(
         said.contains("(1 with a planted defect left out)"),
         "{said}"
