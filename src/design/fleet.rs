@@ -140,35 +140,25 @@ pub fn truth_rigs(path: &Path) -> Result<TruthRigs, InputError> {
     let what = format!("--check-rigs {}", file.display());
     let text = std::fs::read_to_string(&file)
         .map_err(|e| InputError::new(format!("{what}: cannot read: {e}")))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| InputError::new(format!("{what}: not JSON: {e}")))?;
-    let (Some(base), Some(rigs)) = (v["base"].as_object(), v["rigs"].as_object()) else {
-        return Err(InputError::new(format!(
-            "{what}: not a truth file of `synth --fleet` (no base or rigs)"
-        )));
-    };
-    let num = |x: &serde_json::Value, key: &str| {
-        x.as_f64()
-            .ok_or_else(|| InputError::new(format!("{what}: {key} is not a number")))
-    };
+    let t: crate::synth::fleet::Truth = serde_json::from_str(&text).map_err(|e| {
+        InputError::new(format!("{what}: not a truth file of `synth --fleet` ({e})"))
+    })?;
     let mut rig0 = Rig::reference();
-    for (name, x) in base {
-        rig0.set(name, num(x, &format!("base.{name}"))?)
+    for (name, &x) in &t.base {
+        rig0.set(name, x)
             .map_err(|e| InputError::new(format!("{what}: base.{name}: {e}")))?;
     }
     let mut out = vec![];
     let mut defective = vec![];
-    for (name, r) in rigs {
-        if r["defects"].as_array().is_some_and(|d| !d.is_empty()) {
+    for (name, r) in &t.rigs {
+        if !r.defects.is_empty() {
             defective.push(name.clone());
             continue;
         }
         let mut rig = rig0;
-        if let Some(ps) = r["params"].as_object() {
-            for (p, x) in ps {
-                rig.set(p, num(x, &format!("rigs.{name}.params.{p}"))?)
-                    .map_err(|e| InputError::new(format!("{what}: rigs.{name}.{p}: {e}")))?;
-            }
+        for (p, &x) in &r.params {
+            rig.set(p, x)
+                .map_err(|e| InputError::new(format!("{what}: rigs.{name}.{p}: {e}")))?;
         }
         rig.validate()
             .map_err(|e| InputError::new(format!("{what}: rigs.{name}: {e}")))?;

@@ -18,7 +18,7 @@ use crate::experiment::Experiment;
 use crate::params::Rig;
 use crate::random::{splitmix64, SplitMix64};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -202,7 +202,7 @@ fn check_out(out: &Path, n: usize, exps: &[(String, Experiment)]) -> Result<(), 
 }
 
 /// One parameter of the true population.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TruthParam {
     /// `REL`: standard deviation of `ln value`.
     pub sd_log: f64,
@@ -221,7 +221,7 @@ pub struct TruthParam {
 }
 
 /// One rig of the truth file.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TruthRig {
     /// Its folder.
     pub dir: String,
@@ -232,7 +232,7 @@ pub struct TruthRig {
 }
 
 /// `truth.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Truth {
     /// Seed.
     pub seed: u64,
