@@ -2,7 +2,7 @@
 //! "The loop"), on `synth` rigs whose four settled-start runs leave the dead volume
 //! `v_p0` undetermined and today's estimate of it 5–64× off the truth:
 //!
-//! * the robust plan keeps ≥ 75 % of the c-efficiency (the target's variance at the true
+//! * the robust plan keeps ≥ 80 % of the c-efficiency (the target's variance at the true
 //!   parameters) of the plan an oracle that knows the truth makes there, and no less than
 //!   the nominal plan where the estimate is 10× off or more (both are printed);
 //! * the refit with the planned run, one noise seed, achieves a `v_p0` stderr inside
@@ -216,120 +216,201 @@ fn variance_at_truth(
     v * truth.refs[2] * truth.refs[2]
 }
 
+/// What one rig's robust plan promised and what it achieved (one noise seed).
+struct Assessed {
+    /// Today's estimate of v_p0 over the truth (or its inverse), ≥ 1.
+    off: f64,
+    /// c-efficiency at the truth against the oracle's plan, robust and nominal.
+    eff_robust: f64,
+    eff_nominal: f64,
+    /// PLAN.json's v_p0 `stderr_after_range` and the refit's v_p0 stderr.
+    range: (f64, f64),
+    achieved: f64,
+    /// PLAN.json's nominal v_p0 `stderr_after`.
+    nominal_after: f64,
+    /// Deviations from what the plan promised, in words.
+    failed: Vec<String>,
+}
+
+/// Rig `r`'s settled runs with noise seed `seed` (the rig's own: `r.seed`), fitted; the
+/// robust plan for v_p0; the planned run synthesised on the true rig with seed
+/// `next_seed` and refitted; the efficiencies at the truth. `None` where the seed's fit
+/// does not meet the premise (an estimate 3–100x off).
+fn assess(r: &SynthRig, seed: u64, next_seed: u64) -> Option<Assessed> {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let r = &SynthRig { seed, ..*r };
+    let traces = settled(r, d);
+    let fit_path = d.join("fit.json");
+    let f = fit(r, &traces, &fit_path);
+    let est = f["params"]["v_p0"]["value"].as_f64().unwrap();
+    let off = (est / r.truth[2]).max(r.truth[2] / est);
+    if !(3.0..=100.0).contains(&off) {
+        return None;
+    }
+    let mut failed = vec![];
+    let next = d.join("NEXT.toml");
+    let (p, stdout) = plan_robust(r, &fit_path, &traces, &[], &next);
+    // The relaxation: whole runs are a feasible point of the shared-weight program,
+    // so its optimum is no larger than the rounded plan's aggregate criterion (up to
+    // the interior-point method's tolerance).
+    let rb = &p["robust"];
+    let relaxed = rb["criterion_relaxed"].as_f64().unwrap();
+    let rounded = rb["criterion_rounded"].as_f64().unwrap();
+    if relaxed > rounded * (1.0 + 1e-4) {
+        failed.push(format!(
+            "rig {}: relaxed {relaxed} above rounded {rounded}",
+            r.name
+        ));
+    }
+    assert!(rounded < rb["criterion_now"].as_f64().unwrap());
+    assert_eq!(rb["parameters"]["v_p0"]["from"], "profile", "{rb}");
+    assert_eq!(rb["parameters"]["e_oil"]["from"], "covariance", "{rb}");
+    let pred = &p["runs"][0]["predicted"];
+    let range = pred["v_p0"]["stderr_after_range"].as_array().unwrap();
+    let (lo, hi) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
+    if hi / lo > 4.0 {
+        failed.push(format!("rig {}: range [{lo}, {hi}] wider than 4x", r.name));
+    }
+    // The plain-words line appears exactly when the range spans more than 3x.
+    assert_eq!(
+        stdout.contains("well enough to promise a number: run 1 first"),
+        hi / lo > 3.0,
+        "rig {}: {stdout}",
+        r.name
+    );
+    // The refit with the planned run on the true rig.
+    let ran = d.join("next.csv");
+    synth(r, &next, next_seed, &ran);
+    let mut five = traces.clone();
+    five.push(ran);
+    let f5 = fit(r, &five, &d.join("fit5.json"));
+    let achieved = f5["params"]["v_p0"]["stderr"].as_f64().unwrap();
+    if !(lo <= achieved && achieved <= hi) {
+        failed.push(format!(
+            "rig {}: achieved v_p0 stderr {achieved} outside [{lo}, {hi}]",
+            r.name
+        ));
+    }
+    // The other parameters, sampled from their covariance: the refit's stderr within
+    // 1.5x of the range over the samples (their predictions lean on v_p0 too, which
+    // is why a nominal figure can miss: see the sound rig below).
+    for name in FREE {
+        if rb["parameters"][name]["from"] != "covariance" {
+            continue;
+        }
+        let range = pred[name]["stderr_after_range"].as_array().unwrap();
+        let (a, b) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
+        let got = f5["params"][name]["stderr"].as_f64().unwrap();
+        if !(a / 1.5 <= got && got <= 1.5 * b) {
+            failed.push(format!(
+                "rig {}: {name}'s achieved stderr {got} vs range [{a}, {b}] (nominal {})",
+                r.name, pred[name]["stderr_after"]
+            ));
+        }
+    }
+    // Efficiency at the truth against the oracle's plan, nominal beside.
+    let (fo, ctx, truth) = contexts(r, &fit_path);
+    let tr = read_traces(&traces);
+    let oracle = plan::plan(&fo, truth.clone(), &tr, &request(1)).unwrap();
+    let nominal = plan::plan(&fo, ctx, &tr, &request(1)).unwrap();
+    let robust_exp = Experiment::from_file(&next).unwrap();
+    let v_oracle = variance_at_truth(&fo, &truth, &tr, &[oracle.runs[0].experiment.clone()]);
+    let v_robust = variance_at_truth(&fo, &truth, &tr, &[robust_exp]);
+    let v_nominal = variance_at_truth(&fo, &truth, &tr, &[nominal.runs[0].experiment.clone()]);
+    let (eff_robust, eff_nominal) = (v_oracle / v_robust, v_oracle / v_nominal);
+    // At least 80 % of the oracle's efficiency, and no worse than the nominal plan where
+    // the estimate is 10x off or more.
+    if eff_robust < 0.8 || (off >= 10.0 && eff_robust < eff_nominal) {
+        failed.push(format!(
+            "rig {}: robust efficiency {eff_robust} (nominal {eff_nominal})",
+            r.name
+        ));
+    }
+    Some(Assessed {
+        off,
+        eff_robust,
+        eff_nominal,
+        range: (lo, hi),
+        achieved,
+        nominal_after: pred["v_p0"]["stderr_after"].as_f64().unwrap(),
+        failed,
+    })
+}
+
+fn describe(name: &str, a: &Assessed) -> String {
+    let (lo, hi) = a.range;
+    format!(
+        "rig {name}: estimate {:.1}x off; efficiency robust {:.3}, nominal {:.3}; v_p0 \
+         stderr range [{lo:.3e}, {hi:.3e}] ({:.2}x), achieved {:.3e}, nominal {:.3e}",
+        a.off,
+        a.eff_robust,
+        a.eff_nominal,
+        hi / lo,
+        a.achieved,
+        a.nominal_after
+    )
+}
+
 #[test]
 fn robust_plans_hold_their_promises_on_three_far_off_rigs() {
     let mut table = vec![];
     let mut failed: Vec<String> = vec![];
     for r in &RIGS {
-        let dir = tempfile::tempdir().unwrap();
-        let d = dir.path();
-        let traces = settled(r, d);
-        let fit_path = d.join("fit.json");
-        let f = fit(r, &traces, &fit_path);
-        let est = f["params"]["v_p0"]["value"].as_f64().unwrap();
-        let off = (est / r.truth[2]).max(r.truth[2] / est);
-        assert!(
-            (3.0..=100.0).contains(&off),
-            "rig {}: the premise is an estimate 3-100x off the truth: {est} vs {}",
-            r.name,
-            r.truth[2]
-        );
-        let next = d.join("NEXT.toml");
-        let (p, stdout) = plan_robust(r, &fit_path, &traces, &[], &next);
-        // The relaxation: whole runs are a feasible point of the shared-weight program,
-        // so its optimum is no larger than the rounded plan's aggregate criterion (up to
-        // the interior-point method's tolerance).
-        let rb = &p["robust"];
-        let relaxed = rb["criterion_relaxed"].as_f64().unwrap();
-        let rounded = rb["criterion_rounded"].as_f64().unwrap();
-        if relaxed > rounded * (1.0 + 1e-4) {
-            failed.push(format!(
-                "rig {}: relaxed {relaxed} above rounded {rounded}",
+        let a = assess(r, r.seed, 4242).unwrap_or_else(|| {
+            panic!(
+                "rig {}: the premise is an estimate 3-100x off the truth",
                 r.name
-            ));
-        }
-        assert!(rounded < rb["criterion_now"].as_f64().unwrap());
-        assert_eq!(rb["parameters"]["v_p0"]["from"], "profile", "{rb}");
-        assert_eq!(rb["parameters"]["e_oil"]["from"], "covariance", "{rb}");
-        let pred = &p["runs"][0]["predicted"];
-        let range = pred["v_p0"]["stderr_after_range"].as_array().unwrap();
-        let (lo, hi) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
-        if hi / lo > 4.0 {
-            failed.push(format!("rig {}: range [{lo}, {hi}] wider than 4x", r.name));
-        }
-        // The plain-words line appears exactly when the range spans more than 3x.
-        assert_eq!(
-            stdout.contains("well enough to promise a number: run 1 first"),
-            hi / lo > 3.0,
-            "rig {}: {stdout}",
-            r.name
-        );
-        // The refit with the planned run on the true rig.
-        let ran = d.join("next.csv");
-        synth(r, &next, 4242, &ran);
-        let mut five = traces.clone();
-        five.push(ran);
-        let f5 = fit(r, &five, &d.join("fit5.json"));
-        let achieved = f5["params"]["v_p0"]["stderr"].as_f64().unwrap();
-        if !(lo <= achieved && achieved <= hi) {
-            failed.push(format!(
-                "rig {}: achieved v_p0 stderr {achieved} outside [{lo}, {hi}]",
-                r.name
-            ));
-        }
-        // The other parameters, sampled from their covariance: the refit's stderr within
-        // 1.5x of the range over the samples (their predictions lean on v_p0 too, which
-        // is why a nominal figure can miss: see the sound rig below).
-        for name in FREE {
-            if rb["parameters"][name]["from"] != "covariance" {
-                continue;
-            }
-            let range = pred[name]["stderr_after_range"].as_array().unwrap();
-            let (a, b) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
-            let got = f5["params"][name]["stderr"].as_f64().unwrap();
-            if !(a / 1.5 <= got && got <= 1.5 * b) {
-                failed.push(format!(
-                    "rig {}: {name}'s achieved stderr {got} vs range [{a}, {b}] (nominal {})",
-                    r.name, pred[name]["stderr_after"]
-                ));
-            }
-        }
-        // Efficiency at the truth against the oracle's plan there, nominal beside.
-        let (fo, ctx, truth) = contexts(r, &fit_path);
-        let tr = read_traces(&traces);
-        let oracle = plan::plan(&fo, truth.clone(), &tr, &request(1)).unwrap();
-        let nominal = plan::plan(&fo, ctx, &tr, &request(1)).unwrap();
-        let robust_exp = Experiment::from_file(&next).unwrap();
-        let v_oracle = variance_at_truth(&fo, &truth, &tr, &[oracle.runs[0].experiment.clone()]);
-        let v_robust = variance_at_truth(&fo, &truth, &tr, &[robust_exp]);
-        let v_nominal = variance_at_truth(&fo, &truth, &tr, &[nominal.runs[0].experiment.clone()]);
-        let (eff_r, eff_n) = (v_oracle / v_robust, v_oracle / v_nominal);
-        table.push(format!(
-            "rig {}: estimate {off:.1}x off; efficiency robust {:.3}, nominal {:.3}; v_p0 \
-             stderr range [{lo:.3e}, {hi:.3e}] ({:.2}x), achieved {achieved:.3e}, nominal \
-             {:.3e}",
-            r.name,
-            eff_r,
-            eff_n,
-            hi / lo,
-            pred["v_p0"]["stderr_after"].as_f64().unwrap()
-        ));
-        // The refinement keeps the promise (a range within 4x) at a price in
-        // efficiency on the rig 64x off: 0.76 there (nominal 0.58), 0.84 and 1.06 on the
-        // others; without that constraint 0.93-1.06 but ranges of 7x (BENCHMARKS.md,
-        // "Robust planning"). Checked: at least 75 % everywhere, and no worse than the
-        // nominal plan where the estimate is 10x off or more.
-        if eff_r < 0.75 || (off >= 10.0 && eff_r < eff_n) {
-            failed.push(format!(
-                "rig {}: robust efficiency {eff_r} (nominal {eff_n})",
-                r.name
-            ));
-        }
+            )
+        });
+        table.push(describe(r.name, &a));
+        failed.extend(a.failed);
     }
     for line in &table {
         println!("{line}");
     }
     assert!(failed.is_empty(), "{}", failed.join("\n"));
+}
+
+/// The same over six noise seeds of the settled runs and of the planned run (seeds whose
+/// fit does not leave the estimate 3-100x off are skipped and counted): how often the
+/// achieved stderr lies in the range, how often the efficiency is at least 0.8
+/// (BENCHMARKS.md, "Robust planning"). Slow (18 plans): `-- --ignored`.
+#[test]
+#[ignore]
+fn robust_plans_over_noise_seeds() {
+    let mut failed = 0;
+    let mut held = 0;
+    let mut total = 0;
+    for r in &RIGS {
+        for k in 0..6u64 {
+            let seed = r.seed + 10 * (k + 1);
+            match assess(r, seed, 4242 + k) {
+                None => println!("rig {} seed {seed}: premise not met, skipped", r.name),
+                Some(a) => {
+                    total += 1;
+                    let (lo, hi) = a.range;
+                    if lo <= a.achieved && a.achieved <= hi {
+                        held += 1;
+                    }
+                    println!("seed {seed}: {}", describe(r.name, &a));
+                    for f in &a.failed {
+                        println!("    {f}");
+                    }
+                    if !a.failed.is_empty() {
+                        failed += 1;
+                    }
+                }
+            }
+        }
+    }
+    println!("achieved inside the range: {held} of {total}; plans with any deviation: {failed}");
+    // The promise is a range over today's uncertainty, not a certainty: at most one
+    // (rig, seed) in six may miss something.
+    assert!(
+        total >= 12 && 6 * failed <= total,
+        "{failed} of {total} deviate"
+    );
 }
 
 /// Where today's estimate is sound (every parameter's covariance meaningful and within 2

@@ -42,8 +42,9 @@ channels measured is named; when no target can be helped, plan exits with status
 says why.\n\n\
 --robust plans for today's uncertainty instead of today's estimate: the criterion is \
 evaluated at --samples points (from the fit's profile intervals where its linearised \
-covariance means nothing, from its covariance elsewhere) and its mean (expected) or \
-worst case (minimax) is optimised, with weights shared by the samples; PLAN.json then \
+covariance means nothing, from its covariance elsewhere), each sample's against the best \
+plan of the library there, and its mean (expected) or worst case (minimax) is optimised, \
+with weights shared by the samples; PLAN.json then \
 gives every predicted standard error's range over the samples, and stdout says when a \
 range spans more than a factor of 3. --after NEXT.csv (or a folder of new runs) first \
 refits with the new runs, then plans the next one (docs/plan.md, \"The loop\")."

@@ -917,7 +917,14 @@ impl<'a> Evaluator<'a> {
             .map(|j| crate::sensitivity::covers(&self.column(j, None)))
             .collect();
         let mut jac = zeros(self.setup.m, self.active.len());
-        let covered = self.sens_fill(th, &nom, &use_col, curvature, by_differences, &mut jac)?;
+        let covered = self.sens_fill(
+            th,
+            Some(&nom),
+            &use_col,
+            curvature,
+            by_differences,
+            &mut jac,
+        )?;
         let tasks = self.fd_tasks(th, central_fd, step, |j, k| !use_col[j] || !covered[k]);
         self.fd_fill(th, &nom, &tasks, &mut jac)?;
         Ok(jac)
@@ -1073,18 +1080,40 @@ impl Evaluator<'_> {
         }
         let nom = self.nominal(th)?;
         let mut jac = zeros(self.setup.m, self.active.len());
-        let covered = self.sens_fill(th, &nom, &use_col, Curvature::Central, &[], &mut jac)?;
+        let covered =
+            self.sens_fill(th, Some(&nom), &use_col, Curvature::Central, &[], &mut jac)?;
+        Ok(covered.iter().all(|&c| c).then_some(jac))
+    }
+
+    /// The search's Jacobian ([`Evaluator::jacobian`], forward) from the forward
+    /// sensitivities alone, without the nominal runs they are otherwise checked against
+    /// (each sensitivity run's Jacobian is that of its own discrete solution): for a
+    /// caller that needs no residuals (`plan`'s information at many points, a seventh
+    /// cheaper). `None` where the sensitivities do not cover every trace.
+    pub fn jacobian_sensitivity_only(
+        &self,
+        th: &DVector<f64>,
+    ) -> Result<Option<DMatrix<f64>>, EvalError> {
+        let use_col: Vec<bool> = (0..self.active.len())
+            .map(|j| crate::sensitivity::covers(&self.column(j, None)))
+            .collect();
+        if use_col.iter().any(|u| !u) {
+            return Ok(None);
+        }
+        let mut jac = zeros(self.setup.m, self.active.len());
+        let covered = self.sens_fill(th, None, &use_col, Curvature::Forward, &[], &mut jac)?;
         Ok(covered.iter().all(|&c| c).then_some(jac))
     }
 
     /// Writes the sensitivity columns `use_col` of every trace but those in `skip` into
     /// `jac` (one run per trace, in parallel); per trace, whether the sensitivities
     /// covered it (else, as for the skipped ones, its columns are left at 0 for finite
-    /// differences).
+    /// differences). With `nom`, a run whose states differ from its nominal run's does
+    /// not cover its trace.
     fn sens_fill(
         &self,
         th: &DVector<f64>,
-        nom: &Nominal,
+        nom: Option<&Nominal>,
         use_col: &[bool],
         curvature: Curvature,
         skip: &[usize],
@@ -1117,7 +1146,7 @@ impl Evaluator<'_> {
             let law = input.law_at(s.phase_at(th, k));
             match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
             {
-                Ok(run) if run.x == nom.states[k] => {
+                Ok(run) if nom.is_none_or(|n| run.x == n.states[k]) => {
                     self.write_sens_rows(th, td, &which, &run, &mut rows);
                     Ok(Some(which.len()))
                 }

@@ -152,11 +152,19 @@ pub fn run_jacobian(
     // The fit's own Jacobians: the forward sensitivities of the replays (exact for the
     // discrete solution), finite differences of frozen runs only where they do not cover
     // a trace (forward for screening, central for the final predictions).
-    let jac = match precision {
-        Precision::Screening | Precision::Sample => {
+    // A robust plan's samples need no residuals: the sensitivity runs alone where they
+    // cover the runs (no nominal replay to check them against).
+    let only = match precision {
+        Precision::Sample => ev.jacobian_sensitivity_only(&th),
+        Precision::Screening | Precision::Final => Ok(None),
+    };
+    let jac = match (only, precision) {
+        (Ok(Some(j)), _) => Ok(j),
+        (Err(e), _) => Err(e),
+        (Ok(None), Precision::Screening | Precision::Sample) => {
             ev.jacobian(&th, false, crate::fit::problem::FD_STEP)
         }
-        Precision::Final => ev.jacobian_precise(&th, FINAL_FD_STEP),
+        (Ok(None), Precision::Final) => ev.jacobian_precise(&th, FINAL_FD_STEP),
     }
     .map_err(|e| {
         Error::Input(InputError::new(format!(

@@ -560,24 +560,35 @@ fn plan_with(
         }
         Some(r) => {
             let drawn = samples::draw(fit, &ctx.free, r.samples);
-            let set = robust::evaluate(fit, &ctx, traces, drawn, &library, &lim, scale)?;
-            let weights = convex::robust_weights(
-                req.criterion,
-                r.aggregate,
-                &set.info_now,
-                &set.infos,
-                &targets,
-                req.runs as f64,
-            )
-            .map_err(stage1)?;
-            let chosen = refine::round_by(&weights.w, req.runs, |ch| {
+            let goal = robust::Goal {
+                criterion: req.criterion,
+                aggregate: r.aggregate,
+                targets: &targets,
+                runs: req.runs,
+            };
+            let set = robust::evaluate(fit, &ctx, traces, drawn, &library, &lim, scale, goal)?;
+            // Stage 1 over the shortlist at every sample; the weights then spread over
+            // the library (zero off the shortlist).
+            let short = set.weights(goal)?;
+            let picked = refine::round_by(&short.w, req.runs, |ch| {
                 r.aggregate.of(set.values(req.criterion, ch, &targets))
             });
-            (weights, chosen, Some((*r, set)))
+            let mut w = vec![0.0; library.len()];
+            for (j, &i) in set.candidates.iter().enumerate() {
+                w[i] = short.w[j];
+            }
+            let weights = convex::Weights { w, ..short };
+            (weights, picked, Some((*r, set)))
         }
     };
+    // The chosen candidates as indices into the library (a robust plan's `chosen` index
+    // its sample set's shortlist).
+    let chosen_lib: Vec<usize> = match &robust_set {
+        Some((_, set)) => chosen.iter().map(|&j| set.candidates[j]).collect(),
+        None => chosen.clone(),
+    };
     // Stage 2, run by run, the others held.
-    let mut picked: Vec<(Candidate, DMatrix<f64>)> = chosen
+    let mut picked: Vec<(Candidate, DMatrix<f64>)> = chosen_lib
         .iter()
         .map(|&i| (library[i], infos[i].clone()))
         .collect();
@@ -614,10 +625,7 @@ fn plan_with(
                 picked[k] = (r.candidate, r.info);
             }
             Some((request, set)) => {
-                // The aggregate over a subset of the samples, the other runs held; a
-                // poll whose targets' stderr spans more than REFINE_SPAN over the
-                // subset (or more than the start's, when that already does) is refused:
-                // the refinement keeps the plan's promise.
+                // The aggregate over a subset of the samples, the other runs held.
                 let held: Vec<&[DMatrix<f64>]> = at_samples
                     .iter()
                     .enumerate()
@@ -639,14 +647,13 @@ fn plan_with(
                 let value = |fs: &[DMatrix<f64>]| {
                     request
                         .aggregate
-                        .of(with(fs).iter().map(|m| req.criterion.value(m, &targets)))
+                        .of(with(fs).iter().zip(&sub).map(|(m, &s)| {
+                            set.against_best(req.criterion, s, req.criterion.value(m, &targets))
+                        }))
                 };
                 let start_sub: Vec<DMatrix<f64>> =
                     sub.iter().map(|&s| at_samples[k][s].clone()).collect();
                 let before = value(&start_sub);
-                let promise = set
-                    .target_span(&with(&start_sub), &sub, &targets)
-                    .max(robust::REFINE_SPAN);
                 type State = (DMatrix<f64>, Vec<DMatrix<f64>>);
                 let (c, (f, _), after, evals) = refine::compass(
                     &ctx,
@@ -660,9 +667,6 @@ fn plan_with(
                             return Ok(None);
                         };
                         let fs = set.run_information(c, &sub, &lim, scale)?;
-                        if set.target_span(&with(&fs), &sub, &targets) > promise {
-                            return Ok(None);
-                        }
                         let v = value(&fs);
                         Ok(Some(((f, fs), v)))
                     },
@@ -720,7 +724,10 @@ fn plan_with(
             criterion_refined: request.aggregate.of(set
                 .information_with(&all)
                 .iter()
-                .map(|m| req.criterion.value(m, &targets))),
+                .enumerate()
+                .map(|(s, m)| {
+                    set.against_best(req.criterion, s, req.criterion.value(m, &targets))
+                })),
             range_now: ranges(0),
             ranges_after: (1..=chosen.len()).map(ranges).collect(),
             set,

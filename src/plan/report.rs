@@ -183,6 +183,8 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
             "seed": super::samples::SEED,
             "parameters": spread,
             "infeasible_at_samples": rb.set.infeasible,
+            "screening_samples": rb.set.screened.len(),
+            "shortlist": rb.set.candidates.len(),
             "criterion_now": num(rb.criterion_now),
             "criterion_relaxed": num(rb.criterion_relaxed),
             "criterion_rounded": num(rb.criterion_rounded),
