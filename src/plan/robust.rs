@@ -293,6 +293,7 @@ fn library_at(
 /// candidate alone. A candidate that no screening sample favours, that the relaxed
 /// program over them leaves out and that does badly alone is not what the plan will
 /// choose; the 64 × 144 evaluations of the whole library would cost 2.6 times as much.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     fit: &FitOutcome,
     ctx: &Context,
