@@ -272,6 +272,9 @@ fn search_jacobian_is_the_sensitivities_with_a_forward_curvature() {
     let ev = Evaluator::new(&setup, &sims, None);
     let h = pneuhyd::fit::problem::FD_STEP;
     let search = ev.jacobian(&th, false, h).unwrap();
+    // Without the nominal runs to check them against (plan's samples), the same
+    // sensitivity runs give the same Jacobian, bit for bit.
+    assert_eq!(ev.jacobian_sensitivity_only(&th).unwrap().unwrap(), search);
     let exact = ev.jacobian_sensitivity(&th).unwrap().unwrap();
     let fd = ev.jacobian_full(&th, false, h).unwrap();
     let fd2 = ev.jacobian_full(&th, false, h / 2.0).unwrap();
