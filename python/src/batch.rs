@@ -286,7 +286,7 @@ fn population_step(
     d: &Bound<'_, PyDict>,
 ) -> PyResult<(i32, Vec<String>)> {
     let (p, _) = py
-        .detach(|| pneuhyd::population::estimate_and_write(from, out))
+        .detach(|| pneuhyd::calibrate::fleet_page::estimate_and_write(from, out))
         .map_err(input_err)?;
     for e in &p.excluded {
         crate::cli::warn(&format!("population: rig {} left out: {}", e.rig, e.why));

@@ -230,3 +230,20 @@ pub fn shown(q: &crate::population::json::PopParam) -> [String; 7] {
         sig(q.shrinkage, 2),
     ]
 }
+
+/// `calibrate --population` / `--population-from`: reads the FIT.json of the calibrated
+/// OUTDIRs `from`, estimates the population and writes `out/population.json` and the
+/// fleet page `out/fleet.html`; the population and the number of FIT.json read. Shared
+/// by the CLI and the Python package.
+pub fn estimate_and_write(
+    from: &[std::path::PathBuf],
+    out: &std::path::Path,
+) -> Result<(PopulationFile, usize), InputError> {
+    let records = crate::population::input::read_fleet(from)?;
+    let p = crate::population::estimate(&records)?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| InputError::new(format!("{}: cannot create: {e}", out.display())))?;
+    crate::population::json::write(&out.join("population.json"), &p)?;
+    write(out, &p)?;
+    Ok((p, records.len()))
+}

@@ -5,7 +5,7 @@
 use crate::error::InputError;
 use crate::fit::Gate;
 use crate::numfmt::sig;
-use crate::population::{self, json::PopulationFile};
+use crate::population::json::PopulationFile;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -82,7 +82,7 @@ fn say_population(p: &PopulationFile) {
 /// gates call for (3 when `outlier` is among them and a rig is flagged).
 fn estimate_and_write(from: &[PathBuf], out: &Path, gates: &[Gate]) -> Result<i32, InputError> {
     let t0 = std::time::Instant::now();
-    let (p, read) = population::estimate_and_write(from, out)?;
+    let (p, read) = crate::calibrate::fleet_page::estimate_and_write(from, out)?;
     let path = out.join("population.json");
     say_population(&p);
     say!(

@@ -130,23 +130,6 @@ fn list(v: &[String]) -> String {
     }
 }
 
-/// `calibrate --population` / `--population-from`: reads the FIT.json of the calibrated
-/// OUTDIRs `from`, estimates the population and writes `out/population.json` and the
-/// fleet page `out/fleet.html`; the population and the number of FIT.json read. Shared
-/// by the CLI and the Python package.
-pub fn estimate_and_write(
-    from: &[std::path::PathBuf],
-    out: &std::path::Path,
-) -> Result<(PopulationFile, usize), InputError> {
-    let records = input::read_fleet(from)?;
-    let p = estimate(&records)?;
-    std::fs::create_dir_all(out)
-        .map_err(|e| InputError::new(format!("{}: cannot create: {e}", out.display())))?;
-    json::write(&out.join("population.json"), &p)?;
-    crate::calibrate::fleet_page::write(out, &p)?;
-    Ok((p, records.len()))
-}
-
 /// The population of a fleet read by [`input::read_fleet`]. Errors (one line): fewer than
 /// two usable rigs, no parameter fitted on enough of them, an unknown parameter name.
 pub fn estimate(records: &[RigRecord]) -> Result<PopulationFile, InputError> {
