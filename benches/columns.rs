@@ -26,6 +26,35 @@ fn main() {
         rtol: 1e-7,
         ..Default::default()
     };
+    // `COLUMNS_ONLY=k` (with `COLUMNS_CURVATURE=central|forward`, default forward) runs
+    // only `run_with` with the first `k` columns, 20 times, and `COLUMNS_ONLY=sim` only
+    // `simulate`: for instruction counts (`valgrind --tool=callgrind`), where the
+    // difference between two counts is what the extra columns cost.
+    if std::env::var("COLUMNS_HASH").is_ok() {
+        hash_outputs();
+        return;
+    }
+    if let Ok(only) = std::env::var("COLUMNS_ONLY") {
+        let curvature = match std::env::var("COLUMNS_CURVATURE").as_deref() {
+            Ok("central") => Curvature::Central,
+            _ => Curvature::Forward,
+        };
+        for _ in 0..20 {
+            if only == "sim" {
+                black_box(simulate(&sc.rig, &sc.law, sc.start, &times, &opts).unwrap());
+                continue;
+            }
+            let k: usize = only.parse().expect("COLUMNS_ONLY: a column count or sim");
+            let cols: Vec<Column> = NAMES[..k]
+                .iter()
+                .map(|n| Column::Param(n.to_string()))
+                .collect();
+            black_box(
+                run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature).unwrap(),
+            );
+        }
+        return;
+    }
     let counts = [0usize, 1, 2, 4, 8];
     let reps = 15;
     for curvature in [Curvature::Central, Curvature::Forward] {
@@ -67,4 +96,52 @@ fn main() {
             );
         }
     }
+}
+
+/// `COLUMNS_HASH=1`: a hash of every bit `run_with` returns (states and columns) on S1,
+/// S1 with Stribeck friction and S1 with air, a spool, a delay and leakage, for both curvatures, with 0, 1 and 8 columns and the
+/// delay's and `y0`'s: two builds whose hashes agree compute the same numbers.
+fn hash_outputs() {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    let mut scs = vec![s1()];
+    let mut fr = s1();
+    fr.rig.f_c = 60.0;
+    fr.rig.f_s = Some(90.0);
+    scs.push(fr);
+    let mut fx = s1();
+    fx.rig.air_fraction = 2e-3;
+    fx.rig.spool_tau = 3e-3;
+    fx.rig.sensor_delay = 1e-3;
+    fx.rig.g_leak = 1e-13;
+    scs.push(fx);
+    let opts = SimOptions {
+        rtol: 1e-7,
+        ..Default::default()
+    };
+    for sc in &scs {
+        let times = sc.times();
+        for curvature in [Curvature::Central, Curvature::Forward] {
+            for k in [0, 1, 8] {
+                let mut cols: Vec<Column> = NAMES[..k]
+                    .iter()
+                    .map(|n| Column::Param(n.to_string()))
+                    .collect();
+                if k == 8 {
+                    cols.push(Column::Param("sensor_delay".into()));
+                    cols.push(Column::Param("spool_tau".into()));
+                    cols.push(Column::Y0);
+                }
+                let r = run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature)
+                    .unwrap();
+                for v in r.x.iter().chain(&r.s) {
+                    for c in v.iter() {
+                        c.to_bits().hash(&mut h);
+                    }
+                }
+                r.stats.steps.hash(&mut h);
+            }
+        }
+    }
+    println!("{:016x}", h.finish());
 }

@@ -181,11 +181,29 @@ impl<const N: usize> Step<N> {
         dkd1: &SVector<f64, N>,
         dkd2: &SVector<f64, N>,
     ) -> SVector<f64, N> {
-        let th = if self.h > 0.0 {
+        Self::dense_at(self.theta(t), s0, s1, dkd1, dkd2)
+    }
+
+    /// The dense output's abscissa `θ` of `t` (in `[0, 1]`): what [`Step::dense_of`]
+    /// evaluates at, taken once for every column of a sample.
+    #[inline]
+    pub fn theta(&self, t: f64) -> f64 {
+        if self.h > 0.0 {
             ((t - self.t0) / self.h).clamp(0.0, 1.0)
         } else {
             1.0
-        };
+        }
+    }
+
+    /// [`Step::dense_of`] at a given `θ` ([`Step::theta`]): the same arithmetic.
+    #[inline(always)]
+    pub fn dense_at(
+        th: f64,
+        s0: &SVector<f64, N>,
+        s1: &SVector<f64, N>,
+        dkd1: &SVector<f64, N>,
+        dkd2: &SVector<f64, N>,
+    ) -> SVector<f64, N> {
         let th1 = 1.0 - th;
         s0 * th1 + (s1 + (dkd1 + dkd2 * th) * th1) * th
     }

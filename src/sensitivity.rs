@@ -439,50 +439,26 @@ impl Stepper for SensStepper<'_> {
         } = self;
         let curvature = *curvature;
         let mut failed: Option<SensError> = None;
-        let r = integ.advance_with_stages(seg, t, x, t_seg, events, &mut |step, stages| {
-            emit(step);
-            if failed.is_some() {
-                return;
-            }
-            let plant = |k: usize| (times[k] - *delay).max(0.0);
-            match propagate(seg, cols, s, step, stages, work, buf, curvature) {
-                Ok(()) => {
-                    let dense = &*buf;
-                    let t1 = step.t1();
-                    while *next_plant < times.len() && plant(*next_plant) <= t1 {
-                        let k = *next_plant;
-                        let ts = plant(k);
-                        out.extend(cols.iter().enumerate().map(|(j, c)| {
-                            if c.kind == Kind::Delay {
-                                if times[k] - *delay > 0.0 {
-                                    -step.rate(ts.min(t1))
-                                } else {
-                                    State::zeros()
-                                }
-                            } else if ts >= t1 {
-                                dense[j].1
-                            } else {
-                                let (s0, s1, d1, d2) = &dense[j];
-                                step.dense_of(ts, s0, s1, d1, d2)
-                            }
-                        }));
-                        *next_plant += 1;
-                    }
-                    // Flushed components are constants.
-                    let mut xf = step.x1;
-                    seg.flush(&mut xf);
-                    for (j, sj) in s.iter_mut().enumerate() {
-                        *sj = dense[j].1;
-                        for i in 0..6 {
-                            if xf[i] == 0.0 && step.x1[i] != 0.0 {
-                                sj[i] = 0.0;
-                            }
-                        }
-                    }
+        // Only the delay's columns (or none): no step's inside is needed, and the plain
+        // advance keeps no stages (the stage Jacobians were most of a column-less run's
+        // overhead over `simulate`).
+        let r = if cols.iter().all(|c| c.kind == Kind::Delay) {
+            integ.advance(seg, t, x, t_seg, events, &mut |step| {
+                emit(step);
+                sample(step, cols, times, *delay, next_plant, out, buf, seg, s);
+            })?
+        } else {
+            integ.advance_with_stages(seg, t, x, t_seg, events, &mut |step, stages| {
+                emit(step);
+                if failed.is_some() {
+                    return;
                 }
-                Err(e) => failed = Some(e),
-            }
-        })?;
+                match propagate(seg, cols, s, step, stages, work, buf, curvature) {
+                    Ok(()) => sample(step, cols, times, *delay, next_plant, out, buf, seg, s),
+                    Err(e) => failed = Some(e),
+                }
+            })?
+        };
         if let Some(e) = failed {
             return Err(e);
         }
@@ -490,6 +466,83 @@ impl Stepper for SensStepper<'_> {
             jump(seg, model, events, k, *t, x, cols, s)?;
         }
         Ok(r)
+    }
+}
+
+/// The samples a step reaches, from every column's dense output over it (`dense`, as
+/// [`propagate`] left it; a delay column's is the state's rate), and the columns carried
+/// to the step's end (flushed components are constants). The dense output's `θ` is
+/// taken once per sample for all columns.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn sample(
+    step: &Step<6>,
+    cols: &[Col],
+    times: &[f64],
+    delay: f64,
+    next_plant: &mut usize,
+    out: &mut Vec<State>,
+    dense: &mut Vec<ColumnStep>,
+    seg: &Segment<'_>,
+    s: &mut [State],
+) {
+    let zero = State::zeros();
+    if dense.len() != cols.len() {
+        // Delay columns only: no propagated columns.
+        dense.clear();
+        dense.resize(cols.len(), (zero, zero, zero, zero));
+    }
+    let plant = |k: usize| (times[k] - delay).max(0.0);
+    let t1 = step.t1();
+    while *next_plant < times.len() && plant(*next_plant) <= t1 {
+        let k = *next_plant;
+        let ts = plant(k);
+        if ts >= t1 {
+            out.extend(cols.iter().zip(dense.iter()).map(|(c, d)| {
+                if c.kind == Kind::Delay {
+                    delay_column(step, times[k] - delay, ts.min(t1))
+                } else {
+                    d.1
+                }
+            }));
+        } else {
+            let th = step.theta(ts);
+            out.extend(cols.iter().zip(dense.iter()).map(|(c, (s0, s1, d1, d2))| {
+                if c.kind == Kind::Delay {
+                    delay_column(step, times[k] - delay, ts)
+                } else {
+                    Step::<6>::dense_at(th, s0, s1, d1, d2)
+                }
+            }));
+        }
+        *next_plant += 1;
+    }
+    if cols.is_empty() {
+        return;
+    }
+    let mut xf = step.x1;
+    seg.flush(&mut xf);
+    let flushed: [bool; 6] = std::array::from_fn(|i| xf[i] == 0.0 && step.x1[i] != 0.0);
+    let any_flushed = flushed.contains(&true);
+    for (sj, d) in s.iter_mut().zip(dense.iter()) {
+        *sj = d.1;
+        if any_flushed {
+            for (v, &f) in sj.iter_mut().zip(&flushed) {
+                if f {
+                    *v = 0.0;
+                }
+            }
+        }
+    }
+}
+
+/// A delay column's sample: `−x'(t − d)`, 0 before the start (`unclamped` is `t − d`).
+#[inline]
+fn delay_column(step: &Step<6>, unclamped: f64, ts: f64) -> State {
+    if unclamped > 0.0 {
+        -step.rate(ts)
+    } else {
+        State::zeros()
     }
 }
 
