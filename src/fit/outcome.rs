@@ -321,6 +321,10 @@ pub struct SelectionRow {
     /// `score` is).
     #[serde(deserialize_with = "nullable::f64")]
     pub predicted_cost: f64,
+    /// Whether the row adds two effects at once: the pair step, taken when no single
+    /// effect of its round is accepted (two effects that only help together; see
+    /// [`super::select`]). Its `score` is the pair's joint score.
+    pub pair: bool,
 }
 
 fn yes() -> bool {

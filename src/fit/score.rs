@@ -456,6 +456,125 @@ pub(crate) fn effect_score(
     })
 }
 
+/// The joint score of a block of added parameters: a pair of effects at the selection's
+/// pair step ([`super::select`], "Pairs"), linearised at `theta` (the parent's optimum
+/// with both effects nearly off) against the parent's cost `parent_cost`. One nominal
+/// run and one sensitivity Jacobian of every θ coordinate, as [`effect_score`], and the
+/// Gauss–Newton prediction of the linearised problem `min ‖r + J δ‖` over every
+/// coordinate at once, so the block's columns are scored together: two effects whose
+/// signatures cancel score low alone and high together.
+///
+/// **One-sided.** `one_sided` are the block's θ indices whose natural value 0 is "off"
+/// (a leak, an overlap): the linearised problem is solved under `value ≥ 0` for each of
+/// them, by trying every set of them held at 0 (at most four for a pair) and keeping the
+/// lowest predicted cost of those whose other one-sided values stay positive. So a pair
+/// of which one effect points towards "off" scores as its other effect alone would
+/// (linearised), not as 0; the pair is then fitted only if that passes the pair's
+/// critical value `crit`.
+pub(crate) fn block_score(
+    ev: &Evaluator<'_>,
+    theta: &DVector<f64>,
+    parent_cost: f64,
+    one_sided: &[usize],
+    crit: f64,
+) -> Result<EffectScore, EvalError> {
+    let r = ev.nominal(theta)?.r.clone();
+    let jac = ev.jacobian_precise(theta, STEP)?;
+    let n = jac.ncols();
+    let cost_start = 0.5 * r.norm_squared();
+    let d: Vec<f64> = jac
+        .column_iter()
+        .map(|c| {
+            let s = c.norm();
+            if s > 0.0 {
+                1.0 / s
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let jtr = jac.tr_mul(&r);
+    let jtj = jac.tr_mul(&jac);
+    // The lowest θ step of each one-sided coordinate: the one that takes it to 0
+    // (linearised in its natural value).
+    let lo: Vec<f64> = one_sided
+        .iter()
+        .map(|&i| {
+            let p = &ev.setup.free[i];
+            let dv = p.dvalue_dtheta(theta[i]);
+            if dv > 0.0 {
+                -p.from_theta(theta[i]) / dv
+            } else {
+                f64::NEG_INFINITY
+            }
+        })
+        .collect();
+    let mut best = f64::INFINITY;
+    for held in 0u32..(1 << one_sided.len()) {
+        let mut delta = DVector::zeros(n);
+        let fixed: Vec<usize> = (0..one_sided.len())
+            .filter(|b| held & (1 << b) != 0)
+            .map(|b| one_sided[b])
+            .collect();
+        if (0..one_sided.len()).any(|b| held & (1 << b) != 0 && !lo[b].is_finite()) {
+            continue;
+        }
+        for (b, &i) in one_sided.iter().enumerate() {
+            if held & (1 << b) != 0 {
+                delta[i] = lo[b];
+            }
+        }
+        let free: Vec<usize> = (0..n).filter(|i| !fixed.contains(i)).collect();
+        // The free coordinates' scaled normal equations with the held ones moved to the
+        // right-hand side; a pseudo-inverse, as in `effect_score`.
+        let k = free.len();
+        let mut a = DMatrix::zeros(k, k);
+        let mut g = DVector::zeros(k);
+        for (x, &i) in free.iter().enumerate() {
+            let mut gi = jtr[i];
+            for &f in &fixed {
+                gi += jtj[(i, f)] * delta[f];
+            }
+            g[x] = -gi * d[i];
+            for (y, &j) in free.iter().enumerate() {
+                a[(x, y)] = jtj[(i, j)] * d[i] * d[j];
+            }
+        }
+        if k > 0 {
+            let svd = a.svd(true, true);
+            let Ok(step) = svd.solve(&g, 1e-12 * svd.singular_values.max()) else {
+                continue;
+            };
+            for (x, &i) in free.iter().enumerate() {
+                delta[i] = step[x] * d[i];
+            }
+        }
+        let feasible = one_sided
+            .iter()
+            .zip(&lo)
+            .all(|(&i, &l)| fixed.contains(&i) || delta[i] > l);
+        if !feasible {
+            continue;
+        }
+        // ½‖r + Jδ‖² = ½‖r‖² + δᵀJᵀr + ½ δᵀJᵀJδ.
+        let cost = cost_start + delta.dot(&jtr) + 0.5 * delta.dot(&(&jtj * &delta));
+        if cost.is_finite() {
+            best = best.min(cost.max(0.0));
+        }
+    }
+    let predicted_cost = best.min(cost_start);
+    let statistic = if predicted_cost.is_finite() {
+        (2.0 * (parent_cost - predicted_cost)).max(0.0)
+    } else {
+        0.0
+    };
+    Ok(EffectScore {
+        statistic,
+        crit,
+        predicted_cost,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

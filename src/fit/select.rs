@@ -339,9 +339,11 @@ impl Fitted {
             score: f64::NAN,
             score_crit_1pct: f64::NAN,
             predicted_cost: f64::NAN,
+            pair: false,
         }
     }
 }
+
 
 /// BIC difference under which two structures are not told apart: Kass & Raftery's
 /// "not worth more than a bare mention" (a Bayes factor below e ≈ 2.7).
@@ -402,38 +404,61 @@ struct Round {
     accepted: Option<Fitted>,
 }
 
-/// The structure `best + e`, its start (`best`'s optimum with `e` at its "on" value,
-/// [`Effect::start`]) and its settings: where a candidate's search and its screen begin.
+/// What a candidate adds to the structure it extends: one effect, or two at the pair
+/// step (see the module docs, "Pairs").
+type Added = Vec<Effect>;
+
+/// The structure `best + add`, its start (`best`'s optimum with the added effects at
+/// their "on" values, [`Effect::start`]) and its settings: where a candidate's search
+/// and its screen begin.
 fn candidate_start(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     settings: &FitSettings,
 ) -> (Vec<Effect>, Rig, FitSettings) {
     let mut structure = best.effects.clone();
-    structure.push(e);
+    structure.extend_from_slice(add);
     let mut r = best.rig;
-    e.start(&mut r);
+    for e in add {
+        e.start(&mut r);
+    }
     let s = settings_for(settings, &structure);
     (structure, r, s)
 }
 
-/// Searches the structure `best + e` from `best`'s optimum with `e` at its start value,
-/// and a second time with `e` nearly off when the first ends above `best` (see the
-/// module docs). `None` when its start cannot be replayed: not a structure the data can
-/// have (a bad setting would have failed the base fit already).
+/// The pairs of the round's candidates `tried` that can be in one structure, in the order
+/// of `--select` (the pair step's candidates).
+fn pairs_of(tried: &[Effect]) -> Vec<Added> {
+    let mut out = vec![];
+    for (i, &a) in tried.iter().enumerate() {
+        for &b in &tried[i + 1..] {
+            if !a.excludes(b) {
+                out.push(vec![a, b]);
+            }
+        }
+    }
+    out
+}
+
+/// Searches the structure `best + add` from `best`'s optimum with the added effects at
+/// their start values, and a second time with them nearly off when the first ends above
+/// `best` (see the module docs). `None` when its start cannot be replayed: not a
+/// structure the data can have (a bad setting would have failed the base fit already).
 fn fit_candidate(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Fitted>, Error> {
-    let (structure, r, s) = candidate_start(best, e, settings);
+    let (structure, r, s) = candidate_start(best, add, settings);
     let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
     let out = match first {
         Ok(f) if f.above(best) => {
             let mut r = best.rig;
-            e.start_nearly_off(&mut r);
+            for e in add {
+                e.start_nearly_off(&mut r);
+            }
             let again = Fitted::search(&r, traces, &s, structure, progress);
             // The better of the two searches, marked as searched twice.
             match again {
@@ -473,16 +498,16 @@ fn accept(best: &Fitted, fits: Vec<Fitted>) -> Option<Fitted> {
 }
 
 /// `work` on every candidate side by side, in the order of `tried`, those it keeps
-/// (`Some`) with their effect; the first error in that order, whatever the threads.
+/// (`Some`) with what they add; the first error in that order, whatever the threads.
 fn each_candidate<T: Send>(
-    tried: &[Effect],
-    work: impl Fn(Effect) -> Result<Option<T>, Error> + Sync,
-) -> Result<Vec<(Effect, T)>, Error> {
-    let done: Vec<Result<Option<T>, Error>> = tried.par_iter().map(|&e| work(e)).collect();
+    tried: &[Added],
+    work: impl Fn(&[Effect]) -> Result<Option<T>, Error> + Sync,
+) -> Result<Vec<(Added, T)>, Error> {
+    let done: Vec<Result<Option<T>, Error>> = tried.par_iter().map(|e| work(e)).collect();
     let mut out = vec![];
-    for (&e, r) in tried.iter().zip(done) {
+    for (e, r) in tried.iter().zip(done) {
         if let Some(t) = r? {
-            out.push((e, t));
+            out.push((e.clone(), t));
         }
     }
     Ok(out)
@@ -491,7 +516,7 @@ fn each_candidate<T: Send>(
 /// A round of `--select-mode full`: every candidate fitted, in parallel.
 fn full_round(
     best: &Fitted,
-    tried: &[Effect],
+    tried: &[Added],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
@@ -502,36 +527,56 @@ fn full_round(
     .into_iter()
     .map(|(_, f)| f)
     .collect();
-    let rows = round.iter().map(|f| f.row(Some(best))).collect();
+    let rows = round
+        .iter()
+        .map(|f| SelectionRow {
+            pair: f.effects.len() > best.effects.len() + 1,
+            ..f.row(Some(best))
+        })
+        .collect();
     Ok(Round {
         rows,
         accepted: accept(best, round),
     })
 }
 
-/// The screen of candidate `e` at `best`'s optimum: the structure `best + e` with `e` at
-/// its start value and every other θ coordinate at `best`'s optimum. `Ok(None)` when
-/// that point cannot be replayed.
+/// The screen of candidate `add` at `best`'s optimum: the structure `best + add` with
+/// the added effects at their start values and every other θ coordinate at `best`'s
+/// optimum. `Ok(None)` when that point cannot be replayed.
 fn screen_candidate(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
-    let (_, r, s) = candidate_start(best, e, settings);
+    let (_, mut r, s) = candidate_start(best, add, settings);
+    if add.len() > 1 {
+        // A pair is scored where its one-parameter effects are nearly off (module docs,
+        // "Pairs"); a two-parameter effect (interior at its start) where its own screen is.
+        for e in add.iter().filter(|e| e.params().len() == 1) {
+            e.start_nearly_off(&mut r);
+        }
+    }
     let (setup, _) = super::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
     if theta.len() == nf + best.tail.len() {
         theta.as_mut_slice()[nf..].copy_from_slice(&best.tail);
     }
-    let effect: Vec<usize> = e
-        .params()
+    let index = |e: &Effect| -> Vec<usize> {
+        e.params()
+            .iter()
+            .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
+            .collect()
+    };
+    let block: Vec<usize> = add.iter().flat_map(index).collect();
+    // A one-parameter effect is off at 0 (module docs, "Screening").
+    let one_sided: Vec<usize> = add
         .iter()
-        .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
+        .filter(|e| e.params().len() == 1)
+        .flat_map(index)
         .collect();
-    let one_sided = e.params().len() == 1;
     let sims = AtomicU64::new(0);
     let ev = super::problem::Evaluator::new(&setup, &sims, progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
@@ -541,18 +586,29 @@ fn screen_candidate(
     if ev.nominal(&theta).is_err() {
         return Ok(None);
     }
-    let sc = super::score::effect_score(&ev, &theta, best.cost, &effect, one_sided).unwrap_or(
-        EffectScore {
-            statistic: f64::NAN,
-            crit: f64::NAN,
-            predicted_cost: f64::NAN,
-        },
-    );
+    let scored = match add {
+        [e] => super::score::effect_score(&ev, &theta, best.cost, &block, e.params().len() == 1),
+        _ => super::score::block_score(&ev, &theta, best.cost, &one_sided, pair_crit(&block)),
+    };
+    let sc = scored.unwrap_or(EffectScore {
+        statistic: f64::NAN,
+        crit: f64::NAN,
+        predicted_cost: f64::NAN,
+    });
     Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
 /// A candidate's screen: its score, its fitted coordinates `k` and residuals `n`.
 type Screened = (EffectScore, usize, usize);
+
+/// The 1 % critical value of a pair's joint score: χ² with the pair's parameters. Where
+/// a parameter is one-sided (off at 0) the statistic's null distribution is a mixture
+/// of χ²s with fewer degrees of freedom (¼χ²₀ + ½χ²₁ + ¼χ²₂ for two orthogonal
+/// one-sided parameters, whose tail beyond χ²₂'s 1 % point is 0.37 %), so this is
+/// conservative.
+fn pair_crit(block: &[usize]) -> f64 {
+    chi2_crit_1pct(block.len().max(1))
+}
 
 /// Of two candidates that pass the screen, the second is fitted beside the first when
 /// its score is at least this fraction of the first's: a close race, which the
@@ -562,12 +618,12 @@ pub const SECOND_FIT_SHARE: f64 = 0.5;
 /// A round of `--select-mode screen` (see the module docs, "Screening").
 fn screen_round(
     best: &Fitted,
-    tried: &[Effect],
+    tried: &[Added],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Round, Error> {
-    let scored: Vec<(Effect, EffectScore, usize, usize)> = each_candidate(tried, |e| {
+    let scored: Vec<(Added, EffectScore, usize, usize)> = each_candidate(tried, |e| {
         screen_candidate(best, e, traces, settings, progress)
     })?
     .into_iter()
@@ -601,7 +657,7 @@ fn screen_round(
         pos += batch.len();
         let fits: Vec<Result<Option<Fitted>, Error>> = batch
             .par_iter()
-            .map(|&i| fit_candidate(best, scored[i].0, traces, settings, progress))
+            .map(|&i| fit_candidate(best, &scored[i].0, traces, settings, progress))
             .collect();
         let mut this = vec![];
         for (&i, f) in batch.iter().zip(fits) {
@@ -623,10 +679,11 @@ fn screen_round(
                 Some((_, r)) => r.clone(),
                 None => {
                     let mut effects = best.effects.clone();
-                    effects.push(*e);
+                    effects.extend_from_slice(e);
                     unfitted_row(&effects, *k, *n)
                 }
             };
+            row.pair = e.len() > 1;
             row.score = sc.statistic;
             row.score_crit_1pct = sc.crit;
             row.predicted_cost = sc.predicted_cost;
@@ -657,6 +714,7 @@ fn unfitted_row(effects: &[Effect], k: usize, n: usize) -> SelectionRow {
         score: f64::NAN,
         score_crit_1pct: f64::NAN,
         predicted_cost: f64::NAN,
+        pair: false,
     }
 }
 
@@ -695,10 +753,22 @@ pub fn select(
         if tried.is_empty() {
             break;
         }
-        let round = match settings.select_mode {
-            SelectMode::Full => full_round(&best, &tried, traces, settings, progress)?,
-            SelectMode::Screen => screen_round(&best, &tried, traces, settings, progress)?,
+        let round_of = |cands: &[Added]| match settings.select_mode {
+            SelectMode::Full => full_round(&best, cands, traces, settings, progress),
+            SelectMode::Screen => screen_round(&best, cands, traces, settings, progress),
         };
+        let singles: Vec<Added> = tried.iter().map(|&e| vec![e]).collect();
+        let mut round = round_of(&singles)?;
+        // The pair step: no single effect is accepted, so two that only help together
+        // are looked for (module docs, "Pairs").
+        if round.accepted.is_none() {
+            let pairs = pairs_of(&tried);
+            if !pairs.is_empty() {
+                let p = round_of(&pairs)?;
+                round.rows.extend(p.rows);
+                round.accepted = p.accepted;
+            }
+        }
         rows.extend(round.rows);
         match round.accepted {
             Some(w) => best = w,
