@@ -267,17 +267,18 @@ fn rig_a_s_stuck_candidate_is_marked_not_shown_as_a_result() {
     no_row_ends_above_its_parent_as_a_result("A", &out);
 }
 
-/// The selection of `traces` in one mode.
-fn select_in(traces: &[Trace], mode: fit::SelectMode) -> FitOutcome {
+/// The effects the README's main job selects among.
+const MAIN_JOB_EFFECTS: [&str; 6] = ["air", "spool", "spool2", "delay", "stribeck", "leak"];
+
+/// The selection of `traces` in one mode, among `effects`.
+fn select_in(traces: &[Trace], mode: fit::SelectMode, effects: &[&str]) -> FitOutcome {
     let settings = FitSettings {
         free: BASE.iter().map(|s| s.to_string()).collect(),
         select_mode: mode,
         ..Default::default()
     };
-    let effects = select::parse_effects(
-        &["air", "spool", "spool2", "delay", "stribeck", "leak"].map(String::from),
-    )
-    .unwrap();
+    let names: Vec<String> = effects.iter().map(|s| s.to_string()).collect();
+    let effects = select::parse_effects(&names).unwrap();
     select::select(&Rig::reference(), traces, &settings, &effects, None).unwrap()
 }
 
@@ -285,8 +286,17 @@ fn select_in(traces: &[Trace], mode: fit::SelectMode) -> FitOutcome {
 /// estimate within 0.1 of its standard error of the full selection's, fewer structures
 /// fitted, and every candidate's score in the table.
 fn screen_agrees_with_full(rig: &str, traces: &[Trace]) -> FitOutcome {
-    let full = select_in(traces, fit::SelectMode::Full);
-    let screen = select_in(traces, fit::SelectMode::Screen);
+    screen_agrees_with_full_among(rig, traces, &MAIN_JOB_EFFECTS).1
+}
+
+/// [`screen_agrees_with_full`] among `effects`; returns both selections (full, screen).
+fn screen_agrees_with_full_among(
+    rig: &str,
+    traces: &[Trace],
+    effects: &[&str],
+) -> (FitOutcome, FitOutcome) {
+    let full = select_in(traces, fit::SelectMode::Full, effects);
+    let screen = select_in(traces, fit::SelectMode::Screen, effects);
     eprint!(
         "{rig} full:\n{}{rig} screen:\n{}",
         select::table(&full.selection),
@@ -340,7 +350,7 @@ fn screen_agrees_with_full(rig: &str, traces: &[Trace]) -> FitOutcome {
     {
         assert!(r.score > r.score_crit_1pct, "{rig}: {r:?}");
     }
-    screen
+    (full, screen)
 }
 
 const FOUR: [&str; 4] = ["speed_u030", "speed_u100", "position_1", "valve_switch"];
@@ -462,5 +472,101 @@ fn selection_finds_a_worn_rig_s_overlap_drooping_supply_and_leak() {
             p.value, p.ci95
         );
         assert!(lo <= t && t <= hi, "{name}: [{lo}, {hi}] misses {t}");
+    }
+}
+
+/// Traces of `experiments` (datasets/experiments) emulated by `synth` on the rig `truth`
+/// (a rig file's text), seeds `seed`, `seed + 1`, ...
+fn synth_traces(dir: &Path, truth: &str, experiments: &[&str], seed: u64) -> Vec<Trace> {
+    let rig = dir.join("truth.toml");
+    std::fs::write(&rig, truth).unwrap();
+    let mut tr = vec![];
+    for (i, e) in experiments.iter().enumerate() {
+        let out = dir.join(format!("{e}.csv"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+            .arg("synth")
+            .arg("--experiment")
+            .arg(root().join(format!("datasets/experiments/{e}.toml")))
+            .arg("--rig")
+            .arg(&rig)
+            .arg("--out")
+            .arg(&out)
+            .args(["--seed", &format!("{}", seed + i as u64)])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+    }
+    tr
+}
+
+/// Two effects that only help together: a slight spool overlap (0.0076 % of the travel)
+/// narrows the throttle's port, a slight leak (2.2e-14 m³/(s Pa)) bypasses it, so in the
+/// speed runs the two move the speed in opposite directions and their signatures mostly
+/// cancel: what is left is their difference (the overlap's share grows with the closing
+/// `1 − u`, the leak's with `1/u`). The premise is checked on the full selection's own
+/// fits: alone, neither passes its likelihood ratio at 1 % nor lowers the BIC; together
+/// they do, by far. Forward selection of single effects stops at the base there; the
+/// pair step (screened by the pair's joint score in the default mode, every pair fitted
+/// in the full one) finds the pair, both modes agree to 0.1 standard errors, and the
+/// truth lies in the pair's intervals.
+#[test]
+fn the_pair_step_finds_two_effects_that_only_help_together() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth = "c_eta = 290.0\nv_h0 = 3.9e-5\nv_p0 = 2.2e-5\ne_oil = 8.0e8\nf_c = 15.0\n\
+                 g_leak = 2.2e-14\nspool_overlap = 7.6e-5\n";
+    let tr = synth_traces(
+        dir.path(),
+        truth,
+        &["speed_u030", "speed_u060", "speed_u100", "valve_switch"],
+        11,
+    );
+    let effects = ["air", "spool", "delay", "leak", "overlap"];
+    let (full, screen) = screen_agrees_with_full_among("P", &tr, &effects);
+    let row = |structure: &str| {
+        full.selection
+            .iter()
+            .find(|r| r.structure == structure)
+            .unwrap_or_else(|| panic!("{structure} not fitted"))
+    };
+    let base = row("base");
+    for single in ["base+leak", "base+overlap"] {
+        let r = row(single);
+        assert!(r.fitted && !r.pair, "{r:?}");
+        assert!(
+            r.lrt < r.lrt_crit_1pct && r.bic > base.bic,
+            "{single} alone passes: {r:?}"
+        );
+    }
+    let pair = row("base+leak+overlap");
+    assert!(pair.pair && pair.chosen, "{pair:?}");
+    assert!(
+        pair.lrt > 3.0 * pair.lrt_crit_1pct && pair.bic < base.bic - 10.0,
+        "{pair:?}"
+    );
+    // No single effect of the first round is accepted, in either mode (the pair step
+    // is what finds them).
+    assert!(full.selection.iter().all(|r| !(r.chosen && !r.pair && r.effects.len() == 1)));
+    // The screen scored the pair (its joint score) and fitted it; it fitted no single
+    // effect of the first round, whose scores did not pass.
+    let s = screen
+        .selection
+        .iter()
+        .find(|r| r.structure == "base+leak+overlap")
+        .unwrap();
+    assert!(s.pair && s.fitted && s.chosen && s.score > s.score_crit_1pct, "{s:?}");
+    for r in screen.selection.iter().filter(|r| r.effects.len() == 1) {
+        assert!(!r.fitted && r.score < r.score_crit_1pct, "{r:?}");
+    }
+    // Every pair of the round has its score in the table.
+    let pairs = screen.selection.iter().filter(|r| r.pair && r.effects.len() == 2);
+    assert_eq!(pairs.clone().count(), 10);
+    assert!(pairs.clone().all(|r| r.score.is_finite()));
+    let truth = Rig::from_toml_str(truth).unwrap();
+    for name in ["g_leak", "spool_overlap"] {
+        let p = &screen.params[name];
+        let t = truth.get(name).unwrap();
+        eprintln!("P {name}: {:.4e} in {:?}, truth {t:.4e}", p.value, p.ci95);
+        assert!(p.ci95[0] <= t && t <= p.ci95[1], "{name}: {:?} misses {t}", p.ci95);
     }
 }
