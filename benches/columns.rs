@@ -132,8 +132,8 @@ fn hash_outputs() {
                     cols.push(Column::Param("spool_tau".into()));
                     cols.push(Column::Y0);
                 }
-                let r = run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature)
-                    .unwrap();
+                let r =
+                    run_with(&sc.rig, &sc.law, sc.start, &times, &opts, &cols, curvature).unwrap();
                 for v in r.x.iter().chain(&r.s) {
                     for c in v.iter() {
                         c.to_bits().hash(&mut h);

@@ -546,7 +546,10 @@ fn the_pair_step_finds_two_effects_that_only_help_together() {
     );
     // No single effect of the first round is accepted, in either mode (the pair step
     // is what finds them).
-    assert!(full.selection.iter().all(|r| !(r.chosen && !r.pair && r.effects.len() == 1)));
+    assert!(full
+        .selection
+        .iter()
+        .all(|r| !(r.chosen && !r.pair && r.effects.len() == 1)));
     // The screen scored the pair (its joint score) and fitted it; it fitted no single
     // effect of the first round, whose scores did not pass.
     let s = screen
@@ -554,12 +557,18 @@ fn the_pair_step_finds_two_effects_that_only_help_together() {
         .iter()
         .find(|r| r.structure == "base+leak+overlap")
         .unwrap();
-    assert!(s.pair && s.fitted && s.chosen && s.score > s.score_crit_1pct, "{s:?}");
+    assert!(
+        s.pair && s.fitted && s.chosen && s.score > s.score_crit_1pct,
+        "{s:?}"
+    );
     for r in screen.selection.iter().filter(|r| r.effects.len() == 1) {
         assert!(!r.fitted && r.score < r.score_crit_1pct, "{r:?}");
     }
     // Every pair of the round has its score in the table.
-    let pairs = screen.selection.iter().filter(|r| r.pair && r.effects.len() == 2);
+    let pairs = screen
+        .selection
+        .iter()
+        .filter(|r| r.pair && r.effects.len() == 2);
     assert_eq!(pairs.clone().count(), 10);
     assert!(pairs.clone().all(|r| r.score.is_finite()));
     let truth = Rig::from_toml_str(truth).unwrap();
@@ -567,6 +576,10 @@ fn the_pair_step_finds_two_effects_that_only_help_together() {
         let p = &screen.params[name];
         let t = truth.get(name).unwrap();
         eprintln!("P {name}: {:.4e} in {:?}, truth {t:.4e}", p.value, p.ci95);
-        assert!(p.ci95[0] <= t && t <= p.ci95[1], "{name}: {:?} misses {t}", p.ci95);
+        assert!(
+            p.ci95[0] <= t && t <= p.ci95[1],
+            "{name}: {:?} misses {t}",
+            p.ci95
+        );
     }
 }

@@ -7,9 +7,22 @@
 //! effect's parameters at a small "on" value ([`Effect::start`]); `--select-mode full`
 //! fits them all, the default screens them first (below); the best candidate is
 //! kept if the criteria below accept it, and the next round starts from it. With `E`
-//! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets; a
-//! forward path can miss an effect that helps only together with another, which the
-//! report's table lets the user see.
+//! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets.
+//!
+//! **Pairs.** A forward path of single effects misses two effects that only help
+//! together (signatures that cancel: a slight spool overlap narrows the port, a slight
+//! leak bypasses it; `tests/select.rs`). So a round that accepts no single effect takes
+//! a pair step: every pair of its candidates (`spool` and `spool2` excluded) is a
+//! candidate adding both, fitted (`full`) or screened and fitted (`screen`) like single
+//! candidates and accepted by the same criteria, with the pair's degrees of freedom; the
+//! rows are marked `pair`. The screen scores a pair by its joint score
+//! ([`super::score::block_score`]) with its one-parameter effects nearly off
+//! ([`Effect::start_nearly_off`]; a two-parameter effect at its start): the pair's
+//! signature is the small difference of two larger ones, linear only near "off", and
+//! from two "on" starts the step overshoots (the test pair scores 0 there, 51.7 nearly
+//! off against a fitted likelihood ratio of 51.7). Its critical value is χ² with the
+//! pair's parameters, conservative for one-sided ones ([`pair_crit`]). Three effects
+//! that only help all together are still missed.
 //!
 //! **Ties.** Two candidates of one round whose BICs differ by less than 2 are not told
 //! apart by the data (Kass & Raftery's "not worth more than a bare mention"); the one with
@@ -343,7 +356,6 @@ impl Fitted {
         }
     }
 }
-
 
 /// BIC difference under which two structures are not told apart: Kass & Raftery's
 /// "not worth more than a bare mention" (a Bayes factor below e ≈ 2.7).
