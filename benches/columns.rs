@@ -4,7 +4,8 @@
 //! columns and against `simulate`. Prints the median wall time of each over repeated runs
 //! (the runs of every column count interleaved, so a change of the machine's load hits
 //! them alike) and the cost of one column in plain solves, for both curvature modes (the
-//! covariance's central one, the search's forward one).
+//! covariance's central one, the search's forward one), also in `simulate`s, and the cost
+//! of each column after the first (which carries the stages' Jacobians all columns share).
 //!
 //! `cargo bench -p pneuhyd-benches --bench columns` (BENCHMARKS.md, "What a sensitivity
 //! column costs").
@@ -87,12 +88,25 @@ fn main() {
             1e3 * t_sim,
             1e3 * t0
         );
+        let t1 = median(&mut by_count[1].clone());
         for (slot, &k) in counts.iter().enumerate().skip(1) {
             let t = median(&mut by_count[slot]);
+            // Against `run_with` without columns, against `simulate`, and each column
+            // after the first against `simulate` (the first carries the stages'
+            // Jacobians, which every further column shares).
+            let after_first = if k > 1 {
+                format!(
+                    "; each after the first {:.3} simulates",
+                    (t - t1) / ((k - 1) as f64 * t_sim)
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "  {k} columns: {:.3} ms, {:.3} plain solves per column",
+                "  {k} columns: {:.3} ms, per column {:.3} plain solves, {:.3} simulates{after_first}",
                 1e3 * t,
-                (t - t0) / (k as f64 * t0)
+                (t - t0) / (k as f64 * t0),
+                (t - t0) / (k as f64 * t_sim),
             );
         }
     }
