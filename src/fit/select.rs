@@ -812,9 +812,14 @@ pub fn select(
         }
     }
     let fitted = rows.iter().filter(|r| r.fitted).count();
-    let screened = match rows.len() - fitted {
-        0 => String::new(),
-        n => format!(" ({n} more screened by their score statistic and not fitted)"),
+    let pairs = rows.iter().filter(|r| r.pair && !r.fitted).count();
+    let screened = match (rows.len() - fitted - pairs, pairs) {
+        (0, 0) => String::new(),
+        (n, 0) => format!(" ({n} more screened by their score statistic and not fitted)"),
+        (n, p) => format!(
+            " ({n} more and {p} pair{} screened by their score statistic and not fitted)",
+            if p == 1 { "" } else { "s" }
+        ),
     };
     out.warnings.insert(
         0,
@@ -877,6 +882,8 @@ pub fn table(rows: &[SelectionRow]) -> String {
 pub fn row_mark(r: &SelectionRow) -> &'static str {
     if r.chosen {
         "*"
+    } else if !r.fitted && r.pair {
+        "pair, not fitted (screened)"
     } else if !r.fitted {
         "not fitted (screened)"
     } else if !r.at_optimum {
