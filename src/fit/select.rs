@@ -16,12 +16,12 @@
 //! candidate adding both, fitted (`full`) or screened and fitted (`screen`) like single
 //! candidates and accepted by the same criteria, with the pair's degrees of freedom; the
 //! rows are marked `pair`. The screen scores a pair by its joint score
-//! ([`super::score::block_score`]) with its one-parameter effects nearly off
+//! (`score::block_score`) with its one-parameter effects nearly off
 //! ([`Effect::start_nearly_off`]; a two-parameter effect at its start): the pair's
 //! signature is the small difference of two larger ones, linear only near "off", and
 //! from two "on" starts the step overshoots (the test pair scores 0 there, 51.7 nearly
 //! off against a fitted likelihood ratio of 51.7). Its critical value is χ² with the
-//! pair's parameters, conservative for one-sided ones ([`pair_crit`]). Three effects
+//! pair's parameters, conservative for one-sided ones (`pair_crit`). Three effects
 //! that only help all together are still missed.
 //!
 //! **Ties.** Two candidates of one round whose BICs differ by less than 2 are not told
