@@ -7,9 +7,22 @@
 //! effect's parameters at a small "on" value ([`Effect::start`]); `--select-mode full`
 //! fits them all, the default screens them first (below); the best candidate is
 //! kept if the criteria below accept it, and the next round starts from it. With `E`
-//! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets; a
-//! forward path can miss an effect that helps only together with another, which the
-//! report's table lets the user see.
+//! effects that is at most `E + (E-1) + ...` fits, against `2^E` for all subsets.
+//!
+//! **Pairs.** A forward path of single effects misses two effects that only help
+//! together (signatures that cancel: a slight spool overlap narrows the port, a slight
+//! leak bypasses it; `tests/select.rs`). So a round that accepts no single effect takes
+//! a pair step: every pair of its candidates (`spool` and `spool2` excluded) is a
+//! candidate adding both, fitted (`full`) or screened and fitted (`screen`) like single
+//! candidates and accepted by the same criteria, with the pair's degrees of freedom; the
+//! rows are marked `pair`. The screen scores a pair by its joint score
+//! (`score::block_score`) with its one-parameter effects nearly off
+//! ([`Effect::start_nearly_off`]; a two-parameter effect at its start): the pair's
+//! signature is the small difference of two larger ones, linear only near "off", and
+//! from two "on" starts the step overshoots (the test pair scores 0 there, 51.7 nearly
+//! off against a fitted likelihood ratio of 51.7). Its critical value is χ² with the
+//! pair's parameters, conservative for one-sided ones (`pair_crit`). Three effects
+//! that only help all together are still missed.
 //!
 //! **Ties.** Two candidates of one round whose BICs differ by less than 2 are not told
 //! apart by the data (Kass & Raftery's "not worth more than a bare mention"); the one with
@@ -180,6 +193,7 @@ impl Fitted {
             score: f64::NAN,
             score_crit_1pct: f64::NAN,
             predicted_cost: f64::NAN,
+            pair: false,
         }
     }
 }
@@ -251,38 +265,61 @@ struct Round {
     accepted: Option<Fitted>,
 }
 
-/// The structure `best + e`, its start (`best`'s optimum with `e` at its "on" value,
-/// [`Effect::start`]) and its settings: where a candidate's search and its screen begin.
+/// What a candidate adds to the structure it extends: one effect, or two at the pair
+/// step (see the module docs, "Pairs").
+type Added = Vec<Effect>;
+
+/// The structure `best + add`, its start (`best`'s optimum with the added effects at
+/// their "on" values, [`Effect::start`]) and its settings: where a candidate's search
+/// and its screen begin.
 fn candidate_start(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     settings: &FitSettings,
 ) -> (Vec<Effect>, Rig, FitSettings) {
     let mut structure = best.effects.clone();
-    structure.push(e);
+    structure.extend_from_slice(add);
     let mut r = best.rig;
-    e.start(&mut r);
+    for e in add {
+        e.start(&mut r);
+    }
     let s = settings_for(settings, &structure);
     (structure, r, s)
 }
 
-/// Searches the structure `best + e` from `best`'s optimum with `e` at its start value,
-/// and a second time with `e` nearly off when the first ends above `best` (see the
-/// module docs). `None` when its start cannot be replayed: not a structure the data can
-/// have (a bad setting would have failed the base fit already).
+/// The pairs of the round's candidates `tried` that can be in one structure, in the order
+/// of `--select` (the pair step's candidates).
+fn pairs_of(tried: &[Effect]) -> Vec<Added> {
+    let mut out = vec![];
+    for (i, &a) in tried.iter().enumerate() {
+        for &b in &tried[i + 1..] {
+            if !a.excludes(b) {
+                out.push(vec![a, b]);
+            }
+        }
+    }
+    out
+}
+
+/// Searches the structure `best + add` from `best`'s optimum with the added effects at
+/// their start values, and a second time with them nearly off when the first ends above
+/// `best` (see the module docs). `None` when its start cannot be replayed: not a
+/// structure the data can have (a bad setting would have failed the base fit already).
 fn fit_candidate(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Fitted>, Error> {
-    let (structure, r, s) = candidate_start(best, e, settings);
+    let (structure, r, s) = candidate_start(best, add, settings);
     let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
     let out = match first {
         Ok(f) if f.above(best) => {
             let mut r = best.rig;
-            e.start_nearly_off(&mut r);
+            for e in add {
+                e.start_nearly_off(&mut r);
+            }
             let again = Fitted::search(&r, traces, &s, structure, progress);
             // The better of the two searches, marked as searched twice.
             match again {
@@ -322,16 +359,16 @@ fn accept(best: &Fitted, fits: Vec<Fitted>) -> Option<Fitted> {
 }
 
 /// `work` on every candidate side by side, in the order of `tried`, those it keeps
-/// (`Some`) with their effect; the first error in that order, whatever the threads.
+/// (`Some`) with what they add; the first error in that order, whatever the threads.
 fn each_candidate<T: Send>(
-    tried: &[Effect],
-    work: impl Fn(Effect) -> Result<Option<T>, Error> + Sync,
-) -> Result<Vec<(Effect, T)>, Error> {
-    let done: Vec<Result<Option<T>, Error>> = tried.par_iter().map(|&e| work(e)).collect();
+    tried: &[Added],
+    work: impl Fn(&[Effect]) -> Result<Option<T>, Error> + Sync,
+) -> Result<Vec<(Added, T)>, Error> {
+    let done: Vec<Result<Option<T>, Error>> = tried.par_iter().map(|e| work(e)).collect();
     let mut out = vec![];
-    for (&e, r) in tried.iter().zip(done) {
+    for (e, r) in tried.iter().zip(done) {
         if let Some(t) = r? {
-            out.push((e, t));
+            out.push((e.clone(), t));
         }
     }
     Ok(out)
@@ -340,7 +377,7 @@ fn each_candidate<T: Send>(
 /// A round of `--select-mode full`: every candidate fitted, in parallel.
 fn full_round(
     best: &Fitted,
-    tried: &[Effect],
+    tried: &[Added],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
@@ -351,24 +388,37 @@ fn full_round(
     .into_iter()
     .map(|(_, f)| f)
     .collect();
-    let rows = round.iter().map(|f| f.row(Some(best))).collect();
+    let rows = round
+        .iter()
+        .map(|f| SelectionRow {
+            pair: f.effects.len() > best.effects.len() + 1,
+            ..f.row(Some(best))
+        })
+        .collect();
     Ok(Round {
         rows,
         accepted: accept(best, round),
     })
 }
 
-/// The screen of candidate `e` at `best`'s optimum: the structure `best + e` with `e` at
-/// its start value and every other θ coordinate at `best`'s optimum. `Ok(None)` when
-/// that point cannot be replayed.
+/// The screen of candidate `add` at `best`'s optimum: the structure `best + add` with
+/// the added effects at their start values and every other θ coordinate at `best`'s
+/// optimum. `Ok(None)` when that point cannot be replayed.
 fn screen_candidate(
     best: &Fitted,
-    e: Effect,
+    add: &[Effect],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Option<Screened>, Error> {
-    let (_, r, s) = candidate_start(best, e, settings);
+    let (_, mut r, s) = candidate_start(best, add, settings);
+    if add.len() > 1 {
+        // A pair is scored where its one-parameter effects are nearly off (module docs,
+        // "Pairs"); a two-parameter effect (interior at its start) where its own screen is.
+        for e in add.iter().filter(|e| e.params().len() == 1) {
+            e.start_nearly_off(&mut r);
+        }
+    }
     let (setup, _) = super::single::problem_setup(&r, traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
@@ -377,20 +427,30 @@ fn screen_candidate(
     if theta.len() >= nf + best.tail.len() {
         theta.as_mut_slice()[nf..nf + best.tail.len()].copy_from_slice(&best.tail);
     }
-    let mut effect: Vec<usize> = e
-        .params()
-        .iter()
-        .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
-        .collect();
-    // A per-trace parameter's n columns span its shared column: the test of splitting
-    // it has n − 1 degrees of freedom, which is what `effect`'s length tells the score
-    // (the values of traces 2..n; the statistic itself takes every column).
-    for p in e.per_trace() {
-        if let Some(pp) = setup.per_trace.iter().position(|f| f.name == *p) {
-            effect.extend((1..setup.traces.len()).map(|k| setup.per_trace_index(pp, k)));
+    // An effect's coordinates. A per-trace parameter's n columns span its shared
+    // column: the test of splitting it has n − 1 degrees of freedom, which is what the
+    // index list's length tells the score (the values of traces 2..n; the statistic
+    // itself takes every column).
+    let index = |e: &Effect| -> Vec<usize> {
+        let mut v: Vec<usize> = e
+            .params()
+            .iter()
+            .filter_map(|p| setup.free.iter().position(|f| f.name == *p))
+            .collect();
+        for p in e.per_trace() {
+            if let Some(pp) = setup.per_trace.iter().position(|f| f.name == *p) {
+                v.extend((1..setup.traces.len()).map(|k| setup.per_trace_index(pp, k)));
+            }
         }
-    }
-    let one_sided = e.params().len() == 1;
+        v
+    };
+    let block: Vec<usize> = add.iter().flat_map(index).collect();
+    // A one-parameter effect is off at 0 (module docs, "Screening").
+    let one_sided: Vec<usize> = add
+        .iter()
+        .filter(|e| e.params().len() == 1)
+        .flat_map(index)
+        .collect();
     let sims = AtomicU64::new(0);
     let ev = crate::fit::evaluation::problem::Evaluator::new(&setup, &sims, progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
@@ -400,17 +460,41 @@ fn screen_candidate(
     if ev.nominal(&theta).is_err() {
         return Ok(None);
     }
-    let sc = crate::fit::intervals::score::effect_score(&ev, &theta, best.cost, &effect, one_sided)
-        .unwrap_or(EffectScore {
-            statistic: f64::NAN,
-            crit: f64::NAN,
-            predicted_cost: f64::NAN,
-        });
+    let scored = match add {
+        [e] => crate::fit::intervals::score::effect_score(
+            &ev,
+            &theta,
+            best.cost,
+            &block,
+            e.params().len() == 1,
+        ),
+        _ => crate::fit::intervals::score::block_score(
+            &ev,
+            &theta,
+            best.cost,
+            &one_sided,
+            pair_crit(&block),
+        ),
+    };
+    let sc = scored.unwrap_or(EffectScore {
+        statistic: f64::NAN,
+        crit: f64::NAN,
+        predicted_cost: f64::NAN,
+    });
     Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
 /// A candidate's screen: its score, its fitted coordinates `k` and residuals `n`.
 type Screened = (EffectScore, usize, usize);
+
+/// The 1 % critical value of a pair's joint score: χ² with the pair's parameters. Where
+/// a parameter is one-sided (off at 0) the statistic's null distribution is a mixture
+/// of χ²s with fewer degrees of freedom (¼χ²₀ + ½χ²₁ + ¼χ²₂ for two orthogonal
+/// one-sided parameters, whose tail beyond χ²₂'s 1 % point is 0.37 %), so this is
+/// conservative.
+fn pair_crit(block: &[usize]) -> f64 {
+    chi2_crit_1pct(block.len().max(1))
+}
 
 /// Of two candidates that pass the screen, the second is fitted beside the first when
 /// its score is at least this fraction of the first's: a close race, which the
@@ -420,12 +504,12 @@ pub const SECOND_FIT_SHARE: f64 = 0.5;
 /// A round of `--select-mode screen` (see the module docs, "Screening").
 fn screen_round(
     best: &Fitted,
-    tried: &[Effect],
+    tried: &[Added],
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<Round, Error> {
-    let scored: Vec<(Effect, EffectScore, usize, usize)> = each_candidate(tried, |e| {
+    let scored: Vec<(Added, EffectScore, usize, usize)> = each_candidate(tried, |e| {
         screen_candidate(best, e, traces, settings, progress)
     })?
     .into_iter()
@@ -459,7 +543,7 @@ fn screen_round(
         pos += batch.len();
         let fits: Vec<Result<Option<Fitted>, Error>> = batch
             .par_iter()
-            .map(|&i| fit_candidate(best, scored[i].0, traces, settings, progress))
+            .map(|&i| fit_candidate(best, &scored[i].0, traces, settings, progress))
             .collect();
         let mut this = vec![];
         for (&i, f) in batch.iter().zip(fits) {
@@ -481,10 +565,11 @@ fn screen_round(
                 Some((_, r)) => r.clone(),
                 None => {
                     let mut effects = best.effects.clone();
-                    effects.push(*e);
+                    effects.extend_from_slice(e);
                     unfitted_row(&effects, *k, *n)
                 }
             };
+            row.pair = e.len() > 1;
             row.score = sc.statistic;
             row.score_crit_1pct = sc.crit;
             row.predicted_cost = sc.predicted_cost;
@@ -515,6 +600,7 @@ fn unfitted_row(effects: &[Effect], k: usize, n: usize) -> SelectionRow {
         score: f64::NAN,
         score_crit_1pct: f64::NAN,
         predicted_cost: f64::NAN,
+        pair: false,
     }
 }
 
@@ -567,10 +653,22 @@ pub fn select(
         if tried.is_empty() {
             break;
         }
-        let round = match settings.select_mode {
-            SelectMode::Full => full_round(&best, &tried, traces, settings, progress)?,
-            SelectMode::Screen => screen_round(&best, &tried, traces, settings, progress)?,
+        let round_of = |cands: &[Added]| match settings.select_mode {
+            SelectMode::Full => full_round(&best, cands, traces, settings, progress),
+            SelectMode::Screen => screen_round(&best, cands, traces, settings, progress),
         };
+        let singles: Vec<Added> = tried.iter().map(|&e| vec![e]).collect();
+        let mut round = round_of(&singles)?;
+        // The pair step: no single effect is accepted, so two that only help together
+        // are looked for (module docs, "Pairs").
+        if round.accepted.is_none() {
+            let pairs = pairs_of(&tried);
+            if !pairs.is_empty() {
+                let p = round_of(&pairs)?;
+                round.rows.extend(p.rows);
+                round.accepted = p.accepted;
+            }
+        }
         rows.extend(round.rows);
         match round.accepted {
             Some(w) => best = w,
@@ -608,9 +706,14 @@ pub fn select(
         }
     }
     let fitted = rows.iter().filter(|r| r.fitted).count();
-    let screened = match rows.len() - fitted {
-        0 => String::new(),
-        n => format!(" ({n} more screened by their score statistic and not fitted)"),
+    let pairs = rows.iter().filter(|r| r.pair && !r.fitted).count();
+    let screened = match (rows.len() - fitted - pairs, pairs) {
+        (0, 0) => String::new(),
+        (n, 0) => format!(" ({n} more screened by their score statistic and not fitted)"),
+        (n, p) => format!(
+            " ({n} more and {p} pair{} screened by their score statistic and not fitted)",
+            if p == 1 { "" } else { "s" }
+        ),
     };
     out.warnings.insert(
         0,
@@ -760,6 +863,8 @@ pub fn table(rows: &[SelectionRow]) -> String {
 pub fn row_mark(r: &SelectionRow) -> &'static str {
     if r.chosen {
         "*"
+    } else if !r.fitted && r.pair {
+        "pair, not fitted (screened)"
     } else if !r.fitted {
         "not fitted (screened)"
     } else if !r.at_optimum {
