@@ -500,7 +500,23 @@ impl Model {
     /// ([`Model::supply_at`]), the vented one's `p_0`; without droop they are constants.
     #[inline]
     fn ports(&self, x: &State) -> (f64, f64, f64, f64) {
-        if self.rig.supply_droop == 0.0 {
+        self.ports_fed(x, None)
+    }
+
+    /// [`Model::ports`] under the drop of the supply a trace logged at the valve
+    /// (`Some(drop)`, docs/effects.md): the fed chamber's outer pressure is then
+    /// `p_a − drop`, the rig's supply level with the logged droop, with no slope in the
+    /// state, and the modelled droop does not act.
+    #[inline(always)]
+    fn ports_fed(&self, x: &State, supply: Option<f64>) -> (f64, f64, f64, f64) {
+        if let Some(drop) = supply {
+            let ps = self.rig.p_a - drop;
+            if self.valve > 0 {
+                (ps, 0.0, self.sink2, 0.0)
+            } else {
+                (self.src1, 0.0, ps, 0.0)
+            }
+        } else if self.rig.supply_droop == 0.0 {
             (self.src1, 0.0, self.sink2, 0.0)
         } else if self.valve > 0 {
             let (ps, d) = self.supply_at(x[PP1]);
@@ -678,16 +694,33 @@ impl Model {
     pub fn rhs(&self, u: f64, motion: Motion, x: &State) -> State {
         let u = self.port(u).0;
         if self.plain {
-            self.rhs_with::<true>(u, motion, x)
+            self.rhs_with::<true>(u, None, motion, x)
         } else {
-            self.rhs_with::<false>(u, motion, x)
+            self.rhs_with::<false>(u, None, motion, x)
+        }
+    }
+
+    /// [`Model::rhs`] with the drop of the supply a trace logged at the valve at this
+    /// instant (`None`: the rig's supply, drooped or not): a replay of such a trace feeds
+    /// the chamber from `p_a − drop` ([`Model::ports_fed`]).
+    #[inline]
+    pub fn rhs_supplied(&self, u: f64, supply: Option<f64>, motion: Motion, x: &State) -> State {
+        match supply {
+            None => self.rhs(u, motion, x),
+            Some(_) => self.rhs_with::<false>(self.port(u).0, supply, motion, x),
         }
     }
 
     /// The body of [`Model::rhs`]; `PLAIN` says the model has no friction, leakage or
-    /// entrained air (`self.plain`).
+    /// entrained air (`self.plain`) and no logged supply.
     #[inline(always)]
-    fn rhs_with<const PLAIN: bool>(&self, u: f64, motion: Motion, x: &State) -> State {
+    fn rhs_with<const PLAIN: bool>(
+        &self,
+        u: f64,
+        supply: Option<f64>,
+        motion: Motion,
+        x: &State,
+    ) -> State {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
@@ -699,7 +732,7 @@ impl Model {
         let (up1, down2) = if PLAIN {
             (self.src1, self.sink2)
         } else {
-            let (a, _, b, _) = self.ports(x);
+            let (a, _, b, _) = self.ports_fed(x, supply);
             (a, b)
         };
         let m1 = self.valve_flow(up1, x[PP1]).0;
@@ -744,12 +777,28 @@ impl Model {
     /// ([`Model::port_on`]).
     #[inline]
     pub fn jacobian_on(&self, u: f64, open: bool, motion: Motion, x: &State) -> (Jac, State) {
+        let (j, f_u, _) = self.jacobian_supplied(u, open, None, motion, x);
+        (j, f_u)
+    }
+
+    /// [`Model::jacobian_on`] under a logged supply drop `supply` ([`Model::rhs_supplied`]),
+    /// with `∂f/∂p_s` as a third part (zero without one): the replay's time derivative
+    /// gains `−∂f/∂p_s · d(drop)/dt` where the logged supply changes.
+    #[inline]
+    pub fn jacobian_supplied(
+        &self,
+        u: f64,
+        open: bool,
+        supply: Option<f64>,
+        motion: Motion,
+        x: &State,
+    ) -> (Jac, State, State) {
         let r = &self.rig;
         let (y, v) = (x[Y], x[V]);
         let (vh1, vh2, vp1, vp2) = self.volumes(y);
         let (u, du_port) = self.port_on(u, open);
         let (q, dq, q_u) = self.oil_flow(u, x[PH1] - x[PH2]);
-        let (up1, dup1, down2, ddown2) = self.ports(x);
+        let (up1, dup1, down2, ddown2) = self.ports_fed(x, supply);
         let (m1, dm1_da, mut dm1_dp1) = self.valve_flow(up1, x[PP1]);
         let (m2, mut dm2_dp2, dm2_db) = self.valve_flow(x[PP2], down2);
         // A drooping supply moves with the fed chamber's pressure.
@@ -803,7 +852,15 @@ impl Model {
         let mut f_u = State::zeros();
         f_u[PH1] = -a1 * q_u * du_port;
         f_u[PH2] = a2 * q_u * du_port;
-        (j, f_u)
+        let mut f_ps = State::zeros();
+        if supply.is_some() {
+            if self.valve > 0 {
+                f_ps[PP1] = c1 * self.rt * dm1_da;
+            } else {
+                f_ps[PP2] = -c2 * self.rt * dm2_db;
+            }
+        }
+        (j, f_u, f_ps)
     }
 
     /// `j x` for a matrix with the sparsity of [`Model::jacobian`] ([`JAC_PATTERN`]): the
@@ -887,19 +944,37 @@ impl Model {
         x: &State,
         f: State,
     ) -> ParamPieces<'_> {
+        self.param_pieces_supplied(u, open, None, motion, x, f)
+    }
+
+    /// [`Model::param_pieces_on`] under a logged supply drop ([`Model::rhs_supplied`]):
+    /// the fed port is `p_a − drop`, so `p_a` acts on it as without droop, and
+    /// `supply_droop` not at all.
+    #[inline]
+    pub fn param_pieces_supplied(
+        &self,
+        u: f64,
+        open: bool,
+        supply: Option<f64>,
+        motion: Motion,
+        x: &State,
+        f: State,
+    ) -> ParamPieces<'_> {
         let (vh1, vh2, vp1, vp2) = self.volumes(x[Y]);
         let dp = x[PH1] - x[PH2];
         let u_spool = u;
         let u = self.port_on(u, open).0;
         let (q, _, per_u) = self.oil_flow(u, dp);
-        let (up1, _, down2, _) = self.ports(x);
+        let (up1, _, down2, _) = self.ports_fed(x, supply);
         let (m1, dm1_da, _) = self.valve_flow(up1, x[PP1]);
         let (m2, _, dm2_db) = self.valve_flow(x[PP2], down2);
         let (e1, _) = self.modulus(x[PH1]);
         let (e2, _) = self.modulus(x[PH2]);
-        let fed = (self.rig.supply_droop != 0.0).then(|| self.fed(x, vp1, vp2, dm1_da, dm2_db));
+        let fed = (self.rig.supply_droop != 0.0 && supply.is_none())
+            .then(|| self.fed(x, vp1, vp2, dm1_da, dm2_db));
         ParamPieces {
             model: self,
+            logged: supply.is_some(),
             u,
             u_spool,
             open,
@@ -1231,6 +1306,8 @@ pub const JAC_PATTERN: [[bool; 6]; 6] = [
 #[derive(Debug, Clone, Copy)]
 pub struct ParamPieces<'a> {
     model: &'a Model,
+    /// Whether the fed port is a logged supply ([`Model::param_pieces_supplied`]).
+    logged: bool,
     /// The port's opening ([`Model::port`]).
     u: f64,
     /// The spool's opening it comes from.
@@ -1491,6 +1568,8 @@ impl ParamPieces<'_> {
                 &mut d,
                 self.per_u * model.port_doverlap(self.u_spool, self.open),
             ),
+            // A logged supply is the datum the droop would model: no droop acts.
+            Param::SupplyDroop if self.logged => {}
             Param::SupplyDroop => {
                 // Off (a stiff supply), the pieces skip the fed chamber: taken here.
                 let fed = self

@@ -95,6 +95,7 @@ impl Plant {
                 model: &self.model,
                 opening,
                 motion: self.motion,
+                supply: None,
             };
             let list = match self.motion {
                 Motion::Free => vec![Ev::Top(c), Ev::Bottom],

@@ -208,6 +208,24 @@ pub fn run_with(
     columns: &[Column],
     curvature: Curvature,
 ) -> Result<SensRun, SensError> {
+    run_supplied(rig, law, None, start, times, opts, columns, curvature)
+}
+
+/// [`run_with`] for a replay that feeds the chambers from a logged supply (`supply`,
+/// its drop below its level at rest, docs/effects.md): the drop is data, so no column
+/// moves it; it enters the stages' right-hand sides, Jacobians and time derivatives as
+/// the segments give it.
+#[allow(clippy::too_many_arguments)]
+pub fn run_supplied(
+    rig: &Rig,
+    law: &Law,
+    supply: Option<&crate::law::Schedule>,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+    columns: &[Column],
+    curvature: Curvature,
+) -> Result<SensRun, SensError> {
     let model = Model::new(*rig, start.valve);
     let mut cols = vec![];
     let spool = Spool::of(rig);
@@ -305,9 +323,15 @@ pub fn run_with(
         st.next_plant += 1;
     }
     let mut x = Vec::with_capacity(times.len());
-    drive(&model, law, start, times, &mut st, &mut |_, _, s| {
-        x.push(*s)
-    })?;
+    drive(
+        &model,
+        law,
+        supply,
+        start,
+        times,
+        &mut st,
+        &mut |_, _, s| x.push(*s),
+    )?;
     // Times beyond the last step: the final state.
     while st.out.len() < times.len() * columns.len() {
         for (c, sj) in st.cols.iter().zip(&st.s) {
@@ -416,7 +440,11 @@ impl Stepper for SensStepper<'_> {
                     }
                     (Some(_), None) => {}
                     (None, _) => {
-                        let f = |u: f64| self.model.rhs(u.clamp(0.0, 1.0), seg.motion, x);
+                        let ps = seg.supply_at(*t);
+                        let f = |u: f64| {
+                            self.model
+                                .rhs_supplied(u.clamp(0.0, 1.0), ps, seg.motion, x)
+                        };
                         *sj += (f(j.u_before) - f(j.u_after)) * j.dt_dcol;
                     }
                 }
@@ -575,22 +603,31 @@ fn propagate(
             None => (&seg.opening, &seg.opening),
         };
         let e = c.eps;
-        // `((∂f/∂x, f_u), du/dt)`: the Jacobian returned as `Model::jacobian` made it
-        // (re-packing it with `f_u du/dt` cost a block copy per call).
+        // `(∂f/∂x, ∂f/∂t)`: `∂f/∂t = f_u du/dt`, plus `∂f/∂p_s dp_s/dt` under a logged
+        // supply that changes.
         let jac_at = |m: &Model, op: &SpoolPiece, x: &State| {
             let (u, du) = if c.pieces.is_some() {
                 opening_in(op, t0, held)
             } else {
                 seg.opening.opening(t0)
             };
-            (m.jacobian_on(u, port_open, seg.motion, x), du)
+            match seg.supply {
+                None => {
+                    let (j, f_u) = m.jacobian_on(u, port_open, seg.motion, x);
+                    (j, f_u * du)
+                }
+                Some(sl) => {
+                    let (j, f_u, f_ps) =
+                        m.jacobian_supplied(u, port_open, Some(sl.at(t0)), seg.motion, x);
+                    (j, f_u * du - f_ps * sl.slope)
+                }
+            }
         };
-        let ((jp, fup), dup) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
-        let ftp = fup * dup;
+        let (jp, ftp) = jac_at(&c.plus, op_p, &(x0 + s0 * e));
         (w.d_jac, w.d_ft) = match curvature {
             Curvature::Central => {
-                let ((jm, fum), dum) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
-                ((jp - jm) / (2.0 * e), (ftp - fum * dum) / (2.0 * e))
+                let (jm, ftm) = jac_at(&c.minus, op_m, &(x0 - s0 * e));
+                ((jp - jm) / (2.0 * e), (ftp - ftm) / (2.0 * e))
             }
             // The unperturbed end is the step's own Jacobian (`System::jacobian` at the
             // step's start), except where the column's spool reads the opening its own way.
@@ -598,8 +635,8 @@ fn propagate(
                 ((jp - stages.jac) / e, (ftp - stages.ft) / e)
             }
             Curvature::Forward => {
-                let ((j0, fu0), du0) = jac_at(model, &seg.opening, &x0);
-                ((jp - j0) / e, (ftp - fu0 * du0) / e)
+                let (j0, ft0) = jac_at(model, &seg.opening, &x0);
+                ((jp - j0) / e, (ftp - ft0) / e)
             }
         };
     }
@@ -610,18 +647,20 @@ fn propagate(
         let ts = t0 + STAGE_TIMES[i] * h;
         let u = seg.opening.opening(ts).0;
         let ui = &stages.u[i];
+        let ps = seg.supply_at(ts);
+        let jac = |ui: &State| {
+            let (j, f_u, _) = model.jacobian_supplied(u, port_open, ps, seg.motion, ui);
+            (j, f_u)
+        };
         // J(U_1) is the step's own Jacobian; the others are evaluated here.
-        let stage_jac = (i > 0).then(|| model.jacobian_on(u, port_open, seg.motion, ui));
+        let stage_jac = (i > 0).then(|| jac(ui));
         let (jac_i, f_u) = match &stage_jac {
             Some((j, f_u)) => (j, *f_u),
-            None if spool_moves => (
-                &stages.jac,
-                model.jacobian_on(u, port_open, seg.motion, ui).1,
-            ),
+            None if spool_moves => (&stages.jac, jac(ui).1),
             None => (&stages.jac, State::zeros()),
         };
-        let pieces =
-            any_param.then(|| model.param_pieces_on(u, port_open, seg.motion, ui, stages.f[i]));
+        let pieces = any_param
+            .then(|| model.param_pieces_supplied(u, port_open, ps, seg.motion, ui, stages.f[i]));
         for ((c, s0), w) in cols.iter().zip(s).zip(work.iter_mut()) {
             if c.kind == Kind::Delay {
                 continue;
@@ -703,6 +742,7 @@ fn jump(
         model,
         opening: seg.opening,
         motion: motion_plus,
+        supply: seg.supply,
     };
     let f_plus = after.rhs(t_e, &x_plus);
     let g_dot = events.g_dot(k, x, &f_minus);

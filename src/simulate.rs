@@ -4,7 +4,7 @@
 
 use crate::error::SimError;
 use crate::integrator::{Advance, EventSet, Integrator, Stats, Step, System, Tolerances};
-use crate::law::{Law, LawState};
+use crate::law::{Law, LawState, Schedule};
 pub use crate::model::Chambers;
 use crate::model::{Jac, Model, Motion, RigLu, State, PH1, PH2, PP1, PP2, V, Y};
 use crate::params::Rig;
@@ -123,6 +123,35 @@ pub(crate) struct Segment<'a> {
     pub(crate) model: &'a Model,
     pub(crate) opening: SpoolPiece,
     pub(crate) motion: Motion,
+    /// The drop of the supply a replayed trace logged, over the segment (`None`: the
+    /// rig's supply).
+    pub(crate) supply: Option<SupplyLine>,
+}
+
+/// The drop of a logged supply pressure below its level at rest, over one segment:
+/// linear in time between two of its knots, as the command is (docs/effects.md,
+/// "Supply droop"); the chamber is fed from `p_a − drop`. Every knot of the logged
+/// supply is a segment boundary, so no step straddles a kink of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SupplyLine {
+    t0: f64,
+    p0: f64,
+    /// `d(drop)/dt`, Pa/s.
+    pub(crate) slope: f64,
+}
+
+impl SupplyLine {
+    /// The line the schedule follows from `t` on (right-continuous at a knot).
+    pub(crate) fn of(supply: &Schedule, t: f64) -> SupplyLine {
+        let (p0, slope) = supply.eval(t);
+        SupplyLine { t0: t, p0, slope }
+    }
+
+    /// The drop at `t`, Pa.
+    #[inline]
+    pub(crate) fn at(&self, t: f64) -> f64 {
+        self.p0 + self.slope * (t - self.t0)
+    }
 }
 
 impl Segment<'_> {
@@ -130,6 +159,12 @@ impl Segment<'_> {
     #[inline]
     pub(crate) fn u(&self, t: f64) -> f64 {
         self.opening.opening(t).0
+    }
+
+    /// The logged supply's drop at `t` (`None`: the rig's supply).
+    #[inline]
+    pub(crate) fn supply_at(&self, t: f64) -> Option<f64> {
+        self.supply.map(|s| s.at(t))
     }
 }
 
@@ -155,13 +190,30 @@ impl System<6> for Segment<'_> {
     type Lu = RigLu;
     #[inline]
     fn rhs(&self, t: f64, x: &State) -> State {
-        self.model.rhs(self.u(t), self.motion, x)
+        match self.supply {
+            None => self.model.rhs(self.u(t), self.motion, x),
+            Some(s) => self
+                .model
+                .rhs_supplied(self.u(t), Some(s.at(t)), self.motion, x),
+        }
     }
     #[inline]
     fn jacobian(&self, t: f64, x: &State) -> (Jac, State) {
         let (u, du) = self.opening.opening(t);
-        let (j, f_u) = self.model.jacobian(u, self.motion, x);
-        (j, f_u * du)
+        match self.supply {
+            None => {
+                let (j, f_u) = self.model.jacobian(u, self.motion, x);
+                (j, f_u * du)
+            }
+            // `∂f/∂t` of a replay gains the logged supply's rate (p_s = p_a − drop).
+            Some(s) => {
+                let open = u > self.model.rig.spool_overlap;
+                let (j, f_u, f_ps) =
+                    self.model
+                        .jacobian_supplied(u, open, Some(s.at(t)), self.motion, x);
+                (j, f_u * du - f_ps * s.slope)
+            }
+        }
     }
     #[inline]
     fn admissible(&self, x: &State) -> bool {
@@ -330,11 +382,42 @@ pub fn simulate(
     simulate_model(&Model::new(*rig, start.valve), law, start, times, opts)
 }
 
+/// [`simulate`] with the chambers fed from a logged supply pressure `supply` (the
+/// replay of a trace with a `p_s` channel, docs/effects.md; `None`: the rig's supply).
+pub fn simulate_supplied(
+    rig: &Rig,
+    law: &Law,
+    supply: Option<&Schedule>,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
+    run_model(
+        &Model::new(*rig, start.valve),
+        law,
+        supply,
+        start,
+        times,
+        opts,
+    )
+}
+
 /// [`simulate`] for a prepared [`Model`], for plants beyond the rig parameters (for
 /// example [`Model::with_air`]). The model's valve direction must be `start.valve`.
 pub fn simulate_model(
     model: &Model,
     law: &Law,
+    start: Start,
+    times: &[f64],
+    opts: &SimOptions,
+) -> Result<SimResult, SimError> {
+    run_model(model, law, None, start, times, opts)
+}
+
+fn run_model(
+    model: &Model,
+    law: &Law,
+    supply: Option<&Schedule>,
     start: Start,
     times: &[f64],
     opts: &SimOptions,
@@ -346,11 +429,19 @@ pub fn simulate_model(
         u: Vec::with_capacity(times.len()),
         x: Vec::with_capacity(times.len()),
     };
-    let run = drive(model, law, start, times, &mut integ, &mut |t, u, x| {
-        samples.t.push(t);
-        samples.u.push(u);
-        samples.x.push(*x);
-    })?;
+    let run = drive(
+        model,
+        law,
+        supply,
+        start,
+        times,
+        &mut integ,
+        &mut |t, u, x| {
+            samples.t.push(t);
+            samples.u.push(u);
+            samples.x.push(*x);
+        },
+    )?;
     Ok(SimResult {
         samples,
         stats: integ.stats,
@@ -412,7 +503,9 @@ pub(crate) struct Driven {
 /// every kink and time trigger of the law and every seat or full-open contact of the
 /// spool, arms the position triggers and end stops as events, fires the law's triggers
 /// and applies the end-stop rule where they land, and hands every sample
-/// `(t, u_cmd(t), x(t - sensor_delay))` at `times` to `sample`.
+/// `(t, u_cmd(t), x(t - sensor_delay))` at `times` to `sample`. A replay of a trace
+/// that logged its supply pressure passes it as `supply`: its knots cut the segments
+/// too, and each segment feeds the chamber from it ([`SupplyLine`]).
 ///
 /// **Sensor delay** (docs/effects.md). Every sensor reads the plant `d = sensor_delay` late, so
 /// the sample at `t` holds the plant at `max(t - d, 0)` (at rest before the start), and
@@ -425,6 +518,7 @@ pub(crate) struct Driven {
 pub(crate) fn drive<S: Stepper>(
     model: &Model,
     law: &Law,
+    supply: Option<&Schedule>,
     start: Start,
     times: &[f64],
     stepper: &mut S,
@@ -471,7 +565,8 @@ pub(crate) fn drive<S: Stepper>(
         let t_law = law_state
             .next_time_event(t)
             .min(t_end)
-            .min(pending.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
+            .min(pending.iter().map(|p| p.0).fold(f64::INFINITY, f64::min))
+            .min(supply.and_then(|s| s.next_kink(t)).unwrap_or(f64::INFINITY));
         let (u0, slope) = law_state.u(t);
         let opening =
             SpoolPiece::new(spool, t, u0, slope, spool_state).with_edge(model.rig.spool_overlap);
@@ -481,6 +576,7 @@ pub(crate) fn drive<S: Stepper>(
             model,
             opening,
             motion,
+            supply: supply.map(|s| SupplyLine::of(s, t)),
         };
         let mut list = vec![];
         let dir = law_state.direction();
@@ -757,6 +853,7 @@ mod tests {
         drive(
             &model,
             &sc.law,
+            None,
             sc.start,
             &sc.times(),
             &mut watch,
@@ -846,6 +943,7 @@ mod tests {
                 model: &model,
                 opening: SpoolPiece::new(spool, 1.0, 0.5, -2.0, start),
                 motion: Motion::Free,
+                supply: None,
             };
             for t in [1.001, 1.004, 1.02] {
                 let (_, f_t) = seg.jacobian(t, &x);
@@ -858,6 +956,64 @@ mod tests {
                         f_t[i],
                         fd[i]
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_logged_supply_feeds_the_chamber_and_its_rate_is_in_the_time_derivative() {
+        // Under a logged supply falling at 2 bar/s, f_t gains ∂f/∂p_s dp_s/dt (the fed
+        // chamber's row), extending and retracting, and the Jacobian in the state is that
+        // of a supply with no slope in the chamber pressure (the datum does not droop
+        // with it, whatever supply_droop says).
+        let mut rig = Rig::reference();
+        rig.supply_droop = 2e4;
+        // A drop below p_a = 7 bar from 1 to 1.4 bar over 0.2 s.
+        let supply = Schedule::new(vec![(0.9, 1.0e5), (1.1, 1.4e5)]);
+        for (valve, x) in [
+            (1, State::new(0.13, 0.06, 5.35e5, 2.2e5, 4.9e5, 1.4e5)),
+            (-1, State::new(0.13, -0.06, 2.2e5, 5.35e5, 1.4e5, 4.9e5)),
+        ] {
+            let model = Model::new(rig, valve);
+            let seg = Segment {
+                model: &model,
+                opening: SpoolPiece::new(Spool::Direct, 1.0, 0.5, 0.0, SpoolState::SEATED),
+                motion: Motion::Free,
+                supply: Some(SupplyLine::of(&supply, 1.0)),
+            };
+            let at = seg.supply_at(1.05).unwrap();
+            assert!((at - 1.3e5).abs() < 1e-6, "{at}");
+            for t in [1.001, 1.05] {
+                let (j, f_t) = seg.jacobian(t, &x);
+                let h = 1e-6;
+                let fd = (seg.rhs(t + h, &x) - seg.rhs(t - h, &x)) / (2.0 * h);
+                let fed = if valve > 0 { PP1 } else { PP2 };
+                assert!(
+                    fd[fed].abs() > 1e3,
+                    "{valve}: the fed chamber sees the rate"
+                );
+                for i in 0..6 {
+                    assert!(
+                        (fd[i] - f_t[i]).abs() <= 1e-6 * fd[i].abs().max(1.0),
+                        "{valve} t {t} [{i}]: {} vs fd {}",
+                        f_t[i],
+                        fd[i]
+                    );
+                }
+                for c in 0..6 {
+                    let mut dx = State::zeros();
+                    dx[c] = 1e-6 * x[c].abs().max(1e-3);
+                    let fd = (seg.rhs(t, &(x + dx)) - seg.rhs(t, &(x - dx))) / (2.0 * dx[c]);
+                    for i in 0..6 {
+                        let tol = 1e-5 * fd[i].abs().max(j[(i, c)].abs());
+                        assert!(
+                            (fd[i] - j[(i, c)]).abs() <= tol.max(1e-4),
+                            "{valve} J[{i},{c}] {} vs fd {}",
+                            j[(i, c)],
+                            fd[i]
+                        );
+                    }
                 }
             }
         }

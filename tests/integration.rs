@@ -50,6 +50,7 @@ mod score;
 mod select;
 mod sensitivity;
 mod sensor_offsets;
+mod supply_channel;
 mod trace_foreign;
 mod trace_formats;
 mod trace_overrides;

@@ -55,11 +55,13 @@ fn trace() -> impl Strategy<Value = Trace> {
                 column(n, any()),
                 column(n, any()),
                 column(n, any()),
+                // A supply pressure is absolute, so above 0 Pa.
+                column(n, (1e-3f64..1e9).boxed()),
                 meta(),
             )
         })
         .prop_map(
-            |(time, position, throttle, velocity, p_h1, p_h2, p_p1, p_p2, meta)| Trace {
+            |(time, position, throttle, velocity, p_h1, p_h2, p_p1, p_p2, p_s, meta)| Trace {
                 source: "prop.csv".into(),
                 meta,
                 time,
@@ -70,6 +72,7 @@ fn trace() -> impl Strategy<Value = Trace> {
                 p_h2,
                 p_p1,
                 p_p2,
+                p_s,
             },
         )
 }

@@ -81,13 +81,18 @@ pub struct SynthArgs {
     )]
     throttle_step: f64,
     /// Channels to leave out, comma-separated: throttle, velocity, p_h1, p_h2, p_p1,
-    /// p_p2.
+    /// p_p2, p_s.
     #[arg(long, value_name = "CHANNELS", value_delimiter = ',')]
     drop: Vec<String>,
     /// Also write the plant's velocity (noise-free) as velocity_m_s; a real rig has no
     /// velocity sensor, so it is left out by default.
     #[arg(long)]
     velocity: bool,
+    /// Also log the supply pressure at the valve as p_s_pa (the rig's p_a, drooped by the
+    /// valve's flow where supply_droop > 0), with the pressure sensors' noise, offset and
+    /// step. A fit replays it as the trace's supply (docs/effects.md, "Supply droop").
+    #[arg(long)]
+    log_supply: bool,
     /// Relative tolerance of the plant's integration.
     #[arg(long, default_value_t = crate::simulate::DEFAULT_RTOL)]
     rtol: f64,
@@ -127,6 +132,7 @@ impl SynthArgs {
             throttle_step: self.throttle_step,
             drop,
             velocity: self.velocity,
+            supply: self.log_supply,
             rtol: self.rtol,
             log_phase: self.log_phase.as_deref().map(LogPhase::parse).transpose()?,
         })

@@ -1115,8 +1115,11 @@ impl Evaluator<'_> {
             let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
                 .with_chambers(input.chambers);
             let law = input.law_at(s.phase_at(th, k));
-            match sensitivity::run_with(&rig, &law, start, &input.times, &s.opts, &cols, curvature)
-            {
+            let supply = input.supply.as_ref();
+            let times = &input.times;
+            match sensitivity::run_supplied(
+                &rig, &law, supply, start, times, &s.opts, &cols, curvature,
+            ) {
                 Ok(run) if run.x == nom.states[k] => {
                     self.write_sens_rows(th, td, &which, &run, &mut rows);
                     Ok(Some(which.len()))

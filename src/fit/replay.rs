@@ -25,12 +25,12 @@
 
 use crate::error::{InputError, InputErrorKind, SimError};
 use crate::integrator::{rodas4_step, Advance, EventSet, Integrator, Stats, Step, System};
-use crate::law::{merge_collinear, Law};
+use crate::law::{merge_collinear, Law, Schedule};
 use crate::model::{Model, State};
 use crate::params::Rig;
 use crate::sensitivity::JumpShift;
 use crate::simulate::{drive, Chambers, Events, Segment, Stepper};
-use crate::simulate::{simulate, tolerances, SimOptions, SimResult, Start};
+use crate::simulate::{simulate_supplied, tolerances, SimOptions, SimResult, Start};
 use crate::trace::{Channel, Trace};
 
 /// The input of a replay: the throttle knots (time from the trace's first sample), the
@@ -57,6 +57,12 @@ pub struct ReplayInput {
     pub jumps: Vec<CommandJump>,
     /// The command phase of `knots`: `None` without jumps.
     pub phase: Option<f64>,
+    /// The drop of the supply the trace logged at the valve (its `p_s` channel) below
+    /// the channel's level at rest, from 0, linear between samples as the command is:
+    /// the replay feeds the chamber from `p_a` minus it instead of the rig's modelled
+    /// supply (docs/effects.md, "Supply droop"; [`supply_drop`]). `None` without the
+    /// channel (or with no value in it).
+    pub supply: Option<Schedule>,
 }
 
 impl ReplayInput {
@@ -94,7 +100,9 @@ impl ReplayInput {
             _ => isolated_jumps(&samples),
         };
         let phase = (!jumps.is_empty()).then(|| replay.fixed_phase().unwrap_or(PHASE_START));
+        let supply = supply_drop(trace, t_shift).map(Schedule::new);
         let mut input = ReplayInput {
+            supply,
             knots: vec![],
             times: trace.time.iter().map(|&t| t - t_shift).collect(),
             t_shift,
@@ -166,6 +174,49 @@ impl ReplayInput {
             _ => self.law(),
         }
     }
+}
+
+/// Knots at which the supply pressure is linear in between: a logged supply changes
+/// smoothly (a line's pressure), so kinks within this of the line through their
+/// neighbours are none, Pa (a millionth of a pascal: far below any sensor's step).
+const SUPPLY_COLLINEAR: f64 = 1e-6;
+
+/// The logged supply's drop `(t − t_shift, level − p_s)` below its level at rest, the
+/// median of the channel; collinear knots merged; `None` without a `p_s` channel or
+/// without a value in it.
+///
+/// Why a drop and not the pressure itself: a supply sensor reads with an offset like
+/// every pressure sensor, and the supply at rest is what the rig's `p_a` already is (the
+/// settled start is at it). Fed with the raw reading, a 1 kPa offset moves the driving
+/// force by `1 kPa · s_p` for the whole run, and on a valve-switch run of the
+/// documentation's test rig it biased `c_eta` by 4 % (docs/effects.md). The median is
+/// the level where the supply rests for most of the run (no flow, no droop), as it does
+/// on a positioning rig: a run that draws flow for more than half its samples shifts it.
+///
+/// Replayed at its sample times, as the command is: with a sensor delay the supply
+/// sensor reads late like the chamber sensors, and the replay does not shift it (a
+/// delay of a few ms beside a supply line's tens of ms).
+pub fn supply_drop(trace: &Trace, t_shift: f64) -> Option<Vec<(f64, f64)>> {
+    let ps = trace.channel(Channel::Supply)?;
+    let logged: Vec<(f64, f64)> = trace
+        .time
+        .iter()
+        .zip(ps)
+        .filter_map(|(&t, p)| p.map(|p| (t - t_shift, p)))
+        .collect();
+    if logged.is_empty() {
+        return None;
+    }
+    let mut sorted: Vec<f64> = logged.iter().map(|k| k.1).collect();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    let level = if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+    };
+    let knots: Vec<(f64, f64)> = logged.iter().map(|&(t, p)| (t, level - p)).collect();
+    Some(merge_collinear(&knots, SUPPLY_COLLINEAR))
 }
 
 /// How a replay reads the logged throttle command between its samples, from the trace's
@@ -394,9 +445,10 @@ pub fn replay_at(
         t: 0.0,
         why: e.to_string(),
     })?;
-    simulate(
+    simulate_supplied(
         rig,
         &input.law_at(phase),
+        input.supply.as_ref(),
         Start::new(y0, input.valve).with_chambers(input.chambers),
         &input.times,
         opts,
@@ -546,6 +598,7 @@ impl ReplayInput {
         drive(
             &model,
             &self.law_at(phase),
+            self.supply.as_ref(),
             start,
             &self.times,
             mode,
@@ -713,7 +766,7 @@ mod tests {
     use super::*;
     use crate::model::{PP1, PP2, Y};
     use crate::record::sim_trace;
-    use crate::simulate::sample_times;
+    use crate::simulate::{sample_times, simulate};
 
     fn profile_trace(valve: i8, y0: f64, t_end: f64, u: impl Fn(f64) -> f64) -> Trace {
         let times = sample_times(t_end, 1000.0);

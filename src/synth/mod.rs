@@ -71,6 +71,10 @@ pub struct SynthOptions {
     pub drop: Vec<Channel>,
     /// Whether to write the plant's velocity (noise-free) as `velocity_m_s`.
     pub velocity: bool,
+    /// Whether to log the supply pressure at the valve as `p_s_pa`: the rig's supply,
+    /// drooped by the flow it carries where `supply_droop > 0` (docs/effects.md), read by
+    /// a sensor like the chamber pressures' (noise, offset, step; its own streams).
+    pub supply: bool,
     /// Relative tolerance of the plant's integration.
     pub rtol: f64,
     /// Where the jumps of time-triggered steps fall in the sample period (module doc);
@@ -157,6 +161,7 @@ impl Default for SynthOptions {
             throttle_step: 1e-5,
             drop: vec![],
             velocity: false,
+            supply: false,
             rtol: DEFAULT_RTOL,
             log_phase: None,
         }
@@ -173,7 +178,7 @@ impl SynthOptions {
             let all = Channel::ALL.map(|c| c.name());
             let c = Channel::from_name(name).ok_or_else(|| {
                 InputError::new(format!(
-                    "unknown channel '{name}'{} (throttle, velocity, p_h1, p_h2, p_p1 or p_p2)",
+                    "unknown channel '{name}'{} (throttle, velocity, p_h1, p_h2, p_p1, p_p2 or p_s)",
                     crate::params::suggest(name, all.into_iter())
                 ))
             })?;
@@ -374,6 +379,23 @@ fn record(rig: &Rig, exp: &Experiment, opts: &SynthOptions, em: &Emulation) -> T
         if keep(c) {
             *tr.channel_slot_mut(c).expect("optional channel") = Some(values);
         }
+    }
+    if opts.supply && keep(Channel::Supply) {
+        // Its offset is the fifth draw of the offsets' stream and its noise a stream of
+        // its own, so every other channel keeps its bytes.
+        let offset = opts.pressure_offset * rng_o.normal();
+        let mut rng = Rng::stream(opts.seed, 7);
+        let model = crate::model::Model::new(*rig, exp.run.valve);
+        let fed = if model.valve > 0 { PP1 } else { PP2 };
+        tr.p_s = Some(
+            em.plant
+                .iter()
+                .map(|x| {
+                    let p = model.supply_at(x[fed]).0 + offset + opts.pressure_noise * rng.normal();
+                    Some(quantise(p, opts.pressure_step))
+                })
+                .collect(),
+        );
     }
 
     let mut meta: Vec<(String, String)> = vec![

@@ -50,12 +50,15 @@ pub enum Channel {
     PP1,
     /// Pneumatic chamber P2 pressure, Pa absolute.
     PP2,
+    /// Supply pressure at the valve, Pa absolute: an input a fit replays like the
+    /// throttle (docs/effects.md, "Supply droop"), not a state it compares.
+    Supply,
 }
 
 impl Channel {
     /// All channels in the fixed column order of a written trace, so that iteration
     /// order is the file order everywhere.
-    pub const ALL: [Channel; 8] = [
+    pub const ALL: [Channel; 9] = [
         Channel::Time,
         Channel::Throttle,
         Channel::Position,
@@ -64,6 +67,7 @@ impl Channel {
         Channel::PH2,
         Channel::PP1,
         Channel::PP2,
+        Channel::Supply,
     ];
 
     /// The channels a fit compares with the model, in file order: the position and every
@@ -78,7 +82,8 @@ impl Channel {
         Channel::PP2,
     ];
 
-    /// The pressure channels, in file order.
+    /// The chamber pressure channels, in file order (the supply is an input, not a
+    /// chamber: [`Channel::Supply`]).
     pub const PRESSURES: [Channel; 4] = [Channel::PH1, Channel::PH2, Channel::PP1, Channel::PP2];
 
     /// Whether a fit compares this channel with the model (see [`Channel::FITTED`]).
@@ -91,12 +96,12 @@ impl Channel {
         Channel::PRESSURES.contains(&self)
     }
 
-    /// Index of the model state this channel measures (`None` for time and throttle,
-    /// which are no state).
+    /// Index of the model state this channel measures (`None` for time, throttle and
+    /// supply, which are no state).
     pub fn state_index(self) -> Option<usize> {
         use crate::model::{PH1, PH2, PP1, PP2, V, Y};
         match self {
-            Channel::Time | Channel::Throttle => None,
+            Channel::Time | Channel::Throttle | Channel::Supply => None,
             Channel::Position => Some(Y),
             Channel::Velocity => Some(V),
             Channel::PH1 => Some(PH1),
@@ -114,7 +119,9 @@ impl Channel {
             Channel::Throttle => (1.0, "-"),
             Channel::Position => (1e6, "µm"),
             Channel::Velocity => (1e3, "mm/s"),
-            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => (1e-3, "kPa"),
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 | Channel::Supply => {
+                (1e-3, "kPa")
+            }
         }
     }
 
@@ -125,7 +132,7 @@ impl Channel {
             Channel::Throttle => "-",
             Channel::Position => "m",
             Channel::Velocity => "m/s",
-            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => "Pa",
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 | Channel::Supply => "Pa",
         }
     }
 
@@ -146,6 +153,7 @@ impl Channel {
             Channel::PH2 => "p_h2",
             Channel::PP1 => "p_p1",
             Channel::PP2 => "p_p2",
+            Channel::Supply => "p_s",
         }
     }
 
@@ -163,7 +171,7 @@ impl Channel {
             Channel::Throttle => &[Unit::U],
             Channel::Position => &[Unit::M, Unit::Mm],
             Channel::Velocity => &[Unit::MPerS],
-            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 => {
+            Channel::PH1 | Channel::PH2 | Channel::PP1 | Channel::PP2 | Channel::Supply => {
                 &[Unit::Pa, Unit::Bar, Unit::Barg]
             }
         }
@@ -215,6 +223,22 @@ impl Channel {
             Channel::PH2 => Some(3),
             Channel::PP1 => Some(4),
             Channel::PP2 => Some(5),
+            Channel::Supply => Some(6),
+        }
+    }
+
+    /// Why an SI value cannot be a sample of this channel, whatever the rig: a throttle
+    /// outside `[0, 1]`, a supply pressure at or below 0 Pa absolute. The readers and
+    /// [`Trace::validate`] ask here, so the rule is written once.
+    pub fn reject(self, si: f64) -> Option<String> {
+        match self {
+            Channel::Throttle if !(0.0..=1.0).contains(&si) => {
+                Some("is outside the relative opening range [0, 1]".into())
+            }
+            Channel::Supply if si <= 0.0 => {
+                Some("is no absolute supply pressure (at or below 0 Pa): gauge values? name the column p_s_barg".into())
+            }
+            _ => None,
         }
     }
 }
@@ -331,6 +355,9 @@ pub struct Trace {
     pub p_p1: Option<Vec<Option<f64>>>,
     /// Pressure in P2, Pa absolute (gaps as for `throttle`).
     pub p_p2: Option<Vec<Option<f64>>>,
+    /// Supply pressure at the valve, Pa absolute (gaps as for `throttle`): where logged,
+    /// the fit replays it as the supply (docs/effects.md, "Supply droop").
+    pub p_s: Option<Vec<Option<f64>>>,
 }
 
 impl Trace {
@@ -438,6 +465,7 @@ impl Trace {
             &mut self.p_h2,
             &mut self.p_p1,
             &mut self.p_p2,
+            &mut self.p_s,
         ];
         slots.into_iter().nth(i)
     }
@@ -518,8 +546,8 @@ impl Trace {
                 };
                 let bad = if !v.is_finite() {
                     Some(format!("{v} is not a finite number"))
-                } else if c == Channel::Throttle && !(0.0..=1.0).contains(&v) {
-                    Some(format!("{v} is outside the relative opening range [0, 1]"))
+                } else if let Some(why) = c.reject(v) {
+                    Some(format!("{v} {why}"))
                 } else if c == Channel::Time && i > 0 && v <= self.time[i - 1] {
                     Some(format!(
                         "time {v} s is not after the previous sample's {} s",
@@ -563,7 +591,7 @@ impl Trace {
         Ok(())
     }
 
-    fn optionals(&self) -> [&Option<Vec<Option<f64>>>; 6] {
+    fn optionals(&self) -> [&Option<Vec<Option<f64>>>; 7] {
         [
             &self.throttle,
             &self.velocity,
@@ -571,6 +599,7 @@ impl Trace {
             &self.p_h2,
             &self.p_p1,
             &self.p_p2,
+            &self.p_s,
         ]
     }
 }

@@ -8,8 +8,8 @@
 //! and the fix in one line:
 //!
 //! - the position outside `[−0.01, stroke + 0.01]` m (millimetres?);
-//! - a pressure outside 1 kPa – 100 MPa absolute (bar, bar gauge, gauge Pa?), constant
-//!   or not (0 Pa throughout: an unplugged sensor);
+//! - a pressure (a chamber's or the logged supply's) outside 1 kPa – 100 MPa absolute
+//!   (bar, bar gauge, gauge Pa?), constant or not (0 Pa throughout: an unplugged sensor);
 //! - sample intervals that are not seconds (milliseconds?);
 //! - motion against the `valve` sign (a retract run without `# valve = -1`?);
 //! - a throttle that never opens, and a constant channel: warnings only, since a locked
@@ -167,7 +167,9 @@ fn position_range(t: &Trace, stroke: f64) -> Option<Finding> {
 
 fn pressure_ranges(t: &Trace) -> Vec<Finding> {
     let mut out = vec![];
-    for c in Channel::PRESSURES {
+    // The logged supply is an absolute pressure like the chambers' (the readers already
+    // refuse one at or below 0 Pa, naming the line).
+    for c in Channel::PRESSURES.into_iter().chain([Channel::Supply]) {
         let Some((lo, hi)) = min_max(&values(t, c)) else {
             continue;
         };
@@ -311,6 +313,25 @@ mod tests {
     #[test]
     fn a_plausible_run_passes_without_findings() {
         assert_eq!(check(&run(), 0.5), vec![]);
+    }
+
+    #[test]
+    fn a_logged_supply_in_bar_or_gauge_is_named_like_a_chamber_pressure() {
+        let mut tr = run();
+        tr.p_s = Some(vec![Some(6.8e5); tr.len()]);
+        assert_eq!(check(&tr, 0.5), vec![]);
+        tr.p_s = Some(vec![Some(6.8); tr.len()]);
+        let m = only_error(&tr);
+        assert!(
+            m.starts_with("run.csv: column 'p_s_pa': is constant at 6.8 Pa"),
+            "{m}"
+        );
+        assert!(
+            m.contains("name the column p_s_bar (absolute) or p_s_barg"),
+            "{m}"
+        );
+        tr.p_s = Some((0..tr.len()).map(|k| Some(5e5 + k as f64 * 1e6)).collect());
+        assert!(only_error(&tr).contains("lie outside 1 kPa .. 100 MPa"));
     }
 
     #[test]

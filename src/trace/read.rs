@@ -325,8 +325,8 @@ impl Parser<'_> {
         &self,
         names: &[String],
         hno: usize,
-    ) -> Result<[Option<Binding>; 8], InputError> {
-        let mut bindings: [Option<Binding>; 8] = [None; 8];
+    ) -> Result<[Option<Binding>; Channel::ALL.len()], InputError> {
+        let mut bindings: [Option<Binding>; Channel::ALL.len()] = [None; Channel::ALL.len()];
         let mut used = vec![false; names.len()];
         for e in self.opts.map.entries() {
             let exact: Vec<usize> = (0..names.len()).filter(|&i| names[i] == e.column).collect();
@@ -489,11 +489,8 @@ impl Parser<'_> {
                 unit.suffix()
             ));
         }
-        if c == Channel::Throttle && !(0.0..=1.0).contains(&si) {
-            return Err(format!(
-                "'{}' is outside the relative opening range [0, 1]",
-                show(t)
-            ));
+        if let Some(why) = c.reject(si) {
+            return Err(format!("'{}' {why}", show(t)));
         }
         Ok(Some(si))
     }

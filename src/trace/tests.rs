@@ -460,7 +460,7 @@ fn channel_accessors() {
     let names: Vec<&str> = Channel::ALL.iter().map(|c| c.name()).collect();
     assert_eq!(
         names,
-        ["time", "throttle", "position", "velocity", "p_h1", "p_h2", "p_p1", "p_p2"]
+        ["time", "throttle", "position", "velocity", "p_h1", "p_h2", "p_p1", "p_p2", "p_s"]
     );
     let cols: Vec<String> = Channel::ALL.iter().map(|c| c.si_column()).collect();
     assert_eq!(
@@ -473,7 +473,8 @@ fn channel_accessors() {
             "p_h1_pa",
             "p_h2_pa",
             "p_p1_pa",
-            "p_p2_pa"
+            "p_p2_pa",
+            "p_s_pa"
         ]
     );
     assert_eq!(Channel::from_name("P_H2"), Some(Channel::PH2));

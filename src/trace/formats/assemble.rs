@@ -334,15 +334,8 @@ impl Assembler<'_> {
                         b.index,
                         format!("sample {}: {v} is not a finite number", k + 1),
                     ))
-                } else if c == Channel::Throttle && !(0.0..=1.0).contains(&si) {
-                    Err(self.err(
-                        c,
-                        b.index,
-                        format!(
-                            "sample {}: {v} is outside the relative opening range [0, 1]",
-                            k + 1
-                        ),
-                    ))
+                } else if let Some(why) = c.reject(si) {
+                    Err(self.err(c, b.index, format!("sample {}: {v} {why}", k + 1)))
                 } else {
                     Ok(si)
                 }
