@@ -27,6 +27,7 @@ mod design;
 mod design_hold;
 mod design_rig;
 mod design_scenarios;
+mod diagnose;
 mod docs_sync;
 mod effects;
 mod export_plc;

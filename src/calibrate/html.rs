@@ -376,6 +376,9 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
     }
     if let Some(fit) = &r.fit {
         selection_table(h, &fit.selection);
+        if let Some(d) = &fit.diagnosis {
+            diagnosis_section(h, g, d);
+        }
     }
     if let Some(fit) = &r.fit {
         h.push_str(
@@ -457,6 +460,29 @@ fn group_section(h: &mut String, b: &Batch, g: &LoadedGroup) {
     }
     if figs.len() > OPEN_FIGURES {
         h.push_str("</details>\n");
+    }
+}
+
+/// Where a flagged fit misses: the diagnosis line and the residual figure of its worst
+/// trace and channel, the phase of the motion marked (docs/effects.md, "When the model
+/// still lacks something").
+fn diagnosis_section(h: &mut String, g: &LoadedGroup, d: &crate::fit::diagnose::Diagnosis) {
+    let _ = writeln!(h, "<h3>Diagnosis</h3>\n<p>{}</p>", esc(&d.line()));
+    let tc = g
+        .curves
+        .traces
+        .iter()
+        .find(|tc| d.worst.trace.ends_with(&tc.file) || tc.file.ends_with(&d.worst.trace));
+    if let Some(tc) = tc {
+        let _ = writeln!(
+            h,
+            "<figure><figcaption><code>{}</code>: {} residual, the {} phase in the second \
+             colour</figcaption>{}</figure>",
+            esc(&tc.file),
+            esc(&d.worst.channel),
+            esc(d.worst.phase.name()),
+            plots::diagnosis_figure(tc, d)
+        );
     }
 }
 

@@ -316,6 +316,86 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
     Ok(())
 }
 
+/// The residual of a flagged fit's worst channel over its trace, the stretch with the
+/// largest structured residual (its phase of the motion) drawn over it in a second
+/// colour: the figure of [`crate::fit::diagnose::Diagnosis`]. Pressures are shown less
+/// their mean, as in [`trace_figure`] (the fit eliminates a constant sensor offset).
+pub fn diagnosis_figure(tc: &TraceCurves, d: &crate::fit::diagnose::Diagnosis) -> String {
+    let mut buf = String::new();
+    match draw_diagnosis(&mut buf, tc, d) {
+        Ok(()) => inline(buf),
+        Err(e) => format!(
+            "<p class=\"warn\">figure not drawn: {}</p>",
+            esc(&e.to_string())
+        ),
+    }
+}
+
+fn draw_diagnosis(
+    buf: &mut String,
+    tc: &TraceCurves,
+    d: &crate::fit::diagnose::Diagnosis,
+) -> Res<()> {
+    let w = &d.worst;
+    let c = tc
+        .channels
+        .iter()
+        .find(|c| c.name == w.channel && !c.simulated.is_empty())
+        .ok_or("the worst channel has no simulated curve")?;
+    let channel = Channel::from_name(&c.name).ok_or("unknown channel")?;
+    let (factor, unit) = channel.display_unit();
+    let mut r: Vec<Option<f64>> = c
+        .measured
+        .iter()
+        .zip(&c.simulated)
+        .map(|(m, s)| Some((*m)? - (*s)?))
+        .collect();
+    if channel.is_pressure() {
+        let fin: Vec<f64> = r.iter().flatten().copied().collect();
+        if !fin.is_empty() {
+            let mean = fin.iter().sum::<f64>() / fin.len() as f64;
+            r.iter_mut().flatten().for_each(|x| *x -= mean);
+        }
+    }
+    let Some(t_first) = tc.t.first().copied() else {
+        return Err("the trace has no samples".into());
+    };
+    let inside: Vec<Option<f64>> =
+        tc.t.iter()
+            .zip(&r)
+            .map(|(t, v)| (*v).filter(|_| (w.t0..=w.t1).contains(&(t - t_first))))
+            .collect();
+    let x = range(tc.t.iter().copied()).ok_or("the trace has no samples")?;
+    let y_desc = format!("Δ{} [{unit}]", c.name);
+    let panel = Panel {
+        title: format!("{} residual (measured − simulated)", c.name),
+        y_desc: &y_desc,
+        series: vec![
+            ("whole run".into(), 0, vec![], runs(&tc.t, &r, factor)),
+            (
+                format!(
+                    "{} phase, {:.1}× white noise's structure",
+                    w.phase.name(),
+                    w.structure
+                ),
+                1,
+                vec![],
+                runs(&tc.t, &inside, factor),
+            ),
+        ],
+    };
+    let root = SVGBackend::with_string(buf, (860, 260)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let room = layout(&panel, x)
+        .map(|l| placement(&l, root.dim_in_pixel(), 0))
+        .transpose()?
+        .flatten()
+        .map_or(0, |p| p.0);
+    draw_panel(&root, &panel, (x.0, x.1.max(x.0 + 1e-9)), room)?;
+    root.present()?;
+    Ok(())
+}
+
 /// The correlation matrix as a heat map: blue negative, white zero, red positive, the
 /// value written in each cell; grey where the fitter gave no finite value.
 pub fn heat_map(names: &[String], m: &[Vec<Option<f64>>]) -> String {

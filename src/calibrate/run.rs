@@ -657,6 +657,7 @@ fn digest(out: &fit_api::FitOutcome, free: &[String]) -> FitDigest {
         simulations: out.simulations,
         version: out.version.clone(),
         selection: out.selection.clone(),
+        diagnosis: out.diagnosis.clone(),
     }
 }
 

@@ -229,6 +229,9 @@ pub struct FitDigest {
     /// The structure selection (`--select`): every structure fitted, in the order fitted.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub selection: Vec<SelectionRow>,
+    /// Where a flagged fit misses and the effect closest to it (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<crate::fit::diagnose::Diagnosis>,
 }
 
 /// `groups/<g>/result.json`.

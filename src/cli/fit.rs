@@ -222,6 +222,9 @@ pub fn run(a: FitArgs) -> CmdResult {
     }
     let text = fit::report::text(&out, Some(t0.elapsed().as_secs_f64()));
     say!("{}", text.trim_end_matches('\n'));
+    if let Some(d) = &out.diagnosis {
+        say!("{}", d.line());
+    }
     say!("status: {}", out.status);
     let tripped: Vec<&str> = gates
         .iter()

@@ -33,6 +33,7 @@
 
 pub mod assess;
 pub mod between;
+pub mod diagnose;
 pub mod json;
 pub mod leverage;
 pub mod lm;
@@ -190,6 +191,24 @@ pub fn fit(
         profiles.insert(name.to_string(), pr);
     }
 
+    // A fit that does not explain its traces says where and what it misses.
+    let flagged = a.u.s2 > MISFIT_VARIANCE
+        || warnings
+            .iter()
+            .any(|w| matches!(w.kind, WarningKind::ChannelMisfit | WarningKind::Mismatch));
+    let cost = 0.5 * a.nominal.r.norm_squared();
+    let diagnosis = if flagged {
+        diagnose::diagnose(
+            &setup,
+            &a.nominal.states,
+            &win.theta,
+            cost,
+            traces,
+            settings,
+        )?
+    } else {
+        None
+    };
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
     let nf = setup.free.len();
     let status = Verdict::of(win.converged, &warnings);
@@ -231,6 +250,7 @@ pub fn fit(
         whiteness: a.whiteness,
         score_tests: a.score_tests,
         without_trace,
+        diagnosis,
     })
 }
 

@@ -239,6 +239,10 @@ pub struct FitOutcome {
     /// fit to the noise (see [`super::misfit::WithoutTrace`]; absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub without_trace: Option<super::misfit::WithoutTrace>,
+    /// Where a fit that does not explain its traces misses and the effect closest to it
+    /// (see [`super::diagnose`]; absent from FIT.json when the fit is not flagged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<super::diagnose::Diagnosis>,
 }
 
 impl FitOutcome {
@@ -438,6 +442,7 @@ impl Default for FitOutcome {
             whiteness: vec![],
             score_tests: vec![],
             without_trace: None,
+            diagnosis: None,
         }
     }
 }

@@ -551,6 +551,56 @@ fn screen_candidate(
     Ok(Some((sc, setup.n_theta() + n_offsets, setup.m)))
 }
 
+/// The score test of every effect of the table that is off at a fit's optimum (`rig`,
+/// with the θ coordinates after the rig parameters `tail` and cost `cost`): the screen
+/// of [`screen_candidate`], for a fit's diagnosis ([`super::diagnose`]). An effect is
+/// off when none of its parameters is free and each has the reference rig's value; one
+/// that excludes an effect that is on, or whose screen cannot run, is left out.
+pub(crate) fn score_off(
+    rig: &Rig,
+    tail: &[f64],
+    cost: f64,
+    traces: &[Trace],
+    settings: &FitSettings,
+) -> Result<Vec<(Effect, EffectScore)>, Error> {
+    let reference = Rig::reference();
+    let is_on = |e: Effect| {
+        e.params().iter().any(|p| {
+            let set = match *p {
+                // f_s follows f_c until it is set apart from it.
+                "f_s" => rig.f_s.is_some(),
+                _ => rig.get(p) != reference.get(p),
+            };
+            set || settings.free.iter().any(|f| f == p)
+        })
+    };
+    let on: Vec<Effect> = Effect::ALL.into_iter().filter(|&e| is_on(e)).collect();
+    let off: Vec<Effect> = Effect::ALL
+        .into_iter()
+        .filter(|&e| !is_on(e) && !on.iter().any(|&o| o.excludes(e) || e.excludes(o)))
+        .collect();
+    let best = Fitted {
+        effects: vec![],
+        cost,
+        k: 0,
+        n: 0,
+        converged: true,
+        rig: *rig,
+        refitted: false,
+        tail: tail.to_vec(),
+    };
+    let scored = each_candidate(&off, |e| {
+        Ok(screen_candidate(&best, e, traces, settings, None)
+            .ok()
+            .flatten())
+    })?;
+    Ok(scored
+        .into_iter()
+        .filter(|(_, (sc, _, _))| sc.statistic.is_finite())
+        .map(|(e, (sc, _, _))| (e, sc))
+        .collect())
+}
+
 /// A candidate's screen: its score, its fitted coordinates `k` and residuals `n`.
 type Screened = (EffectScore, usize, usize);
 
