@@ -415,7 +415,7 @@ impl Model {
         if o == 0.0 {
             (u, 1.0)
         } else if open {
-            ((u - o) / (1.0 - o), 1.0 / (1.0 - o))
+            (port_line(u, o), 1.0 / (1.0 - o))
         } else {
             (0.0, 0.0)
         }
@@ -1062,6 +1062,27 @@ impl Model {
     pub fn rt(&self) -> f64 {
         self.rt
     }
+}
+
+/// The port's opening at spool opening `u` (in [0, 1]) for a spool overlap `o`
+/// (docs/effects.md): `clamp((u − o)/(1 − o), 0, 1)`, `u` itself without an overlap. The
+/// one opening law: [`Model::port`] is it (with its slope), and whatever shows the opening
+/// the oil sees (the design's plot) takes it from here.
+#[inline]
+pub fn port_opening(u: f64, o: f64) -> f64 {
+    if o == 0.0 {
+        u
+    } else if u > o {
+        port_line(u, o)
+    } else {
+        0.0
+    }
+}
+
+/// The open side of [`port_opening`], `(u − o)/(1 − o)` (continued below `o`).
+#[inline(always)]
+fn port_line(u: f64, o: f64) -> f64 {
+    (u - o) / (1.0 - o)
 }
 
 /// The factorisation of the Rosenbrock iteration matrix `W = ig I - J` for the structure

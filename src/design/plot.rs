@@ -410,7 +410,8 @@ pub struct Detail {
     pub t: Vec<f64>,
     /// Logged command.
     pub command: Vec<f64>,
-    /// Spool opening (the command through the spool, held at the seat and at 1).
+    /// The opening the oil sees (the command through the spool, held at the seat and at
+    /// 1, and through the port's overlap).
     pub opening: Vec<f64>,
     /// Sensor reading (the plant `sensor_delay` late), m.
     pub reading: Vec<f64>,
@@ -434,7 +435,8 @@ fn interp(t: &[f64], y: &[f64], x: f64) -> f64 {
 
 /// The opening the oil sees at `times` for the command `ramps` (see
 /// [`super::metrics::opening_history`]): the spool's closed form over each linear piece
-/// of the command, seated at the closed seat as in the simulation.
+/// of the command, seated at the closed seat as in the simulation, through the port's
+/// overlap ([`crate::model::port_opening`], the model's own law).
 pub fn spool_opening(
     rig: &crate::params::Rig,
     ramps: &[super::metrics::Ramp],
@@ -471,7 +473,10 @@ pub fn spool_opening(
                     .next_contact(tc, t1)
                     .filter(|c| c.1 == Contact::Seat && c.0 > tc);
             }
-            out.push(piece.opening(times[k]).0);
+            out.push(crate::model::port_opening(
+                piece.opening(times[k]).0,
+                rig.spool_overlap,
+            ));
             k += 1;
         }
         state = match seat {
@@ -576,5 +581,46 @@ mod thin_tests {
         // A short curve is kept whole.
         let short: Vec<(f64, f64)> = (0..3001).map(|k| (k as f64 * 1e-3, k as f64)).collect();
         assert_eq!(thin(short.iter().copied(), 0.0, 3.0), short);
+    }
+}
+
+#[cfg(test)]
+mod opening_tests {
+    use super::spool_opening;
+    use crate::design::metrics::Ramp;
+    use crate::model::{port_opening, Model};
+    use crate::params::Rig;
+
+    #[test]
+    fn the_plotted_opening_is_the_model_s_port_through_the_overlap() {
+        // A direct command ramping 0 → 0.5 over 0.1 s on a rig with 3 % overlap: the port
+        // stays shut until the command passes 0.03, then opens along (u − o)/(1 − o), as
+        // the model's right-hand side sees it.
+        let mut rig = Rig::reference();
+        rig.spool_overlap = 0.03;
+        let ramps = [Ramp {
+            t0: 0.0,
+            u0: 0.0,
+            t1: 0.1,
+            u1: 0.5,
+        }];
+        let times: Vec<f64> = (0..=200).map(|k| k as f64 * 1e-3).collect();
+        let shown = spool_opening(&rig, &ramps, &times);
+        let model = Model::new(rig, 1);
+        for (t, v) in times.iter().zip(&shown) {
+            // The command as the ramp gives it (the spool's closed form rounds it its way).
+            let u = ramps[0].at(*t);
+            assert!((*v - model.port(u).0).abs() <= 1e-14, "t {t}");
+            assert!((*v - port_opening(u, 0.03)).abs() <= 1e-14, "t {t}");
+            if u <= 0.03 {
+                assert_eq!(*v, 0.0, "shut inside the overlap at t {t}");
+            }
+        }
+        assert!((shown[200] - (0.5 - 0.03) / 0.97).abs() < 1e-15);
+        // Without an overlap the plot is the command, as before.
+        let plain = spool_opening(&Rig::reference(), &ramps, &times);
+        for (t, v) in times.iter().zip(&plain) {
+            assert!((*v - ramps[0].at(*t)).abs() <= 1e-14);
+        }
     }
 }
