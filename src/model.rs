@@ -702,7 +702,7 @@ impl Model {
 
     /// [`Model::rhs`] with the drop of the supply a trace logged at the valve at this
     /// instant (`None`: the rig's supply, drooped or not): a replay of such a trace feeds
-    /// the chamber from `p_a − drop` ([`Model::ports_fed`]).
+    /// the chamber from `p_a − drop`.
     #[inline]
     pub fn rhs_supplied(&self, u: f64, supply: Option<f64>, motion: Motion, x: &State) -> State {
         match supply {

@@ -105,6 +105,7 @@ pub fn synth<'py>(
         drop: SynthOptions::drop_channels(&drop.unwrap_or_default())
             .map_err(|e| input_err(e.context("drop")))?,
         velocity,
+        supply: d.supply,
         rtol: rtol.unwrap_or(d.rtol),
         log_phase,
     };

@@ -226,7 +226,7 @@ impl Diagnosis {
 
 /// The diagnosis of a fit at its optimum `theta` (fitted `states`) of `traces` under
 /// `settings`: the worst structured residual and the score tests of the effects that
-/// are off ([`super::select::score_off`]). `None` when no stretch is long enough.
+/// are off (the screen of `--select`, docs/effects.md). `None` when no stretch is long enough.
 pub fn diagnose(
     setup: &Setup,
     states: &[Vec<State>],
