@@ -40,6 +40,18 @@ pub fn sim_trace(source: &str, rig: &Rig, law: &Law, start: Start, res: &SimResu
     tr.p_h2 = col(PH2);
     tr.p_p1 = col(PP1);
     tr.p_p2 = col(PP2);
+    if rig.supply_droop > 0.0 {
+        // A drooping supply: the supply at the valve as the model has it (at rest p_a, so
+        // a refit reads the droop from it, docs/formats.md "How a fit reads the supply
+        // pressure"); a stiff supply is p_a throughout and is not written.
+        let model = crate::model::Model::new(*rig, start.valve);
+        let fed = if model.valve > 0 { PP1 } else { PP2 };
+        tr.p_s = Some(
+            s.x.iter()
+                .map(|x| Some(model.supply_at(x[fed]).0))
+                .collect(),
+        );
+    }
     tr.set_meta(
         "generator",
         format!("pneuhyd {} simulate", env!("CARGO_PKG_VERSION")),

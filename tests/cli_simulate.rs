@@ -47,8 +47,9 @@ fn simulate_writes_the_trace_of_spec_4() {
     assert_eq!(tr.len(), 3001);
     assert_eq!(tr.time[1000], 1.0);
     assert!((tr.position[1000] - 0.104581567).abs() < 1e-6);
+    // Every channel, but the supply of a rig whose supply does not droop.
     for c in pneuhyd::trace::Channel::ALL {
-        assert!(tr.has(c), "missing {c}");
+        assert_eq!(tr.has(c), c != pneuhyd::trace::Channel::Supply, "{c}");
     }
     assert_eq!(tr.meta("law"), Some("positioning"));
     assert_eq!(tr.meta("valve"), Some("1"));

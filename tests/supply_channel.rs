@@ -130,6 +130,31 @@ fn the_logged_supply_replays_the_drooping_rig_on_a_stiff_one() {
     assert!(misses[1] < misses[0] / 5.0, "{misses:?}");
 }
 
+/// `simulate` of a drooping rig writes the supply at the valve, and its trace replayed on
+/// a stiff rig is the simulation (to reading the supply linearly between samples).
+#[test]
+fn simulate_writes_the_supply_of_a_drooping_rig() {
+    let truth = drooping();
+    let exp = experiment("valve_switch");
+    let res = exp.simulate(&truth, &SimOptions::default()).unwrap();
+    let tr = pneuhyd::record::sim_trace("sim.csv", &truth, &exp.law, exp.run.start(), &res);
+    let ps = tr.channel(Channel::Supply).expect("written");
+    let lowest = ps.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        (truth.p_a - lowest - DROOP).abs() < 0.01 * DROOP,
+        "{lowest}"
+    );
+    let back =
+        pneuhyd::trace::parse_trace(&format_trace(&tr), "sim.csv", &Default::default()).unwrap();
+    assert_eq!(back.p_s, tr.p_s);
+    let fed = fit::replay(&Rig::reference(), &back, exp.run.y0).unwrap();
+    let err = worst(&res.samples.x, &fed.samples.x, PP1);
+    assert!(err < 200.0, "{err}");
+    let stiff =
+        pneuhyd::record::sim_trace("s.csv", &Rig::reference(), &exp.law, exp.run.start(), &res);
+    assert!(!stiff.has(Channel::Supply));
+}
+
 fn without_supply(tr: &Trace) -> Trace {
     let mut t = tr.clone();
     t.p_s = None;
