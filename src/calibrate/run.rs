@@ -658,6 +658,7 @@ fn digest(out: &fit_api::FitOutcome, free: &[String]) -> FitDigest {
         version: out.version.clone(),
         selection: out.selection.clone(),
         per_trace: out.per_trace.clone(),
+        diagnosis: out.diagnosis.clone(),
     }
 }
 

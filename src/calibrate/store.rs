@@ -233,6 +233,9 @@ pub struct FitDigest {
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub per_trace:
         std::collections::BTreeMap<String, crate::fit::vocabulary::records::PerTraceParam>,
+    /// Where a flagged fit misses and the effect closest to it (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<crate::fit::diagnose::Diagnosis>,
 }
 
 /// `groups/<g>/result.json`.

@@ -48,7 +48,7 @@ pub use assessment::{assess, misfit, quality};
 pub use evaluation::{noise, problem, replay, schedule};
 pub use intervals::{between, leverage, profile, score, uncertainty, whiteness};
 pub use output::{json, outcome, report};
-pub use selection::select;
+pub use selection::{diagnose, select};
 pub use solver::{lm, multistart, nm, search};
 pub use vocabulary::{settings, verdict};
 

@@ -1338,14 +1338,10 @@ impl Evaluator<'_> {
             let start = crate::simulate::Start::new(s.y0_at(th, k), input.valve)
                 .with_chambers(input.chambers);
             let law = input.law_at(s.phase_at(th, k));
-            match sensitivity::run_with(
-                &rigs[k],
-                &law,
-                start,
-                &input.times,
-                &s.opts,
-                &cols,
-                curvature,
+            let supply = input.supply.as_ref();
+            let times = &input.times;
+            match sensitivity::run_supplied(
+                &rigs[k], &law, supply, start, times, &s.opts, &cols, curvature,
             ) {
                 Ok(run) if nom.is_none_or(|n| run.x == n.states[k]) => {
                     self.write_sens_rows(th, (k, &rigs[k]), &which, &run, &mut rows);

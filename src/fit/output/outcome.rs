@@ -91,6 +91,11 @@ pub struct FitOutcome {
     /// [`crate::fit::intervals::per_trace`]; absent when none does).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub per_trace: BTreeMap<String, crate::fit::vocabulary::records::PerTraceParam>,
+    /// Where a fit that does not explain its traces misses and the effect closest to it
+    /// (see [`crate::fit::selection::diagnose`]; absent from FIT.json when the fit is not
+    /// flagged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<crate::fit::vocabulary::diagnosis::Diagnosis>,
 }
 
 impl FitOutcome {
@@ -236,6 +241,7 @@ impl Default for FitOutcome {
             score_tests: vec![],
             without_trace: None,
             per_trace: BTreeMap::new(),
+            diagnosis: None,
         }
     }
 }

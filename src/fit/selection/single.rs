@@ -9,7 +9,7 @@ use crate::fit::intervals::{per_trace, profile, score};
 use crate::fit::output::outcome::{self, FitOutcome};
 use crate::fit::solver::search;
 use crate::fit::vocabulary::settings::{FitSettings, SettingsRecord};
-use crate::fit::vocabulary::verdict::{Verdict, Warning, WarningKind};
+use crate::fit::vocabulary::verdict::{Verdict, Warning, WarningKind, MISFIT_VARIANCE};
 use crate::params::Rig;
 use crate::simulate::SimOptions;
 use crate::trace::Trace;
@@ -101,6 +101,24 @@ pub fn fit(
         profiles.insert(name.to_string(), pr);
     }
 
+    // A fit that does not explain its traces says where and what it misses.
+    let flagged = a.u.s2 > MISFIT_VARIANCE
+        || warnings
+            .iter()
+            .any(|w| matches!(w.kind, WarningKind::ChannelMisfit | WarningKind::Mismatch));
+    let cost = 0.5 * a.nominal.r.norm_squared();
+    let diagnosis = if flagged {
+        super::diagnose::diagnose(
+            &setup,
+            &a.nominal.states,
+            &win.theta,
+            cost,
+            traces,
+            settings,
+        )?
+    } else {
+        None
+    };
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
     let status = Verdict::of(win.converged, &warnings);
     let per_trace = per_trace::estimates(
@@ -153,6 +171,7 @@ pub fn fit(
         whiteness: a.whiteness,
         score_tests: a.score_tests,
         without_trace,
+        diagnosis,
     })
 }
 

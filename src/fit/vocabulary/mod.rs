@@ -3,6 +3,7 @@
 //! selection may add, and the records each stage fills (with how their NaNs read back
 //! from JSON).
 
+pub mod diagnosis;
 pub mod effects;
 pub mod nullable;
 pub mod records;
