@@ -103,6 +103,11 @@ pub enum Rule {
     FromBelow(f64, f64),
 }
 
+/// The rule of `thermal_k_eta` and `thermal_k_oil`, 1/K: a mineral oil's viscosity falls
+/// by 2–6 % per kelvin and its bulk modulus by well under 1 %; |k| ≥ 0.2/K (a factor of
+/// more than 7 over 10 K) is no oil.
+pub const THERMAL_K_RULE: Rule = Rule::Between(-0.2, 0.2);
+
 impl Rule {
     fn check(self, v: f64) -> Result<(), String> {
         if !v.is_finite() {
@@ -163,8 +168,8 @@ macro_rules! param_table {
             ParamInfo { name: "g_leak", unit: "m^3/(s Pa)", meaning: "laminar leakage conductance between H1 and H2", rule: Rule::NonNegative, scale: 1e-14, log_scale: false, effect: true },
             ParamInfo { name: "spool_overlap", unit: "-", meaning: "spool overlap: the port opens past this fraction of the spool's travel", rule: Rule::FromBelow(0.0, 0.5), scale: 0.01, log_scale: false, effect: true },
             ParamInfo { name: "supply_droop", unit: "Pa", meaning: "droop of the supply pressure at choked valve flow", rule: Rule::NonNegative, scale: 1e4, log_scale: false, effect: true },
-            ParamInfo { name: "thermal_k_eta", unit: "1/K", meaning: "temperature coefficient of c_eta: c_eta(T) = c_eta exp(-k (T - 40 C))", rule: crate::thermal::K_RULE, scale: 0.01, log_scale: false, effect: true },
-            ParamInfo { name: "thermal_k_oil", unit: "1/K", meaning: "temperature coefficient of e_oil: e_oil(T) = e_oil exp(-k (T - 40 C))", rule: crate::thermal::K_RULE, scale: 0.01, log_scale: false, effect: true },
+            ParamInfo { name: "thermal_k_eta", unit: "1/K", meaning: "temperature coefficient of c_eta: c_eta(T) = c_eta exp(-k (T - 40 C))", rule: THERMAL_K_RULE, scale: 0.01, log_scale: false, effect: true },
+            ParamInfo { name: "thermal_k_oil", unit: "1/K", meaning: "temperature coefficient of e_oil: e_oil(T) = e_oil exp(-k (T - 40 C))", rule: THERMAL_K_RULE, scale: 0.01, log_scale: false, effect: true },
         ];
 
         impl Rig {

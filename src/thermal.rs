@@ -20,16 +20,13 @@
 //! needs one.
 
 use crate::error::InputError;
-use crate::params::{Rig, Rule};
+use crate::params::Rig;
 use crate::trace::Trace;
 
 /// The reference oil temperature of `c_eta` and `e_oil` under the thermal law, °C.
 pub const T_REF_C: f64 = 40.0;
 
-/// The rule of `thermal_k_eta` and `thermal_k_oil`, 1/K: a mineral oil's viscosity falls
-/// by 2–6 % per kelvin and its bulk modulus by well under 1 %; |k| ≥ 0.2/K (a factor of
-/// more than 7 over 10 K) is no oil.
-pub const K_RULE: Rule = Rule::Between(-0.2, 0.2);
+pub use crate::params::THERMAL_K_RULE as K_RULE;
 
 /// The oil temperatures a trace may give, °C (outside: a slip of the unit, such as
 /// kelvin, or a broken sensor).

@@ -42,7 +42,7 @@ fn run_select(rig: &str, only: Option<&[&str]>) -> FitOutcome {
         &["air", "spool", "spool2", "delay", "stribeck", "leak"].map(String::from),
     )
     .unwrap();
-    let out = select::select(
+    let out = pneuhyd::fit::selection::entry::select(
         &Rig::reference(),
         &traces(rig, only),
         &settings,
@@ -247,7 +247,7 @@ fn rig_a_s_stuck_candidate_is_marked_not_shown_as_a_result() {
         ..Default::default()
     };
     let effects = select::parse_effects(&["spool2".to_string()]).unwrap();
-    let out = select::select(
+    let out = pneuhyd::fit::selection::entry::select(
         &Rig::reference(),
         &traces("A", None),
         &settings,
@@ -279,7 +279,8 @@ fn select_in(traces: &[Trace], mode: fit::SelectMode, effects: &[&str]) -> FitOu
     };
     let names: Vec<String> = effects.iter().map(|s| s.to_string()).collect();
     let effects = select::parse_effects(&names).unwrap();
-    select::select(&Rig::reference(), traces, &settings, &effects, None).unwrap()
+    pneuhyd::fit::selection::entry::select(&Rig::reference(), traces, &settings, &effects, None)
+        .unwrap()
 }
 
 /// The screened selection against the full one on one rig: the same structure, every
@@ -452,7 +453,9 @@ fn selection_finds_a_worn_rig_s_overlap_drooping_supply_and_leak() {
         .map(|e| e.name().to_string())
         .collect();
     let effects = select::parse_effects(&all).unwrap();
-    let out = select::select(&Rig::reference(), &tr, &settings, &effects, None).unwrap();
+    let out =
+        pneuhyd::fit::selection::entry::select(&Rig::reference(), &tr, &settings, &effects, None)
+            .unwrap();
     eprint!("worn:\n{}", select::table(&out.selection));
     let mut c = chosen(&out);
     c.sort();

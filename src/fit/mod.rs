@@ -68,7 +68,7 @@ pub use validate::validate_traces;
 pub use verdict::MISFIT_VARIANCE;
 pub use verdict::{Gate, Hint, Verdict, Warning, WarningKind};
 
-pub use selection::single::fit;
+pub use selection::entry::fit;
 
 use crate::error::Error;
 use crate::params::Rig;
@@ -76,7 +76,7 @@ use crate::trace::Trace;
 
 /// A fit as `pneuhyd fit` runs it, for every front end (the CLI and the Python package):
 /// the joint fit of `traces` on `rig`, with the forward selection among `effects` when
-/// any are given ([`select::select`]), then the fitted rig checked on the `validation`
+/// any are given ([`selection::entry::select`]), then the fitted rig checked on the `validation`
 /// traces (only their `y0` fitted; [`validate_traces`]).
 pub fn fit_and_validate(
     rig: &Rig,
@@ -89,7 +89,7 @@ pub fn fit_and_validate(
     let mut out = if effects.is_empty() {
         fit(rig, traces, settings, progress)?
     } else {
-        select::select(rig, traces, settings, effects, progress)?
+        selection::entry::select(rig, traces, settings, effects, progress)?
     };
     if !validation.is_empty() {
         let fitted = out.laid_over(*rig)?;

@@ -23,8 +23,7 @@
 //!   the distance to the optimum) is below [`FW_GAP`]. The same routine, run on A, is a
 //!   cross-check of the cone program (the test `fedorov_wynn_agrees_with_the_cone_program`).
 
-use super::criterion::{target_covariance, Criterion};
-use super::robust::Aggregate;
+use super::criterion::{target_covariance, Aggregate, Criterion};
 use crate::conic::{solve_conic, ConicError};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::SupportedConeT;

@@ -185,3 +185,51 @@ mod tests {
         assert!((Criterion::D.value(&m, &[0]) - inv[(0, 0)].ln()).abs() < 1e-12);
     }
 }
+
+/// How the criterion is taken over the samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Aggregate {
+    /// Its mean over the samples.
+    Expected,
+    /// Its largest value over the samples.
+    Minimax,
+}
+
+impl Aggregate {
+    /// The name on the command line and in PLAN.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            Aggregate::Expected => "expected",
+            Aggregate::Minimax => "minimax",
+        }
+    }
+
+    /// By its name.
+    pub fn from_name(s: &str) -> Option<Aggregate> {
+        match s {
+            "expected" => Some(Aggregate::Expected),
+            "minimax" => Some(Aggregate::Minimax),
+            _ => None,
+        }
+    }
+
+    /// The aggregate of per-sample values.
+    pub fn of(self, values: impl IntoIterator<Item = f64>) -> f64 {
+        let mut n = 0usize;
+        let mut acc = match self {
+            Aggregate::Expected => 0.0,
+            Aggregate::Minimax => f64::NEG_INFINITY,
+        };
+        for v in values {
+            n += 1;
+            acc = match self {
+                Aggregate::Expected => acc + v,
+                Aggregate::Minimax => acc.max(v),
+            };
+        }
+        match self {
+            Aggregate::Expected if n > 0 => acc / n as f64,
+            _ => acc,
+        }
+    }
+}

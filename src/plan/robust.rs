@@ -24,6 +24,7 @@
 //! flat list of (sample, candidate) jobs in a fixed order, so the result does not depend
 //! on the thread count.
 
+pub use super::criterion::Aggregate;
 use super::criterion::Criterion;
 use super::information::{Context, Precision};
 use super::library::{Candidate, Limits};
@@ -34,54 +35,6 @@ use crate::params::Rig;
 use crate::trace::Trace;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
-
-/// How the criterion is taken over the samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Aggregate {
-    /// Its mean over the samples.
-    Expected,
-    /// Its largest value over the samples.
-    Minimax,
-}
-
-impl Aggregate {
-    /// The name on the command line and in PLAN.json.
-    pub fn name(self) -> &'static str {
-        match self {
-            Aggregate::Expected => "expected",
-            Aggregate::Minimax => "minimax",
-        }
-    }
-
-    /// By its name.
-    pub fn from_name(s: &str) -> Option<Aggregate> {
-        match s {
-            "expected" => Some(Aggregate::Expected),
-            "minimax" => Some(Aggregate::Minimax),
-            _ => None,
-        }
-    }
-
-    /// The aggregate of per-sample values.
-    pub fn of(self, values: impl IntoIterator<Item = f64>) -> f64 {
-        let mut n = 0usize;
-        let mut acc = match self {
-            Aggregate::Expected => 0.0,
-            Aggregate::Minimax => f64::NEG_INFINITY,
-        };
-        for v in values {
-            n += 1;
-            acc = match self {
-                Aggregate::Expected => acc + v,
-                Aggregate::Minimax => acc.max(v),
-            };
-        }
-        match self {
-            Aggregate::Expected if n > 0 => acc / n as f64,
-            _ => acc,
-        }
-    }
-}
 
 /// What a robust plan asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -157,7 +157,10 @@ pub fn diagnose(
                 crit: sc.crit,
             })
             .collect();
-    candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
+    // Ranked by the score over its critical value, not the raw score: effects have from
+    // one parameter to one per trace (`drift`), and a statistic with more degrees of
+    // freedom is larger by their number under no effect at all.
+    candidates.sort_by(|a, b| (b.score / b.crit).total_cmp(&(a.score / a.crit)));
     let closest = candidates
         .first()
         .filter(|c| c.score > c.crit)

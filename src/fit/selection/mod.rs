@@ -2,5 +2,6 @@
 //! (docs/effects.md) that runs them ([`select`]).
 
 pub mod diagnose;
+pub mod entry;
 pub mod select;
 pub mod single;

@@ -662,12 +662,13 @@ fn unfitted_row(effects: &[Effect], k: usize, n: usize) -> SelectionRow {
 /// documentation). Returns the chosen structure's fit with the `selection` table filled
 /// (every structure fitted, in the order fitted) and a line in its warnings naming the
 /// choice.
-pub fn select(
+pub fn select_with(
     rig: &Rig,
     traces: &[Trace],
     settings: &FitSettings,
     effects: &[Effect],
     progress: Option<&indicatif::ProgressBar>,
+    diagnoser: Option<super::single::Diagnoser<'_>>,
 ) -> Result<FitOutcome, Error> {
     for e in effects {
         if let Some(p) = e
@@ -741,12 +742,9 @@ pub fn select(
     }
     // The chosen structure's full fit (intervals, warnings, per-trace quality), from its
     // optimum: the search there takes a step or two.
-    let mut out = super::single::fit(
-        &best.rig,
-        traces,
-        &settings_for(settings, &best.effects),
-        progress,
-    )?;
+    let chosen_settings = settings_for(settings, &best.effects);
+    let mut out =
+        super::single::fit_with(&best.rig, traces, &chosen_settings, progress, diagnoser)?;
     // The chosen structure's fit started from the selection's optimum; its record keeps
     // the start the user gave (and the effects' "on" values), as job.toml and the
     // report's plots do, so that a reproduced run starts where this one did.

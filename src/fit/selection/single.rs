@@ -16,6 +16,17 @@ use crate::trace::Trace;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+/// Where a flagged fit misses, from its setup, fitted states, optimum, cost and settings
+/// (see [`fit_with`]).
+pub type Diagnoser<'a> =
+    &'a dyn Fn(
+        &Setup,
+        &[Vec<crate::model::State>],
+        &nalgebra::DVector<f64>,
+        f64,
+        &FitSettings,
+    ) -> Result<Option<crate::fit::vocabulary::diagnosis::Diagnosis>, Error>;
+
 /// Identifies the free parameters of `rig` from `traces` (one shared rig; each trace
 /// replayed from its own fitted `y0`), with uncertainty, warnings and per-trace quality.
 /// `progress` (optional) counts simulations. Bad settings or traces, and a start rig
@@ -25,11 +36,16 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// The pipeline: the [`FitSettings`] checked → [`Setup`] built → [`search`] (solver,
 /// multi-start) → [`assess`] (covariance, intervals, parameter warnings) → [`quality`]
 /// (per-trace residual statistics) → [`profile`]s → [`outcome::FitOutcome`].
-pub fn fit(
+///
+/// `diagnoser`, where given, is asked where a flagged fit misses (FIT.json `diagnosis`);
+/// [`super::entry::fit`] gives the one of [`super::diagnose`], which reuses the
+/// selection's screen and so sits above this file.
+pub fn fit_with(
     rig: &Rig,
     traces: &[Trace],
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
+    diagnoser: Option<Diagnoser<'_>>,
 ) -> Result<FitOutcome, Error> {
     settings.validate().map_err(InputError::from)?;
     let excluded = settings
@@ -107,17 +123,9 @@ pub fn fit(
             .iter()
             .any(|w| matches!(w.kind, WarningKind::ChannelMisfit | WarningKind::Mismatch));
     let cost = 0.5 * a.nominal.r.norm_squared();
-    let diagnosis = if flagged {
-        super::diagnose::diagnose(
-            &setup,
-            &a.nominal.states,
-            &win.theta,
-            cost,
-            traces,
-            settings,
-        )?
-    } else {
-        None
+    let diagnosis = match diagnoser {
+        Some(d) if flagged => d(&setup, &a.nominal.states, &win.theta, cost, settings)?,
+        _ => None,
     };
     let fitted = setup.rig_at(&win.theta).map_err(Error::Input)?;
     let status = Verdict::of(win.converged, &warnings);

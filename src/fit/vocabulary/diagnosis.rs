@@ -67,7 +67,8 @@ pub struct Candidate {
 pub struct Diagnosis {
     /// The largest structured residual.
     pub worst: Worst,
-    /// Every effect of the table that is off, with its score, highest first.
+    /// Every effect of the table that is off, with its score, highest over its critical
+    /// value first.
     pub candidates: Vec<Candidate>,
     /// The effect with the highest score above its critical value (`None`: none passes).
     pub closest: Option<String>,
