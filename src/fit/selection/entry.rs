@@ -1,6 +1,6 @@
 //! The fit's two entry points, each with the diagnosis of a fit that does not explain
 //! its traces ([`super::diagnose`]): a single structure ([`fit`]) and the structure
-//! selection ([`select`]). They sit above both, because the diagnosis scores the
+//! selection ([`select()`]). They sit above both, because the diagnosis scores the
 //! effects that are off with the selection's own screen.
 
 use super::{diagnose, select, single};

@@ -1,6 +1,6 @@
 //! A single fit of one model structure: the stages in order, from the settings checked
-//! to the outcome ([`fit`]). Structure selection ([`super::select`]) runs it on each
-//! structure it keeps; the front ends reach it as `crate::fit::fit`.
+//! to the outcome ([`fit_with`]). Structure selection ([`super::select`]) runs it on each
+//! structure it keeps; the front ends reach it through [`super::entry`], with the diagnosis.
 
 use crate::error::{Error, InputError};
 use crate::fit::assessment::{assess, misfit, quality};
