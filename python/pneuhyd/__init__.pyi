@@ -358,6 +358,7 @@ def synth(
     spread: Union[None, str, Sequence[str], Mapping[str, float]] = None,
     defect: Union[None, str, Sequence[str]] = None,
     oil_temp: Optional[float] = None,
+    log_supply: bool = False,
 ) -> Any:
     """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
     5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step

@@ -53,7 +53,7 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
                     position_noise=None, position_step=None, pressure_noise=None,
                     pressure_offset=None, pressure_step=None, throttle_step=None, drop=None,
                     velocity=false, rtol=None, log_phase=None, set=None, fleet=None,
-                    spread=None, defect=None, oil_temp=None))]
+                    spread=None, defect=None, oil_temp=None, log_supply=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn synth<'py>(
     py: Python<'py>,
@@ -78,6 +78,7 @@ pub fn synth<'py>(
     spread: Option<Bound<'_, PyAny>>,
     defect: Option<Bound<'_, PyAny>>,
     oil_temp: Option<f64>,
+    log_supply: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let rig_file = rig_path(rig.as_ref());
     let rig = rig_with_set(rig.as_ref(), set.as_deref())?;
@@ -106,7 +107,7 @@ pub fn synth<'py>(
         drop: SynthOptions::drop_channels(&drop.unwrap_or_default())
             .map_err(|e| input_err(e.context("drop")))?,
         velocity,
-        supply: d.supply,
+        supply: log_supply,
         rtol: rtol.unwrap_or(d.rtol),
         log_phase,
         oil_temp_c: oil_temp,

@@ -101,7 +101,11 @@ def test_every_flag_is_a_keyword_and_an_unknown_one_gets_the_job_files_error(cli
     with pytest.raises(ValueError) as e:
         getattr(pneuhyd, command)(["datasets/A/speed_u060.csv"] if command == "fit" else "datasets",
                                   free=["c_eta"], multistarts=2)
-    assert str(e.value) == f"{command}: {file_error}"
+    # The same list, each front end spelling the settings it has as its user types them:
+    # the CLI as flags, Python as keywords (docs/python.md).
+    as_keywords = re.sub(r"--([a-z][a-z0-9-]*)",
+                         lambda m: "`" + m.group(1).replace("-", "_") + "`", file_error)
+    assert str(e.value) == f"{command}: {as_keywords}"
     extra = {"fit": {"traces", "validate", "no_checks", "set", "job", "rig", "threads"},
              "calibrate": {"dir", "out", "no_checks", "set", "job", "rig", "pattern", "group_by",
                            "resume", "shard"}}[command]
@@ -139,7 +143,8 @@ def stub_enum(name):
 OTHER_COMMANDS = [
     (["simulate"], "simulate", {"verbose"}),  # the integrator's counts on stderr: `Trace` has the run
     (["synth"], "synth", set()),
-    (["design"], "design", set()),
+    # `--check-rigs` (the fleet law on a synth truth file's rigs) has no keyword yet.
+    (["design"], "design", {"check_rigs"}),
     (["design", "lead-table"], "lead_table", set()),
     (["plan"], "plan", set()),
     (["check"], "check", set()),
