@@ -7,6 +7,7 @@
 //! - bad TDMS, MDF4 and MAT files exit 2 with one line naming file and channel, and in a
 //!   batch they are flagged while the rest completes (exit 3).
 
+use crate::cli::s;
 use crate::common;
 
 use common::{make_trace, runs, tree, Rng};
@@ -26,10 +27,6 @@ fn run(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&o.stdout).into_owned(),
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 const TSV_MAP: &str = "time=Zeit,throttle=Ventil,position=Weg,p_h1=PH1,p_h2=PH2,p_p1=PP1,p_p2=PP2";

@@ -15,18 +15,8 @@
 //! "Drift after the fit") covers the copies without a `--spread`.
 //! `datasets/chain_controller_log.sh` is the same chain with more seeds and its timings.
 
-use crate::cli::run_from;
+use crate::cli::{run, s};
 use std::path::Path;
-
-fn run(args: &[&str]) -> i32 {
-    let mut v = vec!["pneuhyd"];
-    v.extend_from_slice(args);
-    run_from(v).unwrap_or_else(|e| panic!("{args:?}: {e}"))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 const RUNS: [&str; 6] = [
     "speed_u030",

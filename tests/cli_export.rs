@@ -1,7 +1,7 @@
 //! `pneuhyd export`: the FMU archive's layout and determinism, and bad input (one
 //! message naming the flag or file, exit status 2, no output file).
 
-use crate::cli::{run_from, Failure};
+use crate::cli::{run_from, s, Failure};
 use std::io::Read;
 use std::path::Path;
 
@@ -17,10 +17,6 @@ fn input_error(args: &[&str]) -> String {
     let msg = e.to_string();
     assert_eq!(msg.lines().count(), 1, "{msg}");
     msg
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// A real x86-64 ELF shared object, built by gcc, that exports the FMI 2.0 co-simulation

@@ -5,23 +5,12 @@
 //! perturbed copies, measured by `pneuhyd check`, which must see every stop within ±tol
 //! and still holding 1 s after the lock.
 
-use crate::cli::run_from;
+use crate::cli::{run, run_from, s};
 use pneuhyd::design::creep::{best_hold, creep_rate};
 use pneuhyd::law::Law;
 use pneuhyd::model::Y;
 use pneuhyd::params::Rig;
 use pneuhyd::simulate::{sample_times, simulate, SimOptions, Start};
-use std::path::Path;
-
-fn run(args: &[&str]) -> i32 {
-    let mut v = vec!["pneuhyd"];
-    v.extend_from_slice(args);
-    run_from(v).unwrap_or_else(|e| panic!("{args:?}: {e}"))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A load at rest with the throttle shut creeps at the derived rate: the slope of the
 /// simulated position over [1, 3] s (after the start's transient) within 1 % of it, for

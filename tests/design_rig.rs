@@ -6,6 +6,7 @@
 //! design (exit 3 outside the band). The heavy chain (fit --select, 50 seeds) is
 //! `datasets/design_land.sh`, its figures in BENCHMARKS.md.
 
+use crate::cli::s;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -24,10 +25,6 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pneuhyd_design_rig_{}_{name}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// `pneuhyd fit` of every trace of `datasets/RIG` with `--free FREE`, FIT.json to `out`.

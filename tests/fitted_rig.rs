@@ -2,18 +2,8 @@
 //! rig, and `export rig` writes that rig as TOML, which reads back as the same rig and
 //! simulates to the same bytes.
 
-use crate::cli::run_from;
+use crate::cli::{run, run_from, s};
 use std::path::Path;
-
-fn run(args: &[&str]) -> i32 {
-    let mut v = vec!["pneuhyd"];
-    v.extend_from_slice(args);
-    run_from(v).unwrap_or_else(|e| panic!("{args:?}: {e}"))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 const FIT: &str = "fits/groups/C/FIT.json";
 

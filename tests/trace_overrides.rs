@@ -6,12 +6,8 @@
 //! 'retract_*.csv:valve=-1'`) to say what the file does not. `report` replays nothing: it
 //! shows the batch's overrides in its command and job file.
 
-use crate::cli::run_from;
+use crate::cli::{run_from, s};
 use std::path::{Path, PathBuf};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 fn refused(args: &[&str]) -> String {
     let mut v = vec!["pneuhyd"];

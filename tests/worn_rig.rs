@@ -11,7 +11,7 @@
 //! warm oil with the larger leak) and still holds there 1 s later. Plus the bad inputs of
 //! `--per-trace`, of the thermal coefficients and of an oil temperature.
 
-use crate::cli::run_from;
+use crate::cli::{run, s};
 use crate::robust::{run_in, Outcome};
 use pneuhyd::fit::read_fit_json;
 use std::path::{Path, PathBuf};
@@ -31,16 +31,6 @@ const TABLE: &str = "air,spool,spool2,delay,stribeck,leak,overlap,supply,drift,t
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn run(args: &[&str]) -> i32 {
-    let mut v = vec!["pneuhyd"];
-    v.extend_from_slice(args);
-    run_from(v).unwrap_or_else(|e| panic!("{args:?}: {e}"))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Rig E's truth (datasets_worn/E.toml).

@@ -56,3 +56,16 @@ where
         .to_string();
     Err(Failure { code, message })
 }
+
+/// Runs `pneuhyd ARGS` and returns its exit status (0 or 3); any other exit fails the
+/// test with the command and its message.
+pub fn run(args: &[&str]) -> i32 {
+    let mut v = vec!["pneuhyd"];
+    v.extend_from_slice(args);
+    run_from(v).unwrap_or_else(|e| panic!("{args:?}: {e}"))
+}
+
+/// A path as a command-line argument (the tests' temporary paths are UTF-8).
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}

@@ -53,54 +53,43 @@ fn varying(setup: &Setup, th: &DVector<f64>) -> Vec<(String, &'static str, Rows)
         if per.is_none() && !(thermal && with_temps) {
             continue;
         }
-        let (xi, p) = match per {
-            Some(p) => (None, &setup.per_trace[p]),
-            None => match free_index(x) {
-                Some(i) => (Some(i), &setup.free[i]),
-                // The thermal law moves a fixed value: no uncertainty of its own, but the
-                // coefficient's.
-                None => {
-                    let Ok(info) = crate::params::Rig::info(x) else {
-                        continue;
-                    };
-                    let mut rows = Rows {
-                        values: vec![],
-                        grads: vec![],
-                        log: info.log_scale,
-                    };
-                    for k in 0..nt {
-                        let Ok(run) = setup.rig_for(th, k) else {
-                            return vec![];
-                        };
-                        let v = run.get(x).unwrap_or(f64::NAN);
-                        rows.values.push(v);
-                        rows.grads.push(thermal_grad(setup, k_free, k, v));
-                    }
-                    out.push((x.to_string(), "thermal", rows));
-                    continue;
-                }
+        // The value's own coordinate: its per-trace ones, or its shared free one; none for
+        // a fixed value the thermal law moves (no uncertainty of its own, but the
+        // coefficient's).
+        let own = match per {
+            Some(pp) => Some((None, &setup.per_trace[pp])),
+            None => free_index(x).map(|i| (Some(i), &setup.free[i])),
+        };
+        let log = match own {
+            Some((_, p)) => p.log,
+            None => match crate::params::Rig::info(x) {
+                Ok(info) => info.log_scale,
+                Err(_) => continue,
             },
         };
         let mut rows = Rows {
             values: vec![],
             grads: vec![],
-            log: p.log,
+            log,
         };
         for k in 0..nt {
             let Ok(run) = setup.rig_for(th, k) else {
                 return vec![];
             };
             let v = run.get(x).unwrap_or(f64::NAN);
-            let i = match (xi, per) {
-                (Some(i), _) => i,
-                (None, Some(pp)) => setup.per_trace_index(pp, k),
-                (None, None) => unreachable!("one of the two"),
-            };
-            // d(run value)/dθ_i: the value's own derivative times the thermal factor,
-            // which is run value / value.
-            let own = p.from_theta(th[i]);
-            let g = if own != 0.0 { v / own } else { 1.0 };
-            let mut grad = vec![(i, p.dvalue_dtheta(th[i]) * g)];
+            let mut grad = vec![];
+            if let Some((xi, p)) = own {
+                let i = match (xi, per) {
+                    (Some(i), _) => i,
+                    (None, Some(pp)) => setup.per_trace_index(pp, k),
+                    (None, None) => unreachable!("one of the two"),
+                };
+                // d(run value)/dθ_i: the value's own derivative times the thermal factor,
+                // which is run value / value.
+                let own_value = p.from_theta(th[i]);
+                let g = if own_value != 0.0 { v / own_value } else { 1.0 };
+                grad.push((i, p.dvalue_dtheta(th[i]) * g));
+            }
             if thermal && with_temps {
                 grad.extend(thermal_grad(setup, k_free, k, v));
             }

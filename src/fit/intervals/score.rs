@@ -408,18 +408,7 @@ pub(crate) fn effect_score(
     // geometry, not its units; a pseudo-inverse drops directions the data do not see
     // (a y0 the trace does not move, an offset-like column).
     let n = jac.ncols();
-    let scale: Vec<f64> = jac
-        .column_iter()
-        .map(|c| {
-            let s = c.norm();
-            if s > 0.0 {
-                1.0 / s
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let d = DVector::from_vec(scale);
+    let d = DVector::from_vec(column_scales(&jac));
     let g = jac.tr_mul(&r).component_mul(&d);
     let mut jtj = jac.tr_mul(&jac);
     for i in 0..n {
@@ -457,6 +446,22 @@ pub(crate) fn effect_score(
     })
 }
 
+/// The scale of each Jacobian column, 1/‖column‖ (0 for a column the data do not see):
+/// the screens solve their normal equations in these units, so that their condition is
+/// that of the problem's geometry, not of its units.
+fn column_scales(jac: &DMatrix<f64>) -> Vec<f64> {
+    jac.column_iter()
+        .map(|c| {
+            let s = c.norm();
+            if s > 0.0 {
+                1.0 / s
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 /// The joint score of a block of added parameters: a pair of effects at the selection's
 /// pair step ([`super::select`], "Pairs"), linearised at `theta` (the parent's optimum
 /// with both effects nearly off) against the parent's cost `parent_cost`. One nominal
@@ -483,17 +488,7 @@ pub(crate) fn block_score(
     let jac = ev.jacobian_precise(theta, STEP)?;
     let n = jac.ncols();
     let cost_start = 0.5 * r.norm_squared();
-    let d: Vec<f64> = jac
-        .column_iter()
-        .map(|c| {
-            let s = c.norm();
-            if s > 0.0 {
-                1.0 / s
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let d = column_scales(&jac);
     let jtr = jac.tr_mul(&r);
     let jtj = jac.tr_mul(&jac);
     // The lowest θ step of each one-sided coordinate: the one that takes it to 0
