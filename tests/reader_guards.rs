@@ -49,6 +49,12 @@ fn run_limited(dir: &Path, limit_mb: u64, args: &[&str]) -> Outcome {
         .args(args)
         .current_dir(dir)
         .env("RUST_BACKTRACE", "0")
+        // glibc reserves 64 MiB of address space for each thread's malloc arena as the
+        // thread first allocates; under an address-space limit that counts the
+        // reservations, not what the reader holds, and whether the progress or pool
+        // threads have allocated yet varies from run to run. One arena makes the limit
+        // measure the reader.
+        .env("MALLOC_ARENA_MAX", "1")
         .output()
         .expect("prlimit runs");
     Outcome {
