@@ -130,7 +130,7 @@ fn a_run_that_alone_informs_a_parameter_does_not_blow_up_the_intervals() {
     // The parameters the other runs do check are widened to their disagreement, and the
     // warning gives the widths against the white-noise interval.
     let c = &out.params["c_eta"];
-    assert_eq!(c.ci95_method, "between-trace");
+    assert_eq!(c.ci95_method, pneuhyd::fit::Ci95Method::BetweenTrace);
     let w = out
         .warnings
         .iter()

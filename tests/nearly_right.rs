@@ -60,7 +60,7 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
     // widening above is what covers it, and the fit says why.
     let e = &out.params["e_oil"];
     assert!(e.ci95_white[1] < 9e8, "white ci95 {:?}", e.ci95_white);
-    assert_eq!(e.ci95_method, "between-trace");
+    assert_eq!(e.ci95_method, pneuhyd::fit::Ci95Method::BetweenTrace);
     assert!(out
         .warnings
         .iter()
@@ -106,7 +106,7 @@ fn a_nearly_right_model_widens_its_intervals_to_the_truth() {
     let share = valve_switch.leverage["v_p0"];
     assert!(share >= 0.9, "{:?}", valve_switch.leverage);
     assert!(v.ci95_between[0].is_nan() && v.stderr_between.is_nan());
-    assert_eq!(v.ci95_method, "coloured");
+    assert_eq!(v.ci95_method, pneuhyd::fit::Ci95Method::Coloured);
     assert!(out.warnings.iter().any(|w| w.kind == WarningKind::Interval
         && w.parameter.as_deref() == Some("v_p0")
         && w.trace

@@ -40,7 +40,7 @@ impl PyFitResult {
             e.set_item("stderr", p.stderr)?;
             e.set_item("ci95", (p.ci95[0], p.ci95[1]))?;
             e.set_item("unit", &p.unit)?;
-            e.set_item("ci95_method", &p.ci95_method)?;
+            e.set_item("ci95_method", p.ci95_method.word())?;
             d.set_item(name, e)?;
         }
         Ok(d)

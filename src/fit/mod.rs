@@ -54,7 +54,8 @@ pub use vocabulary::{settings, verdict};
 
 pub use json::{read_fit_json, to_json_string, write_fit_json};
 pub use outcome::{
-    Correlation, FitOutcome, ParamEstimate, Profile, SelectionRow, StartSummary, TraceFit,
+    Ci95Method, Correlation, FitOutcome, ParamEstimate, Profile, SelectionRow, StartSummary,
+    TraceFit,
 };
 pub use quality::MISFIT_RMSE;
 pub use replay::{replay, replay_at, replay_fitted, replay_law, replay_with};

@@ -14,7 +14,7 @@
 //! is a linearisation too). The draws are seeded ([`SEED`]): the same fit gives the same
 //! samples.
 
-use crate::fit::{FitOutcome, WarningKind};
+use crate::fit::{Ci95Method, FitOutcome, WarningKind};
 use crate::random::SplitMix64;
 use nalgebra::DMatrix;
 
@@ -82,7 +82,7 @@ pub fn unsound(fit: &FitOutcome, name: &str) -> bool {
     let e = &fit.params[name];
     let rel = e.stderr / e.value.abs();
     !(rel.is_finite() && rel < UNSOUND_RELATIVE)
-        || e.ci95_method == "likelihood"
+        || e.ci95_method == Ci95Method::Likelihood
         || fit.warnings.iter().any(|w| {
             w.parameter.as_deref() == Some(name)
                 && matches!(w.kind, WarningKind::Interval | WarningKind::Undetermined)

@@ -11,7 +11,7 @@ use crate::fit::intervals::score::{self, ScoreTest};
 use crate::fit::intervals::uncertainty::{self, Uncertainty};
 use crate::fit::intervals::whiteness::{self, BlockWhiteness};
 use crate::fit::solver::run::RunResult;
-use crate::fit::vocabulary::records::ParamEstimate;
+use crate::fit::vocabulary::records::{Ci95Method, ParamEstimate};
 use crate::fit::vocabulary::settings::FitSettings;
 use crate::fit::vocabulary::verdict::{Hint, Warning, WarningKind, MISFIT_VARIANCE};
 use rayon::prelude::*;
@@ -224,15 +224,14 @@ pub(crate) fn assess(
                 stderr_fitted: se,
                 bounds: [p.bounds.0, p.bounds.1],
                 ci95_method: if use_b {
-                    "between-trace"
+                    Ci95Method::BetweenTrace
                 } else if use_c {
-                    "coloured"
+                    Ci95Method::Coloured
                 } else if linear_used {
-                    "linear"
+                    Ci95Method::Linear
                 } else {
-                    "likelihood"
-                }
-                .into(),
+                    Ci95Method::Likelihood
+                },
                 stderr_coloured: p.dvalue_dtheta(th).abs() * se_c,
                 ci95_coloured: ci_c,
                 ci95_white: ci_white,

@@ -294,7 +294,7 @@ pub(crate) fn mean_estimate(p: &FreeParam, est: &PerTraceParam) -> ParamEstimate
             est.mean_stderr / p.info.scale
         },
         bounds: [p.bounds.0, p.bounds.1],
-        ci95_method: "per-trace mean".into(),
+        ci95_method: crate::fit::vocabulary::records::Ci95Method::PerTraceMean,
         stderr_coloured: f64::NAN,
         ci95_coloured: [f64::NAN; 2],
         ci95_white: est.mean_ci95,

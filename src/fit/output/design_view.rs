@@ -20,7 +20,7 @@ pub fn design_view(fit: &FitOutcome) -> FitOutcome {
             e.stderr = p.mean_stderr;
             e.ci95 = p.mean_ci95;
             e.ci95_white = p.mean_ci95;
-            e.ci95_method = "per-trace mean".into();
+            e.ci95_method = crate::fit::vocabulary::records::Ci95Method::PerTraceMean;
         }
         out.rig.insert(name.clone(), p.mean);
         let k = match name.as_str() {

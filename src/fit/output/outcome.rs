@@ -10,7 +10,7 @@ use crate::fit::evaluation::problem::{self, Setup};
 use crate::fit::intervals::uncertainty::FINAL_FD_STEP;
 use crate::fit::vocabulary::nullable;
 pub use crate::fit::vocabulary::records::{
-    Correlation, ParamEstimate, Profile, StartSummary, TraceFit,
+    Ci95Method, Correlation, ParamEstimate, Profile, StartSummary, TraceFit,
 };
 use crate::fit::vocabulary::settings::{FitSettings, SettingsRecord};
 use crate::fit::vocabulary::verdict::{Verdict, Warning};

@@ -2,7 +2,7 @@
 //! 95% interval, unit), RMSE per trace and channel against the noise level, the work
 //! done, and the warnings.
 
-use super::outcome::{FitOutcome, TraceFit};
+use super::outcome::{Ci95Method, FitOutcome, TraceFit};
 use crate::numfmt::{self, interval, quantity, sig, value_pm_unit};
 use crate::trace::Channel;
 use std::fmt::Write;
@@ -111,9 +111,9 @@ fn param_cells(p: &super::outcome::ParamEstimate) -> [String; 3] {
     if p.log_space {
         notes.push("log".into());
     }
-    match p.ci95_method.as_str() {
-        "likelihood" => notes.push("interval from the likelihood".into()),
-        "coloured" => notes.push("interval for coloured residuals".into()),
+    match p.ci95_method {
+        Ci95Method::Likelihood => notes.push("interval from the likelihood".into()),
+        Ci95Method::Coloured => notes.push("interval for coloured residuals".into()),
         _ => {}
     }
     [
@@ -469,7 +469,7 @@ mod tests {
             unit: unit.into(),
             start,
             log_space: true,
-            ci95_method: "linear".into(),
+            ci95_method: Ci95Method::Linear,
             ..ParamEstimate::default()
         };
         out.params.insert(

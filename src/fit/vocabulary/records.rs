@@ -36,23 +36,16 @@ pub struct ParamEstimate {
     /// Bounds used, natural units.
     #[serde(deserialize_with = "nullable::pair")]
     pub bounds: [f64; 2],
-    /// How `ci95` was obtained: `"linear"` (from the covariance; checked against the
-    /// cost at its ends) or `"likelihood"` (the linear one failed that check, so the ends
-    /// are where the likelihood along the parameter, the others re-optimised to first
-    /// order, reaches the 95% level; clipped to the bounds), or `"coloured"` (the
-    /// residuals are not white, see [`crate::fit::intervals::whiteness`]: `stderr` and `ci95` are the
-    /// wider of the white ones and the coloured-residual sandwich's), or
-    /// `"between-trace"` (the model is flagged as wrong and the traces disagree more than
-    /// the noise explains, see [`crate::fit::intervals::between`]: the widest of the three).
-    pub ci95_method: String,
+    /// How `ci95` was obtained ([`Ci95Method`]).
+    pub ci95_method: Ci95Method,
     /// Standard error from the coloured-residual (sandwich) covariance, natural units.
     #[serde(deserialize_with = "nullable::f64")]
     pub stderr_coloured: f64,
     /// 95% interval from the coloured-residual covariance (`θ ± t·stderr`, mapped back).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_coloured: [f64; 2],
-    /// The white-noise interval (`ci95` unless `ci95_method` is `"coloured"` or
-    /// `"between-trace"`).
+    /// The white-noise interval (`ci95` unless `ci95_method` is
+    /// [`Coloured`](Ci95Method::Coloured) or [`BetweenTrace`](Ci95Method::BetweenTrace)).
     #[serde(deserialize_with = "nullable::pair")]
     pub ci95_white: [f64; 2],
     /// Standard error from the traces' disagreement (jackknife over the traces, see
@@ -68,6 +61,58 @@ pub struct ParamEstimate {
     /// and the traces' disagreement widened the interval (1 for a white-noise interval).
     #[serde(deserialize_with = "nullable::f64")]
     pub ci95_width_ratio: f64,
+}
+
+/// How a parameter's `ci95` was obtained, as FIT.json spells it (`"linear"`, ...).
+/// Readers decide on the variant, never on the word: the word is only what FIT.json
+/// writes and what a person reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Ci95Method {
+    /// From the covariance, checked against the cost at its ends.
+    #[serde(rename = "linear")]
+    Linear,
+    /// The linear interval failed that check, so the ends are where the likelihood along
+    /// the parameter (the others re-optimised to first order) reaches the 95 % level;
+    /// clipped to the bounds.
+    #[serde(rename = "likelihood")]
+    Likelihood,
+    /// The residuals are not white (see [`crate::fit::intervals::whiteness`]): `stderr`
+    /// and `ci95` are the wider of the white ones and the coloured-residual sandwich's.
+    #[serde(rename = "coloured")]
+    Coloured,
+    /// The model is flagged as wrong and the traces disagree more than the noise
+    /// explains (see [`crate::fit::intervals::between`]): the widest of the three.
+    #[serde(rename = "between-trace")]
+    BetweenTrace,
+    /// A parameter fitted per trace (or through the oil temperature): the interval of
+    /// the mean over the traces.
+    #[serde(rename = "per-trace mean")]
+    PerTraceMean,
+    /// Not known: a record not filled by the fit's uncertainty stage (written as `""`),
+    /// or a word this version does not know, read from another version's FIT.json.
+    #[default]
+    #[serde(rename = "", other)]
+    Unknown,
+}
+
+impl Ci95Method {
+    /// The word FIT.json writes for it.
+    pub fn word(self) -> &'static str {
+        match self {
+            Ci95Method::Linear => "linear",
+            Ci95Method::Likelihood => "likelihood",
+            Ci95Method::Coloured => "coloured",
+            Ci95Method::BetweenTrace => "between-trace",
+            Ci95Method::PerTraceMean => "per-trace mean",
+            Ci95Method::Unknown => "",
+        }
+    }
+}
+
+impl std::fmt::Display for Ci95Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
 }
 
 /// Correlation matrix of the fitted parameters.
@@ -176,7 +221,7 @@ impl Default for ParamEstimate {
             log_space: false,
             stderr_fitted: f64::NAN,
             bounds: NAN2,
-            ci95_method: String::new(),
+            ci95_method: Ci95Method::Unknown,
             stderr_coloured: f64::NAN,
             ci95_coloured: NAN2,
             ci95_white: NAN2,
@@ -316,5 +361,32 @@ impl Default for PerTraceParam {
             homogeneity_dof: 0,
             homogeneity_crit_1pct: f64::NAN,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Ci95Method;
+
+    #[test]
+    fn the_interval_method_is_written_as_its_word_and_read_back() {
+        use Ci95Method::*;
+        for m in [
+            Linear,
+            Likelihood,
+            Coloured,
+            BetweenTrace,
+            PerTraceMean,
+            Unknown,
+        ] {
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("\"{}\"", m.word()));
+            assert_eq!(serde_json::from_str::<Ci95Method>(&json).unwrap(), m);
+        }
+        // Another version's word reads as not known, not as an error that loses the file.
+        assert_eq!(
+            serde_json::from_str::<Ci95Method>("\"bootstrap\"").unwrap(),
+            Unknown
+        );
     }
 }
