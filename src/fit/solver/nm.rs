@@ -9,6 +9,7 @@
 //! until a restart gains less than `1e-3·s²` (at most 6 runs).
 
 use super::run::RunResult;
+use super::search::SolveError;
 use crate::fit::evaluation::problem::{Evaluator, FAILED_COST, Y0_UNIT};
 use argmin::core::{CostFunction, Error, Executor, State, TerminationReason};
 use argmin::solver::neldermead::NelderMead;
@@ -29,14 +30,14 @@ pub(crate) fn nelder_mead(
     ev: Evaluator<'_>,
     x0: &DVector<f64>,
     max_iters: usize,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, SolveError> {
     let nf = ev.setup.free.len();
     let mut x = ev.reduce(x0);
     let n = x.len();
     let m = ev.setup.m.max(1) as f64;
-    let mut cost = ev.cost(&x).map_err(|e| e.to_string())?;
+    let mut cost = ev.cost(&x).map_err(SolveError::solver)?;
     if cost >= FAILED_COST {
-        return Err("the start point cannot be simulated".into());
+        return Err(SolveError::StartNotSimulated);
     }
     // Initial simplex edges: 10% for parameters, 0.05 mm for y0.
     let edge: Vec<f64> = ev
@@ -65,16 +66,16 @@ pub(crate) fn nelder_mead(
         let sd_tol = (1e-4 * s2).max(1e-300);
         let solver = NelderMead::new(simplex)
             .with_sd_tolerance(sd_tol)
-            .map_err(|e| e.to_string())?;
+            .map_err(SolveError::solver)?;
         let res = Executor::new(Cost(&ev), solver)
             .configure(|s| s.max_iters(left))
             .run()
-            .map_err(|e| e.to_string())?;
+            .map_err(SolveError::solver)?;
         let st = res.state();
         iters += st.get_iter();
         let c = st.get_best_cost();
         let Some(p) = st.get_best_param().cloned() else {
-            return Err("Nelder-Mead returned no point".into());
+            return Err(SolveError::NoPoint);
         };
         let gain = cost - c;
         let done_here = matches!(
@@ -109,7 +110,7 @@ pub(crate) fn nelder_mead(
     let lo = ev.setup.lower();
     let hi = ev.setup.upper();
     let th = DVector::from_iterator(th.len(), (0..th.len()).map(|i| th[i].clamp(lo[i], hi[i])));
-    let cost = 0.5 * ev.residuals(&th).map_err(|e| e.to_string())?.norm_squared();
+    let cost = 0.5 * ev.residuals(&th)?.norm_squared();
     Ok(RunResult {
         at_end: ev.cached(&th),
         theta: th,

@@ -7,7 +7,7 @@ use super::multistart;
 use super::nm;
 use super::run::RunResult;
 use crate::error::{Error, InputError, InputErrorKind};
-use crate::fit::evaluation::problem::{Evaluator, Nominal, Setup};
+use crate::fit::evaluation::problem::{EvalError, Evaluator, Nominal, Setup};
 use crate::fit::vocabulary::records::StartSummary;
 use crate::fit::vocabulary::settings::{FitSettings, Method};
 use crate::fit::vocabulary::verdict::{Warning, WarningKind};
@@ -53,6 +53,38 @@ pub fn lm_cost_noise(m: usize) -> f64 {
     10.0 * lm_ftol(m)
 }
 
+/// Why one solver run gave no point. The runs of a multi-start keep it beside the others'
+/// results; a search in which every run failed says the first one's reason.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(crate) enum SolveError {
+    /// Nelder–Mead's start point cannot be simulated (its cost is the failure cost).
+    #[error("the start point cannot be simulated")]
+    StartNotSimulated,
+    /// The model cannot be evaluated at the run's end point.
+    #[error("{0}")]
+    Evaluation(EvalError),
+    /// The solver (argmin's LM or Nelder–Mead) stopped with an error of its own, in its
+    /// words: argmin's error is an `anyhow` value, which cannot be cloned with the runs.
+    #[error("{0}")]
+    Solver(String),
+    /// Nelder–Mead ended without a best point.
+    #[error("Nelder-Mead returned no point")]
+    NoPoint,
+}
+
+impl From<EvalError> for SolveError {
+    fn from(e: EvalError) -> SolveError {
+        SolveError::Evaluation(e)
+    }
+}
+
+impl SolveError {
+    /// argmin's error, kept as its words.
+    pub(crate) fn solver(e: argmin::core::Error) -> SolveError {
+        SolveError::Solver(e.to_string())
+    }
+}
+
 /// Runs the chosen solver from full θ `x0` on `ev` (its active coordinates).
 ///
 /// Command phases (docs/formats.md, "How a fit reads the throttle") are released only
@@ -68,7 +100,7 @@ pub(crate) fn solve(
     x0: &DVector<f64>,
     method: Method,
     max_iters: usize,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, SolveError> {
     let setup = ev.setup;
     let phases: Vec<usize> = (0..setup.traces.len())
         .filter_map(|k| setup.phase_index(k))
@@ -93,7 +125,7 @@ fn solve_once(
     x0: &DVector<f64>,
     method: Method,
     max_iters: usize,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, SolveError> {
     let limit = method.iteration_limit(max_iters);
     match method {
         Method::LevenbergMarquardt => {
@@ -110,7 +142,7 @@ fn solve_once(
                 ..Default::default()
             };
             let start = ev.reduce(x0);
-            let rep = lm::levenberg_marquardt(ev, start, &opts).map_err(|e| e.to_string())?;
+            let rep = lm::levenberg_marquardt(ev, start, &opts).map_err(SolveError::solver)?;
             let theta = rep.problem.full(&rep.x);
             Ok(RunResult {
                 at_end: rep.problem.cached(&theta),
@@ -130,7 +162,7 @@ pub(crate) struct Search {
     /// Start points (full θ), in start order.
     pub starts: Vec<DVector<f64>>,
     /// Their runs (a probe continued to convergence where it was among the best).
-    pub runs: Vec<Result<RunResult, String>>,
+    pub runs: Vec<Result<RunResult, SolveError>>,
     /// Index of the winning run.
     pub best: usize,
 }
@@ -232,7 +264,7 @@ pub(crate) fn search(
             Method::NelderMead => MULTISTART_PROBE_NM,
         }
     };
-    let mut runs: Vec<Result<RunResult, String>> = starts
+    let mut runs: Vec<Result<RunResult, SolveError>> = starts
         .par_iter()
         .map(|s| {
             let ev = Evaluator::new(setup, sims, progress);
@@ -270,7 +302,7 @@ pub(crate) fn search(
         // Never an empty reason: a run that "succeeded" at a non-finite cost says so.
         let why = runs
             .iter()
-            .find_map(|r| r.as_ref().err().cloned())
+            .find_map(|r| r.as_ref().err().map(ToString::to_string))
             .filter(|w| !w.trim().is_empty())
             .unwrap_or_else(|| {
                 "every start ended at a non-finite cost (a residual overflows: check the \
@@ -312,7 +344,7 @@ fn finish_best(
     settings: &FitSettings,
     sims: &AtomicU64,
     progress: Option<&indicatif::ProgressBar>,
-    runs: &mut [Result<RunResult, String>],
+    runs: &mut [Result<RunResult, SolveError>],
 ) {
     let cost = |i: usize| runs[i].as_ref().map_or(f64::NAN, |r| r.cost);
     let mut order: Vec<usize> = (0..runs.len()).filter(|&i| cost(i).is_finite()).collect();
@@ -322,7 +354,7 @@ fn finish_best(
         .take(MULTISTART_FINISH)
         .filter(|&i| runs[i].as_ref().is_ok_and(|r| !r.converged))
         .collect();
-    let finished: Vec<(usize, Result<RunResult, String>)> = finish
+    let finished: Vec<(usize, Result<RunResult, SolveError>)> = finish
         .par_iter()
         .map(|&i| {
             let probe = runs[i].as_ref().expect("finite cost: a run");
