@@ -308,10 +308,24 @@ pub enum Error {
     /// A simulation failed.
     #[error("simulation failed: {0}")]
     Sim(#[from] SimError),
-    /// An output that cannot be written (or a resource that cannot be had): exit 2, as
-    /// bad input, since the user's output path or machine is what has to change.
+    /// An output that cannot be written: exit 2, as bad input, since the user's output
+    /// path is what has to change.
     #[error("{0}")]
     Io(String),
+    /// A resource the machine would not give (the worker threads of `--jobs`): exit 2,
+    /// as bad input, since the request or the machine is what has to change.
+    #[error("{0}")]
+    Resource(String),
+    /// A numerical method failed on a problem built from valid input (the plan's conic
+    /// stage, a planned run that cannot be replayed at the covariance tolerance): exit 2,
+    /// as bad input, since nothing was written and the request has to change (fewer
+    /// targets, other limits, another fit).
+    #[error("{0}")]
+    Numerical(String),
+    /// A result the tool could not render or serialise (the plot's drawing backend, a
+    /// JSON report): exit 2, checked before anything is written.
+    #[error("{0}")]
+    Render(String),
 }
 
 impl Error {
@@ -322,7 +336,11 @@ impl Error {
     /// bad input, the same status `fit` gives for a start rig it cannot replay.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Input(_) | Error::Io(_) => exit::BAD_INPUT,
+            Error::Input(_)
+            | Error::Io(_)
+            | Error::Resource(_)
+            | Error::Numerical(_)
+            | Error::Render(_) => exit::BAD_INPUT,
             Error::Sim(e) if e.at_start() => exit::BAD_INPUT,
             Error::Sim(_) => exit::PHYSICS,
         }
@@ -396,6 +414,27 @@ mod tests {
             InputError::new("x").in_file(Path::new("a.csv")),
             InputError::for_file("a.csv", "x")
         );
+    }
+
+    #[test]
+    fn every_error_takes_its_status_from_the_one_table() {
+        let sim = |t| SimError::NonPhysical {
+            t,
+            why: "p_h1 <= 0".into(),
+        };
+        for (e, code) in [
+            (Error::Input(InputError::new("x")), exit::BAD_INPUT),
+            (Error::Io("x".into()), exit::BAD_INPUT),
+            (Error::Resource("x".into()), exit::BAD_INPUT),
+            (Error::Numerical("x".into()), exit::BAD_INPUT),
+            (Error::Render("x".into()), exit::BAD_INPUT),
+            (Error::Sim(sim(0.0)), exit::BAD_INPUT),
+            (Error::Sim(sim(0.5)), exit::PHYSICS),
+        ] {
+            assert_eq!(e.exit_code(), code, "{e:?}");
+        }
+        // The message is the variant's words, nothing in front.
+        assert_eq!(Error::Numerical("plan: x".into()).to_string(), "plan: x");
     }
 
     #[test]

@@ -10,7 +10,8 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::{Path, PathBuf};
 
 /// A library error as a Python exception: bad input is `ValueError`, a failed
-/// simulation `RuntimeError`, an output that cannot be written `OSError`. The message is
+/// simulation or numerical method (or a result that cannot be rendered) `RuntimeError`,
+/// an output that cannot be written or worker threads that cannot be started `OSError`. The message is
 /// the one the CLI prints after `pneuhyd: error: `.
 pub fn to_py(e: Error) -> PyErr {
     // The settings the library names, as Python's keywords (`sensor_offsets` is
@@ -18,8 +19,8 @@ pub fn to_py(e: Error) -> PyErr {
     let msg = crate::cli::fit_flags::spell(&e.to_string(), &[]);
     match e {
         Error::Input(_) => PyValueError::new_err(msg),
-        Error::Sim(_) => PyRuntimeError::new_err(msg),
-        Error::Io(_) => PyOSError::new_err(msg),
+        Error::Sim(_) | Error::Numerical(_) | Error::Render(_) => PyRuntimeError::new_err(msg),
+        Error::Io(_) | Error::Resource(_) => PyOSError::new_err(msg),
     }
 }
 

@@ -77,7 +77,7 @@ pub fn run_groups(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
-        .map_err(|e| Error::Io(format!("cannot start {jobs} worker threads: {e}")))?;
+        .map_err(|e| Error::Resource(format!("cannot start {jobs} worker threads: {e}")))?;
     let multi = progress.then(MultiProgress::new);
     let overall = multi.as_ref().map(|m| {
         let pb = m.add(ProgressBar::new(plans.len() as u64));

@@ -375,7 +375,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         .as_ref()
         .map(|_| serde_json::to_string_pretty(&report::report_json(&d)))
         .transpose()
-        .map_err(|e| Error::Io(format!("report: {e}")))?;
+        .map_err(|e| Error::Render(format!("report: {e}")))?;
     bar.set_message("plot");
     let svg = match &args.plot {
         Some(_) => Some(plot::design_svg(&d, true).inspect_err(|_| bar.finish_and_clear())?),

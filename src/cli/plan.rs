@@ -282,7 +282,7 @@ pub fn run(a: PlanArgs) -> CmdResult {
         .as_ref()
         .map(|_| serde_json::to_string_pretty(&report::plan_json(&plan, &paths, &a.fit)))
         .transpose()
-        .map_err(|e| Error::Io(format!("--report: {e}")))?;
+        .map_err(|e| Error::Render(format!("--report: {e}")))?;
     for (p, t) in paths.iter().zip(&tomls) {
         crate::trace::write_atomic(p, t.as_bytes())?;
     }

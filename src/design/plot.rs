@@ -65,7 +65,7 @@ pub fn thin(points: impl Iterator<Item = (f64, f64)>, x0: f64, x1: f64) -> Vec<(
 }
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> Error {
-    Error::Io(format!("plot: {e:?}"))
+    Error::Render(format!("plot: {e:?}"))
 }
 
 /// Renders the plot as SVG text (re-simulates every scenario at the verifying

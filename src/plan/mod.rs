@@ -537,7 +537,8 @@ fn plan_with(
             unidentifiable.join(", ")
         ));
     }
-    let stage1 = |e: crate::conic::ConicError| Error::Io(format!("plan: stage 1 failed: {e}"));
+    let stage1 =
+        |e: crate::conic::ConicError| Error::Numerical(format!("plan: stage 1 failed: {e}"));
     let (weights, chosen, robust_set) = match robust {
         None => {
             let weights = convex::optimal_weights(
@@ -689,7 +690,9 @@ fn plan_with(
     let mut m = info_now.clone();
     for (((c, _), f), (before, after, evals)) in picked.iter().zip(finals).zip(refine_stats) {
         let f = f?.ok_or_else(|| {
-            Error::Io("plan: a refined run cannot be replayed at the covariance tolerance".into())
+            Error::Numerical(
+                "plan: a refined run cannot be replayed at the covariance tolerance".into(),
+            )
         })?;
         m += &f;
         runs.push(PlannedRun {

@@ -397,7 +397,7 @@ impl SampleSet {
             goal.targets,
             goal.runs as f64,
         )
-        .map_err(|e| Error::Io(format!("plan: stage 1 failed: {e}")))
+        .map_err(|e| Error::Numerical(format!("plan: stage 1 failed: {e}")))
     }
 
     /// The shortlist of [`evaluate`]'s screening, from a set holding the whole library at
