@@ -118,7 +118,8 @@ fn a_left_out_supply_droop_is_named_in_the_valve_switch_and_a_right_model_has_no
     assert_eq!(d.closest.as_deref(), Some("supply"));
     assert_eq!(d.worst.trace, "valve_switch.csv");
     assert_eq!(d.worst.phase, Phase::ValveSwitch);
-    assert!(d.line().contains("try --select supply"), "{}", d.line());
+    // The library names the setting; the command line says `--select` (docs/calibrate.md).
+    assert!(d.line().contains("try `select` supply"), "{}", d.line());
     let mut free = FREE.to_vec();
     free.push("supply_droop");
     let right = fit_of(&tr, &free);
@@ -209,6 +210,8 @@ fn the_diagnosis_is_one_stdout_line_a_fit_json_object_and_a_report_figure() {
         .collect();
     assert_eq!(lines.len(), 1, "{stdout}");
     assert!(lines[0].contains("valve_switch.csv"), "{}", lines[0]);
+    // The command line says the library's setting as its flag.
+    assert!(lines[0].contains("try --select supply"), "{}", lines[0]);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["diagnosis"]["closest"], "supply");
@@ -231,7 +234,8 @@ fn the_diagnosis_is_one_stdout_line_a_fit_json_object_and_a_report_figure() {
         .find("<h3>Diagnosis</h3>")
         .expect("a diagnosis section");
     let section = &html[at..];
-    assert!(section.contains("try --select supply"));
+    // The report, which Python writes byte for byte the same, keeps the library's words.
+    assert!(section.contains("try `select` supply"));
     let fig = section.find("<figure>").unwrap();
     assert!(section[fig..].starts_with("<figure><figcaption><code>"));
     assert!(section[fig..fig + 4000].contains("<svg"), "a figure");

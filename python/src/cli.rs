@@ -46,11 +46,12 @@ thread_local! {
     static PENDING: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// A warning the CLI prints on stderr, kept until `flush_warnings` raises it as a
+/// A warning the CLI prints on stderr (the settings it names spelled as keywords), kept until `flush_warnings` raises it as a
 /// Python `UserWarning` (so that a `warnings` filter set to "error" turns it into an
 /// exception that propagates, as it would from Python code).
 pub fn warn(line: &str) {
-    PENDING.with(|p| p.borrow_mut().push(line.to_string()));
+    let line = fit_flags::spell(line, &[]);
+    PENDING.with(|p| p.borrow_mut().push(line));
 }
 
 /// Issues the warnings kept by `warn` on this thread, in order.

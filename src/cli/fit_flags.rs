@@ -7,9 +7,11 @@ use crate::fit::{FitSettings, FitSettingsPatch, SettingsError};
 use clap::Args;
 
 /// Settings whose flag is not the patch field of the same name: the setting
-/// `sensor_offsets` is the switch `--absolute-pressures` (its negation), and the metadata
-/// overrides and the start rig, which live outside the fit settings.
-const OTHER_FLAGS: [(&str, &str); 7] = [
+/// `sensor_offsets` is the switch `--absolute-pressures` (its negation), the metadata
+/// overrides and the start rig, which live outside the fit settings, and the options of
+/// the trace readers (`delimiter`, ..., which the trace module's messages name) and the
+/// switch past the checks before a fit. Every one is a flag of both `fit` and `calibrate`.
+const OTHER_FLAGS: [(&str, &str); 14] = [
     ("sensor_offsets", "--absolute-pressures"),
     ("set", "--set"),
     ("valve", "--valve"),
@@ -17,6 +19,13 @@ const OTHER_FLAGS: [(&str, &str); 7] = [
     ("rig_name", "--rig-name"),
     ("meta", "--meta"),
     ("map", "--map"),
+    ("format", "--format"),
+    ("delimiter", "--delimiter"),
+    ("decimal_comma", "--decimal-comma"),
+    ("skip_lines", "--skip-lines"),
+    ("comment", "--comment"),
+    ("columns", "--columns"),
+    ("no_checks", "--no-checks"),
 ];
 
 /// Every setting name with its flag: the fields of [`FitSettingsPatch`] (read from its
@@ -55,17 +64,35 @@ pub fn keyword_of(field: &str) -> String {
 /// `other` are names to look for besides the fit settings ([`flag_table`]), each with
 /// its spelling.
 pub fn spell(text: &str, other: &[(String, String)]) -> String {
-    let fit = flag_table()
-        .into_iter()
-        .map(|(field, _)| (super::spell_setting(&field), field));
+    // The table's spellings, made once: every line a front end prints comes through here.
+    static FIT: std::sync::OnceLock<Vec<(String, String)>> = std::sync::OnceLock::new();
+    let fit = FIT.get_or_init(|| {
+        flag_table()
+            .into_iter()
+            .map(|(field, _)| (field.clone(), super::spell_setting(&field)))
+            .collect()
+    });
     let mut out = text.to_string();
-    for (spelled, field) in fit.chain(other.iter().map(|(f, s)| (s.clone(), f.clone()))) {
+    for (field, spelled) in fit.iter().chain(other) {
         let quoted = format!("`{field}`");
         if out.contains(&quoted) {
-            out = out.replace(&quoted, &spelled);
+            out = out.replace(&quoted, spelled);
         }
     }
     out
+}
+
+/// The command-line arguments that carry out a hint of a fit's warning (placeholder
+/// bounds for a widening): a command line is the CLI's, so this is here, built from the
+/// hint's setting and the one table, not in the library.
+#[cfg_attr(not(test), allow(dead_code))]
+pub fn hint_args(hint: &crate::fit::Hint) -> Vec<String> {
+    let flag = flag_of(hint.setting());
+    let p = hint.parameter();
+    match hint {
+        crate::fit::Hint::WidenBounds { .. } => vec![flag, format!("{p}=1:2")],
+        crate::fit::Hint::Free { .. } => vec![flag, p.to_string()],
+    }
 }
 
 /// A settings error as this front end says it: the field and any other setting the

@@ -115,10 +115,9 @@ pub fn main() -> i32 {
     let code = match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
-            let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
             warn(&format!(
                 "pneuhyd: error: {}",
-                crate::params::one_line(&spell_for(&e.to_string(), &args))
+                crate::params::one_line(&e.to_string())
             ));
             e.exit_code()
         }
@@ -145,10 +144,11 @@ fn on_pool<T: Send>(work: impl FnOnce() -> T + Send) -> T {
 /// One line on stderr; a failing stderr is ignored (there is nowhere left to say it).
 /// Every command writes its warnings and errors through here, never `eprintln!`, which
 /// panics on a closed or full stderr (`2>/dev/full`) and would turn the work's exit
-/// status into 101.
+/// status into 101. The settings the library names in backquotes are said as this
+/// command's flags ([`spell`]).
 fn warn(line: &str) {
     use std::io::Write;
-    let _ = writeln!(std::io::stderr().lock(), "{line}");
+    let _ = writeln!(std::io::stderr().lock(), "{}", spell(line));
 }
 
 /// Help and version go out as clap writes them (exit 0). Every other command-line error
@@ -204,14 +204,35 @@ pub fn spell_setting(field: &str) -> String {
 
 /// A library message with the settings it names in backquotes (`` `tol` ``) spelled as
 /// flags: the fit settings, and the arguments of the command that `args` run (their clap
-/// ids, `p_min` for `--p-min`), so the one table is clap's own.
+/// ids, `p_min` for `--p-min`), so the one table is clap's own. [`spell`] is this for
+/// the process's own command line; tests give theirs.
+#[cfg(test)]
 pub(crate) fn spell_for(text: &str, args: &[std::ffi::OsString]) -> String {
-    let flags: Vec<(String, String)> = running_command(args)
+    fit_flags::spell(text, &command_flags(args))
+}
+
+/// The arguments of the command that `args` run, each as (clap id, `--flag`).
+fn command_flags(args: &[std::ffi::OsString]) -> Vec<(String, String)> {
+    running_command(args)
         .1
         .get_arguments()
         .filter_map(|a| Some((a.get_id().to_string(), format!("--{}", a.get_long()?))))
-        .collect();
-    fit_flags::spell(text, &flags)
+        .collect()
+}
+
+/// [`spell_for`] this process's command line: what every line the CLI prints (stdout's
+/// [`stdout::line`], stderr's [`warn`]) goes through, so that a library text says the
+/// flags of the command that printed it. The running command's flags are read once.
+pub(crate) fn spell(text: &str) -> String {
+    static FLAGS: std::sync::OnceLock<Vec<(String, String)>> = std::sync::OnceLock::new();
+    if !text.contains('`') {
+        return text.to_string();
+    }
+    let flags = FLAGS.get_or_init(|| {
+        let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+        command_flags(&args)
+    });
+    fit_flags::spell(text, flags)
 }
 
 /// clap's message as one line: the error, its tips, and the command whose `--help`

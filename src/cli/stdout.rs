@@ -12,8 +12,10 @@ use std::sync::Mutex;
 /// The first write failure of this process, if any.
 static FAILURE: Mutex<Option<std::io::Error>> = Mutex::new(None);
 
-/// Writes `text` and a newline to stdout; a failure is recorded, never a panic.
+/// Writes `text` and a newline to stdout, the settings a library text names in
+/// backquotes said as flags ([`super::spell`]); a failure is recorded, never a panic.
 pub fn line(text: &str) {
+    let text = super::spell(text);
     let Ok(mut failure) = FAILURE.lock() else {
         return;
     };

@@ -5,7 +5,7 @@
 
 #[cfg(test)]
 mod tests {
-    use crate::cli::fit_flags::{flag_of, flag_table, keyword_of};
+    use crate::cli::fit_flags::{flag_of, flag_table, hint_args, keyword_of, spell};
     use crate::fit::{FitSettings, Hint};
     use clap::CommandFactory;
     use std::collections::BTreeSet;
@@ -200,11 +200,17 @@ mod tests {
     fn every_hint_parses_on_the_commands_that_print_it() {
         for make in Hint::EXAMPLES {
             let hint = make();
-            let text = hint.to_string();
-            let flag = hint.args()[0].clone();
-            assert!(text.contains(&flag), "hint '{text}' does not name {flag}");
+            // The library names the setting; the command line says its flag.
+            let text = spell(&hint.to_string(), &[]);
+            let args = hint_args(&hint);
+            assert!(
+                text.contains(&args[0]),
+                "hint '{text}' does not name {}",
+                args[0]
+            );
+            assert!(!hint.to_string().contains("--"), "{hint}");
             for cmd in ["fit", "calibrate"] {
-                parses(cmd, &hint.args()).unwrap_or_else(|e| panic!("hint '{text}': {e}"));
+                parses(cmd, &args).unwrap_or_else(|e| panic!("hint '{text}': {e}"));
             }
         }
     }

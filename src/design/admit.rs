@@ -84,7 +84,7 @@ pub fn failure(s: &RigScenario, during: &str, e: &SimError) -> Error {
         format!(" {during}")
     };
     InputError::new(format!(
-        "scenario '{}' ({params}) cannot be simulated{during}: {e}; narrow the uncertainty (--spread, the fit's intervals) or check the rig (docs/design.md, \"Scenarios that do not simulate\")",
+        "scenario '{}' ({params}) cannot be simulated{during}: {e}; narrow the uncertainty (`spread`, the fit's intervals) or check the rig (docs/design.md, \"Scenarios that do not simulate\")",
         s.name
     ))
     .into()

@@ -56,10 +56,12 @@ pub fn allowances(rig: &Rig, spread: &[(String, f64)]) -> Vec<(String, f64)> {
         .collect()
 }
 
-/// The note a design with a drift allowance carries (stdout, DESIGN.toml, DESIGN.json).
+/// The note a design with a drift allowance carries (stdout, DESIGN.toml, DESIGN.json),
+/// naming the settings in backquotes: the command line says their flags on stdout, the
+/// files keep the words both front ends write.
 pub fn note(drift: &[(String, f64)]) -> String {
     format!(
-        "drift allowance after the fit: {} around the fitted values (docs/design.md, \"Drift after the fit\"; --spread NAME=REL overrides one, --no-drift turns it off)",
+        "drift allowance after the fit: {} around the fitted values (docs/design.md, \"Drift after the fit\"; `spread` NAME=REL overrides one, `no_drift` turns it off)",
         drift
             .iter()
             .map(|(n, r)| format!("{n} ±{} %", crate::numfmt::sig(100.0 * r, 3)))

@@ -66,7 +66,7 @@ impl Dialect {
                     (Some(c), None) => c,
                     _ => {
                         return Err(InputError::new(format!(
-                            "--delimiter '{}': expected one character, or tab, comma, semicolon, space, pipe",
+                            "`delimiter` '{}': expected one character, or tab, comma, semicolon, space, pipe",
                             show(s)
                         )))
                     }
@@ -75,7 +75,7 @@ impl Dialect {
         };
         if c == '"' || c == '\n' || c == '\r' || c == '.' || c.is_ascii_alphanumeric() {
             return Err(InputError::new(format!(
-                "--delimiter '{}': cannot be a quote, a line break, '.', a letter or a digit",
+                "`delimiter` '{}': cannot be a quote, a line break, '.', a letter or a digit",
                 show(s)
             )));
         }
@@ -87,11 +87,11 @@ impl Dialect {
         let mut chars = s.chars();
         match (chars.next(), chars.next()) {
             (Some('#'), None) => Err(InputError::new(
-                "--comment '#': '#' lines are metadata ('# key = value') or comments already",
+                "`comment` '#': '#' lines are metadata ('# key = value') or comments already",
             )),
             (Some(c), None) if !c.is_whitespace() && !c.is_ascii_alphanumeric() => Ok(c),
             _ => Err(InputError::new(format!(
-                "--comment '{}': expected one punctuation character, e.g. % or ;",
+                "`comment` '{}': expected one punctuation character, e.g. % or ;",
                 show(s)
             ))),
         }
@@ -102,24 +102,25 @@ impl Dialect {
         let names: Vec<String> = s.split(',').map(|n| n.trim().to_string()).collect();
         if names.iter().any(String::is_empty) {
             return Err(InputError::new(format!(
-                "--columns '{}': a column name is empty",
+                "`columns` '{}': a column name is empty",
                 show(s)
             )));
         }
         Ok(names)
     }
 
-    /// Checks that the options fit together (each problem names its flag).
+    /// Checks that the options fit together (each problem names its setting, in backquotes:
+    /// the front end spells it as its flag or keyword).
     pub fn validate(&self) -> Result<(), InputError> {
         if self.decimal_comma && self.delimiter == Some(',') {
             return Err(InputError::new(
-                "--decimal-comma: the delimiter cannot be ',' as well (give --delimiter ';' or tab)",
+                "`decimal_comma`: the delimiter cannot be ',' as well (give `delimiter` ';' or tab)",
             ));
         }
         if let (Some(c), Some(d)) = (self.comment, self.delimiter) {
             if c == d {
                 return Err(InputError::new(format!(
-                    "--comment '{c}': the same character as --delimiter"
+                    "`comment` '{c}': the same character as `delimiter`"
                 )));
             }
         }
@@ -137,7 +138,7 @@ impl Dialect {
         }
         if let Some(cols) = &self.columns {
             if cols.is_empty() || cols.iter().any(|n| n.trim().is_empty()) {
-                return Err(InputError::new("--columns: a column name is empty"));
+                return Err(InputError::new("`columns`: a column name is empty"));
             }
         }
         Ok(())
@@ -155,7 +156,7 @@ mod tests {
         assert_eq!(Dialect::parse_delimiter("|").unwrap(), '|');
         for bad in ["", ";;", "a", "\"", "."] {
             let e = Dialect::parse_delimiter(bad).unwrap_err();
-            assert!(e.to_string().starts_with("--delimiter"), "{e}");
+            assert!(e.to_string().starts_with("`delimiter`"), "{e}");
         }
         assert_eq!(Dialect::parse_comment("%").unwrap(), '%');
         assert!(Dialect::parse_comment("#").is_err());
@@ -169,7 +170,7 @@ mod tests {
             .validate()
             .unwrap_err()
             .to_string()
-            .starts_with("--decimal-comma"));
+            .starts_with("`decimal_comma`"));
         assert!(Dialect::parse_columns("a,,b").is_err());
         assert!(Dialect::default().is_default());
     }

@@ -89,7 +89,7 @@ pub fn require(trace: &Trace, stroke: f64) -> Result<Vec<String>, InputError> {
 fn error(message: String) -> Finding {
     Finding {
         severity: Severity::Error,
-        message: format!("{message} (--no-checks skips this check)"),
+        message: format!("{message} (`no_checks` skips this check)"),
     }
 }
 
@@ -152,7 +152,7 @@ fn position_range(t: &Trace, stroke: f64) -> Option<Finding> {
             Channel::Position.column(super::Unit::Mm)
         )
     } else {
-        "check the unit, and the rig's stroke (--set stroke=VALUE)".to_string()
+        "check the unit, and the rig's stroke (`set` stroke=VALUE)".to_string()
     };
     Some(error(format!(
         "{}: column '{}': values {} .. {} m lie outside the stroke [{}, {}] m: {fix}",
@@ -229,13 +229,13 @@ fn valve_direction(t: &Trace) -> Option<Finding> {
         (
             "falls",
             "valve = 1 (extend) drives it up",
-            "a retract run? add `# valve = -1` to the file, or give `--valve FILE:-1`",
+            "a retract run? add `# valve = -1` to the file, or give `valve` FILE:-1",
         )
     } else {
         (
             "rises",
             "valve = -1 (retract) drives it down",
-            "an extend run? set `# valve = 1` in the file, or give `--valve FILE:1`",
+            "an extend run? set `# valve = 1` in the file, or give `valve` FILE:1",
         )
     };
     Some(error(format!(
@@ -350,7 +350,7 @@ mod tests {
         // Beyond the stroke but not millimetres: the unit and the stroke are questioned.
         let mut tr = run();
         tr.position[7] = 600.0;
-        assert!(only_error(&tr).contains("--set stroke=VALUE"));
+        assert!(only_error(&tr).contains("`set` stroke=VALUE"));
         // The margin: 5 mm beyond either end is a sensor offset, not an error.
         let mut tr = run();
         tr.position[7] = -0.005;

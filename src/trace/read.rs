@@ -132,7 +132,7 @@ impl Parser<'_> {
         }
         let Some((hno, hline)) = header else {
             let what = if dialect.columns.is_some() {
-                "no data rows (expected values for the --columns)"
+                "no data rows (expected values for the `columns`)"
             } else {
                 "no header row (expected a line naming the columns, e.g. 'time_s,position_m')"
             };
@@ -143,7 +143,7 @@ impl Parser<'_> {
         if dialect.decimal_comma && delim == ',' {
             return Err(self.err(
                 hno,
-                "--decimal-comma: the fields are separated by ',' as well (give --delimiter)",
+                "`decimal_comma`: the fields are separated by ',' as well (give `delimiter`)",
             ));
         }
         let names = match &dialect.columns {
@@ -459,7 +459,7 @@ impl Parser<'_> {
                         names,
                         i,
                         format!(
-                            "column '{}' {what} (expected {}, or map it with --map {c}=COLUMN:UNIT)",
+                            "column '{}' {what} (expected {}, or map it with `map` {c}=COLUMN:UNIT)",
                             show(name),
                             c.allowed_columns()
                         ),
@@ -488,7 +488,7 @@ impl Parser<'_> {
                     .err(
                         hno,
                         format!(
-                            "no column for channel '{c}' (expected a column named {}, or map one with --map {c}=COLUMN:UNIT)",
+                            "no column for channel '{c}' (expected a column named {}, or map one with `map` {c}=COLUMN:UNIT)",
                             c.allowed_columns()
                         ),
                     )

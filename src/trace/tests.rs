@@ -551,5 +551,5 @@ fn dialects_read_a_logger_export_like_the_plain_file() {
         ..Dialect::default()
     };
     let e = parse_dialect("time_s,position_m\n0,0.02\n", d, "").unwrap_err();
-    assert!(e.to_string().contains("--decimal-comma"), "{e}");
+    assert!(e.to_string().contains("`decimal_comma`"), "{e}");
 }

@@ -95,11 +95,12 @@ pub struct ScoreTest {
 
 /// The warning of a flagged parameter: kind `fixed`, with the statistic as its value and
 /// the hint to free the parameter; for the rig's drawn geometry or a numerical constant
-/// ([`crate::params::not_fitted_kind`]) no hint to free it: the text points to `--select`.
+/// ([`crate::params::not_fitted_kind`]) no hint to free it: the text points to `select`.
 pub fn warning(t: &ScoreTest) -> Warning {
     if let Some(kind) = crate::params::not_fitted_kind(&t.param) {
         let text = format!(
-            "the data contradict {} = {:e} (score test {:.1}, p = {:.1e}), but {} is {kind},              not a parameter to fit: the model lacks an effect; try --select (docs/effects.md)",
+            "the data contradict {} = {:e} (score test {:.1}, p = {:.1e}), but {} is {kind}, \
+             not a parameter to fit: the model lacks an effect; try `select` (docs/effects.md)",
             t.param, t.value, t.statistic, t.p_value, t.param
         );
         return Warning::new(WarningKind::Fixed, text)
@@ -109,7 +110,7 @@ pub fn warning(t: &ScoreTest) -> Warning {
     let rest = if t.residual_variance_freed > crate::fit::vocabulary::verdict::MISFIT_VARIANCE {
         format!(
             "; the residual variance would still be about {:.3}, so the model lacks more \
-             than this parameter (an effect: see --select)",
+             than this parameter (an effect: see `select`)",
             t.residual_variance_freed
         )
     } else {
@@ -604,12 +605,12 @@ mod tests {
             w.starts_with("fixing v_p0 at 2e-5 is not supported by the data; free it"),
             "{w}"
         );
-        assert!(!w.contains("--select"), "{w}");
+        assert!(!w.contains("`select`"), "{w}");
         let more = warning(&ScoreTest {
             residual_variance_freed: 40.0,
             ..t
         });
-        assert!(more.contains("see --select"), "{more}");
+        assert!(more.contains("see `select`"), "{more}");
     }
 
     #[test]
@@ -632,7 +633,10 @@ mod tests {
             assert!(w.hint.is_none(), "{param}");
             let text = w.to_string();
             assert!(
-                text.contains(kind) && text.contains("try --select") && !text.contains("free it"),
+                text.contains(kind)
+                    && text.contains(", not a parameter")
+                    && text.contains("try `select`")
+                    && !text.contains("free it"),
                 "{text}"
             );
         }

@@ -850,7 +850,7 @@ fn unsupported(e: Effect, traces: &[Trace], settings: &FitSettings) -> Option<St
                 .collect();
             (!without.is_empty()).then(|| {
                 format!(
-                    "--select thermal: not offered, {} of {} traces carry no oil temperature \
+                    "`select` thermal: not offered, {} of {} traces carry no oil temperature \
                      ('# {} = ...', first {}); the run-to-run drift of c_eta is `drift`",
                     without.len(),
                     traces.len(),
@@ -860,10 +860,10 @@ fn unsupported(e: Effect, traces: &[Trace], settings: &FitSettings) -> Option<St
             })
         }
         Effect::Drift if traces.len() < 2 => {
-            Some("--select drift: not offered, one trace has nothing to drift against".into())
+            Some("`select` drift: not offered, one trace has nothing to drift against".into())
         }
         Effect::Drift if settings.per_trace.iter().any(|p| p == "c_eta") => {
-            Some("--select drift: not offered, c_eta is already fitted per trace".into())
+            Some("`select` drift: not offered, c_eta is already fitted per trace".into())
         }
         _ => None,
     }

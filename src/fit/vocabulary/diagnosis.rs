@@ -75,12 +75,13 @@ pub struct Diagnosis {
 }
 
 impl Diagnosis {
-    /// The one line stdout prints: where, and what to try.
+    /// The one line stdout prints: where, and what to try (the setting in backquotes, as
+    /// the library names settings: the command line says `--select`).
     pub fn line(&self) -> String {
         let w = &self.worst;
         let what = match (&self.closest, self.candidates.first()) {
             (Some(e), Some(c)) => format!(
-                "; closest effect: {e} (score test {:.1}, 1 % critical {:.2}): try --select {e} (docs/effects.md)",
+                "; closest effect: {e} (score test {:.1}, 1 % critical {:.2}): try `select` {e} (docs/effects.md)",
                 c.score, c.crit
             ),
             _ => "; no effect of the table scores above its critical value".to_string(),

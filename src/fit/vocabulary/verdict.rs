@@ -89,18 +89,19 @@ pub enum WarningKind {
     Other,
 }
 
-/// A change of settings a warning advises. It names the setting by its flag, which is
-/// the same on `fit` and `calibrate` (the CLI's test walks [`Hint::EXAMPLES`] through
-/// both commands' parsers).
+/// A change of settings a warning advises. Its text names the setting in backquotes
+/// (`` `bounds` ``), as the library names every setting; a front end says it as its flag
+/// or keyword, and the command line's arguments that carry a hint out are the CLI's (its
+/// test walks [`Hint::EXAMPLES`] through the parsers of `fit` and `calibrate`).
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "do", rename_all = "kebab-case")]
 pub enum Hint {
-    /// Widen the bounds of a parameter: `--bounds NAME=LO:HI`.
+    /// Widen the bounds of a parameter: `bounds` NAME=LO:HI.
     WidenBounds {
         /// The parameter.
         parameter: String,
     },
-    /// Free a fixed parameter: add it to `--free`.
+    /// Free a fixed parameter: add it to `free`.
     Free {
         /// The parameter.
         parameter: String,
@@ -118,11 +119,18 @@ impl Hint {
         },
     ];
 
-    /// The command-line arguments that carry out the hint (with placeholder numbers).
-    pub fn args(&self) -> Vec<String> {
+    /// The setting the hint changes (a field of the fit settings).
+    pub fn setting(&self) -> &'static str {
         match self {
-            Hint::WidenBounds { parameter } => vec!["--bounds".into(), format!("{parameter}=1:2")],
-            Hint::Free { parameter } => vec!["--free".into(), parameter.clone()],
+            Hint::WidenBounds { .. } => "bounds",
+            Hint::Free { .. } => "free",
+        }
+    }
+
+    /// The parameter the hint is about.
+    pub fn parameter(&self) -> &str {
+        match self {
+            Hint::WidenBounds { parameter } | Hint::Free { parameter } => parameter,
         }
     }
 }
@@ -130,8 +138,8 @@ impl Hint {
 impl fmt::Display for Hint {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Hint::WidenBounds { parameter } => write!(f, "widen --bounds {parameter}"),
-            Hint::Free { parameter } => write!(f, "free it (add {parameter} to --free)"),
+            Hint::WidenBounds { parameter } => write!(f, "widen `bounds` {parameter}"),
+            Hint::Free { parameter } => write!(f, "free it (add {parameter} to `free`)"),
         }
     }
 }

@@ -70,7 +70,7 @@ pub(super) fn assemble(
     }
     let Some(pos) = bound[Channel::Position as usize].as_ref() else {
         return Err(InputError::for_file(source, format!(
-            "channel 'position': no signal for it in the file (name one with --map position=NAME[:UNIT]; the file has {})",
+            "channel 'position': no signal for it in the file (name one with `map` position=NAME[:UNIT]; the file has {})",
             a.listing()
         ))
         .with_key(Channel::Position.name()));
@@ -245,7 +245,7 @@ impl Assembler<'_> {
             };
             if let Some((j, _)) = hit {
                 return Err(InputError::for_file(self.source, format!(
-                    "channel '{c}': both '{}' and '{}' are named for it; choose one with --map {c}=NAME",
+                    "channel '{c}': both '{}' and '{}' are named for it; choose one with `map` {c}=NAME",
                     show(&self.raw.signals[j].name),
                     show(&s.name)
                 ))
@@ -309,7 +309,7 @@ impl Assembler<'_> {
                 c,
                 index,
                 format!(
-                    "the file's unit '{}' is not one of {} for this channel (say which with --map {c}=NAME:UNIT)",
+                    "the file's unit '{}' is not one of {} for this channel (say which with `map` {c}=NAME:UNIT)",
                     show(text.unwrap_or("")),
                     c.allowed_units()
                 ),
@@ -415,7 +415,7 @@ impl Assembler<'_> {
                         show(&sigs[t.index].name),
                         sigs[t.index].values.as_ref().map_or(0, Vec::len)
                     ),
-                    None => "has no time base: map a time channel with --map time=NAME[:UNIT]"
+                    None => "has no time base: map a time channel with `map` time=NAME[:UNIT]"
                         .to_string(),
                 };
                 Err(self.err(c, index, why))

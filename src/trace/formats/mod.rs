@@ -68,7 +68,7 @@ impl Format {
             .find(|f| f.name().eq_ignore_ascii_case(s.trim()))
             .ok_or_else(|| {
                 InputError::new(format!(
-                    "--format '{}': expected {}",
+                    "`format` '{}': expected {}",
                     super::show(s),
                     Format::ALL.map(Format::name).join(", ")
                 ))
