@@ -162,6 +162,8 @@ class Design:
     def settle_time(self) -> Optional[float]: ...
     @property
     def worst_final_error(self) -> float: ...
+    @property
+    def fleet_check(self) -> Optional[dict[str, Any]]: ...
     def to_toml(self) -> str: ...
     def report_json(self) -> str: ...
     def scenarios(self) -> list[dict[str, Any]]:
@@ -256,12 +258,15 @@ def design(
     hold: Union[None, float, str] = None,
     no_drift: bool = False,
     fleet: Optional[PathLike] = None,
+    check_rigs: Optional[PathLike] = None,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``;
     with ``fleet`` (a population.json, not with ``robust`` or ``spread``), one law for the
     fleet: the population's centre rig is the plant (``set`` on top), its spread the
-    uncertainty (docs/fleet.md)."""
+    uncertainty; ``check_rigs`` (with ``fleet``: a ``synth(fleet=...)`` directory or its
+    truth.json) also runs the fleet law and the centre rig's own law on its rigs, the
+    planted defects left out (``Design.fleet_check``; docs/fleet.md)."""
 
 def lead_table(
     t_c: float,
@@ -336,7 +341,7 @@ def report(
     """``pneuhyd report``: merge calibrate shards; returns the exit status (0 or 3)."""
 
 def synth(
-    experiment: ExperimentLike,
+    experiment: Optional[ExperimentLike] = None,
     *,
     seed: int,
     out: Optional[PathLike] = None,
@@ -362,7 +367,8 @@ def synth(
 ) -> Any:
     """``pneuhyd synth``: a measured-like trace (None = the CLI's default: position noise
     5e-6 m, step 1e-6 m; pressure noise 500 Pa, offset 1000 Pa, step 1 Pa; throttle step
-    1e-5). With ``fleet=N``: ``experiment`` is an experiment file or a list of them,
+    1e-5). With ``fleet=N``: ``experiment`` is an experiment file or a list of them (or
+    None: only truth.json, the rigs' drawn values),
     ``out`` the fleet's directory, ``spread`` the log-normal spreads (NAME=REL), ``defect``
     the planted defects (K:NAME*F or K:NAME=V); writes one folder of traces per rig and
     truth.json, and returns truth.json's content (a dict) instead of a ``Trace``

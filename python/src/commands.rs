@@ -47,9 +47,11 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
 /// With `fleet=N` (`synth --fleet N`, docs/fleet.md): `experiment` is one experiment
 /// file or a list of them, `out` the fleet's directory (one folder of traces per rig and
 /// truth.json), `spread` the population's log-normal spreads and `defect` the planted
-/// defects; returns the truth file's content as a dict.
+/// defects; returns the truth file's content as a dict. A fleet without an experiment
+/// writes only truth.json (the rigs' drawn values), as `synth --fleet N` without
+/// `--experiment` does.
 #[pyfunction]
-#[pyo3(signature = (experiment, *, seed, out=None, rig=None, rig_name=None, rate=None,
+#[pyo3(signature = (experiment=None, *, seed, out=None, rig=None, rig_name=None, rate=None,
                     position_noise=None, position_step=None, pressure_noise=None,
                     pressure_offset=None, pressure_step=None, throttle_step=None, drop=None,
                     velocity=false, rtol=None, log_phase=None, set=None, fleet=None,
@@ -57,7 +59,7 @@ fn rig_path(rig: Option<&Bound<'_, PyAny>>) -> Option<PathBuf> {
 #[allow(clippy::too_many_arguments)]
 pub fn synth<'py>(
     py: Python<'py>,
-    experiment: Bound<'py, PyAny>,
+    experiment: Option<Bound<'py, PyAny>>,
     seed: u64,
     out: Option<PathBuf>,
     rig: Option<Bound<'_, PyAny>>,
@@ -116,18 +118,24 @@ pub fn synth<'py>(
         if !spread.is_empty() || !defect.is_empty() {
             return Err(PyValueError::new_err("spread and defect go with fleet=N"));
         }
+        let experiment = experiment.filter(|e| !e.is_none()).ok_or_else(|| {
+            PyValueError::new_err("experiment: give one experiment (none only with fleet)")
+        })?;
         return synth_one(py, &experiment, out, &rig, rig_file, &opts);
     };
     let out = out.ok_or_else(|| {
         PyValueError::new_err("out: with fleet, give the directory the fleet is written to")
     })?;
-    let experiments: Vec<PathBuf> = match experiment.extract::<PathBuf>() {
-        Ok(p) => vec![p],
-        Err(_) => experiment.extract().map_err(|_| {
+    let experiments: Vec<PathBuf> = match experiment.filter(|e| !e.is_none()) {
+        None => vec![],
+        Some(e) => match e.extract::<PathBuf>() {
+            Ok(p) => vec![p],
+            Err(_) => e.extract().map_err(|_| {
             PyValueError::new_err(
                 "experiment: with fleet, an experiment file or a list of them (each rig's trace is named after its file)",
             )
         })?,
+        },
     };
     let spec = FleetSpec::from_files(n, &spread, &defect, &rig, &experiments, &out, &opts)
         .map_err(to_py)?;

@@ -4,6 +4,7 @@
 use crate::cli::{outputs, units};
 use crate::inputs::{input_err, on_threads, rig_from, to_py};
 use numpy::PyArray1;
+use pneuhyd::design::fleet::LawOnRigs;
 use pneuhyd::design::trust;
 use pneuhyd::design::uncertainty::{parse_spread, read_fit_file};
 use pneuhyd::design::{self as pdesign, report, DesignRequest, FitCovariance, Target};
@@ -20,6 +21,34 @@ use std::path::PathBuf;
 #[pyclass(name = "Design", module = "pneuhyd")]
 pub struct PyDesign {
     design: Design,
+    /// `check_rigs`: the fleet law and the centre rig's own law on a truth file's rigs.
+    fleet_check: Option<FleetCheck>,
+}
+
+/// What `design --fleet --check-rigs` prints: the truth file, how many of its rigs carry
+/// a planted defect (left out), and how each law fares on the rest.
+struct FleetCheck {
+    truth: PathBuf,
+    defective: Vec<String>,
+    fleet: LawOnRigs,
+    alone: LawOnRigs,
+}
+
+/// How a law fares on a set of rigs, as a dict (the library's `LawOnRigs` field names,
+/// lengths in m and times in s) with `summary`, the line the CLI prints.
+fn law_on_rigs_dict<'py>(py: Python<'py>, r: &LawOnRigs) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("rigs", r.rigs)?;
+    d.set_item("within_tol", r.within_tol)?;
+    d.set_item("fraction", r.fraction())?;
+    d.set_item("failed", r.failed)?;
+    d.set_item("stop_error_median", r.stop_error_median)?;
+    d.set_item("stop_error_worst", r.stop_error_worst)?;
+    d.set_item("settle_median", r.settle_median)?;
+    d.set_item("settle_worst", r.settle_worst)?;
+    d.set_item("unsettled", r.unsettled)?;
+    d.set_item("summary", pneuhyd::design::fleet::describe(r))?;
+    Ok(d)
 }
 
 /// A law as a dict: `kind`, its scalar parameters, and `steps` (list of dicts) for a
@@ -97,6 +126,24 @@ impl PyDesign {
         Ok(out)
     }
 
+    /// With `check_rigs`: `truth` (the truth file), `defective` (the rigs with a planted
+    /// defect, left out), and `fleet` and `alone`, how the fleet law and the law designed
+    /// for the centre rig alone fare on the other rigs (dicts: `rigs`, `within_tol`,
+    /// `fraction`, `failed`, `stop_error_median`, `stop_error_worst`, `settle_median`,
+    /// `settle_worst`, `unsettled`, and `summary`, the CLI's line). None without it.
+    #[getter]
+    fn fleet_check<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(c) = &self.fleet_check else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("truth", &c.truth)?;
+        d.set_item("defective", c.defective.clone())?;
+        d.set_item("fleet", law_on_rigs_dict(py, &c.fleet)?)?;
+        d.set_item("alone", law_on_rigs_dict(py, &c.alone)?)?;
+        Ok(Some(d))
+    }
+
     /// Nominal settle time, s (None if the load does not settle).
     #[getter]
     fn settle_time(&self) -> Option<f64> {
@@ -130,7 +177,7 @@ impl PyDesign {
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
                     monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
                     out=None, report=None, plot=None, set=None, hold=None, no_drift=false,
-                    fleet=None))]
+                    fleet=None, check_rigs=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -158,7 +205,13 @@ pub fn design_law(
     hold: Option<Bound<'_, PyAny>>,
     no_drift: bool,
     fleet: Option<PathBuf>,
+    check_rigs: Option<PathBuf>,
 ) -> PyResult<PyDesign> {
+    if check_rigs.is_some() && fleet.is_none() {
+        return Err(PyValueError::new_err(
+            "check_rigs: only with fleet (it runs the fleet law on a truth file's rigs)",
+        ));
+    }
     if fleet.is_some() && (robust.is_some() || spread.as_ref().is_some_and(|s| !s.is_none())) {
         return Err(PyValueError::new_err(
             "fleet: not with robust or spread (the population gives the plant and its spread)",
@@ -180,6 +233,7 @@ pub fn design_law(
     let horizon = quantity(&horizon, "horizon", units::seconds)?;
     let mut inputs: Vec<PathBuf> = robust.iter().cloned().collect();
     inputs.extend(fleet.iter().cloned());
+    inputs.extend(check_rigs.iter().cloned());
     inputs.extend(
         rig.as_ref()
             .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
@@ -254,6 +308,11 @@ pub fn design_law(
             s.map_or(Uncertainty::None, Uncertainty::Spread)
         }
     };
+    // The rigs of `check_rigs`, read before the design runs (as the CLI does).
+    let checked = check_rigs
+        .map(|p| pneuhyd::design::fleet::truth_rigs(&p).map(|t| (p, t)))
+        .transpose()
+        .map_err(input_err)?;
     let chambers = Chambers::from_name(chambers).ok_or_else(|| {
         PyValueError::new_err(format!(
             "chambers: '{chambers}' is not a start of the chambers ({})",
@@ -282,6 +341,30 @@ pub fn design_law(
     req.hold = hold;
     let d = py.detach(|| on_threads(threads, || pdesign::design(&rig, &uncertainty, &req)))?;
     let mut design = d.map_err(to_py)?;
+    let fleet_check = match checked {
+        None => None,
+        Some((truth, t)) => {
+            let rigs: Vec<pneuhyd::params::Rig> = t.rigs.iter().map(|r| r.1).collect();
+            let (law, req) = (&design.law, &req);
+            let (fleet, alone) = py
+                .detach(|| {
+                    on_threads(threads, || {
+                        let centre = pneuhyd::design::fleet::centre_law(&rig, req)?;
+                        Ok::<_, pneuhyd::error::Error>((
+                            pneuhyd::design::fleet::law_on_rigs(&rigs, law, req),
+                            pneuhyd::design::fleet::law_on_rigs(&rigs, &centre, req),
+                        ))
+                    })
+                })?
+                .map_err(to_py)?;
+            Some(FleetCheck {
+                truth,
+                defective: t.defective,
+                fleet,
+                alone,
+            })
+        }
+    };
     if !drift.is_empty() {
         design.notes.insert(0, pneuhyd::design::drift::note(&drift));
         design.drift = drift;
@@ -310,7 +393,10 @@ pub fn design_law(
     if let (Some(p), Some(s)) = (&plot, &svg) {
         write_atomic(p, s.as_bytes()).map_err(input_err)?;
     }
-    Ok(PyDesign { design })
+    Ok(PyDesign {
+        design,
+        fleet_check,
+    })
 }
 
 /// The closing lead that stops the load at each target, for a grid of creep openings

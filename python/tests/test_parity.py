@@ -143,8 +143,7 @@ def stub_enum(name):
 OTHER_COMMANDS = [
     (["simulate"], "simulate", {"verbose"}),  # the integrator's counts on stderr: `Trace` has the run
     (["synth"], "synth", set()),
-    # `--check-rigs` (the fleet law on a synth truth file's rigs) has no keyword yet.
-    (["design"], "design", {"check_rigs"}),
+    (["design"], "design", set()),
     (["design", "lead-table"], "lead_table", set()),
     (["plan"], "plan", set()),
     (["check"], "check", set()),
