@@ -278,6 +278,9 @@ pub fn design_law(
         }
         (s, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
+            // Per-trace and thermal fits: the rig at the traces' mean, as the CLI designs
+            // on it (docs/design.md).
+            let fit = pneuhyd::fit::output::design_view::design_view(&fit);
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
@@ -295,6 +298,7 @@ pub fn design_law(
             let mut spread = s.unwrap_or_default();
             if !no_drift {
                 drift = pneuhyd::design::drift::allowances(&rig, &spread);
+                drift.extend(pneuhyd::fit::output::design_view::allowances(&fit, &spread));
                 spread.extend(drift.iter().cloned());
             }
             if spread.is_empty() {

@@ -149,3 +149,38 @@ def test_a_population_that_cannot_be_estimated_warns_and_keeps_the_fits(fleet, m
     assert r["exit"] == 3 and r["population"] is None
     assert not (base / "py" / "one" / "population.json").exists()
     assert_same_tree(base / "cli" / "one", base / "py" / "one")
+
+
+def test_fresh_rigs_and_the_fleet_check_agree_with_the_cli(fleet):
+    """`synth --fleet N` without an experiment writes truth.json alone; `design --fleet
+    --check-rigs` runs both laws on those rigs. From Python: the same truth file, and
+    `Design.fleet_check` holds the lines the CLI prints, with counts that add up."""
+    base, _, _, _ = fleet
+    args = ["synth", "--fleet", "6", "--spread", SPREAD, "--set", SET[0], "--seed", "11",
+            "--out", "fresh"]
+    p = run_in(base / "cli", *args)
+    assert p.returncode == 0, p.stderr
+    truth = pneuhyd.synth(seed=11, fleet=6, spread=SPREAD, set=SET, out=base / "py" / "fresh")
+    assert_same_tree(base / "cli" / "fresh", base / "py" / "fresh")
+    assert sorted(p.name for p in (base / "py" / "fresh").iterdir()) == ["truth.json"]
+    assert len(truth["rigs"]) == 6
+    pop = base / "cli" / "out" / "population.json"
+    target = ["--y0", "0.02", "--y-op", "0.13", "--tol", "5e-5", "--t-c", "0.03", "--horizon", "3"]
+    p = run_in(base, "design", "--fleet", pop, *target, "--check-rigs", base / "cli" / "fresh",
+               "--out", base / "cli_checked.toml")
+    assert p.returncode == 0, p.stderr
+    d = pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3, fleet=pop, check_rigs=base / "py" / "fresh",
+                       out=base / "py_checked.toml")
+    assert (base / "py_checked.toml").read_bytes() == (base / "cli_checked.toml").read_bytes()
+    c = d.fleet_check
+    assert c["defective"] == [] and str(c["truth"]).endswith("fresh")
+    for law, words in [("fleet", "this law stops "), ("alone", "the law designed for the centre rig alone stops ")]:
+        r = c[law]
+        assert r["rigs"] == 6 and 0 <= r["within_tol"] <= 6 and r["failed"] <= 6
+        assert r["fraction"] == pytest.approx(r["within_tol"] / 6)
+        assert f"  {words}{r['summary']}" in p.stdout.splitlines(), p.stdout
+    # Without a fleet there is nothing to check, and no experiment needs a fleet.
+    with pytest.raises(ValueError, match="check_rigs: only with fleet"):
+        pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3, check_rigs=base / "py" / "fresh")
+    with pytest.raises(ValueError, match="experiment: give one experiment"):
+        pneuhyd.synth(seed=1)

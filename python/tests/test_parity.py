@@ -139,6 +139,30 @@ def stub_enum(name):
     return [n.value.value for n in c.body if isinstance(n, ast.Assign)]
 
 
+@pytest.mark.parametrize("flags,keywords", [
+    (["--delimiter", "xx"], {"delimiter": "xx"}),
+    (["--decimal-comma", "--delimiter", ","], {"decimal_comma": True, "delimiter": ","}),
+    (["--comment", "#"], {"comment": "#"}),
+], ids=["delimiter", "decimal-comma", "comment"])
+def test_a_trace_reader_message_names_the_flag_on_the_cli_and_the_keyword_in_python(
+        root, cli, tmp_path, flags, keywords):
+    """The trace readers name their options as settings: the command line says the flags,
+    Python the keywords, and otherwise the words are the same."""
+    trace = root / "datasets" / "A" / "speed_u060.csv"
+    p = cli("fit", trace, "--free", "c_eta", *flags, "--out", tmp_path / "f.json", check=False)
+    assert p.returncode == 2 and not (tmp_path / "f.json").exists()
+    line = p.stderr.strip()
+    assert line.startswith("pneuhyd: error: " + flags[0]), line
+    line = line.removeprefix("pneuhyd: error: ")
+    assert "`" not in line, line
+    with pytest.raises(ValueError) as e:
+        pneuhyd.fit([str(trace)], free=["c_eta"], **keywords)
+    as_keywords = re.sub(r"--([a-z][a-z0-9-]*)",
+                         lambda m: "`" + m.group(1).replace("-", "_") + "`", line)
+    assert str(e.value).endswith(as_keywords), (str(e.value), line)
+    assert "--" not in str(e.value)
+
+
 # Every other command: (CLI path, Python function, flags it has no keyword for and why).
 OTHER_COMMANDS = [
     (["simulate"], "simulate", {"verbose"}),  # the integrator's counts on stderr: `Trace` has the run

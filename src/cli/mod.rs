@@ -220,7 +220,7 @@ fn command_flags(args: &[std::ffi::OsString]) -> Vec<(String, String)> {
         .collect()
 }
 
-/// [`spell_for`] this process's command line: what every line the CLI prints (stdout's
+/// `spell_for` for this process's command line: what every line the CLI prints (stdout's
 /// [`stdout::line`], stderr's [`warn`]) goes through, so that a library text says the
 /// flags of the command that printed it. The running command's flags are read once.
 pub(crate) fn spell(text: &str) -> String {
