@@ -387,6 +387,80 @@ mod tests {
         }
     }
 
+    /// The library's messages about traces, a fit's hints, scores, diagnosis and
+    /// selection notes, and a design's drift and scenario messages name settings in
+    /// backquotes, never as flags: the front end spells them (every line the CLI prints
+    /// goes through `spell`), and the words name a setting the table knows.
+    #[test]
+    fn these_library_messages_name_settings_not_flags() {
+        let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let mut paths: Vec<std::path::PathBuf> = [
+            "fit/vocabulary/verdict.rs",
+            "fit/vocabulary/diagnosis.rs",
+            "fit/intervals/score.rs",
+            "fit/selection/select.rs",
+            "design/drift.rs",
+            "design/admit.rs",
+        ]
+        .iter()
+        .map(|p| src.join(p))
+        .collect();
+        let mut stack = vec![src.join("trace")];
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    stack.push(path);
+                } else if path.file_name().is_some_and(|n| n != "tests.rs") {
+                    paths.push(path);
+                }
+            }
+        }
+        for path in paths {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let code = text.split("#[cfg(test)]").next().unwrap_or("");
+            // Doc comments may name the flags for the reader of the code.
+            let code: String = code
+                .lines()
+                .filter(|l| !l.trim_start().starts_with("//"))
+                .collect::<Vec<_>>()
+                .join("\n");
+            let flags = regex_lite_flags(&code);
+            assert!(flags.is_empty(), "{}: names {flags:?}", path.display());
+        }
+        // The settings these messages name are in the table, so the CLI says a flag.
+        let table: BTreeSet<String> = flag_table().into_iter().map(|(s, _)| s).collect();
+        for s in [
+            "delimiter",
+            "decimal_comma",
+            "comment",
+            "columns",
+            "format",
+            "map",
+            "no_checks",
+            "set",
+            "valve",
+            "select",
+            "bounds",
+            "free",
+        ] {
+            assert!(table.contains(s), "{s}");
+            assert_eq!(
+                spell(&format!("give `{s}`"), &[]),
+                format!("give {}", flag_of(s))
+            );
+        }
+        // The design's (`spread`, `no_drift`) are flags of the running command.
+        let args: Vec<std::ffi::OsString> = ["pneuhyd", "design"].iter().map(Into::into).collect();
+        assert_eq!(
+            crate::cli::spell_for(
+                "`spread` NAME=REL overrides one, `no_drift` turns it off",
+                &args
+            ),
+            "--spread NAME=REL overrides one, --no-drift turns it off"
+        );
+    }
+
     /// `--name` tokens inside string literals (a light scan: between double quotes).
     fn regex_lite_flags(code: &str) -> BTreeSet<String> {
         let mut out = BTreeSet::new();
