@@ -319,6 +319,117 @@ fn setting(field: &'static str, value: Option<String>, why: String) -> InputErro
     crate::fit::vocabulary::settings::SettingsError { field, value, why }.into()
 }
 
+/// The rig's own rules and a trace to fit, checked before the settings are.
+fn check_rig_and_traces(rig: &Rig, traces: &[Trace]) -> Result<(), InputError> {
+    rig.validate().map_err(|e| e.context("rig"))?;
+    if traces.is_empty() {
+        return Err(InputError::new("no trace to fit"));
+    }
+    Ok(())
+}
+
+/// The free parameters `free` of `rig`, each with its θ transform and bounds (the rule's
+/// interval, narrowed by `bounds`), and the warnings of start values moved into them.
+fn free_params(
+    rig: &Rig,
+    free: &[String],
+    bounds: &[(String, f64, f64)],
+) -> Result<(Vec<FreeParam>, Vec<String>), InputError> {
+    // The settings on their own (tolerance, noise levels, ...) were checked by
+    // `FitSettings::validate`; what needs the rig is checked here.
+    let mut warnings = vec![];
+    let mut params: Vec<FreeParam> = vec![];
+    for name in free {
+        let name = name.trim();
+        let info = Rig::info(name).map_err(|e| setting("free", None, e.to_string()))?;
+        if params.iter().any(|p| p.name == name) {
+            return Err(setting("free", None, format!("'{name}' is named twice")));
+        }
+        let v = rig.get(name).expect("known name");
+        let log = info.log_scale;
+        if log && v <= 0.0 {
+            return Err(setting(
+                "free",
+                Some(name.to_string()),
+                format!(
+                    "the start value {v} must be > 0 (the parameter is fitted in log \
+                     space); give one with `set` {name}=VALUE"
+                ),
+            ));
+        }
+        let (rlo, rhi) = rule_interval(info.rule);
+        let (dlo, dhi) = if log {
+            (v / 100.0, v * 100.0)
+        } else {
+            (v - 100.0 * info.scale, v + 100.0 * info.scale)
+        };
+        params.push(FreeParam {
+            name: name.to_string(),
+            info,
+            log,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            start: v,
+            bounds: (f64::NAN, f64::NAN),
+        });
+        let p = params.last_mut().unwrap();
+        let (mut lo, mut hi) = (dlo.max(rlo), dhi.min(rhi));
+        for (bn, blo, bhi) in bounds {
+            if bn.trim() != name {
+                continue;
+            }
+            if blo.is_nan() || bhi.is_nan() || blo >= bhi {
+                return Err(setting(
+                    "bounds",
+                    Some(format!("{name}={blo}:{bhi}")),
+                    "the lower bound must be below the upper bound".into(),
+                ));
+            }
+            if log && *blo <= 0.0 {
+                return Err(setting(
+                    "bounds",
+                    Some(format!("{name}={blo}:{bhi}")),
+                    format!("{name} is fitted in log space, so its lower bound must be > 0"),
+                ));
+            }
+            lo = blo.max(rlo);
+            hi = bhi.min(rhi);
+            if lo >= hi {
+                return Err(setting(
+                    "bounds",
+                    Some(format!("{name}={blo}:{bhi}")),
+                    format!("no admissible value ({name} {})", rule_text(info.rule)),
+                ));
+            }
+        }
+        if log && lo <= 0.0 {
+            lo = hi.min(v) * 1e-12;
+        }
+        if v < lo || v > hi {
+            let moved = v.clamp(lo, hi);
+            warnings.push(format!(
+                "the start value of {name} ({v:e}) lies outside its bounds [{lo:e}, \
+                 {hi:e}]; the fit starts from {moved:e}"
+            ));
+            p.start = moved;
+        }
+        p.lo = p.to_theta(lo);
+        p.hi = p.to_theta(hi);
+        p.bounds = (lo, hi);
+    }
+    for (bn, _, _) in bounds {
+        if !params.iter().any(|p| p.name == bn.trim()) {
+            Rig::info(bn.trim()).map_err(|e| setting("bounds", None, e.to_string()))?;
+            return Err(setting(
+                "bounds",
+                None,
+                format!("'{}' is not a free parameter (add it to `free`)", bn.trim()),
+            ));
+        }
+    }
+    Ok((params, warnings))
+}
+
 impl Setup {
     /// Checks the settings against the rig and the traces and prepares the problem.
     /// Returns the setup and warnings (a start value moved into its bounds).
@@ -351,7 +462,9 @@ impl Setup {
                 "name at least one rig parameter to fit".into(),
             ));
         }
-        let (mut setup, warnings) = Setup::build(rig, traces, free, bounds, noise, opts)?;
+        check_rig_and_traces(rig, traces)?;
+        let (params, warnings) = free_params(rig, free, bounds)?;
+        let mut setup = Setup::build(rig, traces, params, noise, opts)?;
         for name in per_trace {
             let name = name.trim();
             let Some(i) = setup.free.iter().position(|p| p.name == name) else {
@@ -422,113 +535,20 @@ impl Setup {
         noise: &[(String, f64)],
         opts: SimOptions,
     ) -> Result<(Setup, Vec<String>), InputError> {
-        Setup::build(rig, std::slice::from_ref(trace), &[], &[], noise, opts)
+        let traces = std::slice::from_ref(trace);
+        check_rig_and_traces(rig, traces)?;
+        Ok((Setup::build(rig, traces, vec![], noise, opts)?, vec![]))
     }
 
+    /// The problem of the free parameters `params` (their start values set into `rig`)
+    /// over `traces`.
     fn build(
         rig: &Rig,
         traces: &[Trace],
-        free: &[String],
-        bounds: &[(String, f64, f64)],
+        params: Vec<FreeParam>,
         noise: &[(String, f64)],
         opts: SimOptions,
-    ) -> Result<(Setup, Vec<String>), InputError> {
-        rig.validate().map_err(|e| e.context("rig"))?;
-        if traces.is_empty() {
-            return Err(InputError::new("no trace to fit"));
-        }
-        // The settings on their own (tolerance, noise levels, ...) were checked by
-        // `FitSettings::validate`; what needs the rig is checked here.
-        let mut warnings = vec![];
-        let mut params: Vec<FreeParam> = vec![];
-        for name in free {
-            let name = name.trim();
-            let info = Rig::info(name).map_err(|e| setting("free", None, e.to_string()))?;
-            if params.iter().any(|p| p.name == name) {
-                return Err(setting("free", None, format!("'{name}' is named twice")));
-            }
-            let v = rig.get(name).expect("known name");
-            let log = info.log_scale;
-            if log && v <= 0.0 {
-                return Err(setting(
-                    "free",
-                    Some(name.to_string()),
-                    format!(
-                        "the start value {v} must be > 0 (the parameter is fitted in log \
-                         space); give one with `set` {name}=VALUE"
-                    ),
-                ));
-            }
-            let (rlo, rhi) = rule_interval(info.rule);
-            let (dlo, dhi) = if log {
-                (v / 100.0, v * 100.0)
-            } else {
-                (v - 100.0 * info.scale, v + 100.0 * info.scale)
-            };
-            params.push(FreeParam {
-                name: name.to_string(),
-                info,
-                log,
-                lo: f64::NAN,
-                hi: f64::NAN,
-                start: v,
-                bounds: (f64::NAN, f64::NAN),
-            });
-            let p = params.last_mut().unwrap();
-            let (mut lo, mut hi) = (dlo.max(rlo), dhi.min(rhi));
-            for (bn, blo, bhi) in bounds {
-                if bn.trim() != name {
-                    continue;
-                }
-                if blo.is_nan() || bhi.is_nan() || blo >= bhi {
-                    return Err(setting(
-                        "bounds",
-                        Some(format!("{name}={blo}:{bhi}")),
-                        "the lower bound must be below the upper bound".into(),
-                    ));
-                }
-                if log && *blo <= 0.0 {
-                    return Err(setting(
-                        "bounds",
-                        Some(format!("{name}={blo}:{bhi}")),
-                        format!("{name} is fitted in log space, so its lower bound must be > 0"),
-                    ));
-                }
-                lo = blo.max(rlo);
-                hi = bhi.min(rhi);
-                if lo >= hi {
-                    return Err(setting(
-                        "bounds",
-                        Some(format!("{name}={blo}:{bhi}")),
-                        format!("no admissible value ({name} {})", rule_text(info.rule)),
-                    ));
-                }
-            }
-            if log && lo <= 0.0 {
-                lo = hi.min(v) * 1e-12;
-            }
-            if v < lo || v > hi {
-                let moved = v.clamp(lo, hi);
-                warnings.push(format!(
-                    "the start value of {name} ({v:e}) lies outside its bounds [{lo:e}, \
-                     {hi:e}]; the fit starts from {moved:e}"
-                ));
-                p.start = moved;
-            }
-            p.lo = p.to_theta(lo);
-            p.hi = p.to_theta(hi);
-            p.bounds = (lo, hi);
-        }
-        for (bn, _, _) in bounds {
-            if !params.iter().any(|p| p.name == bn.trim()) {
-                Rig::info(bn.trim()).map_err(|e| setting("bounds", None, e.to_string()))?;
-                return Err(setting(
-                    "bounds",
-                    None,
-                    format!("'{}' is not a free parameter (add it to `free`)", bn.trim()),
-                ));
-            }
-        }
+    ) -> Result<Setup, InputError> {
         let mut base = *rig;
         for p in &params {
             *base.get_mut(&p.name).unwrap() = p.start;
@@ -548,19 +568,16 @@ impl Setup {
             m += td.len;
             tds.push(td);
         }
-        Ok((
-            Setup {
-                base,
-                free: params,
-                order: TraceOrder::new(tds.len()),
-                phased: phased_traces(&tds),
-                traces: tds,
-                opts,
-                m,
-                per_trace: vec![],
-            },
-            warnings,
-        ))
+        Ok(Setup {
+            base,
+            free: params,
+            order: TraceOrder::new(tds.len()),
+            phased: phased_traces(&tds),
+            traces: tds,
+            opts,
+            m,
+            per_trace: vec![],
+        })
     }
 
     /// The same problem without trace `k` (its rows, its `y0` and its command phase), for
@@ -887,15 +904,7 @@ impl<'a> Evaluator<'a> {
         progress: Option<&'a indicatif::ProgressBar>,
     ) -> Self {
         let n = setup.n_theta();
-        Evaluator {
-            setup,
-            sims,
-            progress,
-            template: DVector::zeros(n),
-            active: (0..n).collect(),
-            cache: Mutex::new(Vec::new()),
-            at_jacobian: Mutex::new(None),
-        }
+        Evaluator::varying(setup, sims, progress, DVector::zeros(n), (0..n).collect())
     }
 
     /// An evaluator with θ index `fixed` held at `value` (the others from `template`).
@@ -906,13 +915,25 @@ impl<'a> Evaluator<'a> {
         template: DVector<f64>,
         fixed: usize,
     ) -> Self {
-        let n = setup.n_theta();
+        let active = (0..setup.n_theta()).filter(|&i| i != fixed).collect();
+        Evaluator::varying(setup, sims, progress, template, active)
+    }
+
+    /// An evaluator varying the θ coordinates `active` (the others from `template`),
+    /// with an empty cache.
+    fn varying(
+        setup: &'a Setup,
+        sims: &'a AtomicU64,
+        progress: Option<&'a indicatif::ProgressBar>,
+        template: DVector<f64>,
+        active: Vec<usize>,
+    ) -> Self {
         Evaluator {
             setup,
             sims,
             progress,
             template,
-            active: (0..n).filter(|&i| i != fixed).collect(),
+            active,
             cache: Mutex::new(Vec::new()),
             at_jacobian: Mutex::new(None),
         }
@@ -1266,12 +1287,9 @@ impl Evaluator<'_> {
         &self,
         th: &DVector<f64>,
     ) -> Result<Option<DMatrix<f64>>, EvalError> {
-        let use_col: Vec<bool> = (0..self.active.len())
-            .map(|j| crate::sensitivity::covers(&self.column(j, None)))
-            .collect();
-        if use_col.iter().any(|u| !u) {
+        let Some(use_col) = self.sensitivity_columns() else {
             return Ok(None);
-        }
+        };
         let nom = self.nominal(th)?;
         let mut jac = zeros(self.setup.m, self.active.len());
         let covered =
@@ -1288,15 +1306,20 @@ impl Evaluator<'_> {
         &self,
         th: &DVector<f64>,
     ) -> Result<Option<DMatrix<f64>>, EvalError> {
-        let use_col: Vec<bool> = (0..self.active.len())
-            .map(|j| crate::sensitivity::covers(&self.column(j, None)))
-            .collect();
-        if use_col.iter().any(|u| !u) {
+        let Some(use_col) = self.sensitivity_columns() else {
             return Ok(None);
-        }
+        };
         let mut jac = zeros(self.setup.m, self.active.len());
         let covered = self.sens_fill(th, None, &use_col, Curvature::Forward, &[], &mut jac)?;
         Ok(covered.iter().all(|&c| c).then_some(jac))
+    }
+
+    /// Every active column, where the forward sensitivities cover each one (the columns
+    /// [`Evaluator::sens_fill`] writes), else `None`.
+    fn sensitivity_columns(&self) -> Option<Vec<bool>> {
+        (0..self.active.len())
+            .all(|j| crate::sensitivity::covers(&self.column(j, None)))
+            .then(|| vec![true; self.active.len()])
     }
 
     /// Writes the sensitivity columns `use_col` of every trace but those in `skip` into
@@ -1522,21 +1545,32 @@ mod tests {
     use super::*;
     use crate::trace::{read_trace, ReadOptions};
 
-    /// Rig A's committed rig and three of its dataset traces, fitted for two parameters.
-    fn rig_a_setup() -> Setup {
+    /// A committed rig (`rig`, below the repository) and its traces `names` in `dir`.
+    fn dataset(rig: &str, dir: &str, names: &[&str]) -> (crate::params::Rig, Vec<Trace>) {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let rig =
-            crate::params::Rig::from_toml_file(&root.join("datasets/rigs/A.toml")).expect("rig A");
-        let traces: Vec<Trace> = ["speed_u030", "position_1", "valve_switch"]
+        let rig = crate::params::Rig::from_toml_file(&root.join(rig)).expect("a committed rig");
+        let traces = names
             .iter()
             .map(|n| {
                 read_trace(
-                    &root.join(format!("datasets/A/{n}.csv")),
+                    &root.join(format!("{dir}/{n}.csv")),
                     &ReadOptions::default(),
                 )
                 .expect("a dataset trace")
             })
             .collect();
+        (rig, traces)
+    }
+
+    /// Rig A's committed rig and three of its dataset traces.
+    fn rig_a() -> (crate::params::Rig, Vec<Trace>) {
+        let names = ["speed_u030", "position_1", "valve_switch"];
+        dataset("datasets/rigs/A.toml", "datasets/A", &names)
+    }
+
+    /// Rig A's committed rig and three of its dataset traces, fitted for two parameters.
+    fn rig_a_setup() -> Setup {
+        let (rig, traces) = rig_a();
         let free: Vec<String> = ["c_eta", "e_oil"].map(String::from).into();
         Setup::new(&rig, &traces, &free, &[], &[], SimOptions::default())
             .expect("a setup")
@@ -1550,19 +1584,7 @@ mod tests {
     #[test]
     fn per_trace_columns_are_the_shared_column_restricted_to_each_trace() {
         let shared = rig_a_setup();
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let rig =
-            crate::params::Rig::from_toml_file(&root.join("datasets/rigs/A.toml")).expect("rig A");
-        let traces: Vec<Trace> = ["speed_u030", "position_1", "valve_switch"]
-            .iter()
-            .map(|n| {
-                read_trace(
-                    &root.join(format!("datasets/A/{n}.csv")),
-                    &ReadOptions::default(),
-                )
-                .expect("a dataset trace")
-            })
-            .collect();
+        let (rig, traces) = rig_a();
         let free: Vec<String> = ["c_eta", "e_oil"].map(String::from).into();
         let per = Setup::new_per_trace(
             &rig,
@@ -1605,19 +1627,8 @@ mod tests {
     /// and c_eta's column carries the thermal factor.
     #[test]
     fn the_thermal_column_agrees_with_finite_differences() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let rig =
-            crate::params::Rig::from_toml_file(&root.join("datasets_worn/E.toml")).expect("rig E");
-        let traces: Vec<Trace> = ["speed_u060", "valve_switch"]
-            .iter()
-            .map(|n| {
-                read_trace(
-                    &root.join(format!("datasets_worn/E/{n}.csv")),
-                    &ReadOptions::default(),
-                )
-                .expect("a dataset trace")
-            })
-            .collect();
+        let names = ["speed_u060", "valve_switch"];
+        let (rig, traces) = dataset("datasets_worn/E.toml", "datasets_worn/E", &names);
         let free: Vec<String> = ["c_eta", "thermal_k_eta"].map(String::from).into();
         let setup = Setup::new(&rig, &traces, &free, &[], &[], SimOptions::default())
             .expect("a setup")
