@@ -68,47 +68,58 @@ pub fn optimal_weights(
     targets: &[usize],
     runs: f64,
 ) -> Result<Weights, ConicError> {
-    robust_weights(
+    let f = [f.to_vec()];
+    Stage1 {
         criterion,
-        Aggregate::Expected,
-        std::slice::from_ref(m0),
-        std::slice::from_ref(&f.to_vec()),
+        aggregate: Aggregate::Expected,
+        m0: std::slice::from_ref(m0),
+        f: &f,
         targets,
-        runs,
-    )
-}
-
-/// Stage 1 over samples (module docs, "Robust"): one set of weights shared by every
-/// sample `s`, minimising the aggregate over `s` of the criterion of
-/// `M₀,s + Σ w_i F_s,i`. With one sample and [`Aggregate::Expected`] it is
-/// [`optimal_weights`].
-pub fn robust_weights(
-    criterion: Criterion,
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    targets: &[usize],
-    runs: f64,
-) -> Result<Weights, ConicError> {
-    match criterion {
-        Criterion::A | Criterion::C => socp_weights(aggregate, m0, f, targets, runs),
-        Criterion::D => Ok(fedorov_wynn(criterion, aggregate, m0, f, targets, runs)),
     }
+    .weights(runs)
 }
 
-/// The aggregate criterion of the weights `w` over the samples.
-pub fn aggregate_value(
-    criterion: Criterion,
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    w: &[f64],
-    targets: &[usize],
-) -> f64 {
-    aggregate.of(m0
-        .iter()
-        .zip(f)
-        .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets)))
+/// Stage 1 over samples (module docs, "Robust"): the criterion, its aggregate over the
+/// samples `s`, each sample's information in hand `M₀,s` (`m0[s]`) and candidate
+/// informations `F_s,i` (`f[s][i]`), and the target parameters. Every routine of the
+/// stage reads these five together.
+#[derive(Debug, Clone, Copy)]
+pub struct Stage1<'a> {
+    /// The criterion of each sample's information.
+    pub criterion: Criterion,
+    /// How the samples' criteria are combined.
+    pub aggregate: Aggregate,
+    /// Each sample's information in hand.
+    pub m0: &'a [DMatrix<f64>],
+    /// Each sample's candidate informations.
+    pub f: &'a [Vec<DMatrix<f64>>],
+    /// The target parameters (rows of the information).
+    pub targets: &'a [usize],
+}
+
+impl Stage1<'_> {
+    /// One set of weights shared by every sample, summing to `runs`, minimising the
+    /// aggregate over `s` of the criterion of `M₀,s + Σ w_i F_s,i`. With one sample and
+    /// [`Aggregate::Expected`] it is [`optimal_weights`].
+    pub fn weights(&self, runs: f64) -> Result<Weights, ConicError> {
+        match self.criterion {
+            Criterion::A | Criterion::C => socp_weights(self, runs),
+            Criterion::D => Ok(fedorov_wynn(self, runs)),
+        }
+    }
+
+    /// The aggregate criterion of the weights `w` over the samples.
+    pub fn value(&self, w: &[f64]) -> f64 {
+        self.aggregate.of(self.values(w))
+    }
+
+    /// Each sample's criterion at the weights `w`.
+    fn values<'s>(&'s self, w: &'s [f64]) -> impl Iterator<Item = f64> + 's {
+        self.m0.iter().zip(self.f).map(move |(m, fs)| {
+            self.criterion
+                .value(&design_information(m, fs, w), self.targets)
+        })
+    }
 }
 
 /// A matrix factor `L` (p × r) with `L Lᵀ = m` for a positive semi-definite `m`
@@ -143,13 +154,14 @@ impl Rows {
 
 /// The A/c cone program of the module docs, over the samples (one sample: the nominal
 /// program).
-pub fn socp_weights(
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    targets: &[usize],
-    runs: f64,
-) -> Result<Weights, ConicError> {
+fn socp_weights(stage: &Stage1, runs: f64) -> Result<Weights, ConicError> {
+    let Stage1 {
+        aggregate,
+        m0,
+        f,
+        targets,
+        ..
+    } = *stage;
     let ns = m0.len();
     let p = m0[0].nrows();
     let n = f[0].len();
@@ -282,7 +294,7 @@ pub fn socp_weights(
     if sum > 0.0 {
         w.iter_mut().for_each(|v| *v *= runs / sum);
     }
-    let value = aggregate_value(Criterion::A, aggregate, m0, f, &w, targets);
+    let value = stage.value(&w);
     Ok(Weights {
         w,
         value,
@@ -350,22 +362,12 @@ fn smooth_max(u: &[f64]) -> (f64, Vec<f64>) {
 }
 
 /// The value of [`smooth_objective`] alone (the line search's).
-fn smooth_value(
-    criterion: Criterion,
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    w: &[f64],
-    targets: &[usize],
-) -> f64 {
-    let v = m0
-        .iter()
-        .zip(f)
-        .map(|(m, fs)| criterion.value(&design_information(m, fs, w), targets));
-    match aggregate {
+fn smooth_value(stage: &Stage1, w: &[f64]) -> f64 {
+    let v = stage.values(w);
+    match stage.aggregate {
         Aggregate::Expected => Aggregate::Expected.of(v),
         Aggregate::Minimax => {
-            let logged = criterion != Criterion::D;
+            let logged = stage.criterion != Criterion::D;
             let u: Vec<f64> = v.map(|x| if logged { x.ln() } else { x }).collect();
             smooth_max(&u).0
         }
@@ -375,14 +377,14 @@ fn smooth_value(
 /// The smooth objective the vertex-direction algorithm descends, and its gradient in the
 /// weights: the mean of the criterion over the samples, or the smooth maximum of
 /// [`MINIMAX_BETA`] (one sample, expected: the criterion itself).
-fn smooth_objective(
-    criterion: Criterion,
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    w: &[f64],
-    targets: &[usize],
-) -> (f64, Vec<f64>) {
+fn smooth_objective(stage: &Stage1, w: &[f64]) -> (f64, Vec<f64>) {
+    let Stage1 {
+        criterion,
+        aggregate,
+        m0,
+        f,
+        targets,
+    } = *stage;
     let per: Vec<(f64, Vec<f64>)> = m0
         .iter()
         .zip(f)
@@ -420,22 +422,15 @@ fn smooth_objective(
 
 /// The Fedorov–Wynn vertex-direction algorithm for any criterion (module docs), over the
 /// samples (one sample, expected: the nominal algorithm).
-pub fn fedorov_wynn(
-    criterion: Criterion,
-    aggregate: Aggregate,
-    m0: &[DMatrix<f64>],
-    f: &[Vec<DMatrix<f64>>],
-    targets: &[usize],
-    runs: f64,
-) -> Weights {
-    let n = f[0].len();
+fn fedorov_wynn(stage: &Stage1, runs: f64) -> Weights {
+    let n = stage.f[0].len();
     let mut w = vec![runs / n as f64; n];
-    let value = |w: &[f64]| smooth_value(criterion, aggregate, m0, f, w, targets);
+    let value = |w: &[f64]| smooth_value(stage, w);
     let mut v = value(&w);
     let mut iterations = 0;
     for it in 0..FW_MAX_ITER {
         iterations = it as u32 + 1;
-        let (_, d) = smooth_objective(criterion, aggregate, m0, f, &w, targets);
+        let (_, d) = smooth_objective(stage, &w);
         let (best, dbest) =
             d.iter().enumerate().fold(
                 (0, f64::INFINITY),
@@ -506,7 +501,7 @@ pub fn fedorov_wynn(
         v = vn;
     }
     Weights {
-        value: aggregate_value(criterion, aggregate, m0, f, &w, targets),
+        value: stage.value(&w),
         w,
         method: "Fedorov-Wynn",
         iterations,
@@ -559,14 +554,14 @@ mod tests {
         let (m0, f) = library();
         for targets in [vec![2], vec![1, 2], vec![0, 1, 2]] {
             let s = optimal_weights(Criterion::A, &m0, &f, &targets, 1.0).unwrap();
-            let fw = fedorov_wynn(
-                Criterion::A,
-                Aggregate::Expected,
-                std::slice::from_ref(&m0),
-                std::slice::from_ref(&f),
-                &targets,
-                1.0,
-            );
+            let one = Stage1 {
+                criterion: Criterion::A,
+                aggregate: Aggregate::Expected,
+                m0: std::slice::from_ref(&m0),
+                f: std::slice::from_ref(&f),
+                targets: &targets,
+            };
+            let fw = fedorov_wynn(&one, 1.0);
             assert!(
                 (s.value - fw.value).abs() <= 1e-4 * s.value,
                 "targets {targets:?}: SOCP {} vs Fedorov-Wynn {}",
@@ -611,19 +606,25 @@ mod tests {
                 (Criterion::A, vec![1, 2]),
                 (Criterion::D, vec![0, 1, 2]),
             ] {
+                let stage = Stage1 {
+                    criterion,
+                    aggregate,
+                    m0: &m0s,
+                    f: &fs,
+                    targets: &targets,
+                };
                 for runs in [1usize, 2, 3] {
                     let r = runs as f64;
-                    let relaxed =
-                        robust_weights(criterion, aggregate, &m0s, &fs, &targets, r).unwrap();
+                    let relaxed = stage.weights(r).unwrap();
                     assert!((relaxed.w.iter().sum::<f64>() - r).abs() < 1e-9);
                     let rounded = round_by(&relaxed.w, runs, |chosen| {
                         let mut w = vec![0.0; fs[0].len()];
                         chosen.iter().for_each(|&i| w[i] += 1.0);
-                        aggregate_value(criterion, aggregate, &m0s, &fs, &w, &targets)
+                        stage.value(&w)
                     });
                     let mut w = vec![0.0; fs[0].len()];
                     rounded.iter().for_each(|&i| w[i] += 1.0);
-                    let v_round = aggregate_value(criterion, aggregate, &m0s, &fs, &w, &targets);
+                    let v_round = stage.value(&w);
                     // D values are logs (may be negative): compare on an absolute scale; the
                     // smooth maximum may miss the minimax optimum by ln(S)/β.
                     let tol = if criterion == Criterion::D {
@@ -641,16 +642,13 @@ mod tests {
                         .iter()
                         .zip(&fs)
                         .map(|(m, f)| {
-                            robust_weights(
-                                criterion,
-                                Aggregate::Expected,
-                                std::slice::from_ref(m),
-                                std::slice::from_ref(f),
-                                &targets,
-                                r,
-                            )
-                            .unwrap()
-                            .value
+                            let alone = Stage1 {
+                                aggregate: Aggregate::Expected,
+                                m0: std::slice::from_ref(m),
+                                f: std::slice::from_ref(f),
+                                ..stage
+                            };
+                            alone.weights(r).unwrap().value
                         })
                         .collect();
                     let floor = aggregate.of(own.iter().cloned());
@@ -671,11 +669,16 @@ mod tests {
     fn each_aggregate_wins_on_its_own_terms() {
         let (m0s, fs) = samples();
         for (criterion, targets) in [(Criterion::A, vec![2]), (Criterion::D, vec![0, 1, 2])] {
-            let e =
-                robust_weights(criterion, Aggregate::Expected, &m0s, &fs, &targets, 1.0).unwrap();
-            let m =
-                robust_weights(criterion, Aggregate::Minimax, &m0s, &fs, &targets, 1.0).unwrap();
-            let at = |w: &[f64], a| aggregate_value(criterion, a, &m0s, &fs, w, &targets);
+            let stage = |aggregate| Stage1 {
+                criterion,
+                aggregate,
+                m0: &m0s,
+                f: &fs,
+                targets: &targets,
+            };
+            let e = stage(Aggregate::Expected).weights(1.0).unwrap();
+            let m = stage(Aggregate::Minimax).weights(1.0).unwrap();
+            let at = |w: &[f64], a| stage(a).value(w);
             let tol = |v: f64| 2e-3 * v.abs().max(1.0) + (m0s.len() as f64).ln() / MINIMAX_BETA;
             let (ee, em) = (at(&e.w, Aggregate::Expected), at(&e.w, Aggregate::Minimax));
             let (me, mm) = (at(&m.w, Aggregate::Expected), at(&m.w, Aggregate::Minimax));

@@ -9,7 +9,7 @@
 //! report were the sample the truth), and chooses the runs for the mean of the criterion
 //! over the samples ([`Aggregate::Expected`]) or for its largest value
 //! ([`Aggregate::Minimax`]). Stage 1 keeps its convex relaxation: one set of weights,
-//! shared by every sample ([`super::convex::robust_weights`]).
+//! shared by every sample ([`super::convex::Stage1::weights`]).
 //!
 //! **Each sample against its own yardstick.** A sample's criterion is divided by (for D,
 //! less) the criterion there of the library's best plan at that sample
@@ -375,7 +375,7 @@ pub fn spread_subset(key: &[f64], k: usize) -> Vec<usize> {
 
 impl SampleSet {
     /// Stage 1 over the samples and the evaluated candidates: the shared weights of
-    /// [`super::convex::robust_weights`] for the criterion against each sample's
+    /// [`super::convex::Stage1::weights`] for the criterion against each sample's
     /// yardstick (the sample's information scaled by [`SampleSet::yardstick_scale`]);
     /// one weight per entry of [`SampleSet::candidates`].
     pub fn weights(&self, goal: Goal) -> Result<super::convex::Weights, Error> {
@@ -389,14 +389,14 @@ impl SampleSet {
             .zip(&k)
             .map(|(row, k)| row.iter().map(|f| f * *k).collect())
             .collect();
-        super::convex::robust_weights(
-            goal.criterion,
-            goal.aggregate,
-            &now,
-            &fs,
-            goal.targets,
-            goal.runs as f64,
-        )
+        super::convex::Stage1 {
+            criterion: goal.criterion,
+            aggregate: goal.aggregate,
+            m0: &now,
+            f: &fs,
+            targets: goal.targets,
+        }
+        .weights(goal.runs as f64)
         .map_err(|e| Error::Io(format!("plan: stage 1 failed: {e}")))
     }
 
