@@ -400,6 +400,11 @@ fn overdamped_modes(wn: f64, zeta: f64, k2: f64, s: f64) -> (f64, f64) {
 mod tests {
     use super::*;
 
+    /// A piece from a spool at rest at opening `u0`: command `a + b (t − t0)` from `t0`.
+    fn from_rest(spool: Spool, t0: f64, a: f64, b: f64, u0: f64) -> SpoolPiece {
+        SpoolPiece::new(spool, t0, a, b, SpoolState::at_rest(u0))
+    }
+
     /// The spool ODE integrated by a tiny-step RK4, as an independent reference.
     fn rk4(spool: Spool, a: f64, b: f64, start: SpoolState, t: f64) -> SpoolState {
         let n = 200_000;
@@ -475,25 +480,13 @@ mod tests {
     fn step_responses_match_the_textbook_forms() {
         // First order: u = 1 - exp(-t/tau). Second order, under-damped: the overshoot
         // exp(-pi zeta / sqrt(1 - zeta²)) at the peak time pi / wd.
-        let p = SpoolPiece::new(
-            Spool::First { tau: 0.004 },
-            0.0,
-            0.8,
-            0.0,
-            SpoolState::at_rest(0.0),
-        );
+        let p = from_rest(Spool::First { tau: 0.004 }, 0.0, 0.8, 0.0, 0.0);
         for t in [0.001, 0.004, 0.02] {
             let want = 0.8 * (1.0 - (-t / 0.004f64).exp());
             assert!((p.opening(t).0 - want).abs() < 1e-15);
         }
         let (wn, zeta) = (500.0, 0.4);
-        let p = SpoolPiece::new(
-            Spool::Second { wn, zeta },
-            0.0,
-            0.5,
-            0.0,
-            SpoolState::at_rest(0.0),
-        );
+        let p = from_rest(Spool::Second { wn, zeta }, 0.0, 0.5, 0.0, 0.0);
         let wd = wn * (1.0f64 - zeta * zeta).sqrt();
         let peak = p.state(std::f64::consts::PI / wd);
         let overshoot = (-std::f64::consts::PI * zeta / (1.0f64 - zeta * zeta).sqrt()).exp();
@@ -511,13 +504,7 @@ mod tests {
         let (wn, zeta) = (616.0, 30.0);
         let root = (zeta * zeta - 1.0f64).sqrt();
         let (lf, ls) = (wn * (zeta + root), wn / (zeta + root));
-        let p = SpoolPiece::new(
-            Spool::Second { wn, zeta },
-            0.0,
-            1.0,
-            0.0,
-            SpoolState::at_rest(0.0),
-        );
+        let p = from_rest(Spool::Second { wn, zeta }, 0.0, 1.0, 0.0, 0.0);
         for s in [1e-4, 0.01, 0.05, 0.1, 0.5, 1.0, 3.0, 100.0] {
             let want = 1.0 - (lf * (-ls * s).exp() - ls * (-lf * s).exp()) / (lf - ls);
             let want_du = lf * ls / (lf - ls) * ((-ls * s).exp() - (-lf * s).exp());
@@ -548,8 +535,7 @@ mod tests {
             },
         ] {
             for edge in [0.001, 0.03] {
-                let piece = SpoolPiece::new(spool, 0.0, 0.0, 10.0, SpoolState::at_rest(0.0))
-                    .with_edge(edge);
+                let piece = from_rest(spool, 0.0, 0.0, 10.0, 0.0).with_edge(edge);
                 let (tc, kind) = piece.next_contact(0.0, 0.1).expect("a crossing");
                 assert_eq!(kind, Contact::Overlap, "{spool:?}");
                 let u = piece.state(tc).u;
@@ -569,13 +555,7 @@ mod tests {
     fn second_order_spool_stops_at_the_seat_and_saturates_at_full_opening() {
         let (wn, zeta) = (500.0, 0.3);
         // Closing from 0.5 at rest: the spool would undershoot below 0.
-        let p = SpoolPiece::new(
-            Spool::Second { wn, zeta },
-            2.0,
-            0.0,
-            0.0,
-            SpoolState::at_rest(0.5),
-        );
+        let p = from_rest(Spool::Second { wn, zeta }, 2.0, 0.0, 0.0, 0.5);
         let (tc, kind) = p.next_contact(2.0, 3.0).unwrap();
         assert_eq!(kind, Contact::Seat);
         // The free response reaches 0 where cos(wd s + phi) vanishes.
@@ -589,13 +569,7 @@ mod tests {
         assert_eq!(seated.opening(tc + 0.5), (0.0, 0.0));
         assert!(seated.next_contact(tc, tc + 1.0).is_none());
         // Opening to 1: the overshoot saturates, and the opening never leaves [0, 1].
-        let p = SpoolPiece::new(
-            Spool::Second { wn, zeta },
-            0.0,
-            1.0,
-            0.0,
-            SpoolState::at_rest(0.0),
-        );
+        let p = from_rest(Spool::Second { wn, zeta }, 0.0, 1.0, 0.0, 0.0);
         let (t1, kind) = p.next_contact(0.0, 1.0).unwrap();
         assert_eq!(kind, Contact::FullOpen);
         assert!((p.state(t1).u - 1.0).abs() < 2e-12);
@@ -604,13 +578,7 @@ mod tests {
             assert!((0.0..=1.0).contains(&u));
         }
         // First order: no contact, ever.
-        let f = SpoolPiece::new(
-            Spool::First { tau: 0.01 },
-            0.0,
-            0.0,
-            0.0,
-            SpoolState::at_rest(1.0),
-        );
+        let f = from_rest(Spool::First { tau: 0.01 }, 0.0, 0.0, 0.0, 1.0);
         assert!(f.next_contact(0.0, 1.0).is_none());
     }
 }
