@@ -193,18 +193,24 @@ mod tests {
         a: SynthArgs,
     }
 
-    #[test]
-    fn flag_defaults_are_the_library_defaults() {
-        let w = Wrap::parse_from([
+    /// The flags of a run of experiment `e.toml` into `o.csv` with seed `seed`, then
+    /// `more`.
+    fn parse(seed: &str, more: &[&str]) -> SynthArgs {
+        let base = [
             "x",
             "--experiment",
             "e.toml",
             "--out",
             "o.csv",
             "--seed",
-            "4",
-        ]);
-        let o = w.a.options().unwrap();
+            seed,
+        ];
+        Wrap::parse_from(base.iter().chain(more)).a
+    }
+
+    #[test]
+    fn flag_defaults_are_the_library_defaults() {
+        let o = parse("4", &[]).options().unwrap();
         assert_eq!(
             o,
             SynthOptions {
@@ -216,34 +222,18 @@ mod tests {
 
     #[test]
     fn drop_names_are_checked_and_rig_name_defaults_to_the_file_stem() {
-        let w = Wrap::parse_from([
-            "x",
-            "--experiment",
-            "e.toml",
-            "--out",
-            "o.csv",
-            "--seed",
+        let o = parse(
             "1",
-            "--rig",
-            "datasets/rigs/B.toml",
-            "--drop",
-            "p_h1,P_H2",
-        ]);
-        let o = w.a.options().unwrap();
+            &["--rig", "datasets/rigs/B.toml", "--drop", "p_h1,P_H2"],
+        )
+        .options()
+        .unwrap();
         assert_eq!(o.drop, vec![Channel::PH1, Channel::PH2]);
         assert_eq!(o.rig_name.as_deref(), Some("B"));
-        let w = Wrap::parse_from([
-            "x",
-            "--experiment",
-            "e.toml",
-            "--out",
-            "o.csv",
-            "--seed",
-            "1",
-            "--drop",
-            "p_hl",
-        ]);
-        let e = w.a.options().unwrap_err().to_string();
+        let e = parse("1", &["--drop", "p_hl"])
+            .options()
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("unknown channel 'p_hl'") && e.contains("did you mean"),
             "{e}"
