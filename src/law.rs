@@ -164,26 +164,18 @@ impl Law {
                     return Err(InputError::new(format!("law: 't_a' = {t_a} must be > 0")));
                 }
             }
-            Law::Positioning(Positioning {
-                u_p,
-                t_a,
-                t_r,
-                u_f,
-                t_f,
-                y_op,
-                tol,
-                t_c,
-            }) => {
-                unit("u_p", *u_p)?;
-                unit("u_f", *u_f)?;
-                nonneg("tol", *tol)?;
-                nonneg("t_c", *t_c)?;
-                if !y_op.is_finite() {
+            Law::Positioning(p) => {
+                unit("u_p", p.u_p)?;
+                unit("u_f", p.u_f)?;
+                nonneg("tol", p.tol)?;
+                nonneg("t_c", p.t_c)?;
+                if !p.y_op.is_finite() {
                     return Err(InputError::new("law: 'y_op' must be finite"));
                 }
-                if !(0.0 < *t_a && t_a <= t_r && t_r <= t_f && t_f.is_finite()) {
+                if !(0.0 < p.t_a && p.t_a <= p.t_r && p.t_r <= p.t_f && p.t_f.is_finite()) {
                     return Err(InputError::new(format!(
-                        "law: need 0 < t_a <= t_r <= t_f, got t_a = {t_a}, t_r = {t_r}, t_f = {t_f}"
+                        "law: need 0 < t_a <= t_r <= t_f, got t_a = {}, t_r = {}, t_f = {}",
+                        p.t_a, p.t_r, p.t_f
                     )));
                 }
             }
@@ -295,35 +287,26 @@ impl Law {
     /// Equivalent `sequence` steps for an extending positioning law (docs/model.md), used by
     /// tests and by the designer's baseline.
     pub fn positioning_as_sequence(&self) -> Option<Law> {
-        match *self {
-            Law::Positioning(Positioning {
-                u_p,
-                t_a,
-                t_r,
-                u_f,
-                t_f,
-                y_op,
-                tol,
-                t_c,
-            }) => Some(Law::Sequence {
+        match self {
+            Law::Positioning(p) => Some(Law::Sequence {
                 steps: vec![
                     SeqStep {
                         trigger: Trigger::AtTime(0.0),
-                        u: u_p,
-                        ramp: t_a,
+                        u: p.u_p,
+                        ramp: p.t_a,
                     },
                     SeqStep {
-                        trigger: Trigger::AtTime(t_r),
-                        u: u_f,
-                        ramp: t_f - t_r,
+                        trigger: Trigger::AtTime(p.t_r),
+                        u: p.u_f,
+                        ramp: p.t_f - p.t_r,
                     },
                     SeqStep {
-                        trigger: Trigger::AtPosition(y_op - tol),
+                        trigger: Trigger::AtPosition(p.y_op - p.tol),
                         u: 0.0,
-                        ramp: t_c,
+                        ramp: p.t_c,
                     },
                 ],
-                t_c: Some(t_c),
+                t_c: Some(p.t_c),
             }),
             _ => None,
         }
