@@ -110,17 +110,7 @@ pub(crate) fn assess(
                 .collect::<Vec<profile::Checked>>()
         },
     );
-    let ResidualStructure {
-        white,
-        cov_c,
-        score_tests,
-        n_coloured,
-        coloured,
-        wrong,
-        leverage,
-        cov_b,
-    } = structure;
-    let t_b = uncertainty::t_quantile_975(cov_b.as_ref().map_or(0, |b| b.dof));
+    let t_b = uncertainty::t_quantile_975(structure.cov_b.as_ref().map_or(0, |b| b.dof));
     let t = uncertainty::t_quantile_975(u.dof);
     let mut params = BTreeMap::new();
     let mut interval_warnings = vec![];
@@ -147,17 +137,17 @@ pub(crate) fn assess(
             (c.lo, c.hi)
         };
         let ci_white = [p.from_theta(lo), p.from_theta(hi)];
-        let se_c = cov_c[(i, i)].sqrt();
+        let se_c = structure.cov_c[(i, i)].sqrt();
         let (clo, chi) = uncertainty::ci95(th, se_c, u.dof);
         let ci_c = [p.from_theta(clo.max(p.lo)), p.from_theta(chi.min(p.hi))];
-        let use_c = coloured && se_c.is_finite();
+        let use_c = structure.coloured && se_c.is_finite();
         let mut ci = if use_c {
             [ci_white[0].min(ci_c[0]), ci_white[1].max(ci_c[1])]
         } else {
             ci_white
         };
         let mut se_used = if use_c { se.max(se_c) } else { se };
-        let se_b = cov_b.as_ref().map_or(f64::NAN, |b| b.stderr(i));
+        let se_b = structure.cov_b.as_ref().map_or(f64::NAN, |b| b.stderr(i));
         let ci_b = if se_b.is_nan() {
             [f64::NAN; 2]
         } else {
@@ -169,7 +159,7 @@ pub(crate) fn assess(
         // A dominated parameter has no between-trace variance (NaN), one along a
         // direction only one trace informs an infinite one: neither is a check, and
         // neither is a reason to report the whole bound range.
-        let use_b = wrong && se_b.is_finite() && (ci_b[0] < ci[0] || ci_b[1] > ci[1]);
+        let use_b = structure.wrong && se_b.is_finite() && (ci_b[0] < ci[0] || ci_b[1] > ci[1]);
         if use_b {
             ci = [ci[0].min(ci_b[0]), ci[1].max(ci_b[1])];
             se_used = se_used.max(se_b * t_b / t);
@@ -241,32 +231,33 @@ pub(crate) fn assess(
                 ci95_width_ratio: width_ratio,
             },
         );
-        if let (true, Some(k)) = (wrong, leverage.dominant[i]) {
+        if let (true, Some(k)) = (structure.wrong, structure.leverage.dominant[i]) {
             dominated_warnings.push(dominated_warning(
                 &p.name,
                 &setup.traces[k].source,
-                leverage.share[k][i],
+                structure.leverage.share[k][i],
                 width_ratio,
             ));
         }
     }
-    if coloured {
+    if structure.coloured {
         let widest = setup
             .free
             .iter()
             .enumerate()
-            .map(|(i, _)| (cov_c[(i, i)] / u.cov[(i, i)]).sqrt())
+            .map(|(i, _)| (structure.cov_c[(i, i)] / u.cov[(i, i)]).sqrt())
             .filter(|x| x.is_finite())
             .fold(1.0, f64::max);
         colour_warnings.push(
             Warning::new(
                 WarningKind::Coloured,
                 format!(
-                    "the residuals are not white in {n_coloured} of {} trace channels (Ljung–Box, \
+                    "the residuals are not white in {} of {} trace channels (Ljung–Box, \
              1 %): the model leaves structure in them, and intervals that assume white \
              residuals would be too narrow; stderr and ci95 are from the coloured-residual \
              (sandwich) covariance where it is wider (up to {widest:.2} times)",
-                    white.len()
+                    structure.n_coloured,
+                    structure.white.len()
                 ),
             )
             .value(widest),
@@ -276,23 +267,24 @@ pub(crate) fn assess(
         colour_warnings.push(between_warning(
             setup,
             &between_used,
-            cov_b.as_ref().map_or(&[][..], |b| &b.dropped[..]),
+            structure.cov_b.as_ref().map_or(&[][..], |b| &b.dropped[..]),
         ));
     }
     colour_warnings.extend(dominated_warnings);
     Ok(Assessment {
-        cov_c,
-        coloured,
+        cov_c: structure.cov_c,
+        coloured: structure.coloured,
         nominal,
         u,
         params,
         interval_warnings,
         values,
         ci95,
-        whiteness: white,
+        whiteness: structure.white,
         colour_warnings,
-        score_tests,
-        trace_leverage: leverage
+        score_tests: structure.score_tests,
+        trace_leverage: structure
+            .leverage
             .share
             .iter()
             .map(|s| {
