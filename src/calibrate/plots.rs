@@ -72,20 +72,33 @@ fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
-const MEASURED: [RGBColor; 5] = [
-    RGBColor(140, 170, 230),
-    RGBColor(240, 160, 150),
-    RGBColor(150, 210, 150),
-    RGBColor(220, 180, 240),
-    RGBColor(240, 200, 120),
+/// Per series colour index: the measured curve's light colour and the simulated one's
+/// dark colour of the same hue.
+const COLOURS: [(RGBColor, RGBColor); 5] = [
+    (RGBColor(140, 170, 230), RGBColor(20, 50, 140)),
+    (RGBColor(240, 160, 150), RGBColor(170, 30, 30)),
+    (RGBColor(150, 210, 150), RGBColor(20, 120, 40)),
+    (RGBColor(220, 180, 240), RGBColor(110, 40, 150)),
+    (RGBColor(240, 200, 120), RGBColor(170, 100, 0)),
 ];
-const SIMULATED: [RGBColor; 5] = [
-    RGBColor(20, 50, 140),
-    RGBColor(170, 30, 30),
-    RGBColor(20, 120, 40),
-    RGBColor(110, 40, 150),
-    RGBColor(170, 100, 0),
-];
+
+/// Measured − simulated per sample of a channel (`None` where either is missing), less
+/// the mean over the samples where `offset_free` (a pressure channel, whose constant
+/// sensor offset the fits eliminate).
+fn residuals(c: &ChannelCurve, offset_free: bool) -> Vec<Option<f64>> {
+    let mut r: Vec<Option<f64>> = c
+        .measured
+        .iter()
+        .zip(&c.simulated)
+        .map(|(m, s)| Some((*m)? - (*s)?))
+        .collect();
+    let fin: Vec<f64> = r.iter().flatten().copied().collect();
+    if offset_free && !fin.is_empty() {
+        let mean = fin.iter().sum::<f64>() / fin.len() as f64;
+        r.iter_mut().flatten().for_each(|x| *x -= mean);
+    }
+    r
+}
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
@@ -127,7 +140,7 @@ fn layout<'a>(p: &'a Panel, x: (f64, f64)) -> Option<Layout<'a>> {
             .filter(|s| !s.0.is_empty())
             .map(|s| legend::Entry {
                 label: s.0.clone(),
-                color: SIMULATED[s.1 % 5],
+                color: COLOURS[s.1 % 5].1,
                 width: 2,
             })
             .collect(),
@@ -180,7 +193,7 @@ where
         .bold_line_style(RGBColor(232, 232, 232))
         .draw()?;
     for (_, ci, meas, sim) in &p.series {
-        let (mc, sc) = (MEASURED[ci % 5], SIMULATED[ci % 5]);
+        let (mc, sc) = COLOURS[ci % 5];
         for run in meas {
             chart.draw_series(LineSeries::new(run.clone(), mc.stroke_width(3)))?;
         }
@@ -279,17 +292,7 @@ fn draw_trace(buf: &mut String, tc: &TraceCurves) -> Res<()> {
                 .iter()
                 .enumerate()
                 .map(|(i, c)| {
-                    let mut r: Vec<Option<f64>> = c
-                        .measured
-                        .iter()
-                        .zip(&c.simulated)
-                        .map(|(m, s)| Some((*m)? - (*s)?))
-                        .collect();
-                    let fin: Vec<f64> = r.iter().flatten().copied().collect();
-                    if !fin.is_empty() {
-                        let mean = fin.iter().sum::<f64>() / fin.len() as f64;
-                        r.iter_mut().flatten().for_each(|x| *x -= mean);
-                    }
+                    let r = residuals(c, true);
                     (c.name.clone(), i + 1, vec![], runs(&tc.t, &r, 1e-3))
                 })
                 .collect(),
@@ -344,19 +347,7 @@ fn draw_diagnosis(
         .ok_or("the worst channel has no simulated curve")?;
     let channel = Channel::from_name(&c.name).ok_or("unknown channel")?;
     let (factor, unit) = channel.display_unit();
-    let mut r: Vec<Option<f64>> = c
-        .measured
-        .iter()
-        .zip(&c.simulated)
-        .map(|(m, s)| Some((*m)? - (*s)?))
-        .collect();
-    if channel.is_pressure() {
-        let fin: Vec<f64> = r.iter().flatten().copied().collect();
-        if !fin.is_empty() {
-            let mean = fin.iter().sum::<f64>() / fin.len() as f64;
-            r.iter_mut().flatten().for_each(|x| *x -= mean);
-        }
-    }
+    let r = residuals(c, channel.is_pressure());
     let Some(t_first) = tc.t.first().copied() else {
         return Err("the trace has no samples".into());
     };
