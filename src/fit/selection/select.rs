@@ -269,6 +269,15 @@ struct Round {
 /// step (see the module docs, "Pairs").
 type Added = Vec<Effect>;
 
+/// What every candidate's search and screen reads beside the structure it extends: the
+/// selection's traces, settings and progress bar.
+#[derive(Clone, Copy)]
+struct Selection<'a> {
+    traces: &'a [Trace],
+    settings: &'a FitSettings,
+    progress: Option<&'a indicatif::ProgressBar>,
+}
+
 /// The structure `best + add`, its start (`best`'s optimum with the added effects at
 /// their "on" values, [`Effect::start`]) and its settings: where a candidate's search
 /// and its screen begin.
@@ -308,19 +317,17 @@ fn pairs_of(tried: &[Effect]) -> Vec<Added> {
 fn fit_candidate(
     best: &Fitted,
     add: &[Effect],
-    traces: &[Trace],
-    settings: &FitSettings,
-    progress: Option<&indicatif::ProgressBar>,
+    sel: Selection<'_>,
 ) -> Result<Option<Fitted>, Error> {
-    let (structure, r, s) = candidate_start(best, add, settings);
-    let first = Fitted::search(&r, traces, &s, structure.clone(), progress);
+    let (structure, r, s) = candidate_start(best, add, sel.settings);
+    let first = Fitted::search(&r, sel.traces, &s, structure.clone(), sel.progress);
     let out = match first {
         Ok(f) if f.above(best) => {
             let mut r = best.rig;
             for e in add {
                 e.start_nearly_off(&mut r);
             }
-            let again = Fitted::search(&r, traces, &s, structure, progress);
+            let again = Fitted::search(&r, sel.traces, &s, structure, sel.progress);
             // The better of the two searches, marked as searched twice.
             match again {
                 Ok(mut g) if g.cost < f.cost => {
@@ -375,19 +382,11 @@ fn each_candidate<T: Send>(
 }
 
 /// A round of `--select-mode full`: every candidate fitted, in parallel.
-fn full_round(
-    best: &Fitted,
-    tried: &[Added],
-    traces: &[Trace],
-    settings: &FitSettings,
-    progress: Option<&indicatif::ProgressBar>,
-) -> Result<Round, Error> {
-    let round: Vec<Fitted> = each_candidate(tried, |e| {
-        fit_candidate(best, e, traces, settings, progress)
-    })?
-    .into_iter()
-    .map(|(_, f)| f)
-    .collect();
+fn full_round(best: &Fitted, tried: &[Added], sel: Selection<'_>) -> Result<Round, Error> {
+    let round: Vec<Fitted> = each_candidate(tried, |e| fit_candidate(best, e, sel))?
+        .into_iter()
+        .map(|(_, f)| f)
+        .collect();
     let rows = round
         .iter()
         .map(|f| SelectionRow {
@@ -407,11 +406,9 @@ fn full_round(
 fn screen_candidate(
     best: &Fitted,
     add: &[Effect],
-    traces: &[Trace],
-    settings: &FitSettings,
-    progress: Option<&indicatif::ProgressBar>,
+    sel: Selection<'_>,
 ) -> Result<Option<Screened>, Error> {
-    let (_, mut r, s) = candidate_start(best, add, settings);
+    let (_, mut r, s) = candidate_start(best, add, sel.settings);
     if add.len() > 1 {
         // A pair is scored where its one-parameter effects are nearly off (module docs,
         // "Pairs"); a two-parameter effect (interior at its start) where its own screen is.
@@ -419,7 +416,7 @@ fn screen_candidate(
             e.start_nearly_off(&mut r);
         }
     }
-    let (setup, _) = super::single::problem_setup(&r, traces, &s)?;
+    let (setup, _) = super::single::problem_setup(&r, sel.traces, &s)?;
     let mut theta = setup.theta0();
     let nf = setup.free.len();
     // `best`'s initial positions, phases and per-trace values; a candidate that makes
@@ -452,7 +449,7 @@ fn screen_candidate(
         .flat_map(index)
         .collect();
     let sims = AtomicU64::new(0);
-    let ev = crate::fit::evaluation::problem::Evaluator::new(&setup, &sims, progress);
+    let ev = crate::fit::evaluation::problem::Evaluator::new(&setup, &sims, sel.progress);
     let n_offsets: usize = setup.traces.iter().map(|t| t.n_offsets()).sum();
     // A start that cannot be replayed is dropped as the full mode drops it; a screen
     // that fails after that (a Jacobian run) leaves the candidate unscored, and it is
@@ -527,9 +524,17 @@ pub(crate) fn score_off(
     };
     let singles: Vec<Vec<Effect>> = off.iter().map(|&e| vec![e]).collect();
     let scored = each_candidate(&singles, |add| {
-        Ok(screen_candidate(&best, add, traces, settings, None)
-            .ok()
-            .flatten())
+        Ok(screen_candidate(
+            &best,
+            add,
+            Selection {
+                traces,
+                settings,
+                progress: None,
+            },
+        )
+        .ok()
+        .flatten())
     })?;
     Ok(scored
         .into_iter()
@@ -556,19 +561,12 @@ fn pair_crit(block: &[usize]) -> f64 {
 pub const SECOND_FIT_SHARE: f64 = 0.5;
 
 /// A round of `--select-mode screen` (see the module docs, "Screening").
-fn screen_round(
-    best: &Fitted,
-    tried: &[Added],
-    traces: &[Trace],
-    settings: &FitSettings,
-    progress: Option<&indicatif::ProgressBar>,
-) -> Result<Round, Error> {
-    let scored: Vec<(Added, EffectScore, usize, usize)> = each_candidate(tried, |e| {
-        screen_candidate(best, e, traces, settings, progress)
-    })?
-    .into_iter()
-    .map(|(e, (sc, k, n))| (e, sc, k, n))
-    .collect();
+fn screen_round(best: &Fitted, tried: &[Added], sel: Selection<'_>) -> Result<Round, Error> {
+    let scored: Vec<(Added, EffectScore, usize, usize)> =
+        each_candidate(tried, |e| screen_candidate(best, e, sel))?
+            .into_iter()
+            .map(|(e, (sc, k, n))| (e, sc, k, n))
+            .collect();
     // Passing candidates, highest score first (ties: the order of --select).
     let mut order: Vec<usize> = (0..scored.len())
         .filter(|&i| {
@@ -597,7 +595,7 @@ fn screen_round(
         pos += batch.len();
         let fits: Vec<Result<Option<Fitted>, Error>> = batch
             .par_iter()
-            .map(|&i| fit_candidate(best, &scored[i].0, traces, settings, progress))
+            .map(|&i| fit_candidate(best, &scored[i].0, sel))
             .collect();
         let mut this = vec![];
         for (&i, f) in batch.iter().zip(fits) {
@@ -697,6 +695,11 @@ pub fn select_with(
         .collect();
     let effects = &effects[..];
     let base = Fitted::search(rig, traces, settings, vec![], progress)?;
+    let sel = Selection {
+        traces,
+        settings,
+        progress,
+    };
     let mut rows = vec![base.row(None)];
     let mut best = base;
     loop {
@@ -709,8 +712,8 @@ pub fn select_with(
             break;
         }
         let round_of = |cands: &[Added]| match settings.select_mode {
-            SelectMode::Full => full_round(&best, cands, traces, settings, progress),
-            SelectMode::Screen => screen_round(&best, cands, traces, settings, progress),
+            SelectMode::Full => full_round(&best, cands, sel),
+            SelectMode::Screen => screen_round(&best, cands, sel),
         };
         let singles: Vec<Added> = tried.iter().map(|&e| vec![e]).collect();
         let mut round = round_of(&singles)?;
@@ -730,7 +733,7 @@ pub fn select_with(
             None => break,
         }
     }
-    if let Some((swapped, row)) = swap_exclusive(&best, effects, traces, settings, progress)? {
+    if let Some((swapped, row)) = swap_exclusive(&best, effects, sel)? {
         rows.push(row);
         if let Some(w) = swapped {
             best = w;
@@ -802,9 +805,7 @@ pub fn select_with(
 fn swap_exclusive(
     best: &Fitted,
     effects: &[Effect],
-    traces: &[Trace],
-    settings: &FitSettings,
-    progress: Option<&indicatif::ProgressBar>,
+    sel: Selection<'_>,
 ) -> Result<Option<(Option<Fitted>, SelectionRow)>, Error> {
     for (i, &e) in best.effects.iter().enumerate() {
         // Only the per-trace pair: the spools' choice is made by the tie rule of its
@@ -824,8 +825,8 @@ fn swap_exclusive(
             r.thermal_k_eta = 0.0;
         }
         alt.start(&mut r);
-        let s = settings_for(settings, &structure);
-        let f = match Fitted::search(&r, traces, &s, structure, progress) {
+        let s = settings_for(sel.settings, &structure);
+        let f = match Fitted::search(&r, sel.traces, &s, structure, sel.progress) {
             Ok(f) => f,
             Err(Error::Input(e)) if e.kind == InputErrorKind::NotReplayable => continue,
             Err(e) => return Err(e),
