@@ -506,6 +506,10 @@ pub fn initial_guess_held(
     Ok(d)
 }
 
+/// The law on every scenario. A scenario whose simulation fails aborts with its error,
+/// or, where `tolerant`, counts as failing (with the reason): the baseline's, whose hard
+/// stops can drive the oil out of the model's physical domain on some rigs — a failure
+/// worth reporting.
 fn outcomes(
     scenarios: &[RigScenario],
     law: &Law,
@@ -513,11 +517,26 @@ fn outcomes(
     limits: &Limits,
     hold: Option<f64>,
     opts: &SimOptions,
+    tolerant: bool,
 ) -> Result<Vec<ScenarioOutcome>, Error> {
     let runs: Vec<Result<ScenarioOutcome, SimError>> = scenarios
         .par_iter()
         .map(|s| outcome(s, law, target, limits, hold, opts))
         .collect();
+    if tolerant {
+        let failed = |s: &RigScenario, e: SimError| ScenarioOutcome {
+            name: s.name.clone(),
+            params: s.params.clone(),
+            violations: vec![Violation::SimulationFailed(e.to_string())],
+            metrics: Metrics::failed(),
+            creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
+        };
+        return Ok(runs
+            .into_iter()
+            .zip(scenarios)
+            .map(|(r, s)| r.unwrap_or_else(|e| failed(s, e)))
+            .collect());
+    }
     admit::all_or_first_failure(runs, |k| k).map_err(|f| {
         admit::failure(
             &scenarios[f.index],
@@ -525,31 +544,6 @@ fn outcomes(
             &f.error,
         )
     })
-}
-
-/// Like [`outcomes`], but a scenario whose simulation fails counts as failing (with the
-/// reason) instead of aborting: used for the baseline, whose hard stops can drive the
-/// oil out of the model's physical domain on some rigs — a failure worth reporting.
-fn outcomes_tolerant(
-    scenarios: &[RigScenario],
-    law: &Law,
-    target: &Target,
-    limits: &Limits,
-    hold: Option<f64>,
-    opts: &SimOptions,
-) -> Vec<ScenarioOutcome> {
-    scenarios
-        .par_iter()
-        .map(|s| {
-            outcome(s, law, target, limits, hold, opts).unwrap_or_else(|e| ScenarioOutcome {
-                name: s.name.clone(),
-                params: s.params.clone(),
-                violations: vec![Violation::SimulationFailed(e.to_string())],
-                metrics: Metrics::failed(),
-                creep_rate: hold.map(|_| creep::creep_rate(&s.rig, target.valve)),
-            })
-        })
-        .collect()
 }
 
 /// The law on one scenario: its metrics and the constraints it fails.
@@ -715,6 +709,7 @@ pub fn design_watched(
             &req.limits,
             hold,
             &verify_opts,
+            false,
         )?;
         *verify_time.lock().expect("verification time") = tv.elapsed().as_secs_f64();
         *last_verified.lock().expect("verification memo") = Some((key, o.clone()));
@@ -853,14 +848,15 @@ pub fn design_watched(
         )?;
         let out = match b {
             Some(b) => BaselineOutcome {
-                scenarios: outcomes_tolerant(
+                scenarios: outcomes(
                     &scenarios,
                     &b.law,
                     &target,
                     &req.limits,
                     hold,
                     &verify_opts,
-                ),
+                    true,
+                )?,
                 law: Some(b.law),
                 search: Some(b.search),
             },

@@ -789,20 +789,8 @@ pub fn solve_warm(
     Ok((DesignVector::from_array(&p.z), p, stats))
 }
 
-/// Runs [`solve`] and then, if needed, a few more iterations at a tighter tolerance;
-/// merges the statistics.
-pub fn solve_and_polish(
-    problem: &Problem,
-    z0: DesignVector,
-    st: &SqpSettings,
-    polish: Option<SqpSettings>,
-    accept: impl Fn(&DesignVector) -> Result<bool, Error>,
-    progress: Option<&ProgressBar>,
-) -> Result<(DesignVector, SqpStats), Error> {
-    solve_and_polish_warm(problem, z0, st, polish, accept, progress, &mut None)
-}
-
-/// [`solve_and_polish`] from `warm`'s curvature (see [`solve_warm`]), which it updates.
+/// Runs [`solve_warm`] from `warm`'s curvature (which it updates) and then, if needed, a
+/// few more iterations at a tighter tolerance; merges the statistics.
 pub fn solve_and_polish_warm(
     problem: &Problem,
     z0: DesignVector,
