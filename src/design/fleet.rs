@@ -18,6 +18,7 @@ use crate::params::Rig;
 use crate::population::coords;
 use crate::population::json::PopulationFile;
 use crate::simulate::SimOptions;
+use crate::stats::median;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 use std::path::Path;
@@ -203,19 +204,6 @@ impl LawOnRigs {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Runs `law` on every rig (at the verifying tolerance, in parallel; the figures do not
 /// depend on the thread count).
 pub fn law_on_rigs(rigs: &[Rig], law: &Law, req: &DesignRequest) -> LawOnRigs {
@@ -245,7 +233,7 @@ pub fn law_on_rigs(rigs: &[Rig], law: &Law, req: &DesignRequest) -> LawOnRigs {
         rigs: rigs.len(),
         within_tol: within,
         failed: rigs.len() - ms.len(),
-        stop_error_median: median(ms.iter().map(|m| m.final_error.abs()).collect()),
+        stop_error_median: median(&ms.iter().map(|m| m.final_error.abs()).collect::<Vec<_>>()),
         stop_error_worst: ms.iter().map(|m| m.final_error).fold(0.0, |a: f64, e| {
             if e.abs() > a.abs() {
                 e
@@ -253,7 +241,7 @@ pub fn law_on_rigs(rigs: &[Rig], law: &Law, req: &DesignRequest) -> LawOnRigs {
                 a
             }
         }),
-        settle_median: median(settles.clone()),
+        settle_median: median(&settles),
         settle_worst: settles.iter().copied().fold(f64::NAN, f64::max),
         unsettled: ms.len() - settles.len(),
     }
