@@ -228,7 +228,8 @@ impl Default for StartSummary {
     }
 }
 
-/// One trace's value of a per-trace parameter.
+/// One trace's value of a per-trace parameter. Its `value`, `stderr` and `ci95` are
+/// declared as [`ParamEstimate`]'s: FIT.json spells both records flat, field by field.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct TraceValue {
