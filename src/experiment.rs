@@ -125,12 +125,7 @@ impl<'a> Keys<'a> {
 impl Experiment {
     /// Reads an experiment file; a profile path is resolved relative to it.
     pub fn from_file(path: &Path) -> Result<Experiment, InputError> {
-        let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::for_file(
-                path.display().to_string(),
-                format!("cannot read experiment file: {e}"),
-            )
-        })?;
+        let text = crate::input_file::read_input(path, "experiment file")?;
         let base = path.parent().unwrap_or(Path::new("."));
         Experiment::from_str_in(&text, base).map_err(|e| e.in_file(path))
     }
@@ -433,12 +428,7 @@ impl Profile {
 /// Reads a profile CSV: optional `# key = value` lines, a header with `time_s` (or
 /// `time_ms`) and `throttle_u`, then knots. Errors name file, line and column.
 pub fn read_profile(path: &Path) -> Result<Profile, InputError> {
-    let text = crate::input_file::read_text(path).map_err(|e| {
-        InputError::for_file(
-            path.display().to_string(),
-            format!("cannot read profile file: {e}"),
-        )
-    })?;
+    let text = crate::input_file::read_input(path, "profile file")?;
     parse_profile(&text, &path.display().to_string())
 }
 

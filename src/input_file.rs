@@ -4,8 +4,10 @@
 //! `std::fs::read` on a FIFO blocks until a writer appears (forever, for a fit started
 //! by mistake on a named pipe), on `/dev/zero` it never ends, and on a huge file it
 //! allocates all of it. Every reader of user files goes through [`read_bytes`] or
-//! [`read_text`], so each of these is refused with one line naming the file.
+//! [`read_text`] ([`read_input`] with the error that names the file), so each of these is
+//! refused with one line naming the file.
 
+use crate::error::InputError;
 use crate::limits::MAX_INPUT_BYTES;
 use std::path::Path;
 
@@ -58,6 +60,17 @@ pub fn read_text(path: &Path) -> Result<String, ReadFailure> {
         let ok = &e.as_bytes()[..e.utf8_error().valid_up_to()];
         let line = ok.iter().filter(|b| **b == b'\n').count() + 1;
         ReadFailure(format!("line {line}: not valid UTF-8 text"))
+    })
+}
+
+/// The text of the user's `what` file `path` (`"rig file"`, `"the job file"`, ...), or
+/// the one-line error that names the file: `FILE: cannot read WHAT: why`.
+pub fn read_input(path: &Path, what: &str) -> Result<String, InputError> {
+    read_text(path).map_err(|e| {
+        InputError::for_file(
+            path.display().to_string(),
+            format!("cannot read {what}: {e}"),
+        )
     })
 }
 

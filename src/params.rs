@@ -403,12 +403,7 @@ impl Rig {
     /// Loads a rig TOML file (rig parameter names at the top level or under `[rig]`);
     /// names it does not give keep the reference values.
     pub fn from_toml_file(path: &Path) -> Result<Rig, InputError> {
-        let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::for_file(
-                path.display().to_string(),
-                format!("cannot read rig file: {e}"),
-            )
-        })?;
+        let text = crate::input_file::read_input(path, "rig file")?;
         Rig::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
 

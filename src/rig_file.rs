@@ -48,12 +48,7 @@ pub fn rig_of_fit_text(text: &str) -> Result<Rig, InputError> {
 
 /// The rig of `path`: a rig TOML or a FIT.json (see the module docs).
 pub fn load(path: &Path) -> Result<Rig, InputError> {
-    let text = crate::input_file::read_text(path).map_err(|e| {
-        InputError::for_file(
-            path.display().to_string(),
-            format!("cannot read rig file: {e}"),
-        )
-    })?;
+    let text = crate::input_file::read_input(path, "rig file")?;
     if is_json(&text) {
         rig_of_fit_text(&text).map_err(|e| e.in_file(path))
     } else {

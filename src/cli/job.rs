@@ -96,9 +96,7 @@ pub trait Job: serde::de::DeserializeOwned {
 /// value of the wrong type, is an error naming the file, the line and the key.
 pub fn load<T: Job>(path: &Path) -> Result<T, InputError> {
     let file = path.display().to_string();
-    let text = crate::input_file::read_text(path).map_err(|e| {
-        InputError::for_file(file.clone(), format!("cannot read the job file: {e}"))
-    })?;
+    let text = crate::input_file::read_input(path, "the job file")?;
     let bad = |e: &dyn std::fmt::Display| {
         InputError::for_file(file.clone(), crate::params::one_line(&e.to_string()))
     };

@@ -65,12 +65,7 @@ pub struct HoldPrediction {
 impl Prediction {
     /// Reads the `[design]` table of a DESIGN.toml (see [`super::report::design_toml`]).
     pub fn from_file(path: &Path) -> Result<Prediction, InputError> {
-        let text = crate::input_file::read_text(path).map_err(|e| {
-            InputError::for_file(
-                path.display().to_string(),
-                format!("cannot read design file: {e}"),
-            )
-        })?;
+        let text = crate::input_file::read_input(path, "design file")?;
         Prediction::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
 

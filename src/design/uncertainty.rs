@@ -80,12 +80,7 @@ pub struct FitCovariance {
 /// Reads a FIT.json for a design (through the fitter's one typed reader), with a message
 /// that says which file could not be read.
 pub fn read_fit_file(path: &Path) -> Result<FitOutcome, InputError> {
-    let text = crate::input_file::read_text(path).map_err(|e| {
-        InputError::for_file(
-            path.display().to_string(),
-            format!("cannot read fit file: {e}"),
-        )
-    })?;
+    let text = crate::input_file::read_input(path, "fit file")?;
     crate::fit::json::parse_fit_json(&text).map_err(|e| e.in_file(path))
 }
 
