@@ -268,21 +268,13 @@ fn fit_relative_covariance(fit: &FitOutcome, ctx: &Context) -> (Vec<f64>, DMatri
         .map(|(i, n)| fit.params[n].stderr / ctx.refs[i])
         .collect();
     let p = ctx.p();
-    let pos = |n: &str| fit.correlation.names.iter().position(|x| x == n);
     let corr = DMatrix::from_fn(p, p, |i, j| {
         if i == j {
             return 1.0;
         }
-        match (pos(&ctx.free[i]), pos(&ctx.free[j])) {
-            (Some(a), Some(b)) => fit
-                .correlation
-                .matrix
-                .get(a)
-                .and_then(|r| r.get(b))
-                .copied()
-                .unwrap_or(0.0),
-            _ => 0.0,
-        }
+        fit.correlation
+            .between(&ctx.free[i], &ctx.free[j])
+            .unwrap_or(0.0)
     });
     (se, corr)
 }

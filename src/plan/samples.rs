@@ -165,23 +165,15 @@ pub fn draw(fit: &FitOutcome, free: &[String], n: usize) -> Samples {
     let sound: Vec<usize> = (0..p)
         .filter(|&i| spread[i] == Spread::Covariance)
         .collect();
-    let pos = |name: &str| fit.correlation.names.iter().position(|x| x == name);
     let k = sound.len();
     let corr = DMatrix::from_fn(k, k, |a, b| {
         if a == b {
             return 1.0;
         }
-        match (pos(&free[sound[a]]), pos(&free[sound[b]])) {
-            (Some(x), Some(y)) => fit
-                .correlation
-                .matrix
-                .get(x)
-                .and_then(|r| r.get(y))
-                .copied()
-                .filter(|v| v.is_finite())
-                .unwrap_or(0.0),
-            _ => 0.0,
-        }
+        fit.correlation
+            .between(&free[sound[a]], &free[sound[b]])
+            .filter(|v| v.is_finite())
+            .unwrap_or(0.0)
     });
     let l = corr
         .clone()

@@ -83,22 +83,15 @@ fn observe(fit: &crate::fit::FitOutcome, names: &[String], logs: &[bool]) -> Obs
             sd.push(s);
         }
     }
-    let pos = |n: &str| fit.correlation.names.iter().position(|m| m == n);
     let c = DMatrix::from_fn(idx.len(), idx.len(), |a, b| {
         if a == b {
             // a zero error (a value the fit pinned) gets a floor of 1e-9 relative
             return (sd[a] * sd[a]).max((1e-9 * y[a].abs()).powi(2)).max(1e-300);
         }
-        let r = match (pos(&names[idx[a]]), pos(&names[idx[b]])) {
-            (Some(i), Some(j)) => fit
-                .correlation
-                .matrix
-                .get(i)
-                .and_then(|row| row.get(j))
-                .copied()
-                .unwrap_or(0.0),
-            _ => 0.0,
-        };
+        let r = fit
+            .correlation
+            .between(&names[idx[a]], &names[idx[b]])
+            .unwrap_or(0.0);
         let r = if r.is_finite() {
             r.clamp(-1.0, 1.0)
         } else {

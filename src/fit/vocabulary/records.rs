@@ -81,6 +81,16 @@ pub struct Correlation {
     pub matrix: Vec<Vec<f64>>,
 }
 
+impl Correlation {
+    /// The coefficient of parameters `a` and `b` as stored (NaN where undetermined), if
+    /// both are among the names and in the matrix.
+    pub fn between(&self, a: &str, b: &str) -> Option<f64> {
+        let pos = |n: &str| self.names.iter().position(|x| x == n);
+        let (i, j) = (pos(a)?, pos(b)?);
+        self.matrix.get(i)?.get(j).copied()
+    }
+}
+
 /// How the fitted model reproduces one trace.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
