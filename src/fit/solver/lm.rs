@@ -635,12 +635,7 @@ where
         problem: &mut Problem<O>,
         state: LmState,
     ) -> Result<(LmState, Option<KV>), Error> {
-        let missing = |what: &str| -> Error {
-            ArgminError::PotentialBug {
-                text: format!("Levenberg-Marquardt: {what} not set in the state"),
-            }
-            .into()
-        };
+        let missing = |what: &str| state_bug(format!("{what} not set in the state"));
         let x = state.get_param().ok_or_else(|| missing("param"))?.clone();
         let r = state
             .get_residuals()
@@ -930,6 +925,15 @@ pub struct LmReport<P> {
     pub reason: String,
 }
 
+/// The error of a state that lacks what the solver always sets (a bug, never an input's
+/// fault).
+fn state_bug(what: String) -> Error {
+    ArgminError::PotentialBug {
+        text: format!("Levenberg-Marquardt: {what}"),
+    }
+    .into()
+}
+
 /// Runs [`LevenbergMarquardt`] on `problem` from `x0` through argmin's [`Executor`] and
 /// collects an [`LmReport`]. `x0` is projected onto the bounds first.
 ///
@@ -953,12 +957,7 @@ where
     let n_residual_evals = counts.get("operator_count").copied().unwrap_or(0);
     let n_jacobian_evals = counts.get("jacobian_count").copied().unwrap_or(0);
     let state = res.state();
-    let bug = |what: &str| -> Error {
-        ArgminError::PotentialBug {
-            text: format!("Levenberg-Marquardt: no {what} in the final state"),
-        }
-        .into()
-    };
+    let bug = |what: &str| state_bug(format!("no {what} in the final state"));
     let x = state.get_param().ok_or_else(|| bug("param"))?.clone();
     let residual = state
         .get_residuals()
