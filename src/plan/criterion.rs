@@ -70,27 +70,10 @@ impl Criterion {
 /// The covariance of everything, `M⁻¹`, with `inf` on the diagonal (and NaN off it) of
 /// every parameter touched by a direction that `m` does not inform.
 pub fn covariance(m: &DMatrix<f64>) -> DMatrix<f64> {
+    let (mut cov, blind) = inverse_and_blind(m);
     let p = m.nrows();
-    let (d, m_scaled) = equilibrate(m);
-    let eig = SymmetricEigen::new(m_scaled);
-    let lmax = eig.eigenvalues.iter().cloned().fold(0.0_f64, f64::max);
-    let mut cov = DMatrix::zeros(p, p);
-    let mut blind = vec![false; p];
-    for (k, &l) in eig.eigenvalues.iter().enumerate() {
-        let v = eig.eigenvectors.column(k);
-        if l.is_nan() || l <= RCOND * lmax || lmax <= 0.0 {
-            for i in 0..p {
-                if v[i].abs() > 1e-6 {
-                    blind[i] = true;
-                }
-            }
-            continue;
-        }
-        cov += v * v.transpose() / l;
-    }
     for i in 0..p {
         for j in 0..p {
-            cov[(i, j)] *= d[i] * d[j];
             if blind[i] || blind[j] {
                 cov[(i, j)] = if i == j { f64::INFINITY } else { f64::NAN };
             }
@@ -108,15 +91,28 @@ pub fn target_covariance(m: &DMatrix<f64>, t: &[usize]) -> DMatrix<f64> {
 /// Pseudo-inverse of a symmetric positive semi-definite matrix (eigenvalues below
 /// [`RCOND`] of the largest count as zero), after equilibration.
 pub fn pseudo_inverse(m: &DMatrix<f64>) -> DMatrix<f64> {
+    inverse_and_blind(m).0
+}
+
+/// [`pseudo_inverse`] and, per parameter, whether a direction `m` does not inform (an
+/// eigenvalue dropped) touches it: what [`covariance`] marks as unknown.
+fn inverse_and_blind(m: &DMatrix<f64>) -> (DMatrix<f64>, Vec<bool>) {
     let p = m.nrows();
     let (d, ms) = equilibrate(m);
     let eig = SymmetricEigen::new(ms);
     let lmax = eig.eigenvalues.iter().cloned().fold(0.0_f64, f64::max);
     let mut inv = DMatrix::zeros(p, p);
+    let mut blind = vec![false; p];
     for (k, &l) in eig.eigenvalues.iter().enumerate() {
+        let v = eig.eigenvectors.column(k);
         if l > RCOND * lmax && lmax > 0.0 {
-            let v = eig.eigenvectors.column(k);
             inv += v * v.transpose() / l;
+        } else {
+            for i in 0..p {
+                if v[i].abs() > 1e-6 {
+                    blind[i] = true;
+                }
+            }
         }
     }
     for i in 0..p {
@@ -124,7 +120,7 @@ pub fn pseudo_inverse(m: &DMatrix<f64>) -> DMatrix<f64> {
             inv[(i, j)] *= d[i] * d[j];
         }
     }
-    inv
+    (inv, blind)
 }
 
 /// `(d, D M D)` with `D = diag(d)`, `d_i = 1/√M_ii` (1 where `M_ii = 0`): unit diagonal,
