@@ -6,6 +6,7 @@
 
 use super::{trace, Design};
 use crate::error::Error;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 type Trace = Vec<(f64, f64, f64, f64)>;
@@ -66,6 +67,21 @@ pub fn thin(points: impl Iterator<Item = (f64, f64)>, x0: f64, x1: f64) -> Vec<(
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> Error {
     Error::Io(format!("plot: {e:?}"))
+}
+
+/// A panel's legend at `at`, in the one style of this figure.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    at: SeriesLabelPosition,
+) -> Result<(), Error> {
+    chart
+        .configure_series_labels()
+        .position(at)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 11))
+        .draw()
+        .map_err(plot_err)
 }
 
 /// Renders the plot as SVG text (re-simulates every scenario at the verifying
@@ -223,14 +239,7 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                             PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3))
                         });
                 }
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(plot_err)?;
+                legend(&mut chart, SeriesLabelPosition::UpperRight)?;
             }
             if which == 0 {
                 for b in [-target.tol * 1e3, target.tol * 1e3] {
@@ -280,14 +289,7 @@ pub fn design_svg(d: &Design, with_baseline: bool) -> Result<String, Error> {
                 }
             }
             if which == 2 {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerRight)
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(plot_err)?;
+                legend(&mut chart, SeriesLabelPosition::LowerRight)?;
             }
         }
         close_panel(&panels[4], &details, &target)?;
@@ -379,14 +381,7 @@ fn close_panel<DB: DrawingBackend>(
                 .map_err(plot_err)?;
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 11))
-        .draw()
-        .map_err(plot_err)?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     Ok(())
 }
 
