@@ -76,6 +76,24 @@ impl Syntax {
         }
     }
 
+    /// The line that opens a block on condition `c` (`if (c) {`, `WHILE c DO`): the
+    /// condition between the two words of `around`, after `pad`.
+    fn head(
+        &self,
+        out: &mut String,
+        pad: &str,
+        around: [&str; 2],
+        c: &Expr,
+        name: &dyn Fn(&str) -> String,
+    ) {
+        out.push_str(&format!(
+            "{pad}{}{}{}\n",
+            around[0],
+            self.expr(c, name),
+            around[1]
+        ));
+    }
+
     /// Statements at indentation `depth`, appended to `out`.
     pub fn stmts(&self, out: &mut String, s: &[Stmt], depth: usize, name: &dyn Fn(&str) -> String) {
         let pad = "    ".repeat(depth);
@@ -88,12 +106,7 @@ impl Syntax {
                     self.expr(e, name)
                 )),
                 Stmt::If(c, a, b) => {
-                    out.push_str(&format!(
-                        "{pad}{}{}{}\n",
-                        self.if_[0],
-                        self.expr(c, name),
-                        self.if_[1]
-                    ));
+                    self.head(out, &pad, [self.if_[0], self.if_[1]], c, name);
                     self.stmts(out, a, depth + 1, name);
                     if !b.is_empty() {
                         out.push_str(&format!("{pad}{}\n", self.if_[2]));
@@ -102,12 +115,7 @@ impl Syntax {
                     out.push_str(&format!("{pad}{}\n", self.if_[3]));
                 }
                 Stmt::While(c, b) => {
-                    out.push_str(&format!(
-                        "{pad}{}{}{}\n",
-                        self.while_[0],
-                        self.expr(c, name),
-                        self.while_[1]
-                    ));
+                    self.head(out, &pad, [self.while_[0], self.while_[1]], c, name);
                     self.stmts(out, b, depth + 1, name);
                     out.push_str(&format!("{pad}{}\n", self.while_[2]));
                 }
