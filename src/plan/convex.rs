@@ -174,16 +174,7 @@ fn socp_weights(stage: &Stage1, runs: f64) -> Result<Weights, ConicError> {
         for fi in fs {
             avg += fi * (runs / n as f64);
         }
-        let s: Vec<f64> = (0..p)
-            .map(|i| {
-                let d = avg[(i, i)];
-                if d > 0.0 {
-                    1.0 / d.sqrt()
-                } else {
-                    1.0
-                }
-            })
-            .collect();
+        let (s, _) = super::criterion::equilibrate(&avg);
         let scale = |m: &DMatrix<f64>| DMatrix::from_fn(p, p, |i, j| m[(i, j)] * s[i] * s[j]);
         let mut ls = vec![factor(&scale(m0s))];
         ls.extend(fs.iter().map(|fi| factor(&scale(fi))));

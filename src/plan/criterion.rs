@@ -125,7 +125,7 @@ fn inverse_and_blind(m: &DMatrix<f64>) -> (DMatrix<f64>, Vec<bool>) {
 
 /// `(d, D M D)` with `D = diag(d)`, `d_i = 1/√M_ii` (1 where `M_ii = 0`): unit diagonal,
 /// so that the eigenvalue cutoff is scale-free.
-fn equilibrate(m: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
+pub(super) fn equilibrate(m: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     let p = m.nrows();
     let d: Vec<f64> = (0..p)
         .map(|i| {
