@@ -68,6 +68,13 @@
 //! # Ok::<(), pneuhyd::error::Error>(())
 //! ```
 
+// Shapes that repeat on purpose (a duplicate finder lists them as boilerplate; there is
+// no logic in them to share): record structs that declare their fields one per line for
+// serde and clap (FIT.json, job files, the flags), tables of constants, of parameters and
+// of named values, `fn from_file`-style signatures, the `#[cfg(test)] mod tests`
+// openings and the tests that state one case per block, and the `Stepper` signatures
+// every stepper of `integrator` implements.
+
 pub mod calibrate;
 pub mod conic;
 pub mod design;
