@@ -7,7 +7,6 @@ use super::{diagnose, select, single};
 use crate::error::Error;
 use crate::fit::evaluation::problem::Setup;
 use crate::fit::output::outcome::FitOutcome;
-use crate::fit::vocabulary::diagnosis::Diagnosis;
 use crate::fit::vocabulary::effects::Effect;
 use crate::fit::vocabulary::settings::FitSettings;
 use crate::model::State;
@@ -23,7 +22,7 @@ pub fn fit(
     settings: &FitSettings,
     progress: Option<&indicatif::ProgressBar>,
 ) -> Result<FitOutcome, Error> {
-    single::fit_with(rig, traces, settings, progress, Some(&diagnosis(traces)))
+    single::fit_with(rig, traces, settings, progress, Some(&*diagnosis(traces)))
 }
 
 /// The structure selection among `effects` (see [`select::select_with`]), its chosen
@@ -43,21 +42,19 @@ pub fn select(
         progress,
         // Called with the chosen structure's own settings (its effects freed), from which
         // the diagnosis scores the effects it left off.
-        Some(&diagnosis(traces)),
+        Some(&*diagnosis(traces)),
     )
 }
 
-/// The diagnosis of a flagged fit of `traces` that both entry points hand down (a
-/// [`single::Diagnoser`]).
-fn diagnosis(
-    traces: &[Trace],
-) -> impl Fn(
-    &Setup,
-    &[Vec<State>],
-    &DVector<f64>,
-    f64,
-    &FitSettings,
-) -> Result<Option<Diagnosis>, Error>
-       + '_ {
-    move |setup, states, theta, cost, s| diagnose::diagnose(setup, states, theta, cost, traces, s)
+/// The diagnosis of a flagged fit of `traces` that both entry points hand down.
+fn diagnosis(traces: &[Trace]) -> Box<single::Diagnose<'_>> {
+    Box::new(
+        move |setup: &Setup,
+              states: &[Vec<State>],
+              theta: &DVector<f64>,
+              cost: f64,
+              s: &FitSettings| {
+            diagnose::diagnose(setup, states, theta, cost, traces, s)
+        },
+    )
 }

@@ -18,14 +18,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Where a flagged fit misses, from its setup, fitted states, optimum, cost and settings
 /// (see [`fit_with`]).
-pub type Diagnoser<'a> =
-    &'a dyn Fn(
+pub type Diagnose<'a> = dyn Fn(
         &Setup,
         &[Vec<crate::model::State>],
         &nalgebra::DVector<f64>,
         f64,
         &FitSettings,
-    ) -> Result<Option<crate::fit::vocabulary::diagnosis::Diagnosis>, Error>;
+    ) -> Result<Option<crate::fit::vocabulary::diagnosis::Diagnosis>, Error>
+    + 'a;
+
+/// A [`Diagnose`] as the fit borrows it.
+pub type Diagnoser<'a> = &'a Diagnose<'a>;
 
 /// Identifies the free parameters of `rig` from `traces` (one shared rig; each trace
 /// replayed from its own fitted `y0`), with uncertainty, warnings and per-trace quality.
