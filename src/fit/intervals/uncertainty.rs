@@ -356,8 +356,9 @@ fn name_of(names: &[String], i: usize) -> String {
 
 /// Plain-words warnings a user should read before trusting the fitted values: a singular
 /// (rank-deficient) JᵀJ with the parameter combinations the data cannot determine, strong
-/// correlations (|ρ| > 0.95, naming both parameters and ρ), 95% intervals wider than the
-/// value itself, no residual degrees of freedom, and a very ill-conditioned problem.
+/// correlations (|ρ| > [`CORRELATION_WARN`], naming both parameters and ρ), 95% intervals
+/// wider than the value itself, no residual degrees of freedom, and a very ill-conditioned
+/// problem.
 ///
 /// `names`, `values_natural` and `ci_natural` are per parameter (natural units, so the
 /// messages show what the user knows); shorter slices are tolerated (missing names become
