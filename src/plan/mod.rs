@@ -267,16 +267,20 @@ fn fit_relative_covariance(fit: &FitOutcome, ctx: &Context) -> (Vec<f64>, DMatri
         .enumerate()
         .map(|(i, n)| fit.params[n].stderr / ctx.refs[i])
         .collect();
-    let p = ctx.p();
-    let corr = DMatrix::from_fn(p, p, |i, j| {
+    let names: Vec<&str> = ctx.free.iter().map(String::as_str).collect();
+    (se, fit_correlation(fit, &names))
+}
+
+/// FIT.json's correlation of the parameters `names`, in that order: 1 on the diagonal, 0
+/// where the file has no coefficient, NaN where it has an undetermined one.
+fn fit_correlation(fit: &FitOutcome, names: &[&str]) -> DMatrix<f64> {
+    let n = names.len();
+    DMatrix::from_fn(n, n, |i, j| {
         if i == j {
             return 1.0;
         }
-        fit.correlation
-            .between(&ctx.free[i], &ctx.free[j])
-            .unwrap_or(0.0)
-    });
-    (se, corr)
+        fit.correlation.between(names[i], names[j]).unwrap_or(0.0)
+    })
 }
 
 /// The information in hand: from `traces` replayed at the fitted rig (each from the `y0`

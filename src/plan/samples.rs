@@ -166,15 +166,9 @@ pub fn draw(fit: &FitOutcome, free: &[String], n: usize) -> Samples {
         .filter(|&i| spread[i] == Spread::Covariance)
         .collect();
     let k = sound.len();
-    let corr = DMatrix::from_fn(k, k, |a, b| {
-        if a == b {
-            return 1.0;
-        }
-        fit.correlation
-            .between(&free[sound[a]], &free[sound[b]])
-            .filter(|v| v.is_finite())
-            .unwrap_or(0.0)
-    });
+    let names: Vec<&str> = sound.iter().map(|&i| free[i].as_str()).collect();
+    // An undetermined coefficient samples as uncorrelated.
+    let corr = super::fit_correlation(fit, &names).map(|v| if v.is_finite() { v } else { 0.0 });
     let l = corr
         .clone()
         .cholesky()
