@@ -173,19 +173,19 @@ mod tests {
     fn errors_name_the_flag_and_switches_come_from_either_side() {
         let none = FitSettingsPatch::default();
         let e = settings(&["--multistart", "5000"], &none).unwrap_err();
-        assert!(
-            e.to_string().starts_with("--multistart 5000: at most 1000"),
-            "{e}"
-        );
+        // Spelled by the front end this file is compiled into (a flag here, a keyword in
+        // the Python crate).
+        let says = |e: InputError, name: &str, rest: &str| {
+            let head = format!("{}{rest}", super::super::spell_setting(name));
+            assert!(e.to_string().starts_with(&head), "{e} (expected {head})");
+        };
+        says(e, "multistart", " 5000: at most 1000");
         let e = settings(&["--weight", "a.csv=0"], &none).unwrap_err();
-        assert!(e.to_string().starts_with("--weight a.csv=0:"), "{e}");
+        says(e, "weight", " a.csv=0:");
         let e = settings(&["--exclude-trace", "[a"], &none).unwrap_err();
-        assert!(e.to_string().starts_with("--exclude-trace [a:"), "{e}");
+        says(e, "exclude_trace", " [a:");
         let e = settings(&["--fail-on", "sideways"], &none).unwrap_err();
-        assert!(
-            e.to_string().starts_with("--fail-on: unknown 'sideways'"),
-            "{e}"
-        );
+        says(e, "fail_on", ": unknown 'sideways'");
         assert!(!settings(&[], &none).unwrap().sensor_offsets.eq(&false));
         assert!(
             !settings(&["--absolute-pressures"], &none)

@@ -128,25 +128,28 @@ mod tests {
                     valve: vec!["2".into()],
                     ..MetaArgs::default()
                 },
-                "--valve '2'",
+                format!("{} '2'", super::super::spell_setting("valve")),
             ),
             (
                 MetaArgs {
                     chambers: vec!["a.csv:sideways".into()],
                     ..MetaArgs::default()
                 },
-                "--chambers 'a.csv:sideways'",
+                format!(
+                    "{} 'a.csv:sideways'",
+                    super::super::spell_setting("chambers")
+                ),
             ),
             (
                 MetaArgs {
                     meta: vec!["novalue".into()],
                     ..MetaArgs::default()
                 },
-                "--meta 'novalue'",
+                format!("{} 'novalue'", super::super::spell_setting("meta")),
             ),
         ] {
             let e = args.parse(&paths).unwrap_err().to_string();
-            assert!(e.starts_with(flag), "{e}");
+            assert!(e.starts_with(&flag), "{e}");
         }
     }
 }
