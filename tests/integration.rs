@@ -20,6 +20,7 @@ mod calibrate_foreign;
 mod chain;
 mod cli_export;
 mod cli_simulate;
+mod coarse_columns;
 mod command_timing;
 mod datasets;
 mod defects;
