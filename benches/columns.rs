@@ -3,9 +3,11 @@
 //! trigger) with 0, 1, 2, 4 and 8 rig-parameter columns, against the same run without
 //! columns and against `simulate`. Prints the median wall time of each over repeated runs
 //! (the runs of every column count interleaved, so a change of the machine's load hits
-//! them alike) and the cost of one column in plain solves, for both curvature modes (the
-//! covariance's central one, the search's forward one), also in `simulate`s, and the cost
-//! of each column after the first (which carries the stages' Jacobians all columns share).
+//! them alike) and the cost of one column in plain solves, for the curvature modes (the
+//! covariance's central one, the search's forward one, and the coarse columns no fit uses
+//! yet), also in `simulate`s, and the cost of each column after the first (which carries
+//! the stages' Jacobians all columns share). `COLUMNS_ACCURACY=1` prints how far the
+//! coarse columns are from the exact ones.
 //!
 //! `cargo bench -p pneuhyd-benches --bench columns` (BENCHMARKS.md, "What a sensitivity
 //! column costs").
