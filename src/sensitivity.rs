@@ -608,6 +608,22 @@ fn opening_in(piece: &SpoolPiece, t: f64, held: Option<f64>) -> (f64, f64) {
     }
 }
 
+/// The branches the nominal opening is on over a step, which the perturbed openings keep
+/// (no step straddles a spool contact or the overlap's corner, so the step's midpoint
+/// tells): whether it follows the spool (`None`) or is held at 0 or 1, and which side of
+/// the spool overlap the port is on.
+#[inline]
+fn branches(seg: &Segment<'_>, step: &Step<6>) -> (Option<f64>, bool) {
+    let t = step.t0 + 0.5 * step.h;
+    let mid = seg.opening.state(t).u;
+    let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
+        None
+    } else {
+        Some(mid.clamp(0.0, 1.0))
+    };
+    (held, seg.opening.opening(t).0 > seg.model.rig.spool_overlap)
+}
+
 /// One column's work inside a step: the derivatives of the step's Jacobian and `∂f/∂t`
 /// along the column, of the stage increments (`dk_i`) and of the last stage state.
 #[derive(Debug, Clone, Copy)]
@@ -639,17 +655,7 @@ fn propagate(
     let (t0, h, x0) = (step.t0, step.h, step.x0);
     let model = seg.model;
     let ih = 1.0 / h;
-    // Where the nominal opening stands over this step (no step straddles a contact, so
-    // its midpoint tells): following the spool, or held at 0 or 1.
-    let mid = seg.opening.state(t0 + 0.5 * h).u;
-    let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
-        None
-    } else {
-        Some(mid.clamp(0.0, 1.0))
-    };
-    // Which side of a spool overlap the nominal port is on over this step (no step
-    // straddles its corner either): perturbed openings are taken on that side.
-    let port_open = seg.opening.opening(t0 + 0.5 * h).0 > model.rig.spool_overlap;
+    let (held, port_open) = branches(seg, step);
     // The derivative of the step's Jacobian and time derivative along each column. The
     // work is updated in place (every `dk_i` is written before it is read).
     let zero = State::zeros();
@@ -809,14 +815,7 @@ fn coarse(
     let t1 = t0 + h;
     let model = seg.model;
     let zero = State::zeros();
-    // Which branch the nominal opening is on over this step, as in `propagate`.
-    let mid = seg.opening.state(t0 + 0.5 * h).u;
-    let held = if seg.opening.spool() == Spool::Direct || (mid > 0.0 && mid < 1.0) {
-        None
-    } else {
-        Some(mid.clamp(0.0, 1.0))
-    };
-    let port_open = seg.opening.opening(t0 + 0.5 * h).0 > model.rig.spool_overlap;
+    let (held, port_open) = branches(seg, step);
     let (u0, ps0) = (seg.opening.opening(t0).0, seg.supply_at(t0));
     let (u1, ps1) = (seg.opening.opening(t1).0, seg.supply_at(t1));
     let (j1, f_u1, _) = model.jacobian_supplied(u1, port_open, ps1, seg.motion, &x1);

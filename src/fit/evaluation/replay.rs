@@ -682,6 +682,21 @@ fn frozen_piece(
         stats.steps += 1;
         rodas4_step(seg, t, x, h, stats).ok_or(Frozen::Mismatch)
     };
+    // A recorded step, which must not cross an event.
+    let fixed = |t: f64, x: &State, h: f64, stats: &mut Stats| -> Result<Step<6>, Frozen> {
+        let s = step(t, x, h, stats)?;
+        if crossed(&s) {
+            return Err(Frozen::Mismatch);
+        }
+        Ok(s)
+    };
+    // A step kept: handed on, and the run moved to its end at `t_end`.
+    let mut keep = |s: &Step<6>, t_end: f64, t: &mut f64, x: &mut State| {
+        emit(s);
+        *t = t_end;
+        *x = s.x1;
+        seg.flush(x);
+    };
     match piece.end {
         PieceEnd::Reached => {
             // Exactly 1 where neither end moved, so such a piece is followed bit for bit.
@@ -694,14 +709,8 @@ fn frozen_piece(
             for (i, &h) in piece.steps.iter().enumerate() {
                 let last = i + 1 == n;
                 let h = if last { t_seg - *t } else { h * factor };
-                let s = step(*t, x, h, stats)?;
-                if crossed(&s) {
-                    return Err(Frozen::Mismatch);
-                }
-                emit(&s);
-                *t = if last { t_seg } else { s.t1() };
-                *x = s.x1;
-                seg.flush(x);
+                let s = fixed(*t, x, h, stats)?;
+                keep(&s, if last { t_seg } else { s.t1() }, t, x);
             }
             Ok(Advance::Reached)
         }
@@ -710,14 +719,8 @@ fn frozen_piece(
                 return Err(Frozen::Mismatch);
             }
             for &h in &piece.steps[..n - 1] {
-                let s = step(*t, x, h, stats)?;
-                if crossed(&s) {
-                    return Err(Frozen::Mismatch);
-                }
-                emit(&s);
-                *t = s.t1();
-                *x = s.x1;
-                seg.flush(x);
+                let s = fixed(*t, x, h, stats)?;
+                keep(&s, s.t1(), t, x);
             }
             // Newton on the length of the last step: g_k(x(t + h)) = 0, iterated to
             // rounding level so that the landing time is a smooth function of the rig.
@@ -746,10 +749,7 @@ fn frozen_piece(
             if (0..events.len()).any(|j| j != k && events.g(j, &s.x1) >= 0.0) {
                 return Err(Frozen::Mismatch);
             }
-            emit(&s);
-            *t = s.t1();
-            *x = s.x1;
-            seg.flush(x);
+            keep(&s, s.t1(), t, x);
             Ok(Advance::Event(k))
         }
     }
