@@ -157,26 +157,6 @@ fn solve_once(
     }
 }
 
-/// The search's early steps ([`lm::LmOptions::coarse_until`], 0 in the fit today:
-/// BENCHMARKS.md, "Coarse columns for the search"): the coarse sensitivity columns
-/// ([`crate::sensitivity::Curvature::Coarse`]), finite differences where they do not
-/// cover a trace. Here rather than beside the evaluator's own Jacobian, so that the
-/// evaluation stage names nothing of the solver's.
-impl lm::CoarseJacobian for Evaluator<'_> {
-    fn coarse_jacobian(
-        &self,
-        x: &DVector<f64>,
-    ) -> Result<nalgebra::DMatrix<f64>, argmin::core::Error> {
-        self.jacobian_with(
-            &self.full(x),
-            crate::sensitivity::Curvature::Coarse,
-            false,
-            crate::fit::evaluation::problem::FD_STEP,
-        )
-        .map_err(|e| argmin::core::Error::msg(e.to_string()))
-    }
-}
-
 /// Every start of a search and how it ended.
 pub(crate) struct Search {
     /// Start points (full θ), in start order.
