@@ -4,10 +4,9 @@
 //! columns and against `simulate`. Prints the median wall time of each over repeated runs
 //! (the runs of every column count interleaved, so a change of the machine's load hits
 //! them alike) and the cost of one column in plain solves, for the curvature modes (the
-//! covariance's central one, the search's forward one, and the coarse columns no fit uses
-//! yet), also in `simulate`s, and the cost of each column after the first (which carries
-//! the stages' Jacobians all columns share). `COLUMNS_ACCURACY=1` prints how far the
-//! coarse columns are from the exact ones.
+//! covariance's central one and the search's forward one), also in `simulate`s, and the
+//! cost of each column after the first (which carries the stages' Jacobians all columns
+//! share).
 //!
 //! `cargo bench -p pneuhyd-benches --bench columns` (BENCHMARKS.md, "What a sensitivity
 //! column costs").
@@ -37,14 +36,9 @@ fn main() {
         hash_outputs();
         return;
     }
-    if std::env::var("COLUMNS_ACCURACY").is_ok() {
-        accuracy(&sc, &times, &opts);
-        return;
-    }
     if let Ok(only) = std::env::var("COLUMNS_ONLY") {
         let curvature = match std::env::var("COLUMNS_CURVATURE").as_deref() {
             Ok("central") => Curvature::Central,
-            Ok("coarse") => Curvature::Coarse,
             _ => Curvature::Forward,
         };
         for _ in 0..20 {
@@ -65,7 +59,7 @@ fn main() {
     }
     let counts = [0usize, 1, 2, 4, 8];
     let reps = 15;
-    for curvature in [Curvature::Central, Curvature::Forward, Curvature::Coarse] {
+    for curvature in [Curvature::Central, Curvature::Forward] {
         let mut plain = vec![];
         let mut by_count: Vec<Vec<f64>> = vec![vec![]; counts.len()];
         for _ in 0..reps {
@@ -165,27 +159,4 @@ fn hash_outputs() {
         }
     }
     println!("{:016x}", h.finish());
-}
-
-/// `COLUMNS_ACCURACY=1`: how far the coarse columns ([`Curvature::Coarse`]) are from the
-/// exact ones on S1, per column and state component: the largest difference over the
-/// samples relative to the exact column's largest magnitude in that component.
-fn accuracy(sc: &pneuhyd::scenarios::Scenario, times: &[f64], opts: &SimOptions) {
-    let cols: Vec<Column> = NAMES.iter().map(|n| Column::Param(n.to_string())).collect();
-    let run = |c| run_with(&sc.rig, &sc.law, sc.start, times, opts, &cols, c).unwrap();
-    let (exact, coarse) = (run(Curvature::Forward), run(Curvature::Coarse));
-    let names = ["y", "v", "p_h1", "p_h2", "p_p1", "p_p2"];
-    for (j, name) in NAMES.iter().enumerate() {
-        let mut line = format!("{name:>6}:");
-        for (i, comp) in names.iter().enumerate() {
-            let (mut big, mut diff) = (0.0_f64, 0.0_f64);
-            for k in 0..exact.samples() {
-                let (e, c) = (exact.at(k, j)[i], coarse.at(k, j)[i]);
-                big = big.max(e.abs());
-                diff = diff.max((e - c).abs());
-            }
-            line += &format!(" {comp} {:.1e}", diff / big.max(f64::MIN_POSITIVE));
-        }
-        println!("{line}");
-    }
 }

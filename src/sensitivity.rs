@@ -62,7 +62,7 @@
 
 use crate::error::SimError;
 use crate::integrator::{
-    Advance, EventSet, Factor, Integrator, Stages, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
+    Advance, EventSet, Integrator, Stages, Stats, Step, System, DENSE_H, STAGE_A, STAGE_C,
     STAGE_DT, STAGE_TIMES,
 };
 use crate::law::Law;
@@ -121,28 +121,18 @@ pub fn covers(column: &Column) -> bool {
     }
 }
 
-/// How a column is carried across a step. The exact schemes differ in how the
-/// derivative of a step's Jacobian along a column (the only second derivative of the
-/// scheme) is taken: a central difference (error ~1e-10 relative: the covariance's and
-/// the score tests' Jacobian) or a forward one against the step's own Jacobian (error
-/// ~1e-5 relative in that term, one Jacobian per column and step instead of two: the
-/// search's, where only the path depends on it and the optimum does not). `Coarse` is
-/// not the derivative of the discrete step at all, only a cheap approximation of it.
+/// How the derivative of a step's Jacobian along a column (the only second derivative
+/// of the scheme) is taken: a central difference (error ~1e-10 relative: the
+/// covariance's and the score tests' Jacobian) or a forward one against the step's own
+/// Jacobian (error ~1e-5 relative in that term, one Jacobian per column and step
+/// instead of two: the search's, where only the path depends on it and the optimum does
+/// not).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Curvature {
     /// `(J(p + ε) − J(p − ε)) / 2ε` along the column: two Jacobians per column and step.
     Central,
     /// `(J(p + ε) − J(p)) / ε`, the step's own `J(p)` shared: one per column and step.
     Forward,
-    /// One trapezoidal step of the sensitivity equation `S' = J S + f_p` per accepted
-    /// step, on the steps the integrator took (one more Jacobian and 6×6 factorisation
-    /// per step, shared by the columns), the samples from the cubic through the step's
-    /// ends. Second order in the step, not the derivative of the discrete solution:
-    /// good enough for a search direction (the search's early steps), not for the
-    /// optimum, the covariance or a test (see `coarse` in the source). A column costs
-    /// two sparse products, two `∂f/∂p` and a solve per step, where the exact schemes
-    /// run the six-stage recursion.
-    Coarse,
 }
 
 /// A run with its sensitivities at the samples.
@@ -491,12 +481,7 @@ impl Stepper for SensStepper<'_> {
                 if failed.is_some() {
                     return;
                 }
-                let carried = if curvature == Curvature::Coarse {
-                    coarse(seg, cols, s, step, stages, buf)
-                } else {
-                    propagate(seg, cols, s, step, stages, work, buf, curvature)
-                };
-                match carried {
+                match propagate(seg, cols, s, step, stages, work, buf, curvature) {
                     Ok(()) => sample(step, cols, times, *delay, next_plant, out, buf, seg, s),
                     Err(e) => failed = Some(e),
                 }
@@ -712,7 +697,6 @@ fn propagate(
                 let (j0, ft0) = jac_at(model, &seg.opening, &x0);
                 ((jp - j0) / e, (ftp - ft0) / e)
             }
-            Curvature::Coarse => unreachable!("coarse columns run no stage recursion"),
         };
     }
     // The opening's sensitivity f_u is needed only by columns whose spool moves it.
@@ -784,88 +768,6 @@ fn propagate(
             return Err(SensError::Unsupported("a sensitivity is not finite".into()));
         }
         res.push((*s0, s1, d1, d2));
-    }
-    Ok(())
-}
-
-/// [`Curvature::Coarse`]: every column across one accepted step by one trapezoidal step
-/// of `S' = J S + f_p`, `S_1 = S_0 + h/2 (J_0 S_0 + f_p0 + J_1 S_1 + f_p1)`, with the
-/// Jacobians and `∂f/∂p` at the step's ends (`J_0` the step's own; the end's `f` from
-/// one right-hand side), and the dense output the cubic through `S_0`, `S_1` and their
-/// rates. Why the trapezoid: it neither damps nor excites the lightly damped oil
-/// column's oscillation (a linearly implicit Euler step, tried first, damped it: 40–75 %
-/// off on the `v_h0` and `e_oil` columns of S1, against 6–11 % for the trapezoid;
-/// BENCHMARKS.md, "Coarse columns for the search"). Neither is good enough for LM on
-/// rig A's 4-trace fit, so no fit uses this today. Why not a
-/// cheaper form of the exact recursion: what a column costs there is the six stages
-/// themselves (dropping `dJ k_i`, a W-method form, saves about a quarter); here a column
-/// is two sparse products, two `∂f/∂p` and one solve per step, and the step's shared
-/// work is one Jacobian, one right-hand side, one factorisation and two sets of `∂f/∂p`
-/// pieces. The spool columns' opening sensitivities enter as in [`propagate`], at the
-/// step's ends.
-fn coarse(
-    seg: &Segment<'_>,
-    cols: &[Col],
-    s: &[State],
-    step: &Step<6>,
-    stages: &Stages<6, RigLu>,
-    res: &mut Vec<ColumnStep>,
-) -> Result<(), SensError> {
-    let (t0, h, x0, x1) = (step.t0, step.h, step.x0, step.x1);
-    let t1 = t0 + h;
-    let model = seg.model;
-    let zero = State::zeros();
-    let (held, port_open) = branches(seg, step);
-    let (u0, ps0) = (seg.opening.opening(t0).0, seg.supply_at(t0));
-    let (u1, ps1) = (seg.opening.opening(t1).0, seg.supply_at(t1));
-    let (j1, f_u1, _) = model.jacobian_supplied(u1, port_open, ps1, seg.motion, &x1);
-    let Some(lu) = <RigLu as Factor<6>>::factor(&j1, 2.0 / h) else {
-        return Err(SensError::Unsupported(
-            "the coarse columns' matrix is singular".into(),
-        ));
-    };
-    let pieces = cols.iter().any(|c| c.param.is_some()).then(|| {
-        let f1 = seg.rhs(t1, &x1);
-        (
-            model.param_pieces_supplied(u0, port_open, ps0, seg.motion, &x0, stages.f[0]),
-            model.param_pieces_supplied(u1, port_open, ps1, seg.motion, &x1, f1),
-        )
-    });
-    let spool_moves = held.is_none() && cols.iter().any(|c| c.pieces.is_some());
-    let f_u0 = if spool_moves {
-        model
-            .jacobian_supplied(u0, port_open, ps0, seg.motion, &x0)
-            .1
-    } else {
-        zero
-    };
-    res.clear();
-    for (c, s0) in cols.iter().zip(s) {
-        if c.kind == Kind::Delay {
-            res.push((zero, zero, zero, zero));
-            continue;
-        }
-        let (mut fp0, mut fp1) = (zero, zero);
-        if let (Some(param), Some((p0, p1))) = (c.param, &pieces) {
-            fp0 = p0.derivative_of(param);
-            fp1 = p1.derivative_of(param);
-        }
-        if c.param.is_some() || matches!(c.kind, Kind::Phase(..)) {
-            if let (Some((op_p, op_m)), true) = (&c.pieces, spool_moves) {
-                let du = |t: f64| (op_p.state(t).u - op_m.state(t).u) / (2.0 * c.eps);
-                fp0 += f_u0 * du(t0);
-                fp1 += f_u1 * du(t1);
-            }
-        }
-        let d0 = Model::jac_mul(&stages.jac, s0) + fp0;
-        let s1 = lu.solve(s0 * (2.0 / h) + d0 + fp1);
-        let d1 = Model::jac_mul(&j1, &s1) + fp1;
-        if !s1.iter().all(|v| v.is_finite()) {
-            return Err(SensError::Unsupported("a sensitivity is not finite".into()));
-        }
-        // The cubic through the ends and their rates, in the dense output's form.
-        let (delta, a, b) = (s1 - s0, d0 * h, d1 * h);
-        res.push((*s0, s1, a - delta, delta * 2.0 - a - b));
     }
     Ok(())
 }

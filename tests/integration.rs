@@ -20,7 +20,6 @@ mod calibrate_foreign;
 mod chain;
 mod cli_export;
 mod cli_simulate;
-mod coarse_columns;
 mod command_timing;
 mod datasets;
 mod defects;

@@ -3,7 +3,7 @@
 
 use argmin::core::{Error, Jacobian, Operator};
 use nalgebra::{DMatrix, DVector};
-use pneuhyd::fit::lm::{levenberg_marquardt, CoarseJacobian, LmOptions};
+use pneuhyd::fit::lm::{levenberg_marquardt, LmOptions};
 use pneuhyd::fit::uncertainty::{ci95, from_jacobian, identifiability_warnings, t_quantile_975};
 use std::cell::Cell;
 use std::rc::Rc;
@@ -48,8 +48,6 @@ impl Operator for Rosenbrock {
         Ok(v(&[10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]]))
     }
 }
-
-impl CoarseJacobian for Rosenbrock {}
 
 impl Jacobian for Rosenbrock {
     type Param = DVector<f64>;
@@ -113,8 +111,6 @@ impl Operator for ExpDecay {
         ))
     }
 }
-
-impl CoarseJacobian for ExpDecay {}
 
 impl Jacobian for ExpDecay {
     type Param = DVector<f64>;
@@ -234,8 +230,6 @@ impl Operator for LinearFit {
     }
 }
 
-impl CoarseJacobian for LinearFit {}
-
 impl Jacobian for LinearFit {
     type Param = DVector<f64>;
     type Jacobian = DMatrix<f64>;
@@ -336,8 +330,6 @@ impl Operator for Shift {
     }
 }
 
-impl CoarseJacobian for Shift {}
-
 impl Jacobian for Shift {
     type Param = DVector<f64>;
     type Jacobian = DMatrix<f64>;
@@ -383,8 +375,6 @@ impl Operator for LogFit {
         Ok(v(&[x[0].ln() - 2.0_f64.ln(), x[1] - 1.0]))
     }
 }
-
-impl CoarseJacobian for LogFit {}
 
 impl Jacobian for LogFit {
     type Param = DVector<f64>;
@@ -437,8 +427,6 @@ impl Operator for Collinear {
         ))
     }
 }
-
-impl CoarseJacobian for Collinear {}
 
 impl Jacobian for Collinear {
     type Param = DVector<f64>;

@@ -1462,16 +1462,6 @@ impl Jacobian for Evaluator<'_> {
     }
 }
 
-impl crate::fit::lm::CoarseJacobian for Evaluator<'_> {
-    /// The search's early steps ([`crate::fit::lm::LmOptions::coarse_until`]): the coarse
-    /// sensitivity columns ([`Curvature::Coarse`]), finite differences where they do not
-    /// cover a trace.
-    fn coarse_jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, ArgminError> {
-        self.jacobian_with(&self.full(x), Curvature::Coarse, false, FD_STEP)
-            .map_err(|e| ArgminError::msg(e.to_string()))
-    }
-}
-
 /// Cost of a point that cannot be evaluated, for Nelder–Mead (finite so that the simplex
 /// statistics stay finite; far above any real cost).
 pub const FAILED_COST: f64 = 1e100;

@@ -28,16 +28,6 @@
 //! or if the step is within [`REPEAT_TOL`] of the last one that raised the cost), plus one
 //! Jacobian evaluation when the step is accepted (none at the last one with
 //! [`LmOptions::final_jacobian`] off).
-//!
-//! **Coarse Jacobians** ([`LmOptions::coarse_until`], [`CoarseJacobian`]). Far from the
-//! optimum a step needs a direction, not the exact Jacobian; near it the point LM stops
-//! at is where the gradient `Jᵀr` of the Jacobian it uses vanishes, so that Jacobian must
-//! be exact there. With `coarse_until > 0` the solver takes the problem's cheaper
-//! Jacobian until an accepted step reduces the cost by less than `coarse_until`
-//! (relative), and the exact one from then on. No stopping test is trusted on a coarse
-//! Jacobian: where one would stop (or the damping blow up, or a step that the coarse
-//! model predicted to gain little raises the cost), the solver takes the exact Jacobian
-//! at the current point instead and goes on.
 
 use argmin::core::{
     ArgminError, Error, Executor, IterState, Jacobian, Operator, Problem, Solver, State,
@@ -115,11 +105,6 @@ pub struct LmOptions {
     /// accepted step. `false` saves that evaluation for callers that do not use
     /// [`LmReport::jacobian`] (it is then `None`).
     pub final_jacobian: bool,
-    /// Take the problem's [`CoarseJacobian::coarse_jacobian`] at the start and at every
-    /// accepted point until an accepted step reduces the cost by less than this
-    /// (relative); the exact Jacobian from then on, and wherever a stopping test would
-    /// fire (module doc). `0` (the default): the exact Jacobian throughout.
-    pub coarse_until: f64,
 }
 
 impl Default for LmOptions {
@@ -138,7 +123,6 @@ impl Default for LmOptions {
             extrapolate: false,
             lambda0: 1e-3,
             final_jacobian: true,
-            coarse_until: 0.0,
         }
     }
 }
@@ -243,9 +227,6 @@ pub struct LevenbergMarquardt {
     max_step: Option<DVector<f64>>,
     extrapolate: bool,
     final_jacobian: bool,
-    coarse_until: f64,
-    /// Whether the state's Jacobian is the problem's coarse one.
-    coarse: bool,
     /// False when the solver stopped at a point where it evaluated no Jacobian (the
     /// state's Jacobian is then the previous point's).
     jacobian_at_x: bool,
@@ -286,7 +267,6 @@ impl LevenbergMarquardt {
             ("cost_noise", opts.cost_noise),
             ("xtol", opts.xtol),
             ("gtol", opts.gtol),
-            ("coarse_until", opts.coarse_until),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(invalid(format!(
@@ -343,8 +323,6 @@ impl LevenbergMarquardt {
             max_step: opts.max_step.clone(),
             extrapolate: opts.extrapolate,
             final_jacobian: opts.final_jacobian,
-            coarse_until: opts.coarse_until,
-            coarse: false,
             jacobian_at_x: true,
             bad_step: None,
             lambda: opts.lambda0,
@@ -516,37 +494,20 @@ where
     }
 }
 
-/// A problem whose Jacobian has a cheaper approximation, good enough for a search
-/// direction far from the optimum ([`LmOptions::coarse_until`]). The default is the exact
-/// Jacobian, for problems that have nothing cheaper.
-pub trait CoarseJacobian: Jacobian {
-    /// An approximation of [`Jacobian::jacobian`] at `x`, cheaper to evaluate.
-    fn coarse_jacobian(&self, x: &Self::Param) -> Result<Self::Jacobian, Error> {
-        self.jacobian(x)
-    }
-}
-
-/// Like [`try_residual`] for the Jacobian (shape `m × n`) at `x`, whose residual is `r`
-/// (the problem's coarse one if `coarse`): the Jacobian with its gradient `Jᵀr` and
-/// column norms ([`crate::fit::evaluation::tall::column_stats`]), `None` where an entry
-/// is not finite.
+/// Like [`try_residual`] for the Jacobian (shape `m × n`) at `x`, whose residual is `r`:
+/// the Jacobian with its gradient `Jᵀr` and column norms ([`crate::fit::evaluation::tall::column_stats`]),
+/// `None` where an entry is not finite.
 fn try_jacobian<O>(
     problem: &mut Problem<O>,
     x: &DVector<f64>,
     r: &DVector<f64>,
     n: usize,
-    coarse: bool,
 ) -> Result<Option<JacobianAt>, Error>
 where
-    O: CoarseJacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
+    O: Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
 {
     let m = r.len();
-    let j = if coarse {
-        problem.problem("jacobian_count", |p| p.coarse_jacobian(x))
-    } else {
-        problem.jacobian(x)
-    };
-    match j {
+    match problem.jacobian(x) {
         Ok(j) if j.shape() != (m, n) => Err(violated(format!(
             "Levenberg-Marquardt: Jacobian is {}x{}, expected {m}x{n}",
             j.nrows(),
@@ -573,7 +534,7 @@ struct JacobianAt {
 impl<O> Solver<O, LmState> for LevenbergMarquardt
 where
     O: Operator<Param = DVector<f64>, Output = DVector<f64>>
-        + CoarseJacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
+        + Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
 {
     fn name(&self) -> &str {
         "Levenberg-Marquardt (bounded, Marquardt-scaled)"
@@ -623,12 +584,7 @@ where
             )));
         }
         let m = r.len();
-        let coarse = self.coarse_until > 0.0;
-        let j = if coarse {
-            problem.problem("jacobian_count", |p| p.coarse_jacobian(&x))?
-        } else {
-            problem.jacobian(&x)?
-        };
+        let j = problem.jacobian(&x)?;
         if j.shape() != (m, n) {
             return Err(violated(format!(
                 "Levenberg-Marquardt: Jacobian is {}x{}, expected {m}x{n}",
@@ -651,12 +607,11 @@ where
         self.cache = None;
         self.jacobian_at_x = true;
         self.bad_step = None;
-        self.coarse = coarse;
         self.diag = DVector::zeros(0);
         self.update_diag(&cn);
         let cost = 0.5 * r.norm_squared();
         let sg = self.scaled_gradient(&x, &cn, &r, &g);
-        if sg <= self.gtol && !coarse {
+        if sg <= self.gtol {
             self.status = LmStatus::Gtol {
                 scaled_gradient: sg,
             };
@@ -843,11 +798,6 @@ where
                 } else {
                     None
                 };
-                // A stop judged on a coarse Jacobian is not one: the exact Jacobian at the
-                // new point, and on (module doc). The coarse one again only while the
-                // steps still gain more than `coarse_until`.
-                let early = early.filter(|_| !self.coarse);
-                let coarse_next = self.coarse && rel_a > self.coarse_until;
                 if let (Some(st), false) = (&early, self.final_jacobian) {
                     // Stopped, and the caller does not want the Jacobian here.
                     self.status = st.clone();
@@ -857,14 +807,13 @@ where
                         argmin::kv!("lambda" => lambda_used; "rho" => rho; "accepted" => true;);
                     return Ok((state.param(x_b).residuals(r_b).cost(c_b), Some(kv)));
                 }
-                if let Some(j_t) = try_jacobian(problem, &x_b, &r_b, n, coarse_next)? {
-                    accepted = Some((x_b, r_b, c_b, j_t, early, coarse_next));
+                if let Some(j_t) = try_jacobian(problem, &x_b, &r_b, n)? {
+                    accepted = Some((x_b, r_b, c_b, j_t, early));
                 }
             }
         }
 
-        if let Some((x_t, r_t, c_t, j_t, early, coarse_next)) = accepted {
-            self.coarse = coarse_next;
+        if let Some((x_t, r_t, c_t, j_t, early)) = accepted {
             self.lambda *= (1.0 / 3.0_f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
             self.lambda = self.lambda.max(LAMBDA_MIN);
             self.nu = 2.0;
@@ -874,7 +823,7 @@ where
             self.cache = None;
             if let Some(st) = early {
                 self.status = st;
-            } else if sg <= self.gtol && !self.coarse {
+            } else if sg <= self.gtol {
                 self.status = LmStatus::Gtol {
                     scaled_gradient: sg,
                 };
@@ -931,23 +880,6 @@ where
             "lambda" => lambda_used; "rho" => rho; "accepted" => false;
             "evaluated" => evaluated.is_some();
         );
-        // On a coarse Jacobian, a stop, or a step the coarse model predicted to gain
-        // little that raised the cost, says the model is spent: the exact Jacobian here.
-        let spent = evaluated.is_some_and(|a| a < 0.0) && pred < self.coarse_until * cost;
-        if self.coarse && (self.status != LmStatus::Running || spent) {
-            if let Some(JacobianAt { j, g, cn }) = try_jacobian(problem, &x, &r, n, false)? {
-                self.coarse = false;
-                self.status = LmStatus::Running;
-                if self.lambda > LAMBDA_MAX || !self.lambda.is_finite() {
-                    self.lambda = self.lambda0;
-                    self.nu = 2.0;
-                }
-                self.cache = None;
-                self.bad_step = None;
-                self.update_diag(&cn);
-                return Ok((state.jacobian(j).gradient(g), Some(kv)));
-            }
-        }
         Ok((state, Some(kv)))
     }
 
@@ -1014,7 +946,7 @@ pub fn levenberg_marquardt<P>(
 ) -> Result<LmReport<P>, Error>
 where
     P: Operator<Param = DVector<f64>, Output = DVector<f64>>
-        + CoarseJacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
+        + Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
 {
     let solver = LevenbergMarquardt::new(opts)?;
     let max_iters = opts.max_iters;
@@ -1082,8 +1014,6 @@ mod tests {
         }
     }
 
-    impl CoarseJacobian for Linear {}
-
     impl Jacobian for Linear {
         type Param = DVector<f64>;
         type Jacobian = DMatrix<f64>;
@@ -1108,8 +1038,6 @@ mod tests {
             }
         }
     }
-
-    impl CoarseJacobian for FailsAway {}
 
     impl Jacobian for FailsAway {
         type Param = DVector<f64>;
@@ -1284,8 +1212,6 @@ mod tests {
         }
     }
 
-    impl CoarseJacobian for WrongSlope {}
-
     impl Jacobian for WrongSlope {
         type Param = DVector<f64>;
         type Jacobian = DMatrix<f64>;
@@ -1367,8 +1293,6 @@ mod tests {
         }
     }
 
-    impl CoarseJacobian for Rough {}
-
     impl Jacobian for Rough {
         type Param = DVector<f64>;
         type Jacobian = DMatrix<f64>;
@@ -1432,107 +1356,5 @@ mod tests {
         for i in 0..2 {
             assert!((0.0..=0.5).contains(&rep.x[i]));
         }
-    }
-
-    /// Exponential decay `y = a·exp(−k t)` whose coarse Jacobian is taken at a decay rate
-    /// 20 % off: what LM's direction may take, not its stop.
-    struct Decay {
-        t: Vec<f64>,
-        y: Vec<f64>,
-    }
-
-    impl Operator for Decay {
-        type Param = DVector<f64>;
-        type Output = DVector<f64>;
-        fn apply(&self, x: &DVector<f64>) -> Result<DVector<f64>, Error> {
-            Ok(DVector::from_iterator(
-                self.t.len(),
-                self.t
-                    .iter()
-                    .zip(&self.y)
-                    .map(|(t, y)| x[0] * (-x[1] * t).exp() - y),
-            ))
-        }
-    }
-
-    impl Jacobian for Decay {
-        type Param = DVector<f64>;
-        type Jacobian = DMatrix<f64>;
-        fn jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, Error> {
-            let mut j = DMatrix::zeros(self.t.len(), 2);
-            for (i, t) in self.t.iter().enumerate() {
-                let e = (-x[1] * t).exp();
-                j[(i, 0)] = e;
-                j[(i, 1)] = -x[0] * t * e;
-            }
-            Ok(j)
-        }
-    }
-
-    impl CoarseJacobian for Decay {
-        fn coarse_jacobian(&self, x: &DVector<f64>) -> Result<DMatrix<f64>, Error> {
-            // The decay rate 20 % off: columns outside the exact ones' span, so that the
-            // coarse Jacobian's fixed point is not the optimum.
-            self.jacobian(&DVector::from_vec(vec![x[0], 1.2 * x[1]]))
-        }
-    }
-
-    /// With coarse Jacobians for the early steps, LM still stops where the exact
-    /// gradient vanishes (the point of the exact run, to its own tolerance), never where
-    /// the coarse one does: a stop judged on the coarse Jacobian would leave `Jᵀr` of the
-    /// exact one far from zero.
-    #[test]
-    fn coarse_jacobians_stop_at_the_exact_optimum() {
-        let t: Vec<f64> = (0..40).map(|i| 0.1 * i as f64).collect();
-        // Noisy data, so that the residual at the optimum is not zero and the coarse
-        // Jacobian's fixed point differs from the exact one.
-        let y: Vec<f64> = t
-            .iter()
-            .enumerate()
-            .map(|(i, t)| 2.0 * (-0.7 * t).exp() + 0.05 * ((i * 7919 % 13) as f64 / 6.0 - 1.0))
-            .collect();
-        let run = |coarse_until: f64| {
-            let opts = LmOptions {
-                coarse_until,
-                ftol: 1e-14,
-                xtol: 1e-14,
-                ..Default::default()
-            };
-            let p = Decay {
-                t: t.clone(),
-                y: y.clone(),
-            };
-            levenberg_marquardt(p, DVector::from_vec(vec![1.0, 0.2]), &opts).unwrap()
-        };
-        let exact = run(0.0);
-        let coarse = run(1e-3);
-        assert!(
-            exact.converged && coarse.converged,
-            "{} / {}",
-            exact.reason,
-            coarse.reason
-        );
-        let d = (&coarse.x - &exact.x).norm() / exact.x.norm();
-        assert!(
-            d < 1e-7,
-            "coarse run ends {d:e} (relative) from the exact one"
-        );
-        // The exact gradient vanishes there, the coarse one does not: the two fixed
-        // points differ, and the run chose the exact one.
-        let scaled = |j: DMatrix<f64>| {
-            let g = j.transpose() * &coarse.residual;
-            (0..2)
-                .map(|c| g[c].abs() / (j.column(c).norm() * coarse.residual.norm()))
-                .fold(0.0, f64::max)
-        };
-        let p = &coarse.problem;
-        let (g, g_coarse) = (
-            scaled(p.jacobian(&coarse.x).unwrap()),
-            scaled(p.coarse_jacobian(&coarse.x).unwrap()),
-        );
-        assert!(
-            g < 1e-7 && g_coarse > 1e-3,
-            "scaled gradients: exact {g:e}, coarse {g_coarse:e}"
-        );
     }
 }
