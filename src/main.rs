@@ -6,7 +6,7 @@
 
 use pneuhyd::{
     calibrate, design, error, experiment, export, fit, input_file, law, limits, model, numfmt,
-    params, plan, population, record, rig_file, scenarios, simulate, synth, trace,
+    params, plan, population, record, rig_file, scenarios, simulate, synth, thermal, trace,
 };
 
 mod cli;

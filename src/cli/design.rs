@@ -144,6 +144,15 @@ pub struct DesignArgs {
     /// DESIGN.toml's run then lasts horizon + hold.
     #[arg(long, value_parser = super::units::seconds, value_name = "T")]
     pub hold: Option<f64>,
+    /// Design for the rig at this oil temperature, °C (in [-40, 150]). With --robust, a
+    /// fit with the thermal law (`--select thermal`) gives c_eta (and e_oil where it
+    /// follows too) at T by its coefficients, with its uncertainty at T, instead of the
+    /// runs' mean with their half range as a drift allowance; with a rig file, its
+    /// thermal_k_eta/thermal_k_oil move c_eta/e_oil to T. A fit or rig without a thermal
+    /// law is refused. DESIGN.json records it as `oil_temp_c` (docs/design.md, "A fit
+    /// with per-trace parameters").
+    #[arg(long, value_name = "CELSIUS", allow_negative_numbers = true)]
+    pub oil_temp: Option<f64>,
     /// Check the design on N rigs drawn from the uncertainty (Monte Carlo) and report
     /// the fraction that ends locked within tol (at most 100000, and draws x horizon at
     /// most 300000 s: docs/limits.md; an estimate first when it takes longer than 10 s).
@@ -242,6 +251,17 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         return run_lead_table(a);
     }
     check_files(&args)?;
+    if let Some(t) = args.oil_temp {
+        crate::thermal::check_oil_temp(t)
+            .map_err(|why| InputError::new(format!("--oil-temp {t}: {why}")))?;
+        if args.fleet.is_some() {
+            return Err(InputError::new(format!(
+                "--oil-temp {t}: a fleet's population has no thermal law; give --robust FIT.json \
+                 of a fit with --select thermal"
+            ))
+            .into());
+        }
+    }
     crate::limits::count(
         "--monte-carlo",
         args.monte_carlo,
@@ -265,8 +285,14 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         (s, Some(p)) => {
             let fit =
                 crate::design::uncertainty::read_fit_file(p).map_err(|e| e.context("--robust"))?;
-            // Per-trace and thermal fits: the rig at the traces' mean (docs/design.md).
-            let fit = crate::fit::output::design_view::design_view(&fit);
+            // Per-trace and thermal fits: the rig at the traces' mean, or a thermal one at
+            // the temperature asked for (docs/design.md).
+            let fit = match args.oil_temp {
+                Some(t) => crate::thermal::fit_at_oil_temp(&fit, t).map_err(|why| {
+                    InputError::new(format!("--oil-temp {t}: {}: {why}", p.display()))
+                })?,
+                None => crate::fit::output::design_view::design_view(&fit),
+            };
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
@@ -300,8 +326,14 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             };
             (rig, u)
         }
-        (Some(s), None) => (args.rig.load()?, Uncertainty::Spread(parse_spread(s)?)),
-        (None, None) => (args.rig.load()?, Uncertainty::None),
+        (Some(s), None) => (
+            rig_at_oil_temp(args.rig.load()?, args.oil_temp)?,
+            Uncertainty::Spread(parse_spread(s)?),
+        ),
+        (None, None) => (
+            rig_at_oil_temp(args.rig.load()?, args.oil_temp)?,
+            Uncertainty::None,
+        ),
     };
     if let Some((line, _)) = &fit_line {
         say!("design: {line}");
@@ -362,6 +394,17 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     if !drift.is_empty() {
         d.notes.insert(0, crate::design::drift::note(&drift));
         d.drift = drift;
+    }
+    if let Some(t) = args.oil_temp {
+        d.oil_temp_c = Some(t);
+        d.notes.insert(
+            0,
+            format!(
+                "designed for the rig at oil temperature {t} °C: c_eta {} N s/m, e_oil {} Pa",
+                crate::numfmt::sig(rig.c_eta, 5),
+                crate::numfmt::sig(rig.e_oil, 4)
+            ),
+        );
     }
     match fit_line {
         Some((line, true)) => d.forced = Some(line),
@@ -492,6 +535,28 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
 
 /// Refuses, before the design runs, outputs that would overwrite an input (the rig file,
 /// the --robust FIT.json) or each other.
+/// A rig file's rig at the oil temperature `--oil-temp` asks for (unchanged without one);
+/// an error where the rig has no thermal law to move it there.
+fn rig_at_oil_temp(
+    rig: crate::params::Rig,
+    t: Option<f64>,
+) -> Result<crate::params::Rig, InputError> {
+    match t {
+        None => Ok(rig),
+        Some(t) if crate::thermal::follows(&rig) => {
+            let mut r = crate::thermal::at_oil_temp(&rig, t);
+            // The design runs at that one temperature.
+            (r.thermal_k_eta, r.thermal_k_oil) = (0.0, 0.0);
+            Ok(r)
+        }
+        Some(t) => Err(InputError::new(format!(
+            "--oil-temp {t}: the rig has no thermal law (thermal_k_eta and thermal_k_oil are \
+             0), so no temperature moves it; give --robust FIT.json of a fit with --select \
+             thermal, or set the coefficients (docs/effects.md, \"Oil temperature\")"
+        ))),
+    }
+}
+
 fn check_files(args: &DesignArgs) -> Result<(), InputError> {
     let mut inputs: Vec<&Path> = args.rig.rig.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.robust.as_deref());

@@ -28,6 +28,12 @@ pub struct SimulateArgs {
     /// Print the integrator's work counts and the events to stderr.
     #[arg(long)]
     verbose: bool,
+    /// Run the rig at this oil temperature, °C (in [-40, 150]): c_eta and e_oil moved by
+    /// the rig's thermal_k_eta and thermal_k_oil (a thermal fit's FIT.json has them; a rig
+    /// without them is refused), the temperature written as `# oil_temp_c`. See
+    /// docs/effects.md, "Oil temperature".
+    #[arg(long, value_name = "CELSIUS", allow_negative_numbers = true)]
+    oil_temp: Option<f64>,
     #[command(flatten)]
     rig: RigArgs,
 }
@@ -70,7 +76,23 @@ fn check_files(a: &SimulateArgs, exp: &Experiment) -> Result<(), crate::error::I
 }
 
 pub fn run(a: SimulateArgs) -> CmdResult {
-    let rig = a.rig.load()?;
+    let loaded = a.rig.load()?;
+    let rig = match a.oil_temp {
+        None => loaded,
+        Some(t) => {
+            crate::thermal::check_oil_temp(t)
+                .map_err(|why| crate::error::InputError::new(format!("--oil-temp {t}: {why}")))?;
+            if !crate::thermal::follows(&loaded) {
+                return Err(crate::error::InputError::new(format!(
+                    "--oil-temp {t}: the rig has no thermal law (thermal_k_eta and \
+                     thermal_k_oil are 0), so no temperature moves it (docs/effects.md, \
+                     \"Oil temperature\")"
+                ))
+                .into());
+            }
+            crate::thermal::at_oil_temp(&loaded, t)
+        }
+    };
     let exp = Experiment::from_file(&a.experiment)?;
     exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;
     check_files(&a, &exp)?;
@@ -92,13 +114,18 @@ pub fn run(a: SimulateArgs) -> CmdResult {
         ..Default::default()
     };
     let res = exp.simulate(&rig, &opts).map_err(Error::Sim)?;
-    let trace = sim_trace(
+    let mut trace = sim_trace(
         &a.out.display().to_string(),
         &rig,
         &exp.law,
         exp.run.start(),
         &res,
     );
+    if let Some(t) = a.oil_temp {
+        trace
+            .meta
+            .push((crate::thermal::OIL_TEMP_KEY.into(), format!("{t}")));
+    }
     write_trace(&a.out, &trace)?;
     say!(
         "{}",

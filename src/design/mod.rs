@@ -195,6 +195,9 @@ pub struct Design {
     /// The drift allowance the scenarios include beyond a fit's intervals
     /// ([`drift`]): (parameter, relative half-width); empty without one.
     pub drift: Vec<(String, f64)>,
+    /// The oil temperature the design was made for, °C (`design --oil-temp`); `None`:
+    /// the rig as given (a thermal fit: at its runs' mean).
+    pub oil_temp_c: Option<f64>,
     /// Set when the design was made from a fit flagged as untrustworthy
     /// (`--accept-fit-warnings`): the flags, for the first line of every report.
     pub forced: Option<String>,
@@ -911,6 +914,7 @@ pub fn design_watched(
         notes,
         pulled,
         drift: vec![],
+        oil_temp_c: None,
         forced: None,
         scenarios,
         vector,

@@ -177,6 +177,9 @@ fn request_json(d: &Design) -> Value {
         "margins": d.request.margins,
         "sqp": d.request.sqp,
     });
+    if let (Some(t), Value::Object(map)) = (d.oil_temp_c, &mut r) {
+        map.insert("oil_temp_c".into(), json!(t));
+    }
     if let (Some(h), Value::Object(map)) = (d.request.hold, &mut r) {
         map.insert("hold_s".into(), json!(h));
         map.insert(
