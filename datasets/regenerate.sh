@@ -47,3 +47,11 @@ cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experimen
 cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/sequence_steps.toml --drop p_h1,p_h2,p_p1,p_p2 --seed 407 --out datasets/D/sequence_no_pressures.csv
 cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/valve_switch.toml --seed 408 --out datasets/D/valve_switch.csv
 cargo run --release -- synth --rig datasets/rigs/D.toml --rig-name D --experiment datasets/experiments/throttle_steps.toml --seed 409 --out datasets/D/throttle_steps.csv
+
+# Rig E: a worn, warm rig (3 % spool overlap, a supply drooping 0.25 bar at choked flow, a leaky lock, Coulomb friction), six runs of one morning with the oil warming from 24 to 32 °C (each run's temperature in its header); the fastest speed run also logs its supply pressure (p_s_pa); default sensors.
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/speed_u030.toml --oil-temp 24.0 --seed 601 --out datasets/E/speed_u030.csv
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/speed_u060.toml --oil-temp 25.6 --seed 602 --out datasets/E/speed_u060.csv
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/speed_u100.toml --oil-temp 27.2 --log-supply --seed 603 --out datasets/E/speed_u100.csv
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/retract_u060.toml --oil-temp 28.8 --seed 604 --out datasets/E/retract_u060.csv
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/valve_switch.toml --oil-temp 30.4 --seed 605 --out datasets/E/valve_switch.csv
+cargo run --release -- synth --rig datasets/rigs/E.toml --rig-name E --experiment datasets/experiments/position_hold.toml --oil-temp 32.0 --seed 606 --out datasets/E/position_hold.csv

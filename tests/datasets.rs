@@ -128,7 +128,13 @@ fn every_trace_regenerates_byte_for_byte() {
         .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(tr.meta("rig"), Some(value_of(args, "--rig-name")));
         assert_eq!(tr.meta("synthetic"), Some("true"));
-        assert!(tr.len() == 2001 && tr.throttle.is_some() && tr.velocity.is_none());
+        // 2 s at 1 kHz, or as long as the experiment runs (rig E's position_hold: 3.5 s).
+        let exp = pneuhyd::experiment::Experiment::from_file(
+            &root().join(value_of(args, "--experiment")),
+        )
+        .unwrap();
+        let samples = (exp.run.t_end * exp.run.rate_hz).round() as usize + 1;
+        assert!(tr.len() == samples && tr.throttle.is_some() && tr.velocity.is_none());
     }
 }
 
@@ -141,8 +147,8 @@ fn the_card_documents_every_command_and_the_true_parameters() {
             "datasets/README.md lacks the command\n{line}"
         );
     }
-    // The parameter table: `| name | unit | reference | A | B | C | D |`.
-    let rigs: Vec<Rig> = ["A", "B", "C", "D"]
+    // The parameter table: `| name | unit | reference | A | B | C | D | E |`.
+    let rigs: Vec<Rig> = ["A", "B", "C", "D", "E"]
         .iter()
         .map(|r| Rig::from_toml_file(&root().join(format!("datasets/rigs/{r}.toml"))).unwrap())
         .collect();
@@ -155,7 +161,7 @@ fn the_card_documents_every_command_and_the_true_parameters() {
         let cells: Vec<f64> = row
             .split('|')
             .skip(3)
-            .take(5)
+            .take(6)
             .map(|c| {
                 let c = c.trim().trim_matches('*');
                 c.parse().unwrap_or_else(|_| panic!("'{c}' in {row}"))

@@ -248,8 +248,9 @@ fn in_ci(out: &FitOutcome, truth: &Rig) {
 /// Measured-like runs of the drooping rig (noise, offsets, quantisation, the supply
 /// sensor's own offset and noise): the valve switch with its supply logged, fitted on a
 /// rig with **no** droop, holds the truth inside every ci95 with its residuals at the
-/// noise but for the supply sensor's own noise, which the replay takes as input
-/// (residual variance 1.25); the same run without its channel puts `v_p0` far off (the
+/// noise: the replay takes the supply reading as its input, smoothed at the bandwidth
+/// its noise leaves (residual variance 0.99; 1.25 with the raw reading, whose noise the
+/// chamber follows through the open valve); the same run without its channel puts `v_p0` far off (the
 /// stiff supply fills too fast), and with the logged droop turned into a rise (the
 /// channel mirrored about `p_a`, a wrong-sign droop) the residuals are flagged, far above
 /// the right sign's. Next to runs without the channel
@@ -279,10 +280,10 @@ fn a_fit_with_the_logged_supply_needs_no_droop_and_a_wrong_sign_one_misfits() {
         v_p0.value, v_p0.ci95
     );
     assert!(v_p0.ci95[0] > truth.v_p0, "{:?}", v_p0.ci95);
-    // The supply sensor's noise (500 Pa) enters the fed chamber as an input, which the
-    // model cannot tell from the plant: the residual variance rises above the noise by
-    // that alone (measured 1.25 on this seed; docs/effects.md).
-    assert!(with.residual_variance <= 1.5, "{}", with.residual_variance);
+    // The supply sensor's noise (500 Pa) would enter the fed chamber as an input the
+    // model cannot tell from the plant; smoothed first, it leaves the residuals at the
+    // noise (measured 0.99 on this seed, 1.25 raw; docs/effects.md).
+    assert!(with.residual_variance <= 1.1, "{}", with.residual_variance);
     in_ci(&with, &truth);
 
     let mut mirrored = logged.clone();
@@ -291,7 +292,7 @@ fn a_fit_with_the_logged_supply_needs_no_droop_and_a_wrong_sign_one_misfits() {
     }
     let wrong = fit_of(&start, &[mirrored], &free);
     eprintln!("wrong sign: residual variance {}", wrong.residual_variance);
-    // Measured 2.23 against the right sign's 1.25: flagged as residuals above the noise.
+    // Measured 1.99 against the right sign's 0.99: flagged as residuals above the noise.
     assert!(
         wrong.residual_variance > 1.7 * with.residual_variance,
         "{}",

@@ -15,6 +15,7 @@ mod map;
 pub mod overrides;
 pub mod plausible;
 mod read;
+pub mod supply;
 mod write;
 
 #[cfg(test)]

@@ -1607,12 +1607,12 @@ mod tests {
     fn the_thermal_column_agrees_with_finite_differences() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         let rig =
-            crate::params::Rig::from_toml_file(&root.join("datasets_worn/E.toml")).expect("rig E");
+            crate::params::Rig::from_toml_file(&root.join("datasets/rigs/E.toml")).expect("rig E");
         let traces: Vec<Trace> = ["speed_u060", "valve_switch"]
             .iter()
             .map(|n| {
                 read_trace(
-                    &root.join(format!("datasets_worn/E/{n}.csv")),
+                    &root.join(format!("datasets/E/{n}.csv")),
                     &ReadOptions::default(),
                 )
                 .expect("a dataset trace")

@@ -181,17 +181,16 @@ impl ReplayInput {
 /// neighbours are none, Pa (a millionth of a pascal: far below any sensor's step).
 const SUPPLY_COLLINEAR: f64 = 1e-6;
 
-/// The logged supply's drop `(t − t_shift, level − p_s)` below its level at rest, the
-/// median of the channel; collinear knots merged; `None` without a `p_s` channel or
-/// without a value in it.
+/// The logged supply's drop `(t − t_shift, level − p_s)` below its level at rest
+/// ([`crate::trace::supply::rest_level`]), the reading smoothed first
+/// ([`crate::trace::supply::smoothed`]); collinear knots merged; `None` without a `p_s`
+/// channel or without a value in it.
 ///
 /// Why a drop and not the pressure itself: a supply sensor reads with an offset like
 /// every pressure sensor, and the supply at rest is what the rig's `p_a` already is (the
 /// settled start is at it). Fed with the raw reading, a 1 kPa offset moves the driving
 /// force by `1 kPa · s_p` for the whole run, and on a valve-switch run of the
-/// documentation's test rig it biased `c_eta` by 4 % (docs/effects.md). The median is
-/// the level where the supply rests for most of the run (no flow, no droop), as it does
-/// on a positioning rig: a run that draws flow for more than half its samples shifts it.
+/// documentation's test rig it biased `c_eta` by 4 % (docs/effects.md).
 ///
 /// Replayed at its sample times, as the command is: with a sensor delay the supply
 /// sensor reads late like the chamber sensors, and the replay does not shift it (a
@@ -207,14 +206,12 @@ pub fn supply_drop(trace: &Trace, t_shift: f64) -> Option<Vec<(f64, f64)>> {
     if logged.is_empty() {
         return None;
     }
-    let mut sorted: Vec<f64> = logged.iter().map(|k| k.1).collect();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let level = if n % 2 == 1 {
-        sorted[n / 2]
-    } else {
-        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-    };
+    let settled = matches!(trace.chambers(), Ok(Chambers::Settled));
+    let raw: Vec<f64> = logged.iter().map(|k| k.1).collect();
+    let level = crate::trace::supply::rest_level(&raw, settled);
+    // The reading's noise would enter the fed chamber as the plant's supply: smoothed
+    // first, zero-phase, at the bandwidth its own noise leaves (docs/effects.md).
+    let logged = crate::trace::supply::smoothed(logged);
     let knots: Vec<(f64, f64)> = logged.iter().map(|&(t, p)| (t, level - p)).collect();
     Some(merge_collinear(&knots, SUPPLY_COLLINEAR))
 }
