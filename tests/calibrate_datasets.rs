@@ -1,19 +1,21 @@
 //! The main job on the shipped datasets (README.md, docs/calibrate.md): `calibrate datasets --free c_eta,v_h0,v_p0,e_oil,f_c --select
-//! air,spool,spool2,delay,stribeck,leak --out fits`, run in this process.
+//! air,spool,spool2,delay,stribeck,leak,overlap,supply,drift,thermal --out fits`, run in this process.
 //!
 //! - It exits 0 under the default `--fail-on mismatch,not-converged`: no rig is a
 //!   mismatch once each is fitted with the effects its data choose.
 //! - The exact-model rigs A and B keep the base structure; rig C (entrained air, a
 //!   first-order spool) gets `air` and `spool`; rig D (a second-order spool, air, a 2 ms
-//!   sensor delay, friction) `spool2`, `air` and `delay`. (C and D are not
+//!   sensor delay, friction) `spool2`, `air` and `delay`; the worn, warm rig E (a spool
+//!   overlap, a drooping supply, a leak, oil warming run by run, each run's temperature in
+//!   its header) `overlap`, `leak`, `supply` and `thermal`. (C, D and E are not
 //!   explained by the base model alone; with `--select` they must be, so that is what is
 //!   asserted.)
 //! - For every rig, every true parameter of the dataset card (`datasets/rigs/*.toml`),
 //!   the chosen effects' included, lies inside its reported interval widened to 99.9 %
-//!   (3.29 instead of 1.96 standard errors on each side), and at most four of the 26
+//!   (3.29 instead of 1.96 standard errors on each side), and at most five of the 35
 //!   truths lie outside the 95 % intervals (a calibrated estimator exceeds that about one
 //!   time in a hundred); no trace is a mismatch. One seed cannot test a 95 % rate: with
-//!   26 intervals all of them cover only one time in four. On the shipped seed rig D's
+//!   35 intervals all of them cover only one time in six. On the shipped seed rig D's
 //!   `e_oil` is 2.3 standard errors high (and `air_fraction`, correlated −0.86 with it,
 //!   2 low); the 95 % rate itself is measured over 50 seeds by
 //!   `datasets/coverage_d.sh` (BENCHMARKS.md, "Effects, structure selection and intervals": 94–100 %).
@@ -26,7 +28,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 const FREE: &str = "c_eta,v_h0,v_p0,e_oil,f_c";
-const SELECT: &str = "air,spool,spool2,delay,stribeck,leak";
+const SELECT: &str = "air,spool,spool2,delay,stribeck,leak,overlap,supply,drift,thermal";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -69,7 +71,7 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
     assert_eq!(cli::run_from(&argv).unwrap(), 0);
 
     let mut outside95 = vec![];
-    for rig in ["A", "B", "C", "D"] {
+    for rig in ["A", "B", "C", "D", "E"] {
         let text = std::fs::read_to_string(out.join(format!("groups/{rig}/result.json"))).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(v["status"], "fitted", "{rig}: {}", v["reason"]);
@@ -98,7 +100,11 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
             }
         }
         let rows = v["rows"].as_array().unwrap();
-        let n_traces = if rig == "D" { 9 } else { 8 };
+        let n_traces = match rig {
+            "D" => 9,
+            "E" => 6,
+            _ => 8,
+        };
         assert_eq!(rows.len(), n_traces, "{rig}: {} traces", rows.len());
         assert!(
             outside.is_empty(),
@@ -124,17 +130,18 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
         let want: &[&str] = match rig {
             "C" => &["air", "spool"],
             "D" => &["air", "delay", "spool2"],
+            "E" => &["leak", "overlap", "supply", "thermal"],
             _ => &[],
         };
         assert_eq!(sorted, want, "rig {rig}: structure {structure}");
         assert!(structure.starts_with("base"), "rig {rig}: {structure}");
     }
     eprintln!("truths outside their 95 % intervals: {outside95:?}");
-    assert!(outside95.len() <= 4, "{outside95:?}");
+    assert!(outside95.len() <= 5, "{outside95:?}");
 
     // The report shows each rig's structure and its comparison table.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    assert_eq!(html.matches("<h3>Structure selection</h3>").count(), 4);
+    assert_eq!(html.matches("<h3>Structure selection</h3>").count(), 5);
     assert!(html.contains("0 mismatch"));
 
     let fresh = files(&out);
@@ -148,7 +155,7 @@ fn main_job_selects_each_rigs_effects_recovers_the_card_truths_and_reproduces_fi
         assert!(
             committed[name] == *bytes,
             "fits/{} differs from the main job's output: rerun `cargo run --release -- \
-             calibrate datasets --free {FREE} --out fits` and commit it",
+             calibrate datasets --free {FREE} --select {SELECT} --out fits` and commit it",
             name.display()
         );
     }

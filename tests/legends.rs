@@ -266,7 +266,7 @@ fn fit_plot_legends_cover_no_data() {
 #[test]
 fn report_trace_figures_legends_cover_no_data() {
     let mut n = 0;
-    for g in ["A", "B", "C", "D"] {
+    for g in ["A", "B", "C", "D", "E"] {
         let p = root().join("fits/groups").join(g).join("curves.json");
         let Ok(text) = std::fs::read_to_string(&p) else {
             continue;

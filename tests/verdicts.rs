@@ -190,5 +190,16 @@ fn fit_json_calibrate_and_the_design_gate_agree_on_every_fit_of_the_datasets() {
         assert_eq!(worst, Some(fit.status), "{group}: summary.csv");
         seen += 1;
     }
-    assert_eq!(seen, 4);
+    // One group per rig of the dataset card (datasets/rigs/*.toml).
+    let rigs = std::fs::read_dir(root().join("datasets/rigs"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "toml")
+        })
+        .count();
+    assert_eq!(seen, rigs);
 }

@@ -14,7 +14,7 @@ import pytest
 import pneuhyd
 
 MAIN_FREE = "c_eta,v_h0,v_p0,e_oil,f_c"
-MAIN_SELECT = "air,spool,spool2,delay,stribeck,leak"
+MAIN_SELECT = "air,spool,spool2,delay,stribeck,leak,overlap,supply,drift,thermal"
 
 
 def files_under(d):
