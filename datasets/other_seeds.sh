@@ -14,7 +14,7 @@ trap 'rm -rf "$work"' EXIT
 [ $# -gt 0 ] || set -- 1000 2000 3000 4000 5000 6000 7000 8000
 for off in "$@"; do
   d=$work/s$off
-  mkdir -p "$d/A" "$d/B" "$d/C" "$d/D"
+  mkdir -p "$d/A" "$d/B" "$d/C" "$d/D" "$d/E"
   grep '^cargo run --release -- synth' datasets/regenerate.sh | while read -r line; do
     args=${line#cargo run --release -- }
     seed=$(echo "$args" | sed 's/.*--seed \([0-9]*\).*/\1/')

@@ -681,10 +681,7 @@ fn simulate_runs_the_rig_at_an_oil_temperature() {
         run(&a)
     };
     assert_eq!(sim(&["--oil-temp", "20"], &warm), 0);
-    assert_eq!(
-        sim(&["--set", &c20, "--set", "thermal_k_eta=0"], &set),
-        0
-    );
+    assert_eq!(sim(&["--set", &c20, "--set", "thermal_k_eta=0"], &set), 0);
     let read = |p: &Path| pneuhyd::trace::read_trace(p, &Default::default()).unwrap();
     let (a, b) = (read(&warm), read(&set));
     assert_eq!(a.meta("oil_temp_c"), Some("20"));
@@ -695,11 +692,31 @@ fn simulate_runs_the_rig_at_an_oil_temperature() {
     let a_rig = root().join("datasets/rigs/A.toml");
     for (args, want) in [
         (
-            vec!["simulate", "--rig", s(&rig), "--experiment", e, "--oil-temp", "300", "--out", "x.csv"],
+            vec![
+                "simulate",
+                "--rig",
+                s(&rig),
+                "--experiment",
+                e,
+                "--oil-temp",
+                "300",
+                "--out",
+                "x.csv",
+            ],
             vec!["--oil-temp 300", "kelvin?"],
         ),
         (
-            vec!["simulate", "--rig", s(&a_rig), "--experiment", e, "--oil-temp", "20", "--out", "x.csv"],
+            vec![
+                "simulate",
+                "--rig",
+                s(&a_rig),
+                "--experiment",
+                e,
+                "--oil-temp",
+                "20",
+                "--out",
+                "x.csv",
+            ],
             vec!["--oil-temp 20", "no thermal law"],
         ),
     ] {

@@ -268,8 +268,8 @@ mod tests {
             assert!((a - b).abs() < 1e-6, "{k}: {a} against {b}");
         }
         let clean = smooth(&p);
-        for k in 440..560 {
-            assert!((clean.values[k] - p[k]).abs() < 1.0, "{k}");
+        for (k, (a, b)) in clean.values.iter().zip(&p).enumerate().take(560).skip(440) {
+            assert!((a - b).abs() < 1.0, "{k}");
         }
     }
 
