@@ -146,9 +146,10 @@ fn accept(temperatures: bool) {
     }
     // One c_eta per run (drift): each inside its ci95. By the thermal law the six values
     // come from two parameters, at ±0.02 %, and the logged run's supply level (the mean
-    // of its first samples, some 60 Pa uncertain) is taken as exact: on the shipped seed
-    // the coldest run's value is 2.0 standard errors from its truth (docs/effects.md,
-    // "A measured supply"), so at most one of the six may lie outside its ci95.
+    // of its first samples, some 60 Pa uncertain) is taken as exact, which is the likely
+    // cause that on the shipped seed the coldest run's value is 2.0 standard errors from
+    // its truth (docs/effects.md, "Oil temperature"): at most one of the six may lie
+    // outside its ci95, none outside the 99.9 % interval.
     eprintln!("per-run c_eta outside their ci95: {misses:?}");
     assert!(misses.len() <= usize::from(temperatures), "{misses:?}");
     assert!(per.mean_ci95[0] <= mean && mean <= per.mean_ci95[1]);
@@ -722,4 +723,57 @@ fn simulate_runs_the_rig_at_an_oil_temperature() {
     ] {
         refused(&run_in(dir, &args, 60), &want, &out);
     }
+}
+
+/// `design --rig E.toml --oil-temp 20` designs for the rig file's rig moved to 20 °C by
+/// its own thermal law (DESIGN.json's nominal rig has c_eta(20 °C) and the law off, its
+/// request the temperature); a rig file without a thermal law is refused in one line,
+/// nothing written.
+#[test]
+fn design_from_a_rig_file_at_an_oil_temperature() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path();
+    let e = root().join("datasets/rigs/E.toml");
+    let a = root().join("datasets/rigs/A.toml");
+    let args = |rig: &Path| -> Vec<String> {
+        [
+            "design",
+            "--rig",
+            s(rig),
+            "--oil-temp",
+            "20",
+            "--y0",
+            "0.05",
+            "--y-op",
+            "0.2",
+            "--tol",
+            "5e-5",
+            "--t-c",
+            "0.03",
+            "--horizon",
+            "2.5",
+            "--out",
+            "d.toml",
+            "--report",
+            "d.json",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let a_args = args(&a);
+    let argv: Vec<&str> = a_args.iter().map(String::as_str).collect();
+    refused(
+        &run_in(dir, &argv, 120),
+        &["--oil-temp 20", "no thermal law"],
+        &dir.join("d.toml"),
+    );
+    let e_args = args(&e);
+    let argv: Vec<&str> = e_args.iter().map(String::as_str).collect();
+    let o = run_in(dir, &argv, 300);
+    assert_eq!(o.code, 0, "{o:?}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("d.json")).unwrap()).unwrap();
+    assert_eq!(json["request"]["oil_temp_c"], 20.0);
+    assert_eq!(json["nominal_rig"]["c_eta"].as_f64(), Some(c_eta_at(20.0)));
+    assert_eq!(json["nominal_rig"]["thermal_k_eta"], 0.0);
 }
