@@ -15,6 +15,7 @@ mod map;
 pub mod overrides;
 pub mod plausible;
 mod read;
+pub mod supply;
 mod write;
 
 #[cfg(test)]
@@ -25,6 +26,11 @@ pub use formats::{read_trace, Format};
 pub use map::{ColumnMap, MapEntry};
 pub use read::parse_trace;
 pub use write::write_atomic;
+
+/// The metadata key (and column name) of a run's oil temperature (docs/effects.md, "Oil
+/// temperature"). It is the trace's vocabulary, so it lives here; `crate::thermal` reads
+/// it to set the rig at the run's temperature.
+pub const OIL_TEMP_KEY: &str = "oil_temp_c";
 pub use write::{format_trace, write_trace};
 
 use crate::error::InputError;

@@ -167,11 +167,11 @@ impl Parser<'_> {
         };
         let bindings = self.bind_columns(&names, hno)?;
         // A run's oil temperature logged as a column: its mean over the run becomes the
-        // trace's `oil_temp_c` (crate::thermal: the model's parameters are constant over
+        // trace's `oil_temp_c` (`crate::thermal`: the model's parameters are constant over
         // a run, and a run of seconds moves the oil by a fraction of a kelvin).
         let oil_col = names
             .iter()
-            .position(|n| n.eq_ignore_ascii_case(crate::thermal::OIL_TEMP_KEY))
+            .position(|n| n.eq_ignore_ascii_case(super::OIL_TEMP_KEY))
             .filter(|&i| bindings.iter().flatten().all(|b| b.index != i));
         let (mut oil_sum, mut oil_n) = (0.0, 0usize);
 
@@ -327,7 +327,7 @@ impl Parser<'_> {
             }
         }
         if let Some(i) = oil_col.filter(|_| oil_n > 0) {
-            if trace.meta(crate::thermal::OIL_TEMP_KEY).is_some() {
+            if trace.meta(super::OIL_TEMP_KEY).is_some() {
                 return Err(self.err_at_field(
                     hno,
                     &names,
@@ -336,14 +336,11 @@ impl Parser<'_> {
                         "{}: the oil temperature is given twice, by this column and by the \
                          '# {}' line; keep one",
                         label(i),
-                        crate::thermal::OIL_TEMP_KEY
+                        super::OIL_TEMP_KEY
                     ),
                 ));
             }
-            trace.set_meta(
-                crate::thermal::OIL_TEMP_KEY,
-                format!("{}", oil_sum / oil_n as f64),
-            );
+            trace.set_meta(super::OIL_TEMP_KEY, format!("{}", oil_sum / oil_n as f64));
         }
         if trace.time.is_empty() {
             let col = bindings[Channel::Time as usize].map_or(0, |b| b.index);

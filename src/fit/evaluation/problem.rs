@@ -1628,7 +1628,7 @@ mod tests {
     #[test]
     fn the_thermal_column_agrees_with_finite_differences() {
         let names = ["speed_u060", "valve_switch"];
-        let (rig, traces) = dataset("datasets_worn/E.toml", "datasets_worn/E", &names);
+        let (rig, traces) = dataset("datasets/rigs/E.toml", "datasets/E", &names);
         let free: Vec<String> = ["c_eta", "thermal_k_eta"].map(String::from).into();
         let setup = Setup::new(&rig, &traces, &free, &[], &[], SimOptions::default())
             .expect("a setup")
