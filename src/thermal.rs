@@ -159,7 +159,7 @@ pub fn fit_at_oil_temp(fit: &FitOutcome, t_c: f64) -> Result<FitOutcome, String>
             e.stderr_fitted = if e.log_space { sd } else { value * sd };
             e.ci95 = [value * (-1.96 * sd).exp(), value * (1.96 * sd).exp()];
             e.ci95_white = e.ci95;
-            e.ci95_method = format!("thermal law at {t_c} °C");
+            e.ci95_method = crate::fit::Ci95Method::ThermalLaw;
             // Its correlations with the others: cov(ln c(T), x) = cov(ln c, x) − d cov(k, x).
             if let Some(i) = names.iter().position(|n| n == base) {
                 for (j, other) in names.iter().enumerate() {

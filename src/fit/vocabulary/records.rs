@@ -88,6 +88,10 @@ pub enum Ci95Method {
     /// the mean over the traces.
     #[serde(rename = "per-trace mean")]
     PerTraceMean,
+    /// A thermal fit's parameter at a named oil temperature (`design --oil-temp`): the
+    /// fitted law's value there, its interval from the law's covariance.
+    #[serde(rename = "thermal law")]
+    ThermalLaw,
     /// Not known: a record not filled by the fit's uncertainty stage (written as `""`),
     /// or a word this version does not know, read from another version's FIT.json.
     #[default]
@@ -104,6 +108,7 @@ impl Ci95Method {
             Ci95Method::Coloured => "coloured",
             Ci95Method::BetweenTrace => "between-trace",
             Ci95Method::PerTraceMean => "per-trace mean",
+            Ci95Method::ThermalLaw => "thermal law",
             Ci95Method::Unknown => "",
         }
     }
@@ -388,6 +393,7 @@ mod tests {
             Coloured,
             BetweenTrace,
             PerTraceMean,
+            ThermalLaw,
             Unknown,
         ] {
             let json = serde_json::to_string(&m).unwrap();
