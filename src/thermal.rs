@@ -91,6 +91,33 @@ pub fn trace_oil_temp(trace: &Trace) -> Result<Option<f64>, InputError> {
     Ok(Some(t))
 }
 
+/// A rig file's rig at a requested oil temperature (`simulate` and `design` with
+/// `oil_temp`): [`at_oil_temp`] after [`check_oil_temp`]; the reason, for the caller to
+/// prefix with its spelling of the setting, where `t` is out of range or the rig has no
+/// thermal law to move it there. `design` then zeroes the coefficients itself (it runs at
+/// that one temperature).
+pub fn rig_at_requested(rig: &Rig, t: f64) -> Result<Rig, String> {
+    check_oil_temp(t)?;
+    if !follows(rig) {
+        return Err(
+            "the rig has no thermal law (thermal_k_eta and thermal_k_oil are 0), \
+                    so no temperature moves it (docs/effects.md, \"Oil temperature\")"
+                .into(),
+        );
+    }
+    Ok(at_oil_temp(rig, t))
+}
+
+/// The design's note for a law designed at oil temperature `t` °C on `rig` (the rig at
+/// that temperature), as DESIGN.json's notes and both front ends say it.
+pub fn design_note(t: f64, rig: &Rig) -> String {
+    format!(
+        "designed for the rig at oil temperature {t} °C: c_eta {} N s/m, e_oil {} Pa",
+        crate::numfmt::sig(rig.c_eta, 5),
+        crate::numfmt::sig(rig.e_oil, 4)
+    )
+}
+
 /// Checks an oil temperature in °C.
 pub fn check_oil_temp(t: f64) -> Result<(), String> {
     let (lo, hi) = OIL_TEMP_RANGE_C;

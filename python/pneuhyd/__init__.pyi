@@ -183,8 +183,11 @@ def simulate(
     *,
     out: Optional[PathLike] = None,
     set: Optional[Sequence[str]] = None,
+    oil_temp: Optional[float] = None,
 ) -> Trace:
-    """``pneuhyd simulate``: the trace of an experiment on a rig."""
+    """``pneuhyd simulate``: the trace of an experiment on a rig; ``oil_temp`` (°C) runs
+    the rig at that oil temperature by its thermal law (docs/effects.md, "Oil
+    temperature")."""
 
 def replay(trace: Union[PathLike, Trace], rig: RigLike = None, y0: Optional[float] = None) -> Trace:
     """The model's run under the trace's recorded throttle (what a fit compares)."""
@@ -259,6 +262,7 @@ def design(
     no_drift: bool = False,
     fleet: Optional[PathLike] = None,
     check_rigs: Optional[PathLike] = None,
+    oil_temp: Optional[float] = None,
 ) -> Design:
     """``pneuhyd design``: a sequence law that locks within ±tol of y_op; with
     ``robust``, on the fitted rig, refusing a flagged fit unless ``accept_fit_warnings``;
@@ -266,7 +270,9 @@ def design(
     fleet: the population's centre rig is the plant (``set`` on top), its spread the
     uncertainty; ``check_rigs`` (with ``fleet``: a ``synth(fleet=...)`` directory or its
     truth.json) also runs the fleet law and the centre rig's own law on its rigs, the
-    planted defects left out (``Design.fleet_check``; docs/fleet.md)."""
+    planted defects left out (``Design.fleet_check``; docs/fleet.md); ``oil_temp`` (°C)
+    designs for the rig at that oil temperature (a thermal fit's law, or a rig file's
+    coefficients; docs/design.md)."""
 
 def lead_table(
     t_c: float,

@@ -177,7 +177,7 @@ impl PyDesign {
                     valve=None, chambers="settled", p_min=None, p_max=None, baseline=false,
                     monte_carlo=0, seed=1, threads=None, accept_fit_warnings=false,
                     out=None, report=None, plot=None, set=None, hold=None, no_drift=false,
-                    fleet=None, check_rigs=None))]
+                    fleet=None, check_rigs=None, oil_temp=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn design_law(
     py: Python<'_>,
@@ -206,7 +206,18 @@ pub fn design_law(
     no_drift: bool,
     fleet: Option<PathBuf>,
     check_rigs: Option<PathBuf>,
+    oil_temp: Option<f64>,
 ) -> PyResult<PyDesign> {
+    if let Some(t) = oil_temp {
+        pneuhyd::thermal::check_oil_temp(t)
+            .map_err(|why| PyValueError::new_err(format!("oil_temp {t}: {why}")))?;
+        if fleet.is_some() {
+            return Err(PyValueError::new_err(format!(
+                "oil_temp {t}: a fleet's population has no thermal law; give robust= the \
+                 FIT.json of a fit with select thermal"
+            )));
+        }
+    }
     if check_rigs.is_some() && fleet.is_none() {
         return Err(PyValueError::new_err(
             "check_rigs: only with fleet (it runs the fleet law on a truth file's rigs)",
@@ -278,9 +289,14 @@ pub fn design_law(
         }
         (s, Some(p)) => {
             let fit = read_fit_file(&p).map_err(|e| input_err(e.context("robust")))?;
-            // Per-trace and thermal fits: the rig at the traces' mean, as the CLI designs
-            // on it (docs/design.md).
-            let fit = pneuhyd::fit::output::design_view::design_view(&fit);
+            // Per-trace and thermal fits: the rig at the traces' mean, or a thermal one at
+            // the temperature asked for, as the CLI designs on it (docs/design.md).
+            let fit = match oil_temp {
+                Some(t) => pneuhyd::thermal::fit_at_oil_temp(&fit, t).map_err(|why| {
+                    PyValueError::new_err(format!("oil_temp {t}: {}: {why}", p.display()))
+                })?,
+                None => pneuhyd::fit::output::design_view::design_view(&fit),
+            };
             let basis = trust::fitted_basis(
                 &p.display().to_string(),
                 &fit,
@@ -309,6 +325,16 @@ pub fn design_law(
         }
         (s, None) => {
             rig.apply_overrides(&set).map_err(input_err)?;
+            if let Some(t) = oil_temp {
+                rig = pneuhyd::thermal::rig_at_requested(&rig, t).map_err(|why| {
+                    PyValueError::new_err(format!(
+                        "oil_temp {t}: {why}; give robust= the FIT.json of a fit with select \
+                         thermal, or set the coefficients"
+                    ))
+                })?;
+                // The design runs at that one temperature.
+                (rig.thermal_k_eta, rig.thermal_k_oil) = (0.0, 0.0);
+            }
             s.map_or(Uncertainty::None, Uncertainty::Spread)
         }
     };
@@ -372,6 +398,12 @@ pub fn design_law(
     if !drift.is_empty() {
         design.notes.insert(0, pneuhyd::design::drift::note(&drift));
         design.drift = drift;
+    }
+    if let Some(t) = oil_temp {
+        design.oil_temp_c = Some(t);
+        design
+            .notes
+            .insert(0, pneuhyd::thermal::design_note(t, &rig));
     }
     match fit_line {
         Some((line, true)) => design.forced = Some(line),

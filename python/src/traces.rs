@@ -224,7 +224,7 @@ pub fn read_options(rig: &pneuhyd::params::Rig, map: Option<&str>) -> PyResult<R
 /// Simulates an experiment (dict or TOML path) on a rig (dict, TOML path or None for the
 /// reference rig): the trace `pneuhyd simulate` writes. The GIL is released meanwhile.
 #[pyfunction]
-#[pyo3(signature = (experiment, rig=None, rtol=pneuhyd::simulate::DEFAULT_RTOL, source=None, *, out=None, set=None))]
+#[pyo3(signature = (experiment, rig=None, rtol=pneuhyd::simulate::DEFAULT_RTOL, source=None, *, out=None, set=None, oil_temp=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
     py: Python<'_>,
@@ -234,12 +234,18 @@ pub fn simulate(
     source: Option<String>,
     out: Option<PathBuf>,
     set: Option<Vec<String>>,
+    oil_temp: Option<f64>,
 ) -> PyResult<PyTrace> {
     let rig_file: Option<PathBuf> = rig
         .as_ref()
         .filter(|r| !r.is_none() && !r.is_instance_of::<PyDict>())
         .and_then(|r| r.extract().ok());
     let rig = crate::inputs::rig_with_set(rig.as_ref(), set.as_deref())?;
+    let rig = match oil_temp {
+        None => rig,
+        Some(t) => pneuhyd::thermal::rig_at_requested(&rig, t)
+            .map_err(|why| PyValueError::new_err(format!("oil_temp {t}: {why}")))?,
+    };
     let (exp, path) = experiment_from(&experiment)?;
     exp.validate(&rig).map_err(|e| {
         input_err(match &path {
@@ -280,7 +286,12 @@ pub fn simulate(
     let res = py
         .detach(|| exp.simulate(&rig, &opts))
         .map_err(|e| to_py(Error::Sim(e)))?;
-    let inner = sim_trace(&source, &rig, &exp.law, exp.run.start(), &res);
+    let mut inner = sim_trace(&source, &rig, &exp.law, exp.run.start(), &res);
+    if let Some(t) = oil_temp {
+        inner
+            .meta
+            .push((pneuhyd::thermal::OIL_TEMP_KEY.into(), format!("{t}")));
+    }
     if let Some(o) = &out {
         write_trace(o, &inner).map_err(input_err)?;
     }

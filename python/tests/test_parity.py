@@ -37,7 +37,7 @@ def test_the_readme_main_job_from_python_writes_the_clis_bytes(root, cli, tmp_pa
     cli("calibrate", "datasets", "--free", MAIN_FREE, "--select", MAIN_SELECT,
         "--out", tmp_path / "cli")
     r = pneuhyd.calibrate("datasets", tmp_path / "py", free=MAIN_FREE, select=MAIN_SELECT)
-    assert r["exit"] == 0 and [g["id"] for g in r["groups"]] == ["A", "B", "C", "D"]
+    assert r["exit"] == 0 and [g["id"] for g in r["groups"]] == ["A", "B", "C", "D", "E"]
     assert all(isinstance(g["verdict"], pneuhyd.Status) for g in r["groups"])
     assert_same_tree(tmp_path / "cli", tmp_path / "py")
 

@@ -397,14 +397,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     }
     if let Some(t) = args.oil_temp {
         d.oil_temp_c = Some(t);
-        d.notes.insert(
-            0,
-            format!(
-                "designed for the rig at oil temperature {t} °C: c_eta {} N s/m, e_oil {} Pa",
-                crate::numfmt::sig(rig.c_eta, 5),
-                crate::numfmt::sig(rig.e_oil, 4)
-            ),
-        );
+        d.notes.insert(0, crate::thermal::design_note(t, &rig));
     }
     match fit_line {
         Some((line, true)) => d.forced = Some(line),
@@ -533,30 +526,26 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
     Ok(0)
 }
 
-/// Refuses, before the design runs, outputs that would overwrite an input (the rig file,
-/// the --robust FIT.json) or each other.
 /// A rig file's rig at the oil temperature `--oil-temp` asks for (unchanged without one);
 /// an error where the rig has no thermal law to move it there.
 fn rig_at_oil_temp(
     rig: crate::params::Rig,
     t: Option<f64>,
 ) -> Result<crate::params::Rig, InputError> {
-    match t {
-        None => Ok(rig),
-        Some(t) if crate::thermal::follows(&rig) => {
-            let mut r = crate::thermal::at_oil_temp(&rig, t);
-            // The design runs at that one temperature.
-            (r.thermal_k_eta, r.thermal_k_oil) = (0.0, 0.0);
-            Ok(r)
-        }
-        Some(t) => Err(InputError::new(format!(
-            "--oil-temp {t}: the rig has no thermal law (thermal_k_eta and thermal_k_oil are \
-             0), so no temperature moves it; give --robust FIT.json of a fit with --select \
-             thermal, or set the coefficients (docs/effects.md, \"Oil temperature\")"
-        ))),
-    }
+    let Some(t) = t else { return Ok(rig) };
+    let mut r = crate::thermal::rig_at_requested(&rig, t).map_err(|why| {
+        InputError::new(format!(
+            "--oil-temp {t}: {why}; give --robust FIT.json of a fit with --select thermal, \
+             or set the coefficients"
+        ))
+    })?;
+    // The design runs at that one temperature.
+    (r.thermal_k_eta, r.thermal_k_oil) = (0.0, 0.0);
+    Ok(r)
 }
 
+/// Refuses, before the design runs, outputs that would overwrite an input (the rig file,
+/// the --robust FIT.json) or each other.
 fn check_files(args: &DesignArgs) -> Result<(), InputError> {
     let mut inputs: Vec<&Path> = args.rig.rig.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.robust.as_deref());

@@ -79,19 +79,8 @@ pub fn run(a: SimulateArgs) -> CmdResult {
     let loaded = a.rig.load()?;
     let rig = match a.oil_temp {
         None => loaded,
-        Some(t) => {
-            crate::thermal::check_oil_temp(t)
-                .map_err(|why| crate::error::InputError::new(format!("--oil-temp {t}: {why}")))?;
-            if !crate::thermal::follows(&loaded) {
-                return Err(crate::error::InputError::new(format!(
-                    "--oil-temp {t}: the rig has no thermal law (thermal_k_eta and \
-                     thermal_k_oil are 0), so no temperature moves it (docs/effects.md, \
-                     \"Oil temperature\")"
-                ))
-                .into());
-            }
-            crate::thermal::at_oil_temp(&loaded, t)
-        }
+        Some(t) => crate::thermal::rig_at_requested(&loaded, t)
+            .map_err(|why| crate::error::InputError::new(format!("--oil-temp {t}: {why}")))?,
     };
     let exp = Experiment::from_file(&a.experiment)?;
     exp.validate(&rig).map_err(|e| e.in_file(&a.experiment))?;

@@ -124,14 +124,7 @@ pub fn rest_level(values: &[f64], settled: bool) -> f64 {
         return f64::NAN;
     }
     if !settled {
-        let mut sorted = values.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let n = sorted.len();
-        return if n % 2 == 1 {
-            sorted[n / 2]
-        } else {
-            0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-        };
+        return crate::stats::median(values);
     }
     let sd = noise_sd(values);
     let reach = values.len().min(2 * MAX_HALF_WIDTH + 1);
