@@ -309,6 +309,29 @@ def test_design_writes_the_clis_files_and_takes_units(cli, tmp_path):
         pneuhyd.design("20 furlongs", 0.13, 5e-5, 0.03, 3.0)
 
 
+def test_oil_temp_moves_the_rig_as_the_cli_does(cli, tmp_path):
+    """simulate and design at a named oil temperature: rig E's thermal law moves c_eta, the
+    trace records the temperature, and both front ends write the same bytes; a rig without
+    a thermal law is refused by both."""
+    exp, rig = "datasets/experiments/speed_u060.toml", "datasets/rigs/E.toml"
+    cli("simulate", "--experiment", exp, "--rig", rig, "--oil-temp", 20, "--out", tmp_path / "cli.csv")
+    tr = pneuhyd.simulate(exp, rig=rig, oil_temp=20.0, out=tmp_path / "py.csv")
+    assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
+    assert float(tr.meta["oil_temp_c"]) == 20.0
+    cli("design", "--rig", rig, "--y0", "20mm", "--y-op", "130mm", "--tol", "50um", "--t-c", "30ms",
+        "--horizon", 3, "--oil-temp", 20, "--out", tmp_path / "cli.toml", "--report", tmp_path / "cli.json")
+    pneuhyd.design("20mm", "130mm", "50um", "30ms", 3.0, rig=rig, oil_temp=20.0,
+                   out=tmp_path / "py.toml", report=tmp_path / "py.json")
+    assert (tmp_path / "py.toml").read_bytes() == (tmp_path / "cli.toml").read_bytes()
+    py_json, cli_json = (json.loads((tmp_path / f"{w}.json").read_text()) for w in ["py", "cli"])
+    assert without_wall(py_json) == without_wall(cli_json)
+    assert py_json["request"]["oil_temp_c"] == 20.0
+    with pytest.raises(ValueError, match="oil_temp 20: the rig has no thermal law"):
+        pneuhyd.simulate(exp, rig="datasets/rigs/A.toml", oil_temp=20.0)
+    with pytest.raises(ValueError, match="oil_temp 400: an oil temperature"):
+        pneuhyd.design(0.02, 0.13, 5e-5, 0.03, 3.0, rig=rig, oil_temp=400.0)
+
+
 def test_exports_write_the_clis_bytes(root, cli, designed, tmp_path):
     for what, suffix in [("st", "st"), ("c", "h")]:
         cli("export", what, designed / "design.toml", "--out", tmp_path / f"cli.{suffix}")
