@@ -214,17 +214,7 @@ pub fn fit_at_oil_temp(fit: &FitOutcome, t_c: f64) -> Result<FitOutcome, String>
         out.params.remove(k);
         out.rig.remove(k);
         out.per_trace.remove(base);
-        if let Some(i) = out.correlation.names.iter().position(|n| n == k) {
-            out.correlation.names.remove(i);
-            if i < out.correlation.matrix.len() {
-                out.correlation.matrix.remove(i);
-            }
-            for row in &mut out.correlation.matrix {
-                if i < row.len() {
-                    row.remove(i);
-                }
-            }
-        }
+        out.correlation.remove(k);
     }
     Ok(out)
 }

@@ -29,17 +29,7 @@ pub fn design_view(fit: &FitOutcome) -> FitOutcome {
         };
         out.params.remove(k);
         out.rig.remove(k);
-        if let Some(i) = out.correlation.names.iter().position(|n| n == k) {
-            out.correlation.names.remove(i);
-            if i < out.correlation.matrix.len() {
-                out.correlation.matrix.remove(i);
-            }
-            for row in &mut out.correlation.matrix {
-                if i < row.len() {
-                    row.remove(i);
-                }
-            }
-        }
+        out.correlation.remove(k);
     }
     out
 }

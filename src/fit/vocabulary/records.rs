@@ -132,6 +132,24 @@ pub struct Correlation {
 }
 
 impl Correlation {
+    /// The record without parameter `name` (its name, row and column), where it is there:
+    /// a view of the fit that drops a coordinate (a design at one temperature drops the
+    /// thermal coefficient).
+    pub fn remove(&mut self, name: &str) {
+        let Some(i) = self.names.iter().position(|n| n == name) else {
+            return;
+        };
+        self.names.remove(i);
+        if i < self.matrix.len() {
+            self.matrix.remove(i);
+        }
+        for row in &mut self.matrix {
+            if i < row.len() {
+                row.remove(i);
+            }
+        }
+    }
+
     /// The coefficient of parameters `a` and `b` as stored (NaN where undetermined), if
     /// both are among the names and in the matrix.
     pub fn between(&self, a: &str, b: &str) -> Option<f64> {
