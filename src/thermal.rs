@@ -20,7 +20,6 @@
 //! needs one.
 
 use crate::error::InputError;
-use crate::fit::FitOutcome;
 use crate::params::Rig;
 use crate::trace::Trace;
 
@@ -128,95 +127,6 @@ pub fn check_oil_temp(t: f64) -> Result<(), String> {
             "an oil temperature in °C must lie in [{lo}, {hi}] (kelvin? subtract 273.15)"
         ))
     }
-}
-
-/// A thermal fit as a design at oil temperature `t_c` °C sees it (docs/design.md, "A fit
-/// with per-trace parameters"): `c_eta` (and `e_oil` where it follows the temperature too)
-/// at `t_c` by the fitted law, its standard error and correlations those of
-/// `ln c(T) = ln c_ref − k (T − T_ref)` to first order in the fit's covariance of
-/// `c_ref` and `k`, the coefficient gone from `params`, `rig` and the correlations (a
-/// design runs at one temperature), and no per-run record, so the runs' half range is no
-/// drift allowance. An error (the reason, for the caller to prefix with the flag) where
-/// the fit has no thermal law.
-pub fn fit_at_oil_temp(fit: &FitOutcome, t_c: f64) -> Result<FitOutcome, String> {
-    let follows: Vec<(&str, &str)> = [("c_eta", "thermal_k_eta"), ("e_oil", "thermal_k_oil")]
-        .into_iter()
-        .filter(|(_, k)| fit.rig.get(*k).is_some_and(|v| *v != 0.0))
-        .collect();
-    if follows.is_empty() {
-        return Err(format!(
-            "the fit has no thermal law (thermal_k_eta and thermal_k_oil are 0), so it \
-             knows the rig only at its runs' temperatures; refit with --select thermal on \
-             traces that carry '# {OIL_TEMP_KEY} = ...' (docs/effects.md, \"Oil temperature\")"
-        ));
-    }
-    let d = t_c - T_REF_C;
-    let names = &fit.correlation.names;
-    let rho = |a: &str, b: &str| -> f64 {
-        let i = names.iter().position(|n| n == a);
-        let j = names.iter().position(|n| n == b);
-        match (i, j) {
-            (Some(i), Some(j)) => fit
-                .correlation
-                .matrix
-                .get(i)
-                .and_then(|r| r.get(j))
-                .copied()
-                .filter(|r| r.is_finite())
-                .unwrap_or(0.0),
-            _ => 0.0,
-        }
-    };
-    let mut out = fit.clone();
-    for (base, k) in follows {
-        let f = factor(fit.rig[k], t_c);
-        if let Some(v) = fit.rig.get(base) {
-            out.rig.insert(base.to_string(), v * f);
-        }
-        let sk = fit.params.get(k).map_or(0.0, |p| p.stderr).max(0.0);
-        if let Some(p) = fit.params.get(base) {
-            // Relative standard error of c(T): var(ln c) + d² var(k) − 2 d cov(ln c, k).
-            let rc = (p.stderr / p.value).abs();
-            let var = rc * rc + d * d * sk * sk - 2.0 * d * rho(base, k) * rc * sk;
-            let sd = var.max(0.0).sqrt();
-            let value = p.value * f;
-            let e = out.params.get_mut(base).expect("cloned");
-            e.value = value;
-            e.stderr = value * sd;
-            e.stderr_fitted = if e.log_space { sd } else { value * sd };
-            e.ci95 = [value * (-1.96 * sd).exp(), value * (1.96 * sd).exp()];
-            e.ci95_white = e.ci95;
-            e.ci95_method = crate::fit::Ci95Method::ThermalLaw;
-            // Its correlations with the others: cov(ln c(T), x) = cov(ln c, x) − d cov(k, x).
-            if let Some(i) = names.iter().position(|n| n == base) {
-                for (j, other) in names.iter().enumerate() {
-                    if j == i || other == k || sd == 0.0 {
-                        continue;
-                    }
-                    let r = (rho(base, other) * rc - d * rho(k, other) * sk) / sd;
-                    let r = r.clamp(-1.0, 1.0);
-                    if let Some(row) = out.correlation.matrix.get_mut(i) {
-                        if let Some(c) = row.get_mut(j) {
-                            *c = r;
-                        }
-                    }
-                    if let Some(c) = out
-                        .correlation
-                        .matrix
-                        .get_mut(j)
-                        .and_then(|row| row.get_mut(i))
-                    {
-                        *c = r;
-                    }
-                }
-            }
-        }
-        out.params.remove(k);
-        out.rig.remove(k);
-        out.per_trace.remove(base);
-        out.correlation.remove(k);
-    }
-    Ok(out)
 }
 
 #[cfg(test)]

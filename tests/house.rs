@@ -174,6 +174,65 @@ fn the_fit_stages_import_only_downwards() {
     assert!(offenders.is_empty(), "{offenders:#?}");
 }
 
+/// The top-level modules of the library (`src/X.rs`, `src/X/`) form floors: no module
+/// reaches, through `crate::` paths in its code (comments and test modules aside), a
+/// module that reaches back to it. A circle makes a module impossible to read or change
+/// on its own; this fails on every pair that closes one and names it.
+#[test]
+fn no_module_reaches_one_that_reaches_back() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let root = format!("{}/src/", env!("CARGO_MANIFEST_DIR"));
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut names = BTreeSet::new();
+    let sources = library_sources();
+    for (path, _) in &sources {
+        let rest = path.strip_prefix(&root).unwrap();
+        let top = rest.split('/').next().unwrap().trim_end_matches(".rs");
+        names.insert(top.to_string());
+    }
+    for (path, code) in &sources {
+        let rest = path.strip_prefix(&root).unwrap();
+        let top = rest.split('/').next().unwrap().trim_end_matches(".rs");
+        if top == "lib" || top == "main" {
+            continue;
+        }
+        let lines = code.lines().filter(|l| !l.trim_start().starts_with("//"));
+        for line in lines {
+            for (i, _) in line.match_indices("crate::") {
+                let name: String = line[i + "crate::".len()..]
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if name != top && names.contains(&name) {
+                    graph.entry(top.to_string()).or_default().insert(name);
+                }
+            }
+        }
+    }
+    // A path from `to` back to `from`, if any (depth first).
+    fn reaches(graph: &BTreeMap<String, BTreeSet<String>>, from: &str, to: &str) -> bool {
+        let (mut seen, mut stack) = (BTreeSet::new(), vec![from.to_string()]);
+        while let Some(n) = stack.pop() {
+            if n == to {
+                return true;
+            }
+            if seen.insert(n.clone()) {
+                stack.extend(graph.get(&n).into_iter().flatten().cloned());
+            }
+        }
+        false
+    }
+    let mut circles = vec![];
+    for (a, outs) in &graph {
+        for b in outs {
+            if reaches(&graph, b, a) {
+                circles.push(format!("{a} -> {b} -> ... -> {a}"));
+            }
+        }
+    }
+    assert!(circles.is_empty(), "{circles:#?}");
+}
+
 /// The size limits sit below the readers that use them: `src/limits.rs` names no trace
 /// (the checks that need one are `src/trace/limits.rs`), so the trace module and the
 /// input files can both use its constants without a circle.

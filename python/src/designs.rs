@@ -292,9 +292,11 @@ pub fn design_law(
             // Per-trace and thermal fits: the rig at the traces' mean, or a thermal one at
             // the temperature asked for, as the CLI designs on it (docs/design.md).
             let fit = match oil_temp {
-                Some(t) => pneuhyd::thermal::fit_at_oil_temp(&fit, t).map_err(|why| {
-                    PyValueError::new_err(format!("oil_temp {t}: {}: {why}", p.display()))
-                })?,
+                Some(t) => {
+                    pneuhyd::fit::output::design_view::at_oil_temp(&fit, t).map_err(|why| {
+                        PyValueError::new_err(format!("oil_temp {t}: {}: {why}", p.display()))
+                    })?
+                }
                 None => pneuhyd::fit::output::design_view::design_view(&fit),
             };
             let basis = trust::fitted_basis(

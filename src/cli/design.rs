@@ -288,9 +288,11 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             // Per-trace and thermal fits: the rig at the traces' mean, or a thermal one at
             // the temperature asked for (docs/design.md).
             let fit = match args.oil_temp {
-                Some(t) => crate::thermal::fit_at_oil_temp(&fit, t).map_err(|why| {
-                    InputError::new(format!("--oil-temp {t}: {}: {why}", p.display()))
-                })?,
+                Some(t) => {
+                    crate::fit::output::design_view::at_oil_temp(&fit, t).map_err(|why| {
+                        InputError::new(format!("--oil-temp {t}: {}: {why}", p.display()))
+                    })?
+                }
                 None => crate::fit::output::design_view::design_view(&fit),
             };
             let basis = trust::fitted_basis(

@@ -9,7 +9,7 @@
 //! until a restart gains less than `1e-3·s²` (at most 6 runs).
 
 use super::run::RunResult;
-use super::search::SolveError;
+use super::run::SolveError;
 use crate::fit::evaluation::problem::{Evaluator, FAILED_COST, Y0_UNIT};
 use argmin::core::{CostFunction, Error, Executor, State, TerminationReason};
 use argmin::solver::neldermead::NelderMead;

@@ -6,8 +6,9 @@ use super::lm;
 use super::multistart;
 use super::nm;
 use super::run::RunResult;
+pub(crate) use super::run::SolveError;
 use crate::error::{Error, InputError, InputErrorKind};
-use crate::fit::evaluation::problem::{EvalError, Evaluator, Nominal, Setup};
+use crate::fit::evaluation::problem::{Evaluator, Nominal, Setup};
 use crate::fit::vocabulary::records::StartSummary;
 use crate::fit::vocabulary::settings::{FitSettings, Method};
 use crate::fit::vocabulary::verdict::{Warning, WarningKind};
@@ -51,38 +52,6 @@ pub fn lm_ftol(m: usize) -> f64 {
 /// 2.7e8-fold; the point, hence the fit, is the same.
 pub fn lm_cost_noise(m: usize) -> f64 {
     10.0 * lm_ftol(m)
-}
-
-/// Why one solver run gave no point. The runs of a multi-start keep it beside the others'
-/// results; a search in which every run failed says the first one's reason.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub(crate) enum SolveError {
-    /// Nelder–Mead's start point cannot be simulated (its cost is the failure cost).
-    #[error("the start point cannot be simulated")]
-    StartNotSimulated,
-    /// The model cannot be evaluated at the run's end point.
-    #[error("{0}")]
-    Evaluation(EvalError),
-    /// The solver (argmin's LM or Nelder–Mead) stopped with an error of its own, in its
-    /// words: argmin's error is an `anyhow` value, which cannot be cloned with the runs.
-    #[error("{0}")]
-    Solver(String),
-    /// Nelder–Mead ended without a best point.
-    #[error("Nelder-Mead returned no point")]
-    NoPoint,
-}
-
-impl From<EvalError> for SolveError {
-    fn from(e: EvalError) -> SolveError {
-        SolveError::Evaluation(e)
-    }
-}
-
-impl SolveError {
-    /// argmin's error, kept as its words.
-    pub(crate) fn solver(e: argmin::core::Error) -> SolveError {
-        SolveError::Solver(e.to_string())
-    }
 }
 
 /// Runs the chosen solver from full θ `x0` on `ev` (its active coordinates).
