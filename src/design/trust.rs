@@ -74,9 +74,15 @@ fn ways_out(fit: &FitOutcome, force: &str) -> String {
     ways.dedup();
     let v = verdict(fit);
     if v == Verdict::Mismatch {
-        ways.push(
-            "refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select air,spool,spool2,delay,stribeck,leak`, docs/effects.md), or leave out the trace the model does not explain".into(),
-        );
+        // The whole effects table, from its one list.
+        let table: Vec<&str> = crate::fit::vocabulary::effects::Effect::ALL
+            .iter()
+            .map(|e| e.name())
+            .collect();
+        ways.push(format!(
+            "refit with the rig's effects chosen by the data (`pneuhyd fit TRACES --free ... --select {}`, docs/effects.md), or leave out the trace the model does not explain",
+            table.join(",")
+        ));
     }
     if v == Verdict::NotConverged {
         ways.push("refit from several starts (--multistart) or other start values".into());
