@@ -378,19 +378,8 @@ fn screened_selection_agrees_with_the_full_one_on_a_leaking_sticking_rig() {
     let mut tr = vec![];
     for e in FOUR {
         let out = dir.path().join(format!("{e}.csv"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
-            .arg("synth")
-            .arg("--experiment")
-            .arg(root().join(format!("datasets/experiments/{e}.toml")))
-            .arg("--rig")
-            .arg(&rig)
-            .arg("--out")
-            .arg(&out)
-            .args(["--seed", "7"])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+        let exp = root().join(format!("datasets/experiments/{e}.toml"));
+        tr.push(synth_one(&exp, &rig, &out, 7));
     }
     let mut c = chosen(&screen_agrees_with_full("E", &tr));
     c.sort();
@@ -430,19 +419,7 @@ fn selection_finds_a_worn_rig_s_overlap_drooping_supply_and_leak() {
     let mut tr = vec![];
     for (i, e) in experiments.iter().enumerate() {
         let out = dir.path().join(format!("{i}.csv"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
-            .arg("synth")
-            .arg("--experiment")
-            .arg(e)
-            .arg("--rig")
-            .arg(&rig)
-            .arg("--out")
-            .arg(&out)
-            .args(["--seed", &format!("{}", 501 + i)])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+        tr.push(synth_one(e, &rig, &out, 501 + i as u64));
     }
     let settings = FitSettings {
         free: BASE.iter().map(|s| s.to_string()).collect(),
@@ -478,6 +455,24 @@ fn selection_finds_a_worn_rig_s_overlap_drooping_supply_and_leak() {
     }
 }
 
+/// The trace `synth` writes to `out` for `experiment` on the rig file `rig` with `seed`,
+/// read back.
+fn synth_one(experiment: &Path, rig: &Path, out: &Path, seed: u64) -> Trace {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
+        .arg("synth")
+        .arg("--experiment")
+        .arg(experiment)
+        .arg("--rig")
+        .arg(rig)
+        .arg("--out")
+        .arg(out)
+        .args(["--seed", &seed.to_string()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    read_trace(out, &ReadOptions::default()).unwrap()
+}
+
 /// Traces of `experiments` (datasets/experiments) emulated by `synth` on the rig `truth`
 /// (a rig file's text), seeds `seed`, `seed + 1`, ...
 fn synth_traces(dir: &Path, truth: &str, experiments: &[&str], seed: u64) -> Vec<Trace> {
@@ -486,19 +481,8 @@ fn synth_traces(dir: &Path, truth: &str, experiments: &[&str], seed: u64) -> Vec
     let mut tr = vec![];
     for (i, e) in experiments.iter().enumerate() {
         let out = dir.join(format!("{e}.csv"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pneuhyd"))
-            .arg("synth")
-            .arg("--experiment")
-            .arg(root().join(format!("datasets/experiments/{e}.toml")))
-            .arg("--rig")
-            .arg(&rig)
-            .arg("--out")
-            .arg(&out)
-            .args(["--seed", &format!("{}", seed + i as u64)])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        tr.push(read_trace(&out, &ReadOptions::default()).unwrap());
+        let exp = root().join(format!("datasets/experiments/{e}.toml"));
+        tr.push(synth_one(&exp, &rig, &out, seed + i as u64));
     }
     tr
 }

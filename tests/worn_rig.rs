@@ -39,6 +39,21 @@ fn truth() -> pneuhyd::params::Rig {
     pneuhyd::params::Rig::from_toml_file(&root().join("datasets/rigs/E.toml")).unwrap()
 }
 
+/// The positioning every design of this file asks for (docs/design.md): from 50 mm to
+/// 200 mm within ±50 µm, with a 30 ms lead over a 2.5 s horizon.
+const TARGET: [&str; 10] = [
+    "--y0",
+    "0.05",
+    "--y-op",
+    "0.2",
+    "--tol",
+    "5e-5",
+    "--t-c",
+    "0.03",
+    "--horizon",
+    "2.5",
+];
+
 /// The true c_eta of a run at `t` °C.
 fn c_eta_at(t: f64) -> f64 {
     pneuhyd::thermal::at_oil_temp(&truth(), t).c_eta
@@ -162,27 +177,9 @@ fn accept(temperatures: bool) {
     // The design, at the runs' mean with their spread as an allowance.
     let design = d.join("d.toml");
     let report = d.join("d.json");
-    let args = [
-        "design",
-        "--robust",
-        s(&fit),
-        "--y0",
-        "0.05",
-        "--y-op",
-        "0.2",
-        "--tol",
-        "5e-5",
-        "--t-c",
-        "0.03",
-        "--horizon",
-        "2.5",
-        "--hold",
-        "1",
-        "--out",
-        s(&design),
-        "--report",
-        s(&report),
-    ];
+    let mut args = vec!["design", "--robust", s(&fit)];
+    args.extend(TARGET);
+    args.extend(["--hold", "1", "--out", s(&design), "--report", s(&report)]);
     assert_eq!(run(&args), 0);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
@@ -248,38 +245,14 @@ fn oil_temp_design(
 ) {
     let design = d.join("cold.toml");
     let report = d.join("cold.json");
-    let args = |t: &'static str| -> Vec<String> {
-        [
-            "design",
-            "--robust",
-            s(fit),
-            "--oil-temp",
-            t,
-            "--y0",
-            "0.05",
-            "--y-op",
-            "0.2",
-            "--tol",
-            "5e-5",
-            "--t-c",
-            "0.03",
-            "--horizon",
-            "2.5",
-            "--hold",
-            "1",
-            "--out",
-            "cold.toml",
-            "--report",
-            "cold.json",
-        ]
-        .map(String::from)
-        .to_vec()
+    let args = |t: &'static str| -> Vec<&str> {
+        let mut a = vec!["design", "--robust", s(fit), "--oil-temp", t];
+        a.extend(TARGET);
+        a.extend(["--hold", "1", "--out", "cold.toml", "--report", "cold.json"]);
+        a
     };
-    let argv = |a: &[String]| -> Vec<String> { a.to_vec() };
     let refused_here = |t: &'static str, want: &[&str]| {
-        let a = argv(&args(t));
-        let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        refused(&run_in(d, &a, 300), want, &design);
+        refused(&run_in(d, &args(t), 300), want, &design);
         assert!(!report.exists());
     };
     refused_here("300", &["--oil-temp 300", "kelvin?"]);
@@ -290,9 +263,7 @@ fn oil_temp_design(
         );
         return;
     }
-    let a = argv(&args("20"));
-    let a: Vec<&str> = a.iter().map(String::as_str).collect();
-    let o = run_in(d, &a, 600);
+    let o = run_in(d, &args("20"), 600);
     assert_eq!(o.code, 0, "{o:?}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
@@ -735,41 +706,18 @@ fn design_from_a_rig_file_at_an_oil_temperature() {
     let dir = d.path();
     let e = root().join("datasets/rigs/E.toml");
     let a = root().join("datasets/rigs/A.toml");
-    let args = |rig: &Path| -> Vec<String> {
-        [
-            "design",
-            "--rig",
-            s(rig),
-            "--oil-temp",
-            "20",
-            "--y0",
-            "0.05",
-            "--y-op",
-            "0.2",
-            "--tol",
-            "5e-5",
-            "--t-c",
-            "0.03",
-            "--horizon",
-            "2.5",
-            "--out",
-            "d.toml",
-            "--report",
-            "d.json",
-        ]
-        .map(String::from)
-        .to_vec()
-    };
-    let a_args = args(&a);
-    let argv: Vec<&str> = a_args.iter().map(String::as_str).collect();
+    fn args(rig: &Path) -> Vec<&str> {
+        let mut a = vec!["design", "--rig", s(rig), "--oil-temp", "20"];
+        a.extend(TARGET);
+        a.extend(["--out", "d.toml", "--report", "d.json"]);
+        a
+    }
     refused(
-        &run_in(dir, &argv, 120),
+        &run_in(dir, &args(&a), 120),
         &["--oil-temp 20", "no thermal law"],
         &dir.join("d.toml"),
     );
-    let e_args = args(&e);
-    let argv: Vec<&str> = e_args.iter().map(String::as_str).collect();
-    let o = run_in(dir, &argv, 300);
+    let o = run_in(dir, &args(&e), 300);
     assert_eq!(o.code, 0, "{o:?}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("d.json")).unwrap()).unwrap();
