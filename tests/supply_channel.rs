@@ -233,6 +233,17 @@ fn fit_of(rig: &Rig, traces: &[Trace], free: &[&str]) -> FitOutcome {
     fit::fit(rig, traces, &settings, None).unwrap()
 }
 
+/// The fit's note of how it read the logged supply (kind `supply`).
+fn supply_note(out: &FitOutcome) -> &fit::Warning {
+    let notes: Vec<&fit::Warning> = out
+        .warnings
+        .iter()
+        .filter(|w| w.kind == fit::WarningKind::Supply)
+        .collect();
+    assert_eq!(notes.len(), 1, "{:?}", out.warnings);
+    notes[0]
+}
+
 fn in_ci(out: &FitOutcome, truth: &Rig) {
     for (name, p) in &out.params {
         let t = truth.get(name).unwrap();
@@ -250,11 +261,13 @@ fn in_ci(out: &FitOutcome, truth: &Rig) {
 /// rig with **no** droop, holds the truth inside every ci95 with its residuals at the
 /// noise: the replay takes the supply reading as its input, smoothed at the bandwidth
 /// its noise leaves (residual variance 0.99; 1.25 with the raw reading, whose noise the
-/// chamber follows through the open valve); the same run without its channel puts `v_p0` far off (the
+/// chamber follows through the open valve), and the fit, which reads the channel both
+/// ways, keeps the replay; the same run without its channel puts `v_p0` far off (the
 /// stiff supply fills too fast), and with the logged droop turned into a rise (the
-/// channel mirrored about `p_a`, a wrong-sign droop) the residuals are flagged, far above
-/// the right sign's. Next to runs without the channel
-/// the fitted `supply_droop` comes from those and holds the truth.
+/// channel mirrored about `p_a`, a wrong-sign droop) the replayed residuals are flagged,
+/// far above the right sign's, and read both ways the reading is not replayed and the
+/// stiff fit is flagged. Next to runs without the channel the fitted `supply_droop` comes
+/// from those and holds the truth.
 #[test]
 fn a_fit_with_the_logged_supply_needs_no_droop_and_a_wrong_sign_one_misfits() {
     let truth = drooping();
@@ -285,20 +298,40 @@ fn a_fit_with_the_logged_supply_needs_no_droop_and_a_wrong_sign_one_misfits() {
     // noise (measured 0.99 on this seed, 1.25 raw; docs/effects.md).
     assert!(with.residual_variance <= 1.1, "{}", with.residual_variance);
     in_ci(&with, &truth);
+    // Read both ways (`supply_replay = auto`), the replay wins by far: the stiff rig's
+    // own supply cannot droop.
+    assert_eq!(with.traces[0].supply_replay, "logged");
+    let choice = supply_note(&with);
+    assert!(
+        choice.contains("is replayed") && choice.value.unwrap() > 100.0,
+        "{choice}"
+    );
 
     let mut mirrored = logged.clone();
     for p in mirrored.p_s.as_mut().unwrap().iter_mut().flatten() {
         *p = 2.0 * truth.p_a - *p;
     }
-    let wrong = fit_of(&start, &[mirrored], &free);
+    // Replayed as it is (`supply_replay = logged`): measured 1.99 against the right
+    // sign's 0.99, flagged as residuals above the noise.
+    let mut forced = mirrored.clone();
+    forced.set_meta("supply_replay", "logged");
+    let wrong = fit_of(&start, &[forced], &free);
     eprintln!("wrong sign: residual variance {}", wrong.residual_variance);
-    // Measured 1.99 against the right sign's 0.99: flagged as residuals above the noise.
+    assert_eq!(wrong.traces[0].supply_replay, "logged");
     assert!(
         wrong.residual_variance > 1.7 * with.residual_variance,
         "{}",
         wrong.residual_variance
     );
     assert_ne!(wrong.status, fit::Verdict::Ok);
+    // Read both ways, the wrong-sign reading loses to the stiff supply, which is the
+    // run without its channel (v_p0 off, above): flagged all the same, and the note says
+    // the reading was not replayed.
+    let auto = fit_of(&start, &[mirrored], &free);
+    assert_eq!(auto.traces[0].supply_replay, "modelled");
+    assert_eq!(auto.residual_variance, stiff.residual_variance);
+    assert_ne!(auto.status, fit::Verdict::Ok);
+    assert!(supply_note(&auto).contains("is not replayed"));
 
     // Beside two runs without a channel, the droop is fitted from those.
     let mut all = vec![logged];

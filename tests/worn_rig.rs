@@ -10,7 +10,8 @@
 //! inside its ci95, and `design --robust --hold 1` from that fit stops within ±tol on the
 //! rig and on five copies of it (the coldest and the warmest run, a leak 20 % up and down,
 //! warm oil with the larger leak) and still holds there 1 s later. Plus the bad inputs of
-//! `--per-trace`, of the thermal coefficients and of an oil temperature.
+//! `--per-trace`, of the thermal coefficients, of an oil temperature and of how to read a
+//! logged supply (`supply_replay`).
 
 use crate::cli::{run, s};
 use crate::robust::{run_in, Outcome};
@@ -140,6 +141,27 @@ fn accept(temperatures: bool) {
             p.ci95
         );
     }
+    // The fastest speed run logs its supply, which droops there by some 23 Pa under a
+    // 500 Pa sensor: read both ways, the rig's modelled supply (the fitted droop law)
+    // explains the traces better than the replayed reading, and the note says so.
+    for t in &out.traces {
+        let logs = t.source.ends_with("speed_u100.csv");
+        assert_eq!(
+            t.supply_replay,
+            if logs { "modelled" } else { "" },
+            "{}",
+            t.source
+        );
+    }
+    let note: Vec<_> = out
+        .warnings
+        .iter()
+        .filter(|w| w.kind == pneuhyd::fit::WarningKind::Supply)
+        .collect();
+    assert!(
+        note.len() == 1 && note[0].contains("is not replayed") && note[0].value.unwrap() > 10.0,
+        "{note:?}"
+    );
     let per = &out.per_trace["c_eta"];
     assert_eq!(per.kind, if temperatures { "thermal" } else { "per-trace" });
     let mut mean = 0.0;
@@ -149,24 +171,15 @@ fn accept(temperatures: bool) {
         assert_eq!(v.oil_temp_c, temperatures.then_some(t));
         let c = c_eta_at(t);
         mean += c / RUNS.len() as f64;
-        // The 99.9 % interval (3.29 instead of 1.96 standard errors).
-        let (lo, hi) = (
-            v.value - (v.value - v.ci95[0]) * 3.29 / 1.96,
-            v.value + (v.ci95[1] - v.value) * 3.29 / 1.96,
-        );
-        assert!(lo <= c && c <= hi, "{name}: c_eta {:?} misses {c}", v.ci95);
         if !(v.ci95[0] <= c && c <= v.ci95[1]) {
             misses.push(format!("{name}: c_eta {:?} misses {c}", v.ci95));
         }
     }
-    // One c_eta per run (drift): each inside its ci95. By the thermal law the six values
-    // come from two parameters, at ±0.02 %, and the logged run's supply level (the mean
-    // of its first samples, some 60 Pa uncertain) is taken as exact, which is the likely
-    // cause that on the shipped seed the coldest run's value is 2.0 standard errors from
-    // its truth (docs/effects.md, "Oil temperature"): at most one of the six may lie
-    // outside its ci95, none outside the 99.9 % interval.
-    eprintln!("per-run c_eta outside their ci95: {misses:?}");
-    assert!(misses.len() <= usize::from(temperatures), "{misses:?}");
+    // Each run's c_eta inside its ci95, by the thermal law (±0.02 %) as by one value
+    // per run (±0.1–0.3 %). Both need the logged run's supply read as the fit chose
+    // (above): replayed, its reading's noise put the thermal values 4–13 standard errors
+    // off on most of 30 seeds (docs/effects.md, "A measured supply").
+    assert!(misses.is_empty(), "{misses:?}");
     assert!(per.mean_ci95[0] <= mean && mean <= per.mean_ci95[1]);
     assert!(per.homogeneity > per.homogeneity_crit_1pct);
     if !temperatures {
@@ -392,24 +405,23 @@ fn truths_inside(out: &pneuhyd::fit::FitOutcome, c_eta: f64, what: &str) {
 }
 
 /// A run whose supply pressure was logged, fitted alone (the overlap and the leak at
-/// their truths, the base parameters free). The replayed supply is the reading smoothed at
-/// the bandwidth its own noise leaves (docs/effects.md, "A measured supply"), so with the
-/// default supply sensor (500 Pa) the residuals stay at the noise (before the smoothing,
-/// a valve switch stood at 1.25):
+/// their truths, the base parameters free, no droop). The fit reads the reading both ways
+/// (`supply_replay = auto`, docs/formats.md) and keeps the better:
 ///
 /// - rig E's valve switch with its supply logged (the choked fill droops it by the full
-///   25 kPa for a few ms): every truth, c_eta at the run's temperature, inside its ci95;
-/// - the dataset's logged speed run: c_eta, v_h0, e_oil and f_c inside their ci95. Not
-///   `v_p0`: a speed run does not determine it (without the channel its interval spans
-///   its bounds), and with the channel the smoothed reading's remaining noise (some 50 Pa
-///   rms), which the model can only follow through a large pneumatic volume, pulls it
-///   to ten times the truth (docs/effects.md).
+///   25 kPa for a few ms) is replayed, smoothed at the bandwidth its noise leaves, and
+///   fits at the noise with every truth, c_eta at the run's temperature, inside its ci95;
+/// - the dataset's logged speed run (a droop of some 23 Pa under a 500 Pa sensor) runs
+///   on the modelled supply: c_eta, v_h0, e_oil and f_c inside their ci95 (a speed run
+///   does not determine `v_p0`).
 ///
-/// With a supply sensor ten times noisier (5 kPa) the replay's input noise shows: the
-/// run alone is flagged (residual variance above 1.1, a channel misfit, not `ok`); in
-/// the six-run fit the droop (fitted from the other five runs), c_eta, the thermal law
-/// and v_p0 keep the truth inside their ci95 at residual variance at most 1.1, and the
-/// fit names the noisy run as the one whose removal helps.
+/// With a supply sensor ten times noisier (5 kPa), replayed anyway
+/// (`supply_replay = logged`), the input noise shows: the run alone is flagged (residual
+/// variance above 1.1, a channel misfit); in the six-run fit the droop, c_eta, the thermal
+/// law and v_p0 keep the truth inside their ci95 and the fit names the noisy run as the
+/// one whose removal helps. Read both ways, the noisy reading is left out: the speed run
+/// fits as without it, the valve switch (whose droop the rig without droop cannot make) is
+/// flagged, and the six runs hold every run's c_eta inside its ci95.
 #[test]
 fn a_logged_supply_fits_at_the_noise_and_a_noisy_one_is_flagged() {
     let d = tempfile::tempdir().unwrap();
@@ -439,13 +451,20 @@ fn a_logged_supply_fits_at_the_noise_and_a_noisy_one_is_flagged() {
     let base = "c_eta,v_h0,v_p0,e_oil,f_c";
     // sqrt(500² + 4975²) = 5000 Pa.
     let extra = (5000.0f64.powi(2) - 500.0f64.powi(2)).sqrt();
-    for (name, src, temp) in [
-        ("valve_switch", &switch, 30.4),
-        ("speed_u100", &speed, 27.2),
+    let logged = ["--meta", "supply_replay=logged"];
+    let mut without_reading;
+    for (name, src, temp, chosen) in [
+        ("valve_switch", &switch, 30.4, "logged"),
+        ("speed_u100", &speed, 27.2, "modelled"),
     ] {
         let what = format!("{name} alone, supply sensor 500 Pa");
         let mut out = fit_json(dir, std::slice::from_ref(src), base, &fixed);
-        eprintln!("{what}: residual variance {}", out.residual_variance);
+        without_reading = out.clone();
+        eprintln!(
+            "{what}: residual variance {}, supply {}",
+            out.residual_variance, out.traces[0].supply_replay
+        );
+        assert_eq!(out.traces[0].supply_replay, chosen, "{what}");
         assert!(
             out.residual_variance <= 1.1,
             "{what}: {}",
@@ -463,8 +482,13 @@ fn a_logged_supply_fits_at_the_noise_and_a_noisy_one_is_flagged() {
         let noisy = dir.join(format!("{name}_noisy.csv"));
         noisier_supply(src, &noisy, extra, 29);
         let what = format!("{name} alone, supply sensor 5 kPa");
-        let out = fit_json(dir, &[noisy], base, &fixed);
-        eprintln!("{what}: residual variance {}", out.residual_variance);
+        let mut forced = fixed.to_vec();
+        forced.extend(logged);
+        let out = fit_json(dir, std::slice::from_ref(&noisy), base, &forced);
+        eprintln!(
+            "{what}, replayed: residual variance {}",
+            out.residual_variance
+        );
         assert!(
             out.residual_variance > 1.1,
             "{what}: {}",
@@ -478,17 +502,25 @@ fn a_logged_supply_fits_at_the_noise_and_a_noisy_one_is_flagged() {
             "{what}: {:?}",
             out.warnings
         );
+        // Read both ways, the noisy reading is not replayed. The speed run then fits as
+        // without the channel; the valve switch, on a rig fitted without droop, cannot
+        // explain its supply's choked droop and is flagged (a fixed parameter the score
+        // test contradicts), not passed with a wrong interval.
+        let auto = fit_json(dir, std::slice::from_ref(&noisy), base, &fixed);
+        eprintln!("{what}, read both ways: {:?}", auto.warnings);
+        assert_eq!(auto.traces[0].supply_replay, "modelled", "{what}");
+        if name == "valve_switch" {
+            assert_ne!(auto.status, pneuhyd::fit::Verdict::Ok, "{what}");
+        } else {
+            assert_eq!(auto.residual_variance, without_reading.residual_variance);
+        }
     }
     let six = traces(dir, true);
     let i = RUNS.iter().position(|r| r.0 == "speed_u100").unwrap();
     noisier_supply(&six[i].clone(), &six[i], extra, 31);
-    let mut out = fit_json(
-        dir,
-        &six,
-        "c_eta,v_h0,v_p0,e_oil,f_c,spool_overlap,g_leak,supply_droop,thermal_k_eta",
-        &[],
-    );
-    let what = "six runs, supply sensor 5 kPa";
+    let six_free = "c_eta,v_h0,v_p0,e_oil,f_c,spool_overlap,g_leak,supply_droop,thermal_k_eta";
+    let mut out = fit_json(dir, &six, six_free, &logged);
+    let what = "six runs, supply sensor 5 kPa, replayed";
     eprintln!("{what}: residual variance {}", out.residual_variance);
     assert!(out.residual_variance <= 1.1, "{}", out.residual_variance);
     out.params
@@ -505,6 +537,28 @@ fn a_logged_supply_fits_at_the_noise_and_a_noisy_one_is_flagged() {
         "{what}: {:?}",
         out.warnings
     );
+    // Read both ways, the noisy reading is left out and the six runs fit as rig E's
+    // dataset does (its reading is left out there too), every run's c_eta inside.
+    let auto = fit_json(dir, &six, six_free, &[]);
+    let how: Vec<&str> = auto
+        .traces
+        .iter()
+        .map(|t| t.supply_replay.as_str())
+        .collect();
+    assert_eq!(
+        how.iter().filter(|h| !h.is_empty()).collect::<Vec<_>>(),
+        [&"modelled"]
+    );
+    assert!(auto.residual_variance <= 1.1, "{}", auto.residual_variance);
+    for v in &auto.per_trace["c_eta"].traces {
+        let c = c_eta_at(v.oil_temp_c.unwrap());
+        assert!(
+            v.ci95[0] <= c && c <= v.ci95[1],
+            "{}: {:?} misses {c}",
+            v.source,
+            v.ci95
+        );
+    }
 }
 
 /// Exit 2 with one error line containing each of `want`, and nothing written at `out`.
@@ -580,6 +634,24 @@ fn bad_per_trace_and_thermal_inputs_are_refused_in_one_line() {
     refused(
         &fit(&[a, "--free", "c_eta", "--set", "thermal_k_eta=0.01"]),
         &["speed_u060.csv", "oil_temp_c", "thermal_k_eta = 0.01"],
+        &out,
+    );
+    // How to read a logged supply: a choice that is none of the three.
+    let logged = root().join("datasets/E/speed_u100.csv");
+    refused(
+        &fit(&[
+            s(&logged),
+            "--free",
+            "c_eta",
+            "--meta",
+            "supply_replay=both",
+        ]),
+        &[
+            "speed_u100.csv",
+            "supply_replay",
+            "'both'",
+            "auto, logged or modelled",
+        ],
         &out,
     );
     // An oil temperature that is no °C (kelvin), in a trace and on synth.

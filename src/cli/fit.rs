@@ -36,8 +36,11 @@ pub struct FitArgs {
     /// (auto, the default: isolated jumps of the logged command are replayed as jumps at
     /// a command phase fitted per trace; zoh: from the sample that first logs the new
     /// value; midpoint: half a sample earlier; linear; docs/formats.md, "How a fit reads
-    /// the throttle"); set them with --valve, --chambers, --meta without editing the
-    /// files. May come from --job.
+    /// the throttle") and, for a trace that logs its supply pressure (p_s), `supply_replay`
+    /// (auto, the default: the fit runs with the reading replayed as the supply and with
+    /// the rig's modelled supply, and keeps the one with the lower BIC; logged; modelled;
+    /// docs/formats.md, "How a fit reads the supply pressure"); set them with --valve,
+    /// --chambers, --meta without editing the files. May come from --job.
     #[arg(value_name = "TRACE")]
     traces: Vec<PathBuf>,
     /// Settings from a job file (TOML: the flags' settings under their names, traces

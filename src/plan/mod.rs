@@ -325,8 +325,9 @@ pub fn information_now_at(
         .iter()
         .map(|t| fitted(t).map(|f| f.command_phase).filter(|p| p.is_finite()))
         .collect();
-    // Each trace's command read as the fit read it (its `throttle_replay`, which may have
-    // come from a --meta flag rather than the file).
+    // Each trace's command and logged supply read as the fit read them (its
+    // `throttle_replay`, which may have come from a metadata override rather than the
+    // file, and its `supply_replay`, which the fit chose by likelihood).
     let traces: Vec<Trace> = traces
         .iter()
         .map(|t| {
@@ -335,6 +336,12 @@ pub fn information_now_at(
                 crate::fit::replay::CommandReplay::NAMES.contains(&f.throttle_replay.as_str())
             }) {
                 t.set_meta("throttle_replay", f.throttle_replay.as_str());
+            }
+            if let Some(f) = fitted(&t).filter(|f| {
+                crate::fit::replay::SupplyReplay::NAMES.contains(&f.supply_replay.as_str())
+            }) {
+                let how = f.supply_replay.clone();
+                t.set_meta(crate::fit::replay::SUPPLY_REPLAY_KEY, how);
             }
             t
         })

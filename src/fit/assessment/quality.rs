@@ -86,6 +86,7 @@ pub(crate) fn trace_fit(
         command_jumps: td.input.jumps.len(),
         command_phase,
         command_phase_stderr,
+        supply_replay: td.input.supply_replay.map_or("", read_as).to_string(),
         source: td.source.clone(),
         y0,
         n_samples: td.n_samples,
@@ -104,6 +105,16 @@ pub(crate) fn trace_fit(
             .collect::<BTreeMap<_, _>>(),
         // The fit's assessment knows the shares (super::leverage); a validation has none.
         leverage: BTreeMap::new(),
+    }
+}
+
+/// How a replay read a logged supply, as FIT.json records it: `auto` is replayed
+/// ([`crate::fit::evaluation::replay::SupplyReplay`]), so it reads as `logged`.
+fn read_as(s: crate::fit::evaluation::replay::SupplyReplay) -> &'static str {
+    use crate::fit::evaluation::replay::SupplyReplay as S;
+    match s {
+        S::Auto | S::Logged => S::Logged.name(),
+        S::Modelled => S::Modelled.name(),
     }
 }
 

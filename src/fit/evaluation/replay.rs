@@ -63,6 +63,11 @@ pub struct ReplayInput {
     /// supply (docs/effects.md, "Supply droop"; [`supply_drop`]). `None` without the
     /// channel (or with no value in it).
     pub supply: Option<Schedule>,
+    /// Whether the trace logs a supply, and how the replay takes it (`# supply_replay`):
+    /// `None` without a `p_s` channel; [`SupplyReplay::Auto`] replays it like `Logged`
+    /// (the fit's entry points choose between the two by likelihood and hand the chosen
+    /// one down, [`crate::fit::selection::entry`]).
+    pub supply_replay: Option<SupplyReplay>,
 }
 
 impl ReplayInput {
@@ -100,9 +105,16 @@ impl ReplayInput {
             _ => isolated_jumps(&samples),
         };
         let phase = (!jumps.is_empty()).then(|| replay.fixed_phase().unwrap_or(PHASE_START));
-        let supply = supply_drop(trace, t_shift).map(Schedule::new);
+        let supply_replay = SupplyReplay::of(trace)?;
+        let supply = match supply_replay {
+            Some(SupplyReplay::Modelled) | None => None,
+            Some(SupplyReplay::Auto | SupplyReplay::Logged) => {
+                supply_drop(trace, t_shift).map(Schedule::new)
+            }
+        };
         let mut input = ReplayInput {
             supply,
+            supply_replay,
             knots: vec![],
             times: trace.time.iter().map(|&t| t - t_shift).collect(),
             t_shift,
@@ -215,6 +227,73 @@ pub fn supply_drop(trace: &Trace, t_shift: f64) -> Option<Vec<(f64, f64)>> {
     let knots: Vec<(f64, f64)> = logged.iter().map(|&(t, p)| (t, level - p)).collect();
     Some(merge_collinear(&knots, SUPPLY_COLLINEAR))
 }
+
+/// How a fit takes a supply pressure the trace logged (its `p_s` channel), from the
+/// trace's `# supply_replay` metadata (docs/formats.md, "How a fit reads the supply
+/// pressure").
+///
+/// Why a choice: replayed, the reading is an input the model takes as exact, so the
+/// sensor's noise that survives the smoothing (some 30 Pa rms in slow windows of a
+/// 500 Pa sensor) enters the run as if it were the plant's supply. Where the supply
+/// droops by kilopascals (a valve switch's choked fill) the replay is worth that noise;
+/// where it droops by tens of pascals (rig E's speed run: 23 Pa) the noise is the larger
+/// part, and the six-run thermal fit put each run's `c_eta` 4–13 standard errors off on
+/// most seeds, where the rig's modelled supply (the droop law, or a stiff supply)
+/// kept them within 2.6 (docs/effects.md, "A measured supply"). Which way a log is
+/// better read is the data's to say, as the command phase is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SupplyReplay {
+    /// The fit replays the reading and, separately, the rig's modelled supply, and keeps
+    /// the one with the lower BIC (the default).
+    Auto,
+    /// The reading is the supply: replayed at its samples (smoothed), `supply_droop`
+    /// does not act on the trace.
+    Logged,
+    /// The reading is left out of the replay: the trace runs on the rig's modelled
+    /// supply like a trace without the channel.
+    Modelled,
+}
+
+impl SupplyReplay {
+    /// The names of the choices, as the metadata spells them.
+    pub const NAMES: [&'static str; 3] = ["auto", "logged", "modelled"];
+
+    /// The trace's choice, `None` where it logs no supply; a value other than those of
+    /// [`SupplyReplay::NAMES`] is an error naming the file and the key.
+    pub fn of(trace: &Trace) -> Result<Option<SupplyReplay>, InputError> {
+        let choice = match trace.meta(SUPPLY_REPLAY_KEY).map(str::trim) {
+            None | Some("auto") => SupplyReplay::Auto,
+            Some("logged") => SupplyReplay::Logged,
+            Some("modelled") => SupplyReplay::Modelled,
+            Some(v) => {
+                return Err(InputError::for_file(
+                    &*trace.source,
+                    format!(
+                        "metadata '{SUPPLY_REPLAY_KEY}' = '{}': expected auto, logged or modelled",
+                        crate::trace::show(v)
+                    ),
+                )
+                .with_key(SUPPLY_REPLAY_KEY))
+            }
+        };
+        let logs = trace
+            .channel(Channel::Supply)
+            .is_some_and(|c| c.iter().any(Option::is_some));
+        Ok(logs.then_some(choice))
+    }
+
+    /// The name as the metadata spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SupplyReplay::Auto => "auto",
+            SupplyReplay::Logged => "logged",
+            SupplyReplay::Modelled => "modelled",
+        }
+    }
+}
+
+/// The metadata key of [`SupplyReplay`].
+pub const SUPPLY_REPLAY_KEY: &str = "supply_replay";
 
 /// How a replay reads the logged throttle command between its samples, from the trace's
 /// `# throttle_replay` metadata (docs/formats.md, "How a fit reads the throttle").

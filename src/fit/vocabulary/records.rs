@@ -201,6 +201,12 @@ pub struct TraceFit {
     /// Standard error of a fitted `command_phase` (`null` where it was fixed or absent).
     #[serde(deserialize_with = "nullable::f64")]
     pub command_phase_stderr: f64,
+    /// How the trace's logged supply pressure was read: `logged` (replayed as the
+    /// supply) or `modelled` (left out of the replay, the rig's modelled supply instead;
+    /// docs/formats.md, "How a fit reads the supply pressure"); empty where the trace
+    /// logs no supply, and in FIT.json files written before this field existed (they
+    /// replayed it).
+    pub supply_replay: String,
     /// Rig parameter name → this trace's share of the information about it (see
     /// [`crate::fit::intervals::leverage`]): without the trace its variance would grow by `1/(1 − s)`. A
     /// parameter one trace informs for 90 % or more gets no between-trace interval.
@@ -279,6 +285,7 @@ impl Default for TraceFit {
             command_jumps: 0,
             command_phase: f64::NAN,
             command_phase_stderr: f64::NAN,
+            supply_replay: String::new(),
             leverage: BTreeMap::new(),
         }
     }

@@ -84,6 +84,9 @@ pub enum WarningKind {
     Outlier,
     /// What the other traces say without the one that carries a misfit (a refit).
     WithoutTrace,
+    /// How a trace's logged supply was read (replayed or left for the modelled supply),
+    /// chosen by likelihood.
+    Supply,
     /// Anything else (and the plain strings of older records).
     #[serde(other)]
     Other,
@@ -298,7 +301,7 @@ impl WarningKind {
     /// Every kind, in the order of the type (for front ends that list them, such as the
     /// Python package's `WarningKind` enum). The test below checks it against the
     /// exhaustive table of [`WarningKind::verdict`].
-    pub const ALL: [WarningKind; 21] = [
+    pub const ALL: [WarningKind; 22] = [
         WarningKind::Mismatch,
         WarningKind::ChannelMisfit,
         WarningKind::Misfit,
@@ -319,6 +322,7 @@ impl WarningKind {
         WarningKind::Failed,
         WarningKind::Outlier,
         WarningKind::WithoutTrace,
+        WarningKind::Supply,
         WarningKind::Other,
     ];
 
@@ -346,6 +350,7 @@ impl WarningKind {
             K::Failed => "failed",
             K::Outlier => "outlier",
             K::WithoutTrace => "without-trace",
+            K::Supply => "supply",
             K::Other => "other",
         }
     }
@@ -387,6 +392,7 @@ impl WarningKind {
             | K::Plausibility
             | K::Outlier
             | K::WithoutTrace
+            | K::Supply
             | K::Other => Verdict::Ok,
         }
     }
@@ -547,12 +553,13 @@ mod tests {
                 K::Failed => 17,
                 K::Outlier => 18,
                 K::WithoutTrace => 19,
-                K::Other => 20,
+                K::Supply => 20,
+                K::Other => 21,
             }
         }
         let mut listed: Vec<usize> = WarningKind::ALL.iter().map(|&k| place(k)).collect();
         listed.sort_unstable();
-        assert_eq!(listed, (0..=20).collect::<Vec<_>>());
+        assert_eq!(listed, (0..=21).collect::<Vec<_>>());
     }
 
     #[test]
