@@ -1,7 +1,7 @@
 //! One FMU instance: parameters, inputs, the plant, and the FMI state machine's checks.
 
 use pneuhyd::export::fmu::{
-    read_model_toml, rig_param, OUTPUTS, VR_CHAMBERS, VR_U, VR_VALVE, VR_Y0,
+    read_model_toml, rig_param, OUTPUTS, VR_CHAMBERS, VR_OIL_TEMP, VR_U, VR_VALVE, VR_Y0,
 };
 use pneuhyd::model::{Chambers, Model, State};
 use pneuhyd::params::Rig;
@@ -26,6 +26,9 @@ pub enum Phase {
 #[derive(Debug, Clone)]
 pub struct Instance {
     pub rig: Rig,
+    /// The oil's temperature, °C: the plant runs on `rig` with `c_eta` and `e_oil` moved
+    /// to it ([`pneuhyd::thermal::at_oil_temp`]).
+    pub oil_temp_c: f64,
     pub y0: f64,
     pub chambers: Chambers,
     pub valve: i8,
@@ -45,6 +48,7 @@ impl Instance {
         let (rig, start) = read_model_toml(text).map_err(|e| e.to_string())?;
         Ok(Instance {
             rig,
+            oil_temp_c: pneuhyd::thermal::T_REF_C,
             y0: start.y0,
             chambers: start.chambers,
             valve: start.valve,
@@ -58,6 +62,11 @@ impl Instance {
         })
     }
 
+    /// The rig the plant runs on: the parameters at the oil's temperature.
+    fn running_rig(&self) -> Rig {
+        pneuhyd::thermal::at_oil_temp(&self.rig, self.oil_temp_c)
+    }
+
     fn start(&self) -> Start {
         Start::new(self.y0, self.valve).with_chambers(self.chambers)
     }
@@ -67,13 +76,15 @@ impl Instance {
     pub fn state(&self) -> State {
         match &self.plant {
             Some(p) => *p.state(),
-            None => Model::new(self.rig, self.valve).initial_state_with(self.y0, self.chambers),
+            None => Model::new(self.running_rig(), self.valve)
+                .initial_state_with(self.y0, self.chambers),
         }
     }
 
     /// Leaves initialization: checks the parameters and starts the plant.
     pub fn exit_initialization(&mut self) -> Result<(), String> {
-        self.rig.validate().map_err(|e| e.to_string())?;
+        let rig = self.running_rig();
+        rig.validate().map_err(|e| e.to_string())?;
         if !(self.y0 >= 0.0 && self.y0 <= self.rig.stroke) {
             return Err(format!(
                 "parameter 'y0' = {} lies outside the stroke [0, {}]",
@@ -84,7 +95,7 @@ impl Instance {
             rtol: self.rtol,
             ..Default::default()
         };
-        self.plant = Some(Plant::new(&self.rig, self.start(), &opts).map_err(|e| e.to_string())?);
+        self.plant = Some(Plant::new(&rig, self.start(), &opts).map_err(|e| e.to_string())?);
         self.phase = Phase::Stepping;
         Ok(())
     }
@@ -122,6 +133,9 @@ impl Instance {
         if vr == VR_Y0 {
             return Ok(self.y0);
         }
+        if vr == VR_OIL_TEMP {
+            return Ok(self.oil_temp_c);
+        }
         if let Some(i) = OUTPUTS.iter().position(|o| o.1 == vr) {
             return Ok(self.state()[i]);
         }
@@ -154,6 +168,13 @@ impl Instance {
         if vr == VR_Y0 {
             self.parameters_settable("y0")?;
             self.y0 = value;
+            return Ok(());
+        }
+        if vr == VR_OIL_TEMP {
+            self.parameters_settable("oil_temp_c")?;
+            pneuhyd::thermal::check_oil_temp(value)
+                .map_err(|e| format!("parameter 'oil_temp_c': {e}"))?;
+            self.oil_temp_c = value;
             return Ok(());
         }
         match rig_param(vr) {

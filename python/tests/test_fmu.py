@@ -194,3 +194,31 @@ def test_fmu_state_restores_the_run_and_bad_parameters_are_errors(fmu):
     assert any("not supported" in m for m in messages), messages
     slave.terminate()
     slave.freeInstance()
+
+
+def test_oil_temp_c_moves_the_rig_as_simulate_oil_temp_does(cli, s2, tmp_path):
+    """Rig E's damping follows its oil's temperature (thermal_k_eta): the FMU's
+    `oil_temp_c` parameter set to 24 °C gives the run of `pneuhyd simulate --oil-temp 24`
+    under the same piecewise-linear throttle (<= 1 um, <= 100 Pa). At its start value,
+    the law's reference of 40 °C, c_eta is 11 % lower, and the run differs from that one
+    by more than a hundred times the agreement."""
+    rig = "datasets/rigs/E.toml"
+    fmu = tmp_path / "rigE.fmu"
+    cli("export", "fmu", "--rig", rig, "--out", fmu)
+    md = read_model_description(str(fmu))
+    temp = {v.name: v for v in md.modelVariables}["oil_temp_c"]
+    assert temp.causality == "parameter" and temp.unit == "degC" and float(temp.start) == 40.0
+    t, u = s2.time, s2.throttle
+    cold = step_with_input_derivatives(fmu, t, u, {"oil_temp_c": 24.0})
+    warm = step_with_input_derivatives(fmu, t, u)
+    prof = tmp_path / "profile.csv"
+    prof.write_text("time_s,throttle_u\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, u)))
+    exp = tmp_path / "profile.toml"
+    exp.write_text('[law]\nkind = "profile"\nprofile = "profile.csv"\n[run]\ny0 = 0.02\nt_end = 3.0\n')
+    out = tmp_path / "cold.csv"
+    cli("simulate", "--rig", rig, "--oil-temp", "24", "--experiment", exp, "--out", out)
+    ref = pneuhyd.read_trace(out)
+    dy, dp = worst(cold, ref)
+    assert dy <= 1e-6 and dp <= 100.0, (dy, dp)
+    dy_warm, _ = worst(warm, ref)
+    assert dy_warm > 100 * max(dy, 1e-7), (dy_warm, dy)

@@ -25,6 +25,13 @@ pub const VR_VALVE: u32 = 0;
 pub const VR_CHAMBERS: u32 = 0;
 /// Value reference of the Real parameter `y0` (initial position, m).
 pub const VR_Y0: u32 = 7;
+/// Value reference of the Real parameter `oil_temp_c` (the oil's temperature, °C):
+/// `c_eta` and `e_oil` follow it by the rig's thermal coefficients
+/// ([`crate::thermal::at_oil_temp`]); its start, the reference temperature, leaves them
+/// at the rig's values.
+pub const VR_OIL_TEMP: u32 = 8;
+/// The unit FMI names for `oil_temp_c`.
+pub const OIL_TEMP_UNIT: &str = "degC";
 /// Value reference of the first rig parameter; parameter `i` of [`PARAMS`] is
 /// `VR_RIG + i`.
 pub const VR_RIG: u32 = 100;
@@ -72,6 +79,7 @@ pub fn guid() -> String {
     for (name, vr, unit, _) in OUTPUTS {
         text += &format!("out {name} {vr} {unit}\n");
     }
+    text += &format!("par oil_temp_c {VR_OIL_TEMP} {OIL_TEMP_UNIT}\n");
     for (i, p) in PARAMS.iter().enumerate() {
         text += &format!("par {} {} {}\n", p.name, VR_RIG + i as u32, p.unit);
     }
@@ -151,6 +159,17 @@ pub fn model_description(rig: &Rig, start: Start, source: &str) -> String {
         format!("<String start=\"{}\"/>", start.chambers.name()),
         "how the pneumatic chambers stand at the start: settled, reversed or exhausted (experiment file [run] chambers)",
     ));
+    let (lo, hi) = crate::thermal::OIL_TEMP_RANGE_C;
+    vars.push(var(
+        "oil_temp_c",
+        VR_OIL_TEMP,
+        "causality=\"parameter\" variability=\"fixed\" initial=\"exact\"",
+        format!(
+            "<Real start=\"{:?}\" min=\"{lo:?}\" max=\"{hi:?}\" unit=\"{OIL_TEMP_UNIT}\"/>",
+            crate::thermal::T_REF_C
+        ),
+        "oil temperature, degrees Celsius: c_eta and e_oil follow it by thermal_k_eta and thermal_k_oil (at the start value, the reference, they are the parameters' own values)",
+    ));
     for (i, p) in PARAMS.iter().enumerate() {
         let v = rig.get(p.name).expect("name from table");
         vars.push(var(
@@ -164,7 +183,7 @@ pub fn model_description(rig: &Rig, start: Start, source: &str) -> String {
     let mut units: Vec<&str> = OUTPUTS
         .iter()
         .map(|o| o.2)
-        .chain(["m"])
+        .chain(["m", OIL_TEMP_UNIT])
         .chain(PARAMS.iter().map(|p| p.unit))
         .filter_map(unit)
         .collect();
@@ -369,5 +388,6 @@ mod tests {
         assert_eq!(rig_param(VR_RIG).unwrap().name, PARAMS[0].name);
         assert!(rig_param(VR_RIG + PARAMS.len() as u32).is_none());
         assert!(rig_param(VR_Y0).is_none());
+        assert!(rig_param(VR_OIL_TEMP).is_none());
     }
 }
