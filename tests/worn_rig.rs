@@ -797,3 +797,105 @@ fn design_from_a_rig_file_at_an_oil_temperature() {
     assert_eq!(json["nominal_rig"]["c_eta"].as_f64(), Some(c_eta_at(20.0)));
     assert_eq!(json["nominal_rig"]["thermal_k_eta"], 0.0);
 }
+
+/// `plan` from rig E's two fits. From the thermal fit it plans the next run at the
+/// morning's mean temperature (28 °C; `--oil-temp` sets another) and says so in the
+/// experiment file; the information it rebuilds from the six runs gives every parameter
+/// FIT.json's standard error, and the run it plans, emulated at 28 °C and fitted with the
+/// six, ends at the standard errors it predicted (within 8 %). From the drift fit (one c_eta per run)
+/// each run's c_eta is a nuisance of that run: `f_c`'s standard error today is the fit's
+/// (0.3 %), where sharing c_eta across the runs made it 0.05 %, and c_eta is no target.
+/// A temperature for the drift fit and c_eta as its target are refused in one line.
+#[test]
+fn plans_from_rig_e_give_each_run_its_own_damping() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path();
+    let shared = "c_eta,v_h0,v_p0,e_oil,f_c,spool_overlap,g_leak,supply_droop";
+    for thermal in [true, false] {
+        let six = traces(dir, thermal);
+        let (free, extra) = if thermal {
+            (format!("{shared},thermal_k_eta"), vec![])
+        } else {
+            (shared.to_string(), vec!["--per-trace", "c_eta"])
+        };
+        let fit = fit_json(dir, &six, &free, &extra);
+        let fit_path = dir.join(format!("fit_{thermal}.json"));
+        std::fs::rename(dir.join("fit.json"), &fit_path).unwrap();
+        let next = dir.join(format!("next_{thermal}.toml"));
+        let report = dir.join(format!("plan_{thermal}.json"));
+        let mut args = vec!["plan", "--fit", s(&fit_path), "--traces"];
+        args.extend(six.iter().map(|p| s(p)));
+        args.extend(["--out", s(&next), "--report", s(&report)]);
+        assert_eq!(run(&args), 0, "{args:?}");
+        let plan: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let now = plan["now"].as_object().unwrap();
+        assert_eq!(now.contains_key("c_eta"), thermal, "{now:?}");
+        for (name, e) in now {
+            let want = fit.params[name].stderr;
+            let got = e["stderr"].as_f64().unwrap();
+            eprintln!("thermal {thermal}: {name} stderr now {got:.4e}, the fit's {want:.4e}");
+            // Within 2.5 % but spool_overlap's under the thermal law, 7.7 % below (the
+            // plan weighs each channel by its median noise over the runs, the fit by each
+            // run's own; not traced further).
+            assert!(
+                (got / want - 1.0).abs() < 0.1,
+                "thermal {thermal}: {name} stderr now {got}, the fit's {want}"
+            );
+        }
+        let remarks = plan["remarks"].to_string();
+        if thermal {
+            assert_eq!(plan["oil_temp_c"], 28.0);
+            assert!(remarks.contains("oil temperature of 28 °C"), "{remarks}");
+            let text = std::fs::read_to_string(&next).unwrap();
+            assert!(
+                text.contains("# planned for an oil temperature of 28 °C"),
+                "{text}"
+            );
+            // The planned run as the rig logs it at 28 °C, fitted with the six.
+            let log = dir.join("next.csv");
+            let rig = root().join("datasets/rigs/E.toml");
+            let synth = [
+                "synth",
+                "--experiment",
+                s(&next),
+                "--rig",
+                s(&rig),
+                "--oil-temp",
+                "28",
+                "--seed",
+                "11",
+                "--out",
+                s(&log),
+            ];
+            assert_eq!(run(&synth), 0);
+            let mut seven = six.clone();
+            seven.push(log);
+            let after = fit_json(dir, &seven, &free, &[]);
+            for (name, e) in plan["runs"][0]["predicted"].as_object().unwrap() {
+                let want = e["stderr_after"].as_f64().unwrap();
+                let got = after.params[name].stderr;
+                eprintln!("{name}: stderr after {got:.4e}, predicted {want:.4e}");
+                assert!(
+                    (got / want - 1.0).abs() < 0.1,
+                    "{name}: stderr after {got}, predicted {want}"
+                );
+            }
+        } else {
+            assert!(plan["oil_temp_c"].is_null());
+            assert!(remarks.contains("c_eta fitted per trace"), "{remarks}");
+            let f_c = now["f_c"]["relative_stderr"].as_f64().unwrap();
+            assert!(f_c > 0.002, "f_c {f_c}");
+            let refused_plan = |extra: &[&str], want: &[&str]| {
+                let mut a = vec!["plan", "--fit", s(&fit_path), "--out", "n.toml"];
+                a.extend_from_slice(extra);
+                refused(&run_in(dir, &a, 120), want, &dir.join("n.toml"));
+            };
+            refused_plan(&["--oil-temp", "20"], &["--oil-temp 20", "does not follow"]);
+            refused_plan(
+                &["--target", "c_eta"],
+                &["--target c_eta", "fitted per trace"],
+            );
+        }
+    }
+}

@@ -50,6 +50,7 @@ class WarningKind(str, enum.Enum):
     FAILED = "failed"
     OUTLIER = "outlier"
     WITHOUT_TRACE = "without-trace"
+    SUPPLY = "supply"
     OTHER = "other"
 
 class FitWarning:
@@ -423,6 +424,7 @@ def plan(
     samples: int = 48,
     after: Optional[Sequence[PathLike]] = None,
     fit_out: Optional[PathLike] = None,
+    oil_temp: Optional[float] = None,
     format: Optional[str] = None,
     delimiter: Optional[str] = None,
     decimal_comma: bool = False,

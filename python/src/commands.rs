@@ -346,7 +346,8 @@ fn positive(name: &str, v: f64) -> PyResult<f64> {
                     p_max=pneuhyd::design::problem::DEFAULT_P_MAX, rate_hz=1000.0, noise=None,
                     refine_budget=24, map=None, rig=None, no_checks=false, valve=None,
                     chambers=None, rig_name=None, meta=None, threads=None, set=None, robust=None,
-                    samples=pneuhyd::plan::samples::DEFAULT_SAMPLES, after=None, fit_out=None, **read))]
+                    samples=pneuhyd::plan::samples::DEFAULT_SAMPLES, after=None, fit_out=None,
+                    oil_temp=None, **read))]
 #[allow(clippy::too_many_arguments)]
 pub fn plan_next<'py>(
     py: Python<'py>,
@@ -377,6 +378,7 @@ pub fn plan_next<'py>(
     samples: usize,
     after: Option<Vec<PathBuf>>,
     fit_out: Option<PathBuf>,
+    oil_temp: Option<f64>,
     read: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use pneuhyd::plan::robust::{Aggregate, RobustRequest};
@@ -543,6 +545,10 @@ pub fn plan_next<'py>(
         let ctx1 = plan::context_from_fit(&refit, &base, &sigmas).map_err(input_err)?;
         let json = pneuhyd::fit::to_json_string(&refit).map_err(input_err)?;
         (refit, ctx1, Some(json))
+    };
+    let ctx = match oil_temp {
+        Some(t) => ctx.with_oil_temp(t).map_err(input_err)?,
+        None => ctx,
     };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     pneuhyd::limits::fit_size(n_samples, ctx.p()).map_err(input_err)?;

@@ -123,6 +123,12 @@ pub struct PlanArgs {
     /// Number of samples of today's uncertainty for --robust (8 to 256).
     #[arg(long, default_value_t = DEFAULT_SAMPLES, value_name = "N")]
     pub samples: usize,
+    /// Oil temperature of the planned runs, °C (in [-40, 150]), for a fit whose rig
+    /// follows it (a thermal fit: c_eta, and e_oil where fitted, by their law at that
+    /// temperature) [default: the mean of the fitted runs' temperatures]. Refused for a
+    /// rig that does not follow the temperature (docs/plan.md).
+    #[arg(long = "oil-temp", value_name = "CELSIUS")]
+    pub oil_temp: Option<f64>,
     /// New runs done since the fit (trace files, or folders of them): refit with the
     /// --traces and these, then plan the next run from the refit (docs/plan.md, "The
     /// loop"). Needs --traces.
@@ -247,6 +253,10 @@ pub fn run(a: PlanArgs) -> CmdResult {
             refit_summary(&fit, &refit, &ctx1.free)
         );
         (refit, ctx1, Some(json))
+    };
+    let ctx = match a.oil_temp {
+        Some(t) => ctx.with_oil_temp(t)?,
+        None => ctx,
     };
     let n_samples: usize = traces.iter().map(Trace::len).sum();
     limits::fit_size(n_samples, ctx.p())?;

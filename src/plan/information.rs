@@ -77,9 +77,52 @@ pub struct Context {
     pub noise: Vec<(Channel, f64)>,
     /// Whether the pressure sensors' offsets are eliminated (the fit's setting).
     pub sensor_offsets: bool,
+    /// The parameters the fit gave one value per trace (`per_trace`), not in `free`:
+    /// each run's own value is a nuisance coordinate of that run, eliminated with its
+    /// `y0`, so no run informs another's (a planned run's value is as unknown as the
+    /// oil it will run with). The rig holds their mean.
+    pub per_trace: Vec<String>,
+    /// Each fitted trace's per-trace values over their mean (source → one ratio per
+    /// `per_trace` name): a fitted trace is replayed at its own value, the rig's mean
+    /// times its ratio (so a robust plan's sample moves them together).
+    pub trace_ratios: Vec<(String, Vec<f64>)>,
+    /// The oil temperature of the planned runs, °C, where the fitted rig follows one
+    /// (its thermal coefficients, [`crate::thermal`]); `None` for a rig that does not.
+    pub oil_temp_c: Option<f64>,
 }
 
 impl Context {
+    /// The same context with the planned runs at oil temperature `t_c` (°C): an error
+    /// naming the setting `oil_temp` when it is out of range or the rig does not follow
+    /// the temperature (nothing it would move).
+    pub fn with_oil_temp(mut self, t_c: f64) -> Result<Context, InputError> {
+        crate::thermal::check_oil_temp(t_c)
+            .map_err(|e| InputError::new(format!("`oil_temp` {t_c}: {e}")))?;
+        if !crate::thermal::follows(&self.rig) {
+            return Err(InputError::new(format!(
+                "`oil_temp` {t_c}: the fitted rig does not follow the oil temperature \
+                 (thermal_k_eta and thermal_k_oil are 0): a planned run's temperature moves \
+                 nothing"
+            )));
+        }
+        self.oil_temp_c = Some(t_c);
+        Ok(self)
+    }
+
+    /// An error naming the setting `oil_temp` when the rig follows the temperature and
+    /// the planned runs have none (a fit that records no run's temperature).
+    pub fn check_oil_temp(&self) -> Result<(), InputError> {
+        if crate::thermal::follows(&self.rig) && self.oil_temp_c.is_none() {
+            return Err(InputError::new(format!(
+                "the fitted rig follows the oil temperature (thermal_k_eta = {}, \
+                 thermal_k_oil = {}) and the fit records no run's temperature: give the \
+                 planned runs' one with `oil_temp` (docs/plan.md)",
+                self.rig.thermal_k_eta, self.rig.thermal_k_oil
+            )));
+        }
+        Ok(())
+    }
+
     /// Number of free parameters.
     pub fn p(&self) -> usize {
         self.free.len()
@@ -111,8 +154,9 @@ impl Context {
             rtol: precision.rtol(),
             ..Default::default()
         };
-        let (mut setup, _) =
-            Setup::new(&self.rig, traces, &self.free, &[], &self.noise_list(), opts)?;
+        let all: Vec<String> = self.free.iter().chain(&self.per_trace).cloned().collect();
+        let (setup, _) = Setup::new(&self.rig, traces, &all, &[], &self.noise_list(), opts)?;
+        let mut setup = setup.with_trace_coordinates(&self.per_trace)?;
         if !self.sensor_offsets {
             setup
                 .traces
@@ -145,6 +189,17 @@ pub fn run_jacobian(
     for (k, phase) in phases.iter().enumerate() {
         if let (Some(i), Some(phi)) = (setup.phase_index(k), phase) {
             th[i] = *phi;
+        }
+    }
+    // Each trace's per-trace values: a fitted trace's own (its ratio to the mean), a
+    // planned one's the mean.
+    for (k, t) in traces.iter().enumerate() {
+        let ratios = ctx.trace_ratios.iter().find(|(src, _)| *src == *t.source);
+        for (p, name) in ctx.per_trace.iter().enumerate() {
+            let ratio = ratios.and_then(|(_, r)| r.get(p).copied()).unwrap_or(1.0);
+            // Checked against the table when the context was made from the fit.
+            let mean = ctx.rig.get(name).expect("a rig parameter name");
+            th[setup.per_trace_index(p, k)] = setup.per_trace[p].to_theta(mean * ratio);
         }
     }
     let sims = AtomicU64::new(0);
@@ -212,6 +267,7 @@ pub fn planned_trace(ctx: &Context, exp: &Experiment) -> Result<Trace, Error> {
     let opts = SynthOptions {
         drop,
         velocity: false,
+        oil_temp_c: ctx.oil_temp_c,
         ..SynthOptions::ideal()
     };
     synthesize(&ctx.rig, exp, &opts)

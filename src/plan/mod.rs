@@ -200,6 +200,14 @@ pub fn context_from_fit(
     for (name, v) in &fit.rig {
         rig.set(name, *v).map_err(|e| e.context("rig"))?;
     }
+    // Parameters fitted with one value per trace (`per_trace`, not the thermal law's
+    // derived values): nuisances of each run, not shared coordinates.
+    let per_trace: Vec<String> = fit
+        .per_trace
+        .iter()
+        .filter(|(_, p)| p.kind == "per-trace")
+        .map(|(n, _)| n.clone())
+        .collect();
     let listed: Vec<String> = fit.settings.free.clone();
     let free: Vec<String> =
         if listed.len() == fit.params.len() && listed.iter().all(|n| fit.params.contains_key(n)) {
@@ -207,6 +215,40 @@ pub fn context_from_fit(
         } else {
             fit.params.keys().cloned().collect()
         };
+    let free: Vec<String> = free
+        .into_iter()
+        .filter(|n| !per_trace.contains(n))
+        .collect();
+    if free.is_empty() {
+        return Err(InputError::new(format!(
+            "every free parameter of the fit is fitted per trace ({}): no shared parameter \
+             for a next run to inform",
+            per_trace.join(", ")
+        )));
+    }
+    let mut trace_ratios: Vec<(String, Vec<f64>)> = vec![];
+    for name in &per_trace {
+        Rig::info(name).map_err(|e| e.context("per_trace"))?;
+        let p = &fit.per_trace[name];
+        let mean = p.mean;
+        if !(mean.is_finite() && mean != 0.0) {
+            return Err(InputError::new(format!(
+                "per_trace.{name}: missing or non-numeric 'mean'"
+            )));
+        }
+        rig.set(name, mean)
+            .map_err(|e| e.context(&format!("per_trace.{name}")))?;
+        for v in &p.traces {
+            let at = match trace_ratios.iter().position(|(s, _)| *s == v.source) {
+                Some(i) => i,
+                None => {
+                    trace_ratios.push((v.source.clone(), vec![]));
+                    trace_ratios.len() - 1
+                }
+            };
+            trace_ratios[at].1.push(v.value / mean);
+        }
+    }
     let mut values = vec![];
     let mut refs = vec![];
     for name in &free {
@@ -250,13 +292,33 @@ pub fn context_from_fit(
     }
     let sensor_offsets = fit.settings.sensor_offsets;
     Ok(Context {
+        oil_temp_c: default_oil_temp(fit, &rig),
         rig,
         free,
         values,
         refs,
         noise: levels,
         sensor_offsets,
+        per_trace,
+        trace_ratios,
     })
+}
+
+/// The planned runs' oil temperature when nobody names one: for a rig that follows the
+/// temperature (a thermal fit), the mean of the fitted runs' temperatures (the fit's
+/// per-run values record them), so the next run is planned for the morning the fit saw;
+/// `None` for a rig that does not follow it, or a fit that records no temperature (then
+/// [`Context::check_oil_temp`] asks for one).
+fn default_oil_temp(fit: &FitOutcome, rig: &Rig) -> Option<f64> {
+    if !crate::thermal::follows(rig) {
+        return None;
+    }
+    let temps: Vec<f64> = fit
+        .per_trace
+        .values()
+        .flat_map(|p| p.traces.iter().filter_map(|v| v.oil_temp_c))
+        .collect();
+    (!temps.is_empty()).then(|| temps.iter().sum::<f64>() / temps.len() as f64)
 }
 
 /// Relative standard errors and correlation of FIT.json, in `ctx.free` order.
@@ -454,6 +516,7 @@ fn plan_with(
     req: &PlanRequest,
     robust: Option<&RobustRequest>,
 ) -> Result<Plan, Error> {
+    ctx.check_oil_temp()?;
     let lim = req.limits;
     let scale = misfit_scale(fit);
     let named: Option<Vec<usize>> = match &req.targets {
@@ -462,10 +525,13 @@ fn plan_with(
                 .iter()
                 .map(|n| {
                     ctx.free.iter().position(|f| f == n).ok_or_else(|| {
-                        InputError::new(format!(
-                            "--target {n}: not a free parameter of the fit ({})",
-                            ctx.free.join(", ")
-                        ))
+                        let why = if ctx.per_trace.contains(n) {
+                            "fitted per trace, so each run's own value is a nuisance of that \
+                             run and no next run informs it; the shared parameters are"
+                        } else {
+                            "not a free parameter of the fit"
+                        };
+                        InputError::new(format!("`target` {n}: {why} ({})", ctx.free.join(", ")))
                     })
                 })
                 .collect::<Result<_, _>>()?,
@@ -512,6 +578,20 @@ fn plan_with(
         .map(|&t| ctx.free[t].clone())
         .collect();
     let mut remarks = vec![];
+    if !ctx.per_trace.is_empty() {
+        remarks.push(format!(
+            "{} fitted per trace: each run's own value is a nuisance of that run (a planned \
+             run's too, at the mean), so no run informs another's, and it is no target",
+            ctx.per_trace.join(", ")
+        ));
+    }
+    if let Some(t) = ctx.oil_temp_c {
+        remarks.push(format!(
+            "the planned runs at an oil temperature of {t} °C (c_eta {} N s/m by the fitted \
+             law); `oil_temp` sets another",
+            crate::numfmt::sig(crate::thermal::at_oil_temp(&ctx.rig, t).c_eta, 5)
+        ));
+    }
     if !unidentifiable.is_empty() {
         targets.retain(|&t| cov_all[(t, t)].is_finite());
         if targets.is_empty() {

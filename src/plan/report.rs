@@ -63,6 +63,11 @@ pub fn run_tomls(plan: &Plan) -> Vec<String> {
                     .collect::<Vec<_>>()
                     .join(",")
             );
+            if let Some(t) = plan.ctx.oil_temp_c {
+                // The run's temperature is the rig's state, not the experiment's: said
+                // here so that whoever runs it logs it (`synth --oil-temp` emulates it).
+                s += &format!("# planned for an oil temperature of {t} °C\n");
+            }
             s += &r.experiment.to_toml();
             s
         })
@@ -199,6 +204,7 @@ pub fn plan_json(plan: &Plan, paths: &[PathBuf], fit: &Path) -> Value {
         "unidentifiable": plan.unidentifiable,
         "information_from": plan.source.name(),
         "remarks": plan.remarks,
+        "oil_temp_c": plan.ctx.oil_temp_c,
         "now": now,
         "correlations_now": {"names": names, "matrix": matrix(&corr_now)},
         "criterion_now": num(plan.criterion.value(&plan.info_now, &plan.targets)),

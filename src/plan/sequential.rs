@@ -18,11 +18,12 @@ use crate::trace::Trace;
 pub fn refit_settings(fit: &FitOutcome, ctx: &Context) -> FitSettings {
     let st = &fit.settings;
     FitSettings {
-        free: ctx.free.clone(),
+        free: ctx.free.iter().chain(&ctx.per_trace).cloned().collect(),
+        per_trace: ctx.per_trace.clone(),
         bounds: st
             .bounds
             .iter()
-            .filter(|(n, _)| ctx.free.contains(n))
+            .filter(|(n, _)| ctx.free.contains(n) || ctx.per_trace.contains(n))
             .map(|(n, b)| (n.clone(), b[0], b[1]))
             .collect(),
         noise: st.noise.iter().map(|(k, v)| (k.clone(), *v)).collect(),

@@ -444,6 +444,45 @@ impl Setup {
         Setup::new_per_trace(rig, traces, free, &[], bounds, noise, opts)
     }
 
+    /// The free parameter `name` given one value per trace (a trace coordinate, see the
+    /// module docs); with `fit_rule`, refused on fewer than two traces (a fit of one
+    /// trace would fit it shared). Without it, for a plan: a planned run's own value is a
+    /// nuisance of that run even alone.
+    fn move_per_trace(&mut self, name: &str, fit_rule: bool) -> Result<(), InputError> {
+        let Some(i) = self.free.iter().position(|p| p.name == name) else {
+            Rig::info(name).map_err(|e| setting("per_trace", None, e.to_string()))?;
+            return Err(setting(
+                "per_trace",
+                Some(name.to_string()),
+                format!("{name} is not fitted: a per-trace parameter must be in `free` too"),
+            ));
+        };
+        if fit_rule && self.traces.len() < 2 {
+            return Err(setting(
+                "per_trace",
+                Some(name.to_string()),
+                format!(
+                    "one value of {name} per trace needs two traces or more (this fit has {}); \
+                     with one trace, fit it shared",
+                    self.traces.len()
+                ),
+            ));
+        }
+        let p = self.free.remove(i);
+        self.per_trace.push(p);
+        Ok(())
+    }
+
+    /// This set-up with the free parameters `names` given one value per trace, on any
+    /// number of traces: what a plan needs of a fit with per-trace parameters, where each
+    /// run's own value (a planned run's too) is a nuisance coordinate of that run.
+    pub fn with_trace_coordinates(mut self, names: &[String]) -> Result<Setup, InputError> {
+        for name in names {
+            self.move_per_trace(name.trim(), false)?;
+        }
+        Ok(self)
+    }
+
     /// [`Setup::new`] with the free parameters `per_trace` (each among `free`) fitted
     /// with one value per trace.
     pub fn new_per_trace(
@@ -466,27 +505,7 @@ impl Setup {
         let (params, warnings) = free_params(rig, free, bounds)?;
         let mut setup = Setup::build(rig, traces, params, noise, opts)?;
         for name in per_trace {
-            let name = name.trim();
-            let Some(i) = setup.free.iter().position(|p| p.name == name) else {
-                Rig::info(name).map_err(|e| setting("per_trace", None, e.to_string()))?;
-                return Err(setting(
-                    "per_trace",
-                    Some(name.to_string()),
-                    format!("{name} is not fitted: a per-trace parameter must be in `free` too"),
-                ));
-            };
-            if setup.traces.len() < 2 {
-                return Err(setting(
-                    "per_trace",
-                    Some(name.to_string()),
-                    format!(
-                        "one value of {name} per trace needs two traces or more (this fit has                          {}); with one trace, fit it shared",
-                        setup.traces.len()
-                    ),
-                ));
-            }
-            let p = setup.free.remove(i);
-            setup.per_trace.push(p);
+            setup.move_per_trace(name.trim(), true)?;
         }
         if setup.free.is_empty() && setup.per_trace.is_empty() {
             return Err(setting(
