@@ -296,3 +296,85 @@ fn damaged_copies_never_panic() {
         }
     }
 }
+
+/// A run of rig E that logs its supply pressure and records its oil temperature
+/// (`supply_twin.csv`), as each third-party writer stores it: the supply a channel in bar
+/// like the chamber pressures, the temperature a number (a TDMS group property, an MDF4
+/// header property, a MAT scalar). With the map a user would give.
+const SUPPLY_FIXTURES: [(&str, &str); 3] = [
+    (
+        "supply.tdms",
+        "position=Rig T/Position:mm,throttle=Rig T/Command,p_h1=Rig T/P_H1:bar,\
+         p_h2=Rig T/P_H2:bar,p_p1=Rig T/P_P1:bar,p_p2=Rig T/P_P2:bar,p_s=Rig T/P_S:bar",
+    ),
+    (
+        "supply.mf4",
+        "position=Position:mm,throttle=Command,p_h1=P_H1:bar,p_h2=P_H2:bar,p_p1=P_P1:bar,\
+         p_p2=P_P2:bar,p_s=P_S:bar",
+    ),
+    (
+        "supply.mat",
+        "time=run/t,position=run/position:mm,throttle=run/command,p_h1=run/p_h1:bar,\
+         p_h2=run/p_h2:bar,p_p1=run/p_p1:bar,p_p2=run/p_p2:bar,p_s=run/p_s:bar",
+    ),
+];
+
+/// Each supply fixture loads to its CSV twin in the stored units (the supply channel to
+/// the last bit but the unit's scaling, the oil temperature as 27.5 °C) and fits on rig E
+/// as the twin does: the same c_eta and e_oil to 1e-9, the supply read the same way, the
+/// same run temperature.
+#[test]
+fn a_logged_supply_and_an_oil_temperature_read_from_every_format() {
+    let twin = read_trace(&data("supply_twin_mm_bar.csv"), &ReadOptions::default())
+        .expect("the supply twin reads");
+    assert!(twin.has(Channel::Supply));
+    assert_eq!(pneuhyd::thermal::trace_oil_temp(&twin).unwrap(), Some(27.5));
+    let rig =
+        Rig::from_toml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/rigs/E.toml"))
+            .unwrap();
+    let s = FitSettings {
+        free: vec!["c_eta".into(), "e_oil".into()],
+        ..Default::default()
+    };
+    let base = fit::fit(&rig, std::slice::from_ref(&twin), &s, None).expect("the twin fits");
+    assert!(base.converged, "{}", base.reason);
+    for (name, map) in SUPPLY_FIXTURES {
+        let t = read_trace(&data(name), &opts(map)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(t.len(), twin.len(), "{name}: samples");
+        for c in Channel::ALL {
+            assert_eq!(t.has(c), twin.has(c), "{name}: channel {c}");
+            for i in 0..twin.len() {
+                match (t.value(c, i), twin.value(c, i)) {
+                    (Some(a), Some(b)) => assert!(
+                        (a - b).abs() <= 1e-14 * b.abs() + 1e-15,
+                        "{name}: {c}[{i}] {a} vs {b}"
+                    ),
+                    (None, None) => {}
+                    (a, b) => panic!("{name}: {c}[{i}] {a:?} vs {b:?}"),
+                }
+            }
+        }
+        assert_eq!(
+            pneuhyd::thermal::trace_oil_temp(&t).unwrap(),
+            Some(27.5),
+            "{name}: {:?}",
+            t.meta
+        );
+        assert_eq!(t.meta("rig"), Some("T"), "{name}");
+        let out = fit::fit(&rig, &[t], &s, None).expect("fits");
+        assert!(out.converged, "{name}: {}", out.reason);
+        assert_eq!(
+            out.traces[0].supply_replay, base.traces[0].supply_replay,
+            "{name}"
+        );
+        for (p, est) in &base.params {
+            let got = &out.params[p];
+            assert!(
+                rel(got.value, est.value) <= 1e-9,
+                "{name}: {p} {} vs {}",
+                got.value,
+                est.value
+            );
+        }
+    }
+}

@@ -7,7 +7,11 @@ as `twin.csv`, the CSV twin, which is the output of
 
     pneuhyd synth --experiment twin_experiment.toml --seed 1301 --rig-name T --out twin.csv
 
-(run from this folder; the script runs it itself when the release binary exists).
+(run from this folder; the script runs it itself when the release binary exists). The
+`supply_*` fixtures hold a run of rig E that also logs its supply pressure and records its
+oil temperature (`supply_twin.csv`: `synth ... --rig datasets/rigs/E.toml --oil-temp 27.5
+--log-supply --seed 1302`): the supply as a channel in bar, the temperature as a number
+property (TDMS), a header property (MDF4) and a scalar variable (MAT).
 
 Needs: pip install nptdms asammdf scipy   (checked with nptdms 1.13, asammdf 8.8, scipy 1.17)
 Run:   python3 tests/data/formats/make_fixtures.py
@@ -35,11 +39,16 @@ def synth_twin():
             [exe, "synth", "--experiment", "twin_experiment.toml", "--seed", "1301",
              "--rig-name", "T", "--out", "twin.csv"],
             cwd=HERE, check=True)
+        subprocess.run(
+            [exe, "synth", "--experiment", "twin_experiment.toml", "--seed", "1302",
+             "--rig", os.path.join(ROOT, "datasets", "rigs", "E.toml"), "--rig-name", "T",
+             "--oil-temp", "27.5", "--log-supply", "--out", "supply_twin.csv"],
+            cwd=HERE, check=True)
 
 
-def read_twin():
+def read_twin(name="twin.csv"):
     meta, header, rows = [], None, []
-    with open(os.path.join(HERE, "twin.csv")) as f:
+    with open(os.path.join(HERE, name)) as f:
         for line in f:
             line = line.strip()
             if line.startswith("#"):
@@ -192,12 +201,58 @@ def write_mat(meta, cols):
     scipy.io.savemat(os.path.join(HERE, "bad_string.mat"), {"run": bad}, oned_as="column")
 
 
+def write_supply(meta, cols):
+    """The logged supply (`p_s`, in bar) and the oil temperature (a number, where the
+    format has numbers) as each third-party writer stores them."""
+    t = cols["time_s"]
+    props = {k: v for k, v in meta if k != "oil_temp_c"}
+    oil = float(dict(meta)["oil_temp_c"])
+    names = {"Position": ("position_m", 1000.0, "mm"), "Command": ("throttle_u", 1.0, None)}
+    for p in PRESSURES + ["p_s"]:
+        names[p.upper()] = (p + "_pa", 1e-5, "bar")
+    # TDMS: waveform timing, the temperature a float property of the group.
+    wf = {"wf_increment": t[1] - t[0], "wf_start_offset": 0.0, "wf_samples": len(t)}
+    group = "Rig T"
+    objs = [RootObject(properties={"name": "supply"}),
+            GroupObject(group, properties={**props, "oil_temp_c": oil})]
+    for name, (col, scale, unit) in names.items():
+        extra = {"unit_string": unit} if unit else {}
+        objs.append(ChannelObject(group, name, cols[col] * scale, properties={**wf, **extra}))
+    with TdmsWriter(os.path.join(HERE, "supply.tdms")) as w:
+        w.write_segment(objs)
+    # MDF4: one group at the DAQ rate, the temperature a header property.
+    sigs = [Signal(cols[col] * scale, t, name=name, unit=unit or "")
+            for name, (col, scale, unit) in names.items()]
+    comment = "<HDcomment><TX>pneuhyd supply fixture</TX><common_properties>" + "".join(
+        f'<e name="{k}">{v}</e>' for k, v in meta) + "</common_properties></HDcomment>"
+    mdf = MDF(version="4.10")
+    mdf.header.start_time = datetime(2026, 12, 24, 12, 0, 0)
+    mdf.header.comment = comment
+    mdf.append(sigs, acq_name="daq", comment="DAQ rate")
+    mdf.save(os.path.join(HERE, "supply.mf4"), overwrite=True)
+    mdf.close()
+    # MAT: a struct of vectors, the temperature a scalar double beside it.
+    run = {"t": t}
+    for name, (col, scale, _) in names.items():
+        run[name.lower()] = cols[col] * scale
+    scalars = {k: (float(v) if k in ("valve", "y0") else v) for k, v in props.items()}
+    scipy.io.savemat(os.path.join(HERE, "supply.mat"),
+                     {"run": run, "oil_temp_c": oil, **scalars}, oned_as="column")
+    # The CSV twin in the stored units (mm, bar), as for the other fixtures.
+    twin = {"time_s": t}
+    for name, (col, scale, unit) in names.items():
+        stem = col.rsplit("_", 1)[0]
+        twin[{"mm": stem + "_mm", "bar": stem + "_bar", None: col}[unit]] = cols[col] * scale
+    write_csv_twin("supply_twin_mm_bar.csv", meta, twin)
+
+
 def main():
     synth_twin()
     meta, cols = read_twin()
     write_tdms(meta, cols)
     write_mdf4(meta, cols)
     write_mat(meta, cols)
+    write_supply(*read_twin("supply_twin.csv"))
 
 
 if __name__ == "__main__":
