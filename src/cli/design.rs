@@ -345,7 +345,6 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         Some(p) => Some((p.clone(), crate::design::fleet::truth_rigs(p)?)),
         None => None,
     };
-    let mut centre_law = None;
     let y0 = required(args.y0, "--y0")?;
     let y_op = required(args.y_op, "--y-op")?;
     check_target_units(&rig, y0, y_op, args.t_c, args.horizon)?;
@@ -419,6 +418,32 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
         Some(_) => Some(plot::design_svg(&d, true).inspect_err(|_| bar.finish_and_clear())?),
         None => None,
     };
+    // The centre rig's own law, for the comparisons of --fleet --monte-carlo and of
+    // --check-rigs: designed (and its fates computed) before anything is written, so that
+    // a failure there leaves no output behind.
+    let needs_centre = checked.is_some() || (args.fleet.is_some() && d.monte_carlo.is_some());
+    let centre_law = if needs_centre {
+        bar.set_message("the centre rig's own law");
+        Some(crate::design::fleet::centre_law(&rig, &req).inspect_err(|_| bar.finish_and_clear())?)
+    } else {
+        None
+    };
+    let centre_fate = match (&centre_law, &d.monte_carlo, args.fleet.is_some()) {
+        (Some(law), Some(_), true) => Some(
+            crate::design::fleet::nominal_fate(&rig, &uncertainty, &req, law)
+                .inspect_err(|_| bar.finish_and_clear())?,
+        ),
+        _ => None,
+    };
+    let checked_fates = match (&checked, &centre_law) {
+        (Some((truth, t)), Some(law)) => {
+            let rigs: Vec<crate::params::Rig> = t.rigs.iter().map(|r| r.1).collect();
+            let fleet = crate::design::fleet::law_on_rigs(&rigs, &d.law, &req);
+            let alone = crate::design::fleet::law_on_rigs(&rigs, law, &req);
+            Some((truth, rigs.len(), t.defective.len(), fleet, alone))
+        }
+        _ => None,
+    };
     bar.finish_and_clear();
     write_atomic(&out, toml.as_bytes())?;
     if let (Some(p), Some(j)) = (&args.report, &json) {
@@ -487,9 +512,7 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             mc.draws,
             mc.worst_final_error * 1e3
         );
-        if args.fleet.is_some() {
-            let law = centre_law.get_or_insert(crate::design::fleet::centre_law(&rig, &req)?);
-            let n = crate::design::fleet::nominal_fate(&rig, &uncertainty, &req, law)?;
+        if let Some(n) = &centre_fate {
             say!(
                 "fleet: this law stops {} of {} drawn rigs within ±tol ({:.1} %); the law designed for the centre rig alone, on the same rigs: {} ({:.1} %, worst final error {:+.4} mm)",
                 mc.within_tol,
@@ -501,28 +524,20 @@ pub fn run(args: DesignArgs) -> Result<i32, Error> {
             );
         }
     }
-    if let Some((truth, t)) = &checked {
-        let law = centre_law.get_or_insert(crate::design::fleet::centre_law(&rig, &req)?);
-        let rigs: Vec<crate::params::Rig> = t.rigs.iter().map(|r| r.1).collect();
-        let defective = &t.defective;
-        let fleet = crate::design::fleet::law_on_rigs(&rigs, &d.law, &req);
-        let alone = crate::design::fleet::law_on_rigs(&rigs, law, &req);
+    if let Some((truth, n_rigs, n_defective, fleet, alone)) = &checked_fates {
         say!(
             "fleet check on the {} rigs of {}{}:",
-            rigs.len(),
+            n_rigs,
             truth.display(),
-            match defective.len() {
+            match n_defective {
                 0 => String::new(),
                 k => format!(" ({k} with a planted defect left out)"),
             }
         );
-        say!(
-            "  this law stops {}",
-            crate::design::fleet::describe(&fleet)
-        );
+        say!("  this law stops {}", crate::design::fleet::describe(fleet));
         say!(
             "  the law designed for the centre rig alone stops {}",
-            crate::design::fleet::describe(&alone)
+            crate::design::fleet::describe(alone)
         );
     }
     Ok(0)
