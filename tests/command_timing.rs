@@ -386,7 +386,7 @@ fn synth_moves_the_steps_onto_the_phase_and_a_controller_logs_the_new_value_at_o
     assert_ne!(a, LogPhase::Random.phase(2));
     for bad in ["-0.1", "1", "later", "nan"] {
         let e = LogPhase::parse(bad).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("--log-phase {bad}:")), "{e}");
+        assert!(e.starts_with(&format!("`log_phase` {bad}:")), "{e}");
     }
     assert_eq!(LogPhase::parse("controller").unwrap(), LogPhase::Fixed(0.0));
 }

@@ -401,6 +401,11 @@ mod tests {
             "fit/selection/select.rs",
             "design/drift.rs",
             "design/admit.rs",
+            "design/uncertainty.rs",
+            "synth/mod.rs",
+            "synth/fleet.rs",
+            "plan/mod.rs",
+            "plan/robust.rs",
         ]
         .iter()
         .map(|p| src.join(p))

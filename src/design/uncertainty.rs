@@ -193,34 +193,34 @@ pub fn parse_spread(spec: &str) -> Result<Vec<(String, f64)>, InputError> {
     for part in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let (name, rel) = part.split_once('=').ok_or_else(|| {
             InputError::new(format!(
-                "--spread '{part}': expected NAME=REL (for example c_eta=0.15)"
+                "`spread` '{part}': expected NAME=REL (for example c_eta=0.15)"
             ))
         })?;
         let name = name.trim();
-        let info = Rig::info(name).map_err(|e| e.context("--spread"))?;
+        let info = Rig::info(name).map_err(|e| e.context("`spread`"))?;
         let rel: f64 = rel.trim().parse().map_err(|_| {
-            InputError::new(format!("--spread {name}: '{}' is not a number", rel.trim()))
+            InputError::new(format!("`spread` {name}: '{}' is not a number", rel.trim()))
         })?;
         if !(rel.is_finite() && rel >= 0.0) {
             return Err(InputError::new(format!(
-                "--spread {name}={rel}: the relative spread must be a finite number >= 0"
+                "`spread` {name}={rel}: the relative spread must be a finite number >= 0"
             )));
         }
         if info.log_scale && rel >= 1.0 {
             return Err(InputError::new(format!(
-                "--spread {name}={rel}: a relative spread of 1 or more would make the positive parameter '{name}' zero or negative"
+                "`spread` {name}={rel}: a relative spread of 1 or more would make the positive parameter '{name}' zero or negative"
             )));
         }
         if out.iter().any(|(n, _)| n == name) {
             return Err(InputError::new(format!(
-                "--spread: '{name}' is given twice"
+                "`spread`: '{name}' is given twice"
             )));
         }
         out.push((name.to_string(), rel));
     }
     if out.is_empty() {
         return Err(InputError::new(
-            "--spread: expected NAME=REL,... (for example c_eta=0.15,s_nh=0.05)",
+            "`spread`: expected NAME=REL,... (for example c_eta=0.15,s_nh=0.05)",
         ));
     }
     Ok(out)
@@ -533,7 +533,7 @@ fn spread_dims(spread: &[(String, f64)], nominal: &Rig) -> Result<Vec<BoxDim>, I
         let v0 = nominal.get(name).unwrap_or(0.0);
         if v0 == 0.0 {
             return Err(InputError::new(format!(
-                "--spread {name}: the nominal value is 0, a relative spread cannot move it"
+                "`spread` {name}: the nominal value is 0, a relative spread cannot move it"
             )));
         }
         out.push(BoxDim {
@@ -694,9 +694,9 @@ impl Uncertainty {
             out.extend(sigma_scenarios(fit, &nominal)?);
         }
         let what = if matches!(self, Uncertainty::Fit(_)) {
-            "--robust"
+            "`robust`"
         } else {
-            "--spread"
+            "`spread`"
         };
         out.extend(box_scenarios(&self.box_dims(&nominal)?, &nominal, what)?);
         Ok(out)

@@ -287,7 +287,7 @@ pub fn context_from_fit(
     if !levels.iter().any(|(c, _)| *c == Channel::Position) {
         return Err(InputError::new(
             "the fit records no noise level of the position (no 'traces' with 'noise'): \
-             give the channels' noise levels with --noise position=SIGMA,p_h1=SIGMA,...",
+             give the channels' noise levels with `noise` position=SIGMA,p_h1=SIGMA,...",
         ));
     }
     let sensor_offsets = fit.settings.sensor_offsets;
@@ -540,8 +540,8 @@ fn plan_with(
     };
     if req.criterion == Criterion::C && named.as_ref().is_some_and(|t| t.len() != 1) {
         return Err(InputError::new(format!(
-            "--criterion c: the c-optimal design is for one target parameter, {} given \
-             (use --criterion a for several)",
+            "`criterion` c: the c-optimal design is for one target parameter, {} given \
+             (use `criterion` a for several)",
             named.as_ref().map_or(0, Vec::len)
         ))
         .into());
@@ -551,8 +551,8 @@ fn plan_with(
     let mut targets = named.unwrap_or_else(|| default_targets(&ctx, &cov_now));
     if req.criterion == Criterion::C && targets.len() != 1 {
         return Err(InputError::new(format!(
-            "--criterion c: the c-optimal design is for one target parameter, {} given \
-             (use --criterion a for several)",
+            "`criterion` c: the c-optimal design is for one target parameter, {} given \
+             (use `criterion` a for several)",
             targets.len()
         ))
         .into());
@@ -560,8 +560,8 @@ fn plan_with(
     let (library, infos, rejected) = library_information(&ctx, &lim, scale)?;
     if library.is_empty() {
         return Err(InputError::new(format!(
-            "no candidate run respects the limits (stroke margin, --p-min {} Pa, --p-max \
-             {} Pa, --t-end {} s) on the fitted rig",
+            "no candidate run respects the limits (stroke margin, `p_min` {} Pa, `p_max` \
+             {} Pa, `t_end` {} s) on the fitted rig",
             lim.p_min, lim.p_max, lim.t_end
         ))
         .into());

@@ -285,9 +285,9 @@ pub fn evaluate(
     }
     if kept.is_empty() {
         return Err(InputError::new(
-            "--robust: at none of the samples of today's uncertainty can the traces be \
+            "`robust`: at none of the samples of today's uncertainty can the traces be \
              replayed (the fit's intervals reach rigs that do not run): plan without \
-             --robust",
+             `robust`",
         )
         .into());
     }

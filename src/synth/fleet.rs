@@ -40,7 +40,7 @@ impl Defect {
     pub fn parse(s: &str, n: usize) -> Result<Defect, InputError> {
         let bad = |why: &str| {
             InputError::new(format!(
-                "--defect '{s}': {why} (expected K:NAME*FACTOR or K:NAME=VALUE, K in 1..={n})"
+                "`defect` '{s}': {why} (expected K:NAME*FACTOR or K:NAME=VALUE, K in 1..={n})"
             ))
         };
         let (k, rest) = s.split_once(':').ok_or_else(|| bad("no ':'"))?;
@@ -60,7 +60,7 @@ impl Defect {
         } else {
             return Err(bad("no '*' or '='"));
         };
-        Rig::info(name).map_err(|e| InputError::new(format!("--defect '{s}': {e}")))?;
+        Rig::info(name).map_err(|e| InputError::new(format!("`defect` '{s}': {e}")))?;
         Ok(Defect {
             rig,
             name: name.to_string(),
@@ -107,9 +107,9 @@ impl FleetSpec {
         sensors: &SynthOptions,
     ) -> Result<FleetSpec, Error> {
         if n == 0 {
-            return Err(InputError::new("--fleet: must be at least 1").into());
+            return Err(InputError::new("`fleet`: must be at least 1").into());
         }
-        crate::limits::count("--fleet", n, MAX_FLEET)?;
+        crate::limits::count("`fleet`", n, MAX_FLEET)?;
         let spread = parse_spread(spread)?;
         let defects = defects
             .iter()
@@ -119,14 +119,14 @@ impl FleetSpec {
         for p in experiments {
             let e = Experiment::from_file(p)?;
             e.validate(base).map_err(|e| e.in_file(p))?;
-            crate::limits::samples("--rate", e.run.t_end, sensors.rate_for(&e))?;
+            crate::limits::samples("`rate`", e.run.t_end, sensors.rate_for(&e))?;
             let stem = p
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "run".into());
             if exps.iter().any(|(s, _)| *s == stem) {
                 return Err(InputError::new(format!(
-                    "--experiment: two experiments named {stem}: each rig's trace is named after its experiment's file"
+                    "`experiment`: two experiments named {stem}: each rig's trace is named after its experiment's file"
                 ))
                 .into());
             }
@@ -134,7 +134,7 @@ impl FleetSpec {
         }
         if out.is_file() {
             return Err(InputError::new(format!(
-                "--out {}: with --fleet, a directory (this is a file)",
+                "`out` {}: with `fleet`, a directory (this is a file)",
                 out.display()
             ))
             .into());
@@ -195,7 +195,7 @@ fn check_out(out: &Path, n: usize, exps: &[(String, Experiment)]) -> Result<(), 
         k => format!(" and {} more", k - 1),
     };
     Err(InputError::new(format!(
-        "--out {}: holds {}{more}, which this fleet of {n} rigs would not rewrite (a stale rig would join the next calibrate of it); give a new or empty directory, or remove them (synth deletes nothing)",
+        "`out` {}: holds {}{more}, which this fleet of {n} rigs would not rewrite (a stale rig would join the next calibrate of it); give a new or empty directory, or remove them (synth deletes nothing)",
         out.display(),
         stale[0]
     )))
@@ -255,15 +255,15 @@ pub fn rig_name(i: usize, n: usize) -> String {
 /// Draws the fleet's rigs (defects applied) and its truth, no traces.
 pub fn draw(spec: &FleetSpec) -> Result<(Vec<Rig>, Truth), InputError> {
     for (name, rel) in &spec.spread {
-        Rig::info(name).map_err(|e| InputError::new(format!("--spread: {e}")))?;
+        Rig::info(name).map_err(|e| InputError::new(format!("`spread`: {e}")))?;
         if !(rel.is_finite() && *rel >= 0.0) {
             return Err(InputError::new(format!(
-                "--spread {name}={rel}: REL must be a finite number >= 0"
+                "`spread` {name}={rel}: REL must be a finite number >= 0"
             )));
         }
         if spec.base.get(name).is_none_or(|v| v <= 0.0) {
             return Err(InputError::new(format!(
-                "--spread {name}: the base rig's value must be > 0 for a log-normal spread around it (set it with --set {name}=VALUE)"
+                "`spread` {name}: the base rig's value must be > 0 for a log-normal spread around it (set it with `set` {name}=VALUE)"
             )));
         }
     }
@@ -309,7 +309,7 @@ pub fn draw(spec: &FleetSpec) -> Result<(Vec<Rig>, Truth), InputError> {
                 None => d.value,
             };
             rig.set(&d.name, v)
-                .map_err(|e| InputError::new(format!("--defect {}:{}: {e}", d.rig, d.name)))?;
+                .map_err(|e| InputError::new(format!("`defect` {}:{}: {e}", d.rig, d.name)))?;
             params.insert(d.name.clone(), v);
             words.push(match d.times {
                 Some(f) => format!("{} ×{f}", d.name),
@@ -403,14 +403,14 @@ pub fn parse_spread(items: &[String]) -> Result<Vec<(String, f64)>, InputError> 
     for s in items.iter().map(|s| s.trim()).filter(|s| !s.is_empty()) {
         let (name, rel) = s
             .split_once('=')
-            .ok_or_else(|| InputError::new(format!("--spread '{s}': expected NAME=REL")))?;
+            .ok_or_else(|| InputError::new(format!("`spread` '{s}': expected NAME=REL")))?;
         let rel: f64 = rel
             .trim()
             .parse()
-            .map_err(|_| InputError::new(format!("--spread '{s}': REL is not a number")))?;
+            .map_err(|_| InputError::new(format!("`spread` '{s}': REL is not a number")))?;
         if v.iter().any(|(n, _)| n == name.trim()) {
             return Err(InputError::new(format!(
-                "--spread: {} given twice",
+                "`spread`: {} given twice",
                 name.trim()
             )));
         }

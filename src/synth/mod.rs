@@ -106,7 +106,7 @@ impl LogPhase {
             t => match t.parse::<f64>() {
                 Ok(phi) if (0.0..1.0).contains(&phi) => Ok(LogPhase::Fixed(phi)),
                 _ => Err(InputError::new(format!(
-                    "--log-phase {t}: expected controller, midpoint, random or a phase in [0, 1)"
+                    "`log_phase` {t}: expected controller, midpoint, random or a phase in [0, 1)"
                 ))),
             },
         }
@@ -215,24 +215,24 @@ impl SynthOptions {
 
     /// Checks every setting, naming the command-line flag it comes from.
     pub fn validate(&self, rig: &Rig, exp: &Experiment) -> Result<(), InputError> {
-        let nonneg = |flag: &str, v: f64| {
+        let nonneg = |setting: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
                 Err(InputError::new(format!(
-                    "--{flag} {v}: must be a finite number >= 0"
+                    "`{setting}` {v}: must be a finite number >= 0"
                 )))
             }
         };
-        nonneg("position-noise", self.position_noise)?;
-        nonneg("position-step", self.position_step)?;
-        nonneg("pressure-noise", self.pressure_noise)?;
-        nonneg("pressure-offset", self.pressure_offset)?;
-        nonneg("pressure-step", self.pressure_step)?;
-        nonneg("throttle-step", self.throttle_step)?;
+        nonneg("position_noise", self.position_noise)?;
+        nonneg("position_step", self.position_step)?;
+        nonneg("pressure_noise", self.pressure_noise)?;
+        nonneg("pressure_offset", self.pressure_offset)?;
+        nonneg("pressure_step", self.pressure_step)?;
+        nonneg("throttle_step", self.throttle_step)?;
         if self.throttle_step > 0.5 {
             return Err(InputError::new(format!(
-                "--throttle-step {}: must be at most 0.5 (the opening spans 0 to 1)",
+                "`throttle_step` {}: must be at most 0.5 (the opening spans 0 to 1)",
                 self.throttle_step
             )));
         }
@@ -244,30 +244,30 @@ impl SynthOptions {
         }
         if !(self.rtol > 0.0 && self.rtol < 0.1) {
             return Err(InputError::new(format!(
-                "--rtol {}: must lie in (0, 0.1)",
+                "`rtol` {}: must lie in (0, 0.1)",
                 self.rtol
             )));
         }
         if let Some(r) = self.rate_hz {
             let mut run = exp.run;
             run.rate_hz = r;
-            run.validate(rig).map_err(|e| e.context("--rate"))?;
+            run.validate(rig).map_err(|e| e.context("`rate`"))?;
         }
         for c in &self.drop {
             if c.is_required() {
                 return Err(InputError::new(format!(
-                    "--drop {c}: time and position are in every trace"
+                    "`drop` {c}: time and position are in every trace"
                 )));
             }
         }
         if let Some(t) = self.oil_temp_c {
             crate::thermal::check_oil_temp(t)
-                .map_err(|why| InputError::new(format!("--oil-temp {t}: {why}")))?;
+                .map_err(|why| InputError::new(format!("`oil_temp` {t}: {why}")))?;
         }
         if let Some(name) = &self.rig_name {
             if name.is_empty() || name.trim() != name || name.chars().any(|c| c.is_control()) {
                 return Err(InputError::new(format!(
-                    "--rig-name {name:?}: must be a non-empty name without surrounding spaces or line breaks"
+                    "`rig_name` {name:?}: must be a non-empty name without surrounding spaces or line breaks"
                 )));
             }
         }
@@ -316,7 +316,7 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     // The plant at the run's oil temperature; the trace records the temperature, as a
     // rig's logger would, not the values it moves.
     let plant = crate::thermal::run_rig(rig, opts.oil_temp_c, "synth")
-        .map_err(|e| InputError::new(format!("--oil-temp: {}", e.what)))?;
+        .map_err(|e| InputError::new(format!("`oil_temp`: {}", e.what)))?;
     let with_temp = |mut tr: Trace| {
         if let Some(t) = opts.oil_temp_c {
             tr.set_meta(crate::thermal::OIL_TEMP_KEY, format!("{t}"));
@@ -332,7 +332,7 @@ pub fn synthesize(rig: &Rig, exp: &Experiment, opts: &SynthOptions) -> Result<Tr
     let (moved, on_sample) = with_log_phase(exp, opts.rate_for(exp), phi);
     moved
         .validate(rig)
-        .map_err(|e| e.context("--log-phase: the moved steps"))?;
+        .map_err(|e| e.context("`log_phase`: the moved steps"))?;
     let mut em = emulate(rig, &moved, opts)?;
     // A controller logs the value it outputs from that sample on.
     for (k, u) in on_sample {

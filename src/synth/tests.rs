@@ -272,7 +272,7 @@ fn retract_runs_move_down() {
 }
 
 #[test]
-fn bad_settings_name_the_flag() {
+fn bad_settings_name_the_setting() {
     let rig = Rig::reference();
     let exp = speed(0.5);
     let msg = |o: SynthOptions| synthesize(&rig, &exp, &o).unwrap_err().to_string();
@@ -280,12 +280,12 @@ fn bad_settings_name_the_flag() {
         position_noise: -1.0,
         ..Default::default()
     })
-    .starts_with("--position-noise -1: must be"));
+    .starts_with("`position_noise` -1: must be"));
     assert!(msg(SynthOptions {
         drop: vec![Channel::Position],
         ..Default::default()
     })
-    .contains("--drop position"));
+    .contains("`drop` position"));
     let mut late = rig;
     late.sensor_delay = 2.0;
     assert!(synthesize(&late, &exp, &SynthOptions::default())
@@ -296,12 +296,12 @@ fn bad_settings_name_the_flag() {
         rig_name: Some("A\nB".into()),
         ..Default::default()
     })
-    .contains("--rig-name"));
+    .contains("`rig_name`"));
     assert!(msg(SynthOptions {
         rate_hz: Some(0.0),
         ..Default::default()
     })
-    .contains("--rate"));
+    .contains("`rate`"));
 }
 
 #[test]
