@@ -58,7 +58,7 @@ pub fn select(
 /// replayed as the supply and once with them left for the rig's modelled supply, and the
 /// outcome with the lower BIC is kept (the two have the same residuals, so this is their
 /// likelihood with the structures' sizes counted; without a selection the sizes are equal
-/// too). A `supply` warning names the traces, the choice and the BIC difference, and each
+/// too), a converged one before one that did not converge. A `supply` warning names the traces, the choice and the BIC difference, and each
 /// trace's record says `supply_replay`. Where either way fails, the other is kept; where
 /// both fail, the replay's error is returned. Traces without the channel, or with a fixed
 /// choice, run once as they are.
@@ -85,25 +85,42 @@ fn with_supply_choice(
     };
     let logged = run(&read(SupplyReplay::Logged));
     let modelled = run(&read(SupplyReplay::Modelled));
-    let (mut out, how, delta) = match (logged, modelled) {
+    let (mut out, how, delta, why) = match (logged, modelled) {
         (Ok(l), Ok(m)) => {
             let delta = bic(&l) - bic(&m);
-            if delta > 0.0 {
-                (m, SupplyReplay::Modelled, delta)
+            // A converged fit against one that is not: the converged one, whatever its
+            // BIC (a stopped search's cost is no likelihood of its model).
+            let modelled_wins = match (l.converged, m.converged) {
+                (true, false) => false,
+                (false, true) => true,
+                _ => delta > 0.0,
+            };
+            let why = if l.converged == m.converged {
+                format!("its BIC is lower by {:.1}", delta.abs())
             } else {
-                (l, SupplyReplay::Logged, -delta)
+                "the other way did not converge".to_string()
+            };
+            if modelled_wins {
+                (m, SupplyReplay::Modelled, delta, why)
+            } else {
+                (l, SupplyReplay::Logged, -delta, why)
             }
         }
-        (Ok(l), Err(_)) => (l, SupplyReplay::Logged, f64::NAN),
-        (Err(_), Ok(m)) => (m, SupplyReplay::Modelled, f64::NAN),
+        (Ok(l), Err(e)) => (
+            l,
+            SupplyReplay::Logged,
+            f64::NAN,
+            format!("the fit on the modelled supply failed: {e}"),
+        ),
+        (Err(e), Ok(m)) => (
+            m,
+            SupplyReplay::Modelled,
+            f64::NAN,
+            format!("the fit with it replayed failed: {e}"),
+        ),
         (Err(e), Err(_)) => return Err(e),
     };
     let names: Vec<&str> = auto.iter().map(|&k| &*traces[k].source).collect();
-    let why = if delta.is_finite() {
-        format!("its BIC is lower by {delta:.1}")
-    } else {
-        "the other way failed".to_string()
-    };
     let text = match how {
         SupplyReplay::Modelled => format!(
             "supply: the logged supply of {} is not replayed: the fit on the rig's modelled \
@@ -112,8 +129,8 @@ fn with_supply_choice(
             names.join(", ")
         ),
         _ => format!(
-            "supply: the logged supply of {} is replayed as the supply: the fit explains the \
-             traces better so than on the rig's modelled supply ({why})",
+            "supply: the logged supply of {} is replayed as the supply: so the fit explains \
+             the traces better than on the rig's modelled supply ({why})",
             names.join(", ")
         ),
     };
