@@ -124,7 +124,7 @@ pub fn run_groups(
     }
     results
         .into_iter()
-        .map(|r| r.map_err(|e| Error::Io(e.to_string())))
+        .map(|r| r.map_err(Error::Input))
         .collect()
 }
 

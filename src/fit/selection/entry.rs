@@ -2,7 +2,7 @@
 //! its traces ([`super::diagnose`]): a single structure ([`fit`]) and the structure
 //! selection ([`select()`]). They sit above both, because the diagnosis scores the
 //! effects that are off with the selection's own screen. Both also choose how the traces
-//! that log a supply pressure read it ([`with_supply_choice`]).
+//! that log a supply pressure read it (`with_supply_choice`, by likelihood).
 
 use super::{diagnose, select, single};
 use crate::error::Error;
