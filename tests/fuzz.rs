@@ -779,11 +779,14 @@ fn fuzz_design_files_through_export_st_and_c() {
     let seeds = corpus("export");
     campaign("export", seeds, |_, bytes| {
         // A name made of the input's first word: keywords, digits and punctuation come up.
+        // Without NUL: no command line can carry one (the OS refuses the argument before
+        // pneuhyd runs, which a mutation that flips a byte to 0 hit once).
         let name: String = String::from_utf8_lossy(bytes)
             .split_whitespace()
             .nth(1)
             .unwrap_or("x")
             .chars()
+            .filter(|&c| c != '\0')
             .take(40)
             .collect();
         for (lang, out) in [("st", "law.st"), ("c", "law.h")] {
