@@ -802,7 +802,7 @@ fn design_from_a_rig_file_at_an_oil_temperature() {
 /// morning's mean temperature (28 °C; `--oil-temp` sets another) and says so in the
 /// experiment file; the information it rebuilds from the six runs gives every parameter
 /// FIT.json's standard error, and the run it plans, emulated at 28 °C and fitted with the
-/// six, ends at the standard errors it predicted (within 8 %). From the drift fit (one c_eta per run)
+/// six, ends at the standard errors it predicted (within 5 %). From the drift fit (one c_eta per run)
 /// each run's c_eta is a nuisance of that run: `f_c`'s standard error today is the fit's
 /// (0.3 %), where sharing c_eta across the runs made it 0.05 %, and c_eta is no target.
 /// A temperature for the drift fit and c_eta as its target are refused in one line.
@@ -835,11 +835,11 @@ fn plans_from_rig_e_give_each_run_its_own_damping() {
             let want = fit.params[name].stderr;
             let got = e["stderr"].as_f64().unwrap();
             eprintln!("thermal {thermal}: {name} stderr now {got:.4e}, the fit's {want:.4e}");
-            // Within 2.5 % but spool_overlap's under the thermal law, 7.7 % below (the
-            // plan weighs each channel by its median noise over the runs, the fit by each
-            // run's own; not traced further).
+            // The fitted runs replayed with their own noise levels, as the fit weighed
+            // them: within 0.4 % (with the channels' median levels spool_overlap's came
+            // out 7.7 % below).
             assert!(
-                (got / want - 1.0).abs() < 0.1,
+                (got / want - 1.0).abs() < 0.01,
                 "thermal {thermal}: {name} stderr now {got}, the fit's {want}"
             );
         }
@@ -877,7 +877,7 @@ fn plans_from_rig_e_give_each_run_its_own_damping() {
                 let got = after.params[name].stderr;
                 eprintln!("{name}: stderr after {got:.4e}, predicted {want:.4e}");
                 assert!(
-                    (got / want - 1.0).abs() < 0.1,
+                    (got / want - 1.0).abs() < 0.06,
                     "{name}: stderr after {got}, predicted {want}"
                 );
             }

@@ -86,6 +86,12 @@ pub struct Context {
     /// `per_trace` name): a fitted trace is replayed at its own value, the rig's mean
     /// times its ratio (so a robust plan's sample moves them together).
     pub trace_ratios: Vec<(String, Vec<f64>)>,
+    /// Each fitted trace's own noise levels as the fit found them (source → channel, σ),
+    /// for the channels `noise` does not override: a fitted trace replayed with them
+    /// weighs its residuals as the fit did, so today's information is the fit's (with the
+    /// median of `noise` instead, rig E's spool_overlap came out 7.7 % off). A planned
+    /// run, which has no levels of its own, takes `noise`.
+    pub trace_noise: Vec<(String, Vec<(Channel, f64)>)>,
     /// The oil temperature of the planned runs, °C, where the fitted rig follows one
     /// (its thermal coefficients, [`crate::thermal`]); `None` for a rig that does not.
     pub oil_temp_c: Option<f64>,
@@ -157,6 +163,16 @@ impl Context {
         let all: Vec<String> = self.free.iter().chain(&self.per_trace).cloned().collect();
         let (setup, _) = Setup::new(&self.rig, traces, &all, &[], &self.noise_list(), opts)?;
         let mut setup = setup.with_trace_coordinates(&self.per_trace)?;
+        for td in &mut setup.traces {
+            let Some((_, levels)) = self.trace_noise.iter().find(|(s, _)| *s == *td.source) else {
+                continue;
+            };
+            for ch in &mut td.channels {
+                if let Some(&(_, sigma)) = levels.iter().find(|(c, _)| *c == ch.channel) {
+                    ch.sigma = sigma;
+                }
+            }
+        }
         if !self.sensor_offsets {
             setup
                 .traces

@@ -290,8 +290,25 @@ pub fn context_from_fit(
              give the channels' noise levels with `noise` position=SIGMA,p_h1=SIGMA,...",
         ));
     }
+    // Each fitted trace's own levels, but for the channels `noise` gives for all.
+    let trace_noise: Vec<(String, Vec<(Channel, f64)>)> = fit
+        .traces
+        .iter()
+        .map(|t| {
+            let own = Channel::FITTED
+                .into_iter()
+                .filter(|c| !noise.iter().any(|(n, _)| n == c))
+                .filter_map(|c| {
+                    let s = *t.noise.get(c.name())?;
+                    (s.is_finite() && s > 0.0).then_some((c, s))
+                })
+                .collect();
+            (t.source.clone(), own)
+        })
+        .collect();
     let sensor_offsets = fit.settings.sensor_offsets;
     Ok(Context {
+        trace_noise,
         oil_temp_c: default_oil_temp(fit, &rig),
         rig,
         free,
