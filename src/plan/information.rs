@@ -85,13 +85,13 @@ pub struct Context {
     /// Each fitted trace's per-trace values over their mean (source → one ratio per
     /// `per_trace` name): a fitted trace is replayed at its own value, the rig's mean
     /// times its ratio (so a robust plan's sample moves them together).
-    pub trace_ratios: Vec<(String, Vec<f64>)>,
+    pub trace_ratios: std::collections::BTreeMap<String, Vec<f64>>,
     /// Each fitted trace's own noise levels as the fit found them (source → channel, σ),
     /// for the channels `noise` does not override: a fitted trace replayed with them
     /// weighs its residuals as the fit did, so today's information is the fit's (with the
     /// median of `noise` instead, rig E's spool_overlap came out 7.7 % off). A planned
     /// run, which has no levels of its own, takes `noise`.
-    pub trace_noise: Vec<(String, Vec<(Channel, f64)>)>,
+    pub trace_noise: std::collections::BTreeMap<String, Vec<(Channel, f64)>>,
     /// The oil temperature of the planned runs, °C, where the fitted rig follows one
     /// (its thermal coefficients, [`crate::thermal`]); `None` for a rig that does not.
     pub oil_temp_c: Option<f64>,
@@ -164,7 +164,7 @@ impl Context {
         let (setup, _) = Setup::new(&self.rig, traces, &all, &[], &self.noise_list(), opts)?;
         let mut setup = setup.with_trace_coordinates(&self.per_trace)?;
         for td in &mut setup.traces {
-            let Some((_, levels)) = self.trace_noise.iter().find(|(s, _)| *s == *td.source) else {
+            let Some(levels) = self.trace_noise.get(&*td.source) else {
                 continue;
             };
             for ch in &mut td.channels {
@@ -210,9 +210,9 @@ pub fn run_jacobian(
     // Each trace's per-trace values: a fitted trace's own (its ratio to the mean), a
     // planned one's the mean.
     for (k, t) in traces.iter().enumerate() {
-        let ratios = ctx.trace_ratios.iter().find(|(src, _)| *src == *t.source);
+        let ratios = ctx.trace_ratios.get(&*t.source);
         for (p, name) in ctx.per_trace.iter().enumerate() {
-            let ratio = ratios.and_then(|(_, r)| r.get(p).copied()).unwrap_or(1.0);
+            let ratio = ratios.and_then(|r| r.get(p).copied()).unwrap_or(1.0);
             // Checked against the table when the context was made from the fit.
             let mean = ctx.rig.get(name).expect("a rig parameter name");
             th[setup.per_trace_index(p, k)] = setup.per_trace[p].to_theta(mean * ratio);

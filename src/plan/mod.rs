@@ -226,7 +226,7 @@ pub fn context_from_fit(
             per_trace.join(", ")
         )));
     }
-    let mut trace_ratios: Vec<(String, Vec<f64>)> = vec![];
+    let mut trace_ratios: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     for name in &per_trace {
         Rig::info(name).map_err(|e| e.context("per_trace"))?;
         let p = &fit.per_trace[name];
@@ -239,14 +239,10 @@ pub fn context_from_fit(
         rig.set(name, mean)
             .map_err(|e| e.context(&format!("per_trace.{name}")))?;
         for v in &p.traces {
-            let at = match trace_ratios.iter().position(|(s, _)| *s == v.source) {
-                Some(i) => i,
-                None => {
-                    trace_ratios.push((v.source.clone(), vec![]));
-                    trace_ratios.len() - 1
-                }
-            };
-            trace_ratios[at].1.push(v.value / mean);
+            trace_ratios
+                .entry(v.source.clone())
+                .or_default()
+                .push(v.value / mean);
         }
     }
     let mut values = vec![];
@@ -291,7 +287,7 @@ pub fn context_from_fit(
         ));
     }
     // Each fitted trace's own levels, but for the channels `noise` gives for all.
-    let trace_noise: Vec<(String, Vec<(Channel, f64)>)> = fit
+    let trace_noise: std::collections::BTreeMap<String, Vec<(Channel, f64)>> = fit
         .traces
         .iter()
         .map(|t| {

@@ -9,6 +9,7 @@ use crate::error::Error;
 use crate::fit::evaluation::problem::Setup;
 use crate::fit::evaluation::replay::{SupplyReplay, SUPPLY_REPLAY_KEY};
 use crate::fit::output::outcome::FitOutcome;
+use crate::fit::output::report::information_criteria;
 use crate::fit::vocabulary::effects::Effect;
 use crate::fit::vocabulary::settings::FitSettings;
 use crate::fit::vocabulary::verdict::{Warning, WarningKind};
@@ -87,6 +88,8 @@ fn with_supply_choice(
     let modelled = run(&read(SupplyReplay::Modelled));
     let (mut out, how, delta, why) = match (logged, modelled) {
         (Ok(l), Ok(m)) => {
+            // `‖r‖² + k ln n`, as the report prints it and the selection compares it.
+            let bic = |o: &FitOutcome| information_criteria(o).1;
             let delta = bic(&l) - bic(&m);
             // A converged fit against one that is not: the converged one, whatever its
             // BIC (a stopped search's cost is no likelihood of its model).
@@ -140,12 +143,6 @@ fn with_supply_choice(
     }
     out.warnings.push(w);
     Ok(out)
-}
-
-/// `‖r‖² + k ln n` of a fit, `k` its fitted coordinates (parameters, nuisances, offsets).
-fn bic(out: &FitOutcome) -> f64 {
-    let k = out.n_residuals.saturating_sub(out.dof) as f64;
-    2.0 * out.cost + k * (out.n_residuals as f64).ln()
 }
 
 /// The diagnosis of a flagged fit of `traces` that both entry points hand down.
